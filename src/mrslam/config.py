@@ -1,0 +1,237 @@
+"""Frozen, validated configuration models.
+
+A scenario file (TOML) maps one-to-one onto :class:`ScenarioConfig`. Every model forbids unknown
+fields, so a typo is an error rather than a silently ignored setting. Angles are given in degrees
+in files (the ``_deg`` fields) and exposed in radians through ``_rad`` properties; all lengths are
+metres. Loading and path resolution live in :mod:`mrslam.io.scenario`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Pos = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Point2 = tuple[Finite, Finite]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class VehicleConfig(_Model):
+    """Bailey's bicycle model and its control noise (fastslam/configfile.m defaults)."""
+
+    speed_mps: Pos = 3.0
+    wheelbase_m: Pos = 4.0
+    max_steer_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 30.0
+    max_steer_rate_deg_s: Pos = 20.0
+    sigma_speed_mps: NonNeg = 0.3
+    sigma_steer_deg: NonNeg = 3.0
+    radius_m: NonNeg = 0.5
+
+    @property
+    def max_steer_rad(self) -> float:
+        return math.radians(self.max_steer_deg)
+
+    @property
+    def max_steer_rate_rad_s(self) -> float:
+        return math.radians(self.max_steer_rate_deg_s)
+
+    @property
+    def sigma_steer_rad(self) -> float:
+        return math.radians(self.sigma_steer_deg)
+
+
+class SensorConfig(_Model):
+    """Range-bearing landmark sensor with signature (width, z) measurements."""
+
+    max_range_m: Pos = 30.0
+    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 180.0
+    sigma_range_m: NonNeg = 0.1
+    sigma_bearing_deg: NonNeg = 1.0
+    sigma_width_m: NonNeg = 0.05
+    sigma_z_m: NonNeg = 0.05
+
+    @property
+    def sigma_bearing_rad(self) -> float:
+        return math.radians(self.sigma_bearing_deg)
+
+    @property
+    def fov_rad(self) -> float:
+        return math.radians(self.fov_deg)
+
+
+class InterRobotSensorConfig(_Model):
+    """Robot-to-robot range-bearing sensor (each robot measures the other when in range)."""
+
+    max_range_m: Pos = 30.0
+    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 360.0
+    sigma_range_m: NonNeg = 0.1
+    sigma_bearing_deg: NonNeg = 1.0
+
+    @property
+    def sigma_bearing_rad(self) -> float:
+        return math.radians(self.sigma_bearing_deg)
+
+    @property
+    def fov_rad(self) -> float:
+        return math.radians(self.fov_deg)
+
+
+class SimConfig(_Model):
+    """Timing of the simulation (Bailey's defaults)."""
+
+    dt_control_s: Pos = 0.025
+    observe_every: Annotated[int, Field(ge=1)] = 8
+    loops: Annotated[int, Field(ge=1)] = 2
+    at_waypoint_m: Pos = 1.0
+    max_steps: Annotated[int, Field(ge=1)] = 1_000_000
+
+
+class FilterConfig(_Model):
+    """FastSLAM 2.0 settings."""
+
+    particles: Annotated[int, Field(ge=1, le=100_000)] = 100
+    association: Literal["known", "unknown"] = "known"
+    resample_threshold: Annotated[float, Field(ge=0.0, le=1.0)] = 0.75
+    gate_reject: Pos = 4.0
+    gate_augment: Pos = 25.0
+    #: inflate the filter's noise models relative to the simulator's true noise (1 = matched)
+    noise_inflation: Annotated[float, Field(ge=1.0)] = 1.0
+
+    @model_validator(mode="after")
+    def _gates_ordered(self) -> FilterConfig:
+        if self.gate_augment < self.gate_reject:
+            raise ValueError("gate_augment must be >= gate_reject")
+        return self
+
+
+class SignatureConfig(_Model):
+    """How landmark signatures are drawn when a landmark file does not give them."""
+
+    width_min_m: NonNeg = 0.2
+    width_max_m: NonNeg = 2.0
+    z_min_m: Finite = 0.0
+    z_max_m: Finite = 3.0
+
+    @model_validator(mode="after")
+    def _ordered(self) -> SignatureConfig:
+        if self.width_max_m < self.width_min_m:
+            raise ValueError("width_max_m must be >= width_min_m")
+        if self.z_max_m < self.z_min_m:
+            raise ValueError("z_max_m must be >= z_min_m")
+        return self
+
+
+class GeneratorConfig(_Model):
+    """A generated landmark set.
+
+    - ``uniform``: ``count`` landmarks uniform in ``bounds_m``.
+    - ``clustered``: ``clusters`` centres uniform in ``bounds_m``, landmarks Gaussian around them.
+    - ``gradual_crowding``: landmarks within ``corridor_m`` of a polyline (``path_m``, default the
+      first robot's route), their density rising along it as ``(s / L) ** power``.
+    """
+
+    kind: Literal["uniform", "clustered", "gradual_crowding"]
+    count: Annotated[int, Field(ge=1, le=1_000_000)]
+    bounds_m: tuple[Finite, Finite, Finite, Finite] | None = None
+    clusters: Annotated[int, Field(ge=1)] = 5
+    cluster_std_m: Pos = 5.0
+    path_m: tuple[Point2, ...] | None = None
+    corridor_m: Pos = 15.0
+    power: NonNeg = 1.0
+    min_separation_m: NonNeg = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> GeneratorConfig:
+        if self.kind in ("uniform", "clustered"):
+            if self.bounds_m is None:
+                raise ValueError(f"bounds_m [xmin, xmax, ymin, ymax] is required for '{self.kind}'")
+        if self.bounds_m is not None:
+            x0, x1, y0, y1 = self.bounds_m
+            if not (x1 > x0 and y1 > y0):
+                raise ValueError("bounds_m must be [xmin, xmax, ymin, ymax] with xmax > xmin, ymax > ymin")
+        if self.path_m is not None and len(self.path_m) < 2:
+            raise ValueError("path_m needs at least two points")
+        return self
+
+
+class WorldConfig(_Model):
+    """Landmarks: from a CSV file (columns x, y and optionally z, width) or generated."""
+
+    landmarks_csv: str | None = None
+    generator: GeneratorConfig | None = None
+    signature: SignatureConfig = SignatureConfig()
+
+    @model_validator(mode="after")
+    def _one_source(self) -> WorldConfig:
+        if (self.landmarks_csv is None) == (self.generator is None):
+            raise ValueError("give exactly one of landmarks_csv or [world.generator]")
+        return self
+
+
+class RobotConfig(_Model):
+    """One robot: its id, true start pose in the world, route and optional overrides."""
+
+    id: Annotated[int, Field(ge=1)]
+    start_xy_m: Point2 = (0.0, 0.0)
+    start_heading_deg: Finite = 0.0
+    route_csv: str | None = None
+    waypoints_m: tuple[Point2, ...] | None = None
+    loops: Annotated[int, Field(ge=1)] | None = None
+    vehicle: VehicleConfig | None = None
+    sensor: SensorConfig | None = None
+
+    @model_validator(mode="after")
+    def _route(self) -> RobotConfig:
+        if (self.route_csv is None) == (self.waypoints_m is None):
+            raise ValueError("give exactly one of route_csv or waypoints_m")
+        if self.waypoints_m is not None and len(self.waypoints_m) == 0:
+            raise ValueError("the route is empty: waypoints_m needs at least one waypoint")
+        return self
+
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        return (self.start_xy_m[0], self.start_xy_m[1], math.radians(self.start_heading_deg))
+
+
+class MapCombineConfig(_Model):
+    """Which single map each robot reports (section V.A)."""
+
+    method: Literal["max_weight", "weighted", "moment_matched"] = "max_weight"
+
+
+class ScenarioConfig(_Model):
+    """A whole scenario: world, robots, vehicle, sensors, filter and the seed."""
+
+    name: str = "scenario"
+    seed: Annotated[int, Field(ge=0)] = 0
+    world: WorldConfig
+    robots: Annotated[tuple[RobotConfig, ...], Field(min_length=1)]
+    sim: SimConfig = SimConfig()
+    vehicle: VehicleConfig = VehicleConfig()
+    sensor: SensorConfig = SensorConfig()
+    inter_robot: InterRobotSensorConfig = InterRobotSensorConfig()
+    filter: FilterConfig = FilterConfig()
+    map: MapCombineConfig = MapCombineConfig()
+
+    @model_validator(mode="after")
+    def _unique_ids(self) -> ScenarioConfig:
+        ids = [r.id for r in self.robots]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids must be unique, got {ids}")
+        return self
+
+    def vehicle_for(self, robot: RobotConfig) -> VehicleConfig:
+        return robot.vehicle or self.vehicle
+
+    def sensor_for(self, robot: RobotConfig) -> SensorConfig:
+        return robot.sensor or self.sensor
+
+    def loops_for(self, robot: RobotConfig) -> int:
+        return robot.loops if robot.loops is not None else self.sim.loops

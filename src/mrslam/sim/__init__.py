@@ -1,0 +1,1 @@
+"""Simulator: worlds of landmarks, vehicles, sensors and scenarios."""
