@@ -1,0 +1,481 @@
+"""RANSAC map alignment by data association (paper section III.A, eq. 2-6, NOTES.md).
+
+Steps, for the other map ``m'`` aligned into the self map ``m``:
+
+a) Candidate correspondences from signatures ``(width [m], z [m])``: with ``candidates="min"``
+   (the paper) each landmark of ``m'`` is paired with the landmark of ``m`` at the minimum
+   Euclidean signature distance, if that distance is below ``th0``. Signatures alone can be
+   ambiguous (similar landmarks, noisy signatures, repetitive worlds), so ``candidates="within"``
+   instead pairs each landmark of ``m'`` with every landmark of ``m`` within ``th0`` (optionally
+   only the ``max_candidates_per_landmark`` nearest). The default is the paper's rule.
+b) Every pair of candidates ``(p_i, p'_i), (p_j, p'_j)`` passing the geometric constraint (eq. 2)
+   gives a hypothesis: with ``u = p_i - p_j = (C, D)`` and ``u' = p'_i - p'_j = (A, B)``,
+   ``theta = atan2(A D - B C, A C + B D)`` and ``d = p_i - R(theta) p'_i``. The constraint is
+   ``| |u'| - |u| | < th1`` (``geometric_constraint="distance"``, default) or the printed squared
+   form ``|(A^2 + B^2) - (C^2 + D^2)| < th1``. Degenerate pairs (a repeated landmark, ``|u|`` or
+   ``|u'|`` zero) are not admissible.
+c) Supports of a hypothesis: landmarks of ``m'`` whose transformed position has its nearest
+   landmark of ``m`` closer than ``th2``. All admissible hypotheses are scored (vectorised, in
+   batches, one KD-tree query per batch); the winner has the most supports, ties broken by the
+   smallest sum of support distances, then by generation order.
+
+Beyond the paper the winner is refined by covariance-weighted Gauss-Newton over its one-to-one
+supports (see :mod:`mrslam.align.refine`) with re-association, which gives the transform's 3x3
+covariance; and the best hypothesis clearly distinct from the winner is reported
+(``runner_up_score``) as an ambiguity measure.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from mrslam.align._checks import (
+    check_choice,
+    check_int,
+    check_map,
+    check_positive,
+)
+from mrslam.align.refine import gauss_newton_align
+from mrslam.align.result import AlignmentResult
+from mrslam.errors import InputError
+from mrslam.geometry import rot
+from mrslam.maps.landmark_map import LandmarkMap
+
+logger = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_DEGENERATE_M = 1e-9
+
+
+@dataclass(frozen=True)
+class RansacConfig:
+    """Thresholds and switches of :func:`ransac_align` (defaults: the paper's values).
+
+    Attributes:
+        signature_threshold_m: ``th0``, candidate signature distance [m] (strictly below).
+        geometric_threshold: ``th1`` of eq. 2 ([m] for the distance form, [m^2] for the squared).
+        geometric_constraint: ``"distance"`` (``| |u'| - |u| | < th1``) or ``"squared"`` (eq. 2 as
+            printed).
+        support_threshold_m: ``th2``, support distance [m] (strictly below).
+        candidates: ``"min"`` (paper: nearest signature only) or ``"within"`` (every landmark
+            within ``th0``).
+        max_candidates_per_landmark: with ``"within"``, keep only this many nearest signatures per
+            landmark of ``m'`` (None: all).
+        min_supports: a winner with fewer supports is reported as a failure.
+        max_pairs: upper bound on candidate pairs examined; above it the call fails with a reason
+            instead of exhausting memory and time (the paper's "every pair" is kept otherwise).
+        batch_points: transformed points per scoring batch (memory/speed trade-off).
+        refine: run the Gauss-Newton refinement.
+        refine_iterations: Gauss-Newton steps per round.
+        refine_rounds: association + Gauss-Newton rounds (re-associating supports each round).
+        huber_k: Huber threshold on Mahalanobis residuals in the refinement (None: plain LS).
+        distinct_factor: a hypothesis is "distinct" from the winner if it moves the winner's
+            supported landmarks of ``m'`` by a median of more than ``distinct_factor * th2``.
+        workers: KD-tree query threads (``-1``: all cores); results do not depend on it.
+    """
+
+    signature_threshold_m: float = 1.0
+    geometric_threshold: float = 0.8
+    geometric_constraint: Literal["distance", "squared"] = "distance"
+    support_threshold_m: float = 1.0
+    candidates: Literal["min", "within"] = "min"
+    max_candidates_per_landmark: int | None = None
+    min_supports: int = 3
+    max_pairs: int = 50_000_000
+    batch_points: int = 1_000_000
+    refine: bool = True
+    refine_iterations: int = 10
+    refine_rounds: int = 2
+    huber_k: float | None = 3.0
+    distinct_factor: float = 2.0
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        check_positive(self.signature_threshold_m, "RansacConfig.signature_threshold_m")
+        check_positive(self.geometric_threshold, "RansacConfig.geometric_threshold")
+        check_choice(
+            self.geometric_constraint, ("distance", "squared"), "RansacConfig.geometric_constraint"
+        )
+        check_positive(self.support_threshold_m, "RansacConfig.support_threshold_m")
+        check_choice(self.candidates, ("min", "within"), "RansacConfig.candidates")
+        if self.max_candidates_per_landmark is not None:
+            check_int(self.max_candidates_per_landmark, "RansacConfig.max_candidates_per_landmark",
+                      minimum=1)
+        check_int(self.min_supports, "RansacConfig.min_supports", minimum=1)
+        check_int(self.max_pairs, "RansacConfig.max_pairs", minimum=1)
+        check_int(self.batch_points, "RansacConfig.batch_points", minimum=1)
+        check_int(self.refine_iterations, "RansacConfig.refine_iterations", minimum=0)
+        check_int(self.refine_rounds, "RansacConfig.refine_rounds", minimum=1)
+        if self.huber_k is not None:
+            check_positive(self.huber_k, "RansacConfig.huber_k")
+        check_positive(self.distinct_factor, "RansacConfig.distinct_factor")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers == 0:
+            raise InputError(f"RansacConfig.workers: must be a nonzero int, got {self.workers!r}")
+
+
+# ----------------------------------------------------------------------------------- candidates
+def candidate_correspondences(
+    signatures_m: FloatArray, signatures_o: FloatArray, config: RansacConfig = RansacConfig()
+) -> IntArray:
+    """Step a): candidate correspondences by signature distance.
+
+    Args:
+        signatures_m: ``(N, 2)`` signatures ``(width, z)`` [m] of ``m``.
+        signatures_o: ``(N', 2)`` signatures of ``m'``.
+        config: ``th0`` and the candidate rule.
+
+    Returns:
+        ``(C, 2)`` int64 rows ``(index in m, index in m')``, sorted by the index in ``m'`` and then
+        by signature distance.
+    """
+    sm = np.asarray(signatures_m, dtype=float).reshape(-1, 2)
+    so = np.asarray(signatures_o, dtype=float).reshape(-1, 2)
+    if sm.shape[0] == 0 or so.shape[0] == 0:
+        return np.zeros((0, 2), np.int64)
+    th0 = config.signature_threshold_m
+    tree = cKDTree(sm)
+    if config.candidates == "min":
+        dist, idx = tree.query(so, k=1)
+        keep = dist < th0
+        return np.stack([idx[keep], np.flatnonzero(keep)], axis=1).astype(np.int64)
+    if config.max_candidates_per_landmark is not None:
+        k = min(config.max_candidates_per_landmark, sm.shape[0])
+        dist, idx = tree.query(so, k=k, distance_upper_bound=th0)
+        dist = dist.reshape(so.shape[0], k)
+        idx = idx.reshape(so.shape[0], k)
+        keep = dist < th0
+        rows = np.broadcast_to(np.arange(so.shape[0])[:, None], keep.shape)
+        return np.stack([idx[keep], rows[keep]], axis=1).astype(np.int64)
+    sdm = tree.sparse_distance_matrix(cKDTree(so), th0, output_type="ndarray")
+    sdm = sdm[sdm["v"] < th0]
+    order = np.lexsort((sdm["i"], sdm["v"], sdm["j"]))
+    sdm = sdm[order]
+    return np.stack([sdm["i"], sdm["j"]], axis=1).astype(np.int64)
+
+
+# --------------------------------------------------------------------------------- hypotheses
+def count_candidate_pairs(n_candidates: int) -> int:
+    """Number of unordered pairs of ``n_candidates`` candidates."""
+    return n_candidates * (n_candidates - 1) // 2
+
+
+def _pair_blocks(n: int, max_block: int) -> Iterator[tuple[IntArray, IntArray]]:
+    """All pairs ``(a, b)``, ``a < b < n``, in blocks of about ``max_block`` pairs."""
+    start = 0
+    while start < n - 1:
+        # rows start..stop-1 contribute (n-1-row) pairs each
+        lengths_all = n - 1 - np.arange(start, n - 1)
+        cum = np.cumsum(lengths_all)
+        stop = start + max(1, int(np.searchsorted(cum, max_block, side="right")))
+        stop = min(stop, n - 1)
+        rows = np.arange(start, stop)
+        lengths = n - 1 - rows
+        total = int(lengths.sum())
+        a = np.repeat(rows, lengths)
+        offsets = np.repeat(np.cumsum(lengths) - lengths, lengths)
+        b = np.arange(total) - offsets + a + 1
+        yield a.astype(np.int64), b.astype(np.int64)
+        start = stop
+
+
+def pair_hypotheses(
+    means_m: FloatArray,
+    means_o: FloatArray,
+    candidates: IntArray,
+    config: RansacConfig = RansacConfig(),
+    block_pairs: int = 2_000_000,
+) -> tuple[FloatArray, IntArray]:
+    """Step b): every admissible pair of candidates and its two-pair transform (eq. 2-6).
+
+    Args:
+        means_m: ``(N, 2)`` positions of ``m`` [m].
+        means_o: ``(N', 2)`` positions of ``m'`` [m].
+        candidates: ``(C, 2)`` from :func:`candidate_correspondences`.
+        config: ``th1`` and the constraint form.
+        block_pairs: pairs processed at once (memory bound).
+
+    Returns:
+        ``(T, pairs)``: ``(H, 3)`` hypotheses ``(dx, dy, theta)`` and ``(H, 2)`` the candidate
+        rows ``(a, b)`` (``a < b``) that produced them, in generation order.
+    """
+    pm = means_m[candidates[:, 0]]
+    po = means_o[candidates[:, 1]]
+    th1 = config.geometric_threshold
+    squared = config.geometric_constraint == "squared"
+    T_blocks: list[FloatArray] = []
+    pair_blocks: list[IntArray] = []
+    for a, b in _pair_blocks(candidates.shape[0], block_pairs):
+        A = po[a, 0] - po[b, 0]
+        B = po[a, 1] - po[b, 1]
+        C = pm[a, 0] - pm[b, 0]
+        D = pm[a, 1] - pm[b, 1]
+        len2_o = A * A + B * B
+        len2_m = C * C + D * D
+        if squared:
+            ok = np.abs(len2_o - len2_m) < th1
+        else:
+            ok = np.abs(np.sqrt(len2_o) - np.sqrt(len2_m)) < th1
+        ok &= (len2_o > _DEGENERATE_M**2) & (len2_m > _DEGENERATE_M**2)
+        if not np.any(ok):
+            continue
+        a, b, A, B, C, D = a[ok], b[ok], A[ok], B[ok], C[ok], D[ok]
+        theta = np.arctan2(A * D - B * C, A * C + B * D)
+        c, s = np.cos(theta), np.sin(theta)
+        xo, yo = po[a, 0], po[a, 1]
+        dx = pm[a, 0] - (c * xo - s * yo)
+        dy = pm[a, 1] - (s * xo + c * yo)
+        T_blocks.append(np.stack([dx, dy, theta], axis=1))
+        pair_blocks.append(np.stack([a, b], axis=1))
+    if not T_blocks:
+        return np.zeros((0, 3)), np.zeros((0, 2), np.int64)
+    return np.concatenate(T_blocks), np.concatenate(pair_blocks)
+
+
+# ------------------------------------------------------------------------------------ scoring
+def score_hypotheses(
+    T: FloatArray,
+    means_o: FloatArray,
+    tree_m: cKDTree,
+    support_threshold_m: float,
+    *,
+    batch_points: int = 1_000_000,
+    workers: int = 1,
+) -> tuple[IntArray, FloatArray]:
+    """Step c): support count and sum of support distances of every hypothesis.
+
+    Args:
+        T: ``(H, 3)`` hypotheses.
+        means_o: ``(N', 2)`` positions of ``m'`` [m].
+        tree_m: KD-tree over the positions of ``m``.
+        support_threshold_m: ``th2`` [m] (strictly below).
+        batch_points: transformed points per KD-tree query.
+        workers: KD-tree query threads.
+
+    Returns:
+        ``(counts (H,) int64, sum_dist (H,) float [m])``.
+    """
+    H = T.shape[0]
+    n = means_o.shape[0]
+    counts = np.zeros(H, np.int64)
+    sums = np.zeros(H)
+    per = max(1, batch_points // max(n, 1))
+    for start in range(0, H, per):
+        Tb = T[start : start + per]
+        c, s = np.cos(Tb[:, 2]), np.sin(Tb[:, 2])
+        x = c[:, None] * means_o[None, :, 0] - s[:, None] * means_o[None, :, 1] + Tb[:, 0, None]
+        y = s[:, None] * means_o[None, :, 0] + c[:, None] * means_o[None, :, 1] + Tb[:, 1, None]
+        pts = np.stack([x.ravel(), y.ravel()], axis=1)
+        dist, _ = tree_m.query(pts, k=1, distance_upper_bound=support_threshold_m, workers=workers)
+        dist = dist.reshape(Tb.shape[0], n)
+        sup = dist < support_threshold_m
+        counts[start : start + per] = sup.sum(axis=1)
+        sums[start : start + per] = np.where(sup, dist, 0.0).sum(axis=1)
+    return counts, sums
+
+
+def _median_displacement(T: FloatArray, T_ref: FloatArray, points: FloatArray) -> FloatArray:
+    """``median_j || f(T_h, p_j) - f(T_ref, p_j) ||`` for each ``T_h`` of ``(H, 3)`` [m]."""
+    R_ref = rot(T_ref[2])
+    ref = points @ R_ref.T + T_ref[:2]
+    c, s = np.cos(T[:, 2]), np.sin(T[:, 2])
+    x = c[:, None] * points[None, :, 0] - s[:, None] * points[None, :, 1] + T[:, 0, None]
+    y = s[:, None] * points[None, :, 0] + c[:, None] * points[None, :, 1] + T[:, 1, None]
+    return np.sqrt(np.median((x - ref[None, :, 0]) ** 2 + (y - ref[None, :, 1]) ** 2, axis=1))
+
+
+def _runner_up(
+    T: FloatArray,
+    counts: IntArray,
+    winner: int,
+    points: FloatArray,
+    distinct_m: float,
+    batch_points: int,
+) -> int:
+    """Highest support count among hypotheses distinct from the winner.
+
+    A hypothesis is distinct when it moves the median of ``points`` (the winner's supported
+    landmarks of ``m'``) by more than ``distinct_m`` relative to the winner: slightly perturbed
+    copies of the winner keep most of its supports in place and are not distinct; a competing
+    explanation (e.g. a grid shifted by one cell) moves them all. Hypotheses are examined in
+    order of decreasing support count, stopping at the first distinct one.
+    """
+    order = np.argsort(-counts, kind="stable")
+    per = max(1, batch_points // max(points.shape[0], 1))
+    for start in range(0, order.shape[0], per):
+        idx = order[start : start + per]
+        far = _median_displacement(T[idx], T[winner], points) > distinct_m
+        if np.any(far):
+            return int(counts[idx[np.argmax(far)]])
+    return 0
+
+
+# ------------------------------------------------------------------------------- association
+def nearest_supports(
+    T: FloatArray, means_m_tree: cKDTree, means_o: FloatArray, support_threshold_m: float
+) -> tuple[IntArray, FloatArray]:
+    """One-to-one supports of one transform.
+
+    Each landmark of ``m'`` is paired with its nearest landmark of ``m`` if closer than ``th2``;
+    when several landmarks of ``m'`` pick the same landmark of ``m`` only the closest is kept.
+
+    Returns:
+        ``(pairs (K, 2) int64 (index in m, index in m'), distances (K,) [m])`` sorted by the index
+        in ``m'``.
+    """
+    pts = means_o @ rot(T[2]).T + T[:2]
+    dist, idx = means_m_tree.query(pts, k=1, distance_upper_bound=support_threshold_m)
+    j = np.flatnonzero(dist < support_threshold_m)
+    i = idx[j]
+    d = dist[j]
+    order = np.lexsort((d, i))
+    first = np.ones(order.shape[0], bool)
+    first[1:] = i[order][1:] != i[order][:-1]
+    keep = np.sort(order[first])
+    return np.stack([i[keep], j[keep]], axis=1).astype(np.int64), d[keep]
+
+
+# ------------------------------------------------------------------------------------- driver
+def ransac_align(
+    map_m: LandmarkMap, map_o: LandmarkMap, config: RansacConfig = RansacConfig()
+) -> AlignmentResult:
+    """Align ``map_o`` (``m'``) into ``map_m`` (``m``) by RANSAC data association (III.A).
+
+    Args:
+        map_m: the self (leader) map ``m``.
+        map_o: the other map ``m'``.
+        config: thresholds and switches.
+
+    Returns:
+        ``AlignmentResult`` with ``method="data_association"``; ``T`` is ``T_m_m'``. Too few
+        landmarks, no candidate, no admissible pair or too few supports give ``success=False``
+        with the reason.
+
+    Raises:
+        InputError: an argument is not a :class:`LandmarkMap` or a config.
+    """
+    check_map(map_m, "map_m")
+    check_map(map_o, "map_o")
+    if not isinstance(config, RansacConfig):
+        raise InputError(f"config: expected RansacConfig, got {type(config).__name__}")
+    method: Literal["data_association"] = "data_association"
+    for name, mp in (("map_m", map_m), ("map_o", map_o)):
+        if len(mp) < 2:
+            return AlignmentResult.failure(
+                method, f"{name} has {len(mp)} landmark(s); RANSAC needs at least 2 in each map"
+            )
+    cands = candidate_correspondences(map_m.signatures, map_o.signatures, config)
+    if cands.shape[0] < 2:
+        return AlignmentResult.failure(
+            method,
+            f"only {cands.shape[0]} candidate correspondence(s) by signature "
+            f"(th0={config.signature_threshold_m} m); need 2",
+        )
+    n_pairs = count_candidate_pairs(cands.shape[0])
+    if n_pairs > config.max_pairs:
+        return AlignmentResult.failure(
+            method,
+            f"{cands.shape[0]} candidates give {n_pairs} pairs > max_pairs={config.max_pairs}; "
+            "lower th0, cap max_candidates_per_landmark or use candidates='min'",
+        )
+    T_h, _ = pair_hypotheses(map_m.means, map_o.means, cands, config)
+    H = T_h.shape[0]
+    if H == 0:
+        return AlignmentResult.failure(
+            method,
+            f"no admissible pair among {cands.shape[0]} candidates satisfies the geometric "
+            f"constraint (eq. 2, th1={config.geometric_threshold})",
+        )
+    tree_m = cKDTree(map_m.means)
+    counts, sums = score_hypotheses(
+        T_h,
+        map_o.means,
+        tree_m,
+        config.support_threshold_m,
+        batch_points=config.batch_points,
+        workers=config.workers,
+    )
+    # most supports, then smallest sum of support distances, then generation order
+    winner = int(np.lexsort((np.arange(H), sums, -counts))[0])
+    score = int(counts[winner])
+    T_win = T_h[winner].copy()
+    pairs, _ = nearest_supports(T_win, tree_m, map_o.means, config.support_threshold_m)
+    runner_up = _runner_up(
+        T_h, counts, winner, map_o.means[pairs[:, 1]] if pairs.shape[0] else map_o.means,
+        config.distinct_factor * config.support_threshold_m, config.batch_points,
+    )
+    logger.debug(
+        "RANSAC: %d candidates, %d admissible hypotheses, best %d supports (runner-up %d)",
+        cands.shape[0], H, score, runner_up,
+    )
+    extra: dict[str, object] = {
+        "score": score,
+        "n_hypotheses": H,
+        "runner_up_score": runner_up,
+        "T_hypothesis": T_win,
+    }
+    if score < config.min_supports:
+        return AlignmentResult.failure(
+            method,
+            f"best of {H} hypotheses has {score} support(s) < min_supports={config.min_supports}",
+            **extra,
+        )
+    T = T_win
+    sol = None
+    sol_pairs = pairs
+    for _round in range(config.refine_rounds if config.refine else 1):
+        if pairs.shape[0] < 2:
+            break
+        sol_pairs = pairs
+        sol = gauss_newton_align(
+            map_m.means[pairs[:, 0]], map_m.covs[pairs[:, 0]],
+            map_o.means[pairs[:, 1]], map_o.covs[pairs[:, 1]],
+            T,
+            iterations=config.refine_iterations if config.refine else 0,
+            huber_k=config.huber_k,
+        )
+        T = sol.T
+        if not config.refine:
+            break
+        new_pairs, _ = nearest_supports(T, tree_m, map_o.means, config.support_threshold_m)
+        if new_pairs.shape[0] < 2 or np.array_equal(new_pairs, pairs):
+            break
+        pairs = new_pairs
+    if sol is None or pairs.shape[0] < 2:
+        return AlignmentResult.failure(
+            method, f"only {pairs.shape[0]} one-to-one support(s) under the winning hypothesis",
+            supports=pairs, **extra,
+        )
+    if not np.array_equal(pairs, sol_pairs):
+        # covariance and residual statistics on the final support set
+        sol = gauss_newton_align(
+            map_m.means[pairs[:, 0]], map_m.covs[pairs[:, 0]],
+            map_o.means[pairs[:, 1]], map_o.covs[pairs[:, 1]],
+            T, iterations=0, huber_k=config.huber_k,
+        )
+    reason = (
+        f"best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
+        f" (runner-up {runner_up}); refined over {pairs.shape[0]} supports"
+        if config.refine
+        else f"best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
+        f" (runner-up {runner_up}); not refined"
+    )
+    return AlignmentResult(
+        T=sol.T,
+        cov=sol.cov,
+        method=method,
+        success=True,
+        reason=reason,
+        supports=pairs,
+        rms_residual_m=sol.rms_residual_m,
+        chi2=sol.chi2,
+        **extra,  # type: ignore[arg-type]
+    )

@@ -1,0 +1,113 @@
+"""Loading scenario files (TOML) into validated configs and resolved scenarios."""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from mrslam.config import ScenarioConfig
+from mrslam.errors import ConfigError, DataError
+from mrslam.io.tables import read_landmarks_csv, read_route_csv
+from mrslam.settings import data_dir
+from mrslam.sim.scenario import Scenario, build_scenario
+
+
+def _loc(loc: tuple[Any, ...], data: Mapping[str, Any]) -> str:
+    """A dotted field path, with robot list indices shown as ``robots[i]``."""
+    parts: list[str] = []
+    for item in loc:
+        if isinstance(item, int):
+            parts[-1 if parts else 0:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
+        else:
+            parts.append(str(item))
+    return ".".join(parts)
+
+
+def config_from_mapping(data: Mapping[str, Any], source: str = "<config>") -> ScenarioConfig:
+    """Validate a mapping as a :class:`ScenarioConfig`; errors name the source and the field."""
+    try:
+        return ScenarioConfig.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = _loc(tuple(err["loc"]), data) or None
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field"
+        elif err["type"] == "missing":
+            msg = "missing required field"
+        more = len(exc.errors()) - 1
+        if more:
+            msg += f" (and {more} more problem{'s' if more > 1 else ''})"
+        raise ConfigError(msg, source=source, field=field) from None
+
+
+def load_config(path: str | Path) -> ScenarioConfig:
+    """Read and validate a scenario TOML file."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read scenario file ({exc.strerror or exc})", source=str(p)) from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"not valid TOML ({exc})", source=str(p)) from None
+    return config_from_mapping(data, source=str(p))
+
+
+def resolve_data_path(name: str, base: Path | None, source: str, field: str) -> Path:
+    """A data file named in a scenario: absolute, relative to the scenario, or in MRSLAM_DATA."""
+    p = Path(name).expanduser()
+    candidates = [p] if p.is_absolute() else [
+        *([base / p] if base is not None else []), data_dir() / p]
+    for c in candidates:
+        if c.is_file():
+            return c
+    tried = ", ".join(str(c) for c in candidates)
+    raise ConfigError(f"file '{name}' not found (looked in: {tried}; set MRSLAM_DATA to the data "
+                      "folder)", source=source, field=field)
+
+
+def scenario_from_config(config: ScenarioConfig, base: Path | None = None,
+                         source: str = "<config>") -> Scenario:
+    """Load the files a config names and build the scenario."""
+    table = None
+    if config.world.landmarks_csv is not None:
+        lp = resolve_data_path(config.world.landmarks_csv, base, source, "world.landmarks_csv")
+        try:
+            table = read_landmarks_csv(lp)
+        except DataError as exc:
+            raise ConfigError(str(exc), source=source, field="world.landmarks_csv") from None
+    routes = {}
+    for i, r in enumerate(config.robots):
+        if r.route_csv is not None:
+            field = f"robots[{i}].route_csv"
+            rp = resolve_data_path(r.route_csv, base, source, field)
+            try:
+                routes[r.id] = read_route_csv(rp)
+            except DataError as exc:
+                raise ConfigError(str(exc), source=source, field=field) from None
+    return build_scenario(config, table, routes)
+
+
+def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Read, validate and resolve a scenario file, optionally with top-level overrides."""
+    p = Path(path)
+    cfg = load_config(p)
+    if overrides:
+        data = cfg.model_dump()
+        _deep_update(data, overrides)
+        cfg = config_from_mapping(data, source=str(p))
+    return scenario_from_config(cfg, base=p.parent, source=str(p))
+
+
+def _deep_update(target: dict[str, Any], updates: Mapping[str, Any]) -> None:
+    for k, v in updates.items():
+        if isinstance(v, Mapping) and isinstance(target.get(k), dict):
+            _deep_update(target[k], v)
+        else:
+            target[k] = v

@@ -1,0 +1,614 @@
+"""Shortest collision-free paths among discs on the tangent visibility graph ("tangent" planner).
+
+Each landmark is a disc of radius ``width / 2 + robot radius + k_sigma * sigma_max`` (see
+:func:`~mrslam.planning.discs.landmark_discs`); the robot centre must stay out of every open disc.
+
+Graph (undirected, exact lengths):
+
+- nodes: start, goal and tangent points on the disc boundaries;
+- segment edges: the straight start-goal segment, the two tangents from start and from goal to
+  every disc, and the four bitangents of a disc pair (outer ones when neither disc contains the
+  other, inner ones when the discs are disjoint); a segment is an edge only if it enters no open
+  disc (exact point-segment distances, vectorised, with KD-tree pruning). A tangent point inside
+  another disc therefore never becomes a node;
+- arc edges: along each disc between angularly consecutive nodes, length ``r * sweep``. Circle
+  ``i`` meets an open disc ``j`` crossing it in one angular interval centred on the direction
+  ``c_j - c_i``; as both ends of an arc are free points, the arc meets that interval only if it
+  contains the interval's centre, so an arc is valid iff it contains no such centre direction.
+
+A shortest path among discs consists of tangent segments and boundary arcs between tangent
+points (it is taut: it bends only around convex boundary parts, never at the crossing of two
+circles, where free space has a reflex corner); every such path is a path in this graph, so the
+graph's shortest path (scipy ``csgraph.dijkstra``) is the exact shortest path.
+
+Pruning that keeps the result exact, for maps of ~1,000 landmarks where the full graph has ~2M
+bitangents:
+
+1. Phase 1 builds the graph from the start/goal tangents and the bitangents of each disc with its
+   ``neighbours`` nearest discs only. Every edge of it is a checked, valid edge, so its shortest
+   length ``U`` is the length of a real collision-free path: ``L* <= U``.
+2. Every edge ``(u, v)`` of the optimal path satisfies ``|s - u| + |u - v| + |v - g| <= L* <= U``
+   (straight lines are lower bounds on the path before and after it). Phase 2 therefore adds only
+   the remaining bitangents passing this test (first on a per-pair lower bound from centres and
+   radii, then on the actual tangent points), checks them exactly and searches again. The optimal
+   path lies in the phase-2 graph, which only holds valid edges: its shortest path is optimal.
+3. If phase 1 finds no path (``U = inf``), phase 2 uses every pair; no path then means start and
+   goal are separated, which is reported.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Annotated
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from mrslam.errors import InputError
+from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.planning.base import (
+    Path,
+    UnreachableGoalError,
+    UnreachableKind,
+    as_goal,
+    as_start,
+    map_clearance,
+    max_deviation,
+    polyline_length,
+)
+from mrslam.planning.discs import TOL_M, Discs, landmark_discs, segments_blocked
+from mrslam.planning.drive import DriveConfig, drive_along
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+TWO_PI = 2.0 * math.pi
+#: added to every edge weight so that zero-length arcs stay edges of the sparse graph
+_EPS_W = 1e-12
+#: relative slack of the phase-2 bound (keeps edges whose bound equals U up to rounding)
+_BOUND_SLACK = 1e-9
+#: pairs per block when enumerating all disc pairs in phase 2
+_PAIRS_PER_BLOCK = 1_000_000
+_START, _GOAL = -1, -2
+
+
+class TangentConfig(BaseModel):
+    """Configuration of the tangent-graph planner.
+
+    Attributes:
+        k_sigma: inflate each disc by this many standard deviations (sqrt of the largest
+            eigenvalue of the landmark covariance).
+        robot_radius_m: robot radius [m]; ``None`` takes ``drive.vehicle.radius_m``.
+        neighbours: nearest discs per disc whose bitangents enter phase 1 (speed only; the result
+            is exact for any value).
+        waypoint_spacing_m: spacing of the densified plan [m].
+        drive: how the plan is driven.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    k_sigma: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 3.0
+    robot_radius_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = None
+    neighbours: Annotated[int, Field(ge=1)] = 8
+    waypoint_spacing_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 0.25
+    drive: DriveConfig = DriveConfig()
+
+    @property
+    def robot_radius(self) -> float:
+        r = self.robot_radius_m
+        return self.drive.vehicle.radius_m if r is None else r
+
+
+@dataclass(frozen=True, eq=False)
+class DiscPath:
+    """A shortest path among discs.
+
+    Attributes:
+        waypoints: ``(K, 2)`` the path densified at the requested spacing [m], start first, goal
+            last; points on arcs lie exactly on the disc boundaries.
+        length_m: exact length [m] (segments plus arcs).
+        pieces: the path as ``("segment", (x0, y0, x1, y1))`` and
+            ``("arc", (cx, cy, r, start_angle_rad, signed_sweep_rad))`` pieces.
+        nodes: nodes of the final graph.
+        edges: edges of the final graph.
+        segments_checked: segments collision-checked over both phases.
+    """
+
+    waypoints: FloatArray
+    length_m: float
+    pieces: tuple[tuple[str, tuple[float, ...]], ...]
+    nodes: int
+    edges: int
+    segments_checked: int
+
+
+@dataclass(frozen=True, eq=False)
+class _Segs:
+    """Candidate segments: ends ``p0 (M, 2)`` on disc ``da`` at angle ``aa`` and ``p1`` on ``db``
+    at ``ab``; a disc index of ``-1`` / ``-2`` marks the start / goal point."""
+
+    p0: FloatArray
+    p1: FloatArray
+    da: IntArray
+    db: IntArray
+    aa: FloatArray
+    ab: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.da.shape[0])
+
+    def select(self, mask: NDArray[np.bool_]) -> _Segs:
+        return _Segs(self.p0[mask], self.p1[mask], self.da[mask], self.db[mask], self.aa[mask],
+                     self.ab[mask])
+
+    @staticmethod
+    def concat(parts: list[_Segs]) -> _Segs:
+        parts = [p for p in parts if len(p)] or parts[:1]
+        if not parts:
+            z2, zi, zf = np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0)
+            return _Segs(z2, z2, zi, zi, zf, zf)
+        return _Segs(*(np.concatenate([getattr(p, f) for p in parts])
+                       for f in ("p0", "p1", "da", "db", "aa", "ab")))
+
+
+def _unit(a: FloatArray) -> FloatArray:
+    return np.stack([np.cos(a), np.sin(a)], axis=-1)
+
+
+def _point_tangents(p: FloatArray, tag: int, discs: Discs) -> _Segs:
+    """The two tangents from point ``p`` to every disc not containing it."""
+    c, r = discs.centres, discs.radii
+    v = p[None, :] - c
+    d = np.hypot(v[:, 0], v[:, 1])
+    ok = d > r
+    idx = np.flatnonzero(ok)
+    base = np.arctan2(v[idx, 1], v[idx, 0])
+    alpha = np.arccos(np.clip(r[idx] / d[idx], -1.0, 1.0))
+    ang = np.concatenate([base + alpha, base - alpha]) % TWO_PI
+    dj = np.concatenate([idx, idx]).astype(np.int64)
+    q = c[dj] + r[dj, None] * _unit(ang)
+    m = dj.shape[0]
+    return _Segs(np.repeat(p[None, :], m, axis=0), q, np.full(m, tag, np.int64), dj,
+                 np.full(m, np.nan), ang)
+
+
+def _bitangents(I: IntArray, J: IntArray, discs: Discs) -> _Segs:
+    """Outer and inner bitangents of the disc pairs ``(I[k], J[k])`` (the ones that exist)."""
+    c, r = discs.centres, discs.radii
+    ci, cj, ri, rj = c[I], c[J], r[I], r[J]
+    dv = cj - ci
+    d = np.hypot(dv[:, 0], dv[:, 1])
+    theta = np.arctan2(dv[:, 1], dv[:, 0])
+    parts: list[_Segs] = []
+    # outer: same normal u(phi) on both discs, d cos(phi - theta) = ri - rj
+    o = d > np.abs(ri - rj) + TOL_M
+    if np.any(o):
+        a = np.arccos(np.clip((ri[o] - rj[o]) / d[o], -1.0, 1.0))
+        for sgn in (1.0, -1.0):
+            phi = (theta[o] + sgn * a) % TWO_PI
+            u = _unit(phi)
+            parts.append(_Segs(ci[o] + ri[o, None] * u, cj[o] + rj[o, None] * u, I[o], J[o], phi,
+                               phi))
+    # inner: opposite normals, d cos(phi - theta) = ri + rj
+    n = d > ri + rj + TOL_M
+    if np.any(n):
+        a = np.arccos(np.clip((ri[n] + rj[n]) / d[n], -1.0, 1.0))
+        for sgn in (1.0, -1.0):
+            phi = (theta[n] + sgn * a) % TWO_PI
+            u = _unit(phi)
+            parts.append(_Segs(ci[n] + ri[n, None] * u, cj[n] - rj[n, None] * u, I[n], J[n], phi,
+                               (phi + math.pi) % TWO_PI))
+    return _Segs.concat(parts)
+
+
+def _blocking_keys(discs: Discs, tree: cKDTree) -> FloatArray:
+    """Sorted keys ``8 * i + beta`` of the directions ``beta`` in ``[0, 2 pi)`` from disc ``i``
+    to each disc ``j`` whose circle crosses circle ``i`` (centres of the blocked intervals)."""
+    if len(discs) < 2:
+        return np.zeros(0)
+    pairs = tree.query_pairs(2.0 * discs.max_radius_m, output_type="ndarray")
+    if pairs.shape[0] == 0:
+        return np.zeros(0)
+    i, j = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
+    c, r = discs.centres, discs.radii
+    dv = c[j] - c[i]
+    d = np.hypot(dv[:, 0], dv[:, 1])
+    cross = (d < r[i] + r[j] - TOL_M) & (d > np.abs(r[i] - r[j]) + TOL_M)
+    i, j, dv = i[cross], j[cross], dv[cross]
+    beta = np.arctan2(dv[:, 1], dv[:, 0]) % TWO_PI
+    keys = np.concatenate([8.0 * i + beta, 8.0 * j + (beta + math.pi) % TWO_PI])
+    return np.sort(keys)
+
+
+@dataclass(frozen=True, eq=False)
+class _Graph:
+    n_nodes: int
+    node_xy: FloatArray
+    node_disc: IntArray
+    node_ang: FloatArray
+    u: IntArray
+    v: IntArray
+    w: FloatArray
+    arc: NDArray[np.bool_]
+    arc_sweep: FloatArray  # ccw sweep from node u to node v for arcs
+    keys: IntArray  # sorted min * n + max edge keys
+    csr: csr_matrix
+
+
+def _build_graph(segs: _Segs, discs: Discs, start: FloatArray, goal: FloatArray,
+                 blocking: FloatArray) -> _Graph:
+    """Nodes, segment edges and arc edges from valid segments (see the module docstring)."""
+    m = len(segs)
+    ma, mb = segs.da >= 0, segs.db >= 0
+    na, nb = int(ma.sum()), int(mb.sum())
+    node_a = np.where(segs.da == _START, 0, 1).astype(np.int64)
+    node_b = np.where(segs.db == _START, 0, 1).astype(np.int64)
+    node_a[ma] = 2 + np.arange(na)
+    node_b[mb] = 2 + na + np.arange(nb)
+    n_nodes = 2 + na + nb
+    node_xy = np.concatenate([start[None], goal[None], segs.p0[ma], segs.p1[mb]])
+    node_disc = np.concatenate([[_START, _GOAL], segs.da[ma], segs.db[mb]]).astype(np.int64)
+    node_ang = np.concatenate([[np.nan, np.nan], segs.aa[ma], segs.ab[mb]])
+    seg_w = np.hypot(*(segs.p1 - segs.p0).T)
+
+    # arcs between angularly consecutive nodes of each disc
+    on = np.flatnonzero(node_disc >= 0)
+    order = on[np.lexsort((node_ang[on], node_disc[on]))]
+    dsk, ask = node_disc[order], node_ang[order]
+    k = order.shape[0]
+    if k:
+        first = np.r_[True, dsk[1:] != dsk[:-1]]
+        grp_start = np.maximum.accumulate(np.where(first, np.arange(k), 0))
+        last = np.r_[dsk[1:] != dsk[:-1], True]
+        nxt = np.where(last, grp_start, np.arange(k) + 1)
+        sweep = ask[nxt] - ask + np.where(last, TWO_PI, 0.0)
+        keep = nxt != np.arange(k)
+        au, av, sweep, adisc, a0 = order[keep], order[nxt[keep]], sweep[keep], dsk[keep], ask[keep]
+        if blocking.size:
+            base = 8.0 * adisc
+            end = a0 + sweep
+            lo = np.searchsorted(blocking, base + a0, side="right")
+            hi = np.searchsorted(blocking, base + np.minimum(end, TWO_PI), side="left")
+            cnt = hi - lo
+            wrap = end > TWO_PI
+            lo2 = np.searchsorted(blocking, base, side="left")
+            hi2 = np.searchsorted(blocking, base + np.maximum(end - TWO_PI, 0.0), side="left")
+            cnt = cnt + np.where(wrap, hi2 - lo2, 0)
+            free = cnt == 0
+            au, av, sweep, adisc = au[free], av[free], sweep[free], adisc[free]
+        arc_w = discs.radii[adisc] * sweep
+    else:
+        au = av = adisc = np.zeros(0, np.int64)
+        sweep = arc_w = np.zeros(0)
+
+    u = np.concatenate([node_a, au]).astype(np.int64)
+    v = np.concatenate([node_b, av]).astype(np.int64)
+    w = np.concatenate([seg_w, arc_w]) + _EPS_W
+    is_arc = np.r_[np.zeros(m, bool), np.ones(au.shape[0], bool)]
+    arc_sweep = np.r_[np.zeros(m), sweep]
+    lo_n, hi_n = np.minimum(u, v), np.maximum(u, v)
+    key = lo_n * n_nodes + hi_n
+    srt = np.lexsort((w, key))
+    uniq = np.r_[True, key[srt][1:] != key[srt][:-1]]
+    sel = srt[uniq]
+    u, v, w, is_arc, arc_sweep, key = u[sel], v[sel], w[sel], is_arc[sel], arc_sweep[sel], key[sel]
+    csr = csr_matrix((w, (u, v)), shape=(n_nodes, n_nodes))
+    return _Graph(n_nodes, node_xy, node_disc, node_ang, u, v, w, is_arc, arc_sweep, key, csr)
+
+
+def _solve(g: _Graph) -> tuple[float, IntArray]:
+    """Length and node sequence (start to goal) of the graph's shortest path."""
+    dist, pred = dijkstra(g.csr, directed=False, indices=0, return_predecessors=True)
+    if not np.isfinite(dist[1]):
+        return math.inf, np.zeros(0, np.int64)
+    seq = [1]
+    while seq[-1] != 0:
+        seq.append(int(pred[seq[-1]]))
+    return float(dist[1]), np.asarray(seq[::-1], dtype=np.int64)
+
+
+def _pieces(g: _Graph, seq: IntArray, discs: Discs) -> list[tuple[str, tuple[float, ...]]]:
+    out: list[tuple[str, tuple[float, ...]]] = []
+    a, b = seq[:-1], seq[1:]
+    keys = np.minimum(a, b) * g.n_nodes + np.maximum(a, b)
+    e = np.searchsorted(g.keys, keys)
+    for ai, bi, ei in zip(a, b, e, strict=True):
+        if g.arc[ei]:
+            disc = int(g.node_disc[ai])
+            cx, cy = discs.centres[disc]
+            r = float(discs.radii[disc])
+            sweep = float(g.arc_sweep[ei])
+            if int(g.u[ei]) == int(ai):
+                out.append(("arc", (float(cx), float(cy), r, float(g.node_ang[ai]), sweep)))
+            else:
+                out.append(("arc", (float(cx), float(cy), r, float(g.node_ang[ai]), -sweep)))
+        else:
+            x0, y0 = g.node_xy[ai]
+            x1, y1 = g.node_xy[bi]
+            out.append(("segment", (float(x0), float(y0), float(x1), float(y1))))
+    return out
+
+
+def densify(pieces: list[tuple[str, tuple[float, ...]]], spacing_m: float) -> FloatArray:
+    """Sample path pieces at most ``spacing_m`` apart, ``-> (K, 2)``; arc samples lie on the
+    circle, piece end points are kept exactly."""
+    chunks: list[FloatArray] = []
+    for kind, p in pieces:
+        if kind == "segment":
+            x0, y0, x1, y1 = p
+            n = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0) / spacing_m))
+            t = np.linspace(0.0, 1.0, n + 1)
+            chunks.append(np.stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)], axis=1))
+        else:
+            cx, cy, r, a0, sw = p
+            n = max(1, math.ceil(abs(sw) * r / spacing_m))
+            a = a0 + np.linspace(0.0, sw, n + 1)
+            chunks.append(np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], axis=1))
+    pts = np.concatenate(chunks)
+    keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-12]
+    return pts[keep]
+
+
+def _pieces_length(pieces: list[tuple[str, tuple[float, ...]]]) -> float:
+    total = 0.0
+    for kind, p in pieces:
+        if kind == "segment":
+            total += math.hypot(p[2] - p[0], p[3] - p[1])
+        else:
+            total += abs(p[4]) * p[2]
+    return total
+
+
+def _near_pairs(discs: Discs, tree: cKDTree, k: int) -> IntArray:
+    """``(P, 2)`` unique pairs ``i < j`` of each disc with its ``k`` nearest discs."""
+    n = len(discs)
+    if n < 2:
+        return np.zeros((0, 2), np.int64)
+    kk = min(k + 1, n)
+    _, nb = tree.query(discs.centres, k=kk)
+    nb = np.asarray(nb, dtype=np.int64).reshape(n, kk)
+    i = np.repeat(np.arange(n), kk)
+    j = nb.reshape(-1)
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    ok = lo != hi
+    keys = np.unique(lo[ok] * n + hi[ok])
+    return np.stack([keys // n, keys % n], axis=1)
+
+
+def _far_pair_blocks(n: int, near_keys: IntArray) -> Iterator[tuple[IntArray, IntArray]]:
+    """All pairs ``i < j`` not in ``near_keys`` (keys ``i * n + j``), in blocks of rows."""
+    rows = max(1, _PAIRS_PER_BLOCK // max(n, 1))
+    cols = np.arange(n, dtype=np.int64)
+    for r0 in range(0, n - 1, rows):
+        r1 = min(n - 1, r0 + rows)
+        I = np.arange(r0, r1, dtype=np.int64)[:, None]
+        mask = cols[None, :] > I
+        ii = np.broadcast_to(I, mask.shape)[mask]
+        jj = np.broadcast_to(cols[None, :], mask.shape)[mask]
+        if near_keys.size:
+            keep = ~np.isin(ii * n + jj, near_keys, assume_unique=False)
+            ii, jj = ii[keep], jj[keep]
+        yield ii, jj
+
+
+def _fmt(p: FloatArray | tuple[float, float]) -> str:
+    return f"({float(p[0]):.3g}, {float(p[1]):.3g})"
+
+
+def _check_inside(discs: Discs, p: FloatArray, what: str) -> None:
+    if not len(discs):
+        return
+    gap = np.hypot(*(discs.centres - p).T) - discs.radii
+    inside = np.flatnonzero(gap < -TOL_M)
+    if inside.size:
+        j = int(inside[np.argmin(gap[inside])])
+        lid = int(discs.ids[j])
+        kind: UnreachableKind = "start_inside" if what == "start" else "goal_inside"
+        raise UnreachableGoalError(
+            f"{what} {_fmt(p)} lies inside the inflated disc of landmark id {lid} "
+            f"(centre {_fmt(discs.centres[j])}, radius {discs.radii[j]:.3g} m)",
+            kind=kind,
+            landmark_ids=tuple(int(discs.ids[i]) for i in inside),
+        )
+
+
+def _enclosed_error(g: _Graph, discs: Discs, start: FloatArray, goal: FloatArray
+                    ) -> UnreachableGoalError:
+    _, labels = connected_components(g.csr, directed=False)
+    sides = []
+    for node in (0, 1):
+        members = (labels == labels[node]) & (g.node_disc >= 0)
+        sides.append(np.unique(g.node_disc[members]))
+    which = "goal" if sides[1].size <= sides[0].size else "start"
+    ring = sides[1] if which == "goal" else sides[0]
+    ids = tuple(int(discs.ids[i]) for i in ring)
+    shown = ", ".join(str(i) for i in ids[:20]) + (", ..." if len(ids) > 20 else "")
+    p = goal if which == "goal" else start
+    return UnreachableGoalError(
+        f"{which} {_fmt(p)} is enclosed by the inflated discs of landmark ids [{shown}]: "
+        f"no collision-free path from start {_fmt(start)} to goal {_fmt(goal)}",
+        kind="enclosed",
+        landmark_ids=ids,
+    )
+
+
+def shortest_path_among_discs(
+    discs: Discs,
+    start_xy: ArrayLike,
+    goal_xy: ArrayLike,
+    neighbours: int = 8,
+    spacing_m: float = 0.25,
+) -> DiscPath:
+    """Exact shortest path for a point robot among open discs (see the module docstring).
+
+    Args:
+        discs: obstacles (already inflated).
+        start_xy, goal_xy: ``(2,)`` points [m].
+        neighbours: nearest discs per disc in phase 1 (speed only).
+        spacing_m: spacing of ``DiscPath.waypoints`` [m].
+
+    Raises:
+        UnreachableGoalError: start or goal inside a disc (``kind`` ``"start_inside"`` /
+            ``"goal_inside"``), or separated by discs (``"enclosed"``).
+    """
+    s = np.asarray(start_xy, dtype=float).reshape(2)
+    g = np.asarray(goal_xy, dtype=float).reshape(2)
+    if spacing_m <= 0.0:
+        raise InputError(f"spacing_m must be > 0, got {spacing_m}")
+    _check_inside(discs, s, "start")
+    _check_inside(discs, g, "goal")
+    direct = ("segment", (float(s[0]), float(s[1]), float(g[0]), float(g[1])))
+    if len(discs) == 0 or not segments_blocked(s[None], g[None], discs)[0]:
+        return DiscPath(densify([direct], spacing_m), float(np.hypot(*(g - s))), (direct,), 2, 1,
+                        1)
+    n = len(discs)
+    tree = discs.tree()
+    blocking = _blocking_keys(discs, tree)
+
+    def checked(segs: _Segs) -> _Segs:
+        blocked = segments_blocked(segs.p0, segs.p1, discs, segs.da, segs.db)
+        return segs.select(~blocked)
+
+    near = _near_pairs(discs, tree, neighbours)
+    pt = _Segs.concat([_point_tangents(s, _START, discs), _point_tangents(g, _GOAL, discs)])
+    cand1 = _Segs.concat([pt, _bitangents(near[:, 0], near[:, 1], discs)])
+    valid = checked(cand1)  # the direct start-goal segment is known to be blocked
+    n_checked = len(cand1) + 1
+    graph = _build_graph(valid, discs, s, g, blocking)
+    U, seq = _solve(graph)
+
+    # phase 2: far bitangents that can still lie on a path shorter than U
+    c, r = discs.centres, discs.radii
+    ds = np.maximum(np.hypot(*(c - s).T) - r, 0.0)
+    dg = np.maximum(np.hypot(*(c - g).T) - r, 0.0)
+    bound = U * (1.0 + _BOUND_SLACK) + _BOUND_SLACK if math.isfinite(U) else math.inf
+    near_keys = near[:, 0] * n + near[:, 1]
+    extra: list[_Segs] = []
+    for I, J in _far_pair_blocks(n, near_keys):
+        if math.isfinite(bound):
+            dij = np.maximum(np.hypot(*(c[J] - c[I]).T) - r[I] - r[J], 0.0)
+            lb = dij + np.minimum(ds[I] + dg[J], ds[J] + dg[I])
+            ok = lb <= bound
+            I, J = I[ok], J[ok]
+        if I.size == 0:
+            continue
+        bt = _bitangents(I, J, discs)
+        if math.isfinite(bound) and len(bt):
+            L = np.hypot(*(bt.p1 - bt.p0).T)
+            sa, ga = np.hypot(*(bt.p0 - s).T), np.hypot(*(bt.p0 - g).T)
+            sb, gb = np.hypot(*(bt.p1 - s).T), np.hypot(*(bt.p1 - g).T)
+            bt = bt.select(L + np.minimum(sa + gb, sb + ga) <= bound)
+        n_checked += len(bt)
+        extra.append(checked(bt))
+    added = _Segs.concat(extra)
+    if len(added):
+        graph = _build_graph(_Segs.concat([valid, added]), discs, s, g, blocking)
+        U, seq = _solve(graph)
+    if not math.isfinite(U):
+        raise _enclosed_error(graph, discs, s, g)
+    pieces = _pieces(graph, seq, discs)
+    return DiscPath(
+        waypoints=densify(pieces, spacing_m),
+        length_m=_pieces_length(pieces),
+        pieces=tuple(pieces),
+        nodes=graph.n_nodes,
+        edges=int(graph.u.shape[0]),
+        segments_checked=n_checked,
+    )
+
+
+class TangentPlanner:
+    """Shortest and safe: the exact shortest path among inflated landmark discs, then driven.
+
+    ``plan`` raises :class:`~mrslam.planning.base.UnreachableGoalError` when no path exists among
+    the inflated discs, and returns ``reached=False`` when the vehicle fails to follow the plan to
+    the goal within its step budget.
+    """
+
+    name = "tangent"
+
+    def __init__(self, config: TangentConfig | None = None) -> None:
+        self.config = config or TangentConfig()
+
+    def discs(self, map: LandmarkMap) -> Discs:
+        """The inflated discs this planner avoids."""
+        return landmark_discs(map, self.config.robot_radius, self.config.k_sigma)
+
+    def plan_geometry(self, map: LandmarkMap, start_xy: ArrayLike, goal_xy: ArrayLike
+                      ) -> DiscPath:
+        """The geometric plan only (no driving)."""
+        return shortest_path_among_discs(
+            self.discs(map), start_xy, goal_xy, self.config.neighbours,
+            self.config.waypoint_spacing_m,
+        )
+
+    def plan(self, map: LandmarkMap, start: tuple[float, float, float],
+             goal: tuple[float, float]) -> Path:
+        """Plan among the inflated discs and drive the plan (see :class:`Path`)."""
+        st, gl = as_start(start), as_goal(goal)
+        t0 = time.perf_counter()
+        geo = self.plan_geometry(map, st[:2], gl)
+        t_plan = time.perf_counter() - t0
+        drive = drive_along(geo.waypoints, st, self.config.drive, geo.length_m)
+        reason = (
+            f"{drive.reason}; plan {geo.length_m:.2f} m over a graph of {geo.nodes} nodes and "
+            f"{geo.edges} edges"
+        )
+        return Path(
+            waypoints=geo.waypoints,
+            driven=drive.driven,
+            length_m=polyline_length(drive.driven),
+            planned_length_m=geo.length_m,
+            clearance_m=map_clearance(drive.driven, map, self.config.robot_radius),
+            reached=drive.reached,
+            planning_time_s=t_plan,
+            max_deviation_m=max_deviation(drive.driven, geo.waypoints),
+            planner=self.name,
+            reason=reason,
+        )
+
+
+def truth_map(true_positions: ArrayLike, true_widths: ArrayLike) -> LandmarkMap:
+    """A :class:`LandmarkMap` of the true landmarks (ids ``0..N-1``, negligible covariance)."""
+    pos = np.asarray(true_positions, dtype=float).reshape(-1, 2)
+    w = np.asarray(true_widths, dtype=float).reshape(-1)
+    if w.shape[0] != pos.shape[0]:
+        raise InputError(f"truth_map: {pos.shape[0]} positions but {w.shape[0]} widths")
+    n = pos.shape[0]
+    return LandmarkMap(
+        ids=np.arange(n, dtype=np.int64),
+        means=pos,
+        covs=np.broadcast_to(np.eye(2) * 1e-12, (n, 2, 2)).copy(),
+        signatures=np.stack([w, np.zeros(n)], axis=1),
+        counts=np.ones(n, np.int64),
+    )
+
+
+def true_shortest_path(
+    true_positions: ArrayLike,
+    true_widths: ArrayLike,
+    robot_radius: float,
+    start: tuple[float, float, float],
+    goal: tuple[float, float],
+    config: TangentConfig | None = None,
+) -> Path:
+    """Shortest collision-free path in the true world, driven with the vehicle model.
+
+    The tangent planner with ``k_sigma = 0`` and ``robot_radius_m = robot_radius`` on the map of
+    the true landmarks (discs of radius ``width / 2 + robot_radius``). ``planned_length_m`` is the
+    exact true shortest length.
+
+    Raises:
+        UnreachableGoalError: as :meth:`TangentPlanner.plan`.
+    """
+    cfg = (config or TangentConfig()).model_copy(
+        update={"k_sigma": 0.0, "robot_radius_m": float(robot_radius)}
+    )
+    return TangentPlanner(cfg).plan(truth_map(true_positions, true_widths), start, goal)

@@ -1,0 +1,764 @@
+"""FastSLAM 2.0, vectorised over particles.
+
+The algorithm follows Montemerlo's FastSLAM 2.0 as Tim Bailey implements it
+(``fastslam2_sim.m``), which the paper uses:
+
+1. **Prediction** (every control step): each particle's pose mean is moved with the noisy
+   controls and its pose covariance grows, ``P = F_x P F_x^T + F_u motion_cov F_u^T``.
+2. **Proposal** (every observation step): for each re-observed landmark in turn, a sequential EKF
+   update of the particle's pose mean and covariance, relinearised at the updated mean; then one
+   sample from that Gaussian. Particles that re-observe nothing sample from the prediction.
+3. **Weights**: ``w *= p(z | x_s, m) p(x_s | x_{t-1}, u) / q(x_s)``, in log form.
+4. **Landmark updates**: EKF updates of the re-observed landmarks at the sampled pose, and
+   initialisation of new landmarks through the inverse sensor model ``g`` with covariance
+   ``G_z range_bearing_cov G_z^T``.
+5. **Resampling**: systematic, when ``N_eff < resample_threshold * M``.
+
+Data association is known (observations carry landmark ids) or unknown: per particle, nearest
+neighbour by normalised innovation squared, accepted below ``gate_reject`` and a new landmark
+above ``gate_augment`` (between the two the observation is ignored). Under unknown association
+an observation that a particle explains by a new landmark (or ignores) contributes the constant
+likelihood ``p0`` of an innovation at the ``gate_augment`` boundary.
+
+State layout (arrays, see :class:`ParticleSet`): no per-particle objects and no Python loop over
+particles; the only Python loop is over the few observations of a step (the sequential proposal).
+Landmark storage grows by doubling as landmarks are found.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mrslam.errors import InputError
+from mrslam.slam.resampling import (
+    effective_sample_size,
+    normalise_log_weights,
+    systematic_resample,
+)
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_LOG_2PI = math.log(2.0 * math.pi)
+#: covariance given to a pose right after it has been sampled (Bailey uses eps * I)
+POSE_RESET_VAR = 1e-12
+#: association codes
+NEW = -1
+IGNORE = -2
+
+
+def _wrap(a: FloatArray) -> FloatArray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _inv2(S: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Closed-form inverse and determinant of 2x2 matrices ``(..., 2, 2)``."""
+    a = S[..., 0, 0]
+    b = S[..., 0, 1]
+    c = S[..., 1, 0]
+    d = S[..., 1, 1]
+    det = a * d - b * c
+    inv = np.empty_like(S)
+    inv[..., 0, 0] = d / det
+    inv[..., 0, 1] = -b / det
+    inv[..., 1, 0] = -c / det
+    inv[..., 1, 1] = a / det
+    return inv, det
+
+
+def _obs_jacobians(
+    pose: FloatArray, lm: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Predicted observation, ``H_x`` and ``H_m`` for broadcast batches of poses and landmarks."""
+    dx = lm[..., 0] - pose[..., 0]
+    dy = lm[..., 1] - pose[..., 1]
+    d2 = dx * dx + dy * dy
+    d = np.sqrt(d2)
+    shape = dx.shape
+    zhat = np.empty(shape + (2,))
+    zhat[..., 0] = d
+    zhat[..., 1] = _wrap(np.arctan2(dy, dx) - pose[..., 2])
+    Hm = np.empty(shape + (2, 2))
+    Hm[..., 0, 0] = dx / d
+    Hm[..., 0, 1] = dy / d
+    Hm[..., 1, 0] = -dy / d2
+    Hm[..., 1, 1] = dx / d2
+    Hx = np.empty(shape + (2, 3))
+    Hx[..., :, :2] = -Hm
+    Hx[..., 0, 2] = 0.0
+    Hx[..., 1, 2] = -1.0
+    return zhat, Hx, Hm
+
+
+Sym3 = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+
+
+def _sym3(P: FloatArray) -> Sym3:
+    """Unique entries (00, 01, 02, 11, 12, 22) of symmetric 3x3 matrices ``(M, 3, 3)``."""
+    return (P[:, 0, 0], 0.5 * (P[:, 0, 1] + P[:, 1, 0]), 0.5 * (P[:, 0, 2] + P[:, 2, 0]),
+            P[:, 1, 1], 0.5 * (P[:, 1, 2] + P[:, 2, 1]), P[:, 2, 2])
+
+
+def _sym3_full(p: Sym3) -> FloatArray:
+    out = np.empty(p[0].shape + (3, 3))
+    out[:, 0, 0] = p[0]
+    out[:, 0, 1] = out[:, 1, 0] = p[1]
+    out[:, 0, 2] = out[:, 2, 0] = p[2]
+    out[:, 1, 1] = p[3]
+    out[:, 1, 2] = out[:, 2, 1] = p[4]
+    out[:, 2, 2] = p[5]
+    return out
+
+
+def _sym3_inv(p: Sym3) -> Sym3:
+    """Inverse of symmetric 3x3 matrices by the adjugate, entrywise (fast for any batch size)."""
+    a, b, c, d, e, f = p
+    A = d * f - e * e
+    B = c * e - b * f
+    C = b * e - c * d
+    det = a * A + b * B + c * C
+    return (A / det, B / det, C / det, (a * f - c * c) / det, (b * c - a * e) / det,
+            (a * d - b * b) / det)
+
+
+def _chol3(P: FloatArray) -> Sym3:
+    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise."""
+    a, b, c, d, e, f = _sym3(P)
+    j = POSE_RESET_VAR
+    l00 = np.sqrt(a + j)
+    l10 = b / l00
+    l20 = c / l00
+    l11 = np.sqrt(np.maximum(d + j - l10 * l10, j))
+    l21 = (e - l20 * l10) / l11
+    l22 = np.sqrt(np.maximum(f + j - l20 * l20 - l21 * l21, j))
+    return (l00, l10, l20, l11, l21, l22)
+
+
+def _lower3_mul(L: Sym3, v: FloatArray) -> FloatArray:
+    """``L v`` for lower-triangular factors from :func:`_chol3` and vectors ``(M, 3)``."""
+    l00, l10, l20, l11, l21, l22 = L
+    out = np.empty_like(v)
+    out[:, 0] = l00 * v[:, 0]
+    out[:, 1] = l10 * v[:, 0] + l11 * v[:, 1]
+    out[:, 2] = l20 * v[:, 0] + l21 * v[:, 1] + l22 * v[:, 2]
+    return out
+
+
+def _lower3_solve(L: Sym3, v: FloatArray) -> FloatArray:
+    """``L^-1 v`` by forward substitution."""
+    l00, l10, l20, l11, l21, l22 = L
+    out = np.empty_like(v)
+    out[:, 0] = v[:, 0] / l00
+    out[:, 1] = (v[:, 1] - l10 * out[:, 0]) / l11
+    out[:, 2] = (v[:, 2] - l20 * out[:, 0] - l21 * out[:, 1]) / l22
+    return out
+
+
+@dataclass
+class _Matches:
+    """The re-observations of one scan.
+
+    Under known association every particle matches the same observations to the same slots
+    (``uniform``): ``slots`` is ``(K',)`` and ``z``/``sig`` hold just the matched observations.
+    Otherwise ``slots`` is ``(M, K)`` with ``valid`` marking the matched entries.
+    """
+
+    uniform: bool
+    z: FloatArray
+    sig: FloatArray
+    slots: IntArray
+    valid: NDArray[np.bool_] | None
+
+    @classmethod
+    def build(cls, A: IntArray, z: FloatArray, sig: FloatArray, uniform: bool) -> _Matches:
+        if uniform:
+            cols = np.flatnonzero(A[0] >= 0)
+            return cls(True, z[cols], sig[cols], A[0, cols], None)
+        valid = A >= 0
+        return cls(False, z, sig, np.where(valid, A, 0), valid)
+
+    @property
+    def empty(self) -> bool:
+        return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
+                                                                  and self.valid.any())
+
+    def gather(self, arr: FloatArray) -> FloatArray:
+        """``arr[m, slot]`` for every particle and match: ``(M, K, ...)``."""
+        if self.uniform:
+            return arr[:, self.slots]
+        return arr[np.arange(arr.shape[0])[:, None], self.slots]
+
+    def scatter(self, arr: NDArray[np.generic], values: NDArray[np.generic]) -> None:
+        """Write ``values`` ``(M, K, ...)`` back into the matched slots of ``arr``."""
+        if self.uniform:
+            arr[:, self.slots] = values
+        else:
+            assert self.valid is not None
+            rr, kk = np.nonzero(self.valid)
+            arr[rr, self.slots[rr, kk]] = values[rr, kk]
+
+
+@dataclass
+class ParticleSet:
+    """The particle set as arrays (``M`` particles, landmark capacity ``C``).
+
+    Attributes:
+        pose: ``(M, 3)`` pose means (x [m], y [m], phi [rad]) in the robot's own frame.
+        pose_cov: ``(M, 3, 3)`` pose covariances (grow in prediction, reset after sampling).
+        log_w: ``(M,)`` log-weights (normalised so that ``logsumexp == 0``).
+        lm_mean: ``(M, C, 2)`` landmark means [m].
+        lm_cov: ``(M, C, 2, 2)`` landmark covariances [m^2].
+        lm_sig: ``(M, C, 2)`` running means of the landmark signatures (width, z) [m].
+        lm_count: ``(M, C)`` observations behind each landmark (0: empty slot).
+        lm_id: ``(M, C)`` landmark ids (true ids, or creation tags under unknown association).
+        n_lm: ``(M,)`` landmarks held by each particle (slots ``0..n_lm-1`` are used).
+    """
+
+    pose: FloatArray
+    pose_cov: FloatArray
+    log_w: FloatArray
+    lm_mean: FloatArray
+    lm_cov: FloatArray
+    lm_sig: FloatArray
+    lm_count: IntArray
+    lm_id: IntArray
+    n_lm: IntArray
+
+    @classmethod
+    def create(cls, n_particles: int, initial_pose: ArrayLike = (0.0, 0.0, 0.0),
+               capacity: int = 16) -> ParticleSet:
+        M = int(n_particles)
+        C = max(int(capacity), 1)
+        pose = np.tile(np.asarray(initial_pose, dtype=float).reshape(1, 3), (M, 1))
+        return cls(
+            pose=pose,
+            pose_cov=np.tile(np.eye(3) * POSE_RESET_VAR, (M, 1, 1)),
+            log_w=np.full(M, -math.log(M)),
+            lm_mean=np.zeros((M, C, 2)),
+            lm_cov=np.tile(np.eye(2), (M, C, 1, 1)),
+            lm_sig=np.zeros((M, C, 2)),
+            lm_count=np.zeros((M, C), np.int64),
+            lm_id=np.full((M, C), -1, np.int64),
+            n_lm=np.zeros(M, np.int64),
+        )
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.pose.shape[0])
+
+    @property
+    def capacity(self) -> int:
+        return int(self.lm_mean.shape[1])
+
+    @property
+    def weights(self) -> FloatArray:
+        return normalise_log_weights(self.log_w)
+
+    def ensure_capacity(self, needed: int) -> None:
+        """Grow landmark storage (doubling) so that ``needed`` slots fit."""
+        C = self.capacity
+        if needed <= C:
+            return
+        new_C = max(needed, 2 * C)
+        M = self.n_particles
+        pad = new_C - C
+        self.lm_mean = np.concatenate([self.lm_mean, np.zeros((M, pad, 2))], axis=1)
+        self.lm_cov = np.concatenate([self.lm_cov, np.tile(np.eye(2), (M, pad, 1, 1))], axis=1)
+        self.lm_sig = np.concatenate([self.lm_sig, np.zeros((M, pad, 2))], axis=1)
+        self.lm_count = np.concatenate([self.lm_count, np.zeros((M, pad), np.int64)], axis=1)
+        self.lm_id = np.concatenate([self.lm_id, np.full((M, pad), -1, np.int64)], axis=1)
+
+    def resample(self, index: NDArray[np.intp]) -> None:
+        """Replace the set by the particles ``index`` (copies: no particle shares arrays)."""
+        for name in ("pose", "pose_cov", "lm_mean", "lm_cov", "lm_sig", "lm_count", "lm_id",
+                     "n_lm"):
+            setattr(self, name, getattr(self, name)[index])
+        self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
+
+    def copy(self) -> ParticleSet:
+        return ParticleSet(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
+
+
+@dataclass(frozen=True)
+class FilterNoise:
+    """Noise models the filter assumes.
+
+    Attributes:
+        motion_cov: ``(2, 2)`` covariance of the controls (speed [m/s], steering [rad]).
+        range_bearing_cov: ``(2, 2)`` covariance of a landmark observation (range [m], bearing
+            [rad]).
+        wheelbase_m: vehicle wheelbase used by the motion model.
+    """
+
+    motion_cov: FloatArray
+    range_bearing_cov: FloatArray
+    wheelbase_m: float
+
+
+@dataclass
+class StepInfo:
+    """What one observation step did (for logging and tests)."""
+
+    n_observations: int
+    n_reobserved: int
+    n_new: int
+    resampled: bool
+    n_eff: float
+
+
+@dataclass
+class FastSlam2:
+    """FastSLAM 2.0 filter for one robot, in the robot's own frame.
+
+    Args:
+        n_particles: ``M``.
+        noise: the filter's noise models.
+        rng: the generator for every draw the filter makes.
+        association: ``"known"`` (observations carry ids) or ``"unknown"``.
+        resample_threshold: resample when ``N_eff < resample_threshold * M``.
+        gate_reject, gate_augment: normalised-innovation-squared gates (unknown association).
+        initial_pose: the start pose, by default the frame's origin.
+        relinearise: build the proposal as Bailey does, one EKF update per re-observed landmark
+            relinearised at the updated pose (a Python loop over the observations of a scan);
+            by default all re-observed landmarks update the pose at once, linearised at the
+            predicted pose, which equals the sequential EKF updates with that linearisation.
+    """
+
+    n_particles: int
+    noise: FilterNoise
+    rng: np.random.Generator
+    association: str = "known"
+    resample_threshold: float = 0.75
+    gate_reject: float = 4.0
+    gate_augment: float = 25.0
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    relinearise: bool = False
+    particles: ParticleSet = field(init=False)
+    _slot_of_id: dict[int, int] = field(init=False, default_factory=dict)
+    _next_tag: int = field(init=False, default=0)
+    _log_p0: float = field(init=False, default=0.0)
+    n_resamples: int = field(init=False, default=0)
+
+    def __post_init__(self) -> None:
+        if self.association not in ("known", "unknown"):
+            raise InputError(f"association must be 'known' or 'unknown', got {self.association!r}")
+        if self.n_particles < 1:
+            raise InputError(f"n_particles must be >= 1, got {self.n_particles}")
+        R = np.asarray(self.noise.range_bearing_cov, dtype=float)
+        Q = np.asarray(self.noise.motion_cov, dtype=float)
+        if R.shape != (2, 2) or Q.shape != (2, 2):
+            raise InputError("motion_cov and range_bearing_cov must be 2x2")
+        self.particles = ParticleSet.create(self.n_particles, self.initial_pose)
+        # likelihood of an observation explained by a new landmark: a Gaussian innovation with the
+        # sensor covariance at the augment gate
+        det_R = max(float(np.linalg.det(R)), 1e-300)
+        self._log_p0 = -0.5 * self.gate_augment - _LOG_2PI - 0.5 * math.log(det_R)
+
+    # ------------------------------------------------------------------ prediction
+    def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
+        """Move every particle's pose mean with the controls and grow its covariance."""
+        ps = self.particles
+        x = ps.pose
+        WB = self.noise.wheelbase_m
+        Vdt = speed_mps * dt_s
+        a = steer_rad + x[:, 2]
+        ca = np.cos(a)
+        sa = np.sin(a)
+        sG = math.sin(steer_rad)
+        cG = math.cos(steer_rad)
+        # F_x = I + e_{0,1} x e_2 terms; P' = F_x P F_x^T + F_u Q F_u^T, written out
+        P = ps.pose_cov
+        j02 = -Vdt * sa
+        j12 = Vdt * ca
+        P02 = P[:, 0, 2]
+        P12 = P[:, 1, 2]
+        P22 = P[:, 2, 2]
+        new = np.empty_like(P)
+        new[:, 0, 0] = P[:, 0, 0] + 2.0 * j02 * P02 + j02 * j02 * P22
+        new[:, 0, 1] = P[:, 0, 1] + j02 * P12 + j12 * P02 + j02 * j12 * P22
+        new[:, 1, 1] = P[:, 1, 1] + 2.0 * j12 * P12 + j12 * j12 * P22
+        new[:, 0, 2] = P02 + j02 * P22
+        new[:, 1, 2] = P12 + j12 * P22
+        new[:, 2, 2] = P22
+        Fu = np.empty((x.shape[0], 3, 2))
+        Fu[:, 0, 0] = dt_s * ca
+        Fu[:, 0, 1] = j02
+        Fu[:, 1, 0] = dt_s * sa
+        Fu[:, 1, 1] = j12
+        Fu[:, 2, 0] = dt_s * sG / WB
+        Fu[:, 2, 1] = Vdt * cG / WB
+        FQF = Fu @ self.noise.motion_cov @ np.swapaxes(Fu, 1, 2)
+        new[:, 1, 0] = new[:, 0, 1]
+        new[:, 2, 0] = new[:, 0, 2]
+        new[:, 2, 1] = new[:, 1, 2]
+        ps.pose_cov = new + FQF
+        x[:, 0] += Vdt * ca
+        x[:, 1] += Vdt * sa
+        x[:, 2] = _wrap(x[:, 2] + Vdt * sG / WB)
+
+    # ------------------------------------------------------------------ association
+    def _associate(self, z: FloatArray, ids: IntArray | None) -> IntArray:
+        """Slot of each observation in each particle, ``(M, K)``; ``NEW`` or ``IGNORE`` else."""
+        ps = self.particles
+        M = ps.n_particles
+        K = z.shape[0]
+        if self.association == "known":
+            if ids is None:
+                raise InputError("known association needs landmark ids with the observations")
+            id_list = ids.tolist()
+            row = np.array([self._slot_of_id.get(i, NEW) for i in id_list], dtype=np.int64)
+            if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
+                _, first = np.unique(ids, return_index=True)
+                dup = np.ones(K, bool)
+                dup[first] = False
+                row[dup] = IGNORE
+            return np.broadcast_to(row, (M, K))
+        A = np.full((M, K), NEW, np.int64)
+        C = int(ps.n_lm.max())
+        if C == 0:
+            return A
+        mu = ps.lm_mean[:, :C]
+        P = ps.lm_cov[:, :C]
+        xv = ps.pose
+        zhat, Hx, Hm = _obs_jacobians(xv[:, None, :], mu)
+        S = Hm @ P @ np.swapaxes(Hm, -1, -2)
+        S += Hx @ ps.pose_cov[:, None] @ np.swapaxes(Hx, -1, -2)
+        S += self.noise.range_bearing_cov
+        Sinv, _ = _inv2(S)
+        v = z[None, :, None, :] - zhat[:, None, :, :]  # (M, K, C, 2)
+        v[..., 1] = _wrap(v[..., 1])
+        nis = np.einsum("mkci,mcij,mkcj->mkc", v, Sinv, v)
+        exists = np.arange(C)[None, :] < ps.n_lm[:, None]
+        nis = np.where(exists[:, None, :], nis, np.inf)
+        best = np.argmin(nis, axis=2)
+        best_nis = np.take_along_axis(nis, best[..., None], axis=2)[..., 0]
+        A = np.where(best_nis < self.gate_reject, best,
+                     np.where(best_nis > self.gate_augment, NEW, IGNORE)).astype(np.int64)
+        # one observation per landmark and scan: the closest keeps it
+        for k1 in range(K):
+            for k2 in range(k1 + 1, K):
+                clash = (A[:, k1] == A[:, k2]) & (A[:, k1] >= 0)
+                if clash.any():
+                    lose2 = clash & (best_nis[:, k1] <= best_nis[:, k2])
+                    lose1 = clash & ~lose2
+                    A[lose2, k2] = IGNORE
+                    A[lose1, k1] = IGNORE
+        return A
+
+    # ------------------------------------------------------------------ update
+    def update(self, z_range_bearing: ArrayLike, signatures: ArrayLike | None = None,
+               ids: ArrayLike | None = None) -> StepInfo:
+        """One observation step: proposal, sampling, weights, landmark updates, resampling.
+
+        Args:
+            z_range_bearing: ``(K, 2)`` observations (range [m], bearing [rad]).
+            signatures: ``(K, 2)`` measured (width [m], z [m]) of each observation.
+            ids: ``(K,)`` true landmark ids (needed for known association, ignored otherwise).
+        """
+        z = np.asarray(z_range_bearing, dtype=float).reshape(-1, 2)
+        K = z.shape[0]
+        sig = (np.zeros((K, 2)) if signatures is None
+               else np.asarray(signatures, dtype=float).reshape(K, 2))
+        id_arr = None if ids is None else np.asarray(ids, dtype=np.int64).reshape(K)
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(sig))):
+            raise InputError("observations contain NaN or infinite values")
+        ps = self.particles
+        M = ps.n_particles
+        if K == 0:
+            return StepInfo(0, 0, 0, False, effective_sample_size(ps.weights))
+        A = self._associate(z, id_arr)
+        R = self.noise.range_bearing_cov
+
+        # --- proposal: EKF update of each particle's pose by the re-observed landmarks
+        xv0 = ps.pose
+        Pv0 = ps.pose_cov
+        matches = _Matches.build(A, z, sig, uniform=self.association == "known")
+        if self.relinearise:
+            xv, Pv = self._proposal_relinearised(A, z)
+        elif matches.empty:
+            xv, Pv = xv0, Pv0
+        else:
+            xv, Pv = self._proposal_batch(matches)
+
+        # --- sample from the proposal; log densities of the sample under proposal and prior
+        eps = self.rng.standard_normal((M, 3))
+        Lq = _chol3(Pv)
+        xs = xv + _lower3_mul(Lq, eps)
+        xs[:, 2] = _wrap(xs[:, 2])
+        log_q = -0.5 * np.sum(eps * eps, axis=1) - np.log(Lq[0] * Lq[3] * Lq[5]) - 1.5 * _LOG_2PI
+        d0 = xs - xv0
+        d0[:, 2] = _wrap(d0[:, 2])
+        L0 = _chol3(Pv0)
+        y0 = _lower3_solve(L0, d0)
+        log_prior = (-0.5 * np.sum(y0 * y0, axis=1) - np.log(L0[0] * L0[3] * L0[5])
+                     - 1.5 * _LOG_2PI)
+
+        # --- landmark EKF updates at the sampled pose, and the measurement likelihood
+        n_re = int((A >= 0).any(axis=0).sum())
+        log_like = np.zeros(M) if matches.empty else self._update_landmarks(matches, xs)
+        if self.association == "unknown":
+            log_like += self._log_p0 * np.sum(A < 0, axis=1)
+
+        ps.pose = xs
+        ps.pose_cov = self._reset_cov(M)
+        lw = ps.log_w + log_like + log_prior - log_q
+        mx = np.max(lw)
+        ps.log_w = lw - (mx + math.log(np.sum(np.exp(lw - mx))))
+
+        # --- new landmarks through the inverse sensor model
+        new = A == NEW
+        n_new = int(new.any(axis=0).sum())
+        if new.any():
+            self._add_landmarks(new, z, sig, id_arr)
+
+        # --- resampling
+        w = ps.weights
+        n_eff = effective_sample_size(w)
+        resampled = False
+        if n_eff < self.resample_threshold * M:
+            ps.resample(systematic_resample(w, self.rng))
+            self.n_resamples += 1
+            resampled = True
+        return StepInfo(K, n_re, n_new, resampled, n_eff)
+
+    def _reset_cov(self, M: int) -> FloatArray:
+        P = np.zeros((M, 3, 3))
+        P[:, 0, 0] = P[:, 1, 1] = P[:, 2, 2] = POSE_RESET_VAR
+        return P
+
+    def _proposal_batch(self, matches: _Matches) -> tuple[FloatArray, FloatArray]:
+        """Pose proposal from all re-observed landmarks, linearised at the predicted pose.
+
+        For Jacobians evaluated at the predicted pose, the sequential EKF updates by each
+        re-observed landmark (conditionally independent given the pose) compose into one
+        information-form update::
+
+            Pv^-1 <- Pv^-1 + sum_k H_x,k^T Sf_k^-1 H_x,k
+            xv    <- xv + Pv sum_k H_x,k^T Sf_k^-1 v_k,    Sf_k = H_m,k P_k H_m,k^T + R
+
+        which this computes in one pass over all observations at once.
+        """
+        ps = self.particles
+        xv = ps.pose.copy()
+        z = matches.z
+        mu = matches.gather(ps.lm_mean)
+        P = matches.gather(ps.lm_cov)
+        R = self.noise.range_bearing_cov
+        x = ps.pose[:, None, :]
+        dx = mu[..., 0] - x[..., 0]
+        dy = mu[..., 1] - x[..., 1]
+        d2 = dx * dx + dy * dy
+        d = np.sqrt(d2)
+        v0 = z[None, :, 0] - d
+        v1 = _wrap(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
+        # H_m = [[a, b], [c, e]];  H_x = [[-a, -b, 0], [-c, -e, -1]]
+        a_ = dx / d
+        b_ = dy / d
+        c_ = -dy / d2
+        e_ = dx / d2
+        l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
+        t00 = a_ * l00 + b_ * l01
+        t01 = a_ * l01 + b_ * l11
+        t10 = c_ * l00 + e_ * l01
+        t11 = c_ * l01 + e_ * l11
+        s00 = t00 * a_ + t01 * b_ + R[0, 0]
+        s01 = t00 * c_ + t01 * e_ + R[0, 1]
+        s11 = t10 * c_ + t11 * e_ + R[1, 1]
+        det = s00 * s11 - s01 * s01
+        # zero weight for observations a particle does not match
+        w = 1.0 / det if matches.valid is None else matches.valid / det
+        i00 = s11 * w
+        i01 = -s01 * w
+        i11 = s00 * w
+        # B = Sf^-1 H_x (2x3), rows (k0, k1) for columns x, y, phi
+        B00 = -(i00 * a_ + i01 * c_)
+        B01 = -(i00 * b_ + i01 * e_)
+        B02 = -i01
+        B10 = -(i01 * a_ + i11 * c_)
+        B11 = -(i01 * b_ + i11 * e_)
+        B12 = -i11
+        # J = sum_k H_x^T Sf^-1 H_x (3x3 symmetric),  g = sum_k H_x^T Sf^-1 v
+        h0a, h0b, h1a, h1b = -a_, -b_, -c_, -e_
+        J00 = np.sum(h0a * B00 + h1a * B10, axis=1)
+        J01 = np.sum(h0a * B01 + h1a * B11, axis=1)
+        J02 = np.sum(h0a * B02 + h1a * B12, axis=1)
+        J11 = np.sum(h0b * B01 + h1b * B11, axis=1)
+        J12 = np.sum(h0b * B02 + h1b * B12, axis=1)
+        J22 = np.sum(-B12, axis=1)
+        g0 = np.sum(B00 * v0 + B10 * v1, axis=1)
+        g1 = np.sum(B01 * v0 + B11 * v1, axis=1)
+        g2 = np.sum(B02 * v0 + B12 * v1, axis=1)
+        I = _sym3_inv(_sym3(ps.pose_cov))
+        Pn = _sym3_inv((I[0] + J00, I[1] + J01, I[2] + J02, I[3] + J11, I[4] + J12, I[5] + J22))
+        xv[:, 0] += Pn[0] * g0 + Pn[1] * g1 + Pn[2] * g2
+        xv[:, 1] += Pn[1] * g0 + Pn[3] * g1 + Pn[4] * g2
+        xv[:, 2] += Pn[2] * g0 + Pn[4] * g1 + Pn[5] * g2
+        return xv, _sym3_full(Pn)
+
+    def _proposal_relinearised(self, A: IntArray, z: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Bailey's ``sample_proposal``: one EKF update of the pose per re-observed landmark, in
+        turn, each relinearised at the pose mean the previous one left."""
+        ps = self.particles
+        R = self.noise.range_bearing_cov
+        xv = ps.pose.copy()
+        Pv = ps.pose_cov.copy()
+        rows_all = np.arange(ps.n_particles)
+        for k in range(A.shape[1]):
+            a = A[:, k]
+            mask = a >= 0
+            if not mask.any():
+                continue
+            rows = rows_all[mask]
+            s = a[rows]
+            mu = ps.lm_mean[rows, s]
+            P = ps.lm_cov[rows, s]
+            x = xv[rows]
+            Pr = Pv[rows]
+            zhat, Hx, Hm = _obs_jacobians(x, mu)
+            Sf = Hm @ P @ np.swapaxes(Hm, 1, 2) + R
+            PHt = Pr @ np.swapaxes(Hx, 1, 2)  # (n, 3, 2)
+            S = Hx @ PHt + Sf
+            Sinv, _ = _inv2(S)
+            G = PHt @ Sinv  # (n, 3, 2) pose gain
+            v = z[k] - zhat
+            v[:, 1] = _wrap(v[:, 1])
+            xv[rows] = x + (G @ v[:, :, None])[:, :, 0]
+            Pv[rows] = Pr - G @ np.swapaxes(PHt, 1, 2)
+        return xv, 0.5 * (Pv + np.swapaxes(Pv, 1, 2))
+
+    def _update_landmarks(self, matches: _Matches, xs: FloatArray) -> FloatArray:
+        """EKF updates of the associated landmarks at the sampled poses ``xs``.
+
+        Returns the log-likelihood ``(M,)`` of the associated observations,
+        ``sum_k log N(v_k; 0, H_m P H_m^T + R)``, evaluated before the update (Bailey's
+        ``likelihood_given_xv``).
+        """
+        ps = self.particles
+        R = self.noise.range_bearing_cov
+        z = matches.z
+        mu = matches.gather(ps.lm_mean)
+        P = matches.gather(ps.lm_cov)
+        x = xs[:, None, :]
+        dx = mu[..., 0] - x[..., 0]
+        dy = mu[..., 1] - x[..., 1]
+        d2 = dx * dx + dy * dy
+        d = np.sqrt(d2)
+        v0 = z[None, :, 0] - d
+        v1 = _wrap(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
+        a_ = dx / d
+        b_ = dy / d
+        c_ = -dy / d2
+        e_ = dx / d2
+        l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
+        # P H_m^T (2x2): columns for range and bearing rows of H_m
+        q00 = l00 * a_ + l01 * b_
+        q01 = l00 * c_ + l01 * e_
+        q10 = l01 * a_ + l11 * b_
+        q11 = l01 * c_ + l11 * e_
+        s00 = a_ * q00 + b_ * q10 + R[0, 0]
+        s01 = a_ * q01 + b_ * q11 + R[0, 1]
+        s11 = c_ * q01 + e_ * q11 + R[1, 1]
+        det = s00 * s11 - s01 * s01
+        i00 = s11 / det
+        i01 = -s01 / det
+        i11 = s00 / det
+        nis = v0 * (i00 * v0 + i01 * v1) + v1 * (i01 * v0 + i11 * v1)
+        ll = -0.5 * nis - 0.5 * np.log(det) - _LOG_2PI
+        valid = matches.valid
+        log_like = np.sum(ll if valid is None else np.where(valid, ll, 0.0), axis=1)
+        # gain W = P H_m^T S^-1
+        w00 = q00 * i00 + q01 * i01
+        w01 = q00 * i01 + q01 * i11
+        w10 = q10 * i00 + q11 * i01
+        w11 = q10 * i01 + q11 * i11
+        new_mu = np.empty(mu.shape)
+        new_mu[..., 0] = mu[..., 0] + w00 * v0 + w01 * v1
+        new_mu[..., 1] = mu[..., 1] + w10 * v0 + w11 * v1
+        # P - W (P H_m^T)^T
+        new_P = np.empty(P.shape)
+        new_P[..., 0, 0] = l00 - (w00 * q00 + w01 * q01)
+        new_P[..., 0, 1] = new_P[..., 1, 0] = l01 - (w00 * q10 + w01 * q11)
+        new_P[..., 1, 1] = l11 - (w10 * q10 + w11 * q11)
+        matches.scatter(ps.lm_mean, new_mu)
+        matches.scatter(ps.lm_cov, new_P)
+        cnt = matches.gather(ps.lm_count) + 1
+        old = matches.gather(ps.lm_sig)
+        matches.scatter(ps.lm_sig, old + (matches.sig[None] - old) / cnt[..., None])
+        matches.scatter(ps.lm_count, cnt)
+        return np.asarray(log_like)
+
+    def _add_landmarks(self, new: NDArray[np.bool_], z: FloatArray, sig: FloatArray,
+                       ids: IntArray | None) -> None:
+        ps = self.particles
+        rank = np.cumsum(new, axis=1) - 1  # order of each new landmark within its particle
+        slots = ps.n_lm[:, None] + rank
+        ps.ensure_capacity(int((ps.n_lm + new.sum(axis=1)).max()))
+        rr, kk = np.nonzero(new)
+        ss = slots[rr, kk]
+        x = ps.pose[rr]
+        zz = z[kk]
+        a = zz[:, 1] + x[:, 2]
+        c, s_ = np.cos(a), np.sin(a)
+        r = zz[:, 0]
+        ps.lm_mean[rr, ss, 0] = x[:, 0] + r * c
+        ps.lm_mean[rr, ss, 1] = x[:, 1] + r * s_
+        Gz = np.empty((rr.size, 2, 2))
+        Gz[:, 0, 0] = c
+        Gz[:, 0, 1] = -r * s_
+        Gz[:, 1, 0] = s_
+        Gz[:, 1, 1] = r * c
+        ps.lm_cov[rr, ss] = Gz @ self.noise.range_bearing_cov @ np.swapaxes(Gz, 1, 2)
+        ps.lm_sig[rr, ss] = sig[kk]
+        ps.lm_count[rr, ss] = 1
+        if self.association == "known":
+            assert ids is not None
+            cols = np.flatnonzero(new[0])
+            for k in cols:
+                self._slot_of_id[int(ids[k])] = int(slots[0, k])
+            ps.lm_id[rr, ss] = ids[kk]
+        else:
+            ps.lm_id[rr, ss] = self._next_tag + kk
+        self._next_tag += z.shape[0]
+        ps.n_lm = ps.n_lm + new.sum(axis=1)
+
+    # ------------------------------------------------------------------ estimates
+    def pose_estimate(self) -> tuple[FloatArray, FloatArray]:
+        """Weighted mean ``(3,)`` and covariance ``(3, 3)`` of the particles' poses.
+
+        The heading mean is the circular mean; the covariance is the weighted sample
+        covariance of the particles around it (what the pose NEES uses).
+        """
+        return weighted_pose_stats(self.particles.pose, self.particles.weights,
+                                   self.particles.pose_cov)
+
+    @property
+    def tags_are_ids(self) -> bool:
+        """True when landmark ids are the true ids (known association)."""
+        return self.association == "known"
+
+
+def weighted_pose_stats(poses: FloatArray, weights: FloatArray,
+                        pose_covs: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """Weighted mean (circular in heading) and covariance of poses ``(M, 3)``.
+
+    With ``pose_covs`` ``(M, 3, 3)`` the covariance is the moment-matched mixture
+    ``sum_m w_m (P_m + d_m d_m^T)``: between scans FastSLAM 2.0 particles carry their
+    uncertainty in their own covariance, not in their spread.
+    """
+    w = np.asarray(weights, dtype=float)
+    mean = np.empty(3)
+    mean[:2] = w @ poses[:, :2]
+    mean[2] = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
+    d = poses - mean
+    d[:, 2] = _wrap(d[:, 2])
+    cov = (d * w[:, None]).T @ d
+    if pose_covs is not None:
+        cov = cov + np.einsum("m,mij->ij", w, pose_covs)
+    return mean, cov
