@@ -32,8 +32,9 @@ bitangents:
    the remaining bitangents passing this test (first on a per-pair lower bound from centres and
    radii, then on the actual tangent points), checks them exactly and searches again. The optimal
    path lies in the phase-2 graph, which only holds valid edges: its shortest path is optimal.
-3. If phase 1 finds no path (``U = inf``), phase 2 uses every pair; no path then means start and
-   goal are separated, which is reported.
+3. If phase 1 finds no path (``U = inf``), a grid certificate (:func:`separated_by_grid`) may
+   prove start and goal separated at once; otherwise phase 2 uses every pair, and no path then
+   proves them separated. Either way the enclosed side is reported.
 """
 
 from __future__ import annotations
@@ -419,18 +420,79 @@ def _check_inside(discs: Discs, p: FloatArray, what: str) -> None:
         )
 
 
-def _enclosed_error(g: _Graph, discs: Discs, start: FloatArray, goal: FloatArray
-                    ) -> UnreachableGoalError:
-    _, labels = connected_components(g.csr, directed=False)
-    sides = []
-    for node in (0, 1):
-        members = (labels == labels[node]) & (g.node_disc >= 0)
-        sides.append(np.unique(g.node_disc[members]))
-    which = "goal" if sides[1].size <= sides[0].size else "start"
-    ring = sides[1] if which == "goal" else sides[0]
+def _first_hits(p: FloatArray, discs: Discs, n_rays: int = 360) -> IntArray:
+    """Indices of the discs first hit by ``n_rays`` rays from ``p`` (outside every disc)."""
+    a = np.linspace(0.0, TWO_PI, n_rays, endpoint=False)
+    u = _unit(a)  # (R, 2)
+    f = discs.centres - p  # (N, 2)
+    tc = u @ f.T  # (R, N)
+    d2 = np.einsum("ij,ij->i", f, f)[None, :] - tc**2
+    r2 = (discs.radii**2)[None, :]
+    hit = (d2 < r2) & (tc > 0.0)
+    t = np.where(hit, tc - np.sqrt(np.maximum(r2 - d2, 0.0)), np.inf)
+    first = np.argmin(t, axis=1)
+    return np.unique(first[np.isfinite(t[np.arange(n_rays), first])]).astype(np.int64)
+
+
+def separated_by_grid(discs: Discs, start: FloatArray, goal: FloatArray,
+                      max_cells: int = 4_000_000) -> str | None:
+    """A cheap, one-sided certificate that start and goal lie in different parts of free space.
+
+    On a grid, a cell is blocked only when the closed cell lies inside one open disc, so a free
+    point never lies in a blocked cell and a free path only crosses unblocked cells (moving
+    between 8-neighbours). If the cells of start and goal are not 8-connected through unblocked
+    cells, no free path exists. (Thin overlaps can leak through the grid, so ``None`` proves
+    nothing.) Returns ``"goal"`` or ``"start"`` (the side not connected to the grid border,
+    i.e. the enclosed one), or ``None``.
+    """
+    from scipy.ndimage import label
+
+    c, r = discs.centres, discs.radii
+    lo = np.minimum(np.min(c - r[:, None], axis=0), np.minimum(start, goal))
+    hi = np.maximum(np.max(c + r[:, None], axis=0), np.maximum(start, goal))
+    pos_r = r[r > 0.0]
+    h = 0.25 * float(pos_r.min()) if pos_r.size else 1.0
+    h = max(h, math.sqrt(float(np.prod(hi - lo + 1.0)) / max_cells), 1e-3)
+    lo = lo - 2.0 * h
+    nx_, ny_ = (np.ceil((hi - lo) / h).astype(np.int64) + 2)
+    blocked = np.zeros((int(nx_), int(ny_)), dtype=bool)
+    for (cx, cy), rr in zip(c, r, strict=True):
+        i0, i1 = int((cx - rr - lo[0]) // h), int((cx + rr - lo[0]) // h) + 1
+        j0, j1 = int((cy - rr - lo[1]) // h), int((cy + rr - lo[1]) // h) + 1
+        if i1 <= i0 or j1 <= j0:
+            continue
+        xl = lo[0] + h * np.arange(i0, i1)
+        yl = lo[1] + h * np.arange(j0, j1)
+        dx = np.maximum(np.abs(xl - cx), np.abs(xl + h - cx))
+        dy = np.maximum(np.abs(yl - cy), np.abs(yl + h - cy))
+        blocked[i0:i1, j0:j1] |= dx[:, None] ** 2 + dy[None, :] ** 2 < rr * rr
+    labels, _ = label(~blocked, structure=np.ones((3, 3), dtype=int))
+    ls = labels[tuple(((start - lo) // h).astype(np.int64))]
+    lg = labels[tuple(((goal - lo) // h).astype(np.int64))]
+    if ls == lg or ls == 0 or lg == 0:
+        return None
+    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    return "start" if (ls not in border and lg in border) else "goal"
+
+
+def _enclosed_error(g: _Graph | None, discs: Discs, start: FloatArray, goal: FloatArray,
+                    which: str | None = None) -> UnreachableGoalError:
+    """The error for separated start and goal. Without ``which``, the side whose free-space
+    component in graph ``g`` is smaller (fewer nodes) is reported as enclosed. The discs named
+    are those of its graph component and those first hit by rays from the point."""
+    ring = np.zeros(0, np.int64)
+    if g is not None:
+        _, labels = connected_components(g.csr, directed=False)
+        if which is None:
+            size = [int(np.sum(labels == labels[node])) for node in (0, 1)]
+            which = "goal" if size[1] <= size[0] else "start"
+        node = 1 if which == "goal" else 0
+        ring = g.node_disc[(labels == labels[node]) & (g.node_disc >= 0)]
+    which = which or "goal"
+    p = goal if which == "goal" else start
+    ring = np.union1d(ring, _first_hits(p, discs))
     ids = tuple(int(discs.ids[i]) for i in ring)
     shown = ", ".join(str(i) for i in ids[:20]) + (", ..." if len(ids) > 20 else "")
-    p = goal if which == "goal" else start
     return UnreachableGoalError(
         f"{which} {_fmt(p)} is enclosed by the inflated discs of landmark ids [{shown}]: "
         f"no collision-free path from start {_fmt(start)} to goal {_fmt(goal)}",
@@ -488,7 +550,13 @@ def shortest_path_among_discs(
     c, r = discs.centres, discs.radii
     ds = np.maximum(np.hypot(*(c - s).T) - r, 0.0)
     dg = np.maximum(np.hypot(*(c - g).T) - r, 0.0)
-    bound = U * (1.0 + _BOUND_SLACK) + _BOUND_SLACK if math.isfinite(U) else math.inf
+    if math.isfinite(U):
+        bound = U * (1.0 + _BOUND_SLACK) + _BOUND_SLACK
+    else:
+        bound = math.inf
+        side = separated_by_grid(discs, s, g)
+        if side is not None:
+            raise _enclosed_error(None, discs, s, g, side)
     near_keys = near[:, 0] * n + near[:, 1]
     extra: list[_Segs] = []
     for I, J in _far_pair_blocks(n, near_keys):

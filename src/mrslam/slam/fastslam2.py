@@ -517,6 +517,9 @@ class FastSlam2:
         n_new = int(new.any(axis=0).sum())
         if new.any():
             self._add_landmarks(new, z, sig, id_arr)
+        # creation tags: the k-th observation of the n-th non-empty scan has tag
+        # (observations in earlier non-empty scans) + k
+        self._next_tag += K
 
         # --- resampling
         w = ps.weights
@@ -725,7 +728,6 @@ class FastSlam2:
             ps.lm_id[rr, ss] = ids[kk]
         else:
             ps.lm_id[rr, ss] = self._next_tag + kk
-        self._next_tag += z.shape[0]
         ps.n_lm = ps.n_lm + new.sum(axis=1)
 
     # ------------------------------------------------------------------ estimates

@@ -1,0 +1,143 @@
+"""The ``mrslam`` command line: thin wrappers over library functions."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from mrslam.errors import MrSlamError
+
+app = typer.Typer(
+    name="mrslam",
+    help="Networked multi-robot SLAM: FastSLAM 2.0 per robot, map alignment and merging.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+experiment_app = typer.Typer(help="Experiments: consistency, accuracy.", no_args_is_help=True)
+app.add_typer(experiment_app, name="experiment")
+
+
+def _fail(exc: MrSlamError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(1)
+
+
+def _command() -> str:
+    return " ".join(["mrslam", *sys.argv[1:]])
+
+
+@app.callback()
+def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log details.")] = False
+          ) -> None:
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+
+
+@app.command()
+def simulate(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder.")] = Path("results/sim"),
+    seed: Annotated[int | None, typer.Option(help="Override the scenario's seed.")] = None,
+    particles: Annotated[int | None, typer.Option(help="Override the particle count.")] = None,
+    association: Annotated[str | None, typer.Option(
+        help="Override data association: known or unknown.")] = None,
+) -> None:
+    """Run one scenario: every robot's FastSLAM 2.0 in its own frame; write maps, metrics, PNGs."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from mrslam.experiments.simulate import run_simulation
+    from mrslam.io.folders import write_simulation
+    from mrslam.io.results import save_figure
+    from mrslam.io.scenario import load_scenario
+    from mrslam.viz.figures import robot_map_figure
+    from mrslam.viz.style import close
+
+    overrides: dict[str, object] = {}
+    if seed is not None:
+        overrides["seed"] = seed
+    flt: dict[str, object] = {}
+    if particles is not None:
+        flt["particles"] = particles
+    if association is not None:
+        flt["association"] = association
+    if flt:
+        overrides["filter"] = flt
+    try:
+        scn = load_scenario(scenario, overrides)
+        from mrslam.sim.scenario import simulate as simulate_truth
+
+        sim = simulate_truth(scn)
+        total = sum(log.n_steps for log in sim.robots.values())
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                      TextColumn("{task.completed}/{task.total} steps"), TimeRemainingColumn(),
+                      transient=True) as bar:
+            task = bar.add_task(f"FastSLAM 2.0 on {scn.config.name}", total=total)
+            result = run_simulation(scn, sim, lambda rid, n: bar.advance(task, n))
+        write_simulation(out, result, _command())
+        for rid, rr in result.robots.items():
+            fig = robot_map_figure(rid, result.sim.landmarks_in_frame(rid), rr.map,
+                                   rr.true_pose, rr.est_pose)
+            save_figure(fig, out / f"robot_{rid}.png")
+            close(fig)
+    except MrSlamError as exc:
+        _fail(exc)
+    for rid, rr in result.robots.items():
+        m = rr.metrics()
+        typer.echo(
+            f"robot {rid}: pose RMSE {m['pose_rmse_m']:.2f} m, landmark RMSE "
+            f"{m['landmark_rmse_m']:.2f} m, {m['landmarks_estimated']} landmarks "
+            f"({m['landmarks_seen']} seen), {m['control_steps']} steps in {m['wall_s']:.2f} s")
+    typer.echo(f"results in {out}/ (metrics.json, robot_<id>.png)")
+
+
+@experiment_app.command("consistency")
+def consistency(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
+    seeds: Annotated[int, typer.Option(help="Monte Carlo runs per association mode.")] = 20,
+    out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/consistency"),
+    workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
+    robot: Annotated[int | None, typer.Option(help="Robot id (default: the first).")] = None,
+    associations: Annotated[str, typer.Option(
+        help="Comma-separated association modes.")] = "known,unknown",
+) -> None:
+    """Mean pose NEES over time against the 95% chi-square band (Bailey, Nieto, Nebot)."""
+    from mrslam.experiments.consistency import run_consistency
+    from mrslam.io.results import save_figure, write_csv, write_json
+    from mrslam.io.scenario import load_config
+    from mrslam.viz.figures import nees_figure
+    from mrslam.viz.style import close
+
+    modes = [a.strip() for a in associations.split(",") if a.strip()]
+    bad = [a for a in modes if a not in ("known", "unknown")]
+    if bad or not modes:
+        _fail(MrSlamError(f"--associations: unknown mode(s) {bad or modes}; use known,unknown"))
+    if seeds < 2:
+        _fail(MrSlamError("--seeds: need at least 2 runs for a NEES band"))
+    try:
+        load_config(scenario)
+        res = run_consistency(scenario, modes, seeds, robot_id=robot, workers=workers)
+    except MrSlamError as exc:
+        _fail(exc)
+    write_json(out / "consistency.json", res.summary())
+    cols = ["t_s", *[f"nees_{m}" for m in res.curves]]
+    import numpy as np
+
+    write_csv(out / "nees.csv", cols,
+              np.column_stack([res.times_s, *res.curves.values()]))
+    fig = nees_figure(res.times_s, res.curves, res.band, seeds,
+                      f"{res.scenario}: mean pose NEES, {seeds} runs")
+    save_figure(fig, out / "nees.png")
+    close(fig)
+    for mode, s in res.summary()["modes"].items():  # type: ignore[union-attr]
+        typer.echo(f"{mode}: inside the band until {s['inside_until_s']:.1f} s "
+                   f"({100 * s['fraction_inside']:.0f}% of scans inside)")
+    typer.echo(f"results in {out}/ (nees.png, consistency.json)")
+
+
+def main() -> None:  # pragma: no cover
+    app()

@@ -1,0 +1,259 @@
+"""The global map in the leader's frame, with the robots each landmark came from (eq. 10-13).
+
+Merging a follower map ``m'`` into the global map under ``T_leader_follower``:
+
+1. transform means ``p = R p' + d`` (eq. 10) and covariances ``R S' R^T`` (eq. 11 corrected),
+   optionally inflated by the transform's own uncertainty ``J_T cov_T J_T^T`` (beyond the paper;
+   first order, transform and landmark errors independent, and the correlation the shared
+   transform induces between landmarks is neglected);
+2. find duplicates one-to-one (:func:`mrslam.align.associate_landmarks`: Euclidean or Mahalanobis
+   gate plus signature compatibility);
+3. fuse duplicates with the Kalman update (eq. 12-13); their signatures become the
+   count-weighted mean and their counts add up;
+4. append the remaining follower landmarks as new landmarks.
+
+Global landmark ids are ``0..N-1`` in creation order (leader landmarks first, in the leader's
+order, then each follower's new landmarks in its order); ``sources`` keeps each global landmark's
+local ids per robot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mrslam.align._checks import check_covariance, check_map, check_vector
+from mrslam.align.associate import AssociationConfig, associate_landmarks
+from mrslam.align.refine import transformed_covariances
+from mrslam.errors import InputError, MergeError
+from mrslam.geometry import transform_points
+from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.merge.fusion import kalman_fuse
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+LandmarkKind = Literal["leader_only", "follower_only", "fused"]
+
+
+@dataclass(frozen=True)
+class MergeConfig:
+    """How follower maps are merged.
+
+    Attributes:
+        association: duplicate detection (gate, signature compatibility, one-to-one rule).
+        inflate_transform_uncertainty: add ``J_T cov_T J_T^T`` to the transformed covariances when
+            a transform covariance is given.
+    """
+
+    association: AssociationConfig = field(default_factory=AssociationConfig)
+    inflate_transform_uncertainty: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.association, AssociationConfig):
+            raise InputError("MergeConfig.association: expected AssociationConfig")
+
+
+@dataclass(frozen=True, eq=False)
+class GlobalMap:
+    """A merged map in the leader's frame.
+
+    Attributes:
+        map: the landmarks (``robot_id`` = the leader's id; ids ``0..N-1``).
+        sources: per global landmark, a read-only mapping ``robot_id -> local landmark id``.
+        leader_id: the leader's robot id.
+    """
+
+    map: LandmarkMap
+    sources: tuple[Mapping[int, int], ...]
+    leader_id: int
+
+    def __post_init__(self) -> None:
+        if len(self.sources) != len(self.map):
+            raise InputError(
+                f"GlobalMap.sources: {len(self.sources)} entries for {len(self.map)} landmarks"
+            )
+        frozen = tuple(MappingProxyType(dict(s)) for s in self.sources)
+        object.__setattr__(self, "sources", frozen)
+
+    def __len__(self) -> int:
+        return len(self.map)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, GlobalMap):
+            return NotImplemented
+        return (
+            self.leader_id == other.leader_id
+            and self.map == other.map
+            and [dict(s) for s in self.sources] == [dict(s) for s in other.sources]
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    @classmethod
+    def from_leader(cls, leader: LandmarkMap) -> GlobalMap:
+        """The leader's map alone, renumbered ``0..N-1``."""
+        check_map(leader, "leader")
+        n = len(leader)
+        m = LandmarkMap(
+            ids=np.arange(n, dtype=np.int64), means=leader.means, covs=leader.covs,
+            signatures=leader.signatures, counts=leader.counts, robot_id=leader.robot_id,
+        )
+        src = tuple({leader.robot_id: int(i)} for i in leader.ids)
+        return cls(map=m, sources=src, leader_id=leader.robot_id)
+
+    @property
+    def robots(self) -> tuple[int, ...]:
+        """Sorted ids of every robot contributing a landmark."""
+        return tuple(sorted({r for s in self.sources for r in s}))
+
+    def kind(self, index: int) -> LandmarkKind:
+        """``"fused"`` (two or more robots), ``"leader_only"`` or ``"follower_only"``."""
+        src = self.sources[index]
+        if len(src) >= 2:
+            return "fused"
+        return "leader_only" if self.leader_id in src else "follower_only"
+
+    def kinds(self) -> tuple[LandmarkKind, ...]:
+        """:meth:`kind` of every landmark."""
+        return tuple(self.kind(i) for i in range(len(self)))
+
+    def local_ids(self, robot_id: int) -> IntArray:
+        """``(N,)`` each global landmark's local id in ``robot_id``'s map, ``-1`` where absent."""
+        return np.array([s.get(robot_id, -1) for s in self.sources], dtype=np.int64)
+
+
+def _check_transform(
+    T_leader_follower: ArrayLike, cov_T: ArrayLike | None
+) -> tuple[FloatArray, FloatArray | None]:
+    T = check_vector(T_leader_follower, (3,), "T_leader_follower")
+    C = None if cov_T is None else check_covariance(cov_T, 3, "cov_T")
+    return T, C
+
+
+def merge_into(
+    global_map: GlobalMap,
+    follower: LandmarkMap,
+    T_leader_follower: ArrayLike,
+    cov_T: ArrayLike | None = None,
+    config: MergeConfig = MergeConfig(),
+) -> GlobalMap:
+    """Merge one follower map into a global map (eq. 10-13); returns a new :class:`GlobalMap`.
+
+    Args:
+        global_map: the current global map (leader frame).
+        follower: the follower's map in its own frame.
+        T_leader_follower: ``(3,)`` transform from the follower's frame into the leader's.
+        cov_T: ``(3, 3)`` covariance of the transform, or None.
+        config: duplicate detection and covariance inflation.
+
+    Raises:
+        InputError: bad shapes, NaN/inf, non-PSD ``cov_T``.
+        MergeError: the follower's robot already contributes to ``global_map`` (merging it again
+            would count its evidence twice; use :class:`MapMerger` to replace a follower map).
+    """
+    if not isinstance(global_map, GlobalMap):
+        raise InputError(f"global_map: expected GlobalMap, got {type(global_map).__name__}")
+    check_map(follower, "follower")
+    if not isinstance(config, MergeConfig):
+        raise InputError(f"config: expected MergeConfig, got {type(config).__name__}")
+    T, C = _check_transform(T_leader_follower, cov_T)
+    rid = follower.robot_id
+    if rid == global_map.leader_id or rid in global_map.robots:
+        raise MergeError(
+            f"follower: robot {rid} already contributes to the global map; merging it again would "
+            "count its evidence twice"
+        )
+    g = global_map.map
+    means_f = transform_points(T, follower.means)
+    covs_f = transformed_covariances(
+        T, follower.means, follower.covs, C if config.inflate_transform_uncertainty else None
+    )
+    pairs, _ = associate_landmarks(g.means, g.covs, g.signatures, means_f, covs_f,
+                                   follower.signatures, config.association)
+    means = g.means.copy()
+    covs = g.covs.copy()
+    sigs = g.signatures.copy()
+    counts = g.counts.copy()
+    sources = [dict(s) for s in global_map.sources]
+    if pairs.shape[0]:
+        gi, fj = pairs[:, 0], pairs[:, 1]
+        means[gi], covs[gi] = kalman_fuse(g.means[gi], g.covs[gi], means_f[fj], covs_f[fj])
+        wg = g.counts[gi].astype(float)[:, None]
+        wf = follower.counts[fj].astype(float)[:, None]
+        tot = np.where(wg + wf > 0, wg + wf, 1.0)
+        w_g = np.where(wg + wf > 0, wg / tot, 0.5)
+        sigs[gi] = w_g * g.signatures[gi] + (1.0 - w_g) * follower.signatures[fj]
+        counts[gi] = g.counts[gi] + follower.counts[fj]
+        for a, b in zip(gi.tolist(), fj.tolist(), strict=True):
+            sources[a][rid] = int(follower.ids[b])
+    new = np.ones(len(follower), bool)
+    new[pairs[:, 1]] = False
+    nn = int(new.sum())
+    merged = LandmarkMap(
+        ids=np.arange(len(g) + nn, dtype=np.int64),
+        means=np.concatenate([means, means_f[new]]),
+        covs=np.concatenate([covs, covs_f[new]]),
+        signatures=np.concatenate([sigs, follower.signatures[new]]),
+        counts=np.concatenate([counts, follower.counts[new]]),
+        robot_id=g.robot_id,
+    )
+    sources.extend({rid: int(i)} for i in follower.ids[new])
+    return GlobalMap(map=merged, sources=tuple(sources), leader_id=global_map.leader_id)
+
+
+@dataclass(frozen=True, eq=False)
+class FollowerEntry:
+    """A follower's latest map and the latest transform into the leader's frame.
+
+    Attributes:
+        map: the follower's map (its own frame).
+        T_leader_follower: ``(3,)`` transform.
+        cov_T: ``(3, 3)`` covariance of the transform or None.
+    """
+
+    map: LandmarkMap
+    T_leader_follower: FloatArray
+    cov_T: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        check_map(self.map, "follower")
+        T, C = _check_transform(self.T_leader_follower, self.cov_T)
+        object.__setattr__(self, "T_leader_follower", T)
+        object.__setattr__(self, "cov_T", C)
+
+
+def merge_maps(
+    leader: LandmarkMap,
+    followers: Mapping[int, FollowerEntry],
+    config: MergeConfig = MergeConfig(),
+) -> GlobalMap:
+    """The global map: the leader's map combined with every follower's entry, by robot id.
+
+    Args:
+        leader: the leader's map (defines the frame).
+        followers: ``robot_id -> FollowerEntry``; merged in increasing robot id.
+        config: merging settings.
+
+    Raises:
+        InputError: a key differs from its map's ``robot_id`` or equals the leader's id.
+    """
+    check_map(leader, "leader")
+    gm = GlobalMap.from_leader(leader)
+    for rid in sorted(followers):
+        entry = followers[rid]
+        if not isinstance(entry, FollowerEntry):
+            raise InputError(
+                f"followers[{rid}]: expected FollowerEntry, got {type(entry).__name__}"
+            )
+        if entry.map.robot_id != rid:
+            raise InputError(f"followers[{rid}]: map has robot_id {entry.map.robot_id}")
+        if rid == leader.robot_id:
+            raise InputError(f"followers[{rid}]: robot {rid} is the leader")
+        gm = merge_into(gm, entry.map, entry.T_leader_follower, entry.cov_T, config)
+    return gm

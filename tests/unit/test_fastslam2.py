@@ -1,0 +1,275 @@
+"""FastSLAM 2.0: the vectorised filter against a plain per-particle reference, resampling,
+map combination, growth of storage and input checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mrslam.errors import InputError
+from mrslam.maps import combined_map, max_weight_map
+from mrslam.slam import FastSlam2, FilterNoise, ParticleSet, systematic_resample
+from mrslam.slam.models import H_m, H_x, h
+
+NOISE = FilterNoise(np.diag([0.3**2, math.radians(3) ** 2]),
+                    np.diag([0.1**2, math.radians(1) ** 2]), 4.0)
+
+
+def wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def gauss_logpdf(v, S):
+    return float(-0.5 * v @ np.linalg.solve(S, v) - 0.5 * np.log(np.linalg.det(2 * np.pi * S)))
+
+
+class ReferenceFastSlam2:
+    """Plain per-particle FastSLAM 2.0 (known association), Bailey's structure, dict landmarks."""
+
+    def __init__(self, M, noise, rng, relinearise):
+        self.M, self.noise, self.rng, self.relin = M, noise, rng, relinearise
+        self.particles = [{"x": np.zeros(3), "P": np.eye(3) * 1e-12, "w": 1.0 / M, "lm": {}}
+                          for _ in range(M)]
+
+    def predict(self, V, G, dt):
+        WB = self.noise.wheelbase_m
+        for p in self.particles:
+            x = p["x"]
+            a = G + x[2]
+            Fx = np.array([[1, 0, -V * dt * np.sin(a)], [0, 1, V * dt * np.cos(a)], [0, 0, 1]])
+            Fu = np.array([[dt * np.cos(a), -V * dt * np.sin(a)],
+                           [dt * np.sin(a), V * dt * np.cos(a)],
+                           [dt * np.sin(G) / WB, V * dt * np.cos(G) / WB]])
+            p["P"] = Fx @ p["P"] @ Fx.T + Fu @ self.noise.motion_cov @ Fu.T
+            p["x"] = np.array([x[0] + V * dt * np.cos(a), x[1] + V * dt * np.sin(a),
+                               wrap(x[2] + V * dt * np.sin(G) / WB)])
+
+    def update(self, z, ids):
+        R = self.noise.range_bearing_cov
+        eps = self.rng.standard_normal((self.M, 3))
+        for m, p in enumerate(self.particles):
+            x0, P0 = p["x"].copy(), p["P"].copy()
+            x, P = x0.copy(), P0.copy()
+            known = [k for k, i in enumerate(ids) if i in p["lm"]]
+            for k in known:  # sequential EKF update of the pose, one landmark at a time
+                mu, Pf = p["lm"][ids[k]]
+                lin = x if self.relin else x0
+                Hx, Hm = H_x(lin, mu), H_m(lin, mu)
+                Sf = Hm @ Pf @ Hm.T + R
+                S = Hx @ P @ Hx.T + Sf
+                K = P @ Hx.T @ np.linalg.inv(S)
+                v = z[k] - h(lin, mu) - (Hx @ (x - lin) if not self.relin else 0.0)
+                v[1] = wrap(v[1])
+                x = x + K @ v
+                P = P - K @ Hx @ P
+            P = 0.5 * (P + P.T)
+            L = np.linalg.cholesky(P + np.eye(3) * 1e-12)
+            xs = x + L @ eps[m]
+            xs[2] = wrap(xs[2])
+            like = 0.0
+            for k in known:
+                mu, Pf = p["lm"][ids[k]]
+                Hm = H_m(xs, mu)
+                S = Hm @ Pf @ Hm.T + R
+                v = z[k] - h(xs, mu)
+                v[1] = wrap(v[1])
+                like += gauss_logpdf(v, S)
+                W = Pf @ Hm.T @ np.linalg.inv(S)
+                p["lm"][ids[k]] = (mu + W @ v, Pf - W @ S @ W.T)
+            d0 = xs - x0
+            d0[2] = wrap(d0[2])
+            dq = xs - x
+            dq[2] = wrap(dq[2])
+            prior = gauss_logpdf(d0, P0 + np.eye(3) * 1e-12)
+            prop = gauss_logpdf(dq, P + np.eye(3) * 1e-12)
+            p["w"] *= np.exp(like + prior - prop)
+            p["x"], p["P"] = xs, np.eye(3) * 1e-12
+            for k, i in enumerate(ids):
+                if i not in p["lm"]:
+                    r, b = z[k]
+                    a = b + xs[2]
+                    Gz = np.array([[np.cos(a), -r * np.sin(a)], [np.sin(a), r * np.cos(a)]])
+                    p["lm"][i] = (xs[:2] + r * np.array([np.cos(a), np.sin(a)]), Gz @ R @ Gz.T)
+        w = np.array([p["w"] for p in self.particles])
+        w /= w.sum()
+        for p, wi in zip(self.particles, w, strict=True):
+            p["w"] = wi
+        if 1.0 / np.sum(w**2) < 0.75 * self.M:
+            c = np.cumsum(w)
+            c[-1] = 1.0
+            pos = (self.rng.random() + np.arange(self.M)) / self.M
+            idx = np.searchsorted(c, pos, side="right")
+            self.particles = [{"x": self.particles[i]["x"].copy(),
+                               "P": self.particles[i]["P"].copy(), "w": 1.0 / self.M,
+                               "lm": {k: (a.copy(), b.copy())
+                                      for k, (a, b) in self.particles[i]["lm"].items()}}
+                              for i in idx]
+
+
+def _scenario(seed=3, steps=120):
+    rng = np.random.default_rng(seed)
+    lm = rng.uniform(-20, 20, size=(8, 2)) + [10, 0]
+    pose = np.zeros(3)
+    out = []
+    for t in range(steps):
+        V, G = 3.0, 0.15 * np.sin(t / 15)
+        a = G + pose[2]
+        pose = np.array([pose[0] + V * 0.025 * np.cos(a), pose[1] + V * 0.025 * np.sin(a),
+                         wrap(pose[2] + V * 0.025 * np.sin(G) / 4.0)])
+        Vn, Gn = V + 0.3 * rng.standard_normal(), G + math.radians(3) * rng.standard_normal()
+        scan = None
+        if t % 4 == 3:
+            zz = h(pose, lm)
+            vis = np.flatnonzero(zz[:, 0] < 25)
+            z = zz[vis] + rng.standard_normal((vis.size, 2)) * [0.1, math.radians(1)]
+            scan = (z, vis)
+        out.append((Vn, Gn, scan))
+    return out
+
+
+@pytest.mark.parametrize("relinearise", [False, True])
+def test_vectorised_filter_agrees_with_per_particle_reference(relinearise):
+    M = 12
+    fast = FastSlam2(M, NOISE, np.random.default_rng(7), relinearise=relinearise)
+    ref = ReferenceFastSlam2(M, NOISE, np.random.default_rng(7), relinearise)
+    for V, G, scan in _scenario():
+        fast.predict(V, G, 0.025)
+        ref.predict(V, G, 0.025)
+        if scan is not None:
+            z, ids = scan
+            fast.update(z, np.zeros((len(ids), 2)), ids)
+            ref.update(z, list(ids))
+    ps = fast.particles
+    np.testing.assert_allclose(ps.pose, [p["x"] for p in ref.particles], atol=1e-8)
+    np.testing.assert_allclose(ps.weights, [p["w"] for p in ref.particles], rtol=1e-6,
+                               atol=1e-10)
+    for m, p in enumerate(ref.particles):
+        for slot in range(ps.n_lm[m]):
+            mu, P = p["lm"][int(ps.lm_id[m, slot])]
+            np.testing.assert_allclose(ps.lm_mean[m, slot], mu, atol=1e-8)
+            np.testing.assert_allclose(ps.lm_cov[m, slot], P, atol=1e-10)
+        assert ps.n_lm[m] == len(p["lm"])
+
+
+def test_batch_and_relinearised_proposals_are_close():
+    runs = {}
+    for relin in (False, True):
+        f = FastSlam2(50, NOISE, np.random.default_rng(1), relinearise=relin)
+        for V, G, scan in _scenario(seed=5, steps=200):
+            f.predict(V, G, 0.025)
+            if scan is not None:
+                f.update(scan[0], np.zeros((len(scan[1]), 2)), scan[1])
+        runs[relin] = f.pose_estimate()[0]
+    assert np.linalg.norm(runs[False][:2] - runs[True][:2]) < 0.05
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(0.0, 10.0), min_size=1, max_size=200), st.integers(0, 2**31))
+def test_systematic_resample_keeps_index_range(ws, seed):
+    w = np.array(ws)
+    if w.sum() == 0:
+        w[0] = 1.0
+    idx = systematic_resample(w, np.random.default_rng(seed))
+    assert idx.shape == w.shape
+    assert idx.min() >= 0 and idx.max() < w.size
+    assert np.all(np.diff(idx) >= 0)
+    assert np.all(w[idx] > 0)  # a zero-weight particle is never chosen
+    # each particle is copied floor(M w) or ceil(M w) times
+    counts = np.bincount(idx, minlength=w.size)
+    expected = w / w.sum() * w.size
+    assert np.all(counts >= np.floor(expected) - 1) and np.all(counts <= np.ceil(expected) + 1)
+
+
+def test_resampling_copies_landmarks_and_normalises_weights():
+    f = FastSlam2(30, NOISE, np.random.default_rng(2))
+    for V, G, scan in _scenario(steps=200):
+        f.predict(V, G, 0.025)
+        if scan is not None:
+            f.update(scan[0], np.zeros((len(scan[1]), 2)), scan[1])
+    assert f.n_resamples > 0
+    ps = f.particles
+    assert abs(ps.weights.sum() - 1.0) < 1e-12
+    before = ps.lm_mean[1].copy()
+    ps.lm_mean[0] += 100.0  # no two particles share landmark storage
+    np.testing.assert_array_equal(ps.lm_mean[1], before)
+    assert not np.shares_memory(ps.lm_mean, f.particles.copy().lm_mean)
+
+
+def test_landmark_storage_grows_without_known_count():
+    f = FastSlam2(5, NOISE, np.random.default_rng(0))
+    assert f.particles.capacity == 16
+    for k in range(40):
+        f.predict(1.0, 0.0, 0.1)
+        f.update(np.array([[10.0 + 0.1 * k, 0.01 * k]]), np.array([[0.5, 1.0]]), np.array([k]))
+    assert f.particles.capacity >= 40
+    assert np.all(f.particles.n_lm == 40)
+    m = max_weight_map(f.particles)
+    np.testing.assert_array_equal(m.ids, np.arange(40))
+
+
+def test_combined_maps_of_identical_particles_equal_each_particle():
+    rng = np.random.default_rng(4)
+    ps = ParticleSet.create(6, capacity=4)
+    mu = rng.normal(size=(4, 2))
+    A = rng.normal(size=(4, 2, 2))
+    P = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(2)
+    ps.lm_mean[:] = mu
+    ps.lm_cov[:] = P
+    ps.lm_sig[:] = [0.5, 1.0]
+    ps.lm_count[:] = 3
+    ps.lm_id[:] = [4, 1, 7, 2]
+    ps.n_lm[:] = 4
+    ps.log_w = np.log(rng.dirichlet(np.ones(6)))
+    order = np.argsort([4, 1, 7, 2])
+    mw = max_weight_map(ps)
+    mm = combined_map(ps, "moment_matched")
+    np.testing.assert_allclose(mw.means, mu[order])
+    np.testing.assert_allclose(mm.means, mu[order])
+    np.testing.assert_allclose(mm.covs, P[order], atol=1e-12)
+    np.testing.assert_array_equal(mm.ids, [1, 2, 4, 7])
+    # the paper's eq. 15 shrinks identical covariances by sum(w^2)
+    wp = combined_map(ps, "weighted")
+    np.testing.assert_allclose(wp.covs, P[order] * np.sum(ps.weights**2), atol=1e-12)
+
+
+def test_moment_matched_covariance_includes_spread():
+    ps = ParticleSet.create(2, capacity=1)
+    ps.lm_mean[:, 0] = [[0.0, 0.0], [2.0, 0.0]]
+    ps.lm_cov[:, 0] = np.eye(2) * 0.1
+    ps.lm_id[:, 0] = 0
+    ps.n_lm[:] = 1
+    ps.lm_count[:] = 1
+    m = combined_map(ps, "moment_matched")
+    np.testing.assert_allclose(m.means[0], [1.0, 0.0])
+    np.testing.assert_allclose(m.covs[0], [[1.1, 0.0], [0.0, 0.1]])
+
+
+def test_unknown_association_matches_and_augments():
+    f = FastSlam2(20, NOISE, np.random.default_rng(0), association="unknown")
+    lm = np.array([[10.0, 0.0], [10.0, 8.0]])
+    pose = np.zeros(3)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        f.predict(0.0, 0.0, 0.1)
+        z = h(pose, lm) + rng.standard_normal((2, 2)) * [0.1, math.radians(1)]
+        f.update(z, np.zeros((2, 2)))
+    assert np.all(f.particles.n_lm == 2)
+    m = max_weight_map(f.particles)
+    np.testing.assert_allclose(np.sort(m.means[:, 1]), [0.0, 8.0], atol=0.2)
+    assert np.all(m.counts >= 27)  # an observation between the gates is ignored, not mapped
+
+
+def test_bad_inputs_are_clear_errors():
+    with pytest.raises(InputError, match="association"):
+        FastSlam2(10, NOISE, np.random.default_rng(0), association="maybe")
+    f = FastSlam2(10, NOISE, np.random.default_rng(0))
+    with pytest.raises(InputError, match="NaN"):
+        f.update(np.array([[np.nan, 0.0]]), None, np.array([0]))
+    with pytest.raises(InputError, match="ids"):
+        f.update(np.array([[1.0, 0.0]]), None, None)
+    with pytest.raises(InputError):
+        systematic_resample(np.array([0.0, 0.0]), np.random.default_rng(0))
