@@ -1,0 +1,125 @@
+"""Run every benchmark and write BENCHMARKS.md (``make bench``)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+from bench_fastslam import markdown  # noqa: E402
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = ""
+    try:
+        kb = int(Path("/proc/meminfo").read_text().split()[1])
+        mem = f", {kb / 2**20:.0f} GiB RAM"
+    except (OSError, ValueError, IndexError):
+        pass
+    return (f"{cpu}, {os.cpu_count()} cores{mem}; Python {platform.python_version()}, "
+            f"NumPy {np.__version__}, {platform.system()} {platform.release()}")
+
+
+def accuracy_rows() -> list[dict[str, object]]:
+    from mrslam.experiments.simulate import run_robot
+    from mrslam.io.scenario import load_scenario
+    from mrslam.sim.scenario import simulate_robot
+
+    rows = []
+    for cfg in ("webmap.toml", "uniform200.toml"):
+        for assoc in ("known", "unknown"):
+            vals = []
+            for seed in range(5):
+                scn = load_scenario(REPO / "configs" / cfg,
+                                    {"seed": seed, "filter": {"association": assoc}})
+                vals.append(run_robot(scn, simulate_robot(scn, 1)).metrics())
+            rows.append({
+                "scenario": cfg, "association": assoc, "seeds": 5,
+                "pose_rmse_m (mean ± sd)": f"{np.mean([v['pose_rmse_m'] for v in vals]):.2f} ± "
+                                           f"{np.std([v['pose_rmse_m'] for v in vals]):.2f}",
+                "landmark_rmse_m": f"{np.mean([v['landmark_rmse_m'] for v in vals]):.2f} ± "
+                                   f"{np.std([v['landmark_rmse_m'] for v in vals]):.2f}",
+                "landmarks seen": f"{np.mean([v['landmarks_seen'] for v in vals]):.1f}",
+                "duplicated": f"{np.mean([v['landmarks_duplicated'] for v in vals]):.1f}",
+                "missing": f"{np.mean([v['landmarks_missing'] for v in vals]):.1f}",
+            })
+    return rows
+
+
+def consistency_section(seeds: int) -> str:
+    from mrslam.experiments.consistency import run_consistency
+
+    out = REPO / "docs" / "figures"
+    res = run_consistency(REPO / "configs" / "webmap.toml", ["known", "unknown"], seeds)
+    from mrslam.io.results import save_figure
+    from mrslam.viz.figures import nees_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    save_figure(nees_figure(res.times_s, res.curves, res.band, seeds,
+                            f"webmap: mean pose NEES, {seeds} runs, M = 100"),
+                out / "nees_webmap.png")
+    s = res.summary()
+    lines = [f"`mrslam experiment consistency configs/webmap.toml --seeds {seeds}`; band "
+             f"[{res.band[0]:.2f}, {res.band[1]:.2f}] (two-sided 95%, 3 dof x {seeds} runs).", "",
+             "| association | inside the band until [s] | scans inside | pose RMSE [m] | "
+             "landmarks duplicated |", "|---|---|---|---|---|"]
+    for mode, v in s["modes"].items():  # type: ignore[union-attr]
+        lines.append(f"| {mode} | {v['inside_until_s']:.1f} | {100 * v['fraction_inside']:.0f}% | "
+                     f"{v['pose_rmse_m_mean']:.2f} | {v['landmarks_duplicated_mean']:.1f} |")
+    lines += ["", "![NEES](docs/figures/nees_webmap.png)"]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default=str(REPO / "BENCHMARKS.md"))
+    ap.add_argument("--seeds", type=int, default=20)
+    args = ap.parse_args()
+    t0 = time.time()
+    sections = []
+    import bench_fastslam
+
+    sections.append("## FastSLAM 2.0 speed and memory\n\n" + markdown(bench_fastslam.run()))
+    for mod, title in (("bench_align", "Alignment and merging"),
+                       ("bench_planning", "Path planning")):
+        if (HERE / f"{mod}.py").exists():
+            m = importlib.import_module(mod)
+            sections.append(f"## {title}\n\n" + markdown(m.run()))
+    sections.append("## Accuracy (pose and landmark RMSE)\n\n" + markdown(accuracy_rows()))
+    sections.append("## Consistency (pose NEES)\n\n" + consistency_section(args.seeds))
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
+                             capture_output=True, text=True).stdout.strip()
+    except OSError:
+        rev = "?"
+    head = ["# Benchmarks", "",
+            f"- Machine: {machine()}",
+            "- Command: `make bench` (`python benchmarks/run_all.py`)",
+            f"- Commit: {rev}; written {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+            f"took {time.time() - t0:.0f} s", ""]
+    Path(args.out).write_text("\n".join(head) + "\n" + "\n\n".join(sections) + "\n")
+    print(json.dumps({"written": args.out}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""The command line as a user calls it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from mrslam.cli import app
+
+runner = CliRunner()
+
+SMALL = """
+name = "small"
+seed = 3
+[world]
+landmarks_csv = "bailey/example_smallmap_lm.csv"
+[[robots]]
+id = 1
+route_csv = "bailey/example_smallmap_wp.csv"
+[[robots]]
+id = 2
+start_xy_m = [5.0, -3.0]
+start_heading_deg = 30.0
+route_csv = "bailey/example_smallmap_wp.csv"
+[sim]
+loops = 1
+[filter]
+particles = 20
+"""
+
+
+def test_simulate_writes_the_result_folder(data_dir, tmp_path):
+    scn = tmp_path / "small.toml"
+    scn.write_text(SMALL)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["simulate", str(scn), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    for name in ("config.json", "run.json", "metrics.json", "ground_truth.json", "robot_1.png",
+                 "robot_2.png", "robot_1/trajectory_true.csv", "robot_1/trajectory_est.csv",
+                 "robot_1/map.json", "robot_2/map.npz"):
+        assert (out / name).is_file(), name
+    m = json.loads((out / "metrics.json").read_text())
+    for rid in ("1", "2"):
+        r = m["robots"][rid]
+        for key in ("pose_rmse_m", "landmark_rmse_m", "nees_mean", "control_steps",
+                    "observation_steps", "wall_s"):
+            assert key in r
+        assert r["control_steps"] > 0 and r["landmark_rmse_m"] < 5.0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["filter"]["particles"] == 20 and cfg["vehicle"]["speed_mps"] == 3.0
+    from mrslam.io.results import read_map
+
+    mp = read_map(out / "robot_2" / "map.npz")
+    assert mp == read_map(out / "robot_2" / "map.json")  # the two files agree
+    assert mp.robot_id == 2 and len(mp) > 0
+
+
+def test_bad_scenario_is_one_line_and_exit_1(tmp_path):
+    scn = tmp_path / "bad.toml"
+    scn.write_text(SMALL.replace("particles = 20", "particles = -4"))
+    res = subprocess.run([sys.executable, "-m", "mrslam.cli", "simulate", str(scn), "--out",
+                          str(tmp_path / "o")], capture_output=True, text=True)
+    assert res.returncode == 1
+    err = res.stderr.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err
+    assert str(scn) in err and "filter.particles" in err
+
+
+def test_missing_file_and_unknown_option(tmp_path):
+    res = runner.invoke(app, ["simulate", str(tmp_path / "nope.toml")])
+    assert res.exit_code == 1
+    assert "cannot read scenario file" in res.output
+    res = runner.invoke(app, ["simulate", "x.toml", "--association", "psychic"])
+    assert res.exit_code == 1
+
+
+def test_help_lists_commands():
+    res = runner.invoke(app, ["--help"])
+    assert res.exit_code == 0
+    assert "simulate" in res.output and "experiment" in res.output
+
+
+def test_package_is_importable_without_cli_or_plotting():
+    code = ("import sys, mrslam.slam, mrslam.sim.scenario, mrslam.maps; "
+            "assert 'matplotlib' not in sys.modules and 'typer' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_configs_are_valid(configs_dir: Path, data_dir):
+    from mrslam.io.scenario import load_scenario
+
+    for p in sorted(configs_dir.glob("*.toml")):
+        load_scenario(p)
