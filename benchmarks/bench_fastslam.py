@@ -101,7 +101,8 @@ def step_workload(M: int, n_landmarks: int = 8, fov_all_around: bool = True,
         t += time.perf_counter() - t0
     ms = 1e3 * t / steps
     return {"workload": f"{n_landmarks} landmarks, {association}, M={M}",
-            "particles": M, "landmarks": n_landmarks, "obs_per_step": round(float(np.mean(n_obs)), 1),
+            "particles": M, "landmarks": n_landmarks,
+            "obs_per_step": round(float(np.mean(n_obs)), 1),
             "ms_per_step": round(ms, 3), "steps_per_s": round(1e3 / ms, 1),
             "peak_mem_mb": round(peak / 2**20, 2)}
 

@@ -133,7 +133,8 @@ def consistency(
                       f"{res.scenario}: mean pose NEES, {seeds} runs")
     save_figure(fig, out / "nees.png")
     close(fig)
-    for mode, s in res.summary()["modes"].items():  # type: ignore[union-attr]
+    modes_summary: dict[str, dict[str, float]] = res.summary()["modes"]  # type: ignore[assignment]
+    for mode, s in modes_summary.items():
         typer.echo(f"{mode}: inside the band until {s['inside_until_s']:.1f} s "
                    f"({100 * s['fraction_inside']:.0f}% of scans inside)")
     typer.echo(f"results in {out}/ (nees.png, consistency.json)")

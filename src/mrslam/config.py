@@ -155,7 +155,8 @@ class GeneratorConfig(_Model):
         if self.bounds_m is not None:
             x0, x1, y0, y1 = self.bounds_m
             if not (x1 > x0 and y1 > y0):
-                raise ValueError("bounds_m must be [xmin, xmax, ymin, ymax] with xmax > xmin, ymax > ymin")
+                raise ValueError(
+                    "bounds_m must be [xmin, xmax, ymin, ymax] with xmax > xmin, ymax > ymin")
         if self.path_m is not None and len(self.path_m) < 2:
             raise ValueError("path_m needs at least two points")
         return self

@@ -64,7 +64,10 @@ def transform_points(T_a_b: ArrayLike, points_b: ArrayLike) -> FloatArray:
 
 
 def transform_covariances(T_a_b: ArrayLike, covs_b: ArrayLike) -> FloatArray:
-    """Rotate 2x2 covariances from frame ``b`` into frame ``a``: ``R Sigma R^T`` (eq. 11 corrected)."""
+    """Rotate 2x2 covariances from frame ``b`` into frame ``a``: ``R Sigma R^T``.
+
+    This is eq. 11 corrected (NOTES.md): the printed ``T^T Sigma T`` rotates the wrong way.
+    """
     t = np.asarray(T_a_b, dtype=float)
     R = rot(t[..., 2])
     C = np.asarray(covs_b, dtype=float)

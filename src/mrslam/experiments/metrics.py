@@ -77,6 +77,6 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
         n_seen=len(seen),
         n_matched=len(uniq),
         n_duplicates=int(np.sum(counts - 1)),
-        n_missing=int(len(np.setdiff1d(seen, uniq))),
+        n_missing=len(np.setdiff1d(seen, uniq)),
         nees_mean=float(np.mean(nees)),
     )

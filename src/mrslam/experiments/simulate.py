@@ -37,17 +37,18 @@ class RobotResult:
 
     @property
     def true_pose(self) -> FloatArray:
-        return self.log.true_pose_local
+        return np.asarray(self.log.true_pose_local, dtype=np.float64)
 
     @property
     def scan_times_s(self) -> FloatArray:
-        return self.log.obs_steps * self.log.dt_s
+        return np.asarray(self.log.obs_steps * self.log.dt_s, dtype=np.float64)
 
     def metrics(self) -> dict[str, float | int]:
         s = self.map_score
         return {
             "pose_rmse_m": self.pose_rmse_m,
-            "final_pose_error_m": float(np.hypot(*(self.est_pose[-1, :2] - self.true_pose[-1, :2]))),
+            "final_pose_error_m": float(
+                np.hypot(*(self.est_pose[-1, :2] - self.true_pose[-1, :2]))),
             "landmark_rmse_m": s.rmse_m,
             "landmark_nees_mean": s.nees_mean,
             "nees_mean": float(np.mean(self.nees)) if self.nees.size else float("nan"),

@@ -51,7 +51,8 @@ def load_config(path: str | Path) -> ScenarioConfig:
     try:
         raw = p.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"cannot read scenario file ({exc.strerror or exc})", source=str(p)) from None
+        raise ConfigError(f"cannot read scenario file ({exc.strerror or exc})",
+                          source=str(p)) from None
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -82,7 +83,7 @@ def scenario_from_config(config: ScenarioConfig, base: Path | None = None,
             table = read_landmarks_csv(lp)
         except DataError as exc:
             raise ConfigError(str(exc), source=source, field="world.landmarks_csv") from None
-    routes = {}
+    routes: dict[int, Any] = {}
     for i, r in enumerate(config.robots):
         if r.route_csv is not None:
             field = f"robots[{i}].route_csv"

@@ -65,7 +65,7 @@ def combined_map(ps: ParticleMaps, method: CombineMethod = "moment_matched", rob
     if method not in ("weighted", "moment_matched"):
         raise InputError(f"unknown map combination method {method!r}")
     w = ps.weights
-    M, C = ps.lm_id.shape
+    C = ps.lm_id.shape[1]
     used = np.arange(C)[None, :] < ps.n_lm[:, None]
     rows, slots = np.nonzero(used)
     if rows.size == 0:

@@ -69,10 +69,10 @@ def observe_robot(pose_self: FloatArray, pose_other: FloatArray, sensor: InterRo
     dx = float(pose_other[0] - pose_self[0])
     dy = float(pose_other[1] - pose_self[1])
     rho = float(np.hypot(dx, dy))
-    bearing = float(_wrap(np.arctan2(dy, dx) - pose_self[2]))
+    bearing = float(_wrap(np.array(np.arctan2(dy, dx) - pose_self[2])))
     if rho > sensor.max_range_m or abs(bearing) > 0.5 * sensor.fov_rad + 1e-12:
         return None
     if noise:
         rho += float(rng.standard_normal()) * sensor.sigma_range_m
-        bearing = float(_wrap(bearing + float(rng.standard_normal()) * sensor.sigma_bearing_rad))
+        bearing = float(_wrap(np.array(bearing + rng.standard_normal() * sensor.sigma_bearing_rad)))
     return np.array([rho, bearing])

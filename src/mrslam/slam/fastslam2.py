@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -189,7 +190,7 @@ class _Matches:
         return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
                                                                   and self.valid.any())
 
-    def gather(self, arr: FloatArray) -> FloatArray:
+    def gather(self, arr: NDArray[Any]) -> NDArray[Any]:
         """``arr[m, slot]`` for every particle and match: ``(M, K, ...)``."""
         if self.uniform:
             return arr[:, self.slots]
@@ -474,7 +475,6 @@ class FastSlam2:
         if K == 0:
             return StepInfo(0, 0, 0, False, effective_sample_size(ps.weights))
         A = self._associate(z, id_arr)
-        R = self.noise.range_bearing_cov
 
         # --- proposal: EKF update of each particle's pose by the re-observed landmarks
         xv0 = ps.pose

@@ -9,14 +9,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.maps import LandmarkMap
-from mrslam.viz.style import COLORS, RC, covariance_ellipses
+from mrslam.viz.style import COLORS, covariance_ellipses, robot_color, style
 
 
 def robot_map_figure(robot_id: int, true_xy: NDArray[np.float64], est_map: LandmarkMap,
                      true_path: NDArray[np.float64], est_path: NDArray[np.float64],
                      title: str | None = None) -> Any:
     """True and estimated landmarks (2-sigma ellipses) and paths, in the robot's frame."""
-    with plt.rc_context(RC):
+    with style():
         fig, ax = plt.subplots(figsize=(6.0, 5.0))
         ax.plot(true_path[:, 0], true_path[:, 1], color=COLORS["truth"], lw=0.8,
                 label="true path")
@@ -43,13 +43,13 @@ def robot_map_figure(robot_id: int, true_xy: NDArray[np.float64], est_map: Landm
 def nees_figure(times_s: NDArray[np.float64], curves: dict[str, NDArray[np.float64]],
                 band: tuple[float, float], runs: int, title: str) -> Any:
     """Mean pose NEES over time against the two-sided 95% chi-square band (log y)."""
-    with plt.rc_context(RC):
+    with style():
         fig, ax = plt.subplots(figsize=(6.5, 3.8))
         ax.axhspan(band[0], band[1], color=COLORS["band"], alpha=0.5,
                    label=f"95% band ({runs} runs, 3 dof)")
         ax.axhline(3.0, color="k", lw=0.6, ls=":")
         for i, (name, y) in enumerate(curves.items()):
-            ax.plot(times_s, y, lw=0.9, color=COLORS["robot"][i], label=name)  # type: ignore[index]
+            ax.plot(times_s, y, lw=0.9, color=robot_color(i), label=name)
         ax.set_yscale("log")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("mean pose NEES")

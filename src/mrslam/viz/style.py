@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Ellipse  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Ellipse
+from numpy.typing import NDArray
 
-RC = {
+RC: dict[str, Any] = {
     "font.family": "serif",
     "font.size": 9,
     "axes.titlesize": 10,
@@ -37,8 +37,13 @@ COLORS = {
 }
 
 
+def style() -> Any:
+    """Context manager applying the mrslam figure style."""
+    return plt.rc_context(cast(Any, RC))
+
+
 def figure(width_in: float = 6.0, height_in: float = 4.5, **kw: Any) -> tuple[Any, Any]:
-    with plt.rc_context(RC):
+    with style():
         fig, ax = plt.subplots(figsize=(width_in, height_in), **kw)
     return fig, ax
 
