@@ -48,6 +48,7 @@ from typing import Annotated
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
+from scipy.ndimage import label
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
@@ -445,8 +446,6 @@ def separated_by_grid(discs: Discs, start: FloatArray, goal: FloatArray,
     nothing.) Returns ``"goal"`` or ``"start"`` (the side not connected to the grid border,
     i.e. the enclosed one), or ``None``.
     """
-    from scipy.ndimage import label
-
     c, r = discs.centres, discs.radii
     lo = np.minimum(np.min(c - r[:, None], axis=0), np.minimum(start, goal))
     hi = np.maximum(np.max(c + r[:, None], axis=0), np.maximum(start, goal))

@@ -1,0 +1,118 @@
+"""Planning benchmark: both planners on random maps of 35, 200 and 1,000 landmarks.
+
+Maps keep a constant landmark density (one per ``SPACING_M**2``) inside a square; widths are
+uniform in 0.2-2 m, position covariances random with standard deviations 0.05-0.5 m. The true
+world is the map perturbed by its own covariances, so each row also reports collisions with the
+true landmarks. Start and goal sit near opposite corners, outside every inflated disc.
+
+Run: ``python benchmarks/bench_planning.py`` (prints a Markdown table).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.planning import (
+    PaperPlanner,
+    TangentPlanner,
+    UnreachableGoalError,
+    evaluate_path,
+    landmark_discs,
+)
+
+SIZES = (35, 200, 1000)
+SEEDS = (0, 1, 2)
+SPACING_M = 8.0
+ROBOT_RADIUS_M = 0.5
+TARGET_S = {35: 0.05, 200: 1.0, 1000: 10.0}
+
+
+def random_world(n: int, seed: int) -> tuple[LandmarkMap, np.ndarray, np.ndarray, tuple, tuple]:
+    """A map of ``n`` landmarks, its true positions and widths, a start pose and a goal."""
+    rng = np.random.default_rng(seed)
+    side = SPACING_M * math.sqrt(n)
+    means = rng.uniform(0.0, side, size=(n, 2))
+    widths = rng.uniform(0.2, 2.0, size=n)
+    std = rng.uniform(0.05, 0.5, size=(n, 2))
+    ang = rng.uniform(0.0, math.pi, size=n)
+    c, s = np.cos(ang), np.sin(ang)
+    R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    covs = R @ (std[:, :, None] ** 2 * np.eye(2)) @ np.swapaxes(R, -1, -2)
+    noise = np.einsum("nij,nj->ni", np.linalg.cholesky(covs), rng.standard_normal((n, 2)))
+    true_pos = means + noise
+    lm = LandmarkMap(
+        ids=np.arange(n, dtype=np.int64), means=means, covs=covs,
+        signatures=np.stack([widths, rng.uniform(0.0, 3.0, n)], 1),
+        counts=np.ones(n, np.int64),
+    )
+    start = (0.03 * side, 0.03 * side, math.pi / 4.0)  # facing the goal
+    goal = (0.97 * side, 0.97 * side)
+    # keep start and goal outside the inflated discs (drop the few landmarks on top of them)
+    discs = landmark_discs(lm, ROBOT_RADIUS_M, 3.0)
+    gap_s = np.hypot(*(discs.centres - start[:2]).T) - discs.radii
+    gap_g = np.hypot(*(discs.centres - np.asarray(goal)).T) - discs.radii
+    keep = (gap_s > 0.5) & (gap_g > 0.5)
+    return lm.subset(keep), true_pos[keep], widths[keep], start, goal
+
+
+def run() -> list[dict]:
+    """One row per (planner, map size, seed)."""
+    rows: list[dict] = []
+    for n in SIZES:
+        for seed in SEEDS:
+            lm, true_pos, true_w, start, goal = random_world(n, seed)
+            for planner in (TangentPlanner(), PaperPlanner()):
+                t0 = time.perf_counter()
+                try:
+                    path = planner.plan(lm, start, goal)
+                except UnreachableGoalError as exc:
+                    rows.append({"planner": planner.name, "landmarks": len(lm), "seed": seed,
+                                 "planning_time_s": time.perf_counter() - t0,
+                                 "reason": str(exc)})
+                    continue
+                ev = evaluate_path(path, true_pos, true_w, ROBOT_RADIUS_M)
+                rows.append({
+                    "planner": planner.name,
+                    "landmarks": len(lm),
+                    "seed": seed,
+                    "planning_time_s": path.planning_time_s,
+                    "total_time_s": time.perf_counter() - t0,
+                    "planned_length_m": path.planned_length_m,
+                    "length_m": path.length_m,
+                    "clearance_m": path.clearance_m,
+                    "true_clearance_m": ev.min_clearance_m,
+                    "true_collisions": ev.collisions,
+                    "max_deviation_m": path.max_deviation_m,
+                    "reached": path.reached,
+                    "reason": path.reason,
+                })
+    return rows
+
+
+def _table(rows: list[dict]) -> str:
+    cols = ["planner", "landmarks", "seed", "planning_time_s", "total_time_s",
+            "planned_length_m", "length_m", "clearance_m", "true_clearance_m",
+            "true_collisions", "max_deviation_m", "reached"]
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        cells = []
+        for c in cols:
+            v = r.get(c, "")
+            cells.append(f"{v:.3f}" if isinstance(v, float) else str(v))
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    rows = run()
+    print(_table(rows))
+    for r in rows:
+        if r["planner"] == "tangent":
+            size = min(TARGET_S, key=lambda k: abs(k - r["landmarks"]))
+            ok = r["planning_time_s"] < TARGET_S[size]
+            print(f"tangent n={r['landmarks']} seed={r['seed']}: {r['planning_time_s']:.3f} s "
+                  f"({'within' if ok else 'OVER'} target); {r['reason']}")
