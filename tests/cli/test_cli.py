@@ -23,8 +23,8 @@ id = 1
 route_csv = "bailey/example_smallmap_wp.csv"
 [[robots]]
 id = 2
-start_xy_m = [5.0, -3.0]
-start_heading_deg = 30.0
+start_xy_m = [-4.0, 2.0]
+start_heading_deg = 0.0
 route_csv = "bailey/example_smallmap_wp.csv"
 [sim]
 loops = 1

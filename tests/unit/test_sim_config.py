@@ -132,3 +132,14 @@ waypoints_m = [[0, 5]]
     z = observe_robot(np.zeros(3), np.array([3.0, 4.0, 0.0]), InterRobotSensorConfig(),
                       np.random.default_rng(0), noise=False)
     np.testing.assert_allclose(z, [5.0, math.atan2(4, 3)])
+
+
+def test_unreachable_waypoint_is_a_clear_error(tmp_path):
+    # a waypoint 3 m to the side is inside the 8 m turning circle: Bailey's follower would
+    # circle it forever
+    p = _write(tmp_path, GOOD.replace("waypoints_m = [[40, 0], [0, 0]]",
+                                      "waypoints_m = [[0.0, 3.0]]"))
+    from mrslam.errors import InputError
+
+    with pytest.raises(InputError, match=r"robot 1: cannot reach waypoint 0 .*circling"):
+        simulate_robot(load_scenario(p), 1)

@@ -7,6 +7,7 @@ frames has a known true transform ``T_i_j`` for evaluation.
 
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import dataclass, field
 
@@ -182,11 +183,26 @@ def simulate_robot(scenario: Scenario, robot_id: int) -> RobotLog:
     obs_steps: list[int] = []
     scans: list[LandmarkObservations] = []
     V = veh.speed_mps
+    # Bailey's follower circles forever around a waypoint inside its turning circle: give up
+    # with a clear error once the robot has driven far more than the waypoint needs
+    turn_radius_m = veh.wheelbase_m / math.sin(veh.max_steer_rad)
+    leg_start, leg_index = 0, follower.index
+    leg_budget_m = _leg_budget(pose, follower, turn_radius_m)
     t = 0
     while t < cfg.sim.max_steps:
         G = follower.step(pose, dt)
         if follower.done:
             break
+        if follower.index != leg_index:
+            leg_start, leg_index = t, follower.index
+            leg_budget_m = _leg_budget(pose, follower, turn_radius_m)
+        elif (t - leg_start) * V * dt > leg_budget_m:
+            wx, wy = follower.waypoints_m[follower.index]
+            raise InputError(
+                f"robot {robot_id}: cannot reach waypoint {follower.index} at ({wx:.1f}, {wy:.1f})"
+                f" m; it keeps circling (minimum turning radius {turn_radius_m:.1f} m, waypoint "
+                f"radius {cfg.sim.at_waypoint_m} m). Move the waypoint, the start pose or raise "
+                "sim.at_waypoint_m")
         pose = predict_true(pose, V, G, veh.wheelbase_m, dt)
         poses.append(pose)
         ctrl_true.append((V, G))
@@ -206,6 +222,14 @@ def simulate_robot(scenario: Scenario, robot_id: int) -> RobotLog:
         obs_steps=np.asarray(obs_steps, dtype=np.int64),
         scans=tuple(scans),
     )
+
+
+def _leg_budget(pose: tuple[float, float, float], follower: WaypointFollower,
+                turn_radius_m: float) -> float:
+    """Distance [m] within which a reachable waypoint is reached: the straight line plus two
+    full turning circles, twice over."""
+    wx, wy = follower.waypoints_m[max(follower.index, 0)]
+    return 2.0 * (math.hypot(wx - pose[0], wy - pose[1]) + 4.0 * math.pi * turn_radius_m) + 10.0
 
 
 def simulate(scenario: Scenario) -> SimulationLog:
