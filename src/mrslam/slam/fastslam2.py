@@ -98,6 +98,42 @@ def _obs_jacobians(
     return zhat, Hx, Hm
 
 
+def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
+                R: FloatArray) -> tuple[FloatArray, FloatArray, tuple[FloatArray, ...],
+                                        tuple[FloatArray, ...], tuple[FloatArray, ...]]:
+    """Innovations and the landmark part of their covariance, entrywise over ``(M, K)``.
+
+    Args:
+        pose: ``(M, 3)`` linearisation poses; mu ``(M, K, 2)``, P ``(M, K, 2, 2)`` landmarks;
+            z ``(K, 2)`` observations; R the sensor covariance.
+
+    Returns:
+        ``v0, v1`` (range and wrapped bearing innovations), ``H_m`` entries ``(a, b, c, e)`` with
+        ``H_m = [[a, b], [c, e]]`` (and ``H_x = [[-a, -b, 0], [-c, -e, -1]]``), ``P H_m^T``
+        entries ``(q00, q01, q10, q11)`` and ``Sf = H_m P H_m^T + R`` entries ``(s00, s01, s11)``.
+    """
+    x = pose[:, None, :]
+    dx = mu[..., 0] - x[..., 0]
+    dy = mu[..., 1] - x[..., 1]
+    d2 = dx * dx + dy * dy
+    d = np.sqrt(d2)
+    v0 = z[None, :, 0] - d
+    v1 = _wrap(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
+    a_ = dx / d
+    b_ = dy / d
+    c_ = -dy / d2
+    e_ = dx / d2
+    l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
+    q00 = l00 * a_ + l01 * b_
+    q01 = l00 * c_ + l01 * e_
+    q10 = l01 * a_ + l11 * b_
+    q11 = l01 * c_ + l11 * e_
+    s00 = a_ * q00 + b_ * q10 + R[0, 0]
+    s01 = a_ * q01 + b_ * q11 + R[0, 1]
+    s11 = c_ * q01 + e_ * q11 + R[1, 1]
+    return v0, v1, (a_, b_, c_, e_), (q00, q01, q10, q11), (s00, s01, s11)
+
+
 Sym3 = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
 
@@ -554,26 +590,8 @@ class FastSlam2:
         mu = matches.gather(ps.lm_mean)
         P = matches.gather(ps.lm_cov)
         R = self.noise.range_bearing_cov
-        x = ps.pose[:, None, :]
-        dx = mu[..., 0] - x[..., 0]
-        dy = mu[..., 1] - x[..., 1]
-        d2 = dx * dx + dy * dy
-        d = np.sqrt(d2)
-        v0 = z[None, :, 0] - d
-        v1 = _wrap(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
         # H_m = [[a, b], [c, e]];  H_x = [[-a, -b, 0], [-c, -e, -1]]
-        a_ = dx / d
-        b_ = dy / d
-        c_ = -dy / d2
-        e_ = dx / d2
-        l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
-        t00 = a_ * l00 + b_ * l01
-        t01 = a_ * l01 + b_ * l11
-        t10 = c_ * l00 + e_ * l01
-        t11 = c_ * l01 + e_ * l11
-        s00 = t00 * a_ + t01 * b_ + R[0, 0]
-        s01 = t00 * c_ + t01 * e_ + R[0, 1]
-        s11 = t10 * c_ + t11 * e_ + R[1, 1]
+        v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = _innovation(ps.pose, mu, P, z, R)
         det = s00 * s11 - s01 * s01
         # zero weight for observations a particle does not match
         w = 1.0 / det if matches.valid is None else matches.valid / det
@@ -648,26 +666,8 @@ class FastSlam2:
         z = matches.z
         mu = matches.gather(ps.lm_mean)
         P = matches.gather(ps.lm_cov)
-        x = xs[:, None, :]
-        dx = mu[..., 0] - x[..., 0]
-        dy = mu[..., 1] - x[..., 1]
-        d2 = dx * dx + dy * dy
-        d = np.sqrt(d2)
-        v0 = z[None, :, 0] - d
-        v1 = _wrap(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
-        a_ = dx / d
-        b_ = dy / d
-        c_ = -dy / d2
-        e_ = dx / d2
+        v0, v1, _, (q00, q01, q10, q11), (s00, s01, s11) = _innovation(xs, mu, P, z, R)
         l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
-        # P H_m^T (2x2): columns for range and bearing rows of H_m
-        q00 = l00 * a_ + l01 * b_
-        q01 = l00 * c_ + l01 * e_
-        q10 = l01 * a_ + l11 * b_
-        q11 = l01 * c_ + l11 * e_
-        s00 = a_ * q00 + b_ * q10 + R[0, 0]
-        s01 = a_ * q01 + b_ * q11 + R[0, 1]
-        s11 = c_ * q01 + e_ * q11 + R[1, 1]
         det = s00 * s11 - s01 * s01
         i00 = s11 / det
         i01 = -s01 / det
