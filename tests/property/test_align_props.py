@@ -38,8 +38,8 @@ def point_error(T_est, T_true, points) -> float:
 
 def _pair(seed, n_shared, frac_self, frac_other, T, sigma):
     rng = np.random.default_rng(seed)
-    n_self = int(round(frac_self * n_shared))
-    n_other = int(round(frac_other * n_shared))
+    n_self = round(frac_self * n_shared)
+    n_other = round(frac_other * n_shared)
     pair = make_map_pair(rng, n_shared, n_self, n_other, T, position_sigma_m=sigma,
                          signature_sigma_m=0.05)
     shared_o = pair.map_other.means[pair.shared[:, 1]]
@@ -52,6 +52,11 @@ def _pair(seed, n_shared, frac_self, frac_other, T, sigma):
 def test_ransac_aligns_a_moved_noisy_map_back(seed, n_shared, frac_self, frac_other, T, sigma):
     _, pair, shared_o = _pair(seed, n_shared, frac_self, frac_other, T, sigma)
     res = ransac_align(pair.map_self, pair.map_other)
+    if n_shared < 5 and not res.success:
+        # the paper's minimum-signature candidates can miss one of only 3-4 shared landmarks
+        # (about 1 % of draws at 3), leaving fewer than min_supports: a clean failure is allowed
+        assert "support" in res.reason and np.all(np.isnan(res.T))
+        return
     assert res.success, res.reason
     # each landmark's noise is sigma in both maps: the fitted transform errs by a fraction of
     # sigma * sqrt(2) at the landmarks; 6 sigma * sqrt(2) bounds it with a wide margin
@@ -78,6 +83,7 @@ def test_fused_aligns_a_moved_noisy_map_back(seed, n_shared, frac_self, frac_oth
                     obs, P, P)
     v = rendezvous_transform(rv)
     ransac = ransac_align(pair.map_self, pair.map_other)
+    # when RANSAC fails, the fused estimate finds its correspondences from the rendezvous prior
     fused = fuse_alignments(pair.map_self, pair.map_other, v, ransac)
     assert fused.success
     assert point_error(fused.T, T_true, shared_o) < 6.0 * sigma * math.sqrt(2.0)

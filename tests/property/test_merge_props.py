@@ -98,9 +98,14 @@ def test_merging_is_idempotent_and_accounts_for_every_landmark(seed, n_shared, n
     for rid, mp in ((leader.robot_id, leader), (follower.robot_id, follower)):
         local = once.local_ids(rid)
         assert sorted(local[local >= 0].tolist()) == sorted(mp.ids.tolist())
-    # with the true transform and small noise, duplicates are the shared landmarks
-    assert n_fused <= n_shared
-    assert n_fused >= n_shared - max(1, n_shared // 5)
+    # with the true transform and small noise, duplicates are (nearly all) the shared landmarks;
+    # ids are true ids here, so a correct fusion joins equal local ids. Distinct landmarks closer
+    # than the 1 m gate with signatures within 0.3 m are occasionally fused at this density.
+    fused = [dict(src) for src, k in zip(once.sources, kinds, strict=True) if k == "fused"]
+    correct = sum(src[leader.robot_id] == src[follower.robot_id] for src in fused)
+    slack = 1 + (n_shared + n_l + n_f) // 10
+    assert correct >= n_shared - slack
+    assert n_fused - correct <= slack
 
 
 @settings(max_examples=30, deadline=None, derandomize=True)

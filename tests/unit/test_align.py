@@ -57,9 +57,11 @@ def make_map(means, sigs=None, sigma=0.05, robot_id=1, ids=None) -> LandmarkMap:
     )
 
 
+ONE_DEG = math.radians(1.0)
+
+
 def rendezvous_for(T_self_other, pose_self, pose_other_world, rng=None, bearing_error_rad=0.0,
-                   sigma_range_m=0.1, sigma_bearing_rad=math.radians(1.0),
-                   pose_cov=None) -> Rendezvous:
+                   sigma_range_m=0.1, sigma_bearing_rad=ONE_DEG, pose_cov=None) -> Rendezvous:
     """A rendezvous in m's frame (= the world here); the other robot's pose goes into m'."""
     obs = observe_rendezvous(pose_self, pose_other_world, sigma_range_m=sigma_range_m,
                              sigma_bearing_rad=sigma_bearing_rad, rng=rng)
@@ -586,3 +588,16 @@ def test_associate_one_to_one_and_gates() -> None:
     sig_b[1] = [3.0, 3.0]
     pairs, _ = associate_landmarks(a, S[:2], sig[:2], b, S, sig_b)
     assert pairs.tolist() == [[0, 0], [1, 2]]
+
+
+def test_gauss_newton_rejects_bad_inputs() -> None:
+    S = np.broadcast_to(0.01 * np.eye(2), (2, 2, 2))
+    p = np.zeros((2, 2))
+    with pytest.raises(InputError, match="means_o: expected shape"):
+        gauss_newton_align(p, S, np.zeros((3, 2)), S, np.zeros(3))
+    with pytest.raises(InputError, match="T0: contains NaN"):
+        gauss_newton_align(p, S, p, S, [0.0, np.nan, 0.0])
+    with pytest.raises(InputError, match="prior_cov: required"):
+        gauss_newton_align(p, S, p, S, np.zeros(3), prior_T=np.zeros(3))
+    with pytest.raises(InputError, match="prior_cov: covariance is not positive semi"):
+        gauss_newton_align(p, S, p, S, np.zeros(3), prior_T=np.zeros(3), prior_cov=-np.eye(3))

@@ -170,7 +170,7 @@ def _team(seed: int):
 
 
 def test_merger_is_idempotent_and_replaces_latest() -> None:
-    leader, p2, p3 = _team(0)
+    leader, p2, _ = _team(0)
     merger = MapMerger(leader)
     once = merger.update_follower(p2.map_other, p2.T_self_other, 1e-4 * np.eye(3))
     twice = merger.update_follower(p2.map_other, p2.T_self_other, 1e-4 * np.eye(3))

@@ -39,6 +39,7 @@ from mrslam.align.rendezvous import (
 )
 from mrslam.align.result import AlignmentMethod, AlignmentResult
 from mrslam.align.select import Selection, SelectionConfig, align_maps, choose_method
+from mrslam.align.synthetic import MapPair, make_map_pair
 
 __all__ = [
     "Z_FIELDS",
@@ -49,6 +50,7 @@ __all__ = [
     "ConsistencyConfig",
     "FusionConfig",
     "GaussNewtonSolution",
+    "MapPair",
     "OverlapConfig",
     "RansacConfig",
     "Rendezvous",
@@ -63,6 +65,7 @@ __all__ = [
     "count_overlap",
     "fuse_alignments",
     "gauss_newton_align",
+    "make_map_pair",
     "observe_rendezvous",
     "overlap_true",
     "pair_hypotheses",

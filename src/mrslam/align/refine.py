@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.align._checks import check_covariance, check_vector
 from mrslam.errors import InputError
 from mrslam.geometry import rot, wrap_angle
 
@@ -143,19 +144,24 @@ def gauss_newton_align(
     Returns:
         The solution; with fewer than two correspondences and no prior the information is singular
         and ``cov`` holds ``inf`` on the diagonal.
+
+    Raises:
+        InputError: mismatched shapes, NaN/inf, or a prior covariance that is not PSD.
     """
-    p_m = np.asarray(means_m, dtype=float).reshape(-1, 2)
-    S_m = np.asarray(covs_m, dtype=float).reshape(-1, 2, 2)
-    p_o = np.asarray(means_o, dtype=float).reshape(-1, 2)
-    S_o = np.asarray(covs_o, dtype=float).reshape(-1, 2, 2)
-    T = np.array(T0, dtype=float).reshape(3)
+    p_m = np.asarray(means_m, dtype=float)
+    k = p_m.shape[0] if p_m.ndim else 0
+    p_m = check_vector(p_m, (k, 2), "means_m")
+    S_m = check_vector(covs_m, (k, 2, 2), "covs_m")
+    p_o = check_vector(means_o, (k, 2), "means_o")
+    S_o = check_vector(covs_o, (k, 2, 2), "covs_o")
+    T = np.array(check_vector(T0, (3,), "T0"))
     info_prior: FloatArray = np.zeros((3, 3))
     Tp = np.zeros(3)
     if prior_T is not None:
         if prior_cov is None:
             raise InputError("prior_cov: required when prior_T is given")
-        Tp = np.asarray(prior_T, dtype=float).reshape(3)
-        P = np.asarray(prior_cov, dtype=float).reshape(3, 3) + PRIOR_JITTER * np.eye(3)
+        Tp = check_vector(prior_T, (3,), "prior_T")
+        P = check_covariance(prior_cov, 3, "prior_cov") + PRIOR_JITTER * np.eye(3)
         info_prior = np.asarray(np.linalg.inv(P), dtype=np.float64)
     n_iter = 0
     H = info_prior.copy()
