@@ -19,7 +19,7 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
 	touch $(VENV)/.installed $@
 
 run: $(VENV)/.installed
-	$(BIN)/mrslam simulate configs/webmap.toml --out $(OUT)/webmap
+	$(BIN)/mrslam run configs/two_robots.toml --out $(OUT)/two_robots
 
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -n 2 -q

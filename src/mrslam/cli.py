@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -93,6 +93,124 @@ def simulate(
             f"{m['landmark_rmse_m']:.2f} m, {m['landmarks_estimated']} landmarks "
             f"({m['landmarks_seen']} seen), {m['control_steps']} steps in {m['wall_s']:.2f} s")
     typer.echo(f"results in {out}/ (metrics.json, robot_<id>.png)")
+
+
+def _progress_bar() -> Any:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                    TextColumn("{task.completed}/{task.total} steps"), TimeRemainingColumn(),
+                    transient=True)
+
+
+def _overrides(seed: int | None, particles: int | None, association: str | None
+               ) -> dict[str, object]:
+    overrides: dict[str, object] = {}
+    if seed is not None:
+        overrides["seed"] = seed
+    flt: dict[str, object] = {}
+    if particles is not None:
+        flt["particles"] = particles
+    if association is not None:
+        flt["association"] = association
+    if flt:
+        overrides["filter"] = flt
+    return overrides
+
+
+@app.command()
+def run(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML) with several robots.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder.")] = Path("results/run"),
+    seed: Annotated[int | None, typer.Option(help="Override the scenario's seed.")] = None,
+    particles: Annotated[int | None, typer.Option(help="Override the particle count.")] = None,
+    association: Annotated[str | None, typer.Option(
+        help="Override data association: known or unknown.")] = None,
+    strategy: Annotated[str | None, typer.Option(
+        help="Alignment: paper (Fig. 3 selector) or fused.")] = None,
+    animate: Annotated[Path | None, typer.Option(help="Write an animation (GIF).")] = None,
+    rerun: Annotated[Path | None, typer.Option(
+        help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
+) -> None:
+    """Run a leader/follower mission: rendezvous, alignment, merging, the global map."""
+    from mrslam.io.folders import write_mission
+    from mrslam.io.scenario import load_scenario
+    from mrslam.sim.scenario import simulate as simulate_truth
+    from mrslam.team import run_mission
+
+    overrides = _overrides(seed, particles, association)
+    if strategy is not None:
+        overrides["team"] = {"strategy": strategy}
+    try:
+        scn = load_scenario(scenario, overrides)
+        sim = simulate_truth(scn)
+        recorders = []
+        if animate is not None:
+            from mrslam.viz.animation import MissionAnimation
+
+            recorders.append(MissionAnimation(animate))
+        if rerun is not None:
+            from mrslam.viz.rerun_log import RerunRecorder
+
+            recorders.append(RerunRecorder(rerun))
+        total = max(log.n_steps for log in sim.robots.values())
+        with _progress_bar() as bar:
+            task = bar.add_task(f"mission {scn.config.name}", total=total)
+            def observe(res: Any, step: int) -> None:
+                for r in recorders:
+                    r.observe(res, step)
+
+            result = run_mission(scn, sim, lambda n: bar.advance(task, n),
+                                 on_step=observe if recorders else None)
+        write_mission(out, result, _command())
+        _mission_figures(out, result)
+        for r in recorders:
+            r.close(result)
+    except MrSlamError as exc:
+        _fail(exc)
+    for rv in result.rendezvous:
+        typer.echo(f"rendezvous {rv.index + 1} at {rv.time_s:.1f} s, robot {rv.follower_id} -> "
+                   f"{result.leader_id}: no_overlap = {rv.overlap} (true {rv.overlap_true}); "
+                   f"map alignment using {rv.method.replace('_', ' ')}")
+        if rv.success:
+            for row in rv.T_matrix:
+                typer.echo("    [" + "  ".join(f"{v:9.4f}" for v in row) + " ]")
+            e = rv.error
+            typer.echo(f"    error vs truth: dx {e[0]:.3f} m, dy {e[1]:.3f} m, "
+                       f"dtheta {e[2]:.4f} rad")
+        else:
+            typer.echo(f"    no transform: {rv.reason}")
+    gm = result.global_map_error()
+    typer.echo(f"global map: {gm.get('landmarks', 0)} landmarks, RMS error "
+               f"{gm.get('landmark_rmse_m', float('nan')):.3f} m vs truth")
+    typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)")
+
+
+def _mission_figures(out: Path, result: Any) -> None:
+    from mrslam.io.results import save_figure
+    from mrslam.viz.figures import global_map_figure
+    from mrslam.viz.style import close
+
+    true_xy = result.sim.landmarks_in_frame(result.leader_id)
+    robots = sorted(result.runners)
+    true_paths = {r: result.true_path_in_leader_frame(r) for r in robots}
+    for rv in result.rendezvous:
+        paths = {result.leader_id: result.runners[result.leader_id].est_pose[:rv.step + 1]}
+        fig = global_map_figure(
+            rv.global_map, true_xy, paths,
+            {r: p[:rv.step + 1] for r, p in true_paths.items()},
+            title=(f"After rendezvous {rv.index + 1} ({rv.time_s:.0f} s, robot "
+                   f"{rv.follower_id}): overlap {rv.overlap}, {rv.method.replace('_', ' ')}"),
+            robots=robots)
+        save_figure(fig, out / f"global_map_rendezvous_{rv.index + 1}.png")
+        close(fig)
+    paths = {r: p for r in robots
+             if (p := result.estimated_path_in_leader_frame(r)) is not None}
+    fig = global_map_figure(result.global_map, true_xy, paths, true_paths,
+                            title=f"{result.scenario.config.name}: final global map",
+                            robots=robots)
+    save_figure(fig, out / "global_map.png")
+    close(fig)
 
 
 @experiment_app.command("consistency")

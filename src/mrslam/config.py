@@ -207,6 +207,32 @@ class MapCombineConfig(_Model):
     method: Literal["max_weight", "weighted", "moment_matched"] = "max_weight"
 
 
+class TeamConfig(_Model):
+    """The leader/follower mission: rendezvous, alignment (section III, VI) and merging (IV).
+
+    The thresholds keep the paper's names in their descriptions: ``th0`` signature distance of
+    a candidate correspondence, ``th1`` the geometric constraint, ``th2`` the support distance,
+    ``thr`` the overlap that selects data association.
+    """
+
+    leader_id: Annotated[int, Field(ge=1)] = 1
+    strategy: Literal["paper", "fused"] = "paper"
+    overlap_threshold: Annotated[int, Field(ge=0)] = 10
+    overlap_signature_threshold_m: Pos = 0.15
+    overlap_components: Literal["width_z", "width"] = "width_z"
+    signature_threshold_m: Pos = 1.0
+    geometric_threshold: Pos = 0.8
+    geometric_constraint: Literal["distance", "squared"] = "distance"
+    support_threshold_m: Pos = 1.0
+    candidates: Literal["min", "within"] = "min"
+    merge_gate: Literal["euclidean", "mahalanobis"] = "euclidean"
+    merge_distance_m: Pos = 1.0
+    merge_signature_threshold_m: Pos = 0.3
+    inflate_transform_uncertainty: bool = True
+    #: two robots must have been out of each other's sight this long before they meet again
+    rendezvous_gap_s: NonNeg = 10.0
+
+
 class ScenarioConfig(_Model):
     """A whole scenario: world, robots, vehicle, sensors, filter and the seed."""
 
@@ -220,12 +246,15 @@ class ScenarioConfig(_Model):
     inter_robot: InterRobotSensorConfig = InterRobotSensorConfig()
     filter: FilterConfig = FilterConfig()
     map: MapCombineConfig = MapCombineConfig()
+    team: TeamConfig = TeamConfig()
 
     @model_validator(mode="after")
     def _unique_ids(self) -> ScenarioConfig:
         ids = [r.id for r in self.robots]
         if len(set(ids)) != len(ids):
             raise ValueError(f"robot ids must be unique, got {ids}")
+        if len(ids) > 1 and self.team.leader_id not in ids:
+            raise ValueError(f"team.leader_id {self.team.leader_id} is not a robot id ({ids})")
         return self
 
     def vehicle_for(self, robot: RobotConfig) -> VehicleConfig:

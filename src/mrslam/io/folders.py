@@ -9,18 +9,26 @@ DIR/
   robot_<id>/
     trajectory_true.csv, trajectory_est.csv   t [s], x [m], y [m], theta [rad] (robot frame)
     map.json, map.npz                          the robot's estimated map (robot frame)
-  robot_<id>.png       one figure per robot
+  robot_<id>.png       one figure per robot (mrslam simulate)
+  rendezvous.json      per rendezvous: overlap, method, transform, covariance, error (mrslam run)
+  global_map.json/.npz the merged map with each landmark's sources (mrslam run)
+  global_map.png, global_map_rendezvous_<k>.png   figures like the paper's Fig. 5, 6, 8, 9
 ```
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mrslam.experiments.simulate import SimulationResult
-from mrslam.io.results import run_record, write_csv, write_json, write_map
+from mrslam.io.results import map_to_dict, run_record, write_csv, write_json, write_map, write_npz
+from mrslam.merge import GlobalMap
+from mrslam.sim.scenario import SimulationLog
+from mrslam.team import MissionResult
 
 
 def write_config(out: Path, config_dump: dict[str, object], command: str) -> None:
@@ -28,26 +36,68 @@ def write_config(out: Path, config_dump: dict[str, object], command: str) -> Non
     write_json(out / "run.json", run_record(config_dump, command))
 
 
-def write_ground_truth(out: Path, result: SimulationResult) -> None:
-    w = result.scenario.world
+def write_ground_truth(out: Path, sim: SimulationLog) -> None:
+    w = sim.scenario.world
     write_json(out / "ground_truth.json", {
         "frame": "world",
         "landmarks": {"ids": w.ids, "xy_m": w.xy, "z_m": w.z, "width_m": w.width},
         "robots": {str(r): {"start_pose_world": log.start_pose_world.tolist()}
-                   for r, log in result.sim.robots.items()},
+                   for r, log in sim.robots.items()},
     })
+
+
+def write_trajectories(d: Path, dt_s: float, true_pose: NDArray[np.float64],
+                       est_pose: NDArray[np.float64]) -> None:
+    t = np.arange(est_pose.shape[0]) * dt_s
+    cols = ["t_s", "x_m", "y_m", "theta_rad"]
+    write_csv(d / "trajectory_true.csv", cols, np.column_stack([t, true_pose]))
+    write_csv(d / "trajectory_est.csv", cols, np.column_stack([t, est_pose]))
+
+
+def global_map_to_dict(gm: GlobalMap) -> dict[str, Any]:
+    d = map_to_dict(gm.map)
+    d["schema"] = "mrslam.global_map/1"
+    d["leader_id"] = gm.leader_id
+    d["sources"] = [{str(k): int(v) for k, v in s.items()} for s in gm.sources]
+    d["kinds"] = list(gm.kinds())
+    return d
+
+
+def write_global_map(path_stem: Path, gm: GlobalMap) -> None:
+    """``<stem>.json`` (with the sources of each landmark) and ``<stem>.npz``."""
+    write_json(path_stem.with_suffix(".json"), global_map_to_dict(gm))
+    robots = sorted({r for s in gm.sources for r in s})
+    src = np.array([[s.get(r, -1) for r in robots] for s in gm.sources],
+                   dtype=np.int64).reshape(len(gm), len(robots))
+    m = gm.map
+    write_npz(path_stem.with_suffix(".npz"), ids=m.ids, means=m.means, covs=m.covs,
+              signatures=m.signatures, counts=m.counts, robot_id=np.array(m.robot_id),
+              source_robots=np.array(robots, dtype=np.int64), sources=src)
+
+
+def write_mission(out: Path, result: MissionResult, command: str) -> None:
+    """Everything ``mrslam run`` writes except the figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_config(out, result.scenario.config.model_dump(mode="json"), command)
+    write_ground_truth(out, result.sim)
+    for rid, runner in result.runners.items():
+        d = out / f"robot_{rid}"
+        write_trajectories(d, result.sim.robots[rid].dt_s, result.sim.robots[rid].true_pose_local,
+                           runner.est_pose)
+        write_map(d / "map", result.robot_map(rid))
+    write_json(out / "rendezvous.json", [rv.to_dict() for rv in result.rendezvous])
+    assert result.global_map is not None
+    write_global_map(out / "global_map", result.global_map)
+    write_json(out / "metrics.json", result.metrics())
 
 
 def write_simulation(out: Path, result: SimulationResult, command: str) -> None:
     """Everything ``mrslam simulate`` writes except the figures."""
     out.mkdir(parents=True, exist_ok=True)
     write_config(out, result.scenario.config.model_dump(mode="json"), command)
-    write_ground_truth(out, result)
+    write_ground_truth(out, result.sim)
     for rid, rr in result.robots.items():
         d = out / f"robot_{rid}"
-        t = np.arange(rr.est_pose.shape[0]) * rr.log.dt_s
-        cols = ["t_s", "x_m", "y_m", "theta_rad"]
-        write_csv(d / "trajectory_true.csv", cols, np.column_stack([t, rr.true_pose]))
-        write_csv(d / "trajectory_est.csv", cols, np.column_stack([t, rr.est_pose]))
+        write_trajectories(d, rr.log.dt_s, rr.true_pose, rr.est_pose)
         write_map(d / "map", rr.map)
     write_json(out / "metrics.json", result.metrics())

@@ -165,6 +165,11 @@ def _sym3_inv(p: Sym3) -> Sym3:
             (a * d - b * b) / det)
 
 
+def _sym3_det(p: Sym3) -> FloatArray:
+    a, b, c, d, e, f = p
+    return np.asarray(a * (d * f - e * e) + b * (c * e - b * f) + c * (b * e - c * d))
+
+
 def _chol3(P: FloatArray) -> Sym3:
     """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise."""
     a, b, c, d, e, f = _sym3(P)
@@ -366,6 +371,11 @@ class FastSlam2:
             relinearised at the updated pose (a Python loop over the observations of a scan);
             by default all re-observed landmarks update the pose at once, linearised at the
             predicted pose, which equals the sequential EKF updates with that linearisation.
+        weighting: ``"sampled"`` (Bailey's ``fastslam2_sim``): ``w *= p(z | x_s) p(x_s) / q(x_s)``
+            at the sampled pose; ``"marginal"`` (Montemerlo's FastSLAM 2.0): ``w *=`` the
+            re-observations' likelihood with the pose marginalised under its prediction,
+            ``N(z; h(x_pred), H_x Pv H_x^T + H_m P H_m^T + R)``, the same expectation with less
+            variance.
     """
 
     n_particles: int
@@ -377,6 +387,7 @@ class FastSlam2:
     gate_augment: float = 25.0
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     relinearise: bool = False
+    weighting: str = "sampled"
     particles: ParticleSet = field(init=False)
     _slot_of_id: dict[int, int] = field(init=False, default_factory=dict)
     _next_tag: int = field(init=False, default=0)
@@ -384,6 +395,8 @@ class FastSlam2:
     n_resamples: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
+        if self.weighting not in ("sampled", "marginal"):
+            raise InputError(f"weighting must be 'sampled' or 'marginal', got {self.weighting!r}")
         if self.association not in ("known", "unknown"):
             raise InputError(f"association must be 'known' or 'unknown', got {self.association!r}")
         if self.n_particles < 1:
@@ -517,11 +530,11 @@ class FastSlam2:
         Pv0 = ps.pose_cov
         matches = _Matches.build(A, z, sig, uniform=self.association == "known")
         if self.relinearise:
-            xv, Pv = self._proposal_relinearised(A, z)
+            xv, Pv, log_marginal = self._proposal_relinearised(A, z)
         elif matches.empty:
-            xv, Pv = xv0, Pv0
+            xv, Pv, log_marginal = xv0, Pv0, np.zeros(M)
         else:
-            xv, Pv = self._proposal_batch(matches)
+            xv, Pv, log_marginal = self._proposal_batch(matches)
 
         # --- sample from the proposal; log densities of the sample under proposal and prior
         eps = self.rng.standard_normal((M, 3))
@@ -539,12 +552,15 @@ class FastSlam2:
         # --- landmark EKF updates at the sampled pose, and the measurement likelihood
         n_re = int((A >= 0).any(axis=0).sum())
         log_like = np.zeros(M) if matches.empty else self._update_landmarks(matches, xs)
-        if self.association == "unknown":
-            log_like += self._log_p0 * np.sum(A < 0, axis=1)
+        log_p0 = (self._log_p0 * np.sum(A < 0, axis=1) if self.association == "unknown"
+                  else 0.0)
 
         ps.pose = xs
         ps.pose_cov = self._reset_cov(M)
-        lw = ps.log_w + log_like + log_prior - log_q
+        if self.weighting == "marginal":
+            lw = ps.log_w + log_marginal + log_p0
+        else:
+            lw = ps.log_w + log_like + log_prior - log_q + log_p0
         mx = np.max(lw)
         ps.log_w = lw - (mx + math.log(np.sum(np.exp(lw - mx))))
 
@@ -572,7 +588,7 @@ class FastSlam2:
         P[:, 0, 0] = P[:, 1, 1] = P[:, 2, 2] = POSE_RESET_VAR
         return P
 
-    def _proposal_batch(self, matches: _Matches) -> tuple[FloatArray, FloatArray]:
+    def _proposal_batch(self, matches: _Matches) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Pose proposal from all re-observed landmarks, linearised at the predicted pose.
 
         For Jacobians evaluated at the predicted pose, the sequential EKF updates by each
@@ -582,7 +598,9 @@ class FastSlam2:
             Pv^-1 <- Pv^-1 + sum_k H_x,k^T Sf_k^-1 H_x,k
             xv    <- xv + Pv sum_k H_x,k^T Sf_k^-1 v_k,    Sf_k = H_m,k P_k H_m,k^T + R
 
-        which this computes in one pass over all observations at once.
+        which this computes in one pass over all observations at once. It also returns the log
+        of the marginal likelihood ``N(v; 0, H_x Pv H_x^T + blockdiag(Sf))`` of the re-observations
+        given the predicted pose (Woodbury and the determinant lemma on the same quantities).
         """
         ps = self.particles
         xv = ps.pose.copy()
@@ -616,21 +634,39 @@ class FastSlam2:
         g0 = np.sum(B00 * v0 + B10 * v1, axis=1)
         g1 = np.sum(B01 * v0 + B11 * v1, axis=1)
         g2 = np.sum(B02 * v0 + B12 * v1, axis=1)
-        I = _sym3_inv(_sym3(ps.pose_cov))
-        Pn = _sym3_inv((I[0] + J00, I[1] + J01, I[2] + J02, I[3] + J11, I[4] + J12, I[5] + J22))
-        xv[:, 0] += Pn[0] * g0 + Pn[1] * g1 + Pn[2] * g2
-        xv[:, 1] += Pn[1] * g0 + Pn[3] * g1 + Pn[4] * g2
-        xv[:, 2] += Pn[2] * g0 + Pn[4] * g1 + Pn[5] * g2
-        return xv, _sym3_full(Pn)
+        P0 = _sym3(ps.pose_cov)
+        I = _sym3_inv(P0)
+        Lam = (I[0] + J00, I[1] + J01, I[2] + J02, I[3] + J11, I[4] + J12, I[5] + J22)
+        Pn = _sym3_inv(Lam)
+        dx0 = Pn[0] * g0 + Pn[1] * g1 + Pn[2] * g2
+        dx1 = Pn[1] * g0 + Pn[3] * g1 + Pn[4] * g2
+        dx2 = Pn[2] * g0 + Pn[4] * g1 + Pn[5] * g2
+        xv[:, 0] += dx0
+        xv[:, 1] += dx1
+        xv[:, 2] += dx2
+        valid = 1.0 if matches.valid is None else matches.valid
+        quad = np.sum(v0 * (i00 * v0 + i01 * v1) + v1 * (i01 * v0 + i11 * v1), axis=1)
+        quad -= g0 * dx0 + g1 * dx1 + g2 * dx2
+        n_obs = np.sum(np.broadcast_to(valid, det.shape), axis=1)
+        logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0), axis=1)
+                  + np.log(_sym3_det(P0)) + np.log(_sym3_det(Lam)))
+        log_marginal = -0.5 * quad - 0.5 * logdet - n_obs * _LOG_2PI
+        return xv, _sym3_full(Pn), log_marginal
 
-    def _proposal_relinearised(self, A: IntArray, z: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _proposal_relinearised(self, A: IntArray, z: FloatArray
+                               ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Bailey's ``sample_proposal``: one EKF update of the pose per re-observed landmark, in
-        turn, each relinearised at the pose mean the previous one left."""
+        turn, each relinearised at the pose mean the previous one left.
+
+        Also returns the log marginal likelihood of the re-observations, the sum of the
+        innovations' log densities ``N(v_k; 0, S_k)`` along the chain.
+        """
         ps = self.particles
         R = self.noise.range_bearing_cov
         xv = ps.pose.copy()
         Pv = ps.pose_cov.copy()
         rows_all = np.arange(ps.n_particles)
+        log_marginal = np.zeros(ps.n_particles)
         for k in range(A.shape[1]):
             a = A[:, k]
             mask = a >= 0
@@ -646,13 +682,15 @@ class FastSlam2:
             Sf = Hm @ P @ np.swapaxes(Hm, 1, 2) + R
             PHt = Pr @ np.swapaxes(Hx, 1, 2)  # (n, 3, 2)
             S = Hx @ PHt + Sf
-            Sinv, _ = _inv2(S)
+            Sinv, detS = _inv2(S)
             G = PHt @ Sinv  # (n, 3, 2) pose gain
             v = z[k] - zhat
             v[:, 1] = _wrap(v[:, 1])
             xv[rows] = x + (G @ v[:, :, None])[:, :, 0]
             Pv[rows] = Pr - G @ np.swapaxes(PHt, 1, 2)
-        return xv, 0.5 * (Pv + np.swapaxes(Pv, 1, 2))
+            log_marginal[rows] += (-0.5 * np.einsum("ni,nij,nj->n", v, Sinv, v)
+                                   - 0.5 * np.log(detS) - _LOG_2PI)
+        return xv, 0.5 * (Pv + np.swapaxes(Pv, 1, 2)), log_marginal
 
     def _update_landmarks(self, matches: _Matches, xs: FloatArray) -> FloatArray:
         """EKF updates of the associated landmarks at the sampled poses ``xs``.

@@ -57,3 +57,63 @@ def nees_figure(times_s: NDArray[np.float64], curves: dict[str, NDArray[np.float
         ax.legend(loc="upper left")
         fig.tight_layout()
     return fig
+
+
+FOLLOWER_MARKERS = ["o", "^", "D", "v", "P", "X"]
+
+
+def global_map_figure(gm: Any, true_xy: NDArray[np.float64],
+                      paths: dict[int, NDArray[np.float64]],
+                      true_paths: dict[int, NDArray[np.float64]] | None = None,
+                      title: str = "Global map", robots: list[int] | None = None) -> Any:
+    """A merged map like the paper's Fig. 5, 6, 8 and 9.
+
+    Squares: landmarks mapped only by the leader; circles (triangles, diamonds, ... for further
+    followers): only by one follower; hexagrams: fused estimates of landmarks several robots
+    mapped. True landmarks faint, 2-sigma ellipses, the robots' estimated paths in the leader's
+    frame (true paths thin and faint).
+    """
+    from mrslam.viz.style import robot_color
+
+    leader = gm.leader_id
+    robot_ids = robots or sorted({r for s in gm.sources for r in s} | set(paths))
+    followers = [r for r in robot_ids if r != leader]
+    with style():
+        fig, ax = plt.subplots(figsize=(7.0, 5.2))
+        ax.scatter(true_xy[:, 0], true_xy[:, 1], s=14, marker="+", color="0.75", lw=0.7,
+                   label="true landmarks", zorder=1)
+        if true_paths:
+            for rid, p in true_paths.items():
+                ax.plot(p[:, 0], p[:, 1], color=robot_color(robot_ids.index(rid)), lw=0.5,
+                        alpha=0.35, zorder=1)
+        for rid, p in paths.items():
+            ax.plot(p[:, 0], p[:, 1], color=robot_color(robot_ids.index(rid)), lw=0.9,
+                    label=f"robot {rid} path (estimate)", zorder=2)
+            ax.plot(*p[0, :2], marker=">", ms=5, color=robot_color(robot_ids.index(rid)))
+        kinds = gm.kinds()
+        means, covs = gm.map.means, gm.map.covs
+        groups: list[tuple[str, NDArray[np.bool_], str, str]] = []
+        lead = np.array([k == "leader_only" for k in kinds], bool)
+        groups.append((f"robot {leader} only (leader)", lead, "s",
+                       robot_color(robot_ids.index(leader))))
+        for j, rid in enumerate(followers):
+            sel = np.array([k == "follower_only" and rid in s for k, s in
+                            zip(kinds, gm.sources, strict=True)], bool)
+            groups.append((f"robot {rid} only", sel, FOLLOWER_MARKERS[j % len(FOLLOWER_MARKERS)],
+                           robot_color(robot_ids.index(rid))))
+        groups.append(("fused", np.array([k == "fused" for k in kinds], bool), "h",
+                       COLORS["fused"]))
+        for label, sel, marker, color in groups:
+            if not sel.any():
+                continue
+            ax.scatter(means[sel, 0], means[sel, 1], marker=marker, s=28 if marker != "h" else 45,
+                       facecolors="none", edgecolors=color, lw=0.9, label=label, zorder=3)
+            covariance_ellipses(ax, means[sel], covs[sel], 2.0, edgecolor=color, lw=0.5,
+                                alpha=0.8, zorder=3)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel(f"x [m] (robot {leader}'s frame)")
+        ax.set_ylabel("y [m]")
+        ax.set_title(title)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        fig.tight_layout()
+    return fig

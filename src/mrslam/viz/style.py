@@ -28,7 +28,7 @@ RC: dict[str, Any] = {
 }
 
 #: colours per role (colour-blind safe, Okabe-Ito)
-COLORS = {
+COLORS: dict[str, Any] = {
     "truth": "#7f7f7f",
     "estimate": "#0072B2",
     "robot": ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9"],
@@ -49,7 +49,7 @@ def figure(width_in: float = 6.0, height_in: float = 4.5, **kw: Any) -> tuple[An
 
 
 def robot_color(index: int) -> str:
-    colors: list[str] = COLORS["robot"]  # type: ignore[assignment]
+    colors: list[str] = COLORS["robot"]
     return colors[index % len(colors)]
 
 

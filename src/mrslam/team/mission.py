@@ -1,0 +1,409 @@
+"""The leader/follower mission (paper sections III.B and VI).
+
+Every robot runs FastSLAM 2.0 in its own frame, all in lockstep on one clock. A rendezvous
+happens when the leader and a follower come within range of each other's inter-robot sensor
+(after having been apart for at least ``team.rendezvous_gap_s``). The follower sends a
+:class:`FollowerMessage` (its map, its pose estimate with covariance, its observation of the
+leader); the leader counts the overlap, selects the method (Fig. 3), aligns, and rebuilds the
+global map from its own latest map and each follower's latest map under its latest transform
+(:class:`mrslam.merge.MapMerger`), so repeated rendezvous never count evidence twice.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mrslam.align import (
+    AlignmentResult,
+    AssociationConfig,
+    OverlapConfig,
+    RansacConfig,
+    Rendezvous,
+    RendezvousObservation,
+    SelectionConfig,
+    align_maps,
+    fuse_alignments,
+    overlap_true,
+    ransac_align,
+    rendezvous_transform,
+)
+from mrslam.config import ScenarioConfig, TeamConfig
+from mrslam.errors import InputError
+from mrslam.geometry import compose, transform_error
+from mrslam.maps import LandmarkMap, combined_map
+from mrslam.merge import GlobalMap, MapMerger, MergeConfig
+from mrslam.sim.scenario import (
+    InterRobotObservation,
+    Scenario,
+    SimulationLog,
+    rng_for,
+    simulate,
+)
+from mrslam.slam import FastSlam2, RobotRunner, make_filter
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+
+def selection_config(team: TeamConfig) -> SelectionConfig:
+    """The alignment settings of a scenario's ``[team]`` table."""
+    return SelectionConfig(
+        overlap_threshold=team.overlap_threshold,
+        strategy=team.strategy,
+        overlap=OverlapConfig(signature_threshold_m=team.overlap_signature_threshold_m,
+                              components=team.overlap_components),
+        ransac=RansacConfig(signature_threshold_m=team.signature_threshold_m,
+                            geometric_threshold=team.geometric_threshold,
+                            geometric_constraint=team.geometric_constraint,
+                            support_threshold_m=team.support_threshold_m,
+                            candidates=team.candidates),
+    )
+
+
+def merge_config(team: TeamConfig) -> MergeConfig:
+    return MergeConfig(
+        association=AssociationConfig(gate=team.merge_gate,
+                                      distance_threshold_m=team.merge_distance_m,
+                                      signature_threshold_m=team.merge_signature_threshold_m),
+        inflate_transform_uncertainty=team.inflate_transform_uncertainty,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class FollowerMessage:
+    """What a follower sends the leader at a rendezvous (section III.B).
+
+    Attributes:
+        robot_id: the follower.
+        time_s: when it was sent.
+        map: the follower's map in its own frame (means, covariances, signatures, ids).
+        pose: ``(3,)`` the follower's pose estimate in its own frame.
+        pose_cov: ``(3, 3)`` its covariance (the particle spread).
+        z_other_self: ``(2,)`` the follower's (range [m], bearing [rad]) of the leader.
+    """
+
+    robot_id: int
+    time_s: float
+    map: LandmarkMap
+    pose: FloatArray
+    pose_cov: FloatArray
+    z_other_self: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class RendezvousRecord:
+    """One rendezvous as the leader processed it, with its evaluation against the truth."""
+
+    index: int
+    time_s: float
+    step: int
+    follower_id: int
+    overlap: int
+    overlap_true: int
+    decision: str
+    method: str
+    reason: str
+    success: bool
+    T: FloatArray
+    cov: FloatArray
+    T_true: FloatArray
+    alternatives: dict[str, dict[str, object]]
+    global_map: GlobalMap
+    leader_map_size: int
+    follower_map_size: int
+
+    @property
+    def T_matrix(self) -> list[list[float]]:
+        """The transform as the homogeneous 3x3 matrix the paper prints (eq. 1)."""
+        return _matrix(self.T)
+
+    @property
+    def error(self) -> FloatArray:
+        """``(|dx|, |dy|, |dtheta|)`` of the transform used."""
+        return transform_error(self.T, self.T_true)
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "index": self.index,
+            "time_s": self.time_s,
+            "step": self.step,
+            "leader_id": self.global_map.leader_id,
+            "follower_id": self.follower_id,
+            "overlap": self.overlap,
+            "overlap_true": self.overlap_true,
+            "decision": self.decision,
+            "method": self.method,
+            "reason": self.reason,
+            "success": self.success,
+            "T_leader_follower": self.T.tolist(),
+            "T_matrix": _matrix(self.T),
+            "cov_T": self.cov.tolist(),
+            "T_true": self.T_true.tolist(),
+            "error_abs": self.error.tolist(),
+            "alternatives": self.alternatives,
+            "global_map_landmarks": len(self.global_map),
+            "leader_map_landmarks": self.leader_map_size,
+            "follower_map_landmarks": self.follower_map_size,
+        }
+
+
+def _matrix(T: FloatArray) -> list[list[float]]:
+    c, s = float(np.cos(T[2])), float(np.sin(T[2]))
+    return [[c, -s, float(T[0])], [s, c, float(T[1])], [0.0, 0.0, 1.0]]
+
+
+def _alternative(res: AlignmentResult | None, T_true: FloatArray) -> dict[str, object]:
+    if res is None:
+        return {"success": False, "reason": "not available"}
+    out: dict[str, object] = {"success": bool(res.success), "reason": res.reason}
+    if res.success:
+        out["T"] = np.asarray(res.T).tolist()
+        out["error_abs"] = transform_error(res.T, T_true).tolist()
+    return out
+
+
+@dataclass(eq=False)
+class MissionResult:
+    """The whole mission: per-robot runs, every rendezvous and the final global map."""
+
+    scenario: Scenario
+    sim: SimulationLog
+    leader_id: int
+    runners: dict[int, RobotRunner]
+    filters: dict[int, FastSlam2]
+    rendezvous: list[RendezvousRecord] = field(default_factory=list)
+    global_map: GlobalMap | None = None
+    transforms: dict[int, FloatArray] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    def true_ids(self, robot_id: int, local_ids: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The true landmark behind each of robot ``robot_id``'s landmark ids: the id itself
+        under known association, else the landmark whose observation created it."""
+        ids = np.asarray(local_ids, dtype=np.int64)
+        if self.filters[robot_id].tags_are_ids:
+            return ids
+        if robot_id not in self._scan_ids:
+            scans = self.sim.robots[robot_id].scans
+            self._scan_ids[robot_id] = np.concatenate(
+                [sc.ids for sc in scans if len(sc.ids)] or [np.zeros(0, np.int64)])
+        return self._scan_ids[robot_id][ids].astype(np.int64)
+
+    def robot_map(self, robot_id: int) -> LandmarkMap:
+        cfg = self.scenario.config
+        return combined_map(self.filters[robot_id].particles, cfg.map.method, robot_id=robot_id)
+
+    def global_true_ids(self, gm: GlobalMap) -> NDArray[np.int64]:
+        """The true landmark behind each global landmark (from its first source)."""
+        out = np.full(len(gm), -1, np.int64)
+        for i, src in enumerate(gm.sources):
+            rid, local = next(iter(sorted(src.items())))
+            out[i] = self.true_ids(rid, np.array([local]))[0]
+        return out
+
+    _scan_ids: dict[int, NDArray[np.int64]] = field(default_factory=dict)
+
+    def global_map_error(self, gm: GlobalMap | None = None) -> dict[str, float | int]:
+        """RMS error of a global map's landmarks against the truth, in the leader's frame."""
+        gm = self.global_map if gm is None else gm
+        if gm is None or len(gm) == 0:
+            return {"landmarks": 0}
+        tids = self.global_true_ids(gm)
+        true_xy = self.sim.landmarks_in_frame(self.leader_id)
+        ok = tids >= 0
+        d = gm.map.means[ok] - true_xy[tids[ok]]
+        uniq, counts = np.unique(tids[ok], return_counts=True)
+        kinds = gm.kinds()
+        return {
+            "landmarks": len(gm),
+            "landmark_rmse_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
+            "landmark_rmse_x_m": float(np.sqrt(np.mean(d[:, 0] ** 2))),
+            "landmark_rmse_y_m": float(np.sqrt(np.mean(d[:, 1] ** 2))),
+            "true_landmarks_mapped": len(uniq),
+            "duplicates": int(np.sum(counts - 1)),
+            "leader_only": kinds.count("leader_only"),
+            "follower_only": kinds.count("follower_only"),
+            "fused": kinds.count("fused"),
+        }
+
+    def estimated_path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
+        """A robot's estimated path moved into the leader's frame with its latest transform."""
+        est = self.runners[robot_id].est_pose
+        if robot_id == self.leader_id:
+            return est
+        T = self.transforms.get(robot_id)
+        return None if T is None else compose(T, est)
+
+    def true_path_in_leader_frame(self, robot_id: int) -> FloatArray:
+        return compose(self.sim.T_true(self.leader_id, robot_id),
+                       self.sim.robots[robot_id].true_pose_local)
+
+    def metrics(self) -> dict[str, object]:
+        per_robot = {}
+        for rid, runner in self.runners.items():
+            log_r = self.sim.robots[rid]
+            e = runner.est_pose[:, :2] - log_r.true_pose_local[:, :2]
+            per_robot[str(rid)] = {
+                "pose_rmse_m": float(np.sqrt(np.mean(np.sum(e * e, axis=1)))),
+                "control_steps": log_r.n_steps,
+                "landmarks": len(self.robot_map(rid)),
+            }
+        return {
+            "scenario": self.scenario.config.name,
+            "seed": self.scenario.config.seed,
+            "leader_id": self.leader_id,
+            "strategy": self.scenario.config.team.strategy,
+            "rendezvous": len(self.rendezvous),
+            "global_map": self.global_map_error(),
+            "robots": per_robot,
+            "transforms": {str(r): {"T": T.tolist(),
+                                    "T_true": self.sim.T_true(self.leader_id, r).tolist(),
+                                    "error_abs": transform_error(
+                                        T, self.sim.T_true(self.leader_id, r)).tolist()}
+                           for r, T in self.transforms.items()},
+            "wall_s": self.wall_s,
+        }
+
+
+def rendezvous_events(sim: SimulationLog, leader_id: int, gap_s: float
+                      ) -> dict[int, list[tuple[int, InterRobotObservation]]]:
+    """Rendezvous of the leader with each follower, by control step.
+
+    A rendezvous is the first mutual observation of a leader-follower pair after they have not
+    seen each other for ``gap_s`` (or ever). Returns ``step -> [(follower_id, observation)]``.
+    """
+    dt = sim.scenario.config.sim.dt_control_s
+    gap_steps = max(1, round(gap_s / dt))
+    last_seen: dict[int, int] = {}
+    out: dict[int, list[tuple[int, InterRobotObservation]]] = {}
+    for ev in sim.inter_robot:
+        if leader_id not in (ev.robot_i, ev.robot_j):
+            continue
+        other = ev.robot_j if ev.robot_i == leader_id else ev.robot_i
+        prev = last_seen.get(other)
+        last_seen[other] = ev.step
+        if prev is None or ev.step - prev > gap_steps:
+            out.setdefault(ev.step, []).append((other, ev))
+    return out
+
+
+def _observation(ev: InterRobotObservation, leader_id: int, cfg: ScenarioConfig
+                 ) -> tuple[FloatArray, FloatArray, RendezvousObservation]:
+    z_lf, z_fl = (ev.z_ij, ev.z_ji) if ev.robot_i == leader_id else (ev.z_ji, ev.z_ij)
+    s = cfg.inter_robot
+    obs = RendezvousObservation(
+        range_self_other_m=float(z_lf[0]), bearing_self_other_rad=float(z_lf[1]),
+        range_other_self_m=float(z_fl[0]), bearing_other_self_rad=float(z_fl[1]),
+        sigma_range_self_other_m=s.sigma_range_m, sigma_bearing_self_other_rad=s.sigma_bearing_rad,
+        sigma_range_other_self_m=s.sigma_range_m, sigma_bearing_other_self_rad=s.sigma_bearing_rad,
+    )
+    return z_lf, z_fl, obs
+
+
+def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
+                progress: Callable[[int], None] | None = None,
+                on_step: Callable[[MissionResult, int], None] | None = None) -> MissionResult:
+    """Run a leader/follower mission.
+
+    Args:
+        scenario: the resolved scenario (``[team]`` gives the leader and the thresholds).
+        sim: a simulation of it, if already computed.
+        progress: called with the number of control steps done since the last call.
+        on_step: called after every control step (for animations and recordings).
+    """
+    cfg = scenario.config
+    sim = simulate(scenario) if sim is None else sim
+    leader = cfg.team.leader_id
+    if leader not in sim.robots:
+        raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
+    filters = {rid: make_filter(cfg.filter, cfg.vehicle_for(scenario.robot(rid)),
+                                cfg.sensor_for(scenario.robot(rid)),
+                                rng_for(cfg.seed, "filter", rid))
+               for rid in sim.robots}
+    runners = {rid: RobotRunner(log_r, filters[rid]) for rid, log_r in sim.robots.items()}
+    result = MissionResult(scenario=scenario, sim=sim, leader_id=leader, runners=runners,
+                           filters=filters)
+    events = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
+    sel_cfg = selection_config(cfg.team)
+    merger: MapMerger | None = None
+    T_max = max(log_r.n_steps for log_r in sim.robots.values())
+    t0 = time.perf_counter()
+    for step in range(1, T_max + 1):
+        for runner in runners.values():
+            if not runner.done:
+                runner.step()
+        for follower, ev in events.get(step, []):
+            merger = _rendezvous(result, merger, follower, ev, step, sel_cfg)
+        if on_step is not None:
+            on_step(result, step)
+        if progress is not None and step % 500 == 0:
+            progress(500)
+    if progress is not None:
+        progress(T_max % 500)
+    # the final global map: the leader's final map with every follower's latest contribution
+    final_leader = result.robot_map(leader)
+    if merger is None:
+        merger = MapMerger(final_leader, merge_config(cfg.team))
+    result.global_map = merger.update_leader(final_leader)
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
+                ev: InterRobotObservation, step: int, sel_cfg: SelectionConfig) -> MapMerger:
+    cfg = result.scenario.config
+    leader = result.leader_id
+    dt = cfg.sim.dt_control_s
+    _, z_fl, obs = _observation(ev, leader, cfg)
+    f_slam = result.filters[follower]
+    f_pose, f_cov = f_slam.pose_estimate()
+    msg = FollowerMessage(robot_id=follower, time_s=step * dt, map=result.robot_map(follower),
+                          pose=f_pose, pose_cov=f_cov, z_other_self=z_fl)
+    l_pose, l_cov = result.filters[leader].pose_estimate()
+    leader_map = result.robot_map(leader)
+    T_true = result.sim.T_true(leader, follower)
+    rv = Rendezvous(pose_self=l_pose, pose_other=msg.pose, observation=obs,
+                    pose_self_cov=l_cov, pose_other_cov=msg.pose_cov)
+    index = len(result.rendezvous)
+    if len(leader_map) == 0 or len(msg.map) == 0:
+        res = rendezvous_transform(rv)
+        decision, method, overlap = "inter_robot", "inter_robot", 0
+        reason = "an empty map: map alignment using inter-robot observations"
+        alternatives = {"inter_robot": _alternative(res, T_true)}
+    else:
+        sel = align_maps(leader_map, msg.map, rv, sel_cfg)
+        res, decision, method, overlap, reason = (sel.result, sel.decision, sel.method,
+                                                  sel.overlap, sel.reason)
+        ransac = ransac_align(leader_map, msg.map, sel_cfg.ransac)
+        inter = rendezvous_transform(rv)
+        fused = fuse_alignments(leader_map, msg.map, inter, ransac if ransac.success else None,
+                                sel_cfg.fusion)
+        alternatives = {"data_association": _alternative(ransac, T_true),
+                        "inter_robot": _alternative(inter, T_true),
+                        "fused": _alternative(fused, T_true)}
+    if merger is None:
+        merger = MapMerger(leader_map, merge_config(cfg.team))
+    gm = merger.update_leader(leader_map)
+    if res.success:
+        gm = merger.update_follower(msg.map, res.T, res.cov)
+        result.transforms[follower] = np.asarray(res.T, dtype=float)
+    log.info("rendezvous %d at %.1f s, robot %d -> %d: overlap %d, %s; T = %s",
+             index + 1, step * dt, follower, leader, overlap, reason,
+             np.round(np.asarray(res.T), 4).tolist() if res.success else "none")
+    tids_l = result.true_ids(leader, leader_map.ids)
+    tids_f = result.true_ids(follower, msg.map.ids)
+    result.rendezvous.append(RendezvousRecord(
+        index=index, time_s=step * dt, step=step, follower_id=follower, overlap=int(overlap),
+        overlap_true=overlap_true(tids_l, tids_f), decision=decision, method=method,
+        reason=reason, success=bool(res.success),
+        T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
+        cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
+        T_true=T_true, alternatives=alternatives, global_map=gm,
+        leader_map_size=len(leader_map), follower_map_size=len(msg.map)))
+    return merger
