@@ -127,7 +127,8 @@ def run(
     association: Annotated[str | None, typer.Option(
         help="Override data association: known or unknown.")] = None,
     strategy: Annotated[str | None, typer.Option(
-        help="Alignment: paper (Fig. 3 selector) or fused.")] = None,
+        help="Alignment: paper (Fig. 3 selector), fused, data_association or inter_robot.")
+    ] = None,
     animate: Annotated[Path | None, typer.Option(help="Write an animation (GIF).")] = None,
     rerun: Annotated[Path | None, typer.Option(
         help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
@@ -144,7 +145,7 @@ def run(
     try:
         scn = load_scenario(scenario, overrides)
         sim = simulate_truth(scn)
-        recorders = []
+        recorders: list[Any] = []
         if animate is not None:
             from mrslam.viz.animation import MissionAnimation
 

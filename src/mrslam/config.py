@@ -216,7 +216,9 @@ class TeamConfig(_Model):
     """
 
     leader_id: Annotated[int, Field(ge=1)] = 1
-    strategy: Literal["paper", "fused"] = "paper"
+    #: ``paper``: Fig. 3's selector; ``fused``: both methods, consistency-checked; or one method
+    #: alone, ``data_association`` or ``inter_robot`` (for comparisons)
+    strategy: Literal["paper", "fused", "data_association", "inter_robot"] = "paper"
     overlap_threshold: Annotated[int, Field(ge=0)] = 10
     overlap_signature_threshold_m: Pos = 0.15
     overlap_components: Literal["width_z", "width"] = "width_z"

@@ -95,3 +95,37 @@ def test_configs_are_valid(configs_dir: Path, data_dir):
 
     for p in sorted(configs_dir.glob("*.toml")):
         load_scenario(p)
+
+
+def test_run_writes_the_mission_folder(configs_dir, tmp_path):
+    out = tmp_path / "mission"
+    gif = tmp_path / "mission.gif"
+    res = runner.invoke(app, ["run", str(configs_dir / "two_robots.toml"), "--out", str(out),
+                              "--particles", "30", "--animate", str(gif)])
+    assert res.exit_code == 0, res.output
+    assert "rendezvous 1" in res.output and "inter robot" in res.output
+    assert "rendezvous 2" in res.output and "data association" in res.output
+    for name in ("rendezvous.json", "global_map.json", "global_map.npz", "metrics.json",
+                 "global_map.png", "global_map_rendezvous_1.png", "global_map_rendezvous_2.png",
+                 "config.json", "robot_2/map.json"):
+        assert (out / name).is_file(), name
+    rv = json.loads((out / "rendezvous.json").read_text())
+    assert [r["method"] for r in rv] == ["inter_robot", "data_association"]
+    for r in rv:
+        assert len(r["T_leader_follower"]) == 3 and len(r["cov_T"]) == 3
+        assert max(r["error_abs"][:2]) < 3.0
+    gm = json.loads((out / "global_map.json").read_text())
+    assert len(gm["sources"]) == len(gm["ids"]) == len(gm["kinds"])
+    assert {k for src in gm["sources"] for k in src} == {"1", "2"}
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["global_map"]["landmark_rmse_m"] < 6.0
+    assert gif.stat().st_size > 10_000
+
+
+def test_run_rejects_a_leader_that_is_not_a_robot(configs_dir, tmp_path):
+    src = (configs_dir / "two_robots.toml").read_text().replace("leader_id = 1", "leader_id = 7")
+    p = tmp_path / "bad.toml"
+    p.write_text(src)
+    res = runner.invoke(app, ["run", str(p), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 1
+    assert "team.leader_id" in res.output or "leader_id 7" in res.output

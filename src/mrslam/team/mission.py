@@ -56,7 +56,7 @@ def selection_config(team: TeamConfig) -> SelectionConfig:
     """The alignment settings of a scenario's ``[team]`` table."""
     return SelectionConfig(
         overlap_threshold=team.overlap_threshold,
-        strategy=team.strategy,
+        strategy="fused" if team.strategy == "fused" else "paper",
         overlap=OverlapConfig(signature_threshold_m=team.overlap_signature_threshold_m,
                               components=team.overlap_components),
         ransac=RansacConfig(signature_threshold_m=team.signature_threshold_m,
@@ -116,8 +116,16 @@ class RendezvousRecord:
     T_true: FloatArray
     alternatives: dict[str, dict[str, object]]
     global_map: GlobalMap
-    leader_map_size: int
-    follower_map_size: int
+    message: FollowerMessage
+    leader_map: LandmarkMap
+
+    @property
+    def leader_map_size(self) -> int:
+        return len(self.leader_map)
+
+    @property
+    def follower_map_size(self) -> int:
+        return len(self.message.map)
 
     @property
     def T_matrix(self) -> list[list[float]]:
@@ -387,6 +395,15 @@ def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
         alternatives = {"data_association": _alternative(ransac, T_true),
                         "inter_robot": _alternative(inter, T_true),
                         "fused": _alternative(fused, T_true)}
+        forced = cfg.team.strategy
+        if forced in ("data_association", "inter_robot"):
+            # one method alone, whatever the overlap (for comparisons)
+            first, second = (ransac, inter) if forced == "data_association" else (inter, ransac)
+            res = first if first.success else second
+            method = str(res.method)
+            reason = (f"overlap {overlap}: {forced.replace('_', ' ')} only (team.strategy)"
+                      + ("" if first.success else f"; it failed ({first.reason}), used "
+                         f"{second.method}"))
     if merger is None:
         merger = MapMerger(leader_map, merge_config(cfg.team))
     gm = merger.update_leader(leader_map)
@@ -404,6 +421,6 @@ def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
         reason=reason, success=bool(res.success),
         T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
         cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
-        T_true=T_true, alternatives=alternatives, global_map=gm,
-        leader_map_size=len(leader_map), follower_map_size=len(msg.map)))
+        T_true=T_true, alternatives=alternatives, global_map=gm, message=msg,
+        leader_map=leader_map))
     return merger
