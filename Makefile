@@ -20,6 +20,7 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
 
 run: $(VENV)/.installed
 	$(BIN)/mrslam run configs/two_robots.toml --out $(OUT)/two_robots
+	$(BIN)/mrslam plan $(OUT)/two_robots --goal 40 -45 --planner all
 
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -n 2 -q

@@ -15,6 +15,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 STRATEGIES = ("paper", "fused", "data_association", "inter_robot")
+LABELS = {"paper": "selector (Fig. 3)", "fused": "fused", "data_association": "data association",
+          "inter_robot": "inter-robot"}
 PAPER_VI_A = {
     1: "overlap 2, inter-robot; T = (39.0889, -39.4249, -0.0013)",
     2: "overlap 13, data association; T = (41.1119, -39.2071, 0)",
@@ -31,7 +33,9 @@ def _one(args: tuple[str, int, str]) -> dict[str, object]:
     return {
         "seed": seed, "strategy": strategy,
         "rendezvous": [(rv.overlap, rv.overlap_true, rv.method, rv.error.tolist(),
-                        rv.T.tolist()) for rv in r.rendezvous],
+                        rv.T.tolist(),
+                        bool(rv.alternatives.get("data_association", {}).get("success")))
+                       for rv in r.rendezvous],
         "gm_rmse": r.global_map_error().get("landmark_rmse_m", float("nan")),
     }
 
@@ -50,6 +54,7 @@ def run(seeds: int = 20, config: str = "two_robots.toml") -> tuple[list[dict[str
         picks = [x["rendezvous"][k][2] for x in paper]  # type: ignore[index]
         row: dict[str, object] = {
             "rendezvous": k + 1,
+            "median errors over": f"{len(paper)} seeds",
             "overlap (median, range)": f"{np.median(ov):.0f} ({min(ov)}-{max(ov)})",
             "true overlap": f"{np.median(ovt):.0f}",
             "selector picks": ", ".join(f"{m}: {picks.count(m)}" for m in sorted(set(picks))),
@@ -58,14 +63,16 @@ def run(seeds: int = 20, config: str = "two_robots.toml") -> tuple[list[dict[str
             errs = np.array([x["rendezvous"][k][3] for x in runs  # type: ignore[index]
                              if x["strategy"] == st and len(x["rendezvous"]) > k])
             med = np.median(errs, axis=0)
-            row[f"{st} |dx|,|dy| m, |dθ| rad (median)"] = (
+            row[f"{LABELS[st]}: |dx|, |dy| [m], |dθ| [rad]"] = (
                 f"{med[0]:.3f}, {med[1]:.3f}, {med[2]:.4f}")
-        row["paper"] = PAPER_VI_A.get(k + 1, "")
+        da_ok = [x["rendezvous"][k][5] for x in paper]  # type: ignore[index]
+        row["RANSAC succeeded"] = f"{sum(da_ok)}/{len(da_ok)}"
+        row["paper (section VI.A)"] = PAPER_VI_A.get(k + 1, "")
         rv_rows.append(row)
     gm_rows = []
     for st in STRATEGIES:
         v = np.array([x["gm_rmse"] for x in runs if x["strategy"] == st], dtype=float)
-        gm_rows.append({"strategy": st, "seeds": len(v),
+        gm_rows.append({"alignment": LABELS[st], "seeds": len(v),
                         "global-map landmark RMS [m] median": f"{np.median(v):.3f}",
                         "mean ± sd": f"{np.mean(v):.3f} ± {np.std(v):.3f}"})
     return rv_rows, gm_rows

@@ -90,10 +90,56 @@ def consistency_section(seeds: int) -> str:
     return "\n".join(lines)
 
 
+def mission_section(seeds: int) -> str:
+    import bench_mission
+
+    rv, gm = bench_mission.run(seeds, "two_robots.toml")
+    rv4, gm4 = bench_mission.run(seeds, "four_robots.toml")
+    return "\n".join([
+        "## Leader/follower missions (sections VI.A and VI.B)", "",
+        f"`python benchmarks/bench_mission.py --seeds {seeds}`: every seed runs the whole mission "
+        "once per alignment strategy (the Fig. 3 selector, the fused estimate, and each method "
+        "alone). Errors are against the true transform between the robots' frames; the paper's "
+        "values are its single run.", "",
+        "### configs/two_robots.toml (section VI.A)", "", markdown(rv), "", markdown(gm), "",
+        "### configs/four_robots.toml (section VI.B: paper overlaps 14, 5, 19 -> data "
+        "association, inter-robot, data association)", "", markdown(rv4), "", markdown(gm4)])
+
+
+def planning_section(pairs: int) -> str:
+    import tempfile
+
+    from mrslam.experiments.planning import PLANNERS, run_planning_experiment
+    from mrslam.io.folders import write_mission
+    from mrslam.io.results import save_figure
+    from mrslam.io.scenario import load_scenario
+    from mrslam.team import run_mission
+    from mrslam.viz.figures import planning_experiment_figure
+
+    with tempfile.TemporaryDirectory() as tmp:
+        dirs = []
+        for cfg in ("two_robots.toml", "four_robots.toml"):
+            d = Path(tmp) / cfg.removesuffix(".toml")
+            write_mission(d, run_mission(load_scenario(REPO / "configs" / cfg)), "bench")
+            dirs.append(str(d))
+        exp = run_planning_experiment(dirs, pairs)
+    out = REPO / "docs" / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    save_figure(planning_experiment_figure(exp.rows, PLANNERS), out / "planning_experiment.png")
+    return "\n".join([
+        "## Path planning on the merged maps", "",
+        f"`mrslam experiment planning <two_robots> <four_robots> --pairs {pairs}`: random "
+        "start/goal pairs in free space on the global maps of configs/two_robots.toml and "
+        "configs/four_robots.toml (seed 1 missions); every path is driven with the vehicle model "
+        "and judged against the TRUE landmarks (bodies of radius width/2, robot radius 0.5 m).",
+        "", markdown(exp.summary()), "", "![planning](docs/figures/planning_experiment.png)"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=str(REPO / "BENCHMARKS.md"))
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--pairs", type=int, default=100)
     args = ap.parse_args()
     t0 = time.time()
     sections = []
@@ -106,6 +152,8 @@ def main() -> None:
             m = importlib.import_module(mod)
             sections.append(f"## {title}\n\n" + markdown(m.run()))
     sections.append("## Accuracy (pose and landmark RMSE)\n\n" + markdown(accuracy_rows()))
+    sections.append(mission_section(args.seeds))
+    sections.append(planning_section(args.pairs))
     sections.append("## Consistency (pose NEES)\n\n" + consistency_section(args.seeds))
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,

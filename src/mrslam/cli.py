@@ -214,6 +214,75 @@ def _mission_figures(out: Path, result: Any) -> None:
     close(fig)
 
 
+@app.command()
+def plan(
+    result_dir: Annotated[Path, typer.Argument(help="A 'mrslam run' result folder.")],
+    goal: Annotated[tuple[float, float], typer.Option(help="Goal x y [m], leader's frame.")],
+    robot: Annotated[int | None, typer.Option(help="Robot to plan for (default: leader).")] = None,
+    planner: Annotated[str, typer.Option(help="paper, tangent or all.")] = "all",
+    k_sigma: Annotated[float, typer.Option(help="Disc inflation in standard deviations.")] = 3.0,
+    out: Annotated[Path | None, typer.Option(help="Where to write (default RESULT_DIR).")] = None,
+) -> None:
+    """Plan a robot's path on a mission's merged map; write plan.json and plan.png."""
+    from mrslam.experiments.planning import PLANNERS, plan_on_result
+    from mrslam.io.results import save_figure, write_json
+    from mrslam.viz.figures import plan_figure
+    from mrslam.viz.style import close
+
+    names = list(PLANNERS) if planner == "all" else [planner]
+    out = result_dir if out is None else out
+    try:
+        if k_sigma < 0:
+            raise MrSlamError("--k-sigma: must be >= 0")
+        report = plan_on_result(result_dir, goal, robot, names, k_sigma)
+    except MrSlamError as exc:
+        _fail(exc)
+    write_json(out / "plan.json", report.to_dict())
+    fig = plan_figure(report)
+    save_figure(fig, out / "plan.png")
+    close(fig)
+    s = report.start
+    typer.echo(f"robot {report.robot_id} from ({s[0]:.1f}, {s[1]:.1f}) to "
+               f"({goal[0]:.1f}, {goal[1]:.1f}) on the merged map:")
+    for name, o in report.outcomes.items():
+        if o.path is None:
+            typer.echo(f"  {name}: no path: {o.error}")
+        else:
+            typer.echo(f"  {name}: length {o.path.length_m:.1f} m, clearance to true landmarks "
+                       f"{o.true_clearance_m:.2f} m, {o.true_collisions} collisions, "
+                       f"{'reached' if o.path.reached else 'NOT reached'}")
+    typer.echo(f"results in {out}/ (plan.json, plan.png)")
+
+
+@experiment_app.command("planning")
+def planning_experiment(
+    result_dirs: Annotated[list[Path], typer.Argument(help="'mrslam run' result folders.")],
+    pairs: Annotated[int, typer.Option(help="Random start/goal pairs per map.")] = 100,
+    seed: Annotated[int, typer.Option(help="Seed of the random pairs.")] = 0,
+    out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/planning"),
+    workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
+) -> None:
+    """Both planners over random start/goal pairs, judged in the true world."""
+    from mrslam.experiments.planning import PLANNERS, run_planning_experiment
+    from mrslam.io.results import save_figure, write_json
+    from mrslam.viz.figures import planning_experiment_figure
+    from mrslam.viz.style import close
+
+    if pairs < 1:
+        _fail(MrSlamError("--pairs: must be >= 1"))
+    try:
+        exp = run_planning_experiment([str(d) for d in result_dirs], pairs, seed, workers)
+    except MrSlamError as exc:
+        _fail(exc)
+    write_json(out / "planning.json", {"summary": exp.summary(), "pairs": exp.rows})
+    fig = planning_experiment_figure(exp.rows, PLANNERS)
+    save_figure(fig, out / "planning.png")
+    close(fig)
+    for row in exp.summary():
+        typer.echo("  ".join(f"{k}: {v}" for k, v in row.items()))
+    typer.echo(f"results in {out}/ (planning.json, planning.png)")
+
+
 @experiment_app.command("consistency")
 def consistency(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],

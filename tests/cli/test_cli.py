@@ -129,3 +129,33 @@ def test_run_rejects_a_leader_that_is_not_a_robot(configs_dir, tmp_path):
     res = runner.invoke(app, ["run", str(p), "--out", str(tmp_path / "o")])
     assert res.exit_code == 1
     assert "team.leader_id" in res.output or "leader_id 7" in res.output
+
+
+def test_plan_and_planning_experiment(configs_dir, tmp_path):
+    out = tmp_path / "mission"
+    res = runner.invoke(app, ["run", str(configs_dir / "two_robots.toml"), "--out", str(out),
+                              "--particles", "30"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["plan", str(out), "--goal", "40", "-45"])
+    assert res.exit_code == 0, res.output
+    assert "paper: length" in res.output and "tangent: length" in res.output
+    plan = json.loads((out / "plan.json").read_text())
+    for name in ("paper", "tangent"):
+        p = plan["planners"][name]
+        assert p["reached"] and p["length_m"] > 200.0
+        assert p["true_collisions"] >= 0 and "true_min_clearance_m" in p
+    assert (out / "plan.png").is_file()
+    # a goal on a landmark is refused with the reason, not a path
+    gm = json.loads((out / "global_map.json").read_text())
+    x, y = gm["means_m"][0]
+    res = runner.invoke(app, ["plan", str(out), "--goal", str(x), str(y), "--planner",
+                              "tangent"])
+    assert res.exit_code == 0
+    assert "no path" in res.output and "inside the inflated disc" in res.output
+    res = runner.invoke(app, ["plan", str(tmp_path / "nothing"), "--goal", "0", "0"])
+    assert res.exit_code == 1 and "global_map.json" in res.output
+    res = runner.invoke(app, ["experiment", "planning", str(out), "--pairs", "3", "--out",
+                              str(tmp_path / "pl"), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "pl" / "planning.json").read_text())["summary"]
+    assert {s["planner"] for s in summary} == {"paper", "tangent"}

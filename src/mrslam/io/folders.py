@@ -18,6 +18,7 @@ DIR/
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -101,3 +102,75 @@ def write_simulation(out: Path, result: SimulationResult, command: str) -> None:
         write_trajectories(d, rr.log.dt_s, rr.true_pose, rr.est_pose)
         write_map(d / "map", rr.map)
     write_json(out / "metrics.json", result.metrics())
+
+
+def global_map_from_dict(d: dict[str, Any], source: str = "<global map>") -> GlobalMap:
+    from mrslam.errors import DataError
+    from mrslam.io.results import map_from_dict
+
+    m = map_from_dict(d, source)
+    try:
+        sources = [{int(k): int(v) for k, v in s.items()} for s in d["sources"]]
+        return GlobalMap(map=m, sources=tuple(sources), leader_id=int(d["leader_id"]))
+    except KeyError as exc:
+        raise DataError(f"{source}: missing field {exc.args[0]!r}") from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise DataError(f"{source}: bad global map ({exc})") from None
+
+
+def _read_json(path: Path) -> Any:
+    import json
+
+    from mrslam.errors import DataError
+
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DataError(f"{path}: not found (is {path.parent} a 'mrslam run' result folder?)"
+                        ) from None
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{path}: cannot read ({exc})") from None
+
+
+@dataclass(frozen=True, eq=False)
+class MissionFolder:
+    """What a ``mrslam run`` folder holds for planning: all in the leader's frame."""
+
+    path: Path
+    global_map: GlobalMap
+    true_xy: NDArray[np.float64]
+    true_widths: NDArray[np.float64]
+    final_poses: dict[int, NDArray[np.float64]]
+    config: dict[str, Any]
+
+
+def read_mission_folder(path: Path) -> MissionFolder:
+    """Read the global map, the truth and each robot's final pose from a mission folder."""
+    from mrslam.errors import DataError
+    from mrslam.geometry import compose, inverse, transform_points
+
+    path = Path(path)
+    gm = global_map_from_dict(_read_json(path / "global_map.json"), str(path / "global_map.json"))
+    gt = _read_json(path / "ground_truth.json")
+    metrics = _read_json(path / "metrics.json")
+    config = _read_json(path / "config.json")
+    leader = gm.leader_id
+    try:
+        T_l_w = inverse(np.asarray(gt["robots"][str(leader)]["start_pose_world"], dtype=float))
+        true_xy = transform_points(T_l_w, np.asarray(gt["landmarks"]["xy_m"], dtype=float))
+        widths = np.asarray(gt["landmarks"]["width_m"], dtype=float)
+        transforms = {int(k): np.asarray(v["T"], dtype=float)
+                      for k, v in metrics.get("transforms", {}).items()}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DataError(f"{path}: ground_truth.json or metrics.json incomplete ({exc})") from None
+    transforms[leader] = np.zeros(3)
+    poses = {}
+    for rid, T in transforms.items():
+        f = path / f"robot_{rid}" / "trajectory_est.csv"
+        try:
+            last = np.loadtxt(f, delimiter=",", skiprows=1, ndmin=2)[-1, 1:4]
+        except (OSError, ValueError, IndexError) as exc:
+            raise DataError(f"{f}: cannot read the estimated trajectory ({exc})") from None
+        poses[rid] = compose(T, last)
+    return MissionFolder(path=path, global_map=gm, true_xy=true_xy, true_widths=widths,
+                         final_poses=poses, config=config)

@@ -31,7 +31,7 @@ def robot_map_figure(robot_id: int, true_xy: NDArray[np.float64], est_map: Landm
             covariance_ellipses(ax, est_map.means, est_map.covs, 2.0,
                                 edgecolor=COLORS["estimate"], lw=0.6)
         ax.plot(*true_path[0, :2], marker="^", color="k", ms=6, ls="none", label="start")
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x [m] (robot frame)")
         ax.set_ylabel("y [m]")
         ax.set_title(title or f"Robot {robot_id}: FastSLAM 2.0 map (2σ ellipses)")
@@ -110,10 +110,71 @@ def global_map_figure(gm: Any, true_xy: NDArray[np.float64],
                        facecolors="none", edgecolors=color, lw=0.9, label=label, zorder=3)
             covariance_ellipses(ax, means[sel], covs[sel], 2.0, edgecolor=color, lw=0.5,
                                 alpha=0.8, zorder=3)
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel(f"x [m] (robot {leader}'s frame)")
         ax.set_ylabel("y [m]")
         ax.set_title(title)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        fig.tight_layout()
+    return fig
+
+
+def plan_figure(report: Any, title: str | None = None) -> Any:
+    """The merged map with its inflated discs, every planner's driven path, start and goal."""
+    from matplotlib.patches import Circle
+
+    from mrslam.planning import landmark_discs
+    from mrslam.viz.style import robot_color
+
+    gm = report.folder.global_map
+    discs = landmark_discs(gm.map, report.robot_radius_m, report.k_sigma)
+    with style():
+        fig, ax = plt.subplots(figsize=(7.0, 5.2))
+        tx = report.folder.true_xy
+        for c, w in zip(tx, report.folder.true_widths, strict=True):
+            ax.add_patch(Circle(tuple(c), w / 2, color="0.8", lw=0))
+        for c, r in zip(discs.centres, discs.radii, strict=True):
+            ax.add_patch(Circle(tuple(c), r, fill=False, ec="#56B4E9", lw=0.6))
+        ax.scatter(gm.map.means[:, 0], gm.map.means[:, 1], s=6, color="#0072B2",
+                   label="merged map")
+        ax.plot([], [], color="#56B4E9", lw=0.6,
+                label=f"inflated discs (width/2 + robot + {report.k_sigma:g}σ)")
+        ax.plot([], [], marker="o", ls="none", color="0.8", label="true landmarks (body)")
+        for i, (name, o) in enumerate(report.outcomes.items()):
+            if o.path is None:
+                err = str(o.error)
+                ax.plot([], [], color=robot_color(i + 1),
+                        label=f"{name}: no path ({err[:55]}{'...' if len(err) > 55 else ''})")
+                continue
+            d = o.path.driven
+            ax.plot(d[:, 0], d[:, 1], color=robot_color(i + 1), lw=1.2,
+                    label=(f"{name}: {o.path.length_m:.1f} m, clearance "
+                           f"{o.true_clearance_m:.2f} m, {o.true_collisions} collisions"))
+        ax.plot(*report.start[:2], marker="^", ms=8, color="k", ls="none", label="start")
+        ax.plot(*report.goal, marker="*", ms=11, color="k", ls="none", label="goal")
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(f"x [m] (robot {gm.leader_id}'s frame)")
+        ax.set_ylabel("y [m]")
+        ax.set_title(title or f"Paths for robot {report.robot_id} on the merged map")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        fig.tight_layout()
+    return fig
+
+
+def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, ...]) -> Any:
+    """Length relative to the true shortest path and true clearance, per planner."""
+    with style():
+        fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.4))
+        rel, clear = [], []
+        for name in planners:
+            ok = [r for r in rows if r.get(name, {}).get("reached")]
+            rel.append([r[name]["length_m"] / r["true_shortest_m"] for r in ok
+                        if np.isfinite(r["true_shortest_m"]) and r["true_shortest_m"] > 0])
+            clear.append([r[name]["true_min_clearance_m"] for r in ok])
+        axes[0].boxplot(rel, tick_labels=list(planners))
+        axes[0].set_ylabel("driven length / true shortest")
+        axes[1].boxplot(clear, tick_labels=list(planners))
+        axes[1].axhline(0.0, color="#D55E00", lw=0.8, ls="--")
+        axes[1].set_ylabel("min clearance to true landmarks [m]")
         fig.tight_layout()
     return fig
