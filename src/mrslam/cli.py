@@ -172,7 +172,7 @@ def run(
     for rv in result.rendezvous:
         typer.echo(f"rendezvous {rv.index + 1} at {rv.time_s:.1f} s, robot {rv.follower_id} -> "
                    f"{result.leader_id}: no_overlap = {rv.overlap} (true {rv.overlap_true}); "
-                   f"map alignment using {rv.method.replace('_', ' ')}")
+                   f"map alignment using {_METHOD_TEXT.get(rv.method, rv.method)}")
         if rv.success:
             for row in rv.T_matrix:
                 typer.echo("    [" + "  ".join(f"{v:9.4f}" for v in row) + " ]")
@@ -185,6 +185,10 @@ def run(
     typer.echo(f"global map: {gm.get('landmarks', 0)} landmarks, RMS error "
                f"{gm.get('landmark_rmse_m', float('nan')):.3f} m vs truth")
     typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)")
+
+
+_METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
+                "fused": "the fused estimate"}
 
 
 def _mission_figures(out: Path, result: Any) -> None:

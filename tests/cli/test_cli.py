@@ -103,7 +103,7 @@ def test_run_writes_the_mission_folder(configs_dir, tmp_path):
     res = runner.invoke(app, ["run", str(configs_dir / "two_robots.toml"), "--out", str(out),
                               "--particles", "30", "--animate", str(gif)])
     assert res.exit_code == 0, res.output
-    assert "rendezvous 1" in res.output and "inter robot" in res.output
+    assert "rendezvous 1" in res.output and "inter-robot observations" in res.output
     assert "rendezvous 2" in res.output and "data association" in res.output
     for name in ("rendezvous.json", "global_map.json", "global_map.npz", "metrics.json",
                  "global_map.png", "global_map_rendezvous_1.png", "global_map_rendezvous_2.png",
@@ -159,3 +159,17 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "pl" / "planning.json").read_text())["summary"]
     assert {s["planner"] for s in summary} == {"paper", "tangent"}
+
+
+def test_rerun_recording_or_a_clear_missing_extra(configs_dir, tmp_path):
+    import importlib.util
+
+    rrd = tmp_path / "m.rrd"
+    res = runner.invoke(app, ["run", str(configs_dir / "two_robots.toml"), "--out",
+                              str(tmp_path / "o"), "--particles", "10", "--rerun", str(rrd)])
+    if importlib.util.find_spec("rerun") is None:
+        assert res.exit_code == 1
+        assert "rerun-sdk" in res.output and "viz" in res.output
+    else:
+        assert res.exit_code == 0, res.output
+        assert rrd.stat().st_size > 10_000
