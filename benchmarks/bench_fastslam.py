@@ -116,13 +116,19 @@ def run() -> list[dict[str, object]]:
     return rows
 
 
+def _cell(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
 def markdown(rows: list[dict[str, object]]) -> str:
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
     out = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     for r in rows:
-        out.append("| " + " | ".join(str(r.get(k, "")) for k in keys) + " |")
+        out.append("| " + " | ".join(_cell(r.get(k, "")) for k in keys) + " |")
     return "\n".join(out)
 
 

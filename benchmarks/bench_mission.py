@@ -17,9 +17,14 @@ REPO = Path(__file__).resolve().parents[1]
 STRATEGIES = ("paper", "fused", "data_association", "inter_robot")
 LABELS = {"paper": "selector (Fig. 3)", "fused": "fused", "data_association": "data association",
           "inter_robot": "inter-robot"}
-PAPER_VI_A = {
-    1: "overlap 2, inter-robot; T = (39.0889, -39.4249, -0.0013)",
-    2: "overlap 13, data association; T = (41.1119, -39.2071, 0)",
+PAPER = {
+    "two_robots.toml": ("section VI.A", {
+        1: "overlap 2, inter-robot; T = (39.0889, -39.4249, -0.0013)",
+        2: "overlap 13, data association; T = (41.1119, -39.2071, 0)"}),
+    "four_robots.toml": ("section VI.B", {
+        1: "robot 2: overlap 14, data association",
+        2: "robot 3: overlap 5, inter-robot; T = (36.8141, 41.6536, 0.1097)",
+        3: "robot 4: overlap 19, data association; T = (40.7603, -40.4778, 0)"}),
 }
 
 
@@ -67,7 +72,8 @@ def run(seeds: int = 20, config: str = "two_robots.toml") -> tuple[list[dict[str
                 f"{med[0]:.3f}, {med[1]:.3f}, {med[2]:.4f}")
         da_ok = [x["rendezvous"][k][5] for x in paper]  # type: ignore[index]
         row["RANSAC succeeded"] = f"{sum(da_ok)}/{len(da_ok)}"
-        row["paper (section VI.A)"] = PAPER_VI_A.get(k + 1, "")
+        section, values = PAPER.get(config, ("paper", {}))
+        row[f"paper ({section})"] = values.get(k + 1, "")
         rv_rows.append(row)
     gm_rows = []
     for st in STRATEGIES:

@@ -185,6 +185,8 @@ class PlanningExperiment:
             ok = [r for r in rs if r[name].get("reached")]
             rel = [r[name]["length_m"] / r["true_shortest_m"] for r in ok
                    if np.isfinite(r["true_shortest_m"]) and r["true_shortest_m"] > 0]
+            rel_plan = [r[name]["planned_length_m"] / r["true_shortest_m"] for r in ok
+                        if np.isfinite(r["true_shortest_m"]) and r["true_shortest_m"] > 0]
             clear = [r[name]["true_min_clearance_m"] for r in ok]
             coll = [r[name]["true_collisions"] for r in ok]
             times = [r[name]["planning_time_s"] for r in ok]
@@ -193,7 +195,10 @@ class PlanningExperiment:
                 "success rate": f"{len(ok) / max(len(rs), 1):.2f}",
                 "paths with a collision": f"{np.mean([c > 0 for c in coll]):.2f}" if coll else "-",
                 "collisions per path (mean)": f"{np.mean(coll):.2f}" if coll else "-",
-                "length / true shortest (median)": f"{np.median(rel):.3f}" if rel else "-",
+                "driven length / true shortest (median)":
+                    f"{np.median(rel):.3f}" if rel else "-",
+                "planned length / true shortest (median)":
+                    f"{np.median(rel_plan):.3f}" if rel_plan else "-",
                 "min true clearance [m] (median)": f"{np.median(clear):.2f}" if clear else "-",
                 "planning time [s] (median)": f"{np.median(times):.3f}" if times else "-",
             })
