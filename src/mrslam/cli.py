@@ -332,6 +332,20 @@ def consistency(
     typer.echo(f"results in {out}/ (nees.png, consistency.json)")
 
 
+def _register_optional() -> None:
+    from mrslam import cli_mrclam, cli_net
+
+    app.command("mrclam")(cli_mrclam.mrclam)
+
+    app.command("robot")(cli_net.robot)
+    app.command("leader")(cli_net.leader)
+    app.command("team")(cli_net.team_cmd)
+    app.add_typer(cli_net.map_app, name="map")
+
+
+_register_optional()
+
+
 def main() -> None:  # pragma: no cover
     app()
 

@@ -333,7 +333,9 @@ class FilterNoise:
     """Noise models the filter assumes.
 
     Attributes:
-        motion_cov: ``(2, 2)`` covariance of the controls (speed [m/s], steering [rad]).
+        motion_cov: ``(2, 2)`` covariance of the controls (speed [m/s], steering [rad]); for
+            :meth:`FastSlam2.predict_unicycle` the covariance of one odometry step's measured
+            (v [m/s], w [rad/s]).
         range_bearing_cov: ``(2, 2)`` covariance of a landmark observation (range [m], bearing
             [rad]).
         wheelbase_m: vehicle wheelbase used by the motion model.
@@ -452,6 +454,54 @@ class FastSlam2:
         x[:, 0] += Vdt * ca
         x[:, 1] += Vdt * sa
         x[:, 2] = _wrap(x[:, 2] + Vdt * sG / WB)
+
+    def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
+                         motion_cov: ArrayLike | None = None) -> None:
+        """Move every particle with measured odometry ``(v, w)`` (unicycle model).
+
+        Scalars are one step of :func:`unicycle_f`; arrays ``(K,)`` are ``K`` consecutive steps,
+        composed exactly (:func:`unicycle_increment`) into one body-frame increment ``delta``
+        with covariance ``S`` and applied at once, which equals ``K`` single-step calls::
+
+            x' = x (+) delta,   P' = J_1 P J_1^T + J_2 S J_2^T
+            J_1 = [[1, 0, -(R delta)_y], [0, 1, (R delta)_x], [0, 0, 1]],  J_2 = diag(R(phi), 1)
+
+        For one step ``J_1 = F_x`` and ``J_2 S J_2^T = F_u motion_cov F_u^T``.
+
+        Args:
+            v_mps: forward velocity [m/s], scalar or ``(K,)``.
+            w_radps: angular velocity [rad/s], scalar or ``(K,)``.
+            dt_s: duration of each step [s], scalar or ``(K,)``.
+            motion_cov: ``(2, 2)`` per-step (v, w) covariance; default ``noise.motion_cov``.
+        """
+        Q = self.noise.motion_cov if motion_cov is None else np.asarray(motion_cov, dtype=float)
+        if np.shape(Q) != (2, 2):
+            raise InputError("motion_cov must be 2x2")
+        delta, S = unicycle_increment(v_mps, w_radps, dt_s, Q)
+        if not (np.all(np.isfinite(delta)) and np.all(np.isfinite(S))):
+            raise InputError("odometry contains NaN or infinite values")
+        ps = self.particles
+        x = ps.pose
+        c = np.cos(x[:, 2])
+        s = np.sin(x[:, 2])
+        dxw = c * delta[0] - s * delta[1]
+        dyw = s * delta[0] + c * delta[1]
+        M = x.shape[0]
+        J1 = np.zeros((M, 3, 3))
+        J1[:, 0, 0] = J1[:, 1, 1] = J1[:, 2, 2] = 1.0
+        J1[:, 0, 2] = -dyw
+        J1[:, 1, 2] = dxw
+        J2 = np.zeros((M, 3, 3))
+        J2[:, 0, 0] = c
+        J2[:, 0, 1] = -s
+        J2[:, 1, 0] = s
+        J2[:, 1, 1] = c
+        J2[:, 2, 2] = 1.0
+        P = J1 @ ps.pose_cov @ np.swapaxes(J1, 1, 2) + J2 @ S @ np.swapaxes(J2, 1, 2)
+        ps.pose_cov = 0.5 * (P + np.swapaxes(P, 1, 2))
+        x[:, 0] += dxw
+        x[:, 1] += dyw
+        x[:, 2] = _wrap(x[:, 2] + delta[2])
 
     # ------------------------------------------------------------------ association
     def _associate(self, z: FloatArray, ids: IntArray | None) -> IntArray:
@@ -802,3 +852,134 @@ def weighted_pose_stats(poses: FloatArray, weights: FloatArray,
     if pose_covs is not None:
         cov = cov + np.einsum("m,mij->ij", w, pose_covs)
     return mean, cov
+
+
+# ---------------------------------------------------------------------- unicycle motion model
+def _sinc_and_derivative(a: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``s(a) = sin(a) / a`` and ``s'(a)``, with series near zero (no division by ~0)."""
+    small = np.abs(a) < 1e-4
+    safe = np.where(small, 1.0, a)
+    s = np.where(small, 1.0 - a * a / 6.0, np.sin(safe) / safe)
+    ds = np.where(small, -a / 3.0 + a**3 / 30.0,
+                  (safe * np.cos(safe) - np.sin(safe)) / (safe * safe))
+    return s, ds
+
+
+def unicycle_f(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+               ) -> FloatArray:
+    """Exact unicycle motion for constant ``(v, w)`` over ``dt``: the pose ``(..., 3)`` after it.
+
+    The robot drives an arc; its chord has length ``d = v dt sin(a) / a`` with ``a = w dt / 2``
+    and direction ``phi + a``::
+
+        x' = x + d cos(phi + a),  y' = y + d sin(phi + a),  phi' = wrap(phi + w dt)
+
+    which is exact (no small-step approximation) and regular at ``w = 0``. Poses ``(..., 3)``
+    [m, m, rad] broadcast against the controls ``v`` [m/s], ``w`` [rad/s], ``dt`` [s].
+    """
+    x = np.asarray(pose, dtype=float)
+    v = np.asarray(v_mps, dtype=float)
+    w = np.asarray(w_radps, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    a = 0.5 * w * dt
+    s, _ = _sinc_and_derivative(a)
+    d = v * dt * s
+    h = x[..., 2] + a
+    return np.stack([x[..., 0] + d * np.cos(h), x[..., 1] + d * np.sin(h),
+                     _wrap(x[..., 2] + w * dt)], -1)
+
+
+def unicycle_F_x(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+                 ) -> FloatArray:
+    """Jacobian ``(..., 3, 3)`` of :func:`unicycle_f` with respect to the pose."""
+    x = np.asarray(pose, dtype=float)
+    v = np.asarray(v_mps, dtype=float)
+    w = np.asarray(w_radps, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    a = 0.5 * w * dt
+    s, _ = _sinc_and_derivative(a)
+    d = v * dt * s
+    h = x[..., 2] + a
+    shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
+    F = np.zeros(shape + (3, 3))
+    F[..., 0, 0] = F[..., 1, 1] = F[..., 2, 2] = 1.0
+    F[..., 0, 2] = -d * np.sin(h)
+    F[..., 1, 2] = d * np.cos(h)
+    return F
+
+
+def unicycle_F_u(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+                 ) -> FloatArray:
+    """Jacobian ``(..., 3, 2)`` of :func:`unicycle_f` with respect to the controls ``(v, w)``.
+
+    With ``s(a) = sin(a)/a``, ``a = w dt / 2``, ``d = v dt s(a)``, ``h = phi + a``:
+    ``dd/dv = dt s``, ``dd/dw = v dt s'(a) dt / 2``, ``dh/dw = dt / 2``.
+    """
+    x = np.asarray(pose, dtype=float)
+    v = np.asarray(v_mps, dtype=float)
+    w = np.asarray(w_radps, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    a = 0.5 * w * dt
+    s, ds = _sinc_and_derivative(a)
+    d = v * dt * s
+    dd_dw = v * dt * ds * 0.5 * dt
+    h = x[..., 2] + a
+    ch, sh = np.cos(h), np.sin(h)
+    shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
+    F = np.zeros(shape + (3, 2))
+    F[..., 0, 0] = dt * s * ch
+    F[..., 1, 0] = dt * s * sh
+    F[..., 0, 1] = dd_dw * ch - d * sh * 0.5 * dt
+    F[..., 1, 1] = dd_dw * sh + d * ch * 0.5 * dt
+    F[..., 2, 1] = dt
+    return F
+
+
+def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
+                       motion_cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Compose ``K`` unicycle steps exactly into one body-frame increment with its covariance.
+
+    Starting at the origin, step ``i`` applies ``(v_i, w_i)`` for ``dt_i`` (:func:`unicycle_f`),
+    each with independent control noise ``motion_cov`` (``(2, 2)``, the (v, w) covariance of one
+    step). The Jacobian of the remaining motion with respect to the pose after step ``i`` is the
+    shear ``G_i = [[1, 0, -(y_K - y_i)], [0, 1, x_K - x_i], [0, 0, 1]]`` (products of the
+    :func:`unicycle_F_x` shears add up), so::
+
+        cov = sum_i G_i F_u,i motion_cov F_u,i^T G_i^T
+
+    which equals the covariance of ``K`` sequential EKF predictions started with zero covariance.
+
+    Args:
+        v_mps, w_radps, dt_s: ``(K,)`` controls [m/s], [rad/s] and durations [s].
+        motion_cov: ``(2, 2)`` per-step (v, w) covariance [m^2/s^2, rad^2/s^2, m rad/s^2].
+
+    Returns:
+        ``delta`` ``(3,)`` the end pose in the start frame and ``cov`` ``(3, 3)`` its covariance.
+    """
+    v = np.atleast_1d(np.asarray(v_mps, dtype=float))
+    w = np.atleast_1d(np.asarray(w_radps, dtype=float))
+    dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
+    v, w, dt = np.broadcast_arrays(v, w, dt)
+    Q = np.asarray(motion_cov, dtype=float)
+    K = v.shape[0]
+    if K == 0:
+        return np.zeros(3), np.zeros((3, 3))
+    a = 0.5 * w * dt
+    s, _ = _sinc_and_derivative(a)
+    d = v * dt * s
+    heading_after = np.cumsum(w * dt)
+    heading_before = heading_after - w * dt
+    h = heading_before + a
+    xs = np.cumsum(d * np.cos(h))
+    ys = np.cumsum(d * np.sin(h))
+    pre = np.zeros((K, 3))
+    pre[:, 2] = heading_before
+    Fu = unicycle_F_u(pre, v, w, dt)  # (K, 3, 2) in the start frame
+    G = np.zeros((K, 3, 3))
+    G[:, 0, 0] = G[:, 1, 1] = G[:, 2, 2] = 1.0
+    G[:, 0, 2] = -(ys[-1] - ys)
+    G[:, 1, 2] = xs[-1] - xs
+    B = G @ Fu
+    cov = np.einsum("kij,jl,kml->im", B, Q, B)
+    delta = np.array([xs[-1], ys[-1], float(_wrap(np.asarray(heading_after[-1])))])
+    return delta, 0.5 * (cov + cov.T)

@@ -2,9 +2,13 @@
 
 from mrslam.team.mission import (
     FollowerMessage,
+    LeaderSnapshot,
     MissionResult,
     RendezvousRecord,
+    follower_message,
+    leader_snapshot,
     merge_config,
+    process_rendezvous,
     rendezvous_events,
     run_mission,
     selection_config,
@@ -12,9 +16,13 @@ from mrslam.team.mission import (
 
 __all__ = [
     "FollowerMessage",
+    "LeaderSnapshot",
     "MissionResult",
     "RendezvousRecord",
+    "follower_message",
+    "leader_snapshot",
     "merge_config",
+    "process_rendezvous",
     "rendezvous_events",
     "run_mission",
     "selection_config",

@@ -87,6 +87,7 @@ class FollowerMessage:
         pose: ``(3,)`` the follower's pose estimate in its own frame.
         pose_cov: ``(3, 3)`` its covariance (the particle spread).
         z_other_self: ``(2,)`` the follower's (range [m], bearing [rad]) of the leader.
+        rendezvous: the follower's own count of its rendezvous with the leader (0, 1, ...).
     """
 
     robot_id: int
@@ -95,6 +96,7 @@ class FollowerMessage:
     pose: FloatArray
     pose_cov: FloatArray
     z_other_self: FloatArray
+    rendezvous: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,7 +197,7 @@ class MissionResult:
         """The true landmark behind each of robot ``robot_id``'s landmark ids: the id itself
         under known association, else the landmark whose observation created it."""
         ids = np.asarray(local_ids, dtype=np.int64)
-        if self.filters[robot_id].tags_are_ids:
+        if self.scenario.config.filter.association == "known":
             return ids
         if robot_id not in self._scan_ids:
             scans = self.sim.robots[robot_id].scans
@@ -216,6 +218,7 @@ class MissionResult:
         return out
 
     _scan_ids: dict[int, NDArray[np.int64]] = field(default_factory=dict)
+    _entry_rendezvous: dict[int, int] = field(default_factory=dict)
 
     def global_map_error(self, gm: GlobalMap | None = None) -> dict[str, float | int]:
         """RMS error of a global map's landmarks against the truth, in the leader's frame."""
@@ -363,21 +366,75 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     return result
 
 
+@dataclass(frozen=True, eq=False)
+class LeaderSnapshot:
+    """The leader's side of a rendezvous, taken when it happens: its map, pose and its own
+    measurement of the follower. A follower message is aligned against the snapshot of its
+    rendezvous whenever it arrives, so a late message gives the transform a prompt one would."""
+
+    follower_id: int
+    rendezvous: int
+    step: int
+    time_s: float
+    leader_map: LandmarkMap
+    pose: FloatArray
+    pose_cov: FloatArray
+    z_self_other: FloatArray
+
+
+def leader_snapshot(result: MissionResult, follower: int, ev: InterRobotObservation,
+                    step: int, rendezvous: int) -> LeaderSnapshot:
+    leader = result.leader_id
+    z_lf, _, _ = _observation(ev, leader, result.scenario.config)
+    pose, cov = result.filters[leader].pose_estimate()
+    dt = result.scenario.config.sim.dt_control_s
+    return LeaderSnapshot(follower, rendezvous, step, step * dt, result.robot_map(leader), pose,
+                          cov, np.asarray(z_lf, dtype=float))
+
+
+def follower_message(result: MissionResult, follower: int, ev: InterRobotObservation,
+                     step: int, rendezvous: int) -> FollowerMessage:
+    """What follower ``follower`` sends at this rendezvous (from its own filter)."""
+    _, z_fl, _ = _observation(ev, result.leader_id, result.scenario.config)
+    pose, cov = result.filters[follower].pose_estimate()
+    return FollowerMessage(robot_id=follower, time_s=step * result.scenario.config.sim.dt_control_s,
+                           map=result.robot_map(follower), pose=pose, pose_cov=cov,
+                           z_other_self=np.asarray(z_fl, dtype=float), rendezvous=rendezvous)
+
+
 def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
                 ev: InterRobotObservation, step: int, sel_cfg: SelectionConfig) -> MapMerger:
+    k = sum(1 for rv in result.rendezvous if rv.follower_id == follower)
+    snap = leader_snapshot(result, follower, ev, step, k)
+    msg = follower_message(result, follower, ev, step, k)
+    return process_rendezvous(result, merger, snap, msg, sel_cfg)
+
+
+def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: LeaderSnapshot,
+                       msg: FollowerMessage, sel_cfg: SelectionConfig) -> MapMerger:
+    """Align a follower's message against the leader's snapshot, merge and record it.
+
+    The merger keeps, per follower, the contribution of its latest rendezvous (by the
+    follower's rendezvous counter), so reordered messages cannot replace newer evidence.
+    """
     cfg = result.scenario.config
     leader = result.leader_id
+    follower = msg.robot_id
+    step = snap.step
     dt = cfg.sim.dt_control_s
-    _, z_fl, obs = _observation(ev, leader, cfg)
-    f_slam = result.filters[follower]
-    f_pose, f_cov = f_slam.pose_estimate()
-    msg = FollowerMessage(robot_id=follower, time_s=step * dt, map=result.robot_map(follower),
-                          pose=f_pose, pose_cov=f_cov, z_other_self=z_fl)
-    l_pose, l_cov = result.filters[leader].pose_estimate()
-    leader_map = result.robot_map(leader)
+    s = cfg.inter_robot
+    obs = RendezvousObservation(
+        range_self_other_m=float(snap.z_self_other[0]),
+        bearing_self_other_rad=float(snap.z_self_other[1]),
+        range_other_self_m=float(msg.z_other_self[0]),
+        bearing_other_self_rad=float(msg.z_other_self[1]),
+        sigma_range_self_other_m=s.sigma_range_m, sigma_bearing_self_other_rad=s.sigma_bearing_rad,
+        sigma_range_other_self_m=s.sigma_range_m, sigma_bearing_other_self_rad=s.sigma_bearing_rad,
+    )
+    leader_map = snap.leader_map
     T_true = result.sim.T_true(leader, follower)
-    rv = Rendezvous(pose_self=l_pose, pose_other=msg.pose, observation=obs,
-                    pose_self_cov=l_cov, pose_other_cov=msg.pose_cov)
+    rv = Rendezvous(pose_self=snap.pose, pose_other=msg.pose, observation=obs,
+                    pose_self_cov=snap.pose_cov, pose_other_cov=msg.pose_cov)
     index = len(result.rendezvous)
     if len(leader_map) == 0 or len(msg.map) == 0:
         res = rendezvous_transform(rv)
@@ -407,9 +464,11 @@ def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
     if merger is None:
         merger = MapMerger(leader_map, merge_config(cfg.team))
     gm = merger.update_leader(leader_map)
-    if res.success:
+    newest = result._entry_rendezvous.get(follower, -1)
+    if res.success and msg.rendezvous >= newest:
         gm = merger.update_follower(msg.map, res.T, res.cov)
         result.transforms[follower] = np.asarray(res.T, dtype=float)
+        result._entry_rendezvous[follower] = msg.rendezvous
     log.info("rendezvous %d at %.1f s, robot %d -> %d: overlap %d, %s; T = %s",
              index + 1, step * dt, follower, leader, overlap, reason,
              np.round(np.asarray(res.T), 4).tolist() if res.success else "none")

@@ -1,0 +1,90 @@
+"""Multi-robot FastSLAM 2.0 on the real MRCLAM dataset 6 (five robots, ~15 min each).
+
+Rows: per robot the trajectory error (ATE: RMS position error after the best SE(2) alignment)
+of FastSLAM 2.0 and of raw odometry dead reckoning, and the map RMSE in the robot's own frame;
+the global map's landmark RMS error vs Landmark_Groundtruth.dat in the leader's frame; per
+encounter the transform error of each method (selected, data association, inter-robot, fused,
+geometry-only RANSAC); the wall time against the recorded duration (target: 10x faster).
+
+    python benchmarks/bench_mrclam.py             # prints Markdown tables
+    from bench_mrclam import run; rows = run()    # rows as dicts
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
+from mrslam.io.mrclam import load_mrclam
+from mrslam.settings import data_dir
+
+METHODS = ("selected", "data_association", "inter_robot", "fused", "data_association_geometric")
+
+
+def _err(e: object) -> str:
+    if not isinstance(e, list):
+        return "-"
+    return f"{math.hypot(e[0], e[1]):.2f} m / {math.degrees(e[2]):.1f}°"
+
+
+def run(particles: int = 100, until_s: float | None = None, seed: int = 0) -> list[dict]:
+    """Benchmark rows (``kind`` = robot, global_map, encounter or timing)."""
+    folder = data_dir() / "mrclam" / "MRCLAM_Dataset6"
+    t0 = time.perf_counter()
+    ds = load_mrclam(folder)
+    t_load = time.perf_counter() - t0
+    res = run_mrclam(ds, MrclamConfig(particles=particles, until_s=until_s, seed=seed))
+    m = res.metrics()
+    rows: list[dict] = []
+    for rid, rm in m["robots"].items():  # type: ignore[union-attr]
+        rows.append({"kind": "robot", "robot": rid, "ate_rmse_m": rm.get("ate_rmse_m"),
+                     "odometry_ate_rmse_m": rm.get("odometry_ate_rmse_m"),
+                     "map_rmse_m": rm["map"].get("landmark_rmse_m"),
+                     "map_rmse_aligned_m": rm["map"].get("landmark_rmse_aligned_m"),
+                     "landmarks": rm["map"]["landmarks"], "scans": rm["scans"]})
+    gm = m["global_map"]
+    rows.append({"kind": "global_map", "landmarks": gm["landmarks"],  # type: ignore[index]
+                 "landmark_rmse_m": gm.get("landmark_rmse_m")})  # type: ignore[union-attr]
+    for e in res.encounters:
+        d = e.to_dict()
+        row = {"kind": "encounter", "index": e.index + 1, "time_s": d["time_s"],
+               "follower": e.encounter.follower_id, "overlap": e.overlap, "method": e.method,
+               "selected": d["error_abs"]}
+        for k in METHODS[1:]:
+            row[k] = e.alternatives.get(k, {}).get("error_abs")
+        rows.append(row)
+    rows.append({"kind": "timing", "wall_s": res.wall_s, "load_s": t_load,
+                 "recorded_s": res.recorded_s, "speedup": res.recorded_s / res.wall_s,
+                 "particles": particles})
+    return rows
+
+
+def main() -> None:
+    rows = run()
+    print("| robot | ATE FastSLAM 2.0 [m] | ATE odometry [m] | map RMSE own frame [m] "
+          "| map RMSE aligned [m] | landmarks | scans |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        if r["kind"] == "robot":
+            print(f"| {r['robot']} | {r['ate_rmse_m']:.3f} | {r['odometry_ate_rmse_m']:.3f} | "
+                  f"{r['map_rmse_m']:.3f} | {r['map_rmse_aligned_m']:.3f} | {r['landmarks']} | "
+                  f"{r['scans']} |")
+    g = next(r for r in rows if r["kind"] == "global_map")
+    print(f"\nGlobal map (leader's frame): {g['landmarks']} landmarks, RMS error "
+          f"{g['landmark_rmse_m']:.3f} m vs Landmark_Groundtruth.dat\n")
+    print("| # | t [s] | follower | overlap | selected method | "
+          + " | ".join(f"{k} error" for k in METHODS) + " |")
+    print("|---|---|---|---|---|" + "---|" * len(METHODS))
+    for r in rows:
+        if r["kind"] == "encounter":
+            print(f"| {r['index']} | {r['time_s']:.1f} | {r['follower']} | {r['overlap']} | "
+                  f"{r['method']} | " + " | ".join(_err(r[k]) for k in METHODS) + " |")
+    t = next(r for r in rows if r["kind"] == "timing")
+    print(f"\nWall time {t['wall_s']:.1f} s (+ {t['load_s']:.1f} s loading) for "
+          f"{t['recorded_s']:.0f} s of data, {t['particles']} particles per robot: "
+          f"{t['speedup']:.0f}x faster than real time (target 10x).")
+
+
+if __name__ == "__main__":
+    main()

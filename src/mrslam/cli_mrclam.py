@@ -1,0 +1,129 @@
+"""``mrslam mrclam``: multi-robot FastSLAM 2.0 on a real MRCLAM dataset folder.
+
+The lead registers it on the main app with ``app.command()(mrclam)``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from mrslam.cli import _command, _fail
+from mrslam.errors import MrSlamError
+
+_METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
+                "fused": "the fused estimate"}
+
+
+def mrclam(
+    path: Annotated[Path, typer.Argument(help="MRCLAM dataset folder (MRCLAM_DatasetN).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder.")] = Path(
+        "results/mrclam"),
+    robots: Annotated[list[str] | None, typer.Option(
+        "--robots", help="Robot ids: '1,2,3', '\"1 2 3\"' or the option repeated "
+                         "(default: every robot in the folder).")] = None,
+    leader: Annotated[int, typer.Option(help="The robot that merges the maps.")] = 1,
+    until: Annotated[float | None, typer.Option(
+        help="Process only the first SECONDS of the data.")] = None,
+    particles: Annotated[int, typer.Option(help="Particles per robot.")] = 100,
+    seed: Annotated[int, typer.Option(help="Seed of the filters.")] = 0,
+    strategy: Annotated[str, typer.Option(
+        help="Alignment: paper (Fig. 3 selector) or fused.")] = "paper",
+) -> None:
+    """Run every robot's FastSLAM 2.0 on real MRCLAM data; merge maps at encounters."""
+    from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
+    from mrslam.io.mrclam import load_mrclam, write_mrclam_run
+
+    try:
+        ids = _robot_ids(robots)
+        if until is not None and until < 0:
+            raise MrSlamError(f"--until: must be >= 0 seconds, got {until}")
+        if strategy not in ("paper", "fused"):
+            raise MrSlamError(f"--strategy: 'paper' or 'fused', got {strategy!r}")
+        ds = load_mrclam(path, None if ids is None else list(ids))
+        cfg = MrclamConfig(robots=tuple(ds.robots), leader_id=leader, until_s=until,
+                           particles=particles, seed=seed,
+                           strategy=strategy)  # type: ignore[arg-type]
+        with _progress_bar() as bar:
+            span = ds if until is None else ds.until(until)
+            total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())
+            task = bar.add_task(f"FastSLAM 2.0 on {path.name}", total=total)
+            run = run_mrclam(ds, cfg, lambda n: bar.advance(task, n))
+        write_mrclam_run(out, run, _command())
+        _figures(out, run)
+    except MrSlamError as exc:
+        _fail(exc)
+    m = run.metrics()
+    for rid, rm in m["robots"].items():  # type: ignore[attr-defined]
+        mp = rm["map"]
+        text = f"robot {rid}: {rm['scans']} scans, {mp['landmarks']} landmarks"
+        if "ate_rmse_m" in rm:
+            text += (f", ATE {rm['ate_rmse_m']:.2f} m (odometry {rm['odometry_ate_rmse_m']:.2f} m)"
+                     f", map RMSE {mp.get('landmark_rmse_m', float('nan')):.2f} m")
+        typer.echo(text)
+    for e in run.encounters:
+        ev = e.encounter
+        typer.echo(f"encounter {e.index + 1} at {ev.time_s - run.dataset.start_s:.1f} s, robot "
+                   f"{ev.follower_id} -> {run.leader_id}: overlap {e.overlap}; map alignment "
+                   f"using {_METHOD_TEXT.get(e.method, e.method)}"
+                   + ("" if e.error is None else
+                      f"; error dx {e.error[0]:.2f} m, dy {e.error[1]:.2f} m, "
+                      f"dtheta {e.error[2]:.3f} rad"))
+    gm = m["global_map"]
+    typer.echo(f"global map: {gm['landmarks']} landmarks, RMS error "  # type: ignore[index]
+               f"{gm.get('landmark_rmse_m', float('nan')):.3f} m vs truth; "  # type: ignore[attr-defined]
+               f"{run.wall_s:.1f} s for {run.recorded_s:.0f} s of data")
+    typer.echo(f"results in {out}/ (metrics.json, rendezvous.json, global_map.json, *.png)")
+
+
+def _robot_ids(values: list[str] | None) -> tuple[int, ...] | None:
+    """Robot ids from ``--robots`` values, each a comma- or space-separated list."""
+    if not values:
+        return None
+    out = []
+    for v in values:
+        for part in v.replace(",", " ").split():
+            try:
+                out.append(int(part))
+            except ValueError:
+                raise MrSlamError(f"--robots: not a robot id: {part!r}") from None
+    return tuple(out)
+
+
+def _progress_bar() -> Any:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                    TextColumn("{task.completed}/{task.total} instants"), TimeRemainingColumn(),
+                    transient=True)
+
+
+def _figures(out: Path, run: Any) -> None:
+    """``global_map.png`` (leader's frame, true landmarks) and ``robot_<id>.png``."""
+    import numpy as np
+
+    from mrslam.io.results import save_figure
+    from mrslam.viz.figures import global_map_figure, robot_map_figure
+    from mrslam.viz.style import close
+
+    robots = sorted(run.robots)
+    none = np.zeros((0, 2))
+    lead = run.true_landmarks_in_frame(run.leader_id)
+    paths = {r: p for r in robots if (p := run.path_in_leader_frame(r)) is not None}
+    true_paths = {r: p for r in paths if (p := run.true_path_in_leader_frame(r)) is not None}
+    fig = global_map_figure(run.global_map, none if lead is None else lead[1], paths,
+                            {r: p[np.all(np.isfinite(p), axis=1)] for r, p in true_paths.items()},
+                            title=f"{run.dataset.path.name}: global map in robot "
+                                  f"{run.leader_id}'s frame", robots=robots)
+    save_figure(fig, out / "global_map.png")
+    close(fig)
+    for rid, rr in run.robots.items():
+        truth = run.true_landmarks_in_frame(rid)
+        tp = rr.true_pose if rr.true_pose is not None else rr.est_pose[:1]
+        tp = tp[np.all(np.isfinite(tp), axis=1)]
+        fig = robot_map_figure(rid, none if truth is None else truth[1], rr.map, tp,
+                               rr.est_pose, title=f"Robot {rid}: FastSLAM 2.0 on real data")
+        save_figure(fig, out / f"robot_{rid}.png")
+        close(fig)

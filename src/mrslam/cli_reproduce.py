@@ -1,0 +1,93 @@
+"""``mrslam reproduce``: run the paper's experiments and write the comparison report.
+
+Registered by the main app as ``app.command()(reproduce)``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from mrslam.errors import MrSlamError
+
+
+def _fail(exc: MrSlamError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(1)
+
+
+def _command() -> str:
+    return " ".join(["mrslam", *sys.argv[1:]])
+
+
+def reproduce(
+    experiments: Annotated[list[str] | None, typer.Argument(
+        help="Experiments to run: map_combination (Table I), overlap (Tables II-III), noise "
+             "(Fig. 2), two_robots (VI.A), four_robots (VI.B). Default: all.",
+        show_default=False)] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (resumes if it holds "
+                                                          "runs).")] = Path("results/reproduce"),
+    runs: Annotated[int | None, typer.Option(
+        help="Runs per grid cell (default 50, missions 10; --quick: 10, missions 2).")] = None,
+    quick: Annotated[bool, typer.Option("--quick", help="Fewer runs: the whole report in a few "
+                                                        "minutes.")] = False,
+    workers: Annotated[int | None, typer.Option(
+        help="Local worker processes (default: the number of cores).")] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        help="Run on a Dask cluster at tcp://HOST:PORT (needs the dist extra).")] = None,
+) -> None:
+    """Reproduce the paper's Tables I-III, Fig. 2 and sections VI.A/VI.B; write report.md,
+    report.html (self-contained) and the figures into OUT."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from mrslam.experiments.reproduce import check_experiments, check_scheduler
+    from mrslam.experiments.reproduce import reproduce as run_reproduce
+
+    try:
+        check_experiments(experiments or [])
+        if runs is not None and runs < 1:
+            raise _input_error(f"--runs must be >= 1, got {runs}")
+        if workers is not None and workers < 1:
+            raise _input_error(f"--workers must be >= 1, got {workers}")
+        if scheduler is not None:
+            check_scheduler(scheduler)
+        t0 = time.perf_counter()
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                      TextColumn("runs"), TextColumn("[red]{task.fields[failed]} failed"),
+                      TimeElapsedColumn(), TimeRemainingColumn(), transient=True) as bar:
+            task = bar.add_task("reproduce", total=None, failed=0)
+
+            def on_start(total: int, done: int) -> None:
+                bar.update(task, total=total, completed=done)
+
+            def on_done(rec: dict[str, Any], summary: Any) -> None:
+                bar.update(task, advance=1, failed=summary.failed)
+
+            result = run_reproduce(out, experiments or [], runs=runs, quick=quick,
+                                   workers=workers, scheduler=scheduler, command=_command(),
+                                   on_start=on_start, on_done=on_done)
+    except MrSlamError as exc:
+        _fail(exc)
+    s = result.summary
+    typer.echo(f"{s.planned} runs: {s.reused} reused, {s.computed} computed, {s.failed} failed "
+               f"in {time.perf_counter() - t0:.1f} s")
+    for rid in s.failed_ids:
+        typer.echo(f"  failed: {rid} (see {out}/runs/{rid}.json)")
+    typer.echo(f"report: {result.report_md}, {result.report_html}")
+
+
+def _input_error(msg: str) -> MrSlamError:
+    from mrslam.errors import InputError
+
+    return InputError(msg)

@@ -1,0 +1,900 @@
+"""Multi-robot FastSLAM 2.0 on the real MRCLAM data (``mrslam mrclam``).
+
+Every robot runs its own FastSLAM 2.0 in its own frame (the frame in which its pose at its first
+odometry sample is the origin); no ground truth reaches the filters. Between two measurement
+instants the measured odometry ``(v, w)`` is integrated exactly (each sample held until the next
+one, at most ``max_odometry_hold_s``) and applied with one call of
+:meth:`~mrslam.slam.FastSlam2.predict_unicycle`, which composes the steps and their covariance.
+Landmark measurements use known association (barcode -> landmark subject); the subject id is also
+the signature channel ``(id, 0)``, so the overlap counted by signature is the number of shared
+ids and RANSAC's candidates are the same-id pairs. Robot-to-robot measurements make the
+encounters: the leader and a follower measured each other within ``encounter_window_s``; the
+first such pair after ``encounter_gap_s`` without one is an encounter, where the leader aligns
+the follower's map with the Fig. 3 selector (:func:`mrslam.align.align_maps`) and merges it, and
+records every method's transform (data association, inter-robot, fused, and a geometry-only
+RANSAC that ignores the ids) against the truth.
+
+Noise levels come from :func:`estimate_noise` (the procedure is in its docstring); the defaults
+of :class:`MrclamConfig` are its values on dataset 6.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mrslam.align import (
+    AlignmentResult,
+    AssociationConfig,
+    OverlapConfig,
+    RansacConfig,
+    Rendezvous,
+    RendezvousObservation,
+    SelectionConfig,
+    align_maps,
+    fuse_alignments,
+    overlap_true,
+    ransac_align,
+    rendezvous_transform,
+)
+from mrslam.errors import DataError, InputError
+from mrslam.experiments.metrics import score_map
+from mrslam.geometry import between, compose, inverse, transform_error, transform_points
+from mrslam.io.mrclam import MrclamDataset, RobotData
+from mrslam.maps import LandmarkMap, combined_map
+from mrslam.merge import GlobalMap, MapMerger, MergeConfig
+from mrslam.sim.scenario import rng_for
+from mrslam.slam import FastSlam2, FilterNoise
+from mrslam.slam.fastslam2 import unicycle_increment
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+# ---------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class MrclamConfig:
+    """Settings of :func:`run_mrclam`.
+
+    Noise defaults are :func:`estimate_noise` on dataset 6 (1 s windows): odometry sigma_v
+    0.056 m/s and sigma_w 0.103 rad/s per 100 Hz sample, used as 0.06 and 0.10; landmark range
+    0.131 m and bearing 0.0083 rad, used as 0.15 m and 0.04 rad (inflated: 1.5 % of the
+    measurements are 5-sigma outliers, heavy tails that known association does not gate);
+    robot-to-robot range 0.095 m and bearing 0.0066 rad, used as 0.10 m and 0.01 rad.
+
+    Attributes:
+        robots: robot ids to run.
+        leader_id: the robot that merges the others' maps.
+        until_s: process only the first ``until_s`` seconds (None: all).
+        particles: particles per robot.
+        seed: seed of every filter's generator.
+        sigma_v_mps, sigma_w_radps: per-odometry-sample (v, w) standard deviations (the
+            unicycle ``motion_cov`` is their diagonal).
+        sigma_range_m, sigma_bearing_rad: landmark measurement noise (``range_bearing_cov``).
+        robot_sigma_range_m, robot_sigma_bearing_rad: robot-to-robot measurement noise.
+        max_odometry_hold_s: an odometry sample drives the robot until the next one, at most
+            this long (longer gaps: the robot is taken as stopped).
+        encounter_window_s: both robots' measurements of each other within this window pair up.
+        encounter_gap_s: a pairing is a new encounter if the pair had none for this long.
+        overlap_threshold: Fig. 3 ``thr`` (shared landmarks).
+        strategy: ``"paper"`` (Fig. 3 selector) or ``"fused"``.
+        map_method: how each robot's particle maps are combined.
+        weighting: FastSLAM 2.0 importance weights (``"sampled"`` or ``"marginal"``).
+    """
+
+    robots: tuple[int, ...] = (1, 2, 3, 4, 5)
+    leader_id: int = 1
+    until_s: float | None = None
+    particles: int = 100
+    seed: int = 0
+    sigma_v_mps: float = 0.06
+    sigma_w_radps: float = 0.10
+    sigma_range_m: float = 0.15
+    sigma_bearing_rad: float = 0.04
+    robot_sigma_range_m: float = 0.10
+    robot_sigma_bearing_rad: float = 0.01
+    max_odometry_hold_s: float = 1.1
+    encounter_window_s: float = 1.0
+    encounter_gap_s: float = 30.0
+    overlap_threshold: int = 10
+    strategy: Literal["paper", "fused"] = "paper"
+    map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
+    weighting: Literal["sampled", "marginal"] = "sampled"
+
+    def __post_init__(self) -> None:
+        if not self.robots:
+            raise InputError("robots: give at least one robot id")
+        if len(set(self.robots)) != len(self.robots):
+            raise InputError(f"robots: repeated ids in {list(self.robots)}")
+        if self.leader_id not in self.robots:
+            raise InputError(f"leader {self.leader_id} is not among the robots "
+                             f"{list(self.robots)}")
+        if self.until_s is not None and not (self.until_s >= 0 and math.isfinite(self.until_s)):
+            raise InputError(f"until: must be a non-negative number of seconds, got "
+                             f"{self.until_s}")
+        if self.particles < 1:
+            raise InputError(f"particles: must be >= 1, got {self.particles}")
+        for name in ("sigma_v_mps", "sigma_w_radps", "sigma_range_m", "sigma_bearing_rad",
+                     "robot_sigma_range_m", "robot_sigma_bearing_rad", "max_odometry_hold_s",
+                     "encounter_window_s"):
+            v = getattr(self, name)
+            if not (v > 0 and math.isfinite(v)):
+                raise InputError(f"{name}: must be positive, got {v}")
+        if not self.encounter_gap_s >= 0:
+            raise InputError(f"encounter_gap_s: must be >= 0, got {self.encounter_gap_s}")
+        if self.strategy not in ("paper", "fused"):
+            raise InputError(f"strategy: 'paper' or 'fused', got {self.strategy!r}")
+
+    @property
+    def motion_cov(self) -> FloatArray:
+        return np.diag([self.sigma_v_mps**2, self.sigma_w_radps**2])
+
+    @property
+    def range_bearing_cov(self) -> FloatArray:
+        return np.diag([self.sigma_range_m**2, self.sigma_bearing_rad**2])
+
+    def to_dict(self) -> dict[str, object]:
+        d = asdict(self)
+        d["robots"] = list(self.robots)
+        return d
+
+
+def selection_config(cfg: MrclamConfig) -> SelectionConfig:
+    """Alignment settings with the landmark ids as signatures ``(id, 0)``: the signature
+    overlap is the number of shared ids and RANSAC's candidates are same-id pairs."""
+    return SelectionConfig(
+        overlap_threshold=cfg.overlap_threshold,
+        strategy=cfg.strategy,
+        overlap=OverlapConfig(signature_threshold_m=0.5),
+        ransac=RansacConfig(signature_threshold_m=0.5, candidates="min",
+                            geometric_threshold=0.5, support_threshold_m=0.5),
+    )
+
+
+#: geometry-only RANSAC (every landmark pair a candidate), recorded as an alternative
+GEOMETRIC_RANSAC = RansacConfig(signature_threshold_m=1e6, candidates="within",
+                                geometric_threshold=0.3, support_threshold_m=0.3)
+
+
+def merge_config() -> MergeConfig:
+    """Duplicates are same-id landmarks (signature ``(id, 0)``) within 1 m after alignment."""
+    return MergeConfig(association=AssociationConfig(gate="euclidean", distance_threshold_m=1.0,
+                                                     signature_threshold_m=0.5))
+
+
+# ---------------------------------------------------------------------- odometry and truth
+@dataclass(frozen=True, eq=False)
+class OdometrySegments:
+    """Piecewise-constant odometry: sample ``i`` drives ``(v_i, w_i)`` over ``[start_i, end_i)``.
+
+    Attributes:
+        start_s, end_s: ``(N,)`` [s]; ``end_i = min(t_{i+1}, t_i + max_hold_s)``, the last
+            sample ends at its own time.
+        v_mps, w_radps: ``(N,)``.
+    """
+
+    start_s: FloatArray
+    end_s: FloatArray
+    v_mps: FloatArray
+    w_radps: FloatArray
+
+    @classmethod
+    def from_odometry(cls, odometry: FloatArray, max_hold_s: float) -> OdometrySegments:
+        t = odometry[:, 0]
+        end = np.append(np.minimum(t[1:], t[:-1] + max_hold_s), t[-1:]) if t.size else t
+        return cls(t.copy(), end, odometry[:, 1].copy(), odometry[:, 2].copy())
+
+    def steps(self, t_from: float, t_to: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(v, w, dt)`` of the motion between two times [s], clipped to ``[t_from, t_to]``."""
+        lo = max(int(np.searchsorted(self.start_s, t_from, side="right")) - 1, 0)
+        hi = int(np.searchsorted(self.start_s, t_to, side="left"))
+        if hi <= lo:
+            return np.zeros(0), np.zeros(0), np.zeros(0)
+        s = np.maximum(self.start_s[lo:hi], t_from)
+        e = np.minimum(self.end_s[lo:hi], t_to)
+        dt = np.maximum(e - s, 0.0)
+        keep = dt > 0
+        return self.v_mps[lo:hi][keep], self.w_radps[lo:hi][keep], dt[keep]
+
+
+def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray) -> FloatArray:
+    """Poses ``(T, 3)`` at ``times_s`` by linear interpolation of ``(G, 4)`` ground truth rows
+    (time, x, y, heading; heading unwrapped first); NaN outside the ground truth's time span."""
+    t = groundtruth[:, 0]
+    q = np.asarray(times_s, dtype=float)
+    out = np.full((q.shape[0], 3), np.nan)
+    if t.size == 0:
+        return out
+    ok = (q >= t[0]) & (q <= t[-1])
+    heading = np.unwrap(groundtruth[:, 3])
+    out[ok, 0] = np.interp(q[ok], t, groundtruth[:, 1])
+    out[ok, 1] = np.interp(q[ok], t, groundtruth[:, 2])
+    out[ok, 2] = (np.interp(q[ok], t, heading) + np.pi) % (2 * np.pi) - np.pi
+    return out
+
+
+def umeyama_se2(source_xy: FloatArray, target_xy: FloatArray) -> FloatArray:
+    """The SE(2) transform ``T (3,)`` minimising ``sum |target_i - (R source_i + d)|^2``.
+
+    Closed form (Horn 1987; Umeyama 1991, eq. 40-42 without scale): with centroids ``c_s``,
+    ``c_t`` and centred points ``p_i``, ``q_i``,
+    ``theta = atan2(sum p_i x q_i, sum p_i . q_i)`` and ``d = c_t - R(theta) c_s``.
+    Points ``(N, 2)`` [m]; needs ``N >= 2`` distinct points for a unique rotation.
+    """
+    src = np.asarray(source_xy, dtype=float).reshape(-1, 2)
+    dst = np.asarray(target_xy, dtype=float).reshape(-1, 2)
+    if src.shape != dst.shape or src.shape[0] == 0:
+        raise InputError(f"umeyama_se2: need matching non-empty point sets, got {src.shape} "
+                         f"and {dst.shape}")
+    cs, ct = src.mean(axis=0), dst.mean(axis=0)
+    p, q = src - cs, dst - ct
+    cross = float(np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]))
+    dot = float(np.sum(p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1]))
+    theta = math.atan2(cross, dot)
+    c, s = math.cos(theta), math.sin(theta)
+    d = ct - np.array([c * cs[0] - s * cs[1], s * cs[0] + c * cs[1]])
+    return np.array([d[0], d[1], theta])
+
+
+def absolute_trajectory_error(est: FloatArray, truth: FloatArray) -> tuple[float, FloatArray]:
+    """ATE: RMS position error [m] after the best SE(2) alignment of ``est`` onto ``truth``.
+
+    Rows with NaN in either are ignored. Returns the RMSE and the transform ``T_truth_est``.
+    """
+    e = np.asarray(est, dtype=float)
+    g = np.asarray(truth, dtype=float)
+    ok = np.all(np.isfinite(e[:, :2]), axis=1) & np.all(np.isfinite(g[:, :2]), axis=1)
+    if ok.sum() < 2:
+        return float("nan"), np.full(3, np.nan)
+    T = umeyama_se2(e[ok, :2], g[ok, :2])
+    d = transform_points(T, e[ok, :2]) - g[ok, :2]
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), T
+
+
+def _robust_std(x: FloatArray) -> float:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan")
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+
+
+# ---------------------------------------------------------------------- noise estimation
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """Noise levels of a dataset against its ground truth (see :func:`estimate_noise`)."""
+
+    sigma_v_mps: float
+    sigma_w_radps: float
+    window_s: float
+    n_windows: int
+    along_track_bias: float
+    sigma_range_m: float
+    sigma_bearing_rad: float
+    range_bias_m: float
+    bearing_bias_rad: float
+    n_landmark_measurements: int
+    landmark_outlier_fraction: float
+    robot_sigma_range_m: float
+    robot_sigma_bearing_rad: float
+    robot_range_bias_m: float
+    robot_bearing_bias_rad: float
+    n_robot_measurements: int
+
+    def to_dict(self) -> dict[str, float | int]:
+        return asdict(self)
+
+
+def estimate_noise(ds: MrclamDataset, window_s: float = 1.0) -> NoiseEstimate:
+    """Estimate the odometry and sensor noise of a dataset against its Vicon ground truth.
+
+    Motion (per robot, over consecutive windows of ``window_s`` within the ground truth's span):
+    integrate the odometry over the window exactly (:func:`unicycle_increment`) giving the
+    body-frame increment ``delta_odo``; the true increment is ``delta_gt = gt(t_a)^-1 gt(t_b)``.
+    Under the filter's model (independent (v, w) noise per sample of duration ``dt_i``) the
+    heading residual has variance ``sigma_w^2 sum dt_i^2`` and the along-track residual (the
+    position residual projected on the direction of travel) ``sigma_v^2 sum dt_i^2``. So each
+    window's residual is divided by ``sqrt(sum dt_i^2)`` and the sigma is the robust standard
+    deviation (1.4826 MAD) of those, pooled over robots; the along-track bias is the median of
+    ``|delta_gt| / |delta_odo| - 1`` over windows that moved more than 5 cm.
+
+    Sensors: for every landmark measurement inside the ground truth's span, the residual of
+    range and (wrapped) bearing against the geometry of the interpolated true pose and the true
+    landmark; bias = median, sigma = 1.4826 MAD, outliers = residuals beyond 5 sigma in either.
+    The same for robot-to-robot measurements against both robots' true poses.
+
+    Raises:
+        DataError: a robot without ground truth, or no landmark ground truth.
+    """
+    if not ds.has_groundtruth or ds.landmark_ids.size == 0:
+        raise DataError(f"{ds.path}: noise estimation needs every robot's and the landmarks' "
+                        "ground truth")
+    zw, za, scale = [], [], []
+    er, eb, rr_, rb_ = [], [], [], []
+    for r in ds.robots.values():
+        gt = r.groundtruth
+        assert gt is not None
+        seg = OdometrySegments.from_odometry(r.odometry, 1.1)
+        t0 = max(r.start_s, float(gt[0, 0]))
+        t1 = min(r.end_s, float(gt[-1, 0]))
+        edges = np.arange(t0, t1, window_s)
+        poses = interpolate_pose(gt, edges)
+        for k in range(edges.size - 1):
+            v, w, dt = seg.steps(float(edges[k]), float(edges[k + 1]))
+            if dt.size < 2:
+                continue
+            d_odo, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
+            d_gt = between(poses[k], poses[k + 1])
+            a = math.sqrt(float(np.sum(dt * dt)))
+            zw.append(float((d_gt[2] - d_odo[2] + np.pi) % (2 * np.pi) - np.pi) / a)
+            n = float(np.hypot(d_odo[0], d_odo[1]))
+            if n > 1e-6:
+                u = d_odo[:2] / n
+                za.append(float(np.dot(d_gt[:2] - d_odo[:2], u)) / a)
+                if n > 0.05:
+                    scale.append(float(np.hypot(d_gt[0], d_gt[1])) / n - 1.0)
+        m = r.measurements
+        pose = interpolate_pose(gt, m[:, 0])
+        subj = m[:, 3].astype(np.int64)
+        lm = ~r.is_robot
+        target = ds.landmark_position(np.where(lm, subj, 0))
+        for oid in np.unique(subj[~lm]):
+            sel = subj == oid
+            other = ds.robots.get(int(oid))
+            if other is not None and other.groundtruth is not None:
+                target[sel] = interpolate_pose(other.groundtruth, m[sel, 0])[:, :2]
+        dx = target[:, 0] - pose[:, 0]
+        dy = target[:, 1] - pose[:, 1]
+        res_r = m[:, 1] - np.hypot(dx, dy)
+        res_b = (m[:, 2] - (np.arctan2(dy, dx) - pose[:, 2]) + np.pi) % (2 * np.pi) - np.pi
+        er.append(res_r[lm])
+        eb.append(res_b[lm])
+        rr_.append(res_r[~lm])
+        rb_.append(res_b[~lm])
+    e_r, e_b = np.concatenate(er), np.concatenate(eb)
+    r_r, r_b = np.concatenate(rr_), np.concatenate(rb_)
+    ok = np.isfinite(e_r) & np.isfinite(e_b)
+    s_r, s_b = _robust_std(e_r), _robust_std(e_b)
+    out = (np.abs(e_r[ok] - np.median(e_r[ok])) > 5 * s_r) | (
+        np.abs(e_b[ok] - np.median(e_b[ok])) > 5 * s_b)
+    okr = np.isfinite(r_r) & np.isfinite(r_b)
+    return NoiseEstimate(
+        sigma_v_mps=_robust_std(np.asarray(za)),
+        sigma_w_radps=_robust_std(np.asarray(zw)),
+        window_s=window_s,
+        n_windows=len(zw),
+        along_track_bias=float(np.median(scale)) if scale else float("nan"),
+        sigma_range_m=s_r,
+        sigma_bearing_rad=s_b,
+        range_bias_m=float(np.median(e_r[ok])),
+        bearing_bias_rad=float(np.median(e_b[ok])),
+        n_landmark_measurements=int(ok.sum()),
+        landmark_outlier_fraction=float(np.mean(out)) if out.size else float("nan"),
+        robot_sigma_range_m=_robust_std(r_r),
+        robot_sigma_bearing_rad=_robust_std(r_b),
+        robot_range_bias_m=float(np.median(r_r[okr])) if okr.any() else float("nan"),
+        robot_bearing_bias_rad=float(np.median(r_b[okr])) if okr.any() else float("nan"),
+        n_robot_measurements=int(okr.sum()),
+    )
+
+
+# ---------------------------------------------------------------------- encounters
+@dataclass(frozen=True)
+class Encounter:
+    """A leader/follower encounter: both measured each other within the pairing window.
+
+    Attributes:
+        time_s: when the leader processes it, the later of the two measurement times [s, epoch].
+        follower_id: the follower.
+        t_leader_s, t_follower_s: times of the leader's and the follower's measurement [s].
+        z_leader_follower: ``(range [m], bearing [rad])`` of the follower measured by the leader.
+        z_follower_leader: the leader measured by the follower.
+    """
+
+    time_s: float
+    follower_id: int
+    t_leader_s: float
+    t_follower_s: float
+    z_leader_follower: tuple[float, float]
+    z_follower_leader: tuple[float, float]
+
+
+def find_encounters(robots: dict[int, RobotData], leader_id: int, window_s: float = 1.0,
+                    gap_s: float = 30.0) -> list[Encounter]:
+    """Encounters of the leader with every other robot, in time order.
+
+    Each measurement of the follower by the leader is paired with the follower's measurement of
+    the leader closest in time, if within ``window_s``. A pairing starts a new encounter when the
+    previous pairing of that follower is more than ``gap_s`` earlier (or there was none);
+    pairings in between belong to the running encounter and are not processed again.
+    """
+    lead = robots[leader_id]
+    lm = lead.measurements
+    out: list[Encounter] = []
+    for fid, fol in robots.items():
+        if fid == leader_id:
+            continue
+        a = lm[lm[:, 3] == fid]
+        fm = fol.measurements
+        b = fm[fm[:, 3] == leader_id]
+        if a.shape[0] == 0 or b.shape[0] == 0:
+            continue
+        j = np.clip(np.searchsorted(b[:, 0], a[:, 0]), 1, b.shape[0] - 1) if b.shape[0] > 1 \
+            else np.zeros(a.shape[0], np.int64)
+        if b.shape[0] > 1:
+            left = np.abs(b[j - 1, 0] - a[:, 0]) <= np.abs(b[j, 0] - a[:, 0])
+            j = np.where(left, j - 1, j)
+        close = np.abs(b[j, 0] - a[:, 0]) <= window_s
+        last: float | None = None
+        for i in np.flatnonzero(close):
+            t = max(float(a[i, 0]), float(b[j[i], 0]))
+            if last is None or t - last > gap_s:
+                out.append(Encounter(t, fid, float(a[i, 0]), float(b[j[i], 0]),
+                                     (float(a[i, 1]), float(a[i, 2])),
+                                     (float(b[j[i], 1]), float(b[j[i], 2]))))
+            last = t
+    out.sort(key=lambda e: (e.time_s, e.follower_id))
+    return out
+
+
+# ---------------------------------------------------------------------- results
+@dataclass(eq=False)
+class RobotRun:
+    """One robot's filter run, at its measurement instants.
+
+    Attributes:
+        robot_id: the robot.
+        start_s: its frame's time origin (first odometry) [s, epoch].
+        start_pose_world: ``(3,)`` true world pose at ``start_s`` (None without ground truth).
+        times_s: ``(T,)`` measurement instants [s, epoch] (the first row is ``start_s``).
+        est_pose: ``(T, 3)`` weighted-mean pose estimates (robot frame).
+        est_cov: ``(T, 3, 3)`` their covariances.
+        odo_pose: ``(T, 3)`` odometry dead reckoning (robot frame).
+        true_pose: ``(T, 3)`` ground truth in the robot frame (NaN outside its span) or None.
+        map: the final combined map (robot frame; ids are landmark subjects).
+        n_scans: landmark scans processed; n_resamples: resampling steps.
+        wall_s: time spent in this robot's filter [s].
+    """
+
+    robot_id: int
+    start_s: float
+    start_pose_world: FloatArray | None
+    times_s: FloatArray
+    est_pose: FloatArray
+    est_cov: FloatArray
+    odo_pose: FloatArray
+    true_pose: FloatArray | None
+    map: LandmarkMap
+    n_scans: int
+    n_resamples: int
+    wall_s: float
+
+
+def _alternative(res: AlignmentResult | None, T_true: FloatArray | None) -> dict[str, object]:
+    if res is None:
+        return {"success": False, "reason": "not available"}
+    out: dict[str, object] = {"success": bool(res.success), "reason": res.reason}
+    if res.success:
+        out["T"] = np.asarray(res.T).tolist()
+        if T_true is not None:
+            out["error_abs"] = transform_error(res.T, T_true).tolist()
+    return out
+
+
+def _matrix(T: FloatArray) -> list[list[float]]:
+    c, s = float(np.cos(T[2])), float(np.sin(T[2]))
+    return [[c, -s, float(T[0])], [s, c, float(T[1])], [0.0, 0.0, 1.0]]
+
+
+@dataclass(frozen=True, eq=False)
+class EncounterRecord:
+    """One encounter as the leader processed it (the record of ``mrslam run``'s rendezvous)."""
+
+    index: int
+    encounter: Encounter
+    leader_id: int
+    overlap: int
+    overlap_true: int
+    decision: str
+    method: str
+    reason: str
+    success: bool
+    T: FloatArray
+    cov: FloatArray
+    T_true: FloatArray | None
+    alternatives: dict[str, dict[str, object]]
+    global_map: GlobalMap
+    leader_map_landmarks: int
+    follower_map_landmarks: int
+    t_start_s: float
+
+    @property
+    def error(self) -> FloatArray | None:
+        """``(|dx|, |dy|, |dtheta|)`` of the transform used (None without truth)."""
+        if self.T_true is None or not self.success:
+            return None
+        return transform_error(self.T, self.T_true)
+
+    def to_dict(self) -> dict[str, object]:
+        e = self.encounter
+        err = self.error
+        return {
+            "index": self.index,
+            "time_s": e.time_s - self.t_start_s,
+            "leader_id": self.leader_id,
+            "follower_id": e.follower_id,
+            "t_leader_measurement_s": e.t_leader_s - self.t_start_s,
+            "t_follower_measurement_s": e.t_follower_s - self.t_start_s,
+            "z_leader_follower": list(e.z_leader_follower),
+            "z_follower_leader": list(e.z_follower_leader),
+            "overlap": self.overlap,
+            "overlap_true": self.overlap_true,
+            "decision": self.decision,
+            "method": self.method,
+            "reason": self.reason,
+            "success": self.success,
+            "T_leader_follower": self.T.tolist(),
+            "T_matrix": _matrix(self.T) if self.success else None,
+            "cov_T": self.cov.tolist(),
+            "T_true": None if self.T_true is None else self.T_true.tolist(),
+            "error_abs": None if err is None else err.tolist(),
+            "alternatives": self.alternatives,
+            "global_map_landmarks": len(self.global_map),
+            "leader_map_landmarks": self.leader_map_landmarks,
+            "follower_map_landmarks": self.follower_map_landmarks,
+        }
+
+
+@dataclass(eq=False)
+class MrclamRun:
+    """A whole run: per-robot results, the encounters and the final global map."""
+
+    config: MrclamConfig
+    dataset: MrclamDataset
+    robots: dict[int, RobotRun]
+    encounters: list[EncounterRecord]
+    global_map: GlobalMap
+    transforms: dict[int, FloatArray]
+    wall_s: float
+    recorded_s: float
+
+    @property
+    def leader_id(self) -> int:
+        return self.config.leader_id
+
+    def true_landmarks_in_frame(self, robot_id: int) -> tuple[IntArray, FloatArray] | None:
+        """Landmark subjects and true positions ``(L, 2)`` in a robot's frame (None without
+        ground truth)."""
+        p = self.robots[robot_id].start_pose_world
+        if p is None or self.dataset.landmark_ids.size == 0:
+            return None
+        return self.dataset.landmark_ids, transform_points(inverse(p), self.dataset.landmark_xy)
+
+    def T_true(self, follower_id: int) -> FloatArray | None:
+        """``T_leader_follower`` from the true start poses (None without ground truth)."""
+        a = self.robots[self.leader_id].start_pose_world
+        b = self.robots[follower_id].start_pose_world
+        return None if a is None or b is None else between(a, b)
+
+    def map_error(self, m: LandmarkMap, robot_id: int) -> dict[str, float | int]:
+        """Landmark RMS error [m] of a map (ids = subjects) in ``robot_id``'s frame."""
+        truth = self.true_landmarks_in_frame(robot_id)
+        if truth is None or len(m) == 0:
+            return {"landmarks": len(m)}
+        ids, xy = truth
+        lut = np.full(int(max(ids.max(), m.ids.max())) + 1, -1, np.int64)
+        lut[ids] = np.arange(ids.size)
+        tid = lut[m.ids]
+        known = tid >= 0
+        sub = m.subset(known)
+        s = score_map(sub, tid[known], xy, tid[known])
+        out: dict[str, float | int] = {}
+        rr = self.robots.get(robot_id)
+        if rr is not None and rr.true_pose is not None:
+            _, T = absolute_trajectory_error(rr.est_pose, rr.true_pose)
+            if np.all(np.isfinite(T)):
+                d = transform_points(T, sub.means) - xy[tid[known]]
+                out["landmark_rmse_aligned_m"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+        return {**out, "landmarks": len(m), "landmark_rmse_m": s.rmse_m,
+                "landmark_rmse_x_m": s.rmse_x_m, "landmark_rmse_y_m": s.rmse_y_m,
+                "landmark_nees_mean": s.nees_mean, "without_truth": int(np.sum(~known))}
+
+    def global_map_error(self) -> dict[str, float | int]:
+        """RMS error of the global map's landmarks vs Landmark_Groundtruth, leader's frame."""
+        gm = self.global_map
+        # known association: a global landmark's local ids are its landmark subject
+        tids = np.array([next(iter(sorted(s.items())))[1] for s in gm.sources], dtype=np.int64)
+        out: dict[str, float | int] = {"landmarks": len(gm)}
+        kinds = gm.kinds()
+        out.update({"leader_only": kinds.count("leader_only"),
+                    "follower_only": kinds.count("follower_only"),
+                    "fused": kinds.count("fused"),
+                    "duplicates": int(tids.size - np.unique(tids).size)})
+        truth = self.true_landmarks_in_frame(self.leader_id)
+        if truth is None or len(gm) == 0:
+            return out
+        ids, xy = truth
+        lut = np.full(int(max(ids.max(), tids.max())) + 1, -1, np.int64)
+        lut[ids] = np.arange(ids.size)
+        ok = lut[tids] >= 0
+        d = gm.map.means[ok] - xy[lut[tids[ok]]]
+        out["landmark_rmse_m"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+        out["true_landmarks_mapped"] = int(np.unique(tids[ok]).size)
+        return out
+
+    def path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
+        """A robot's estimated path in the leader's frame under its latest transform."""
+        rr = self.robots[robot_id]
+        if robot_id == self.leader_id:
+            return rr.est_pose
+        T = self.transforms.get(robot_id)
+        return None if T is None else compose(T, rr.est_pose)
+
+    def true_path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
+        rr = self.robots[robot_id]
+        T = self.T_true(robot_id) if robot_id != self.leader_id else np.zeros(3)
+        if rr.true_pose is None or T is None:
+            return None
+        return compose(T, rr.true_pose)
+
+    def robot_metrics(self, robot_id: int) -> dict[str, object]:
+        rr = self.robots[robot_id]
+        out: dict[str, object] = {"scans": rr.n_scans, "instants": int(rr.times_s.size),
+                                  "resamples": rr.n_resamples, "wall_s": rr.wall_s,
+                                  "duration_s": float(rr.times_s[-1] - rr.times_s[0])}
+        if rr.true_pose is not None:
+            ok = np.all(np.isfinite(rr.true_pose), axis=1)
+            ate, T = absolute_trajectory_error(rr.est_pose, rr.true_pose)
+            ate_odo, _ = absolute_trajectory_error(rr.odo_pose, rr.true_pose)
+            d = rr.est_pose[ok, :2] - rr.true_pose[ok, :2]
+            do = rr.odo_pose[ok, :2] - rr.true_pose[ok, :2]
+            out.update({
+                "ate_rmse_m": ate, "ate_alignment": T.tolist(),
+                "odometry_ate_rmse_m": ate_odo,
+                "rmse_own_frame_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+                if ok.any() else float("nan"),
+                "odometry_rmse_own_frame_m": float(np.sqrt(np.mean(np.sum(do * do, axis=1))))
+                if ok.any() else float("nan"),
+                "groundtruth_coverage": float(np.mean(ok)),
+            })
+        out["map"] = self.map_error(rr.map, robot_id)
+        return out
+
+    def metrics(self) -> dict[str, object]:
+        return {
+            "dataset": str(self.dataset.path),
+            "leader_id": self.leader_id,
+            "robots_run": list(self.robots),
+            "recorded_s": self.recorded_s,
+            "wall_s": self.wall_s,
+            "speedup": self.recorded_s / self.wall_s if self.wall_s > 0 else float("nan"),
+            "unknown_barcodes_dropped": self.dataset.n_unknown_barcodes,
+            "encounters": len(self.encounters),
+            "global_map": self.global_map_error(),
+            "robots": {str(r): self.robot_metrics(r) for r in self.robots},
+            "transforms": {str(r): {"T": T.tolist(),
+                                    "T_true": None if (Tt := self.T_true(r)) is None
+                                    else Tt.tolist(),
+                                    "error_abs": None if Tt is None
+                                    else transform_error(T, Tt).tolist()}
+                           for r, T in self.transforms.items()},
+        }
+
+
+# ---------------------------------------------------------------------- the run
+@dataclass(eq=False)
+class _Robot:
+    """Per-robot filter state during :func:`run_mrclam`."""
+
+    data: RobotData
+    slam: FastSlam2
+    segments: OdometrySegments
+    times: FloatArray
+    scan_rows: list[IntArray]
+    est: FloatArray
+    cov: FloatArray
+    odo: FloatArray
+    k: int = 0
+    t_prev: float = 0.0
+    n_scans: int = 0
+    wall_s: float = 0.0
+    dr: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+    def advance(self, t: float) -> None:
+        """Predict to instant ``self.k`` (time ``t``), update with its landmark scan, record."""
+        t0 = time.perf_counter()
+        v, w, dt = self.segments.steps(self.t_prev, t)
+        if dt.size:
+            self.slam.predict_unicycle(v, w, dt)
+            delta, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
+            self.dr = compose(self.dr, delta)
+        rows = self.scan_rows[self.k]
+        if rows.size:
+            m = self.data.measurements[rows]
+            ids = m[:, 3].astype(np.int64)
+            sig = np.column_stack([ids.astype(float), np.zeros(ids.size)])
+            self.slam.update(m[:, 1:3], sig, ids)
+            self.n_scans += 1
+        mean, cov = self.slam.pose_estimate()
+        self.est[self.k + 1] = mean
+        self.cov[self.k + 1] = cov
+        self.odo[self.k + 1] = self.dr
+        self.t_prev = t
+        self.k += 1
+        self.wall_s += time.perf_counter() - t0
+
+    def pose_at(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """The recorded estimate at (or just before) time ``t``."""
+        i = int(np.searchsorted(self.times, t, side="right")) - 1
+        return self.est[i + 1], self.cov[i + 1]
+
+
+def _prepare(data: RobotData, cfg: MrclamConfig, rng: np.random.Generator) -> _Robot:
+    m = data.measurements
+    times, inverse_idx = np.unique(m[:, 0], return_inverse=True)
+    landmark = ~data.is_robot
+    order = np.argsort(inverse_idx, kind="stable")
+    bounds = np.searchsorted(inverse_idx[order], np.arange(times.size + 1))
+    scan_rows = []
+    for i in range(times.size):
+        rows = order[bounds[i]:bounds[i + 1]]
+        scan_rows.append(rows[landmark[rows]].astype(np.int64))
+    keep = times >= data.start_s
+    times = times[keep]
+    scan_rows = [r for r, k in zip(scan_rows, keep, strict=True) if k]
+    noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
+                        wheelbase_m=1.0)
+    slam = FastSlam2(cfg.particles, noise, rng, association="known", weighting=cfg.weighting)
+    T = times.size + 1
+    est = np.zeros((T, 3))
+    cov = np.zeros((T, 3, 3))
+    odo = np.zeros((T, 3))
+    return _Robot(data=data, slam=slam,
+                  segments=OdometrySegments.from_odometry(data.odometry,
+                                                          cfg.max_odometry_hold_s),
+                  times=times, scan_rows=scan_rows, est=est, cov=cov, odo=odo,
+                  t_prev=data.start_s)
+
+
+def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
+               progress: Callable[[int], None] | None = None) -> MrclamRun:
+    """Run every robot's FastSLAM 2.0 on the data and merge the maps at the encounters.
+
+    All robots advance on one clock: their measurement instants in time order, each encounter
+    processed right after the later of its two measurements.
+
+    Args:
+        ds: the loaded dataset (every robot of ``cfg.robots`` in it).
+        cfg: the settings.
+        progress: called with the number of measurement instants processed since the last call.
+    """
+    missing = [r for r in cfg.robots if r not in ds.robots]
+    if missing:
+        raise InputError(f"robot(s) {missing} not in the dataset (has {sorted(ds.robots)})")
+    sub = MrclamDataset(ds.path, {r: ds.robots[r] for r in cfg.robots}, ds.barcodes,
+                        ds.landmark_ids, ds.landmark_xy, ds.landmark_std, dict(ds.meta))
+    if cfg.until_s is not None:
+        sub = sub.until(cfg.until_s)
+    for r, rd in sub.robots.items():
+        if rd.odometry.shape[0] == 0:
+            raise DataError(f"{ds.path}: robot {r} has no odometry in the selected time span")
+    t_wall = time.perf_counter()
+    state = {r: _prepare(rd, cfg, rng_for(cfg.seed, "mrclam", r))
+             for r, rd in sub.robots.items()}
+    encounters = find_encounters(sub.robots, cfg.leader_id, cfg.encounter_window_s,
+                                 cfg.encounter_gap_s)
+    # one clock: (time, kind 0 = robot instant / 1 = encounter, robot or encounter index)
+    clock = [(float(t), 0, r) for r, st in state.items() for t in st.times]
+    clock += [(e.time_s, 1, i) for i, e in enumerate(encounters)]
+    clock.sort(key=lambda c: (c[0], c[1]))
+    start_pose = {r: (None if rd.groundtruth is None
+                      else interpolate_pose(rd.groundtruth, np.array([rd.start_s]))[0])
+                  for r, rd in sub.robots.items()}
+    start_pose = {r: (None if p is None or not np.all(np.isfinite(p)) else p)
+                  for r, p in start_pose.items()}
+    sel_cfg = selection_config(cfg)
+    merger: MapMerger | None = None
+    records: list[EncounterRecord] = []
+    transforms: dict[int, FloatArray] = {}
+    leader = cfg.leader_id
+    done = 0
+    for t, kind, idx in clock:
+        if kind == 0:
+            state[idx].advance(t)
+            done += 1
+            if progress is not None and done % 500 == 0:
+                progress(500)
+            continue
+        e = encounters[idx]
+        merger = _encounter(e, len(records), state, leader, cfg, sel_cfg, merger, records,
+                            transforms, start_pose, sub.start_s)
+    if progress is not None:
+        progress(done % 500)
+    maps = {r: combined_map(st.slam.particles, cfg.map_method, robot_id=r)
+            for r, st in state.items()}
+    if merger is None:
+        merger = MapMerger(maps[leader], merge_config())
+    gm = merger.update_leader(maps[leader])
+    wall = time.perf_counter() - t_wall
+    robots = {}
+    for r, st in state.items():
+        times = np.concatenate([[st.data.start_s], st.times])
+        gt = st.data.groundtruth
+        true = None
+        p0 = start_pose[r]
+        if gt is not None and p0 is not None:
+            true = between(p0, interpolate_pose(gt, times))
+        robots[r] = RobotRun(robot_id=r, start_s=st.data.start_s,
+                             start_pose_world=start_pose[r], times_s=times, est_pose=st.est,
+                             est_cov=st.cov, odo_pose=st.odo, true_pose=true, map=maps[r],
+                             n_scans=st.n_scans, n_resamples=st.slam.n_resamples,
+                             wall_s=st.wall_s)
+    recorded = max(rd.end_s for rd in sub.robots.values()) - sub.start_s
+    return MrclamRun(config=cfg, dataset=sub, robots=robots, encounters=records,
+                     global_map=gm, transforms=transforms, wall_s=wall, recorded_s=recorded)
+
+
+def _encounter(e: Encounter, index: int, state: dict[int, _Robot], leader: int,
+               cfg: MrclamConfig, sel_cfg: SelectionConfig, merger: MapMerger | None,
+               records: list[EncounterRecord], transforms: dict[int, FloatArray],
+               start_pose: dict[int, FloatArray | None], t0: float) -> MapMerger:
+    f = e.follower_id
+    l_pose, l_cov = state[leader].pose_at(e.t_leader_s)
+    f_pose, f_cov = state[f].pose_at(e.t_follower_s)
+    obs = RendezvousObservation(
+        range_self_other_m=e.z_leader_follower[0], bearing_self_other_rad=e.z_leader_follower[1],
+        range_other_self_m=e.z_follower_leader[0], bearing_other_self_rad=e.z_follower_leader[1],
+        sigma_range_self_other_m=cfg.robot_sigma_range_m,
+        sigma_bearing_self_other_rad=cfg.robot_sigma_bearing_rad,
+        sigma_range_other_self_m=cfg.robot_sigma_range_m,
+        sigma_bearing_other_self_rad=cfg.robot_sigma_bearing_rad)
+    rv = Rendezvous(pose_self=l_pose, pose_other=f_pose, observation=obs,
+                    pose_self_cov=l_cov, pose_other_cov=f_cov)
+    leader_map = combined_map(state[leader].slam.particles, cfg.map_method, robot_id=leader)
+    follower_map = combined_map(state[f].slam.particles, cfg.map_method, robot_id=f)
+    a, b = start_pose[leader], start_pose[f]
+    T_true = None if a is None or b is None else between(a, b)
+    if len(leader_map) == 0 or len(follower_map) == 0:
+        res = rendezvous_transform(rv)
+        decision, method, overlap = "inter_robot", "inter_robot", 0
+        reason = "an empty map: map alignment using inter-robot observations"
+        alternatives = {"inter_robot": _alternative(res, T_true)}
+    else:
+        sel = align_maps(leader_map, follower_map, rv, sel_cfg)
+        res, decision, method, overlap, reason = (sel.result, sel.decision, str(sel.method),
+                                                  sel.overlap, sel.reason)
+        ransac = ransac_align(leader_map, follower_map, sel_cfg.ransac)
+        inter = rendezvous_transform(rv)
+        fused = fuse_alignments(leader_map, follower_map, inter,
+                                ransac if ransac.success else None, sel_cfg.fusion)
+        geometric = ransac_align(leader_map, follower_map, GEOMETRIC_RANSAC)
+        alternatives = {"data_association": _alternative(ransac, T_true),
+                        "inter_robot": _alternative(inter, T_true),
+                        "fused": _alternative(fused, T_true),
+                        "data_association_geometric": _alternative(geometric, T_true)}
+    if merger is None:
+        merger = MapMerger(leader_map, merge_config())
+    gm = merger.update_leader(leader_map)
+    if res.success:
+        gm = merger.update_follower(follower_map, res.T, res.cov)
+        transforms[f] = np.asarray(res.T, dtype=float)
+    log.info("encounter %d at %.1f s, robot %d -> %d: overlap %d, %s", index + 1,
+             e.time_s - t0, f, leader, overlap, reason)
+    records.append(EncounterRecord(
+        index=index, encounter=e, leader_id=leader, overlap=int(overlap),
+        overlap_true=overlap_true(leader_map.ids, follower_map.ids), decision=decision,
+        method=method, reason=reason, success=bool(res.success),
+        T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
+        cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
+        T_true=T_true, alternatives=alternatives, global_map=gm,
+        leader_map_landmarks=len(leader_map), follower_map_landmarks=len(follower_map),
+        t_start_s=t0))
+    return merger

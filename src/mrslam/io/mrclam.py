@@ -1,0 +1,371 @@
+"""Reading MRCLAM dataset folders (Leung et al., IJRR 2011) and writing ``mrslam mrclam`` results.
+
+A dataset folder holds, for robots ``N = 1..5``:
+
+- ``RobotN_Odometry.dat``: time [s, Unix epoch], forward velocity v [m/s], angular velocity w
+  [rad/s] (about 100 Hz, with gaps);
+- ``RobotN_Measurement.dat``: time [s], barcode, range [m], bearing [rad];
+- ``RobotN_Groundtruth.dat`` (optional: only evaluation needs it): time [s], x [m], y [m],
+  heading [rad] from Vicon;
+
+and ``Barcodes.dat`` (subject, barcode: subjects 1-5 are robots, 6-20 landmarks) and
+``Landmark_Groundtruth.dat`` (subject, x [m], y [m], std-dev x [m], std-dev y [m]; optional).
+Lines starting with ``#`` are headers; columns are separated by any mix of tabs and spaces.
+
+Parsing is vectorised: the data lines of a file are joined and converted by numpy in one call;
+only when that fails is the file scanned line by line, to name the first malformed line in the
+:class:`~mrslam.errors.DataError`. Measurements of barcodes that are not in ``Barcodes.dat`` are
+dropped and counted. There is no maths here beyond sorting and lookup.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mrslam.errors import DataError
+
+if TYPE_CHECKING:
+    from mrslam.experiments.mrclam import MrclamRun
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: event kinds of :class:`EventStream`
+ODOMETRY = 0
+MEASUREMENT = 1
+#: subjects 1-5 are robots, 6-20 landmarks (Barcodes.dat)
+MAX_ROBOT_SUBJECT = 5
+
+_ROBOT_FILE = re.compile(r"^Robot(\d+)_Odometry\.dat$")
+
+
+def read_table(path: Path, n_columns: int) -> FloatArray:
+    """The numeric table of a ``.dat`` file, ``(N, n_columns)`` float64.
+
+    Header lines (``#``) and blank lines are skipped. Raises :class:`DataError` naming the file
+    and the 1-based line number of the first line that does not hold ``n_columns`` finite
+    numbers.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise DataError(f"{path}: file not found") from None
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    lines = text.splitlines()
+    data_rows = [i for i, ln in enumerate(lines)
+                 if ln.strip() and not ln.lstrip().startswith("#")]
+    if not data_rows:
+        return np.zeros((0, n_columns))
+    tokens = " ".join([lines[i] for i in data_rows]).split()
+    table: FloatArray | None = None
+    if len(tokens) == len(data_rows) * n_columns:
+        try:
+            table = np.array(tokens, dtype=np.float64).reshape(len(data_rows), n_columns)
+        except ValueError:
+            table = None
+    if table is not None:
+        bad = ~np.all(np.isfinite(table), axis=1)
+        if not bad.any():
+            return table
+        i = data_rows[int(np.flatnonzero(bad)[0])]
+        raise DataError(f"{path}, line {i + 1}: non-finite value in {lines[i].strip()!r}")
+    # slow path, only to locate the first malformed line
+    for i in data_rows:
+        parts = lines[i].split()
+        if len(parts) != n_columns:
+            raise DataError(f"{path}, line {i + 1}: expected {n_columns} columns, got "
+                            f"{len(parts)} in {lines[i].strip()!r}")
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            raise DataError(f"{path}, line {i + 1}: not a number in {lines[i].strip()!r}"
+                            ) from None
+        if not all(np.isfinite(vals)):
+            raise DataError(f"{path}, line {i + 1}: non-finite value in {lines[i].strip()!r}")
+    raise DataError(f"{path}: cannot parse the table")  # pragma: no cover - unreachable
+
+
+def _integer_column(table: FloatArray, col: int, path: Path) -> IntArray:
+    v = table[:, col]
+    bad = v != np.round(v)
+    if bad.any():
+        raise DataError(f"{path}: data row {int(np.flatnonzero(bad)[0]) + 1}: column {col + 1} "
+                        f"must be an integer, got {v[bad][0]}")
+    return v.astype(np.int64)
+
+
+def _sorted_by_time(table: FloatArray) -> FloatArray:
+    if table.shape[0] > 1 and np.any(np.diff(table[:, 0]) < 0):
+        return table[np.argsort(table[:, 0], kind="stable")]
+    return table
+
+
+@dataclass(frozen=True, eq=False)
+class EventStream:
+    """One robot's odometry samples and measurements merged into one time-ordered stream.
+
+    Attributes:
+        times_s: ``(E,)`` event times [s, epoch], non-decreasing.
+        kinds: ``(E,)`` :data:`ODOMETRY` or :data:`MEASUREMENT`; at equal times odometry comes
+            first (the motion up to an instant precedes what is observed at it).
+        index: ``(E,)`` row of the event in :attr:`RobotData.odometry` or
+            :attr:`RobotData.measurements`.
+    """
+
+    times_s: FloatArray
+    kinds: NDArray[np.int8]
+    index: IntArray
+
+    def __len__(self) -> int:
+        return int(self.times_s.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class RobotData:
+    """One robot's streams, each sorted by time.
+
+    Attributes:
+        robot_id: the robot's subject number (1-5).
+        odometry: ``(N, 3)`` time [s], v [m/s], w [rad/s].
+        measurements: ``(K, 4)`` time [s], range [m], bearing [rad], subject; unknown barcodes
+            removed. Subjects ``<= 5`` are robots, the others landmarks.
+        groundtruth: ``(G, 4)`` time [s], x [m], y [m], heading [rad] (Vicon, world frame), or
+            None when the file is absent.
+        n_unknown_barcodes: measurements dropped because their barcode is not in Barcodes.dat.
+        unknown_barcodes: the distinct dropped barcodes.
+    """
+
+    robot_id: int
+    odometry: FloatArray
+    measurements: FloatArray
+    groundtruth: FloatArray | None
+    n_unknown_barcodes: int = 0
+    unknown_barcodes: tuple[int, ...] = ()
+
+    @property
+    def subjects(self) -> IntArray:
+        """``(K,)`` the measured subject of each measurement."""
+        return self.measurements[:, 3].astype(np.int64)
+
+    @property
+    def is_robot(self) -> NDArray[np.bool_]:
+        """``(K,)`` True for robot-to-robot measurements."""
+        return self.subjects <= MAX_ROBOT_SUBJECT
+
+    @property
+    def start_s(self) -> float:
+        """First odometry time [s] (the filter's origin), or the first measurement's."""
+        if self.odometry.shape[0]:
+            return float(self.odometry[0, 0])
+        return float(self.measurements[0, 0]) if self.measurements.shape[0] else 0.0
+
+    @property
+    def end_s(self) -> float:
+        ends = [float(a[-1, 0]) for a in (self.odometry, self.measurements) if a.shape[0]]
+        return max(ends) if ends else 0.0
+
+    def events(self) -> EventStream:
+        """The merged, time-ordered stream of odometry samples and measurements."""
+        t = np.concatenate([self.odometry[:, 0], self.measurements[:, 0]])
+        kinds = np.concatenate([np.full(self.odometry.shape[0], ODOMETRY, np.int8),
+                                np.full(self.measurements.shape[0], MEASUREMENT, np.int8)])
+        index = np.concatenate([np.arange(self.odometry.shape[0]),
+                                np.arange(self.measurements.shape[0])]).astype(np.int64)
+        order = np.lexsort((index, kinds, t))
+        return EventStream(times_s=t[order], kinds=kinds[order], index=index[order])
+
+    def until(self, t_end_s: float) -> RobotData:
+        """The data up to time ``t_end_s`` [s, epoch] (inclusive); ground truth kept whole."""
+        o = self.odometry[self.odometry[:, 0] <= t_end_s]
+        m = self.measurements[self.measurements[:, 0] <= t_end_s]
+        return RobotData(self.robot_id, o, m, self.groundtruth, self.n_unknown_barcodes,
+                         self.unknown_barcodes)
+
+
+@dataclass(frozen=True, eq=False)
+class MrclamDataset:
+    """A loaded MRCLAM folder.
+
+    Attributes:
+        path: the folder.
+        robots: ``robot_id -> RobotData``.
+        barcodes: ``barcode -> subject``.
+        landmark_ids: ``(L,)`` landmark subjects with ground truth (empty if the file is absent).
+        landmark_xy: ``(L, 2)`` their positions [m] (world frame).
+        landmark_std: ``(L, 2)`` their position standard deviations [m].
+    """
+
+    path: Path
+    robots: dict[int, RobotData]
+    barcodes: dict[int, int]
+    landmark_ids: IntArray
+    landmark_xy: FloatArray
+    landmark_std: FloatArray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def start_s(self) -> float:
+        """Earliest robot start (first odometry) [s, epoch]: time 0 of ``--until``."""
+        return min(r.start_s for r in self.robots.values())
+
+    @property
+    def end_s(self) -> float:
+        return max(r.end_s for r in self.robots.values())
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+    @property
+    def has_groundtruth(self) -> bool:
+        return all(r.groundtruth is not None for r in self.robots.values())
+
+    @property
+    def n_unknown_barcodes(self) -> int:
+        return sum(r.n_unknown_barcodes for r in self.robots.values())
+
+    def landmark_position(self, subjects: IntArray) -> FloatArray:
+        """True positions ``(K, 2)`` of landmark subjects (NaN where unknown)."""
+        lut = np.full(int(max(self.landmark_ids.max(initial=0), subjects.max(initial=0))) + 1,
+                      -1, np.int64)
+        lut[self.landmark_ids] = np.arange(self.landmark_ids.shape[0])
+        idx = lut[subjects]
+        out = np.full((subjects.shape[0], 2), np.nan)
+        ok = idx >= 0
+        out[ok] = self.landmark_xy[idx[ok]]
+        return out
+
+    def until(self, seconds: float) -> MrclamDataset:
+        """The first ``seconds`` [s] of the dataset (from :attr:`start_s`)."""
+        t_end = self.start_s + seconds
+        return MrclamDataset(self.path, {k: r.until(t_end) for k, r in self.robots.items()},
+                             self.barcodes, self.landmark_ids, self.landmark_xy,
+                             self.landmark_std, dict(self.meta, until_s=seconds))
+
+
+def available_robots(path: Path) -> list[int]:
+    """Robot ids with an odometry file in a dataset folder."""
+    path = Path(path)
+    out = []
+    for p in path.iterdir():
+        m = _ROBOT_FILE.match(p.name)
+        if m:
+            out.append(int(m.group(1)))
+    return sorted(out)
+
+
+def read_barcodes(path: Path) -> dict[int, int]:
+    """``barcode -> subject`` from ``Barcodes.dat``."""
+    t = read_table(path, 2)
+    subj = _integer_column(t, 0, path)
+    code = _integer_column(t, 1, path)
+    if len(np.unique(code)) != code.shape[0]:
+        raise DataError(f"{path}: a barcode is listed twice")
+    return {int(c): int(s) for c, s in zip(code, subj, strict=True)}
+
+
+def read_robot(folder: Path, robot_id: int, barcodes: dict[int, int]) -> RobotData:
+    """One robot's odometry, measurements (barcodes mapped to subjects) and ground truth."""
+    folder = Path(folder)
+    odo = _sorted_by_time(read_table(folder / f"Robot{robot_id}_Odometry.dat", 3))
+    mpath = folder / f"Robot{robot_id}_Measurement.dat"
+    raw = _sorted_by_time(read_table(mpath, 4))
+    code = _integer_column(raw, 1, mpath)
+    codes = np.array(sorted(barcodes), dtype=np.int64)
+    subjects = np.array([barcodes[int(c)] for c in codes], dtype=np.int64)
+    pos = np.clip(np.searchsorted(codes, code), 0, max(codes.shape[0] - 1, 0))
+    known = (codes[pos] == code) if codes.shape[0] else np.zeros(code.shape[0], bool)
+    meas = np.column_stack([raw[known, 0], raw[known, 2], raw[known, 3],
+                            subjects[pos[known]].astype(float)])
+    if np.any(meas[:, 1] < 0):
+        raise DataError(f"{mpath}: negative range")
+    gpath = folder / f"Robot{robot_id}_Groundtruth.dat"
+    gt = _sorted_by_time(read_table(gpath, 4)) if gpath.exists() else None
+    return RobotData(robot_id=robot_id, odometry=odo, measurements=meas, groundtruth=gt,
+                     n_unknown_barcodes=int(np.sum(~known)),
+                     unknown_barcodes=tuple(int(c) for c in np.unique(code[~known])))
+
+
+def load_mrclam(path: Path, robots: list[int] | tuple[int, ...] | None = None) -> MrclamDataset:
+    """Load an MRCLAM dataset folder.
+
+    Args:
+        path: the folder (``MRCLAM_DatasetN``).
+        robots: robot ids to load (default: every robot with an odometry file).
+
+    Raises:
+        DataError: missing folder or files, malformed lines (file and line named), unknown robot
+            ids.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise DataError(f"{path}: dataset folder not found")
+    present = available_robots(path)
+    if not present:
+        raise DataError(f"{path}: no RobotN_Odometry.dat files (is it an MRCLAM folder?)")
+    ids = present if robots is None else [int(r) for r in robots]
+    missing = [r for r in ids if r not in present]
+    if missing:
+        raise DataError(f"{path}: no data for robot(s) {missing}; available: {present}")
+    if len(set(ids)) != len(ids):
+        raise DataError(f"robot ids repeated: {ids}")
+    barcodes = read_barcodes(path / "Barcodes.dat")
+    lpath = path / "Landmark_Groundtruth.dat"
+    if lpath.exists():
+        lt = read_table(lpath, 5)
+        lids = _integer_column(lt, 0, lpath)
+        lxy, lstd = lt[:, 1:3].copy(), lt[:, 3:5].copy()
+    else:
+        lids, lxy, lstd = np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2))
+    data = {r: read_robot(path, r, barcodes) for r in ids}
+    return MrclamDataset(path=path, robots=data, barcodes=barcodes, landmark_ids=lids,
+                         landmark_xy=lxy, landmark_std=lstd)
+
+
+# ---------------------------------------------------------------------- writing results
+def write_mrclam_run(out: Path, run: MrclamRun, command: str) -> None:
+    """Everything ``mrslam mrclam`` writes except the figures (layout of
+    :mod:`mrslam.io.folders`)::
+
+        config.json, run.json, metrics.json, ground_truth.json, rendezvous.json,
+        global_map.json/.npz,
+        robot_<id>/trajectory_est.csv, trajectory_true.csv, trajectory_odometry.csv
+                   (t [s from the dataset start], x [m], y [m], theta [rad], robot frame),
+        robot_<id>/map.json/.npz
+    """
+    from mrslam.io.folders import write_config, write_global_map
+    from mrslam.io.results import write_csv, write_json, write_map
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_config(out, run.config.to_dict(), command)
+    ds = run.dataset
+    write_json(out / "ground_truth.json", {
+        "frame": "world (Vicon)",
+        "dataset": str(ds.path),
+        "landmarks": {"ids": ds.landmark_ids, "xy_m": ds.landmark_xy, "std_m": ds.landmark_std},
+        "robots": {str(r): {"start_pose_world": (None if rr.start_pose_world is None
+                                                 else rr.start_pose_world.tolist()),
+                            "start_time_s": rr.start_s}
+                   for r, rr in run.robots.items()},
+    })
+    cols = ["t_s", "x_m", "y_m", "theta_rad"]
+    for rid, rr in run.robots.items():
+        d = out / f"robot_{rid}"
+        t = rr.times_s - ds.start_s
+        write_csv(d / "trajectory_est.csv", cols, np.column_stack([t, rr.est_pose]))
+        write_csv(d / "trajectory_odometry.csv", cols, np.column_stack([t, rr.odo_pose]))
+        if rr.true_pose is not None:
+            write_csv(d / "trajectory_true.csv", cols, np.column_stack([t, rr.true_pose]))
+        write_map(d / "map", rr.map)
+    write_json(out / "rendezvous.json", [e.to_dict() for e in run.encounters])
+    write_global_map(out / "global_map", run.global_map)
+    write_json(out / "metrics.json", run.metrics())

@@ -1,0 +1,256 @@
+"""``mrslam reproduce``: the sweep runner (resume, failures, executors), run records, the report
+and its estimators."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import threading
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from mrslam.errors import InputError
+from mrslam.experiments.report import (
+    bootstrap_crossing,
+    crossing_point,
+    load_runs,
+    paired_difference,
+    relative_error,
+    write_report,
+)
+from mrslam.experiments.reproduce import (
+    Design,
+    RunSpec,
+    check_scheduler,
+    plan_runs,
+    reproduce,
+    run_one,
+    run_path,
+    run_sweep,
+)
+
+#: a tiny design: every experiment, one seed per cell
+TINY = Design(overlaps=(2, 22, 33), table1_overlap=22, table2_overlaps=(2, 33),
+              table3_overlaps=(22, 33), noise_overlap=22, noises_m=(0.1, 5.0))
+
+
+def _strip(rec: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in rec.items() if k != "timing"}
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("reproduce") / "pool"
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        res = reproduce(out, runs=1, design=TINY, executor=ex)
+    assert res.summary.failed == 0
+    return out
+
+
+# ------------------------------------------------------------------------------ estimators
+
+
+def test_relative_error_hand_made() -> None:
+    rel = relative_error([1.0, 2.0, 0.1], [10.0, -40.0, 0.5])
+    np.testing.assert_allclose(rel, [0.1, 0.05, 0.2])
+    # a failed alignment replaced by the identity scores 100 %
+    T_true = np.array([100.0, 100.0, -math.pi / 2])
+    np.testing.assert_allclose(relative_error(np.abs(T_true), T_true), [1.0, 1.0, 1.0])
+    # a zero true component has no relative error
+    assert np.isnan(relative_error([1.0, 1.0, 0.0], [5.0, 5.0, 0.0])[2])
+
+
+def test_crossing_point_on_synthetic_curves() -> None:
+    x = np.arange(0, 41, 2, dtype=float)
+    a = 30.0 - x            # method a improves with x
+    b = np.full_like(x, 10.0)
+    c, status = crossing_point(x, a, b)
+    assert status == "crossed" and c == pytest.approx(20.0)
+    # between grid points: linear interpolation (a = 31 - x crosses b = 10 at 21)
+    c, _ = crossing_point(x, 31.0 - x, b)
+    assert c == pytest.approx(21.0)
+    assert crossing_point(x, a + 100.0, b) == (None, "b_always_better")
+    assert crossing_point(x, a - 100.0, b) == (0.0, "a_never_worse")
+
+
+def test_bootstrap_crossing_spread_contains_the_truth() -> None:
+    rng = np.random.default_rng(3)
+    x = np.arange(0, 41, 2, dtype=float)
+    runs = 40
+    a = (30.0 - x)[None, :] + rng.normal(0.0, 2.0, (runs, x.size))
+    b = 10.0 + rng.normal(0.0, 2.0, (runs, x.size))
+    out = bootstrap_crossing(x, a, b, n_boot=300, seed=1)
+    assert out["status"] == "crossed"
+    assert out["low"] <= 20.0 <= out["high"]
+    assert out["high"] - out["low"] < 6.0
+    assert out["crossed_fraction"] == 1.0
+
+
+def test_paired_difference_sign() -> None:
+    a = np.array([1.0, 2.0, 3.0, 4.0, 5.0] * 4)
+    cmp = paired_difference(a, a + 1.0, n_boot=200)
+    assert cmp["median"] == pytest.approx(1.0) and cmp["low"] > 0 and cmp["a_better"] == 1.0
+
+
+# --------------------------------------------------------------------------------- runs
+
+
+def test_plan_runs_and_bad_input() -> None:
+    specs = plan_runs(["overlap"], runs=2, design=TINY)
+    assert [s.run_id for s in specs][:2] == ["overlap-K02-s001", "overlap-K02-s002"]
+    assert len(specs) == 6 and len({s.run_id for s in specs}) == 6
+    with pytest.raises(InputError, match="unknown experiment"):
+        plan_runs(["table9"])
+    with pytest.raises(InputError, match="--runs"):
+        plan_runs(runs=0)
+    with pytest.raises(InputError, match="scheduler"):
+        check_scheduler("localhost:8786")
+    assert check_scheduler("tcp://127.0.0.1:8786") == "tcp://127.0.0.1:8786"
+
+
+def test_identical_seeds_give_identical_records() -> None:
+    spec = RunSpec("overlap", 5, TINY.base_config, overlap=4, layout=TINY.layout)
+    r1, r2 = run_one(spec), run_one(spec)
+    assert r1["status"] == "ok"
+    assert json.dumps(_strip(r1), sort_keys=True) == json.dumps(_strip(r2), sort_keys=True)
+    # the record says how to regenerate it
+    assert r1["seed"] == 5 and r1["config"]["seed"] == 5 and r1["package"]["version"]
+    assert len(r1["landmarks"]["rows"]) == 20 + 20 + 4
+    rv = r1["result"]["rendezvous"][0]
+    assert rv["overlap_true"] == 4
+    assert set(rv["methods"]) == {"data_association", "inter_robot", "selector", "fused"}
+    other = run_one(RunSpec("overlap", 6, TINY.base_config, overlap=4, layout=TINY.layout))
+    assert other["landmarks"] != r1["landmarks"]
+
+
+_CALLS: list[str] = []
+_LOCK = threading.Lock()
+
+
+def _fake_task(spec: RunSpec) -> dict[str, Any]:
+    """A stand-in run: records the call; the K = 2, seed 2 run raises."""
+    with _LOCK:
+        _CALLS.append(spec.run_id)
+    if spec.overlap == 2 and spec.seed == 2:
+        raise RuntimeError("injected failure")
+    return {"schema": "test", "run_id": spec.run_id, "status": "ok", "spec": spec.to_dict(),
+            "seed": spec.seed, "result": {"rendezvous": []}}
+
+
+def test_sweep_records_failures_and_resumes(tmp_path: Path) -> None:
+    specs = plan_runs(["overlap"], runs=3, design=Design(overlaps=(2, 4)))
+    _CALLS.clear()
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        s1 = run_sweep(specs, tmp_path, ex, task=_fake_task)
+    assert (s1.computed, s1.failed, s1.reused) == (6, 1, 0)
+    assert s1.failed_ids == ["overlap-K02-s002"]
+    failed = json.loads(run_path(tmp_path, specs[1]).read_text())
+    assert failed["status"] == "error" and "injected failure" in failed["error"]
+    assert "RuntimeError" in failed["traceback"]
+    assert all(run_path(tmp_path, s).is_file() for s in specs)  # the sweep went on
+    # interrupted sweep: delete two finished runs; only those (and the failure) recompute
+    for s in (specs[0], specs[4]):
+        run_path(tmp_path, s).unlink()
+    _CALLS.clear()
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        s2 = run_sweep(specs, tmp_path, ex, task=_fake_task)
+    assert sorted(_CALLS) == sorted([specs[0].run_id, specs[1].run_id, specs[4].run_id])
+    assert (s2.reused, s2.computed) == (3, 3)
+    _CALLS.clear()
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        s3 = run_sweep(specs, tmp_path, ex, task=_fake_task, retry_failed=False)
+    assert _CALLS == [] and s3.reused == 6
+
+
+def test_resume_real_runs_recomputes_only_deleted(tiny_sweep: Path, tmp_path: Path) -> None:
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_sweep, out)
+    victim = out / "runs" / "overlap-K22-s001.json"
+    before = victim.read_text()
+    victim.unlink()
+    done: list[str] = []
+    with ThreadPoolExecutor(max_workers=1) as ex:
+        res = reproduce(out, runs=1, design=TINY, executor=ex,
+                        on_done=lambda rec, _s: done.append(rec["run_id"]))
+    assert done == ["overlap-K22-s001"]
+    assert res.summary.reused == res.summary.planned - 1
+    assert _strip(json.loads(victim.read_text())) == _strip(json.loads(before))
+    assert (out / "report.md").read_text() == (tiny_sweep / "report.md").read_text()
+
+
+# ------------------------------------------------------------------------------- report
+
+
+def test_report_has_every_table_with_the_papers_numbers(tiny_sweep: Path) -> None:
+    md = (tiny_sweep / "report.md").read_text()
+    for heading in ("Table I:", "Table II:", "Table III:", "Fig. 2:", "Section VI.A",
+                    "Section VI.B", "The paper's claims", "Experiment design and definitions"):
+        assert heading in md
+    # the paper's reported figures (NOTES.md) beside ours
+    for paper in ("4.7347 m, 5.6185 m, 0.1096 rad", "0.3938 m, 0.3386 m, 0 rad", "7.303 %",
+                  "3.3403 %", "0.36515", "8.2956", "1.50365", "(39.09, -39.42, -0.0013)",
+                  "(36.81, 41.65, 0.11)"):
+        assert paper in md, paper
+    _, records = load_runs(tiny_sweep)
+    rec = next(r for r in records if r["run_id"] == "overlap-K33-s001")
+    dx = rec["result"]["rendezvous"][0]["methods"]["data_association"]["error_abs"][0]
+    assert f"{dx:.3f} ({dx:.3f}–{dx:.3f})" in md  # our Table III cell for one run
+    assert "moment-matched combination" in md
+    for claim in ("when the overlap is large", "disjoint maps", "where the two methods cross",
+                  "large observation noise"):
+        assert claim in md
+    page = (tiny_sweep / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 4 and "<table>" in page
+    for png in ("fig2_noise.png", "overlap_errors.png", "two_robots_global_map.png",
+                "four_robots_global_map.png"):
+        assert (tiny_sweep / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"({png})" in md
+
+
+def test_report_regenerates_from_the_folder(tiny_sweep: Path, tmp_path: Path) -> None:
+    out = tmp_path / "again"
+    shutil.copytree(tiny_sweep / "runs", out / "runs")
+    shutil.copy(tiny_sweep / "sweep.json", out / "sweep.json")
+    write_report(out)
+    assert (out / "report.md").read_text() == (tiny_sweep / "report.md").read_text()
+
+
+def test_dask_cluster_gives_the_process_pools_report(tiny_sweep: Path, tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "dask"
+    with distributed.LocalCluster(host="127.0.0.1", n_workers=2, processes=True,
+                                  threads_per_worker=1, dashboard_address=None) as cluster:
+        res = reproduce(out, runs=1, design=TINY, scheduler=cluster.scheduler_address)
+    assert res.summary.failed == 0 and res.summary.computed == res.summary.planned
+    assert (out / "report.md").read_text() == (tiny_sweep / "report.md").read_text()
+    for p in sorted((tiny_sweep / "runs").glob("*.json")):
+        assert _strip(json.loads((out / "runs" / p.name).read_text())) == _strip(
+            json.loads(p.read_text())), p.name
+
+
+# ---------------------------------------------------------------------------------- CLI
+
+
+@pytest.mark.parametrize("args, message", [
+    (["table9"], "unknown experiment 'table9'"),
+    (["--runs", "0"], "--runs must be >= 1"),
+    (["--scheduler", "8786"], "bad scheduler address"),
+    (["--workers", "0"], "--workers must be >= 1"),
+])
+def test_cli_bad_input_is_one_line_and_exit_1(tmp_path: Path, args: list[str],
+                                              message: str) -> None:
+    from mrslam.cli_reproduce import reproduce as command
+
+    app = typer.Typer()
+    app.command()(command)
+    res = CliRunner().invoke(app, [*args, "--out", str(tmp_path)])
+    assert res.exit_code == 1
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
