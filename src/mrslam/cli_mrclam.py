@@ -5,12 +5,12 @@ The lead registers it on the main app with ``app.command()(mrclam)``.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from mrslam.cli import _command, _fail
 from mrslam.errors import MrSlamError
 
 _METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
@@ -51,10 +51,11 @@ def mrclam(
             total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())
             task = bar.add_task(f"FastSLAM 2.0 on {path.name}", total=total)
             run = run_mrclam(ds, cfg, lambda n: bar.advance(task, n))
-        write_mrclam_run(out, run, _command())
+        write_mrclam_run(out, run, " ".join(["mrslam", *sys.argv[1:]]))
         _figures(out, run)
     except MrSlamError as exc:
-        _fail(exc)
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(1) from None
     m = run.metrics()
     for rid, rm in m["robots"].items():  # type: ignore[attr-defined]
         mp = rm["map"]

@@ -14,6 +14,8 @@ map atomically after every merge; restarted with the same state folder it re-run
 
 from __future__ import annotations
 
+import base64
+import binascii
 import logging
 import queue
 import threading
@@ -104,6 +106,7 @@ class LeaderNode:
         self.expected_keys = {(f, k) for f, k in self._all_keys()}
         self.snapshots: dict[tuple[int, int], LeaderSnapshot] = {}
         self.pending: dict[tuple[int, int], MapMessage] = {}
+        self._pending_raw: dict[tuple[int, int], bytes] = {}
         self.done: set[tuple[int, int]] = set()
         self.last_seq: dict[int, int] = {}
         self.poses: dict[int, PoseMessage] = {}
@@ -182,16 +185,20 @@ class LeaderNode:
                     self._ack(msg.sender)
                     return self._reject("already_merged", f"rendezvous {k} is merged")
                 self.pending[k] = msg
+                self._pending_raw[k] = bytes(raw)
             else:
                 self.poses[msg.sender] = msg
             self.last_seq[msg.sender] = msg.seq
             self.accepted += 1
+            if isinstance(msg, MapMessage):
+                self._persist()  # a received map survives a crash before it is merged
             self._process_ready()
             return True
 
     def _process_ready(self) -> None:
         for k in sorted(k for k in self.pending if k in self.snapshots):
             msg = self.pending.pop(k)
+            self._pending_raw.pop(k, None)
             fm = FollowerMessage(robot_id=msg.sender, time_s=msg.time_s, map=msg.map,
                                  pose=msg.pose, pose_cov=msg.pose_cov,
                                  z_other_self=msg.z_other_self, rendezvous=msg.rendezvous)
@@ -225,6 +232,8 @@ class LeaderNode:
                 "last_seq": {str(k): v for k, v in self.last_seq.items()},
                 "done": sorted([list(k) for k in self.done]),
                 "entries": entries, "records": self.records(),
+                "pending": [base64.b64encode(r).decode() for _, r in
+                            sorted(self._pending_raw.items())],
                 "rejected": dict(self.rejected), "accepted": self.accepted}
 
     def records(self) -> list[dict[str, Any]]:
@@ -257,7 +266,14 @@ class LeaderNode:
                 self.result.transforms[int(rid)] = np.asarray(e["T"], dtype=float)
                 self.result._entry_rendezvous[int(rid)] = int(e["rendezvous"])
             self.merger = merger if st["entries"] else None
-        except (OSError, KeyError, TypeError, ValueError, MrSlamError) as exc:
+            for b64 in st.get("pending", []):
+                raw = base64.b64decode(b64)
+                msg = decode(raw, self.key)
+                if isinstance(msg, MapMessage):
+                    k = (msg.sender, msg.rendezvous)
+                    self.pending[k] = msg
+                    self._pending_raw[k] = raw
+        except (OSError, KeyError, TypeError, ValueError, binascii.Error, MrSlamError) as exc:
             raise NetworkError(f"{path}: cannot resume from the leader state ({exc})") from None
         log.info("resumed: %d rendezvous already merged", len(self.done))
 
