@@ -60,6 +60,17 @@ def run(particles: int = 100, until_s: float | None = None, seed: int = 0) -> li
     return rows
 
 
+def markdown_report() -> str:
+    """The whole benchmark as Markdown (tables and the timing line)."""
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        main()
+    return buf.getvalue().strip()
+
+
 def main() -> None:
     rows = run()
     print("| robot | ATE FastSLAM 2.0 [m] | ATE odometry [m] | map RMSE own frame [m] "

@@ -155,6 +155,13 @@ def main() -> None:
     sections.append(mission_section(args.seeds))
     sections.append(planning_section(args.pairs))
     sections.append("## Consistency (pose NEES)\n\n" + consistency_section(args.seeds))
+    import bench_mrclam
+    import bench_net
+
+    sections.append("## Real data: MRCLAM dataset 6 (`python benchmarks/bench_mrclam.py`)\n\n"
+                    + bench_mrclam.markdown_report())
+    sections.append("## Team messages over Zenoh on loopback (`python benchmarks/bench_net.py`)"
+                    "\n\n" + markdown(bench_net.run()))
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
                              capture_output=True, text=True).stdout.strip()

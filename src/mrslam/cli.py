@@ -48,8 +48,6 @@ def simulate(
         help="Override data association: known or unknown.")] = None,
 ) -> None:
     """Run one scenario: every robot's FastSLAM 2.0 in its own frame; write maps, metrics, PNGs."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
     from mrslam.experiments.simulate import run_simulation
     from mrslam.io.folders import write_simulation
     from mrslam.io.results import save_figure
@@ -57,25 +55,14 @@ def simulate(
     from mrslam.viz.figures import robot_map_figure
     from mrslam.viz.style import close
 
-    overrides: dict[str, object] = {}
-    if seed is not None:
-        overrides["seed"] = seed
-    flt: dict[str, object] = {}
-    if particles is not None:
-        flt["particles"] = particles
-    if association is not None:
-        flt["association"] = association
-    if flt:
-        overrides["filter"] = flt
+    overrides = _overrides(seed, particles, association)
     try:
         scn = load_scenario(scenario, overrides)
         from mrslam.sim.scenario import simulate as simulate_truth
 
         sim = simulate_truth(scn)
         total = sum(log.n_steps for log in sim.robots.values())
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                      TextColumn("{task.completed}/{task.total} steps"), TimeRemainingColumn(),
-                      transient=True) as bar:
+        with _progress_bar() as bar:
             task = bar.add_task(f"FastSLAM 2.0 on {scn.config.name}", total=total)
             result = run_simulation(scn, sim, lambda rid, n: bar.advance(task, n))
         write_simulation(out, result, _command())
@@ -333,9 +320,10 @@ def consistency(
 
 
 def _register_optional() -> None:
-    from mrslam import cli_mrclam, cli_net
+    from mrslam import cli_mrclam, cli_net, cli_reproduce
 
     app.command("mrclam")(cli_mrclam.mrclam)
+    app.command("reproduce")(cli_reproduce.reproduce)
 
     app.command("robot")(cli_net.robot)
     app.command("leader")(cli_net.leader)

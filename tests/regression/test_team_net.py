@@ -175,3 +175,35 @@ def test_killed_processes_restart_and_the_map_is_the_same(four, tmp_path):
     assert all(k in final["done"] for k in merged)  # nothing already merged was lost
     gm = global_map_from_dict(json.loads((out / "global_map.json").read_text()))
     assert gm == ref.global_map
+
+
+@pytest.mark.slow
+def test_map_get_fetches_the_served_global_map(four, tmp_path):
+    _, _, ref = four
+    env = dict(os.environ, MRSLAM_TEAM_KEY=KEY.decode())
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    scn = str(CONFIGS / "four_robots.toml")
+    out = tmp_path / "leader"
+    leader = _cli("leader", scn, "--listen", ep, "--out", str(out), "--wait", "60",
+                  "--serve", "30", env=env)
+    robots = [_cli("robot", scn, "--id", str(r), "--connect", ep, "--linger", "60", env=env)
+              for r in (2, 3, 4)]
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (out / "metrics.json").exists():
+            time.sleep(0.1)
+        fetched = tmp_path / "fetched.json"
+        got = subprocess.run([sys.executable, "-m", "mrslam.cli", "map", "get", ep, "--out",
+                              str(fetched)], env=env, capture_output=True, text=True, timeout=60)
+        assert got.returncode == 0, got.stdout + got.stderr
+        gm = global_map_from_dict(json.loads(fetched.read_text()))
+        assert gm == ref.global_map
+        bad = subprocess.run([sys.executable, "-m", "mrslam.cli", "map", "get", ep, "--out",
+                              str(tmp_path / "x.json")], capture_output=True, text=True,
+                             env=dict(env, MRSLAM_TEAM_KEY="a-wrong-team-key-of-32-bytes...."),
+                             timeout=60)
+        assert bad.returncode == 1 and "authentication" in bad.stderr
+    finally:
+        for p in [leader, *robots]:
+            if p.poll() is None:
+                p.kill()

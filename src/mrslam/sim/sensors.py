@@ -59,6 +59,7 @@ def observe_landmarks(pose: tuple[float, float, float], world: World, sensor: Se
         z = z + rng.standard_normal((vis.size, 2)) * [sensor.sigma_range_m,
                                                        sensor.sigma_bearing_rad]
         z[:, 1] = _wrap(z[:, 1])
+        z[:, 0] = np.abs(z[:, 0])  # a range is never negative (matters at large noise)
         sig = sig + rng.standard_normal((vis.size, 2)) * [sensor.sigma_width_m, sensor.sigma_z_m]
     return LandmarkObservations(ids=world.ids[vis], z=z, signatures=sig)
 
@@ -73,6 +74,6 @@ def observe_robot(pose_self: FloatArray, pose_other: FloatArray, sensor: InterRo
     if rho > sensor.max_range_m or abs(bearing) > 0.5 * sensor.fov_rad + 1e-12:
         return None
     if noise:
-        rho += float(rng.standard_normal()) * sensor.sigma_range_m
+        rho = abs(rho + float(rng.standard_normal()) * sensor.sigma_range_m)
         bearing = float(_wrap(np.array(bearing + rng.standard_normal() * sensor.sigma_bearing_rad)))
     return np.array([rho, bearing])
