@@ -132,7 +132,7 @@ def run(n_landmarks: int = 200, burst: int = 20_000, pings: int = 50) -> list[di
             merger = MapMerger(pair.map_self)
             merger.update_follower(m.map, sel.result.T, sel.result.cov)  # type: ignore[union-attr]
             times.append(time.perf_counter() - t1)
-        rtt_map = [r for r in rows if "landmark map" in str(r["measure"])][0]
+        rtt_map = next(r for r in rows if "landmark map" in str(r["measure"]))
         one_way = float(rtt_map["median_ms"]) / 2
         rows.append({"measure": f"leader: decode + align + merge a {n_landmarks}-landmark map",
                      "median_ms": 1e3 * float(np.median(times))})

@@ -57,7 +57,7 @@ def test_late_reordered_duplicated_messages_give_the_same_map(four, tmp_path):
     rng.shuffle(shuffled)  # reordered
     node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
     node.run(wait_s=0.0)  # the leader runs first: every map arrives late
-    for key, raw in shuffled:
+    for _key, raw in shuffled:
         node.receive(raw)
     node.finish()
     assert node.missing == []

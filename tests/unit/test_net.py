@@ -195,7 +195,8 @@ def _malformed(rng: random.Random, good: list[bytes]) -> bytes:
     return _resign(body, sender=env["sender"], seq=10**12 + rng.randrange(10**6))
 
 
-@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=5, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.integers(0, 2**32))
 def test_fuzzed_leader_rejects_everything_and_keeps_its_map(leader_with_state, seed):
     node = leader_with_state
