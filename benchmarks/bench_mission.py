@@ -68,7 +68,7 @@ def run(seeds: int = 20, config: str = "two_robots.toml") -> tuple[list[dict[str
             errs = np.array([x["rendezvous"][k][3] for x in runs  # type: ignore[index]
                              if x["strategy"] == st and len(x["rendezvous"]) > k])
             med = np.median(errs, axis=0)
-            row[f"{LABELS[st]}: |dx|, |dy| [m], |dθ| [rad]"] = (
+            row[f"{LABELS[st]}: \\|dx\\|, \\|dy\\| [m], \\|dθ\\| [rad]"] = (
                 f"{med[0]:.3f}, {med[1]:.3f}, {med[2]:.4f}")
         da_ok = [x["rendezvous"][k][5] for x in paper]  # type: ignore[index]
         row["RANSAC succeeded"] = f"{sum(da_ok)}/{len(da_ok)}"

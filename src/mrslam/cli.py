@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import logging
-import sys
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from mrslam.cli_common import command_line as _command
+from mrslam.cli_common import fail as _fail
+from mrslam.cli_common import progress_bar as _progress_bar
 from mrslam.errors import MrSlamError
 
 app = typer.Typer(
@@ -22,13 +24,8 @@ experiment_app = typer.Typer(help="Experiments: consistency, accuracy.", no_args
 app.add_typer(experiment_app, name="experiment")
 
 
-def _fail(exc: MrSlamError) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
 
 
-def _command() -> str:
-    return " ".join(["mrslam", *sys.argv[1:]])
 
 
 @app.callback()
@@ -82,12 +79,6 @@ def simulate(
     typer.echo(f"results in {out}/ (metrics.json, robot_<id>.png)")
 
 
-def _progress_bar() -> Any:
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                    TextColumn("{task.completed}/{task.total} steps"), TimeRemainingColumn(),
-                    transient=True)
 
 
 def _overrides(seed: int | None, particles: int | None, association: str | None

@@ -11,6 +11,7 @@ from typing import Annotated, Any
 
 import typer
 
+from mrslam.cli_common import progress_bar
 from mrslam.errors import MrSlamError
 
 _METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
@@ -46,7 +47,7 @@ def mrclam(
         cfg = MrclamConfig(robots=tuple(ds.robots), leader_id=leader, until_s=until,
                            particles=particles, seed=seed,
                            strategy=strategy)  # type: ignore[arg-type]
-        with _progress_bar() as bar:
+        with progress_bar("instants") as bar:
             span = ds if until is None else ds.until(until)
             total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())
             task = bar.add_task(f"FastSLAM 2.0 on {path.name}", total=total)
@@ -91,14 +92,6 @@ def _robot_ids(values: list[str] | None) -> tuple[int, ...] | None:
             except ValueError:
                 raise MrSlamError(f"--robots: not a robot id: {part!r}") from None
     return tuple(out)
-
-
-def _progress_bar() -> Any:
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                    TextColumn("{task.completed}/{task.total} instants"), TimeRemainingColumn(),
-                    transient=True)
 
 
 def _figures(out: Path, run: Any) -> None:

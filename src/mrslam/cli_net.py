@@ -13,6 +13,7 @@ from typing import Annotated, Any
 
 import typer
 
+from mrslam.cli_common import fail as _fail
 from mrslam.errors import MrSlamError
 
 map_app = typer.Typer(help="The leader's global map over the network.", no_args_is_help=True)
@@ -25,9 +26,6 @@ ZenohConfig = Annotated[Path | None, typer.Option(
     help="Zenoh JSON5 config to start from (e.g. TLS settings for a real deployment).")]
 
 
-def _fail(exc: MrSlamError) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
 
 
 def _key(key_file: Path | None) -> bytes:

@@ -5,23 +5,15 @@ Registered by the main app as ``app.command()(reproduce)``.
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from mrslam.cli_common import command_line as _command
+from mrslam.cli_common import fail as _fail
 from mrslam.errors import MrSlamError
-
-
-def _fail(exc: MrSlamError) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
-
-
-def _command() -> str:
-    return " ".join(["mrslam", *sys.argv[1:]])
 
 
 def reproduce(

@@ -12,6 +12,7 @@ global map from its own latest map and each follower's latest map under its late
 from __future__ import annotations
 
 import logging
+import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -319,7 +320,8 @@ def _observation(ev: InterRobotObservation, leader_id: int, cfg: ScenarioConfig
 
 def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                 progress: Callable[[int], None] | None = None,
-                on_step: Callable[[MissionResult, int], None] | None = None) -> MissionResult:
+                on_step: Callable[[MissionResult, int], None] | None = None,
+                wire: bool = True) -> MissionResult:
     """Run a leader/follower mission.
 
     Args:
@@ -327,6 +329,8 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
         sim: a simulation of it, if already computed.
         progress: called with the number of control steps done since the last call.
         on_step: called after every control step (for animations and recordings).
+        wire: pass every follower message through the team wire format (encode, authenticate,
+            validate, decode) as the in-process transport does; exact, so only a check.
     """
     cfg = scenario.config
     sim = simulate(scenario) if sim is None else sim
@@ -343,6 +347,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     events = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
     sel_cfg = selection_config(cfg.team)
     merger: MapMerger | None = None
+    key = secrets.token_bytes(32) if wire else None
     T_max = max(log_r.n_steps for log_r in sim.robots.values())
     t0 = time.perf_counter()
     for step in range(1, T_max + 1):
@@ -350,7 +355,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
             if not runner.done:
                 runner.step()
         for follower, ev in events.get(step, []):
-            merger = _rendezvous(result, merger, follower, ev, step, sel_cfg)
+            merger = _rendezvous(result, merger, follower, ev, step, sel_cfg, key)
         if on_step is not None:
             on_step(result, step)
         if progress is not None and step % 500 == 0:
@@ -402,11 +407,29 @@ def follower_message(result: MissionResult, follower: int, ev: InterRobotObserva
                            z_other_self=np.asarray(z_fl, dtype=float), rendezvous=rendezvous)
 
 
+def _through_the_wire(msg: FollowerMessage, step: int, key: bytes) -> FollowerMessage:
+    """Send a follower message over the in-process transport's wire format and back: the
+    simulated mission exercises the same schema, validation and authentication as the
+    networked one (the round trip is exact, so results do not change)."""
+    from mrslam.net.schema import MapMessage, decode, encode
+
+    wire = MapMessage(msg.robot_id, 4 * step + 1, msg.time_s, msg.rendezvous, msg.map, msg.pose,
+                      msg.pose_cov, msg.z_other_self)
+    got = decode(encode(wire, key), key)
+    assert isinstance(got, MapMessage)
+    return FollowerMessage(robot_id=got.sender, time_s=got.time_s, map=got.map, pose=got.pose,
+                           pose_cov=got.pose_cov, z_other_self=got.z_other_self,
+                           rendezvous=got.rendezvous)
+
+
 def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
-                ev: InterRobotObservation, step: int, sel_cfg: SelectionConfig) -> MapMerger:
+                ev: InterRobotObservation, step: int, sel_cfg: SelectionConfig,
+                key: bytes | None = None) -> MapMerger:
     k = sum(1 for rv in result.rendezvous if rv.follower_id == follower)
     snap = leader_snapshot(result, follower, ev, step, k)
     msg = follower_message(result, follower, ev, step, k)
+    if key is not None:
+        msg = _through_the_wire(msg, step, key)
     return process_rendezvous(result, merger, snap, msg, sel_cfg)
 
 
