@@ -103,6 +103,10 @@ class FilterConfig(_Model):
     gate_augment: Pos = 25.0
     #: inflate the filter's noise models relative to the simulator's true noise (1 = matched)
     noise_inflation: Annotated[float, Field(ge=1.0)] = 1.0
+    #: unknown association: re-identify a landmark by its signature within this radius when
+    #: the pose gates would map it again (0 disables; see FastSlam2._signature_loop_closure)
+    loop_closure_radius_m: NonNeg = 15.0
+    signature_gate: Pos = 13.82
 
     @model_validator(mode="after")
     def _gates_ordered(self) -> FilterConfig:

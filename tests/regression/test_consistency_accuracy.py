@@ -43,15 +43,23 @@ def test_pose_nees_inside_band_early_in_the_run(data_dir, configs_dir, tmp_path)
 
 @pytest.mark.parametrize("association", ["known", "unknown"])
 def test_map_holds_every_seen_landmark_once(data_dir, configs_dir, association):
-    # one loop of the webmap route: every landmark seen is mapped, none twice
-    scn = load_scenario(configs_dir / "webmap.toml",
-                        {"sim": {"loops": 1}, "filter": {"association": association}})
+    # configs/webmap.toml, both loops: every landmark seen is mapped, none twice (unknown
+    # association closes the loop through the landmarks' signatures)
+    scn = load_scenario(configs_dir / "webmap.toml", {"filter": {"association": association}})
     res = run_simulation(scn).robots[1]
     s = res.map_score
     assert s.n_seen >= 25
     assert s.n_missing == 0
     assert s.n_duplicates == 0
     assert s.n_estimated == s.n_seen
+
+
+def test_signature_loop_closure_is_what_prevents_duplicates(data_dir, configs_dir):
+    # without it, the second loop maps the first loop's landmarks again
+    scn = load_scenario(configs_dir / "webmap.toml",
+                        {"filter": {"association": "unknown", "loop_closure_radius_m": 0.0}})
+    s = run_simulation(scn).robots[1].map_score
+    assert s.n_duplicates > 20
 
 
 def test_accuracy_on_a_dense_world_with_360_sensor(tmp_path):

@@ -273,3 +273,29 @@ def test_bad_inputs_are_clear_errors():
         f.update(np.array([[1.0, 0.0]]), None, None)
     with pytest.raises(InputError):
         systematic_resample(np.array([0.0, 0.0]), np.random.default_rng(0))
+
+
+def test_signature_loop_closure_reidentifies_a_drifted_landmark():
+    noise = FilterNoise(NOISE.motion_cov, NOISE.range_bearing_cov, 4.0,
+                        signature_cov=np.diag([0.05**2, 0.05**2]))
+    f = FastSlam2(10, noise, np.random.default_rng(0), association="unknown")
+    sig = np.array([[0.8, 2.1]])
+    for _ in range(5):  # map a landmark at (10, 0)
+        f.predict(0.0, 0.0, 0.1)
+        f.update(np.array([[10.0, 0.0]]), sig)
+    assert np.all(f.particles.n_lm == 1)
+    # the same landmark seen 3 m off (drift): far outside the pose gates
+    f.update(np.array([[10.0, 0.3]]), sig + 0.02)
+    assert np.all(f.particles.n_lm == 1)
+    assert np.all(f.particles.lm_count[:, 0] == 6)
+    # a different signature there is a new landmark
+    f.update(np.array([[10.0, 0.3]]), np.array([[1.6, 0.4]]))
+    assert np.all(f.particles.n_lm == 2)
+    # and without the signature channel the drifted sighting is a new landmark too
+    g = FastSlam2(10, noise, np.random.default_rng(0), association="unknown",
+                  loop_closure_radius_m=0.0)
+    for _ in range(5):
+        g.predict(0.0, 0.0, 0.1)
+        g.update(np.array([[10.0, 0.0]]), sig)
+    g.update(np.array([[10.0, 0.3]]), sig)
+    assert np.all(g.particles.n_lm == 2)

@@ -339,11 +339,14 @@ class FilterNoise:
         range_bearing_cov: ``(2, 2)`` covariance of a landmark observation (range [m], bearing
             [rad]).
         wheelbase_m: vehicle wheelbase used by the motion model.
+        signature_cov: ``(2, 2)`` covariance of one measured signature (width [m], z [m]); used
+            by the signature loop closure of unknown association (None disables it).
     """
 
     motion_cov: FloatArray
     range_bearing_cov: FloatArray
     wheelbase_m: float
+    signature_cov: FloatArray | None = None
 
 
 @dataclass
@@ -373,6 +376,9 @@ class FastSlam2:
             relinearised at the updated pose (a Python loop over the observations of a scan);
             by default all re-observed landmarks update the pose at once, linearised at the
             predicted pose, which equals the sequential EKF updates with that linearisation.
+        loop_closure_radius_m, signature_gate: signature loop closure of unknown association
+            (see :meth:`_signature_loop_closure`; radius 0 disables it); 13.82 is the 99.9 %
+            quantile of a chi-square with 2 degrees of freedom.
         weighting: ``"sampled"`` (Bailey's ``fastslam2_sim``): ``w *= p(z | x_s) p(x_s) / q(x_s)``
             at the sampled pose; ``"marginal"`` (Montemerlo's FastSLAM 2.0): ``w *=`` the
             re-observations' likelihood with the pose marginalised under its prediction,
@@ -390,6 +396,8 @@ class FastSlam2:
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     relinearise: bool = False
     weighting: str = "sampled"
+    loop_closure_radius_m: float = 15.0
+    signature_gate: float = 13.82
     particles: ParticleSet = field(init=False)
     _slot_of_id: dict[int, int] = field(init=False, default_factory=dict)
     _next_tag: int = field(init=False, default=0)
@@ -504,7 +512,8 @@ class FastSlam2:
         x[:, 2] = _wrap(x[:, 2] + delta[2])
 
     # ------------------------------------------------------------------ association
-    def _associate(self, z: FloatArray, ids: IntArray | None) -> IntArray:
+    def _associate(self, z: FloatArray, ids: IntArray | None,
+                   sig: FloatArray | None = None) -> IntArray:
         """Slot of each observation in each particle, ``(M, K)``; ``NEW`` or ``IGNORE`` else."""
         ps = self.particles
         M = ps.n_particles
@@ -541,6 +550,8 @@ class FastSlam2:
         best_nis = np.take_along_axis(nis, best[..., None], axis=2)[..., 0]
         A = np.where(best_nis < self.gate_reject, best,
                      np.where(best_nis > self.gate_augment, NEW, IGNORE)).astype(np.int64)
+        if sig is not None:
+            self._signature_loop_closure(A, z, sig, mu, exists, best_nis)
         # one observation per landmark and scan: the closest keeps it
         for k1 in range(K):
             for k2 in range(k1 + 1, K):
@@ -551,6 +562,54 @@ class FastSlam2:
                     A[lose2, k2] = IGNORE
                     A[lose1, k1] = IGNORE
         return A
+
+    def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
+                                mu: FloatArray, exists: NDArray[np.bool_],
+                                best_nis: FloatArray) -> None:
+        """Re-identify landmarks the pose gates would map again (in place on ``A``).
+
+        An observation that no landmark explains geometrically (it would become a new landmark)
+        is matched to an existing landmark whose signature (width, z) is compatible with the
+        measured one (Mahalanobis distance below ``signature_gate``, with the measurement's and
+        the landmark's running-mean variance) and which lies within ``loop_closure_radius_m`` of
+        where the observation places it: the nearest such landmark, if the next one is more
+        than twice as far (or less than 2 m farther). This is the loop closure
+        the pose gates cannot make once every particle has drifted the same way.
+        """
+        cov = self.noise.signature_cov
+        if self.loop_closure_radius_m <= 0 or cov is None:
+            return
+        new = A == NEW
+        if not new.any():
+            return
+        ps = self.particles
+        C = mu.shape[1]
+        var = np.diag(np.asarray(cov, dtype=float))
+        x = ps.pose
+        a = z[None, :, 1] + x[:, None, 2]
+        px = x[:, None, 0] + z[None, :, 0] * np.cos(a)  # (M, K)
+        py = x[:, None, 1] + z[None, :, 0] * np.sin(a)
+        d2 = (mu[:, None, :, 0] - px[..., None]) ** 2 + (mu[:, None, :, 1] - py[..., None]) ** 2
+        cnt = np.maximum(ps.lm_count[:, :C], 1)[:, None, :]
+        dsig = sig[None, :, None, :] - ps.lm_sig[:, None, :C, :]  # (M, K, C, 2)
+        m2 = np.sum(dsig * dsig / var, axis=-1) / (1.0 + 1.0 / cnt)
+        cand = (exists[:, None, :] & (d2 < self.loop_closure_radius_m ** 2)
+                & (m2 < self.signature_gate))
+        # among compatible signatures the nearest landmark, if clearly nearer than the next
+        # (drift moves neighbouring landmarks alike): a distance ratio test
+        dist = np.where(cand, np.sqrt(d2), np.inf)
+        order = np.argsort(dist, axis=2)
+        pick = order[..., 0]
+        first = np.take_along_axis(dist, order[..., :1], axis=2)[..., 0]
+        second = (np.take_along_axis(dist, order[..., 1:2], axis=2)[..., 0] if C > 1
+                  else np.full_like(first, np.inf))
+        # ambiguity between two candidates within a few metres of each other is no ambiguity
+        # about where the landmark is: take the nearest
+        with np.errstate(invalid="ignore"):  # inf - inf where there is no second candidate
+            clear = (second > 2.0 * first) | (second - first < 2.0)
+        ok = new & np.isfinite(first) & clear
+        A[ok] = pick[ok]
+        best_nis[ok] = self.gate_reject  # such a match loses any clash with a gated one
 
     # ------------------------------------------------------------------ update
     def update(self, z_range_bearing: ArrayLike, signatures: ArrayLike | None = None,
@@ -573,7 +632,7 @@ class FastSlam2:
         M = ps.n_particles
         if K == 0:
             return StepInfo(0, 0, 0, False, effective_sample_size(ps.weights))
-        A = self._associate(z, id_arr)
+        A = self._associate(z, id_arr, None if signatures is None else sig)
 
         # --- proposal: EKF update of each particle's pose by the re-observed landmarks
         xv0 = ps.pose

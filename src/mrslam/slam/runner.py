@@ -51,6 +51,8 @@ def filter_noise(vehicle: VehicleConfig, sensor: SensorConfig,
         motion_cov=np.diag([vehicle.sigma_speed_mps**2, vehicle.sigma_steer_rad**2]) * k2,
         range_bearing_cov=np.diag([sensor.sigma_range_m**2, sensor.sigma_bearing_rad**2]) * k2,
         wheelbase_m=vehicle.wheelbase_m,
+        signature_cov=np.diag([max(sensor.sigma_width_m, 1e-3) ** 2,
+                               max(sensor.sigma_z_m, 1e-3) ** 2]) * k2,
     )
 
 
@@ -65,6 +67,8 @@ def make_filter(cfg: FilterConfig, vehicle: VehicleConfig, sensor: SensorConfig,
         resample_threshold=cfg.resample_threshold,
         gate_reject=cfg.gate_reject,
         gate_augment=cfg.gate_augment,
+        loop_closure_radius_m=cfg.loop_closure_radius_m,
+        signature_gate=cfg.signature_gate,
     )
 
 
