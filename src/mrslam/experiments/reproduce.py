@@ -47,7 +47,7 @@ from mrslam.config import ScenarioConfig, SignatureConfig
 from mrslam.errors import InputError, NetworkError
 from mrslam.geometry import transform_error
 from mrslam.io.results import write_json
-from mrslam.io.scenario import config_from_mapping, load_config, load_scenario
+from mrslam.io.scenario import config_from_mapping, deep_update, load_config, load_scenario
 from mrslam.merge import MapMerger
 from mrslam.sim.scenario import Scenario, build_scenario, rng_for
 
@@ -274,19 +274,11 @@ def spec_scenario(spec: RunSpec) -> tuple[Scenario, FloatArray | None, list[str]
     if spec.overlap is None:
         return load_scenario(spec.config, overrides), None, None
     data = load_config(spec.config).model_dump()
-    _deep_update(data, overrides)
+    deep_update(data, overrides)
     cfg: ScenarioConfig = config_from_mapping(data, source=spec.config)
     table, groups = overlap_world(spec.overlap, rng_for(spec.seed, "reproduce.world"),
                                   cfg.world.signature, spec.layout)
     return build_scenario(cfg, table), table, groups
-
-
-def _deep_update(target: dict[str, Any], updates: Mapping[str, Any]) -> None:
-    for k, v in updates.items():
-        if isinstance(v, Mapping) and isinstance(target.get(k), dict):
-            _deep_update(target[k], v)
-        else:
-            target[k] = v
 
 
 # ------------------------------------------------------------------------------ one run

@@ -101,14 +101,15 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     cfg = load_config(p)
     if overrides:
         data = cfg.model_dump()
-        _deep_update(data, overrides)
+        deep_update(data, overrides)
         cfg = config_from_mapping(data, source=str(p))
     return scenario_from_config(cfg, base=p.parent, source=str(p))
 
 
-def _deep_update(target: dict[str, Any], updates: Mapping[str, Any]) -> None:
+def deep_update(target: dict[str, Any], updates: Mapping[str, Any]) -> None:
+    """Merge nested ``updates`` into ``target`` in place (config overrides)."""
     for k, v in updates.items():
         if isinstance(v, Mapping) and isinstance(target.get(k), dict):
-            _deep_update(target[k], v)
+            deep_update(target[k], v)
         else:
             target[k] = v
