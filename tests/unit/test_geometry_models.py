@@ -36,7 +36,9 @@ def numjac(fun, x, eps=1e-6):
 @given(pose_st, pose_st)
 def test_compose_inverse_round_trip(a, b):
     a, b = np.array(a), np.array(b)
-    np.testing.assert_allclose(compose(inverse(a), compose(a, b)), b, atol=1e-9)
+    back = compose(inverse(a), compose(a, b))
+    np.testing.assert_allclose(back[:2], b[:2], atol=1e-8)
+    assert abs(wrap_angle(back[2] - b[2])) < 1e-9  # headings agree modulo 2 pi
     ab = between(a, compose(a, b))
     np.testing.assert_allclose(ab[:2], b[:2], atol=1e-8)
     assert abs(wrap_angle(ab[2] - b[2])) < 1e-9

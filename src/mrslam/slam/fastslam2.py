@@ -924,6 +924,18 @@ def _sinc_and_derivative(a: FloatArray) -> tuple[FloatArray, FloatArray]:
     return s, ds
 
 
+def _arc(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+         ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Pose, w, dt, chord length ``d`` and chord direction ``h`` of a unicycle arc."""
+    x = np.asarray(pose, dtype=float)
+    v = np.asarray(v_mps, dtype=float)
+    w = np.asarray(w_radps, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    a = 0.5 * w * dt
+    s, _ = _sinc_and_derivative(a)
+    return x, w, dt, v * dt * s, x[..., 2] + a
+
+
 def unicycle_f(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
                ) -> FloatArray:
     """Exact unicycle motion for constant ``(v, w)`` over ``dt``: the pose ``(..., 3)`` after it.
@@ -936,14 +948,7 @@ def unicycle_f(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: Arra
     which is exact (no small-step approximation) and regular at ``w = 0``. Poses ``(..., 3)``
     [m, m, rad] broadcast against the controls ``v`` [m/s], ``w`` [rad/s], ``dt`` [s].
     """
-    x = np.asarray(pose, dtype=float)
-    v = np.asarray(v_mps, dtype=float)
-    w = np.asarray(w_radps, dtype=float)
-    dt = np.asarray(dt_s, dtype=float)
-    a = 0.5 * w * dt
-    s, _ = _sinc_and_derivative(a)
-    d = v * dt * s
-    h = x[..., 2] + a
+    x, w, dt, d, h = _arc(pose, v_mps, w_radps, dt_s)
     return np.stack([x[..., 0] + d * np.cos(h), x[..., 1] + d * np.sin(h),
                      _wrap(x[..., 2] + w * dt)], -1)
 
@@ -951,14 +956,7 @@ def unicycle_f(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: Arra
 def unicycle_F_x(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
                  ) -> FloatArray:
     """Jacobian ``(..., 3, 3)`` of :func:`unicycle_f` with respect to the pose."""
-    x = np.asarray(pose, dtype=float)
-    v = np.asarray(v_mps, dtype=float)
-    w = np.asarray(w_radps, dtype=float)
-    dt = np.asarray(dt_s, dtype=float)
-    a = 0.5 * w * dt
-    s, _ = _sinc_and_derivative(a)
-    d = v * dt * s
-    h = x[..., 2] + a
+    x, _, _, d, h = _arc(pose, v_mps, w_radps, dt_s)
     shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
     F = np.zeros(shape + (3, 3))
     F[..., 0, 0] = F[..., 1, 1] = F[..., 2, 2] = 1.0

@@ -24,23 +24,6 @@ def h(pose: ArrayLike, landmark: ArrayLike) -> FloatArray:
     return np.stack([np.hypot(dx, dy), wrap_angle(np.arctan2(dy, dx) - x[..., 2])], -1)
 
 
-def H_x(pose: ArrayLike, landmark: ArrayLike) -> FloatArray:
-    """Jacobian of :func:`h` with respect to the pose, ``(..., 2, 3)``."""
-    x = np.asarray(pose, dtype=float)
-    m = np.asarray(landmark, dtype=float)
-    dx = m[..., 0] - x[..., 0]
-    dy = m[..., 1] - x[..., 1]
-    d2 = dx * dx + dy * dy
-    d = np.sqrt(d2)
-    J = np.zeros(np.broadcast_shapes(x.shape[:-1], m.shape[:-1]) + (2, 3))
-    J[..., 0, 0] = -dx / d
-    J[..., 0, 1] = -dy / d
-    J[..., 1, 0] = dy / d2
-    J[..., 1, 1] = -dx / d2
-    J[..., 1, 2] = -1.0
-    return J
-
-
 def H_m(pose: ArrayLike, landmark: ArrayLike) -> FloatArray:
     """Jacobian of :func:`h` with respect to the landmark, ``(..., 2, 2)``."""
     x = np.asarray(pose, dtype=float)
@@ -54,6 +37,15 @@ def H_m(pose: ArrayLike, landmark: ArrayLike) -> FloatArray:
     J[..., 0, 1] = dy / d
     J[..., 1, 0] = -dy / d2
     J[..., 1, 1] = dx / d2
+    return J
+
+
+def H_x(pose: ArrayLike, landmark: ArrayLike) -> FloatArray:
+    """Jacobian of :func:`h` with respect to the pose, ``(..., 2, 3)``: ``[-H_m | (0, -1)]``."""
+    Hm = H_m(pose, landmark)
+    J = np.zeros(Hm.shape[:-1] + (3,))
+    J[..., :2] = -Hm
+    J[..., 1, 2] = -1.0
     return J
 
 
