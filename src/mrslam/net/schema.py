@@ -118,8 +118,8 @@ Message = MapMessage | PoseMessage | AckMessage
 def _msgpack() -> Any:
     try:
         import msgpack
-    except ImportError:  # pragma: no cover - declared dependency of the net extra
-        raise NetworkError("team messages need msgpack, a dependency of mrslam: pip install msgpack") from None
+    except ImportError:  # pragma: no cover - a base dependency of mrslam
+        raise NetworkError("team messages need msgpack: pip install msgpack") from None
     return msgpack
 
 
