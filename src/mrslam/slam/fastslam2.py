@@ -50,6 +50,8 @@ IntArray = NDArray[np.int64]
 _LOG_2PI = math.log(2.0 * math.pi)
 #: covariance given to a pose right after it has been sampled (Bailey uses eps * I)
 POSE_RESET_VAR = 1e-12
+#: smallest pivot of a Cholesky factor (a variance [m^2 or rad^2] far below any that matters)
+_PIVOT_FLOOR = 1e-30
 #: association codes
 NEW = -1
 IGNORE = -2
@@ -170,17 +172,66 @@ def _sym3_det(p: Sym3) -> FloatArray:
     return np.asarray(a * (d * f - e * e) + b * (c * e - b * f) + c * (b * e - c * d))
 
 
-def _chol3(P: FloatArray) -> Sym3:
-    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise."""
+def _chol3(P: FloatArray, jitter: float = POSE_RESET_VAR) -> Sym3:
+    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise.
+
+    Safe for positive semi-definite (even singular) ``P`` when ``jitter`` is 0: pivots are
+    floored at ``_PIVOT_FLOOR`` and the off-diagonal factors clipped to the bounds every exact
+    Cholesky factor obeys, ``|l_ij| <= sqrt(P_ii)``, so rounding on a near-zero pivot cannot blow
+    up the factor.
+    """
     a, b, c, d, e, f = _sym3(P)
-    j = POSE_RESET_VAR
-    l00 = np.sqrt(a + j)
-    l10 = b / l00
-    l20 = c / l00
-    l11 = np.sqrt(np.maximum(d + j - l10 * l10, j))
-    l21 = (e - l20 * l10) / l11
-    l22 = np.sqrt(np.maximum(f + j - l20 * l20 - l21 * l21, j))
+    j = jitter
+    floor = max(j, _PIVOT_FLOOR)
+    sd = np.sqrt(np.maximum(d + j, 0.0))
+    sf = np.sqrt(np.maximum(f + j, 0.0))
+    l00 = np.sqrt(np.maximum(a + j, floor))
+    l10 = np.clip(b / l00, -sd, sd)
+    l20 = np.clip(c / l00, -sf, sf)
+    l11 = np.sqrt(np.maximum(d + j - l10 * l10, floor))
+    l21 = np.clip((e - l20 * l10) / l11, -sf, sf)
+    l22 = np.sqrt(np.maximum(f + j - l20 * l20 - l21 * l21, floor))
     return (l00, l10, l20, l11, l21, l22)
+
+
+def _sym3_congruence(L: Sym3, J: Sym3) -> Sym3:
+    """``L^T J L`` for lower factors ``L`` (as :func:`_chol3`) and symmetric ``J``, entrywise."""
+    l00, l10, l20, l11, l21, l22 = L
+    j00, j01, j02, j11, j12, j22 = J
+    # columns of J L
+    a00 = j00 * l00 + j01 * l10 + j02 * l20
+    a10 = j01 * l00 + j11 * l10 + j12 * l20
+    a20 = j02 * l00 + j12 * l10 + j22 * l20
+    a01 = j01 * l11 + j02 * l21
+    a11 = j11 * l11 + j12 * l21
+    a21 = j12 * l11 + j22 * l21
+    a02 = j02 * l22
+    a12 = j12 * l22
+    a22 = j22 * l22
+    # L^T (J L): row i of L^T is column i of L
+    return (l00 * a00 + l10 * a10 + l20 * a20, l00 * a01 + l10 * a11 + l20 * a21,
+            l00 * a02 + l10 * a12 + l20 * a22, l11 * a11 + l21 * a21,
+            l11 * a12 + l21 * a22, l22 * a22)
+
+
+def _lower3_sandwich(L: Sym3, A: Sym3) -> Sym3:
+    """``L A L^T`` for lower factors ``L`` and symmetric ``A``, entrywise."""
+    l00, l10, l20, l11, l21, l22 = L
+    a00, a01, a02, a11, a12, a22 = A
+    # rows of L A
+    b00 = l00 * a00
+    b01 = l00 * a01
+    b02 = l00 * a02
+    b10 = l10 * a00 + l11 * a01
+    b11 = l10 * a01 + l11 * a11
+    b12 = l10 * a02 + l11 * a12
+    b20 = l20 * a00 + l21 * a01 + l22 * a02
+    b21 = l20 * a01 + l21 * a11 + l22 * a12
+    b22 = l20 * a02 + l21 * a12 + l22 * a22
+    # (L A) L^T: column j of L^T is row j of L
+    return (b00 * l00, b00 * l10 + b01 * l11, b00 * l20 + b01 * l21 + b02 * l22,
+            b10 * l10 + b11 * l11, b10 * l20 + b11 * l21 + b12 * l22,
+            b20 * l20 + b21 * l21 + b22 * l22)
 
 
 def _lower3_mul(L: Sym3, v: FloatArray) -> FloatArray:
@@ -650,6 +701,9 @@ class FastSlam2:
         Lq = _chol3(Pv)
         xs = xv + _lower3_mul(Lq, eps)
         xs[:, 2] = _wrap(xs[:, 2])
+        bad_pose = ~np.all(np.isfinite(xs), axis=1)
+        if bad_pose.any():  # keep the landmark updates finite: such particles get weight zero
+            xs[bad_pose] = xv0[bad_pose]
         log_q = -0.5 * np.sum(eps * eps, axis=1) - np.log(Lq[0] * Lq[3] * Lq[5]) - 1.5 * _LOG_2PI
         d0 = xs - xv0
         d0[:, 2] = _wrap(d0[:, 2])
@@ -670,7 +724,19 @@ class FastSlam2:
             lw = ps.log_w + log_marginal + log_p0
         else:
             lw = ps.log_w + log_like + log_prior - log_q + log_p0
+        bad = ~np.isfinite(lw) & ~(lw == -np.inf)
+        bad |= bad_pose
+        if bad.any():
+            # a numerically failed particle (NaN weight or pose) gets weight zero and is
+            # replaced by resampling below; the filter goes on with the others
+            lw = np.where(bad, -np.inf, lw)
+            log.warning("FastSLAM: %d of %d particles had a non-finite weight or pose; given "
+                        "weight zero", int(bad.sum()), M)
         mx = np.max(lw)
+        if not np.isfinite(mx):
+            log.warning("FastSLAM: no particle has a finite weight; weights reset to uniform")
+            lw = np.zeros(M)
+            mx = 0.0
         ps.log_w = lw - (mx + math.log(np.sum(np.exp(lw - mx))))
 
         # --- new landmarks through the inverse sensor model
@@ -686,7 +752,7 @@ class FastSlam2:
         w = ps.weights
         n_eff = effective_sample_size(w)
         resampled = False
-        if n_eff < self.resample_threshold * M:
+        if n_eff < self.resample_threshold * M or bad.any():
             ps.resample(systematic_resample(w, self.rng))
             self.n_resamples += 1
             resampled = True
@@ -743,10 +809,14 @@ class FastSlam2:
         g0 = np.sum(B00 * v0 + B10 * v1, axis=1)
         g1 = np.sum(B01 * v0 + B11 * v1, axis=1)
         g2 = np.sum(B02 * v0 + B12 * v1, axis=1)
-        P0 = _sym3(ps.pose_cov)
-        I = _sym3_inv(P0)
-        Lam = (I[0] + J00, I[1] + J01, I[2] + J02, I[3] + J11, I[4] + J12, I[5] + J22)
-        Pn = _sym3_inv(Lam)
+        # Pn = (P0^-1 + J)^-1 in square-root form, never inverting P0 (which after a single
+        # control step is rank 2 plus POSE_RESET_VAR I, condition number ~1e10):
+        #   P0 = L L^T,  Pn = L (I + L^T J L)^-1 L^T,
+        # the inner matrix has eigenvalues >= 1, so Pn is positive semi-definite by construction
+        L = _chol3(ps.pose_cov, jitter=0.0)
+        Jm = _sym3_congruence(L, (J00, J01, J02, J11, J12, J22))
+        inner = (1.0 + Jm[0], Jm[1], Jm[2], 1.0 + Jm[3], Jm[4], 1.0 + Jm[5])
+        Pn = _lower3_sandwich(L, _sym3_inv(inner))
         dx0 = Pn[0] * g0 + Pn[1] * g1 + Pn[2] * g2
         dx1 = Pn[1] * g0 + Pn[3] * g1 + Pn[4] * g2
         dx2 = Pn[2] * g0 + Pn[4] * g1 + Pn[5] * g2
@@ -757,8 +827,9 @@ class FastSlam2:
         quad = np.sum(v0 * (i00 * v0 + i01 * v1) + v1 * (i01 * v0 + i11 * v1), axis=1)
         quad -= g0 * dx0 + g1 * dx1 + g2 * dx2
         n_obs = np.sum(np.broadcast_to(valid, det.shape), axis=1)
+        # determinant lemma: det(H_x P0 H_x^T + Sf) = det(Sf) det(I + L^T J L)
         logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0), axis=1)
-                  + np.log(_sym3_det(P0)) + np.log(_sym3_det(Lam)))
+                  + np.log(_sym3_det(inner)))
         log_marginal = -0.5 * quad - 0.5 * logdet - n_obs * _LOG_2PI
         return xv, _sym3_full(Pn), log_marginal
 
