@@ -85,9 +85,10 @@ def test_batch_proposal_equals_dense_covariance_form(seed, k, log_scale, rank2):
     ps.pose_cov = A @ np.swapaxes(A, 1, 2) + 1e-12 * np.eye(3)
     lm = ps.pose[:, None, :2] + rng.uniform(2, 15, (M, k, 1)) * np.stack(
         [np.cos(rng.uniform(0, 6.3, (M, k))), np.sin(rng.uniform(0, 6.3, (M, k)))], -1)
-    ps.lm_mean[:, :k] = lm
     B = rng.normal(0, 0.3, (M, k, 2, 2))
-    ps.lm_cov[:, :k] = B @ np.swapaxes(B, -1, -2) + 0.01 * np.eye(2)
+    lm_cov = B @ np.swapaxes(B, -1, -2) + 0.01 * np.eye(2)
+    rows, slots = np.divmod(np.arange(M * k), k)
+    ps.scatter(rows, slots, {"mean": lm.reshape(-1, 2), "cov": lm_cov.reshape(-1, 2, 2)})
     z = h(ps.pose[:, None], lm)[0] + rng.normal(0, 0.1, (k, 2))
     matches = _Matches(True, z, np.zeros((k, 2)), np.arange(k), None)
     xv, Pv, _ = f._proposal_batch(matches)
@@ -98,7 +99,7 @@ def test_batch_proposal_equals_dense_covariance_form(seed, k, log_scale, rank2):
         S = Hx @ P0 @ Hx.T
         for i in range(k):
             Hm = H_m(ps.pose[m], lm[m, i])
-            S[2 * i:2 * i + 2, 2 * i:2 * i + 2] += Hm @ ps.lm_cov[m, i] @ Hm.T + R
+            S[2 * i:2 * i + 2, 2 * i:2 * i + 2] += Hm @ lm_cov[m, i] @ Hm.T + R
         G = P0 @ Hx.T @ np.linalg.inv(S)
         v = (z - h(ps.pose[m], lm[m])).copy()
         v[:, 1] = (v[:, 1] + np.pi) % (2 * np.pi) - np.pi

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from mrslam.errors import InputError
 from mrslam.maps import combined_map, max_weight_map
 from mrslam.slam import FastSlam2, FilterNoise, ParticleSet, systematic_resample
+from mrslam.slam.fastslam2 import BLOCK
 from mrslam.slam.models import H_m, H_x, h
 
 NOISE = FilterNoise(np.diag([0.3**2, math.radians(3) ** 2]),
@@ -193,15 +194,45 @@ def test_resampling_copies_landmarks_and_normalises_weights():
     assert f.n_resamples > 0
     ps = f.particles
     assert abs(ps.weights.sum() - 1.0) < 1e-12
-    before = ps.lm_mean[1].copy()
-    ps.lm_mean[0] += 100.0  # no two particles share landmark storage
-    np.testing.assert_array_equal(ps.lm_mean[1], before)
-    assert not np.shares_memory(ps.lm_mean, f.particles.copy().lm_mean)
+    # resampled particles share landmark blocks; a write to one copies its block first
+    assert ps.live_blocks < ps.n_particles * ps.capacity // BLOCK
+    before = ps.lm_mean
+    mean = ps.lm_mean
+    mean[0] += 100.0
+    ps.lm_mean = mean
+    np.testing.assert_array_equal(ps.lm_mean[1:], before[1:])
+    np.testing.assert_array_equal(ps.lm_mean[0], before[0] + 100.0)
+    twin = ps.copy()
+    ps.lm_mean = ps.lm_mean - 5.0
+    np.testing.assert_array_equal(twin.lm_mean, mean)
+
+
+def test_copy_on_write_blocks_match_dense_storage():
+    """Random resamplings and writes through the block table agree with dense arrays."""
+    rng = np.random.default_rng(8)
+    M, C = 7, 3 * BLOCK
+    ps = ParticleSet.create(M, capacity=C)
+    dense = ps.lm_mean.copy()
+    for _ in range(40):
+        if rng.random() < 0.4:
+            idx = np.sort(rng.integers(0, M, M))
+            ps.resample(idx)
+            dense = dense[idx]
+        rows = rng.integers(0, M, 5)
+        slots = rng.integers(0, C, 5)
+        key = np.unique(rows * C + slots)
+        rows, slots = key // C, key % C
+        vals = rng.normal(size=(key.size, 2))
+        ps.scatter(rows, slots, {"mean": vals})
+        dense[rows, slots] = vals
+        np.testing.assert_array_equal(ps.lm_mean, dense)
+        np.testing.assert_array_equal(ps.gather("mean", rows, slots), vals)
+        assert ps.live_blocks <= M * C // BLOCK
 
 
 def test_landmark_storage_grows_without_known_count():
     f = FastSlam2(5, NOISE, np.random.default_rng(0))
-    assert f.particles.capacity == 16
+    assert f.particles.capacity == 16 == 2 * BLOCK
     for k in range(40):
         f.predict(1.0, 0.0, 0.1)
         f.update(np.array([[10.0 + 0.1 * k, 0.01 * k]]), np.array([[0.5, 1.0]]), np.array([k]))
@@ -217,11 +248,12 @@ def test_combined_maps_of_identical_particles_equal_each_particle():
     mu = rng.normal(size=(4, 2))
     A = rng.normal(size=(4, 2, 2))
     P = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(2)
-    ps.lm_mean[:] = mu
-    ps.lm_cov[:] = P
-    ps.lm_sig[:] = [0.5, 1.0]
-    ps.lm_count[:] = 3
-    ps.lm_id[:] = [4, 1, 7, 2]
+    C = ps.capacity
+    ps.lm_mean = np.concatenate([mu, np.zeros((C - 4, 2))])
+    ps.lm_cov = np.concatenate([P, np.tile(np.eye(2), (C - 4, 1, 1))])
+    ps.lm_sig = [0.5, 1.0]
+    ps.lm_count = 3
+    ps.lm_id = [4, 1, 7, 2] + [-1] * (C - 4)
     ps.n_lm[:] = 4
     ps.log_w = np.log(rng.dirichlet(np.ones(6)))
     order = np.argsort([4, 1, 7, 2])
@@ -238,11 +270,11 @@ def test_combined_maps_of_identical_particles_equal_each_particle():
 
 def test_moment_matched_covariance_includes_spread():
     ps = ParticleSet.create(2, capacity=1)
-    ps.lm_mean[:, 0] = [[0.0, 0.0], [2.0, 0.0]]
-    ps.lm_cov[:, 0] = np.eye(2) * 0.1
-    ps.lm_id[:, 0] = 0
+    ps.scatter(np.array([0, 1]), np.array([0, 0]),
+               {"mean": np.array([[0.0, 0.0], [2.0, 0.0]]),
+                "cov": np.tile(np.eye(2) * 0.1, (2, 1, 1)),
+                "id": np.zeros(2, np.int64), "count": np.ones(2, np.int64)})
     ps.n_lm[:] = 1
-    ps.lm_count[:] = 1
     m = combined_map(ps, "moment_matched")
     np.testing.assert_allclose(m.means[0], [1.0, 0.0])
     np.testing.assert_allclose(m.covs[0], [[1.1, 0.0], [0.0, 0.1]])

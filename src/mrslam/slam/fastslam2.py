@@ -282,23 +282,41 @@ class _Matches:
         return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
                                                                   and self.valid.any())
 
-    def gather(self, arr: NDArray[Any]) -> NDArray[Any]:
-        """``arr[m, slot]`` for every particle and match: ``(M, K, ...)``."""
+    def _rows_slots(self, M: int) -> tuple[IntArray, IntArray]:
+        rows = np.arange(M)[:, None]
         if self.uniform:
-            return arr[:, self.slots]
-        return arr[np.arange(arr.shape[0])[:, None], self.slots]
+            return np.broadcast_to(rows, (M, self.slots.size)), np.broadcast_to(
+                self.slots, (M, self.slots.size))
+        return np.broadcast_to(rows, self.slots.shape), self.slots
 
-    def scatter(self, arr: NDArray[np.generic], values: NDArray[np.generic]) -> None:
-        """Write ``values`` ``(M, K, ...)`` back into the matched slots of ``arr``."""
-        if self.uniform:
-            arr[:, self.slots] = values
-        else:
-            assert self.valid is not None
+    def gather(self, ps: ParticleSet, name: str) -> NDArray[Any]:
+        """Field ``name`` of every particle's matched landmarks: ``(M, K, ...)``."""
+        rows, slots = self._rows_slots(ps.n_particles)
+        return ps.gather(name, rows, slots)
+
+    def scatter(self, ps: ParticleSet, values: dict[str, NDArray[Any]]) -> None:
+        """Write ``values`` (field name -> ``(M, K, ...)``) into the matched landmarks."""
+        rows, slots = self._rows_slots(ps.n_particles)
+        if self.valid is not None:
             rr, kk = np.nonzero(self.valid)
-            arr[rr, self.slots[rr, kk]] = values[rr, kk]
+            ps.scatter(rows[rr, kk], slots[rr, kk], {k: v[rr, kk] for k, v in values.items()})
+        else:
+            ps.scatter(rows.ravel(), slots.ravel(),
+                       {k: v.reshape((-1,) + v.shape[2:]) for k, v in values.items()})
 
 
-@dataclass
+#: landmark slots per storage block (the unit of sharing between particles)
+BLOCK = 8
+_FIELDS = ("mean", "cov", "sig", "count", "id")
+
+
+def _blank_block() -> dict[str, NDArray[Any]]:
+    """The content of an empty block: what an unused landmark slot holds."""
+    return {"mean": np.zeros((BLOCK, 2)), "cov": np.tile(np.eye(2), (BLOCK, 1, 1)),
+            "sig": np.zeros((BLOCK, 2)), "count": np.zeros(BLOCK, np.int64),
+            "id": np.full(BLOCK, -1, np.int64)}
+
+
 class ParticleSet:
     """The particle set as arrays (``M`` particles, landmark capacity ``C``).
 
@@ -312,17 +330,28 @@ class ParticleSet:
         lm_count: ``(M, C)`` observations behind each landmark (0: empty slot).
         lm_id: ``(M, C)`` landmark ids (true ids, or creation tags under unknown association).
         n_lm: ``(M,)`` landmarks held by each particle (slots ``0..n_lm-1`` are used).
+
+    Landmark storage is block-shared with copy-on-write (a flat version of Montemerlo's
+    landmark tree): slots are grouped in blocks of :data:`BLOCK`; a table ``(M, C / BLOCK)``
+    names each particle's blocks in a pool, with a reference count per pool block. Resampling
+    copies only the table (``O(M C / BLOCK)`` integers, not ``O(M C)`` landmarks); a write to a
+    block that other particles share first copies that block. Pool block 0 is the blank block
+    every empty slot starts in. ``lm_*`` read as (copied) dense arrays and can be assigned
+    whole; the filter itself goes through :meth:`gather` and :meth:`scatter`.
     """
 
-    pose: FloatArray
-    pose_cov: FloatArray
-    log_w: FloatArray
-    lm_mean: FloatArray
-    lm_cov: FloatArray
-    lm_sig: FloatArray
-    lm_count: IntArray
-    lm_id: IntArray
-    n_lm: IntArray
+    def __init__(self, pose: FloatArray, pose_cov: FloatArray, log_w: FloatArray,
+                 n_lm: IntArray, n_blocks: int) -> None:
+        self.pose = pose
+        self.pose_cov = pose_cov
+        self.log_w = log_w
+        self.n_lm = n_lm
+        M = int(pose.shape[0])
+        blank = _blank_block()
+        self._pool = {k: np.broadcast_to(v, (1,) + v.shape).copy() for k, v in blank.items()}
+        self._table = np.zeros((M, int(n_blocks)), np.int64)
+        self._refs = np.zeros(1, np.int64)
+        self._free = np.zeros(0, np.int64)
 
     @classmethod
     def create(cls, n_particles: int, initial_pose: ArrayLike = (0.0, 0.0, 0.0),
@@ -330,17 +359,9 @@ class ParticleSet:
         M = int(n_particles)
         C = max(int(capacity), 1)
         pose = np.tile(np.asarray(initial_pose, dtype=float).reshape(1, 3), (M, 1))
-        return cls(
-            pose=pose,
-            pose_cov=np.tile(np.eye(3) * POSE_RESET_VAR, (M, 1, 1)),
-            log_w=np.full(M, -math.log(M)),
-            lm_mean=np.zeros((M, C, 2)),
-            lm_cov=np.tile(np.eye(2), (M, C, 1, 1)),
-            lm_sig=np.zeros((M, C, 2)),
-            lm_count=np.zeros((M, C), np.int64),
-            lm_id=np.full((M, C), -1, np.int64),
-            n_lm=np.zeros(M, np.int64),
-        )
+        return cls(pose=pose, pose_cov=np.tile(np.eye(3) * POSE_RESET_VAR, (M, 1, 1)),
+                   log_w=np.full(M, -math.log(M)), n_lm=np.zeros(M, np.int64),
+                   n_blocks=-(-C // BLOCK))
 
     @property
     def n_particles(self) -> int:
@@ -348,35 +369,161 @@ class ParticleSet:
 
     @property
     def capacity(self) -> int:
-        return int(self.lm_mean.shape[1])
+        return int(self._table.shape[1]) * BLOCK
 
     @property
     def weights(self) -> FloatArray:
         return normalise_log_weights(self.log_w)
 
+    @property
+    def pool_blocks(self) -> int:
+        """Blocks held in the pool (live, free and the blank one)."""
+        return int(self._refs.size)
+
+    @property
+    def live_blocks(self) -> int:
+        """Distinct blocks the particles refer to (the blank block not counted)."""
+        return int(np.count_nonzero(self._refs[1:]))
+
+    # ----------------------------------------------------------- block storage
+    def gather(self, name: str, rows: NDArray[np.integer], slots: NDArray[np.integer]
+               ) -> NDArray[Any]:
+        """Field ``name`` (mean, cov, sig, count, id) at ``(rows, slots)`` (broadcast)."""
+        blocks = self._table[rows, slots // BLOCK]
+        return self._pool[name][blocks, slots % BLOCK]
+
+    def scatter(self, rows: NDArray[np.integer], slots: NDArray[np.integer],
+                values: dict[str, NDArray[Any]]) -> None:
+        """Write fields at ``(rows, slots)`` (1-d, equal length), copying shared blocks first."""
+        blocks = self._writable(np.asarray(rows).ravel(), np.asarray(slots).ravel() // BLOCK)
+        off = np.asarray(slots).ravel() % BLOCK
+        for name, v in values.items():
+            self._pool[name][blocks, off] = v
+
+    def _writable(self, rows: IntArray, cols: IntArray) -> IntArray:
+        """Pool blocks at ``(rows, cols)`` of the table, each owned by its particle alone."""
+        blocks = self._table[rows, cols]
+        shared = (blocks == 0) | (self._refs[blocks] > 1)
+        if shared.any():
+            nb = self._table.shape[1]
+            key = np.unique(rows[shared] * nb + cols[shared])
+            r, c = key // nb, key % nb
+            old = self._table[r, c]
+            new = self._alloc(key.size)
+            for arr in self._pool.values():
+                arr[new] = arr[old]
+            np.subtract.at(self._refs, old, 1)
+            self._refs[0] = 0
+            self._refs[new] = 1
+            self._table[r, c] = new
+            dead = np.unique(old[(old != 0) & (self._refs[old] == 0)])
+            if dead.size:
+                self._free = np.concatenate([self._free, dead])
+            blocks = self._table[rows, cols]
+        return blocks
+
+    def _alloc(self, n: int) -> IntArray:
+        """``n`` unused pool blocks (from the free list, else by growing the pool)."""
+        if self._free.size < n:
+            P = self._refs.size
+            grow = max(n - self._free.size, P)
+            for k, arr in self._pool.items():
+                self._pool[k] = np.concatenate([arr, np.empty((grow,) + arr.shape[1:],
+                                                              arr.dtype)])
+            self._refs = np.concatenate([self._refs, np.zeros(grow, np.int64)])
+            self._free = np.concatenate([self._free, np.arange(P, P + grow)])
+        out = self._free[:n]
+        self._free = self._free[n:]
+        return out
+
+    def _recount(self) -> None:
+        self._refs = np.bincount(self._table.ravel(), minlength=self._refs.size)
+        self._refs[0] = 0
+        free = np.flatnonzero(self._refs == 0)
+        self._free = free[free != 0]
+
+    def _dense(self, name: str, C: int | None = None) -> NDArray[Any]:
+        """Field ``name`` of the first ``C`` slots (default all) of every particle."""
+        C = self.capacity if C is None else C
+        arr = self._pool[name][self._table[:, : -(-C // BLOCK)]]
+        return arr.reshape((self.n_particles, -1) + arr.shape[3:])[:, :C]
+
+    def _set_dense(self, name: str, value: ArrayLike) -> None:
+        M, C = self.n_particles, self.capacity
+        shape = (M, C) + self._pool[name].shape[2:]
+        v = np.broadcast_to(np.asarray(value, dtype=self._pool[name].dtype), shape)
+        rows, cols = np.divmod(np.arange(M * (C // BLOCK)), C // BLOCK)
+        blocks = self._writable(rows, cols)
+        self._pool[name][blocks] = v.reshape((M * (C // BLOCK), BLOCK) + shape[2:])
+
+    @property
+    def lm_mean(self) -> FloatArray:
+        return self._dense("mean")
+
+    @lm_mean.setter
+    def lm_mean(self, value: ArrayLike) -> None:
+        self._set_dense("mean", value)
+
+    @property
+    def lm_cov(self) -> FloatArray:
+        return self._dense("cov")
+
+    @lm_cov.setter
+    def lm_cov(self, value: ArrayLike) -> None:
+        self._set_dense("cov", value)
+
+    @property
+    def lm_sig(self) -> FloatArray:
+        return self._dense("sig")
+
+    @lm_sig.setter
+    def lm_sig(self, value: ArrayLike) -> None:
+        self._set_dense("sig", value)
+
+    @property
+    def lm_count(self) -> IntArray:
+        return self._dense("count")
+
+    @lm_count.setter
+    def lm_count(self, value: ArrayLike) -> None:
+        self._set_dense("count", value)
+
+    @property
+    def lm_id(self) -> IntArray:
+        return self._dense("id")
+
+    @lm_id.setter
+    def lm_id(self, value: ArrayLike) -> None:
+        self._set_dense("id", value)
+
     def ensure_capacity(self, needed: int) -> None:
-        """Grow landmark storage (doubling) so that ``needed`` slots fit."""
+        """Grow landmark storage (doubling) so that ``needed`` slots fit (new blocks blank)."""
         C = self.capacity
         if needed <= C:
             return
-        new_C = max(needed, 2 * C)
-        M = self.n_particles
-        pad = new_C - C
-        self.lm_mean = np.concatenate([self.lm_mean, np.zeros((M, pad, 2))], axis=1)
-        self.lm_cov = np.concatenate([self.lm_cov, np.tile(np.eye(2), (M, pad, 1, 1))], axis=1)
-        self.lm_sig = np.concatenate([self.lm_sig, np.zeros((M, pad, 2))], axis=1)
-        self.lm_count = np.concatenate([self.lm_count, np.zeros((M, pad), np.int64)], axis=1)
-        self.lm_id = np.concatenate([self.lm_id, np.full((M, pad), -1, np.int64)], axis=1)
+        nb = -(-max(needed, 2 * C) // BLOCK)
+        pad = nb - self._table.shape[1]
+        self._table = np.concatenate(
+            [self._table, np.zeros((self.n_particles, pad), np.int64)], axis=1)
 
     def resample(self, index: NDArray[np.intp]) -> None:
-        """Replace the set by the particles ``index`` (copies: no particle shares arrays)."""
-        for name in ("pose", "pose_cov", "lm_mean", "lm_cov", "lm_sig", "lm_count", "lm_id",
-                     "n_lm"):
-            setattr(self, name, getattr(self, name)[index])
+        """Replace the set by the particles ``index``; landmark blocks are shared, not copied."""
+        self.pose = self.pose[index]
+        self.pose_cov = self.pose_cov[index]
+        self.n_lm = self.n_lm[index]
+        self._table = self._table[index]
+        self._recount()
         self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
 
     def copy(self) -> ParticleSet:
-        return ParticleSet(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
+        """An independent copy (no storage shared with this set)."""
+        out = ParticleSet(self.pose.copy(), self.pose_cov.copy(), self.log_w.copy(),
+                          self.n_lm.copy(), 1)
+        out._pool = {k: v.copy() for k, v in self._pool.items()}
+        out._table = self._table.copy()
+        out._refs = self._refs.copy()
+        out._free = self._free.copy()
+        return out
 
 
 @dataclass(frozen=True)
@@ -584,8 +731,8 @@ class FastSlam2:
         C = int(ps.n_lm.max())
         if C == 0:
             return A
-        mu = ps.lm_mean[:, :C]
-        P = ps.lm_cov[:, :C]
+        mu = ps._dense("mean", C)
+        P = ps._dense("cov", C)
         xv = ps.pose
         zhat, Hx, Hm = _obs_jacobians(xv[:, None, :], mu)
         S = Hm @ P @ np.swapaxes(Hm, -1, -2)
@@ -641,8 +788,8 @@ class FastSlam2:
         px = x[:, None, 0] + z[None, :, 0] * np.cos(a)  # (M, K)
         py = x[:, None, 1] + z[None, :, 0] * np.sin(a)
         d2 = (mu[:, None, :, 0] - px[..., None]) ** 2 + (mu[:, None, :, 1] - py[..., None]) ** 2
-        cnt = np.maximum(ps.lm_count[:, :C], 1)[:, None, :]
-        dsig = sig[None, :, None, :] - ps.lm_sig[:, None, :C, :]  # (M, K, C, 2)
+        cnt = np.maximum(ps._dense("count", C), 1)[:, None, :]
+        dsig = sig[None, :, None, :] - ps._dense("sig", C)[:, None]  # (M, K, C, 2)
         m2 = np.sum(dsig * dsig / var, axis=-1) / (1.0 + 1.0 / cnt)
         cand = (exists[:, None, :] & (d2 < self.loop_closure_radius_m ** 2)
                 & (m2 < self.signature_gate))
@@ -780,8 +927,8 @@ class FastSlam2:
         ps = self.particles
         xv = ps.pose.copy()
         z = matches.z
-        mu = matches.gather(ps.lm_mean)
-        P = matches.gather(ps.lm_cov)
+        mu = matches.gather(ps, "mean")
+        P = matches.gather(ps, "cov")
         R = self.noise.range_bearing_cov
         # H_m = [[a, b], [c, e]];  H_x = [[-a, -b, 0], [-c, -e, -1]]
         v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = _innovation(ps.pose, mu, P, z, R)
@@ -854,8 +1001,8 @@ class FastSlam2:
                 continue
             rows = rows_all[mask]
             s = a[rows]
-            mu = ps.lm_mean[rows, s]
-            P = ps.lm_cov[rows, s]
+            mu = ps.gather("mean", rows, s)
+            P = ps.gather("cov", rows, s)
             x = xv[rows]
             Pr = Pv[rows]
             zhat, Hx, Hm = _obs_jacobians(x, mu)
@@ -882,8 +1029,8 @@ class FastSlam2:
         ps = self.particles
         R = self.noise.range_bearing_cov
         z = matches.z
-        mu = matches.gather(ps.lm_mean)
-        P = matches.gather(ps.lm_cov)
+        mu = matches.gather(ps, "mean")
+        P = matches.gather(ps, "cov")
         v0, v1, _, (q00, q01, q10, q11), (s00, s01, s11) = _innovation(xs, mu, P, z, R)
         l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
         det = s00 * s11 - s01 * s01
@@ -907,12 +1054,10 @@ class FastSlam2:
         new_P[..., 0, 0] = l00 - (w00 * q00 + w01 * q01)
         new_P[..., 0, 1] = new_P[..., 1, 0] = l01 - (w00 * q10 + w01 * q11)
         new_P[..., 1, 1] = l11 - (w10 * q10 + w11 * q11)
-        matches.scatter(ps.lm_mean, new_mu)
-        matches.scatter(ps.lm_cov, new_P)
-        cnt = matches.gather(ps.lm_count) + 1
-        old = matches.gather(ps.lm_sig)
-        matches.scatter(ps.lm_sig, old + (matches.sig[None] - old) / cnt[..., None])
-        matches.scatter(ps.lm_count, cnt)
+        cnt = matches.gather(ps, "count") + 1
+        old = matches.gather(ps, "sig")
+        matches.scatter(ps, {"mean": new_mu, "cov": new_P, "count": cnt,
+                             "sig": old + (matches.sig[None] - old) / cnt[..., None]})
         return np.asarray(log_like)
 
     def _add_landmarks(self, new: NDArray[np.bool_], z: FloatArray, sig: FloatArray,
@@ -928,24 +1073,23 @@ class FastSlam2:
         a = zz[:, 1] + x[:, 2]
         c, s_ = np.cos(a), np.sin(a)
         r = zz[:, 0]
-        ps.lm_mean[rr, ss, 0] = x[:, 0] + r * c
-        ps.lm_mean[rr, ss, 1] = x[:, 1] + r * s_
+        mean = np.stack([x[:, 0] + r * c, x[:, 1] + r * s_], -1)
         Gz = np.empty((rr.size, 2, 2))
         Gz[:, 0, 0] = c
         Gz[:, 0, 1] = -r * s_
         Gz[:, 1, 0] = s_
         Gz[:, 1, 1] = r * c
-        ps.lm_cov[rr, ss] = Gz @ self.noise.range_bearing_cov @ np.swapaxes(Gz, 1, 2)
-        ps.lm_sig[rr, ss] = sig[kk]
-        ps.lm_count[rr, ss] = 1
+        cov = Gz @ self.noise.range_bearing_cov @ np.swapaxes(Gz, 1, 2)
         if self.association == "known":
             assert ids is not None
             cols = np.flatnonzero(new[0])
             for k in cols:
                 self._slot_of_id[int(ids[k])] = int(slots[0, k])
-            ps.lm_id[rr, ss] = ids[kk]
+            tag = ids[kk]
         else:
-            ps.lm_id[rr, ss] = self._next_tag + kk
+            tag = self._next_tag + kk
+        ps.scatter(rr, ss, {"mean": mean, "cov": cov, "sig": sig[kk],
+                            "count": np.ones(rr.size, np.int64), "id": tag})
         ps.n_lm = ps.n_lm + new.sum(axis=1)
 
     # ------------------------------------------------------------------ estimates
