@@ -331,3 +331,36 @@ def test_signature_loop_closure_reidentifies_a_drifted_landmark():
         g.update(np.array([[10.0, 0.0]]), sig)
     g.update(np.array([[10.0, 0.3]]), sig)
     assert np.all(g.particles.n_lm == 2)
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 12))
+def test_deferred_composed_prediction_equals_sequential_steps(seed, k):
+    """Control steps applied together (bicycle_increment) equal one EKF prediction per step;
+    the pending mean pose equals the mean pose after applying them."""
+    rng = np.random.default_rng(seed)
+    M = 5
+    f = FastSlam2(M, NOISE, np.random.default_rng(seed))
+    ref = ReferenceFastSlam2(M, NOISE, np.random.default_rng(seed), False)
+    x0 = rng.normal(0, 5, (M, 3))
+    A = rng.normal(0, 0.1, (M, 3, 3))
+    P0 = A @ np.swapaxes(A, 1, 2)
+    f.particles.pose[:] = x0
+    f.particles.pose_cov[:] = P0
+    f.particles.log_w[:] = np.log(rng.dirichlet(np.ones(M)))
+    for m, p in enumerate(ref.particles):
+        p["x"], p["P"] = x0[m].copy(), P0[m].copy()
+    w = f.particles.weights
+    for _ in range(k):
+        V, G, dt = rng.uniform(0, 5), rng.uniform(-0.5, 0.5), rng.uniform(0.01, 0.3)
+        f.predict(V, G, dt)
+        ref.predict(V, G, dt)
+    pending = f.pending_pose_mean(w)
+    ps = f.particles  # applies the pending steps
+    np.testing.assert_allclose(ps.pose[:, :2], [p["x"][:2] for p in ref.particles], atol=1e-9)
+    np.testing.assert_allclose(wrap(ps.pose[:, 2] - [p["x"][2] for p in ref.particles]), 0,
+                               atol=1e-12)
+    np.testing.assert_allclose(ps.pose_cov, [p["P"] for p in ref.particles], atol=1e-9)
+    mean, _ = f.pose_estimate()
+    np.testing.assert_allclose(pending[:2], mean[:2], atol=1e-9)
+    assert abs(wrap(pending[2] - mean[2])) < 1e-12

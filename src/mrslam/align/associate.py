@@ -25,7 +25,6 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-from scipy.stats import chi2
 
 from mrslam.align._checks import check_choice, check_positive, check_probability
 
@@ -64,6 +63,8 @@ class AssociationConfig:
     @property
     def gate_chi2(self) -> float:
         """The Mahalanobis gate as a squared distance."""
+        from scipy.stats import chi2  # lazily: scipy.stats costs ~1 s to import
+
         return float(chi2.ppf(self.gate_probability, df=2))
 
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2
 
 from mrslam.align._checks import check_int, check_map, check_positive, check_probability
 from mrslam.align.associate import AssociationConfig, associate_landmarks
@@ -90,6 +89,8 @@ class ConsistencyConfig:
     @property
     def threshold(self) -> float:
         """chi-square(3) quantile at ``probability``."""
+        from scipy.stats import chi2  # lazily: scipy.stats costs ~1 s to import
+
         return float(chi2.ppf(self.probability, df=3))
 
 

@@ -19,6 +19,16 @@ c) Supports of a hypothesis: landmarks of ``m'`` whose transformed position has 
    batches, one KD-tree query per batch); the winner has the most supports, ties broken by the
    smallest sum of support distances, then by generation order.
 
+Scaling beyond the paper (``search``): the paper's exhaustive search over all ``C (C - 1) / 2``
+candidate pairs is quadratic (3,000 landmarks: 4.5 million pairs). ``search="sampled"`` draws
+candidate pairs at random instead (seeded) and scores them in batches, stopping adaptively once
+``k >= log(1 - confidence) / log(1 - w^2)`` pairs have been drawn, ``w`` being the best
+hypothesis' support count over the candidates (the estimated inlier fraction: a pair of two
+inliers, which has probability ``w^2``, gives a hypothesis at the truth). ``search="auto"`` (the
+default) keeps the exhaustive search up to ``exhaustive_max_pairs`` pairs, which covers the
+paper's maps, and samples above. With sampling, ``runner_up_score`` is taken over the sampled
+hypotheses only.
+
 Beyond the paper the winner is refined by covariance-weighted Gauss-Newton over its one-to-one
 supports (see :mod:`mrslam.align.refine`) with re-association, which gives the transform's 3x3
 covariance; and the best hypothesis clearly distinct from the winner is reported
@@ -81,6 +91,14 @@ class RansacConfig:
         distinct_factor: a hypothesis is "distinct" from the winner if it moves the winner's
             supported landmarks of ``m'`` by a median of more than ``distinct_factor * th2``.
         workers: KD-tree query threads (``-1``: all cores); results do not depend on it.
+        search: ``"exhaustive"`` (the paper: every pair), ``"sampled"`` (random pairs, adaptive
+            count) or ``"auto"`` (exhaustive up to ``exhaustive_max_pairs`` pairs).
+        exhaustive_max_pairs: the ``"auto"`` switch-over.
+        confidence: sampled search: probability of having drawn at least one all-inlier pair.
+        min_hypotheses: sampled search: score at least this many admissible hypotheses (for the
+            winner and a meaningful ``runner_up_score``), if ``max_samples`` allows.
+        max_samples: sampled search: most candidate pairs drawn.
+        seed: the sampled search's generator seed (results are deterministic).
     """
 
     signature_threshold_m: float = 1.0
@@ -98,8 +116,22 @@ class RansacConfig:
     huber_k: float | None = 3.0
     distinct_factor: float = 2.0
     workers: int = 1
+    search: Literal["auto", "exhaustive", "sampled"] = "auto"
+    exhaustive_max_pairs: int = 200_000
+    confidence: float = 0.9999
+    min_hypotheses: int = 100
+    max_samples: int = 100_000
+    seed: int = 0
 
     def __post_init__(self) -> None:
+        check_choice(self.search, ("auto", "exhaustive", "sampled"), "RansacConfig.search")
+        check_int(self.exhaustive_max_pairs, "RansacConfig.exhaustive_max_pairs", minimum=0)
+        if not (isinstance(self.confidence, float) and 0.0 < self.confidence < 1.0):
+            raise InputError(
+                f"RansacConfig.confidence: must be a float in (0, 1), got {self.confidence!r}")
+        check_int(self.min_hypotheses, "RansacConfig.min_hypotheses", minimum=1)
+        check_int(self.max_samples, "RansacConfig.max_samples", minimum=1)
+        check_int(self.seed, "RansacConfig.seed", minimum=0)
         check_positive(self.signature_threshold_m, "RansacConfig.signature_threshold_m")
         check_positive(self.geometric_threshold, "RansacConfig.geometric_threshold")
         check_choice(
@@ -209,35 +241,93 @@ def pair_hypotheses(
     """
     pm = means_m[candidates[:, 0]]
     po = means_o[candidates[:, 1]]
-    th1 = config.geometric_threshold
-    squared = config.geometric_constraint == "squared"
     T_blocks: list[FloatArray] = []
     pair_blocks: list[IntArray] = []
     for a, b in _pair_blocks(candidates.shape[0], block_pairs):
-        A = po[a, 0] - po[b, 0]
-        B = po[a, 1] - po[b, 1]
-        C = pm[a, 0] - pm[b, 0]
-        D = pm[a, 1] - pm[b, 1]
-        len2_o = A * A + B * B
-        len2_m = C * C + D * D
-        if squared:
-            ok = np.abs(len2_o - len2_m) < th1
-        else:
-            ok = np.abs(np.sqrt(len2_o) - np.sqrt(len2_m)) < th1
-        ok &= (len2_o > _DEGENERATE_M**2) & (len2_m > _DEGENERATE_M**2)
-        if not np.any(ok):
-            continue
-        a, b, A, B, C, D = a[ok], b[ok], A[ok], B[ok], C[ok], D[ok]
-        theta = np.arctan2(A * D - B * C, A * C + B * D)
-        c, s = np.cos(theta), np.sin(theta)
-        xo, yo = po[a, 0], po[a, 1]
-        dx = pm[a, 0] - (c * xo - s * yo)
-        dy = pm[a, 1] - (s * xo + c * yo)
-        T_blocks.append(np.stack([dx, dy, theta], axis=1))
-        pair_blocks.append(np.stack([a, b], axis=1))
+        T, ab = _two_pair_transforms(pm, po, a, b, config)
+        if T.shape[0]:
+            T_blocks.append(T)
+            pair_blocks.append(ab)
     if not T_blocks:
         return np.zeros((0, 3)), np.zeros((0, 2), np.int64)
     return np.concatenate(T_blocks), np.concatenate(pair_blocks)
+
+
+def _two_pair_transforms(pm: FloatArray, po: FloatArray, a: IntArray, b: IntArray,
+                         config: RansacConfig) -> tuple[FloatArray, IntArray]:
+    """Transforms (eq. 3-6) of the candidate pairs ``(a, b)`` that pass eq. 2, and the pairs."""
+    th1 = config.geometric_threshold
+    A = po[a, 0] - po[b, 0]
+    B = po[a, 1] - po[b, 1]
+    C = pm[a, 0] - pm[b, 0]
+    D = pm[a, 1] - pm[b, 1]
+    len2_o = A * A + B * B
+    len2_m = C * C + D * D
+    if config.geometric_constraint == "squared":
+        ok = np.abs(len2_o - len2_m) < th1
+    else:
+        ok = np.abs(np.sqrt(len2_o) - np.sqrt(len2_m)) < th1
+    ok &= (len2_o > _DEGENERATE_M**2) & (len2_m > _DEGENERATE_M**2)
+    a, b, A, B, C, D = a[ok], b[ok], A[ok], B[ok], C[ok], D[ok]
+    theta = np.arctan2(A * D - B * C, A * C + B * D)
+    c, s = np.cos(theta), np.sin(theta)
+    xo, yo = po[a, 0], po[a, 1]
+    dx = pm[a, 0] - (c * xo - s * yo)
+    dy = pm[a, 1] - (s * xo + c * yo)
+    return np.stack([dx, dy, theta], axis=1), np.stack([a, b], axis=1).astype(np.int64)
+
+
+def sampled_hypotheses(
+    means_m: FloatArray,
+    means_o: FloatArray,
+    candidates: IntArray,
+    tree_m: cKDTree,
+    config: RansacConfig = RansacConfig(),
+    batch: int = 1024,
+) -> tuple[FloatArray, IntArray, FloatArray, int]:
+    """Step b) and c) by sampling: random candidate pairs, scored in batches, until the adaptive
+    count ``log(1 - confidence) / log(1 - w^2)`` (``w``: best support count / candidates) or
+    ``max_samples`` pairs have been drawn, and at least ``min_hypotheses`` admissible hypotheses
+    scored.
+
+    Returns:
+        ``(T (H, 3), counts (H,), sums (H,), drawn)``: the admissible hypotheses in generation
+        order, their support counts and sums of support distances, and the pairs drawn.
+    """
+    rng = np.random.default_rng(config.seed)
+    pm = means_m[candidates[:, 0]]
+    po = means_o[candidates[:, 1]]
+    n = candidates.shape[0]
+    T_all: list[FloatArray] = []
+    c_all: list[IntArray] = []
+    s_all: list[FloatArray] = []
+    drawn = 0
+    best = 0
+    needed = np.inf
+    scored = 0
+    log_fail = float(np.log1p(-config.confidence))
+    while drawn < config.max_samples and (drawn < needed or scored < config.min_hypotheses):
+        a = rng.integers(0, n, batch)
+        b = rng.integers(0, n - 1, batch)
+        b = b + (b >= a)  # a != b
+        drawn += batch
+        T, _ = _two_pair_transforms(pm, po, a, b, config)
+        if T.shape[0] == 0:
+            continue
+        counts, sums = score_hypotheses(T, means_o, tree_m, config.support_threshold_m,
+                                        batch_points=config.batch_points, workers=config.workers)
+        scored += T.shape[0]
+        T_all.append(T)
+        c_all.append(counts)
+        s_all.append(sums)
+        best = max(best, int(counts.max()))
+        w = min(best / n, 1.0)
+        p_good = w * w
+        needed = (0.0 if p_good >= 1.0 else
+                  np.inf if p_good <= 0.0 else log_fail / float(np.log1p(-p_good)))
+    if not T_all:
+        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0), drawn
+    return np.concatenate(T_all), np.concatenate(c_all), np.concatenate(s_all), drawn
 
 
 # ------------------------------------------------------------------------------------ scoring
@@ -380,29 +470,37 @@ def ransac_align(
             f"(th0={config.signature_threshold_m} m); need 2",
         )
     n_pairs = count_candidate_pairs(cands.shape[0])
-    if n_pairs > config.max_pairs:
+    sampled = config.search == "sampled" or (
+        config.search == "auto" and n_pairs > config.exhaustive_max_pairs)
+    if n_pairs > config.max_pairs and not sampled:
         return AlignmentResult.failure(
             method,
             f"{cands.shape[0]} candidates give {n_pairs} pairs > max_pairs={config.max_pairs}; "
             "lower th0, cap max_candidates_per_landmark or use candidates='min'",
         )
-    T_h, _ = pair_hypotheses(map_m.means, map_o.means, cands, config)
+    tree_m = cKDTree(map_m.means)
+    if sampled:
+        T_h, counts, sums, drawn = sampled_hypotheses(map_m.means, map_o.means, cands, tree_m,
+                                                      config)
+    else:
+        T_h, _ = pair_hypotheses(map_m.means, map_o.means, cands, config)
+        drawn = n_pairs
     H = T_h.shape[0]
     if H == 0:
         return AlignmentResult.failure(
             method,
-            f"no admissible pair among {cands.shape[0]} candidates satisfies the geometric "
-            f"constraint (eq. 2, th1={config.geometric_threshold})",
+            f"no admissible pair among {cands.shape[0]} candidates ({drawn} pairs examined) "
+            f"satisfies the geometric constraint (eq. 2, th1={config.geometric_threshold})",
         )
-    tree_m = cKDTree(map_m.means)
-    counts, sums = score_hypotheses(
-        T_h,
-        map_o.means,
-        tree_m,
-        config.support_threshold_m,
-        batch_points=config.batch_points,
-        workers=config.workers,
-    )
+    if not sampled:
+        counts, sums = score_hypotheses(
+            T_h,
+            map_o.means,
+            tree_m,
+            config.support_threshold_m,
+            batch_points=config.batch_points,
+            workers=config.workers,
+        )
     # most supports, then smallest sum of support distances, then generation order
     winner = int(np.lexsort((np.arange(H), sums, -counts))[0])
     score = int(counts[winner])
@@ -461,11 +559,12 @@ def ransac_align(
             map_o.means[pairs[:, 1]], map_o.covs[pairs[:, 1]],
             T, iterations=0, huber_k=config.huber_k,
         )
+    how = f"sampled ({drawn} pairs drawn)" if sampled else "exhaustive"
     reason = (
-        f"best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
+        f"{how}: best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
         f" (runner-up {runner_up}); refined over {pairs.shape[0]} supports"
         if config.refine
-        else f"best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
+        else f"{how}: best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
         f" (runner-up {runner_up}); not refined"
     )
     return AlignmentResult(

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from mrslam.geometry import wrap_angle
 from mrslam.maps import LandmarkMap
@@ -24,6 +23,8 @@ def pose_nees(est: FloatArray, cov: FloatArray, truth: FloatArray) -> FloatArray
 
 def nees_band(dof: int, runs: int, confidence: float = 0.95) -> tuple[float, float]:
     """Two-sided chi-square band for the mean NEES of ``runs`` runs of ``dof`` dimensions."""
+    from scipy.stats import chi2  # lazily: scipy.stats costs ~1 s to import
+
     lo = chi2.ppf(0.5 * (1 - confidence), dof * runs) / runs
     hi = chi2.ppf(0.5 * (1 + confidence), dof * runs) / runs
     return float(lo), float(hi)

@@ -596,7 +596,8 @@ class FastSlam2:
     weighting: str = "sampled"
     loop_closure_radius_m: float = 15.0
     signature_gate: float = 13.82
-    particles: ParticleSet = field(init=False)
+    _ps: ParticleSet = field(init=False)
+    _pending: list[tuple[float, float, float]] = field(init=False, default_factory=list)
     _slot_of_id: dict[int, int] = field(init=False, default_factory=dict)
     _next_tag: int = field(init=False, default=0)
     _log_p0: float = field(init=False, default=0.0)
@@ -613,53 +614,67 @@ class FastSlam2:
         Q = np.asarray(self.noise.motion_cov, dtype=float)
         if R.shape != (2, 2) or Q.shape != (2, 2):
             raise InputError("motion_cov and range_bearing_cov must be 2x2")
-        self.particles = ParticleSet.create(self.n_particles, self.initial_pose)
+        self._ps = ParticleSet.create(self.n_particles, self.initial_pose)
         # likelihood of an observation explained by a new landmark: a Gaussian innovation with the
         # sensor covariance at the augment gate
         det_R = max(float(np.linalg.det(R)), 1e-300)
         self._log_p0 = -0.5 * self.gate_augment - _LOG_2PI - 0.5 * math.log(det_R)
 
     # ------------------------------------------------------------------ prediction
+    @property
+    def particles(self) -> ParticleSet:
+        """The particle set, with every control step given so far applied."""
+        self._flush()
+        return self._ps
+
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
-        """Move every particle's pose mean with the controls and grow its covariance."""
-        ps = self.particles
-        x = ps.pose
-        WB = self.noise.wheelbase_m
-        Vdt = speed_mps * dt_s
-        a = steer_rad + x[:, 2]
-        ca = np.cos(a)
-        sa = np.sin(a)
-        sG = math.sin(steer_rad)
-        cG = math.cos(steer_rad)
-        # F_x = I + e_{0,1} x e_2 terms; P' = F_x P F_x^T + F_u Q F_u^T, written out
-        P = ps.pose_cov
-        j02 = -Vdt * sa
-        j12 = Vdt * ca
-        P02 = P[:, 0, 2]
-        P12 = P[:, 1, 2]
-        P22 = P[:, 2, 2]
-        new = np.empty_like(P)
-        new[:, 0, 0] = P[:, 0, 0] + 2.0 * j02 * P02 + j02 * j02 * P22
-        new[:, 0, 1] = P[:, 0, 1] + j02 * P12 + j12 * P02 + j02 * j12 * P22
-        new[:, 1, 1] = P[:, 1, 1] + 2.0 * j12 * P12 + j12 * j12 * P22
-        new[:, 0, 2] = P02 + j02 * P22
-        new[:, 1, 2] = P12 + j12 * P22
-        new[:, 2, 2] = P22
-        Fu = np.empty((x.shape[0], 3, 2))
-        Fu[:, 0, 0] = dt_s * ca
-        Fu[:, 0, 1] = j02
-        Fu[:, 1, 0] = dt_s * sa
-        Fu[:, 1, 1] = j12
-        Fu[:, 2, 0] = dt_s * sG / WB
-        Fu[:, 2, 1] = Vdt * cG / WB
-        FQF = Fu @ self.noise.motion_cov @ np.swapaxes(Fu, 1, 2)
-        new[:, 1, 0] = new[:, 0, 1]
-        new[:, 2, 0] = new[:, 0, 2]
-        new[:, 2, 1] = new[:, 1, 2]
-        ps.pose_cov = new + FQF
-        x[:, 0] += Vdt * ca
-        x[:, 1] += Vdt * sa
-        x[:, 2] = _wrap(x[:, 2] + Vdt * sG / WB)
+        """Move every particle's pose mean with the controls and grow its covariance.
+
+        The bicycle model (Bailey's ``predict_true``) with wheelbase ``WB``::
+
+            x' = x + V dt cos(G + phi),  y' = y + V dt sin(G + phi),  phi' = phi + V dt sin(G) / WB
+            P' = F_x P F_x^T + F_u motion_cov F_u^T
+
+        Control steps are recorded and applied together, composed exactly
+        (:func:`bicycle_increment`), when the particles are next needed (the next
+        :meth:`update` or a read of :attr:`particles`); the result equals one EKF prediction
+        per step.
+        """
+        v, g, dt = float(speed_mps), float(steer_rad), float(dt_s)
+        if not (math.isfinite(v) and math.isfinite(g) and math.isfinite(dt)):
+            raise InputError("controls contain NaN or infinite values")
+        self._pending.append((v, g, dt))
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        c = np.asarray(self._pending)
+        self._pending.clear()
+        delta, S = bicycle_increment(c[:, 0], c[:, 1], c[:, 2], self.noise.motion_cov,
+                                     self.noise.wheelbase_m)
+        self._apply_increment(delta, S)
+
+    def pending_pose_mean(self, weights: FloatArray) -> FloatArray:
+        """Weighted mean pose ``(3,)`` of the particles with the pending control steps applied,
+        without applying them (every particle moves by the same body-frame increment, so the
+        mean follows from the weighted sums of the particles' positions and headings)."""
+        ps = self._ps
+        delta = np.zeros(3)
+        for v, g, dt in self._pending:  # compose in the body frame: few steps, plain floats
+            d = v * dt
+            c, s_ = math.cos(delta[2]), math.sin(delta[2])
+            bx, by = d * math.cos(g), d * math.sin(g)
+            delta = np.array([delta[0] + c * bx - s_ * by, delta[1] + s_ * bx + c * by,
+                              delta[2] + d * math.sin(g) / self.noise.wheelbase_m])
+        w = np.asarray(weights, dtype=float)
+        wc = float(w @ np.cos(ps.pose[:, 2]))
+        ws = float(w @ np.sin(ps.pose[:, 2]))
+        out = np.empty(3)
+        out[0] = float(w @ ps.pose[:, 0]) + wc * delta[0] - ws * delta[1]
+        out[1] = float(w @ ps.pose[:, 1]) + ws * delta[0] + wc * delta[1]
+        ch, sh = math.cos(delta[2]), math.sin(delta[2])
+        out[2] = math.atan2(ws * ch + wc * sh, wc * ch - ws * sh)
+        return out
 
     def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
                          motion_cov: ArrayLike | None = None) -> None:
@@ -686,25 +701,35 @@ class FastSlam2:
         delta, S = unicycle_increment(v_mps, w_radps, dt_s, Q)
         if not (np.all(np.isfinite(delta)) and np.all(np.isfinite(S))):
             raise InputError("odometry contains NaN or infinite values")
-        ps = self.particles
+        self._flush()
+        self._apply_increment(delta, S)
+
+    def _apply_increment(self, delta: FloatArray, S: FloatArray) -> None:
+        """``x' = x (+) delta``, ``P' = J_1 P J_1^T + J_2 S J_2^T`` for a body-frame increment
+        ``delta`` ``(3,)`` with covariance ``S`` (see :meth:`predict_unicycle`)."""
+        ps = self._ps
         x = ps.pose
         c = np.cos(x[:, 2])
         s = np.sin(x[:, 2])
         dxw = c * delta[0] - s * delta[1]
         dyw = s * delta[0] + c * delta[1]
-        M = x.shape[0]
-        J1 = np.zeros((M, 3, 3))
-        J1[:, 0, 0] = J1[:, 1, 1] = J1[:, 2, 2] = 1.0
-        J1[:, 0, 2] = -dyw
-        J1[:, 1, 2] = dxw
-        J2 = np.zeros((M, 3, 3))
-        J2[:, 0, 0] = c
-        J2[:, 0, 1] = -s
-        J2[:, 1, 0] = s
-        J2[:, 1, 1] = c
-        J2[:, 2, 2] = 1.0
-        P = J1 @ ps.pose_cov @ np.swapaxes(J1, 1, 2) + J2 @ S @ np.swapaxes(J2, 1, 2)
-        ps.pose_cov = 0.5 * (P + np.swapaxes(P, 1, 2))
+        P = _sym3(ps.pose_cov)
+        # J_1 P J_1^T with J_1 = I + [[0, 0, -dyw], [0, 0, dxw], 0]
+        p00, p01, p02, p11, p12, p22 = P
+        n00 = p00 - 2.0 * dyw * p02 + dyw * dyw * p22
+        n01 = p01 - dyw * p12 + dxw * p02 - dxw * dyw * p22
+        n11 = p11 + 2.0 * dxw * p12 + dxw * dxw * p22
+        n02 = p02 - dyw * p22
+        n12 = p12 + dxw * p22
+        # J_2 S J_2^T with J_2 = diag(R(phi), 1)
+        s00, s01, s02, s11, s12, s22 = S[0, 0], S[0, 1], S[0, 2], S[1, 1], S[1, 2], S[2, 2]
+        r00 = c * c * s00 - 2.0 * c * s * s01 + s * s * s11
+        r01 = c * s * (s00 - s11) + (c * c - s * s) * s01
+        r11 = s * s * s00 + 2.0 * c * s * s01 + c * c * s11
+        r02 = c * s02 - s * s12
+        r12 = s * s02 + c * s12
+        ps.pose_cov = _sym3_full((n00 + r00, n01 + r01, n02 + r02, n11 + r11, n12 + r12,
+                                  p22 + s22))
         x[:, 0] += dxw
         x[:, 1] += dyw
         x[:, 2] = _wrap(x[:, 2] + delta[2])
@@ -1254,4 +1279,60 @@ def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
     B = G @ Fu
     cov = np.einsum("kij,jl,kml->im", B, Q, B)
     delta = np.array([xs[-1], ys[-1], float(_wrap(np.asarray(heading_after[-1])))])
+    return delta, 0.5 * (cov + cov.T)
+
+
+def bicycle_increment(speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike,
+                      motion_cov: ArrayLike, wheelbase_m: float) -> tuple[FloatArray, FloatArray]:
+    """Compose ``K`` bicycle-model steps (:meth:`FastSlam2.predict`) into one body-frame
+    increment with its covariance, exactly as :func:`unicycle_increment` does for the unicycle.
+
+    In the frame of the pose before it, step ``i`` moves by
+    ``u_i = (V dt cos G, V dt sin G, V dt sin G / WB)`` with control Jacobian
+    ``B_i = [[dt cos G, -V dt sin G], [dt sin G, V dt cos G], [dt sin G / WB, V dt cos G / WB]]``
+    (``F_u`` at heading 0); rotated into the start frame and sheared by the remaining motion,
+    ``cov = sum_i G_i R_i B_i motion_cov B_i^T R_i^T G_i^T``.
+
+    Args:
+        speed_mps, steer_rad, dt_s: ``(K,)`` controls (V [m/s], G [rad]) and durations [s].
+        motion_cov: ``(2, 2)`` covariance of (V, G).
+        wheelbase_m: ``WB``.
+
+    Returns:
+        ``delta`` ``(3,)`` and ``cov`` ``(3, 3)`` in the start frame.
+    """
+    V, G, dt = np.broadcast_arrays(np.atleast_1d(np.asarray(speed_mps, dtype=float)),
+                                   np.atleast_1d(np.asarray(steer_rad, dtype=float)),
+                                   np.atleast_1d(np.asarray(dt_s, dtype=float)))
+    Q = np.asarray(motion_cov, dtype=float)
+    K = V.shape[0]
+    if K == 0:
+        return np.zeros(3), np.zeros((3, 3))
+    d = V * dt
+    cG, sG = np.cos(G), np.sin(G)
+    dphi = d * sG / wheelbase_m
+    heading_after = np.cumsum(dphi)
+    hb = heading_after - dphi
+    ch, sh = np.cos(hb), np.sin(hb)
+    xs = np.cumsum(d * (ch * cG - sh * sG))
+    ys = np.cumsum(d * (sh * cG + ch * sG))
+    B = np.zeros((K, 3, 2))
+    B[:, 0, 0] = dt * cG
+    B[:, 0, 1] = -d * sG
+    B[:, 1, 0] = dt * sG
+    B[:, 1, 1] = d * cG
+    B[:, 2, 0] = dt * sG / wheelbase_m
+    B[:, 2, 1] = d * cG / wheelbase_m
+    Rb = np.zeros((K, 3, 3))
+    Rb[:, 0, 0] = Rb[:, 1, 1] = ch
+    Rb[:, 0, 1] = -sh
+    Rb[:, 1, 0] = sh
+    Rb[:, 2, 2] = 1.0
+    Gs = np.zeros((K, 3, 3))
+    Gs[:, 0, 0] = Gs[:, 1, 1] = Gs[:, 2, 2] = 1.0
+    Gs[:, 0, 2] = -(ys[-1] - ys)
+    Gs[:, 1, 2] = xs[-1] - xs
+    A = Gs @ Rb @ B
+    cov = np.einsum("kij,jl,kml->im", A, Q, A)
+    delta = np.array([xs[-1], ys[-1], heading_after[-1]])
     return delta, 0.5 * (cov + cov.T)

@@ -124,11 +124,8 @@ class RobotRunner:
             self.update_time_s += time.perf_counter() - t1
             scanned = True
         else:
-            p = self.slam.particles.pose
-            w = self._w
-            self.est_pose[self.step_index, :2] = w @ p[:, :2]
-            self.est_pose[self.step_index, 2] = np.arctan2(w @ np.sin(p[:, 2]),
-                                                           w @ np.cos(p[:, 2]))
+            # the filter defers (and composes) control steps until the next scan
+            self.est_pose[self.step_index] = self.slam.pending_pose_mean(self._w)
         return scanned
 
     def run(self, until_step: int | None = None,
