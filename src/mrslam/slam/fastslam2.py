@@ -50,6 +50,8 @@ IntArray = NDArray[np.int64]
 _LOG_2PI = math.log(2.0 * math.pi)
 #: covariance given to a pose right after it has been sampled (Bailey uses eps * I)
 POSE_RESET_VAR = 1e-12
+#: smallest pivot of a Cholesky factor (a variance [m^2 or rad^2] far below any that matters)
+_PIVOT_FLOOR = 1e-30
 #: association codes
 NEW = -1
 IGNORE = -2
@@ -170,17 +172,66 @@ def _sym3_det(p: Sym3) -> FloatArray:
     return np.asarray(a * (d * f - e * e) + b * (c * e - b * f) + c * (b * e - c * d))
 
 
-def _chol3(P: FloatArray) -> Sym3:
-    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise."""
+def _chol3(P: FloatArray, jitter: float = POSE_RESET_VAR) -> Sym3:
+    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise.
+
+    Safe for positive semi-definite (even singular) ``P`` when ``jitter`` is 0: pivots are
+    floored at ``_PIVOT_FLOOR`` and the off-diagonal factors clipped to the bounds every exact
+    Cholesky factor obeys, ``|l_ij| <= sqrt(P_ii)``, so rounding on a near-zero pivot cannot blow
+    up the factor.
+    """
     a, b, c, d, e, f = _sym3(P)
-    j = POSE_RESET_VAR
-    l00 = np.sqrt(a + j)
-    l10 = b / l00
-    l20 = c / l00
-    l11 = np.sqrt(np.maximum(d + j - l10 * l10, j))
-    l21 = (e - l20 * l10) / l11
-    l22 = np.sqrt(np.maximum(f + j - l20 * l20 - l21 * l21, j))
+    j = jitter
+    floor = max(j, _PIVOT_FLOOR)
+    sd = np.sqrt(np.maximum(d + j, 0.0))
+    sf = np.sqrt(np.maximum(f + j, 0.0))
+    l00 = np.sqrt(np.maximum(a + j, floor))
+    l10 = np.clip(b / l00, -sd, sd)
+    l20 = np.clip(c / l00, -sf, sf)
+    l11 = np.sqrt(np.maximum(d + j - l10 * l10, floor))
+    l21 = np.clip((e - l20 * l10) / l11, -sf, sf)
+    l22 = np.sqrt(np.maximum(f + j - l20 * l20 - l21 * l21, floor))
     return (l00, l10, l20, l11, l21, l22)
+
+
+def _sym3_congruence(L: Sym3, J: Sym3) -> Sym3:
+    """``L^T J L`` for lower factors ``L`` (as :func:`_chol3`) and symmetric ``J``, entrywise."""
+    l00, l10, l20, l11, l21, l22 = L
+    j00, j01, j02, j11, j12, j22 = J
+    # columns of J L
+    a00 = j00 * l00 + j01 * l10 + j02 * l20
+    a10 = j01 * l00 + j11 * l10 + j12 * l20
+    a20 = j02 * l00 + j12 * l10 + j22 * l20
+    a01 = j01 * l11 + j02 * l21
+    a11 = j11 * l11 + j12 * l21
+    a21 = j12 * l11 + j22 * l21
+    a02 = j02 * l22
+    a12 = j12 * l22
+    a22 = j22 * l22
+    # L^T (J L): row i of L^T is column i of L
+    return (l00 * a00 + l10 * a10 + l20 * a20, l00 * a01 + l10 * a11 + l20 * a21,
+            l00 * a02 + l10 * a12 + l20 * a22, l11 * a11 + l21 * a21,
+            l11 * a12 + l21 * a22, l22 * a22)
+
+
+def _lower3_sandwich(L: Sym3, A: Sym3) -> Sym3:
+    """``L A L^T`` for lower factors ``L`` and symmetric ``A``, entrywise."""
+    l00, l10, l20, l11, l21, l22 = L
+    a00, a01, a02, a11, a12, a22 = A
+    # rows of L A
+    b00 = l00 * a00
+    b01 = l00 * a01
+    b02 = l00 * a02
+    b10 = l10 * a00 + l11 * a01
+    b11 = l10 * a01 + l11 * a11
+    b12 = l10 * a02 + l11 * a12
+    b20 = l20 * a00 + l21 * a01 + l22 * a02
+    b21 = l20 * a01 + l21 * a11 + l22 * a12
+    b22 = l20 * a02 + l21 * a12 + l22 * a22
+    # (L A) L^T: column j of L^T is row j of L
+    return (b00 * l00, b00 * l10 + b01 * l11, b00 * l20 + b01 * l21 + b02 * l22,
+            b10 * l10 + b11 * l11, b10 * l20 + b11 * l21 + b12 * l22,
+            b20 * l20 + b21 * l21 + b22 * l22)
 
 
 def _lower3_mul(L: Sym3, v: FloatArray) -> FloatArray:
@@ -231,23 +282,41 @@ class _Matches:
         return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
                                                                   and self.valid.any())
 
-    def gather(self, arr: NDArray[Any]) -> NDArray[Any]:
-        """``arr[m, slot]`` for every particle and match: ``(M, K, ...)``."""
+    def _rows_slots(self, M: int) -> tuple[IntArray, IntArray]:
+        rows = np.arange(M)[:, None]
         if self.uniform:
-            return arr[:, self.slots]
-        return arr[np.arange(arr.shape[0])[:, None], self.slots]
+            return np.broadcast_to(rows, (M, self.slots.size)), np.broadcast_to(
+                self.slots, (M, self.slots.size))
+        return np.broadcast_to(rows, self.slots.shape), self.slots
 
-    def scatter(self, arr: NDArray[np.generic], values: NDArray[np.generic]) -> None:
-        """Write ``values`` ``(M, K, ...)`` back into the matched slots of ``arr``."""
-        if self.uniform:
-            arr[:, self.slots] = values
-        else:
-            assert self.valid is not None
+    def gather(self, ps: ParticleSet, name: str) -> NDArray[Any]:
+        """Field ``name`` of every particle's matched landmarks: ``(M, K, ...)``."""
+        rows, slots = self._rows_slots(ps.n_particles)
+        return ps.gather(name, rows, slots)
+
+    def scatter(self, ps: ParticleSet, values: dict[str, NDArray[Any]]) -> None:
+        """Write ``values`` (field name -> ``(M, K, ...)``) into the matched landmarks."""
+        rows, slots = self._rows_slots(ps.n_particles)
+        if self.valid is not None:
             rr, kk = np.nonzero(self.valid)
-            arr[rr, self.slots[rr, kk]] = values[rr, kk]
+            ps.scatter(rows[rr, kk], slots[rr, kk], {k: v[rr, kk] for k, v in values.items()})
+        else:
+            ps.scatter(rows.ravel(), slots.ravel(),
+                       {k: v.reshape((-1,) + v.shape[2:]) for k, v in values.items()})
 
 
-@dataclass
+#: landmark slots per storage block (the unit of sharing between particles)
+BLOCK = 8
+_FIELDS = ("mean", "cov", "sig", "count", "id")
+
+
+def _blank_block() -> dict[str, NDArray[Any]]:
+    """The content of an empty block: what an unused landmark slot holds."""
+    return {"mean": np.zeros((BLOCK, 2)), "cov": np.tile(np.eye(2), (BLOCK, 1, 1)),
+            "sig": np.zeros((BLOCK, 2)), "count": np.zeros(BLOCK, np.int64),
+            "id": np.full(BLOCK, -1, np.int64)}
+
+
 class ParticleSet:
     """The particle set as arrays (``M`` particles, landmark capacity ``C``).
 
@@ -261,17 +330,28 @@ class ParticleSet:
         lm_count: ``(M, C)`` observations behind each landmark (0: empty slot).
         lm_id: ``(M, C)`` landmark ids (true ids, or creation tags under unknown association).
         n_lm: ``(M,)`` landmarks held by each particle (slots ``0..n_lm-1`` are used).
+
+    Landmark storage is block-shared with copy-on-write (a flat version of Montemerlo's
+    landmark tree): slots are grouped in blocks of :data:`BLOCK`; a table ``(M, C / BLOCK)``
+    names each particle's blocks in a pool, with a reference count per pool block. Resampling
+    copies only the table (``O(M C / BLOCK)`` integers, not ``O(M C)`` landmarks); a write to a
+    block that other particles share first copies that block. Pool block 0 is the blank block
+    every empty slot starts in. ``lm_*`` read as (copied) dense arrays and can be assigned
+    whole; the filter itself goes through :meth:`gather` and :meth:`scatter`.
     """
 
-    pose: FloatArray
-    pose_cov: FloatArray
-    log_w: FloatArray
-    lm_mean: FloatArray
-    lm_cov: FloatArray
-    lm_sig: FloatArray
-    lm_count: IntArray
-    lm_id: IntArray
-    n_lm: IntArray
+    def __init__(self, pose: FloatArray, pose_cov: FloatArray, log_w: FloatArray,
+                 n_lm: IntArray, n_blocks: int) -> None:
+        self.pose = pose
+        self.pose_cov = pose_cov
+        self.log_w = log_w
+        self.n_lm = n_lm
+        M = int(pose.shape[0])
+        blank = _blank_block()
+        self._pool = {k: np.broadcast_to(v, (1,) + v.shape).copy() for k, v in blank.items()}
+        self._table = np.zeros((M, int(n_blocks)), np.int64)
+        self._refs = np.zeros(1, np.int64)
+        self._free = np.zeros(0, np.int64)
 
     @classmethod
     def create(cls, n_particles: int, initial_pose: ArrayLike = (0.0, 0.0, 0.0),
@@ -279,17 +359,9 @@ class ParticleSet:
         M = int(n_particles)
         C = max(int(capacity), 1)
         pose = np.tile(np.asarray(initial_pose, dtype=float).reshape(1, 3), (M, 1))
-        return cls(
-            pose=pose,
-            pose_cov=np.tile(np.eye(3) * POSE_RESET_VAR, (M, 1, 1)),
-            log_w=np.full(M, -math.log(M)),
-            lm_mean=np.zeros((M, C, 2)),
-            lm_cov=np.tile(np.eye(2), (M, C, 1, 1)),
-            lm_sig=np.zeros((M, C, 2)),
-            lm_count=np.zeros((M, C), np.int64),
-            lm_id=np.full((M, C), -1, np.int64),
-            n_lm=np.zeros(M, np.int64),
-        )
+        return cls(pose=pose, pose_cov=np.tile(np.eye(3) * POSE_RESET_VAR, (M, 1, 1)),
+                   log_w=np.full(M, -math.log(M)), n_lm=np.zeros(M, np.int64),
+                   n_blocks=-(-C // BLOCK))
 
     @property
     def n_particles(self) -> int:
@@ -297,35 +369,161 @@ class ParticleSet:
 
     @property
     def capacity(self) -> int:
-        return int(self.lm_mean.shape[1])
+        return int(self._table.shape[1]) * BLOCK
 
     @property
     def weights(self) -> FloatArray:
         return normalise_log_weights(self.log_w)
 
+    @property
+    def pool_blocks(self) -> int:
+        """Blocks held in the pool (live, free and the blank one)."""
+        return int(self._refs.size)
+
+    @property
+    def live_blocks(self) -> int:
+        """Distinct blocks the particles refer to (the blank block not counted)."""
+        return int(np.count_nonzero(self._refs[1:]))
+
+    # ----------------------------------------------------------- block storage
+    def gather(self, name: str, rows: NDArray[np.integer], slots: NDArray[np.integer]
+               ) -> NDArray[Any]:
+        """Field ``name`` (mean, cov, sig, count, id) at ``(rows, slots)`` (broadcast)."""
+        blocks = self._table[rows, slots // BLOCK]
+        return self._pool[name][blocks, slots % BLOCK]
+
+    def scatter(self, rows: NDArray[np.integer], slots: NDArray[np.integer],
+                values: dict[str, NDArray[Any]]) -> None:
+        """Write fields at ``(rows, slots)`` (1-d, equal length), copying shared blocks first."""
+        blocks = self._writable(np.asarray(rows).ravel(), np.asarray(slots).ravel() // BLOCK)
+        off = np.asarray(slots).ravel() % BLOCK
+        for name, v in values.items():
+            self._pool[name][blocks, off] = v
+
+    def _writable(self, rows: IntArray, cols: IntArray) -> IntArray:
+        """Pool blocks at ``(rows, cols)`` of the table, each owned by its particle alone."""
+        blocks = self._table[rows, cols]
+        shared = (blocks == 0) | (self._refs[blocks] > 1)
+        if shared.any():
+            nb = self._table.shape[1]
+            key = np.unique(rows[shared] * nb + cols[shared])
+            r, c = key // nb, key % nb
+            old = self._table[r, c]
+            new = self._alloc(key.size)
+            for arr in self._pool.values():
+                arr[new] = arr[old]
+            np.subtract.at(self._refs, old, 1)
+            self._refs[0] = 0
+            self._refs[new] = 1
+            self._table[r, c] = new
+            dead = np.unique(old[(old != 0) & (self._refs[old] == 0)])
+            if dead.size:
+                self._free = np.concatenate([self._free, dead])
+            blocks = self._table[rows, cols]
+        return blocks
+
+    def _alloc(self, n: int) -> IntArray:
+        """``n`` unused pool blocks (from the free list, else by growing the pool)."""
+        if self._free.size < n:
+            P = self._refs.size
+            grow = max(n - self._free.size, P)
+            for k, arr in self._pool.items():
+                self._pool[k] = np.concatenate([arr, np.empty((grow,) + arr.shape[1:],
+                                                              arr.dtype)])
+            self._refs = np.concatenate([self._refs, np.zeros(grow, np.int64)])
+            self._free = np.concatenate([self._free, np.arange(P, P + grow)])
+        out = self._free[:n]
+        self._free = self._free[n:]
+        return out
+
+    def _recount(self) -> None:
+        self._refs = np.bincount(self._table.ravel(), minlength=self._refs.size)
+        self._refs[0] = 0
+        free = np.flatnonzero(self._refs == 0)
+        self._free = free[free != 0]
+
+    def _dense(self, name: str, C: int | None = None) -> NDArray[Any]:
+        """Field ``name`` of the first ``C`` slots (default all) of every particle."""
+        C = self.capacity if C is None else C
+        arr = self._pool[name][self._table[:, : -(-C // BLOCK)]]
+        return arr.reshape((self.n_particles, -1) + arr.shape[3:])[:, :C]
+
+    def _set_dense(self, name: str, value: ArrayLike) -> None:
+        M, C = self.n_particles, self.capacity
+        shape = (M, C) + self._pool[name].shape[2:]
+        v = np.broadcast_to(np.asarray(value, dtype=self._pool[name].dtype), shape)
+        rows, cols = np.divmod(np.arange(M * (C // BLOCK)), C // BLOCK)
+        blocks = self._writable(rows, cols)
+        self._pool[name][blocks] = v.reshape((M * (C // BLOCK), BLOCK) + shape[2:])
+
+    @property
+    def lm_mean(self) -> FloatArray:
+        return self._dense("mean")
+
+    @lm_mean.setter
+    def lm_mean(self, value: ArrayLike) -> None:
+        self._set_dense("mean", value)
+
+    @property
+    def lm_cov(self) -> FloatArray:
+        return self._dense("cov")
+
+    @lm_cov.setter
+    def lm_cov(self, value: ArrayLike) -> None:
+        self._set_dense("cov", value)
+
+    @property
+    def lm_sig(self) -> FloatArray:
+        return self._dense("sig")
+
+    @lm_sig.setter
+    def lm_sig(self, value: ArrayLike) -> None:
+        self._set_dense("sig", value)
+
+    @property
+    def lm_count(self) -> IntArray:
+        return self._dense("count")
+
+    @lm_count.setter
+    def lm_count(self, value: ArrayLike) -> None:
+        self._set_dense("count", value)
+
+    @property
+    def lm_id(self) -> IntArray:
+        return self._dense("id")
+
+    @lm_id.setter
+    def lm_id(self, value: ArrayLike) -> None:
+        self._set_dense("id", value)
+
     def ensure_capacity(self, needed: int) -> None:
-        """Grow landmark storage (doubling) so that ``needed`` slots fit."""
+        """Grow landmark storage (doubling) so that ``needed`` slots fit (new blocks blank)."""
         C = self.capacity
         if needed <= C:
             return
-        new_C = max(needed, 2 * C)
-        M = self.n_particles
-        pad = new_C - C
-        self.lm_mean = np.concatenate([self.lm_mean, np.zeros((M, pad, 2))], axis=1)
-        self.lm_cov = np.concatenate([self.lm_cov, np.tile(np.eye(2), (M, pad, 1, 1))], axis=1)
-        self.lm_sig = np.concatenate([self.lm_sig, np.zeros((M, pad, 2))], axis=1)
-        self.lm_count = np.concatenate([self.lm_count, np.zeros((M, pad), np.int64)], axis=1)
-        self.lm_id = np.concatenate([self.lm_id, np.full((M, pad), -1, np.int64)], axis=1)
+        nb = -(-max(needed, 2 * C) // BLOCK)
+        pad = nb - self._table.shape[1]
+        self._table = np.concatenate(
+            [self._table, np.zeros((self.n_particles, pad), np.int64)], axis=1)
 
     def resample(self, index: NDArray[np.intp]) -> None:
-        """Replace the set by the particles ``index`` (copies: no particle shares arrays)."""
-        for name in ("pose", "pose_cov", "lm_mean", "lm_cov", "lm_sig", "lm_count", "lm_id",
-                     "n_lm"):
-            setattr(self, name, getattr(self, name)[index])
+        """Replace the set by the particles ``index``; landmark blocks are shared, not copied."""
+        self.pose = self.pose[index]
+        self.pose_cov = self.pose_cov[index]
+        self.n_lm = self.n_lm[index]
+        self._table = self._table[index]
+        self._recount()
         self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
 
     def copy(self) -> ParticleSet:
-        return ParticleSet(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
+        """An independent copy (no storage shared with this set)."""
+        out = ParticleSet(self.pose.copy(), self.pose_cov.copy(), self.log_w.copy(),
+                          self.n_lm.copy(), 1)
+        out._pool = {k: v.copy() for k, v in self._pool.items()}
+        out._table = self._table.copy()
+        out._refs = self._refs.copy()
+        out._free = self._free.copy()
+        return out
 
 
 @dataclass(frozen=True)
@@ -398,7 +596,8 @@ class FastSlam2:
     weighting: str = "sampled"
     loop_closure_radius_m: float = 15.0
     signature_gate: float = 13.82
-    particles: ParticleSet = field(init=False)
+    _ps: ParticleSet = field(init=False)
+    _pending: list[tuple[float, float, float]] = field(init=False, default_factory=list)
     _slot_of_id: dict[int, int] = field(init=False, default_factory=dict)
     _next_tag: int = field(init=False, default=0)
     _log_p0: float = field(init=False, default=0.0)
@@ -415,53 +614,67 @@ class FastSlam2:
         Q = np.asarray(self.noise.motion_cov, dtype=float)
         if R.shape != (2, 2) or Q.shape != (2, 2):
             raise InputError("motion_cov and range_bearing_cov must be 2x2")
-        self.particles = ParticleSet.create(self.n_particles, self.initial_pose)
+        self._ps = ParticleSet.create(self.n_particles, self.initial_pose)
         # likelihood of an observation explained by a new landmark: a Gaussian innovation with the
         # sensor covariance at the augment gate
         det_R = max(float(np.linalg.det(R)), 1e-300)
         self._log_p0 = -0.5 * self.gate_augment - _LOG_2PI - 0.5 * math.log(det_R)
 
     # ------------------------------------------------------------------ prediction
+    @property
+    def particles(self) -> ParticleSet:
+        """The particle set, with every control step given so far applied."""
+        self._flush()
+        return self._ps
+
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
-        """Move every particle's pose mean with the controls and grow its covariance."""
-        ps = self.particles
-        x = ps.pose
-        WB = self.noise.wheelbase_m
-        Vdt = speed_mps * dt_s
-        a = steer_rad + x[:, 2]
-        ca = np.cos(a)
-        sa = np.sin(a)
-        sG = math.sin(steer_rad)
-        cG = math.cos(steer_rad)
-        # F_x = I + e_{0,1} x e_2 terms; P' = F_x P F_x^T + F_u Q F_u^T, written out
-        P = ps.pose_cov
-        j02 = -Vdt * sa
-        j12 = Vdt * ca
-        P02 = P[:, 0, 2]
-        P12 = P[:, 1, 2]
-        P22 = P[:, 2, 2]
-        new = np.empty_like(P)
-        new[:, 0, 0] = P[:, 0, 0] + 2.0 * j02 * P02 + j02 * j02 * P22
-        new[:, 0, 1] = P[:, 0, 1] + j02 * P12 + j12 * P02 + j02 * j12 * P22
-        new[:, 1, 1] = P[:, 1, 1] + 2.0 * j12 * P12 + j12 * j12 * P22
-        new[:, 0, 2] = P02 + j02 * P22
-        new[:, 1, 2] = P12 + j12 * P22
-        new[:, 2, 2] = P22
-        Fu = np.empty((x.shape[0], 3, 2))
-        Fu[:, 0, 0] = dt_s * ca
-        Fu[:, 0, 1] = j02
-        Fu[:, 1, 0] = dt_s * sa
-        Fu[:, 1, 1] = j12
-        Fu[:, 2, 0] = dt_s * sG / WB
-        Fu[:, 2, 1] = Vdt * cG / WB
-        FQF = Fu @ self.noise.motion_cov @ np.swapaxes(Fu, 1, 2)
-        new[:, 1, 0] = new[:, 0, 1]
-        new[:, 2, 0] = new[:, 0, 2]
-        new[:, 2, 1] = new[:, 1, 2]
-        ps.pose_cov = new + FQF
-        x[:, 0] += Vdt * ca
-        x[:, 1] += Vdt * sa
-        x[:, 2] = _wrap(x[:, 2] + Vdt * sG / WB)
+        """Move every particle's pose mean with the controls and grow its covariance.
+
+        The bicycle model (Bailey's ``predict_true``) with wheelbase ``WB``::
+
+            x' = x + V dt cos(G + phi),  y' = y + V dt sin(G + phi),  phi' = phi + V dt sin(G) / WB
+            P' = F_x P F_x^T + F_u motion_cov F_u^T
+
+        Control steps are recorded and applied together, composed exactly
+        (:func:`bicycle_increment`), when the particles are next needed (the next
+        :meth:`update` or a read of :attr:`particles`); the result equals one EKF prediction
+        per step.
+        """
+        v, g, dt = float(speed_mps), float(steer_rad), float(dt_s)
+        if not (math.isfinite(v) and math.isfinite(g) and math.isfinite(dt)):
+            raise InputError("controls contain NaN or infinite values")
+        self._pending.append((v, g, dt))
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        c = np.asarray(self._pending)
+        self._pending.clear()
+        delta, S = bicycle_increment(c[:, 0], c[:, 1], c[:, 2], self.noise.motion_cov,
+                                     self.noise.wheelbase_m)
+        self._apply_increment(delta, S)
+
+    def pending_pose_mean(self, weights: FloatArray) -> FloatArray:
+        """Weighted mean pose ``(3,)`` of the particles with the pending control steps applied,
+        without applying them (every particle moves by the same body-frame increment, so the
+        mean follows from the weighted sums of the particles' positions and headings)."""
+        ps = self._ps
+        delta = np.zeros(3)
+        for v, g, dt in self._pending:  # compose in the body frame: few steps, plain floats
+            d = v * dt
+            c, s_ = math.cos(delta[2]), math.sin(delta[2])
+            bx, by = d * math.cos(g), d * math.sin(g)
+            delta = np.array([delta[0] + c * bx - s_ * by, delta[1] + s_ * bx + c * by,
+                              delta[2] + d * math.sin(g) / self.noise.wheelbase_m])
+        w = np.asarray(weights, dtype=float)
+        wc = float(w @ np.cos(ps.pose[:, 2]))
+        ws = float(w @ np.sin(ps.pose[:, 2]))
+        out = np.empty(3)
+        out[0] = float(w @ ps.pose[:, 0]) + wc * delta[0] - ws * delta[1]
+        out[1] = float(w @ ps.pose[:, 1]) + ws * delta[0] + wc * delta[1]
+        ch, sh = math.cos(delta[2]), math.sin(delta[2])
+        out[2] = math.atan2(ws * ch + wc * sh, wc * ch - ws * sh)
+        return out
 
     def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
                          motion_cov: ArrayLike | None = None) -> None:
@@ -488,25 +701,35 @@ class FastSlam2:
         delta, S = unicycle_increment(v_mps, w_radps, dt_s, Q)
         if not (np.all(np.isfinite(delta)) and np.all(np.isfinite(S))):
             raise InputError("odometry contains NaN or infinite values")
-        ps = self.particles
+        self._flush()
+        self._apply_increment(delta, S)
+
+    def _apply_increment(self, delta: FloatArray, S: FloatArray) -> None:
+        """``x' = x (+) delta``, ``P' = J_1 P J_1^T + J_2 S J_2^T`` for a body-frame increment
+        ``delta`` ``(3,)`` with covariance ``S`` (see :meth:`predict_unicycle`)."""
+        ps = self._ps
         x = ps.pose
         c = np.cos(x[:, 2])
         s = np.sin(x[:, 2])
         dxw = c * delta[0] - s * delta[1]
         dyw = s * delta[0] + c * delta[1]
-        M = x.shape[0]
-        J1 = np.zeros((M, 3, 3))
-        J1[:, 0, 0] = J1[:, 1, 1] = J1[:, 2, 2] = 1.0
-        J1[:, 0, 2] = -dyw
-        J1[:, 1, 2] = dxw
-        J2 = np.zeros((M, 3, 3))
-        J2[:, 0, 0] = c
-        J2[:, 0, 1] = -s
-        J2[:, 1, 0] = s
-        J2[:, 1, 1] = c
-        J2[:, 2, 2] = 1.0
-        P = J1 @ ps.pose_cov @ np.swapaxes(J1, 1, 2) + J2 @ S @ np.swapaxes(J2, 1, 2)
-        ps.pose_cov = 0.5 * (P + np.swapaxes(P, 1, 2))
+        P = _sym3(ps.pose_cov)
+        # J_1 P J_1^T with J_1 = I + [[0, 0, -dyw], [0, 0, dxw], 0]
+        p00, p01, p02, p11, p12, p22 = P
+        n00 = p00 - 2.0 * dyw * p02 + dyw * dyw * p22
+        n01 = p01 - dyw * p12 + dxw * p02 - dxw * dyw * p22
+        n11 = p11 + 2.0 * dxw * p12 + dxw * dxw * p22
+        n02 = p02 - dyw * p22
+        n12 = p12 + dxw * p22
+        # J_2 S J_2^T with J_2 = diag(R(phi), 1)
+        s00, s01, s02, s11, s12, s22 = S[0, 0], S[0, 1], S[0, 2], S[1, 1], S[1, 2], S[2, 2]
+        r00 = c * c * s00 - 2.0 * c * s * s01 + s * s * s11
+        r01 = c * s * (s00 - s11) + (c * c - s * s) * s01
+        r11 = s * s * s00 + 2.0 * c * s * s01 + c * c * s11
+        r02 = c * s02 - s * s12
+        r12 = s * s02 + c * s12
+        ps.pose_cov = _sym3_full((n00 + r00, n01 + r01, n02 + r02, n11 + r11, n12 + r12,
+                                  p22 + s22))
         x[:, 0] += dxw
         x[:, 1] += dyw
         x[:, 2] = _wrap(x[:, 2] + delta[2])
@@ -533,8 +756,8 @@ class FastSlam2:
         C = int(ps.n_lm.max())
         if C == 0:
             return A
-        mu = ps.lm_mean[:, :C]
-        P = ps.lm_cov[:, :C]
+        mu = ps._dense("mean", C)
+        P = ps._dense("cov", C)
         xv = ps.pose
         zhat, Hx, Hm = _obs_jacobians(xv[:, None, :], mu)
         S = Hm @ P @ np.swapaxes(Hm, -1, -2)
@@ -590,8 +813,8 @@ class FastSlam2:
         px = x[:, None, 0] + z[None, :, 0] * np.cos(a)  # (M, K)
         py = x[:, None, 1] + z[None, :, 0] * np.sin(a)
         d2 = (mu[:, None, :, 0] - px[..., None]) ** 2 + (mu[:, None, :, 1] - py[..., None]) ** 2
-        cnt = np.maximum(ps.lm_count[:, :C], 1)[:, None, :]
-        dsig = sig[None, :, None, :] - ps.lm_sig[:, None, :C, :]  # (M, K, C, 2)
+        cnt = np.maximum(ps._dense("count", C), 1)[:, None, :]
+        dsig = sig[None, :, None, :] - ps._dense("sig", C)[:, None]  # (M, K, C, 2)
         m2 = np.sum(dsig * dsig / var, axis=-1) / (1.0 + 1.0 / cnt)
         cand = (exists[:, None, :] & (d2 < self.loop_closure_radius_m ** 2)
                 & (m2 < self.signature_gate))
@@ -650,6 +873,9 @@ class FastSlam2:
         Lq = _chol3(Pv)
         xs = xv + _lower3_mul(Lq, eps)
         xs[:, 2] = _wrap(xs[:, 2])
+        bad_pose = ~np.all(np.isfinite(xs), axis=1)
+        if bad_pose.any():  # keep the landmark updates finite: such particles get weight zero
+            xs[bad_pose] = xv0[bad_pose]
         log_q = -0.5 * np.sum(eps * eps, axis=1) - np.log(Lq[0] * Lq[3] * Lq[5]) - 1.5 * _LOG_2PI
         d0 = xs - xv0
         d0[:, 2] = _wrap(d0[:, 2])
@@ -670,7 +896,19 @@ class FastSlam2:
             lw = ps.log_w + log_marginal + log_p0
         else:
             lw = ps.log_w + log_like + log_prior - log_q + log_p0
+        bad = ~np.isfinite(lw) & ~(lw == -np.inf)
+        bad |= bad_pose
+        if bad.any():
+            # a numerically failed particle (NaN weight or pose) gets weight zero and is
+            # replaced by resampling below; the filter goes on with the others
+            lw = np.where(bad, -np.inf, lw)
+            log.warning("FastSLAM: %d of %d particles had a non-finite weight or pose; given "
+                        "weight zero", int(bad.sum()), M)
         mx = np.max(lw)
+        if not np.isfinite(mx):
+            log.warning("FastSLAM: no particle has a finite weight; weights reset to uniform")
+            lw = np.zeros(M)
+            mx = 0.0
         ps.log_w = lw - (mx + math.log(np.sum(np.exp(lw - mx))))
 
         # --- new landmarks through the inverse sensor model
@@ -686,7 +924,7 @@ class FastSlam2:
         w = ps.weights
         n_eff = effective_sample_size(w)
         resampled = False
-        if n_eff < self.resample_threshold * M:
+        if n_eff < self.resample_threshold * M or bad.any():
             ps.resample(systematic_resample(w, self.rng))
             self.n_resamples += 1
             resampled = True
@@ -714,8 +952,8 @@ class FastSlam2:
         ps = self.particles
         xv = ps.pose.copy()
         z = matches.z
-        mu = matches.gather(ps.lm_mean)
-        P = matches.gather(ps.lm_cov)
+        mu = matches.gather(ps, "mean")
+        P = matches.gather(ps, "cov")
         R = self.noise.range_bearing_cov
         # H_m = [[a, b], [c, e]];  H_x = [[-a, -b, 0], [-c, -e, -1]]
         v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = _innovation(ps.pose, mu, P, z, R)
@@ -743,10 +981,14 @@ class FastSlam2:
         g0 = np.sum(B00 * v0 + B10 * v1, axis=1)
         g1 = np.sum(B01 * v0 + B11 * v1, axis=1)
         g2 = np.sum(B02 * v0 + B12 * v1, axis=1)
-        P0 = _sym3(ps.pose_cov)
-        I = _sym3_inv(P0)
-        Lam = (I[0] + J00, I[1] + J01, I[2] + J02, I[3] + J11, I[4] + J12, I[5] + J22)
-        Pn = _sym3_inv(Lam)
+        # Pn = (P0^-1 + J)^-1 in square-root form, never inverting P0 (which after a single
+        # control step is rank 2 plus POSE_RESET_VAR I, condition number ~1e10):
+        #   P0 = L L^T,  Pn = L (I + L^T J L)^-1 L^T,
+        # the inner matrix has eigenvalues >= 1, so Pn is positive semi-definite by construction
+        L = _chol3(ps.pose_cov, jitter=0.0)
+        Jm = _sym3_congruence(L, (J00, J01, J02, J11, J12, J22))
+        inner = (1.0 + Jm[0], Jm[1], Jm[2], 1.0 + Jm[3], Jm[4], 1.0 + Jm[5])
+        Pn = _lower3_sandwich(L, _sym3_inv(inner))
         dx0 = Pn[0] * g0 + Pn[1] * g1 + Pn[2] * g2
         dx1 = Pn[1] * g0 + Pn[3] * g1 + Pn[4] * g2
         dx2 = Pn[2] * g0 + Pn[4] * g1 + Pn[5] * g2
@@ -757,8 +999,9 @@ class FastSlam2:
         quad = np.sum(v0 * (i00 * v0 + i01 * v1) + v1 * (i01 * v0 + i11 * v1), axis=1)
         quad -= g0 * dx0 + g1 * dx1 + g2 * dx2
         n_obs = np.sum(np.broadcast_to(valid, det.shape), axis=1)
+        # determinant lemma: det(H_x P0 H_x^T + Sf) = det(Sf) det(I + L^T J L)
         logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0), axis=1)
-                  + np.log(_sym3_det(P0)) + np.log(_sym3_det(Lam)))
+                  + np.log(_sym3_det(inner)))
         log_marginal = -0.5 * quad - 0.5 * logdet - n_obs * _LOG_2PI
         return xv, _sym3_full(Pn), log_marginal
 
@@ -783,8 +1026,8 @@ class FastSlam2:
                 continue
             rows = rows_all[mask]
             s = a[rows]
-            mu = ps.lm_mean[rows, s]
-            P = ps.lm_cov[rows, s]
+            mu = ps.gather("mean", rows, s)
+            P = ps.gather("cov", rows, s)
             x = xv[rows]
             Pr = Pv[rows]
             zhat, Hx, Hm = _obs_jacobians(x, mu)
@@ -811,8 +1054,8 @@ class FastSlam2:
         ps = self.particles
         R = self.noise.range_bearing_cov
         z = matches.z
-        mu = matches.gather(ps.lm_mean)
-        P = matches.gather(ps.lm_cov)
+        mu = matches.gather(ps, "mean")
+        P = matches.gather(ps, "cov")
         v0, v1, _, (q00, q01, q10, q11), (s00, s01, s11) = _innovation(xs, mu, P, z, R)
         l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
         det = s00 * s11 - s01 * s01
@@ -836,12 +1079,10 @@ class FastSlam2:
         new_P[..., 0, 0] = l00 - (w00 * q00 + w01 * q01)
         new_P[..., 0, 1] = new_P[..., 1, 0] = l01 - (w00 * q10 + w01 * q11)
         new_P[..., 1, 1] = l11 - (w10 * q10 + w11 * q11)
-        matches.scatter(ps.lm_mean, new_mu)
-        matches.scatter(ps.lm_cov, new_P)
-        cnt = matches.gather(ps.lm_count) + 1
-        old = matches.gather(ps.lm_sig)
-        matches.scatter(ps.lm_sig, old + (matches.sig[None] - old) / cnt[..., None])
-        matches.scatter(ps.lm_count, cnt)
+        cnt = matches.gather(ps, "count") + 1
+        old = matches.gather(ps, "sig")
+        matches.scatter(ps, {"mean": new_mu, "cov": new_P, "count": cnt,
+                             "sig": old + (matches.sig[None] - old) / cnt[..., None]})
         return np.asarray(log_like)
 
     def _add_landmarks(self, new: NDArray[np.bool_], z: FloatArray, sig: FloatArray,
@@ -857,24 +1098,23 @@ class FastSlam2:
         a = zz[:, 1] + x[:, 2]
         c, s_ = np.cos(a), np.sin(a)
         r = zz[:, 0]
-        ps.lm_mean[rr, ss, 0] = x[:, 0] + r * c
-        ps.lm_mean[rr, ss, 1] = x[:, 1] + r * s_
+        mean = np.stack([x[:, 0] + r * c, x[:, 1] + r * s_], -1)
         Gz = np.empty((rr.size, 2, 2))
         Gz[:, 0, 0] = c
         Gz[:, 0, 1] = -r * s_
         Gz[:, 1, 0] = s_
         Gz[:, 1, 1] = r * c
-        ps.lm_cov[rr, ss] = Gz @ self.noise.range_bearing_cov @ np.swapaxes(Gz, 1, 2)
-        ps.lm_sig[rr, ss] = sig[kk]
-        ps.lm_count[rr, ss] = 1
+        cov = Gz @ self.noise.range_bearing_cov @ np.swapaxes(Gz, 1, 2)
         if self.association == "known":
             assert ids is not None
             cols = np.flatnonzero(new[0])
             for k in cols:
                 self._slot_of_id[int(ids[k])] = int(slots[0, k])
-            ps.lm_id[rr, ss] = ids[kk]
+            tag = ids[kk]
         else:
-            ps.lm_id[rr, ss] = self._next_tag + kk
+            tag = self._next_tag + kk
+        ps.scatter(rr, ss, {"mean": mean, "cov": cov, "sig": sig[kk],
+                            "count": np.ones(rr.size, np.int64), "id": tag})
         ps.n_lm = ps.n_lm + new.sum(axis=1)
 
     # ------------------------------------------------------------------ estimates
@@ -1039,4 +1279,60 @@ def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
     B = G @ Fu
     cov = np.einsum("kij,jl,kml->im", B, Q, B)
     delta = np.array([xs[-1], ys[-1], float(_wrap(np.asarray(heading_after[-1])))])
+    return delta, 0.5 * (cov + cov.T)
+
+
+def bicycle_increment(speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike,
+                      motion_cov: ArrayLike, wheelbase_m: float) -> tuple[FloatArray, FloatArray]:
+    """Compose ``K`` bicycle-model steps (:meth:`FastSlam2.predict`) into one body-frame
+    increment with its covariance, exactly as :func:`unicycle_increment` does for the unicycle.
+
+    In the frame of the pose before it, step ``i`` moves by
+    ``u_i = (V dt cos G, V dt sin G, V dt sin G / WB)`` with control Jacobian
+    ``B_i = [[dt cos G, -V dt sin G], [dt sin G, V dt cos G], [dt sin G / WB, V dt cos G / WB]]``
+    (``F_u`` at heading 0); rotated into the start frame and sheared by the remaining motion,
+    ``cov = sum_i G_i R_i B_i motion_cov B_i^T R_i^T G_i^T``.
+
+    Args:
+        speed_mps, steer_rad, dt_s: ``(K,)`` controls (V [m/s], G [rad]) and durations [s].
+        motion_cov: ``(2, 2)`` covariance of (V, G).
+        wheelbase_m: ``WB``.
+
+    Returns:
+        ``delta`` ``(3,)`` and ``cov`` ``(3, 3)`` in the start frame.
+    """
+    V, G, dt = np.broadcast_arrays(np.atleast_1d(np.asarray(speed_mps, dtype=float)),
+                                   np.atleast_1d(np.asarray(steer_rad, dtype=float)),
+                                   np.atleast_1d(np.asarray(dt_s, dtype=float)))
+    Q = np.asarray(motion_cov, dtype=float)
+    K = V.shape[0]
+    if K == 0:
+        return np.zeros(3), np.zeros((3, 3))
+    d = V * dt
+    cG, sG = np.cos(G), np.sin(G)
+    dphi = d * sG / wheelbase_m
+    heading_after = np.cumsum(dphi)
+    hb = heading_after - dphi
+    ch, sh = np.cos(hb), np.sin(hb)
+    xs = np.cumsum(d * (ch * cG - sh * sG))
+    ys = np.cumsum(d * (sh * cG + ch * sG))
+    B = np.zeros((K, 3, 2))
+    B[:, 0, 0] = dt * cG
+    B[:, 0, 1] = -d * sG
+    B[:, 1, 0] = dt * sG
+    B[:, 1, 1] = d * cG
+    B[:, 2, 0] = dt * sG / wheelbase_m
+    B[:, 2, 1] = d * cG / wheelbase_m
+    Rb = np.zeros((K, 3, 3))
+    Rb[:, 0, 0] = Rb[:, 1, 1] = ch
+    Rb[:, 0, 1] = -sh
+    Rb[:, 1, 0] = sh
+    Rb[:, 2, 2] = 1.0
+    Gs = np.zeros((K, 3, 3))
+    Gs[:, 0, 0] = Gs[:, 1, 1] = Gs[:, 2, 2] = 1.0
+    Gs[:, 0, 2] = -(ys[-1] - ys)
+    Gs[:, 1, 2] = xs[-1] - xs
+    A = Gs @ Rb @ B
+    cov = np.einsum("kij,jl,kml->im", A, Q, A)
+    delta = np.array([xs[-1], ys[-1], heading_after[-1]])
     return delta, 0.5 * (cov + cov.T)
