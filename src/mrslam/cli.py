@@ -73,8 +73,11 @@ def simulate(
     for rid, rr in result.robots.items():
         m = rr.metrics()
         typer.echo(
-            f"robot {rid}: pose RMSE {m['pose_rmse_m']:.2f} m, landmark RMSE "
-            f"{m['landmark_rmse_m']:.2f} m, {m['landmarks_estimated']} landmarks "
+            f"robot {rid}: pose RMSE {m['pose_rmse_m']:.2f} m (ATE aligned "
+            f"{m['ate_rmse_m']:.2f} m), landmark RMSE {m['landmark_rmse_m']:.2f} m (aligned "
+            f"{m['landmark_rmse_aligned_m']:.2f} m), landmark NEES "
+            f"{m['landmark_nees_mean']:.3g} (aligned {m['landmark_nees_aligned_mean']:.3g}), "
+            f"{m['landmarks_estimated']} landmarks "
             f"({m['landmarks_seen']} seen), {m['control_steps']} steps in {m['wall_s']:.2f} s")
     typer.echo(f"results in {out}/ (metrics.json, robot_<id>.png)")
 
@@ -160,8 +163,12 @@ def run(
         else:
             typer.echo(f"    no transform: {rv.reason}")
     gm = result.global_map_error()
+    nan = float("nan")
     typer.echo(f"global map: {gm.get('landmarks', 0)} landmarks, RMS error "
-               f"{gm.get('landmark_rmse_m', float('nan')):.3f} m vs truth")
+               f"{gm.get('landmark_rmse_m', nan):.3f} m vs truth in the leader's frame, "
+               f"{gm.get('landmark_rmse_aligned_m', nan):.3f} m after an SE(2) fit; mean NEES "
+               f"{gm.get('landmark_nees_mean', nan):.3g} / "
+               f"{gm.get('landmark_nees_aligned_mean', nan):.3g} aligned")
     typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)")
 
 

@@ -1,14 +1,24 @@
-"""Accuracy and consistency metrics against ground truth."""
+"""Accuracy and consistency metrics against ground truth.
+
+Every map and trajectory metric comes twice, as evo reports them: in the frame the estimate lives
+in (``landmark_rmse_m``, ``pose_rmse_m``) and after the least-squares SE(2) fit of the estimate
+onto the truth (``landmark_rmse_aligned_m``, ``ate_rmse_m``). The fit is Umeyama's closed form
+without scale (:func:`umeyama_se2`; Kabsch/Horn in 2-D): the first number measures drift plus
+shape, the second shape alone. The aligned NEES rotates each covariance with the fitted transform
+(it removes the rigid offset from the error, not the uncertainty the covariance claims).
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from mrslam.geometry import wrap_angle
+from mrslam.errors import InputError
+from mrslam.geometry import transform_covariances, transform_points, wrap_angle
 from mrslam.maps import LandmarkMap
 
 FloatArray = NDArray[np.float64]
@@ -35,6 +45,57 @@ def position_rmse(est: FloatArray, truth: FloatArray) -> float:
     return float(np.sqrt(np.mean(np.sum(d * d, axis=-1)))) if d.size else float("nan")
 
 
+def umeyama_se2(source_xy: FloatArray, target_xy: FloatArray) -> FloatArray:
+    """The SE(2) transform ``T (3,)`` minimising ``sum |target_i - (R source_i + d)|^2``.
+
+    Closed form (Horn 1987; Umeyama 1991, eq. 40-42 without scale): with centroids ``c_s``,
+    ``c_t`` and centred points ``p_i``, ``q_i``,
+    ``theta = atan2(sum p_i x q_i, sum p_i . q_i)`` and ``d = c_t - R(theta) c_s``.
+    Points ``(N, 2)`` [m]; needs ``N >= 2`` distinct points for a unique rotation.
+    """
+    src = np.asarray(source_xy, dtype=float).reshape(-1, 2)
+    dst = np.asarray(target_xy, dtype=float).reshape(-1, 2)
+    if src.shape != dst.shape or src.shape[0] == 0:
+        raise InputError(f"umeyama_se2: need matching non-empty point sets, got {src.shape} "
+                         f"and {dst.shape}")
+    cs, ct = src.mean(axis=0), dst.mean(axis=0)
+    p, q = src - cs, dst - ct
+    cross = float(np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]))
+    dot = float(np.sum(p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1]))
+    theta = math.atan2(cross, dot)
+    c, s = math.cos(theta), math.sin(theta)
+    d = ct - np.array([c * cs[0] - s * cs[1], s * cs[0] + c * cs[1]])
+    return np.array([d[0], d[1], theta])
+
+
+def absolute_trajectory_error(est: FloatArray, truth: FloatArray) -> tuple[float, FloatArray]:
+    """ATE: RMS position error [m] after the best SE(2) alignment of ``est`` onto ``truth``.
+
+    Rows with NaN in either are ignored. Returns the RMSE and the transform ``T_truth_est``.
+    """
+    e = np.asarray(est, dtype=float)
+    g = np.asarray(truth, dtype=float)
+    ok = np.all(np.isfinite(e[:, :2]), axis=1) & np.all(np.isfinite(g[:, :2]), axis=1)
+    if ok.sum() < 2:
+        return float("nan"), np.full(3, np.nan)
+    T = umeyama_se2(e[ok, :2], g[ok, :2])
+    d = transform_points(T, e[ok, :2]) - g[ok, :2]
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), T
+
+
+def trajectory_errors(est: FloatArray, truth: FloatArray) -> dict[str, float]:
+    """``pose_rmse_m`` (own frame) and ``ate_rmse_m`` (after the SE(2) fit) of a trajectory."""
+    e = np.asarray(est, dtype=float)
+    g = np.asarray(truth, dtype=float)
+    ok = np.all(np.isfinite(e[:, :2]), axis=1) & np.all(np.isfinite(g[:, :2]), axis=1)
+    ate, _ = absolute_trajectory_error(e, g)
+    return {"pose_rmse_m": position_rmse(e[ok], g[ok]), "ate_rmse_m": ate}
+
+
+def _nees2(d: FloatArray, covs: FloatArray) -> FloatArray:
+    return np.einsum("ni,ni->n", d, np.linalg.solve(covs, d[..., None])[..., 0])
+
+
 @dataclass(frozen=True)
 class MapScore:
     """How an estimated map compares with the true landmarks it should hold."""
@@ -48,6 +109,16 @@ class MapScore:
     n_duplicates: int
     n_missing: int
     nees_mean: float
+    #: the same after the SE(2) fit of the map onto the truth (``T_truth_map``)
+    rmse_aligned_m: float = float("nan")
+    nees_aligned_mean: float = float("nan")
+    T_truth_map: tuple[float, float, float] = (float("nan"),) * 3
+
+    def metrics(self) -> dict[str, float]:
+        """The four map numbers under their ``metrics.json`` names."""
+        return {"landmark_rmse_m": self.rmse_m, "landmark_rmse_aligned_m": self.rmse_aligned_m,
+                "landmark_nees_mean": self.nees_mean,
+                "landmark_nees_aligned_mean": self.nees_aligned_mean}
 
 
 def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: FloatArray,
@@ -60,6 +131,9 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
             (its id under known association; the landmark that created it otherwise).
         true_xy: ``(N, 2)`` true positions indexed by true id.
         seen_ids: the true ids the robot observed at least once.
+
+    The aligned numbers fit the map's means onto their true positions (:func:`umeyama_se2`),
+    move means and covariances with that transform and score again; they need two landmarks.
     """
     seen = np.unique(seen_ids)
     if len(m) == 0:
@@ -68,7 +142,15 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
     tid = np.asarray(true_ids_of_map, dtype=np.int64)
     d = m.means - true_xy[tid]
     uniq, counts = np.unique(tid, return_counts=True)
-    nees = np.einsum("ni,ni->n", d, np.linalg.solve(m.covs, d[..., None])[..., 0])
+    nees = _nees2(d, m.covs)
+    aligned: dict[str, float] = {}
+    T_fit = np.full(3, np.nan)
+    if len(m) >= 2:
+        T_fit = umeyama_se2(m.means, true_xy[tid])
+        da = transform_points(T_fit, m.means) - true_xy[tid]
+        aligned = {"rmse_aligned_m": float(np.sqrt(np.mean(np.sum(da * da, axis=1)))),
+                   "nees_aligned_mean": float(np.mean(
+                       _nees2(da, transform_covariances(T_fit, m.covs))))}
     return MapScore(
         rmse_m=float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
         rmse_x_m=float(np.sqrt(np.mean(d[:, 0] ** 2))),
@@ -79,4 +161,6 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
         n_duplicates=int(np.sum(counts - 1)),
         n_missing=len(np.setdiff1d(seen, uniq)),
         nees_mean=float(np.mean(nees)),
+        T_truth_map=(float(T_fit[0]), float(T_fit[1]), float(T_fit[2])),
+        **aligned,
     )

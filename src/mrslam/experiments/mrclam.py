@@ -45,7 +45,7 @@ from mrslam.align import (
     rendezvous_transform,
 )
 from mrslam.errors import DataError, InputError
-from mrslam.experiments.metrics import score_map
+from mrslam.experiments.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.geometry import between, compose, inverse, transform_error, transform_points
 from mrslam.io.mrclam import MrclamDataset, RobotData
 from mrslam.maps import LandmarkMap, combined_map
@@ -220,44 +220,6 @@ def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray) -> FloatArray
     out[ok, 1] = np.interp(q[ok], t, groundtruth[:, 2])
     out[ok, 2] = (np.interp(q[ok], t, heading) + np.pi) % (2 * np.pi) - np.pi
     return out
-
-
-def umeyama_se2(source_xy: FloatArray, target_xy: FloatArray) -> FloatArray:
-    """The SE(2) transform ``T (3,)`` minimising ``sum |target_i - (R source_i + d)|^2``.
-
-    Closed form (Horn 1987; Umeyama 1991, eq. 40-42 without scale): with centroids ``c_s``,
-    ``c_t`` and centred points ``p_i``, ``q_i``,
-    ``theta = atan2(sum p_i x q_i, sum p_i . q_i)`` and ``d = c_t - R(theta) c_s``.
-    Points ``(N, 2)`` [m]; needs ``N >= 2`` distinct points for a unique rotation.
-    """
-    src = np.asarray(source_xy, dtype=float).reshape(-1, 2)
-    dst = np.asarray(target_xy, dtype=float).reshape(-1, 2)
-    if src.shape != dst.shape or src.shape[0] == 0:
-        raise InputError(f"umeyama_se2: need matching non-empty point sets, got {src.shape} "
-                         f"and {dst.shape}")
-    cs, ct = src.mean(axis=0), dst.mean(axis=0)
-    p, q = src - cs, dst - ct
-    cross = float(np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]))
-    dot = float(np.sum(p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1]))
-    theta = math.atan2(cross, dot)
-    c, s = math.cos(theta), math.sin(theta)
-    d = ct - np.array([c * cs[0] - s * cs[1], s * cs[0] + c * cs[1]])
-    return np.array([d[0], d[1], theta])
-
-
-def absolute_trajectory_error(est: FloatArray, truth: FloatArray) -> tuple[float, FloatArray]:
-    """ATE: RMS position error [m] after the best SE(2) alignment of ``est`` onto ``truth``.
-
-    Rows with NaN in either are ignored. Returns the RMSE and the transform ``T_truth_est``.
-    """
-    e = np.asarray(est, dtype=float)
-    g = np.asarray(truth, dtype=float)
-    ok = np.all(np.isfinite(e[:, :2]), axis=1) & np.all(np.isfinite(g[:, :2]), axis=1)
-    if ok.sum() < 2:
-        return float("nan"), np.full(3, np.nan)
-    T = umeyama_se2(e[ok, :2], g[ok, :2])
-    d = transform_points(T, e[ok, :2]) - g[ok, :2]
-    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), T
 
 
 def _robust_std(x: FloatArray) -> float:
@@ -596,16 +558,25 @@ class MrclamRun:
         known = tid >= 0
         sub = m.subset(known)
         s = score_map(sub, tid[known], xy, tid[known])
-        out: dict[str, float | int] = {}
-        rr = self.robots.get(robot_id)
-        if rr is not None and rr.true_pose is not None:
-            _, T = absolute_trajectory_error(rr.est_pose, rr.true_pose)
-            if np.all(np.isfinite(T)):
-                d = transform_points(T, sub.means) - xy[tid[known]]
-                out["landmark_rmse_aligned_m"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
-        return {**out, "landmarks": len(m), "landmark_rmse_m": s.rmse_m,
-                "landmark_rmse_x_m": s.rmse_x_m, "landmark_rmse_y_m": s.rmse_y_m,
-                "landmark_nees_mean": s.nees_mean, "without_truth": int(np.sum(~known))}
+        return {"landmarks": len(m), **s.metrics(), "landmark_rmse_x_m": s.rmse_x_m,
+                "landmark_rmse_y_m": s.rmse_y_m, "without_truth": int(np.sum(~known))}
+
+    def T_implied(self, follower_id: int) -> FloatArray | None:
+        """``T_leader_follower`` implied by fitting each robot's map to the surveyed landmarks
+        (:func:`~mrslam.experiments.metrics.umeyama_se2`): what an alignment of the two maps
+        should recover, unlike the true start poses, which also measure early heading drift."""
+        fits = []
+        for r in (self.leader_id, follower_id):
+            truth = self.true_landmarks_in_frame(r)
+            m = self.robots[r].map
+            if truth is None or len(m) < 2:
+                return None
+            ids, xy = truth
+            common, i_m, i_t = np.intersect1d(m.ids, ids, return_indices=True)
+            if common.size < 2:
+                return None
+            fits.append(umeyama_se2(m.means[i_m], xy[i_t]))
+        return compose(inverse(fits[0]), fits[1])
 
     def global_map_error(self) -> dict[str, float | int]:
         """RMS error of the global map's landmarks vs Landmark_Groundtruth, leader's frame."""
@@ -625,8 +596,8 @@ class MrclamRun:
         lut = np.full(int(max(ids.max(), tids.max())) + 1, -1, np.int64)
         lut[ids] = np.arange(ids.size)
         ok = lut[tids] >= 0
-        d = gm.map.means[ok] - xy[lut[tids[ok]]]
-        out["landmark_rmse_m"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+        sub = gm.map.subset(ok)
+        out.update(score_map(sub, lut[tids[ok]], xy, lut[tids[ok]]).metrics())
         out["true_landmarks_mapped"] = int(np.unique(tids[ok]).size)
         return out
 
@@ -665,6 +636,7 @@ class MrclamRun:
                 if ok.any() else float("nan"),
                 "groundtruth_coverage": float(np.mean(ok)),
             })
+            out["pose_rmse_m"] = out["rmse_own_frame_m"]
         out["map"] = self.map_error(rr.map, robot_id)
         return out
 
@@ -684,7 +656,11 @@ class MrclamRun:
                                     "T_true": None if (Tt := self.T_true(r)) is None
                                     else Tt.tolist(),
                                     "error_abs": None if Tt is None
-                                    else transform_error(T, Tt).tolist()}
+                                    else transform_error(T, Tt).tolist(),
+                                    "T_implied": None if (Ti := self.T_implied(r)) is None
+                                    else Ti.tolist(),
+                                    "error_implied_abs": None if Ti is None
+                                    else transform_error(T, Ti).tolist()}
                            for r, T in self.transforms.items()},
         }
 

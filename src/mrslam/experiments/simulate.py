@@ -9,7 +9,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.experiments.metrics import MapScore, pose_nees, position_rmse, score_map
+from mrslam.experiments.metrics import (
+    MapScore,
+    pose_nees,
+    position_rmse,
+    score_map,
+    trajectory_errors,
+)
 from mrslam.geometry import inverse, transform_points
 from mrslam.maps import LandmarkMap, combined_map
 from mrslam.sim.scenario import RobotLog, Scenario, SimulationLog, rng_for, simulate
@@ -46,11 +52,10 @@ class RobotResult:
     def metrics(self) -> dict[str, float | int]:
         s = self.map_score
         return {
-            "pose_rmse_m": self.pose_rmse_m,
+            **trajectory_errors(self.est_pose, self.true_pose),
             "final_pose_error_m": float(
                 np.hypot(*(self.est_pose[-1, :2] - self.true_pose[-1, :2]))),
-            "landmark_rmse_m": s.rmse_m,
-            "landmark_nees_mean": s.nees_mean,
+            **s.metrics(),
             "nees_mean": float(np.mean(self.nees)) if self.nees.size else float("nan"),
             "nees_median": float(np.median(self.nees)) if self.nees.size else float("nan"),
             "landmarks_estimated": s.n_estimated,

@@ -36,6 +36,7 @@ from mrslam.align import (
 )
 from mrslam.config import ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
+from mrslam.experiments.metrics import score_map, trajectory_errors
 from mrslam.geometry import compose, transform_error
 from mrslam.maps import LandmarkMap, combined_map
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
@@ -229,20 +230,25 @@ class MissionResult:
         tids = self.global_true_ids(gm)
         true_xy = self.sim.landmarks_in_frame(self.leader_id)
         ok = tids >= 0
-        d = gm.map.means[ok] - true_xy[tids[ok]]
-        uniq, counts = np.unique(tids[ok], return_counts=True)
+        s = score_map(gm.map.subset(ok), tids[ok], true_xy, tids[ok])
         kinds = gm.kinds()
         return {
             "landmarks": len(gm),
-            "landmark_rmse_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
-            "landmark_rmse_x_m": float(np.sqrt(np.mean(d[:, 0] ** 2))),
-            "landmark_rmse_y_m": float(np.sqrt(np.mean(d[:, 1] ** 2))),
-            "true_landmarks_mapped": len(uniq),
-            "duplicates": int(np.sum(counts - 1)),
+            **s.metrics(),
+            "landmark_rmse_x_m": s.rmse_x_m,
+            "landmark_rmse_y_m": s.rmse_y_m,
+            "true_landmarks_mapped": s.n_matched,
+            "duplicates": s.n_duplicates,
             "leader_only": kinds.count("leader_only"),
             "follower_only": kinds.count("follower_only"),
             "fused": kinds.count("fused"),
         }
+
+    def robot_map_error(self, robot_id: int) -> dict[str, float]:
+        """A robot's own map against the truth in its frame, own-frame and aligned."""
+        m = self.robot_map(robot_id)
+        tids = self.true_ids(robot_id, m.ids)
+        return score_map(m, tids, self.sim.landmarks_in_frame(robot_id), tids).metrics()
 
     def estimated_path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
         """A robot's estimated path moved into the leader's frame with its latest transform."""
@@ -260,9 +266,9 @@ class MissionResult:
         per_robot = {}
         for rid, runner in self.runners.items():
             log_r = self.sim.robots[rid]
-            e = runner.est_pose[:, :2] - log_r.true_pose_local[:, :2]
             per_robot[str(rid)] = {
-                "pose_rmse_m": float(np.sqrt(np.mean(np.sum(e * e, axis=1)))),
+                **trajectory_errors(runner.est_pose, log_r.true_pose_local),
+                "map": self.robot_map_error(rid),
                 "control_steps": log_r.n_steps,
                 "landmarks": len(self.robot_map(rid)),
             }
