@@ -93,9 +93,25 @@ class SimConfig(_Model):
     max_steps: Annotated[int, Field(ge=1)] = 1_000_000
 
 
-class FilterConfig(_Model):
-    """FastSLAM 2.0 settings."""
+class SmootherConfig(_Model):
+    """The GTSAM smoothing back-end (``filter.estimator = "smoother"``, mrslam.slam.smoother)."""
 
+    #: a keyframe at every scan and at least every this many control steps
+    keyframe_every: Annotated[int, Field(ge=1, le=100_000)] = 8
+    #: robust loss on the landmark factors (``none``: Gaussian)
+    robust: Literal["none", "huber", "cauchy"] = "none"
+    #: the robust loss's threshold, in standard deviations of the whitened error
+    robust_k: Pos = 1.345
+    relinearize_threshold: Pos = 0.01
+    relinearize_skip: Annotated[int, Field(ge=1)] = 1
+
+
+class FilterConfig(_Model):
+    """Per-robot estimator settings: FastSLAM 2.0 (the paper's) or the smoother."""
+
+    #: ``fastslam``: FastSLAM 2.0 with ``particles``; ``smoother``: the GTSAM factor graph
+    #: of ``[smoother]`` (known association only)
+    estimator: Literal["fastslam", "smoother"] = "fastslam"
     particles: Annotated[int, Field(ge=1, le=100_000)] = 100
     association: Literal["known", "unknown"] = "known"
     resample_threshold: Annotated[float, Field(ge=0.0, le=1.0)] = 0.75
@@ -209,6 +225,9 @@ class MapCombineConfig(_Model):
     """Which single map each robot reports (section V.A)."""
 
     method: Literal["max_weight", "weighted", "moment_matched"] = "max_weight"
+    #: the covariance of the handed-over map: the particle mixture's about the method's means
+    #: (``moment_matched``), or the method's own (``combination``: eq. 15, for Table I only)
+    handoff_covariance: Literal["moment_matched", "combination"] = "moment_matched"
 
 
 class TeamConfig(_Model):
@@ -251,6 +270,7 @@ class ScenarioConfig(_Model):
     sensor: SensorConfig = SensorConfig()
     inter_robot: InterRobotSensorConfig = InterRobotSensorConfig()
     filter: FilterConfig = FilterConfig()
+    smoother: SmootherConfig = SmootherConfig()
     map: MapCombineConfig = MapCombineConfig()
     team: TeamConfig = TeamConfig()
 
@@ -261,6 +281,8 @@ class ScenarioConfig(_Model):
             raise ValueError(f"robot ids must be unique, got {ids}")
         if len(ids) > 1 and self.team.leader_id not in ids:
             raise ValueError(f"team.leader_id {self.team.leader_id} is not a robot id ({ids})")
+        if self.filter.estimator == "smoother" and self.filter.association != "known":
+            raise ValueError("filter.estimator = 'smoother' needs filter.association = 'known'")
         return self
 
     def vehicle_for(self, robot: RobotConfig) -> VehicleConfig:

@@ -17,9 +17,9 @@ from mrslam.experiments.metrics import (
     trajectory_errors,
 )
 from mrslam.geometry import inverse, transform_points
-from mrslam.maps import LandmarkMap, combined_map
+from mrslam.maps import LandmarkMap
 from mrslam.sim.scenario import RobotLog, Scenario, SimulationLog, rng_for, simulate
-from mrslam.slam import FastSlam2, RobotRunner, make_filter
+from mrslam.slam import Estimator, RobotRunner, estimator_map, make_filter
 
 FloatArray = NDArray[np.float64]
 
@@ -83,13 +83,14 @@ class SimulationResult:
             "scenario": self.scenario.config.name,
             "seed": self.scenario.config.seed,
             "association": self.scenario.config.filter.association,
+            "estimator": self.scenario.config.filter.estimator,
             "particles": self.scenario.config.filter.particles,
             "map_method": self.scenario.config.map.method,
             "robots": {str(r): res.metrics() for r, res in self.robots.items()},
         }
 
 
-def true_ids_of(slam: FastSlam2, log: RobotLog, m: LandmarkMap) -> NDArray[np.int64]:
+def true_ids_of(slam: Estimator, log: RobotLog, m: LandmarkMap) -> NDArray[np.int64]:
     """The true landmark behind each landmark of ``m``: its id under known association, else
     the landmark whose observation created it (creation tags index the concatenated scans)."""
     if slam.tags_are_ids:
@@ -100,17 +101,17 @@ def true_ids_of(slam: FastSlam2, log: RobotLog, m: LandmarkMap) -> NDArray[np.in
 
 def run_robot(scenario: Scenario, log: RobotLog,
               progress: Callable[[int], None] | None = None) -> RobotResult:
-    """Run FastSLAM 2.0 over one robot's log and score it against the truth."""
+    """Run the robot's estimator over its log and score it against the truth."""
     cfg = scenario.config
     rc = scenario.robot(log.robot_id)
     slam = make_filter(cfg.filter, cfg.vehicle_for(rc), cfg.sensor_for(rc),
-                       rng_for(cfg.seed, "filter", log.robot_id))
+                       rng_for(cfg.seed, "filter", log.robot_id), cfg.smoother)
     runner = RobotRunner(log, slam)
     t0 = time.perf_counter()
     runner.run(progress=progress)
     wall = time.perf_counter() - t0
     truth = log.true_pose_local
-    m = combined_map(slam.particles, cfg.map.method, robot_id=log.robot_id)
+    m = estimator_map(slam, cfg.map, log.robot_id)
     tids = true_ids_of(slam, log, m)
     true_xy = transform_points(inverse(log.start_pose_world), scenario.world.xy)
     seen = np.concatenate([sc.ids for sc in log.scans] or [np.zeros(0, np.int64)])

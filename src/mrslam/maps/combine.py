@@ -12,6 +12,12 @@ creation tag of the observation that initialised the landmark (two particles hol
 hold descendants of the same initialisation). A landmark held only by some particles is combined
 over those, with their weights renormalised, and kept if they carry at least
 ``min_support`` of the total weight.
+
+The map a robot hands to alignment, merging and planning is :func:`handoff_map`: the chosen
+method's means with the covariance of the particle mixture about them (moment matching), so the
+particles' spread is part of the uncertainty. Eq. 15's ``sum w^2 Sigma`` shrinks like ``1/M``
+with the particle count whatever the spread; it is kept for the paper's Table I only
+(``map.handoff_covariance = "combination"``).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 
 CombineMethod = Literal["max_weight", "weighted", "moment_matched"]
+HandoffCovariance = Literal["moment_matched", "combination"]
 
 
 class ParticleMaps(Protocol):
@@ -102,3 +109,25 @@ def combined_map(ps: ParticleMaps, method: CombineMethod = "moment_matched", rob
         robot_id=robot_id,
         meta={"combine": method},
     )
+
+
+def handoff_map(ps: ParticleMaps, method: CombineMethod = "moment_matched", robot_id: int = 0,
+                covariance: HandoffCovariance = "moment_matched") -> LandmarkMap:
+    """The map a robot hands over: ``method``'s means and landmarks, and with
+    ``covariance="moment_matched"`` the mixture covariance about those means,
+    ``sum_p w_p (Sigma^[p] + (mu^[p] - mu)(mu^[p] - mu)^T)`` over the particles holding each
+    landmark (weights renormalised), i.e. the moment-matched covariance plus the offset of the
+    reported mean from the mixture mean. ``covariance="combination"`` returns
+    :func:`combined_map` unchanged (eq. 15 for ``weighted``; Table I)."""
+    m = combined_map(ps, method, robot_id)
+    if covariance == "combination" or method == "moment_matched" or len(m) == 0:
+        return m
+    if covariance != "moment_matched":
+        raise InputError(f"unknown handoff covariance {covariance!r}")
+    mm = combined_map(ps, "moment_matched", robot_id, min_support=0.0)
+    idx = np.searchsorted(mm.ids, m.ids)
+    d = m.means - mm.means[idx]
+    cov = mm.covs[idx] + d[:, :, None] * d[:, None, :]
+    return LandmarkMap(ids=m.ids, means=m.means, covs=0.5 * (cov + np.swapaxes(cov, 1, 2)),
+                       signatures=m.signatures, counts=m.counts, robot_id=robot_id,
+                       meta={**m.meta, "covariance": "moment_matched"})

@@ -79,7 +79,7 @@ def _one_robot_result(scenario: Scenario, sim: SimulationLog, robot_id: int) -> 
     cfg = scenario.config
     rc = scenario.robot(robot_id)
     slam = make_filter(cfg.filter, cfg.vehicle_for(rc), cfg.sensor_for(rc),
-                       rng_for(cfg.seed, "filter", robot_id))
+                       rng_for(cfg.seed, "filter", robot_id), cfg.smoother)
     runner = RobotRunner(sim.robots[robot_id], slam)
     return MissionResult(scenario=scenario, sim=sim, leader_id=cfg.team.leader_id,
                          runners={robot_id: runner}, filters={robot_id: slam})

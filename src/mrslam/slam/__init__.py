@@ -1,4 +1,5 @@
-"""FastSLAM 2.0 vectorised over particles, with known or unknown data association."""
+"""FastSLAM 2.0 vectorised over particles (known or unknown data association), and the GTSAM
+smoother (known association)."""
 
 from mrslam.slam.fastslam2 import FastSlam2, FilterNoise, ParticleSet, weighted_pose_stats
 from mrslam.slam.resampling import (
@@ -6,14 +7,19 @@ from mrslam.slam.resampling import (
     normalise_log_weights,
     systematic_resample,
 )
-from mrslam.slam.runner import RobotRunner, filter_noise, make_filter
+from mrslam.slam.runner import Estimator, RobotRunner, estimator_map, filter_noise, make_filter
+from mrslam.slam.smoother import Smoother, SmootherSettings
 
 __all__ = [
+    "Estimator",
     "FastSlam2",
     "FilterNoise",
     "ParticleSet",
     "RobotRunner",
+    "Smoother",
+    "SmootherSettings",
     "effective_sample_size",
+    "estimator_map",
     "filter_noise",
     "make_filter",
     "normalise_log_weights",

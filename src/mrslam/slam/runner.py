@@ -1,4 +1,8 @@
-"""Replay one robot's control and scan stream through FastSLAM 2.0 and record its estimates."""
+"""Replay one robot's control and scan stream through its estimator and record its estimates.
+
+The estimator is FastSLAM 2.0 or the smoother (``filter.estimator``); :func:`make_filter` builds
+it, :class:`RobotRunner` steps it and :func:`estimator_map` gives the map it hands over.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +14,20 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.config import FilterConfig, SensorConfig, VehicleConfig
+from mrslam.config import (
+    FilterConfig,
+    MapCombineConfig,
+    SensorConfig,
+    SmootherConfig,
+    VehicleConfig,
+)
+from mrslam.maps import LandmarkMap, handoff_map
 from mrslam.slam.fastslam2 import FastSlam2, FilterNoise, weighted_pose_stats
+from mrslam.slam.smoother import Smoother, SmootherSettings
 
 FloatArray = NDArray[np.float64]
+#: a robot's estimator: FastSLAM 2.0 or the smoother
+Estimator = FastSlam2 | Smoother
 
 
 class Scan(Protocol):
@@ -57,11 +71,20 @@ def filter_noise(vehicle: VehicleConfig, sensor: SensorConfig,
 
 
 def make_filter(cfg: FilterConfig, vehicle: VehicleConfig, sensor: SensorConfig,
-                rng: np.random.Generator) -> FastSlam2:
-    """A FastSLAM 2.0 filter set up from the config."""
+                rng: np.random.Generator, smoother: SmootherConfig | None = None
+                ) -> Estimator:
+    """The estimator of ``cfg.estimator`` set up from the config: FastSLAM 2.0, or the
+    smoother with the ``[smoother]`` settings (``smoother``; defaults if None)."""
+    noise = filter_noise(vehicle, sensor, cfg.noise_inflation)
+    if cfg.estimator == "smoother":
+        sc = smoother or SmootherConfig()
+        return Smoother(noise=noise, association=cfg.association, settings=SmootherSettings(
+            keyframe_every=sc.keyframe_every, robust=sc.robust, robust_k=sc.robust_k,
+            relinearize_threshold=sc.relinearize_threshold,
+            relinearize_skip=sc.relinearize_skip))
     return FastSlam2(
         n_particles=cfg.particles,
-        noise=filter_noise(vehicle, sensor, cfg.noise_inflation),
+        noise=noise,
         rng=rng,
         association=cfg.association,
         resample_threshold=cfg.resample_threshold,
@@ -70,6 +93,14 @@ def make_filter(cfg: FilterConfig, vehicle: VehicleConfig, sensor: SensorConfig,
         loop_closure_radius_m=cfg.loop_closure_radius_m,
         signature_gate=cfg.signature_gate,
     )
+
+
+def estimator_map(est: Estimator, map_cfg: MapCombineConfig, robot_id: int) -> LandmarkMap:
+    """The map a robot hands to alignment, merging and planning: FastSLAM's
+    :func:`~mrslam.maps.handoff_map` (particle spread included) or the smoother's marginals."""
+    if isinstance(est, Smoother):
+        return est.landmark_map(robot_id)
+    return handoff_map(est.particles, map_cfg.method, robot_id, map_cfg.handoff_covariance)
 
 
 @dataclass
@@ -81,18 +112,22 @@ class RobotRunner:
     """
 
     stream: RobotStream
-    slam: FastSlam2
+    slam: Estimator
     step_index: int = 0
     _scan_index: int = 0
 
     def __post_init__(self) -> None:
         T = self.stream.controls.shape[0]
         self.est_pose = np.zeros((T + 1, 3))
-        self.est_pose[0] = self.slam.particles.pose[0]
         S = len(self.stream.obs_steps)
         self.scan_pose = np.zeros((S, 3))
         self.scan_cov = np.zeros((S, 3, 3))
-        self._w = self.slam.particles.weights
+        if isinstance(self.slam, Smoother):
+            self.est_pose[0] = self.slam.pose_mean()
+            self._w = np.ones(1)
+        else:
+            self.est_pose[0] = self.slam.particles.pose[0]
+            self._w = self.slam.particles.weights
         self.update_time_s = 0.0
         self.predict_time_s = 0.0
 
@@ -114,15 +149,20 @@ class RobotRunner:
         if self._scan_index < len(obs) and obs[self._scan_index] == self.step_index:
             scan = self.stream.scans[self._scan_index]
             self.slam.update(scan.z, scan.signatures, scan.ids)
-            self._w = self.slam.particles.weights
-            mean, cov = weighted_pose_stats(self.slam.particles.pose, self._w,
-                                            self.slam.particles.pose_cov)
+            if isinstance(self.slam, Smoother):
+                mean, cov = self.slam.pose_estimate()
+            else:
+                self._w = self.slam.particles.weights
+                mean, cov = weighted_pose_stats(self.slam.particles.pose, self._w,
+                                                self.slam.particles.pose_cov)
             self.scan_pose[self._scan_index] = mean
             self.scan_cov[self._scan_index] = cov
             self._scan_index += 1
             self.est_pose[self.step_index] = mean
             self.update_time_s += time.perf_counter() - t1
             scanned = True
+        elif isinstance(self.slam, Smoother):
+            self.est_pose[self.step_index] = self.slam.pose_mean()
         else:
             p = self.slam.particles.pose
             w = self._w

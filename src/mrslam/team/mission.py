@@ -38,7 +38,7 @@ from mrslam.config import ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
 from mrslam.experiments.metrics import score_map, trajectory_errors
 from mrslam.geometry import compose, transform_error
-from mrslam.maps import LandmarkMap, combined_map
+from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
 from mrslam.sim.scenario import (
     InterRobotObservation,
@@ -47,7 +47,7 @@ from mrslam.sim.scenario import (
     rng_for,
     simulate,
 )
-from mrslam.slam import FastSlam2, RobotRunner, make_filter
+from mrslam.slam import Estimator, RobotRunner, estimator_map, make_filter
 
 log = logging.getLogger(__name__)
 
@@ -189,7 +189,7 @@ class MissionResult:
     sim: SimulationLog
     leader_id: int
     runners: dict[int, RobotRunner]
-    filters: dict[int, FastSlam2]
+    filters: dict[int, Estimator]
     rendezvous: list[RendezvousRecord] = field(default_factory=list)
     global_map: GlobalMap | None = None
     transforms: dict[int, FloatArray] = field(default_factory=dict)
@@ -209,7 +209,7 @@ class MissionResult:
 
     def robot_map(self, robot_id: int) -> LandmarkMap:
         cfg = self.scenario.config
-        return combined_map(self.filters[robot_id].particles, cfg.map.method, robot_id=robot_id)
+        return estimator_map(self.filters[robot_id], cfg.map, robot_id)
 
     def global_true_ids(self, gm: GlobalMap) -> NDArray[np.int64]:
         """The true landmark behind each global landmark (from its first source)."""
@@ -277,6 +277,7 @@ class MissionResult:
             "seed": self.scenario.config.seed,
             "leader_id": self.leader_id,
             "strategy": self.scenario.config.team.strategy,
+            "estimator": self.scenario.config.filter.estimator,
             "rendezvous": len(self.rendezvous),
             "global_map": self.global_map_error(),
             "robots": per_robot,
@@ -345,7 +346,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
         raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
     filters = {rid: make_filter(cfg.filter, cfg.vehicle_for(scenario.robot(rid)),
                                 cfg.sensor_for(scenario.robot(rid)),
-                                rng_for(cfg.seed, "filter", rid))
+                                rng_for(cfg.seed, "filter", rid), cfg.smoother)
                for rid in sim.robots}
     runners = {rid: RobotRunner(log_r, filters[rid]) for rid, log_r in sim.robots.items()}
     result = MissionResult(scenario=scenario, sim=sim, leader_id=leader, runners=runners,

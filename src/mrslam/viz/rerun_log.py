@@ -16,6 +16,7 @@ import numpy as np
 
 from mrslam.errors import MrSlamError
 from mrslam.geometry import compose, transform_points
+from mrslam.slam import FastSlam2
 
 _COLORS = [(0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (230, 159, 0)]
 _KIND_COLORS = {"leader_only": (0, 114, 178), "follower_only": (213, 94, 0),
@@ -62,10 +63,11 @@ class RerunRecorder:
             T = np.zeros(3) if rid == result.leader_id else result.transforms.get(rid)
             if T is None:
                 continue
-            ps = result.filters[rid].particles
-            parts = compose(T, ps.pose)
-            rec.log(f"world/robot_{rid}/particles", rr.Points2D(parts[:, :2], radii=0.15,
-                                                                colors=color))
+            slam = result.filters[rid]
+            if isinstance(slam, FastSlam2):
+                parts = compose(T, slam.particles.pose)
+                rec.log(f"world/robot_{rid}/particles", rr.Points2D(parts[:, :2], radii=0.15,
+                                                                    colors=color))
             est = compose(T, result.runners[rid].est_pose[min(step,
                                                               result.runners[rid].step_index)])
             self._trails.setdefault(rid, []).append(est[:2])

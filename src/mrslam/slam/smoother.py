@@ -1,0 +1,290 @@
+"""A smoothing back-end: one robot's poses and landmarks as a GTSAM factor graph (iSAM2).
+
+The graph, in the robot's own frame (its start pose is the origin):
+
+- keyframe poses ``X(k)``: one at every scan and at least every ``keyframe_every`` control steps;
+- a prior pinning ``X(0)`` at the start pose (the frame's definition, not a measurement);
+- motion factors ``BetweenFactorPose2(X(k), X(k+1))``: the control steps between two keyframes
+  composed with the project's own motion models (:func:`mrslam.sim.vehicle.f`, Bailey's bicycle;
+  :func:`mrslam.slam.fastslam2.unicycle_increment` for odometry), the control noise propagated
+  through them (``P' = F_x P F_x^T + F_u motion_cov F_u^T``, the EKF prediction started at zero)
+  and expressed in the tangent space of the increment, which is GTSAM's ``Pose2`` error;
+- landmark factors ``BearingRangeFactor2D(X(k), L(id))`` with the sensor noise
+  (:func:`mrslam.slam.models.h` is the same function), optionally robust (Huber, Cauchy).
+
+iSAM2 updates the estimate incrementally at every scan. The landmark map a robot hands over has
+its means from the current estimate and its covariances from ``gtsam.Marginals`` over the whole
+graph: the marginal of each landmark, which carries the pose uncertainty the map inherited.
+Known data association only (the landmark id is the variable key).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mrslam.errors import InputError
+from mrslam.geometry import compose, rot
+from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.sim.vehicle import F_u, F_x, f
+from mrslam.slam.fastslam2 import FilterNoise, unicycle_increment
+from mrslam.slam.models import g
+
+FloatArray = NDArray[np.float64]
+RobustKind = Literal["none", "huber", "cauchy"]
+
+#: variance floor added to every motion factor [m^2, m^2, rad^2]: a robot that stands still has
+#: an increment known to numerical precision, which GTSAM cannot invert
+_MOTION_VAR_FLOOR = 1e-8
+#: the prior that defines the frame: the start pose, to ~micrometres
+_PRIOR_SIGMA = 1e-4
+
+
+def _gtsam() -> Any:
+    try:
+        import gtsam
+    except ImportError:  # pragma: no cover - depends on the install
+        raise InputError("the smoother needs GTSAM: pip install 'mrslam[smoother]' "
+                         "(or pip install gtsam)") from None
+    return gtsam
+
+
+def compose_jacobians(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Jacobians ``(3, 3)`` of ``compose(a, b)`` with respect to ``a`` and ``b``."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    J_a = np.eye(3)
+    J_a[0, 2] = -s * b[0] - c * b[1]
+    J_a[1, 2] = c * b[0] - s * b[1]
+    J_b = np.eye(3)
+    J_b[:2, :2] = rot(a[2])
+    return J_a, J_b
+
+
+def to_tangent(delta: FloatArray, cov: FloatArray) -> FloatArray:
+    """Covariance of an increment ``delta`` from additive ``(x, y, theta)`` coordinates to its
+    own tangent space (GTSAM's ``Pose2`` retraction ``delta * Exp(xi)``): ``A cov A^T`` with
+    ``A = diag(R(theta)^T, 1)`` (first order)."""
+    A = np.eye(3)
+    A[:2, :2] = rot(delta[2]).T
+    return A @ cov @ A.T
+
+
+def from_tangent(pose: FloatArray, cov: FloatArray) -> FloatArray:
+    """Inverse of :func:`to_tangent`: a ``Pose2`` marginal into ``(x, y, theta)`` coordinates."""
+    A = np.eye(3)
+    A[:2, :2] = rot(pose[2])
+    return A @ cov @ A.T
+
+
+@dataclass(frozen=True)
+class SmootherSettings:
+    """How the graph is built and solved (see :class:`mrslam.config.SmootherConfig`)."""
+
+    keyframe_every: int = 8
+    robust: RobustKind = "none"
+    robust_k: float = 1.345
+    relinearize_threshold: float = 0.01
+    relinearize_skip: int = 1
+
+
+@dataclass(eq=False)
+class Smoother:
+    """Incremental smoothing and mapping of one robot (iSAM2), with the filter's interface:
+    :meth:`predict` / :meth:`predict_unicycle` per control step, :meth:`update` per scan,
+    :meth:`pose_estimate`, :meth:`landmark_map`."""
+
+    noise: FilterNoise
+    settings: SmootherSettings = SmootherSettings()
+    association: str = "known"
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    n_resamples: int = field(init=False, default=0)
+    n_keyframes: int = field(init=False, default=1)
+
+    def __post_init__(self) -> None:
+        if self.association != "known":
+            raise InputError("smoother: needs known data association (filter.association = "
+                             f"'known'), got {self.association!r}")
+        if self.settings.keyframe_every < 1:
+            raise InputError("smoother.keyframe_every: must be >= 1")
+        gt = _gtsam()
+        self._gt = gt
+        params = gt.ISAM2Params()
+        params.setRelinearizeThreshold(self.settings.relinearize_threshold)
+        params.relinearizeSkip = self.settings.relinearize_skip
+        self._isam = gt.ISAM2(params)
+        self._X = gt.symbol_shorthand.X
+        self._L = gt.symbol_shorthand.L
+        R = np.asarray(self.noise.range_bearing_cov, dtype=float)
+        # BearingRange's error is (bearing, range)
+        base = gt.noiseModel.Gaussian.Covariance(np.array([[R[1, 1], R[1, 0]], [R[0, 1], R[0, 0]]]))
+        if self.settings.robust == "huber":
+            base = gt.noiseModel.Robust.Create(gt.noiseModel.mEstimator.Huber.Create(
+                self.settings.robust_k), base)
+        elif self.settings.robust == "cauchy":
+            base = gt.noiseModel.Robust.Create(gt.noiseModel.mEstimator.Cauchy.Create(
+                self.settings.robust_k), base)
+        elif self.settings.robust != "none":
+            raise InputError(f"smoother.robust: unknown kind {self.settings.robust!r}")
+        self._obs_noise = base
+        self._graph = gt.NonlinearFactorGraph()
+        self._values = gt.Values()
+        x0 = np.asarray(self.initial_pose, dtype=float)
+        self._graph.add(gt.PriorFactorPose2(self._X(0), gt.Pose2(*x0),
+                                            gt.noiseModel.Isotropic.Sigma(3, _PRIOR_SIGMA)))
+        self._values.insert(self._X(0), gt.Pose2(*x0))
+        self._k = 0
+        self._kf_pose = x0.copy()  # current estimate of X(k)
+        self._delta = np.zeros(3)  # motion since X(k), in X(k)'s frame
+        self._delta_cov = np.zeros((3, 3))
+        self._steps = 0
+        self._lm_sig: dict[int, FloatArray] = {}
+        self._lm_count: dict[int, int] = {}
+        self._map_cache: tuple[int, LandmarkMap] | None = None
+        self._version = 0
+
+    # ------------------------------------------------------------------ motion
+    def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
+        """One bicycle step (the model of :mod:`mrslam.sim.vehicle`), composed into the
+        increment since the last keyframe with its propagated covariance."""
+        Q = self.noise.motion_cov
+        WB = self.noise.wheelbase_m
+        Fx = F_x(self._delta, speed_mps, steer_rad, dt_s)
+        Fu = F_u(self._delta, speed_mps, steer_rad, WB, dt_s)
+        self._delta = f(self._delta, speed_mps, steer_rad, WB, dt_s)
+        self._delta_cov = Fx @ self._delta_cov @ Fx.T + Fu @ Q @ Fu.T
+        self._after_step()
+
+    def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
+                         motion_cov: ArrayLike | None = None) -> None:
+        """``K`` unicycle odometry steps (:func:`unicycle_increment`) composed into the
+        increment since the last keyframe."""
+        Q = self.noise.motion_cov if motion_cov is None else np.asarray(motion_cov, float)
+        inc, inc_cov = unicycle_increment(v_mps, w_radps, dt_s, Q)
+        J_a, J_b = compose_jacobians(self._delta, inc)
+        self._delta = compose(self._delta, inc)
+        self._delta_cov = J_a @ self._delta_cov @ J_a.T + J_b @ inc_cov @ J_b.T
+        self._after_step()
+
+    def _after_step(self) -> None:
+        self._steps += 1
+        if self._steps >= self.settings.keyframe_every:
+            self._keyframe()
+
+    def _keyframe(self) -> None:
+        """Close the current increment into a motion factor and a new keyframe pose."""
+        if self._steps == 0:
+            return
+        gt = self._gt
+        cov = to_tangent(self._delta, 0.5 * (self._delta_cov + self._delta_cov.T))
+        cov = cov + _MOTION_VAR_FLOOR * np.eye(3)
+        k1 = self._k + 1
+        self._graph.add(gt.BetweenFactorPose2(self._X(self._k), self._X(k1),
+                                              gt.Pose2(*self._delta),
+                                              gt.noiseModel.Gaussian.Covariance(cov)))
+        self._kf_pose = compose(self._kf_pose, self._delta)
+        self._values.insert(self._X(k1), gt.Pose2(*self._kf_pose))
+        self._k = k1
+        self.n_keyframes += 1
+        self._delta = np.zeros(3)
+        self._delta_cov = np.zeros((3, 3))
+        self._steps = 0
+
+    # ------------------------------------------------------------------ observations
+    def update(self, z_range_bearing: ArrayLike, signatures: ArrayLike | None = None,
+               ids: ArrayLike | None = None) -> None:
+        """Add a scan at a new keyframe and update the estimate (one iSAM2 step).
+
+        Args:
+            z_range_bearing: ``(K, 2)`` range [m] and bearing [rad] of each observation.
+            signatures: ``(K, 2)`` (width, z) of each observation (averaged per landmark).
+            ids: ``(K,)`` the landmark ids (known association).
+        """
+        z = np.asarray(z_range_bearing, dtype=float).reshape(-1, 2)
+        if ids is None:
+            raise InputError("smoother: update needs the landmark ids (known association)")
+        lm = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if lm.shape[0] != z.shape[0]:
+            raise InputError(f"smoother: {z.shape[0]} observations but {lm.shape[0]} ids")
+        sig = (np.zeros((z.shape[0], 2)) if signatures is None
+               else np.asarray(signatures, dtype=float).reshape(-1, 2))
+        self._keyframe()
+        gt = self._gt
+        xk = self._X(self._k)
+        for (r, b), i, s in zip(z, lm, sig, strict=True):
+            key = self._L(int(i))
+            self._graph.add(gt.BearingRangeFactor2D(xk, key, gt.Rot2(float(b)), float(r),
+                                                    self._obs_noise))
+            if int(i) not in self._lm_count:
+                if not self._values.exists(key):
+                    self._values.insert(key, gt.Point2(*g(self._kf_pose, (r, b))))
+                self._lm_count[int(i)] = 0
+                self._lm_sig[int(i)] = np.zeros(2)
+            n = self._lm_count[int(i)] + 1
+            self._lm_count[int(i)] = n
+            self._lm_sig[int(i)] += (s - self._lm_sig[int(i)]) / n
+        self._flush()
+
+    def _flush(self) -> None:
+        if self._graph.size() == 0 and self._values.size() == 0:
+            return
+        self._isam.update(self._graph, self._values)
+        self._graph = self._gt.NonlinearFactorGraph()
+        self._values = self._gt.Values()
+        p = self._isam.calculateEstimatePose2(self._X(self._k))
+        self._kf_pose = np.array([p.x(), p.y(), p.theta()])
+        self._version += 1
+
+    # ------------------------------------------------------------------ estimates
+    def pose_mean(self) -> FloatArray:
+        """The current pose ``(3,)``: the latest keyframe's estimate and the increment since."""
+        return compose(self._kf_pose, self._delta)
+
+    def pose_estimate(self) -> tuple[FloatArray, FloatArray]:
+        """The current pose ``(3,)`` and its marginal covariance ``(3, 3)`` in ``(x, y, theta)``
+        (the keyframe's iSAM2 marginal composed with the increment's covariance)."""
+        self._flush()
+        P = from_tangent(self._kf_pose,
+                         np.asarray(self._isam.marginalCovariance(self._X(self._k))))
+        J_a, J_b = compose_jacobians(self._kf_pose, self._delta)
+        cov = J_a @ P @ J_a.T + J_b @ self._delta_cov @ J_b.T
+        return self.pose_mean(), 0.5 * (cov + cov.T)
+
+    def keyframe_poses(self) -> FloatArray:
+        """The smoothed keyframe poses ``(K, 3)`` (current estimate)."""
+        self._flush()
+        est = self._isam.calculateEstimate()
+        out = np.empty((self._k + 1, 3))
+        for k in range(self._k + 1):
+            p = est.atPose2(self._X(k))
+            out[k] = (p.x(), p.y(), p.theta())
+        return out
+
+    def landmark_map(self, robot_id: int = 0) -> LandmarkMap:
+        """Every landmark: the current estimate and its ``gtsam.Marginals`` covariance."""
+        self._flush()
+        if self._map_cache is not None and self._map_cache[0] == self._version:
+            return self._map_cache[1]
+        ids = np.array(sorted(self._lm_count), dtype=np.int64)
+        if ids.size == 0:
+            return LandmarkMap.empty(robot_id)
+        gt = self._gt
+        est = self._isam.calculateEstimate()
+        marg = gt.Marginals(self._isam.getFactorsUnsafe(), est)
+        means = np.array([est.atPoint2(self._L(int(i))) for i in ids], dtype=float)
+        covs = np.array([marg.marginalCovariance(self._L(int(i))) for i in ids], dtype=float)
+        covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+        m = LandmarkMap(ids=ids, means=means.reshape(-1, 2), covs=covs,
+                        signatures=np.array([self._lm_sig[int(i)] for i in ids]),
+                        counts=np.array([self._lm_count[int(i)] for i in ids], np.int64),
+                        robot_id=robot_id, meta={"estimator": "smoother"})
+        self._map_cache = (self._version, m)
+        return m
+
+    @property
+    def tags_are_ids(self) -> bool:
+        """Landmark ids are the true ids (known association)."""
+        return True

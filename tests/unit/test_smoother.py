@@ -1,0 +1,129 @@
+"""The smoother's GTSAM factors evaluate the project's own models; the smoother is consistent."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+gtsam = pytest.importorskip("gtsam")
+
+from mrslam.geometry import compose, rot, wrap_angle  # noqa: E402
+from mrslam.sim.vehicle import f  # noqa: E402
+from mrslam.slam.fastslam2 import FilterNoise, unicycle_f  # noqa: E402
+from mrslam.slam.models import H_m, H_x, h  # noqa: E402
+from mrslam.slam.smoother import Smoother, SmootherSettings, to_tangent  # noqa: E402
+
+Q = np.diag([0.3**2, np.radians(3.0) ** 2])
+R = np.diag([0.1**2, np.radians(1.0) ** 2])
+NOISE = FilterNoise(motion_cov=Q, range_bearing_cov=R, wheelbase_m=4.0,
+                    signature_cov=np.eye(2) * 1e-4)
+
+
+def _retract(pose: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """GTSAM's Pose2 retraction ``pose * Exp(xi)`` (to first order: the body-frame step)."""
+    p = gtsam.Pose2(*pose).retract(xi)
+    return np.array([p.x(), p.y(), p.theta()])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_bearing_range_factor_is_the_projects_h_with_its_jacobians(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pose = np.array([*rng.uniform(-20, 20, 2), rng.uniform(-np.pi, np.pi)])
+    lm = pose[:2] + rng.uniform(3, 25) * np.array([np.cos(a := rng.uniform(-3, 3)), np.sin(a)])
+    z = h(pose, lm) + rng.normal(0, [0.1, 0.02])
+    fac = gtsam.BearingRangeFactor2D(1, 2, gtsam.Rot2(z[1]), z[0], gtsam.noiseModel.Unit.Create(2))
+    v = gtsam.Values()
+    v.insert(1, gtsam.Pose2(*pose))
+    v.insert(2, gtsam.Point2(*lm))
+    # error = h(x) - z, in GTSAM's (bearing, range) order
+    e = fac.unwhitenedError(v)
+    hz = h(pose, lm)
+    np.testing.assert_allclose(e, [wrap_angle(hz[1] - z[1]), hz[0] - z[0]], atol=1e-12)
+    A, _ = fac.linearize(v).jacobian()
+    swap = np.array([[0.0, 1.0], [1.0, 0.0]])
+    # GTSAM differentiates with respect to the body-frame perturbation of the pose
+    B = np.eye(3)
+    B[:2, :2] = rot(pose[2])
+    np.testing.assert_allclose(A[:, :3], swap @ H_x(pose, lm) @ B, atol=1e-9)
+    np.testing.assert_allclose(A[:, 3:], swap @ H_m(pose, lm), atol=1e-9)
+    # and numerically, through the project's h and GTSAM's retraction
+    eps = 1e-6
+    num = np.zeros((2, 5))
+    for j in range(3):
+        d = np.zeros(3)
+        d[j] = eps
+        dh = h(_retract(pose, d), lm) - h(_retract(pose, -d), lm)
+        dh[1] = wrap_angle(dh[1])
+        num[:, j] = swap @ dh / (2 * eps)
+    for j in range(2):
+        d = np.zeros(2)
+        d[j] = eps
+        dh = h(pose, lm + d) - h(pose, lm - d)
+        num[:, 3 + j] = swap @ dh / (2 * eps)
+    np.testing.assert_allclose(A, num, atol=1e-6)
+
+
+def _numeric_increment_cov(step, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The increment of ``K`` steps from the origin and ``J Q J^T`` with ``J`` the numerical
+    Jacobian with respect to all ``2K`` controls."""
+    def run(uu: np.ndarray) -> np.ndarray:
+        x = np.zeros(3)
+        for k in range(uu.shape[0]):
+            x = step(x, uu[k])
+        return x
+    x0 = run(u)
+    J = np.zeros((3, u.size))
+    eps = 1e-6
+    for i in range(u.size):
+        d = np.zeros(u.size)
+        d[i] = eps
+        diff = run(u + d.reshape(u.shape)) - run(u - d.reshape(u.shape))
+        diff[2] = wrap_angle(diff[2])
+        J[:, i] = diff / (2 * eps)
+    return x0, J @ np.kron(np.eye(u.shape[0]), Q) @ J.T
+
+
+def _motion_factor(sm: Smoother):
+    graph = sm._isam.getFactorsUnsafe()
+    fac = graph.at(1)
+    assert isinstance(fac, gtsam.BetweenFactorPose2)
+    return fac
+
+
+@pytest.mark.parametrize("model", ["bicycle", "unicycle"])
+def test_motion_factor_is_the_projects_motion_model_with_propagated_noise(model: str) -> None:
+    rng = np.random.default_rng(7)
+    K, dt = 8, 0.025
+    u = np.column_stack([rng.uniform(2.0, 4.0, K), rng.uniform(-0.4, 0.4, K)])
+    sm = Smoother(NOISE, SmootherSettings(keyframe_every=K))
+    if model == "bicycle":
+        def step(x: np.ndarray, uk: np.ndarray) -> np.ndarray:
+            return f(x, uk[0], uk[1], 4.0, dt)
+        for V, G in u:
+            sm.predict(float(V), float(G), dt)
+    else:
+        def step(x: np.ndarray, uk: np.ndarray) -> np.ndarray:
+            return unicycle_f(x, uk[0], uk[1], dt)
+        sm.predict_unicycle(u[:4, 0], u[:4, 1], np.full(4, dt))
+        sm.predict_unicycle(u[4:, 0], u[4:, 1], np.full(4, dt))
+    sm.update(np.zeros((0, 2)), None, np.zeros(0, np.int64))
+    delta, cov_num = _numeric_increment_cov(step, u)
+    fac = _motion_factor(sm)
+    m = fac.measured()
+    np.testing.assert_allclose([m.x(), m.y(), m.theta()], delta, atol=1e-12)
+    np.testing.assert_allclose(fac.noiseModel().covariance(),
+                               to_tangent(delta, cov_num) + 1e-8 * np.eye(3), rtol=1e-5,
+                               atol=1e-10)
+    # the factor's error vanishes at poses related by the model's increment
+    v = gtsam.Values()
+    a = np.array([3.0, -1.0, 0.7])
+    v.insert(fac.keys()[0], gtsam.Pose2(*a))
+    v.insert(fac.keys()[1], gtsam.Pose2(*compose(a, delta)))
+    np.testing.assert_allclose(fac.unwhitenedError(v), 0.0, atol=1e-12)
+
+
+def test_smoother_refuses_unknown_association() -> None:
+    from mrslam.errors import InputError
+
+    with pytest.raises(InputError, match="known data association"):
+        Smoother(NOISE, association="unknown")
