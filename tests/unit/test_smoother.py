@@ -127,3 +127,33 @@ def test_smoother_refuses_unknown_association() -> None:
 
     with pytest.raises(InputError, match="known data association"):
         Smoother(NOISE, association="unknown")
+
+
+@pytest.mark.slow
+def test_smoother_nees_inside_the_chi_square_band_over_20_runs(data_dir, configs_dir) -> None:
+    # the first 37 s of the webmap run, 20 seeds: the final pose (3 dof) and every landmark
+    # mapped in all runs (2 dof) have a mean NEES inside the two-sided chi-square band
+    from mrslam.experiments.metrics import nees_band
+    from mrslam.experiments.simulate import run_simulation
+    from mrslam.io.scenario import load_scenario
+
+    runs = 20
+    pose, per_landmark = [], {}
+    for seed in range(runs):
+        scn = load_scenario(configs_dir / "webmap.toml",
+                            {"seed": seed, "filter": {"estimator": "smoother"},
+                             "sim": {"max_steps": 1500}})
+        res = run_simulation(scn)
+        r = res.robots[1]
+        pose.append(r.nees[-1])
+        d = r.map.means - res.sim.landmarks_in_frame(1)[r.map.ids]
+        nees = np.einsum("ni,ni->n", d, np.linalg.solve(r.map.covs, d[..., None])[..., 0])
+        for i, v in zip(r.map.ids, nees, strict=True):
+            per_landmark.setdefault(int(i), []).append(float(v))
+    lo, hi = nees_band(3, runs)
+    assert lo <= np.mean(pose) <= hi, f"final pose NEES {np.mean(pose):.2f} outside [{lo}, {hi}]"
+    always = {i: float(np.mean(v)) for i, v in per_landmark.items() if len(v) == runs}
+    assert len(always) >= 5
+    lo, hi = nees_band(2, runs, 0.99)
+    outside = {i: v for i, v in always.items() if not lo <= v <= hi}
+    assert not outside, f"landmark NEES outside [{lo:.2f}, {hi:.2f}]: {outside}"

@@ -270,7 +270,8 @@ def spec_scenario(spec: RunSpec) -> tuple[Scenario, FloatArray | None, list[str]
         overrides["sensor"] = {"sigma_range_m": spec.noise_m}
         overrides["inter_robot"] = {"sigma_range_m": spec.noise_m}
     if spec.map_method is not None:
-        overrides["map"] = {"method": spec.map_method}
+        # Table I compares the combinations themselves, eq. 15's covariance included
+        overrides["map"] = {"method": spec.map_method, "handoff_covariance": "combination"}
     if spec.overlap is None:
         return load_scenario(spec.config, overrides), None, None
     data = load_config(spec.config).model_dump()
