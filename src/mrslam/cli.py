@@ -43,6 +43,7 @@ def simulate(
     particles: Annotated[int | None, typer.Option(help="Override the particle count.")] = None,
     association: Annotated[str | None, typer.Option(
         help="Override data association: known or unknown.")] = None,
+    estimator: Annotated[str | None, typer.Option(help=_ESTIMATOR_HELP)] = None,
 ) -> None:
     """Run one scenario: every robot's FastSLAM 2.0 in its own frame; write maps, metrics, PNGs."""
     from mrslam.experiments.simulate import run_simulation
@@ -52,7 +53,7 @@ def simulate(
     from mrslam.viz.figures import robot_map_figure
     from mrslam.viz.style import close
 
-    overrides = _overrides(seed, particles, association)
+    overrides = _overrides(seed, particles, association, estimator)
     try:
         scn = load_scenario(scenario, overrides)
         from mrslam.sim.scenario import simulate as simulate_truth
@@ -60,7 +61,8 @@ def simulate(
         sim = simulate_truth(scn)
         total = sum(log.n_steps for log in sim.robots.values())
         with _progress_bar() as bar:
-            task = bar.add_task(f"FastSLAM 2.0 on {scn.config.name}", total=total)
+            name = "smoother" if scn.config.filter.estimator == "smoother" else "FastSLAM 2.0"
+            task = bar.add_task(f"{name} on {scn.config.name}", total=total)
             result = run_simulation(scn, sim, lambda rid, n: bar.advance(task, n))
         write_simulation(out, result, _command())
         for rid, rr in result.robots.items():
@@ -84,8 +86,11 @@ def simulate(
 
 
 
-def _overrides(seed: int | None, particles: int | None, association: str | None
-               ) -> dict[str, object]:
+_ESTIMATOR_HELP = "Per-robot estimator: fastslam (FastSLAM 2.0) or smoother (GTSAM)."
+
+
+def _overrides(seed: int | None, particles: int | None, association: str | None,
+               estimator: str | None = None) -> dict[str, object]:
     overrides: dict[str, object] = {}
     if seed is not None:
         overrides["seed"] = seed
@@ -94,6 +99,8 @@ def _overrides(seed: int | None, particles: int | None, association: str | None
         flt["particles"] = particles
     if association is not None:
         flt["association"] = association
+    if estimator is not None:
+        flt["estimator"] = estimator
     if flt:
         overrides["filter"] = flt
     return overrides
@@ -110,6 +117,7 @@ def run(
     strategy: Annotated[str | None, typer.Option(
         help="Alignment: paper (Fig. 3 selector), fused, data_association or inter_robot.")
     ] = None,
+    estimator: Annotated[str | None, typer.Option(help=_ESTIMATOR_HELP)] = None,
     animate: Annotated[Path | None, typer.Option(help="Write an animation (GIF).")] = None,
     rerun: Annotated[Path | None, typer.Option(
         help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
@@ -120,7 +128,7 @@ def run(
     from mrslam.sim.scenario import simulate as simulate_truth
     from mrslam.team import run_mission
 
-    overrides = _overrides(seed, particles, association)
+    overrides = _overrides(seed, particles, association, estimator)
     if strategy is not None:
         overrides["team"] = {"strategy": strategy}
     try:

@@ -32,6 +32,8 @@ def mrclam(
     seed: Annotated[int, typer.Option(help="Seed of the filters.")] = 0,
     strategy: Annotated[str, typer.Option(
         help="Alignment: paper (Fig. 3 selector) or fused.")] = "paper",
+    estimator: Annotated[str, typer.Option(
+        help="Per-robot estimator: fastslam (FastSLAM 2.0) or smoother (GTSAM).")] = "fastslam",
 ) -> None:
     """Run every robot's FastSLAM 2.0 on real MRCLAM data; merge maps at encounters."""
     from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
@@ -43,10 +45,13 @@ def mrclam(
             raise MrSlamError(f"--until: must be >= 0 seconds, got {until}")
         if strategy not in ("paper", "fused"):
             raise MrSlamError(f"--strategy: 'paper' or 'fused', got {strategy!r}")
+        if estimator not in ("fastslam", "smoother"):
+            raise MrSlamError(f"--estimator: 'fastslam' or 'smoother', got {estimator!r}")
         ds = load_mrclam(path, None if ids is None else list(ids))
         cfg = MrclamConfig(robots=tuple(ds.robots), leader_id=leader, until_s=until,
                            particles=particles, seed=seed,
-                           strategy=strategy)  # type: ignore[arg-type]
+                           strategy=strategy,  # type: ignore[arg-type]
+                           estimator=estimator)  # type: ignore[arg-type]
         with progress_bar("instants") as bar:
             span = ds if until is None else ds.until(until)
             total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())

@@ -44,14 +44,22 @@ from mrslam.align import (
     ransac_align,
     rendezvous_transform,
 )
+from mrslam.config import MapCombineConfig
 from mrslam.errors import DataError, InputError
 from mrslam.experiments.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.geometry import between, compose, inverse, transform_error, transform_points
 from mrslam.io.mrclam import MrclamDataset, RobotData
-from mrslam.maps import LandmarkMap, combined_map
+from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
 from mrslam.sim.scenario import rng_for
-from mrslam.slam import FastSlam2, FilterNoise
+from mrslam.slam import (
+    Estimator,
+    FastSlam2,
+    FilterNoise,
+    Smoother,
+    SmootherSettings,
+    estimator_map,
+)
 from mrslam.slam.fastslam2 import unicycle_increment
 
 log = logging.getLogger(__name__)
@@ -89,6 +97,7 @@ class MrclamConfig:
         strategy: ``"paper"`` (Fig. 3 selector) or ``"fused"``.
         map_method: how each robot's particle maps are combined.
         weighting: FastSLAM 2.0 importance weights (``"sampled"`` or ``"marginal"``).
+        estimator: ``"fastslam"`` (FastSLAM 2.0) or ``"smoother"`` (GTSAM, mrslam.slam.smoother).
     """
 
     robots: tuple[int, ...] = (1, 2, 3, 4, 5)
@@ -109,6 +118,7 @@ class MrclamConfig:
     strategy: Literal["paper", "fused"] = "paper"
     map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
     weighting: Literal["sampled", "marginal"] = "sampled"
+    estimator: Literal["fastslam", "smoother"] = "fastslam"
 
     def __post_init__(self) -> None:
         if not self.robots:
@@ -133,6 +143,8 @@ class MrclamConfig:
             raise InputError(f"encounter_gap_s: must be >= 0, got {self.encounter_gap_s}")
         if self.strategy not in ("paper", "fused"):
             raise InputError(f"strategy: 'paper' or 'fused', got {self.strategy!r}")
+        if self.estimator not in ("fastslam", "smoother"):
+            raise InputError(f"estimator: 'fastslam' or 'smoother', got {self.estimator!r}")
 
     @property
     def motion_cov(self) -> FloatArray:
@@ -566,12 +578,11 @@ class MrclamRun:
         (:func:`~mrslam.experiments.metrics.umeyama_se2`): what an alignment of the two maps
         should recover, unlike the true start poses, which also measure early heading drift."""
         fits = []
+        ids, xy = self.dataset.landmark_ids, self.dataset.landmark_xy
         for r in (self.leader_id, follower_id):
-            truth = self.true_landmarks_in_frame(r)
             m = self.robots[r].map
-            if truth is None or len(m) < 2:
+            if ids.size == 0 or len(m) < 2:
                 return None
-            ids, xy = truth
             common, i_m, i_t = np.intersect1d(m.ids, ids, return_indices=True)
             if common.size < 2:
                 return None
@@ -671,7 +682,7 @@ class _Robot:
     """Per-robot filter state during :func:`run_mrclam`."""
 
     data: RobotData
-    slam: FastSlam2
+    slam: Estimator
     segments: OdometrySegments
     times: FloatArray
     scan_rows: list[IntArray]
@@ -728,7 +739,12 @@ def _prepare(data: RobotData, cfg: MrclamConfig, rng: np.random.Generator) -> _R
     scan_rows = [r for r, k in zip(scan_rows, keep, strict=True) if k]
     noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
                         wheelbase_m=1.0)
-    slam = FastSlam2(cfg.particles, noise, rng, association="known", weighting=cfg.weighting)
+    # odometry at ~100 Hz with a scan at nearly every instant: keyframes millimetres apart, so
+    # a variance floor of (1 mm)^2 / (1 mrad)^2 per motion factor keeps the system solvable
+    slam: Estimator = (Smoother(noise, SmootherSettings(motion_var_floor=1e-6))
+                       if cfg.estimator == "smoother" else
+                       FastSlam2(cfg.particles, noise, rng, association="known",
+                                 weighting=cfg.weighting))
     T = times.size + 1
     est = np.zeros((T, 3))
     cov = np.zeros((T, 3, 3))
@@ -794,7 +810,7 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
                             transforms, start_pose, sub.start_s)
     if progress is not None:
         progress(done % 500)
-    maps = {r: combined_map(st.slam.particles, cfg.map_method, robot_id=r)
+    maps = {r: estimator_map(st.slam, MapCombineConfig(method=cfg.map_method), r)
             for r, st in state.items()}
     if merger is None:
         merger = MapMerger(maps[leader], merge_config())
@@ -834,8 +850,8 @@ def _encounter(e: Encounter, index: int, state: dict[int, _Robot], leader: int,
         sigma_bearing_other_self_rad=cfg.robot_sigma_bearing_rad)
     rv = Rendezvous(pose_self=l_pose, pose_other=f_pose, observation=obs,
                     pose_self_cov=l_cov, pose_other_cov=f_cov)
-    leader_map = combined_map(state[leader].slam.particles, cfg.map_method, robot_id=leader)
-    follower_map = combined_map(state[f].slam.particles, cfg.map_method, robot_id=f)
+    leader_map = estimator_map(state[leader].slam, MapCombineConfig(method=cfg.map_method), leader)
+    follower_map = estimator_map(state[f].slam, MapCombineConfig(method=cfg.map_method), f)
     a, b = start_pose[leader], start_pose[f]
     T_true = None if a is None or b is None else between(a, b)
     if len(leader_map) == 0 or len(follower_map) == 0:

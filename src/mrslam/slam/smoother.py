@@ -37,9 +37,6 @@ from mrslam.slam.models import g
 FloatArray = NDArray[np.float64]
 RobustKind = Literal["none", "huber", "cauchy"]
 
-#: variance floor added to every motion factor [m^2, m^2, rad^2]: a robot that stands still has
-#: an increment known to numerical precision, which GTSAM cannot invert
-_MOTION_VAR_FLOOR = 1e-8
 #: the prior that defines the frame: the start pose, to ~micrometres
 _PRIOR_SIGMA = 1e-4
 
@@ -89,6 +86,10 @@ class SmootherSettings:
     robust_k: float = 1.345
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
+    #: variance added to every motion factor [m^2, m^2, rad^2]: a robot that stands still (or
+    #: the nonholonomic lateral direction) has an increment known to numerical precision, which
+    #: makes the system too ill-conditioned to solve
+    motion_var_floor: float = 1e-8
 
 
 @dataclass(eq=False)
@@ -180,7 +181,7 @@ class Smoother:
             return
         gt = self._gt
         cov = to_tangent(self._delta, 0.5 * (self._delta_cov + self._delta_cov.T))
-        cov = cov + _MOTION_VAR_FLOOR * np.eye(3)
+        cov = cov + self.settings.motion_var_floor * np.eye(3)
         k1 = self._k + 1
         self._graph.add(gt.BetweenFactorPose2(self._X(self._k), self._X(k1),
                                               gt.Pose2(*self._delta),
