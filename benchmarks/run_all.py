@@ -153,6 +153,10 @@ def main() -> None:
             sections.append(f"## {title}\n\n" + markdown(m.run()))
     sections.append("## Accuracy (pose and landmark RMSE)\n\n" + markdown(accuracy_rows()))
     sections.append(mission_section(args.seeds))
+    import bench_estimators
+
+    sections.append("## Estimators: FastSLAM 2.0 against the GTSAM smoother\n\n"
+                    + bench_estimators.markdown_report())
     sections.append(planning_section(args.pairs))
     sections.append("## Consistency (pose NEES)\n\n" + consistency_section(args.seeds))
     import bench_mrclam

@@ -173,3 +173,24 @@ def test_rerun_recording_or_a_clear_missing_extra(configs_dir, tmp_path):
     else:
         assert res.exit_code == 0, res.output
         assert rrd.stat().st_size > 10_000
+
+
+def test_simulate_with_the_smoother_reports_both_frames(data_dir, tmp_path):
+    import pytest
+
+    pytest.importorskip("gtsam")
+    scn = tmp_path / "small.toml"
+    scn.write_text(SMALL)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["simulate", str(scn), "--out", str(out), "--estimator", "smoother"])
+    assert res.exit_code == 0, res.output
+    assert "ATE aligned" in res.output and "landmark NEES" in res.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["estimator"] == "smoother"
+    for r in m["robots"].values():
+        # the SE(2) fit can only lower the RMS error
+        assert r["landmark_rmse_aligned_m"] <= r["landmark_rmse_m"] + 1e-12
+        assert r["ate_rmse_m"] <= r["pose_rmse_m"] + 1e-12
+        assert 0.0 < r["landmark_nees_mean"] < 50.0
+    bad = runner.invoke(app, ["simulate", str(scn), "--out", str(out), "--estimator", "ekf"])
+    assert bad.exit_code == 1 and "estimator" in bad.output
