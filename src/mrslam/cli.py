@@ -43,6 +43,7 @@ def simulate(
     particles: Annotated[int | None, typer.Option(help="Override the particle count.")] = None,
     association: Annotated[str | None, typer.Option(
         help="Override data association: known or unknown.")] = None,
+    estimator: Annotated[str | None, typer.Option(help=_ESTIMATOR_HELP)] = None,
 ) -> None:
     """Run one scenario: every robot's FastSLAM 2.0 in its own frame; write maps, metrics, PNGs."""
     from mrslam.experiments.simulate import run_simulation
@@ -52,7 +53,7 @@ def simulate(
     from mrslam.viz.figures import robot_map_figure
     from mrslam.viz.style import close
 
-    overrides = _overrides(seed, particles, association)
+    overrides = _overrides(seed, particles, association, estimator)
     try:
         scn = load_scenario(scenario, overrides)
         from mrslam.sim.scenario import simulate as simulate_truth
@@ -60,7 +61,8 @@ def simulate(
         sim = simulate_truth(scn)
         total = sum(log.n_steps for log in sim.robots.values())
         with _progress_bar() as bar:
-            task = bar.add_task(f"FastSLAM 2.0 on {scn.config.name}", total=total)
+            name = "smoother" if scn.config.filter.estimator == "smoother" else "FastSLAM 2.0"
+            task = bar.add_task(f"{name} on {scn.config.name}", total=total)
             result = run_simulation(scn, sim, lambda rid, n: bar.advance(task, n))
         write_simulation(out, result, _command())
         for rid, rr in result.robots.items():
@@ -73,16 +75,22 @@ def simulate(
     for rid, rr in result.robots.items():
         m = rr.metrics()
         typer.echo(
-            f"robot {rid}: pose RMSE {m['pose_rmse_m']:.2f} m, landmark RMSE "
-            f"{m['landmark_rmse_m']:.2f} m, {m['landmarks_estimated']} landmarks "
+            f"robot {rid}: pose RMSE {m['pose_rmse_m']:.2f} m (ATE aligned "
+            f"{m['ate_rmse_m']:.2f} m), landmark RMSE {m['landmark_rmse_m']:.2f} m (aligned "
+            f"{m['landmark_rmse_aligned_m']:.2f} m), landmark NEES "
+            f"{m['landmark_nees_mean']:.3g} (aligned {m['landmark_nees_aligned_mean']:.3g}), "
+            f"{m['landmarks_estimated']} landmarks "
             f"({m['landmarks_seen']} seen), {m['control_steps']} steps in {m['wall_s']:.2f} s")
     typer.echo(f"results in {out}/ (metrics.json, robot_<id>.png)")
 
 
 
 
-def _overrides(seed: int | None, particles: int | None, association: str | None
-               ) -> dict[str, object]:
+_ESTIMATOR_HELP = "Per-robot estimator: fastslam (FastSLAM 2.0) or smoother (GTSAM)."
+
+
+def _overrides(seed: int | None, particles: int | None, association: str | None,
+               estimator: str | None = None) -> dict[str, object]:
     overrides: dict[str, object] = {}
     if seed is not None:
         overrides["seed"] = seed
@@ -91,6 +99,8 @@ def _overrides(seed: int | None, particles: int | None, association: str | None
         flt["particles"] = particles
     if association is not None:
         flt["association"] = association
+    if estimator is not None:
+        flt["estimator"] = estimator
     if flt:
         overrides["filter"] = flt
     return overrides
@@ -107,6 +117,7 @@ def run(
     strategy: Annotated[str | None, typer.Option(
         help="Alignment: paper (Fig. 3 selector), fused, data_association or inter_robot.")
     ] = None,
+    estimator: Annotated[str | None, typer.Option(help=_ESTIMATOR_HELP)] = None,
     animate: Annotated[Path | None, typer.Option(help="Write an animation (GIF).")] = None,
     rerun: Annotated[Path | None, typer.Option(
         help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
@@ -117,7 +128,7 @@ def run(
     from mrslam.sim.scenario import simulate as simulate_truth
     from mrslam.team import run_mission
 
-    overrides = _overrides(seed, particles, association)
+    overrides = _overrides(seed, particles, association, estimator)
     if strategy is not None:
         overrides["team"] = {"strategy": strategy}
     try:
@@ -160,8 +171,12 @@ def run(
         else:
             typer.echo(f"    no transform: {rv.reason}")
     gm = result.global_map_error()
+    nan = float("nan")
     typer.echo(f"global map: {gm.get('landmarks', 0)} landmarks, RMS error "
-               f"{gm.get('landmark_rmse_m', float('nan')):.3f} m vs truth")
+               f"{gm.get('landmark_rmse_m', nan):.3f} m vs truth in the leader's frame, "
+               f"{gm.get('landmark_rmse_aligned_m', nan):.3f} m after an SE(2) fit; mean NEES "
+               f"{gm.get('landmark_nees_mean', nan):.3g} / "
+               f"{gm.get('landmark_nees_aligned_mean', nan):.3g} aligned")
     typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)")
 
 

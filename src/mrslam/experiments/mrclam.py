@@ -44,14 +44,22 @@ from mrslam.align import (
     ransac_align,
     rendezvous_transform,
 )
+from mrslam.config import MapCombineConfig
 from mrslam.errors import DataError, InputError
-from mrslam.experiments.metrics import score_map
+from mrslam.experiments.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.geometry import between, compose, inverse, transform_error, transform_points
 from mrslam.io.mrclam import MrclamDataset, RobotData
-from mrslam.maps import LandmarkMap, combined_map
+from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
 from mrslam.sim.scenario import rng_for
-from mrslam.slam import FastSlam2, FilterNoise
+from mrslam.slam import (
+    Estimator,
+    FastSlam2,
+    FilterNoise,
+    Smoother,
+    SmootherSettings,
+    estimator_map,
+)
 from mrslam.slam.fastslam2 import unicycle_increment
 
 log = logging.getLogger(__name__)
@@ -89,6 +97,7 @@ class MrclamConfig:
         strategy: ``"paper"`` (Fig. 3 selector) or ``"fused"``.
         map_method: how each robot's particle maps are combined.
         weighting: FastSLAM 2.0 importance weights (``"sampled"`` or ``"marginal"``).
+        estimator: ``"fastslam"`` (FastSLAM 2.0) or ``"smoother"`` (GTSAM, mrslam.slam.smoother).
     """
 
     robots: tuple[int, ...] = (1, 2, 3, 4, 5)
@@ -109,6 +118,7 @@ class MrclamConfig:
     strategy: Literal["paper", "fused"] = "paper"
     map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
     weighting: Literal["sampled", "marginal"] = "sampled"
+    estimator: Literal["fastslam", "smoother"] = "fastslam"
 
     def __post_init__(self) -> None:
         if not self.robots:
@@ -133,6 +143,8 @@ class MrclamConfig:
             raise InputError(f"encounter_gap_s: must be >= 0, got {self.encounter_gap_s}")
         if self.strategy not in ("paper", "fused"):
             raise InputError(f"strategy: 'paper' or 'fused', got {self.strategy!r}")
+        if self.estimator not in ("fastslam", "smoother"):
+            raise InputError(f"estimator: 'fastslam' or 'smoother', got {self.estimator!r}")
 
     @property
     def motion_cov(self) -> FloatArray:
@@ -220,44 +232,6 @@ def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray) -> FloatArray
     out[ok, 1] = np.interp(q[ok], t, groundtruth[:, 2])
     out[ok, 2] = (np.interp(q[ok], t, heading) + np.pi) % (2 * np.pi) - np.pi
     return out
-
-
-def umeyama_se2(source_xy: FloatArray, target_xy: FloatArray) -> FloatArray:
-    """The SE(2) transform ``T (3,)`` minimising ``sum |target_i - (R source_i + d)|^2``.
-
-    Closed form (Horn 1987; Umeyama 1991, eq. 40-42 without scale): with centroids ``c_s``,
-    ``c_t`` and centred points ``p_i``, ``q_i``,
-    ``theta = atan2(sum p_i x q_i, sum p_i . q_i)`` and ``d = c_t - R(theta) c_s``.
-    Points ``(N, 2)`` [m]; needs ``N >= 2`` distinct points for a unique rotation.
-    """
-    src = np.asarray(source_xy, dtype=float).reshape(-1, 2)
-    dst = np.asarray(target_xy, dtype=float).reshape(-1, 2)
-    if src.shape != dst.shape or src.shape[0] == 0:
-        raise InputError(f"umeyama_se2: need matching non-empty point sets, got {src.shape} "
-                         f"and {dst.shape}")
-    cs, ct = src.mean(axis=0), dst.mean(axis=0)
-    p, q = src - cs, dst - ct
-    cross = float(np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]))
-    dot = float(np.sum(p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1]))
-    theta = math.atan2(cross, dot)
-    c, s = math.cos(theta), math.sin(theta)
-    d = ct - np.array([c * cs[0] - s * cs[1], s * cs[0] + c * cs[1]])
-    return np.array([d[0], d[1], theta])
-
-
-def absolute_trajectory_error(est: FloatArray, truth: FloatArray) -> tuple[float, FloatArray]:
-    """ATE: RMS position error [m] after the best SE(2) alignment of ``est`` onto ``truth``.
-
-    Rows with NaN in either are ignored. Returns the RMSE and the transform ``T_truth_est``.
-    """
-    e = np.asarray(est, dtype=float)
-    g = np.asarray(truth, dtype=float)
-    ok = np.all(np.isfinite(e[:, :2]), axis=1) & np.all(np.isfinite(g[:, :2]), axis=1)
-    if ok.sum() < 2:
-        return float("nan"), np.full(3, np.nan)
-    T = umeyama_se2(e[ok, :2], g[ok, :2])
-    d = transform_points(T, e[ok, :2]) - g[ok, :2]
-    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), T
 
 
 def _robust_std(x: FloatArray) -> float:
@@ -596,16 +570,24 @@ class MrclamRun:
         known = tid >= 0
         sub = m.subset(known)
         s = score_map(sub, tid[known], xy, tid[known])
-        out: dict[str, float | int] = {}
-        rr = self.robots.get(robot_id)
-        if rr is not None and rr.true_pose is not None:
-            _, T = absolute_trajectory_error(rr.est_pose, rr.true_pose)
-            if np.all(np.isfinite(T)):
-                d = transform_points(T, sub.means) - xy[tid[known]]
-                out["landmark_rmse_aligned_m"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
-        return {**out, "landmarks": len(m), "landmark_rmse_m": s.rmse_m,
-                "landmark_rmse_x_m": s.rmse_x_m, "landmark_rmse_y_m": s.rmse_y_m,
-                "landmark_nees_mean": s.nees_mean, "without_truth": int(np.sum(~known))}
+        return {"landmarks": len(m), **s.metrics(), "landmark_rmse_x_m": s.rmse_x_m,
+                "landmark_rmse_y_m": s.rmse_y_m, "without_truth": int(np.sum(~known))}
+
+    def T_implied(self, follower_id: int) -> FloatArray | None:
+        """``T_leader_follower`` implied by fitting each robot's map to the surveyed landmarks
+        (:func:`~mrslam.experiments.metrics.umeyama_se2`): what an alignment of the two maps
+        should recover, unlike the true start poses, which also measure early heading drift."""
+        fits = []
+        ids, xy = self.dataset.landmark_ids, self.dataset.landmark_xy
+        for r in (self.leader_id, follower_id):
+            m = self.robots[r].map
+            if ids.size == 0 or len(m) < 2:
+                return None
+            common, i_m, i_t = np.intersect1d(m.ids, ids, return_indices=True)
+            if common.size < 2:
+                return None
+            fits.append(umeyama_se2(m.means[i_m], xy[i_t]))
+        return compose(inverse(fits[0]), fits[1])
 
     def global_map_error(self) -> dict[str, float | int]:
         """RMS error of the global map's landmarks vs Landmark_Groundtruth, leader's frame."""
@@ -625,8 +607,8 @@ class MrclamRun:
         lut = np.full(int(max(ids.max(), tids.max())) + 1, -1, np.int64)
         lut[ids] = np.arange(ids.size)
         ok = lut[tids] >= 0
-        d = gm.map.means[ok] - xy[lut[tids[ok]]]
-        out["landmark_rmse_m"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+        sub = gm.map.subset(ok)
+        out.update(score_map(sub, lut[tids[ok]], xy, lut[tids[ok]]).metrics())
         out["true_landmarks_mapped"] = int(np.unique(tids[ok]).size)
         return out
 
@@ -665,6 +647,7 @@ class MrclamRun:
                 if ok.any() else float("nan"),
                 "groundtruth_coverage": float(np.mean(ok)),
             })
+            out["pose_rmse_m"] = out["rmse_own_frame_m"]
         out["map"] = self.map_error(rr.map, robot_id)
         return out
 
@@ -684,7 +667,11 @@ class MrclamRun:
                                     "T_true": None if (Tt := self.T_true(r)) is None
                                     else Tt.tolist(),
                                     "error_abs": None if Tt is None
-                                    else transform_error(T, Tt).tolist()}
+                                    else transform_error(T, Tt).tolist(),
+                                    "T_implied": None if (Ti := self.T_implied(r)) is None
+                                    else Ti.tolist(),
+                                    "error_implied_abs": None if Ti is None
+                                    else transform_error(T, Ti).tolist()}
                            for r, T in self.transforms.items()},
         }
 
@@ -695,7 +682,7 @@ class _Robot:
     """Per-robot filter state during :func:`run_mrclam`."""
 
     data: RobotData
-    slam: FastSlam2
+    slam: Estimator
     segments: OdometrySegments
     times: FloatArray
     scan_rows: list[IntArray]
@@ -752,7 +739,12 @@ def _prepare(data: RobotData, cfg: MrclamConfig, rng: np.random.Generator) -> _R
     scan_rows = [r for r, k in zip(scan_rows, keep, strict=True) if k]
     noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
                         wheelbase_m=1.0)
-    slam = FastSlam2(cfg.particles, noise, rng, association="known", weighting=cfg.weighting)
+    # odometry at ~100 Hz with a scan at nearly every instant: keyframes millimetres apart, so
+    # a variance floor of (1 mm)^2 / (1 mrad)^2 per motion factor keeps the system solvable
+    slam: Estimator = (Smoother(noise, SmootherSettings(motion_var_floor=1e-6))
+                       if cfg.estimator == "smoother" else
+                       FastSlam2(cfg.particles, noise, rng, association="known",
+                                 weighting=cfg.weighting))
     T = times.size + 1
     est = np.zeros((T, 3))
     cov = np.zeros((T, 3, 3))
@@ -818,7 +810,7 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
                             transforms, start_pose, sub.start_s)
     if progress is not None:
         progress(done % 500)
-    maps = {r: combined_map(st.slam.particles, cfg.map_method, robot_id=r)
+    maps = {r: estimator_map(st.slam, MapCombineConfig(method=cfg.map_method), r)
             for r, st in state.items()}
     if merger is None:
         merger = MapMerger(maps[leader], merge_config())
@@ -858,8 +850,8 @@ def _encounter(e: Encounter, index: int, state: dict[int, _Robot], leader: int,
         sigma_bearing_other_self_rad=cfg.robot_sigma_bearing_rad)
     rv = Rendezvous(pose_self=l_pose, pose_other=f_pose, observation=obs,
                     pose_self_cov=l_cov, pose_other_cov=f_cov)
-    leader_map = combined_map(state[leader].slam.particles, cfg.map_method, robot_id=leader)
-    follower_map = combined_map(state[f].slam.particles, cfg.map_method, robot_id=f)
+    leader_map = estimator_map(state[leader].slam, MapCombineConfig(method=cfg.map_method), leader)
+    follower_map = estimator_map(state[f].slam, MapCombineConfig(method=cfg.map_method), f)
     a, b = start_pose[leader], start_pose[f]
     T_true = None if a is None or b is None else between(a, b)
     if len(leader_map) == 0 or len(follower_map) == 0:

@@ -36,8 +36,9 @@ from mrslam.align import (
 )
 from mrslam.config import ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
+from mrslam.experiments.metrics import score_map, trajectory_errors
 from mrslam.geometry import compose, transform_error
-from mrslam.maps import LandmarkMap, combined_map
+from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
 from mrslam.sim.scenario import (
     InterRobotObservation,
@@ -46,7 +47,7 @@ from mrslam.sim.scenario import (
     rng_for,
     simulate,
 )
-from mrslam.slam import FastSlam2, RobotRunner, make_filter
+from mrslam.slam import Estimator, RobotRunner, estimator_map, make_filter
 
 log = logging.getLogger(__name__)
 
@@ -188,7 +189,7 @@ class MissionResult:
     sim: SimulationLog
     leader_id: int
     runners: dict[int, RobotRunner]
-    filters: dict[int, FastSlam2]
+    filters: dict[int, Estimator]
     rendezvous: list[RendezvousRecord] = field(default_factory=list)
     global_map: GlobalMap | None = None
     transforms: dict[int, FloatArray] = field(default_factory=dict)
@@ -208,7 +209,7 @@ class MissionResult:
 
     def robot_map(self, robot_id: int) -> LandmarkMap:
         cfg = self.scenario.config
-        return combined_map(self.filters[robot_id].particles, cfg.map.method, robot_id=robot_id)
+        return estimator_map(self.filters[robot_id], cfg.map, robot_id)
 
     def global_true_ids(self, gm: GlobalMap) -> NDArray[np.int64]:
         """The true landmark behind each global landmark (from its first source)."""
@@ -229,20 +230,25 @@ class MissionResult:
         tids = self.global_true_ids(gm)
         true_xy = self.sim.landmarks_in_frame(self.leader_id)
         ok = tids >= 0
-        d = gm.map.means[ok] - true_xy[tids[ok]]
-        uniq, counts = np.unique(tids[ok], return_counts=True)
+        s = score_map(gm.map.subset(ok), tids[ok], true_xy, tids[ok])
         kinds = gm.kinds()
         return {
             "landmarks": len(gm),
-            "landmark_rmse_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
-            "landmark_rmse_x_m": float(np.sqrt(np.mean(d[:, 0] ** 2))),
-            "landmark_rmse_y_m": float(np.sqrt(np.mean(d[:, 1] ** 2))),
-            "true_landmarks_mapped": len(uniq),
-            "duplicates": int(np.sum(counts - 1)),
+            **s.metrics(),
+            "landmark_rmse_x_m": s.rmse_x_m,
+            "landmark_rmse_y_m": s.rmse_y_m,
+            "true_landmarks_mapped": s.n_matched,
+            "duplicates": s.n_duplicates,
             "leader_only": kinds.count("leader_only"),
             "follower_only": kinds.count("follower_only"),
             "fused": kinds.count("fused"),
         }
+
+    def robot_map_error(self, robot_id: int) -> dict[str, float]:
+        """A robot's own map against the truth in its frame, own-frame and aligned."""
+        m = self.robot_map(robot_id)
+        tids = self.true_ids(robot_id, m.ids)
+        return score_map(m, tids, self.sim.landmarks_in_frame(robot_id), tids).metrics()
 
     def estimated_path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
         """A robot's estimated path moved into the leader's frame with its latest transform."""
@@ -260,9 +266,9 @@ class MissionResult:
         per_robot = {}
         for rid, runner in self.runners.items():
             log_r = self.sim.robots[rid]
-            e = runner.est_pose[:, :2] - log_r.true_pose_local[:, :2]
             per_robot[str(rid)] = {
-                "pose_rmse_m": float(np.sqrt(np.mean(np.sum(e * e, axis=1)))),
+                **trajectory_errors(runner.est_pose, log_r.true_pose_local),
+                "map": self.robot_map_error(rid),
                 "control_steps": log_r.n_steps,
                 "landmarks": len(self.robot_map(rid)),
             }
@@ -271,6 +277,7 @@ class MissionResult:
             "seed": self.scenario.config.seed,
             "leader_id": self.leader_id,
             "strategy": self.scenario.config.team.strategy,
+            "estimator": self.scenario.config.filter.estimator,
             "rendezvous": len(self.rendezvous),
             "global_map": self.global_map_error(),
             "robots": per_robot,
@@ -339,7 +346,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
         raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
     filters = {rid: make_filter(cfg.filter, cfg.vehicle_for(scenario.robot(rid)),
                                 cfg.sensor_for(scenario.robot(rid)),
-                                rng_for(cfg.seed, "filter", rid))
+                                rng_for(cfg.seed, "filter", rid), cfg.smoother)
                for rid in sim.robots}
     runners = {rid: RobotRunner(log_r, filters[rid]) for rid, log_r in sim.robots.items()}
     result = MissionResult(scenario=scenario, sim=sim, leader_id=leader, runners=runners,
