@@ -107,6 +107,9 @@ class FilterConfig(_Model):
     #: the pose gates would map it again (0 disables; see FastSlam2._signature_loop_closure)
     loop_closure_radius_m: NonNeg = 15.0
     signature_gate: Pos = 13.82
+    #: known association: chi-square(2) probability of the gate on re-observations of a known
+    #: id (an outlier beyond it is dropped; 1 disables the gate)
+    known_gate_probability: Annotated[float, Field(gt=0.0, le=1.0)] = 0.999
 
     @model_validator(mode="after")
     def _gates_ordered(self) -> FilterConfig:

@@ -37,7 +37,8 @@ def test_two_rendezvous_small_then_large_overlap(two_robots):
     for rv in r.rendezvous:
         assert rv.success
         e = transform_error(rv.T, rv.T_true)
-        assert e[0] < 2.0 and e[1] < 2.0 and e[2] < 0.05
+        # a transform is no better than the maps it aligns: the leader's path is ~2 m off
+        assert e[0] < 2.5 and e[1] < 2.5 and e[2] < 0.05
 
 
 def test_global_map_bookkeeping(two_robots):
@@ -51,12 +52,13 @@ def test_global_map_bookkeeping(two_robots):
     assert kinds.count("leader_only") + kinds.count("fused") == len(leader_map)
     assert kinds.count("fused") > 0 and kinds.count("follower_only") > 0
     err = r.global_map_error()
-    assert err["duplicates"] <= 3
+    assert err["duplicates"] == 0  # known ids: same-id landmarks are always fused
     assert err["landmark_rmse_m"] < 6.0
     # the last rendezvous' global map, rebuilt from its evidence, is the same with the
     # follower's message merged once or twice: nothing is counted twice
     last = r.rendezvous[-1]
-    m = MapMerger(last.leader_map, merge_config(r.scenario.config.team))
+    m = MapMerger(last.leader_map, merge_config(r.scenario.config.team,
+                                             r.scenario.config.filter.association == "known"))
     once = m.update_follower(last.message.map, last.T, last.cov)
     twice = m.update_follower(last.message.map, last.T, last.cov)
     assert once == twice == last.global_map

@@ -299,3 +299,40 @@ def test_signature_loop_closure_reidentifies_a_drifted_landmark():
         g.update(np.array([[10.0, 0.0]]), sig)
     g.update(np.array([[10.0, 0.3]]), sig)
     assert np.all(g.particles.n_lm == 2)
+
+
+def _mapped_filter(gate: float) -> tuple[FastSlam2, np.ndarray, np.ndarray]:
+    """A filter that has seen three landmarks ten times from the origin (known ids)."""
+    f = FastSlam2(50, NOISE, np.random.default_rng(3), known_gate_probability=gate)
+    lm = np.array([[10.0, 0.0], [0.0, 8.0], [-6.0, -6.0]])
+    z = np.column_stack([np.hypot(lm[:, 0], lm[:, 1]), np.arctan2(lm[:, 1], lm[:, 0])])
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        f.update(z + rng.normal(0, [0.1, math.radians(1)], z.shape), ids=np.arange(3))
+    return f, lm, z
+
+
+def test_known_id_outlier_is_gated() -> None:
+    """A 5 m range error on a mapped known id is dropped: the landmark and the pose stay put;
+    without the gate the same measurement drags the landmark."""
+    f, lm, z = _mapped_filter(0.999)
+    before = combined_map(f.particles, "max_weight").means.copy()
+    bad = z.copy()
+    bad[0, 0] += 5.0
+    f.update(bad, ids=np.arange(3))
+    after = combined_map(f.particles, "max_weight").means
+    assert f.n_gated == 1
+    assert np.linalg.norm(after[0] - lm[0]) < 0.3
+    assert np.linalg.norm(after - before, axis=1).max() < 0.2
+    g, _, _ = _mapped_filter(1.0)
+    g.update(bad, ids=np.arange(3))
+    assert g.n_gated == 0
+    assert np.linalg.norm(combined_map(g.particles, "max_weight").means[0] - lm[0]) > 0.4
+
+
+def test_known_gate_keeps_consistent_measurements() -> None:
+    f, _, z = _mapped_filter(0.999)
+    f.update(z, ids=np.arange(3))
+    assert f.n_gated == 0
+    with pytest.raises(InputError, match="known_gate_probability"):
+        FastSlam2(5, NOISE, np.random.default_rng(0), known_gate_probability=0.0)

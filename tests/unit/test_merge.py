@@ -250,3 +250,18 @@ def test_empty_maps_merge() -> None:
     np.testing.assert_allclose(gm.map.means, [[2.0, 2.0]])
     gm2 = merge_into(GlobalMap.from_leader(f), LandmarkMap.empty(3), np.zeros(3))
     assert len(gm2) == 1
+
+
+def test_match_ids_fuses_same_id_whatever_the_distance() -> None:
+    """Known ids: a follower landmark 3 m from the leader's same-id landmark is fused (one
+    entry per id); the distance gate alone would have made it a duplicate."""
+    leader = make_map([[0, 0], [10, 0], [0, 10]], ids=np.array([4, 7, 9]))
+    follower = make_map([[3, 0], [10, 0.1], [20, 20]], ids=np.array([4, 7, 11]), robot_id=2)
+    by_distance = merge_maps(leader, {2: FollowerEntry(follower, np.zeros(3))}, MergeConfig())
+    by_id = merge_maps(leader, {2: FollowerEntry(follower, np.zeros(3))},
+                       MergeConfig(match_ids=True))
+    assert len(by_distance) == 5
+    assert len(by_id) == 4
+    local = [sorted(set(s.values())) for s in by_id.sources]
+    assert local == [[4], [7], [9], [11]]
+    np.testing.assert_allclose(by_id.map.means[0], [1.5, 0.0], atol=1e-9)

@@ -296,7 +296,8 @@ def _method_entry(result: Any, rec: Any, T: Any, success: bool, reason: str,
     from mrslam.team.mission import merge_config
 
     T_used = np.asarray(T, dtype=float) if success else np.zeros(3)
-    merger = MapMerger(rec.leader_map, merge_config(result.scenario.config.team))
+    cfg = result.scenario.config
+    merger = MapMerger(rec.leader_map, merge_config(cfg.team, cfg.filter.association == "known"))
     if len(rec.message.map):
         gm = merger.update_follower(rec.message.map, T_used, cov if success else None)
     else:

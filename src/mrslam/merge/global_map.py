@@ -7,7 +7,9 @@ Merging a follower map ``m'`` into the global map under ``T_leader_follower``:
    first order, transform and landmark errors independent, and the correlation the shared
    transform induces between landmarks is neglected);
 2. find duplicates one-to-one (:func:`mrslam.align.associate_landmarks`: Euclidean or Mahalanobis
-   gate plus signature compatibility);
+   gate plus signature compatibility); with ``match_ids`` (known association: every robot's
+   landmark ids are the true ids) the duplicates are the same-id landmarks, whatever their
+   distance, so a landmark is never duplicated (the transform is checked before it is merged);
 3. fuse duplicates with the Kalman update (eq. 12-13); their signatures become the
    count-weighted mean and their counts add up;
 4. append the remaining follower landmarks as new landmarks.
@@ -49,10 +51,13 @@ class MergeConfig:
         association: duplicate detection (gate, signature compatibility, one-to-one rule).
         inflate_transform_uncertainty: add ``J_T cov_T J_T^T`` to the transformed covariances when
             a transform covariance is given.
+        match_ids: duplicates are the landmarks with the same local id (known association),
+            whatever their distance; ``association`` is then not used.
     """
 
     association: AssociationConfig = field(default_factory=AssociationConfig)
     inflate_transform_uncertainty: bool = True
+    match_ids: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.association, AssociationConfig):
@@ -174,8 +179,11 @@ def merge_into(
     covs_f = transformed_covariances(
         T, follower.means, follower.covs, C if config.inflate_transform_uncertainty else None
     )
-    pairs, _ = associate_landmarks(g.means, g.covs, g.signatures, means_f, covs_f,
-                                   follower.signatures, config.association)
+    if config.match_ids:
+        pairs = _same_id_pairs(global_map, follower)
+    else:
+        pairs, _ = associate_landmarks(g.means, g.covs, g.signatures, means_f, covs_f,
+                                       follower.signatures, config.association)
     means = g.means.copy()
     covs = g.covs.copy()
     sigs = g.signatures.copy()
@@ -205,6 +213,16 @@ def merge_into(
     )
     sources.extend({rid: int(i)} for i in follower.ids[new])
     return GlobalMap(map=merged, sources=tuple(sources), leader_id=global_map.leader_id)
+
+
+def _same_id_pairs(global_map: GlobalMap, follower: LandmarkMap) -> IntArray:
+    """``(K, 2)`` (global index, follower index) of the landmarks sharing a local id."""
+    index: dict[int, int] = {}
+    for gi, src in enumerate(global_map.sources):
+        for local in src.values():
+            index.setdefault(int(local), gi)
+    pairs = [(index[int(i)], j) for j, i in enumerate(follower.ids.tolist()) if int(i) in index]
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
 
 @dataclass(frozen=True, eq=False)

@@ -259,7 +259,8 @@ class LeaderNode:
             self.accepted = int(st.get("accepted", 0))
             self.rejected.update({str(k): int(v) for k, v in st.get("rejected", {}).items()})
             merger = MapMerger(LandmarkMap.empty(self.leader),
-                               merge_config(self.scenario.config.team))
+                               merge_config(self.scenario.config.team,
+                                            self.scenario.config.filter.association == "known"))
             for rid, e in sorted(st["entries"].items(), key=lambda kv: int(kv[0])):
                 m = map_from_dict(e["map"], str(path))
                 merger.update_follower(m, e["T"], e["cov_T"])
@@ -336,7 +337,8 @@ class LeaderNode:
         final = self.result.robot_map(self.leader)
         with self._lock:
             if self.merger is None:
-                self.merger = MapMerger(final, merge_config(self.scenario.config.team))
+                self.merger = MapMerger(final, merge_config(self.scenario.config.team,
+                                            self.scenario.config.filter.association == "known"))
             self.result.global_map = self.merger.update_leader(final)
             self._persist()
 

@@ -16,7 +16,9 @@ The algorithm follows Montemerlo's FastSLAM 2.0 as Tim Bailey implements it
 
 Data association is known (observations carry landmark ids) or unknown: per particle, nearest
 neighbour by normalised innovation squared, accepted below ``gate_reject`` and a new landmark
-above ``gate_augment`` (between the two the observation is ignored). Under unknown association
+above ``gate_augment`` (between the two the observation is ignored). Under known association a
+re-observation is still chi-square gated (:meth:`FastSlam2._gate_known`), so an outlier of a
+known id is dropped instead of pulling the pose and the landmark. Under unknown association
 an observation that a particle explains by a new landmark (or ignores) contributes the constant
 likelihood ``p0`` of an innovation at the ``gate_augment`` boundary.
 
@@ -379,6 +381,8 @@ class FastSlam2:
         loop_closure_radius_m, signature_gate: signature loop closure of unknown association
             (see :meth:`_signature_loop_closure`; radius 0 disables it); 13.82 is the 99.9 %
             quantile of a chi-square with 2 degrees of freedom.
+        known_gate_probability: chi-square(2) probability of the gate on known-id
+            re-observations (:meth:`_gate_known`); 1 disables it.
         weighting: ``"sampled"`` (Bailey's ``fastslam2_sim``): ``w *= p(z | x_s) p(x_s) / q(x_s)``
             at the sampled pose; ``"marginal"`` (Montemerlo's FastSLAM 2.0): ``w *=`` the
             re-observations' likelihood with the pose marginalised under its prediction,
@@ -398,11 +402,14 @@ class FastSlam2:
     weighting: str = "sampled"
     loop_closure_radius_m: float = 15.0
     signature_gate: float = 13.82
+    known_gate_probability: float = 0.999
     particles: ParticleSet = field(init=False)
     _slot_of_id: dict[int, int] = field(init=False, default_factory=dict)
     _next_tag: int = field(init=False, default=0)
     _log_p0: float = field(init=False, default=0.0)
     n_resamples: int = field(init=False, default=0)
+    #: known-id re-observations rejected by :meth:`_gate_known`
+    n_gated: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         if self.weighting not in ("sampled", "marginal"):
@@ -411,6 +418,9 @@ class FastSlam2:
             raise InputError(f"association must be 'known' or 'unknown', got {self.association!r}")
         if self.n_particles < 1:
             raise InputError(f"n_particles must be >= 1, got {self.n_particles}")
+        if not 0.0 < self.known_gate_probability <= 1.0:
+            raise InputError(f"known_gate_probability must be in (0, 1], got "
+                             f"{self.known_gate_probability}")
         R = np.asarray(self.noise.range_bearing_cov, dtype=float)
         Q = np.asarray(self.noise.motion_cov, dtype=float)
         if R.shape != (2, 2) or Q.shape != (2, 2):
@@ -528,6 +538,7 @@ class FastSlam2:
                 dup = np.ones(K, bool)
                 dup[first] = False
                 row[dup] = IGNORE
+            self._gate_known(row, z)
             return np.broadcast_to(row, (M, K))
         A = np.full((M, K), NEW, np.int64)
         C = int(ps.n_lm.max())
@@ -562,6 +573,38 @@ class FastSlam2:
                     A[lose2, k2] = IGNORE
                     A[lose1, k1] = IGNORE
         return A
+
+    def _gate_known(self, row: IntArray, z: FloatArray) -> None:
+        """Chi-square gate of known-id re-observations (in place on ``row``, ``(K,)`` slots).
+
+        Each particle's normalised innovation squared ``v^T S^-1 v`` with
+        ``S = H_x P_v H_x^T + H_m P H_m^T + range_bearing_cov`` is compared with the
+        chi-square(2) quantile ``-2 ln(1 - known_gate_probability)``; an observation that lies
+        outside the gate for more than half of the weight is marked ``IGNORE`` in every particle
+        (known association keeps one matching for all particles). First sightings of an id
+        cannot be gated: there is nothing to predict them from.
+        """
+        if self.known_gate_probability >= 1.0:
+            return
+        cols = np.flatnonzero(row >= 0)
+        if cols.size == 0:
+            return
+        ps = self.particles
+        slots = row[cols]
+        zhat, Hx, Hm = _obs_jacobians(ps.pose[:, None, :], ps.lm_mean[:, slots])
+        S = Hm @ ps.lm_cov[:, slots] @ np.swapaxes(Hm, -1, -2)
+        S += Hx @ ps.pose_cov[:, None] @ np.swapaxes(Hx, -1, -2)
+        S += self.noise.range_bearing_cov
+        Sinv, _ = _inv2(S)
+        v = z[None, cols] - zhat
+        v[..., 1] = _wrap(v[..., 1])
+        nis = np.einsum("mki,mkij,mkj->mk", v, Sinv, v)
+        gate = -2.0 * math.log1p(-self.known_gate_probability)
+        inside = ps.weights @ (nis < gate).astype(float)
+        rejected = cols[inside < 0.5]
+        if rejected.size:
+            row[rejected] = IGNORE
+            self.n_gated += int(rejected.size)
 
     def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
                                 mu: FloatArray, exists: NDArray[np.bool_],

@@ -69,6 +69,7 @@ def make_filter(cfg: FilterConfig, vehicle: VehicleConfig, sensor: SensorConfig,
         gate_augment=cfg.gate_augment,
         loop_closure_radius_m=cfg.loop_closure_radius_m,
         signature_gate=cfg.signature_gate,
+        known_gate_probability=cfg.known_gate_probability,
     )
 
 

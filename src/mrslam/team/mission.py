@@ -68,12 +68,15 @@ def selection_config(team: TeamConfig) -> SelectionConfig:
     )
 
 
-def merge_config(team: TeamConfig) -> MergeConfig:
+def merge_config(team: TeamConfig, known_ids: bool = False) -> MergeConfig:
+    """The merging settings of a ``[team]`` table; ``known_ids`` (known association) fuses
+    same-id landmarks whatever their distance."""
     return MergeConfig(
         association=AssociationConfig(gate=team.merge_gate,
                                       distance_threshold_m=team.merge_distance_m,
                                       signature_threshold_m=team.merge_signature_threshold_m),
         inflate_transform_uncertainty=team.inflate_transform_uncertainty,
+        match_ids=known_ids,
     )
 
 
@@ -365,7 +368,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     # the final global map: the leader's final map with every follower's latest contribution
     final_leader = result.robot_map(leader)
     if merger is None:
-        merger = MapMerger(final_leader, merge_config(cfg.team))
+        merger = MapMerger(final_leader, merge_config(cfg.team, cfg.filter.association == "known"))
     result.global_map = merger.update_leader(final_leader)
     result.wall_s = time.perf_counter() - t0
     return result
@@ -485,7 +488,7 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
                       + ("" if first.success else f"; it failed ({first.reason}), used "
                          f"{second.method}"))
     if merger is None:
-        merger = MapMerger(leader_map, merge_config(cfg.team))
+        merger = MapMerger(leader_map, merge_config(cfg.team, cfg.filter.association == "known"))
     gm = merger.update_leader(leader_map)
     newest = result._entry_rendezvous.get(follower, -1)
     if res.success and msg.rendezvous >= newest:
