@@ -21,18 +21,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.align import (
-    AlignmentResult,
     AssociationConfig,
     OverlapConfig,
     RansacConfig,
     Rendezvous,
     RendezvousObservation,
     SelectionConfig,
-    align_maps,
-    fuse_alignments,
     overlap_true,
-    ransac_align,
-    rendezvous_transform,
 )
 from mrslam.config import ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
@@ -47,6 +42,7 @@ from mrslam.sim.scenario import (
     simulate,
 )
 from mrslam.slam import FastSlam2, RobotRunner, make_filter
+from mrslam.team.leader import Leader, alternative, matrix
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +120,8 @@ class RendezvousRecord:
     global_map: GlobalMap
     message: FollowerMessage
     leader_map: LandmarkMap
+    accepted: bool = True
+    check: str = ""
 
     @property
     def leader_map_size(self) -> int:
@@ -136,7 +134,7 @@ class RendezvousRecord:
     @property
     def T_matrix(self) -> list[list[float]]:
         """The transform as the homogeneous 3x3 matrix the paper prints (eq. 1)."""
-        return _matrix(self.T)
+        return matrix(self.T)
 
     @property
     def error(self) -> FloatArray:
@@ -156,8 +154,10 @@ class RendezvousRecord:
             "method": self.method,
             "reason": self.reason,
             "success": self.success,
+            "accepted": self.accepted,
+            "check": self.check,
             "T_leader_follower": self.T.tolist(),
-            "T_matrix": _matrix(self.T),
+            "T_matrix": matrix(self.T),
             "cov_T": self.cov.tolist(),
             "T_true": self.T_true.tolist(),
             "error_abs": self.error.tolist(),
@@ -166,21 +166,6 @@ class RendezvousRecord:
             "leader_map_landmarks": self.leader_map_size,
             "follower_map_landmarks": self.follower_map_size,
         }
-
-
-def _matrix(T: FloatArray) -> list[list[float]]:
-    c, s = float(np.cos(T[2])), float(np.sin(T[2]))
-    return [[c, -s, float(T[0])], [s, c, float(T[1])], [0.0, 0.0, 1.0]]
-
-
-def _alternative(res: AlignmentResult | None, T_true: FloatArray) -> dict[str, object]:
-    if res is None:
-        return {"success": False, "reason": "not available"}
-    out: dict[str, object] = {"success": bool(res.success), "reason": res.reason}
-    if res.success:
-        out["T"] = np.asarray(res.T).tolist()
-        out["error_abs"] = transform_error(res.T, T_true).tolist()
-    return out
 
 
 @dataclass(eq=False)
@@ -221,6 +206,7 @@ class MissionResult:
             out[i] = self.true_ids(rid, np.array([local]))[0]
         return out
 
+    leader: Leader | None = None
     _scan_ids: dict[int, NDArray[np.int64]] = field(default_factory=dict)
     _entry_rendezvous: dict[int, int] = field(default_factory=dict)
 
@@ -368,7 +354,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     # the final global map: the leader's final map with every follower's latest contribution
     final_leader = result.robot_map(leader)
     if merger is None:
-        merger = MapMerger(final_leader, merge_config(cfg.team, cfg.filter.association == "known"))
+        merger = MapMerger(final_leader, merge_config(cfg.team, _known(cfg)))
     result.global_map = merger.update_leader(final_leader)
     result.wall_s = time.perf_counter() - t0
     return result
@@ -438,13 +424,14 @@ def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
 
 def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: LeaderSnapshot,
                        msg: FollowerMessage, sel_cfg: SelectionConfig) -> MapMerger:
-    """Align a follower's message against the leader's snapshot, merge and record it.
+    """Align a follower's message against the leader's snapshot, check, merge and record it
+    (:meth:`mrslam.team.leader.Leader.receive`).
 
     The merger keeps, per follower, the contribution of its latest rendezvous (by the
     follower's rendezvous counter), so reordered messages cannot replace newer evidence.
     """
     cfg = result.scenario.config
-    leader = result.leader_id
+    leader_id = result.leader_id
     follower = msg.robot_id
     step = snap.step
     dt = cfg.sim.dt_control_s
@@ -458,54 +445,39 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
         sigma_range_other_self_m=s.sigma_range_m, sigma_bearing_other_self_rad=s.sigma_bearing_rad,
     )
     leader_map = snap.leader_map
-    T_true = result.sim.T_true(leader, follower)
+    T_true = result.sim.T_true(leader_id, follower)
     rv = Rendezvous(pose_self=snap.pose, pose_other=msg.pose, observation=obs,
                     pose_self_cov=snap.pose_cov, pose_other_cov=msg.pose_cov)
     index = len(result.rendezvous)
-    if len(leader_map) == 0 or len(msg.map) == 0:
-        res = rendezvous_transform(rv)
-        decision, method, overlap = "inter_robot", "inter_robot", 0
-        reason = "an empty map: map alignment using inter-robot observations"
-        alternatives = {"inter_robot": _alternative(res, T_true)}
-    else:
-        sel = align_maps(leader_map, msg.map, rv, sel_cfg)
-        res, decision, method, overlap, reason = (sel.result, sel.decision, sel.method,
-                                                  sel.overlap, sel.reason)
-        ransac = ransac_align(leader_map, msg.map, sel_cfg.ransac)
-        inter = rendezvous_transform(rv)
-        fused = fuse_alignments(leader_map, msg.map, inter, ransac if ransac.success else None,
-                                sel_cfg.fusion)
-        alternatives = {"data_association": _alternative(ransac, T_true),
-                        "inter_robot": _alternative(inter, T_true),
-                        "fused": _alternative(fused, T_true)}
-        forced = cfg.team.strategy
-        if forced in ("data_association", "inter_robot"):
-            # one method alone, whatever the overlap (for comparisons)
-            first, second = (ransac, inter) if forced == "data_association" else (inter, ransac)
-            res = first if first.success else second
-            method = str(res.method)
-            reason = (f"overlap {overlap}: {forced.replace('_', ' ')} only (team.strategy)"
-                      + ("" if first.success else f"; it failed ({first.reason}), used "
-                         f"{second.method}"))
-    if merger is None:
-        merger = MapMerger(leader_map, merge_config(cfg.team, cfg.filter.association == "known"))
-    gm = merger.update_leader(leader_map)
+    lead = result.leader
+    if lead is None:
+        lead = result.leader = Leader(sel_cfg, merge_config(cfg.team, _known(cfg)),
+                                      known_ids=_known(cfg), strategy=cfg.team.strategy)
+    if merger is not None:
+        lead.merger = merger
     newest = result._entry_rendezvous.get(follower, -1)
-    if res.success and msg.rendezvous >= newest:
-        gm = merger.update_follower(msg.map, res.T, res.cov)
-        result.transforms[follower] = np.asarray(res.T, dtype=float)
+    arr = lead.receive(leader_map, msg.map, rv, merge=msg.rendezvous >= newest)
+    if arr.accepted and msg.rendezvous >= newest:
+        result.transforms[follower] = np.asarray(arr.result.T, dtype=float)
         result._entry_rendezvous[follower] = msg.rendezvous
-    log.info("rendezvous %d at %.1f s, robot %d -> %d: overlap %d, %s; T = %s",
-             index + 1, step * dt, follower, leader, overlap, reason,
-             np.round(np.asarray(res.T), 4).tolist() if res.success else "none")
-    tids_l = result.true_ids(leader, leader_map.ids)
+    alternatives = {k: alternative(v, T_true) for k, v in arr.methods.items()
+                    if v is not None or k == "inter_robot"}
+    log.info("rendezvous %d at %.1f s, robot %d -> %d: overlap %d, %s; %s", index + 1, step * dt,
+             follower, leader_id, arr.overlap, arr.reason, arr.verdict.reason)
+    tids_l = result.true_ids(leader_id, leader_map.ids)
     tids_f = result.true_ids(follower, msg.map.ids)
+    res = arr.result
     result.rendezvous.append(RendezvousRecord(
-        index=index, time_s=step * dt, step=step, follower_id=follower, overlap=int(overlap),
-        overlap_true=overlap_true(tids_l, tids_f), decision=decision, method=method,
-        reason=reason, success=bool(res.success),
+        index=index, time_s=step * dt, step=step, follower_id=follower, overlap=arr.overlap,
+        overlap_true=overlap_true(tids_l, tids_f), decision=arr.decision, method=arr.method,
+        reason=arr.reason, success=bool(res.success),
         T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
         cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
-        T_true=T_true, alternatives=alternatives, global_map=gm, message=msg,
-        leader_map=leader_map))
-    return merger
+        T_true=T_true, alternatives=alternatives, global_map=arr.global_map, message=msg,
+        leader_map=leader_map, accepted=arr.accepted, check=arr.verdict.reason))
+    assert lead.merger is not None
+    return lead.merger
+
+
+def _known(cfg: ScenarioConfig) -> bool:
+    return cfg.filter.association == "known"

@@ -1,0 +1,223 @@
+"""The leader's side of the mission, shared by every source (simulator, dataset, network).
+
+Whenever a follower's map arrives (at an encounter, with the robots' poses and mutual
+measurements, or periodically without them) the leader
+
+1. gates the robot-robot measurement, if any, against the current estimates
+   (:func:`mrslam.align.verify.gate_robot_measurement`): a rejected one is not used;
+2. aligns the follower's map with the Fig. 3 selector (:func:`mrslam.align.align_maps`) and
+   computes the other methods as alternatives;
+3. checks the chosen transform before merging it (:func:`mrslam.align.verify.verify_transform`):
+   support residuals, agreement with the other method, consistency with the pair's earlier
+   transform; a refused transform is recorded with its reason;
+4. rebuilds the global map from its own latest map and every follower's latest map under its
+   accepted transform (:class:`mrslam.merge.MapMerger`), so a later, better transform replaces
+   an earlier one and nothing is counted twice.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mrslam.align import (
+    AlignmentResult,
+    RansacConfig,
+    Rendezvous,
+    SelectionConfig,
+    align_maps,
+    fuse_alignments,
+    ransac_align,
+    rendezvous_transform,
+)
+from mrslam.align.verify import (
+    Verdict,
+    VerifyConfig,
+    gate_robot_measurement,
+    shared_by_id,
+    verify_transform,
+)
+from mrslam.geometry import as_matrix, transform_error
+from mrslam.maps import LandmarkMap
+from mrslam.merge import GlobalMap, MapMerger, MergeConfig
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+
+def matrix(T: FloatArray) -> list[list[float]]:
+    """The transform as the homogeneous 3x3 matrix the paper prints (eq. 1)."""
+    return [[float(v) for v in row] for row in as_matrix(T)]
+
+
+def alternative(res: AlignmentResult | None, T_true: FloatArray | None) -> dict[str, object]:
+    """One method's outcome for the record (its error when the truth is known)."""
+    if res is None:
+        return {"success": False, "reason": "not available"}
+    out: dict[str, object] = {"success": bool(res.success), "reason": res.reason}
+    if res.success:
+        out["T"] = np.asarray(res.T).tolist()
+        if T_true is not None:
+            out["error_abs"] = transform_error(res.T, T_true).tolist()
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Arrival:
+    """What the leader did with one follower map.
+
+    Attributes:
+        follower_id: the follower.
+        decision, method, overlap, reason: the selector's choice and account.
+        result: the chosen alignment (``result.success``: a transform was found).
+        methods: every method's result by name (data association, inter-robot, fused, extras).
+        verdict: the check of ``result`` (``verdict.accepted``: merged).
+        robot_gate: the robot-robot measurement gate's account ("" without a measurement).
+        global_map: the global map after this arrival.
+        T, cov: the follower's transform now in use (the accepted one; NaN if none yet).
+    """
+
+    follower_id: int
+    decision: str
+    method: str
+    overlap: int
+    reason: str
+    result: AlignmentResult
+    methods: dict[str, AlignmentResult | None]
+    verdict: Verdict
+    robot_gate: str
+    global_map: GlobalMap
+    T: FloatArray
+    cov: FloatArray
+
+    @property
+    def success(self) -> bool:
+        return bool(self.result.success)
+
+    @property
+    def accepted(self) -> bool:
+        return bool(self.verdict.accepted)
+
+
+@dataclass(eq=False)
+class Leader:
+    """The leader's merging state.
+
+    Args:
+        selection: Fig. 3 selector settings.
+        merge: merging settings (``match_ids`` with known association).
+        verify: the transform checks.
+        known_ids: landmark ids are true ids (shared landmarks are same-id pairs; else RANSAC's
+            supports are checked).
+        strategy: ``team.strategy``; ``"data_association"`` or ``"inter_robot"`` force one method.
+        extra_ransac: further RANSAC settings recorded as alternatives, by name.
+    """
+
+    selection: SelectionConfig
+    merge: MergeConfig
+    verify: VerifyConfig = field(default_factory=VerifyConfig)
+    known_ids: bool = False
+    strategy: str = "paper"
+    extra_ransac: dict[str, RansacConfig] = field(default_factory=dict)
+    merger: MapMerger | None = None
+    accepted: dict[int, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
+
+    def previous(self, follower_id: int) -> tuple[FloatArray, FloatArray] | None:
+        """The follower's accepted ``(T, cov)``: from this leader, or from a merger it was given
+        (restored state) that holds the follower."""
+        if follower_id in self.accepted:
+            return self.accepted[follower_id]
+        if self.merger is not None and follower_id in self.merger.followers:
+            e = self.merger.followers[follower_id]
+            cov = np.full((3, 3), np.nan) if e.cov_T is None else e.cov_T
+            return np.asarray(e.T_leader_follower, dtype=float), np.asarray(cov, dtype=float)
+        return None
+
+    def _pairs(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
+               res: AlignmentResult) -> NDArray[np.int64]:
+        if self.known_ids:
+            return shared_by_id(leader_map, follower_map)
+        return np.asarray(res.supports, dtype=np.int64).reshape(-1, 2)
+
+    def receive(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
+                rv: Rendezvous | None = None, merge: bool = True) -> Arrival:
+        """Process one follower map (with the encounter's measurements ``rv``, if any).
+
+        ``merge=False`` aligns and records but leaves the follower's contribution as it was
+        (a message older than the one already merged).
+        """
+        f = follower_map.robot_id
+        prev = self.previous(f)
+        gate = ""
+        if rv is not None:
+            ok, gate = gate_robot_measurement(
+                rv, None if prev is None else prev[0], None if prev is None else prev[1],
+                self.verify.robot_gate_probability)
+            if not ok:
+                log.warning("robot %d -> %d: %s", f, leader_map.robot_id, gate)
+                rv = None
+        inter = None if rv is None else rendezvous_transform(rv)
+        methods: dict[str, AlignmentResult | None] = {"inter_robot": inter}
+        if len(leader_map) == 0 or len(follower_map) == 0:
+            res = inter if inter is not None else AlignmentResult.failure(
+                "inter_robot", "an empty map and no usable robot-robot measurement")
+            decision, method, overlap = "inter_robot", "inter_robot", 0
+            reason = "an empty map: map alignment using inter-robot observations"
+        else:
+            sel = align_maps(leader_map, follower_map, rv, self.selection)
+            res, decision, method, overlap, reason = (sel.result, sel.decision, str(sel.method),
+                                                      sel.overlap, sel.reason)
+            ransac = ransac_align(leader_map, follower_map, self.selection.ransac)
+            methods["data_association"] = ransac
+            methods["fused"] = (None if inter is None else fuse_alignments(
+                leader_map, follower_map, inter, ransac if ransac.success else None,
+                self.selection.fusion))
+            for name, rc in self.extra_ransac.items():
+                methods[name] = ransac_align(leader_map, follower_map, rc)
+            if self.strategy in ("data_association", "inter_robot"):
+                first, second = ((ransac, inter) if self.strategy == "data_association"
+                                 else (inter, ransac))
+                if first is not None and first.success:
+                    res = first
+                elif second is not None:
+                    res = second
+                method = str(res.method)
+                reason = (f"overlap {overlap}: {self.strategy.replace('_', ' ')} only "
+                          "(team.strategy)" + ("" if first is not None and first.success else
+                                               f"; it failed, used {res.method}"))
+        if gate and rv is None:
+            reason = f"{gate}; {reason}"
+        others = {k: v for k, v in methods.items() if k in ("data_association", "inter_robot")}
+        verdict = verify_transform(leader_map, follower_map, res,
+                                   self._pairs(leader_map, follower_map, res), others, prev,
+                                   self.verify)
+        if self.merger is None:
+            self.merger = MapMerger(leader_map, self.merge)
+        gm = self.merger.update_leader(leader_map)
+        if merge:
+            if verdict.accepted:
+                self.accepted[f] = (np.asarray(res.T, dtype=float),
+                                    np.asarray(res.cov, dtype=float))
+            now = self.previous(f)
+            if now is not None:
+                gm = self.merger.update_follower(
+                    follower_map, now[0], now[1] if np.all(np.isfinite(now[1])) else None)
+        T, cov = self.previous(f) or (np.full(3, np.nan), np.full((3, 3), np.nan))
+        log.info("robot %d -> %d: overlap %d, %s; %s", f, leader_map.robot_id, overlap, reason,
+                 verdict.reason)
+        return Arrival(follower_id=f, decision=decision, method=method, overlap=int(overlap),
+                       reason=reason, result=res, methods=methods, verdict=verdict,
+                       robot_gate=gate, global_map=gm, T=T, cov=cov)
+
+    def finish(self, leader_map: LandmarkMap) -> GlobalMap:
+        """The final global map: the leader's final map with every accepted contribution."""
+        if self.merger is None:
+            self.merger = MapMerger(leader_map, self.merge)
+        return self.merger.update_leader(leader_map)
+
+
+__all__ = ["Arrival", "Leader", "alternative", "matrix"]
