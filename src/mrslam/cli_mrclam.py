@@ -61,22 +61,39 @@ def mrclam(
     for rid, rm in m["robots"].items():  # type: ignore[attr-defined]
         mp = rm["map"]
         text = f"robot {rid}: {rm['scans']} scans, {mp['landmarks']} landmarks"
+        if "landmark_rmse_aligned_m" in mp:
+            text += f", map RMSE {mp['landmark_rmse_aligned_m']:.3f} m aligned"
         if "ate_rmse_m" in rm:
-            text += (f", ATE {rm['ate_rmse_m']:.2f} m (odometry {rm['odometry_ate_rmse_m']:.2f} m)"
-                     f", map RMSE {mp.get('landmark_rmse_m', float('nan')):.2f} m")
+            text += (f", ATE {rm['ate_rmse_m']:.2f} m (odometry {rm['odometry_ate_rmse_m']:.2f} m)")
         typer.echo(text)
+    first: set[int] = set()
     for e in run.encounters:
-        ev = e.encounter
-        typer.echo(f"encounter {e.index + 1} at {ev.time_s - run.dataset.start_s:.1f} s, robot "
-                   f"{ev.follower_id} -> {run.leader_id}: overlap {e.overlap}; map alignment "
+        new = e.accepted and e.follower_id not in first
+        if e.accepted:
+            first.add(e.follower_id)
+        if e.encounter is None and not new:
+            continue  # periodic map messages: only the first merge of a robot is shown
+        what = "encounter" if e.encounter is not None else "map message"
+        typer.echo(f"{what} {e.index + 1} at {e.time_s - run.dataset.start_s:.1f} s, robot "
+                   f"{e.follower_id} -> {run.leader_id}: overlap {e.overlap}; map alignment "
                    f"using {_METHOD_TEXT.get(e.method, e.method)}"
                    + ("" if e.error is None else
                       f"; error dx {e.error[0]:.2f} m, dy {e.error[1]:.2f} m, "
-                      f"dtheta {e.error[2]:.3f} rad"))
+                      f"dtheta {e.error[2]:.3f} rad")
+                   + ("" if e.accepted else f"; {e.check}"))
     gm = m["global_map"]
-    typer.echo(f"global map: {gm['landmarks']} landmarks, RMS error "  # type: ignore[index]
-               f"{gm.get('landmark_rmse_m', float('nan')):.3f} m vs truth; "  # type: ignore[attr-defined]
-               f"{run.wall_s:.1f} s for {run.recorded_s:.0f} s of data")
+    assert isinstance(gm, dict)
+    text = (f"global map: {gm['landmarks']} landmarks from robots "
+            f"{', '.join(str(r) for r in gm['robots_merged'])}, {gm['duplicates']} duplicates")
+    if "landmark_rmse_aligned_m" in gm:
+        text += (f", RMSE {gm['landmark_rmse_aligned_m']:.3f} m vs the surveyed landmarks after "
+                 f"an SE(2) fit (NEES {gm['landmark_nees_aligned']:.1f})")
+    else:
+        text += "; no landmark ground truth to score it"
+    typer.echo(text + f"; {run.wall_s:.1f} s for {run.recorded_s:.0f} s of data")
+    if not run.dataset.has_groundtruth:
+        typer.echo("trajectory error: needs robot ground truth (RobotN_Groundtruth.dat), "
+                   "which this dataset does not have")
     typer.echo(f"results in {out}/ (metrics.json, rendezvous.json, global_map.json, *.png)")
 
 

@@ -31,28 +31,30 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.align import (
-    AlignmentResult,
-    AssociationConfig,
-    OverlapConfig,
     RansacConfig,
     Rendezvous,
     RendezvousObservation,
-    SelectionConfig,
-    align_maps,
-    fuse_alignments,
     overlap_true,
-    ransac_align,
-    rendezvous_transform,
 )
+from mrslam.config import TeamConfig
 from mrslam.errors import DataError, InputError
 from mrslam.experiments.metrics import score_map
-from mrslam.geometry import between, compose, inverse, transform_error, transform_points
+from mrslam.geometry import (
+    between,
+    compose,
+    inverse,
+    transform_covariances,
+    transform_error,
+    transform_points,
+)
 from mrslam.io.mrclam import MrclamDataset, RobotData
 from mrslam.maps import LandmarkMap, combined_map
-from mrslam.merge import GlobalMap, MapMerger, MergeConfig
+from mrslam.merge import GlobalMap
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import FastSlam2, FilterNoise
 from mrslam.slam.fastslam2 import unicycle_increment
+from mrslam.team.leader import Leader, alternative, matrix
+from mrslam.team.mission import merge_config, selection_config
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +91,10 @@ class MrclamConfig:
         strategy: ``"paper"`` (Fig. 3 selector) or ``"fused"``.
         map_method: how each robot's particle maps are combined.
         weighting: FastSLAM 2.0 importance weights (``"sampled"`` or ``"marginal"``).
+        known_gate_probability: chi-square gate of known-id re-observations (1 disables it).
+        map_period_s: besides at encounters, every follower sends its map this often [s] and
+            the leader aligns it by data association when the maps overlap (0: only at
+            encounters).
     """
 
     robots: tuple[int, ...] = (1, 2, 3, 4, 5)
@@ -109,6 +115,8 @@ class MrclamConfig:
     strategy: Literal["paper", "fused"] = "paper"
     map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
     weighting: Literal["sampled", "marginal"] = "sampled"
+    known_gate_probability: float = 0.999
+    map_period_s: float = 30.0
 
     def __post_init__(self) -> None:
         if not self.robots:
@@ -131,6 +139,11 @@ class MrclamConfig:
                 raise InputError(f"{name}: must be positive, got {v}")
         if not self.encounter_gap_s >= 0:
             raise InputError(f"encounter_gap_s: must be >= 0, got {self.encounter_gap_s}")
+        if not 0.0 < self.known_gate_probability <= 1.0:
+            raise InputError(f"known_gate_probability: must be in (0, 1], got "
+                             f"{self.known_gate_probability}")
+        if not (self.map_period_s >= 0 and math.isfinite(self.map_period_s)):
+            raise InputError(f"map_period_s: must be >= 0 seconds, got {self.map_period_s}")
         if self.strategy not in ("paper", "fused"):
             raise InputError(f"strategy: 'paper' or 'fused', got {self.strategy!r}")
 
@@ -147,28 +160,23 @@ class MrclamConfig:
         d["robots"] = list(self.robots)
         return d
 
+    @property
+    def team(self) -> TeamConfig:
+        """The mission's alignment and merging settings. The landmark ids are the signatures
+        ``(id, 0)``: the signature overlap is the number of shared ids, RANSAC's candidates are
+        the same-id pairs, and same-id landmarks are fused (known association)."""
+        return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
+                          overlap_threshold=self.overlap_threshold,
+                          overlap_signature_threshold_m=0.5, signature_threshold_m=0.5,
+                          geometric_threshold=0.5, support_threshold_m=0.5, candidates="min",
+                          merge_gate="euclidean", merge_distance_m=1.0,
+                          merge_signature_threshold_m=0.5)
 
-def selection_config(cfg: MrclamConfig) -> SelectionConfig:
-    """Alignment settings with the landmark ids as signatures ``(id, 0)``: the signature
-    overlap is the number of shared ids and RANSAC's candidates are same-id pairs."""
-    return SelectionConfig(
-        overlap_threshold=cfg.overlap_threshold,
-        strategy=cfg.strategy,
-        overlap=OverlapConfig(signature_threshold_m=0.5),
-        ransac=RansacConfig(signature_threshold_m=0.5, candidates="min",
-                            geometric_threshold=0.5, support_threshold_m=0.5),
-    )
 
 
 #: geometry-only RANSAC (every landmark pair a candidate), recorded as an alternative
 GEOMETRIC_RANSAC = RansacConfig(signature_threshold_m=1e6, candidates="within",
                                 geometric_threshold=0.3, support_threshold_m=0.3)
-
-
-def merge_config() -> MergeConfig:
-    """Duplicates are same-id landmarks (signature ``(id, 0)``) within 1 m after alignment."""
-    return MergeConfig(association=AssociationConfig(gate="euclidean", distance_threshold_m=1.0,
-                                                     signature_threshold_m=0.5))
 
 
 # ---------------------------------------------------------------------- odometry and truth
@@ -478,28 +486,21 @@ class RobotRun:
     wall_s: float
 
 
-def _alternative(res: AlignmentResult | None, T_true: FloatArray | None) -> dict[str, object]:
-    if res is None:
-        return {"success": False, "reason": "not available"}
-    out: dict[str, object] = {"success": bool(res.success), "reason": res.reason}
-    if res.success:
-        out["T"] = np.asarray(res.T).tolist()
-        if T_true is not None:
-            out["error_abs"] = transform_error(res.T, T_true).tolist()
-    return out
-
-
-def _matrix(T: FloatArray) -> list[list[float]]:
-    c, s = float(np.cos(T[2])), float(np.sin(T[2]))
-    return [[c, -s, float(T[0])], [s, c, float(T[1])], [0.0, 0.0, 1.0]]
-
-
 @dataclass(frozen=True, eq=False)
 class EncounterRecord:
-    """One encounter as the leader processed it (the record of ``mrslam run``'s rendezvous)."""
+    """One follower map the leader processed (the record of ``mrslam run``'s rendezvous): at an
+    encounter (with the mutual measurements) or a periodic one (``encounter`` None).
+
+    Attributes:
+        time_s: when the map arrived [s, epoch].
+        accepted: whether the transform passed the check and was merged; ``check`` says why.
+        robot_gate: the robot-robot measurement gate's account ("" at periodic arrivals).
+    """
 
     index: int
-    encounter: Encounter
+    time_s: float
+    follower_id: int
+    encounter: Encounter | None
     leader_id: int
     overlap: int
     overlap_true: int
@@ -507,6 +508,9 @@ class EncounterRecord:
     method: str
     reason: str
     success: bool
+    accepted: bool
+    check: str
+    robot_gate: str
     T: FloatArray
     cov: FloatArray
     T_true: FloatArray | None
@@ -517,8 +521,12 @@ class EncounterRecord:
     t_start_s: float
 
     @property
+    def kind(self) -> str:
+        return "periodic" if self.encounter is None else "encounter"
+
+    @property
     def error(self) -> FloatArray | None:
-        """``(|dx|, |dy|, |dtheta|)`` of the transform used (None without truth)."""
+        """``(|dx|, |dy|, |dtheta|)`` of the transform found (None without truth)."""
         if self.T_true is None or not self.success:
             return None
         return transform_error(self.T, self.T_true)
@@ -526,23 +534,32 @@ class EncounterRecord:
     def to_dict(self) -> dict[str, object]:
         e = self.encounter
         err = self.error
-        return {
+        out: dict[str, object] = {
             "index": self.index,
-            "time_s": e.time_s - self.t_start_s,
+            "kind": self.kind,
+            "time_s": self.time_s - self.t_start_s,
             "leader_id": self.leader_id,
-            "follower_id": e.follower_id,
-            "t_leader_measurement_s": e.t_leader_s - self.t_start_s,
-            "t_follower_measurement_s": e.t_follower_s - self.t_start_s,
-            "z_leader_follower": list(e.z_leader_follower),
-            "z_follower_leader": list(e.z_follower_leader),
+            "follower_id": self.follower_id,
+        }
+        if e is not None:
+            out.update({
+                "t_leader_measurement_s": e.t_leader_s - self.t_start_s,
+                "t_follower_measurement_s": e.t_follower_s - self.t_start_s,
+                "z_leader_follower": list(e.z_leader_follower),
+                "z_follower_leader": list(e.z_follower_leader),
+                "robot_gate": self.robot_gate,
+            })
+        out.update({
             "overlap": self.overlap,
             "overlap_true": self.overlap_true,
             "decision": self.decision,
             "method": self.method,
             "reason": self.reason,
             "success": self.success,
+            "accepted": self.accepted,
+            "check": self.check,
             "T_leader_follower": self.T.tolist(),
-            "T_matrix": _matrix(self.T) if self.success else None,
+            "T_matrix": matrix(self.T) if self.success else None,
             "cov_T": self.cov.tolist(),
             "T_true": None if self.T_true is None else self.T_true.tolist(),
             "error_abs": None if err is None else err.tolist(),
@@ -550,7 +567,8 @@ class EncounterRecord:
             "global_map_landmarks": len(self.global_map),
             "leader_map_landmarks": self.leader_map_landmarks,
             "follower_map_landmarks": self.follower_map_landmarks,
-        }
+        })
+        return out
 
 
 @dataclass(eq=False)
@@ -584,50 +602,67 @@ class MrclamRun:
         b = self.robots[follower_id].start_pose_world
         return None if a is None or b is None else between(a, b)
 
-    def map_error(self, m: LandmarkMap, robot_id: int) -> dict[str, float | int]:
-        """Landmark RMS error [m] of a map (ids = subjects) in ``robot_id``'s frame."""
+    def aligned_map_score(self, means: FloatArray, covs: FloatArray, subjects: IntArray
+                          ) -> dict[str, float | int]:
+        """Landmarks ``(N, 2)`` with covariances ``(N, 2, 2)`` and subjects ``(N,)`` scored
+        against Landmark_Groundtruth after the best SE(2) fit onto the surveyed positions
+        (:func:`umeyama_se2`): needs no robot ground truth. NEES uses the covariances rotated
+        by the fit."""
+        ds = self.dataset
+        out: dict[str, float | int] = {}
+        if ds.landmark_ids.size == 0 or subjects.size == 0:
+            return out
+        xy_all = ds.landmark_position(subjects)
+        known = np.all(np.isfinite(xy_all), axis=1)
+        out["without_truth"] = int(np.sum(~known))
+        if known.sum() < 2:
+            return out
+        xy = xy_all[known]
+        T = umeyama_se2(means[known], xy)
+        d = transform_points(T, means[known]) - xy
+        C = transform_covariances(T, covs[known])
+        nees = np.einsum("ni,ni->n", d, np.linalg.solve(C, d[..., None])[..., 0])
+        out.update({"landmark_rmse_aligned_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
+                    "landmark_nees_aligned": float(np.mean(nees)),
+                    "true_landmarks_mapped": int(np.unique(subjects[known]).size)})
+        return out
+
+    def map_error(self, m: LandmarkMap, robot_id: int,
+                  subjects: IntArray | None = None) -> dict[str, float | int]:
+        """Landmark errors [m] of a map (``subjects``: each landmark's subject, by default its
+        id): after an SE(2) fit always, and in ``robot_id``'s frame when its true start pose is
+        known."""
+        tid_s = m.ids if subjects is None else subjects
+        out: dict[str, float | int] = {"landmarks": len(m),
+                                       **self.aligned_map_score(m.means, m.covs, tid_s)}
         truth = self.true_landmarks_in_frame(robot_id)
         if truth is None or len(m) == 0:
-            return {"landmarks": len(m)}
+            return out
         ids, xy = truth
-        lut = np.full(int(max(ids.max(), m.ids.max())) + 1, -1, np.int64)
+        lut = np.full(int(max(ids.max(), tid_s.max())) + 1, -1, np.int64)
         lut[ids] = np.arange(ids.size)
-        tid = lut[m.ids]
+        tid = lut[tid_s]
         known = tid >= 0
-        sub = m.subset(known)
-        s = score_map(sub, tid[known], xy, tid[known])
-        out: dict[str, float | int] = {}
-        rr = self.robots.get(robot_id)
-        if rr is not None and rr.true_pose is not None:
-            _, T = absolute_trajectory_error(rr.est_pose, rr.true_pose)
-            if np.all(np.isfinite(T)):
-                d = transform_points(T, sub.means) - xy[tid[known]]
-                out["landmark_rmse_aligned_m"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
-        return {**out, "landmarks": len(m), "landmark_rmse_m": s.rmse_m,
-                "landmark_rmse_x_m": s.rmse_x_m, "landmark_rmse_y_m": s.rmse_y_m,
-                "landmark_nees_mean": s.nees_mean, "without_truth": int(np.sum(~known))}
+        if not known.any():
+            return out
+        s = score_map(m.subset(known), tid[known], xy, tid[known])
+        return {**out, "landmark_rmse_m": s.rmse_m, "landmark_rmse_x_m": s.rmse_x_m,
+                "landmark_rmse_y_m": s.rmse_y_m, "landmark_nees_mean": s.nees_mean}
 
-    def global_map_error(self) -> dict[str, float | int]:
-        """RMS error of the global map's landmarks vs Landmark_Groundtruth, leader's frame."""
+    def global_map_error(self) -> dict[str, object]:
+        """The global map against Landmark_Groundtruth: duplicates (same-id entries), which
+        robots it holds, aligned RMSE and NEES, and the RMSE in the leader's frame when the
+        leader's true start pose is known."""
         gm = self.global_map
         # known association: a global landmark's local ids are its landmark subject
         tids = np.array([next(iter(sorted(s.items())))[1] for s in gm.sources], dtype=np.int64)
-        out: dict[str, float | int] = {"landmarks": len(gm)}
         kinds = gm.kinds()
-        out.update({"leader_only": kinds.count("leader_only"),
-                    "follower_only": kinds.count("follower_only"),
-                    "fused": kinds.count("fused"),
-                    "duplicates": int(tids.size - np.unique(tids).size)})
-        truth = self.true_landmarks_in_frame(self.leader_id)
-        if truth is None or len(gm) == 0:
-            return out
-        ids, xy = truth
-        lut = np.full(int(max(ids.max(), tids.max())) + 1, -1, np.int64)
-        lut[ids] = np.arange(ids.size)
-        ok = lut[tids] >= 0
-        d = gm.map.means[ok] - xy[lut[tids[ok]]]
-        out["landmark_rmse_m"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
-        out["true_landmarks_mapped"] = int(np.unique(tids[ok]).size)
+        out: dict[str, object] = {
+            "leader_only": kinds.count("leader_only"),
+            "follower_only": kinds.count("follower_only"), "fused": kinds.count("fused"),
+            "duplicates": int(tids.size - np.unique(tids).size),
+            "robots_merged": list(gm.robots)}
+        out.update(self.map_error(gm.map, self.leader_id, tids))
         return out
 
     def path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
@@ -677,8 +712,14 @@ class MrclamRun:
             "wall_s": self.wall_s,
             "speedup": self.recorded_s / self.wall_s if self.wall_s > 0 else float("nan"),
             "unknown_barcodes_dropped": self.dataset.n_unknown_barcodes,
-            "encounters": len(self.encounters),
+            "encounters": sum(1 for e in self.encounters if e.encounter is not None),
+            "map_messages": len(self.encounters),
+            "transforms_refused": sum(1 for e in self.encounters
+                                      if e.success and not e.accepted),
             "global_map": self.global_map_error(),
+            "trajectory_error": ("computed per robot (ate_rmse_m)" if self.dataset.has_groundtruth
+                                 else "needs robot ground truth (RobotN_Groundtruth.dat), "
+                                      "which this dataset does not have"),
             "robots": {str(r): self.robot_metrics(r) for r in self.robots},
             "transforms": {str(r): {"T": T.tolist(),
                                     "T_true": None if (Tt := self.T_true(r)) is None
@@ -752,7 +793,8 @@ def _prepare(data: RobotData, cfg: MrclamConfig, rng: np.random.Generator) -> _R
     scan_rows = [r for r, k in zip(scan_rows, keep, strict=True) if k]
     noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
                         wheelbase_m=1.0)
-    slam = FastSlam2(cfg.particles, noise, rng, association="known", weighting=cfg.weighting)
+    slam = FastSlam2(cfg.particles, noise, rng, association="known", weighting=cfg.weighting,
+                     known_gate_probability=cfg.known_gate_probability)
     T = times.size + 1
     est = np.zeros((T, 3))
     cov = np.zeros((T, 3, 3))
@@ -791,17 +833,25 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
              for r, rd in sub.robots.items()}
     encounters = find_encounters(sub.robots, cfg.leader_id, cfg.encounter_window_s,
                                  cfg.encounter_gap_s)
-    # one clock: (time, kind 0 = robot instant / 1 = encounter, robot or encounter index)
+    # one clock: (time, kind 0 = robot instant / 1 = encounter / 2 = periodic map message,
+    # robot or encounter index)
     clock = [(float(t), 0, r) for r, st in state.items() for t in st.times]
     clock += [(e.time_s, 1, i) for i, e in enumerate(encounters)]
+    if cfg.map_period_s > 0:
+        for r, rd in sub.robots.items():
+            if r != cfg.leader_id:
+                ticks = np.arange(rd.start_s + cfg.map_period_s, rd.end_s, cfg.map_period_s)
+                clock += [(float(t), 2, r) for t in ticks]
     clock.sort(key=lambda c: (c[0], c[1]))
     start_pose = {r: (None if rd.groundtruth is None
                       else interpolate_pose(rd.groundtruth, np.array([rd.start_s]))[0])
                   for r, rd in sub.robots.items()}
     start_pose = {r: (None if p is None or not np.all(np.isfinite(p)) else p)
                   for r, p in start_pose.items()}
-    sel_cfg = selection_config(cfg)
-    merger: MapMerger | None = None
+    team = cfg.team
+    lead = Leader(selection_config(team), merge_config(team, known_ids=True), known_ids=True,
+                  strategy=team.strategy, extra_ransac={"data_association_geometric":
+                                                        GEOMETRIC_RANSAC})
     records: list[EncounterRecord] = []
     transforms: dict[int, FloatArray] = {}
     leader = cfg.leader_id
@@ -813,16 +863,14 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
             if progress is not None and done % 500 == 0:
                 progress(500)
             continue
-        e = encounters[idx]
-        merger = _encounter(e, len(records), state, leader, cfg, sel_cfg, merger, records,
-                            transforms, start_pose, sub.start_s)
+        e = encounters[idx] if kind == 1 else None
+        _arrival(t, idx if e is None else e.follower_id, e, state, leader, cfg, lead, records,
+                 transforms, start_pose, sub.start_s)
     if progress is not None:
         progress(done % 500)
     maps = {r: combined_map(st.slam.particles, cfg.map_method, robot_id=r)
             for r, st in state.items()}
-    if merger is None:
-        merger = MapMerger(maps[leader], merge_config())
-    gm = merger.update_leader(maps[leader])
+    gm = lead.finish(maps[leader])
     wall = time.perf_counter() - t_wall
     robots = {}
     for r, st in state.items():
@@ -842,59 +890,47 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
                      global_map=gm, transforms=transforms, wall_s=wall, recorded_s=recorded)
 
 
-def _encounter(e: Encounter, index: int, state: dict[int, _Robot], leader: int,
-               cfg: MrclamConfig, sel_cfg: SelectionConfig, merger: MapMerger | None,
-               records: list[EncounterRecord], transforms: dict[int, FloatArray],
-               start_pose: dict[int, FloatArray | None], t0: float) -> MapMerger:
-    f = e.follower_id
-    l_pose, l_cov = state[leader].pose_at(e.t_leader_s)
-    f_pose, f_cov = state[f].pose_at(e.t_follower_s)
-    obs = RendezvousObservation(
-        range_self_other_m=e.z_leader_follower[0], bearing_self_other_rad=e.z_leader_follower[1],
-        range_other_self_m=e.z_follower_leader[0], bearing_other_self_rad=e.z_follower_leader[1],
-        sigma_range_self_other_m=cfg.robot_sigma_range_m,
-        sigma_bearing_self_other_rad=cfg.robot_sigma_bearing_rad,
-        sigma_range_other_self_m=cfg.robot_sigma_range_m,
-        sigma_bearing_other_self_rad=cfg.robot_sigma_bearing_rad)
-    rv = Rendezvous(pose_self=l_pose, pose_other=f_pose, observation=obs,
-                    pose_self_cov=l_cov, pose_other_cov=f_cov)
+def _arrival(t: float, f: int, e: Encounter | None, state: dict[int, _Robot], leader: int,
+             cfg: MrclamConfig, lead: Leader, records: list[EncounterRecord],
+             transforms: dict[int, FloatArray], start_pose: dict[int, FloatArray | None],
+             t0: float) -> None:
+    """Follower ``f``'s map arrives at the leader at time ``t``: at encounter ``e`` (with both
+    robots' poses at their measurements and the mutual measurements) or periodically."""
+    rv = None
+    if e is not None:
+        l_pose, l_cov = state[leader].pose_at(e.t_leader_s)
+        f_pose, f_cov = state[f].pose_at(e.t_follower_s)
+        obs = RendezvousObservation(
+            range_self_other_m=e.z_leader_follower[0],
+            bearing_self_other_rad=e.z_leader_follower[1],
+            range_other_self_m=e.z_follower_leader[0],
+            bearing_other_self_rad=e.z_follower_leader[1],
+            sigma_range_self_other_m=cfg.robot_sigma_range_m,
+            sigma_bearing_self_other_rad=cfg.robot_sigma_bearing_rad,
+            sigma_range_other_self_m=cfg.robot_sigma_range_m,
+            sigma_bearing_other_self_rad=cfg.robot_sigma_bearing_rad)
+        rv = Rendezvous(pose_self=l_pose, pose_other=f_pose, observation=obs,
+                        pose_self_cov=l_cov, pose_other_cov=f_cov)
     leader_map = combined_map(state[leader].slam.particles, cfg.map_method, robot_id=leader)
     follower_map = combined_map(state[f].slam.particles, cfg.map_method, robot_id=f)
     a, b = start_pose[leader], start_pose[f]
     T_true = None if a is None or b is None else between(a, b)
-    if len(leader_map) == 0 or len(follower_map) == 0:
-        res = rendezvous_transform(rv)
-        decision, method, overlap = "inter_robot", "inter_robot", 0
-        reason = "an empty map: map alignment using inter-robot observations"
-        alternatives = {"inter_robot": _alternative(res, T_true)}
-    else:
-        sel = align_maps(leader_map, follower_map, rv, sel_cfg)
-        res, decision, method, overlap, reason = (sel.result, sel.decision, str(sel.method),
-                                                  sel.overlap, sel.reason)
-        ransac = ransac_align(leader_map, follower_map, sel_cfg.ransac)
-        inter = rendezvous_transform(rv)
-        fused = fuse_alignments(leader_map, follower_map, inter,
-                                ransac if ransac.success else None, sel_cfg.fusion)
-        geometric = ransac_align(leader_map, follower_map, GEOMETRIC_RANSAC)
-        alternatives = {"data_association": _alternative(ransac, T_true),
-                        "inter_robot": _alternative(inter, T_true),
-                        "fused": _alternative(fused, T_true),
-                        "data_association_geometric": _alternative(geometric, T_true)}
-    if merger is None:
-        merger = MapMerger(leader_map, merge_config())
-    gm = merger.update_leader(leader_map)
-    if res.success:
-        gm = merger.update_follower(follower_map, res.T, res.cov)
-        transforms[f] = np.asarray(res.T, dtype=float)
-    log.info("encounter %d at %.1f s, robot %d -> %d: overlap %d, %s", index + 1,
-             e.time_s - t0, f, leader, overlap, reason)
+    arr = lead.receive(leader_map, follower_map, rv)
+    if f in lead.accepted:
+        transforms[f] = lead.accepted[f][0]
+    res = arr.result
+    log.info("%s %d at %.1f s, robot %d -> %d: overlap %d, %s; %s",
+             "encounter" if e is not None else "map message", len(records) + 1, t - t0, f,
+             leader, arr.overlap, arr.reason, arr.verdict.reason)
     records.append(EncounterRecord(
-        index=index, encounter=e, leader_id=leader, overlap=int(overlap),
-        overlap_true=overlap_true(leader_map.ids, follower_map.ids), decision=decision,
-        method=method, reason=reason, success=bool(res.success),
+        index=len(records), time_s=t, follower_id=f, encounter=e, leader_id=leader,
+        overlap=arr.overlap, overlap_true=overlap_true(leader_map.ids, follower_map.ids),
+        decision=arr.decision, method=arr.method, reason=arr.reason, success=arr.success,
+        accepted=arr.accepted, check=arr.verdict.reason, robot_gate=arr.robot_gate,
         T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
         cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
-        T_true=T_true, alternatives=alternatives, global_map=gm,
-        leader_map_landmarks=len(leader_map), follower_map_landmarks=len(follower_map),
-        t_start_s=t0))
-    return merger
+        T_true=T_true,
+        alternatives={k: alternative(v, T_true) for k, v in arr.methods.items()
+                      if v is not None or k == "inter_robot"},
+        global_map=arr.global_map, leader_map_landmarks=len(leader_map),
+        follower_map_landmarks=len(follower_map), t_start_s=t0))

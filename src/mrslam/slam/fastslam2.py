@@ -581,8 +581,11 @@ class FastSlam2:
         ``S = H_x P_v H_x^T + H_m P H_m^T + range_bearing_cov`` is compared with the
         chi-square(2) quantile ``-2 ln(1 - known_gate_probability)``; an observation that lies
         outside the gate for more than half of the weight is marked ``IGNORE`` in every particle
-        (known association keeps one matching for all particles). First sightings of an id
-        cannot be gated: there is nothing to predict them from.
+        (known association keeps one matching for all particles), provided another
+        re-observation of the scan is inside it: when none is, the pose estimate is off rather
+        than every measurement, and gating them all would keep it off (the filter would never
+        recover). So a lone outlier in a scan of one re-observation passes. First sightings of
+        an id cannot be gated: there is nothing to predict them from.
         """
         if self.known_gate_probability >= 1.0:
             return
@@ -601,6 +604,8 @@ class FastSlam2:
         nis = np.einsum("mki,mkij,mkj->mk", v, Sinv, v)
         gate = -2.0 * math.log1p(-self.known_gate_probability)
         inside = ps.weights @ (nis < gate).astype(float)
+        if not np.any(inside >= 0.5):
+            return  # nothing in the scan fits: the pose is off, not every measurement
         rejected = cols[inside < 0.5]
         if rejected.size:
             row[rejected] = IGNORE
