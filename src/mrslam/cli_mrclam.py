@@ -92,7 +92,7 @@ def mrclam(
             f"{', '.join(str(r) for r in gm['robots_merged'])}, {gm['duplicates']} duplicates")
     if "landmark_rmse_aligned_m" in gm:
         text += (f", RMSE {gm['landmark_rmse_aligned_m']:.3f} m vs the surveyed landmarks after "
-                 f"an SE(2) fit (NEES {gm['landmark_nees_aligned']:.1f})")
+                 f"an SE(2) fit (NEES {gm['landmark_nees_aligned_mean']:.1f})")
     else:
         text += "; no landmark ground truth to score it"
     typer.echo(text + f"; {run.wall_s:.1f} s for {run.recorded_s:.0f} s of data")

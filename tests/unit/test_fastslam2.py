@@ -197,7 +197,9 @@ def test_resampling_copies_landmarks_and_normalises_weights():
     # resampled particles share landmark blocks; a write to one copies its block first
     assert ps.live_blocks < ps.n_particles * ps.capacity // BLOCK
     before = ps.lm_mean
-    mean = ps.lm_mean
+    with pytest.raises(ValueError, match="read-only"):  # a write into a copy would be lost
+        before[0] += 100.0
+    mean = ps.lm_mean.copy()
     mean[0] += 100.0
     ps.lm_mean = mean
     np.testing.assert_array_equal(ps.lm_mean[1:], before[1:])

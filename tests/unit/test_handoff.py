@@ -11,11 +11,12 @@ from mrslam.slam import ParticleSet
 
 def _two_particles(w0: float) -> ParticleSet:
     ps = ParticleSet.create(2, capacity=1)
-    ps.lm_mean[:, 0] = [[0.0, 0.0], [2.0, 0.0]]
-    ps.lm_cov[:, 0] = np.eye(2) * 0.1
-    ps.lm_id[:, 0] = 0
+    # lm_* are copies of the block storage: assign them whole
+    ps.lm_mean = np.array([[[0.0, 0.0]], [[2.0, 0.0]]])
+    ps.lm_cov = np.tile(np.eye(2) * 0.1, (2, 1, 1, 1))
+    ps.lm_id = np.zeros((2, 1), np.int64)
     ps.n_lm[:] = 1
-    ps.lm_count[:] = 1
+    ps.lm_count = np.ones((2, 1), np.int64)
     ps.log_w = np.log([w0, 1.0 - w0])
     return ps
 

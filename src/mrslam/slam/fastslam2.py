@@ -338,8 +338,8 @@ class ParticleSet:
     names each particle's blocks in a pool, with a reference count per pool block. Resampling
     copies only the table (``O(M C / BLOCK)`` integers, not ``O(M C)`` landmarks); a write to a
     block that other particles share first copies that block. Pool block 0 is the blank block
-    every empty slot starts in. ``lm_*`` read as (copied) dense arrays and can be assigned
-    whole; the filter itself goes through :meth:`gather` and :meth:`scatter`.
+    every empty slot starts in. ``lm_*`` read as (copied, read-only) dense arrays and can be
+    assigned whole; the filter itself goes through :meth:`gather` and :meth:`scatter`.
     """
 
     def __init__(self, pose: FloatArray, pose_cov: FloatArray, log_w: FloatArray,
@@ -448,7 +448,10 @@ class ParticleSet:
         """Field ``name`` of the first ``C`` slots (default all) of every particle."""
         C = self.capacity if C is None else C
         arr = self._pool[name][self._table[:, : -(-C // BLOCK)]]
-        return arr.reshape((self.n_particles, -1) + arr.shape[3:])[:, :C]
+        out = arr.reshape((self.n_particles, -1) + arr.shape[3:])[:, :C]
+        # a copy: an in-place write would be lost, so it raises instead (assign whole arrays)
+        out.flags.writeable = False
+        return out
 
     def _set_dense(self, name: str, value: ArrayLike) -> None:
         M, C = self.n_particles, self.capacity
