@@ -201,11 +201,21 @@ def plan(
     result_dir: Annotated[Path, typer.Argument(help="A 'mrslam run' result folder.")],
     goal: Annotated[tuple[float, float], typer.Option(help="Goal x y [m], leader's frame.")],
     robot: Annotated[int | None, typer.Option(help="Robot to plan for (default: leader).")] = None,
-    planner: Annotated[str, typer.Option(help="paper, tangent or all.")] = "all",
-    k_sigma: Annotated[float, typer.Option(help="Disc inflation in standard deviations.")] = 3.0,
+    planner: Annotated[str, typer.Option(help="paper, tangent, safe or all.")] = "all",
+    mode: Annotated[str, typer.Option(
+        help="closed_loop (drive in the true world, localising on the map) or open_loop.")
+    ] = "closed_loop",
+    k_sigma: Annotated[float, typer.Option(
+        help="tangent: disc inflation in standard deviations, in [0, 10].")] = 3.0,
+    collision_probability: Annotated[float, typer.Option(
+        help="safe: bound on the collision probability per landmark, in (0, 0.5).")] = 0.01,
     out: Annotated[Path | None, typer.Option(help="Where to write (default RESULT_DIR).")] = None,
 ) -> None:
-    """Plan a robot's path on a mission's merged map; write plan.json and plan.png."""
+    """Plan and drive a robot's path on a mission's merged map; write plan.json and plan.png.
+
+    Exit code 2 when a planner answers that there is no path (goal inside or enclosed by
+    obstacles), with the reason.
+    """
     from mrslam.experiments.planning import PLANNERS, plan_on_result
     from mrslam.io.results import save_figure, write_json
     from mrslam.viz.figures import plan_figure
@@ -214,9 +224,8 @@ def plan(
     names = list(PLANNERS) if planner == "all" else [planner]
     out = result_dir if out is None else out
     try:
-        if k_sigma < 0:
-            raise MrSlamError("--k-sigma: must be >= 0")
-        report = plan_on_result(result_dir, goal, robot, names, k_sigma)
+        report = plan_on_result(result_dir, goal, robot, names, k_sigma, mode,
+                                collision_probability)
     except MrSlamError as exc:
         _fail(exc)
     write_json(out / "plan.json", report.to_dict())
@@ -225,7 +234,7 @@ def plan(
     close(fig)
     s = report.start
     typer.echo(f"robot {report.robot_id} from ({s[0]:.1f}, {s[1]:.1f}) to "
-               f"({goal[0]:.1f}, {goal[1]:.1f}) on the merged map:")
+               f"({goal[0]:.1f}, {goal[1]:.1f}) on the merged map, {mode.replace('_', ' ')}:")
     for name, o in report.outcomes.items():
         if o.path is None:
             typer.echo(f"  {name}: no path: {o.error}")
@@ -234,6 +243,8 @@ def plan(
                        f"{o.true_clearance_m:.2f} m, {o.true_collisions} collisions, "
                        f"{'reached' if o.path.reached else 'NOT reached'}")
     typer.echo(f"results in {out}/ (plan.json, plan.png)")
+    if report.no_path:
+        raise typer.Exit(2)
 
 
 @experiment_app.command("planning")
@@ -241,10 +252,15 @@ def planning_experiment(
     result_dirs: Annotated[list[Path], typer.Argument(help="'mrslam run' result folders.")],
     pairs: Annotated[int, typer.Option(help="Random start/goal pairs per map.")] = 100,
     seed: Annotated[int, typer.Option(help="Seed of the random pairs.")] = 0,
+    mode: Annotated[str, typer.Option(help="closed_loop or open_loop.")] = "closed_loop",
+    k_sigma: Annotated[float, typer.Option(
+        help="tangent: disc inflation in standard deviations, in [0, 10].")] = 3.0,
+    collision_probability: Annotated[float, typer.Option(
+        help="safe: bound on the collision probability per landmark, in (0, 0.5).")] = 0.01,
     out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/planning"),
     workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
 ) -> None:
-    """Both planners over random start/goal pairs, judged in the true world."""
+    """Every planner over random start/goal pairs, judged in the true world."""
     from mrslam.experiments.planning import PLANNERS, run_planning_experiment
     from mrslam.io.results import save_figure, write_json
     from mrslam.viz.figures import planning_experiment_figure
@@ -253,15 +269,19 @@ def planning_experiment(
     if pairs < 1:
         _fail(MrSlamError("--pairs: must be >= 1"))
     try:
-        exp = run_planning_experiment([str(d) for d in result_dirs], pairs, seed, workers)
+        exp = run_planning_experiment([str(d) for d in result_dirs], pairs, seed, workers,
+                                      k_sigma, mode, collision_probability)
     except MrSlamError as exc:
         _fail(exc)
-    write_json(out / "planning.json", {"summary": exp.summary(), "pairs": exp.rows})
-    fig = planning_experiment_figure(exp.rows, PLANNERS)
+    write_json(out / "planning.json", exp.to_dict())
+    from mrslam.io.folders import read_mission_folder
+
+    first = read_mission_folder(result_dirs[0])
+    fig = planning_experiment_figure(exp.rows, PLANNERS, first.true_xy, first.true_widths)
     save_figure(fig, out / "planning.png")
     close(fig)
-    for row in exp.summary():
-        typer.echo("  ".join(f"{k}: {v}" for k, v in row.items()))
+    for name, row in exp.summary().items():
+        typer.echo(f"{name}: " + "  ".join(f"{k} {v:.3g}" for k, v in row.items()))
     typer.echo(f"results in {out}/ (planning.json, planning.png)")
 
 

@@ -3,6 +3,16 @@
 Plans are made on the merged map (the leader's frame) and judged in the true world: the driven
 path's clearance to the true landmark discs, the true landmarks it hits, and its length against
 the shortest collision-free path among the true landmarks.
+
+Two modes:
+
+- ``closed_loop`` (default): the robot drives in the true world with control noise, localises on
+  the merged map with its range-bearing sensor and follows the plan
+  (:func:`~mrslam.planning.closed_loop.drive_closed_loop`); ``Path.driven`` holds the true
+  poses. For random pairs the true start is the map-frame start moved by the SE(2) fit of the
+  map onto the truth (the robot starts localised on the map).
+- ``open_loop`` (the paper's reading): the plan is driven with the vehicle model in the map's
+  frame and that path is judged against the truth as is.
 """
 
 from __future__ import annotations
@@ -18,26 +28,39 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.config import VehicleConfig
+from mrslam.config import SensorConfig, VehicleConfig
 from mrslam.errors import InputError, PlanningError
+from mrslam.experiments.mrclam import umeyama_se2
+from mrslam.geometry import compose
 from mrslam.io.folders import MissionFolder, read_mission_folder
 from mrslam.planning import (
+    ClosedLoopConfig,
     DriveConfig,
     PaperConfig,
     PaperPlanner,
     Path,
     Planner,
+    SafeConfig,
+    SafePlanner,
     TangentConfig,
     TangentPlanner,
+    UnreachableGoalError,
+    drive_closed_loop,
     evaluate_path,
+    id_association,
     true_shortest_path,
 )
+from mrslam.planning.base import map_clearance, max_deviation, polyline_length
+from mrslam.sim.world import World
 
-PLANNERS = ("paper", "tangent")
+PLANNERS = ("paper", "tangent", "safe")
+MODES = ("closed_loop", "open_loop")
+#: a goal farther than this outside the map's bounding box is refused [m]
+GOAL_BOUND_M = 500.0
 
 
-def planners_for(vehicle: VehicleConfig, names: list[str], k_sigma: float = 3.0
-                 ) -> dict[str, Planner]:
+def planners_for(vehicle: VehicleConfig, names: list[str], k_sigma: float = 3.0,
+                 collision_probability: float = 0.01) -> dict[str, Planner]:
     """The named planners, driving the mission's vehicle."""
     drive = DriveConfig(vehicle=vehicle)
     out: dict[str, Planner] = {}
@@ -46,9 +69,47 @@ def planners_for(vehicle: VehicleConfig, names: list[str], k_sigma: float = 3.0
             out[n] = PaperPlanner(PaperConfig(drive=drive))
         elif n == "tangent":
             out[n] = TangentPlanner(TangentConfig(drive=drive, k_sigma=k_sigma))
+        elif n == "safe":
+            out[n] = SafePlanner(SafeConfig(drive=drive,
+                                            collision_probability=collision_probability))
         else:
-            raise InputError(f"--planner: unknown planner '{n}'; use paper, tangent or all")
+            raise InputError(f"--planner: unknown planner '{n}'; use {', '.join(PLANNERS)} "
+                             "or all")
     return out
+
+
+def check_mode(mode: str) -> str:
+    if mode not in MODES:
+        raise InputError(f"--mode: unknown mode '{mode}'; use closed_loop or open_loop")
+    return mode
+
+
+def check_k_sigma(k_sigma: float) -> float:
+    if not (math.isfinite(k_sigma) and 0.0 <= k_sigma <= 10.0):
+        raise InputError(f"--k-sigma: must be a finite number in [0, 10], got {k_sigma}")
+    return k_sigma
+
+
+def check_collision_probability(p: float) -> float:
+    if not (math.isfinite(p) and 0.0 < p < 0.5):
+        raise InputError(f"--collision-probability: must be in (0, 0.5), got {p}")
+    return p
+
+
+def check_goal(goal: tuple[float, float], folder: MissionFolder) -> tuple[float, float]:
+    """A finite goal within ``GOAL_BOUND_M`` of the map's bounding box."""
+    if len(goal) != 2 or not all(math.isfinite(g) for g in goal):
+        raise InputError(f"--goal: coordinates must be two finite numbers, got {goal}")
+    m = folder.global_map.map
+    pts = np.vstack([m.means, np.asarray([p[:2] for p in folder.final_poses.values()]
+                                         ).reshape(-1, 2)])
+    lo, hi = pts.min(axis=0) - GOAL_BOUND_M, pts.max(axis=0) + GOAL_BOUND_M
+    if not (lo[0] <= goal[0] <= hi[0] and lo[1] <= goal[1] <= hi[1]):
+        raise InputError(f"--goal: ({goal[0]:g}, {goal[1]:g}) is more than {GOAL_BOUND_M:g} m "
+                         f"outside the map (x in [{lo[0] + GOAL_BOUND_M:.0f}, "
+                         f"{hi[0] - GOAL_BOUND_M:.0f}], y in [{lo[1] + GOAL_BOUND_M:.0f}, "
+                         f"{hi[1] - GOAL_BOUND_M:.0f}])")
+    return (float(goal[0]), float(goal[1]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,17 +120,25 @@ class PlanOutcome:
     true_clearance_m: float = float("nan")
     true_collisions: int = 0
     wall_s: float = 0.0
+    mode: str = "open_loop"
+    estimated: NDArray[np.float64] | None = None
+    replans: int = 0
+    new_obstacles: int = 0
+    error_kind: str | None = None
 
     def to_dict(self) -> dict[str, object]:
         if self.path is None:
-            return {"planner": self.planner, "reached": False, "error": self.error}
+            return {"planner": self.planner, "mode": self.mode, "reached": False,
+                    "no_path": self.error_kind is not None, "error": self.error,
+                    "error_kind": self.error_kind}
         p = self.path
         return {
-            "planner": self.planner, "reached": p.reached, "length_m": p.length_m,
-            "planned_length_m": p.planned_length_m, "map_clearance_m": p.clearance_m,
-            "true_min_clearance_m": self.true_clearance_m,
+            "planner": self.planner, "mode": self.mode, "reached": p.reached, "no_path": False,
+            "length_m": p.length_m, "planned_length_m": p.planned_length_m,
+            "map_clearance_m": p.clearance_m, "true_min_clearance_m": self.true_clearance_m,
             "true_collisions": self.true_collisions, "planning_time_s": p.planning_time_s,
-            "wall_s": self.wall_s, "max_deviation_m": p.max_deviation_m, "reason": p.reason,
+            "wall_s": self.wall_s, "max_deviation_m": p.max_deviation_m,
+            "replans": self.replans, "new_obstacles": self.new_obstacles, "reason": p.reason,
         }
 
 
@@ -82,11 +151,20 @@ class PlanReport:
     outcomes: dict[str, PlanOutcome]
     k_sigma: float
     robot_radius_m: float
+    mode: str = "closed_loop"
+    collision_probability: float = 0.01
+
+    @property
+    def no_path(self) -> bool:
+        """Some planner answered that there is no path."""
+        return any(o.path is None for o in self.outcomes.values())
 
     def to_dict(self) -> dict[str, object]:
         return {"frame": f"robot {self.folder.global_map.leader_id} (leader)",
-                "robot_id": self.robot_id, "start": self.start.tolist(), "goal": list(self.goal),
-                "k_sigma": self.k_sigma, "robot_radius_m": self.robot_radius_m,
+                "mode": self.mode, "robot_id": self.robot_id, "start": self.start.tolist(),
+                "goal": list(self.goal), "k_sigma": self.k_sigma,
+                "collision_probability": self.collision_probability,
+                "robot_radius_m": self.robot_radius_m,
                 "planners": {k: v.to_dict() for k, v in self.outcomes.items()}}
 
 
@@ -94,35 +172,118 @@ def vehicle_of(folder: MissionFolder) -> VehicleConfig:
     return VehicleConfig.model_validate(folder.config.get("vehicle", {}))
 
 
+@dataclass(frozen=True, eq=False)
+class TrueStart:
+    """Where a closed-loop drive starts: the true pose and the estimate in the map's frame."""
+
+    true_pose: NDArray[np.float64]
+    est_pose: NDArray[np.float64]
+
+
+def closed_loop_config(folder: MissionFolder) -> ClosedLoopConfig:
+    cfg = folder.config
+    sim = cfg.get("sim", {})
+    return ClosedLoopConfig(
+        drive=DriveConfig(vehicle=vehicle_of(folder)),
+        sensor=SensorConfig.model_validate(cfg.get("sensor", {})),
+        observe_every=int(sim.get("observe_every", 8)))
+
+
+def known_association(folder: MissionFolder) -> dict[int, int] | None:
+    """True landmark id -> global map row, when the mission used known association."""
+    if folder.config.get("filter", {}).get("association", "known") != "known":
+        return None
+    return id_association(folder.global_map.sources)
+
+
+def true_world(folder: MissionFolder) -> World:
+    n = folder.true_xy.shape[0]
+    return World(ids=np.arange(n, dtype=np.int64), xy=folder.true_xy, z=np.zeros(n),
+                 width=folder.true_widths)
+
+
+def T_truth_map(folder: MissionFolder) -> NDArray[np.float64]:
+    """SE(2) fit of the map onto the true landmarks (true frame <- map frame)."""
+    assoc = known_association(folder)
+    m = folder.global_map.map
+    if assoc:
+        ids = np.asarray(sorted(assoc), dtype=np.int64)
+        ids = ids[ids < folder.true_xy.shape[0]]
+        rows = np.asarray([assoc[int(i)] for i in ids], dtype=np.int64)
+        return umeyama_se2(m.means[rows], folder.true_xy[ids])
+    from scipy.spatial import cKDTree
+
+    _, j = cKDTree(folder.true_xy).query(m.means)
+    return umeyama_se2(m.means, folder.true_xy[np.asarray(j, dtype=np.int64)])
+
+
 def _run_planner(planner: Planner, name: str, folder: MissionFolder, start: NDArray[np.float64],
-                 goal: tuple[float, float], radius: float) -> PlanOutcome:
+                 goal: tuple[float, float], radius: float, mode: str = "open_loop",
+                 true_start: NDArray[np.float64] | None = None, seed: int = 0) -> PlanOutcome:
     t0 = time.perf_counter()
+    if mode == "open_loop":
+        try:
+            path = planner.plan(folder.global_map.map, (float(start[0]), float(start[1]),
+                                                        float(start[2])), goal)
+        except UnreachableGoalError as exc:
+            return PlanOutcome(name, None, str(exc), wall_s=time.perf_counter() - t0,
+                               mode=mode, error_kind=exc.kind)
+        except PlanningError as exc:
+            return PlanOutcome(name, None, str(exc), wall_s=time.perf_counter() - t0, mode=mode)
+        ev = evaluate_path(path, folder.true_xy, folder.true_widths, radius)
+        return PlanOutcome(name, path, None, ev.min_clearance_m, ev.collisions,
+                           time.perf_counter() - t0, mode=mode)
+    ts = start if true_start is None else true_start
+    rng = np.random.default_rng([seed, PLANNERS.index(name) if name in PLANNERS else 99])
+    gm = folder.global_map.map
     try:
-        path = planner.plan(folder.global_map.map, (float(start[0]), float(start[1]),
-                                                    float(start[2])), goal)
-    except PlanningError as exc:
-        return PlanOutcome(name, None, str(exc), wall_s=time.perf_counter() - t0)
+        res = drive_closed_loop(planner, gm, true_world(folder), ts, start, goal,
+                                closed_loop_config(folder), rng, known_association(folder))
+    except UnreachableGoalError as exc:
+        return PlanOutcome(name, None, str(exc), wall_s=time.perf_counter() - t0, mode=mode,
+                           error_kind=exc.kind)
+    wp = res.waypoints if res.waypoints.shape[0] else np.asarray([start[:2], goal])
+    path = Path(waypoints=wp, driven=res.true_poses, length_m=polyline_length(res.true_poses),
+                planned_length_m=(res.planned_length_m if math.isfinite(res.planned_length_m)
+                                  else polyline_length(res.est_poses)),
+                clearance_m=map_clearance(res.est_poses, gm, radius), reached=res.reached,
+                planning_time_s=res.planning_time_s,
+                max_deviation_m=max_deviation(res.est_poses, wp), planner=name,
+                reason=res.reason)
     ev = evaluate_path(path, folder.true_xy, folder.true_widths, radius)
     return PlanOutcome(name, path, None, ev.min_clearance_m, ev.collisions,
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, mode=mode, estimated=res.est_poses,
+                       replans=res.replans, new_obstacles=res.new_obstacles)
 
 
 def plan_on_result(result_dir: str | FsPath, goal: tuple[float, float], robot_id: int | None = None,
-                   planners: list[str] | None = None, k_sigma: float = 3.0) -> PlanReport:
-    """Plan robot ``robot_id``'s path (default: the leader) from its final pose to ``goal``."""
+                   planners: list[str] | None = None, k_sigma: float = 3.0,
+                   mode: str = "closed_loop", collision_probability: float = 0.01,
+                   seed: int = 0) -> PlanReport:
+    """Plan robot ``robot_id``'s path (default: the leader) from its final pose to ``goal``.
+
+    Closed loop, the robot starts from its true final pose, localising from its final estimate.
+    """
+    check_mode(mode)
+    check_k_sigma(k_sigma)
+    check_collision_probability(collision_probability)
     folder = read_mission_folder(FsPath(result_dir))
     rid = folder.global_map.leader_id if robot_id is None else robot_id
     if rid not in folder.final_poses:
         raise InputError(f"--robot: robot {rid} has no pose in the leader's frame (it never met "
                          f"the leader); robots with one: {sorted(folder.final_poses)}")
-    if not all(math.isfinite(g) for g in goal):
-        raise InputError("--goal: coordinates must be finite numbers")
+    goal = check_goal(goal, folder)
     veh = vehicle_of(folder)
     names = planners or list(PLANNERS)
     start = folder.final_poses[rid]
-    outcomes = {n: _run_planner(p, n, folder, start, goal, veh.radius_m)
-                for n, p in planners_for(veh, names, k_sigma).items()}
-    return PlanReport(folder, rid, start, goal, outcomes, k_sigma, veh.radius_m)
+    true_start = (folder.true_final_poses or {}).get(rid)
+    if mode == "closed_loop" and true_start is None:
+        raise InputError(f"--mode closed_loop: robot {rid}'s true trajectory is missing in "
+                         f"{result_dir}")
+    outcomes = {n: _run_planner(p, n, folder, start, goal, veh.radius_m, mode, true_start, seed)
+                for n, p in planners_for(veh, names, k_sigma, collision_probability).items()}
+    return PlanReport(folder, rid, start, goal, outcomes, k_sigma, veh.radius_m, mode,
+                      collision_probability)
 
 
 # ----------------------------------------------------------------- the planning experiment
@@ -156,65 +317,105 @@ def random_pairs(folder: MissionFolder, n: int, rng: np.random.Generator,
     return out
 
 
-def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], float]
-               ) -> dict[str, Any]:
-    path, index, start, goal, k_sigma = args
+def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], float, str,
+                            float, int]) -> dict[str, Any]:
+    path, index, start, goal, k_sigma, mode, p_coll, seed = args
     folder = read_mission_folder(FsPath(path))
     veh = vehicle_of(folder)
-    row: dict[str, Any] = {"folder": path, "pair": index}
+    row: dict[str, Any] = {"folder": path, "pair": index, "start": start.tolist(),
+                           "goal": list(goal)}
+    # the true world is judged in the leader's true frame; closed loop the robot starts at the
+    # true place of its map-frame start (the map fitted onto the truth)
+    true_start = compose(T_truth_map(folder), start) if mode == "closed_loop" else start
     try:
         best = true_shortest_path(folder.true_xy, folder.true_widths, veh.radius_m,
-                                  (float(start[0]), float(start[1]), float(start[2])), goal)
+                                  (float(true_start[0]), float(true_start[1]),
+                                   float(true_start[2])), goal)
         row["true_shortest_m"] = best.planned_length_m
     except PlanningError:
         row["true_shortest_m"] = float("nan")
-    for name, planner in planners_for(veh, list(PLANNERS), k_sigma).items():
-        o = _run_planner(planner, name, folder, start, goal, veh.radius_m)
+    paths: dict[str, list[list[float]]] = {}
+    for name, planner in planners_for(veh, list(PLANNERS), k_sigma, p_coll).items():
+        o = _run_planner(planner, name, folder, start, goal, veh.radius_m, mode, true_start,
+                         seed * 100_003 + index)
         row[name] = o.to_dict()
+        if o.path is not None:
+            d = o.path.driven[:, :2]
+            paths[name] = d[:: max(1, d.shape[0] // 200)].tolist()
+    row["_driven"] = paths
     return row
+
+
+SUMMARY_KEYS = ("pairs", "reachable_pairs", "success_rate", "collision_rate", "no_path_rate",
+                "median_length_ratio", "min_true_clearance_m", "median_planning_time_s")
 
 
 @dataclass
 class PlanningExperiment:
     rows: list[dict[str, Any]] = field(default_factory=list)
+    mode: str = "closed_loop"
 
-    def summary(self) -> list[dict[str, object]]:
-        out = []
+    def summary(self) -> dict[str, dict[str, float]]:
+        """Per planner (all numbers; ``nan`` where undefined, written as null):
+
+        - ``pairs``; ``reachable_pairs``: pairs with a collision-free path in the true world;
+        - ``success_rate``: reached without a collision, over the reachable pairs;
+        - ``collision_rate``: pairs whose driven path hit a true landmark, over all pairs;
+        - ``no_path_rate``: pairs the planner answered "no path", over all pairs;
+        - ``median_length_ratio``: driven length / true shortest, over the successes;
+        - ``min_true_clearance_m``: the smallest true clearance of any driven path;
+        - ``median_planning_time_s``: over the pairs that were planned.
+        """
+        out: dict[str, dict[str, float]] = {}
         for name in PLANNERS:
             rs = [r for r in self.rows if name in r]
-            ok = [r for r in rs if r[name].get("reached")]
+            reach = [r for r in rs if np.isfinite(r["true_shortest_m"])]
+            driven = [r for r in rs if "length_m" in r[name]]
+            coll = [r for r in driven if r[name]["true_collisions"] > 0]
+            ok = [r for r in reach if r[name].get("reached") and "length_m" in r[name]
+                  and r[name]["true_collisions"] == 0]
+            nopath = [r for r in rs if r[name].get("no_path")]
             rel = [r[name]["length_m"] / r["true_shortest_m"] for r in ok
-                   if np.isfinite(r["true_shortest_m"]) and r["true_shortest_m"] > 0]
-            rel_plan = [r[name]["planned_length_m"] / r["true_shortest_m"] for r in ok
-                        if np.isfinite(r["true_shortest_m"]) and r["true_shortest_m"] > 0]
-            clear = [r[name]["true_min_clearance_m"] for r in ok]
-            coll = [r[name]["true_collisions"] for r in ok]
-            times = [r[name]["planning_time_s"] for r in ok]
-            out.append({
-                "planner": name, "pairs": len(rs),
-                "success rate": f"{len(ok) / max(len(rs), 1):.2f}",
-                "paths with a collision": f"{np.mean([c > 0 for c in coll]):.2f}" if coll else "-",
-                "collisions per path (mean)": f"{np.mean(coll):.2f}" if coll else "-",
-                "driven length / true shortest (median)":
-                    f"{np.median(rel):.3f}" if rel else "-",
-                "planned length / true shortest (median)":
-                    f"{np.median(rel_plan):.3f}" if rel_plan else "-",
-                "min true clearance [m] (median)": f"{np.median(clear):.2f}" if clear else "-",
-                "planning time [s] (median)": f"{np.median(times):.3f}" if times else "-",
-            })
+                   if r["true_shortest_m"] > 0]
+            clear = [r[name]["true_min_clearance_m"] for r in driven]
+            times = [r[name]["planning_time_s"] for r in driven]
+            n = max(len(rs), 1)
+            out[name] = {
+                "pairs": float(len(rs)),
+                "reachable_pairs": float(len(reach)),
+                "success_rate": len(ok) / max(len(reach), 1),
+                "collision_rate": len(coll) / n,
+                "no_path_rate": len(nopath) / n,
+                "median_length_ratio": float(np.median(rel)) if rel else float("nan"),
+                "min_true_clearance_m": float(np.min(clear)) if clear else float("nan"),
+                "median_planning_time_s": float(np.median(times)) if times else float("nan"),
+            }
         return out
+
+    def json_rows(self) -> list[dict[str, Any]]:
+        return [{k: v for k, v in r.items() if not k.startswith("_")} for r in self.rows]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mode": self.mode, "summary": self.summary(), "pairs": self.json_rows()}
 
 
 def run_planning_experiment(folders: list[str | FsPath], pairs: int, seed: int = 0,
-                            workers: int | None = None, k_sigma: float = 3.0
+                            workers: int | None = None, k_sigma: float = 3.0,
+                            mode: str = "closed_loop", collision_probability: float = 0.01
                             ) -> PlanningExperiment:
     """Random start/goal pairs on each mission's global map, every planner, judged by truth."""
+    check_mode(mode)
+    check_k_sigma(k_sigma)
+    check_collision_probability(collision_probability)
     rng = np.random.default_rng(seed)
     tasks = []
     for f in folders:
         folder = read_mission_folder(FsPath(f))
         for i, (s, g) in enumerate(random_pairs(folder, pairs, rng)):
-            tasks.append((str(f), i, s, g, k_sigma))
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as ex:
-        rows = list(ex.map(_pair_task, tasks, chunksize=4))
-    return PlanningExperiment(rows)
+            tasks.append((str(f), i, s, g, k_sigma, mode, collision_probability, seed))
+    if workers == 1:
+        rows = [_pair_task(t) for t in tasks]
+    else:
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as ex:
+            rows = list(ex.map(_pair_task, tasks, chunksize=4))
+    return PlanningExperiment(rows, mode)

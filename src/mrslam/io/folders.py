@@ -142,6 +142,8 @@ class MissionFolder:
     true_widths: NDArray[np.float64]
     final_poses: dict[int, NDArray[np.float64]]
     config: dict[str, Any]
+    #: each robot's true final pose in the leader's frame (the truth's, not the map's)
+    true_final_poses: dict[int, NDArray[np.float64]] | None = None
 
 
 def read_mission_folder(path: Path) -> MissionFolder:
@@ -165,7 +167,15 @@ def read_mission_folder(path: Path) -> MissionFolder:
         raise DataError(f"{path}: ground_truth.json or metrics.json incomplete ({exc})") from None
     transforms[leader] = np.zeros(3)
     poses = {}
+    true_poses = {}
     for rid, T in transforms.items():
+        try:
+            T_w_r = np.asarray(gt["robots"][str(rid)]["start_pose_world"], dtype=float)
+            f_true = path / f"robot_{rid}" / "trajectory_true.csv"
+            last_true = np.loadtxt(f_true, delimiter=",", skiprows=1, ndmin=2)[-1, 1:4]
+            true_poses[rid] = compose(T_l_w, compose(T_w_r, last_true))
+        except (KeyError, OSError, ValueError, IndexError):
+            pass
         f = path / f"robot_{rid}" / "trajectory_est.csv"
         try:
             last = np.loadtxt(f, delimiter=",", skiprows=1, ndmin=2)[-1, 1:4]
@@ -173,4 +183,4 @@ def read_mission_folder(path: Path) -> MissionFolder:
             raise DataError(f"{f}: cannot read the estimated trajectory ({exc})") from None
         poses[rid] = compose(T, last)
     return MissionFolder(path=path, global_map=gm, true_xy=true_xy, true_widths=widths,
-                         final_poses=poses, config=config)
+                         final_poses=poses, config=config, true_final_poses=true_poses)

@@ -4,9 +4,15 @@
 
 - ``"paper"``: the paper's reactive planner (:mod:`mrslam.planning.paper`);
 - ``"tangent"``: the exact shortest path among inflated landmark discs on the tangent visibility
-  graph (:mod:`mrslam.planning.tangent`).
+  graph (:mod:`mrslam.planning.tangent`);
+- ``"safe"``: hybrid A* over arcs no tighter than the vehicle can drive, among landmark discs
+  sized by a chance constraint on the collision probability (:mod:`mrslam.planning.curvature`,
+  :mod:`mrslam.planning.margins`).
 
-Both drive their plan with Bailey's bicycle model. A planner that proves the goal unreachable
+Closed-loop execution (the robot localising on the map with an EKF while it tracks the plan in
+the true world) is :func:`drive_closed_loop` (:mod:`mrslam.planning.closed_loop`).
+
+All drive their plan with Bailey's bicycle model. A planner that proves the goal unreachable
 raises :class:`UnreachableGoalError` (a :class:`~mrslam.errors.PlanningError`); a goal not reached
 by the vehicle gives ``Path.reached = False`` (see :mod:`mrslam.planning.base`).
 """
@@ -21,8 +27,18 @@ from mrslam.planning.base import (
     get_planner,
     register_planner,
 )
+from mrslam.planning.closed_loop import ClosedLoopConfig, ClosedLoopResult, drive_closed_loop
+from mrslam.planning.curvature import (
+    ArcPath,
+    SafeConfig,
+    SafePlanner,
+    menger_curvature,
+    min_turning_radius,
+)
 from mrslam.planning.discs import Discs, landmark_discs, max_std_m
 from mrslam.planning.drive import DriveConfig, DriveResult, drive_along, steer_towards_heading
+from mrslam.planning.localise import EkfLocaliser, id_association
+from mrslam.planning.margins import chance_discs, z_for_probability
 from mrslam.planning.paper import (
     PaperConfig,
     PaperPlanner,
@@ -41,32 +57,45 @@ from mrslam.planning.tangent import (
 
 register_planner("paper", PaperPlanner)
 register_planner("tangent", TangentPlanner)
+register_planner("safe", SafePlanner)
 
 __all__ = [
+    "ArcPath",
+    "ClosedLoopConfig",
+    "ClosedLoopResult",
     "DiscPath",
     "Discs",
     "DriveConfig",
     "DriveResult",
+    "EkfLocaliser",
     "PaperConfig",
     "PaperPlanner",
     "Path",
     "PathEvaluation",
     "Planner",
+    "SafeConfig",
+    "SafePlanner",
     "SteeringDecision",
     "TangentConfig",
     "TangentPlanner",
     "UnreachableGoalError",
     "available_planners",
+    "chance_discs",
     "check_steering",
     "compute_steering",
     "drive_along",
+    "drive_closed_loop",
     "evaluate_path",
     "get_planner",
+    "id_association",
     "landmark_discs",
     "max_std_m",
+    "menger_curvature",
+    "min_turning_radius",
     "register_planner",
     "shortest_path_among_discs",
     "steer_towards_heading",
     "true_shortest_path",
     "truth_map",
+    "z_for_probability",
 ]

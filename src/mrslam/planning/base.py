@@ -26,7 +26,7 @@ from mrslam.planning.discs import Discs, point_polyline_distance, polyline_clear
 
 FloatArray = NDArray[np.float64]
 
-UnreachableKind = Literal["start_inside", "goal_inside", "enclosed"]
+UnreachableKind = Literal["start_inside", "goal_inside", "enclosed", "not_drivable"]
 
 
 class UnreachableGoalError(PlanningError):
@@ -34,7 +34,9 @@ class UnreachableGoalError(PlanningError):
 
     Attributes:
         kind: ``"start_inside"``, ``"goal_inside"`` (the point lies inside an inflated disc) or
-            ``"enclosed"`` (start and goal lie in different connected parts of free space).
+            ``"enclosed"`` (start and goal lie in different connected parts of free space) or
+            ``"not_drivable"`` (a curvature-bounded search ended without a path the vehicle
+            can drive; not a proof that no path exists for a point robot).
         landmark_ids: the landmarks responsible (the disc containing the point, or the discs
             bounding the enclosed region).
     """

@@ -147,9 +147,13 @@ def plan_figure(report: Any, title: str | None = None) -> Any:
                         label=f"{name}: no path ({err[:55]}{'...' if len(err) > 55 else ''})")
                 continue
             d = o.path.driven
+            where = "true path" if o.estimated is not None else "driven"
             ax.plot(d[:, 0], d[:, 1], color=robot_color(i + 1), lw=1.2,
-                    label=(f"{name}: {o.path.length_m:.1f} m, clearance "
+                    label=(f"{name} ({where}): {o.path.length_m:.1f} m, clearance "
                            f"{o.true_clearance_m:.2f} m, {o.true_collisions} collisions"))
+            if o.estimated is not None:
+                e = o.estimated
+                ax.plot(e[:, 0], e[:, 1], color=robot_color(i + 1), lw=0.7, ls="--")
         ax.plot(*report.start[:2], marker="^", ms=8, color="k", ls="none", label="start")
         ax.plot(*report.goal, marker="*", ms=11, color="k", ls="none", label="goal")
         ax.set_aspect("equal", adjustable="box")
@@ -161,10 +165,17 @@ def plan_figure(report: Any, title: str | None = None) -> Any:
     return fig
 
 
-def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, ...]) -> Any:
-    """Length relative to the true shortest path and true clearance, per planner."""
+def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, ...],
+                               true_xy: Any = None, true_widths: Any = None) -> Any:
+    """Length relative to the true shortest path, true clearance, and (with the truth of the
+    first map) the driven paths in the true world, red where they hit a landmark."""
+    from matplotlib.patches import Circle
+
+    from mrslam.viz.style import robot_color
+
     with style():
-        fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.4))
+        n_ax = 3 if true_xy is not None else 2
+        fig, axes = plt.subplots(1, n_ax, figsize=(4.0 * n_ax, 3.6))
         rel, clear = [], []
         for name in planners:
             ok = [r for r in rows if r.get(name, {}).get("reached")]
@@ -176,5 +187,24 @@ def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, 
         axes[1].boxplot(clear, tick_labels=list(planners))
         axes[1].axhline(0.0, color="#D55E00", lw=0.8, ls="--")
         axes[1].set_ylabel("min clearance to true landmarks [m]")
+        if true_xy is not None:
+            ax = axes[2]
+            first = rows[0]["folder"] if rows else None
+            for c, w in zip(true_xy, true_widths, strict=True):
+                ax.add_patch(Circle(tuple(c), w / 2, color="0.6", lw=0))
+            for i, name in enumerate(planners):
+                ax.plot([], [], color=robot_color(i + 1), lw=0.8, label=name)
+                for r in rows:
+                    d = r.get("_driven", {}).get(name)
+                    if r["folder"] != first or not d:
+                        continue
+                    hit = r[name].get("true_collisions", 0) > 0
+                    xy = np.asarray(d)
+                    ax.plot(xy[:, 0], xy[:, 1], lw=0.5, alpha=0.7,
+                            color="#D55E00" if hit else robot_color(i + 1))
+            ax.plot([], [], color="#D55E00", lw=0.8, label="hit a landmark")
+            ax.set_aspect("equal", adjustable="box")
+            ax.set_title("driven paths in the true world", fontsize=9)
+            ax.legend(fontsize=7, loc="best")
         fig.tight_layout()
     return fig

@@ -1,0 +1,430 @@
+"""Closed-loop execution: the robot drives in the true world, localising on the map.
+
+Each control period (``DriveConfig.dt_s``):
+
+1. guidance computes the steering command from the *estimated* pose (map frame):
+   - plan-based planners (``safe``, ``tangent``): pure pursuit on the plan. Bailey's model
+     moves its reference point along ``heading + G`` with path curvature ``sin(G) / WB``; the
+     target is the plan point ``lookahead_m`` of arc length past the plan point nearest the
+     estimate, ``alpha`` its bearing from the direction of motion, the commanded curvature
+     ``2 sin(alpha) / l`` (``l`` the distance to the target), so
+     ``G_cmd = asin(clip(WB * kappa))``; the wheel follows with the steering rate limit;
+   - the paper's reactive planner: its rule (:mod:`mrslam.planning.paper`) applied to the
+     estimated pose each period;
+2. the true vehicle moves with the commanded controls plus control noise
+   (``sigma_speed_mps``, ``sigma_steer_deg`` of the vehicle),
+   :func:`~mrslam.sim.vehicle.predict_true`;
+3. the localiser (:class:`~mrslam.planning.localise.EkfLocaliser`) predicts with the commanded
+   controls; every ``observe_every`` periods the range-bearing sensor
+   (:func:`~mrslam.sim.sensors.observe_landmarks`) observes the true world and the localiser
+   updates; an observation of a landmark the map lacks becomes a new obstacle in the map
+   (position from the estimate, covariance from the measurement);
+4. the robot replans from its estimate when the estimate strays more than
+   ``replan_deviation_m`` from the plan, when a new obstacle's disc meets the rest of the plan,
+   or when the plan ends short of the goal (at most ``max_replans`` times).
+
+The drive stops when the *estimate* is within the goal tolerance (the goal is a point of the map)
+or the step budget is spent. Collisions and clearance are judged afterwards on the true poses
+(:func:`~mrslam.planning.base.evaluate_path`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Annotated
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from mrslam.config import SensorConfig
+from mrslam.errors import InputError
+from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.planning.base import Planner, UnreachableGoalError, as_goal, as_start
+from mrslam.planning.curvature import SafePlanner
+from mrslam.planning.discs import Discs, point_polyline_distance, segments_blocked
+from mrslam.planning.drive import DriveConfig, steer_towards_heading
+from mrslam.planning.localise import EkfLocaliser
+from mrslam.planning.paper import PaperPlanner, bearings, check_steering, compute_steering
+from mrslam.planning.tangent import TangentPlanner
+from mrslam.sim.sensors import observe_landmarks
+from mrslam.sim.vehicle import predict_true
+from mrslam.sim.world import World
+from mrslam.slam.models import G_z, g
+
+FloatArray = NDArray[np.float64]
+
+
+class ClosedLoopConfig(BaseModel):
+    """How a plan is executed closed loop (see the module docstring).
+
+    Attributes:
+        drive: vehicle, control period, goal tolerance and step budget.
+        sensor: the range-bearing sensor.
+        observe_every: control periods between scans.
+        lookahead_m: pure-pursuit lookahead [m].
+        replan_deviation_m: replan when the estimate is this far from the plan [m].
+        max_replans: bound on replans.
+        control_noise: drive the true vehicle with the vehicle's control noise.
+        sensor_noise: add the sensor's noise to observations.
+        initial_std_m, initial_std_deg: the localiser's initial position and heading std.
+        new_obstacles: add observed landmarks the map lacks as obstacles.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    drive: DriveConfig = DriveConfig()
+    sensor: SensorConfig = SensorConfig()
+    observe_every: Annotated[int, Field(ge=1)] = 8
+    lookahead_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 4.0
+    replan_deviation_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.5
+    max_replans: Annotated[int, Field(ge=0)] = 20
+    control_noise: bool = True
+    sensor_noise: bool = True
+    initial_std_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.3
+    initial_std_deg: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
+    new_obstacles: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopResult:
+    """One closed-loop drive.
+
+    Attributes:
+        true_poses: ``(T, 3)`` the vehicle's true poses (the world frame of the truth given).
+        est_poses: ``(T, 3)`` the localiser's estimates (the map's frame).
+        waypoints: ``(K, 2)`` the last plan (empty for the reactive planner).
+        plans: every plan made, ``(K_i, 2)`` each.
+        reached: the estimate came within the goal tolerance.
+        reason: one line on the outcome.
+        replans: plans made after the first.
+        planning_time_s: wall time spent planning [s].
+        planned_length_m: length of the first plan [m] (``nan`` for the reactive planner).
+        localisation_rmse_m: RMS distance between estimated and true positions [m] (meaningful
+            when the map's frame and the truth's frame agree).
+        new_obstacles: landmarks added to the map during the drive.
+    """
+
+    true_poses: FloatArray
+    est_poses: FloatArray
+    waypoints: FloatArray
+    plans: list[FloatArray] = field(default_factory=list)
+    reached: bool = False
+    reason: str = ""
+    replans: int = 0
+    planning_time_s: float = 0.0
+    planned_length_m: float = float("nan")
+    localisation_rmse_m: float = float("nan")
+    new_obstacles: int = 0
+
+
+@dataclass
+class _Route:
+    waypoints: FloatArray
+    length_m: float
+    s: FloatArray
+    idx: int = 0
+
+
+def _route(planner: Planner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
+           pose_cov: FloatArray, cache: dict[str, object]) -> _Route:
+    """A plan from the estimated pose (raises UnreachableGoalError)."""
+    st = (float(pose[0]), float(pose[1]), float(pose[2]))
+    if isinstance(planner, SafePlanner):
+        # margins for the localisation std rounded up to 5 cm, so replans reuse the grid
+        steps = math.ceil(math.sqrt(max(float(np.linalg.eigvalsh(pose_cov[:2, :2])[-1]), 0.0))
+                          / 0.05)
+        if cache.get("map") is not landmarks or cache.get("steps") != steps:
+            std = 0.05 * steps
+            cache.update(map=landmarks, steps=steps,
+                         discs=planner.discs(landmarks, np.eye(2) * std * std))
+        discs = cache["discs"]
+        assert isinstance(discs, Discs)
+        arc = planner.plan_among(discs, st, goal)
+        wp, length = arc.waypoints, arc.length_m
+    elif isinstance(planner, TangentPlanner):
+        dp = planner.plan_geometry(landmarks, pose[:2], goal)
+        wp, length = dp.waypoints, dp.length_m
+    else:
+        raise InputError(f"closed loop: planner '{planner.name}' has no geometric plan")
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
+    return _Route(np.asarray(wp, dtype=float), float(length), s)
+
+
+def _pursuit_target(route: _Route, pose: FloatArray, lookahead_m: float) -> tuple[float, float]:
+    wp, s = route.waypoints, route.s
+    hi = int(np.searchsorted(s, s[route.idx] + 4.0 * lookahead_m + 5.0, side="right"))
+    seg = wp[route.idx: max(hi, route.idx + 1)]
+    route.idx += int(np.argmin((seg[:, 0] - pose[0]) ** 2 + (seg[:, 1] - pose[1]) ** 2))
+    j = min(wp.shape[0] - 1, int(np.searchsorted(s, s[route.idx] + lookahead_m, side="left")))
+    return float(wp[j, 0]), float(wp[j, 1])
+
+
+def pure_pursuit_steer(pose: FloatArray, target: tuple[float, float], steer_rad: float,
+                       wheelbase_m: float, max_steer_rad: float, max_delta_rad: float) -> float:
+    """Steering angle [rad] after one period of pure pursuit towards ``target``."""
+    dx, dy = target[0] - pose[0], target[1] - pose[1]
+    dist = math.hypot(dx, dy)
+    if dist < 1e-9:
+        return steer_rad
+    alpha = math.atan2(dy, dx) - pose[2] - steer_rad
+    alpha = (alpha + math.pi) % (2.0 * math.pi) - math.pi
+    kappa = 2.0 * math.sin(alpha) / dist
+    s_max = math.sin(max_steer_rad)
+    cmd = math.asin(max(-s_max, min(s_max, wheelbase_m * kappa)))
+    if abs(alpha) > 0.5 * math.pi:  # target behind the direction of motion: turn fully
+        cmd = math.copysign(max_steer_rad, alpha)
+    delta = max(-max_delta_rad, min(max_delta_rad, cmd - steer_rad))
+    return max(-max_steer_rad, min(max_steer_rad, steer_rad + delta))
+
+
+@dataclass
+class _Reactive:
+    """The paper's rule on the estimated pose (state of :class:`PaperPlanner`'s loop)."""
+
+    planner: PaperPlanner
+    goal: tuple[float, float]
+    heading_cmd: float = 0.0
+    sub: int | None = None
+
+    def heading(self, pose: tuple[float, float, float], pts: FloatArray) -> float:
+        cfg = self.planner.config
+        if self.sub is not None:
+            sx, sy = pts[self.sub]
+            b_sub = float(bearings(pose, pts[self.sub])[0])
+            if abs(b_sub) > 0.5 * math.pi or math.hypot(sx - pose[0], sy - pose[1]) < (
+                    cfg.pass_tolerance_m):
+                self.sub = None
+        if self.sub is None:
+            self.heading_cmd = compute_steering(pose, self.goal)
+        if pts.shape[0]:
+            d = np.hypot(pts[:, 0] - pose[0], pts[:, 1] - pose[1])
+            near = np.flatnonzero(d <= cfg.rmax_m)
+            if near.size:
+                dec = check_steering(pose, pts, self.heading_cmd, cfg.rmax_m,
+                                     math.radians(cfg.turn_deg), math.radians(cfg.dead_ahead_deg),
+                                     ignore=self.sub, candidates=near)
+                if dec.sub_target is not None:
+                    self.sub = dec.sub_target
+                    self.heading_cmd = dec.heading_cmd_rad
+        return self.heading_cmd
+
+
+def _with_obstacles(landmarks: LandmarkMap, xy: list[FloatArray], covs: list[FloatArray],
+                    widths: list[float]) -> LandmarkMap:
+    n = len(xy)
+    if n == 0:
+        return landmarks
+    new_ids = (int(landmarks.ids.max()) + 1 if len(landmarks) else 0) + np.arange(n)
+    return LandmarkMap(
+        ids=np.concatenate([landmarks.ids, new_ids]),
+        means=np.concatenate([landmarks.means, np.asarray(xy)]),
+        covs=np.concatenate([landmarks.covs, np.asarray(covs)]),
+        signatures=np.concatenate([landmarks.signatures,
+                                   np.stack([np.asarray(widths), np.zeros(n)], axis=1)]),
+        counts=np.concatenate([landmarks.counts, np.ones(n, np.int64)]),
+        robot_id=landmarks.robot_id,
+    )
+
+
+def drive_closed_loop(
+    planner: Planner,
+    landmarks: LandmarkMap,
+    world: World,
+    true_start: ArrayLike,
+    est_start: ArrayLike,
+    goal: ArrayLike,
+    config: ClosedLoopConfig,
+    rng: np.random.Generator,
+    id_to_index: Mapping[int, int] | None = None,
+) -> ClosedLoopResult:
+    """Drive from ``true_start`` (truth) / ``est_start`` (map frame) to ``goal`` (map frame).
+
+    Args:
+        planner: ``SafePlanner``, ``TangentPlanner`` (plan and pure pursuit) or ``PaperPlanner``
+            (its reactive rule on the estimate).
+        landmarks: the map the robot localises and plans on.
+        world: the true landmarks, in the frame of ``true_start``.
+        true_start, est_start: ``(3,)`` poses.
+        goal: ``(2,)`` in the map's frame.
+        config: see :class:`ClosedLoopConfig`.
+        rng: noise source.
+        id_to_index: known association (sensor id -> map row), ``None`` for nearest neighbour.
+
+    Raises:
+        UnreachableGoalError: the first plan proves or finds no path (later replans that find
+            none end the drive with ``reached=False``).
+    """
+    cfg = config
+    drive, veh = cfg.drive, cfg.drive.vehicle
+    ts, es, gl = np.asarray(as_start(true_start)), np.asarray(as_start(est_start)), as_goal(goal)
+    goal_xy = np.asarray(gl)
+    V, WB, dt = veh.speed_mps, veh.wheelbase_m, drive.dt_s
+    g_max, max_delta = veh.max_steer_rad, veh.max_steer_rate_rad_s * dt
+    sig_v = veh.sigma_speed_mps if cfg.control_noise else 0.0
+    sig_g = veh.sigma_steer_rad if cfg.control_noise else 0.0
+    sen = cfg.sensor
+    P0 = np.diag([cfg.initial_std_m**2, cfg.initial_std_m**2,
+                  math.radians(cfg.initial_std_deg) ** 2])
+    loc = EkfLocaliser(landmarks, es, P0, sigma_speed_mps=max(veh.sigma_speed_mps, 1e-3),
+                       sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3),
+                       sigma_range_m=sen.sigma_range_m, sigma_bearing_rad=sen.sigma_bearing_rad,
+                       wheelbase_m=WB, id_to_index=id_to_index, max_range_m=sen.max_range_m)
+    known_ids = set(id_to_index) if id_to_index is not None else None
+    added_ids: set[int] = set()
+    new_xy: list[FloatArray] = []
+    new_cov: list[FloatArray] = []
+    new_w: list[float] = []
+    current_map = landmarks
+    cache: dict[str, object] = {}
+    plans: list[FloatArray] = []
+    t_plan = 0.0
+    reactive = isinstance(planner, PaperPlanner)
+    route: _Route | None = None
+    react: _Reactive | None = None
+    if reactive:
+        assert isinstance(planner, PaperPlanner)
+        react = _Reactive(planner, gl, compute_steering(tuple(es), gl))
+        length0 = math.hypot(gl[0] - es[0], gl[1] - es[1])
+        planned0 = float("nan")
+    else:
+        t0 = time.perf_counter()
+        route = _route(planner, current_map, es, goal_xy, loc.pose_cov, cache)
+        t_plan += time.perf_counter() - t0
+        plans.append(route.waypoints)
+        length0 = planned0 = route.length_m
+    budget = drive.step_budget(max(length0, math.hypot(gl[0] - es[0], gl[1] - es[1])))
+    true_p = np.empty((budget + 1, 3))
+    est_p = np.empty((budget + 1, 3))
+    true_p[0], est_p[0] = ts, es
+    pose_t = (float(ts[0]), float(ts[1]), float(ts[2]))
+    steer = 0.0
+    tol2 = drive.goal_tolerance_m**2
+    replans = 0
+    reached = False
+    reason = ""
+    k = 0
+    for k in range(budget):
+        est = loc.pose
+        if (est[0] - gl[0]) ** 2 + (est[1] - gl[1]) ** 2 < tol2:
+            reached = True
+            break
+        if react is not None:
+            est_t = (float(est[0]), float(est[1]), float(est[2]))
+            heading = react.heading(est_t, current_map.means)
+            steer = steer_towards_heading(est_t, heading, steer, dt, g_max,
+                                          veh.max_steer_rate_rad_s)
+        else:
+            assert route is not None
+            target = _pursuit_target(route, est, cfg.lookahead_m)
+            dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
+            at_end = route.idx >= route.waypoints.shape[0] - 1
+            if (dev > cfg.replan_deviation_m or at_end) and replans < cfg.max_replans:
+                t0 = time.perf_counter()
+                try:
+                    route = _route(planner, current_map, est, goal_xy, loc.pose_cov, cache)
+                except UnreachableGoalError as exc:
+                    reason = f"replan {replans + 1} found no path: {exc}"
+                    t_plan += time.perf_counter() - t0
+                    break
+                t_plan += time.perf_counter() - t0
+                plans.append(route.waypoints)
+                replans += 1
+                target = _pursuit_target(route, est, cfg.lookahead_m)
+            steer = pure_pursuit_steer(est, target, steer, WB, g_max, max_delta)
+        v_true = V + (float(rng.standard_normal()) * sig_v if sig_v else 0.0)
+        g_true = steer + (float(rng.standard_normal()) * sig_g if sig_g else 0.0)
+        pose_t = predict_true(pose_t, v_true, g_true, WB, dt)
+        loc.predict(V, steer, dt)
+        if (k + 1) % cfg.observe_every == 0:
+            obs = observe_landmarks(pose_t, world, sen, rng, noise=cfg.sensor_noise)
+            assoc = loc.update(obs.z, obs.ids)
+            if cfg.new_obstacles:
+                added = _new_obstacles(obs.ids, obs.z, obs.signatures, assoc.map_index, loc,
+                                       known_ids, added_ids, new_xy, new_cov, new_w, sen)
+                if added:
+                    current_map = _with_obstacles(landmarks, new_xy, new_cov, new_w)
+                    loc.landmarks = current_map
+                    loc.refresh()
+                    if route is not None and replans < cfg.max_replans and _blocked_ahead(
+                            planner, route, current_map, len(current_map) - added, loc):
+                        t0 = time.perf_counter()
+                        try:
+                            route = _route(planner, current_map, loc.pose, goal_xy,
+                                           loc.pose_cov, cache)
+                        except UnreachableGoalError as exc:
+                            reason = f"replan {replans + 1} found no path: {exc}"
+                            t_plan += time.perf_counter() - t0
+                            true_p[k + 1], est_p[k + 1] = pose_t, loc.pose
+                            k += 1
+                            break
+                        t_plan += time.perf_counter() - t0
+                        plans.append(route.waypoints)
+                        replans += 1
+        true_p[k + 1] = pose_t
+        est_p[k + 1] = loc.pose
+    else:
+        k = budget
+        est = loc.pose
+        reached = bool((est[0] - gl[0]) ** 2 + (est[1] - gl[1]) ** 2 < tol2)
+    n = k + 1
+    tp, ep = true_p[:n].copy(), est_p[:n].copy()
+    if reached:
+        reason = f"reached the goal (estimate within {drive.goal_tolerance_m:g} m)"
+    elif not reason:
+        reason = (f"did not reach the goal within {budget} control steps "
+                  f"({budget * V * dt:.1f} m driven)")
+    reason += f"; {replans} replan(s), {len(new_xy)} new obstacle(s)"
+    return ClosedLoopResult(
+        true_poses=tp, est_poses=ep,
+        waypoints=route.waypoints if route is not None else np.zeros((0, 2)),
+        plans=plans, reached=reached, reason=reason, replans=replans, planning_time_s=t_plan,
+        planned_length_m=planned0,
+        localisation_rmse_m=float(np.sqrt(np.mean(np.sum((tp[:, :2] - ep[:, :2]) ** 2, axis=1)))),
+        new_obstacles=len(new_xy))
+
+
+def _new_obstacles(ids: NDArray[np.int64], z: FloatArray, sigs: FloatArray,
+                   map_index: NDArray[np.int64], loc: EkfLocaliser, known_ids: set[int] | None,
+                   added_ids: set[int], new_xy: list[FloatArray], new_cov: list[FloatArray],
+                   new_w: list[float], sensor: SensorConfig) -> int:
+    """Append observed landmarks the map lacks; returns how many were added."""
+    before = len(new_xy)
+    R = np.diag([max(sensor.sigma_range_m, 1e-3) ** 2, max(sensor.sigma_bearing_rad, 1e-4) ** 2])
+    for i in np.flatnonzero(map_index < 0):
+        lid = int(ids[i])
+        if known_ids is not None:
+            if lid in known_ids or lid in added_ids:
+                continue
+        xy = g(loc.pose, z[i])
+        if known_ids is None and new_xy and np.min(np.hypot(*(np.asarray(new_xy) - xy).T)) < 2.0:
+            continue
+        Gz = G_z(loc.pose, z[i])
+        cov = Gz @ R @ Gz.T + loc.pose_cov[:2, :2]
+        added_ids.add(lid)
+        new_xy.append(xy)
+        new_cov.append(0.5 * (cov + cov.T))
+        new_w.append(max(float(sigs[i, 0]), 0.0))
+    return len(new_xy) - before
+
+
+def _blocked_ahead(planner: Planner, route: _Route, landmarks: LandmarkMap, first_new: int,
+                   loc: EkfLocaliser) -> bool:
+    """Whether a disc of the landmarks from row ``first_new`` on meets the rest of the plan."""
+    rest = route.waypoints[route.idx:]
+    if rest.shape[0] < 2:
+        return False
+    new = landmarks.subset(np.arange(first_new, len(landmarks)))
+    if isinstance(planner, SafePlanner):
+        discs = planner.discs(new, loc.pose_cov[:2, :2])
+    elif isinstance(planner, TangentPlanner):
+        discs = planner.discs(new)
+    else:
+        return False
+    d = point_polyline_distance(discs.centres, rest)
+    if np.any(d < discs.radii):
+        return True
+    return bool(segments_blocked(rest[:-1], rest[1:], discs).any())

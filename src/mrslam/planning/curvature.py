@@ -1,0 +1,471 @@
+"""A curvature-aware safe planner ("safe"): hybrid A* over arcs the vehicle can drive.
+
+Obstacles are the chance-constrained landmark discs of :mod:`mrslam.planning.margins` (the
+collision probability with each landmark below ``collision_probability``, plus a tracking
+margin). Bailey's bicycle model turns with path curvature ``sin(G) / WB``, so its tightest turn
+has radius ``R_min = WB / sin(G_max)`` (8 m for WB 4 m and 30 deg; larger than
+``WB / tan(G_max)``); plans use arcs of radius at least ``turning_radius_factor * R_min`` so that
+the steering-rate limited vehicle can follow them.
+
+Search (Dolgov et al., "Path planning for autonomous vehicles in unknown semi-structured
+environments", IJRR 2010, without reverse gear):
+
+- states ``(x, y, heading)`` are continuous; the closed set is a grid of ``cell_m`` cells and
+  ``heading_bins`` headings;
+- each expansion drives ``len(curvatures)`` arcs of length ``step_m`` and curvature in
+  ``[-1/R, 1/R]`` (``R`` the planning radius), sampled every ``step_m / samples`` m; an arc is kept
+  when every sample lies in a free cell of an occupancy grid (resolution ``grid_m``; a cell is
+  blocked when its centre is within ``radius + grid_m / sqrt(2)`` of a disc centre, so a free cell
+  lies wholly outside every disc);
+- cost: length, plus ``curvature_weight`` per metre at full curvature, ``switch_weight`` per
+  change of curvature, and ``clearance_weight`` per metre within ``soft_clearance_m`` of an
+  obstacle (distance transform of the grid);
+- heuristic: the 8-connected grid distance to the goal around obstacles on a ``cell_m`` grid
+  (a coarse cell is blocked only when all its fine cells are), times ``heuristic_weight``;
+- the goal is reached when a sample comes within ``goal_tolerance_m`` of it.
+
+Every piece of the plan is an exact arc (or segment) with ``|curvature| <= 1/R``, heading
+continuous between pieces, so the plan never turns tighter than ``R >= R_min``.
+
+No-path answers: the start or goal inside a disc, or separated from each other by the discs
+(a grid certificate, :func:`~mrslam.planning.tangent.separated_by_grid`), raise
+:class:`~mrslam.planning.base.UnreachableGoalError` with kind ``start_inside``, ``goal_inside``
+or ``enclosed``; a search that ends without a drivable path raises it with kind
+``not_drivable``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from dataclasses import dataclass
+from typing import Annotated
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.ndimage import distance_transform_edt
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from mrslam.config import VehicleConfig
+from mrslam.errors import InputError
+from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.planning.base import (
+    Path,
+    UnreachableGoalError,
+    UnreachableKind,
+    as_goal,
+    as_start,
+    map_clearance,
+    max_deviation,
+    polyline_length,
+)
+from mrslam.planning.discs import TOL_M, Discs
+from mrslam.planning.drive import DriveConfig, drive_along
+from mrslam.planning.margins import chance_discs
+from mrslam.planning.tangent import separated_by_grid
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+def min_turning_radius(vehicle: VehicleConfig) -> float:
+    """Tightest turning radius [m] of Bailey's bicycle model: ``WB / sin(G_max)``."""
+    return vehicle.wheelbase_m / math.sin(vehicle.max_steer_rad)
+
+
+class SafeConfig(BaseModel):
+    """Configuration of the curvature-aware safe planner (see the module docstring).
+
+    Attributes:
+        collision_probability: bound on the collision probability per landmark, in (0, 0.5).
+        tracking_margin_m: extra margin for the path tracker's error [m].
+        robot_radius_m: robot radius [m]; ``None`` takes ``drive.vehicle.radius_m``.
+        turning_radius_factor: planning radius in units of the vehicle's minimum radius.
+        step_m: arc length of one expansion [m].
+        samples: collision samples per arc.
+        cell_m: closed-set and heuristic cell size [m].
+        heading_bins: closed-set heading bins.
+        curvatures: arcs per expansion (odd: straight ahead included), curvatures evenly spaced.
+        grid_m: occupancy grid resolution [m].
+        pad_m: the search area is the bounding box of discs, start and goal grown by this [m].
+        goal_tolerance_m: the plan ends within this distance of the goal [m].
+        heuristic_weight: weight of the heuristic (1 is A*; larger searches less).
+        curvature_weight, switch_weight, clearance_weight, soft_clearance_m: cost terms.
+        max_expansions: search budget.
+        drive: how the plan is driven open loop (``Planner.plan``).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    collision_probability: Annotated[float, Field(gt=0.0, lt=0.5)] = 0.01
+    tracking_margin_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.5
+    robot_radius_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = None
+    turning_radius_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 1.5
+    step_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
+    samples: Annotated[int, Field(ge=2)] = 8
+    cell_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
+    heading_bins: Annotated[int, Field(ge=8)] = 72
+    curvatures: Annotated[int, Field(ge=3)] = 5
+    grid_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 0.25
+    pad_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 30.0
+    goal_tolerance_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 0.6
+    heuristic_weight: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 1.5
+    curvature_weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.05
+    switch_weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.3
+    clearance_weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
+    soft_clearance_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
+    max_expansions: Annotated[int, Field(ge=1)] = 300_000
+    drive: DriveConfig = DriveConfig()
+
+    @property
+    def robot_radius(self) -> float:
+        r = self.robot_radius_m
+        return self.drive.vehicle.radius_m if r is None else r
+
+    @property
+    def planning_radius_m(self) -> float:
+        return self.turning_radius_factor * min_turning_radius(self.drive.vehicle)
+
+
+@dataclass(frozen=True, eq=False)
+class ArcPath:
+    """A plan of arcs.
+
+    Attributes:
+        waypoints: ``(K, 2)`` samples [m], start first, spaced ``step_m / samples``.
+        headings_rad: ``(K,)`` path heading at each sample [rad].
+        curvatures: ``(P,)`` signed curvature [1/m] of each piece.
+        piece_lengths_m: ``(P,)`` arc length of each piece [m].
+        length_m: total arc length [m].
+        expansions: search nodes expanded.
+    """
+
+    waypoints: FloatArray
+    headings_rad: FloatArray
+    curvatures: FloatArray
+    piece_lengths_m: FloatArray
+    length_m: float
+    expansions: int
+
+
+class Occupancy:
+    """The occupancy grid, its distance transform and the search area for one set of discs."""
+
+    def __init__(self, discs: Discs, points: FloatArray, grid_m: float, pad_m: float) -> None:
+        self.discs = discs
+        self.h = grid_m
+        c, r = discs.centres, discs.radii
+        if len(discs):
+            lo = np.minimum(np.min(c - r[:, None], axis=0), points.min(axis=0))
+            hi = np.maximum(np.max(c + r[:, None], axis=0), points.max(axis=0))
+        else:
+            lo, hi = points.min(axis=0), points.max(axis=0)
+        self.lo = lo - pad_m
+        n = np.ceil((hi + pad_m - self.lo) / grid_m).astype(np.int64) + 1
+        self.shape = (int(n[0]), int(n[1]))
+        self.blocked = np.zeros(self.shape, dtype=bool)
+        for cc, rr in zip(c, r, strict=True):
+            self._paint(cc, rr)
+        self._clearance: FloatArray | None = None
+
+    def _paint(self, centre: FloatArray, radius: float) -> None:
+        h = self.h
+        rr = radius + h * math.sqrt(0.5)
+        i0 = max(0, int((centre[0] - rr - self.lo[0]) // h))
+        i1 = min(self.shape[0], int((centre[0] + rr - self.lo[0]) // h) + 2)
+        j0 = max(0, int((centre[1] - rr - self.lo[1]) // h))
+        j1 = min(self.shape[1], int((centre[1] + rr - self.lo[1]) // h) + 2)
+        if i1 <= i0 or j1 <= j0:
+            return
+        xs = self.lo[0] + h * (np.arange(i0, i1) + 0.5) - centre[0]
+        ys = self.lo[1] + h * (np.arange(j0, j1) + 0.5) - centre[1]
+        self.blocked[i0:i1, j0:j1] |= xs[:, None] ** 2 + ys[None, :] ** 2 < rr * rr
+
+    @property
+    def clearance(self) -> FloatArray:
+        """Distance [m] from each cell to the nearest blocked cell (``inf``-free grids: large)."""
+        if self._clearance is None:
+            if self.blocked.any():
+                self._clearance = distance_transform_edt(~self.blocked) * self.h
+            else:
+                self._clearance = np.full(self.shape, 1e9)
+        return self._clearance
+
+    def cells(self, x: FloatArray, y: FloatArray) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                                             BoolArray]:
+        ix = np.floor((x - self.lo[0]) / self.h).astype(np.int64)
+        iy = np.floor((y - self.lo[1]) / self.h).astype(np.int64)
+        inside = (ix >= 0) & (ix < self.shape[0]) & (iy >= 0) & (iy < self.shape[1])
+        return np.clip(ix, 0, self.shape[0] - 1), np.clip(iy, 0, self.shape[1] - 1), inside
+
+    def contains(self, p: FloatArray) -> bool:
+        return bool(np.all(p >= self.lo) and np.all(
+            p < self.lo + self.h * np.asarray(self.shape)))
+
+
+def _grid_heuristic(occ: Occupancy, goal: FloatArray, cell_m: float) -> tuple[FloatArray, int]:
+    """8-connected distance [m] to the goal on a coarse grid, and the coarsening factor."""
+    k = max(1, round(cell_m / occ.h))
+    nx, ny = -(-occ.shape[0] // k), -(-occ.shape[1] // k)
+    pad = np.ones((nx * k, ny * k), dtype=bool)
+    pad[: occ.shape[0], : occ.shape[1]] = occ.blocked
+    coarse = pad.reshape(nx, k, ny, k).all(axis=(1, 3))
+    free: BoolArray = np.asarray(~coarse, dtype=bool)
+    idx = -np.ones((nx, ny), np.int64)
+    idx[free] = np.arange(int(free.sum()))
+    rows, cols, w = [], [], []
+    for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        a = free[max(0, -dx): nx - max(0, dx), max(0, -dy): ny - max(0, dy)]
+        b = free[max(0, dx): nx - max(0, -dx), max(0, dy): ny - max(0, -dy)]
+        ok = a & b
+        ia = idx[max(0, -dx): nx - max(0, dx), max(0, -dy): ny - max(0, dy)][ok]
+        ib = idx[max(0, dx): nx - max(0, -dx), max(0, dy): ny - max(0, -dy)][ok]
+        rows.append(ia)
+        cols.append(ib)
+        w.append(np.full(ia.shape[0], k * occ.h * math.hypot(dx, dy)))
+    n_free = int(free.sum())
+    graph = csr_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
+                       shape=(n_free, n_free))
+    gi = int((goal[0] - occ.lo[0]) // (occ.h * k))
+    gj = int((goal[1] - occ.lo[1]) // (occ.h * k))
+    out = np.full((nx, ny), np.inf)
+    if idx[gi, gj] >= 0:
+        d = dijkstra(graph, directed=False, indices=int(idx[gi, gj]))
+        out[free] = d
+    return out, k
+
+
+def _primitives(config: SafeConfig) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Local arc samples ``(C, S)`` x, y, heading, and the curvatures ``(C,)``."""
+    kmax = 1.0 / config.planning_radius_m
+    kappa = np.linspace(-kmax, kmax, config.curvatures)
+    s = config.step_m * np.arange(1, config.samples + 1) / config.samples
+    K = kappa[:, None]
+    th = K * s[None, :]
+    small = np.abs(K) < 1e-12
+    safe_K = np.where(small, 1.0, K)
+    lx = np.where(small, s[None, :], np.sin(th) / safe_K)
+    ly = np.where(small, 0.0, (1.0 - np.cos(th)) / safe_K)
+    return lx, ly, th, kappa
+
+
+def _fmt(p: FloatArray | tuple[float, float]) -> str:
+    return f"({float(p[0]):.3g}, {float(p[1]):.3g})"
+
+
+def check_endpoints(discs: Discs, start: FloatArray, goal: FloatArray) -> None:
+    """Raise :class:`UnreachableGoalError` for a start or goal inside a disc, or separated."""
+    for what, p in (("start", start), ("goal", goal)):
+        if not len(discs):
+            continue
+        gap = np.hypot(*(discs.centres - p).T) - discs.radii
+        inside = np.flatnonzero(gap < -TOL_M)
+        if inside.size:
+            j = int(inside[np.argmin(gap[inside])])
+            kind: UnreachableKind = "start_inside" if what == "start" else "goal_inside"
+            raise UnreachableGoalError(
+                f"{what} {_fmt(p)} lies inside the safety disc of landmark id "
+                f"{int(discs.ids[j])} (centre {_fmt(discs.centres[j])}, radius "
+                f"{discs.radii[j]:.3g} m)",
+                kind=kind, landmark_ids=tuple(int(discs.ids[i]) for i in inside))
+    if len(discs):
+        side = separated_by_grid(discs, start, goal)
+        if side is not None:
+            p = goal if side == "goal" else start
+            raise UnreachableGoalError(
+                f"{side} {_fmt(p)} is enclosed by landmark safety discs: no collision-free path "
+                f"from start {_fmt(start)} to goal {_fmt(goal)}",
+                kind="enclosed", landmark_ids=())
+
+
+def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatArray,
+                 config: SafeConfig) -> ArcPath:
+    """The search of the module docstring on a prepared occupancy grid.
+
+    Raises:
+        UnreachableGoalError: kind ``not_drivable`` when the search ends without a path.
+    """
+    cfg = config
+    lx, ly, lth, kappa = _primitives(cfg)
+    n_c, n_s = lx.shape
+    ds = cfg.step_m / cfg.samples
+    kmax = float(np.abs(kappa).max())
+    hgrid, kco = _grid_heuristic(occ, goal, cfg.cell_m)
+    hco = occ.h * kco
+    blocked, clearance = occ.blocked, occ.clearance
+    soft = cfg.soft_clearance_m
+    gx, gy = float(goal[0]), float(goal[1])
+    tol2 = cfg.goal_tolerance_m**2
+    nth = cfg.heading_bins
+    base_cost = cfg.step_m * (1.0 + cfg.curvature_weight * np.abs(kappa) / max(kmax, 1e-12))
+    ci = np.arange(n_c)
+
+    def heur(x: float, y: float) -> float:
+        i, j = int((x - occ.lo[0]) // hco), int((y - occ.lo[1]) // hco)
+        if 0 <= i < hgrid.shape[0] and 0 <= j < hgrid.shape[1]:
+            v = float(hgrid[i, j])
+            if math.isfinite(v):
+                return v
+        return 1e6 + math.hypot(gx - x, gy - y)
+
+    def key(x: float, y: float, th: float) -> tuple[int, int, int]:
+        return (math.floor(x / cfg.cell_m), math.floor(y / cfg.cell_m),
+                math.floor((th % (2.0 * math.pi)) / (2.0 * math.pi) * nth) % nth)
+
+    X, Y, TH, G, PAR, PRIM = [start[0]], [start[1]], [start[2]], [0.0], [-1], [n_c // 2]
+    best: dict[tuple[int, int, int], float] = {key(*start): 0.0}
+    heap: list[tuple[float, int]] = [(cfg.heuristic_weight * heur(start[0], start[1]), 0)]
+    expansions = 0
+    found: tuple[int, int, int] | None = None  # (node, primitive, last sample index)
+    d0 = math.hypot(gx - start[0], gy - start[1])
+    if d0 * d0 < tol2:
+        found = (0, -1, -1)
+    while heap and found is None and expansions < cfg.max_expansions:
+        _, n = heapq.heappop(heap)
+        x, y, th, g = X[n], Y[n], TH[n], G[n]
+        if g > best.get(key(x, y, th), math.inf) + 1e-12:
+            continue
+        expansions += 1
+        c, s = math.cos(th), math.sin(th)
+        px = x + c * lx - s * ly
+        py = y + s * lx + c * ly
+        ix, iy, inside = occ.cells(px, py)
+        free = inside & ~blocked[ix, iy]
+        all_free = free.all(axis=1)
+        dg2 = (px - gx) ** 2 + (py - gy) ** 2
+        near = dg2 < tol2
+        if near.any():
+            for j in range(n_c):
+                hits = np.flatnonzero(near[j])
+                if hits.size and free[j, : hits[0] + 1].all():
+                    found = (n, j, int(hits[0]))
+                    break
+            if found is not None:
+                break
+        clear = clearance[ix, iy]
+        pen = cfg.clearance_weight * ds * np.maximum(0.0, soft - clear).sum(axis=1) / soft
+        switch = cfg.switch_weight * np.abs(ci - PRIM[n]) / max(n_c // 2, 1)
+        cost = g + base_cost + pen + switch
+        for j in (int(v) for v in np.flatnonzero(all_free)):
+            ex, ey = float(px[j, -1]), float(py[j, -1])
+            eth = th + float(lth[j, -1])
+            k = key(ex, ey, eth)
+            gn = float(cost[j])
+            if gn >= best.get(k, math.inf):
+                continue
+            best[k] = gn
+            X.append(ex)
+            Y.append(ey)
+            TH.append(eth)
+            G.append(gn)
+            PAR.append(n)
+            PRIM.append(int(j))
+            heapq.heappush(heap, (gn + cfg.heuristic_weight * heur(ex, ey), len(X) - 1))
+    if found is None:
+        why = "budget of" if expansions >= cfg.max_expansions else "search space after"
+        raise UnreachableGoalError(
+            f"no path the vehicle can drive (turning radius {cfg.planning_radius_m:.1f} m) from "
+            f"{_fmt(start[:2])} to goal {_fmt(goal)} among the safety discs: exhausted the {why} "
+            f"{expansions} expansions",
+            kind="not_drivable", landmark_ids=())
+    node, prim, last = found
+    chain = []
+    while node > 0:
+        chain.append(node)
+        node = PAR[node]
+    chain.reverse()
+    pts = [np.array([[start[0], start[1]]])]
+    hds = [np.array([start[2]])]
+    curv: list[float] = []
+    lens: list[float] = []
+
+    def piece(n0: int, j: int, upto: int) -> None:
+        c, s = math.cos(TH[n0]), math.sin(TH[n0])
+        qx = X[n0] + c * lx[j, :upto] - s * ly[j, :upto]
+        qy = Y[n0] + s * lx[j, :upto] + c * ly[j, :upto]
+        pts.append(np.stack([qx, qy], axis=1))
+        hds.append(TH[n0] + lth[j, :upto])
+        curv.append(float(kappa[j]))
+        lens.append(upto * ds)
+
+    for n in chain:
+        piece(PAR[n], PRIM[n], n_s)
+    if prim >= 0:
+        piece(found[0], prim, last + 1)
+    wp = np.concatenate(pts)
+    return ArcPath(waypoints=wp, headings_rad=np.concatenate(hds), curvatures=np.asarray(curv),
+                   piece_lengths_m=np.asarray(lens), length_m=float(sum(lens)),
+                   expansions=expansions)
+
+
+class SafePlanner:
+    """Curvature-aware and chance-constrained: hybrid A* among the safety discs, then driven.
+
+    ``plan`` raises :class:`~mrslam.planning.base.UnreachableGoalError` when no path exists (see
+    the module docstring) and returns ``reached=False`` when the vehicle fails to follow the plan
+    to the goal within its step budget.
+    """
+
+    name = "safe"
+
+    def __init__(self, config: SafeConfig | None = None) -> None:
+        self.config = config or SafeConfig()
+        self._occ_cache: tuple[int, Occupancy] | None = None
+
+    def discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None) -> Discs:
+        """The safety discs of a map for a robot position covariance ``(2, 2)``."""
+        cfg = self.config
+        return chance_discs(map, cfg.robot_radius, cfg.collision_probability, robot_cov_xy,
+                            cfg.tracking_margin_m)
+
+    def occupancy(self, discs: Discs, start_xy: FloatArray, goal_xy: FloatArray) -> Occupancy:
+        """The occupancy grid of ``discs`` covering start and goal (reused for the same discs)."""
+        cached = self._occ_cache
+        pts = np.stack([start_xy, goal_xy])
+        if cached is not None and cached[0] == id(discs) and cached[1].contains(start_xy) and (
+                cached[1].contains(goal_xy)):
+            return cached[1]
+        occ = Occupancy(discs, pts, self.config.grid_m, self.config.pad_m)
+        self._occ_cache = (id(discs), occ)
+        return occ
+
+    def plan_among(self, discs: Discs, start: ArrayLike, goal: ArrayLike) -> ArcPath:
+        """The geometric plan among given discs (no driving)."""
+        st, gl = as_start(start), np.asarray(as_goal(goal))
+        check_endpoints(discs, np.asarray(st[:2]), gl)
+        occ = self.occupancy(discs, np.asarray(st[:2]), gl)
+        return hybrid_astar(occ, st, gl, self.config)
+
+    def plan(self, map: LandmarkMap, start: tuple[float, float, float],
+             goal: tuple[float, float]) -> Path:
+        """Plan among the safety discs (no robot covariance) and drive the plan open loop."""
+        st, gl = as_start(start), as_goal(goal)
+        t0 = time.perf_counter()
+        geo = self.plan_among(self.discs(map), st, gl)
+        t_plan = time.perf_counter() - t0
+        drive = drive_along(geo.waypoints, st, self.config.drive, geo.length_m)
+        return Path(
+            waypoints=geo.waypoints, driven=drive.driven,
+            length_m=polyline_length(drive.driven), planned_length_m=geo.length_m,
+            clearance_m=map_clearance(drive.driven, map, self.config.robot_radius),
+            reached=drive.reached, planning_time_s=t_plan,
+            max_deviation_m=max_deviation(drive.driven, geo.waypoints), planner=self.name,
+            reason=f"{drive.reason}; plan {geo.length_m:.2f} m of arcs, {geo.expansions} "
+                   f"expansions")
+
+
+def menger_curvature(points: ArrayLike) -> FloatArray:
+    """Curvature [1/m] of the circle through each three consecutive points ``(K, 2) -> (K-2,)``."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if p.shape[0] < 3:
+        return np.zeros(0)
+    a, b, c = p[:-2], p[1:-1], p[2:]
+    ab, bc, ca = (np.hypot(*(b - a).T), np.hypot(*(c - b).T), np.hypot(*(a - c).T))
+    cross = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
+    den = ab * bc * ca
+    if np.any(den <= 0.0):
+        raise InputError("menger_curvature: repeated points")
+    return 2.0 * np.abs(cross) / den
