@@ -138,27 +138,56 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["plan", str(out), "--goal", "40", "-45"])
     assert res.exit_code == 0, res.output
+    assert "closed loop" in res.output
     assert "paper: length" in res.output and "tangent: length" in res.output
     plan = json.loads((out / "plan.json").read_text())
-    for name in ("paper", "tangent"):
+    assert plan["mode"] == "closed_loop"
+    for name in ("paper", "tangent", "safe"):
         p = plan["planners"][name]
         assert p["reached"] and p["length_m"] > 200.0
         assert p["true_collisions"] >= 0 and "true_min_clearance_m" in p
+    # the safe planner, closed loop, hits nothing in the true world
+    assert plan["planners"]["safe"]["true_collisions"] == 0
+    assert plan["planners"]["safe"]["true_min_clearance_m"] > 0.0
     assert (out / "plan.png").is_file()
-    # a goal on a landmark is refused with the reason, not a path
+    res = runner.invoke(app, ["plan", str(out), "--goal", "40", "-45", "--planner", "safe",
+                              "--mode", "open_loop"])
+    assert res.exit_code == 0, res.output
+    assert json.loads((out / "plan.json").read_text())["mode"] == "open_loop"
+    # a goal on a landmark is refused with the reason and exit code 2, not a path
     gm = json.loads((out / "global_map.json").read_text())
     x, y = gm["means_m"][0]
-    res = runner.invoke(app, ["plan", str(out), "--goal", str(x), str(y), "--planner",
-                              "tangent"])
-    assert res.exit_code == 0
-    assert "no path" in res.output and "inside the inflated disc" in res.output
+    for planner in ("tangent", "safe"):
+        res = runner.invoke(app, ["plan", str(out), "--goal", str(x), str(y), "--planner",
+                                  planner])
+        assert res.exit_code == 2, res.output
+        assert "no path" in res.output and "inside the" in res.output
+    # bad flags: one line naming the flag, exit code 1
+    for args, flag in ((["--goal", "nan", "0"], "--goal"), (["--goal", "1e9", "0"], "--goal"),
+                       (["--goal", "0", "0", "--k-sigma", "-1"], "--k-sigma"),
+                       (["--goal", "0", "0", "--k-sigma", "inf"], "--k-sigma"),
+                       (["--goal", "0", "0", "--collision-probability", "0.9"],
+                        "--collision-probability"),
+                       (["--goal", "0", "0", "--mode", "sideways"], "--mode"),
+                       (["--goal", "0", "0", "--planner", "rrt"], "--planner")):
+        res = runner.invoke(app, ["plan", str(out), *args])
+        assert res.exit_code == 1, (args, res.output)
+        assert flag in res.output and "Traceback" not in res.output
     res = runner.invoke(app, ["plan", str(tmp_path / "nothing"), "--goal", "0", "0"])
     assert res.exit_code == 1 and "global_map.json" in res.output
     res = runner.invoke(app, ["experiment", "planning", str(out), "--pairs", "3", "--out",
                               str(tmp_path / "pl"), "--workers", "1"])
     assert res.exit_code == 0, res.output
-    summary = json.loads((tmp_path / "pl" / "planning.json").read_text())["summary"]
-    assert {s["planner"] for s in summary} == {"paper", "tangent"}
+    doc = json.loads((tmp_path / "pl" / "planning.json").read_text())
+    assert doc["mode"] == "closed_loop"
+    assert set(doc["summary"]) == {"paper", "tangent", "safe"}
+    for row in doc["summary"].values():
+        assert {"pairs", "success_rate", "collision_rate", "no_path_rate", "median_length_ratio",
+                "min_true_clearance_m", "median_planning_time_s"} <= set(row)
+        assert all(" " not in k for k in row)
+        assert all(v is None or isinstance(v, (int, float)) for v in row.values())
+        assert row["pairs"] == 3
+    assert (tmp_path / "pl" / "planning.png").is_file()
 
 
 def test_rerun_recording_or_a_clear_missing_extra(configs_dir, tmp_path):

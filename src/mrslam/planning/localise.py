@@ -10,7 +10,7 @@ the pose less.
 - ``update``: every observation is associated with one map landmark, either by its id (known
   association: ``id_to_index`` maps a sensor id to a map row) or by nearest neighbour
   (smallest Mahalanobis distance among the map landmarks within sensor range, accepted below the
-  chi-square gate ``gate``). All accepted observations update the pose jointly (one stacked
+  chi-square gate ``gate`` unless a second landmark is inside the gate too). All accepted observations update the pose jointly (one stacked
   Kalman update, Joseph form). Observations without a landmark are returned to the caller
   (:class:`Association`), which may treat them as new obstacles.
 """
@@ -122,6 +122,9 @@ class EkfLocaliser:
         d2 = np.einsum("kci,cij,kcj->kc", nu, Sinv, nu)
         best = np.argmin(d2, axis=1)
         ok = d2[np.arange(k), best] < self.gate
+        if d2.shape[1] > 1:  # ambiguous: a second landmark inside the gate too
+            second = np.partition(d2, 1, axis=1)[:, 1]
+            ok &= second >= self.gate
         idx[ok] = cand[best[ok]]
         return idx
 

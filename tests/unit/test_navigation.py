@@ -1,0 +1,222 @@
+"""Closed-loop navigation, the curvature-aware safe planner and chance-constrained margins."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mrslam.config import SensorConfig
+from mrslam.errors import InputError
+from mrslam.geometry import transform_covariances, transform_points
+from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.planning import (
+    ClosedLoopConfig,
+    DriveConfig,
+    EkfLocaliser,
+    SafeConfig,
+    SafePlanner,
+    TangentPlanner,
+    UnreachableGoalError,
+    chance_discs,
+    drive_closed_loop,
+    evaluate_path,
+    get_planner,
+    menger_curvature,
+    min_turning_radius,
+    truth_map,
+    z_for_probability,
+)
+from mrslam.planning.discs import polyline_clearance
+from mrslam.sim.sensors import observe_landmarks
+from mrslam.sim.world import World
+
+DEG = math.pi / 180.0
+
+
+# --- a corridor whose map is rigidly rotated --------------------------------------------------
+def corridor_world(length_m: float = 130.0, half_width_m: float = 5.0) -> World:
+    xs = np.arange(0.0, length_m, 4.0)
+    xy = np.concatenate([np.stack([xs, np.full_like(xs, y)], 1)
+                         for y in (-half_width_m, half_width_m)])
+    n = xy.shape[0]
+    return World(ids=np.arange(n, dtype=np.int64), xy=xy, z=np.zeros(n), width=np.full(n, 0.5))
+
+
+def rotated_map(world: World, angle_rad: float, std_m: float = 0.05) -> LandmarkMap:
+    """The true landmarks seen in a frame rotated by ``angle_rad`` about the origin."""
+    T = np.array([0.0, 0.0, angle_rad])
+    n = len(world)
+    return LandmarkMap(
+        ids=world.ids.copy(), means=transform_points(T, world.xy),
+        covs=transform_covariances(T, np.broadcast_to(np.eye(2) * std_m**2, (n, 2, 2)).copy()),
+        signatures=world.signatures, counts=np.ones(n, np.int64))
+
+
+@pytest.mark.parametrize("planner_name", ["safe", "tangent"])
+def test_rotated_map_open_loop_collides_closed_loop_does_not(planner_name: str) -> None:
+    world = corridor_world()
+    angle = 3.0 * DEG
+    lm = rotated_map(world, angle)
+    planner = get_planner(planner_name)
+    start_map = (0.0, 0.0, angle)  # the true start (0, 0, 0) in the map's frame
+    goal_map = transform_points(np.array([0.0, 0.0, angle]), np.array([[120.0, 0.0]]))[0]
+    # open loop: the plan is driven in the map's frame, the truth is not rotated
+    open_path = planner.plan(lm, start_map, (float(goal_map[0]), float(goal_map[1])))
+    assert open_path.reached
+    ev_open = evaluate_path(open_path, world.xy, world.width, 0.5)
+    assert ev_open.collisions > 0
+    # closed loop: the robot localises on the (rotated) map while driving in the truth
+    res = drive_closed_loop(planner, lm, world, (0.0, 0.0, 0.0), start_map, goal_map,
+                            ClosedLoopConfig(), np.random.default_rng(3),
+                            {i: i for i in range(len(world))})
+    assert res.reached
+    ev = evaluate_path(res.true_poses, world.xy, world.width, 0.5)
+    assert ev.collisions == 0 and ev.min_clearance_m > 0.5
+    # the estimate lives in the map's frame: moved back, it follows the true poses
+    back = transform_points(np.array([0.0, 0.0, -angle]), res.est_poses[:, :2])
+    assert np.max(np.hypot(*(back - res.true_poses[:, :2]).T)) < 1.0
+    # the truth ends near the goal's true position (120, 0)
+    assert math.hypot(res.true_poses[-1, 0] - 120.0, res.true_poses[-1, 1]) < 2.0
+
+
+def test_closed_loop_reactive_paper_planner_runs_on_the_estimate() -> None:
+    world = corridor_world(60.0)
+    lm = rotated_map(world, 0.0)
+    res = drive_closed_loop(get_planner("paper"), lm, world, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                            (50.0, 0.0), ClosedLoopConfig(), np.random.default_rng(0),
+                            {i: i for i in range(len(world))})
+    assert res.reached and res.waypoints.shape == (0, 2)
+    assert res.localisation_rmse_m < 0.5
+
+
+def test_unmapped_landmark_on_the_way_is_added_and_avoided() -> None:
+    world = corridor_world(80.0)
+    # a landmark in the middle of the corridor that the map does not have
+    xy = np.concatenate([world.xy, [[50.0, 0.0]]])
+    n = xy.shape[0]
+    full = World(ids=np.arange(n, dtype=np.int64), xy=xy, z=np.zeros(n),
+                 width=np.concatenate([world.width, [1.0]]))
+    lm = rotated_map(world, 0.0)
+    res = drive_closed_loop(SafePlanner(), lm, full, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                            (75.0, 0.0), ClosedLoopConfig(), np.random.default_rng(1),
+                            {i: i for i in range(len(world))})
+    assert res.new_obstacles == 1 and res.replans >= 1
+    ev = evaluate_path(res.true_poses, full.xy, full.width, 0.5)
+    assert ev.collisions == 0
+
+
+# --- the EKF localiser -------------------------------------------------------------------------
+@pytest.mark.parametrize("known", [True, False])
+def test_localiser_converges_from_an_offset_guess(known: bool) -> None:
+    rng = np.random.default_rng(5)
+    xy = rng.uniform(-30.0, 30.0, (60, 2))
+    world = World(ids=np.arange(60, dtype=np.int64), xy=xy, z=np.zeros(60), width=np.ones(60))
+    lm = truth_map(xy, np.ones(60))
+    true_pose = (1.0, -2.0, 0.3)
+    sensor = SensorConfig(fov_deg=360.0)
+    loc = EkfLocaliser(lm, np.array([1.8, -1.4, 0.33]), np.diag([1.0, 1.0, 0.01]),
+                       sigma_speed_mps=0.3, sigma_steer_rad=0.05, sigma_range_m=0.1,
+                       sigma_bearing_rad=DEG, wheelbase_m=4.0,
+                       id_to_index={i: i for i in range(60)} if known else None)
+    for _ in range(5):
+        obs = observe_landmarks(true_pose, world, sensor, rng)
+        assoc = loc.update(obs.z, obs.ids)
+        assert assoc.used > 10
+        ok = assoc.map_index >= 0
+        assert np.array_equal(assoc.map_index[ok], obs.ids[ok])  # nearest neighbour: no mistakes
+    err = loc.pose - np.asarray(true_pose)
+    assert math.hypot(err[0], err[1]) < 0.1 and abs(err[2]) < 0.01
+    # the error is consistent with the covariance (NEES below the 99.9% chi-square bound, 3 dof)
+    assert err @ np.linalg.solve(loc.pose_cov, err) < 16.3
+
+
+# --- the curvature-aware planner --------------------------------------------------------------
+def random_map(n: int, seed: int, spacing_m: float = 9.0) -> tuple[LandmarkMap, float]:
+    rng = np.random.default_rng(seed)
+    side = spacing_m * math.sqrt(n)
+    lm = truth_map(rng.uniform(0.0, side, (n, 2)), rng.uniform(0.2, 2.0, n))
+    return lm, side
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("factor", [1.0, 1.5])
+def test_safe_paths_never_turn_tighter_than_the_turning_radius(seed: int, factor: float) -> None:
+    lm, side = random_map(60, seed)
+    planner = SafePlanner(SafeConfig(turning_radius_factor=factor))
+    discs = planner.discs(lm)
+    start, goal = np.array([2.0, 2.0]), np.array([side - 2.0, side - 2.0])
+    keep = ((np.hypot(*(discs.centres - start).T) > discs.radii + 1.0)
+            & (np.hypot(*(discs.centres - goal).T) > discs.radii + 1.0))
+    lm = lm.subset(keep)
+    discs = planner.discs(lm)
+    arc = planner.plan_among(discs, (2.0, 2.0, 0.25 * math.pi), goal)
+    r_min = min_turning_radius(DriveConfig().vehicle)
+    assert r_min == pytest.approx(4.0 / math.sin(30.0 * DEG))
+    assert r_min >= 4.0 / math.tan(30.0 * DEG)
+    assert np.all(np.abs(arc.curvatures) <= 1.0 / (factor * r_min) + 1e-12)
+    # measured on the samples: the circle through any three consecutive points
+    assert menger_curvature(arc.waypoints).max() <= 1.0 / (factor * r_min) * (1 + 1e-6)
+    # heading continuous and the samples outside every disc
+    step = np.diff(arc.waypoints, axis=0)
+    chord = np.arctan2(step[:, 1], step[:, 0])
+    mid = arc.headings_rad[:-1] + 0.5 * np.angle(np.exp(1j * np.diff(arc.headings_rad)))
+    assert np.max(np.abs(np.angle(np.exp(1j * (chord - mid))))) < 1e-6
+    assert polyline_clearance(arc.waypoints, discs)[0] >= -0.02
+    assert np.hypot(*(arc.waypoints[-1] - goal)) <= planner.config.goal_tolerance_m
+
+
+def test_safe_planner_reports_unreachable_goals() -> None:
+    lm = truth_map(np.array([[20.0, 0.0]]), np.array([1.0]))
+    with pytest.raises(UnreachableGoalError, match="inside the safety disc") as info:
+        SafePlanner().plan(lm, (0.0, 0.0, 0.0), (20.3, 0.0))
+    assert info.value.kind == "goal_inside" and info.value.landmark_ids == (0,)
+    a = np.linspace(0.0, 2 * math.pi, 16, endpoint=False)
+    ring = truth_map(np.stack([40 + 8 * np.cos(a), 8 * np.sin(a)], 1), np.full(16, 2.0))
+    with pytest.raises(UnreachableGoalError, match="enclosed") as info:
+        SafePlanner().plan(ring, (0.0, 0.0, 0.0), (40.0, 0.0))
+    assert info.value.kind == "enclosed"
+    # a goal beside the start, inside the turning circles: reachable only by a long loop; with a
+    # tiny search budget the planner says so instead of returning a path
+    with pytest.raises(UnreachableGoalError, match="can drive") as info:
+        SafePlanner(SafeConfig(max_expansions=5)).plan(LandmarkMap.empty(), (0.0, 0.0, 0.0),
+                                                      (0.0, 3.0))
+    assert info.value.kind == "not_drivable"
+
+
+def test_safe_planner_drives_its_plan_closely_open_loop() -> None:
+    lm, side = random_map(40, 7)
+    planner = SafePlanner()
+    discs = planner.discs(lm)
+    keep = ((np.hypot(*(discs.centres - [2.0, 2.0]).T) > discs.radii + 1.0)
+            & (np.hypot(*(discs.centres - [side - 2, side - 2]).T) > discs.radii + 1.0))
+    lm = lm.subset(keep)
+    path = planner.plan(lm, (2.0, 2.0, 0.25 * math.pi), (side - 2.0, side - 2.0))
+    assert path.reached and path.planner == "safe"
+    assert path.max_deviation_m < planner.config.tracking_margin_m
+    assert path.clearance_m > 0.0
+
+
+# --- chance-constrained margins ----------------------------------------------------------------
+def test_chance_margin_bounds_the_collision_probability() -> None:
+    rng = np.random.default_rng(0)
+    cov_l = np.array([[0.5, 0.2], [0.2, 0.3]])
+    cov_r = np.diag([0.1, 0.2])
+    lm = LandmarkMap(ids=np.array([0]), means=np.zeros((1, 2)), covs=cov_l[None],
+                     signatures=np.array([[1.0, 0.0]]), counts=np.array([1]))
+    p = 0.02
+    d = chance_discs(lm, 0.5, p, cov_r)
+    z = z_for_probability(p)
+    assert z == pytest.approx(2.0537, abs=1e-3)
+    lam = np.linalg.eigvalsh(cov_l + cov_r)[-1]
+    assert d.radii[0] == pytest.approx(1.0 + z * math.sqrt(lam))
+    # Monte Carlo: a robot on the boundary, in every direction, collides with probability <= p
+    n = 200_000
+    rel = rng.multivariate_normal(np.zeros(2), cov_l + cov_r, n)
+    for ang in np.linspace(0.0, math.pi, 7):
+        q = d.radii[0] * np.array([math.cos(ang), math.sin(ang)])
+        hit = np.mean(np.hypot(*(rel - q).T) < 1.0)
+        assert hit <= p
+    with pytest.raises(InputError, match="collision probability"):
+        chance_discs(lm, 0.5, 0.7)
