@@ -1,4 +1,5 @@
-"""Planning benchmark: both planners on random maps of 35, 200 and 1,000 landmarks.
+"""Planning benchmark: every planner on random maps of 35, 200 and 1,000 landmarks, and one
+closed-loop drive (EKF localisation on the map, pure pursuit, true world with noise) per map.
 
 Maps keep a constant landmark density (one per ``SPACING_M**2``) inside a square; widths are
 uniform in 0.2-2 m, position covariances random with standard deviations 0.05-0.5 m. The true
@@ -17,18 +18,27 @@ import numpy as np
 
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning import (
+    ClosedLoopConfig,
     PaperPlanner,
+    SafePlanner,
     TangentPlanner,
     UnreachableGoalError,
+    drive_closed_loop,
     evaluate_path,
     landmark_discs,
 )
+from mrslam.sim.world import World
 
 SIZES = (35, 200, 1000)
 SEEDS = (0, 1, 2)
 SPACING_M = 8.0
 ROBOT_RADIUS_M = 0.5
 TARGET_S = {35: 0.05, 200: 1.0, 1000: 10.0}
+#: issue 11: the safe planner plans on 1,000 landmarks in < 5 s; one closed-loop drive on 200
+#: landmarks (planning included) takes < 1 s
+SAFE_TARGET_S = {35: 5.0, 200: 5.0, 1000: 5.0}
+CLOSED_LOOP_TARGET_S = 1.0
+CLEAR_START_M = 10.0
 
 
 def random_world(n: int, seed: int) -> tuple[LandmarkMap, np.ndarray, np.ndarray, tuple, tuple]:
@@ -65,7 +75,7 @@ def run() -> list[dict]:
     for n in SIZES:
         for seed in SEEDS:
             lm, true_pos, true_w, start, goal = random_world(n, seed)
-            for planner in (TangentPlanner(), PaperPlanner()):
+            for planner in (TangentPlanner(), PaperPlanner(), SafePlanner()):
                 t0 = time.perf_counter()
                 try:
                     path = planner.plan(lm, start, goal)
@@ -90,11 +100,44 @@ def run() -> list[dict]:
                     "reached": path.reached,
                     "reason": path.reason,
                 })
+            rows.append(closed_loop_row(lm, true_pos, true_w, start, goal, seed))
     return rows
 
 
+def closed_loop_row(lm: LandmarkMap, true_pos: np.ndarray, true_w: np.ndarray, start: tuple,
+                    goal: tuple, seed: int) -> dict:
+    """One closed-loop drive of the safe planner, timed as a whole (planning included).
+
+    A forward-only car cannot leave a start facing a cluster a few metres ahead (the random start
+    sometimes is): landmarks within ``CLEAR_START_M`` of start and goal are removed for this row.
+    """
+    far = ((np.hypot(*(true_pos - np.asarray(start[:2])).T) > CLEAR_START_M)
+           & (np.hypot(*(true_pos - np.asarray(goal)).T) > CLEAR_START_M))
+    lm, true_pos, true_w = lm.subset(far), true_pos[far], true_w[far]
+    n_true = true_pos.shape[0]
+    world = World(ids=lm.ids.copy(), xy=true_pos, z=np.zeros(n_true), width=true_w)
+    assoc = {int(i): k for k, i in enumerate(lm.ids)}
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        res = drive_closed_loop(SafePlanner(), lm, world, start, start, goal, ClosedLoopConfig(),
+                                np.random.default_rng(seed), assoc)
+    except UnreachableGoalError as exc:
+        return {"planner": "safe, closed loop", "landmarks": len(lm), "seed": seed,
+                "total_time_s": time.perf_counter() - t0, "reason": str(exc)}
+    total, cpu = time.perf_counter() - t0, time.process_time() - c0
+    ev = evaluate_path(res.true_poses, true_pos, true_w, ROBOT_RADIUS_M)
+    return {
+        "planner": "safe, closed loop", "landmarks": len(lm), "seed": seed,
+        "planning_time_s": res.planning_time_s, "total_time_s": total, "cpu_time_s": cpu,
+        "planned_length_m": res.planned_length_m,
+        "length_m": float(np.hypot(*np.diff(res.true_poses[:, :2], axis=0).T).sum()),
+        "true_clearance_m": ev.min_clearance_m, "true_collisions": ev.collisions,
+        "reached": res.reached, "reason": res.reason,
+    }
+
+
 def _table(rows: list[dict]) -> str:
-    cols = ["planner", "landmarks", "seed", "planning_time_s", "total_time_s",
+    cols = ["planner", "landmarks", "seed", "planning_time_s", "total_time_s", "cpu_time_s",
             "planned_length_m", "length_m", "clearance_m", "true_clearance_m",
             "true_collisions", "max_deviation_m", "reached"]
     out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -111,6 +154,16 @@ if __name__ == "__main__":
     rows = run()
     print(_table(rows))
     for r in rows:
+        if r["planner"] == "safe" and "planning_time_s" in r:
+            ok = r["planning_time_s"] < SAFE_TARGET_S[min(SAFE_TARGET_S, key=lambda k: abs(
+                k - r["landmarks"]))]
+            print(f"safe n={r['landmarks']} seed={r['seed']}: plan {r['planning_time_s']:.3f} s "
+                  f"({'within' if ok else 'OVER'} the 5 s target)")
+        if r["planner"] == "safe, closed loop" and 150 <= r["landmarks"] <= 250:
+            ok = r["total_time_s"] < CLOSED_LOOP_TARGET_S
+            print(f"closed-loop drive n={r['landmarks']} seed={r['seed']}: "
+                  f"{r['total_time_s']:.3f} s ({'within' if ok else 'OVER'} the 1 s target); "
+                  f"{r['reason']}")
         if r["planner"] == "tangent":
             size = min(TARGET_S, key=lambda k: abs(k - r["landmarks"]))
             ok = r["planning_time_s"] < TARGET_S[size]

@@ -220,3 +220,17 @@ def test_chance_margin_bounds_the_collision_probability() -> None:
         assert hit <= p
     with pytest.raises(InputError, match="collision probability"):
         chance_discs(lm, 0.5, 0.7)
+
+
+def test_localiser_predict_matches_the_vehicle_model_and_its_jacobians() -> None:
+    from mrslam.sim.vehicle import F_u, F_x, f
+
+    lm = truth_map(np.zeros((1, 2)), np.ones(1))
+    pose, P = np.array([1.0, 2.0, 3.1]), np.diag([0.1, 0.2, 0.01])
+    loc = EkfLocaliser(lm, pose, P, sigma_speed_mps=0.3, sigma_steer_rad=0.05, sigma_range_m=0.1,
+                       sigma_bearing_rad=DEG, wheelbase_m=4.0)
+    loc.predict(3.0, 0.2, 0.5)
+    Fx, Fu = F_x(pose, 3.0, 0.2, 0.5), F_u(pose, 3.0, 0.2, 4.0, 0.5)
+    Q = np.diag([0.3**2, 0.05**2])
+    assert np.allclose(loc.pose, f(pose, 3.0, 0.2, 4.0, 0.5))
+    assert np.allclose(loc.pose_cov, Fx @ P @ Fx.T + Fu @ Q @ Fu.T)

@@ -156,10 +156,11 @@ def _route(planner: Planner, landmarks: LandmarkMap, pose: FloatArray, goal: Flo
 
 def _pursuit_target(route: _Route, pose: FloatArray, lookahead_m: float) -> tuple[float, float]:
     wp, s = route.waypoints, route.s
-    hi = int(np.searchsorted(s, s[route.idx] + 4.0 * lookahead_m + 5.0, side="right"))
+    hi = int(s.searchsorted(s[route.idx] + 4.0 * lookahead_m + 5.0, side="right"))
     seg = wp[route.idx: max(hi, route.idx + 1)]
-    route.idx += int(np.argmin((seg[:, 0] - pose[0]) ** 2 + (seg[:, 1] - pose[1]) ** 2))
-    j = min(wp.shape[0] - 1, int(np.searchsorted(s, s[route.idx] + lookahead_m, side="left")))
+    d = seg - pose[:2]
+    route.idx += int((d * d).sum(axis=1).argmin())
+    j = min(wp.shape[0] - 1, int(s.searchsorted(s[route.idx] + lookahead_m, side="left")))
     return float(wp[j, 0]), float(wp[j, 1])
 
 

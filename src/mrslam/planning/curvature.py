@@ -5,7 +5,8 @@ collision probability with each landmark below ``collision_probability``, plus a
 margin). Bailey's bicycle model turns with path curvature ``sin(G) / WB``, so its tightest turn
 has radius ``R_min = WB / sin(G_max)`` (8 m for WB 4 m and 30 deg; larger than
 ``WB / tan(G_max)``); plans use arcs of radius at least ``turning_radius_factor * R_min`` so that
-the steering-rate limited vehicle can follow them.
+the steering-rate limited vehicle can follow them; when that search fails, it is repeated with
+arcs of radius ``R_min`` itself.
 
 Search (Dolgov et al., "Path planning for autonomous vehicles in unknown semi-structured
 environments", IJRR 2010, without reverse gear):
@@ -184,14 +185,25 @@ class Occupancy:
         ys = self.lo[1] + h * (np.arange(j0, j1) + 0.5) - centre[1]
         self.blocked[i0:i1, j0:j1] |= xs[:, None] ** 2 + ys[None, :] ** 2 < rr * rr
 
+    #: the clearance grid is this many times coarser than the occupancy grid (a cost term only)
+    CLEARANCE_COARSEN = 2
+
     @property
     def clearance(self) -> FloatArray:
-        """Distance [m] from each cell to the nearest blocked cell (``inf``-free grids: large)."""
+        """Distance [m] to the nearest blocked cell on a grid ``CLEARANCE_COARSEN`` times
+        coarser (a coarse cell is blocked when any of its cells is): index with
+        ``ix // CLEARANCE_COARSEN``. Large where nothing is blocked."""
         if self._clearance is None:
-            if self.blocked.any():
-                self._clearance = distance_transform_edt(~self.blocked) * self.h
+            k = self.CLEARANCE_COARSEN
+            nx, ny = -(-self.shape[0] // k), -(-self.shape[1] // k)
+            pad = np.zeros((nx * k, ny * k), dtype=bool)
+            pad[: self.shape[0], : self.shape[1]] = self.blocked
+            coarse = pad.reshape(nx, k, ny, k).any(axis=(1, 3))
+            if coarse.any():
+                self._clearance = np.asarray(distance_transform_edt(~coarse), dtype=float) * (
+                    self.h * k)
             else:
-                self._clearance = np.full(self.shape, 1e9)
+                self._clearance = np.full((nx, ny), 1e9)
         return self._clearance
 
     def cells(self, x: FloatArray, y: FloatArray) -> tuple[NDArray[np.int64], NDArray[np.int64],
@@ -295,7 +307,7 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
     kmax = float(np.abs(kappa).max())
     hgrid, kco = _grid_heuristic(occ, goal, cfg.cell_m)
     hco = occ.h * kco
-    blocked, clearance = occ.blocked, occ.clearance
+    blocked, clearance, kcl = occ.blocked, occ.clearance, occ.CLEARANCE_COARSEN
     soft = cfg.soft_clearance_m
     gx, gy = float(goal[0]), float(goal[1])
     tol2 = cfg.goal_tolerance_m**2
@@ -345,7 +357,7 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
                     break
             if found is not None:
                 break
-        clear = clearance[ix, iy]
+        clear = clearance[ix // kcl, iy // kcl]
         pen = cfg.clearance_weight * ds * np.maximum(0.0, soft - clear).sum(axis=1) / soft
         switch = cfg.switch_weight * np.abs(ci - PRIM[n]) / max(n_c // 2, 1)
         cost = g + base_cost + pen + switch
@@ -437,7 +449,14 @@ class SafePlanner:
         st, gl = as_start(start), np.asarray(as_goal(goal))
         check_endpoints(discs, np.asarray(st[:2]), gl)
         occ = self.occupancy(discs, np.asarray(st[:2]), gl)
-        return hybrid_astar(occ, st, gl, self.config)
+        try:
+            return hybrid_astar(occ, st, gl, self.config)
+        except UnreachableGoalError:
+            if self.config.turning_radius_factor <= 1.0:
+                raise
+            # boxed in for the comfortable radius (e.g. facing a cluster): the vehicle's own
+            tight = self.config.model_copy(update={"turning_radius_factor": 1.0})
+            return hybrid_astar(occ, st, gl, tight)
 
     def plan(self, map: LandmarkMap, start: tuple[float, float, float],
              goal: tuple[float, float]) -> Path:

@@ -5,8 +5,9 @@ State: the pose ``(x [m], y [m], heading [rad])`` in the map's frame with covari
 noise (``S = H_x P H_x^T + H_m P_l H_m^T + range_bearing_cov``), so an uncertain landmark pulls
 the pose less.
 
-- ``predict``: Bailey's bicycle model :func:`mrslam.sim.vehicle.f` with the commanded controls;
-  the control noise ``diag(sigma_speed^2, sigma_steer^2)`` enters through ``F_u``.
+- ``predict``: Bailey's bicycle model (:func:`mrslam.sim.vehicle.f`, ``F_x``, ``F_u``, in scalar
+  form) with the commanded controls; the control noise ``diag(sigma_speed^2, sigma_steer^2)``
+  enters through ``F_u``.
 - ``update``: every observation is associated with one map landmark, either by its id (known
   association: ``id_to_index`` maps a sensor id to a map row) or by nearest neighbour
   (smallest Mahalanobis distance among the map landmarks within sensor range, accepted below the
@@ -27,7 +28,6 @@ from scipy.spatial import cKDTree
 
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
-from mrslam.sim.vehicle import F_u, F_x, f
 from mrslam.slam.models import H_m, H_x, h
 
 FloatArray = NDArray[np.float64]
@@ -93,9 +93,18 @@ class EkfLocaliser:
 
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
         """Propagate the pose and its covariance by one control period."""
-        Fx = F_x(self.pose, speed_mps, steer_rad, dt_s)
-        Fu = F_u(self.pose, speed_mps, steer_rad, self.wheelbase_m, dt_s)
-        self.pose = f(self.pose, speed_mps, steer_rad, self.wheelbase_m, dt_s)
+        # scalar forms of f, F_x and F_u (mrslam.sim.vehicle): this runs every control period
+        x, y, phi = (float(v) for v in self.pose)
+        a = steer_rad + phi
+        ca, sa = math.cos(a), math.sin(a)
+        vdt = speed_mps * dt_s
+        Fx = np.array([[1.0, 0.0, -vdt * sa], [0.0, 1.0, vdt * ca], [0.0, 0.0, 1.0]])
+        Fu = np.array([[dt_s * ca, -vdt * sa], [dt_s * sa, vdt * ca],
+                       [dt_s * math.sin(steer_rad) / self.wheelbase_m,
+                        vdt * math.cos(steer_rad) / self.wheelbase_m]])
+        phi_new = phi + vdt * math.sin(steer_rad) / self.wheelbase_m
+        self.pose = np.array([x + vdt * ca, y + vdt * sa,
+                              (phi_new + math.pi) % (2.0 * math.pi) - math.pi])
         self.pose_cov = Fx @ self.pose_cov @ Fx.T + Fu @ self.control_cov @ Fu.T
 
     def _associate(self, z: FloatArray, ids: IntArray | None) -> IntArray:
