@@ -17,7 +17,6 @@ from mrslam.planning import (
     EkfLocaliser,
     SafeConfig,
     SafePlanner,
-    TangentPlanner,
     UnreachableGoalError,
     chance_discs,
     drive_closed_loop,
