@@ -12,8 +12,9 @@ the pose less.
   association: ``id_to_index`` maps a sensor id to a map row) or by nearest neighbour
   (smallest Mahalanobis distance among the map landmarks within sensor range, accepted below the
   chi-square gate ``gate`` unless a second landmark is inside the gate too). All accepted
-  observations update the pose jointly (one stacked Kalman update, Joseph form). Observations without a landmark are returned to the caller
-  (:class:`Association`), which may treat them as new obstacles.
+  observations update the pose jointly (one stacked Kalman update, Joseph form). Observations
+  without a landmark are returned to the caller (:class:`Association`), which may treat them as
+  new obstacles.
 """
 
 from __future__ import annotations
