@@ -109,30 +109,41 @@ def mission_section(seeds: int) -> str:
 def planning_section(pairs: int) -> str:
     import tempfile
 
-    from mrslam.experiments.planning import PLANNERS, run_planning_experiment
-    from mrslam.io.folders import write_mission
+    from mrslam.experiments.planning import MODES, PLANNERS, run_planning_experiment
+    from mrslam.io.folders import read_mission_folder, write_mission
     from mrslam.io.results import save_figure
     from mrslam.io.scenario import load_scenario
     from mrslam.team import run_mission
     from mrslam.viz.figures import planning_experiment_figure
 
+    tables = []
+    out = REPO / "docs" / "figures"
+    out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         dirs = []
         for cfg in ("two_robots.toml", "four_robots.toml"):
             d = Path(tmp) / cfg.removesuffix(".toml")
             write_mission(d, run_mission(load_scenario(REPO / "configs" / cfg)), "bench")
             dirs.append(str(d))
-        exp = run_planning_experiment(dirs, pairs)
-    out = REPO / "docs" / "figures"
-    out.mkdir(parents=True, exist_ok=True)
-    save_figure(planning_experiment_figure(exp.rows, PLANNERS), out / "planning_experiment.png")
+        first = read_mission_folder(Path(dirs[0]))
+        for mode in MODES:
+            exp = run_planning_experiment(dirs, pairs, mode=mode)
+            rows = [{"mode": mode, "planner": k, **v} for k, v in exp.summary().items()]
+            tables.append(markdown(rows))
+            if mode == "closed_loop":
+                save_figure(planning_experiment_figure(exp.rows, PLANNERS, first.true_xy,
+                                                       first.true_widths),
+                            out / "planning_experiment.png")
     return "\n".join([
         "## Path planning on the merged maps", "",
-        f"`mrslam experiment planning <two_robots> <four_robots> --pairs {pairs}`: random "
-        "start/goal pairs in free space on the global maps of configs/two_robots.toml and "
-        "configs/four_robots.toml (seed 1 missions); every path is driven with the vehicle model "
-        "and judged against the TRUE landmarks (bodies of radius width/2, robot radius 0.5 m).",
-        "", markdown(exp.summary()), "", "![planning](docs/figures/planning_experiment.png)"])
+        f"`mrslam experiment planning <two_robots> <four_robots> --pairs {pairs} --mode MODE`: "
+        "random start/goal pairs in free space on the global maps of configs/two_robots.toml and "
+        "configs/four_robots.toml (seed 1 missions), judged against the TRUE landmarks (bodies "
+        "of radius width/2, robot radius 0.5 m). closed_loop: the robot drives in the true world "
+        "with control noise, localising on the merged map (EKF) and tracking the plan; "
+        "open_loop: the plan is driven in the map's frame (the paper's reading). success_rate "
+        "is over the pairs reachable in the true world; collision_rate and no_path_rate over "
+        "all pairs.", "", *tables, "", "![planning](docs/figures/planning_experiment.png)"])
 
 
 def main() -> None:

@@ -21,7 +21,9 @@ Each control period (``DriveConfig.dt_s``):
    (position from the estimate, covariance from the measurement);
 4. the robot replans from its estimate when the estimate strays more than
    ``replan_deviation_m`` from the plan, when a new obstacle's disc meets the rest of the plan,
-   or when the plan ends short of the goal (at most ``max_replans`` times).
+   or when the plan ends short of the goal (at most ``max_replans`` times). A replan that finds
+   no path leaves the old plan in force and is retried a second later, unless the goal itself
+   turned out to be blocked or the old plan is used up.
 
 The drive stops when the *estimate* is within the goal tolerance (the goal is a point of the map)
 or the step budget is spent. Collisions and clearance are judged afterwards on the true poses
@@ -140,10 +142,11 @@ def _route(planner: Planner, landmarks: LandmarkMap, pose: FloatArray, goal: Flo
         if cache.get("map") is not landmarks or cache.get("steps") != steps:
             std = 0.05 * steps
             cache.update(map=landmarks, steps=steps,
-                         discs=planner.discs(landmarks, np.eye(2) * std * std))
-        discs = cache["discs"]
-        assert isinstance(discs, Discs)
-        arc = planner.plan_among(discs, st, goal)
+                         discs=planner.discs(landmarks, np.eye(2) * std * std),
+                         body=planner.body_discs(landmarks))
+        discs, body = cache["discs"], cache["body"]
+        assert isinstance(discs, Discs) and isinstance(body, Discs)
+        arc = planner.plan_among(discs, st, goal, body)
         wp, length = arc.waypoints, arc.length_m
     elif isinstance(planner, TangentPlanner):
         dp = planner.plan_geometry(landmarks, pose[:2], goal)
@@ -304,7 +307,7 @@ def drive_closed_loop(
     pose_t = (float(ts[0]), float(ts[1]), float(ts[2]))
     steer = 0.0
     tol2 = drive.goal_tolerance_m**2
-    replans = 0
+    replans = failed_replans = retry_at = 0
     reached = False
     reason = ""
     k = 0
@@ -323,17 +326,23 @@ def drive_closed_loop(
             target = _pursuit_target(route, est, cfg.lookahead_m)
             dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
             at_end = route.idx >= route.waypoints.shape[0] - 1
-            if (dev > cfg.replan_deviation_m or at_end) and replans < cfg.max_replans:
+            if ((dev > cfg.replan_deviation_m or at_end) and replans < cfg.max_replans
+                    and k >= retry_at):
                 t0 = time.perf_counter()
                 try:
                     route = _route(planner, current_map, est, goal_xy, loc.pose_cov, cache)
                 except UnreachableGoalError as exc:
-                    reason = f"replan {replans + 1} found no path: {exc}"
                     t_plan += time.perf_counter() - t0
-                    break
-                t_plan += time.perf_counter() - t0
-                plans.append(route.waypoints)
-                replans += 1
+                    failed_replans += 1
+                    if exc.kind == "goal_inside" or at_end or failed_replans > cfg.max_replans:
+                        reason = f"replan {replans + 1} found no path: {exc}"
+                        break
+                    # keep following the old plan and try again a second later
+                    retry_at = k + max(1, round(1.0 / dt))
+                else:
+                    t_plan += time.perf_counter() - t0
+                    plans.append(route.waypoints)
+                    replans += 1
                 target = _pursuit_target(route, est, cfg.lookahead_m)
             steer = pure_pursuit_steer(est, target, steer, WB, g_max, max_delta)
         v_true = V + (float(rng.standard_normal()) * sig_v if sig_v else 0.0)

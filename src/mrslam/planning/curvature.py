@@ -6,7 +6,8 @@ margin). Bailey's bicycle model turns with path curvature ``sin(G) / WB``, so it
 has radius ``R_min = WB / sin(G_max)`` (8 m for WB 4 m and 30 deg; larger than
 ``WB / tan(G_max)``); plans use arcs of radius at least ``turning_radius_factor * R_min`` so that
 the steering-rate limited vehicle can follow them; when that search fails, it is repeated with
-arcs of radius ``R_min`` itself.
+arcs of radius ``R_min`` itself, and then letting the first ``R_min`` metres enter the safety
+margins but not the landmark bodies (the escape from a start facing a nearby cluster).
 
 Search (Dolgov et al., "Path planning for autonomous vehicles in unknown semi-structured
 environments", IJRR 2010, without reverse gear):
@@ -63,7 +64,7 @@ from mrslam.planning.base import (
     max_deviation,
     polyline_length,
 )
-from mrslam.planning.discs import TOL_M, Discs
+from mrslam.planning.discs import TOL_M, Discs, landmark_discs
 from mrslam.planning.drive import DriveConfig, drive_along
 from mrslam.planning.margins import chance_discs
 from mrslam.planning.tangent import separated_by_grid
@@ -294,8 +295,11 @@ def check_endpoints(discs: Discs, start: FloatArray, goal: FloatArray) -> None:
 
 
 def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatArray,
-                 config: SafeConfig) -> ArcPath:
+                 config: SafeConfig, escape: tuple[Discs, float] | None = None) -> ArcPath:
     """The search of the module docstring on a prepared occupancy grid.
+
+    ``escape = (body_discs, escape_m)``: within the first ``escape_m`` of path length, samples
+    are checked exactly against ``body_discs`` instead of the grid (see :class:`SafePlanner`).
 
     Raises:
         UnreachableGoalError: kind ``not_drivable`` when the search ends without a path.
@@ -328,6 +332,13 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
                 math.floor((th % (2.0 * math.pi)) / (2.0 * math.pi) * nth) % nth)
 
     X, Y, TH, G, PAR, PRIM = [start[0]], [start[1]], [start[2]], [0.0], [-1], [n_c // 2]
+    LEN = [0.0]
+    s_local = cfg.step_m * np.arange(1, n_s + 1) / n_s
+    if escape is not None:
+        body, escape_m = escape
+        near = np.hypot(*(body.centres - np.asarray(start[:2])).T) < (
+            escape_m + cfg.step_m + body.max_radius_m)
+        esc_c, esc_r = body.centres[near], body.radii[near]
     best: dict[tuple[int, int, int], float] = {key(*start): 0.0}
     heap: list[tuple[float, int]] = [(cfg.heuristic_weight * heur(start[0], start[1]), 0)]
     expansions = 0
@@ -346,6 +357,14 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
         py = y + s * lx + c * ly
         ix, iy, inside = occ.cells(px, py)
         free = inside & ~blocked[ix, iy]
+        if escape is not None and LEN[n] < escape_m:
+            zone = (LEN[n] + s_local <= escape_m)[None, :]
+            if esc_r.size:
+                gap = np.hypot(px[..., None] - esc_c[:, 0], py[..., None] - esc_c[:, 1]) - esc_r
+                body_free = gap.min(axis=-1) > TOL_M
+            else:
+                body_free = np.ones_like(free)
+            free = np.where(zone, body_free, free)
         all_free = free.all(axis=1)
         dg2 = (px - gx) ** 2 + (py - gy) ** 2
         near = dg2 < tol2
@@ -373,6 +392,7 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
             Y.append(ey)
             TH.append(eth)
             G.append(gn)
+            LEN.append(LEN[n] + cfg.step_m)
             PAR.append(n)
             PRIM.append(int(j))
             heapq.heappush(heap, (gn + cfg.heuristic_weight * heur(ex, ey), len(X) - 1))
@@ -444,26 +464,43 @@ class SafePlanner:
         self._occ_cache = (id(discs), occ)
         return occ
 
-    def plan_among(self, discs: Discs, start: ArrayLike, goal: ArrayLike) -> ArcPath:
-        """The geometric plan among given discs (no driving)."""
+    def body_discs(self, map: LandmarkMap) -> Discs:
+        """The landmark bodies grown by the robot (no margins): what must never be touched."""
+        return landmark_discs(map, self.config.robot_radius, 0.0)
+
+    def plan_among(self, discs: Discs, start: ArrayLike, goal: ArrayLike,
+                   body: Discs | None = None) -> ArcPath:
+        """The geometric plan among given discs (no driving).
+
+        Tries arcs of the planning radius, then of the vehicle's minimum radius; then, with
+        ``body`` given, lets the first ``R_min`` metres of the path enter the safety margins
+        (never the bodies ``body``): a forward-only car started facing a nearby cluster has no
+        other way out.
+        """
         st, gl = as_start(start), np.asarray(as_goal(goal))
         check_endpoints(discs, np.asarray(st[:2]), gl)
         occ = self.occupancy(discs, np.asarray(st[:2]), gl)
-        try:
-            return hybrid_astar(occ, st, gl, self.config)
-        except UnreachableGoalError:
-            if self.config.turning_radius_factor <= 1.0:
-                raise
-            # boxed in for the comfortable radius (e.g. facing a cluster): the vehicle's own
-            tight = self.config.model_copy(update={"turning_radius_factor": 1.0})
-            return hybrid_astar(occ, st, gl, tight)
+        cfg = self.config
+        tight = cfg.model_copy(update={"turning_radius_factor": 1.0})
+        attempts: list[tuple[SafeConfig, tuple[Discs, float] | None]] = [(cfg, None)]
+        if cfg.turning_radius_factor > 1.0:
+            attempts.append((tight, None))
+        if body is not None:
+            attempts.append((tight, (body, min_turning_radius(cfg.drive.vehicle))))
+        for i, (c, esc) in enumerate(attempts):
+            try:
+                return hybrid_astar(occ, st, gl, c, esc)
+            except UnreachableGoalError:
+                if i == len(attempts) - 1:
+                    raise
+        raise AssertionError("unreachable")  # pragma: no cover
 
     def plan(self, map: LandmarkMap, start: tuple[float, float, float],
              goal: tuple[float, float]) -> Path:
         """Plan among the safety discs (no robot covariance) and drive the plan open loop."""
         st, gl = as_start(start), as_goal(goal)
         t0 = time.perf_counter()
-        geo = self.plan_among(self.discs(map), st, gl)
+        geo = self.plan_among(self.discs(map), st, gl, self.body_discs(map))
         t_plan = time.perf_counter() - t0
         drive = drive_along(geo.waypoints, st, self.config.drive, geo.length_m)
         return Path(
