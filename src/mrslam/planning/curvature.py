@@ -266,7 +266,7 @@ def _primitives(config: SafeConfig) -> tuple[FloatArray, FloatArray, FloatArray,
 
 
 def _fmt(p: FloatArray | tuple[float, float]) -> str:
-    return f"({float(p[0]):.3g}, {float(p[1]):.3g})"
+    return f"({float(p[0]):.1f}, {float(p[1]):.1f})"
 
 
 def check_endpoints(discs: Discs, start: FloatArray, goal: FloatArray) -> None:
