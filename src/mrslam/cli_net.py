@@ -73,6 +73,10 @@ def robot(
     except MrSlamError as exc:
         _fail(exc)
     typer.echo(f"robot {id}: sent {stats['sent']} map(s), {stats['acked']} acknowledged")
+    if stats["acked"] < stats["sent"]:
+        typer.echo(f"error: robot {id}: {stats['sent'] - stats['acked']} map(s) never "
+                   "acknowledged by the leader", err=True)
+        raise typer.Exit(1)
 
 
 def leader(
@@ -117,6 +121,10 @@ def leader(
     typer.echo(f"accepted {node.accepted} messages, rejected {sum(node.rejected.values())} "
                f"{dict(node.rejected) if node.rejected else ''}; missing {node.missing}")
     typer.echo(f"results in {out}/ (global_map.json, rendezvous.json, metrics.json)")
+    if node.missing:
+        typer.echo(f"error: the leader ends without the map of rendezvous {node.missing} "
+                   "(follower, k): those followers' maps are not in the global map", err=True)
+        raise typer.Exit(1)
 
 
 def _free_port() -> int:

@@ -65,6 +65,52 @@ def test_late_reordered_duplicated_messages_give_the_same_map(four, tmp_path):
     assert node.rejected["replayed"] > 0  # duplicates were recognised, not merged twice
 
 
+@pytest.fixture(scope="module")
+def two():
+    scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 30}})
+    return scn, simulate(scn), run_mission(scn)
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_shuffled_two_robot_traffic_loses_no_rendezvous(two, seed):
+    """Two rendezvous from one follower, heartbeats in between: a map resent after a newer
+    heartbeat was accepted is still merged (maps and heartbeats have separate windows)."""
+    scn, sim, ref = two
+    rec = Recorder()
+    run_follower(scn, 2, KEY, rec, sim=sim, linger_s=0)
+    traffic = rec.sent
+    rng = random.Random(seed)
+    shuffled = traffic + rng.sample(traffic, k=len(traffic) // 2)
+    rng.shuffle(shuffled)
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    node.run(wait_s=0.0)
+    for _key, raw in shuffled:
+        node.receive(raw)
+    node.finish()
+    assert len(node.expected_keys) == 2 and node.missing == []
+    assert node.result.global_map == ref.global_map
+    assert node.rejected["already_merged"] + node.rejected["duplicate"] > 0
+
+
+def test_a_robot_started_before_the_leader_loses_no_map(two):
+    """The follower runs its whole route (and resends) before the leader exists."""
+    import threading
+
+    scn, sim, ref = two
+    tr = InProcessTransport()
+    stats: dict[str, int] = {}
+    t = threading.Thread(target=lambda: stats.update(run_follower(
+        scn, 2, KEY, tr, sim=sim, linger_s=20, resend_s=0.1)))
+    t.start()
+    time.sleep(2.0)  # scaled down from "30 s before the leader"
+    node = LeaderNode(scn, KEY, tr, sim=sim)
+    node.run(wait_s=15)
+    t.join(30)
+    assert node.missing == []
+    assert node.result.global_map == ref.global_map
+    assert stats == {"sent": 2, "acked": 2}
+
+
 def test_leader_crash_and_restart_loses_nothing(four, tmp_path):
     scn, sim, ref = four
     traffic = [raw for key, raw in _follower_traffic(scn, sim) if key.endswith("/map")]

@@ -40,6 +40,7 @@ from mrslam.net.schema import (
     compute_tag,
     decode,
     encode,
+    map_digest,
 )
 from mrslam.net.transport import (
     Transport,
@@ -108,7 +109,8 @@ class LeaderNode:
         self.pending: dict[tuple[int, int], MapMessage] = {}
         self._pending_raw: dict[tuple[int, int], bytes] = {}
         self.done: set[tuple[int, int]] = set()
-        self.last_seq: dict[int, int] = {}
+        self.last_seq: dict[int, int] = {}  # per follower, heartbeats only
+        self.digests: dict[tuple[int, int], str] = {}  # (follower, rendezvous) -> map digest
         self.poses: dict[int, PoseMessage] = {}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
@@ -154,7 +156,8 @@ class LeaderNode:
     def _reject(self, reason: str, why: str) -> bool:
         self.rejected[reason] += 1
         # a resent or duplicated message is normal traffic; anything else deserves a warning
-        level = logging.INFO if reason in ("replayed", "already_merged") else logging.WARNING
+        level = (logging.INFO if reason in ("replayed", "already_merged", "duplicate")
+                 else logging.WARNING)
         log.log(level, "rejected message: %s (%s)", reason, why)
         return False
 
@@ -170,28 +173,37 @@ class LeaderNode:
                 return self._reject("unexpected_type", "acks are for followers")
             if msg.sender not in self.followers:
                 return self._reject("unknown_sender", f"robot {msg.sender} is not a follower")
-            if msg.seq <= self.last_seq.get(msg.sender, -1):
-                if isinstance(msg, MapMessage) and (msg.sender, msg.rendezvous) in self.done:
-                    self._ack(msg.sender)  # the follower missed our ack: tell it again
-                return self._reject("replayed", f"robot {msg.sender} seq {msg.seq} is not newer "
-                                    f"than {self.last_seq[msg.sender]}")
-            if isinstance(msg, MapMessage):
-                k = (msg.sender, msg.rendezvous)
-                if k not in self.expected_keys:
-                    return self._reject("unexpected_rendezvous",
-                                        f"robot {msg.sender} has no rendezvous {msg.rendezvous}")
-                if k in self.done:
-                    self.last_seq[msg.sender] = msg.seq
-                    self._ack(msg.sender)
-                    return self._reject("already_merged", f"rendezvous {k} is merged")
-                self.pending[k] = msg
-                self._pending_raw[k] = bytes(raw)
-            else:
+            if isinstance(msg, PoseMessage):
+                # heartbeats have their own replay window: a map never shadows a heartbeat
+                last = self.last_seq.get(msg.sender, -1)
+                if msg.seq <= last:
+                    return self._reject("replayed", f"robot {msg.sender} heartbeat seq {msg.seq} "
+                                        f"is not newer than {last}")
+                self.last_seq[msg.sender] = msg.seq
                 self.poses[msg.sender] = msg
-            self.last_seq[msg.sender] = msg.seq
+                self.accepted += 1
+                return True
+            # a map is identified by (robot, rendezvous) and deduplicated by its digest, so a
+            # resend is recognised whatever its sequence number or arrival order
+            k = (msg.sender, msg.rendezvous)
+            if k not in self.expected_keys:
+                return self._reject("unexpected_rendezvous",
+                                    f"robot {msg.sender} has no rendezvous {msg.rendezvous}")
+            digest = map_digest(msg)
+            known = self.digests.get(k)
+            if known is not None and known != digest:
+                return self._reject("conflicting_map", f"robot {msg.sender} sent a different map "
+                                    f"for rendezvous {msg.rendezvous}")
+            if k in self.done:
+                self._ack(msg.sender)  # the follower missed our ack: tell it again
+                return self._reject("already_merged", f"rendezvous {k} is merged")
+            if k in self.pending:
+                return self._reject("duplicate", f"rendezvous {k} is already waiting")
+            self.digests[k] = digest
+            self.pending[k] = msg
+            self._pending_raw[k] = bytes(raw)
             self.accepted += 1
-            if isinstance(msg, MapMessage):
-                self._persist()  # a received map survives a crash before it is merged
+            self._persist()  # a received map survives a crash before it is merged
             self._process_ready()
             return True
 
@@ -231,6 +243,7 @@ class LeaderNode:
         return {"schema": "mrslam.leader_state/1", "leader_id": self.leader,
                 "last_seq": {str(k): v for k, v in self.last_seq.items()},
                 "done": sorted([list(k) for k in self.done]),
+                "digests": [[f, k, d] for (f, k), d in sorted(self.digests.items())],
                 "entries": entries, "records": self.records(),
                 "pending": [base64.b64encode(r).decode() for _, r in
                             sorted(self._pending_raw.items())],
@@ -255,6 +268,7 @@ class LeaderNode:
             st = json.loads(path.read_text())
             self.last_seq = {int(k): int(v) for k, v in st["last_seq"].items()}
             self.done = {(int(a), int(b)) for a, b in st["done"]}
+            self.digests = {(int(f), int(k)): str(d) for f, k, d in st.get("digests", [])}
             self.restored_records = list(st["records"])
             self.accepted = int(st.get("accepted", 0))
             self.rejected.update({str(k): int(v) for k, v in st.get("rejected", {}).items()})

@@ -119,7 +119,8 @@ def _msgpack() -> Any:
     try:
         import msgpack
     except ImportError:  # pragma: no cover - declared dependency of the net extra
-        raise NetworkError("team messages need msgpack, a dependency of mrslam: pip install msgpack") from None
+        raise NetworkError("team messages need msgpack, a dependency of mrslam: "
+                           "pip install msgpack") from None
     return msgpack
 
 
@@ -192,6 +193,14 @@ def _payload(msg: Message) -> dict[str, Any]:
 def compute_tag(key: bytes, sender: int, seq: int, payload: bytes) -> bytes:
     head = _TAG_DOMAIN + struct.pack("<qq", sender, seq)
     return hmac.new(key, head + payload, hashlib.sha256).digest()
+
+
+def map_digest(msg: MapMessage) -> str:
+    """SHA-256 (hex) of a map message's content (not its sequence number or envelope): equal
+    for every resend of one rendezvous, so the leader deduplicates by it."""
+    body = _payload(msg)
+    packed: bytes = _msgpack().packb(body, use_bin_type=True)
+    return hashlib.sha256(packed).hexdigest()
 
 
 def encode(msg: Message, key: bytes) -> bytes:
