@@ -320,6 +320,7 @@ def _register_optional() -> None:
     app.command("leader")(cli_net.leader)
     app.command("team")(cli_net.team_cmd)
     app.add_typer(cli_net.map_app, name="map")
+    app.add_typer(cli_net.keys_app, name="keys")
 
 
 _register_optional()

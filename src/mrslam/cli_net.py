@@ -17,10 +17,13 @@ from mrslam.cli_common import fail as _fail
 from mrslam.errors import MrSlamError
 
 map_app = typer.Typer(help="The leader's global map over the network.", no_args_is_help=True)
+keys_app = typer.Typer(help="Team keys: derive a robot's own key from the team secret.",
+                       no_args_is_help=True)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 KeyFile = Annotated[Path | None, typer.Option(
-    help="File holding the team key (else $MRSLAM_TEAM_KEY; never on the command line).")]
+    help="File holding the team secret or this robot's key (`mrslam keys robot`); else "
+         "$MRSLAM_TEAM_KEY; never on the command line.")]
 Team = Annotated[str, typer.Option(help="Team name in the key expressions.")]
 ZenohConfig = Annotated[Path | None, typer.Option(
     help="Zenoh JSON5 config to start from (e.g. TLS settings for a real deployment).")]
@@ -28,10 +31,10 @@ ZenohConfig = Annotated[Path | None, typer.Option(
 
 
 
-def _key(key_file: Path | None) -> bytes:
-    from mrslam.net.schema import team_key
+def _key(key_file: Path | None) -> Any:
+    from mrslam.net.keys import load_keys
 
-    return team_key(None if key_file is None else str(key_file))
+    return load_keys(key_file)
 
 
 def _transport(listen: list[str] | None, connect: list[str] | None, zenoh_config: Path | None
@@ -55,7 +58,9 @@ def robot(
     connect: Annotated[str, typer.Option(help="Zenoh endpoint of the leader.")] = DEFAULT_ENDPOINT,
     key_file: KeyFile = None,
     team: Team = "team",
-    linger: Annotated[float, typer.Option(help="Seconds to resend unacknowledged maps.")] = 30.0,
+    linger: Annotated[float, typer.Option(
+        help="Seconds to keep resending unacknowledged maps after the route's end (the "
+             "leader may start later than the robot).")] = 90.0,
     zenoh_config: ZenohConfig = None,
 ) -> None:
     """Run one follower: its share of the simulation, its FastSLAM 2.0, its rendezvous."""
@@ -106,6 +111,8 @@ def leader(
         transport = _transport([listen], None, zenoh_config)
         try:
             node = LeaderNode(scn, key, transport, team, state_dir=out)
+            typer.echo(f"leader {node.leader}: listening on {listen}, team {team!r}, mission "
+                       f"{node.mission_id}", err=True)
             node.run(wait_s=wait)
             write_leader_results(out, node, " ".join(["mrslam", *sys.argv[1:]]))
             if serve > 0:
@@ -150,14 +157,23 @@ def team_cmd(
         cfg = load_config(scenario)
     except MrSlamError as exc:
         _fail(exc)
+    from mrslam.net.keys import TeamSecret, parse_keys, write_robot_key
+
     env = dict(os.environ)
     if not env.get("MRSLAM_TEAM_KEY"):
         env["MRSLAM_TEAM_KEY"] = secrets.token_hex(32)  # a key for this run only
+    try:
+        secret = parse_keys(env["MRSLAM_TEAM_KEY"].encode(), "$MRSLAM_TEAM_KEY")
+        if not isinstance(secret, TeamSecret):
+            raise MrSlamError("$MRSLAM_TEAM_KEY: the team needs the team secret, not a robot key")
+    except MrSlamError as exc:
+        _fail(exc)
     endpoint = f"tcp/127.0.0.1:{port or _free_port()}"
     py = [sys.executable, "-m", "mrslam.cli"]
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
+    robot_env = {k: v for k, v in env.items() if k != "MRSLAM_TEAM_KEY"}  # robots: own key only
     procs: dict[str, subprocess.Popen[bytes]] = {}
     handles = []
     try:
@@ -171,9 +187,12 @@ def team_cmd(
                 continue
             fh = open(logs / f"robot_{r.id}.log", "wb")
             handles.append(fh)
+            kf = out / "keys" / f"robot_{r.id}.key"
+            write_robot_key(kf, secret.secret, r.id)
             procs[f"robot {r.id}"] = subprocess.Popen(
                 [*py, "robot", str(scenario), "--id", str(r.id), "--connect", endpoint,
-                 "--linger", "20"], env=env, stdout=fh, stderr=subprocess.STDOUT)
+                 "--linger", "60", "--key-file", str(kf)], env=robot_env, stdout=fh,
+                stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout
         codes: dict[str, int] = {}
         while len(codes) < len(procs) and time.monotonic() < deadline:
@@ -201,27 +220,54 @@ def map_get(
     key_file: KeyFile = None,
     team: Team = "team",
     timeout: Annotated[float, typer.Option(help="Seconds to wait for the reply.")] = 5.0,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
-    """Fetch the leader's current global map (verified with the team key)."""
+    """Fetch the leader's current global map: an authenticated query answered with a reply
+    signed and sealed for us and bound to the query's nonce (the team secret asks as the
+    operator, a robot key as that robot)."""
     import json
 
     from mrslam.io.folders import global_map_from_dict
     from mrslam.io.results import atomic_write_bytes
-    from mrslam.net.nodes import verify_map_reply
-    from mrslam.net.transport import global_map_key
+    from mrslam.net.keys import OPERATOR_ID, RobotKey
+    from mrslam.net.nodes import request
 
     try:
-        key = _key(key_file)
-        transport = _transport(None, [endpoint], None)
+        keys = _key(key_file)
+        client = keys.robot_id if isinstance(keys, RobotKey) else OPERATOR_ID
+        transport = _transport(None, [endpoint], zenoh_config)
         try:
-            reply = transport.query(global_map_key(team), timeout)
+            payload = request(transport, keys, client, team, "global_map", timeout)
         finally:
             transport.close()
-        if reply is None:
-            raise MrSlamError(f"no global map from {endpoint} within {timeout:g} s")
-        payload = verify_map_reply(reply, key)
-        gm = global_map_from_dict(json.loads(payload), endpoint)
+        try:
+            gm = global_map_from_dict(json.loads(payload), endpoint)
+        except ValueError as exc:
+            raise MrSlamError(f"{endpoint}: the global map is not JSON ({exc})") from None
         atomic_write_bytes(out, payload)
     except MrSlamError as exc:
         _fail(exc)
     typer.echo(f"global map: {len(gm)} landmarks from {endpoint} -> {out}")
+
+
+@keys_app.command("robot")
+def keys_robot(
+    id: Annotated[int, typer.Option("--id", help="The robot (0: the operator).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="The robot's key file (mode 600).")],
+    key_file: Annotated[Path | None, typer.Option(
+        help="File holding the team secret (else $MRSLAM_TEAM_KEY).")] = None,
+) -> None:
+    """Derive robot ID's own key (HKDF of the team secret): with it the robot speaks for
+    itself only."""
+    from mrslam.net.keys import TeamSecret, write_robot_key
+
+    try:
+        keys = _key(key_file)
+        if not isinstance(keys, TeamSecret):
+            raise MrSlamError("keys robot: needs the team secret, not a robot key")
+        if id < 0:
+            raise MrSlamError(f"--id: a robot id is >= 0, got {id}")
+        write_robot_key(out, keys.secret, id)
+    except MrSlamError as exc:
+        _fail(exc)
+    typer.echo(f"robot {id}'s key -> {out}")

@@ -32,18 +32,19 @@ def four():
 
 
 class Recorder(InProcessTransport):
-    """Captures the followers' messages instead of delivering them."""
+    """Captures the followers' messages instead of delivering them (queries, such as the one
+    for the leader's mission, still reach the leader on the same bus)."""
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, node: LeaderNode) -> None:
+        super().__init__(node.transport.bus)  # type: ignore[attr-defined]
         self.sent: list[tuple[str, bytes]] = []
 
     def publish(self, key: str, payload: bytes) -> None:
         self.sent.append((key, payload))
 
 
-def _follower_traffic(scn, sim) -> list[tuple[str, bytes]]:
-    rec = Recorder()
+def _follower_traffic(scn, sim, node) -> list[tuple[str, bytes]]:
+    rec = Recorder(node)
     for r in (2, 3, 4):
         run_follower(scn, r, KEY, rec, sim=sim, linger_s=0)
     return rec.sent
@@ -51,11 +52,11 @@ def _follower_traffic(scn, sim) -> list[tuple[str, bytes]]:
 
 def test_late_reordered_duplicated_messages_give_the_same_map(four, tmp_path):
     scn, sim, ref = four
-    traffic = _follower_traffic(scn, sim)
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    traffic = _follower_traffic(scn, sim, node)
     rng = random.Random(3)
     shuffled = traffic + rng.sample(traffic, k=len(traffic) // 2)  # duplicates
     rng.shuffle(shuffled)  # reordered
-    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
     node.run(wait_s=0.0)  # the leader runs first: every map arrives late
     for _key, raw in shuffled:
         node.receive(raw)
@@ -76,13 +77,13 @@ def test_shuffled_two_robot_traffic_loses_no_rendezvous(two, seed):
     """Two rendezvous from one follower, heartbeats in between: a map resent after a newer
     heartbeat was accepted is still merged (maps and heartbeats have separate windows)."""
     scn, sim, ref = two
-    rec = Recorder()
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    rec = Recorder(node)
     run_follower(scn, 2, KEY, rec, sim=sim, linger_s=0)
     traffic = rec.sent
     rng = random.Random(seed)
     shuffled = traffic + rng.sample(traffic, k=len(traffic) // 2)
     rng.shuffle(shuffled)
-    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
     node.run(wait_s=0.0)
     for _key, raw in shuffled:
         node.receive(raw)
@@ -113,17 +114,19 @@ def test_a_robot_started_before_the_leader_loses_no_map(two):
 
 def test_leader_crash_and_restart_loses_nothing(four, tmp_path):
     scn, sim, ref = four
-    traffic = [raw for key, raw in _follower_traffic(scn, sim) if key.endswith("/map")]
     state = tmp_path / "state"
     first = LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+    traffic = [raw for key, raw in _follower_traffic(scn, sim, first) if key.endswith("/map")]
     for _ in range(3500):  # past the first rendezvous (74 s), before the second (97 s)
         first.step()
     for raw in traffic:
         first.receive(raw)
     assert len(first.done) == 1
-    merged = dict(json.loads((state / "leader_state.json").read_text()))
+    merged = dict(json.loads((state / "leader_state.json").read_text())["state"])
+    first_mission = first.mission
     del first  # the leader process dies here
     second = LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+    assert second.mission == first_mission  # a restarted leader continues its mission
     assert len(second.done) == 1 and second.last_seq == {
         int(k): v for k, v in merged["last_seq"].items()}
     second.run(wait_s=0.0)
@@ -135,10 +138,55 @@ def test_leader_crash_and_restart_loses_nothing(four, tmp_path):
     assert len(second.records()) == 3
 
 
+def test_a_tampered_or_malformed_state_file_is_refused(four, tmp_path):
+    """One changed digit fails the HMAC; a validly signed state with a wrong shape fails the
+    strict validation; each with one line naming the problem."""
+    from mrslam.errors import NetworkError
+    from mrslam.net.keys import TeamSecret
+    from mrslam.net.state import write_state
+
+    scn, sim, _ = four
+    state = tmp_path / "state"
+    first = LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+    for _ in range(3500):
+        first.step()
+    for key, raw in _follower_traffic(scn, sim, first):
+        if key.endswith("/map"):
+            first.receive(raw)
+    assert len(first.done) == 1
+    path = state / "leader_state.json"
+    good = path.read_text()
+    doc = json.loads(good)
+    x = doc["state"]["entries"]["2"]["map"]["means_m"][0][0]
+    bumped = x + 800.0 if x >= 0 else x - 800.0  # like 145.4 -> 945.4
+    path.write_text(good.replace(json.dumps(x), json.dumps(bumped), 1))
+    assert path.read_text() != good
+    with pytest.raises(NetworkError, match="HMAC does not match") as ei:
+        LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+    assert "\n" not in str(ei.value)
+    path.write_text(good)
+    with pytest.raises(NetworkError, match="HMAC"):  # another team's key
+        LeaderNode(scn, b"another-team-secret-0123456789ab", InProcessTransport(),
+                   state_dir=state, sim=sim)
+    sk = TeamSecret(KEY).state_key()
+    for change, field in (({"last_seq": []}, "state.last_seq"),
+                          ({"mission": "zz"}, "state.mission"),
+                          ({"done": [[2, -1]]}, "state.done.0.1"),
+                          ({"accepted": True}, "state.accepted")):
+        write_state(path, {**doc["state"], **change}, sk)
+        with pytest.raises(NetworkError, match=f"field '{field}'"):
+            LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+    path.write_text("{not json")
+    with pytest.raises(NetworkError, match="refusing to resume"):
+        LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+    path.write_text(good)
+    assert LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim).done == {(2, 0)}
+
+
 def test_a_silent_follower_does_not_stop_the_leader(four):
     scn, sim, ref = four
-    traffic = _follower_traffic(scn, sim)
     node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    traffic = _follower_traffic(scn, sim, node)
     for key, raw in traffic:
         if "/robot/3/" not in key:  # robot 3 crashed before its rendezvous
             node.receive(raw)
@@ -203,11 +251,11 @@ def test_killed_processes_restart_and_the_map_is_the_same(four, tmp_path):
         while time.monotonic() < deadline and not merged:
             time.sleep(0.02)
             if state.exists():
-                merged = json.loads(state.read_text())["done"]
+                merged = json.loads(state.read_text())["state"]["done"]
         assert merged, "the leader never merged a map"
         leader.kill()
         leader.wait(10)
-        merged = json.loads(state.read_text())["done"]
+        merged = json.loads(state.read_text())["state"]["done"]
         # both come back
         robots[3] = _cli("robot", scn, "--id", "3", "--connect", ep, "--linger", "60", env=env)
         leader = _cli("leader", scn, "--listen", ep, "--out", str(out), "--wait", "60", env=env)
@@ -217,7 +265,7 @@ def test_killed_processes_restart_and_the_map_is_the_same(four, tmp_path):
         for p in [leader, *robots.values()]:
             if p.poll() is None:
                 p.kill()
-    final = json.loads(state.read_text())
+    final = json.loads(state.read_text())["state"]
     assert all(k in final["done"] for k in merged)  # nothing already merged was lost
     gm = global_map_from_dict(json.loads((out / "global_map.json").read_text()))
     assert gm == ref.global_map
@@ -248,8 +296,143 @@ def test_map_get_fetches_the_served_global_map(four, tmp_path):
                               str(tmp_path / "x.json")], capture_output=True, text=True,
                              env=dict(env, MRSLAM_TEAM_KEY="a-wrong-team-key-of-32-bytes...."),
                              timeout=60)
-        assert bad.returncode == 1 and "authentication" in bad.stderr
+        # a wrong key gets no answer at all (the map is unreadable without a key)
+        assert bad.returncode == 1 and "does not know this key" in bad.stderr
     finally:
         for p in [leader, *robots]:
             if p.poll() is None:
                 p.kill()
+
+
+def test_a_previous_missions_capture_is_rejected(two):
+    """Messages captured in one mission and replayed into the next are refused, and the real
+    robot of the new mission is not locked out (all its maps merge)."""
+    scn, sim, ref = two
+    old = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    rec_old = Recorder(old)
+    run_follower(scn, 2, KEY, rec_old, sim=sim, linger_s=0)
+    new = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    assert new.mission != old.mission
+    for _key, raw in rec_old.sent:
+        assert new.receive(raw) is False
+    assert new.accepted == 0 and new.rejected["wrong_mission"] == len(rec_old.sent)
+    rec_new = Recorder(new)
+    run_follower(scn, 2, KEY, rec_new, sim=sim, linger_s=0)
+    new.run(wait_s=0.0)
+    for _key, raw in rec_old.sent + rec_new.sent:
+        new.receive(raw)
+    new.finish()
+    assert new.missing == [] and new.result.global_map == ref.global_map
+
+
+def test_forged_identities_and_huge_seqs_lock_nobody_out(four):
+    """Robot 3's own key cannot speak for robot 2, nor push robot 2's heartbeat window ahead."""
+    from mrslam.net.keys import RobotKey, derive_robot_key
+    from mrslam.net.schema import PoseMessage, encode
+
+    scn, sim, _ = four
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    k3 = RobotKey(3, derive_robot_key(KEY, 3))
+    hb = PoseMessage(3, 2**62 - 1, 1.0, np.zeros(3), np.eye(3))
+    raw3 = encode(hb, k3, node.mission)
+    import msgpack
+
+    env = msgpack.unpackb(raw3, raw=False)
+    for fake in ({"sender": 2}, {"sender": 2, "link": 2}):
+        assert node.receive(msgpack.packb({**env, **fake})) is False
+    assert node.rejected["forged_sender"] == 1 and node.rejected["bad_tag"] == 1
+    assert 2 not in node.last_seq
+    assert node.receive(raw3) is True  # robot 3 may push its own window...
+    real2 = PoseMessage(2, 5, 1.0, np.zeros(3), np.eye(3))
+    assert node.receive(encode(real2, KEY, node.mission)) is True  # ...not robot 2's
+
+
+def test_map_queries_are_authenticated_sealed_and_bound_to_the_nonce(two):
+    from mrslam.errors import NetworkError
+    from mrslam.net.keys import RobotKey, derive_robot_key
+    from mrslam.net.nodes import request
+    from mrslam.net.transport import global_map_key
+
+    scn, sim, ref = two
+    tr = InProcessTransport()
+    node = LeaderNode(scn, KEY, tr, sim=sim)
+    run_follower(scn, 2, KEY, tr, sim=sim, linger_s=0)
+    node.run(wait_s=0.5)
+    gm = global_map_from_dict(json.loads(request(tr, KEY, 0, "team", "global_map")))
+    assert gm == node.result.global_map == ref.global_map
+    k2 = RobotKey(2, derive_robot_key(KEY, 2))
+    assert global_map_from_dict(json.loads(request(tr, k2, 2, "team", "global_map"))) == gm
+    # no key, garbage, or another team's key: no answer at all
+    assert tr.query(global_map_key("team"), b"") is None
+    assert tr.query(global_map_key("team"), b"\x93\x01\x02\x03") is None
+    with pytest.raises(NetworkError, match="no global map"):
+        request(tr, b"another-team-secret-0123456789ab", 0, "team", "global_map", 0.1)
+
+    class Replayer(InProcessTransport):
+        """A fake endpoint serving one captured (genuine, signed) reply to every query."""
+
+        def __init__(self, reply: bytes):
+            super().__init__()
+            self.reply = reply
+
+        def query(self, key: str, payload: bytes = b"", timeout_s: float = 5.0) -> bytes:
+            return self.reply
+
+    captured: list[bytes] = []
+
+    class Tap(InProcessTransport):
+        def query(self, key: str, payload: bytes = b"", timeout_s: float = 5.0):
+            out = super().query(key, payload, timeout_s)
+            captured.append(out)
+            return out
+
+    request(Tap(tr.bus), KEY, 0, "team", "global_map")
+    with pytest.raises(NetworkError, match="replayed"):
+        request(Replayer(captured[0]), KEY, 0, "team", "global_map")
+    with pytest.raises(NetworkError, match="failed authentication"):
+        request(Replayer(captured[0]), k2, 2, "team", "global_map")
+
+
+def test_an_unauthenticated_flood_loses_no_map(two, caplog):
+    """200k five-byte messages on the follower's keys over Zenoh on loopback while the real
+    follower talks to the leader: every map arrives, the flood is counted, not logged per line."""
+    import logging
+    import threading
+
+    from mrslam.net.transport import ZenohTransport, map_key, pose_key
+
+    scn, sim, ref = two
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    leader_tr = ZenohTransport(listen=[ep])
+    robot_tr = ZenohTransport(connect=[ep])
+    attacker = ZenohTransport(connect=[ep])
+    n_flood = 200_000
+    try:
+        node = LeaderNode(scn, KEY, leader_tr, sim=sim)
+        stats: dict[str, int] = {}
+        follower = threading.Thread(target=lambda: stats.update(run_follower(
+            scn, 2, KEY, robot_tr, sim=sim, linger_s=30, resend_s=0.2)))
+
+        def flood() -> None:
+            junk = b"\x00" * 5
+            keys = (map_key("team", 2), pose_key("team", 2))
+            for i in range(n_flood):
+                attacker.publish(keys[i & 1], junk)
+
+        flooder = threading.Thread(target=flood)
+        with caplog.at_level(logging.INFO, logger="mrslam.net"):
+            follower.start()
+            flooder.start()
+            node.run(wait_s=30)
+            flooder.join(60)
+            follower.join(60)
+    finally:
+        for tr in (attacker, robot_tr, leader_tr):
+            tr.close()
+    assert node.missing == []
+    assert node.result.global_map == ref.global_map
+    assert stats == {"sent": 2, "acked": 2}
+    assert node.rejected["bad_encoding"] > n_flood // 10  # the flood did reach the leader
+    assert node.rejected["inbox_full"] == 0
+    assert sum(r.levelno >= logging.WARNING for r in caplog.records) < 5
+    assert any("rejected" in r.getMessage() for r in caplog.records)  # the summary line

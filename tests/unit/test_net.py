@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+import time
 
 import msgpack
 import numpy as np
@@ -13,7 +14,9 @@ from hypothesis import strategies as st
 
 from mrslam.errors import NetworkError
 from mrslam.maps import LandmarkMap
+from mrslam.net.keys import RobotKey, derive_robot_key, load_keys, write_robot_key
 from mrslam.net.schema import (
+    FRESHNESS_S,
     AckMessage,
     BadMessage,
     MapMessage,
@@ -59,10 +62,15 @@ def _env(raw: bytes) -> dict:
     return msgpack.unpackb(raw, raw=False)
 
 
-def _resign(body: dict, sender: int = 2, seq: int = 11, v: int = 1) -> bytes:
+def _resign(body: dict, sender: int = 2, seq: int = 11, v: int = 2, mission: bytes = b"",
+            kind: str | None = None, sent_at: float = 1.0) -> bytes:
+    kind = "map" if kind is None else kind
     payload = msgpack.packb(body, use_bin_type=True)
-    return msgpack.packb({"v": v, "sender": sender, "seq": seq, "payload": payload,
-                          "tag": compute_tag(KEY, sender, seq, payload)}, use_bin_type=True)
+    k = derive_robot_key(KEY, sender)
+    return msgpack.packb({"v": v, "kind": kind, "sender": sender, "link": sender,
+                          "mission": mission, "seq": seq, "sent_at": sent_at, "payload": payload,
+                          "tag": compute_tag(k, kind, sender, sender, mission, seq, sent_at,
+                                             payload)}, use_bin_type=True)
 
 
 def _body(m: MapMessage) -> dict:
@@ -87,7 +95,7 @@ def _bad_cov(b):
     (lambda b: b["map"].update(ids={"dtype": "<i8", "shape": [5], "data": b"x"}), "bad_shape"),
     (_nan_means, "not_finite"),
     (_bad_cov, "not_pd"),
-    (lambda b: b.update(type="teleport"), "bad_type"),
+    (lambda b: b.update(type="pose"), "bad_type"),
     (lambda b: b.update(time_s=float("inf")), "bad_field"),
     (lambda b: b.update(rendezvous=-1), "bad_field"),
     (lambda b: b.pop("pose"), "bad_payload"),
@@ -105,7 +113,7 @@ def test_envelope_checks():
     raw = encode(_msg(), KEY)
     env = _env(raw)
     with pytest.raises(BadMessage, match="bad_version"):
-        decode(msgpack.packb({**env, "v": 2}), KEY)
+        decode(msgpack.packb({**env, "v": 1}), KEY)
     with pytest.raises(BadMessage, match="bad_tag"):
         decode(msgpack.packb({**env, "seq": env["seq"] + 1}), KEY)  # tag covers the seq
     with pytest.raises(BadMessage, match="bad_tag"):
@@ -115,7 +123,52 @@ def test_envelope_checks():
     with pytest.raises(BadMessage, match="oversized"):
         decode(b"\x00" * (17 * 2**20), KEY)
     with pytest.raises(BadMessage, match="bad_envelope"):
-        decode(msgpack.packb({"v": 1}), KEY)
+        decode(msgpack.packb({"v": 2}), KEY)
+
+
+def test_a_robot_cannot_speak_for_another():
+    """Per-robot link keys: robot 3's key signs robot 3's messages only; claiming to be
+    robot 2 (as sender or as link) fails, and so does a push of robot 2's seq to 2^62 - 1."""
+    k3 = RobotKey(3, derive_robot_key(KEY, 3))
+    m3 = _msg(sender=3)
+    assert decode(encode(m3, k3), KEY) == m3
+    with pytest.raises(NetworkError, match="cannot sign for robot 2"):
+        encode(_msg(sender=2), k3)
+    forged = _env(encode(_msg(sender=3, seq=2**62 - 1), k3))
+    for fake in ({"sender": 2}, {"sender": 2, "link": 2}):
+        with pytest.raises(BadMessage) as ei:
+            decode(msgpack.packb({**forged, **fake}), KEY)
+        assert ei.value.reason in ("forged_sender", "bad_tag")
+    with pytest.raises(BadMessage, match="bad_field"):
+        decode(encode(_msg(seq=2**62), KEY), KEY)  # out of range even when signed
+    assert derive_robot_key(KEY, 2) != derive_robot_key(KEY, 3)
+
+
+def test_mission_and_freshness_are_checked():
+    a, b = b"A" * 16, b"B" * 16
+    raw = encode(_msg(), KEY, mission=a, sent_at=1000.0)
+    assert decode(raw, KEY, a, now=1010.0) == _msg()
+    with pytest.raises(BadMessage, match="wrong_mission"):
+        decode(raw, KEY, b, now=1010.0)
+    with pytest.raises(BadMessage, match="stale"):
+        decode(raw, KEY, a, now=1000.0 + 10 * FRESHNESS_S)
+    env = _env(raw)
+    with pytest.raises(BadMessage, match="bad_tag"):  # the tag covers mission and time
+        decode(msgpack.packb({**env, "mission": b}), KEY, b)
+    with pytest.raises(BadMessage, match="bad_tag"):
+        decode(msgpack.packb({**env, "sent_at": 1500.0}), KEY, a, now=1500.0)
+
+
+def test_robot_key_files(tmp_path, monkeypatch):
+    f = tmp_path / "r2.key"
+    write_robot_key(f, KEY, 2)
+    assert (f.stat().st_mode & 0o777) == 0o600
+    k = load_keys(f)
+    assert isinstance(k, RobotKey) and k.robot_id == 2 and k.key == derive_robot_key(KEY, 2)
+    assert "hidden" in repr(k) and KEY.hex() not in repr(k)
+    f.write_text("mrslam-robot-key/1 2 abc\n")
+    with pytest.raises(NetworkError, match="64 hex"):
+        load_keys(f)
 
 
 def test_team_key_sources(tmp_path, monkeypatch):
@@ -177,22 +230,25 @@ def _malformed(rng: random.Random, good: list[bytes]) -> bytes:
         return base[: rng.randrange(len(base))]
     env = _env(base)
     body = msgpack.unpackb(env["payload"], raw=False)
+    m = env["mission"]
     if kind == 3:  # a validly signed replay of an old message
         return base
     if kind == 4:  # validly signed, unknown sender
-        return _resign(body | {"robot_id": 42}, sender=42, seq=10**9)
+        return _resign(body | {"robot_id": 42}, sender=42, seq=10**9, mission=m)
     if kind == 5:  # validly signed, newer seq, corrupted arrays
         if body.get("type") == "map":
             body["map"]["covs"]["data"] = b"\x00" * len(body["map"]["covs"]["data"])
         else:
             body["pose"]["data"] = b"\xff" * 24
-        return _resign(body, sender=env["sender"], seq=10**12 + rng.randrange(10**6))
+        return _resign(body, sender=env["sender"], seq=10**12 + rng.randrange(10**6),
+                       mission=m, sent_at=time.time())
     # validly signed, newer seq, a rendezvous that never happens
     if body.get("type") == "map":
         body["rendezvous"] = 99
     else:
         body["type"] = "map"
-    return _resign(body, sender=env["sender"], seq=10**12 + rng.randrange(10**6))
+    return _resign(body, sender=env["sender"], seq=10**12 + rng.randrange(10**6), mission=m,
+                   sent_at=time.time())
 
 
 @settings(max_examples=5, deadline=None,
@@ -202,7 +258,7 @@ def test_fuzzed_leader_rejects_everything_and_keeps_its_map(leader_with_state, s
     node = leader_with_state
     rng = random.Random(seed)
     good = [encode(_msg(rng.randrange(1, 30), rng.randrange(1000), sender=s, seq=1,
-                        k=0), KEY) for s in (2, 3, 4)]
+                        k=0), KEY, node.mission) for s in (2, 3, 4)]
     before = _snapshot(node)
     rejected_before = sum(node.rejected.values())
     n = 800  # 5 examples x 800 = 4,000 malformed messages

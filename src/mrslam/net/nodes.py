@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import base64
 import binascii
+import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -29,23 +31,34 @@ import numpy as np
 
 from mrslam.errors import MrSlamError, NetworkError
 from mrslam.io.folders import global_map_to_dict, write_global_map
-from mrslam.io.results import map_from_dict, map_to_dict, write_json
+from mrslam.io.results import map_from_dict, map_to_dict
 from mrslam.maps import LandmarkMap
 from mrslam.merge import MapMerger
+from mrslam.net.keys import OPERATOR_ID, Keys, TeamSecret, as_keyring, seal, unseal
 from mrslam.net.schema import (
+    FRESHNESS_S,
+    MISSION_BYTES,
+    NONCE_BYTES,
     AckMessage,
     BadMessage,
+    Envelope,
     MapMessage,
     PoseMessage,
-    compute_tag,
+    QueryMessage,
+    ReplyMessage,
+    authenticate,
     decode,
     encode,
     map_digest,
+    open_envelope,
 )
+from mrslam.net.state import read_state, write_state
 from mrslam.net.transport import (
     Transport,
+    ack_key,
     global_map_key,
     map_key,
+    mission_key,
     pose_key,
     robots_key,
 )
@@ -66,10 +79,6 @@ from mrslam.team.mission import (
 log = logging.getLogger(__name__)
 
 
-def ack_key(team: str, robot_id: int) -> str:
-    return f"mrslam/{team}/ack/{robot_id}"
-
-
 def _seq(step: int, kind: int) -> int:
     """Sequence numbers from the simulation clock: monotonic, and identical when a restarted
     robot replays, so replays are recognised as such."""
@@ -86,11 +95,35 @@ def _one_robot_result(scenario: Scenario, sim: SimulationLog, robot_id: int) -> 
                          runners={robot_id: runner}, filters={robot_id: slam})
 
 
-class LeaderNode:
-    """The leader's process: its own filter, incoming maps, the global map."""
+class RateLimiter:
+    """A token bucket per sender: ``rate_per_s`` sustained, ``burst`` at once."""
 
-    def __init__(self, scenario: Scenario, key: bytes, transport: Transport, team: str = "team",
-                 state_dir: Path | None = None, sim: SimulationLog | None = None):
+    def __init__(self, rate_per_s: float = 200.0, burst: float = 400.0,
+                 clock: Callable[[], float] = time.monotonic):
+        self.rate, self.burst, self.clock = rate_per_s, burst, clock
+        self._buckets: dict[int, tuple[float, float]] = {}
+
+    def allow(self, sender: int) -> bool:
+        now = self.clock()
+        tokens, last = self._buckets.get(sender, (self.burst, now))
+        tokens = min(self.burst, tokens + (now - last) * self.rate)
+        ok = tokens >= 1.0
+        self._buckets[sender] = (tokens - 1.0 if ok else tokens, now)
+        return ok
+
+
+class LeaderNode:
+    """The leader's process: its own filter, incoming maps, the global map.
+
+    ``key`` is the team secret (every follower's link key is derived from it). The leader picks
+    a random mission id (kept in its state, so a restarted leader continues the same mission)
+    and answers ``mission`` queries with it; every message of another mission is refused.
+    """
+
+    def __init__(self, scenario: Scenario, key: bytes | Keys, transport: Transport,
+                 team: str = "team", state_dir: Path | None = None,
+                 sim: SimulationLog | None = None, now: Callable[[], float] = time.time,
+                 freshness_s: float = FRESHNESS_S, inbox_size: int = 10_000):
         self.scenario = scenario
         self.sim = simulate(scenario) if sim is None else sim
         cfg = scenario.config
@@ -98,9 +131,14 @@ class LeaderNode:
         if self.leader not in self.sim.robots:
             raise MrSlamError(f"team.leader_id: robot {self.leader} is not in the scenario")
         self.followers = set(self.sim.robots) - {self.leader}
-        self.key = key
+        keys = as_keyring(key)
+        if not isinstance(keys, TeamSecret):
+            raise NetworkError("the leader needs the team secret, not one robot's key")
+        self.keys = keys
         self.team = team
         self.transport = transport
+        self.now = now
+        self.freshness_s = freshness_s
         self.result = _one_robot_result(scenario, self.sim, self.leader)
         self.runner = self.result.runners[self.leader]
         self.events = rendezvous_events(self.sim, self.leader, cfg.team.rendezvous_gap_s)
@@ -118,14 +156,27 @@ class LeaderNode:
         self.restored_records: list[dict[str, Any]] = []
         self.sel_cfg = selection_config(cfg.team)
         self.state_dir = state_dir
-        self._inbox: queue.Queue[bytes] = queue.Queue(maxsize=10_000)
+        # only authenticated messages enter the inbox: a flood of forgeries cannot fill it
+        self._inbox: queue.Queue[tuple[Envelope, bytes]] = queue.Queue(maxsize=inbox_size)
+        self._limiter = RateLimiter()
         self._lock = threading.RLock()
-        self._ack_seq = 0
+        self._count_lock = threading.Lock()
+        self._seq = time.time_ns() // 1000  # acks and replies: increasing across restarts
+        self._last_summary = time.monotonic()
+        self._summarised: tuple[int, int] = (0, 0)
         self.clock = 0
+        self.mission = os.urandom(MISSION_BYTES)
         if state_dir is not None and (state_dir / "leader_state.json").is_file():
             self._load_state()
+        log.info("leader %d: mission %s, %d follower(s), %d rendezvous expected", self.leader,
+                 self.mission.hex(), len(self.followers), len(self.expected_keys))
         transport.subscribe(robots_key(team), self._on_raw)
-        transport.serve(global_map_key(team), self._serve_map)
+        transport.serve(global_map_key(team), self._serve_query)
+        transport.serve(mission_key(team), self._serve_query)
+
+    @property
+    def mission_id(self) -> str:
+        return self.mission.hex()
 
     def _all_keys(self) -> list[tuple[int, int]]:
         counts: Counter[int] = Counter()
@@ -136,43 +187,87 @@ class LeaderNode:
                 counts[f] += 1
         return out
 
+    def _next_seq(self) -> int:
+        self._seq = max(self._seq + 1, time.time_ns() // 1000)
+        return self._seq
+
     # ------------------------------------------------------------ messages in
+    def _admit(self, raw: bytes, kinds: tuple[str, ...] = ("map", "pose")) -> Envelope | None:
+        """The cheap checks, in the transport's thread: tag first, then mission, freshness,
+        sender, rate. No payload is parsed here."""
+        try:
+            env = authenticate(raw, self.keys, None, self.now(), self.freshness_s)
+        except BadMessage as exc:
+            self._reject(exc.reason, str(exc))
+            return None
+        if env.kind not in kinds:
+            self._reject("unexpected_type", f"a {env.kind!r} message from robot {env.sender}")
+            return None
+        if env.link not in self.followers and not (env.kind == "query"
+                                                    and env.link == OPERATOR_ID):
+            self._reject("unknown_sender", f"robot {env.link} is not a follower")
+            return None
+        if env.mission != self.mission and not (env.kind == "query" and env.mission == b""):
+            self._reject("wrong_mission", f"robot {env.link}: mission "
+                         f"{env.mission.hex() or '(none)'}, not {self.mission.hex()}")
+            return None
+        with self._count_lock:
+            allowed = self._limiter.allow(env.link)
+        if not allowed:
+            self._reject("rate_limited", f"robot {env.link} sends too fast")
+            return None
+        return env
+
     def _on_raw(self, key: str, raw: bytes) -> None:
-        if key.endswith("/pose") or key.endswith("/map"):
-            try:
-                self._inbox.put_nowait(raw)
-            except queue.Full:
-                self.rejected["inbox_full"] += 1
+        if not (key.endswith("/pose") or key.endswith("/map")):
+            return
+        env = self._admit(raw)
+        if env is None:
+            return
+        try:
+            self._inbox.put_nowait((env, raw))
+        except queue.Full:
+            self._reject("inbox_full", f"robot {env.sender}: inbox full")
 
     def drain(self) -> None:
         """Handle every message received so far (in the caller's thread)."""
         while True:
             try:
-                raw = self._inbox.get_nowait()
+                env, raw = self._inbox.get_nowait()
             except queue.Empty:
                 return
-            self.receive(raw)
+            self._handle(env, raw)
 
     def _reject(self, reason: str, why: str) -> bool:
-        self.rejected[reason] += 1
-        # a resent or duplicated message is normal traffic; anything else deserves a warning
-        level = (logging.INFO if reason in ("replayed", "already_merged", "duplicate")
-                 else logging.WARNING)
-        log.log(level, "rejected message: %s (%s)", reason, why)
+        with self._count_lock:
+            self.rejected[reason] += 1
+        # one line per message only in debug logs: a flood must not flood the log too; the
+        # counts go into periodic summary lines (log_summary)
+        log.debug("rejected message: %s (%s)", reason, why)
         return False
+
+    def log_summary(self, force: bool = False) -> None:
+        """An INFO line with the message counts (every 5 s while they change, and at the end)."""
+        now = time.monotonic()
+        counts = (self.accepted, sum(self.rejected.values()))
+        if force or (now - self._last_summary > 5.0 and counts != self._summarised):
+            self._last_summary, self._summarised = now, counts
+            log.info("leader: accepted %d messages, rejected %d %s; merged %d of %d rendezvous",
+                     counts[0], counts[1], dict(sorted(self.rejected.items())), len(self.done),
+                     len(self.expected_keys))
 
     def receive(self, raw: bytes) -> bool:
         """Validate one message and act on it; a rejected message changes nothing but the
         rejection counters."""
+        env = self._admit(raw)
+        return False if env is None else self._handle(env, raw)
+
+    def _handle(self, env: Envelope, raw: bytes) -> bool:
         with self._lock:
             try:
-                msg = decode(raw, self.key)
+                msg = open_envelope(env)
             except BadMessage as exc:
                 return self._reject(exc.reason, str(exc))
-            if isinstance(msg, AckMessage):
-                return self._reject("unexpected_type", "acks are for followers")
-            if msg.sender not in self.followers:
-                return self._reject("unknown_sender", f"robot {msg.sender} is not a follower")
             if isinstance(msg, PoseMessage):
                 # heartbeats have their own replay window: a map never shadows a heartbeat
                 last = self.last_seq.get(msg.sender, -1)
@@ -182,7 +277,10 @@ class LeaderNode:
                 self.last_seq[msg.sender] = msg.seq
                 self.poses[msg.sender] = msg
                 self.accepted += 1
+                log.debug("heartbeat of robot %d at %.1f s", msg.sender, msg.time_s)
                 return True
+            if not isinstance(msg, MapMessage):
+                return self._reject("unexpected_type", f"a {env.kind!r} message")
             # a map is identified by (robot, rendezvous) and deduplicated by its digest, so a
             # resend is recognised whatever its sequence number or arrival order
             k = (msg.sender, msg.rendezvous)
@@ -203,6 +301,8 @@ class LeaderNode:
             self.pending[k] = msg
             self._pending_raw[k] = bytes(raw)
             self.accepted += 1
+            log.info("accepted the map of robot %d, rendezvous %d (%d landmarks, digest %s)",
+                     msg.sender, msg.rendezvous, len(msg.map), digest[:12])
             self._persist()  # a received map survives a crash before it is merged
             self._process_ready()
             return True
@@ -218,18 +318,51 @@ class LeaderNode:
                 self.merger = process_rendezvous(self.result, self.merger, self.snapshots[k], fm,
                                                  self.sel_cfg)
             except MrSlamError as exc:
+                log.warning("rendezvous %s not merged: %s", k, exc)
                 self._reject("merge_failed", str(exc))
                 continue
             self.done.add(k)
+            log.info("merged rendezvous %s (follower, k)", k)
             self._persist()
             self._ack(msg.sender)
 
     def _ack(self, robot: int) -> None:
-        self._ack_seq += 1
         done = tuple(sorted(k for f, k in self.done if f == robot))
-        ack = AckMessage(self.leader, self._ack_seq, self.clock * self.sim.robots[
+        ack = AckMessage(self.leader, self._next_seq(), self.clock * self.sim.robots[
             self.leader].dt_s, robot, done)
-        self.transport.publish(ack_key(self.team, robot), encode(ack, self.key))
+        self.transport.publish(ack_key(self.team, robot),
+                               encode(ack, self.keys, self.mission, link=robot))
+
+    # ------------------------------------------------------------ queries
+    def _serve_query(self, key: str, payload: bytes) -> bytes | None:
+        """Answer an authenticated query with a reply sealed for the querier and bound to its
+        nonce; anything else gets no answer at all."""
+        env = self._admit(payload, ("query",))
+        if env is None:
+            return None
+        try:
+            q = open_envelope(env)
+        except BadMessage as exc:
+            self._reject(exc.reason, str(exc))
+            return None
+        assert isinstance(q, QueryMessage)
+        if key != (mission_key(self.team) if q.what == "mission" else global_map_key(self.team)):
+            self._reject("bad_query", f"{q.what!r} asked on {key}")
+            return None
+        if q.what == "mission":
+            body = self.mission
+        else:
+            with self._lock:
+                gm = None if self.merger is None else self.merger.global_map
+                if gm is None:
+                    return None
+                body = json.dumps(global_map_to_dict(gm)).encode()
+        link_key = self.keys.link_key(env.link)
+        assert link_key is not None
+        reply = ReplyMessage(self.leader, self._next_seq(), 0.0, env.link, q.what, q.nonce,
+                             seal(link_key, body, q.nonce))
+        log.info("answered a %s query of robot %d", q.what, env.link)
+        return encode(reply, self.keys, self.mission, link=env.link)
 
     # ------------------------------------------------------------ state
     def _state(self) -> dict[str, Any]:
@@ -240,7 +373,8 @@ class LeaderNode:
                     "rendezvous": self.result._entry_rendezvous.get(rid, 0),
                     "map": map_to_dict(e.map), "T": np.asarray(e.T_leader_follower).tolist(),
                     "cov_T": None if e.cov_T is None else np.asarray(e.cov_T).tolist()}
-        return {"schema": "mrslam.leader_state/1", "leader_id": self.leader,
+        return {"leader_id": self.leader,
+                "mission": self.mission.hex(),
                 "last_seq": {str(k): v for k, v in self.last_seq.items()},
                 "done": sorted([list(k) for k in self.done]),
                 "digests": [[f, k, d] for (f, k), d in sorted(self.digests.items())],
@@ -255,61 +389,44 @@ class LeaderNode:
     def _persist(self) -> None:
         if self.state_dir is None:
             return
-        write_json(self.state_dir / "leader_state.json", self._state())
+        write_state(self.state_dir / "leader_state.json", self._state(), self.keys.state_key())
         if self.merger is not None:
             write_global_map(self.state_dir / "global_map", self.merger.global_map)
 
     def _load_state(self) -> None:
-        import json
-
         assert self.state_dir is not None
         path = self.state_dir / "leader_state.json"
+        st = read_state(path, self.keys.state_key())  # authenticated and strictly validated
+        if st.leader_id != self.leader:
+            raise NetworkError(f"{path}: the state of leader {st.leader_id}, not {self.leader}")
         try:
-            st = json.loads(path.read_text())
-            self.last_seq = {int(k): int(v) for k, v in st["last_seq"].items()}
-            self.done = {(int(a), int(b)) for a, b in st["done"]}
-            self.digests = {(int(f), int(k)): str(d) for f, k, d in st.get("digests", [])}
-            self.restored_records = list(st["records"])
-            self.accepted = int(st.get("accepted", 0))
-            self.rejected.update({str(k): int(v) for k, v in st.get("rejected", {}).items()})
+            self.mission = bytes.fromhex(st.mission)
+            self.last_seq = {int(k): v for k, v in st.last_seq.items()}
+            self.done = set(st.done)
+            self.digests = {(f, k): d for f, k, d in st.digests}
+            self.restored_records = list(st.records)
+            self.accepted = st.accepted
+            self.rejected.update(st.rejected)
             merger = MapMerger(LandmarkMap.empty(self.leader),
                                merge_config(self.scenario.config.team))
-            for rid, e in sorted(st["entries"].items(), key=lambda kv: int(kv[0])):
-                m = map_from_dict(e["map"], str(path))
-                merger.update_follower(m, e["T"], e["cov_T"])
-                self.result.transforms[int(rid)] = np.asarray(e["T"], dtype=float)
-                self.result._entry_rendezvous[int(rid)] = int(e["rendezvous"])
-            self.merger = merger if st["entries"] else None
-            for b64 in st.get("pending", []):
-                raw = base64.b64decode(b64)
-                msg = decode(raw, self.key)
+            for rid, e in sorted(st.entries.items(), key=lambda kv: int(kv[0])):
+                m = map_from_dict(e.map, f"{path}: entries.{rid}.map")
+                merger.update_follower(m, list(e.T), None if e.cov_T is None
+                                       else [list(r) for r in e.cov_T])
+                self.result.transforms[int(rid)] = np.asarray(e.T, dtype=float)
+                self.result._entry_rendezvous[int(rid)] = e.rendezvous
+            self.merger = merger if st.entries else None
+            for b64 in st.pending:
+                raw = base64.b64decode(b64, validate=True)
+                msg = decode(raw, self.keys, self.mission)  # no freshness: it was fresh then
                 if isinstance(msg, MapMessage):
                     k = (msg.sender, msg.rendezvous)
                     self.pending[k] = msg
                     self._pending_raw[k] = raw
-        except (OSError, KeyError, TypeError, ValueError, binascii.Error, MrSlamError) as exc:
+        except (binascii.Error, MrSlamError) as exc:
             raise NetworkError(f"{path}: cannot resume from the leader state ({exc})") from None
-        log.info("resumed: %d rendezvous already merged", len(self.done))
-
-    # ------------------------------------------------------------ map out
-    def global_map_payload(self) -> bytes | None:
-        import json
-
-        with self._lock:
-            gm = None if self.merger is None else self.merger.global_map
-            if gm is None:
-                return None
-            payload = json.dumps(global_map_to_dict(gm)).encode()
-        import msgpack
-
-        seq = int(time.time() * 1000)
-        env = {"v": 1, "sender": self.leader, "seq": seq, "payload": payload,
-               "tag": compute_tag(self.key, self.leader, seq, payload)}
-        out: bytes = msgpack.packb(env, use_bin_type=True)
-        return out
-
-    def _serve_map(self, key: str) -> bytes | None:
-        return self.global_map_payload()
+        log.info("resumed mission %s: %d rendezvous already merged", self.mission.hex(),
+                 len(self.done))
 
     # ------------------------------------------------------------ main loop
     def step(self) -> None:
@@ -331,20 +448,23 @@ class LeaderNode:
         while self.clock < end:
             self.step()
             self.drain()
+            self.log_summary()
             if progress is not None and self.clock % 500 == 0:
                 progress(500)
         deadline = time.monotonic() + wait_s
         while self.done != self.expected_keys and time.monotonic() < deadline:
             try:
-                raw = self._inbox.get(timeout=0.05)
+                env, raw = self._inbox.get(timeout=0.05)
             except queue.Empty:
                 continue
-            self.receive(raw)
+            self._handle(env, raw)
+            self.log_summary()
         missing = sorted(self.expected_keys - self.done)
         if missing:
             log.warning("no map for rendezvous %s (follower, k) after waiting %.0f s",
                         missing, wait_s)
         self.finish()
+        self.log_summary(force=True)
 
     def finish(self) -> None:
         final = self.result.robot_map(self.leader)
@@ -359,12 +479,49 @@ class LeaderNode:
         return sorted(self.expected_keys - self.done)
 
 
-def run_follower(scenario: Scenario, robot_id: int, key: bytes, transport: Transport,
+def request(transport: Transport, key: bytes | Keys, client_id: int, team: str, what: str,
+            timeout_s: float = 5.0, leader_id: int | None = None) -> bytes:
+    """Ask the leader for ``what`` (``"mission"`` or ``"global_map"``) as ``client_id``; the
+    reply must be signed for us, answer this request's nonce and decrypt with our link key."""
+    keys = as_keyring(key)
+    link_key = keys.link_key(client_id)
+    if link_key is None:
+        raise NetworkError(f"this key does not belong to robot {client_id}")
+    nonce = os.urandom(NONCE_BYTES)
+    q = QueryMessage(client_id, time.time_ns() // 1000, 0.0, what, nonce)
+    where = mission_key(team) if what == "mission" else global_map_key(team)
+    reply = transport.query(where, encode(q, keys), timeout_s)
+    if reply is None:
+        raise NetworkError(f"no {what.replace('_', ' ')} from the leader within {timeout_s:g} s "
+                           "(none there yet, or it does not know this key: the leader answers "
+                           "authenticated queries only)")
+    try:
+        msg = decode(reply, keys, None, time.time())
+    except BadMessage as exc:
+        raise NetworkError(f"the {what.replace('_', ' ')} reply failed authentication "
+                           f"(wrong team key?): {exc}") from None
+    if not isinstance(msg, ReplyMessage) or msg.robot != client_id or msg.what != what:
+        raise NetworkError(f"the leader's reply is not a {what} reply for robot {client_id}")
+    if msg.nonce != nonce:
+        raise NetworkError("the reply answers another request (a replayed reply?)")
+    if leader_id is not None and msg.sender != leader_id:
+        raise NetworkError(f"the reply comes from robot {msg.sender}, not the leader {leader_id}")
+    return unseal(link_key, msg.body, nonce)
+
+
+def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport: Transport,
                  team: str = "team", sim: SimulationLog | None = None, linger_s: float = 30.0,
                  resend_s: float = 0.5, heartbeat_s: float = 2.0,
                  stop: threading.Event | None = None) -> dict[str, int]:
     """A follower's process: its own filter; a map message at each of its rendezvous,
-    resent until the leader acknowledges it (or ``linger_s`` after the robot's end)."""
+    resent until the leader acknowledges it (or ``linger_s`` after the robot's end).
+
+    Nothing is sent before the leader has told us its mission (asked again at every resend
+    while maps are unacknowledged, so a restarted leader with a new mission gets every map
+    again); messages wait in the robot until then."""
+    keys = as_keyring(key)
+    if keys.link_key(robot_id) is None:
+        raise NetworkError(f"--id {robot_id}: the key file holds another robot's key")
     sim = simulate(scenario) if sim is None else sim
     cfg = scenario.config
     leader = cfg.team.leader_id
@@ -376,81 +533,95 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes, transport: Trans
     mine = {step: ev for step, lst in rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s
                                                           ).items()
             for f, ev in lst if f == robot_id}
-    unacked: dict[int, bytes] = {}
+    maps: dict[int, MapMessage] = {}
     acked: set[int] = set()
     lock = threading.Lock()
+    mission: list[bytes] = []  # [] until the leader answers
+    last_ack = [-1]
+
+    def current() -> bytes | None:
+        with lock:
+            return mission[0] if mission else None
+
+    def ask_mission() -> None:
+        try:
+            m = request(transport, keys, robot_id, team, "mission", min(resend_s, 1.0), leader)
+        except NetworkError as exc:
+            log.debug("robot %d: %s", robot_id, exc)
+            return
+        if len(m) != MISSION_BYTES:
+            return
+        with lock:
+            if mission and mission[0] == m:
+                return
+            log.info("robot %d: leader's mission %s", robot_id, m.hex())
+            mission[:] = [m]
+            acked.clear()  # a new mission: the leader has none of our maps
+            last_ack[0] = -1
 
     def on_ack(_key: str, raw: bytes) -> None:
-        try:
-            msg = decode(raw, key)
-        except BadMessage:
+        m = current()
+        if m is None:
             return
-        if isinstance(msg, AckMessage) and msg.sender == leader and msg.robot == robot_id:
+        try:
+            msg = decode(raw, keys, m, time.time())
+        except BadMessage as exc:
+            log.debug("robot %d: ack rejected: %s", robot_id, exc)
+            return
+        if (isinstance(msg, AckMessage) and msg.sender == leader and msg.robot == robot_id
+                and msg.seq > last_ack[0]):
             with lock:
+                last_ack[0] = msg.seq
                 acked.update(msg.done)
-                for k in msg.done:
-                    unacked.pop(k, None)
+
+    def unacked() -> list[int]:
+        with lock:
+            return [k for k in maps if k not in acked]
+
+    def send_map(k: int) -> None:
+        m = current()
+        if m is not None:
+            transport.publish(map_key(team, robot_id), encode(maps[k], keys, m))
+
+    def tick() -> None:
+        """Resend what the leader has not acknowledged (asking for its mission first)."""
+        todo = unacked()
+        if current() is None or todo:
+            ask_mission()
+        for k in unacked():
+            send_map(k)
 
     transport.subscribe(ack_key(team, robot_id), on_ack)
+    ask_mission()
     dt = sim.robots[robot_id].dt_s
     every_hb = max(1, round(heartbeat_s / dt))
-    sent = 0
     last_resend = time.monotonic()
     k = 0
     # a robot that has finished its route stays put and can still meet the leader
     last_step = max([sim.robots[robot_id].n_steps, *mine])
     for step in range(1, last_step + 1):
         if stop is not None and stop.is_set():
-            return {"sent": sent, "acked": len(acked)}
+            return {"sent": len(maps), "acked": len(acked & set(maps))}
         if not runner.done:
             runner.step()
         if step in mine:
             fm = follower_message(result, robot_id, mine[step], step, k)
-            msg = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose, fm.pose_cov,
-                             fm.z_other_self)
-            raw = encode(msg, key)
-            with lock:
-                if k not in acked:
-                    unacked[k] = raw
-            transport.publish(map_key(team, robot_id), raw)
-            sent += 1
+            maps[k] = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,
+                                 fm.pose_cov, fm.z_other_self)
+            send_map(k)
             k += 1
-        elif step % every_hb == 0:
+        elif step % every_hb == 0 and (m := current()) is not None:
             pose, cov = result.filters[robot_id].pose_estimate()
             transport.publish(pose_key(team, robot_id), encode(
-                PoseMessage(robot_id, _seq(step, 0), step * dt, pose, cov), key))
+                PoseMessage(robot_id, _seq(step, 0), step * dt, pose, cov), keys, m))
         if time.monotonic() - last_resend > resend_s:
             last_resend = time.monotonic()
-            with lock:
-                again = list(unacked.values())
-            for raw in again:
-                transport.publish(map_key(team, robot_id), raw)
+            tick()
     deadline = time.monotonic() + linger_s
-    while time.monotonic() < deadline:
-        with lock:
-            again = list(unacked.values())
-        if not again or (stop is not None and stop.is_set()):
+    while unacked() and time.monotonic() < deadline:
+        if stop is not None and stop.is_set():
             break
-        for raw in again:
-            transport.publish(map_key(team, robot_id), raw)
+        tick()
         time.sleep(resend_s)
-    return {"sent": sent, "acked": len(acked)}
-
-
-def verify_map_reply(reply: bytes, key: bytes) -> bytes:
-    """The JSON payload of the leader's global-map reply, after checking its tag."""
-    import msgpack
-
-    try:
-        env = msgpack.unpackb(reply, raw=False)
-        sender, seq, payload, tag = env["sender"], env["seq"], env["payload"], env["tag"]
-    except Exception:
-        raise NetworkError("the global-map reply is not a valid envelope") from None
-    if not isinstance(payload, bytes) or not isinstance(tag, bytes) or not isinstance(
-            sender, int) or not isinstance(seq, int):
-        raise NetworkError("the global-map reply is malformed")
-    import hmac as _hmac
-
-    if not _hmac.compare_digest(tag, compute_tag(key, sender, seq, payload)):
-        raise NetworkError("the global-map reply failed authentication (wrong team key?)")
-    return payload
+    with lock:
+        return {"sent": len(maps), "acked": len(acked & set(maps))}

@@ -1,26 +1,36 @@
-"""Team messages: a versioned, documented, authenticated wire format.
+"""Team messages: a versioned, documented, authenticated wire format bound to one mission.
 
-Every message on the wire is a MessagePack map, the *envelope*::
+Every message on the wire is a MessagePack map, the *envelope* (schema version 2)::
 
-    {"v": 1, "sender": <int robot id>, "seq": <int, strictly increasing per sender>,
-     "payload": <bytes>, "tag": <32 bytes HMAC-SHA256>}
+    {"v": 2, "kind": <str>, "sender": <int>, "link": <int>, "mission": <16 bytes or b"">,
+     "seq": <int>, "sent_at": <float, Unix time [s]>, "payload": <bytes>, "tag": <32 bytes>}
 
-``tag = HMAC-SHA256(team_key, b"mrslam/1" | sender (8 bytes LE) | seq (8 bytes LE) | payload)``.
-The payload is itself a MessagePack map ``{"type": <str>, "time_s": <float>, ...}``; arrays are
-``{"dtype": "<f8" | "<i8", "shape": [...], "data": <bytes, little-endian, C order>}``.
+``tag = HMAC-SHA256(k_link, b"mrslam/2" | msgpack([kind, sender, link, mission, seq, sent_at])
+| payload)`` where ``k_link`` is the link key of robot ``link`` (:mod:`mrslam.net.keys`): a
+follower's messages (``map``, ``pose``, ``query``) have ``sender == link``; the leader's
+(``ack``, ``reply``) are signed with the recipient's link key (``link`` = the recipient). The
+``mission`` is the leader's random mission id (a nonce of 16 bytes, announced in reply to a
+``query`` for ``"mission"``); a message of another mission, or with ``sent_at`` outside the
+freshness window, is refused. Checks run cheapest first: size, envelope, key, tag, mission,
+freshness, and only then the payload.
 
-Message types (schema version 1):
+The payload is a MessagePack map ``{"type": <kind>, "time_s": <float, mission clock>, ...}``;
+arrays are ``{"dtype": "<f8" | "<i8", "shape": [...], "data": <bytes, little-endian, C order>}``.
 
 - ``"map"`` (follower -> leader at a rendezvous, section III.B): ``rendezvous`` (int, the
-  follower's rendezvous counter), ``map`` {``ids`` i8 (N,), ``means`` f8 (N, 2) [m], ``covs`` f8
+  follower's rendezvous counter; the map's identity is (sender, rendezvous), deduplicated by the
+  digest of the payload), ``map`` {``ids`` i8 (N,), ``means`` f8 (N, 2) [m], ``covs`` f8
   (N, 2, 2) [m^2], ``signatures`` f8 (N, 2) [m], ``counts`` i8 (N,)}, ``pose`` f8 (3,) and
   ``pose_cov`` f8 (3, 3) in the follower's frame, ``z_other_self`` f8 (2,) (range [m], bearing
   [rad]) of the leader.
-- ``"pose"`` (any robot, heartbeat): ``pose`` f8 (3,), ``pose_cov`` f8 (3, 3).
+- ``"pose"`` (any robot, heartbeat): ``pose`` f8 (3,), ``pose_cov`` f8 (3, 3); ``seq`` strictly
+  increasing per sender (heartbeats only: maps never shadow them).
 - ``"ack"`` (leader -> follower): ``robot`` (int), ``done`` (list of the follower's rendezvous
   counters the leader has merged); followers resend un-acknowledged map messages.
-- The leader's queryable answers with an envelope whose payload is the global map as JSON
-  (schema ``mrslam.global_map/1``, the ``global_map.json`` format), tagged like any message.
+- ``"query"`` (robot or operator -> leader): ``what`` (``"mission"`` | ``"global_map"``),
+  ``nonce`` (16 bytes); ``"reply"`` (leader -> the querier): ``what``, ``nonce`` (the
+  request's), ``body`` (AES-GCM sealed with the querier's link key, bound to the nonce: the
+  mission id, or the global map as JSON, schema ``mrslam.global_map/1``).
 
 Decoding checks everything (version, types, shapes, dtypes, finite values, positive-definite
 covariances, sizes, the tag) and raises :class:`BadMessage` with a reason code and a readable
@@ -32,7 +42,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import math
-import struct
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,11 +51,18 @@ from numpy.typing import NDArray
 
 from mrslam.errors import InputError, NetworkError
 from mrslam.maps import LandmarkMap
+from mrslam.net.keys import Keys, TeamSecret, as_keyring, load_keys
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MAX_MESSAGE_BYTES = 16 * 2**20
 MAX_LANDMARKS = 100_000
-_TAG_DOMAIN = b"mrslam/1"
+MISSION_BYTES = 16
+NONCE_BYTES = 16
+#: messages whose ``sent_at`` is further than this from the receiver's clock are refused
+FRESHNESS_S = 120.0
+_TAG_DOMAIN = b"mrslam/2"
+KINDS = ("map", "pose", "ack", "query", "reply")
+FOLLOWER_KINDS = ("map", "pose", "query")
 
 FloatArray = NDArray[np.float64]
 
@@ -112,7 +129,44 @@ class AckMessage:
     done: tuple[int, ...]
 
 
-Message = MapMessage | PoseMessage | AckMessage
+@dataclass(frozen=True)
+class QueryMessage:
+    """A request to the leader (``what``: ``"mission"`` or ``"global_map"``)."""
+
+    sender: int
+    seq: int
+    time_s: float
+    what: str
+    nonce: bytes
+
+
+@dataclass(frozen=True)
+class ReplyMessage:
+    """The leader's answer to the query with ``nonce``; ``body`` is sealed for ``robot``."""
+
+    sender: int
+    seq: int
+    time_s: float
+    robot: int
+    what: str
+    nonce: bytes
+    body: bytes
+
+
+Message = MapMessage | PoseMessage | AckMessage | QueryMessage | ReplyMessage
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """An authenticated envelope whose payload is not parsed yet."""
+
+    kind: str
+    sender: int
+    link: int
+    mission: bytes
+    seq: int
+    sent_at: float
+    payload: bytes
 
 
 def _msgpack() -> Any:
@@ -186,13 +240,25 @@ def _payload(msg: Message) -> dict[str, Any]:
     if isinstance(msg, AckMessage):
         return {"type": "ack", "time_s": float(msg.time_s), "robot": int(msg.robot),
                 "done": [int(k) for k in msg.done]}
+    if isinstance(msg, QueryMessage):
+        return {"type": "query", "time_s": float(msg.time_s), "what": msg.what,
+                "nonce": bytes(msg.nonce)}
+    if isinstance(msg, ReplyMessage):
+        return {"type": "reply", "time_s": float(msg.time_s), "robot": int(msg.robot),
+                "what": msg.what, "nonce": bytes(msg.nonce), "body": bytes(msg.body)}
     return {"type": "pose", "time_s": float(msg.time_s), "pose": _arr(msg.pose, "<f8"),
             "pose_cov": _arr(msg.pose_cov, "<f8")}
 
 
-def compute_tag(key: bytes, sender: int, seq: int, payload: bytes) -> bytes:
-    head = _TAG_DOMAIN + struct.pack("<qq", sender, seq)
-    return hmac.new(key, head + payload, hashlib.sha256).digest()
+def _kind(msg: Message) -> str:
+    return {MapMessage: "map", PoseMessage: "pose", AckMessage: "ack", QueryMessage: "query",
+            ReplyMessage: "reply"}[type(msg)]
+
+
+def compute_tag(key: bytes, kind: str, sender: int, link: int, mission: bytes, seq: int,
+                sent_at: float, payload: bytes) -> bytes:
+    head = _msgpack().packb([kind, sender, link, mission, seq, sent_at], use_bin_type=True)
+    return hmac.new(key, _TAG_DOMAIN + head + payload, hashlib.sha256).digest()
 
 
 def map_digest(msg: MapMessage) -> str:
@@ -203,12 +269,25 @@ def map_digest(msg: MapMessage) -> str:
     return hashlib.sha256(packed).hexdigest()
 
 
-def encode(msg: Message, key: bytes) -> bytes:
-    """The wire bytes of ``msg``, authenticated with the team ``key``."""
+def encode(msg: Message, key: bytes | Keys, mission: bytes = b"", link: int | None = None,
+           sent_at: float | None = None) -> bytes:
+    """The wire bytes of ``msg`` for ``mission``, signed with the link key of ``link`` (by
+    default the sender's: a follower speaks for itself; an ack or reply, the recipient's)."""
     mp = _msgpack()
+    if link is None:
+        link = msg.robot if isinstance(msg, AckMessage | ReplyMessage) else msg.sender
+    link = int(link)
+    k = as_keyring(key).link_key(link)
+    if k is None:
+        raise NetworkError(f"this key cannot sign for robot {link}")
+    sent_at = time.time() if sent_at is None else float(sent_at)
+    kind = _kind(msg)
     payload = mp.packb(_payload(msg), use_bin_type=True)
-    env = {"v": SCHEMA_VERSION, "sender": int(msg.sender), "seq": int(msg.seq),
-           "payload": payload, "tag": compute_tag(key, int(msg.sender), int(msg.seq), payload)}
+    env = {"v": SCHEMA_VERSION, "kind": kind, "sender": int(msg.sender), "link": link,
+           "mission": bytes(mission), "seq": int(msg.seq), "sent_at": sent_at,
+           "payload": payload,
+           "tag": compute_tag(k, kind, int(msg.sender), link, bytes(mission), int(msg.seq),
+                              sent_at, payload)}
     out: bytes = mp.packb(env, use_bin_type=True)
     return out
 
@@ -220,8 +299,13 @@ def _int(v: Any, field: str, minimum: int = 0) -> int:
     return v
 
 
-def decode(raw: bytes, key: bytes) -> Message:
-    """Parse, authenticate and validate a message; :class:`BadMessage` says why not."""
+_ENVELOPE = {"v", "kind", "sender", "link", "mission", "seq", "sent_at", "payload", "tag"}
+
+
+def authenticate(raw: bytes, key: bytes | Keys, mission: bytes | None = None,
+                 now: float | None = None, window_s: float = FRESHNESS_S) -> Envelope:
+    """The cheap checks, before any work on the payload: size, envelope, a key for the link,
+    the tag, then (if given) the ``mission`` and freshness against the clock ``now``."""
     mp = _msgpack()
     if not isinstance(raw, bytes | bytearray | memoryview):
         raise BadMessage("bad_encoding", "not bytes")
@@ -229,22 +313,63 @@ def decode(raw: bytes, key: bytes) -> Message:
         raise BadMessage("oversized", f"{len(raw)} bytes > {MAX_MESSAGE_BYTES}")
     try:
         env = mp.unpackb(bytes(raw), raw=False, strict_map_key=True,
-                         max_bin_len=MAX_MESSAGE_BYTES, max_str_len=1024,
-                         max_array_len=10_000, max_map_len=64)
+                         max_bin_len=MAX_MESSAGE_BYTES, max_str_len=64,
+                         max_array_len=16, max_map_len=16)
     except Exception as exc:  # msgpack raises many types on garbage
         raise BadMessage("bad_encoding", f"not a MessagePack envelope ({type(exc).__name__})"
                          ) from None
-    if not isinstance(env, dict) or set(env) != {"v", "sender", "seq", "payload", "tag"}:
-        raise BadMessage("bad_envelope", "envelope must have exactly v, sender, seq, payload, tag")
+    if not isinstance(env, dict) or set(env) != _ENVELOPE:
+        if isinstance(env, dict) and "v" in env and env["v"] != SCHEMA_VERSION:
+            raise BadMessage("bad_version", f"schema version {env['v']!r}, "
+                             f"expected {SCHEMA_VERSION}")
+        raise BadMessage("bad_envelope", f"envelope must have exactly {sorted(_ENVELOPE)}")
     if env["v"] != SCHEMA_VERSION:
         raise BadMessage("bad_version", f"schema version {env['v']!r}, expected {SCHEMA_VERSION}")
-    sender = _int(env["sender"], "sender", 1)
+    kind = env["kind"]
+    if kind not in KINDS:
+        raise BadMessage("bad_type", f"unknown message kind {kind!r}")
+    sender = _int(env["sender"], "sender", 0)
+    link = _int(env["link"], "link", 0)
     seq = _int(env["seq"], "seq", 0)
-    payload, tag = env["payload"], env["tag"]
-    if not isinstance(payload, bytes) or not isinstance(tag, bytes):
-        raise BadMessage("bad_envelope", "payload and tag must be bytes")
-    if not hmac.compare_digest(tag, compute_tag(key, sender, seq, payload)):
+    payload, tag, env_mission, sent_at = env["payload"], env["tag"], env["mission"], env["sent_at"]
+    if (not isinstance(payload, bytes) or not isinstance(tag, bytes)
+            or not isinstance(env_mission, bytes) or len(env_mission) not in (0, MISSION_BYTES)):
+        raise BadMessage("bad_envelope", "payload, tag and mission must be bytes")
+    if not isinstance(sent_at, float) or not math.isfinite(sent_at):
+        raise BadMessage("bad_envelope", "sent_at must be a finite float")
+    if kind in FOLLOWER_KINDS and sender != link:
+        raise BadMessage("forged_sender", f"a {kind} message from {sender} signed for {link}")
+    k = as_keyring(key).link_key(link)
+    if k is None:
+        raise BadMessage("unknown_sender", f"no key for robot {link}")
+    if not hmac.compare_digest(tag, compute_tag(k, kind, sender, link, env_mission, seq, sent_at,
+                                                payload)):
         raise BadMessage("bad_tag", f"authentication failed for sender {sender} seq {seq}")
+    if mission is not None and env_mission != mission:
+        raise BadMessage("wrong_mission", f"robot {link}: a message of mission "
+                         f"{env_mission.hex() or '(none)'}, not {mission.hex()}")
+    if now is not None and abs(now - sent_at) > window_s:
+        raise BadMessage("stale", f"robot {link}: sent {now - sent_at:+.0f} s ago, outside the "
+                         f"{window_s:g} s freshness window")
+    return Envelope(kind, sender, link, env_mission, seq, sent_at, payload)
+
+
+def decode(raw: bytes, key: bytes | Keys, mission: bytes | None = None,
+           now: float | None = None, window_s: float = FRESHNESS_S) -> Message:
+    """Parse, authenticate and validate a message; :class:`BadMessage` says why not."""
+    return open_envelope(authenticate(raw, key, mission, now, window_s))
+
+
+def _nonce(v: Any) -> bytes:
+    if not isinstance(v, bytes) or len(v) != NONCE_BYTES:
+        raise BadMessage("bad_field", f"nonce: expected {NONCE_BYTES} bytes")
+    return v
+
+
+def open_envelope(env: Envelope) -> Message:
+    """Parse and validate an authenticated envelope's payload."""
+    mp = _msgpack()
+    sender, seq, payload = env.sender, env.seq, env.payload
     try:
         body = mp.unpackb(payload, raw=False, strict_map_key=True,
                           max_bin_len=MAX_MESSAGE_BYTES, max_str_len=1024,
@@ -254,15 +379,35 @@ def decode(raw: bytes, key: bytes) -> Message:
                          ) from None
     if not isinstance(body, dict):
         raise BadMessage("bad_payload", "payload must be a map")
+    if body.get("type") != env.kind:
+        raise BadMessage("bad_type", f"payload type {body.get('type')!r} in a {env.kind!r} "
+                         "envelope")
     t = body.get("time_s")
     if not isinstance(t, float | int) or isinstance(t, bool) or not math.isfinite(t) or t < 0:
         raise BadMessage("bad_field", f"time_s: expected a finite time >= 0, got {t!r}")
     kind = body.get("type")
+    if kind == "query":
+        what = body.get("what")
+        if set(body) != {"type", "time_s", "what", "nonce"} or what not in ("mission",
+                                                                            "global_map"):
+            raise BadMessage("bad_payload", "query fields: type, time_s, what, nonce")
+        return QueryMessage(sender, seq, float(t), what, _nonce(body["nonce"]))
+    if kind == "reply":
+        what, rbody = body.get("what"), body.get("body")
+        if (set(body) != {"type", "time_s", "robot", "what", "nonce", "body"}
+                or what not in ("mission", "global_map") or not isinstance(rbody, bytes)):
+            raise BadMessage("bad_payload", "reply fields: type, time_s, robot, what, nonce, body")
+        robot = _int(body["robot"], "robot", 0)
+        if robot != env.link:
+            raise BadMessage("bad_field", "reply robot differs from the link")
+        return ReplyMessage(sender, seq, float(t), robot, what, _nonce(body["nonce"]), rbody)
     if kind == "ack":
         done = body.get("done")
         if (set(body) != {"type", "time_s", "robot", "done"} or not isinstance(done, list)
                 or len(done) > 10_000):
             raise BadMessage("bad_payload", "ack message fields: type, time_s, robot, done")
+        if _int(body["robot"], "robot", 1) != env.link:
+            raise BadMessage("bad_field", "ack robot differs from the link")
         return AckMessage(sender, seq, float(t), _int(body["robot"], "robot", 1),
                           tuple(_int(k, "done[]") for k in done))
     if kind == "pose":
@@ -308,23 +453,9 @@ def decode(raw: bytes, key: bytes) -> Message:
 
 
 def team_key(path: str | None = None, env: str = "MRSLAM_TEAM_KEY") -> bytes:
-    """The team key: from the file ``path`` (its stripped bytes) or the environment variable.
-
-    Never from the command line, where other users could read it.
-    """
-    import os
-    from pathlib import Path
-
-    if path is not None:
-        try:
-            key = Path(path).read_bytes().strip()
-        except OSError as exc:
-            raise NetworkError(f"team key file {path}: {exc.strerror or exc}") from None
-    else:
-        value = os.environ.get(env)
-        if not value:
-            raise NetworkError(f"no team key: set {env} or pass --key-file FILE")
-        key = value.encode()
-    if len(key) < 16:
-        raise NetworkError("team key: use at least 16 bytes")
-    return key
+    """The team secret from the file ``path`` or the environment variable (never the command
+    line, where other users could read it); see :func:`mrslam.net.keys.load_keys`."""
+    keys = load_keys(path, env)
+    if not isinstance(keys, TeamSecret):
+        raise NetworkError("this needs the team secret, not one robot's key")
+    return keys.secret

@@ -1,7 +1,8 @@
 """Transports for team messages: in-process (simulations, tests, the default) and Zenoh.
 
-Key expressions per team and robot: ``mrslam/<team>/robot/<id>/map``, ``.../pose``, and the
-leader's queryable ``mrslam/<team>/global_map``. Both transports offer the same interface, so a
+Key expressions per team and robot: ``mrslam/<team>/robot/<id>/map``, ``.../pose``,
+``mrslam/<team>/ack/<id>``, and the leader's queryables ``mrslam/<team>/global_map`` and
+``mrslam/<team>/mission``. Both transports offer the same interface, so a
 leader or a robot runs unchanged on either.
 """
 
@@ -19,7 +20,7 @@ from mrslam.errors import NetworkError
 log = logging.getLogger(__name__)
 
 Handler = Callable[[str, bytes], None]
-QueryHandler = Callable[[str], bytes | None]
+QueryHandler = Callable[[str, bytes], bytes | None]  # (key, request payload) -> reply
 
 
 def map_key(team: str, robot_id: int) -> str:
@@ -38,11 +39,20 @@ def global_map_key(team: str) -> str:
     return f"mrslam/{team}/global_map"
 
 
+def mission_key(team: str) -> str:
+    return f"mrslam/{team}/mission"
+
+
+def ack_key(team: str, robot_id: int) -> str:
+    return f"mrslam/{team}/ack/{robot_id}"
+
+
 class Transport(Protocol):
     def publish(self, key: str, payload: bytes) -> None: ...
     def subscribe(self, key_expr: str, handler: Handler) -> None: ...
     def serve(self, key: str, handler: QueryHandler) -> None: ...
-    def query(self, key: str, timeout_s: float = 5.0) -> bytes | None: ...
+    def query(self, key: str, payload: bytes = b"", timeout_s: float = 5.0
+              ) -> bytes | None: ...
     def close(self) -> None: ...
 
 
@@ -81,10 +91,10 @@ class InProcessTransport:
         with self.bus.lock:
             self.bus.queryables[key] = handler
 
-    def query(self, key: str, timeout_s: float = 5.0) -> bytes | None:
+    def query(self, key: str, payload: bytes = b"", timeout_s: float = 5.0) -> bytes | None:
         with self.bus.lock:
             h = self.bus.queryables.get(key)
-        return None if h is None else h(key)
+        return None if h is None else h(key, bytes(payload))
 
     def close(self) -> None:
         pass
@@ -151,14 +161,18 @@ class ZenohTransport:
 
     def serve(self, key: str, handler: QueryHandler) -> None:
         def cb(query: Any) -> None:
-            data = handler(key)
-            if data is not None:
-                query.reply(key, data)
+            try:
+                payload = b"" if query.payload is None else bytes(query.payload.to_bytes())
+                data = handler(key, payload)
+                if data is not None:
+                    query.reply(key, data)
+            except Exception:  # a handler bug must not kill Zenoh's thread silently
+                log.exception("queryable %s failed", key)
 
         self._keep.append(self._session.declare_queryable(key, cb))
 
-    def query(self, key: str, timeout_s: float = 5.0) -> bytes | None:
-        for reply in self._session.get(key, timeout=timeout_s):
+    def query(self, key: str, payload: bytes = b"", timeout_s: float = 5.0) -> bytes | None:
+        for reply in self._session.get(key, payload=payload or None, timeout=timeout_s):
             if reply.ok is not None:
                 return bytes(reply.ok.payload.to_bytes())
         return None
