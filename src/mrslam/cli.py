@@ -46,7 +46,7 @@ def simulate(
 ) -> None:
     """Run one scenario: every robot's FastSLAM 2.0 in its own frame; write maps, metrics, PNGs."""
     from mrslam.experiments.simulate import run_simulation
-    from mrslam.io.folders import write_simulation
+    from mrslam.io.folders import check_writable, write_simulation
     from mrslam.io.results import save_figure
     from mrslam.io.scenario import load_scenario
     from mrslam.viz.figures import robot_map_figure
@@ -55,6 +55,7 @@ def simulate(
     overrides = _overrides(seed, particles, association)
     try:
         scn = load_scenario(scenario, overrides)
+        check_writable(out)
         from mrslam.sim.scenario import simulate as simulate_truth
 
         sim = simulate_truth(scn)
@@ -112,7 +113,7 @@ def run(
         help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
 ) -> None:
     """Run a leader/follower mission: rendezvous, alignment, merging, the global map."""
-    from mrslam.io.folders import write_mission
+    from mrslam.io.folders import check_writable, write_mission
     from mrslam.io.scenario import load_scenario
     from mrslam.sim.scenario import simulate as simulate_truth
     from mrslam.team import run_mission
@@ -122,6 +123,7 @@ def run(
         overrides["team"] = {"strategy": strategy}
     try:
         scn = load_scenario(scenario, overrides)
+        check_writable(out)
         sim = simulate_truth(scn)
         recorders: list[Any] = []
         if animate is not None:

@@ -98,6 +98,7 @@ def leader(
     zenoh_config: ZenohConfig = None,
 ) -> None:
     """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable."""
+    from mrslam.io.folders import check_writable
     from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import LeaderNode
     from mrslam.net.output import write_leader_results
@@ -105,7 +106,7 @@ def leader(
     try:
         key = _key(key_file)
         scn = load_scenario(scenario)
-        out.mkdir(parents=True, exist_ok=True)
+        check_writable(out)
         if not resume and (out / "leader_state.json").exists():
             (out / "leader_state.json").unlink()
         transport = _transport([listen], None, zenoh_config)
@@ -157,8 +158,13 @@ def team_cmd(
         cfg = load_config(scenario)
     except MrSlamError as exc:
         _fail(exc)
+    from mrslam.io.folders import check_writable
     from mrslam.net.keys import TeamSecret, parse_keys, write_robot_key
 
+    try:
+        check_writable(out)
+    except MrSlamError as exc:
+        _fail(exc)
     env = dict(os.environ)
     if not env.get("MRSLAM_TEAM_KEY"):
         env["MRSLAM_TEAM_KEY"] = secrets.token_hex(32)  # a key for this run only
@@ -170,7 +176,6 @@ def team_cmd(
         _fail(exc)
     endpoint = f"tcp/127.0.0.1:{port or _free_port()}"
     py = [sys.executable, "-m", "mrslam.cli"]
-    out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
     robot_env = {k: v for k, v in env.items() if k != "MRSLAM_TEAM_KEY"}  # robots: own key only

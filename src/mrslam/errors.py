@@ -51,3 +51,7 @@ class PlanningError(MrSlamError):
 
 class NetworkError(MrSlamError):
     """A team message is malformed, unauthenticated or cannot be delivered."""
+
+
+class OutputError(MrSlamError, OSError):
+    """A result cannot be written (folder not writable, a file in the way, disk full)."""

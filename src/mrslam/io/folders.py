@@ -32,6 +32,31 @@ from mrslam.sim.scenario import SimulationLog
 from mrslam.team import MissionResult
 
 
+def check_writable(out: Path, option: str = "--out") -> Path:
+    """Create the result folder ``out`` and prove it writable before any work starts (a run
+    must not compute for minutes and then fail at its first write)."""
+    import os
+    import tempfile
+
+    from mrslam.errors import OutputError
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{option} {out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".mrslam-write-check.")
+        try:
+            os.write(fd, b"ok")
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{option} {out}: not writable ({exc.strerror or exc})") from None
+    return out
+
+
 def write_config(out: Path, config_dump: dict[str, object], command: str) -> None:
     write_json(out / "config.json", config_dump)
     write_json(out / "run.json", run_record(config_dump, command))
