@@ -148,6 +148,9 @@ def team_cmd(
     out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/team"),
     port: Annotated[int | None, typer.Option(help="Loopback port (default: a free one).")] = None,
     timeout: Annotated[float, typer.Option(help="Seconds before giving up on a process.")] = 600,
+    tls: Annotated[bool, typer.Option(
+        "--tls", help="Zenoh over mutual TLS with certificates made for this team (OUT/tls) "
+                      "and the leader's access control.")] = False,
 ) -> None:
     """Start the leader and every follower on 127.0.0.1 and wait for them."""
     from mrslam.io.scenario import load_config
@@ -174,7 +177,17 @@ def team_cmd(
             raise MrSlamError("$MRSLAM_TEAM_KEY: the team needs the team secret, not a robot key")
     except MrSlamError as exc:
         _fail(exc)
-    endpoint = f"tcp/127.0.0.1:{port or _free_port()}"
+    endpoint = f"{'tls' if tls else 'tcp'}/127.0.0.1:{port or _free_port()}"
+    followers = [r.id for r in cfg.robots if r.id != cfg.team.leader_id]
+    zcfg: dict[str, list[str]] = {}
+    if tls:
+        from mrslam.net.tls import make_team_tls
+
+        try:
+            made = make_team_tls(out / "tls", followers)
+        except MrSlamError as exc:
+            _fail(exc)
+        zcfg = {name: ["--zenoh-config", str(path)] for name, path in made.items()}
     py = [sys.executable, "-m", "mrslam.cli"]
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
@@ -185,7 +198,8 @@ def team_cmd(
         lf = open(logs / "leader.log", "wb")
         handles.append(lf)
         procs["leader"] = subprocess.Popen([*py, "leader", str(scenario), "--listen", endpoint,
-                                            "--out", str(out), "--no-resume"], env=env,
+                                            "--out", str(out), "--no-resume",
+                                            *zcfg.get("leader", [])], env=env,
                                            stdout=lf, stderr=subprocess.STDOUT)
         for r in cfg.robots:
             if r.id == cfg.team.leader_id:
@@ -196,7 +210,8 @@ def team_cmd(
             write_robot_key(kf, secret.secret, r.id)
             procs[f"robot {r.id}"] = subprocess.Popen(
                 [*py, "robot", str(scenario), "--id", str(r.id), "--connect", endpoint,
-                 "--linger", "60", "--key-file", str(kf)], env=robot_env, stdout=fh,
+                 "--linger", "60", "--key-file", str(kf), *zcfg.get(f"robot-{r.id}", [])],
+                env=robot_env, stdout=fh,
                 stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout
         codes: dict[str, int] = {}
@@ -253,6 +268,29 @@ def map_get(
     except MrSlamError as exc:
         _fail(exc)
     typer.echo(f"global map: {len(gm)} landmarks from {endpoint} -> {out}")
+
+
+@keys_app.command("tls")
+def keys_tls(
+    robots: Annotated[str, typer.Option(help="Follower ids, comma-separated (e.g. 2,3,4).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for certificates and configs.")],
+    team: Team = "team",
+    days: Annotated[int, typer.Option(min=1, max=3650, help="Validity of the certificates.")] = 30,
+) -> None:
+    """A team CA, a certificate per member and a Zenoh config per member (mutual TLS; the
+    leader's with access control): pass them as --zenoh-config with tls/ endpoints."""
+    from mrslam.net.tls import make_team_tls
+
+    try:
+        try:
+            ids = [int(x) for x in robots.split(",") if x.strip()]
+        except ValueError:
+            raise MrSlamError(f"--robots: comma-separated robot ids, got {robots!r}") from None
+        made = make_team_tls(out, ids, team, days)
+    except MrSlamError as exc:
+        _fail(exc)
+    for name, path in made.items():
+        typer.echo(f"{name}: --zenoh-config {path}")
 
 
 @keys_app.command("robot")
