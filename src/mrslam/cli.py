@@ -47,7 +47,7 @@ def simulate(
 ) -> None:
     """Run one scenario: every robot's FastSLAM 2.0 in its own frame; write maps, metrics, PNGs."""
     from mrslam.experiments.simulate import run_simulation
-    from mrslam.io.folders import write_simulation
+    from mrslam.io.folders import check_writable, write_simulation
     from mrslam.io.results import save_figure
     from mrslam.io.scenario import load_scenario
     from mrslam.viz.figures import robot_map_figure
@@ -56,6 +56,7 @@ def simulate(
     overrides = _overrides(seed, particles, association, estimator)
     try:
         scn = load_scenario(scenario, overrides)
+        check_writable(out)
         from mrslam.sim.scenario import simulate as simulate_truth
 
         sim = simulate_truth(scn)
@@ -123,7 +124,7 @@ def run(
         help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
 ) -> None:
     """Run a leader/follower mission: rendezvous, alignment, merging, the global map."""
-    from mrslam.io.folders import write_mission
+    from mrslam.io.folders import check_writable, write_mission
     from mrslam.io.scenario import load_scenario
     from mrslam.sim.scenario import simulate as simulate_truth
     from mrslam.team import run_mission
@@ -133,6 +134,7 @@ def run(
         overrides["team"] = {"strategy": strategy}
     try:
         scn = load_scenario(scenario, overrides)
+        check_writable(out)
         sim = simulate_truth(scn)
         recorders: list[Any] = []
         if animate is not None:
@@ -355,6 +357,7 @@ def _register_optional() -> None:
     app.command("leader")(cli_net.leader)
     app.command("team")(cli_net.team_cmd)
     app.add_typer(cli_net.map_app, name="map")
+    app.add_typer(cli_net.keys_app, name="keys")
 
 
 _register_optional()
