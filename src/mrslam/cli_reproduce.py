@@ -32,8 +32,10 @@ def reproduce(
     scheduler: Annotated[str | None, typer.Option(
         help="Run on a Dask cluster at tcp://HOST:PORT (needs the dist extra).")] = None,
 ) -> None:
-    """Reproduce the paper's Tables I-III, Fig. 2 and sections VI.A/VI.B; write report.md,
-    report.html (self-contained) and the figures into OUT."""
+    """Reproduce the paper's Tables I-III, Fig. 2a-c and sections VI.A/VI.B; write report.md,
+    report.html (self-contained) and the figures into OUT. A partial or --quick run into a
+    folder that holds a fuller report merges into it. Ctrl-C (SIGINT) or SIGTERM stops the
+    workers within seconds and keeps every finished run: the same command resumes."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -43,7 +45,7 @@ def reproduce(
         TimeRemainingColumn,
     )
 
-    from mrslam.experiments.reproduce import check_experiments, check_scheduler
+    from mrslam.experiments.reproduce import SweepInterrupted, check_experiments, check_scheduler
     from mrslam.experiments.reproduce import reproduce as run_reproduce
 
     try:
@@ -69,6 +71,9 @@ def reproduce(
             result = run_reproduce(out, experiments or [], runs=runs, quick=quick,
                                    workers=workers, scheduler=scheduler, command=_command(),
                                    on_start=on_start, on_done=on_done)
+    except SweepInterrupted as exc:
+        typer.echo(f"{exc} (folder {out})", err=True)
+        raise typer.Exit(130) from None
     except MrSlamError as exc:
         _fail(exc)
     s = result.summary

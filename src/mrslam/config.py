@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, model_validator
 
 NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Pos = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -225,7 +225,6 @@ class TeamConfig(_Model):
     strategy: Literal["paper", "fused", "data_association", "inter_robot"] = "paper"
     overlap_threshold: Annotated[int, Field(ge=0)] = 10
     overlap_signature_threshold_m: Pos = 0.15
-    overlap_components: Literal["width_z", "width"] = "width_z"
     signature_threshold_m: Pos = 1.0
     geometric_threshold: Pos = 0.8
     geometric_constraint: Literal["distance", "squared"] = "distance"
@@ -239,11 +238,22 @@ class TeamConfig(_Model):
     rendezvous_gap_s: NonNeg = 10.0
 
 
+class AlignmentConfig(_Model):
+    """Map alignment beyond the paper's section III.A."""
+
+    #: refine RANSAC's winner by covariance-weighted Gauss-Newton over its supports (beyond the
+    #: paper, which stops at the best hypothesis; see mrslam.align.ransac)
+    refine: StrictBool = True
+
+
 class ScenarioConfig(_Model):
     """A whole scenario: world, robots, vehicle, sensors, filter and the seed."""
 
     name: str = "scenario"
     seed: Annotated[int, Field(ge=0)] = 0
+    #: the landmark signature the leader counts overlap with (section VI): ``"width"`` alone
+    #: (the paper's) or ``"width_z"`` (width and height; makes the count track the true overlap)
+    signature: Literal["width", "width_z"] = "width_z"
     world: WorldConfig
     robots: Annotated[tuple[RobotConfig, ...], Field(min_length=1)]
     sim: SimConfig = SimConfig()
@@ -253,6 +263,7 @@ class ScenarioConfig(_Model):
     filter: FilterConfig = FilterConfig()
     map: MapCombineConfig = MapCombineConfig()
     team: TeamConfig = TeamConfig()
+    alignment: AlignmentConfig = AlignmentConfig()
 
     @model_validator(mode="after")
     def _unique_ids(self) -> ScenarioConfig:

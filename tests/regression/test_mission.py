@@ -96,7 +96,9 @@ def test_selector_over_20_seeds(configs_dir_module):
 
 def test_four_robots_meet_the_leader_in_turn(configs_dir_module):
     r = run_mission(load_scenario(configs_dir_module / "four_robots.toml", {"seed": 2}))
-    assert [rv.follower_id for rv in r.rendezvous] == [2, 3, 4]
+    # robot 4 (the paper's T_1_4, about (40.8, -40.5, 0)) meets first, robot 2 last
+    assert [rv.follower_id for rv in r.rendezvous] == [4, 3, 2]
+    np.testing.assert_allclose(r.rendezvous[0].T_true, (40.8, -40.5, 0.0), atol=1e-9)
     assert [rv.method for rv in r.rendezvous] == ["data_association", "inter_robot",
                                                    "data_association"]
     assert set(r.transforms) == {2, 3, 4}

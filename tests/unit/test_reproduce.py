@@ -26,6 +26,7 @@ from mrslam.experiments.report import (
     write_report,
 )
 from mrslam.experiments.reproduce import (
+    RUN_SCHEMA,
     Design,
     RunSpec,
     check_scheduler,
@@ -42,7 +43,7 @@ TINY = Design(overlaps=(2, 22, 33), table1_overlap=22, table2_overlaps=(2, 33),
 
 
 def _strip(rec: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in rec.items() if k != "timing"}
+    return {k: v for k, v in rec.items() if k not in ("timing", "digest")}
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +117,8 @@ def test_plan_runs_and_bad_input() -> None:
 
 
 def test_identical_seeds_give_identical_records() -> None:
-    spec = RunSpec("overlap", 5, TINY.base_config, overlap=4, layout=TINY.layout)
+    spec = RunSpec("overlap", 5, TINY.base_config, overlap=4, layout=TINY.layout,
+                   signature="width", refine=False)
     r1, r2 = run_one(spec), run_one(spec)
     assert r1["status"] == "ok"
     assert json.dumps(_strip(r1), sort_keys=True) == json.dumps(_strip(r2), sort_keys=True)
@@ -125,7 +127,13 @@ def test_identical_seeds_give_identical_records() -> None:
     assert len(r1["landmarks"]["rows"]) == 20 + 20 + 4
     rv = r1["result"]["rendezvous"][0]
     assert rv["overlap_true"] == 4
-    assert set(rv["methods"]) == {"data_association", "inter_robot", "selector", "fused"}
+    assert set(rv["methods"]) == {"data_association", "inter_robot", "selector", "fused",
+                                  "data_association_refined", "data_association_unrefined"}
+    # the paper's setup: width-only signature, no refinement; the other choices are recorded
+    assert rv["signature"] == "width" and rv["refine"] is False
+    assert rv["methods"]["data_association_unrefined"] == rv["methods"]["data_association"]
+    assert rv["by_signature"]["width_z"]["overlap"] == 4  # (width, z) counts the true overlap
+    assert rv["by_signature"]["width"]["overlap"] >= rv["by_signature"]["width_z"]["overlap"]
     other = run_one(RunSpec("overlap", 6, TINY.base_config, overlap=4, layout=TINY.layout))
     assert other["landmarks"] != r1["landmarks"]
 
@@ -140,7 +148,7 @@ def _fake_task(spec: RunSpec) -> dict[str, Any]:
         _CALLS.append(spec.run_id)
     if spec.overlap == 2 and spec.seed == 2:
         raise RuntimeError("injected failure")
-    return {"schema": "test", "run_id": spec.run_id, "status": "ok", "spec": spec.to_dict(),
+    return {"schema": RUN_SCHEMA, "run_id": spec.run_id, "status": "ok", "spec": spec.to_dict(),
             "seed": spec.seed, "result": {"rendezvous": []}}
 
 
@@ -190,7 +198,8 @@ def test_resume_real_runs_recomputes_only_deleted(tiny_sweep: Path, tmp_path: Pa
 
 def test_report_has_every_table_with_the_papers_numbers(tiny_sweep: Path) -> None:
     md = (tiny_sweep / "report.md").read_text()
-    for heading in ("Table I:", "Table II:", "Table III:", "Fig. 2:", "Section VI.A",
+    for heading in ("Table I:", "Table II:", "Table III:", "## Fig. 2a", "## Fig. 2b",
+                    "## Fig. 2c", "Section VI.A",
                     "Section VI.B", "The paper's claims", "Experiment design and definitions"):
         assert heading in md
     # the paper's reported figures (NOTES.md) beside ours
@@ -203,12 +212,14 @@ def test_report_has_every_table_with_the_papers_numbers(tiny_sweep: Path) -> Non
     dx = rec["result"]["rendezvous"][0]["methods"]["data_association"]["error_abs"][0]
     assert f"{dx:.3f} ({dx:.3f}–{dx:.3f})" in md  # our Table III cell for one run
     assert "moment-matched combination" in md
-    for claim in ("when the overlap is large", "disjoint maps", "where the two methods cross",
-                  "large observation noise"):
+    for claim in ("when the overlap is large", "disjoint maps", "becomes the better method",
+                  "large observation noise", "a cliff at RANSAC's minimum supports",
+                  "refinement on (beyond the paper)", "counted, width (paper)",
+                  "the maximum-weight particle's pose"):
         assert claim in md
     page = (tiny_sweep / "report.html").read_text()
-    assert page.count("data:image/png;base64,") == 4 and "<table>" in page
-    for png in ("fig2_noise.png", "overlap_errors.png", "two_robots_global_map.png",
+    assert page.count("data:image/png;base64,") == 6 and "<table>" in page
+    for png in ("fig2a_noise.png", "fig2b_noise.png", "fig2c_noise.png", "overlap_errors.png", "two_robots_global_map.png",
                 "four_robots_global_map.png"):
         assert (tiny_sweep / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"({png})" in md

@@ -37,7 +37,18 @@ from mrslam.io.results import atomic_write_bytes, save_figure
 FloatArray = NDArray[np.float64]
 
 LABELS = {"data_association": "data association", "inter_robot": "inter-robot observation",
-          "selector": "selector (Fig. 3)", "fused": "fused estimate"}
+          "selector": "selector (Fig. 3)", "fused": "fused estimate",
+          "data_association_unrefined": "data association, refinement off (the paper's)",
+          "data_association_refined": "data association, refinement on (beyond the paper)"}
+#: Fig. 2's readings: sensor whose range noise is swept -> (heading, description)
+NOISE_READINGS: dict[str, tuple[str, str]] = {
+    "landmark": ("Fig. 2a", "landmark-sensor range noise only"),
+    "inter_robot": ("Fig. 2b", "inter-robot-sensor range noise only"),
+    "both": ("Fig. 2c", "both sensors' range noise"),
+}
+MAP_POSES = {"max_weight": "the maximum-weight particle's pose",
+             "weighted": "the weighted mean pose (eq. 14-15 applied to the pose)",
+             "moment_matched": "the weighted mean pose, mixture covariance"}
 MAP_LABELS = {"max_weight": "maximum weight", "weighted": "combination (eq. 14-15)",
               "moment_matched": "moment-matched combination"}
 
@@ -66,13 +77,16 @@ PAPER_TABLE3: dict[tuple[str, str], tuple[float, float]] = {
 }
 PAPER_MISSIONS: dict[str, list[dict[str, Any]]] = {
     "two_robots": [
-        {"overlap": 2, "method": "inter_robot", "T": (39.0889, -39.4249, -0.0013)},
-        {"overlap": 13, "method": "data_association", "T": (41.1119, -39.2071, 0.0)},
+        {"follower": 2, "overlap": 2, "method": "inter_robot",
+         "T": (39.0889, -39.4249, -0.0013)},
+        {"follower": 2, "overlap": 13, "method": "data_association",
+         "T": (41.1119, -39.2071, 0.0)},
     ],
     "four_robots": [
-        {"overlap": 14, "method": "data_association", "T": None},
-        {"overlap": 5, "method": "inter_robot", "T": (36.8141, 41.6536, 0.1100)},
-        {"overlap": 19, "method": "data_association", "T": (40.7603, -40.4778, 0.0)},
+        {"follower": 2, "overlap": 14, "method": "data_association", "T": None},
+        {"follower": 3, "overlap": 5, "method": "inter_robot", "T": (36.8141, 41.6536, 0.1100)},
+        {"follower": 4, "overlap": 19, "method": "data_association",
+         "T": (40.7603, -40.4778, 0.0)},
     ],
 }
 PAPER_THRESHOLD = 10
@@ -210,7 +224,10 @@ def _quantiles(v: Sequence[float]) -> tuple[float, float, float]:
 
 
 def load_runs(out_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The sweep manifest (``sweep.json``, empty if absent) and every run record, by run id."""
+    """The sweep manifest (``sweep.json``, empty if absent) and every valid run record (this
+    schema, digest matching), by run id; edited or stale files are left out (as missing)."""
+    from mrslam.experiments.reproduce import valid_record
+
     out_dir = Path(out_dir)
     mpath = out_dir / "sweep.json"
     manifest = json.loads(mpath.read_text()) if mpath.is_file() else {}
@@ -220,7 +237,7 @@ def load_runs(out_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
             rec = json.loads(p.read_text())
         except (OSError, ValueError):
             continue
-        if isinstance(rec, dict) and "spec" in rec:
+        if valid_record(rec) and "spec" in rec:
             records.append(rec)
     wanted = manifest.get("runs")
     if wanted is not None:
@@ -239,12 +256,18 @@ class Runs:
         """Ok records of ``experiment`` whose spec matches ``params``, by seed."""
         out = [r for r in self.records if r.get("status") == "ok"
                and r["spec"]["experiment"] == experiment
-               and all(_same(r["spec"].get(k), v) for k, v in params.items())]
+               and all(_same(_spec_value(r, k), v) for k, v in params.items())]
         return sorted(out, key=lambda r: r["seed"])
 
-    def values(self, experiment: str, key: str) -> list[Any]:
+    def values(self, experiment: str, key: str, **params: Any) -> list[Any]:
         """Distinct values of spec ``key`` among ``experiment``'s ok records, sorted."""
-        return sorted({r["spec"][key] for r in self.select(experiment)})
+        return sorted({_spec_value(r, key) for r in self.select(experiment, **params)})
+
+
+def _spec_value(rec: Mapping[str, Any], key: str) -> Any:
+    if key == "noise_sensor":
+        return _noise_sensor(rec)
+    return rec["spec"].get(key)
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -286,12 +309,31 @@ def _metric(rv: Mapping[str, Any] | None, method: str, what: str) -> float:
     raise KeyError(what)
 
 
+def _sig_metric(rv: Mapping[str, Any] | None, signature: str, what: str) -> float:
+    """Under one signature: the counted overlap, whether the selector picks data association
+    (1/0) or its translation error."""
+    if rv is None or "by_signature" not in rv:
+        return math.nan
+    b = rv["by_signature"][signature]
+    if what == "overlap":
+        return float(b["overlap"])
+    if what == "picks_da":
+        return 1.0 if b["decision"] == "data_association" else 0.0
+    if what == "translation":
+        return _metric(rv, b["method"], "translation")
+    raise KeyError(what)
+
+
 def _num(v: Any) -> float:
     return math.nan if v is None else float(v)
 
 
 def _col(records: Iterable[Mapping[str, Any]], method: str, what: str) -> list[float]:
     return [_metric(_first_rv(r), method, what) for r in records]
+
+
+def _sig_col(records: Iterable[Mapping[str, Any]], signature: str, what: str) -> list[float]:
+    return [_sig_metric(_first_rv(r), signature, what) for r in records]
 
 
 def _matrix(runs: Runs, experiment: str, key: str, xs: Sequence[Any], method: str, what: str,
@@ -472,37 +514,43 @@ def _band_plot(ax: Any, x: FloatArray, m: FloatArray, method: str, lw: float = 1
     ax.fill_between(x, lo, hi, color=c, alpha=0.18, lw=0)
 
 
-def noise_figure(runs: Runs) -> Any:
-    """Fig. 2: translation and rotation error against range noise (log axes, IQR bands)."""
+def _noise_sensor(rec: Mapping[str, Any]) -> str:
+    return str(rec["spec"].get("noise_sensor") or "both")
+
+
+def noise_figure(runs: Runs, sensor: str = "both") -> Any:
+    """Fig. 2a/b/c: translation and rotation error against the range noise of ``sensor``
+    (log axes, IQR bands)."""
     import matplotlib.pyplot as plt
 
     from mrslam.viz.style import style
 
-    noises = runs.values("noise", "noise_m")
+    heading, what_noise = NOISE_READINGS[sensor]
+    noises = runs.values("noise", "noise_m", noise_sensor=sensor)
     x = np.asarray(noises, dtype=float)
     with style():
         fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.4))
         for ax, what, ylabel in ((axes[0], "translation", "translation error [m]"),
                                  (axes[1], "dtheta", "rotation error |dθ| [rad]")):
             for method in ("data_association", "inter_robot", "selector", "fused"):
-                _band_plot(ax, x, _matrix(runs, "noise", "noise_m", noises, method, what),
-                           method)
+                _band_plot(ax, x, _matrix(runs, "noise", "noise_m", noises, method, what,
+                                          noise_sensor=sensor), method)
             ax.set_xscale("log")
             ax.set_yscale("log")
-            ax.set_xlabel("range noise σ [m] (bearing noise fixed)")
+            ax.set_xlabel(f"range noise σ [m], {what_noise}")
             ax.set_ylabel(ylabel)
         axes[0].legend(loc="upper left")
-        n = len(runs.select("noise", noise_m=noises[0])) if noises else 0
-        fig.suptitle(f"Fig. 2: transform error against observation noise ({n} runs per value, "
+        n = len(runs.select("noise", noise_m=noises[0], noise_sensor=sensor)) if noises else 0
+        fig.suptitle(f"{heading}: transform error against {what_noise} ({n} runs per value, "
                      "median and IQR)", fontsize=10)
         fig.tight_layout()
     return fig
 
 
-def overlap_figure(runs: Runs, crossing: Mapping[str, Any] | None,
+def overlap_figure(runs: Runs, cliff: Mapping[str, Any] | None,
                    table3_overlaps: Sequence[int]) -> Any:
     """Table III's errors against the number of shared landmarks (median, IQR), with the paper's
-    values and the estimated crossing."""
+    values and the K from which data association is significantly better at every K."""
     import matplotlib.pyplot as plt
 
     from mrslam.viz.style import style
@@ -523,15 +571,15 @@ def overlap_figure(runs: Runs, crossing: Mapping[str, Any] | None,
                            edgecolors=_method_color(method), lw=1.0, zorder=4,
                            label=f"paper, {LABELS[method]}")
             ax.axvline(PAPER_THRESHOLD, color="0.5", lw=0.7, ls="--")
-            if crossing and crossing.get("low") is not None:
-                ax.axvspan(crossing["low"], crossing["high"], color="0.85", alpha=0.6, lw=0)
+            if cliff and cliff.get("better_from") is not None:
+                ax.axvline(cliff["better_from"], color="0.2", lw=0.9, ls=":")
             ax.set_yscale("log")
             ax.set_ylabel(ylabel)
         for ax in axes[1]:
             ax.set_xlabel("shared landmarks K")
         axes[0, 0].legend(loc="upper right", fontsize=7)
-        fig.suptitle("Errors against overlap (dashed: the paper's thr = 10; grey: 90 % "
-                     "bootstrap interval of the crossing)", fontsize=10)
+        fig.suptitle("Errors against overlap (dashed: the paper's thr = 10; dotted: data "
+                     "association significantly better from here on)", fontsize=10)
         fig.tight_layout()
     return fig
 
@@ -592,8 +640,12 @@ def _pool(runs: Runs, experiment: str, key: str, values: Sequence[Any], method: 
 def _table1(doc: Document, runs: Runs, design: Mapping[str, Any]) -> None:
     doc.h(2, "Table I: transform error with the maximum-weight and the combined map")
     k = design.get("table1_overlap", 22)
-    doc.p(f"Controlled-overlap scenario with K = {k} shared landmarks. Our numbers: median "
-          "(interquartile range) over runs of the absolute transform error; the paper's: one "
+    doc.p(f"Controlled-overlap scenario with K = {k} shared landmarks. Each robot sends the map "
+          "of the row and the pose that belongs to it: with the maximum-weight map the "
+          "maximum-weight particle's pose, with a combination the combined (weighted mean) "
+          "pose; the inter-robot rows therefore differ through the pose, the data association "
+          "rows through the map. Our numbers: median (interquartile range) over runs of the "
+          "absolute transform error and of the follower's sent pose error; the paper's: one "
           "value per cell. The moment-matched combination (NOTES.md, eq. 15 corrected) is "
           "beyond the paper.")
     rows = []
@@ -604,14 +656,34 @@ def _table1(doc: Document, runs: Runs, design: Mapping[str, Any]) -> None:
                 continue
             paper = PAPER_TABLE1.get((method, mm))
             fails = int(np.nansum(_col(recs, method, "failed")))
-            rows.append([LABELS[method], MAP_LABELS[mm],
+            pose_err = [math.hypot(*rv["pose_follower_error"][:2]) for rv in
+                        (_first_rv(r) for r in recs) if rv is not None]
+            rows.append([LABELS[method], MAP_LABELS[mm], MAP_POSES[mm],
                          _med_iqr(_col(recs, method, "dx")), _med_iqr(_col(recs, method, "dy")),
                          _med_iqr(_col(recs, method, "dtheta"), 4),
+                         _med_iqr(pose_err),
                          "–" if paper is None else
                          f"[{paper[0]:g} m, {paper[1]:g} m, {paper[2]:g} rad]",
                          f"{len(recs)} ({fails} failed)"])
-    doc.table(["method", "single map", "ours |dx| [m]", "ours |dy| [m]", "ours |dθ| [rad]",
-               "paper [dx dy θ]", "runs"], rows)
+    doc.table(["method", "single map", "pose sent", "ours |dx| [m]", "ours |dy| [m]",
+               "ours |dθ| [rad]", "follower pose error [m]", "paper [dx dy θ]", "runs"], rows)
+    ir = {mm: _col(runs.select("map_combination", map_method=mm), "inter_robot", "translation")
+          for mm in ("max_weight", "weighted")}
+    if all(ir.values()):
+        doc.p("Inter-robot rows, maximum weight vs combination (paired by seed): "
+              + _cmp_text(paired_difference(ir["weighted"], ir["max_weight"], seed=7),
+                          "inter_robot", "inter_robot").replace(
+                  f"({LABELS['inter_robot']} − {LABELS['inter_robot']})",
+                  "(maximum weight − combination)").replace(
+                  f"{LABELS['inter_robot']} lower", "combination lower") + ".")
+
+
+#: Tables II and III: data association with the refinement off (the paper's) and on, and IR
+TABLE_METHODS = ("data_association_unrefined", "data_association_refined", "inter_robot")
+
+
+def _paper_method(method: str) -> str:
+    return "data_association" if method.startswith("data_association") else method
 
 
 def _table2(doc: Document, runs: Runs, design: Mapping[str, Any]) -> None:
@@ -620,14 +692,16 @@ def _table2(doc: Document, runs: Runs, design: Mapping[str, Any]) -> None:
     doc.p(f"Very little overlap: K = {little}; large overlap: K = {large} shared landmarks. "
           "Relative error = |T_est,k − T_true,k| / |T_true,k| per component (true T_1_2 = "
           "(100 m, 100 m, −π/2)); a failed alignment counts as the identity, i.e. 100 %. "
-          "Our numbers: medians over runs.")
+          "Data association with RANSAC's best hypothesis alone (refinement off, the paper's "
+          "method) and with the Gauss-Newton refinement of the winner (refinement on, beyond "
+          "the paper), on the same maps. Our numbers: medians over runs.")
     rows = []
-    for method in ("data_association", "inter_robot"):
+    for method in TABLE_METHODS:
         for label, k in (("little", little), ("large", large)):
             recs = runs.select("overlap", overlap=k)
             if not recs:
                 continue
-            paper = PAPER_TABLE2[(method, label)]
+            paper = PAPER_TABLE2[(_paper_method(method), label)]
             ours = [_nanmedian(np.asarray(_col(recs, method, w)))
                     for w in ("rel_dx", "rel_dy", "rel_dtheta")]
             fails = int(np.nansum(_col(recs, method, "failed")))
@@ -642,78 +716,166 @@ def _table3(doc: Document, runs: Runs, design: Mapping[str, Any]) -> None:
     k1, k2 = design.get("table3_overlaps", (22, 33))
     doc.h(2, "Table III: transform and landmark errors at two overlaps")
     doc.p("Median (IQR) over runs of |dx|, |dy| [m] and of the merged map's landmark RMS "
-          "errors in x and y [m].")
+          "errors in x and y [m]; data association with the refinement off (the paper's) and "
+          "on (beyond the paper).")
     rows = []
     names = {"dx": "dx", "dy": "dy", "landmark_x": "landmark x RMS",
              "landmark_y": "landmark y RMS"}
     r1, r2 = runs.select("overlap", overlap=k1), runs.select("overlap", overlap=k2)
-    for method in ("data_association", "inter_robot"):
+    for method in TABLE_METHODS:
         for what, name in names.items():
-            p = PAPER_TABLE3[(method, what)]
+            p = PAPER_TABLE3[(_paper_method(method), what)]
             rows.append([LABELS[method], name, _med_iqr(_col(r1, method, what)), f"{p[0]:g}",
                          _med_iqr(_col(r2, method, what)), f"{p[1]:g}"])
     doc.table(["method", "error", f"ours K = {k1}", f"paper K = {k1}", f"ours K = {k2}",
                f"paper K = {k2}"], rows)
 
 
-def _overlap_sweep(doc: Document, runs: Runs) -> dict[str, Any] | None:
+def _per_k_verdict(c: Mapping[str, float | int]) -> str:
+    if c["n"] == 0:
+        return "–"
+    if c["low"] > 0:
+        return "DA better"
+    if c["high"] < 0:
+        return "IR better"
+    return "no significant difference"
+
+
+def overlap_cliff(runs: Runs) -> dict[str, Any] | None:
+    """Per K: RANSAC's failure rate and the paired test of (IR − DA) translation error; the
+    cliff is the first K from which data association is significantly better at every larger K,
+    and the last K where RANSAC fails in most runs."""
     ks = runs.values("overlap", "overlap")
     if not ks:
         return None
-    da = _matrix(runs, "overlap", "overlap", ks, "data_association", "translation")
-    ir = _matrix(runs, "overlap", "overlap", ks, "inter_robot", "translation")
-    crossing = bootstrap_crossing(ks, da, ir, n_boot=1000, seed=10)
-    doc.h(3, "Errors against overlap (K = 0 to 40)")
-    rows = []
+    per_k: list[dict[str, Any]] = []
     for k in ks:
         recs = runs.select("overlap", overlap=k)
+        c = paired_difference(_col(recs, "data_association", "translation"),
+                              _col(recs, "inter_robot", "translation"), seed=100 + int(k))
+        fail = float(np.nanmean(_col(recs, "data_association", "failed")))
+        per_k.append({"K": int(k), "cmp": c, "verdict": _per_k_verdict(c), "fail_rate": fail,
+                      "runs": len(recs)})
+    better_from = None
+    for i in range(len(per_k)):
+        if all(e["verdict"] == "DA better" for e in per_k[i:]):
+            better_from = per_k[i]["K"]
+            break
+    failing = [e["K"] for e in per_k if e["fail_rate"] > 0.5]
+    from mrslam.align.ransac import RansacConfig
+
+    return {"per_k": per_k, "better_from": better_from,
+            "last_failing": max(failing) if failing else None,
+            "min_supports": RansacConfig().min_supports}
+
+
+def _overlap_sweep(doc: Document, runs: Runs) -> dict[str, Any] | None:
+    cliff = overlap_cliff(runs)
+    if cliff is None:
+        return None
+    doc.h(3, "Errors against overlap (K = 0 to 40): a cliff at RANSAC's minimum supports")
+    rows = []
+    for e in cliff["per_k"]:
+        k = e["K"]
+        recs = runs.select("overlap", overlap=k)
         rvs = [_first_rv(r) for r in recs]
-        counted = [rv["overlap"] for rv in rvs if rv is not None]
         true = [rv["overlap_true"] for rv in rvs if rv is not None]
-        picks = sum(1 for rv in rvs if rv is not None and rv["method"] == "data_association")
+        c = e["cmp"]
+        star = " *" if c["n"] and (c["low"] > 0 or c["high"] < 0) else ""
+        paired = ("–" if c["n"] == 0 else f"{_f(float(c['median']), 2)} "
+                  f"[{_f(float(c['low']), 2)}, {_f(float(c['high']), 2)}]{star}")
         rows.append([str(k), f"{_f(_nanmedian(np.asarray(true, float)), 0)}",
-                     f"{_f(_nanmedian(np.asarray(counted, float)), 0)}",
-                     f"{picks}/{len(recs)}",
+                     _f(_nanmedian(np.asarray(_sig_col(recs, "width", "overlap"))), 1),
+                     _f(_nanmedian(np.asarray(_sig_col(recs, "width_z", "overlap"))), 1),
+                     f"{int(np.nansum(_sig_col(recs, 'width', 'picks_da')))}/{len(recs)}",
+                     f"{int(np.nansum(_sig_col(recs, 'width_z', 'picks_da')))}/{len(recs)}",
                      _f(_nanmedian(np.asarray(_col(recs, 'data_association', 'translation')))),
                      _f(_nanmedian(np.asarray(_col(recs, 'inter_robot', 'translation')))),
-                     _f(_nanmedian(np.asarray(_col(recs, 'selector', 'translation')))),
-                     _f(_nanmedian(np.asarray(_col(recs, 'fused', 'translation')))),
-                     _paired_cell(_col(recs, "data_association", "translation"),
-                                  _col(recs, "inter_robot", "translation"), seed=100 + k),
-                     str(int(np.nansum(_col(recs, "data_association", "failed"))))])
-    doc.table(["K", "true overlap", "counted overlap", "selector picks DA",
-               "DA transl. err. [m]", "IR transl. err. [m]", "selector [m]", "fused [m]",
-               "IR − DA paired [m] (95 % CI)", "RANSAC failed"], rows)
-    doc.p("Paired column: median over runs of (inter-robot − data association) translation "
-          "error with its 95 % bootstrap interval; * marks an interval excluding zero "
-          "(positive: data association better).")
+                     _f(_nanmedian(np.asarray(_sig_col(recs, "width", "translation")))),
+                     _f(_nanmedian(np.asarray(_sig_col(recs, "width_z", "translation")))),
+                     paired, e["verdict"], _pct(e["fail_rate"])])
+    doc.table(["K", "true overlap", "counted, width (paper)", "counted, width+z",
+               "selector picks DA, width", "selector picks DA, width+z", "DA transl. [m]",
+               "IR transl. [m]", "selector, width [m]", "selector, width+z [m]",
+               "IR − DA paired [m] (95 % CI)", "verdict", "RANSAC failed"], rows)
+    doc.p("Counted overlap: the leader's count of shared landmarks by signature (mutual nearest "
+          "neighbours within the team's signature threshold), under the paper's width alone and "
+          "under (width, z); the selector picks data association when the count reaches thr = "
+          f"{PAPER_THRESHOLD}. Paired column: median over runs of (inter-robot − data "
+          "association) translation error with its 95 % bootstrap interval; * marks an "
+          "interval excluding zero (positive: data association better); the verdict is that "
+          "test per K.")
+    doc.p(_cliff_text(cliff))
     doc.fig("overlap_errors.png", "Transform and landmark errors against the number of shared "
             "landmarks: median and IQR band over runs; open markers: the paper's Table III.")
-    return crossing
+    return cliff
 
 
-def _noise_section(doc: Document, runs: Runs) -> None:
-    noises = runs.values("noise", "noise_m")
+def _cliff_text(cliff: Mapping[str, Any]) -> str:
+    ms = cliff["min_supports"]
+    bf, lf = cliff["better_from"], cliff["last_failing"]
+    fail_txt = ("RANSAC fails in most runs at K ≤ "
+                f"{lf}" if lf is not None else "RANSAC fails in no more than half the runs at "
+                "any K")
+    better_txt = (f"data association is significantly better at every K ≥ {bf}"
+                  if bf is not None else "data association is not significantly better at "
+                  "every K from some K on")
+    return (f"Reading: the curves do not cross smoothly. RANSAC needs a hypothesis from two "
+            f"correspondences and at least {ms} supports, so below that many shared landmarks "
+            f"it fails and the identity is used; {fail_txt}; {better_txt}. The switch is a "
+            "cliff at RANSAC's minimum supports, not a crossing of two error curves.")
+
+
+def _noise_section(doc: Document, runs: Runs, sensor: str) -> bool:
+    noises = runs.values("noise", "noise_m", noise_sensor=sensor)
     if not noises:
-        return
-    k = runs.select("noise")[0]["spec"]["overlap"]
-    n = len(runs.select("noise", noise_m=noises[0]))
-    doc.h(2, "Fig. 2: transform error against observation noise")
-    doc.p(f"Controlled-overlap scenario with K = {k} shared landmarks; the range noise σ of the "
-          "landmark sensor and of the inter-robot sensor is swept from 0.01 m to 10 m (the "
-          f"filter knows it), bearing noise fixed at 1°; {n} runs per value. The paper shows "
-          "its Fig. 2 without numbers: only its conclusion can be compared (claims below).")
+        return False
+    heading, what_noise = NOISE_READINGS[sensor]
+    k = runs.select("noise", noise_sensor=sensor)[0]["spec"]["overlap"]
+    n = len(runs.select("noise", noise_m=noises[0], noise_sensor=sensor))
+    doc.h(2, f"{heading}: transform error against {what_noise}")
+    others = {"landmark": "the inter-robot sensor's stays at 0.1 m",
+              "inter_robot": "the landmark sensor's stays at 0.1 m",
+              "both": "both sensors get the same value"}[sensor]
+    doc.p(f"Controlled-overlap scenario with K = {k} shared landmarks; the range noise σ of "
+          f"{what_noise.replace(' only', '')} is swept from {noises[0]:g} m to {noises[-1]:g} m "
+          f"({others}; the filter knows it), bearing noise fixed at 1°; {n} runs per value. "
+          "The paper shows its Fig. 2 without numbers: only its conclusion can be compared.")
     rows = []
-    for s in noises:
-        recs = runs.select("noise", noise_m=s)
-        rows.append([f"{s:g}", *[_med_iqr(_col(recs, m, "translation"), 2)
-                                 for m in ("data_association", "inter_robot", "selector",
-                                           "fused")],
+    for sv in noises:
+        recs = runs.select("noise", noise_m=sv, noise_sensor=sensor)
+        c = paired_difference(_col(recs, "data_association", "translation"),
+                              _col(recs, "inter_robot", "translation"),
+                              seed=int(1000 * sv) % 997)
+        rows.append([f"{sv:g}", *[_med_iqr(_col(recs, m, "translation"), 2)
+                                  for m in ("data_association", "inter_robot", "selector",
+                                            "fused")],
+                     "–" if c["n"] == 0 else f"{_f(float(c['median']), 2)} "
+                     f"[{_f(float(c['low']), 2)}, {_f(float(c['high']), 2)}]",
+                     _per_k_verdict(c),
                      str(int(np.nansum(_col(recs, "data_association", "failed"))))])
     doc.table(["σ range [m]", "DA transl. err. [m]", "IR transl. err. [m]", "selector [m]",
-               "fused [m]", "RANSAC failed"], rows)
-    doc.fig("fig2_noise.png", "Fig. 2 (ours): median and IQR band of the translation and "
-            "rotation errors against the range noise.")
+               "fused [m]", "IR − DA paired [m] (95 % CI)", "verdict", "RANSAC failed"], rows)
+    c, high = _noise_claim(runs, sensor)
+    doc.p(f"Verdict ({heading}, σ ≥ {high[0]:g} m pooled): data association better at large "
+          f"noise: **{_verdict(c, 'data_association', 'inter_robot')}**; "
+          + _cmp_text(c, "data_association", "inter_robot") + ".")
+    doc.fig(f"fig2{heading[-1]}_noise.png", f"{heading} (ours): median and IQR band of the "
+            f"translation and rotation errors against {what_noise}.")
+    return True
+
+
+def _noise_claim(runs: Runs, sensor: str, what: str = "translation"
+                 ) -> tuple[dict[str, float | int], list[float]]:
+    noises = runs.values("noise", "noise_m", noise_sensor=sensor)
+    high = [sv for sv in noises if sv >= 2.0] or noises[-1:]
+    a: list[float] = []
+    b: list[float] = []
+    for sv in high:
+        recs = runs.select("noise", noise_m=sv, noise_sensor=sensor)
+        a += _col(recs, "data_association", what)
+        b += _col(recs, "inter_robot", what)
+    return paired_difference(a, b, seed=3), high
 
 
 def _mission_section(doc: Document, runs: Runs, name: str, title: str) -> str | None:
@@ -723,21 +885,26 @@ def _mission_section(doc: Document, runs: Runs, name: str, title: str) -> str | 
     first = recs[0]
     doc.h(2, title)
     doc.p(f"`{Path(first['spec']['config']).name}`, {len(recs)} seeds. Per rendezvous of seed "
-          f"{first['seed']} (the scenario file's seed first): the counted overlap (true "
-          "overlap), the selector's decision, the transform it used, the truth and the paper's.")
-    paper = PAPER_MISSIONS[name]
+          f"{first['seed']} (the scenario file's seed first): the counted overlap under the "
+          "run's signature (true overlap; count under the other signature), the selector's "
+          "decision, the transform it used, the truth and the paper's (matched by follower).")
+    paper = list(PAPER_MISSIONS[name])
     rows = []
     for i, rv in enumerate(first["result"]["rendezvous"]):
-        p = paper[i] if i < len(paper) else None
+        p = next((q for q in paper if q["follower"] == rv["follower_id"]), None)
+        if p is not None:
+            paper.remove(p)
         err = rv["methods"]["selector"]["error_abs"]
+        other = "width_z" if rv.get("signature", "width") == "width" else "width"
         rows.append([str(i + 1), f"{rv['follower_id']} → 1", f"{rv['time_s']:.1f}",
-                     f"{rv['overlap']} ({rv['overlap_true']})", LABELS[rv["decision"]],
+                     f"{rv['overlap']} ({rv['overlap_true']}; {other}: "
+                     f"{rv['by_signature'][other]['overlap']})", LABELS[rv["decision"]],
                      LABELS.get(rv["method"], rv["method"]),
                      _T(rv["T"]) if rv["success"] else "failed", _T(rv["T_true"]),
                      f"{err[0]:.3f}, {err[1]:.3f}, {err[2]:.4f}",
                      "–" if p is None else f"{p['overlap']}, {LABELS[p['method']]}, {_T(p['T'])}"])
-    doc.table(["#", "robots", "time [s]", "overlap (true)", "decision", "method used",
-               "T used (dx, dy, θ)", "T true", "error |dx|, |dy|, |dθ|",
+    doc.table(["#", "robots", "time [s]", "overlap (true; other signature)", "decision",
+               "method used", "T used (dx, dy, θ)", "T true", "error |dx|, |dy|, |dθ|",
                "paper (overlap, method, T)"], rows)
     n_rv = max(len(r["result"]["rendezvous"]) for r in recs)
     rows = []
@@ -764,7 +931,7 @@ def _mission_section(doc: Document, runs: Runs, name: str, title: str) -> str | 
 
 
 def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
-            crossing: Mapping[str, Any] | None) -> None:
+            cliff: Mapping[str, Any] | None) -> None:
     doc.h(2, "The paper's claims")
     doc.p("Evidence: paired comparisons over runs (same seed, same maps) of the translation "
           "error sqrt(dx² + dy²) and of the merged map's landmark RMS; a claim is confirmed "
@@ -796,40 +963,42 @@ def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
                          _verdict(c, "inter_robot", "data_association"),
                          _cmp_text(c, "inter_robot", "data_association", unit)
                          + f"; RANSAC failed in {fails} runs"])
-    if crossing is not None:
-        lo, hi = crossing["low"], crossing["high"]
-        if crossing["status"] == "crossed" and lo is not None:
-            inside = lo <= PAPER_THRESHOLD <= hi
-            verdict = ("confirmed (10 lies in the interval)" if inside else
-                       f"not confirmed (the crossing is at {crossing['estimate']:.1f})")
-        elif crossing["status"] == "a_never_worse":
-            verdict = "not confirmed (data association is at least as good at every K)"
+    if cliff is not None:
+        bf = cliff["better_from"]
+        if bf is None:
+            verdict = "not confirmed (no K from which data association is always better)"
+        elif bf == PAPER_THRESHOLD:
+            verdict = "confirmed (data association is better from K = 10 on)"
         else:
-            verdict = ("not confirmed (data association never becomes better in the swept "
-                       "range)")
-        ev = (f"crossing of the median translation-error curves: estimate "
-              f"{_f(crossing['estimate'], 1) if crossing['estimate'] is not None else '–'} "
-              f"shared landmarks ({crossing['status']}); bootstrap over runs "
-              f"({crossing['n_boot']} resamples): median "
-              f"{_f(crossing['median'], 1) if crossing['median'] is not None else '–'}, 90 % "
-              f"interval [{_f(lo, 1) if lo is not None else '–'}, "
-              f"{_f(hi, 1) if hi is not None else '–'}], a crossing in "
-              f"{100 * crossing['crossed_fraction']:.0f} % of the resamples")
-        rows.append(["10 shared landmarks is where the two methods cross (thr = 10)", verdict,
-                     ev])
-    noises = runs.values("noise", "noise_m")
-    high = [s for s in noises if s >= 2.0] or noises[-1:]
-    if high:
+            verdict = (f"not confirmed: the switch is a cliff at RANSAC's minimum supports "
+                       f"(data association better at every K ≥ {bf})")
+        rows.append([f"thr = {PAPER_THRESHOLD} shared landmarks is where data association "
+                     "becomes the better method", verdict, _cliff_text(cliff)])
+        wide = [e for e in cliff["per_k"] if e["K"] <= 4]
+        if wide:
+            picks = [(e["K"], int(np.nansum(_sig_col(runs.select("overlap", overlap=e["K"]),
+                                                       "width", "picks_da"))), e["runs"])
+                     for e in wide]
+            rows.append(["The width signature tells the selector the overlap (section VI)",
+                         "not confirmed" if any(p for _, p, _ in picks) else "confirmed",
+                         "with width alone the selector picks data association in "
+                         + ", ".join(f"{p}/{n} runs at K = {k}" for k, p, n in picks)
+                         + " (see the counted-overlap columns)"])
+    for sensor in NOISE_SENSORS_ORDER:
+        if not runs.values("noise", "noise_m", noise_sensor=sensor):
+            continue
+        heading, what_noise = NOISE_READINGS[sensor]
         for what, unit in (("translation", "m"), ("landmark", "m")):
-            c = paired_difference(_pool(runs, "noise", "noise_m", high, "data_association",
-                                        what),
-                                  _pool(runs, "noise", "noise_m", high, "inter_robot", what),
-                                  seed=3)
-            rows.append(["Data association is the better choice at large observation noise "
-                         f"(σ = {', '.join(f'{s:g}' for s in high)} m; {what} error)",
+            c, high = _noise_claim(runs, sensor, what)
+            rows.append([f"Data association is the better choice at large observation noise "
+                         f"({heading}, {what_noise}, σ = {', '.join(f'{s:g}' for s in high)} m;"
+                         f" {what} error)",
                          _verdict(c, "data_association", "inter_robot"),
                          _cmp_text(c, "data_association", "inter_robot", unit)])
     doc.table(["claim", "verdict", "evidence"], rows)
+
+
+NOISE_SENSORS_ORDER = ("landmark", "inter_robot", "both")
 
 
 def _definitions(doc: Document, design: Mapping[str, Any]) -> None:
@@ -855,10 +1024,19 @@ def _definitions(doc: Document, design: Mapping[str, Any]) -> None:
         "Relative error: |T_est,k − T_true,k| / |T_true,k| per component k ∈ {dx, dy, θ}.",
         "Landmark RMS: RMS of the x (y) differences of the merged map's landmarks to the true "
         "landmarks in robot 1's frame, robot 2's map merged with that method's transform.",
-        "Crossing point: the first K at which the median translation error of data "
-        "association is no longer above inter-robot observation's (linear interpolation "
-        "between grid values); "
-        "its spread from a bootstrap over runs (paired across K by seed).",
+        "Overlap reading: per K, a paired bootstrap test of (inter-robot − data association) "
+        "translation error over seeds and RANSAC's failure rate; the switch is where RANSAC "
+        "starts to find its minimum supports (a cliff), not a crossing of median curves.",
+        "Signature: every run counts overlap with "
+        f"`signature = \"{design.get('signature', 'width')}\"` "
+        "(the paper's: landmark width alone); each rendezvous also records the count under "
+        "(width, z) and what the selector picks under each signature.",
+        "Refinement: the paper's data association stops at RANSAC's best hypothesis "
+        f"(`alignment.refine = {str(design.get('refine', False)).lower()}` in every run); the "
+        "covariance-weighted Gauss-Newton refinement of the winner is beyond the paper and is "
+        "shown beside it in Tables II and III (same maps).",
+        "Poses: each robot sends the pose that belongs to its map (the maximum-weight "
+        "particle's with the maximum-weight map, the combined pose with a combination).",
         "Seeds: run i of every grid cell uses seed i (missions: the scenario file's seed 1 "
         "first); each run's record (`runs/<run_id>.json`) holds its spec, seed, resolved "
         "config, generated landmarks, package version and results, and this report is rebuilt "
@@ -899,23 +1077,24 @@ def build_report(out_dir: Path) -> tuple[Document, dict[str, Any]]:
     _definitions(doc, design)
     if runs.select("map_combination"):
         _table1(doc, runs, design)
-    crossing = None
+    cliff = None
     if runs.select("overlap"):
         _table2(doc, runs, design)
         _table3(doc, runs, design)
-        crossing = _overlap_sweep(doc, runs)
-        figures["overlap_errors.png"] = overlap_figure(runs, crossing,
+        cliff = _overlap_sweep(doc, runs)
+        figures["overlap_errors.png"] = overlap_figure(runs, cliff,
                                                        design.get("table3_overlaps", (22, 33)))
-    if runs.select("noise"):
-        _noise_section(doc, runs)
-        figures["fig2_noise.png"] = noise_figure(runs)
+    for sensor in NOISE_SENSORS_ORDER:
+        if _noise_section(doc, runs, sensor):
+            name = f"fig2{NOISE_READINGS[sensor][0][-1]}_noise.png"
+            figures[name] = noise_figure(runs, sensor)
     for name, title in (("two_robots", "Section VI.A: two robots"),
                         ("four_robots", "Section VI.B: four robots")):
         fname = _mission_section(doc, runs, name, title)
         if fname is not None:
             figures[fname] = mission_figure(runs.select(name)[0], title)
     if runs.select("overlap") or runs.select("noise"):
-        _claims(doc, runs, design, crossing)
+        _claims(doc, runs, design, cliff)
     if failed or missing:
         doc.h(2, "Failed and missing runs")
         doc.ul([f"`{r['run_id']}`: {r.get('error', 'unknown error')}" for r in failed]

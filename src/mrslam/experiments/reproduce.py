@@ -7,10 +7,16 @@ Experiments (names for ``mrslam reproduce``):
   weighted combination (eq. 14-15) or the moment-matched mixture.
 - ``overlap`` (Tables II, III, the overlap figure and the crossing point): the same scenario with
   ``K`` shared landmarks for every ``K`` of ``overlaps``.
-- ``noise`` (Fig. 2): ``noise_overlap`` shared landmarks, range noise (landmark sensor and
-  inter-robot sensor alike) swept over ``noises_m``, bearing noise fixed.
+- ``noise`` (Fig. 2a-c): ``noise_overlap`` shared landmarks, the range noise of the landmark
+  sensor only (2a), of the inter-robot sensor only (2b) or of both (2c) swept over ``noises_m``,
+  bearing noise fixed.
 - ``two_robots`` / ``four_robots`` (sections VI.A, VI.B): the missions of
   ``configs/two_robots.toml`` and ``configs/four_robots.toml``.
+
+Every run uses the design's ``signature`` (the paper's: width alone) and ``refine`` (the paper's:
+no Gauss-Newton refinement of RANSAC's winner); each rendezvous also records the overlap counted
+under both signatures, what Fig. 3's selector picks under each, and data association with the
+refinement switched the other way, so the report compares them on the same maps.
 
 The controlled-overlap scenario (``configs/reproduce/two_robot_overlap.toml``): robot 1 drives
 east along ``y = 0``, robot 2 south along ``x = 100``; they meet once near ``(93, 7)``.
@@ -30,23 +36,25 @@ from __future__ import annotations
 import logging
 import os
 import re
+import signal
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed, wait
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mrslam import __version__
 from mrslam.config import ScenarioConfig, SignatureConfig
-from mrslam.errors import InputError, NetworkError
+from mrslam.errors import InputError, MrSlamError, NetworkError
 from mrslam.geometry import transform_error
-from mrslam.io.results import write_json
+from mrslam.io.results import json_digest, write_json
 from mrslam.io.scenario import config_from_mapping, deep_update, load_config, load_scenario
 from mrslam.merge import MapMerger
 from mrslam.sim.scenario import Scenario, build_scenario, rng_for
@@ -62,8 +70,11 @@ EXPERIMENTS: tuple[str, ...] = ("map_combination", "overlap", "noise", "two_robo
 #: the alignment estimates every run evaluates
 METHODS: tuple[str, ...] = ("data_association", "inter_robot", "selector", "fused")
 MAP_METHODS: tuple[str, ...] = ("max_weight", "weighted", "moment_matched")
-RUN_SCHEMA = "mrslam.reproduce.run/1"
-SWEEP_SCHEMA = "mrslam.reproduce.sweep/1"
+RUN_SCHEMA = "mrslam.reproduce.run/2"
+#: which sensor's range noise the ``noise`` experiment sweeps (Fig. 2a, 2b, 2c)
+NOISE_SENSORS: tuple[str, ...] = ("landmark", "inter_robot", "both")
+SIGNATURES: tuple[Literal["width", "width_z"], ...] = ("width", "width_z")
+SWEEP_SCHEMA = "mrslam.reproduce.sweep/2"
 
 
 @dataclass(frozen=True)
@@ -100,7 +111,10 @@ class Design:
         table3_overlaps: the two overlaps of Table III.
         noise_overlap: shared landmarks of the ``noise`` experiment.
         noises_m: range noise values [m] of Fig. 2 (0.01 to 10, log-spaced).
+        noise_sensors: the sensors whose range noise is swept (Fig. 2a, 2b, 2c).
         map_methods: the single-map choices of Table I.
+        signature: the overlap signature of every run (``"width"``: the paper's).
+        refine: Gauss-Newton refinement of RANSAC's winner in every run (False: the paper's).
         missions: experiment name -> mission scenario file.
     """
 
@@ -112,7 +126,10 @@ class Design:
     table3_overlaps: tuple[int, int] = (22, 33)
     noise_overlap: int = 22
     noises_m: tuple[float, ...] = (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
+    noise_sensors: tuple[str, ...] = NOISE_SENSORS
     map_methods: tuple[str, ...] = MAP_METHODS
+    signature: str = "width"
+    refine: bool = False
     missions: Mapping[str, str] = field(default_factory=lambda: {
         "two_robots": str(REPO_CONFIGS / "two_robots.toml"),
         "four_robots": str(REPO_CONFIGS / "four_robots.toml")})
@@ -132,9 +149,12 @@ class RunSpec:
         seed: the scenario seed (world, simulation and filter streams derive from it).
         config: the scenario file.
         overlap: shared landmarks (controlled-overlap experiments), else None.
-        noise_m: landmark and inter-robot range noise [m], None for the file's value.
+        noise_m: range noise [m] of the ``noise_sensor``, None for the file's value.
+        noise_sensor: ``landmark``, ``inter_robot`` or ``both`` (with ``noise_m``).
         map_method: the single-map choice, None for the file's.
         layout: the landmark layout (controlled-overlap experiments), else None.
+        signature: the overlap signature, None for the file's.
+        refine: RANSAC's Gauss-Newton refinement, None for the file's.
     """
 
     experiment: str
@@ -144,6 +164,9 @@ class RunSpec:
     noise_m: float | None = None
     map_method: str | None = None
     layout: OverlapLayout | None = None
+    noise_sensor: str | None = None
+    signature: str | None = None
+    refine: bool | None = None
 
     @property
     def run_id(self) -> str:
@@ -154,7 +177,7 @@ class RunSpec:
         if self.overlap is not None:
             parts.append(f"K{self.overlap:02d}")
         if self.noise_m is not None:
-            parts.append(f"noise{self.noise_m:g}m")
+            parts.append(f"{self.noise_sensor or 'both'}{self.noise_m:g}m")
         parts.append(f"s{self.seed:03d}")
         return "-".join(parts)
 
@@ -171,7 +194,9 @@ class RunSpec:
             layout = OverlapLayout(**fields)
         return cls(experiment=str(d["experiment"]), seed=int(d["seed"]), config=str(d["config"]),
                    overlap=d.get("overlap"), noise_m=d.get("noise_m"),
-                   map_method=d.get("map_method"), layout=layout)
+                   map_method=d.get("map_method"), layout=layout,
+                   noise_sensor=d.get("noise_sensor"), signature=d.get("signature"),
+                   refine=d.get("refine"))
 
 
 def check_experiments(names: Sequence[str]) -> tuple[str, ...]:
@@ -185,9 +210,9 @@ def check_experiments(names: Sequence[str]) -> tuple[str, ...]:
 def default_runs(quick: bool) -> dict[str, int]:
     """Runs per grid cell: the full report, or ``--quick``'s fewer runs."""
     if quick:
-        return {"map_combination": 10, "overlap": 10, "noise": 10, "two_robots": 2,
+        return {"map_combination": 10, "overlap": 10, "noise": 8, "two_robots": 2,
                 "four_robots": 2}
-    return {"map_combination": 50, "overlap": 50, "noise": 50, "two_robots": 10,
+    return {"map_combination": 50, "overlap": 50, "noise": 30, "two_robots": 10,
             "four_robots": 10}
 
 
@@ -206,22 +231,39 @@ def plan_runs(experiments: Sequence[str] = (), runs: int | None = None, quick: b
         raise InputError(f"--runs must be >= 1, got {runs}")
     design = design or Design()
     per = default_runs(quick) if runs is None else dict.fromkeys(EXPERIMENTS, runs)
+    check_design(design)
     base, lay = design.base_config, design.layout
+    common: dict[str, Any] = {"signature": design.signature, "refine": bool(design.refine)}
     specs: list[RunSpec] = []
     for name in names:
         seeds = range(1, per[name] + 1)
         if name == "map_combination":
             specs += [RunSpec(name, s, base, overlap=design.table1_overlap, map_method=m,
-                              layout=lay) for m in design.map_methods for s in seeds]
+                              layout=lay, **common) for m in design.map_methods for s in seeds]
         elif name == "overlap":
-            specs += [RunSpec(name, s, base, overlap=k, layout=lay)
+            specs += [RunSpec(name, s, base, overlap=k, layout=lay, **common)
                       for k in design.overlaps for s in seeds]
         elif name == "noise":
             specs += [RunSpec(name, s, base, overlap=design.noise_overlap, noise_m=float(n),
-                              layout=lay) for n in design.noises_m for s in seeds]
+                              noise_sensor=sensor, layout=lay, **common)
+                      for sensor in design.noise_sensors for n in design.noises_m
+                      for s in seeds]
         else:
-            specs += [RunSpec(name, s, design.missions[name]) for s in seeds]
+            specs += [RunSpec(name, s, design.missions[name], **common) for s in seeds]
     return specs
+
+
+def check_design(design: Design) -> None:
+    """The design's choices are known ones (one line naming the field otherwise)."""
+    if design.signature not in SIGNATURES:
+        raise InputError(f"Design.signature: expected one of {', '.join(SIGNATURES)}, got "
+                         f"{design.signature!r}")
+    if not isinstance(design.refine, bool):
+        raise InputError(f"Design.refine: expected true or false, got {design.refine!r}")
+    bad = [s for s in design.noise_sensors if s not in NOISE_SENSORS]
+    if bad:
+        raise InputError(f"Design.noise_sensors: unknown sensor {bad[0]!r} (choose from "
+                         f"{', '.join(NOISE_SENSORS)})")
 
 
 # ------------------------------------------------------------------------------------ worlds
@@ -267,8 +309,15 @@ def spec_scenario(spec: RunSpec) -> tuple[Scenario, FloatArray | None, list[str]
     """The resolved scenario of a run, with the generated landmarks (controlled overlap)."""
     overrides: dict[str, Any] = {"seed": spec.seed}
     if spec.noise_m is not None:
-        overrides["sensor"] = {"sigma_range_m": spec.noise_m}
-        overrides["inter_robot"] = {"sigma_range_m": spec.noise_m}
+        sensor = spec.noise_sensor or "both"
+        if sensor in ("landmark", "both"):
+            overrides["sensor"] = {"sigma_range_m": spec.noise_m}
+        if sensor in ("inter_robot", "both"):
+            overrides["inter_robot"] = {"sigma_range_m": spec.noise_m}
+    if spec.signature is not None:
+        overrides["signature"] = spec.signature
+    if spec.refine is not None:
+        overrides["alignment"] = {"refine": spec.refine}
     if spec.map_method is not None:
         overrides["map"] = {"method": spec.map_method}
     if spec.overlap is None:
@@ -315,6 +364,50 @@ def _method_entry(result: Any, rec: Any, T: Any, success: bool, reason: str,
     }
 
 
+def _by_signature(result: Any, rec: Any, methods: Mapping[str, Any]) -> dict[str, Any]:
+    """The overlap Fig. 3 counts under each signature and what the paper's selector then picks
+    (data association when the count reaches ``thr`` and RANSAC succeeds, else the inter-robot
+    observation, as :func:`mrslam.align.select.align_maps` falls back)."""
+    from mrslam.align import OverlapConfig, choose_method, count_overlap
+
+    team = result.scenario.config.team
+    out: dict[str, Any] = {}
+    for sig in SIGNATURES:
+        cfg = OverlapConfig(signature_threshold_m=team.overlap_signature_threshold_m,
+                            components=sig)
+        n = (count_overlap(rec.leader_map, rec.message.map, cfg)
+             if len(rec.leader_map) and len(rec.message.map) else 0)
+        decision = choose_method(n, team.overlap_threshold)
+        method = decision
+        if decision == "data_association" and not methods["data_association"]["success"]:
+            method = "inter_robot"
+        out[sig] = {"overlap": int(n), "decision": decision, "method": method}
+    return out
+
+
+def _other_refinement(result: Any, rec: Any) -> dict[str, Any]:
+    """Data association with the Gauss-Newton refinement switched the other way."""
+    from dataclasses import replace
+
+    from mrslam.align import ransac_align
+    from mrslam.team.mission import selection_config
+
+    cfg = selection_config(result.scenario.config).ransac
+    other = replace(cfg, refine=not cfg.refine)
+    if len(rec.leader_map) == 0 or len(rec.message.map) == 0:
+        return _method_entry(result, rec, None, False, "an empty map")
+    res = ransac_align(rec.leader_map, rec.message.map, other)
+    return _method_entry(result, rec, res.T, bool(res.success), str(res.reason))
+
+
+def _pose_error(result: Any, rec: Any) -> list[float]:
+    """``(|dx|, |dy|, |dtheta|)`` of the follower's sent pose against its true pose (its own
+    frame): the pose that belongs to the map it sends (Table I)."""
+    true = result.sim.robots[rec.follower_id].true_pose_local
+    return transform_error(np.asarray(rec.message.pose), true[min(rec.step, len(true) - 1)]
+                           ).tolist()
+
+
 def _rendezvous_entry(result: Any, rec: Any) -> dict[str, Any]:
     methods: dict[str, Any] = {}
     for name in ("data_association", "inter_robot", "fused"):
@@ -323,12 +416,22 @@ def _rendezvous_entry(result: Any, rec: Any) -> dict[str, Any]:
                                       str(alt.get("reason", "")))
     methods["selector"] = _method_entry(result, rec, rec.T, bool(rec.success), rec.reason,
                                         rec.cov if rec.success else None)
+    refine = bool(result.scenario.config.alignment.refine)
+    methods["data_association_refined" if not refine else "data_association_unrefined"] = (
+        _other_refinement(result, rec))
+    methods["data_association_refined" if refine else "data_association_unrefined"] = (
+        methods["data_association"])
     return {
         "index": rec.index,
         "time_s": rec.time_s,
         "follower_id": rec.follower_id,
         "overlap": rec.overlap,
         "overlap_true": rec.overlap_true,
+        "signature": result.scenario.config.signature,
+        "refine": refine,
+        "by_signature": _by_signature(result, rec, methods),
+        "pose_follower": np.asarray(rec.message.pose).tolist(),
+        "pose_follower_error": _pose_error(result, rec),
         "decision": rec.decision,
         "method": rec.method,
         "reason": rec.reason,
@@ -426,13 +529,33 @@ def run_path(out_dir: Path, spec: RunSpec) -> Path:
     return Path(out_dir) / "runs" / f"{spec.run_id}.json"
 
 
+def record_digest(rec: Mapping[str, Any]) -> str:
+    """The digest a run file carries: SHA-256 of its canonical JSON without ``digest``."""
+    return json_digest({k: v for k, v in rec.items() if k != "digest"})
+
+
+def write_record(path: Path, rec: dict[str, Any]) -> None:
+    """Write a run record atomically with its digest."""
+    write_json(path, {**rec, "digest": record_digest(rec)})
+
+
+def valid_record(rec: Any) -> bool:
+    """A record of this schema whose digest matches its content (an edited file does not)."""
+    return (isinstance(rec, dict) and rec.get("schema") == RUN_SCHEMA
+            and rec.get("digest") == record_digest(rec))
+
+
 def load_record(path: Path) -> dict[str, Any] | None:
-    """A run file, or None when it is missing or unreadable (a torn write cannot happen)."""
+    """A run file, or None when it is missing, unreadable, of an older schema or edited (its
+    digest does not match): such a run is recomputed. A torn write cannot happen."""
     import json
 
     try:
         rec = json.loads(Path(path).read_text())
     except (OSError, ValueError):
+        return None
+    if not valid_record(rec):
+        log.warning("run file %s is edited or of an older schema: it will be recomputed", path)
         return None
     return rec if isinstance(rec, dict) else None
 
@@ -464,16 +587,44 @@ class SweepSummary:
 
 
 def write_manifest(out_dir: Path, specs: Sequence[RunSpec], design: Design | None,
-                   command: str = "") -> None:
-    """``sweep.json``: the design, the planned run ids, the package version and the command."""
-    write_json(Path(out_dir) / "sweep.json", {
+                   command: str = "") -> list[str]:
+    """``sweep.json``: the design, the run ids of the report, the package version and the
+    commands. A folder's earlier runs stay in the report (a partial or ``--quick`` run merges
+    into a fuller report, never replaces it): run ids of the previous manifest whose files are
+    valid records are kept after the new plan. Returns the run ids."""
+    import json
+
+    out_dir = Path(out_dir)
+    path = out_dir / "sweep.json"
+    new = [s.run_id for s in specs]
+    kept: list[str] = []
+    commands: list[str] = []
+    try:
+        old = json.loads(path.read_text()) if path.is_file() else {}
+    except (OSError, ValueError):
+        old = {}
+    if isinstance(old, dict) and old.get("schema") == SWEEP_SCHEMA:
+        seen = set(new)
+        for rid in old.get("runs", []):
+            if isinstance(rid, str) and rid not in seen and re.fullmatch(r"[\w.\-]+", rid):
+                if load_record(out_dir / "runs" / f"{rid}.json") is not None:
+                    kept.append(rid)
+                    seen.add(rid)
+        commands = [c for c in old.get("commands", []) if isinstance(c, str)]
+    if command and command not in commands:
+        commands.append(command)
+    runs = new + kept
+    experiments = {s.experiment for s in specs} | {rid.split("-")[0] for rid in kept}
+    write_json(path, {
         "schema": SWEEP_SCHEMA,
         "package": {"name": "mrslam", "version": __version__},
         "command": command,
+        "commands": commands,
         "design": (design or Design()).to_dict(),
-        "experiments": sorted({s.experiment for s in specs}, key=EXPERIMENTS.index),
-        "runs": [s.run_id for s in specs],
+        "experiments": sorted(experiments & set(EXPERIMENTS), key=EXPERIMENTS.index),
+        "runs": runs,
     })
+    return runs
 
 
 def run_sweep(specs: Sequence[RunSpec], out_dir: Path, executor: Executor,
@@ -507,15 +658,17 @@ def run_sweep(specs: Sequence[RunSpec], out_dir: Path, executor: Executor,
             todo.append(s)
     log.info("sweep: %d runs, %d already recorded, %d to run", len(specs), summary.reused,
              len(todo))
-    futures: dict[Future[dict[str, Any]], RunSpec] = {
-        executor.submit(guarded, task, s): s for s in todo}
-    for fut in as_completed(futures):
+    futures: dict[Future[dict[str, Any]], RunSpec] = {}
+    recorded: set[Future[dict[str, Any]]] = set()
+
+    def record(fut: Future[dict[str, Any]]) -> None:
         spec = futures[fut]
+        recorded.add(fut)
         try:
             rec = fut.result()
         except Exception as exc:  # the worker died or the result could not be transferred
             rec = error_record(spec, exc, traceback.format_exc())
-        write_json(run_path(out_dir, spec), rec)
+        write_record(run_path(out_dir, spec), rec)
         summary.computed += 1
         if rec.get("status") != "ok":
             summary.failed += 1
@@ -523,8 +676,99 @@ def run_sweep(specs: Sequence[RunSpec], out_dir: Path, executor: Executor,
             log.warning("run %s failed: %s", spec.run_id, rec.get("error"))
         if on_done is not None:
             on_done(rec, summary)
+
+    try:
+        with stop_on_signals():
+            for s in todo:
+                futures[executor.submit(guarded, task, s)] = s
+            for fut in as_completed(futures):
+                record(fut)
+    except SweepInterrupted:
+        _stop_executor(executor, futures, recorded, record)
+        summary.wall_s = time.perf_counter() - t0
+        raise SweepInterrupted(f"interrupted: {summary.computed} runs computed and recorded, "
+                               f"{summary.reused} reused; run the same command again to "
+                               "resume", summary) from None
     summary.wall_s = time.perf_counter() - t0
     return summary
+
+
+class SweepInterrupted(MrSlamError):
+    """SIGINT or SIGTERM stopped a sweep; every finished run is recorded."""
+
+    def __init__(self, message: str = "interrupted", summary: SweepSummary | None = None
+                 ) -> None:
+        super().__init__(message)
+        self.summary = summary
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """Turn SIGINT and SIGTERM into :class:`SweepInterrupted` in the main thread (elsewhere a
+    no-op); the previous handlers come back on exit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, _frame: Any) -> None:
+        raise SweepInterrupted(f"interrupted by {signal.Signals(signum).name}")
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+
+
+def _stop_executor(executor: Executor, futures: Mapping[Future[dict[str, Any]], RunSpec],
+                   recorded: set[Future[dict[str, Any]]],
+                   record: Callable[[Future[dict[str, Any]]], None],
+                   grace_s: float = 5.0) -> None:
+    """Cancel the queued runs, record those that finish within ``grace_s`` and terminate the
+    workers of a local process pool that are still busy (no orphan process is left)."""
+    with _ignoring_signals():
+        for fut in futures:
+            fut.cancel()
+        running = [f for f in futures if not f.cancelled() and f not in recorded]
+        done, _ = wait(running, timeout=grace_s)
+        for fut in done:
+            if fut not in recorded and not fut.cancelled() and fut.exception() is None:
+                record(fut)
+        if isinstance(executor, ProcessPoolExecutor):
+            procs = list((executor._processes or {}).values())
+            for p in procs:
+                if p.is_alive():
+                    p.terminate()
+            executor.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                p.join(timeout=grace_s)
+                if p.is_alive():
+                    p.kill()
+                    p.join(timeout=grace_s)
+        else:
+            executor.shutdown(wait=False, cancel_futures=True)
+
+
+@contextmanager
+def _ignoring_signals() -> Iterator[None]:
+    """A repeated SIGINT/SIGTERM while a sweep shuts down does not cut the clean-up short."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT,
+                                                                     signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+
+
+def _worker_init() -> None:
+    """Pool workers leave SIGINT to the parent (which stops them) and die on SIGTERM."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 SCHEDULER_RE = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(\d{1,5})$")
@@ -546,7 +790,8 @@ def open_executor(workers: int | None = None, scheduler: str | None = None,
     if workers is not None and workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
     if scheduler is None:
-        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                                 initializer=_worker_init) as pool:
             yield pool
         return
     address = check_scheduler(scheduler)
@@ -586,7 +831,9 @@ def reproduce(out_dir: Path, experiments: Sequence[str] = (), runs: int | None =
     """Plan, run (resuming) and report the paper's experiments into ``out_dir``.
 
     ``on_start(total, already_done)`` is called once the plan is known. ``executor`` wins over
-    ``workers``/``scheduler`` (see :func:`open_executor`).
+    ``workers``/``scheduler`` (see :func:`open_executor`). The report covers the folder's
+    earlier valid runs too (:func:`write_manifest`). SIGINT or SIGTERM raise
+    :class:`SweepInterrupted` after the workers have stopped; the report is then not rewritten.
     """
     from mrslam.experiments.report import write_report
 

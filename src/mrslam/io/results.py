@@ -58,6 +58,15 @@ def write_json(path: Path, obj: Any) -> None:
     atomic_write_bytes(path, (json.dumps(_jsonable(obj), indent=2) + "\n").encode())
 
 
+def json_digest(obj: Any) -> str:
+    """SHA-256 (hex) of an object's canonical JSON (sorted keys, NaN as ``null``): the same
+    before writing with :func:`write_json` and after reading the file back."""
+    import hashlib
+
+    text = json.dumps(_jsonable(obj), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def write_csv(path: Path, header: list[str], rows: NDArray[np.float64]) -> None:
     """Atomic CSV of a numeric table."""
     buf = io.StringIO()

@@ -114,7 +114,7 @@ class LeaderNode:
         self.accepted = 0
         self.merger: MapMerger | None = None
         self.restored_records: list[dict[str, Any]] = []
-        self.sel_cfg = selection_config(cfg.team)
+        self.sel_cfg = selection_config(cfg)
         self.state_dir = state_dir
         self._inbox: queue.Queue[bytes] = queue.Queue(maxsize=10_000)
         self._lock = threading.RLock()

@@ -34,7 +34,7 @@ from mrslam.align import (
     ransac_align,
     rendezvous_transform,
 )
-from mrslam.config import ScenarioConfig, TeamConfig
+from mrslam.config import AlignmentConfig, ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
 from mrslam.geometry import compose, transform_error
 from mrslam.maps import LandmarkMap, combined_map
@@ -46,25 +46,51 @@ from mrslam.sim.scenario import (
     rng_for,
     simulate,
 )
-from mrslam.slam import FastSlam2, RobotRunner, make_filter
+from mrslam.slam import FastSlam2, ParticleSet, RobotRunner, make_filter, weighted_pose_stats
 
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 
 
-def selection_config(team: TeamConfig) -> SelectionConfig:
-    """The alignment settings of a scenario's ``[team]`` table."""
+def map_pose(particles: ParticleSet, method: str) -> tuple[FloatArray, FloatArray]:
+    """The pose estimate that goes with the single map of ``method`` (section V.A).
+
+    - ``max_weight``: the maximum-weight particle's pose and its own covariance (the map is that
+      particle's);
+    - ``weighted``: the weighted mean (circular in heading) with ``sum_p w_p^2 P_p``, the
+      combination of eq. 14-15 applied to the pose;
+    - ``moment_matched``: the weighted mean with the mixture covariance.
+    """
+    w = particles.weights
+    if method == "max_weight":
+        m = int(np.argmax(w))
+        return particles.pose[m].copy(), particles.pose_cov[m].copy()
+    if method == "weighted":
+        mean, _ = weighted_pose_stats(particles.pose, w)
+        return mean, np.einsum("m,mij->ij", w * w, particles.pose_cov)
+    if method == "moment_matched":
+        return weighted_pose_stats(particles.pose, w, particles.pose_cov)
+    raise InputError(f"map.method: unknown map combination method {method!r}")
+
+
+def selection_config(cfg: ScenarioConfig | TeamConfig) -> SelectionConfig:
+    """The alignment settings of a scenario: its ``[team]`` thresholds, its ``signature`` and
+    ``[alignment]`` (a bare ``[team]`` table takes their defaults)."""
+    scenario = cfg if isinstance(cfg, ScenarioConfig) else None
+    team = cfg.team if isinstance(cfg, ScenarioConfig) else cfg
+    alignment = scenario.alignment if scenario is not None else AlignmentConfig()
+    signature = scenario.signature if scenario is not None else "width_z"
     return SelectionConfig(
         overlap_threshold=team.overlap_threshold,
         strategy="fused" if team.strategy == "fused" else "paper",
         overlap=OverlapConfig(signature_threshold_m=team.overlap_signature_threshold_m,
-                              components=team.overlap_components),
+                              components=signature),
         ransac=RansacConfig(signature_threshold_m=team.signature_threshold_m,
                             geometric_threshold=team.geometric_threshold,
                             geometric_constraint=team.geometric_constraint,
                             support_threshold_m=team.support_threshold_m,
-                            candidates=team.candidates),
+                            candidates=team.candidates, refine=alignment.refine),
     )
 
 
@@ -210,6 +236,10 @@ class MissionResult:
         cfg = self.scenario.config
         return combined_map(self.filters[robot_id].particles, cfg.map.method, robot_id=robot_id)
 
+    def robot_pose(self, robot_id: int) -> tuple[FloatArray, FloatArray]:
+        """The pose ``(3,)`` and covariance ``(3, 3)`` that belong to :meth:`robot_map`."""
+        return map_pose(self.filters[robot_id].particles, self.scenario.config.map.method)
+
     def global_true_ids(self, gm: GlobalMap) -> NDArray[np.int64]:
         """The true landmark behind each global landmark (from its first source)."""
         out = np.full(len(gm), -1, np.int64)
@@ -345,7 +375,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     result = MissionResult(scenario=scenario, sim=sim, leader_id=leader, runners=runners,
                            filters=filters)
     events = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
-    sel_cfg = selection_config(cfg.team)
+    sel_cfg = selection_config(cfg)
     merger: MapMerger | None = None
     key = secrets.token_bytes(32) if wire else None
     T_max = max(log_r.n_steps for log_r in sim.robots.values())
@@ -391,7 +421,7 @@ def leader_snapshot(result: MissionResult, follower: int, ev: InterRobotObservat
                     step: int, rendezvous: int) -> LeaderSnapshot:
     leader = result.leader_id
     z_lf, _, _ = _observation(ev, leader, result.scenario.config)
-    pose, cov = result.filters[leader].pose_estimate()
+    pose, cov = result.robot_pose(leader)
     dt = result.scenario.config.sim.dt_control_s
     return LeaderSnapshot(follower, rendezvous, step, step * dt, result.robot_map(leader), pose,
                           cov, np.asarray(z_lf, dtype=float))
@@ -401,7 +431,7 @@ def follower_message(result: MissionResult, follower: int, ev: InterRobotObserva
                      step: int, rendezvous: int) -> FollowerMessage:
     """What follower ``follower`` sends at this rendezvous (from its own filter)."""
     _, z_fl, _ = _observation(ev, result.leader_id, result.scenario.config)
-    pose, cov = result.filters[follower].pose_estimate()
+    pose, cov = result.robot_pose(follower)
     return FollowerMessage(robot_id=follower, time_s=step * result.scenario.config.sim.dt_control_s,
                            map=result.robot_map(follower), pose=pose, pose_cov=cov,
                            z_other_self=np.asarray(z_fl, dtype=float), rendezvous=rendezvous)
