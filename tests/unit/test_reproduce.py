@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import signal
 import threading
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
@@ -265,3 +266,130 @@ def test_cli_bad_input_is_one_line_and_exit_1(tmp_path: Path, args: list[str],
     assert res.exit_code == 1
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
+
+
+# ------------------------------------------------------------------ Table I: map and pose
+
+
+def test_the_pose_sent_belongs_to_the_map() -> None:
+    from mrslam.slam import ParticleSet
+    from mrslam.team.mission import map_pose
+
+    ps = ParticleSet.create(3)
+    ps.pose[:] = [[0.0, 0.0, 0.1], [10.0, 4.0, 0.3], [2.0, 2.0, -0.2]]
+    ps.pose_cov[:] = np.eye(3)[None] * np.array([1.0, 2.0, 3.0])[:, None, None]
+    w = np.array([0.2, 0.5, 0.3])
+    ps.log_w[:] = np.log(w)
+    pose, cov = map_pose(ps, "max_weight")  # the maximum-weight particle's own pose
+    np.testing.assert_allclose(pose, [10.0, 4.0, 0.3])
+    np.testing.assert_allclose(cov, 2.0 * np.eye(3))
+    mean, cov_w = map_pose(ps, "weighted")  # eq. 14-15 applied to the pose
+    np.testing.assert_allclose(mean[:2], w @ ps.pose[:, :2])
+    np.testing.assert_allclose(cov_w, np.eye(3) * float((w * w) @ [1.0, 2.0, 3.0]))
+    mean_m, cov_m = map_pose(ps, "moment_matched")
+    np.testing.assert_allclose(mean_m, mean)
+    assert np.all(np.linalg.eigvalsh(cov_m - cov_w) > 0)  # the mixture adds the spread
+    with pytest.raises(InputError, match="map.method"):
+        map_pose(ps, "median")
+
+
+def test_table1_inter_robot_rows_differ_by_the_pose(tiny_sweep: Path) -> None:
+    _, records = load_runs(tiny_sweep)
+    rows = {r["spec"]["map_method"]: r["result"]["rendezvous"][0] for r in records
+            if r["spec"]["experiment"] == "map_combination"}
+    assert rows["max_weight"]["pose_follower"] != rows["weighted"]["pose_follower"]
+    ir = {m: rv["methods"]["inter_robot"]["T"] for m, rv in rows.items()}
+    assert ir["max_weight"] != ir["weighted"]
+
+
+# ---------------------------------------------------------- digests, merging, interrupts
+
+
+def test_an_edited_run_file_is_recomputed_and_not_reported(tmp_path: Path) -> None:
+    specs = plan_runs(["overlap"], runs=2, design=Design(overlaps=(2, 4)))
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        run_sweep(specs, tmp_path, ex, task=_fake_task)
+    victim = run_path(tmp_path, specs[2])
+    rec = json.loads(victim.read_text())
+    assert len(rec["digest"]) == 64
+    rec["seed"] = 99  # one changed value, the file still valid JSON
+    victim.write_text(json.dumps(rec))
+    _, seen = load_runs(tmp_path)
+    assert specs[2].run_id not in {r["run_id"] for r in seen} and len(seen) == len(specs) - 1
+    _CALLS.clear()
+    with ThreadPoolExecutor(max_workers=1) as ex:
+        s = run_sweep(specs, tmp_path, ex, task=_fake_task, retry_failed=False)
+    assert _CALLS == [specs[2].run_id] and s.reused == 3
+    assert json.loads(victim.read_text())["seed"] == specs[2].seed
+
+
+def test_a_partial_run_merges_into_the_fuller_report(tiny_sweep: Path, tmp_path: Path) -> None:
+    out = tmp_path / "full"
+    shutil.copytree(tiny_sweep, out)
+    before = json.loads((out / "sweep.json").read_text())["runs"]
+    with ThreadPoolExecutor(max_workers=1) as ex:
+        res = reproduce(out, ["two_robots"], runs=2, design=TINY, executor=ex,
+                        command="mrslam reproduce two_robots --runs 2")
+    assert res.summary.reused == 1 and res.summary.computed == 1
+    after = json.loads((out / "sweep.json").read_text())
+    assert set(before) < set(after["runs"]) and "two_robots-s002" in after["runs"]
+    assert after["commands"] == ["mrslam reproduce two_robots --runs 2"]
+    md = (out / "report.md").read_text()
+    for heading in ("Table I:", "Table II:", "## Fig. 2a", "Section VI.B", "two_robots.toml`, 2"):
+        assert heading in md, heading
+
+
+def _children(pid: int) -> set[int]:
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out |= {int(c) for c in (task / "children").read_text().split()}
+        except OSError:
+            pass
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_the_sweep_keeps_its_runs_and_leaves_no_orphan(
+        tmp_path: Path, signum: int) -> None:
+    """Bounded in time: the first run file must appear within 120 s, the command must stop
+    within 30 s of the signal (it would otherwise run its 340 runs for minutes)."""
+    import subprocess
+    import sys
+    import time
+
+    from mrslam.experiments.reproduce import load_record
+
+    out = tmp_path / "sig"
+    p = subprocess.Popen([sys.executable, "-m", "mrslam.cli", "reproduce", "overlap",
+                          "--runs", "20", "--workers", "2", "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "runs").glob("*.json")) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert list((out / "runs").glob("*.json")), "no run finished within 120 s"
+        workers = _children(p.pid)
+        assert workers, "the pool has no worker processes"
+        p.send_signal(signum)
+        output = p.communicate(timeout=30)[0].decode()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130, output
+    assert "interrupted" in output and "resume" in output
+    files = sorted((out / "runs").glob("*.json"))
+    assert 0 < len(files) < 340
+    assert all(load_record(f) is not None for f in files)  # finished runs kept, intact
+    time.sleep(0.5)
+    assert not [w for w in workers if _running(w)], "orphaned workers"

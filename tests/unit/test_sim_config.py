@@ -68,6 +68,10 @@ waypoints_m = [[40, 0], [0, 0]]
     (GOOD + "[filter]\nassociation = 'psychic'\n", "filter.association", "known"),
     (GOOD.replace("waypoints_m = [[40, 0], [0, 0]]", "waypoints_m = []"), "robots[0]",
      "route is empty"),
+    (GOOD.replace('name = "t"', 'name = "t"\nsignature = "height"'), "signature", "width"),
+    (GOOD + "[alignment]\nrefine = 'yes'\n", "alignment.refine", "boolean"),
+    (GOOD + "[alignment]\nrefine = 1\n", "alignment.refine", "boolean"),
+    (GOOD + "[alignment]\nrefined = true\n", "alignment.refined", "unknown field"),
     (GOOD.replace('generator = { kind = "uniform", count = 20, bounds_m = [0, 50, -20, 20] }',
                   'landmarks_csv = "nowhere.csv"'), "world.landmarks_csv", "not found"),
 ])
@@ -143,3 +147,17 @@ def test_unreachable_waypoint_is_a_clear_error(tmp_path):
 
     with pytest.raises(InputError, match=r"robot 1: cannot reach waypoint 0 .*circling"):
         simulate_robot(load_scenario(p), 1)
+
+
+def test_signature_and_refine_reach_the_alignment(tmp_path):
+    from mrslam.team import selection_config
+
+    default = load_scenario(_write(tmp_path, GOOD)).config
+    assert (default.signature, default.alignment.refine) == ("width_z", True)  # today's
+    sel = selection_config(default)
+    assert sel.overlap.components == "width_z" and sel.ransac.refine is True
+    paper = load_scenario(_write(tmp_path, GOOD.replace('name = "t"', 'name = "t"\n'
+                                                        'signature = "width"')
+                                 + "[alignment]\nrefine = false\n")).config
+    sel = selection_config(paper)
+    assert sel.overlap.components == "width" and sel.ransac.refine is False
