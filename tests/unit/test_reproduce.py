@@ -220,7 +220,8 @@ def test_report_has_every_table_with_the_papers_numbers(tiny_sweep: Path) -> Non
         assert claim in md
     page = (tiny_sweep / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 6 and "<table>" in page
-    for png in ("fig2a_noise.png", "fig2b_noise.png", "fig2c_noise.png", "overlap_errors.png", "two_robots_global_map.png",
+    for png in ("fig2a_noise.png", "fig2b_noise.png", "fig2c_noise.png", "overlap_errors.png",
+                "two_robots_global_map.png",
                 "four_robots_global_map.png"):
         assert (tiny_sweep / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"({png})" in md
@@ -289,7 +290,7 @@ def test_the_pose_sent_belongs_to_the_map() -> None:
     mean_m, cov_m = map_pose(ps, "moment_matched")
     np.testing.assert_allclose(mean_m, mean)
     assert np.all(np.linalg.eigvalsh(cov_m - cov_w) > 0)  # the mixture adds the spread
-    with pytest.raises(InputError, match="map.method"):
+    with pytest.raises(InputError, match=r"map\.method"):
         map_pose(ps, "median")
 
 
