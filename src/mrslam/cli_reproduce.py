@@ -31,6 +31,11 @@ def reproduce(
         help="Local worker processes (default: the number of cores).")] = None,
     scheduler: Annotated[str | None, typer.Option(
         help="Run on a Dask cluster at tcp://HOST:PORT (needs the dist extra).")] = None,
+    report_only: Annotated[bool, typer.Option(
+        "--report-only", help="Rebuild the report from OUT's runs without running.")] = False,
+    readme: Annotated[Path | None, typer.Option(
+        help="Also replace the reproduction summary block of this README with the report's "
+             "numbers.")] = None,
 ) -> None:
     """Reproduce the paper's Tables I-III, Fig. 2a-c and sections VI.A/VI.B; write report.md,
     report.html (self-contained) and the figures into OUT. A partial or --quick run into a
@@ -56,6 +61,9 @@ def reproduce(
             raise _input_error(f"--workers must be >= 1, got {workers}")
         if scheduler is not None:
             check_scheduler(scheduler)
+        if report_only:
+            _report_only(out, readme)
+            return
         t0 = time.perf_counter()
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TextColumn("runs"), TextColumn("[red]{task.fields[failed]} failed"),
@@ -82,6 +90,39 @@ def reproduce(
     for rid in s.failed_ids:
         typer.echo(f"  failed: {rid} (see {out}/runs/{rid}.json)")
     typer.echo(f"report: {result.report_md}, {result.report_html}")
+    if readme is not None:
+        try:
+            _splice(out, readme)
+        except MrSlamError as exc:
+            _fail(exc)
+
+
+def _report_only(out: Path, readme: Path | None) -> None:
+    from mrslam.errors import InputError
+    from mrslam.experiments.report import write_report
+
+    if not (out / "runs").is_dir():
+        raise InputError(f"--out {out}: no runs/ folder to build a report from")
+    md, html, _ = write_report(out)
+    typer.echo(f"report: {md}, {html}")
+    if readme is not None:
+        _splice(out, readme)
+
+
+def _splice(out: Path, readme: Path) -> None:
+    import os
+
+    from mrslam.errors import InputError
+    from mrslam.experiments.report import splice_readme, summary_markdown
+    from mrslam.io.results import atomic_write_bytes
+
+    try:
+        text = readme.read_text()
+    except OSError as exc:
+        raise InputError(f"--readme {readme}: cannot read it ({exc.strerror})") from None
+    link = Path(os.path.relpath(out.resolve(), readme.resolve().parent)).as_posix()
+    atomic_write_bytes(readme, splice_readme(text, summary_markdown(out, link)).encode())
+    typer.echo(f"README: {readme} (reproduction summary from {out})")
 
 
 def _input_error(msg: str) -> MrSlamError:

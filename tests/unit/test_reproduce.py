@@ -394,3 +394,29 @@ def test_a_signal_stops_the_sweep_keeps_its_runs_and_leaves_no_orphan(
     assert all(load_record(f) is not None for f in files)  # finished runs kept, intact
     time.sleep(0.5)
     assert not [w for w in workers if _running(w)], "orphaned workers"
+
+
+def test_readme_summary_comes_from_the_runs(tiny_sweep: Path, tmp_path: Path) -> None:
+    from mrslam.cli_reproduce import reproduce as command
+    from mrslam.experiments.report import README_BEGIN, README_END, summary_markdown
+
+    summary = (tiny_sweep / "summary.md").read_text()
+    assert summary == summary_markdown(tiny_sweep)
+    for part in ("**Table I**", "Fig. 2a", "Fig. 2b", "Fig. 2c", "beyond the paper",
+                 "counted", "(docs/reproduction/fig2a_noise.png)"):
+        assert part in summary, part
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\nbefore\n\n{README_BEGIN}\nold numbers\n{README_END}\n\nafter\n")
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_sweep, out)
+    (out / "report.md").unlink()
+    app = typer.Typer()
+    app.command()(command)
+    res = CliRunner().invoke(app, ["--report-only", "--out", str(out), "--readme", str(readme)])
+    assert res.exit_code == 0, res.output
+    assert (out / "report.md").read_text() == (tiny_sweep / "report.md").read_text()
+    text = readme.read_text()
+    assert "old numbers" not in text and text.startswith("# x\n\nbefore\n")
+    assert text.endswith("\n\nafter\n") and summary_markdown(out, "copy") in text
+    bad = CliRunner().invoke(app, ["--report-only", "--out", str(tmp_path / "none")])
+    assert bad.exit_code == 1 and "no runs/ folder" in bad.output
