@@ -154,7 +154,7 @@ class LeaderNode:
         self.accepted = 0
         self.merger: MapMerger | None = None
         self.restored_records: list[dict[str, Any]] = []
-        self.sel_cfg = selection_config(cfg.team)
+        self.sel_cfg = selection_config(cfg)
         self.state_dir = state_dir
         # only authenticated messages enter the inbox: a flood of forgeries cannot fill it
         self._inbox: queue.Queue[tuple[Envelope, bytes]] = queue.Queue(maxsize=inbox_size)
