@@ -22,6 +22,18 @@ app = typer.Typer(
 )
 experiment_app = typer.Typer(help="Experiments: consistency, accuracy.", no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
+config_app = typer.Typer(help="Scenario configuration: its JSON Schema.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+
+
+@config_app.command("schema")
+def config_schema() -> None:
+    """Print the JSON Schema of a scenario file (every field, type, default and bounds)."""
+    import json
+
+    from mrslam.config_reference import scenario_schema
+
+    typer.echo(json.dumps(scenario_schema(), indent=2))
 
 
 

@@ -8,6 +8,7 @@ DIR/
   ground_truth.json    true landmarks (world frame) and each robot's true start pose
   robot_<id>/
     trajectory_true.csv, trajectory_est.csv   t [s], x [m], y [m], theta [rad] (robot frame)
+    trajectory_true.tum, trajectory_est.tum   the same in TUM format (t x y z qx qy qz qw)
     map.json, map.npz                          the robot's estimated map (robot frame)
   robot_<id>.png       one figure per robot (mrslam simulate)
   rendezvous.json      per rendezvous: overlap, method, transform, covariance, error (mrslam run)
@@ -26,7 +27,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.experiments.simulate import SimulationResult
-from mrslam.io.results import map_to_dict, run_record, write_csv, write_json, write_map, write_npz
+from mrslam.io.results import map_to_dict, run_record, write_json, write_map, write_npz
+from mrslam.io.trajectory import write_trajectory
 from mrslam.merge import GlobalMap
 from mrslam.sim.scenario import SimulationLog
 from mrslam.team import MissionResult
@@ -49,10 +51,10 @@ def write_ground_truth(out: Path, sim: SimulationLog) -> None:
 
 def write_trajectories(d: Path, dt_s: float, true_pose: NDArray[np.float64],
                        est_pose: NDArray[np.float64]) -> None:
+    """``trajectory_true`` and ``trajectory_est`` as CSV and TUM (:mod:`mrslam.io.trajectory`)."""
     t = np.arange(est_pose.shape[0]) * dt_s
-    cols = ["t_s", "x_m", "y_m", "theta_rad"]
-    write_csv(d / "trajectory_true.csv", cols, np.column_stack([t, true_pose]))
-    write_csv(d / "trajectory_est.csv", cols, np.column_stack([t, est_pose]))
+    write_trajectory(d, "trajectory_true", t, true_pose)
+    write_trajectory(d, "trajectory_est", t, est_pose)
 
 
 def global_map_to_dict(gm: GlobalMap) -> dict[str, Any]:

@@ -339,10 +339,12 @@ def write_mrclam_run(out: Path, run: MrclamRun, command: str) -> None:
         global_map.json/.npz,
         robot_<id>/trajectory_est.csv, trajectory_true.csv, trajectory_odometry.csv
                    (t [s from the dataset start], x [m], y [m], theta [rad], robot frame),
+                   and each as ``.tum`` too (:mod:`mrslam.io.trajectory`),
         robot_<id>/map.json/.npz
     """
     from mrslam.io.folders import write_config, write_global_map
-    from mrslam.io.results import write_csv, write_json, write_map
+    from mrslam.io.results import write_json, write_map
+    from mrslam.io.trajectory import write_trajectory
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -357,14 +359,13 @@ def write_mrclam_run(out: Path, run: MrclamRun, command: str) -> None:
                             "start_time_s": rr.start_s}
                    for r, rr in run.robots.items()},
     })
-    cols = ["t_s", "x_m", "y_m", "theta_rad"]
     for rid, rr in run.robots.items():
         d = out / f"robot_{rid}"
         t = rr.times_s - ds.start_s
-        write_csv(d / "trajectory_est.csv", cols, np.column_stack([t, rr.est_pose]))
-        write_csv(d / "trajectory_odometry.csv", cols, np.column_stack([t, rr.odo_pose]))
+        write_trajectory(d, "trajectory_est", t, rr.est_pose)
+        write_trajectory(d, "trajectory_odometry", t, rr.odo_pose)
         if rr.true_pose is not None:
-            write_csv(d / "trajectory_true.csv", cols, np.column_stack([t, rr.true_pose]))
+            write_trajectory(d, "trajectory_true", t, rr.true_pose)
         write_map(d / "map", rr.map)
     write_json(out / "rendezvous.json", [e.to_dict() for e in run.encounters])
     write_global_map(out / "global_map", run.global_map)

@@ -119,7 +119,8 @@ def _msgpack() -> Any:
     try:
         import msgpack
     except ImportError:  # pragma: no cover - declared dependency of the net extra
-        raise NetworkError("team messages need msgpack, a dependency of mrslam: pip install msgpack") from None
+        raise NetworkError("team messages need msgpack, a dependency of mrslam: "
+                           "pip install msgpack") from None
     return msgpack
 
 
