@@ -10,6 +10,7 @@ import typer
 
 from mrslam.cli_common import command_line as _command
 from mrslam.cli_common import fail as _fail
+from mrslam.cli_common import hide_flag_types, plural
 from mrslam.cli_common import progress_bar as _progress_bar
 from mrslam.errors import MrSlamError
 
@@ -20,7 +21,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     add_completion=False,
 )
-experiment_app = typer.Typer(help="Experiments: consistency, accuracy.", no_args_is_help=True)
+hide_flag_types()
+experiment_app = typer.Typer(help="Experiments over many runs, judged against the truth.",
+                             no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
 config_app = typer.Typer(help="Scenario configuration: its JSON Schema.", no_args_is_help=True)
 app.add_typer(config_app, name="config")
@@ -40,8 +43,19 @@ def config_schema() -> None:
 
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from mrslam import __version__
+
+        typer.echo(f"mrslam {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log details.")] = False
+def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log details.")] = False,
+          version: Annotated[bool, typer.Option(
+              "--version", callback=_print_version, is_eager=True,
+              help="Print the version and exit.")] = False,
           ) -> None:
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
@@ -161,7 +175,8 @@ def run(
         _fail(exc)
     for rv in result.rendezvous:
         typer.echo(f"rendezvous {rv.index + 1} at {rv.time_s:.1f} s, robot {rv.follower_id} -> "
-                   f"{result.leader_id}: no_overlap = {rv.overlap} (true {rv.overlap_true}); "
+                   f"{result.leader_id}: overlap = {plural(rv.overlap, 'shared landmark')} "
+                   f"(true {rv.overlap_true}); "
                    f"map alignment using {_METHOD_TEXT.get(rv.method, rv.method)}")
         if rv.success:
             for row in rv.T_matrix:
@@ -175,6 +190,16 @@ def run(
     typer.echo(f"global map: {gm.get('landmarks', 0)} landmarks, RMS error "
                f"{gm.get('landmark_rmse_m', float('nan')):.3f} m vs truth")
     typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)")
+    failed = [rv for rv in result.rendezvous if not rv.success]
+    if failed:
+        typer.echo(f"error: {plural(len(failed), 'rendezvous', 'rendezvous')} gave no transform "
+                   f"(rendezvous {', '.join(str(rv.index + 1) for rv in failed)}); the global "
+                   "map lacks those followers' maps", err=True)
+        raise typer.Exit(EXIT_RENDEZVOUS_FAILED)
+
+
+#: ``mrslam run`` exit code when the mission ran but a rendezvous gave no transform
+EXIT_RENDEZVOUS_FAILED = 3
 
 
 _METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
@@ -243,7 +268,7 @@ def plan(
             typer.echo(f"  {name}: no path: {o.error}")
         else:
             typer.echo(f"  {name}: length {o.path.length_m:.1f} m, clearance to true landmarks "
-                       f"{o.true_clearance_m:.2f} m, {o.true_collisions} collisions, "
+                       f"{o.true_clearance_m:.2f} m, {plural(o.true_collisions, 'collision')}, "
                        f"{'reached' if o.path.reached else 'NOT reached'}")
     typer.echo(f"results in {out}/ (plan.json, plan.png)")
 
@@ -253,7 +278,8 @@ def planning_experiment(
     result_dirs: Annotated[list[Path], typer.Argument(help="'mrslam run' result folders.")],
     pairs: Annotated[int, typer.Option(help="Random start/goal pairs per map.")] = 100,
     seed: Annotated[int, typer.Option(help="Seed of the random pairs.")] = 0,
-    out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/planning"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (planning.json, .png).")
+                   ] = Path("results/planning"),
     workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
 ) -> None:
     """Both planners over random start/goal pairs, judged in the true world."""
@@ -281,7 +307,8 @@ def planning_experiment(
 def consistency(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
     seeds: Annotated[int, typer.Option(help="Monte Carlo runs per association mode.")] = 20,
-    out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/consistency"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (nees.png, .csv, .json).")
+                   ] = Path("results/consistency"),
     workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
     robot: Annotated[int | None, typer.Option(help="Robot id (default: the first).")] = None,
     associations: Annotated[str, typer.Option(

@@ -129,7 +129,8 @@ def team_cmd(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
     processes: Annotated[bool, typer.Option(
         "--processes", help="Start the leader and every robot as separate processes.")] = False,
-    out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/team"),
+    out: Annotated[Path, typer.Option(
+        "--out", "-o", help="Result folder (the leader's results, logs/).")] = Path("results/team"),
     port: Annotated[int | None, typer.Option(help="Loopback port (default: a free one).")] = None,
     timeout: Annotated[float, typer.Option(help="Seconds before giving up on a process.")] = 600,
 ) -> None:

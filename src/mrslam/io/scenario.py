@@ -32,17 +32,27 @@ def config_from_mapping(data: Mapping[str, Any], source: str = "<config>") -> Sc
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        field = _loc(tuple(err["loc"]), data) or None
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown field"
-        elif err["type"] == "missing":
-            msg = "missing required field"
-        more = len(exc.errors()) - 1
-        if more:
-            msg += f" (and {more} more problem{'s' if more > 1 else ''})"
+        errors = exc.errors()
+        locs = [tuple(e["loc"]) for e in errors]
+        # an error on a container whose items failed is a consequence: report the items
+        errors = [e for e, loc in zip(errors, locs, strict=True)
+                  if not any(len(o) > len(loc) and o[:len(loc)] == loc for o in locs)]
+        problems = [_problem(err, data) for err in errors]
+        field, msg = problems[0]
+        # every problem on the one line, the first naming the field as ConfigError does
+        msg += "".join(f"; field '{f}': {m}" if f else f"; {m}" for f, m in problems[1:])
         raise ConfigError(msg, source=source, field=field) from None
+
+
+def _problem(err: Any, data: Mapping[str, Any]) -> tuple[str | None, str]:
+    """The field path and the message of one pydantic error."""
+    field = _loc(tuple(err["loc"]), data) or None
+    msg = str(err["msg"])
+    if err["type"] == "extra_forbidden":
+        msg = "unknown field"
+    elif err["type"] == "missing":
+        msg = "missing required field"
+    return field, msg
 
 
 def load_config(path: str | Path) -> ScenarioConfig:

@@ -149,7 +149,8 @@ def plan_figure(report: Any, title: str | None = None) -> Any:
             d = o.path.driven
             ax.plot(d[:, 0], d[:, 1], color=robot_color(i + 1), lw=1.2,
                     label=(f"{name}: {o.path.length_m:.1f} m, clearance "
-                           f"{o.true_clearance_m:.2f} m, {o.true_collisions} collisions"))
+                           f"{o.true_clearance_m:.2f} m, {o.true_collisions} "
+                           f"collision{'' if o.true_collisions == 1 else 's'}"))
         ax.plot(*report.start[:2], marker="^", ms=8, color="k", ls="none", label="start")
         ax.plot(*report.goal, marker="*", ms=11, color="k", ls="none", label="goal")
         ax.set_aspect("equal", adjustable="box")

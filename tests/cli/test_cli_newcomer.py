@@ -1,0 +1,100 @@
+"""What a newcomer meets first: --version, help texts, error messages, exit codes."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+
+import pytest
+import typer
+from typer.core import TyperGroup, TyperOption
+from typer.testing import CliRunner
+
+from mrslam import __version__
+from mrslam.cli import EXIT_RENDEZVOUS_FAILED, app
+from mrslam.cli_common import plural
+
+runner = CliRunner()
+
+
+def _commands(group: TyperGroup, prefix: tuple[str, ...] = ()):
+    for name, cmd in group.commands.items():
+        path = (*prefix, name)
+        yield path, cmd
+        if isinstance(cmd, TyperGroup):
+            yield from _commands(cmd, path)
+
+
+ROOT = typer.main.get_command(app)
+assert isinstance(ROOT, TyperGroup)
+ALL = list(_commands(ROOT))
+
+
+def test_version():
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.output.strip() == f"mrslam {__version__}"
+
+
+def test_experiment_help_lists_only_commands_that_exist():
+    res = runner.invoke(app, ["experiment", "--help"], env={"COLUMNS": "120"})
+    assert res.exit_code == 0
+    group = ROOT.commands["experiment"]
+    assert isinstance(group, TyperGroup)
+    listed = re.findall(r"^│ (\w[\w-]*)\s", res.output.split("Commands")[1], flags=re.M)
+    assert listed and set(listed) == set(group.commands)
+    assert "accuracy" not in res.output
+
+
+@pytest.mark.parametrize("path", [p for p, _ in ALL], ids=" ".join)
+def test_help_shows_no_bool_type_and_every_out_has_help(path):
+    res = runner.invoke(app, [*path, "--help"], env={"COLUMNS": "160"})
+    assert res.exit_code == 0, res.output
+    assert "<bool>" not in res.output
+    cmd = dict(ALL)[path]
+    for p in cmd.params:
+        if isinstance(p, TyperOption) and "--out" in p.opts:
+            assert p.help, f"mrslam {' '.join(path)} --out has no help"
+
+
+def test_a_validation_error_lists_every_problem(tmp_path, data_dir):
+    scn = tmp_path / "bad.toml"
+    scn.write_text('name = "x"\nbogus = 1\n[world]\nlandmarks_csv = "bailey/example_webmap_lm.csv"'
+                   '\n[[robots]]\nid = 0\nroute_csv = "a.csv"\n[sensor]\nsigma_range_m = -1\n')
+    res = runner.invoke(app, ["simulate", str(scn), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 1
+    err = res.output.strip()
+    assert err.count("\n") == 0 and "more problem" not in err
+    for field in ("robots[0].id", "sensor.sigma_range_m", "bogus"):
+        assert f"field '{field}'" in err, err
+    # the failed robot is reported, not the consequence that the robot list is empty
+    assert "field 'robots':" not in err
+
+
+def test_plural():
+    assert [plural(n, "collision") for n in (0, 1, 2)] == ["0 collisions", "1 collision",
+                                                            "2 collisions"]
+    assert plural(1, "rendezvous", "rendezvous") == "1 rendezvous"
+
+
+@pytest.mark.slow
+def test_a_failed_rendezvous_exits_non_zero(configs_dir, tmp_path, monkeypatch):
+    import mrslam.team
+
+    real = mrslam.team.run_mission
+
+    def one_fails(*args, **kwargs):
+        res = real(*args, **kwargs)
+        rv = res.rendezvous[0]
+        res.rendezvous[0] = dataclasses.replace(rv, success=False, reason="no transform (test)")
+        return res
+
+    monkeypatch.setattr(mrslam.team, "run_mission", one_fails)
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["run", str(configs_dir / "two_robots.toml"), "--out", str(out),
+                              "--particles", "10"])
+    assert res.exit_code == EXIT_RENDEZVOUS_FAILED != 0, res.output
+    assert "no transform: no transform (test)" in res.output
+    assert "1 rendezvous gave no transform (rendezvous 1)" in res.output
+    assert "overlap = " in res.output and "shared landmark" in res.output
+    assert json.loads((out / "rendezvous.json").read_text())[0]["success"] is False
