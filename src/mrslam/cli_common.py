@@ -45,7 +45,7 @@ def hide_flag_types() -> None:
     def display_type_rich(self: Any, ctx: Any) -> str | None:
         if self.is_flag and self.metavar is None:
             return None
-        return original(self, ctx)  # type: ignore[no-any-return]
+        return original(self, ctx)
 
     display_type_rich._mrslam_patched = True  # type: ignore[attr-defined]
     TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
