@@ -12,6 +12,7 @@ from mrslam.cli_common import command_line as _command
 from mrslam.cli_common import fail as _fail
 from mrslam.cli_common import hide_flag_types, plural
 from mrslam.cli_common import progress_bar as _progress_bar
+from mrslam.cli_common import status as _status
 from mrslam.errors import MrSlamError
 
 app = typer.Typer(
@@ -167,10 +168,13 @@ def run(
 
             result = run_mission(scn, sim, lambda n: bar.advance(task, n),
                                  on_step=observe if recorders else None)
+        _status(f"writing {out}/ (maps, trajectories, figures)")
         write_mission(out, result, _command())
         _mission_figures(out, result)
+        extra = []
         for r in recorders:
-            r.close(result)
+            extra.append(str(r.path))
+            _write_recording(r, result)
     except MrSlamError as exc:
         _fail(exc)
     for rv in result.rendezvous:
@@ -189,7 +193,8 @@ def run(
     gm = result.global_map_error()
     typer.echo(f"global map: {gm.get('landmarks', 0)} landmarks, RMS error "
                f"{gm.get('landmark_rmse_m', float('nan')):.3f} m vs truth")
-    typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)")
+    typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)"
+               + "".join(f"; {p}" for p in extra))
     failed = [rv for rv in result.rendezvous if not rv.success]
     if failed:
         typer.echo(f"error: {plural(len(failed), 'rendezvous', 'rendezvous')} gave no transform "
@@ -200,6 +205,19 @@ def run(
 
 #: ``mrslam run`` exit code when the mission ran but a rendezvous gave no transform
 EXIT_RENDEZVOUS_FAILED = 3
+
+
+def _write_recording(recorder: Any, result: Any) -> None:
+    """Write a GIF (with a frame progress bar) or a Rerun recording, saying so first."""
+    from mrslam.viz.animation import MissionAnimation
+
+    if isinstance(recorder, MissionAnimation):
+        with _progress_bar("frames") as bar:
+            task = bar.add_task(f"writing {recorder.path}", total=len(recorder.frames))
+            recorder.close(result, on_frame=lambda: bar.advance(task, 1))
+    else:
+        _status(f"writing {recorder.path}")
+        recorder.close(result)
 
 
 _METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
@@ -329,7 +347,10 @@ def consistency(
         _fail(MrSlamError("--seeds: need at least 2 runs for a NEES band"))
     try:
         load_config(scenario)
-        res = run_consistency(scenario, modes, seeds, robot_id=robot, workers=workers)
+        with _progress_bar("runs") as bar:
+            task = bar.add_task(f"consistency of {scenario.name}", total=len(modes) * seeds)
+            res = run_consistency(scenario, modes, seeds, robot_id=robot, workers=workers,
+                                  progress=lambda n: bar.advance(task, n))
     except MrSlamError as exc:
         _fail(exc)
     write_json(out / "consistency.json", res.summary())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from typing import Any, NoReturn
 
 import typer
@@ -27,11 +28,72 @@ def command_line() -> str:
 
 
 def progress_bar(unit: str = "steps") -> Any:
+    """A rich progress bar on a terminal; plain periodic lines on stderr otherwise.
+
+    Both have rich's ``add_task(description, total=N)`` and ``advance(task, n)``.
+    """
+    if not sys.stdout.isatty():
+        return PlainProgress(unit)
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(),
                     TextColumn("{task.completed}/{task.total} " + unit), TimeRemainingColumn(),
                     transient=True)
+
+
+class PlainProgress:
+    """Progress as plain lines, at most one per ``every_s`` and one at the end of each task,
+    for logs and pipes (no terminal control codes, no blank lines)."""
+
+    def __init__(self, unit: str = "steps", every_s: float = 5.0, stream: Any = None) -> None:
+        self.unit = unit
+        self.every_s = every_s
+        self.stream = stream
+        self._tasks: list[dict[str, Any]] = []
+
+    def __enter__(self) -> PlainProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for task in self._tasks:
+            if not task["done"] and exc[0] is None:
+                self._line(task)
+
+    def add_task(self, description: str, total: float | None = None) -> int:
+        self._tasks.append({"description": description, "total": total, "completed": 0.0,
+                            "t0": time.monotonic(), "last": time.monotonic(), "done": False})
+        return len(self._tasks) - 1
+
+    def advance(self, task_id: int, advance: float = 1) -> None:
+        task = self._tasks[task_id]
+        task["completed"] += advance
+        now = time.monotonic()
+        finished = task["total"] is not None and task["completed"] >= task["total"]
+        if finished and not task["done"]:
+            task["done"] = True
+            self._line(task)
+        elif now - task["last"] >= self.every_s:
+            self._line(task)
+
+    def _line(self, task: dict[str, Any]) -> None:
+        task["last"] = time.monotonic()
+        done, total = task["completed"], task["total"]
+        elapsed = task["last"] - task["t0"]
+        text = f"{task['description']}: {done:.0f}"
+        if total:
+            text += f"/{total:.0f} {self.unit} ({100 * done / total:.0f}%)"
+        else:
+            text += f" {self.unit}"
+        line = f"{text}, {elapsed:.0f} s"
+        if self.stream is None:
+            typer.echo(line, err=True)
+        else:
+            print(line, file=self.stream, flush=True)
+
+
+def status(message: str) -> None:
+    """A one-line status message (on stderr) before a phase that takes a while."""
+    typer.echo(message, err=True)
 
 
 def hide_flag_types() -> None:

@@ -103,6 +103,9 @@ def test_run_writes_the_mission_folder(configs_dir, tmp_path):
     res = runner.invoke(app, ["run", str(configs_dir / "two_robots.toml"), "--out", str(out),
                               "--particles", "30", "--animate", str(gif)])
     assert res.exit_code == 0, res.output
+    last = res.output.strip().splitlines()[-1]
+    assert last.startswith("results in") and str(gif) in last  # the GIF is listed too
+    assert f"writing {gif}" in res.output  # and its writing announced
     assert "rendezvous 1" in res.output and "inter-robot observations" in res.output
     assert "rendezvous 2" in res.output and "data association" in res.output
     for name in ("rendezvous.json", "global_map.json", "global_map.npz", "metrics.json",

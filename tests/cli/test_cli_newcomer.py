@@ -17,6 +17,20 @@ from mrslam.cli_common import plural
 
 runner = CliRunner()
 
+SMALL = """
+name = "small"
+seed = 3
+[world]
+landmarks_csv = "bailey/example_smallmap_lm.csv"
+[[robots]]
+id = 1
+route_csv = "bailey/example_smallmap_wp.csv"
+[sim]
+loops = 1
+[filter]
+particles = 10
+"""
+
 
 def _commands(group: TyperGroup, prefix: tuple[str, ...] = ()):
     for name, cmd in group.commands.items():
@@ -98,3 +112,59 @@ def test_a_failed_rendezvous_exits_non_zero(configs_dir, tmp_path, monkeypatch):
     assert "1 rendezvous gave no transform (rendezvous 1)" in res.output
     assert "overlap = " in res.output and "shared landmark" in res.output
     assert json.loads((out / "rendezvous.json").read_text())[0]["success"] is False
+
+
+def test_plain_progress_lines_without_a_terminal():
+    import io
+
+    from mrslam.cli_common import PlainProgress
+
+    buf = io.StringIO()
+    with PlainProgress("runs", every_s=0.0, stream=buf) as bar:
+        task = bar.add_task("consistency", total=3)
+        for _ in range(3):
+            bar.advance(task, 1)
+        other = bar.add_task("open-ended")
+        bar.advance(other, 2)
+    lines = buf.getvalue().splitlines()
+    assert all(ln.strip() for ln in lines)  # no blank lines
+    assert lines[0].startswith("consistency: 1/3 runs (33%)")
+    assert lines[2].startswith("consistency: 3/3 runs (100%)")
+    assert sum("3/3" in ln for ln in lines) == 1  # the end is reported once
+    assert lines[-1].startswith("open-ended: 2 runs")
+    quiet = io.StringIO()
+    with PlainProgress("steps", every_s=3600.0, stream=quiet) as bar:
+        task = bar.add_task("long", total=1000)
+        for _ in range(999):
+            bar.advance(task, 1)
+    # nothing periodic within the hour; the unfinished task still gets its line at the end
+    assert quiet.getvalue().splitlines() == [ln for ln in quiet.getvalue().splitlines()
+                                             if ln.startswith("long: 999/1000")]
+
+
+def test_a_pipe_gets_plain_progress_on_stderr_and_clean_stdout(tmp_path, data_dir):
+    import subprocess
+    import sys
+
+    scn = tmp_path / "small.toml"
+    scn.write_text(SMALL)
+    proc = subprocess.run([sys.executable, "-m", "mrslam.cli", "simulate", str(scn), "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("robot 1:") and "\n\n" not in proc.stdout
+    assert "\x1b" not in proc.stdout + proc.stderr  # no terminal control codes
+    assert re.search(r"^FastSLAM 2\.0 on small: (\d+)/\1 steps \(100%\)", proc.stderr, re.M)
+
+
+def test_consistency_reports_progress(tmp_path, data_dir):
+    import subprocess
+    import sys
+
+    scn = tmp_path / "small.toml"
+    scn.write_text(SMALL)
+    proc = subprocess.run([sys.executable, "-m", "mrslam.cli", "experiment", "consistency",
+                           str(scn), "--seeds", "2", "--workers", "1", "--associations", "known",
+                           "--out", str(tmp_path / "c")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "consistency of small.toml: 2/2 runs (100%)" in proc.stderr
+    assert "\n\n" not in proc.stdout

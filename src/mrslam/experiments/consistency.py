@@ -8,7 +8,8 @@ compare with the two-sided 95% band of a chi-square with ``3 N`` dof divided by 
 from __future__ import annotations
 
 import os
-from concurrent.futures import Executor, ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,8 +76,12 @@ class ConsistencyResult:
 
 def run_consistency(scenario_path: str | Path, associations: list[str], seeds: int,
                     robot_id: int | None = None, workers: int | None = None,
-                    executor: Executor | None = None, first_seed: int = 0) -> ConsistencyResult:
-    """Run ``seeds`` Monte Carlo runs per association mode and average their pose NEES."""
+                    executor: Executor | None = None, first_seed: int = 0,
+                    progress: Callable[[int], None] | None = None) -> ConsistencyResult:
+    """Run ``seeds`` Monte Carlo runs per association mode and average their pose NEES.
+
+    ``progress(1)`` is called as each run finishes (in completion order).
+    """
     if seeds < 2:
         raise InputError("seeds: need at least 2 runs")
     path = str(scenario_path)
@@ -85,6 +90,9 @@ def run_consistency(scenario_path: str | Path, associations: list[str], seeds: i
     try:
         futures = {(a, s): ex.submit(_one_run, path, a, first_seed + s, robot_id)
                    for a in associations for s in range(seeds)}
+        if progress is not None:
+            for _ in as_completed(futures.values()):
+                progress(1)
         results = {k: f.result() for k, f in futures.items()}
     finally:
         if own:

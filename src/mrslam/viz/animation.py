@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,7 +47,8 @@ class MissionAnimation:
             "n_rv": len(result.rendezvous),
         })
 
-    def close(self, result: Any) -> None:
+    def close(self, result: Any, on_frame: Callable[[], None] | None = None) -> None:
+        """Draw every recorded frame and write the GIF; ``on_frame()`` after each frame."""
         import matplotlib.pyplot as plt
         from matplotlib.animation import FuncAnimation, PillowWriter
 
@@ -92,6 +94,7 @@ class MissionAnimation:
         anim = FuncAnimation(fig, draw, frames=len(self.frames), blit=False)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(f".{self.path.name}.tmp.gif")
-        anim.save(str(tmp), writer=PillowWriter(fps=self.fps))
+        anim.save(str(tmp), writer=PillowWriter(fps=self.fps),
+                  progress_callback=None if on_frame is None else lambda i, n: on_frame())
         tmp.replace(self.path)
         plt.close(fig)
