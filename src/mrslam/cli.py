@@ -232,8 +232,15 @@ def _mission_figures(out: Path, result: Any) -> None:
     true_xy = result.sim.landmarks_in_frame(result.leader_id)
     robots = sorted(result.runners)
     true_paths = {r: result.true_path_in_leader_frame(r) for r in robots}
+    from mrslam.geometry import compose
+
+    merged: dict[int, Any] = {}  # each follower's transform as of the latest rendezvous
     for rv in result.rendezvous:
+        if rv.success:
+            merged[rv.follower_id] = rv.T
         paths = {result.leader_id: result.runners[result.leader_id].est_pose[:rv.step + 1]}
+        for f, T in merged.items():
+            paths[f] = compose(T, result.runners[f].est_pose[:rv.step + 1])
         fig = global_map_figure(
             rv.global_map, true_xy, paths,
             {r: p[:rv.step + 1] for r, p in true_paths.items()},

@@ -476,7 +476,7 @@ def noise_figure(runs: Runs) -> Any:
     """Fig. 2: translation and rotation error against range noise (log axes, IQR bands)."""
     import matplotlib.pyplot as plt
 
-    from mrslam.viz.style import style
+    from mrslam.viz.style import legend_below, style
 
     noises = runs.values("noise", "noise_m")
     x = np.asarray(noises, dtype=float)
@@ -491,7 +491,7 @@ def noise_figure(runs: Runs) -> Any:
             ax.set_yscale("log")
             ax.set_xlabel("range noise σ [m] (bearing noise fixed)")
             ax.set_ylabel(ylabel)
-        axes[0].legend(loc="upper left")
+        legend_below(fig, axes[0], ncol=4)  # below the panels: never over the data
         n = len(runs.select("noise", noise_m=noises[0])) if noises else 0
         fig.suptitle(f"Fig. 2: transform error against observation noise ({n} runs per value, "
                      "median and IQR)", fontsize=10)
@@ -505,7 +505,7 @@ def overlap_figure(runs: Runs, crossing: Mapping[str, Any] | None,
     values and the estimated crossing."""
     import matplotlib.pyplot as plt
 
-    from mrslam.viz.style import style
+    from mrslam.viz.style import legend_below, style
 
     ks = runs.values("overlap", "overlap")
     x = np.asarray(ks, dtype=float)
@@ -529,7 +529,7 @@ def overlap_figure(runs: Runs, crossing: Mapping[str, Any] | None,
             ax.set_ylabel(ylabel)
         for ax in axes[1]:
             ax.set_xlabel("shared landmarks K")
-        axes[0, 0].legend(loc="upper right", fontsize=7)
+        legend_below(fig, axes[0, 0], ncol=3)  # below the panels: never over the data
         fig.suptitle("Errors against overlap (dashed: the paper's thr = 10; grey: 90 % "
                      "bootstrap interval of the crossing)", fontsize=10)
         fig.tight_layout()

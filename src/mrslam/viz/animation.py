@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.viz.style import COLORS, robot_color, style
+from mrslam.viz.style import COLORS, legend_outside, robot_color, style
 
 
 @dataclass
@@ -58,7 +58,8 @@ class MissionAnimation:
         allp = np.concatenate([p[:, :2] for p in true_paths.values()] + [true_xy])
         lo, hi = allp.min(axis=0) - 10, allp.max(axis=0) + 10
         with style():
-            fig, ax = plt.subplots(figsize=(7.0, 4.5))
+            fig, ax = plt.subplots(figsize=(8.5, 4.2))
+            fig.subplots_adjust(left=0.08, right=0.70, bottom=0.12, top=0.9)
         trails: dict[int, list[NDArray[np.float64]]] = {r: [] for r in robots}
 
         def draw(i: int) -> list[Any]:
@@ -84,8 +85,20 @@ class MissionAnimation:
                            else "#D55E00") for k in kinds]
                 ax.scatter(means[:, 0], means[:, 1], s=12, facecolors="none", edgecolors=colors,
                            lw=0.7)
-            ax.set_title(f"t = {f['t']:.0f} s, rendezvous so far: {f['n_rv']}  "
-                         "(x true, o estimate in the leader's frame)")
+            ax.set_title(f"t = {f['t']:.0f} s, rendezvous so far: {f['n_rv']}")
+            ax.set_xlabel(f"x [m] (robot {result.leader_id}'s frame)")
+            ax.set_ylabel("y [m]")
+            for j, r in enumerate(robots):
+                ax.plot([], [], color=robot_color(j), lw=1.0, marker="o", ms=4,
+                        label=f"robot {r}{' (leader)' if r == result.leader_id else ''}")
+            ax.plot([], [], color="0.4", lw=0.5, alpha=0.6, marker="x", ms=4, ls="-",
+                    label="true path, true pose")
+            ax.plot([], [], color="0.4", lw=1.0, marker="o", ms=4,
+                    label="estimate (after its first rendezvous)")
+            ax.scatter([], [], s=8, marker="+", color="0.7", label="true landmarks")
+            ax.scatter([], [], s=12, facecolors="none", edgecolors=COLORS["fused"], lw=0.7,
+                       label="global map (black: fused)")
+            legend_outside(ax)
             return []
 
         if not self.frames:

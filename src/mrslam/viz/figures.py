@@ -9,7 +9,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.maps import LandmarkMap
-from mrslam.viz.style import COLORS, covariance_ellipses, robot_color, style
+from mrslam.viz.style import (
+    COLORS,
+    covariance_ellipses,
+    ellipse_label,
+    heading_marker,
+    legend_outside,
+    robot_color,
+    span_of,
+    style,
+    visible_ellipse_scale,
+)
 
 
 def robot_map_figure(robot_id: int, true_xy: NDArray[np.float64], est_map: LandmarkMap,
@@ -28,14 +38,19 @@ def robot_map_figure(robot_id: int, true_xy: NDArray[np.float64], est_map: Landm
             ax.scatter(est_map.means[:, 0], est_map.means[:, 1], marker="o", s=10,
                        facecolors="none", edgecolors=COLORS["estimate"], lw=0.8,
                        label="estimated landmarks")
-            covariance_ellipses(ax, est_map.means, est_map.covs, 2.0,
-                                edgecolor=COLORS["estimate"], lw=0.6)
-        ax.plot(*true_path[0, :2], marker="^", color="k", ms=6, ls="none", label="start")
+            k = visible_ellipse_scale(est_map.covs, span_of(true_xy, true_path, est_path))
+            covariance_ellipses(ax, est_map.means, est_map.covs, 2.0, scale=k,
+                                edgecolor=COLORS["estimate"], facecolor=COLORS["estimate"],
+                                fill=True, alpha=0.35, lw=0.8)
+            ax.plot([], [], color=COLORS["estimate"], lw=0.8, label=ellipse_label(2.0, k))
+        if len(true_path):
+            ax.plot(*true_path[0, :2], marker=heading_marker(true_path[0, 2]), color="k", ms=7,
+                    ls="none", label="start (heading)")
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x [m] (robot frame)")
         ax.set_ylabel("y [m]")
-        ax.set_title(title or f"Robot {robot_id}: FastSLAM 2.0 map (2σ ellipses)")
-        ax.legend(loc="best")
+        ax.set_title(title or f"Robot {robot_id}: FastSLAM 2.0 map")
+        legend_outside(ax)
         fig.tight_layout()
     return fig
 
@@ -54,7 +69,7 @@ def nees_figure(times_s: NDArray[np.float64], curves: dict[str, NDArray[np.float
         ax.set_xlabel("time [s]")
         ax.set_ylabel("mean pose NEES")
         ax.set_title(title)
-        ax.legend(loc="upper left")
+        legend_outside(ax)
         fig.tight_layout()
     return fig
 
@@ -84,12 +99,19 @@ def global_map_figure(gm: Any, true_xy: NDArray[np.float64],
                    label="true landmarks", zorder=1)
         if true_paths:
             for rid, p in true_paths.items():
-                ax.plot(p[:, 0], p[:, 1], color=robot_color(robot_ids.index(rid)), lw=0.5,
-                        alpha=0.35, zorder=1)
+                ax.plot(p[:, 0], p[:, 1], color=robot_color(robot_ids.index(rid)), lw=0.6,
+                        alpha=0.45, zorder=1)
+            ax.plot([], [], color="0.45", lw=0.6, alpha=0.6, label="true paths (thin, faint)")
         for rid, p in paths.items():
-            ax.plot(p[:, 0], p[:, 1], color=robot_color(robot_ids.index(rid)), lw=0.9,
+            if not len(p):
+                continue
+            ax.plot(p[:, 0], p[:, 1], color=robot_color(robot_ids.index(rid)), lw=1.0,
                     label=f"robot {rid} path (estimate)", zorder=2)
-            ax.plot(*p[0, :2], marker=">", ms=5, color=robot_color(robot_ids.index(rid)))
+            ax.plot(*p[0, :2], marker=heading_marker(p[0, 2]), ms=7, ls="none",
+                    color=robot_color(robot_ids.index(rid)), zorder=4)
+        if paths:
+            ax.plot([], [], marker=heading_marker(0.0), ms=7, ls="none", color="0.3",
+                    label="start (heading)")
         kinds = gm.kinds()
         means, covs = gm.map.means, gm.map.covs
         groups: list[tuple[str, NDArray[np.bool_], str, str]] = []
@@ -103,24 +125,31 @@ def global_map_figure(gm: Any, true_xy: NDArray[np.float64],
                            robot_color(robot_ids.index(rid))))
         groups.append(("fused", np.array([k == "fused" for k in kinds], bool), "h",
                        COLORS["fused"]))
+        k = visible_ellipse_scale(covs, span_of(true_xy, means, *paths.values()))
         for label, sel, marker, color in groups:
             if not sel.any():
                 continue
             ax.scatter(means[sel, 0], means[sel, 1], marker=marker, s=28 if marker != "h" else 45,
                        facecolors="none", edgecolors=color, lw=0.9, label=label, zorder=3)
-            covariance_ellipses(ax, means[sel], covs[sel], 2.0, edgecolor=color, lw=0.5,
-                                alpha=0.8, zorder=3)
+            covariance_ellipses(ax, means[sel], covs[sel], 2.0, scale=k, edgecolor=color,
+                                facecolor=color, fill=True, alpha=0.3, lw=0.8, zorder=3)
+        if len(means):
+            ax.plot([], [], color="0.3", lw=0.8, label=ellipse_label(2.0, k))
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel(f"x [m] (robot {leader}'s frame)")
         ax.set_ylabel("y [m]")
         ax.set_title(title)
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        legend_outside(ax)
         fig.tight_layout()
     return fig
 
 
-def plan_figure(report: Any, title: str | None = None) -> Any:
-    """The merged map with its inflated discs, every planner's driven path, start and goal."""
+def plan_figure(report: Any, title: str | None = None, zoom_m: float = 30.0) -> Any:
+    """The merged map with its inflated discs, every planner's driven path, start and goal.
+
+    Below it, a ``zoom_m``-wide window at true scale around the point where a driven path comes
+    closest to an inflated disc, where the discs (a metre or two across) can be seen in print.
+    """
     from matplotlib.patches import Circle
 
     from mrslam.planning import landmark_discs
@@ -128,38 +157,79 @@ def plan_figure(report: Any, title: str | None = None) -> Any:
 
     gm = report.folder.global_map
     discs = landmark_discs(gm.map, report.robot_radius_m, report.k_sigma)
-    with style():
-        fig, ax = plt.subplots(figsize=(7.0, 5.2))
+    driven = {name: o.path.driven for name, o in report.outcomes.items() if o.path is not None}
+
+    def draw(ax: Any, labels: bool) -> None:
+        def lab(text: str) -> str | None:
+            return text if labels else None
+
         tx = report.folder.true_xy
         for c, w in zip(tx, report.folder.true_widths, strict=True):
-            ax.add_patch(Circle(tuple(c), w / 2, color="0.8", lw=0))
+            ax.add_patch(Circle(tuple(c), w / 2, color="0.75", lw=0, zorder=2.5))
         for c, r in zip(discs.centres, discs.radii, strict=True):
-            ax.add_patch(Circle(tuple(c), r, fill=False, ec="#56B4E9", lw=0.6))
-        ax.scatter(gm.map.means[:, 0], gm.map.means[:, 1], s=6, color="#0072B2",
-                   label="merged map")
-        ax.plot([], [], color="#56B4E9", lw=0.6,
-                label=f"inflated discs (width/2 + robot + {report.k_sigma:g}σ)")
-        ax.plot([], [], marker="o", ls="none", color="0.8", label="true landmarks (body)")
+            ax.add_patch(Circle(tuple(c), r, fc="#56B4E9", ec="#0072B2", alpha=0.45, lw=0.6,
+                                zorder=2))
+        ax.scatter(gm.map.means[:, 0], gm.map.means[:, 1], s=1.5, color="#003F66", zorder=3,
+                   label=lab("merged map"))
+        if labels:
+            ax.plot([], [], marker="o", ms=7, ls="none", mfc="#56B4E9", mec="#0072B2",
+                    alpha=0.6, label=f"inflated discs (width/2 + robot + {report.k_sigma:g}σ)")
+            ax.plot([], [], marker="o", ls="none", color="0.75", label="true landmarks (body)")
         for i, (name, o) in enumerate(report.outcomes.items()):
             if o.path is None:
                 err = str(o.error)
-                ax.plot([], [], color=robot_color(i + 1),
-                        label=f"{name}: no path ({err[:55]}{'...' if len(err) > 55 else ''})")
+                if labels:
+                    ax.plot([], [], color=robot_color(i + 1),
+                            label=f"{name}: no path ({err[:55]}{'...' if len(err) > 55 else ''})")
                 continue
             d = o.path.driven
-            ax.plot(d[:, 0], d[:, 1], color=robot_color(i + 1), lw=1.2,
-                    label=(f"{name}: {o.path.length_m:.1f} m, clearance "
-                           f"{o.true_clearance_m:.2f} m, {o.true_collisions} "
-                           f"collision{'' if o.true_collisions == 1 else 's'}"))
-        ax.plot(*report.start[:2], marker="^", ms=8, color="k", ls="none", label="start")
-        ax.plot(*report.goal, marker="*", ms=11, color="k", ls="none", label="goal")
+            ax.plot(d[:, 0], d[:, 1], color=robot_color(i + 1), lw=1.2, zorder=4,
+                    label=lab(f"{name}: {o.path.length_m:.1f} m, clearance "
+                              f"{o.true_clearance_m:.2f} m, {o.true_collisions} "
+                              f"collision{'' if o.true_collisions == 1 else 's'}"))
+        ax.plot(*report.start[:2], marker=heading_marker(report.start[2]), ms=9, color="k",
+                ls="none", label=lab("start (heading)"), zorder=5)
+        ax.plot(*report.goal, marker="*", ms=11, color="k", ls="none", label=lab("goal"),
+                zorder=5)
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel(f"x [m] (robot {gm.leader_id}'s frame)")
         ax.set_ylabel("y [m]")
+
+    centre = _closest_approach(driven, discs.centres, discs.radii)
+    with style():
+        if centre is None:
+            fig, ax = plt.subplots(figsize=(7.0, 5.2))
+            zoom = None
+        else:
+            fig, (ax, zoom) = plt.subplots(2, 1, figsize=(7.0, 4.4))
+        draw(ax, labels=True)
         ax.set_title(title or f"Paths for robot {report.robot_id} on the merged map")
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        legend_outside(ax)
+        if zoom is not None and centre is not None:
+            draw(zoom, labels=False)
+            ax.autoscale_view()
+            (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+            ratio = min(max((y1 - y0) / (x1 - x0), 0.2), 1.0)  # the main panel's shape
+            zoom.set_xlim(centre[0] - zoom_m / 2, centre[0] + zoom_m / 2)
+            zoom.set_ylim(centre[1] - ratio * zoom_m / 2, centre[1] + ratio * zoom_m / 2)
+            zoom.set_title(f"closest approach to a disc, {zoom_m:g} m wide (true scale)")
+            ax.indicate_inset_zoom(zoom, edgecolor="k", alpha=0.8)
         fig.tight_layout()
     return fig
+
+
+def _closest_approach(paths: dict[str, NDArray[np.float64]], centres: NDArray[np.float64],
+                      radii: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """The driven point nearest to any disc's rim (None without paths or discs)."""
+    best, where = np.inf, None
+    for d in paths.values():
+        if not len(d) or not len(centres):
+            continue
+        gap = np.linalg.norm(d[:, None, :2] - centres[None], axis=2) - radii[None]
+        i, _ = np.unravel_index(np.argmin(gap), gap.shape)
+        if gap.min() < best:
+            best, where = float(gap.min()), d[i, :2]
+    return None if where is None else np.asarray(where, dtype=float)
 
 
 def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, ...]) -> Any:
