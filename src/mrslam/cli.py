@@ -137,6 +137,12 @@ def run(
     animate: Annotated[Path | None, typer.Option(help="Write an animation (GIF).")] = None,
     rerun: Annotated[Path | None, typer.Option(
         help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
+    rerun_spawn: Annotated[bool, typer.Option(
+        "--rerun-spawn", help="Watch live: start a Rerun viewer (127.0.0.1:9876).")] = False,
+    rerun_connect: Annotated[str | None, typer.Option(
+        "--rerun-connect", metavar="ADDR",
+        help="Watch live in a running Rerun viewer at HOST:PORT (e.g. 127.0.0.1:9876).")
+    ] = None,
 ) -> None:
     """Run a leader/follower mission: rendezvous, alignment, merging, the global map."""
     from mrslam.io.folders import write_mission
@@ -155,10 +161,10 @@ def run(
             from mrslam.viz.animation import MissionAnimation
 
             recorders.append(MissionAnimation(animate))
-        if rerun is not None:
+        if rerun is not None or rerun_spawn or rerun_connect is not None:
             from mrslam.viz.rerun_log import RerunRecorder
 
-            recorders.append(RerunRecorder(rerun))
+            recorders.append(RerunRecorder(rerun, spawn=rerun_spawn, connect=rerun_connect))
         total = max(log.n_steps for log in sim.robots.values())
         with _progress_bar() as bar:
             task = bar.add_task(f"mission {scn.config.name}", total=total)
@@ -171,10 +177,9 @@ def run(
         _status(f"writing {out}/ (maps, trajectories, figures)")
         write_mission(out, result, _command())
         _mission_figures(out, result)
-        extra = []
+        extra: list[str] = []
         for r in recorders:
-            extra.append(str(r.path))
-            _write_recording(r, result)
+            extra += _write_recording(r, result)
     except MrSlamError as exc:
         _fail(exc)
     for rv in result.rendezvous:
@@ -207,17 +212,19 @@ def run(
 EXIT_RENDEZVOUS_FAILED = 3
 
 
-def _write_recording(recorder: Any, result: Any) -> None:
-    """Write a GIF (with a frame progress bar) or a Rerun recording, saying so first."""
+def _write_recording(recorder: Any, result: Any) -> list[str]:
+    """Write a GIF (with a frame progress bar) or finish a Rerun stream, saying so first;
+    returns where the output went."""
     from mrslam.viz.animation import MissionAnimation
 
     if isinstance(recorder, MissionAnimation):
         with _progress_bar("frames") as bar:
             task = bar.add_task(f"writing {recorder.path}", total=len(recorder.frames))
             recorder.close(result, on_frame=lambda: bar.advance(task, 1))
-    else:
-        _status(f"writing {recorder.path}")
-        recorder.close(result)
+        return [str(recorder.path)]
+    _status(f"sending the Rerun stream to {', '.join(recorder.targets)}")
+    recorder.close(result)
+    return list(recorder.targets)
 
 
 _METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
