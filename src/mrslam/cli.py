@@ -10,7 +10,9 @@ import typer
 
 from mrslam.cli_common import command_line as _command
 from mrslam.cli_common import fail as _fail
+from mrslam.cli_common import hide_flag_types, plural
 from mrslam.cli_common import progress_bar as _progress_bar
+from mrslam.cli_common import status as _status
 from mrslam.errors import MrSlamError
 
 app = typer.Typer(
@@ -20,16 +22,41 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     add_completion=False,
 )
-experiment_app = typer.Typer(help="Experiments: consistency, accuracy.", no_args_is_help=True)
+hide_flag_types()
+experiment_app = typer.Typer(help="Experiments over many runs, judged against the truth.",
+                             no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
+config_app = typer.Typer(help="Scenario configuration: its JSON Schema.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+
+
+@config_app.command("schema")
+def config_schema() -> None:
+    """Print the JSON Schema of a scenario file (every field, type, default and bounds)."""
+    import json
+
+    from mrslam.config_reference import scenario_schema
+
+    typer.echo(json.dumps(scenario_schema(), indent=2))
 
 
 
 
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from mrslam import __version__
+
+        typer.echo(f"mrslam {__version__}")
+        raise typer.Exit()
 
 
 @app.callback()
-def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log details.")] = False
+def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log details.")] = False,
+          version: Annotated[bool, typer.Option(
+              "--version", callback=_print_version, is_eager=True,
+              help="Print the version and exit.")] = False,
           ) -> None:
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
@@ -122,6 +149,12 @@ def run(
     animate: Annotated[Path | None, typer.Option(help="Write an animation (GIF).")] = None,
     rerun: Annotated[Path | None, typer.Option(
         help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
+    rerun_spawn: Annotated[bool, typer.Option(
+        "--rerun-spawn", help="Watch live: start a Rerun viewer (127.0.0.1:9876).")] = False,
+    rerun_connect: Annotated[str | None, typer.Option(
+        "--rerun-connect", metavar="ADDR",
+        help="Watch live in a running Rerun viewer at HOST:PORT (e.g. 127.0.0.1:9876).")
+    ] = None,
 ) -> None:
     """Run a leader/follower mission: rendezvous, alignment, merging, the global map."""
     from mrslam.io.folders import check_writable, write_mission
@@ -141,10 +174,10 @@ def run(
             from mrslam.viz.animation import MissionAnimation
 
             recorders.append(MissionAnimation(animate))
-        if rerun is not None:
+        if rerun is not None or rerun_spawn or rerun_connect is not None:
             from mrslam.viz.rerun_log import RerunRecorder
 
-            recorders.append(RerunRecorder(rerun))
+            recorders.append(RerunRecorder(rerun, spawn=rerun_spawn, connect=rerun_connect))
         total = max(log.n_steps for log in sim.robots.values())
         with _progress_bar() as bar:
             task = bar.add_task(f"mission {scn.config.name}", total=total)
@@ -154,15 +187,18 @@ def run(
 
             result = run_mission(scn, sim, lambda n: bar.advance(task, n),
                                  on_step=observe if recorders else None)
+        _status(f"writing {out}/ (maps, trajectories, figures)")
         write_mission(out, result, _command())
         _mission_figures(out, result)
+        extra: list[str] = []
         for r in recorders:
-            r.close(result)
+            extra += _write_recording(r, result)
     except MrSlamError as exc:
         _fail(exc)
     for rv in result.rendezvous:
         typer.echo(f"rendezvous {rv.index + 1} at {rv.time_s:.1f} s, robot {rv.follower_id} -> "
-                   f"{result.leader_id}: no_overlap = {rv.overlap} (true {rv.overlap_true}); "
+                   f"{result.leader_id}: overlap = {plural(rv.overlap, 'shared landmark')} "
+                   f"(true {rv.overlap_true}); "
                    f"map alignment using {_METHOD_TEXT.get(rv.method, rv.method)}")
         if rv.success:
             for row in rv.T_matrix:
@@ -179,7 +215,33 @@ def run(
                f"{gm.get('landmark_rmse_aligned_m', nan):.3f} m after an SE(2) fit; mean NEES "
                f"{gm.get('landmark_nees_mean', nan):.3g} / "
                f"{gm.get('landmark_nees_aligned_mean', nan):.3g} aligned")
-    typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)")
+    typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)"
+               + "".join(f"; {p}" for p in extra))
+    failed = [rv for rv in result.rendezvous if not rv.success]
+    if failed:
+        typer.echo(f"error: {plural(len(failed), 'rendezvous', 'rendezvous')} gave no transform "
+                   f"(rendezvous {', '.join(str(rv.index + 1) for rv in failed)}); the global "
+                   "map lacks those followers' maps", err=True)
+        raise typer.Exit(EXIT_RENDEZVOUS_FAILED)
+
+
+#: ``mrslam run`` exit code when the mission ran but a rendezvous gave no transform
+EXIT_RENDEZVOUS_FAILED = 3
+
+
+def _write_recording(recorder: Any, result: Any) -> list[str]:
+    """Write a GIF (with a frame progress bar) or finish a Rerun stream, saying so first;
+    returns where the output went."""
+    from mrslam.viz.animation import MissionAnimation
+
+    if isinstance(recorder, MissionAnimation):
+        with _progress_bar("frames") as bar:
+            task = bar.add_task(f"writing {recorder.path}", total=len(recorder.frames))
+            recorder.close(result, on_frame=lambda: bar.advance(task, 1))
+        return [str(recorder.path)]
+    _status(f"sending the Rerun stream to {', '.join(recorder.targets)}")
+    recorder.close(result)
+    return list(recorder.targets)
 
 
 _METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
@@ -194,8 +256,15 @@ def _mission_figures(out: Path, result: Any) -> None:
     true_xy = result.sim.landmarks_in_frame(result.leader_id)
     robots = sorted(result.runners)
     true_paths = {r: result.true_path_in_leader_frame(r) for r in robots}
+    from mrslam.geometry import compose
+
+    merged: dict[int, Any] = {}  # each follower's transform as of the latest rendezvous
     for rv in result.rendezvous:
+        if rv.success:
+            merged[rv.follower_id] = rv.T
         paths = {result.leader_id: result.runners[result.leader_id].est_pose[:rv.step + 1]}
+        for f, T in merged.items():
+            paths[f] = compose(T, result.runners[f].est_pose[:rv.step + 1])
         fig = global_map_figure(
             rv.global_map, true_xy, paths,
             {r: p[:rv.step + 1] for r, p in true_paths.items()},
@@ -257,7 +326,7 @@ def plan(
             typer.echo(f"  {name}: no path: {o.error}")
         else:
             typer.echo(f"  {name}: length {o.path.length_m:.1f} m, clearance to true landmarks "
-                       f"{o.true_clearance_m:.2f} m, {o.true_collisions} collisions, "
+                       f"{o.true_clearance_m:.2f} m, {plural(o.true_collisions, 'collision')}, "
                        f"{'reached' if o.path.reached else 'NOT reached'}")
     typer.echo(f"results in {out}/ (plan.json, plan.png)")
     if report.no_path:
@@ -274,7 +343,8 @@ def planning_experiment(
         help="tangent: disc inflation in standard deviations, in [0, 10].")] = 3.0,
     collision_probability: Annotated[float, typer.Option(
         help="safe: bound on the collision probability per landmark, in (0, 0.5).")] = 0.01,
-    out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/planning"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (planning.json, .png).")
+                   ] = Path("results/planning"),
     workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
 ) -> None:
     """Every planner over random start/goal pairs, judged in the true world."""
@@ -306,7 +376,8 @@ def planning_experiment(
 def consistency(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
     seeds: Annotated[int, typer.Option(help="Monte Carlo runs per association mode.")] = 20,
-    out: Annotated[Path, typer.Option("--out", "-o")] = Path("results/consistency"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (nees.png, .csv, .json).")
+                   ] = Path("results/consistency"),
     workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
     robot: Annotated[int | None, typer.Option(help="Robot id (default: the first).")] = None,
     associations: Annotated[str, typer.Option(
@@ -327,7 +398,10 @@ def consistency(
         _fail(MrSlamError("--seeds: need at least 2 runs for a NEES band"))
     try:
         load_config(scenario)
-        res = run_consistency(scenario, modes, seeds, robot_id=robot, workers=workers)
+        with _progress_bar("runs") as bar:
+            task = bar.add_task(f"consistency of {scenario.name}", total=len(modes) * seeds)
+            res = run_consistency(scenario, modes, seeds, robot_id=robot, workers=workers,
+                                  progress=lambda n: bar.advance(task, n))
     except MrSlamError as exc:
         _fail(exc)
     write_json(out / "consistency.json", res.summary())

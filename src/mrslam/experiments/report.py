@@ -523,7 +523,7 @@ def noise_figure(runs: Runs, sensor: str = "both") -> Any:
     (log axes, IQR bands)."""
     import matplotlib.pyplot as plt
 
-    from mrslam.viz.style import style
+    from mrslam.viz.style import legend_below, style
 
     heading, what_noise = NOISE_READINGS[sensor]
     noises = runs.values("noise", "noise_m", noise_sensor=sensor)
@@ -539,7 +539,7 @@ def noise_figure(runs: Runs, sensor: str = "both") -> Any:
             ax.set_yscale("log")
             ax.set_xlabel(f"range noise σ [m], {what_noise}")
             ax.set_ylabel(ylabel)
-        axes[0].legend(loc="upper left")
+        legend_below(fig, axes[0], ncol=4)  # below the panels: never over the data
         n = len(runs.select("noise", noise_m=noises[0], noise_sensor=sensor)) if noises else 0
         fig.suptitle(f"{heading}: transform error against {what_noise} ({n} runs per value, "
                      "median and IQR)", fontsize=10)
@@ -553,7 +553,7 @@ def overlap_figure(runs: Runs, cliff: Mapping[str, Any] | None,
     values and the K from which data association is significantly better at every K."""
     import matplotlib.pyplot as plt
 
-    from mrslam.viz.style import style
+    from mrslam.viz.style import legend_below, style
 
     ks = runs.values("overlap", "overlap")
     x = np.asarray(ks, dtype=float)
@@ -577,7 +577,7 @@ def overlap_figure(runs: Runs, cliff: Mapping[str, Any] | None,
             ax.set_ylabel(ylabel)
         for ax in axes[1]:
             ax.set_xlabel("shared landmarks K")
-        axes[0, 0].legend(loc="upper right", fontsize=7)
+        legend_below(fig, axes[0, 0], ncol=3)  # below the panels: never over the data
         fig.suptitle("Errors against overlap (dashed: the paper's thr = 10; dotted: data "
                      "association significantly better from here on)", fontsize=10)
         fig.tight_layout()
