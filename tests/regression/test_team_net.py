@@ -157,7 +157,7 @@ def test_a_tampered_or_malformed_state_file_is_refused(four, tmp_path):
     path = state / "leader_state.json"
     good = path.read_text()
     doc = json.loads(good)
-    x = doc["state"]["entries"]["2"]["map"]["means_m"][0][0]
+    x = doc["state"]["entries"][next(iter(doc["state"]["entries"]))]["map"]["means_m"][0][0]
     bumped = x + 800.0 if x >= 0 else x - 800.0  # like 145.4 -> 945.4
     path.write_text(good.replace(json.dumps(x), json.dumps(bumped), 1))
     assert path.read_text() != good
