@@ -180,7 +180,7 @@ def test_a_tampered_or_malformed_state_file_is_refused(four, tmp_path):
     with pytest.raises(NetworkError, match="refusing to resume"):
         LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
     path.write_text(good)
-    assert LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim).done == {(2, 0)}
+    assert LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim).done == first.done
 
 
 def test_a_silent_follower_does_not_stop_the_leader(four):
