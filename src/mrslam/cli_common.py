@@ -59,9 +59,10 @@ class PlainProgress:
             if not task["done"] and exc[0] is None:
                 self._line(task)
 
-    def add_task(self, description: str, total: float | None = None) -> int:
+    def add_task(self, description: str, total: float | None = None, **fields: Any) -> int:
         self._tasks.append({"description": description, "total": total, "completed": 0.0,
-                            "t0": time.monotonic(), "last": time.monotonic(), "done": False})
+                            "t0": time.monotonic(), "last": time.monotonic(), "done": False,
+                            "fields": dict(fields)})
         return len(self._tasks) - 1
 
     def advance(self, task_id: int, advance: float = 1) -> None:
@@ -75,6 +76,20 @@ class PlainProgress:
         elif now - task["last"] >= self.every_s:
             self._line(task)
 
+    def update(self, task_id: int, total: float | None = None, completed: float | None = None,
+               advance: float | None = None, **fields: Any) -> None:
+        """rich's ``Progress.update``: set the total or the count, or advance; ``fields`` (such
+        as ``failed``) are shown on the line."""
+        task = self._tasks[task_id]
+        if total is not None:
+            task["total"] = total
+        task["fields"].update(fields)
+        if completed is not None:
+            task["completed"] = completed
+            if advance is None:
+                return
+        self.advance(task_id, 0 if advance is None else advance)
+
     def _line(self, task: dict[str, Any]) -> None:
         task["last"] = time.monotonic()
         done, total = task["completed"], task["total"]
@@ -84,7 +99,8 @@ class PlainProgress:
             text += f"/{total:.0f} {self.unit} ({100 * done / total:.0f}%)"
         else:
             text += f" {self.unit}"
-        line = f"{text}, {elapsed:.0f} s"
+        extra = "".join(f", {v} {k}" for k, v in task["fields"].items())
+        line = f"{text}{extra}, {elapsed:.0f} s"
         if self.stream is None:
             typer.echo(line, err=True)
         else:

@@ -5,12 +5,14 @@ Registered by the main app as ``app.command()(reproduce)``.
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from mrslam.cli_common import PlainProgress
 from mrslam.cli_common import command_line as _command
 from mrslam.cli_common import fail as _fail
 from mrslam.errors import MrSlamError
@@ -65,9 +67,12 @@ def reproduce(
             _report_only(out, readme)
             return
         t0 = time.perf_counter()
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                      TextColumn("runs"), TextColumn("[red]{task.fields[failed]} failed"),
-                      TimeElapsedColumn(), TimeRemainingColumn(), transient=True) as bar:
+        progress: Any = (
+            Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                     TextColumn("runs"), TextColumn("[red]{task.fields[failed]} failed"),
+                     TimeElapsedColumn(), TimeRemainingColumn(), transient=True)
+            if sys.stdout.isatty() else PlainProgress("runs"))  # plain lines in logs and pipes
+        with progress as bar:
             task = bar.add_task("reproduce", total=None, failed=0)
 
             def on_start(total: int, done: int) -> None:

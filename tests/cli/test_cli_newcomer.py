@@ -142,6 +142,24 @@ def test_plain_progress_lines_without_a_terminal():
                                              if ln.startswith("long: 999/1000")]
 
 
+def test_plain_progress_takes_richs_update_with_fields():
+    """``mrslam reproduce`` sets the total once the sweep is planned and counts failures."""
+    import io
+
+    from mrslam.cli_common import PlainProgress
+
+    buf = io.StringIO()
+    with PlainProgress("runs", every_s=0.0, stream=buf) as bar:
+        task = bar.add_task("reproduce", total=None, failed=0)
+        bar.update(task, total=4, completed=2)  # two runs reused: no line yet
+        bar.update(task, advance=1, failed=0)
+        bar.update(task, advance=1, failed=1)
+    lines = buf.getvalue().splitlines()
+    assert lines[0].startswith("reproduce: 3/4 runs (75%), 0 failed")
+    assert lines[-1].startswith("reproduce: 4/4 runs (100%), 1 failed")
+    assert len(lines) == 2
+
+
 def test_a_pipe_gets_plain_progress_on_stderr_and_clean_stdout(tmp_path, data_dir):
     import subprocess
     import sys
