@@ -40,3 +40,43 @@ def rng() -> np.random.Generator:
 @pytest.fixture
 def configs_dir() -> Path:
     return REPO / "configs"
+
+
+_SMALL_ROBOT_2 = """
+[[robots]]
+id = 2
+start_xy_m = [-4.0, 2.0]
+start_heading_deg = 0.0
+route_csv = "bailey/example_smallmap_wp.csv"
+"""
+
+
+def small_scenario_toml(particles: int = 20, two_robots: bool = False) -> str:
+    """Bailey's small map driven once (seed 3): a scenario that runs in about a second."""
+    return f"""
+name = "small"
+seed = 3
+[world]
+landmarks_csv = "bailey/example_smallmap_lm.csv"
+[[robots]]
+id = 1
+route_csv = "bailey/example_smallmap_wp.csv"
+{_SMALL_ROBOT_2 if two_robots else ""}
+[sim]
+loops = 1
+[filter]
+particles = {particles}
+"""
+
+
+@pytest.fixture
+def small_scenario(tmp_path: Path):  # type: ignore[no-untyped-def]
+    """``small_scenario(particles=20, two_robots=False)`` writes the small scenario file into
+    the test's folder and returns its path."""
+
+    def write(particles: int = 20, two_robots: bool = False) -> Path:
+        path = tmp_path / "small.toml"
+        path.write_text(small_scenario_toml(particles, two_robots))
+        return path
+
+    return write

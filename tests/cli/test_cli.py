@@ -13,29 +13,10 @@ from mrslam.cli import app
 
 runner = CliRunner()
 
-SMALL = """
-name = "small"
-seed = 3
-[world]
-landmarks_csv = "bailey/example_smallmap_lm.csv"
-[[robots]]
-id = 1
-route_csv = "bailey/example_smallmap_wp.csv"
-[[robots]]
-id = 2
-start_xy_m = [-4.0, 2.0]
-start_heading_deg = 0.0
-route_csv = "bailey/example_smallmap_wp.csv"
-[sim]
-loops = 1
-[filter]
-particles = 20
-"""
 
 
-def test_simulate_writes_the_result_folder(data_dir, tmp_path):
-    scn = tmp_path / "small.toml"
-    scn.write_text(SMALL)
+def test_simulate_writes_the_result_folder(data_dir, tmp_path, small_scenario):
+    scn = small_scenario(two_robots=True)
     out = tmp_path / "out"
     res = runner.invoke(app, ["simulate", str(scn), "--out", str(out)])
     assert res.exit_code == 0, res.output
@@ -59,9 +40,8 @@ def test_simulate_writes_the_result_folder(data_dir, tmp_path):
     assert mp.robot_id == 2 and len(mp) > 0
 
 
-def test_bad_scenario_is_one_line_and_exit_1(tmp_path):
-    scn = tmp_path / "bad.toml"
-    scn.write_text(SMALL.replace("particles = 20", "particles = -4"))
+def test_bad_scenario_is_one_line_and_exit_1(tmp_path, small_scenario):
+    scn = small_scenario(particles=-4, two_robots=True)
     res = subprocess.run([sys.executable, "-m", "mrslam.cli", "simulate", str(scn), "--out",
                           str(tmp_path / "o")], capture_output=True, text=True)
     assert res.returncode == 1
@@ -207,12 +187,11 @@ def test_rerun_recording_or_a_clear_missing_extra(configs_dir, tmp_path):
         assert rrd.stat().st_size > 10_000
 
 
-def test_simulate_with_the_smoother_reports_both_frames(data_dir, tmp_path):
+def test_simulate_with_the_smoother_reports_both_frames(data_dir, tmp_path, small_scenario):
     import pytest
 
     pytest.importorskip("gtsam")
-    scn = tmp_path / "small.toml"
-    scn.write_text(SMALL)
+    scn = small_scenario(two_robots=True)
     out = tmp_path / "out"
     res = runner.invoke(app, ["simulate", str(scn), "--out", str(out), "--estimator", "smoother"])
     assert res.exit_code == 0, res.output

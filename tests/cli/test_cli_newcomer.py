@@ -17,19 +17,6 @@ from mrslam.cli_common import plural
 
 runner = CliRunner()
 
-SMALL = """
-name = "small"
-seed = 3
-[world]
-landmarks_csv = "bailey/example_smallmap_lm.csv"
-[[robots]]
-id = 1
-route_csv = "bailey/example_smallmap_wp.csv"
-[sim]
-loops = 1
-[filter]
-particles = 10
-"""
 
 
 def _commands(group: TyperGroup, prefix: tuple[str, ...] = ()):
@@ -160,12 +147,12 @@ def test_plain_progress_takes_richs_update_with_fields():
     assert len(lines) == 2
 
 
-def test_a_pipe_gets_plain_progress_on_stderr_and_clean_stdout(tmp_path, data_dir):
+def test_a_pipe_gets_plain_progress_on_stderr_and_clean_stdout(tmp_path, data_dir,
+                                                                small_scenario):
     import subprocess
     import sys
 
-    scn = tmp_path / "small.toml"
-    scn.write_text(SMALL)
+    scn = small_scenario(particles=10)
     proc = subprocess.run([sys.executable, "-m", "mrslam.cli", "simulate", str(scn), "--out",
                            str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
@@ -174,12 +161,11 @@ def test_a_pipe_gets_plain_progress_on_stderr_and_clean_stdout(tmp_path, data_di
     assert re.search(r"^FastSLAM 2\.0 on small: (\d+)/\1 steps \(100%\)", proc.stderr, re.M)
 
 
-def test_consistency_reports_progress(tmp_path, data_dir):
+def test_consistency_reports_progress(tmp_path, data_dir, small_scenario):
     import subprocess
     import sys
 
-    scn = tmp_path / "small.toml"
-    scn.write_text(SMALL)
+    scn = small_scenario(particles=10)
     proc = subprocess.run([sys.executable, "-m", "mrslam.cli", "experiment", "consistency",
                            str(scn), "--seeds", "2", "--workers", "1", "--associations", "known",
                            "--out", str(tmp_path / "c")], capture_output=True, text=True)

@@ -24,19 +24,6 @@ from mrslam.io.trajectory import read_tum, tum_rows, write_trajectory
 _SIBLING = Path(sys.executable).parent / "evo_ape"
 EVO_APE = _SIBLING if _SIBLING.is_file() else Path(shutil.which("evo_ape") or _SIBLING)
 
-SMALL = """
-name = "small"
-seed = 3
-[world]
-landmarks_csv = "bailey/example_smallmap_lm.csv"
-[[robots]]
-id = 1
-route_csv = "bailey/example_smallmap_wp.csv"
-[sim]
-loops = 1
-[filter]
-particles = 20
-"""
 
 
 @given(arrays(float, (12, 3), elements=st.floats(-1e3, 1e3)))
@@ -91,9 +78,8 @@ def evo():
     return EVO_APE
 
 
-def test_evo_ape_reads_a_simulated_run(data_dir, tmp_path, evo):
-    scn = tmp_path / "small.toml"
-    scn.write_text(SMALL)
+def test_evo_ape_reads_a_simulated_run(data_dir, tmp_path, evo, small_scenario):
+    scn = small_scenario(particles=20)
     out = tmp_path / "out"
     res = CliRunner().invoke(app, ["simulate", str(scn), "--out", str(out)])
     assert res.exit_code == 0, res.output
