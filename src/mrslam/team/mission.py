@@ -51,6 +51,7 @@ from mrslam.slam import (
     make_filter,
     weighted_pose_stats,
 )
+from mrslam.team.events import EventLog, mission_log, simulation_events
 from mrslam.team.leader import Leader, alternative, matrix
 
 log = logging.getLogger(__name__)
@@ -358,19 +359,28 @@ def _observation(ev: InterRobotObservation, leader_id: int, cfg: ScenarioConfig
 def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                 progress: Callable[[int], None] | None = None,
                 on_step: Callable[[MissionResult, int], None] | None = None,
-                wire: bool = True) -> MissionResult:
-    """Run a leader/follower mission.
+                wire: bool = True, events: EventLog | None = None) -> MissionResult:
+    """Run a leader/follower mission on a source's event stream.
+
+    The simulator and a recorded log are two sources of one stream
+    (:mod:`mrslam.team.events`); the mission takes it in through :func:`mission_log` either way.
 
     Args:
         scenario: the resolved scenario (``[team]`` gives the leader and the thresholds).
-        sim: a simulation of it, if already computed.
+        sim: a simulation of it, if already computed (default: simulate it).
+        events: a recorded stream instead of the simulator
+            (:func:`mrslam.io.csvlog.read_log`); the scenario gives the settings.
         progress: called with the number of control steps done since the last call.
         on_step: called after every control step (for animations and recordings).
         wire: pass every follower message through the team wire format (encode, authenticate,
             validate, decode) as the in-process transport does; exact, so only a check.
     """
     cfg = scenario.config
-    sim = simulate(scenario) if sim is None else sim
+    if events is not None and sim is not None:
+        raise InputError("run_mission: give a simulation or a recorded event stream, not both")
+    if events is None:
+        events = simulation_events(simulate(scenario) if sim is None else sim)
+    sim = mission_log(scenario, events)
     leader = cfg.team.leader_id
     if leader not in sim.robots:
         raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
