@@ -71,6 +71,10 @@ def simulate(
     association: Annotated[str | None, typer.Option(
         help="Override data association: known or unknown.")] = None,
     estimator: Annotated[str | None, typer.Option(help=_ESTIMATOR_HELP)] = None,
+    log_out: Annotated[Path | None, typer.Option(
+        "--log-out", metavar="DIR",
+        help="Also write the simulated mission as a CSV log (docs/log_format.md), for "
+             "'mrslam run --log'.")] = None,
 ) -> None:
     """Run one scenario: every robot's FastSLAM 2.0 in its own frame; write maps, metrics, PNGs."""
     from mrslam.experiments.simulate import run_simulation
@@ -87,6 +91,11 @@ def simulate(
         from mrslam.sim.scenario import simulate as simulate_truth
 
         sim = simulate_truth(scn)
+        if log_out is not None:
+            from mrslam.io.csvlog import write_log
+            from mrslam.team.events import simulation_events
+
+            write_log(log_out, simulation_events(sim))
         total = sum(log.n_steps for log in sim.robots.values())
         with _progress_bar() as bar:
             name = "smoother" if scn.config.filter.estimator == "smoother" else "FastSLAM 2.0"
@@ -109,7 +118,8 @@ def simulate(
             f"{m['landmark_nees_mean']:.3g} (aligned {m['landmark_nees_aligned_mean']:.3g}), "
             f"{m['landmarks_estimated']} landmarks "
             f"({m['landmarks_seen']} seen), {m['control_steps']} steps in {m['wall_s']:.2f} s")
-    typer.echo(f"results in {out}/ (metrics.json, robot_<id>.png)")
+    typer.echo(f"results in {out}/ (metrics.json, robot_<id>.png)"
+               + ("" if log_out is None else f"; CSV log in {log_out}/"))
 
 
 
@@ -146,6 +156,10 @@ def run(
         help="Alignment: paper (Fig. 3 selector), fused, data_association or inter_robot.")
     ] = None,
     estimator: Annotated[str | None, typer.Option(help=_ESTIMATOR_HELP)] = None,
+    log: Annotated[Path | None, typer.Option(
+        "--log", metavar="DIR",
+        help="Run on a recorded CSV log (docs/log_format.md) instead of simulating; the "
+             "scenario gives the settings and must name the log's robots.")] = None,
     animate: Annotated[Path | None, typer.Option(help="Write an animation (GIF).")] = None,
     rerun: Annotated[Path | None, typer.Option(
         help="Write a Rerun recording (.rrd; needs the viz extra).")] = None,
@@ -168,7 +182,14 @@ def run(
     try:
         scn = load_scenario(scenario, overrides)
         check_writable(out)
-        sim = simulate_truth(scn)
+        if log is None:
+            source: dict[str, Any] = {"sim": (sim := simulate_truth(scn))}
+            total = max(lg.n_steps for lg in sim.robots.values())
+        else:
+            from mrslam.io.csvlog import read_log
+
+            source = {"events": (events := read_log(log))}
+            total = events.n_steps
         recorders: list[Any] = []
         if animate is not None:
             from mrslam.viz.animation import MissionAnimation
@@ -178,15 +199,14 @@ def run(
             from mrslam.viz.rerun_log import RerunRecorder
 
             recorders.append(RerunRecorder(rerun, spawn=rerun_spawn, connect=rerun_connect))
-        total = max(log.n_steps for log in sim.robots.values())
         with _progress_bar() as bar:
             task = bar.add_task(f"mission {scn.config.name}", total=total)
             def observe(res: Any, step: int) -> None:
                 for r in recorders:
                     r.observe(res, step)
 
-            result = run_mission(scn, sim, lambda n: bar.advance(task, n),
-                                 on_step=observe if recorders else None)
+            result = run_mission(scn, progress=lambda n: bar.advance(task, n),
+                                 on_step=observe if recorders else None, **source)
         _status(f"writing {out}/ (maps, trajectories, figures)")
         write_mission(out, result, _command())
         _mission_figures(out, result)

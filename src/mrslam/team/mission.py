@@ -391,7 +391,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     runners = {rid: RobotRunner(log_r, filters[rid]) for rid, log_r in sim.robots.items()}
     result = MissionResult(scenario=scenario, sim=sim, leader_id=leader, runners=runners,
                            filters=filters)
-    events = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
+    meetings = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
     sel_cfg = selection_config(cfg)
     merger: MapMerger | None = None
     key = secrets.token_bytes(32) if wire else None
@@ -401,7 +401,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
         for runner in runners.values():
             if not runner.done:
                 runner.step()
-        for follower, ev in events.get(step, []):
+        for follower, ev in meetings.get(step, []):
             merger = _rendezvous(result, merger, follower, ev, step, sel_cfg, key)
         if on_step is not None:
             on_step(result, step)
