@@ -158,6 +158,7 @@ class RendezvousRecord:
     leader_map: LandmarkMap
     accepted: bool = True
     check: str = ""
+    robot_gate: str = ""
 
     @property
     def leader_map_size(self) -> int:
@@ -192,6 +193,7 @@ class RendezvousRecord:
             "success": self.success,
             "accepted": self.accepted,
             "check": self.check,
+            "robot_gate": self.robot_gate,
             "T_leader_follower": self.T.tolist(),
             "T_matrix": matrix(self.T),
             "cov_T": self.cov.tolist(),
@@ -532,7 +534,8 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
         T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
         cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
         T_true=T_true, alternatives=alternatives, global_map=arr.global_map, message=msg,
-        leader_map=leader_map, accepted=arr.accepted, check=arr.verdict.reason))
+        leader_map=leader_map, accepted=arr.accepted, check=arr.verdict.reason,
+        robot_gate=arr.robot_gate))
     assert lead.merger is not None
     return lead.merger
 
