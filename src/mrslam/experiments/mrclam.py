@@ -103,6 +103,11 @@ class MrclamConfig:
         map_period_s: besides at encounters, every follower sends its map this often [s] and
             the leader aligns it by data association when the maps overlap (0: only at
             encounters).
+        landmark_interval_s: a robot uses a landmark's measurement only if it used none of
+            the same landmark in the last ``landmark_interval_s`` seconds (0: every
+            measurement). The camera measures each landmark several times a second with errors
+            correlated over seconds (viewing geometry, not sensor noise); the filter takes its
+            measurements as independent, so using all of them makes the maps overconfident.
     """
 
     robots: tuple[int, ...] = (1, 2, 3, 4, 5)
@@ -126,6 +131,7 @@ class MrclamConfig:
     estimator: Literal["fastslam", "smoother"] = "fastslam"
     known_gate_probability: float = 0.999
     map_period_s: float = 30.0
+    landmark_interval_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.robots:
@@ -151,6 +157,9 @@ class MrclamConfig:
         if not 0.0 < self.known_gate_probability <= 1.0:
             raise InputError(f"known_gate_probability: must be in (0, 1], got "
                              f"{self.known_gate_probability}")
+        if not (self.landmark_interval_s >= 0 and math.isfinite(self.landmark_interval_s)):
+            raise InputError(f"landmark_interval_s: must be >= 0 seconds, got "
+                             f"{self.landmark_interval_s}")
         if not (self.map_period_s >= 0 and math.isfinite(self.map_period_s)):
             raise InputError(f"map_period_s: must be >= 0 seconds, got {self.map_period_s}")
         if self.strategy not in ("paper", "fused"):
@@ -772,10 +781,33 @@ class _Robot:
         return self.est[i + 1], self.cov[i + 1]
 
 
+def decorrelate(times_s: FloatArray, ids: IntArray, interval_s: float) -> NDArray[np.bool_]:
+    """Which of a robot's measurements (time-ordered ``times_s``, landmark ``ids``) to use: per
+    landmark, the first, then each one at least ``interval_s`` after the last one used."""
+    keep = np.ones(times_s.shape[0], dtype=bool)
+    if interval_s <= 0:
+        return keep
+    last: dict[int, float] = {}
+    for i, (t, lid) in enumerate(zip(times_s.tolist(), ids.tolist(), strict=True)):
+        prev = last.get(lid)
+        if prev is not None and t - prev < interval_s:
+            keep[i] = False
+        else:
+            last[lid] = t
+    return keep
+
+
 def _prepare(data: RobotData, cfg: MrclamConfig, rng: np.random.Generator) -> _Robot:
     m = data.measurements
     times, inverse_idx = np.unique(m[:, 0], return_inverse=True)
     landmark = ~data.is_robot
+    if cfg.landmark_interval_s > 0:
+        rows = np.flatnonzero(landmark)
+        order_t = rows[np.argsort(m[rows, 0], kind="stable")]
+        used = decorrelate(m[order_t, 0], m[order_t, 3].astype(np.int64),
+                           cfg.landmark_interval_s)
+        landmark = landmark.copy()
+        landmark[order_t[~used]] = False
     order = np.argsort(inverse_idx, kind="stable")
     bounds = np.searchsorted(inverse_idx[order], np.arange(times.size + 1))
     scan_rows = []
