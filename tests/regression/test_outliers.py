@@ -65,6 +65,19 @@ def _edited(stream: EventLog, edit: Callable[[Event], Event | None]) -> EventLog
     return dataclasses.replace(stream, events=events)
 
 
+def _leader_sighting_off(stream: EventLog, step: int, range_m: float = 0.0,
+                         bearing_rad: float = 0.0) -> EventLog:
+    """The stream with the leader's (robot 1's) sighting at ``step`` off by the given amounts."""
+
+    def corrupt(e: Event) -> Event:
+        if isinstance(e, Sighting) and e.step == step and e.observer_id == 1:
+            return dataclasses.replace(e, range_m=e.range_m + range_m,
+                                       bearing_rad=e.bearing_rad + bearing_rad)
+        return e
+
+    return _edited(stream, corrupt)
+
+
 def _same_global_map(a: MissionResult, b: MissionResult) -> bool:
     assert a.global_map is not None and b.global_map is not None
     return (len(a.global_map) == len(b.global_map)
@@ -123,14 +136,8 @@ def test_spurious_landmark_measurement_is_gated(scenario, stream, clean) -> None
 
 
 def test_corrupted_robot_measurement_is_rejected(scenario, stream, clean) -> None:
-    step = clean.rendezvous[1].step
-
-    def corrupt(e: Event) -> Event:
-        if isinstance(e, Sighting) and e.step == step and e.observer_id == 1:
-            return dataclasses.replace(e, range_m=e.range_m + 5.0)
-        return e
-
-    res = run_mission(scenario, events=_edited(stream, corrupt))
+    res = run_mission(scenario, events=_leader_sighting_off(stream, clean.rendezvous[1].step,
+                                                            range_m=5.0))
     rv = res.rendezvous[1]
     assert "ranges disagree" in rv.robot_gate
     assert rv.alternatives["inter_robot"]["success"] is False  # not used at all
@@ -176,14 +183,8 @@ def test_unverifiable_wrong_transform_is_replaced_by_the_later_one(scenario, str
     """The first rendezvous shares two landmarks, too few to check: a wrong inter-robot
     transform is accepted as unverified; the second rendezvous's transform replaces it and the
     final global map is exactly the clean mission's."""
-    step = clean.rendezvous[0].step
-
-    def corrupt(e: Event) -> Event:
-        if isinstance(e, Sighting) and e.step == step and e.observer_id == 1:
-            return dataclasses.replace(e, bearing_rad=e.bearing_rad + 0.5)
-        return e
-
-    res = run_mission(scenario, events=_edited(stream, corrupt))
+    res = run_mission(scenario, events=_leader_sighting_off(stream, clean.rendezvous[0].step,
+                                                            bearing_rad=0.5))
     first, second = res.rendezvous
     assert first.accepted and "unverified" in first.check
     assert transform_error(first.T, first.T_true)[:2].max() > 5.0
