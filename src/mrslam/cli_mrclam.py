@@ -6,6 +6,7 @@ The lead registers it on the main app with ``app.command()(mrclam)``.
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -34,6 +35,10 @@ def mrclam(
         help="Alignment: paper (Fig. 3 selector) or fused.")] = "paper",
     estimator: Annotated[str, typer.Option(
         help="Per-robot estimator: fastslam (FastSLAM 2.0) or smoother (GTSAM).")] = "fastslam",
+    landmark_interval: Annotated[float | None, typer.Option(
+        "--landmark-interval", metavar="SECONDS",
+        help="Use a landmark's measurement only if the robot used none of it in the last "
+             "SECONDS (0: all; default: MrclamConfig's).")] = None,
 ) -> None:
     """Run every robot's FastSLAM 2.0 on real MRCLAM data; merge maps at encounters."""
     from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
@@ -52,6 +57,8 @@ def mrclam(
                            particles=particles, seed=seed,
                            strategy=strategy,  # type: ignore[arg-type]
                            estimator=estimator)  # type: ignore[arg-type]
+        if landmark_interval is not None:
+            cfg = replace(cfg, landmark_interval_s=landmark_interval)
         with progress_bar("instants") as bar:
             span = ds if until is None else ds.until(until)
             total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())

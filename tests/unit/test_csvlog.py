@@ -176,3 +176,44 @@ def test_the_log_must_fit_the_scenario(scenario, log_dir):
         mission_log(scenario, dataclasses.replace(stream, robot_ids=(1,)))
     with pytest.raises(DataError, match=r"sim\.dt_control_s"):
         mission_log(scenario, dataclasses.replace(stream, dt_s=0.05))
+
+
+@pytest.mark.slow
+def test_cli_simulate_log_out_then_run_log_gives_the_simulated_missions_map(tmp_path):
+    from typer.testing import CliRunner
+
+    from mrslam.cli import app
+
+    scn = str(REPO / "configs" / "two_robots.toml")
+    runner = CliRunner()
+    res = runner.invoke(app, ["simulate", scn, "--particles", "10", "-o", str(tmp_path / "s"),
+                              "--log-out", str(tmp_path / "log")])
+    assert res.exit_code == 0, res.output
+    assert f"CSV log in {tmp_path / 'log'}/" in res.output
+    outs = {}
+    for name, extra in (("sim", []), ("from_log", ["--log", str(tmp_path / "log")])):
+        res = runner.invoke(app, ["run", scn, "--particles", "10", "-o", str(tmp_path / name),
+                                  *extra])
+        assert res.exit_code == 0, res.output
+        outs[name] = res.output
+    assert (tmp_path / "sim" / "global_map.json").read_text() == \
+        (tmp_path / "from_log" / "global_map.json").read_text()
+    # the same rendezvous, transforms and global map score, line for line
+    def report(out: str) -> list[str]:
+        return [ln for ln in out.splitlines() if ln.startswith(("rendezvous", "    ", "global"))]
+
+    assert len(report(outs["sim"])) > 3
+    assert report(outs["sim"]) == report(outs["from_log"])
+
+
+def test_cli_run_log_errors_are_one_line(tmp_path, log_dir):
+    from typer.testing import CliRunner
+
+    from mrslam.cli import app
+
+    bad = _edit(log_dir, tmp_path / "bad", "odometry.csv", 3, "steer_rad", "x")
+    res = CliRunner().invoke(app, ["run", str(REPO / "configs" / "two_robots.toml"), "-o",
+                                   str(tmp_path / "o"), "--log", str(bad)])
+    assert res.exit_code == 1
+    err = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert err[-1].endswith("odometry.csv: row 3, column steer_rad: 'x' is not a number"), err
