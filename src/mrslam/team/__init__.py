@@ -1,5 +1,6 @@
 """The leader/follower mission: rendezvous, messages, alignment and the global map."""
 
+from mrslam.team.events import EventLog, mission_log, simulation_events
 from mrslam.team.mission import (
     FollowerMessage,
     LeaderSnapshot,
@@ -15,6 +16,7 @@ from mrslam.team.mission import (
 )
 
 __all__ = [
+    "EventLog",
     "FollowerMessage",
     "LeaderSnapshot",
     "MissionResult",
@@ -22,8 +24,10 @@ __all__ = [
     "follower_message",
     "leader_snapshot",
     "merge_config",
+    "mission_log",
     "process_rendezvous",
     "rendezvous_events",
     "run_mission",
     "selection_config",
+    "simulation_events",
 ]
