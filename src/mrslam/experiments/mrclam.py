@@ -74,11 +74,17 @@ IntArray = NDArray[np.int64]
 class MrclamConfig:
     """Settings of :func:`run_mrclam`.
 
-    Noise defaults are :func:`estimate_noise` on dataset 6 (1 s windows): odometry sigma_v
-    0.056 m/s and sigma_w 0.103 rad/s per 100 Hz sample, used as 0.06 and 0.10; landmark range
-    0.131 m and bearing 0.0083 rad, used as 0.15 m and 0.04 rad (inflated: 1.5 % of the
-    measurements are 5-sigma outliers, heavy tails that known association does not gate);
-    robot-to-robot range 0.095 m and bearing 0.0066 rad, used as 0.10 m and 0.01 rad.
+    Noise levels: :func:`estimate_noise` on dataset 6 (1 s windows) gives odometry sigma_v
+    0.056 m/s and sigma_w 0.103 rad/s per 100 Hz sample, landmark range 0.131 m and bearing
+    0.0083 rad (1.5 % of the measurements are 5-sigma outliers), robot-to-robot range 0.095 m and
+    bearing 0.0066 rad. These are the spreads of single residuals; the residuals are correlated
+    in time (the odometry sigmas grow with the window; a landmark seen from one place keeps its
+    error), which a filter taking every sample as independent does not know. So the filter uses
+    one measurement of a landmark per ``landmark_interval_s`` = 1 s and inflated noise: odometry
+    0.12 m/s and 0.20 rad/s, landmarks 0.30 m and 0.08 rad. With the measured levels and every
+    measurement, the merged maps of datasets 1 and 6 are as accurate but their covariances far
+    too small (aligned NEES 70-300 against about 5-15 with these defaults; ``mrslam mrclam``
+    prints both). Robot-to-robot: 0.10 m and 0.01 rad.
 
     Attributes:
         robots: robot ids to run.
@@ -115,10 +121,10 @@ class MrclamConfig:
     until_s: float | None = None
     particles: int = 100
     seed: int = 0
-    sigma_v_mps: float = 0.06
-    sigma_w_radps: float = 0.10
-    sigma_range_m: float = 0.15
-    sigma_bearing_rad: float = 0.04
+    sigma_v_mps: float = 0.12
+    sigma_w_radps: float = 0.20
+    sigma_range_m: float = 0.30
+    sigma_bearing_rad: float = 0.08
     robot_sigma_range_m: float = 0.10
     robot_sigma_bearing_rad: float = 0.01
     max_odometry_hold_s: float = 1.1
@@ -131,7 +137,7 @@ class MrclamConfig:
     estimator: Literal["fastslam", "smoother"] = "fastslam"
     known_gate_probability: float = 0.999
     map_period_s: float = 30.0
-    landmark_interval_s: float = 0.0
+    landmark_interval_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.robots:
