@@ -51,6 +51,7 @@ from mrslam.slam import (
     make_filter,
     weighted_pose_stats,
 )
+from mrslam.team.events import EventLog, mission_log, simulation_events
 from mrslam.team.leader import Leader, alternative, matrix
 
 log = logging.getLogger(__name__)
@@ -157,6 +158,7 @@ class RendezvousRecord:
     leader_map: LandmarkMap
     accepted: bool = True
     check: str = ""
+    robot_gate: str = ""
 
     @property
     def leader_map_size(self) -> int:
@@ -191,6 +193,7 @@ class RendezvousRecord:
             "success": self.success,
             "accepted": self.accepted,
             "check": self.check,
+            "robot_gate": self.robot_gate,
             "T_leader_follower": self.T.tolist(),
             "T_matrix": matrix(self.T),
             "cov_T": self.cov.tolist(),
@@ -358,19 +361,28 @@ def _observation(ev: InterRobotObservation, leader_id: int, cfg: ScenarioConfig
 def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                 progress: Callable[[int], None] | None = None,
                 on_step: Callable[[MissionResult, int], None] | None = None,
-                wire: bool = True) -> MissionResult:
-    """Run a leader/follower mission.
+                wire: bool = True, events: EventLog | None = None) -> MissionResult:
+    """Run a leader/follower mission on a source's event stream.
+
+    The simulator and a recorded log are two sources of one stream
+    (:mod:`mrslam.team.events`); the mission takes it in through :func:`mission_log` either way.
 
     Args:
         scenario: the resolved scenario (``[team]`` gives the leader and the thresholds).
-        sim: a simulation of it, if already computed.
+        sim: a simulation of it, if already computed (default: simulate it).
+        events: a recorded stream instead of the simulator
+            (:func:`mrslam.io.csvlog.read_log`); the scenario gives the settings.
         progress: called with the number of control steps done since the last call.
         on_step: called after every control step (for animations and recordings).
         wire: pass every follower message through the team wire format (encode, authenticate,
             validate, decode) as the in-process transport does; exact, so only a check.
     """
     cfg = scenario.config
-    sim = simulate(scenario) if sim is None else sim
+    if events is not None and sim is not None:
+        raise InputError("run_mission: give a simulation or a recorded event stream, not both")
+    if events is None:
+        events = simulation_events(simulate(scenario) if sim is None else sim)
+    sim = mission_log(scenario, events)
     leader = cfg.team.leader_id
     if leader not in sim.robots:
         raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
@@ -381,7 +393,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     runners = {rid: RobotRunner(log_r, filters[rid]) for rid, log_r in sim.robots.items()}
     result = MissionResult(scenario=scenario, sim=sim, leader_id=leader, runners=runners,
                            filters=filters)
-    events = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
+    meetings = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
     sel_cfg = selection_config(cfg)
     merger: MapMerger | None = None
     key = secrets.token_bytes(32) if wire else None
@@ -391,7 +403,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
         for runner in runners.values():
             if not runner.done:
                 runner.step()
-        for follower, ev in events.get(step, []):
+        for follower, ev in meetings.get(step, []):
             merger = _rendezvous(result, merger, follower, ev, step, sel_cfg, key)
         if on_step is not None:
             on_step(result, step)
@@ -522,7 +534,8 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
         T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
         cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
         T_true=T_true, alternatives=alternatives, global_map=arr.global_map, message=msg,
-        leader_map=leader_map, accepted=arr.accepted, check=arr.verdict.reason))
+        leader_map=leader_map, accepted=arr.accepted, check=arr.verdict.reason,
+        robot_gate=arr.robot_gate))
     assert lead.merger is not None
     return lead.merger
 
