@@ -140,10 +140,9 @@ def _route(planner: Planner, landmarks: LandmarkMap, pose: FloatArray, goal: Flo
         steps = math.ceil(math.sqrt(max(float(np.linalg.eigvalsh(pose_cov[:2, :2])[-1]), 0.0))
                           / 0.05)
         if cache.get("map") is not landmarks or cache.get("steps") != steps:
-            std = 0.05 * steps
-            cache.update(map=landmarks, steps=steps,
-                         discs=planner.discs(landmarks, np.eye(2) * std * std),
-                         body=planner.body_discs(landmarks))
+            cov = np.eye(2) * (0.05 * steps) ** 2
+            cache.update(map=landmarks, steps=steps, discs=planner.discs(landmarks, cov),
+                         body=planner.body_discs(landmarks, cov))
         discs, body = cache["discs"], cache["body"]
         assert isinstance(discs, Discs) and isinstance(body, Discs)
         arc = planner.plan_among(discs, st, goal, body)

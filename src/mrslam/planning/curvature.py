@@ -7,7 +7,8 @@ has radius ``R_min = WB / sin(G_max)`` (8 m for WB 4 m and 30 deg; larger than
 ``WB / tan(G_max)``); plans use arcs of radius at least ``turning_radius_factor * R_min`` so that
 the steering-rate limited vehicle can follow them; when that search fails, it is repeated with
 arcs of radius ``R_min`` itself, and then letting the first ``R_min`` metres enter the safety
-margins but not the landmark bodies (the escape from a start facing a nearby cluster).
+margins but not the landmark bodies grown by the tracking margin and the robot's own position
+uncertainty (the escape from a start facing a nearby cluster).
 
 Search (Dolgov et al., "Path planning for autonomous vehicles in unknown semi-structured
 environments", IJRR 2010, without reverse gear):
@@ -64,9 +65,9 @@ from mrslam.planning.base import (
     max_deviation,
     polyline_length,
 )
-from mrslam.planning.discs import TOL_M, Discs, landmark_discs
+from mrslam.planning.discs import TOL_M, Discs, landmark_discs, max_std_m
 from mrslam.planning.drive import DriveConfig, drive_along
-from mrslam.planning.margins import chance_discs
+from mrslam.planning.margins import chance_discs, z_for_probability
 from mrslam.planning.tangent import separated_by_grid
 
 FloatArray = NDArray[np.float64]
@@ -464,9 +465,16 @@ class SafePlanner:
         self._occ_cache = (id(discs), occ)
         return occ
 
-    def body_discs(self, map: LandmarkMap) -> Discs:
-        """The landmark bodies grown by the robot (no margins): what must never be touched."""
-        return landmark_discs(map, self.config.robot_radius, 0.0)
+    def body_discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None) -> Discs:
+        """What even an escape from the start must not enter: the landmark bodies grown by the
+        robot, the tracking margin and the chance margin of the robot's own position covariance
+        ``(2, 2)`` (the landmarks' covariances left out)."""
+        cfg = self.config
+        grow = cfg.robot_radius + cfg.tracking_margin_m
+        if robot_cov_xy is not None:
+            rc = np.asarray(robot_cov_xy, dtype=float).reshape(2, 2)
+            grow += z_for_probability(cfg.collision_probability) * float(max_std_m(rc[None])[0])
+        return landmark_discs(map, grow, 0.0)
 
     def plan_among(self, discs: Discs, start: ArrayLike, goal: ArrayLike,
                    body: Discs | None = None) -> ArcPath:
