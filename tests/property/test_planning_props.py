@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from tangent_reference import reference_shortest_path
 
 from mrslam.planning import (
+    DiscPath,
     Discs,
     UnreachableGoalError,
     check_steering,
@@ -142,9 +144,19 @@ def test_tangent_length_equals_the_slow_reference(case: tuple[Discs, np.ndarray,
     assert got.length_m >= float(np.linalg.norm(g - s)) - 1e-9
 
 
+def _same_answer(got: DiscPath, ref: DiscPath) -> None:
+    """Same length, same pieces (segments and arcs), same densified waypoints."""
+    assert got.length_m == pytest.approx(ref.length_m, rel=1e-9, abs=1e-9)
+    assert [k for k, _ in got.pieces] == [k for k, _ in ref.pieces]
+    for (_, a), (_, b) in zip(got.pieces, ref.pieces, strict=True):
+        assert np.allclose(a, b, rtol=0.0, atol=1e-7)
+    assert got.waypoints.shape == ref.waypoints.shape
+    assert np.allclose(got.waypoints, ref.waypoints, rtol=0.0, atol=1e-7)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.integers(5, 60), st.integers(1, 4))
-def test_planned_geometry_never_enters_a_disc_and_pruning_is_exact(
+def test_planned_geometry_never_enters_a_disc_and_matches_the_unpruned_planner(
     seed: int, n: int, neighbours: int
 ) -> None:
     rng = np.random.default_rng(seed)
@@ -152,19 +164,53 @@ def test_planned_geometry_never_enters_a_disc_and_pruning_is_exact(
     d = Discs(rng.uniform(0, side, (n, 2)), rng.uniform(0.3, 2.0, n), np.arange(n))
     s, g = np.array([-3.0, -3.0]), np.array([side + 3.0, side + 3.0])
     try:
-        pruned = shortest_path_among_discs(d, s, g, neighbours=neighbours, spacing_m=0.1)
-    except UnreachableGoalError:
-        with pytest.raises(UnreachableGoalError):
-            shortest_path_among_discs(d, s, g, neighbours=n)
+        pruned = shortest_path_among_discs(d, s, g, spacing_m=0.1)
+    except UnreachableGoalError as exc:
+        with pytest.raises(UnreachableGoalError) as ref_exc:
+            reference_shortest_path(d, s, g, neighbours=n)
+        assert ref_exc.value.kind == exc.kind
         return
-    full = shortest_path_among_discs(d, s, g, neighbours=n)  # phase 1 already has every pair
-    assert pruned.length_m == pytest.approx(full.length_m, rel=1e-9)
+    # the planner before visibility pruning, with every pair in its first phase and with few
+    full = reference_shortest_path(d, s, g, neighbours=n, spacing_m=0.1)
+    _same_answer(pruned, full)
+    _same_answer(pruned, reference_shortest_path(d, s, g, neighbours=neighbours, spacing_m=0.1))
     assert _outside(pruned.waypoints, d, 1e-6) >= -1e-6
     # the pieces join up and their length is the reported one
     w = pruned.waypoints
     assert np.allclose(w[0], s) and np.allclose(w[-1], g)
     assert np.hypot(*np.diff(w, axis=0).T).max() <= 0.1 + 1e-9
     assert pruned.length_m >= float(np.hypot(*np.diff(w, axis=0).T).sum()) - 1e-9
+
+
+def _landmark_field(n: int, seed: int) -> tuple[Discs, np.ndarray, np.ndarray]:
+    """``n`` discs at the density of the mission maps (one per 64 m^2), radii 0.6-3 m (width,
+    robot and 3 sigma), start and goal near opposite corners outside every disc."""
+    rng = np.random.default_rng(seed)
+    side = 8.0 * math.sqrt(n)
+    c = rng.uniform(0.0, side, (n, 2))
+    r = rng.uniform(0.6, 3.0, n)
+    s, g = np.array([0.03 * side, 0.05 * side]), np.array([0.97 * side, 0.9 * side])
+    keep = (np.hypot(*(c - s).T) > r + 0.5) & (np.hypot(*(c - g).T) > r + 0.5)
+    return Discs(c[keep], r[keep], np.flatnonzero(keep)), s, g
+
+
+@pytest.mark.parametrize("n", [35, 60, 100, 200])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_pruned_tangent_planner_gives_the_same_answers_as_before(n: int, seed: int) -> None:
+    """Issue 15: visibility pruning and the growing bound change no answer on 35-200 landmark
+    maps (the reference is the planner as it was, kept in ``tangent_reference.py``), and check
+    fewer segments."""
+    d, s, g = _landmark_field(n, seed)
+    try:
+        ref = reference_shortest_path(d, s, g)
+    except UnreachableGoalError as exc:
+        with pytest.raises(UnreachableGoalError) as got_exc:
+            shortest_path_among_discs(d, s, g)
+        assert got_exc.value.kind == exc.kind
+        return
+    got = shortest_path_among_discs(d, s, g)
+    _same_answer(got, ref)
+    assert got.segments_checked < ref.segments_checked
 
 
 @settings(max_examples=50, deadline=None)

@@ -150,7 +150,10 @@ def segments_blocked(
     Small problems are checked densely (all segments x all discs, in chunks). Large ones are cut
     into pieces of length at most ``h = 2 r_max``; a disc can only meet a piece whose midpoint lies
     within ``h / 2 + r_max`` of its centre, and those candidate (piece, disc) pairs come from a
-    KD-tree query; the distance test itself is always the exact point-segment distance.
+    KD-tree query; the distance test itself is always the exact point-segment distance. Pieces
+    are visited from each segment's start in rounds of 1, 1, 2, 4, ... pieces, and a segment
+    found blocked is not visited further (among many discs a long segment is usually blocked
+    within its first few pieces).
     """
     p0 = np.asarray(p0, dtype=float).reshape(-1, 2)
     p1 = np.asarray(p1, dtype=float).reshape(-1, 2)
@@ -176,32 +179,41 @@ def segments_blocked(
 
     r_max = discs.max_radius_m
     h = max(2.0 * r_max, 0.1)
-    lengths = np.hypot(*(p1 - p0).T)
-    n_pieces = np.maximum(1, np.ceil(lengths / h).astype(np.int64))
+    n_pieces = np.maximum(1, np.ceil(np.hypot(*(p1 - p0).T) / h).astype(np.int64))
     tree = discs.tree()
-    starts = np.concatenate([[0], np.cumsum(n_pieces)])
-    s = 0
-    while s < M:
-        # as many segments as fit into one chunk of pieces (at least one)
-        e = int(np.searchsorted(starts, starts[s] + _PIECES_PER_CHUNK, side="right")) - 1
-        e = min(M, max(e, s + 1))
-        npc = n_pieces[s:e]
-        seg = np.repeat(np.arange(s, e), npc)
-        k = np.arange(seg.shape[0]) - np.repeat(starts[s:e] - starts[s], npc)
-        t_mid = (k + 0.5) / n_pieces[seg]
-        mids = p0[seg] + t_mid[:, None] * (p1[seg] - p0[seg])
-        pairs = cKDTree(mids).sparse_distance_matrix(
-            tree, max_distance=0.5 * h + r_max + tol_m, output_type="ndarray"
-        )
-        if pairs.shape[0]:
-            ps = seg[pairs["i"].astype(np.int64)]
-            dj = pairs["j"].astype(np.int64)
-            keep = (dj != ex_a[ps]) & (dj != ex_b[ps])
-            ps, dj = ps[keep], dj[keep]
-            dist = point_segment_distance(discs.centres[dj], p0[ps], p1[ps])
-            hit = dist < discs.radii[dj] - tol_m
-            blocked[ps[hit]] = True
-        s = e
+    # pieces in rounds from each segment's start, 1, 1, 2, 4, ... per round: a blocked segment
+    # leaves after the round that found its first blocked piece
+    alive = np.arange(M, dtype=np.int64)
+    done, step = 0, 1
+    while alive.size:
+        alive = alive[n_pieces[alive] > done]
+        npc = np.minimum(n_pieces[alive] - done, step)
+        ends = np.cumsum(npc)
+        s = 0
+        while s < alive.size:
+            # as many segments as fit into one chunk of pieces (at least one)
+            base = ends[s - 1] if s else 0
+            e = int(np.searchsorted(ends, base + _PIECES_PER_CHUNK, side="right"))
+            e = min(alive.size, max(e, s + 1))
+            segs, cnt = alive[s:e], npc[s:e]
+            seg = np.repeat(segs, cnt)
+            k = done + np.arange(seg.shape[0]) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            t_mid = (k + 0.5) / n_pieces[seg]
+            mids = p0[seg] + t_mid[:, None] * (p1[seg] - p0[seg])
+            pairs = cKDTree(mids).sparse_distance_matrix(
+                tree, max_distance=0.5 * h + r_max + tol_m, output_type="ndarray"
+            )
+            if pairs.shape[0]:
+                ps = seg[pairs["i"].astype(np.int64)]
+                dj = pairs["j"].astype(np.int64)
+                keep = (dj != ex_a[ps]) & (dj != ex_b[ps])
+                ps, dj = ps[keep], dj[keep]
+                dist = point_segment_distance(discs.centres[dj], p0[ps], p1[ps])
+                blocked[ps[dist < discs.radii[dj] - tol_m]] = True
+            s = e
+        alive = alive[~blocked[alive]]
+        done += step
+        step = 2 * step if done > 1 else 1
     return blocked
 
 

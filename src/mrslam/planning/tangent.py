@@ -76,8 +76,12 @@ TWO_PI = 2.0 * math.pi
 _EPS_W = 1e-12
 #: relative slack of the phase-2 bound (keeps edges whose bound equals U up to rounding)
 _BOUND_SLACK = 1e-9
-#: pairs per block when enumerating all disc pairs in phase 2
+#: pairs per block when enumerating disc pairs
 _PAIRS_PER_BLOCK = 1_000_000
+#: the first bound is the straight distance plus this many largest disc radii
+_INITIAL_EXCESS_RADII = 0.25
+#: the bound's excess over the straight distance grows by this factor per round
+_EXCESS_GROWTH = 3.0
 _START, _GOAL = -1, -2
 
 
@@ -88,8 +92,6 @@ class TangentConfig(BaseModel):
         k_sigma: inflate each disc by this many standard deviations (sqrt of the largest
             eigenvalue of the landmark covariance).
         robot_radius_m: robot radius [m]; ``None`` takes ``drive.vehicle.radius_m``.
-        neighbours: nearest discs per disc whose bitangents enter phase 1 (speed only; the result
-            is exact for any value).
         waypoint_spacing_m: spacing of the densified plan [m].
         drive: how the plan is driven.
     """
@@ -98,7 +100,6 @@ class TangentConfig(BaseModel):
 
     k_sigma: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 3.0
     robot_radius_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = None
-    neighbours: Annotated[int, Field(ge=1)] = 8
     waypoint_spacing_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 0.25
     drive: DriveConfig = DriveConfig()
 
@@ -327,10 +328,14 @@ def _pieces(g: _Graph, seq: IntArray, discs: Discs) -> list[tuple[str, tuple[flo
             cx, cy = discs.centres[disc]
             r = float(discs.radii[disc])
             sweep = float(g.arc_sweep[ei])
-            if int(g.u[ei]) == int(ai):
-                out.append(("arc", (float(cx), float(cy), r, float(g.node_ang[ai]), sweep)))
+            sweep = sweep if int(g.u[ei]) == int(ai) else -sweep
+            prev = out[-1][1] if out and out[-1][0] == "arc" else None
+            if prev is not None and prev[:3] == (float(cx), float(cy), r) and (
+                    prev[4] * sweep > 0.0):
+                # the same turn around the same disc through an intermediate node: one arc
+                out[-1] = ("arc", (*prev[:4], prev[4] + sweep))
             else:
-                out.append(("arc", (float(cx), float(cy), r, float(g.node_ang[ai]), -sweep)))
+                out.append(("arc", (float(cx), float(cy), r, float(g.node_ang[ai]), sweep)))
         else:
             x0, y0 = g.node_xy[ai]
             x1, y1 = g.node_xy[bi]
@@ -368,36 +373,70 @@ def _pieces_length(pieces: list[tuple[str, tuple[float, ...]]]) -> float:
     return total
 
 
-def _near_pairs(discs: Discs, tree: cKDTree, k: int) -> IntArray:
-    """``(P, 2)`` unique pairs ``i < j`` of each disc with its ``k`` nearest discs."""
-    n = len(discs)
-    if n < 2:
-        return np.zeros((0, 2), np.int64)
-    kk = min(k + 1, n)
-    _, nb = tree.query(discs.centres, k=kk)
-    nb = np.asarray(nb, dtype=np.int64).reshape(n, kk)
-    i = np.repeat(np.arange(n), kk)
-    j = nb.reshape(-1)
-    lo, hi = np.minimum(i, j), np.maximum(i, j)
-    ok = lo != hi
-    keys = np.unique(lo[ok] * n + hi[ok])
-    return np.stack([keys // n, keys % n], axis=1)
+def _pairs_among(idx: IntArray) -> Iterator[tuple[IntArray, IntArray]]:
+    """All pairs ``(idx[a], idx[b])``, ``a < b``, in blocks of about ``_PAIRS_PER_BLOCK``."""
+    m = idx.shape[0]
+    rows = max(1, _PAIRS_PER_BLOCK // max(m, 1))
+    cols = np.arange(m, dtype=np.int64)
+    for r0 in range(0, m - 1, rows):
+        r1 = min(m - 1, r0 + rows)
+        a = np.arange(r0, r1, dtype=np.int64)[:, None]
+        mask = cols[None, :] > a
+        yield (idx[np.broadcast_to(a, mask.shape)[mask]],
+               idx[np.broadcast_to(cols[None, :], mask.shape)[mask]])
 
 
-def _far_pair_blocks(n: int, near_keys: IntArray) -> Iterator[tuple[IntArray, IntArray]]:
-    """All pairs ``i < j`` not in ``near_keys`` (keys ``i * n + j``), in blocks of rows."""
-    rows = max(1, _PAIRS_PER_BLOCK // max(n, 1))
-    cols = np.arange(n, dtype=np.int64)
-    for r0 in range(0, n - 1, rows):
-        r1 = min(n - 1, r0 + rows)
-        I = np.arange(r0, r1, dtype=np.int64)[:, None]
-        mask = cols[None, :] > I
-        ii = np.broadcast_to(I, mask.shape)[mask]
-        jj = np.broadcast_to(cols[None, :], mask.shape)[mask]
-        if near_keys.size:
-            keep = ~np.isin(ii * n + jj, near_keys, assume_unique=False)
-            ii, jj = ii[keep], jj[keep]
-        yield ii, jj
+def _edge_bounds(segs: _Segs, s: FloatArray, g: FloatArray) -> FloatArray:
+    """Lower bound on the length of a start-goal path using each segment (either direction):
+    ``min(|s p0| + |p1 g|, |s p1| + |p0 g|) + |p0 p1|``."""
+    L = np.hypot(*(segs.p1 - segs.p0).T)
+    sa, ga = np.hypot(*(segs.p0 - s).T), np.hypot(*(segs.p0 - g).T)
+    sb, gb = np.hypot(*(segs.p1 - s).T), np.hypot(*(segs.p1 - g).T)
+    return np.asarray(L + np.minimum(sa + gb, sb + ga), dtype=float)
+
+
+class _Candidates:
+    """Candidate segments handed out in order of their lower bound (see the module docstring).
+
+    ``take(B)`` returns every tangent (from start, from goal, and between discs) whose bound is
+    in ``(B_prev, B]``, ``B_prev`` the bound of the previous call. Bitangents are only built for
+    disc pairs whose pair bound reaches ``B``, among the discs a path of length ``B`` can touch;
+    built ones still above ``B`` wait in a pool.
+    """
+
+    def __init__(self, discs: Discs, s: FloatArray, g: FloatArray) -> None:
+        self.discs, self.s, self.g = discs, s, g
+        c, r = discs.centres, discs.radii
+        self.ds = np.maximum(np.hypot(*(c - s).T) - r, 0.0)
+        self.dg = np.maximum(np.hypot(*(c - g).T) - r, 0.0)
+        self.disc_lb = self.ds + self.dg
+        pt = _Segs.concat([_point_tangents(s, _START, discs), _point_tangents(g, _GOAL, discs)])
+        self.pool, self.pool_lb = pt, _edge_bounds(pt, s, g)
+        self.prev = -math.inf
+
+    def _new_pairs(self, B: float) -> _Segs:
+        """Bitangents of the pairs whose pair bound lies in ``(prev, B]``."""
+        c, r, ds, dg = self.discs.centres, self.discs.radii, self.ds, self.dg
+        idx = np.flatnonzero(self.disc_lb <= B).astype(np.int64)
+        out: list[_Segs] = []
+        for I, J in _pairs_among(idx):
+            gap = np.maximum(np.hypot(*(c[J] - c[I]).T) - r[I] - r[J], 0.0)
+            lb = gap + np.minimum(ds[I] + dg[J], ds[J] + dg[I])
+            ok = (lb <= B) & (lb > self.prev)
+            if np.any(ok):
+                out.append(_bitangents(I[ok], J[ok], self.discs))
+        return _Segs.concat(out)
+
+    def take(self, B: float) -> _Segs:
+        new = self._new_pairs(B)
+        if len(new):
+            self.pool = _Segs.concat([self.pool, new])
+            self.pool_lb = np.concatenate([self.pool_lb, _edge_bounds(new, self.s, self.g)])
+        now = self.pool_lb <= B
+        out = self.pool.select(now)
+        self.pool, self.pool_lb = self.pool.select(~now), self.pool_lb[~now]
+        self.prev = B
+        return out
 
 
 def _fmt(p: FloatArray | tuple[float, float]) -> str:
@@ -504,7 +543,6 @@ def shortest_path_among_discs(
     discs: Discs,
     start_xy: ArrayLike,
     goal_xy: ArrayLike,
-    neighbours: int = 8,
     spacing_m: float = 0.25,
 ) -> DiscPath:
     """Exact shortest path for a point robot among open discs (see the module docstring).
@@ -512,7 +550,6 @@ def shortest_path_among_discs(
     Args:
         discs: obstacles (already inflated).
         start_xy, goal_xy: ``(2,)`` points [m].
-        neighbours: nearest discs per disc in phase 1 (speed only).
         spacing_m: spacing of ``DiscPath.waypoints`` [m].
 
     Raises:
@@ -529,56 +566,41 @@ def shortest_path_among_discs(
     if len(discs) == 0 or not segments_blocked(s[None], g[None], discs)[0]:
         return DiscPath(densify([direct], spacing_m), float(np.hypot(*(g - s))), (direct,), 2, 1,
                         1)
-    n = len(discs)
-    tree = discs.tree()
-    blocking = _blocking_keys(discs, tree)
-
-    def checked(segs: _Segs) -> _Segs:
-        blocked = segments_blocked(segs.p0, segs.p1, discs, segs.da, segs.db)
-        return segs.select(~blocked)
-
-    near = _near_pairs(discs, tree, neighbours)
-    pt = _Segs.concat([_point_tangents(s, _START, discs), _point_tangents(g, _GOAL, discs)])
-    cand1 = _Segs.concat([pt, _bitangents(near[:, 0], near[:, 1], discs)])
-    valid = checked(cand1)  # the direct start-goal segment is known to be blocked
-    n_checked = len(cand1) + 1
-    graph = _build_graph(valid, discs, s, g, blocking)
-    U, seq = _solve(graph)
-
-    # phase 2: far bitangents that can still lie on a path shorter than U
+    blocking = _blocking_keys(discs, discs.tree())
     c, r = discs.centres, discs.radii
-    ds = np.maximum(np.hypot(*(c - s).T) - r, 0.0)
-    dg = np.maximum(np.hypot(*(c - g).T) - r, 0.0)
-    if math.isfinite(U):
-        bound = U * (1.0 + _BOUND_SLACK) + _BOUND_SLACK
-    else:
-        bound = math.inf
-        side = separated_by_grid(discs, s, g)
-        if side is not None:
-            raise _enclosed_error(None, discs, s, g, side)
-    near_keys = near[:, 0] * n + near[:, 1]
-    extra: list[_Segs] = []
-    for I, J in _far_pair_blocks(n, near_keys):
-        if math.isfinite(bound):
-            dij = np.maximum(np.hypot(*(c[J] - c[I]).T) - r[I] - r[J], 0.0)
-            lb = dij + np.minimum(ds[I] + dg[J], ds[J] + dg[I])
-            ok = lb <= bound
-            I, J = I[ok], J[ok]
-        if I.size == 0:
-            continue
-        bt = _bitangents(I, J, discs)
-        if math.isfinite(bound) and len(bt):
-            L = np.hypot(*(bt.p1 - bt.p0).T)
-            sa, ga = np.hypot(*(bt.p0 - s).T), np.hypot(*(bt.p0 - g).T)
-            sb, gb = np.hypot(*(bt.p1 - s).T), np.hypot(*(bt.p1 - g).T)
-            bt = bt.select(L + np.minimum(sa + gb, sb + ga) <= bound)
-        n_checked += len(bt)
-        extra.append(checked(bt))
-    added = _Segs.concat(extra)
-    if len(added):
-        graph = _build_graph(_Segs.concat([valid, added]), discs, s, g, blocking)
-        U, seq = _solve(graph)
-    if not math.isfinite(U):
+    D = float(np.hypot(*(g - s)))
+    lo = np.minimum(np.min(c - r[:, None], axis=0), np.minimum(s, g))
+    hi = np.maximum(np.max(c + r[:, None], axis=0), np.maximum(s, g))
+    B_all = 3.0 * float(np.hypot(*(hi - lo)))  # no candidate's bound exceeds this
+    B = D + _INITIAL_EXCESS_RADII * discs.max_radius_m
+    cand = _Candidates(discs, s, g)
+    parts: list[_Segs] = []
+    graph: _Graph | None = None
+    n_checked = 1  # the direct segment
+    certified = False
+    while True:
+        last = B >= B_all
+        bound = math.inf if last else B * (1.0 + _BOUND_SLACK) + _BOUND_SLACK
+        new = cand.take(bound)
+        n_checked += len(new)
+        blocked = segments_blocked(new.p0, new.p1, discs, new.da, new.db)
+        parts.append(new.select(~blocked))
+        valid = _Segs.concat(parts)
+        L, seq = math.inf, np.zeros(0, np.int64)
+        if len(valid):
+            graph = _build_graph(valid, discs, s, g, blocking)
+            L, seq = _solve(graph)
+        if last or L <= bound:
+            break
+        if not math.isfinite(L) and not certified:
+            certified = True
+            side = separated_by_grid(discs, s, g)
+            if side is not None:
+                raise _enclosed_error(None, discs, s, g, side)
+        B = D + _EXCESS_GROWTH * (B - D)
+        if math.isfinite(L):
+            B = min(B, L)
+    if graph is None or not math.isfinite(L):
         raise _enclosed_error(graph, discs, s, g)
     pieces = _pieces(graph, seq, discs)
     return DiscPath(
@@ -611,10 +633,8 @@ class TangentPlanner:
     def plan_geometry(self, map: LandmarkMap, start_xy: ArrayLike, goal_xy: ArrayLike
                       ) -> DiscPath:
         """The geometric plan only (no driving)."""
-        return shortest_path_among_discs(
-            self.discs(map), start_xy, goal_xy, self.config.neighbours,
-            self.config.waypoint_spacing_m,
-        )
+        return shortest_path_among_discs(self.discs(map), start_xy, goal_xy,
+                                         self.config.waypoint_spacing_m)
 
     def plan(self, map: LandmarkMap, start: tuple[float, float, float],
              goal: tuple[float, float]) -> Path:
