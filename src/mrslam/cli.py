@@ -348,7 +348,7 @@ def planning_experiment(
     workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
 ) -> None:
     """Every planner over random start/goal pairs, judged in the true world."""
-    from mrslam.experiments.planning import PLANNERS, run_planning_experiment
+    from mrslam.experiments.planning import PLANNERS, REACHABILITY, run_planning_experiment
     from mrslam.io.results import save_figure, write_json
     from mrslam.viz.figures import planning_experiment_figure
     from mrslam.viz.style import close
@@ -367,6 +367,7 @@ def planning_experiment(
     fig = planning_experiment_figure(exp.rows, PLANNERS, first.true_xy, first.true_widths)
     save_figure(fig, out / "planning.png")
     close(fig)
+    typer.echo(f"mode {mode}; reachable: {REACHABILITY}")
     for name, row in exp.summary().items():
         typer.echo(f"{name}: " + "  ".join(f"{k} {v:.3g}" for k, v in row.items()))
     typer.echo(f"results in {out}/ (planning.json, planning.png)")

@@ -326,11 +326,15 @@ def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], f
                            "goal": list(goal)}
     # the true world is judged in the leader's true frame; closed loop the robot starts at the
     # true place of its map-frame start (the map fitted onto the truth)
-    true_start = compose(T_truth_map(folder), start) if mode == "closed_loop" else start
+    T = T_truth_map(folder)
+    true_start = compose(T, start) if mode == "closed_loop" else start
+    true_goal = compose(T, np.array([goal[0], goal[1], 0.0])) if mode == "closed_loop" else (
+        np.array([goal[0], goal[1], 0.0]))
     try:
         best = true_shortest_path(folder.true_xy, folder.true_widths, veh.radius_m,
                                   (float(true_start[0]), float(true_start[1]),
-                                   float(true_start[2])), goal)
+                                   float(true_start[2])),
+                                  (float(true_goal[0]), float(true_goal[1])))
         row["true_shortest_m"] = best.planned_length_m
     except PlanningError:
         row["true_shortest_m"] = float("nan")
@@ -345,6 +349,15 @@ def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], f
     row["_driven"] = paths
     return row
 
+
+#: how ``reachable_pairs`` (the denominator of ``success_rate``) is judged, in planning.json
+REACHABILITY = (
+    "a pair is reachable when a collision-free path exists in the true world: the exact "
+    "shortest path among the true landmark discs (radius true width / 2 + robot radius, no "
+    "margin) from the true start to the true goal (closed loop: the map-frame start and goal "
+    "moved by the SE(2) fit of the map onto the true landmarks; open loop: as given), found "
+    "by the tangent planner; success_rate is over the reachable pairs, collision_rate and "
+    "no_path_rate over all pairs")
 
 SUMMARY_KEYS = ("pairs", "reachable_pairs", "success_rate", "collision_rate", "no_path_rate",
                 "median_length_ratio", "min_true_clearance_m", "median_planning_time_s")
@@ -396,7 +409,8 @@ class PlanningExperiment:
         return [{k: v for k, v in r.items() if not k.startswith("_")} for r in self.rows]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"mode": self.mode, "summary": self.summary(), "pairs": self.json_rows()}
+        return {"mode": self.mode, "reachability": REACHABILITY, "summary": self.summary(),
+                "pairs": self.json_rows()}
 
 
 def run_planning_experiment(folders: list[str | FsPath], pairs: int, seed: int = 0,

@@ -1,5 +1,8 @@
 """Closed-loop execution: the robot drives in the true world, localising on the map.
 
+Before moving, the robot scans once where it stands and updates its localiser (``initial_scan``),
+so that the first plan starts from an estimate corrected by the landmarks around the start.
+
 Each control period (``DriveConfig.dt_s``):
 
 1. guidance computes the steering command from the *estimated* pose (map frame):
@@ -74,6 +77,8 @@ class ClosedLoopConfig(BaseModel):
         sensor_noise: add the sensor's noise to observations.
         initial_std_m, initial_std_deg: the localiser's initial position and heading std.
         new_obstacles: add observed landmarks the map lacks as obstacles.
+        initial_scan: scan once standing at the start and update the localiser before the first
+            plan (the start estimate is then corrected by the landmarks around the start).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -89,6 +94,7 @@ class ClosedLoopConfig(BaseModel):
     initial_std_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.3
     initial_std_deg: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
     new_obstacles: bool = True
+    initial_scan: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -276,6 +282,11 @@ def drive_closed_loop(
                        sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3),
                        sigma_range_m=sen.sigma_range_m, sigma_bearing_rad=sen.sigma_bearing_rad,
                        wheelbase_m=WB, id_to_index=id_to_index, max_range_m=sen.max_range_m)
+    if cfg.initial_scan:
+        obs0 = observe_landmarks((float(ts[0]), float(ts[1]), float(ts[2])), world, sen, rng,
+                                 noise=cfg.sensor_noise)
+        loc.update(obs0.z, obs0.ids)
+        es = np.asarray(loc.pose, dtype=float).copy()
     known_ids = set(id_to_index) if id_to_index is not None else None
     added_ids: set[int] = set()
     new_xy: list[FloatArray] = []

@@ -21,20 +21,30 @@ points (it is taut: it bends only around convex boundary parts, never at the cro
 circles, where free space has a reflex corner); every such path is a path in this graph, so the
 graph's shortest path (scipy ``csgraph.dijkstra``) is the exact shortest path.
 
-Pruning that keeps the result exact, for maps of ~1,000 landmarks where the full graph has ~2M
-bitangents:
+Search that keeps the result exact and grows with what a short path can touch, not with the
+number of disc pairs (every edge ``(u, v)`` of a start-goal path of length ``L`` satisfies
+``|s - u| + |u - v| + |v - g| <= L``, straight lines being lower bounds on the path before and
+after it):
 
-1. Phase 1 builds the graph from the start/goal tangents and the bitangents of each disc with its
-   ``neighbours`` nearest discs only. Every edge of it is a checked, valid edge, so its shortest
-   length ``U`` is the length of a real collision-free path: ``L* <= U``.
-2. Every edge ``(u, v)`` of the optimal path satisfies ``|s - u| + |u - v| + |v - g| <= L* <= U``
-   (straight lines are lower bounds on the path before and after it). Phase 2 therefore adds only
-   the remaining bitangents passing this test (first on a per-pair lower bound from centres and
-   radii, then on the actual tangent points), checks them exactly and searches again. The optimal
-   path lies in the phase-2 graph, which only holds valid edges: its shortest path is optimal.
-3. If phase 1 finds no path (``U = inf``), a grid certificate (:func:`separated_by_grid`) may
-   prove start and goal separated at once; otherwise phase 2 uses every pair, and no path then
+1. Candidates are handed out in order of that lower bound. With a bound ``B`` (first the straight
+   distance plus a quarter of the largest radius), only discs with ``gap(s, i) + gap(i, g) <= B``
+   can carry an edge, only their pairs with ``gap(i, j) + min(gap(s, i) + gap(j, g), ...) <= B``
+   get bitangents built, and only tangents whose own bound is ``<= B`` are collision-checked.
+   Built ones above ``B`` wait for a later round.
+2. The graph of the checked (valid) edges has a shortest path of length ``L``. If ``L <= B``, the
+   optimal path (length ``L* <= L <= B``) has every edge among the candidates, so ``L = L*``: done.
+   Otherwise ``B`` grows (its excess over the straight distance triples, capped at ``L``, after
+   which the next round ends) and only the new candidates are checked.
+3. Visibility pruning in the checks (:func:`~mrslam.planning.discs.segments_blocked`): a segment
+   is visited piece by piece from its start and dropped at its first blocked piece, so the long
+   candidates that cross a landmark field cost a few pieces each.
+4. If a round finds no path, a grid certificate (:func:`separated_by_grid`) may prove start and
+   goal separated at once; otherwise ``B`` grows until every candidate is in, and no path then
    proves them separated. Either way the enclosed side is reported.
+
+The planner before this search (a nearest-neighbour first phase, then every disc pair under the
+first phase's length) is kept in ``tests/property/tangent_reference.py``; the tests check both
+give the same paths.
 """
 
 from __future__ import annotations
@@ -398,7 +408,7 @@ def _edge_bounds(segs: _Segs, s: FloatArray, g: FloatArray) -> FloatArray:
 class _Candidates:
     """Candidate segments handed out in order of their lower bound (see the module docstring).
 
-    ``take(B)`` returns every tangent (from start, from goal, and between discs) whose bound is
+    ``take(B)`` yields every tangent (from start, from goal, and between discs) whose bound is
     in ``(B_prev, B]``, ``B_prev`` the bound of the previous call. Bitangents are only built for
     disc pairs whose pair bound reaches ``B``, among the discs a path of length ``B`` can touch;
     built ones still above ``B`` wait in a pool.
@@ -414,29 +424,28 @@ class _Candidates:
         self.pool, self.pool_lb = pt, _edge_bounds(pt, s, g)
         self.prev = -math.inf
 
-    def _new_pairs(self, B: float) -> _Segs:
-        """Bitangents of the pairs whose pair bound lies in ``(prev, B]``."""
+    def take(self, B: float) -> Iterator[_Segs]:
+        """The candidates with bound in ``(B_prev, B]``, in blocks (so that the last round, with
+        every pair, never holds all bitangents at once)."""
+        now = self.pool_lb <= B
+        yield self.pool.select(now)
+        self.pool, self.pool_lb = self.pool.select(~now), self.pool_lb[~now]
         c, r, ds, dg = self.discs.centres, self.discs.radii, self.ds, self.dg
         idx = np.flatnonzero(self.disc_lb <= B).astype(np.int64)
-        out: list[_Segs] = []
         for I, J in _pairs_among(idx):
             gap = np.maximum(np.hypot(*(c[J] - c[I]).T) - r[I] - r[J], 0.0)
             lb = gap + np.minimum(ds[I] + dg[J], ds[J] + dg[I])
             ok = (lb <= B) & (lb > self.prev)
-            if np.any(ok):
-                out.append(_bitangents(I[ok], J[ok], self.discs))
-        return _Segs.concat(out)
-
-    def take(self, B: float) -> _Segs:
-        new = self._new_pairs(B)
-        if len(new):
-            self.pool = _Segs.concat([self.pool, new])
-            self.pool_lb = np.concatenate([self.pool_lb, _edge_bounds(new, self.s, self.g)])
-        now = self.pool_lb <= B
-        out = self.pool.select(now)
-        self.pool, self.pool_lb = self.pool.select(~now), self.pool_lb[~now]
+            if not np.any(ok):
+                continue
+            bt = _bitangents(I[ok], J[ok], self.discs)
+            blb = _edge_bounds(bt, self.s, self.g)
+            now = blb <= B
+            yield bt.select(now)
+            if not np.all(now):
+                self.pool = _Segs.concat([self.pool, bt.select(~now)])
+                self.pool_lb = np.concatenate([self.pool_lb, blb[~now]])
         self.prev = B
-        return out
 
 
 def _fmt(p: FloatArray | tuple[float, float]) -> str:
@@ -581,10 +590,9 @@ def shortest_path_among_discs(
     while True:
         last = B >= B_all
         bound = math.inf if last else B * (1.0 + _BOUND_SLACK) + _BOUND_SLACK
-        new = cand.take(bound)
-        n_checked += len(new)
-        blocked = segments_blocked(new.p0, new.p1, discs, new.da, new.db)
-        parts.append(new.select(~blocked))
+        for new in cand.take(bound):
+            n_checked += len(new)
+            parts.append(new.select(~segments_blocked(new.p0, new.p1, discs, new.da, new.db)))
         valid = _Segs.concat(parts)
         L, seq = math.inf, np.zeros(0, np.int64)
         if len(valid):
