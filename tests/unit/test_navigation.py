@@ -233,3 +233,36 @@ def test_localiser_predict_matches_the_vehicle_model_and_its_jacobians() -> None
     Q = np.diag([0.3**2, 0.05**2])
     assert np.allclose(loc.pose, f(pose, 3.0, 0.2, 4.0, 0.5))
     assert np.allclose(loc.pose_cov, Fx @ P @ Fx.T + Fu @ Q @ Fu.T)
+
+
+def test_initial_scan_corrects_the_start_estimate_before_the_first_plan() -> None:
+    world = corridor_world()
+    lm = rotated_map(world, 0.0)
+    truth = (0.0, 0.0, 0.0)
+    wrong = (0.6, -0.6, 0.0)  # the start estimate 0.85 m off
+    assoc = {i: i for i in range(len(world))}
+    runs = {}
+    for scan in (True, False):
+        cfg = ClosedLoopConfig(initial_scan=scan, initial_std_m=1.0)
+        runs[scan] = drive_closed_loop(get_planner("safe"), lm, world, truth, wrong, (60.0, 0.0),
+                                       cfg, np.random.default_rng(5), assoc)
+    err = {k: float(np.hypot(*(r.est_poses[0, :2] - r.true_poses[0, :2])))
+           for k, r in runs.items()}
+    assert err[False] == pytest.approx(math.hypot(0.6, 0.6))
+    assert err[True] < 0.3
+    # the first plan starts from the corrected estimate
+    assert np.allclose(runs[True].plans[0][0], runs[True].est_poses[0, :2])
+
+
+def test_escape_discs_keep_the_tracking_and_robot_chance_margins() -> None:
+    lm = LandmarkMap(ids=np.array([7]), means=np.array([[3.0, 4.0]]),
+                     covs=np.array([np.eye(2) * 0.25]), signatures=np.array([[1.0, 0.0]]),
+                     counts=np.array([1]))
+    p = SafePlanner(SafeConfig(collision_probability=0.01, tracking_margin_m=0.5))
+    robot = p.config.robot_radius
+    assert p.body_discs(lm).radii == pytest.approx([0.5 + robot + 0.5])
+    cov = np.diag([0.04, 0.01])
+    assert p.body_discs(lm, cov).radii == pytest.approx(
+        [0.5 + robot + 0.5 + z_for_probability(0.01) * 0.2])
+    # the safety discs also carry the landmark's own uncertainty: the escape discs lie inside
+    assert np.all(p.body_discs(lm, cov).radii < p.discs(lm, cov).radii)
