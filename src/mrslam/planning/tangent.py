@@ -434,7 +434,9 @@ class _Candidates:
         idx = np.flatnonzero(self.disc_lb <= B).astype(np.int64)
         for I, J in _pairs_among(idx):
             gap = np.maximum(np.hypot(*(c[J] - c[I]).T) - r[I] - r[J], 0.0)
-            lb = gap + np.minimum(ds[I] + dg[J], ds[J] + dg[I])
+            # a pair is due in the first round whose bound covers both discs and the pair
+            lb = np.maximum(gap + np.minimum(ds[I] + dg[J], ds[J] + dg[I]),
+                            np.maximum(self.disc_lb[I], self.disc_lb[J]))
             ok = (lb <= B) & (lb > self.prev)
             if not np.any(ok):
                 continue
