@@ -183,6 +183,7 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     assert res.exit_code == 0, res.output
     doc = json.loads((tmp_path / "pl" / "planning.json").read_text())
     assert doc["mode"] == "closed_loop"
+    assert "true start to the true goal" in doc["reachability"]
     assert set(doc["summary"]) == {"paper", "tangent", "safe"}
     for row in doc["summary"].values():
         assert {"pairs", "success_rate", "collision_rate", "no_path_rate", "median_length_ratio",
