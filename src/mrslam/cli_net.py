@@ -94,7 +94,8 @@ def leader(
     wait: Annotated[float, typer.Option(help="Seconds to wait for late maps at the end.")] = 30.0,
     serve: Annotated[float, typer.Option(
         help="Seconds to keep serving the global map after the mission.")] = 0.0,
-    resume: Annotated[bool, typer.Option(help="Resume from OUT/leader_state.json.")] = True,
+    resume: Annotated[bool, typer.Option(
+        help="Resume from OUT/leader_state.bin (sealed with the team key).")] = True,
     zenoh_config: ZenohConfig = None,
 ) -> None:
     """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable."""
@@ -102,13 +103,14 @@ def leader(
     from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import LeaderNode
     from mrslam.net.output import write_leader_results
+    from mrslam.net.state import STATE_FILE
 
     try:
         key = _key(key_file)
         scn = load_scenario(scenario)
         check_writable(out)
-        if not resume and (out / "leader_state.json").exists():
-            (out / "leader_state.json").unlink()
+        if not resume and (out / STATE_FILE).exists():
+            (out / STATE_FILE).unlink()
         transport = _transport([listen], None, zenoh_config)
         try:
             node = LeaderNode(scn, key, transport, team, state_dir=out)

@@ -16,7 +16,9 @@ import pytest
 
 from mrslam.io.folders import global_map_from_dict
 from mrslam.io.scenario import load_scenario
+from mrslam.net.keys import TeamSecret
 from mrslam.net.nodes import LeaderNode, run_follower
+from mrslam.net.state import STATE_FILE, read_state
 from mrslam.net.transport import InProcessTransport
 from mrslam.sim.scenario import simulate
 from mrslam.team import run_mission
@@ -122,13 +124,13 @@ def test_leader_crash_and_restart_loses_nothing(four, tmp_path):
     for raw in traffic:
         first.receive(raw)
     assert len(first.done) == 1
-    merged = dict(json.loads((state / "leader_state.json").read_text())["state"])
+    merged = read_state(state / STATE_FILE, TeamSecret(KEY).state_key())
     first_mission = first.mission
     del first  # the leader process dies here
     second = LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
     assert second.mission == first_mission  # a restarted leader continues its mission
     assert len(second.done) == 1 and second.last_seq == {
-        int(k): v for k, v in merged["last_seq"].items()}
+        int(k): v for k, v in merged.last_seq.items()}
     second.run(wait_s=0.0)
     for raw in traffic:  # the followers resend what was not acknowledged
         second.receive(raw)
@@ -139,10 +141,11 @@ def test_leader_crash_and_restart_loses_nothing(four, tmp_path):
 
 
 def test_a_tampered_or_malformed_state_file_is_refused(four, tmp_path):
-    """One changed digit fails the HMAC; a validly signed state with a wrong shape fails the
-    strict validation; each with one line naming the problem."""
+    """The state is sealed: it holds no readable map, every changed byte (sampled evenly over
+    the whole file), a truncation or another team's key fails the AEAD tag; a validly sealed
+    state with a wrong shape fails the strict validation; each with one line naming the
+    problem, and the untouched file still resumes."""
     from mrslam.errors import NetworkError
-    from mrslam.net.keys import TeamSecret
     from mrslam.net.state import write_state
 
     scn, sim, _ = four
@@ -154,32 +157,44 @@ def test_a_tampered_or_malformed_state_file_is_refused(four, tmp_path):
         if key.endswith("/map"):
             first.receive(raw)
     assert len(first.done) == 1
-    path = state / "leader_state.json"
-    good = path.read_text()
-    doc = json.loads(good)
-    x = doc["state"]["entries"][next(iter(doc["state"]["entries"]))]["map"]["means_m"][0][0]
-    bumped = x + 800.0 if x >= 0 else x - 800.0  # like 145.4 -> 945.4
-    path.write_text(good.replace(json.dumps(x), json.dumps(bumped), 1))
-    assert path.read_text() != good
-    with pytest.raises(NetworkError, match="HMAC does not match") as ei:
-        LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
-    assert "\n" not in str(ei.value)
-    path.write_text(good)
-    with pytest.raises(NetworkError, match="HMAC"):  # another team's key
+    path = state / STATE_FILE
+    good = path.read_bytes()
+    sk = TeamSecret(KEY).state_key()
+    doc = read_state(path, sk).model_dump()
+    x = doc["entries"][next(iter(doc["entries"]))]["map"]["means_m"][0][0]
+    for plain in (b"means_m", json.dumps(x).encode(), first.mission.hex().encode()):
+        assert plain not in good  # the map (and the mission) are unreadable without the key
+    assert sorted(p.name for p in state.iterdir()) == [STATE_FILE]  # no plain global map
+
+    def refused(data: bytes, match: str = "refusing to resume", node: bool = True) -> None:
+        path.write_bytes(data)
+        with pytest.raises(NetworkError, match=match) as ei:
+            if node:
+                LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+            else:
+                read_state(path, sk)  # what a restarted leader reads first
+        assert "\n" not in str(ei.value)
+
+    positions = sorted({*range(0, len(good), max(1, len(good) // 300)), len(good) - 1})
+    for i in positions:  # 100% of these one-byte edits are refused
+        b = bytearray(good)
+        b[i] ^= 0x08  # like 145.4 -> 945.4 in the plain text
+        refused(bytes(b), node=i % 50 == 0)
+    refused(good[:-1], "does not decrypt")
+    refused(good[:30], "truncated")
+    refused(b'{"schema": "mrslam.leader_state/2"}', "not a sealed leader state")
+    path.write_bytes(good)
+    with pytest.raises(NetworkError, match="does not decrypt with this team key"):
         LeaderNode(scn, b"another-team-secret-0123456789ab", InProcessTransport(),
                    state_dir=state, sim=sim)
-    sk = TeamSecret(KEY).state_key()
     for change, field in (({"last_seq": []}, "state.last_seq"),
                           ({"mission": "zz"}, "state.mission"),
                           ({"done": [[2, -1]]}, "state.done.0.1"),
                           ({"accepted": True}, "state.accepted")):
-        write_state(path, {**doc["state"], **change}, sk)
+        write_state(path, {**doc, **change}, sk)
         with pytest.raises(NetworkError, match=f"field '{field}'"):
             LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
-    path.write_text("{not json")
-    with pytest.raises(NetworkError, match="refusing to resume"):
-        LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
-    path.write_text(good)
+    path.write_bytes(good)
     assert LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim).done == first.done
 
 

@@ -20,6 +20,8 @@ from typing import Protocol
 from mrslam.errors import NetworkError
 
 OPERATOR_ID = 0
+#: key files (and $MRSLAM_TEAM_KEY) longer than this are refused before they are read whole
+MAX_KEY_BYTES = 4096
 ROBOT_KEY_HEADER = "mrslam-robot-key/1"
 _SALT = b"mrslam/team/2"
 
@@ -59,8 +61,8 @@ class TeamSecret:
         return k
 
     def state_key(self) -> bytes:
-        """The key of the leader state file's HMAC."""
-        return _hkdf(self.secret, b"mrslam/leader-state")
+        """The AES-256-GCM key of the leader's state file (:mod:`mrslam.net.state`)."""
+        return _hkdf(self.secret, b"mrslam/leader-state/aead")
 
     def __repr__(self) -> str:  # never print a secret
         return "TeamSecret(<hidden>)"
@@ -93,6 +95,8 @@ def robot_key_text(secret: bytes, robot_id: int) -> str:
 
 
 def parse_keys(data: bytes, source: str) -> Keys:
+    if len(data) > MAX_KEY_BYTES:
+        raise NetworkError(f"{source}: longer than {MAX_KEY_BYTES} bytes, not a key")
     text = data.strip()
     if text.startswith(ROBOT_KEY_HEADER.encode()):
         parts = text.decode(errors="replace").split()
@@ -110,13 +114,19 @@ def load_keys(path: str | Path | None = None, env: str = "MRSLAM_TEAM_KEY") -> K
     """The keys in the file ``path`` or else in the environment variable ``env``."""
     if path is not None:
         try:
-            data = Path(path).read_bytes()
+            with open(path, "rb") as fh:  # a bounded read: the path may be a device or a pipe
+                data = fh.read(MAX_KEY_BYTES + 1)
         except OSError as exc:
             raise NetworkError(f"team key file {path}: {exc.strerror or exc}") from None
+        if len(data) > MAX_KEY_BYTES:
+            raise NetworkError(f"team key file {path}: longer than {MAX_KEY_BYTES} bytes, not a "
+                               "key file")
         return parse_keys(data, f"team key file {path}")
     value = os.environ.get(env)
     if not value:
         raise NetworkError(f"no team key: set {env} or pass --key-file FILE")
+    if len(value) > MAX_KEY_BYTES:
+        raise NetworkError(f"${env}: longer than {MAX_KEY_BYTES} bytes, not a key")
     return parse_keys(value.encode(), f"${env}")
 
 

@@ -7,8 +7,9 @@ The leader takes a snapshot of its own side at each rendezvous (its map, pose an
 the follower) and aligns a follower's message against the snapshot of that rendezvous whenever
 it arrives, so late, reordered or resent messages give the same global map as prompt ones.
 
-The leader writes its state (merged follower entries, sequence numbers, records) and the global
-map atomically after every merge; restarted with the same state folder it re-runs its own filter
+The leader writes its state (merged follower entries, received maps, sequence numbers, records)
+atomically after every accepted map and every merge, encrypted with a key derived from the team
+secret (:mod:`mrslam.net.state`); restarted with the same state folder it re-runs its own filter
 (deterministic) and resumes without losing or double-counting anything.
 """
 
@@ -30,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from mrslam.errors import MrSlamError, NetworkError
-from mrslam.io.folders import global_map_to_dict, write_global_map
+from mrslam.io.folders import global_map_to_dict
 from mrslam.io.results import map_from_dict, map_to_dict
 from mrslam.maps import LandmarkMap
 from mrslam.merge import MapMerger
@@ -52,7 +53,7 @@ from mrslam.net.schema import (
     map_digest,
     open_envelope,
 )
-from mrslam.net.state import read_state, write_state
+from mrslam.net.state import STATE_FILE, read_state, write_state
 from mrslam.net.transport import (
     Transport,
     ack_key,
@@ -166,7 +167,7 @@ class LeaderNode:
         self._summarised: tuple[int, int] = (0, 0)
         self.clock = 0
         self.mission = os.urandom(MISSION_BYTES)
-        if state_dir is not None and (state_dir / "leader_state.json").is_file():
+        if state_dir is not None and (state_dir / STATE_FILE).is_file():
             self._load_state()
         log.info("leader %d: mission %s, %d follower(s), %d rendezvous expected", self.leader,
                  self.mission.hex(), len(self.followers), len(self.expected_keys))
@@ -389,13 +390,12 @@ class LeaderNode:
     def _persist(self) -> None:
         if self.state_dir is None:
             return
-        write_state(self.state_dir / "leader_state.json", self._state(), self.keys.state_key())
-        if self.merger is not None:
-            write_global_map(self.state_dir / "global_map", self.merger.global_map)
+        # sealed: the follower maps (hence the global map) are unreadable without the team key
+        write_state(self.state_dir / STATE_FILE, self._state(), self.keys.state_key())
 
     def _load_state(self) -> None:
         assert self.state_dir is not None
-        path = self.state_dir / "leader_state.json"
+        path = self.state_dir / STATE_FILE
         st = read_state(path, self.keys.state_key())  # authenticated and strictly validated
         if st.leader_id != self.leader:
             raise NetworkError(f"{path}: the state of leader {st.leader_id}, not {self.leader}")

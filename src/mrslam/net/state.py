@@ -1,29 +1,36 @@
-"""The leader's persisted state: authenticated (HMAC-SHA256) and validated as strictly as a
-network message before a restarted leader resumes from it.
+"""The leader's persisted state: encrypted and authenticated (AES-256-GCM) with a key derived
+from the team secret, and validated as strictly as a network message before a restarted leader
+resumes from it.
 
-File ``leader_state.json``::
+File ``leader_state.bin`` (:data:`STATE_FILE`)::
 
-    {"schema": "mrslam.leader_state/2", "hmac": <64 hex digits>, "state": {...}}
+    b"mrslam.leader_state/3\\n" | iv (12 bytes) | AES-256-GCM(state_key, iv, state JSON)
 
-``hmac = HMAC-SHA256(state_key, canonical JSON of state)`` (sorted keys, no spaces), with the
-state key derived from the team secret (:meth:`mrslam.net.keys.TeamSecret.state_key`). One
-changed digit, or a state written for another team, is refused with a one-line error.
+with the header as associated data; ``state_key = HKDF-SHA256(team secret,
+info=b"mrslam/leader-state/aead")`` (:meth:`mrslam.net.keys.TeamSecret.state_key`). Without the
+team secret the file reads as noise (it holds every merged follower map, so the global map is
+unreadable at rest without the key); one changed byte, a truncated file, or a state written
+for another team is refused with a one-line error, and so is a file above
+:data:`MAX_STATE_BYTES` (before it is read).
 """
 
 from __future__ import annotations
 
-import hashlib
-import hmac
 import json
+import os
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from mrslam.errors import NetworkError
-from mrslam.io.results import _jsonable, write_json
+from mrslam.io.results import _jsonable, atomic_write_bytes
 
-SCHEMA = "mrslam.leader_state/2"
+STATE_FILE = "leader_state.bin"
+HEADER = b"mrslam.leader_state/3\n"
+IV_BYTES = 12
+#: larger state files are refused before reading (a leader's state is a few follower maps)
+MAX_STATE_BYTES = 256 * 2**20
 
 Int = Annotated[int, Field(strict=True, ge=0, lt=2**62)]
 Float = Annotated[float, Field(allow_inf_nan=False)]
@@ -57,29 +64,26 @@ class LeaderState(_Strict):
     @classmethod
     def _robot_ids(cls, v: dict[str, Any]) -> dict[str, Any]:
         for k in v:
-            if not k.isdigit():
+            if not k.isdigit() or len(k) > 18:
                 raise ValueError(f"key {k!r} is not a robot id")
         return v
-
-
-class _File(_Strict):
-    schema_: Literal["mrslam.leader_state/2"] = Field(alias="schema")
-    hmac: Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
-    state: dict[str, Any]
 
 
 def _canonical(obj: Any) -> bytes:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
 
-def _tag(key: bytes, state: Any) -> str:
-    return hmac.new(key, b"mrslam/leader_state/2" + _canonical(state), hashlib.sha256).hexdigest()
+def seal_state(state: dict[str, Any], key: bytes) -> bytes:
+    """The file's bytes for ``state``."""
+    from cryptography.hazmat.primitives.ciphers.aead import AESGCM
+
+    iv = os.urandom(IV_BYTES)
+    return HEADER + iv + AESGCM(key).encrypt(iv, _canonical(_jsonable(state)), HEADER)
 
 
 def write_state(path: Path, state: dict[str, Any], key: bytes) -> None:
-    """Atomic, authenticated state file."""
-    clean = _jsonable(state)
-    write_json(path, {"schema": SCHEMA, "hmac": _tag(key, clean), "state": clean})
+    """Atomic, encrypted and authenticated state file."""
+    atomic_write_bytes(path, seal_state(state, key))
 
 
 def _one_line(exc: ValidationError, prefix: str = "") -> str:
@@ -90,26 +94,31 @@ def _one_line(exc: ValidationError, prefix: str = "") -> str:
 
 def read_state(path: Path, key: bytes) -> LeaderState:
     """The state in ``path``, or :class:`NetworkError` naming the problem in one line."""
+    from cryptography.exceptions import InvalidTag
+    from cryptography.hazmat.primitives.ciphers.aead import AESGCM
+
     def refuse(why: str) -> NetworkError:
         return NetworkError(f"{path}: refusing to resume from the leader state: {why} (remove "
                             "the file or run with --no-resume to start a new mission)")
 
     try:
-        text = path.read_text()
+        with open(path, "rb") as fh:  # a bounded read, whatever the file claims to be
+            data = fh.read(MAX_STATE_BYTES + 1)
     except OSError as exc:
         raise refuse(f"cannot read it ({exc.strerror or exc})") from None
+    if len(data) > MAX_STATE_BYTES:
+        raise refuse(f"larger than the limit of {MAX_STATE_BYTES} bytes")
+    if not data.startswith(HEADER):
+        raise refuse(f"not a sealed leader state (it must start with {HEADER[:-1].decode()!r})")
+    body = data[len(HEADER):]
+    if len(body) < IV_BYTES + 16:
+        raise refuse("truncated")
     try:
-        f = _File.model_validate_json(text)
-    except ValidationError as exc:
-        raise refuse(_one_line(exc)) from None
+        text = AESGCM(key).decrypt(body[:IV_BYTES], body[IV_BYTES:], HEADER)
+    except InvalidTag:
+        raise refuse("it does not decrypt with this team key (the file was edited, truncated, "
+                     "or written with another team key)") from None
     try:
-        ok = hmac.compare_digest(f.hmac, _tag(key, f.state))
-    except ValueError:  # NaN or infinity somewhere: not written by us
-        ok = False
-    if not ok:
-        raise refuse("its HMAC does not match (the file was edited, or written with another "
-                     "team key)")
-    try:
-        return LeaderState.model_validate_json(_canonical(f.state))
+        return LeaderState.model_validate_json(text)
     except ValidationError as exc:
         raise refuse(_one_line(exc, "state.")) from None
