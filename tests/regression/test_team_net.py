@@ -8,6 +8,7 @@ import os
 import random
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -50,6 +51,13 @@ def _follower_traffic(scn, sim, node) -> list[tuple[str, bytes]]:
     for r in (2, 3, 4):
         run_follower(scn, r, KEY, rec, sim=sim, linger_s=0)
     return rec.sent
+
+
+def _follower_traffic_of(scn, sim, node, robots) -> list[bytes]:
+    rec = Recorder(node)
+    for r in robots:
+        run_follower(scn, r, KEY, rec, sim=sim, linger_s=0)
+    return [raw for _key, raw in rec.sent]
 
 
 def test_late_reordered_duplicated_messages_give_the_same_map(four, tmp_path):
@@ -97,8 +105,6 @@ def test_shuffled_two_robot_traffic_loses_no_rendezvous(two, seed):
 
 def test_a_robot_started_before_the_leader_loses_no_map(two):
     """The follower runs its whole route (and resends) before the leader exists."""
-    import threading
-
     scn, sim, ref = two
     tr = InProcessTransport()
     stats: dict[str, int] = {}
@@ -112,6 +118,101 @@ def test_a_robot_started_before_the_leader_loses_no_map(two):
     assert node.missing == []
     assert node.result.global_map == ref.global_map
     assert stats == {"sent": 2, "acked": 2}
+
+
+class _HeadStartClock:
+    """A follower's clock: simulated (sleeping is instant) for the first ``head_s`` seconds,
+    then stopped until the leader exists, real after that: a robot lingers 30 s before the
+    leader starts in no time at all."""
+
+    def __init__(self, leader_up: threading.Event, head_s: float) -> None:
+        self.t = 0.0
+        self.leader_up, self.head_s = leader_up, head_s
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        if self.t + dt >= self.head_s:
+            self.leader_up.wait(120)
+        if self.leader_up.is_set():
+            time.sleep(dt)
+        self.t += dt
+
+
+def test_robots_started_30_s_before_the_leader_lose_no_map(four):
+    """Every follower runs its route and lingers 30 s (simulated) with no leader on the bus;
+    then the leader starts: every map is merged, every map acknowledged."""
+    scn, sim, ref = four
+    tr = InProcessTransport()
+    leader_up = threading.Event()
+    clocks = {r: _HeadStartClock(leader_up, 30.0) for r in (2, 3, 4)}
+    stats: dict[int, dict[str, int]] = {}
+
+    def follower(r: int) -> None:
+        stats[r] = run_follower(scn, r, KEY, tr, sim=sim, linger_s=90, resend_s=0.25,
+                                clock=clocks[r].now, sleep=clocks[r].sleep)
+
+    threads = [threading.Thread(target=follower, args=(r,)) for r in clocks]
+    for t in threads:
+        t.start()
+    deadline = time.monotonic() + 120
+    while min(c.t for c in clocks.values()) < 29.5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert min(c.t for c in clocks.values()) >= 29.5 and not stats  # all waiting for a leader
+    node = LeaderNode(scn, KEY, tr, sim=sim)
+    leader_up.set()
+    node.run(wait_s=20)
+    for t in threads:
+        t.join(60)
+    assert node.missing == []
+    assert node.result.global_map == ref.global_map
+    assert stats == {r: {"sent": 1, "acked": 1} for r in (2, 3, 4)}
+
+
+def test_a_leader_killed_after_any_state_write_resumes_the_same_map(two, monkeypatch,
+                                                                     tmp_path):
+    """A restarted leader re-runs its own filter from the start, so where it was killed matters
+    only through the state file it left: restart from every state file the mission ever wrote
+    (and from none), with every follower message resent, and get the undisturbed map."""
+    import mrslam.net.nodes as nodes
+
+    scn, sim, ref = two
+    states: list[bytes] = []
+    real_write = nodes.write_state
+
+    def recording_write(path, state, key):
+        real_write(path, state, key)
+        states.append(path.read_bytes())
+
+    monkeypatch.setattr(nodes, "write_state", recording_write)
+    first = LeaderNode(scn, KEY, InProcessTransport(), state_dir=tmp_path / "s0", sim=sim)
+    traffic = _follower_traffic_of(scn, sim, first, (2,))
+    first.run(wait_s=0.0)
+    for raw in traffic:
+        first.receive(raw)
+    first.finish()
+    assert first.missing == [] and first.result.global_map == ref.global_map
+    monkeypatch.setattr(nodes, "write_state", real_write)
+    kill_points = [None, *dict.fromkeys(states)]  # distinct files, in the order written
+    assert len(kill_points) >= 5  # accepted and merged, per rendezvous, and the final map
+    for i, data in enumerate(kill_points):
+        state = tmp_path / f"k{i}"
+        state.mkdir()
+        if data is not None:
+            (state / STATE_FILE).write_bytes(data)
+        again = LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+        if data is not None:
+            assert again.mission == first.mission
+        # a new mission (killed before its first write) needs the robot's maps re-signed
+        resent = traffic if data is not None else _follower_traffic_of(scn, sim, again, (2,))
+        again.run(wait_s=0.0)
+        for raw in resent:
+            again.receive(raw)
+        again.finish()
+        assert again.missing == [], f"kill point {i}"
+        assert again.result.global_map == ref.global_map, f"kill point {i}"
+        assert len(again.records()) == 2, f"kill point {i}"  # nothing merged twice
 
 
 def test_leader_crash_and_restart_loses_nothing(four, tmp_path):

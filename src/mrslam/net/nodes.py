@@ -514,13 +514,16 @@ def request(transport: Transport, key: bytes | Keys, client_id: int, team: str, 
 def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport: Transport,
                  team: str = "team", sim: SimulationLog | None = None, linger_s: float = 30.0,
                  resend_s: float = 0.5, heartbeat_s: float = 2.0,
-                 stop: threading.Event | None = None) -> dict[str, int]:
+                 stop: threading.Event | None = None,
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> dict[str, int]:
     """A follower's process: its own filter; a map message at each of its rendezvous,
     resent until the leader acknowledges it (or ``linger_s`` after the robot's end).
 
     Nothing is sent before the leader has told us its mission (asked again at every resend
     while maps are unacknowledged, so a restarted leader with a new mission gets every map
-    again); messages wait in the robot until then."""
+    again); messages wait in the robot until then. ``clock`` and ``sleep`` time the resends
+    and the lingering (a test may pass a simulated clock)."""
     keys = as_keyring(key)
     if keys.link_key(robot_id) is None:
         raise NetworkError(f"--id {robot_id}: the key file holds another robot's key")
@@ -597,7 +600,7 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
     ask_mission()
     dt = sim.robots[robot_id].dt_s
     every_hb = max(1, round(heartbeat_s / dt))
-    last_resend = time.monotonic()
+    last_resend = clock()
     k = 0
     # a robot that has finished its route stays put and can still meet the leader
     last_step = max([sim.robots[robot_id].n_steps, *mine])
@@ -616,14 +619,14 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
             pose, cov = result.filters[robot_id].pose_estimate()
             transport.publish(pose_key(team, robot_id), encode(
                 PoseMessage(robot_id, _seq(step, 0), step * dt, pose, cov), keys, m))
-        if time.monotonic() - last_resend > resend_s:
-            last_resend = time.monotonic()
+        if clock() - last_resend > resend_s:
+            last_resend = clock()
             tick()
-    deadline = time.monotonic() + linger_s
-    while unacked() and time.monotonic() < deadline:
+    deadline = clock() + linger_s
+    while unacked() and clock() < deadline:
         if stop is not None and stop.is_set():
             break
         tick()
-        time.sleep(resend_s)
+        sleep(resend_s)
     with lock:
         return {"sent": len(maps), "acked": len(acked & set(maps))}
