@@ -345,44 +345,66 @@ def test_five_processes_on_loopback_equal_the_in_process_run(four, tmp_path):
     assert metrics["missing_rendezvous"] == []
 
 
+def _done(state: Path) -> list[tuple[int, int]] | None:
+    """The merged rendezvous in a leader's state file (None: no state yet)."""
+    try:
+        return read_state(state, TeamSecret(KEY).state_key()).done
+    except Exception:  # not there yet
+        return None
+
+
 @pytest.mark.slow
 def test_killed_processes_restart_and_the_map_is_the_same(four, tmp_path):
+    """kill -9 of the leader at three points (at once, at its first state write, after its
+    second merge) and of a robot before its rendezvous; all restarted: the same map, exit 0."""
     _, _, ref = four
     env = dict(os.environ, MRSLAM_TEAM_KEY=KEY.decode())
-    port = _free_port()
-    ep = f"tcp/127.0.0.1:{port}"
+    ep = f"tcp/127.0.0.1:{_free_port()}"
     out = tmp_path / "leader"
+    state = out / STATE_FILE
     scn = str(CONFIGS / "four_robots.toml")
-    leader = _cli("leader", scn, "--listen", ep, "--out", str(out), "--wait", "60", env=env)
-    robots = {r: _cli("robot", scn, "--id", str(r), "--connect", ep, "--linger", "60", env=env)
-              for r in (2, 3, 4)}
+
+    def start_leader() -> subprocess.Popen[bytes]:
+        return _cli("leader", scn, "--listen", ep, "--out", str(out), "--wait", "60", env=env)
+
+    def kill_when(p: subprocess.Popen[bytes], ready, what: str) -> None:
+        deadline = time.monotonic() + 150
+        while time.monotonic() < deadline and p.poll() is None and not ready():
+            time.sleep(0.01)
+        assert p.poll() is None, f"the leader ended before {what}"
+        assert ready(), f"the leader never reached {what}"
+        p.kill()
+        p.wait(10)
+
+    leader = start_leader()
+    robots = {r: _cli("robot", scn, "--id", str(r), "--connect", ep, "--linger", "120",
+                      env=env) for r in (2, 3, 4)}
+    seen: list[list[tuple[int, int]]] = []
     try:
-        # kill robot 3 at once: it has not met the leader yet
-        robots[3].kill()
+        robots[3].kill()  # robot 3 dies at once: it has not met the leader yet
         robots[3].wait(10)
-        # kill the leader as soon as it has merged something
-        deadline = time.monotonic() + 120
-        state = out / "leader_state.json"
-        merged: list = []
-        while time.monotonic() < deadline and not merged:
-            time.sleep(0.02)
-            if state.exists():
-                merged = json.loads(state.read_text())["state"]["done"]
-        assert merged, "the leader never merged a map"
-        leader.kill()
+        time.sleep(0.5)
+        leader.kill()  # kill point 1: during start-up, before any state
         leader.wait(10)
-        merged = json.loads(state.read_text())["state"]["done"]
-        # both come back
-        robots[3] = _cli("robot", scn, "--id", "3", "--connect", ep, "--linger", "60", env=env)
-        leader = _cli("leader", scn, "--listen", ep, "--out", str(out), "--wait", "60", env=env)
-        out_text, _ = leader.communicate(timeout=180)
+        leader = start_leader()
+        kill_when(leader, lambda: _done(state) is not None, "its first state write")
+        seen.append(_done(state) or [])
+        robots[3] = _cli("robot", scn, "--id", "3", "--connect", ep, "--linger", "120",
+                         env=env)
+        leader = start_leader()
+        kill_when(leader, lambda: len(_done(state) or []) >= 2, "its second merge")
+        seen.append(_done(state) or [])
+        leader = start_leader()
+        out_text, _ = leader.communicate(timeout=240)
         assert leader.returncode == 0, out_text.decode()
+        codes = {r: p.wait(180) for r, p in robots.items()}
     finally:
         for p in [leader, *robots.values()]:
             if p.poll() is None:
                 p.kill()
-    final = json.loads(state.read_text())["state"]
-    assert all(k in final["done"] for k in merged)  # nothing already merged was lost
+    assert codes == {2: 0, 3: 0, 4: 0}  # every robot's maps were acknowledged
+    final = _done(state)
+    assert final is not None and all(set(s) <= set(final) for s in seen)  # nothing lost
     gm = global_map_from_dict(json.loads((out / "global_map.json").read_text()))
     assert gm == ref.global_map
 
