@@ -31,6 +31,24 @@ ZenohConfig = Annotated[Path | None, typer.Option(
 
 
 
+def _show_node_logs() -> None:
+    """The leader's and the robots' INFO lines (where it listens, each accepted map, the first
+    rejection of each kind, a status line every 5 s) on stderr, with the time, even without
+    --verbose."""
+    import logging
+
+    lg = logging.getLogger("mrslam.net")
+    for h in [h for h in lg.handlers if getattr(h, "_mrslam_node", False)]:
+        lg.removeHandler(h)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s", "%H:%M:%S"))
+    handler._mrslam_node = True  # type: ignore[attr-defined]
+    lg.addHandler(handler)
+    lg.propagate = False  # not twice with --verbose
+    if lg.level == logging.NOTSET or lg.level > logging.INFO:
+        lg.setLevel(logging.INFO)
+
+
 def _key(key_file: Path | None) -> Any:
     from mrslam.net.keys import load_keys
 
@@ -67,6 +85,7 @@ def robot(
     from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import run_follower
 
+    _show_node_logs()
     try:
         key = _key(key_file)
         scn = load_scenario(scenario)
@@ -104,7 +123,9 @@ def leader(
     from mrslam.net.nodes import LeaderNode
     from mrslam.net.output import write_leader_results
     from mrslam.net.state import STATE_FILE
+    from mrslam.net.transport import global_map_key, mission_key, robots_key
 
+    _show_node_logs()
     try:
         key = _key(key_file)
         scn = load_scenario(scenario)
@@ -114,8 +135,11 @@ def leader(
         transport = _transport([listen], None, zenoh_config)
         try:
             node = LeaderNode(scn, key, transport, team, state_dir=out)
-            typer.echo(f"leader {node.leader}: listening on {listen}, team {team!r}, mission "
-                       f"{node.mission_id}", err=True)
+            typer.echo(f"leader {node.leader}: listening on {listen} (team {team!r}: maps and "
+                       f"heartbeats on {robots_key(team)}, queries on {mission_key(team)} and "
+                       f"{global_map_key(team)}), mission {node.mission_id}, "
+                       f"{len(node.expected_keys)} rendezvous expected from robots "
+                       f"{sorted(node.followers)}, state in {out / STATE_FILE}", err=True)
             node.run(wait_s=wait)
             write_leader_results(out, node, " ".join(["mrslam", *sys.argv[1:]]))
             if serve > 0:
@@ -128,8 +152,10 @@ def leader(
         typer.echo(f"rendezvous with robot {rv['follower_id']} at {rv['time_s']:.1f} s: overlap "
                    f"{rv['overlap']}, {rv['method']}, T = "
                    f"{[round(v, 4) for v in rv['T_leader_follower']]}")
-    typer.echo(f"accepted {node.accepted} messages, rejected {sum(node.rejected.values())} "
-               f"{dict(node.rejected) if node.rejected else ''}; missing {node.missing}")
+    rejected = sum(node.rejected.values())
+    typer.echo(f"accepted {node.accepted} messages, rejected {rejected}"
+               f"{' ' + str(dict(sorted(node.rejected.items()))) if rejected else ''}; missing "
+               f"{node.missing or 'none'}")
     typer.echo(f"results in {out}/ (global_map.json, rendezvous.json, metrics.json)")
     if node.missing:
         typer.echo(f"error: the leader ends without the map of rendezvous {node.missing} "

@@ -163,8 +163,11 @@ class LeaderNode:
         self._lock = threading.RLock()
         self._count_lock = threading.Lock()
         self._seq = time.time_ns() // 1000  # acks and replies: increasing across restarts
+        self.kinds: Counter[str] = Counter()  # accepted messages by kind, this process
+        self.status_every_s = 5.0
         self._last_summary = time.monotonic()
-        self._summarised: tuple[int, int] = (0, 0)
+        self._summarised: Counter[str] = Counter()
+        self._told: set[tuple[str, int | None]] = set()  # (event, robot) logged at INFO once
         self.clock = 0
         self.mission = os.urandom(MISSION_BYTES)
         if state_dir is not None and (state_dir / STATE_FILE).is_file():
@@ -202,7 +205,8 @@ class LeaderNode:
             self._reject(exc.reason, str(exc))
             return None
         if env.kind not in kinds:
-            self._reject("unexpected_type", f"a {env.kind!r} message from robot {env.sender}")
+            self._reject("unexpected_type", f"a {env.kind!r} message from robot {env.sender}",
+                         env.link if env.link in self.followers else None)
             return None
         if env.link not in self.followers and not (env.kind == "query"
                                                     and env.link == OPERATOR_ID):
@@ -210,12 +214,12 @@ class LeaderNode:
             return None
         if env.mission != self.mission and not (env.kind == "query" and env.mission == b""):
             self._reject("wrong_mission", f"robot {env.link}: mission "
-                         f"{env.mission.hex() or '(none)'}, not {self.mission.hex()}")
+                         f"{env.mission.hex() or '(none)'}, not {self.mission.hex()}", env.link)
             return None
         with self._count_lock:
             allowed = self._limiter.allow(env.link)
         if not allowed:
-            self._reject("rate_limited", f"robot {env.link} sends too fast")
+            self._reject("rate_limited", f"robot {env.link} sends too fast", env.link)
             return None
         return env
 
@@ -228,7 +232,7 @@ class LeaderNode:
         try:
             self._inbox.put_nowait((env, raw))
         except queue.Full:
-            self._reject("inbox_full", f"robot {env.sender}: inbox full")
+            self._reject("inbox_full", f"robot {env.sender}: inbox full", env.link)
 
     def drain(self) -> None:
         """Handle every message received so far (in the caller's thread)."""
@@ -239,23 +243,50 @@ class LeaderNode:
                 return
             self._handle(env, raw)
 
-    def _reject(self, reason: str, why: str) -> bool:
+    def _first(self, event: str, robot: int | None) -> bool:
+        """True the first time ``event`` happens for ``robot`` (None: any sender), so that
+        repeated events are logged once at INFO and then only counted."""
+        with self._count_lock:
+            if (event, robot) in self._told:
+                return False
+            self._told.add((event, robot))
+            return True
+
+    def _reject(self, reason: str, why: str, robot: int | None = None) -> bool:
+        """Count a rejected message; the first of each reason (per authenticated robot, or
+        for unauthenticated senders as a whole) is logged at INFO, the rest go into the
+        periodic status line only: a flood must not flood the log too."""
         with self._count_lock:
             self.rejected[reason] += 1
-        # one line per message only in debug logs: a flood must not flood the log too; the
-        # counts go into periodic summary lines (log_summary)
-        log.debug("rejected message: %s (%s)", reason, why)
+        if self._first("rejected " + reason, robot):
+            log.info("rejected a message: %s (%s); more of these are counted in the status "
+                     "line", reason, why)
+        else:
+            log.debug("rejected a message: %s (%s)", reason, why)
         return False
 
     def log_summary(self, force: bool = False) -> None:
-        """An INFO line with the message counts (every 5 s while they change, and at the end)."""
+        """A status line at INFO every ``status_every_s`` while the mission runs (and at the
+        end): mission time, merged rendezvous, accepted and rejected messages (with the
+        rejections since the previous line, by reason)."""
         now = time.monotonic()
-        counts = (self.accepted, sum(self.rejected.values()))
-        if force or (now - self._last_summary > 5.0 and counts != self._summarised):
-            self._last_summary, self._summarised = now, counts
-            log.info("leader: accepted %d messages, rejected %d %s; merged %d of %d rendezvous",
-                     counts[0], counts[1], dict(sorted(self.rejected.items())), len(self.done),
-                     len(self.expected_keys))
+        if not force and now - self._last_summary < self.status_every_s:
+            return
+        with self._count_lock:
+            rejected = Counter(self.rejected)
+        new = rejected - self._summarised
+        self._last_summary, self._summarised = now, rejected
+        dt = self.sim.robots[self.leader].dt_s
+        end = max([self.sim.robots[self.leader].n_steps, *self.events])
+        missing = self.missing
+        log.info("leader %d: mission time %.0f/%.0f s; merged %d/%d rendezvous%s; accepted %d "
+                 "maps, %d heartbeats, %d queries; rejected %d%s", self.leader,
+                 self.clock * dt, end * dt, len(self.done), len(self.expected_keys),
+                 f" (waiting for {missing})" if missing and self.clock >= end else "",
+                 self.kinds["map"], self.kinds["pose"], self.kinds["query"],
+                 sum(rejected.values()),
+                 f" (+{sum(new.values())} since the last line: {dict(sorted(new.items()))})"
+                 if new else "")
 
     def receive(self, raw: bytes) -> bool:
         """Validate one message and act on it; a rejected message changes nothing but the
@@ -268,42 +299,51 @@ class LeaderNode:
             try:
                 msg = open_envelope(env)
             except BadMessage as exc:
-                return self._reject(exc.reason, str(exc))
+                return self._reject(exc.reason, str(exc), env.link)
             if isinstance(msg, PoseMessage):
                 # heartbeats have their own replay window: a map never shadows a heartbeat
                 last = self.last_seq.get(msg.sender, -1)
                 if msg.seq <= last:
                     return self._reject("replayed", f"robot {msg.sender} heartbeat seq {msg.seq} "
-                                        f"is not newer than {last}")
+                                        f"is not newer than {last}", msg.sender)
                 self.last_seq[msg.sender] = msg.seq
                 self.poses[msg.sender] = msg
                 self.accepted += 1
-                log.debug("heartbeat of robot %d at %.1f s", msg.sender, msg.time_s)
+                self.kinds["pose"] += 1
+                (log.info if self._first("pose", msg.sender) else log.debug)(
+                    "accepted a heartbeat of robot %d at %.1f s (pose %.1f, %.1f m; later "
+                    "heartbeats are counted in the status line)", msg.sender, msg.time_s,
+                    msg.pose[0], msg.pose[1])
                 return True
             if not isinstance(msg, MapMessage):
-                return self._reject("unexpected_type", f"a {env.kind!r} message")
+                return self._reject("unexpected_type", f"a {env.kind!r} message", msg.sender)
             # a map is identified by (robot, rendezvous) and deduplicated by its digest, so a
             # resend is recognised whatever its sequence number or arrival order
             k = (msg.sender, msg.rendezvous)
             if k not in self.expected_keys:
                 return self._reject("unexpected_rendezvous",
-                                    f"robot {msg.sender} has no rendezvous {msg.rendezvous}")
+                                    f"robot {msg.sender} has no rendezvous {msg.rendezvous}",
+                                    msg.sender)
             digest = map_digest(msg)
             known = self.digests.get(k)
             if known is not None and known != digest:
                 return self._reject("conflicting_map", f"robot {msg.sender} sent a different map "
-                                    f"for rendezvous {msg.rendezvous}")
+                                    f"for rendezvous {msg.rendezvous}", msg.sender)
             if k in self.done:
                 self._ack(msg.sender)  # the follower missed our ack: tell it again
-                return self._reject("already_merged", f"rendezvous {k} is merged")
+                return self._reject("already_merged", f"a resent map of robot {msg.sender}: "
+                                    f"rendezvous {k} is merged (acknowledged again)", msg.sender)
             if k in self.pending:
-                return self._reject("duplicate", f"rendezvous {k} is already waiting")
+                return self._reject("duplicate", f"a resent map of robot {msg.sender}: "
+                                    f"rendezvous {k} is already waiting", msg.sender)
             self.digests[k] = digest
             self.pending[k] = msg
             self._pending_raw[k] = bytes(raw)
             self.accepted += 1
-            log.info("accepted the map of robot %d, rendezvous %d (%d landmarks, digest %s)",
-                     msg.sender, msg.rendezvous, len(msg.map), digest[:12])
+            self.kinds["map"] += 1
+            log.info("accepted the map of robot %d, rendezvous %d (%d landmarks, digest %s)%s",
+                     msg.sender, msg.rendezvous, len(msg.map), digest[:12],
+                     "" if k in self.snapshots else ": merged when the leader reaches it")
             self._persist()  # a received map survives a crash before it is merged
             self._process_ready()
             return True
@@ -319,11 +359,14 @@ class LeaderNode:
                 self.merger = process_rendezvous(self.result, self.merger, self.snapshots[k], fm,
                                                  self.sel_cfg)
             except MrSlamError as exc:
-                log.warning("rendezvous %s not merged: %s", k, exc)
-                self._reject("merge_failed", str(exc))
+                log.warning("rendezvous %s (follower, k) not merged: %s", k, exc)
+                self._reject("merge_failed", str(exc), k[0])
                 continue
             self.done.add(k)
-            log.info("merged rendezvous %s (follower, k)", k)
+            rv = self.result.rendezvous[-1] if self.result.rendezvous else None
+            log.info("merged rendezvous %d of robot %d%s; %d/%d rendezvous merged", k[1], k[0],
+                     "" if rv is None else f" ({rv.method}, overlap {rv.overlap})",
+                     len(self.done), len(self.expected_keys))
             self._persist()
             self._ack(msg.sender)
 
@@ -344,11 +387,11 @@ class LeaderNode:
         try:
             q = open_envelope(env)
         except BadMessage as exc:
-            self._reject(exc.reason, str(exc))
+            self._reject(exc.reason, str(exc), env.link)
             return None
         assert isinstance(q, QueryMessage)
         if key != (mission_key(self.team) if q.what == "mission" else global_map_key(self.team)):
-            self._reject("bad_query", f"{q.what!r} asked on {key}")
+            self._reject("bad_query", f"{q.what!r} asked on {key}", env.link)
             return None
         if q.what == "mission":
             body = self.mission
@@ -362,7 +405,11 @@ class LeaderNode:
         assert link_key is not None
         reply = ReplyMessage(self.leader, self._next_seq(), 0.0, env.link, q.what, q.nonce,
                              seal(link_key, body, q.nonce))
-        log.info("answered a %s query of robot %d", q.what, env.link)
+        with self._count_lock:
+            self.kinds["query"] += 1
+        (log.info if q.what == "global_map" or self._first("mission query", env.link)
+         else log.debug)("answered a %s query of %s", q.what.replace("_", " "),
+                         "the operator" if env.link == OPERATOR_ID else f"robot {env.link}")
         return encode(reply, self.keys, self.mission, link=env.link)
 
     # ------------------------------------------------------------ state
@@ -452,6 +499,9 @@ class LeaderNode:
             self.log_summary()
             if progress is not None and self.clock % 500 == 0:
                 progress(500)
+        if self.missing and wait_s > 0:
+            log.info("leader %d: own route done; waiting up to %.0f s for the maps of "
+                     "rendezvous %s (follower, k)", self.leader, wait_s, self.missing)
         deadline = time.monotonic() + wait_s
         while self.done != self.expected_keys and time.monotonic() < deadline:
             try:
@@ -577,7 +627,11 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
                 and msg.seq > last_ack[0]):
             with lock:
                 last_ack[0] = msg.seq
+                new = sorted(set(msg.done) - acked)
                 acked.update(msg.done)
+            if new:
+                log.info("robot %d: the leader acknowledged the map of rendezvous %s", robot_id,
+                         new)
 
     def unacked() -> list[int]:
         with lock:
