@@ -1,0 +1,114 @@
+"""What the networked leader and robots tell the operator, and their exit codes (loopback)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mrslam.io.scenario import load_scenario
+from mrslam.net.nodes import LeaderNode, run_follower
+from mrslam.net.transport import InProcessTransport
+from mrslam.sim.scenario import simulate
+
+KEY = b"team-key-for-tests-0123456789abc"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen[str]:
+    env = dict(os.environ, MRSLAM_TEAM_KEY=KEY.decode())
+    return subprocess.Popen([sys.executable, "-m", "mrslam.cli", *args], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, **kw)
+
+
+def test_the_leader_says_where_it_listens_and_what_it_accepts(tmp_path):
+    """Without --verbose: the endpoint at start, each accepted map and merge, a status line;
+    both exit 0."""
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    scn = str(CONFIGS / "two_robots.toml")
+    leader = _cli("leader", scn, "--listen", ep, "--out", str(tmp_path / "l"), "--wait", "60")
+    robot = _cli("robot", scn, "--id", "2", "--connect", ep, "--linger", "60")
+    try:
+        lout, _ = leader.communicate(timeout=120)
+        rout, _ = robot.communicate(timeout=60)
+    finally:
+        for p in (leader, robot):
+            if p.poll() is None:
+                p.kill()
+    assert leader.returncode == 0, lout
+    assert robot.returncode == 0, rout
+    assert f"listening on {ep}" in lout and "mrslam/team/robot/**" in lout
+    assert lout.count("INFO accepted the map of robot 2") == 2
+    assert "merged rendezvous 0 of robot 2" in lout and "merged rendezvous 1 of robot 2" in lout
+    assert "mission time 108/108 s; merged 2/2 rendezvous" in lout  # the status line
+    assert "missing none" in lout
+    assert "acknowledged the map of rendezvous" in rout and "2 acknowledged" in rout
+
+
+def test_no_acknowledgement_and_a_missing_map_exit_non_zero(tmp_path):
+    """A robot nobody acknowledges and a leader that never gets a follower's map: exit 1 each,
+    with one error line saying why."""
+    scn = str(CONFIGS / "two_robots.toml")
+    lonely_robot = _cli("robot", scn, "--id", "2", "--connect",
+                        f"tcp/127.0.0.1:{_free_port()}", "--linger", "1")
+    lonely_leader = _cli("leader", scn, "--listen", f"tcp/127.0.0.1:{_free_port()}", "--out",
+                         str(tmp_path / "l"), "--wait", "1")
+    try:
+        rout, _ = lonely_robot.communicate(timeout=120)
+        lout, _ = lonely_leader.communicate(timeout=120)
+    finally:
+        for p in (lonely_robot, lonely_leader):
+            if p.poll() is None:
+                p.kill()
+    assert lonely_robot.returncode == 1, rout
+    assert "error: robot 2: 2 map(s) never acknowledged" in rout
+    assert lonely_leader.returncode == 1, lout
+    assert "error: the leader ends without the map of rendezvous [(2, 0), (2, 1)]" in lout
+
+
+@pytest.fixture(scope="module")
+def two():
+    scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 20}})
+    return scn, simulate(scn)
+
+
+def test_rejections_are_logged_once_per_kind_and_summarised(two, caplog):
+    """10,000 garbage messages and every message of a previous mission: a handful of INFO
+    lines (the first of each kind), then the status line with the counts since the last one."""
+    scn, sim = two
+    old = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    captured: list[bytes] = []
+
+    class Tap(InProcessTransport):
+        def publish(self, key: str, payload: bytes) -> None:
+            captured.append(payload)
+
+    run_follower(scn, 2, KEY, Tap(old.transport.bus), sim=sim, linger_s=0)  # type: ignore
+    assert captured
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    with caplog.at_level(logging.INFO, logger="mrslam.net"):
+        caplog.clear()
+        for i in range(10_000):
+            node.receive(bytes([i % 256]) * 5)
+        for raw in captured * 10:
+            node.receive(raw)
+        node.log_summary(force=True)
+    lines = [r.getMessage() for r in caplog.records]
+    firsts = [m for m in lines if m.startswith("rejected a message")]
+    assert len(firsts) <= 3 and any("wrong_mission" in m for m in firsts)
+    assert sum(node.rejected.values()) == 10_000 + 10 * len(captured)
+    status = lines[-1]
+    assert f"rejected {10_000 + 10 * len(captured)}" in status
+    assert "wrong_mission" in status and "bad_encoding" in status
+    assert len(lines) <= 5
