@@ -49,6 +49,19 @@ def _show_node_logs() -> None:
         lg.setLevel(logging.INFO)
 
 
+def _seconds(value: float, option: str, positive: bool = False, most: float = 86_400.0
+             ) -> float:
+    """A duration option: finite, >= 0 (or > 0), at most a day; else one line naming it."""
+    import math
+
+    from mrslam.errors import InputError
+
+    if not math.isfinite(value) or value < 0 or (positive and value == 0) or value > most:
+        raise InputError(f"{option}: expected a number of seconds {'>' if positive else '>='} 0 "
+                         f"and <= {most:g}, got {value}")
+    return value
+
+
 def _key(key_file: Path | None) -> Any:
     from mrslam.net.keys import load_keys
 
@@ -57,8 +70,12 @@ def _key(key_file: Path | None) -> Any:
 
 def _transport(listen: list[str] | None, connect: list[str] | None, zenoh_config: Path | None
                ) -> Any:
-    from mrslam.net.transport import ZenohTransport
+    from mrslam.net.transport import ZenohTransport, check_endpoint
 
+    for e in listen or []:
+        check_endpoint(e, "--listen")  # a typo is not worth 50 retries
+    for e in connect or []:
+        check_endpoint(e, "--connect")
     last: Exception | None = None
     for _ in range(50):  # the peer we connect to may still be starting
         try:
@@ -87,6 +104,7 @@ def robot(
 
     _show_node_logs()
     try:
+        _seconds(linger, "--linger")
         key = _key(key_file)
         scn = load_scenario(scenario)
         transport = _transport(None, [connect], zenoh_config)
@@ -127,6 +145,8 @@ def leader(
 
     _show_node_logs()
     try:
+        _seconds(wait, "--wait")
+        _seconds(serve, "--serve")
         key = _key(key_file)
         scn = load_scenario(scenario)
         check_writable(out)
@@ -175,7 +195,8 @@ def team_cmd(
         "--processes", help="Start the leader and every robot as separate processes.")] = False,
     out: Annotated[Path, typer.Option(
         "--out", "-o", help="Result folder (the leader's results, logs/).")] = Path("results/team"),
-    port: Annotated[int | None, typer.Option(help="Loopback port (default: a free one).")] = None,
+    port: Annotated[int | None, typer.Option(
+        min=1, max=65535, help="Loopback port (default: a free one).")] = None,
     timeout: Annotated[float, typer.Option(help="Seconds before giving up on a process.")] = 600,
     tls: Annotated[bool, typer.Option(
         "--tls", help="Zenoh over mutual TLS with certificates made for this team (OUT/tls) "
@@ -187,6 +208,7 @@ def team_cmd(
     if not processes:
         _fail(MrSlamError("team: only --processes is supported; `mrslam run` runs in-process"))
     try:
+        _seconds(timeout, "--timeout", positive=True)
         cfg = load_config(scenario)
     except MrSlamError as exc:
         _fail(exc)
@@ -282,6 +304,7 @@ def map_get(
     from mrslam.net.nodes import request
 
     try:
+        _seconds(timeout, "--timeout", positive=True, most=3600.0)
         keys = _key(key_file)
         client = keys.robot_id if isinstance(keys, RobotKey) else OPERATOR_ID
         transport = _transport(None, [endpoint], zenoh_config)

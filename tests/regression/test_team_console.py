@@ -112,3 +112,30 @@ def test_rejections_are_logged_once_per_kind_and_summarised(two, caplog):
     assert f"rejected {10_000 + 10 * len(captured)}" in status
     assert "wrong_mission" in status and "bad_encoding" in status
     assert len(lines) <= 5
+
+
+@pytest.mark.parametrize("args, message", [
+    (["robot", "{scn}", "--id", "2", "--linger", "nan"], "--linger: expected a number of seconds"),
+    (["leader", "{scn}", "--wait", "inf", "--out", "{tmp}"], "--wait: expected a number"),
+    (["leader", "{scn}", "--serve", "-1", "--out", "{tmp}"], "--serve: expected a number"),
+    (["leader", "{scn}", "--listen", "tcp/127.0.0.1:99999", "--out", "{tmp}"],
+     "--listen: endpoint must look like tcp/127.0.0.1:7447 (a port in 1..65535)"),
+    (["robot", "{scn}", "--id", "2", "--connect", "127.0.0.1"], "--connect: endpoint must"),
+    (["team", "{scn}", "--processes", "--timeout", "nan", "--out", "{tmp}"],
+     "--timeout: expected a number of seconds > 0"),
+    (["map", "get", "tcp/127.0.0.1:7447", "--out", "{tmp}/m.json", "--timeout", "0"],
+     "--timeout: expected a number of seconds > 0"),
+])
+def test_bad_network_options_give_one_line_naming_the_option(args, message, tmp_path,
+                                                              monkeypatch):
+    from typer.testing import CliRunner
+
+    from mrslam.cli import app
+
+    monkeypatch.setenv("MRSLAM_TEAM_KEY", KEY.decode())
+    argv = [a.format(scn=CONFIGS / "two_robots.toml", tmp=tmp_path) for a in args]
+    res = CliRunner().invoke(app, argv)
+    assert res.exit_code == 1, res.output
+    errors = [line for line in res.output.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and message in errors[0], res.output
+    assert "Traceback" not in res.output

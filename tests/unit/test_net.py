@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import random
 import time
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -124,6 +125,63 @@ def test_envelope_checks():
         decode(b"\x00" * (17 * 2**20), KEY)
     with pytest.raises(BadMessage, match="bad_envelope"):
         decode(msgpack.packb({"v": 2}), KEY)
+
+
+def test_sizes_that_would_exhaust_memory_are_refused_first():
+    """Each guard gives its reason before the work it guards: message size before decoding,
+    landmark count before any array, string/array/nesting limits inside MessagePack, a shape
+    whose product is huge before allocating, and ack lists."""
+    from mrslam.net.schema import MAX_LANDMARKS
+
+    b = _body(_msg())
+    n = MAX_LANDMARKS + 1
+    b["map"]["ids"] = {"dtype": "<i8", "shape": [n], "data": b"\0" * (8 * n)}
+    with pytest.raises(BadMessage, match=r"oversized: map\.ids: 100001 landmarks"):
+        decode(_resign(b), KEY)
+    b = _body(_msg())
+    b["map"]["means"]["shape"] = [2**40, 2]  # 8 TB claimed, 80 bytes sent
+    with pytest.raises(BadMessage, match="bad_shape"):
+        decode(_resign(b), KEY)
+    env = _env(encode(_msg(), KEY))
+    for bad in (msgpack.packb({**env, "kind": "m" * 100}),  # an envelope string > 64
+                b"\x91" * 100_000 + b"\xc0",  # nested 100,000 deep
+                msgpack.packb({**env, "tag": [0] * 100})):  # an envelope array > 16
+        with pytest.raises(BadMessage) as ei:
+            decode(bad, KEY)
+        assert ei.value.reason in ("bad_encoding", "bad_envelope")
+    ack = {"type": "ack", "time_s": 1.0, "robot": 2, "done": list(range(20_000))}
+    with pytest.raises(BadMessage, match="bad_encoding"):  # a payload array > 10,000
+        decode(_resign(ack, kind="ack"), KEY)
+    with pytest.raises(BadMessage, match="oversized"):
+        decode(b"\x00" * (16 * 2**20 + 1), KEY)
+
+
+def test_key_and_state_files_are_read_with_a_bound(tmp_path, monkeypatch):
+    import mrslam.net.state as state
+    from mrslam.net.keys import MAX_KEY_BYTES, TeamSecret
+
+    with pytest.raises(NetworkError, match="longer than 4096 bytes") as ei:
+        load_keys("/dev/zero")  # endless: read with a bound, not whole
+    assert "\n" not in str(ei.value)
+    big = tmp_path / "big.key"
+    big.write_bytes(b"k" * (MAX_KEY_BYTES + 1))
+    with pytest.raises(NetworkError, match="longer than"):
+        load_keys(big)
+    monkeypatch.setenv("MRSLAM_TEAM_KEY", "k" * (MAX_KEY_BYTES + 1))
+    with pytest.raises(NetworkError, match="MRSLAM_TEAM_KEY: longer than"):
+        load_keys()
+    sk = TeamSecret(KEY).state_key()
+    path = tmp_path / state.STATE_FILE
+    doc = {"leader_id": 1, "mission": "ab" * 16, "last_seq": {}, "done": [], "digests": [],
+           "entries": {}, "records": [{"pad": "x" * 5000}], "pending": [], "rejected": {},
+           "accepted": 0}
+    state.write_state(path, doc, sk)
+    assert state.read_state(path, sk).leader_id == 1
+    monkeypatch.setattr(state, "MAX_STATE_BYTES", 4096)
+    with pytest.raises(NetworkError, match="larger than the limit of 4096 bytes"):
+        state.read_state(path, sk)
+    with pytest.raises(NetworkError, match="larger than the limit"):
+        state.read_state(Path("/dev/zero"), sk)
 
 
 def test_a_robot_cannot_speak_for_another():

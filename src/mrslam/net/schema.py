@@ -424,10 +424,12 @@ def open_envelope(env: Envelope) -> Message:
     mb = body["map"]
     if not isinstance(mb, dict) or set(mb) != {"ids", "means", "covs", "signatures", "counts"}:
         raise BadMessage("bad_payload", "map: fields ids, means, covs, signatures, counts")
+    shape = mb["ids"].get("shape") if isinstance(mb["ids"], dict) else None
+    if (isinstance(shape, list) and len(shape) == 1 and isinstance(shape[0], int)
+            and shape[0] > MAX_LANDMARKS):  # before any array is decoded
+        raise BadMessage("oversized", f"map.ids: {shape[0]} landmarks > {MAX_LANDMARKS}")
     ids = _unarr(mb["ids"], "map.ids", "<i8", (None,))
     n = ids.shape[0]
-    if n > MAX_LANDMARKS:
-        raise BadMessage("oversized", f"map: {n} landmarks > {MAX_LANDMARKS}")
     means = _unarr(mb["means"], "map.means", "<f8", (n, 2))
     covs = _unarr(mb["covs"], "map.covs", "<f8", (n, 2, 2))
     sigs = _unarr(mb["signatures"], "map.signatures", "<f8", (n, 2))

@@ -100,10 +100,17 @@ class InProcessTransport:
         pass
 
 
-def _check_endpoint(endpoint: str, option: str) -> str:
-    if not isinstance(endpoint, str) or "/" not in endpoint:
-        raise NetworkError(f"{option}: endpoint must look like tcp/127.0.0.1:7447, got "
-                           f"{endpoint!r}")
+def check_endpoint(endpoint: str, option: str) -> str:
+    """``<proto>/<host>:<port>`` (Zenoh's locator, e.g. ``tcp/127.0.0.1:7447``), checked here
+    so that a typo gives one line naming the option, not Zenoh's internals."""
+    ok = isinstance(endpoint, str) and len(endpoint) <= 256 and "/" in endpoint
+    if ok:
+        proto, _, rest = endpoint.partition("/")
+        host, _, port = rest.split("#")[0].rpartition(":")
+        ok = bool(proto) and bool(host) and port.isdigit() and 0 < int(port) < 65536
+    if not ok:
+        raise NetworkError(f"{option}: endpoint must look like tcp/127.0.0.1:7447 (a port in "
+                           f"1..65535), got {endpoint!r}")
     return endpoint
 
 
@@ -124,9 +131,9 @@ def zenoh_config(listen: list[str] | None = None, connect: list[str] | None = No
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
     cfg.insert_json5("listen/endpoints", json.dumps(
-        [_check_endpoint(e, "--listen") for e in (listen or [])]))
+        [check_endpoint(e, "--listen") for e in (listen or [])]))
     cfg.insert_json5("connect/endpoints", json.dumps(
-        [_check_endpoint(e, "--connect") for e in (connect or [])]))
+        [check_endpoint(e, "--connect") for e in (connect or [])]))
     return cfg
 
 
