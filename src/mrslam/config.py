@@ -11,11 +11,25 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, model_validator
 
-NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-Pos = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+def _not_bool(v: object) -> object:
+    """``seed = true`` is a typo, not 1."""
+    if isinstance(v, bool):
+        raise ValueError("expected a number, got a boolean")
+    return v
+
+
+_NOT_BOOL = BeforeValidator(_not_bool)
+NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False), _NOT_BOOL]
+Pos = Annotated[float, Field(gt=0.0, allow_inf_nan=False), _NOT_BOOL]
+Finite = Annotated[float, Field(allow_inf_nan=False), _NOT_BOOL]
+#: a sensor's noise: positive (the filter's measurement covariance must be invertible) and
+#: bounded (the square of 1e300 overflows)
+Sigma = Annotated[float, Field(gt=0.0, le=1e3, allow_inf_nan=False), _NOT_BOOL]
+#: control noise: zero allowed, bounded like a sensor's
+ControlSigma = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False), _NOT_BOOL]
 Point2 = tuple[Finite, Finite]
 
 
@@ -30,8 +44,8 @@ class VehicleConfig(_Model):
     wheelbase_m: Pos = 4.0
     max_steer_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 30.0
     max_steer_rate_deg_s: Pos = 20.0
-    sigma_speed_mps: NonNeg = 0.3
-    sigma_steer_deg: NonNeg = 3.0
+    sigma_speed_mps: ControlSigma = 0.3
+    sigma_steer_deg: ControlSigma = 3.0
     radius_m: NonNeg = 0.5
 
     @property
@@ -52,10 +66,10 @@ class SensorConfig(_Model):
 
     max_range_m: Pos = 30.0
     fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 180.0
-    sigma_range_m: NonNeg = 0.1
-    sigma_bearing_deg: NonNeg = 1.0
-    sigma_width_m: NonNeg = 0.05
-    sigma_z_m: NonNeg = 0.05
+    sigma_range_m: Sigma = 0.1
+    sigma_bearing_deg: Sigma = 1.0
+    sigma_width_m: Sigma = 0.05
+    sigma_z_m: Sigma = 0.05
 
     @property
     def sigma_bearing_rad(self) -> float:
@@ -71,8 +85,8 @@ class InterRobotSensorConfig(_Model):
 
     max_range_m: Pos = 30.0
     fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 360.0
-    sigma_range_m: NonNeg = 0.1
-    sigma_bearing_deg: NonNeg = 1.0
+    sigma_range_m: Sigma = 0.1
+    sigma_bearing_deg: Sigma = 1.0
 
     @property
     def sigma_bearing_rad(self) -> float:
@@ -87,23 +101,23 @@ class SimConfig(_Model):
     """Timing of the simulation (Bailey's defaults)."""
 
     dt_control_s: Pos = 0.025
-    observe_every: Annotated[int, Field(ge=1)] = 8
-    loops: Annotated[int, Field(ge=1)] = 2
+    observe_every: Annotated[int, Field(ge=1), _NOT_BOOL] = 8
+    loops: Annotated[int, Field(ge=1), _NOT_BOOL] = 2
     at_waypoint_m: Pos = 1.0
-    max_steps: Annotated[int, Field(ge=1)] = 1_000_000
+    max_steps: Annotated[int, Field(ge=1), _NOT_BOOL] = 1_000_000
 
 
 class SmootherConfig(_Model):
     """The GTSAM smoothing back-end (``filter.estimator = "smoother"``, mrslam.slam.smoother)."""
 
     #: a keyframe at every scan and at least every this many control steps
-    keyframe_every: Annotated[int, Field(ge=1, le=100_000)] = 8
+    keyframe_every: Annotated[int, Field(ge=1, le=100_000), _NOT_BOOL] = 8
     #: robust loss on the landmark factors (``none``: Gaussian)
     robust: Literal["none", "huber", "cauchy"] = "none"
     #: the robust loss's threshold, in standard deviations of the whitened error
     robust_k: Pos = 1.345
     relinearize_threshold: Pos = 0.01
-    relinearize_skip: Annotated[int, Field(ge=1)] = 1
+    relinearize_skip: Annotated[int, Field(ge=1), _NOT_BOOL] = 1
 
 
 class FilterConfig(_Model):
@@ -112,13 +126,14 @@ class FilterConfig(_Model):
     #: ``fastslam``: FastSLAM 2.0 with ``particles``; ``smoother``: the GTSAM factor graph
     #: of ``[smoother]`` (known association only)
     estimator: Literal["fastslam", "smoother"] = "fastslam"
-    particles: Annotated[int, Field(ge=1, le=100_000)] = 100
+    particles: Annotated[int, Field(ge=1, le=100_000), _NOT_BOOL] = 100
     association: Literal["known", "unknown"] = "known"
     resample_threshold: Annotated[float, Field(ge=0.0, le=1.0)] = 0.75
     gate_reject: Pos = 4.0
     gate_augment: Pos = 25.0
     #: inflate the filter's noise models relative to the simulator's true noise (1 = matched)
-    noise_inflation: Annotated[float, Field(ge=1.0)] = 1.0
+    noise_inflation: Annotated[float, Field(ge=1.0, le=1e3, allow_inf_nan=False),
+                               _NOT_BOOL] = 1.0
     #: unknown association: re-identify a landmark by its signature within this radius when
     #: the pose gates would map it again (0 disables; see FastSlam2._signature_loop_closure)
     loop_closure_radius_m: NonNeg = 15.0
@@ -161,9 +176,10 @@ class GeneratorConfig(_Model):
     """
 
     kind: Literal["uniform", "clustered", "gradual_crowding"]
-    count: Annotated[int, Field(ge=1, le=1_000_000)]
+    #: at most 20,000 landmarks (a million took 4.5 GB and was still growing)
+    count: Annotated[int, Field(ge=1, le=20_000), _NOT_BOOL]
     bounds_m: tuple[Finite, Finite, Finite, Finite] | None = None
-    clusters: Annotated[int, Field(ge=1)] = 5
+    clusters: Annotated[int, Field(ge=1), _NOT_BOOL] = 5
     cluster_std_m: Pos = 5.0
     path_m: tuple[Point2, ...] | None = None
     corridor_m: Pos = 15.0
@@ -202,12 +218,12 @@ class WorldConfig(_Model):
 class RobotConfig(_Model):
     """One robot: its id, true start pose in the world, route and optional overrides."""
 
-    id: Annotated[int, Field(ge=1)]
+    id: Annotated[int, Field(ge=1), _NOT_BOOL]
     start_xy_m: Point2 = (0.0, 0.0)
     start_heading_deg: Finite = 0.0
     route_csv: str | None = None
     waypoints_m: tuple[Point2, ...] | None = None
-    loops: Annotated[int, Field(ge=1)] | None = None
+    loops: Annotated[int, Field(ge=1), _NOT_BOOL] | None = None
     vehicle: VehicleConfig | None = None
     sensor: SensorConfig | None = None
 
@@ -241,11 +257,11 @@ class TeamConfig(_Model):
     ``thr`` the overlap that selects data association.
     """
 
-    leader_id: Annotated[int, Field(ge=1)] = 1
+    leader_id: Annotated[int, Field(ge=1), _NOT_BOOL] = 1
     #: ``paper``: Fig. 3's selector; ``fused``: both methods, consistency-checked; or one method
     #: alone, ``data_association`` or ``inter_robot`` (for comparisons)
     strategy: Literal["paper", "fused", "data_association", "inter_robot"] = "paper"
-    overlap_threshold: Annotated[int, Field(ge=0)] = 10
+    overlap_threshold: Annotated[int, Field(ge=0), _NOT_BOOL] = 10
     overlap_signature_threshold_m: Pos = 0.15
     signature_threshold_m: Pos = 1.0
     geometric_threshold: Pos = 0.8
@@ -272,7 +288,7 @@ class ScenarioConfig(_Model):
     """A whole scenario: world, robots, vehicle, sensors, filter and the seed."""
 
     name: str = "scenario"
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[int, Field(ge=0), _NOT_BOOL] = 0
     #: the landmark signature the leader counts overlap with (section VI): ``"width"`` alone
     #: (the paper's) or ``"width_z"`` (width and height; makes the count track the true overlap)
     signature: Literal["width", "width_z"] = "width_z"

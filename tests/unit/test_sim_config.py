@@ -63,7 +63,7 @@ waypoints_m = [[40, 0], [0, 0]]
 @pytest.mark.parametrize("text, field, problem", [
     (GOOD.replace('name = "t"', 'name = "t"\ncolour = 3'), "colour", "unknown field"),
     (GOOD.replace("[[robots]]\nid = 1\n", "[[robots]]\n"), "robots[0].id", "missing"),
-    (GOOD + "[sensor]\nsigma_range_m = -0.1\n", "sensor.sigma_range_m", "greater than or equal"),
+    (GOOD + "[sensor]\nsigma_range_m = -0.1\n", "sensor.sigma_range_m", "greater than 0"),
     (GOOD + "[filter]\nparticles = 'many'\n", "filter.particles", "integer"),
     (GOOD + "[filter]\nassociation = 'psychic'\n", "filter.association", "known"),
     (GOOD.replace("waypoints_m = [[40, 0], [0, 0]]", "waypoints_m = []"), "robots[0]",
