@@ -26,17 +26,27 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+@pytest.fixture
+def small(tmp_path) -> str:
+    """two_robots with 20 particles: the same traffic, less work per process."""
+    text = (CONFIGS / "two_robots.toml").read_text()
+    assert "particles = 100" in text
+    path = tmp_path / "two_small.toml"
+    path.write_text(text.replace("particles = 100", "particles = 20"))
+    return str(path)
+
+
 def _cli(*args: str, **kw) -> subprocess.Popen[str]:
     env = dict(os.environ, MRSLAM_TEAM_KEY=KEY.decode())
     return subprocess.Popen([sys.executable, "-m", "mrslam.cli", *args], env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, **kw)
 
 
-def test_the_leader_says_where_it_listens_and_what_it_accepts(tmp_path):
+def test_the_leader_says_where_it_listens_and_what_it_accepts(tmp_path, small):
     """Without --verbose: the endpoint at start, each accepted map and merge, a status line;
     both exit 0."""
     ep = f"tcp/127.0.0.1:{_free_port()}"
-    scn = str(CONFIGS / "two_robots.toml")
+    scn = small
     leader = _cli("leader", scn, "--listen", ep, "--out", str(tmp_path / "l"), "--wait", "60")
     robot = _cli("robot", scn, "--id", "2", "--connect", ep, "--linger", "60")
     try:
@@ -56,10 +66,10 @@ def test_the_leader_says_where_it_listens_and_what_it_accepts(tmp_path):
     assert "acknowledged the map of rendezvous" in rout and "2 acknowledged" in rout
 
 
-def test_no_acknowledgement_and_a_missing_map_exit_non_zero(tmp_path):
+def test_no_acknowledgement_and_a_missing_map_exit_non_zero(tmp_path, small):
     """A robot nobody acknowledges and a leader that never gets a follower's map: exit 1 each,
     with one error line saying why."""
-    scn = str(CONFIGS / "two_robots.toml")
+    scn = small
     lonely_robot = _cli("robot", scn, "--id", "2", "--connect",
                         f"tcp/127.0.0.1:{_free_port()}", "--linger", "1")
     lonely_leader = _cli("leader", scn, "--listen", f"tcp/127.0.0.1:{_free_port()}", "--out",
