@@ -21,6 +21,8 @@ keys_app = typer.Typer(help="Team keys: derive a robot's own key from the team s
                        no_args_is_help=True)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: as ``mrslam run``: a rendezvous that gave no transform
+EXIT_RENDEZVOUS_FAILED = 3
 KeyFile = Annotated[Path | None, typer.Option(
     help="File holding the team secret or this robot's key (`mrslam keys robot`); else "
          "$MRSLAM_TEAM_KEY; never on the command line.")]
@@ -135,7 +137,9 @@ def leader(
         help="Resume from OUT/leader_state.bin (sealed with the team key).")] = True,
     zenoh_config: ZenohConfig = None,
 ) -> None:
-    """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable."""
+    """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable.
+    Exit code 1 if a follower's map is missing at the end, 3 if a rendezvous gave no
+    transform (as `mrslam run`)."""
     from mrslam.io.folders import check_writable
     from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import LeaderNode
@@ -181,6 +185,12 @@ def leader(
         typer.echo(f"error: the leader ends without the map of rendezvous {node.missing} "
                    "(follower, k): those followers' maps are not in the global map", err=True)
         raise typer.Exit(1)
+    failed = [rv for rv in node.records() if not rv.get("success", True)]
+    if failed:
+        typer.echo(f"error: {len(failed)} rendezvous gave no transform (robot "
+                   f"{', '.join(str(rv['follower_id']) for rv in failed)}); the global map lacks "
+                   "those maps", err=True)
+        raise typer.Exit(EXIT_RENDEZVOUS_FAILED)
 
 
 def _free_port() -> int:

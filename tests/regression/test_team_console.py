@@ -149,3 +149,4 @@ def test_bad_network_options_give_one_line_naming_the_option(args, message, tmp_
     errors = [line for line in res.output.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and message in errors[0], res.output
     assert "Traceback" not in res.output
+
