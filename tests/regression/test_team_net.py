@@ -485,6 +485,44 @@ def test_forged_identities_and_huge_seqs_lock_nobody_out(four):
     assert node.receive(encode(real2, KEY, node.mission)) is True  # ...not robot 2's
 
 
+def test_every_forged_identity_is_refused(four):
+    """Each follower's own key, and the right robot ids under another team's secret, speaking
+    for every other robot (as sender, as link, or both), with a map and a heartbeat: 100%
+    refused, and nothing in the leader changes."""
+    import msgpack
+
+    from mrslam.net.keys import RobotKey, derive_robot_key
+    from mrslam.net.schema import MapMessage, PoseMessage, decode, encode
+
+    scn, sim, _ = four
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    traffic = {int(k.split("/")[3]): raw for k, raw in _follower_traffic(scn, sim, node)
+               if k.endswith("/map")}
+    maps = {r: decode(raw, KEY) for r, raw in traffic.items()}
+    other_team = b"another-team-secret-0123456789ab"
+    forged = []
+    for a in (2, 3, 4):
+        ka = RobotKey(a, derive_robot_key(KEY, a))
+        for b in (2, 3, 4, 1, 0, 99):
+            if b == a:
+                continue
+            m = maps[a]
+            as_b = MapMessage(b, m.seq, m.time_s, m.rendezvous, m.map, m.pose, m.pose_cov,
+                              m.z_other_self)
+            for msg in (m, PoseMessage(a, 10**12, 1.0, np.zeros(3), np.eye(3))):
+                env = msgpack.unpackb(encode(msg, ka, node.mission), raw=False)
+                for fake in ({"sender": b}, {"link": b}, {"sender": b, "link": b}):
+                    forged.append(msgpack.packb({**env, **fake}))
+            if b > 0:  # the impostor's robot id is right, its team secret is not
+                forged.append(encode(as_b, RobotKey(b, derive_robot_key(other_team, b)),
+                                     node.mission))
+    before = (dict(node.last_seq), set(node.digests), set(node.done), node.accepted)
+    assert all(node.receive(raw) is False for raw in forged)
+    assert sum(node.rejected.values()) == len(forged) >= 100
+    assert set(node.rejected) <= {"bad_tag", "forged_sender", "unknown_sender", "bad_field"}
+    assert (dict(node.last_seq), set(node.digests), set(node.done), node.accepted) == before
+
+
 def test_map_queries_are_authenticated_sealed_and_bound_to_the_nonce(two):
     from mrslam.errors import NetworkError
     from mrslam.net.keys import RobotKey, derive_robot_key
