@@ -563,6 +563,8 @@ def test_map_queries_are_authenticated_sealed_and_bound_to_the_nonce(two):
             return out
 
     request(Tap(tr.bus), KEY, 0, "team", "global_map")
+    for plain in (b"mrslam.global_map/1", b"means_m", b"sources"):
+        assert plain not in captured[0]  # a tap on the network sees ciphertext only
     with pytest.raises(NetworkError, match="replayed"):
         request(Replayer(captured[0]), KEY, 0, "team", "global_map")
     with pytest.raises(NetworkError, match="failed authentication"):
