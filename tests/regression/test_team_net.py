@@ -53,6 +53,12 @@ def _follower_traffic(scn, sim, node) -> list[tuple[str, bytes]]:
     return rec.sent
 
 
+def _follower_traffic_of_keys(scn, sim, node, robot) -> list[tuple[str, bytes]]:
+    rec = Recorder(node)
+    run_follower(scn, robot, KEY, rec, sim=sim, linger_s=0)
+    return rec.sent
+
+
 def _follower_traffic_of(scn, sim, node, robots) -> list[bytes]:
     rec = Recorder(node)
     for r in robots:
@@ -569,6 +575,28 @@ def test_map_queries_are_authenticated_sealed_and_bound_to_the_nonce(two):
         request(Replayer(captured[0]), KEY, 0, "team", "global_map")
     with pytest.raises(NetworkError, match="failed authentication"):
         request(Replayer(captured[0]), k2, 2, "team", "global_map")
+
+
+def test_a_replay_flood_of_a_captured_map_does_not_starve_the_robot(two):
+    """20,000 copies of robot 2's first map (captured in this mission, so tag, mission and
+    freshness all pass) right before its second map: the copies are refused as copies without
+    spending robot 2's rate budget, and the second map is merged."""
+    scn, sim, ref = two
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    traffic = [raw for key, raw in _follower_traffic_of_keys(scn, sim, node, 2)
+               if key.endswith("/map")]
+    node.run(wait_s=0.0)
+    first, *rest = traffic
+    assert node.receive(first) is True and len(node.done) == 1
+    n = 20_000
+    t0 = time.monotonic()
+    assert not any(node.receive(first) for _ in range(n))
+    assert time.monotonic() - t0 < 60  # cheap: tag, mission, one set lookup
+    assert node.rejected["replayed"] == n and node.rejected["rate_limited"] == 0
+    for raw in rest:
+        node.receive(raw)
+    node.finish()
+    assert node.missing == [] and node.result.global_map == ref.global_map
 
 
 def test_an_unauthenticated_flood_loses_no_map(two, caplog):

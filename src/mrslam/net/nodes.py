@@ -23,7 +23,7 @@ import os
 import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, OrderedDict
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -78,6 +78,11 @@ from mrslam.team.mission import (
 )
 
 log = logging.getLogger(__name__)
+
+
+#: tags of the latest admitted messages remembered to refuse exact copies (a robot re-signs
+#: every resend, so only a replay repeats a tag)
+RECENT_TAGS = 65_536
 
 
 def _seq(step: int, kind: int) -> int:
@@ -160,6 +165,7 @@ class LeaderNode:
         # only authenticated messages enter the inbox: a flood of forgeries cannot fill it
         self._inbox: queue.Queue[tuple[Envelope, bytes]] = queue.Queue(maxsize=inbox_size)
         self._limiter = RateLimiter()
+        self._recent: OrderedDict[bytes, None] = OrderedDict()  # tags of admitted messages
         self._lock = threading.RLock()
         self._count_lock = threading.Lock()
         self._seq = time.time_ns() // 1000  # acks and replies: increasing across restarts
@@ -217,7 +223,19 @@ class LeaderNode:
                          f"{env.mission.hex() or '(none)'}, not {self.mission.hex()}", env.link)
             return None
         with self._count_lock:
-            allowed = self._limiter.allow(env.link)
+            # an exact copy (same tag) of a message already admitted carries nothing new: it is
+            # refused before it can spend the real robot's rate budget (a replay flood of a
+            # captured message must not starve the robot's next map)
+            copy = env.tag in self._recent
+            if not copy:
+                self._recent[env.tag] = None
+                if len(self._recent) > RECENT_TAGS:
+                    self._recent.popitem(last=False)
+            allowed = copy or self._limiter.allow(env.link)
+        if copy:
+            self._reject("replayed", f"robot {env.link}: an exact copy of a message already "
+                         "received", env.link)
+            return None
         if not allowed:
             self._reject("rate_limited", f"robot {env.link} sends too fast", env.link)
             return None

@@ -167,6 +167,8 @@ class Envelope:
     seq: int
     sent_at: float
     payload: bytes
+    #: the verified tag: unique per message, so an exact copy is recognised by it
+    tag: bytes = b""
 
 
 def _msgpack() -> Any:
@@ -350,7 +352,7 @@ def authenticate(raw: bytes, key: bytes | Keys, mission: bytes | None = None,
     if now is not None and abs(now - sent_at) > window_s:
         raise BadMessage("stale", f"robot {link}: sent {now - sent_at:+.0f} s ago, outside the "
                          f"{window_s:g} s freshness window")
-    return Envelope(kind, sender, link, env_mission, seq, sent_at, payload)
+    return Envelope(kind, sender, link, env_mission, seq, sent_at, payload, tag)
 
 
 def decode(raw: bytes, key: bytes | Keys, mission: bytes | None = None,
