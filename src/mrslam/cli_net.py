@@ -35,18 +35,11 @@ ZenohConfig = Annotated[Path | None, typer.Option(
 
 def _show_node_logs() -> None:
     """The leader's and the robots' INFO lines (where it listens, each accepted map, the first
-    rejection of each kind, a status line every 5 s) on stderr, with the time, even without
-    --verbose."""
+    rejection of each kind, a status line every 5 s) on stderr even without --verbose: the
+    ``mrslam.net`` loggers go to INFO, through the root handler of the CLI."""
     import logging
 
     lg = logging.getLogger("mrslam.net")
-    for h in [h for h in lg.handlers if getattr(h, "_mrslam_node", False)]:
-        lg.removeHandler(h)
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s", "%H:%M:%S"))
-    handler._mrslam_node = True  # type: ignore[attr-defined]
-    lg.addHandler(handler)
-    lg.propagate = False  # not twice with --verbose
     if lg.level == logging.NOTSET or lg.level > logging.INFO:
         lg.setLevel(logging.INFO)
 

@@ -59,7 +59,7 @@ def test_the_leader_says_where_it_listens_and_what_it_accepts(tmp_path, small):
     assert leader.returncode == 0, lout
     assert robot.returncode == 0, rout
     assert f"listening on {ep}" in lout and "mrslam/team/robot/**" in lout
-    assert lout.count("INFO accepted the map of robot 2") == 2
+    assert lout.count("INFO mrslam.net.nodes: accepted the map of robot 2") == 2
     assert "merged rendezvous 0 of robot 2" in lout and "merged rendezvous 1 of robot 2" in lout
     assert "mission time 108/108 s; merged 2/2 rendezvous" in lout  # the status line
     assert "missing none" in lout
