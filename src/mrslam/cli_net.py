@@ -21,6 +21,8 @@ keys_app = typer.Typer(help="Team keys: derive a robot's own key from the team s
                        no_args_is_help=True)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: as ``mrslam run``: a rendezvous that gave no transform
+EXIT_RENDEZVOUS_FAILED = 3
 KeyFile = Annotated[Path | None, typer.Option(
     help="File holding the team secret or this robot's key (`mrslam keys robot`); else "
          "$MRSLAM_TEAM_KEY; never on the command line.")]
@@ -31,6 +33,30 @@ ZenohConfig = Annotated[Path | None, typer.Option(
 
 
 
+def _show_node_logs() -> None:
+    """The leader's and the robots' INFO lines (where it listens, each accepted map, the first
+    rejection of each kind, a status line every 5 s) on stderr even without --verbose: the
+    ``mrslam.net`` loggers go to INFO, through the root handler of the CLI."""
+    import logging
+
+    lg = logging.getLogger("mrslam.net")
+    if lg.level == logging.NOTSET or lg.level > logging.INFO:
+        lg.setLevel(logging.INFO)
+
+
+def _seconds(value: float, option: str, positive: bool = False, most: float = 86_400.0
+             ) -> float:
+    """A duration option: finite, >= 0 (or > 0), at most a day; else one line naming it."""
+    import math
+
+    from mrslam.errors import InputError
+
+    if not math.isfinite(value) or value < 0 or (positive and value == 0) or value > most:
+        raise InputError(f"{option}: expected a number of seconds {'>' if positive else '>='} 0 "
+                         f"and <= {most:g}, got {value}")
+    return value
+
+
 def _key(key_file: Path | None) -> Any:
     from mrslam.net.keys import load_keys
 
@@ -39,8 +65,12 @@ def _key(key_file: Path | None) -> Any:
 
 def _transport(listen: list[str] | None, connect: list[str] | None, zenoh_config: Path | None
                ) -> Any:
-    from mrslam.net.transport import ZenohTransport
+    from mrslam.net.transport import ZenohTransport, check_endpoint
 
+    for e in listen or []:
+        check_endpoint(e, "--listen")  # a typo is not worth 50 retries
+    for e in connect or []:
+        check_endpoint(e, "--connect")
     last: Exception | None = None
     for _ in range(50):  # the peer we connect to may still be starting
         try:
@@ -67,7 +97,9 @@ def robot(
     from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import run_follower
 
+    _show_node_logs()
     try:
+        _seconds(linger, "--linger")
         key = _key(key_file)
         scn = load_scenario(scenario)
         transport = _transport(None, [connect], zenoh_config)
@@ -94,26 +126,37 @@ def leader(
     wait: Annotated[float, typer.Option(help="Seconds to wait for late maps at the end.")] = 30.0,
     serve: Annotated[float, typer.Option(
         help="Seconds to keep serving the global map after the mission.")] = 0.0,
-    resume: Annotated[bool, typer.Option(help="Resume from OUT/leader_state.json.")] = True,
+    resume: Annotated[bool, typer.Option(
+        help="Resume from OUT/leader_state.bin (sealed with the team key).")] = True,
     zenoh_config: ZenohConfig = None,
 ) -> None:
-    """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable."""
+    """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable.
+    Exit code 1 if a follower's map is missing at the end, 3 if a rendezvous gave no
+    transform (as `mrslam run`)."""
     from mrslam.io.folders import check_writable
     from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import LeaderNode
     from mrslam.net.output import write_leader_results
+    from mrslam.net.state import STATE_FILE
+    from mrslam.net.transport import global_map_key, mission_key, robots_key
 
+    _show_node_logs()
     try:
+        _seconds(wait, "--wait")
+        _seconds(serve, "--serve")
         key = _key(key_file)
         scn = load_scenario(scenario)
         check_writable(out)
-        if not resume and (out / "leader_state.json").exists():
-            (out / "leader_state.json").unlink()
+        if not resume and (out / STATE_FILE).exists():
+            (out / STATE_FILE).unlink()
         transport = _transport([listen], None, zenoh_config)
         try:
             node = LeaderNode(scn, key, transport, team, state_dir=out)
-            typer.echo(f"leader {node.leader}: listening on {listen}, team {team!r}, mission "
-                       f"{node.mission_id}", err=True)
+            typer.echo(f"leader {node.leader}: listening on {listen} (team {team!r}: maps and "
+                       f"heartbeats on {robots_key(team)}, queries on {mission_key(team)} and "
+                       f"{global_map_key(team)}), mission {node.mission_id}, "
+                       f"{len(node.expected_keys)} rendezvous expected from robots "
+                       f"{sorted(node.followers)}, state in {out / STATE_FILE}", err=True)
             node.run(wait_s=wait)
             write_leader_results(out, node, " ".join(["mrslam", *sys.argv[1:]]))
             if serve > 0:
@@ -126,13 +169,21 @@ def leader(
         typer.echo(f"rendezvous with robot {rv['follower_id']} at {rv['time_s']:.1f} s: overlap "
                    f"{rv['overlap']}, {rv['method']}, T = "
                    f"{[round(v, 4) for v in rv['T_leader_follower']]}")
-    typer.echo(f"accepted {node.accepted} messages, rejected {sum(node.rejected.values())} "
-               f"{dict(node.rejected) if node.rejected else ''}; missing {node.missing}")
+    rejected = sum(node.rejected.values())
+    typer.echo(f"accepted {node.accepted} messages, rejected {rejected}"
+               f"{' ' + str(dict(sorted(node.rejected.items()))) if rejected else ''}; missing "
+               f"{node.missing or 'none'}")
     typer.echo(f"results in {out}/ (global_map.json, rendezvous.json, metrics.json)")
     if node.missing:
         typer.echo(f"error: the leader ends without the map of rendezvous {node.missing} "
                    "(follower, k): those followers' maps are not in the global map", err=True)
         raise typer.Exit(1)
+    failed = [rv for rv in node.records() if not rv.get("success", True)]
+    if failed:
+        typer.echo(f"error: {len(failed)} rendezvous gave no transform (robot "
+                   f"{', '.join(str(rv['follower_id']) for rv in failed)}); the global map lacks "
+                   "those maps", err=True)
+        raise typer.Exit(EXIT_RENDEZVOUS_FAILED)
 
 
 def _free_port() -> int:
@@ -147,7 +198,8 @@ def team_cmd(
         "--processes", help="Start the leader and every robot as separate processes.")] = False,
     out: Annotated[Path, typer.Option(
         "--out", "-o", help="Result folder (the leader's results, logs/).")] = Path("results/team"),
-    port: Annotated[int | None, typer.Option(help="Loopback port (default: a free one).")] = None,
+    port: Annotated[int | None, typer.Option(
+        min=1, max=65535, help="Loopback port (default: a free one).")] = None,
     timeout: Annotated[float, typer.Option(help="Seconds before giving up on a process.")] = 600,
     tls: Annotated[bool, typer.Option(
         "--tls", help="Zenoh over mutual TLS with certificates made for this team (OUT/tls) "
@@ -159,6 +211,7 @@ def team_cmd(
     if not processes:
         _fail(MrSlamError("team: only --processes is supported; `mrslam run` runs in-process"))
     try:
+        _seconds(timeout, "--timeout", positive=True)
         cfg = load_config(scenario)
     except MrSlamError as exc:
         _fail(exc)
@@ -254,6 +307,7 @@ def map_get(
     from mrslam.net.nodes import request
 
     try:
+        _seconds(timeout, "--timeout", positive=True, most=3600.0)
         keys = _key(key_file)
         client = keys.robot_id if isinstance(keys, RobotKey) else OPERATOR_ID
         transport = _transport(None, [endpoint], zenoh_config)

@@ -8,6 +8,7 @@ import os
 import random
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -16,7 +17,9 @@ import pytest
 
 from mrslam.io.folders import global_map_from_dict
 from mrslam.io.scenario import load_scenario
+from mrslam.net.keys import TeamSecret
 from mrslam.net.nodes import LeaderNode, run_follower
+from mrslam.net.state import STATE_FILE, read_state
 from mrslam.net.transport import InProcessTransport
 from mrslam.sim.scenario import simulate
 from mrslam.team import run_mission
@@ -48,6 +51,19 @@ def _follower_traffic(scn, sim, node) -> list[tuple[str, bytes]]:
     for r in (2, 3, 4):
         run_follower(scn, r, KEY, rec, sim=sim, linger_s=0)
     return rec.sent
+
+
+def _follower_traffic_of_keys(scn, sim, node, robot) -> list[tuple[str, bytes]]:
+    rec = Recorder(node)
+    run_follower(scn, robot, KEY, rec, sim=sim, linger_s=0)
+    return rec.sent
+
+
+def _follower_traffic_of(scn, sim, node, robots) -> list[bytes]:
+    rec = Recorder(node)
+    for r in robots:
+        run_follower(scn, r, KEY, rec, sim=sim, linger_s=0)
+    return [raw for _key, raw in rec.sent]
 
 
 def test_late_reordered_duplicated_messages_give_the_same_map(four, tmp_path):
@@ -95,8 +111,6 @@ def test_shuffled_two_robot_traffic_loses_no_rendezvous(two, seed):
 
 def test_a_robot_started_before_the_leader_loses_no_map(two):
     """The follower runs its whole route (and resends) before the leader exists."""
-    import threading
-
     scn, sim, ref = two
     tr = InProcessTransport()
     stats: dict[str, int] = {}
@@ -112,6 +126,101 @@ def test_a_robot_started_before_the_leader_loses_no_map(two):
     assert stats == {"sent": 2, "acked": 2}
 
 
+class _HeadStartClock:
+    """A follower's clock: simulated (sleeping is instant) for the first ``head_s`` seconds,
+    then stopped until the leader exists, real after that: a robot lingers 30 s before the
+    leader starts in no time at all."""
+
+    def __init__(self, leader_up: threading.Event, head_s: float) -> None:
+        self.t = 0.0
+        self.leader_up, self.head_s = leader_up, head_s
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        if self.t + dt >= self.head_s:
+            self.leader_up.wait(120)
+        if self.leader_up.is_set():
+            time.sleep(dt)
+        self.t += dt
+
+
+def test_robots_started_30_s_before_the_leader_lose_no_map(four):
+    """Every follower runs its route and lingers 30 s (simulated) with no leader on the bus;
+    then the leader starts: every map is merged, every map acknowledged."""
+    scn, sim, ref = four
+    tr = InProcessTransport()
+    leader_up = threading.Event()
+    clocks = {r: _HeadStartClock(leader_up, 30.0) for r in (2, 3, 4)}
+    stats: dict[int, dict[str, int]] = {}
+
+    def follower(r: int) -> None:
+        stats[r] = run_follower(scn, r, KEY, tr, sim=sim, linger_s=90, resend_s=0.25,
+                                clock=clocks[r].now, sleep=clocks[r].sleep)
+
+    threads = [threading.Thread(target=follower, args=(r,)) for r in clocks]
+    for t in threads:
+        t.start()
+    deadline = time.monotonic() + 120
+    while min(c.t for c in clocks.values()) < 29.5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert min(c.t for c in clocks.values()) >= 29.5 and not stats  # all waiting for a leader
+    node = LeaderNode(scn, KEY, tr, sim=sim)
+    leader_up.set()
+    node.run(wait_s=20)
+    for t in threads:
+        t.join(60)
+    assert node.missing == []
+    assert node.result.global_map == ref.global_map
+    assert stats == {r: {"sent": 1, "acked": 1} for r in (2, 3, 4)}
+
+
+def test_a_leader_killed_after_any_state_write_resumes_the_same_map(two, monkeypatch,
+                                                                     tmp_path):
+    """A restarted leader re-runs its own filter from the start, so where it was killed matters
+    only through the state file it left: restart from every state file the mission ever wrote
+    (and from none), with every follower message resent, and get the undisturbed map."""
+    import mrslam.net.nodes as nodes
+
+    scn, sim, ref = two
+    states: list[bytes] = []
+    real_write = nodes.write_state
+
+    def recording_write(path, state, key):
+        real_write(path, state, key)
+        states.append(path.read_bytes())
+
+    monkeypatch.setattr(nodes, "write_state", recording_write)
+    first = LeaderNode(scn, KEY, InProcessTransport(), state_dir=tmp_path / "s0", sim=sim)
+    traffic = _follower_traffic_of(scn, sim, first, (2,))
+    first.run(wait_s=0.0)
+    for raw in traffic:
+        first.receive(raw)
+    first.finish()
+    assert first.missing == [] and first.result.global_map == ref.global_map
+    monkeypatch.setattr(nodes, "write_state", real_write)
+    kill_points = [None, *dict.fromkeys(states)]  # distinct files, in the order written
+    assert len(kill_points) >= 5  # accepted and merged, per rendezvous, and the final map
+    for i, data in enumerate(kill_points):
+        state = tmp_path / f"k{i}"
+        state.mkdir()
+        if data is not None:
+            (state / STATE_FILE).write_bytes(data)
+        again = LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+        if data is not None:
+            assert again.mission == first.mission
+        # a new mission (killed before its first write) needs the robot's maps re-signed
+        resent = traffic if data is not None else _follower_traffic_of(scn, sim, again, (2,))
+        again.run(wait_s=0.0)
+        for raw in resent:
+            again.receive(raw)
+        again.finish()
+        assert again.missing == [], f"kill point {i}"
+        assert again.result.global_map == ref.global_map, f"kill point {i}"
+        assert len(again.records()) == 2, f"kill point {i}"  # nothing merged twice
+
+
 def test_leader_crash_and_restart_loses_nothing(four, tmp_path):
     scn, sim, ref = four
     state = tmp_path / "state"
@@ -122,13 +231,13 @@ def test_leader_crash_and_restart_loses_nothing(four, tmp_path):
     for raw in traffic:
         first.receive(raw)
     assert len(first.done) == 1
-    merged = dict(json.loads((state / "leader_state.json").read_text())["state"])
+    merged = read_state(state / STATE_FILE, TeamSecret(KEY).state_key())
     first_mission = first.mission
     del first  # the leader process dies here
     second = LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
     assert second.mission == first_mission  # a restarted leader continues its mission
     assert len(second.done) == 1 and second.last_seq == {
-        int(k): v for k, v in merged["last_seq"].items()}
+        int(k): v for k, v in merged.last_seq.items()}
     second.run(wait_s=0.0)
     for raw in traffic:  # the followers resend what was not acknowledged
         second.receive(raw)
@@ -139,10 +248,11 @@ def test_leader_crash_and_restart_loses_nothing(four, tmp_path):
 
 
 def test_a_tampered_or_malformed_state_file_is_refused(four, tmp_path):
-    """One changed digit fails the HMAC; a validly signed state with a wrong shape fails the
-    strict validation; each with one line naming the problem."""
+    """The state is sealed: it holds no readable map, every changed byte (sampled evenly over
+    the whole file), a truncation or another team's key fails the AEAD tag; a validly sealed
+    state with a wrong shape fails the strict validation; each with one line naming the
+    problem, and the untouched file still resumes."""
     from mrslam.errors import NetworkError
-    from mrslam.net.keys import TeamSecret
     from mrslam.net.state import write_state
 
     scn, sim, _ = four
@@ -154,32 +264,44 @@ def test_a_tampered_or_malformed_state_file_is_refused(four, tmp_path):
         if key.endswith("/map"):
             first.receive(raw)
     assert len(first.done) == 1
-    path = state / "leader_state.json"
-    good = path.read_text()
-    doc = json.loads(good)
-    x = doc["state"]["entries"][next(iter(doc["state"]["entries"]))]["map"]["means_m"][0][0]
-    bumped = x + 800.0 if x >= 0 else x - 800.0  # like 145.4 -> 945.4
-    path.write_text(good.replace(json.dumps(x), json.dumps(bumped), 1))
-    assert path.read_text() != good
-    with pytest.raises(NetworkError, match="HMAC does not match") as ei:
-        LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
-    assert "\n" not in str(ei.value)
-    path.write_text(good)
-    with pytest.raises(NetworkError, match="HMAC"):  # another team's key
+    path = state / STATE_FILE
+    good = path.read_bytes()
+    sk = TeamSecret(KEY).state_key()
+    doc = read_state(path, sk).model_dump()
+    x = doc["entries"][next(iter(doc["entries"]))]["map"]["means_m"][0][0]
+    for plain in (b"means_m", json.dumps(x).encode(), first.mission.hex().encode()):
+        assert plain not in good  # the map (and the mission) are unreadable without the key
+    assert sorted(p.name for p in state.iterdir()) == [STATE_FILE]  # no plain global map
+
+    def refused(data: bytes, match: str = "refusing to resume", node: bool = True) -> None:
+        path.write_bytes(data)
+        with pytest.raises(NetworkError, match=match) as ei:
+            if node:
+                LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
+            else:
+                read_state(path, sk)  # what a restarted leader reads first
+        assert "\n" not in str(ei.value)
+
+    positions = sorted({*range(0, len(good), max(1, len(good) // 300)), len(good) - 1})
+    for i in positions:  # 100% of these one-byte edits are refused
+        b = bytearray(good)
+        b[i] ^= 0x08  # like 145.4 -> 945.4 in the plain text
+        refused(bytes(b), node=i % 50 == 0)
+    refused(good[:-1], "does not decrypt")
+    refused(good[:30], "truncated")
+    refused(b'{"schema": "mrslam.leader_state/2"}', "not a sealed leader state")
+    path.write_bytes(good)
+    with pytest.raises(NetworkError, match="does not decrypt with this team key"):
         LeaderNode(scn, b"another-team-secret-0123456789ab", InProcessTransport(),
                    state_dir=state, sim=sim)
-    sk = TeamSecret(KEY).state_key()
     for change, field in (({"last_seq": []}, "state.last_seq"),
                           ({"mission": "zz"}, "state.mission"),
                           ({"done": [[2, -1]]}, "state.done.0.1"),
                           ({"accepted": True}, "state.accepted")):
-        write_state(path, {**doc["state"], **change}, sk)
+        write_state(path, {**doc, **change}, sk)
         with pytest.raises(NetworkError, match=f"field '{field}'"):
             LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
-    path.write_text("{not json")
-    with pytest.raises(NetworkError, match="refusing to resume"):
-        LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim)
-    path.write_text(good)
+    path.write_bytes(good)
     assert LeaderNode(scn, KEY, InProcessTransport(), state_dir=state, sim=sim).done == first.done
 
 
@@ -229,44 +351,66 @@ def test_five_processes_on_loopback_equal_the_in_process_run(four, tmp_path):
     assert metrics["missing_rendezvous"] == []
 
 
+def _done(state: Path) -> list[tuple[int, int]] | None:
+    """The merged rendezvous in a leader's state file (None: no state yet)."""
+    try:
+        return read_state(state, TeamSecret(KEY).state_key()).done
+    except Exception:  # not there yet
+        return None
+
+
 @pytest.mark.slow
 def test_killed_processes_restart_and_the_map_is_the_same(four, tmp_path):
+    """kill -9 of the leader at three points (at once, at its first state write, after its
+    second merge) and of a robot before its rendezvous; all restarted: the same map, exit 0."""
     _, _, ref = four
     env = dict(os.environ, MRSLAM_TEAM_KEY=KEY.decode())
-    port = _free_port()
-    ep = f"tcp/127.0.0.1:{port}"
+    ep = f"tcp/127.0.0.1:{_free_port()}"
     out = tmp_path / "leader"
+    state = out / STATE_FILE
     scn = str(CONFIGS / "four_robots.toml")
-    leader = _cli("leader", scn, "--listen", ep, "--out", str(out), "--wait", "60", env=env)
-    robots = {r: _cli("robot", scn, "--id", str(r), "--connect", ep, "--linger", "60", env=env)
-              for r in (2, 3, 4)}
+
+    def start_leader() -> subprocess.Popen[bytes]:
+        return _cli("leader", scn, "--listen", ep, "--out", str(out), "--wait", "60", env=env)
+
+    def kill_when(p: subprocess.Popen[bytes], ready, what: str) -> None:
+        deadline = time.monotonic() + 150
+        while time.monotonic() < deadline and p.poll() is None and not ready():
+            time.sleep(0.01)
+        assert p.poll() is None, f"the leader ended before {what}"
+        assert ready(), f"the leader never reached {what}"
+        p.kill()
+        p.wait(10)
+
+    leader = start_leader()
+    robots = {r: _cli("robot", scn, "--id", str(r), "--connect", ep, "--linger", "120",
+                      env=env) for r in (2, 3, 4)}
+    seen: list[list[tuple[int, int]]] = []
     try:
-        # kill robot 3 at once: it has not met the leader yet
-        robots[3].kill()
+        robots[3].kill()  # robot 3 dies at once: it has not met the leader yet
         robots[3].wait(10)
-        # kill the leader as soon as it has merged something
-        deadline = time.monotonic() + 120
-        state = out / "leader_state.json"
-        merged: list = []
-        while time.monotonic() < deadline and not merged:
-            time.sleep(0.02)
-            if state.exists():
-                merged = json.loads(state.read_text())["state"]["done"]
-        assert merged, "the leader never merged a map"
-        leader.kill()
+        time.sleep(0.5)
+        leader.kill()  # kill point 1: during start-up, before any state
         leader.wait(10)
-        merged = json.loads(state.read_text())["state"]["done"]
-        # both come back
-        robots[3] = _cli("robot", scn, "--id", "3", "--connect", ep, "--linger", "60", env=env)
-        leader = _cli("leader", scn, "--listen", ep, "--out", str(out), "--wait", "60", env=env)
-        out_text, _ = leader.communicate(timeout=180)
+        leader = start_leader()
+        kill_when(leader, lambda: _done(state) is not None, "its first state write")
+        seen.append(_done(state) or [])
+        robots[3] = _cli("robot", scn, "--id", "3", "--connect", ep, "--linger", "120",
+                         env=env)
+        leader = start_leader()
+        kill_when(leader, lambda: len(_done(state) or []) >= 2, "its second merge")
+        seen.append(_done(state) or [])
+        leader = start_leader()
+        out_text, _ = leader.communicate(timeout=240)
         assert leader.returncode == 0, out_text.decode()
+        codes = {r: p.wait(180) for r, p in robots.items()}
     finally:
         for p in [leader, *robots.values()]:
             if p.poll() is None:
                 p.kill()
-    final = json.loads(state.read_text())["state"]
-    assert all(k in final["done"] for k in merged)  # nothing already merged was lost
+    assert codes == {2: 0, 3: 0, 4: 0}  # every robot's maps were acknowledged
+    final = _done(state)
+    assert final is not None and all(set(s) <= set(final) for s in seen)  # nothing lost
     gm = global_map_from_dict(json.loads((out / "global_map.json").read_text()))
     assert gm == ref.global_map
 
@@ -347,6 +491,44 @@ def test_forged_identities_and_huge_seqs_lock_nobody_out(four):
     assert node.receive(encode(real2, KEY, node.mission)) is True  # ...not robot 2's
 
 
+def test_every_forged_identity_is_refused(four):
+    """Each follower's own key, and the right robot ids under another team's secret, speaking
+    for every other robot (as sender, as link, or both), with a map and a heartbeat: 100%
+    refused, and nothing in the leader changes."""
+    import msgpack
+
+    from mrslam.net.keys import RobotKey, derive_robot_key
+    from mrslam.net.schema import MapMessage, PoseMessage, decode, encode
+
+    scn, sim, _ = four
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    traffic = {int(k.split("/")[3]): raw for k, raw in _follower_traffic(scn, sim, node)
+               if k.endswith("/map")}
+    maps = {r: decode(raw, KEY) for r, raw in traffic.items()}
+    other_team = b"another-team-secret-0123456789ab"
+    forged = []
+    for a in (2, 3, 4):
+        ka = RobotKey(a, derive_robot_key(KEY, a))
+        for b in (2, 3, 4, 1, 0, 99):
+            if b == a:
+                continue
+            m = maps[a]
+            as_b = MapMessage(b, m.seq, m.time_s, m.rendezvous, m.map, m.pose, m.pose_cov,
+                              m.z_other_self)
+            for msg in (m, PoseMessage(a, 10**12, 1.0, np.zeros(3), np.eye(3))):
+                env = msgpack.unpackb(encode(msg, ka, node.mission), raw=False)
+                for fake in ({"sender": b}, {"link": b}, {"sender": b, "link": b}):
+                    forged.append(msgpack.packb({**env, **fake}))
+            if b > 0:  # the impostor's robot id is right, its team secret is not
+                forged.append(encode(as_b, RobotKey(b, derive_robot_key(other_team, b)),
+                                     node.mission))
+    before = (dict(node.last_seq), set(node.digests), set(node.done), node.accepted)
+    assert all(node.receive(raw) is False for raw in forged)
+    assert sum(node.rejected.values()) == len(forged) >= 100
+    assert set(node.rejected) <= {"bad_tag", "forged_sender", "unknown_sender", "bad_field"}
+    assert (dict(node.last_seq), set(node.digests), set(node.done), node.accepted) == before
+
+
 def test_map_queries_are_authenticated_sealed_and_bound_to_the_nonce(two):
     from mrslam.errors import NetworkError
     from mrslam.net.keys import RobotKey, derive_robot_key
@@ -387,10 +569,34 @@ def test_map_queries_are_authenticated_sealed_and_bound_to_the_nonce(two):
             return out
 
     request(Tap(tr.bus), KEY, 0, "team", "global_map")
+    for plain in (b"mrslam.global_map/1", b"means_m", b"sources"):
+        assert plain not in captured[0]  # a tap on the network sees ciphertext only
     with pytest.raises(NetworkError, match="replayed"):
         request(Replayer(captured[0]), KEY, 0, "team", "global_map")
     with pytest.raises(NetworkError, match="failed authentication"):
         request(Replayer(captured[0]), k2, 2, "team", "global_map")
+
+
+def test_a_replay_flood_of_a_captured_map_does_not_starve_the_robot(two):
+    """20,000 copies of robot 2's first map (captured in this mission, so tag, mission and
+    freshness all pass) right before its second map: the copies are refused as copies without
+    spending robot 2's rate budget, and the second map is merged."""
+    scn, sim, ref = two
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim)
+    traffic = [raw for key, raw in _follower_traffic_of_keys(scn, sim, node, 2)
+               if key.endswith("/map")]
+    node.run(wait_s=0.0)
+    first, *rest = traffic
+    assert node.receive(first) is True and len(node.done) == 1
+    n = 20_000
+    t0 = time.monotonic()
+    assert not any(node.receive(first) for _ in range(n))
+    assert time.monotonic() - t0 < 60  # cheap: tag, mission, one set lookup
+    assert node.rejected["replayed"] == n and node.rejected["rate_limited"] == 0
+    for raw in rest:
+        node.receive(raw)
+    node.finish()
+    assert node.missing == [] and node.result.global_map == ref.global_map
 
 
 def test_an_unauthenticated_flood_loses_no_map(two, caplog):
