@@ -1,11 +1,15 @@
-"""Scaling: FastSLAM step cost against map size, RANSAC and the tangent planner against
-landmark count (process CPU time).
+"""Scaling: FastSLAM step cost against map size, and RANSAC against landmark count (process CPU
+time).
 
 - step cost at M = 1,000 particles with 35 / 200 / 1,000 landmarks in the map and 8 of them
   observed per scan (one control step per scan, known association), with the peak memory of the
   steps (tracemalloc) against the particle state (the dense ``M x N`` landmark arrays);
-- RANSAC alignment (sampled, and the paper's exhaustive search) and the tangent planner at
-  35 / 200 / 1,000 / 3,000 landmarks.
+- RANSAC alignment (the default ``search="auto"``, which samples above the paper's map sizes, and
+  the paper's exhaustive search up to 1,000 landmarks) at 35 / 200 / 1,000 / 3,000 landmarks,
+  two maps of ``N`` landmarks sharing 60 % of them (as ``bench_align.py``).
+
+Targets: at M = 1,000 the step cost at 1,000 landmarks within 1.3x of 35 landmarks and the peak
+memory of the steps at most 2x the particle state; RANSAC on 3,000 landmarks under 2 s.
 
 Run ``python benchmarks/bench_scaling.py`` for Markdown tables, or ``run()`` for the rows.
 """
@@ -18,6 +22,9 @@ import tracemalloc
 
 import numpy as np
 
+from mrslam.align import RansacConfig, ransac_align
+from mrslam.align.synthetic import make_map_pair
+from mrslam.geometry import transform_points
 from mrslam.slam import FastSlam2, FilterNoise
 from mrslam.slam.models import h
 
@@ -78,7 +85,35 @@ def step_cost(M: int, n_landmarks: int, steps: int = 100, n_obs: int = 8
 
 
 def run() -> list[dict[str, object]]:
-    return [step_cost(1000, n) for n in (35, 200, 1000)]
+    rows = [step_cost(1000, n) for n in (35, 200, 1000)]
+    base = float(rows[0]["ms_per_step"])
+    for r in rows:
+        r["vs_35_landmarks"] = f"{float(r['ms_per_step']) / base:.2f}x"
+    return rows
+
+
+def ransac_cost(n: int, search: str, seed: int = 2024) -> dict[str, object]:
+    """CPU time of :func:`ransac_align` on two maps of ``n`` landmarks sharing 60 %."""
+    rng = np.random.default_rng(seed + n)
+    n_shared = round(0.6 * n)
+    pair = make_map_pair(rng, n_shared, n - n_shared, n - n_shared, (42.0, -37.5, 0.35),
+                         position_sigma_m=0.1, signature_sigma_m=0.05)
+    t0 = time.process_time()
+    res = ransac_align(pair.map_self, pair.map_other, RansacConfig(search=search))
+    t = time.process_time() - t0
+    shared_o = pair.map_other.means[pair.shared[:, 1]]
+    err = (float(np.max(np.linalg.norm(transform_points(res.T, shared_o)
+                                       - transform_points(pair.T_self_other, shared_o), axis=1)))
+           if res.success else float("nan"))
+    return {"workload": f"RANSAC, {n} landmarks, search={search}", "cpu_s": round(t, 3),
+            "hypotheses": res.n_hypotheses, "supports": res.score, "shared": n_shared,
+            "max_landmark_error_m": round(err, 3)}
+
+
+def run_ransac() -> list[dict[str, object]]:
+    rows = [ransac_cost(n, "auto") for n in (35, 200, 1000, 3000)]
+    rows += [ransac_cost(n, "exhaustive") for n in (35, 200, 1000)]
+    return rows
 
 
 def _cell(v: object) -> str:
@@ -94,5 +129,14 @@ def markdown(rows: list[dict[str, object]]) -> str:
     return "\n".join(out)
 
 
+def markdown_report() -> str:
+    return "\n".join([
+        "Process CPU time. FastSLAM: M = 1,000 particles, the map filled with N landmarks at "
+        "once, then 100 steps (one unicycle control step and a scan of the 8 nearest "
+        "landmarks, known ids); peak_step_mem_mb is tracemalloc's peak over 20 steps, "
+        "dense_state_mb the M x C landmark slots a per-particle copy would hold.", "",
+        markdown(run()), "", markdown(run_ransac())])
+
+
 if __name__ == "__main__":
-    print(markdown(run()))
+    print(markdown_report())

@@ -151,12 +151,24 @@ def main() -> None:
     ap.add_argument("--out", default=str(REPO / "BENCHMARKS.md"))
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--pairs", type=int, default=100)
+    ap.add_argument("--pr-seeds", type=int, default=5,
+                    help="full runs of PythonRobotics' scenario (each ~40 s of its filter)")
+    ap.add_argument("--pr-steps", type=int, default=40,
+                    help="ticks timed at M = 100 and 1,000 against PythonRobotics")
     args = ap.parse_args()
     t0 = time.time()
     sections = []
     import bench_fastslam
 
     sections.append("## FastSLAM 2.0 speed and memory\n\n" + markdown(bench_fastslam.run()))
+    import bench_pythonrobotics
+    import bench_scaling
+
+    sections.append("## FastSLAM 2.0 against PythonRobotics' fast_slam2 on its scenario\n\n"
+                    + bench_pythonrobotics.markdown_report(seeds=args.pr_seeds,
+                                                           steps=args.pr_steps))
+    sections.append("## Scaling with map size (`python benchmarks/bench_scaling.py`)\n\n"
+                    + bench_scaling.markdown_report())
     for mod, title in (("bench_align", "Alignment and merging"),
                        ("bench_planning", "Path planning")):
         if (HERE / f"{mod}.py").exists():
