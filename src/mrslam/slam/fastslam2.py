@@ -60,7 +60,17 @@ IGNORE = -2
 
 
 def _wrap(a: FloatArray) -> FloatArray:
+    """Angles into ``[-pi, pi)`` exactly (for stored headings)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+_INV_2PI = 1.0 / (2.0 * math.pi)
+
+
+def _wrap_fast(a: FloatArray) -> FloatArray:
+    """Angles into ``[-pi, pi]`` up to rounding, ten times faster than ``%`` (for innovations:
+    NumPy's float remainder is slow)."""
+    return a - (2.0 * math.pi) * np.floor((a + math.pi) * _INV_2PI)
 
 
 def _inv2(S: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -89,7 +99,7 @@ def _obs_jacobians(
     shape = dx.shape
     zhat = np.empty(shape + (2,))
     zhat[..., 0] = d
-    zhat[..., 1] = _wrap(np.arctan2(dy, dx) - pose[..., 2])
+    zhat[..., 1] = _wrap_fast(np.arctan2(dy, dx) - pose[..., 2])
     Hm = np.empty(shape + (2, 2))
     Hm[..., 0, 0] = dx / d
     Hm[..., 0, 1] = dy / d
@@ -122,7 +132,7 @@ def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
     d2 = dx * dx + dy * dy
     d = np.sqrt(d2)
     v0 = z[None, :, 0] - d
-    v1 = _wrap(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
+    v1 = _wrap_fast(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
     a_ = dx / d
     b_ = dy / d
     c_ = -dy / d2
@@ -174,15 +184,16 @@ def _sym3_det(p: Sym3) -> FloatArray:
     return np.asarray(a * (d * f - e * e) + b * (c * e - b * f) + c * (b * e - c * d))
 
 
-def _chol3(P: FloatArray, jitter: float = POSE_RESET_VAR) -> Sym3:
-    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise.
+def _chol3(P: FloatArray | Sym3, jitter: float = POSE_RESET_VAR) -> Sym3:
+    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise (``P``
+    ``(M, 3, 3)`` or its unique entries as :func:`_sym3` gives them).
 
     Safe for positive semi-definite (even singular) ``P`` when ``jitter`` is 0: pivots are
     floored at ``_PIVOT_FLOOR`` and the off-diagonal factors clipped to the bounds every exact
     Cholesky factor obeys, ``|l_ij| <= sqrt(P_ii)``, so rounding on a near-zero pivot cannot blow
     up the factor.
     """
-    a, b, c, d, e, f = _sym3(P)
+    a, b, c, d, e, f = P if isinstance(P, tuple) else _sym3(P)
     j = jitter
     floor = max(j, _PIVOT_FLOOR)
     sd = np.sqrt(np.maximum(d + j, 0.0))
@@ -256,6 +267,10 @@ def _lower3_solve(L: Sym3, v: FloatArray) -> FloatArray:
     return out
 
 
+Innovation = tuple[FloatArray, FloatArray, tuple[FloatArray, ...], tuple[FloatArray, ...],
+                   tuple[FloatArray, ...]]
+
+
 @dataclass
 class _Matches:
     """The re-observations of one scan.
@@ -263,6 +278,10 @@ class _Matches:
     Under known association every particle matches the same observations to the same slots
     (``uniform``): ``slots`` is ``(K',)`` and ``z``/``sig`` hold just the matched observations.
     Otherwise ``slots`` is ``(M, K)`` with ``valid`` marking the matched entries.
+
+    The matched landmarks' pool positions, fields and innovations at the predicted pose are
+    computed once per scan and shared by the gate, the proposal and the landmark update
+    (:meth:`scatter` drops them: a write can move landmarks to copied blocks).
     """
 
     uniform: bool
@@ -270,6 +289,9 @@ class _Matches:
     sig: FloatArray
     slots: IntArray
     valid: NDArray[np.bool_] | None
+    _flat: IntArray | None = None
+    _fields: dict[str, NDArray[Any]] = field(default_factory=dict)
+    _inn: Innovation | None = None
 
     @classmethod
     def build(cls, A: IntArray, z: FloatArray, sig: FloatArray, uniform: bool) -> _Matches:
@@ -284,27 +306,54 @@ class _Matches:
         return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
                                                                   and self.valid.any())
 
-    def _rows_slots(self, M: int) -> tuple[IntArray, IntArray]:
-        rows = np.arange(M)[:, None]
-        if self.uniform:
-            return np.broadcast_to(rows, (M, self.slots.size)), np.broadcast_to(
-                self.slots, (M, self.slots.size))
-        return np.broadcast_to(rows, self.slots.shape), self.slots
+    def _positions(self, ps: ParticleSet) -> IntArray:
+        if self._flat is None:
+            self._flat = (ps.locate_all(self.slots) if self.uniform
+                          else ps.locate(np.arange(ps.n_particles)[:, None], self.slots))
+        return self._flat
 
     def gather(self, ps: ParticleSet, name: str) -> NDArray[Any]:
-        """Field ``name`` of every particle's matched landmarks: ``(M, K, ...)``."""
-        rows, slots = self._rows_slots(ps.n_particles)
-        return ps.gather(name, rows, slots)
+        """Field ``name`` of every particle's matched landmarks: ``(M, K, ...)`` (read-only
+        use: the array is shared with later calls until :meth:`scatter`)."""
+        out = self._fields.get(name)
+        if out is None:
+            out = self._fields[name] = ps.take(name, self._positions(ps))
+        return out
+
+    def innovation(self, ps: ParticleSet, R: FloatArray) -> Innovation:
+        """:func:`_innovation` of the matched landmarks at the particles' current poses."""
+        if self._inn is None:
+            self._inn = _innovation(ps.pose, self.gather(ps, "mean"), self.gather(ps, "cov"),
+                                    self.z, R)
+        return self._inn
+
+    def subset(self, keep: NDArray[np.bool_]) -> _Matches:
+        """The matches of the observations ``keep`` ``(K',)`` (uniform matches only)."""
+        def cut(a: NDArray[Any]) -> NDArray[Any]:
+            return a[:, keep]
+
+        inn = None
+        if self._inn is not None:
+            v0, v1, hm, q, sf = self._inn
+            inn = (cut(v0), cut(v1), tuple(map(cut, hm)), tuple(map(cut, q)),
+                   tuple(map(cut, sf)))
+        return _Matches(True, self.z[keep], self.sig[keep], self.slots[keep], None,
+                        None if self._flat is None else cut(self._flat),
+                        {k: cut(v) for k, v in self._fields.items()}, inn)
 
     def scatter(self, ps: ParticleSet, values: dict[str, NDArray[Any]]) -> None:
         """Write ``values`` (field name -> ``(M, K, ...)``) into the matched landmarks."""
-        rows, slots = self._rows_slots(ps.n_particles)
+        M = ps.n_particles
         if self.valid is not None:
             rr, kk = np.nonzero(self.valid)
-            ps.scatter(rows[rr, kk], slots[rr, kk], {k: v[rr, kk] for k, v in values.items()})
+            ps.scatter(rr, self.slots[rr, kk], {k: v[rr, kk] for k, v in values.items()})
         else:
-            ps.scatter(rows.ravel(), slots.ravel(),
+            K = self.slots.size
+            ps.scatter(np.repeat(np.arange(M), K), np.tile(self.slots, M),
                        {k: v.reshape((-1,) + v.shape[2:]) for k, v in values.items()})
+        self._flat = None
+        self._fields = {}
+        self._inn = None
 
 
 #: landmark slots per storage block (the unit of sharing between particles)
@@ -388,19 +437,39 @@ class ParticleSet:
         return int(np.count_nonzero(self._refs[1:]))
 
     # ----------------------------------------------------------- block storage
+    def _flat(self, name: str) -> NDArray[Any]:
+        """Pool of field ``name`` as ``(blocks * BLOCK, ...)``: a view (pools are contiguous,
+        being built by ``copy`` and ``concatenate`` only), so writes go through."""
+        arr = self._pool[name]
+        return arr.reshape((-1,) + arr.shape[2:])
+
+    def locate(self, rows: NDArray[np.integer], slots: NDArray[np.integer]) -> IntArray:
+        """Flat pool positions of ``(rows, slots)`` (broadcast), for :meth:`take`."""
+        slots = np.asarray(slots)
+        return np.asarray(self._table[rows, slots // BLOCK] * BLOCK + slots % BLOCK)
+
+    def locate_all(self, slots: NDArray[np.integer]) -> IntArray:
+        """Flat pool positions ``(M, K)`` of the same slots ``(K,)`` in every particle."""
+        slots = np.asarray(slots)
+        return np.asarray(self._table[:, slots // BLOCK] * BLOCK + slots % BLOCK)
+
+    def take(self, name: str, flat: NDArray[np.integer]) -> NDArray[Any]:
+        """Field ``name`` at flat pool positions from :meth:`locate` (valid until a write)."""
+        return np.take(self._flat(name), flat, axis=0)
+
     def gather(self, name: str, rows: NDArray[np.integer], slots: NDArray[np.integer]
                ) -> NDArray[Any]:
         """Field ``name`` (mean, cov, sig, count, id) at ``(rows, slots)`` (broadcast)."""
-        blocks = self._table[rows, slots // BLOCK]
-        return self._pool[name][blocks, slots % BLOCK]
+        return self.take(name, self.locate(rows, slots))
 
     def scatter(self, rows: NDArray[np.integer], slots: NDArray[np.integer],
                 values: dict[str, NDArray[Any]]) -> None:
         """Write fields at ``(rows, slots)`` (1-d, equal length), copying shared blocks first."""
-        blocks = self._writable(np.asarray(rows).ravel(), np.asarray(slots).ravel() // BLOCK)
-        off = np.asarray(slots).ravel() % BLOCK
+        sl = np.asarray(slots).ravel()
+        blocks = self._writable(np.asarray(rows).ravel(), sl // BLOCK)
+        flat = blocks * BLOCK + sl % BLOCK
         for name, v in values.items():
-            self._pool[name][blocks, off] = v
+            self._flat(name)[flat] = v
 
     def _writable(self, rows: IntArray, cols: IntArray) -> IntArray:
         """Pool blocks at ``(rows, cols)`` of the table, each owned by its particle alone."""
@@ -755,17 +824,7 @@ class FastSlam2:
         M = ps.n_particles
         K = z.shape[0]
         if self.association == "known":
-            if ids is None:
-                raise InputError("known association needs landmark ids with the observations")
-            id_list = ids.tolist()
-            row = np.array([self._slot_of_id.get(i, NEW) for i in id_list], dtype=np.int64)
-            if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
-                _, first = np.unique(ids, return_index=True)
-                dup = np.ones(K, bool)
-                dup[first] = False
-                row[dup] = IGNORE
-            self._gate_known(row, z)
-            return np.broadcast_to(row, (M, K))
+            return self._associate_known(z, ids, np.zeros((K, 2)))[0]
         A = np.full((M, K), NEW, np.int64)
         C = int(ps.n_lm.max())
         if C == 0:
@@ -779,7 +838,7 @@ class FastSlam2:
         S += self.noise.range_bearing_cov
         Sinv, _ = _inv2(S)
         v = z[None, :, None, :] - zhat[:, None, :, :]  # (M, K, C, 2)
-        v[..., 1] = _wrap(v[..., 1])
+        v[..., 1] = _wrap_fast(v[..., 1])
         nis = np.einsum("mkci,mcij,mkcj->mkc", v, Sinv, v)
         exists = np.arange(C)[None, :] < ps.n_lm[:, None]
         nis = np.where(exists[:, None, :], nis, np.inf)
@@ -800,42 +859,61 @@ class FastSlam2:
                     A[lose1, k1] = IGNORE
         return A
 
-    def _gate_known(self, row: IntArray, z: FloatArray) -> None:
-        """Chi-square gate of known-id re-observations (in place on ``row``, ``(K,)`` slots).
+    def _associate_known(self, z: FloatArray, ids: IntArray | None, sig: FloatArray
+                         ) -> tuple[IntArray, _Matches]:
+        """Known association: the slots ``(M, K)`` (the same row for every particle) and the
+        re-observations that pass :meth:`_gate_known`."""
+        if ids is None:
+            raise InputError("known association needs landmark ids with the observations")
+        M, K = self._ps.n_particles, z.shape[0]
+        id_list = ids.tolist()
+        row = np.array([self._slot_of_id.get(i, NEW) for i in id_list], dtype=np.int64)
+        if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
+            _, first = np.unique(ids, return_index=True)
+            dup = np.ones(K, bool)
+            dup[first] = False
+            row[dup] = IGNORE
+        cols = np.flatnonzero(row >= 0)
+        matches = _Matches(True, z[cols], sig[cols], row[cols], None)
+        if cols.size:
+            keep = self._gate_known(matches)
+            if not keep.all():
+                row[cols[~keep]] = IGNORE
+                self.n_gated += int(np.count_nonzero(~keep))
+                matches = matches.subset(keep)
+        return np.broadcast_to(row, (M, K)), matches
+
+    def _gate_known(self, matches: _Matches) -> NDArray[np.bool_]:
+        """Chi-square gate of known-id re-observations: which of ``matches`` to keep ``(K',)``.
 
         Each particle's normalised innovation squared ``v^T S^-1 v`` with
         ``S = H_x P_v H_x^T + H_m P H_m^T + range_bearing_cov`` is compared with the
         chi-square(2) quantile ``-2 ln(1 - known_gate_probability)``; an observation that lies
-        outside the gate for more than half of the weight is marked ``IGNORE`` in every particle
+        outside the gate for more than half of the weight is dropped in every particle
         (known association keeps one matching for all particles), provided another
         re-observation of the scan is inside it: when none is, the pose estimate is off rather
         than every measurement, and gating them all would keep it off (the filter would never
         recover). So a lone outlier in a scan of one re-observation passes. First sightings of
         an id cannot be gated: there is nothing to predict them from.
         """
+        keep = np.ones(matches.slots.size, bool)
         if self.known_gate_probability >= 1.0:
-            return
-        cols = np.flatnonzero(row >= 0)
-        if cols.size == 0:
-            return
-        ps = self.particles
-        slots = row[cols]
-        zhat, Hx, Hm = _obs_jacobians(ps.pose[:, None, :], ps.lm_mean[:, slots])
-        S = Hm @ ps.lm_cov[:, slots] @ np.swapaxes(Hm, -1, -2)
-        S += Hx @ ps.pose_cov[:, None] @ np.swapaxes(Hx, -1, -2)
-        S += self.noise.range_bearing_cov
-        Sinv, _ = _inv2(S)
-        v = z[None, cols] - zhat
-        v[..., 1] = _wrap(v[..., 1])
-        nis = np.einsum("mki,mkij,mkj->mk", v, Sinv, v)
+            return keep
+        ps = self._ps
+        v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(
+            ps, self.noise.range_bearing_cov)
+        # S = Sf + H_x Pv H_x^T entrywise, H_x = -[[a, b, 0], [c, e, 1]]
+        p00, p01, p02, p11, p12, p22 = (x[:, None] for x in _sym3(ps.pose_cov))
+        S00 = s00 + a * (a * p00 + 2.0 * b * p01) + b * b * p11
+        S01 = s01 + a * (c * p00 + e * p01 + p02) + b * (c * p01 + e * p11 + p12)
+        S11 = (s11 + c * (c * p00 + 2.0 * (e * p01 + p02)) + e * (e * p11 + 2.0 * p12)
+               + p22)
+        nis = (v0 * (v0 * S11 - 2.0 * v1 * S01) + v1 * v1 * S00) / (S00 * S11 - S01 * S01)
         gate = -2.0 * math.log1p(-self.known_gate_probability)
         inside = ps.weights @ (nis < gate).astype(float)
         if not np.any(inside >= 0.5):
-            return  # nothing in the scan fits: the pose is off, not every measurement
-        rejected = cols[inside < 0.5]
-        if rejected.size:
-            row[rejected] = IGNORE
-            self.n_gated += int(rejected.size)
+            return keep  # nothing in the scan fits: the pose is off, not every measurement
+        return np.asarray(inside >= 0.5)
 
     def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
                                 mu: FloatArray, exists: NDArray[np.bool_],
@@ -906,12 +984,15 @@ class FastSlam2:
         M = ps.n_particles
         if K == 0:
             return StepInfo(0, 0, 0, False, effective_sample_size(ps.weights))
-        A = self._associate(z, id_arr, None if signatures is None else sig)
+        if self.association == "known":
+            A, matches = self._associate_known(z, id_arr, sig)
+        else:
+            A = self._associate(z, id_arr, None if signatures is None else sig)
+            matches = _Matches.build(A, z, sig, uniform=False)
 
         # --- proposal: EKF update of each particle's pose by the re-observed landmarks
         xv0 = ps.pose
         Pv0 = ps.pose_cov
-        matches = _Matches.build(A, z, sig, uniform=self.association == "known")
         if self.relinearise:
             xv, Pv, log_marginal = self._proposal_relinearised(A, z)
         elif matches.empty:
@@ -929,7 +1010,7 @@ class FastSlam2:
             xs[bad_pose] = xv0[bad_pose]
         log_q = -0.5 * np.sum(eps * eps, axis=1) - np.log(Lq[0] * Lq[3] * Lq[5]) - 1.5 * _LOG_2PI
         d0 = xs - xv0
-        d0[:, 2] = _wrap(d0[:, 2])
+        d0[:, 2] = _wrap_fast(d0[:, 2])
         L0 = _chol3(Pv0)
         y0 = _lower3_solve(L0, d0)
         log_prior = (-0.5 * np.sum(y0 * y0, axis=1) - np.log(L0[0] * L0[3] * L0[5])
@@ -1002,12 +1083,9 @@ class FastSlam2:
         """
         ps = self.particles
         xv = ps.pose.copy()
-        z = matches.z
-        mu = matches.gather(ps, "mean")
-        P = matches.gather(ps, "cov")
-        R = self.noise.range_bearing_cov
         # H_m = [[a, b], [c, e]];  H_x = [[-a, -b, 0], [-c, -e, -1]]
-        v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = _innovation(ps.pose, mu, P, z, R)
+        v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = matches.innovation(
+            ps, self.noise.range_bearing_cov)
         det = s00 * s11 - s01 * s01
         # zero weight for observations a particle does not match
         w = 1.0 / det if matches.valid is None else matches.valid / det
@@ -1088,7 +1166,7 @@ class FastSlam2:
             Sinv, detS = _inv2(S)
             G = PHt @ Sinv  # (n, 3, 2) pose gain
             v = z[k] - zhat
-            v[:, 1] = _wrap(v[:, 1])
+            v[:, 1] = _wrap_fast(v[:, 1])
             xv[rows] = x + (G @ v[:, :, None])[:, :, 0]
             Pv[rows] = Pr - G @ np.swapaxes(PHt, 1, 2)
             log_marginal[rows] += (-0.5 * np.einsum("ni,nij,nj->n", v, Sinv, v)
