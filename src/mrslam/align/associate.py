@@ -21,10 +21,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from mrslam.align._checks import check_choice, check_positive, check_probability
 
@@ -87,6 +83,8 @@ def _admissible(
     else:
         g = config.gate_chi2
         radius = float(np.sqrt(g * (_max_eig_2x2(covs_a).max() + _max_eig_2x2(covs_b).max())))
+    from scipy.spatial import cKDTree  # lazily, as every scipy import here (import cost)
+
     sdm = cKDTree(means_a).sparse_distance_matrix(cKDTree(means_b), radius, output_type="ndarray")
     i = sdm["i"].astype(np.int64)
     j = sdm["j"].astype(np.int64)
@@ -130,6 +128,10 @@ def _mutual_nearest(i: IntArray, j: IntArray, cost: FloatArray, na: int, nb: int
 
 def _hungarian(i: IntArray, j: IntArray, cost: FloatArray, na: int, nb: int) -> IntArray:
     n_edges = i.shape[0]
+    from scipy.optimize import linear_sum_assignment
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     graph = coo_matrix((np.ones(n_edges), (i, na + j)), shape=(na + nb, na + nb))
     _, labels = connected_components(graph, directed=False)
     comp = labels[i]

@@ -16,7 +16,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from mrslam.align._checks import check_choice, check_map, check_positive
 from mrslam.errors import InputError
@@ -61,6 +60,8 @@ def signature_matches(
         return np.zeros((0, 2), np.int64)
     if config.components == "width":
         sa, sb = sa[:, :1], sb[:, :1]
+    from scipy.spatial import cKDTree  # lazily (import cost)
+
     d_ba, nn_ba = cKDTree(sa).query(sb, k=1)
     _, nn_ab = cKDTree(sb).query(sa, k=1)
     jb = np.arange(sb.shape[0])

@@ -40,11 +40,10 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from mrslam.align._checks import (
     check_choice,
@@ -57,6 +56,9 @@ from mrslam.align.result import AlignmentResult
 from mrslam.errors import InputError
 from mrslam.geometry import rot
 from mrslam.maps.landmark_map import LandmarkMap
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 logger = logging.getLogger(__name__)
 
@@ -173,6 +175,8 @@ def candidate_correspondences(
     so = np.asarray(signatures_o, dtype=float).reshape(-1, 2)
     if sm.shape[0] == 0 or so.shape[0] == 0:
         return np.zeros((0, 2), np.int64)
+    from scipy.spatial import cKDTree  # lazily (import cost)
+
     th0 = config.signature_threshold_m
     tree = cKDTree(sm)
     if config.candidates == "min":
@@ -478,6 +482,8 @@ def ransac_align(
             f"{cands.shape[0]} candidates give {n_pairs} pairs > max_pairs={config.max_pairs}; "
             "lower th0, cap max_candidates_per_landmark or use candidates='min'",
         )
+    from scipy.spatial import cKDTree
+
     tree_m = cKDTree(map_m.means)
     if sampled:
         T_h, counts, sums, drawn = sampled_hypotheses(map_m.means, map_o.means, cands, tree_m,

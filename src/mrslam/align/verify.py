@@ -33,7 +33,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from mrslam.align._checks import check_int, check_positive, check_probability
 from mrslam.align.fusion import transform_difference
@@ -112,6 +111,13 @@ class Verdict:
     support: SupportCheck
 
 
+
+def _chi2_ppf(probability: float, df: int) -> float:
+    """Chi-square quantile (scipy.stats imported lazily: it costs about 1 s to import)."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(probability, df))
+
 def shared_by_id(map_self: LandmarkMap, map_other: LandmarkMap) -> IntArray:
     """``(K, 2)`` index pairs ``(i, j)`` of landmarks with the same id (known association)."""
     pos = {int(v): i for i, v in enumerate(map_self.ids.tolist())}
@@ -132,7 +138,7 @@ def support_check(map_self: LandmarkMap, map_other: LandmarkMap, T: FloatArray,
     S = map_self.covs[i] + transformed_covariances(T, pts, map_other.covs[j])
     r = map_self.means[i] - transform_points(T, pts)
     nis = np.einsum("ni,ni->n", r, np.linalg.solve(S, r[..., None])[..., 0])
-    gate = float(chi2.ppf(config.landmark_gate_probability, 2))
+    gate = float(_chi2_ppf(config.landmark_gate_probability, 2))
     near = np.einsum("ni,ni->n", r, r) < config.support_distance_m ** 2
     n_in = int(np.sum((nis < gate) | near))
     verified = k >= config.min_shared
@@ -153,7 +159,7 @@ def transforms_agree(T_a: FloatArray, cov_a: FloatArray, T_b: FloatArray, cov_b:
     if not np.all(np.isfinite(S)):
         return True, float("nan")
     d2 = float(e @ np.linalg.pinv(S) @ e)
-    return d2 <= float(chi2.ppf(probability, 3)), d2
+    return d2 <= float(_chi2_ppf(probability, 3)), d2
 
 
 def _predict(q: FloatArray) -> FloatArray:
@@ -183,7 +189,7 @@ def gate_robot_measurement(rv: Rendezvous, T: FloatArray | None = None,
     var = o.sigma_range_self_other_m ** 2 + o.sigma_range_other_self_m ** 2
     dr = o.range_self_other_m - o.range_other_self_m
     d2 = dr * dr / max(var, 1e-12)
-    if d2 > float(chi2.ppf(probability, 1)):
+    if d2 > float(_chi2_ppf(probability, 1)):
         return False, (f"robot-robot ranges disagree ({o.range_self_other_m:.2f} m vs "
                        f"{o.range_other_self_m:.2f} m)")
     if T is None:
@@ -212,7 +218,7 @@ def gate_robot_measurement(rv: Rendezvous, T: FloatArray | None = None,
     v[1::2] = wrap_angle(v[1::2])
     S = J @ C @ J.T + o.noise_cov
     nis = float(v @ np.linalg.pinv(S) @ v)
-    if nis > float(chi2.ppf(probability, 4)):
+    if nis > float(_chi2_ppf(probability, 4)):
         return False, (f"robot-robot measurement inconsistent with the accepted transform "
                        f"(NIS {nis:.1f})")
     return True, f"robot-robot measurement consistent with the accepted transform (NIS {nis:.1f})"
