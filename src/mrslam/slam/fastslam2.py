@@ -675,6 +675,12 @@ class FastSlam2:
     known_gate_probability: float = 0.999
     _ps: ParticleSet = field(init=False)
     _pending: list[tuple[float, float, float]] = field(init=False, default_factory=list)
+    #: the pending steps composed into one body-frame increment (x, y, phi), kept as they come
+    _pending_delta: tuple[float, float, float] = field(init=False, default=(0.0, 0.0, 0.0))
+    #: (weights, poses, the weighted sums of x, y, cos phi and sin phi) for
+    #: :meth:`pending_pose_mean`, dropped whenever the poses may change
+    _mean_sums: tuple[FloatArray, FloatArray, float, float, float, float] | None = field(
+        init=False, default=None, repr=False)
     _slot_of_id: dict[int, int] = field(init=False, default_factory=dict)
     _next_tag: int = field(init=False, default=0)
     _log_p0: float = field(init=False, default=0.0)
@@ -707,6 +713,7 @@ class FastSlam2:
     def particles(self) -> ParticleSet:
         """The particle set, with every control step given so far applied."""
         self._flush()
+        self._mean_sums = None  # the caller may change the poses
         return self._ps
 
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
@@ -726,12 +733,19 @@ class FastSlam2:
         if not (math.isfinite(v) and math.isfinite(g) and math.isfinite(dt)):
             raise InputError("controls contain NaN or infinite values")
         self._pending.append((v, g, dt))
+        x, y, th = self._pending_delta
+        d = v * dt
+        c, s_ = math.cos(th), math.sin(th)
+        bx, by = d * math.cos(g), d * math.sin(g)
+        self._pending_delta = (x + c * bx - s_ * by, y + s_ * bx + c * by,
+                               th + d * math.sin(g) / self.noise.wheelbase_m)
 
     def _flush(self) -> None:
         if not self._pending:
             return
         c = np.asarray(self._pending)
         self._pending.clear()
+        self._pending_delta = (0.0, 0.0, 0.0)
         delta, S = bicycle_increment(c[:, 0], c[:, 1], c[:, 2], self.noise.motion_cov,
                                      self.noise.wheelbase_m)
         self._apply_increment(delta, S)
@@ -741,20 +755,18 @@ class FastSlam2:
         without applying them (every particle moves by the same body-frame increment, so the
         mean follows from the weighted sums of the particles' positions and headings)."""
         ps = self._ps
-        delta = np.zeros(3)
-        for v, g, dt in self._pending:  # compose in the body frame: few steps, plain floats
-            d = v * dt
-            c, s_ = math.cos(delta[2]), math.sin(delta[2])
-            bx, by = d * math.cos(g), d * math.sin(g)
-            delta = np.array([delta[0] + c * bx - s_ * by, delta[1] + s_ * bx + c * by,
-                              delta[2] + d * math.sin(g) / self.noise.wheelbase_m])
-        w = np.asarray(weights, dtype=float)
-        wc = float(w @ np.cos(ps.pose[:, 2]))
-        ws = float(w @ np.sin(ps.pose[:, 2]))
+        dx, dy, dth = self._pending_delta  # composed in the body frame as the steps came
+        sums = self._mean_sums
+        if sums is None or sums[0] is not weights or sums[1] is not ps.pose:
+            w = np.asarray(weights, dtype=float)
+            sums = (weights, ps.pose, float(w @ ps.pose[:, 0]), float(w @ ps.pose[:, 1]),
+                    float(w @ np.cos(ps.pose[:, 2])), float(w @ np.sin(ps.pose[:, 2])))
+            self._mean_sums = sums
+        _, _, wx, wy, wc, ws = sums
         out = np.empty(3)
-        out[0] = float(w @ ps.pose[:, 0]) + wc * delta[0] - ws * delta[1]
-        out[1] = float(w @ ps.pose[:, 1]) + ws * delta[0] + wc * delta[1]
-        ch, sh = math.cos(delta[2]), math.sin(delta[2])
+        out[0] = wx + wc * dx - ws * dy
+        out[1] = wy + ws * dx + wc * dy
+        ch, sh = math.cos(dth), math.sin(dth)
         out[2] = math.atan2(ws * ch + wc * sh, wc * ch - ws * sh)
         return out
 
@@ -790,6 +802,7 @@ class FastSlam2:
         """``x' = x (+) delta``, ``P' = J_1 P J_1^T + J_2 S J_2^T`` for a body-frame increment
         ``delta`` ``(3,)`` with covariance ``S`` (see :meth:`predict_unicycle`)."""
         ps = self._ps
+        self._mean_sums = None
         x = ps.pose
         c = np.cos(x[:, 2])
         s = np.sin(x[:, 2])
@@ -993,12 +1006,13 @@ class FastSlam2:
         # --- proposal: EKF update of each particle's pose by the re-observed landmarks
         xv0 = ps.pose
         Pv0 = ps.pose_cov
+        Pv: FloatArray | Sym3
         if self.relinearise:
             xv, Pv, log_marginal = self._proposal_relinearised(A, z)
         elif matches.empty:
             xv, Pv, log_marginal = xv0, Pv0, np.zeros(M)
         else:
-            xv, Pv, log_marginal = self._proposal_batch(matches)
+            xv, Pv, log_marginal = self._proposal_batch(matches, full=False)
 
         # --- sample from the proposal; log densities of the sample under proposal and prior
         eps = self.rng.standard_normal((M, 3))
@@ -1017,7 +1031,9 @@ class FastSlam2:
                      - 1.5 * _LOG_2PI)
 
         # --- landmark EKF updates at the sampled pose, and the measurement likelihood
-        n_re = int((A >= 0).any(axis=0).sum())
+        A_row = A[0] if self.association == "known" else None  # one row shared by all
+        n_re = int(np.count_nonzero(A_row >= 0) if A_row is not None
+                   else (A >= 0).any(axis=0).sum())
         log_like = np.zeros(M) if matches.empty else self._update_landmarks(matches, xs)
         log_p0 = (self._log_p0 * np.sum(A < 0, axis=1) if self.association == "unknown"
                   else 0.0)
@@ -1044,9 +1060,14 @@ class FastSlam2:
         ps.log_w = lw - (mx + math.log(np.sum(np.exp(lw - mx))))
 
         # --- new landmarks through the inverse sensor model
-        new = A == NEW
-        n_new = int(new.any(axis=0).sum())
-        if new.any():
+        if A_row is not None:
+            new_cols = A_row == NEW
+            n_new = int(np.count_nonzero(new_cols))
+            new = np.broadcast_to(new_cols, A.shape)
+        else:
+            new = A == NEW
+            n_new = int(new.any(axis=0).sum())
+        if n_new:
             self._add_landmarks(new, z, sig, id_arr)
         # creation tags: the k-th observation of the n-th non-empty scan has tag
         # (observations in earlier non-empty scans) + k
@@ -1067,7 +1088,8 @@ class FastSlam2:
         P[:, 0, 0] = P[:, 1, 1] = P[:, 2, 2] = POSE_RESET_VAR
         return P
 
-    def _proposal_batch(self, matches: _Matches) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _proposal_batch(self, matches: _Matches, full: bool = True
+                        ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray]:
         """Pose proposal from all re-observed landmarks, linearised at the predicted pose.
 
         For Jacobians evaluated at the predicted pose, the sequential EKF updates by each
@@ -1077,9 +1099,11 @@ class FastSlam2:
             Pv^-1 <- Pv^-1 + sum_k H_x,k^T Sf_k^-1 H_x,k
             xv    <- xv + Pv sum_k H_x,k^T Sf_k^-1 v_k,    Sf_k = H_m,k P_k H_m,k^T + R
 
-        which this computes in one pass over all observations at once. It also returns the log
-        of the marginal likelihood ``N(v; 0, H_x Pv H_x^T + blockdiag(Sf))`` of the re-observations
-        given the predicted pose (Woodbury and the determinant lemma on the same quantities).
+        which this computes in one pass over all observations at once (``Pv`` as
+        ``(M, 3, 3)``, or with ``full=False`` its unique entries as :func:`_sym3` gives them).
+        It also returns the log of the marginal likelihood
+        ``N(v; 0, H_x Pv H_x^T + blockdiag(Sf))`` of the re-observations given the predicted
+        pose (Woodbury and the determinant lemma on the same quantities).
         """
         ps = self.particles
         xv = ps.pose.copy()
@@ -1132,7 +1156,7 @@ class FastSlam2:
         logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0), axis=1)
                   + np.log(_sym3_det(inner)))
         log_marginal = -0.5 * quad - 0.5 * logdet - n_obs * _LOG_2PI
-        return xv, _sym3_full(Pn), log_marginal
+        return xv, (_sym3_full(Pn) if full else Pn), log_marginal
 
     def _proposal_relinearised(self, A: IntArray, z: FloatArray
                                ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -1445,23 +1469,15 @@ def bicycle_increment(speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLik
     ch, sh = np.cos(hb), np.sin(hb)
     xs = np.cumsum(d * (ch * cG - sh * sG))
     ys = np.cumsum(d * (sh * cG + ch * sG))
-    B = np.zeros((K, 3, 2))
-    B[:, 0, 0] = dt * cG
-    B[:, 0, 1] = -d * sG
-    B[:, 1, 0] = dt * sG
-    B[:, 1, 1] = d * cG
-    B[:, 2, 0] = dt * sG / wheelbase_m
-    B[:, 2, 1] = d * cG / wheelbase_m
-    Rb = np.zeros((K, 3, 3))
-    Rb[:, 0, 0] = Rb[:, 1, 1] = ch
-    Rb[:, 0, 1] = -sh
-    Rb[:, 1, 0] = sh
-    Rb[:, 2, 2] = 1.0
-    Gs = np.zeros((K, 3, 3))
-    Gs[:, 0, 0] = Gs[:, 1, 1] = Gs[:, 2, 2] = 1.0
-    Gs[:, 0, 2] = -(ys[-1] - ys)
-    Gs[:, 1, 2] = xs[-1] - xs
-    A = Gs @ Rb @ B
-    cov = np.einsum("kij,jl,kml->im", A, Q, A)
+    # A_i = G_i R_i B_i row by row: R_i rotates B_i's position rows by the heading before the
+    # step, the shear G_i adds the heading row times the remaining displacement
+    b0 = np.stack([dt * cG, -d * sG], -1)
+    b1 = np.stack([dt * sG, d * cG], -1)
+    b2 = np.stack([dt * sG, d * cG], -1) / wheelbase_m
+    A = np.empty((K, 3, 2))
+    A[:, 0] = ch[:, None] * b0 - sh[:, None] * b1 - (ys[-1] - ys)[:, None] * b2
+    A[:, 1] = sh[:, None] * b0 + ch[:, None] * b1 + (xs[-1] - xs)[:, None] * b2
+    A[:, 2] = b2
+    cov = np.einsum("kil,kml->im", A @ Q, A)
     delta = np.array([xs[-1], ys[-1], heading_after[-1]])
     return delta, 0.5 * (cov + cov.T)
