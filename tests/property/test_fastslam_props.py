@@ -137,3 +137,46 @@ def test_every_particle_failing_resets_weights_without_raising(caplog, relineari
     assert any("no particle" in r.getMessage() for r in caplog.records)
     np.testing.assert_allclose(f.particles.weights, 0.2)
     assert np.all(np.isfinite(f.particles.pose))
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 8), log_scale=st.floats(-6.0, 0.0),
+       probability=st.floats(0.5, 0.9999))
+def test_known_gate_equals_dense_innovation_covariance(seed, k, log_scale, probability):
+    """The entrywise gate of known-id re-observations equals the weight-fraction rule on the
+    dense ``S = H_x Pv H_x^T + H_m P H_m^T + R`` per particle and observation."""
+    rng = np.random.default_rng(seed)
+    M = 6
+    f = FastSlam2(M, _noise(0.5, 0.2, 0.5, 0.05), np.random.default_rng(seed),
+                  known_gate_probability=probability)
+    ps = f.particles
+    ps.ensure_capacity(k)
+    ps.pose[:] = rng.normal(0, 1, (M, 3))
+    A = rng.normal(0, 1, (M, 3, 3)) * 10**log_scale
+    ps.pose_cov = A @ np.swapaxes(A, 1, 2) + 1e-12 * np.eye(3)
+    ps.log_w = np.log(rng.dirichlet(np.ones(M)))
+    lm = ps.pose[:, None, :2] + rng.uniform(2, 15, (M, k, 1)) * np.stack(
+        [np.cos(rng.uniform(0, 6.3, (M, k))), np.sin(rng.uniform(0, 6.3, (M, k)))], -1)
+    B = rng.normal(0, 0.3, (M, k, 2, 2))
+    lm_cov = B @ np.swapaxes(B, -1, -2) + 0.01 * np.eye(2)
+    rows, slots = np.divmod(np.arange(M * k), k)
+    ps.scatter(rows, slots, {"mean": lm.reshape(-1, 2), "cov": lm_cov.reshape(-1, 2, 2)})
+    # observations near particle 0's prediction, a few of them far off
+    z = h(ps.pose[0], lm[0]) + rng.normal(0, 0.3, (k, 2)) * rng.choice([1.0, 20.0], (k, 1))
+    keep = f._gate_known(_Matches(True, z, np.zeros((k, 2)), np.arange(k), None))
+    R = f.noise.range_bearing_cov
+    nis = np.empty((M, k))
+    for m in range(M):
+        for i in range(k):
+            Hx, Hm = H_x(ps.pose[m], lm[m, i]), H_m(ps.pose[m], lm[m, i])
+            S = Hx @ ps.pose_cov[m] @ Hx.T + Hm @ lm_cov[m, i] @ Hm.T + R
+            v = z[i] - h(ps.pose[m], lm[m, i])
+            v[1] = (v[1] + np.pi) % (2 * np.pi) - np.pi
+            nis[m, i] = v @ np.linalg.solve(S, v)
+    inside = ps.weights @ (nis < -2.0 * math.log1p(-probability))
+    # entries within rounding of the gate may go either way
+    gate = -2.0 * math.log1p(-probability)
+    if np.any(np.abs(nis - gate) < 1e-6 * gate) or np.any(np.abs(inside - 0.5) < 1e-9):
+        return
+    expected = inside >= 0.5 if np.any(inside >= 0.5) else np.ones(k, bool)
+    np.testing.assert_array_equal(keep, expected)

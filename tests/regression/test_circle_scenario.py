@@ -5,6 +5,7 @@ estimate far better than dead reckoning."""
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 import pytest
@@ -38,3 +39,25 @@ def test_circle_scenario_one_step_per_scan(caplog, seed, relinearise):
     m = max_weight_map(f.particles)
     np.testing.assert_array_equal(m.ids, np.arange(8))
     assert float(np.max(np.linalg.norm(m.means - s.landmarks, axis=1))) < 2.0
+
+
+@pytest.mark.slow
+def test_default_proposal_never_fails_over_100_seeds(caplog):
+    """Issue 15's target: the default proposal at PythonRobotics' M = 100 runs all 100 seeds of
+    its scenario without an exception, a non-finite estimate or a dropped particle."""
+    noise = FilterNoise(FILTER_ODOM_COV, FILTER_OBS_COV, 1.0)
+    worst = 0.0
+    with caplog.at_level(logging.WARNING, logger="mrslam.slam.fastslam2"):
+        for seed in range(100):
+            s = circle_stream(seed)
+            f = FastSlam2(100, noise, np.random.default_rng(seed + 1000))
+            sq = 0.0
+            for t, ((v, w), (z, ids)) in enumerate(zip(s.odometry, s.scans, strict=True)):
+                f.predict_unicycle(v, w, s.dt_s)
+                f.update(z, ids=ids)
+                est = f.pose_estimate()[0]
+                assert np.all(np.isfinite(est)), (seed, t)
+                sq += float(np.sum((est[:2] - s.truth[t, :2]) ** 2))
+            worst = max(worst, math.sqrt(sq / len(s.scans)))
+    assert not caplog.records
+    assert worst < 3.0

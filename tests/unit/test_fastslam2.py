@@ -401,3 +401,28 @@ def test_known_gate_keeps_consistent_measurements() -> None:
     assert f.n_gated == 0
     with pytest.raises(InputError, match="known_gate_probability"):
         FastSlam2(5, NOISE, np.random.default_rng(0), known_gate_probability=0.0)
+
+
+def test_pending_pose_mean_follows_changes_made_through_particles():
+    """The cached weighted sums behind pending_pose_mean are dropped when the poses may
+    change (a write through ``particles``, an update): the pending mean stays the mean after
+    the pending steps."""
+    f = FastSlam2(10, NOISE, np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    f.particles.pose[:] = rng.normal(0, 1, (10, 3))
+    w = f.particles.weights
+    f.predict(1.0, 0.1, 0.1)
+    first = f.pending_pose_mean(w)
+    f.particles.pose[:, 0] += 5.0  # applies the pending step, then moves every particle
+    f.predict(1.0, 0.1, 0.1)
+    second = f.pending_pose_mean(w)
+    f.particles  # noqa: B018 - applies the pending step
+    mean, _ = f.pose_estimate()
+    np.testing.assert_allclose(second, mean, atol=1e-12)
+    assert second[0] > first[0] + 4.0
+    f.update(h(f.particles.pose[0], np.array([[5.0, 5.0]])), ids=np.array([0]))
+    w = f.particles.weights
+    f.predict(2.0, -0.2, 0.1)
+    pending = f.pending_pose_mean(w)
+    f.particles  # noqa: B018
+    np.testing.assert_allclose(pending, f.pose_estimate()[0], atol=1e-12)
