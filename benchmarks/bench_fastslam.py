@@ -1,11 +1,18 @@
 """FastSLAM 2.0 speed and memory: the webmap run, the 8-landmark step workload, and steps/s.
 
+Targets (issue 15): the webmap filter at most 2 s of process CPU time, ``mrslam simulate
+configs/webmap.toml`` at most 3 s wall on an idle machine. Step timings are process CPU time.
+
 Run ``python benchmarks/bench_fastslam.py`` for a Markdown table, or ``run()`` for the rows.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+import tempfile
 import time
 import tracemalloc
 from pathlib import Path
@@ -27,20 +34,41 @@ def _wrap(a):
 
 
 def webmap_run(association: str = "known", repeats: int = 3) -> dict[str, object]:
-    """The whole configs/webmap.toml run: simulation plus filter, best of ``repeats``."""
-    best = math.inf
+    """The whole configs/webmap.toml run: simulation plus filter (wall), and the filter alone
+    (process CPU time), best of ``repeats``."""
+    best = best_cpu = math.inf
     metrics = {}
     for _ in range(repeats):
         t0 = time.perf_counter()
         scn = load_scenario(REPO / "configs" / "webmap.toml",
                             {"filter": {"association": association}})
-        res = run_robot(scn, simulate_robot(scn, 1))
+        log = simulate_robot(scn, 1)
+        c0 = time.process_time()
+        res = run_robot(scn, log)
+        best_cpu = min(best_cpu, time.process_time() - c0)
         best = min(best, time.perf_counter() - t0)
         metrics = res.metrics()
     return {"workload": f"webmap.toml, {association} association",
             "control_steps": metrics["control_steps"], "wall_s": round(best, 3),
+            "filter_cpu_s": round(best_cpu, 3),
             "pose_rmse_m": round(float(metrics["pose_rmse_m"]), 3),
             "landmark_rmse_m": round(float(metrics["landmark_rmse_m"]), 3)}
+
+
+def simulate_command(repeats: int = 3) -> dict[str, object]:
+    """Wall time of ``mrslam simulate configs/webmap.toml`` in a fresh interpreter (imports,
+    simulation, filter, results folder and figure), best of ``repeats``."""
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    best = math.inf
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "mrslam", "simulate",
+                            str(REPO / "configs" / "webmap.toml"), "--out", tmp],
+                           check=True, capture_output=True, env=env)
+            best = min(best, time.perf_counter() - t0)
+    return {"workload": "mrslam simulate configs/webmap.toml (fresh process)",
+            "wall_s": round(best, 3)}
 
 
 def step_workload(M: int, n_landmarks: int = 8, fov_all_around: bool = True,
@@ -84,10 +112,10 @@ def step_workload(M: int, n_landmarks: int = 8, fov_all_around: bool = True,
         pose = move(pose)
         z, ids = scan(pose)
         n_obs.append(len(ids))
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         f.predict(V, G, dt)
         f.update(z, np.zeros((len(ids), 2)), ids)
-        t += time.perf_counter() - t0
+        t += time.process_time() - t0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     # timing above ran under tracemalloc; time again without it
@@ -95,10 +123,10 @@ def step_workload(M: int, n_landmarks: int = 8, fov_all_around: bool = True,
     for _ in range(steps):
         pose = move(pose)
         z, ids = scan(pose)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         f.predict(V, G, dt)
         f.update(z, np.zeros((len(ids), 2)), ids)
-        t += time.perf_counter() - t0
+        t += time.process_time() - t0
     ms = 1e3 * t / steps
     return {"workload": f"{n_landmarks} landmarks, {association}, M={M}",
             "particles": M, "landmarks": n_landmarks,
@@ -108,7 +136,7 @@ def step_workload(M: int, n_landmarks: int = 8, fov_all_around: bool = True,
 
 
 def run() -> list[dict[str, object]]:
-    rows = [webmap_run("known"), webmap_run("unknown", repeats=1)]
+    rows = [webmap_run("known"), webmap_run("unknown", repeats=1), simulate_command()]
     rows += [step_workload(100), step_workload(1000)]
     for M in (100, 1000):
         for N in (35, 200):
