@@ -47,6 +47,7 @@ def step_cost(M: int, n_landmarks: int, steps: int = 100, n_obs: int = 8
     """CPU time of one predict + update at ``M`` particles with ``n_landmarks`` mapped."""
     rng = np.random.default_rng(0)
     lm = _world(n_landmarks, rng)
+    tracemalloc.start()  # the whole run's peak: mapping, then steps
     f = FastSlam2(M, NOISE, np.random.default_rng(1))
     f.update(h(np.zeros(3), lm), ids=np.arange(n_landmarks))  # map every landmark at once
     pose = np.zeros(3)
@@ -65,21 +66,24 @@ def step_cost(M: int, n_landmarks: int, steps: int = 100, n_obs: int = 8
         f.update(z, ids=near)
         return time.process_time() - t0
 
-    for _ in range(10):
+    for _ in range(20):
         one_step()
-    t = sum(one_step() for _ in range(steps))
-    n_res = f.n_resamples
-    tracemalloc.start()
+    _, peak_total = tracemalloc.get_traced_memory()
+    tracemalloc.reset_peak()
     for _ in range(20):
         one_step()
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    t = sum(one_step() for _ in range(steps))
+    n_res = f.n_resamples
     state = M * f.particles.capacity * SLOT_BYTES
     return {"workload": f"FastSLAM step, M={M}, {n_landmarks} landmarks, 8 observed",
             "ms_per_step": round(1e3 * t / steps, 3),
             "resamples": n_res,
             "peak_step_mem_mb": round(peak / 2**20, 2),
+            "peak_total_mb": round(peak_total / 2**20, 2),
             "dense_state_mb": round(state / 2**20, 2),
+            "peak_total_vs_state": f"{peak_total / state:.2f}x",
             "live_blocks_pct": round(100.0 * f.particles.live_blocks
                                      / (M * f.particles.capacity / 8), 1)}
 
@@ -134,7 +138,8 @@ def markdown_report() -> str:
         "Process CPU time. FastSLAM: M = 1,000 particles, the map filled with N landmarks at "
         "once, then 100 steps (one unicycle control step and a scan of the 8 nearest "
         "landmarks, known ids); peak_step_mem_mb is tracemalloc's peak over 20 steps, "
-        "dense_state_mb the M x C landmark slots a per-particle copy would hold.", "",
+        "peak_total_mb over the whole run (creation, mapping, 40 steps), dense_state_mb the "
+        "M x C landmark slots of the particle state (what a per-particle copy holds).", "",
         markdown(run()), "", markdown(run_ransac())])
 
 

@@ -356,6 +356,8 @@ class _Matches:
         self._inn = None
 
 
+#: new landmarks initialised per batch (bounds the temporaries of a large first scan)
+_ADD_CHUNK = 1 << 16
 #: landmark slots per storage block (the unit of sharing between particles)
 BLOCK = 8
 _FIELDS = ("mean", "cov", "sig", "count", "id")
@@ -493,16 +495,27 @@ class ParticleSet:
             blocks = self._table[rows, cols]
         return blocks
 
+    def reserve(self, rows: IntArray, slots: IntArray) -> None:
+        """Grow the pool at once by the blocks a write at ``(rows, slots)`` can need (one
+        growth of the exact size, instead of doublings that would hold twice the storage)."""
+        nb = self._table.shape[1]
+        key = np.unique(np.asarray(rows) * nb + np.asarray(slots) // BLOCK)
+        blocks = self._table[key // nb, key % nb]
+        need = int(np.count_nonzero((blocks == 0) | (self._refs[blocks] > 1)))
+        if need > self._free.size:
+            self._grow(need - self._free.size)
+
+    def _grow(self, grow: int) -> None:
+        P = self._refs.size
+        for k, arr in self._pool.items():
+            self._pool[k] = np.concatenate([arr, np.empty((grow,) + arr.shape[1:], arr.dtype)])
+        self._refs = np.concatenate([self._refs, np.zeros(grow, np.int64)])
+        self._free = np.concatenate([self._free, np.arange(P, P + grow)])
+
     def _alloc(self, n: int) -> IntArray:
         """``n`` unused pool blocks (from the free list, else by growing the pool)."""
         if self._free.size < n:
-            P = self._refs.size
-            grow = max(n - self._free.size, P)
-            for k, arr in self._pool.items():
-                self._pool[k] = np.concatenate([arr, np.empty((grow,) + arr.shape[1:],
-                                                              arr.dtype)])
-            self._refs = np.concatenate([self._refs, np.zeros(grow, np.int64)])
-            self._free = np.concatenate([self._free, np.arange(P, P + grow)])
+            self._grow(max(n - self._free.size, self._refs.size))
         out = self._free[:n]
         self._free = self._free[n:]
         return out
@@ -1246,6 +1259,24 @@ class FastSlam2:
         ps.ensure_capacity(int((ps.n_lm + new.sum(axis=1)).max()))
         rr, kk = np.nonzero(new)
         ss = slots[rr, kk]
+        if self.association == "known":
+            assert ids is not None
+            for k in np.flatnonzero(new[0]):
+                self._slot_of_id[int(ids[k])] = int(slots[0, k])
+        # in chunks, so that mapping many landmarks at once (a first scan of a large map) needs
+        # temporaries of a bounded size, not several times the new landmarks' storage
+        if rr.size > _ADD_CHUNK:
+            ps.reserve(rr, ss)
+        for c0 in range(0, rr.size, _ADD_CHUNK):
+            sl = slice(c0, c0 + _ADD_CHUNK)
+            self._add_chunk(rr[sl], kk[sl], ss[sl], z, sig, ids)
+        ps.n_lm = ps.n_lm + new.sum(axis=1)
+
+    def _add_chunk(self, rr: IntArray, kk: IntArray, ss: IntArray, z: FloatArray,
+                   sig: FloatArray, ids: IntArray | None) -> None:
+        """Initialise landmarks in particles ``rr`` at slots ``ss`` from observations ``kk``
+        through the inverse sensor model."""
+        ps = self._ps
         x = ps.pose[rr]
         zz = z[kk]
         a = zz[:, 1] + x[:, 2]
@@ -1260,15 +1291,11 @@ class FastSlam2:
         cov = Gz @ self.noise.range_bearing_cov @ np.swapaxes(Gz, 1, 2)
         if self.association == "known":
             assert ids is not None
-            cols = np.flatnonzero(new[0])
-            for k in cols:
-                self._slot_of_id[int(ids[k])] = int(slots[0, k])
             tag = ids[kk]
         else:
             tag = self._next_tag + kk
         ps.scatter(rr, ss, {"mean": mean, "cov": cov, "sig": sig[kk],
                             "count": np.ones(rr.size, np.int64), "id": tag})
-        ps.n_lm = ps.n_lm + new.sum(axis=1)
 
     # ------------------------------------------------------------------ estimates
     def pose_estimate(self) -> tuple[FloatArray, FloatArray]:
