@@ -30,3 +30,14 @@ def test_simulate_path_imports_no_scipy():
     got = _imported(["mrslam.cli", "mrslam.experiments.simulate", "mrslam.io.folders",
                      "mrslam.io.scenario", "mrslam.sim.scenario"])
     assert not got & {"scipy", "gtsam", "zenoh", "rerun"}
+
+
+def test_python_m_mrslam_help_imports_no_heavy_module():
+    """``python -X importtime -m mrslam --help`` works and lists none of the heavy modules."""
+    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "mrslam", "--help"],
+                       capture_output=True, text=True, check=True)
+    assert "Usage" in r.stdout
+    imported = {line.rsplit("|", 1)[-1].strip().split(".")[0]
+                for line in r.stderr.splitlines() if line.startswith("import time:")}
+    assert "mrslam" in imported
+    assert not imported & set(HEAVY)
