@@ -3,8 +3,10 @@
 PythonRobotics (``SLAM/FastSLAM2/fast_slam2.py``) drives a unicycle for 50 s at 10 Hz: it waits
 3 s, then drives at 1 m/s turning at 0.1 rad/s (a circle of radius 10 m) among 8 landmarks. Every
 tick (one control step) is followed by one scan: range-bearing observations with known ids. This
-module generates that stream with its parameters (written from the published description, not
-from its code):
+module generates that stream with its parameters (checked against its code at commit b38c510,
+``calc_input``, ``observation`` and ``motion_model``; the benchmark's transcription of its filter
+is ``benchmarks/pythonrobotics_fastslam2.py``), with an explicit generator instead of
+``np.random``:
 
 - truth: Euler unicycle ``x += dt v cos(phi)``, ``y += dt v sin(phi)``, ``phi += dt w``;
 - odometry: ``v + N(0, 0.5^2)``, ``w + N(0, (10 deg)^2) + 0.01 rad/s`` (a yaw-rate bias);
@@ -12,7 +14,8 @@ from its code):
 - the filter's assumed noise: odometry ``diag(1.0, 20 deg)^2``, observations
   ``diag(3.0, 10 deg)^2``.
 
-PythonRobotics observes landmarks within 20 m; ``max_range_m=inf`` (the default here) puts every
+PythonRobotics observes landmarks within 20 m (``max_range_m=20`` reproduces that; the landmark
+at (-5, 20) is then out of view at the start); ``max_range_m=inf`` (the default here) puts every
 landmark in view at every scan, the worst case for the proposal (one control step of pose
 covariance, eight re-observations).
 """
