@@ -343,14 +343,11 @@ class _Matches:
 
     def scatter(self, ps: ParticleSet, values: dict[str, NDArray[Any]]) -> None:
         """Write ``values`` (field name -> ``(M, K, ...)``) into the matched landmarks."""
-        M = ps.n_particles
         if self.valid is not None:
             rr, kk = np.nonzero(self.valid)
             ps.scatter(rr, self.slots[rr, kk], {k: v[rr, kk] for k, v in values.items()})
         else:
-            K = self.slots.size
-            ps.scatter(np.repeat(np.arange(M), K), np.tile(self.slots, M),
-                       {k: v.reshape((-1,) + v.shape[2:]) for k, v in values.items()})
+            ps.scatter_all(self.slots, self._flat, values)
         self._flat = None
         self._fields = {}
         self._inn = None
@@ -478,22 +475,44 @@ class ParticleSet:
         blocks = self._table[rows, cols]
         shared = (blocks == 0) | (self._refs[blocks] > 1)
         if shared.any():
-            nb = self._table.shape[1]
-            key = np.unique(rows[shared] * nb + cols[shared])
-            r, c = key // nb, key % nb
-            old = self._table[r, c]
-            new = self._alloc(key.size)
-            for arr in self._pool.values():
-                arr[new] = arr[old]
-            np.subtract.at(self._refs, old, 1)
-            self._refs[0] = 0
-            self._refs[new] = 1
-            self._table[r, c] = new
-            dead = np.unique(old[(old != 0) & (self._refs[old] == 0)])
-            if dead.size:
-                self._free = np.concatenate([self._free, dead])
+            self._own(rows[shared], cols[shared])
             blocks = self._table[rows, cols]
         return blocks
+
+    def _own(self, rows: IntArray, cols: IntArray) -> None:
+        """Give each ``(row, col)`` of the table (shared or blank blocks) its own copy."""
+        nb = self._table.shape[1]
+        key = np.unique(rows * nb + cols)
+        r, c = key // nb, key % nb
+        old = self._table[r, c]
+        new = self._alloc(key.size)
+        for arr in self._pool.values():
+            arr[new] = arr[old]
+        u, n_old = np.unique(old, return_counts=True)
+        self._refs[u] -= n_old
+        self._refs[0] = 0
+        self._refs[new] = 1
+        self._table[r, c] = new
+        dead = u[(u != 0) & (self._refs[u] == 0)]
+        if dead.size:
+            self._free = np.concatenate([self._free, dead])
+
+    def scatter_all(self, slots: IntArray, flat: IntArray | None,
+                    values: dict[str, NDArray[Any]]) -> None:
+        """Write fields ``(M, K, ...)`` at the same slots ``(K,)`` of every particle, given (or
+        not) their flat positions from :meth:`locate_all`; shared blocks are copied first."""
+        slots = np.asarray(slots)
+        if flat is None:
+            flat = self.locate_all(slots)
+        blocks = flat // BLOCK
+        shared = (blocks == 0) | (self._refs[blocks] > 1)
+        if shared.any():
+            r, k = np.nonzero(shared)
+            self._own(r, slots[k] // BLOCK)
+            flat = self.locate_all(slots)
+        flat = flat.ravel()
+        for name, v in values.items():
+            self._flat(name)[flat] = v.reshape((-1,) + v.shape[2:])
 
     def reserve(self, rows: IntArray, slots: IntArray) -> None:
         """Grow the pool at once by the blocks a write at ``(rows, slots)`` can need (one
