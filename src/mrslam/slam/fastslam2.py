@@ -1266,8 +1266,10 @@ class FastSlam2:
         new_P[..., 1, 1] = l11 - (w10 * q10 + w11 * q11)
         cnt = matches.gather(ps, "count") + 1
         old = matches.gather(ps, "sig")
-        matches.scatter(ps, {"mean": new_mu, "cov": new_P, "count": cnt,
-                             "sig": old + (matches.sig[None] - old) / cnt[..., None]})
+        values = {"mean": new_mu, "cov": new_P, "count": cnt}
+        if matches.sig.any() or old.any():  # else the running mean stays zero: no write
+            values["sig"] = old + (matches.sig[None] - old) / cnt[..., None]
+        matches.scatter(ps, values)
         return np.asarray(log_like)
 
     def _add_landmarks(self, new: NDArray[np.bool_], z: FloatArray, sig: FloatArray,
