@@ -199,10 +199,10 @@ def _chol3(P: FloatArray | Sym3, jitter: float = POSE_RESET_VAR) -> Sym3:
     sd = np.sqrt(np.maximum(d + j, 0.0))
     sf = np.sqrt(np.maximum(f + j, 0.0))
     l00 = np.sqrt(np.maximum(a + j, floor))
-    l10 = np.clip(b / l00, -sd, sd)
-    l20 = np.clip(c / l00, -sf, sf)
+    l10 = np.minimum(np.maximum(b / l00, -sd), sd)
+    l20 = np.minimum(np.maximum(c / l00, -sf), sf)
     l11 = np.sqrt(np.maximum(d + j - l10 * l10, floor))
-    l21 = np.clip((e - l20 * l10) / l11, -sf, sf)
+    l21 = np.minimum(np.maximum((e - l20 * l10) / l11, -sf), sf)
     l22 = np.sqrt(np.maximum(f + j - l20 * l20 - l21 * l21, floor))
     return (l00, l10, l20, l11, l21, l22)
 
