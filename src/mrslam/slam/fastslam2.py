@@ -1350,7 +1350,7 @@ def weighted_pose_stats(poses: FloatArray, weights: FloatArray,
     d[:, 2] = _wrap(d[:, 2])
     cov = (d * w[:, None]).T @ d
     if pose_covs is not None:
-        cov = cov + np.einsum("m,mij->ij", w, pose_covs)
+        cov = cov + (w @ np.asarray(pose_covs).reshape(-1, 9)).reshape(3, 3)
     return mean, cov
 
 
