@@ -426,3 +426,23 @@ def test_pending_pose_mean_follows_changes_made_through_particles():
     pending = f.pending_pose_mean(w)
     f.particles  # noqa: B018
     np.testing.assert_allclose(pending, f.pose_estimate()[0], atol=1e-12)
+
+
+def test_block_reference_counts_stay_exact_through_resampling_and_writes():
+    """Incremental reference counts after resampling and copy-on-write equal a recount of the
+    table, and the free list holds exactly the unreferenced pool blocks."""
+    rng = np.random.default_rng(5)
+    M, C = 30, 40
+    ps = ParticleSet.create(M, capacity=C)
+    for it in range(40):
+        rows = rng.integers(0, M, 25)
+        slots = rng.integers(0, ps.capacity, 25)
+        ps.scatter(rows, slots, {"mean": rng.normal(size=(25, 2))})
+        w = rng.dirichlet(np.ones(M) * 0.3)
+        ps.resample(systematic_resample(w, rng))
+        refs = np.bincount(ps._table.ravel(), minlength=ps._refs.size)
+        refs[0] = 0
+        np.testing.assert_array_equal(ps._refs, refs)
+        free = np.sort(ps._free)
+        assert free.size == np.unique(free).size  # no block listed twice
+        np.testing.assert_array_equal(free, np.flatnonzero(refs == 0)[1:])
