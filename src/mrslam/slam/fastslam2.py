@@ -60,7 +60,17 @@ IGNORE = -2
 
 
 def _wrap(a: FloatArray) -> FloatArray:
+    """Angles into ``[-pi, pi)`` exactly (for stored headings)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+_INV_2PI = 1.0 / (2.0 * math.pi)
+
+
+def _wrap_fast(a: FloatArray) -> FloatArray:
+    """Angles into ``[-pi, pi]`` up to rounding, ten times faster than ``%`` (for innovations:
+    NumPy's float remainder is slow)."""
+    return a - (2.0 * math.pi) * np.floor((a + math.pi) * _INV_2PI)
 
 
 def _inv2(S: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -89,7 +99,7 @@ def _obs_jacobians(
     shape = dx.shape
     zhat = np.empty(shape + (2,))
     zhat[..., 0] = d
-    zhat[..., 1] = _wrap(np.arctan2(dy, dx) - pose[..., 2])
+    zhat[..., 1] = _wrap_fast(np.arctan2(dy, dx) - pose[..., 2])
     Hm = np.empty(shape + (2, 2))
     Hm[..., 0, 0] = dx / d
     Hm[..., 0, 1] = dy / d
@@ -122,7 +132,7 @@ def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
     d2 = dx * dx + dy * dy
     d = np.sqrt(d2)
     v0 = z[None, :, 0] - d
-    v1 = _wrap(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
+    v1 = _wrap_fast(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
     a_ = dx / d
     b_ = dy / d
     c_ = -dy / d2
@@ -174,24 +184,25 @@ def _sym3_det(p: Sym3) -> FloatArray:
     return np.asarray(a * (d * f - e * e) + b * (c * e - b * f) + c * (b * e - c * d))
 
 
-def _chol3(P: FloatArray, jitter: float = POSE_RESET_VAR) -> Sym3:
-    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise.
+def _chol3(P: FloatArray | Sym3, jitter: float = POSE_RESET_VAR) -> Sym3:
+    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise (``P``
+    ``(M, 3, 3)`` or its unique entries as :func:`_sym3` gives them).
 
     Safe for positive semi-definite (even singular) ``P`` when ``jitter`` is 0: pivots are
     floored at ``_PIVOT_FLOOR`` and the off-diagonal factors clipped to the bounds every exact
     Cholesky factor obeys, ``|l_ij| <= sqrt(P_ii)``, so rounding on a near-zero pivot cannot blow
     up the factor.
     """
-    a, b, c, d, e, f = _sym3(P)
+    a, b, c, d, e, f = P if isinstance(P, tuple) else _sym3(P)
     j = jitter
     floor = max(j, _PIVOT_FLOOR)
     sd = np.sqrt(np.maximum(d + j, 0.0))
     sf = np.sqrt(np.maximum(f + j, 0.0))
     l00 = np.sqrt(np.maximum(a + j, floor))
-    l10 = np.clip(b / l00, -sd, sd)
-    l20 = np.clip(c / l00, -sf, sf)
+    l10 = np.minimum(np.maximum(b / l00, -sd), sd)
+    l20 = np.minimum(np.maximum(c / l00, -sf), sf)
     l11 = np.sqrt(np.maximum(d + j - l10 * l10, floor))
-    l21 = np.clip((e - l20 * l10) / l11, -sf, sf)
+    l21 = np.minimum(np.maximum((e - l20 * l10) / l11, -sf), sf)
     l22 = np.sqrt(np.maximum(f + j - l20 * l20 - l21 * l21, floor))
     return (l00, l10, l20, l11, l21, l22)
 
@@ -256,6 +267,10 @@ def _lower3_solve(L: Sym3, v: FloatArray) -> FloatArray:
     return out
 
 
+Innovation = tuple[FloatArray, FloatArray, tuple[FloatArray, ...], tuple[FloatArray, ...],
+                   tuple[FloatArray, ...]]
+
+
 @dataclass
 class _Matches:
     """The re-observations of one scan.
@@ -263,6 +278,10 @@ class _Matches:
     Under known association every particle matches the same observations to the same slots
     (``uniform``): ``slots`` is ``(K',)`` and ``z``/``sig`` hold just the matched observations.
     Otherwise ``slots`` is ``(M, K)`` with ``valid`` marking the matched entries.
+
+    The matched landmarks' pool positions, fields and innovations at the predicted pose are
+    computed once per scan and shared by the gate, the proposal and the landmark update
+    (:meth:`scatter` drops them: a write can move landmarks to copied blocks).
     """
 
     uniform: bool
@@ -270,6 +289,9 @@ class _Matches:
     sig: FloatArray
     slots: IntArray
     valid: NDArray[np.bool_] | None
+    _flat: IntArray | None = None
+    _fields: dict[str, NDArray[Any]] = field(default_factory=dict)
+    _inn: Innovation | None = None
 
     @classmethod
     def build(cls, A: IntArray, z: FloatArray, sig: FloatArray, uniform: bool) -> _Matches:
@@ -284,29 +306,55 @@ class _Matches:
         return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
                                                                   and self.valid.any())
 
-    def _rows_slots(self, M: int) -> tuple[IntArray, IntArray]:
-        rows = np.arange(M)[:, None]
-        if self.uniform:
-            return np.broadcast_to(rows, (M, self.slots.size)), np.broadcast_to(
-                self.slots, (M, self.slots.size))
-        return np.broadcast_to(rows, self.slots.shape), self.slots
+    def _positions(self, ps: ParticleSet) -> IntArray:
+        if self._flat is None:
+            self._flat = (ps.locate_all(self.slots) if self.uniform
+                          else ps.locate(np.arange(ps.n_particles)[:, None], self.slots))
+        return self._flat
 
     def gather(self, ps: ParticleSet, name: str) -> NDArray[Any]:
-        """Field ``name`` of every particle's matched landmarks: ``(M, K, ...)``."""
-        rows, slots = self._rows_slots(ps.n_particles)
-        return ps.gather(name, rows, slots)
+        """Field ``name`` of every particle's matched landmarks: ``(M, K, ...)`` (read-only
+        use: the array is shared with later calls until :meth:`scatter`)."""
+        out = self._fields.get(name)
+        if out is None:
+            out = self._fields[name] = ps.take(name, self._positions(ps))
+        return out
+
+    def innovation(self, ps: ParticleSet, R: FloatArray) -> Innovation:
+        """:func:`_innovation` of the matched landmarks at the particles' current poses."""
+        if self._inn is None:
+            self._inn = _innovation(ps.pose, self.gather(ps, "mean"), self.gather(ps, "cov"),
+                                    self.z, R)
+        return self._inn
+
+    def subset(self, keep: NDArray[np.bool_]) -> _Matches:
+        """The matches of the observations ``keep`` ``(K',)`` (uniform matches only)."""
+        def cut(a: NDArray[Any]) -> NDArray[Any]:
+            return a[:, keep]
+
+        inn = None
+        if self._inn is not None:
+            v0, v1, hm, q, sf = self._inn
+            inn = (cut(v0), cut(v1), tuple(map(cut, hm)), tuple(map(cut, q)),
+                   tuple(map(cut, sf)))
+        return _Matches(True, self.z[keep], self.sig[keep], self.slots[keep], None,
+                        None if self._flat is None else cut(self._flat),
+                        {k: cut(v) for k, v in self._fields.items()}, inn)
 
     def scatter(self, ps: ParticleSet, values: dict[str, NDArray[Any]]) -> None:
         """Write ``values`` (field name -> ``(M, K, ...)``) into the matched landmarks."""
-        rows, slots = self._rows_slots(ps.n_particles)
         if self.valid is not None:
             rr, kk = np.nonzero(self.valid)
-            ps.scatter(rows[rr, kk], slots[rr, kk], {k: v[rr, kk] for k, v in values.items()})
+            ps.scatter(rr, self.slots[rr, kk], {k: v[rr, kk] for k, v in values.items()})
         else:
-            ps.scatter(rows.ravel(), slots.ravel(),
-                       {k: v.reshape((-1,) + v.shape[2:]) for k, v in values.items()})
+            ps.scatter_all(self.slots, self._flat, values)
+        self._flat = None
+        self._fields = {}
+        self._inn = None
 
 
+#: new landmarks initialised per batch (bounds the temporaries of a large first scan)
+_ADD_CHUNK = 1 << 16
 #: landmark slots per storage block (the unit of sharing between particles)
 BLOCK = 8
 _FIELDS = ("mean", "cov", "sig", "count", "id")
@@ -388,52 +436,105 @@ class ParticleSet:
         return int(np.count_nonzero(self._refs[1:]))
 
     # ----------------------------------------------------------- block storage
+    def _flat(self, name: str) -> NDArray[Any]:
+        """Pool of field ``name`` as ``(blocks * BLOCK, ...)``: a view (pools are contiguous,
+        being built by ``copy`` and ``concatenate`` only), so writes go through."""
+        arr = self._pool[name]
+        return arr.reshape((-1,) + arr.shape[2:])
+
+    def locate(self, rows: NDArray[np.integer], slots: NDArray[np.integer]) -> IntArray:
+        """Flat pool positions of ``(rows, slots)`` (broadcast), for :meth:`take`."""
+        slots = np.asarray(slots)
+        return np.asarray(self._table[rows, slots // BLOCK] * BLOCK + slots % BLOCK)
+
+    def locate_all(self, slots: NDArray[np.integer]) -> IntArray:
+        """Flat pool positions ``(M, K)`` of the same slots ``(K,)`` in every particle."""
+        slots = np.asarray(slots)
+        return np.asarray(self._table[:, slots // BLOCK] * BLOCK + slots % BLOCK)
+
+    def take(self, name: str, flat: NDArray[np.integer]) -> NDArray[Any]:
+        """Field ``name`` at flat pool positions from :meth:`locate` (valid until a write)."""
+        return np.take(self._flat(name), flat, axis=0)
+
     def gather(self, name: str, rows: NDArray[np.integer], slots: NDArray[np.integer]
                ) -> NDArray[Any]:
         """Field ``name`` (mean, cov, sig, count, id) at ``(rows, slots)`` (broadcast)."""
-        blocks = self._table[rows, slots // BLOCK]
-        return self._pool[name][blocks, slots % BLOCK]
+        return self.take(name, self.locate(rows, slots))
 
     def scatter(self, rows: NDArray[np.integer], slots: NDArray[np.integer],
                 values: dict[str, NDArray[Any]]) -> None:
         """Write fields at ``(rows, slots)`` (1-d, equal length), copying shared blocks first."""
-        blocks = self._writable(np.asarray(rows).ravel(), np.asarray(slots).ravel() // BLOCK)
-        off = np.asarray(slots).ravel() % BLOCK
+        sl = np.asarray(slots).ravel()
+        blocks = self._writable(np.asarray(rows).ravel(), sl // BLOCK)
+        flat = blocks * BLOCK + sl % BLOCK
         for name, v in values.items():
-            self._pool[name][blocks, off] = v
+            self._flat(name)[flat] = v
 
     def _writable(self, rows: IntArray, cols: IntArray) -> IntArray:
         """Pool blocks at ``(rows, cols)`` of the table, each owned by its particle alone."""
         blocks = self._table[rows, cols]
         shared = (blocks == 0) | (self._refs[blocks] > 1)
         if shared.any():
-            nb = self._table.shape[1]
-            key = np.unique(rows[shared] * nb + cols[shared])
-            r, c = key // nb, key % nb
-            old = self._table[r, c]
-            new = self._alloc(key.size)
-            for arr in self._pool.values():
-                arr[new] = arr[old]
-            np.subtract.at(self._refs, old, 1)
-            self._refs[0] = 0
-            self._refs[new] = 1
-            self._table[r, c] = new
-            dead = np.unique(old[(old != 0) & (self._refs[old] == 0)])
-            if dead.size:
-                self._free = np.concatenate([self._free, dead])
+            self._own(rows[shared], cols[shared])
             blocks = self._table[rows, cols]
         return blocks
+
+    def _own(self, rows: IntArray, cols: IntArray) -> None:
+        """Give each ``(row, col)`` of the table (shared or blank blocks) its own copy."""
+        nb = self._table.shape[1]
+        key = np.unique(rows * nb + cols)
+        r, c = key // nb, key % nb
+        old = self._table[r, c]
+        new = self._alloc(key.size)
+        for arr in self._pool.values():
+            arr[new] = arr[old]
+        u, n_old = np.unique(old, return_counts=True)
+        self._refs[u] -= n_old
+        self._refs[0] = 0
+        self._refs[new] = 1
+        self._table[r, c] = new
+        dead = u[(u != 0) & (self._refs[u] == 0)]
+        if dead.size:
+            self._free = np.concatenate([self._free, dead])
+
+    def scatter_all(self, slots: IntArray, flat: IntArray | None,
+                    values: dict[str, NDArray[Any]]) -> None:
+        """Write fields ``(M, K, ...)`` at the same slots ``(K,)`` of every particle, given (or
+        not) their flat positions from :meth:`locate_all`; shared blocks are copied first."""
+        slots = np.asarray(slots)
+        if flat is None:
+            flat = self.locate_all(slots)
+        blocks = flat // BLOCK
+        shared = (blocks == 0) | (self._refs[blocks] > 1)
+        if shared.any():
+            r, k = np.nonzero(shared)
+            self._own(r, slots[k] // BLOCK)
+            flat = self.locate_all(slots)
+        flat = flat.ravel()
+        for name, v in values.items():
+            self._flat(name)[flat] = v.reshape((-1,) + v.shape[2:])
+
+    def reserve(self, rows: IntArray, slots: IntArray) -> None:
+        """Grow the pool at once by the blocks a write at ``(rows, slots)`` can need (one
+        growth of the exact size, instead of doublings that would hold twice the storage)."""
+        nb = self._table.shape[1]
+        key = np.unique(np.asarray(rows) * nb + np.asarray(slots) // BLOCK)
+        blocks = self._table[key // nb, key % nb]
+        need = int(np.count_nonzero((blocks == 0) | (self._refs[blocks] > 1)))
+        if need > self._free.size:
+            self._grow(need - self._free.size)
+
+    def _grow(self, grow: int) -> None:
+        P = self._refs.size
+        for k, arr in self._pool.items():
+            self._pool[k] = np.concatenate([arr, np.empty((grow,) + arr.shape[1:], arr.dtype)])
+        self._refs = np.concatenate([self._refs, np.zeros(grow, np.int64)])
+        self._free = np.concatenate([self._free, np.arange(P, P + grow)])
 
     def _alloc(self, n: int) -> IntArray:
         """``n`` unused pool blocks (from the free list, else by growing the pool)."""
         if self._free.size < n:
-            P = self._refs.size
-            grow = max(n - self._free.size, P)
-            for k, arr in self._pool.items():
-                self._pool[k] = np.concatenate([arr, np.empty((grow,) + arr.shape[1:],
-                                                              arr.dtype)])
-            self._refs = np.concatenate([self._refs, np.zeros(grow, np.int64)])
-            self._free = np.concatenate([self._free, np.arange(P, P + grow)])
+            self._grow(max(n - self._free.size, self._refs.size))
         out = self._free[:n]
         self._free = self._free[n:]
         return out
@@ -606,6 +707,12 @@ class FastSlam2:
     known_gate_probability: float = 0.999
     _ps: ParticleSet = field(init=False)
     _pending: list[tuple[float, float, float]] = field(init=False, default_factory=list)
+    #: the pending steps composed into one body-frame increment (x, y, phi), kept as they come
+    _pending_delta: tuple[float, float, float] = field(init=False, default=(0.0, 0.0, 0.0))
+    #: (weights, poses, the weighted sums of x, y, cos phi and sin phi) for
+    #: :meth:`pending_pose_mean`, dropped whenever the poses may change
+    _mean_sums: tuple[FloatArray, FloatArray, float, float, float, float] | None = field(
+        init=False, default=None, repr=False)
     _slot_of_id: dict[int, int] = field(init=False, default_factory=dict)
     _next_tag: int = field(init=False, default=0)
     _log_p0: float = field(init=False, default=0.0)
@@ -638,6 +745,7 @@ class FastSlam2:
     def particles(self) -> ParticleSet:
         """The particle set, with every control step given so far applied."""
         self._flush()
+        self._mean_sums = None  # the caller may change the poses
         return self._ps
 
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
@@ -657,12 +765,19 @@ class FastSlam2:
         if not (math.isfinite(v) and math.isfinite(g) and math.isfinite(dt)):
             raise InputError("controls contain NaN or infinite values")
         self._pending.append((v, g, dt))
+        x, y, th = self._pending_delta
+        d = v * dt
+        c, s_ = math.cos(th), math.sin(th)
+        bx, by = d * math.cos(g), d * math.sin(g)
+        self._pending_delta = (x + c * bx - s_ * by, y + s_ * bx + c * by,
+                               th + d * math.sin(g) / self.noise.wheelbase_m)
 
     def _flush(self) -> None:
         if not self._pending:
             return
         c = np.asarray(self._pending)
         self._pending.clear()
+        self._pending_delta = (0.0, 0.0, 0.0)
         delta, S = bicycle_increment(c[:, 0], c[:, 1], c[:, 2], self.noise.motion_cov,
                                      self.noise.wheelbase_m)
         self._apply_increment(delta, S)
@@ -672,20 +787,18 @@ class FastSlam2:
         without applying them (every particle moves by the same body-frame increment, so the
         mean follows from the weighted sums of the particles' positions and headings)."""
         ps = self._ps
-        delta = np.zeros(3)
-        for v, g, dt in self._pending:  # compose in the body frame: few steps, plain floats
-            d = v * dt
-            c, s_ = math.cos(delta[2]), math.sin(delta[2])
-            bx, by = d * math.cos(g), d * math.sin(g)
-            delta = np.array([delta[0] + c * bx - s_ * by, delta[1] + s_ * bx + c * by,
-                              delta[2] + d * math.sin(g) / self.noise.wheelbase_m])
-        w = np.asarray(weights, dtype=float)
-        wc = float(w @ np.cos(ps.pose[:, 2]))
-        ws = float(w @ np.sin(ps.pose[:, 2]))
+        dx, dy, dth = self._pending_delta  # composed in the body frame as the steps came
+        sums = self._mean_sums
+        if sums is None or sums[0] is not weights or sums[1] is not ps.pose:
+            w = np.asarray(weights, dtype=float)
+            sums = (weights, ps.pose, float(w @ ps.pose[:, 0]), float(w @ ps.pose[:, 1]),
+                    float(w @ np.cos(ps.pose[:, 2])), float(w @ np.sin(ps.pose[:, 2])))
+            self._mean_sums = sums
+        _, _, wx, wy, wc, ws = sums
         out = np.empty(3)
-        out[0] = float(w @ ps.pose[:, 0]) + wc * delta[0] - ws * delta[1]
-        out[1] = float(w @ ps.pose[:, 1]) + ws * delta[0] + wc * delta[1]
-        ch, sh = math.cos(delta[2]), math.sin(delta[2])
+        out[0] = wx + wc * dx - ws * dy
+        out[1] = wy + ws * dx + wc * dy
+        ch, sh = math.cos(dth), math.sin(dth)
         out[2] = math.atan2(ws * ch + wc * sh, wc * ch - ws * sh)
         return out
 
@@ -721,6 +834,7 @@ class FastSlam2:
         """``x' = x (+) delta``, ``P' = J_1 P J_1^T + J_2 S J_2^T`` for a body-frame increment
         ``delta`` ``(3,)`` with covariance ``S`` (see :meth:`predict_unicycle`)."""
         ps = self._ps
+        self._mean_sums = None
         x = ps.pose
         c = np.cos(x[:, 2])
         s = np.sin(x[:, 2])
@@ -755,17 +869,7 @@ class FastSlam2:
         M = ps.n_particles
         K = z.shape[0]
         if self.association == "known":
-            if ids is None:
-                raise InputError("known association needs landmark ids with the observations")
-            id_list = ids.tolist()
-            row = np.array([self._slot_of_id.get(i, NEW) for i in id_list], dtype=np.int64)
-            if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
-                _, first = np.unique(ids, return_index=True)
-                dup = np.ones(K, bool)
-                dup[first] = False
-                row[dup] = IGNORE
-            self._gate_known(row, z)
-            return np.broadcast_to(row, (M, K))
+            return self._associate_known(z, ids, np.zeros((K, 2)))[0]
         A = np.full((M, K), NEW, np.int64)
         C = int(ps.n_lm.max())
         if C == 0:
@@ -779,7 +883,7 @@ class FastSlam2:
         S += self.noise.range_bearing_cov
         Sinv, _ = _inv2(S)
         v = z[None, :, None, :] - zhat[:, None, :, :]  # (M, K, C, 2)
-        v[..., 1] = _wrap(v[..., 1])
+        v[..., 1] = _wrap_fast(v[..., 1])
         nis = np.einsum("mkci,mcij,mkcj->mkc", v, Sinv, v)
         exists = np.arange(C)[None, :] < ps.n_lm[:, None]
         nis = np.where(exists[:, None, :], nis, np.inf)
@@ -800,42 +904,61 @@ class FastSlam2:
                     A[lose1, k1] = IGNORE
         return A
 
-    def _gate_known(self, row: IntArray, z: FloatArray) -> None:
-        """Chi-square gate of known-id re-observations (in place on ``row``, ``(K,)`` slots).
+    def _associate_known(self, z: FloatArray, ids: IntArray | None, sig: FloatArray
+                         ) -> tuple[IntArray, _Matches]:
+        """Known association: the slots ``(M, K)`` (the same row for every particle) and the
+        re-observations that pass :meth:`_gate_known`."""
+        if ids is None:
+            raise InputError("known association needs landmark ids with the observations")
+        M, K = self._ps.n_particles, z.shape[0]
+        id_list = ids.tolist()
+        row = np.array([self._slot_of_id.get(i, NEW) for i in id_list], dtype=np.int64)
+        if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
+            _, first = np.unique(ids, return_index=True)
+            dup = np.ones(K, bool)
+            dup[first] = False
+            row[dup] = IGNORE
+        cols = np.flatnonzero(row >= 0)
+        matches = _Matches(True, z[cols], sig[cols], row[cols], None)
+        if cols.size:
+            keep = self._gate_known(matches)
+            if not keep.all():
+                row[cols[~keep]] = IGNORE
+                self.n_gated += int(np.count_nonzero(~keep))
+                matches = matches.subset(keep)
+        return np.broadcast_to(row, (M, K)), matches
+
+    def _gate_known(self, matches: _Matches) -> NDArray[np.bool_]:
+        """Chi-square gate of known-id re-observations: which of ``matches`` to keep ``(K',)``.
 
         Each particle's normalised innovation squared ``v^T S^-1 v`` with
         ``S = H_x P_v H_x^T + H_m P H_m^T + range_bearing_cov`` is compared with the
         chi-square(2) quantile ``-2 ln(1 - known_gate_probability)``; an observation that lies
-        outside the gate for more than half of the weight is marked ``IGNORE`` in every particle
+        outside the gate for more than half of the weight is dropped in every particle
         (known association keeps one matching for all particles), provided another
         re-observation of the scan is inside it: when none is, the pose estimate is off rather
         than every measurement, and gating them all would keep it off (the filter would never
         recover). So a lone outlier in a scan of one re-observation passes. First sightings of
         an id cannot be gated: there is nothing to predict them from.
         """
+        keep = np.ones(matches.slots.size, bool)
         if self.known_gate_probability >= 1.0:
-            return
-        cols = np.flatnonzero(row >= 0)
-        if cols.size == 0:
-            return
-        ps = self.particles
-        slots = row[cols]
-        zhat, Hx, Hm = _obs_jacobians(ps.pose[:, None, :], ps.lm_mean[:, slots])
-        S = Hm @ ps.lm_cov[:, slots] @ np.swapaxes(Hm, -1, -2)
-        S += Hx @ ps.pose_cov[:, None] @ np.swapaxes(Hx, -1, -2)
-        S += self.noise.range_bearing_cov
-        Sinv, _ = _inv2(S)
-        v = z[None, cols] - zhat
-        v[..., 1] = _wrap(v[..., 1])
-        nis = np.einsum("mki,mkij,mkj->mk", v, Sinv, v)
+            return keep
+        ps = self._ps
+        v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(
+            ps, self.noise.range_bearing_cov)
+        # S = Sf + H_x Pv H_x^T entrywise, H_x = -[[a, b, 0], [c, e, 1]]
+        p00, p01, p02, p11, p12, p22 = (x[:, None] for x in _sym3(ps.pose_cov))
+        S00 = s00 + a * (a * p00 + 2.0 * b * p01) + b * b * p11
+        S01 = s01 + a * (c * p00 + e * p01 + p02) + b * (c * p01 + e * p11 + p12)
+        S11 = (s11 + c * (c * p00 + 2.0 * (e * p01 + p02)) + e * (e * p11 + 2.0 * p12)
+               + p22)
+        nis = (v0 * (v0 * S11 - 2.0 * v1 * S01) + v1 * v1 * S00) / (S00 * S11 - S01 * S01)
         gate = -2.0 * math.log1p(-self.known_gate_probability)
         inside = ps.weights @ (nis < gate).astype(float)
         if not np.any(inside >= 0.5):
-            return  # nothing in the scan fits: the pose is off, not every measurement
-        rejected = cols[inside < 0.5]
-        if rejected.size:
-            row[rejected] = IGNORE
-            self.n_gated += int(rejected.size)
+            return keep  # nothing in the scan fits: the pose is off, not every measurement
+        return np.asarray(inside >= 0.5)
 
     def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
                                 mu: FloatArray, exists: NDArray[np.bool_],
@@ -906,18 +1029,22 @@ class FastSlam2:
         M = ps.n_particles
         if K == 0:
             return StepInfo(0, 0, 0, False, effective_sample_size(ps.weights))
-        A = self._associate(z, id_arr, None if signatures is None else sig)
+        if self.association == "known":
+            A, matches = self._associate_known(z, id_arr, sig)
+        else:
+            A = self._associate(z, id_arr, None if signatures is None else sig)
+            matches = _Matches.build(A, z, sig, uniform=False)
 
         # --- proposal: EKF update of each particle's pose by the re-observed landmarks
         xv0 = ps.pose
         Pv0 = ps.pose_cov
-        matches = _Matches.build(A, z, sig, uniform=self.association == "known")
+        Pv: FloatArray | Sym3
         if self.relinearise:
             xv, Pv, log_marginal = self._proposal_relinearised(A, z)
         elif matches.empty:
             xv, Pv, log_marginal = xv0, Pv0, np.zeros(M)
         else:
-            xv, Pv, log_marginal = self._proposal_batch(matches)
+            xv, Pv, log_marginal = self._proposal_batch(matches, full=False)
 
         # --- sample from the proposal; log densities of the sample under proposal and prior
         eps = self.rng.standard_normal((M, 3))
@@ -929,14 +1056,16 @@ class FastSlam2:
             xs[bad_pose] = xv0[bad_pose]
         log_q = -0.5 * np.sum(eps * eps, axis=1) - np.log(Lq[0] * Lq[3] * Lq[5]) - 1.5 * _LOG_2PI
         d0 = xs - xv0
-        d0[:, 2] = _wrap(d0[:, 2])
+        d0[:, 2] = _wrap_fast(d0[:, 2])
         L0 = _chol3(Pv0)
         y0 = _lower3_solve(L0, d0)
         log_prior = (-0.5 * np.sum(y0 * y0, axis=1) - np.log(L0[0] * L0[3] * L0[5])
                      - 1.5 * _LOG_2PI)
 
         # --- landmark EKF updates at the sampled pose, and the measurement likelihood
-        n_re = int((A >= 0).any(axis=0).sum())
+        A_row = A[0] if self.association == "known" else None  # one row shared by all
+        n_re = int(np.count_nonzero(A_row >= 0) if A_row is not None
+                   else (A >= 0).any(axis=0).sum())
         log_like = np.zeros(M) if matches.empty else self._update_landmarks(matches, xs)
         log_p0 = (self._log_p0 * np.sum(A < 0, axis=1) if self.association == "unknown"
                   else 0.0)
@@ -963,9 +1092,14 @@ class FastSlam2:
         ps.log_w = lw - (mx + math.log(np.sum(np.exp(lw - mx))))
 
         # --- new landmarks through the inverse sensor model
-        new = A == NEW
-        n_new = int(new.any(axis=0).sum())
-        if new.any():
+        if A_row is not None:
+            new_cols = A_row == NEW
+            n_new = int(np.count_nonzero(new_cols))
+            new = np.broadcast_to(new_cols, A.shape)
+        else:
+            new = A == NEW
+            n_new = int(new.any(axis=0).sum())
+        if n_new:
             self._add_landmarks(new, z, sig, id_arr)
         # creation tags: the k-th observation of the n-th non-empty scan has tag
         # (observations in earlier non-empty scans) + k
@@ -986,7 +1120,8 @@ class FastSlam2:
         P[:, 0, 0] = P[:, 1, 1] = P[:, 2, 2] = POSE_RESET_VAR
         return P
 
-    def _proposal_batch(self, matches: _Matches) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _proposal_batch(self, matches: _Matches, full: bool = True
+                        ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray]:
         """Pose proposal from all re-observed landmarks, linearised at the predicted pose.
 
         For Jacobians evaluated at the predicted pose, the sequential EKF updates by each
@@ -996,18 +1131,17 @@ class FastSlam2:
             Pv^-1 <- Pv^-1 + sum_k H_x,k^T Sf_k^-1 H_x,k
             xv    <- xv + Pv sum_k H_x,k^T Sf_k^-1 v_k,    Sf_k = H_m,k P_k H_m,k^T + R
 
-        which this computes in one pass over all observations at once. It also returns the log
-        of the marginal likelihood ``N(v; 0, H_x Pv H_x^T + blockdiag(Sf))`` of the re-observations
-        given the predicted pose (Woodbury and the determinant lemma on the same quantities).
+        which this computes in one pass over all observations at once (``Pv`` as
+        ``(M, 3, 3)``, or with ``full=False`` its unique entries as :func:`_sym3` gives them).
+        It also returns the log of the marginal likelihood
+        ``N(v; 0, H_x Pv H_x^T + blockdiag(Sf))`` of the re-observations given the predicted
+        pose (Woodbury and the determinant lemma on the same quantities).
         """
         ps = self.particles
         xv = ps.pose.copy()
-        z = matches.z
-        mu = matches.gather(ps, "mean")
-        P = matches.gather(ps, "cov")
-        R = self.noise.range_bearing_cov
         # H_m = [[a, b], [c, e]];  H_x = [[-a, -b, 0], [-c, -e, -1]]
-        v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = _innovation(ps.pose, mu, P, z, R)
+        v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = matches.innovation(
+            ps, self.noise.range_bearing_cov)
         det = s00 * s11 - s01 * s01
         # zero weight for observations a particle does not match
         w = 1.0 / det if matches.valid is None else matches.valid / det
@@ -1054,7 +1188,7 @@ class FastSlam2:
         logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0), axis=1)
                   + np.log(_sym3_det(inner)))
         log_marginal = -0.5 * quad - 0.5 * logdet - n_obs * _LOG_2PI
-        return xv, _sym3_full(Pn), log_marginal
+        return xv, (_sym3_full(Pn) if full else Pn), log_marginal
 
     def _proposal_relinearised(self, A: IntArray, z: FloatArray
                                ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -1088,7 +1222,7 @@ class FastSlam2:
             Sinv, detS = _inv2(S)
             G = PHt @ Sinv  # (n, 3, 2) pose gain
             v = z[k] - zhat
-            v[:, 1] = _wrap(v[:, 1])
+            v[:, 1] = _wrap_fast(v[:, 1])
             xv[rows] = x + (G @ v[:, :, None])[:, :, 0]
             Pv[rows] = Pr - G @ np.swapaxes(PHt, 1, 2)
             log_marginal[rows] += (-0.5 * np.einsum("ni,nij,nj->n", v, Sinv, v)
@@ -1132,8 +1266,10 @@ class FastSlam2:
         new_P[..., 1, 1] = l11 - (w10 * q10 + w11 * q11)
         cnt = matches.gather(ps, "count") + 1
         old = matches.gather(ps, "sig")
-        matches.scatter(ps, {"mean": new_mu, "cov": new_P, "count": cnt,
-                             "sig": old + (matches.sig[None] - old) / cnt[..., None]})
+        values = {"mean": new_mu, "cov": new_P, "count": cnt}
+        if matches.sig.any() or old.any():  # else the running mean stays zero: no write
+            values["sig"] = old + (matches.sig[None] - old) / cnt[..., None]
+        matches.scatter(ps, values)
         return np.asarray(log_like)
 
     def _add_landmarks(self, new: NDArray[np.bool_], z: FloatArray, sig: FloatArray,
@@ -1144,6 +1280,24 @@ class FastSlam2:
         ps.ensure_capacity(int((ps.n_lm + new.sum(axis=1)).max()))
         rr, kk = np.nonzero(new)
         ss = slots[rr, kk]
+        if self.association == "known":
+            assert ids is not None
+            for k in np.flatnonzero(new[0]):
+                self._slot_of_id[int(ids[k])] = int(slots[0, k])
+        # in chunks, so that mapping many landmarks at once (a first scan of a large map) needs
+        # temporaries of a bounded size, not several times the new landmarks' storage
+        if rr.size > _ADD_CHUNK:
+            ps.reserve(rr, ss)
+        for c0 in range(0, rr.size, _ADD_CHUNK):
+            sl = slice(c0, c0 + _ADD_CHUNK)
+            self._add_chunk(rr[sl], kk[sl], ss[sl], z, sig, ids)
+        ps.n_lm = ps.n_lm + new.sum(axis=1)
+
+    def _add_chunk(self, rr: IntArray, kk: IntArray, ss: IntArray, z: FloatArray,
+                   sig: FloatArray, ids: IntArray | None) -> None:
+        """Initialise landmarks in particles ``rr`` at slots ``ss`` from observations ``kk``
+        through the inverse sensor model."""
+        ps = self._ps
         x = ps.pose[rr]
         zz = z[kk]
         a = zz[:, 1] + x[:, 2]
@@ -1158,15 +1312,11 @@ class FastSlam2:
         cov = Gz @ self.noise.range_bearing_cov @ np.swapaxes(Gz, 1, 2)
         if self.association == "known":
             assert ids is not None
-            cols = np.flatnonzero(new[0])
-            for k in cols:
-                self._slot_of_id[int(ids[k])] = int(slots[0, k])
             tag = ids[kk]
         else:
             tag = self._next_tag + kk
         ps.scatter(rr, ss, {"mean": mean, "cov": cov, "sig": sig[kk],
                             "count": np.ones(rr.size, np.int64), "id": tag})
-        ps.n_lm = ps.n_lm + new.sum(axis=1)
 
     # ------------------------------------------------------------------ estimates
     def pose_estimate(self) -> tuple[FloatArray, FloatArray]:
@@ -1200,7 +1350,7 @@ def weighted_pose_stats(poses: FloatArray, weights: FloatArray,
     d[:, 2] = _wrap(d[:, 2])
     cov = (d * w[:, None]).T @ d
     if pose_covs is not None:
-        cov = cov + np.einsum("m,mij->ij", w, pose_covs)
+        cov = cov + (w @ np.asarray(pose_covs).reshape(-1, 9)).reshape(3, 3)
     return mean, cov
 
 
@@ -1367,23 +1517,15 @@ def bicycle_increment(speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLik
     ch, sh = np.cos(hb), np.sin(hb)
     xs = np.cumsum(d * (ch * cG - sh * sG))
     ys = np.cumsum(d * (sh * cG + ch * sG))
-    B = np.zeros((K, 3, 2))
-    B[:, 0, 0] = dt * cG
-    B[:, 0, 1] = -d * sG
-    B[:, 1, 0] = dt * sG
-    B[:, 1, 1] = d * cG
-    B[:, 2, 0] = dt * sG / wheelbase_m
-    B[:, 2, 1] = d * cG / wheelbase_m
-    Rb = np.zeros((K, 3, 3))
-    Rb[:, 0, 0] = Rb[:, 1, 1] = ch
-    Rb[:, 0, 1] = -sh
-    Rb[:, 1, 0] = sh
-    Rb[:, 2, 2] = 1.0
-    Gs = np.zeros((K, 3, 3))
-    Gs[:, 0, 0] = Gs[:, 1, 1] = Gs[:, 2, 2] = 1.0
-    Gs[:, 0, 2] = -(ys[-1] - ys)
-    Gs[:, 1, 2] = xs[-1] - xs
-    A = Gs @ Rb @ B
-    cov = np.einsum("kij,jl,kml->im", A, Q, A)
+    # A_i = G_i R_i B_i row by row: R_i rotates B_i's position rows by the heading before the
+    # step, the shear G_i adds the heading row times the remaining displacement
+    b0 = np.stack([dt * cG, -d * sG], -1)
+    b1 = np.stack([dt * sG, d * cG], -1)
+    b2 = np.stack([dt * sG, d * cG], -1) / wheelbase_m
+    A = np.empty((K, 3, 2))
+    A[:, 0] = ch[:, None] * b0 - sh[:, None] * b1 - (ys[-1] - ys)[:, None] * b2
+    A[:, 1] = sh[:, None] * b0 + ch[:, None] * b1 + (xs[-1] - xs)[:, None] * b2
+    A[:, 2] = b2
+    cov = np.einsum("kil,kml->im", A @ Q, A)
     delta = np.array([xs[-1], ys[-1], heading_after[-1]])
     return delta, 0.5 * (cov + cov.T)
