@@ -43,7 +43,7 @@ def _map_keys(m: dict[str, object]) -> dict[str, float]:
 def _one(args: tuple[str, str, int, float]) -> dict[str, object]:
     scenario, label, seed, until_s = args
     kind, particles = ESTIMATORS[label]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out: dict[str, object] = {"scenario": scenario, "estimator": label, "seed": seed}
     try:
         if scenario == "mrclam6":
@@ -80,6 +80,7 @@ def _one(args: tuple[str, str, int, float]) -> dict[str, object]:
     except Exception as exc:  # a failed run is a result of the benchmark, not its end
         out["error"] = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:80]}"
     out["wall_s"] = time.perf_counter() - t0
+    out["cpu_s"] = time.process_time() - c0
     return out
 
 

@@ -102,8 +102,9 @@ class SmootherConfig(_Model):
     robust: Literal["none", "huber", "cauchy"] = "none"
     #: the robust loss's threshold, in standard deviations of the whitened error
     robust_k: Pos = 1.345
-    relinearize_threshold: Pos = 0.01
-    relinearize_skip: Annotated[int, Field(ge=1)] = 1
+    #: iSAM2's defaults (relinearize above 0.1, checked every 10th update)
+    relinearize_threshold: Pos = 0.1
+    relinearize_skip: Annotated[int, Field(ge=1)] = 10
 
 
 class FilterConfig(_Model):

@@ -112,7 +112,8 @@ def test_motion_factor_is_the_projects_motion_model_with_propagated_noise(model:
     m = fac.measured()
     np.testing.assert_allclose([m.x(), m.y(), m.theta()], delta, atol=1e-12)
     np.testing.assert_allclose(fac.noiseModel().covariance(),
-                               to_tangent(delta, cov_num) + 1e-8 * np.eye(3), rtol=1e-5,
+                               to_tangent(delta, cov_num)
+                               + sm.settings.motion_var_floor * np.eye(3), rtol=1e-5,
                                atol=1e-10)
     # the factor's error vanishes at poses related by the model's increment
     v = gtsam.Values()

@@ -84,12 +84,15 @@ class SmootherSettings:
     keyframe_every: int = 8
     robust: RobustKind = "none"
     robust_k: float = 1.345
-    relinearize_threshold: float = 0.01
-    relinearize_skip: int = 1
+    #: iSAM2's own defaults: relinearize a variable whose update exceeds 0.1, checked every
+    #: 10th update (0.01 at every update gives the same maps on webmap and two_robots, 15x slower)
+    relinearize_threshold: float = 0.1
+    relinearize_skip: int = 10
     #: variance added to every motion factor [m^2, m^2, rad^2]: a robot that stands still (or
     #: the nonholonomic lateral direction) has an increment known to numerical precision, which
-    #: makes the system too ill-conditioned to solve
-    motion_var_floor: float = 1e-8
+    #: makes the system too ill-conditioned to solve (1e-8 fails on webmap's long stretches with
+    #: one landmark in view: GTSAM's IndeterminateSystemException); 1e-6 is 1 mm per keyframe
+    motion_var_floor: float = 1e-6
 
 
 @dataclass(eq=False)
