@@ -167,7 +167,7 @@ def main() -> None:
     import bench_estimators
 
     sections.append("## Estimators: FastSLAM 2.0 against the GTSAM smoother\n\n"
-                    + bench_estimators.markdown_report())
+                    + bench_estimators.markdown_report(args.seeds))
     sections.append(planning_section(args.pairs))
     sections.append("## Consistency (pose NEES)\n\n" + consistency_section(args.seeds))
     import bench_mrclam

@@ -420,3 +420,14 @@ def test_readme_summary_comes_from_the_runs(tiny_sweep: Path, tmp_path: Path) ->
     assert text.endswith("\n\nafter\n") and summary_markdown(out, "copy") in text
     bad = CliRunner().invoke(app, ["--report-only", "--out", str(tmp_path / "none")])
     assert bad.exit_code == 1 and "no runs/ folder" in bad.output
+
+
+@pytest.mark.parametrize("config", ["two_robots", "four_robots", "reproduce/two_robot_overlap"])
+def test_reproduction_runs_fastslam_whatever_the_files_default(config: str) -> None:
+    # the mission files set the smoother for `make run`; the paper's reproduction is FastSLAM 2.0
+    from mrslam.experiments.reproduce import spec_scenario
+
+    path = str(Path(__file__).resolve().parents[2] / "configs" / f"{config}.toml")
+    overlap = 22 if config.startswith("reproduce") else None
+    scn, _, _ = spec_scenario(RunSpec("missions", 1, path, overlap=overlap))
+    assert scn.config.filter.estimator == "fastslam"

@@ -45,8 +45,8 @@ def _gtsam() -> Any:
     try:
         import gtsam
     except ImportError:  # pragma: no cover - depends on the install
-        raise InputError("the smoother needs GTSAM: pip install 'mrslam[smoother]' "
-                         "(or pip install gtsam)") from None
+        raise InputError("the smoother needs GTSAM (a dependency of mrslam): "
+                         "pip install 'gtsam>=4.3'") from None
     return gtsam
 
 
