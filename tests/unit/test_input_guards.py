@@ -22,7 +22,7 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
      "greater than 0"),
     ("[filter]", "[filter]\nnoise_inflation = inf", "filter.noise_inflation", "finite"),
     ("[filter]", "[filter]\nnoise_inflation = nan", "filter.noise_inflation", "finite"),
-    ("[filter]\nparticles = 100", "[filter]\nparticles = false", "filter.particles",
+    ("\nparticles = 100\n", "\nparticles = false\n", "filter.particles",
      "got a boolean"),
 ])
 def test_bad_scenario_values_name_the_field_in_one_line(tmp_path, old, new, field, problem):
