@@ -178,6 +178,10 @@ class LeaderNode:
         self.mission = os.urandom(MISSION_BYTES)
         if state_dir is not None and (state_dir / STATE_FILE).is_file():
             self._load_state()
+        elif state_dir is not None and (state_dir / "leader_state.json").is_file():
+            log.warning("%s: a plain leader state of an older mrslam, not resumed (a new "
+                        "mission starts; its state is sealed in %s)",
+                        state_dir / "leader_state.json", STATE_FILE)
         log.info("leader %d: mission %s, %d follower(s), %d rendezvous expected", self.leader,
                  self.mission.hex(), len(self.followers), len(self.expected_keys))
         transport.subscribe(robots_key(team), self._on_raw)
