@@ -29,8 +29,9 @@ after it):
 1. Candidates are handed out in order of that lower bound. With a bound ``B`` (first the straight
    distance plus a quarter of the largest radius), only discs with ``gap(s, i) + gap(i, g) <= B``
    can carry an edge, only their pairs with ``gap(i, j) + min(gap(s, i) + gap(j, g), ...) <= B``
-   get bitangents built, and only tangents whose own bound is ``<= B`` are collision-checked.
-   Built ones above ``B`` wait for a later round.
+   get bitangents built (in the first round whose ``B`` covers the pair and both its discs), and
+   only tangents whose own bound is ``<= B`` are collision-checked. Built ones above ``B`` wait
+   for a later round.
 2. The graph of the checked (valid) edges has a shortest path of length ``L``. If ``L <= B``, the
    optimal path (length ``L* <= L <= B``) has every edge among the candidates, so ``L = L*``: done.
    Otherwise ``B`` grows (its excess over the straight distance triples, capped at ``L``, after
@@ -84,7 +85,7 @@ IntArray = NDArray[np.int64]
 TWO_PI = 2.0 * math.pi
 #: added to every edge weight so that zero-length arcs stay edges of the sparse graph
 _EPS_W = 1e-12
-#: relative slack of the phase-2 bound (keeps edges whose bound equals U up to rounding)
+#: relative slack of the bound (keeps edges whose bound equals it up to rounding)
 _BOUND_SLACK = 1e-9
 #: pairs per block when enumerating disc pairs
 _PAIRS_PER_BLOCK = 1_000_000
@@ -131,7 +132,7 @@ class DiscPath:
             ``("arc", (cx, cy, r, start_angle_rad, signed_sweep_rad))`` pieces.
         nodes: nodes of the final graph.
         edges: edges of the final graph.
-        segments_checked: segments collision-checked over both phases.
+        segments_checked: segments collision-checked over all rounds.
     """
 
     waypoints: FloatArray
