@@ -434,7 +434,7 @@ def test_block_reference_counts_stay_exact_through_resampling_and_writes():
     rng = np.random.default_rng(5)
     M, C = 30, 40
     ps = ParticleSet.create(M, capacity=C)
-    for it in range(40):
+    for _ in range(40):
         rows = rng.integers(0, M, 25)
         slots = rng.integers(0, ps.capacity, 25)
         ps.scatter(rows, slots, {"mean": rng.normal(size=(25, 2))})
