@@ -10,10 +10,10 @@ from mrslam.experiments.mrclam import MrclamConfig, decorrelate
 
 
 def test_one_measurement_per_landmark_per_interval() -> None:
-    t = np.array([0.0, 0.1, 0.2, 0.5, 0.9, 1.0, 1.05, 2.2])
+    t = np.array([0.0, 0.1, 0.2, 0.5, 0.9, 1.0, 1.15, 2.2])
     ids = np.array([6, 7, 6, 6, 7, 6, 7, 6])
     keep = decorrelate(t, ids, 1.0)
-    # landmark 6 at 0.0, 1.0 and 2.2; landmark 7 at 0.1 and 1.05 (0.9 is 0.8 s after 0.1)
+    # landmark 6 at 0.0, 1.0 and 2.2; landmark 7 at 0.1 and 1.15 (0.9 is 0.8 s after 0.1)
     np.testing.assert_array_equal(keep, [True, True, False, False, False, True, True, True])
     for lid in np.unique(ids):
         used = t[keep & (ids == lid)]
