@@ -81,10 +81,12 @@ class MrclamConfig:
     in time (the odometry sigmas grow with the window; a landmark seen from one place keeps its
     error), which a filter taking every sample as independent does not know. So the filter uses
     one measurement of a landmark per ``landmark_interval_s`` = 1 s and inflated noise: odometry
-    0.12 m/s and 0.20 rad/s, landmarks 0.30 m and 0.08 rad. With the measured levels and every
-    measurement, the merged maps of datasets 1 and 6 are as accurate but their covariances far
-    too small (aligned NEES 70-300 against about 5-15 with these defaults; ``mrslam mrclam``
-    prints both). Robot-to-robot: 0.10 m and 0.01 rad.
+    0.12 m/s and 0.20 rad/s, landmarks 0.30 m and 0.08 rad. With the measured levels (0.06,
+    0.10, 0.15, 0.04) and every measurement, the merged maps of datasets 6 and 1 were about as
+    accurate (aligned RMSE 0.045 and 0.062 m, seed 0) but their covariances far too small
+    (aligned NEES 72 and 291, against 9.2 and 15.7 with these defaults; ``mrslam mrclam``
+    prints both). The price is trajectory accuracy: the wider particle clouds give a noisier
+    mean (dataset 6 ATE 0.21-0.62 m against 0.16-0.30 m). Robot-to-robot: 0.10 m and 0.01 rad.
 
     Attributes:
         robots: robot ids to run.
