@@ -189,17 +189,22 @@ def section_mrclam(work: Path) -> dict[str, str]:
     merged = sorted(int(r) for r in m.get("transforms", {}))
     never = [int(r) for r in robots if int(r) != m["leader_id"] and int(r) not in merged]
     gm = m["global_map"]
-    text = (f"Dataset 6, {len(robots)} robots, 100 particles: ATE "
+    nan = float("nan")
+    text = (f"Dataset 6, {len(robots)} robots, 100 particles, seed 0: ATE "
             f"{_range([v['ate_rmse_m'] for v in with_truth.values()])} m against "
             f"{_range([v['odometry_ate_rmse_m'] for v in with_truth.values()], '.1f')} m for raw "
-            f"odometry, map RMSE {_range(maps)} m after alignment, global map "
-            f"{gm.get('landmark_rmse_m', float('nan')):.2f} m RMS error in robot "
-            f"{m['leader_id']}'s frame ({gm.get('landmarks', 0)} landmarks, {m['encounters']} "
-            f"encounters). ")
+            f"odometry, robot map RMSE {_range(maps)} m after alignment; global map "
+            f"({gm.get('landmarks', 0)} landmarks, {gm.get('duplicates', 0)} duplicates, robots "
+            f"{', '.join(str(r) for r in gm.get('robots_merged', []))} merged over "
+            f"{m['encounters']} encounters and the periodic map messages): "
+            f"{gm.get('landmark_rmse_aligned_m', nan):.3f} m RMSE after an SE(2) fit to the "
+            f"surveyed landmarks, mean NEES {gm.get('landmark_nees_aligned_mean', nan):.1f} "
+            f"(target 6), {gm.get('landmark_rmse_m', nan):.2f} m in robot {m['leader_id']}'s "
+            f"frame. ")
     if never:
         names = " and ".join(str(r) for r in never)
         text += (f"Robot{'s' if len(never) > 1 else ''} {names} never "
-                 f"merge{'s' if len(never) == 1 else ''} (no encounter with a transform). ")
+                 f"merge{'s' if len(never) == 1 else ''} (no accepted transform). ")
     text += (f"{m['recorded_s']:.0f} s of data took {m['wall_s']:.1f} s "
              f"({m['speedup']:.0f}x real time).")
 
@@ -214,7 +219,8 @@ def section_mrclam(work: Path) -> dict[str, str]:
              f"({100 * n.landmark_outlier_fraction:.1f} % beyond 5 sigma), robot-to-robot "
              f"{n.robot_sigma_range_m:.3f} m and {n.robot_sigma_bearing_rad:.3f} rad. The filter "
              f"uses {c.sigma_v_mps:.2f} m/s, {c.sigma_w_radps:.2f} rad/s, {c.sigma_range_m:.2f} m, "
-             f"{c.sigma_bearing_rad:.2f} rad (inflated for the outliers), "
+             f"{c.sigma_bearing_rad:.2f} rad (inflated: the errors are correlated in time, and the "
+             f"filter uses a landmark at most every {c.landmark_interval_s:g} s), "
              f"{c.robot_sigma_range_m:.2f} m and {c.robot_sigma_bearing_rad:.2f} rad.")
     return {"mrclam": text, "mrclam_noise": noise}
 
