@@ -2,10 +2,10 @@
 
 Scenarios: configs/webmap.toml (one robot), configs/two_robots.toml and configs/four_robots.toml
 (whole missions: the global map in the leader's frame), MRCLAM dataset 6 (first ``until_s``
-seconds, all five robots). Per run: ATE after the SE(2) fit and the pose RMSE in the robot's own
-frame (mean over robots), the map's landmark RMSE and mean landmark NEES in its own frame and after
-the SE(2) fit to the truth, wall and CPU time. Cells report the median over seeds and the 25-75 %
-range.
+seconds, or all of it with ``--mrclam-until all``; all five robots). Per run: ATE after the
+SE(2) fit and the pose RMSE in the robot's own frame (mean over robots), the map's landmark RMSE
+and mean landmark NEES in its own frame and after the SE(2) fit to the truth, wall and CPU time.
+Cells report the median over seeds and the 25-75 % range.
 
 Two findings are derived from the same runs: which estimator meets the default-estimator targets
 on the two missions (:func:`decision`, checked against what ``configs/two_robots.toml`` and
@@ -13,7 +13,7 @@ on the two missions (:func:`decision`, checked against what ``configs/two_robots
 the chi-square band (:func:`consistency`).
 
 ``python benchmarks/bench_estimators.py [--seeds 20] [--scenarios two_robots,four_robots]
-[--estimators fastslam-100,smoother] [--mrclam-until 300] [--workers 2] [--json out.json]``
+[--estimators fastslam-100,smoother] [--mrclam-until 300|all] [--workers 2] [--json out.json]``
 prints Markdown; ``run()`` returns the summary rows and every run.
 """
 
@@ -53,7 +53,7 @@ def _map_keys(m: dict[str, object]) -> dict[str, float]:
              "landmark_nees_mean")}
 
 
-def _one(args: tuple[str, str, int, float]) -> dict[str, object]:
+def _one(args: tuple[str, str, int, float | None]) -> dict[str, object]:
     scenario, label, seed, until_s = args
     kind, particles = ESTIMATORS[label]
     t0, c0 = time.perf_counter(), time.process_time()
@@ -101,7 +101,7 @@ def _one(args: tuple[str, str, int, float]) -> dict[str, object]:
 
 
 def _cells(scenarios: tuple[str, ...], estimators: tuple[str, ...], seeds: int,
-           until_s: float) -> list[tuple[str, str, int, float]]:
+           until_s: float | None) -> list[tuple[str, str, int, float | None]]:
     jobs = []
     for sc in scenarios:
         for est in estimators:
@@ -143,7 +143,7 @@ def summarise(runs: list[dict[str, object]]) -> list[dict[str, object]]:
 
 def run(seeds: int = DEFAULT_SEEDS, scenarios: tuple[str, ...] = SCENARIOS,
         estimators: tuple[str, ...] = tuple(ESTIMATORS),
-        until_s: float = DEFAULT_MRCLAM_UNTIL_S,
+        until_s: float | None = DEFAULT_MRCLAM_UNTIL_S,
         workers: int | None = None) -> tuple[list[dict[str, object]], list[dict[str, object]]]:
     """Run the cells in ``workers`` processes (default: one per core); returns (summary rows,
     every run)."""
@@ -244,7 +244,7 @@ def consistency(runs: list[dict[str, object]]) -> str:
 
 
 def report(rows: list[dict[str, object]], runs: list[dict[str, object]], seeds: int,
-           until_s: float, workers: int, elapsed_s: float) -> str:
+           until_s: float | None, workers: int, elapsed_s: float) -> str:
     """The Markdown of a run: the side-by-side table, the default-estimator decision and the
     webmap consistency table (each only when its cells were run)."""
     from bench_fastslam import markdown
@@ -253,7 +253,8 @@ def report(rows: list[dict[str, object]], runs: list[dict[str, object]], seeds: 
                     for r in runs if "error" in r})
     cpu = float(np.sum([float(r["cpu_s"]) for r in runs]))  # type: ignore[arg-type]
     lines = [
-        f"`python benchmarks/bench_estimators.py --seeds {seeds} --mrclam-until {until_s:g}` "
+        f"`python benchmarks/bench_estimators.py --seeds {seeds} --mrclam-until "
+        f"{'all' if until_s is None else f'{until_s:g}'}` "
         f"({len(runs)} runs in {workers} worker processes: {elapsed_s / 60:.1f} min wall, "
         f"{cpu / 60:.1f} min CPU; the smoother is deterministic on MRCLAM 6, one run). Median "
         "over seeds (25-75 %). Maps: webmap the robot's map, the missions and MRCLAM the "
@@ -274,7 +275,8 @@ def report(rows: list[dict[str, object]], runs: list[dict[str, object]], seeds: 
     return "\n".join(lines)
 
 
-def markdown_report(seeds: int = DEFAULT_SEEDS, until_s: float = DEFAULT_MRCLAM_UNTIL_S,
+def markdown_report(seeds: int = DEFAULT_SEEDS,
+                    until_s: float | None = DEFAULT_MRCLAM_UNTIL_S,
                     workers: int | None = None) -> str:
     """Run every cell and return the Markdown (``make bench``'s section)."""
     n = workers or os.cpu_count() or 1
@@ -290,8 +292,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, help="seeds per cell")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--estimators", default=",".join(ESTIMATORS))
-    ap.add_argument("--mrclam-until", type=float, default=DEFAULT_MRCLAM_UNTIL_S,
-                    help="MRCLAM 6: process the first this many seconds")
+    ap.add_argument("--mrclam-until", default=f"{DEFAULT_MRCLAM_UNTIL_S:g}",
+                    help="MRCLAM 6: process the first this many seconds ('all': the whole log)")
     ap.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     ap.add_argument("--json", type=Path, default=None, help="also write every run here")
     a = ap.parse_args()
@@ -300,14 +302,18 @@ def main() -> None:
         bad = [x for x in name.split(",") if x not in allowed]
         if bad:
             sys.exit(f"unknown {bad}: choose from {', '.join(allowed)}")
+    try:
+        until = None if a.mrclam_until == "all" else float(a.mrclam_until)
+    except ValueError:
+        sys.exit(f"--mrclam-until: seconds or 'all', got {a.mrclam_until!r}")
     n = a.workers or os.cpu_count() or 1
     t0 = time.perf_counter()
     rows, runs = run(a.seeds, tuple(a.scenarios.split(",")), tuple(a.estimators.split(",")),
-                     a.mrclam_until, n)
+                     until, n)
     elapsed = time.perf_counter() - t0
     if a.json is not None:
         a.json.write_text(json.dumps({"rows": rows, "runs": runs}, indent=1))
-    print(report(rows, runs, a.seeds, a.mrclam_until, n, elapsed))
+    print(report(rows, runs, a.seeds, until, n, elapsed))
 
 
 if __name__ == "__main__":
