@@ -158,3 +158,18 @@ def test_smoother_nees_inside_the_chi_square_band_over_20_runs(data_dir, configs
     lo, hi = nees_band(2, runs, 0.99)
     outside = {i: v for i, v in always.items() if not lo <= v <= hi}
     assert not outside, f"landmark NEES outside [{lo:.2f}, {hi:.2f}]: {outside}"
+
+
+@pytest.mark.slow
+def test_smoother_runs_the_whole_webmap(data_dir, configs_dir) -> None:
+    # two loops with long stretches where one landmark is in view: a motion variance floor of
+    # 1e-8 made GTSAM throw IndeterminateSystemException here on every seed
+    from mrslam.experiments.simulate import run_simulation
+    from mrslam.io.scenario import load_scenario
+
+    scn = load_scenario(configs_dir / "webmap.toml",
+                        {"seed": 1, "filter": {"estimator": "smoother"}})
+    m = run_simulation(scn).robots[1].metrics()
+    assert m["landmarks_missing"] == 0
+    assert m["landmark_nees_mean"] < 6.0  # honest in its own frame over the whole run
+    assert m["landmark_rmse_aligned_m"] < 1.0
