@@ -29,6 +29,10 @@ KeyFile = Annotated[Path | None, typer.Option(
 Team = Annotated[str, typer.Option(help="Team name in the key expressions.")]
 ZenohConfig = Annotated[Path | None, typer.Option(
     help="Zenoh JSON5 config to start from (e.g. TLS settings for a real deployment).")]
+Log = Annotated[Path | None, typer.Option(
+    "--log", metavar="DIR",
+    help="Run on a recorded CSV log (docs/log_format.md) instead of simulating, as `mrslam run "
+         "--log`; the scenario gives the settings and must name the log's robots.")]
 
 
 
@@ -55,6 +59,15 @@ def _seconds(value: float, option: str, positive: bool = False, most: float = 86
         raise InputError(f"{option}: expected a number of seconds {'>' if positive else '>='} 0 "
                          f"and <= {most:g}, got {value}")
     return value
+
+
+def _events(log: Path | None) -> Any:
+    """The recorded event stream of ``--log`` (None: simulate the scenario)."""
+    if log is None:
+        return None
+    from mrslam.io.csvlog import read_log
+
+    return read_log(log)
 
 
 def _key(key_file: Path | None) -> Any:
@@ -92,8 +105,10 @@ def robot(
         help="Seconds to keep resending unacknowledged maps after the route's end (the "
              "leader may start later than the robot).")] = 90.0,
     zenoh_config: ZenohConfig = None,
+    log: Log = None,
 ) -> None:
-    """Run one follower: its share of the simulation, its FastSLAM 2.0, its rendezvous."""
+    """Run one follower: its share of the simulation (or of a recorded log), its FastSLAM 2.0,
+    its rendezvous."""
     from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import run_follower
 
@@ -102,9 +117,10 @@ def robot(
         _seconds(linger, "--linger")
         key = _key(key_file)
         scn = load_scenario(scenario)
+        events = _events(log)
         transport = _transport(None, [connect], zenoh_config)
         try:
-            stats = run_follower(scn, id, key, transport, team, linger_s=linger)
+            stats = run_follower(scn, id, key, transport, team, linger_s=linger, events=events)
         finally:
             transport.close()
     except MrSlamError as exc:
@@ -129,6 +145,7 @@ def leader(
     resume: Annotated[bool, typer.Option(
         help="Resume from OUT/leader_state.bin (sealed with the team key).")] = True,
     zenoh_config: ZenohConfig = None,
+    log: Log = None,
 ) -> None:
     """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable.
     Exit code 1 if a follower's map is missing at the end, 3 if a rendezvous gave no
@@ -146,12 +163,13 @@ def leader(
         _seconds(serve, "--serve")
         key = _key(key_file)
         scn = load_scenario(scenario)
+        events = _events(log)
         check_writable(out)
         if not resume and (out / STATE_FILE).exists():
             (out / STATE_FILE).unlink()
         transport = _transport([listen], None, zenoh_config)
         try:
-            node = LeaderNode(scn, key, transport, team, state_dir=out)
+            node = LeaderNode(scn, key, transport, team, state_dir=out, events=events)
             typer.echo(f"leader {node.leader}: listening on {listen} (team {team!r}: maps and "
                        f"heartbeats on {robots_key(team)}, queries on {mission_key(team)} and "
                        f"{global_map_key(team)}), mission {node.mission_id}, "
@@ -204,8 +222,10 @@ def team_cmd(
     tls: Annotated[bool, typer.Option(
         "--tls", help="Zenoh over mutual TLS with certificates made for this team (OUT/tls) "
                       "and the leader's access control.")] = False,
+    log: Log = None,
 ) -> None:
-    """Start the leader and every follower on 127.0.0.1 and wait for them."""
+    """Start the leader and every follower on 127.0.0.1 and wait for them (with --log, every
+    process runs on the recorded log)."""
     from mrslam.io.scenario import load_config
 
     if not processes:
@@ -213,6 +233,7 @@ def team_cmd(
     try:
         _seconds(timeout, "--timeout", positive=True)
         cfg = load_config(scenario)
+        _events(log)  # a bad log stops here, with its one-line message, not in every process
     except MrSlamError as exc:
         _fail(exc)
     from mrslam.io.folders import check_writable
@@ -231,6 +252,7 @@ def team_cmd(
             raise MrSlamError("$MRSLAM_TEAM_KEY: the team needs the team secret, not a robot key")
     except MrSlamError as exc:
         _fail(exc)
+    from_log = [] if log is None else ["--log", str(log)]
     endpoint = f"{'tls' if tls else 'tcp'}/127.0.0.1:{port or _free_port()}"
     followers = [r.id for r in cfg.robots if r.id != cfg.team.leader_id]
     zcfg: dict[str, list[str]] = {}
@@ -252,7 +274,7 @@ def team_cmd(
         lf = open(logs / "leader.log", "wb")
         handles.append(lf)
         procs["leader"] = subprocess.Popen([*py, "leader", str(scenario), "--listen", endpoint,
-                                            "--out", str(out), "--no-resume",
+                                            "--out", str(out), "--no-resume", *from_log,
                                             *zcfg.get("leader", [])], env=env,
                                            stdout=lf, stderr=subprocess.STDOUT)
         for r in cfg.robots:
@@ -264,7 +286,8 @@ def team_cmd(
             write_robot_key(kf, secret.secret, r.id)
             procs[f"robot {r.id}"] = subprocess.Popen(
                 [*py, "robot", str(scenario), "--id", str(r.id), "--connect", endpoint,
-                 "--linger", "60", "--key-file", str(kf), *zcfg.get(f"robot-{r.id}", [])],
+                 "--linger", "60", "--key-file", str(kf), *from_log,
+                 *zcfg.get(f"robot-{r.id}", [])],
                 env=robot_env, stdout=fh,
                 stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout

@@ -1,8 +1,11 @@
 """The networked team: a leader node and follower nodes exchanging authenticated messages.
 
-Every process simulates the same scenario with the same seeds (so each knows when its
-rendezvous happen) but runs only its own robot's FastSLAM 2.0. A follower publishes a map
-message at each of its rendezvous and resends every message the leader has not acknowledged.
+Every process takes in the same event stream as the in-process mission, through the same intake
+(:func:`mrslam.team.mission.mission_input`: the scenario simulated with the same seeds, or a
+recorded CSV log), so each knows when its rendezvous happen, but runs only its own robot's
+FastSLAM 2.0, stepped and snapshotted by the in-process mission's own functions. A follower
+publishes a map message at each of its rendezvous and resends every message the leader has not
+acknowledged.
 The leader takes a snapshot of its own side at each rendezvous (its map, pose and measurement of
 the follower) and aligns a follower's message against the snapshot of that rendezvous whenever
 it arrives, so late, reordered or resent messages give the same global map as prompt ones.
@@ -63,15 +66,17 @@ from mrslam.net.transport import (
     pose_key,
     robots_key,
 )
-from mrslam.sim.scenario import Scenario, SimulationLog, rng_for, simulate
-from mrslam.slam import RobotRunner, make_filter
+from mrslam.sim.scenario import Scenario, SimulationLog
+from mrslam.team.events import EventLog
 from mrslam.team.mission import (
     FollowerMessage,
     LeaderSnapshot,
-    MissionResult,
+    final_global_map,
     follower_message,
     leader_snapshot,
-    merge_config,
+    mission_input,
+    mission_result,
+    new_merger,
     process_rendezvous,
     rendezvous_events,
     selection_config,
@@ -89,16 +94,6 @@ def _seq(step: int, kind: int) -> int:
     """Sequence numbers from the simulation clock: monotonic, and identical when a restarted
     robot replays, so replays are recognised as such."""
     return 4 * step + kind
-
-
-def _one_robot_result(scenario: Scenario, sim: SimulationLog, robot_id: int) -> MissionResult:
-    cfg = scenario.config
-    rc = scenario.robot(robot_id)
-    slam = make_filter(cfg.filter, cfg.vehicle_for(rc), cfg.sensor_for(rc),
-                       rng_for(cfg.seed, "filter", robot_id), cfg.smoother)
-    runner = RobotRunner(sim.robots[robot_id], slam)
-    return MissionResult(scenario=scenario, sim=sim, leader_id=cfg.team.leader_id,
-                         runners={robot_id: runner}, filters={robot_id: slam})
 
 
 class RateLimiter:
@@ -121,7 +116,10 @@ class RateLimiter:
 class LeaderNode:
     """The leader's process: its own filter, incoming maps, the global map.
 
-    ``key`` is the team secret (every follower's link key is derived from it). The leader picks
+    The input is the in-process mission's (:func:`mrslam.team.mission.mission_input`): ``events``
+    (a recorded stream, :func:`mrslam.io.csvlog.read_log`), else ``sim`` (default: simulate the
+    scenario). ``key`` is the team secret (every follower's link key is derived from it). The
+    leader picks
     a random mission id (kept in its state, so a restarted leader continues the same mission)
     and answers ``mission`` queries with it; every message of another mission is refused.
     """
@@ -129,13 +127,12 @@ class LeaderNode:
     def __init__(self, scenario: Scenario, key: bytes | Keys, transport: Transport,
                  team: str = "team", state_dir: Path | None = None,
                  sim: SimulationLog | None = None, now: Callable[[], float] = time.time,
-                 freshness_s: float = FRESHNESS_S, inbox_size: int = 10_000):
+                 freshness_s: float = FRESHNESS_S, inbox_size: int = 10_000,
+                 events: EventLog | None = None):
         self.scenario = scenario
-        self.sim = simulate(scenario) if sim is None else sim
+        self.sim = mission_input(scenario, sim, events)
         cfg = scenario.config
         self.leader = cfg.team.leader_id
-        if self.leader not in self.sim.robots:
-            raise MrSlamError(f"team.leader_id: robot {self.leader} is not in the scenario")
         self.followers = set(self.sim.robots) - {self.leader}
         keys = as_keyring(key)
         if not isinstance(keys, TeamSecret):
@@ -145,7 +142,7 @@ class LeaderNode:
         self.transport = transport
         self.now = now
         self.freshness_s = freshness_s
-        self.result = _one_robot_result(scenario, self.sim, self.leader)
+        self.result = mission_result(scenario, self.sim, (self.leader,))
         self.runner = self.result.runners[self.leader]
         self.events = rendezvous_events(self.sim, self.leader, cfg.team.rendezvous_gap_s)
         self.expected_keys = {(f, k) for f, k in self._all_keys()}
@@ -476,9 +473,7 @@ class LeaderNode:
             self.restored_records = list(st.records)
             self.accepted = st.accepted
             self.rejected.update(st.rejected)
-            merger = MapMerger(LandmarkMap.empty(self.leader),
-                               merge_config(self.scenario.config.team,
-                                            self.scenario.config.filter.association == "known"))
+            merger = new_merger(self.result, LandmarkMap.empty(self.leader))
             for rid, e in sorted(st.entries.items(), key=lambda kv: int(kv[0])):
                 m = map_from_dict(e.map, f"{path}: entries.{rid}.map")
                 merger.update_follower(m, list(e.T), None if e.cov_T is None
@@ -503,8 +498,7 @@ class LeaderNode:
         """One control step of the mission clock (the leader's filter stops at its route's end
         but rendezvous can still happen: robots that have finished stay where they are)."""
         self.clock += 1
-        if not self.runner.done:
-            self.runner.step()
+        self.result.step_robots()
         step = self.clock
         for f, ev in self.events.get(step, []):
             k = sum(1 for (ff, _) in self.snapshots if ff == f)
@@ -540,12 +534,8 @@ class LeaderNode:
         self.log_summary(force=True)
 
     def finish(self) -> None:
-        final = self.result.robot_map(self.leader)
         with self._lock:
-            if self.merger is None:
-                self.merger = MapMerger(final, merge_config(self.scenario.config.team,
-                                            self.scenario.config.filter.association == "known"))
-            self.result.global_map = self.merger.update_leader(final)
+            self.merger = final_global_map(self.result, self.merger)
             self._persist()
 
     @property
@@ -588,25 +578,26 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
                  resend_s: float = 0.5, heartbeat_s: float = 2.0,
                  stop: threading.Event | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> dict[str, int]:
+                 sleep: Callable[[float], None] = time.sleep,
+                 events: EventLog | None = None) -> dict[str, int]:
     """A follower's process: its own filter; a map message at each of its rendezvous,
     resent until the leader acknowledges it (or ``linger_s`` after the robot's end).
 
     Nothing is sent before the leader has told us its mission (asked again at every resend
     while maps are unacknowledged, so a restarted leader with a new mission gets every map
     again); messages wait in the robot until then. ``clock`` and ``sleep`` time the resends
-    and the lingering (a test may pass a simulated clock)."""
+    and the lingering (a test may pass a simulated clock). The input is the in-process
+    mission's, as for :class:`LeaderNode`: ``events`` (a recorded stream), else ``sim``."""
     keys = as_keyring(key)
     if keys.link_key(robot_id) is None:
         raise NetworkError(f"--id {robot_id}: the key file holds another robot's key")
-    sim = simulate(scenario) if sim is None else sim
+    sim = mission_input(scenario, sim, events)
     cfg = scenario.config
     leader = cfg.team.leader_id
     if robot_id not in sim.robots or robot_id == leader:
         raise MrSlamError(f"--id: robot {robot_id} is not a follower of this scenario "
                           f"(followers: {sorted(set(sim.robots) - {leader})})")
-    result = _one_robot_result(scenario, sim, robot_id)
-    runner = result.runners[robot_id]
+    result = mission_result(scenario, sim, (robot_id,))
     mine = {step: ev for step, lst in rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s
                                                           ).items()
             for f, ev in lst if f == robot_id}
@@ -683,8 +674,7 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
     for step in range(1, last_step + 1):
         if stop is not None and stop.is_set():
             return {"sent": len(maps), "acked": len(acked & set(maps))}
-        if not runner.done:
-            runner.step()
+        result.step_robots()
         if step in mine:
             fm = follower_message(result, robot_id, mine[step], step, k)
             maps[k] = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,

@@ -232,6 +232,13 @@ class MissionResult:
                 [sc.ids for sc in scans if len(sc.ids)] or [np.zeros(0, np.int64)])
         return self._scan_ids[robot_id][ids].astype(np.int64)
 
+    def step_robots(self) -> None:
+        """One control step of the mission clock for every filter this mission runs; a robot
+        whose route has ended stays where it is (it can still meet the others)."""
+        for runner in self.runners.values():
+            if not runner.done:
+                runner.step()
+
     def robot_map(self, robot_id: int) -> LandmarkMap:
         cfg = self.scenario.config
         return estimator_map(self.filters[robot_id], cfg.map, robot_id)
@@ -378,21 +385,9 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
             validate, decode) as the in-process transport does; exact, so only a check.
     """
     cfg = scenario.config
-    if events is not None and sim is not None:
-        raise InputError("run_mission: give a simulation or a recorded event stream, not both")
-    if events is None:
-        events = simulation_events(simulate(scenario) if sim is None else sim)
-    sim = mission_log(scenario, events)
+    sim = mission_input(scenario, sim, events)
     leader = cfg.team.leader_id
-    if leader not in sim.robots:
-        raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
-    filters = {rid: make_filter(cfg.filter, cfg.vehicle_for(scenario.robot(rid)),
-                                cfg.sensor_for(scenario.robot(rid)),
-                                rng_for(cfg.seed, "filter", rid), cfg.smoother)
-               for rid in sim.robots}
-    runners = {rid: RobotRunner(log_r, filters[rid]) for rid, log_r in sim.robots.items()}
-    result = MissionResult(scenario=scenario, sim=sim, leader_id=leader, runners=runners,
-                           filters=filters)
+    result = mission_result(scenario, sim, tuple(sim.robots))
     meetings = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
     sel_cfg = selection_config(cfg)
     merger: MapMerger | None = None
@@ -400,9 +395,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     T_max = max(log_r.n_steps for log_r in sim.robots.values())
     t0 = time.perf_counter()
     for step in range(1, T_max + 1):
-        for runner in runners.values():
-            if not runner.done:
-                runner.step()
+        result.step_robots()
         for follower, ev in meetings.get(step, []):
             merger = _rendezvous(result, merger, follower, ev, step, sel_cfg, key)
         if on_step is not None:
@@ -411,13 +404,60 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
             progress(500)
     if progress is not None:
         progress(T_max % 500)
-    # the final global map: the leader's final map with every follower's latest contribution
-    final_leader = result.robot_map(leader)
-    if merger is None:
-        merger = MapMerger(final_leader, merge_config(cfg.team, _known(cfg)))
-    result.global_map = merger.update_leader(final_leader)
+    final_global_map(result, merger)
     result.wall_s = time.perf_counter() - t0
     return result
+
+
+def mission_input(scenario: Scenario, sim: SimulationLog | None = None,
+                  events: EventLog | None = None) -> SimulationLog:
+    """The mission's input from its source, through the one intake (:func:`mission_log`): a
+    recorded stream (``events``), else the simulator's (``sim``, simulated if None).
+
+    Raises:
+        InputError: both a simulation and a recorded stream, or a leader not in the scenario.
+        DataError: the stream does not fit the scenario (:func:`mission_log`).
+    """
+    if events is not None and sim is not None:
+        raise InputError("give a simulation or a recorded event stream, not both")
+    if events is None:
+        events = simulation_events(simulate(scenario) if sim is None else sim)
+    out = mission_log(scenario, events)
+    leader = scenario.config.team.leader_id
+    if leader not in out.robots:
+        raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
+    return out
+
+
+def mission_result(scenario: Scenario, sim: SimulationLog, robot_ids: tuple[int, ...]
+                   ) -> MissionResult:
+    """A mission that runs the filters of ``robot_ids`` (all robots in process; one robot in a
+    networked node) on the intake's logs, each seeded per robot, so every process runs a
+    robot's filter the same way."""
+    cfg = scenario.config
+    filters = {rid: make_filter(cfg.filter, cfg.vehicle_for(scenario.robot(rid)),
+                                cfg.sensor_for(scenario.robot(rid)),
+                                rng_for(cfg.seed, "filter", rid), cfg.smoother)
+               for rid in robot_ids}
+    runners = {rid: RobotRunner(sim.robots[rid], filters[rid]) for rid in robot_ids}
+    return MissionResult(scenario=scenario, sim=sim, leader_id=cfg.team.leader_id,
+                         runners=runners, filters=filters)
+
+
+def new_merger(result: MissionResult, leader_map: LandmarkMap) -> MapMerger:
+    """An empty global map of this mission's merge settings on ``leader_map``."""
+    cfg = result.scenario.config
+    return MapMerger(leader_map, merge_config(cfg.team, _known(cfg)))
+
+
+def final_global_map(result: MissionResult, merger: MapMerger | None) -> MapMerger:
+    """The final global map: the leader's final map with every follower's latest accepted
+    contribution (set as ``result.global_map``)."""
+    final_leader = result.robot_map(result.leader_id)
+    if merger is None:
+        merger = new_merger(result, final_leader)
+    result.global_map = merger.update_leader(final_leader)
+    return merger
 
 
 @dataclass(frozen=True, eq=False)
