@@ -642,3 +642,37 @@ def test_an_unauthenticated_flood_loses_no_map(two, caplog):
     assert node.rejected["inbox_full"] == 0
     assert sum(r.levelno >= logging.WARNING for r in caplog.records) < 5
     assert any("rejected" in r.getMessage() for r in caplog.records)  # the summary line
+
+
+def _team_on(scn, events) -> LeaderNode:
+    """The networked team (leader and its followers on one in-process bus) on a stream."""
+    node = LeaderNode(scn, KEY, InProcessTransport(), events=events)
+    rec = Recorder(node)
+    for r in sorted(node.followers):
+        run_follower(scn, r, KEY, rec, events=events, linger_s=0)
+    node.run(wait_s=0.0)
+    for _key, raw in rec.sent:
+        node.receive(raw)
+    node.finish()
+    assert node.missing == []
+    return node
+
+
+def test_a_team_run_from_a_csv_log_gives_the_in_process_map(two, tmp_path):
+    """The leader and the follower read a CSV log written from the simulator's events: the
+    networked global map equals the in-process mission's on the simulator; and it is the log
+    they run on: a log of another seed's simulation gives the in-process map of that log."""
+    from mrslam.io.csvlog import read_log, write_log
+    from mrslam.team.events import simulation_events
+
+    scn, sim, ref = two
+    log = read_log(write_log(tmp_path / "log", simulation_events(sim)))
+    node = _team_on(scn, log)
+    assert len(node.expected_keys) == 2 and all(rv.accepted for rv in node.result.rendezvous)
+    assert node.result.global_map == ref.global_map
+    other_scn = load_scenario(CONFIGS / "two_robots.toml",
+                              {"filter": {"particles": 30}, "seed": 7})
+    other = read_log(write_log(tmp_path / "other", simulation_events(simulate(other_scn))))
+    got = _team_on(scn, other).result.global_map
+    assert got == run_mission(scn, events=other).global_map
+    assert got != ref.global_map
