@@ -327,3 +327,30 @@ def test_fuzzed_leader_rejects_everything_and_keeps_its_map(leader_with_state, s
     np.testing.assert_array_equal(before[1], after[1])
     assert before[2:] == after[2:]
     assert sum(node.rejected.values()) - rejected_before == n
+
+
+@pytest.mark.parametrize("command", [["robot", "--id", "2"], ["leader"], ["team", "--processes"]])
+def test_node_commands_refuse_a_bad_log_in_one_line(command, configs_dir_mod, tmp_path,
+                                                    monkeypatch):
+    """``--log DIR`` (as ``mrslam run --log``): an unreadable log stops the robot, the leader
+    and the team before they touch the network or start a process, with one line naming the
+    file, row and column."""
+    from typer.testing import CliRunner
+
+    from mrslam.cli import app
+
+    monkeypatch.setenv("MRSLAM_TEAM_KEY", KEY.decode())
+    log = tmp_path / "log"
+    log.mkdir()
+    (log / "meta.csv").write_text("key,value\nformat,mrslam-log-1\ndt_s,0.05\n")
+    (log / "odometry.csv").write_text("t_s,robot_id,v_mps,steer_rad\n0,1,fast,0\n")
+    (log / "landmarks.csv").write_text("t_s,robot_id,range_m,bearing_rad,landmark_id,width_m,"
+                                       "height_m\n")
+    out = tmp_path / "out"
+    scn = str(configs_dir_mod / "two_robots.toml")
+    res = CliRunner().invoke(app, [command[0], scn, *command[1:], "--log", str(log),
+                                   *(["--out", str(out)] if command[0] != "robot" else [])])
+    assert res.exit_code == 1, res.output
+    err = res.output.strip()
+    assert "\n" not in err and "odometry.csv: row 2, column v_mps" in err, err
+    assert not out.exists()  # nothing was written: no state, no logs/, no processes
