@@ -676,3 +676,22 @@ def test_a_team_run_from_a_csv_log_gives_the_in_process_map(two, tmp_path):
     got = _team_on(scn, other).result.global_map
     assert got == run_mission(scn, events=other).global_map
     assert got != ref.global_map
+
+
+@pytest.mark.slow
+def test_team_processes_on_a_csv_log_equal_the_in_process_run(tmp_path):
+    """`mrslam team --processes --log DIR`: the leader and the robot processes read the log and
+    give the global map of the in-process mission on it."""
+    from mrslam.io.csvlog import read_log, write_log
+    from mrslam.team.events import simulation_events
+
+    scn = load_scenario(CONFIGS / "two_robots.toml")
+    log = write_log(tmp_path / "log", simulation_events(simulate(scn)))
+    ref = run_mission(scn, events=read_log(log))
+    out = tmp_path / "team"
+    p = _cli("team", str(CONFIGS / "two_robots.toml"), "--processes", "--log", str(log),
+             "--out", str(out), "--timeout", "240")
+    stdout, _ = p.communicate(timeout=300)
+    assert p.returncode == 0, stdout.decode()
+    gm = global_map_from_dict(json.loads((out / "global_map.json").read_text()))
+    assert gm == ref.global_map
