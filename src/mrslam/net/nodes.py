@@ -119,9 +119,9 @@ class LeaderNode:
     The input is the in-process mission's (:func:`mrslam.team.mission.mission_input`): ``events``
     (a recorded stream, :func:`mrslam.io.csvlog.read_log`), else ``sim`` (default: simulate the
     scenario). ``key`` is the team secret (every follower's link key is derived from it). The
-    leader picks
-    a random mission id (kept in its state, so a restarted leader continues the same mission)
-    and answers ``mission`` queries with it; every message of another mission is refused.
+    leader picks a random mission id (kept in its state, so a restarted leader continues the
+    same mission) and answers ``mission`` queries with it; every message of another mission is
+    refused.
     """
 
     def __init__(self, scenario: Scenario, key: bytes | Keys, transport: Transport,
