@@ -207,6 +207,15 @@ def section_mrclam(work: Path) -> dict[str, str]:
                  f"merge{'s' if len(never) == 1 else ''} (no accepted transform). ")
     text += (f"{m['recorded_s']:.0f} s of data took {m['wall_s']:.1f} s "
              f"({m['speedup']:.0f}x real time).")
+    sm_out = work / "mrclam6_smoother"
+    mrslam("mrclam", str(ds_path), "--out", str(sm_out), "--estimator", "smoother")
+    sm = json.loads((sm_out / "metrics.json").read_text())
+    sg = sm["global_map"]
+    text += (f" With `--estimator smoother` (GTSAM, Cauchy loss on landmark factors): global map "
+             f"{sg.get('landmark_rmse_aligned_m', nan):.3f} m RMSE after the fit, mean NEES "
+             f"{sg.get('landmark_nees_aligned_mean', nan):.1f}, {sg.get('duplicates', 0)} "
+             f"duplicates, robots {', '.join(str(r) for r in sg.get('robots_merged', []))} "
+             f"merged; {sm['wall_s']:.1f} s ({sm['speedup']:.0f}x real time).")
 
     from mrslam.experiments.mrclam import MrclamConfig, estimate_noise
     from mrslam.io.mrclam import load_mrclam

@@ -35,12 +35,15 @@ def mrclam(
         help="Alignment: paper (Fig. 3 selector) or fused.")] = "paper",
     estimator: Annotated[str, typer.Option(
         help="Per-robot estimator: fastslam (FastSLAM 2.0) or smoother (GTSAM).")] = "fastslam",
+    robust: Annotated[str, typer.Option(
+        help="The smoother's loss on landmark factors: none, huber or cauchy.")] = "cauchy",
     landmark_interval: Annotated[float | None, typer.Option(
         "--landmark-interval", metavar="SECONDS",
         help="Use a landmark's measurement only if the robot used none of it in the last "
              "SECONDS (0: all; default: MrclamConfig's).")] = None,
 ) -> None:
-    """Run every robot's FastSLAM 2.0 on real MRCLAM data; merge maps at encounters."""
+    """Run every robot's estimator (FastSLAM 2.0 or the smoother) on real MRCLAM data; merge
+    maps at encounters and periodically."""
     from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
     from mrslam.io.mrclam import load_mrclam, write_mrclam_run
 
@@ -52,17 +55,21 @@ def mrclam(
             raise MrSlamError(f"--strategy: 'paper' or 'fused', got {strategy!r}")
         if estimator not in ("fastslam", "smoother"):
             raise MrSlamError(f"--estimator: 'fastslam' or 'smoother', got {estimator!r}")
+        if robust not in ("none", "huber", "cauchy"):
+            raise MrSlamError(f"--robust: 'none', 'huber' or 'cauchy', got {robust!r}")
         ds = load_mrclam(path, None if ids is None else list(ids))
         cfg = MrclamConfig(robots=tuple(ds.robots), leader_id=leader, until_s=until,
                            particles=particles, seed=seed,
                            strategy=strategy,  # type: ignore[arg-type]
-                           estimator=estimator)  # type: ignore[arg-type]
+                           estimator=estimator,  # type: ignore[arg-type]
+                           robust=robust)  # type: ignore[arg-type]
         if landmark_interval is not None:
             cfg = replace(cfg, landmark_interval_s=landmark_interval)
         with progress_bar("instants") as bar:
             span = ds if until is None else ds.until(until)
             total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())
-            task = bar.add_task(f"FastSLAM 2.0 on {path.name}", total=total)
+            name = "FastSLAM 2.0" if estimator == "fastslam" else "the smoother"
+            task = bar.add_task(f"{name} on {path.name}", total=total)
             run = run_mrclam(ds, cfg, lambda n: bar.advance(task, n))
         write_mrclam_run(out, run, " ".join(["mrslam", *sys.argv[1:]]))
         _figures(out, run)

@@ -293,6 +293,7 @@ def test_cli_short_run(data_dir: Path, tmp_path: Path) -> None:
     (["--robots", "9"], "robot(s) [9]"),
     (["--leader", "4", "--robots", "1", "--robots", "2"], "leader 4"),
     (["--robots", "1 x"], "not a robot id"),
+    (["--estimator", "smoother", "--robust", "tukey"], "--robust"),
 ])
 def test_cli_bad_input_one_line_error(tmp_path: Path, args: list[str], text: str) -> None:
     folder = _write_tiny(tmp_path / "d")

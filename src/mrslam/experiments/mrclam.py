@@ -107,6 +107,8 @@ class MrclamConfig:
         map_method: how each robot's particle maps are combined.
         weighting: FastSLAM 2.0 importance weights (``"sampled"`` or ``"marginal"``).
         estimator: ``"fastslam"`` (FastSLAM 2.0) or ``"smoother"`` (GTSAM, mrslam.slam.smoother).
+        robust: the smoother's loss on landmark factors: ``"none"``, ``"huber"`` or
+            ``"cauchy"`` (the default: the camera's gross misreadings get bounded influence).
         known_gate_probability: chi-square gate of known-id re-observations (1 disables it).
         map_period_s: besides at encounters, every follower sends its map this often [s] and
             the leader aligns it by data association when the maps overlap (0: only at
@@ -137,6 +139,7 @@ class MrclamConfig:
     map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
     weighting: Literal["sampled", "marginal"] = "sampled"
     estimator: Literal["fastslam", "smoother"] = "fastslam"
+    robust: Literal["none", "huber", "cauchy"] = "cauchy"
     known_gate_probability: float = 0.999
     map_period_s: float = 30.0
     landmark_interval_s: float = 1.0
@@ -174,6 +177,8 @@ class MrclamConfig:
             raise InputError(f"strategy: 'paper' or 'fused', got {self.strategy!r}")
         if self.estimator not in ("fastslam", "smoother"):
             raise InputError(f"estimator: 'fastslam' or 'smoother', got {self.estimator!r}")
+        if self.robust not in ("none", "huber", "cauchy"):
+            raise InputError(f"robust: 'none', 'huber' or 'cauchy', got {self.robust!r}")
 
     @property
     def motion_cov(self) -> FloatArray:
@@ -829,7 +834,8 @@ def _prepare(data: RobotData, cfg: MrclamConfig, rng: np.random.Generator) -> _R
                         wheelbase_m=1.0)
     # odometry at ~100 Hz with a scan at nearly every instant: keyframes millimetres apart, so
     # a variance floor of (1 mm)^2 / (1 mrad)^2 per motion factor keeps the system solvable
-    slam: Estimator = (Smoother(noise, SmootherSettings(motion_var_floor=1e-6))
+    slam: Estimator = (Smoother(noise, SmootherSettings(motion_var_floor=1e-6,
+                                                       robust=cfg.robust))
                        if cfg.estimator == "smoother" else
                        FastSlam2(cfg.particles, noise, rng, association="known",
                                  weighting=cfg.weighting,
