@@ -17,7 +17,8 @@ from mrslam.errors import MrSlamError
 
 app = typer.Typer(
     name="mrslam",
-    help="Networked multi-robot SLAM: FastSLAM 2.0 per robot, map alignment and merging.",
+    help="Networked multi-robot SLAM: FastSLAM 2.0 or a GTSAM smoother per robot, map "
+         "alignment and merging.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
@@ -76,7 +77,8 @@ def simulate(
         help="Also write the simulated mission as a CSV log (docs/log_format.md), for "
              "'mrslam run --log'.")] = None,
 ) -> None:
-    """Run one scenario: every robot's FastSLAM 2.0 in its own frame; write maps, metrics, PNGs."""
+    """Run one scenario: every robot's estimator (FastSLAM 2.0 or the smoother) in its own
+    frame; write maps, metrics, PNGs."""
     from mrslam.experiments.simulate import run_simulation
     from mrslam.io.folders import check_writable, write_simulation
     from mrslam.io.results import save_figure
