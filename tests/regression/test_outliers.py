@@ -30,7 +30,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _scenario(gate: float | None = None, **team: object) -> Scenario:
-    flt: dict[str, object] = {"particles": 20}
+    # FastSLAM 2.0: its chi-square gate is under test (the scenario file may pick the smoother)
+    flt: dict[str, object] = {"estimator": "fastslam", "particles": 20}
     if gate is not None:
         flt["known_gate_probability"] = gate
     over: dict[str, object] = {"filter": flt}
