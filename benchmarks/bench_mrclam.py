@@ -45,12 +45,18 @@ def run(particles: int = 100, until_s: float | None = None, seed: int = 0) -> li
                      "landmarks": rm["map"]["landmarks"], "scans": rm["scans"]})
     gm = m["global_map"]
     rows.append({"kind": "global_map", "landmarks": gm["landmarks"],  # type: ignore[index]
-                 "landmark_rmse_m": gm.get("landmark_rmse_m")})  # type: ignore[union-attr]
+                 "landmark_rmse_m": gm.get("landmark_rmse_m"),  # type: ignore[union-attr]
+                 "landmark_rmse_aligned_m": gm.get("landmark_rmse_aligned_m"),  # type: ignore[union-attr]
+                 "landmark_nees_aligned_mean": gm.get(  # type: ignore[union-attr]
+                     "landmark_nees_aligned_mean"),
+                 "duplicates": gm.get("duplicates"),  # type: ignore[union-attr]
+                 "robots_merged": gm.get("robots_merged")})  # type: ignore[union-attr]
     for e in res.encounters:
         d = e.to_dict()
         row = {"kind": "encounter", "index": e.index + 1, "time_s": d["time_s"],
-               "follower": e.encounter.follower_id, "overlap": e.overlap, "method": e.method,
-               "selected": d["error_abs"]}
+               "source": "encounter" if e.encounter is not None else "map message",
+               "follower": e.follower_id, "overlap": e.overlap, "method": e.method,
+               "accepted": e.accepted, "selected": d["error_abs"]}
         for k in METHODS[1:]:
             row[k] = e.alternatives.get(k, {}).get("error_abs")
         rows.append(row)
@@ -82,19 +88,23 @@ def main() -> None:
                   f"{r['map_rmse_m']:.3f} | {r['map_rmse_aligned_m']:.3f} | {r['landmarks']} | "
                   f"{r['scans']} |")
     g = next(r for r in rows if r["kind"] == "global_map")
-    print(f"\nGlobal map (leader's frame): {g['landmarks']} landmarks, RMS error "
-          f"{g['landmark_rmse_m']:.3f} m vs Landmark_Groundtruth.dat\n")
-    print("| # | t [s] | follower | overlap | selected method | "
+    print(f"\nGlobal map: {g['landmarks']} landmarks, {g['duplicates']} duplicates, robots "
+          f"{g['robots_merged']} merged; RMSE {g['landmark_rmse_aligned_m']:.3f} m after an "
+          f"SE(2) fit to Landmark_Groundtruth.dat (target 0.05 m), mean NEES "
+          f"{g['landmark_nees_aligned_mean']:.1f} (target 6); {g['landmark_rmse_m']:.3f} m in "
+          f"the leader's frame\n")
+    print("| # | t [s] | source | follower | overlap | selected method | accepted | "
           + " | ".join(f"{k} error" for k in METHODS) + " |")
-    print("|---|---|---|---|---|" + "---|" * len(METHODS))
+    print("|---|---|---|---|---|---|---|" + "---|" * len(METHODS))
     for r in rows:
         if r["kind"] == "encounter":
-            print(f"| {r['index']} | {r['time_s']:.1f} | {r['follower']} | {r['overlap']} | "
-                  f"{r['method']} | " + " | ".join(_err(r[k]) for k in METHODS) + " |")
+            print(f"| {r['index']} | {r['time_s']:.1f} | {r['source']} | {r['follower']} | "
+                  f"{r['overlap']} | {r['method']} | {r['accepted']} | "
+                  + " | ".join(_err(r[k]) for k in METHODS) + " |")
     t = next(r for r in rows if r["kind"] == "timing")
     print(f"\nWall time {t['wall_s']:.1f} s (+ {t['load_s']:.1f} s loading) for "
           f"{t['recorded_s']:.0f} s of data, {t['particles']} particles per robot: "
-          f"{t['speedup']:.0f}x faster than real time (target 10x).")
+          f"{t['speedup']:.0f}x faster than real time (target 20x).")
 
 
 if __name__ == "__main__":
