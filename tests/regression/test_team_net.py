@@ -106,7 +106,11 @@ def test_shuffled_two_robot_traffic_loses_no_rendezvous(two, seed):
     node.finish()
     assert len(node.expected_keys) == 2 and node.missing == []
     assert node.result.global_map == ref.global_map
-    assert node.rejected["already_merged"] + node.rejected["duplicate"] > 0
+    # duplicates were recognised, not merged twice: an exact copy is refused as "replayed"
+    # before any work, a resent map (new sequence number) as already merged or a duplicate
+    assert node.kinds["map"] == 2
+    assert (node.rejected["replayed"] + node.rejected["already_merged"]
+            + node.rejected["duplicate"]) > 0
 
 
 def test_a_robot_started_before_the_leader_loses_no_map(two):
