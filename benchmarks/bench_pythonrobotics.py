@@ -31,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from bench_fastslam import markdown  # one table writer for every benchmark
 from mrslam.sim.circle import FILTER_OBS_COV, FILTER_ODOM_COV, CircleStream, circle_stream
 from mrslam.slam import FastSlam2, FilterNoise
 from pythonrobotics_fastslam2 import PythonRoboticsFastSlam2
@@ -155,19 +156,6 @@ class _Count(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         self.n += 1
-
-
-def _cell(v: object) -> str:
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-
-def markdown(rows: list[dict[str, object]]) -> str:
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    out = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    out += ["| " + " | ".join(_cell(r.get(k, "")) for k in keys) + " |" for r in rows]
-    return "\n".join(out)
 
 
 def markdown_report(seeds: int = 5, steps: int = 40, failure_seeds: int = 100) -> str:

@@ -22,6 +22,7 @@ import tracemalloc
 
 import numpy as np
 
+from bench_fastslam import markdown  # one table writer for every benchmark
 from mrslam.align import RansacConfig, ransac_align
 from mrslam.align.synthetic import make_map_pair
 from mrslam.geometry import transform_points
@@ -118,19 +119,6 @@ def run_ransac() -> list[dict[str, object]]:
     rows = [ransac_cost(n, "auto") for n in (35, 200, 1000, 3000)]
     rows += [ransac_cost(n, "exhaustive") for n in (35, 200, 1000)]
     return rows
-
-
-def _cell(v: object) -> str:
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-
-def markdown(rows: list[dict[str, object]]) -> str:
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    out = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    out += ["| " + " | ".join(_cell(r.get(k, "")) for k in keys) + " |" for r in rows]
-    return "\n".join(out)
 
 
 def markdown_report() -> str:
