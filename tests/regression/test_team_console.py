@@ -42,6 +42,17 @@ def _cli(*args: str, **kw) -> subprocess.Popen[str]:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, **kw)
 
 
+def _outputs(*waits: tuple[subprocess.Popen[str], float]) -> list[str]:
+    """Each process's output, waiting for it at most its timeout [s]; none outlives the test."""
+    procs = [p for p, _ in waits]
+    try:
+        return [p.communicate(timeout=t)[0] for p, t in waits]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+
+
 def test_the_leader_says_where_it_listens_and_what_it_accepts(tmp_path, small):
     """Without --verbose: the endpoint at start, each accepted map and merge, a status line;
     both exit 0."""
@@ -49,13 +60,7 @@ def test_the_leader_says_where_it_listens_and_what_it_accepts(tmp_path, small):
     scn = small
     leader = _cli("leader", scn, "--listen", ep, "--out", str(tmp_path / "l"), "--wait", "60")
     robot = _cli("robot", scn, "--id", "2", "--connect", ep, "--linger", "60")
-    try:
-        lout, _ = leader.communicate(timeout=120)
-        rout, _ = robot.communicate(timeout=60)
-    finally:
-        for p in (leader, robot):
-            if p.poll() is None:
-                p.kill()
+    lout, rout = _outputs((leader, 120), (robot, 60))
     assert leader.returncode == 0, lout
     assert robot.returncode == 0, rout
     assert f"listening on {ep}" in lout and "mrslam/team/robot/**" in lout
@@ -74,13 +79,7 @@ def test_no_acknowledgement_and_a_missing_map_exit_non_zero(tmp_path, small):
                         f"tcp/127.0.0.1:{_free_port()}", "--linger", "1")
     lonely_leader = _cli("leader", scn, "--listen", f"tcp/127.0.0.1:{_free_port()}", "--out",
                          str(tmp_path / "l"), "--wait", "1")
-    try:
-        rout, _ = lonely_robot.communicate(timeout=120)
-        lout, _ = lonely_leader.communicate(timeout=120)
-    finally:
-        for p in (lonely_robot, lonely_leader):
-            if p.poll() is None:
-                p.kill()
+    rout, lout = _outputs((lonely_robot, 120), (lonely_leader, 120))
     assert lonely_robot.returncode == 1, rout
     assert "error: robot 2: 2 map(s) never acknowledged" in rout
     assert lonely_leader.returncode == 1, lout
