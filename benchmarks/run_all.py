@@ -10,6 +10,7 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -146,8 +147,91 @@ def planning_section(pairs: int) -> str:
         "all pairs.", "", *tables, "", "![planning](docs/figures/planning_experiment.png)"])
 
 
+def _commit() -> tuple[str, bool]:
+    """The short commit of the tree and whether it is clean: no edits to tracked files but the
+    benchmarks' own outputs (BENCHMARKS.md, docs/figures)."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
+                             capture_output=True, text=True).stdout.strip() or "?"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":!BENCHMARKS.md", ":!docs/figures"],
+                               cwd=REPO, capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "?", False
+    return rev, not dirty
+
+
+def _sections(args: argparse.Namespace) -> list[tuple[str, Callable[[], str]]]:
+    """Every section of BENCHMARKS.md in order: (key, function returning its Markdown)."""
+
+    def fastslam() -> str:
+        import bench_fastslam
+
+        return "## FastSLAM 2.0 speed and memory\n\n" + markdown(bench_fastslam.run())
+
+    def pythonrobotics() -> str:
+        import bench_pythonrobotics
+
+        return ("## FastSLAM 2.0 against PythonRobotics' fast_slam2 on its scenario\n\n"
+                + bench_pythonrobotics.markdown_report(seeds=args.pr_seeds, steps=args.pr_steps))
+
+    def scaling() -> str:
+        import bench_scaling
+
+        return ("## Scaling with map size (`python benchmarks/bench_scaling.py`)\n\n"
+                + bench_scaling.markdown_report())
+
+    def module(mod: str, title: str) -> Callable[[], str]:
+        def section() -> str:
+            return f"## {title}\n\n" + markdown(importlib.import_module(mod).run())
+        return section
+
+    def estimators() -> str:
+        import bench_estimators
+
+        return ("## Estimators: FastSLAM 2.0 against the GTSAM smoother\n\n"
+                + bench_estimators.markdown_report(args.seeds))
+
+    def mrclam() -> str:
+        import bench_mrclam
+
+        return ("## Real data: MRCLAM dataset 6 (`python benchmarks/bench_mrclam.py`)\n\n"
+                + bench_mrclam.markdown_report())
+
+    def net() -> str:
+        import bench_net
+
+        return ("## Team messages over Zenoh on loopback (`python benchmarks/bench_net.py`)"
+                "\n\n" + markdown(bench_net.run()))
+
+    return [
+        ("fastslam", fastslam),
+        ("pythonrobotics", pythonrobotics),
+        ("scaling", scaling),
+        ("align", module("bench_align", "Alignment and merging")),
+        ("planning_speed", module("bench_planning", "Path planning")),
+        ("accuracy", lambda: "## Accuracy (pose and landmark RMSE)\n\n"
+         + markdown(accuracy_rows())),
+        ("missions", lambda: mission_section(args.seeds)),
+        ("estimators", estimators),
+        ("planning", lambda: planning_section(args.pairs)),
+        ("consistency", lambda: "## Consistency (pose NEES)\n\n"
+         + consistency_section(args.seeds)),
+        ("mrclam", mrclam),
+        ("net", net),
+    ]
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description="Run every benchmark and write BENCHMARKS.md. Each "
+                                 "section is kept under --cache as it finishes, so a run that "
+                                 "stops can be resumed (--resume) at the same commit.")
     ap.add_argument("--out", default=str(REPO / "BENCHMARKS.md"))
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--pairs", type=int, default=100)
@@ -155,51 +239,48 @@ def main() -> None:
                     help="full runs of PythonRobotics' scenario (each ~40 s of its filter)")
     ap.add_argument("--pr-steps", type=int, default=40,
                     help="ticks timed at M = 100 and 1,000 against PythonRobotics")
+    ap.add_argument("--cache", default=str(REPO / ".bench_cache"),
+                    help="folder for the finished sections (default .bench_cache)")
+    ap.add_argument("--resume", action="store_true",
+                    help="reuse sections finished earlier by a run with the same settings at the "
+                    "same commit on a clean tree")
     args = ap.parse_args()
+    rev, clean = _commit()
+    settings = {"commit": rev, "seeds": args.seeds, "pairs": args.pairs,
+                "pr_seeds": args.pr_seeds, "pr_steps": args.pr_steps}
+    cache = Path(args.cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    stamp = cache / "settings.json"
+    reusable = (args.resume and clean and stamp.exists()
+                and json.loads(stamp.read_text()) == settings)
+    if not reusable:
+        for f in cache.glob("*.md"):
+            f.unlink()
+    _write_atomic(stamp, json.dumps(settings))
     t0 = time.time()
-    sections = []
-    import bench_fastslam
-
-    sections.append("## FastSLAM 2.0 speed and memory\n\n" + markdown(bench_fastslam.run()))
-    import bench_pythonrobotics
-    import bench_scaling
-
-    sections.append("## FastSLAM 2.0 against PythonRobotics' fast_slam2 on its scenario\n\n"
-                    + bench_pythonrobotics.markdown_report(seeds=args.pr_seeds,
-                                                           steps=args.pr_steps))
-    sections.append("## Scaling with map size (`python benchmarks/bench_scaling.py`)\n\n"
-                    + bench_scaling.markdown_report())
-    for mod, title in (("bench_align", "Alignment and merging"),
-                       ("bench_planning", "Path planning")):
-        if (HERE / f"{mod}.py").exists():
-            m = importlib.import_module(mod)
-            sections.append(f"## {title}\n\n" + markdown(m.run()))
-    sections.append("## Accuracy (pose and landmark RMSE)\n\n" + markdown(accuracy_rows()))
-    sections.append(mission_section(args.seeds))
-    import bench_estimators
-
-    sections.append("## Estimators: FastSLAM 2.0 against the GTSAM smoother\n\n"
-                    + bench_estimators.markdown_report(args.seeds))
-    sections.append(planning_section(args.pairs))
-    sections.append("## Consistency (pose NEES)\n\n" + consistency_section(args.seeds))
-    import bench_mrclam
-    import bench_net
-
-    sections.append("## Real data: MRCLAM dataset 6 (`python benchmarks/bench_mrclam.py`)\n\n"
-                    + bench_mrclam.markdown_report())
-    sections.append("## Team messages over Zenoh on loopback (`python benchmarks/bench_net.py`)"
-                    "\n\n" + markdown(bench_net.run()))
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
-                             capture_output=True, text=True).stdout.strip()
-    except OSError:
-        rev = "?"
+    sections = _sections(args)
+    texts = []
+    for i, (key, run) in enumerate(sections, 1):
+        done = cache / f"{key}.md"
+        if reusable and done.exists():
+            print(f"[{i}/{len(sections)}] {key}: reused from {done}", file=sys.stderr, flush=True)
+            texts.append(done.read_text())
+            continue
+        t = time.time()
+        print(f"[{i}/{len(sections)}] {key} ...", file=sys.stderr, flush=True)
+        text = run()
+        _write_atomic(done, text)
+        texts.append(text)
+        print(f"[{i}/{len(sections)}] {key}: {time.time() - t:.0f} s (total "
+              f"{time.time() - t0:.0f} s)", file=sys.stderr, flush=True)
+    note = "" if clean else " (with uncommitted edits)"
     head = ["# Benchmarks", "",
             f"- Machine: {machine()}",
             "- Command: `make bench` (`python benchmarks/run_all.py`)",
-            f"- Commit: {rev}; written {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-            f"took {time.time() - t0:.0f} s", ""]
-    Path(args.out).write_text("\n".join(head) + "\n" + "\n\n".join(sections) + "\n")
+            f"- Commit: {rev}{note}; written "
+            f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, took {time.time() - t0:.0f} s"
+            + (" (resumed)" if reusable else ""), ""]
+    _write_atomic(Path(args.out), "\n".join(head) + "\n" + "\n\n".join(texts) + "\n")
     print(json.dumps({"written": args.out}))
 
 
