@@ -10,7 +10,9 @@
   :mod:`mrslam.planning.margins`).
 
 Closed-loop execution (the robot localising on the map with an EKF while it tracks the plan in
-the true world) is :func:`drive_closed_loop` (:mod:`mrslam.planning.closed_loop`).
+the true world) is :func:`drive_closed_loop` (:mod:`mrslam.planning.closed_loop`); there the safe
+planner's margins come from the landmarks' positions relative to the robot where it has seen them
+(:mod:`mrslam.planning.relative`).
 
 All drive their plan with Bailey's bicycle model. A planner that proves the goal unreachable
 raises :class:`UnreachableGoalError` (a :class:`~mrslam.errors.PlanningError`); a goal not reached
@@ -38,7 +40,12 @@ from mrslam.planning.curvature import (
 from mrslam.planning.discs import Discs, landmark_discs, max_std_m
 from mrslam.planning.drive import DriveConfig, DriveResult, drive_along, steer_towards_heading
 from mrslam.planning.localise import EkfLocaliser, id_association
-from mrslam.planning.margins import chance_discs, z_for_probability
+from mrslam.planning.margins import (
+    RelativeEstimates,
+    chance_discs,
+    select_relative,
+    z_for_probability,
+)
 from mrslam.planning.paper import (
     PaperConfig,
     PaperPlanner,
@@ -46,6 +53,7 @@ from mrslam.planning.paper import (
     check_steering,
     compute_steering,
 )
+from mrslam.planning.relative import RelativeLandmarks
 from mrslam.planning.tangent import (
     DiscPath,
     TangentConfig,
@@ -73,6 +81,8 @@ __all__ = [
     "Path",
     "PathEvaluation",
     "Planner",
+    "RelativeEstimates",
+    "RelativeLandmarks",
     "SafeConfig",
     "SafePlanner",
     "SteeringDecision",
@@ -93,6 +103,7 @@ __all__ = [
     "menger_curvature",
     "min_turning_radius",
     "register_planner",
+    "select_relative",
     "shortest_path_among_discs",
     "steer_towards_heading",
     "true_shortest_path",

@@ -20,11 +20,14 @@ Each control period (``DriveConfig.dt_s``):
 3. the localiser (:class:`~mrslam.planning.localise.EkfLocaliser`) predicts with the commanded
    controls; every ``observe_every`` periods the range-bearing sensor
    (:func:`~mrslam.sim.sensors.observe_landmarks`) observes the true world and the localiser
-   updates; an observation of a landmark the map lacks becomes a new obstacle in the map
-   (position from the estimate, covariance from the measurement);
+   updates, and so do the landmarks tracked relative to the robot (safe planner, see
+   ``relative_margins``); an observation of a landmark the map lacks becomes a new obstacle in
+   the map (position from the estimate, covariance from the measurement);
 4. the robot replans from its estimate when the estimate strays more than
    ``replan_deviation_m`` from the plan, when a new obstacle's disc meets the rest of the plan,
-   or when the plan ends short of the goal (at most ``max_replans`` times). A replan that finds
+   or when the plan ends short of the goal, or (safe planner with ``relative_margins``) when the
+   rest of the plan enters the safety disc of a landmark whose relative estimate moved or
+   tightened (at most ``max_replans`` times). A replan that finds
    no path leaves the old plan in force and is retried a second later, unless the goal itself
    turned out to be blocked or the old plan is used up.
 
@@ -50,10 +53,12 @@ from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.base import Planner, UnreachableGoalError, as_goal, as_start
 from mrslam.planning.curvature import SafePlanner
-from mrslam.planning.discs import Discs, point_polyline_distance, segments_blocked
+from mrslam.planning.discs import TOL_M, Discs, point_polyline_distance, segments_blocked
 from mrslam.planning.drive import DriveConfig, steer_towards_heading
 from mrslam.planning.localise import EkfLocaliser
+from mrslam.planning.margins import select_relative
 from mrslam.planning.paper import PaperPlanner, bearings, check_steering, compute_steering
+from mrslam.planning.relative import RelativeLandmarks
 from mrslam.planning.tangent import TangentPlanner
 from mrslam.sim.sensors import observe_landmarks
 from mrslam.sim.vehicle import predict_true
@@ -79,6 +84,11 @@ class ClosedLoopConfig(BaseModel):
         new_obstacles: add observed landmarks the map lacks as obstacles.
         initial_scan: scan once standing at the start and update the localiser before the first
             plan (the start estimate is then corrected by the landmarks around the start).
+        relative_margins: the safe planner's margins from the landmarks' positions relative to
+            the robot, estimated from its own observations and odometry
+            (:class:`~mrslam.planning.relative.RelativeLandmarks`, forgotten beyond twice the
+            sensor range), wherever they are tighter than the map's covariance plus the
+            localisation covariance.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -95,6 +105,7 @@ class ClosedLoopConfig(BaseModel):
     initial_std_deg: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
     new_obstacles: bool = True
     initial_scan: bool = True
+    relative_margins: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,18 +148,27 @@ class _Route:
     idx: int = 0
 
 
+def _robot_cov(pose_cov: FloatArray) -> tuple[int, FloatArray]:
+    """The localisation position std rounded up to 5 cm (so replans can reuse the grid)."""
+    steps = math.ceil(math.sqrt(max(float(np.linalg.eigvalsh(pose_cov[:2, :2])[-1]), 0.0))
+                      / 0.05)
+    return steps, np.eye(2) * (0.05 * steps) ** 2
+
+
 def _route(planner: Planner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
-           pose_cov: FloatArray, cache: dict[str, object]) -> _Route:
+           pose_cov: FloatArray, cache: dict[str, object],
+           tracker: RelativeLandmarks | None = None) -> _Route:
     """A plan from the estimated pose (raises UnreachableGoalError)."""
     st = (float(pose[0]), float(pose[1]), float(pose[2]))
     if isinstance(planner, SafePlanner):
-        # margins for the localisation std rounded up to 5 cm, so replans reuse the grid
-        steps = math.ceil(math.sqrt(max(float(np.linalg.eigvalsh(pose_cov[:2, :2])[-1]), 0.0))
-                          / 0.05)
-        if cache.get("map") is not landmarks or cache.get("steps") != steps:
-            cov = np.eye(2) * (0.05 * steps) ** 2
-            cache.update(map=landmarks, steps=steps, discs=planner.discs(landmarks, cov),
-                         body=planner.body_discs(landmarks, cov))
+        steps, cov = _robot_cov(pose_cov)
+        version = None if tracker is None else (tracker.version, tuple(np.round(pose, 6)))
+        if (cache.get("map") is not landmarks or cache.get("steps") != steps
+                or cache.get("version") != version):
+            rel = None if tracker is None else tracker.in_map_frame(pose)
+            cache.update(map=landmarks, steps=steps, version=version,
+                         discs=planner.discs(landmarks, cov, rel),
+                         body=planner.body_discs(landmarks, cov, rel))
         discs, body = cache["discs"], cache["body"]
         assert isinstance(discs, Discs) and isinstance(body, Discs)
         arc = planner.plan_among(discs, st, goal, body)
@@ -282,16 +302,26 @@ def drive_closed_loop(
                        sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3),
                        sigma_range_m=sen.sigma_range_m, sigma_bearing_rad=sen.sigma_bearing_rad,
                        wheelbase_m=WB, id_to_index=id_to_index, max_range_m=sen.max_range_m)
+    tracker = None
+    if cfg.relative_margins and isinstance(planner, SafePlanner):
+        tracker = RelativeLandmarks(
+            sigma_speed_mps=max(veh.sigma_speed_mps, 1e-3),
+            sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3), sigma_range_m=sen.sigma_range_m,
+            sigma_bearing_rad=sen.sigma_bearing_rad, wheelbase_m=WB,
+            max_distance_m=2.0 * sen.max_range_m)
     if cfg.initial_scan:
         obs0 = observe_landmarks((float(ts[0]), float(ts[1]), float(ts[2])), world, sen, rng,
                                  noise=cfg.sensor_noise)
-        loc.update(obs0.z, obs0.ids)
+        a0 = loc.update(obs0.z, obs0.ids)
+        if tracker is not None:
+            tracker.update(a0.map_index, obs0.z)
         es = np.asarray(loc.pose, dtype=float).copy()
     known_ids = set(id_to_index) if id_to_index is not None else None
     added_ids: set[int] = set()
     new_xy: list[FloatArray] = []
     new_cov: list[FloatArray] = []
     new_w: list[float] = []
+    new_rows: dict[int, int] = {}
     current_map = landmarks
     cache: dict[str, object] = {}
     plans: list[FloatArray] = []
@@ -306,7 +336,7 @@ def drive_closed_loop(
         planned0 = float("nan")
     else:
         t0 = time.perf_counter()
-        route = _route(planner, current_map, es, goal_xy, loc.pose_cov, cache)
+        route = _route(planner, current_map, es, goal_xy, loc.pose_cov, cache, tracker)
         t_plan += time.perf_counter() - t0
         plans.append(route.waypoints)
         length0 = planned0 = route.length_m
@@ -319,6 +349,7 @@ def drive_closed_loop(
     tol2 = drive.goal_tolerance_m**2
     replans = failed_replans = retry_at = 0
     reached = False
+    force_replan = False
     reason = ""
     k = 0
     for k in range(budget):
@@ -336,11 +367,13 @@ def drive_closed_loop(
             target = _pursuit_target(route, est, cfg.lookahead_m)
             dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
             at_end = route.idx >= route.waypoints.shape[0] - 1
-            if ((dev > cfg.replan_deviation_m or at_end) and replans < cfg.max_replans
-                    and k >= retry_at):
+            if ((dev > cfg.replan_deviation_m or at_end or force_replan)
+                    and replans < cfg.max_replans and k >= retry_at):
+                force_replan = False
                 t0 = time.perf_counter()
                 try:
-                    route = _route(planner, current_map, est, goal_xy, loc.pose_cov, cache)
+                    route = _route(planner, current_map, est, goal_xy, loc.pose_cov, cache,
+                                   tracker)
                 except UnreachableGoalError as exc:
                     t_plan += time.perf_counter() - t0
                     failed_replans += 1
@@ -359,31 +392,44 @@ def drive_closed_loop(
         g_true = steer + (float(rng.standard_normal()) * sig_g if sig_g else 0.0)
         pose_t = predict_true(pose_t, v_true, g_true, WB, dt)
         loc.predict(V, steer, dt)
+        if tracker is not None:
+            tracker.predict(V, steer, dt)
         if (k + 1) % cfg.observe_every == 0:
             obs = observe_landmarks(pose_t, world, sen, rng, noise=cfg.sensor_noise)
             assoc = loc.update(obs.z, obs.ids)
+            added = 0
             if cfg.new_obstacles:
                 added = _new_obstacles(obs.ids, obs.z, obs.signatures, assoc.map_index, loc,
-                                       known_ids, added_ids, new_xy, new_cov, new_w, sen)
+                                       known_ids, added_ids, new_xy, new_cov, new_w, sen,
+                                       new_rows, len(landmarks))
                 if added:
                     current_map = _with_obstacles(landmarks, new_xy, new_cov, new_w)
                     loc.landmarks = current_map
                     loc.refresh()
-                    if route is not None and replans < cfg.max_replans and _blocked_ahead(
-                            planner, route, current_map, len(current_map) - added, loc):
-                        t0 = time.perf_counter()
-                        try:
-                            route = _route(planner, current_map, loc.pose, goal_xy,
-                                           loc.pose_cov, cache)
-                        except UnreachableGoalError as exc:
-                            reason = f"replan {replans + 1} found no path: {exc}"
-                            t_plan += time.perf_counter() - t0
-                            true_p[k + 1], est_p[k + 1] = pose_t, loc.pose
-                            k += 1
-                            break
+            if tracker is not None:
+                rows = assoc.map_index.copy()
+                for i in np.flatnonzero(rows < 0):
+                    rows[i] = new_rows.get(int(obs.ids[i]), -1)
+                tracker.update(rows, obs.z)
+                if route is not None and not force_replan and _tracked_blocked(
+                        planner, route, current_map, loc, tracker):
+                    force_replan = True
+            if added:
+                if route is not None and replans < cfg.max_replans and _blocked_ahead(
+                        planner, route, current_map, len(current_map) - added, loc):
+                    t0 = time.perf_counter()
+                    try:
+                        route = _route(planner, current_map, loc.pose, goal_xy,
+                                       loc.pose_cov, cache, tracker)
+                    except UnreachableGoalError as exc:
+                        reason = f"replan {replans + 1} found no path: {exc}"
                         t_plan += time.perf_counter() - t0
-                        plans.append(route.waypoints)
-                        replans += 1
+                        true_p[k + 1], est_p[k + 1] = pose_t, loc.pose
+                        k += 1
+                        break
+                    t_plan += time.perf_counter() - t0
+                    plans.append(route.waypoints)
+                    replans += 1
         true_p[k + 1] = pose_t
         est_p[k + 1] = loc.pose
     else:
@@ -410,8 +456,10 @@ def drive_closed_loop(
 def _new_obstacles(ids: NDArray[np.int64], z: FloatArray, sigs: FloatArray,
                    map_index: NDArray[np.int64], loc: EkfLocaliser, known_ids: set[int] | None,
                    added_ids: set[int], new_xy: list[FloatArray], new_cov: list[FloatArray],
-                   new_w: list[float], sensor: SensorConfig) -> int:
-    """Append observed landmarks the map lacks; returns how many were added."""
+                   new_w: list[float], sensor: SensorConfig, new_rows: dict[int, int],
+                   first_row: int) -> int:
+    """Append observed landmarks the map lacks; returns how many were added. Under known
+    association ``new_rows`` gets each new sensor id's map row (``first_row`` + its index)."""
     before = len(new_xy)
     R = np.diag([max(sensor.sigma_range_m, 1e-3) ** 2, max(sensor.sigma_bearing_rad, 1e-4) ** 2])
     for i in np.flatnonzero(map_index < 0):
@@ -425,6 +473,8 @@ def _new_obstacles(ids: NDArray[np.int64], z: FloatArray, sigs: FloatArray,
         Gz = G_z(loc.pose, z[i])
         cov = Gz @ R @ Gz.T + loc.pose_cov[:2, :2]
         added_ids.add(lid)
+        if known_ids is not None:
+            new_rows[lid] = first_row + len(new_xy)
         new_xy.append(xy)
         new_cov.append(0.5 * (cov + cov.T))
         new_w.append(max(float(sigs[i, 0]), 0.0))
@@ -446,5 +496,25 @@ def _blocked_ahead(planner: Planner, route: _Route, landmarks: LandmarkMap, firs
         return False
     d = point_polyline_distance(discs.centres, rest)
     if np.any(d < discs.radii):
+        return True
+    return bool(segments_blocked(rest[:-1], rest[1:], discs).any())
+
+
+def _tracked_blocked(planner: Planner, route: _Route, landmarks: LandmarkMap, loc: EkfLocaliser,
+                     tracker: RelativeLandmarks) -> bool:
+    """Whether the rest of the plan enters the safety disc of a landmark whose disc comes from
+    its relative estimate (those move with every scan; the others are the ones planned on)."""
+    rest = route.waypoints[route.idx:]
+    if rest.shape[0] < 2 or not len(tracker) or not isinstance(planner, SafePlanner):
+        return False
+    _, cov = _robot_cov(loc.pose_cov)
+    rel = tracker.in_map_frame(loc.pose)
+    _, _, used = select_relative(landmarks, cov, rel)
+    if not used.any():
+        return False
+    full = planner.discs(landmarks, cov, rel)
+    discs = Discs(centres=full.centres[used], radii=full.radii[used], ids=full.ids[used])
+    d = point_polyline_distance(discs.centres, rest)
+    if np.any(d < discs.radii - TOL_M):
         return True
     return bool(segments_blocked(rest[:-1], rest[1:], discs).any())

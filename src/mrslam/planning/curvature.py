@@ -67,7 +67,12 @@ from mrslam.planning.base import (
 )
 from mrslam.planning.discs import TOL_M, Discs, landmark_discs, max_std_m
 from mrslam.planning.drive import DriveConfig, drive_along
-from mrslam.planning.margins import chance_discs, z_for_probability
+from mrslam.planning.margins import (
+    RelativeEstimates,
+    chance_discs,
+    select_relative,
+    z_for_probability,
+)
 from mrslam.planning.tangent import separated_by_grid
 
 FloatArray = NDArray[np.float64]
@@ -448,11 +453,14 @@ class SafePlanner:
         self.config = config or SafeConfig()
         self._occ_cache: tuple[int, Occupancy] | None = None
 
-    def discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None) -> Discs:
-        """The safety discs of a map for a robot position covariance ``(2, 2)``."""
+    def discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
+              relative: RelativeEstimates | None = None) -> Discs:
+        """The safety discs of a map for a robot position covariance ``(2, 2)``; landmarks
+        estimated relative to the robot (``relative``) may use that estimate instead
+        (:func:`~mrslam.planning.margins.select_relative`)."""
         cfg = self.config
         return chance_discs(map, cfg.robot_radius, cfg.collision_probability, robot_cov_xy,
-                            cfg.tracking_margin_m)
+                            cfg.tracking_margin_m, relative)
 
     def occupancy(self, discs: Discs, start_xy: FloatArray, goal_xy: FloatArray) -> Occupancy:
         """The occupancy grid of ``discs`` covering start and goal (reused for the same discs)."""
@@ -465,16 +473,31 @@ class SafePlanner:
         self._occ_cache = (id(discs), occ)
         return occ
 
-    def body_discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None) -> Discs:
+    def body_discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
+                   relative: RelativeEstimates | None = None) -> Discs:
         """What even an escape from the start must not enter: the landmark bodies grown by the
         robot, the tracking margin and the chance margin of the robot's own position covariance
-        ``(2, 2)`` (the landmarks' covariances left out)."""
+        ``(2, 2)`` (the landmarks' covariances left out). A landmark whose safety disc comes
+        from its estimate relative to the robot keeps that whole disc (its covariance is the
+        relative one, nothing of it is the landmark's own)."""
         cfg = self.config
         grow = cfg.robot_radius + cfg.tracking_margin_m
+        z = z_for_probability(cfg.collision_probability)
         if robot_cov_xy is not None:
             rc = np.asarray(robot_cov_xy, dtype=float).reshape(2, 2)
-            grow += z_for_probability(cfg.collision_probability) * float(max_std_m(rc[None])[0])
-        return landmark_discs(map, grow, 0.0)
+            grow += z * float(max_std_m(rc[None])[0])
+        body = landmark_discs(map, grow, 0.0)
+        if relative is None or not relative.rows.size:
+            return body
+        centres, covs, used = select_relative(map, robot_cov_xy, relative)
+        if not used.any():
+            return body
+        radii = body.radii.copy()
+        radii[used] = (0.5 * np.maximum(map.signatures[used, 0], 0.0) + cfg.robot_radius
+                       + cfg.tracking_margin_m + z * max_std_m(covs[used]))
+        c = body.centres.copy()
+        c[used] = centres[used]
+        return Discs(centres=c, radii=radii, ids=body.ids.copy())
 
     def plan_among(self, discs: Discs, start: ArrayLike, goal: ArrayLike,
                    body: Discs | None = None) -> ArcPath:
