@@ -504,8 +504,7 @@ def _tracked_blocked(planner: Planner, route: _Route, landmarks: LandmarkMap, lo
                      tracker: RelativeLandmarks) -> bool:
     """Whether the rest of the plan enters the safety disc of a landmark whose disc comes from
     its relative estimate (those move with every scan; the others are the ones planned on)."""
-    rest = route.waypoints[route.idx:]
-    if rest.shape[0] < 2 or not len(tracker) or not isinstance(planner, SafePlanner):
+    if not len(tracker) or not isinstance(planner, SafePlanner):
         return False
     _, cov = _robot_cov(loc.pose_cov)
     rel = tracker.in_map_frame(loc.pose)
@@ -513,8 +512,15 @@ def _tracked_blocked(planner: Planner, route: _Route, landmarks: LandmarkMap, lo
     if not used.any():
         return False
     full = planner.discs(landmarks, cov, rel)
-    discs = Discs(centres=full.centres[used], radii=full.radii[used], ids=full.ids[used])
-    d = point_polyline_distance(discs.centres, rest)
-    if np.any(d < discs.radii - TOL_M):
-        return True
-    return bool(segments_blocked(rest[:-1], rest[1:], discs).any())
+    radii = full.radii[used]
+    # the tracked landmarks lie within max_distance_m of the robot: only the plan within that
+    # (plus the largest disc) of path length from the robot can meet their discs
+    s = route.s
+    hi = int(s.searchsorted(s[route.idx] + tracker.max_distance_m + float(radii.max()),
+                            side="right"))
+    rest = route.waypoints[route.idx: max(hi, route.idx + 1) + 1]
+    if rest.shape[0] < 2:
+        return False
+    # the exact distance from each centre to the polyline (its segments included)
+    d = point_polyline_distance(full.centres[used], rest)
+    return bool(np.any(d < radii - TOL_M))
