@@ -136,3 +136,18 @@ def test_relative_margins_open_a_corridor_the_common_mode_error_closes() -> None
         assert res.reached, res.reason
         ev = evaluate_path(res.true_poses, world.xy, world.width, 0.5)
         assert ev.collisions == 0 and ev.min_clearance_m > 0.5
+
+
+def test_a_goal_only_within_the_margin_is_told_apart_from_one_inside_the_body() -> None:
+    lm = LandmarkMap(ids=np.array([9]), means=np.array([[20.0, 0.0]]),
+                     covs=np.array([np.eye(2) * 1.0]), signatures=np.array([[1.0, 0.0]]),
+                     counts=np.array([1]))
+    p = SafePlanner()
+    discs, body = p.discs(lm), p.body_discs(lm)
+    assert body.radii[0] == pytest.approx(1.5) and discs.radii[0] > 3.5
+    with pytest.raises(UnreachableGoalError, match="collision-probability margin") as exc:
+        p.plan_among(discs, (0.0, 0.0, 0.0), (23.0, 0.0), body)
+    assert exc.value.kind == "goal_inside" and "landmark id 9" in str(exc.value)
+    with pytest.raises(UnreachableGoalError) as exc:
+        p.plan_among(discs, (0.0, 0.0, 0.0), (21.0, 0.0), body)
+    assert exc.value.kind == "goal_inside" and "margin" not in str(exc.value)

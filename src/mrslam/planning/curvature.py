@@ -275,8 +275,14 @@ def _fmt(p: FloatArray | tuple[float, float]) -> str:
     return f"({float(p[0]):.1f}, {float(p[1]):.1f})"
 
 
-def check_endpoints(discs: Discs, start: FloatArray, goal: FloatArray) -> None:
-    """Raise :class:`UnreachableGoalError` for a start or goal inside a disc, or separated."""
+def check_endpoints(discs: Discs, start: FloatArray, goal: FloatArray,
+                    body: Discs | None = None) -> None:
+    """Raise :class:`UnreachableGoalError` for a start or goal inside a disc, or separated.
+
+    ``body`` (the discs of :meth:`SafePlanner.body_discs`, row for row) tells a point inside a
+    landmark's body from one only within its collision-probability margin; the message says
+    which.
+    """
     for what, p in (("start", start), ("goal", goal)):
         if not len(discs):
             continue
@@ -285,8 +291,16 @@ def check_endpoints(discs: Discs, start: FloatArray, goal: FloatArray) -> None:
         if inside.size:
             j = int(inside[np.argmin(gap[inside])])
             kind: UnreachableKind = "start_inside" if what == "start" else "goal_inside"
+            where = "inside the safety disc"
+            if body is not None and len(body) == len(discs):
+                dist = float(np.hypot(*(body.centres[j] - p)))
+                if dist >= body.radii[j]:
+                    where = (f"{dist:.2f} m from landmark id {int(discs.ids[j])}, outside its "
+                             f"body grown by the robot and the tracking margin "
+                             f"({body.radii[j]:.2f} m) but within its collision-probability "
+                             "margin: inside the safety disc")
             raise UnreachableGoalError(
-                f"{what} {_fmt(p)} lies inside the safety disc of landmark id "
+                f"{what} {_fmt(p)} lies {where} of landmark id "
                 f"{int(discs.ids[j])} (centre {_fmt(discs.centres[j])}, radius "
                 f"{discs.radii[j]:.3g} m)",
                 kind=kind, landmark_ids=tuple(int(discs.ids[i]) for i in inside))
@@ -509,7 +523,7 @@ class SafePlanner:
         other way out.
         """
         st, gl = as_start(start), np.asarray(as_goal(goal))
-        check_endpoints(discs, np.asarray(st[:2]), gl)
+        check_endpoints(discs, np.asarray(st[:2]), gl, body)
         occ = self.occupancy(discs, np.asarray(st[:2]), gl)
         cfg = self.config
         tight = cfg.model_copy(update={"turning_radius_factor": 1.0})
