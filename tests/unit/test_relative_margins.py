@@ -151,3 +151,22 @@ def test_a_goal_only_within_the_margin_is_told_apart_from_one_inside_the_body() 
     with pytest.raises(UnreachableGoalError) as exc:
         p.plan_among(discs, (0.0, 0.0, 0.0), (21.0, 0.0), body)
     assert exc.value.kind == "goal_inside" and "margin" not in str(exc.value)
+
+
+def test_the_increment_matches_the_localisers_prediction() -> None:
+    """The scalar increment equals the EKF prediction (same model) started at zero."""
+    from mrslam.planning import EkfLocaliser
+
+    lm = LandmarkMap(ids=np.array([0]), means=np.zeros((1, 2)), covs=np.eye(2)[None],
+                     signatures=np.array([[1.0, 0.0]]), counts=np.array([1]))
+    loc = EkfLocaliser(lm, np.zeros(3), np.zeros((3, 3)), sigma_speed_mps=0.3,
+                       sigma_steer_rad=3.0 * DEG, sigma_range_m=0.1, sigma_bearing_rad=DEG,
+                       wheelbase_m=4.0)
+    tr = _tracker()
+    for k in range(50):
+        steer = 0.4 * math.sin(0.2 * k)
+        loc.predict(3.0, steer, 0.025)
+        tr.predict(3.0, steer, 0.025)
+    inc, C = tr.increment()
+    assert np.allclose(inc[:2], loc.pose[:2]) and inc[2] == pytest.approx(loc.pose[2])
+    assert np.allclose(C, loc.pose_cov, rtol=1e-10, atol=1e-15)

@@ -53,10 +53,17 @@ from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.base import Planner, UnreachableGoalError, as_goal, as_start
 from mrslam.planning.curvature import SafePlanner
-from mrslam.planning.discs import TOL_M, Discs, point_polyline_distance, segments_blocked
+from mrslam.planning.discs import (
+    TOL_M,
+    Discs,
+    max_std_m,
+    point_polyline_distance,
+    point_segment_distance,
+    segments_blocked,
+)
 from mrslam.planning.drive import DriveConfig, steer_towards_heading
 from mrslam.planning.localise import EkfLocaliser
-from mrslam.planning.margins import select_relative
+from mrslam.planning.margins import relative_is_tighter, z_for_probability
 from mrslam.planning.paper import PaperPlanner, bearings, check_steering, compute_steering
 from mrslam.planning.relative import RelativeLandmarks
 from mrslam.planning.tangent import TangentPlanner
@@ -508,11 +515,15 @@ def _tracked_blocked(planner: Planner, route: _Route, landmarks: LandmarkMap, lo
         return False
     _, cov = _robot_cov(loc.pose_cov)
     rel = tracker.in_map_frame(loc.pose)
-    _, _, used = select_relative(landmarks, cov, rel)
+    used = relative_is_tighter(landmarks.covs + cov[None], rel)
     if not used.any():
         return False
-    full = planner.discs(landmarks, cov, rel)
-    radii = full.radii[used]
+    cfg = planner.config
+    rows = rel.rows[used]
+    # the radii of chance_discs for the relative estimates
+    radii = (0.5 * np.maximum(landmarks.signatures[rows, 0], 0.0) + cfg.robot_radius
+             + cfg.tracking_margin_m + z_for_probability(cfg.collision_probability)
+             * max_std_m(rel.covs[used]))
     # the tracked landmarks lie within max_distance_m of the robot: only the plan within that
     # (plus the largest disc) of path length from the robot can meet their discs
     s = route.s
@@ -521,6 +532,7 @@ def _tracked_blocked(planner: Planner, route: _Route, landmarks: LandmarkMap, lo
     rest = route.waypoints[route.idx: max(hi, route.idx + 1) + 1]
     if rest.shape[0] < 2:
         return False
-    # the exact distance from each centre to the polyline (its segments included)
-    d = point_polyline_distance(full.centres[used], rest)
+    # the exact distance from each centre to the polyline's segments
+    d = point_segment_distance(rel.means[used][:, None, :], rest[None, :-1, :],
+                               rest[None, 1:, :]).min(axis=1)
     return bool(np.any(d < radii - TOL_M))

@@ -57,6 +57,16 @@ class RelativeEstimates:
     covs: FloatArray
 
 
+def relative_is_tighter(map_covs: FloatArray, relative: RelativeEstimates
+                        ) -> NDArray[np.bool_]:
+    """Per row of ``relative``, whether its covariance has a smaller largest eigenvalue than the
+    map's ``map_covs[row]`` (``(N, 2, 2)``, the robot's covariance already added)."""
+    rows = np.asarray(relative.rows, dtype=np.int64)
+    if np.any((rows < 0) | (rows >= map_covs.shape[0])):
+        raise InputError(f"relative: rows must index the map's {map_covs.shape[0]} landmarks")
+    return np.asarray(max_std_m(relative.covs) < max_std_m(map_covs[rows]), dtype=bool)
+
+
 def select_relative(landmarks: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
                     relative: RelativeEstimates | None = None
                     ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
@@ -75,11 +85,8 @@ def select_relative(landmarks: LandmarkMap, robot_cov_xy: ArrayLike | None = Non
         covs = covs + 0.5 * (rc + rc.T)[None]
     used = np.zeros(centres.shape[0], dtype=bool)
     if relative is not None and relative.rows.size:
-        rows = np.asarray(relative.rows, dtype=np.int64)
-        if np.any((rows < 0) | (rows >= centres.shape[0])):
-            raise InputError(f"relative: rows must index the map's {centres.shape[0]} landmarks")
-        better = max_std_m(relative.covs) < max_std_m(covs[rows])
-        r = rows[better]
+        better = relative_is_tighter(covs, relative)
+        r = relative.rows[better]
         centres[r] = relative.means[better]
         covs[r] = relative.covs[better]
         used[r] = True

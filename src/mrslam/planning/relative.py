@@ -76,32 +76,55 @@ class RelativeLandmarks:
         self.rows: IntArray = np.zeros(0, np.int64)
         self.d: FloatArray = np.zeros((0, 2))
         self.P: FloatArray = np.zeros((0, 2, 2))
-        self._inc = np.zeros(3)
-        self._inc_cov = np.zeros((3, 3))
+        self._q = (float(self.control_cov[0, 0]), float(self.control_cov[1, 1]))
+        self._inc_xyphi: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        # the increment's covariance, upper triangle (xx, xy, xphi, yy, yphi, phiphi)
+        self._inc_c: tuple[float, ...] = (0.0,) * 6
         #: incremented by every :meth:`update` (the estimates changed)
         self.version = 0
+
+    def increment(self) -> tuple[FloatArray, FloatArray]:
+        """The motion since the last update, ``(dx, dy, dphi)`` in that update's body frame,
+        and its covariance ``(3, 3)``."""
+        xx, xy, xp, yy, yp, pp = self._inc_c
+        return (np.asarray(self._inc_xyphi, dtype=float),
+                np.array([[xx, xy, xp], [xy, yy, yp], [xp, yp, pp]]))
 
     def __len__(self) -> int:
         return int(self.rows.shape[0])
 
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
-        """Accumulate one control period of motion (commanded controls) into the increment."""
-        x, y, phi = (float(v) for v in self._inc)
-        a = steer_rad + phi
-        ca, sa = math.cos(a), math.sin(a)
+        """Accumulate one control period of motion (commanded controls) into the increment.
+
+        ``C' = F_x C F_x^T + F_u Q F_u^T`` in scalar form (this runs every control period):
+        ``F_x = I`` but for the heading column ``(a, b, 1)``, ``Q`` diagonal.
+        """
+        x, y, phi = self._inc_xyphi
+        a_ = steer_rad + phi
+        ca, sa = math.cos(a_), math.sin(a_)
         vdt = speed_mps * dt_s
-        Fx = np.array([[1.0, 0.0, -vdt * sa], [0.0, 1.0, vdt * ca], [0.0, 0.0, 1.0]])
-        Fu = np.array([[dt_s * ca, -vdt * sa], [dt_s * sa, vdt * ca],
-                       [dt_s * math.sin(steer_rad) / self.wheelbase_m,
-                        vdt * math.cos(steer_rad) / self.wheelbase_m]])
-        self._inc = np.array([x + vdt * ca, y + vdt * sa,
-                              phi + vdt * math.sin(steer_rad) / self.wheelbase_m])
-        self._inc_cov = Fx @ self._inc_cov @ Fx.T + Fu @ self.control_cov @ Fu.T
+        wb = self.wheelbase_m
+        self._inc_xyphi = (x + vdt * ca, y + vdt * sa, phi + vdt * math.sin(steer_rad) / wb)
+        cxx, cxy, cxp, cyy, cyp, cpp = self._inc_c
+        a, b = -vdt * sa, vdt * ca
+        # F_x C F_x^T: row/column 0 += a * (row/column 2), row/column 1 += b * (row/column 2)
+        nxp, nyp = cxp + a * cpp, cyp + b * cpp
+        nxx = cxx + 2.0 * a * cxp + a * a * cpp
+        nxy = cxy + a * cyp + b * cxp + a * b * cpp
+        nyy = cyy + 2.0 * b * cyp + b * b * cpp
+        # F_u Q F_u^T with the columns u = (dt cos, dt sin, dt sin(G)/WB) for the speed and
+        # w = (-vdt sin, vdt cos, vdt cos(G)/WB) for the steer
+        qv, qg = self._q
+        ux, uy, up = dt_s * ca, dt_s * sa, dt_s * math.sin(steer_rad) / wb
+        wx, wy, wp = a, b, vdt * math.cos(steer_rad) / wb
+        self._inc_c = (nxx + qv * ux * ux + qg * wx * wx, nxy + qv * ux * uy + qg * wx * wy,
+                       nxp + qv * ux * up + qg * wx * wp, nyy + qv * uy * uy + qg * wy * wy,
+                       nyp + qv * uy * up + qg * wy * wp, cpp + qv * up * up + qg * wp * wp)
 
     def _flush(self) -> None:
         """Move every landmark into the current body frame and reset the increment."""
-        inc, C = self._inc, self._inc_cov
-        self._inc, self._inc_cov = np.zeros(3), np.zeros((3, 3))
+        inc, C = self.increment()
+        self._inc_xyphi, self._inc_c = (0.0, 0.0, 0.0), (0.0,) * 6
         if not len(self) or (not np.any(inc) and not np.any(C)):
             return
         c, s = math.cos(float(inc[2])), math.sin(float(inc[2]))
