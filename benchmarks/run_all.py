@@ -140,7 +140,8 @@ def planning_section(pairs: int) -> str:
         "random start/goal pairs in free space on the global maps of configs/two_robots.toml and "
         "configs/four_robots.toml (seed 1 missions), judged against the TRUE landmarks (bodies "
         "of radius width/2, robot radius 0.5 m). closed_loop: the robot drives in the true world "
-        "with control noise, localising on the merged map (EKF) and tracking the plan; "
+        "with control noise, localising on the merged map (EKF) and tracking the plan (the safe "
+        "planner's margins relative to the robot for the landmarks it has seen); "
         "open_loop: the plan is driven in the map's frame (the paper's reading). success_rate "
         "is over the pairs reachable in the true world; collision_rate and no_path_rate over "
         "all pairs.", "", *tables, "", "![planning](docs/figures/planning_experiment.png)"])

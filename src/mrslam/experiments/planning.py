@@ -10,7 +10,9 @@ Two modes:
   the merged map with its range-bearing sensor and follows the plan
   (:func:`~mrslam.planning.closed_loop.drive_closed_loop`); ``Path.driven`` holds the true
   poses. For random pairs the true start is the map-frame start moved by the SE(2) fit of the
-  map onto the truth (the robot starts localised on the map).
+  map onto the truth (the robot starts localised on the map). The safe planner sizes the discs
+  of the landmarks the robot has seen from their positions relative to the robot
+  (:mod:`mrslam.planning.relative`).
 - ``open_loop`` (the paper's reading): the plan is driven with the vehicle model in the map's
   frame and that path is judged against the truth as is.
 """
