@@ -38,7 +38,7 @@ def _same_event(a, b) -> bool:
     if type(a) is not type(b):
         return False
     if isinstance(a, Scan):
-        return (a.step, a.robot_id) == (b.step, b.robot_id) and np.array_equal(a.ids, b.ids) \
+        return (a.t_s, a.robot_id) == (b.t_s, b.robot_id) and np.array_equal(a.ids, b.ids) \
             and np.array_equal(a.z, b.z) and np.array_equal(a.signatures, b.signatures)
     return bool(a == b)
 
@@ -152,8 +152,8 @@ def test_without_scans_csv_the_scans_are_the_measurement_instants(log_dir, tmp_p
     (d / "scans.csv").unlink()
     full, got = read_log(log_dir), read_log(d)
     scans = [e for e in full.events if isinstance(e, Scan) and e.ids.size]
-    assert [(e.step, e.robot_id) for e in got.events if isinstance(e, Scan)] == \
-        [(e.step, e.robot_id) for e in scans]
+    assert [(e.t_s, e.robot_id) for e in got.events if isinstance(e, Scan)] == \
+        [(e.t_s, e.robot_id) for e in scans]
 
 
 def test_a_log_without_ground_truth_reads_but_a_mission_says_what_it_lacks(

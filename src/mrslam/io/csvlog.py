@@ -230,7 +230,7 @@ def read_log(folder: str | Path) -> EventLog:
     for row in _rows(folder, "odometry.csv"):
         k, r = row.step(dt), row.id_("robot_id")
         odo_rows.append((row, r, k))
-        events.append(Odometry(k, r, row.real("v_mps"), row.real("steer_rad")))
+        events.append(Odometry(k * dt, r, row.real("v_mps"), row.real("steer_rad"), dt))
     robots = {r for _, r, _ in odo_rows}
     if not robots:
         raise DataError(f"{folder / 'odometry.csv'}: no rows; every robot needs its odometry")
@@ -280,7 +280,7 @@ def read_log(folder: str | Path) -> EventLog:
                               0.0 if h is None else h))
     for (r, k), meas in scans.items():
         m = np.asarray([x[1:] for x in meas], dtype=float).reshape(-1, 4)
-        events.append(Scan(k, r, np.asarray([x[0] for x in meas], dtype=np.int64), m[:, :2],
+        events.append(Scan(k * dt, r, np.asarray([x[0] for x in meas], dtype=np.int64), m[:, :2],
                            m[:, 2:]))
     for row in _rows(folder, "sightings.csv"):
         i = _robot(row, "observer_id", robots)
@@ -288,14 +288,14 @@ def read_log(folder: str | Path) -> EventLog:
         if i == j:
             raise row.fail("observed_id", f"robot {i} cannot sight itself")
         k = row.step(dt, first=1)
-        events.append(Sighting(k, i, j, row.distance("range_m"), row.bearing("bearing_rad")))
+        events.append(Sighting(k * dt, i, j, row.distance("range_m"), row.bearing("bearing_rad")))
     for row in _rows(folder, "groundtruth.csv"):
         r = _robot(row, "robot_id", robots)
         k = row.step(dt)
         if k > n_steps[r]:
             raise row.fail("t_s", f"robot {r}: {k * dt!r} is after its last pose "
                            f"({n_steps[r] * dt!r}, after its last control step)")
-        events.append(TruePose(k, r, row.real("x_m"), row.real("y_m"),
+        events.append(TruePose(k * dt, r, row.real("x_m"), row.real("y_m"),
                                row.real("theta_rad")))
     return EventLog(dt_s=dt, robot_ids=tuple(sorted(robots)), events=sorted_events(events),
                     world=world, source=str(folder))
@@ -317,25 +317,28 @@ def write_log(folder: str | Path, stream: EventLog) -> Path:
     folder. Scans without detections are kept in ``scans.csv``."""
     folder = Path(folder)
     dt = stream.dt_s
+    if dt is None or any(isinstance(e, Odometry) and e.model != "bicycle" for e in stream):
+        raise OutputError(f"{folder}: a CSV log holds a fixed-rate stream of bicycle controls; "
+                          f"{stream.source} is not one")
     rows: dict[str, list[str]] = {name: [",".join(cols)] for name, (cols, _) in FILES.items()}
     rows["meta.csv"] += [f"format,{FORMAT}", f"dt_s,{_f(dt)}"]
     for ev in stream:
         if isinstance(ev, Odometry):
-            rows["odometry.csv"].append(f"{_f(ev.step * dt)},{ev.robot_id},{_f(ev.v_mps)},"
-                                        f"{_f(ev.steer_rad)}")
+            rows["odometry.csv"].append(f"{_f(ev.t_s)},{ev.robot_id},{_f(ev.v_mps)},"
+                                        f"{_f(ev.turn)}")
         elif isinstance(ev, Scan):
-            t = _f(ev.step * dt)
+            t = _f(ev.t_s)
             rows["scans.csv"].append(f"{t},{ev.robot_id}")
             for lid, (rng, b), (w, h) in zip(ev.ids, ev.z, ev.signatures, strict=True):
                 rows["landmarks.csv"].append(
                     f"{t},{ev.robot_id},{_f(rng)},{_f(b)},{'' if lid < 0 else int(lid)},"
                     f"{_f(w)},{_f(h)}")
         elif isinstance(ev, Sighting):
-            rows["sightings.csv"].append(f"{_f(ev.step * dt)},{ev.observer_id},"
+            rows["sightings.csv"].append(f"{_f(ev.t_s)},{ev.observer_id},"
                                          f"{ev.observed_id},{_f(ev.range_m)},"
                                          f"{_f(ev.bearing_rad)}")
         else:
-            rows["groundtruth.csv"].append(f"{_f(ev.step * dt)},{ev.robot_id},{_f(ev.x_m)},"
+            rows["groundtruth.csv"].append(f"{_f(ev.t_s)},{ev.robot_id},{_f(ev.x_m)},"
                                            f"{_f(ev.y_m)},{_f(ev.theta_rad)}")
     if stream.world is not None:
         w = stream.world
