@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import secrets
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -51,7 +51,15 @@ from mrslam.slam import (
     make_filter,
     weighted_pose_stats,
 )
-from mrslam.team.events import EventLog, mission_log, simulation_events
+from mrslam.team.engine import (
+    Encounter,
+    MapArrival,
+    StepRobot,
+    arrival_schedule,
+    find_encounters,
+    run_engine,
+)
+from mrslam.team.events import EventLog, Sighting, mission_log, simulation_events
 from mrslam.team.leader import Leader, alternative, matrix
 
 log = logging.getLogger(__name__)
@@ -330,25 +338,33 @@ class MissionResult:
         }
 
 
+def mission_encounters(sightings: Iterable[Sighting], leader_id: int, gap_s: float,
+                       dt_s: float) -> list[Encounter]:
+    """The rendezvous of a fixed-rate mission: mutual sightings (both robots measured each
+    other at the same step) of the leader and a follower after they have not seen each other
+    for ``gap_s`` (at least one step; :func:`mrslam.team.engine.find_encounters`)."""
+    gap_steps = max(1, round(gap_s / dt_s))
+    return find_encounters(sightings, leader_id, 0.0, (gap_steps + 0.5) * dt_s)
+
+
+def _inter_robot(enc: Encounter, leader_id: int, step: int) -> InterRobotObservation:
+    return InterRobotObservation(step, leader_id, enc.follower_id,
+                                 np.asarray(enc.z_leader_follower, dtype=float),
+                                 np.asarray(enc.z_follower_leader, dtype=float))
+
+
 def rendezvous_events(sim: SimulationLog, leader_id: int, gap_s: float
                       ) -> dict[int, list[tuple[int, InterRobotObservation]]]:
-    """Rendezvous of the leader with each follower, by control step.
-
-    A rendezvous is the first mutual observation of a leader-follower pair after they have not
-    seen each other for ``gap_s`` (or ever). Returns ``step -> [(follower_id, observation)]``.
-    """
+    """Rendezvous of the leader with each follower, by control step (:func:`mission_encounters`
+    of the log's mutual observations). Returns ``step -> [(follower_id, observation)]``."""
     dt = sim.scenario.config.sim.dt_control_s
-    gap_steps = max(1, round(gap_s / dt))
-    last_seen: dict[int, int] = {}
+    sightings = [s for ob in sim.inter_robot for s in (
+        Sighting(ob.step * dt, ob.robot_i, ob.robot_j, float(ob.z_ij[0]), float(ob.z_ij[1])),
+        Sighting(ob.step * dt, ob.robot_j, ob.robot_i, float(ob.z_ji[0]), float(ob.z_ji[1])))]
     out: dict[int, list[tuple[int, InterRobotObservation]]] = {}
-    for ev in sim.inter_robot:
-        if leader_id not in (ev.robot_i, ev.robot_j):
-            continue
-        other = ev.robot_j if ev.robot_i == leader_id else ev.robot_i
-        prev = last_seen.get(other)
-        last_seen[other] = ev.step
-        if prev is None or ev.step - prev > gap_steps:
-            out.setdefault(ev.step, []).append((other, ev))
+    for enc in mission_encounters(sightings, leader_id, gap_s, dt):
+        step = round(enc.time_s / dt)
+        out.setdefault(step, []).append((enc.follower_id, _inter_robot(enc, leader_id, step)))
     return out
 
 
@@ -369,7 +385,8 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                 progress: Callable[[int], None] | None = None,
                 on_step: Callable[[MissionResult, int], None] | None = None,
                 wire: bool = True, events: EventLog | None = None) -> MissionResult:
-    """Run a leader/follower mission on a source's event stream.
+    """Run a leader/follower mission on a source's event stream through the mission engine
+    (:func:`mrslam.team.engine.run_engine`).
 
     The simulator and a recorded log are two sources of one stream
     (:mod:`mrslam.team.events`); the mission takes it in through :func:`mission_log` either way.
@@ -385,34 +402,47 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
             validate, decode) as the in-process transport does; exact, so only a check.
     """
     cfg = scenario.config
-    sim = mission_input(scenario, sim, events)
+    stream, sim = mission_source(scenario, sim, events)
     leader = cfg.team.leader_id
+    dt = cfg.sim.dt_control_s
     result = mission_result(scenario, sim, tuple(sim.robots))
-    meetings = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
+    encounters = mission_encounters((e for e in stream if isinstance(e, Sighting)), leader,
+                                    cfg.team.rendezvous_gap_s, dt)
     sel_cfg = selection_config(cfg)
-    merger: MapMerger | None = None
+    merger: list[MapMerger | None] = [None]
     key = secrets.token_bytes(32) if wire else None
     T_max = max(log_r.n_steps for log_r in sim.robots.values())
-    t0 = time.perf_counter()
-    for step in range(1, T_max + 1):
-        result.step_robots()
-        for follower, ev in meetings.get(step, []):
-            merger = _rendezvous(result, merger, follower, ev, step, sel_cfg, key)
+
+    def arrive(a: MapArrival) -> None:
+        assert a.encounter is not None
+        step = round(a.time_s / dt)
+        merger[0] = _rendezvous(result, merger[0], a.follower_id,
+                                _inter_robot(a.encounter, leader, step), step, sel_cfg, key)
+
+    def after(t: float) -> None:
+        step = round(t / dt)
+        if step < 1:
+            return
         if on_step is not None:
             on_step(result, step)
         if progress is not None and step % 500 == 0:
             progress(500)
+
+    t0 = time.perf_counter()
+    run_engine(stream, {r: StepRobot(runner) for r, runner in result.runners.items()},
+               arrival_schedule(encounters, {}, 0.0), arrive, after)
     if progress is not None:
         progress(T_max % 500)
-    final_global_map(result, merger)
+    final_global_map(result, merger[0])
     result.wall_s = time.perf_counter() - t0
     return result
 
 
-def mission_input(scenario: Scenario, sim: SimulationLog | None = None,
-                  events: EventLog | None = None) -> SimulationLog:
-    """The mission's input from its source, through the one intake (:func:`mission_log`): a
-    recorded stream (``events``), else the simulator's (``sim``, simulated if None).
+def mission_source(scenario: Scenario, sim: SimulationLog | None = None,
+                   events: EventLog | None = None) -> tuple[EventLog, SimulationLog]:
+    """The mission's stream from its source, a recorded stream (``events``) else the
+    simulator's (``sim``, simulated if None), and the intake's per-robot logs of it
+    (:func:`mission_log`).
 
     Raises:
         InputError: both a simulation and a recorded stream, or a leader not in the scenario.
@@ -426,7 +456,13 @@ def mission_input(scenario: Scenario, sim: SimulationLog | None = None,
     leader = scenario.config.team.leader_id
     if leader not in out.robots:
         raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
-    return out
+    return events, out
+
+
+def mission_input(scenario: Scenario, sim: SimulationLog | None = None,
+                  events: EventLog | None = None) -> SimulationLog:
+    """The intake's per-robot logs of the mission's source (:func:`mission_source`)."""
+    return mission_source(scenario, sim, events)[1]
 
 
 def mission_result(scenario: Scenario, sim: SimulationLog, robot_ids: tuple[int, ...]

@@ -1,0 +1,340 @@
+"""The mission engine: the one loop every source's stream runs through.
+
+A source (the simulator, a CSV log, an MRCLAM folder: :mod:`mrslam.team.events`) gives a
+time-ordered stream of events. :func:`run_engine` walks it on one clock: at every instant each
+robot that is due advances its estimator (FastSLAM 2.0 or the smoother) in its own motion model
+(:class:`StepRobot`: fixed-rate bicycle controls, one estimate per control step;
+:class:`UnicycleRobot`: variable-rate unicycle odometry integrated exactly between measurement
+instants), then the follower maps due at that instant arrive at the leader (at encounters found
+by :func:`find_encounters` from the robots' sightings of each other, and periodically:
+:func:`arrival_schedule`), then the controls issued at that instant are taken in. What the
+leader does with an arriving map (the Fig. 3 selector, the checks, the merge:
+:class:`mrslam.team.leader.Leader`) and what is recorded is the caller's ``arrive``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mrslam.align import Rendezvous, RendezvousObservation
+from mrslam.errors import DataError
+from mrslam.geometry import compose
+from mrslam.slam import Estimator
+from mrslam.slam.fastslam2 import unicycle_increment
+from mrslam.slam.runner import RobotRunner
+from mrslam.team.events import EventLog, Odometry, Scan, Sighting
+
+FloatArray = NDArray[np.float64]
+
+
+# ---------------------------------------------------------------------- encounters
+@dataclass(frozen=True)
+class Encounter:
+    """A leader/follower encounter: both measured each other within the pairing window.
+
+    Attributes:
+        time_s: when the leader processes it, the later of the two measurement times [s].
+        follower_id: the follower.
+        t_leader_s, t_follower_s: times of the leader's and the follower's measurement [s].
+        z_leader_follower: ``(range [m], bearing [rad])`` of the follower measured by the leader.
+        z_follower_leader: the leader measured by the follower.
+    """
+
+    time_s: float
+    follower_id: int
+    t_leader_s: float
+    t_follower_s: float
+    z_leader_follower: tuple[float, float]
+    z_follower_leader: tuple[float, float]
+
+
+def find_encounters(sightings: Iterable[Sighting], leader_id: int, window_s: float,
+                    gap_s: float) -> list[Encounter]:
+    """Encounters of the leader with every other robot, in time order.
+
+    Each sighting of a follower by the leader is paired with the follower's sighting of the
+    leader closest in time, if within ``window_s`` (0: at the same time). A pairing starts a new
+    encounter when the previous pairing of that follower is more than ``gap_s`` earlier (or
+    there was none); pairings in between belong to the running encounter.
+    """
+    by_pair: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+    for s in sightings:
+        if leader_id in (s.observer_id, s.observed_id) and s.observer_id != s.observed_id:
+            by_pair.setdefault((s.observer_id, s.observed_id), []).append(
+                (s.t_s, s.range_m, s.bearing_rad))
+    out: list[Encounter] = []
+    followers = sorted({j for i, j in by_pair if i == leader_id})
+    for fid in followers:
+        a = np.asarray(by_pair[(leader_id, fid)], dtype=float).reshape(-1, 3)
+        b = np.asarray(by_pair.get((fid, leader_id), []), dtype=float).reshape(-1, 3)
+        if a.shape[0] == 0 or b.shape[0] == 0:
+            continue
+        if b.shape[0] > 1:
+            j = np.clip(np.searchsorted(b[:, 0], a[:, 0]), 1, b.shape[0] - 1)
+            left = np.abs(b[j - 1, 0] - a[:, 0]) <= np.abs(b[j, 0] - a[:, 0])
+            j = np.where(left, j - 1, j)
+        else:
+            j = np.zeros(a.shape[0], np.int64)
+        close = np.abs(b[j, 0] - a[:, 0]) <= window_s
+        last: float | None = None
+        for i in np.flatnonzero(close):
+            t = max(float(a[i, 0]), float(b[j[i], 0]))
+            if last is None or t - last > gap_s:
+                out.append(Encounter(t, fid, float(a[i, 0]), float(b[j[i], 0]),
+                                     (float(a[i, 1]), float(a[i, 2])),
+                                     (float(b[j[i], 1]), float(b[j[i], 2]))))
+            last = t
+    out.sort(key=lambda e: (e.time_s, e.follower_id))
+    return out
+
+
+def encounter_rendezvous(enc: Encounter, pose_leader: FloatArray, cov_leader: FloatArray,
+                         pose_follower: FloatArray, cov_follower: FloatArray,
+                         sigma_range_m: float, sigma_bearing_rad: float) -> Rendezvous:
+    """The inter-robot method's input at an encounter: both robots' poses (with covariances)
+    and their measurements of each other (both with the same noise)."""
+    obs = RendezvousObservation(
+        range_self_other_m=enc.z_leader_follower[0],
+        bearing_self_other_rad=enc.z_leader_follower[1],
+        range_other_self_m=enc.z_follower_leader[0],
+        bearing_other_self_rad=enc.z_follower_leader[1],
+        sigma_range_self_other_m=sigma_range_m, sigma_bearing_self_other_rad=sigma_bearing_rad,
+        sigma_range_other_self_m=sigma_range_m, sigma_bearing_other_self_rad=sigma_bearing_rad)
+    return Rendezvous(pose_self=pose_leader, pose_other=pose_follower, observation=obs,
+                      pose_self_cov=cov_leader, pose_other_cov=cov_follower)
+
+
+@dataclass(frozen=True)
+class MapArrival:
+    """Follower ``follower_id``'s map arrives at the leader at ``time_s`` [s]: at ``encounter``
+    (with the robots' mutual measurements) or, if None, periodically."""
+
+    time_s: float
+    follower_id: int
+    encounter: Encounter | None = None
+
+
+def arrival_schedule(encounters: Sequence[Encounter], spans: Mapping[int, tuple[float, float]],
+                     period_s: float) -> list[MapArrival]:
+    """Every follower map the leader gets: one at each encounter and, with ``period_s > 0``,
+    one from each follower every ``period_s`` within its span ``(start, end)`` [s]. In time
+    order; at one time encounters first."""
+    out = [(e.time_s, 0, MapArrival(e.time_s, e.follower_id, e)) for e in encounters]
+    if period_s > 0:
+        for r, (t0, t1) in spans.items():
+            out += [(float(t), 1, MapArrival(float(t), r))
+                    for t in np.arange(t0 + period_s, t1, period_s)]
+    out.sort(key=lambda c: (c[0], c[1]))
+    return [a for _, _, a in out]
+
+
+# ---------------------------------------------------------------------- robots
+class EngineRobot(Protocol):
+    """One robot as the engine drives it."""
+
+    #: True: every control is an instant of its own (fixed-rate); False: instants are the
+    #: robot's measurement times
+    steps_per_control: bool
+
+    def odometry(self, ev: Odometry) -> None:
+        """Take in a control issued at ``ev.t_s``."""
+
+    def instant(self, t_s: float, scan: Scan | None) -> None:
+        """Advance to ``t_s`` (the robot measured something then, or its control step ended)
+        and take in its scan there, if any."""
+
+
+class StepRobot:
+    """A fixed-rate bicycle robot (the simulator's and CSV logs'): one control step per instant,
+    replayed by :class:`~mrslam.slam.runner.RobotRunner` from the per-robot log the intake
+    (:func:`mrslam.team.events.mission_log`) made of this stream, scans included."""
+
+    steps_per_control = True
+
+    def __init__(self, runner: RobotRunner):
+        self.runner = runner
+        self._pending = False
+
+    def odometry(self, ev: Odometry) -> None:
+        self._pending = True
+
+    def instant(self, t_s: float, scan: Scan | None) -> None:
+        if self._pending and not self.runner.done:
+            self.runner.step()
+        self._pending = False
+
+
+class UnicycleRobot:
+    """A robot with variable-rate unicycle odometry (speed, angular velocity), each sample held
+    for its ``dt_s``. At every measurement instant the motion since the previous one is applied
+    exactly with one :meth:`~mrslam.slam.FastSlam2.predict_unicycle` call (samples clipped to
+    the interval), then the landmark scan, and the estimate is recorded.
+
+    Args:
+        slam: the robot's estimator.
+        start_s: its time origin [s] (its frame is its pose then); earlier measurements are
+            not used.
+        landmark_interval_s: a landmark's measurement is used only if none of the same
+            landmark was in the last ``landmark_interval_s`` seconds (0: every one).
+    """
+
+    steps_per_control = False
+
+    def __init__(self, slam: Estimator, start_s: float, landmark_interval_s: float = 0.0):
+        self.slam = slam
+        self.start_s = start_s
+        self.interval_s = landmark_interval_s
+        self._seg: list[tuple[float, float, float, float]] = []
+        self._last_used: dict[int, float] = {}
+        self.t_prev = start_s
+        self.times: list[float] = []
+        self.est: list[FloatArray] = [np.zeros(3)]
+        self.cov: list[FloatArray] = [np.zeros((3, 3))]
+        self.odo: list[FloatArray] = [np.zeros(3)]
+        self.dr = np.zeros(3)
+        self.n_scans = 0
+        self.wall_s = 0.0
+
+    def odometry(self, ev: Odometry) -> None:
+        if ev.model != "unicycle":
+            raise DataError(f"robot {ev.robot_id}: a {ev.model} control for a unicycle robot")
+        self._seg.append((ev.t_s, ev.t_s + ev.dt_s, ev.v_mps, ev.turn))
+
+    def _keep(self, t: float, ids: NDArray[np.int64]) -> NDArray[np.bool_]:
+        keep = np.ones(ids.shape[0], dtype=bool)
+        if self.interval_s <= 0:
+            return keep
+        last = self._last_used
+        for i, lid in enumerate(ids.tolist()):
+            prev = last.get(lid)
+            if prev is not None and t - prev < self.interval_s:
+                keep[i] = False
+            else:
+                last[lid] = t
+        return keep
+
+    def instant(self, t_s: float, scan: Scan | None) -> None:
+        keep = None if scan is None else self._keep(t_s, scan.ids)
+        if t_s < self.start_s:
+            return
+        t0 = time.perf_counter()
+        if self._seg:
+            seg = np.asarray(self._seg, dtype=float)
+            s = np.maximum(seg[:, 0], self.t_prev)
+            e = np.minimum(seg[:, 1], t_s)
+            dt = np.maximum(e - s, 0.0)
+            ok = dt > 0
+            if ok.any():
+                v, w, dt = seg[ok, 2], seg[ok, 3], dt[ok]
+                self.slam.predict_unicycle(v, w, dt)
+                delta, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
+                self.dr = compose(self.dr, delta)
+            self._seg = [x for x in self._seg if x[1] > t_s]
+        if scan is not None and keep is not None and keep.any():
+            self.slam.update(scan.z[keep], scan.signatures[keep], scan.ids[keep])
+            self.n_scans += 1
+        mean, cov = self.slam.pose_estimate()
+        self.times.append(t_s)
+        self.est.append(mean)
+        self.cov.append(cov)
+        self.odo.append(self.dr)
+        self.t_prev = t_s
+        self.wall_s += time.perf_counter() - t0
+
+    def pose_at(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        """The recorded estimate at (or just before) ``t_s``."""
+        i = bisect.bisect_right(self.times, t_s)
+        return self.est[i], self.cov[i]
+
+
+def decorrelate(times_s: FloatArray, ids: NDArray[np.int64], interval_s: float
+                ) -> NDArray[np.bool_]:
+    """Which of a robot's measurements (time-ordered ``times_s``, landmark ``ids``) a
+    :class:`UnicycleRobot` with ``landmark_interval_s = interval_s`` uses: per landmark, the
+    first, then each one at least ``interval_s`` after the last one used."""
+    keep = np.ones(times_s.shape[0], dtype=bool)
+    if interval_s <= 0:
+        return keep
+    last: dict[int, float] = {}
+    for i, (t, lid) in enumerate(zip(times_s.tolist(), ids.tolist(), strict=True)):
+        prev = last.get(lid)
+        if prev is not None and t - prev < interval_s:
+            keep[i] = False
+        else:
+            last[lid] = t
+    return keep
+
+
+# ---------------------------------------------------------------------- the loop
+def run_engine(stream: EventLog, robots: Mapping[int, EngineRobot],
+               arrivals: Sequence[MapArrival], arrive: Callable[[MapArrival], None],
+               after: Callable[[float], None] | None = None) -> None:
+    """Run a stream through the robots and the leader on one clock.
+
+    At each instant ``t`` of the stream: the arrivals due before ``t``; every robot that is due
+    (it measured something at ``t``, or a fixed-rate robot's control step ended) advances and
+    takes in its scan; the arrivals at ``t``; the controls issued at ``t``; then ``after(t)``.
+    Arrivals after the stream's last instant come last. Events of robots not in ``robots``
+    are skipped.
+
+    Raises:
+        DataError: two scans of one robot at one time.
+    """
+    queue = list(arrivals)
+    qi, nq = 0, len(queue)
+    events = stream.events
+    n = len(events)
+    awaiting: set[int] = set()
+    i = 0
+    while i < n:
+        t = events[i].t_s
+        while qi < nq and queue[qi].time_s < t:
+            arrive(queue[qi])
+            qi += 1
+        scans: dict[int, Scan] = {}
+        due = awaiting
+        awaiting = set()
+        controls: list[Odometry] = []
+        while i < n and events[i].t_s == t:
+            ev = events[i]
+            i += 1
+            if isinstance(ev, Odometry):
+                controls.append(ev)
+            elif isinstance(ev, Scan):
+                if ev.robot_id in scans:
+                    raise DataError(f"{stream.source}: robot {ev.robot_id} has two scans at "
+                                    f"{t!r} s")
+                scans[ev.robot_id] = ev
+                due.add(ev.robot_id)
+            elif isinstance(ev, Sighting):
+                due.add(ev.observer_id)
+        for r in sorted(due):
+            rb = robots.get(r)
+            if rb is not None:
+                rb.instant(t, scans.get(r))
+        while qi < nq and queue[qi].time_s <= t:
+            arrive(queue[qi])
+            qi += 1
+        for ev in controls:
+            rb = robots.get(ev.robot_id)
+            if rb is not None:
+                rb.odometry(ev)
+                if rb.steps_per_control:
+                    awaiting.add(ev.robot_id)
+        if after is not None:
+            after(t)
+    while qi < nq:
+        arrive(queue[qi])
+        qi += 1
+
+
+__all__ = ["Encounter", "EngineRobot", "MapArrival", "StepRobot", "UnicycleRobot",
+           "arrival_schedule", "decorrelate", "encounter_rendezvous", "find_encounters",
+           "run_engine"]
