@@ -8,12 +8,15 @@ from __future__ import annotations
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from mrslam.cli_common import progress_bar
 from mrslam.errors import MrSlamError
+
+if TYPE_CHECKING:
+    from mrslam.experiments.mrclam import MrclamRun
 
 _METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
                 "fused": "the fused estimate"}
@@ -45,7 +48,7 @@ def mrclam(
     """Run every robot's estimator (FastSLAM 2.0 or the smoother) on real MRCLAM data; merge
     maps at encounters and periodically."""
     from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
-    from mrslam.io.mrclam import load_mrclam, write_mrclam_run
+    from mrslam.io.mrclam import load_mrclam
 
     try:
         ids = _robot_ids(robots)
@@ -157,3 +160,44 @@ def _figures(out: Path, run: Any) -> None:
                                rr.est_pose, title=f"Robot {rid}: FastSLAM 2.0 on real data")
         save_figure(fig, out / f"robot_{rid}.png")
         close(fig)
+
+
+def write_mrclam_run(out: Path, run: MrclamRun, command: str) -> None:
+    """Everything ``mrslam mrclam`` writes except the figures (layout of
+    :mod:`mrslam.io.folders`)::
+
+        config.json, run.json, metrics.json, ground_truth.json, rendezvous.json,
+        global_map.json/.npz,
+        robot_<id>/trajectory_est.csv, trajectory_true.csv, trajectory_odometry.csv
+                   (t [s from the dataset start], x [m], y [m], theta [rad], robot frame),
+                   and each as ``.tum`` too (:mod:`mrslam.io.trajectory`),
+        robot_<id>/map.json/.npz
+    """
+    from mrslam.io.folders import write_config, write_global_map
+    from mrslam.io.results import write_json, write_map
+    from mrslam.io.trajectory import write_trajectory
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_config(out, run.config.to_dict(), command)
+    ds = run.dataset
+    write_json(out / "ground_truth.json", {
+        "frame": "world (Vicon)",
+        "dataset": str(ds.path),
+        "landmarks": {"ids": ds.landmark_ids, "xy_m": ds.landmark_xy, "std_m": ds.landmark_std},
+        "robots": {str(r): {"start_pose_world": (None if rr.start_pose_world is None
+                                                 else rr.start_pose_world.tolist()),
+                            "start_time_s": rr.start_s}
+                   for r, rr in run.robots.items()},
+    })
+    for rid, rr in run.robots.items():
+        d = out / f"robot_{rid}"
+        t = rr.times_s - ds.start_s
+        write_trajectory(d, "trajectory_est", t, rr.est_pose)
+        write_trajectory(d, "trajectory_odometry", t, rr.odo_pose)
+        if rr.true_pose is not None:
+            write_trajectory(d, "trajectory_true", t, rr.true_pose)
+        write_map(d / "map", rr.map)
+    write_json(out / "rendezvous.json", [e.to_dict() for e in run.encounters])
+    write_global_map(out / "global_map", run.global_map)
+    write_json(out / "metrics.json", run.metrics())

@@ -15,14 +15,19 @@ from mrslam.cli_mrclam import mrclam
 from mrslam.errors import DataError, InputError
 from mrslam.experiments.mrclam import (
     MrclamConfig,
-    OdometrySegments,
     absolute_trajectory_error,
-    find_encounters,
     interpolate_pose,
     umeyama_se2,
 )
 from mrslam.geometry import compose
-from mrslam.io.mrclam import MEASUREMENT, ODOMETRY, load_mrclam, read_table
+from mrslam.io.mrclam import (
+    MEASUREMENT,
+    ODOMETRY,
+    OdometrySegments,
+    load_mrclam,
+    mrclam_events,
+    read_table,
+)
 from mrslam.slam.fastslam2 import (
     FastSlam2,
     FilterNoise,
@@ -31,6 +36,8 @@ from mrslam.slam.fastslam2 import (
     unicycle_F_x,
     unicycle_increment,
 )
+from mrslam.team.engine import find_encounters
+from mrslam.team.events import Sighting
 
 HEADER = "# UTIAS\n# header\n"
 
@@ -235,7 +242,8 @@ def test_interpolate_pose_unwraps_heading() -> None:
 
 def test_encounters_pair_mutual_measurements(tmp_path: Path) -> None:
     ds = load_mrclam(_write_tiny(tmp_path / "d"))
-    enc = find_encounters(ds.robots, 1, window_s=1.0, gap_s=30.0)
+    sightings = [e for e in mrclam_events(ds) if isinstance(e, Sighting)]
+    enc = find_encounters(sightings, 1, window_s=1.0, gap_s=30.0)
     assert len(enc) == 1 and enc[0].follower_id == 2
     assert enc[0].z_leader_follower == (1.0, 0.0) and enc[0].z_follower_leader == (1.0, 0.2)
     assert enc[0].t_leader_s == enc[0].t_follower_s == enc[0].time_s == 101.0

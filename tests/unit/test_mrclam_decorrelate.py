@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from mrslam.errors import InputError
-from mrslam.experiments.mrclam import MrclamConfig, decorrelate
+from mrslam.experiments.mrclam import MrclamConfig
+from mrslam.team.engine import decorrelate
 
 
 def test_one_measurement_per_landmark_per_interval() -> None:

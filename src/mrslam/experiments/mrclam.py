@@ -1,18 +1,21 @@
-"""Multi-robot FastSLAM 2.0 on the real MRCLAM data (``mrslam mrclam``).
+"""Multi-robot SLAM on the real MRCLAM data (``mrslam mrclam``): the dataset as one source of
+the mission engine, and its scoring.
 
-Every robot runs its own FastSLAM 2.0 in its own frame (the frame in which its pose at its first
-odometry sample is the origin); no ground truth reaches the filters. Between two measurement
-instants the measured odometry ``(v, w)`` is integrated exactly (each sample held until the next
-one, at most ``max_odometry_hold_s``) and applied with one call of
-:meth:`~mrslam.slam.FastSlam2.predict_unicycle`, which composes the steps and their covariance.
+The folder is read as the mission's event stream (:func:`mrslam.io.mrclam.mrclam_events`) and run
+through the one mission engine (:func:`mrslam.team.engine.run_engine`), which also runs the
+simulated missions. Every robot runs its own estimator (FastSLAM 2.0 or the smoother) in its own
+frame (the frame in which its pose at its first odometry sample is the origin) in the unicycle
+model (:class:`~mrslam.team.engine.UnicycleRobot`); no ground truth reaches the filters.
 Landmark measurements use known association (barcode -> landmark subject); the subject id is also
 the signature channel ``(id, 0)``, so the overlap counted by signature is the number of shared
 ids and RANSAC's candidates are the same-id pairs. Robot-to-robot measurements make the
-encounters: the leader and a follower measured each other within ``encounter_window_s``; the
-first such pair after ``encounter_gap_s`` without one is an encounter, where the leader aligns
-the follower's map with the Fig. 3 selector (:func:`mrslam.align.align_maps`) and merges it, and
-records every method's transform (data association, inter-robot, fused, and a geometry-only
-RANSAC that ignores the ids) against the truth.
+encounters (:func:`~mrslam.team.engine.find_encounters`: the leader and a follower measured each
+other within ``encounter_window_s``, after ``encounter_gap_s`` without); there, and every
+``map_period_s``, the follower's map arrives at the leader (:class:`mrslam.team.leader.Leader`),
+which aligns it with the Fig. 3 selector, checks and merges it, and every method's transform
+(data association, inter-robot, fused, and a geometry-only RANSAC that ignores the ids) is
+recorded against the truth. Scoring uses what the dataset has: the surveyed landmarks always,
+the robots' Vicon poses when present.
 
 Noise levels come from :func:`estimate_noise` (the procedure is in its docstring); the defaults
 of :class:`MrclamConfig` are its values on dataset 6.
@@ -24,18 +27,13 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.align import (
-    RansacConfig,
-    Rendezvous,
-    RendezvousObservation,
-    overlap_true,
-)
+from mrslam.align import RansacConfig, overlap_true
 from mrslam.config import MapCombineConfig, TeamConfig
 from mrslam.errors import DataError, InputError
 from mrslam.experiments.metrics import absolute_trajectory_error, score_map, umeyama_se2
@@ -47,7 +45,7 @@ from mrslam.geometry import (
     transform_error,
     transform_points,
 )
-from mrslam.io.mrclam import MrclamDataset, RobotData
+from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap
 from mrslam.sim.scenario import rng_for
@@ -60,6 +58,16 @@ from mrslam.slam import (
     estimator_map,
 )
 from mrslam.slam.fastslam2 import unicycle_increment
+from mrslam.team.engine import (
+    Encounter,
+    MapArrival,
+    UnicycleRobot,
+    arrival_schedule,
+    encounter_rendezvous,
+    find_encounters,
+    run_engine,
+)
+from mrslam.team.events import EventLog, Sighting, TruePose
 from mrslam.team.leader import Leader, alternative, matrix
 from mrslam.team.mission import merge_config, selection_config
 
@@ -212,41 +220,7 @@ GEOMETRIC_RANSAC = RansacConfig(signature_threshold_m=1e6, candidates="within",
                                 geometric_threshold=0.3, support_threshold_m=0.3)
 
 
-# ---------------------------------------------------------------------- odometry and truth
-@dataclass(frozen=True, eq=False)
-class OdometrySegments:
-    """Piecewise-constant odometry: sample ``i`` drives ``(v_i, w_i)`` over ``[start_i, end_i)``.
-
-    Attributes:
-        start_s, end_s: ``(N,)`` [s]; ``end_i = min(t_{i+1}, t_i + max_hold_s)``, the last
-            sample ends at its own time.
-        v_mps, w_radps: ``(N,)``.
-    """
-
-    start_s: FloatArray
-    end_s: FloatArray
-    v_mps: FloatArray
-    w_radps: FloatArray
-
-    @classmethod
-    def from_odometry(cls, odometry: FloatArray, max_hold_s: float) -> OdometrySegments:
-        t = odometry[:, 0]
-        end = np.append(np.minimum(t[1:], t[:-1] + max_hold_s), t[-1:]) if t.size else t
-        return cls(t.copy(), end, odometry[:, 1].copy(), odometry[:, 2].copy())
-
-    def steps(self, t_from: float, t_to: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(v, w, dt)`` of the motion between two times [s], clipped to ``[t_from, t_to]``."""
-        lo = max(int(np.searchsorted(self.start_s, t_from, side="right")) - 1, 0)
-        hi = int(np.searchsorted(self.start_s, t_to, side="left"))
-        if hi <= lo:
-            return np.zeros(0), np.zeros(0), np.zeros(0)
-        s = np.maximum(self.start_s[lo:hi], t_from)
-        e = np.minimum(self.end_s[lo:hi], t_to)
-        dt = np.maximum(e - s, 0.0)
-        keep = dt > 0
-        return self.v_mps[lo:hi][keep], self.w_radps[lo:hi][keep], dt[keep]
-
-
+# ---------------------------------------------------------------------- truth
 def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray) -> FloatArray:
     """Poses ``(T, 3)`` at ``times_s`` by linear interpolation of ``(G, 4)`` ground truth rows
     (time, x, y, heading; heading unwrapped first); NaN outside the ground truth's time span."""
@@ -387,65 +361,6 @@ def estimate_noise(ds: MrclamDataset, window_s: float = 1.0) -> NoiseEstimate:
         robot_bearing_bias_rad=float(np.median(r_b[okr])) if okr.any() else float("nan"),
         n_robot_measurements=int(okr.sum()),
     )
-
-
-# ---------------------------------------------------------------------- encounters
-@dataclass(frozen=True)
-class Encounter:
-    """A leader/follower encounter: both measured each other within the pairing window.
-
-    Attributes:
-        time_s: when the leader processes it, the later of the two measurement times [s, epoch].
-        follower_id: the follower.
-        t_leader_s, t_follower_s: times of the leader's and the follower's measurement [s].
-        z_leader_follower: ``(range [m], bearing [rad])`` of the follower measured by the leader.
-        z_follower_leader: the leader measured by the follower.
-    """
-
-    time_s: float
-    follower_id: int
-    t_leader_s: float
-    t_follower_s: float
-    z_leader_follower: tuple[float, float]
-    z_follower_leader: tuple[float, float]
-
-
-def find_encounters(robots: dict[int, RobotData], leader_id: int, window_s: float = 1.0,
-                    gap_s: float = 30.0) -> list[Encounter]:
-    """Encounters of the leader with every other robot, in time order.
-
-    Each measurement of the follower by the leader is paired with the follower's measurement of
-    the leader closest in time, if within ``window_s``. A pairing starts a new encounter when the
-    previous pairing of that follower is more than ``gap_s`` earlier (or there was none);
-    pairings in between belong to the running encounter and are not processed again.
-    """
-    lead = robots[leader_id]
-    lm = lead.measurements
-    out: list[Encounter] = []
-    for fid, fol in robots.items():
-        if fid == leader_id:
-            continue
-        a = lm[lm[:, 3] == fid]
-        fm = fol.measurements
-        b = fm[fm[:, 3] == leader_id]
-        if a.shape[0] == 0 or b.shape[0] == 0:
-            continue
-        j = np.clip(np.searchsorted(b[:, 0], a[:, 0]), 1, b.shape[0] - 1) if b.shape[0] > 1 \
-            else np.zeros(a.shape[0], np.int64)
-        if b.shape[0] > 1:
-            left = np.abs(b[j - 1, 0] - a[:, 0]) <= np.abs(b[j, 0] - a[:, 0])
-            j = np.where(left, j - 1, j)
-        close = np.abs(b[j, 0] - a[:, 0]) <= window_s
-        last: float | None = None
-        for i in np.flatnonzero(close):
-            t = max(float(a[i, 0]), float(b[j[i], 0]))
-            if last is None or t - last > gap_s:
-                out.append(Encounter(t, fid, float(a[i, 0]), float(b[j[i], 0]),
-                                     (float(a[i, 1]), float(a[i, 2])),
-                                     (float(b[j[i], 1]), float(b[j[i], 2]))))
-            last = t
-    out.sort(key=lambda e: (e.time_s, e.follower_id))
-    return out
 
 
 # ---------------------------------------------------------------------- results
@@ -747,116 +662,36 @@ class MrclamRun:
 
 
 # ---------------------------------------------------------------------- the run
-@dataclass(eq=False)
-class _Robot:
-    """Per-robot filter state during :func:`run_mrclam`."""
-
-    data: RobotData
-    slam: Estimator
-    segments: OdometrySegments
-    times: FloatArray
-    scan_rows: list[IntArray]
-    est: FloatArray
-    cov: FloatArray
-    odo: FloatArray
-    k: int = 0
-    t_prev: float = 0.0
-    n_scans: int = 0
-    wall_s: float = 0.0
-    dr: FloatArray = field(default_factory=lambda: np.zeros(3))
-
-    def advance(self, t: float) -> None:
-        """Predict to instant ``self.k`` (time ``t``), update with its landmark scan, record."""
-        t0 = time.perf_counter()
-        v, w, dt = self.segments.steps(self.t_prev, t)
-        if dt.size:
-            self.slam.predict_unicycle(v, w, dt)
-            delta, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
-            self.dr = compose(self.dr, delta)
-        rows = self.scan_rows[self.k]
-        if rows.size:
-            m = self.data.measurements[rows]
-            ids = m[:, 3].astype(np.int64)
-            sig = np.column_stack([ids.astype(float), np.zeros(ids.size)])
-            self.slam.update(m[:, 1:3], sig, ids)
-            self.n_scans += 1
-        mean, cov = self.slam.pose_estimate()
-        self.est[self.k + 1] = mean
-        self.cov[self.k + 1] = cov
-        self.odo[self.k + 1] = self.dr
-        self.t_prev = t
-        self.k += 1
-        self.wall_s += time.perf_counter() - t0
-
-    def pose_at(self, t: float) -> tuple[FloatArray, FloatArray]:
-        """The recorded estimate at (or just before) time ``t``."""
-        i = int(np.searchsorted(self.times, t, side="right")) - 1
-        return self.est[i + 1], self.cov[i + 1]
-
-
-def decorrelate(times_s: FloatArray, ids: IntArray, interval_s: float) -> NDArray[np.bool_]:
-    """Which of a robot's measurements (time-ordered ``times_s``, landmark ``ids``) to use: per
-    landmark, the first, then each one at least ``interval_s`` after the last one used."""
-    keep = np.ones(times_s.shape[0], dtype=bool)
-    if interval_s <= 0:
-        return keep
-    last: dict[int, float] = {}
-    for i, (t, lid) in enumerate(zip(times_s.tolist(), ids.tolist(), strict=True)):
-        prev = last.get(lid)
-        if prev is not None and t - prev < interval_s:
-            keep[i] = False
-        else:
-            last[lid] = t
-    return keep
-
-
-def _prepare(data: RobotData, cfg: MrclamConfig, rng: np.random.Generator) -> _Robot:
-    m = data.measurements
-    times, inverse_idx = np.unique(m[:, 0], return_inverse=True)
-    landmark = ~data.is_robot
-    if cfg.landmark_interval_s > 0:
-        rows = np.flatnonzero(landmark)
-        order_t = rows[np.argsort(m[rows, 0], kind="stable")]
-        used = decorrelate(m[order_t, 0], m[order_t, 3].astype(np.int64),
-                           cfg.landmark_interval_s)
-        landmark = landmark.copy()
-        landmark[order_t[~used]] = False
-    order = np.argsort(inverse_idx, kind="stable")
-    bounds = np.searchsorted(inverse_idx[order], np.arange(times.size + 1))
-    scan_rows = []
-    for i in range(times.size):
-        rows = order[bounds[i]:bounds[i + 1]]
-        scan_rows.append(rows[landmark[rows]].astype(np.int64))
-    keep = times >= data.start_s
-    times = times[keep]
-    scan_rows = [r for r, k in zip(scan_rows, keep, strict=True) if k]
+def _estimator(cfg: MrclamConfig, rng: np.random.Generator) -> Estimator:
     noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
                         wheelbase_m=1.0)
-    # odometry at ~100 Hz with a scan at nearly every instant: keyframes millimetres apart, so
-    # a variance floor of (1 mm)^2 / (1 mrad)^2 per motion factor keeps the system solvable
-    slam: Estimator = (Smoother(noise, SmootherSettings(motion_var_floor=1e-6,
-                                                       robust=cfg.robust))
-                       if cfg.estimator == "smoother" else
-                       FastSlam2(cfg.particles, noise, rng, association="known",
-                                 weighting=cfg.weighting,
-                                 known_gate_probability=cfg.known_gate_probability))
-    T = times.size + 1
-    est = np.zeros((T, 3))
-    cov = np.zeros((T, 3, 3))
-    odo = np.zeros((T, 3))
-    return _Robot(data=data, slam=slam,
-                  segments=OdometrySegments.from_odometry(data.odometry,
-                                                          cfg.max_odometry_hold_s),
-                  times=times, scan_rows=scan_rows, est=est, cov=cov, odo=odo,
-                  t_prev=data.start_s)
+    if cfg.estimator == "smoother":
+        # odometry at ~100 Hz with a scan at nearly every instant: keyframes millimetres apart,
+        # so a variance floor of (1 mm)^2 / (1 mrad)^2 per motion factor keeps it solvable
+        return Smoother(noise, SmootherSettings(motion_var_floor=1e-6, robust=cfg.robust))
+    return FastSlam2(cfg.particles, noise, rng, association="known", weighting=cfg.weighting,
+                     known_gate_probability=cfg.known_gate_probability)
+
+
+def _true_poses(stream: EventLog) -> dict[int, FloatArray]:
+    """Each robot's ground truth rows ``(G, 4)`` (time, x, y, heading) from the stream."""
+    rows: dict[int, list[tuple[float, float, float, float]]] = {}
+    for ev in stream:
+        if isinstance(ev, TruePose):
+            rows.setdefault(ev.robot_id, []).append((ev.t_s, ev.x_m, ev.y_m, ev.theta_rad))
+    return {r: np.asarray(v, dtype=float) for r, v in rows.items()}
 
 
 def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
                progress: Callable[[int], None] | None = None) -> MrclamRun:
-    """Run every robot's FastSLAM 2.0 on the data and merge the maps at the encounters.
+    """Run every robot's estimator on the data through the mission engine and merge the maps
+    at the encounters and periodically.
 
-    All robots advance on one clock: their measurement instants in time order, each encounter
-    processed right after the later of its two measurements.
+    The dataset is one source of the mission's event stream (:func:`mrclam_events`);
+    :func:`mrslam.team.engine.run_engine` advances every robot (:class:`UnicycleRobot`) at its
+    measurement instants on one clock and brings each follower map to the leader right after
+    the later of an encounter's two measurements, and every ``cfg.map_period_s``. What is
+    left here is the dataset's scoring.
 
     Args:
         ds: the loaded dataset (every robot of ``cfg.robots`` in it).
@@ -874,23 +709,20 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
         if rd.odometry.shape[0] == 0:
             raise DataError(f"{ds.path}: robot {r} has no odometry in the selected time span")
     t_wall = time.perf_counter()
-    state = {r: _prepare(rd, cfg, rng_for(cfg.seed, "mrclam", r))
-             for r, rd in sub.robots.items()}
-    encounters = find_encounters(sub.robots, cfg.leader_id, cfg.encounter_window_s,
-                                 cfg.encounter_gap_s)
-    # one clock: (time, kind 0 = robot instant / 1 = encounter / 2 = periodic map message,
-    # robot or encounter index)
-    clock = [(float(t), 0, r) for r, st in state.items() for t in st.times]
-    clock += [(e.time_s, 1, i) for i, e in enumerate(encounters)]
-    if cfg.map_period_s > 0:
-        for r, rd in sub.robots.items():
-            if r != cfg.leader_id:
-                ticks = np.arange(rd.start_s + cfg.map_period_s, rd.end_s, cfg.map_period_s)
-                clock += [(float(t), 2, r) for t in ticks]
-    clock.sort(key=lambda c: (c[0], c[1]))
-    start_pose = {r: (None if rd.groundtruth is None
-                      else interpolate_pose(rd.groundtruth, np.array([rd.start_s]))[0])
-                  for r, rd in sub.robots.items()}
+    stream = mrclam_events(sub, cfg.max_odometry_hold_s)
+    starts = stream.starts()
+    robots = {r: UnicycleRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)), starts[r],
+                               cfg.landmark_interval_s) for r in sub.robots}
+    leader = cfg.leader_id
+    encounters = find_encounters((e for e in stream if isinstance(e, Sighting)), leader,
+                                 cfg.encounter_window_s, cfg.encounter_gap_s)
+    arrivals = arrival_schedule(encounters, {r: (rd.start_s, rd.end_s)
+                                             for r, rd in sub.robots.items() if r != leader},
+                                cfg.map_period_s)
+    truth = _true_poses(stream)
+    start_pose = {r: (None if r not in truth
+                      else interpolate_pose(truth[r], np.array([starts[r]]))[0])
+                  for r in sub.robots}
     start_pose = {r: (None if p is None or not np.all(np.isfinite(p)) else p)
                   for r, p in start_pose.items()}
     team = cfg.team
@@ -899,68 +731,58 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
                                                         GEOMETRIC_RANSAC})
     records: list[EncounterRecord] = []
     transforms: dict[int, FloatArray] = {}
-    leader = cfg.leader_id
-    done = 0
-    for t, kind, idx in clock:
-        if kind == 0:
-            state[idx].advance(t)
-            done += 1
-            if progress is not None and done % 500 == 0:
-                progress(500)
-            continue
-        e = encounters[idx] if kind == 1 else None
-        _arrival(t, idx if e is None else e.follower_id, e, state, leader, cfg, lead, records,
-                 transforms, start_pose, sub.start_s)
+    reported = [0, 0]
+
+    def after(t: float) -> None:
+        reported[1] += 1
+        if progress is not None and reported[1] % 256 == 0:
+            done = sum(len(rb.times) for rb in robots.values())
+            progress(done - reported[0])
+            reported[0] = done
+
+    run_engine(stream, robots, arrivals,
+               lambda a: _arrival(a, robots, cfg, lead, records, transforms, start_pose,
+                                  sub.start_s), after)
     if progress is not None:
-        progress(done % 500)
-    maps = {r: estimator_map(st.slam, MapCombineConfig(method=cfg.map_method), r)
-            for r, st in state.items()}
+        progress(sum(len(rb.times) for rb in robots.values()) - reported[0])
+    maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
+            for r, rb in robots.items()}
     gm = lead.finish(maps[leader])
     wall = time.perf_counter() - t_wall
-    robots = {}
-    for r, st in state.items():
-        times = np.concatenate([[st.data.start_s], st.times])
-        gt = st.data.groundtruth
-        true = None
+    runs = {}
+    for r, rb in robots.items():
+        times = np.asarray([starts[r], *rb.times], dtype=float)
         p0 = start_pose[r]
-        if gt is not None and p0 is not None:
-            true = between(p0, interpolate_pose(gt, times))
-        robots[r] = RobotRun(robot_id=r, start_s=st.data.start_s,
-                             start_pose_world=start_pose[r], times_s=times, est_pose=st.est,
-                             est_cov=st.cov, odo_pose=st.odo, true_pose=true, map=maps[r],
-                             n_scans=st.n_scans, n_resamples=st.slam.n_resamples,
-                             wall_s=st.wall_s)
+        true = None if r not in truth or p0 is None else between(
+            p0, interpolate_pose(truth[r], times))
+        runs[r] = RobotRun(robot_id=r, start_s=starts[r], start_pose_world=p0, times_s=times,
+                           est_pose=np.asarray(rb.est, dtype=float),
+                           est_cov=np.asarray(rb.cov, dtype=float),
+                           odo_pose=np.asarray(rb.odo, dtype=float), true_pose=true,
+                           map=maps[r], n_scans=rb.n_scans, n_resamples=rb.slam.n_resamples,
+                           wall_s=rb.wall_s)
     recorded = max(rd.end_s for rd in sub.robots.values()) - sub.start_s
-    return MrclamRun(config=cfg, dataset=sub, robots=robots, encounters=records,
+    return MrclamRun(config=cfg, dataset=sub, robots=runs, encounters=records,
                      global_map=gm, transforms=transforms, wall_s=wall, recorded_s=recorded)
 
 
-def _arrival(t: float, f: int, e: Encounter | None, state: dict[int, _Robot], leader: int,
-             cfg: MrclamConfig, lead: Leader, records: list[EncounterRecord],
-             transforms: dict[int, FloatArray], start_pose: dict[int, FloatArray | None],
-             t0: float) -> None:
-    """Follower ``f``'s map arrives at the leader at time ``t``: at encounter ``e`` (with both
-    robots' poses at their measurements and the mutual measurements) or periodically."""
+def _arrival(a: MapArrival, robots: dict[int, UnicycleRobot], cfg: MrclamConfig, lead: Leader,
+             records: list[EncounterRecord], transforms: dict[int, FloatArray],
+             start_pose: dict[int, FloatArray | None], t0: float) -> None:
+    """Follower ``a.follower_id``'s map arrives at the leader: at encounter ``a.encounter``
+    (with both robots' poses at their measurements and the mutual measurements) or
+    periodically; the leader aligns, checks and merges it, and the arrival is recorded."""
+    t, f, e, leader = a.time_s, a.follower_id, a.encounter, cfg.leader_id
     rv = None
     if e is not None:
-        l_pose, l_cov = state[leader].pose_at(e.t_leader_s)
-        f_pose, f_cov = state[f].pose_at(e.t_follower_s)
-        obs = RendezvousObservation(
-            range_self_other_m=e.z_leader_follower[0],
-            bearing_self_other_rad=e.z_leader_follower[1],
-            range_other_self_m=e.z_follower_leader[0],
-            bearing_other_self_rad=e.z_follower_leader[1],
-            sigma_range_self_other_m=cfg.robot_sigma_range_m,
-            sigma_bearing_self_other_rad=cfg.robot_sigma_bearing_rad,
-            sigma_range_other_self_m=cfg.robot_sigma_range_m,
-            sigma_bearing_other_self_rad=cfg.robot_sigma_bearing_rad)
-        rv = Rendezvous(pose_self=l_pose, pose_other=f_pose, observation=obs,
-                        pose_self_cov=l_cov, pose_other_cov=f_cov)
+        rv = encounter_rendezvous(e, *robots[leader].pose_at(e.t_leader_s),
+                                  *robots[f].pose_at(e.t_follower_s), cfg.robot_sigma_range_m,
+                                  cfg.robot_sigma_bearing_rad)
     combine = MapCombineConfig(method=cfg.map_method)
-    leader_map = estimator_map(state[leader].slam, combine, leader)
-    follower_map = estimator_map(state[f].slam, combine, f)
-    a, b = start_pose[leader], start_pose[f]
-    T_true = None if a is None or b is None else between(a, b)
+    leader_map = estimator_map(robots[leader].slam, combine, leader)
+    follower_map = estimator_map(robots[f].slam, combine, f)
+    p, q = start_pose[leader], start_pose[f]
+    T_true = None if p is None or q is None else between(p, q)
     arr = lead.receive(leader_map, follower_map, rv)
     if f in lead.accepted:
         transforms[f] = lead.accepted[f][0]

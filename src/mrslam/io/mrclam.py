@@ -15,7 +15,8 @@ Lines starting with ``#`` are headers; columns are separated by any mix of tabs 
 Parsing is vectorised: the data lines of a file are joined and converted by numpy in one call;
 only when that fails is the file scanned line by line, to name the first malformed line in the
 :class:`~mrslam.errors.DataError`. Measurements of barcodes that are not in ``Barcodes.dat`` are
-dropped and counted. There is no maths here beyond sorting and lookup.
+dropped and counted. :func:`mrclam_events` gives a dataset as the mission engine's event stream
+(:mod:`mrslam.team.events`). There is no maths here beyond sorting and lookup.
 """
 
 from __future__ import annotations
@@ -23,15 +24,13 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.errors import DataError
-
-if TYPE_CHECKING:
-    from mrslam.experiments.mrclam import MrclamRun
+from mrslam.team.events import KIND_ORDER, EventLog, Odometry, Scan, Sighting, TruePose
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -330,43 +329,91 @@ def load_mrclam(path: Path, robots: list[int] | tuple[int, ...] | None = None) -
                          landmark_xy=lxy, landmark_std=lstd)
 
 
-# ---------------------------------------------------------------------- writing results
-def write_mrclam_run(out: Path, run: MrclamRun, command: str) -> None:
-    """Everything ``mrslam mrclam`` writes except the figures (layout of
-    :mod:`mrslam.io.folders`)::
+# ---------------------------------------------------------------------- the event stream
+@dataclass(frozen=True, eq=False)
+class OdometrySegments:
+    """Piecewise-constant odometry: sample ``i`` drives ``(v_i, w_i)`` over ``[start_i, end_i)``.
 
-        config.json, run.json, metrics.json, ground_truth.json, rendezvous.json,
-        global_map.json/.npz,
-        robot_<id>/trajectory_est.csv, trajectory_true.csv, trajectory_odometry.csv
-                   (t [s from the dataset start], x [m], y [m], theta [rad], robot frame),
-                   and each as ``.tum`` too (:mod:`mrslam.io.trajectory`),
-        robot_<id>/map.json/.npz
+    Attributes:
+        start_s, end_s: ``(N,)`` [s]; ``end_i = min(t_{i+1}, t_i + max_hold_s)``, the last
+            sample ends at its own time.
+        v_mps, w_radps: ``(N,)``.
     """
-    from mrslam.io.folders import write_config, write_global_map
-    from mrslam.io.results import write_json, write_map
-    from mrslam.io.trajectory import write_trajectory
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_config(out, run.config.to_dict(), command)
-    ds = run.dataset
-    write_json(out / "ground_truth.json", {
-        "frame": "world (Vicon)",
-        "dataset": str(ds.path),
-        "landmarks": {"ids": ds.landmark_ids, "xy_m": ds.landmark_xy, "std_m": ds.landmark_std},
-        "robots": {str(r): {"start_pose_world": (None if rr.start_pose_world is None
-                                                 else rr.start_pose_world.tolist()),
-                            "start_time_s": rr.start_s}
-                   for r, rr in run.robots.items()},
-    })
-    for rid, rr in run.robots.items():
-        d = out / f"robot_{rid}"
-        t = rr.times_s - ds.start_s
-        write_trajectory(d, "trajectory_est", t, rr.est_pose)
-        write_trajectory(d, "trajectory_odometry", t, rr.odo_pose)
-        if rr.true_pose is not None:
-            write_trajectory(d, "trajectory_true", t, rr.true_pose)
-        write_map(d / "map", rr.map)
-    write_json(out / "rendezvous.json", [e.to_dict() for e in run.encounters])
-    write_global_map(out / "global_map", run.global_map)
-    write_json(out / "metrics.json", run.metrics())
+    start_s: FloatArray
+    end_s: FloatArray
+    v_mps: FloatArray
+    w_radps: FloatArray
+
+    @classmethod
+    def from_odometry(cls, odometry: FloatArray, max_hold_s: float) -> OdometrySegments:
+        t = odometry[:, 0]
+        end = np.append(np.minimum(t[1:], t[:-1] + max_hold_s), t[-1:]) if t.size else t
+        return cls(t.copy(), end, odometry[:, 1].copy(), odometry[:, 2].copy())
+
+    def steps(self, t_from: float, t_to: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(v, w, dt)`` of the motion between two times [s], clipped to ``[t_from, t_to]``."""
+        lo = max(int(np.searchsorted(self.start_s, t_from, side="right")) - 1, 0)
+        hi = int(np.searchsorted(self.start_s, t_to, side="left"))
+        if hi <= lo:
+            return np.zeros(0), np.zeros(0), np.zeros(0)
+        s = np.maximum(self.start_s[lo:hi], t_from)
+        e = np.minimum(self.end_s[lo:hi], t_to)
+        dt = np.maximum(e - s, 0.0)
+        keep = dt > 0
+        return self.v_mps[lo:hi][keep], self.w_radps[lo:hi][keep], dt[keep]
+
+
+def mrclam_events(ds: MrclamDataset, max_hold_s: float = 1.1, truth: bool = True) -> EventLog:
+    """A dataset as the mission engine's event stream (:mod:`mrslam.team.events`).
+
+    - odometry: unicycle controls, sample ``i`` held until the next one, at most
+      ``max_hold_s`` (longer gaps: the robot is taken as stopped; :class:`OdometrySegments`);
+    - a :class:`~mrslam.team.events.Scan` per robot and time with landmark measurements: ids
+      are the landmark subjects (known association), the signature ``(subject, 0)``;
+    - a :class:`~mrslam.team.events.Sighting` per robot-to-robot measurement (subject <= 5);
+    - with ``truth`` the robots' Vicon poses as :class:`~mrslam.team.events.TruePose`.
+
+    Measurements of unknown barcodes were dropped by :func:`read_robot`. Each robot's time
+    origin is its first odometry time (:attr:`RobotData.start_s`).
+    """
+    items: list[Any] = []
+    times: list[float] = []
+    kinds: list[int] = []
+    robots: list[int] = []
+
+    def add(objs: list[Any], ts: list[float], kind: int, r: int) -> None:
+        items.extend(objs)
+        times.extend(ts)
+        kinds.extend([kind] * len(objs))
+        robots.extend([r] * len(objs))
+
+    for r, rd in ds.robots.items():
+        seg = OdometrySegments.from_odometry(rd.odometry, max_hold_s)
+        t_o = seg.start_s.tolist()
+        add([Odometry(t, r, v, w, d, "unicycle") for t, v, w, d in zip(
+            t_o, seg.v_mps.tolist(), seg.w_radps.tolist(), (seg.end_s - seg.start_s).tolist(),
+            strict=True)], t_o, KIND_ORDER[Odometry], r)
+        m = rd.measurements
+        lm = m[~rd.is_robot]
+        if lm.shape[0]:
+            t_u, first = np.unique(lm[:, 0], return_index=True)
+            bounds = np.append(first, lm.shape[0])
+            scans = []
+            for k in range(t_u.size):
+                rows = lm[bounds[k]:bounds[k + 1]]
+                ids = rows[:, 3].astype(np.int64)
+                scans.append(Scan(float(t_u[k]), r, ids, rows[:, 1:3].copy(),
+                                  np.column_stack([ids.astype(float), np.zeros(ids.size)])))
+            add(scans, t_u.tolist(), KIND_ORDER[Scan], r)
+        rm = m[rd.is_robot]
+        add([Sighting(t, r, int(j), rng, b) for t, rng, b, j in rm.tolist()],
+            rm[:, 0].tolist(), KIND_ORDER[Sighting], r)
+        if truth and rd.groundtruth is not None:
+            gt = rd.groundtruth
+            add([TruePose(t, r, x, y, th) for t, x, y, th in gt.tolist()], gt[:, 0].tolist(),
+                KIND_ORDER[TruePose], r)
+    order = np.lexsort((np.asarray(robots), np.asarray(kinds), np.asarray(times)))
+    return EventLog(dt_s=None, robot_ids=tuple(sorted(ds.robots)),
+                    events=tuple(items[i] for i in order.tolist()), source=str(ds.path),
+                    start_s={r: rd.start_s for r, rd in ds.robots.items()})

@@ -171,6 +171,31 @@ class StepRobot:
         self._pending = False
 
 
+class LandmarkThinning:
+    """Uses, per landmark, its first measurement, then each one at least ``interval_s`` after
+    the last one used (0: every one). The camera measures a landmark several times a second
+    with errors correlated over seconds; a filter that takes them as independent grows
+    overconfident."""
+
+    def __init__(self, interval_s: float):
+        self.interval_s = interval_s
+        self._last: dict[int, float] = {}
+
+    def keep(self, t_s: float, ids: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """Which of the measurements ``ids`` at ``t_s`` to use (time-ordered calls)."""
+        keep = np.ones(ids.shape[0], dtype=bool)
+        if self.interval_s <= 0:
+            return keep
+        last = self._last
+        for i, lid in enumerate(ids.tolist()):
+            prev = last.get(lid)
+            if prev is not None and t_s - prev < self.interval_s:
+                keep[i] = False
+            else:
+                last[lid] = t_s
+        return keep
+
+
 class UnicycleRobot:
     """A robot with variable-rate unicycle odometry (speed, angular velocity), each sample held
     for its ``dt_s``. At every measurement instant the motion since the previous one is applied
@@ -190,9 +215,8 @@ class UnicycleRobot:
     def __init__(self, slam: Estimator, start_s: float, landmark_interval_s: float = 0.0):
         self.slam = slam
         self.start_s = start_s
-        self.interval_s = landmark_interval_s
+        self._thinning = LandmarkThinning(landmark_interval_s)
         self._seg: list[tuple[float, float, float, float]] = []
-        self._last_used: dict[int, float] = {}
         self.t_prev = start_s
         self.times: list[float] = []
         self.est: list[FloatArray] = [np.zeros(3)]
@@ -207,21 +231,8 @@ class UnicycleRobot:
             raise DataError(f"robot {ev.robot_id}: a {ev.model} control for a unicycle robot")
         self._seg.append((ev.t_s, ev.t_s + ev.dt_s, ev.v_mps, ev.turn))
 
-    def _keep(self, t: float, ids: NDArray[np.int64]) -> NDArray[np.bool_]:
-        keep = np.ones(ids.shape[0], dtype=bool)
-        if self.interval_s <= 0:
-            return keep
-        last = self._last_used
-        for i, lid in enumerate(ids.tolist()):
-            prev = last.get(lid)
-            if prev is not None and t - prev < self.interval_s:
-                keep[i] = False
-            else:
-                last[lid] = t
-        return keep
-
     def instant(self, t_s: float, scan: Scan | None) -> None:
-        keep = None if scan is None else self._keep(t_s, scan.ids)
+        keep = None if scan is None else self._thinning.keep(t_s, scan.ids)
         if t_s < self.start_s:
             return
         t0 = time.perf_counter()
@@ -257,19 +268,12 @@ class UnicycleRobot:
 def decorrelate(times_s: FloatArray, ids: NDArray[np.int64], interval_s: float
                 ) -> NDArray[np.bool_]:
     """Which of a robot's measurements (time-ordered ``times_s``, landmark ``ids``) a
-    :class:`UnicycleRobot` with ``landmark_interval_s = interval_s`` uses: per landmark, the
-    first, then each one at least ``interval_s`` after the last one used."""
-    keep = np.ones(times_s.shape[0], dtype=bool)
-    if interval_s <= 0:
-        return keep
-    last: dict[int, float] = {}
-    for i, (t, lid) in enumerate(zip(times_s.tolist(), ids.tolist(), strict=True)):
-        prev = last.get(lid)
-        if prev is not None and t - prev < interval_s:
-            keep[i] = False
-        else:
-            last[lid] = t
-    return keep
+    :class:`UnicycleRobot` with ``landmark_interval_s = interval_s`` uses
+    (:class:`LandmarkThinning`)."""
+    th = LandmarkThinning(interval_s)
+    return np.asarray([bool(th.keep(t, np.array([i]))[0])
+                       for t, i in zip(times_s.tolist(), ids.tolist(), strict=True)], dtype=bool
+                      ).reshape(-1)
 
 
 # ---------------------------------------------------------------------- the loop
@@ -335,6 +339,16 @@ def run_engine(stream: EventLog, robots: Mapping[int, EngineRobot],
         qi += 1
 
 
-__all__ = ["Encounter", "EngineRobot", "MapArrival", "StepRobot", "UnicycleRobot",
-           "arrival_schedule", "decorrelate", "encounter_rendezvous", "find_encounters",
-           "run_engine"]
+__all__ = [
+    "Encounter",
+    "EngineRobot",
+    "LandmarkThinning",
+    "MapArrival",
+    "StepRobot",
+    "UnicycleRobot",
+    "arrival_schedule",
+    "decorrelate",
+    "encounter_rendezvous",
+    "find_encounters",
+    "run_engine",
+]
