@@ -33,42 +33,21 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam import geometry
 from mrslam.align import RansacConfig, overlap_true
 from mrslam.config import MapCombineConfig, TeamConfig
 from mrslam.errors import DataError, InputError
 from mrslam.experiments.metrics import absolute_trajectory_error, score_map, umeyama_se2
-from mrslam.geometry import (
-    between,
-    compose,
-    inverse,
-    transform_covariances,
-    transform_error,
-    transform_points,
-)
+from mrslam.geometry import between, compose, inverse, transform_error
 from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap
 from mrslam.sim.scenario import rng_for
-from mrslam.slam import (
-    Estimator,
-    FastSlam2,
-    FilterNoise,
-    Smoother,
-    SmootherSettings,
-    estimator_map,
-)
+from mrslam.slam import Estimator, FastSlam2, FilterNoise, Smoother, SmootherSettings, estimator_map
 from mrslam.slam.fastslam2 import unicycle_increment
-from mrslam.team.engine import (
-    Encounter,
-    MapArrival,
-    UnicycleRobot,
-    arrival_schedule,
-    encounter_rendezvous,
-    find_encounters,
-    run_engine,
-)
+from mrslam.team import engine
 from mrslam.team.events import EventLog, Sighting, TruePose
-from mrslam.team.leader import Leader, alternative, matrix
+from mrslam.team.leader import Leader, alternative
 from mrslam.team.mission import merge_config, selection_config
 
 log = logging.getLogger(__name__)
@@ -397,35 +376,20 @@ class RobotRun:
 
 
 @dataclass(frozen=True, eq=False)
-class EncounterRecord:
+class EncounterRecord(engine.ArrivalRecord):
     """One follower map the leader processed (the record of ``mrslam run``'s rendezvous): at an
-    encounter (with the mutual measurements) or a periodic one (``encounter`` None).
+    encounter (with the mutual measurements) or a periodic one (``encounter`` None); the
+    fields of :class:`~mrslam.team.engine.ArrivalRecord` and these.
 
     Attributes:
         time_s: when the map arrived [s, epoch].
-        accepted: whether the transform passed the check and was merged; ``check`` says why.
-        robot_gate: the robot-robot measurement gate's account ("" at periodic arrivals).
+        T_true: the transform from the true start poses (None without robot ground truth).
+        t_start_s: the dataset's start [s, epoch] (the records' times are from it).
     """
 
-    index: int
-    time_s: float
-    follower_id: int
-    encounter: Encounter | None
+    encounter: engine.Encounter | None
     leader_id: int
-    overlap: int
-    overlap_true: int
-    decision: str
-    method: str
-    reason: str
-    success: bool
-    accepted: bool
-    check: str
-    robot_gate: str
-    T: FloatArray
-    cov: FloatArray
     T_true: FloatArray | None
-    alternatives: dict[str, dict[str, object]]
-    global_map: GlobalMap
     leader_map_landmarks: int
     follower_map_landmarks: int
     t_start_s: float
@@ -433,6 +397,14 @@ class EncounterRecord:
     @property
     def kind(self) -> str:
         return "periodic" if self.encounter is None else "encounter"
+
+    @property
+    def leader_map_size(self) -> int:
+        return self.leader_map_landmarks
+
+    @property
+    def follower_map_size(self) -> int:
+        return self.follower_map_landmarks
 
     @property
     def error(self) -> FloatArray | None:
@@ -443,7 +415,6 @@ class EncounterRecord:
 
     def to_dict(self) -> dict[str, object]:
         e = self.encounter
-        err = self.error
         out: dict[str, object] = {
             "index": self.index,
             "kind": self.kind,
@@ -459,25 +430,7 @@ class EncounterRecord:
                 "z_follower_leader": list(e.z_follower_leader),
                 "robot_gate": self.robot_gate,
             })
-        out.update({
-            "overlap": self.overlap,
-            "overlap_true": self.overlap_true,
-            "decision": self.decision,
-            "method": self.method,
-            "reason": self.reason,
-            "success": self.success,
-            "accepted": self.accepted,
-            "check": self.check,
-            "T_leader_follower": self.T.tolist(),
-            "T_matrix": matrix(self.T) if self.success else None,
-            "cov_T": self.cov.tolist(),
-            "T_true": None if self.T_true is None else self.T_true.tolist(),
-            "error_abs": None if err is None else err.tolist(),
-            "alternatives": self.alternatives,
-            "global_map_landmarks": len(self.global_map),
-            "leader_map_landmarks": self.leader_map_landmarks,
-            "follower_map_landmarks": self.follower_map_landmarks,
-        })
+        out.update(engine.outcome_dict(self))
         return out
 
 
@@ -504,7 +457,8 @@ class MrclamRun:
         p = self.robots[robot_id].start_pose_world
         if p is None or self.dataset.landmark_ids.size == 0:
             return None
-        return self.dataset.landmark_ids, transform_points(inverse(p), self.dataset.landmark_xy)
+        ds = self.dataset
+        return ds.landmark_ids, geometry.transform_points(inverse(p), ds.landmark_xy)
 
     def T_true(self, follower_id: int) -> FloatArray | None:
         """``T_leader_follower`` from the true start poses (None without ground truth)."""
@@ -529,8 +483,8 @@ class MrclamRun:
             return out
         xy = xy_all[known]
         T = umeyama_se2(means[known], xy)
-        d = transform_points(T, means[known]) - xy
-        C = transform_covariances(T, covs[known])
+        d = geometry.transform_points(T, means[known]) - xy
+        C = geometry.transform_covariances(T, covs[known])
         nees = np.einsum("ni,ni->n", d, np.linalg.solve(C, d[..., None])[..., 0])
         out.update({"landmark_rmse_aligned_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
                     "landmark_nees_aligned_mean": float(np.mean(nees)),
@@ -688,10 +642,10 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
     at the encounters and periodically.
 
     The dataset is one source of the mission's event stream (:func:`mrclam_events`);
-    :func:`mrslam.team.engine.run_engine` advances every robot (:class:`UnicycleRobot`) at its
-    measurement instants on one clock and brings each follower map to the leader right after
-    the later of an encounter's two measurements, and every ``cfg.map_period_s``. What is
-    left here is the dataset's scoring.
+    :func:`mrslam.team.engine.run_engine` advances every robot
+    (:class:`~mrslam.team.engine.UnicycleRobot`) at its measurement instants on one clock and
+    brings each follower map to the leader right after the later of an encounter's two
+    measurements, and every ``cfg.map_period_s``. What is left here is the dataset's scoring.
 
     Args:
         ds: the loaded dataset (every robot of ``cfg.robots`` in it).
@@ -711,14 +665,13 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
     t_wall = time.perf_counter()
     stream = mrclam_events(sub, cfg.max_odometry_hold_s)
     starts = stream.starts()
-    robots = {r: UnicycleRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)), starts[r],
-                               cfg.landmark_interval_s) for r in sub.robots}
+    robots = {r: engine.UnicycleRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)),
+                                      starts[r], cfg.landmark_interval_s) for r in sub.robots}
     leader = cfg.leader_id
-    encounters = find_encounters((e for e in stream if isinstance(e, Sighting)), leader,
-                                 cfg.encounter_window_s, cfg.encounter_gap_s)
-    arrivals = arrival_schedule(encounters, {r: (rd.start_s, rd.end_s)
-                                             for r, rd in sub.robots.items() if r != leader},
-                                cfg.map_period_s)
+    encounters = engine.find_encounters((e for e in stream if isinstance(e, Sighting)),
+                                        leader, cfg.encounter_window_s, cfg.encounter_gap_s)
+    spans = {r: (rd.start_s, rd.end_s) for r, rd in sub.robots.items() if r != leader}
+    arrivals = engine.arrival_schedule(encounters, spans, cfg.map_period_s)
     truth = _true_poses(stream)
     start_pose = {r: (None if r not in truth
                       else interpolate_pose(truth[r], np.array([starts[r]]))[0])
@@ -740,9 +693,9 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
             progress(done - reported[0])
             reported[0] = done
 
-    run_engine(stream, robots, arrivals,
-               lambda a: _arrival(a, robots, cfg, lead, records, transforms, start_pose,
-                                  sub.start_s), after)
+    engine.run_engine(stream, robots, arrivals,
+                      lambda a: _arrival(a, robots, cfg, lead, records, transforms,
+                                         start_pose, sub.start_s), after)
     if progress is not None:
         progress(sum(len(rb.times) for rb in robots.values()) - reported[0])
     maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
@@ -766,8 +719,8 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
                      global_map=gm, transforms=transforms, wall_s=wall, recorded_s=recorded)
 
 
-def _arrival(a: MapArrival, robots: dict[int, UnicycleRobot], cfg: MrclamConfig, lead: Leader,
-             records: list[EncounterRecord], transforms: dict[int, FloatArray],
+def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg: MrclamConfig,
+             lead: Leader, records: list[EncounterRecord], transforms: dict[int, FloatArray],
              start_pose: dict[int, FloatArray | None], t0: float) -> None:
     """Follower ``a.follower_id``'s map arrives at the leader: at encounter ``a.encounter``
     (with both robots' poses at their measurements and the mutual measurements) or
@@ -775,9 +728,9 @@ def _arrival(a: MapArrival, robots: dict[int, UnicycleRobot], cfg: MrclamConfig,
     t, f, e, leader = a.time_s, a.follower_id, a.encounter, cfg.leader_id
     rv = None
     if e is not None:
-        rv = encounter_rendezvous(e, *robots[leader].pose_at(e.t_leader_s),
-                                  *robots[f].pose_at(e.t_follower_s), cfg.robot_sigma_range_m,
-                                  cfg.robot_sigma_bearing_rad)
+        rv = engine.encounter_rendezvous(e, *robots[leader].pose_at(e.t_leader_s),
+                                         *robots[f].pose_at(e.t_follower_s),
+                                         cfg.robot_sigma_range_m, cfg.robot_sigma_bearing_rad)
     combine = MapCombineConfig(method=cfg.map_method)
     leader_map = estimator_map(robots[leader].slam, combine, leader)
     follower_map = estimator_map(robots[f].slam, combine, f)

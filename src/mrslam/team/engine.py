@@ -26,10 +26,12 @@ from numpy.typing import NDArray
 from mrslam.align import Rendezvous, RendezvousObservation
 from mrslam.errors import DataError
 from mrslam.geometry import compose
+from mrslam.merge import GlobalMap
 from mrslam.slam import Estimator
 from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.slam.runner import RobotRunner
 from mrslam.team.events import EventLog, Odometry, Scan, Sighting
+from mrslam.team.leader import matrix
 
 FloatArray = NDArray[np.float64]
 
@@ -133,6 +135,103 @@ def arrival_schedule(encounters: Sequence[Encounter], spans: Mapping[int, tuple[
                     for t in np.arange(t0 + period_s, t1, period_s)]
     out.sort(key=lambda c: (c[0], c[1]))
     return [a for _, _, a in out]
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ArrivalRecord:
+    """One follower map as the leader processed it (every source records these; a source's
+    record adds its own context and the truth it has).
+
+    Attributes:
+        index: the arrival's number (from 0); time_s: when it arrived [s].
+        overlap, overlap_true: shared landmarks as counted and truly.
+        decision, method, reason: the selector's choice and account.
+        success: a transform was found; T, cov: it (NaN if none).
+        alternatives: every method's outcome, by name.
+        global_map: the global map after this arrival.
+        accepted: the transform passed the check and was merged; ``check`` says why.
+        robot_gate: the robot-robot measurement gate's account ("" without a measurement).
+    """
+
+    index: int
+    time_s: float
+    follower_id: int
+    overlap: int
+    overlap_true: int
+    decision: str
+    method: str
+    reason: str
+    success: bool
+    T: FloatArray
+    cov: FloatArray
+    alternatives: dict[str, dict[str, object]]
+    global_map: GlobalMap
+    accepted: bool = True
+    check: str = ""
+    robot_gate: str = ""
+
+
+class ArrivalOutcome(Protocol):
+    """What a source records of one follower map at the leader (the selector's choice, the
+    transform, its check and the global map after it)."""
+
+    @property
+    def overlap(self) -> int: ...
+    @property
+    def overlap_true(self) -> int: ...
+    @property
+    def decision(self) -> str: ...
+    @property
+    def method(self) -> str: ...
+    @property
+    def reason(self) -> str: ...
+    @property
+    def success(self) -> bool: ...
+    @property
+    def accepted(self) -> bool: ...
+    @property
+    def check(self) -> str: ...
+    @property
+    def T(self) -> FloatArray: ...
+    @property
+    def cov(self) -> FloatArray: ...
+    @property
+    def T_true(self) -> FloatArray | None: ...
+    @property
+    def error(self) -> FloatArray | None: ...
+    @property
+    def alternatives(self) -> dict[str, dict[str, object]]: ...
+    @property
+    def global_map(self) -> GlobalMap: ...
+    @property
+    def leader_map_size(self) -> int: ...
+    @property
+    def follower_map_size(self) -> int: ...
+
+
+def outcome_dict(rec: ArrivalOutcome) -> dict[str, object]:
+    """The record of an arrival as JSON-ready values (``rendezvous.json``; the transform's
+    matrix None when none was found, the truth and the error None when unknown)."""
+    err = rec.error
+    return {
+        "overlap": rec.overlap,
+        "overlap_true": rec.overlap_true,
+        "decision": rec.decision,
+        "method": rec.method,
+        "reason": rec.reason,
+        "success": rec.success,
+        "accepted": rec.accepted,
+        "check": rec.check,
+        "T_leader_follower": rec.T.tolist(),
+        "T_matrix": matrix(rec.T) if rec.success else None,
+        "cov_T": rec.cov.tolist(),
+        "T_true": None if rec.T_true is None else rec.T_true.tolist(),
+        "error_abs": None if err is None else err.tolist(),
+        "alternatives": rec.alternatives,
+        "global_map_landmarks": len(rec.global_map),
+        "leader_map_landmarks": rec.leader_map_size,
+        "follower_map_landmarks": rec.follower_map_size,
+    }
 
 
 # ---------------------------------------------------------------------- robots
@@ -340,6 +439,8 @@ def run_engine(stream: EventLog, robots: Mapping[int, EngineRobot],
 
 
 __all__ = [
+    "ArrivalOutcome",
+    "ArrivalRecord",
     "Encounter",
     "EngineRobot",
     "LandmarkThinning",
@@ -350,5 +451,6 @@ __all__ = [
     "decorrelate",
     "encounter_rendezvous",
     "find_encounters",
+    "outcome_dict",
     "run_engine",
 ]

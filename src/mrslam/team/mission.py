@@ -52,11 +52,13 @@ from mrslam.slam import (
     weighted_pose_stats,
 )
 from mrslam.team.engine import (
+    ArrivalRecord,
     Encounter,
     MapArrival,
     StepRobot,
     arrival_schedule,
     find_encounters,
+    outcome_dict,
     run_engine,
 )
 from mrslam.team.events import EventLog, Sighting, mission_log, simulation_events
@@ -144,29 +146,14 @@ class FollowerMessage:
 
 
 @dataclass(frozen=True, eq=False)
-class RendezvousRecord:
-    """One rendezvous as the leader processed it, with its evaluation against the truth."""
+class RendezvousRecord(ArrivalRecord):
+    """One rendezvous as the leader processed it, with its evaluation against the truth
+    (the fields of :class:`~mrslam.team.engine.ArrivalRecord`, and these)."""
 
-    index: int
-    time_s: float
     step: int
-    follower_id: int
-    overlap: int
-    overlap_true: int
-    decision: str
-    method: str
-    reason: str
-    success: bool
-    T: FloatArray
-    cov: FloatArray
     T_true: FloatArray
-    alternatives: dict[str, dict[str, object]]
-    global_map: GlobalMap
     message: FollowerMessage
     leader_map: LandmarkMap
-    accepted: bool = True
-    check: str = ""
-    robot_gate: str = ""
 
     @property
     def leader_map_size(self) -> int:
@@ -193,24 +180,8 @@ class RendezvousRecord:
             "step": self.step,
             "leader_id": self.global_map.leader_id,
             "follower_id": self.follower_id,
-            "overlap": self.overlap,
-            "overlap_true": self.overlap_true,
-            "decision": self.decision,
-            "method": self.method,
-            "reason": self.reason,
-            "success": self.success,
-            "accepted": self.accepted,
-            "check": self.check,
             "robot_gate": self.robot_gate,
-            "T_leader_follower": self.T.tolist(),
-            "T_matrix": matrix(self.T),
-            "cov_T": self.cov.tolist(),
-            "T_true": self.T_true.tolist(),
-            "error_abs": self.error.tolist(),
-            "alternatives": self.alternatives,
-            "global_map_landmarks": len(self.global_map),
-            "leader_map_landmarks": self.leader_map_size,
-            "follower_map_landmarks": self.follower_map_size,
+            **outcome_dict(self),
         }
 
 
