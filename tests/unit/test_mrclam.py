@@ -21,8 +21,6 @@ from mrslam.experiments.mrclam import (
 )
 from mrslam.geometry import compose
 from mrslam.io.mrclam import (
-    MEASUREMENT,
-    ODOMETRY,
     OdometrySegments,
     load_mrclam,
     mrclam_events,
@@ -37,7 +35,7 @@ from mrslam.slam.fastslam2 import (
     unicycle_increment,
 )
 from mrslam.team.engine import find_encounters
-from mrslam.team.events import Sighting
+from mrslam.team.events import Odometry, Scan, Sighting, TruePose
 
 HEADER = "# UTIAS\n# header\n"
 
@@ -89,10 +87,19 @@ def test_loader_on_dataset6(dataset6) -> None:
             assert arr is not None and np.all(np.diff(arr[:, 0]) >= 0)
         subj = r.subjects
         assert set(subj.tolist()) <= set(range(1, 21)) and r.robot_id not in subj
-        ev = r.events()
-        assert len(ev) == r.odometry.shape[0] + r.measurements.shape[0]
-        assert np.all(np.diff(ev.times_s) >= 0)
-        assert set(np.unique(ev.kinds).tolist()) == {ODOMETRY, MEASUREMENT}
+    # the mission's stream: every odometry sample, landmark measurement, robot sighting and
+    # true pose, in time order
+    stream = mrclam_events(ds)
+    assert stream.dt_s is None and stream.robot_ids == (1, 3, 4)
+    assert all(a.t_s <= b.t_s for a, b in zip(stream.events, stream.events[1:], strict=False))
+    for rid, r in ds.robots.items():
+        mine = [e for e in stream if getattr(e, "robot_id", getattr(e, "observer_id", 0)) == rid]
+        assert sum(isinstance(e, Odometry) and e.model == "unicycle" for e in mine) == \
+            r.odometry.shape[0]
+        assert sum(isinstance(e, Sighting) for e in mine) == int(r.is_robot.sum())
+        assert sum(e.ids.size for e in mine if isinstance(e, Scan)) == int((~r.is_robot).sum())
+        assert r.groundtruth is not None
+        assert sum(isinstance(e, TruePose) for e in mine) == r.groundtruth.shape[0]
     # the first measurement of robot 1 is barcode 14 = robot 2 at 3.787 m
     assert r1.measurements[0, 3] == 2 and r1.measurements[0, 1] == pytest.approx(3.787)
     # robot 1's ground truth ends about 128 s before its odometry
@@ -104,12 +111,24 @@ def test_event_stream_and_barcodes_on_tiny_folder(tmp_path: Path) -> None:
     r = ds.robots[1]
     assert r.n_unknown_barcodes == 1 and r.unknown_barcodes == (99,)
     assert r.measurements[:, 3].tolist() == [7, 6, 2]  # sorted by time, mapped to subjects
-    ev = r.events()
-    i = np.flatnonzero(ev.kinds == MEASUREMENT)
-    assert ev.times_s[i].tolist() == [100.2, 100.5, 101.0]
-    # at an equal time the odometry sample comes before the measurement
-    j = int(i[1])
-    assert ev.kinds[j - 1] == ODOMETRY and ev.times_s[j - 1] == pytest.approx(100.5)
+    stream = mrclam_events(ds, max_hold_s=1.1)
+    mine = [e for e in stream if getattr(e, "robot_id", getattr(e, "observer_id", 0)) == 1]
+    # landmark scans by subject (the signature is the subject), the unknown barcode 99 gone
+    scans = [e for e in mine if isinstance(e, Scan)]
+    assert [(e.t_s, e.ids.tolist()) for e in scans] == [(100.2, [7]), (100.5, [6])]
+    np.testing.assert_array_equal(scans[1].signatures, [[6.0, 0.0]])
+    np.testing.assert_array_equal(scans[1].z, [[2.0, 0.1]])
+    # the robot-to-robot measurement is a sighting of robot 2
+    assert [(e.t_s, e.observed_id, e.range_m) for e in mine if isinstance(e, Sighting)] == \
+        [(101.0, 2, 1.0)]
+    # each odometry sample is held until the next one; the last ends at its own time
+    odo = [e for e in mine if isinstance(e, Odometry)]
+    assert len(odo) == 200 and odo[0].t_s == 100.0 and odo[0].dt_s == pytest.approx(0.01)
+    assert odo[-1].dt_s == 0.0
+    assert stream.starts()[1] == 100.0
+    # at one time what was measured comes before the control issued then
+    at = [type(e) for e in mine if e.t_s == 100.5]
+    assert at.index(Scan) < at.index(Odometry)
 
 
 @pytest.mark.parametrize("bad, what", [

@@ -35,9 +35,6 @@ from mrslam.team.events import KIND_ORDER, EventLog, Odometry, Scan, Sighting, T
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: event kinds of :class:`EventStream`
-ODOMETRY = 0
-MEASUREMENT = 1
 #: subjects 1-5 are robots, 6-20 landmarks (Barcodes.dat)
 MAX_ROBOT_SUBJECT = 5
 
@@ -108,26 +105,6 @@ def _sorted_by_time(table: FloatArray) -> FloatArray:
 
 
 @dataclass(frozen=True, eq=False)
-class EventStream:
-    """One robot's odometry samples and measurements merged into one time-ordered stream.
-
-    Attributes:
-        times_s: ``(E,)`` event times [s, epoch], non-decreasing.
-        kinds: ``(E,)`` :data:`ODOMETRY` or :data:`MEASUREMENT`; at equal times odometry comes
-            first (the motion up to an instant precedes what is observed at it).
-        index: ``(E,)`` row of the event in :attr:`RobotData.odometry` or
-            :attr:`RobotData.measurements`.
-    """
-
-    times_s: FloatArray
-    kinds: NDArray[np.int8]
-    index: IntArray
-
-    def __len__(self) -> int:
-        return int(self.times_s.shape[0])
-
-
-@dataclass(frozen=True, eq=False)
 class RobotData:
     """One robot's streams, each sorted by time.
 
@@ -170,16 +147,6 @@ class RobotData:
     def end_s(self) -> float:
         ends = [float(a[-1, 0]) for a in (self.odometry, self.measurements) if a.shape[0]]
         return max(ends) if ends else 0.0
-
-    def events(self) -> EventStream:
-        """The merged, time-ordered stream of odometry samples and measurements."""
-        t = np.concatenate([self.odometry[:, 0], self.measurements[:, 0]])
-        kinds = np.concatenate([np.full(self.odometry.shape[0], ODOMETRY, np.int8),
-                                np.full(self.measurements.shape[0], MEASUREMENT, np.int8)])
-        index = np.concatenate([np.arange(self.odometry.shape[0]),
-                                np.arange(self.measurements.shape[0])]).astype(np.int64)
-        order = np.lexsort((index, kinds, t))
-        return EventStream(times_s=t[order], kinds=kinds[order], index=index[order])
 
     def until(self, t_end_s: float) -> RobotData:
         """The data up to time ``t_end_s`` [s, epoch] (inclusive); ground truth kept whole."""
