@@ -1,5 +1,7 @@
-"""The leader/follower mission: rendezvous, messages, alignment and the global map."""
+"""The leader/follower mission: the event stream, the mission engine every source runs through,
+rendezvous, messages, alignment and the global map."""
 
+from mrslam.team.engine import run_engine
 from mrslam.team.events import EventLog, mission_log, simulation_events
 from mrslam.team.mission import (
     FollowerMessage,
@@ -29,6 +31,7 @@ __all__ = [
     "mission_log",
     "process_rendezvous",
     "rendezvous_events",
+    "run_engine",
     "run_mission",
     "selection_config",
     "simulation_events",

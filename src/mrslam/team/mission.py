@@ -1,12 +1,15 @@
-"""The leader/follower mission (paper sections III.B and VI).
+"""The leader/follower mission (paper sections III.B and VI) on a fixed-rate source.
 
-Every robot runs FastSLAM 2.0 in its own frame, all in lockstep on one clock. A rendezvous
-happens when the leader and a follower come within range of each other's inter-robot sensor
-(after having been apart for at least ``team.rendezvous_gap_s``). The follower sends a
-:class:`FollowerMessage` (its map, its pose estimate with covariance, its observation of the
-leader); the leader counts the overlap, selects the method (Fig. 3), aligns, and rebuilds the
-global map from its own latest map and each follower's latest map under its latest transform
-(:class:`mrslam.merge.MapMerger`), so repeated rendezvous never count evidence twice.
+Every robot runs FastSLAM 2.0 or the smoother in its own frame, all on one clock: the mission
+engine (:func:`mrslam.team.engine.run_engine`) walks the source's event stream (the simulator's
+or a CSV log's) with one :class:`~mrslam.team.engine.StepRobot` per robot. A rendezvous happens
+when the leader and a follower come within range of each other's inter-robot sensor (after
+having been apart for at least ``team.rendezvous_gap_s``: :func:`mission_encounters`). The
+follower sends a :class:`FollowerMessage` (its map, its pose estimate with covariance, its
+observation of the leader); the leader counts the overlap, selects the method (Fig. 3), aligns,
+and rebuilds the global map from its own latest map and each follower's latest map under its
+latest transform (:class:`mrslam.merge.MapMerger`), so repeated rendezvous never count evidence
+twice.
 """
 
 from __future__ import annotations
