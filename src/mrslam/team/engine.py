@@ -15,6 +15,7 @@ leader does with an arriving map (the Fig. 3 selector, the checks, the merge:
 from __future__ import annotations
 
 import bisect
+import math
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -376,34 +377,54 @@ def decorrelate(times_s: FloatArray, ids: NDArray[np.int64], interval_s: float
 
 
 # ---------------------------------------------------------------------- the loop
-def run_engine(stream: EventLog, robots: Mapping[int, EngineRobot],
-               arrivals: Sequence[MapArrival], arrive: Callable[[MapArrival], None],
-               after: Callable[[float], None] | None = None) -> None:
-    """Run a stream through the robots and the leader on one clock.
+class Engine:
+    """A stream running through the robots and the leader on one clock, one instant at a time
+    (:meth:`step`, :meth:`advance_to`) or to its end (:meth:`finish`, :func:`run_engine`).
 
     At each instant ``t`` of the stream: the arrivals due before ``t``; every robot that is due
     (it measured something at ``t``, or a fixed-rate robot's control step ended) advances and
     takes in its scan; the arrivals at ``t``; the controls issued at ``t``; then ``after(t)``.
     Arrivals after the stream's last instant come last. Events of robots not in ``robots``
     are skipped.
-
-    Raises:
-        DataError: two scans of one robot at one time.
     """
-    queue = list(arrivals)
-    qi, nq = 0, len(queue)
-    events = stream.events
-    n = len(events)
-    awaiting: set[int] = set()
-    i = 0
-    while i < n:
+
+    def __init__(self, stream: EventLog, robots: Mapping[int, EngineRobot],
+                 arrivals: Sequence[MapArrival], arrive: Callable[[MapArrival], None],
+                 after: Callable[[float], None] | None = None):
+        self.stream = stream
+        self.robots = robots
+        self.queue = list(arrivals)
+        self.arrive = arrive
+        self.after = after
+        self._i = 0
+        self._qi = 0
+        self._awaiting: set[int] = set()
+
+    @property
+    def done(self) -> bool:
+        """Every event has been taken in."""
+        return self._i >= len(self.stream.events)
+
+    def _arrivals(self, t: float, inclusive: bool) -> None:
+        q = self.queue
+        while self._qi < len(q) and (q[self._qi].time_s <= t if inclusive
+                                     else q[self._qi].time_s < t):
+            self._qi += 1
+            self.arrive(q[self._qi - 1])
+
+    def step(self) -> float:
+        """Process the next instant; returns its time [s].
+
+        Raises:
+            DataError: two scans of one robot at one time.
+        """
+        events, robots = self.stream.events, self.robots
+        n, i = len(events), self._i
         t = events[i].t_s
-        while qi < nq and queue[qi].time_s < t:
-            arrive(queue[qi])
-            qi += 1
+        self._arrivals(t, inclusive=False)
         scans: dict[int, Scan] = {}
-        due = awaiting
-        awaiting = set()
+        due = self._awaiting
+        awaiting: set[int] = set()
         controls: list[Odometry] = []
         while i < n and events[i].t_s == t:
             ev = events[i]
@@ -412,36 +433,59 @@ def run_engine(stream: EventLog, robots: Mapping[int, EngineRobot],
                 controls.append(ev)
             elif isinstance(ev, Scan):
                 if ev.robot_id in scans:
-                    raise DataError(f"{stream.source}: robot {ev.robot_id} has two scans at "
-                                    f"{t!r} s")
+                    raise DataError(f"{self.stream.source}: robot {ev.robot_id} has two scans "
+                                    f"at {t!r} s")
                 scans[ev.robot_id] = ev
                 due.add(ev.robot_id)
             elif isinstance(ev, Sighting):
                 due.add(ev.observer_id)
+        self._i = i
         for r in sorted(due):
             rb = robots.get(r)
             if rb is not None:
                 rb.instant(t, scans.get(r))
-        while qi < nq and queue[qi].time_s <= t:
-            arrive(queue[qi])
-            qi += 1
+        self._arrivals(t, inclusive=True)
         for ev in controls:
             rb = robots.get(ev.robot_id)
             if rb is not None:
                 rb.odometry(ev)
                 if rb.steps_per_control:
                     awaiting.add(ev.robot_id)
-        if after is not None:
-            after(t)
-    while qi < nq:
-        arrive(queue[qi])
-        qi += 1
+        self._awaiting = awaiting
+        if self.after is not None:
+            self.after(t)
+        return t
+
+    def advance_to(self, t_s: float) -> None:
+        """Process every instant up to ``t_s`` (inclusive)."""
+        events = self.stream.events
+        while self._i < len(events) and events[self._i].t_s <= t_s:
+            self.step()
+
+    def finish(self) -> None:
+        """Process the rest of the stream and every arrival left."""
+        while not self.done:
+            self.step()
+        self._arrivals(math.inf, inclusive=True)
+
+
+def run_engine(stream: EventLog, robots: Mapping[int, EngineRobot],
+               arrivals: Sequence[MapArrival], arrive: Callable[[MapArrival], None],
+               after: Callable[[float], None] | None = None) -> None:
+    """Run a stream through the robots and the leader on one clock, to its end
+    (:class:`Engine`).
+
+    Raises:
+        DataError: two scans of one robot at one time.
+    """
+    Engine(stream, robots, arrivals, arrive, after).finish()
 
 
 __all__ = [
     "ArrivalOutcome",
     "ArrivalRecord",
     "Encounter",
+    "Engine",
     "EngineRobot",
     "LandmarkThinning",
     "MapArrival",
