@@ -1,9 +1,10 @@
 """The networked team: a leader node and follower nodes exchanging authenticated messages.
 
 Every process takes in the same event stream as the in-process mission, through the same intake
-(:func:`mrslam.team.mission.mission_input`: the scenario simulated with the same seeds, or a
-recorded CSV log), so each knows when its rendezvous happen, but runs only its own robot's
-FastSLAM 2.0, stepped and snapshotted by the in-process mission's own functions. A follower
+(:func:`mrslam.team.mission.mission_source`: the scenario simulated with the same seeds, or a
+recorded CSV log), so each knows when its rendezvous happen, and runs it through the same mission
+engine (:class:`mrslam.team.engine.Engine`) with only its own robot's estimator, snapshotted by
+the in-process mission's own functions. A follower
 publishes a map message at each of its rendezvous and resends every message the leader has not
 acknowledged.
 The leader takes a snapshot of its own side at each rendezvous (its map, pose and measurement of
@@ -67,15 +68,18 @@ from mrslam.net.transport import (
     robots_key,
 )
 from mrslam.sim.scenario import Scenario, SimulationLog
-from mrslam.team.events import EventLog
+from mrslam.team.engine import Engine, MapArrival, StepRobot, arrival_schedule
+from mrslam.team.events import EventLog, Sighting
 from mrslam.team.mission import (
     FollowerMessage,
     LeaderSnapshot,
+    encounter_observation,
     final_global_map,
     follower_message,
     leader_snapshot,
-    mission_input,
+    mission_encounters,
     mission_result,
+    mission_source,
     new_merger,
     process_rendezvous,
     rendezvous_events,
@@ -116,7 +120,7 @@ class RateLimiter:
 class LeaderNode:
     """The leader's process: its own filter, incoming maps, the global map.
 
-    The input is the in-process mission's (:func:`mrslam.team.mission.mission_input`): ``events``
+    The input is the in-process mission's (:func:`mrslam.team.mission.mission_source`): ``events``
     (a recorded stream, :func:`mrslam.io.csvlog.read_log`), else ``sim`` (default: simulate the
     scenario). ``key`` is the team secret (every follower's link key is derived from it). The
     leader picks a random mission id (kept in its state, so a restarted leader continues the
@@ -130,7 +134,7 @@ class LeaderNode:
                  freshness_s: float = FRESHNESS_S, inbox_size: int = 10_000,
                  events: EventLog | None = None):
         self.scenario = scenario
-        self.sim = mission_input(scenario, sim, events)
+        stream, self.sim = mission_source(scenario, sim, events)
         cfg = scenario.config
         self.leader = cfg.team.leader_id
         self.followers = set(self.sim.robots) - {self.leader}
@@ -145,6 +149,12 @@ class LeaderNode:
         self.result = mission_result(scenario, self.sim, (self.leader,))
         self.runner = self.result.runners[self.leader]
         self.events = rendezvous_events(self.sim, self.leader, cfg.team.rendezvous_gap_s)
+        self._dt = cfg.sim.dt_control_s
+        encounters = mission_encounters((e for e in stream if isinstance(e, Sighting)),
+                                        self.leader, cfg.team.rendezvous_gap_s, self._dt)
+        # the mission engine on the leader's own robot; a rendezvous takes its snapshot
+        self.engine = Engine(stream, {self.leader: StepRobot(self.runner)},
+                             arrival_schedule(encounters, {}, 0.0), self._snapshot)
         self.expected_keys = {(f, k) for f, k in self._all_keys()}
         self.snapshots: dict[tuple[int, int], LeaderSnapshot] = {}
         self.pending: dict[tuple[int, int], MapMessage] = {}
@@ -498,13 +508,18 @@ class LeaderNode:
         """One control step of the mission clock (the leader's filter stops at its route's end
         but rendezvous can still happen: robots that have finished stay where they are)."""
         self.clock += 1
-        self.result.step_robots()
-        step = self.clock
-        for f, ev in self.events.get(step, []):
-            k = sum(1 for (ff, _) in self.snapshots if ff == f)
-            self.snapshots[(f, k)] = leader_snapshot(self.result, f, ev, step, k)
+        self.engine.advance_to(self.clock * self._dt)
         with self._lock:
             self._process_ready()
+
+    def _snapshot(self, a: MapArrival) -> None:
+        """A rendezvous: the leader's side of it, kept until the follower's map arrives."""
+        assert a.encounter is not None
+        step = round(a.time_s / self._dt)
+        f = a.follower_id
+        k = sum(1 for (ff, _) in self.snapshots if ff == f)
+        ev = encounter_observation(a.encounter, self.leader, step)
+        self.snapshots[(f, k)] = leader_snapshot(self.result, f, ev, step, k)
 
     def run(self, wait_s: float = 30.0, progress: Callable[[int], None] | None = None) -> None:
         """Run the leader's own filter to its end, then wait up to ``wait_s`` for missing maps."""
@@ -591,16 +606,17 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
     keys = as_keyring(key)
     if keys.link_key(robot_id) is None:
         raise NetworkError(f"--id {robot_id}: the key file holds another robot's key")
-    sim = mission_input(scenario, sim, events)
+    stream, sim = mission_source(scenario, sim, events)
     cfg = scenario.config
     leader = cfg.team.leader_id
     if robot_id not in sim.robots or robot_id == leader:
         raise MrSlamError(f"--id: robot {robot_id} is not a follower of this scenario "
                           f"(followers: {sorted(set(sim.robots) - {leader})})")
     result = mission_result(scenario, sim, (robot_id,))
-    mine = {step: ev for step, lst in rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s
-                                                          ).items()
-            for f, ev in lst if f == robot_id}
+    dt = sim.robots[robot_id].dt_s
+    mine = [e for e in mission_encounters((e for e in stream if isinstance(e, Sighting)), leader,
+                                          cfg.team.rendezvous_gap_s, dt)
+            if e.follower_id == robot_id]
     maps: dict[int, MapMessage] = {}
     acked: set[int] = set()
     lock = threading.Lock()
@@ -663,25 +679,32 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
         for k in unacked():
             send_map(k)
 
+    def rendezvous(a: MapArrival) -> None:
+        """A rendezvous: this robot's map message for it, sent now and resent until acked."""
+        assert a.encounter is not None
+        step = round(a.time_s / dt)
+        k = len(maps)
+        fm = follower_message(result, robot_id, encounter_observation(a.encounter, leader, step),
+                              step, k)
+        maps[k] = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,
+                             fm.pose_cov, fm.z_other_self)
+        send_map(k)
+
     transport.subscribe(ack_key(team, robot_id), on_ack)
     ask_mission()
-    dt = sim.robots[robot_id].dt_s
     every_hb = max(1, round(heartbeat_s / dt))
     last_resend = clock()
-    k = 0
+    # the mission engine on this robot alone; its rendezvous send its map
+    engine = Engine(stream, {robot_id: StepRobot(result.runners[robot_id])},
+                    arrival_schedule(mine, {}, 0.0), rendezvous)
     # a robot that has finished its route stays put and can still meet the leader
-    last_step = max([sim.robots[robot_id].n_steps, *mine])
+    last_step = max([sim.robots[robot_id].n_steps, *(round(e.time_s / dt) for e in mine)])
     for step in range(1, last_step + 1):
         if stop is not None and stop.is_set():
             return {"sent": len(maps), "acked": len(acked & set(maps))}
-        result.step_robots()
-        if step in mine:
-            fm = follower_message(result, robot_id, mine[step], step, k)
-            maps[k] = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,
-                                 fm.pose_cov, fm.z_other_self)
-            send_map(k)
-            k += 1
-        elif step % every_hb == 0 and (m := current()) is not None:
+        n_sent = len(maps)
+        engine.advance_to(step * dt)
+        if len(maps) == n_sent and step % every_hb == 0 and (m := current()) is not None:
             pose, cov = result.filters[robot_id].pose_estimate()
             transport.publish(pose_key(team, robot_id), encode(
                 PoseMessage(robot_id, _seq(step, 0), step * dt, pose, cov), keys, m))

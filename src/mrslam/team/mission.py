@@ -321,7 +321,9 @@ def mission_encounters(sightings: Iterable[Sighting], leader_id: int, gap_s: flo
     return find_encounters(sightings, leader_id, 0.0, (gap_steps + 0.5) * dt_s)
 
 
-def _inter_robot(enc: Encounter, leader_id: int, step: int) -> InterRobotObservation:
+def encounter_observation(enc: Encounter, leader_id: int, step: int
+                          ) -> InterRobotObservation:
+    """An encounter of a fixed-rate mission as the mutual observation at its step."""
     return InterRobotObservation(step, leader_id, enc.follower_id,
                                  np.asarray(enc.z_leader_follower, dtype=float),
                                  np.asarray(enc.z_follower_leader, dtype=float))
@@ -338,7 +340,8 @@ def rendezvous_events(sim: SimulationLog, leader_id: int, gap_s: float
     out: dict[int, list[tuple[int, InterRobotObservation]]] = {}
     for enc in mission_encounters(sightings, leader_id, gap_s, dt):
         step = round(enc.time_s / dt)
-        out.setdefault(step, []).append((enc.follower_id, _inter_robot(enc, leader_id, step)))
+        ev = encounter_observation(enc, leader_id, step)
+        out.setdefault(step, []).append((enc.follower_id, ev))
     return out
 
 
@@ -390,8 +393,8 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     def arrive(a: MapArrival) -> None:
         assert a.encounter is not None
         step = round(a.time_s / dt)
-        merger[0] = _rendezvous(result, merger[0], a.follower_id,
-                                _inter_robot(a.encounter, leader, step), step, sel_cfg, key)
+        ev = encounter_observation(a.encounter, leader, step)
+        merger[0] = _rendezvous(result, merger[0], a.follower_id, ev, step, sel_cfg, key)
 
     def after(t: float) -> None:
         step = round(t / dt)
