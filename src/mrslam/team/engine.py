@@ -263,6 +263,12 @@ class StepRobot:
         self._pending = False
 
     def odometry(self, ev: Odometry) -> None:
+        k = self.runner.step_index
+        controls = self.runner.stream.controls
+        if (ev.model != "bicycle" or k >= controls.shape[0]
+                or (controls[k, 0], controls[k, 1]) != (ev.v_mps, ev.turn)):
+            raise DataError(f"robot {ev.robot_id}: the control at {ev.t_s!r} s is not step {k} "
+                            "of the log the robot replays")
         self._pending = True
 
     def instant(self, t_s: float, scan: Scan | None) -> None:
