@@ -339,7 +339,8 @@ def mrclam_events(ds: MrclamDataset, max_hold_s: float = 1.1, truth: bool = True
     - a :class:`~mrslam.team.events.Scan` per robot and time with landmark measurements: ids
       are the landmark subjects (known association), the signature ``(subject, 0)``;
     - a :class:`~mrslam.team.events.Sighting` per robot-to-robot measurement (subject <= 5);
-    - with ``truth`` the robots' Vicon poses as :class:`~mrslam.team.events.TruePose`.
+    - with ``truth`` the robots' Vicon poses as :class:`~mrslam.team.events.TruePose` (up to
+      the first one after the robot's last odometry or measurement).
 
     Measurements of unknown barcodes were dropped by :func:`read_robot`. Each robot's time
     origin is its first odometry time (:attr:`RobotData.start_s`).
@@ -377,7 +378,9 @@ def mrclam_events(ds: MrclamDataset, max_hold_s: float = 1.1, truth: bool = True
         add([Sighting(t, r, int(j), rng, b) for t, rng, b, j in rm.tolist()],
             rm[:, 0].tolist(), KIND_ORDER[Sighting], r)
         if truth and rd.groundtruth is not None:
+            # up to the first pose after the robot's last datum: enough to interpolate its span
             gt = rd.groundtruth
+            gt = gt[:int(np.searchsorted(gt[:, 0], rd.end_s, side="right")) + 1]
             add([TruePose(t, r, x, y, th) for t, x, y, th in gt.tolist()], gt[:, 0].tolist(),
                 KIND_ORDER[TruePose], r)
     order = np.lexsort((np.asarray(robots), np.asarray(kinds), np.asarray(times)))
