@@ -44,7 +44,7 @@ FloatArray = NDArray[np.float64]
 MotionModel = Literal["bicycle", "unicycle"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Odometry:
     """Robot ``robot_id``'s control held over ``[t_s, t_s + dt_s)`` in its motion model: speed
     ``v_mps`` [m/s] and ``turn``, the steering angle [rad] of the bicycle model
@@ -58,7 +58,7 @@ class Odometry:
     model: MotionModel = "bicycle"
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, slots=True)
 class Scan:
     """One landmark scan of robot ``robot_id`` at time ``t_s``: ``ids`` ``(K,)`` (``-1``:
     unknown), ``z`` ``(K, 2)`` (range [m], bearing [rad] from the heading), ``signatures``
@@ -71,7 +71,7 @@ class Scan:
     signatures: FloatArray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Sighting:
     """Robot ``observer_id`` measured robot ``observed_id`` at time ``t_s``: range [m] and
     bearing [rad] from the observer's heading to the observed robot's position."""
@@ -83,7 +83,7 @@ class Sighting:
     bearing_rad: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class TruePose:
     """Ground truth: robot ``robot_id``'s pose (x [m], y [m], heading [rad]) in the world frame
     at time ``t_s`` (scoring only; no filter sees it)."""
