@@ -214,13 +214,6 @@ class MissionResult:
                 [sc.ids for sc in scans if len(sc.ids)] or [np.zeros(0, np.int64)])
         return self._scan_ids[robot_id][ids].astype(np.int64)
 
-    def step_robots(self) -> None:
-        """One control step of the mission clock for every filter this mission runs; a robot
-        whose route has ended stays where it is (it can still meet the others)."""
-        for runner in self.runners.values():
-            if not runner.done:
-                runner.step()
-
     def robot_map(self, robot_id: int) -> LandmarkMap:
         cfg = self.scenario.config
         return estimator_map(self.filters[robot_id], cfg.map, robot_id)
@@ -434,12 +427,6 @@ def mission_source(scenario: Scenario, sim: SimulationLog | None = None,
     if leader not in out.robots:
         raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
     return events, out
-
-
-def mission_input(scenario: Scenario, sim: SimulationLog | None = None,
-                  events: EventLog | None = None) -> SimulationLog:
-    """The intake's per-robot logs of the mission's source (:func:`mission_source`)."""
-    return mission_source(scenario, sim, events)[1]
 
 
 def mission_result(scenario: Scenario, sim: SimulationLog, robot_ids: tuple[int, ...]
