@@ -1,12 +1,15 @@
-"""The leader/follower mission (paper sections III.B and VI).
+"""The leader/follower mission (paper sections III.B and VI) on a fixed-rate source.
 
-Every robot runs FastSLAM 2.0 in its own frame, all in lockstep on one clock. A rendezvous
-happens when the leader and a follower come within range of each other's inter-robot sensor
-(after having been apart for at least ``team.rendezvous_gap_s``). The follower sends a
-:class:`FollowerMessage` (its map, its pose estimate with covariance, its observation of the
-leader); the leader counts the overlap, selects the method (Fig. 3), aligns, and rebuilds the
-global map from its own latest map and each follower's latest map under its latest transform
-(:class:`mrslam.merge.MapMerger`), so repeated rendezvous never count evidence twice.
+Every robot runs FastSLAM 2.0 or the smoother in its own frame, all on one clock: the mission
+engine (:func:`mrslam.team.engine.run_engine`) walks the source's event stream (the simulator's
+or a CSV log's) with one :class:`~mrslam.team.engine.StepRobot` per robot. A rendezvous happens
+when the leader and a follower come within range of each other's inter-robot sensor (after
+having been apart for at least ``team.rendezvous_gap_s``: :func:`mission_encounters`). The
+follower sends a :class:`FollowerMessage` (its map, its pose estimate with covariance, its
+observation of the leader); the leader counts the overlap, selects the method (Fig. 3), aligns,
+and rebuilds the global map from its own latest map and each follower's latest map under its
+latest transform (:class:`mrslam.merge.MapMerger`), so repeated rendezvous never count evidence
+twice.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from __future__ import annotations
 import logging
 import secrets
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -51,7 +54,17 @@ from mrslam.slam import (
     make_filter,
     weighted_pose_stats,
 )
-from mrslam.team.events import EventLog, mission_log, simulation_events
+from mrslam.team.engine import (
+    ArrivalRecord,
+    Encounter,
+    MapArrival,
+    StepRobot,
+    arrival_schedule,
+    find_encounters,
+    outcome_dict,
+    run_engine,
+)
+from mrslam.team.events import EventLog, Sighting, mission_log, simulation_events
 from mrslam.team.leader import Leader, alternative, matrix
 
 log = logging.getLogger(__name__)
@@ -136,29 +149,14 @@ class FollowerMessage:
 
 
 @dataclass(frozen=True, eq=False)
-class RendezvousRecord:
-    """One rendezvous as the leader processed it, with its evaluation against the truth."""
+class RendezvousRecord(ArrivalRecord):
+    """One rendezvous as the leader processed it, with its evaluation against the truth
+    (the fields of :class:`~mrslam.team.engine.ArrivalRecord`, and these)."""
 
-    index: int
-    time_s: float
     step: int
-    follower_id: int
-    overlap: int
-    overlap_true: int
-    decision: str
-    method: str
-    reason: str
-    success: bool
-    T: FloatArray
-    cov: FloatArray
     T_true: FloatArray
-    alternatives: dict[str, dict[str, object]]
-    global_map: GlobalMap
     message: FollowerMessage
     leader_map: LandmarkMap
-    accepted: bool = True
-    check: str = ""
-    robot_gate: str = ""
 
     @property
     def leader_map_size(self) -> int:
@@ -185,24 +183,8 @@ class RendezvousRecord:
             "step": self.step,
             "leader_id": self.global_map.leader_id,
             "follower_id": self.follower_id,
-            "overlap": self.overlap,
-            "overlap_true": self.overlap_true,
-            "decision": self.decision,
-            "method": self.method,
-            "reason": self.reason,
-            "success": self.success,
-            "accepted": self.accepted,
-            "check": self.check,
             "robot_gate": self.robot_gate,
-            "T_leader_follower": self.T.tolist(),
-            "T_matrix": matrix(self.T),
-            "cov_T": self.cov.tolist(),
-            "T_true": self.T_true.tolist(),
-            "error_abs": self.error.tolist(),
-            "alternatives": self.alternatives,
-            "global_map_landmarks": len(self.global_map),
-            "leader_map_landmarks": self.leader_map_size,
-            "follower_map_landmarks": self.follower_map_size,
+            **outcome_dict(self),
         }
 
 
@@ -231,13 +213,6 @@ class MissionResult:
             self._scan_ids[robot_id] = np.concatenate(
                 [sc.ids for sc in scans if len(sc.ids)] or [np.zeros(0, np.int64)])
         return self._scan_ids[robot_id][ids].astype(np.int64)
-
-    def step_robots(self) -> None:
-        """One control step of the mission clock for every filter this mission runs; a robot
-        whose route has ended stays where it is (it can still meet the others)."""
-        for runner in self.runners.values():
-            if not runner.done:
-                runner.step()
 
     def robot_map(self, robot_id: int) -> LandmarkMap:
         cfg = self.scenario.config
@@ -330,25 +305,36 @@ class MissionResult:
         }
 
 
+def mission_encounters(sightings: Iterable[Sighting], leader_id: int, gap_s: float,
+                       dt_s: float) -> list[Encounter]:
+    """The rendezvous of a fixed-rate mission: mutual sightings (both robots measured each
+    other at the same step) of the leader and a follower after they have not seen each other
+    for ``gap_s`` (at least one step; :func:`mrslam.team.engine.find_encounters`)."""
+    gap_steps = max(1, round(gap_s / dt_s))
+    return find_encounters(sightings, leader_id, 0.0, (gap_steps + 0.5) * dt_s)
+
+
+def encounter_observation(enc: Encounter, leader_id: int, step: int
+                          ) -> InterRobotObservation:
+    """An encounter of a fixed-rate mission as the mutual observation at its step."""
+    return InterRobotObservation(step, leader_id, enc.follower_id,
+                                 np.asarray(enc.z_leader_follower, dtype=float),
+                                 np.asarray(enc.z_follower_leader, dtype=float))
+
+
 def rendezvous_events(sim: SimulationLog, leader_id: int, gap_s: float
                       ) -> dict[int, list[tuple[int, InterRobotObservation]]]:
-    """Rendezvous of the leader with each follower, by control step.
-
-    A rendezvous is the first mutual observation of a leader-follower pair after they have not
-    seen each other for ``gap_s`` (or ever). Returns ``step -> [(follower_id, observation)]``.
-    """
+    """Rendezvous of the leader with each follower, by control step (:func:`mission_encounters`
+    of the log's mutual observations). Returns ``step -> [(follower_id, observation)]``."""
     dt = sim.scenario.config.sim.dt_control_s
-    gap_steps = max(1, round(gap_s / dt))
-    last_seen: dict[int, int] = {}
+    sightings = [s for ob in sim.inter_robot for s in (
+        Sighting(ob.step * dt, ob.robot_i, ob.robot_j, float(ob.z_ij[0]), float(ob.z_ij[1])),
+        Sighting(ob.step * dt, ob.robot_j, ob.robot_i, float(ob.z_ji[0]), float(ob.z_ji[1])))]
     out: dict[int, list[tuple[int, InterRobotObservation]]] = {}
-    for ev in sim.inter_robot:
-        if leader_id not in (ev.robot_i, ev.robot_j):
-            continue
-        other = ev.robot_j if ev.robot_i == leader_id else ev.robot_i
-        prev = last_seen.get(other)
-        last_seen[other] = ev.step
-        if prev is None or ev.step - prev > gap_steps:
-            out.setdefault(ev.step, []).append((other, ev))
+    for enc in mission_encounters(sightings, leader_id, gap_s, dt):
+        step = round(enc.time_s / dt)
+        ev = encounter_observation(enc, leader_id, step)
+        out.setdefault(step, []).append((enc.follower_id, ev))
     return out
 
 
@@ -369,7 +355,8 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                 progress: Callable[[int], None] | None = None,
                 on_step: Callable[[MissionResult, int], None] | None = None,
                 wire: bool = True, events: EventLog | None = None) -> MissionResult:
-    """Run a leader/follower mission on a source's event stream.
+    """Run a leader/follower mission on a source's event stream through the mission engine
+    (:func:`mrslam.team.engine.run_engine`).
 
     The simulator and a recorded log are two sources of one stream
     (:mod:`mrslam.team.events`); the mission takes it in through :func:`mission_log` either way.
@@ -385,34 +372,47 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
             validate, decode) as the in-process transport does; exact, so only a check.
     """
     cfg = scenario.config
-    sim = mission_input(scenario, sim, events)
+    stream, sim = mission_source(scenario, sim, events)
     leader = cfg.team.leader_id
+    dt = cfg.sim.dt_control_s
     result = mission_result(scenario, sim, tuple(sim.robots))
-    meetings = rendezvous_events(sim, leader, cfg.team.rendezvous_gap_s)
+    encounters = mission_encounters((e for e in stream if isinstance(e, Sighting)), leader,
+                                    cfg.team.rendezvous_gap_s, dt)
     sel_cfg = selection_config(cfg)
-    merger: MapMerger | None = None
+    merger: list[MapMerger | None] = [None]
     key = secrets.token_bytes(32) if wire else None
     T_max = max(log_r.n_steps for log_r in sim.robots.values())
-    t0 = time.perf_counter()
-    for step in range(1, T_max + 1):
-        result.step_robots()
-        for follower, ev in meetings.get(step, []):
-            merger = _rendezvous(result, merger, follower, ev, step, sel_cfg, key)
+
+    def arrive(a: MapArrival) -> None:
+        assert a.encounter is not None
+        step = round(a.time_s / dt)
+        ev = encounter_observation(a.encounter, leader, step)
+        merger[0] = _rendezvous(result, merger[0], a.follower_id, ev, step, sel_cfg, key)
+
+    def after(t: float) -> None:
+        step = round(t / dt)
+        if step < 1:
+            return
         if on_step is not None:
             on_step(result, step)
         if progress is not None and step % 500 == 0:
             progress(500)
+
+    t0 = time.perf_counter()
+    run_engine(stream, {r: StepRobot(runner) for r, runner in result.runners.items()},
+               arrival_schedule(encounters, {}, 0.0), arrive, after)
     if progress is not None:
         progress(T_max % 500)
-    final_global_map(result, merger)
+    final_global_map(result, merger[0])
     result.wall_s = time.perf_counter() - t0
     return result
 
 
-def mission_input(scenario: Scenario, sim: SimulationLog | None = None,
-                  events: EventLog | None = None) -> SimulationLog:
-    """The mission's input from its source, through the one intake (:func:`mission_log`): a
-    recorded stream (``events``), else the simulator's (``sim``, simulated if None).
+def mission_source(scenario: Scenario, sim: SimulationLog | None = None,
+                   events: EventLog | None = None) -> tuple[EventLog, SimulationLog]:
+    """The mission's stream from its source, a recorded stream (``events``) else the
+    simulator's (``sim``, simulated if None), and the intake's per-robot logs of it
+    (:func:`mission_log`).
 
     Raises:
         InputError: both a simulation and a recorded stream, or a leader not in the scenario.
@@ -426,7 +426,7 @@ def mission_input(scenario: Scenario, sim: SimulationLog | None = None,
     leader = scenario.config.team.leader_id
     if leader not in out.robots:
         raise InputError(f"team.leader_id: robot {leader} is not in the scenario")
-    return out
+    return events, out
 
 
 def mission_result(scenario: Scenario, sim: SimulationLog, robot_ids: tuple[int, ...]
