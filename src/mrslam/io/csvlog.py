@@ -1,10 +1,14 @@
 """A mission log as a folder of CSV files (format: ``docs/log_format.md``).
 
 :func:`read_log` validates a log and gives its time-ordered event stream
-(:class:`mrslam.team.events.EventLog`), the same stream the simulator gives, so
-:func:`mrslam.team.run_mission` runs on it unchanged. :func:`write_log` writes a stream (e.g.
-:func:`mrslam.team.events.simulation_events` of a simulated mission) as such a log, floats in
-``repr`` precision so that reading it back gives the very same numbers.
+(:class:`mrslam.team.events.EventLog`), the same stream the simulator or an MRCLAM folder gives.
+A log's ``motion_model`` (``meta.csv``) says which: ``bicycle`` (the default) is a fixed-rate
+log of bicycle controls, one per ``dt_s``, which :func:`mrslam.team.run_mission` runs unchanged;
+``unicycle`` is a variable-rate log of wheel odometry (speed, angular velocity, each row with
+its own duration), which :func:`mrslam.experiments.mrclam.run_events` runs as real data.
+:func:`write_log` writes a stream (e.g. :func:`mrslam.team.events.simulation_events` of a
+simulated mission, or :func:`mrslam.io.mrclam.mrclam_events` of a dataset) as such a log, floats
+in ``repr`` precision so that reading it back gives the very same numbers.
 
 Every problem is a :class:`~mrslam.errors.DataError` naming the file, the row (the file's line
 number, the header being row 1), the column and the problem.
@@ -35,10 +39,24 @@ from mrslam.team.events import (
 #: the ``format`` value of ``meta.csv``
 FORMAT = "mrslam-log-1"
 
-#: file -> (its columns in order, whether the file is required)
+#: the motion models of ``meta.csv``'s ``motion_model``
+MODELS = ("bicycle", "unicycle")
+
+#: the columns of ``odometry.csv`` by motion model
+ODOMETRY_COLUMNS: dict[str, tuple[str, ...]] = {
+    "bicycle": ("t_s", "robot_id", "v_mps", "steer_rad"),
+    "unicycle": ("t_s", "robot_id", "v_mps", "omega_radps", "dt_s"),
+}
+
+#: a unicycle row may start this much [s] before the previous row of its robot ends (float
+#: rounding of times such as Unix epochs)
+TIME_TOLERANCE_S = 1e-6
+
+#: file -> (its columns in order, whether the file is required); ``odometry.csv``'s are those
+#: of a bicycle log (see :data:`ODOMETRY_COLUMNS`)
 FILES: dict[str, tuple[tuple[str, ...], bool]] = {
     "meta.csv": (("key", "value"), True),
-    "odometry.csv": (("t_s", "robot_id", "v_mps", "steer_rad"), True),
+    "odometry.csv": (ODOMETRY_COLUMNS["bicycle"], True),
     "landmarks.csv": (("t_s", "robot_id", "range_m", "bearing_rad", "landmark_id", "width_m",
                        "height_m"), True),
     "scans.csv": (("t_s", "robot_id"), False),
@@ -109,6 +127,13 @@ class _Row:
                             + (" (measurements come after a control step)" if first else ""))
         return k
 
+    def when(self, dt_s: float | None, first: int = 0) -> float:
+        """The row's ``t_s``: a multiple of ``dt_s`` (from step ``first``) in a fixed-rate log,
+        any finite time in a variable-rate one (``dt_s`` None)."""
+        if dt_s is None:
+            return self.real("t_s")
+        return self.step(dt_s, first) * dt_s
+
     def bearing(self, column: str) -> float:
         b = self.real(column)
         if abs(b) > math.pi + 1e-9:
@@ -122,9 +147,11 @@ class _Row:
         return r
 
 
-def _rows(folder: Path, name: str) -> Iterator[_Row]:
-    """The rows of one file, after checking its header; nothing if an optional file is absent."""
-    columns, required = FILES[name]
+def _rows(folder: Path, name: str, columns: tuple[str, ...] | None = None) -> Iterator[_Row]:
+    """The rows of one file, after checking its header (``columns``: other than
+    :data:`FILES`'); nothing if an optional file is absent."""
+    default, required = FILES[name]
+    columns = default if columns is None else columns
     path = folder / name
     if not path.is_file():
         if required:
@@ -156,7 +183,13 @@ def _rows(folder: Path, name: str) -> Iterator[_Row]:
             yield _Row(path, line, dict(zip(header, cells, strict=True)))
 
 
-def _meta(folder: Path) -> float:
+@dataclass(frozen=True)
+class _Meta:
+    model: str
+    dt_s: float | None
+
+
+def _meta(folder: Path) -> _Meta:
     values: dict[str, tuple[_Row, str]] = {}
     for row in _rows(folder, "meta.csv"):
         key = row.text("key")
@@ -169,18 +202,29 @@ def _meta(folder: Path) -> float:
     row, fmt = values["format"]
     if fmt != FORMAT:
         raise row.fail("value", f"format {fmt!r} is not {FORMAT!r}")
+    unknown = [k for k in values if k not in ("format", "motion_model", "dt_s")]
+    if unknown:
+        raise values[unknown[0]][0].fail("key", f"unknown key {unknown[0]!r} (keys: format, "
+                                         "motion_model, dt_s)")
+    model = "bicycle"
+    if "motion_model" in values:
+        row, model = values["motion_model"]
+        if model not in MODELS:
+            raise row.fail("value", f"motion_model {model!r} is not one of {', '.join(MODELS)}")
+    if model == "unicycle":
+        if "dt_s" in values:
+            raise values["dt_s"][0].fail("key", "a unicycle log has no dt_s row; each "
+                                         "odometry row gives its own dt_s")
+        return _Meta(model, None)
     if "dt_s" not in values:
-        raise DataError(f"{path}: no 'dt_s' row (the control period in seconds)")
+        raise DataError(f"{path}: no 'dt_s' row (the control period in seconds of a bicycle "
+                        "log)")
     row, _ = values["dt_s"]
     dt = row.number("value")
     assert dt is not None
     if dt <= 0:
         raise row.fail("value", f"dt_s {dt!r} must be positive")
-    unknown = [k for k in values if k not in ("format", "dt_s")]
-    if unknown:
-        raise values[unknown[0]][0].fail("key", f"unknown key {unknown[0]!r} (keys: format, "
-                                         "dt_s)")
-    return dt
+    return _Meta(model, dt)
 
 
 def _robot(row: _Row, column: str, robots: set[int]) -> int:
@@ -190,75 +234,82 @@ def _robot(row: _Row, column: str, robots: set[int]) -> int:
     return r
 
 
-def _world(folder: Path) -> World | None:
+def _world(folder: Path, numbered: bool) -> World | None:
+    """The true landmarks; ``numbered``: their ids must be ``0..N-1`` (a bicycle log's, the
+    simulator's worlds), else any distinct ids, kept in file order."""
     rows = list(_rows(folder, "landmarks_truth.csv"))
     if not rows:
         return None
     n = len(rows)
+    ids = np.zeros(n, dtype=np.int64)
     xy = np.zeros((n, 2))
     width = np.zeros(n)
     height = np.zeros(n)
     seen: dict[int, int] = {}
-    for row in rows:
+    for k, row in enumerate(rows):
         i = row.id_("landmark_id")
-        if i >= n:
-            raise row.fail("landmark_id", f"{i} is not in 0..{n - 1}; the true landmarks are "
-                           "numbered 0..N-1")
+        if numbered and i >= n:
+            raise row.fail("landmark_id", f"{i} is not in 0..{n - 1}; the true landmarks of a "
+                           "bicycle log are numbered 0..N-1")
         if i in seen:
             raise row.fail("landmark_id", f"landmark {i} is given twice (also row {seen[i]})")
         seen[i] = row.line
-        xy[i] = row.real("x_m"), row.real("y_m")
-        width[i] = row.distance("width_m")
-        height[i] = row.real("height_m")
-    return World(ids=np.arange(n, dtype=np.int64), xy=xy, z=height, width=width)
+        j = i if numbered else k
+        ids[j] = i
+        xy[j] = row.real("x_m"), row.real("y_m")
+        width[j] = row.distance("width_m")
+        height[j] = row.real("height_m")
+    return World(ids=ids, xy=xy, z=height, width=width)
 
 
 def read_log(folder: str | Path) -> EventLog:
     """Read and validate a CSV mission log: its time-ordered event stream.
 
+    A bicycle log gives a fixed-rate stream (``EventLog.dt_s``), a unicycle log a variable-rate
+    one (``dt_s`` None; :class:`~mrslam.team.events.Odometry` with ``model="unicycle"`` and
+    each row's own ``dt_s``).
+
     Raises:
         DataError: a missing file or column, an unreadable or out-of-range value, a time that is
-            not a multiple of ``dt_s``, a robot without odometry, a measured landmark id the true
-            landmarks do not have; the message names the file, row and column.
+            not a multiple of ``dt_s`` (bicycle) or odometry rows out of time order (unicycle),
+            a robot without odometry, a measured landmark id the true landmarks do not have; the
+            message names the file, row and column.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise DataError(f"{folder}: not a folder; a log is a folder of CSV files")
-    dt = _meta(folder)
+    meta = _meta(folder)
+    dt = meta.dt_s
     events: list[Event] = []
-    odo_rows: list[tuple[_Row, int, int]] = []
-    for row in _rows(folder, "odometry.csv"):
-        k, r = row.step(dt), row.id_("robot_id")
-        odo_rows.append((row, r, k))
-        events.append(Odometry(k * dt, r, row.real("v_mps"), row.real("steer_rad"), dt))
-    robots = {r for _, r, _ in odo_rows}
+    if dt is None:
+        events += _unicycle_odometry(folder)
+    else:
+        events += _bicycle_odometry(folder, dt)
+    robots = {e.robot_id for e in events if isinstance(e, Odometry)}
     if not robots:
         raise DataError(f"{folder / 'odometry.csv'}: no rows; every robot needs its odometry")
-    last: dict[int, tuple[int, int]] = {}
-    for row, r, k in odo_rows:
-        prev = last.get(r)
-        expected = 0 if prev is None else prev[0] + 1
-        if k != expected:
-            raise row.fail("t_s", f"robot {r}: step {k} (t_s {k * dt!r}) where step {expected} "
-                           f"(t_s {expected * dt!r}) is due; a robot's odometry rows are "
-                           "consecutive multiples of dt_s from 0, in time order")
-        last[r] = (k, row.line)
-    n_steps = {r: k + 1 for r, (k, _) in last.items()}
-    world = _world(folder)
+    # a fixed-rate robot with T control steps: measurements at steps 1..T, truth at 0..T
+    n_steps = {r: 0 for r in robots}
+    if dt is not None:
+        for e in events:
+            if isinstance(e, Odometry):
+                n_steps[e.robot_id] = max(n_steps[e.robot_id], round(e.t_s / dt) + 1)
+    world = _world(folder, numbered=dt is not None)
+    known = None if world is None else {int(i) for i in world.ids}
     # scan instants: scans.csv if given, else every (time, robot) of landmarks.csv
-    scans: dict[tuple[int, int], list[tuple[int, float, float, float, float]]] = {}
+    scans: dict[tuple[int, float], list[tuple[int, float, float, float, float]]] = {}
     explicit = False
     for row in _rows(folder, "scans.csv"):
         explicit = True
-        key = (_robot(row, "robot_id", robots), row.step(dt, first=1))
+        key = (_robot(row, "robot_id", robots), row.when(dt, first=1))
         if key in scans:
-            raise row.fail("t_s", f"robot {key[0]} scan at t_s {key[1] * dt!r} is listed twice")
+            raise row.fail("t_s", f"robot {key[0]} scan at t_s {key[1]!r} is listed twice")
         _within(row, key[0], key[1], n_steps, dt)
         scans[key] = []
     for row in _rows(folder, "landmarks.csv"):
         r = _robot(row, "robot_id", robots)
-        k = row.step(dt, first=1)
-        _within(row, r, k, n_steps, dt)
+        t = row.when(dt, first=1)
+        _within(row, r, t, n_steps, dt)
         lid = row.integer("landmark_id", optional=True)
         w = row.number("width_m", optional=True)
         h = row.number("height_m", optional=True)
@@ -268,42 +319,93 @@ def read_log(folder: str | Path) -> EventLog:
         if lid is None and w is None:
             raise row.fail("landmark_id", "is empty and so is the signature; a measurement "
                            "needs a landmark_id or width_m and height_m")
-        if lid is not None and world is not None and lid >= len(world):
-            raise row.fail("landmark_id", f"landmark {lid} is not among the {len(world)} true "
+        if lid is not None and known is not None and lid not in known:
+            raise row.fail("landmark_id", f"landmark {lid} is not among the {len(known)} true "
                            "landmarks (landmarks_truth.csv)")
-        if (r, k) not in scans:
+        if (r, t) not in scans:
             if explicit:
-                raise row.fail("t_s", f"robot {r} has no scan at t_s {k * dt!r} in scans.csv")
-            scans[(r, k)] = []
-        scans[(r, k)].append((-1 if lid is None else lid, row.distance("range_m"),
+                raise row.fail("t_s", f"robot {r} has no scan at t_s {t!r} in scans.csv")
+            scans[(r, t)] = []
+        scans[(r, t)].append((-1 if lid is None else lid, row.distance("range_m"),
                               row.bearing("bearing_rad"), 0.0 if w is None else w,
                               0.0 if h is None else h))
-    for (r, k), meas in scans.items():
+    for (r, t), meas in scans.items():
         m = np.asarray([x[1:] for x in meas], dtype=float).reshape(-1, 4)
-        events.append(Scan(k * dt, r, np.asarray([x[0] for x in meas], dtype=np.int64), m[:, :2],
+        events.append(Scan(t, r, np.asarray([x[0] for x in meas], dtype=np.int64), m[:, :2],
                            m[:, 2:]))
     for row in _rows(folder, "sightings.csv"):
         i = _robot(row, "observer_id", robots)
-        j = _robot(row, "observed_id", robots)
+        # a variable-rate log may hold sightings of robots it has no odometry of (not run)
+        j = _robot(row, "observed_id", robots) if dt is not None else row.id_("observed_id")
         if i == j:
             raise row.fail("observed_id", f"robot {i} cannot sight itself")
-        k = row.step(dt, first=1)
-        events.append(Sighting(k * dt, i, j, row.distance("range_m"), row.bearing("bearing_rad")))
+        t = row.when(dt, first=1)
+        events.append(Sighting(t, i, j, row.distance("range_m"), row.bearing("bearing_rad")))
+    last_truth: dict[int, tuple[float, int]] = {}
     for row in _rows(folder, "groundtruth.csv"):
         r = _robot(row, "robot_id", robots)
-        k = row.step(dt)
-        if k > n_steps[r]:
-            raise row.fail("t_s", f"robot {r}: {k * dt!r} is after its last pose "
+        t = row.when(dt)
+        if dt is not None and round(t / dt) > n_steps[r]:
+            raise row.fail("t_s", f"robot {r}: {t!r} is after its last pose "
                            f"({n_steps[r] * dt!r}, after its last control step)")
-        events.append(TruePose(k * dt, r, row.real("x_m"), row.real("y_m"),
-                               row.real("theta_rad")))
+        prev = last_truth.get(r)
+        if dt is None and prev is not None and t <= prev[0]:
+            raise row.fail("t_s", f"robot {r}: {t!r} is not after its previous true pose "
+                           f"({prev[0]!r}, row {prev[1]}); a robot's true poses are in "
+                           "increasing time order")
+        last_truth[r] = (t, row.line)
+        events.append(TruePose(t, r, row.real("x_m"), row.real("y_m"), row.real("theta_rad")))
     return EventLog(dt_s=dt, robot_ids=tuple(sorted(robots)), events=sorted_events(events),
                     world=world, source=str(folder))
 
 
-def _within(row: _Row, robot: int, step: int, n_steps: dict[int, int], dt: float) -> None:
-    if step > n_steps[robot]:
-        raise row.fail("t_s", f"robot {robot}: {step * dt!r} is after its last control step "
+def _bicycle_odometry(folder: Path, dt: float) -> list[Odometry]:
+    """A fixed-rate log's controls: consecutive multiples of ``dt`` from 0 per robot."""
+    out: list[Odometry] = []
+    last: dict[int, int] = {}
+    for row in _rows(folder, "odometry.csv", ODOMETRY_COLUMNS["bicycle"]):
+        k, r = row.step(dt), row.id_("robot_id")
+        prev = last.get(r)
+        expected = 0 if prev is None else prev + 1
+        if k != expected:
+            raise row.fail("t_s", f"robot {r}: step {k} (t_s {k * dt!r}) where step {expected} "
+                           f"(t_s {expected * dt!r}) is due; a robot's odometry rows are "
+                           "consecutive multiples of dt_s from 0, in time order")
+        last[r] = k
+        out.append(Odometry(k * dt, r, row.real("v_mps"), row.real("steer_rad"), dt))
+    return out
+
+
+def _unicycle_odometry(folder: Path) -> list[Odometry]:
+    """A variable-rate log's controls: per robot in time order, each held over
+    ``[t_s, t_s + dt_s)``, ``dt_s >= 0``, a row starting no earlier than the previous one ends
+    (to within :data:`TIME_TOLERANCE_S`)."""
+    out: list[Odometry] = []
+    last: dict[int, tuple[float, float, int]] = {}
+    for row in _rows(folder, "odometry.csv", ODOMETRY_COLUMNS["unicycle"]):
+        t, r = row.real("t_s"), row.id_("robot_id")
+        d = row.real("dt_s")
+        if d < 0:
+            raise row.fail("dt_s", f"{d!r} is negative; a control's duration is >= 0")
+        prev = last.get(r)
+        if prev is not None:
+            t0, d0, line = prev
+            if t < t0:
+                raise row.fail("t_s", f"robot {r}: {t!r} is before its previous row's t_s "
+                               f"{t0!r} (row {line}); a robot's odometry rows are in time order")
+            if t < t0 + d0 - TIME_TOLERANCE_S:
+                raise row.fail("t_s", f"robot {r}: {t!r} is before its previous control ends "
+                               f"(row {line}: t_s {t0!r} + dt_s {d0!r}); controls must not "
+                               "overlap")
+        last[r] = (t, d, row.line)
+        out.append(Odometry(t, r, row.real("v_mps"), row.real("omega_radps"), d, "unicycle"))
+    return out
+
+
+def _within(row: _Row, robot: int, t_s: float, n_steps: dict[int, int],
+            dt: float | None) -> None:
+    if dt is not None and round(t_s / dt) > n_steps[robot]:
+        raise row.fail("t_s", f"robot {robot}: {t_s!r} is after its last control step "
                        f"ends ({n_steps[robot] * dt!r})")
 
 
@@ -314,18 +416,36 @@ def _f(x: float) -> str:
 
 def write_log(folder: str | Path, stream: EventLog) -> Path:
     """Write a stream as a CSV log (every file, floats in ``repr`` precision); returns the
-    folder. Scans without detections are kept in ``scans.csv``."""
+    folder. A fixed-rate stream of bicycle controls gives a bicycle log, a stream of unicycle
+    controls (any timing) a unicycle log. Scans without detections are kept in ``scans.csv``.
+
+    Raises:
+        OutputError: the stream mixes motion models, or holds bicycle controls without a fixed
+            rate; the folder cannot be written.
+    """
     folder = Path(folder)
     dt = stream.dt_s
-    if dt is None or any(isinstance(e, Odometry) and e.model != "bicycle" for e in stream):
-        raise OutputError(f"{folder}: a CSV log holds a fixed-rate stream of bicycle controls; "
-                          f"{stream.source} is not one")
+    models = {e.model for e in stream if isinstance(e, Odometry)}
+    if models == {"unicycle"}:
+        model = "unicycle"
+    elif models <= {"bicycle"} and dt is not None:
+        model = "bicycle"
+    else:
+        raise OutputError(f"{folder}: a CSV log holds bicycle controls at a fixed rate or "
+                          f"unicycle controls; {stream.source} has {sorted(models)} controls"
+                          + ("" if dt is not None else " without a fixed rate"))
     rows: dict[str, list[str]] = {name: [",".join(cols)] for name, (cols, _) in FILES.items()}
-    rows["meta.csv"] += [f"format,{FORMAT}", f"dt_s,{_f(dt)}"]
+    rows["odometry.csv"] = [",".join(ODOMETRY_COLUMNS[model])]
+    if model == "bicycle":
+        assert dt is not None
+        rows["meta.csv"] += [f"format,{FORMAT}", f"dt_s,{_f(dt)}"]
+    else:
+        rows["meta.csv"] += [f"format,{FORMAT}", "motion_model,unicycle"]
     for ev in stream:
         if isinstance(ev, Odometry):
             rows["odometry.csv"].append(f"{_f(ev.t_s)},{ev.robot_id},{_f(ev.v_mps)},"
-                                        f"{_f(ev.turn)}")
+                                        f"{_f(ev.turn)}"
+                                        + (f",{_f(ev.dt_s)}" if model == "unicycle" else ""))
         elif isinstance(ev, Scan):
             t = _f(ev.t_s)
             rows["scans.csv"].append(f"{t},{ev.robot_id}")
@@ -355,4 +475,4 @@ def write_log(folder: str | Path, stream: EventLog) -> Path:
     return folder
 
 
-__all__ = ["FILES", "FORMAT", "read_log", "write_log"]
+__all__ = ["FILES", "FORMAT", "MODELS", "ODOMETRY_COLUMNS", "read_log", "write_log"]

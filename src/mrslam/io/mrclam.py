@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.errors import DataError
+from mrslam.sim.world import World
 from mrslam.team.events import KIND_ORDER, EventLog, Odometry, Scan, Sighting, TruePose
 
 FloatArray = NDArray[np.float64]
@@ -340,7 +341,9 @@ def mrclam_events(ds: MrclamDataset, max_hold_s: float = 1.1, truth: bool = True
       are the landmark subjects (known association), the signature ``(subject, 0)``;
     - a :class:`~mrslam.team.events.Sighting` per robot-to-robot measurement (subject <= 5);
     - with ``truth`` the robots' Vicon poses as :class:`~mrslam.team.events.TruePose` (up to
-      the first one after the robot's last odometry or measurement).
+      the first one after the robot's last odometry or measurement), and the surveyed
+      landmarks (when the folder has them) as the stream's ``world`` (ids: the landmark
+      subjects; width and height 0).
 
     Measurements of unknown barcodes were dropped by :func:`read_robot`. Each robot's time
     origin is its first odometry time (:attr:`RobotData.start_s`).
@@ -384,6 +387,9 @@ def mrclam_events(ds: MrclamDataset, max_hold_s: float = 1.1, truth: bool = True
             add([TruePose(t, r, x, y, th) for t, x, y, th in gt.tolist()], gt[:, 0].tolist(),
                 KIND_ORDER[TruePose], r)
     order = np.lexsort((np.asarray(robots), np.asarray(kinds), np.asarray(times)))
+    n = ds.landmark_ids.size
+    world = (World(ids=ds.landmark_ids.copy(), xy=ds.landmark_xy.copy(), z=np.zeros(n),
+                   width=np.zeros(n)) if truth and n else None)
     return EventLog(dt_s=None, robot_ids=tuple(sorted(ds.robots)),
-                    events=tuple(items[i] for i in order.tolist()), source=str(ds.path),
-                    start_s={r: rd.start_s for r, rd in ds.robots.items()})
+                    events=tuple(items[i] for i in order.tolist()), world=world,
+                    source=str(ds.path), start_s={r: rd.start_s for r, rd in ds.robots.items()})

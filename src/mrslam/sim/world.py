@@ -18,7 +18,8 @@ class World:
     """True landmarks.
 
     Attributes:
-        ids: ``(N,)`` landmark ids, ``0..N-1``.
+        ids: ``(N,)`` landmark ids: ``0..N-1`` in the simulator's worlds; a dataset's true
+            landmarks (a unicycle log's, MRCLAM's) may have any distinct ids.
         xy: ``(N, 2)`` positions [m] in the world frame.
         z: ``(N,)`` heights [m] (robots move in the plane; z is part of the signature).
         width: ``(N,)`` widths [m], the landmark's signature as in the paper.
