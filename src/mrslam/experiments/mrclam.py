@@ -1,5 +1,5 @@
-"""Multi-robot SLAM on the real MRCLAM data (``mrslam mrclam``): the dataset as one source of
-the mission engine, and its scoring.
+"""Multi-robot SLAM on real data (``mrslam mrclam``): an MRCLAM folder or a unicycle CSV log as
+one source of the mission engine, and the scoring from whatever truth the data has.
 
 The folder is read as the mission's event stream (:func:`mrslam.io.mrclam.mrclam_events`) and run
 through the one mission engine (:func:`mrslam.team.engine.run_engine`), which also runs the
@@ -14,8 +14,12 @@ other within ``encounter_window_s``, after ``encounter_gap_s`` without); there, 
 ``map_period_s``, the follower's map arrives at the leader (:class:`mrslam.team.leader.Leader`),
 which aligns it with the Fig. 3 selector, checks and merges it, and every method's transform
 (data association, inter-robot, fused, and a geometry-only RANSAC that ignores the ids) is
-recorded against the truth. Scoring uses what the dataset has: the surveyed landmarks always,
-the robots' Vicon poses when present.
+recorded against the truth. Scoring uses what the data has (:class:`RunSource`): with the
+true landmarks the maps' aligned RMSE and NEES and their duplicates, with the robots' true poses
+also trajectory errors, map errors in the robots' frames and transform errors; what cannot be
+scored is said, never reported as NaN. :func:`run_mrclam` runs an MRCLAM folder,
+:func:`run_events` a variable-rate stream of unicycle odometry such as a unicycle CSV log
+(:func:`mrslam.io.csvlog.read_log`, ``docs/log_format.md``): the same engine and scoring.
 
 Noise levels come from :func:`estimate_noise` (the procedure is in its docstring); the defaults
 of :class:`MrclamConfig` are its values on dataset 6.
@@ -27,7 +31,8 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -46,7 +51,7 @@ from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, FastSlam2, FilterNoise, Smoother, SmootherSettings, estimator_map
 from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.team import engine
-from mrslam.team.events import EventLog, Sighting, TruePose
+from mrslam.team.events import EventLog, Odometry, Scan, Sighting, TruePose, event_key
 from mrslam.team.leader import Leader, alternative
 from mrslam.team.mission import merge_config, selection_config
 
@@ -343,6 +348,96 @@ def estimate_noise(ds: MrclamDataset, window_s: float = 1.0) -> NoiseEstimate:
 
 
 # ---------------------------------------------------------------------- results
+@dataclass(frozen=True, eq=False)
+class RunSource:
+    """Where a run's data came from and the truth it has for scoring.
+
+    Attributes:
+        path: the MRCLAM folder or the log folder.
+        kind: ``"dataset"`` (MRCLAM) or ``"log"`` (CSV log), for messages.
+        start_s: the earliest robot's time origin [s]: time 0 of ``until_s`` and of the
+            results' times.
+        landmark_ids: ``(L,)`` ids of the true landmarks (empty without landmark truth).
+        landmark_xy: ``(L, 2)`` their positions [m] (world frame).
+        landmark_std: ``(L, 2)`` their survey standard deviations [m], None if not given.
+        robots_with_truth: the robots whose true poses the data has.
+        robot_ids: every robot run.
+        n_unknown_barcodes: measurements dropped by the reader (MRCLAM's unknown barcodes).
+        robot_truth_file, landmark_truth_file: the files that would hold the truth (messages).
+    """
+
+    path: Path
+    kind: str
+    start_s: float
+    landmark_ids: IntArray
+    landmark_xy: FloatArray
+    landmark_std: FloatArray | None
+    robots_with_truth: tuple[int, ...]
+    robot_ids: tuple[int, ...]
+    n_unknown_barcodes: int = 0
+    robot_truth_file: str = "RobotN_Groundtruth.dat"
+    landmark_truth_file: str = "Landmark_Groundtruth.dat"
+
+    @classmethod
+    def of_dataset(cls, ds: MrclamDataset) -> RunSource:
+        return cls(path=Path(ds.path), kind="dataset", start_s=ds.start_s,
+                   landmark_ids=ds.landmark_ids, landmark_xy=ds.landmark_xy,
+                   landmark_std=ds.landmark_std,
+                   robots_with_truth=tuple(r for r, rd in ds.robots.items()
+                                           if rd.groundtruth is not None),
+                   robot_ids=tuple(ds.robots), n_unknown_barcodes=ds.n_unknown_barcodes)
+
+    @classmethod
+    def of_log(cls, stream: EventLog) -> RunSource:
+        w = stream.world
+        return cls(path=Path(stream.source), kind="log", start_s=min(stream.starts().values()),
+                   landmark_ids=(np.zeros(0, np.int64) if w is None
+                                 else np.asarray(w.ids, dtype=np.int64)),
+                   landmark_xy=np.zeros((0, 2)) if w is None else np.asarray(w.xy, dtype=float),
+                   landmark_std=None,
+                   robots_with_truth=tuple(sorted({e.robot_id for e in stream
+                                                   if isinstance(e, TruePose)})),
+                   robot_ids=stream.robot_ids, robot_truth_file="groundtruth.csv",
+                   landmark_truth_file="landmarks_truth.csv")
+
+    @property
+    def has_groundtruth(self) -> bool:
+        """Every robot's true poses are there."""
+        return set(self.robot_ids) <= set(self.robots_with_truth)
+
+    def landmark_position(self, subjects: IntArray) -> FloatArray:
+        """True positions ``(K, 2)`` of landmark ids (NaN where unknown)."""
+        out = np.full((subjects.shape[0], 2), np.nan)
+        if self.landmark_ids.size == 0:
+            return out
+        lut = np.full(int(max(self.landmark_ids.max(initial=0), subjects.max(initial=0))) + 1,
+                      -1, np.int64)
+        lut[self.landmark_ids] = np.arange(self.landmark_ids.shape[0])
+        idx = lut[subjects]
+        ok = idx >= 0
+        out[ok] = self.landmark_xy[idx[ok]]
+        return out
+
+    def trajectory_note(self) -> str:
+        """What the trajectory error is computed from, or which truth it needs."""
+        have = [r for r in self.robot_ids if r in self.robots_with_truth]
+        lack = [r for r in self.robot_ids if r not in self.robots_with_truth]
+        if not lack:
+            return "computed per robot (ate_rmse_m)"
+        need = (f"needs robot ground truth ({self.robot_truth_file}), which this {self.kind} "
+                "does not have")
+        if not have:
+            return need
+        return (f"computed for robot(s) {have} (ate_rmse_m); for robot(s) {lack} it " + need)
+
+    def map_note(self) -> str | None:
+        """None if the maps can be scored, else which truth that needs."""
+        if self.landmark_ids.size:
+            return None
+        return (f"map errors (aligned RMSE, NEES) need landmark ground truth "
+                f"({self.landmark_truth_file}), which this {self.kind} does not have")
+
+
 @dataclass(eq=False)
 class RobotRun:
     """One robot's filter run, at its measurement instants.
@@ -439,7 +534,7 @@ class MrclamRun:
     """A whole run: per-robot results, the encounters and the final global map."""
 
     config: MrclamConfig
-    dataset: MrclamDataset
+    dataset: RunSource
     robots: dict[int, RobotRun]
     encounters: list[EncounterRecord]
     global_map: GlobalMap
@@ -543,6 +638,8 @@ class MrclamRun:
             "duplicates": int(tids.size - np.unique(tids).size),
             "robots_merged": list(gm.robots)}
         out.update(self.map_error(gm.map, self.leader_id, tids))
+        if (note := self.dataset.map_note()) is not None:
+            out["map_score"] = note
         return out
 
     def path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
@@ -598,9 +695,7 @@ class MrclamRun:
             "transforms_refused": sum(1 for e in self.encounters
                                       if e.success and not e.accepted),
             "global_map": self.global_map_error(),
-            "trajectory_error": ("computed per robot (ate_rmse_m)" if self.dataset.has_groundtruth
-                                 else "needs robot ground truth (RobotN_Groundtruth.dat), "
-                                      "which this dataset does not have"),
+            "trajectory_error": self.dataset.trajectory_note(),
             "robots": {str(r): self.robot_metrics(r) for r in self.robots},
             "transforms": {str(r): {"T": T.tolist(),
                                     "T_true": None if (Tt := self.T_true(r)) is None
@@ -638,14 +733,11 @@ def _true_poses(stream: EventLog) -> dict[int, FloatArray]:
 
 def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
                progress: Callable[[int], None] | None = None) -> MrclamRun:
-    """Run every robot's estimator on the data through the mission engine and merge the maps
-    at the encounters and periodically.
+    """Run every robot's estimator on an MRCLAM dataset through the mission engine and merge
+    the maps at the encounters and periodically.
 
-    The dataset is one source of the mission's event stream (:func:`mrclam_events`);
-    :func:`mrslam.team.engine.run_engine` advances every robot
-    (:class:`~mrslam.team.engine.UnicycleRobot`) at its measurement instants on one clock and
-    brings each follower map to the leader right after the later of an encounter's two
-    measurements, and every ``cfg.map_period_s``. What is left here is the dataset's scoring.
+    The dataset is one source of the mission's event stream (:func:`mrclam_events`); the run
+    is :func:`run_events`'s on that stream, scored against the dataset's truth.
 
     Args:
         ds: the loaded dataset (every robot of ``cfg.robots`` in it).
@@ -664,18 +756,100 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
             raise DataError(f"{ds.path}: robot {r} has no odometry in the selected time span")
     t_wall = time.perf_counter()
     stream = mrclam_events(sub, cfg.max_odometry_hold_s)
+    return _run(stream, RunSource.of_dataset(sub), cfg, progress, t_wall)
+
+
+def select_events(stream: EventLog, robots: tuple[int, ...], until_s: float | None
+                  ) -> EventLog:
+    """The events of ``robots`` (sightings: by them) up to ``until_s`` seconds after the
+    earliest of their time origins (the true poses are kept whole); each robot keeps its
+    time origin.
+
+    Raises:
+        InputError: a robot the stream does not have.
+    """
+    missing = [r for r in robots if r not in stream.robot_ids]
+    if missing:
+        raise InputError(f"robot(s) {missing} not in {stream.source} (has "
+                         f"{list(stream.robot_ids)})")
+    starts = stream.starts()
+    keep = set(robots)
+    t_end = math.inf if until_s is None else min(starts[r] for r in keep) + until_s
+
+    events = tuple(e for e in stream if event_key(e)[2] in keep
+                   and (isinstance(e, TruePose) or e.t_s <= t_end))
+    return replace(stream, robot_ids=tuple(sorted(keep)), events=events,
+                   start_s={r: starts[r] for r in keep})
+
+
+def run_events(stream: EventLog, cfg: MrclamConfig,
+               progress: Callable[[int], None] | None = None) -> MrclamRun:
+    """Run every robot's estimator on a stream of unicycle odometry, landmark scans and
+    sightings (a unicycle CSV log, :func:`mrslam.io.csvlog.read_log`) through the mission
+    engine, as :func:`run_mrclam` does, scored against the truth the stream has (the true
+    landmarks: its ``world``; the robots' true poses); ``cfg.until_s`` and ``cfg.robots``
+    select from it (:func:`select_events`).
+
+    Raises:
+        DataError: a fixed-rate or bicycle stream (a simulated mission's: ``mrslam run
+            --log``), a robot without odometry in the selected span.
+        InputError: a robot of ``cfg.robots`` the stream does not have.
+    """
+    t_wall = time.perf_counter()
+    models = {e.model for e in stream if isinstance(e, Odometry)}
+    if stream.dt_s is not None or models != {"unicycle"}:
+        raise DataError(f"{stream.source}: a real-data run needs unicycle odometry "
+                        f"(motion_model unicycle), not {sorted(models)} controls"
+                        + ("" if stream.dt_s is None else " at a fixed rate")
+                        + "; a bicycle log is a simulated mission's: mrslam run SCENARIO --log")
+    sub = select_events(stream, cfg.robots, cfg.until_s)
+    driven = {e.robot_id for e in sub if isinstance(e, Odometry)}
+    for r in sub.robot_ids:
+        if r not in driven:
+            raise DataError(f"{stream.source}: robot {r} has no odometry in the selected time "
+                            "span")
+    return _run(sub, RunSource.of_log(sub), cfg, progress, t_wall)
+
+
+def instants(stream: EventLog) -> int:
+    """The number of measurement instants (distinct robot and time of a scan or a sighting by
+    it): the unit of ``progress``."""
+    return len({(e.observer_id if isinstance(e, Sighting) else e.robot_id, e.t_s)
+                for e in stream if isinstance(e, Scan | Sighting)})
+
+
+def _spans(stream: EventLog) -> dict[int, tuple[float, float]]:
+    """Each robot's time origin and last odometry or measurement time [s]."""
+    starts = stream.starts()
+    end: dict[int, float] = {}
+    for e in stream:
+        if isinstance(e, TruePose):
+            continue
+        r = e.observer_id if isinstance(e, Sighting) else e.robot_id
+        end[r] = max(end.get(r, -math.inf), e.t_s)
+    return {r: (starts[r], end.get(r, starts[r])) for r in stream.robot_ids}
+
+
+def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
+         progress: Callable[[int], None] | None, t_wall: float) -> MrclamRun:
+    """The run proper: :func:`mrslam.team.engine.run_engine` advances every robot
+    (:class:`~mrslam.team.engine.UnicycleRobot`) at its measurement instants on one clock and
+    brings each follower map to the leader right after the later of an encounter's two
+    measurements, and every ``cfg.map_period_s``. What is left here is the scoring."""
     starts = stream.starts()
     robots = {r: engine.UnicycleRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)),
-                                      starts[r], cfg.landmark_interval_s) for r in sub.robots}
+                                      starts[r], cfg.landmark_interval_s)
+              for r in stream.robot_ids}
     leader = cfg.leader_id
     encounters = engine.find_encounters((e for e in stream if isinstance(e, Sighting)),
                                         leader, cfg.encounter_window_s, cfg.encounter_gap_s)
-    spans = {r: (rd.start_s, rd.end_s) for r, rd in sub.robots.items() if r != leader}
+    all_spans = _spans(stream)
+    spans = {r: sp for r, sp in all_spans.items() if r != leader}
     arrivals = engine.arrival_schedule(encounters, spans, cfg.map_period_s)
     truth = _true_poses(stream)
     start_pose = {r: (None if r not in truth
                       else interpolate_pose(truth[r], np.array([starts[r]]))[0])
-                  for r in sub.robots}
+                  for r in robots}
     start_pose = {r: (None if p is None or not np.all(np.isfinite(p)) else p)
                   for r, p in start_pose.items()}
     team = cfg.team
@@ -695,7 +869,7 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
 
     engine.run_engine(stream, robots, arrivals,
                       lambda a: _arrival(a, robots, cfg, lead, records, transforms,
-                                         start_pose, sub.start_s), after)
+                                         start_pose, source.start_s), after)
     if progress is not None:
         progress(sum(len(rb.times) for rb in robots.values()) - reported[0])
     maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
@@ -714,8 +888,8 @@ def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
                            odo_pose=np.asarray(rb.odo, dtype=float), true_pose=true,
                            map=maps[r], n_scans=rb.n_scans, n_resamples=rb.slam.n_resamples,
                            wall_s=rb.wall_s)
-    recorded = max(rd.end_s for rd in sub.robots.values()) - sub.start_s
-    return MrclamRun(config=cfg, dataset=sub, robots=runs, encounters=records,
+    recorded = max(end for _, end in all_spans.values()) - source.start_s
+    return MrclamRun(config=cfg, dataset=source, robots=runs, encounters=records,
                      global_map=gm, transforms=transforms, wall_s=wall, recorded_s=recorded)
 
 
