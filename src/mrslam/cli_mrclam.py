@@ -1,4 +1,5 @@
-"""``mrslam mrclam``: multi-robot FastSLAM 2.0 on a real MRCLAM dataset folder.
+"""``mrslam mrclam``: multi-robot FastSLAM 2.0 on real data: an MRCLAM dataset folder or a
+unicycle CSV log (a folder with ``meta.csv``, ``docs/log_format.md``).
 
 The lead registers it on the main app with ``app.command()(mrclam)``.
 """
@@ -23,13 +24,16 @@ _METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "
 
 
 def mrclam(
-    path: Annotated[Path, typer.Argument(help="MRCLAM dataset folder (MRCLAM_DatasetN).")],
+    path: Annotated[Path, typer.Argument(
+        help="MRCLAM dataset folder (MRCLAM_DatasetN) or a unicycle CSV log folder (with "
+             "meta.csv; docs/log_format.md).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Result folder.")] = Path(
         "results/mrclam"),
     robots: Annotated[list[str] | None, typer.Option(
         "--robots", help="Robot ids: '1,2,3', '\"1 2 3\"' or the option repeated "
                          "(default: every robot in the folder).")] = None,
-    leader: Annotated[int, typer.Option(help="The robot that merges the maps.")] = 1,
+    leader: Annotated[int | None, typer.Option(
+        help="The robot that merges the maps (default: the lowest id).")] = None,
     until: Annotated[float | None, typer.Option(
         help="Process only the first SECONDS of the data.")] = None,
     particles: Annotated[int, typer.Option(help="Particles per robot.")] = 100,
@@ -45,9 +49,16 @@ def mrclam(
         help="Use a landmark's measurement only if the robot used none of it in the last "
              "SECONDS (0: all; default: MrclamConfig's).")] = None,
 ) -> None:
-    """Run every robot's estimator (FastSLAM 2.0 or the smoother) on real MRCLAM data; merge
-    maps at encounters and periodically."""
-    from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
+    """Run every robot's estimator (FastSLAM 2.0 or the smoother) on real data (an MRCLAM
+    folder or a unicycle CSV log); merge maps at encounters and periodically."""
+    from mrslam.experiments.mrclam import (
+        MrclamConfig,
+        instants,
+        run_events,
+        run_mrclam,
+        select_events,
+    )
+    from mrslam.io.csvlog import read_log
     from mrslam.io.mrclam import load_mrclam
 
     try:
@@ -60,8 +71,15 @@ def mrclam(
             raise MrSlamError(f"--estimator: 'fastslam' or 'smoother', got {estimator!r}")
         if robust not in ("none", "huber", "cauchy"):
             raise MrSlamError(f"--robust: 'none', 'huber' or 'cauchy', got {robust!r}")
-        ds = load_mrclam(path, None if ids is None else list(ids))
-        cfg = MrclamConfig(robots=tuple(ds.robots), leader_id=leader, until_s=until,
+        is_log = (path / "meta.csv").is_file()
+        if is_log:
+            stream = read_log(path)
+            all_ids = stream.robot_ids if ids is None else ids
+        else:
+            ds = load_mrclam(path, None if ids is None else list(ids))
+            all_ids = tuple(ds.robots)
+        cfg = MrclamConfig(robots=tuple(all_ids),
+                           leader_id=min(all_ids) if leader is None else leader, until_s=until,
                            particles=particles, seed=seed,
                            strategy=strategy,  # type: ignore[arg-type]
                            estimator=estimator,  # type: ignore[arg-type]
@@ -69,11 +87,18 @@ def mrclam(
         if landmark_interval is not None:
             cfg = replace(cfg, landmark_interval_s=landmark_interval)
         with progress_bar("instants") as bar:
-            span = ds if until is None else ds.until(until)
-            total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())
+            if is_log:
+                total = instants(select_events(stream, cfg.robots, until))
+            else:
+                span = ds if until is None else ds.until(until)
+                total = sum(len(set(r.measurements[:, 0].tolist()))
+                            for r in span.robots.values())
             name = "FastSLAM 2.0" if estimator == "fastslam" else "the smoother"
             task = bar.add_task(f"{name} on {path.name}", total=total)
-            run = run_mrclam(ds, cfg, lambda n: bar.advance(task, n))
+            if is_log:
+                run = run_events(stream, cfg, lambda n: bar.advance(task, n))
+            else:
+                run = run_mrclam(ds, cfg, lambda n: bar.advance(task, n))
         write_mrclam_run(out, run, " ".join(["mrslam", *sys.argv[1:]]))
         _figures(out, run)
     except MrSlamError as exc:
@@ -110,12 +135,11 @@ def mrclam(
     if "landmark_rmse_aligned_m" in gm:
         text += (f", RMSE {gm['landmark_rmse_aligned_m']:.3f} m vs the surveyed landmarks after "
                  f"an SE(2) fit (NEES {gm['landmark_nees_aligned_mean']:.1f})")
-    else:
-        text += "; no landmark ground truth to score it"
     typer.echo(text + f"; {run.wall_s:.1f} s for {run.recorded_s:.0f} s of data")
+    if "map_score" in gm:
+        typer.echo(str(gm["map_score"]))
     if not run.dataset.has_groundtruth:
-        typer.echo("trajectory error: needs robot ground truth (RobotN_Groundtruth.dat), "
-                   "which this dataset does not have")
+        typer.echo(f"trajectory error: {m['trajectory_error']}")
     typer.echo(f"results in {out}/ (metrics.json, rendezvous.json, global_map.json, *.png)")
 
 
@@ -182,7 +206,7 @@ def write_mrclam_run(out: Path, run: MrclamRun, command: str) -> None:
     write_config(out, run.config.to_dict(), command)
     ds = run.dataset
     write_json(out / "ground_truth.json", {
-        "frame": "world (Vicon)",
+        "frame": "world (Vicon)" if ds.kind == "dataset" else "world (the log's ground truth)",
         "dataset": str(ds.path),
         "landmarks": {"ids": ds.landmark_ids, "xy_m": ds.landmark_xy, "std_m": ds.landmark_std},
         "robots": {str(r): {"start_pose_world": (None if rr.start_pose_world is None
