@@ -215,3 +215,15 @@ def test_the_cli_runs_a_log_without_truth_and_prints_no_nan(log6: Path, tmp_path
     assert (out / "metrics.json").is_file() and (out / "robot_3" / "trajectory_est.tum").is_file()
     assert not (out / "robot_3" / "trajectory_true.csv").exists()
     assert json.loads((out / "metrics.json").read_text())["robots_run"] == [1, 3]
+
+
+def test_a_simulated_mission_points_a_unicycle_log_to_mrslam_mrclam(tmp_path: Path) -> None:
+    from mrslam.io.scenario import load_scenario
+    from mrslam.team.events import mission_log
+
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "configs" / "two_robots.toml")
+    stream = read_log(write_log(tmp_path / "log", _tiny_stream()))
+    with pytest.raises(DataError, match=r"variable-rate stream.*mrslam mrclam DIR"):
+        mission_log(scenario, stream)
+    with pytest.raises(DataError, match=r"no control steps.*mrslam mrclam DIR"):
+        _ = stream.n_steps

@@ -137,7 +137,9 @@ class EventLog:
         """The longest robot's number of control steps of a fixed-rate stream."""
         dt = self.dt_s
         if dt is None:
-            raise DataError(f"{self.source}: a variable-rate stream has no control steps")
+            raise DataError(f"{self.source}: a variable-rate stream has no control steps; a "
+                            "simulated mission needs a fixed-rate one (run a unicycle log with "
+                            "mrslam mrclam DIR)")
         return 1 + max((round(e.t_s / dt) for e in self.events if isinstance(e, Odometry)),
                        default=-1)
 
@@ -199,6 +201,10 @@ def mission_log(scenario: Scenario, stream: EventLog) -> SimulationLog:
     """
     cfg = scenario.config
     src = stream.source
+    if stream.dt_s is None:
+        raise DataError(f"{src}: a variable-rate stream is not a fixed-rate mission log; "
+                        "the simulated mission needs one control per sim.dt_control_s (run a "
+                        "unicycle log with mrslam mrclam DIR)")
     if stream.world is None:
         raise DataError(f"{src}: a mission needs the true landmarks (landmarks_truth.csv) to "
                         "score its maps")
@@ -206,9 +212,6 @@ def mission_log(scenario: Scenario, stream: EventLog) -> SimulationLog:
         raise DataError(f"{src}: the log's robots {list(stream.robot_ids)} are not the "
                         f"scenario's {scenario.robot_ids}")
     dt = stream.dt_s
-    if dt is None:
-        raise DataError(f"{src}: a variable-rate stream is not a fixed-rate mission log; "
-                        "the simulated mission needs one control per sim.dt_control_s")
     if abs(dt - cfg.sim.dt_control_s) > 1e-9 * cfg.sim.dt_control_s:
         raise DataError(f"{src}: the log's dt_s {stream.dt_s!r} differs from the scenario's "
                         f"sim.dt_control_s {cfg.sim.dt_control_s!r}")
