@@ -227,3 +227,13 @@ def test_a_simulated_mission_points_a_unicycle_log_to_mrslam_mrclam(tmp_path: Pa
         mission_log(scenario, stream)
     with pytest.raises(DataError, match=r"no control steps.*mrslam mrclam DIR"):
         _ = stream.n_steps
+
+
+def test_a_real_data_run_needs_every_landmark_id(tmp_path: Path) -> None:
+    log = _log(tmp_path / "sig")
+    (log / "landmarks.csv").write_text(
+        "t_s,robot_id,range_m,bearing_rad,landmark_id,width_m,height_m\n10.7,1,2.0,0.1,,0.3,1.0\n")
+    stream = read_log(log)  # a signature-only measurement is a valid log
+    with pytest.raises(DataError, match=r"robot 1's scan at t_s 10.7 has a measurement without "
+                                        r"a landmark_id"):
+        run_events(stream, MrclamConfig(robots=(1,)))

@@ -792,7 +792,8 @@ def run_events(stream: EventLog, cfg: MrclamConfig,
 
     Raises:
         DataError: a fixed-rate or bicycle stream (a simulated mission's: ``mrslam run
-            --log``), a robot without odometry in the selected span.
+            --log``), a measurement without a landmark id (the run uses known association), a
+            robot without odometry in the selected span.
         InputError: a robot of ``cfg.robots`` the stream does not have.
     """
     t_wall = time.perf_counter()
@@ -803,6 +804,11 @@ def run_events(stream: EventLog, cfg: MrclamConfig,
                         + ("" if stream.dt_s is None else " at a fixed rate")
                         + "; a bicycle log is a simulated mission's: mrslam run SCENARIO --log")
     sub = select_events(stream, cfg.robots, cfg.until_s)
+    unknown = next((e for e in sub if isinstance(e, Scan) and np.any(e.ids < 0)), None)
+    if unknown is not None:
+        raise DataError(f"{stream.source}: robot {unknown.robot_id}'s scan at t_s "
+                        f"{unknown.t_s!r} has a measurement without a landmark_id; a real-data "
+                        "run uses known association (landmarks.csv needs every landmark_id)")
     driven = {e.robot_id for e in sub if isinstance(e, Odometry)}
     for r in sub.robot_ids:
         if r not in driven:

@@ -10,11 +10,11 @@ a stream: the simulator (:func:`simulation_events` of a
 folder (:func:`mrslam.io.mrclam.mrclam_events`). The mission engine
 (:func:`mrslam.team.engine.run_engine`) runs every robot's estimator over a stream.
 
-The simulator and CSV logs are fixed-rate (``EventLog.dt_s``): odometry row ``k`` is the control
-held over ``[k dt, (k + 1) dt)``; a scan, a sighting or a true pose at step ``s`` is at ``s dt``,
-after control step ``s`` (scans and sightings need ``s >= 1``). :func:`mission_log` turns such a
-stream into the per-robot logs of the simulated mission (:func:`mrslam.team.run_mission`) and
-the truth it scores against.
+The simulator and bicycle CSV logs are fixed-rate (``EventLog.dt_s``): odometry row ``k`` is
+the control held over ``[k dt, (k + 1) dt)``; a scan, a sighting or a true pose at step ``s``
+is at ``s dt``, after control step ``s`` (scans and sightings need ``s >= 1``).
+:func:`mission_log` turns such a stream into the per-robot logs of the simulated mission
+(:func:`mrslam.team.run_mission`) and the truth it scores against.
 """
 
 from __future__ import annotations
