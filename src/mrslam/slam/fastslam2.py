@@ -69,8 +69,8 @@ _INV_2PI = 1.0 / (2.0 * math.pi)
 
 def _wrap_fast(a: FloatArray) -> FloatArray:
     """Angles into ``[-pi, pi]`` up to rounding, ten times faster than ``%`` (for innovations:
-    NumPy's float remainder is slow)."""
-    return a - (2.0 * math.pi) * np.floor((a + math.pi) * _INV_2PI)
+    NumPy's float remainder is slow). An angle already in ``(-pi, pi)`` is returned exactly."""
+    return a - (2.0 * math.pi) * np.rint(a * _INV_2PI)
 
 
 def _inv2(S: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -126,25 +126,38 @@ def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
         ``H_m = [[a, b], [c, e]]`` (and ``H_x = [[-a, -b, 0], [-c, -e, -1]]``), ``P H_m^T``
         entries ``(q00, q01, q10, q11)`` and ``Sf = H_m P H_m^T + R`` entries ``(s00, s01, s11)``.
     """
-    x = pose[:, None, :]
-    dx = mu[..., 0] - x[..., 0]
-    dy = mu[..., 1] - x[..., 1]
-    d2 = dx * dx + dy * dy
+    dx = mu[..., 0] - pose[:, 0, None]
+    dy = mu[..., 1] - pose[:, 1, None]
+    d2 = dx * dx
+    d2 += dy * dy
     d = np.sqrt(d2)
-    v0 = z[None, :, 0] - d
-    v1 = _wrap_fast(z[None, :, 1] - np.arctan2(dy, dx) + x[..., 2])
+    v0 = z[:, 0] - d
+    v1 = z[:, 1] + pose[:, 2, None]
+    v1 -= np.arctan2(dy, dx)
+    v1 = _wrap_fast(v1)
     a_ = dx / d
     b_ = dy / d
-    c_ = -dy / d2
     e_ = dx / d2
+    c_ = dy / d2
+    np.negative(c_, out=c_)
     l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
-    q00 = l00 * a_ + l01 * b_
-    q01 = l00 * c_ + l01 * e_
-    q10 = l01 * a_ + l11 * b_
-    q11 = l01 * c_ + l11 * e_
-    s00 = a_ * q00 + b_ * q10 + R[0, 0]
-    s01 = a_ * q01 + b_ * q11 + R[0, 1]
-    s11 = c_ * q01 + e_ * q11 + R[1, 1]
+    q00 = l00 * a_
+    q00 += l01 * b_
+    q01 = l00 * c_
+    q01 += l01 * e_
+    q10 = l01 * a_
+    q10 += l11 * b_
+    q11 = l01 * c_
+    q11 += l11 * e_
+    s00 = a_ * q00
+    s00 += b_ * q10
+    s00 += R[0, 0]
+    s01 = a_ * q01
+    s01 += b_ * q11
+    s01 += R[0, 1]
+    s11 = c_ * q01
+    s11 += e_ * q11
+    s11 += R[1, 1]
     return v0, v1, (a_, b_, c_, e_), (q00, q01, q10, q11), (s00, s01, s11)
 
 
@@ -402,6 +415,8 @@ class ParticleSet:
         self._table = np.zeros((M, int(n_blocks)), np.int64)
         self._refs = np.zeros(1, np.int64)
         self._free = np.zeros(0, np.int64)
+        #: whether a non-zero signature was ever stored (else every running mean is zero)
+        self.has_signatures = False
 
     @classmethod
     def create(cls, n_particles: int, initial_pose: ArrayLike = (0.0, 0.0, 0.0),
@@ -416,6 +431,39 @@ class ParticleSet:
     @property
     def n_particles(self) -> int:
         return int(self.pose.shape[0])
+
+    @property
+    def pose_cov(self) -> FloatArray:
+        """``(M, 3, 3)`` pose covariances: a view of the storage (in-place writes go through).
+
+        They are stored entry-major, ``(3, 3, M)``, so that the filter's entrywise kernels read
+        each entry as one contiguous row (:meth:`pose_cov_rows`); keep them symmetric (the
+        filter reads the upper triangle).
+        """
+        return self._pcov.transpose(2, 0, 1)
+
+    @pose_cov.setter
+    def pose_cov(self, value: ArrayLike) -> None:
+        P = np.broadcast_to(np.asarray(value, dtype=float), (self.n_particles, 3, 3))
+        self._pcov = np.array(P.transpose(1, 2, 0), order="C")  # a writable copy
+
+    def pose_cov_rows(self) -> Sym3:
+        """Unique entries (00, 01, 02, 11, 12, 22) of the pose covariances, ``(M,)`` each."""
+        c = self._pcov
+        return (c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2])
+
+    def set_pose_cov_rows(self, p: Sym3) -> None:
+        """Set the pose covariances from their unique entries (as :meth:`pose_cov_rows`)."""
+        c = np.empty((3, 3, self.n_particles))
+        c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2] = p
+        c[1, 0], c[2, 0], c[2, 1] = p[1], p[2], p[4]
+        self._pcov = c
+
+    def reset_pose_cov(self, var: float) -> None:
+        """Every pose covariance ``var I``."""
+        c = np.zeros((3, 3, self.n_particles))
+        c[0, 0] = c[1, 1] = c[2, 2] = var
+        self._pcov = c
 
     @property
     def capacity(self) -> int:
@@ -467,8 +515,13 @@ class ParticleSet:
         sl = np.asarray(slots).ravel()
         blocks = self._writable(np.asarray(rows).ravel(), sl // BLOCK)
         flat = blocks * BLOCK + sl % BLOCK
+        self._note_signatures(values)
         for name, v in values.items():
             self._flat(name)[flat] = v
+
+    def _note_signatures(self, values: dict[str, NDArray[Any]]) -> None:
+        if not self.has_signatures and "sig" in values and np.any(values["sig"]):
+            self.has_signatures = True
 
     def _writable(self, rows: IntArray, cols: IntArray) -> IntArray:
         """Pool blocks at ``(rows, cols)`` of the table, each owned by its particle alone."""
@@ -511,6 +564,7 @@ class ParticleSet:
             self._own(r, slots[k] // BLOCK)
             flat = self.locate_all(slots)
         flat = flat.ravel()
+        self._note_signatures(values)
         for name, v in values.items():
             self._flat(name)[flat] = v.reshape((-1,) + v.shape[2:])
 
@@ -560,6 +614,7 @@ class ParticleSet:
         v = np.broadcast_to(np.asarray(value, dtype=self._pool[name].dtype), shape)
         rows, cols = np.divmod(np.arange(M * (C // BLOCK)), C // BLOCK)
         blocks = self._writable(rows, cols)
+        self._note_signatures({name: v})
         self._pool[name][blocks] = v.reshape((M * (C // BLOCK), BLOCK) + shape[2:])
 
     @property
@@ -615,7 +670,7 @@ class ParticleSet:
     def resample(self, index: NDArray[np.intp]) -> None:
         """Replace the set by the particles ``index``; landmark blocks are shared, not copied."""
         self.pose = self.pose[index]
-        self.pose_cov = self.pose_cov[index]
+        self._pcov = np.take(self._pcov, index, axis=2)
         self.n_lm = self.n_lm[index]
         self._table = self._table[index]
         self._recount()
@@ -629,6 +684,7 @@ class ParticleSet:
         out._table = self._table.copy()
         out._refs = self._refs.copy()
         out._free = self._free.copy()
+        out.has_signatures = self.has_signatures
         return out
 
 
@@ -825,7 +881,7 @@ class FastSlam2:
         if np.shape(Q) != (2, 2):
             raise InputError("motion_cov must be 2x2")
         delta, S = unicycle_increment(v_mps, w_radps, dt_s, Q)
-        if not (np.all(np.isfinite(delta)) and np.all(np.isfinite(S))):
+        if not (np.isfinite(delta).all() and np.isfinite(S).all()):
             raise InputError("odometry contains NaN or infinite values")
         self._flush()
         self._apply_increment(delta, S)
@@ -838,25 +894,45 @@ class FastSlam2:
         x = ps.pose
         c = np.cos(x[:, 2])
         s = np.sin(x[:, 2])
-        dxw = c * delta[0] - s * delta[1]
-        dyw = s * delta[0] + c * delta[1]
-        P = _sym3(ps.pose_cov)
-        # J_1 P J_1^T with J_1 = I + [[0, 0, -dyw], [0, 0, dxw], 0]
-        p00, p01, p02, p11, p12, p22 = P
-        n00 = p00 - 2.0 * dyw * p02 + dyw * dyw * p22
-        n01 = p01 - dyw * p12 + dxw * p02 - dxw * dyw * p22
-        n11 = p11 + 2.0 * dxw * p12 + dxw * dxw * p22
+        dxw = c * delta[0]
+        dxw -= s * delta[1]
+        dyw = s * delta[0]
+        dyw += c * delta[1]
+        p00, p01, p02, p11, p12, p22 = ps.pose_cov_rows()
+        # J_1 P J_1^T with J_1 = I + [[0, 0, -dyw], [0, 0, dxw], 0], plus J_2 S J_2^T with
+        # J_2 = diag(R(phi), 1): R S_xy R^T in double-angle form
+        s00, s01, s02, s11, s12, s22 = (float(S[0, 0]), float(S[0, 1]), float(S[0, 2]),
+                                        float(S[1, 1]), float(S[1, 2]), float(S[2, 2]))
+        c2 = c * c
+        c2 -= s * s
+        s2 = c * s
+        s2 *= 2.0
+        hs, hd = 0.5 * (s00 + s11), 0.5 * (s00 - s11)
+        rot = hd * c2
+        rot -= s01 * s2  # (R S R^T)_00 - hs
         n02 = p02 - dyw * p22
-        n12 = p12 + dxw * p22
-        # J_2 S J_2^T with J_2 = diag(R(phi), 1)
-        s00, s01, s02, s11, s12, s22 = S[0, 0], S[0, 1], S[0, 2], S[1, 1], S[1, 2], S[2, 2]
-        r00 = c * c * s00 - 2.0 * c * s * s01 + s * s * s11
-        r01 = c * s * (s00 - s11) + (c * c - s * s) * s01
-        r11 = s * s * s00 + 2.0 * c * s * s01 + c * c * s11
-        r02 = c * s02 - s * s12
-        r12 = s * s02 + c * s12
-        ps.pose_cov = _sym3_full((n00 + r00, n01 + r01, n02 + r02, n11 + r11, n12 + r12,
-                                  p22 + s22))
+        n12 = dxw * p22
+        n12 += p12
+        n00 = p02 + n02
+        n00 *= dyw
+        np.subtract(p00, n00, out=n00)
+        n00 += hs
+        n00 += rot
+        n11 = p12 + n12
+        n11 *= dxw
+        n11 += p11
+        n11 += hs
+        n11 -= rot
+        n01 = dxw * p02
+        n01 += p01
+        n01 -= dyw * n12
+        n01 += hd * s2
+        n01 += s01 * c2
+        n02 += c * s02
+        n02 -= s * s12
+        n12 += s * s02
+        n12 += c * s12
+        ps.set_pose_cov_rows((n00, n01, n02, n11, n12, p22 + s22))
         x[:, 0] += dxw
         x[:, 1] += dyw
         x[:, 2] = _wrap(x[:, 2] + delta[2])
@@ -947,15 +1023,40 @@ class FastSlam2:
         ps = self._ps
         v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(
             ps, self.noise.range_bearing_cov)
-        # S = Sf + H_x Pv H_x^T entrywise, H_x = -[[a, b, 0], [c, e, 1]]
-        p00, p01, p02, p11, p12, p22 = (x[:, None] for x in _sym3(ps.pose_cov))
-        S00 = s00 + a * (a * p00 + 2.0 * b * p01) + b * b * p11
-        S01 = s01 + a * (c * p00 + e * p01 + p02) + b * (c * p01 + e * p11 + p12)
-        S11 = (s11 + c * (c * p00 + 2.0 * (e * p01 + p02)) + e * (e * p11 + 2.0 * p12)
-               + p22)
-        nis = (v0 * (v0 * S11 - 2.0 * v1 * S01) + v1 * v1 * S00) / (S00 * S11 - S01 * S01)
-        gate = -2.0 * math.log1p(-self.known_gate_probability)
-        inside = ps.weights @ (nis < gate).astype(float)
+        # S = Sf + H_x Pv H_x^T entrywise, H_x = -h with h = [[a, b, 0], [c, e, 1]]: the
+        # columns y = Pv h_0^T and u = Pv h_1^T first
+        p00, p01, p02, p11, p12, p22 = (x[:, None] for x in ps.pose_cov_rows())
+        y0 = a * p00
+        y0 += b * p01
+        y1 = a * p01
+        y1 += b * p11
+        S00 = a * y0
+        S00 += b * y1
+        S00 += s00
+        u0 = c * p00
+        u0 += e * p01
+        u0 += p02
+        u1 = c * p01
+        u1 += e * p11
+        u1 += p12
+        S01 = a * u0
+        S01 += b * u1
+        S01 += s01
+        S11 = c * p02
+        S11 += e * p12
+        S11 += p22
+        S11 += c * u0
+        S11 += e * u1
+        S11 += s11
+        # v^T S^-1 v < gate  <=>  v^T adj(S) v < gate det(S)  (S is positive definite)
+        num = v0 * S11
+        num -= (2.0 * v1) * S01
+        num *= v0
+        num += (v1 * v1) * S00
+        det = S00 * S11
+        det -= S01 * S01
+        det *= -2.0 * math.log1p(-self.known_gate_probability)
+        inside = ps.weights @ (num < det).astype(float)
         if not np.any(inside >= 0.5):
             return keep  # nothing in the scan fits: the pose is off, not every measurement
         return np.asarray(inside >= 0.5)
@@ -1020,10 +1121,14 @@ class FastSlam2:
         """
         z = np.asarray(z_range_bearing, dtype=float).reshape(-1, 2)
         K = z.shape[0]
-        sig = (np.zeros((K, 2)) if signatures is None
-               else np.asarray(signatures, dtype=float).reshape(K, 2))
+        if signatures is None:
+            sig = np.zeros((K, 2))
+            finite = bool(np.isfinite(z).all())
+        else:
+            sig = np.asarray(signatures, dtype=float).reshape(K, 2)
+            finite = bool(np.isfinite(z).all() and np.isfinite(sig).all())
         id_arr = None if ids is None else np.asarray(ids, dtype=np.int64).reshape(K)
-        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(sig))):
+        if not finite:
             raise InputError("observations contain NaN or infinite values")
         ps = self.particles
         M = ps.n_particles
@@ -1037,63 +1142,59 @@ class FastSlam2:
 
         # --- proposal: EKF update of each particle's pose by the re-observed landmarks
         xv0 = ps.pose
-        Pv0 = ps.pose_cov
+        Pv0 = ps.pose_cov_rows()
         Pv: FloatArray | Sym3
+        marginal = self.weighting == "marginal"
+        log_marginal: FloatArray | None
         if self.relinearise:
             xv, Pv, log_marginal = self._proposal_relinearised(A, z)
         elif matches.empty:
             xv, Pv, log_marginal = xv0, Pv0, np.zeros(M)
         else:
-            xv, Pv, log_marginal = self._proposal_batch(matches, full=False)
+            xv, Pv, log_marginal = self._proposal_batch(matches, full=False, marginal=marginal)
 
-        # --- sample from the proposal; log densities of the sample under proposal and prior
+        # --- sample from the proposal
         eps = self.rng.standard_normal((M, 3))
         Lq = _chol3(Pv)
-        xs = xv + _lower3_mul(Lq, eps)
+        xs = _lower3_mul(Lq, eps)
+        xs += xv
         xs[:, 2] = _wrap(xs[:, 2])
-        bad_pose = ~np.all(np.isfinite(xs), axis=1)
-        if bad_pose.any():  # keep the landmark updates finite: such particles get weight zero
+        bad_pose = np.asarray(~np.isfinite(xs).all(axis=1))
+        any_bad_pose = bool(bad_pose.any())
+        if any_bad_pose:  # keep the landmark updates finite: such particles get weight zero
             xs[bad_pose] = xv0[bad_pose]
-        log_q = -0.5 * np.sum(eps * eps, axis=1) - np.log(Lq[0] * Lq[3] * Lq[5]) - 1.5 * _LOG_2PI
-        d0 = xs - xv0
-        d0[:, 2] = _wrap_fast(d0[:, 2])
-        L0 = _chol3(Pv0)
-        y0 = _lower3_solve(L0, d0)
-        log_prior = (-0.5 * np.sum(y0 * y0, axis=1) - np.log(L0[0] * L0[3] * L0[5])
-                     - 1.5 * _LOG_2PI)
+
+        # --- weights: Bailey's p(z | x_s, m) p(x_s | x_{t-1}, u) / q(x_s), or the marginal
+        if marginal:
+            assert log_marginal is not None
+            lw = ps.log_w + log_marginal
+        else:
+            # log p(x_s | x_{t-1}, u) - log q(x_s) (the Gaussians' constants cancel)
+            d0 = xs - xv0
+            d0[:, 2] = _wrap_fast(d0[:, 2])
+            L0 = _chol3(Pv0)
+            y0 = _lower3_solve(L0, d0)
+            lw = np.square(eps).sum(axis=1)
+            lw -= np.square(y0).sum(axis=1)
+            lw *= 0.5
+            lw += np.log((Lq[0] * Lq[3] * Lq[5]) / (L0[0] * L0[3] * L0[5]))
+            lw += ps.log_w
 
         # --- landmark EKF updates at the sampled pose, and the measurement likelihood
-        A_row = A[0] if self.association == "known" else None  # one row shared by all
-        n_re = int(np.count_nonzero(A_row >= 0) if A_row is not None
-                   else (A >= 0).any(axis=0).sum())
-        log_like = np.zeros(M) if matches.empty else self._update_landmarks(matches, xs)
-        log_p0 = (self._log_p0 * np.sum(A < 0, axis=1) if self.association == "unknown"
-                  else 0.0)
-
+        n_re = matches.slots.size if matches.uniform else int((A >= 0).any(axis=0).sum())
+        if not matches.empty:
+            log_like = self._update_landmarks(matches, xs)
+            if not marginal:
+                lw += log_like
+        if self.association == "unknown":
+            lw += self._log_p0 * np.count_nonzero(A < 0, axis=1)
         ps.pose = xs
-        ps.pose_cov = self._reset_cov(M)
-        if self.weighting == "marginal":
-            lw = ps.log_w + log_marginal + log_p0
-        else:
-            lw = ps.log_w + log_like + log_prior - log_q + log_p0
-        bad = ~np.isfinite(lw) & ~(lw == -np.inf)
-        bad |= bad_pose
-        if bad.any():
-            # a numerically failed particle (NaN weight or pose) gets weight zero and is
-            # replaced by resampling below; the filter goes on with the others
-            lw = np.where(bad, -np.inf, lw)
-            log.warning("FastSLAM: %d of %d particles had a non-finite weight or pose; given "
-                        "weight zero", int(bad.sum()), M)
-        mx = np.max(lw)
-        if not np.isfinite(mx):
-            log.warning("FastSLAM: no particle has a finite weight; weights reset to uniform")
-            lw = np.zeros(M)
-            mx = 0.0
-        ps.log_w = lw - (mx + math.log(np.sum(np.exp(lw - mx))))
+        ps.reset_pose_cov(POSE_RESET_VAR)
+        w, bad = self._normalise(lw, bad_pose if any_bad_pose else None)
 
         # --- new landmarks through the inverse sensor model
-        if A_row is not None:
-            new_cols = A_row == NEW
+        if self.association == "known":
+            new_cols = A[0] == NEW
             n_new = int(np.count_nonzero(new_cols))
             new = np.broadcast_to(new_cols, A.shape)
         else:
@@ -1106,22 +1207,49 @@ class FastSlam2:
         self._next_tag += K
 
         # --- resampling
-        w = ps.weights
         n_eff = effective_sample_size(w)
         resampled = False
-        if n_eff < self.resample_threshold * M or bad.any():
+        if n_eff < self.resample_threshold * M or bad:
             ps.resample(systematic_resample(w, self.rng))
             self.n_resamples += 1
             resampled = True
         return StepInfo(K, n_re, n_new, resampled, n_eff)
 
-    def _reset_cov(self, M: int) -> FloatArray:
-        P = np.zeros((M, 3, 3))
-        P[:, 0, 0] = P[:, 1, 1] = P[:, 2, 2] = POSE_RESET_VAR
-        return P
+    def _normalise(self, lw: FloatArray, bad_pose: NDArray[np.bool_] | None
+                   ) -> tuple[FloatArray, bool]:
+        """Store the normalised log-weights ``lw`` and return the weights, and whether some
+        particle failed numerically (a non-finite weight, or a pose in ``bad_pose``): such a
+        particle gets weight zero and is replaced by resampling; the filter goes on with the
+        others (with uniform weights if none is left)."""
+        ps = self._ps
+        M = lw.size
+        mx = lw.max()
+        finite = math.isfinite(mx)
+        if finite and bad_pose is None:
+            e = np.exp(lw - mx)
+            total = e.sum()
+            if math.isfinite(total):  # no NaN among the weights
+                ps.log_w = lw - (mx + math.log(total))
+                return e / total, False
+        bad = ~np.isfinite(lw) & ~(lw == -np.inf)
+        if bad_pose is not None:
+            bad |= bad_pose
+        if bad.any():
+            lw = np.where(bad, -np.inf, lw)
+            log.warning("FastSLAM: %d of %d particles had a non-finite weight or pose; given "
+                        "weight zero", int(bad.sum()), M)
+        mx = np.max(lw)
+        if not np.isfinite(mx):
+            log.warning("FastSLAM: no particle has a finite weight; weights reset to uniform")
+            lw = np.zeros(M)
+            mx = 0.0
+        e = np.exp(lw - mx)
+        total = e.sum()
+        ps.log_w = lw - (mx + math.log(total))
+        return e / total, bool(bad.any())
 
-    def _proposal_batch(self, matches: _Matches, full: bool = True
-                        ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray]:
+    def _proposal_batch(self, matches: _Matches, full: bool = True, marginal: bool = True
+                        ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray | None]:
         """Pose proposal from all re-observed landmarks, linearised at the predicted pose.
 
         For Jacobians evaluated at the predicted pose, the sequential EKF updates by each
@@ -1133,62 +1261,81 @@ class FastSlam2:
 
         which this computes in one pass over all observations at once (``Pv`` as
         ``(M, 3, 3)``, or with ``full=False`` its unique entries as :func:`_sym3` gives them).
-        It also returns the log of the marginal likelihood
+        With ``marginal`` it also returns the log of the marginal likelihood
         ``N(v; 0, H_x Pv H_x^T + blockdiag(Sf))`` of the re-observations given the predicted
-        pose (Woodbury and the determinant lemma on the same quantities).
+        pose (Woodbury and the determinant lemma on the same quantities), else None.
         """
         ps = self.particles
-        xv = ps.pose.copy()
-        # H_m = [[a, b], [c, e]];  H_x = [[-a, -b, 0], [-c, -e, -1]]
+        M = ps.n_particles
+        # H_m = [[a, b], [c, e]];  H_x = -h,  h = [[a, b, 0], [c, e, 1]]
         v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = matches.innovation(
             ps, self.noise.range_bearing_cov)
-        det = s00 * s11 - s01 * s01
-        # zero weight for observations a particle does not match
+        det = s00 * s11
+        det -= s01 * s01
+        # Sf^-1 = [[i00, -m01], [-m01, i11]], zero for observations a particle does not match
         w = 1.0 / det if matches.valid is None else matches.valid / det
         i00 = s11 * w
-        i01 = -s01 * w
+        m01 = s01 * w
         i11 = s00 * w
-        # B = Sf^-1 H_x (2x3), rows (k0, k1) for columns x, y, phi
-        B00 = -(i00 * a_ + i01 * c_)
-        B01 = -(i00 * b_ + i01 * e_)
-        B02 = -i01
-        B10 = -(i01 * a_ + i11 * c_)
-        B11 = -(i01 * b_ + i11 * e_)
-        B12 = -i11
-        # J = sum_k H_x^T Sf^-1 H_x (3x3 symmetric),  g = sum_k H_x^T Sf^-1 v
-        h0a, h0b, h1a, h1b = -a_, -b_, -c_, -e_
-        J00 = np.sum(h0a * B00 + h1a * B10, axis=1)
-        J01 = np.sum(h0a * B01 + h1a * B11, axis=1)
-        J02 = np.sum(h0a * B02 + h1a * B12, axis=1)
-        J11 = np.sum(h0b * B01 + h1b * B11, axis=1)
-        J12 = np.sum(h0b * B02 + h1b * B12, axis=1)
-        J22 = np.sum(-B12, axis=1)
-        g0 = np.sum(B00 * v0 + B10 * v1, axis=1)
-        g1 = np.sum(B01 * v0 + B11 * v1, axis=1)
-        g2 = np.sum(B02 * v0 + B12 * v1, axis=1)
+        # J = sum_k h^T Sf^-1 h (3x3 symmetric) and g = -sum_k h^T Sf^-1 v, their terms stacked
+        # for one reduction over k; U = Sf^-1 h[:, :2], t = Sf^-1 v
+        T = np.empty((9,) + det.shape)
+        u00 = i00 * a_
+        u00 -= m01 * c_
+        u10 = i11 * c_
+        u10 -= m01 * a_
+        u01 = i00 * b_
+        u01 -= m01 * e_
+        u11 = i11 * e_
+        u11 -= m01 * b_
+        np.multiply(a_, u00, out=T[0])
+        T[0] += c_ * u10
+        np.multiply(a_, u01, out=T[1])
+        T[1] += c_ * u11
+        np.multiply(c_, i11, out=T[2])
+        T[2] -= a_ * m01
+        np.multiply(b_, u01, out=T[3])
+        T[3] += e_ * u11
+        np.multiply(e_, i11, out=T[4])
+        T[4] -= b_ * m01
+        T[5] = i11
+        t0 = i00 * v0
+        t0 -= m01 * v1
+        t1 = i11 * v1
+        t1 -= m01 * v0
+        np.multiply(a_, t0, out=T[6])
+        T[6] += c_ * t1
+        np.multiply(b_, t0, out=T[7])
+        T[7] += e_ * t1
+        T[8] = t1
+        sums = T.sum(axis=2)
+        J = (sums[0], sums[1], sums[2], sums[3], sums[4], sums[5])
+        g0, g1, g2 = -sums[6], -sums[7], -sums[8]
         # Pn = (P0^-1 + J)^-1 in square-root form, never inverting P0 (which after a single
         # control step is rank 2 plus POSE_RESET_VAR I, condition number ~1e10):
         #   P0 = L L^T,  Pn = L (I + L^T J L)^-1 L^T,
         # the inner matrix has eigenvalues >= 1, so Pn is positive semi-definite by construction
-        L = _chol3(ps.pose_cov, jitter=0.0)
-        Jm = _sym3_congruence(L, (J00, J01, J02, J11, J12, J22))
+        L = _chol3(ps.pose_cov_rows(), jitter=0.0)
+        Jm = _sym3_congruence(L, J)
         inner = (1.0 + Jm[0], Jm[1], Jm[2], 1.0 + Jm[3], Jm[4], 1.0 + Jm[5])
         Pn = _lower3_sandwich(L, _sym3_inv(inner))
-        dx0 = Pn[0] * g0 + Pn[1] * g1 + Pn[2] * g2
-        dx1 = Pn[1] * g0 + Pn[3] * g1 + Pn[4] * g2
-        dx2 = Pn[2] * g0 + Pn[4] * g1 + Pn[5] * g2
-        xv[:, 0] += dx0
-        xv[:, 1] += dx1
-        xv[:, 2] += dx2
+        dx = np.empty((M, 3))
+        dx[:, 0] = Pn[0] * g0 + Pn[1] * g1 + Pn[2] * g2
+        dx[:, 1] = Pn[1] * g0 + Pn[3] * g1 + Pn[4] * g2
+        dx[:, 2] = Pn[2] * g0 + Pn[4] * g1 + Pn[5] * g2
+        xv = ps.pose + dx
+        Pout = _sym3_full(Pn) if full else Pn
+        if not marginal:
+            return xv, Pout, None
         valid = 1.0 if matches.valid is None else matches.valid
-        quad = np.sum(v0 * (i00 * v0 + i01 * v1) + v1 * (i01 * v0 + i11 * v1), axis=1)
-        quad -= g0 * dx0 + g1 * dx1 + g2 * dx2
+        quad = np.sum(v0 * t0 + v1 * t1, axis=1)
+        quad -= g0 * dx[:, 0] + g1 * dx[:, 1] + g2 * dx[:, 2]
         n_obs = np.sum(np.broadcast_to(valid, det.shape), axis=1)
         # determinant lemma: det(H_x P0 H_x^T + Sf) = det(Sf) det(I + L^T J L)
-        logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0), axis=1)
-                  + np.log(_sym3_det(inner)))
+        logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0),
+                         axis=1) + np.log(_sym3_det(inner)))
         log_marginal = -0.5 * quad - 0.5 * logdet - n_obs * _LOG_2PI
-        return xv, (_sym3_full(Pn) if full else Pn), log_marginal
+        return xv, Pout, log_marginal
 
     def _proposal_relinearised(self, A: IntArray, z: FloatArray
                                ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -1237,40 +1384,70 @@ class FastSlam2:
         ``likelihood_given_xv``).
         """
         ps = self.particles
-        R = self.noise.range_bearing_cov
-        z = matches.z
         mu = matches.gather(ps, "mean")
         P = matches.gather(ps, "cov")
-        v0, v1, _, (q00, q01, q10, q11), (s00, s01, s11) = _innovation(xs, mu, P, z, R)
-        l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
-        det = s00 * s11 - s01 * s01
-        i00 = s11 / det
-        i01 = -s01 / det
-        i11 = s00 / det
-        nis = v0 * (i00 * v0 + i01 * v1) + v1 * (i01 * v0 + i11 * v1)
-        ll = -0.5 * nis - 0.5 * np.log(det) - _LOG_2PI
+        v0, v1, _, (q00, q01, q10, q11), (s00, s01, s11) = _innovation(
+            xs, mu, P, matches.z, self.noise.range_bearing_cov)
+        det = s00 * s11
+        det -= s01 * s01
+        idet = 1.0 / det
+        # S^-1 = [[i00, -m01], [-m01, i11]];  t = S^-1 v
+        i00 = s11 * idet
+        m01 = s01 * idet
+        i11 = s00 * idet
+        t0 = i00 * v0
+        t0 -= m01 * v1
+        t1 = i11 * v1
+        t1 -= m01 * v0
+        # -2 log N(v; 0, S) - 2 log(2 pi) = v^T S^-1 v + log det S
+        ll = v0 * t0
+        ll += v1 * t1
+        ll += np.log(det)
         valid = matches.valid
-        log_like = np.sum(ll if valid is None else np.where(valid, ll, 0.0), axis=1)
-        # gain W = P H_m^T S^-1
-        w00 = q00 * i00 + q01 * i01
-        w01 = q00 * i01 + q01 * i11
-        w10 = q10 * i00 + q11 * i01
-        w11 = q10 * i01 + q11 * i11
+        if valid is None:
+            log_like = ll.sum(axis=1)
+            log_like *= -0.5
+            log_like -= ll.shape[1] * _LOG_2PI
+        else:
+            log_like = -0.5 * np.where(valid, ll, 0.0).sum(axis=1)
+            log_like -= _LOG_2PI * np.count_nonzero(valid, axis=1)
+        # mean += W v = (P H_m^T) t;  P -= W (P H_m^T)^T with the gain W = P H_m^T S^-1
         new_mu = np.empty(mu.shape)
-        new_mu[..., 0] = mu[..., 0] + w00 * v0 + w01 * v1
-        new_mu[..., 1] = mu[..., 1] + w10 * v0 + w11 * v1
-        # P - W (P H_m^T)^T
+        np.multiply(q00, t0, out=new_mu[..., 0])
+        new_mu[..., 0] += q01 * t1
+        new_mu[..., 0] += mu[..., 0]
+        np.multiply(q10, t0, out=new_mu[..., 1])
+        new_mu[..., 1] += q11 * t1
+        new_mu[..., 1] += mu[..., 1]
+        w00 = q00 * i00
+        w00 -= q01 * m01
+        w01 = q01 * i11
+        w01 -= q00 * m01
+        w10 = q10 * i00
+        w10 -= q11 * m01
+        w11 = q11 * i11
+        w11 -= q10 * m01
         new_P = np.empty(P.shape)
-        new_P[..., 0, 0] = l00 - (w00 * q00 + w01 * q01)
-        new_P[..., 0, 1] = new_P[..., 1, 0] = l01 - (w00 * q10 + w01 * q11)
-        new_P[..., 1, 1] = l11 - (w10 * q10 + w11 * q11)
+        out = new_P[..., 0, 0]
+        np.multiply(w00, q00, out=out)
+        out += w01 * q01
+        np.subtract(P[..., 0, 0], out, out=out)
+        out = new_P[..., 0, 1]
+        np.multiply(w00, q10, out=out)
+        out += w01 * q11
+        np.subtract(P[..., 0, 1], out, out=out)
+        new_P[..., 1, 0] = out
+        out = new_P[..., 1, 1]
+        np.multiply(w10, q10, out=out)
+        out += w11 * q11
+        np.subtract(P[..., 1, 1], out, out=out)
         cnt = matches.gather(ps, "count") + 1
-        old = matches.gather(ps, "sig")
         values = {"mean": new_mu, "cov": new_P, "count": cnt}
-        if matches.sig.any() or old.any():  # else the running mean stays zero: no write
+        if matches.sig.any() or ps.has_signatures:  # else the running mean stays zero
+            old = matches.gather(ps, "sig")
             values["sig"] = old + (matches.sig[None] - old) / cnt[..., None]
         matches.scatter(ps, values)
-        return np.asarray(log_like)
+        return log_like
 
     def _add_landmarks(self, new: NDArray[np.bool_], z: FloatArray, sig: FloatArray,
                        ids: IntArray | None) -> None:
@@ -1454,11 +1631,13 @@ def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
     Returns:
         ``delta`` ``(3,)`` the end pose in the start frame and ``cov`` ``(3, 3)`` its covariance.
     """
+    Q = np.asarray(motion_cov, dtype=float)
+    if _finite_scalars(v_mps, w_radps, dt_s):
+        return _unicycle_step(float(v_mps), float(w_radps), float(dt_s), Q)  # type: ignore[arg-type]
     v = np.atleast_1d(np.asarray(v_mps, dtype=float))
     w = np.atleast_1d(np.asarray(w_radps, dtype=float))
     dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
     v, w, dt = np.broadcast_arrays(v, w, dt)
-    Q = np.asarray(motion_cov, dtype=float)
     K = v.shape[0]
     if K == 0:
         return np.zeros(3), np.zeros((3, 3))
@@ -1481,6 +1660,44 @@ def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
     cov = np.einsum("kij,jl,kml->im", B, Q, B)
     delta = np.array([xs[-1], ys[-1], float(_wrap(np.asarray(heading_after[-1])))])
     return delta, 0.5 * (cov + cov.T)
+
+
+def _finite_scalars(*xs: object) -> bool:
+    """True when every ``x`` is a finite Python (or NumPy) float or int."""
+    return all(isinstance(x, float | int) and math.isfinite(x) for x in xs)
+
+
+def _unicycle_step(v: float, w: float, dt: float, Q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`unicycle_increment` of one step, in scalar arithmetic (a single odometry step
+    per scan is common; NumPy's per-call cost would dominate it). Same formulas: the shear
+    ``G`` of the remaining motion is the identity and the heading before the step is 0."""
+    a = 0.5 * w * dt
+    if abs(a) < 1e-4:
+        s, ds = 1.0 - a * a / 6.0, -a / 3.0 + a**3 / 30.0
+    else:
+        s, ds = math.sin(a) / a, (a * math.cos(a) - math.sin(a)) / (a * a)
+    d = v * dt * s
+    dd_dw = v * dt * ds * 0.5 * dt
+    ch, sh = math.cos(a), math.sin(a)
+    # F_u rows (x, y, phi) by columns (v, w)
+    f00, f01 = dt * s * ch, dd_dw * ch - d * sh * 0.5 * dt
+    f10, f11 = dt * s * sh, dd_dw * sh + d * ch * 0.5 * dt
+    f21 = dt
+    q00, q01, q10, q11 = float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 0]), float(Q[1, 1])
+    # rows of F_u Q
+    b00, b01 = f00 * q00 + f01 * q10, f00 * q01 + f01 * q11
+    b10, b11 = f10 * q00 + f11 * q10, f10 * q01 + f11 * q11
+    b20, b21 = f21 * q10, f21 * q11
+    c00 = b00 * f00 + b01 * f01
+    c11 = b10 * f10 + b11 * f11
+    c22 = b21 * f21
+    c01 = 0.5 * ((b00 * f10 + b01 * f11) + (b10 * f00 + b11 * f01))
+    c02 = 0.5 * (b01 * f21 + b20 * f00 + b21 * f01)
+    c12 = 0.5 * (b11 * f21 + b20 * f10 + b21 * f11)
+    cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
+    theta = w * dt
+    delta = np.array([d * ch, d * sh, (theta + math.pi) % (2.0 * math.pi) - math.pi])
+    return delta, cov
 
 
 def bicycle_increment(speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike,
