@@ -373,6 +373,24 @@ BLOCK = 8
 _FIELDS = ("mean", "cov", "sig", "count", "id")
 
 
+def _set_rows(dst: NDArray[Any], index: NDArray[np.integer], values: ArrayLike) -> None:
+    """``dst[index] = values`` along the first axis of a C-contiguous ``dst``, each row moved as
+    one opaque item (NumPy's fancy assignment of multi-element rows is several times slower
+    than of single items)."""
+    if dst.ndim == 1:
+        dst[index] = values
+        return
+    index = np.asarray(index).ravel()
+    shape = (index.size,) + dst.shape[1:]
+    if not (isinstance(values, np.ndarray) and values.dtype == dst.dtype
+            and values.flags.c_contiguous and values.size == index.size * dst[0].size):
+        values = np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=dst.dtype),
+                                                      shape))
+    item = np.dtype((np.void, dst.strides[0]))
+    dst.reshape(dst.shape[0], -1).view(item)[:, 0][index] = values.reshape(
+        index.size, -1).view(item)[:, 0]
+
+
 def _blank_block() -> dict[str, NDArray[Any]]:
     """The content of an empty block: what an unused landmark slot holds."""
     return {"mean": np.zeros((BLOCK, 2)), "cov": np.tile(np.eye(2), (BLOCK, 1, 1)),
@@ -517,7 +535,7 @@ class ParticleSet:
         flat = blocks * BLOCK + sl % BLOCK
         self._note_signatures(values)
         for name, v in values.items():
-            self._flat(name)[flat] = v
+            _set_rows(self._flat(name), flat, v)
 
     def _note_signatures(self, values: dict[str, NDArray[Any]]) -> None:
         if not self.has_signatures and "sig" in values and np.any(values["sig"]):
@@ -532,21 +550,25 @@ class ParticleSet:
             blocks = self._table[rows, cols]
         return blocks
 
-    def _own(self, rows: IntArray, cols: IntArray) -> None:
-        """Give each ``(row, col)`` of the table (shared or blank blocks) its own copy."""
-        nb = self._table.shape[1]
-        key = np.unique(rows * nb + cols)
-        r, c = key // nb, key % nb
+    def _own(self, rows: IntArray, cols: IntArray, distinct: bool = False) -> None:
+        """Give each ``(row, col)`` of the table (shared or blank blocks) its own copy
+        (``distinct``: the pairs are known to be distinct)."""
+        if distinct:
+            r, c = rows, cols
+        else:
+            nb = self._table.shape[1]
+            r, c = np.divmod(np.unique(rows * nb + cols), nb)
         old = self._table[r, c]
-        new = self._alloc(key.size)
+        new = self._alloc(r.size)
         for arr in self._pool.values():
-            arr[new] = arr[old]
-        u, n_old = np.unique(old, return_counts=True)
-        self._refs[u] -= n_old
+            _set_rows(arr, new, np.take(arr, old, axis=0))
+        released = np.bincount(old, minlength=self._refs.size)
+        self._refs -= released
         self._refs[0] = 0
         self._refs[new] = 1
         self._table[r, c] = new
-        dead = u[(u != 0) & (self._refs[u] == 0)]
+        dead = np.flatnonzero((released > 0) & (self._refs == 0))
+        dead = dead[dead != 0]
         if dead.size:
             self._free = np.concatenate([self._free, dead])
 
@@ -557,16 +579,18 @@ class ParticleSet:
         slots = np.asarray(slots)
         if flat is None:
             flat = self.locate_all(slots)
-        blocks = flat // BLOCK
+        # the slots' distinct table columns: a particle's slots in one column share a block
+        cols, first = np.unique(slots // BLOCK, return_index=True)
+        blocks = flat[:, first] // BLOCK
         shared = (blocks == 0) | (self._refs[blocks] > 1)
         if shared.any():
             r, k = np.nonzero(shared)
-            self._own(r, slots[k] // BLOCK)
+            self._own(r, cols[k], distinct=True)
             flat = self.locate_all(slots)
         flat = flat.ravel()
         self._note_signatures(values)
         for name, v in values.items():
-            self._flat(name)[flat] = v.reshape((-1,) + v.shape[2:])
+            _set_rows(self._flat(name), flat, v.reshape((-1,) + v.shape[2:]))
 
     def reserve(self, rows: IntArray, slots: IntArray) -> None:
         """Grow the pool at once by the blocks a write at ``(rows, slots)`` can need (one
@@ -615,7 +639,7 @@ class ParticleSet:
         rows, cols = np.divmod(np.arange(M * (C // BLOCK)), C // BLOCK)
         blocks = self._writable(rows, cols)
         self._note_signatures({name: v})
-        self._pool[name][blocks] = v.reshape((M * (C // BLOCK), BLOCK) + shape[2:])
+        _set_rows(self._pool[name], blocks, v.reshape((M * (C // BLOCK), BLOCK) + shape[2:]))
 
     @property
     def lm_mean(self) -> FloatArray:
