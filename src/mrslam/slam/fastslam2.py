@@ -115,10 +115,12 @@ def _obs_jacobians(
 def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
                 R: FloatArray) -> tuple[FloatArray, FloatArray, tuple[FloatArray, ...],
                                         tuple[FloatArray, ...], tuple[FloatArray, ...]]:
-    """Innovations and the landmark part of their covariance, entrywise over ``(M, K)``.
+    """Innovations and the landmark part of their covariance, entrywise over ``(K, M)``
+    (observation-major, so that every per-particle operand broadcasts along the contiguous
+    axis: NumPy's inner loops then run over all particles at once).
 
     Args:
-        pose: ``(M, 3)`` linearisation poses; mu ``(M, K, 2)``, P ``(M, K, 2, 2)`` landmarks;
+        pose: ``(M, 3)`` linearisation poses; mu ``(K, M, 2)``, P ``(K, M, 2, 2)`` landmarks;
             z ``(K, 2)`` observations; R the sensor covariance.
 
     Returns:
@@ -126,13 +128,13 @@ def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
         ``H_m = [[a, b], [c, e]]`` (and ``H_x = [[-a, -b, 0], [-c, -e, -1]]``), ``P H_m^T``
         entries ``(q00, q01, q10, q11)`` and ``Sf = H_m P H_m^T + R`` entries ``(s00, s01, s11)``.
     """
-    dx = mu[..., 0] - pose[:, 0, None]
-    dy = mu[..., 1] - pose[:, 1, None]
+    dx = mu[..., 0] - pose[:, 0]
+    dy = mu[..., 1] - pose[:, 1]
     d2 = dx * dx
     d2 += dy * dy
     d = np.sqrt(d2)
-    v0 = z[:, 0] - d
-    v1 = z[:, 1] + pose[:, 2, None]
+    v0 = z[:, 0, None] - d
+    v1 = z[:, 1, None] + pose[:, 2]
     v1 -= np.arctan2(dy, dx)
     v1 = _wrap_fast(v1)
     a_ = dx / d
@@ -290,7 +292,8 @@ class _Matches:
 
     Under known association every particle matches the same observations to the same slots
     (``uniform``): ``slots`` is ``(K',)`` and ``z``/``sig`` hold just the matched observations.
-    Otherwise ``slots`` is ``(M, K)`` with ``valid`` marking the matched entries.
+    Otherwise ``slots`` is ``(K, M)`` with ``valid`` marking the matched entries. Per-match
+    arrays are observation-major, ``(K, M, ...)``.
 
     The matched landmarks' pool positions, fields and innovations at the predicted pose are
     computed once per scan and shared by the gate, the proposal and the landmark update
@@ -305,6 +308,7 @@ class _Matches:
     _flat: IntArray | None = None
     _fields: dict[str, NDArray[Any]] = field(default_factory=dict)
     _inn: Innovation | None = None
+    _solve: tuple[FloatArray, ...] | None = None
 
     @classmethod
     def build(cls, A: IntArray, z: FloatArray, sig: FloatArray, uniform: bool) -> _Matches:
@@ -312,7 +316,8 @@ class _Matches:
             cols = np.flatnonzero(A[0] >= 0)
             return cls(True, z[cols], sig[cols], A[0, cols], None)
         valid = A >= 0
-        return cls(False, z, sig, np.where(valid, A, 0), valid)
+        return cls(False, z, sig, np.ascontiguousarray(np.where(valid, A, 0).T),
+                   np.ascontiguousarray(valid.T))
 
     @property
     def empty(self) -> bool:
@@ -322,11 +327,11 @@ class _Matches:
     def _positions(self, ps: ParticleSet) -> IntArray:
         if self._flat is None:
             self._flat = (ps.locate_all(self.slots) if self.uniform
-                          else ps.locate(np.arange(ps.n_particles)[:, None], self.slots))
+                          else ps.locate(np.arange(ps.n_particles), self.slots))
         return self._flat
 
     def gather(self, ps: ParticleSet, name: str) -> NDArray[Any]:
-        """Field ``name`` of every particle's matched landmarks: ``(M, K, ...)`` (read-only
+        """Field ``name`` of every particle's matched landmarks: ``(K, M, ...)`` (read-only
         use: the array is shared with later calls until :meth:`scatter`)."""
         out = self._fields.get(name)
         if out is None:
@@ -340,10 +345,29 @@ class _Matches:
                                     self.z, R)
         return self._inn
 
+    def sf_solve(self, ps: ParticleSet, R: FloatArray) -> tuple[FloatArray, ...]:
+        """``(det, i00, m01, i11, t0, t1)`` at the particles' current poses:
+        ``Sf^-1 = [[i00, -m01], [-m01, i11]]`` (zero where a particle does not match),
+        ``det = det(Sf)`` and ``t = Sf^-1 v``."""
+        if self._solve is None:
+            v0, v1, _, _, (s00, s01, s11) = self.innovation(ps, R)
+            det = s00 * s11
+            det -= s01 * s01
+            w = 1.0 / det if self.valid is None else self.valid / det
+            i00 = s11 * w
+            m01 = s01 * w
+            i11 = s00 * w
+            t0 = i00 * v0
+            t0 -= m01 * v1
+            t1 = i11 * v1
+            t1 -= m01 * v0
+            self._solve = (det, i00, m01, i11, t0, t1)
+        return self._solve
+
     def subset(self, keep: NDArray[np.bool_]) -> _Matches:
         """The matches of the observations ``keep`` ``(K',)`` (uniform matches only)."""
         def cut(a: NDArray[Any]) -> NDArray[Any]:
-            return a[:, keep]
+            return a[keep]
 
         inn = None
         if self._inn is not None:
@@ -352,18 +376,20 @@ class _Matches:
                    tuple(map(cut, sf)))
         return _Matches(True, self.z[keep], self.sig[keep], self.slots[keep], None,
                         None if self._flat is None else cut(self._flat),
-                        {k: cut(v) for k, v in self._fields.items()}, inn)
+                        {k: cut(v) for k, v in self._fields.items()}, inn,
+                        None if self._solve is None else tuple(map(cut, self._solve)))
 
     def scatter(self, ps: ParticleSet, values: dict[str, NDArray[Any]]) -> None:
-        """Write ``values`` (field name -> ``(M, K, ...)``) into the matched landmarks."""
+        """Write ``values`` (field name -> ``(K, M, ...)``) into the matched landmarks."""
         if self.valid is not None:
-            rr, kk = np.nonzero(self.valid)
-            ps.scatter(rr, self.slots[rr, kk], {k: v[rr, kk] for k, v in values.items()})
+            kk, rr = np.nonzero(self.valid)
+            ps.scatter(rr, self.slots[kk, rr], {k: v[kk, rr] for k, v in values.items()})
         else:
             ps.scatter_all(self.slots, self._flat, values)
         self._flat = None
         self._fields = {}
         self._inn = None
+        self._solve = None
 
 
 #: new landmarks initialised per batch (bounds the temporaries of a large first scan)
@@ -514,9 +540,12 @@ class ParticleSet:
         return np.asarray(self._table[rows, slots // BLOCK] * BLOCK + slots % BLOCK)
 
     def locate_all(self, slots: NDArray[np.integer]) -> IntArray:
-        """Flat pool positions ``(M, K)`` of the same slots ``(K,)`` in every particle."""
+        """Flat pool positions ``(K, M)`` of the same slots ``(K,)`` in every particle."""
         slots = np.asarray(slots)
-        return np.asarray(self._table[:, slots // BLOCK] * BLOCK + slots % BLOCK)
+        cols = self._table.T[slots // BLOCK]  # (K, M)
+        cols *= BLOCK
+        cols += (slots % BLOCK)[:, None]
+        return np.asarray(cols)
 
     def take(self, name: str, flat: NDArray[np.integer]) -> NDArray[Any]:
         """Field ``name`` at flat pool positions from :meth:`locate` (valid until a write)."""
@@ -574,17 +603,17 @@ class ParticleSet:
 
     def scatter_all(self, slots: IntArray, flat: IntArray | None,
                     values: dict[str, NDArray[Any]]) -> None:
-        """Write fields ``(M, K, ...)`` at the same slots ``(K,)`` of every particle, given (or
+        """Write fields ``(K, M, ...)`` at the same slots ``(K,)`` of every particle, given (or
         not) their flat positions from :meth:`locate_all`; shared blocks are copied first."""
         slots = np.asarray(slots)
         if flat is None:
             flat = self.locate_all(slots)
         # the slots' distinct table columns: a particle's slots in one column share a block
         cols, first = np.unique(slots // BLOCK, return_index=True)
-        blocks = flat[:, first] // BLOCK
+        blocks = flat[first] // BLOCK
         shared = (blocks == 0) | (self._refs[blocks] > 1)
         if shared.any():
-            r, k = np.nonzero(shared)
+            k, r = np.nonzero(shared)
             self._own(r, cols[k], distinct=True)
             flat = self.locate_all(slots)
         flat = flat.ravel()
@@ -1045,11 +1074,20 @@ class FastSlam2:
         if self.known_gate_probability >= 1.0:
             return keep
         ps = self._ps
-        v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(
-            ps, self.noise.range_bearing_cov)
+        R = self.noise.range_bearing_cov
+        v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(ps, R)
+        gate = -2.0 * math.log1p(-self.known_gate_probability)
+        w = ps.weights
+        # S >= Sf, so v^T S^-1 v <= v^T Sf^-1 v: inside the gate by Sf alone for half of the
+        # weight is inside it by S (the usual case; the proposal reuses Sf^-1 v)
+        _, _, _, _, t0, t1 = matches.sf_solve(ps, R)
+        nis_f = v0 * t0
+        nis_f += v1 * t1
+        if np.all((nis_f < gate).astype(float) @ w >= 0.5):
+            return keep
         # S = Sf + H_x Pv H_x^T entrywise, H_x = -h with h = [[a, b, 0], [c, e, 1]]: the
         # columns y = Pv h_0^T and u = Pv h_1^T first
-        p00, p01, p02, p11, p12, p22 = (x[:, None] for x in ps.pose_cov_rows())
+        p00, p01, p02, p11, p12, p22 = ps.pose_cov_rows()
         y0 = a * p00
         y0 += b * p01
         y1 = a * p01
@@ -1079,8 +1117,8 @@ class FastSlam2:
         num += (v1 * v1) * S00
         det = S00 * S11
         det -= S01 * S01
-        det *= -2.0 * math.log1p(-self.known_gate_probability)
-        inside = ps.weights @ (num < det).astype(float)
+        det *= gate
+        inside = (num < det).astype(float) @ w
         if not np.any(inside >= 0.5):
             return keep  # nothing in the scan fits: the pose is off, not every measurement
         return np.asarray(inside >= 0.5)
@@ -1292,17 +1330,12 @@ class FastSlam2:
         ps = self.particles
         M = ps.n_particles
         # H_m = [[a, b], [c, e]];  H_x = -h,  h = [[a, b, 0], [c, e, 1]]
-        v0, v1, (a_, b_, c_, e_), _, (s00, s01, s11) = matches.innovation(
-            ps, self.noise.range_bearing_cov)
-        det = s00 * s11
-        det -= s01 * s01
-        # Sf^-1 = [[i00, -m01], [-m01, i11]], zero for observations a particle does not match
-        w = 1.0 / det if matches.valid is None else matches.valid / det
-        i00 = s11 * w
-        m01 = s01 * w
-        i11 = s00 * w
+        R = self.noise.range_bearing_cov
+        v0, v1, (a_, b_, c_, e_), _, _ = matches.innovation(ps, R)
+        # Sf^-1 = [[i00, -m01], [-m01, i11]] (zero where a particle does not match), t = Sf^-1 v
+        det, i00, m01, i11, t0, t1 = matches.sf_solve(ps, R)
         # J = sum_k h^T Sf^-1 h (3x3 symmetric) and g = -sum_k h^T Sf^-1 v, their terms stacked
-        # for one reduction over k; U = Sf^-1 h[:, :2], t = Sf^-1 v
+        # for one reduction over k; U = Sf^-1 h[:, :2]
         T = np.empty((9,) + det.shape)
         u00 = i00 * a_
         u00 -= m01 * c_
@@ -1323,16 +1356,12 @@ class FastSlam2:
         np.multiply(e_, i11, out=T[4])
         T[4] -= b_ * m01
         T[5] = i11
-        t0 = i00 * v0
-        t0 -= m01 * v1
-        t1 = i11 * v1
-        t1 -= m01 * v0
         np.multiply(a_, t0, out=T[6])
         T[6] += c_ * t1
         np.multiply(b_, t0, out=T[7])
         T[7] += e_ * t1
         T[8] = t1
-        sums = T.sum(axis=2)
+        sums = T.sum(axis=1)
         J = (sums[0], sums[1], sums[2], sums[3], sums[4], sums[5])
         g0, g1, g2 = -sums[6], -sums[7], -sums[8]
         # Pn = (P0^-1 + J)^-1 in square-root form, never inverting P0 (which after a single
@@ -1352,12 +1381,12 @@ class FastSlam2:
         if not marginal:
             return xv, Pout, None
         valid = 1.0 if matches.valid is None else matches.valid
-        quad = np.sum(v0 * t0 + v1 * t1, axis=1)
+        quad = np.sum(v0 * t0 + v1 * t1, axis=0)
         quad -= g0 * dx[:, 0] + g1 * dx[:, 1] + g2 * dx[:, 2]
-        n_obs = np.sum(np.broadcast_to(valid, det.shape), axis=1)
+        n_obs = np.sum(np.broadcast_to(valid, det.shape), axis=0)
         # determinant lemma: det(H_x P0 H_x^T + Sf) = det(Sf) det(I + L^T J L)
         logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0),
-                         axis=1) + np.log(_sym3_det(inner)))
+                         axis=0) + np.log(_sym3_det(inner)))
         log_marginal = -0.5 * quad - 0.5 * logdet - n_obs * _LOG_2PI
         return xv, Pout, log_marginal
 
@@ -1429,12 +1458,12 @@ class FastSlam2:
         ll += np.log(det)
         valid = matches.valid
         if valid is None:
-            log_like = ll.sum(axis=1)
+            log_like = ll.sum(axis=0)
             log_like *= -0.5
-            log_like -= ll.shape[1] * _LOG_2PI
+            log_like -= ll.shape[0] * _LOG_2PI
         else:
-            log_like = -0.5 * np.where(valid, ll, 0.0).sum(axis=1)
-            log_like -= _LOG_2PI * np.count_nonzero(valid, axis=1)
+            log_like = -0.5 * np.where(valid, ll, 0.0).sum(axis=0)
+            log_like -= _LOG_2PI * np.count_nonzero(valid, axis=0)
         # mean += W v = (P H_m^T) t;  P -= W (P H_m^T)^T with the gain W = P H_m^T S^-1
         new_mu = np.empty(mu.shape)
         np.multiply(q00, t0, out=new_mu[..., 0])
@@ -1469,7 +1498,7 @@ class FastSlam2:
         values = {"mean": new_mu, "cov": new_P, "count": cnt}
         if matches.sig.any() or ps.has_signatures:  # else the running mean stays zero
             old = matches.gather(ps, "sig")
-            values["sig"] = old + (matches.sig[None] - old) / cnt[..., None]
+            values["sig"] = old + (matches.sig[:, None] - old) / cnt[..., None]
         matches.scatter(ps, values)
         return log_like
 
