@@ -21,17 +21,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.experiments.simulate import SimulationResult
 from mrslam.io.results import map_to_dict, run_record, write_json, write_map, write_npz
 from mrslam.io.trajectory import write_trajectory
-from mrslam.merge import GlobalMap
-from mrslam.sim.scenario import SimulationLog
-from mrslam.team import MissionResult
+
+if TYPE_CHECKING:  # annotations only: importing the team stack costs every command
+    from mrslam.experiments.simulate import SimulationResult
+    from mrslam.merge import GlobalMap
+    from mrslam.sim.scenario import SimulationLog
+    from mrslam.team import MissionResult
 
 
 def check_writable(out: Path, option: str = "--out") -> Path:
@@ -134,6 +136,7 @@ def write_simulation(out: Path, result: SimulationResult, command: str) -> None:
 def global_map_from_dict(d: dict[str, Any], source: str = "<global map>") -> GlobalMap:
     from mrslam.errors import DataError
     from mrslam.io.results import map_from_dict
+    from mrslam.merge import GlobalMap
 
     m = map_from_dict(d, source)
     try:

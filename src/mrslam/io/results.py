@@ -72,12 +72,19 @@ def json_digest(obj: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def format_rows(rows: NDArray[np.float64], fmt: str, delimiter: str) -> str:
+    """The text ``np.savetxt(..., fmt=fmt, delimiter=delimiter)`` writes for a 2-d table, each
+    line ending in a newline, formatted in one pass (several times faster than ``savetxt``)."""
+    a = np.asarray(rows, dtype=float)
+    a = a.reshape(a.shape[0], -1) if a.ndim else a.reshape(1, 1)
+    line = delimiter.join([fmt] * a.shape[1]) + "\n"
+    return "".join(map(line.__mod__, map(tuple, a.tolist())))
+
+
 def write_csv(path: Path, header: list[str], rows: NDArray[np.float64]) -> None:
     """Atomic CSV of a numeric table."""
-    buf = io.StringIO()
-    np.savetxt(buf, np.asarray(rows, dtype=float), delimiter=",", header=",".join(header),
-               comments="", fmt="%.9g")
-    atomic_write_bytes(path, buf.getvalue().encode())
+    text = ",".join(header) + "\n" + format_rows(rows, "%.9g", ",")
+    atomic_write_bytes(path, text.encode())
 
 
 def write_npz(path: Path, **arrays: NDArray[Any]) -> None:

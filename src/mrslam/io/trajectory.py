@@ -14,14 +14,13 @@ values; tools associate the two files of a run by their timestamps.
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mrslam.errors import DataError
-from mrslam.io.results import atomic_write_bytes, write_csv
+from mrslam.io.results import atomic_write_bytes, format_rows, write_csv
 
 CSV_COLUMNS = ["t_s", "x_m", "y_m", "theta_rad"]
 
@@ -43,9 +42,7 @@ def tum_rows(t_s: ArrayLike, pose: ArrayLike) -> NDArray[np.float64]:
 
 def write_tum(path: Path, t_s: ArrayLike, pose: ArrayLike) -> None:
     """Atomic TUM file of a planar trajectory (see the module docstring)."""
-    buf = io.StringIO()
-    np.savetxt(buf, tum_rows(t_s, pose), delimiter=" ", fmt="%.9f")
-    atomic_write_bytes(path, buf.getvalue().encode())
+    atomic_write_bytes(path, format_rows(tum_rows(t_s, pose), "%.9f", " ").encode())
 
 
 def read_tum(path: Path) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
