@@ -417,6 +417,16 @@ def _set_rows(dst: NDArray[Any], index: NDArray[np.integer], values: ArrayLike) 
         index.size, -1).view(item)[:, 0]
 
 
+def _distinct(a: NDArray[np.integer]) -> IntArray:
+    """Sorted distinct values of ``a`` (``np.unique`` without its import of ``numpy.ma`` on
+    first use, which would land in a filter step)."""
+    s = np.sort(np.asarray(a, dtype=np.int64).ravel())
+    keep = np.empty(s.size, bool)
+    keep[:1] = True
+    np.not_equal(s[1:], s[:-1], out=keep[1:])
+    return s[keep]
+
+
 def _blank_block() -> dict[str, NDArray[Any]]:
     """The content of an empty block: what an unused landmark slot holds."""
     return {"mean": np.zeros((BLOCK, 2)), "cov": np.tile(np.eye(2), (BLOCK, 1, 1)),
@@ -586,7 +596,7 @@ class ParticleSet:
             r, c = rows, cols
         else:
             nb = self._table.shape[1]
-            r, c = np.divmod(np.unique(rows * nb + cols), nb)
+            r, c = np.divmod(_distinct(rows * nb + cols), nb)
         old = self._table[r, c]
         new = self._alloc(r.size)
         for arr in self._pool.values():
@@ -609,7 +619,11 @@ class ParticleSet:
         if flat is None:
             flat = self.locate_all(slots)
         # the slots' distinct table columns: a particle's slots in one column share a block
-        cols, first = np.unique(slots // BLOCK, return_index=True)
+        first_of = {}
+        for k, col in enumerate((slots // BLOCK).tolist()):
+            first_of.setdefault(col, k)
+        cols = np.fromiter(first_of, np.int64, len(first_of))
+        first = np.fromiter(first_of.values(), np.int64, len(first_of))
         blocks = flat[first] // BLOCK
         shared = (blocks == 0) | (self._refs[blocks] > 1)
         if shared.any():
@@ -625,7 +639,7 @@ class ParticleSet:
         """Grow the pool at once by the blocks a write at ``(rows, slots)`` can need (one
         growth of the exact size, instead of doublings that would hold twice the storage)."""
         nb = self._table.shape[1]
-        key = np.unique(np.asarray(rows) * nb + np.asarray(slots) // BLOCK)
+        key = _distinct(np.asarray(rows) * nb + np.asarray(slots) // BLOCK)
         blocks = self._table[key // nb, key % nb]
         need = int(np.count_nonzero((blocks == 0) | (self._refs[blocks] > 1)))
         if need > self._free.size:
@@ -884,11 +898,16 @@ class FastSlam2:
     def _flush(self) -> None:
         if not self._pending:
             return
-        c = np.asarray(self._pending)
-        self._pending.clear()
+        steps = self._pending
+        self._pending = []
         self._pending_delta = (0.0, 0.0, 0.0)
-        delta, S = bicycle_increment(c[:, 0], c[:, 1], c[:, 2], self.noise.motion_cov,
-                                     self.noise.wheelbase_m)
+        if len(steps) <= _SCALAR_STEPS:
+            delta, S = _bicycle_increment_scalar(steps, self.noise.motion_cov,
+                                                 self.noise.wheelbase_m)
+        else:
+            c = np.asarray(steps)
+            delta, S = bicycle_increment(c[:, 0], c[:, 1], c[:, 2], self.noise.motion_cov,
+                                         self.noise.wheelbase_m)
         self._apply_increment(delta, S)
 
     def pending_pose_mean(self, weights: FloatArray) -> FloatArray:
@@ -1043,10 +1062,11 @@ class FastSlam2:
         id_list = ids.tolist()
         row = np.array([self._slot_of_id.get(i, NEW) for i in id_list], dtype=np.int64)
         if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
-            _, first = np.unique(ids, return_index=True)
-            dup = np.ones(K, bool)
-            dup[first] = False
-            row[dup] = IGNORE
+            seen: set[int] = set()
+            for k, i in enumerate(id_list):
+                if i in seen:
+                    row[k] = IGNORE
+                seen.add(i)
         cols = np.flatnonzero(row >= 0)
         matches = _Matches(True, z[cols], sig[cols], row[cols], None)
         if cols.size:
@@ -1071,8 +1091,8 @@ class FastSlam2:
         an id cannot be gated: there is nothing to predict them from.
         """
         keep = np.ones(matches.slots.size, bool)
-        if self.known_gate_probability >= 1.0:
-            return keep
+        if self.known_gate_probability >= 1.0 or keep.size == 1:
+            return keep  # (a lone re-observation always passes, see above)
         ps = self._ps
         R = self.noise.range_bearing_cov
         v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(ps, R)
@@ -1577,10 +1597,11 @@ def weighted_pose_stats(poses: FloatArray, weights: FloatArray,
     mean[:2] = w @ poses[:, :2]
     mean[2] = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
     d = poses - mean
-    d[:, 2] = _wrap(d[:, 2])
+    d[:, 2] = _wrap_fast(d[:, 2])
     cov = (d * w[:, None]).T @ d
     if pose_covs is not None:
-        cov = cov + (w @ np.asarray(pose_covs).reshape(-1, 9)).reshape(3, 3)
+        # (3, 3, M) @ (M,): contiguous for the filter's entry-major storage
+        cov += np.asarray(pose_covs).transpose(1, 2, 0) @ w
     return mean, cov
 
 
@@ -1751,6 +1772,50 @@ def _unicycle_step(v: float, w: float, dt: float, Q: FloatArray) -> tuple[FloatA
     theta = w * dt
     delta = np.array([d * ch, d * sh, (theta + math.pi) % (2.0 * math.pi) - math.pi])
     return delta, cov
+
+
+#: up to this many pending control steps are composed in scalar arithmetic (NumPy's per-call
+#: cost dominates short arrays)
+_SCALAR_STEPS = 24
+
+
+def _bicycle_increment_scalar(steps: list[tuple[float, float, float]], motion_cov: FloatArray,
+                              wheelbase_m: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`bicycle_increment` of the steps ``(V, G, dt)``, in scalar arithmetic (the same
+    formulas, step by step)."""
+    q00, q01 = float(motion_cov[0, 0]), float(motion_cov[0, 1])
+    q10, q11 = float(motion_cov[1, 0]), float(motion_cov[1, 1])
+    rows = []
+    heading = x = y = 0.0
+    for V, G, dt in steps:
+        d = V * dt
+        cG, sG = math.cos(G), math.sin(G)
+        dphi = d * sG / wheelbase_m
+        ch, sh = math.cos(heading), math.sin(heading)  # heading before the step
+        heading += dphi
+        x += d * (ch * cG - sh * sG)
+        y += d * (sh * cG + ch * sG)
+        rows.append((ch, sh, dt * cG, -d * sG, dt * sG, d * cG, x, y))
+    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+    for ch, sh, b00, b01, b10, b11, xi, yi in rows:
+        b20, b21 = b10 / wheelbase_m, b11 / wheelbase_m
+        ry, rx = y - yi, x - xi
+        a00 = ch * b00 - sh * b10 - ry * b20
+        a01 = ch * b01 - sh * b11 - ry * b21
+        a10 = sh * b00 + ch * b10 + rx * b20
+        a11 = sh * b01 + ch * b11 + rx * b21
+        # rows of A Q, then (A Q) A^T
+        e00, e01 = a00 * q00 + a01 * q10, a00 * q01 + a01 * q11
+        e10, e11 = a10 * q00 + a11 * q10, a10 * q01 + a11 * q11
+        e20, e21 = b20 * q00 + b21 * q10, b20 * q01 + b21 * q11
+        c00 += e00 * a00 + e01 * a01
+        c01 += 0.5 * ((e00 * a10 + e01 * a11) + (e10 * a00 + e11 * a01))
+        c02 += 0.5 * ((e00 * b20 + e01 * b21) + (e20 * a00 + e21 * a01))
+        c11 += e10 * a10 + e11 * a11
+        c12 += 0.5 * ((e10 * b20 + e11 * b21) + (e20 * a10 + e21 * a11))
+        c22 += e20 * b20 + e21 * b21
+    cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
+    return np.array([x, y, heading]), cov
 
 
 def bicycle_increment(speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike,
