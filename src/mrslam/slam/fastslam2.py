@@ -619,16 +619,16 @@ class ParticleSet:
         if flat is None:
             flat = self.locate_all(slots)
         # the slots' distinct table columns: a particle's slots in one column share a block
-        first_of = {}
-        for k, col in enumerate((slots // BLOCK).tolist()):
-            first_of.setdefault(col, k)
+        first_of: dict[int, int] = {}
+        for i, col in enumerate((slots // BLOCK).tolist()):
+            first_of.setdefault(col, i)
         cols = np.fromiter(first_of, np.int64, len(first_of))
         first = np.fromiter(first_of.values(), np.int64, len(first_of))
         blocks = flat[first] // BLOCK
         shared = (blocks == 0) | (self._refs[blocks] > 1)
         if shared.any():
-            k, r = np.nonzero(shared)
-            self._own(r, cols[k], distinct=True)
+            kk, r = np.nonzero(shared)
+            self._own(r, cols[kk], distinct=True)
             flat = self.locate_all(slots)
         flat = flat.ravel()
         self._note_signatures(values)
