@@ -446,3 +446,72 @@ def test_block_reference_counts_stay_exact_through_resampling_and_writes():
         free = np.sort(ps._free)
         assert free.size == np.unique(free).size  # no block listed twice
         np.testing.assert_array_equal(free, np.flatnonzero(refs == 0)[1:])
+
+
+# ---------------------------------------------------------------------- fast paths
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 30))
+def test_scalar_bicycle_composition_equals_vectorised(seed, k):
+    """The scalar composition of a short control run equals :func:`bicycle_increment`."""
+    from mrslam.slam.fastslam2 import _bicycle_increment_scalar, bicycle_increment
+
+    rng = np.random.default_rng(seed)
+    steps = [(rng.uniform(0, 5), rng.uniform(-0.5, 0.5), rng.uniform(0.01, 0.3))
+             for _ in range(k)]
+    A = rng.normal(0, 0.3, (2, 2))
+    Q = A @ A.T
+    d_ref, S_ref = bicycle_increment(*np.array(steps).T, Q, 2.5)
+    d, S = _bicycle_increment_scalar(steps, Q, 2.5)
+    np.testing.assert_allclose(d, d_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(S, S_ref, rtol=1e-10, atol=1e-14)
+    assert np.array_equal(S, S.T)
+
+
+@pytest.mark.parametrize("w", [0.0, 1e-6, 0.7, -2.0])
+def test_scalar_unicycle_step_equals_vectorised(w):
+    from mrslam.slam.fastslam2 import unicycle_increment
+
+    Q = np.array([[0.04, 0.01], [0.01, 0.09]])
+    d, S = unicycle_increment(0.8, w, 0.1, Q)  # scalars: the scalar path
+    d_ref, S_ref = unicycle_increment(np.array([0.8]), np.array([w]), np.array([0.1]), Q)
+    np.testing.assert_allclose(d, d_ref, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(S, S_ref, rtol=1e-12, atol=1e-18)
+    # non-finite scalars take the array path (NaN out, no exception from math)
+    with np.errstate(invalid="ignore"):
+        assert np.isnan(unicycle_increment(float("nan"), w, 0.1, Q)[0][:2]).all()
+        assert np.isnan(unicycle_increment(0.8, float("inf"), 0.1, Q)[0]).any()
+
+
+def test_row_writes_and_distinct_equal_numpy():
+    from mrslam.slam.fastslam2 import _distinct, _set_rows
+
+    rng = np.random.default_rng(0)
+    for shape in [(50,), (50, 2), (50, 2, 2), (50, BLOCK, 2, 2)]:
+        a = rng.normal(size=shape)
+        b = a.copy()
+        idx = rng.permutation(50)[:17]
+        v = rng.normal(size=(17,) + shape[1:])
+        _set_rows(a, idx, v)
+        b[idx] = v
+        assert np.array_equal(a, b)
+        _set_rows(a, idx.reshape(1, -1), v[None])  # an index of any shape
+        assert np.array_equal(a, b)
+        _set_rows(a, idx[:3], 0.5)  # broadcast values
+        b[idx[:3]] = 0.5
+        assert np.array_equal(a, b)
+    x = rng.integers(0, 9, 40)
+    assert np.array_equal(_distinct(x), np.unique(x))
+    assert _distinct(np.zeros(0, np.int64)).size == 0
+
+
+def test_pose_covariance_storage_is_a_writable_view():
+    ps = ParticleSet.create(4)
+    P = np.array([[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]])
+    ps.pose_cov[2] = P  # in place, through the view
+    assert np.array_equal(ps.pose_cov_rows()[4], [0.0, 0.0, 0.3, 0.0])
+    ps.resample(np.array([2, 2, 0, 1]))
+    np.testing.assert_array_equal(ps.pose_cov[0], P)
+    np.testing.assert_array_equal(ps.pose_cov[1], P)
+    ps.pose_cov = np.eye(3)  # broadcast, copied
+    ps.pose_cov[0, 0, 0] = 5.0
+    assert ps.pose_cov[1, 0, 0] == 1.0 and ps.pose_cov[0, 0, 0] == 5.0

@@ -107,3 +107,17 @@ def test_evo_ape_reads_an_mrclam_run(data_dir, tmp_path, evo):
         # evo's SE(3) Umeyama alignment of planar paths is our SE(2) ATE
         ate = _evo_ape(d / "trajectory_true.tum", d / "trajectory_est.tum", "--align")
         assert ate == pytest.approx(m[rid]["ate_rmse_m"], rel=1e-3)
+
+
+def test_rows_are_formatted_as_savetxt_formats_them():
+    import io
+
+    from mrslam.io.results import format_rows
+
+    rng = np.random.default_rng(1)
+    rows = np.concatenate([rng.normal(0, 1e3, (20, 4)), [[np.nan, np.inf, -0.0, 1e-30]]])
+    for fmt, delim in (("%.9g", ","), ("%.9f", " ")):
+        buf = io.StringIO()
+        np.savetxt(buf, rows, fmt=fmt, delimiter=delim)
+        assert format_rows(rows, fmt, delim) == buf.getvalue()
+    assert format_rows(np.zeros((0, 4)), "%.9g", ",") == ""

@@ -1075,7 +1075,7 @@ class FastSlam2:
                 row[cols[~keep]] = IGNORE
                 self.n_gated += int(np.count_nonzero(~keep))
                 matches = matches.subset(keep)
-        return np.broadcast_to(row, (M, K)), matches
+        return row[None].repeat(M, 0), matches
 
     def _gate_known(self, matches: _Matches) -> NDArray[np.bool_]:
         """Chi-square gate of known-id re-observations: which of ``matches`` to keep ``(K',)``.
@@ -1278,7 +1278,7 @@ class FastSlam2:
         if self.association == "known":
             new_cols = A[0] == NEW
             n_new = int(np.count_nonzero(new_cols))
-            new = np.broadcast_to(new_cols, A.shape)
+            new = new_cols[None].repeat(M, 0)
         else:
             new = A == NEW
             n_new = int(new.any(axis=0).sum())
