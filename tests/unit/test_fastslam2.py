@@ -232,6 +232,27 @@ def test_copy_on_write_blocks_match_dense_storage():
         assert ps.live_blocks <= M * C // BLOCK
 
 
+def test_block_written_by_all_its_sharers_stays_with_one():
+    """Copy-on-write copies a block for all but one of its sharers when all of them write it
+    (no copy made only to drop the original), through both write paths."""
+    M = 5
+    ps = ParticleSet.create(M, capacity=BLOCK)
+    ps.scatter(np.arange(M), np.zeros(M, np.int64), {"mean": np.ones((M, 2))})
+    ps.resample(np.zeros(M, np.intp))  # every particle shares particle 0's block
+    assert ps.live_blocks == 1
+    blocks_before = ps.pool_blocks
+    vals = np.arange(2.0 * M).reshape(1, M, 2)  # (K, M, 2): one slot in every particle
+    ps.scatter_all(np.array([3]), None, {"mean": vals})
+    assert ps.live_blocks == M and ps.pool_blocks == blocks_before  # M - 1 copies, reused
+    np.testing.assert_array_equal(ps.lm_mean[:, 3], vals[0])
+    np.testing.assert_array_equal(ps.lm_mean[:, 0], 1.0)  # the shared content was kept
+    ps.resample(np.array([1, 1, 1, 2, 2]))
+    ps.scatter(np.array([0, 1, 2]), np.array([5, 5, 5]), {"mean": np.full((3, 2), 7.0)})
+    assert ps.live_blocks == 4
+    np.testing.assert_array_equal(ps.lm_mean[:3, 5], 7.0)
+    np.testing.assert_array_equal(ps.lm_mean[3:, 5], 0.0)
+
+
 def test_landmark_storage_grows_without_known_count():
     f = FastSlam2(5, NOISE, np.random.default_rng(0))
     assert f.particles.capacity == 16 == 2 * BLOCK

@@ -112,9 +112,12 @@ def _obs_jacobians(
     return zhat, Hx, Hm
 
 
+Innovation = tuple[FloatArray, FloatArray, tuple[FloatArray, ...], tuple[FloatArray, ...],
+                   tuple[FloatArray, ...]]
+
+
 def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
-                R: FloatArray) -> tuple[FloatArray, FloatArray, tuple[FloatArray, ...],
-                                        tuple[FloatArray, ...], tuple[FloatArray, ...]]:
+                R: FloatArray, gain: bool = True) -> Innovation:
     """Innovations and the landmark part of their covariance, entrywise over ``(K, M)``
     (observation-major, so that every per-particle operand broadcasts along the contiguous
     axis: NumPy's inner loops then run over all particles at once).
@@ -126,7 +129,8 @@ def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
     Returns:
         ``v0, v1`` (range and wrapped bearing innovations), ``H_m`` entries ``(a, b, c, e)`` with
         ``H_m = [[a, b], [c, e]]`` (and ``H_x = [[-a, -b, 0], [-c, -e, -1]]``), ``P H_m^T``
-        entries ``(q00, q01, q10, q11)`` and ``Sf = H_m P H_m^T + R`` entries ``(s00, s01, s11)``.
+        entries ``(q00, q01, q10, q11)`` (an empty tuple with ``gain=False``) and
+        ``Sf = H_m P H_m^T + R`` entries ``(s00, s01, s11)``.
     """
     dx = mu[..., 0] - pose[:, 0]
     dy = mu[..., 1] - pose[:, 1]
@@ -160,7 +164,7 @@ def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
     s11 = c_ * q01
     s11 += e_ * q11
     s11 += R[1, 1]
-    return v0, v1, (a_, b_, c_, e_), (q00, q01, q10, q11), (s00, s01, s11)
+    return v0, v1, (a_, b_, c_, e_), (q00, q01, q10, q11) if gain else (), (s00, s01, s11)
 
 
 Sym3 = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -282,10 +286,6 @@ def _lower3_solve(L: Sym3, v: FloatArray) -> FloatArray:
     return out
 
 
-Innovation = tuple[FloatArray, FloatArray, tuple[FloatArray, ...], tuple[FloatArray, ...],
-                   tuple[FloatArray, ...]]
-
-
 @dataclass
 class _Matches:
     """The re-observations of one scan.
@@ -342,7 +342,7 @@ class _Matches:
         """:func:`_innovation` of the matched landmarks at the particles' current poses."""
         if self._inn is None:
             self._inn = _innovation(ps.pose, self.gather(ps, "mean"), self.gather(ps, "cov"),
-                                    self.z, R)
+                                    self.z, R, gain=False)
         return self._inn
 
     def sf_solve(self, ps: ParticleSet, R: FloatArray) -> tuple[FloatArray, ...]:
@@ -363,6 +363,11 @@ class _Matches:
             t1 -= m01 * v0
             self._solve = (det, i00, m01, i11, t0, t1)
         return self._solve
+
+    def drop_predicted(self) -> None:
+        """Forget the innovations at the predicted pose (the gathered fields stay)."""
+        self._inn = None
+        self._solve = None
 
     def subset(self, keep: NDArray[np.bool_]) -> _Matches:
         """The matches of the observations ``keep`` ``(K',)`` (uniform matches only)."""
@@ -393,7 +398,7 @@ class _Matches:
 
 
 #: new landmarks initialised per batch (bounds the temporaries of a large first scan)
-_ADD_CHUNK = 1 << 16
+_ADD_CHUNK = 1 << 12
 #: landmark slots per storage block (the unit of sharing between particles)
 BLOCK = 8
 _FIELDS = ("mean", "cov", "sig", "count", "id")
@@ -598,16 +603,27 @@ class ParticleSet:
             nb = self._table.shape[1]
             r, c = np.divmod(_distinct(rows * nb + cols), nb)
         old = self._table[r, c]
-        new = self._alloc(r.size)
-        for arr in self._pool.values():
-            _set_rows(arr, new, np.take(arr, old, axis=0))
         released = np.bincount(old, minlength=self._refs.size)
+        whole = (released > 0) & (released == self._refs)  # every sharer written here
+        whole[0] = False  # (the blank block is never written)
+        if whole.any():
+            # such a block stays with its first sharer; only the others need copies
+            idx = np.flatnonzero(whole[old])
+            order = np.argsort(old[idx], kind="stable")
+            sb = old[idx][order]
+            stay = np.ones(r.size, bool)
+            stay[idx[order[np.concatenate([[True], sb[1:] != sb[:-1]])]]] = False
+            r, c, old = r[stay], c[stay], old[stay]
+            released = np.bincount(old, minlength=self._refs.size)
         self._refs -= released
         self._refs[0] = 0
-        self._refs[new] = 1
-        self._table[r, c] = new
         dead = np.flatnonzero((released > 0) & (self._refs == 0))
         dead = dead[dead != 0]
+        new = self._alloc(r.size)  # (dead blocks are reused only from the next call on)
+        for arr in self._pool.values():
+            _set_rows(arr, new, np.take(arr, old, axis=0))
+        self._refs[new] = 1
+        self._table[r, c] = new
         if dead.size:
             self._free = np.concatenate([self._free, dead])
 
@@ -645,10 +661,19 @@ class ParticleSet:
         if need > self._free.size:
             self._grow(need - self._free.size)
 
+    def reserve_all(self, slots: IntArray) -> None:
+        """:meth:`reserve` for a write at the same ``slots`` of every particle."""
+        blocks = self._table[:, _distinct(np.asarray(slots) // BLOCK)]
+        need = int(np.count_nonzero((blocks == 0) | (self._refs[blocks] > 1)))
+        if need > self._free.size:
+            self._grow(need - self._free.size)
+
     def _grow(self, grow: int) -> None:
         P = self._refs.size
         for k, arr in self._pool.items():
-            self._pool[k] = np.concatenate([arr, np.empty((grow,) + arr.shape[1:], arr.dtype)])
+            out = np.empty((P + grow,) + arr.shape[1:], arr.dtype)  # (no transient third copy)
+            out[:P] = arr
+            self._pool[k] = out
         self._refs = np.concatenate([self._refs, np.zeros(grow, np.int64)])
         self._free = np.concatenate([self._free, np.arange(P, P + grow)])
 
@@ -1234,6 +1259,7 @@ class FastSlam2:
             xv, Pv, log_marginal = xv0, Pv0, np.zeros(M)
         else:
             xv, Pv, log_marginal = self._proposal_batch(matches, full=False, marginal=marginal)
+            matches.drop_predicted()  # (their memory: the landmark update needs its own)
 
         # --- sample from the proposal
         eps = self.rng.standard_normal((M, 3))
@@ -1382,6 +1408,7 @@ class FastSlam2:
         T[7] += e_ * t1
         T[8] = t1
         sums = T.sum(axis=1)
+        del T, u00, u01, u10, u11
         J = (sums[0], sums[1], sums[2], sums[3], sums[4], sums[5])
         g0, g1, g2 = -sums[6], -sums[7], -sums[8]
         # Pn = (P0^-1 + J)^-1 in square-root form, never inverting P0 (which after a single
@@ -1459,23 +1486,26 @@ class FastSlam2:
         ps = self.particles
         mu = matches.gather(ps, "mean")
         P = matches.gather(ps, "cov")
-        v0, v1, _, (q00, q01, q10, q11), (s00, s01, s11) = _innovation(
+        v0, v1, hm, (q00, q01, q10, q11), (s00, s01, s11) = _innovation(
             xs, mu, P, matches.z, self.noise.range_bearing_cov)
+        del hm  # (the temporaries of a large scan: every (K, M) array freed when unused)
         det = s00 * s11
         det -= s01 * s01
         idet = 1.0 / det
-        # S^-1 = [[i00, -m01], [-m01, i11]];  t = S^-1 v
-        i00 = s11 * idet
-        m01 = s01 * idet
-        i11 = s00 * idet
+        # S^-1 = [[i00, -m01], [-m01, i11]] in place of S;  t = S^-1 v
+        i00, m01, i11 = s11, s01, s00
+        i00 *= idet
+        m01 *= idet
+        i11 *= idet
+        del idet
         t0 = i00 * v0
         t0 -= m01 * v1
         t1 = i11 * v1
         t1 -= m01 * v0
         # -2 log N(v; 0, S) - 2 log(2 pi) = v^T S^-1 v + log det S
-        ll = v0 * t0
+        ll = np.log(det, out=det)
+        ll += v0 * t0
         ll += v1 * t1
-        ll += np.log(det)
         valid = matches.valid
         if valid is None:
             log_like = ll.sum(axis=0)
@@ -1484,6 +1514,7 @@ class FastSlam2:
         else:
             log_like = -0.5 * np.where(valid, ll, 0.0).sum(axis=0)
             log_like -= _LOG_2PI * np.count_nonzero(valid, axis=0)
+        del ll, det, v0, v1
         # mean += W v = (P H_m^T) t;  P -= W (P H_m^T)^T with the gain W = P H_m^T S^-1
         new_mu = np.empty(mu.shape)
         np.multiply(q00, t0, out=new_mu[..., 0])
@@ -1492,6 +1523,7 @@ class FastSlam2:
         np.multiply(q10, t0, out=new_mu[..., 1])
         new_mu[..., 1] += q11 * t1
         new_mu[..., 1] += mu[..., 1]
+        del t0, t1
         w00 = q00 * i00
         w00 -= q01 * m01
         w01 = q01 * i11
@@ -1500,6 +1532,7 @@ class FastSlam2:
         w10 -= q11 * m01
         w11 = q11 * i11
         w11 -= q10 * m01
+        del i00, m01, i11
         new_P = np.empty(P.shape)
         out = new_P[..., 0, 0]
         np.multiply(w00, q00, out=out)
@@ -1525,15 +1558,14 @@ class FastSlam2:
     def _add_landmarks(self, new: NDArray[np.bool_], z: FloatArray, sig: FloatArray,
                        ids: IntArray | None) -> None:
         ps = self.particles
+        if self.association == "known":
+            self._add_known_landmarks(np.flatnonzero(new[0]), z, sig, ids)
+            return
         rank = np.cumsum(new, axis=1) - 1  # order of each new landmark within its particle
         slots = ps.n_lm[:, None] + rank
         ps.ensure_capacity(int((ps.n_lm + new.sum(axis=1)).max()))
         rr, kk = np.nonzero(new)
         ss = slots[rr, kk]
-        if self.association == "known":
-            assert ids is not None
-            for k in np.flatnonzero(new[0]):
-                self._slot_of_id[int(ids[k])] = int(slots[0, k])
         # in chunks, so that mapping many landmarks at once (a first scan of a large map) needs
         # temporaries of a bounded size, not several times the new landmarks' storage
         if rr.size > _ADD_CHUNK:
@@ -1542,6 +1574,28 @@ class FastSlam2:
             sl = slice(c0, c0 + _ADD_CHUNK)
             self._add_chunk(rr[sl], kk[sl], ss[sl], z, sig, ids)
         ps.n_lm = ps.n_lm + new.sum(axis=1)
+
+    def _add_known_landmarks(self, cols: IntArray, z: FloatArray, sig: FloatArray,
+                             ids: IntArray | None) -> None:
+        """Known association: every particle maps the observations ``cols`` at the same new
+        slots, initialised a bounded number of particles at a time (no ``(M, K)`` index
+        arrays)."""
+        assert ids is not None
+        ps = self._ps
+        M, K = ps.n_particles, cols.size
+        n0 = int(ps.n_lm[0])  # every particle holds the same landmarks
+        slots = n0 + np.arange(K)
+        ps.ensure_capacity(n0 + K)
+        for k, slot in zip(cols.tolist(), slots.tolist(), strict=True):
+            self._slot_of_id[int(ids[k])] = slot
+        if M * K > _ADD_CHUNK:
+            ps.reserve_all(slots)
+        per = max(1, _ADD_CHUNK // K)
+        for r0 in range(0, M, per):
+            n = min(per, M - r0)
+            self._add_chunk(np.repeat(np.arange(r0, r0 + n), K), np.tile(cols, n),
+                            np.tile(slots, n), z, sig, ids)
+        ps.n_lm = ps.n_lm + K
 
     def _add_chunk(self, rr: IntArray, kk: IntArray, ss: IntArray, z: FloatArray,
                    sig: FloatArray, ids: IntArray | None) -> None:
