@@ -476,6 +476,7 @@ class ParticleSet:
         self._free = np.zeros(0, np.int64)
         #: whether a non-zero signature was ever stored (else every running mean is zero)
         self.has_signatures = False
+        self._items: dict[str, tuple[NDArray[Any], NDArray[Any]]] = {}
 
     @classmethod
     def create(cls, n_particles: int, initial_pose: ArrayLike = (0.0, 0.0, 0.0),
@@ -543,6 +544,16 @@ class ParticleSet:
         return int(np.count_nonzero(self._refs[1:]))
 
     # ----------------------------------------------------------- block storage
+    def _block_items(self, name: str) -> NDArray[Any]:
+        """Pool of field ``name`` as a 1-d array with one opaque item per block (a view, kept
+        until the pool is reallocated): block copies in one fancy assignment."""
+        arr = self._pool[name]
+        cached = self._items.get(name)
+        if cached is None or cached[0] is not arr:
+            item = np.dtype((np.void, arr.strides[0]))
+            cached = self._items[name] = (arr, arr.reshape(arr.shape[0], -1).view(item)[:, 0])
+        return cached[1]
+
     def _flat(self, name: str) -> NDArray[Any]:
         """Pool of field ``name`` as ``(blocks * BLOCK, ...)``: a view (pools are contiguous,
         being built by ``copy`` and ``concatenate`` only), so writes go through."""
@@ -620,8 +631,9 @@ class ParticleSet:
         dead = np.flatnonzero((released > 0) & (self._refs == 0))
         dead = dead[dead != 0]
         new = self._alloc(r.size)  # (dead blocks are reused only from the next call on)
-        for arr in self._pool.values():
-            _set_rows(arr, new, np.take(arr, old, axis=0))
+        for name in self._pool:
+            blocks = self._block_items(name)
+            blocks[new] = blocks[old]
         self._refs[new] = 1
         self._table[r, c] = new
         if dead.size:
