@@ -76,7 +76,8 @@ def format_rows(rows: NDArray[np.float64], fmt: str, delimiter: str) -> str:
     """The text ``np.savetxt(..., fmt=fmt, delimiter=delimiter)`` writes for a 2-d table, each
     line ending in a newline, formatted in one pass (several times faster than ``savetxt``)."""
     a = np.asarray(rows, dtype=float)
-    a = a.reshape(a.shape[0], -1) if a.ndim else a.reshape(1, 1)
+    if a.ndim != 2:
+        a = a.reshape(-1, 1)  # (savetxt writes a 1-d array one value a line)
     line = delimiter.join([fmt] * a.shape[1]) + "\n"
     return "".join(map(line.__mod__, map(tuple, a.tolist())))
 
