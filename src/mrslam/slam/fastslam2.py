@@ -613,23 +613,26 @@ class ParticleSet:
         else:
             nb = self._table.shape[1]
             r, c = np.divmod(_distinct(rows * nb + cols), nb)
+        if r.size == 0:
+            return
         old = self._table[r, c]
-        released = np.bincount(old, minlength=self._refs.size)
-        whole = (released > 0) & (released == self._refs)  # every sharer written here
-        whole[0] = False  # (the blank block is never written)
+        # the distinct old blocks and how many of their references are written here (by a
+        # sort of the pairs: a pass over the whole pool would cost O(map size) per write)
+        order = np.argsort(old, kind="stable")
+        so = old[order]
+        start = np.flatnonzero(np.concatenate([[True], so[1:] != so[:-1]]))
+        u = so[start]
+        counts = np.diff(np.append(start, so.size))
+        whole = (counts == self._refs[u]) & (u != 0)  # every sharer written here
         if whole.any():
             # such a block stays with its first sharer; only the others need copies
-            idx = np.flatnonzero(whole[old])
-            order = np.argsort(old[idx], kind="stable")
-            sb = old[idx][order]
             stay = np.ones(r.size, bool)
-            stay[idx[order[np.concatenate([[True], sb[1:] != sb[:-1]])]]] = False
+            stay[order[start[whole]]] = False
             r, c, old = r[stay], c[stay], old[stay]
-            released = np.bincount(old, minlength=self._refs.size)
-        self._refs -= released
+            counts = counts - whole
+        self._refs[u] -= counts
         self._refs[0] = 0
-        dead = np.flatnonzero((released > 0) & (self._refs == 0))
-        dead = dead[dead != 0]
+        dead = u[(u != 0) & (self._refs[u] == 0)]
         new = self._alloc(r.size)  # (dead blocks are reused only from the next call on)
         for name in self._pool:
             blocks = self._block_items(name)
