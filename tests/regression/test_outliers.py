@@ -66,12 +66,18 @@ def _edited(stream: EventLog, edit: Callable[[Event], Event | None]) -> EventLog
     return dataclasses.replace(stream, events=events)
 
 
+def _step(stream: EventLog, e: Sighting) -> int:
+    """The control step of a fixed-rate stream's sighting (events carry times)."""
+    assert stream.dt_s is not None
+    return round(e.t_s / stream.dt_s)
+
+
 def _leader_sighting_off(stream: EventLog, step: int, range_m: float = 0.0,
                          bearing_rad: float = 0.0) -> EventLog:
     """The stream with the leader's (robot 1's) sighting at ``step`` off by the given amounts."""
 
     def corrupt(e: Event) -> Event:
-        if isinstance(e, Sighting) and e.step == step and e.observer_id == 1:
+        if isinstance(e, Sighting) and _step(stream, e) == step and e.observer_id == 1:
             return dataclasses.replace(e, range_m=e.range_m + range_m,
                                        bearing_rad=e.bearing_rad + bearing_rad)
         return e
@@ -152,16 +158,17 @@ def test_wrong_transform_refused_then_correct_one_rebuilds_the_map(sim, stream) 
     transform to gate it against), so the transform is wrong; its 15 shared landmarks refuse it.
     A rendezvous 2 s later with good measurements is accepted and puts the follower's map in."""
     scn = _scenario(strategy="inter_robot", rendezvous_gap_s=1.0)
-    sightings = sorted({e.step for e in stream.events if isinstance(e, Sighting)})
+    sightings = sorted({_step(stream, e) for e in stream.events if isinstance(e, Sighting)})
     first = next(s for s in sightings if s > sightings[0] + 1000)  # the second encounter
     later = first + 72
 
     def edit(e: Event) -> Event | None:
         if not isinstance(e, Sighting):
             return e
-        if e.step < first or first < e.step <= later:
+        step = _step(stream, e)
+        if step < first or first < step <= later:
             return None
-        if e.step == first and e.observer_id == 1:
+        if step == first and e.observer_id == 1:
             return dataclasses.replace(e, bearing_rad=e.bearing_rad + 0.5)
         return e
 
