@@ -1,5 +1,6 @@
-"""Section VI.A over 20 seeds: each alignment method alone, the Fig. 3 selector and the fused
-estimate; transform errors per rendezvous and the final global-map landmark RMS error.
+"""Section VI.A over 20 seeds: each alignment method alone, the Fig. 3 selector (as the paper has
+it, and with ``team.low_overlap = "data_association"`` as the missions' files run it) and the
+fused estimate; transform errors per rendezvous and the final global-map landmark RMS error.
 
 ``python benchmarks/bench_mission.py [--seeds 20]`` prints Markdown; ``run()`` returns rows.
 """
@@ -14,9 +15,16 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-STRATEGIES = ("paper", "fused", "data_association", "inter_robot")
-LABELS = {"paper": "selector (Fig. 3)", "fused": "fused", "data_association": "data association",
-          "inter_robot": "inter-robot"}
+STRATEGIES = ("paper", "verified", "fused", "data_association", "inter_robot")
+LABELS = {"paper": "selector (Fig. 3)",
+          "verified": "selector, verified RANSAC below thr (team.low_overlap)",
+          "fused": "fused", "data_association": "data association", "inter_robot": "inter-robot"}
+#: the ``[team]`` settings of each strategy: the paper's selector as Fig. 3 has it, and as the
+#: missions' files run it (``team.low_overlap = "data_association"``, beyond the paper)
+TEAM = {"paper": {"strategy": "paper", "low_overlap": "inter_robot"},
+        "verified": {"strategy": "paper", "low_overlap": "data_association"},
+        "fused": {"strategy": "fused"}, "data_association": {"strategy": "data_association"},
+        "inter_robot": {"strategy": "inter_robot"}}
 PAPER = {
     "two_robots.toml": ("section VI.A", {
         1: "overlap 2, inter-robot; T = (39.0889, -39.4249, -0.0013)",
@@ -34,7 +42,7 @@ def _one(args: tuple[str, int, str]) -> dict[str, object]:
 
     cfg, seed, strategy = args
     r = run_mission(load_scenario(REPO / "configs" / cfg,
-                                  {"seed": seed, "team": {"strategy": strategy}}))
+                                  {"seed": seed, "team": TEAM[strategy]}))
     return {
         "seed": seed, "strategy": strategy,
         "rendezvous": [(rv.overlap, rv.overlap_true, rv.method, rv.error.tolist(),

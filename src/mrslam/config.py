@@ -263,6 +263,14 @@ class TeamConfig(_Model):
     #: alone, ``data_association`` or ``inter_robot`` (for comparisons)
     strategy: Literal["paper", "fused", "data_association", "inter_robot"] = "paper"
     overlap_threshold: Annotated[int, Field(ge=0), _NOT_BOOL] = 10
+    #: beyond the paper, with ``strategy = "paper"``: when the overlap is below ``thr`` (Fig. 3
+    #: picks the inter-robot observation) but RANSAC finds a hypothesis the shared landmarks
+    #: verify, ``inter_robot`` uses the observation anyway (the paper's behaviour, what
+    #: ``mrslam reproduce`` runs); ``check`` refuses the inter-robot transform when it disagrees
+    #: with that hypothesis (chi-square) and uses RANSAC's; ``fuse`` also fuses both when they
+    #: agree; ``data_association`` uses the verified hypothesis either way. One observation fixes
+    #: the follower's heading only to the bearing noise, metres of error 200 m from its origin
+    low_overlap: Literal["inter_robot", "check", "fuse", "data_association"] = "inter_robot"
     overlap_signature_threshold_m: Pos = 0.15
     signature_threshold_m: Pos = 1.0
     geometric_threshold: Pos = 0.8

@@ -101,7 +101,15 @@ def test_four_robots_meet_the_leader_in_turn(configs_dir_module):
     # robot 4 (the paper's T_1_4, about (40.8, -40.5, 0)) meets first, robot 2 last
     assert [rv.follower_id for rv in r.rendezvous] == [4, 3, 2]
     np.testing.assert_allclose(r.rendezvous[0].T_true, (40.8, -40.5, 0.0), atol=1e-9)
-    assert [rv.method for rv in r.rendezvous] == ["data_association", "inter_robot",
-                                                   "data_association"]
+    assert [rv.decision for rv in r.rendezvous] == ["data_association", "inter_robot",
+                                                     "data_association"]
+    # robot 3 (overlap 9 < thr 10): Fig. 3 picks its one inter-robot observation, metres off at
+    # the far end of its map; the verified RANSAC hypothesis replaces it (team.low_overlap)
+    rv3 = r.rendezvous[1]
+    assert rv3.method == "data_association" and "RANSAC verified" in rv3.reason
+    inter = np.asarray(rv3.alternatives["inter_robot"]["error_abs"])
+    assert inter[1] > 3.0
+    assert rv3.accepted and rv3.error[:2].max() < 0.5
+    np.testing.assert_allclose(r.transforms[3], rv3.T)
     assert set(r.transforms) == {2, 3, 4}
     assert {s for src in r.global_map.sources for s in src} == {1, 2, 3, 4}

@@ -6,7 +6,9 @@ measurements, or periodically without them) the leader
 1. gates the robot-robot measurement, if any, against the current estimates
    (:func:`mrslam.align.verify.gate_robot_measurement`): a rejected one is not used;
 2. aligns the follower's map with the Fig. 3 selector (:func:`mrslam.align.align_maps`) and
-   computes the other methods as alternatives;
+   computes the other methods as alternatives; below the overlap threshold ``low_overlap``
+   (``team.low_overlap``, beyond the paper) may test the inter-robot transform against a
+   RANSAC hypothesis the landmarks verify and replace or fuse it (:meth:`Leader.low_overlap_choice`);
 3. checks the chosen transform before merging it (:func:`mrslam.align.verify.verify_transform`):
    support residuals, agreement with the other method, consistency with the pair's earlier
    transform; a refused transform is recorded with its reason;
@@ -18,7 +20,7 @@ measurements, or periodically without them) the leader
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,13 +33,16 @@ from mrslam.align import (
     align_maps,
     fuse_alignments,
     ransac_align,
+    ransac_reliability,
     rendezvous_transform,
 )
+from mrslam.align.fusion import check_consistency
 from mrslam.align.verify import (
     Verdict,
     VerifyConfig,
     gate_robot_measurement,
     shared_by_id,
+    support_check,
     verify_transform,
 )
 from mrslam.geometry import as_matrix, transform_error
@@ -114,6 +119,10 @@ class Leader:
         known_ids: landmark ids are true ids (shared landmarks are same-id pairs; else RANSAC's
             supports are checked).
         strategy: ``team.strategy``; ``"data_association"`` or ``"inter_robot"`` force one method.
+        low_overlap: ``team.low_overlap``: what the paper's selector does when it picks the
+            inter-robot observation (overlap below ``thr``) and RANSAC found a hypothesis anyway
+            (:meth:`low_overlap_choice`): ``"inter_robot"`` (the paper: use the observation),
+            ``"check"``, ``"fuse"`` or ``"data_association"``.
         extra_ransac: further RANSAC settings recorded as alternatives, by name.
     """
 
@@ -122,6 +131,7 @@ class Leader:
     verify: VerifyConfig = field(default_factory=VerifyConfig)
     known_ids: bool = False
     strategy: str = "paper"
+    low_overlap: str = "inter_robot"
     extra_ransac: dict[str, RansacConfig] = field(default_factory=dict)
     merger: MapMerger | None = None
     accepted: dict[int, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
@@ -142,6 +152,57 @@ class Leader:
         if self.known_ids:
             return shared_by_id(leader_map, follower_map)
         return np.asarray(res.supports, dtype=np.int64).reshape(-1, 2)
+
+    def low_overlap_choice(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
+                           inter: AlignmentResult, ransac: AlignmentResult,
+                           fused: AlignmentResult | None, overlap: int
+                           ) -> tuple[AlignmentResult, str]:
+        """The transform to use when Fig. 3 picked the inter-robot observation ``inter`` and
+        RANSAC found ``ransac`` below the overlap threshold, and why (``low_overlap``).
+
+        One robot-robot measurement fixes the follower's heading to about the bearing noise
+        (1 deg twice), so its translation error grows with the follower's distance from its own
+        origin (metres at 200 m), while a handful of shared landmarks can fix it better. RANSAC's
+        hypothesis counts as *verified* when it passes the reliability rule
+        (:func:`mrslam.align.ransac_reliability`: supports, share of the overlap, RMS residual,
+        ambiguity; with known ids the ambiguity test is left to the same-id landmarks) and the
+        shared landmarks support it (:func:`mrslam.align.verify.support_check`).
+        Then, by ``low_overlap``:
+
+        - ``"check"``: the inter-robot transform is refused when it disagrees with the verified
+          hypothesis (chi-square(3) test of :func:`mrslam.align.check_consistency`), and RANSAC's
+          used instead; kept when they agree;
+        - ``"fuse"``: as ``"check"``, and when they agree the fused estimate of both
+          (:func:`mrslam.align.fuse_alignments`) is used;
+        - ``"data_association"``: the verified hypothesis is used whether or not they agree (the
+          reason gives the test).
+
+        An unverified hypothesis leaves the inter-robot transform in place (the reason says why).
+        """
+        rule = self.selection.consistency
+        if self.known_ids:
+            # the ids resolve the association: ambiguity (a repetitive map) is the question the
+            # same-id support check below answers directly
+            rule = replace(rule, max_ambiguity=1.0)  # runner-up <= winner: never ambiguous
+        reliable, why = ransac_reliability(ransac, overlap, rule)
+        if not reliable:
+            return inter, f"kept the inter-robot transform: {why}"
+        sc = support_check(leader_map, follower_map, ransac.T,
+                           self._pairs(leader_map, follower_map, ransac), self.verify)
+        if not (sc.verified and sc.passed):
+            return inter, f"kept the inter-robot transform: RANSAC unverified ({sc.reason})"
+        cons = check_consistency(ransac, inter, overlap, self.selection.consistency)
+        test = f"D^2 {cons.mahalanobis2:.1f} {'<=' if cons.consistent else '>'} {cons.threshold:.1f}"
+        verified = f"RANSAC verified ({ransac.score} supports; {sc.reason})"
+        if not cons.consistent:
+            return ransac, (f"inter-robot transform refused: it disagrees with {verified} ({test}); "
+                            "map alignment using data association")
+        if self.low_overlap == "check":
+            return inter, f"inter-robot transform agrees with {verified} ({test}); kept"
+        if self.low_overlap == "fuse" and fused is not None and fused.success:
+            return fused, f"inter-robot transform agrees with {verified} ({test}); fused both"
+        return ransac, (f"{verified}, used instead of the inter-robot transform ({test}; "
+                        "team.low_overlap)")
 
     def receive(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
                 rv: Rendezvous | None = None, merge: bool = True) -> Arrival:
@@ -178,6 +239,13 @@ class Leader:
                 self.selection.fusion))
             for name, rc in self.extra_ransac.items():
                 methods[name] = ransac_align(leader_map, follower_map, rc)
+            if (self.strategy == "paper" and self.low_overlap != "inter_robot"
+                    and method == "inter_robot" and decision == "inter_robot"
+                    and inter is not None and ransac.success):
+                res, why = self.low_overlap_choice(leader_map, follower_map, inter, ransac,
+                                                   methods["fused"], overlap)
+                method = str(res.method)
+                reason = f"{reason}; {why}"
             if self.strategy in ("data_association", "inter_robot"):
                 first, second = ((ransac, inter) if self.strategy == "data_association"
                                  else (inter, ransac))

@@ -552,7 +552,8 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
     lead = result.leader
     if lead is None:
         lead = result.leader = Leader(sel_cfg, merge_config(cfg.team, _known(cfg)),
-                                      known_ids=_known(cfg), strategy=cfg.team.strategy)
+                                      known_ids=_known(cfg), strategy=cfg.team.strategy,
+                                      low_overlap=cfg.team.low_overlap)
     if merger is not None:
         lead.merger = merger
     newest = result._entry_rendezvous.get(follower, -1)
