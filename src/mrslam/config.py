@@ -255,7 +255,10 @@ class TeamConfig(_Model):
 
     The thresholds keep the paper's names in their descriptions: ``th0`` signature distance of
     a candidate correspondence, ``th1`` the geometric constraint, ``th2`` the support distance,
-    ``thr`` the overlap that selects data association.
+    ``thr`` the overlap that selects data association. ``low_overlap`` (beyond the paper) says
+    what happens below ``thr`` when RANSAC still finds a hypothesis the shared landmarks verify:
+    the paper's ``inter_robot`` keeps the single inter-robot observation; the mission files set
+    ``data_association``, which measured best over 20 seeds (``benchmarks/bench_estimators.py``).
     """
 
     leader_id: Annotated[int, Field(ge=1), _NOT_BOOL] = 1

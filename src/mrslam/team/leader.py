@@ -8,7 +8,8 @@ measurements, or periodically without them) the leader
 2. aligns the follower's map with the Fig. 3 selector (:func:`mrslam.align.align_maps`) and
    computes the other methods as alternatives; below the overlap threshold ``low_overlap``
    (``team.low_overlap``, beyond the paper) may test the inter-robot transform against a
-   RANSAC hypothesis the landmarks verify and replace or fuse it (:meth:`Leader.low_overlap_choice`);
+   RANSAC hypothesis the landmarks verify and replace or fuse it
+   (:meth:`Leader.low_overlap_choice`);
 3. checks the chosen transform before merging it (:func:`mrslam.align.verify.verify_transform`):
    support residuals, agreement with the other method, consistency with the pair's earlier
    transform; a refused transform is recorded with its reason;
@@ -192,11 +193,12 @@ class Leader:
         if not (sc.verified and sc.passed):
             return inter, f"kept the inter-robot transform: RANSAC unverified ({sc.reason})"
         cons = check_consistency(ransac, inter, overlap, self.selection.consistency)
-        test = f"D^2 {cons.mahalanobis2:.1f} {'<=' if cons.consistent else '>'} {cons.threshold:.1f}"
+        rel = "<=" if cons.consistent else ">"
+        test = f"D^2 {cons.mahalanobis2:.1f} {rel} {cons.threshold:.1f}"
         verified = f"RANSAC verified ({ransac.score} supports; {sc.reason})"
         if not cons.consistent:
-            return ransac, (f"inter-robot transform refused: it disagrees with {verified} ({test}); "
-                            "map alignment using data association")
+            return ransac, (f"inter-robot transform refused: it disagrees with {verified} "
+                            f"({test}); map alignment using data association")
         if self.low_overlap == "check":
             return inter, f"inter-robot transform agrees with {verified} ({test}); kept"
         if self.low_overlap == "fuse" and fused is not None and fused.success:
