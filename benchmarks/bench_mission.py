@@ -21,7 +21,8 @@ LABELS = {"paper": "selector (Fig. 3)",
           "fused": "fused", "data_association": "data association", "inter_robot": "inter-robot"}
 #: the ``[team]`` settings of each strategy: the paper's selector as Fig. 3 has it, and as the
 #: missions' files run it (``team.low_overlap = "data_association"``, beyond the paper)
-TEAM = {"paper": {"strategy": "paper", "low_overlap": "inter_robot"},
+TEAM = {"paper": {"strategy": "paper", "low_overlap": "inter_robot",
+                  "transform_covariance": "relative"},
         "verified": {"strategy": "paper", "low_overlap": "data_association"},
         "fused": {"strategy": "fused"}, "data_association": {"strategy": "data_association"},
         "inter_robot": {"strategy": "inter_robot"}}

@@ -259,6 +259,9 @@ class TeamConfig(_Model):
     what happens below ``thr`` when RANSAC still finds a hypothesis the shared landmarks verify:
     the paper's ``inter_robot`` keeps the single inter-robot observation; the mission files set
     ``data_association``, which measured best over 20 seeds (``benchmarks/bench_estimators.py``).
+    ``transform_covariance`` (beyond the paper) is the covariance a landmark-fitted transform is
+    merged with: the fit's own (``relative``, the paper's) or with the leader map's common error
+    at the shared landmarks added (``leader_frame``, the mission files' setting).
     """
 
     leader_id: Annotated[int, Field(ge=1), _NOT_BOOL] = 1
@@ -274,6 +277,12 @@ class TeamConfig(_Model):
     #: agree; ``data_association`` uses the verified hypothesis either way. One observation fixes
     #: the follower's heading only to the bearing noise, metres of error 200 m from its origin
     low_overlap: Literal["inter_robot", "check", "fuse", "data_association"] = "inter_robot"
+    #: beyond the paper: the covariance a transform fitted to shared landmarks is merged with:
+    #: ``relative`` the fit's own (shrinks with the number of landmarks; the paper's), or
+    #: ``leader_frame``, plus the leader map's error at those landmarks, common to all of them
+    #: (its mean covariance there and the leader's heading variance), so merged landmarks keep
+    #: honest covariances in the leader's frame
+    transform_covariance: Literal["relative", "leader_frame"] = "relative"
     overlap_signature_threshold_m: Pos = 0.15
     signature_threshold_m: Pos = 1.0
     geometric_threshold: Pos = 0.8

@@ -203,3 +203,40 @@ def gauss_newton_align(
     chi2 = float(np.einsum("ki,kij,kj->", r, W, r)) if r.shape[0] else 0.0
     rms = float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) if r.shape[0] else float("nan")
     return GaussNewtonSolution(T=T, cov=cov, chi2=chi2, rms_residual_m=rms, iterations=n_iter)
+
+
+def common_mode_covariance(T: ArrayLike, cov_T: ArrayLike, self_points: ArrayLike,
+                           self_covs: ArrayLike, heading_var: float = 0.0) -> FloatArray:
+    """``cov_T`` of a transform fitted to landmarks of map ``m``, plus ``m``'s own error there.
+
+    :func:`gauss_newton_align` treats the landmarks' errors as independent, so its covariance
+    says how well ``T`` fits the self map ``m``, and shrinks as ``1/K`` with ``K`` landmarks. In
+    ``m``'s true frame the follower's landmarks also carry the error that ``m`` has in that
+    region, common to every landmark of it (drift): a translation of covariance the mean of
+    ``self_covs`` and a rotation about the landmarks' centroid ``c`` of variance ``heading_var``
+    (e.g. the self robot's heading marginal there). That part does not shrink with ``K``::
+
+        cov = cov_T + [[mean(S_i), 0], [0, 0]] + heading_var g g^T,  g = (-(d_y - c_y), d_x - c_x, 1)
+
+    (a rotation by ``a`` about ``c`` moves ``d`` by ``a J (d - c)``, ``J`` the 90 degree rotation).
+
+    Args:
+        T: ``(3,)`` the transform ``(d_x, d_y, theta)``.
+        cov_T: ``(3, 3)`` its covariance from the fit.
+        self_points: ``(K, 2)`` the self map's landmarks the fit used; ``self_covs`` ``(K, 2, 2)``.
+        heading_var: variance of the self map's heading error in that region [rad^2].
+    """
+    Tv = check_vector(T, (3,), "T")
+    C = check_covariance(cov_T, 3, "cov_T")
+    pts = np.asarray(self_points, dtype=float).reshape(-1, 2)
+    covs = np.asarray(self_covs, dtype=float).reshape(-1, 2, 2)
+    if pts.shape[0] == 0 or covs.shape[0] != pts.shape[0]:
+        raise InputError("self_points, self_covs: need K >= 1 matching points and covariances")
+    if not (np.isfinite(heading_var) and heading_var >= 0.0):
+        raise InputError(f"heading_var: must be finite and >= 0, got {heading_var!r}")
+    c = pts.mean(axis=0)
+    out = C.copy()
+    out[:2, :2] += covs.mean(axis=0)
+    g = np.array([-(Tv[1] - c[1]), Tv[0] - c[0], 1.0])
+    out += float(heading_var) * np.outer(g, g)
+    return 0.5 * (out + out.T)

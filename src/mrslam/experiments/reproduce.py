@@ -307,10 +307,12 @@ def overlap_world(n_shared: int, rng: np.random.Generator, signature: SignatureC
 
 def spec_scenario(spec: RunSpec) -> tuple[Scenario, FloatArray | None, list[str] | None]:
     """The resolved scenario of a run, with the generated landmarks (controlled overlap)."""
-    # the paper's estimator and Fig. 3's choice below the overlap threshold, whatever the scenario
-    # file's defaults (the missions' files set the smoother and `team.low_overlap` for `make run`)
+    # the paper's estimator, Fig. 3's choice below the overlap threshold and the fit's own
+    # transform covariance, whatever the scenario file's defaults (the missions' files set the
+    # smoother, `team.low_overlap` and `team.transform_covariance` for `make run`)
     overrides: dict[str, Any] = {"seed": spec.seed, "filter": {"estimator": "fastslam"},
-                                 "team": {"low_overlap": "inter_robot"}}
+                                 "team": {"low_overlap": "inter_robot",
+                                          "transform_covariance": "relative"}}
     if spec.noise_m is not None:
         sensor = spec.noise_sensor or "both"
         if sensor in ("landmark", "both"):

@@ -38,6 +38,7 @@ from mrslam.align import (
     rendezvous_transform,
 )
 from mrslam.align.fusion import check_consistency
+from mrslam.align.refine import common_mode_covariance
 from mrslam.align.verify import (
     Verdict,
     VerifyConfig,
@@ -124,6 +125,10 @@ class Leader:
             inter-robot observation (overlap below ``thr``) and RANSAC found a hypothesis anyway
             (:meth:`low_overlap_choice`): ``"inter_robot"`` (the paper: use the observation),
             ``"check"``, ``"fuse"`` or ``"data_association"``.
+        transform_covariance: ``team.transform_covariance``: the covariance an accepted
+            landmark-fitted transform is merged (and remembered) with: ``"relative"`` the fit's
+            own, ``"leader_frame"`` plus the leader map's common error at the shared landmarks
+            (:meth:`merge_covariance`).
         extra_ransac: further RANSAC settings recorded as alternatives, by name.
     """
 
@@ -133,6 +138,7 @@ class Leader:
     known_ids: bool = False
     strategy: str = "paper"
     low_overlap: str = "inter_robot"
+    transform_covariance: str = "relative"
     extra_ransac: dict[str, RansacConfig] = field(default_factory=dict)
     merger: MapMerger | None = None
     accepted: dict[int, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
@@ -153,6 +159,31 @@ class Leader:
         if self.known_ids:
             return shared_by_id(leader_map, follower_map)
         return np.asarray(res.supports, dtype=np.int64).reshape(-1, 2)
+
+    def merge_covariance(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
+                         res: AlignmentResult, rv: Rendezvous | None) -> FloatArray:
+        """The covariance ``res`` is merged with (``transform_covariance``).
+
+        A transform fitted to shared landmarks (data association, fused) has the covariance of
+        the fit, which shrinks with the number of landmarks; in the leader's true frame the
+        follower's landmarks also inherit the leader map's own error at those landmarks, common
+        to all of them. ``"leader_frame"`` adds it
+        (:func:`mrslam.align.refine.common_mode_covariance`: the mean covariance of the leader's
+        shared landmarks, and the leader's heading variance at the encounter when there is one),
+        so the merged landmarks' covariances stay honest in the leader's frame instead of
+        claiming the fit's precision. The inter-robot transform's covariance already includes
+        the leader's pose covariance and is kept.
+        """
+        cov = np.asarray(res.cov, dtype=float)
+        if self.transform_covariance == "relative" or res.method == "inter_robot":
+            return cov
+        pairs = self._pairs(leader_map, follower_map, res)
+        if pairs.shape[0] == 0 or not np.all(np.isfinite(cov)):
+            return cov
+        heading_var = 0.0 if rv is None else float(rv.pose_self_cov[2, 2])
+        i = pairs[:, 0]
+        return common_mode_covariance(res.T, cov, leader_map.means[i], leader_map.covs[i],
+                                      heading_var)
 
     def low_overlap_choice(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
                            inter: AlignmentResult, ransac: AlignmentResult,
@@ -271,7 +302,7 @@ class Leader:
         if merge:
             if verdict.accepted:
                 self.accepted[f] = (np.asarray(res.T, dtype=float),
-                                    np.asarray(res.cov, dtype=float))
+                                    self.merge_covariance(leader_map, follower_map, res, rv))
             now = self.previous(f)
             if now is not None:
                 gm = self.merger.update_follower(

@@ -553,7 +553,8 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
     if lead is None:
         lead = result.leader = Leader(sel_cfg, merge_config(cfg.team, _known(cfg)),
                                       known_ids=_known(cfg), strategy=cfg.team.strategy,
-                                      low_overlap=cfg.team.low_overlap)
+                                      low_overlap=cfg.team.low_overlap,
+                                      transform_covariance=cfg.team.transform_covariance)
     if merger is not None:
         lead.merger = merger
     newest = result._entry_rendezvous.get(follower, -1)
