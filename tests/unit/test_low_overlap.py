@@ -1,6 +1,7 @@
 """``team.low_overlap``: below the overlap threshold the inter-robot transform is checked against a
-RANSAC hypothesis the shared landmarks verify, and refused, replaced or fused (beyond the paper);
-``mrslam reproduce`` keeps the paper's Fig. 3 choice."""
+RANSAC hypothesis the shared landmarks verify, and refused, replaced or fused; and
+``team.transform_covariance``: a landmark-fitted transform merged with the leader map's common
+error (both beyond the paper; ``mrslam reproduce`` keeps the paper's behaviour)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from pydantic import ValidationError
 from mrslam.align import Rendezvous, SelectionConfig, observe_rendezvous
 from mrslam.align.synthetic import make_map_pair
 from mrslam.config import TeamConfig
-from mrslam.geometry import compose, transform_error
+from mrslam.geometry import compose, transform_error, transform_points
 from mrslam.merge import MergeConfig
 from mrslam.team.leader import Leader
 
@@ -98,7 +99,68 @@ def test_missions_check_and_reproduce_keeps_the_paper() -> None:
 
     for name in ("two_robots", "four_robots"):
         cfg = REPO / "configs" / f"{name}.toml"
-        assert load_scenario(cfg).config.team.low_overlap == "data_association"
+        team = load_scenario(cfg).config.team
+        assert (team.low_overlap, team.transform_covariance) == ("data_association",
+                                                                 "leader_frame")
         scn, _, _ = spec_scenario(RunSpec(experiment=name, config=str(cfg), seed=1))
         assert scn.config.team.low_overlap == "inter_robot"
+        assert scn.config.team.transform_covariance == "relative"
         assert scn.config.filter.estimator == "fastslam"
+
+
+# ----------------------------------------------------------------- team.transform_covariance
+
+
+def test_common_mode_covariance_adds_the_self_maps_error_there() -> None:
+    from mrslam.align.refine import common_mode_covariance
+
+    T = np.array([4.0, -3.0, 0.2])
+    cov_T = np.diag([0.01, 0.02, 1e-4])
+    pts = np.array([[10.0, 0.0], [12.0, 2.0], [8.0, 4.0]])
+    S = np.array([[0.3, 0.1], [0.1, 0.5]])
+    covs = np.broadcast_to(S, (3, 2, 2))
+    out = common_mode_covariance(T, cov_T, pts, covs)
+    np.testing.assert_allclose(out[:2, :2], cov_T[:2, :2] + S)
+    np.testing.assert_allclose(out[2], cov_T[2])
+    # a rotation of the self map about the landmarks' centroid c moves d by a J (d - c)
+    c = pts.mean(axis=0)
+    a = 1e-6
+    d_rot = c + np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) @ (T[:2] - c)
+    g = np.append((d_rot - T[:2]) / a, 1.0)
+    out_h = common_mode_covariance(T, cov_T, pts, covs, heading_var=4e-4)
+    np.testing.assert_allclose(out_h - out, 4e-4 * np.outer(g, g), rtol=1e-5, atol=1e-12)
+
+
+def test_leader_frame_covariance_keeps_the_merged_map_honest() -> None:
+    """The leader's map is off by a common 0.6 m (drift) that its covariances state; the
+    follower's map is precise. Aligned to the leader's map, the follower's landmarks carry that
+    error in the leader's true frame: the fit's own covariance claims centimetres, the
+    leader-frame one covers it."""
+    p = make_map_pair(np.random.default_rng(11), 15, 5, 10, T_TRUE)
+    offset = np.array([0.5, -0.35])
+    drifted = replace(p.map_self, means=p.map_self.means + offset,
+                      covs=np.broadcast_to(0.36 * np.eye(2), (len(p.map_self), 2, 2)).copy())
+    # the follower's estimates under the true transform: the only error left is the transform's
+    truth = {}
+    for i, xy in zip(p.map_other.ids, transform_points(T_TRUE, p.map_other.means), strict=True):
+        truth[int(i)] = xy
+    nees = {}
+    for mode in ("relative", "leader_frame"):
+        lead = Leader(SelectionConfig(overlap_threshold=10), MergeConfig(match_ids=True),
+                      known_ids=True, transform_covariance=mode)
+        arr = lead.receive(drifted, p.map_other, None)
+        assert arr.accepted and arr.method == "data_association"
+        gm = arr.global_map
+        only = [k for k, src in enumerate(gm.sources) if set(src) == {2}]
+        assert len(only) == 10
+        d = np.array([gm.map.means[k] - truth[int(gm.sources[k][2])] for k in only])
+        e = np.einsum("ni,ni->n", d, np.linalg.solve(gm.map.covs[only], d[..., None])[..., 0])
+        nees[mode] = float(np.mean(e))
+        if mode == "leader_frame":
+            assert np.all(np.linalg.eigvalsh(arr.cov - arr.result.cov) >= -1e-12)
+    # the mean of 10 chi-square(2) values stays below chi2_20(0.999) / 10 (4.53) when honest
+    from scipy.stats import chi2
+
+    bound = float(chi2.ppf(0.999, 20)) / 10
+    assert nees["relative"] > bound  # the fit's own covariance: overconfident
+    assert nees["leader_frame"] < bound

@@ -216,7 +216,8 @@ def common_mode_covariance(T: ArrayLike, cov_T: ArrayLike, self_points: ArrayLik
     ``self_covs`` and a rotation about the landmarks' centroid ``c`` of variance ``heading_var``
     (e.g. the self robot's heading marginal there). That part does not shrink with ``K``::
 
-        cov = cov_T + [[mean(S_i), 0], [0, 0]] + heading_var g g^T,  g = (-(d_y - c_y), d_x - c_x, 1)
+        cov = cov_T + [[mean(S_i), 0], [0, 0]] + heading_var g g^T
+        g = (-(d_y - c_y), d_x - c_x, 1)
 
     (a rotation by ``a`` about ``c`` moves ``d`` by ``a J (d - c)``, ``J`` the 90 degree rotation).
 
