@@ -86,6 +86,9 @@ class Arrival:
         robot_gate: the robot-robot measurement gate's account ("" without a measurement).
         global_map: the global map after this arrival.
         T, cov: the follower's transform now in use (the accepted one; NaN if none yet).
+        merge_cov: the covariance ``result`` is (or would be) merged with
+            (:meth:`Leader.merge_covariance`; ``result.cov`` unless ``transform_covariance`` is
+            ``"leader_frame"``).
     """
 
     follower_id: int
@@ -100,6 +103,7 @@ class Arrival:
     global_map: GlobalMap
     T: FloatArray
     cov: FloatArray
+    merge_cov: FloatArray
 
     @property
     def success(self) -> bool:
@@ -161,7 +165,7 @@ class Leader:
         return np.asarray(res.supports, dtype=np.int64).reshape(-1, 2)
 
     def merge_covariance(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
-                         res: AlignmentResult, rv: Rendezvous | None) -> FloatArray:
+                         res: AlignmentResult, heading_var: float = 0.0) -> FloatArray:
         """The covariance ``res`` is merged with (``transform_covariance``).
 
         A transform fitted to shared landmarks (data association, fused) has the covariance of
@@ -169,7 +173,8 @@ class Leader:
         follower's landmarks also inherit the leader map's own error at those landmarks, common
         to all of them. ``"leader_frame"`` adds it
         (:func:`mrslam.align.refine.common_mode_covariance`: the mean covariance of the leader's
-        shared landmarks, and the leader's heading variance at the encounter when there is one),
+        shared landmarks, and ``heading_var``, the leader's own heading variance at the
+        encounter when there is one, whether or not its robot-robot measurement was usable),
         so the merged landmarks' covariances stay honest in the leader's frame instead of
         claiming the fit's precision. The inter-robot transform's covariance already includes
         the leader's pose covariance and is kept.
@@ -180,7 +185,6 @@ class Leader:
         pairs = self._pairs(leader_map, follower_map, res)
         if pairs.shape[0] == 0 or not np.all(np.isfinite(cov)):
             return cov
-        heading_var = 0.0 if rv is None else float(rv.pose_self_cov[2, 2])
         i = pairs[:, 0]
         return common_mode_covariance(res.T, cov, leader_map.means[i], leader_map.covs[i],
                                       heading_var)
@@ -247,6 +251,8 @@ class Leader:
         f = follower_map.robot_id
         prev = self.previous(f)
         gate = ""
+        # the leader's own heading variance at the encounter (kept if the measurement is not)
+        heading_var = 0.0 if rv is None else float(rv.pose_self_cov[2, 2])
         if rv is not None:
             ok, gate = gate_robot_measurement(
                 rv, None if prev is None else prev[0], None if prev is None else prev[1],
@@ -299,10 +305,11 @@ class Leader:
         if self.merger is None:
             self.merger = MapMerger(leader_map, self.merge)
         gm = self.merger.update_leader(leader_map)
+        merge_cov = (self.merge_covariance(leader_map, follower_map, res, heading_var)
+                     if res.success else np.asarray(res.cov, dtype=float))
         if merge:
             if verdict.accepted:
-                self.accepted[f] = (np.asarray(res.T, dtype=float),
-                                    self.merge_covariance(leader_map, follower_map, res, rv))
+                self.accepted[f] = (np.asarray(res.T, dtype=float), merge_cov)
             now = self.previous(f)
             if now is not None:
                 gm = self.merger.update_follower(
@@ -312,7 +319,7 @@ class Leader:
                  verdict.reason)
         return Arrival(follower_id=f, decision=decision, method=method, overlap=int(overlap),
                        reason=reason, result=res, methods=methods, verdict=verdict,
-                       robot_gate=gate, global_map=gm, T=T, cov=cov)
+                       robot_gate=gate, global_map=gm, T=T, cov=cov, merge_cov=merge_cov)
 
     def finish(self, leader_map: LandmarkMap) -> GlobalMap:
         """The final global map: the leader's final map with every accepted contribution."""

@@ -137,7 +137,12 @@ class FollowerMessage:
 
 @dataclass(frozen=True, eq=False)
 class RendezvousRecord:
-    """One rendezvous as the leader processed it, with its evaluation against the truth."""
+    """One rendezvous as the leader processed it, with its evaluation against the truth.
+
+    ``T`` and ``cov`` are the transform this rendezvous produced and the covariance it is merged
+    with (the fit's own, or with the leader map's common error under
+    ``team.transform_covariance = "leader_frame"``).
+    """
 
     index: int
     time_s: float
@@ -574,7 +579,7 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
         overlap_true=overlap_true(tids_l, tids_f), decision=arr.decision, method=arr.method,
         reason=arr.reason, success=bool(res.success),
         T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
-        cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
+        cov=np.asarray(arr.merge_cov, dtype=float) if res.success else np.full((3, 3), np.nan),
         T_true=T_true, alternatives=alternatives, global_map=arr.global_map, message=msg,
         leader_map=leader_map, accepted=arr.accepted, check=arr.verdict.reason,
         robot_gate=arr.robot_gate))
