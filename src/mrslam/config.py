@@ -261,7 +261,9 @@ class TeamConfig(_Model):
     ``data_association``, which measured best over 20 seeds (``benchmarks/bench_estimators.py``).
     ``transform_covariance`` (beyond the paper) is the covariance a landmark-fitted transform is
     merged with: the fit's own (``relative``, the paper's) or with the leader map's common error
-    at the shared landmarks added (``leader_frame``, the mission files' setting).
+    at the shared landmarks added (``leader_frame``: honest in the leader's true frame, but the
+    planners' covariance margins then close the merged map's free space, so the mission files keep
+    ``relative``).
     """
 
     leader_id: Annotated[int, Field(ge=1), _NOT_BOOL] = 1

@@ -101,7 +101,7 @@ def test_missions_check_and_reproduce_keeps_the_paper() -> None:
         cfg = REPO / "configs" / f"{name}.toml"
         team = load_scenario(cfg).config.team
         assert (team.low_overlap, team.transform_covariance) == ("data_association",
-                                                                 "leader_frame")
+                                                                 "relative")
         scn, _, _ = spec_scenario(RunSpec(experiment=name, config=str(cfg), seed=1))
         assert scn.config.team.low_overlap == "inter_robot"
         assert scn.config.team.transform_covariance == "relative"
