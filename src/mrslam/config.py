@@ -255,7 +255,15 @@ class TeamConfig(_Model):
 
     The thresholds keep the paper's names in their descriptions: ``th0`` signature distance of
     a candidate correspondence, ``th1`` the geometric constraint, ``th2`` the support distance,
-    ``thr`` the overlap that selects data association.
+    ``thr`` the overlap that selects data association. ``low_overlap`` (beyond the paper) says
+    what happens below ``thr`` when RANSAC still finds a hypothesis the shared landmarks verify:
+    the paper's ``inter_robot`` keeps the single inter-robot observation; the mission files set
+    ``data_association``, which measured best over 20 seeds (``benchmarks/bench_estimators.py``).
+    ``transform_covariance`` (beyond the paper) is the covariance a landmark-fitted transform is
+    merged with: the fit's own (``relative``, the paper's) or with the leader map's common error
+    at the shared landmarks added (``leader_frame``: honest in the leader's true frame, but the
+    planners' covariance margins then close the merged map's free space, so the mission files keep
+    ``relative``).
     """
 
     leader_id: Annotated[int, Field(ge=1), _NOT_BOOL] = 1
@@ -263,6 +271,20 @@ class TeamConfig(_Model):
     #: alone, ``data_association`` or ``inter_robot`` (for comparisons)
     strategy: Literal["paper", "fused", "data_association", "inter_robot"] = "paper"
     overlap_threshold: Annotated[int, Field(ge=0), _NOT_BOOL] = 10
+    #: beyond the paper, with ``strategy = "paper"``: when the overlap is below ``thr`` (Fig. 3
+    #: picks the inter-robot observation) but RANSAC finds a hypothesis the shared landmarks
+    #: verify, ``inter_robot`` uses the observation anyway (the paper's behaviour, what
+    #: ``mrslam reproduce`` runs); ``check`` refuses the inter-robot transform when it disagrees
+    #: with that hypothesis (chi-square) and uses RANSAC's; ``fuse`` also fuses both when they
+    #: agree; ``data_association`` uses the verified hypothesis either way. One observation fixes
+    #: the follower's heading only to the bearing noise, metres of error 200 m from its origin
+    low_overlap: Literal["inter_robot", "check", "fuse", "data_association"] = "inter_robot"
+    #: beyond the paper: the covariance a transform fitted to shared landmarks is merged with:
+    #: ``relative`` the fit's own (shrinks with the number of landmarks; the paper's), or
+    #: ``leader_frame``, plus the leader map's error at those landmarks, common to all of them
+    #: (its mean covariance there and the leader's heading variance), so merged landmarks keep
+    #: honest covariances in the leader's frame
+    transform_covariance: Literal["relative", "leader_frame"] = "relative"
     overlap_signature_threshold_m: Pos = 0.15
     signature_threshold_m: Pos = 1.0
     geometric_threshold: Pos = 0.8

@@ -860,8 +860,9 @@ def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
                   for r, p in start_pose.items()}
     team = cfg.team
     lead = Leader(selection_config(team), merge_config(team, known_ids=True), known_ids=True,
-                  strategy=team.strategy, extra_ransac={"data_association_geometric":
-                                                        GEOMETRIC_RANSAC})
+                  strategy=team.strategy, low_overlap=team.low_overlap,
+                  transform_covariance=team.transform_covariance,
+                  extra_ransac={"data_association_geometric": GEOMETRIC_RANSAC})
     records: list[EncounterRecord] = []
     transforms: dict[int, FloatArray] = {}
     reported = [0, 0]
@@ -929,7 +930,7 @@ def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg:
         decision=arr.decision, method=arr.method, reason=arr.reason, success=arr.success,
         accepted=arr.accepted, check=arr.verdict.reason, robot_gate=arr.robot_gate,
         T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
-        cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
+        cov=np.asarray(arr.merge_cov, dtype=float) if res.success else np.full((3, 3), np.nan),
         T_true=T_true,
         alternatives={k: alternative(v, T_true) for k, v in arr.methods.items()
                       if v is not None or k == "inter_robot"},

@@ -151,7 +151,12 @@ class FollowerMessage:
 @dataclass(frozen=True, eq=False)
 class RendezvousRecord(ArrivalRecord):
     """One rendezvous as the leader processed it, with its evaluation against the truth
-    (the fields of :class:`~mrslam.team.engine.ArrivalRecord`, and these)."""
+    (the fields of :class:`~mrslam.team.engine.ArrivalRecord`, and these).
+
+    ``T`` and ``cov`` are the transform this rendezvous produced and the covariance it is merged
+    with (the fit's own, or with the leader map's common error under
+    ``team.transform_covariance = "leader_frame"``).
+    """
 
     step: int
     T_true: FloatArray
@@ -552,7 +557,9 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
     lead = result.leader
     if lead is None:
         lead = result.leader = Leader(sel_cfg, merge_config(cfg.team, _known(cfg)),
-                                      known_ids=_known(cfg), strategy=cfg.team.strategy)
+                                      known_ids=_known(cfg), strategy=cfg.team.strategy,
+                                      low_overlap=cfg.team.low_overlap,
+                                      transform_covariance=cfg.team.transform_covariance)
     if merger is not None:
         lead.merger = merger
     newest = result._entry_rendezvous.get(follower, -1)
@@ -572,7 +579,7 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
         overlap_true=overlap_true(tids_l, tids_f), decision=arr.decision, method=arr.method,
         reason=arr.reason, success=bool(res.success),
         T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
-        cov=np.asarray(res.cov, dtype=float) if res.success else np.full((3, 3), np.nan),
+        cov=np.asarray(arr.merge_cov, dtype=float) if res.success else np.full((3, 3), np.nan),
         T_true=T_true, alternatives=alternatives, global_map=arr.global_map, message=msg,
         leader_map=leader_map, accepted=arr.accepted, check=arr.verdict.reason,
         robot_gate=arr.robot_gate))
