@@ -173,3 +173,54 @@ def test_smoother_runs_the_whole_webmap(data_dir, configs_dir) -> None:
     assert m["landmarks_missing"] == 0
     assert m["landmark_nees_mean"] < 6.0  # honest in its own frame over the whole run
     assert m["landmark_rmse_aligned_m"] < 1.0
+
+
+def _circle_robot(start_world: np.ndarray, landmarks: np.ndarray, rng: np.random.Generator,
+                  steps: int = 120) -> Smoother:
+    """A smoother of a robot driving a circle from ``start_world`` (its own frame starts at the
+    origin), seeing every landmark within 6 m at every step."""
+    from mrslam.geometry import between, transform_points
+
+    noise = FilterNoise(motion_cov=np.diag([0.05**2, 0.02**2]),
+                        range_bearing_cov=np.diag([0.05**2, 0.01**2]), wheelbase_m=1.0)
+    sm = Smoother(noise, SmootherSettings(keyframe_every=4))
+    lm_own = transform_points(between(start_world, np.zeros(3)), landmarks)
+    pose = np.zeros(3)
+    for _ in range(steps):
+        v, w, dt = 1.0, 0.25, 0.2
+        pose = unicycle_f(pose[None, :], v, w, dt)[0]
+        sm.predict_unicycle([v + rng.normal(0, 0.05)], [w + rng.normal(0, 0.02)], [dt])
+        d = lm_own - pose[:2]
+        rng_ = np.hypot(d[:, 0], d[:, 1])
+        seen = np.flatnonzero(rng_ < 6.0)
+        if seen.size:
+            z = np.c_[rng_[seen] + rng.normal(0, 0.05, seen.size),
+                      wrap_angle(np.arctan2(d[seen, 1], d[seen, 0]) - pose[2]
+                                 + rng.normal(0, 0.01, seen.size))]
+            sm.update(z, ids=seen)
+    return sm
+
+
+def test_joint_map_counts_each_robot_once_and_ties_frames_by_the_landmarks() -> None:
+    from mrslam.slam.smoother import joint_landmark_map
+
+    rng = np.random.default_rng(3)
+    landmarks = rng.uniform(-4.0, 4.0, (10, 2))
+    start_b = np.array([1.0, -0.5, 0.6])
+    a = _circle_robot(np.zeros(3), landmarks, rng)
+    b = _circle_robot(start_b, landmarks, rng)
+    alone = joint_landmark_map({1: a, 2: b}, {}, 1)  # no accepted transform: the leader alone
+    own = a.landmark_map(1)
+    np.testing.assert_array_equal(alone.ids, own.ids)
+    np.testing.assert_allclose(alone.means, own.means, atol=1e-3)
+    np.testing.assert_allclose(alone.covs, own.covs, rtol=0.05, atol=1e-7)
+    joint = joint_landmark_map({1: a, 2: b}, {2: start_b}, 1)
+    wrong = joint_landmark_map({1: a, 2: b}, {2: start_b + np.array([0.3, -0.2, 0.05])}, 1)
+    # the follower's transform only initialises: the landmarks tie the frames
+    np.testing.assert_allclose(wrong.means, joint.means, atol=1e-4)
+    np.testing.assert_array_equal(joint.counts, own.counts + b.landmark_map(2).counts)
+    # two robots' evidence: every landmark at most as uncertain as with the leader alone
+    assert np.all(np.linalg.det(joint.covs) < np.linalg.det(own.covs))
+    err_joint = np.linalg.norm(joint.means - landmarks[joint.ids], axis=1)
+    err_own = np.linalg.norm(own.means - landmarks[own.ids], axis=1)
+    assert np.sqrt(np.mean(err_joint**2)) < np.sqrt(np.mean(err_own**2)) + 0.02

@@ -50,6 +50,7 @@ from mrslam.merge import GlobalMap
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, FastSlam2, FilterNoise, Smoother, SmootherSettings, estimator_map
 from mrslam.slam.fastslam2 import unicycle_increment
+from mrslam.slam.smoother import joint_landmark_map
 from mrslam.team import engine
 from mrslam.team.events import EventLog, Odometry, Scan, Sighting, TruePose, event_key
 from mrslam.team.leader import Leader, alternative
@@ -135,6 +136,7 @@ class MrclamConfig:
     known_gate_probability: float = 0.999
     map_period_s: float = 30.0
     landmark_interval_s: float = 1.0
+    global_map: Literal["fused", "joint"] = "fused"
 
     def __post_init__(self) -> None:
         if not self.robots:
@@ -171,6 +173,11 @@ class MrclamConfig:
             raise InputError(f"estimator: 'fastslam' or 'smoother', got {self.estimator!r}")
         if self.robust not in ("none", "huber", "cauchy"):
             raise InputError(f"robust: 'none', 'huber' or 'cauchy', got {self.robust!r}")
+        if self.global_map not in ("fused", "joint"):
+            raise InputError(f"global_map: 'fused' or 'joint', got {self.global_map!r}")
+        if self.global_map == "joint" and self.estimator != "smoother":
+            raise InputError("global_map: 'joint' needs estimator 'smoother' (the robots' "
+                             "factor graphs), got estimator 'fastslam'")
 
     @property
     def motion_cov(self) -> FloatArray:
@@ -881,6 +888,9 @@ def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
     maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
             for r, rb in robots.items()}
     gm = lead.finish(maps[leader])
+    if cfg.global_map == "joint":
+        gm = _joint_global_map(robots, {r: T for r, T in transforms.items() if r in gm.robots},
+                               leader)
     wall = time.perf_counter() - t_wall
     runs = {}
     for r, rb in robots.items():
@@ -897,6 +907,21 @@ def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
     recorded = max(end for _, end in all_spans.values()) - source.start_s
     return MrclamRun(config=cfg, dataset=source, robots=runs, encounters=records,
                      global_map=gm, transforms=transforms, wall_s=wall, recorded_s=recorded)
+
+
+def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[int, FloatArray],
+                      leader: int) -> GlobalMap:
+    """The global map from one graph of the leader's and every merged follower's smoother
+    (:func:`~mrslam.slam.smoother.joint_landmark_map`); each landmark's sources are the merged
+    robots whose map holds it."""
+    sm = {r: rb.slam for r, rb in robots.items() if isinstance(rb.slam, Smoother)}
+    m = joint_landmark_map(sm, transforms, leader)
+    held = {r: set(sm[r].landmark_map(r).ids.tolist()) for r in (leader, *transforms)}
+    sources = tuple({r: int(i) for r, ids in held.items() if int(i) in ids} for i in m.ids)
+    renum = LandmarkMap(ids=np.arange(len(m), dtype=np.int64), means=m.means, covs=m.covs,
+                        signatures=m.signatures, counts=m.counts, robot_id=leader,
+                        meta=dict(m.meta))
+    return GlobalMap(map=renum, sources=sources, leader_id=leader)
 
 
 def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg: MrclamConfig,

@@ -292,3 +292,93 @@ class Smoother:
     def tags_are_ids(self) -> bool:
         """Landmark ids are the true ids (known association)."""
         return True
+
+
+def _robot_pose_key(gt: Any, robot_id: int, key: int) -> int:
+    """A robot's keyframe key ``X(k)`` as a team-wide key: robot id in the index's upper bits."""
+    k = gt.Symbol(key).index()
+    return int(gt.symbol("x", (int(robot_id) << 32) | int(k)))
+
+
+def joint_landmark_map(smoothers: dict[int, Smoother], transforms: dict[int, FloatArray],
+                       leader_id: int) -> LandmarkMap:
+    """The team's landmarks from one factor graph of every merged robot (leader frame).
+
+    Each robot's smoother graph (motion and landmark factors) goes into one graph: keyframe
+    keys become per robot, landmark keys stay the landmark id (known association: the same
+    landmark is one variable for every robot that measured it), and only the leader's prior
+    is kept (it defines the frame). A follower's frame is tied to the leader's by the shared
+    landmarks, not by a prior: its accepted transform only places its initial values. A
+    Levenberg-Marquardt batch solve and ``gtsam.Marginals`` give each landmark's mean and
+    covariance with every robot's evidence counted once and the correlations between robots
+    (common poses, common landmarks) kept, which fusing the robots' marginals one by one
+    (eq. 12-13) cannot: their maps are not independent.
+
+    Args:
+        smoothers: robot id -> that robot's :class:`Smoother` (the leader's among them).
+        transforms: follower id -> ``(3,)`` accepted ``T_leader_follower``; followers without
+            one are left out.
+        leader_id: the robot whose frame the map is in.
+
+    Raises:
+        InputError: the leader has no smoother, or a graph holds a factor type it does not know.
+    """
+    if leader_id not in smoothers:
+        raise InputError(f"joint map: the leader {leader_id} has no smoother")
+    gt = _gtsam()
+    graph = gt.NonlinearFactorGraph()
+    values = gt.Values()
+    counts: dict[int, int] = {}
+    sigs: dict[int, FloatArray] = {}
+    for r, sm in smoothers.items():
+        if r != leader_id and r not in transforms:
+            continue
+        T = np.zeros(3) if r == leader_id else np.asarray(transforms[r], dtype=float)
+        sm._flush()
+        factors = sm._isam.getFactorsUnsafe()
+        est = sm._isam.calculateEstimate()
+        for i in range(factors.size()):
+            fac = factors.at(i)
+            if fac is None:
+                continue
+            keys = fac.keys()
+            if isinstance(fac, gt.PriorFactorPose2):
+                if r == leader_id:
+                    graph.add(gt.PriorFactorPose2(_robot_pose_key(gt, r, keys[0]), fac.prior(),
+                                                  fac.noiseModel()))
+            elif isinstance(fac, gt.BetweenFactorPose2):
+                graph.add(gt.BetweenFactorPose2(_robot_pose_key(gt, r, keys[0]),
+                                                _robot_pose_key(gt, r, keys[1]),
+                                                fac.measured(), fac.noiseModel()))
+            elif isinstance(fac, gt.BearingRangeFactor2D):
+                z = fac.measured()
+                graph.add(gt.BearingRangeFactor2D(_robot_pose_key(gt, r, keys[0]), keys[1],
+                                                  z.bearing(), z.range(), fac.noiseModel()))
+            else:
+                raise InputError(f"joint map: robot {r}'s graph holds a "
+                                 f"{type(fac).__name__}, which it does not know")
+        for k in range(sm._k + 1):
+            p = est.atPose2(sm._X(k))
+            values.insert(_robot_pose_key(gt, r, sm._X(k)),
+                          gt.Pose2(*compose(T, np.array([p.x(), p.y(), p.theta()]))))
+        for lid, n in sm._lm_count.items():
+            key = sm._L(int(lid))
+            if not values.exists(key):
+                xy = compose(T, np.array([*est.atPoint2(key), 0.0]))[:2]
+                values.insert(key, gt.Point2(*xy))
+            m = counts.get(lid, 0)
+            sigs[lid] = (m * sigs.get(lid, np.zeros(2)) + n * sm._lm_sig[lid]) / max(m + n, 1)
+            counts[lid] = m + n
+    ids = np.array(sorted(counts), dtype=np.int64)
+    if ids.size == 0:
+        return LandmarkMap.empty(leader_id)
+    est = gt.LevenbergMarquardtOptimizer(graph, values, gt.LevenbergMarquardtParams()).optimize()
+    marg = gt.Marginals(graph, est)
+    L = gt.symbol_shorthand.L
+    means = np.array([est.atPoint2(L(int(i))) for i in ids], dtype=float).reshape(-1, 2)
+    covs = np.array([marg.marginalCovariance(L(int(i))) for i in ids], dtype=float)
+    covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+    return LandmarkMap(ids=ids, means=means, covs=covs,
+                       signatures=np.array([sigs[int(i)] for i in ids]),
+                       counts=np.array([counts[int(i)] for i in ids], np.int64),
+                       robot_id=leader_id, meta={"estimator": "smoother", "map": "joint"})
