@@ -41,13 +41,17 @@ def mrclam(
     strategy: Annotated[str, typer.Option(
         help="Alignment: paper (Fig. 3 selector) or fused.")] = "paper",
     estimator: Annotated[str, typer.Option(
-        help="Per-robot estimator: fastslam (FastSLAM 2.0) or smoother (GTSAM).")] = "fastslam",
+        help="Per-robot estimator: smoother (GTSAM) or fastslam (FastSLAM 2.0).")] = "smoother",
     robust: Annotated[str, typer.Option(
         help="The smoother's loss on landmark factors: none, huber or cauchy.")] = "cauchy",
     landmark_interval: Annotated[float | None, typer.Option(
         "--landmark-interval", metavar="SECONDS",
         help="Use a landmark's measurement only if the robot used none of it in the last "
              "SECONDS (0: all; default: MrclamConfig's).")] = None,
+    global_map: Annotated[str | None, typer.Option(
+        "--global-map", help="fused (Kalman fusion of the robots' maps) or joint (one graph of "
+                             "every merged robot's smoother; needs --estimator smoother); "
+                             "default: joint for the smoother, fused for FastSLAM.")] = None,
 ) -> None:
     """Run every robot's estimator (FastSLAM 2.0 or the smoother) on real data (an MRCLAM
     folder or a unicycle CSV log); merge maps at encounters and periodically."""
@@ -71,6 +75,8 @@ def mrclam(
             raise MrSlamError(f"--estimator: 'fastslam' or 'smoother', got {estimator!r}")
         if robust not in ("none", "huber", "cauchy"):
             raise MrSlamError(f"--robust: 'none', 'huber' or 'cauchy', got {robust!r}")
+        if global_map not in (None, "fused", "joint"):
+            raise MrSlamError(f"--global-map: 'fused' or 'joint', got {global_map!r}")
         is_log = (path / "meta.csv").is_file()
         if is_log:
             stream = read_log(path)
@@ -83,7 +89,8 @@ def mrclam(
                            particles=particles, seed=seed,
                            strategy=strategy,  # type: ignore[arg-type]
                            estimator=estimator,  # type: ignore[arg-type]
-                           robust=robust)  # type: ignore[arg-type]
+                           robust=robust,  # type: ignore[arg-type]
+                           global_map=global_map)  # type: ignore[arg-type]
         if landmark_interval is not None:
             cfg = replace(cfg, landmark_interval_s=landmark_interval)
         with progress_bar("instants") as bar:

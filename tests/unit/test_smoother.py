@@ -217,7 +217,7 @@ def test_joint_map_counts_each_robot_once_and_ties_frames_by_the_landmarks() -> 
     joint = joint_landmark_map({1: a, 2: b}, {2: start_b}, 1)
     wrong = joint_landmark_map({1: a, 2: b}, {2: start_b + np.array([0.3, -0.2, 0.05])}, 1)
     # the follower's transform only initialises: the landmarks tie the frames
-    np.testing.assert_allclose(wrong.means, joint.means, atol=1e-4)
+    np.testing.assert_allclose(wrong.means, joint.means, atol=1e-3)
     np.testing.assert_array_equal(joint.counts, own.counts + b.landmark_map(2).counts)
     # two robots' evidence: every landmark at most as uncertain as with the leader alone
     assert np.all(np.linalg.det(joint.covs) < np.linalg.det(own.covs))

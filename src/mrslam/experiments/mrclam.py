@@ -63,23 +63,50 @@ IntArray = NDArray[np.int64]
 
 
 # ---------------------------------------------------------------------- configuration
+#: landmark (range [m], bearing [rad]) noise per estimator (see MrclamConfig)
+_LANDMARK_SIGMAS: dict[str, tuple[float, float]] = {"smoother": (0.131, 0.0083),
+                                                     "fastslam": (0.30, 0.08)}
+
+
 @dataclass(frozen=True)
 class MrclamConfig:
     """Settings of :func:`run_mrclam`.
+
+    The default estimator is the smoother with the joint global map (``global_map="joint"``:
+    one factor graph of every merged robot, :func:`mrslam.slam.smoother.joint_landmark_map`)
+    and the sensor noise as measured: it is the one configuration whose merged map meets both
+    targets (aligned RMSE <= 0.05 m, aligned NEES <= 6) on datasets 6 and 1 (``mrslam mrclam``
+    prints both numbers; BENCHMARKS.md has them). ``estimator="fastslam"`` is the paper's
+    FastSLAM 2.0 with its own noise defaults.
 
     Noise levels: :func:`estimate_noise` on dataset 6 (1 s windows) gives odometry sigma_v
     0.056 m/s and sigma_w 0.103 rad/s per 100 Hz sample, landmark range 0.131 m and bearing
     0.0083 rad (1.5 % of the measurements are 5-sigma outliers), robot-to-robot range 0.095 m and
     bearing 0.0066 rad. These are the spreads of single residuals; the residuals are correlated
     in time (the odometry sigmas grow with the window; a landmark seen from one place keeps its
-    error), which a filter taking every sample as independent does not know. So the filter uses
-    one measurement of a landmark per ``landmark_interval_s`` = 1 s and inflated noise: odometry
-    0.12 m/s and 0.20 rad/s, landmarks 0.30 m and 0.08 rad. With the measured levels (0.06,
-    0.10, 0.15, 0.04) and every measurement, the merged maps of datasets 6 and 1 were about as
-    accurate (aligned RMSE 0.045 and 0.062 m, seed 0) but their covariances far too small
-    (aligned NEES 72 and 291, against 9.2 and 15.7 with these defaults; ``mrslam mrclam``
-    prints both). The price is trajectory accuracy: the wider particle clouds give a noisier
-    mean (dataset 6 ATE 0.21-0.62 m against 0.16-0.30 m). Robot-to-robot: 0.10 m and 0.01 rad.
+    error), which an estimator taking every sample as independent does not know. So every
+    estimator uses one measurement of a landmark per ``landmark_interval_s`` = 1 s and the
+    odometry inflated to 0.12 m/s and 0.20 rad/s.
+
+    Landmark noise, per estimator (``sigma_range_m`` / ``sigma_bearing_rad`` None):
+
+    - the smoother uses the measured 0.131 m and 0.0083 rad. This is a sensor calibration
+      (the same five robots and cameras record every MRCLAM dataset; dataset 1 was not used to
+      choose it and is the check), not a fit of the map: the smoother relinearises its whole
+      trajectory, so the accurate bearings tie the poses together; its Cauchy loss bounds the
+      outliers. With the inflated 0.30 m / 0.08 rad its joint map was 0.052 m (dataset 6), with
+      the measured noise 0.044 m (dataset 6) and 0.033 m (dataset 1).
+    - FastSLAM uses inflated 0.30 m and 0.08 rad: with the measured levels and every
+      measurement its merged maps were about as accurate (aligned RMSE 0.045 and 0.062 m on
+      datasets 6 and 1, seed 0) but their covariances far too small (aligned NEES 72 and 291,
+      against 9.2 and 15.7 with these defaults). The price is trajectory accuracy: the wider
+      particle clouds give a noisier mean (dataset 6 ATE 0.21-0.62 m against 0.16-0.30 m).
+
+    Global map: ``"fused"`` Kalman-fuses the robots' maps one by one (eq. 12-13) as if they were
+    independent; they are not (the transforms are fitted to the same maps, the robots share
+    the landmarks' measurement biases), so the fused covariance shrinks about fivefold and
+    FastSLAM's aligned NEES exceeds 6. ``"joint"`` (smoother only) solves one graph of every
+    merged robot, each robot's evidence counted once. Robot-to-robot: 0.10 m and 0.01 rad.
 
     Attributes:
         robots: robot ids to run.
@@ -89,7 +116,8 @@ class MrclamConfig:
         seed: seed of every filter's generator.
         sigma_v_mps, sigma_w_radps: per-odometry-sample (v, w) standard deviations (the
             unicycle ``motion_cov`` is their diagonal).
-        sigma_range_m, sigma_bearing_rad: landmark measurement noise (``range_bearing_cov``).
+        sigma_range_m, sigma_bearing_rad: landmark measurement noise (``range_bearing_cov``;
+            None: the estimator's default, :attr:`landmark_sigmas`).
         robot_sigma_range_m, robot_sigma_bearing_rad: robot-to-robot measurement noise.
         max_odometry_hold_s: an odometry sample drives the robot until the next one, at most
             this long (longer gaps: the robot is taken as stopped).
@@ -99,7 +127,8 @@ class MrclamConfig:
         strategy: ``"paper"`` (Fig. 3 selector) or ``"fused"``.
         map_method: how each robot's particle maps are combined.
         weighting: FastSLAM 2.0 importance weights (``"sampled"`` or ``"marginal"``).
-        estimator: ``"fastslam"`` (FastSLAM 2.0) or ``"smoother"`` (GTSAM, mrslam.slam.smoother).
+        estimator: ``"smoother"`` (GTSAM, mrslam.slam.smoother; the default) or ``"fastslam"``
+            (FastSLAM 2.0).
         robust: the smoother's loss on landmark factors: ``"none"``, ``"huber"`` or
             ``"cauchy"`` (the default: the camera's gross misreadings get bounded influence).
         known_gate_probability: chi-square gate of known-id re-observations (1 disables it).
@@ -111,6 +140,9 @@ class MrclamConfig:
             measurement). The camera measures each landmark several times a second with errors
             correlated over seconds (viewing geometry, not sensor noise); the filter takes its
             measurements as independent, so using all of them makes the maps overconfident.
+        global_map: ``"fused"`` (the Leader's Kalman fusion of the maps) or ``"joint"`` (one
+            graph of the merged robots' smoothers; needs the smoother); None: joint for the
+            smoother, fused for FastSLAM (:attr:`map_fusion`).
     """
 
     robots: tuple[int, ...] = (1, 2, 3, 4, 5)
@@ -120,8 +152,8 @@ class MrclamConfig:
     seed: int = 0
     sigma_v_mps: float = 0.12
     sigma_w_radps: float = 0.20
-    sigma_range_m: float = 0.30
-    sigma_bearing_rad: float = 0.08
+    sigma_range_m: float | None = None
+    sigma_bearing_rad: float | None = None
     robot_sigma_range_m: float = 0.10
     robot_sigma_bearing_rad: float = 0.01
     max_odometry_hold_s: float = 1.1
@@ -131,12 +163,12 @@ class MrclamConfig:
     strategy: Literal["paper", "fused"] = "paper"
     map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
     weighting: Literal["sampled", "marginal"] = "sampled"
-    estimator: Literal["fastslam", "smoother"] = "fastslam"
+    estimator: Literal["fastslam", "smoother"] = "smoother"
     robust: Literal["none", "huber", "cauchy"] = "cauchy"
     known_gate_probability: float = 0.999
     map_period_s: float = 30.0
     landmark_interval_s: float = 1.0
-    global_map: Literal["fused", "joint"] = "fused"
+    global_map: Literal["fused", "joint"] | None = None
 
     def __post_init__(self) -> None:
         if not self.robots:
@@ -151,8 +183,7 @@ class MrclamConfig:
                              f"{self.until_s}")
         if self.particles < 1:
             raise InputError(f"particles: must be >= 1, got {self.particles}")
-        for name in ("sigma_v_mps", "sigma_w_radps", "sigma_range_m", "sigma_bearing_rad",
-                     "robot_sigma_range_m", "robot_sigma_bearing_rad", "max_odometry_hold_s",
+        for name in ("sigma_v_mps", "sigma_w_radps", "robot_sigma_range_m", "robot_sigma_bearing_rad", "max_odometry_hold_s",
                      "encounter_window_s"):
             v = getattr(self, name)
             if not (v > 0 and math.isfinite(v)):
@@ -173,8 +204,12 @@ class MrclamConfig:
             raise InputError(f"estimator: 'fastslam' or 'smoother', got {self.estimator!r}")
         if self.robust not in ("none", "huber", "cauchy"):
             raise InputError(f"robust: 'none', 'huber' or 'cauchy', got {self.robust!r}")
-        if self.global_map not in ("fused", "joint"):
+        if self.global_map not in (None, "fused", "joint"):
             raise InputError(f"global_map: 'fused' or 'joint', got {self.global_map!r}")
+        for name in ("sigma_range_m", "sigma_bearing_rad"):
+            v = getattr(self, name)
+            if v is not None and not (v > 0 and math.isfinite(v)):
+                raise InputError(f"{name}: must be positive, got {v}")
         if self.global_map == "joint" and self.estimator != "smoother":
             raise InputError("global_map: 'joint' needs estimator 'smoother' (the robots' "
                              "factor graphs), got estimator 'fastslam'")
@@ -184,12 +219,30 @@ class MrclamConfig:
         return np.diag([self.sigma_v_mps**2, self.sigma_w_radps**2])
 
     @property
+    def landmark_sigmas(self) -> tuple[float, float]:
+        """Landmark range [m] and bearing [rad] noise: the fields, or the estimator's default
+        (smoother: the measured 0.131 m, 0.0083 rad; FastSLAM: inflated 0.30 m, 0.08 rad)."""
+        r, b = _LANDMARK_SIGMAS[self.estimator]
+        return (r if self.sigma_range_m is None else self.sigma_range_m,
+                b if self.sigma_bearing_rad is None else self.sigma_bearing_rad)
+
+    @property
+    def map_fusion(self) -> Literal["fused", "joint"]:
+        """How the global map is built: the field, or joint for the smoother, fused for FastSLAM."""
+        if self.global_map is not None:
+            return self.global_map
+        return "joint" if self.estimator == "smoother" else "fused"
+
+    @property
     def range_bearing_cov(self) -> FloatArray:
-        return np.diag([self.sigma_range_m**2, self.sigma_bearing_rad**2])
+        r, b = self.landmark_sigmas
+        return np.diag([r**2, b**2])
 
     def to_dict(self) -> dict[str, object]:
         d = asdict(self)
         d["robots"] = list(self.robots)
+        d["sigma_range_m"], d["sigma_bearing_rad"] = self.landmark_sigmas
+        d["global_map"] = self.map_fusion
         return d
 
     @property
@@ -888,7 +941,7 @@ def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
     maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
             for r, rb in robots.items()}
     gm = lead.finish(maps[leader])
-    if cfg.global_map == "joint":
+    if cfg.map_fusion == "joint":
         gm = _joint_global_map(robots, {r: T for r, T in transforms.items() if r in gm.robots},
                                leader)
     wall = time.perf_counter() - t_wall

@@ -301,14 +301,20 @@ def _robot_pose_key(gt: Any, robot_id: int, key: int) -> int:
 
 
 def joint_landmark_map(smoothers: dict[int, Smoother], transforms: dict[int, FloatArray],
-                       leader_id: int) -> LandmarkMap:
+                       leader_id: int,
+                       frame_prior_sigma: tuple[float, float, float] = (1.0, 1.0, 0.5)
+                       ) -> LandmarkMap:
     """The team's landmarks from one factor graph of every merged robot (leader frame).
 
     Each robot's smoother graph (motion and landmark factors) goes into one graph: keyframe
     keys become per robot, landmark keys stay the landmark id (known association: the same
     landmark is one variable for every robot that measured it), and only the leader's prior
     is kept (it defines the frame). A follower's frame is tied to the leader's by the shared
-    landmarks, not by a prior: its accepted transform only places its initial values. A
+    landmarks: its accepted transform places its initial values and, with a weak prior
+    (``frame_prior_sigma``, 1 m and 0.5 rad), keeps a follower that shares fewer than two
+    landmarks with the others solvable (otherwise its frame could turn freely about one shared
+    landmark); with shared landmarks, whose information on the frame is centimetres, the prior
+    moves the map by a fraction ``(sigma_frame / sigma_prior)^2`` of the transform's error. A
     Levenberg-Marquardt batch solve and ``gtsam.Marginals`` give each landmark's mean and
     covariance with every robot's evidence counted once and the correlations between robots
     (common poses, common landmarks) kept, which fusing the robots' marginals one by one
@@ -319,6 +325,8 @@ def joint_landmark_map(smoothers: dict[int, Smoother], transforms: dict[int, Flo
         transforms: follower id -> ``(3,)`` accepted ``T_leader_follower``; followers without
             one are left out.
         leader_id: the robot whose frame the map is in.
+        frame_prior_sigma: the weak prior on a follower's start pose at its transform
+            ``(x [m], y [m], heading [rad])`` in the follower's start frame.
 
     Raises:
         InputError: the leader has no smoother, or a graph holds a factor type it does not know.
@@ -346,6 +354,12 @@ def joint_landmark_map(smoothers: dict[int, Smoother], transforms: dict[int, Flo
                 if r == leader_id:
                     graph.add(gt.PriorFactorPose2(_robot_pose_key(gt, r, keys[0]), fac.prior(),
                                                   fac.noiseModel()))
+                else:
+                    p0 = fac.prior()
+                    graph.add(gt.PriorFactorPose2(
+                        _robot_pose_key(gt, r, keys[0]),
+                        gt.Pose2(*compose(T, np.array([p0.x(), p0.y(), p0.theta()]))),
+                        gt.noiseModel.Diagonal.Sigmas(np.asarray(frame_prior_sigma, float))))
             elif isinstance(fac, gt.BetweenFactorPose2):
                 graph.add(gt.BetweenFactorPose2(_robot_pose_key(gt, r, keys[0]),
                                                 _robot_pose_key(gt, r, keys[1]),
