@@ -183,8 +183,8 @@ class MrclamConfig:
                              f"{self.until_s}")
         if self.particles < 1:
             raise InputError(f"particles: must be >= 1, got {self.particles}")
-        for name in ("sigma_v_mps", "sigma_w_radps", "robot_sigma_range_m", "robot_sigma_bearing_rad", "max_odometry_hold_s",
-                     "encounter_window_s"):
+        for name in ("sigma_v_mps", "sigma_w_radps", "robot_sigma_range_m",
+                     "robot_sigma_bearing_rad", "max_odometry_hold_s", "encounter_window_s"):
             v = getattr(self, name)
             if not (v > 0 and math.isfinite(v)):
                 raise InputError(f"{name}: must be positive, got {v}")
