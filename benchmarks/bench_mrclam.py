@@ -1,10 +1,12 @@
-"""Multi-robot FastSLAM 2.0 on the real MRCLAM dataset 6 (five robots, ~15 min each).
+"""Multi-robot SLAM on the real MRCLAM datasets 6 and 1 (five robots, ~15 min each), with the
+default estimator (the smoother with the joint global map) and with FastSLAM 2.0.
 
 Rows: per robot the trajectory error (ATE: RMS position error after the best SE(2) alignment)
-of FastSLAM 2.0 and of raw odometry dead reckoning, and the map RMSE in the robot's own frame;
+of the estimator and of raw odometry dead reckoning, and the map RMSE in the robot's own frame;
 the global map's landmark RMS error vs Landmark_Groundtruth.dat in the leader's frame; per
 encounter the transform error of each method (selected, data association, inter-robot, fused,
-geometry-only RANSAC); the wall time against the recorded duration (target: 10x faster).
+geometry-only RANSAC); the wall time against the recorded duration (target: 20x faster).
+Dataset 1 has no robot ground truth: its rows give the map scores only.
 
     python benchmarks/bench_mrclam.py             # prints Markdown tables
     from bench_mrclam import run; rows = run()    # rows as dicts
@@ -28,13 +30,15 @@ def _err(e: object) -> str:
     return f"{math.hypot(e[0], e[1]):.2f} m / {math.degrees(e[2]):.1f}°"
 
 
-def run(particles: int = 100, until_s: float | None = None, seed: int = 0) -> list[dict]:
+def run(particles: int = 100, until_s: float | None = None, seed: int = 0,
+        estimator: str = "smoother", dataset: int = 6) -> list[dict]:
     """Benchmark rows (``kind`` = robot, global_map, encounter or timing)."""
-    folder = data_dir() / "mrclam" / "MRCLAM_Dataset6"
+    folder = data_dir() / "mrclam" / f"MRCLAM_Dataset{dataset}"
     t0 = time.perf_counter()
     ds = load_mrclam(folder)
     t_load = time.perf_counter() - t0
-    res = run_mrclam(ds, MrclamConfig(particles=particles, until_s=until_s, seed=seed))
+    res = run_mrclam(ds, MrclamConfig(particles=particles, until_s=until_s, seed=seed,
+                                      estimator=estimator))  # type: ignore[arg-type]
     m = res.metrics()
     rows: list[dict] = []
     for rid, rm in m["robots"].items():  # type: ignore[union-attr]
@@ -62,7 +66,7 @@ def run(particles: int = 100, until_s: float | None = None, seed: int = 0) -> li
         rows.append(row)
     rows.append({"kind": "timing", "wall_s": res.wall_s, "load_s": t_load,
                  "recorded_s": res.recorded_s, "speedup": res.recorded_s / res.wall_s,
-                 "particles": particles})
+                 "particles": particles, "estimator": estimator})
     return rows
 
 
@@ -77,9 +81,14 @@ def markdown_report() -> str:
     return buf.getvalue().strip()
 
 
-def main() -> None:
-    rows = run()
-    print("| robot | ATE FastSLAM 2.0 [m] | ATE odometry [m] | map RMSE own frame [m] "
+NAMES = {"smoother": "the smoother (default: joint global map, measured landmark noise)",
+         "fastslam": "FastSLAM 2.0 (100 particles, fused global map)"}
+
+
+def _tables(rows: list[dict]) -> None:
+    est = next(r for r in rows if r["kind"] == "timing")["estimator"]
+    print(f"### Dataset 6, {NAMES[est]}\n")
+    print("| robot | ATE estimator [m] | ATE odometry [m] | map RMSE own frame [m] "
           "| map RMSE aligned [m] | landmarks | scans |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
@@ -103,8 +112,29 @@ def main() -> None:
                   + " | ".join(_err(r[k]) for k in METHODS) + " |")
     t = next(r for r in rows if r["kind"] == "timing")
     print(f"\nWall time {t['wall_s']:.1f} s (+ {t['load_s']:.1f} s loading) for "
-          f"{t['recorded_s']:.0f} s of data, {t['particles']} particles per robot: "
-          f"{t['speedup']:.0f}x faster than real time (target 20x).")
+          f"{t['recorded_s']:.0f} s of data: {t['speedup']:.0f}x faster than real time "
+          f"(target 20x).\n")
+
+
+def main() -> None:
+    summary = []
+    for est in ("smoother", "fastslam"):
+        for dataset in (6, 1):
+            rows = run(estimator=est, dataset=dataset)
+            if dataset == 6:
+                _tables(rows)
+            g = next(r for r in rows if r["kind"] == "global_map")
+            t = next(r for r in rows if r["kind"] == "timing")
+            summary.append((est, dataset, g, t))
+    print("### Both datasets: global map against Landmark_Groundtruth.dat (targets: RMSE <= "
+          "0.05 m, NEES <= 6, 0 duplicates)\n")
+    print("| estimator | dataset | RMSE aligned [m] | NEES aligned | duplicates | robots merged "
+          "| x real time |")
+    print("|---|---|---|---|---|---|---|")
+    for est, dataset, g, t in summary:
+        print(f"| {est} | {dataset} | {g['landmark_rmse_aligned_m']:.3f} | "
+              f"{g['landmark_nees_aligned_mean']:.2f} | {g['duplicates']} | "
+              f"{', '.join(str(r) for r in g['robots_merged'])} | {t['speedup']:.0f} |")
 
 
 if __name__ == "__main__":

@@ -180,7 +180,7 @@ def section_mrclam(work: Path) -> dict[str, str]:
     if not ds_path.is_dir():
         raise DocsError(f"{ds_path}: not found (set MRSLAM_DATA)")
     out = work / "mrclam6"
-    mrslam("mrclam", str(ds_path), "--out", str(out))
+    mrslam("mrclam", str(ds_path), "--out", str(out), "--estimator", "fastslam")
     m = json.loads((out / "metrics.json").read_text())
     robots = m["robots"]
     with_truth = {r: v for r, v in robots.items() if "ate_rmse_m" in v}
@@ -190,7 +190,8 @@ def section_mrclam(work: Path) -> dict[str, str]:
     never = [int(r) for r in robots if int(r) != m["leader_id"] and int(r) not in merged]
     gm = m["global_map"]
     nan = float("nan")
-    text = (f"Dataset 6, {len(robots)} robots, 100 particles, seed 0: ATE "
+    text = (f"FastSLAM 2.0 (`--estimator fastslam`), dataset 6, {len(robots)} robots, 100 "
+            f"particles, seed 0: ATE "
             f"{_range([v['ate_rmse_m'] for v in with_truth.values()])} m against "
             f"{_range([v['odometry_ate_rmse_m'] for v in with_truth.values()], '.1f')} m for raw "
             f"odometry, robot map RMSE {_range(maps)} m after alignment; global map "
@@ -207,30 +208,40 @@ def section_mrclam(work: Path) -> dict[str, str]:
                  f"merge{'s' if len(never) == 1 else ''} (no accepted transform). ")
     text += (f"{m['recorded_s']:.0f} s of data took {m['wall_s']:.1f} s "
              f"({m['speedup']:.0f}x real time).")
-    sm_out = work / "mrclam6_smoother"
-    mrslam("mrclam", str(ds_path), "--out", str(sm_out), "--estimator", "smoother")
-    sm = json.loads((sm_out / "metrics.json").read_text())
-    sg = sm["global_map"]
-    text += (f" With `--estimator smoother` (GTSAM, Cauchy loss on landmark factors): global map "
-             f"{sg.get('landmark_rmse_aligned_m', nan):.3f} m RMSE after the fit, mean NEES "
-             f"{sg.get('landmark_nees_aligned_mean', nan):.1f}, {sg.get('duplicates', 0)} "
-             f"duplicates, robots {', '.join(str(r) for r in sg.get('robots_merged', []))} "
-             f"merged; {sm['wall_s']:.1f} s ({sm['speedup']:.0f}x real time).")
+    for number in (6, 1):
+        path = ds_path.parent / f"MRCLAM_Dataset{number}"
+        if not path.is_dir():
+            raise DocsError(f"{path}: not found (set MRSLAM_DATA)")
+        sm_out = work / f"mrclam{number}_smoother"
+        mrslam("mrclam", str(path), "--out", str(sm_out))
+        sm = json.loads((sm_out / "metrics.json").read_text())
+        sg = sm["global_map"]
+        lead = ("The default, the smoother with the joint global map (GTSAM, Cauchy loss, "
+                "measured landmark noise), dataset 6" if number == 6
+                else "Dataset 1 (no robot ground truth), the default")
+        text += (f" {lead}: global map "
+                 f"{sg.get('landmark_rmse_aligned_m', nan):.3f} m RMSE after the fit, mean NEES "
+                 f"{sg.get('landmark_nees_aligned_mean', nan):.2f}, {sg.get('duplicates', 0)} "
+                 f"duplicates, robots {', '.join(str(r) for r in sg.get('robots_merged', []))} "
+                 f"merged; {sm['wall_s']:.1f} s ({sm['speedup']:.0f}x real time).")
 
     from mrslam.experiments.mrclam import MrclamConfig, estimate_noise
     from mrslam.io.mrclam import load_mrclam
 
     n = estimate_noise(load_mrclam(ds_path))
-    c = MrclamConfig()
+    c = MrclamConfig(estimator="fastslam")
+    s_r, s_b = MrclamConfig(estimator="smoother").landmark_sigmas
+    f_r, f_b = c.landmark_sigmas
     noise = (f"Dataset 6: sigma_v {n.sigma_v_mps:.3f} m/s and sigma_w {n.sigma_w_radps:.2f} "
              f"rad/s per sample (both grow with the window: the errors are correlated), landmark "
              f"range {n.sigma_range_m:.2f} m and bearing {n.sigma_bearing_rad:.3f} rad "
              f"({100 * n.landmark_outlier_fraction:.1f} % beyond 5 sigma), robot-to-robot "
-             f"{n.robot_sigma_range_m:.3f} m and {n.robot_sigma_bearing_rad:.3f} rad. The filter "
-             f"uses {c.sigma_v_mps:.2f} m/s, {c.sigma_w_radps:.2f} rad/s, {c.sigma_range_m:.2f} m, "
-             f"{c.sigma_bearing_rad:.2f} rad (inflated: the errors are correlated in time, and the "
-             f"filter uses a landmark at most every {c.landmark_interval_s:g} s), "
-             f"{c.robot_sigma_range_m:.2f} m and {c.robot_sigma_bearing_rad:.2f} rad.")
+             f"{n.robot_sigma_range_m:.3f} m and {n.robot_sigma_bearing_rad:.3f} rad. Both "
+             f"estimators use a landmark at most every {c.landmark_interval_s:g} s, odometry "
+             f"{c.sigma_v_mps:.2f} m/s and {c.sigma_w_radps:.2f} rad/s (inflated: the errors "
+             f"are correlated in time) and robot-to-robot {c.robot_sigma_range_m:.2f} m and "
+             f"{c.robot_sigma_bearing_rad:.2f} rad; landmarks: the smoother {s_r:.3f} m and "
+             f"{s_b:.4f} rad (measured), FastSLAM {f_r:.2f} m and {f_b:.2f} rad (inflated).")
     return {"mrclam": text, "mrclam_noise": noise}
 
 
