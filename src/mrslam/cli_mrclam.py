@@ -49,9 +49,11 @@ def mrclam(
         help="Use a landmark's measurement only if the robot used none of it in the last "
              "SECONDS (0: all; default: MrclamConfig's).")] = None,
     global_map: Annotated[str | None, typer.Option(
-        "--global-map", help="fused (Kalman fusion of the robots' maps) or joint (one graph of "
-                             "every merged robot's smoother; needs --estimator smoother); "
-                             "default: joint for the smoother, fused for FastSLAM.")] = None,
+        "--global-map", help="kalman (the robots' maps fused as if independent, eq. 12-13), "
+                             "intersection (covariance intersection: consistent whatever their "
+                             "correlation) or joint (one graph of every merged robot's smoother; "
+                             "needs --estimator smoother); default: joint for the smoother, "
+                             "intersection for FastSLAM.")] = None,
 ) -> None:
     """Run every robot's estimator (FastSLAM 2.0 or the smoother) on real data (an MRCLAM
     folder or a unicycle CSV log); merge maps at encounters and periodically."""
@@ -75,8 +77,9 @@ def mrclam(
             raise MrSlamError(f"--estimator: 'fastslam' or 'smoother', got {estimator!r}")
         if robust not in ("none", "huber", "cauchy"):
             raise MrSlamError(f"--robust: 'none', 'huber' or 'cauchy', got {robust!r}")
-        if global_map not in (None, "fused", "joint"):
-            raise MrSlamError(f"--global-map: 'fused' or 'joint', got {global_map!r}")
+        if global_map not in (None, "kalman", "intersection", "joint"):
+            raise MrSlamError(f"--global-map: 'kalman', 'intersection' or 'joint', got "
+                              f"{global_map!r}")
         is_log = (path / "meta.csv").is_file()
         if is_log:
             stream = read_log(path)

@@ -265,3 +265,41 @@ def test_match_ids_fuses_same_id_whatever_the_distance() -> None:
     local = [sorted(set(s.values())) for s in by_id.sources]
     assert local == [[4], [7], [9], [11]]
     np.testing.assert_allclose(by_id.map.means[0], [1.5, 0.0], atol=1e-9)
+
+
+def _random_covs(rng: np.random.Generator, n: int) -> np.ndarray:
+    A = rng.normal(0.0, 0.3, (n, 2, 2))
+    return A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(2)
+
+
+def test_covariance_intersection_minimises_the_determinant_in_closed_form() -> None:
+    from mrslam.merge import covariance_intersection
+
+    rng = np.random.default_rng(7)
+    Sa, Sb = _random_covs(rng, 50), _random_covs(rng, 50)
+    pa, pb = rng.normal(size=(50, 2)), rng.normal(size=(50, 2))
+    p, S = covariance_intersection(pa, Sa, pb, Sb)
+    Ia, Ib = np.linalg.inv(Sa), np.linalg.inv(Sb)
+    grid = np.linspace(0.0, 1.0, 2001)
+    dets = np.array([np.linalg.det(np.linalg.inv(w * Ia + (1 - w) * Ib)) for w in grid])
+    # the closed-form weight is the best one on a fine grid, and never worse than either input
+    assert np.all(np.linalg.det(S) <= dets.min(axis=0) * (1 + 1e-6))
+    assert np.all(np.linalg.det(S) <= np.minimum(np.linalg.det(Sa), np.linalg.det(Sb)) + 1e-15)
+    # the mean is the information-weighted mean under that weight
+    w = grid[np.argmin(dets, axis=0)]
+    info = w[:, None, None] * Ia + (1 - w)[:, None, None] * Ib
+    rhs = w[:, None] * np.einsum("nij,nj->ni", Ia, pa) + (1 - w)[:, None] * np.einsum(
+        "nij,nj->ni", Ib, pb)
+    np.testing.assert_allclose(p, np.linalg.solve(info, rhs[..., None])[..., 0], atol=2e-3)
+
+
+def test_covariance_intersection_does_not_count_the_same_evidence_twice() -> None:
+    from mrslam.merge import covariance_intersection, kalman_fuse
+
+    S = np.array([[[0.04, 0.01], [0.01, 0.02]]])
+    p = np.array([[1.0, 2.0]])
+    _, S_kf = kalman_fuse(p, S, p, S)
+    p_ci, S_ci = covariance_intersection(p, S, p, S)
+    np.testing.assert_allclose(S_kf, S / 2)  # Kalman: as if it were new evidence
+    np.testing.assert_allclose(S_ci, S)  # CI: the same estimate twice is that estimate
+    np.testing.assert_allclose(p_ci, p)

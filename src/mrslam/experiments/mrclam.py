@@ -168,7 +168,7 @@ class MrclamConfig:
     known_gate_probability: float = 0.999
     map_period_s: float = 30.0
     landmark_interval_s: float = 1.0
-    global_map: Literal["fused", "joint"] | None = None
+    global_map: Literal["kalman", "intersection", "joint"] | None = None
 
     def __post_init__(self) -> None:
         if not self.robots:
@@ -204,8 +204,9 @@ class MrclamConfig:
             raise InputError(f"estimator: 'fastslam' or 'smoother', got {self.estimator!r}")
         if self.robust not in ("none", "huber", "cauchy"):
             raise InputError(f"robust: 'none', 'huber' or 'cauchy', got {self.robust!r}")
-        if self.global_map not in (None, "fused", "joint"):
-            raise InputError(f"global_map: 'fused' or 'joint', got {self.global_map!r}")
+        if self.global_map not in (None, "kalman", "intersection", "joint"):
+            raise InputError(f"global_map: 'kalman', 'intersection' or 'joint', got "
+                             f"{self.global_map!r}")
         for name in ("sigma_range_m", "sigma_bearing_rad"):
             v = getattr(self, name)
             if v is not None and not (v > 0 and math.isfinite(v)):
@@ -227,11 +228,12 @@ class MrclamConfig:
                 b if self.sigma_bearing_rad is None else self.sigma_bearing_rad)
 
     @property
-    def map_fusion(self) -> Literal["fused", "joint"]:
-        """How the global map is built: the field, or joint for the smoother, fused for FastSLAM."""
+    def map_fusion(self) -> Literal["kalman", "intersection", "joint"]:
+        """How the global map is built: the field, or joint for the smoother, intersection
+        for FastSLAM."""
         if self.global_map is not None:
             return self.global_map
-        return "joint" if self.estimator == "smoother" else "fused"
+        return "joint" if self.estimator == "smoother" else "intersection"
 
     @property
     def range_bearing_cov(self) -> FloatArray:
@@ -919,7 +921,10 @@ def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
     start_pose = {r: (None if p is None or not np.all(np.isfinite(p)) else p)
                   for r, p in start_pose.items()}
     team = cfg.team
-    lead = Leader(selection_config(team), merge_config(team, known_ids=True), known_ids=True,
+    merge = replace(merge_config(team, known_ids=True),
+                    fusion="covariance_intersection" if cfg.map_fusion == "intersection"
+                    else "kalman")
+    lead = Leader(selection_config(team), merge, known_ids=True,
                   strategy=team.strategy, extra_ransac={"data_association_geometric":
                                                         GEOMETRIC_RANSAC})
     records: list[EncounterRecord] = []

@@ -4,7 +4,7 @@ only each follower's latest evidence."""
 
 from mrslam.align.associate import AssociationConfig
 from mrslam.align.refine import point_jacobian, transformed_covariances
-from mrslam.merge.fusion import kalman_fuse
+from mrslam.merge.fusion import covariance_intersection, kalman_fuse
 from mrslam.merge.global_map import (
     FollowerEntry,
     GlobalMap,
@@ -22,6 +22,7 @@ __all__ = [
     "LandmarkKind",
     "MapMerger",
     "MergeConfig",
+    "covariance_intersection",
     "kalman_fuse",
     "merge_into",
     "merge_maps",

@@ -37,3 +37,55 @@ def kalman_fuse(
     S = S_s - K @ S_s
     S = 0.5 * (S + np.swapaxes(S, -1, -2))
     return p, S
+
+
+def covariance_intersection(
+    means_self: ArrayLike, covs_self: ArrayLike, means_other: ArrayLike, covs_other: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
+    """Fuse two estimates of the same landmarks whose cross-correlation is unknown
+    (covariance intersection, Julier and Uhlmann 1997), vectorised over landmarks.
+
+    ``S^-1 = w S_self^-1 + (1 - w) S'^-1``, ``S^-1 p = w S_self^-1 p_self + (1 - w) S'^-1 p'``
+    with ``w`` in [0, 1] minimising ``det S`` per landmark. Consistent whatever the correlation
+    between the two estimates, where the Kalman update (:func:`kalman_fuse`) assumes none and
+    shrinks the covariance as if the evidence were new. For 2x2 information matrices
+    ``det(Y + w (X - Y))`` is a quadratic in ``w``, so the optimum is in closed form (an end
+    point or the stationary point).
+
+    Args:
+        means_self: ``(K, 2)`` [m]; ``covs_self`` ``(K, 2, 2)`` [m^2].
+        means_other: ``(K, 2)`` already in the same frame; ``covs_other`` ``(K, 2, 2)``.
+
+    Returns:
+        ``(means (K, 2), covs (K, 2, 2))``.
+    """
+    p_s = np.asarray(means_self, dtype=float).reshape(-1, 2)
+    S_s = np.asarray(covs_self, dtype=float).reshape(-1, 2, 2)
+    p_o = np.asarray(means_other, dtype=float).reshape(-1, 2)
+    S_o = np.asarray(covs_other, dtype=float).reshape(-1, 2, 2)
+    if p_s.shape[0] == 0:
+        return p_s.copy(), S_s.copy()
+    X = np.linalg.inv(S_s)
+    Y = np.linalg.inv(S_o)
+    D = X - Y
+    # det(Y + w D) = det Y + w (Y00 D11 + Y11 D00 - Y01 D10 - Y10 D01) + w^2 det D
+    b = (Y[:, 0, 0] * D[:, 1, 1] + Y[:, 1, 1] * D[:, 0, 0]
+         - Y[:, 0, 1] * D[:, 1, 0] - Y[:, 1, 0] * D[:, 0, 1])
+    a = np.linalg.det(D)
+    c = np.linalg.det(Y)
+
+    def info_det(w: FloatArray) -> FloatArray:
+        return c + b * w + a * w * w
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w_stat = np.where(a < 0, -b / (2 * a), 0.0)
+    w_stat = np.clip(np.nan_to_num(w_stat), 0.0, 1.0)
+    cand = np.stack([np.zeros_like(a), np.ones_like(a), w_stat])
+    w = cand[np.argmax(info_det(cand), axis=0), np.arange(a.size)]
+    info = w[:, None, None] * X + (1.0 - w)[:, None, None] * Y
+    S = np.linalg.inv(info)
+    S = 0.5 * (S + np.swapaxes(S, -1, -2))
+    rhs = w[:, None] * (X @ p_s[..., None])[..., 0] + (1.0 - w)[:, None] * (
+        Y @ p_o[..., None])[..., 0]
+    p = (S @ rhs[..., None])[..., 0]
+    return p, S

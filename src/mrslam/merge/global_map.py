@@ -35,7 +35,7 @@ from mrslam.align.refine import transformed_covariances
 from mrslam.errors import InputError, MergeError
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
-from mrslam.merge.fusion import kalman_fuse
+from mrslam.merge.fusion import covariance_intersection, kalman_fuse
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -53,15 +53,22 @@ class MergeConfig:
             a transform covariance is given.
         match_ids: duplicates are the landmarks with the same local id (known association),
             whatever their distance; ``association`` is then not used.
+        fusion: ``"kalman"`` (eq. 12-13: the maps taken as independent) or
+            ``"covariance_intersection"`` (consistent whatever their correlation:
+            :func:`~mrslam.merge.fusion.covariance_intersection`).
     """
 
     association: AssociationConfig = field(default_factory=AssociationConfig)
     inflate_transform_uncertainty: bool = True
     match_ids: bool = False
+    fusion: Literal["kalman", "covariance_intersection"] = "kalman"
 
     def __post_init__(self) -> None:
         if not isinstance(self.association, AssociationConfig):
             raise InputError("MergeConfig.association: expected AssociationConfig")
+        if self.fusion not in ("kalman", "covariance_intersection"):
+            raise InputError(f"MergeConfig.fusion: 'kalman' or 'covariance_intersection', got "
+                             f"{self.fusion!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,7 +198,8 @@ def merge_into(
     sources = [dict(s) for s in global_map.sources]
     if pairs.shape[0]:
         gi, fj = pairs[:, 0], pairs[:, 1]
-        means[gi], covs[gi] = kalman_fuse(g.means[gi], g.covs[gi], means_f[fj], covs_f[fj])
+        fuse = kalman_fuse if config.fusion == "kalman" else covariance_intersection
+        means[gi], covs[gi] = fuse(g.means[gi], g.covs[gi], means_f[fj], covs_f[fj])
         wg = g.counts[gi].astype(float)[:, None]
         wf = follower.counts[fj].astype(float)[:, None]
         tot = np.where(wg + wf > 0, wg + wf, 1.0)
