@@ -303,3 +303,23 @@ def test_covariance_intersection_does_not_count_the_same_evidence_twice() -> Non
     np.testing.assert_allclose(S_kf, S / 2)  # Kalman: as if it were new evidence
     np.testing.assert_allclose(S_ci, S)  # CI: the same estimate twice is that estimate
     np.testing.assert_allclose(p_ci, p)
+
+
+def test_equal_weight_intersection_scales_by_the_robots_fused_and_keeps_the_means() -> None:
+    from mrslam.merge import equal_weight_intersection
+
+    leader = make_map([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]], sigma=0.1, robot_id=1)
+    f2 = make_map([[0.02, 0.0], [1.0, 0.03]], sigma=0.1, robot_id=2)
+    f3 = make_map([[0.0, -0.01], [5.0, 5.0]], sigma=0.2, robot_id=3, ids=np.array([0, 7]))
+    gm = GlobalMap.from_leader(leader)
+    for f in (f2, f3):
+        gm = merge_into(gm, f, np.zeros(3), config=MergeConfig(match_ids=True))
+    ci = equal_weight_intersection(gm)
+    n = np.array([len(s) for s in gm.sources])
+    assert n.tolist() == [3, 2, 1, 1]
+    np.testing.assert_allclose(ci.map.means, gm.map.means)
+    np.testing.assert_allclose(ci.map.covs, gm.map.covs * n[:, None, None])
+    # the same map fused with itself n times is that map again (no evidence counted twice)
+    same = merge_into(GlobalMap.from_leader(leader), make_map(leader.means, robot_id=2),
+                      np.zeros(3), config=MergeConfig(match_ids=True))
+    np.testing.assert_allclose(equal_weight_intersection(same).map.covs, leader.covs)

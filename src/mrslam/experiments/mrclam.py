@@ -46,7 +46,7 @@ from mrslam.experiments.metrics import absolute_trajectory_error, score_map, ume
 from mrslam.geometry import between, compose, inverse, transform_error
 from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.maps import LandmarkMap
-from mrslam.merge import GlobalMap
+from mrslam.merge import GlobalMap, equal_weight_intersection
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, FastSlam2, FilterNoise, Smoother, SmootherSettings, estimator_map
 from mrslam.slam.fastslam2 import unicycle_increment
@@ -921,10 +921,7 @@ def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
     start_pose = {r: (None if p is None or not np.all(np.isfinite(p)) else p)
                   for r, p in start_pose.items()}
     team = cfg.team
-    merge = replace(merge_config(team, known_ids=True),
-                    fusion="covariance_intersection" if cfg.map_fusion == "intersection"
-                    else "kalman")
-    lead = Leader(selection_config(team), merge, known_ids=True,
+    lead = Leader(selection_config(team), merge_config(team, known_ids=True), known_ids=True,
                   strategy=team.strategy, extra_ransac={"data_association_geometric":
                                                         GEOMETRIC_RANSAC})
     records: list[EncounterRecord] = []
@@ -946,7 +943,9 @@ def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
     maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
             for r, rb in robots.items()}
     gm = lead.finish(maps[leader])
-    if cfg.map_fusion == "joint":
+    if cfg.map_fusion == "intersection":
+        gm = equal_weight_intersection(gm)
+    elif cfg.map_fusion == "joint":
         gm = _joint_global_map(robots, {r: T for r, T in transforms.items() if r in gm.robots},
                                leader)
     wall = time.perf_counter() - t_wall

@@ -10,6 +10,7 @@ from mrslam.merge.global_map import (
     GlobalMap,
     LandmarkKind,
     MergeConfig,
+    equal_weight_intersection,
     merge_into,
     merge_maps,
 )
@@ -23,6 +24,7 @@ __all__ = [
     "MapMerger",
     "MergeConfig",
     "covariance_intersection",
+    "equal_weight_intersection",
     "kalman_fuse",
     "merge_into",
     "merge_maps",

@@ -283,3 +283,24 @@ def merge_maps(
             raise InputError(f"followers[{rid}]: robot {rid} is the leader")
         gm = merge_into(gm, entry.map, entry.T_leader_follower, entry.cov_T, config)
     return gm
+
+
+def equal_weight_intersection(global_map: GlobalMap) -> GlobalMap:
+    """The global map with covariance intersection's equal weights in place of the Kalman
+    product: each landmark's covariance times the number of robots it was fused from.
+
+    The Kalman fusion (eq. 12-13) of ``n`` maps is the information sum
+    ``S^-1 = sum_i S_i^-1`` (order-independent); covariance intersection with weights ``1/n``
+    has the same mean and ``S^-1 = sum_i S_i^-1 / n``, i.e. ``n S``. It stays consistent
+    whatever the correlation between the robots' maps (a transform fitted to the same maps,
+    measurement biases the robots share), where the Kalman product is consistent only if they
+    are independent. Unlike the determinant-optimal weights of
+    :func:`~mrslam.merge.fusion.covariance_intersection`, which tend to pick one map, it keeps
+    the averaging of every map's mean.
+    """
+    n = np.array([max(len(s), 1) for s in global_map.sources], dtype=float)
+    m = global_map.map
+    out = LandmarkMap(ids=m.ids, means=m.means, covs=m.covs * n[:, None, None],
+                      signatures=m.signatures, counts=m.counts, robot_id=m.robot_id,
+                      meta=dict(m.meta))
+    return GlobalMap(map=out, sources=global_map.sources, leader_id=global_map.leader_id)
