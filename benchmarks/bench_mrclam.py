@@ -82,7 +82,8 @@ def markdown_report() -> str:
 
 
 NAMES = {"smoother": "the smoother (default: joint global map, measured landmark noise)",
-         "fastslam": "FastSLAM 2.0 (100 particles, fused global map)"}
+         "fastslam": "FastSLAM 2.0 (100 particles, default: equal-weight covariance "
+                     "intersection of the robots' maps)"}
 
 
 def _tables(rows: list[dict]) -> None:

@@ -102,11 +102,15 @@ class MrclamConfig:
       against 9.2 and 15.7 with these defaults). The price is trajectory accuracy: the wider
       particle clouds give a noisier mean (dataset 6 ATE 0.21-0.62 m against 0.16-0.30 m).
 
-    Global map: ``"fused"`` Kalman-fuses the robots' maps one by one (eq. 12-13) as if they were
+    Global map: ``"kalman"`` fuses the robots' maps one by one (eq. 12-13) as if they were
     independent; they are not (the transforms are fitted to the same maps, the robots share
     the landmarks' measurement biases), so the fused covariance shrinks about fivefold and
-    FastSLAM's aligned NEES exceeds 6. ``"joint"`` (smoother only) solves one graph of every
-    merged robot, each robot's evidence counted once. Robot-to-robot: 0.10 m and 0.01 rad.
+    FastSLAM's aligned NEES was 9.2 and 15.7 (datasets 6 and 1). ``"intersection"`` (FastSLAM's
+    default) keeps the Kalman means and takes covariance intersection's equal weights
+    (:func:`~mrslam.merge.equal_weight_intersection`: covariance times the number of robots
+    fused), consistent whatever the correlation; it cannot make the map more accurate.
+    ``"joint"`` (the smoother's default) solves one graph of every
+merged robot, each robot's evidence counted once. Robot-to-robot: 0.10 m and 0.01 rad.
 
     Attributes:
         robots: robot ids to run.
@@ -140,9 +144,10 @@ class MrclamConfig:
             measurement). The camera measures each landmark several times a second with errors
             correlated over seconds (viewing geometry, not sensor noise); the filter takes its
             measurements as independent, so using all of them makes the maps overconfident.
-        global_map: ``"fused"`` (the Leader's Kalman fusion of the maps) or ``"joint"`` (one
-            graph of the merged robots' smoothers; needs the smoother); None: joint for the
-            smoother, fused for FastSLAM (:attr:`map_fusion`).
+        global_map: ``"kalman"`` (the Leader's Kalman fusion of the maps), ``"intersection"``
+            (the same means, equal-weight covariance intersection) or ``"joint"`` (one graph of
+            the merged robots' smoothers; needs the smoother); None: joint for the smoother,
+            intersection for FastSLAM (:attr:`map_fusion`).
     """
 
     robots: tuple[int, ...] = (1, 2, 3, 4, 5)
