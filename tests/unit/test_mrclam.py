@@ -293,7 +293,8 @@ def test_cli_short_run(data_dir: Path, tmp_path: Path) -> None:
         pytest.skip(f"{folder} not found")
     out = tmp_path / "res"
     res = CliRunner().invoke(_app(), ["mrclam", str(folder), "--robots", "1,3",
-                                      "--until", "60", "--particles", "30", "--out", str(out)])
+                                      "--until", "60", "--particles", "30", "--out", str(out),
+                                      "--estimator", "fastslam"])
     assert res.exit_code == 0, res.output
     for name in ("config.json", "run.json", "metrics.json", "ground_truth.json",
                  "rendezvous.json", "global_map.json", "global_map.npz", "global_map.png",
@@ -313,6 +314,30 @@ def test_cli_short_run(data_dir: Path, tmp_path: Path) -> None:
     for e in rv:
         assert {"overlap", "method", "T_leader_follower", "cov_T", "error_abs",
                 "alternatives"} <= set(e)
+
+
+def test_cli_default_is_the_smoother_with_the_joint_global_map(data_dir: Path,
+                                                               tmp_path: Path) -> None:
+    folder = data_dir / "mrclam" / "MRCLAM_Dataset6"
+    if not folder.is_dir():
+        pytest.skip(f"{folder} not found")
+    out = tmp_path / "res"
+    res = CliRunner().invoke(_app(), ["mrclam", str(folder), "--robots", "1,3",
+                                      "--until", "60", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    cfg = json.loads((out / "config.json").read_text())
+    text = json.dumps(cfg)
+    assert '"estimator": "smoother"' in text and '"global_map": "joint"' in text
+    assert '"sigma_range_m": 0.131' in text  # the smoother's measured landmark noise
+    m = json.loads((out / "metrics.json").read_text())
+    g = m["global_map"]
+    assert g["duplicates"] == 0 and 1 in g["robots_merged"]
+    assert math.isfinite(g["landmark_rmse_aligned_m"]) and g["landmark_nees_aligned_mean"] > 0
+    # FastSLAM cannot build the joint map (it has no factor graph)
+    res = CliRunner().invoke(_app(), ["mrclam", str(folder), "--until", "5", "--out",
+                                      str(tmp_path / "f"), "--estimator", "fastslam",
+                                      "--global-map", "joint"])
+    assert res.exit_code == 1 and "needs estimator 'smoother'" in res.output
 
 
 @pytest.mark.parametrize("args, text", [
