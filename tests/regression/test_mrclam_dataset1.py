@@ -77,3 +77,19 @@ def test_dataset1_whole_run_merges_every_robot(dataset1) -> None:
     m = run.metrics()
     _check_scored(m, 5)
     assert m["global_map"]["robots_merged"] == [1, 2, 3, 4, 5]  # type: ignore[index]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("number", [6, 1])
+def test_default_global_map_meets_the_targets_on_datasets_6_and_1(data_dir: Path,
+                                                                   number: int) -> None:
+    # issue 12 / 16: aligned RMSE <= 0.05 m, aligned NEES <= 6, no duplicates, every robot
+    # merged; the default (smoother, joint global map) on both datasets
+    folder = data_dir / "mrclam" / f"MRCLAM_Dataset{number}"
+    if not folder.is_dir():
+        pytest.skip(f"{folder} not found")
+    g = run_mrclam(load_mrclam(folder), MrclamConfig()).metrics()["global_map"]
+    assert g["landmark_rmse_aligned_m"] <= 0.05  # type: ignore[index]
+    assert g["landmark_nees_aligned_mean"] <= 6.0  # type: ignore[index]
+    assert g["duplicates"] == 0  # type: ignore[index]
+    assert g["robots_merged"] == [1, 2, 3, 4, 5]  # type: ignore[index]
