@@ -265,3 +265,61 @@ def test_match_ids_fuses_same_id_whatever_the_distance() -> None:
     local = [sorted(set(s.values())) for s in by_id.sources]
     assert local == [[4], [7], [9], [11]]
     np.testing.assert_allclose(by_id.map.means[0], [1.5, 0.0], atol=1e-9)
+
+
+def _random_covs(rng: np.random.Generator, n: int) -> np.ndarray:
+    A = rng.normal(0.0, 0.3, (n, 2, 2))
+    return A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(2)
+
+
+def test_covariance_intersection_minimises_the_determinant_in_closed_form() -> None:
+    from mrslam.merge import covariance_intersection
+
+    rng = np.random.default_rng(7)
+    Sa, Sb = _random_covs(rng, 50), _random_covs(rng, 50)
+    pa, pb = rng.normal(size=(50, 2)), rng.normal(size=(50, 2))
+    p, S = covariance_intersection(pa, Sa, pb, Sb)
+    Ia, Ib = np.linalg.inv(Sa), np.linalg.inv(Sb)
+    grid = np.linspace(0.0, 1.0, 2001)
+    dets = np.array([np.linalg.det(np.linalg.inv(w * Ia + (1 - w) * Ib)) for w in grid])
+    # the closed-form weight is the best one on a fine grid, and never worse than either input
+    assert np.all(np.linalg.det(S) <= dets.min(axis=0) * (1 + 1e-6))
+    assert np.all(np.linalg.det(S) <= np.minimum(np.linalg.det(Sa), np.linalg.det(Sb)) + 1e-15)
+    # the mean is the information-weighted mean under that weight
+    w = grid[np.argmin(dets, axis=0)]
+    info = w[:, None, None] * Ia + (1 - w)[:, None, None] * Ib
+    rhs = w[:, None] * np.einsum("nij,nj->ni", Ia, pa) + (1 - w)[:, None] * np.einsum(
+        "nij,nj->ni", Ib, pb)
+    np.testing.assert_allclose(p, np.linalg.solve(info, rhs[..., None])[..., 0], atol=2e-3)
+
+
+def test_covariance_intersection_does_not_count_the_same_evidence_twice() -> None:
+    from mrslam.merge import covariance_intersection, kalman_fuse
+
+    S = np.array([[[0.04, 0.01], [0.01, 0.02]]])
+    p = np.array([[1.0, 2.0]])
+    _, S_kf = kalman_fuse(p, S, p, S)
+    p_ci, S_ci = covariance_intersection(p, S, p, S)
+    np.testing.assert_allclose(S_kf, S / 2)  # Kalman: as if it were new evidence
+    np.testing.assert_allclose(S_ci, S)  # CI: the same estimate twice is that estimate
+    np.testing.assert_allclose(p_ci, p)
+
+
+def test_equal_weight_intersection_scales_by_the_robots_fused_and_keeps_the_means() -> None:
+    from mrslam.merge import equal_weight_intersection
+
+    leader = make_map([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]], sigma=0.1, robot_id=1)
+    f2 = make_map([[0.02, 0.0], [1.0, 0.03]], sigma=0.1, robot_id=2)
+    f3 = make_map([[0.0, -0.01], [5.0, 5.0]], sigma=0.2, robot_id=3, ids=np.array([0, 7]))
+    gm = GlobalMap.from_leader(leader)
+    for f in (f2, f3):
+        gm = merge_into(gm, f, np.zeros(3), config=MergeConfig(match_ids=True))
+    ci = equal_weight_intersection(gm)
+    n = np.array([len(s) for s in gm.sources])
+    assert n.tolist() == [3, 2, 1, 1]
+    np.testing.assert_allclose(ci.map.means, gm.map.means)
+    np.testing.assert_allclose(ci.map.covs, gm.map.covs * n[:, None, None])
+    # the same map fused with itself n times is that map again (no evidence counted twice)
+    same = merge_into(GlobalMap.from_leader(leader), make_map(leader.means, robot_id=2),
+                      np.zeros(3), config=MergeConfig(match_ids=True))
+    np.testing.assert_allclose(equal_weight_intersection(same).map.covs, leader.covs)

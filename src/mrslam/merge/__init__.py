@@ -4,12 +4,13 @@ only each follower's latest evidence."""
 
 from mrslam.align.associate import AssociationConfig
 from mrslam.align.refine import point_jacobian, transformed_covariances
-from mrslam.merge.fusion import kalman_fuse
+from mrslam.merge.fusion import covariance_intersection, kalman_fuse
 from mrslam.merge.global_map import (
     FollowerEntry,
     GlobalMap,
     LandmarkKind,
     MergeConfig,
+    equal_weight_intersection,
     merge_into,
     merge_maps,
 )
@@ -22,6 +23,8 @@ __all__ = [
     "LandmarkKind",
     "MapMerger",
     "MergeConfig",
+    "covariance_intersection",
+    "equal_weight_intersection",
     "kalman_fuse",
     "merge_into",
     "merge_maps",
