@@ -240,13 +240,15 @@ def _closest_approach(paths: dict[str, NDArray[np.float64]], centres: NDArray[np
 def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, ...],
                                true_xy: Any = None, true_widths: Any = None) -> Any:
     """Length relative to the true shortest path, true clearance, and (with the truth of the
-    first map) the driven paths in the true world, red where they hit a landmark."""
+    first map) the driven paths in the true world, black dashed where they hit a landmark."""
     from matplotlib.patches import Circle
 
     from mrslam.viz.style import robot_color
     with style():
         n_ax = 3 if true_xy is not None else 2
-        fig, axes = plt.subplots(1, n_ax, figsize=(4.0 * n_ax, 3.6))
+        widths = [1.0, 1.0, 1.9][:n_ax]
+        fig, axes = plt.subplots(1, n_ax, figsize=(4.0 * sum(widths), 3.9),
+                                 gridspec_kw={"width_ratios": widths})
         rel, clear = [], []
         for name in planners:
             ok = [r for r in rows if r.get(name, {}).get("reached")]
@@ -271,11 +273,16 @@ def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, 
                         continue
                     hit = r[name].get("true_collisions", 0) > 0
                     xy = np.asarray(d)
-                    ax.plot(xy[:, 0], xy[:, 1], lw=0.5, alpha=0.7,
-                            color="#D55E00" if hit else robot_color(i + 1))
-            ax.plot([], [], color="#D55E00", lw=0.8, label="hit a landmark")
+                    if hit:  # on top, in black, so a collision is never read as a colour
+                        ax.plot(xy[:, 0], xy[:, 1], lw=0.7, color="black", ls="--", zorder=3)
+                    else:
+                        ax.plot(xy[:, 0], xy[:, 1], lw=0.5, alpha=0.7, color=robot_color(i + 1))
+            ax.plot([], [], color="black", lw=0.8, ls="--", label="hit a landmark (any planner)")
             ax.set_aspect("equal", adjustable="box")
-            ax.set_title("driven paths in the true world", fontsize=9)
-            ax.legend(fontsize=7, loc="best")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+            ax.set_title("driven paths in the true world (first map)", fontsize=9)
+            ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=4,
+                      frameon=False)
         fig.tight_layout()
     return fig
