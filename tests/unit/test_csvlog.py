@@ -14,7 +14,15 @@ from mrslam.io.csvlog import read_log, write_log
 from mrslam.io.scenario import load_scenario
 from mrslam.sim.scenario import simulate
 from mrslam.team import run_mission
-from mrslam.team.events import Odometry, Scan, Sighting, TruePose, mission_log, simulation_events
+from mrslam.team.events import (
+    Odometry,
+    Scan,
+    Sighting,
+    TruePose,
+    mission_log,
+    same_event,
+    simulation_events,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -34,21 +42,13 @@ def log_dir(sim, tmp_path_factory):
     return write_log(tmp_path_factory.mktemp("log"), simulation_events(sim))
 
 
-def _same_event(a, b) -> bool:
-    if type(a) is not type(b):
-        return False
-    if isinstance(a, Scan):
-        return (a.t_s, a.robot_id) == (b.t_s, b.robot_id) and np.array_equal(a.ids, b.ids) \
-            and np.array_equal(a.z, b.z) and np.array_equal(a.signatures, b.signatures)
-    return bool(a == b)
-
 
 def test_the_log_reads_back_the_simulators_stream_exactly(sim, log_dir):
     mem = simulation_events(sim)
     disk = read_log(log_dir)
     assert disk.dt_s == mem.dt_s and disk.robot_ids == mem.robot_ids == (1, 2)
     assert len(disk.events) == len(mem.events)
-    assert all(_same_event(a, b) for a, b in zip(mem.events, disk.events, strict=True))
+    assert all(same_event(a, b) for a, b in zip(mem.events, disk.events, strict=True))
     # every kind is there, empty scans included
     kinds = {type(e) for e in disk.events}
     assert kinds == {Odometry, Scan, Sighting, TruePose}

@@ -17,19 +17,19 @@ from mrslam.experiments.mrclam import MrclamConfig, run_events, run_mrclam
 from mrslam.io.csvlog import read_log, write_log
 from mrslam.io.mrclam import load_mrclam, mrclam_events
 from mrslam.sim.world import World
-from mrslam.team.events import EventLog, Odometry, Scan, Sighting, TruePose, sorted_events
+from mrslam.team.events import (
+    EventLog,
+    Odometry,
+    Scan,
+    Sighting,
+    TruePose,
+    same_event,
+    sorted_events,
+)
 
 UNTIL_S = 120.0
 CFG = MrclamConfig(until_s=UNTIL_S, particles=30)
 
-
-def _same_event(a, b) -> bool:  # type: ignore[no-untyped-def]
-    if type(a) is not type(b):
-        return False
-    if isinstance(a, Scan):
-        return (a.t_s, a.robot_id) == (b.t_s, b.robot_id) and np.array_equal(a.ids, b.ids) \
-            and np.array_equal(a.z, b.z) and np.array_equal(a.signatures, b.signatures)
-    return bool(a == b)
 
 
 def _tiny_stream() -> EventLog:
@@ -57,7 +57,7 @@ def test_a_unicycle_stream_reads_back_exactly(tmp_path: Path) -> None:
     assert "motion_model,unicycle" in (tmp_path / "log" / "meta.csv").read_text()
     assert disk.dt_s is None and disk.robot_ids == (1, 2)
     assert len(disk.events) == len(mem.events)
-    assert all(_same_event(a, b) for a, b in zip(mem.events, disk.events, strict=True))
+    assert all(same_event(a, b) for a, b in zip(mem.events, disk.events, strict=True))
     assert disk.world is not None and mem.world is not None
     np.testing.assert_array_equal(disk.world.ids, mem.world.ids)  # any ids, file order
     np.testing.assert_array_equal(disk.world.xy, mem.world.xy)

@@ -8,6 +8,15 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 
 
+def _estimates(means_self: ArrayLike, covs_self: ArrayLike, means_other: ArrayLike,
+               covs_other: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The two estimates as ``(K, 2)`` means and ``(K, 2, 2)`` covariances."""
+    return (np.asarray(means_self, dtype=float).reshape(-1, 2),
+            np.asarray(covs_self, dtype=float).reshape(-1, 2, 2),
+            np.asarray(means_other, dtype=float).reshape(-1, 2),
+            np.asarray(covs_other, dtype=float).reshape(-1, 2, 2))
+
+
 def kalman_fuse(
     means_self: ArrayLike, covs_self: ArrayLike, means_other: ArrayLike, covs_other: ArrayLike
 ) -> tuple[FloatArray, FloatArray]:
@@ -24,10 +33,7 @@ def kalman_fuse(
     Returns:
         ``(means (K, 2), covs (K, 2, 2))``.
     """
-    p_s = np.asarray(means_self, dtype=float).reshape(-1, 2)
-    S_s = np.asarray(covs_self, dtype=float).reshape(-1, 2, 2)
-    p_o = np.asarray(means_other, dtype=float).reshape(-1, 2)
-    S_o = np.asarray(covs_other, dtype=float).reshape(-1, 2, 2)
+    p_s, S_s, p_o, S_o = _estimates(means_self, covs_self, means_other, covs_other)
     if p_s.shape[0] == 0:
         return p_s.copy(), S_s.copy()
     S_sum = S_s + S_o
@@ -59,10 +65,7 @@ def covariance_intersection(
     Returns:
         ``(means (K, 2), covs (K, 2, 2))``.
     """
-    p_s = np.asarray(means_self, dtype=float).reshape(-1, 2)
-    S_s = np.asarray(covs_self, dtype=float).reshape(-1, 2, 2)
-    p_o = np.asarray(means_other, dtype=float).reshape(-1, 2)
-    S_o = np.asarray(covs_other, dtype=float).reshape(-1, 2, 2)
+    p_s, S_s, p_o, S_o = _estimates(means_self, covs_self, means_other, covs_other)
     if p_s.shape[0] == 0:
         return p_s.copy(), S_s.copy()
     X = np.linalg.inv(S_s)

@@ -158,6 +158,18 @@ def sorted_events(events: Iterable[Event]) -> tuple[Event, ...]:
     return tuple(sorted(events, key=event_key))
 
 
+def same_event(a: Event, b: Event) -> bool:
+    """Whether two events are equal field by field (a :class:`Scan` holds arrays, so it is not
+    compared by ``==``)."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, Scan):
+        assert isinstance(b, Scan)
+        return ((a.t_s, a.robot_id) == (b.t_s, b.robot_id) and np.array_equal(a.ids, b.ids)
+                and np.array_equal(a.z, b.z) and np.array_equal(a.signatures, b.signatures))
+    return bool(a == b)
+
+
 def simulation_events(sim: SimulationLog) -> EventLog:
     """The simulator as a source: a simulated mission's stream (controls as the filters get them,
     with their noise; scans; both directions of every mutual sighting; the true poses)."""
@@ -290,6 +302,7 @@ __all__ = [
     "TruePose",
     "event_key",
     "mission_log",
+    "same_event",
     "simulation_events",
     "sorted_events",
 ]
