@@ -7,7 +7,13 @@ import pytest
 
 from mrslam.errors import InputError
 from mrslam.experiments.mrclam import MrclamConfig
-from mrslam.team.engine import decorrelate
+from mrslam.team.engine import LandmarkThinning
+
+
+def decorrelate(times_s: np.ndarray, ids: np.ndarray, interval_s: float) -> np.ndarray:
+    """Which of the time-ordered measurements a robot with this interval uses, one at a time."""
+    th = LandmarkThinning(interval_s)
+    return np.array([bool(th.keep(t, np.array([i]))[0]) for t, i in zip(times_s, ids, strict=True)])
 
 
 def test_one_measurement_per_landmark_per_interval() -> None:

@@ -371,17 +371,6 @@ class UnicycleRobot:
         return self.est[i], self.cov[i]
 
 
-def decorrelate(times_s: FloatArray, ids: NDArray[np.int64], interval_s: float
-                ) -> NDArray[np.bool_]:
-    """Which of a robot's measurements (time-ordered ``times_s``, landmark ``ids``) a
-    :class:`UnicycleRobot` with ``landmark_interval_s = interval_s`` uses
-    (:class:`LandmarkThinning`)."""
-    th = LandmarkThinning(interval_s)
-    return np.asarray([bool(th.keep(t, np.array([i]))[0])
-                       for t, i in zip(times_s.tolist(), ids.tolist(), strict=True)], dtype=bool
-                      ).reshape(-1)
-
-
 # ---------------------------------------------------------------------- the loop
 class Engine:
     """A stream running through the robots and the leader on one clock, one instant at a time
@@ -498,7 +487,6 @@ __all__ = [
     "StepRobot",
     "UnicycleRobot",
     "arrival_schedule",
-    "decorrelate",
     "encounter_rendezvous",
     "find_encounters",
     "outcome_dict",
