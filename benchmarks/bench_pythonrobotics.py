@@ -66,6 +66,7 @@ def _make(system: str, M: int, seed: int) -> Step:
 def _alternate(systems: list[str], M: int, stream: CircleStream, seed: int, steps: int
                ) -> dict[str, dict[str, float]]:
     """Run ``systems`` tick by tick on ``stream``: CPU seconds, position RMSE, failure."""
+    _warm_up(systems, M, stream)
     steppers = {s: _make(s, M, seed) for s in systems}
     cpu = dict.fromkeys(systems, 0.0)
     sq = dict.fromkeys(systems, 0.0)
@@ -90,6 +91,39 @@ def _alternate(systems: list[str], M: int, stream: CircleStream, seed: int, step
             sq[s] += float(np.sum((est[:2] - stream.truth[t, :2]) ** 2))
     return {s: {"ms_per_step": 1e3 * cpu[s] / n, "rmse_m": math.sqrt(sq[s] / n),
                 "failed": float(failed[s])} for s in systems}
+
+
+def _warm_up(systems: list[str], M: int, stream: CircleStream, ticks: int = 3) -> None:
+    """A few untimed ticks of every system on throw-away filters, so that one-time costs
+    (imports, loading mrslam's compiled kernels: see ``first_use``) stay out of the per-tick
+    figures."""
+    for s in systems:
+        step = _make(s, M, 10**6)
+        for t in range(ticks):
+            (v, w), (z, ids) = stream.odometry[t], stream.scans[t]
+            step(float(v), float(w), z, ids)
+
+
+def first_use() -> dict[str, object]:
+    """The one-time cost, in a fresh process, of mrslam's first filter tick (importing Numba
+    and loading the cached compiled kernels) against its second tick: wall seconds."""
+    import subprocess
+
+    code = ("import time; t0 = time.perf_counter(); import numpy as np; "
+            "from mrslam.sim.circle import circle_stream, FILTER_ODOM_COV, FILTER_OBS_COV; "
+            "from mrslam.slam import FastSlam2, FilterNoise; s = circle_stream(0); "
+            "f = FastSlam2(100, FilterNoise(FILTER_ODOM_COV, FILTER_OBS_COV, 1.0), "
+            "np.random.default_rng(0)); t1 = time.perf_counter(); ts = []\n"
+            "for t in range(3):\n"
+            "    a = time.perf_counter(); (v, w), (z, i) = s.odometry[t], s.scans[t]; "
+            "f.predict_unicycle(float(v), float(w), 0.1); f.update(z, ids=i); "
+            "f.pose_estimate(); ts.append(time.perf_counter() - a)\n"
+            "print(t1 - t0, ts[0], ts[2])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    imports, first, third = (float(x) for x in out)
+    return {"what": "mrslam FastSlam2, M = 100, fresh process", "import_s": round(imports, 3),
+            "first_tick_s": round(first, 3), "third_tick_ms": round(1e3 * third, 3)}
 
 
 def accuracy(seeds: int = 5, M: int = 100) -> list[dict[str, object]]:
@@ -171,7 +205,12 @@ def markdown_report(seeds: int = 5, steps: int = 40, failure_seeds: int = 100) -
         f"### Full runs, M = 100, {seeds} seeds", "", markdown(accuracy(seeds)), "",
         f"### Per-step cost, first {steps} ticks of seed 0", "", markdown(speed(steps=steps)),
         "", f"### mrslam's default proposal over {failure_seeds} seeds (target 0 failures)", "",
-        markdown([failures(failure_seeds)])])
+        markdown([failures(failure_seeds)]), "",
+        "### One-time cost of the compiled kernels", "",
+        "Every system gets three untimed ticks first (above). In a fresh process mrslam's "
+        "first tick also imports Numba and loads its cached kernels (compiled once per "
+        "machine, on the very first run, into `src/mrslam/slam/__pycache__`):", "",
+        markdown([first_use()])])
 
 
 if __name__ == "__main__":

@@ -59,6 +59,13 @@ NEW = -1
 IGNORE = -2
 
 
+def _kernels() -> Any:
+    """The compiled kernels, imported (and Numba with them) on first use."""
+    from mrslam.slam import _kernels as kernels
+
+    return kernels
+
+
 def _wrap(a: FloatArray) -> FloatArray:
     """Angles into ``[-pi, pi)`` exactly (for stored headings)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
@@ -324,7 +331,8 @@ class _Matches:
         return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
                                                                   and self.valid.any())
 
-    def _positions(self, ps: ParticleSet) -> IntArray:
+    def positions(self, ps: ParticleSet) -> IntArray:
+        """Flat pool positions of the matched landmarks, ``(K, M)`` (until :meth:`scatter`)."""
         if self._flat is None:
             self._flat = (ps.locate_all(self.slots) if self.uniform
                           else ps.locate(np.arange(ps.n_particles), self.slots))
@@ -335,7 +343,7 @@ class _Matches:
         use: the array is shared with later calls until :meth:`scatter`)."""
         out = self._fields.get(name)
         if out is None:
-            out = self._fields[name] = ps.take(name, self._positions(ps))
+            out = self._fields[name] = ps.take(name, self.positions(ps))
         return out
 
     def innovation(self, ps: ParticleSet, R: FloatArray) -> Innovation:
@@ -364,6 +372,13 @@ class _Matches:
             self._solve = (det, i00, m01, i11, t0, t1)
         return self._solve
 
+    def forget(self) -> None:
+        """Drop everything cached (after a write to the matched landmarks)."""
+        self._flat = None
+        self._fields = {}
+        self._inn = None
+        self._solve = None
+
     def drop_predicted(self) -> None:
         """Forget the innovations at the predicted pose (the gathered fields stay)."""
         self._inn = None
@@ -391,10 +406,7 @@ class _Matches:
             ps.scatter(rr, self.slots[kk, rr], {k: v[kk, rr] for k, v in values.items()})
         else:
             ps.scatter_all(self.slots, self._flat, values)
-        self._flat = None
-        self._fields = {}
-        self._inn = None
-        self._solve = None
+        self.forget()
 
 
 #: new landmarks initialised per batch (bounds the temporaries of a large first scan)
@@ -491,6 +503,22 @@ class ParticleSet:
     @property
     def n_particles(self) -> int:
         return int(self.pose.shape[0])
+
+    def checked_log_w(self) -> FloatArray:
+        """The log-weights as a C-contiguous float64 ``(M,)`` array (for the kernels)."""
+        lw = self.log_w
+        if not (isinstance(lw, np.ndarray) and lw.dtype == np.float64 and lw.ndim == 1
+                and lw.flags.c_contiguous):
+            lw = np.ascontiguousarray(lw, dtype=np.float64).reshape(-1)
+        return lw
+
+    def contiguous_pose(self) -> FloatArray:
+        """The pose array itself, made C-contiguous float64 first if it is not (for the
+        compiled kernels, which move it in place)."""
+        x = self.pose
+        if x.dtype != np.float64 or not x.flags.c_contiguous or not x.flags.writeable:
+            self.pose = x = np.array(x, dtype=np.float64, order="C")
+        return x
 
     @property
     def pose_cov(self) -> FloatArray:
@@ -646,6 +674,15 @@ class ParticleSet:
                     values: dict[str, NDArray[Any]]) -> None:
         """Write fields ``(K, M, ...)`` at the same slots ``(K,)`` of every particle, given (or
         not) their flat positions from :meth:`locate_all`; shared blocks are copied first."""
+        flat = self.own_all(slots, flat).ravel()
+        self._note_signatures(values)
+        for name, v in values.items():
+            _set_rows(self._flat(name), flat, v.reshape((-1,) + v.shape[2:]))
+
+    def own_all(self, slots: IntArray, flat: IntArray | None = None) -> IntArray:
+        """Make the blocks of ``slots`` ``(K,)`` writable in every particle (copying shared
+        ones) and return their flat positions ``(K, M)`` (``flat``: the positions before, from
+        :meth:`locate_all`, if known)."""
         slots = np.asarray(slots)
         if flat is None:
             flat = self.locate_all(slots)
@@ -656,15 +693,11 @@ class ParticleSet:
         cols = np.fromiter(first_of, np.int64, len(first_of))
         first = np.fromiter(first_of.values(), np.int64, len(first_of))
         blocks = flat[first] // BLOCK
-        shared = (blocks == 0) | (self._refs[blocks] > 1)
-        if shared.any():
-            kk, r = np.nonzero(shared)
+        kk, r = np.nonzero((blocks == 0) | (self._refs[blocks] > 1))
+        if kk.size:
             self._own(r, cols[kk], distinct=True)
             flat = self.locate_all(slots)
-        flat = flat.ravel()
-        self._note_signatures(values)
-        for name, v in values.items():
-            _set_rows(self._flat(name), flat, v.reshape((-1,) + v.shape[2:]))
+        return flat
 
     def reserve(self, rows: IntArray, slots: IntArray) -> None:
         """Grow the pool at once by the blocks a write at ``(rows, slots)`` can need (one
@@ -774,6 +807,16 @@ class ParticleSet:
         self._table = np.concatenate(
             [self._table, np.zeros((self.n_particles, pad), np.int64)], axis=1)
 
+    def resample_systematic(self, weights: FloatArray, offset: float) -> None:
+        """:meth:`resample` with :func:`~mrslam.slam.resampling.systematic_resample`'s ancestors
+        of the normalised ``weights`` for the drawn ``offset`` in ``[0, 1)``, in one compiled
+        pass (:func:`mrslam.slam._kernels.resample`)."""
+        (self.pose, self._pcov, self.n_lm, self._table, self._refs,
+         self._free) = _kernels().resample(weights, offset, self.contiguous_pose(), self._pcov,
+                                           np.ascontiguousarray(self.n_lm, np.int64),
+                                           self._table, self._refs.size)
+        self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
+
     def resample(self, index: NDArray[np.intp]) -> None:
         """Replace the set by the particles ``index``; landmark blocks are shared, not copied."""
         self.pose = self.pose[index]
@@ -853,6 +896,10 @@ class FastSlam2:
             re-observations' likelihood with the pose marginalised under its prediction,
             ``N(z; h(x_pred), H_x Pv H_x^T + H_m P H_m^T + R)``, the same expectation with less
             variance.
+        compiled: run the hot path (prediction, the known-id gate, proposal, sampling,
+            weights and landmark updates of known association, the pose estimate) in the
+            compiled kernels of :mod:`mrslam.slam._kernels`, which agree with the NumPy code to
+            rounding; False keeps every step in NumPy (the reference implementation).
     """
 
     n_particles: int
@@ -868,6 +915,7 @@ class FastSlam2:
     loop_closure_radius_m: float = 15.0
     signature_gate: float = 13.82
     known_gate_probability: float = 0.999
+    compiled: bool = True
     _ps: ParticleSet = field(init=False)
     _pending: list[tuple[float, float, float]] = field(init=False, default_factory=list)
     #: the pending steps composed into one body-frame increment (x, y, phi), kept as they come
@@ -993,16 +1041,24 @@ class FastSlam2:
         if np.shape(Q) != (2, 2):
             raise InputError("motion_cov must be 2x2")
         delta, S = unicycle_increment(v_mps, w_radps, dt_s, Q)
-        if not (np.isfinite(delta).all() and np.isfinite(S).all()):
+        if not self.compiled and not (np.isfinite(delta).all() and np.isfinite(S).all()):
             raise InputError("odometry contains NaN or infinite values")
         self._flush()
-        self._apply_increment(delta, S)
+        self._apply_increment(delta, S)  # (compiled: checks that both are finite first)
 
     def _apply_increment(self, delta: FloatArray, S: FloatArray) -> None:
         """``x' = x (+) delta``, ``P' = J_1 P J_1^T + J_2 S J_2^T`` for a body-frame increment
         ``delta`` ``(3,)`` with covariance ``S`` (see :meth:`predict_unicycle`)."""
         ps = self._ps
         self._mean_sums = None
+        if self.compiled:
+            pcov, ok = _kernels().apply_increment(ps.contiguous_pose(), ps._pcov,
+                                                  np.asarray(delta, dtype=float),
+                                                  np.asarray(S, dtype=float))
+            if not ok:
+                raise InputError("odometry contains NaN or infinite values")
+            ps._pcov = pcov
+            return
         x = ps.pose
         c = np.cos(x[:, 2])
         s = np.sin(x[:, 2])
@@ -1057,7 +1113,7 @@ class FastSlam2:
         M = ps.n_particles
         K = z.shape[0]
         if self.association == "known":
-            return self._associate_known(z, ids, np.zeros((K, 2)))[0]
+            return self._associate_known(z, ids, np.zeros((K, 2)))[0][None].repeat(M, 0)
         A = np.full((M, K), NEW, np.int64)
         C = int(ps.n_lm.max())
         if C == 0:
@@ -1094,11 +1150,11 @@ class FastSlam2:
 
     def _associate_known(self, z: FloatArray, ids: IntArray | None, sig: FloatArray
                          ) -> tuple[IntArray, _Matches]:
-        """Known association: the slots ``(M, K)`` (the same row for every particle) and the
+        """Known association: the slots ``(K,)`` (the same for every particle) and the
         re-observations that pass :meth:`_gate_known`."""
         if ids is None:
             raise InputError("known association needs landmark ids with the observations")
-        M, K = self._ps.n_particles, z.shape[0]
+        K = z.shape[0]
         id_list = ids.tolist()
         row = np.array([self._slot_of_id.get(i, NEW) for i in id_list], dtype=np.int64)
         if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
@@ -1115,7 +1171,7 @@ class FastSlam2:
                 row[cols[~keep]] = IGNORE
                 self.n_gated += int(np.count_nonzero(~keep))
                 matches = matches.subset(keep)
-        return row[None].repeat(M, 0), matches
+        return row, matches
 
     def _gate_known(self, matches: _Matches) -> NDArray[np.bool_]:
         """Chi-square gate of known-id re-observations: which of ``matches`` to keep ``(K',)``.
@@ -1135,9 +1191,9 @@ class FastSlam2:
             return keep  # (a lone re-observation always passes, see above)
         ps = self._ps
         R = self.noise.range_bearing_cov
-        v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(ps, R)
         gate = -2.0 * math.log1p(-self.known_gate_probability)
         w = ps.weights
+        v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(ps, R)
         # S >= Sf, so v^T S^-1 v <= v^T Sf^-1 v: inside the gate by Sf alone for half of the
         # weight is inside it by S (the usual case; the proposal reuses Sf^-1 v)
         _, _, _, _, t0, t1 = matches.sf_solve(ps, R)
@@ -1243,25 +1299,65 @@ class FastSlam2:
         """
         z = np.asarray(z_range_bearing, dtype=float).reshape(-1, 2)
         K = z.shape[0]
-        if signatures is None:
-            sig = np.zeros((K, 2))
-            finite = bool(np.isfinite(z).all())
-        else:
-            sig = np.asarray(signatures, dtype=float).reshape(K, 2)
-            finite = bool(np.isfinite(z).all() and np.isfinite(sig).all())
+        sig = (np.zeros((K, 2)) if signatures is None
+               else np.asarray(signatures, dtype=float).reshape(K, 2))
         id_arr = None if ids is None else np.asarray(ids, dtype=np.int64).reshape(K)
+        if self.compiled and self.association == "known" and not self.relinearise and K:
+            info = self._update_known_compiled(z, sig, signatures is not None, id_arr)
+            if info is not None:
+                return info
+        finite = bool(np.isfinite(z).all() and (signatures is None or np.isfinite(sig).all()))
         if not finite:
             raise InputError("observations contain NaN or infinite values")
         ps = self.particles
         M = ps.n_particles
         if K == 0:
             return StepInfo(0, 0, 0, False, effective_sample_size(ps.weights))
+        row: IntArray | None = None
         if self.association == "known":
-            A, matches = self._associate_known(z, id_arr, sig)
+            row, matches = self._associate_known(z, id_arr, sig)
+            A = np.broadcast_to(row, (M, K))
         else:
             A = self._associate(z, id_arr, None if signatures is None else sig)
             matches = _Matches.build(A, z, sig, uniform=False)
 
+        xs, lw, bad_pose, n_re = self._step_numpy(A, z, matches)
+        n_bad = int(np.count_nonzero(bad_pose))
+        ps.pose = xs
+        ps.reset_pose_cov(POSE_RESET_VAR)
+        if self.association == "unknown":
+            lw += self._log_p0 * np.count_nonzero(A < 0, axis=1)
+        w, n_eff, bad = self._normalise(lw, bad_pose if n_bad else None)
+
+        # --- new landmarks through the inverse sensor model
+        if row is not None:
+            new_cols = np.flatnonzero(row == NEW)
+            n_new = new_cols.size
+            if n_new:
+                self._add_known_landmarks(new_cols, z, sig, id_arr)
+        else:
+            new = A == NEW
+            n_new = int(new.any(axis=0).sum())
+            if n_new:
+                self._add_landmarks(new, z, sig, id_arr)
+        # creation tags: the k-th observation of the n-th non-empty scan has tag
+        # (observations in earlier non-empty scans) + k
+        self._next_tag += K
+
+        # --- resampling
+        resampled = False
+        if n_eff < self.resample_threshold * M or bad:
+            ps.resample(systematic_resample(w, self.rng))
+            self.n_resamples += 1
+            resampled = True
+        return StepInfo(K, n_re, n_new, resampled, n_eff)
+
+    def _step_numpy(self, A: IntArray, z: FloatArray, matches: _Matches
+                    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], int]:
+        """Proposal, sample, weights and landmark updates in NumPy: the sampled poses, the
+        unnormalised log-weights, which samples were not finite and the re-observed count."""
+        ps = self._ps
+        M = ps.n_particles
         # --- proposal: EKF update of each particle's pose by the re-observed landmarks
         xv0 = ps.pose
         Pv0 = ps.pose_cov_rows()
@@ -1283,8 +1379,7 @@ class FastSlam2:
         xs += xv
         xs[:, 2] = _wrap(xs[:, 2])
         bad_pose = np.asarray(~np.isfinite(xs).all(axis=1))
-        any_bad_pose = bool(bad_pose.any())
-        if any_bad_pose:  # keep the landmark updates finite: such particles get weight zero
+        if bad_pose.any():  # keep the landmark updates finite: such particles get weight zero
             xs[bad_pose] = xv0[bad_pose]
 
         # --- weights: Bailey's p(z | x_s, m) p(x_s | x_{t-1}, u) / q(x_s), or the marginal
@@ -1309,41 +1404,99 @@ class FastSlam2:
             log_like = self._update_landmarks(matches, xs)
             if not marginal:
                 lw += log_like
-        if self.association == "unknown":
-            lw += self._log_p0 * np.count_nonzero(A < 0, axis=1)
-        ps.pose = xs
-        ps.reset_pose_cov(POSE_RESET_VAR)
-        w, bad = self._normalise(lw, bad_pose if any_bad_pose else None)
+        return xs, lw, bad_pose, n_re
 
-        # --- new landmarks through the inverse sensor model
-        if self.association == "known":
-            new_cols = A[0] == NEW
-            n_new = int(np.count_nonzero(new_cols))
-            new = new_cols[None].repeat(M, 0)
+    def _update_known_compiled(self, z: FloatArray, sig: FloatArray, sig_given: bool,
+                               ids: IntArray | None) -> StepInfo | None:
+        """:meth:`update` under known association in one compiled pass per scan
+        (:func:`mrslam.slam._kernels.known_scan`), the same steps as the NumPy path: the
+        known-id gate, copy-on-write, proposal, sample, weights, landmark updates; then new
+        landmarks and resampling. None (nothing changed) when no observation re-observes a
+        landmark: the NumPy path takes such a scan."""
+        if ids is None:
+            raise InputError("known association needs landmark ids with the observations")
+        ps = self.particles
+        M, K = ps.n_particles, z.shape[0]
+        id_list = ids.tolist()
+        get = self._slot_of_id.get
+        row = [get(i, NEW) for i in id_list]
+        if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
+            seen: set[int] = set()
+            for k, i in enumerate(id_list):
+                if i in seen:
+                    row[k] = IGNORE
+                seen.add(i)
+        cols = [k for k in range(K) if row[k] >= 0]
+        if not cols:
+            return None
+        if len(cols) < K:
+            if not (np.isfinite(z).all() and np.isfinite(sig).all()):
+                raise InputError("observations contain NaN or infinite values")
+            zc, sc = z[cols], sig[cols]
         else:
-            new = A == NEW
-            n_new = int(new.any(axis=0).sum())
-        if n_new:
-            self._add_landmarks(new, z, sig, id_arr)
-        # creation tags: the k-th observation of the n-th non-empty scan has tag
-        # (observations in earlier non-empty scans) + k
+            zc, sc = z, sig
+        kern = _kernels()
+        gate = (-2.0 * math.log1p(-self.known_gate_probability)
+                if self.known_gate_probability < 1.0 and len(cols) > 1 else 0.0)
+        signatures = ps.has_signatures or (sig_given and bool(sc.any()))
+        R = np.asarray(self.noise.range_bearing_cov, dtype=float)
+        eps = self.rng.standard_normal((M, 3))
+        pool = ps._pool
+        while True:
+            slots = np.array([row[k] for k in cols], dtype=np.int64)
+            tcols = np.array(sorted({s // BLOCK for s in slots.tolist()}), dtype=np.int64)
+            (status, used, inside, xs, lw, bad, n_bad, pcov, log_w, w, n_eff, ok
+             ) = kern.known_scan(ps.contiguous_pose(), ps._pcov, ps.checked_log_w(), ps._table,
+                                 ps._refs, ps._free, pool["mean"], pool["cov"], pool["count"],
+                                 pool["sig"], pool["id"], slots, tcols, zc, sc, R, eps, gate,
+                                 self.weighting == "marginal", signatures)
+            if used:
+                ps._free = ps._free[used:]
+            if status == kern.OK:
+                break
+            if status == kern.NOT_FINITE:
+                raise InputError("observations contain NaN or infinite values")
+            if status == kern.GROW:
+                ps._grow(ps._refs.size)  # (doubling, as ParticleSet._alloc grows)
+                continue
+            # GATE: the full test, as _gate_known
+            inside = kern.gate_votes(
+                ps.contiguous_pose(), ps._pcov, kern._positions(ps._table, slots, BLOCK),
+                ps._flat("mean"), ps._flat("cov"), zc, R, ps.weights, gate)
+            keep = inside >= 0.5
+            if keep.any() and not keep.all():
+                for k, kept in zip(cols, keep.tolist(), strict=True):
+                    if not kept:
+                        row[k] = IGNORE
+                self.n_gated += int(np.count_nonzero(~keep))
+                zc, sc = zc[keep], sc[keep]
+                cols = [k for k, kept in zip(cols, keep.tolist(), strict=True) if kept]
+            gate = 0.0
+        ps.pose, ps._pcov = xs, pcov
+        if signatures:
+            ps.has_signatures = True
+        if ok:
+            ps.log_w = log_w
+            failed = False
+        else:
+            w, n_eff, failed = self._normalise(lw, bad if n_bad else None)
+        new_cols = [k for k in range(K) if row[k] == NEW]
+        if new_cols:
+            self._add_known_landmarks(np.array(new_cols, dtype=np.int64), z, sig, ids)
         self._next_tag += K
-
-        # --- resampling
-        n_eff = effective_sample_size(w)
         resampled = False
-        if n_eff < self.resample_threshold * M or bad:
-            ps.resample(systematic_resample(w, self.rng))
+        if n_eff < self.resample_threshold * M or failed:
+            ps.resample_systematic(w, self.rng.random())
             self.n_resamples += 1
             resampled = True
-        return StepInfo(K, n_re, n_new, resampled, n_eff)
+        return StepInfo(K, len(cols), len(new_cols), resampled, n_eff)
 
     def _normalise(self, lw: FloatArray, bad_pose: NDArray[np.bool_] | None
-                   ) -> tuple[FloatArray, bool]:
-        """Store the normalised log-weights ``lw`` and return the weights, and whether some
-        particle failed numerically (a non-finite weight, or a pose in ``bad_pose``): such a
-        particle gets weight zero and is replaced by resampling; the filter goes on with the
-        others (with uniform weights if none is left)."""
+                   ) -> tuple[FloatArray, float, bool]:
+        """Store the normalised log-weights ``lw`` and return the weights, the effective
+        sample size and whether some particle failed numerically (a non-finite weight, or a
+        pose in ``bad_pose``): such a particle gets weight zero and is replaced by resampling;
+        the filter goes on with the others (with uniform weights if none is left)."""
         ps = self._ps
         M = lw.size
         mx = lw.max()
@@ -1353,7 +1506,8 @@ class FastSlam2:
             total = e.sum()
             if math.isfinite(total):  # no NaN among the weights
                 ps.log_w = lw - (mx + math.log(total))
-                return e / total, False
+                w = e / total
+                return w, effective_sample_size(w), False
         bad = ~np.isfinite(lw) & ~(lw == -np.inf)
         if bad_pose is not None:
             bad |= bad_pose
@@ -1369,7 +1523,8 @@ class FastSlam2:
         e = np.exp(lw - mx)
         total = e.sum()
         ps.log_w = lw - (mx + math.log(total))
-        return e / total, bool(bad.any())
+        w = e / total
+        return w, effective_sample_size(w), bool(bad.any())
 
     def _proposal_batch(self, matches: _Matches, full: bool = True, marginal: bool = True
                         ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray | None]:
@@ -1644,8 +1799,13 @@ class FastSlam2:
         The heading mean is the circular mean; the covariance is the weighted sample
         covariance of the particles around it (what the pose NEES uses).
         """
-        return weighted_pose_stats(self.particles.pose, self.particles.weights,
-                                   self.particles.pose_cov)
+        ps = self.particles
+        if self.compiled:
+            mean, cov, ok = _kernels().pose_stats(ps.contiguous_pose(), ps.checked_log_w(),
+                                                  ps._pcov)
+            if ok:
+                return mean, cov
+        return weighted_pose_stats(ps.pose, ps.weights, ps.pose_cov)
 
     @property
     def tags_are_ids(self) -> bool:
