@@ -77,16 +77,28 @@ def step_cost(M: int, n_landmarks: int, steps: int = 100, n_obs: int = 8
     tracemalloc.stop()
     t = sum(one_step() for _ in range(steps))
     n_res = f.n_resamples
-    state = M * f.particles.capacity * SLOT_BYTES
+    ps = f.particles
+    state = M * ps.capacity * SLOT_BYTES
+    kernel = _kernel_buffer_bytes(M, n_obs, ps._table.shape[1], ps.pool_blocks)
     return {"workload": f"FastSLAM step, M={M}, {n_landmarks} landmarks, 8 observed",
             "ms_per_step": round(1e3 * t / steps, 3),
             "resamples": n_res,
             "peak_step_mem_mb": round(peak / 2**20, 2),
             "peak_total_mb": round(peak_total / 2**20, 2),
             "dense_state_mb": round(state / 2**20, 2),
-            "peak_total_vs_state": f"{peak_total / state:.2f}x",
+            "kernel_buffers_mb": round(kernel / 2**20, 2),
+            "peak_total_vs_state": f"{(peak_total + kernel) / state:.2f}x",
             "live_blocks_pct": round(100.0 * f.particles.live_blocks
                                      / (M * f.particles.capacity / 8), 1)}
+
+
+def _kernel_buffer_bytes(M: int, K: int, table_cols: int, pool_blocks: int) -> int:
+    """The most the compiled kernels hold at once outside tracemalloc's sight (Numba allocates
+    through its own runtime): a scan's positions, proposal terms, samples, weights and reset
+    covariances, or a resampling's new pose, covariance, counts, table and reference counts."""
+    scan = 8 * (2 * K * M + 11 * M + 3 * M + M + 9 * M + 2 * M) + M
+    resample = 8 * (3 * M + 9 * M + M + M * table_cols + 2 * pool_blocks)
+    return max(scan, resample)
 
 
 def run() -> list[dict[str, object]]:
@@ -116,6 +128,7 @@ def ransac_cost(n: int, search: str, seed: int = 2024) -> dict[str, object]:
 
 
 def run_ransac() -> list[dict[str, object]]:
+    ransac_cost(35, "auto")  # (untimed: the first call's lazy imports)
     rows = [ransac_cost(n, "auto") for n in (35, 200, 1000, 3000)]
     rows += [ransac_cost(n, "exhaustive") for n in (35, 200, 1000)]
     return rows
@@ -127,7 +140,10 @@ def markdown_report() -> str:
         "once, then 100 steps (one unicycle control step and a scan of the 8 nearest "
         "landmarks, known ids); peak_step_mem_mb is tracemalloc's peak over 20 steps, "
         "peak_total_mb over the whole run (creation, mapping, 40 steps), dense_state_mb the "
-        "M x C landmark slots of the particle state (what a per-particle copy holds).", "",
+        "M x C landmark slots of the particle state (what a per-particle copy holds); "
+        "tracemalloc does not see the compiled kernels' own buffers, so kernel_buffers_mb "
+        "bounds them (the most a scan or a resampling holds at once) and peak_total_vs_state "
+        "is (peak_total_mb + kernel_buffers_mb) / dense_state_mb.", "",
         markdown(run()), "", markdown(run_ransac())])
 
 

@@ -142,6 +142,9 @@ class FilterConfig(_Model):
     #: known association: chi-square(2) probability of the gate on re-observations of a known
     #: id (an outlier beyond it is dropped; 1 disables the gate)
     known_gate_probability: Annotated[float, Field(gt=0.0, le=1.0)] = 0.999
+    #: FastSLAM's hot path in compiled (Numba) kernels; false runs the NumPy reference code
+    #: (the same results to rounding, slower)
+    compiled: StrictBool = True
 
     @model_validator(mode="after")
     def _gates_ordered(self) -> FilterConfig:

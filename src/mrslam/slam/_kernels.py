@@ -22,16 +22,16 @@ from mrslam.slam.fastslam2 import _LOG_2PI, _PIVOT_FLOOR, POSE_RESET_VAR
 
 _TWO_PI = 2.0 * math.pi
 _INV_2PI = 1.0 / _TWO_PI
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_jit = njit(cache=True, nogil=True, error_model="numpy")
 
 
-@njit(**_JIT)
+@_jit
 def _at_least(x: float, lo: float) -> float:
     """``np.maximum(x, lo)`` (NaN stays NaN)."""
     return lo if x < lo else x
 
 
-@njit(**_JIT)
+@_jit
 def _clip(x: float, lo: float, hi: float) -> float:
     """``np.minimum(np.maximum(x, lo), hi)`` (NaN stays NaN)."""
     if x < lo:
@@ -41,12 +41,12 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return x
 
 
-@njit(**_JIT)
+@_jit
 def _wrap_fast(a: float) -> float:
     return a - _TWO_PI * np.rint(a * _INV_2PI)
 
 
-@njit(**_JIT)
+@_jit
 def _chol3(a: float, b: float, c: float, d: float, e: float, f: float, j: float
            ) -> tuple[float, float, float, float, float, float]:
     """:func:`mrslam.slam.fastslam2._chol3` of one matrix."""
@@ -62,7 +62,7 @@ def _chol3(a: float, b: float, c: float, d: float, e: float, f: float, j: float
     return l00, l10, l20, l11, l21, l22
 
 
-@njit(**_JIT)
+@_jit
 def apply_increment(pose: np.ndarray, pcov: np.ndarray, delta: np.ndarray, S: np.ndarray
                     ) -> tuple[np.ndarray, bool]:
     """:meth:`FastSlam2._apply_increment`: moves ``pose`` ``(M, 3)`` in place and returns the
@@ -113,7 +113,7 @@ def apply_increment(pose: np.ndarray, pcov: np.ndarray, delta: np.ndarray, S: np
     return out, True
 
 
-@njit(**_JIT)
+@_jit
 def gate_votes(pose: np.ndarray, pcov: np.ndarray, flat: np.ndarray, mean: np.ndarray,
                cov: np.ndarray, z: np.ndarray, R: np.ndarray, w: np.ndarray, gate: float
                ) -> np.ndarray:
@@ -160,7 +160,7 @@ def gate_votes(pose: np.ndarray, pcov: np.ndarray, flat: np.ndarray, mean: np.nd
     return inside
 
 
-@njit(**_JIT)
+@_jit
 def predicted_terms(pose: np.ndarray, flat: np.ndarray, mean: np.ndarray, cov: np.ndarray,
                     z: np.ndarray, R: np.ndarray, log_w: np.ndarray, gate: float
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -234,18 +234,17 @@ def predicted_terms(pose: np.ndarray, flat: np.ndarray, mean: np.ndarray, cov: n
     return terms, inside
 
 
-@njit(**_JIT)
+@_jit
 def known_update(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, terms: np.ndarray,
                  flat: np.ndarray, mean: np.ndarray, cov: np.ndarray, count: np.ndarray,
-                 sig: np.ndarray,
-                 z: np.ndarray, zsig: np.ndarray, R: np.ndarray, eps: np.ndarray,
-                 marginal: bool, signatures: bool
+                 sig: np.ndarray, z: np.ndarray, zsig: np.ndarray, R: np.ndarray,
+                 eps: np.ndarray, marginal: bool, signatures: bool
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]:
     """One scan of re-observations ``K`` under known association, every particle matching the
     same landmarks (at the owned pool positions ``flat`` ``(K, M)``): the proposal
     (:meth:`FastSlam2._proposal_batch`) from their :func:`predicted_terms`, the sample
-    ``x_s = x_v + chol(P_v) eps``, the weights and the landmark EKF updates at ``x_s`` (:meth:`FastSlam2._update_landmarks`), written into
-    the pool in place.
+    ``x_s = x_v + chol(P_v) eps``, the weights and the landmark EKF updates at ``x_s``
+    (:meth:`FastSlam2._update_landmarks`), written into the pool in place.
 
     Returns the sampled poses ``(M, 3)``, the unnormalised log-weights ``(M,)``, which
     particles' samples were not finite (their pose is the predicted one, as in the NumPy path)
@@ -401,7 +400,7 @@ def known_update(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, terms: n
     return xs_out, lw_out, bad, n_bad, reset
 
 
-@njit(**_JIT)
+@_jit
 def pose_stats(pose: np.ndarray, log_w: np.ndarray, pcov: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, bool]:
     """:func:`mrslam.slam.fastslam2.weighted_pose_stats` with the pose covariances, the
@@ -439,7 +438,7 @@ def pose_stats(pose: np.ndarray, log_w: np.ndarray, pcov: np.ndarray
     return mean, out, True
 
 
-@njit(**_JIT)
+@_jit
 def _some_finite(log_w: np.ndarray) -> bool:
     """Whether the largest log-weight is finite (what the weights need)."""
     top = -np.inf
@@ -449,7 +448,7 @@ def _some_finite(log_w: np.ndarray) -> bool:
     return math.isfinite(top)
 
 
-@njit(**_JIT)
+@_jit
 def weights_of(log_w: np.ndarray) -> np.ndarray:
     """:func:`mrslam.slam.resampling.normalise_log_weights` (the caller checks that some
     log-weight is finite)."""
@@ -468,7 +467,7 @@ def weights_of(log_w: np.ndarray) -> np.ndarray:
     return w
 
 
-@njit(**_JIT)
+@_jit
 def normalise(lw: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, bool]:
     """Normalised log-weights, the weights and ``N_eff = 1 / sum w^2`` from unnormalised
     log-weights ``lw``, as :meth:`FastSlam2._normalise` computes them when every weight is
@@ -501,7 +500,7 @@ def normalise(lw: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, bool]:
     return log_w, w, 1.0 / sq, True
 
 
-@njit(**_JIT)
+@_jit
 def systematic(w: np.ndarray, u: float) -> np.ndarray:
     """:func:`mrslam.slam.resampling.systematic_resample` with the offset ``u`` drawn (the
     pointers ``(u + i) / M`` against the cumulative weights, the last one set to 1)."""
@@ -529,7 +528,7 @@ def systematic(w: np.ndarray, u: float) -> np.ndarray:
 OK, GATE, GROW, NOT_FINITE = 0, 1, 2, 3
 
 
-@njit(**_JIT)
+@_jit
 def _positions(table: np.ndarray, slots: np.ndarray, block: int) -> np.ndarray:
     """Flat pool positions ``(K, M)`` of ``slots`` in every particle (``locate_all``)."""
     K = slots.shape[0]
@@ -543,13 +542,15 @@ def _positions(table: np.ndarray, slots: np.ndarray, block: int) -> np.ndarray:
     return flat
 
 
-@njit(**_JIT)
+@_jit
 def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.ndarray,
                refs: np.ndarray, free: np.ndarray, pool_mean: np.ndarray,
                pool_cov: np.ndarray, pool_count: np.ndarray, pool_sig: np.ndarray,
                pool_id: np.ndarray, slots: np.ndarray, cols: np.ndarray, z: np.ndarray,
                zsig: np.ndarray, R: np.ndarray, eps: np.ndarray, gate: float,
-               marginal: bool, signatures: bool):  # type: ignore[no-untyped-def]
+               marginal: bool, signatures: bool
+               ) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int,
+                          np.ndarray, np.ndarray, np.ndarray, float, bool]:
     """One scan of known-id re-observations (the same ``slots`` ``(K,)`` in every particle), in
     one call: the known-id gate by ``Sf`` (:func:`predicted_terms`), copy-on-write of the
     blocks to be written (table columns ``cols``, as :meth:`ParticleSet.own_all`: a block
@@ -614,7 +615,7 @@ def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.
     return OK, used, inside, xs, lw, bad, n_bad, reset, log_w_new, w, n_eff, ok
 
 
-@njit(**_JIT)
+@_jit
 def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: np.ndarray,
              table: np.ndarray, n_pool: int
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -652,3 +653,37 @@ def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: 
             free[j] = b
             j += 1
     return new_pose, new_pcov, new_n, new_table, refs, free
+
+
+def _warm_up() -> None:
+    """Call every kernel once on a tiny problem, so that each is loaded from the cache (or
+    compiled, on a machine's first run) now, not on the first scan that needs it: a filter's
+    first resampling would otherwise pay the loading (milliseconds) mid-run."""
+    M, K, B = 2, 1, 8
+    pose = np.zeros((M, 3))
+    pose[:, 0] = 1.0
+    pcov = np.zeros((3, 3, M))
+    for i in range(3):
+        pcov[i, i] = 1e-4
+    log_w = np.full(M, -math.log(M))
+    R = np.eye(2) * 1e-2
+    table = np.zeros((M, 1), np.int64)
+    refs = np.zeros(1 + M, np.int64)
+    pool_mean = np.zeros((1 + M, B, 2))
+    pool_mean[:, :, 0] = 5.0
+    pool_cov = np.zeros((1 + M, B, 2, 2))
+    pool_cov[:, :, 0, 0] = pool_cov[:, :, 1, 1] = 1.0
+    z = np.array([[4.0, 0.0]])
+    slots = np.zeros(K, np.int64)
+    apply_increment(pose, pcov, np.zeros(3), np.eye(3) * 1e-6)
+    known_scan(pose, pcov, log_w, table, refs, np.arange(1, 1 + M), pool_mean, pool_cov,
+               np.ones((1 + M, B), np.int64), np.zeros((1 + M, B, 2)),
+               np.zeros((1 + M, B), np.int64), slots, slots, z, np.zeros((K, 2)), R,
+               np.zeros((M, 3)), 1.0, False, False)
+    gate_votes(pose, pcov, _positions(table, slots, B), pool_mean.reshape(-1, 2),
+               pool_cov.reshape(-1, 2, 2), z, R, np.full(M, 0.5), 1.0)
+    resample(np.full(M, 0.5), 0.5, pose, pcov, np.zeros(M, np.int64), table, refs.size)
+    pose_stats(pose, log_w, pcov)
+
+
+_warm_up()

@@ -826,6 +826,12 @@ class ParticleSet:
         self._recount()
         self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
 
+    def __deepcopy__(self, memo: dict[int, Any]) -> ParticleSet:
+        # (a generic deep copy would copy the cached block views of the pool apart from the
+        # pool they view, and block copies would then land in a detached array)
+        out = memo[id(self)] = self.copy()
+        return out
+
     def copy(self) -> ParticleSet:
         """An independent copy (no storage shared with this set)."""
         out = ParticleSet(self.pose.copy(), self.pose_cov.copy(), self.log_w.copy(),

@@ -93,6 +93,7 @@ def make_filter(cfg: FilterConfig, vehicle: VehicleConfig, sensor: SensorConfig,
         loop_closure_radius_m=cfg.loop_closure_radius_m,
         signature_gate=cfg.signature_gate,
         known_gate_probability=cfg.known_gate_probability,
+        compiled=cfg.compiled,
     )
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
@@ -18,6 +17,7 @@ from mrslam.viz.style import (
     robot_color,
     span_of,
     style,
+    subplots,
     visible_ellipse_scale,
 )
 
@@ -27,7 +27,7 @@ def robot_map_figure(robot_id: int, true_xy: NDArray[np.float64], est_map: Landm
                      title: str | None = None) -> Any:
     """True and estimated landmarks (2-sigma ellipses) and paths, in the robot's frame."""
     with style():
-        fig, ax = plt.subplots(figsize=(6.0, 5.0))
+        fig, ax = subplots(figsize=(6.0, 5.0))
         ax.plot(true_path[:, 0], true_path[:, 1], color=COLORS["truth"], lw=0.8,
                 label="true path")
         ax.plot(est_path[:, 0], est_path[:, 1], color=COLORS["estimate"], lw=0.8, ls="--",
@@ -59,7 +59,7 @@ def nees_figure(times_s: NDArray[np.float64], curves: dict[str, NDArray[np.float
                 band: tuple[float, float], runs: int, title: str) -> Any:
     """Mean pose NEES over time against the two-sided 95% chi-square band (log y)."""
     with style():
-        fig, ax = plt.subplots(figsize=(6.5, 3.8))
+        fig, ax = subplots(figsize=(6.5, 3.8))
         ax.axhspan(band[0], band[1], color=COLORS["band"], alpha=0.5,
                    label=f"95% band ({runs} runs, 3 dof)")
         ax.axhline(3.0, color="k", lw=0.6, ls=":")
@@ -94,7 +94,7 @@ def global_map_figure(gm: Any, true_xy: NDArray[np.float64],
     robot_ids = robots or sorted({r for s in gm.sources for r in s} | set(paths))
     followers = [r for r in robot_ids if r != leader]
     with style():
-        fig, ax = plt.subplots(figsize=(7.0, 5.2))
+        fig, ax = subplots(figsize=(7.0, 5.2))
         ax.scatter(true_xy[:, 0], true_xy[:, 1], s=14, marker="+", color="0.75", lw=0.7,
                    label="true landmarks", zorder=1)
         if true_paths:
@@ -203,10 +203,10 @@ def plan_figure(report: Any, title: str | None = None, zoom_m: float = 30.0) -> 
     centre = _closest_approach(driven, discs.centres, discs.radii)
     with style():
         if centre is None:
-            fig, ax = plt.subplots(figsize=(7.0, 5.2))
+            fig, ax = subplots(figsize=(7.0, 5.2))
             zoom = None
         else:
-            fig, (ax, zoom) = plt.subplots(2, 1, figsize=(7.0, 4.4))
+            fig, (ax, zoom) = subplots(2, 1, figsize=(7.0, 4.4))
         draw(ax, labels=True)
         ax.set_title(title or f"Paths for robot {report.robot_id} on the merged map")
         legend_outside(ax)
@@ -247,7 +247,7 @@ def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, 
     with style():
         n_ax = 3 if true_xy is not None else 2
         widths = [1.0, 1.0, 1.9][:n_ax]
-        fig, axes = plt.subplots(1, n_ax, figsize=(4.0 * sum(widths), 3.9),
+        fig, axes = subplots(1, n_ax, figsize=(4.0 * sum(widths), 3.9),
                                  gridspec_kw={"width_ratios": widths})
         rel, clear = [], []
         for name in planners:

@@ -6,10 +6,10 @@ from typing import Any, cast
 
 import matplotlib
 
-matplotlib.use("Agg")
+matplotlib.use("Agg")  # (for the few plots still drawn through pyplot)
 
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 from numpy.typing import NDArray
 
@@ -39,12 +39,24 @@ COLORS: dict[str, Any] = {
 
 def style() -> Any:
     """Context manager applying the mrslam figure style."""
-    return plt.rc_context(cast(Any, RC))
+    return matplotlib.rc_context(cast(Any, RC))
+
+
+def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
+             **kw: Any) -> tuple[Any, Any]:
+    """``plt.subplots`` without pyplot (a plain :class:`~matplotlib.figure.Figure`, drawn by
+    Agg when saved): no global figure registry, no GUI backend, and pyplot's import time
+    spared on every command that writes a figure."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, **kw)
 
 
 def figure(width_in: float = 6.0, height_in: float = 4.5, **kw: Any) -> tuple[Any, Any]:
     with style():
-        fig, ax = plt.subplots(figsize=(width_in, height_in), **kw)
+        fig, ax = subplots(figsize=(width_in, height_in), **kw)
     return fig, ax
 
 
@@ -121,4 +133,5 @@ def legend_below(fig: Any, ax: Any, ncol: int = 3, **kw: Any) -> Any:
 
 
 def close(fig: Any) -> None:
-    plt.close(fig)
+    """Release a figure's artists (figures here are not registered with pyplot)."""
+    fig.clear()
