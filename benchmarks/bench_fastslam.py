@@ -19,6 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+# FastSLAM's compiled kernels are loaded (Numba imported, the cache read) before anything is
+# measured: that one-time cost is reported on its own (bench_pythonrobotics.first_use)
+import mrslam.slam._kernels  # noqa: F401
 from mrslam.experiments.simulate import run_robot
 from mrslam.io.scenario import load_scenario
 from mrslam.sim.scenario import simulate_robot

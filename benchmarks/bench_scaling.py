@@ -22,6 +22,9 @@ import tracemalloc
 
 import numpy as np
 
+# FastSLAM's compiled kernels are loaded (Numba imported, the cache read) before anything is
+# measured: that one-time cost is reported on its own (bench_pythonrobotics.first_use)
+import mrslam.slam._kernels  # noqa: F401
 from bench_fastslam import markdown  # one table writer for every benchmark
 from mrslam.align import RansacConfig, ransac_align
 from mrslam.align.synthetic import make_map_pair

@@ -469,6 +469,39 @@ def test_block_reference_counts_stay_exact_through_resampling_and_writes():
         np.testing.assert_array_equal(free, np.flatnonzero(refs == 0)[1:])
 
 
+def test_sparse_pool_is_compacted_in_place_without_changing_the_maps():
+    """After a first mapping gives every particle its own blocks, resampling leaves most of
+    the pool unreferenced; the pool is then compacted (live blocks moved down, arrays shrunk
+    in place) and every particle's landmarks, the reference counts and the free list stay
+    exact, for the NumPy and the compiled resampling alike."""
+    rng = np.random.default_rng(6)
+    M, C = 300, 160
+    for compiled in (False, True):
+        ps = ParticleSet.create(M, capacity=C)
+        rows = np.repeat(np.arange(M), C)
+        slots = np.tile(np.arange(C), M)
+        ps.scatter(rows, slots, {"mean": rng.normal(size=(M * C, 2)),
+                                 "count": np.ones(M * C, np.int64)})
+        big = ps.pool_blocks
+        assert big > 4096
+        w = np.zeros(M)
+        w[:5] = 0.2  # five ancestors: 95 % of the blocks unreferenced
+        dense = ps.lm_mean[np.repeat(np.arange(5), M // 5)]
+        if compiled:
+            ps.resample_systematic(w, 0.5)
+        else:
+            ps.resample(systematic_resample(w, np.random.default_rng(0)))
+        assert ps.pool_blocks < big / 4
+        np.testing.assert_array_equal(ps.lm_mean, dense)
+        refs = np.bincount(ps._table.ravel(), minlength=ps._refs.size)
+        refs[0] = 0
+        np.testing.assert_array_equal(ps._refs, refs)
+        np.testing.assert_array_equal(np.sort(ps._free), np.flatnonzero(refs == 0)[1:])
+        # writes after compaction still copy shared blocks, never write through
+        ps.scatter(np.array([0]), np.array([3]), {"mean": np.array([[99.0, 99.0]])})
+        assert ps.lm_mean[0, 3, 0] == 99.0 and ps.lm_mean[1, 3, 0] == dense[1, 3, 0]
+
+
 # ---------------------------------------------------------------------- fast paths
 @settings(max_examples=30, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 30))

@@ -534,11 +534,9 @@ def _positions(table: np.ndarray, slots: np.ndarray, block: int) -> np.ndarray:
     K = slots.shape[0]
     M = table.shape[0]
     flat = np.empty((K, M), np.int64)
-    for k in range(K):
-        col = slots[k] // block
-        off = slots[k] % block
-        for m in range(M):
-            flat[k, m] = table[m, col] * block + off
+    for m in range(M):  # (particle-major: each particle's table row is read once)
+        for k in range(K):
+            flat[k, m] = table[m, slots[k] // block] * block + slots[k] % block
     return flat
 
 
@@ -587,9 +585,9 @@ def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.
             if not inside[k] >= 0.5:
                 return GATE, 0, inside, e3, e1, eb, 0, e33, e1, e1, 0.0, False
     used = 0
-    for j in range(cols.shape[0]):
-        c = cols[j]
-        for m in range(M):
+    for m in range(M):  # (particle-major, as the table is stored)
+        for j in range(cols.shape[0]):
+            c = cols[j]
             b = table[m, c]
             if b != 0 and refs[b] <= 1:
                 continue
@@ -637,10 +635,18 @@ def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: 
             for b in range(3):
                 new_pcov[a, b, i] = pcov[a, b, s]
         new_n[i] = n_lm[s]
+        new_table[i] = table[s]
+    # reference counts by ancestor, each row once with its number of copies (the index is
+    # non-decreasing: copies of one ancestor are adjacent)
+    i = 0
+    while i < M:
+        s = index[i]
+        j = i + 1
+        while j < M and index[j] == s:
+            j += 1
         for c in range(nb):
-            blk = table[s, c]
-            new_table[i, c] = blk
-            refs[blk] += 1
+            refs[table[s, c]] += j - i
+        i = j
     refs[0] = 0
     n_free = 0
     for b in range(1, n_pool):

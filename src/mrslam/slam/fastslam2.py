@@ -413,6 +413,8 @@ class _Matches:
 _ADD_CHUNK = 1 << 12
 #: landmark slots per storage block (the unit of sharing between particles)
 BLOCK = 8
+#: pools smaller than this (in blocks) are never compacted
+_COMPACT_MIN_BLOCKS = 4096
 _FIELDS = ("mean", "cov", "sig", "count", "id")
 
 
@@ -816,6 +818,7 @@ class ParticleSet:
                                            np.ascontiguousarray(self.n_lm, np.int64),
                                            self._table, self._refs.size)
         self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
+        self._compact_if_sparse()
 
     def resample(self, index: NDArray[np.intp]) -> None:
         """Replace the set by the particles ``index``; landmark blocks are shared, not copied."""
@@ -825,6 +828,33 @@ class ParticleSet:
         self._table = self._table[index]
         self._recount()
         self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
+        self._compact_if_sparse()
+
+    def _compact_if_sparse(self) -> None:
+        """Move the live blocks to the front of a pool twice their number when they fill less
+        than a quarter of it (after a large first mapping, say, resampling leaves most blocks
+        unreferenced): the pool's memory, and the per-resampling passes over it, then follow
+        the live map, not its largest past size. In place (the live blocks move down, then
+        each pool array is shrunk where it lies), so compaction needs no second pool."""
+        P = self._refs.size
+        n_live = P - 1 - self._free.size
+        if P < _COMPACT_MIN_BLOCKS or 4 * n_live >= P:
+            return
+        live = np.flatnonzero(self._refs)  # (the blank block 0 has no count)
+        L = live.size
+        cap = 2 * (L + 1)
+        remap = np.zeros(P, np.int64)
+        remap[live] = np.arange(1, L + 1)
+        self._items = {}  # (no view of a pool array may outlive its resize)
+        for arr in self._pool.values():
+            arr[1:L + 1] = arr[live]  # (live[i] >= i + 1: every block moves down)
+            arr.resize((cap,) + arr.shape[1:], refcheck=False)
+            arr[L + 1:] = arr[0]
+        self._table = remap[self._table]
+        refs = np.zeros(cap, np.int64)
+        refs[1:L + 1] = self._refs[live]
+        self._refs = refs
+        self._free = np.arange(L + 1, cap)
 
     def __deepcopy__(self, memo: dict[int, Any]) -> ParticleSet:
         # (a generic deep copy would copy the cached block views of the pool apart from the
