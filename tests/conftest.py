@@ -11,6 +11,12 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Load FastSLAM's compiled kernels (compiling them on a machine's first run) before any
+    test: no test's time, or Hypothesis deadline, then includes that one-time cost."""
+    import mrslam.slam._kernels  # noqa: F401
+
+
 def _data_dir() -> Path:
     env = os.environ.get("MRSLAM_DATA")
     return Path(env) if env else (REPO.parent / "shared" / "data")
