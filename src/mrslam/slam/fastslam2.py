@@ -24,7 +24,10 @@ likelihood ``p0`` of an innovation at the ``gate_augment`` boundary.
 
 State layout (arrays, see :class:`ParticleSet`): no per-particle objects and no Python loop over
 particles; the only Python loop is over the few observations of a step (the sequential proposal).
-Landmark storage grows by doubling as landmarks are found.
+Landmark storage grows by doubling as landmarks are found. Under known association (the default
+proposal) a scan, a prediction, a resampling and the pose estimate each run as one call into the
+compiled kernels of :mod:`mrslam.slam._kernels`; this module's NumPy code is their reference
+(``compiled=False``) and the path for everything else.
 """
 
 from __future__ import annotations
