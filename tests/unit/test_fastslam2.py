@@ -487,8 +487,11 @@ def test_sparse_pool_is_compacted_in_place_without_changing_the_maps():
         w = np.zeros(M)
         w[:5] = 0.2  # five ancestors: 95 % of the blocks unreferenced
         dense = ps.lm_mean[np.repeat(np.arange(5), M // 5)]
-        if compiled:
+        if compiled:  # (the filter reclaims when its free list runs out, as here)
             ps.resample_systematic(w, 0.5)
+            assert not ps._refs_exact and ps.pool_blocks == big
+            ps._recount()
+            ps._compact_if_sparse()
         else:
             ps.resample(systematic_resample(w, np.random.default_rng(0)))
         assert ps.pool_blocks < big / 4

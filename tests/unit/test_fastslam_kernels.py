@@ -66,13 +66,17 @@ def _assert_same(a: FastSlam2, b: FastSlam2, atol: float = 1e-9) -> None:
     np.testing.assert_array_equal(pb.lm_count[:, :C], pa.lm_count[:, :C])
     np.testing.assert_array_equal(pb.lm_id[:, :C], pa.lm_id[:, :C])
     assert (a.n_gated, a.n_resamples, a._next_tag) == (b.n_gated, b.n_resamples, b._next_tag)
-    # the compiled copy-on-write keeps the pool's bookkeeping exact
-    refs = np.bincount(pb._table.ravel(), minlength=pb._refs.size)
-    refs[0] = 0
-    np.testing.assert_array_equal(pb._refs, refs)
+    # the compiled copy-on-write keeps the pool's bookkeeping right: no free block is in use,
+    # none is listed twice, and the counts are exact unless a compiled resampling left them
+    # to be recounted (a recount then finds the free list complete but for unreferenced blocks)
     free = np.sort(pb._free)
     assert free.size == np.unique(free).size
     assert not np.isin(free, pb._table).any()
+    refs = np.bincount(pb._table.ravel(), minlength=pb._refs.size)
+    refs[0] = 0
+    if pb._refs_exact:
+        np.testing.assert_array_equal(pb._refs, refs)
+    assert set(free.tolist()) <= set(np.flatnonzero(refs == 0)[1:].tolist())
 
 
 def _scan(f: FastSlam2, ids: np.ndarray, seed: int, offset: float = 0.0) -> np.ndarray:

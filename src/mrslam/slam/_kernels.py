@@ -546,7 +546,7 @@ def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.
                pool_cov: np.ndarray, pool_count: np.ndarray, pool_sig: np.ndarray,
                pool_id: np.ndarray, slots: np.ndarray, cols: np.ndarray, z: np.ndarray,
                zsig: np.ndarray, R: np.ndarray, eps: np.ndarray, gate: float,
-               marginal: bool, signatures: bool
+               marginal: bool, signatures: bool, stale: bool
                ) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int,
                           np.ndarray, np.ndarray, np.ndarray, float, bool]:
     """One scan of known-id re-observations (the same ``slots`` ``(K,)`` in every particle), in
@@ -561,7 +561,9 @@ def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.
     value), :data:`NOT_FINITE` (an observation is NaN or infinite), :data:`GATE` (some
     re-observation is outside the gate by ``Sf`` for half of the weight: ``inside`` holds the
     weights, for the full gate) or :data:`GROW` (``free`` ran out). ``used`` free blocks were
-    taken from the front of ``free`` in every case.
+    taken from the front of ``free`` in every case. With ``stale`` (reference counts left
+    stale by a compiled resampling) the blocks of the columns ``cols`` are recounted first:
+    a block belongs to one table column, so the count of a column is exact for its blocks.
     """
     K = slots.shape[0]
     M = pose.shape[0]
@@ -584,6 +586,14 @@ def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.
         for k in range(K):
             if not inside[k] >= 0.5:
                 return GATE, 0, inside, e3, e1, eb, 0, e33, e1, e1, 0.0, False
+    if stale:
+        for m in range(M):
+            for j in range(cols.shape[0]):
+                refs[table[m, cols[j]]] = 0
+        for m in range(M):
+            for j in range(cols.shape[0]):
+                refs[table[m, cols[j]]] += 1
+        refs[0] = 0
     used = 0
     for m in range(M):  # (particle-major, as the table is stored)
         for j in range(cols.shape[0]):
@@ -615,11 +625,10 @@ def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.
 
 @_jit
 def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: np.ndarray,
-             table: np.ndarray, n_pool: int
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`mrslam.slam.resampling.systematic_resample` with the offset ``u`` drawn, then
-    :meth:`ParticleSet.resample`: the chosen particles' pose, covariance, landmark count and
-    block table, the pool's reference counts and its free blocks."""
+             table: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`mrslam.slam.resampling.systematic_resample` with the offset ``u`` drawn, then the
+    chosen particles' pose, covariance, landmark count and block table (the reference counts
+    are left to :meth:`ParticleSet.resample_systematic`'s caller to recount)."""
     index = systematic(w, u)
     M = index.shape[0]
     nb = table.shape[1]
@@ -627,7 +636,6 @@ def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: 
     new_pcov = np.empty((3, 3, M))
     new_n = np.empty(M, np.int64)
     new_table = np.empty((M, nb), np.int64)
-    refs = np.zeros(n_pool, np.int64)
     for i in range(M):
         s = index[i]
         for a in range(3):
@@ -636,29 +644,7 @@ def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: 
                 new_pcov[a, b, i] = pcov[a, b, s]
         new_n[i] = n_lm[s]
         new_table[i] = table[s]
-    # reference counts by ancestor, each row once with its number of copies (the index is
-    # non-decreasing: copies of one ancestor are adjacent)
-    i = 0
-    while i < M:
-        s = index[i]
-        j = i + 1
-        while j < M and index[j] == s:
-            j += 1
-        for c in range(nb):
-            refs[table[s, c]] += j - i
-        i = j
-    refs[0] = 0
-    n_free = 0
-    for b in range(1, n_pool):
-        if refs[b] == 0:
-            n_free += 1
-    free = np.empty(n_free, np.int64)
-    j = 0
-    for b in range(1, n_pool):
-        if refs[b] == 0:
-            free[j] = b
-            j += 1
-    return new_pose, new_pcov, new_n, new_table, refs, free
+    return new_pose, new_pcov, new_n, new_table
 
 
 def _warm_up() -> None:
@@ -685,10 +671,10 @@ def _warm_up() -> None:
     known_scan(pose, pcov, log_w, table, refs, np.arange(1, 1 + M), pool_mean, pool_cov,
                np.ones((1 + M, B), np.int64), np.zeros((1 + M, B, 2)),
                np.zeros((1 + M, B), np.int64), slots, slots, z, np.zeros((K, 2)), R,
-               np.zeros((M, 3)), 1.0, False, False)
+               np.zeros((M, 3)), 1.0, False, False, True)
     gate_votes(pose, pcov, _positions(table, slots, B), pool_mean.reshape(-1, 2),
                pool_cov.reshape(-1, 2, 2), z, R, np.full(M, 0.5), 1.0)
-    resample(np.full(M, 0.5), 0.5, pose, pcov, np.zeros(M, np.int64), table, refs.size)
+    resample(np.full(M, 0.5), 0.5, pose, pcov, np.zeros(M, np.int64), table)
     pose_stats(pose, log_w, pcov)
 
 

@@ -491,6 +491,9 @@ class ParticleSet:
         self._table = np.zeros((M, int(n_blocks)), np.int64)
         self._refs = np.zeros(1, np.int64)
         self._free = np.zeros(0, np.int64)
+        #: False after a compiled resampling, which leaves the reference counts to be recounted
+        #: when needed (:meth:`_exact`); the free list stays valid but may miss blocks
+        self._refs_exact = True
         #: whether a non-zero signature was ever stored (else every running mean is zero)
         self.has_signatures = False
         self._items: dict[str, tuple[NDArray[Any], NDArray[Any]]] = {}
@@ -574,7 +577,14 @@ class ParticleSet:
     @property
     def live_blocks(self) -> int:
         """Distinct blocks the particles refer to (the blank block not counted)."""
+        self._exact()
         return int(np.count_nonzero(self._refs[1:]))
+
+    def _exact(self) -> None:
+        """Make the reference counts and the free list exact (a recount of the table) if a
+        compiled resampling left them stale."""
+        if not self._refs_exact:
+            self._recount()
 
     # ----------------------------------------------------------- block storage
     def _block_items(self, name: str) -> NDArray[Any]:
@@ -631,6 +641,7 @@ class ParticleSet:
 
     def _writable(self, rows: IntArray, cols: IntArray) -> IntArray:
         """Pool blocks at ``(rows, cols)`` of the table, each owned by its particle alone."""
+        self._exact()
         blocks = self._table[rows, cols]
         shared = (blocks == 0) | (self._refs[blocks] > 1)
         if shared.any():
@@ -641,6 +652,7 @@ class ParticleSet:
     def _own(self, rows: IntArray, cols: IntArray, distinct: bool = False) -> None:
         """Give each ``(row, col)`` of the table (shared or blank blocks) its own copy
         (``distinct``: the pairs are known to be distinct)."""
+        self._exact()
         if distinct:
             r, c = rows, cols
         else:
@@ -688,6 +700,7 @@ class ParticleSet:
         """Make the blocks of ``slots`` ``(K,)`` writable in every particle (copying shared
         ones) and return their flat positions ``(K, M)`` (``flat``: the positions before, from
         :meth:`locate_all`, if known)."""
+        self._exact()  # (a recount moves no block: ``flat`` stays valid)
         slots = np.asarray(slots)
         if flat is None:
             flat = self.locate_all(slots)
@@ -707,6 +720,7 @@ class ParticleSet:
     def reserve(self, rows: IntArray, slots: IntArray) -> None:
         """Grow the pool at once by the blocks a write at ``(rows, slots)`` can need (one
         growth of the exact size, instead of doublings that would hold twice the storage)."""
+        self._exact()
         nb = self._table.shape[1]
         key = _distinct(np.asarray(rows) * nb + np.asarray(slots) // BLOCK)
         blocks = self._table[key // nb, key % nb]
@@ -716,6 +730,7 @@ class ParticleSet:
 
     def reserve_all(self, slots: IntArray) -> None:
         """:meth:`reserve` for a write at the same ``slots`` of every particle."""
+        self._exact()
         blocks = self._table[:, _distinct(np.asarray(slots) // BLOCK)]
         need = int(np.count_nonzero((blocks == 0) | (self._refs[blocks] > 1)))
         if need > self._free.size:
@@ -743,6 +758,7 @@ class ParticleSet:
         self._refs[0] = 0
         free = np.flatnonzero(self._refs == 0)
         self._free = free[free != 0]
+        self._refs_exact = True
 
     def _dense(self, name: str, C: int | None = None) -> NDArray[Any]:
         """Field ``name`` of the first ``C`` slots (default all) of every particle."""
@@ -815,13 +831,15 @@ class ParticleSet:
     def resample_systematic(self, weights: FloatArray, offset: float) -> None:
         """:meth:`resample` with :func:`~mrslam.slam.resampling.systematic_resample`'s ancestors
         of the normalised ``weights`` for the drawn ``offset`` in ``[0, 1)``, in one compiled
-        pass (:func:`mrslam.slam._kernels.resample`)."""
-        (self.pose, self._pcov, self.n_lm, self._table, self._refs,
-         self._free) = _kernels().resample(weights, offset, self.contiguous_pose(), self._pcov,
-                                           np.ascontiguousarray(self.n_lm, np.int64),
-                                           self._table, self._refs.size)
+        pass (:func:`mrslam.slam._kernels.resample`) that copies the table but does not recount
+        it: the reference counts go stale (the compiled scan recounts the columns it writes,
+        the NumPy methods the whole table, and unreferenced blocks are reclaimed when the free
+        list runs out), so a resampling's cost does not grow with the map beyond the table."""
+        (self.pose, self._pcov, self.n_lm, self._table) = _kernels().resample(
+            weights, offset, self.contiguous_pose(), self._pcov,
+            np.ascontiguousarray(self.n_lm, np.int64), self._table)
         self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
-        self._compact_if_sparse()
+        self._refs_exact = False
 
     def resample(self, index: NDArray[np.intp]) -> None:
         """Replace the set by the particles ``index``; landmark blocks are shared, not copied."""
@@ -839,13 +857,14 @@ class ParticleSet:
         unreferenced): the pool's memory, and the per-resampling passes over it, then follow
         the live map, not its largest past size. In place (the live blocks move down, then
         each pool array is shrunk where it lies), so compaction needs no second pool."""
+        self._exact()
         P = self._refs.size
         n_live = P - 1 - self._free.size
-        if P < _COMPACT_MIN_BLOCKS or 4 * n_live >= P:
+        if P < _COMPACT_MIN_BLOCKS or 8 * n_live >= P:
             return
         live = np.flatnonzero(self._refs)  # (the blank block 0 has no count)
         L = live.size
-        cap = 2 * (L + 1)
+        cap = 4 * (L + 1)  # (room for the copies of a few scans between reclaims)
         remap = np.zeros(P, np.int64)
         remap[live] = np.arange(1, L + 1)
         self._items = {}  # (no view of a pool array may outlive its resize)
@@ -873,6 +892,7 @@ class ParticleSet:
         out._table = self._table.copy()
         out._refs = self._refs.copy()
         out._free = self._free.copy()
+        out._refs_exact = self._refs_exact
         out.has_signatures = self.has_signatures
         return out
 
@@ -1488,7 +1508,8 @@ class FastSlam2:
              ) = kern.known_scan(ps.contiguous_pose(), ps._pcov, ps.checked_log_w(), ps._table,
                                  ps._refs, ps._free, pool["mean"], pool["cov"], pool["count"],
                                  pool["sig"], pool["id"], slots, tcols, zc, sc, R, eps, gate,
-                                 self.weighting == "marginal", signatures)
+                                 self.weighting == "marginal", signatures,
+                                 not ps._refs_exact)
             if used:
                 ps._free = ps._free[used:]
             if status == kern.OK:
@@ -1496,6 +1517,11 @@ class FastSlam2:
             if status == kern.NOT_FINITE:
                 raise InputError("observations contain NaN or infinite values")
             if status == kern.GROW:
+                if not ps._refs_exact:  # first reclaim what resampling left unreferenced
+                    ps._recount()
+                    ps._compact_if_sparse()
+                    if ps._free.size:
+                        continue
                 ps._grow(ps._refs.size)  # (doubling, as ParticleSet._alloc grows)
                 continue
             # GATE: the full test, as _gate_known
