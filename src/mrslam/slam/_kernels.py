@@ -534,9 +534,11 @@ def _positions(table: np.ndarray, slots: np.ndarray, block: int) -> np.ndarray:
     K = slots.shape[0]
     M = table.shape[0]
     flat = np.empty((K, M), np.int64)
-    for m in range(M):  # (particle-major: each particle's table row is read once)
-        for k in range(K):
-            flat[k, m] = table[m, slots[k] // block] * block + slots[k] % block
+    for k in range(K):  # (the table is column-major: a column is contiguous)
+        col = slots[k] // block
+        off = slots[k] % block
+        for m in range(M):
+            flat[k, m] = table[m, col] * block + off
     return flat
 
 
@@ -587,17 +589,17 @@ def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.
             if not inside[k] >= 0.5:
                 return GATE, 0, inside, e3, e1, eb, 0, e33, e1, e1, 0.0, False
     if stale:
-        for m in range(M):
-            for j in range(cols.shape[0]):
+        for j in range(cols.shape[0]):
+            for m in range(M):
                 refs[table[m, cols[j]]] = 0
-        for m in range(M):
-            for j in range(cols.shape[0]):
+        for j in range(cols.shape[0]):
+            for m in range(M):
                 refs[table[m, cols[j]]] += 1
         refs[0] = 0
     used = 0
-    for m in range(M):  # (particle-major, as the table is stored)
-        for j in range(cols.shape[0]):
-            c = cols[j]
+    for j in range(cols.shape[0]):  # (column by column, as the table is stored)
+        c = cols[j]
+        for m in range(M):
             b = table[m, c]
             if b != 0 and refs[b] <= 1:
                 continue
@@ -635,7 +637,7 @@ def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: 
     new_pose = np.empty((M, 3))
     new_pcov = np.empty((3, 3, M))
     new_n = np.empty(M, np.int64)
-    new_table = np.empty((M, nb), np.int64)
+    new_table = np.empty((nb, M), np.int64).T  # (column-major, as the table is stored)
     for i in range(M):
         s = index[i]
         for a in range(3):
@@ -643,7 +645,9 @@ def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: 
             for b in range(3):
                 new_pcov[a, b, i] = pcov[a, b, s]
         new_n[i] = n_lm[s]
-        new_table[i] = table[s]
+    for c in range(nb):
+        for i in range(M):
+            new_table[i, c] = table[index[i], c]
     return new_pose, new_pcov, new_n, new_table
 
 
@@ -659,7 +663,7 @@ def _warm_up() -> None:
         pcov[i, i] = 1e-4
     log_w = np.full(M, -math.log(M))
     R = np.eye(2) * 1e-2
-    table = np.zeros((M, 1), np.int64)
+    table = np.zeros((M, 2), np.int64, order="F")  # (as stored: column-major)
     refs = np.zeros(1 + M, np.int64)
     pool_mean = np.zeros((1 + M, B, 2))
     pool_mean[:, :, 0] = 5.0

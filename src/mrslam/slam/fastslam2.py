@@ -449,6 +449,11 @@ def _distinct(a: NDArray[np.integer]) -> IntArray:
     return s[keep]
 
 
+def _column_major(table: IntArray) -> IntArray:
+    """The block table in its storage order (column-major, int64)."""
+    return np.asfortranarray(table, dtype=np.int64)
+
+
 def _blank_block() -> dict[str, NDArray[Any]]:
     """The content of an empty block: what an unused landmark slot holds."""
     return {"mean": np.zeros((BLOCK, 2)), "cov": np.tile(np.eye(2), (BLOCK, 1, 1)),
@@ -488,7 +493,9 @@ class ParticleSet:
         M = int(pose.shape[0])
         blank = _blank_block()
         self._pool = {k: np.broadcast_to(v, (1,) + v.shape).copy() for k, v in blank.items()}
-        self._table = np.zeros((M, int(n_blocks)), np.int64)
+        # (M, C / BLOCK), stored column-major: one column (a block of slots in every
+        # particle) is contiguous, which is how scans and resampling walk it
+        self._table = np.zeros((M, int(n_blocks)), np.int64, order="F")
         self._refs = np.zeros(1, np.int64)
         self._free = np.zeros(0, np.int64)
         #: False after a compiled resampling, which leaves the reference counts to be recounted
@@ -754,7 +761,7 @@ class ParticleSet:
         return out
 
     def _recount(self) -> None:
-        self._refs = np.bincount(self._table.ravel(), minlength=self._refs.size)
+        self._refs = np.bincount(self._table.ravel(order="K"), minlength=self._refs.size)
         self._refs[0] = 0
         free = np.flatnonzero(self._refs == 0)
         self._free = free[free != 0]
@@ -825,8 +832,8 @@ class ParticleSet:
             return
         nb = -(-max(needed, 2 * C) // BLOCK)
         pad = nb - self._table.shape[1]
-        self._table = np.concatenate(
-            [self._table, np.zeros((self.n_particles, pad), np.int64)], axis=1)
+        self._table = _column_major(np.concatenate(
+            [self._table, np.zeros((self.n_particles, pad), np.int64)], axis=1))
 
     def resample_systematic(self, weights: FloatArray, offset: float) -> None:
         """:meth:`resample` with :func:`~mrslam.slam.resampling.systematic_resample`'s ancestors
@@ -846,7 +853,7 @@ class ParticleSet:
         self.pose = self.pose[index]
         self._pcov = np.take(self._pcov, index, axis=2)
         self.n_lm = self.n_lm[index]
-        self._table = self._table[index]
+        self._table = _column_major(self._table[index])
         self._recount()
         self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
         self._compact_if_sparse()
@@ -872,7 +879,7 @@ class ParticleSet:
             arr[1:L + 1] = arr[live]  # (live[i] >= i + 1: every block moves down)
             arr.resize((cap,) + arr.shape[1:], refcheck=False)
             arr[L + 1:] = arr[0]
-        self._table = remap[self._table]
+        self._table = _column_major(remap[self._table])
         refs = np.zeros(cap, np.int64)
         refs[1:L + 1] = self._refs[live]
         self._refs = refs
@@ -889,7 +896,7 @@ class ParticleSet:
         out = ParticleSet(self.pose.copy(), self.pose_cov.copy(), self.log_w.copy(),
                           self.n_lm.copy(), 1)
         out._pool = {k: v.copy() for k, v in self._pool.items()}
-        out._table = self._table.copy()
+        out._table = self._table.copy(order="F")
         out._refs = self._refs.copy()
         out._free = self._free.copy()
         out._refs_exact = self._refs_exact
