@@ -223,3 +223,25 @@ def test_config_selects_the_numpy_path() -> None:
     est = make_filter(FilterConfig(compiled=False), VehicleConfig(), SensorConfig(), rng)
     assert isinstance(est, FastSlam2) and not est.compiled
     assert make_filter(FilterConfig(), VehicleConfig(), SensorConfig(), rng).compiled
+
+
+def test_landmarks_mapped_at_once_are_stored_near_their_neighbours() -> None:
+    """A first scan of a 32 x 32 grid of landmarks: slots follow the Morton order of where the
+    landmarks are, so the 8 nearest landmarks of a place share few storage blocks (in id order
+    they span three grid rows: 4.5 blocks on average), and each id still maps to its own
+    landmark."""
+    from mrslam.slam.fastslam2 import BLOCK
+
+    g = np.stack(np.meshgrid(np.arange(32.0), np.arange(32.0)), -1).reshape(-1, 2) * 4.0 - 62.0
+    f = FastSlam2(5, NOISE, np.random.default_rng(0))
+    f.update(h(np.zeros(3), g), ids=np.arange(g.shape[0]))
+    ps = f.particles
+    slot_of = f._slot_of_id
+    np.testing.assert_allclose(ps.lm_mean[0, [slot_of[i] for i in range(g.shape[0])]], g,
+                               atol=1e-3)  # (the first scan's pose is sampled, 1e-6 from 0)
+    rng = np.random.default_rng(1)
+    blocks = []
+    for p in rng.uniform(-50, 50, (40, 2)):
+        near = np.argsort(np.hypot(*(g - p).T))[:8]
+        blocks.append(len({slot_of[int(i)] // BLOCK for i in near}))
+    assert np.mean(blocks) < 3.5

@@ -449,6 +449,19 @@ def _distinct(a: NDArray[np.integer]) -> IntArray:
     return s[keep]
 
 
+def _morton_order(x: FloatArray, y: FloatArray) -> IntArray:
+    """The order of points ``(x, y)`` along a Z-order (Morton) curve over their bounding box
+    (16 bits per axis): points near each other come near each other."""
+    def spread(v: FloatArray) -> NDArray[np.uint64]:
+        lo, hi = float(v.min()), float(v.max())
+        q = ((v - lo) * (65535.0 / (hi - lo)) if hi > lo else np.zeros_like(v)).astype(np.uint64)
+        for shift, mask in ((8, 0x00FF00FF), (4, 0x0F0F0F0F), (2, 0x33333333), (1, 0x55555555)):
+            q = (q | (q << np.uint64(shift))) & np.uint64(mask)
+        return q
+
+    return np.argsort(spread(x) | (spread(y) << np.uint64(1)), kind="stable")
+
+
 def _column_major(table: IntArray) -> IntArray:
     """The block table in its storage order (column-major, int64)."""
     return np.asfortranarray(table, dtype=np.int64)
@@ -1821,10 +1834,18 @@ class FastSlam2:
                              ids: IntArray | None) -> None:
         """Known association: every particle maps the observations ``cols`` at the same new
         slots, initialised a bounded number of particles at a time (no ``(M, K)`` index
-        arrays)."""
+        arrays). Many new landmarks at once get their slots in the Morton order of where they
+        are (:func:`_morton_order`), so that landmarks near each other share storage blocks
+        and a later scan of a neighbourhood writes few blocks (slots are internal: maps are
+        keyed by id)."""
         assert ids is not None
         ps = self._ps
         M, K = ps.n_particles, cols.size
+        if K > BLOCK:
+            x = ps.pose[0]
+            a = z[cols, 1] + x[2]
+            cols = cols[_morton_order(x[0] + z[cols, 0] * np.cos(a),
+                                      x[1] + z[cols, 0] * np.sin(a))]
         n0 = int(ps.n_lm[0])  # every particle holds the same landmarks
         slots = n0 + np.arange(K)
         ps.ensure_capacity(n0 + K)
