@@ -82,7 +82,7 @@ def step_cost(M: int, n_landmarks: int, steps: int = 100, n_obs: int = 8
     n_res = f.n_resamples
     ps = f.particles
     state = M * ps.capacity * SLOT_BYTES
-    kernel = _kernel_buffer_bytes(M, n_obs, ps._table.shape[1], ps.pool_blocks)
+    kernel = _kernel_buffer_bytes(M, n_obs, ps._table.shape[1])
     return {"workload": f"FastSLAM step, M={M}, {n_landmarks} landmarks, 8 observed",
             "ms_per_step": round(1e3 * t / steps, 3),
             "resamples": n_res,
@@ -95,12 +95,12 @@ def step_cost(M: int, n_landmarks: int, steps: int = 100, n_obs: int = 8
                                      / (M * f.particles.capacity / 8), 1)}
 
 
-def _kernel_buffer_bytes(M: int, K: int, table_cols: int, pool_blocks: int) -> int:
+def _kernel_buffer_bytes(M: int, K: int, table_cols: int) -> int:
     """The most the compiled kernels hold at once outside tracemalloc's sight (Numba allocates
     through its own runtime): a scan's positions, proposal terms, samples, weights and reset
-    covariances, or a resampling's new pose, covariance, counts, table and reference counts."""
+    covariances, or a resampling's new pose, covariance, landmark counts and table."""
     scan = 8 * (2 * K * M + 11 * M + 3 * M + M + 9 * M + 2 * M) + M
-    resample = 8 * (3 * M + 9 * M + M + M * table_cols + 2 * pool_blocks)
+    resample = 8 * (3 * M + 9 * M + M + M * table_cols)
     return max(scan, resample)
 
 
