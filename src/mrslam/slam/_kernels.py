@@ -63,6 +63,37 @@ def _chol3(a: float, b: float, c: float, d: float, e: float, f: float, j: float
 
 
 @_jit
+def _innovation(mean: np.ndarray, cov: np.ndarray, f: int, x: float, y: float, th: float,
+                r: float, bearing: float, R: np.ndarray
+                ) -> tuple[float, float, float, float, float, float, float, float, float,
+                           float, float, float, float, float, float, float]:
+    """One re-observation ``(r, bearing)`` of the landmark at pool position ``f`` from the pose
+    ``(x, y, th)``, as :func:`mrslam.slam.fastslam2._innovation` computes it: the innovation
+    ``(v0, v1)``, ``H_m = [[a, b], [c, e]]``, the landmark covariance ``(l00, l01, l11)``,
+    ``P H_m^T = [[q00, q01], [q10, q11]]`` and ``Sf = H_m P H_m^T + R`` ``(s00, s01, s11)``."""
+    dx = mean[f, 0] - x
+    dy = mean[f, 1] - y
+    d2 = dx * dx + dy * dy
+    d = math.sqrt(d2)
+    v0 = r - d
+    v1 = _wrap_fast(bearing + th - math.atan2(dy, dx))
+    inv_d = 1.0 / d
+    a = dx * inv_d
+    b = dy * inv_d
+    e = a * inv_d
+    c = -(b * inv_d)
+    l00, l01, l11 = cov[f, 0, 0], cov[f, 0, 1], cov[f, 1, 1]
+    q00 = l00 * a + l01 * b
+    q01 = l00 * c + l01 * e
+    q10 = l01 * a + l11 * b
+    q11 = l01 * c + l11 * e
+    s00 = a * q00 + b * q10 + R[0, 0]
+    s01 = a * q01 + b * q11 + R[0, 1]
+    s11 = c * q01 + e * q11 + R[1, 1]
+    return v0, v1, a, b, c, e, l00, l01, l11, q00, q01, q10, q11, s00, s01, s11
+
+
+@_jit
 def apply_increment(pose: np.ndarray, pcov: np.ndarray, delta: np.ndarray, S: np.ndarray
                     ) -> tuple[np.ndarray, bool]:
     """:meth:`FastSlam2._apply_increment`: moves ``pose`` ``(M, 3)`` in place and returns the
@@ -128,25 +159,9 @@ def gate_votes(pose: np.ndarray, pcov: np.ndarray, flat: np.ndarray, mean: np.nd
         p11, p12, p22 = pcov[1, 1, m], pcov[1, 2, m], pcov[2, 2, m]
         for k in range(K):
             f = flat[k, m]
-            dx = mean[f, 0] - x0
-            dy = mean[f, 1] - y0
-            d2 = dx * dx + dy * dy
-            d = math.sqrt(d2)
-            v0 = z[k, 0] - d
-            v1 = _wrap_fast(z[k, 1] + th0 - math.atan2(dy, dx))
-            inv_d = 1.0 / d
-            a = dx * inv_d
-            b = dy * inv_d
-            e = a * inv_d
-            c = -(b * inv_d)
-            l00, l01, l11 = cov[f, 0, 0], cov[f, 0, 1], cov[f, 1, 1]
-            q00 = l00 * a + l01 * b
-            q01 = l00 * c + l01 * e
-            q10 = l01 * a + l11 * b
-            q11 = l01 * c + l11 * e
-            s00 = a * q00 + b * q10 + R[0, 0]
-            s01 = a * q01 + b * q11 + R[0, 1]
-            s11 = c * q01 + e * q11 + R[1, 1]
+            (v0, v1, a, b, c, e, _, _, _, _, _, _, _, s00, s01,
+             s11) = _innovation(mean, cov, f, x0, y0, th0, z[k, 0], z[k, 1],
+                                R)
             y0_ = a * p00 + b * p01
             y1_ = a * p01 + b * p11
             S00 = a * y0_ + b * y1_ + s00
@@ -175,7 +190,6 @@ def predicted_terms(pose: np.ndarray, flat: np.ndarray, mean: np.ndarray, cov: n
     terms = np.empty((M, 11))
     inside = np.zeros(K)
     w = weights_of(log_w) if gate > 0.0 else log_w
-    R00, R01, R11 = R[0, 0], R[0, 1], R[1, 1]
     for m in range(M):
         x0, y0, th0 = pose[m, 0], pose[m, 1], pose[m, 2]
         J0 = J1 = J2 = J3 = J4 = J5 = 0.0
@@ -184,25 +198,9 @@ def predicted_terms(pose: np.ndarray, flat: np.ndarray, mean: np.ndarray, cov: n
         logdet = 0.0
         for k in range(K):
             f = flat[k, m]
-            dx = mean[f, 0] - x0
-            dy = mean[f, 1] - y0
-            d2 = dx * dx + dy * dy
-            d = math.sqrt(d2)
-            v0 = z[k, 0] - d
-            v1 = _wrap_fast(z[k, 1] + th0 - math.atan2(dy, dx))
-            inv_d = 1.0 / d
-            a = dx * inv_d
-            b = dy * inv_d
-            e = a * inv_d
-            c = -(b * inv_d)
-            l00, l01, l11 = cov[f, 0, 0], cov[f, 0, 1], cov[f, 1, 1]
-            q00 = l00 * a + l01 * b
-            q01 = l00 * c + l01 * e
-            q10 = l01 * a + l11 * b
-            q11 = l01 * c + l11 * e
-            s00 = a * q00 + b * q10 + R00
-            s01 = a * q01 + b * q11 + R01
-            s11 = c * q01 + e * q11 + R11
+            (v0, v1, a, b, c, e, _, _, _, _, _, _, _, s00, s01,
+             s11) = _innovation(mean, cov, f, x0, y0, th0, z[k, 0], z[k, 1],
+                                R)
             det = s00 * s11 - s01 * s01
             iw = 1.0 / det
             i00 = s11 * iw
@@ -256,7 +254,6 @@ def known_update(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, terms: n
     bad = np.zeros(M, np.bool_)
     n_bad = 0
     reset = np.zeros((3, 3, M))
-    R00, R01, R11 = R[0, 0], R[0, 1], R[1, 1]
     for m in range(M):
         x0, y0, th0 = pose[m, 0], pose[m, 1], pose[m, 2]
         p00, p01, p02 = pcov[0, 0, m], pcov[0, 1, m], pcov[0, 2, m]
@@ -350,25 +347,9 @@ def known_update(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, terms: n
         for k in range(K):
             f = flat[k, m]
             mx, my = mean[f, 0], mean[f, 1]
-            dx = mx - xs0
-            dy = my - xs1
-            d2 = dx * dx + dy * dy
-            d = math.sqrt(d2)
-            v0 = z[k, 0] - d
-            v1 = _wrap_fast(z[k, 1] + xs2 - math.atan2(dy, dx))
-            inv_d = 1.0 / d
-            a = dx * inv_d
-            b = dy * inv_d
-            e = a * inv_d
-            c = -(b * inv_d)
-            l00, l01, l11 = cov[f, 0, 0], cov[f, 0, 1], cov[f, 1, 1]
-            q00 = l00 * a + l01 * b
-            q01 = l00 * c + l01 * e
-            q10 = l01 * a + l11 * b
-            q11 = l01 * c + l11 * e
-            s00 = a * q00 + b * q10 + R00
-            s01 = a * q01 + b * q11 + R01
-            s11 = c * q01 + e * q11 + R11
+            (v0, v1, _, _, _, _, l00, l01, l11, q00, q01, q10, q11, s00, s01,
+             s11) = _innovation(mean, cov, f, xs0, xs1, xs2, z[k, 0], z[k, 1],
+                                R)
             det = s00 * s11 - s01 * s01
             idet = 1.0 / det
             i00 = s11 * idet

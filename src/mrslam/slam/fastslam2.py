@@ -1233,15 +1233,7 @@ class FastSlam2:
         re-observations that pass :meth:`_gate_known`."""
         if ids is None:
             raise InputError("known association needs landmark ids with the observations")
-        K = z.shape[0]
-        id_list = ids.tolist()
-        row = np.array([self._slot_of_id.get(i, NEW) for i in id_list], dtype=np.int64)
-        if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
-            seen: set[int] = set()
-            for k, i in enumerate(id_list):
-                if i in seen:
-                    row[k] = IGNORE
-                seen.add(i)
+        row = np.array(self._known_row(ids), dtype=np.int64)
         cols = np.flatnonzero(row >= 0)
         matches = _Matches(True, z[cols], sig[cols], row[cols], None)
         if cols.size:
@@ -1251,6 +1243,20 @@ class FastSlam2:
                 self.n_gated += int(np.count_nonzero(~keep))
                 matches = matches.subset(keep)
         return row, matches
+
+    def _known_row(self, ids: IntArray) -> list[int]:
+        """Each observation's slot under known association, ``NEW`` for a first sighting;
+        a second observation of one id in a scan is ``IGNORE`` (the first one is kept)."""
+        id_list = ids.tolist()
+        get = self._slot_of_id.get
+        row = [get(i, NEW) for i in id_list]
+        if len(set(id_list)) < len(id_list):
+            seen: set[int] = set()
+            for k, i in enumerate(id_list):
+                if i in seen:
+                    row[k] = IGNORE
+                seen.add(i)
+        return row
 
     def _gate_known(self, matches: _Matches) -> NDArray[np.bool_]:
         """Chi-square gate of known-id re-observations: which of ``matches`` to keep ``(K',)``.
@@ -1496,15 +1502,7 @@ class FastSlam2:
             raise InputError("known association needs landmark ids with the observations")
         ps = self.particles
         M, K = ps.n_particles, z.shape[0]
-        id_list = ids.tolist()
-        get = self._slot_of_id.get
-        row = [get(i, NEW) for i in id_list]
-        if len(set(id_list)) < K:  # two observations of one id in a scan: keep the first
-            seen: set[int] = set()
-            for k, i in enumerate(id_list):
-                if i in seen:
-                    row[k] = IGNORE
-                seen.add(i)
+        row = self._known_row(ids)
         cols = [k for k in range(K) if row[k] >= 0]
         if not cols:
             return None
