@@ -1,0 +1,168 @@
+"""Pinned outputs: the global maps and metrics of six runs, fingerprinted.
+
+The restructuring of the house (one mission for every source, pluggable estimators and motion
+models) must not change a result: the same inputs give bit-identical global maps and metrics.
+``pinned.json`` beside this file holds the fingerprints taken at 6b7d143, before the restructuring
+began; ``test_pinned_outputs.py`` recomputes them. Regenerate only when a change of results is
+intended and explained in its commit: ``python tests/regression/pinned.py --write``.
+
+A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
+counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
+readable figures for the diff when one changes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = ROOT / "configs"
+PINNED = Path(__file__).with_name("pinned.json")
+#: MRCLAM runs use the first seconds of dataset 6 only (the pin runs in the default test suite)
+MRCLAM_UNTIL_S = 240.0
+#: keys of the metrics that are wall-clock times or depend on them
+TIMING_KEYS = frozenset({"wall_s", "speedup", "realtime_factor", "dataset"})
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("MRSLAM_DATA", ROOT.parent / "shared" / "data"))
+
+
+def _without_timing(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _without_timing(v) for k, v in x.items() if k not in TIMING_KEYS}
+    if isinstance(x, list | tuple):
+        return [_without_timing(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _without_timing(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def _float_text(x: Any) -> Any:
+    """Floats as their exact hex, so that the JSON digest is bit-exact."""
+    if isinstance(x, dict):
+        return {k: _float_text(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_float_text(v) for v in x]
+    if isinstance(x, float):
+        return x.hex()
+    return x
+
+
+def fingerprint(global_map: Any, metrics: dict[str, Any]) -> dict[str, Any]:
+    """The pinned record of one run: digests of its global map and metrics, and a summary."""
+    m = global_map.map
+    h = hashlib.sha256()
+    for arr in (m.ids, m.means, m.covs, m.signatures, m.counts):
+        a = np.ascontiguousarray(arr)
+        h.update(str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
+    h.update(json.dumps([sorted(dict(s).items()) for s in global_map.sources]).encode())
+    clean = _without_timing(metrics)
+    text = json.dumps(_float_text(clean), sort_keys=True)
+    gm = clean.get("global_map", {})
+    return {
+        "global_map_sha256": h.hexdigest(),
+        "metrics_sha256": hashlib.sha256(text.encode()).hexdigest(),
+        "landmarks": len(m.ids),
+        "robots": list(global_map.robots),
+        "mean_xy_sum_m": float(np.sum(m.means)),
+        "landmark_rmse_m": gm.get("landmark_rmse_m", gm.get("landmark_rmse_aligned_m")),
+    }
+
+
+# ---------------------------------------------------------------------- the runs
+def _mission(config: str, overrides: dict[str, Any] | None = None) -> tuple[Any, Any]:
+    from mrslam.io.scenario import load_scenario
+    from mrslam.team import run_mission
+
+    r = run_mission(load_scenario(CONFIGS / config, overrides or {}))
+    return r.global_map, r.metrics()
+
+
+def two_robots() -> tuple[Any, Any]:
+    return _mission("two_robots.toml")
+
+
+def two_robots_fastslam() -> tuple[Any, Any]:
+    return _mission("two_robots.toml", {"filter": {"estimator": "fastslam"}})
+
+
+def four_robots() -> tuple[Any, Any]:
+    return _mission("four_robots.toml", {"seed": 2})
+
+
+def bicycle_csv_log() -> tuple[Any, Any]:
+    """two_robots written as a CSV mission log and run from disk."""
+    from mrslam.io.csvlog import read_log, write_log
+    from mrslam.io.scenario import load_scenario
+    from mrslam.sim.scenario import simulate
+    from mrslam.team import run_mission
+    from mrslam.team.events import simulation_events
+
+    scenario = load_scenario(CONFIGS / "two_robots.toml", {"seed": 3})
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = write_log(Path(tmp) / "log", simulation_events(simulate(scenario)))
+        r = run_mission(scenario, events=read_log(folder))
+    return r.global_map, r.metrics()
+
+
+def _mrclam6() -> Any:
+    from mrslam.io.mrclam import load_mrclam
+
+    return load_mrclam(data_dir() / "mrclam" / "MRCLAM_Dataset6")
+
+
+def mrclam6_smoother() -> tuple[Any, Any]:
+    from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
+
+    run = run_mrclam(_mrclam6(), MrclamConfig(until_s=MRCLAM_UNTIL_S))
+    return run.global_map, run.metrics()
+
+
+def mrclam6_fastslam_unicycle_log() -> tuple[Any, Any]:
+    """MRCLAM 6 written as a unicycle CSV log, run with FastSLAM 2.0 from disk."""
+    from mrslam.experiments.mrclam import MrclamConfig, run_events
+    from mrslam.io.csvlog import read_log, write_log
+    from mrslam.io.mrclam import mrclam_events
+
+    cfg = MrclamConfig(until_s=MRCLAM_UNTIL_S, estimator="fastslam", particles=30)
+    with tempfile.TemporaryDirectory() as tmp:
+        stream = mrclam_events(_mrclam6().until(MRCLAM_UNTIL_S), cfg.max_odometry_hold_s)
+        folder = write_log(Path(tmp) / "log", stream)
+        run = run_events(read_log(folder), cfg)
+    return run.global_map, run.metrics()
+
+
+CASES: dict[str, Callable[[], tuple[Any, Any]]] = {
+    "two_robots": two_robots,
+    "two_robots_fastslam": two_robots_fastslam,
+    "four_robots_seed2": four_robots,
+    "bicycle_csv_log_seed3": bicycle_csv_log,
+    "mrclam6_smoother": mrclam6_smoother,
+    "mrclam6_fastslam_unicycle_log": mrclam6_fastslam_unicycle_log,
+}
+MRCLAM_CASES = frozenset({"mrclam6_smoother", "mrclam6_fastslam_unicycle_log"})
+
+
+def compute(name: str) -> dict[str, Any]:
+    gm, metrics = CASES[name]()
+    return fingerprint(gm, metrics)
+
+
+if __name__ == "__main__":
+    if "--write" not in sys.argv:
+        print(json.dumps({n: compute(n) for n in CASES}, indent=2))
+    else:
+        PINNED.write_text(json.dumps({n: compute(n) for n in CASES}, indent=2) + "\n")
+        print(f"wrote {PINNED}")
