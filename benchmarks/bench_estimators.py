@@ -222,7 +222,7 @@ def consistency(runs: list[dict[str, object]]) -> str:
     the two-sided 95 % chi-square band (3 dof; moving average over 5 scans), with the final
     map's median landmark NEES."""
     from mrslam.experiments.consistency import inside_until
-    from mrslam.experiments.metrics import nees_band
+    from mrslam.scoring.metrics import nees_band
 
     lines = ["| estimator | seeds | pose NEES inside the band until [s] (of) | scans inside | "
              "median final landmark NEES (own frame) |", "|---|---|---|---|---|"]

@@ -95,7 +95,7 @@ def simulate(
         sim = simulate_truth(scn)
         if log_out is not None:
             from mrslam.io.csvlog import write_log
-            from mrslam.team.events import simulation_events
+            from mrslam.sim.events import simulation_events
 
             write_log(log_out, simulation_events(sim))
         total = sum(log.n_steps for log in sim.robots.values())
@@ -175,6 +175,7 @@ def run(
     """Run a leader/follower mission: rendezvous, alignment, merging, the global map."""
     from mrslam.io.folders import check_writable, write_mission
     from mrslam.io.scenario import load_scenario
+    from mrslam.net.wire import WireRoundTrip
     from mrslam.sim.scenario import simulate as simulate_truth
     from mrslam.team import run_mission
 
@@ -208,7 +209,8 @@ def run(
                     r.observe(res, step)
 
             result = run_mission(scn, progress=lambda n: bar.advance(task, n),
-                                 on_step=observe if recorders else None, **source)
+                                 on_step=observe if recorders else None,
+                                 transport=WireRoundTrip(), **source)
         _status(f"writing {out}/ (maps, trajectories, figures)")
         write_mission(out, result, _command())
         _mission_figures(out, result)

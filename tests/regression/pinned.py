@@ -106,9 +106,9 @@ def bicycle_csv_log() -> tuple[Any, Any]:
     """two_robots written as a CSV mission log and run from disk."""
     from mrslam.io.csvlog import read_log, write_log
     from mrslam.io.scenario import load_scenario
+    from mrslam.sim.events import simulation_events
     from mrslam.sim.scenario import simulate
     from mrslam.team import run_mission
-    from mrslam.team.events import simulation_events
 
     scenario = load_scenario(CONFIGS / "two_robots.toml", {"seed": 3})
     with tempfile.TemporaryDirectory() as tmp:

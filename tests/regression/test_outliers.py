@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mrslam.events import Event, EventLog, Scan, Sighting
 from mrslam.geometry import transform_error
 from mrslam.io.scenario import load_scenario
+from mrslam.sim.events import simulation_events
 from mrslam.sim.scenario import Scenario, SimulationLog, simulate
 from mrslam.team import MissionResult, run_mission
-from mrslam.team.events import Event, EventLog, Scan, Sighting, simulation_events
 
 pytestmark = pytest.mark.slow
 

@@ -667,7 +667,7 @@ def test_a_team_run_from_a_csv_log_gives_the_in_process_map(two, tmp_path):
     networked global map equals the in-process mission's on the simulator; and it is the log
     they run on: a log of another seed's simulation gives the in-process map of that log."""
     from mrslam.io.csvlog import read_log, write_log
-    from mrslam.team.events import simulation_events
+    from mrslam.sim.events import simulation_events
 
     scn, sim, ref = two
     log = read_log(write_log(tmp_path / "log", simulation_events(sim)))
@@ -687,7 +687,7 @@ def test_team_processes_on_a_csv_log_equal_the_in_process_run(tmp_path):
     """`mrslam team --processes --log DIR`: the leader and the robot processes read the log and
     give the global map of the in-process mission on it."""
     from mrslam.io.csvlog import read_log, write_log
-    from mrslam.team.events import simulation_events
+    from mrslam.sim.events import simulation_events
 
     scn = load_scenario(CONFIGS / "two_robots.toml")
     log = write_log(tmp_path / "log", simulation_events(simulate(scn)))

@@ -10,19 +10,19 @@ import numpy as np
 import pytest
 
 from mrslam.errors import DataError
-from mrslam.io.csvlog import read_log, write_log
-from mrslam.io.scenario import load_scenario
-from mrslam.sim.scenario import simulate
-from mrslam.team import run_mission
-from mrslam.team.events import (
+from mrslam.events import (
     Odometry,
     Scan,
     Sighting,
     TruePose,
-    mission_log,
     same_event,
-    simulation_events,
 )
+from mrslam.io.csvlog import read_log, write_log
+from mrslam.io.scenario import load_scenario
+from mrslam.sim.events import simulation_events
+from mrslam.sim.scenario import simulate
+from mrslam.team import run_mission
+from mrslam.team.intake import mission_log
 
 REPO = Path(__file__).resolve().parents[2]
 

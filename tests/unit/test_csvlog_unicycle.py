@@ -13,19 +13,19 @@ import pytest
 from typer.testing import CliRunner
 
 from mrslam.errors import DataError, OutputError
-from mrslam.experiments.mrclam import MrclamConfig, run_events, run_mrclam
-from mrslam.io.csvlog import read_log, write_log
-from mrslam.io.mrclam import load_mrclam, mrclam_events
-from mrslam.sim.world import World
-from mrslam.team.events import (
+from mrslam.events import (
     EventLog,
     Odometry,
     Scan,
     Sighting,
     TruePose,
+    World,
     same_event,
     sorted_events,
 )
+from mrslam.experiments.mrclam import MrclamConfig, run_events, run_mrclam
+from mrslam.io.csvlog import read_log, write_log
+from mrslam.io.mrclam import load_mrclam, mrclam_events
 
 UNTIL_S = 120.0
 CFG = MrclamConfig(until_s=UNTIL_S, particles=30)
@@ -219,7 +219,7 @@ def test_the_cli_runs_a_log_without_truth_and_prints_no_nan(log6: Path, tmp_path
 
 def test_a_simulated_mission_points_a_unicycle_log_to_mrslam_mrclam(tmp_path: Path) -> None:
     from mrslam.io.scenario import load_scenario
-    from mrslam.team.events import mission_log
+    from mrslam.team.intake import mission_log
 
     scenario = load_scenario(Path(__file__).resolve().parents[2] / "configs" / "two_robots.toml")
     stream = read_log(write_log(tmp_path / "log", _tiny_stream()))

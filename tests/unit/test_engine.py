@@ -8,6 +8,13 @@ import numpy as np
 import pytest
 
 from mrslam.errors import DataError
+from mrslam.events import (
+    EventLog,
+    Odometry,
+    Scan,
+    Sighting,
+    sorted_events,
+)
 from mrslam.geometry import compose
 from mrslam.io.mrclam import OdometrySegments
 from mrslam.io.scenario import load_scenario
@@ -19,14 +26,7 @@ from mrslam.team.engine import (
     find_encounters,
     run_engine,
 )
-from mrslam.team.events import (
-    EventLog,
-    Odometry,
-    Scan,
-    Sighting,
-    mission_log,
-    sorted_events,
-)
+from mrslam.team.intake import mission_log
 
 
 class _Recorder:

@@ -6,9 +6,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mrslam.experiments.metrics import score_map, trajectory_errors
 from mrslam.geometry import compose, inverse, transform_covariances, transform_points
 from mrslam.maps import LandmarkMap
+from mrslam.scoring.metrics import score_map, trajectory_errors
 
 
 def _map(means: np.ndarray, covs: np.ndarray) -> LandmarkMap:

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from mrslam.cli_mrclam import mrclam
 from mrslam.errors import DataError, InputError
+from mrslam.events import Odometry, Scan, Sighting, TruePose
 from mrslam.experiments.mrclam import (
     MrclamConfig,
     absolute_trajectory_error,
@@ -35,7 +36,6 @@ from mrslam.slam.fastslam2 import (
     unicycle_increment,
 )
 from mrslam.team.engine import find_encounters
-from mrslam.team.events import Odometry, Scan, Sighting, TruePose
 
 HEADER = "# UTIAS\n# header\n"
 

@@ -9,6 +9,7 @@ import pytest
 
 from mrslam.config import SensorConfig
 from mrslam.errors import InputError
+from mrslam.events import World
 from mrslam.geometry import transform_covariances, transform_points
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning import (
@@ -29,7 +30,6 @@ from mrslam.planning import (
 )
 from mrslam.planning.discs import polyline_clearance
 from mrslam.sim.sensors import observe_landmarks
-from mrslam.sim.world import World
 
 DEG = math.pi / 180.0
 

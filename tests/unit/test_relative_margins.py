@@ -9,6 +9,7 @@ import pytest
 
 from mrslam.config import SensorConfig
 from mrslam.errors import InputError
+from mrslam.events import World
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning import (
@@ -25,7 +26,6 @@ from mrslam.planning import (
 )
 from mrslam.sim.sensors import observe_landmarks
 from mrslam.sim.vehicle import predict_true
-from mrslam.sim.world import World
 
 DEG = math.pi / 180.0
 SENSOR = SensorConfig(fov_deg=360.0)

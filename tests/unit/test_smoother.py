@@ -134,9 +134,9 @@ def test_smoother_refuses_unknown_association() -> None:
 def test_smoother_nees_inside_the_chi_square_band_over_20_runs(data_dir, configs_dir) -> None:
     # the first 37 s of the webmap run, 20 seeds: the final pose (3 dof) and every landmark
     # mapped in all runs (2 dof) have a mean NEES inside the two-sided chi-square band
-    from mrslam.experiments.metrics import nees_band
     from mrslam.experiments.simulate import run_simulation
     from mrslam.io.scenario import load_scenario
+    from mrslam.scoring.metrics import nees_band
 
     runs = 20
     pose, per_landmark = [], {}

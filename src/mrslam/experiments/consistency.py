@@ -17,9 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.errors import InputError
-from mrslam.experiments.metrics import nees_band
 from mrslam.experiments.simulate import run_robot
 from mrslam.io.scenario import load_scenario
+from mrslam.scoring.metrics import nees_band
 from mrslam.sim.scenario import simulate_robot
 
 FloatArray = NDArray[np.float64]

@@ -42,17 +42,17 @@ from mrslam import geometry
 from mrslam.align import RansacConfig, overlap_true
 from mrslam.config import MapCombineConfig, TeamConfig
 from mrslam.errors import DataError, InputError
-from mrslam.experiments.metrics import absolute_trajectory_error, score_map, umeyama_se2
+from mrslam.events import EventLog, Odometry, Scan, Sighting, TruePose, event_key
 from mrslam.geometry import between, compose, inverse, transform_error
 from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, equal_weight_intersection
+from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, FastSlam2, FilterNoise, Smoother, SmootherSettings, estimator_map
 from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.slam.smoother import joint_landmark_map
 from mrslam.team import engine
-from mrslam.team.events import EventLog, Odometry, Scan, Sighting, TruePose, event_key
 from mrslam.team.leader import Leader, alternative
 from mrslam.team.mission import merge_config, selection_config
 
@@ -677,7 +677,7 @@ class MrclamRun:
 
     def T_implied(self, follower_id: int) -> FloatArray | None:
         """``T_leader_follower`` implied by fitting each robot's map to the surveyed landmarks
-        (:func:`~mrslam.experiments.metrics.umeyama_se2`): what an alignment of the two maps
+        (:func:`~mrslam.scoring.metrics.umeyama_se2`): what an alignment of the two maps
         should recover, unlike the true start poses, which also measure early heading drift."""
         fits = []
         ids, xy = self.dataset.landmark_ids, self.dataset.landmark_xy

@@ -226,7 +226,7 @@ def _quantiles(v: Sequence[float]) -> tuple[float, float, float]:
 def load_runs(out_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The sweep manifest (``sweep.json``, empty if absent) and every valid run record (this
     schema, digest matching), by run id; edited or stale files are left out (as missing)."""
-    from mrslam.experiments.reproduce import valid_record
+    from mrslam.experiments.records import valid_record
 
     out_dir = Path(out_dir)
     mpath = out_dir / "sweep.json"

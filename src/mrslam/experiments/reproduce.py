@@ -53,8 +53,9 @@ from numpy.typing import NDArray
 from mrslam import __version__
 from mrslam.config import ScenarioConfig, SignatureConfig
 from mrslam.errors import InputError, MrSlamError, NetworkError
+from mrslam.experiments.records import RUN_SCHEMA, record_digest, valid_record
 from mrslam.geometry import transform_error
-from mrslam.io.results import json_digest, write_json
+from mrslam.io.results import write_json
 from mrslam.io.scenario import config_from_mapping, deep_update, load_config, load_scenario
 from mrslam.merge import MapMerger
 from mrslam.sim.scenario import Scenario, build_scenario, rng_for
@@ -70,7 +71,6 @@ EXPERIMENTS: tuple[str, ...] = ("map_combination", "overlap", "noise", "two_robo
 #: the alignment estimates every run evaluates
 METHODS: tuple[str, ...] = ("data_association", "inter_robot", "selector", "fused")
 MAP_METHODS: tuple[str, ...] = ("max_weight", "weighted", "moment_matched")
-RUN_SCHEMA = "mrslam.reproduce.run/2"
 #: which sensor's range noise the ``noise`` experiment sweeps (Fig. 2a, 2b, 2c)
 NOISE_SENSORS: tuple[str, ...] = ("landmark", "inter_robot", "both")
 SIGNATURES: tuple[Literal["width", "width_z"], ...] = ("width", "width_z")
@@ -536,20 +536,9 @@ def run_path(out_dir: Path, spec: RunSpec) -> Path:
     return Path(out_dir) / "runs" / f"{spec.run_id}.json"
 
 
-def record_digest(rec: Mapping[str, Any]) -> str:
-    """The digest a run file carries: SHA-256 of its canonical JSON without ``digest``."""
-    return json_digest({k: v for k, v in rec.items() if k != "digest"})
-
-
 def write_record(path: Path, rec: dict[str, Any]) -> None:
     """Write a run record atomically with its digest."""
     write_json(path, {**rec, "digest": record_digest(rec)})
-
-
-def valid_record(rec: Any) -> bool:
-    """A record of this schema whose digest matches its content (an edited file does not)."""
-    return (isinstance(rec, dict) and rec.get("schema") == RUN_SCHEMA
-            and rec.get("digest") == record_digest(rec))
 
 
 def load_record(path: Path) -> dict[str, Any] | None:

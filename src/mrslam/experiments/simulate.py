@@ -9,15 +9,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.experiments.metrics import (
+from mrslam.geometry import inverse, transform_points
+from mrslam.maps import LandmarkMap
+from mrslam.scoring.metrics import (
     MapScore,
     pose_nees,
     position_rmse,
     score_map,
     trajectory_errors,
 )
-from mrslam.geometry import inverse, transform_points
-from mrslam.maps import LandmarkMap
 from mrslam.sim.scenario import RobotLog, Scenario, SimulationLog, rng_for, simulate
 from mrslam.slam import Estimator, RobotRunner, estimator_map, make_filter
 

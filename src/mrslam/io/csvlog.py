@@ -1,12 +1,12 @@
 """A mission log as a folder of CSV files (format: ``docs/log_format.md``).
 
 :func:`read_log` validates a log and gives its time-ordered event stream
-(:class:`mrslam.team.events.EventLog`), the same stream the simulator or an MRCLAM folder gives.
+(:class:`mrslam.events.EventLog`), the same stream the simulator or an MRCLAM folder gives.
 A log's ``motion_model`` (``meta.csv``) says which: ``bicycle`` (the default) is a fixed-rate
 log of bicycle controls, one per ``dt_s``, which :func:`mrslam.team.run_mission` runs unchanged;
 ``unicycle`` is a variable-rate log of wheel odometry (speed, angular velocity, each row with
 its own duration), which :func:`mrslam.experiments.mrclam.run_events` runs as real data.
-:func:`write_log` writes a stream (e.g. :func:`mrslam.team.events.simulation_events` of a
+:func:`write_log` writes a stream (e.g. :func:`mrslam.sim.events.simulation_events` of a
 simulated mission, or :func:`mrslam.io.mrclam.mrclam_events` of a dataset) as such a log, floats
 in ``repr`` precision so that reading it back gives the very same numbers.
 
@@ -25,14 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from mrslam.errors import DataError, OutputError
-from mrslam.sim.world import World
-from mrslam.team.events import (
+from mrslam.events import (
     Event,
     EventLog,
     Odometry,
     Scan,
     Sighting,
     TruePose,
+    World,
     sorted_events,
 )
 
@@ -266,7 +266,7 @@ def read_log(folder: str | Path) -> EventLog:
     """Read and validate a CSV mission log: its time-ordered event stream.
 
     A bicycle log gives a fixed-rate stream (``EventLog.dt_s``), a unicycle log a variable-rate
-    one (``dt_s`` None; :class:`~mrslam.team.events.Odometry` with ``model="unicycle"`` and
+    one (``dt_s`` None; :class:`~mrslam.events.Odometry` with ``model="unicycle"`` and
     each row's own ``dt_s``).
 
     Raises:

@@ -16,7 +16,7 @@ Parsing is vectorised: the data lines of a file are joined and converted by nump
 only when that fails is the file scanned line by line, to name the first malformed line in the
 :class:`~mrslam.errors.DataError`. Measurements of barcodes that are not in ``Barcodes.dat`` are
 dropped and counted. :func:`mrclam_events` gives a dataset as the mission engine's event stream
-(:mod:`mrslam.team.events`). There is no maths here beyond sorting and lookup.
+(:mod:`mrslam.events`). There is no maths here beyond sorting and lookup.
 """
 
 from __future__ import annotations
@@ -30,8 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.errors import DataError
-from mrslam.sim.world import World
-from mrslam.team.events import KIND_ORDER, EventLog, Odometry, Scan, Sighting, TruePose
+from mrslam.events import KIND_ORDER, EventLog, Odometry, Scan, Sighting, TruePose, World
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -333,14 +332,14 @@ class OdometrySegments:
 
 
 def mrclam_events(ds: MrclamDataset, max_hold_s: float = 1.1, truth: bool = True) -> EventLog:
-    """A dataset as the mission engine's event stream (:mod:`mrslam.team.events`).
+    """A dataset as the mission engine's event stream (:mod:`mrslam.events`).
 
     - odometry: unicycle controls, sample ``i`` held until the next one, at most
       ``max_hold_s`` (longer gaps: the robot is taken as stopped; :class:`OdometrySegments`);
-    - a :class:`~mrslam.team.events.Scan` per robot and time with landmark measurements: ids
+    - a :class:`~mrslam.events.Scan` per robot and time with landmark measurements: ids
       are the landmark subjects (known association), the signature ``(subject, 0)``;
-    - a :class:`~mrslam.team.events.Sighting` per robot-to-robot measurement (subject <= 5);
-    - with ``truth`` the robots' Vicon poses as :class:`~mrslam.team.events.TruePose` (up to
+    - a :class:`~mrslam.events.Sighting` per robot-to-robot measurement (subject <= 5);
+    - with ``truth`` the robots' Vicon poses as :class:`~mrslam.events.TruePose` (up to
       the first one after the robot's last odometry or measurement), and the surveyed
       landmarks (when the folder has them) as the stream's ``world`` (ids: the landmark
       subjects; width and height 0).

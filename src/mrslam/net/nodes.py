@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from mrslam.errors import MrSlamError, NetworkError
+from mrslam.events import EventLog, Sighting
 from mrslam.io.folders import global_map_to_dict
 from mrslam.io.results import map_from_dict, map_to_dict
 from mrslam.maps import LandmarkMap
@@ -69,7 +70,6 @@ from mrslam.net.transport import (
 )
 from mrslam.sim.scenario import Scenario, SimulationLog
 from mrslam.team.engine import Engine, MapArrival, StepRobot, arrival_schedule
-from mrslam.team.events import EventLog, Sighting
 from mrslam.team.mission import (
     FollowerMessage,
     LeaderSnapshot,

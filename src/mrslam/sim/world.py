@@ -2,55 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mrslam.config import GeneratorConfig, SignatureConfig
 from mrslam.errors import InputError
+from mrslam.events import World
 
 FloatArray = NDArray[np.float64]
-
-
-@dataclass(frozen=True, eq=False)
-class World:
-    """True landmarks.
-
-    Attributes:
-        ids: ``(N,)`` landmark ids: ``0..N-1`` in the simulator's worlds; a dataset's true
-            landmarks (a unicycle log's, MRCLAM's) may have any distinct ids.
-        xy: ``(N, 2)`` positions [m] in the world frame.
-        z: ``(N,)`` heights [m] (robots move in the plane; z is part of the signature).
-        width: ``(N,)`` widths [m], the landmark's signature as in the paper.
-    """
-
-    ids: NDArray[np.int64]
-    xy: FloatArray
-    z: FloatArray
-    width: FloatArray
-
-    def __post_init__(self) -> None:
-        n = len(self.ids)
-        for name, arr, shape in (("xy", self.xy, (n, 2)), ("z", self.z, (n,)),
-                                 ("width", self.width, (n,))):
-            a = np.asarray(arr, dtype=float)
-            if a.shape != shape:
-                raise InputError(f"World.{name}: expected shape {shape}, got {a.shape}")
-            if not np.all(np.isfinite(a)):
-                raise InputError(f"World.{name}: contains NaN or infinite values")
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
-        if np.any(self.width < 0):
-            raise InputError("World.width: widths must be >= 0")
-
-    def __len__(self) -> int:
-        return len(self.ids)
-
-    @property
-    def signatures(self) -> FloatArray:
-        """``(N, 2)`` true (width, z)."""
-        return np.stack([self.width, self.z], axis=1)
 
 
 def world_from_arrays(xy: ArrayLike, rng: np.random.Generator, signature: SignatureConfig,

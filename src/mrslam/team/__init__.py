@@ -1,8 +1,10 @@
 """The leader/follower mission: the event stream, the mission engine every source runs through,
 rendezvous, messages, alignment and the global map."""
 
+from mrslam.events import EventLog
+from mrslam.sim.events import simulation_events
 from mrslam.team.engine import run_engine
-from mrslam.team.events import EventLog, mission_log, simulation_events
+from mrslam.team.intake import mission_log
 from mrslam.team.mission import (
     FollowerMessage,
     LeaderSnapshot,

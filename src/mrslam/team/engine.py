@@ -1,6 +1,6 @@
 """The mission engine: the one loop every source's stream runs through.
 
-A source (the simulator, a CSV log, an MRCLAM folder: :mod:`mrslam.team.events`) gives a
+A source (the simulator, a CSV log, an MRCLAM folder: :mod:`mrslam.events`) gives a
 time-ordered stream of events. :func:`run_engine` walks it on one clock: at every instant each
 robot that is due advances its estimator (FastSLAM 2.0 or the smoother) in its own motion model
 (:class:`StepRobot`: fixed-rate bicycle controls, one estimate per control step;
@@ -26,12 +26,12 @@ from numpy.typing import NDArray
 
 from mrslam.align import Rendezvous, RendezvousObservation
 from mrslam.errors import DataError
+from mrslam.events import EventLog, Odometry, Scan, Sighting
 from mrslam.geometry import compose
 from mrslam.merge import GlobalMap
 from mrslam.slam import Estimator
 from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.slam.runner import RobotRunner
-from mrslam.team.events import EventLog, Odometry, Scan, Sighting
 from mrslam.team.leader import matrix
 
 FloatArray = NDArray[np.float64]
@@ -254,7 +254,7 @@ class EngineRobot(Protocol):
 class StepRobot:
     """A fixed-rate bicycle robot (the simulator's and CSV logs'): one control step per instant,
     replayed by :class:`~mrslam.slam.runner.RobotRunner` from the per-robot log the intake
-    (:func:`mrslam.team.events.mission_log`) made of this stream, scans included."""
+    (:func:`mrslam.team.intake.mission_log`) made of this stream, scans included."""
 
     steps_per_control = True
 

@@ -15,7 +15,6 @@ twice.
 from __future__ import annotations
 
 import logging
-import secrets
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -34,10 +33,12 @@ from mrslam.align import (
 )
 from mrslam.config import AlignmentConfig, ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
-from mrslam.experiments.metrics import score_map, trajectory_errors
+from mrslam.events import EventLog, Sighting
 from mrslam.geometry import compose, transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
+from mrslam.scoring.metrics import score_map, trajectory_errors
+from mrslam.sim.events import simulation_events
 from mrslam.sim.scenario import (
     InterRobotObservation,
     Scenario,
@@ -64,7 +65,7 @@ from mrslam.team.engine import (
     outcome_dict,
     run_engine,
 )
-from mrslam.team.events import EventLog, Sighting, mission_log, simulation_events
+from mrslam.team.intake import mission_log
 from mrslam.team.leader import Leader, alternative, matrix
 
 log = logging.getLogger(__name__)
@@ -146,6 +147,10 @@ class FollowerMessage:
     pose_cov: FloatArray
     z_other_self: FloatArray
     rendezvous: int = 0
+
+
+#: carries a follower's message to the leader: ``transport(message, step) -> message received``
+Transport = Callable[[FollowerMessage, int], FollowerMessage]
 
 
 @dataclass(frozen=True, eq=False)
@@ -359,12 +364,13 @@ def _observation(ev: InterRobotObservation, leader_id: int, cfg: ScenarioConfig
 def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                 progress: Callable[[int], None] | None = None,
                 on_step: Callable[[MissionResult, int], None] | None = None,
-                wire: bool = True, events: EventLog | None = None) -> MissionResult:
+                transport: Transport | None = None,
+                events: EventLog | None = None) -> MissionResult:
     """Run a leader/follower mission on a source's event stream through the mission engine
     (:func:`mrslam.team.engine.run_engine`).
 
     The simulator and a recorded log are two sources of one stream
-    (:mod:`mrslam.team.events`); the mission takes it in through :func:`mission_log` either way.
+    (:mod:`mrslam.events`); the mission takes it in through :func:`mission_log` either way.
 
     Args:
         scenario: the resolved scenario (``[team]`` gives the leader and the thresholds).
@@ -373,8 +379,10 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
             (:func:`mrslam.io.csvlog.read_log`); the scenario gives the settings.
         progress: called with the number of control steps done since the last call.
         on_step: called after every control step (for animations and recordings).
-        wire: pass every follower message through the team wire format (encode, authenticate,
-            validate, decode) as the in-process transport does; exact, so only a check.
+        transport: what carries a follower's message to the leader (``transport(message,
+            step)`` returns what the leader receives); None hands it over in process. The CLI
+            passes :class:`mrslam.net.wire.WireRoundTrip` (encode, authenticate, validate,
+            decode: the networked team's wire format, exact, so a check that changes nothing).
     """
     cfg = scenario.config
     stream, sim = mission_source(scenario, sim, events)
@@ -385,14 +393,13 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                                     cfg.team.rendezvous_gap_s, dt)
     sel_cfg = selection_config(cfg)
     merger: list[MapMerger | None] = [None]
-    key = secrets.token_bytes(32) if wire else None
     T_max = max(log_r.n_steps for log_r in sim.robots.values())
 
     def arrive(a: MapArrival) -> None:
         assert a.encounter is not None
         step = round(a.time_s / dt)
         ev = encounter_observation(a.encounter, leader, step)
-        merger[0] = _rendezvous(result, merger[0], a.follower_id, ev, step, sel_cfg, key)
+        merger[0] = _rendezvous(result, merger[0], a.follower_id, ev, step, sel_cfg, transport)
 
     def after(t: float) -> None:
         step = round(t / dt)
@@ -501,29 +508,14 @@ def follower_message(result: MissionResult, follower: int, ev: InterRobotObserva
                            z_other_self=np.asarray(z_fl, dtype=float), rendezvous=rendezvous)
 
 
-def _through_the_wire(msg: FollowerMessage, step: int, key: bytes) -> FollowerMessage:
-    """Send a follower message over the in-process transport's wire format and back: the
-    simulated mission exercises the same schema, validation and authentication as the
-    networked one (the round trip is exact, so results do not change)."""
-    from mrslam.net.schema import MapMessage, decode, encode
-
-    wire = MapMessage(msg.robot_id, 4 * step + 1, msg.time_s, msg.rendezvous, msg.map, msg.pose,
-                      msg.pose_cov, msg.z_other_self)
-    got = decode(encode(wire, key), key)
-    assert isinstance(got, MapMessage)
-    return FollowerMessage(robot_id=got.sender, time_s=got.time_s, map=got.map, pose=got.pose,
-                           pose_cov=got.pose_cov, z_other_self=got.z_other_self,
-                           rendezvous=got.rendezvous)
-
-
 def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
                 ev: InterRobotObservation, step: int, sel_cfg: SelectionConfig,
-                key: bytes | None = None) -> MapMerger:
+                transport: Transport | None = None) -> MapMerger:
     k = sum(1 for rv in result.rendezvous if rv.follower_id == follower)
     snap = leader_snapshot(result, follower, ev, step, k)
     msg = follower_message(result, follower, ev, step, k)
-    if key is not None:
-        msg = _through_the_wire(msg, step, key)
+    if transport is not None:
+        msg = transport(msg, step)
     return process_rendezvous(result, merger, snap, msg, sel_cfg)
 
 
