@@ -60,12 +60,13 @@ def _one(args: tuple[str, str, int, float | None]) -> dict[str, object]:
     out: dict[str, object] = {"scenario": scenario, "estimator": label, "seed": seed}
     try:
         if scenario == "mrclam6":
-            from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
+            from mrslam.config import RealDataConfig
+            from mrslam.experiments.mrclam import run_mrclam
             from mrslam.io.mrclam import load_mrclam
             from mrslam.settings import data_dir
 
             ds = load_mrclam(data_dir() / "mrclam" / "MRCLAM_Dataset6")
-            r = run_mrclam(ds, MrclamConfig(particles=particles, seed=seed, until_s=until_s,
+            r = run_mrclam(ds, RealDataConfig(particles=particles, seed=seed, until_s=until_s,
                                             estimator=kind))  # type: ignore[arg-type]
             m = r.metrics()
             robots = m["robots"].values()  # type: ignore[union-attr]

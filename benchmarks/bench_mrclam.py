@@ -17,7 +17,8 @@ from __future__ import annotations
 import math
 import time
 
-from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
+from mrslam.config import RealDataConfig
+from mrslam.experiments.mrclam import run_mrclam
 from mrslam.io.mrclam import load_mrclam
 from mrslam.settings import data_dir
 
@@ -37,7 +38,7 @@ def run(particles: int = 100, until_s: float | None = None, seed: int = 0,
     t0 = time.perf_counter()
     ds = load_mrclam(folder)
     t_load = time.perf_counter() - t0
-    res = run_mrclam(ds, MrclamConfig(particles=particles, until_s=until_s, seed=seed,
+    res = run_mrclam(ds, RealDataConfig(particles=particles, until_s=until_s, seed=seed,
                                       estimator=estimator))  # type: ignore[arg-type]
     m = res.metrics()
     rows: list[dict] = []

@@ -225,12 +225,13 @@ def section_mrclam(work: Path) -> dict[str, str]:
                  f"duplicates, robots {', '.join(str(r) for r in sg.get('robots_merged', []))} "
                  f"merged; {sm['wall_s']:.1f} s ({sm['speedup']:.0f}x real time).")
 
-    from mrslam.experiments.mrclam import MrclamConfig, estimate_noise
+    from mrslam.config import RealDataConfig
+    from mrslam.experiments.mrclam import estimate_noise
     from mrslam.io.mrclam import load_mrclam
 
     n = estimate_noise(load_mrclam(ds_path))
-    c = MrclamConfig(estimator="fastslam")
-    s_r, s_b = MrclamConfig(estimator="smoother").landmark_sigmas
+    c = RealDataConfig(estimator="fastslam")
+    s_r, s_b = RealDataConfig(estimator="smoother").landmark_sigmas
     f_r, f_b = c.landmark_sigmas
     noise = (f"Dataset 6: sigma_v {n.sigma_v_mps:.3f} m/s and sigma_w {n.sigma_w_radps:.2f} "
              f"rad/s per sample (both grow with the window: the errors are correlated), landmark "

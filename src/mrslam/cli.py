@@ -8,9 +8,9 @@ from typing import Annotated, Any
 
 import typer
 
+from mrslam.cli_common import METHOD_TEXT, hide_flag_types, plural
 from mrslam.cli_common import command_line as _command
 from mrslam.cli_common import fail as _fail
-from mrslam.cli_common import hide_flag_types, plural
 from mrslam.cli_common import progress_bar as _progress_bar
 from mrslam.cli_common import status as _status
 from mrslam.errors import MrSlamError
@@ -32,13 +32,15 @@ app.add_typer(config_app, name="config")
 
 
 @config_app.command("schema")
-def config_schema() -> None:
+def config_schema(real_data: Annotated[bool, typer.Option(
+        "--real-data", help="The schema of a real-data mission file ([source], [mission]).")
+        ] = False) -> None:
     """Print the JSON Schema of a scenario file (every field, type, default and bounds)."""
     import json
 
     from mrslam.config_reference import scenario_schema
 
-    typer.echo(json.dumps(scenario_schema(), indent=2))
+    typer.echo(json.dumps(scenario_schema(real_data), indent=2))
 
 
 
@@ -172,9 +174,23 @@ def run(
         help="Watch live in a running Rerun viewer at HOST:PORT (e.g. 127.0.0.1:9876).")
     ] = None,
 ) -> None:
-    """Run a leader/follower mission: rendezvous, alignment, merging, the global map."""
+    """Run a leader/follower mission: rendezvous, alignment, merging, the global map. The file is
+    a simulated scenario, or a real-data mission file (``[source]`` kind ``mrclam`` or ``csv``,
+    ``[mission]`` settings: ``configs/mrclam6.toml``)."""
     from mrslam.io.folders import check_writable, write_mission
-    from mrslam.io.scenario import load_scenario
+    from mrslam.io.scenario import is_mission_file, load_scenario
+
+    try:
+        if scenario.is_file() and is_mission_file(scenario):
+            _run_mission_file(scenario, out, seed=seed, particles=particles,
+                              strategy=strategy, estimator=estimator,
+                              sim_only={"--association": association, "--log": log,
+                                        "--animate": animate, "--rerun": rerun,
+                                        "--rerun-connect": rerun_connect,
+                                        "--rerun-spawn": rerun_spawn or None})
+            return
+    except MrSlamError as exc:
+        _fail(exc)
     from mrslam.net.wire import WireRoundTrip
     from mrslam.sim.scenario import simulate as simulate_truth
     from mrslam.team import run_mission
@@ -223,7 +239,7 @@ def run(
         typer.echo(f"rendezvous {rv.index + 1} at {rv.time_s:.1f} s, robot {rv.follower_id} -> "
                    f"{result.leader_id}: overlap = {plural(rv.overlap, 'shared landmark')} "
                    f"(true {rv.overlap_true}); "
-                   f"map alignment using {_METHOD_TEXT.get(rv.method, rv.method)}")
+                   f"map alignment using {METHOD_TEXT.get(rv.method, rv.method)}")
         if rv.success:
             for row in rv.T_matrix:
                 typer.echo("    [" + "  ".join(f"{v:9.4f}" for v in row) + " ]")
@@ -249,6 +265,22 @@ def run(
         raise typer.Exit(EXIT_RENDEZVOUS_FAILED)
 
 
+def _run_mission_file(path: Path, out: Path, sim_only: dict[str, Any],
+                      **overrides: Any) -> None:
+    """``mrslam run`` of a real-data mission file (:func:`mrslam.cli_mrclam.run_real_mission`)."""
+    from mrslam.cli_mrclam import run_real_mission
+    from mrslam.io.scenario import load_mission_file
+
+    used = [flag for flag, v in sim_only.items() if v is not None]
+    if used:
+        raise MrSlamError(f"{used[0]}: a simulated mission's option; {path} is a real-data "
+                          "mission file")
+    cfg, folder = load_mission_file(path)
+    changes = {k: v for k, v in overrides.items() if v is not None}
+    mission = cfg.mission.with_(**changes) if changes else cfg.mission
+    run_real_mission(mission, cfg.source.kind, folder, out, _command())
+
+
 #: ``mrslam run`` exit code when the mission ran but a rendezvous gave no transform
 EXIT_RENDEZVOUS_FAILED = 3
 
@@ -267,9 +299,6 @@ def _write_recording(recorder: Any, result: Any) -> list[str]:
     recorder.close(result)
     return list(recorder.targets)
 
-
-_METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
-                "fused": "the fused estimate"}
 
 
 def _mission_figures(out: Path, result: Any) -> None:

@@ -10,6 +10,10 @@ import typer
 
 from mrslam.errors import MrSlamError
 
+#: how a summary names an alignment method
+METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
+               "fused": "the fused estimate"}
+
 
 def fail(exc: MrSlamError) -> NoReturn:
     """A one-line error message and exit code 1."""

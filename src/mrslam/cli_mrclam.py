@@ -1,26 +1,28 @@
-"""``mrslam mrclam``: multi-robot FastSLAM 2.0 on real data: an MRCLAM dataset folder or a
-unicycle CSV log (a folder with ``meta.csv``, ``docs/log_format.md``).
+"""Real-data missions: ``mrslam mrclam PATH`` (settings from flags) and ``mrslam run FILE`` for a
+real-data mission file (``configs/mrclam6.toml``: ``[source]`` and ``[mission]``), one run and one
+result folder either way (:func:`run_real_mission`). The source is an MRCLAM dataset folder or a
+unicycle CSV log (a folder with ``meta.csv``, ``docs/log_format.md``); the estimator is the GTSAM
+smoother by default or FastSLAM 2.0.
 
-The lead registers it on the main app with ``app.command()(mrclam)``.
+The lead registers ``mrclam`` on the main app with ``app.command()(mrclam)``.
 """
 
 from __future__ import annotations
 
-import sys
-from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 import typer
 
-from mrslam.cli_common import progress_bar
-from mrslam.errors import MrSlamError
+from mrslam.cli_common import METHOD_TEXT, command_line, fail, progress_bar
+from mrslam.config import RealDataConfig
+from mrslam.errors import InputError, MrSlamError
 
-if TYPE_CHECKING:
-    from mrslam.experiments.mrclam import MrclamRun
-
-_METHOD_TEXT = {"inter_robot": "inter-robot observations", "data_association": "data association",
-                "fused": "the fused estimate"}
+#: the flag of ``mrslam mrclam`` that sets each field (errors name the flag)
+_FLAGS = {"until_s": "--until", "particles": "--particles", "seed": "--seed",
+          "strategy": "--strategy", "estimator": "--estimator", "robust": "--robust",
+          "global_map": "--global-map", "landmark_interval_s": "--landmark-interval",
+          "robots": "--robots"}
 
 
 def mrclam(
@@ -47,7 +49,7 @@ def mrclam(
     landmark_interval: Annotated[float | None, typer.Option(
         "--landmark-interval", metavar="SECONDS",
         help="Use a landmark's measurement only if the robot used none of it in the last "
-             "SECONDS (0: all; default: MrclamConfig's).")] = None,
+             "SECONDS (0: all; default: RealDataConfig's).")] = None,
     global_map: Annotated[str | None, typer.Option(
         "--global-map", help="kalman (the robots' maps fused as if independent, eq. 12-13), "
                              "intersection (covariance intersection: consistent whatever their "
@@ -55,67 +57,77 @@ def mrclam(
                              "needs --estimator smoother); default: joint for the smoother, "
                              "intersection for FastSLAM.")] = None,
 ) -> None:
-    """Run every robot's estimator (FastSLAM 2.0 or the smoother) on real data (an MRCLAM
-    folder or a unicycle CSV log); merge maps at encounters and periodically."""
-    from mrslam.experiments.mrclam import (
-        MrclamConfig,
-        instants,
-        run_events,
-        run_mrclam,
-        select_events,
-    )
-    from mrslam.io.csvlog import read_log
-    from mrslam.io.mrclam import load_mrclam
-
+    """Run every robot's estimator (the smoother or FastSLAM 2.0) on real data (an MRCLAM
+    folder or a unicycle CSV log); merge maps at encounters and periodically. The same run as
+    ``mrslam run`` of a mission file with these settings."""
     try:
         ids = _robot_ids(robots)
-        if until is not None and until < 0:
-            raise MrSlamError(f"--until: must be >= 0 seconds, got {until}")
-        if strategy not in ("paper", "fused"):
-            raise MrSlamError(f"--strategy: 'paper' or 'fused', got {strategy!r}")
-        if estimator not in ("fastslam", "smoother"):
-            raise MrSlamError(f"--estimator: 'fastslam' or 'smoother', got {estimator!r}")
-        if robust not in ("none", "huber", "cauchy"):
-            raise MrSlamError(f"--robust: 'none', 'huber' or 'cauchy', got {robust!r}")
-        if global_map not in (None, "kalman", "intersection", "joint"):
-            raise MrSlamError(f"--global-map: 'kalman', 'intersection' or 'joint', got "
-                              f"{global_map!r}")
-        is_log = (path / "meta.csv").is_file()
-        if is_log:
-            stream = read_log(path)
-            all_ids = stream.robot_ids if ids is None else ids
-        else:
-            ds = load_mrclam(path, None if ids is None else list(ids))
-            all_ids = tuple(ds.robots)
-        cfg = MrclamConfig(robots=tuple(all_ids),
-                           leader_id=min(all_ids) if leader is None else leader, until_s=until,
-                           particles=particles, seed=seed,
-                           strategy=strategy,  # type: ignore[arg-type]
-                           estimator=estimator,  # type: ignore[arg-type]
-                           robust=robust,  # type: ignore[arg-type]
-                           global_map=global_map)  # type: ignore[arg-type]
+        kind = "csv" if (path / "meta.csv").is_file() else "mrclam"
+        all_ids = ids if ids is not None else _source_robots(kind, path)
+        fields: dict[str, Any] = {
+            "robots": tuple(all_ids), "leader_id": min(all_ids) if leader is None else leader,
+            "until_s": until, "particles": particles, "seed": seed, "strategy": strategy,
+            "estimator": estimator, "robust": robust, "global_map": global_map}
         if landmark_interval is not None:
-            cfg = replace(cfg, landmark_interval_s=landmark_interval)
-        with progress_bar("instants") as bar:
-            if is_log:
-                total = instants(select_events(stream, cfg.robots, until))
-            else:
-                span = ds if until is None else ds.until(until)
-                total = sum(len(set(r.measurements[:, 0].tolist()))
-                            for r in span.robots.values())
-            name = "FastSLAM 2.0" if estimator == "fastslam" else "the smoother"
-            task = bar.add_task(f"{name} on {path.name}", total=total)
-            if is_log:
-                run = run_events(stream, cfg, lambda n: bar.advance(task, n))
-            else:
-                run = run_mrclam(ds, cfg, lambda n: bar.advance(task, n))
-        write_mrclam_run(out, run, " ".join(["mrslam", *sys.argv[1:]]))
-        _figures(out, run)
+            fields["landmark_interval_s"] = landmark_interval
+        try:
+            cfg = RealDataConfig(**fields)
+        except InputError as exc:
+            field, _, msg = str(exc).partition(": ")
+            raise InputError(f"{_FLAGS.get(field.split('.')[0], field)}: {msg}") from None
+        run_real_mission(cfg, kind, path, out, command_line())
     except MrSlamError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1) from None
+        fail(exc)
+
+
+def _source_robots(kind: str, path: Path) -> tuple[int, ...]:
+    """Every robot a source folder holds."""
+    if kind == "csv":
+        from mrslam.io.csvlog import read_log
+
+        return read_log(path).robot_ids
+    from mrslam.io.mrclam import load_mrclam
+
+    return tuple(load_mrclam(path).robots)
+
+
+def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
+                     command: str) -> None:
+    """Run a real-data mission (``kind`` ``"mrclam"`` or ``"csv"``, the folder ``path``) with
+    a progress bar, write its result folder and figures, and print its summary.
+
+    Raises:
+        MrSlamError: bad data, a robot the source lacks, an unwritable folder.
+    """
+    from mrslam.experiments.mrclam import instants, run_events, run_mrclam, select_events
+    from mrslam.io.folders import check_writable, write_real_data_run
+
+    check_writable(out)
+    with progress_bar("instants") as bar:
+        name = "FastSLAM 2.0" if cfg.estimator == "fastslam" else "the smoother"
+        if kind == "csv":
+            from mrslam.io.csvlog import read_log
+
+            stream = read_log(path)
+            total = instants(select_events(stream, cfg.robots, cfg.until_s))
+            task = bar.add_task(f"{name} on {path.name}", total=total)
+            run = run_events(stream, cfg, lambda n: bar.advance(task, n))
+        else:
+            from mrslam.io.mrclam import load_mrclam
+
+            ds = load_mrclam(path, list(cfg.robots))
+            span = ds if cfg.until_s is None else ds.until(cfg.until_s)
+            total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())
+            task = bar.add_task(f"{name} on {path.name}", total=total)
+            run = run_mrclam(ds, cfg, lambda n: bar.advance(task, n))
+    write_real_data_run(out, run, command)
+    _figures(out, run)
+    _summary(run, out)
+
+
+def _summary(run: Any, out: Path) -> None:
     m = run.metrics()
-    for rid, rm in m["robots"].items():  # type: ignore[attr-defined]
+    for rid, rm in m["robots"].items():
         mp = rm["map"]
         text = f"robot {rid}: {rm['scans']} scans, {mp['landmarks']} landmarks"
         if "landmark_rmse_aligned_m" in mp:
@@ -133,7 +145,7 @@ def mrclam(
         what = "encounter" if e.encounter is not None else "map message"
         typer.echo(f"{what} {e.index + 1} at {e.time_s - run.dataset.start_s:.1f} s, robot "
                    f"{e.follower_id} -> {run.leader_id}: overlap {e.overlap}; map alignment "
-                   f"using {_METHOD_TEXT.get(e.method, e.method)}"
+                   f"using {METHOD_TEXT.get(e.method, e.method)}"
                    + ("" if e.error is None else
                       f"; error dx {e.error[0]:.2f} m, dy {e.error[1]:.2f} m, "
                       f"dtheta {e.error[2]:.3f} rad")
@@ -151,6 +163,8 @@ def mrclam(
     if not run.dataset.has_groundtruth:
         typer.echo(f"trajectory error: {m['trajectory_error']}")
     typer.echo(f"results in {out}/ (metrics.json, rendezvous.json, global_map.json, *.png)")
+
+
 
 
 def _robot_ids(values: list[str] | None) -> tuple[int, ...] | None:
@@ -176,6 +190,7 @@ def _figures(out: Path, run: Any) -> None:
     from mrslam.viz.style import close
 
     robots = sorted(run.robots)
+    est = "FastSLAM 2.0" if run.config.estimator == "fastslam" else "the smoother"
     none = np.zeros((0, 2))
     lead = run.true_landmarks_in_frame(run.leader_id)
     paths = {r: p for r in robots if (p := run.path_in_leader_frame(r)) is not None}
@@ -191,47 +206,6 @@ def _figures(out: Path, run: Any) -> None:
         tp = rr.true_pose if rr.true_pose is not None else rr.est_pose[:1]
         tp = tp[np.all(np.isfinite(tp), axis=1)]
         fig = robot_map_figure(rid, none if truth is None else truth[1], rr.map, tp,
-                               rr.est_pose, title=f"Robot {rid}: FastSLAM 2.0 on real data")
+                               rr.est_pose, title=f"Robot {rid}: {est} on real data")
         save_figure(fig, out / f"robot_{rid}.png")
         close(fig)
-
-
-def write_mrclam_run(out: Path, run: MrclamRun, command: str) -> None:
-    """Everything ``mrslam mrclam`` writes except the figures (layout of
-    :mod:`mrslam.io.folders`)::
-
-        config.json, run.json, metrics.json, ground_truth.json, rendezvous.json,
-        global_map.json/.npz,
-        robot_<id>/trajectory_est.csv, trajectory_true.csv, trajectory_odometry.csv
-                   (t [s from the dataset start], x [m], y [m], theta [rad], robot frame),
-                   and each as ``.tum`` too (:mod:`mrslam.io.trajectory`),
-        robot_<id>/map.json/.npz
-    """
-    from mrslam.io.folders import write_config, write_global_map
-    from mrslam.io.results import write_json, write_map
-    from mrslam.io.trajectory import write_trajectory
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_config(out, run.config.to_dict(), command)
-    ds = run.dataset
-    write_json(out / "ground_truth.json", {
-        "frame": "world (Vicon)" if ds.kind == "dataset" else "world (the log's ground truth)",
-        "dataset": str(ds.path),
-        "landmarks": {"ids": ds.landmark_ids, "xy_m": ds.landmark_xy, "std_m": ds.landmark_std},
-        "robots": {str(r): {"start_pose_world": (None if rr.start_pose_world is None
-                                                 else rr.start_pose_world.tolist()),
-                            "start_time_s": rr.start_s}
-                   for r, rr in run.robots.items()},
-    })
-    for rid, rr in run.robots.items():
-        d = out / f"robot_{rid}"
-        t = rr.times_s - ds.start_s
-        write_trajectory(d, "trajectory_est", t, rr.est_pose)
-        write_trajectory(d, "trajectory_odometry", t, rr.odo_pose)
-        if rr.true_pose is not None:
-            write_trajectory(d, "trajectory_true", t, rr.true_pose)
-        write_map(d / "map", rr.map)
-    write_json(out / "rendezvous.json", [e.to_dict() for e in run.encounters])
-    write_global_map(out / "global_map", run.global_map)
-    write_json(out / "metrics.json", run.metrics())

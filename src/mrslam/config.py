@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, model_validator
 
 
@@ -349,3 +350,210 @@ class ScenarioConfig(_Model):
 
     def loops_for(self, robot: RobotConfig) -> int:
         return robot.loops if robot.loops is not None else self.sim.loops
+
+
+# ---------------------------------------------------------------------- real-data missions
+#: landmark (range [m], bearing [rad]) noise per estimator when the file leaves it unset
+LANDMARK_SIGMAS: dict[str, tuple[float, float]] = {"smoother": (0.131, 0.0083),
+                                                    "fastslam": (0.30, 0.08)}
+
+
+class RealDataConfig(_Model):
+    """A mission on recorded real data (an MRCLAM folder or a unicycle CSV log): the settings
+    of ``[mission]`` in a real-data mission file (``configs/mrclam6.toml``) and of
+    :func:`mrslam.experiments.mrclam.run_mrclam`.
+
+    The default estimator is the smoother with the joint global map (``global_map="joint"``:
+    one factor graph of every merged robot, :func:`mrslam.slam.smoother.joint_landmark_map`)
+    and the sensor noise as measured; ``estimator="fastslam"`` is the paper's FastSLAM 2.0 with
+    its own noise defaults. BENCHMARKS.md has the accuracy and NEES each gives on datasets 6
+    and 1.
+
+    Noise levels: :func:`mrslam.experiments.mrclam.estimate_noise` on dataset 6 (1 s windows)
+    gives odometry sigma_v 0.056 m/s and sigma_w 0.103 rad/s per 100 Hz sample, landmark range
+    0.131 m and bearing 0.0083 rad (1.5 % of the measurements are 5-sigma outliers),
+    robot-to-robot range 0.095 m and bearing 0.0066 rad. These are the spreads of single
+    residuals; the residuals are correlated in time (the odometry sigmas grow with the window; a
+    landmark seen from one place keeps its error), which an estimator taking every sample as
+    independent does not know. So every estimator uses one measurement of a landmark per
+    ``landmark_interval_s`` = 1 s and the odometry inflated to 0.12 m/s and 0.20 rad/s.
+
+    Landmark noise, per estimator (``sigma_range_m`` / ``sigma_bearing_rad`` unset): the
+    smoother uses the measured 0.131 m and 0.0083 rad (a sensor calibration: the same robots and
+    cameras record every MRCLAM dataset; dataset 1 is the check), its Cauchy loss bounds the
+    outliers; FastSLAM uses inflated 0.30 m and 0.08 rad (with the measured levels its merged
+    maps were about as accurate but their covariances far too small).
+
+    Global map: ``"kalman"`` fuses the robots' maps one by one (eq. 12-13) as if they were
+    independent (they are not: the transforms are fitted to the same maps, the robots share the
+    landmarks' measurement biases); ``"intersection"`` (FastSLAM's default) keeps the Kalman
+    means and takes covariance intersection's equal weights
+    (:func:`~mrslam.merge.equal_weight_intersection`), consistent whatever the correlation;
+    ``"joint"`` (the smoother's default) solves one graph of every merged robot, each robot's
+    evidence counted once.
+
+    Attributes:
+        robots: robot ids to run.
+        leader_id: the robot that merges the others' maps.
+        until_s: process only the first ``until_s`` seconds (None: all).
+        particles: particles per robot (FastSLAM).
+        seed: seed of every filter's generator.
+        sigma_v_mps, sigma_w_radps: per-odometry-sample (v, w) standard deviations (the
+            unicycle ``motion_cov`` is their diagonal).
+        sigma_range_m, sigma_bearing_rad: landmark measurement noise (None: the estimator's
+            default, :attr:`landmark_sigmas`).
+        robot_sigma_range_m, robot_sigma_bearing_rad: robot-to-robot measurement noise.
+        max_odometry_hold_s: an odometry sample drives the robot until the next one, at most
+            this long (longer gaps: the robot is taken as stopped).
+        encounter_window_s: both robots' measurements of each other within this window pair up.
+        encounter_gap_s: a pairing is a new encounter if the pair had none for this long.
+        overlap_threshold: Fig. 3 ``thr`` (shared landmarks).
+        strategy: ``"paper"`` (Fig. 3 selector) or ``"fused"``.
+        map_method: how each robot's particle maps are combined.
+        weighting: FastSLAM 2.0 importance weights (``"sampled"`` or ``"marginal"``).
+        estimator: the per-robot estimator (``"smoother"`` or ``"fastslam"``).
+        robust: the smoother's loss on landmark factors (``"cauchy"``: the camera's gross
+            misreadings get bounded influence).
+        known_gate_probability: chi-square gate of known-id re-observations (1 disables it).
+        map_period_s: besides at encounters, every follower sends its map this often [s]
+            (0: only at encounters).
+        landmark_interval_s: a robot uses a landmark's measurement only if it used none of the
+            same landmark in the last ``landmark_interval_s`` seconds (0: every measurement).
+        global_map: ``"kalman"``, ``"intersection"`` or ``"joint"`` (needs the smoother); None:
+            joint for the smoother, intersection for FastSLAM (:attr:`map_fusion`).
+    """
+
+    robots: Annotated[tuple[Annotated[int, Field(ge=1), _NOT_BOOL], ...],
+                      Field(min_length=1)] = (1, 2, 3, 4, 5)
+    leader_id: Annotated[int, Field(ge=1), _NOT_BOOL] = 1
+    until_s: NonNeg | None = None
+    particles: Annotated[int, Field(ge=1, le=100_000), _NOT_BOOL] = 100
+    seed: Annotated[int, Field(ge=0), _NOT_BOOL] = 0
+    sigma_v_mps: Sigma = 0.12
+    sigma_w_radps: Sigma = 0.20
+    sigma_range_m: Sigma | None = None
+    sigma_bearing_rad: Sigma | None = None
+    robot_sigma_range_m: Sigma = 0.10
+    robot_sigma_bearing_rad: Sigma = 0.01
+    max_odometry_hold_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False),
+                                   _NOT_BOOL] = 1.1
+    encounter_window_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False),
+                                  _NOT_BOOL] = 1.0
+    encounter_gap_s: NonNeg = 30.0
+    overlap_threshold: Annotated[int, Field(ge=0), _NOT_BOOL] = 10
+    strategy: Literal["paper", "fused"] = "paper"
+    map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
+    weighting: Literal["sampled", "marginal"] = "sampled"
+    estimator: Literal["fastslam", "smoother"] = "smoother"
+    robust: Literal["none", "huber", "cauchy"] = "cauchy"
+    known_gate_probability: Annotated[float, Field(gt=0.0, le=1.0)] = 0.999
+    map_period_s: NonNeg = 30.0
+    landmark_interval_s: NonNeg = 1.0
+    global_map: Literal["kalman", "intersection", "joint"] | None = None
+
+    def __init__(self, **data: object) -> None:
+        """Keyword construction from code: bad values raise :class:`~mrslam.errors.InputError`
+        naming the field (a file's values are checked by :func:`mrslam.io.scenario`'s loader,
+        which names the file too)."""
+        from pydantic import ValidationError
+
+        from mrslam.errors import InputError
+
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            field = ".".join(str(p) for p in err["loc"])
+            msg = ("unknown field" if err["type"] == "extra_forbidden"
+                   else str(err["msg"]).removeprefix("Value error, "))
+            raise InputError(f"{field}: {msg}" if field else msg) from None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RealDataConfig:
+        if len(set(self.robots)) != len(self.robots):
+            raise ValueError(f"robots: repeated ids in {list(self.robots)}")
+        if self.leader_id not in self.robots:
+            raise ValueError(f"leader {self.leader_id} is not among the robots "
+                             f"{list(self.robots)}")
+        if self.global_map == "joint" and self.estimator != "smoother":
+            raise ValueError("global_map: 'joint' needs estimator 'smoother' (the robots' "
+                             "factor graphs), got estimator 'fastslam'")
+        return self
+
+    def with_(self, **changes: object) -> RealDataConfig:
+        """A copy with ``changes``, validated."""
+        return RealDataConfig(**{**self.model_dump(), **changes})
+
+    @property
+    def motion_cov(self) -> np.ndarray:
+        return np.diag([self.sigma_v_mps**2, self.sigma_w_radps**2])
+
+    @property
+    def landmark_sigmas(self) -> tuple[float, float]:
+        """Landmark range [m] and bearing [rad] noise: the fields, or the estimator's default
+        (smoother: the measured 0.131 m, 0.0083 rad; FastSLAM: inflated 0.30 m, 0.08 rad)."""
+        r, b = LANDMARK_SIGMAS[self.estimator]
+        return (r if self.sigma_range_m is None else self.sigma_range_m,
+                b if self.sigma_bearing_rad is None else self.sigma_bearing_rad)
+
+    @property
+    def map_fusion(self) -> Literal["kalman", "intersection", "joint"]:
+        """How the global map is built: the field, or joint for the smoother, intersection
+        for FastSLAM."""
+        if self.global_map is not None:
+            return self.global_map
+        return "joint" if self.estimator == "smoother" else "intersection"
+
+    @property
+    def range_bearing_cov(self) -> np.ndarray:
+        r, b = self.landmark_sigmas
+        return np.diag([r**2, b**2])
+
+    def to_dict(self) -> dict[str, object]:
+        """The resolved settings (what a result folder's ``config.json`` records)."""
+        d = self.model_dump()
+        d["robots"] = list(self.robots)
+        d["sigma_range_m"], d["sigma_bearing_rad"] = self.landmark_sigmas
+        d["global_map"] = self.map_fusion
+        return d
+
+    @property
+    def team(self) -> TeamConfig:
+        """The mission's alignment and merging settings. The landmark ids are the signatures
+        ``(id, 0)``: the signature overlap is the number of shared ids, RANSAC's candidates are
+        the same-id pairs, and same-id landmarks are fused (known association)."""
+        return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
+                          overlap_threshold=self.overlap_threshold,
+                          overlap_signature_threshold_m=0.5, signature_threshold_m=0.5,
+                          geometric_threshold=0.5, support_threshold_m=0.5, candidates="min",
+                          merge_gate="euclidean", merge_distance_m=1.0,
+                          merge_signature_threshold_m=0.5)
+
+
+class SourceConfig(_Model):
+    """Where a mission's events come from (``[source]``).
+
+    ``kind``: ``"sim"`` (the simulator; the scenario file's ``[world]`` and ``[[robots]]``),
+    ``"mrclam"`` (an MRCLAM dataset folder) or ``"csv"`` (a CSV mission log folder,
+    ``docs/log_format.md``). ``path``: the folder, relative to the data folder (``MRSLAM_DATA``)
+    when it is not found relative to the mission file.
+    """
+
+    kind: Literal["sim", "mrclam", "csv"] = "sim"
+    path: str | None = None
+
+    @model_validator(mode="after")
+    def _path_given(self) -> SourceConfig:
+        if self.kind != "sim" and not self.path:
+            raise ValueError(f"source.path: a '{self.kind}' source needs the folder's path")
+        return self
+
+
+class MissionFileConfig(_Model):
+    """A real-data mission file: a name, its ``[source]`` and its ``[mission]`` settings
+    (:class:`RealDataConfig`). ``mrslam run FILE`` runs it; a file without ``[source]`` (or with
+    ``kind = "sim"``) is a simulated scenario (:class:`ScenarioConfig`)."""
+
+    name: str = "mission"
+    source: SourceConfig
+    mission: RealDataConfig = RealDataConfig()

@@ -18,7 +18,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from mrslam.config import ScenarioConfig
+from mrslam.config import MissionFileConfig, ScenarioConfig
 
 #: field-name suffix -> unit (longest suffix first)
 UNITS: tuple[tuple[str, str], ...] = (
@@ -27,9 +27,10 @@ UNITS: tuple[tuple[str, str], ...] = (
 )
 
 
-def scenario_schema() -> dict[str, Any]:
-    """The JSON Schema of a scenario file (:class:`mrslam.config.ScenarioConfig`)."""
-    schema = ScenarioConfig.model_json_schema()
+def scenario_schema(real_data: bool = False) -> dict[str, Any]:
+    """The JSON Schema of a scenario file (:class:`mrslam.config.ScenarioConfig`), or with
+    ``real_data`` of a real-data mission file (:class:`mrslam.config.MissionFileConfig`)."""
+    schema = (MissionFileConfig if real_data else ScenarioConfig).model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     return schema
 
@@ -136,28 +137,43 @@ def _escape(text: str) -> str:
 
 
 def config_reference() -> str:
-    """``docs/config.md``: every scenario field with its type, unit, default and bounds."""
-    schema = ScenarioConfig.model_json_schema()
-    defs: dict[str, Any] = schema.get("$defs", {})
+    """``docs/config.md``: every field of a scenario file and of a real-data mission file, with
+    its type, unit, default and bounds."""
     lines = [
-        "# Scenario configuration reference",
+        "# Configuration reference",
         "",
         "Generated from the config models in `src/mrslam/config.py` by `make docs` "
         "(`mrslam.config_reference`); do not edit by hand. `mrslam config schema` prints the "
-        "same information as a JSON Schema.",
+        "same information as a JSON Schema (`--real-data` for a mission file).",
         "",
-        "A scenario file is TOML; every table below is optional unless a field in it is "
+        "A file is TOML; every table below is optional unless a field in it is "
         "required, and unknown fields are errors. Units follow the field names: `_m` metres, "
         "`_deg` degrees (exposed in radians as `_rad` properties), `_s` seconds, `_mps` metres "
         "per second. Numbers must be finite (no NaN or infinity). Relative file names are "
-        "looked up next to the scenario file, then in `MRSLAM_DATA`.",
+        "looked up next to the file, then in `MRSLAM_DATA`.",
+        "",
+        "`mrslam run FILE` runs either kind: a file whose `[source]` has `kind = \"mrclam\"` or "
+        "`\"csv\"` is a real-data mission file (second part), any other a simulated scenario.",
+        "",
+        "# Part 1: simulated scenario files",
         "",
     ]
-    seen: dict[type[BaseModel], str] = {ScenarioConfig: ""}
-    queue: list[tuple[str, type[BaseModel], bool]] = [("", ScenarioConfig, False)]
+    lines += _model_reference(ScenarioConfig)
+    lines += ["# Part 2: real-data mission files (`configs/mrclam6.toml`)", ""]
+    lines += _model_reference(MissionFileConfig)
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def _model_reference(root: type[BaseModel]) -> list[str]:
+    """The tables of one file kind: its top level, then every nested table."""
+    schema = root.model_json_schema()
+    defs: dict[str, Any] = schema.get("$defs", {})
+    lines: list[str] = []
+    seen: dict[type[BaseModel], str] = {root: ""}
+    queue: list[tuple[str, type[BaseModel], bool]] = [("", root, False)]
     while queue:
         path, cls, is_list = queue.pop(0)
-        props = (schema if cls is ScenarioConfig else defs.get(cls.__name__, {})
+        props = (schema if cls is root else defs.get(cls.__name__, {})
                  ).get("properties", {})
         title = "top level" if not path else (f"[[{path}]]" if is_list else f"[{path}]")
         lines += [f"## {title}", ""]
@@ -191,4 +207,4 @@ def config_reference() -> str:
                          f"{_escape(desc)} |")
         lines.append("")
         queue = nested + queue
-    return "\n".join(lines).rstrip("\n") + "\n"
+    return lines

@@ -124,19 +124,21 @@ def _mrclam6() -> Any:
 
 
 def mrclam6_smoother() -> tuple[Any, Any]:
-    from mrslam.experiments.mrclam import MrclamConfig, run_mrclam
+    from mrslam.config import RealDataConfig
+    from mrslam.experiments.mrclam import run_mrclam
 
-    run = run_mrclam(_mrclam6(), MrclamConfig(until_s=MRCLAM_UNTIL_S))
+    run = run_mrclam(_mrclam6(), RealDataConfig(until_s=MRCLAM_UNTIL_S))
     return run.global_map, run.metrics()
 
 
 def mrclam6_fastslam_unicycle_log() -> tuple[Any, Any]:
     """MRCLAM 6 written as a unicycle CSV log, run with FastSLAM 2.0 from disk."""
-    from mrslam.experiments.mrclam import MrclamConfig, run_events
+    from mrslam.config import RealDataConfig
+    from mrslam.experiments.mrclam import run_events
     from mrslam.io.csvlog import read_log, write_log
     from mrslam.io.mrclam import mrclam_events
 
-    cfg = MrclamConfig(until_s=MRCLAM_UNTIL_S, estimator="fastslam", particles=30)
+    cfg = RealDataConfig(until_s=MRCLAM_UNTIL_S, estimator="fastslam", particles=30)
     with tempfile.TemporaryDirectory() as tmp:
         stream = mrclam_events(_mrclam6().until(MRCLAM_UNTIL_S), cfg.max_odometry_hold_s)
         folder = write_log(Path(tmp) / "log", stream)

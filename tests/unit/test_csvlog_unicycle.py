@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from mrslam.config import RealDataConfig
 from mrslam.errors import DataError, OutputError
 from mrslam.events import (
     EventLog,
@@ -23,12 +24,12 @@ from mrslam.events import (
     same_event,
     sorted_events,
 )
-from mrslam.experiments.mrclam import MrclamConfig, run_events, run_mrclam
+from mrslam.experiments.mrclam import run_events, run_mrclam
 from mrslam.io.csvlog import read_log, write_log
 from mrslam.io.mrclam import load_mrclam, mrclam_events
 
 UNTIL_S = 120.0
-CFG = MrclamConfig(until_s=UNTIL_S, particles=30)
+CFG = RealDataConfig(until_s=UNTIL_S, particles=30)
 
 
 
@@ -124,7 +125,7 @@ def test_meta_of_a_unicycle_log_is_checked(tmp_path: Path) -> None:
         read_log(_log(tmp_path / "c", meta="key,value\nformat,mrslam-log-1\n"))
     with pytest.raises(DataError, match="needs unicycle odometry"):
         run_events(EventLog(0.1, (1,), (Odometry(0.0, 1, 0.1, 0.0, 0.1),)),
-                   MrclamConfig(robots=(1,)))
+                   RealDataConfig(robots=(1,)))
 
 
 # ---------------------------------------------------------------------- MRCLAM 6 as a log
@@ -180,7 +181,7 @@ def test_a_log_without_truth_runs_and_says_what_each_score_needs(log6: Path,
     landmarks_only = tmp_path / "lm"
     shutil.copytree(log6, landmarks_only)
     (landmarks_only / "groundtruth.csv").unlink()
-    cfg = MrclamConfig(robots=(1, 2, 3), until_s=60.0, particles=20)
+    cfg = RealDataConfig(robots=(1, 2, 3), until_s=60.0, particles=20)
     m = run_events(read_log(landmarks_only), cfg).metrics()
     assert "needs robot ground truth (groundtruth.csv)" in str(m["trajectory_error"])
     assert all("ate_rmse_m" not in r for r in m["robots"].values())  # type: ignore[attr-defined]
@@ -236,4 +237,4 @@ def test_a_real_data_run_needs_every_landmark_id(tmp_path: Path) -> None:
     stream = read_log(log)  # a signature-only measurement is a valid log
     with pytest.raises(DataError, match=r"robot 1's scan at t_s 10.7 has a measurement without "
                                         r"a landmark_id"):
-        run_events(stream, MrclamConfig(robots=(1,)))
+        run_events(stream, RealDataConfig(robots=(1,)))

@@ -12,14 +12,10 @@ import typer
 from typer.testing import CliRunner
 
 from mrslam.cli_mrclam import mrclam
+from mrslam.config import RealDataConfig
 from mrslam.errors import DataError, InputError
 from mrslam.events import Odometry, Scan, Sighting, TruePose
-from mrslam.experiments.mrclam import (
-    MrclamConfig,
-    absolute_trajectory_error,
-    interpolate_pose,
-    umeyama_se2,
-)
+from mrslam.experiments.mrclam import absolute_trajectory_error, interpolate_pose, umeyama_se2
 from mrslam.geometry import compose
 from mrslam.io.mrclam import (
     OdometrySegments,
@@ -270,9 +266,9 @@ def test_encounters_pair_mutual_measurements(tmp_path: Path) -> None:
 
 def test_config_validation() -> None:
     with pytest.raises(InputError, match="leader"):
-        MrclamConfig(robots=(2, 3), leader_id=1)
+        RealDataConfig(robots=(2, 3), leader_id=1)
     with pytest.raises(InputError, match="until"):
-        MrclamConfig(until_s=-1.0)
+        RealDataConfig(until_s=-1.0)
 
 
 # ---------------------------------------------------------------------- end to end

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mrslam.config import RealDataConfig
 from mrslam.errors import InputError
-from mrslam.experiments.mrclam import MrclamConfig
 from mrslam.team.engine import LandmarkThinning
 
 
@@ -30,4 +30,4 @@ def test_one_measurement_per_landmark_per_interval() -> None:
 
 def test_interval_is_validated() -> None:
     with pytest.raises(InputError, match="landmark_interval_s"):
-        MrclamConfig(landmark_interval_s=-1.0)
+        RealDataConfig(landmark_interval_s=-1.0)

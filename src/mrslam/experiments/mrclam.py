@@ -22,7 +22,7 @@ scored is said, never reported as NaN. :func:`run_mrclam` runs an MRCLAM folder,
 (:func:`mrslam.io.csvlog.read_log`, ``docs/log_format.md``): the same engine and scoring.
 
 Noise levels come from :func:`estimate_noise` (the procedure is in its docstring); the defaults
-of :class:`MrclamConfig` are its values on dataset 6.
+of :class:`RealDataConfig` are its values on dataset 6.
 """
 
 from __future__ import annotations
@@ -33,14 +33,13 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mrslam import geometry
 from mrslam.align import RansacConfig, overlap_true
-from mrslam.config import MapCombineConfig, TeamConfig
+from mrslam.config import MapCombineConfig, RealDataConfig
 from mrslam.errors import DataError, InputError
 from mrslam.events import EventLog, Odometry, Scan, Sighting, TruePose, event_key
 from mrslam.geometry import between, compose, inverse, transform_error
@@ -60,210 +59,6 @@ log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-
-# ---------------------------------------------------------------------- configuration
-#: landmark (range [m], bearing [rad]) noise per estimator (see MrclamConfig)
-_LANDMARK_SIGMAS: dict[str, tuple[float, float]] = {"smoother": (0.131, 0.0083),
-                                                     "fastslam": (0.30, 0.08)}
-
-
-@dataclass(frozen=True)
-class MrclamConfig:
-    """Settings of :func:`run_mrclam`.
-
-    The default estimator is the smoother with the joint global map (``global_map="joint"``:
-    one factor graph of every merged robot, :func:`mrslam.slam.smoother.joint_landmark_map`)
-    and the sensor noise as measured: it is the one configuration whose merged map meets both
-    targets (aligned RMSE <= 0.05 m, aligned NEES <= 6) on datasets 6 and 1 (``mrslam mrclam``
-    prints both numbers; BENCHMARKS.md has them). ``estimator="fastslam"`` is the paper's
-    FastSLAM 2.0 with its own noise defaults.
-
-    Noise levels: :func:`estimate_noise` on dataset 6 (1 s windows) gives odometry sigma_v
-    0.056 m/s and sigma_w 0.103 rad/s per 100 Hz sample, landmark range 0.131 m and bearing
-    0.0083 rad (1.5 % of the measurements are 5-sigma outliers), robot-to-robot range 0.095 m and
-    bearing 0.0066 rad. These are the spreads of single residuals; the residuals are correlated
-    in time (the odometry sigmas grow with the window; a landmark seen from one place keeps its
-    error), which an estimator taking every sample as independent does not know. So every
-    estimator uses one measurement of a landmark per ``landmark_interval_s`` = 1 s and the
-    odometry inflated to 0.12 m/s and 0.20 rad/s.
-
-    Landmark noise, per estimator (``sigma_range_m`` / ``sigma_bearing_rad`` None):
-
-    - the smoother uses the measured 0.131 m and 0.0083 rad. This is a sensor calibration
-      (the same five robots and cameras record every MRCLAM dataset; dataset 1 was not used to
-      choose it and is the check), not a fit of the map: the smoother relinearises its whole
-      trajectory, so the accurate bearings tie the poses together; its Cauchy loss bounds the
-      outliers. With the inflated 0.30 m / 0.08 rad its joint map was 0.052 m (dataset 6), with
-      the measured noise 0.044 m (dataset 6) and 0.033 m (dataset 1).
-    - FastSLAM uses inflated 0.30 m and 0.08 rad: with the measured levels and every
-      measurement its merged maps were about as accurate (aligned RMSE 0.045 and 0.062 m on
-      datasets 6 and 1, seed 0) but their covariances far too small (aligned NEES 72 and 291,
-      against 9.2 and 15.7 with these defaults). The price is trajectory accuracy: the wider
-      particle clouds give a noisier mean (dataset 6 ATE 0.21-0.62 m against 0.16-0.30 m).
-
-    Global map: ``"kalman"`` fuses the robots' maps one by one (eq. 12-13) as if they were
-    independent; they are not (the transforms are fitted to the same maps, the robots share
-    the landmarks' measurement biases), so the fused covariance shrinks about fivefold and
-    FastSLAM's aligned NEES was 9.2 and 15.7 (datasets 6 and 1). ``"intersection"`` (FastSLAM's
-    default) keeps the Kalman means and takes covariance intersection's equal weights
-    (:func:`~mrslam.merge.equal_weight_intersection`: covariance times the number of robots
-    fused), consistent whatever the correlation; it cannot make the map more accurate.
-    ``"joint"`` (the smoother's default) solves one graph of every
-merged robot, each robot's evidence counted once. Robot-to-robot: 0.10 m and 0.01 rad.
-
-    Attributes:
-        robots: robot ids to run.
-        leader_id: the robot that merges the others' maps.
-        until_s: process only the first ``until_s`` seconds (None: all).
-        particles: particles per robot.
-        seed: seed of every filter's generator.
-        sigma_v_mps, sigma_w_radps: per-odometry-sample (v, w) standard deviations (the
-            unicycle ``motion_cov`` is their diagonal).
-        sigma_range_m, sigma_bearing_rad: landmark measurement noise (``range_bearing_cov``;
-            None: the estimator's default, :attr:`landmark_sigmas`).
-        robot_sigma_range_m, robot_sigma_bearing_rad: robot-to-robot measurement noise.
-        max_odometry_hold_s: an odometry sample drives the robot until the next one, at most
-            this long (longer gaps: the robot is taken as stopped).
-        encounter_window_s: both robots' measurements of each other within this window pair up.
-        encounter_gap_s: a pairing is a new encounter if the pair had none for this long.
-        overlap_threshold: Fig. 3 ``thr`` (shared landmarks).
-        strategy: ``"paper"`` (Fig. 3 selector) or ``"fused"``.
-        map_method: how each robot's particle maps are combined.
-        weighting: FastSLAM 2.0 importance weights (``"sampled"`` or ``"marginal"``).
-        estimator: ``"smoother"`` (GTSAM, mrslam.slam.smoother; the default) or ``"fastslam"``
-            (FastSLAM 2.0).
-        robust: the smoother's loss on landmark factors: ``"none"``, ``"huber"`` or
-            ``"cauchy"`` (the default: the camera's gross misreadings get bounded influence).
-        known_gate_probability: chi-square gate of known-id re-observations (1 disables it).
-        map_period_s: besides at encounters, every follower sends its map this often [s] and
-            the leader aligns it by data association when the maps overlap (0: only at
-            encounters).
-        landmark_interval_s: a robot uses a landmark's measurement only if it used none of
-            the same landmark in the last ``landmark_interval_s`` seconds (0: every
-            measurement). The camera measures each landmark several times a second with errors
-            correlated over seconds (viewing geometry, not sensor noise); the filter takes its
-            measurements as independent, so using all of them makes the maps overconfident.
-        global_map: ``"kalman"`` (the Leader's Kalman fusion of the maps), ``"intersection"``
-            (the same means, equal-weight covariance intersection) or ``"joint"`` (one graph of
-            the merged robots' smoothers; needs the smoother); None: joint for the smoother,
-            intersection for FastSLAM (:attr:`map_fusion`).
-    """
-
-    robots: tuple[int, ...] = (1, 2, 3, 4, 5)
-    leader_id: int = 1
-    until_s: float | None = None
-    particles: int = 100
-    seed: int = 0
-    sigma_v_mps: float = 0.12
-    sigma_w_radps: float = 0.20
-    sigma_range_m: float | None = None
-    sigma_bearing_rad: float | None = None
-    robot_sigma_range_m: float = 0.10
-    robot_sigma_bearing_rad: float = 0.01
-    max_odometry_hold_s: float = 1.1
-    encounter_window_s: float = 1.0
-    encounter_gap_s: float = 30.0
-    overlap_threshold: int = 10
-    strategy: Literal["paper", "fused"] = "paper"
-    map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
-    weighting: Literal["sampled", "marginal"] = "sampled"
-    estimator: Literal["fastslam", "smoother"] = "smoother"
-    robust: Literal["none", "huber", "cauchy"] = "cauchy"
-    known_gate_probability: float = 0.999
-    map_period_s: float = 30.0
-    landmark_interval_s: float = 1.0
-    global_map: Literal["kalman", "intersection", "joint"] | None = None
-
-    def __post_init__(self) -> None:
-        if not self.robots:
-            raise InputError("robots: give at least one robot id")
-        if len(set(self.robots)) != len(self.robots):
-            raise InputError(f"robots: repeated ids in {list(self.robots)}")
-        if self.leader_id not in self.robots:
-            raise InputError(f"leader {self.leader_id} is not among the robots "
-                             f"{list(self.robots)}")
-        if self.until_s is not None and not (self.until_s >= 0 and math.isfinite(self.until_s)):
-            raise InputError(f"until: must be a non-negative number of seconds, got "
-                             f"{self.until_s}")
-        if self.particles < 1:
-            raise InputError(f"particles: must be >= 1, got {self.particles}")
-        for name in ("sigma_v_mps", "sigma_w_radps", "robot_sigma_range_m",
-                     "robot_sigma_bearing_rad", "max_odometry_hold_s", "encounter_window_s"):
-            v = getattr(self, name)
-            if not (v > 0 and math.isfinite(v)):
-                raise InputError(f"{name}: must be positive, got {v}")
-        if not self.encounter_gap_s >= 0:
-            raise InputError(f"encounter_gap_s: must be >= 0, got {self.encounter_gap_s}")
-        if not 0.0 < self.known_gate_probability <= 1.0:
-            raise InputError(f"known_gate_probability: must be in (0, 1], got "
-                             f"{self.known_gate_probability}")
-        if not (self.landmark_interval_s >= 0 and math.isfinite(self.landmark_interval_s)):
-            raise InputError(f"landmark_interval_s: must be >= 0 seconds, got "
-                             f"{self.landmark_interval_s}")
-        if not (self.map_period_s >= 0 and math.isfinite(self.map_period_s)):
-            raise InputError(f"map_period_s: must be >= 0 seconds, got {self.map_period_s}")
-        if self.strategy not in ("paper", "fused"):
-            raise InputError(f"strategy: 'paper' or 'fused', got {self.strategy!r}")
-        if self.estimator not in ("fastslam", "smoother"):
-            raise InputError(f"estimator: 'fastslam' or 'smoother', got {self.estimator!r}")
-        if self.robust not in ("none", "huber", "cauchy"):
-            raise InputError(f"robust: 'none', 'huber' or 'cauchy', got {self.robust!r}")
-        if self.global_map not in (None, "kalman", "intersection", "joint"):
-            raise InputError(f"global_map: 'kalman', 'intersection' or 'joint', got "
-                             f"{self.global_map!r}")
-        for name in ("sigma_range_m", "sigma_bearing_rad"):
-            v = getattr(self, name)
-            if v is not None and not (v > 0 and math.isfinite(v)):
-                raise InputError(f"{name}: must be positive, got {v}")
-        if self.global_map == "joint" and self.estimator != "smoother":
-            raise InputError("global_map: 'joint' needs estimator 'smoother' (the robots' "
-                             "factor graphs), got estimator 'fastslam'")
-
-    @property
-    def motion_cov(self) -> FloatArray:
-        return np.diag([self.sigma_v_mps**2, self.sigma_w_radps**2])
-
-    @property
-    def landmark_sigmas(self) -> tuple[float, float]:
-        """Landmark range [m] and bearing [rad] noise: the fields, or the estimator's default
-        (smoother: the measured 0.131 m, 0.0083 rad; FastSLAM: inflated 0.30 m, 0.08 rad)."""
-        r, b = _LANDMARK_SIGMAS[self.estimator]
-        return (r if self.sigma_range_m is None else self.sigma_range_m,
-                b if self.sigma_bearing_rad is None else self.sigma_bearing_rad)
-
-    @property
-    def map_fusion(self) -> Literal["kalman", "intersection", "joint"]:
-        """How the global map is built: the field, or joint for the smoother, intersection
-        for FastSLAM."""
-        if self.global_map is not None:
-            return self.global_map
-        return "joint" if self.estimator == "smoother" else "intersection"
-
-    @property
-    def range_bearing_cov(self) -> FloatArray:
-        r, b = self.landmark_sigmas
-        return np.diag([r**2, b**2])
-
-    def to_dict(self) -> dict[str, object]:
-        d = asdict(self)
-        d["robots"] = list(self.robots)
-        d["sigma_range_m"], d["sigma_bearing_rad"] = self.landmark_sigmas
-        d["global_map"] = self.map_fusion
-        return d
-
-    @property
-    def team(self) -> TeamConfig:
-        """The mission's alignment and merging settings. The landmark ids are the signatures
-        ``(id, 0)``: the signature overlap is the number of shared ids, RANSAC's candidates are
-        the same-id pairs, and same-id landmarks are fused (known association)."""
-        return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
-                          overlap_threshold=self.overlap_threshold,
-                          overlap_signature_threshold_m=0.5, signature_threshold_m=0.5,
-                          geometric_threshold=0.5, support_threshold_m=0.5, candidates="min",
-                          merge_gate="euclidean", merge_distance_m=1.0,
-                          merge_signature_threshold_m=0.5)
-
 
 
 #: geometry-only RANSAC (every landmark pair a candidate), recorded as an alternative
@@ -600,7 +395,7 @@ class EncounterRecord(engine.ArrivalRecord):
 class MrclamRun:
     """A whole run: per-robot results, the encounters and the final global map."""
 
-    config: MrclamConfig
+    config: RealDataConfig
     dataset: RunSource
     robots: dict[int, RobotRun]
     encounters: list[EncounterRecord]
@@ -778,7 +573,7 @@ class MrclamRun:
 
 
 # ---------------------------------------------------------------------- the run
-def _estimator(cfg: MrclamConfig, rng: np.random.Generator) -> Estimator:
+def _estimator(cfg: RealDataConfig, rng: np.random.Generator) -> Estimator:
     noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
                         wheelbase_m=1.0)
     if cfg.estimator == "smoother":
@@ -798,7 +593,7 @@ def _true_poses(stream: EventLog) -> dict[int, FloatArray]:
     return {r: np.asarray(v, dtype=float) for r, v in rows.items()}
 
 
-def run_mrclam(ds: MrclamDataset, cfg: MrclamConfig,
+def run_mrclam(ds: MrclamDataset, cfg: RealDataConfig,
                progress: Callable[[int], None] | None = None) -> MrclamRun:
     """Run every robot's estimator on an MRCLAM dataset through the mission engine and merge
     the maps at the encounters and periodically.
@@ -849,7 +644,7 @@ def select_events(stream: EventLog, robots: tuple[int, ...], until_s: float | No
                    start_s={r: starts[r] for r in keep})
 
 
-def run_events(stream: EventLog, cfg: MrclamConfig,
+def run_events(stream: EventLog, cfg: RealDataConfig,
                progress: Callable[[int], None] | None = None) -> MrclamRun:
     """Run every robot's estimator on a stream of unicycle odometry, landmark scans and
     sightings (a unicycle CSV log, :func:`mrslam.io.csvlog.read_log`) through the mission
@@ -903,7 +698,7 @@ def _spans(stream: EventLog) -> dict[int, tuple[float, float]]:
     return {r: (starts[r], end.get(r, starts[r])) for r in stream.robot_ids}
 
 
-def _run(stream: EventLog, source: RunSource, cfg: MrclamConfig,
+def _run(stream: EventLog, source: RunSource, cfg: RealDataConfig,
          progress: Callable[[int], None] | None, t_wall: float) -> MrclamRun:
     """The run proper: :func:`mrslam.team.engine.run_engine` advances every robot
     (:class:`~mrslam.team.engine.UnicycleRobot`) at its measurement instants on one clock and
@@ -987,7 +782,7 @@ def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[
     return GlobalMap(map=renum, sources=sources, leader_id=leader)
 
 
-def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg: MrclamConfig,
+def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg: RealDataConfig,
              lead: Leader, records: list[EncounterRecord], transforms: dict[int, FloatArray],
              start_pose: dict[int, FloatArray | None], t0: float) -> None:
     """Follower ``a.follower_id``'s map arrives at the leader: at encounter ``a.encounter``

@@ -30,6 +30,7 @@ from mrslam.io.results import map_to_dict, run_record, write_json, write_map, wr
 from mrslam.io.trajectory import write_trajectory
 
 if TYPE_CHECKING:  # annotations only: importing the team stack costs every command
+    from mrslam.experiments.mrclam import MrclamRun
     from mrslam.experiments.simulate import SimulationResult
     from mrslam.merge import GlobalMap
     from mrslam.sim.scenario import SimulationLog
@@ -131,6 +132,42 @@ def write_simulation(out: Path, result: SimulationResult, command: str) -> None:
         write_trajectories(d, rr.log.dt_s, rr.true_pose, rr.est_pose)
         write_map(d / "map", rr.map)
     write_json(out / "metrics.json", result.metrics())
+
+
+def write_real_data_run(out: Path, run: MrclamRun, command: str) -> None:
+    """Everything a real-data mission writes except the figures::
+
+        config.json, run.json, metrics.json, ground_truth.json, rendezvous.json,
+        global_map.json/.npz,
+        robot_<id>/trajectory_est.csv, trajectory_true.csv, trajectory_odometry.csv
+                   (t [s from the dataset start], x [m], y [m], theta [rad], robot frame),
+                   and each as ``.tum`` too (:mod:`mrslam.io.trajectory`),
+        robot_<id>/map.json/.npz
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_config(out, run.config.to_dict(), command)
+    ds = run.dataset
+    write_json(out / "ground_truth.json", {
+        "frame": "world (Vicon)" if ds.kind == "dataset" else "world (the log's ground truth)",
+        "dataset": str(ds.path),
+        "landmarks": {"ids": ds.landmark_ids, "xy_m": ds.landmark_xy, "std_m": ds.landmark_std},
+        "robots": {str(r): {"start_pose_world": (None if rr.start_pose_world is None
+                                                 else rr.start_pose_world.tolist()),
+                            "start_time_s": rr.start_s}
+                   for r, rr in run.robots.items()},
+    })
+    for rid, rr in run.robots.items():
+        d = out / f"robot_{rid}"
+        t = rr.times_s - ds.start_s
+        write_trajectory(d, "trajectory_est", t, rr.est_pose)
+        write_trajectory(d, "trajectory_odometry", t, rr.odo_pose)
+        if rr.true_pose is not None:
+            write_trajectory(d, "trajectory_true", t, rr.true_pose)
+        write_map(d / "map", rr.map)
+    write_json(out / "rendezvous.json", [e.to_dict() for e in run.encounters])
+    write_global_map(out / "global_map", run.global_map)
+    write_json(out / "metrics.json", run.metrics())
 
 
 def global_map_from_dict(d: dict[str, Any], source: str = "<global map>") -> GlobalMap:

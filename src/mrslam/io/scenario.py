@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -9,8 +10,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from mrslam.config import ScenarioConfig
-from mrslam.errors import ConfigError, DataError
+from mrslam.config import MissionFileConfig, ScenarioConfig
+from mrslam.errors import ConfigError, DataError, InputError
 from mrslam.io.tables import read_landmarks_csv, read_route_csv
 from mrslam.settings import data_dir
 from mrslam.sim.scenario import Scenario, build_scenario
@@ -29,8 +30,12 @@ def _loc(loc: tuple[Any, ...], data: Mapping[str, Any]) -> str:
 
 def config_from_mapping(data: Mapping[str, Any], source: str = "<config>") -> ScenarioConfig:
     """Validate a mapping as a :class:`ScenarioConfig`; errors name the source and the field."""
+    return _validated(ScenarioConfig, data, source)
+
+
+def _validated(model: Any, data: Mapping[str, Any], source: str) -> Any:
     try:
-        return ScenarioConfig.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as exc:
         errors = exc.errors()
         locs = [tuple(e["loc"]) for e in errors]
@@ -48,6 +53,14 @@ def _problem(err: Any, data: Mapping[str, Any]) -> tuple[str | None, str]:
     """The field path and the message of one pydantic error."""
     field = _loc(tuple(err["loc"]), data) or None
     msg = str(err["msg"])
+    inner = err.get("ctx", {}).get("error")
+    if isinstance(inner, InputError):
+        # a model that checks its own construction (RealDataConfig) names the field first
+        name, sep, rest = str(inner).partition(": ")
+        if sep and re.fullmatch(r"[\w.\[\]]+", name):
+            field, msg = (f"{field}.{name}" if field else name), rest
+        else:
+            msg = str(inner)
     if err["type"] == "extra_forbidden":
         msg = "unknown field"
     elif err["type"] == "missing":
@@ -57,6 +70,37 @@ def _problem(err: Any, data: Mapping[str, Any]) -> tuple[str | None, str]:
 
 def load_config(path: str | Path) -> ScenarioConfig:
     """Read and validate a scenario TOML file."""
+    return config_from_mapping(read_toml(path), source=str(path))
+
+
+def is_mission_file(path: str | Path) -> bool:
+    """Whether a TOML file is a real-data mission file (a ``[source]`` that is not the
+    simulator) rather than a simulated scenario."""
+    source = read_toml(path).get("source")
+    return isinstance(source, Mapping) and source.get("kind", "sim") != "sim"
+
+
+def load_mission_file(path: str | Path) -> tuple[MissionFileConfig, Path]:
+    """Read and validate a real-data mission file; returns it and its source folder, resolved
+    relative to the file or in the data folder (``MRSLAM_DATA``).
+
+    Raises:
+        ConfigError: unreadable, not TOML, a bad field, or the source folder not found.
+    """
+    p = Path(path)
+    cfg: MissionFileConfig = _validated(MissionFileConfig, read_toml(p), str(p))
+    name = Path(str(cfg.source.path)).expanduser()
+    candidates = [name] if name.is_absolute() else [p.parent / name, data_dir() / name]
+    for c in candidates:
+        if c.is_dir():
+            return cfg, c
+    tried = ", ".join(str(c) for c in candidates)
+    raise ConfigError(f"folder '{name}' not found (looked in: {tried}; set MRSLAM_DATA to the "
+                      "data folder)", source=str(p), field="source.path")
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A TOML file's table; errors name the file."""
     p = Path(path)
     try:
         raw = p.read_bytes()
@@ -67,7 +111,7 @@ def load_config(path: str | Path) -> ScenarioConfig:
         data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"not valid TOML ({exc})", source=str(p)) from None
-    return config_from_mapping(data, source=str(p))
+    return data
 
 
 def resolve_data_path(name: str, base: Path | None, source: str, field: str) -> Path:
