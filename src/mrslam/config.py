@@ -32,6 +32,8 @@ Sigma = Annotated[float, Field(gt=0.0, le=1e3, allow_inf_nan=False), _NOT_BOOL]
 #: control noise: zero allowed, bounded like a sensor's
 ControlSigma = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False), _NOT_BOOL]
 Point2 = tuple[Finite, Finite]
+#: an estimator's registered name (:mod:`mrslam.slam.estimator`)
+EstimatorName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")]
 
 
 class _Model(BaseModel):
@@ -126,8 +128,9 @@ class FilterConfig(_Model):
     """Per-robot estimator settings: FastSLAM 2.0 (the paper's) or the smoother."""
 
     #: ``fastslam``: FastSLAM 2.0 with ``particles``; ``smoother``: the GTSAM factor graph
-    #: of ``[smoother]`` (known association only)
-    estimator: Literal["fastslam", "smoother"] = "fastslam"
+    #: of ``[smoother]`` (known association only); or any estimator registered with
+    #: ``mrslam.slam.register_estimator`` (checked when the scenario is loaded)
+    estimator: EstimatorName = "fastslam"
     particles: Annotated[int, Field(ge=1, le=100_000), _NOT_BOOL] = 100
     association: Literal["known", "unknown"] = "known"
     resample_threshold: Annotated[float, Field(ge=0.0, le=1.0)] = 0.75
@@ -143,6 +146,9 @@ class FilterConfig(_Model):
     #: known association: chi-square(2) probability of the gate on re-observations of a known
     #: id (an outlier beyond it is dropped; 1 disables the gate)
     known_gate_probability: Annotated[float, Field(gt=0.0, le=1.0)] = 0.999
+    #: FastSLAM 2.0's importance weights: ``sampled`` (Bailey's, at the sampled pose) or
+    #: ``marginal`` (Montemerlo's)
+    weighting: Literal["sampled", "marginal"] = "sampled"
     #: FastSLAM's hot path in compiled (Numba) kernels; false runs the NumPy reference code
     #: (the same results to rounding, slower)
     compiled: StrictBool = True
@@ -444,7 +450,7 @@ class RealDataConfig(_Model):
     strategy: Literal["paper", "fused"] = "paper"
     map_method: Literal["max_weight", "weighted", "moment_matched"] = "moment_matched"
     weighting: Literal["sampled", "marginal"] = "sampled"
-    estimator: Literal["fastslam", "smoother"] = "smoother"
+    estimator: EstimatorName = "smoother"
     robust: Literal["none", "huber", "cauchy"] = "cauchy"
     known_gate_probability: Annotated[float, Field(gt=0.0, le=1.0)] = 0.999
     map_period_s: NonNeg = 30.0
@@ -492,7 +498,7 @@ class RealDataConfig(_Model):
     def landmark_sigmas(self) -> tuple[float, float]:
         """Landmark range [m] and bearing [rad] noise: the fields, or the estimator's default
         (smoother: the measured 0.131 m, 0.0083 rad; FastSLAM: inflated 0.30 m, 0.08 rad)."""
-        r, b = LANDMARK_SIGMAS[self.estimator]
+        r, b = LANDMARK_SIGMAS.get(self.estimator, LANDMARK_SIGMAS["fastslam"])
         return (r if self.sigma_range_m is None else self.sigma_range_m,
                 b if self.sigma_bearing_rad is None else self.sigma_bearing_rad)
 
