@@ -9,9 +9,19 @@ metres. Loading and path resolution live in :mod:`mrslam.io.scenario`.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StrictBool,
+    ValidationError,
+    model_validator,
+)
+
+from mrslam.errors import InputError
 
 
 def _not_bool(v: object) -> object:
@@ -31,10 +41,47 @@ Sigma = Annotated[float, Field(gt=0.0, le=1e3, allow_inf_nan=False), _NOT_BOOL]
 #: control noise: zero allowed, bounded like a sensor's
 ControlSigma = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False), _NOT_BOOL]
 Point2 = tuple[Finite, Finite]
+#: an ``int`` (not a boolean) at least 0, or at least 1
+NonNegInt = Annotated[int, Field(ge=0), _NOT_BOOL]
+PosInt = Annotated[int, Field(ge=1), _NOT_BOOL]
+#: strictly between 0 and 1
+Probability = Annotated[float, Field(gt=0.0, lt=1.0), _NOT_BOOL]
 
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+def validation_message(exc: ValidationError, prefix: str = "") -> str:
+    """Every problem of a pydantic :class:`ValidationError` on one line, each naming its field
+    as ``prefix.field`` (``prefix`` alone for a problem of the whole model)."""
+    problems = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        name = ".".join(p for p in (prefix, loc) if p)
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field"
+        else:
+            msg = str(err["msg"]).removeprefix("Value error, ")
+            if "input" in err and "got" not in msg:
+                got = repr(err["input"])
+                msg += f", got {got if len(got) <= 60 else got[:57] + '...'}"
+        problems.append(f"{name}: {msg}" if name else msg)
+    return "; ".join(problems)
+
+
+class InputModel(_Model):
+    """Settings of a library function (alignment, merging): frozen, unknown fields forbidden,
+    validated like the scenario's models, but a bad value raises
+    :class:`~mrslam.errors.InputError` naming ``Model.field`` and the problem on one line
+    (the scenario's models raise pydantic's ``ValidationError``, which the loader turns into a
+    :class:`~mrslam.errors.ConfigError` naming the file)."""
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise InputError(validation_message(exc, type(self).__name__)) from None
 
 
 class VehicleConfig(_Model):

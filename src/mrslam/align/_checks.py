@@ -73,14 +73,6 @@ def check_positive(value: float, name: str, *, allow_zero: bool = False) -> floa
     return v
 
 
-def check_probability(value: float, name: str) -> float:
-    """A float strictly between 0 and 1."""
-    v = check_positive(value, name)
-    if not v < 1.0:
-        raise InputError(f"{name}: must be in (0, 1), got {value!r}")
-    return v
-
-
 def check_int(value: int, name: str, *, minimum: int) -> int:
     """An ``int`` (not bool) ``>= minimum``."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
@@ -89,9 +81,3 @@ def check_int(value: int, name: str, *, minimum: int) -> int:
         raise InputError(f"{name}: must be >= {minimum}, got {value}")
     return int(value)
 
-
-def check_choice(value: str, choices: tuple[str, ...], name: str) -> str:
-    """One of ``choices``."""
-    if value not in choices:
-        raise InputError(f"{name}: must be one of {choices}, got {value!r}")
-    return value

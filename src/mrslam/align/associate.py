@@ -16,20 +16,18 @@ distance (Mahalanobis gate).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.align._checks import check_choice, check_positive, check_probability
+from mrslam.config import InputModel, Pos, Probability
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-@dataclass(frozen=True)
-class AssociationConfig:
+class AssociationConfig(InputModel):
     """How two landmark sets are matched one-to-one (see the module docstring).
 
     Attributes:
@@ -41,20 +39,10 @@ class AssociationConfig:
     """
 
     gate: Literal["euclidean", "mahalanobis"] = "euclidean"
-    distance_threshold_m: float = 1.0
-    gate_probability: float = 0.99
-    signature_threshold_m: float | None = 0.3
+    distance_threshold_m: Pos = 1.0
+    gate_probability: Probability = 0.99
+    signature_threshold_m: Pos | None = 0.3
     assignment: Literal["hungarian", "mutual_nearest"] = "hungarian"
-
-    def __post_init__(self) -> None:
-        check_choice(self.gate, ("euclidean", "mahalanobis"), "AssociationConfig.gate")
-        check_positive(self.distance_threshold_m, "AssociationConfig.distance_threshold_m")
-        check_probability(self.gate_probability, "AssociationConfig.gate_probability")
-        if self.signature_threshold_m is not None:
-            check_positive(self.signature_threshold_m, "AssociationConfig.signature_threshold_m")
-        check_choice(
-            self.assignment, ("hungarian", "mutual_nearest"), "AssociationConfig.assignment"
-        )
 
     @property
     def gate_chi2(self) -> float:

@@ -27,21 +27,21 @@ Consistency and trust rule
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from mrslam.align._checks import check_int, check_map, check_positive, check_probability
+from mrslam.align._checks import check_map
 from mrslam.align.associate import AssociationConfig, associate_landmarks
 from mrslam.align.refine import gauss_newton_align, transformed_covariances
 from mrslam.align.result import AlignmentMethod, AlignmentResult
+from mrslam.config import InputModel, NonNeg, Pos, PosInt, Probability
 from mrslam.errors import InputError
 from mrslam.geometry import transform_points, wrap_angle
 from mrslam.maps.landmark_map import LandmarkMap
 
 
-@dataclass(frozen=True)
-class FusionConfig:
+class FusionConfig(InputModel):
     """Settings of :func:`fuse_alignments`.
 
     Attributes:
@@ -52,39 +52,20 @@ class FusionConfig:
         huber_k: Huber threshold on Mahalanobis residuals (None: plain least squares).
     """
 
-    association: AssociationConfig = field(
-        default_factory=lambda: AssociationConfig(gate="mahalanobis", gate_probability=0.99)
-    )
-    rounds: int = 3
-    iterations: int = 10
-    huber_k: float | None = 3.0
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.association, AssociationConfig):
-            raise InputError("FusionConfig.association: expected AssociationConfig")
-        check_int(self.rounds, "FusionConfig.rounds", minimum=1)
-        check_int(self.iterations, "FusionConfig.iterations", minimum=1)
-        if self.huber_k is not None:
-            check_positive(self.huber_k, "FusionConfig.huber_k")
+    association: AssociationConfig = AssociationConfig(gate="mahalanobis", gate_probability=0.99)
+    rounds: PosInt = 3
+    iterations: PosInt = 10
+    huber_k: Pos | None = 3.0
 
 
-@dataclass(frozen=True)
-class ConsistencyConfig:
+class ConsistencyConfig(InputModel):
     """Thresholds of :func:`check_consistency` (see the module docstring)."""
 
-    probability: float = 0.99
-    min_supports: int = 5
-    min_support_fraction: float = 0.5
-    max_rms_residual_m: float = 0.5
-    max_ambiguity: float = 0.7
-
-    def __post_init__(self) -> None:
-        check_probability(self.probability, "ConsistencyConfig.probability")
-        check_int(self.min_supports, "ConsistencyConfig.min_supports", minimum=1)
-        check_positive(self.min_support_fraction, "ConsistencyConfig.min_support_fraction",
-                       allow_zero=True)
-        check_positive(self.max_rms_residual_m, "ConsistencyConfig.max_rms_residual_m")
-        check_positive(self.max_ambiguity, "ConsistencyConfig.max_ambiguity", allow_zero=True)
+    probability: Probability = 0.99
+    min_supports: PosInt = 5
+    min_support_fraction: NonNeg = 0.5
+    max_rms_residual_m: Pos = 0.5
+    max_ambiguity: NonNeg = 0.7
 
     @property
     def threshold(self) -> float:

@@ -11,21 +11,20 @@ similar, so this count is an estimate: it grows with the map size even without t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mrslam.align._checks import check_choice, check_map, check_positive
+from mrslam.align._checks import check_map
+from mrslam.config import InputModel, Pos
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 
 IntArray = NDArray[np.int64]
 
 
-@dataclass(frozen=True)
-class OverlapConfig:
+class OverlapConfig(InputModel):
     """Signature overlap rule.
 
     Attributes:
@@ -34,12 +33,8 @@ class OverlapConfig:
         components: ``"width_z"`` or ``"width"`` (the paper's).
     """
 
-    signature_threshold_m: float = 0.15
+    signature_threshold_m: Pos = 0.15
     components: Literal["width_z", "width"] = "width_z"
-
-    def __post_init__(self) -> None:
-        check_positive(self.signature_threshold_m, "OverlapConfig.signature_threshold_m")
-        check_choice(self.components, ("width_z", "width"), "OverlapConfig.components")
 
 
 def signature_matches(

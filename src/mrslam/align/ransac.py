@@ -39,20 +39,16 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterator
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import field_validator
 
-from mrslam.align._checks import (
-    check_choice,
-    check_int,
-    check_map,
-    check_positive,
-)
+from mrslam.align._checks import check_map
 from mrslam.align.refine import gauss_newton_align
 from mrslam.align.result import AlignmentResult
+from mrslam.config import _NOT_BOOL, InputModel, NonNegInt, Pos, PosInt, Probability
 from mrslam.errors import InputError
 from mrslam.geometry import rot
 from mrslam.maps.landmark_map import LandmarkMap
@@ -68,8 +64,7 @@ IntArray = NDArray[np.int64]
 _DEGENERATE_M = 1e-9
 
 
-@dataclass(frozen=True)
-class RansacConfig:
+class RansacConfig(InputModel):
     """Thresholds and switches of :func:`ransac_align` (defaults: the paper's values).
 
     Attributes:
@@ -103,57 +98,34 @@ class RansacConfig:
         seed: the sampled search's generator seed (results are deterministic).
     """
 
-    signature_threshold_m: float = 1.0
-    geometric_threshold: float = 0.8
+    signature_threshold_m: Pos = 1.0
+    geometric_threshold: Pos = 0.8
     geometric_constraint: Literal["distance", "squared"] = "distance"
-    support_threshold_m: float = 1.0
+    support_threshold_m: Pos = 1.0
     candidates: Literal["min", "within"] = "min"
-    max_candidates_per_landmark: int | None = None
-    min_supports: int = 3
-    max_pairs: int = 50_000_000
-    batch_points: int = 1_000_000
+    max_candidates_per_landmark: PosInt | None = None
+    min_supports: PosInt = 3
+    max_pairs: PosInt = 50_000_000
+    batch_points: PosInt = 1_000_000
     refine: bool = True
-    refine_iterations: int = 10
-    refine_rounds: int = 2
-    huber_k: float | None = 3.0
-    distinct_factor: float = 2.0
-    workers: int = 1
+    refine_iterations: NonNegInt = 10
+    refine_rounds: PosInt = 2
+    huber_k: Pos | None = 3.0
+    distinct_factor: Pos = 2.0
+    workers: Annotated[int, _NOT_BOOL] = 1
     search: Literal["auto", "exhaustive", "sampled"] = "auto"
-    exhaustive_max_pairs: int = 200_000
-    confidence: float = 0.9999
-    min_hypotheses: int = 100
-    max_samples: int = 100_000
-    seed: int = 0
+    exhaustive_max_pairs: NonNegInt = 200_000
+    confidence: Probability = 0.9999
+    min_hypotheses: PosInt = 100
+    max_samples: PosInt = 100_000
+    seed: NonNegInt = 0
 
-    def __post_init__(self) -> None:
-        check_choice(self.search, ("auto", "exhaustive", "sampled"), "RansacConfig.search")
-        check_int(self.exhaustive_max_pairs, "RansacConfig.exhaustive_max_pairs", minimum=0)
-        if not (isinstance(self.confidence, float) and 0.0 < self.confidence < 1.0):
-            raise InputError(
-                f"RansacConfig.confidence: must be a float in (0, 1), got {self.confidence!r}")
-        check_int(self.min_hypotheses, "RansacConfig.min_hypotheses", minimum=1)
-        check_int(self.max_samples, "RansacConfig.max_samples", minimum=1)
-        check_int(self.seed, "RansacConfig.seed", minimum=0)
-        check_positive(self.signature_threshold_m, "RansacConfig.signature_threshold_m")
-        check_positive(self.geometric_threshold, "RansacConfig.geometric_threshold")
-        check_choice(
-            self.geometric_constraint, ("distance", "squared"), "RansacConfig.geometric_constraint"
-        )
-        check_positive(self.support_threshold_m, "RansacConfig.support_threshold_m")
-        check_choice(self.candidates, ("min", "within"), "RansacConfig.candidates")
-        if self.max_candidates_per_landmark is not None:
-            check_int(self.max_candidates_per_landmark, "RansacConfig.max_candidates_per_landmark",
-                      minimum=1)
-        check_int(self.min_supports, "RansacConfig.min_supports", minimum=1)
-        check_int(self.max_pairs, "RansacConfig.max_pairs", minimum=1)
-        check_int(self.batch_points, "RansacConfig.batch_points", minimum=1)
-        check_int(self.refine_iterations, "RansacConfig.refine_iterations", minimum=0)
-        check_int(self.refine_rounds, "RansacConfig.refine_rounds", minimum=1)
-        if self.huber_k is not None:
-            check_positive(self.huber_k, "RansacConfig.huber_k")
-        check_positive(self.distinct_factor, "RansacConfig.distinct_factor")
-        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers == 0:
-            raise InputError(f"RansacConfig.workers: must be a nonzero int, got {self.workers!r}")
+    @field_validator("workers")
+    @classmethod
+    def _nonzero(cls, v: int) -> int:
+        if v == 0:
+            raise ValueError("must be a nonzero int (-1: all cores)")
+        return v
 
 
 # ----------------------------------------------------------------------------------- candidates

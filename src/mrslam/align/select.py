@@ -15,10 +15,10 @@ Every decision is logged with ``logging.getLogger(__name__)``.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
-from mrslam.align._checks import check_choice, check_int, check_map
+from mrslam.align._checks import check_int, check_map
 from mrslam.align.fusion import (
     Consistency,
     ConsistencyConfig,
@@ -30,6 +30,7 @@ from mrslam.align.overlap import OverlapConfig, count_overlap
 from mrslam.align.ransac import RansacConfig, ransac_align
 from mrslam.align.rendezvous import Rendezvous, rendezvous_transform
 from mrslam.align.result import AlignmentMethod, AlignmentResult
+from mrslam.config import InputModel, NonNegInt
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 
@@ -38,8 +39,7 @@ logger = logging.getLogger(__name__)
 PaperMethod = Literal["data_association", "inter_robot"]
 
 
-@dataclass(frozen=True)
-class SelectionConfig:
+class SelectionConfig(InputModel):
     """Settings of :func:`align_maps`.
 
     Attributes:
@@ -51,20 +51,12 @@ class SelectionConfig:
         consistency: consistency test and trust rule.
     """
 
-    overlap_threshold: int = 10
+    overlap_threshold: NonNegInt = 10
     strategy: Literal["paper", "fused"] = "paper"
-    overlap: OverlapConfig = field(default_factory=OverlapConfig)
-    ransac: RansacConfig = field(default_factory=RansacConfig)
-    fusion: FusionConfig = field(default_factory=FusionConfig)
-    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
-
-    def __post_init__(self) -> None:
-        check_int(self.overlap_threshold, "SelectionConfig.overlap_threshold", minimum=0)
-        check_choice(self.strategy, ("paper", "fused"), "SelectionConfig.strategy")
-        for name, typ in (("overlap", OverlapConfig), ("ransac", RansacConfig),
-                          ("fusion", FusionConfig), ("consistency", ConsistencyConfig)):
-            if not isinstance(getattr(self, name), typ):
-                raise InputError(f"SelectionConfig.{name}: expected {typ.__name__}")
+    overlap: OverlapConfig = OverlapConfig()
+    ransac: RansacConfig = RansacConfig()
+    fusion: FusionConfig = FusionConfig()
+    consistency: ConsistencyConfig = ConsistencyConfig()
 
 
 @dataclass(frozen=True)

@@ -34,11 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.align._checks import check_int, check_positive, check_probability
 from mrslam.align.fusion import transform_difference
 from mrslam.align.refine import transformed_covariances
 from mrslam.align.rendezvous import Rendezvous
 from mrslam.align.result import AlignmentResult
+from mrslam.config import InputModel, Pos, PosInt, Probability
 from mrslam.errors import InputError
 from mrslam.geometry import compose, transform_points, wrap_angle
 from mrslam.maps.landmark_map import LandmarkMap
@@ -47,8 +47,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-@dataclass(frozen=True)
-class VerifyConfig:
+class VerifyConfig(InputModel):
     """Thresholds of the checks (see the module docstring).
 
     Attributes:
@@ -60,19 +59,12 @@ class VerifyConfig:
         robot_gate_probability: chi-square probability of the robot-robot measurement gate.
     """
 
-    landmark_gate_probability: float = 0.999
-    min_inlier_fraction: float = 0.6
-    min_shared: int = 3
-    support_distance_m: float = 1.0
-    transform_gate_probability: float = 0.999
-    robot_gate_probability: float = 0.999
-
-    def __post_init__(self) -> None:
-        for name in ("landmark_gate_probability", "transform_gate_probability",
-                     "robot_gate_probability", "min_inlier_fraction"):
-            check_probability(getattr(self, name), f"VerifyConfig.{name}")
-        check_int(self.min_shared, "VerifyConfig.min_shared", minimum=1)
-        check_positive(self.support_distance_m, "VerifyConfig.support_distance_m")
+    landmark_gate_probability: Probability = 0.999
+    min_inlier_fraction: Probability = 0.6
+    min_shared: PosInt = 3
+    support_distance_m: Pos = 1.0
+    transform_gate_probability: Probability = 0.999
+    robot_gate_probability: Probability = 0.999
 
 
 @dataclass(frozen=True)

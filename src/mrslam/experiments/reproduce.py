@@ -394,13 +394,11 @@ def _by_signature(result: Any, rec: Any, methods: Mapping[str, Any]) -> dict[str
 
 def _other_refinement(result: Any, rec: Any) -> dict[str, Any]:
     """Data association with the Gauss-Newton refinement switched the other way."""
-    from dataclasses import replace
-
     from mrslam.align import ransac_align
     from mrslam.team.mission import selection_config
 
     cfg = selection_config(result.scenario.config).ransac
-    other = replace(cfg, refine=not cfg.refine)
+    other = cfg.model_copy(update={"refine": not cfg.refine})
     if len(rec.leader_map) == 0 or len(rec.message.map) == 0:
         return _method_entry(result, rec, None, False, "an empty map")
     res = ransac_align(rec.leader_map, rec.message.map, other)

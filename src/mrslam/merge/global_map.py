@@ -22,7 +22,7 @@ local ids per robot.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Literal
 
@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from mrslam.align._checks import check_covariance, check_map, check_vector
 from mrslam.align.associate import AssociationConfig, associate_landmarks
 from mrslam.align.refine import transformed_covariances
+from mrslam.config import InputModel
 from mrslam.errors import InputError, MergeError
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
@@ -43,8 +44,7 @@ IntArray = NDArray[np.int64]
 LandmarkKind = Literal["leader_only", "follower_only", "fused"]
 
 
-@dataclass(frozen=True)
-class MergeConfig:
+class MergeConfig(InputModel):
     """How follower maps are merged.
 
     Attributes:
@@ -58,17 +58,10 @@ class MergeConfig:
             :func:`~mrslam.merge.fusion.covariance_intersection`).
     """
 
-    association: AssociationConfig = field(default_factory=AssociationConfig)
+    association: AssociationConfig = AssociationConfig()
     inflate_transform_uncertainty: bool = True
     match_ids: bool = False
     fusion: Literal["kalman", "covariance_intersection"] = "kalman"
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.association, AssociationConfig):
-            raise InputError("MergeConfig.association: expected AssociationConfig")
-        if self.fusion not in ("kalman", "covariance_intersection"):
-            raise InputError(f"MergeConfig.fusion: 'kalman' or 'covariance_intersection', got "
-                             f"{self.fusion!r}")
 
 
 @dataclass(frozen=True, eq=False)

@@ -21,7 +21,7 @@ measurements, or periodically without them) the leader
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -219,7 +219,7 @@ class Leader:
         if self.known_ids:
             # the ids resolve the association: ambiguity (a repetitive map) is the question the
             # same-id support check below answers directly
-            rule = replace(rule, max_ambiguity=1.0)  # runner-up <= winner: never ambiguous
+            rule = rule.model_copy(update={"max_ambiguity": 1.0})  # ambiguity <= 1: never ambiguous
         reliable, why = ransac_reliability(ransac, overlap, rule)
         if not reliable:
             return inter, f"kept the inter-robot transform: {why}"
