@@ -7,11 +7,12 @@ import pytest
 
 gtsam = pytest.importorskip("gtsam")
 
+from mrslam.config import SmootherConfig  # noqa: E402
 from mrslam.geometry import compose, rot, wrap_angle  # noqa: E402
 from mrslam.sim.vehicle import f  # noqa: E402
 from mrslam.slam.fastslam2 import FilterNoise, unicycle_f  # noqa: E402
 from mrslam.slam.models import H_m, H_x, h  # noqa: E402
-from mrslam.slam.smoother import Smoother, SmootherSettings, to_tangent  # noqa: E402
+from mrslam.slam.smoother import Smoother, to_tangent  # noqa: E402
 
 Q = np.diag([0.3**2, np.radians(3.0) ** 2])
 R = np.diag([0.1**2, np.radians(1.0) ** 2])
@@ -95,7 +96,7 @@ def test_motion_factor_is_the_projects_motion_model_with_propagated_noise(model:
     rng = np.random.default_rng(7)
     K, dt = 8, 0.025
     u = np.column_stack([rng.uniform(2.0, 4.0, K), rng.uniform(-0.4, 0.4, K)])
-    sm = Smoother(NOISE, SmootherSettings(keyframe_every=K))
+    sm = Smoother(NOISE, SmootherConfig(keyframe_every=K))
     if model == "bicycle":
         def step(x: np.ndarray, uk: np.ndarray) -> np.ndarray:
             return f(x, uk[0], uk[1], 4.0, dt)
@@ -113,7 +114,7 @@ def test_motion_factor_is_the_projects_motion_model_with_propagated_noise(model:
     np.testing.assert_allclose([m.x(), m.y(), m.theta()], delta, atol=1e-12)
     np.testing.assert_allclose(fac.noiseModel().covariance(),
                                to_tangent(delta, cov_num)
-                               + sm.settings.motion_var_floor * np.eye(3), rtol=1e-5,
+                               + sm.motion_var_floor * np.eye(3), rtol=1e-5,
                                atol=1e-10)
     # the factor's error vanishes at poses related by the model's increment
     v = gtsam.Values()
@@ -183,7 +184,7 @@ def _circle_robot(start_world: np.ndarray, landmarks: np.ndarray, rng: np.random
 
     noise = FilterNoise(motion_cov=np.diag([0.05**2, 0.02**2]),
                         range_bearing_cov=np.diag([0.05**2, 0.01**2]), wheelbase_m=1.0)
-    sm = Smoother(noise, SmootherSettings(keyframe_every=4))
+    sm = Smoother(noise, SmootherConfig(keyframe_every=4))
     lm_own = transform_points(between(start_world, np.zeros(3)), landmarks)
     pose = np.zeros(3)
     for _ in range(steps):

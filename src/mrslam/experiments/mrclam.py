@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from mrslam import geometry
 from mrslam.align import RansacConfig, overlap_true
-from mrslam.config import MapCombineConfig, TeamConfig
+from mrslam.config import MapCombineConfig, SmootherConfig, TeamConfig
 from mrslam.errors import DataError, InputError
 from mrslam.experiments.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.geometry import between, compose, inverse, transform_error
@@ -48,7 +48,7 @@ from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, equal_weight_intersection
 from mrslam.sim.scenario import rng_for
-from mrslam.slam import Estimator, FastSlam2, FilterNoise, Smoother, SmootherSettings, estimator_map
+from mrslam.slam import Estimator, FastSlam2, FilterNoise, Smoother, estimator_map
 from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.slam.smoother import joint_landmark_map
 from mrslam.team import engine
@@ -784,7 +784,7 @@ def _estimator(cfg: MrclamConfig, rng: np.random.Generator) -> Estimator:
     if cfg.estimator == "smoother":
         # odometry at ~100 Hz with a scan at nearly every instant: keyframes millimetres apart,
         # so a variance floor of (1 mm)^2 / (1 mrad)^2 per motion factor keeps it solvable
-        return Smoother(noise, SmootherSettings(motion_var_floor=1e-6, robust=cfg.robust))
+        return Smoother(noise, SmootherConfig(robust=cfg.robust), motion_var_floor=1e-6)
     return FastSlam2(cfg.particles, noise, rng, association="known", weighting=cfg.weighting,
                      known_gate_probability=cfg.known_gate_probability)
 

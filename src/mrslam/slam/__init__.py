@@ -8,7 +8,7 @@ from mrslam.slam.resampling import (
     systematic_resample,
 )
 from mrslam.slam.runner import Estimator, RobotRunner, estimator_map, filter_noise, make_filter
-from mrslam.slam.smoother import Smoother, SmootherSettings
+from mrslam.slam.smoother import Smoother
 
 __all__ = [
     "Estimator",
@@ -17,7 +17,6 @@ __all__ = [
     "ParticleSet",
     "RobotRunner",
     "Smoother",
-    "SmootherSettings",
     "effective_sample_size",
     "estimator_map",
     "filter_noise",

@@ -23,7 +23,7 @@ from mrslam.config import (
 )
 from mrslam.maps import LandmarkMap, handoff_map
 from mrslam.slam.fastslam2 import FastSlam2, FilterNoise, weighted_pose_stats
-from mrslam.slam.smoother import Smoother, SmootherSettings
+from mrslam.slam.smoother import Smoother
 
 FloatArray = NDArray[np.float64]
 #: a robot's estimator: FastSLAM 2.0 or the smoother
@@ -78,10 +78,7 @@ def make_filter(cfg: FilterConfig, vehicle: VehicleConfig, sensor: SensorConfig,
     noise = filter_noise(vehicle, sensor, cfg.noise_inflation)
     if cfg.estimator == "smoother":
         sc = smoother or SmootherConfig()
-        return Smoother(noise=noise, association=cfg.association, settings=SmootherSettings(
-            keyframe_every=sc.keyframe_every, robust=sc.robust, robust_k=sc.robust_k,
-            relinearize_threshold=sc.relinearize_threshold,
-            relinearize_skip=sc.relinearize_skip))
+        return Smoother(noise=noise, association=cfg.association, settings=sc)
     return FastSlam2(
         n_particles=cfg.particles,
         noise=noise,

@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.config import SmootherConfig
 from mrslam.errors import InputError
 from mrslam.geometry import compose, rot
 from mrslam.maps.landmark_map import LandmarkMap
@@ -35,7 +36,6 @@ from mrslam.slam.fastslam2 import FilterNoise, unicycle_increment
 from mrslam.slam.models import g
 
 FloatArray = NDArray[np.float64]
-RobustKind = Literal["none", "huber", "cauchy"]
 
 #: the prior that defines the frame: the start pose, to ~micrometres
 _PRIOR_SIGMA = 1e-4
@@ -77,34 +77,26 @@ def from_tangent(pose: FloatArray, cov: FloatArray) -> FloatArray:
     return A @ cov @ A.T
 
 
-@dataclass(frozen=True)
-class SmootherSettings:
-    """How the graph is built and solved (see :class:`mrslam.config.SmootherConfig`)."""
+@dataclass(eq=False)
+class Smoother:
+    """Incremental smoothing and mapping of one robot (iSAM2), with the filter's interface:
+    :meth:`predict` / :meth:`predict_unicycle` per control step, :meth:`update` per scan,
+    :meth:`pose_estimate`, :meth:`landmark_map`.
 
-    keyframe_every: int = 8
-    robust: RobustKind = "none"
-    robust_k: float = 1.345
-    #: iSAM2's own defaults: relinearize a variable whose update exceeds 0.1, checked every
-    #: 10th update (0.01 at every update gives the same maps on webmap and two_robots, 15x slower)
-    relinearize_threshold: float = 0.1
-    relinearize_skip: int = 10
+    ``settings`` is the scenario's ``[smoother]`` table (:class:`mrslam.config.SmootherConfig`).
+    Its relinearization defaults are iSAM2's own (above 0.1, checked every 10th update): 0.01 at
+    every update gives the same maps on webmap and two_robots, 15x slower.
+    """
+
+    noise: FilterNoise
+    settings: SmootherConfig = field(default_factory=SmootherConfig)
+    association: str = "known"
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     #: variance added to every motion factor [m^2, m^2, rad^2]: a robot that stands still (or
     #: the nonholonomic lateral direction) has an increment known to numerical precision, which
     #: makes the system too ill-conditioned to solve (1e-8 fails on webmap's long stretches with
     #: one landmark in view: GTSAM's IndeterminateSystemException); 1e-6 is 1 mm per keyframe
     motion_var_floor: float = 1e-6
-
-
-@dataclass(eq=False)
-class Smoother:
-    """Incremental smoothing and mapping of one robot (iSAM2), with the filter's interface:
-    :meth:`predict` / :meth:`predict_unicycle` per control step, :meth:`update` per scan,
-    :meth:`pose_estimate`, :meth:`landmark_map`."""
-
-    noise: FilterNoise
-    settings: SmootherSettings = SmootherSettings()
-    association: str = "known"
-    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     n_resamples: int = field(init=False, default=0)
     n_keyframes: int = field(init=False, default=1)
 
@@ -112,8 +104,9 @@ class Smoother:
         if self.association != "known":
             raise InputError("smoother: needs known data association (filter.association = "
                              f"'known'), got {self.association!r}")
-        if self.settings.keyframe_every < 1:
-            raise InputError("smoother.keyframe_every: must be >= 1")
+        if not isinstance(self.settings, SmootherConfig):
+            raise InputError("smoother: settings must be a mrslam.config.SmootherConfig, got "
+                             f"{type(self.settings).__name__}")
         gt = _gtsam()
         self._gt = gt
         params = gt.ISAM2Params()
@@ -184,7 +177,7 @@ class Smoother:
             return
         gt = self._gt
         cov = to_tangent(self._delta, 0.5 * (self._delta_cov + self._delta_cov.T))
-        cov = cov + self.settings.motion_var_floor * np.eye(3)
+        cov = cov + self.motion_var_floor * np.eye(3)
         k1 = self._k + 1
         self._graph.add(gt.BetweenFactorPose2(self._X(self._k), self._X(k1),
                                               gt.Pose2(*self._delta),
