@@ -74,22 +74,11 @@ def transform_covariances(T_a_b: ArrayLike, covs_b: ArrayLike) -> FloatArray:
     return R @ C @ np.swapaxes(R, -1, -2)
 
 
-def transform_poses(T_a_b: ArrayLike, poses_b: ArrayLike) -> FloatArray:
-    """Map poses ``(..., 3)`` from frame ``b`` into frame ``a``."""
-    return compose(np.asarray(T_a_b, dtype=float), np.asarray(poses_b, dtype=float))
-
-
 def as_matrix(T: ArrayLike) -> FloatArray:
     """Homogeneous 3x3 matrix of a transform ``(x, y, theta)`` (eq. 1)."""
     t = np.asarray(T, dtype=float)
     c, s = np.cos(t[2]), np.sin(t[2])
     return np.array([[c, -s, t[0]], [s, c, t[1]], [0.0, 0.0, 1.0]])
-
-
-def from_matrix(M: ArrayLike) -> FloatArray:
-    """Transform ``(x, y, theta)`` from a homogeneous 3x3 matrix."""
-    m = np.asarray(M, dtype=float)
-    return np.array([m[0, 2], m[1, 2], float(np.arctan2(m[1, 0], m[0, 0]))])
 
 
 def transform_error(T_est: ArrayLike, T_true: ArrayLike) -> FloatArray:

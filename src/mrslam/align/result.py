@@ -67,11 +67,6 @@ class AlignmentResult:
         object.__setattr__(self, "supports", _frozen(sup))
 
     @property
-    def n_supports(self) -> int:
-        """Number of one-to-one correspondences in ``supports``."""
-        return int(self.supports.shape[0])
-
-    @property
     def ambiguity(self) -> float:
         """``runner_up_score / score`` in ``[0, 1]`` (0 when there is no score)."""
         return float(self.runner_up_score) / self.score if self.score > 0 else 0.0

@@ -174,14 +174,6 @@ def vehicle_of(folder: MissionFolder) -> VehicleConfig:
     return VehicleConfig.model_validate(folder.config.get("vehicle", {}))
 
 
-@dataclass(frozen=True, eq=False)
-class TrueStart:
-    """Where a closed-loop drive starts: the true pose and the estimate in the map's frame."""
-
-    true_pose: NDArray[np.float64]
-    est_pose: NDArray[np.float64]
-
-
 def closed_loop_config(folder: MissionFolder) -> ClosedLoopConfig:
     cfg = folder.config
     sim = cfg.get("sim", {})

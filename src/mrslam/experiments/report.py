@@ -619,16 +619,6 @@ def _cmp_text(cmp: Mapping[str, float | int], a: str, b: str, unit: str = "m") -
             f"of {cmp['n']} paired runs")
 
 
-def _paired_cell(a: Sequence[float], b: Sequence[float], seed: int) -> str:
-    """``median(b - a) [low, high]``, marked ``*`` when the interval excludes zero."""
-    c = paired_difference(a, b, seed=seed)
-    if c["n"] == 0:
-        return "–"
-    star = " *" if c["low"] > 0 or c["high"] < 0 else ""
-    return (f"{_f(float(c['median']), 2)} [{_f(float(c['low']), 2)}, "
-            f"{_f(float(c['high']), 2)}]{star}")
-
-
 def _pool(runs: Runs, experiment: str, key: str, values: Sequence[Any], method: str,
           what: str) -> list[float]:
     out: list[float] = []

@@ -15,7 +15,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
 
 from mrslam.errors import NetworkError
 
@@ -37,12 +36,6 @@ def _hkdf(secret: bytes, info: bytes) -> bytes:
 def derive_robot_key(secret: bytes, robot_id: int) -> bytes:
     """The link key of robot ``robot_id`` (0 = the operator)."""
     return _hkdf(secret, f"mrslam/robot/{int(robot_id)}".encode())
-
-
-class Keyring(Protocol):
-    def link_key(self, robot_id: int) -> bytes | None:
-        """The key shared by the leader and ``robot_id``, or None if this holder lacks it."""
-        ...
 
 
 @dataclass(frozen=True)

@@ -109,23 +109,6 @@ def point_segment_distance(points: FloatArray, p0: FloatArray, p1: FloatArray) -
     return np.sqrt(np.einsum("...i,...i->...", diff, diff))
 
 
-def points_inside(points: ArrayLike, discs: Discs, tol_m: float = TOL_M) -> list[list[int]]:
-    """For each point ``(P, 2)``, the indices of the discs it lies strictly inside."""
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    if len(discs) == 0:
-        return [[] for _ in range(len(pts))]
-    cand = discs.tree().query_ball_point(pts, r=discs.max_radius_m)
-    out: list[list[int]] = []
-    for p, idx in zip(pts, cand, strict=True):
-        if not idx:
-            out.append([])
-            continue
-        ii = np.asarray(idx, dtype=np.int64)
-        dist = np.hypot(*(discs.centres[ii] - p).T)
-        out.append([int(j) for j in ii[dist < discs.radii[ii] - tol_m]])
-    return out
-
-
 def segments_blocked(
     p0: FloatArray,
     p1: FloatArray,
