@@ -90,6 +90,45 @@ def test_closed_loop_reactive_paper_planner_runs_on_the_estimate() -> None:
     assert res.localisation_rmse_m < 0.5
 
 
+def test_closed_loop_drives_by_the_declared_guidance_not_the_class() -> None:
+    """A planner is driven by what it declares (``guidance``): one that declares none, or a
+    pursuit without a geometric plan, is refused with the reason."""
+    world = corridor_world(20.0)
+    lm = rotated_map(world, 0.0)
+
+    class NoGuidance:
+        name = "straight"
+
+        def plan(self, map, start, goal):  # pragma: no cover - never called
+            raise AssertionError
+
+    class PursuitWithoutPlan(NoGuidance):
+        guidance = "pursuit"
+
+    for planner in (NoGuidance(), PursuitWithoutPlan()):
+        with pytest.raises(InputError, match="planner 'straight' has no closed-loop guidance"):
+            drive_closed_loop(planner, lm, world, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),  # type: ignore[arg-type]
+                              (10.0, 0.0), ClosedLoopConfig(), np.random.default_rng(0))
+
+
+def test_planners_for_builds_every_registered_planner_with_the_missions_settings() -> None:
+    from mrslam.config import VehicleConfig
+    from mrslam.experiments.planning import PLANNERS, planners_for
+    from mrslam.planning import available_planners
+
+    assert PLANNERS == available_planners() == ("paper", "tangent", "safe")
+    veh = VehicleConfig(speed_mps=2.0, radius_m=0.7)
+    got = planners_for(veh, list(PLANNERS), k_sigma=2.0, collision_probability=0.05)
+    assert list(got) == list(PLANNERS)
+    for name, planner in got.items():
+        assert planner.name == name
+        assert planner.config.drive == DriveConfig(vehicle=veh)  # type: ignore[attr-defined]
+    assert got["tangent"].config.k_sigma == 2.0  # type: ignore[attr-defined]
+    assert got["safe"].config.collision_probability == 0.05  # type: ignore[attr-defined]
+    with pytest.raises(InputError, match="unknown planner 'rrt'; use paper, tangent, safe"):
+        planners_for(veh, ["rrt"])
+
+
 def test_unmapped_landmark_on_the_way_is_added_and_avoided() -> None:
     world = corridor_world(80.0)
     # a landmark in the middle of the corridor that the map does not have

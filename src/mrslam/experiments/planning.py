@@ -38,24 +38,23 @@ from mrslam.io.folders import MissionFolder, read_mission_folder
 from mrslam.planning import (
     ClosedLoopConfig,
     DriveConfig,
-    PaperConfig,
-    PaperPlanner,
     Path,
     Planner,
-    SafeConfig,
-    SafePlanner,
-    TangentConfig,
-    TangentPlanner,
     UnreachableGoalError,
+    available_planners,
     drive_closed_loop,
     evaluate_path,
+    get_planner,
     id_association,
     true_shortest_path,
 )
 from mrslam.planning.base import map_clearance, max_deviation, polyline_length
 from mrslam.sim.world import World
 
-PLANNERS = ("paper", "tangent", "safe")
+#: the registered planners (:func:`mrslam.planning.available_planners`), in registration order:
+#: ``--planner all`` runs them in this order and the closed loop seeds each one's noise by its
+#: place here
+PLANNERS = available_planners()
 MODES = ("closed_loop", "open_loop")
 #: a goal farther than this outside the map's bounding box is refused [m]
 GOAL_BOUND_M = 500.0
@@ -63,20 +62,16 @@ GOAL_BOUND_M = 500.0
 
 def planners_for(vehicle: VehicleConfig, names: list[str], k_sigma: float = 3.0,
                  collision_probability: float = 0.01) -> dict[str, Planner]:
-    """The named planners, driving the mission's vehicle."""
+    """The named planners from the registry (:func:`mrslam.planning.get_planner`), driving the
+    mission's vehicle, with the margin each uses: ``k_sigma`` or ``collision_probability``."""
     drive = DriveConfig(vehicle=vehicle)
     out: dict[str, Planner] = {}
     for n in names:
-        if n == "paper":
-            out[n] = PaperPlanner(PaperConfig(drive=drive))
-        elif n == "tangent":
-            out[n] = TangentPlanner(TangentConfig(drive=drive, k_sigma=k_sigma))
-        elif n == "safe":
-            out[n] = SafePlanner(SafeConfig(drive=drive,
-                                            collision_probability=collision_probability))
-        else:
-            raise InputError(f"--planner: unknown planner '{n}'; use {', '.join(PLANNERS)} "
-                             "or all")
+        if n not in available_planners():
+            raise InputError(f"--planner: unknown planner '{n}'; use "
+                             f"{', '.join(available_planners())} or all")
+        out[n] = get_planner(n).configured(drive, k_sigma=k_sigma,
+                                           collision_probability=collision_probability)
     return out
 
 

@@ -20,9 +20,13 @@ by the vehicle gives ``Path.reached = False`` (see :mod:`mrslam.planning.base`).
 """
 
 from mrslam.planning.base import (
+    HeadingRule,
+    Obstacles,
     Path,
     PathEvaluation,
     Planner,
+    PursuitPlanner,
+    ReactivePlanner,
     UnreachableGoalError,
     available_planners,
     evaluate_path,
@@ -48,6 +52,7 @@ from mrslam.planning.margins import (
 )
 from mrslam.planning.paper import (
     PaperConfig,
+    PaperHeadingRule,
     PaperPlanner,
     SteeringDecision,
     check_steering,
@@ -76,11 +81,16 @@ __all__ = [
     "DriveConfig",
     "DriveResult",
     "EkfLocaliser",
+    "HeadingRule",
+    "Obstacles",
     "PaperConfig",
+    "PaperHeadingRule",
     "PaperPlanner",
     "Path",
     "PathEvaluation",
     "Planner",
+    "PursuitPlanner",
+    "ReactivePlanner",
     "RelativeEstimates",
     "RelativeLandmarks",
     "SafeConfig",

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,9 +24,15 @@ from mrslam.errors import InputError, PlanningError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.discs import Discs, point_polyline_distance, polyline_clearance
 
+if TYPE_CHECKING:
+    from mrslam.planning.drive import DriveConfig
+    from mrslam.planning.margins import RelativeEstimates
+
 FloatArray = NDArray[np.float64]
 
 UnreachableKind = Literal["start_inside", "goal_inside", "enclosed", "not_drivable"]
+#: how :func:`~mrslam.planning.closed_loop.drive_closed_loop` guides the robot with a planner
+Guidance = Literal["pursuit", "reactive"]
 
 
 class UnreachableGoalError(PlanningError):
@@ -92,9 +98,16 @@ class Path:
 
 @runtime_checkable
 class Planner(Protocol):
-    """Anything that plans a path on a landmark map and drives it with the vehicle model."""
+    """Anything that plans a path on a landmark map and drives it with the vehicle model.
+
+    ``guidance`` says how the closed loop (:func:`~mrslam.planning.closed_loop.drive_closed_loop`)
+    drives with it: ``"pursuit"``, pure pursuit on its geometric plan, replanned as the robot
+    goes (the planner is then a :class:`PursuitPlanner`); ``"reactive"``, its rule applied to
+    the estimated pose each control period (a :class:`ReactivePlanner`).
+    """
 
     name: str
+    guidance: Guidance
 
     def plan(
         self,
@@ -107,6 +120,81 @@ class Planner(Protocol):
         Raises:
             UnreachableGoalError: the planner proved there is no collision-free path.
         """
+        ...
+
+    def configured(self, drive: DriveConfig, *, k_sigma: float,
+                   collision_probability: float) -> Planner:
+        """A planner of this kind driving with ``drive`` (a mission's vehicle), its other
+        settings kept, with the margin it uses of a planning request: ``k_sigma`` standard
+        deviations (fixed inflation) or ``collision_probability`` (a chance constraint)."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacles:
+    """What a :class:`PursuitPlanner` plans among (:meth:`PursuitPlanner.obstacles`).
+
+    Attributes:
+        discs: the discs the plan keeps out of.
+        body: what even an escape from the start must not enter, when the plan may start
+            inside ``discs`` (``None``: it may not).
+    """
+
+    discs: Discs
+    body: Discs | None = None
+
+
+@runtime_checkable
+class PursuitPlanner(Planner, Protocol):
+    """A planner with a geometric plan the closed loop follows (``guidance = "pursuit"``).
+
+    ``relative_margins``: its margins can use the landmarks the robot tracks relative to itself
+    (:class:`~mrslam.planning.relative.RelativeLandmarks`; ``ClosedLoopConfig.relative_margins``).
+    """
+
+    relative_margins: bool
+
+    def discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
+              relative: RelativeEstimates | None = None) -> Discs:
+        """The discs the plan keeps out of, for a robot position covariance ``(2, 2)`` and
+        landmarks estimated relative to the robot (a planner may ignore either)."""
+        ...
+
+    def obstacles(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
+                  relative: RelativeEstimates | None = None) -> Obstacles:
+        """What :meth:`plan_route` plans among (arguments as :meth:`discs`)."""
+        ...
+
+    def plan_route(self, obstacles: Obstacles, start: tuple[float, float, float],
+                   goal: ArrayLike) -> tuple[FloatArray, float]:
+        """The geometric plan among ``obstacles``: ``(waypoints (K, 2), length [m])``.
+
+        Raises:
+            UnreachableGoalError: no path among them.
+        """
+        ...
+
+    def safety_radii(self, widths: FloatArray, covs: FloatArray) -> FloatArray:
+        """The radii ``(N,)`` of the discs kept around landmarks of ``widths`` ``(N,)`` whose
+        positions relative to the robot have covariances ``covs`` ``(N, 2, 2)``."""
+        ...
+
+
+class HeadingRule(Protocol):
+    """A reactive planner's rule, with its state, applied each control period."""
+
+    def heading(self, pose: tuple[float, float, float], points: FloatArray) -> float:
+        """The commanded world heading [rad] at ``pose`` among the landmarks ``points``."""
+        ...
+
+
+@runtime_checkable
+class ReactivePlanner(Planner, Protocol):
+    """A planner whose rule the closed loop applies to the estimate (``guidance = "reactive"``)."""
+
+    def heading_rule(self, goal: tuple[float, float],
+                     start: tuple[float, float, float]) -> HeadingRule:
+        """The rule, fresh, for a drive from ``start`` to ``goal``."""
         ...
 
 
@@ -122,8 +210,9 @@ def register_planner(name: str, factory: PlannerFactory) -> None:
 
 
 def available_planners() -> tuple[str, ...]:
-    """Names accepted by :func:`get_planner`, sorted."""
-    return tuple(sorted(_REGISTRY))
+    """Names accepted by :func:`get_planner`, in the order they were registered (the built-in
+    ones: ``paper``, ``tangent``, ``safe``)."""
+    return tuple(_REGISTRY)
 
 
 def get_planner(name: str) -> Planner:

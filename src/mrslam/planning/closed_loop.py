@@ -5,27 +5,29 @@ so that the first plan starts from an estimate corrected by the landmarks around
 
 Each control period (``DriveConfig.dt_s``):
 
-1. guidance computes the steering command from the *estimated* pose (map frame):
-   - plan-based planners (``safe``, ``tangent``): pure pursuit on the plan. Bailey's model
+1. guidance computes the steering command from the *estimated* pose (map frame), as the
+   planner's ``guidance`` says (:class:`~mrslam.planning.base.Planner`):
+   - ``"pursuit"`` (``safe``, ``tangent``): pure pursuit on the plan. Bailey's model
      moves its reference point along ``heading + G`` with path curvature ``sin(G) / WB``; the
      target is the plan point ``lookahead_m`` of arc length past the plan point nearest the
      estimate, ``alpha`` its bearing from the direction of motion, the commanded curvature
      ``2 sin(alpha) / l`` (``l`` the distance to the target), so
      ``G_cmd = asin(clip(WB * kappa))``; the wheel follows with the steering rate limit;
-   - the paper's reactive planner: its rule (:mod:`mrslam.planning.paper`) applied to the
-     estimated pose each period;
+   - ``"reactive"`` (the paper's planner): its rule (:mod:`mrslam.planning.paper`) applied to
+     the estimated pose each period;
 2. the true vehicle moves with the commanded controls plus control noise
    (``sigma_speed_mps``, ``sigma_steer_deg`` of the vehicle),
    :func:`~mrslam.sim.vehicle.predict_true`;
 3. the localiser (:class:`~mrslam.planning.localise.EkfLocaliser`) predicts with the commanded
    controls; every ``observe_every`` periods the range-bearing sensor
    (:func:`~mrslam.sim.sensors.observe_landmarks`) observes the true world and the localiser
-   updates, and so do the landmarks tracked relative to the robot (safe planner, see
-   ``relative_margins``); an observation of a landmark the map lacks becomes a new obstacle in
+   updates, and so do the landmarks tracked relative to the robot (for a planner with
+   ``relative_margins``, the safe one); an observation of a landmark the map lacks becomes a
+   new obstacle in
    the map (position from the estimate, covariance from the measurement);
 4. the robot replans from its estimate when the estimate strays more than
    ``replan_deviation_m`` from the plan, when a new obstacle's disc meets the rest of the plan,
-   or when the plan ends short of the goal, or (safe planner with ``relative_margins``) when the
+   or when the plan ends short of the goal, or (with ``relative_margins``) when the
    rest of the plan enters the safety disc of a landmark whose relative estimate moved or
    tightened (at most ``max_replans`` times). A replan that finds
    no path leaves the old plan in force and is retried a second later, unless the goal itself
@@ -51,22 +53,26 @@ from pydantic import BaseModel, ConfigDict, Field
 from mrslam.config import SensorConfig
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
-from mrslam.planning.base import Planner, UnreachableGoalError, as_goal, as_start
-from mrslam.planning.curvature import SafePlanner
+from mrslam.planning.base import (
+    HeadingRule,
+    Obstacles,
+    Planner,
+    PursuitPlanner,
+    ReactivePlanner,
+    UnreachableGoalError,
+    as_goal,
+    as_start,
+)
 from mrslam.planning.discs import (
     TOL_M,
-    Discs,
-    max_std_m,
     point_polyline_distance,
     point_segment_distance,
     segments_blocked,
 )
 from mrslam.planning.drive import DriveConfig, steer_towards_heading
 from mrslam.planning.localise import EkfLocaliser
-from mrslam.planning.margins import relative_is_tighter, z_for_probability
-from mrslam.planning.paper import PaperPlanner, bearings, check_steering, compute_steering
+from mrslam.planning.margins import relative_is_tighter
 from mrslam.planning.relative import RelativeLandmarks
-from mrslam.planning.tangent import TangentPlanner
 from mrslam.sim.sensors import observe_landmarks
 from mrslam.sim.vehicle import predict_true
 from mrslam.sim.world import World
@@ -162,29 +168,35 @@ def _robot_cov(pose_cov: FloatArray) -> tuple[int, FloatArray]:
     return steps, np.eye(2) * (0.05 * steps) ** 2
 
 
-def _route(planner: Planner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
+def _guidance(planner: Planner) -> tuple[PursuitPlanner | None, ReactivePlanner | None]:
+    """``(planner, None)`` for a pursuit planner, ``(None, planner)`` for a reactive one, as its
+    ``guidance`` declares (InputError when it declares none or lacks what that needs)."""
+    kind = getattr(planner, "guidance", None)
+    if kind == "pursuit" and isinstance(planner, PursuitPlanner):
+        return planner, None
+    if kind == "reactive" and isinstance(planner, ReactivePlanner):
+        return None, planner
+    raise InputError(f"closed loop: planner '{getattr(planner, 'name', planner)}' has no "
+                     "closed-loop guidance (guidance 'pursuit' with a geometric plan, or "
+                     "'reactive' with a heading rule)")
+
+
+def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
            pose_cov: FloatArray, cache: dict[str, object],
            tracker: RelativeLandmarks | None = None) -> _Route:
-    """A plan from the estimated pose (raises UnreachableGoalError)."""
+    """A plan from the estimated pose (raises UnreachableGoalError). The obstacles are reused
+    while the map, the rounded localisation covariance and the relative estimates are."""
     st = (float(pose[0]), float(pose[1]), float(pose[2]))
-    if isinstance(planner, SafePlanner):
-        steps, cov = _robot_cov(pose_cov)
-        version = None if tracker is None else (tracker.version, tuple(np.round(pose, 6)))
-        if (cache.get("map") is not landmarks or cache.get("steps") != steps
-                or cache.get("version") != version):
-            rel = None if tracker is None else tracker.in_map_frame(pose)
-            cache.update(map=landmarks, steps=steps, version=version,
-                         discs=planner.discs(landmarks, cov, rel),
-                         body=planner.body_discs(landmarks, cov, rel))
-        discs, body = cache["discs"], cache["body"]
-        assert isinstance(discs, Discs) and isinstance(body, Discs)
-        arc = planner.plan_among(discs, st, goal, body)
-        wp, length = arc.waypoints, arc.length_m
-    elif isinstance(planner, TangentPlanner):
-        dp = planner.plan_geometry(landmarks, pose[:2], goal)
-        wp, length = dp.waypoints, dp.length_m
-    else:
-        raise InputError(f"closed loop: planner '{planner.name}' has no geometric plan")
+    steps, cov = _robot_cov(pose_cov)
+    version = None if tracker is None else (tracker.version, tuple(np.round(pose, 6)))
+    if (cache.get("map") is not landmarks or cache.get("steps") != steps
+            or cache.get("version") != version):
+        rel = None if tracker is None else tracker.in_map_frame(pose)
+        cache.update(map=landmarks, steps=steps, version=version,
+                     obstacles=planner.obstacles(landmarks, cov, rel))
+    obstacles = cache["obstacles"]
+    assert isinstance(obstacles, Obstacles)
+    wp, length = planner.plan_route(obstacles, st, goal)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
     return _Route(np.asarray(wp, dtype=float), float(length), s)
 
@@ -215,38 +227,6 @@ def pure_pursuit_steer(pose: FloatArray, target: tuple[float, float], steer_rad:
         cmd = math.copysign(max_steer_rad, alpha)
     delta = max(-max_delta_rad, min(max_delta_rad, cmd - steer_rad))
     return max(-max_steer_rad, min(max_steer_rad, steer_rad + delta))
-
-
-@dataclass
-class _Reactive:
-    """The paper's rule on the estimated pose (state of :class:`PaperPlanner`'s loop)."""
-
-    planner: PaperPlanner
-    goal: tuple[float, float]
-    heading_cmd: float = 0.0
-    sub: int | None = None
-
-    def heading(self, pose: tuple[float, float, float], pts: FloatArray) -> float:
-        cfg = self.planner.config
-        if self.sub is not None:
-            sx, sy = pts[self.sub]
-            b_sub = float(bearings(pose, pts[self.sub])[0])
-            if abs(b_sub) > 0.5 * math.pi or math.hypot(sx - pose[0], sy - pose[1]) < (
-                    cfg.pass_tolerance_m):
-                self.sub = None
-        if self.sub is None:
-            self.heading_cmd = compute_steering(pose, self.goal)
-        if pts.shape[0]:
-            d = np.hypot(pts[:, 0] - pose[0], pts[:, 1] - pose[1])
-            near = np.flatnonzero(d <= cfg.rmax_m)
-            if near.size:
-                dec = check_steering(pose, pts, self.heading_cmd, cfg.rmax_m,
-                                     math.radians(cfg.turn_deg), math.radians(cfg.dead_ahead_deg),
-                                     ignore=self.sub, candidates=near)
-                if dec.sub_target is not None:
-                    self.sub = dec.sub_target
-                    self.heading_cmd = dec.heading_cmd_rad
-        return self.heading_cmd
 
 
 def _with_obstacles(landmarks: LandmarkMap, xy: list[FloatArray], covs: list[FloatArray],
@@ -280,8 +260,9 @@ def drive_closed_loop(
     """Drive from ``true_start`` (truth) / ``est_start`` (map frame) to ``goal`` (map frame).
 
     Args:
-        planner: ``SafePlanner``, ``TangentPlanner`` (plan and pure pursuit) or ``PaperPlanner``
-            (its reactive rule on the estimate).
+        planner: a planner with ``guidance = "pursuit"`` (``SafePlanner``, ``TangentPlanner``:
+            plan and pure pursuit) or ``"reactive"`` (``PaperPlanner``: its rule on the
+            estimate); see :class:`~mrslam.planning.base.Planner`.
         landmarks: the map the robot localises and plans on.
         world: the true landmarks, in the frame of ``true_start``.
         true_start, est_start: ``(3,)`` poses.
@@ -293,7 +274,9 @@ def drive_closed_loop(
     Raises:
         UnreachableGoalError: the first plan proves or finds no path (later replans that find
             none end the drive with ``reached=False``).
+        InputError: the planner declares no closed-loop guidance.
     """
+    pursuit, reactive = _guidance(planner)
     cfg = config
     drive, veh = cfg.drive, cfg.drive.vehicle
     ts, es, gl = np.asarray(as_start(true_start)), np.asarray(as_start(est_start)), as_goal(goal)
@@ -310,7 +293,7 @@ def drive_closed_loop(
                        sigma_range_m=sen.sigma_range_m, sigma_bearing_rad=sen.sigma_bearing_rad,
                        wheelbase_m=WB, id_to_index=id_to_index, max_range_m=sen.max_range_m)
     tracker = None
-    if cfg.relative_margins and isinstance(planner, SafePlanner):
+    if cfg.relative_margins and pursuit is not None and pursuit.relative_margins:
         tracker = RelativeLandmarks(
             sigma_speed_mps=max(veh.sigma_speed_mps, 1e-3),
             sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3), sigma_range_m=sen.sigma_range_m,
@@ -333,17 +316,16 @@ def drive_closed_loop(
     cache: dict[str, object] = {}
     plans: list[FloatArray] = []
     t_plan = 0.0
-    reactive = isinstance(planner, PaperPlanner)
     route: _Route | None = None
-    react: _Reactive | None = None
-    if reactive:
-        assert isinstance(planner, PaperPlanner)
-        react = _Reactive(planner, gl, compute_steering(tuple(es), gl))
+    react: HeadingRule | None = None
+    if reactive is not None:
+        react = reactive.heading_rule(gl, tuple(es))
         length0 = math.hypot(gl[0] - es[0], gl[1] - es[1])
         planned0 = float("nan")
     else:
+        assert pursuit is not None
         t0 = time.perf_counter()
-        route = _route(planner, current_map, es, goal_xy, loc.pose_cov, cache, tracker)
+        route = _route(pursuit, current_map, es, goal_xy, loc.pose_cov, cache, tracker)
         t_plan += time.perf_counter() - t0
         plans.append(route.waypoints)
         length0 = planned0 = route.length_m
@@ -370,7 +352,7 @@ def drive_closed_loop(
             steer = steer_towards_heading(est_t, heading, steer, dt, g_max,
                                           veh.max_steer_rate_rad_s)
         else:
-            assert route is not None
+            assert route is not None and pursuit is not None
             target = _pursuit_target(route, est, cfg.lookahead_m)
             dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
             at_end = route.idx >= route.waypoints.shape[0] - 1
@@ -379,7 +361,7 @@ def drive_closed_loop(
                 force_replan = False
                 t0 = time.perf_counter()
                 try:
-                    route = _route(planner, current_map, est, goal_xy, loc.pose_cov, cache,
+                    route = _route(pursuit, current_map, est, goal_xy, loc.pose_cov, cache,
                                    tracker)
                 except UnreachableGoalError as exc:
                     t_plan += time.perf_counter() - t0
@@ -418,15 +400,16 @@ def drive_closed_loop(
                 for i in np.flatnonzero(rows < 0):
                     rows[i] = new_rows.get(int(obs.ids[i]), -1)
                 tracker.update(rows, obs.z)
-                if route is not None and not force_replan and _tracked_blocked(
-                        planner, route, current_map, loc, tracker):
+                if route is not None and pursuit is not None and not force_replan and (
+                        _tracked_blocked(pursuit, route, current_map, loc, tracker)):
                     force_replan = True
             if added:
-                if route is not None and replans < cfg.max_replans and _blocked_ahead(
-                        planner, route, current_map, len(current_map) - added, loc):
+                if (route is not None and pursuit is not None and replans < cfg.max_replans
+                        and _blocked_ahead(pursuit, route, current_map,
+                                           len(current_map) - added, loc)):
                     t0 = time.perf_counter()
                     try:
-                        route = _route(planner, current_map, loc.pose, goal_xy,
+                        route = _route(pursuit, current_map, loc.pose, goal_xy,
                                        loc.pose_cov, cache, tracker)
                     except UnreachableGoalError as exc:
                         reason = f"replan {replans + 1} found no path: {exc}"
@@ -488,42 +471,34 @@ def _new_obstacles(ids: NDArray[np.int64], z: FloatArray, sigs: FloatArray,
     return len(new_xy) - before
 
 
-def _blocked_ahead(planner: Planner, route: _Route, landmarks: LandmarkMap, first_new: int,
-                   loc: EkfLocaliser) -> bool:
+def _blocked_ahead(planner: PursuitPlanner, route: _Route, landmarks: LandmarkMap,
+                   first_new: int, loc: EkfLocaliser) -> bool:
     """Whether a disc of the landmarks from row ``first_new`` on meets the rest of the plan."""
     rest = route.waypoints[route.idx:]
     if rest.shape[0] < 2:
         return False
     new = landmarks.subset(np.arange(first_new, len(landmarks)))
-    if isinstance(planner, SafePlanner):
-        discs = planner.discs(new, loc.pose_cov[:2, :2])
-    elif isinstance(planner, TangentPlanner):
-        discs = planner.discs(new)
-    else:
-        return False
+    discs = planner.discs(new, loc.pose_cov[:2, :2])
     d = point_polyline_distance(discs.centres, rest)
     if np.any(d < discs.radii):
         return True
     return bool(segments_blocked(rest[:-1], rest[1:], discs).any())
 
 
-def _tracked_blocked(planner: Planner, route: _Route, landmarks: LandmarkMap, loc: EkfLocaliser,
-                     tracker: RelativeLandmarks) -> bool:
+def _tracked_blocked(planner: PursuitPlanner, route: _Route, landmarks: LandmarkMap,
+                     loc: EkfLocaliser, tracker: RelativeLandmarks) -> bool:
     """Whether the rest of the plan enters the safety disc of a landmark whose disc comes from
     its relative estimate (those move with every scan; the others are the ones planned on)."""
-    if not len(tracker) or not isinstance(planner, SafePlanner):
+    if not len(tracker) or not planner.relative_margins:
         return False
     _, cov = _robot_cov(loc.pose_cov)
     rel = tracker.in_map_frame(loc.pose)
     used = relative_is_tighter(landmarks.covs + cov[None], rel)
     if not used.any():
         return False
-    cfg = planner.config
     rows = rel.rows[used]
-    # the radii of chance_discs for the relative estimates
-    radii = (0.5 * np.maximum(landmarks.signatures[rows, 0], 0.0) + cfg.robot_radius
-             + cfg.tracking_margin_m + z_for_probability(cfg.collision_probability)
-             * max_std_m(rel.covs[used]))
+    # the planner's discs for the relative estimates
+    radii = planner.safety_radii(landmarks.signatures[rows, 0], rel.covs[used])
     # the tracked landmarks lie within max_distance_m of the robot: only the plan within that
     # (plus the largest disc) of path length from the robot can meet their discs
     s = route.s

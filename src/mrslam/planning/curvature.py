@@ -56,6 +56,8 @@ from mrslam.config import VehicleConfig
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.base import (
+    Guidance,
+    Obstacles,
     Path,
     UnreachableGoalError,
     UnreachableKind,
@@ -462,10 +464,20 @@ class SafePlanner:
     """
 
     name = "safe"
+    #: closed loop: pure pursuit on the plan, margins from relative estimates where tighter
+    guidance: Guidance = "pursuit"
+    relative_margins = True
 
     def __init__(self, config: SafeConfig | None = None) -> None:
         self.config = config or SafeConfig()
         self._occ_cache: tuple[int, Occupancy] | None = None
+
+    def configured(self, drive: DriveConfig, *, k_sigma: float,
+                   collision_probability: float) -> SafePlanner:
+        """This planner driving with ``drive``, its chance constraint ``collision_probability``
+        (``k_sigma`` is not used)."""
+        return SafePlanner(SafeConfig(**{**dict(self.config), "drive": drive,
+                                         "collision_probability": collision_probability}))
 
     def discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
               relative: RelativeEstimates | None = None) -> Discs:
@@ -475,6 +487,20 @@ class SafePlanner:
         cfg = self.config
         return chance_discs(map, cfg.robot_radius, cfg.collision_probability, robot_cov_xy,
                             cfg.tracking_margin_m, relative)
+
+    def obstacles(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
+                  relative: RelativeEstimates | None = None) -> Obstacles:
+        """The safety discs (:meth:`discs`) and, for an escape from the start, the bodies
+        (:meth:`body_discs`)."""
+        return Obstacles(self.discs(map, robot_cov_xy, relative),
+                         self.body_discs(map, robot_cov_xy, relative))
+
+    def safety_radii(self, widths: FloatArray, covs: FloatArray) -> FloatArray:
+        """The safety discs' radii (:func:`~mrslam.planning.margins.chance_discs`) for landmarks
+        of ``widths`` ``(N,)`` with relative position covariances ``covs`` ``(N, 2, 2)``."""
+        cfg = self.config
+        return (0.5 * np.maximum(widths, 0.0) + cfg.robot_radius + cfg.tracking_margin_m
+                + z_for_probability(cfg.collision_probability) * max_std_m(covs))
 
     def occupancy(self, discs: Discs, start_xy: FloatArray, goal_xy: FloatArray) -> Occupancy:
         """The occupancy grid of ``discs`` covering start and goal (reused for the same discs)."""
@@ -539,6 +565,12 @@ class SafePlanner:
                 if i == len(attempts) - 1:
                     raise
         raise AssertionError("unreachable")  # pragma: no cover
+
+    def plan_route(self, obstacles: Obstacles, start: tuple[float, float, float],
+                   goal: ArrayLike) -> tuple[FloatArray, float]:
+        """:meth:`plan_among` the obstacles: ``(waypoints, length [m])``."""
+        arc = self.plan_among(obstacles.discs, start, goal, obstacles.body)
+        return arc.waypoints, arc.length_m
 
     def plan(self, map: LandmarkMap, start: tuple[float, float, float],
              goal: tuple[float, float]) -> Path:

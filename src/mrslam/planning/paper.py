@@ -40,6 +40,7 @@ from scipy.spatial import cKDTree
 
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.base import (
+    Guidance,
     Path,
     as_goal,
     as_start,
@@ -161,9 +162,22 @@ class PaperPlanner:
     """
 
     name = "paper"
+    #: closed loop: its rule applied to the estimated pose each control period
+    guidance: Guidance = "reactive"
 
     def __init__(self, config: PaperConfig | None = None) -> None:
         self.config = config or PaperConfig()
+
+    def configured(self, drive: DriveConfig, *, k_sigma: float,
+                   collision_probability: float) -> PaperPlanner:
+        """This planner driving with ``drive`` (it has no margins: ``k_sigma`` and
+        ``collision_probability`` are not used)."""
+        return PaperPlanner(PaperConfig(**{**dict(self.config), "drive": drive}))
+
+    def heading_rule(self, goal: tuple[float, float],
+                     start: tuple[float, float, float]) -> PaperHeadingRule:
+        """The rule for a drive from ``start`` to ``goal``, heading straight at the goal."""
+        return PaperHeadingRule(self.config, goal, compute_steering(start, goal))
 
     def plan(self, map: LandmarkMap, start: tuple[float, float, float],
              goal: tuple[float, float]) -> Path:
@@ -243,3 +257,38 @@ class PaperPlanner:
             planner=self.name,
             reason=reason,
         )
+
+
+@dataclass
+class PaperHeadingRule:
+    """The paper's rule applied to a pose each control period, with its state (the commanded
+    heading and the sub-target), as :meth:`PaperPlanner.plan` runs it: the closed loop
+    (:func:`~mrslam.planning.closed_loop.drive_closed_loop`) applies it to the estimate."""
+
+    config: PaperConfig
+    goal: tuple[float, float]
+    heading_cmd: float = 0.0
+    sub: int | None = None
+
+    def heading(self, pose: tuple[float, float, float], points: FloatArray) -> float:
+        """The commanded world heading [rad] at ``pose`` among the landmarks ``points``."""
+        cfg = self.config
+        if self.sub is not None:
+            sx, sy = points[self.sub]
+            b_sub = float(bearings(pose, points[self.sub])[0])
+            if abs(b_sub) > 0.5 * math.pi or math.hypot(sx - pose[0], sy - pose[1]) < (
+                    cfg.pass_tolerance_m):
+                self.sub = None
+        if self.sub is None:
+            self.heading_cmd = compute_steering(pose, self.goal)
+        if points.shape[0]:
+            d = np.hypot(points[:, 0] - pose[0], points[:, 1] - pose[1])
+            near = np.flatnonzero(d <= cfg.rmax_m)
+            if near.size:
+                dec = check_steering(pose, points, self.heading_cmd, cfg.rmax_m,
+                                     math.radians(cfg.turn_deg), math.radians(cfg.dead_ahead_deg),
+                                     ignore=self.sub, candidates=near)
+                if dec.sub_target is not None:
+                    self.sub = dec.sub_target
+                    self.heading_cmd = dec.heading_cmd_rad
+        return self.heading_cmd

@@ -54,7 +54,7 @@ import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -67,6 +67,8 @@ from scipy.spatial import cKDTree
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.base import (
+    Guidance,
+    Obstacles,
     Path,
     UnreachableGoalError,
     UnreachableKind,
@@ -76,8 +78,11 @@ from mrslam.planning.base import (
     max_deviation,
     polyline_length,
 )
-from mrslam.planning.discs import TOL_M, Discs, landmark_discs, segments_blocked
+from mrslam.planning.discs import TOL_M, Discs, landmark_discs, max_std_m, segments_blocked
 from mrslam.planning.drive import DriveConfig, drive_along
+
+if TYPE_CHECKING:
+    from mrslam.planning.margins import RelativeEstimates
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -633,13 +638,43 @@ class TangentPlanner:
     """
 
     name = "tangent"
+    #: closed loop: pure pursuit on the plan; fixed margins (no relative estimates)
+    guidance: Guidance = "pursuit"
+    relative_margins = False
 
     def __init__(self, config: TangentConfig | None = None) -> None:
         self.config = config or TangentConfig()
 
-    def discs(self, map: LandmarkMap) -> Discs:
-        """The inflated discs this planner avoids."""
+    def configured(self, drive: DriveConfig, *, k_sigma: float,
+                   collision_probability: float) -> TangentPlanner:
+        """This planner driving with ``drive``, its discs inflated by ``k_sigma``
+        (``collision_probability`` is not used)."""
+        return TangentPlanner(TangentConfig(**{**dict(self.config), "drive": drive,
+                                               "k_sigma": k_sigma}))
+
+    def discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
+              relative: RelativeEstimates | None = None) -> Discs:
+        """The inflated discs this planner avoids (fixed margins: the robot's covariance and
+        relative estimates are not used)."""
         return landmark_discs(map, self.config.robot_radius, self.config.k_sigma)
+
+    def obstacles(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
+                  relative: RelativeEstimates | None = None) -> Obstacles:
+        """The inflated discs (:meth:`discs`)."""
+        return Obstacles(self.discs(map))
+
+    def plan_route(self, obstacles: Obstacles, start: tuple[float, float, float],
+                   goal: ArrayLike) -> tuple[FloatArray, float]:
+        """The shortest path among the obstacles' discs: ``(waypoints, length [m])``."""
+        dp = shortest_path_among_discs(obstacles.discs, start[:2], goal,
+                                       self.config.waypoint_spacing_m)
+        return dp.waypoints, dp.length_m
+
+    def safety_radii(self, widths: FloatArray, covs: FloatArray) -> FloatArray:
+        """The inflated discs' radii (:func:`~mrslam.planning.discs.landmark_discs`) for
+        landmarks of ``widths`` ``(N,)`` with position covariances ``covs`` ``(N, 2, 2)``."""
+        cfg = self.config
+        return 0.5 * np.maximum(widths, 0.0) + cfg.robot_radius + cfg.k_sigma * max_std_m(covs)
 
     def plan_geometry(self, map: LandmarkMap, start_xy: ArrayLike, goal_xy: ArrayLike
                       ) -> DiscPath:
