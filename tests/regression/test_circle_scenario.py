@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from mrslam.maps import max_weight_map
+from mrslam.motion.unicycle import unicycle_f
 from mrslam.sim.circle import FILTER_OBS_COV, FILTER_ODOM_COV, circle_stream
 from mrslam.slam import FastSlam2, FilterNoise
-from mrslam.slam.fastslam2 import unicycle_f
 
 
 @pytest.mark.parametrize(("seed", "relinearise"), [(0, False), (1, False), (2, False), (0, True)])

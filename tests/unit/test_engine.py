@@ -11,7 +11,7 @@ from mrslam.errors import DataError
 from mrslam.geometry import compose
 from mrslam.io.mrclam import OdometrySegments
 from mrslam.io.scenario import load_scenario
-from mrslam.slam.fastslam2 import unicycle_increment
+from mrslam.motion.unicycle import unicycle_increment
 from mrslam.team.engine import (
     MapArrival,
     UnicycleRobot,

@@ -510,7 +510,7 @@ def test_sparse_pool_is_compacted_in_place_without_changing_the_maps():
 @given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 30))
 def test_scalar_bicycle_composition_equals_vectorised(seed, k):
     """The scalar composition of a short control run equals :func:`bicycle_increment`."""
-    from mrslam.slam.fastslam2 import _bicycle_increment_scalar, bicycle_increment
+    from mrslam.motion.bicycle import _bicycle_increment_scalar, bicycle_increment
 
     rng = np.random.default_rng(seed)
     steps = [(rng.uniform(0, 5), rng.uniform(-0.5, 0.5), rng.uniform(0.01, 0.3))
@@ -526,7 +526,7 @@ def test_scalar_bicycle_composition_equals_vectorised(seed, k):
 
 @pytest.mark.parametrize("w", [0.0, 1e-6, 0.7, -2.0])
 def test_scalar_unicycle_step_equals_vectorised(w):
-    from mrslam.slam.fastslam2 import unicycle_increment
+    from mrslam.motion.unicycle import unicycle_increment
 
     Q = np.array([[0.04, 0.01], [0.01, 0.09]])
     d, S = unicycle_increment(0.8, w, 0.1, Q)  # scalars: the scalar path

@@ -14,7 +14,7 @@ from mrslam.geometry import (
     transform_points,
     wrap_angle,
 )
-from mrslam.sim.vehicle import F_u, F_x, f, predict_true
+from mrslam.motion.bicycle import F_u, F_x, f, predict_true
 from mrslam.slam.models import G_x, G_z, H_m, H_x, g, h
 
 pose_st = st.tuples(st.floats(-100, 100), st.floats(-100, 100), st.floats(-np.pi, np.pi))

@@ -26,14 +26,13 @@ from mrslam.io.mrclam import (
     mrclam_events,
     read_table,
 )
-from mrslam.slam.fastslam2 import (
-    FastSlam2,
-    FilterNoise,
+from mrslam.motion.unicycle import (
     unicycle_f,
     unicycle_F_u,
     unicycle_F_x,
     unicycle_increment,
 )
+from mrslam.slam.fastslam2 import FastSlam2, FilterNoise
 from mrslam.team.engine import find_encounters
 from mrslam.team.events import Odometry, Scan, Sighting, TruePose
 

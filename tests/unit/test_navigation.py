@@ -222,7 +222,7 @@ def test_chance_margin_bounds_the_collision_probability() -> None:
 
 
 def test_localiser_predict_matches_the_vehicle_model_and_its_jacobians() -> None:
-    from mrslam.sim.vehicle import F_u, F_x, f
+    from mrslam.motion.bicycle import F_u, F_x, f
 
     lm = truth_map(np.zeros((1, 2)), np.ones(1))
     pose, P = np.array([1.0, 2.0, 3.1]), np.diag([0.1, 0.2, 0.01])

@@ -11,6 +11,7 @@ from mrslam.config import SensorConfig
 from mrslam.errors import InputError
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.motion.bicycle import predict_true
 from mrslam.planning import (
     ClosedLoopConfig,
     RelativeEstimates,
@@ -24,7 +25,6 @@ from mrslam.planning import (
     z_for_probability,
 )
 from mrslam.sim.sensors import observe_landmarks
-from mrslam.sim.vehicle import predict_true
 from mrslam.sim.world import World
 
 DEG = math.pi / 180.0

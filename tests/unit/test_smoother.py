@@ -8,8 +8,9 @@ import pytest
 gtsam = pytest.importorskip("gtsam")
 
 from mrslam.geometry import compose, rot, wrap_angle  # noqa: E402
-from mrslam.sim.vehicle import f  # noqa: E402
-from mrslam.slam.fastslam2 import FilterNoise, unicycle_f  # noqa: E402
+from mrslam.motion.bicycle import f  # noqa: E402
+from mrslam.motion.unicycle import unicycle_f  # noqa: E402
+from mrslam.slam.fastslam2 import FilterNoise  # noqa: E402
 from mrslam.slam.models import H_m, H_x, h  # noqa: E402
 from mrslam.slam.smoother import Smoother, SmootherSettings, to_tangent  # noqa: E402
 

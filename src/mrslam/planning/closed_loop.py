@@ -16,7 +16,7 @@ Each control period (``DriveConfig.dt_s``):
      estimated pose each period;
 2. the true vehicle moves with the commanded controls plus control noise
    (``sigma_speed_mps``, ``sigma_steer_deg`` of the vehicle),
-   :func:`~mrslam.sim.vehicle.predict_true`;
+   :func:`~mrslam.motion.bicycle.predict_true`;
 3. the localiser (:class:`~mrslam.planning.localise.EkfLocaliser`) predicts with the commanded
    controls; every ``observe_every`` periods the range-bearing sensor
    (:func:`~mrslam.sim.sensors.observe_landmarks`) observes the true world and the localiser
@@ -51,6 +51,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from mrslam.config import SensorConfig
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.motion.bicycle import predict_true
 from mrslam.planning.base import Planner, UnreachableGoalError, as_goal, as_start
 from mrslam.planning.curvature import SafePlanner
 from mrslam.planning.discs import (
@@ -68,7 +69,6 @@ from mrslam.planning.paper import PaperPlanner, bearings, check_steering, comput
 from mrslam.planning.relative import RelativeLandmarks
 from mrslam.planning.tangent import TangentPlanner
 from mrslam.sim.sensors import observe_landmarks
-from mrslam.sim.vehicle import predict_true
 from mrslam.sim.world import World
 from mrslam.slam.models import G_z, g
 

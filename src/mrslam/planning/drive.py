@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mrslam.config import VehicleConfig
 from mrslam.errors import InputError
-from mrslam.sim.vehicle import predict_true
+from mrslam.motion.bicycle import predict_true
 
 FloatArray = NDArray[np.float64]
 

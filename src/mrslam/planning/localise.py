@@ -5,7 +5,7 @@ State: the pose ``(x [m], y [m], heading [rad])`` in the map's frame with covari
 noise (``S = H_x P H_x^T + H_m P_l H_m^T + range_bearing_cov``), so an uncertain landmark pulls
 the pose less.
 
-- ``predict``: Bailey's bicycle model (:func:`mrslam.sim.vehicle.f`, ``F_x``, ``F_u``, in scalar
+- ``predict``: Bailey's bicycle model (:func:`mrslam.motion.bicycle.f`, ``F_x``, ``F_u``, in scalar
   form) with the commanded controls; the control noise ``diag(sigma_speed^2, sigma_steer^2)``
   enters through ``F_u``.
 - ``update``: every observation is associated with one map landmark, either by its id (known
@@ -94,7 +94,7 @@ class EkfLocaliser:
 
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
         """Propagate the pose and its covariance by one control period."""
-        # scalar forms of f, F_x and F_u (mrslam.sim.vehicle): this runs every control period
+        # scalar forms of f, F_x and F_u (mrslam.motion.bicycle): this runs every control period
         x, y, phi = (float(v) for v in self.pose)
         a = steer_rad + phi
         ca, sa = math.cos(a), math.sin(a)

@@ -39,6 +39,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import cKDTree
 
 from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.motion.bicycle import predict_true
 from mrslam.planning.base import (
     Path,
     as_goal,
@@ -48,7 +49,6 @@ from mrslam.planning.base import (
     polyline_length,
 )
 from mrslam.planning.drive import DriveConfig, steer_towards_heading
-from mrslam.sim.vehicle import predict_true
 
 FloatArray = NDArray[np.float64]
 

@@ -17,8 +17,9 @@ from numpy.typing import ArrayLike, NDArray
 from mrslam.config import RobotConfig, ScenarioConfig
 from mrslam.errors import InputError
 from mrslam.geometry import between, compose, inverse, transform_points
+from mrslam.motion.bicycle import predict_true
 from mrslam.sim.sensors import LandmarkObservations, observe_landmarks, observe_robot
-from mrslam.sim.vehicle import WaypointFollower, predict_true
+from mrslam.sim.vehicle import WaypointFollower
 from mrslam.sim.world import World, generate_landmarks, world_from_arrays
 
 FloatArray = NDArray[np.float64]

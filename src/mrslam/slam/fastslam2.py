@@ -41,6 +41,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mrslam.errors import InputError
+from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
+from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam.resampling import (
     effective_sample_size,
     normalise_log_weights,
@@ -1047,20 +1049,15 @@ class FastSlam2:
             P' = F_x P F_x^T + F_u motion_cov F_u^T
 
         Control steps are recorded and applied together, composed exactly
-        (:func:`bicycle_increment`), when the particles are next needed (the next
-        :meth:`update` or a read of :attr:`particles`); the result equals one EKF prediction
-        per step.
+        (:func:`mrslam.motion.bicycle.bicycle_increment`), when the particles are next needed
+        (the next :meth:`update` or a read of :attr:`particles`); the result equals one EKF
+        prediction per step.
         """
         v, g, dt = float(speed_mps), float(steer_rad), float(dt_s)
         if not (math.isfinite(v) and math.isfinite(g) and math.isfinite(dt)):
             raise InputError("controls contain NaN or infinite values")
         self._pending.append((v, g, dt))
-        x, y, th = self._pending_delta
-        d = v * dt
-        c, s_ = math.cos(th), math.sin(th)
-        bx, by = d * math.cos(g), d * math.sin(g)
-        self._pending_delta = (x + c * bx - s_ * by, y + s_ * bx + c * by,
-                               th + d * math.sin(g) / self.noise.wheelbase_m)
+        self._pending_delta = compose_step(self._pending_delta, v, g, dt, self.noise.wheelbase_m)
 
     def _flush(self) -> None:
         if not self._pending:
@@ -1068,13 +1065,8 @@ class FastSlam2:
         steps = self._pending
         self._pending = []
         self._pending_delta = (0.0, 0.0, 0.0)
-        if len(steps) <= _SCALAR_STEPS:
-            delta, S = _bicycle_increment_scalar(steps, self.noise.motion_cov,
-                                                 self.noise.wheelbase_m)
-        else:
-            c = np.asarray(steps)
-            delta, S = bicycle_increment(c[:, 0], c[:, 1], c[:, 2], self.noise.motion_cov,
-                                         self.noise.wheelbase_m)
+        delta, S = bicycle_increment_of_steps(steps, self.noise.motion_cov,
+                                              self.noise.wheelbase_m)
         self._apply_increment(delta, S)
 
     def pending_pose_mean(self, weights: FloatArray) -> FloatArray:
@@ -1101,9 +1093,11 @@ class FastSlam2:
                          motion_cov: ArrayLike | None = None) -> None:
         """Move every particle with measured odometry ``(v, w)`` (unicycle model).
 
-        Scalars are one step of :func:`unicycle_f`; arrays ``(K,)`` are ``K`` consecutive steps,
-        composed exactly (:func:`unicycle_increment`) into one body-frame increment ``delta``
-        with covariance ``S`` and applied at once, which equals ``K`` single-step calls::
+        Scalars are one step of :func:`mrslam.motion.unicycle.unicycle_f`; arrays ``(K,)`` are
+        ``K`` consecutive steps, composed exactly
+        (:func:`mrslam.motion.unicycle.unicycle_increment`) into one body-frame increment
+        ``delta`` with covariance ``S`` and applied at once, which equals ``K`` single-step
+        calls::
 
             x' = x (+) delta,   P' = J_1 P J_1^T + J_2 S J_2^T
             J_1 = [[1, 0, -(R delta)_y], [0, 1, (R delta)_x], [0, 0, 1]],  J_2 = diag(R(phi), 1)
@@ -1923,264 +1917,3 @@ def weighted_pose_stats(poses: FloatArray, weights: FloatArray,
         # (3, 3, M) @ (M,): contiguous for the filter's entry-major storage
         cov += np.asarray(pose_covs).transpose(1, 2, 0) @ w
     return mean, cov
-
-
-# ---------------------------------------------------------------------- unicycle motion model
-def _sinc_and_derivative(a: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``s(a) = sin(a) / a`` and ``s'(a)``, with series near zero (no division by ~0)."""
-    small = np.abs(a) < 1e-4
-    safe = np.where(small, 1.0, a)
-    s = np.where(small, 1.0 - a * a / 6.0, np.sin(safe) / safe)
-    ds = np.where(small, -a / 3.0 + a**3 / 30.0,
-                  (safe * np.cos(safe) - np.sin(safe)) / (safe * safe))
-    return s, ds
-
-
-def _arc(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
-         ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Pose, w, dt, chord length ``d`` and chord direction ``h`` of a unicycle arc."""
-    x = np.asarray(pose, dtype=float)
-    v = np.asarray(v_mps, dtype=float)
-    w = np.asarray(w_radps, dtype=float)
-    dt = np.asarray(dt_s, dtype=float)
-    a = 0.5 * w * dt
-    s, _ = _sinc_and_derivative(a)
-    return x, w, dt, v * dt * s, x[..., 2] + a
-
-
-def unicycle_f(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
-               ) -> FloatArray:
-    """Exact unicycle motion for constant ``(v, w)`` over ``dt``: the pose ``(..., 3)`` after it.
-
-    The robot drives an arc; its chord has length ``d = v dt sin(a) / a`` with ``a = w dt / 2``
-    and direction ``phi + a``::
-
-        x' = x + d cos(phi + a),  y' = y + d sin(phi + a),  phi' = wrap(phi + w dt)
-
-    which is exact (no small-step approximation) and regular at ``w = 0``. Poses ``(..., 3)``
-    [m, m, rad] broadcast against the controls ``v`` [m/s], ``w`` [rad/s], ``dt`` [s].
-    """
-    x, w, dt, d, h = _arc(pose, v_mps, w_radps, dt_s)
-    return np.stack([x[..., 0] + d * np.cos(h), x[..., 1] + d * np.sin(h),
-                     _wrap(x[..., 2] + w * dt)], -1)
-
-
-def unicycle_F_x(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
-                 ) -> FloatArray:
-    """Jacobian ``(..., 3, 3)`` of :func:`unicycle_f` with respect to the pose."""
-    x, _, _, d, h = _arc(pose, v_mps, w_radps, dt_s)
-    shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
-    F = np.zeros(shape + (3, 3))
-    F[..., 0, 0] = F[..., 1, 1] = F[..., 2, 2] = 1.0
-    F[..., 0, 2] = -d * np.sin(h)
-    F[..., 1, 2] = d * np.cos(h)
-    return F
-
-
-def unicycle_F_u(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
-                 ) -> FloatArray:
-    """Jacobian ``(..., 3, 2)`` of :func:`unicycle_f` with respect to the controls ``(v, w)``.
-
-    With ``s(a) = sin(a)/a``, ``a = w dt / 2``, ``d = v dt s(a)``, ``h = phi + a``:
-    ``dd/dv = dt s``, ``dd/dw = v dt s'(a) dt / 2``, ``dh/dw = dt / 2``.
-    """
-    x = np.asarray(pose, dtype=float)
-    v = np.asarray(v_mps, dtype=float)
-    w = np.asarray(w_radps, dtype=float)
-    dt = np.asarray(dt_s, dtype=float)
-    a = 0.5 * w * dt
-    s, ds = _sinc_and_derivative(a)
-    d = v * dt * s
-    dd_dw = v * dt * ds * 0.5 * dt
-    h = x[..., 2] + a
-    ch, sh = np.cos(h), np.sin(h)
-    shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
-    F = np.zeros(shape + (3, 2))
-    F[..., 0, 0] = dt * s * ch
-    F[..., 1, 0] = dt * s * sh
-    F[..., 0, 1] = dd_dw * ch - d * sh * 0.5 * dt
-    F[..., 1, 1] = dd_dw * sh + d * ch * 0.5 * dt
-    F[..., 2, 1] = dt
-    return F
-
-
-def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
-                       motion_cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Compose ``K`` unicycle steps exactly into one body-frame increment with its covariance.
-
-    Starting at the origin, step ``i`` applies ``(v_i, w_i)`` for ``dt_i`` (:func:`unicycle_f`),
-    each with independent control noise ``motion_cov`` (``(2, 2)``, the (v, w) covariance of one
-    step). The Jacobian of the remaining motion with respect to the pose after step ``i`` is the
-    shear ``G_i = [[1, 0, -(y_K - y_i)], [0, 1, x_K - x_i], [0, 0, 1]]`` (products of the
-    :func:`unicycle_F_x` shears add up), so::
-
-        cov = sum_i G_i F_u,i motion_cov F_u,i^T G_i^T
-
-    which equals the covariance of ``K`` sequential EKF predictions started with zero covariance.
-
-    Args:
-        v_mps, w_radps, dt_s: ``(K,)`` controls [m/s], [rad/s] and durations [s].
-        motion_cov: ``(2, 2)`` per-step (v, w) covariance [m^2/s^2, rad^2/s^2, m rad/s^2].
-
-    Returns:
-        ``delta`` ``(3,)`` the end pose in the start frame and ``cov`` ``(3, 3)`` its covariance.
-    """
-    Q = np.asarray(motion_cov, dtype=float)
-    if _finite_scalars(v_mps, w_radps, dt_s):
-        return _unicycle_step(float(v_mps), float(w_radps), float(dt_s), Q)  # type: ignore[arg-type]
-    v = np.atleast_1d(np.asarray(v_mps, dtype=float))
-    w = np.atleast_1d(np.asarray(w_radps, dtype=float))
-    dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
-    v, w, dt = np.broadcast_arrays(v, w, dt)
-    K = v.shape[0]
-    if K == 0:
-        return np.zeros(3), np.zeros((3, 3))
-    a = 0.5 * w * dt
-    s, _ = _sinc_and_derivative(a)
-    d = v * dt * s
-    heading_after = np.cumsum(w * dt)
-    heading_before = heading_after - w * dt
-    h = heading_before + a
-    xs = np.cumsum(d * np.cos(h))
-    ys = np.cumsum(d * np.sin(h))
-    pre = np.zeros((K, 3))
-    pre[:, 2] = heading_before
-    Fu = unicycle_F_u(pre, v, w, dt)  # (K, 3, 2) in the start frame
-    G = np.zeros((K, 3, 3))
-    G[:, 0, 0] = G[:, 1, 1] = G[:, 2, 2] = 1.0
-    G[:, 0, 2] = -(ys[-1] - ys)
-    G[:, 1, 2] = xs[-1] - xs
-    B = G @ Fu
-    cov = np.einsum("kij,jl,kml->im", B, Q, B)
-    delta = np.array([xs[-1], ys[-1], float(_wrap(np.asarray(heading_after[-1])))])
-    return delta, 0.5 * (cov + cov.T)
-
-
-def _finite_scalars(*xs: object) -> bool:
-    """True when every ``x`` is a finite Python (or NumPy) float or int."""
-    return all(isinstance(x, float | int) and math.isfinite(x) for x in xs)
-
-
-def _unicycle_step(v: float, w: float, dt: float, Q: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """:func:`unicycle_increment` of one step, in scalar arithmetic (a single odometry step
-    per scan is common; NumPy's per-call cost would dominate it). Same formulas: the shear
-    ``G`` of the remaining motion is the identity and the heading before the step is 0."""
-    a = 0.5 * w * dt
-    if abs(a) < 1e-4:
-        s, ds = 1.0 - a * a / 6.0, -a / 3.0 + a**3 / 30.0
-    else:
-        s, ds = math.sin(a) / a, (a * math.cos(a) - math.sin(a)) / (a * a)
-    d = v * dt * s
-    dd_dw = v * dt * ds * 0.5 * dt
-    ch, sh = math.cos(a), math.sin(a)
-    # F_u rows (x, y, phi) by columns (v, w)
-    f00, f01 = dt * s * ch, dd_dw * ch - d * sh * 0.5 * dt
-    f10, f11 = dt * s * sh, dd_dw * sh + d * ch * 0.5 * dt
-    f21 = dt
-    q00, q01, q10, q11 = float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 0]), float(Q[1, 1])
-    # rows of F_u Q
-    b00, b01 = f00 * q00 + f01 * q10, f00 * q01 + f01 * q11
-    b10, b11 = f10 * q00 + f11 * q10, f10 * q01 + f11 * q11
-    b20, b21 = f21 * q10, f21 * q11
-    c00 = b00 * f00 + b01 * f01
-    c11 = b10 * f10 + b11 * f11
-    c22 = b21 * f21
-    c01 = 0.5 * ((b00 * f10 + b01 * f11) + (b10 * f00 + b11 * f01))
-    c02 = 0.5 * (b01 * f21 + b20 * f00 + b21 * f01)
-    c12 = 0.5 * (b11 * f21 + b20 * f10 + b21 * f11)
-    cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-    theta = w * dt
-    delta = np.array([d * ch, d * sh, (theta + math.pi) % (2.0 * math.pi) - math.pi])
-    return delta, cov
-
-
-#: up to this many pending control steps are composed in scalar arithmetic (NumPy's per-call
-#: cost dominates short arrays)
-_SCALAR_STEPS = 24
-
-
-def _bicycle_increment_scalar(steps: list[tuple[float, float, float]], motion_cov: FloatArray,
-                              wheelbase_m: float) -> tuple[FloatArray, FloatArray]:
-    """:func:`bicycle_increment` of the steps ``(V, G, dt)``, in scalar arithmetic (the same
-    formulas, step by step)."""
-    q00, q01 = float(motion_cov[0, 0]), float(motion_cov[0, 1])
-    q10, q11 = float(motion_cov[1, 0]), float(motion_cov[1, 1])
-    rows = []
-    heading = x = y = 0.0
-    for V, G, dt in steps:
-        d = V * dt
-        cG, sG = math.cos(G), math.sin(G)
-        dphi = d * sG / wheelbase_m
-        ch, sh = math.cos(heading), math.sin(heading)  # heading before the step
-        heading += dphi
-        x += d * (ch * cG - sh * sG)
-        y += d * (sh * cG + ch * sG)
-        rows.append((ch, sh, dt * cG, -d * sG, dt * sG, d * cG, x, y))
-    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
-    for ch, sh, b00, b01, b10, b11, xi, yi in rows:
-        b20, b21 = b10 / wheelbase_m, b11 / wheelbase_m
-        ry, rx = y - yi, x - xi
-        a00 = ch * b00 - sh * b10 - ry * b20
-        a01 = ch * b01 - sh * b11 - ry * b21
-        a10 = sh * b00 + ch * b10 + rx * b20
-        a11 = sh * b01 + ch * b11 + rx * b21
-        # rows of A Q, then (A Q) A^T
-        e00, e01 = a00 * q00 + a01 * q10, a00 * q01 + a01 * q11
-        e10, e11 = a10 * q00 + a11 * q10, a10 * q01 + a11 * q11
-        e20, e21 = b20 * q00 + b21 * q10, b20 * q01 + b21 * q11
-        c00 += e00 * a00 + e01 * a01
-        c01 += 0.5 * ((e00 * a10 + e01 * a11) + (e10 * a00 + e11 * a01))
-        c02 += 0.5 * ((e00 * b20 + e01 * b21) + (e20 * a00 + e21 * a01))
-        c11 += e10 * a10 + e11 * a11
-        c12 += 0.5 * ((e10 * b20 + e11 * b21) + (e20 * a10 + e21 * a11))
-        c22 += e20 * b20 + e21 * b21
-    cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-    return np.array([x, y, heading]), cov
-
-
-def bicycle_increment(speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike,
-                      motion_cov: ArrayLike, wheelbase_m: float) -> tuple[FloatArray, FloatArray]:
-    """Compose ``K`` bicycle-model steps (:meth:`FastSlam2.predict`) into one body-frame
-    increment with its covariance, exactly as :func:`unicycle_increment` does for the unicycle.
-
-    In the frame of the pose before it, step ``i`` moves by
-    ``u_i = (V dt cos G, V dt sin G, V dt sin G / WB)`` with control Jacobian
-    ``B_i = [[dt cos G, -V dt sin G], [dt sin G, V dt cos G], [dt sin G / WB, V dt cos G / WB]]``
-    (``F_u`` at heading 0); rotated into the start frame and sheared by the remaining motion,
-    ``cov = sum_i G_i R_i B_i motion_cov B_i^T R_i^T G_i^T``.
-
-    Args:
-        speed_mps, steer_rad, dt_s: ``(K,)`` controls (V [m/s], G [rad]) and durations [s].
-        motion_cov: ``(2, 2)`` covariance of (V, G).
-        wheelbase_m: ``WB``.
-
-    Returns:
-        ``delta`` ``(3,)`` and ``cov`` ``(3, 3)`` in the start frame.
-    """
-    V, G, dt = np.broadcast_arrays(np.atleast_1d(np.asarray(speed_mps, dtype=float)),
-                                   np.atleast_1d(np.asarray(steer_rad, dtype=float)),
-                                   np.atleast_1d(np.asarray(dt_s, dtype=float)))
-    Q = np.asarray(motion_cov, dtype=float)
-    K = V.shape[0]
-    if K == 0:
-        return np.zeros(3), np.zeros((3, 3))
-    d = V * dt
-    cG, sG = np.cos(G), np.sin(G)
-    dphi = d * sG / wheelbase_m
-    heading_after = np.cumsum(dphi)
-    hb = heading_after - dphi
-    ch, sh = np.cos(hb), np.sin(hb)
-    xs = np.cumsum(d * (ch * cG - sh * sG))
-    ys = np.cumsum(d * (sh * cG + ch * sG))
-    # A_i = G_i R_i B_i row by row: R_i rotates B_i's position rows by the heading before the
-    # step, the shear G_i adds the heading row times the remaining displacement
-    b0 = np.stack([dt * cG, -d * sG], -1)
-    b1 = np.stack([dt * sG, d * cG], -1)
-    b2 = np.stack([dt * sG, d * cG], -1) / wheelbase_m
-    A = np.empty((K, 3, 2))
-    A[:, 0] = ch[:, None] * b0 - sh[:, None] * b1 - (ys[-1] - ys)[:, None] * b2
-    A[:, 1] = sh[:, None] * b0 + ch[:, None] * b1 + (xs[-1] - xs)[:, None] * b2
-    A[:, 2] = b2
-    cov = np.einsum("kil,kml->im", A @ Q, A)
-    delta = np.array([xs[-1], ys[-1], heading_after[-1]])
-    return delta, 0.5 * (cov + cov.T)

@@ -5,8 +5,9 @@ The graph, in the robot's own frame (its start pose is the origin):
 - keyframe poses ``X(k)``: one at every scan and at least every ``keyframe_every`` control steps;
 - a prior pinning ``X(0)`` at the start pose (the frame's definition, not a measurement);
 - motion factors ``BetweenFactorPose2(X(k), X(k+1))``: the control steps between two keyframes
-  composed with the project's own motion models (:func:`mrslam.sim.vehicle.f`, Bailey's bicycle;
-  :func:`mrslam.slam.fastslam2.unicycle_increment` for odometry), the control noise propagated
+  composed with the project's own motion models (:func:`mrslam.motion.bicycle.f`, Bailey's
+  bicycle; :func:`mrslam.motion.unicycle.unicycle_increment` for odometry), the control noise
+  propagated
   through them (``P' = F_x P F_x^T + F_u motion_cov F_u^T``, the EKF prediction started at zero)
   and expressed in the tangent space of the increment, which is GTSAM's ``Pose2`` error;
 - landmark factors ``BearingRangeFactor2D(X(k), L(id))`` with the sensor noise
@@ -30,8 +31,9 @@ from numpy.typing import ArrayLike, NDArray
 from mrslam.errors import InputError
 from mrslam.geometry import compose, rot
 from mrslam.maps.landmark_map import LandmarkMap
-from mrslam.sim.vehicle import F_u, F_x, f
-from mrslam.slam.fastslam2 import FilterNoise, unicycle_increment
+from mrslam.motion.bicycle import F_u, F_x, f
+from mrslam.motion.unicycle import unicycle_increment
+from mrslam.slam.fastslam2 import FilterNoise
 from mrslam.slam.models import g
 
 FloatArray = NDArray[np.float64]
@@ -152,7 +154,7 @@ class Smoother:
 
     # ------------------------------------------------------------------ motion
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
-        """One bicycle step (the model of :mod:`mrslam.sim.vehicle`), composed into the
+        """One bicycle step (the model of :mod:`mrslam.motion.bicycle`), composed into the
         increment since the last keyframe with its propagated covariance."""
         Q = self.noise.motion_cov
         WB = self.noise.wheelbase_m

@@ -28,8 +28,8 @@ from mrslam.align import Rendezvous, RendezvousObservation
 from mrslam.errors import DataError
 from mrslam.geometry import compose
 from mrslam.merge import GlobalMap
+from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam import Estimator
-from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.slam.runner import RobotRunner
 from mrslam.team.events import EventLog, Odometry, Scan, Sighting
 from mrslam.team.leader import matrix

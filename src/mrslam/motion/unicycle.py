@@ -1,0 +1,218 @@
+"""The unicycle (odometry) motion model: measured forward velocity ``v [m/s]`` and angular
+velocity ``w [rad/s]`` held constant over a step ``dt [s]``.
+
+State ``(x [m], y [m], phi [rad])``. The robot drives an arc, exactly (:func:`unicycle_f`);
+:func:`unicycle_increment` composes a run of steps into one increment in the robot's frame
+with its covariance, which FastSLAM's prediction (:meth:`mrslam.slam.FastSlam2.predict_unicycle`)
+and the smoother's motion factors consume.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mrslam.geometry import wrap_angle
+
+FloatArray = NDArray[np.float64]
+
+
+def _sinc_and_derivative(a: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``s(a) = sin(a) / a`` and ``s'(a)``, with series near zero (no division by ~0)."""
+    small = np.abs(a) < 1e-4
+    safe = np.where(small, 1.0, a)
+    s = np.where(small, 1.0 - a * a / 6.0, np.sin(safe) / safe)
+    ds = np.where(small, -a / 3.0 + a**3 / 30.0,
+                  (safe * np.cos(safe) - np.sin(safe)) / (safe * safe))
+    return s, ds
+
+
+def _arc(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+         ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Pose, w, dt, chord length ``d`` and chord direction ``h`` of a unicycle arc."""
+    x = np.asarray(pose, dtype=float)
+    v = np.asarray(v_mps, dtype=float)
+    w = np.asarray(w_radps, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    a = 0.5 * w * dt
+    s, _ = _sinc_and_derivative(a)
+    return x, w, dt, v * dt * s, x[..., 2] + a
+
+
+def unicycle_f(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+               ) -> FloatArray:
+    """Exact unicycle motion for constant ``(v, w)`` over ``dt``: the pose ``(..., 3)`` after it.
+
+    The robot drives an arc; its chord has length ``d = v dt sin(a) / a`` with ``a = w dt / 2``
+    and direction ``phi + a``::
+
+        x' = x + d cos(phi + a),  y' = y + d sin(phi + a),  phi' = wrap(phi + w dt)
+
+    which is exact (no small-step approximation) and regular at ``w = 0``. Poses ``(..., 3)``
+    [m, m, rad] broadcast against the controls ``v`` [m/s], ``w`` [rad/s], ``dt`` [s].
+    """
+    x, w, dt, d, h = _arc(pose, v_mps, w_radps, dt_s)
+    return np.stack([x[..., 0] + d * np.cos(h), x[..., 1] + d * np.sin(h),
+                     wrap_angle(x[..., 2] + w * dt)], -1)
+
+
+def unicycle_F_x(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+                 ) -> FloatArray:
+    """Jacobian ``(..., 3, 3)`` of :func:`unicycle_f` with respect to the pose."""
+    x, _, _, d, h = _arc(pose, v_mps, w_radps, dt_s)
+    shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
+    F = np.zeros(shape + (3, 3))
+    F[..., 0, 0] = F[..., 1, 1] = F[..., 2, 2] = 1.0
+    F[..., 0, 2] = -d * np.sin(h)
+    F[..., 1, 2] = d * np.cos(h)
+    return F
+
+
+def unicycle_F_u(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+                 ) -> FloatArray:
+    """Jacobian ``(..., 3, 2)`` of :func:`unicycle_f` with respect to the controls ``(v, w)``.
+
+    With ``s(a) = sin(a)/a``, ``a = w dt / 2``, ``d = v dt s(a)``, ``h = phi + a``:
+    ``dd/dv = dt s``, ``dd/dw = v dt s'(a) dt / 2``, ``dh/dw = dt / 2``.
+    """
+    x = np.asarray(pose, dtype=float)
+    v = np.asarray(v_mps, dtype=float)
+    w = np.asarray(w_radps, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    a = 0.5 * w * dt
+    s, ds = _sinc_and_derivative(a)
+    d = v * dt * s
+    dd_dw = v * dt * ds * 0.5 * dt
+    h = x[..., 2] + a
+    ch, sh = np.cos(h), np.sin(h)
+    shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
+    F = np.zeros(shape + (3, 2))
+    F[..., 0, 0] = dt * s * ch
+    F[..., 1, 0] = dt * s * sh
+    F[..., 0, 1] = dd_dw * ch - d * sh * 0.5 * dt
+    F[..., 1, 1] = dd_dw * sh + d * ch * 0.5 * dt
+    F[..., 2, 1] = dt
+    return F
+
+
+def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
+                       motion_cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Compose ``K`` unicycle steps exactly into one body-frame increment with its covariance.
+
+    Starting at the origin, step ``i`` applies ``(v_i, w_i)`` for ``dt_i`` (:func:`unicycle_f`),
+    each with independent control noise ``motion_cov`` (``(2, 2)``, the (v, w) covariance of one
+    step). The Jacobian of the remaining motion with respect to the pose after step ``i`` is the
+    shear ``G_i = [[1, 0, -(y_K - y_i)], [0, 1, x_K - x_i], [0, 0, 1]]`` (products of the
+    :func:`unicycle_F_x` shears add up), so::
+
+        cov = sum_i G_i F_u,i motion_cov F_u,i^T G_i^T
+
+    which equals the covariance of ``K`` sequential EKF predictions started with zero covariance.
+
+    Args:
+        v_mps, w_radps, dt_s: ``(K,)`` controls [m/s], [rad/s] and durations [s].
+        motion_cov: ``(2, 2)`` per-step (v, w) covariance [m^2/s^2, rad^2/s^2, m rad/s^2].
+
+    Returns:
+        ``delta`` ``(3,)`` the end pose in the start frame and ``cov`` ``(3, 3)`` its covariance.
+    """
+    Q = np.asarray(motion_cov, dtype=float)
+    if _finite_scalars(v_mps, w_radps, dt_s):
+        return _unicycle_step(float(v_mps), float(w_radps), float(dt_s), Q)  # type: ignore[arg-type]
+    v = np.atleast_1d(np.asarray(v_mps, dtype=float))
+    w = np.atleast_1d(np.asarray(w_radps, dtype=float))
+    dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
+    v, w, dt = np.broadcast_arrays(v, w, dt)
+    K = v.shape[0]
+    if K == 0:
+        return np.zeros(3), np.zeros((3, 3))
+    a = 0.5 * w * dt
+    s, _ = _sinc_and_derivative(a)
+    d = v * dt * s
+    heading_after = np.cumsum(w * dt)
+    heading_before = heading_after - w * dt
+    h = heading_before + a
+    xs = np.cumsum(d * np.cos(h))
+    ys = np.cumsum(d * np.sin(h))
+    pre = np.zeros((K, 3))
+    pre[:, 2] = heading_before
+    Fu = unicycle_F_u(pre, v, w, dt)  # (K, 3, 2) in the start frame
+    G = np.zeros((K, 3, 3))
+    G[:, 0, 0] = G[:, 1, 1] = G[:, 2, 2] = 1.0
+    G[:, 0, 2] = -(ys[-1] - ys)
+    G[:, 1, 2] = xs[-1] - xs
+    B = G @ Fu
+    cov = np.einsum("kij,jl,kml->im", B, Q, B)
+    delta = np.array([xs[-1], ys[-1], float(wrap_angle(heading_after[-1]))])
+    return delta, 0.5 * (cov + cov.T)
+
+
+def _finite_scalars(*xs: object) -> bool:
+    """True when every ``x`` is a finite Python (or NumPy) float or int."""
+    return all(isinstance(x, float | int) and math.isfinite(x) for x in xs)
+
+
+def _unicycle_step(v: float, w: float, dt: float, Q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`unicycle_increment` of one step, in scalar arithmetic (a single odometry step
+    per scan is common; NumPy's per-call cost would dominate it). Same formulas: the shear
+    ``G`` of the remaining motion is the identity and the heading before the step is 0."""
+    a = 0.5 * w * dt
+    if abs(a) < 1e-4:
+        s, ds = 1.0 - a * a / 6.0, -a / 3.0 + a**3 / 30.0
+    else:
+        s, ds = math.sin(a) / a, (a * math.cos(a) - math.sin(a)) / (a * a)
+    d = v * dt * s
+    dd_dw = v * dt * ds * 0.5 * dt
+    ch, sh = math.cos(a), math.sin(a)
+    # F_u rows (x, y, phi) by columns (v, w)
+    f00, f01 = dt * s * ch, dd_dw * ch - d * sh * 0.5 * dt
+    f10, f11 = dt * s * sh, dd_dw * sh + d * ch * 0.5 * dt
+    f21 = dt
+    q00, q01, q10, q11 = float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 0]), float(Q[1, 1])
+    # rows of F_u Q
+    b00, b01 = f00 * q00 + f01 * q10, f00 * q01 + f01 * q11
+    b10, b11 = f10 * q00 + f11 * q10, f10 * q01 + f11 * q11
+    b20, b21 = f21 * q10, f21 * q11
+    c00 = b00 * f00 + b01 * f01
+    c11 = b10 * f10 + b11 * f11
+    c22 = b21 * f21
+    c01 = 0.5 * ((b00 * f10 + b01 * f11) + (b10 * f00 + b11 * f01))
+    c02 = 0.5 * (b01 * f21 + b20 * f00 + b21 * f01)
+    c12 = 0.5 * (b11 * f21 + b20 * f10 + b21 * f11)
+    cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
+    theta = w * dt
+    delta = np.array([d * ch, d * sh, (theta + math.pi) % (2.0 * math.pi) - math.pi])
+    return delta, cov
+
+
+
+class UnicycleModel:
+    """The unicycle model as a :class:`~mrslam.motion.base.MotionModel`: controls
+    ``(v [m/s], w [rad/s])``."""
+
+    name = "unicycle"
+
+    def f(self, pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+          ) -> FloatArray:
+        """:func:`unicycle_f`."""
+        return unicycle_f(pose, v_mps, w_radps, dt_s)
+
+    def F_x(self, pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+            ) -> FloatArray:
+        """:func:`unicycle_F_x`."""
+        return unicycle_F_x(pose, v_mps, w_radps, dt_s)
+
+    def F_u(self, pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+            ) -> FloatArray:
+        """:func:`unicycle_F_u`."""
+        return unicycle_F_u(pose, v_mps, w_radps, dt_s)
+
+    def increment(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
+                  motion_cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """:func:`unicycle_increment`."""
+        return unicycle_increment(v_mps, w_radps, dt_s, motion_cov)
+
+    def __repr__(self) -> str:
+        return "UnicycleModel()"
