@@ -8,6 +8,8 @@ covariances ``(..., 2, 2)``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -18,6 +20,20 @@ def wrap_angle(angle_rad: ArrayLike) -> FloatArray:
     """Wrap angles to ``[-pi, pi)`` (a scalar in gives a 0-d array out)."""
     a = np.asarray(angle_rad, dtype=float)
     return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+_INV_2PI = 1.0 / (2.0 * math.pi)
+
+
+def wrap_angle_fast(angle_rad: FloatArray) -> FloatArray:
+    """Angles into ``[-pi, pi]`` up to rounding, ten times faster than :func:`wrap_angle`
+    (NumPy's float remainder is slow): for innovations and angle differences on FastSLAM's
+    hot path, where the result only feeds further arithmetic. Not bit-identical to
+    :func:`wrap_angle`: ``pi`` may stay ``pi`` and an angle outside ``(-pi, pi)`` can come out
+    differently rounded; an angle already in ``(-pi, pi)`` is returned exactly. Use
+    :func:`wrap_angle` for stored headings. (The compiled kernels of
+    :mod:`mrslam.slam._kernels` have their own scalar copy.)"""
+    return angle_rad - (2.0 * math.pi) * np.rint(angle_rad * _INV_2PI)
 
 
 def rot(theta_rad: ArrayLike) -> FloatArray:

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.geometry import wrap_angle
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
@@ -64,10 +66,6 @@ class CircleStream:
     dt_s: float
 
 
-def _wrap(a: FloatArray | float) -> FloatArray:
-    return np.asarray((np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi)
-
-
 def circle_stream(seed: int, max_range_m: float = math.inf, sim_time_s: float = SIM_TIME_S
                   ) -> CircleStream:
     """Generate the scenario's data stream with ``np.random.default_rng(seed)``."""
@@ -83,14 +81,14 @@ def circle_stream(seed: int, max_range_m: float = math.inf, sim_time_s: float = 
         v, w = (0.0, 0.0) if time_s <= 3.0 else (1.0, 0.1)
         pose = np.array([pose[0] + DT_S * v * math.cos(pose[2]),
                          pose[1] + DT_S * v * math.sin(pose[2]),
-                         float(_wrap(pose[2] + DT_S * w))])
+                         float(wrap_angle(pose[2] + DT_S * w))])
         truth[t] = pose
         d = lm - pose[:2]
         rng_m = np.hypot(d[:, 0], d[:, 1])
         ids = np.flatnonzero(rng_m <= max_range_m).astype(np.int64)
         z = np.empty((ids.size, 2))
         z[:, 0] = rng_m[ids] + OBS_STD[0] * rng.standard_normal(ids.size)
-        z[:, 1] = _wrap(np.arctan2(d[ids, 1], d[ids, 0]) - pose[2]
+        z[:, 1] = wrap_angle(np.arctan2(d[ids, 1], d[ids, 0]) - pose[2]
                         + OBS_STD[1] * rng.standard_normal(ids.size))
         scans.append((z, ids))
         odo[t] = (v + ODOM_STD[0] * rng.standard_normal(),

@@ -8,13 +8,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.config import InterRobotSensorConfig, SensorConfig
+from mrslam.geometry import wrap_angle
 from mrslam.sim.world import World
 
 FloatArray = NDArray[np.float64]
-
-
-def _wrap(a: FloatArray) -> FloatArray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)
@@ -43,7 +40,7 @@ def visible(pose: tuple[float, float, float] | FloatArray, xy: FloatArray, max_r
     in_range = dx * dx + dy * dy <= max_range_m * max_range_m
     if fov_rad >= 2.0 * np.pi:
         return in_range
-    bearing = _wrap(np.arctan2(dy, dx) - pose[2])
+    bearing = wrap_angle(np.arctan2(dy, dx) - pose[2])
     return in_range & (np.abs(bearing) <= 0.5 * fov_rad)
 
 
@@ -53,12 +50,12 @@ def observe_landmarks(pose: tuple[float, float, float], world: World, sensor: Se
     vis = np.flatnonzero(visible(pose, world.xy, sensor.max_range_m, sensor.fov_rad))
     dx = world.xy[vis, 0] - pose[0]
     dy = world.xy[vis, 1] - pose[1]
-    z = np.column_stack([np.hypot(dx, dy), _wrap(np.arctan2(dy, dx) - pose[2])])
+    z = np.column_stack([np.hypot(dx, dy), wrap_angle(np.arctan2(dy, dx) - pose[2])])
     sig = np.column_stack([world.width[vis], world.z[vis]])
     if noise and vis.size:
         z = z + rng.standard_normal((vis.size, 2)) * [sensor.sigma_range_m,
                                                        sensor.sigma_bearing_rad]
-        z[:, 1] = _wrap(z[:, 1])
+        z[:, 1] = wrap_angle(z[:, 1])
         z[:, 0] = np.abs(z[:, 0])  # a range is never negative (matters at large noise)
         sig = sig + rng.standard_normal((vis.size, 2)) * [sensor.sigma_width_m, sensor.sigma_z_m]
     return LandmarkObservations(ids=world.ids[vis], z=z, signatures=sig)
@@ -70,10 +67,10 @@ def observe_robot(pose_self: FloatArray, pose_other: FloatArray, sensor: InterRo
     dx = float(pose_other[0] - pose_self[0])
     dy = float(pose_other[1] - pose_self[1])
     rho = float(np.hypot(dx, dy))
-    bearing = float(_wrap(np.array(np.arctan2(dy, dx) - pose_self[2])))
+    bearing = float(wrap_angle(np.arctan2(dy, dx) - pose_self[2]))
     if rho > sensor.max_range_m or abs(bearing) > 0.5 * sensor.fov_rad + 1e-12:
         return None
     if noise:
         rho = abs(rho + float(rng.standard_normal()) * sensor.sigma_range_m)
-        bearing = float(_wrap(np.array(bearing + rng.standard_normal() * sensor.sigma_bearing_rad)))
+        bearing = float(wrap_angle(bearing + rng.standard_normal() * sensor.sigma_bearing_rad))
     return np.array([rho, bearing])

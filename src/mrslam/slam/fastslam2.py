@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mrslam.errors import InputError
+from mrslam.geometry import wrap_angle, wrap_angle_fast
 from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
 from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam.resampling import (
@@ -71,20 +72,6 @@ def _kernels() -> Any:
     return kernels
 
 
-def _wrap(a: FloatArray) -> FloatArray:
-    """Angles into ``[-pi, pi)`` exactly (for stored headings)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-_INV_2PI = 1.0 / (2.0 * math.pi)
-
-
-def _wrap_fast(a: FloatArray) -> FloatArray:
-    """Angles into ``[-pi, pi]`` up to rounding, ten times faster than ``%`` (for innovations:
-    NumPy's float remainder is slow). An angle already in ``(-pi, pi)`` is returned exactly."""
-    return a - (2.0 * math.pi) * np.rint(a * _INV_2PI)
-
-
 def _inv2(S: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Closed-form inverse and determinant of 2x2 matrices ``(..., 2, 2)``."""
     a = S[..., 0, 0]
@@ -111,7 +98,7 @@ def _obs_jacobians(
     shape = dx.shape
     zhat = np.empty(shape + (2,))
     zhat[..., 0] = d
-    zhat[..., 1] = _wrap_fast(np.arctan2(dy, dx) - pose[..., 2])
+    zhat[..., 1] = wrap_angle_fast(np.arctan2(dy, dx) - pose[..., 2])
     Hm = np.empty(shape + (2, 2))
     Hm[..., 0, 0] = dx / d
     Hm[..., 0, 1] = dy / d
@@ -152,7 +139,7 @@ def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
     v0 = z[:, 0, None] - d
     v1 = z[:, 1, None] + pose[:, 2]
     v1 -= np.arctan2(dy, dx)
-    v1 = _wrap_fast(v1)
+    v1 = wrap_angle_fast(v1)
     a_ = dx / d
     b_ = dy / d
     e_ = dx / d2
@@ -1176,7 +1163,7 @@ class FastSlam2:
         ps.set_pose_cov_rows((n00, n01, n02, n11, n12, p22 + s22))
         x[:, 0] += dxw
         x[:, 1] += dyw
-        x[:, 2] = _wrap(x[:, 2] + delta[2])
+        x[:, 2] = wrap_angle(x[:, 2] + delta[2])
 
     # ------------------------------------------------------------------ association
     def _associate(self, z: FloatArray, ids: IntArray | None,
@@ -1200,7 +1187,7 @@ class FastSlam2:
         S += self.noise.range_bearing_cov
         Sinv, _ = _inv2(S)
         v = z[None, :, None, :] - zhat[:, None, :, :]  # (M, K, C, 2)
-        v[..., 1] = _wrap_fast(v[..., 1])
+        v[..., 1] = wrap_angle_fast(v[..., 1])
         nis = np.einsum("mkci,mcij,mkcj->mkc", v, Sinv, v)
         exists = np.arange(C)[None, :] < ps.n_lm[:, None]
         nis = np.where(exists[:, None, :], nis, np.inf)
@@ -1456,7 +1443,7 @@ class FastSlam2:
         Lq = _chol3(Pv)
         xs = _lower3_mul(Lq, eps)
         xs += xv
-        xs[:, 2] = _wrap(xs[:, 2])
+        xs[:, 2] = wrap_angle(xs[:, 2])
         bad_pose = np.asarray(~np.isfinite(xs).all(axis=1))
         if bad_pose.any():  # keep the landmark updates finite: such particles get weight zero
             xs[bad_pose] = xv0[bad_pose]
@@ -1468,7 +1455,7 @@ class FastSlam2:
         else:
             # log p(x_s | x_{t-1}, u) - log q(x_s) (the Gaussians' constants cancel)
             d0 = xs - xv0
-            d0[:, 2] = _wrap_fast(d0[:, 2])
+            d0[:, 2] = wrap_angle_fast(d0[:, 2])
             L0 = _chol3(Pv0)
             y0 = _lower3_solve(L0, d0)
             lw = np.square(eps).sum(axis=1)
@@ -1716,7 +1703,7 @@ class FastSlam2:
             Sinv, detS = _inv2(S)
             G = PHt @ Sinv  # (n, 3, 2) pose gain
             v = z[k] - zhat
-            v[:, 1] = _wrap_fast(v[:, 1])
+            v[:, 1] = wrap_angle_fast(v[:, 1])
             xv[rows] = x + (G @ v[:, :, None])[:, :, 0]
             Pv[rows] = Pr - G @ np.swapaxes(PHt, 1, 2)
             log_marginal[rows] += (-0.5 * np.einsum("ni,nij,nj->n", v, Sinv, v)
@@ -1911,7 +1898,7 @@ def weighted_pose_stats(poses: FloatArray, weights: FloatArray,
     mean[:2] = w @ poses[:, :2]
     mean[2] = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
     d = poses - mean
-    d[:, 2] = _wrap_fast(d[:, 2])
+    d[:, 2] = wrap_angle_fast(d[:, 2])
     cov = (d * w[:, None]).T @ d
     if pose_covs is not None:
         # (3, 3, M) @ (M,): contiguous for the filter's entry-major storage
