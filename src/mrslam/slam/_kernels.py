@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from mrslam.slam.fastslam2 import _LOG_2PI, _PIVOT_FLOOR, POSE_RESET_VAR
+from mrslam.slam._linalg import _LOG_2PI, _PIVOT_FLOOR, POSE_RESET_VAR
 
 _TWO_PI = 2.0 * math.pi
 _INV_2PI = 1.0 / _TWO_PI
@@ -49,7 +49,7 @@ def _wrap_fast(a: float) -> float:
 @_jit
 def _chol3(a: float, b: float, c: float, d: float, e: float, f: float, j: float
            ) -> tuple[float, float, float, float, float, float]:
-    """:func:`mrslam.slam.fastslam2._chol3` of one matrix."""
+    """:func:`mrslam.slam._linalg._chol3` of one matrix."""
     floor = j if j > _PIVOT_FLOOR else _PIVOT_FLOOR
     sd = math.sqrt(_at_least(d + j, 0.0))
     sf = math.sqrt(_at_least(f + j, 0.0))
@@ -68,7 +68,7 @@ def _innovation(mean: np.ndarray, cov: np.ndarray, f: int, x: float, y: float, t
                 ) -> tuple[float, float, float, float, float, float, float, float, float,
                            float, float, float, float, float, float, float]:
     """One re-observation ``(r, bearing)`` of the landmark at pool position ``f`` from the pose
-    ``(x, y, th)``, as :func:`mrslam.slam.fastslam2._innovation` computes it: the innovation
+    ``(x, y, th)``, as :func:`mrslam.slam._linalg._innovation` computes it: the innovation
     ``(v0, v1)``, ``H_m = [[a, b], [c, e]]``, the landmark covariance ``(l00, l01, l11)``,
     ``P H_m^T = [[q00, q01], [q10, q11]]`` and ``Sf = H_m P H_m^T + R`` ``(s00, s01, s11)``."""
     dx = mean[f, 0] - x
