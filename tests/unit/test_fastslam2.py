@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from mrslam.errors import InputError
 from mrslam.maps import combined_map, max_weight_map
 from mrslam.slam import FastSlam2, FilterNoise, ParticleSet, systematic_resample
-from mrslam.slam.fastslam2 import BLOCK
 from mrslam.slam.models import H_m, H_x, h
+from mrslam.slam.particles import BLOCK
 
 NOISE = FilterNoise(np.diag([0.3**2, math.radians(3) ** 2]),
                     np.diag([0.1**2, math.radians(1) ** 2]), 4.0)
@@ -540,7 +540,7 @@ def test_scalar_unicycle_step_equals_vectorised(w):
 
 
 def test_row_writes_and_distinct_equal_numpy():
-    from mrslam.slam.fastslam2 import _distinct, _set_rows
+    from mrslam.slam.particles import _distinct, _set_rows
 
     rng = np.random.default_rng(0)
     for shape in [(50,), (50, 2), (50, 2, 2), (50, BLOCK, 2, 2)]:

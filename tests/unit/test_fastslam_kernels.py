@@ -230,7 +230,7 @@ def test_landmarks_mapped_at_once_are_stored_near_their_neighbours() -> None:
     landmarks are, so the 8 nearest landmarks of a place share few storage blocks (in id order
     they span three grid rows: 4.5 blocks on average), and each id still maps to its own
     landmark."""
-    from mrslam.slam.fastslam2 import BLOCK
+    from mrslam.slam.particles import BLOCK
 
     g = np.stack(np.meshgrid(np.arange(32.0), np.arange(32.0)), -1).reshape(-1, 2) * 4.0 - 62.0
     f = FastSlam2(5, NOISE, np.random.default_rng(0))

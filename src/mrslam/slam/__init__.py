@@ -1,7 +1,8 @@
 """FastSLAM 2.0 vectorised over particles (known or unknown data association), and the GTSAM
 smoother (known association)."""
 
-from mrslam.slam.fastslam2 import FastSlam2, FilterNoise, ParticleSet, weighted_pose_stats
+from mrslam.slam.fastslam2 import FastSlam2, FilterNoise, weighted_pose_stats
+from mrslam.slam.particles import ParticleSet
 from mrslam.slam.resampling import (
     effective_sample_size,
     normalise_log_weights,
