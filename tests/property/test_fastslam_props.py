@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mrslam.slam import FastSlam2, FilterNoise
-from mrslam.slam.fastslam2 import _Matches
+from mrslam.slam.association import Matches as _Matches
 from mrslam.slam.models import H_m, H_x, h
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True)

@@ -47,7 +47,6 @@ from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam._linalg import (
     _LOG_2PI,
     POSE_RESET_VAR,
-    Innovation,
     Sym3,
     _chol3,
     _innovation,
@@ -61,6 +60,16 @@ from mrslam.slam._linalg import (
     _sym3_full,
     _sym3_inv,
 )
+from mrslam.slam.association import (
+    IGNORE,
+    NEW,
+    Matches,
+    known_gate,
+    known_row,
+    nearest_neighbour,
+    one_observation_per_landmark,
+    signature_loop_closure,
+)
 from mrslam.slam.particles import BLOCK, ParticleSet, _morton_order
 from mrslam.slam.resampling import effective_sample_size, systematic_resample
 
@@ -69,9 +78,6 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: association codes
-NEW = -1
-IGNORE = -2
 
 
 def _kernels() -> Any:
@@ -79,122 +85,6 @@ def _kernels() -> Any:
     from mrslam.slam import _kernels as kernels
 
     return kernels
-
-
-@dataclass
-class _Matches:
-    """The re-observations of one scan.
-
-    Under known association every particle matches the same observations to the same slots
-    (``uniform``): ``slots`` is ``(K',)`` and ``z``/``sig`` hold just the matched observations.
-    Otherwise ``slots`` is ``(K, M)`` with ``valid`` marking the matched entries. Per-match
-    arrays are observation-major, ``(K, M, ...)``.
-
-    The matched landmarks' pool positions, fields and innovations at the predicted pose are
-    computed once per scan and shared by the gate, the proposal and the landmark update
-    (:meth:`scatter` drops them: a write can move landmarks to copied blocks).
-    """
-
-    uniform: bool
-    z: FloatArray
-    sig: FloatArray
-    slots: IntArray
-    valid: NDArray[np.bool_] | None
-    _flat: IntArray | None = None
-    _fields: dict[str, NDArray[Any]] = field(default_factory=dict)
-    _inn: Innovation | None = None
-    _solve: tuple[FloatArray, ...] | None = None
-
-    @classmethod
-    def build(cls, A: IntArray, z: FloatArray, sig: FloatArray, uniform: bool) -> _Matches:
-        if uniform:
-            cols = np.flatnonzero(A[0] >= 0)
-            return cls(True, z[cols], sig[cols], A[0, cols], None)
-        valid = A >= 0
-        return cls(False, z, sig, np.ascontiguousarray(np.where(valid, A, 0).T),
-                   np.ascontiguousarray(valid.T))
-
-    @property
-    def empty(self) -> bool:
-        return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
-                                                                  and self.valid.any())
-
-    def positions(self, ps: ParticleSet) -> IntArray:
-        """Flat pool positions of the matched landmarks, ``(K, M)`` (until :meth:`scatter`)."""
-        if self._flat is None:
-            self._flat = (ps.locate_all(self.slots) if self.uniform
-                          else ps.locate(np.arange(ps.n_particles), self.slots))
-        return self._flat
-
-    def gather(self, ps: ParticleSet, name: str) -> NDArray[Any]:
-        """Field ``name`` of every particle's matched landmarks: ``(K, M, ...)`` (read-only
-        use: the array is shared with later calls until :meth:`scatter`)."""
-        out = self._fields.get(name)
-        if out is None:
-            out = self._fields[name] = ps.take(name, self.positions(ps))
-        return out
-
-    def innovation(self, ps: ParticleSet, R: FloatArray) -> Innovation:
-        """:func:`_innovation` of the matched landmarks at the particles' current poses."""
-        if self._inn is None:
-            self._inn = _innovation(ps.pose, self.gather(ps, "mean"), self.gather(ps, "cov"),
-                                    self.z, R, gain=False)
-        return self._inn
-
-    def sf_solve(self, ps: ParticleSet, R: FloatArray) -> tuple[FloatArray, ...]:
-        """``(det, i00, m01, i11, t0, t1)`` at the particles' current poses:
-        ``Sf^-1 = [[i00, -m01], [-m01, i11]]`` (zero where a particle does not match),
-        ``det = det(Sf)`` and ``t = Sf^-1 v``."""
-        if self._solve is None:
-            v0, v1, _, _, (s00, s01, s11) = self.innovation(ps, R)
-            det = s00 * s11
-            det -= s01 * s01
-            w = 1.0 / det if self.valid is None else self.valid / det
-            i00 = s11 * w
-            m01 = s01 * w
-            i11 = s00 * w
-            t0 = i00 * v0
-            t0 -= m01 * v1
-            t1 = i11 * v1
-            t1 -= m01 * v0
-            self._solve = (det, i00, m01, i11, t0, t1)
-        return self._solve
-
-    def forget(self) -> None:
-        """Drop everything cached (after a write to the matched landmarks)."""
-        self._flat = None
-        self._fields = {}
-        self._inn = None
-        self._solve = None
-
-    def drop_predicted(self) -> None:
-        """Forget the innovations at the predicted pose (the gathered fields stay)."""
-        self._inn = None
-        self._solve = None
-
-    def subset(self, keep: NDArray[np.bool_]) -> _Matches:
-        """The matches of the observations ``keep`` ``(K',)`` (uniform matches only)."""
-        def cut(a: NDArray[Any]) -> NDArray[Any]:
-            return a[keep]
-
-        inn = None
-        if self._inn is not None:
-            v0, v1, hm, q, sf = self._inn
-            inn = (cut(v0), cut(v1), tuple(map(cut, hm)), tuple(map(cut, q)),
-                   tuple(map(cut, sf)))
-        return _Matches(True, self.z[keep], self.sig[keep], self.slots[keep], None,
-                        None if self._flat is None else cut(self._flat),
-                        {k: cut(v) for k, v in self._fields.items()}, inn,
-                        None if self._solve is None else tuple(map(cut, self._solve)))
-
-    def scatter(self, ps: ParticleSet, values: dict[str, NDArray[Any]]) -> None:
-        """Write ``values`` (field name -> ``(K, M, ...)``) into the matched landmarks."""
-        if self.valid is not None:
-            kk, rr = np.nonzero(self.valid)
-            ps.scatter(rr, self.slots[kk, rr], {k: v[kk, rr] for k, v in values.items()})
-        else:
-            ps.scatter_all(self.slots, self._flat, values)
-        self.forget()
 
 
 #: new landmarks initialised per batch (bounds the temporaries of a large first scan)
@@ -469,49 +359,38 @@ class FastSlam2:
         K = z.shape[0]
         if self.association == "known":
             return self._associate_known(z, ids, np.zeros((K, 2)))[0][None].repeat(M, 0)
-        A = np.full((M, K), NEW, np.int64)
-        C = int(ps.n_lm.max())
-        if C == 0:
-            return A
-        mu = ps.dense("mean", C)
-        P = ps.dense("cov", C)
-        xv = ps.pose
-        zhat, Hx, Hm = _obs_jacobians(xv[:, None, :], mu)
-        S = Hm @ P @ np.swapaxes(Hm, -1, -2)
-        S += Hx @ ps.pose_cov[:, None] @ np.swapaxes(Hx, -1, -2)
-        S += self.noise.range_bearing_cov
-        Sinv, _ = _inv2(S)
-        v = z[None, :, None, :] - zhat[:, None, :, :]  # (M, K, C, 2)
-        v[..., 1] = wrap_angle_fast(v[..., 1])
-        nis = np.einsum("mkci,mcij,mkcj->mkc", v, Sinv, v)
-        exists = np.arange(C)[None, :] < ps.n_lm[:, None]
-        nis = np.where(exists[:, None, :], nis, np.inf)
-        best = np.argmin(nis, axis=2)
-        best_nis = np.take_along_axis(nis, best[..., None], axis=2)[..., 0]
-        A = np.where(best_nis < self.gate_reject, best,
-                     np.where(best_nis > self.gate_augment, NEW, IGNORE)).astype(np.int64)
+        found = nearest_neighbour(ps, z, self.noise.range_bearing_cov, self.gate_reject,
+                                  self.gate_augment)
+        if found is None:
+            return np.full((M, K), NEW, np.int64)
+        A, best_nis, mu, exists = found
         if sig is not None:
             self._signature_loop_closure(A, z, sig, mu, exists, best_nis)
-        # one observation per landmark and scan: the closest keeps it
-        for k1 in range(K):
-            for k2 in range(k1 + 1, K):
-                clash = (A[:, k1] == A[:, k2]) & (A[:, k1] >= 0)
-                if clash.any():
-                    lose2 = clash & (best_nis[:, k1] <= best_nis[:, k2])
-                    lose1 = clash & ~lose2
-                    A[lose2, k2] = IGNORE
-                    A[lose1, k1] = IGNORE
+        one_observation_per_landmark(A, best_nis)
         return A
 
+    def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
+                                mu: FloatArray, exists: NDArray[np.bool_],
+                                best_nis: FloatArray) -> None:
+        """Re-identify landmarks the pose gates would map again (in place on ``A``): the
+        :func:`~mrslam.slam.association.signature_loop_closure` with the filter's settings
+        (none without a ``signature_cov`` or with ``loop_closure_radius_m`` 0)."""
+        cov = self.noise.signature_cov
+        if self.loop_closure_radius_m <= 0 or cov is None:
+            return
+        signature_loop_closure(self.particles, A, z, sig, mu, exists, best_nis, cov,
+                               self.loop_closure_radius_m, self.signature_gate,
+                               self.gate_reject)
+
     def _associate_known(self, z: FloatArray, ids: IntArray | None, sig: FloatArray
-                         ) -> tuple[IntArray, _Matches]:
+                         ) -> tuple[IntArray, Matches]:
         """Known association: the slots ``(K,)`` (the same for every particle) and the
         re-observations that pass :meth:`_gate_known`."""
         if ids is None:
             raise InputError("known association needs landmark ids with the observations")
-        row = np.array(self._known_row(ids), dtype=np.int64)
+        row = np.array(known_row(self._slot_of_id, ids), dtype=np.int64)
         cols = np.flatnonzero(row >= 0)
-        matches = _Matches(True, z[cols], sig[cols], row[cols], None)
+        matches = Matches(True, z[cols], sig[cols], row[cols], None)
         if cols.size:
             keep = self._gate_known(matches)
             if not keep.all():
@@ -520,133 +399,11 @@ class FastSlam2:
                 matches = matches.subset(keep)
         return row, matches
 
-    def _known_row(self, ids: IntArray) -> list[int]:
-        """Each observation's slot under known association, ``NEW`` for a first sighting;
-        a second observation of one id in a scan is ``IGNORE`` (the first one is kept)."""
-        id_list = ids.tolist()
-        get = self._slot_of_id.get
-        row = [get(i, NEW) for i in id_list]
-        if len(set(id_list)) < len(id_list):
-            seen: set[int] = set()
-            for k, i in enumerate(id_list):
-                if i in seen:
-                    row[k] = IGNORE
-                seen.add(i)
-        return row
-
-    def _gate_known(self, matches: _Matches) -> NDArray[np.bool_]:
-        """Chi-square gate of known-id re-observations: which of ``matches`` to keep ``(K',)``.
-
-        Each particle's normalised innovation squared ``v^T S^-1 v`` with
-        ``S = H_x P_v H_x^T + H_m P H_m^T + range_bearing_cov`` is compared with the
-        chi-square(2) quantile ``-2 ln(1 - known_gate_probability)``; an observation that lies
-        outside the gate for more than half of the weight is dropped in every particle
-        (known association keeps one matching for all particles), provided another
-        re-observation of the scan is inside it: when none is, the pose estimate is off rather
-        than every measurement, and gating them all would keep it off (the filter would never
-        recover). So a lone outlier in a scan of one re-observation passes. First sightings of
-        an id cannot be gated: there is nothing to predict them from.
-        """
-        keep = np.ones(matches.slots.size, bool)
-        if self.known_gate_probability >= 1.0 or keep.size == 1:
-            return keep  # (a lone re-observation always passes, see above)
-        ps = self._ps
-        R = self.noise.range_bearing_cov
-        gate = -2.0 * math.log1p(-self.known_gate_probability)
-        w = ps.weights
-        v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(ps, R)
-        # S >= Sf, so v^T S^-1 v <= v^T Sf^-1 v: inside the gate by Sf alone for half of the
-        # weight is inside it by S (the usual case; the proposal reuses Sf^-1 v)
-        _, _, _, _, t0, t1 = matches.sf_solve(ps, R)
-        nis_f = v0 * t0
-        nis_f += v1 * t1
-        if np.all((nis_f < gate).astype(float) @ w >= 0.5):
-            return keep
-        # S = Sf + H_x Pv H_x^T entrywise, H_x = -h with h = [[a, b, 0], [c, e, 1]]: the
-        # columns y = Pv h_0^T and u = Pv h_1^T first
-        p00, p01, p02, p11, p12, p22 = ps.pose_cov_rows()
-        y0 = a * p00
-        y0 += b * p01
-        y1 = a * p01
-        y1 += b * p11
-        S00 = a * y0
-        S00 += b * y1
-        S00 += s00
-        u0 = c * p00
-        u0 += e * p01
-        u0 += p02
-        u1 = c * p01
-        u1 += e * p11
-        u1 += p12
-        S01 = a * u0
-        S01 += b * u1
-        S01 += s01
-        S11 = c * p02
-        S11 += e * p12
-        S11 += p22
-        S11 += c * u0
-        S11 += e * u1
-        S11 += s11
-        # v^T S^-1 v < gate  <=>  v^T adj(S) v < gate det(S)  (S is positive definite)
-        num = v0 * S11
-        num -= (2.0 * v1) * S01
-        num *= v0
-        num += (v1 * v1) * S00
-        det = S00 * S11
-        det -= S01 * S01
-        det *= gate
-        inside = (num < det).astype(float) @ w
-        if not np.any(inside >= 0.5):
-            return keep  # nothing in the scan fits: the pose is off, not every measurement
-        return np.asarray(inside >= 0.5)
-
-    def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
-                                mu: FloatArray, exists: NDArray[np.bool_],
-                                best_nis: FloatArray) -> None:
-        """Re-identify landmarks the pose gates would map again (in place on ``A``).
-
-        An observation that no landmark explains geometrically (it would become a new landmark)
-        is matched to an existing landmark whose signature (width, z) is compatible with the
-        measured one (Mahalanobis distance below ``signature_gate``, with the measurement's and
-        the landmark's running-mean variance) and which lies within ``loop_closure_radius_m`` of
-        where the observation places it: the nearest such landmark, if the next one is more
-        than twice as far (or less than 2 m farther). This is the loop closure
-        the pose gates cannot make once every particle has drifted the same way.
-        """
-        cov = self.noise.signature_cov
-        if self.loop_closure_radius_m <= 0 or cov is None:
-            return
-        new = A == NEW
-        if not new.any():
-            return
-        ps = self.particles
-        C = mu.shape[1]
-        var = np.diag(np.asarray(cov, dtype=float))
-        x = ps.pose
-        a = z[None, :, 1] + x[:, None, 2]
-        px = x[:, None, 0] + z[None, :, 0] * np.cos(a)  # (M, K)
-        py = x[:, None, 1] + z[None, :, 0] * np.sin(a)
-        d2 = (mu[:, None, :, 0] - px[..., None]) ** 2 + (mu[:, None, :, 1] - py[..., None]) ** 2
-        cnt = np.maximum(ps.dense("count", C), 1)[:, None, :]
-        dsig = sig[None, :, None, :] - ps.dense("sig", C)[:, None]  # (M, K, C, 2)
-        m2 = np.sum(dsig * dsig / var, axis=-1) / (1.0 + 1.0 / cnt)
-        cand = (exists[:, None, :] & (d2 < self.loop_closure_radius_m ** 2)
-                & (m2 < self.signature_gate))
-        # among compatible signatures the nearest landmark, if clearly nearer than the next
-        # (drift moves neighbouring landmarks alike): a distance ratio test
-        dist = np.where(cand, np.sqrt(d2), np.inf)
-        order = np.argsort(dist, axis=2)
-        pick = order[..., 0]
-        first = np.take_along_axis(dist, order[..., :1], axis=2)[..., 0]
-        second = (np.take_along_axis(dist, order[..., 1:2], axis=2)[..., 0] if C > 1
-                  else np.full_like(first, np.inf))
-        # ambiguity between two candidates within a few metres of each other is no ambiguity
-        # about where the landmark is: take the nearest
-        with np.errstate(invalid="ignore"):  # inf - inf where there is no second candidate
-            clear = (second > 2.0 * first) | (second - first < 2.0)
-        ok = new & np.isfinite(first) & clear
-        A[ok] = pick[ok]
-        best_nis[ok] = self.gate_reject  # such a match loses any clash with a gated one
+    def _gate_known(self, matches: Matches) -> NDArray[np.bool_]:
+        """:func:`~mrslam.slam.association.known_gate` of ``matches`` with the filter's sensor
+        noise and ``known_gate_probability``: which re-observations to keep ``(K',)``."""
+        return known_gate(self._ps, matches, self.noise.range_bearing_cov,
+                          self.known_gate_probability)
 
     # ------------------------------------------------------------------ update
     def update(self, z_range_bearing: ArrayLike, signatures: ArrayLike | None = None,
@@ -680,7 +437,7 @@ class FastSlam2:
             A = np.broadcast_to(row, (M, K))
         else:
             A = self._associate(z, id_arr, None if signatures is None else sig)
-            matches = _Matches.build(A, z, sig, uniform=False)
+            matches = Matches.build(A, z, sig, uniform=False)
 
         xs, lw, bad_pose, n_re = self._step_numpy(A, z, matches)
         n_bad = int(np.count_nonzero(bad_pose))
@@ -713,7 +470,7 @@ class FastSlam2:
             resampled = True
         return StepInfo(K, n_re, n_new, resampled, n_eff)
 
-    def _step_numpy(self, A: IntArray, z: FloatArray, matches: _Matches
+    def _step_numpy(self, A: IntArray, z: FloatArray, matches: Matches
                     ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], int]:
         """Proposal, sample, weights and landmark updates in NumPy: the sampled poses, the
         unnormalised log-weights, which samples were not finite and the re-observed count."""
@@ -778,7 +535,7 @@ class FastSlam2:
             raise InputError("known association needs landmark ids with the observations")
         ps = self.particles
         M, K = ps.n_particles, z.shape[0]
-        row = self._known_row(ids)
+        row = known_row(self._slot_of_id, ids)
         cols = [k for k in range(K) if row[k] >= 0]
         if not cols:
             return None
@@ -885,7 +642,7 @@ class FastSlam2:
         w = e / total
         return w, effective_sample_size(w), bool(bad.any())
 
-    def _proposal_batch(self, matches: _Matches, full: bool = True, marginal: bool = True
+    def _proposal_batch(self, matches: Matches, full: bool = True, marginal: bool = True
                         ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray | None]:
         """Pose proposal from all re-observed landmarks, linearised at the predicted pose.
 
@@ -1005,7 +762,7 @@ class FastSlam2:
                                    - 0.5 * np.log(detS) - _LOG_2PI)
         return xv, 0.5 * (Pv + np.swapaxes(Pv, 1, 2)), log_marginal
 
-    def _update_landmarks(self, matches: _Matches, xs: FloatArray) -> FloatArray:
+    def _update_landmarks(self, matches: Matches, xs: FloatArray) -> FloatArray:
         """EKF updates of the associated landmarks at the sampled poses ``xs``.
 
         Returns the log-likelihood ``(M,)`` of the associated observations,
