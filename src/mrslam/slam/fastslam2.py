@@ -22,12 +22,20 @@ known id is dropped instead of pulling the pose and the landmark. Under unknown 
 an observation that a particle explains by a new landmark (or ignores) contributes the constant
 likelihood ``p0`` of an innovation at the ``gate_augment`` boundary.
 
-State layout (arrays, see :class:`ParticleSet`): no per-particle objects and no Python loop over
-particles; the only Python loop is over the few observations of a step (the sequential proposal).
-Landmark storage grows by doubling as landmarks are found. Under known association (the default
-proposal) a scan, a prediction, a resampling and the pose estimate each run as one call into the
-compiled kernels of :mod:`mrslam.slam._kernels`; this module's NumPy code is their reference
-(``compiled=False``) and the path for everything else.
+State layout (arrays, see :class:`~mrslam.slam.particles.ParticleSet`): no per-particle objects
+and no Python loop over particles; the only Python loop is over the few observations of a step
+(the sequential proposal). Landmark storage grows by doubling as landmarks are found. Under known
+association (the default proposal) a scan, a prediction, a resampling and the pose estimate each
+run as one call into the compiled kernels of :mod:`mrslam.slam._kernels` (driven by
+:mod:`mrslam.slam.compiled`); the NumPy code is their reference (``compiled=False``) and the path
+for everything else.
+
+This module is the filter: :class:`FastSlam2` runs the steps in order (:meth:`FastSlam2.predict`,
+:meth:`FastSlam2.update`: associate, propose, sample, weigh, update landmarks, add new ones,
+resample). The pieces live beside it: the motion models in :mod:`mrslam.motion`, the particle set
+in :mod:`mrslam.slam.particles`, data association in :mod:`mrslam.slam.association`, the NumPy
+EKF steps in :mod:`mrslam.slam.particle_ekf` and their small linear algebra in
+:mod:`mrslam.slam._linalg`.
 """
 
 from __future__ import annotations
@@ -35,7 +43,6 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -63,6 +70,7 @@ from mrslam.slam.association import (
     one_observation_per_landmark,
     signature_loop_closure,
 )
+from mrslam.slam.compiled import kernels, known_scan
 from mrslam.slam.particles import BLOCK, ParticleSet, _morton_order
 from mrslam.slam.resampling import effective_sample_size, systematic_resample
 
@@ -70,13 +78,6 @@ log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-
-def _kernels() -> Any:
-    """The compiled kernels, imported (and Numba with them) on first use."""
-    from mrslam.slam import _kernels as kernels
-
-    return kernels
 
 
 #: new landmarks initialised per batch (bounds the temporaries of a large first scan)
@@ -200,7 +201,7 @@ class FastSlam2:
     @property
     def particles(self) -> ParticleSet:
         """The particle set, with every control step given so far applied."""
-        self._flush()
+        self._predict_pending()
         self._mean_sums = None  # the caller may change the poses
         return self._ps
 
@@ -223,7 +224,8 @@ class FastSlam2:
         self._pending.append((v, g, dt))
         self._pending_delta = compose_step(self._pending_delta, v, g, dt, self.noise.wheelbase_m)
 
-    def _flush(self) -> None:
+    def _predict_pending(self) -> None:
+        """Apply the control steps recorded by :meth:`predict`, composed into one increment."""
         if not self._pending:
             return
         steps = self._pending
@@ -280,7 +282,7 @@ class FastSlam2:
         delta, S = unicycle_increment(v_mps, w_radps, dt_s, Q)
         if not self.compiled and not (np.isfinite(delta).all() and np.isfinite(S).all()):
             raise InputError("odometry contains NaN or infinite values")
-        self._flush()
+        self._predict_pending()
         self._apply_increment(delta, S)  # (compiled: checks that both are finite first)
 
     def _apply_increment(self, delta: FloatArray, S: FloatArray) -> None:
@@ -289,9 +291,9 @@ class FastSlam2:
         ps = self._ps
         self._mean_sums = None
         if self.compiled:
-            pcov, ok = _kernels().apply_increment(ps.contiguous_pose(), ps._pcov,
-                                                  np.asarray(delta, dtype=float),
-                                                  np.asarray(S, dtype=float))
+            pcov, ok = kernels().apply_increment(ps.contiguous_pose(), ps._pcov,
+                                                 np.asarray(delta, dtype=float),
+                                                 np.asarray(S, dtype=float))
             if not ok:
                 raise InputError("odometry contains NaN or infinite values")
             ps._pcov = pcov
@@ -379,6 +381,7 @@ class FastSlam2:
         M = ps.n_particles
         if K == 0:
             return StepInfo(0, 0, 0, False, effective_sample_size(ps.weights))
+        # --- association
         row: IntArray | None = None
         if self.association == "known":
             row, matches = self._associate_known(z, id_arr, sig)
@@ -386,15 +389,23 @@ class FastSlam2:
         else:
             A = self._associate(z, id_arr, None if signatures is None else sig)
             matches = Matches.build(A, z, sig, uniform=False)
-
-        xs, lw, bad_pose, n_re = self._step_numpy(A, z, matches)
+        # --- proposal, sample, weights, landmark updates
+        xv0 = ps.pose
+        Pv0 = ps.pose_cov_rows()
+        xv, Pv, log_marginal = self._propose(A, z, matches)
+        xs, eps, Lq, bad_pose = self._sample(xv, Pv, xv0)
+        lw = self._weigh(xs, eps, Lq, xv0, Pv0, log_marginal)
+        n_re = matches.slots.size if matches.uniform else int((A >= 0).any(axis=0).sum())
+        if not matches.empty:
+            log_like = self._update_landmarks(matches, xs)
+            if self.weighting != "marginal":
+                lw += log_like
         n_bad = int(np.count_nonzero(bad_pose))
         ps.pose = xs
         ps.reset_pose_cov(POSE_RESET_VAR)
         if self.association == "unknown":
             lw += self._log_p0 * np.count_nonzero(A < 0, axis=1)
-        w, n_eff, bad = self._normalise(lw, bad_pose if n_bad else None)
-
+        w, n_eff, bad = self._normalise_weights(lw, bad_pose if n_bad else None)
         # --- new landmarks through the inverse sensor model
         if row is not None:
             new_cols = np.flatnonzero(row == NEW)
@@ -409,37 +420,30 @@ class FastSlam2:
         # creation tags: the k-th observation of the n-th non-empty scan has tag
         # (observations in earlier non-empty scans) + k
         self._next_tag += K
-
-        # --- resampling
-        resampled = False
-        if n_eff < self.resample_threshold * M or bad:
-            ps.resample(systematic_resample(w, self.rng))
-            self.n_resamples += 1
-            resampled = True
+        resampled = self._resample(w, n_eff, bad, compiled=False)
         return StepInfo(K, n_re, n_new, resampled, n_eff)
 
-    def _step_numpy(self, A: IntArray, z: FloatArray, matches: Matches
-                    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], int]:
-        """Proposal, sample, weights and landmark updates in NumPy: the sampled poses, the
-        unnormalised log-weights, which samples were not finite and the re-observed count."""
+    def _propose(self, A: IntArray, z: FloatArray, matches: Matches
+                 ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray | None]:
+        """The proposal: each particle's pose EKF-updated by its re-observed landmarks, as
+        pose means ``(M, 3)``, covariances and (for the marginal weighting, or from the
+        relinearised chain) the re-observations' log marginal likelihood ``(M,)``."""
         ps = self._ps
-        M = ps.n_particles
-        # --- proposal: EKF update of each particle's pose by the re-observed landmarks
-        xv0 = ps.pose
-        Pv0 = ps.pose_cov_rows()
-        Pv: FloatArray | Sym3
-        marginal = self.weighting == "marginal"
-        log_marginal: FloatArray | None
         if self.relinearise:
-            xv, Pv, log_marginal = self._proposal_relinearised(A, z)
-        elif matches.empty:
-            xv, Pv, log_marginal = xv0, Pv0, np.zeros(M)
-        else:
-            xv, Pv, log_marginal = self._proposal_batch(matches, full=False, marginal=marginal)
-            matches.drop_predicted()  # (their memory: the landmark update needs its own)
+            return self._proposal_relinearised(A, z)
+        if matches.empty:
+            return ps.pose, ps.pose_cov_rows(), np.zeros(ps.n_particles)
+        out = self._proposal_batch(matches, full=False, marginal=self.weighting == "marginal")
+        matches.drop_predicted()  # (their memory: the landmark update needs its own)
+        return out
 
-        # --- sample from the proposal
-        eps = self.rng.standard_normal((M, 3))
+    def _sample(self, xv: FloatArray, Pv: FloatArray | Sym3, xv0: FloatArray
+                ) -> tuple[FloatArray, FloatArray, Sym3, NDArray[np.bool_]]:
+        """One pose per particle from the proposal ``N(xv, Pv)``: the samples, the standard
+        normal draws ``eps`` behind them, the proposal's Cholesky factors and which samples
+        were not finite (those are reset to the predicted pose ``xv0`` so that the landmark
+        updates stay finite; they get weight zero)."""
+        eps = self.rng.standard_normal((self._ps.n_particles, 3))
         Lq = _chol3(Pv)
         xs = _lower3_mul(Lq, eps)
         xs += xv
@@ -447,30 +451,43 @@ class FastSlam2:
         bad_pose = np.asarray(~np.isfinite(xs).all(axis=1))
         if bad_pose.any():  # keep the landmark updates finite: such particles get weight zero
             xs[bad_pose] = xv0[bad_pose]
+        return xs, eps, Lq, bad_pose
 
-        # --- weights: Bailey's p(z | x_s, m) p(x_s | x_{t-1}, u) / q(x_s), or the marginal
-        if marginal:
+    def _weigh(self, xs: FloatArray, eps: FloatArray, Lq: Sym3, xv0: FloatArray, Pv0: Sym3,
+               log_marginal: FloatArray | None) -> FloatArray:
+        """Unnormalised log-weights without the measurement likelihood (which
+        :meth:`_update_landmarks` gives): Bailey's ``p(x_s | x_{t-1}, u) / q(x_s)`` at the
+        samples ``xs`` (prediction ``N(xv0, Pv0)``, proposal factors ``Lq``), or the
+        re-observations' marginal likelihood ``log_marginal`` (``weighting="marginal"``)."""
+        ps = self._ps
+        if self.weighting == "marginal":
             assert log_marginal is not None
-            lw = ps.log_w + log_marginal
-        else:
-            # log p(x_s | x_{t-1}, u) - log q(x_s) (the Gaussians' constants cancel)
-            d0 = xs - xv0
-            d0[:, 2] = wrap_angle_fast(d0[:, 2])
-            L0 = _chol3(Pv0)
-            y0 = _lower3_solve(L0, d0)
-            lw = np.square(eps).sum(axis=1)
-            lw -= np.square(y0).sum(axis=1)
-            lw *= 0.5
-            lw += np.log((Lq[0] * Lq[3] * Lq[5]) / (L0[0] * L0[3] * L0[5]))
-            lw += ps.log_w
+            return ps.log_w + log_marginal
+        # log p(x_s | x_{t-1}, u) - log q(x_s) (the Gaussians' constants cancel)
+        d0 = xs - xv0
+        d0[:, 2] = wrap_angle_fast(d0[:, 2])
+        L0 = _chol3(Pv0)
+        y0 = _lower3_solve(L0, d0)
+        lw = np.square(eps).sum(axis=1)
+        lw -= np.square(y0).sum(axis=1)
+        lw *= 0.5
+        lw += np.log((Lq[0] * Lq[3] * Lq[5]) / (L0[0] * L0[3] * L0[5]))
+        lw += ps.log_w
+        return lw
 
-        # --- landmark EKF updates at the sampled pose, and the measurement likelihood
-        n_re = matches.slots.size if matches.uniform else int((A >= 0).any(axis=0).sum())
-        if not matches.empty:
-            log_like = self._update_landmarks(matches, xs)
-            if not marginal:
-                lw += log_like
-        return xs, lw, bad_pose, n_re
+    def _resample(self, w: FloatArray, n_eff: float, failed: bool, compiled: bool) -> bool:
+        """Systematic resampling by the normalised weights ``w`` when
+        ``N_eff < resample_threshold * M`` or a particle failed numerically; whether it
+        resampled. ``compiled``: in one compiled pass (:meth:`ParticleSet.resample_systematic`)."""
+        ps = self._ps
+        if not (n_eff < self.resample_threshold * ps.n_particles or failed):
+            return False
+        if compiled:
+            ps.resample_systematic(w, self.rng.random())
+        else:
+            ps.resample(systematic_resample(w, self.rng))
+        self.n_resamples += 1
+        return True
 
     def _update_known_compiled(self, z: FloatArray, sig: FloatArray, sig_given: bool,
                                ids: IntArray | None) -> StepInfo | None:
@@ -493,70 +510,32 @@ class FastSlam2:
             zc, sc = z[cols], sig[cols]
         else:
             zc, sc = z, sig
-        kern = _kernels()
         gate = (-2.0 * math.log1p(-self.known_gate_probability)
                 if self.known_gate_probability < 1.0 and len(cols) > 1 else 0.0)
         signatures = ps.has_signatures or (sig_given and bool(sc.any()))
         R = np.asarray(self.noise.range_bearing_cov, dtype=float)
         eps = self.rng.standard_normal((M, 3))
-        pool = ps._pool
-        while True:
-            slots = np.array([row[k] for k in cols], dtype=np.int64)
-            tcols = np.array(sorted({s // BLOCK for s in slots.tolist()}), dtype=np.int64)
-            (status, used, inside, xs, lw, bad, n_bad, pcov, log_w, w, n_eff, ok
-             ) = kern.known_scan(ps.contiguous_pose(), ps._pcov, ps.checked_log_w(), ps._table,
-                                 ps._refs, ps._free, pool["mean"], pool["cov"], pool["count"],
-                                 pool["sig"], pool["id"], slots, tcols, zc, sc, R, eps, gate,
-                                 self.weighting == "marginal", signatures,
-                                 not ps._refs_exact)
-            if used:
-                ps._free = ps._free[used:]
-            if status == kern.OK:
-                break
-            if status == kern.NOT_FINITE:
-                raise InputError("observations contain NaN or infinite values")
-            if status == kern.GROW:
-                if not ps._refs_exact:  # first reclaim what resampling left unreferenced
-                    ps._recount()
-                    ps._compact_if_sparse()
-                    if ps._free.size:
-                        continue
-                ps._grow_pool(ps._refs.size)  # (doubling, as ParticleSet._allocate_blocks grows)
-                continue
-            # GATE: the full test, as _gate_known
-            inside = kern.gate_votes(
-                ps.contiguous_pose(), ps._pcov, kern._positions(ps._table, slots, BLOCK),
-                ps.pool_rows("mean"), ps.pool_rows("cov"), zc, R, ps.weights, gate)
-            keep = inside >= 0.5
-            if keep.any() and not keep.all():
-                for k, kept in zip(cols, keep.tolist(), strict=True):
-                    if not kept:
-                        row[k] = IGNORE
-                self.n_gated += int(np.count_nonzero(~keep))
-                zc, sc = zc[keep], sc[keep]
-                cols = [k for k, kept in zip(cols, keep.tolist(), strict=True) if kept]
-            gate = 0.0
-        ps.pose, ps._pcov = xs, pcov
+        scan = known_scan(ps, row, cols, zc, sc, R, eps, gate, self.weighting == "marginal",
+                          signatures)
+        self.n_gated += scan.n_gated
+        ps.pose, ps._pcov = scan.xs, scan.pcov
         if signatures:
             ps.has_signatures = True
-        if ok:
-            ps.log_w = log_w
-            failed = False
+        if scan.ok:
+            ps.log_w = scan.log_w
+            w, n_eff, failed = scan.w, scan.n_eff, False
         else:
-            w, n_eff, failed = self._normalise(lw, bad if n_bad else None)
+            w, n_eff, failed = self._normalise_weights(scan.lw,
+                                                       scan.bad if scan.n_bad else None)
         new_cols = [k for k in range(K) if row[k] == NEW]
         if new_cols:
             self._add_known_landmarks(np.array(new_cols, dtype=np.int64), z, sig, ids)
         self._next_tag += K
-        resampled = False
-        if n_eff < self.resample_threshold * M or failed:
-            ps.resample_systematic(w, self.rng.random())
-            self.n_resamples += 1
-            resampled = True
-        return StepInfo(K, len(cols), len(new_cols), resampled, n_eff)
+        resampled = self._resample(w, n_eff, failed, compiled=True)
+        return StepInfo(K, len(scan.cols), len(new_cols), resampled, n_eff)
 
-    def _normalise(self, lw: FloatArray, bad_pose: NDArray[np.bool_] | None
-                   ) -> tuple[FloatArray, float, bool]:
+    def _normalise_weights(self, lw: FloatArray, bad_pose: NDArray[np.bool_] | None
+                           ) -> tuple[FloatArray, float, bool]:
         """Store the normalised log-weights ``lw`` and return the weights, the effective
         sample size and whether some particle failed numerically (a non-finite weight, or a
         pose in ``bad_pose``): such a particle gets weight zero and is replaced by resampling;
@@ -683,8 +662,8 @@ class FastSlam2:
         """
         ps = self.particles
         if self.compiled:
-            mean, cov, ok = _kernels().pose_stats(ps.contiguous_pose(), ps.checked_log_w(),
-                                                  ps._pcov)
+            mean, cov, ok = kernels().pose_stats(ps.contiguous_pose(), ps.checked_log_w(),
+                                                 ps._pcov)
             if ok:
                 return mean, cov
         return weighted_pose_stats(ps.pose, ps.weights, ps.pose_cov)
