@@ -1,10 +1,11 @@
 """Compiled (Numba) kernels of FastSLAM 2.0's hot path under known association.
 
-Each kernel is one loop over the particles that does, in registers, what
-:mod:`mrslam.slam.fastslam2` does with several hundred small NumPy calls per scan: the same
-expressions in the same order, so the two agree to rounding (the tests hold them to 1e-9). The
-NumPy code stays the reference and the path for unknown association
-(``FastSlam2(compiled=False)`` selects it everywhere).
+Each kernel is one loop over the particles that does, in registers, what the NumPy path
+(:mod:`mrslam.slam.particle_ekf`, :mod:`mrslam.slam.association`, :mod:`mrslam.slam.fastslam2`)
+does with several hundred small NumPy calls per scan: the same expressions in the same order,
+so the two agree to rounding (the tests hold them to 1e-9). The NumPy code stays the reference
+and the path for unknown association (``FastSlam2(compiled=False)`` selects it everywhere); the
+Python side of the compiled path is :mod:`mrslam.slam.compiled`.
 
 Compiled once per machine and cached beside this file (``cache=True``); the module is imported
 only when a filter first takes the compiled path, so commands that never run FastSLAM do not
@@ -96,9 +97,9 @@ def _innovation(mean: np.ndarray, cov: np.ndarray, f: int, x: float, y: float, t
 @_jit
 def apply_increment(pose: np.ndarray, pcov: np.ndarray, delta: np.ndarray, S: np.ndarray
                     ) -> tuple[np.ndarray, bool]:
-    """:meth:`FastSlam2._apply_increment`: moves ``pose`` ``(M, 3)`` in place and returns the
-    new entry-major pose covariances ``(3, 3, M)``; False (and nothing moved) when ``delta``
-    or ``S`` is not finite."""
+    """:func:`mrslam.slam.particle_ekf.apply_increment`: moves ``pose`` ``(M, 3)`` in place and
+    returns the new entry-major pose covariances ``(3, 3, M)``; False (and nothing moved) when
+    ``delta`` or ``S`` is not finite."""
     M = pose.shape[0]
     for i in range(3):
         if not math.isfinite(delta[i]):
@@ -149,8 +150,9 @@ def gate_votes(pose: np.ndarray, pcov: np.ndarray, flat: np.ndarray, mean: np.nd
                cov: np.ndarray, z: np.ndarray, R: np.ndarray, w: np.ndarray, gate: float
                ) -> np.ndarray:
     """The weight ``(K,)`` of the particles inside the known-id gate of each re-observation by
-    the whole innovation covariance ``S = Sf + H_x P_v H_x^T`` (:meth:`FastSlam2._gate_known`,
-    when the gate by ``Sf`` alone in :func:`predicted_terms` has not passed them all)."""
+    the whole innovation covariance ``S = Sf + H_x P_v H_x^T``
+    (:func:`mrslam.slam.association.known_gate`, when the gate by ``Sf`` alone in
+    :func:`predicted_terms` has not passed them all)."""
     K, M = flat.shape
     inside = np.zeros(K)
     for m in range(M):
@@ -180,12 +182,12 @@ def predicted_terms(pose: np.ndarray, flat: np.ndarray, mean: np.ndarray, cov: n
                     z: np.ndarray, R: np.ndarray, log_w: np.ndarray, gate: float
                     ) -> tuple[np.ndarray, np.ndarray]:
     """The re-observations ``K`` at the predicted poses, one pass for the gate and the proposal
-    (:meth:`FastSlam2._proposal_batch`): per particle ``(M, 11)`` the sums
+    (:func:`mrslam.slam.particle_ekf.proposal_batch`): per particle ``(M, 11)`` the sums
     ``J = sum_k h^T Sf^-1 h`` (6 unique entries), ``G = sum_k h^T Sf^-1 v`` (3),
     ``sum_k v^T Sf^-1 v`` and ``sum_k log det Sf``; and the weight ``(K,)`` of the particles
     for which each re-observation lies inside the known-id gate by ``Sf`` alone
-    (:meth:`FastSlam2._gate_known`; the weights from the log-weights ``log_w``, some of which
-    must be finite; ``gate`` <= 0 skips the votes)."""
+    (:func:`mrslam.slam.association.known_gate`; the weights from the log-weights ``log_w``,
+    some of which must be finite; ``gate`` <= 0 skips the votes)."""
     K, M = flat.shape
     terms = np.empty((M, 11))
     inside = np.zeros(K)
@@ -240,13 +242,18 @@ def known_update(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, terms: n
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]:
     """One scan of re-observations ``K`` under known association, every particle matching the
     same landmarks (at the owned pool positions ``flat`` ``(K, M)``): the proposal
-    (:meth:`FastSlam2._proposal_batch`) from their :func:`predicted_terms`, the sample
+    (:func:`mrslam.slam.particle_ekf.proposal_batch`) from their :func:`predicted_terms`, the sample
     ``x_s = x_v + chol(P_v) eps``, the weights and the landmark EKF updates at ``x_s``
-    (:meth:`FastSlam2._update_landmarks`), written into the pool in place.
+    (:func:`mrslam.slam.particle_ekf.update_landmarks`), written into the pool in place.
 
     Returns the sampled poses ``(M, 3)``, the unnormalised log-weights ``(M,)``, which
     particles' samples were not finite (their pose is the predicted one, as in the NumPy path)
     and how many, and the pose covariances reset to ``POSE_RESET_VAR I`` ``(3, 3, M)``.
+
+    (Over 100 lines on purpose: one pass over the particles whose per-particle state, some
+    twenty scalars of the proposal, sample and weight, stays in registers across the steps;
+    split into functions it would have to be passed around, and the statements mirror the
+    NumPy reference one for one.)
     """
     K, M = flat.shape
     xs_out = np.empty((M, 3))
@@ -451,8 +458,8 @@ def weights_of(log_w: np.ndarray) -> np.ndarray:
 @_jit
 def normalise(lw: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, bool]:
     """Normalised log-weights, the weights and ``N_eff = 1 / sum w^2`` from unnormalised
-    log-weights ``lw``, as :meth:`FastSlam2._normalise` computes them when every weight is
-    finite; the flag is False (and the rest meaningless) when one is not."""
+    log-weights ``lw``, as :meth:`mrslam.slam.FastSlam2._normalise_weights` computes them when
+    every weight is finite; the flag is False (and the rest meaningless) when one is not."""
     M = lw.shape[0]
     mx = -np.inf
     log_w = np.empty(M)
@@ -534,8 +541,9 @@ def known_scan(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, table: np.
                           np.ndarray, np.ndarray, np.ndarray, float, bool]:
     """One scan of known-id re-observations (the same ``slots`` ``(K,)`` in every particle), in
     one call: the known-id gate by ``Sf`` (:func:`predicted_terms`), copy-on-write of the
-    blocks to be written (table columns ``cols``, as :meth:`ParticleSet.own_all`: a block
-    shared by ``r`` particles goes on with one of them, the others get copies from ``free``),
+    blocks to be written (table columns ``cols``, as :meth:`mrslam.slam.ParticleSet.own_all`: a
+    block shared by ``r`` particles goes on with one of them, the others get copies from
+    ``free``),
     the proposal, sample, weights and landmark updates (:func:`known_update`) and the
     normalised weights (:func:`normalise`).
 
@@ -611,7 +619,7 @@ def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: 
              table: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`mrslam.slam.resampling.systematic_resample` with the offset ``u`` drawn, then the
     chosen particles' pose, covariance, landmark count and block table (the reference counts
-    are left to :meth:`ParticleSet.resample_systematic`'s caller to recount)."""
+    are left to :meth:`mrslam.slam.ParticleSet.resample_systematic`'s caller to recount)."""
     index = systematic(w, u)
     M = index.shape[0]
     nb = table.shape[1]

@@ -259,16 +259,6 @@ class Smoother:
         cov = J_a @ P @ J_a.T + J_b @ self._delta_cov @ J_b.T
         return self.pose_mean(), 0.5 * (cov + cov.T)
 
-    def keyframe_poses(self) -> FloatArray:
-        """The smoothed keyframe poses ``(K, 3)`` (current estimate)."""
-        self._flush()
-        est = self._isam.calculateEstimate()
-        out = np.empty((self._k + 1, 3))
-        for k in range(self._k + 1):
-            p = est.atPose2(self._X(k))
-            out[k] = (p.x(), p.y(), p.theta())
-        return out
-
     def landmark_map(self, robot_id: int = 0) -> LandmarkMap:
         """Every landmark: the current estimate and its ``gtsam.Marginals`` covariance."""
         self._flush()
