@@ -12,6 +12,7 @@ from mrslam.errors import InputError
 from mrslam.events import World
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.motion.bicycle import predict_true
 from mrslam.planning import (
     ClosedLoopConfig,
     RelativeEstimates,
@@ -25,7 +26,6 @@ from mrslam.planning import (
     z_for_probability,
 )
 from mrslam.sim.sensors import observe_landmarks
-from mrslam.sim.vehicle import predict_true
 
 DEG = math.pi / 180.0
 SENSOR = SensorConfig(fov_deg=360.0)

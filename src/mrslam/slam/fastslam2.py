@@ -22,12 +22,20 @@ known id is dropped instead of pulling the pose and the landmark. Under unknown 
 an observation that a particle explains by a new landmark (or ignores) contributes the constant
 likelihood ``p0`` of an innovation at the ``gate_augment`` boundary.
 
-State layout (arrays, see :class:`ParticleSet`): no per-particle objects and no Python loop over
-particles; the only Python loop is over the few observations of a step (the sequential proposal).
-Landmark storage grows by doubling as landmarks are found. Under known association (the default
-proposal) a scan, a prediction, a resampling and the pose estimate each run as one call into the
-compiled kernels of :mod:`mrslam.slam._kernels`; this module's NumPy code is their reference
-(``compiled=False``) and the path for everything else.
+State layout (arrays, see :class:`~mrslam.slam.particles.ParticleSet`): no per-particle objects
+and no Python loop over particles; the only Python loop is over the few observations of a step
+(the sequential proposal). Landmark storage grows by doubling as landmarks are found. Under known
+association (the default proposal) a scan, a prediction, a resampling and the pose estimate each
+run as one call into the compiled kernels of :mod:`mrslam.slam._kernels` (driven by
+:mod:`mrslam.slam.compiled`); the NumPy code is their reference (``compiled=False``) and the path
+for everything else.
+
+This module is the filter: :class:`FastSlam2` runs the steps in order (:meth:`FastSlam2.predict`,
+:meth:`FastSlam2.update`: associate, propose, sample, weigh, update landmarks, add new ones,
+resample). The pieces live beside it: the motion models in :mod:`mrslam.motion`, the particle set
+in :mod:`mrslam.slam.particles`, data association in :mod:`mrslam.slam.association`, the NumPy
+EKF steps in :mod:`mrslam.slam.particle_ekf` and their small linear algebra in
+:mod:`mrslam.slam._linalg`.
 """
 
 from __future__ import annotations
@@ -35,886 +43,45 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mrslam.errors import InputError
-from mrslam.slam.resampling import (
-    effective_sample_size,
-    normalise_log_weights,
-    systematic_resample,
+from mrslam.geometry import wrap_angle, wrap_angle_fast
+from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
+from mrslam.motion.unicycle import unicycle_increment
+from mrslam.slam import particle_ekf
+from mrslam.slam._linalg import (
+    _LOG_2PI,
+    POSE_RESET_VAR,
+    Sym3,
+    _chol3,
+    _lower3_mul,
+    _lower3_solve,
 )
+from mrslam.slam.association import (
+    IGNORE,
+    NEW,
+    Matches,
+    known_gate,
+    known_row,
+    nearest_neighbour,
+    one_observation_per_landmark,
+    signature_loop_closure,
+)
+from mrslam.slam.compiled import kernels, known_scan
+from mrslam.slam.particles import BLOCK, ParticleSet, _morton_order
+from mrslam.slam.resampling import effective_sample_size, systematic_resample
 
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-_LOG_2PI = math.log(2.0 * math.pi)
-#: covariance given to a pose right after it has been sampled (Bailey uses eps * I)
-POSE_RESET_VAR = 1e-12
-#: smallest pivot of a Cholesky factor (a variance [m^2 or rad^2] far below any that matters)
-_PIVOT_FLOOR = 1e-30
-#: association codes
-NEW = -1
-IGNORE = -2
-
-
-def _kernels() -> Any:
-    """The compiled kernels, imported (and Numba with them) on first use."""
-    from mrslam.slam import _kernels as kernels
-
-    return kernels
-
-
-def _wrap(a: FloatArray) -> FloatArray:
-    """Angles into ``[-pi, pi)`` exactly (for stored headings)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-_INV_2PI = 1.0 / (2.0 * math.pi)
-
-
-def _wrap_fast(a: FloatArray) -> FloatArray:
-    """Angles into ``[-pi, pi]`` up to rounding, ten times faster than ``%`` (for innovations:
-    NumPy's float remainder is slow). An angle already in ``(-pi, pi)`` is returned exactly."""
-    return a - (2.0 * math.pi) * np.rint(a * _INV_2PI)
-
-
-def _inv2(S: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Closed-form inverse and determinant of 2x2 matrices ``(..., 2, 2)``."""
-    a = S[..., 0, 0]
-    b = S[..., 0, 1]
-    c = S[..., 1, 0]
-    d = S[..., 1, 1]
-    det = a * d - b * c
-    inv = np.empty_like(S)
-    inv[..., 0, 0] = d / det
-    inv[..., 0, 1] = -b / det
-    inv[..., 1, 0] = -c / det
-    inv[..., 1, 1] = a / det
-    return inv, det
-
-
-def _obs_jacobians(
-    pose: FloatArray, lm: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Predicted observation, ``H_x`` and ``H_m`` for broadcast batches of poses and landmarks."""
-    dx = lm[..., 0] - pose[..., 0]
-    dy = lm[..., 1] - pose[..., 1]
-    d2 = dx * dx + dy * dy
-    d = np.sqrt(d2)
-    shape = dx.shape
-    zhat = np.empty(shape + (2,))
-    zhat[..., 0] = d
-    zhat[..., 1] = _wrap_fast(np.arctan2(dy, dx) - pose[..., 2])
-    Hm = np.empty(shape + (2, 2))
-    Hm[..., 0, 0] = dx / d
-    Hm[..., 0, 1] = dy / d
-    Hm[..., 1, 0] = -dy / d2
-    Hm[..., 1, 1] = dx / d2
-    Hx = np.empty(shape + (2, 3))
-    Hx[..., :, :2] = -Hm
-    Hx[..., 0, 2] = 0.0
-    Hx[..., 1, 2] = -1.0
-    return zhat, Hx, Hm
-
-
-Innovation = tuple[FloatArray, FloatArray, tuple[FloatArray, ...], tuple[FloatArray, ...],
-                   tuple[FloatArray, ...]]
-
-
-def _innovation(pose: FloatArray, mu: FloatArray, P: FloatArray, z: FloatArray,
-                R: FloatArray, gain: bool = True) -> Innovation:
-    """Innovations and the landmark part of their covariance, entrywise over ``(K, M)``
-    (observation-major, so that every per-particle operand broadcasts along the contiguous
-    axis: NumPy's inner loops then run over all particles at once).
-
-    Args:
-        pose: ``(M, 3)`` linearisation poses; mu ``(K, M, 2)``, P ``(K, M, 2, 2)`` landmarks;
-            z ``(K, 2)`` observations; R the sensor covariance.
-
-    Returns:
-        ``v0, v1`` (range and wrapped bearing innovations), ``H_m`` entries ``(a, b, c, e)`` with
-        ``H_m = [[a, b], [c, e]]`` (and ``H_x = [[-a, -b, 0], [-c, -e, -1]]``), ``P H_m^T``
-        entries ``(q00, q01, q10, q11)`` (an empty tuple with ``gain=False``) and
-        ``Sf = H_m P H_m^T + R`` entries ``(s00, s01, s11)``.
-    """
-    dx = mu[..., 0] - pose[:, 0]
-    dy = mu[..., 1] - pose[:, 1]
-    d2 = dx * dx
-    d2 += dy * dy
-    d = np.sqrt(d2)
-    v0 = z[:, 0, None] - d
-    v1 = z[:, 1, None] + pose[:, 2]
-    v1 -= np.arctan2(dy, dx)
-    v1 = _wrap_fast(v1)
-    a_ = dx / d
-    b_ = dy / d
-    e_ = dx / d2
-    c_ = dy / d2
-    np.negative(c_, out=c_)
-    l00, l01, l11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
-    q00 = l00 * a_
-    q00 += l01 * b_
-    q01 = l00 * c_
-    q01 += l01 * e_
-    q10 = l01 * a_
-    q10 += l11 * b_
-    q11 = l01 * c_
-    q11 += l11 * e_
-    s00 = a_ * q00
-    s00 += b_ * q10
-    s00 += R[0, 0]
-    s01 = a_ * q01
-    s01 += b_ * q11
-    s01 += R[0, 1]
-    s11 = c_ * q01
-    s11 += e_ * q11
-    s11 += R[1, 1]
-    return v0, v1, (a_, b_, c_, e_), (q00, q01, q10, q11) if gain else (), (s00, s01, s11)
-
-
-Sym3 = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
-
-
-def _sym3(P: FloatArray) -> Sym3:
-    """Unique entries (00, 01, 02, 11, 12, 22) of symmetric 3x3 matrices ``(M, 3, 3)``."""
-    return (P[:, 0, 0], 0.5 * (P[:, 0, 1] + P[:, 1, 0]), 0.5 * (P[:, 0, 2] + P[:, 2, 0]),
-            P[:, 1, 1], 0.5 * (P[:, 1, 2] + P[:, 2, 1]), P[:, 2, 2])
-
-
-def _sym3_full(p: Sym3) -> FloatArray:
-    out = np.empty(p[0].shape + (3, 3))
-    out[:, 0, 0] = p[0]
-    out[:, 0, 1] = out[:, 1, 0] = p[1]
-    out[:, 0, 2] = out[:, 2, 0] = p[2]
-    out[:, 1, 1] = p[3]
-    out[:, 1, 2] = out[:, 2, 1] = p[4]
-    out[:, 2, 2] = p[5]
-    return out
-
-
-def _sym3_inv(p: Sym3) -> Sym3:
-    """Inverse of symmetric 3x3 matrices by the adjugate, entrywise (fast for any batch size)."""
-    a, b, c, d, e, f = p
-    A = d * f - e * e
-    B = c * e - b * f
-    C = b * e - c * d
-    det = a * A + b * B + c * C
-    return (A / det, B / det, C / det, (a * f - c * c) / det, (b * c - a * e) / det,
-            (a * d - b * b) / det)
-
-
-def _sym3_det(p: Sym3) -> FloatArray:
-    a, b, c, d, e, f = p
-    return np.asarray(a * (d * f - e * e) + b * (c * e - b * f) + c * (b * e - c * d))
-
-
-def _chol3(P: FloatArray | Sym3, jitter: float = POSE_RESET_VAR) -> Sym3:
-    """Lower Cholesky factors (00, 10, 20, 11, 21, 22) of ``P + jitter I``, entrywise (``P``
-    ``(M, 3, 3)`` or its unique entries as :func:`_sym3` gives them).
-
-    Safe for positive semi-definite (even singular) ``P`` when ``jitter`` is 0: pivots are
-    floored at ``_PIVOT_FLOOR`` and the off-diagonal factors clipped to the bounds every exact
-    Cholesky factor obeys, ``|l_ij| <= sqrt(P_ii)``, so rounding on a near-zero pivot cannot blow
-    up the factor.
-    """
-    a, b, c, d, e, f = P if isinstance(P, tuple) else _sym3(P)
-    j = jitter
-    floor = max(j, _PIVOT_FLOOR)
-    sd = np.sqrt(np.maximum(d + j, 0.0))
-    sf = np.sqrt(np.maximum(f + j, 0.0))
-    l00 = np.sqrt(np.maximum(a + j, floor))
-    l10 = np.minimum(np.maximum(b / l00, -sd), sd)
-    l20 = np.minimum(np.maximum(c / l00, -sf), sf)
-    l11 = np.sqrt(np.maximum(d + j - l10 * l10, floor))
-    l21 = np.minimum(np.maximum((e - l20 * l10) / l11, -sf), sf)
-    l22 = np.sqrt(np.maximum(f + j - l20 * l20 - l21 * l21, floor))
-    return (l00, l10, l20, l11, l21, l22)
-
-
-def _sym3_congruence(L: Sym3, J: Sym3) -> Sym3:
-    """``L^T J L`` for lower factors ``L`` (as :func:`_chol3`) and symmetric ``J``, entrywise."""
-    l00, l10, l20, l11, l21, l22 = L
-    j00, j01, j02, j11, j12, j22 = J
-    # columns of J L
-    a00 = j00 * l00 + j01 * l10 + j02 * l20
-    a10 = j01 * l00 + j11 * l10 + j12 * l20
-    a20 = j02 * l00 + j12 * l10 + j22 * l20
-    a01 = j01 * l11 + j02 * l21
-    a11 = j11 * l11 + j12 * l21
-    a21 = j12 * l11 + j22 * l21
-    a02 = j02 * l22
-    a12 = j12 * l22
-    a22 = j22 * l22
-    # L^T (J L): row i of L^T is column i of L
-    return (l00 * a00 + l10 * a10 + l20 * a20, l00 * a01 + l10 * a11 + l20 * a21,
-            l00 * a02 + l10 * a12 + l20 * a22, l11 * a11 + l21 * a21,
-            l11 * a12 + l21 * a22, l22 * a22)
-
-
-def _lower3_sandwich(L: Sym3, A: Sym3) -> Sym3:
-    """``L A L^T`` for lower factors ``L`` and symmetric ``A``, entrywise."""
-    l00, l10, l20, l11, l21, l22 = L
-    a00, a01, a02, a11, a12, a22 = A
-    # rows of L A
-    b00 = l00 * a00
-    b01 = l00 * a01
-    b02 = l00 * a02
-    b10 = l10 * a00 + l11 * a01
-    b11 = l10 * a01 + l11 * a11
-    b12 = l10 * a02 + l11 * a12
-    b20 = l20 * a00 + l21 * a01 + l22 * a02
-    b21 = l20 * a01 + l21 * a11 + l22 * a12
-    b22 = l20 * a02 + l21 * a12 + l22 * a22
-    # (L A) L^T: column j of L^T is row j of L
-    return (b00 * l00, b00 * l10 + b01 * l11, b00 * l20 + b01 * l21 + b02 * l22,
-            b10 * l10 + b11 * l11, b10 * l20 + b11 * l21 + b12 * l22,
-            b20 * l20 + b21 * l21 + b22 * l22)
-
-
-def _lower3_mul(L: Sym3, v: FloatArray) -> FloatArray:
-    """``L v`` for lower-triangular factors from :func:`_chol3` and vectors ``(M, 3)``."""
-    l00, l10, l20, l11, l21, l22 = L
-    out = np.empty_like(v)
-    out[:, 0] = l00 * v[:, 0]
-    out[:, 1] = l10 * v[:, 0] + l11 * v[:, 1]
-    out[:, 2] = l20 * v[:, 0] + l21 * v[:, 1] + l22 * v[:, 2]
-    return out
-
-
-def _lower3_solve(L: Sym3, v: FloatArray) -> FloatArray:
-    """``L^-1 v`` by forward substitution."""
-    l00, l10, l20, l11, l21, l22 = L
-    out = np.empty_like(v)
-    out[:, 0] = v[:, 0] / l00
-    out[:, 1] = (v[:, 1] - l10 * out[:, 0]) / l11
-    out[:, 2] = (v[:, 2] - l20 * out[:, 0] - l21 * out[:, 1]) / l22
-    return out
-
-
-@dataclass
-class _Matches:
-    """The re-observations of one scan.
-
-    Under known association every particle matches the same observations to the same slots
-    (``uniform``): ``slots`` is ``(K',)`` and ``z``/``sig`` hold just the matched observations.
-    Otherwise ``slots`` is ``(K, M)`` with ``valid`` marking the matched entries. Per-match
-    arrays are observation-major, ``(K, M, ...)``.
-
-    The matched landmarks' pool positions, fields and innovations at the predicted pose are
-    computed once per scan and shared by the gate, the proposal and the landmark update
-    (:meth:`scatter` drops them: a write can move landmarks to copied blocks).
-    """
-
-    uniform: bool
-    z: FloatArray
-    sig: FloatArray
-    slots: IntArray
-    valid: NDArray[np.bool_] | None
-    _flat: IntArray | None = None
-    _fields: dict[str, NDArray[Any]] = field(default_factory=dict)
-    _inn: Innovation | None = None
-    _solve: tuple[FloatArray, ...] | None = None
-
-    @classmethod
-    def build(cls, A: IntArray, z: FloatArray, sig: FloatArray, uniform: bool) -> _Matches:
-        if uniform:
-            cols = np.flatnonzero(A[0] >= 0)
-            return cls(True, z[cols], sig[cols], A[0, cols], None)
-        valid = A >= 0
-        return cls(False, z, sig, np.ascontiguousarray(np.where(valid, A, 0).T),
-                   np.ascontiguousarray(valid.T))
-
-    @property
-    def empty(self) -> bool:
-        return self.slots.size == 0 if self.uniform else not bool(self.valid is not None
-                                                                  and self.valid.any())
-
-    def positions(self, ps: ParticleSet) -> IntArray:
-        """Flat pool positions of the matched landmarks, ``(K, M)`` (until :meth:`scatter`)."""
-        if self._flat is None:
-            self._flat = (ps.locate_all(self.slots) if self.uniform
-                          else ps.locate(np.arange(ps.n_particles), self.slots))
-        return self._flat
-
-    def gather(self, ps: ParticleSet, name: str) -> NDArray[Any]:
-        """Field ``name`` of every particle's matched landmarks: ``(K, M, ...)`` (read-only
-        use: the array is shared with later calls until :meth:`scatter`)."""
-        out = self._fields.get(name)
-        if out is None:
-            out = self._fields[name] = ps.take(name, self.positions(ps))
-        return out
-
-    def innovation(self, ps: ParticleSet, R: FloatArray) -> Innovation:
-        """:func:`_innovation` of the matched landmarks at the particles' current poses."""
-        if self._inn is None:
-            self._inn = _innovation(ps.pose, self.gather(ps, "mean"), self.gather(ps, "cov"),
-                                    self.z, R, gain=False)
-        return self._inn
-
-    def sf_solve(self, ps: ParticleSet, R: FloatArray) -> tuple[FloatArray, ...]:
-        """``(det, i00, m01, i11, t0, t1)`` at the particles' current poses:
-        ``Sf^-1 = [[i00, -m01], [-m01, i11]]`` (zero where a particle does not match),
-        ``det = det(Sf)`` and ``t = Sf^-1 v``."""
-        if self._solve is None:
-            v0, v1, _, _, (s00, s01, s11) = self.innovation(ps, R)
-            det = s00 * s11
-            det -= s01 * s01
-            w = 1.0 / det if self.valid is None else self.valid / det
-            i00 = s11 * w
-            m01 = s01 * w
-            i11 = s00 * w
-            t0 = i00 * v0
-            t0 -= m01 * v1
-            t1 = i11 * v1
-            t1 -= m01 * v0
-            self._solve = (det, i00, m01, i11, t0, t1)
-        return self._solve
-
-    def forget(self) -> None:
-        """Drop everything cached (after a write to the matched landmarks)."""
-        self._flat = None
-        self._fields = {}
-        self._inn = None
-        self._solve = None
-
-    def drop_predicted(self) -> None:
-        """Forget the innovations at the predicted pose (the gathered fields stay)."""
-        self._inn = None
-        self._solve = None
-
-    def subset(self, keep: NDArray[np.bool_]) -> _Matches:
-        """The matches of the observations ``keep`` ``(K',)`` (uniform matches only)."""
-        def cut(a: NDArray[Any]) -> NDArray[Any]:
-            return a[keep]
-
-        inn = None
-        if self._inn is not None:
-            v0, v1, hm, q, sf = self._inn
-            inn = (cut(v0), cut(v1), tuple(map(cut, hm)), tuple(map(cut, q)),
-                   tuple(map(cut, sf)))
-        return _Matches(True, self.z[keep], self.sig[keep], self.slots[keep], None,
-                        None if self._flat is None else cut(self._flat),
-                        {k: cut(v) for k, v in self._fields.items()}, inn,
-                        None if self._solve is None else tuple(map(cut, self._solve)))
-
-    def scatter(self, ps: ParticleSet, values: dict[str, NDArray[Any]]) -> None:
-        """Write ``values`` (field name -> ``(K, M, ...)``) into the matched landmarks."""
-        if self.valid is not None:
-            kk, rr = np.nonzero(self.valid)
-            ps.scatter(rr, self.slots[kk, rr], {k: v[kk, rr] for k, v in values.items()})
-        else:
-            ps.scatter_all(self.slots, self._flat, values)
-        self.forget()
-
 
 #: new landmarks initialised per batch (bounds the temporaries of a large first scan)
 _ADD_CHUNK = 1 << 12
-#: landmark slots per storage block (the unit of sharing between particles)
-BLOCK = 8
-#: pools smaller than this (in blocks) are never compacted
-_COMPACT_MIN_BLOCKS = 4096
-_FIELDS = ("mean", "cov", "sig", "count", "id")
-
-
-def _set_rows(dst: NDArray[Any], index: NDArray[np.integer], values: ArrayLike) -> None:
-    """``dst[index] = values`` along the first axis of a C-contiguous ``dst``, each row moved as
-    one opaque item (NumPy's fancy assignment of multi-element rows is several times slower
-    than of single items)."""
-    if dst.ndim == 1:
-        dst[index] = values
-        return
-    index = np.asarray(index).ravel()
-    shape = (index.size,) + dst.shape[1:]
-    if not (isinstance(values, np.ndarray) and values.dtype == dst.dtype
-            and values.flags.c_contiguous and values.size == index.size * dst[0].size):
-        values = np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=dst.dtype),
-                                                      shape))
-    item = np.dtype((np.void, dst.strides[0]))
-    dst.reshape(dst.shape[0], -1).view(item)[:, 0][index] = values.reshape(
-        index.size, -1).view(item)[:, 0]
-
-
-def _distinct(a: NDArray[np.integer]) -> IntArray:
-    """Sorted distinct values of ``a`` (``np.unique`` without its import of ``numpy.ma`` on
-    first use, which would land in a filter step)."""
-    s = np.sort(np.asarray(a, dtype=np.int64).ravel())
-    keep = np.empty(s.size, bool)
-    keep[:1] = True
-    np.not_equal(s[1:], s[:-1], out=keep[1:])
-    return s[keep]
-
-
-def _morton_order(x: FloatArray, y: FloatArray) -> IntArray:
-    """The order of points ``(x, y)`` along a Z-order (Morton) curve over their bounding box
-    (16 bits per axis): points near each other come near each other."""
-    def spread(v: FloatArray) -> NDArray[np.uint64]:
-        lo, hi = float(v.min()), float(v.max())
-        q = ((v - lo) * (65535.0 / (hi - lo)) if hi > lo else np.zeros_like(v)).astype(np.uint64)
-        for shift, mask in ((8, 0x00FF00FF), (4, 0x0F0F0F0F), (2, 0x33333333), (1, 0x55555555)):
-            q = (q | (q << np.uint64(shift))) & np.uint64(mask)
-        return q
-
-    return np.argsort(spread(x) | (spread(y) << np.uint64(1)), kind="stable")
-
-
-def _column_major(table: IntArray) -> IntArray:
-    """The block table in its storage order (column-major, int64)."""
-    return np.asfortranarray(table, dtype=np.int64)
-
-
-def _blank_block() -> dict[str, NDArray[Any]]:
-    """The content of an empty block: what an unused landmark slot holds."""
-    return {"mean": np.zeros((BLOCK, 2)), "cov": np.tile(np.eye(2), (BLOCK, 1, 1)),
-            "sig": np.zeros((BLOCK, 2)), "count": np.zeros(BLOCK, np.int64),
-            "id": np.full(BLOCK, -1, np.int64)}
-
-
-class ParticleSet:
-    """The particle set as arrays (``M`` particles, landmark capacity ``C``).
-
-    Attributes:
-        pose: ``(M, 3)`` pose means (x [m], y [m], phi [rad]) in the robot's own frame.
-        pose_cov: ``(M, 3, 3)`` pose covariances (grow in prediction, reset after sampling).
-        log_w: ``(M,)`` log-weights (normalised so that ``logsumexp == 0``).
-        lm_mean: ``(M, C, 2)`` landmark means [m].
-        lm_cov: ``(M, C, 2, 2)`` landmark covariances [m^2].
-        lm_sig: ``(M, C, 2)`` running means of the landmark signatures (width, z) [m].
-        lm_count: ``(M, C)`` observations behind each landmark (0: empty slot).
-        lm_id: ``(M, C)`` landmark ids (true ids, or creation tags under unknown association).
-        n_lm: ``(M,)`` landmarks held by each particle (slots ``0..n_lm-1`` are used).
-
-    Landmark storage is block-shared with copy-on-write (a flat version of Montemerlo's
-    landmark tree): slots are grouped in blocks of :data:`BLOCK`; a table ``(M, C / BLOCK)``
-    names each particle's blocks in a pool, with a reference count per pool block. Resampling
-    copies only the table (``O(M C / BLOCK)`` integers, not ``O(M C)`` landmarks); a write to a
-    block that other particles share first copies that block. Pool block 0 is the blank block
-    every empty slot starts in. ``lm_*`` read as (copied, read-only) dense arrays and can be
-    assigned whole; the filter itself goes through :meth:`gather` and :meth:`scatter`.
-    """
-
-    def __init__(self, pose: FloatArray, pose_cov: FloatArray, log_w: FloatArray,
-                 n_lm: IntArray, n_blocks: int) -> None:
-        self.pose = pose
-        self.pose_cov = pose_cov
-        self.log_w = log_w
-        self.n_lm = n_lm
-        M = int(pose.shape[0])
-        blank = _blank_block()
-        self._pool = {k: np.broadcast_to(v, (1,) + v.shape).copy() for k, v in blank.items()}
-        # (M, C / BLOCK), stored column-major: one column (a block of slots in every
-        # particle) is contiguous, which is how scans and resampling walk it
-        self._table = np.zeros((M, int(n_blocks)), np.int64, order="F")
-        self._refs = np.zeros(1, np.int64)
-        self._free = np.zeros(0, np.int64)
-        #: False after a compiled resampling, which leaves the reference counts to be recounted
-        #: when needed (:meth:`_exact`); the free list stays valid but may miss blocks
-        self._refs_exact = True
-        #: whether a non-zero signature was ever stored (else every running mean is zero)
-        self.has_signatures = False
-        self._items: dict[str, tuple[NDArray[Any], NDArray[Any]]] = {}
-
-    @classmethod
-    def create(cls, n_particles: int, initial_pose: ArrayLike = (0.0, 0.0, 0.0),
-               capacity: int = 16) -> ParticleSet:
-        M = int(n_particles)
-        C = max(int(capacity), 1)
-        pose = np.tile(np.asarray(initial_pose, dtype=float).reshape(1, 3), (M, 1))
-        return cls(pose=pose, pose_cov=np.tile(np.eye(3) * POSE_RESET_VAR, (M, 1, 1)),
-                   log_w=np.full(M, -math.log(M)), n_lm=np.zeros(M, np.int64),
-                   n_blocks=-(-C // BLOCK))
-
-    @property
-    def n_particles(self) -> int:
-        return int(self.pose.shape[0])
-
-    def checked_log_w(self) -> FloatArray:
-        """The log-weights as a C-contiguous float64 ``(M,)`` array (for the kernels)."""
-        lw = self.log_w
-        if not (isinstance(lw, np.ndarray) and lw.dtype == np.float64 and lw.ndim == 1
-                and lw.flags.c_contiguous):
-            lw = np.ascontiguousarray(lw, dtype=np.float64).reshape(-1)
-        return lw
-
-    def contiguous_pose(self) -> FloatArray:
-        """The pose array itself, made C-contiguous float64 first if it is not (for the
-        compiled kernels, which move it in place)."""
-        x = self.pose
-        if x.dtype != np.float64 or not x.flags.c_contiguous or not x.flags.writeable:
-            self.pose = x = np.array(x, dtype=np.float64, order="C")
-        return x
-
-    @property
-    def pose_cov(self) -> FloatArray:
-        """``(M, 3, 3)`` pose covariances: a view of the storage (in-place writes go through).
-
-        They are stored entry-major, ``(3, 3, M)``, so that the filter's entrywise kernels read
-        each entry as one contiguous row (:meth:`pose_cov_rows`); keep them symmetric (the
-        filter reads the upper triangle).
-        """
-        return self._pcov.transpose(2, 0, 1)
-
-    @pose_cov.setter
-    def pose_cov(self, value: ArrayLike) -> None:
-        P = np.broadcast_to(np.asarray(value, dtype=float), (self.n_particles, 3, 3))
-        self._pcov = np.array(P.transpose(1, 2, 0), order="C")  # a writable copy
-
-    def pose_cov_rows(self) -> Sym3:
-        """Unique entries (00, 01, 02, 11, 12, 22) of the pose covariances, ``(M,)`` each."""
-        c = self._pcov
-        return (c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2])
-
-    def set_pose_cov_rows(self, p: Sym3) -> None:
-        """Set the pose covariances from their unique entries (as :meth:`pose_cov_rows`)."""
-        c = np.empty((3, 3, self.n_particles))
-        c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2] = p
-        c[1, 0], c[2, 0], c[2, 1] = p[1], p[2], p[4]
-        self._pcov = c
-
-    def reset_pose_cov(self, var: float) -> None:
-        """Every pose covariance ``var I``."""
-        c = np.zeros((3, 3, self.n_particles))
-        c[0, 0] = c[1, 1] = c[2, 2] = var
-        self._pcov = c
-
-    @property
-    def capacity(self) -> int:
-        return int(self._table.shape[1]) * BLOCK
-
-    @property
-    def weights(self) -> FloatArray:
-        return normalise_log_weights(self.log_w)
-
-    @property
-    def pool_blocks(self) -> int:
-        """Blocks held in the pool (live, free and the blank one)."""
-        return int(self._refs.size)
-
-    @property
-    def live_blocks(self) -> int:
-        """Distinct blocks the particles refer to (the blank block not counted)."""
-        self._exact()
-        return int(np.count_nonzero(self._refs[1:]))
-
-    def _exact(self) -> None:
-        """Make the reference counts and the free list exact (a recount of the table) if a
-        compiled resampling left them stale."""
-        if not self._refs_exact:
-            self._recount()
-
-    # ----------------------------------------------------------- block storage
-    def _block_items(self, name: str) -> NDArray[Any]:
-        """Pool of field ``name`` as a 1-d array with one opaque item per block (a view, kept
-        until the pool is reallocated): block copies in one fancy assignment."""
-        arr = self._pool[name]
-        cached = self._items.get(name)
-        if cached is None or cached[0] is not arr:
-            item = np.dtype((np.void, arr.strides[0]))
-            cached = self._items[name] = (arr, arr.reshape(arr.shape[0], -1).view(item)[:, 0])
-        return cached[1]
-
-    def _flat(self, name: str) -> NDArray[Any]:
-        """Pool of field ``name`` as ``(blocks * BLOCK, ...)``: a view (pools are contiguous,
-        being built by ``copy`` and ``concatenate`` only), so writes go through."""
-        arr = self._pool[name]
-        return arr.reshape((-1,) + arr.shape[2:])
-
-    def locate(self, rows: NDArray[np.integer], slots: NDArray[np.integer]) -> IntArray:
-        """Flat pool positions of ``(rows, slots)`` (broadcast), for :meth:`take`."""
-        slots = np.asarray(slots)
-        return np.asarray(self._table[rows, slots // BLOCK] * BLOCK + slots % BLOCK)
-
-    def locate_all(self, slots: NDArray[np.integer]) -> IntArray:
-        """Flat pool positions ``(K, M)`` of the same slots ``(K,)`` in every particle."""
-        slots = np.asarray(slots)
-        cols = self._table.T[slots // BLOCK]  # (K, M)
-        cols *= BLOCK
-        cols += (slots % BLOCK)[:, None]
-        return np.asarray(cols)
-
-    def take(self, name: str, flat: NDArray[np.integer]) -> NDArray[Any]:
-        """Field ``name`` at flat pool positions from :meth:`locate` (valid until a write)."""
-        return np.take(self._flat(name), flat, axis=0)
-
-    def gather(self, name: str, rows: NDArray[np.integer], slots: NDArray[np.integer]
-               ) -> NDArray[Any]:
-        """Field ``name`` (mean, cov, sig, count, id) at ``(rows, slots)`` (broadcast)."""
-        return self.take(name, self.locate(rows, slots))
-
-    def scatter(self, rows: NDArray[np.integer], slots: NDArray[np.integer],
-                values: dict[str, NDArray[Any]]) -> None:
-        """Write fields at ``(rows, slots)`` (1-d, equal length), copying shared blocks first."""
-        sl = np.asarray(slots).ravel()
-        blocks = self._writable(np.asarray(rows).ravel(), sl // BLOCK)
-        flat = blocks * BLOCK + sl % BLOCK
-        self._note_signatures(values)
-        for name, v in values.items():
-            _set_rows(self._flat(name), flat, v)
-
-    def _note_signatures(self, values: dict[str, NDArray[Any]]) -> None:
-        if not self.has_signatures and "sig" in values and np.any(values["sig"]):
-            self.has_signatures = True
-
-    def _writable(self, rows: IntArray, cols: IntArray) -> IntArray:
-        """Pool blocks at ``(rows, cols)`` of the table, each owned by its particle alone."""
-        self._exact()
-        blocks = self._table[rows, cols]
-        shared = (blocks == 0) | (self._refs[blocks] > 1)
-        if shared.any():
-            self._own(rows[shared], cols[shared])
-            blocks = self._table[rows, cols]
-        return blocks
-
-    def _own(self, rows: IntArray, cols: IntArray, distinct: bool = False) -> None:
-        """Give each ``(row, col)`` of the table (shared or blank blocks) its own copy
-        (``distinct``: the pairs are known to be distinct)."""
-        self._exact()
-        if distinct:
-            r, c = rows, cols
-        else:
-            nb = self._table.shape[1]
-            r, c = np.divmod(_distinct(rows * nb + cols), nb)
-        if r.size == 0:
-            return
-        old = self._table[r, c]
-        # the distinct old blocks and how many of their references are written here (by a
-        # sort of the pairs: a pass over the whole pool would cost O(map size) per write)
-        order = np.argsort(old, kind="stable")
-        so = old[order]
-        start = np.flatnonzero(np.concatenate([[True], so[1:] != so[:-1]]))
-        u = so[start]
-        counts = np.diff(np.append(start, so.size))
-        whole = (counts == self._refs[u]) & (u != 0)  # every sharer written here
-        if whole.any():
-            # such a block stays with its first sharer; only the others need copies
-            stay = np.ones(r.size, bool)
-            stay[order[start[whole]]] = False
-            r, c, old = r[stay], c[stay], old[stay]
-            counts = counts - whole
-        self._refs[u] -= counts
-        self._refs[0] = 0
-        dead = u[(u != 0) & (self._refs[u] == 0)]
-        new = self._alloc(r.size)  # (dead blocks are reused only from the next call on)
-        for name in self._pool:
-            blocks = self._block_items(name)
-            blocks[new] = blocks[old]
-        self._refs[new] = 1
-        self._table[r, c] = new
-        if dead.size:
-            self._free = np.concatenate([self._free, dead])
-
-    def scatter_all(self, slots: IntArray, flat: IntArray | None,
-                    values: dict[str, NDArray[Any]]) -> None:
-        """Write fields ``(K, M, ...)`` at the same slots ``(K,)`` of every particle, given (or
-        not) their flat positions from :meth:`locate_all`; shared blocks are copied first."""
-        flat = self.own_all(slots, flat).ravel()
-        self._note_signatures(values)
-        for name, v in values.items():
-            _set_rows(self._flat(name), flat, v.reshape((-1,) + v.shape[2:]))
-
-    def own_all(self, slots: IntArray, flat: IntArray | None = None) -> IntArray:
-        """Make the blocks of ``slots`` ``(K,)`` writable in every particle (copying shared
-        ones) and return their flat positions ``(K, M)`` (``flat``: the positions before, from
-        :meth:`locate_all`, if known)."""
-        self._exact()  # (a recount moves no block: ``flat`` stays valid)
-        slots = np.asarray(slots)
-        if flat is None:
-            flat = self.locate_all(slots)
-        # the slots' distinct table columns: a particle's slots in one column share a block
-        first_of: dict[int, int] = {}
-        for i, col in enumerate((slots // BLOCK).tolist()):
-            first_of.setdefault(col, i)
-        cols = np.fromiter(first_of, np.int64, len(first_of))
-        first = np.fromiter(first_of.values(), np.int64, len(first_of))
-        blocks = flat[first] // BLOCK
-        kk, r = np.nonzero((blocks == 0) | (self._refs[blocks] > 1))
-        if kk.size:
-            self._own(r, cols[kk], distinct=True)
-            flat = self.locate_all(slots)
-        return flat
-
-    def reserve(self, rows: IntArray, slots: IntArray) -> None:
-        """Grow the pool at once by the blocks a write at ``(rows, slots)`` can need (one
-        growth of the exact size, instead of doublings that would hold twice the storage)."""
-        self._exact()
-        nb = self._table.shape[1]
-        key = _distinct(np.asarray(rows) * nb + np.asarray(slots) // BLOCK)
-        blocks = self._table[key // nb, key % nb]
-        need = int(np.count_nonzero((blocks == 0) | (self._refs[blocks] > 1)))
-        if need > self._free.size:
-            self._grow(need - self._free.size)
-
-    def reserve_all(self, slots: IntArray) -> None:
-        """:meth:`reserve` for a write at the same ``slots`` of every particle."""
-        self._exact()
-        blocks = self._table[:, _distinct(np.asarray(slots) // BLOCK)]
-        need = int(np.count_nonzero((blocks == 0) | (self._refs[blocks] > 1)))
-        if need > self._free.size:
-            self._grow(need - self._free.size)
-
-    def _grow(self, grow: int) -> None:
-        P = self._refs.size
-        for k, arr in self._pool.items():
-            out = np.empty((P + grow,) + arr.shape[1:], arr.dtype)  # (no transient third copy)
-            out[:P] = arr
-            self._pool[k] = out
-        self._refs = np.concatenate([self._refs, np.zeros(grow, np.int64)])
-        self._free = np.concatenate([self._free, np.arange(P, P + grow)])
-
-    def _alloc(self, n: int) -> IntArray:
-        """``n`` unused pool blocks (from the free list, else by growing the pool)."""
-        if self._free.size < n:
-            self._grow(max(n - self._free.size, self._refs.size))
-        out = self._free[:n]
-        self._free = self._free[n:]
-        return out
-
-    def _recount(self) -> None:
-        self._refs = np.bincount(self._table.ravel(order="K"), minlength=self._refs.size)
-        self._refs[0] = 0
-        free = np.flatnonzero(self._refs == 0)
-        self._free = free[free != 0]
-        self._refs_exact = True
-
-    def _dense(self, name: str, C: int | None = None) -> NDArray[Any]:
-        """Field ``name`` of the first ``C`` slots (default all) of every particle."""
-        C = self.capacity if C is None else C
-        arr = self._pool[name][self._table[:, : -(-C // BLOCK)]]
-        out = arr.reshape((self.n_particles, -1) + arr.shape[3:])[:, :C]
-        # a copy: an in-place write would be lost, so it raises instead (assign whole arrays)
-        out.flags.writeable = False
-        return out
-
-    def _set_dense(self, name: str, value: ArrayLike) -> None:
-        M, C = self.n_particles, self.capacity
-        shape = (M, C) + self._pool[name].shape[2:]
-        v = np.broadcast_to(np.asarray(value, dtype=self._pool[name].dtype), shape)
-        rows, cols = np.divmod(np.arange(M * (C // BLOCK)), C // BLOCK)
-        blocks = self._writable(rows, cols)
-        self._note_signatures({name: v})
-        _set_rows(self._pool[name], blocks, v.reshape((M * (C // BLOCK), BLOCK) + shape[2:]))
-
-    @property
-    def lm_mean(self) -> FloatArray:
-        return self._dense("mean")
-
-    @lm_mean.setter
-    def lm_mean(self, value: ArrayLike) -> None:
-        self._set_dense("mean", value)
-
-    @property
-    def lm_cov(self) -> FloatArray:
-        return self._dense("cov")
-
-    @lm_cov.setter
-    def lm_cov(self, value: ArrayLike) -> None:
-        self._set_dense("cov", value)
-
-    @property
-    def lm_sig(self) -> FloatArray:
-        return self._dense("sig")
-
-    @lm_sig.setter
-    def lm_sig(self, value: ArrayLike) -> None:
-        self._set_dense("sig", value)
-
-    @property
-    def lm_count(self) -> IntArray:
-        return self._dense("count")
-
-    @lm_count.setter
-    def lm_count(self, value: ArrayLike) -> None:
-        self._set_dense("count", value)
-
-    @property
-    def lm_id(self) -> IntArray:
-        return self._dense("id")
-
-    @lm_id.setter
-    def lm_id(self, value: ArrayLike) -> None:
-        self._set_dense("id", value)
-
-    def ensure_capacity(self, needed: int) -> None:
-        """Grow landmark storage (doubling) so that ``needed`` slots fit (new blocks blank)."""
-        C = self.capacity
-        if needed <= C:
-            return
-        nb = -(-max(needed, 2 * C) // BLOCK)
-        pad = nb - self._table.shape[1]
-        self._table = _column_major(np.concatenate(
-            [self._table, np.zeros((self.n_particles, pad), np.int64)], axis=1))
-
-    def resample_systematic(self, weights: FloatArray, offset: float) -> None:
-        """:meth:`resample` with :func:`~mrslam.slam.resampling.systematic_resample`'s ancestors
-        of the normalised ``weights`` for the drawn ``offset`` in ``[0, 1)``, in one compiled
-        pass (:func:`mrslam.slam._kernels.resample`) that copies the table but does not recount
-        it: the reference counts go stale (the compiled scan recounts the columns it writes,
-        the NumPy methods the whole table, and unreferenced blocks are reclaimed when the free
-        list runs out), so a resampling's cost does not grow with the map beyond the table."""
-        (self.pose, self._pcov, self.n_lm, self._table) = _kernels().resample(
-            weights, offset, self.contiguous_pose(), self._pcov,
-            np.ascontiguousarray(self.n_lm, np.int64), self._table)
-        self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
-        self._refs_exact = False
-
-    def resample(self, index: NDArray[np.intp]) -> None:
-        """Replace the set by the particles ``index``; landmark blocks are shared, not copied."""
-        self.pose = self.pose[index]
-        self._pcov = np.take(self._pcov, index, axis=2)
-        self.n_lm = self.n_lm[index]
-        self._table = _column_major(self._table[index])
-        self._recount()
-        self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
-        self._compact_if_sparse()
-
-    def _compact_if_sparse(self) -> None:
-        """Move the live blocks to the front of a pool twice their number when they fill less
-        than a quarter of it (after a large first mapping, say, resampling leaves most blocks
-        unreferenced): the pool's memory, and the per-resampling passes over it, then follow
-        the live map, not its largest past size. In place (the live blocks move down, then
-        each pool array is shrunk where it lies), so compaction needs no second pool."""
-        self._exact()
-        P = self._refs.size
-        n_live = P - 1 - self._free.size
-        if P < _COMPACT_MIN_BLOCKS or 8 * n_live >= P:
-            return
-        live = np.flatnonzero(self._refs)  # (the blank block 0 has no count)
-        L = live.size
-        cap = 4 * (L + 1)  # (room for the copies of a few scans between reclaims)
-        remap = np.zeros(P, np.int64)
-        remap[live] = np.arange(1, L + 1)
-        self._items = {}  # (no view of a pool array may outlive its resize)
-        for arr in self._pool.values():
-            arr[1:L + 1] = arr[live]  # (live[i] >= i + 1: every block moves down)
-            arr.resize((cap,) + arr.shape[1:], refcheck=False)
-            arr[L + 1:] = arr[0]
-        self._table = _column_major(remap[self._table])
-        refs = np.zeros(cap, np.int64)
-        refs[1:L + 1] = self._refs[live]
-        self._refs = refs
-        self._free = np.arange(L + 1, cap)
-
-    def __deepcopy__(self, memo: dict[int, Any]) -> ParticleSet:
-        # (a generic deep copy would copy the cached block views of the pool apart from the
-        # pool they view, and block copies would then land in a detached array)
-        out = memo[id(self)] = self.copy()
-        return out
-
-    def copy(self) -> ParticleSet:
-        """An independent copy (no storage shared with this set)."""
-        out = ParticleSet(self.pose.copy(), self.pose_cov.copy(), self.log_w.copy(),
-                          self.n_lm.copy(), 1)
-        out._pool = {k: v.copy() for k, v in self._pool.items()}
-        out._table = self._table.copy(order="F")
-        out._refs = self._refs.copy()
-        out._free = self._free.copy()
-        out._refs_exact = self._refs_exact
-        out.has_signatures = self.has_signatures
-        return out
 
 
 @dataclass(frozen=True)
@@ -1034,7 +201,7 @@ class FastSlam2:
     @property
     def particles(self) -> ParticleSet:
         """The particle set, with every control step given so far applied."""
-        self._flush()
+        self._predict_pending()
         self._mean_sums = None  # the caller may change the poses
         return self._ps
 
@@ -1047,34 +214,25 @@ class FastSlam2:
             P' = F_x P F_x^T + F_u motion_cov F_u^T
 
         Control steps are recorded and applied together, composed exactly
-        (:func:`bicycle_increment`), when the particles are next needed (the next
-        :meth:`update` or a read of :attr:`particles`); the result equals one EKF prediction
-        per step.
+        (:func:`mrslam.motion.bicycle.bicycle_increment`), when the particles are next needed
+        (the next :meth:`update` or a read of :attr:`particles`); the result equals one EKF
+        prediction per step.
         """
         v, g, dt = float(speed_mps), float(steer_rad), float(dt_s)
         if not (math.isfinite(v) and math.isfinite(g) and math.isfinite(dt)):
             raise InputError("controls contain NaN or infinite values")
         self._pending.append((v, g, dt))
-        x, y, th = self._pending_delta
-        d = v * dt
-        c, s_ = math.cos(th), math.sin(th)
-        bx, by = d * math.cos(g), d * math.sin(g)
-        self._pending_delta = (x + c * bx - s_ * by, y + s_ * bx + c * by,
-                               th + d * math.sin(g) / self.noise.wheelbase_m)
+        self._pending_delta = compose_step(self._pending_delta, v, g, dt, self.noise.wheelbase_m)
 
-    def _flush(self) -> None:
+    def _predict_pending(self) -> None:
+        """Apply the control steps recorded by :meth:`predict`, composed into one increment."""
         if not self._pending:
             return
         steps = self._pending
         self._pending = []
         self._pending_delta = (0.0, 0.0, 0.0)
-        if len(steps) <= _SCALAR_STEPS:
-            delta, S = _bicycle_increment_scalar(steps, self.noise.motion_cov,
-                                                 self.noise.wheelbase_m)
-        else:
-            c = np.asarray(steps)
-            delta, S = bicycle_increment(c[:, 0], c[:, 1], c[:, 2], self.noise.motion_cov,
-                                         self.noise.wheelbase_m)
+        delta, S = bicycle_increment_of_steps(steps, self.noise.motion_cov,
+                                              self.noise.wheelbase_m)
         self._apply_increment(delta, S)
 
     def pending_pose_mean(self, weights: FloatArray) -> FloatArray:
@@ -1101,9 +259,11 @@ class FastSlam2:
                          motion_cov: ArrayLike | None = None) -> None:
         """Move every particle with measured odometry ``(v, w)`` (unicycle model).
 
-        Scalars are one step of :func:`unicycle_f`; arrays ``(K,)`` are ``K`` consecutive steps,
-        composed exactly (:func:`unicycle_increment`) into one body-frame increment ``delta``
-        with covariance ``S`` and applied at once, which equals ``K`` single-step calls::
+        Scalars are one step of :func:`mrslam.motion.unicycle.unicycle_f`; arrays ``(K,)`` are
+        ``K`` consecutive steps, composed exactly
+        (:func:`mrslam.motion.unicycle.unicycle_increment`) into one body-frame increment
+        ``delta`` with covariance ``S`` and applied at once, which equals ``K`` single-step
+        calls::
 
             x' = x (+) delta,   P' = J_1 P J_1^T + J_2 S J_2^T
             J_1 = [[1, 0, -(R delta)_y], [0, 1, (R delta)_x], [0, 0, 1]],  J_2 = diag(R(phi), 1)
@@ -1122,7 +282,7 @@ class FastSlam2:
         delta, S = unicycle_increment(v_mps, w_radps, dt_s, Q)
         if not self.compiled and not (np.isfinite(delta).all() and np.isfinite(S).all()):
             raise InputError("odometry contains NaN or infinite values")
-        self._flush()
+        self._predict_pending()
         self._apply_increment(delta, S)  # (compiled: checks that both are finite first)
 
     def _apply_increment(self, delta: FloatArray, S: FloatArray) -> None:
@@ -1131,58 +291,14 @@ class FastSlam2:
         ps = self._ps
         self._mean_sums = None
         if self.compiled:
-            pcov, ok = _kernels().apply_increment(ps.contiguous_pose(), ps._pcov,
-                                                  np.asarray(delta, dtype=float),
-                                                  np.asarray(S, dtype=float))
+            pcov, ok = kernels().apply_increment(ps.contiguous_pose(), ps._pcov,
+                                                 np.asarray(delta, dtype=float),
+                                                 np.asarray(S, dtype=float))
             if not ok:
                 raise InputError("odometry contains NaN or infinite values")
             ps._pcov = pcov
             return
-        x = ps.pose
-        c = np.cos(x[:, 2])
-        s = np.sin(x[:, 2])
-        dxw = c * delta[0]
-        dxw -= s * delta[1]
-        dyw = s * delta[0]
-        dyw += c * delta[1]
-        p00, p01, p02, p11, p12, p22 = ps.pose_cov_rows()
-        # J_1 P J_1^T with J_1 = I + [[0, 0, -dyw], [0, 0, dxw], 0], plus J_2 S J_2^T with
-        # J_2 = diag(R(phi), 1): R S_xy R^T in double-angle form
-        s00, s01, s02, s11, s12, s22 = (float(S[0, 0]), float(S[0, 1]), float(S[0, 2]),
-                                        float(S[1, 1]), float(S[1, 2]), float(S[2, 2]))
-        c2 = c * c
-        c2 -= s * s
-        s2 = c * s
-        s2 *= 2.0
-        hs, hd = 0.5 * (s00 + s11), 0.5 * (s00 - s11)
-        rot = hd * c2
-        rot -= s01 * s2  # (R S R^T)_00 - hs
-        n02 = p02 - dyw * p22
-        n12 = dxw * p22
-        n12 += p12
-        n00 = p02 + n02
-        n00 *= dyw
-        np.subtract(p00, n00, out=n00)
-        n00 += hs
-        n00 += rot
-        n11 = p12 + n12
-        n11 *= dxw
-        n11 += p11
-        n11 += hs
-        n11 -= rot
-        n01 = dxw * p02
-        n01 += p01
-        n01 -= dyw * n12
-        n01 += hd * s2
-        n01 += s01 * c2
-        n02 += c * s02
-        n02 -= s * s12
-        n12 += s * s02
-        n12 += c * s12
-        ps.set_pose_cov_rows((n00, n01, n02, n11, n12, p22 + s22))
-        x[:, 0] += dxw
-        x[:, 1] += dyw
-        x[:, 2] = _wrap(x[:, 2] + delta[2])
+        particle_ekf.apply_increment(ps, delta, S)
 
     # ------------------------------------------------------------------ association
     def _associate(self, z: FloatArray, ids: IntArray | None,
@@ -1193,49 +309,38 @@ class FastSlam2:
         K = z.shape[0]
         if self.association == "known":
             return self._associate_known(z, ids, np.zeros((K, 2)))[0][None].repeat(M, 0)
-        A = np.full((M, K), NEW, np.int64)
-        C = int(ps.n_lm.max())
-        if C == 0:
-            return A
-        mu = ps._dense("mean", C)
-        P = ps._dense("cov", C)
-        xv = ps.pose
-        zhat, Hx, Hm = _obs_jacobians(xv[:, None, :], mu)
-        S = Hm @ P @ np.swapaxes(Hm, -1, -2)
-        S += Hx @ ps.pose_cov[:, None] @ np.swapaxes(Hx, -1, -2)
-        S += self.noise.range_bearing_cov
-        Sinv, _ = _inv2(S)
-        v = z[None, :, None, :] - zhat[:, None, :, :]  # (M, K, C, 2)
-        v[..., 1] = _wrap_fast(v[..., 1])
-        nis = np.einsum("mkci,mcij,mkcj->mkc", v, Sinv, v)
-        exists = np.arange(C)[None, :] < ps.n_lm[:, None]
-        nis = np.where(exists[:, None, :], nis, np.inf)
-        best = np.argmin(nis, axis=2)
-        best_nis = np.take_along_axis(nis, best[..., None], axis=2)[..., 0]
-        A = np.where(best_nis < self.gate_reject, best,
-                     np.where(best_nis > self.gate_augment, NEW, IGNORE)).astype(np.int64)
+        found = nearest_neighbour(ps, z, self.noise.range_bearing_cov, self.gate_reject,
+                                  self.gate_augment)
+        if found is None:
+            return np.full((M, K), NEW, np.int64)
+        A, best_nis, mu, exists = found
         if sig is not None:
             self._signature_loop_closure(A, z, sig, mu, exists, best_nis)
-        # one observation per landmark and scan: the closest keeps it
-        for k1 in range(K):
-            for k2 in range(k1 + 1, K):
-                clash = (A[:, k1] == A[:, k2]) & (A[:, k1] >= 0)
-                if clash.any():
-                    lose2 = clash & (best_nis[:, k1] <= best_nis[:, k2])
-                    lose1 = clash & ~lose2
-                    A[lose2, k2] = IGNORE
-                    A[lose1, k1] = IGNORE
+        one_observation_per_landmark(A, best_nis)
         return A
 
+    def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
+                                mu: FloatArray, exists: NDArray[np.bool_],
+                                best_nis: FloatArray) -> None:
+        """Re-identify landmarks the pose gates would map again (in place on ``A``): the
+        :func:`~mrslam.slam.association.signature_loop_closure` with the filter's settings
+        (none without a ``signature_cov`` or with ``loop_closure_radius_m`` 0)."""
+        cov = self.noise.signature_cov
+        if self.loop_closure_radius_m <= 0 or cov is None:
+            return
+        signature_loop_closure(self.particles, A, z, sig, mu, exists, best_nis, cov,
+                               self.loop_closure_radius_m, self.signature_gate,
+                               self.gate_reject)
+
     def _associate_known(self, z: FloatArray, ids: IntArray | None, sig: FloatArray
-                         ) -> tuple[IntArray, _Matches]:
+                         ) -> tuple[IntArray, Matches]:
         """Known association: the slots ``(K,)`` (the same for every particle) and the
         re-observations that pass :meth:`_gate_known`."""
         if ids is None:
             raise InputError("known association needs landmark ids with the observations")
-        row = np.array(self._known_row(ids), dtype=np.int64)
+        row = np.array(known_row(self._slot_of_id, ids), dtype=np.int64)
         cols = np.flatnonzero(row >= 0)
-        matches = _Matches(True, z[cols], sig[cols], row[cols], None)
+        matches = Matches(True, z[cols], sig[cols], row[cols], None)
         if cols.size:
             keep = self._gate_known(matches)
             if not keep.all():
@@ -1244,133 +349,11 @@ class FastSlam2:
                 matches = matches.subset(keep)
         return row, matches
 
-    def _known_row(self, ids: IntArray) -> list[int]:
-        """Each observation's slot under known association, ``NEW`` for a first sighting;
-        a second observation of one id in a scan is ``IGNORE`` (the first one is kept)."""
-        id_list = ids.tolist()
-        get = self._slot_of_id.get
-        row = [get(i, NEW) for i in id_list]
-        if len(set(id_list)) < len(id_list):
-            seen: set[int] = set()
-            for k, i in enumerate(id_list):
-                if i in seen:
-                    row[k] = IGNORE
-                seen.add(i)
-        return row
-
-    def _gate_known(self, matches: _Matches) -> NDArray[np.bool_]:
-        """Chi-square gate of known-id re-observations: which of ``matches`` to keep ``(K',)``.
-
-        Each particle's normalised innovation squared ``v^T S^-1 v`` with
-        ``S = H_x P_v H_x^T + H_m P H_m^T + range_bearing_cov`` is compared with the
-        chi-square(2) quantile ``-2 ln(1 - known_gate_probability)``; an observation that lies
-        outside the gate for more than half of the weight is dropped in every particle
-        (known association keeps one matching for all particles), provided another
-        re-observation of the scan is inside it: when none is, the pose estimate is off rather
-        than every measurement, and gating them all would keep it off (the filter would never
-        recover). So a lone outlier in a scan of one re-observation passes. First sightings of
-        an id cannot be gated: there is nothing to predict them from.
-        """
-        keep = np.ones(matches.slots.size, bool)
-        if self.known_gate_probability >= 1.0 or keep.size == 1:
-            return keep  # (a lone re-observation always passes, see above)
-        ps = self._ps
-        R = self.noise.range_bearing_cov
-        gate = -2.0 * math.log1p(-self.known_gate_probability)
-        w = ps.weights
-        v0, v1, (a, b, c, e), _, (s00, s01, s11) = matches.innovation(ps, R)
-        # S >= Sf, so v^T S^-1 v <= v^T Sf^-1 v: inside the gate by Sf alone for half of the
-        # weight is inside it by S (the usual case; the proposal reuses Sf^-1 v)
-        _, _, _, _, t0, t1 = matches.sf_solve(ps, R)
-        nis_f = v0 * t0
-        nis_f += v1 * t1
-        if np.all((nis_f < gate).astype(float) @ w >= 0.5):
-            return keep
-        # S = Sf + H_x Pv H_x^T entrywise, H_x = -h with h = [[a, b, 0], [c, e, 1]]: the
-        # columns y = Pv h_0^T and u = Pv h_1^T first
-        p00, p01, p02, p11, p12, p22 = ps.pose_cov_rows()
-        y0 = a * p00
-        y0 += b * p01
-        y1 = a * p01
-        y1 += b * p11
-        S00 = a * y0
-        S00 += b * y1
-        S00 += s00
-        u0 = c * p00
-        u0 += e * p01
-        u0 += p02
-        u1 = c * p01
-        u1 += e * p11
-        u1 += p12
-        S01 = a * u0
-        S01 += b * u1
-        S01 += s01
-        S11 = c * p02
-        S11 += e * p12
-        S11 += p22
-        S11 += c * u0
-        S11 += e * u1
-        S11 += s11
-        # v^T S^-1 v < gate  <=>  v^T adj(S) v < gate det(S)  (S is positive definite)
-        num = v0 * S11
-        num -= (2.0 * v1) * S01
-        num *= v0
-        num += (v1 * v1) * S00
-        det = S00 * S11
-        det -= S01 * S01
-        det *= gate
-        inside = (num < det).astype(float) @ w
-        if not np.any(inside >= 0.5):
-            return keep  # nothing in the scan fits: the pose is off, not every measurement
-        return np.asarray(inside >= 0.5)
-
-    def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
-                                mu: FloatArray, exists: NDArray[np.bool_],
-                                best_nis: FloatArray) -> None:
-        """Re-identify landmarks the pose gates would map again (in place on ``A``).
-
-        An observation that no landmark explains geometrically (it would become a new landmark)
-        is matched to an existing landmark whose signature (width, z) is compatible with the
-        measured one (Mahalanobis distance below ``signature_gate``, with the measurement's and
-        the landmark's running-mean variance) and which lies within ``loop_closure_radius_m`` of
-        where the observation places it: the nearest such landmark, if the next one is more
-        than twice as far (or less than 2 m farther). This is the loop closure
-        the pose gates cannot make once every particle has drifted the same way.
-        """
-        cov = self.noise.signature_cov
-        if self.loop_closure_radius_m <= 0 or cov is None:
-            return
-        new = A == NEW
-        if not new.any():
-            return
-        ps = self.particles
-        C = mu.shape[1]
-        var = np.diag(np.asarray(cov, dtype=float))
-        x = ps.pose
-        a = z[None, :, 1] + x[:, None, 2]
-        px = x[:, None, 0] + z[None, :, 0] * np.cos(a)  # (M, K)
-        py = x[:, None, 1] + z[None, :, 0] * np.sin(a)
-        d2 = (mu[:, None, :, 0] - px[..., None]) ** 2 + (mu[:, None, :, 1] - py[..., None]) ** 2
-        cnt = np.maximum(ps._dense("count", C), 1)[:, None, :]
-        dsig = sig[None, :, None, :] - ps._dense("sig", C)[:, None]  # (M, K, C, 2)
-        m2 = np.sum(dsig * dsig / var, axis=-1) / (1.0 + 1.0 / cnt)
-        cand = (exists[:, None, :] & (d2 < self.loop_closure_radius_m ** 2)
-                & (m2 < self.signature_gate))
-        # among compatible signatures the nearest landmark, if clearly nearer than the next
-        # (drift moves neighbouring landmarks alike): a distance ratio test
-        dist = np.where(cand, np.sqrt(d2), np.inf)
-        order = np.argsort(dist, axis=2)
-        pick = order[..., 0]
-        first = np.take_along_axis(dist, order[..., :1], axis=2)[..., 0]
-        second = (np.take_along_axis(dist, order[..., 1:2], axis=2)[..., 0] if C > 1
-                  else np.full_like(first, np.inf))
-        # ambiguity between two candidates within a few metres of each other is no ambiguity
-        # about where the landmark is: take the nearest
-        with np.errstate(invalid="ignore"):  # inf - inf where there is no second candidate
-            clear = (second > 2.0 * first) | (second - first < 2.0)
-        ok = new & np.isfinite(first) & clear
-        A[ok] = pick[ok]
-        best_nis[ok] = self.gate_reject  # such a match loses any clash with a gated one
+    def _gate_known(self, matches: Matches) -> NDArray[np.bool_]:
+        """:func:`~mrslam.slam.association.known_gate` of ``matches`` with the filter's sensor
+        noise and ``known_gate_probability``: which re-observations to keep ``(K',)``."""
+        return known_gate(self._ps, matches, self.noise.range_bearing_cov,
+                          self.known_gate_probability)
 
     # ------------------------------------------------------------------ update
     def update(self, z_range_bearing: ArrayLike, signatures: ArrayLike | None = None,
@@ -1398,22 +381,31 @@ class FastSlam2:
         M = ps.n_particles
         if K == 0:
             return StepInfo(0, 0, 0, False, effective_sample_size(ps.weights))
+        # --- association
         row: IntArray | None = None
         if self.association == "known":
             row, matches = self._associate_known(z, id_arr, sig)
             A = np.broadcast_to(row, (M, K))
         else:
             A = self._associate(z, id_arr, None if signatures is None else sig)
-            matches = _Matches.build(A, z, sig, uniform=False)
-
-        xs, lw, bad_pose, n_re = self._step_numpy(A, z, matches)
+            matches = Matches.build(A, z, sig, uniform=False)
+        # --- proposal, sample, weights, landmark updates
+        xv0 = ps.pose
+        Pv0 = ps.pose_cov_rows()
+        xv, Pv, log_marginal = self._propose(A, z, matches)
+        xs, eps, Lq, bad_pose = self._sample(xv, Pv, xv0)
+        lw = self._weigh(xs, eps, Lq, xv0, Pv0, log_marginal)
+        n_re = matches.slots.size if matches.uniform else int((A >= 0).any(axis=0).sum())
+        if not matches.empty:
+            log_like = self._update_landmarks(matches, xs)
+            if self.weighting != "marginal":
+                lw += log_like
         n_bad = int(np.count_nonzero(bad_pose))
         ps.pose = xs
         ps.reset_pose_cov(POSE_RESET_VAR)
         if self.association == "unknown":
             lw += self._log_p0 * np.count_nonzero(A < 0, axis=1)
-        w, n_eff, bad = self._normalise(lw, bad_pose if n_bad else None)
-
+        w, n_eff, bad = self._normalise_weights(lw, bad_pose if n_bad else None)
         # --- new landmarks through the inverse sensor model
         if row is not None:
             new_cols = np.flatnonzero(row == NEW)
@@ -1428,68 +420,74 @@ class FastSlam2:
         # creation tags: the k-th observation of the n-th non-empty scan has tag
         # (observations in earlier non-empty scans) + k
         self._next_tag += K
-
-        # --- resampling
-        resampled = False
-        if n_eff < self.resample_threshold * M or bad:
-            ps.resample(systematic_resample(w, self.rng))
-            self.n_resamples += 1
-            resampled = True
+        resampled = self._resample(w, n_eff, bad, compiled=False)
         return StepInfo(K, n_re, n_new, resampled, n_eff)
 
-    def _step_numpy(self, A: IntArray, z: FloatArray, matches: _Matches
-                    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], int]:
-        """Proposal, sample, weights and landmark updates in NumPy: the sampled poses, the
-        unnormalised log-weights, which samples were not finite and the re-observed count."""
+    def _propose(self, A: IntArray, z: FloatArray, matches: Matches
+                 ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray | None]:
+        """The proposal: each particle's pose EKF-updated by its re-observed landmarks, as
+        pose means ``(M, 3)``, covariances and (for the marginal weighting, or from the
+        relinearised chain) the re-observations' log marginal likelihood ``(M,)``."""
         ps = self._ps
-        M = ps.n_particles
-        # --- proposal: EKF update of each particle's pose by the re-observed landmarks
-        xv0 = ps.pose
-        Pv0 = ps.pose_cov_rows()
-        Pv: FloatArray | Sym3
-        marginal = self.weighting == "marginal"
-        log_marginal: FloatArray | None
         if self.relinearise:
-            xv, Pv, log_marginal = self._proposal_relinearised(A, z)
-        elif matches.empty:
-            xv, Pv, log_marginal = xv0, Pv0, np.zeros(M)
-        else:
-            xv, Pv, log_marginal = self._proposal_batch(matches, full=False, marginal=marginal)
-            matches.drop_predicted()  # (their memory: the landmark update needs its own)
+            return self._proposal_relinearised(A, z)
+        if matches.empty:
+            return ps.pose, ps.pose_cov_rows(), np.zeros(ps.n_particles)
+        out = self._proposal_batch(matches, full=False, marginal=self.weighting == "marginal")
+        matches.drop_predicted()  # (their memory: the landmark update needs its own)
+        return out
 
-        # --- sample from the proposal
-        eps = self.rng.standard_normal((M, 3))
+    def _sample(self, xv: FloatArray, Pv: FloatArray | Sym3, xv0: FloatArray
+                ) -> tuple[FloatArray, FloatArray, Sym3, NDArray[np.bool_]]:
+        """One pose per particle from the proposal ``N(xv, Pv)``: the samples, the standard
+        normal draws ``eps`` behind them, the proposal's Cholesky factors and which samples
+        were not finite (those are reset to the predicted pose ``xv0`` so that the landmark
+        updates stay finite; they get weight zero)."""
+        eps = self.rng.standard_normal((self._ps.n_particles, 3))
         Lq = _chol3(Pv)
         xs = _lower3_mul(Lq, eps)
         xs += xv
-        xs[:, 2] = _wrap(xs[:, 2])
+        xs[:, 2] = wrap_angle(xs[:, 2])
         bad_pose = np.asarray(~np.isfinite(xs).all(axis=1))
         if bad_pose.any():  # keep the landmark updates finite: such particles get weight zero
             xs[bad_pose] = xv0[bad_pose]
+        return xs, eps, Lq, bad_pose
 
-        # --- weights: Bailey's p(z | x_s, m) p(x_s | x_{t-1}, u) / q(x_s), or the marginal
-        if marginal:
+    def _weigh(self, xs: FloatArray, eps: FloatArray, Lq: Sym3, xv0: FloatArray, Pv0: Sym3,
+               log_marginal: FloatArray | None) -> FloatArray:
+        """Unnormalised log-weights without the measurement likelihood (which
+        :meth:`_update_landmarks` gives): Bailey's ``p(x_s | x_{t-1}, u) / q(x_s)`` at the
+        samples ``xs`` (prediction ``N(xv0, Pv0)``, proposal factors ``Lq``), or the
+        re-observations' marginal likelihood ``log_marginal`` (``weighting="marginal"``)."""
+        ps = self._ps
+        if self.weighting == "marginal":
             assert log_marginal is not None
-            lw = ps.log_w + log_marginal
-        else:
-            # log p(x_s | x_{t-1}, u) - log q(x_s) (the Gaussians' constants cancel)
-            d0 = xs - xv0
-            d0[:, 2] = _wrap_fast(d0[:, 2])
-            L0 = _chol3(Pv0)
-            y0 = _lower3_solve(L0, d0)
-            lw = np.square(eps).sum(axis=1)
-            lw -= np.square(y0).sum(axis=1)
-            lw *= 0.5
-            lw += np.log((Lq[0] * Lq[3] * Lq[5]) / (L0[0] * L0[3] * L0[5]))
-            lw += ps.log_w
+            return ps.log_w + log_marginal
+        # log p(x_s | x_{t-1}, u) - log q(x_s) (the Gaussians' constants cancel)
+        d0 = xs - xv0
+        d0[:, 2] = wrap_angle_fast(d0[:, 2])
+        L0 = _chol3(Pv0)
+        y0 = _lower3_solve(L0, d0)
+        lw = np.square(eps).sum(axis=1)
+        lw -= np.square(y0).sum(axis=1)
+        lw *= 0.5
+        lw += np.log((Lq[0] * Lq[3] * Lq[5]) / (L0[0] * L0[3] * L0[5]))
+        lw += ps.log_w
+        return lw
 
-        # --- landmark EKF updates at the sampled pose, and the measurement likelihood
-        n_re = matches.slots.size if matches.uniform else int((A >= 0).any(axis=0).sum())
-        if not matches.empty:
-            log_like = self._update_landmarks(matches, xs)
-            if not marginal:
-                lw += log_like
-        return xs, lw, bad_pose, n_re
+    def _resample(self, w: FloatArray, n_eff: float, failed: bool, compiled: bool) -> bool:
+        """Systematic resampling by the normalised weights ``w`` when
+        ``N_eff < resample_threshold * M`` or a particle failed numerically; whether it
+        resampled. ``compiled``: in one compiled pass (:meth:`ParticleSet.resample_systematic`)."""
+        ps = self._ps
+        if not (n_eff < self.resample_threshold * ps.n_particles or failed):
+            return False
+        if compiled:
+            ps.resample_systematic(w, self.rng.random())
+        else:
+            ps.resample(systematic_resample(w, self.rng))
+        self.n_resamples += 1
+        return True
 
     def _update_known_compiled(self, z: FloatArray, sig: FloatArray, sig_given: bool,
                                ids: IntArray | None) -> StepInfo | None:
@@ -1502,7 +500,7 @@ class FastSlam2:
             raise InputError("known association needs landmark ids with the observations")
         ps = self.particles
         M, K = ps.n_particles, z.shape[0]
-        row = self._known_row(ids)
+        row = known_row(self._slot_of_id, ids)
         cols = [k for k in range(K) if row[k] >= 0]
         if not cols:
             return None
@@ -1512,70 +510,32 @@ class FastSlam2:
             zc, sc = z[cols], sig[cols]
         else:
             zc, sc = z, sig
-        kern = _kernels()
         gate = (-2.0 * math.log1p(-self.known_gate_probability)
                 if self.known_gate_probability < 1.0 and len(cols) > 1 else 0.0)
         signatures = ps.has_signatures or (sig_given and bool(sc.any()))
         R = np.asarray(self.noise.range_bearing_cov, dtype=float)
         eps = self.rng.standard_normal((M, 3))
-        pool = ps._pool
-        while True:
-            slots = np.array([row[k] for k in cols], dtype=np.int64)
-            tcols = np.array(sorted({s // BLOCK for s in slots.tolist()}), dtype=np.int64)
-            (status, used, inside, xs, lw, bad, n_bad, pcov, log_w, w, n_eff, ok
-             ) = kern.known_scan(ps.contiguous_pose(), ps._pcov, ps.checked_log_w(), ps._table,
-                                 ps._refs, ps._free, pool["mean"], pool["cov"], pool["count"],
-                                 pool["sig"], pool["id"], slots, tcols, zc, sc, R, eps, gate,
-                                 self.weighting == "marginal", signatures,
-                                 not ps._refs_exact)
-            if used:
-                ps._free = ps._free[used:]
-            if status == kern.OK:
-                break
-            if status == kern.NOT_FINITE:
-                raise InputError("observations contain NaN or infinite values")
-            if status == kern.GROW:
-                if not ps._refs_exact:  # first reclaim what resampling left unreferenced
-                    ps._recount()
-                    ps._compact_if_sparse()
-                    if ps._free.size:
-                        continue
-                ps._grow(ps._refs.size)  # (doubling, as ParticleSet._alloc grows)
-                continue
-            # GATE: the full test, as _gate_known
-            inside = kern.gate_votes(
-                ps.contiguous_pose(), ps._pcov, kern._positions(ps._table, slots, BLOCK),
-                ps._flat("mean"), ps._flat("cov"), zc, R, ps.weights, gate)
-            keep = inside >= 0.5
-            if keep.any() and not keep.all():
-                for k, kept in zip(cols, keep.tolist(), strict=True):
-                    if not kept:
-                        row[k] = IGNORE
-                self.n_gated += int(np.count_nonzero(~keep))
-                zc, sc = zc[keep], sc[keep]
-                cols = [k for k, kept in zip(cols, keep.tolist(), strict=True) if kept]
-            gate = 0.0
-        ps.pose, ps._pcov = xs, pcov
+        scan = known_scan(ps, row, cols, zc, sc, R, eps, gate, self.weighting == "marginal",
+                          signatures)
+        self.n_gated += scan.n_gated
+        ps.pose, ps._pcov = scan.xs, scan.pcov
         if signatures:
             ps.has_signatures = True
-        if ok:
-            ps.log_w = log_w
-            failed = False
+        if scan.ok:
+            ps.log_w = scan.log_w
+            w, n_eff, failed = scan.w, scan.n_eff, False
         else:
-            w, n_eff, failed = self._normalise(lw, bad if n_bad else None)
+            w, n_eff, failed = self._normalise_weights(scan.lw,
+                                                       scan.bad if scan.n_bad else None)
         new_cols = [k for k in range(K) if row[k] == NEW]
         if new_cols:
             self._add_known_landmarks(np.array(new_cols, dtype=np.int64), z, sig, ids)
         self._next_tag += K
-        resampled = False
-        if n_eff < self.resample_threshold * M or failed:
-            ps.resample_systematic(w, self.rng.random())
-            self.n_resamples += 1
-            resampled = True
-        return StepInfo(K, len(cols), len(new_cols), resampled, n_eff)
+        resampled = self._resample(w, n_eff, failed, compiled=True)
+        return StepInfo(K, len(scan.cols), len(new_cols), resampled, n_eff)
 
-    def _normalise(self, lw: FloatArray, bad_pose: NDArray[np.bool_] | None
-                   ) -> tuple[FloatArray, float, bool]:
+    def _normalise_weights(self, lw: FloatArray, bad_pose: NDArray[np.bool_] | None
+                           ) -> tuple[FloatArray, float, bool]:
         """Store the normalised log-weights ``lw`` and return the weights, the effective
         sample size and whether some particle failed numerically (a non-finite weight, or a
         pose in ``bad_pose``): such a particle gets weight zero and is replaced by resampling;
@@ -1609,204 +569,26 @@ class FastSlam2:
         w = e / total
         return w, effective_sample_size(w), bool(bad.any())
 
-    def _proposal_batch(self, matches: _Matches, full: bool = True, marginal: bool = True
+    def _proposal_batch(self, matches: Matches, full: bool = True, marginal: bool = True
                         ) -> tuple[FloatArray, FloatArray | Sym3, FloatArray | None]:
-        """Pose proposal from all re-observed landmarks, linearised at the predicted pose.
-
-        For Jacobians evaluated at the predicted pose, the sequential EKF updates by each
-        re-observed landmark (conditionally independent given the pose) compose into one
-        information-form update::
-
-            Pv^-1 <- Pv^-1 + sum_k H_x,k^T Sf_k^-1 H_x,k
-            xv    <- xv + Pv sum_k H_x,k^T Sf_k^-1 v_k,    Sf_k = H_m,k P_k H_m,k^T + R
-
-        which this computes in one pass over all observations at once (``Pv`` as
-        ``(M, 3, 3)``, or with ``full=False`` its unique entries as :func:`_sym3` gives them).
-        With ``marginal`` it also returns the log of the marginal likelihood
-        ``N(v; 0, H_x Pv H_x^T + blockdiag(Sf))`` of the re-observations given the predicted
-        pose (Woodbury and the determinant lemma on the same quantities), else None.
-        """
-        ps = self.particles
-        M = ps.n_particles
-        # H_m = [[a, b], [c, e]];  H_x = -h,  h = [[a, b, 0], [c, e, 1]]
-        R = self.noise.range_bearing_cov
-        v0, v1, (a_, b_, c_, e_), _, _ = matches.innovation(ps, R)
-        # Sf^-1 = [[i00, -m01], [-m01, i11]] (zero where a particle does not match), t = Sf^-1 v
-        det, i00, m01, i11, t0, t1 = matches.sf_solve(ps, R)
-        # J = sum_k h^T Sf^-1 h (3x3 symmetric) and g = -sum_k h^T Sf^-1 v, their terms stacked
-        # for one reduction over k; U = Sf^-1 h[:, :2]
-        T = np.empty((9,) + det.shape)
-        u00 = i00 * a_
-        u00 -= m01 * c_
-        u10 = i11 * c_
-        u10 -= m01 * a_
-        u01 = i00 * b_
-        u01 -= m01 * e_
-        u11 = i11 * e_
-        u11 -= m01 * b_
-        np.multiply(a_, u00, out=T[0])
-        T[0] += c_ * u10
-        np.multiply(a_, u01, out=T[1])
-        T[1] += c_ * u11
-        np.multiply(c_, i11, out=T[2])
-        T[2] -= a_ * m01
-        np.multiply(b_, u01, out=T[3])
-        T[3] += e_ * u11
-        np.multiply(e_, i11, out=T[4])
-        T[4] -= b_ * m01
-        T[5] = i11
-        np.multiply(a_, t0, out=T[6])
-        T[6] += c_ * t1
-        np.multiply(b_, t0, out=T[7])
-        T[7] += e_ * t1
-        T[8] = t1
-        sums = T.sum(axis=1)
-        del T, u00, u01, u10, u11
-        J = (sums[0], sums[1], sums[2], sums[3], sums[4], sums[5])
-        g0, g1, g2 = -sums[6], -sums[7], -sums[8]
-        # Pn = (P0^-1 + J)^-1 in square-root form, never inverting P0 (which after a single
-        # control step is rank 2 plus POSE_RESET_VAR I, condition number ~1e10):
-        #   P0 = L L^T,  Pn = L (I + L^T J L)^-1 L^T,
-        # the inner matrix has eigenvalues >= 1, so Pn is positive semi-definite by construction
-        L = _chol3(ps.pose_cov_rows(), jitter=0.0)
-        Jm = _sym3_congruence(L, J)
-        inner = (1.0 + Jm[0], Jm[1], Jm[2], 1.0 + Jm[3], Jm[4], 1.0 + Jm[5])
-        Pn = _lower3_sandwich(L, _sym3_inv(inner))
-        dx = np.empty((M, 3))
-        dx[:, 0] = Pn[0] * g0 + Pn[1] * g1 + Pn[2] * g2
-        dx[:, 1] = Pn[1] * g0 + Pn[3] * g1 + Pn[4] * g2
-        dx[:, 2] = Pn[2] * g0 + Pn[4] * g1 + Pn[5] * g2
-        xv = ps.pose + dx
-        Pout = _sym3_full(Pn) if full else Pn
-        if not marginal:
-            return xv, Pout, None
-        valid = 1.0 if matches.valid is None else matches.valid
-        quad = np.sum(v0 * t0 + v1 * t1, axis=0)
-        quad -= g0 * dx[:, 0] + g1 * dx[:, 1] + g2 * dx[:, 2]
-        n_obs = np.sum(np.broadcast_to(valid, det.shape), axis=0)
-        # determinant lemma: det(H_x P0 H_x^T + Sf) = det(Sf) det(I + L^T J L)
-        logdet = (np.sum(np.where(np.broadcast_to(valid, det.shape) > 0, np.log(det), 0.0),
-                         axis=0) + np.log(_sym3_det(inner)))
-        log_marginal = -0.5 * quad - 0.5 * logdet - n_obs * _LOG_2PI
-        return xv, Pout, log_marginal
+        """The pose proposal from all re-observed landmarks, linearised at the predicted pose
+        (:func:`~mrslam.slam.particle_ekf.proposal_batch`)."""
+        return particle_ekf.proposal_batch(self.particles, matches,
+                                           self.noise.range_bearing_cov, full, marginal)
 
     def _proposal_relinearised(self, A: IntArray, z: FloatArray
                                ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Bailey's ``sample_proposal``: one EKF update of the pose per re-observed landmark, in
-        turn, each relinearised at the pose mean the previous one left.
+        """Bailey's sequential pose proposal
+        (:func:`~mrslam.slam.particle_ekf.proposal_relinearised`)."""
+        return particle_ekf.proposal_relinearised(self.particles, A, z,
+                                                  self.noise.range_bearing_cov)
 
-        Also returns the log marginal likelihood of the re-observations, the sum of the
-        innovations' log densities ``N(v_k; 0, S_k)`` along the chain.
-        """
-        ps = self.particles
-        R = self.noise.range_bearing_cov
-        xv = ps.pose.copy()
-        Pv = ps.pose_cov.copy()
-        rows_all = np.arange(ps.n_particles)
-        log_marginal = np.zeros(ps.n_particles)
-        for k in range(A.shape[1]):
-            a = A[:, k]
-            mask = a >= 0
-            if not mask.any():
-                continue
-            rows = rows_all[mask]
-            s = a[rows]
-            mu = ps.gather("mean", rows, s)
-            P = ps.gather("cov", rows, s)
-            x = xv[rows]
-            Pr = Pv[rows]
-            zhat, Hx, Hm = _obs_jacobians(x, mu)
-            Sf = Hm @ P @ np.swapaxes(Hm, 1, 2) + R
-            PHt = Pr @ np.swapaxes(Hx, 1, 2)  # (n, 3, 2)
-            S = Hx @ PHt + Sf
-            Sinv, detS = _inv2(S)
-            G = PHt @ Sinv  # (n, 3, 2) pose gain
-            v = z[k] - zhat
-            v[:, 1] = _wrap_fast(v[:, 1])
-            xv[rows] = x + (G @ v[:, :, None])[:, :, 0]
-            Pv[rows] = Pr - G @ np.swapaxes(PHt, 1, 2)
-            log_marginal[rows] += (-0.5 * np.einsum("ni,nij,nj->n", v, Sinv, v)
-                                   - 0.5 * np.log(detS) - _LOG_2PI)
-        return xv, 0.5 * (Pv + np.swapaxes(Pv, 1, 2)), log_marginal
-
-    def _update_landmarks(self, matches: _Matches, xs: FloatArray) -> FloatArray:
-        """EKF updates of the associated landmarks at the sampled poses ``xs``.
-
-        Returns the log-likelihood ``(M,)`` of the associated observations,
-        ``sum_k log N(v_k; 0, H_m P H_m^T + R)``, evaluated before the update (Bailey's
-        ``likelihood_given_xv``).
-        """
-        ps = self.particles
-        mu = matches.gather(ps, "mean")
-        P = matches.gather(ps, "cov")
-        v0, v1, hm, (q00, q01, q10, q11), (s00, s01, s11) = _innovation(
-            xs, mu, P, matches.z, self.noise.range_bearing_cov)
-        del hm  # (the temporaries of a large scan: every (K, M) array freed when unused)
-        det = s00 * s11
-        det -= s01 * s01
-        idet = 1.0 / det
-        # S^-1 = [[i00, -m01], [-m01, i11]] in place of S;  t = S^-1 v
-        i00, m01, i11 = s11, s01, s00
-        i00 *= idet
-        m01 *= idet
-        i11 *= idet
-        del idet
-        t0 = i00 * v0
-        t0 -= m01 * v1
-        t1 = i11 * v1
-        t1 -= m01 * v0
-        # -2 log N(v; 0, S) - 2 log(2 pi) = v^T S^-1 v + log det S
-        ll = np.log(det, out=det)
-        ll += v0 * t0
-        ll += v1 * t1
-        valid = matches.valid
-        if valid is None:
-            log_like = ll.sum(axis=0)
-            log_like *= -0.5
-            log_like -= ll.shape[0] * _LOG_2PI
-        else:
-            log_like = -0.5 * np.where(valid, ll, 0.0).sum(axis=0)
-            log_like -= _LOG_2PI * np.count_nonzero(valid, axis=0)
-        del ll, det, v0, v1
-        # mean += W v = (P H_m^T) t;  P -= W (P H_m^T)^T with the gain W = P H_m^T S^-1
-        new_mu = np.empty(mu.shape)
-        np.multiply(q00, t0, out=new_mu[..., 0])
-        new_mu[..., 0] += q01 * t1
-        new_mu[..., 0] += mu[..., 0]
-        np.multiply(q10, t0, out=new_mu[..., 1])
-        new_mu[..., 1] += q11 * t1
-        new_mu[..., 1] += mu[..., 1]
-        del t0, t1
-        w00 = q00 * i00
-        w00 -= q01 * m01
-        w01 = q01 * i11
-        w01 -= q00 * m01
-        w10 = q10 * i00
-        w10 -= q11 * m01
-        w11 = q11 * i11
-        w11 -= q10 * m01
-        del i00, m01, i11
-        new_P = np.empty(P.shape)
-        out = new_P[..., 0, 0]
-        np.multiply(w00, q00, out=out)
-        out += w01 * q01
-        np.subtract(P[..., 0, 0], out, out=out)
-        out = new_P[..., 0, 1]
-        np.multiply(w00, q10, out=out)
-        out += w01 * q11
-        np.subtract(P[..., 0, 1], out, out=out)
-        new_P[..., 1, 0] = out
-        out = new_P[..., 1, 1]
-        np.multiply(w10, q10, out=out)
-        out += w11 * q11
-        np.subtract(P[..., 1, 1], out, out=out)
-        cnt = matches.gather(ps, "count") + 1
-        values = {"mean": new_mu, "cov": new_P, "count": cnt}
-        if matches.sig.any() or ps.has_signatures:  # else the running mean stays zero
-            old = matches.gather(ps, "sig")
-            values["sig"] = old + (matches.sig[:, None] - old) / cnt[..., None]
-        matches.scatter(ps, values)
-        return log_like
+    def _update_landmarks(self, matches: Matches, xs: FloatArray) -> FloatArray:
+        """EKF updates of the associated landmarks at the sampled poses ``xs``; the
+        observations' log-likelihood ``(M,)`` before them
+        (:func:`~mrslam.slam.particle_ekf.update_landmarks`)."""
+        return particle_ekf.update_landmarks(self.particles, matches, xs,
+                                             self.noise.range_bearing_cov)
 
     def _add_landmarks(self, new: NDArray[np.bool_], z: FloatArray, sig: FloatArray,
                        ids: IntArray | None) -> None:
@@ -1861,27 +643,15 @@ class FastSlam2:
     def _add_chunk(self, rr: IntArray, kk: IntArray, ss: IntArray, z: FloatArray,
                    sig: FloatArray, ids: IntArray | None) -> None:
         """Initialise landmarks in particles ``rr`` at slots ``ss`` from observations ``kk``
-        through the inverse sensor model."""
-        ps = self._ps
-        x = ps.pose[rr]
-        zz = z[kk]
-        a = zz[:, 1] + x[:, 2]
-        c, s_ = np.cos(a), np.sin(a)
-        r = zz[:, 0]
-        mean = np.stack([x[:, 0] + r * c, x[:, 1] + r * s_], -1)
-        Gz = np.empty((rr.size, 2, 2))
-        Gz[:, 0, 0] = c
-        Gz[:, 0, 1] = -r * s_
-        Gz[:, 1, 0] = s_
-        Gz[:, 1, 1] = r * c
-        cov = Gz @ self.noise.range_bearing_cov @ np.swapaxes(Gz, 1, 2)
+        (:func:`~mrslam.slam.particle_ekf.initialise_landmarks`), tagged with their ids under
+        known association, else with creation tags."""
         if self.association == "known":
             assert ids is not None
-            tag = ids[kk]
+            tags = ids
         else:
-            tag = self._next_tag + kk
-        ps.scatter(rr, ss, {"mean": mean, "cov": cov, "sig": sig[kk],
-                            "count": np.ones(rr.size, np.int64), "id": tag})
+            tags = self._next_tag + np.arange(z.shape[0])
+        particle_ekf.initialise_landmarks(self._ps, rr, kk, ss, z, sig, tags,
+                                          self.noise.range_bearing_cov)
 
     # ------------------------------------------------------------------ estimates
     def pose_estimate(self) -> tuple[FloatArray, FloatArray]:
@@ -1892,8 +662,8 @@ class FastSlam2:
         """
         ps = self.particles
         if self.compiled:
-            mean, cov, ok = _kernels().pose_stats(ps.contiguous_pose(), ps.checked_log_w(),
-                                                  ps._pcov)
+            mean, cov, ok = kernels().pose_stats(ps.contiguous_pose(), ps.checked_log_w(),
+                                                 ps._pcov)
             if ok:
                 return mean, cov
         return weighted_pose_stats(ps.pose, ps.weights, ps.pose_cov)
@@ -1917,270 +687,9 @@ def weighted_pose_stats(poses: FloatArray, weights: FloatArray,
     mean[:2] = w @ poses[:, :2]
     mean[2] = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
     d = poses - mean
-    d[:, 2] = _wrap_fast(d[:, 2])
+    d[:, 2] = wrap_angle_fast(d[:, 2])
     cov = (d * w[:, None]).T @ d
     if pose_covs is not None:
         # (3, 3, M) @ (M,): contiguous for the filter's entry-major storage
         cov += np.asarray(pose_covs).transpose(1, 2, 0) @ w
     return mean, cov
-
-
-# ---------------------------------------------------------------------- unicycle motion model
-def _sinc_and_derivative(a: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``s(a) = sin(a) / a`` and ``s'(a)``, with series near zero (no division by ~0)."""
-    small = np.abs(a) < 1e-4
-    safe = np.where(small, 1.0, a)
-    s = np.where(small, 1.0 - a * a / 6.0, np.sin(safe) / safe)
-    ds = np.where(small, -a / 3.0 + a**3 / 30.0,
-                  (safe * np.cos(safe) - np.sin(safe)) / (safe * safe))
-    return s, ds
-
-
-def _arc(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
-         ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Pose, w, dt, chord length ``d`` and chord direction ``h`` of a unicycle arc."""
-    x = np.asarray(pose, dtype=float)
-    v = np.asarray(v_mps, dtype=float)
-    w = np.asarray(w_radps, dtype=float)
-    dt = np.asarray(dt_s, dtype=float)
-    a = 0.5 * w * dt
-    s, _ = _sinc_and_derivative(a)
-    return x, w, dt, v * dt * s, x[..., 2] + a
-
-
-def unicycle_f(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
-               ) -> FloatArray:
-    """Exact unicycle motion for constant ``(v, w)`` over ``dt``: the pose ``(..., 3)`` after it.
-
-    The robot drives an arc; its chord has length ``d = v dt sin(a) / a`` with ``a = w dt / 2``
-    and direction ``phi + a``::
-
-        x' = x + d cos(phi + a),  y' = y + d sin(phi + a),  phi' = wrap(phi + w dt)
-
-    which is exact (no small-step approximation) and regular at ``w = 0``. Poses ``(..., 3)``
-    [m, m, rad] broadcast against the controls ``v`` [m/s], ``w`` [rad/s], ``dt`` [s].
-    """
-    x, w, dt, d, h = _arc(pose, v_mps, w_radps, dt_s)
-    return np.stack([x[..., 0] + d * np.cos(h), x[..., 1] + d * np.sin(h),
-                     _wrap(x[..., 2] + w * dt)], -1)
-
-
-def unicycle_F_x(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
-                 ) -> FloatArray:
-    """Jacobian ``(..., 3, 3)`` of :func:`unicycle_f` with respect to the pose."""
-    x, _, _, d, h = _arc(pose, v_mps, w_radps, dt_s)
-    shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
-    F = np.zeros(shape + (3, 3))
-    F[..., 0, 0] = F[..., 1, 1] = F[..., 2, 2] = 1.0
-    F[..., 0, 2] = -d * np.sin(h)
-    F[..., 1, 2] = d * np.cos(h)
-    return F
-
-
-def unicycle_F_u(pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
-                 ) -> FloatArray:
-    """Jacobian ``(..., 3, 2)`` of :func:`unicycle_f` with respect to the controls ``(v, w)``.
-
-    With ``s(a) = sin(a)/a``, ``a = w dt / 2``, ``d = v dt s(a)``, ``h = phi + a``:
-    ``dd/dv = dt s``, ``dd/dw = v dt s'(a) dt / 2``, ``dh/dw = dt / 2``.
-    """
-    x = np.asarray(pose, dtype=float)
-    v = np.asarray(v_mps, dtype=float)
-    w = np.asarray(w_radps, dtype=float)
-    dt = np.asarray(dt_s, dtype=float)
-    a = 0.5 * w * dt
-    s, ds = _sinc_and_derivative(a)
-    d = v * dt * s
-    dd_dw = v * dt * ds * 0.5 * dt
-    h = x[..., 2] + a
-    ch, sh = np.cos(h), np.sin(h)
-    shape = np.broadcast_shapes(x.shape[:-1], np.shape(h))
-    F = np.zeros(shape + (3, 2))
-    F[..., 0, 0] = dt * s * ch
-    F[..., 1, 0] = dt * s * sh
-    F[..., 0, 1] = dd_dw * ch - d * sh * 0.5 * dt
-    F[..., 1, 1] = dd_dw * sh + d * ch * 0.5 * dt
-    F[..., 2, 1] = dt
-    return F
-
-
-def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
-                       motion_cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Compose ``K`` unicycle steps exactly into one body-frame increment with its covariance.
-
-    Starting at the origin, step ``i`` applies ``(v_i, w_i)`` for ``dt_i`` (:func:`unicycle_f`),
-    each with independent control noise ``motion_cov`` (``(2, 2)``, the (v, w) covariance of one
-    step). The Jacobian of the remaining motion with respect to the pose after step ``i`` is the
-    shear ``G_i = [[1, 0, -(y_K - y_i)], [0, 1, x_K - x_i], [0, 0, 1]]`` (products of the
-    :func:`unicycle_F_x` shears add up), so::
-
-        cov = sum_i G_i F_u,i motion_cov F_u,i^T G_i^T
-
-    which equals the covariance of ``K`` sequential EKF predictions started with zero covariance.
-
-    Args:
-        v_mps, w_radps, dt_s: ``(K,)`` controls [m/s], [rad/s] and durations [s].
-        motion_cov: ``(2, 2)`` per-step (v, w) covariance [m^2/s^2, rad^2/s^2, m rad/s^2].
-
-    Returns:
-        ``delta`` ``(3,)`` the end pose in the start frame and ``cov`` ``(3, 3)`` its covariance.
-    """
-    Q = np.asarray(motion_cov, dtype=float)
-    if _finite_scalars(v_mps, w_radps, dt_s):
-        return _unicycle_step(float(v_mps), float(w_radps), float(dt_s), Q)  # type: ignore[arg-type]
-    v = np.atleast_1d(np.asarray(v_mps, dtype=float))
-    w = np.atleast_1d(np.asarray(w_radps, dtype=float))
-    dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
-    v, w, dt = np.broadcast_arrays(v, w, dt)
-    K = v.shape[0]
-    if K == 0:
-        return np.zeros(3), np.zeros((3, 3))
-    a = 0.5 * w * dt
-    s, _ = _sinc_and_derivative(a)
-    d = v * dt * s
-    heading_after = np.cumsum(w * dt)
-    heading_before = heading_after - w * dt
-    h = heading_before + a
-    xs = np.cumsum(d * np.cos(h))
-    ys = np.cumsum(d * np.sin(h))
-    pre = np.zeros((K, 3))
-    pre[:, 2] = heading_before
-    Fu = unicycle_F_u(pre, v, w, dt)  # (K, 3, 2) in the start frame
-    G = np.zeros((K, 3, 3))
-    G[:, 0, 0] = G[:, 1, 1] = G[:, 2, 2] = 1.0
-    G[:, 0, 2] = -(ys[-1] - ys)
-    G[:, 1, 2] = xs[-1] - xs
-    B = G @ Fu
-    cov = np.einsum("kij,jl,kml->im", B, Q, B)
-    delta = np.array([xs[-1], ys[-1], float(_wrap(np.asarray(heading_after[-1])))])
-    return delta, 0.5 * (cov + cov.T)
-
-
-def _finite_scalars(*xs: object) -> bool:
-    """True when every ``x`` is a finite Python (or NumPy) float or int."""
-    return all(isinstance(x, float | int) and math.isfinite(x) for x in xs)
-
-
-def _unicycle_step(v: float, w: float, dt: float, Q: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """:func:`unicycle_increment` of one step, in scalar arithmetic (a single odometry step
-    per scan is common; NumPy's per-call cost would dominate it). Same formulas: the shear
-    ``G`` of the remaining motion is the identity and the heading before the step is 0."""
-    a = 0.5 * w * dt
-    if abs(a) < 1e-4:
-        s, ds = 1.0 - a * a / 6.0, -a / 3.0 + a**3 / 30.0
-    else:
-        s, ds = math.sin(a) / a, (a * math.cos(a) - math.sin(a)) / (a * a)
-    d = v * dt * s
-    dd_dw = v * dt * ds * 0.5 * dt
-    ch, sh = math.cos(a), math.sin(a)
-    # F_u rows (x, y, phi) by columns (v, w)
-    f00, f01 = dt * s * ch, dd_dw * ch - d * sh * 0.5 * dt
-    f10, f11 = dt * s * sh, dd_dw * sh + d * ch * 0.5 * dt
-    f21 = dt
-    q00, q01, q10, q11 = float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 0]), float(Q[1, 1])
-    # rows of F_u Q
-    b00, b01 = f00 * q00 + f01 * q10, f00 * q01 + f01 * q11
-    b10, b11 = f10 * q00 + f11 * q10, f10 * q01 + f11 * q11
-    b20, b21 = f21 * q10, f21 * q11
-    c00 = b00 * f00 + b01 * f01
-    c11 = b10 * f10 + b11 * f11
-    c22 = b21 * f21
-    c01 = 0.5 * ((b00 * f10 + b01 * f11) + (b10 * f00 + b11 * f01))
-    c02 = 0.5 * (b01 * f21 + b20 * f00 + b21 * f01)
-    c12 = 0.5 * (b11 * f21 + b20 * f10 + b21 * f11)
-    cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-    theta = w * dt
-    delta = np.array([d * ch, d * sh, (theta + math.pi) % (2.0 * math.pi) - math.pi])
-    return delta, cov
-
-
-#: up to this many pending control steps are composed in scalar arithmetic (NumPy's per-call
-#: cost dominates short arrays)
-_SCALAR_STEPS = 24
-
-
-def _bicycle_increment_scalar(steps: list[tuple[float, float, float]], motion_cov: FloatArray,
-                              wheelbase_m: float) -> tuple[FloatArray, FloatArray]:
-    """:func:`bicycle_increment` of the steps ``(V, G, dt)``, in scalar arithmetic (the same
-    formulas, step by step)."""
-    q00, q01 = float(motion_cov[0, 0]), float(motion_cov[0, 1])
-    q10, q11 = float(motion_cov[1, 0]), float(motion_cov[1, 1])
-    rows = []
-    heading = x = y = 0.0
-    for V, G, dt in steps:
-        d = V * dt
-        cG, sG = math.cos(G), math.sin(G)
-        dphi = d * sG / wheelbase_m
-        ch, sh = math.cos(heading), math.sin(heading)  # heading before the step
-        heading += dphi
-        x += d * (ch * cG - sh * sG)
-        y += d * (sh * cG + ch * sG)
-        rows.append((ch, sh, dt * cG, -d * sG, dt * sG, d * cG, x, y))
-    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
-    for ch, sh, b00, b01, b10, b11, xi, yi in rows:
-        b20, b21 = b10 / wheelbase_m, b11 / wheelbase_m
-        ry, rx = y - yi, x - xi
-        a00 = ch * b00 - sh * b10 - ry * b20
-        a01 = ch * b01 - sh * b11 - ry * b21
-        a10 = sh * b00 + ch * b10 + rx * b20
-        a11 = sh * b01 + ch * b11 + rx * b21
-        # rows of A Q, then (A Q) A^T
-        e00, e01 = a00 * q00 + a01 * q10, a00 * q01 + a01 * q11
-        e10, e11 = a10 * q00 + a11 * q10, a10 * q01 + a11 * q11
-        e20, e21 = b20 * q00 + b21 * q10, b20 * q01 + b21 * q11
-        c00 += e00 * a00 + e01 * a01
-        c01 += 0.5 * ((e00 * a10 + e01 * a11) + (e10 * a00 + e11 * a01))
-        c02 += 0.5 * ((e00 * b20 + e01 * b21) + (e20 * a00 + e21 * a01))
-        c11 += e10 * a10 + e11 * a11
-        c12 += 0.5 * ((e10 * b20 + e11 * b21) + (e20 * a10 + e21 * a11))
-        c22 += e20 * b20 + e21 * b21
-    cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-    return np.array([x, y, heading]), cov
-
-
-def bicycle_increment(speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike,
-                      motion_cov: ArrayLike, wheelbase_m: float) -> tuple[FloatArray, FloatArray]:
-    """Compose ``K`` bicycle-model steps (:meth:`FastSlam2.predict`) into one body-frame
-    increment with its covariance, exactly as :func:`unicycle_increment` does for the unicycle.
-
-    In the frame of the pose before it, step ``i`` moves by
-    ``u_i = (V dt cos G, V dt sin G, V dt sin G / WB)`` with control Jacobian
-    ``B_i = [[dt cos G, -V dt sin G], [dt sin G, V dt cos G], [dt sin G / WB, V dt cos G / WB]]``
-    (``F_u`` at heading 0); rotated into the start frame and sheared by the remaining motion,
-    ``cov = sum_i G_i R_i B_i motion_cov B_i^T R_i^T G_i^T``.
-
-    Args:
-        speed_mps, steer_rad, dt_s: ``(K,)`` controls (V [m/s], G [rad]) and durations [s].
-        motion_cov: ``(2, 2)`` covariance of (V, G).
-        wheelbase_m: ``WB``.
-
-    Returns:
-        ``delta`` ``(3,)`` and ``cov`` ``(3, 3)`` in the start frame.
-    """
-    V, G, dt = np.broadcast_arrays(np.atleast_1d(np.asarray(speed_mps, dtype=float)),
-                                   np.atleast_1d(np.asarray(steer_rad, dtype=float)),
-                                   np.atleast_1d(np.asarray(dt_s, dtype=float)))
-    Q = np.asarray(motion_cov, dtype=float)
-    K = V.shape[0]
-    if K == 0:
-        return np.zeros(3), np.zeros((3, 3))
-    d = V * dt
-    cG, sG = np.cos(G), np.sin(G)
-    dphi = d * sG / wheelbase_m
-    heading_after = np.cumsum(dphi)
-    hb = heading_after - dphi
-    ch, sh = np.cos(hb), np.sin(hb)
-    xs = np.cumsum(d * (ch * cG - sh * sG))
-    ys = np.cumsum(d * (sh * cG + ch * sG))
-    # A_i = G_i R_i B_i row by row: R_i rotates B_i's position rows by the heading before the
-    # step, the shear G_i adds the heading row times the remaining displacement
-    b0 = np.stack([dt * cG, -d * sG], -1)
-    b1 = np.stack([dt * sG, d * cG], -1)
-    b2 = np.stack([dt * sG, d * cG], -1) / wheelbase_m
-    A = np.empty((K, 3, 2))
-    A[:, 0] = ch[:, None] * b0 - sh[:, None] * b1 - (ys[-1] - ys)[:, None] * b2
-    A[:, 1] = sh[:, None] * b0 + ch[:, None] * b1 + (xs[-1] - xs)[:, None] * b2
-    A[:, 2] = b2
-    cov = np.einsum("kil,kml->im", A @ Q, A)
-    delta = np.array([xs[-1], ys[-1], heading_after[-1]])
-    return delta, 0.5 * (cov + cov.T)
