@@ -10,13 +10,15 @@ The lead registers ``mrclam`` on the main app with ``app.command()(mrclam)``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from mrslam.cli_common import METHOD_TEXT, command_line, fail, progress_bar
-from mrslam.config import RealDataConfig
 from mrslam.errors import InputError, MrSlamError
+
+if TYPE_CHECKING:
+    from mrslam.config import RealDataConfig
 
 #: the flag of ``mrslam mrclam`` that sets each field (errors name the flag)
 _FLAGS = {"until_s": "--until", "particles": "--particles", "seed": "--seed",
@@ -60,6 +62,9 @@ def mrclam(
     """Run every robot's estimator (the smoother or FastSLAM 2.0) on real data (an MRCLAM
     folder or a unicycle CSV log); merge maps at encounters and periodically. The same run as
     ``mrslam run`` of a mission file with these settings."""
+    from mrslam.config import RealDataConfig
+    from mrslam.slam.estimator import check_estimator
+
     try:
         ids = _robot_ids(robots)
         kind = "csv" if (path / "meta.csv").is_file() else "mrclam"
@@ -72,6 +77,7 @@ def mrclam(
             fields["landmark_interval_s"] = landmark_interval
         try:
             cfg = RealDataConfig(**fields)
+            check_estimator(cfg.estimator, "estimator")
         except InputError as exc:
             field, _, msg = str(exc).partition(": ")
             raise InputError(f"{_FLAGS.get(field.split('.')[0], field)}: {msg}") from None

@@ -6,6 +6,12 @@ models) must not change a result: the same inputs give bit-identical global maps
 began; ``test_pinned_outputs.py`` recomputes them. Regenerate only when a change of results is
 intended and explained in its commit: ``python tests/regression/pinned.py --write``.
 
+Re-pinned once, on purpose: ``two_robots_fastslam``'s metrics, when the simulated mission's runner
+began to take the estimator's own pose estimate after a scan (FastSLAM's compiled pose
+statistics, which the real-data road always used) instead of a NumPy copy of the same sums:
+robot 2's ATE moved by one ulp (0.4691349030755662 -> 0.4691349030755661 m); its global map and
+every other run are unchanged.
+
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.

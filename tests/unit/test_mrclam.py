@@ -29,7 +29,8 @@ from mrslam.motion.unicycle import (
     unicycle_F_x,
     unicycle_increment,
 )
-from mrslam.slam.fastslam2 import FastSlam2, FilterNoise
+from mrslam.slam.fastslam2 import FastSlam2
+from mrslam.slam.models import FilterNoise
 from mrslam.team.engine import find_encounters
 
 HEADER = "# UTIAS\n# header\n"

@@ -273,25 +273,32 @@ def test_cli_bad_input_is_one_line_and_exit_1(tmp_path: Path, args: list[str],
 
 
 def test_the_pose_sent_belongs_to_the_map() -> None:
-    from mrslam.slam import ParticleSet
-    from mrslam.team.mission import map_pose
+    from pydantic import ValidationError
 
-    ps = ParticleSet.create(3)
+    from mrslam.config import MapCombineConfig
+    from mrslam.slam import FastSlam2, FilterNoise
+
+    f = FastSlam2(3, FilterNoise(np.eye(2), np.eye(2), 1.0), np.random.default_rng(0))
+    ps = f.particles
     ps.pose[:] = [[0.0, 0.0, 0.1], [10.0, 4.0, 0.3], [2.0, 2.0, -0.2]]
     ps.pose_cov[:] = np.eye(3)[None] * np.array([1.0, 2.0, 3.0])[:, None, None]
     w = np.array([0.2, 0.5, 0.3])
     ps.log_w[:] = np.log(w)
-    pose, cov = map_pose(ps, "max_weight")  # the maximum-weight particle's own pose
+
+    def pose_of(method: str) -> tuple[np.ndarray, np.ndarray]:
+        return f.handoff_pose(MapCombineConfig(method=method))  # type: ignore[arg-type]
+
+    pose, cov = pose_of("max_weight")  # the maximum-weight particle's own pose
     np.testing.assert_allclose(pose, [10.0, 4.0, 0.3])
     np.testing.assert_allclose(cov, 2.0 * np.eye(3))
-    mean, cov_w = map_pose(ps, "weighted")  # eq. 14-15 applied to the pose
+    mean, cov_w = pose_of("weighted")  # eq. 14-15 applied to the pose
     np.testing.assert_allclose(mean[:2], w @ ps.pose[:, :2])
     np.testing.assert_allclose(cov_w, np.eye(3) * float((w * w) @ [1.0, 2.0, 3.0]))
-    mean_m, cov_m = map_pose(ps, "moment_matched")
+    mean_m, cov_m = pose_of("moment_matched")
     np.testing.assert_allclose(mean_m, mean)
     assert np.all(np.linalg.eigvalsh(cov_m - cov_w) > 0)  # the mixture adds the spread
-    with pytest.raises(InputError, match=r"map\.method"):
-        map_pose(ps, "median")
+    with pytest.raises(ValidationError, match=r"method"):
+        pose_of("median")
 
 
 def test_table1_inter_robot_rows_differ_by_the_pose(tiny_sweep: Path) -> None:

@@ -11,8 +11,12 @@ from mrslam.config import SmootherConfig  # noqa: E402
 from mrslam.geometry import compose, rot, wrap_angle  # noqa: E402
 from mrslam.motion.bicycle import f  # noqa: E402
 from mrslam.motion.unicycle import unicycle_f  # noqa: E402
-from mrslam.slam.fastslam2 import FilterNoise  # noqa: E402
-from mrslam.slam.models import H_m, H_x, h  # noqa: E402
+from mrslam.slam.models import (  # noqa: E402
+    FilterNoise,
+    H_m,
+    H_x,
+    h,
+)
 from mrslam.slam.smoother import Smoother, to_tangent  # noqa: E402
 
 Q = np.diag([0.3**2, np.radians(3.0) ** 2])

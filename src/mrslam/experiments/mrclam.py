@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from mrslam import geometry
 from mrslam.align import RansacConfig, overlap_true
-from mrslam.config import MapCombineConfig, RealDataConfig, SmootherConfig
+from mrslam.config import FilterConfig, MapCombineConfig, RealDataConfig, SmootherConfig
 from mrslam.errors import DataError, InputError
 from mrslam.events import EventLog, Odometry, Scan, Sighting, TruePose, event_key
 from mrslam.geometry import between, compose, inverse, transform_error
@@ -48,7 +48,7 @@ from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, equal_weight_intersection
 from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.sim.scenario import rng_for
-from mrslam.slam import Estimator, FastSlam2, FilterNoise, Smoother, estimator_map
+from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
 from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.slam.smoother import joint_landmark_map
 from mrslam.team import engine
@@ -574,14 +574,16 @@ class MrclamRun:
 
 # ---------------------------------------------------------------------- the run
 def _estimator(cfg: RealDataConfig, rng: np.random.Generator) -> Estimator:
+    """A robot's estimator (:func:`~mrslam.slam.make_estimator`) with the real-data noise and
+    known association. The smoother's motion factors get the default variance floor of
+    (1 mm)^2 / (1 mrad)^2: odometry at ~100 Hz with a scan at nearly every instant puts its
+    keyframes millimetres apart."""
     noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
                         wheelbase_m=1.0)
-    if cfg.estimator == "smoother":
-        # odometry at ~100 Hz with a scan at nearly every instant: keyframes millimetres apart,
-        # so a variance floor of (1 mm)^2 / (1 mrad)^2 per motion factor keeps it solvable
-        return Smoother(noise, SmootherConfig(robust=cfg.robust), motion_var_floor=1e-6)
-    return FastSlam2(cfg.particles, noise, rng, association="known", weighting=cfg.weighting,
-                     known_gate_probability=cfg.known_gate_probability)
+    flt = FilterConfig(estimator=cfg.estimator, particles=cfg.particles, association="known",
+                       weighting=cfg.weighting, known_gate_probability=cfg.known_gate_probability)
+    return make_estimator(EstimatorSpec(filter=flt, smoother=SmootherConfig(robust=cfg.robust),
+                                        noise=noise, rng=rng))
 
 
 def _true_poses(stream: EventLog) -> dict[int, FloatArray]:
@@ -760,7 +762,8 @@ def _run(stream: EventLog, source: RunSource, cfg: RealDataConfig,
                            est_pose=np.asarray(rb.est, dtype=float),
                            est_cov=np.asarray(rb.cov, dtype=float),
                            odo_pose=np.asarray(rb.odo, dtype=float), true_pose=true,
-                           map=maps[r], n_scans=rb.n_scans, n_resamples=rb.slam.n_resamples,
+                           map=maps[r], n_scans=rb.n_scans,
+                           n_resamples=rb.slam.counters().get("resamples", 0),
                            wall_s=rb.wall_s)
     recorded = max(end for _, end in all_spans.values()) - source.start_s
     return MrclamRun(config=cfg, dataset=source, robots=runs, encounters=records,
@@ -772,9 +775,10 @@ def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[
     """The global map from one graph of the leader's and every merged follower's smoother
     (:func:`~mrslam.slam.smoother.joint_landmark_map`); each landmark's sources are the merged
     robots whose map holds it."""
-    sm = {r: rb.slam for r, rb in robots.items() if isinstance(rb.slam, Smoother)}
-    m = joint_landmark_map(sm, transforms, leader)
-    held = {r: set(sm[r].landmark_map(r).ids.tolist()) for r in (leader, *transforms)}
+    m = joint_landmark_map({r: rb.slam for r, rb in robots.items()}, transforms, leader)
+    combine = MapCombineConfig()
+    held = {r: set(robots[r].slam.handoff_map(combine, r).ids.tolist())
+            for r in (leader, *transforms)}
     sources = tuple({r: int(i) for r, ids in held.items() if int(i) in ids} for i in m.ids)
     renum = LandmarkMap(ids=np.arange(len(m), dtype=np.int64), means=m.means, covs=m.covs,
                         signatures=m.signatures, counts=m.counts, robot_id=leader,

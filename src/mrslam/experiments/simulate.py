@@ -128,7 +128,7 @@ def run_robot(scenario: Scenario, log: RobotLog,
         map_score=score_map(m, tids, true_xy, seen),
         pose_rmse_m=position_rmse(runner.est_pose, truth),
         wall_s=wall,
-        n_resamples=slam.n_resamples,
+        n_resamples=slam.counters().get("resamples", 0),
     )
 
 

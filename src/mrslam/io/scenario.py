@@ -87,8 +87,15 @@ def load_mission_file(path: str | Path) -> tuple[MissionFileConfig, Path]:
     Raises:
         ConfigError: unreadable, not TOML, a bad field, or the source folder not found.
     """
+    from mrslam.slam.estimator import check_estimator
+
     p = Path(path)
     cfg: MissionFileConfig = _validated(MissionFileConfig, read_toml(p), str(p))
+    try:
+        check_estimator(cfg.mission.estimator, "mission.estimator")
+    except InputError as exc:
+        field, _, msg = str(exc).partition(": ")
+        raise ConfigError(msg, source=str(p), field=field) from None
     name = Path(str(cfg.source.path)).expanduser()
     candidates = [name] if name.is_absolute() else [p.parent / name, data_dir() / name]
     for c in candidates:
@@ -130,6 +137,13 @@ def resolve_data_path(name: str, base: Path | None, source: str, field: str) -> 
 def scenario_from_config(config: ScenarioConfig, base: Path | None = None,
                          source: str = "<config>") -> Scenario:
     """Load the files a config names and build the scenario."""
+    from mrslam.slam.estimator import check_estimator
+
+    try:
+        check_estimator(config.filter.estimator)
+    except InputError as exc:
+        field, _, msg = str(exc).partition(": ")
+        raise ConfigError(msg, source=source, field=field) from None
     table = None
     if config.world.landmarks_csv is not None:
         lp = resolve_data_path(config.world.landmarks_csv, base, source, "world.landmarks_csv")

@@ -67,6 +67,11 @@ class Estimator(Protocol):
         """The current pose and its covariance (after every scan; the pose NEES uses it)."""
         ...
 
+    def pose_samples(self) -> FloatArray:
+        """Poses ``(N, 3)`` that picture the pose uncertainty (a particle filter's particles;
+        the mean alone for others), for live views."""
+        ...
+
     def handoff_map(self, combine: MapCombineConfig, robot_id: int) -> LandmarkMap:
         """The map the robot sends to the leader (and plans on): means, covariances,
         signatures, counts, in its frame; ``combine`` says how a particle filter makes one map

@@ -47,8 +47,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.config import MapCombineConfig
 from mrslam.errors import InputError
 from mrslam.geometry import wrap_angle, wrap_angle_fast
+from mrslam.maps import LandmarkMap, handoff_map
 from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
 from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam import particle_ekf
@@ -71,6 +73,7 @@ from mrslam.slam.association import (
     signature_loop_closure,
 )
 from mrslam.slam.compiled import kernels, known_scan
+from mrslam.slam.models import FilterNoise
 from mrslam.slam.particles import BLOCK, ParticleSet, _morton_order
 from mrslam.slam.resampling import effective_sample_size, systematic_resample
 
@@ -82,27 +85,6 @@ IntArray = NDArray[np.int64]
 
 #: new landmarks initialised per batch (bounds the temporaries of a large first scan)
 _ADD_CHUNK = 1 << 12
-
-
-@dataclass(frozen=True)
-class FilterNoise:
-    """Noise models the filter assumes.
-
-    Attributes:
-        motion_cov: ``(2, 2)`` covariance of the controls (speed [m/s], steering [rad]); for
-            :meth:`FastSlam2.predict_unicycle` the covariance of one odometry step's measured
-            (v [m/s], w [rad/s]).
-        range_bearing_cov: ``(2, 2)`` covariance of a landmark observation (range [m], bearing
-            [rad]).
-        wheelbase_m: vehicle wheelbase used by the motion model.
-        signature_cov: ``(2, 2)`` covariance of one measured signature (width [m], z [m]); used
-            by the signature loop closure of unknown association (None disables it).
-    """
-
-    motion_cov: FloatArray
-    range_bearing_cov: FloatArray
-    wheelbase_m: float
-    signature_cov: FloatArray | None = None
 
 
 @dataclass
@@ -174,6 +156,8 @@ class FastSlam2:
     _next_tag: int = field(init=False, default=0)
     _log_p0: float = field(init=False, default=0.0)
     n_resamples: int = field(init=False, default=0)
+    #: (log-weights, their weights) for :meth:`pose_mean`
+    _weights_of: tuple[FloatArray, FloatArray] | None = field(init=False, default=None)
     #: known-id re-observations rejected by :meth:`_gate_known`
     n_gated: int = field(init=False, default=0)
 
@@ -667,6 +651,49 @@ class FastSlam2:
             if ok:
                 return mean, cov
         return weighted_pose_stats(ps.pose, ps.weights, ps.pose_cov)
+
+    def pose_mean(self) -> FloatArray:
+        """The weighted mean pose ``(3,)`` with every control step given so far, without
+        applying the pending ones (:meth:`pending_pose_mean` with the current weights)."""
+        lw = self._ps.log_w  # always replaced, never written in place
+        if self._weights_of is None or self._weights_of[0] is not lw:
+            self._weights_of = (lw, self._ps.weights)
+        return self.pending_pose_mean(self._weights_of[1])
+
+    def pose_samples(self) -> FloatArray:
+        """The particles' poses ``(M, 3)``."""
+        return self.particles.pose
+
+    def handoff_map(self, combine: MapCombineConfig, robot_id: int) -> LandmarkMap:
+        """The one map the particles hand over (:func:`~mrslam.maps.handoff_map`: the
+        combination ``combine.method``, the particles' spread included)."""
+        return handoff_map(self.particles, combine.method, robot_id, combine.handoff_covariance)
+
+    def handoff_pose(self, combine: MapCombineConfig) -> tuple[FloatArray, FloatArray]:
+        """The pose estimate that goes with the single map of ``combine.method`` (section V.A).
+
+        - ``max_weight``: the maximum-weight particle's pose and its own covariance (the map is
+          that particle's);
+        - ``weighted``: the weighted mean (circular in heading) with ``sum_p w_p^2 P_p``, the
+          combination of eq. 14-15 applied to the pose;
+        - ``moment_matched``: the weighted mean with the mixture covariance.
+        """
+        ps = self.particles
+        w = ps.weights
+        method = combine.method
+        if method == "max_weight":
+            m = int(np.argmax(w))
+            return ps.pose[m].copy(), ps.pose_cov[m].copy()
+        if method == "weighted":
+            mean, _ = weighted_pose_stats(ps.pose, w)
+            return mean, np.einsum("m,mij->ij", w * w, ps.pose_cov)
+        if method == "moment_matched":
+            return weighted_pose_stats(ps.pose, w, ps.pose_cov)
+        raise InputError(f"map.method: unknown map combination method {method!r}")
+
+    def counters(self) -> dict[str, int]:
+        """``resamples``: how often the particles were resampled."""
+        return {"resamples": self.n_resamples}
 
     @property
     def tags_are_ids(self) -> bool:

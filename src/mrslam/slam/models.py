@@ -7,6 +7,8 @@ with the bearing relative to the heading. All functions take one state or a batc
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -84,3 +86,24 @@ def G_x(pose: ArrayLike, z: ArrayLike) -> FloatArray:
     J[..., 0, 2] = -r * np.sin(a)
     J[..., 1, 2] = r * np.cos(a)
     return J
+
+
+@dataclass(frozen=True)
+class FilterNoise:
+    """Noise models the filter assumes.
+
+    Attributes:
+        motion_cov: ``(2, 2)`` covariance of the controls (speed [m/s], steering [rad]); for
+            :meth:`FastSlam2.predict_unicycle` the covariance of one odometry step's measured
+            (v [m/s], w [rad/s]).
+        range_bearing_cov: ``(2, 2)`` covariance of a landmark observation (range [m], bearing
+            [rad]).
+        wheelbase_m: vehicle wheelbase used by the motion model.
+        signature_cov: ``(2, 2)`` covariance of one measured signature (width [m], z [m]); used
+            by the signature loop closure of unknown association (None disables it).
+    """
+
+    motion_cov: FloatArray
+    range_bearing_cov: FloatArray
+    wheelbase_m: float
+    signature_cov: FloatArray | None = None

@@ -1,7 +1,8 @@
 """Replay one robot's control and scan stream through its estimator and record its estimates.
 
-The estimator is FastSLAM 2.0 or the smoother (``filter.estimator``); :func:`make_filter` builds
-it, :class:`RobotRunner` steps it and :func:`estimator_map` gives the map it hands over.
+The estimator is any :class:`~mrslam.slam.estimator.Estimator` (``filter.estimator``:
+FastSLAM 2.0, the smoother or a registered one); :func:`make_filter` builds it,
+:class:`RobotRunner` steps it and :func:`estimator_map` gives the map it hands over.
 """
 
 from __future__ import annotations
@@ -21,13 +22,11 @@ from mrslam.config import (
     SmootherConfig,
     VehicleConfig,
 )
-from mrslam.maps import LandmarkMap, handoff_map
-from mrslam.slam.fastslam2 import FastSlam2, FilterNoise, weighted_pose_stats
-from mrslam.slam.smoother import Smoother
+from mrslam.maps import LandmarkMap
+from mrslam.slam.estimator import Estimator, EstimatorSpec, make_estimator
+from mrslam.slam.models import FilterNoise
 
 FloatArray = NDArray[np.float64]
-#: a robot's estimator: FastSLAM 2.0 or the smoother
-Estimator = FastSlam2 | Smoother
 
 
 class Scan(Protocol):
@@ -73,33 +72,18 @@ def filter_noise(vehicle: VehicleConfig, sensor: SensorConfig,
 def make_filter(cfg: FilterConfig, vehicle: VehicleConfig, sensor: SensorConfig,
                 rng: np.random.Generator, smoother: SmootherConfig | None = None
                 ) -> Estimator:
-    """The estimator of ``cfg.estimator`` set up from the config: FastSLAM 2.0, or the
-    smoother with the ``[smoother]`` settings (``smoother``; defaults if None)."""
+    """The estimator of ``cfg.estimator`` (:func:`~mrslam.slam.estimator.make_estimator`) with
+    the noise models of a simulated robot's vehicle and sensor and the ``[smoother]`` settings
+    (``smoother``; defaults if None)."""
     noise = filter_noise(vehicle, sensor, cfg.noise_inflation)
-    if cfg.estimator == "smoother":
-        sc = smoother or SmootherConfig()
-        return Smoother(noise=noise, association=cfg.association, settings=sc)
-    return FastSlam2(
-        n_particles=cfg.particles,
-        noise=noise,
-        rng=rng,
-        association=cfg.association,
-        resample_threshold=cfg.resample_threshold,
-        gate_reject=cfg.gate_reject,
-        gate_augment=cfg.gate_augment,
-        loop_closure_radius_m=cfg.loop_closure_radius_m,
-        signature_gate=cfg.signature_gate,
-        known_gate_probability=cfg.known_gate_probability,
-        compiled=cfg.compiled,
-    )
+    return make_estimator(EstimatorSpec(filter=cfg, smoother=smoother or SmootherConfig(),
+                                        noise=noise, rng=rng))
 
 
 def estimator_map(est: Estimator, map_cfg: MapCombineConfig, robot_id: int) -> LandmarkMap:
-    """The map a robot hands to alignment, merging and planning: FastSLAM's
-    :func:`~mrslam.maps.handoff_map` (particle spread included) or the smoother's marginals."""
-    if isinstance(est, Smoother):
-        return est.landmark_map(robot_id)
-    return handoff_map(est.particles, map_cfg.method, robot_id, map_cfg.handoff_covariance)
+    """The map a robot hands to alignment, merging and planning (:meth:`Estimator.handoff_map`:
+    FastSLAM's combined particle maps, the smoother's marginals)."""
+    return est.handoff_map(map_cfg, robot_id)
 
 
 @dataclass
@@ -121,12 +105,7 @@ class RobotRunner:
         S = len(self.stream.obs_steps)
         self.scan_pose = np.zeros((S, 3))
         self.scan_cov = np.zeros((S, 3, 3))
-        if isinstance(self.slam, Smoother):
-            self.est_pose[0] = self.slam.pose_mean()
-            self._w = np.ones(1)
-        else:
-            self.est_pose[0] = self.slam.particles.pose[0]
-            self._w = self.slam.particles.weights
+        self.est_pose[0] = self.slam.pose_mean()
         self.update_time_s = 0.0
         self.predict_time_s = 0.0
 
@@ -148,23 +127,16 @@ class RobotRunner:
         if self._scan_index < len(obs) and obs[self._scan_index] == self.step_index:
             scan = self.stream.scans[self._scan_index]
             self.slam.update(scan.z, scan.signatures, scan.ids)
-            if isinstance(self.slam, Smoother):
-                mean, cov = self.slam.pose_estimate()
-            else:
-                self._w = self.slam.particles.weights
-                mean, cov = weighted_pose_stats(self.slam.particles.pose, self._w,
-                                                self.slam.particles.pose_cov)
+            mean, cov = self.slam.pose_estimate()
             self.scan_pose[self._scan_index] = mean
             self.scan_cov[self._scan_index] = cov
             self._scan_index += 1
             self.est_pose[self.step_index] = mean
             self.update_time_s += time.perf_counter() - t1
             scanned = True
-        elif isinstance(self.slam, Smoother):
-            self.est_pose[self.step_index] = self.slam.pose_mean()
         else:
-            # the filter defers (and composes) control steps until the next scan
-            self.est_pose[self.step_index] = self.slam.pending_pose_mean(self._w)
+            # (FastSLAM defers and composes control steps until the next scan)
+            self.est_pose[self.step_index] = self.slam.pose_mean()
         return scanned
 
     def run(self, until_step: int | None = None,

@@ -22,20 +22,20 @@ Known data association only (the landmark id is the variable key).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mrslam.config import SmootherConfig
+from mrslam.config import MapCombineConfig, SmootherConfig
 from mrslam.errors import InputError
 from mrslam.geometry import compose, rot
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.motion.bicycle import F_u, F_x, f
 from mrslam.motion.unicycle import unicycle_increment
-from mrslam.slam.fastslam2 import FilterNoise
-from mrslam.slam.models import g
+from mrslam.slam.models import FilterNoise, g
 
 FloatArray = NDArray[np.float64]
 
@@ -99,7 +99,6 @@ class Smoother:
     #: makes the system too ill-conditioned to solve (1e-8 fails on webmap's long stretches with
     #: one landmark in view: GTSAM's IndeterminateSystemException); 1e-6 is 1 mm per keyframe
     motion_var_floor: float = 1e-6
-    n_resamples: int = field(init=False, default=0)
     n_keyframes: int = field(init=False, default=1)
 
     def __post_init__(self) -> None:
@@ -273,6 +272,23 @@ class Smoother:
         self._map_cache = (self._version, m)
         return m
 
+    def pose_samples(self) -> FloatArray:
+        """The current pose alone ``(1, 3)``."""
+        return self.pose_mean()[None]
+
+    def handoff_map(self, combine: MapCombineConfig, robot_id: int) -> LandmarkMap:
+        """The map the robot hands over: every landmark with its marginal covariance
+        (:meth:`landmark_map`; ``combine`` is for particle filters)."""
+        return self.landmark_map(robot_id)
+
+    def handoff_pose(self, combine: MapCombineConfig) -> tuple[FloatArray, FloatArray]:
+        """The pose that goes with :meth:`handoff_map`: :meth:`pose_estimate`."""
+        return self.pose_estimate()
+
+    def counters(self) -> dict[str, int]:
+        """``keyframes``: the poses in the graph."""
+        return {"keyframes": self.n_keyframes}
+
     @property
     def tags_are_ids(self) -> bool:
         """Landmark ids are the true ids (known association)."""
@@ -285,7 +301,7 @@ def _robot_pose_key(gt: Any, robot_id: int, key: int) -> int:
     return int(gt.symbol("x", (int(robot_id) << 32) | int(k)))
 
 
-def joint_landmark_map(smoothers: dict[int, Smoother], transforms: dict[int, FloatArray],
+def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, FloatArray],
                        leader_id: int,
                        frame_prior_sigma: tuple[float, float, float] = (1.0, 1.0, 0.5)
                        ) -> LandmarkMap:
@@ -306,7 +322,8 @@ def joint_landmark_map(smoothers: dict[int, Smoother], transforms: dict[int, Flo
     (eq. 12-13) cannot: their maps are not independent.
 
     Args:
-        smoothers: robot id -> that robot's :class:`Smoother` (the leader's among them).
+        estimators: robot id -> that robot's estimator (the leader's among them); the
+            robots whose estimator is a :class:`Smoother` take part.
         transforms: follower id -> ``(3,)`` accepted ``T_leader_follower``; followers without
             one are left out.
         leader_id: the robot whose frame the map is in.
@@ -316,6 +333,7 @@ def joint_landmark_map(smoothers: dict[int, Smoother], transforms: dict[int, Flo
     Raises:
         InputError: the leader has no smoother, or a graph holds a factor type it does not know.
     """
+    smoothers = {r: e for r, e in estimators.items() if isinstance(e, Smoother)}
     if leader_id not in smoothers:
         raise InputError(f"joint map: the leader {leader_id} has no smoother")
     gt = _gtsam()

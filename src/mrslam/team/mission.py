@@ -48,12 +48,9 @@ from mrslam.sim.scenario import (
 )
 from mrslam.slam import (
     Estimator,
-    FastSlam2,
-    ParticleSet,
     RobotRunner,
     estimator_map,
     make_filter,
-    weighted_pose_stats,
 )
 from mrslam.team.engine import (
     ArrivalRecord,
@@ -71,27 +68,6 @@ from mrslam.team.leader import Leader, alternative, matrix
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-
-
-def map_pose(particles: ParticleSet, method: str) -> tuple[FloatArray, FloatArray]:
-    """The pose estimate that goes with the single map of ``method`` (section V.A).
-
-    - ``max_weight``: the maximum-weight particle's pose and its own covariance (the map is that
-      particle's);
-    - ``weighted``: the weighted mean (circular in heading) with ``sum_p w_p^2 P_p``, the
-      combination of eq. 14-15 applied to the pose;
-    - ``moment_matched``: the weighted mean with the mixture covariance.
-    """
-    w = particles.weights
-    if method == "max_weight":
-        m = int(np.argmax(w))
-        return particles.pose[m].copy(), particles.pose_cov[m].copy()
-    if method == "weighted":
-        mean, _ = weighted_pose_stats(particles.pose, w)
-        return mean, np.einsum("m,mij->ij", w * w, particles.pose_cov)
-    if method == "moment_matched":
-        return weighted_pose_stats(particles.pose, w, particles.pose_cov)
-    raise InputError(f"map.method: unknown map combination method {method!r}")
 
 
 def selection_config(cfg: ScenarioConfig | TeamConfig) -> SelectionConfig:
@@ -230,10 +206,7 @@ class MissionResult:
 
     def robot_pose(self, robot_id: int) -> tuple[FloatArray, FloatArray]:
         """The pose ``(3,)`` and covariance ``(3, 3)`` that belong to :meth:`robot_map`."""
-        est = self.filters[robot_id]
-        if isinstance(est, FastSlam2):
-            return map_pose(est.particles, self.scenario.config.map.method)
-        return est.pose_estimate()
+        return self.filters[robot_id].handoff_pose(self.scenario.config.map)
 
     def global_true_ids(self, gm: GlobalMap) -> NDArray[np.int64]:
         """The true landmark behind each global landmark (from its first source)."""

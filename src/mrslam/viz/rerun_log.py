@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 
 from mrslam.errors import InputError, MrSlamError
 from mrslam.geometry import compose, transform_covariances, transform_points
-from mrslam.slam import FastSlam2
 
 _COLORS = [(0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (230, 159, 0)]
 _KIND_COLORS = {"leader_only": (0, 114, 178), "follower_only": (213, 94, 0),
@@ -145,9 +144,8 @@ class RerunRecorder:
             T = np.zeros(3) if rid == result.leader_id else result.transforms.get(rid)
             if T is None:
                 continue
-            slam = result.filters[rid]
-            if isinstance(slam, FastSlam2):
-                parts = compose(T, slam.particles.pose)
+            parts = compose(T, result.filters[rid].pose_samples())
+            if len(parts) > 1:
                 rec.log(f"world/robot_{rid}/particles", rr.Points2D(parts[:, :2], radii=0.15,
                                                                     colors=color))
             est = compose(T, result.runners[rid].est_pose[min(step,
