@@ -52,8 +52,8 @@ from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, ma
 from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.slam.smoother import joint_landmark_map
 from mrslam.team import engine
-from mrslam.team.leader import Leader, alternative
-from mrslam.team.mission import merge_config, selection_config
+from mrslam.team.leader import Leader
+from mrslam.team.mission import arrival_fields, make_leader
 
 log = logging.getLogger(__name__)
 
@@ -723,10 +723,8 @@ def _run(stream: EventLog, source: RunSource, cfg: RealDataConfig,
     start_pose = {r: (None if p is None or not np.all(np.isfinite(p)) else p)
                   for r, p in start_pose.items()}
     team = cfg.team
-    lead = Leader(selection_config(team), merge_config(team, known_ids=True), known_ids=True,
-                  strategy=team.strategy, low_overlap=team.low_overlap,
-                  transform_covariance=team.transform_covariance,
-                  extra_ransac={"data_association_geometric": GEOMETRIC_RANSAC})
+    lead = make_leader(team, known_ids=True,
+                       extra_ransac={"data_association_geometric": GEOMETRIC_RANSAC})
     records: list[EncounterRecord] = []
     transforms: dict[int, FloatArray] = {}
     reported = [0, 0]
@@ -804,21 +802,9 @@ def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg:
     p, q = start_pose[leader], start_pose[f]
     T_true = None if p is None or q is None else between(p, q)
     arr = lead.receive(leader_map, follower_map, rv)
-    if f in lead.accepted:
-        transforms[f] = lead.accepted[f][0]
-    res = arr.result
-    log.info("%s %d at %.1f s, robot %d -> %d: overlap %d, %s; %s",
-             "encounter" if e is not None else "map message", len(records) + 1, t - t0, f,
-             leader, arr.overlap, arr.reason, arr.verdict.reason)
+    transforms.update({r: T for r, (T, _) in lead.accepted.items()})
     records.append(EncounterRecord(
-        index=len(records), time_s=t, follower_id=f, encounter=e, leader_id=leader,
-        overlap=arr.overlap, overlap_true=overlap_true(leader_map.ids, follower_map.ids),
-        decision=arr.decision, method=arr.method, reason=arr.reason, success=arr.success,
-        accepted=arr.accepted, check=arr.verdict.reason, robot_gate=arr.robot_gate,
-        T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
-        cov=np.asarray(arr.merge_cov, dtype=float) if res.success else np.full((3, 3), np.nan),
-        T_true=T_true,
-        alternatives={k: alternative(v, T_true) for k, v in arr.methods.items()
-                      if v is not None or k == "inter_robot"},
-        global_map=arr.global_map, leader_map_landmarks=len(leader_map),
+        **arrival_fields(arr, len(records), t, T_true,
+                         overlap_true(leader_map.ids, follower_map.ids)),
+        encounter=e, leader_id=leader, T_true=T_true, leader_map_landmarks=len(leader_map),
         follower_map_landmarks=len(follower_map), t_start_s=t0))

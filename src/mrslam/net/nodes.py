@@ -83,7 +83,6 @@ from mrslam.team.mission import (
     new_merger,
     process_rendezvous,
     rendezvous_events,
-    selection_config,
 )
 
 log = logging.getLogger(__name__)
@@ -167,7 +166,6 @@ class LeaderNode:
         self.accepted = 0
         self.merger: MapMerger | None = None
         self.restored_records: list[dict[str, Any]] = []
-        self.sel_cfg = selection_config(cfg)
         self.state_dir = state_dir
         # only authenticated messages enter the inbox: a flood of forgeries cannot fill it
         self._inbox: queue.Queue[tuple[Envelope, bytes]] = queue.Queue(maxsize=inbox_size)
@@ -385,8 +383,7 @@ class LeaderNode:
                                  pose=msg.pose, pose_cov=msg.pose_cov,
                                  z_other_self=msg.z_other_self, rendezvous=msg.rendezvous)
             try:
-                self.merger = process_rendezvous(self.result, self.merger, self.snapshots[k], fm,
-                                                 self.sel_cfg)
+                self.merger = process_rendezvous(self.result, self.merger, self.snapshots[k], fm)
             except MrSlamError as exc:
                 log.warning("rendezvous %s (follower, k) not merged: %s", k, exc)
                 self._reject("merge_failed", str(exc), k[0])

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from mrslam.align import Rendezvous, RendezvousObservation
 from mrslam.errors import DataError
@@ -98,20 +98,29 @@ def find_encounters(sightings: Iterable[Sighting], leader_id: int, window_s: flo
     return out
 
 
-def encounter_rendezvous(enc: Encounter, pose_leader: FloatArray, cov_leader: FloatArray,
-                         pose_follower: FloatArray, cov_follower: FloatArray,
-                         sigma_range_m: float, sigma_bearing_rad: float) -> Rendezvous:
-    """The inter-robot method's input at an encounter: both robots' poses (with covariances)
-    and their measurements of each other (both with the same noise)."""
+def mutual_rendezvous(pose_leader: FloatArray, cov_leader: FloatArray, z_leader_follower: ArrayLike,
+                      pose_follower: FloatArray, cov_follower: FloatArray,
+                      z_follower_leader: ArrayLike, sigma_range_m: float,
+                      sigma_bearing_rad: float) -> Rendezvous:
+    """The inter-robot method's input: both robots' poses (with covariances) and their
+    (range [m], bearing [rad]) measurements of each other, both with the same noise."""
+    z_lf, z_fl = np.asarray(z_leader_follower), np.asarray(z_follower_leader)
     obs = RendezvousObservation(
-        range_self_other_m=enc.z_leader_follower[0],
-        bearing_self_other_rad=enc.z_leader_follower[1],
-        range_other_self_m=enc.z_follower_leader[0],
-        bearing_other_self_rad=enc.z_follower_leader[1],
+        range_self_other_m=float(z_lf[0]), bearing_self_other_rad=float(z_lf[1]),
+        range_other_self_m=float(z_fl[0]), bearing_other_self_rad=float(z_fl[1]),
         sigma_range_self_other_m=sigma_range_m, sigma_bearing_self_other_rad=sigma_bearing_rad,
         sigma_range_other_self_m=sigma_range_m, sigma_bearing_other_self_rad=sigma_bearing_rad)
     return Rendezvous(pose_self=pose_leader, pose_other=pose_follower, observation=obs,
                       pose_self_cov=cov_leader, pose_other_cov=cov_follower)
+
+
+def encounter_rendezvous(enc: Encounter, pose_leader: FloatArray, cov_leader: FloatArray,
+                         pose_follower: FloatArray, cov_follower: FloatArray,
+                         sigma_range_m: float, sigma_bearing_rad: float) -> Rendezvous:
+    """:func:`mutual_rendezvous` at an encounter (its measurements of each other)."""
+    return mutual_rendezvous(pose_leader, cov_leader, enc.z_leader_follower, pose_follower,
+                             cov_follower, enc.z_follower_leader, sigma_range_m,
+                             sigma_bearing_rad)
 
 
 @dataclass(frozen=True)

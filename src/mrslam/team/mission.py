@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,8 +27,6 @@ from mrslam.align import (
     AssociationConfig,
     OverlapConfig,
     RansacConfig,
-    Rendezvous,
-    RendezvousObservation,
     SelectionConfig,
     overlap_true,
 )
@@ -59,11 +58,12 @@ from mrslam.team.engine import (
     StepRobot,
     arrival_schedule,
     find_encounters,
+    mutual_rendezvous,
     outcome_dict,
     run_engine,
 )
 from mrslam.team.intake import mission_log
-from mrslam.team.leader import Leader, alternative, matrix
+from mrslam.team.leader import Arrival, Leader, alternative, matrix
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +100,39 @@ def merge_config(team: TeamConfig, known_ids: bool = False) -> MergeConfig:
         inflate_transform_uncertainty=team.inflate_transform_uncertainty,
         match_ids=known_ids,
     )
+
+
+def make_leader(cfg: ScenarioConfig | TeamConfig, known_ids: bool,
+                extra_ransac: Mapping[str, RansacConfig] | None = None) -> Leader:
+    """The leader of a mission, whatever its source: the ``[team]`` (and a scenario's
+    ``signature`` and ``[alignment]``) settings; ``known_ids`` under known association;
+    ``extra_ransac``: further RANSAC settings recorded as alternatives, by name."""
+    team = cfg.team if isinstance(cfg, ScenarioConfig) else cfg
+    return Leader(selection_config(cfg), merge_config(team, known_ids), known_ids=known_ids,
+                  strategy=team.strategy, low_overlap=team.low_overlap,
+                  transform_covariance=team.transform_covariance,
+                  extra_ransac=dict(extra_ransac or {}))
+
+
+def arrival_fields(arr: Arrival, index: int, time_s: float, T_true: FloatArray | None,
+                   overlap_true: int) -> dict[str, Any]:
+    """The fields of an :class:`~mrslam.team.engine.ArrivalRecord` for what the leader did
+    with one follower map (every source records these; its record adds its own context)."""
+    res = arr.result
+    log.info("map %d at %.1f s, robot %d: overlap %d, %s; %s", index + 1, time_s,
+             arr.follower_id, arr.overlap, arr.reason, arr.verdict.reason)
+    return {
+        "index": index, "time_s": time_s, "follower_id": arr.follower_id,
+        "overlap": arr.overlap, "overlap_true": overlap_true, "decision": arr.decision,
+        "method": arr.method, "reason": arr.reason, "success": bool(res.success),
+        "T": np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
+        "cov": (np.asarray(arr.merge_cov, dtype=float) if res.success
+                else np.full((3, 3), np.nan)),
+        "alternatives": {k: alternative(v, T_true) for k, v in arr.methods.items()
+                         if v is not None or k == "inter_robot"},
+        "global_map": arr.global_map, "accepted": arr.accepted, "check": arr.verdict.reason,
+        "robot_gate": arr.robot_gate,
+    }
 
 
 @dataclass(frozen=True, eq=False)
@@ -321,17 +354,9 @@ def rendezvous_events(sim: SimulationLog, leader_id: int, gap_s: float
     return out
 
 
-def _observation(ev: InterRobotObservation, leader_id: int, cfg: ScenarioConfig
-                 ) -> tuple[FloatArray, FloatArray, RendezvousObservation]:
-    z_lf, z_fl = (ev.z_ij, ev.z_ji) if ev.robot_i == leader_id else (ev.z_ji, ev.z_ij)
-    s = cfg.inter_robot
-    obs = RendezvousObservation(
-        range_self_other_m=float(z_lf[0]), bearing_self_other_rad=float(z_lf[1]),
-        range_other_self_m=float(z_fl[0]), bearing_other_self_rad=float(z_fl[1]),
-        sigma_range_self_other_m=s.sigma_range_m, sigma_bearing_self_other_rad=s.sigma_bearing_rad,
-        sigma_range_other_self_m=s.sigma_range_m, sigma_bearing_other_self_rad=s.sigma_bearing_rad,
-    )
-    return z_lf, z_fl, obs
+def _mutual_z(ev: InterRobotObservation, leader_id: int) -> tuple[FloatArray, FloatArray]:
+    """The leader's measurement of the follower and the follower's of the leader."""
+    return (ev.z_ij, ev.z_ji) if ev.robot_i == leader_id else (ev.z_ji, ev.z_ij)
 
 
 def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
@@ -364,7 +389,6 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     result = mission_result(scenario, sim, tuple(sim.robots))
     encounters = mission_encounters((e for e in stream if isinstance(e, Sighting)), leader,
                                     cfg.team.rendezvous_gap_s, dt)
-    sel_cfg = selection_config(cfg)
     merger: list[MapMerger | None] = [None]
     T_max = max(log_r.n_steps for log_r in sim.robots.values())
 
@@ -372,7 +396,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
         assert a.encounter is not None
         step = round(a.time_s / dt)
         ev = encounter_observation(a.encounter, leader, step)
-        merger[0] = _rendezvous(result, merger[0], a.follower_id, ev, step, sel_cfg, transport)
+        merger[0] = _rendezvous(result, merger[0], a.follower_id, ev, step, transport)
 
     def after(t: float) -> None:
         step = round(t / dt)
@@ -464,7 +488,7 @@ class LeaderSnapshot:
 def leader_snapshot(result: MissionResult, follower: int, ev: InterRobotObservation,
                     step: int, rendezvous: int) -> LeaderSnapshot:
     leader = result.leader_id
-    z_lf, _, _ = _observation(ev, leader, result.scenario.config)
+    z_lf, _ = _mutual_z(ev, leader)
     pose, cov = result.robot_pose(leader)
     dt = result.scenario.config.sim.dt_control_s
     return LeaderSnapshot(follower, rendezvous, step, step * dt, result.robot_map(leader), pose,
@@ -474,7 +498,7 @@ def leader_snapshot(result: MissionResult, follower: int, ev: InterRobotObservat
 def follower_message(result: MissionResult, follower: int, ev: InterRobotObservation,
                      step: int, rendezvous: int) -> FollowerMessage:
     """What follower ``follower`` sends at this rendezvous (from its own filter)."""
-    _, z_fl, _ = _observation(ev, result.leader_id, result.scenario.config)
+    _, z_fl = _mutual_z(ev, result.leader_id)
     pose, cov = result.robot_pose(follower)
     return FollowerMessage(robot_id=follower, time_s=step * result.scenario.config.sim.dt_control_s,
                            map=result.robot_map(follower), pose=pose, pose_cov=cov,
@@ -482,18 +506,18 @@ def follower_message(result: MissionResult, follower: int, ev: InterRobotObserva
 
 
 def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
-                ev: InterRobotObservation, step: int, sel_cfg: SelectionConfig,
+                ev: InterRobotObservation, step: int,
                 transport: Transport | None = None) -> MapMerger:
     k = sum(1 for rv in result.rendezvous if rv.follower_id == follower)
     snap = leader_snapshot(result, follower, ev, step, k)
     msg = follower_message(result, follower, ev, step, k)
     if transport is not None:
         msg = transport(msg, step)
-    return process_rendezvous(result, merger, snap, msg, sel_cfg)
+    return process_rendezvous(result, merger, snap, msg)
 
 
 def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: LeaderSnapshot,
-                       msg: FollowerMessage, sel_cfg: SelectionConfig) -> MapMerger:
+                       msg: FollowerMessage) -> MapMerger:
     """Align a follower's message against the leader's snapshot, check, merge and record it
     (:meth:`mrslam.team.leader.Leader.receive`).
 
@@ -506,25 +530,14 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
     step = snap.step
     dt = cfg.sim.dt_control_s
     s = cfg.inter_robot
-    obs = RendezvousObservation(
-        range_self_other_m=float(snap.z_self_other[0]),
-        bearing_self_other_rad=float(snap.z_self_other[1]),
-        range_other_self_m=float(msg.z_other_self[0]),
-        bearing_other_self_rad=float(msg.z_other_self[1]),
-        sigma_range_self_other_m=s.sigma_range_m, sigma_bearing_self_other_rad=s.sigma_bearing_rad,
-        sigma_range_other_self_m=s.sigma_range_m, sigma_bearing_other_self_rad=s.sigma_bearing_rad,
-    )
     leader_map = snap.leader_map
     T_true = result.sim.T_true(leader_id, follower)
-    rv = Rendezvous(pose_self=snap.pose, pose_other=msg.pose, observation=obs,
-                    pose_self_cov=snap.pose_cov, pose_other_cov=msg.pose_cov)
+    rv = mutual_rendezvous(snap.pose, snap.pose_cov, snap.z_self_other, msg.pose, msg.pose_cov,
+                           msg.z_other_self, s.sigma_range_m, s.sigma_bearing_rad)
     index = len(result.rendezvous)
     lead = result.leader
     if lead is None:
-        lead = result.leader = Leader(sel_cfg, merge_config(cfg.team, _known(cfg)),
-                                      known_ids=_known(cfg), strategy=cfg.team.strategy,
-                                      low_overlap=cfg.team.low_overlap,
-                                      transform_covariance=cfg.team.transform_covariance)
+        lead = result.leader = make_leader(cfg, _known(cfg))
     if merger is not None:
         lead.merger = merger
     newest = result._entry_rendezvous.get(follower, -1)
@@ -532,22 +545,11 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
     if arr.accepted and msg.rendezvous >= newest:
         result.transforms[follower] = np.asarray(arr.result.T, dtype=float)
         result._entry_rendezvous[follower] = msg.rendezvous
-    alternatives = {k: alternative(v, T_true) for k, v in arr.methods.items()
-                    if v is not None or k == "inter_robot"}
-    log.info("rendezvous %d at %.1f s, robot %d -> %d: overlap %d, %s; %s", index + 1, step * dt,
-             follower, leader_id, arr.overlap, arr.reason, arr.verdict.reason)
     tids_l = result.true_ids(leader_id, leader_map.ids)
     tids_f = result.true_ids(follower, msg.map.ids)
-    res = arr.result
     result.rendezvous.append(RendezvousRecord(
-        index=index, time_s=step * dt, step=step, follower_id=follower, overlap=arr.overlap,
-        overlap_true=overlap_true(tids_l, tids_f), decision=arr.decision, method=arr.method,
-        reason=arr.reason, success=bool(res.success),
-        T=np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
-        cov=np.asarray(arr.merge_cov, dtype=float) if res.success else np.full((3, 3), np.nan),
-        T_true=T_true, alternatives=alternatives, global_map=arr.global_map, message=msg,
-        leader_map=leader_map, accepted=arr.accepted, check=arr.verdict.reason,
-        robot_gate=arr.robot_gate))
+        **arrival_fields(arr, index, step * dt, T_true, overlap_true(tids_l, tids_f)),
+        step=step, T_true=T_true, message=msg, leader_map=leader_map))
     assert lead.merger is not None
     return lead.merger
 
