@@ -275,7 +275,15 @@ def _run_mission_file(path: Path, out: Path, sim_only: dict[str, Any],
     if used:
         raise MrSlamError(f"{used[0]}: a simulated mission's option; {path} is a real-data "
                           "mission file")
+    from mrslam.errors import ConfigError
+    from mrslam.experiments.sources import check_source
+
     cfg, folder = load_mission_file(path)
+    try:
+        check_source(cfg.source.kind)
+    except MrSlamError as exc:
+        field, _, msg = str(exc).partition(": ")
+        raise ConfigError(msg, source=str(path), field=field) from None
     changes = {k: v for k, v in overrides.items() if v is not None}
     mission = cfg.mission.with_(**changes) if changes else cfg.mission
     run_real_mission(mission, cfg.source.kind, folder, out, _command())

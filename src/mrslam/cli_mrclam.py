@@ -99,36 +99,30 @@ def _source_robots(kind: str, path: Path) -> tuple[int, ...]:
 
 def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
                      command: str) -> None:
-    """Run a real-data mission (``kind`` ``"mrclam"`` or ``"csv"``, the folder ``path``) with
-    a progress bar, write its result folder and figures, and print its summary.
+    """Run a real-data mission on source ``kind`` (:mod:`mrslam.experiments.sources`) in the
+    folder ``path`` with a progress bar, write its result folder and figures, and print its
+    summary.
 
     Raises:
         MrSlamError: bad data, a robot the source lacks, an unwritable folder.
     """
-    from mrslam.experiments.mrclam import instants, run_events, run_mrclam, select_events
+    from mrslam.experiments.mrclam import instants
+    from mrslam.experiments.sources import open_source, run_source
     from mrslam.io.folders import check_writable, write_real_data_run
 
     check_writable(out)
+    opened = open_source(kind, path, cfg)
     with progress_bar("instants") as bar:
-        name = "FastSLAM 2.0" if cfg.estimator == "fastslam" else "the smoother"
-        if kind == "csv":
-            from mrslam.io.csvlog import read_log
-
-            stream = read_log(path)
-            total = instants(select_events(stream, cfg.robots, cfg.until_s))
-            task = bar.add_task(f"{name} on {path.name}", total=total)
-            run = run_events(stream, cfg, lambda n: bar.advance(task, n))
-        else:
-            from mrslam.io.mrclam import load_mrclam
-
-            ds = load_mrclam(path, list(cfg.robots))
-            span = ds if cfg.until_s is None else ds.until(cfg.until_s)
-            total = sum(len(set(r.measurements[:, 0].tolist())) for r in span.robots.values())
-            task = bar.add_task(f"{name} on {path.name}", total=total)
-            run = run_mrclam(ds, cfg, lambda n: bar.advance(task, n))
+        task = bar.add_task(f"{_ESTIMATOR_TITLE.get(cfg.estimator, cfg.estimator)} on "
+                            f"{path.name}", total=instants(opened[0]))
+        run = run_source(kind, path, cfg, lambda n: bar.advance(task, n), opened=opened)
     write_real_data_run(out, run, command)
     _figures(out, run)
     _summary(run, out)
+
+
+#: how messages name an estimator
+_ESTIMATOR_TITLE = {"fastslam": "FastSLAM 2.0", "smoother": "the smoother"}
 
 
 def _summary(run: Any, out: Path) -> None:
@@ -196,7 +190,7 @@ def _figures(out: Path, run: Any) -> None:
     from mrslam.viz.style import close
 
     robots = sorted(run.robots)
-    est = "FastSLAM 2.0" if run.config.estimator == "fastslam" else "the smoother"
+    est = _ESTIMATOR_TITLE.get(run.config.estimator, run.config.estimator)
     none = np.zeros((0, 2))
     lead = run.true_landmarks_in_frame(run.leader_id)
     paths = {r: p for r in robots if (p := run.path_in_leader_frame(r)) is not None}

@@ -584,7 +584,9 @@ class SourceConfig(_Model):
     when it is not found relative to the mission file.
     """
 
-    kind: Literal["sim", "mrclam", "csv"] = "sim"
+    #: ``sim``, or a registered real-data source (``mrclam``, ``csv``;
+    #: ``mrslam.experiments.sources.register_source``)
+    kind: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = "sim"
     path: str | None = None
 
     @model_validator(mode="after")

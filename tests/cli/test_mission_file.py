@@ -72,7 +72,7 @@ def test_run_of_a_mission_file_is_the_mrclam_command(data_dir: Path, tmp_path: P
 @pytest.mark.parametrize("source, mission, text", [
     ('kind = "mrclam"', "", "source.path"),
     ('kind = "mrclam"\npath = "no/such/folder"', "", "folder 'no/such/folder' not found"),
-    ('kind = "tape"\npath = "x"', "", "source.kind"),
+    ('kind = "tape"\npath = "mrclam/MRCLAM_Dataset6"', "", "unknown source 'tape'"),
     ('kind = "mrclam"\npath = "mrclam/MRCLAM_Dataset6"', "particle = 5", "mission.particle"),
     ('kind = "mrclam"\npath = "mrclam/MRCLAM_Dataset6"', "sigma_v_mps = -1.0",
      "mission.sigma_v_mps"),

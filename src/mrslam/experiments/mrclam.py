@@ -14,7 +14,7 @@ other within ``encounter_window_s``, after ``encounter_gap_s`` without); there, 
 ``map_period_s``, the follower's map arrives at the leader (:class:`mrslam.team.leader.Leader`),
 which aligns it with the Fig. 3 selector, checks and merges it, and every method's transform
 (data association, inter-robot, fused, and a geometry-only RANSAC that ignores the ids) is
-recorded against the truth. Scoring uses what the data has (:class:`RunSource`): with the
+recorded against the truth. Scoring uses what the data has (:class:`SourceTruth`): with the
 true landmarks the maps' aligned RMSE and NEES and their duplicates, with the robots' true poses
 also trajectory errors, map errors in the robots' frames and transform errors; what cannot be
 scored is said, never reported as NaN. :func:`run_mrclam` runs an MRCLAM folder,
@@ -47,6 +47,7 @@ from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, equal_weight_intersection
 from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
+from mrslam.scoring.truth import SourceTruth
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
 from mrslam.slam.fastslam2 import unicycle_increment
@@ -210,94 +211,27 @@ def estimate_noise(ds: MrclamDataset, window_s: float = 1.0) -> NoiseEstimate:
 
 
 # ---------------------------------------------------------------------- results
-@dataclass(frozen=True, eq=False)
-class RunSource:
-    """Where a run's data came from and the truth it has for scoring.
+def dataset_truth(ds: MrclamDataset) -> SourceTruth:
+    """What an MRCLAM dataset has for scoring (Vicon poses, surveyed landmarks)."""
+    return SourceTruth(path=Path(ds.path), kind="dataset", start_s=ds.start_s,
+               landmark_ids=ds.landmark_ids, landmark_xy=ds.landmark_xy,
+               landmark_std=ds.landmark_std,
+               robots_with_truth=tuple(r for r, rd in ds.robots.items()
+                                       if rd.groundtruth is not None),
+               robot_ids=tuple(ds.robots), n_unknown_barcodes=ds.n_unknown_barcodes)
 
-    Attributes:
-        path: the MRCLAM folder or the log folder.
-        kind: ``"dataset"`` (MRCLAM) or ``"log"`` (CSV log), for messages.
-        start_s: the earliest robot's time origin [s]: time 0 of ``until_s`` and of the
-            results' times.
-        landmark_ids: ``(L,)`` ids of the true landmarks (empty without landmark truth).
-        landmark_xy: ``(L, 2)`` their positions [m] (world frame).
-        landmark_std: ``(L, 2)`` their survey standard deviations [m], None if not given.
-        robots_with_truth: the robots whose true poses the data has.
-        robot_ids: every robot run.
-        n_unknown_barcodes: measurements dropped by the reader (MRCLAM's unknown barcodes).
-        robot_truth_file, landmark_truth_file: the files that would hold the truth (messages).
-    """
-
-    path: Path
-    kind: str
-    start_s: float
-    landmark_ids: IntArray
-    landmark_xy: FloatArray
-    landmark_std: FloatArray | None
-    robots_with_truth: tuple[int, ...]
-    robot_ids: tuple[int, ...]
-    n_unknown_barcodes: int = 0
-    robot_truth_file: str = "RobotN_Groundtruth.dat"
-    landmark_truth_file: str = "Landmark_Groundtruth.dat"
-
-    @classmethod
-    def of_dataset(cls, ds: MrclamDataset) -> RunSource:
-        return cls(path=Path(ds.path), kind="dataset", start_s=ds.start_s,
-                   landmark_ids=ds.landmark_ids, landmark_xy=ds.landmark_xy,
-                   landmark_std=ds.landmark_std,
-                   robots_with_truth=tuple(r for r, rd in ds.robots.items()
-                                           if rd.groundtruth is not None),
-                   robot_ids=tuple(ds.robots), n_unknown_barcodes=ds.n_unknown_barcodes)
-
-    @classmethod
-    def of_log(cls, stream: EventLog) -> RunSource:
-        w = stream.world
-        return cls(path=Path(stream.source), kind="log", start_s=min(stream.starts().values()),
-                   landmark_ids=(np.zeros(0, np.int64) if w is None
-                                 else np.asarray(w.ids, dtype=np.int64)),
-                   landmark_xy=np.zeros((0, 2)) if w is None else np.asarray(w.xy, dtype=float),
-                   landmark_std=None,
-                   robots_with_truth=tuple(sorted({e.robot_id for e in stream
-                                                   if isinstance(e, TruePose)})),
-                   robot_ids=stream.robot_ids, robot_truth_file="groundtruth.csv",
-                   landmark_truth_file="landmarks_truth.csv")
-
-    @property
-    def has_groundtruth(self) -> bool:
-        """Every robot's true poses are there."""
-        return set(self.robot_ids) <= set(self.robots_with_truth)
-
-    def landmark_position(self, subjects: IntArray) -> FloatArray:
-        """True positions ``(K, 2)`` of landmark ids (NaN where unknown)."""
-        out = np.full((subjects.shape[0], 2), np.nan)
-        if self.landmark_ids.size == 0:
-            return out
-        lut = np.full(int(max(self.landmark_ids.max(initial=0), subjects.max(initial=0))) + 1,
-                      -1, np.int64)
-        lut[self.landmark_ids] = np.arange(self.landmark_ids.shape[0])
-        idx = lut[subjects]
-        ok = idx >= 0
-        out[ok] = self.landmark_xy[idx[ok]]
-        return out
-
-    def trajectory_note(self) -> str:
-        """What the trajectory error is computed from, or which truth it needs."""
-        have = [r for r in self.robot_ids if r in self.robots_with_truth]
-        lack = [r for r in self.robot_ids if r not in self.robots_with_truth]
-        if not lack:
-            return "computed per robot (ate_rmse_m)"
-        need = (f"needs robot ground truth ({self.robot_truth_file}), which this {self.kind} "
-                "does not have")
-        if not have:
-            return need
-        return (f"computed for robot(s) {have} (ate_rmse_m); for robot(s) {lack} it " + need)
-
-    def map_note(self) -> str | None:
-        """None if the maps can be scored, else which truth that needs."""
-        if self.landmark_ids.size:
-            return None
-        return (f"map errors (aligned RMSE, NEES) need landmark ground truth "
-                f"({self.landmark_truth_file}), which this {self.kind} does not have")
+def log_truth(stream: EventLog) -> SourceTruth:
+    """What a CSV log has for scoring (its true landmarks and true poses, if any)."""
+    w = stream.world
+    return SourceTruth(path=Path(stream.source), kind="log", start_s=min(stream.starts().values()),
+               landmark_ids=(np.zeros(0, np.int64) if w is None
+                             else np.asarray(w.ids, dtype=np.int64)),
+               landmark_xy=np.zeros((0, 2)) if w is None else np.asarray(w.xy, dtype=float),
+               landmark_std=None,
+               robots_with_truth=tuple(sorted({e.robot_id for e in stream
+                                               if isinstance(e, TruePose)})),
+               robot_ids=stream.robot_ids, robot_truth_file="groundtruth.csv",
+               landmark_truth_file="landmarks_truth.csv")
 
 
 @dataclass(eq=False)
@@ -396,7 +330,7 @@ class MrclamRun:
     """A whole run: per-robot results, the encounters and the final global map."""
 
     config: RealDataConfig
-    dataset: RunSource
+    dataset: SourceTruth
     robots: dict[int, RobotRun]
     encounters: list[EncounterRecord]
     global_map: GlobalMap
@@ -423,31 +357,6 @@ class MrclamRun:
         b = self.robots[follower_id].start_pose_world
         return None if a is None or b is None else between(a, b)
 
-    def aligned_map_score(self, means: FloatArray, covs: FloatArray, subjects: IntArray
-                          ) -> dict[str, float | int]:
-        """Landmarks ``(N, 2)`` with covariances ``(N, 2, 2)`` and subjects ``(N,)`` scored
-        against Landmark_Groundtruth after the best SE(2) fit onto the surveyed positions
-        (:func:`umeyama_se2`): needs no robot ground truth. NEES uses the covariances rotated
-        by the fit."""
-        ds = self.dataset
-        out: dict[str, float | int] = {}
-        if ds.landmark_ids.size == 0 or subjects.size == 0:
-            return out
-        xy_all = ds.landmark_position(subjects)
-        known = np.all(np.isfinite(xy_all), axis=1)
-        out["without_truth"] = int(np.sum(~known))
-        if known.sum() < 2:
-            return out
-        xy = xy_all[known]
-        T = umeyama_se2(means[known], xy)
-        d = geometry.transform_points(T, means[known]) - xy
-        C = geometry.transform_covariances(T, covs[known])
-        nees = np.einsum("ni,ni->n", d, np.linalg.solve(C, d[..., None])[..., 0])
-        out.update({"landmark_rmse_aligned_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
-                    "landmark_nees_aligned_mean": float(np.mean(nees)),
-                    "true_landmarks_mapped": int(np.unique(subjects[known]).size)})
-        return out
-
     def map_error(self, m: LandmarkMap, robot_id: int,
                   subjects: IntArray | None = None) -> dict[str, float | int]:
         """Landmark errors [m] of a map (``subjects``: each landmark's subject, by default its
@@ -455,7 +364,7 @@ class MrclamRun:
         known."""
         tid_s = m.ids if subjects is None else subjects
         out: dict[str, float | int] = {"landmarks": len(m),
-                                       **self.aligned_map_score(m.means, m.covs, tid_s)}
+                                       **self.dataset.aligned_map_score(m.means, m.covs, tid_s)}
         truth = self.true_landmarks_in_frame(robot_id)
         if truth is None or len(m) == 0:
             return out
@@ -608,6 +517,19 @@ def run_mrclam(ds: MrclamDataset, cfg: RealDataConfig,
         cfg: the settings.
         progress: called with the number of measurement instants processed since the last call.
     """
+    t_wall = time.perf_counter()
+    stream, truth = dataset_stream(ds, cfg)
+    return run_stream(stream, truth, cfg, progress, t_wall)
+
+
+def dataset_stream(ds: MrclamDataset, cfg: RealDataConfig) -> tuple[EventLog, SourceTruth]:
+    """An MRCLAM dataset as a source: the event stream of ``cfg.robots`` over the first
+    ``cfg.until_s`` seconds and the truth the dataset has.
+
+    Raises:
+        InputError: a robot the dataset does not have.
+        DataError: a robot without odometry in the selected span.
+    """
     missing = [r for r in cfg.robots if r not in ds.robots]
     if missing:
         raise InputError(f"robot(s) {missing} not in the dataset (has {sorted(ds.robots)})")
@@ -618,9 +540,7 @@ def run_mrclam(ds: MrclamDataset, cfg: RealDataConfig,
     for r, rd in sub.robots.items():
         if rd.odometry.shape[0] == 0:
             raise DataError(f"{ds.path}: robot {r} has no odometry in the selected time span")
-    t_wall = time.perf_counter()
-    stream = mrclam_events(sub, cfg.max_odometry_hold_s)
-    return _run(stream, RunSource.of_dataset(sub), cfg, progress, t_wall)
+    return mrclam_events(sub, cfg.max_odometry_hold_s), dataset_truth(sub)
 
 
 def select_events(stream: EventLog, robots: tuple[int, ...], until_s: float | None
@@ -661,6 +581,19 @@ def run_events(stream: EventLog, cfg: RealDataConfig,
         InputError: a robot of ``cfg.robots`` the stream does not have.
     """
     t_wall = time.perf_counter()
+    sub, truth = log_stream(stream, cfg)
+    return run_stream(sub, truth, cfg, progress, t_wall)
+
+
+def log_stream(stream: EventLog, cfg: RealDataConfig) -> tuple[EventLog, SourceTruth]:
+    """A unicycle CSV log's stream as a source: the events of ``cfg.robots`` over the first
+    ``cfg.until_s`` seconds (:func:`select_events`) and the truth the log has.
+
+    Raises:
+        DataError: a fixed-rate or bicycle stream, a measurement without a landmark id, a robot
+            without odometry in the selected span.
+        InputError: a robot of ``cfg.robots`` the stream does not have.
+    """
     models = {e.model for e in stream if isinstance(e, Odometry)}
     if stream.dt_s is not None or models != {"unicycle"}:
         raise DataError(f"{stream.source}: a real-data run needs unicycle odometry "
@@ -678,7 +611,7 @@ def run_events(stream: EventLog, cfg: RealDataConfig,
         if r not in driven:
             raise DataError(f"{stream.source}: robot {r} has no odometry in the selected time "
                             "span")
-    return _run(sub, RunSource.of_log(sub), cfg, progress, t_wall)
+    return sub, log_truth(sub)
 
 
 def instants(stream: EventLog) -> int:
@@ -700,12 +633,16 @@ def _spans(stream: EventLog) -> dict[int, tuple[float, float]]:
     return {r: (starts[r], end.get(r, starts[r])) for r in stream.robot_ids}
 
 
-def _run(stream: EventLog, source: RunSource, cfg: RealDataConfig,
-         progress: Callable[[int], None] | None, t_wall: float) -> MrclamRun:
+def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
+               progress: Callable[[int], None] | None = None,
+               t_wall: float | None = None) -> MrclamRun:
     """The run proper: :func:`mrslam.team.engine.run_engine` advances every robot
     (:class:`~mrslam.team.engine.UnicycleRobot`) at its measurement instants on one clock and
     brings each follower map to the leader right after the later of an encounter's two
-    measurements, and every ``cfg.map_period_s``. What is left here is the scoring."""
+    measurements, and every ``cfg.map_period_s``. ``t_wall``: when the run began (for its
+    wall time; default now)."""
+    if t_wall is None:
+        t_wall = time.perf_counter()
     starts = stream.starts()
     robots = {r: engine.UnicycleRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)),
                                       starts[r], cfg.landmark_interval_s)

@@ -97,6 +97,18 @@ def _nees2(d: FloatArray, covs: FloatArray) -> FloatArray:
     return np.einsum("ni,ni->n", d, np.linalg.solve(covs, d[..., None])[..., 0])
 
 
+def aligned_errors(means: FloatArray, covs: FloatArray, true_xy: FloatArray
+                   ) -> tuple[float, float, FloatArray]:
+    """Landmarks ``(N, 2)`` with covariances ``(N, 2, 2)`` against their true positions
+    ``(N, 2)`` after the SE(2) fit of the means onto the truth (:func:`umeyama_se2`; needs two
+    landmarks): the RMSE [m], the mean NEES with the covariances rotated by the fit, and the
+    fit ``T_truth_map``."""
+    T = umeyama_se2(means, true_xy)
+    d = transform_points(T, means) - true_xy
+    nees = _nees2(d, transform_covariances(T, covs))
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), float(np.mean(nees)), T
+
+
 @dataclass(frozen=True)
 class MapScore:
     """How an estimated map compares with the true landmarks it should hold."""
@@ -147,11 +159,8 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
     aligned: dict[str, float] = {}
     T_fit = np.full(3, np.nan)
     if len(m) >= 2:
-        T_fit = umeyama_se2(m.means, true_xy[tid])
-        da = transform_points(T_fit, m.means) - true_xy[tid]
-        aligned = {"rmse_aligned_m": float(np.sqrt(np.mean(np.sum(da * da, axis=1)))),
-                   "nees_aligned_mean": float(np.mean(
-                       _nees2(da, transform_covariances(T_fit, m.covs))))}
+        rmse_a, nees_a, T_fit = aligned_errors(m.means, m.covs, true_xy[tid])
+        aligned = {"rmse_aligned_m": rmse_a, "nees_aligned_mean": nees_a}
     return MapScore(
         rmse_m=float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
         rmse_x_m=float(np.sqrt(np.mean(d[:, 0] ** 2))),
