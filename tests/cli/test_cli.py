@@ -71,10 +71,18 @@ def test_package_is_importable_without_cli_or_plotting():
 
 
 def test_configs_are_valid(configs_dir: Path, data_dir):
-    from mrslam.io.scenario import load_scenario
+    from mrslam.io.scenario import is_mission_file, load_mission_file, load_scenario
 
+    kinds = []
     for p in sorted(configs_dir.glob("*.toml")):
-        load_scenario(p)
+        if is_mission_file(p):
+            cfg, folder = load_mission_file(p)  # its source folder is found too
+            assert folder.is_dir()
+            kinds.append(cfg.source.kind)
+        else:
+            load_scenario(p)
+            kinds.append("sim")
+    assert "sim" in kinds and "mrclam" in kinds
 
 
 def test_run_writes_the_mission_folder(configs_dir, tmp_path):
