@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-FloatArray = NDArray[np.float64]
+from mrslam.arrays import FloatArray
 
 
 def wrap_angle(angle_rad: ArrayLike) -> FloatArray:

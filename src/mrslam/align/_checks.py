@@ -9,12 +9,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
-
-FloatArray = NDArray[np.float64]
 
 
 def check_map(value: object, name: str) -> LandmarkMap:

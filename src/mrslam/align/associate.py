@@ -19,12 +19,9 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import InputModel, Pos, Probability
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 class AssociationConfig(InputModel):

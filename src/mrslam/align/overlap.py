@@ -14,14 +14,13 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from mrslam.align._checks import check_map
+from mrslam.arrays import IntArray
 from mrslam.config import InputModel, Pos
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
-
-IntArray = NDArray[np.int64]
 
 
 class OverlapConfig(InputModel):

@@ -17,13 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from mrslam.align._checks import check_covariance, check_vector
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.geometry import rot, wrap_angle
-
-FloatArray = NDArray[np.float64]
 
 #: added to a prior covariance before inverting it, so an exact (zero) prior stays invertible
 PRIOR_JITTER = 1e-12

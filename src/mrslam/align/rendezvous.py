@@ -19,14 +19,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from mrslam.align._checks import check_covariance, check_positive, check_vector
 from mrslam.align.result import AlignmentResult
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.geometry import rot, wrap_angle
-
-FloatArray = NDArray[np.float64]
 
 #: order of the 10-vector ``z`` used by :func:`rendezvous_model` and :func:`rendezvous_jacobian`
 Z_FIELDS = (

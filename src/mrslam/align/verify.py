@@ -32,19 +32,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from mrslam.align.fusion import transform_difference
 from mrslam.align.refine import transformed_covariances
 from mrslam.align.rendezvous import Rendezvous
 from mrslam.align.result import AlignmentResult
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import InputModel, Pos, PosInt, Probability
 from mrslam.errors import InputError
 from mrslam.geometry import compose, transform_points, wrap_angle
 from mrslam.maps.landmark_map import LandmarkMap
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 class VerifyConfig(InputModel):

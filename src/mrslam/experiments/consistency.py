@@ -14,15 +14,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.experiments.simulate import run_robot
 from mrslam.io.scenario import load_scenario
 from mrslam.scoring.metrics import nees_band
 from mrslam.sim.scenario import simulate_robot
-
-FloatArray = NDArray[np.float64]
 
 
 def _one_run(path: str, association: str, seed: int, robot_id: int | None

@@ -35,10 +35,10 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
 from mrslam import geometry
 from mrslam.align import RansacConfig, overlap_true
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import FilterConfig, MapCombineConfig, RealDataConfig, SmootherConfig
 from mrslam.errors import DataError, InputError
 from mrslam.events import EventLog, Odometry, Scan, Sighting, TruePose, event_key
@@ -58,8 +58,6 @@ from mrslam.team.mission import arrival_fields, make_leader
 
 log = logging.getLogger(__name__)
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 #: geometry-only RANSAC (every landmark pair a candidate), recorded as an alternative

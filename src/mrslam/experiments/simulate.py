@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.geometry import inverse, transform_points
 from mrslam.maps import LandmarkMap
 from mrslam.scoring.metrics import (
@@ -20,8 +21,6 @@ from mrslam.scoring.metrics import (
 )
 from mrslam.sim.scenario import RobotLog, Scenario, SimulationLog, rng_for, simulate
 from mrslam.slam import Estimator, RobotRunner, estimator_map, make_filter
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)

@@ -29,11 +29,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.errors import DataError
 from mrslam.events import KIND_ORDER, EventLog, Odometry, Scan, Sighting, TruePose, World
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 #: subjects 1-5 are robots, 6-20 landmarks (Barcodes.dat)
 MAX_ROBOT_SUBJECT = 5

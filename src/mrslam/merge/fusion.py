@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-FloatArray = NDArray[np.float64]
+from mrslam.arrays import FloatArray
 
 
 def _estimates(means_self: ArrayLike, covs_self: ArrayLike, means_other: ArrayLike,

@@ -27,19 +27,17 @@ from types import MappingProxyType
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from mrslam.align._checks import check_covariance, check_map, check_vector
 from mrslam.align.associate import AssociationConfig, associate_landmarks
 from mrslam.align.refine import transformed_covariances
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import InputModel
 from mrslam.errors import InputError, MergeError
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.merge.fusion import covariance_intersection, kalman_fuse
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 LandmarkKind = Literal["leader_only", "follower_only", "fused"]
 

@@ -22,12 +22,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
-
-FloatArray = NDArray[np.float64]
 
 
 @runtime_checkable

@@ -21,11 +21,9 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.geometry import wrap_angle
-
-FloatArray = NDArray[np.float64]
-
 
 
 def f(pose: ArrayLike, speed_mps: ArrayLike, steer_rad: ArrayLike, wheelbase_m: float,

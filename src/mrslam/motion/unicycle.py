@@ -12,11 +12,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray
 from mrslam.geometry import wrap_angle
-
-FloatArray = NDArray[np.float64]
 
 
 def _sinc_and_derivative(a: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError, NetworkError
 from mrslam.maps import LandmarkMap
 from mrslam.net.keys import Keys, TeamSecret, as_keyring, load_keys
@@ -64,7 +65,6 @@ _TAG_DOMAIN = b"mrslam/2"
 KINDS = ("map", "pose", "ack", "query", "reply")
 FOLLOWER_KINDS = ("map", "pose", "query")
 
-FloatArray = NDArray[np.float64]
 
 
 class BadMessage(NetworkError):

@@ -18,8 +18,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError, PlanningError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.discs import Discs, point_polyline_distance, polyline_clearance
@@ -28,7 +29,6 @@ if TYPE_CHECKING:
     from mrslam.planning.drive import DriveConfig
     from mrslam.planning.margins import RelativeEstimates
 
-FloatArray = NDArray[np.float64]
 
 UnreachableKind = Literal["start_inside", "goal_inside", "enclosed", "not_drivable"]
 #: how :func:`~mrslam.planning.closed_loop.drive_closed_loop` guides the robot with a planner

@@ -10,15 +10,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
+from mrslam.arrays import BoolArray, FloatArray, IntArray
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 #: numerical tolerance [m]: a point closer than ``r - TOL_M`` to a centre is inside the disc
 TOL_M = 1e-9

@@ -15,14 +15,12 @@ from dataclasses import dataclass
 from typing import Annotated
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from mrslam.arrays import FloatArray
 from mrslam.config import VehicleConfig
 from mrslam.errors import InputError
 from mrslam.motion.bicycle import predict_true
-
-FloatArray = NDArray[np.float64]
 
 
 class DriveConfig(BaseModel):

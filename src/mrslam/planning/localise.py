@@ -24,15 +24,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.slam.models import H_m, H_x, h
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 @dataclass(frozen=True)

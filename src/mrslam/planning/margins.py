@@ -35,11 +35,10 @@ from statistics import NormalDist
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.discs import Discs, max_std_m
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)

@@ -34,10 +34,11 @@ from dataclasses import dataclass
 from typing import Annotated, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import cKDTree
 
+from mrslam.arrays import FloatArray
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.motion.bicycle import predict_true
 from mrslam.planning.base import (
@@ -50,8 +51,6 @@ from mrslam.planning.base import (
     polyline_length,
 )
 from mrslam.planning.drive import DriveConfig, steer_towards_heading
-
-FloatArray = NDArray[np.float64]
 
 
 class PaperConfig(BaseModel):

@@ -36,13 +36,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.errors import InputError
 from mrslam.planning.margins import RelativeEstimates
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 class RelativeLandmarks:

@@ -64,6 +64,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.base import (
@@ -84,8 +85,6 @@ from mrslam.planning.drive import DriveConfig, drive_along
 if TYPE_CHECKING:
     from mrslam.planning.margins import RelativeEstimates
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 TWO_PI = 2.0 * math.pi
 #: added to every edge weight so that zero-length arcs stay edges of the sparse graph

@@ -16,11 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.geometry import transform_covariances, transform_points, wrap_angle
 from mrslam.maps import LandmarkMap
-
-FloatArray = NDArray[np.float64]
 
 
 def pose_nees(est: FloatArray, cov: FloatArray, truth: FloatArray) -> FloatArray:

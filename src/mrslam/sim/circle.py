@@ -26,12 +26,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.geometry import wrap_angle
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 #: the 8 landmarks [m]
 CIRCLE_LANDMARKS_M = np.array([[10.0, -2.0], [15.0, 10.0], [15.0, 15.0], [10.0, 20.0],

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.config import RobotConfig, ScenarioConfig
 from mrslam.errors import InputError
 from mrslam.geometry import between, compose, inverse, transform_points
@@ -21,8 +22,6 @@ from mrslam.motion.bicycle import predict_true
 from mrslam.sim.sensors import LandmarkObservations, observe_landmarks, observe_robot
 from mrslam.sim.vehicle import WaypointFollower
 from mrslam.sim.world import World, generate_landmarks, world_from_arrays
-
-FloatArray = NDArray[np.float64]
 
 
 def rng_for(seed: int, purpose: str, index: int = 0) -> np.random.Generator:

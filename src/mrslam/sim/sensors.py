@@ -7,11 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.config import InterRobotSensorConfig, SensorConfig
 from mrslam.geometry import wrap_angle
 from mrslam.sim.world import World
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray
 from mrslam.config import GeneratorConfig, SignatureConfig
 from mrslam.errors import InputError
 from mrslam.events import World
-
-FloatArray = NDArray[np.float64]
 
 
 def world_from_arrays(xy: ArrayLike, rng: np.random.Generator, signature: SignatureConfig,

@@ -12,11 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.geometry import wrap_angle_fast
-
-FloatArray = NDArray[np.float64]
 
 #: log(2 pi): minus the constant of a bivariate Gaussian's log density
 _LOG_2PI = math.log(2.0 * math.pi)

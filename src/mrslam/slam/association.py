@@ -18,12 +18,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.geometry import wrap_angle_fast
 from mrslam.slam._linalg import Innovation, _innovation, _inv2, _obs_jacobians
 from mrslam.slam.particles import ParticleSet
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 #: association codes: a first sighting (a new landmark), an observation left out
 NEW = -1

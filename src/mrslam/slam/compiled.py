@@ -17,11 +17,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.slam.association import IGNORE
 from mrslam.slam.particles import BLOCK, ParticleSet
-
-FloatArray = NDArray[np.float64]
 
 
 def kernels() -> Any:

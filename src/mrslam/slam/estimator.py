@@ -22,14 +22,13 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray
 from mrslam.config import FilterConfig, MapCombineConfig, SmootherConfig
 from mrslam.errors import InputError
 from mrslam.maps import LandmarkMap
 from mrslam.slam.models import FilterNoise
-
-FloatArray = NDArray[np.float64]
 
 
 class Estimator(Protocol):

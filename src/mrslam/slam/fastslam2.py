@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import MapCombineConfig
 from mrslam.errors import InputError
 from mrslam.geometry import wrap_angle, wrap_angle_fast
@@ -79,8 +80,6 @@ from mrslam.slam.resampling import effective_sample_size, systematic_resample
 
 log = logging.getLogger(__name__)
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 #: new landmarks initialised per batch (bounds the temporaries of a large first scan)

@@ -10,11 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray
 from mrslam.geometry import wrap_angle
-
-FloatArray = NDArray[np.float64]
 
 
 def h(pose: ArrayLike, landmark: ArrayLike) -> FloatArray:

@@ -12,8 +12,8 @@ with to rounding, and the path for unknown association and the relinearised prop
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.geometry import wrap_angle, wrap_angle_fast
 from mrslam.slam._linalg import (
     _LOG_2PI,
@@ -30,9 +30,6 @@ from mrslam.slam._linalg import (
 )
 from mrslam.slam.association import Matches
 from mrslam.slam.particles import ParticleSet
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 def apply_increment(ps: ParticleSet, delta: FloatArray, S: FloatArray) -> None:

@@ -16,11 +16,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.slam._linalg import POSE_RESET_VAR, Sym3
 from mrslam.slam.resampling import normalise_log_weights
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 #: landmark slots per storage block (the unit of sharing between particles)
 BLOCK = 8

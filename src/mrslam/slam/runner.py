@@ -15,6 +15,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.config import (
     FilterConfig,
     MapCombineConfig,
@@ -25,8 +26,6 @@ from mrslam.config import (
 from mrslam.maps import LandmarkMap
 from mrslam.slam.estimator import Estimator, EstimatorSpec, make_estimator
 from mrslam.slam.models import FilterNoise
-
-FloatArray = NDArray[np.float64]
 
 
 class Scan(Protocol):

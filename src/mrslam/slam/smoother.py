@@ -27,8 +27,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from mrslam.arrays import FloatArray
 from mrslam.config import MapCombineConfig, SmootherConfig
 from mrslam.errors import InputError
 from mrslam.geometry import compose, rot
@@ -36,8 +37,6 @@ from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.motion.bicycle import F_u, F_x, f
 from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam.models import FilterNoise, g
-
-FloatArray = NDArray[np.float64]
 
 #: the prior that defines the frame: the start pose, to ~micrometres
 _PRIOR_SIGMA = 1e-4

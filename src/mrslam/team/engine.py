@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mrslam.align import Rendezvous, RendezvousObservation
+from mrslam.arrays import FloatArray
 from mrslam.errors import DataError
 from mrslam.events import EventLog, Odometry, Scan, Sighting
 from mrslam.geometry import compose
@@ -33,8 +34,6 @@ from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam import Estimator
 from mrslam.slam.runner import RobotRunner
 from mrslam.team.leader import matrix
-
-FloatArray = NDArray[np.float64]
 
 
 # ---------------------------------------------------------------------- encounters

@@ -47,13 +47,13 @@ from mrslam.align.verify import (
     support_check,
     verify_transform,
 )
+from mrslam.arrays import FloatArray
 from mrslam.geometry import as_matrix, transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
 
 log = logging.getLogger(__name__)
 
-FloatArray = NDArray[np.float64]
 
 
 def matrix(T: FloatArray) -> list[list[float]]:

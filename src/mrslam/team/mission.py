@@ -30,6 +30,7 @@ from mrslam.align import (
     SelectionConfig,
     overlap_true,
 )
+from mrslam.arrays import FloatArray
 from mrslam.config import AlignmentConfig, ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
 from mrslam.events import EventLog, Sighting
@@ -67,7 +68,6 @@ from mrslam.team.leader import Arrival, Leader, alternative, matrix
 
 log = logging.getLogger(__name__)
 
-FloatArray = NDArray[np.float64]
 
 
 def selection_config(cfg: ScenarioConfig | TeamConfig) -> SelectionConfig:
