@@ -111,40 +111,37 @@ class VehicleConfig(_Model):
         return math.radians(self.sigma_steer_deg)
 
 
-class SensorConfig(_Model):
-    """Range-bearing landmark sensor with signature (width, z) measurements."""
+FieldOfView = Annotated[float, Field(gt=0.0, le=360.0)]
+
+
+class _RangeBearingSensor(_Model):
+    """What every range-bearing sensor has: its reach, field of view and noise."""
 
     max_range_m: Pos = 30.0
-    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 180.0
+    fov_deg: FieldOfView = 180.0
     sigma_range_m: Sigma = 0.1
     sigma_bearing_deg: Sigma = 1.0
+
+    @property
+    def sigma_bearing_rad(self) -> float:
+        return math.radians(self.sigma_bearing_deg)
+
+    @property
+    def fov_rad(self) -> float:
+        return math.radians(self.fov_deg)
+
+
+class SensorConfig(_RangeBearingSensor):
+    """Range-bearing landmark sensor with signature (width, z) measurements."""
+
     sigma_width_m: Sigma = 0.05
     sigma_z_m: Sigma = 0.05
 
-    @property
-    def sigma_bearing_rad(self) -> float:
-        return math.radians(self.sigma_bearing_deg)
 
-    @property
-    def fov_rad(self) -> float:
-        return math.radians(self.fov_deg)
-
-
-class InterRobotSensorConfig(_Model):
+class InterRobotSensorConfig(_RangeBearingSensor):
     """Robot-to-robot range-bearing sensor (each robot measures the other when in range)."""
 
-    max_range_m: Pos = 30.0
-    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 360.0
-    sigma_range_m: Sigma = 0.1
-    sigma_bearing_deg: Sigma = 1.0
-
-    @property
-    def sigma_bearing_rad(self) -> float:
-        return math.radians(self.sigma_bearing_deg)
-
-    @property
-    def fov_rad(self) -> float:
-        return math.radians(self.fov_deg)
+    fov_deg: FieldOfView = 360.0
 
 
 class SimConfig(_Model):

@@ -106,11 +106,16 @@ def write_global_map(path_stem: Path, gm: GlobalMap) -> None:
               source_robots=np.array(robots, dtype=np.int64), sources=src)
 
 
-def write_mission(out: Path, result: MissionResult, command: str) -> None:
-    """Everything ``mrslam run`` writes except the figures."""
+def _simulated_folder(out: Path, result: MissionResult | SimulationResult, command: str) -> None:
+    """A simulated run's folder: the resolved scenario, the command, the ground truth."""
     out.mkdir(parents=True, exist_ok=True)
     write_config(out, result.scenario.config.model_dump(mode="json"), command)
     write_ground_truth(out, result.sim)
+
+
+def write_mission(out: Path, result: MissionResult, command: str) -> None:
+    """Everything ``mrslam run`` writes except the figures."""
+    _simulated_folder(out, result, command)
     for rid, runner in result.runners.items():
         d = out / f"robot_{rid}"
         write_trajectories(d, result.sim.robots[rid].dt_s, result.sim.robots[rid].true_pose_local,
@@ -124,9 +129,7 @@ def write_mission(out: Path, result: MissionResult, command: str) -> None:
 
 def write_simulation(out: Path, result: SimulationResult, command: str) -> None:
     """Everything ``mrslam simulate`` writes except the figures."""
-    out.mkdir(parents=True, exist_ok=True)
-    write_config(out, result.scenario.config.model_dump(mode="json"), command)
-    write_ground_truth(out, result.sim)
+    _simulated_folder(out, result, command)
     for rid, rr in result.robots.items():
         d = out / f"robot_{rid}"
         write_trajectories(d, rr.log.dt_s, rr.true_pose, rr.est_pose)
