@@ -235,6 +235,12 @@ def run(
             extra += _write_recording(r, result)
     except MrSlamError as exc:
         _fail(exc)
+    _print_mission(result, out, extra)
+
+
+def _print_mission(result: Any, out: Path, extra: list[str]) -> None:
+    """What ``mrslam run`` prints of a simulated mission (section VI.A's printout); exits with
+    :data:`EXIT_RENDEZVOUS_FAILED` if a rendezvous gave no transform."""
     for rv in result.rendezvous:
         typer.echo(f"rendezvous {rv.index + 1} at {rv.time_s:.1f} s, robot {rv.follower_id} -> "
                    f"{result.leader_id}: overlap = {plural(rv.overlap, 'shared landmark')} "
