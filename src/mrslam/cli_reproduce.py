@@ -118,7 +118,7 @@ def _splice(out: Path, readme: Path) -> None:
     import os
 
     from mrslam.errors import InputError
-    from mrslam.experiments.report import splice_readme, summary_markdown
+    from mrslam.experiments.report_summary import splice_readme, summary_markdown
     from mrslam.io.results import atomic_write_bytes
 
     try:

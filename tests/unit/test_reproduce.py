@@ -18,13 +18,13 @@ import typer
 from typer.testing import CliRunner
 
 from mrslam.errors import InputError
-from mrslam.experiments.report import (
+from mrslam.experiments.report import write_report
+from mrslam.experiments.report_runs import load_runs
+from mrslam.experiments.report_stats import (
     bootstrap_crossing,
     crossing_point,
-    load_runs,
     paired_difference,
     relative_error,
-    write_report,
 )
 from mrslam.experiments.reproduce import (
     RUN_SCHEMA,
@@ -405,7 +405,7 @@ def test_a_signal_stops_the_sweep_keeps_its_runs_and_leaves_no_orphan(
 
 def test_readme_summary_comes_from_the_runs(tiny_sweep: Path, tmp_path: Path) -> None:
     from mrslam.cli_reproduce import reproduce as command
-    from mrslam.experiments.report import README_BEGIN, README_END, summary_markdown
+    from mrslam.experiments.report_summary import README_BEGIN, README_END, summary_markdown
 
     summary = (tiny_sweep / "summary.md").read_text()
     assert summary == summary_markdown(tiny_sweep)
