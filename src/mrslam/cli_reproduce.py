@@ -52,8 +52,9 @@ def reproduce(
         TimeRemainingColumn,
     )
 
-    from mrslam.experiments.reproduce import SweepInterrupted, check_experiments, check_scheduler
     from mrslam.experiments.reproduce import reproduce as run_reproduce
+    from mrslam.experiments.reproduce_specs import check_experiments
+    from mrslam.experiments.reproduce_sweep import SweepInterrupted, check_scheduler
 
     try:
         check_experiments(experiments or [])

@@ -94,7 +94,8 @@ def test_low_overlap_is_validated() -> None:
 
 
 def test_missions_check_and_reproduce_keeps_the_paper() -> None:
-    from mrslam.experiments.reproduce import RunSpec, spec_scenario
+    from mrslam.experiments.reproduce_run import spec_scenario
+    from mrslam.experiments.reproduce_specs import RunSpec
     from mrslam.io.scenario import load_scenario
 
     for name in ("two_robots", "four_robots"):

@@ -18,6 +18,7 @@ import typer
 from typer.testing import CliRunner
 
 from mrslam.errors import InputError
+from mrslam.experiments.records import RUN_SCHEMA
 from mrslam.experiments.report import write_report
 from mrslam.experiments.report_runs import load_runs
 from mrslam.experiments.report_stats import (
@@ -26,17 +27,10 @@ from mrslam.experiments.report_stats import (
     paired_difference,
     relative_error,
 )
-from mrslam.experiments.reproduce import (
-    RUN_SCHEMA,
-    Design,
-    RunSpec,
-    check_scheduler,
-    plan_runs,
-    reproduce,
-    run_one,
-    run_path,
-    run_sweep,
-)
+from mrslam.experiments.reproduce import reproduce
+from mrslam.experiments.reproduce_run import run_one
+from mrslam.experiments.reproduce_specs import Design, RunSpec, plan_runs
+from mrslam.experiments.reproduce_sweep import check_scheduler, run_path, run_sweep
 
 #: a tiny design: every experiment, one seed per cell
 TINY = Design(overlaps=(2, 22, 33), table1_overlap=22, table2_overlaps=(2, 33),
@@ -375,7 +369,7 @@ def test_a_signal_stops_the_sweep_keeps_its_runs_and_leaves_no_orphan(
     import sys
     import time
 
-    from mrslam.experiments.reproduce import load_record
+    from mrslam.experiments.reproduce_sweep import load_record
 
     out = tmp_path / "sig"
     p = subprocess.Popen([sys.executable, "-m", "mrslam.cli", "reproduce", "overlap",
@@ -432,7 +426,7 @@ def test_readme_summary_comes_from_the_runs(tiny_sweep: Path, tmp_path: Path) ->
 @pytest.mark.parametrize("config", ["two_robots", "four_robots", "reproduce/two_robot_overlap"])
 def test_reproduction_runs_fastslam_whatever_the_files_default(config: str) -> None:
     # the mission files set the smoother for `make run`; the paper's reproduction is FastSLAM 2.0
-    from mrslam.experiments.reproduce import spec_scenario
+    from mrslam.experiments.reproduce_run import spec_scenario
 
     path = str(Path(__file__).resolve().parents[2] / "configs" / f"{config}.toml")
     overlap = 22 if config.startswith("reproduce") else None
