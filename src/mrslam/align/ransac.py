@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
@@ -46,7 +47,7 @@ from numpy.typing import NDArray
 from pydantic import field_validator
 
 from mrslam.align._checks import check_map
-from mrslam.align.refine import gauss_newton_align
+from mrslam.align.refine import GaussNewtonSolution, gauss_newton_align
 from mrslam.align.result import AlignmentResult
 from mrslam.config import _NOT_BOOL, InputModel, NonNegInt, Pos, PosInt, Probability
 from mrslam.errors import InputError
@@ -410,6 +411,9 @@ def nearest_supports(
 
 
 # ------------------------------------------------------------------------------------- driver
+_METHOD: Literal["data_association"] = "data_association"
+
+
 def ransac_align(
     map_m: LandmarkMap, map_o: LandmarkMap, config: RansacConfig = RansacConfig()
 ) -> AlignmentResult:
@@ -432,25 +436,84 @@ def ransac_align(
     check_map(map_o, "map_o")
     if not isinstance(config, RansacConfig):
         raise InputError(f"config: expected RansacConfig, got {type(config).__name__}")
-    method: Literal["data_association"] = "data_association"
     for name, mp in (("map_m", map_m), ("map_o", map_o)):
         if len(mp) < 2:
             return AlignmentResult.failure(
-                method, f"{name} has {len(mp)} landmark(s); RANSAC needs at least 2 in each map"
+                _METHOD, f"{name} has {len(mp)} landmark(s); RANSAC needs at least 2 in each map"
             )
+    # a) candidate correspondences by signature
     cands = candidate_correspondences(map_m.signatures, map_o.signatures, config)
     if cands.shape[0] < 2:
         return AlignmentResult.failure(
-            method,
+            _METHOD,
             f"only {cands.shape[0]} candidate correspondence(s) by signature "
             f"(th0={config.signature_threshold_m} m); need 2",
         )
+    # b) one hypothesis per admissible candidate pair (eq. 2), exhaustive or sampled
+    hyp = _hypotheses(map_m, map_o, cands, config)
+    if isinstance(hyp, AlignmentResult):
+        return hyp
+    # c) the supports of every hypothesis and the winner
+    win = _winner(hyp, map_o, cands, config)
+    if win.score < config.min_supports:
+        return AlignmentResult.failure(
+            _METHOD,
+            f"best of {hyp.count} hypotheses has {win.score} support(s) < "
+            f"min_supports={config.min_supports}",
+            **win.extra,
+        )
+    # beyond the paper: Gauss-Newton refinement of the winner over its one-to-one supports
+    sol, pairs = _refine(map_m, map_o, hyp.tree_m, win, config)
+    if sol is None or pairs.shape[0] < 2:
+        return AlignmentResult.failure(
+            _METHOD, f"only {pairs.shape[0]} one-to-one support(s) under the winning hypothesis",
+            supports=pairs, **win.extra,
+        )
+    return _success(sol, pairs, hyp, win, cands, config)
+
+
+@dataclass(frozen=True)
+class _Hypotheses:
+    """Step b)'s hypotheses: ``T`` ``(H, 3)``, the KD-tree of ``m``'s means, whether they were
+    sampled (then ``counts``/``sums``, their supports, were scored while drawing) and how many
+    candidate pairs were examined."""
+
+    T: FloatArray
+    tree_m: cKDTree
+    sampled: bool
+    drawn: int
+    counts: IntArray | None = None
+    sums: FloatArray | None = None
+
+    @property
+    def count(self) -> int:
+        return int(self.T.shape[0])
+
+
+@dataclass(frozen=True)
+class _Winner:
+    """Step c)'s winner: its supports count ``score``, its transform, its one-to-one supports
+    ``pairs``, the runner-up's score and the result fields every outcome reports (``extra``)."""
+
+    score: int
+    T: FloatArray
+    pairs: IntArray
+    runner_up: int
+    extra: dict[str, object]
+
+
+def _hypotheses(
+    map_m: LandmarkMap, map_o: LandmarkMap, cands: IntArray, config: RansacConfig
+) -> _Hypotheses | AlignmentResult:
+    """Step b): the hypotheses of every admissible candidate pair (exhaustive up to
+    ``exhaustive_max_pairs`` with ``search="auto"``), or of sampled pairs, scored as they are
+    drawn; a failure when there are too many pairs to enumerate or none is admissible."""
     n_pairs = count_candidate_pairs(cands.shape[0])
     sampled = config.search == "sampled" or (
         config.search == "auto" and n_pairs > config.exhaustive_max_pairs)
     if n_pairs > config.max_pairs and not sampled:
         return AlignmentResult.failure(
-            method,
+            _METHOD,
             f"{cands.shape[0]} candidates give {n_pairs} pairs > max_pairs={config.max_pairs}; "
             "lower th0, cap max_candidates_per_landmark or use candidates='min'",
         )
@@ -460,32 +523,43 @@ def ransac_align(
     if sampled:
         T_h, counts, sums, drawn = sampled_hypotheses(map_m.means, map_o.means, cands, tree_m,
                                                       config)
+        hyp = _Hypotheses(T_h, tree_m, True, drawn, counts, sums)
     else:
         T_h, _ = pair_hypotheses(map_m.means, map_o.means, cands, config)
-        drawn = n_pairs
-    H = T_h.shape[0]
-    if H == 0:
+        hyp = _Hypotheses(T_h, tree_m, False, n_pairs)
+    if hyp.count == 0:
         return AlignmentResult.failure(
-            method,
-            f"no admissible pair among {cands.shape[0]} candidates ({drawn} pairs examined) "
+            _METHOD,
+            f"no admissible pair among {cands.shape[0]} candidates ({hyp.drawn} pairs examined) "
             f"satisfies the geometric constraint (eq. 2, th1={config.geometric_threshold})",
         )
-    if not sampled:
+    return hyp
+
+
+def _winner(hyp: _Hypotheses, map_o: LandmarkMap, cands: IntArray,
+            config: RansacConfig) -> _Winner:
+    """Step c): every hypothesis' supports (already counted when sampled), the winner (most
+    supports, then smallest sum of support distances, then generation order), its one-to-one
+    supports and the best hypothesis clearly distinct from it (the runner-up)."""
+    if hyp.counts is not None and hyp.sums is not None:
+        counts, sums = hyp.counts, hyp.sums
+    else:
         counts, sums = score_hypotheses(
-            T_h,
+            hyp.T,
             map_o.means,
-            tree_m,
+            hyp.tree_m,
             config.support_threshold_m,
             batch_points=config.batch_points,
             workers=config.workers,
         )
+    H = hyp.count
     # most supports, then smallest sum of support distances, then generation order
     winner = int(np.lexsort((np.arange(H), sums, -counts))[0])
     score = int(counts[winner])
-    T_win = T_h[winner].copy()
-    pairs, _ = nearest_supports(T_win, tree_m, map_o.means, config.support_threshold_m)
+    T_win = hyp.T[winner].copy()
+    pairs, _ = nearest_supports(T_win, hyp.tree_m, map_o.means, config.support_threshold_m)
     runner_up = _runner_up(
-        T_h, counts, winner, map_o.means[pairs[:, 1]] if pairs.shape[0] else map_o.means,
+        hyp.T, counts, winner, map_o.means[pairs[:, 1]] if pairs.shape[0] else map_o.means,
         config.distinct_factor * config.support_threshold_m, config.batch_points,
     )
     logger.debug(
@@ -498,13 +572,18 @@ def ransac_align(
         "runner_up_score": runner_up,
         "T_hypothesis": T_win,
     }
-    if score < config.min_supports:
-        return AlignmentResult.failure(
-            method,
-            f"best of {H} hypotheses has {score} support(s) < min_supports={config.min_supports}",
-            **extra,
-        )
-    T = T_win
+    return _Winner(score, T_win, pairs, runner_up, extra)
+
+
+def _refine(
+    map_m: LandmarkMap, map_o: LandmarkMap, tree_m: cKDTree, win: _Winner, config: RansacConfig
+) -> tuple[GaussNewtonSolution | None, IntArray]:
+    """The winner's covariance-weighted Gauss-Newton fit over its one-to-one supports, with
+    ``refine_rounds`` rounds of re-association when ``refine`` (else the covariance at the
+    hypothesis, no iteration); the solution (None with fewer than two supports) and the final
+    support set, on which the covariance and residual statistics are taken."""
+    T = win.T
+    pairs = win.pairs
     sol = None
     sol_pairs = pairs
     for _round in range(config.refine_rounds if config.refine else 1):
@@ -525,19 +604,21 @@ def ransac_align(
         if new_pairs.shape[0] < 2 or np.array_equal(new_pairs, pairs):
             break
         pairs = new_pairs
-    if sol is None or pairs.shape[0] < 2:
-        return AlignmentResult.failure(
-            method, f"only {pairs.shape[0]} one-to-one support(s) under the winning hypothesis",
-            supports=pairs, **extra,
-        )
-    if not np.array_equal(pairs, sol_pairs):
+    if sol is not None and pairs.shape[0] >= 2 and not np.array_equal(pairs, sol_pairs):
         # covariance and residual statistics on the final support set
         sol = gauss_newton_align(
             map_m.means[pairs[:, 0]], map_m.covs[pairs[:, 0]],
             map_o.means[pairs[:, 1]], map_o.covs[pairs[:, 1]],
             T, iterations=0, huber_k=config.huber_k,
         )
-    how = f"sampled ({drawn} pairs drawn)" if sampled else "exhaustive"
+    return sol, pairs
+
+
+def _success(sol: GaussNewtonSolution, pairs: IntArray, hyp: _Hypotheses, win: _Winner,
+             cands: IntArray, config: RansacConfig) -> AlignmentResult:
+    """The aligned result: the fitted transform and covariance, how the winner was found."""
+    H, score, runner_up = hyp.count, win.score, win.runner_up
+    how = f"sampled ({hyp.drawn} pairs drawn)" if hyp.sampled else "exhaustive"
     reason = (
         f"{how}: best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
         f" (runner-up {runner_up}); refined over {pairs.shape[0]} supports"
@@ -548,11 +629,11 @@ def ransac_align(
     return AlignmentResult(
         T=sol.T,
         cov=sol.cov,
-        method=method,
+        method=_METHOD,
         success=True,
         reason=reason,
         supports=pairs,
         rms_residual_m=sol.rms_residual_m,
         chi2=sol.chi2,
-        **extra,  # type: ignore[arg-type]
+        **win.extra,  # type: ignore[arg-type]
     )
