@@ -276,171 +276,255 @@ def drive_closed_loop(
             none end the drive with ``reached=False``).
         InputError: the planner declares no closed-loop guidance.
     """
-    pursuit, reactive = _guidance(planner)
-    cfg = config
-    drive, veh = cfg.drive, cfg.drive.vehicle
-    ts, es, gl = np.asarray(as_start(true_start)), np.asarray(as_start(est_start)), as_goal(goal)
-    goal_xy = np.asarray(gl)
-    V, WB, dt = veh.speed_mps, veh.wheelbase_m, drive.dt_s
-    g_max, max_delta = veh.max_steer_rad, veh.max_steer_rate_rad_s * dt
-    sig_v = veh.sigma_speed_mps if cfg.control_noise else 0.0
-    sig_g = veh.sigma_steer_rad if cfg.control_noise else 0.0
-    sen = cfg.sensor
-    P0 = np.diag([cfg.initial_std_m**2, cfg.initial_std_m**2,
-                  math.radians(cfg.initial_std_deg) ** 2])
-    loc = EkfLocaliser(landmarks, es, P0, sigma_speed_mps=max(veh.sigma_speed_mps, 1e-3),
-                       sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3),
-                       sigma_range_m=sen.sigma_range_m, sigma_bearing_rad=sen.sigma_bearing_rad,
-                       wheelbase_m=WB, id_to_index=id_to_index, max_range_m=sen.max_range_m)
-    tracker = None
-    if cfg.relative_margins and pursuit is not None and pursuit.relative_margins:
-        tracker = RelativeLandmarks(
-            sigma_speed_mps=max(veh.sigma_speed_mps, 1e-3),
-            sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3), sigma_range_m=sen.sigma_range_m,
-            sigma_bearing_rad=sen.sigma_bearing_rad, wheelbase_m=WB,
-            max_distance_m=2.0 * sen.max_range_m)
-    if cfg.initial_scan:
-        obs0 = observe_landmarks((float(ts[0]), float(ts[1]), float(ts[2])), world, sen, rng,
-                                 noise=cfg.sensor_noise)
-        a0 = loc.update(obs0.z, obs0.ids)
-        if tracker is not None:
-            tracker.update(a0.map_index, obs0.z)
-        es = np.asarray(loc.pose, dtype=float).copy()
-    known_ids = set(id_to_index) if id_to_index is not None else None
-    added_ids: set[int] = set()
-    new_xy: list[FloatArray] = []
-    new_cov: list[FloatArray] = []
-    new_w: list[float] = []
-    new_rows: dict[int, int] = {}
-    current_map = landmarks
-    cache: dict[str, object] = {}
-    plans: list[FloatArray] = []
-    t_plan = 0.0
-    route: _Route | None = None
-    react: HeadingRule | None = None
-    if reactive is not None:
-        react = reactive.heading_rule(gl, tuple(es))
-        length0 = math.hypot(gl[0] - es[0], gl[1] - es[1])
-        planned0 = float("nan")
-    else:
-        assert pursuit is not None
-        t0 = time.perf_counter()
-        route = _route(pursuit, current_map, es, goal_xy, loc.pose_cov, cache, tracker)
-        t_plan += time.perf_counter() - t0
-        plans.append(route.waypoints)
-        length0 = planned0 = route.length_m
-    budget = drive.step_budget(max(length0, math.hypot(gl[0] - es[0], gl[1] - es[1])))
-    true_p = np.empty((budget + 1, 3))
-    est_p = np.empty((budget + 1, 3))
-    true_p[0], est_p[0] = ts, es
-    pose_t = (float(ts[0]), float(ts[1]), float(ts[2]))
-    steer = 0.0
-    tol2 = drive.goal_tolerance_m**2
-    replans = failed_replans = retry_at = 0
+    d = _Drive(planner, landmarks, world, true_start, est_start, goal, config, rng, id_to_index)
     reached = False
-    force_replan = False
-    reason = ""
     k = 0
-    for k in range(budget):
-        est = loc.pose
-        if (est[0] - gl[0]) ** 2 + (est[1] - gl[1]) ** 2 < tol2:
+    for k in range(d.budget):
+        est = d.loc.pose
+        if d.at_goal(est):
             reached = True
             break
-        if react is not None:
-            est_t = (float(est[0]), float(est[1]), float(est[2]))
-            heading = react.heading(est_t, current_map.means)
-            steer = steer_towards_heading(est_t, heading, steer, dt, g_max,
-                                          veh.max_steer_rate_rad_s)
-        else:
-            assert route is not None and pursuit is not None
-            target = _pursuit_target(route, est, cfg.lookahead_m)
-            dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
-            at_end = route.idx >= route.waypoints.shape[0] - 1
-            if ((dev > cfg.replan_deviation_m or at_end or force_replan)
-                    and replans < cfg.max_replans and k >= retry_at):
-                force_replan = False
-                t0 = time.perf_counter()
-                try:
-                    route = _route(pursuit, current_map, est, goal_xy, loc.pose_cov, cache,
-                                   tracker)
-                except UnreachableGoalError as exc:
-                    t_plan += time.perf_counter() - t0
-                    failed_replans += 1
-                    if exc.kind == "goal_inside" or at_end or failed_replans > cfg.max_replans:
-                        reason = f"replan {replans + 1} found no path: {exc}"
-                        break
-                    # keep following the old plan and try again a second later
-                    retry_at = k + max(1, round(1.0 / dt))
-                else:
-                    t_plan += time.perf_counter() - t0
-                    plans.append(route.waypoints)
-                    replans += 1
-                target = _pursuit_target(route, est, cfg.lookahead_m)
-            steer = pure_pursuit_steer(est, target, steer, WB, g_max, max_delta)
-        v_true = V + (float(rng.standard_normal()) * sig_v if sig_v else 0.0)
-        g_true = steer + (float(rng.standard_normal()) * sig_g if sig_g else 0.0)
-        pose_t = predict_true(pose_t, v_true, g_true, WB, dt)
-        loc.predict(V, steer, dt)
-        if tracker is not None:
-            tracker.predict(V, steer, dt)
-        if (k + 1) % cfg.observe_every == 0:
-            obs = observe_landmarks(pose_t, world, sen, rng, noise=cfg.sensor_noise)
-            assoc = loc.update(obs.z, obs.ids)
-            added = 0
-            if cfg.new_obstacles:
-                added = _new_obstacles(obs.ids, obs.z, obs.signatures, assoc.map_index, loc,
-                                       known_ids, added_ids, new_xy, new_cov, new_w, sen,
-                                       new_rows, len(landmarks))
-                if added:
-                    current_map = _with_obstacles(landmarks, new_xy, new_cov, new_w)
-                    loc.landmarks = current_map
-                    loc.refresh()
-            if tracker is not None:
-                rows = assoc.map_index.copy()
-                for i in np.flatnonzero(rows < 0):
-                    rows[i] = new_rows.get(int(obs.ids[i]), -1)
-                tracker.update(rows, obs.z)
-                if route is not None and pursuit is not None and not force_replan and (
-                        _tracked_blocked(pursuit, route, current_map, loc, tracker)):
-                    force_replan = True
-            if added:
-                if (route is not None and pursuit is not None and replans < cfg.max_replans
-                        and _blocked_ahead(pursuit, route, current_map,
-                                           len(current_map) - added, loc)):
-                    t0 = time.perf_counter()
-                    try:
-                        route = _route(pursuit, current_map, loc.pose, goal_xy,
-                                       loc.pose_cov, cache, tracker)
-                    except UnreachableGoalError as exc:
-                        reason = f"replan {replans + 1} found no path: {exc}"
-                        t_plan += time.perf_counter() - t0
-                        true_p[k + 1], est_p[k + 1] = pose_t, loc.pose
-                        k += 1
-                        break
-                    t_plan += time.perf_counter() - t0
-                    plans.append(route.waypoints)
-                    replans += 1
-        true_p[k + 1] = pose_t
-        est_p[k + 1] = loc.pose
+        if not d.guide(k, est):  # 1. (and 4.: a replan off the plan or at its end)
+            break
+        d.move()  # 2.
+        if (k + 1) % d.cfg.observe_every == 0:
+            added = d.observe()  # 3.
+            if added and not d.replan_around_new_obstacles(added):  # 4.
+                d.record(k + 1)
+                k += 1
+                break
+        d.record(k + 1)
     else:
-        k = budget
-        est = loc.pose
-        reached = bool((est[0] - gl[0]) ** 2 + (est[1] - gl[1]) ** 2 < tol2)
-    n = k + 1
-    tp, ep = true_p[:n].copy(), est_p[:n].copy()
-    if reached:
-        reason = f"reached the goal (estimate within {drive.goal_tolerance_m:g} m)"
-    elif not reason:
-        reason = (f"did not reach the goal within {budget} control steps "
-                  f"({budget * V * dt:.1f} m driven)")
-    reason += f"; {replans} replan(s), {len(new_xy)} new obstacle(s)"
-    return ClosedLoopResult(
-        true_poses=tp, est_poses=ep,
-        waypoints=route.waypoints if route is not None else np.zeros((0, 2)),
-        plans=plans, reached=reached, reason=reason, replans=replans, planning_time_s=t_plan,
-        planned_length_m=planned0,
-        localisation_rmse_m=float(np.sqrt(np.mean(np.sum((tp[:, :2] - ep[:, :2]) ** 2, axis=1)))),
-        new_obstacles=len(new_xy))
+        k = d.budget
+        reached = d.at_goal(d.loc.pose)
+    return d.result(k + 1, reached)
+
+
+class _Drive:
+    """The state of one closed-loop drive: the start (the initial scan and the first plan) and
+    the steps of each control period, 1. to 4. of the module docstring, as methods."""
+
+    def __init__(self, planner: Planner, landmarks: LandmarkMap, world: World,
+                 true_start: ArrayLike, est_start: ArrayLike, goal: ArrayLike,
+                 config: ClosedLoopConfig, rng: np.random.Generator,
+                 id_to_index: Mapping[int, int] | None) -> None:
+        self.pursuit, self.reactive = _guidance(planner)
+        self.cfg = cfg = config
+        self.drive, self.veh = drive, veh = cfg.drive, cfg.drive.vehicle
+        self.landmarks, self.world, self.rng = landmarks, world, rng
+        ts, es = np.asarray(as_start(true_start)), np.asarray(as_start(est_start))
+        self.gl = gl = as_goal(goal)
+        self.goal_xy = np.asarray(gl)
+        self.V, self.WB, self.dt = veh.speed_mps, veh.wheelbase_m, drive.dt_s
+        self.g_max, self.max_delta = veh.max_steer_rad, veh.max_steer_rate_rad_s * self.dt
+        self.sig_v = veh.sigma_speed_mps if cfg.control_noise else 0.0
+        self.sig_g = veh.sigma_steer_rad if cfg.control_noise else 0.0
+        self.sen = sen = cfg.sensor
+        P0 = np.diag([cfg.initial_std_m**2, cfg.initial_std_m**2,
+                      math.radians(cfg.initial_std_deg) ** 2])
+        self.loc = EkfLocaliser(
+            landmarks, es, P0, sigma_speed_mps=max(veh.sigma_speed_mps, 1e-3),
+            sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3), sigma_range_m=sen.sigma_range_m,
+            sigma_bearing_rad=sen.sigma_bearing_rad, wheelbase_m=self.WB,
+            id_to_index=id_to_index, max_range_m=sen.max_range_m)
+        self.tracker: RelativeLandmarks | None = None
+        if cfg.relative_margins and self.pursuit is not None and self.pursuit.relative_margins:
+            self.tracker = RelativeLandmarks(
+                sigma_speed_mps=max(veh.sigma_speed_mps, 1e-3),
+                sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3), sigma_range_m=sen.sigma_range_m,
+                sigma_bearing_rad=sen.sigma_bearing_rad, wheelbase_m=self.WB,
+                max_distance_m=2.0 * sen.max_range_m)
+        if cfg.initial_scan:
+            es = self._initial_scan(ts)
+        self.known_ids = set(id_to_index) if id_to_index is not None else None
+        self.added_ids: set[int] = set()
+        self.new_xy: list[FloatArray] = []
+        self.new_cov: list[FloatArray] = []
+        self.new_w: list[float] = []
+        self.new_rows: dict[int, int] = {}
+        self.current_map = landmarks
+        self.cache: dict[str, object] = {}
+        self.plans: list[FloatArray] = []
+        self.t_plan = 0.0
+        self.route: _Route | None = None
+        self.react: HeadingRule | None = None
+        length0 = self._first_plan(es)
+        self.budget = budget = drive.step_budget(
+            max(length0, math.hypot(gl[0] - es[0], gl[1] - es[1])))
+        self.true_p = np.empty((budget + 1, 3))
+        self.est_p = np.empty((budget + 1, 3))
+        self.true_p[0], self.est_p[0] = ts, es
+        self.pose_t = (float(ts[0]), float(ts[1]), float(ts[2]))
+        self.steer = 0.0
+        self.tol2 = drive.goal_tolerance_m**2
+        self.replans = self.failed_replans = self.retry_at = 0
+        self.force_replan = False
+        self.reason = ""
+
+    def _initial_scan(self, ts: FloatArray) -> FloatArray:
+        """One scan standing at the start; the localiser's corrected start estimate."""
+        obs0 = observe_landmarks((float(ts[0]), float(ts[1]), float(ts[2])), self.world,
+                                 self.sen, self.rng, noise=self.cfg.sensor_noise)
+        a0 = self.loc.update(obs0.z, obs0.ids)
+        if self.tracker is not None:
+            self.tracker.update(a0.map_index, obs0.z)
+        return np.asarray(self.loc.pose, dtype=float).copy()
+
+    def _first_plan(self, es: FloatArray) -> float:
+        """The reactive rule, or the first plan from the start estimate; the length the step
+        budget is based on."""
+        gl = self.gl
+        if self.reactive is not None:
+            self.react = self.reactive.heading_rule(gl, tuple(es))
+            self.planned0 = float("nan")
+            return math.hypot(gl[0] - es[0], gl[1] - es[1])
+        assert self.pursuit is not None
+        t0 = time.perf_counter()
+        self.route = _route(self.pursuit, self.current_map, es, self.goal_xy, self.loc.pose_cov,
+                            self.cache, self.tracker)
+        self.t_plan += time.perf_counter() - t0
+        self.plans.append(self.route.waypoints)
+        self.planned0 = self.route.length_m
+        return self.route.length_m
+
+    def at_goal(self, est: FloatArray) -> bool:
+        """The estimate is within the goal tolerance."""
+        gl = self.gl
+        return bool((est[0] - gl[0]) ** 2 + (est[1] - gl[1]) ** 2 < self.tol2)
+
+    def guide(self, k: int, est: FloatArray) -> bool:
+        """Step 1: the steering command from the estimate (the reactive rule, or pure pursuit
+        after a replan when the estimate strayed, the plan ended or a landmark blocks it);
+        False when a replan that finds no path ends the drive."""
+        if self.react is not None:
+            est_t = (float(est[0]), float(est[1]), float(est[2]))
+            heading = self.react.heading(est_t, self.current_map.means)
+            self.steer = steer_towards_heading(est_t, heading, self.steer, self.dt, self.g_max,
+                                               self.veh.max_steer_rate_rad_s)
+            return True
+        cfg, route = self.cfg, self.route
+        assert route is not None and self.pursuit is not None
+        target = _pursuit_target(route, est, cfg.lookahead_m)
+        dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
+        at_end = route.idx >= route.waypoints.shape[0] - 1
+        if ((dev > cfg.replan_deviation_m or at_end or self.force_replan)
+                and self.replans < cfg.max_replans and k >= self.retry_at):
+            if not self._replan_off_plan(k, est, at_end):
+                return False
+            assert self.route is not None
+            target = _pursuit_target(self.route, est, cfg.lookahead_m)
+        self.steer = pure_pursuit_steer(est, target, self.steer, self.WB, self.g_max,
+                                        self.max_delta)
+        return True
+
+    def _replan_off_plan(self, k: int, est: FloatArray, at_end: bool) -> bool:
+        """Step 4 from step 1: replan from the estimate. A replan that finds no path keeps the
+        old plan and is retried a second later, unless the goal is blocked, the old plan is
+        used up or too many failed (then False: the drive ends)."""
+        assert self.pursuit is not None
+        cfg = self.cfg
+        self.force_replan = False
+        t0 = time.perf_counter()
+        try:
+            self.route = _route(self.pursuit, self.current_map, est, self.goal_xy,
+                                self.loc.pose_cov, self.cache, self.tracker)
+        except UnreachableGoalError as exc:
+            self.t_plan += time.perf_counter() - t0
+            self.failed_replans += 1
+            if exc.kind == "goal_inside" or at_end or self.failed_replans > cfg.max_replans:
+                self.reason = f"replan {self.replans + 1} found no path: {exc}"
+                return False
+            # keep following the old plan and try again a second later
+            self.retry_at = k + max(1, round(1.0 / self.dt))
+        else:
+            self.t_plan += time.perf_counter() - t0
+            self.plans.append(self.route.waypoints)
+            self.replans += 1
+        return True
+
+    def move(self) -> None:
+        """Step 2: the true vehicle moves with the commanded controls plus control noise; the
+        localiser (and the relative landmarks) predict with the commanded controls."""
+        v_true = self.V + (float(self.rng.standard_normal()) * self.sig_v if self.sig_v else 0.0)
+        g_true = self.steer + (float(self.rng.standard_normal()) * self.sig_g
+                               if self.sig_g else 0.0)
+        self.pose_t = predict_true(self.pose_t, v_true, g_true, self.WB, self.dt)
+        self.loc.predict(self.V, self.steer, self.dt)
+        if self.tracker is not None:
+            self.tracker.predict(self.V, self.steer, self.dt)
+
+    def observe(self) -> int:
+        """Step 3: a scan of the true world updates the localiser and the relative landmarks;
+        landmarks the map lacks become obstacles. Returns how many were added."""
+        cfg, loc = self.cfg, self.loc
+        obs = observe_landmarks(self.pose_t, self.world, self.sen, self.rng,
+                                noise=cfg.sensor_noise)
+        assoc = loc.update(obs.z, obs.ids)
+        added = 0
+        if cfg.new_obstacles:
+            added = _new_obstacles(obs.ids, obs.z, obs.signatures, assoc.map_index, loc,
+                                   self.known_ids, self.added_ids, self.new_xy, self.new_cov,
+                                   self.new_w, self.sen, self.new_rows, len(self.landmarks))
+            if added:
+                self.current_map = _with_obstacles(self.landmarks, self.new_xy, self.new_cov,
+                                                   self.new_w)
+                loc.landmarks = self.current_map
+                loc.refresh()
+        if self.tracker is not None:
+            rows = assoc.map_index.copy()
+            for i in np.flatnonzero(rows < 0):
+                rows[i] = self.new_rows.get(int(obs.ids[i]), -1)
+            self.tracker.update(rows, obs.z)
+            if self.route is not None and self.pursuit is not None and not self.force_replan and (
+                    _tracked_blocked(self.pursuit, self.route, self.current_map, loc,
+                                     self.tracker)):
+                self.force_replan = True
+        return added
+
+    def replan_around_new_obstacles(self, added: int) -> bool:
+        """Step 4 after a scan: replan from the estimate when one of the ``added`` obstacles
+        meets the rest of the plan; False when that replan finds no path (the drive ends)."""
+        pursuit, route = self.pursuit, self.route
+        if (route is None or pursuit is None or self.replans >= self.cfg.max_replans
+                or not _blocked_ahead(pursuit, route, self.current_map,
+                                      len(self.current_map) - added, self.loc)):
+            return True
+        t0 = time.perf_counter()
+        try:
+            self.route = _route(pursuit, self.current_map, self.loc.pose, self.goal_xy,
+                                self.loc.pose_cov, self.cache, self.tracker)
+        except UnreachableGoalError as exc:
+            self.reason = f"replan {self.replans + 1} found no path: {exc}"
+            self.t_plan += time.perf_counter() - t0
+            return False
+        self.t_plan += time.perf_counter() - t0
+        self.plans.append(self.route.waypoints)
+        self.replans += 1
+        return True
+
+    def record(self, i: int) -> None:
+        """The true pose and the estimate after control period ``i``."""
+        self.true_p[i] = self.pose_t
+        self.est_p[i] = self.loc.pose
+
+    def result(self, n: int, reached: bool) -> ClosedLoopResult:
+        """The drive's first ``n`` poses and its outcome."""
+        tp, ep = self.true_p[:n].copy(), self.est_p[:n].copy()
+        reason = self.reason
+        if reached:
+            reason = f"reached the goal (estimate within {self.drive.goal_tolerance_m:g} m)"
+        elif not reason:
+            reason = (f"did not reach the goal within {self.budget} control steps "
+                      f"({self.budget * self.V * self.dt:.1f} m driven)")
+        reason += f"; {self.replans} replan(s), {len(self.new_xy)} new obstacle(s)"
+        return ClosedLoopResult(
+            true_poses=tp, est_poses=ep,
+            waypoints=self.route.waypoints if self.route is not None else np.zeros((0, 2)),
+            plans=self.plans, reached=reached, reason=reason, replans=self.replans,
+            planning_time_s=self.t_plan, planned_length_m=self.planned0,
+            localisation_rmse_m=float(np.sqrt(np.mean(np.sum((tp[:, :2] - ep[:, :2]) ** 2,
+                                                             axis=1)))),
+            new_obstacles=len(self.new_xy))
 
 
 def _new_obstacles(ids: NDArray[np.int64], z: FloatArray, sigs: FloatArray,
