@@ -52,8 +52,9 @@ def reproduce(
         TimeRemainingColumn,
     )
 
-    from mrslam.experiments.reproduce import SweepInterrupted, check_experiments, check_scheduler
     from mrslam.experiments.reproduce import reproduce as run_reproduce
+    from mrslam.experiments.reproduce_specs import check_experiments
+    from mrslam.experiments.reproduce_sweep import SweepInterrupted, check_scheduler
 
     try:
         check_experiments(experiments or [])
@@ -118,7 +119,7 @@ def _splice(out: Path, readme: Path) -> None:
     import os
 
     from mrslam.errors import InputError
-    from mrslam.experiments.report import splice_readme, summary_markdown
+    from mrslam.experiments.report_summary import splice_readme, summary_markdown
     from mrslam.io.results import atomic_write_bytes
 
     try:
