@@ -43,12 +43,12 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import field_validator
 
 from mrslam.align._checks import check_map
 from mrslam.align.refine import GaussNewtonSolution, gauss_newton_align
 from mrslam.align.result import AlignmentResult
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import _NOT_BOOL, InputModel, NonNegInt, Pos, PosInt, Probability
 from mrslam.errors import InputError
 from mrslam.geometry import rot
@@ -59,8 +59,6 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 _DEGENERATE_M = 1e-9
 

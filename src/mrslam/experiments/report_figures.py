@@ -8,13 +8,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.experiments.report_paper import LABELS, NOISE_READINGS, PAPER_TABLE3, PAPER_THRESHOLD
 from mrslam.experiments.report_runs import Runs, _matrix
 from mrslam.experiments.report_stats import _quantiles
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

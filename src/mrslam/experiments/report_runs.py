@@ -11,11 +11,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from mrslam.arrays import FloatArray
 from mrslam.experiments.report_stats import relative_error
-
-FloatArray = NDArray[np.float64]
 
 
 def load_runs(out_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:

@@ -9,9 +9,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-FloatArray = NDArray[np.float64]
+from mrslam.arrays import FloatArray
 
 
 def relative_error(error_abs: ArrayLike, T_true: ArrayLike) -> FloatArray:

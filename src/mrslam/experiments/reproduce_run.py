@@ -8,9 +8,9 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from mrslam import __version__
+from mrslam.arrays import FloatArray
 from mrslam.config import ScenarioConfig, SignatureConfig
 from mrslam.errors import InputError
 from mrslam.experiments.records import RUN_SCHEMA
@@ -19,9 +19,6 @@ from mrslam.geometry import transform_error
 from mrslam.io.scenario import config_from_mapping, deep_update, load_config, load_scenario
 from mrslam.merge import MapMerger
 from mrslam.sim.scenario import Scenario, build_scenario, rng_for
-
-FloatArray = NDArray[np.float64]
-
 
 # ------------------------------------------------------------------------------------ worlds
 

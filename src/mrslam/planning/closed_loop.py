@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from mrslam.arrays import FloatArray
 from mrslam.config import SensorConfig
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
@@ -77,8 +78,6 @@ from mrslam.planning.relative import RelativeLandmarks
 from mrslam.sim.sensors import observe_landmarks
 from mrslam.sim.world import World
 from mrslam.slam.models import G_z, g
-
-FloatArray = NDArray[np.float64]
 
 
 class ClosedLoopConfig(BaseModel):
