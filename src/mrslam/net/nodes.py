@@ -69,10 +69,11 @@ from mrslam.net.transport import (
     robots_key,
 )
 from mrslam.sim.scenario import Scenario, SimulationLog
-from mrslam.team.engine import Engine, MapArrival, StepRobot, arrival_schedule
+from mrslam.team.engine import Encounter, Engine, MapArrival, StepRobot, arrival_schedule
 from mrslam.team.mission import (
     FollowerMessage,
     LeaderSnapshot,
+    MissionResult,
     encounter_observation,
     final_global_map,
     follower_message,
@@ -617,105 +618,143 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
     mine = [e for e in mission_encounters((e for e in stream if isinstance(e, Sighting)), leader,
                                           cfg.team.rendezvous_gap_s, dt)
             if e.follower_id == robot_id]
-    maps: dict[int, MapMessage] = {}
-    acked: set[int] = set()
-    lock = threading.Lock()
-    mission: list[bytes] = []  # [] until the leader answers
-    last_ack = [-1]
+    node = _FollowerLink(robot_id, leader, keys, transport, team, result, dt, resend_s)
+    transport.subscribe(ack_key(team, robot_id), node.on_ack)
+    node.ask_mission()
+    if not _follow_mission(node, stream, sim, mine, heartbeat_s, stop, clock):
+        return node.stats()
+    _linger(node, linger_s, stop, clock, sleep)
+    with node.lock:
+        return node.stats()
 
-    def current() -> bytes | None:
-        with lock:
-            return mission[0] if mission else None
 
-    def ask_mission() -> None:
+class _FollowerLink:
+    """A follower's side of the link: the leader's mission (none until it answers), this robot's
+    map messages by rendezvous and those the leader has acknowledged."""
+
+    def __init__(self, robot_id: int, leader: int, keys: Keys, transport: Transport, team: str,
+                 result: MissionResult, dt: float, resend_s: float) -> None:
+        self.robot_id, self.leader, self.keys = robot_id, leader, keys
+        self.transport, self.team, self.result = transport, team, result
+        self.dt, self.resend_s = dt, resend_s
+        self.maps: dict[int, MapMessage] = {}
+        self.acked: set[int] = set()
+        self.lock = threading.Lock()
+        self.mission: bytes | None = None  # None until the leader answers
+        self.last_ack = -1
+
+    def stats(self) -> dict[str, int]:
+        return {"sent": len(self.maps), "acked": len(self.acked & set(self.maps))}
+
+    def current(self) -> bytes | None:
+        with self.lock:
+            return self.mission
+
+    def ask_mission(self) -> None:
+        robot_id = self.robot_id
         try:
-            m = request(transport, keys, robot_id, team, "mission", min(resend_s, 1.0), leader)
+            m = request(self.transport, self.keys, robot_id, self.team, "mission",
+                        min(self.resend_s, 1.0), self.leader)
         except NetworkError as exc:
             log.debug("robot %d: %s", robot_id, exc)
             return
         if len(m) != MISSION_BYTES:
             return
-        with lock:
-            if mission and mission[0] == m:
+        with self.lock:
+            if self.mission is not None and self.mission == m:
                 return
             log.info("robot %d: leader's mission %s", robot_id, m.hex())
-            mission[:] = [m]
-            acked.clear()  # a new mission: the leader has none of our maps
-            last_ack[0] = -1
+            self.mission = m
+            self.acked.clear()  # a new mission: the leader has none of our maps
+            self.last_ack = -1
 
-    def on_ack(_key: str, raw: bytes) -> None:
-        m = current()
+    def on_ack(self, _key: str, raw: bytes) -> None:
+        robot_id = self.robot_id
+        m = self.current()
         if m is None:
             return
         try:
-            msg = decode(raw, keys, m, time.time())
+            msg = decode(raw, self.keys, m, time.time())
         except BadMessage as exc:
             log.debug("robot %d: ack rejected: %s", robot_id, exc)
             return
-        if (isinstance(msg, AckMessage) and msg.sender == leader and msg.robot == robot_id
-                and msg.seq > last_ack[0]):
-            with lock:
-                last_ack[0] = msg.seq
-                new = sorted(set(msg.done) - acked)
-                acked.update(msg.done)
+        if (isinstance(msg, AckMessage) and msg.sender == self.leader and msg.robot == robot_id
+                and msg.seq > self.last_ack):
+            with self.lock:
+                self.last_ack = msg.seq
+                new = sorted(set(msg.done) - self.acked)
+                self.acked.update(msg.done)
             if new:
                 log.info("robot %d: the leader acknowledged the map of rendezvous %s", robot_id,
                          new)
 
-    def unacked() -> list[int]:
-        with lock:
-            return [k for k in maps if k not in acked]
+    def unacked(self) -> list[int]:
+        with self.lock:
+            return [k for k in self.maps if k not in self.acked]
 
-    def send_map(k: int) -> None:
-        m = current()
+    def send_map(self, k: int) -> None:
+        m = self.current()
         if m is not None:
-            transport.publish(map_key(team, robot_id), encode(maps[k], keys, m))
+            self.transport.publish(map_key(self.team, self.robot_id),
+                                   encode(self.maps[k], self.keys, m))
 
-    def tick() -> None:
+    def tick(self) -> None:
         """Resend what the leader has not acknowledged (asking for its mission first)."""
-        todo = unacked()
-        if current() is None or todo:
-            ask_mission()
-        for k in unacked():
-            send_map(k)
+        todo = self.unacked()
+        if self.current() is None or todo:
+            self.ask_mission()
+        for k in self.unacked():
+            self.send_map(k)
 
-    def rendezvous(a: MapArrival) -> None:
+    def rendezvous(self, a: MapArrival) -> None:
         """A rendezvous: this robot's map message for it, sent now and resent until acked."""
         assert a.encounter is not None
+        robot_id, dt = self.robot_id, self.dt
         step = round(a.time_s / dt)
-        k = len(maps)
-        fm = follower_message(result, robot_id, encounter_observation(a.encounter, leader, step),
-                              step, k)
-        maps[k] = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,
-                             fm.pose_cov, fm.z_other_self)
-        send_map(k)
+        k = len(self.maps)
+        fm = follower_message(self.result, robot_id,
+                              encounter_observation(a.encounter, self.leader, step), step, k)
+        self.maps[k] = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,
+                                  fm.pose_cov, fm.z_other_self)
+        self.send_map(k)
 
-    transport.subscribe(ack_key(team, robot_id), on_ack)
-    ask_mission()
+
+def _follow_mission(node: _FollowerLink, stream: EventLog, sim: SimulationLog,
+                    mine: list[Encounter], heartbeat_s: float, stop: threading.Event | None,
+                    clock: Callable[[], float]) -> bool:
+    """The mission engine on this robot alone, step by step: its map message at each of its
+    rendezvous (``mine``), its pose every ``heartbeat_s`` once the leader's mission is known,
+    the resends every ``resend_s``; False when ``stop`` ends it early."""
+    robot_id, dt, result = node.robot_id, node.dt, node.result
     every_hb = max(1, round(heartbeat_s / dt))
     last_resend = clock()
     # the mission engine on this robot alone; its rendezvous send its map
     engine = Engine(stream, {robot_id: StepRobot(result.runners[robot_id])},
-                    arrival_schedule(mine, {}, 0.0), rendezvous)
+                    arrival_schedule(mine, {}, 0.0), node.rendezvous)
     # a robot that has finished its route stays put and can still meet the leader
     last_step = max([sim.robots[robot_id].n_steps, *(round(e.time_s / dt) for e in mine)])
     for step in range(1, last_step + 1):
         if stop is not None and stop.is_set():
-            return {"sent": len(maps), "acked": len(acked & set(maps))}
-        n_sent = len(maps)
+            return False
+        n_sent = len(node.maps)
         engine.advance_to(step * dt)
-        if len(maps) == n_sent and step % every_hb == 0 and (m := current()) is not None:
+        if len(node.maps) == n_sent and step % every_hb == 0 and (m := node.current()) is not None:
             pose, cov = result.filters[robot_id].pose_estimate()
-            transport.publish(pose_key(team, robot_id), encode(
-                PoseMessage(robot_id, _seq(step, 0), step * dt, pose, cov), keys, m))
-        if clock() - last_resend > resend_s:
+            node.transport.publish(pose_key(node.team, robot_id), encode(
+                PoseMessage(robot_id, _seq(step, 0), step * dt, pose, cov), node.keys, m))
+        if clock() - last_resend > node.resend_s:
             last_resend = clock()
-            tick()
+            node.tick()
+    return True
+
+
+def _linger(node: _FollowerLink, linger_s: float, stop: threading.Event | None,
+            clock: Callable[[], float], sleep: Callable[[float], None]) -> None:
+    """After the robot's end: resend until the leader has acknowledged every map, ``linger_s``
+    at most."""
     deadline = clock() + linger_s
-    while unacked() and clock() < deadline:
+    while node.unacked() and clock() < deadline:
         if stop is not None and stop.is_set():
             break
-        tick()
-        sleep(resend_s)
-    with lock:
-        return {"sent": len(maps), "acked": len(acked & set(maps))}
+        node.tick()
+        sleep(node.resend_s)
