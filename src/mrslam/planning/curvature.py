@@ -326,82 +326,150 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
     Raises:
         UnreachableGoalError: kind ``not_drivable`` when the search ends without a path.
     """
-    cfg = config
-    lx, ly, lth, kappa = _primitives(cfg)
-    n_c, n_s = lx.shape
-    ds = cfg.step_m / cfg.samples
-    kmax = float(np.abs(kappa).max())
-    hgrid, kco = _grid_heuristic(occ, goal, cfg.cell_m)
-    hco = occ.h * kco
-    blocked, clearance, kcl = occ.blocked, occ.clearance, occ.CLEARANCE_COARSEN
-    soft = cfg.soft_clearance_m
-    gx, gy = float(goal[0]), float(goal[1])
-    tol2 = cfg.goal_tolerance_m**2
-    nth = cfg.heading_bins
-    base_cost = cfg.step_m * (1.0 + cfg.curvature_weight * np.abs(kappa) / max(kmax, 1e-12))
-    ci = np.arange(n_c)
+    search = _HybridAStar(occ, start, goal, config, escape)
+    found, expansions = search.run()
+    if found is None:
+        cfg = config
+        why = "budget of" if expansions >= cfg.max_expansions else "search space after"
+        raise UnreachableGoalError(
+            f"no path the vehicle can drive (turning radius {cfg.planning_radius_m:.1f} m) from "
+            f"{_fmt(start[:2])} to goal {_fmt(goal)} among the safety discs: exhausted the {why} "
+            f"{expansions} expansions",
+            kind="not_drivable", landmark_ids=())
+    return search.arc_path(found, expansions)
 
-    def heur(x: float, y: float) -> float:
+
+#: where a search ends: (node, primitive, last sample index); primitive -1 at the start itself
+_Found = tuple[int, int, int]
+
+
+class _HybridAStar:
+    """One search of :func:`hybrid_astar`: the arc primitives, the cost terms and the heuristic
+    grid; the nodes (position, heading, cost, parent, primitive, path length) and the closed set
+    (the best cost per cell and heading bin). Its steps: :meth:`arcs` (the samples of every arc
+    from a node and which lie free), :meth:`goal_hit`, :meth:`push_children` (their costs), and
+    :meth:`arc_path` (the plan, piece by piece)."""
+
+    def __init__(self, occ: Occupancy, start: tuple[float, float, float], goal: FloatArray,
+                 config: SafeConfig, escape: tuple[Discs, float] | None) -> None:
+        cfg = self.cfg = config
+        self.occ, self.start, self.goal = occ, start, goal
+        lx, ly, lth, kappa = _primitives(cfg)
+        self.lx, self.ly, self.lth, self.kappa = lx, ly, lth, kappa
+        self.n_c, self.n_s = n_c, n_s = lx.shape
+        self.ds = cfg.step_m / cfg.samples
+        kmax = float(np.abs(kappa).max())
+        self.hgrid, kco = _grid_heuristic(occ, goal, cfg.cell_m)
+        self.hco = occ.h * kco
+        self.blocked, self.clearance, self.kcl = occ.blocked, occ.clearance, occ.CLEARANCE_COARSEN
+        self.soft = cfg.soft_clearance_m
+        self.gx, self.gy = float(goal[0]), float(goal[1])
+        self.tol2 = cfg.goal_tolerance_m**2
+        self.nth = cfg.heading_bins
+        self.base_cost = cfg.step_m * (1.0 + cfg.curvature_weight * np.abs(kappa)
+                                       / max(kmax, 1e-12))
+        self.ci = np.arange(n_c)
+        self.X, self.Y, self.TH, self.G = [start[0]], [start[1]], [start[2]], [0.0]
+        self.PAR, self.PRIM = [-1], [n_c // 2]
+        self.LEN = [0.0]
+        self.s_local = cfg.step_m * np.arange(1, n_s + 1) / n_s
+        self.escape: tuple[FloatArray, FloatArray, float] | None = None
+        if escape is not None:
+            body, escape_m = escape
+            near = np.hypot(*(body.centres - np.asarray(start[:2])).T) < (
+                escape_m + cfg.step_m + body.max_radius_m)
+            self.escape = (body.centres[near], body.radii[near], escape_m)
+        self.best: dict[tuple[int, int, int], float] = {self.key(*start): 0.0}
+        self.heap: list[tuple[float, int]] = [
+            (cfg.heuristic_weight * self.heur(start[0], start[1]), 0)]
+
+    def heur(self, x: float, y: float) -> float:
+        """The grid distance to the goal around the obstacles (far beyond any path where the
+        grid has none)."""
+        occ, hco, hgrid = self.occ, self.hco, self.hgrid
         i, j = int((x - occ.lo[0]) // hco), int((y - occ.lo[1]) // hco)
         if 0 <= i < hgrid.shape[0] and 0 <= j < hgrid.shape[1]:
             v = float(hgrid[i, j])
             if math.isfinite(v):
                 return v
-        return 1e6 + math.hypot(gx - x, gy - y)
+        return 1e6 + math.hypot(self.gx - x, self.gy - y)
 
-    def key(x: float, y: float, th: float) -> tuple[int, int, int]:
+    def key(self, x: float, y: float, th: float) -> tuple[int, int, int]:
+        """The closed set's cell and heading bin of a state."""
+        cfg, nth = self.cfg, self.nth
         return (math.floor(x / cfg.cell_m), math.floor(y / cfg.cell_m),
                 math.floor((th % (2.0 * math.pi)) / (2.0 * math.pi) * nth) % nth)
 
-    X, Y, TH, G, PAR, PRIM = [start[0]], [start[1]], [start[2]], [0.0], [-1], [n_c // 2]
-    LEN = [0.0]
-    s_local = cfg.step_m * np.arange(1, n_s + 1) / n_s
-    if escape is not None:
-        body, escape_m = escape
-        near = np.hypot(*(body.centres - np.asarray(start[:2])).T) < (
-            escape_m + cfg.step_m + body.max_radius_m)
-        esc_c, esc_r = body.centres[near], body.radii[near]
-    best: dict[tuple[int, int, int], float] = {key(*start): 0.0}
-    heap: list[tuple[float, int]] = [(cfg.heuristic_weight * heur(start[0], start[1]), 0)]
-    expansions = 0
-    found: tuple[int, int, int] | None = None  # (node, primitive, last sample index)
-    d0 = math.hypot(gx - start[0], gy - start[1])
-    if d0 * d0 < tol2:
-        found = (0, -1, -1)
-    while heap and found is None and expansions < cfg.max_expansions:
-        _, n = heapq.heappop(heap)
-        x, y, th, g = X[n], Y[n], TH[n], G[n]
-        if g > best.get(key(x, y, th), math.inf) + 1e-12:
-            continue
-        expansions += 1
+    def run(self) -> tuple[_Found | None, int]:
+        """Expand the cheapest open node until an arc reaches the goal, the open set is empty
+        or the budget is spent; where it ended (None: no path) and the expansions."""
+        cfg, X, Y, TH, G = self.cfg, self.X, self.Y, self.TH, self.G
+        start = self.start
+        expansions = 0
+        found: _Found | None = None
+        d0 = math.hypot(self.gx - start[0], self.gy - start[1])
+        if d0 * d0 < self.tol2:
+            found = (0, -1, -1)
+        while self.heap and found is None and expansions < cfg.max_expansions:
+            _, n = heapq.heappop(self.heap)
+            x, y, th, g = X[n], Y[n], TH[n], G[n]
+            if g > self.best.get(self.key(x, y, th), math.inf) + 1e-12:
+                continue
+            expansions += 1
+            px, py, ix, iy, free = self.arcs(n)
+            found = self.goal_hit(n, px, py, free)
+            if found is None:
+                self.push_children(n, px, py, ix, iy, free)
+        return found, expansions
+
+    def arcs(self, n: int) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64],
+                                    BoolArray]:
+        """The ``(C, S)`` samples of every arc from node ``n``, their grid cells and which are
+        free (in a free cell; within the escape zone, outside the bodies instead)."""
+        x, y, th = self.X[n], self.Y[n], self.TH[n]
+        lx, ly = self.lx, self.ly
         c, s = math.cos(th), math.sin(th)
         px = x + c * lx - s * ly
         py = y + s * lx + c * ly
-        ix, iy, inside = occ.cells(px, py)
-        free = inside & ~blocked[ix, iy]
-        if escape is not None and LEN[n] < escape_m:
-            zone = (LEN[n] + s_local <= escape_m)[None, :]
+        ix, iy, inside = self.occ.cells(px, py)
+        free = inside & ~self.blocked[ix, iy]
+        if self.escape is not None and self.LEN[n] < self.escape[2]:
+            esc_c, esc_r, escape_m = self.escape
+            zone = (self.LEN[n] + self.s_local <= escape_m)[None, :]
             if esc_r.size:
                 gap = np.hypot(px[..., None] - esc_c[:, 0], py[..., None] - esc_c[:, 1]) - esc_r
                 body_free = gap.min(axis=-1) > TOL_M
             else:
                 body_free = np.ones_like(free)
             free = np.where(zone, body_free, free)
-        all_free = free.all(axis=1)
-        dg2 = (px - gx) ** 2 + (py - gy) ** 2
-        near = dg2 < tol2
+        return px, py, ix, iy, free
+
+    def goal_hit(self, n: int, px: FloatArray, py: FloatArray, free: BoolArray
+                 ) -> _Found | None:
+        """The first arc from node ``n`` with a sample within the goal tolerance, free up to
+        that sample."""
+        dg2 = (px - self.gx) ** 2 + (py - self.gy) ** 2
+        near = dg2 < self.tol2
         if near.any():
-            for j in range(n_c):
+            for j in range(self.n_c):
                 hits = np.flatnonzero(near[j])
                 if hits.size and free[j, : hits[0] + 1].all():
-                    found = (n, j, int(hits[0]))
-                    break
-            if found is not None:
-                break
-        clear = clearance[ix // kcl, iy // kcl]
-        pen = cfg.clearance_weight * ds * np.maximum(0.0, soft - clear).sum(axis=1) / soft
-        switch = cfg.switch_weight * np.abs(ci - PRIM[n]) / max(n_c // 2, 1)
-        cost = g + base_cost + pen + switch
+                    return (n, j, int(hits[0]))
+        return None
+
+    def push_children(self, n: int, px: FloatArray, py: FloatArray, ix: NDArray[np.int64],
+                      iy: NDArray[np.int64], free: BoolArray) -> None:
+        """Open the end of every wholly free arc from node ``n`` whose cost (length, curvature,
+        curvature switch, clearance penalty) improves its cell's best."""
+        cfg, th, g = self.cfg, self.TH[n], self.G[n]
+        X, Y, TH, G, LEN, PAR, PRIM = self.X, self.Y, self.TH, self.G, self.LEN, self.PAR, self.PRIM
+        best, heap, key, heur, lth = self.best, self.heap, self.key, self.heur, self.lth
+        n_c, soft, kcl = self.n_c, self.soft, self.kcl
+        all_free = free.all(axis=1)
+        clear = self.clearance[ix // kcl, iy // kcl]
+        pen = cfg.clearance_weight * self.ds * np.maximum(0.0, soft - clear).sum(axis=1) / soft
+        switch = cfg.switch_weight * np.abs(self.ci - PRIM[n]) / max(n_c // 2, 1)
+        cost = g + self.base_cost + pen + switch
         for j in (int(v) for v in np.flatnonzero(all_free)):
             ex, ey = float(px[j, -1]), float(py[j, -1])
             eth = th + float(lth[j, -1])
@@ -418,41 +486,40 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
             PAR.append(n)
             PRIM.append(int(j))
             heapq.heappush(heap, (gn + cfg.heuristic_weight * heur(ex, ey), len(X) - 1))
-    if found is None:
-        why = "budget of" if expansions >= cfg.max_expansions else "search space after"
-        raise UnreachableGoalError(
-            f"no path the vehicle can drive (turning radius {cfg.planning_radius_m:.1f} m) from "
-            f"{_fmt(start[:2])} to goal {_fmt(goal)} among the safety discs: exhausted the {why} "
-            f"{expansions} expansions",
-            kind="not_drivable", landmark_ids=())
-    node, prim, last = found
-    chain = []
-    while node > 0:
-        chain.append(node)
-        node = PAR[node]
-    chain.reverse()
-    pts = [np.array([[start[0], start[1]]])]
-    hds = [np.array([start[2]])]
-    curv: list[float] = []
-    lens: list[float] = []
 
-    def piece(n0: int, j: int, upto: int) -> None:
-        c, s = math.cos(TH[n0]), math.sin(TH[n0])
-        qx = X[n0] + c * lx[j, :upto] - s * ly[j, :upto]
-        qy = Y[n0] + s * lx[j, :upto] + c * ly[j, :upto]
-        pts.append(np.stack([qx, qy], axis=1))
-        hds.append(TH[n0] + lth[j, :upto])
-        curv.append(float(kappa[j]))
-        lens.append(upto * ds)
+    def arc_path(self, found: _Found, expansions: int) -> ArcPath:
+        """The plan from the start to where the search ended: one exact arc per node of the
+        chain, the last one cut at the sample that reached the goal."""
+        start, PAR, PRIM = self.start, self.PAR, self.PRIM
+        node, prim, last = found
+        chain = []
+        while node > 0:
+            chain.append(node)
+            node = PAR[node]
+        chain.reverse()
+        pts = [np.array([[start[0], start[1]]])]
+        hds = [np.array([start[2]])]
+        curv: list[float] = []
+        lens: list[float] = []
 
-    for n in chain:
-        piece(PAR[n], PRIM[n], n_s)
-    if prim >= 0:
-        piece(found[0], prim, last + 1)
-    wp = np.concatenate(pts)
-    return ArcPath(waypoints=wp, headings_rad=np.concatenate(hds), curvatures=np.asarray(curv),
-                   piece_lengths_m=np.asarray(lens), length_m=float(sum(lens)),
-                   expansions=expansions)
+        def piece(n0: int, j: int, upto: int) -> None:
+            lx, ly, lth = self.lx, self.ly, self.lth
+            c, s = math.cos(self.TH[n0]), math.sin(self.TH[n0])
+            qx = self.X[n0] + c * lx[j, :upto] - s * ly[j, :upto]
+            qy = self.Y[n0] + s * lx[j, :upto] + c * ly[j, :upto]
+            pts.append(np.stack([qx, qy], axis=1))
+            hds.append(self.TH[n0] + lth[j, :upto])
+            curv.append(float(self.kappa[j]))
+            lens.append(upto * self.ds)
+
+        for n in chain:
+            piece(PAR[n], PRIM[n], self.n_s)
+        if prim >= 0:
+            piece(found[0], prim, last + 1)
+        wp = np.concatenate(pts)
+        return ArcPath(waypoints=wp, headings_rad=np.concatenate(hds),
+                       curvatures=np.asarray(curv), piece_lengths_m=np.asarray(lens),
+                       length_m=float(sum(lens)), expansions=expansions)
 
 
 class SafePlanner:
