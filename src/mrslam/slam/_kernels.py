@@ -234,6 +234,9 @@ def predicted_terms(pose: np.ndarray, flat: np.ndarray, mean: np.ndarray, cov: n
     return terms, inside
 
 
+# one function: one compiled call per scan. A kernel call that has not run recently costs
+# 15-45 us of cold caches, so the scan (proposal, sample, weights, landmark updates) is
+# fused into this one kernel; do not split it.
 @_jit
 def known_update(pose: np.ndarray, pcov: np.ndarray, log_w: np.ndarray, terms: np.ndarray,
                  flat: np.ndarray, mean: np.ndarray, cov: np.ndarray, count: np.ndarray,
