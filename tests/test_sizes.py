@@ -11,14 +11,6 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "mrslam"
 MAX_FILE_LINES = 800
 MAX_FUNCTION_LINES = 100
 MARKER = "one function:"
-#: over the limits today and being split elsewhere; each entry must still be over (remove it
-#: when its split lands)
-PENDING = {
-    "experiments/mrclam.py",  # the real-data run, 824 lines
-    "cli.py:run",  # 114 lines
-}
-
-
 def _files() -> list[Path]:
     return sorted(PACKAGE.rglob("*.py"))
 
@@ -56,14 +48,8 @@ def _oversized() -> list[tuple[str, str]]:
 
 
 def test_no_file_or_function_over_its_limit() -> None:
-    bad = [what for name, what in _oversized() if name not in PENDING]
+    bad = [what for _, what in _oversized()]
     assert not bad, "\n".join(bad)
-
-
-def test_the_pending_entries_are_still_over() -> None:
-    over = {name for name, _ in _oversized()}
-    done = sorted(PENDING - over)
-    assert not done, f"within the limits now, remove from PENDING: {', '.join(done)}"
 
 
 def test_the_marker_is_read_above_the_def_or_its_decorators() -> None:

@@ -52,6 +52,7 @@ from scipy.ndimage import distance_transform_edt
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from mrslam.arrays import BoolArray, FloatArray
 from mrslam.config import VehicleConfig
 from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
@@ -76,9 +77,6 @@ from mrslam.planning.margins import (
     z_for_probability,
 )
 from mrslam.planning.tangent import separated_by_grid
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 
 def min_turning_radius(vehicle: VehicleConfig) -> float:
