@@ -92,9 +92,15 @@ def _source_robots(kind: str, path: Path) -> tuple[int, ...]:
         from mrslam.io.csvlog import read_log
 
         return read_log(path).robot_ids
-    from mrslam.io.mrclam import load_mrclam
+    from mrslam.errors import DataError
+    from mrslam.io.mrclam import available_robots
 
-    return tuple(load_mrclam(path).robots)
+    if not path.is_dir():
+        raise DataError(f"{path}: dataset folder not found")
+    present = available_robots(path)
+    if not present:
+        raise DataError(f"{path}: no RobotN_Odometry.dat files (is it an MRCLAM folder?)")
+    return tuple(present)
 
 
 def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,

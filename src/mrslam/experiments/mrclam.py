@@ -46,11 +46,11 @@ from mrslam.geometry import between, compose, inverse, transform_error
 from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, equal_weight_intersection
+from mrslam.motion.unicycle import unicycle_increment
 from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.scoring.truth import SourceTruth
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
-from mrslam.slam.fastslam2 import unicycle_increment
 from mrslam.slam.smoother import joint_landmark_map
 from mrslam.team import engine
 from mrslam.team.leader import Leader
