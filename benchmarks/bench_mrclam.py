@@ -56,7 +56,7 @@ def run(particles: int = 100, until_s: float | None = None, seed: int = 0,
                      "landmark_nees_aligned_mean"),
                  "duplicates": gm.get("duplicates"),  # type: ignore[union-attr]
                  "robots_merged": gm.get("robots_merged")})  # type: ignore[union-attr]
-    for e in res.encounters:
+    for e in res.arrivals:
         d = e.to_dict()
         row = {"kind": "encounter", "index": e.index + 1, "time_s": d["time_s"],
                "source": "encounter" if e.encounter is not None else "map message",

@@ -114,21 +114,18 @@ def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
     """
     from mrslam.experiments.mrclam import instants
     from mrslam.experiments.sources import open_source, run_source
-    from mrslam.io.folders import check_writable, write_real_data_run
+    from mrslam.io.folders import check_writable, write_run
+    from mrslam.viz.run_figures import ESTIMATOR_TITLE, run_figures
 
     check_writable(out)
     opened = open_source(kind, path, cfg)
     with progress_bar("instants") as bar:
-        task = bar.add_task(f"{_ESTIMATOR_TITLE.get(cfg.estimator, cfg.estimator)} on "
+        task = bar.add_task(f"{ESTIMATOR_TITLE.get(cfg.estimator, cfg.estimator)} on "
                             f"{path.name}", total=instants(opened[0]))
         run = run_source(kind, path, cfg, lambda n: bar.advance(task, n), opened=opened)
-    write_real_data_run(out, run, command)
-    _figures(out, run)
+    write_run(out, run, command)
+    run_figures(out, run, per_robot=True)
     _summary(run, out)
-
-
-#: how messages name an estimator
-_ESTIMATOR_TITLE = {"fastslam": "FastSLAM 2.0", "smoother": "the smoother"}
 
 
 def _summary(run: Any, out: Path) -> None:
@@ -142,14 +139,14 @@ def _summary(run: Any, out: Path) -> None:
             text += (f", ATE {rm['ate_rmse_m']:.2f} m (odometry {rm['odometry_ate_rmse_m']:.2f} m)")
         typer.echo(text)
     first: set[int] = set()
-    for e in run.encounters:
+    for e in run.arrivals:
         new = e.accepted and e.follower_id not in first
         if e.accepted:
             first.add(e.follower_id)
         if e.encounter is None and not new:
             continue  # periodic map messages: only the first merge of a robot is shown
         what = "encounter" if e.encounter is not None else "map message"
-        typer.echo(f"{what} {e.index + 1} at {e.time_s - run.dataset.start_s:.1f} s, robot "
+        typer.echo(f"{what} {e.index + 1} at {e.time_s - run.t0_s:.1f} s, robot "
                    f"{e.follower_id} -> {run.leader_id}: overlap {e.overlap}; map alignment "
                    f"using {METHOD_TEXT.get(e.method, e.method)}"
                    + ("" if e.error is None else
@@ -166,7 +163,7 @@ def _summary(run: Any, out: Path) -> None:
     typer.echo(text + f"; {run.wall_s:.1f} s for {run.recorded_s:.0f} s of data")
     if "map_score" in gm:
         typer.echo(str(gm["map_score"]))
-    if not run.dataset.has_groundtruth:
+    if run.truth is None or not run.truth.has_groundtruth:
         typer.echo(f"trajectory error: {m['trajectory_error']}")
     typer.echo(f"results in {out}/ (metrics.json, rendezvous.json, global_map.json, *.png)")
 
@@ -185,33 +182,3 @@ def _robot_ids(values: list[str] | None) -> tuple[int, ...] | None:
             except ValueError:
                 raise MrSlamError(f"--robots: not a robot id: {part!r}") from None
     return tuple(out)
-
-
-def _figures(out: Path, run: Any) -> None:
-    """``global_map.png`` (leader's frame, true landmarks) and ``robot_<id>.png``."""
-    import numpy as np
-
-    from mrslam.io.results import save_figure
-    from mrslam.viz.figures import global_map_figure, robot_map_figure
-    from mrslam.viz.style import close
-
-    robots = sorted(run.robots)
-    est = _ESTIMATOR_TITLE.get(run.config.estimator, run.config.estimator)
-    none = np.zeros((0, 2))
-    lead = run.true_landmarks_in_frame(run.leader_id)
-    paths = {r: p for r in robots if (p := run.path_in_leader_frame(r)) is not None}
-    true_paths = {r: p for r in paths if (p := run.true_path_in_leader_frame(r)) is not None}
-    fig = global_map_figure(run.global_map, none if lead is None else lead[1], paths,
-                            {r: p[np.all(np.isfinite(p), axis=1)] for r, p in true_paths.items()},
-                            title=f"{run.dataset.path.name}: global map in robot "
-                                  f"{run.leader_id}'s frame", robots=robots)
-    save_figure(fig, out / "global_map.png")
-    close(fig)
-    for rid, rr in run.robots.items():
-        truth = run.true_landmarks_in_frame(rid)
-        tp = rr.true_pose if rr.true_pose is not None else rr.est_pose[:1]
-        tp = tp[np.all(np.isfinite(tp), axis=1)]
-        fig = robot_map_figure(rid, none if truth is None else truth[1], rr.map, tp,
-                               rr.est_pose, title=f"Robot {rid}: {est} on real data")
-        save_figure(fig, out / f"robot_{rid}.png")
-        close(fig)

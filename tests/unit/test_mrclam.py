@@ -15,7 +15,8 @@ from mrslam.cli_mrclam import mrclam
 from mrslam.config import RealDataConfig
 from mrslam.errors import DataError, InputError
 from mrslam.events import Odometry, Scan, Sighting, TruePose
-from mrslam.experiments.mrclam import absolute_trajectory_error, interpolate_pose, umeyama_se2
+from mrslam.scoring.metrics import absolute_trajectory_error, umeyama_se2
+from mrslam.scoring.truth import interpolate_pose
 from mrslam.geometry import compose
 from mrslam.io.mrclam import (
     OdometrySegments,

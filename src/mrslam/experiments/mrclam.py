@@ -36,25 +36,24 @@ from pathlib import Path
 
 import numpy as np
 
-from mrslam import geometry
 from mrslam.align import RansacConfig, overlap_true
-from mrslam.arrays import FloatArray, IntArray
+from mrslam.arrays import FloatArray
 from mrslam.config import FilterConfig, MapCombineConfig, RealDataConfig, SmootherConfig
 from mrslam.errors import DataError, InputError
 from mrslam.events import EventLog, Odometry, Scan, Sighting, TruePose, event_key
-from mrslam.geometry import between, compose, inverse, transform_error
+from mrslam.geometry import between, transform_error
 from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, equal_weight_intersection
 from mrslam.motion.unicycle import unicycle_increment
-from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
-from mrslam.scoring.truth import SourceTruth
+from mrslam.scoring.truth import SourceTruth, interpolate_pose
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
 from mrslam.slam.smoother import joint_landmark_map
 from mrslam.team import engine
 from mrslam.team.leader import Leader
 from mrslam.team.mission import arrival_fields, make_leader
+from mrslam.team.result import MissionRun, track
 
 log = logging.getLogger(__name__)
 
@@ -65,23 +64,7 @@ GEOMETRIC_RANSAC = RansacConfig(signature_threshold_m=1e6, candidates="within",
                                 geometric_threshold=0.3, support_threshold_m=0.3)
 
 
-# ---------------------------------------------------------------------- truth
-def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray) -> FloatArray:
-    """Poses ``(T, 3)`` at ``times_s`` by linear interpolation of ``(G, 4)`` ground truth rows
-    (time, x, y, heading; heading unwrapped first); NaN outside the ground truth's time span."""
-    t = groundtruth[:, 0]
-    q = np.asarray(times_s, dtype=float)
-    out = np.full((q.shape[0], 3), np.nan)
-    if t.size == 0:
-        return out
-    ok = (q >= t[0]) & (q <= t[-1])
-    heading = np.unwrap(groundtruth[:, 3])
-    out[ok, 0] = np.interp(q[ok], t, groundtruth[:, 1])
-    out[ok, 1] = np.interp(q[ok], t, groundtruth[:, 2])
-    out[ok, 2] = (np.interp(q[ok], t, heading) + np.pi) % (2 * np.pi) - np.pi
-    return out
-
-
+# ---------------------------------------------------------------------- noise
 def _robust_std(x: FloatArray) -> float:
     x = x[np.isfinite(x)]
     if x.size == 0:
@@ -229,39 +212,7 @@ def log_truth(stream: EventLog) -> SourceTruth:
                robots_with_truth=tuple(sorted({e.robot_id for e in stream
                                                if isinstance(e, TruePose)})),
                robot_ids=stream.robot_ids, robot_truth_file="groundtruth.csv",
-               landmark_truth_file="landmarks_truth.csv")
-
-
-@dataclass(eq=False)
-class RobotRun:
-    """One robot's filter run, at its measurement instants.
-
-    Attributes:
-        robot_id: the robot.
-        start_s: its frame's time origin (first odometry) [s, epoch].
-        start_pose_world: ``(3,)`` true world pose at ``start_s`` (None without ground truth).
-        times_s: ``(T,)`` measurement instants [s, epoch] (the first row is ``start_s``).
-        est_pose: ``(T, 3)`` weighted-mean pose estimates (robot frame).
-        est_cov: ``(T, 3, 3)`` their covariances.
-        odo_pose: ``(T, 3)`` odometry dead reckoning (robot frame).
-        true_pose: ``(T, 3)`` ground truth in the robot frame (NaN outside its span) or None.
-        map: the final combined map (robot frame; ids are landmark subjects).
-        n_scans: landmark scans processed; n_resamples: resampling steps.
-        wall_s: time spent in this robot's filter [s].
-    """
-
-    robot_id: int
-    start_s: float
-    start_pose_world: FloatArray | None
-    times_s: FloatArray
-    est_pose: FloatArray
-    est_cov: FloatArray
-    odo_pose: FloatArray
-    true_pose: FloatArray | None
-    map: LandmarkMap
-    n_scans: int
-    n_resamples: int
-    wall_s: float
+               landmark_truth_file="landmarks_truth.csv").with_poses(stream)
 
 
 @dataclass(frozen=True, eq=False)
@@ -323,162 +274,6 @@ class EncounterRecord(engine.ArrivalRecord):
         return out
 
 
-@dataclass(eq=False)
-class MrclamRun:
-    """A whole run: per-robot results, the encounters and the final global map."""
-
-    config: RealDataConfig
-    dataset: SourceTruth
-    robots: dict[int, RobotRun]
-    encounters: list[EncounterRecord]
-    global_map: GlobalMap
-    transforms: dict[int, FloatArray]
-    wall_s: float
-    recorded_s: float
-
-    @property
-    def leader_id(self) -> int:
-        return self.config.leader_id
-
-    def true_landmarks_in_frame(self, robot_id: int) -> tuple[IntArray, FloatArray] | None:
-        """Landmark subjects and true positions ``(L, 2)`` in a robot's frame (None without
-        ground truth)."""
-        p = self.robots[robot_id].start_pose_world
-        if p is None or self.dataset.landmark_ids.size == 0:
-            return None
-        ds = self.dataset
-        return ds.landmark_ids, geometry.transform_points(inverse(p), ds.landmark_xy)
-
-    def T_true(self, follower_id: int) -> FloatArray | None:
-        """``T_leader_follower`` from the true start poses (None without ground truth)."""
-        a = self.robots[self.leader_id].start_pose_world
-        b = self.robots[follower_id].start_pose_world
-        return None if a is None or b is None else between(a, b)
-
-    def map_error(self, m: LandmarkMap, robot_id: int,
-                  subjects: IntArray | None = None) -> dict[str, float | int]:
-        """Landmark errors [m] of a map (``subjects``: each landmark's subject, by default its
-        id): after an SE(2) fit always, and in ``robot_id``'s frame when its true start pose is
-        known."""
-        tid_s = m.ids if subjects is None else subjects
-        out: dict[str, float | int] = {"landmarks": len(m),
-                                       **self.dataset.aligned_map_score(m.means, m.covs, tid_s)}
-        truth = self.true_landmarks_in_frame(robot_id)
-        if truth is None or len(m) == 0:
-            return out
-        ids, xy = truth
-        lut = np.full(int(max(ids.max(), tid_s.max())) + 1, -1, np.int64)
-        lut[ids] = np.arange(ids.size)
-        tid = lut[tid_s]
-        known = tid >= 0
-        if not known.any():
-            return out
-        s = score_map(m.subset(known), tid[known], xy, tid[known])
-        return {**out, **s.metrics(), "landmark_rmse_x_m": s.rmse_x_m,
-                "landmark_rmse_y_m": s.rmse_y_m}
-
-    def T_implied(self, follower_id: int) -> FloatArray | None:
-        """``T_leader_follower`` implied by fitting each robot's map to the surveyed landmarks
-        (:func:`~mrslam.scoring.metrics.umeyama_se2`): what an alignment of the two maps
-        should recover, unlike the true start poses, which also measure early heading drift."""
-        fits = []
-        ids, xy = self.dataset.landmark_ids, self.dataset.landmark_xy
-        for r in (self.leader_id, follower_id):
-            m = self.robots[r].map
-            if ids.size == 0 or len(m) < 2:
-                return None
-            common, i_m, i_t = np.intersect1d(m.ids, ids, return_indices=True)
-            if common.size < 2:
-                return None
-            fits.append(umeyama_se2(m.means[i_m], xy[i_t]))
-        return compose(inverse(fits[0]), fits[1])
-
-    def global_map_error(self) -> dict[str, object]:
-        """The global map against Landmark_Groundtruth: duplicates (same-id entries), which
-        robots it holds, aligned RMSE and NEES, and the RMSE in the leader's frame when the
-        leader's true start pose is known."""
-        gm = self.global_map
-        # known association: a global landmark's local ids are its landmark subject
-        tids = np.array([next(iter(sorted(s.items())))[1] for s in gm.sources], dtype=np.int64)
-        kinds = gm.kinds()
-        out: dict[str, object] = {
-            "leader_only": kinds.count("leader_only"),
-            "follower_only": kinds.count("follower_only"), "fused": kinds.count("fused"),
-            "duplicates": int(tids.size - np.unique(tids).size),
-            "robots_merged": list(gm.robots)}
-        out.update(self.map_error(gm.map, self.leader_id, tids))
-        if (note := self.dataset.map_note()) is not None:
-            out["map_score"] = note
-        return out
-
-    def path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
-        """A robot's estimated path in the leader's frame under its latest transform."""
-        rr = self.robots[robot_id]
-        if robot_id == self.leader_id:
-            return rr.est_pose
-        T = self.transforms.get(robot_id)
-        return None if T is None else compose(T, rr.est_pose)
-
-    def true_path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
-        rr = self.robots[robot_id]
-        T = self.T_true(robot_id) if robot_id != self.leader_id else np.zeros(3)
-        if rr.true_pose is None or T is None:
-            return None
-        return compose(T, rr.true_pose)
-
-    def robot_metrics(self, robot_id: int) -> dict[str, object]:
-        rr = self.robots[robot_id]
-        out: dict[str, object] = {"scans": rr.n_scans, "instants": int(rr.times_s.size),
-                                  "resamples": rr.n_resamples, "wall_s": rr.wall_s,
-                                  "duration_s": float(rr.times_s[-1] - rr.times_s[0])}
-        if rr.true_pose is not None:
-            ok = np.all(np.isfinite(rr.true_pose), axis=1)
-            ate, T = absolute_trajectory_error(rr.est_pose, rr.true_pose)
-            ate_odo, _ = absolute_trajectory_error(rr.odo_pose, rr.true_pose)
-            d = rr.est_pose[ok, :2] - rr.true_pose[ok, :2]
-            do = rr.odo_pose[ok, :2] - rr.true_pose[ok, :2]
-            out.update({
-                "ate_rmse_m": ate, "ate_alignment": T.tolist(),
-                "odometry_ate_rmse_m": ate_odo,
-                "rmse_own_frame_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
-                if ok.any() else float("nan"),
-                "odometry_rmse_own_frame_m": float(np.sqrt(np.mean(np.sum(do * do, axis=1))))
-                if ok.any() else float("nan"),
-                "groundtruth_coverage": float(np.mean(ok)),
-            })
-            out["pose_rmse_m"] = out["rmse_own_frame_m"]
-        out["map"] = self.map_error(rr.map, robot_id)
-        return out
-
-    def metrics(self) -> dict[str, object]:
-        return {
-            "dataset": str(self.dataset.path),
-            "leader_id": self.leader_id,
-            "robots_run": list(self.robots),
-            "recorded_s": self.recorded_s,
-            "wall_s": self.wall_s,
-            "speedup": self.recorded_s / self.wall_s if self.wall_s > 0 else float("nan"),
-            "unknown_barcodes_dropped": self.dataset.n_unknown_barcodes,
-            "encounters": sum(1 for e in self.encounters if e.encounter is not None),
-            "map_messages": len(self.encounters),
-            "transforms_refused": sum(1 for e in self.encounters
-                                      if e.success and not e.accepted),
-            "global_map": self.global_map_error(),
-            "trajectory_error": self.dataset.trajectory_note(),
-            "robots": {str(r): self.robot_metrics(r) for r in self.robots},
-            "transforms": {str(r): {"T": T.tolist(),
-                                    "T_true": None if (Tt := self.T_true(r)) is None
-                                    else Tt.tolist(),
-                                    "error_abs": None if Tt is None
-                                    else transform_error(T, Tt).tolist(),
-                                    "T_implied": None if (Ti := self.T_implied(r)) is None
-                                    else Ti.tolist(),
-                                    "error_implied_abs": None if Ti is None
-                                    else transform_error(T, Ti).tolist()}
-                           for r, T in self.transforms.items()},
-        }
-
-
 # ---------------------------------------------------------------------- the run
 def _estimator(cfg: RealDataConfig, rng: np.random.Generator) -> Estimator:
     """A robot's estimator (:func:`~mrslam.slam.make_estimator`) with the real-data noise and
@@ -493,17 +288,8 @@ def _estimator(cfg: RealDataConfig, rng: np.random.Generator) -> Estimator:
                                         noise=noise, rng=rng))
 
 
-def _true_poses(stream: EventLog) -> dict[int, FloatArray]:
-    """Each robot's ground truth rows ``(G, 4)`` (time, x, y, heading) from the stream."""
-    rows: dict[int, list[tuple[float, float, float, float]]] = {}
-    for ev in stream:
-        if isinstance(ev, TruePose):
-            rows.setdefault(ev.robot_id, []).append((ev.t_s, ev.x_m, ev.y_m, ev.theta_rad))
-    return {r: np.asarray(v, dtype=float) for r, v in rows.items()}
-
-
 def run_mrclam(ds: MrclamDataset, cfg: RealDataConfig,
-               progress: Callable[[int], None] | None = None) -> MrclamRun:
+               progress: Callable[[int], None] | None = None) -> MissionRun:
     """Run every robot's estimator on an MRCLAM dataset through the mission engine and merge
     the maps at the encounters and periodically.
 
@@ -538,7 +324,8 @@ def dataset_stream(ds: MrclamDataset, cfg: RealDataConfig) -> tuple[EventLog, So
     for r, rd in sub.robots.items():
         if rd.odometry.shape[0] == 0:
             raise DataError(f"{ds.path}: robot {r} has no odometry in the selected time span")
-    return mrclam_events(sub, cfg.max_odometry_hold_s), dataset_truth(sub)
+    stream = mrclam_events(sub, cfg.max_odometry_hold_s)
+    return stream, dataset_truth(sub).with_poses(stream)
 
 
 def select_events(stream: EventLog, robots: tuple[int, ...], until_s: float | None
@@ -565,7 +352,7 @@ def select_events(stream: EventLog, robots: tuple[int, ...], until_s: float | No
 
 
 def run_events(stream: EventLog, cfg: RealDataConfig,
-               progress: Callable[[int], None] | None = None) -> MrclamRun:
+               progress: Callable[[int], None] | None = None) -> MissionRun:
     """Run every robot's estimator on a stream of unicycle odometry, landmark scans and
     sightings (a unicycle CSV log, :func:`mrslam.io.csvlog.read_log`) through the mission
     engine, as :func:`run_mrclam` does, scored against the truth the stream has (the true
@@ -633,7 +420,7 @@ def _spans(stream: EventLog) -> dict[int, tuple[float, float]]:
 
 def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
                progress: Callable[[int], None] | None = None,
-               t_wall: float | None = None) -> MrclamRun:
+               t_wall: float | None = None) -> MissionRun:
     """The run proper: :func:`mrslam.team.engine.run_engine` advances every robot
     (:class:`~mrslam.team.engine.UnicycleRobot`) at its measurement instants on one clock and
     brings each follower map to the leader right after the later of an encounter's two
@@ -651,12 +438,6 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
     all_spans = _spans(stream)
     spans = {r: sp for r, sp in all_spans.items() if r != leader}
     arrivals = engine.arrival_schedule(encounters, spans, cfg.map_period_s)
-    truth = _true_poses(stream)
-    start_pose = {r: (None if r not in truth
-                      else interpolate_pose(truth[r], np.array([starts[r]]))[0])
-                  for r in robots}
-    start_pose = {r: (None if p is None or not np.all(np.isfinite(p)) else p)
-                  for r, p in start_pose.items()}
     team = cfg.team
     lead = make_leader(team, known_ids=True,
                        extra_ransac={"data_association_geometric": GEOMETRIC_RANSAC})
@@ -673,7 +454,7 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
 
     engine.run_engine(stream, robots, arrivals,
                       lambda a: _arrival(a, robots, cfg, lead, records, transforms,
-                                         start_pose, source.start_s), after)
+                                         source), after)
     if progress is not None:
         progress(sum(len(rb.times) for rb in robots.values()) - reported[0])
     maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
@@ -685,22 +466,14 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
         gm = _joint_global_map(robots, {r: T for r, T in transforms.items() if r in gm.robots},
                                leader)
     wall = time.perf_counter() - t_wall
-    runs = {}
-    for r, rb in robots.items():
-        times = np.asarray([starts[r], *rb.times], dtype=float)
-        p0 = start_pose[r]
-        true = None if r not in truth or p0 is None else between(
-            p0, interpolate_pose(truth[r], times))
-        runs[r] = RobotRun(robot_id=r, start_s=starts[r], start_pose_world=p0, times_s=times,
-                           est_pose=np.asarray(rb.est, dtype=float),
-                           est_cov=np.asarray(rb.cov, dtype=float),
-                           odo_pose=np.asarray(rb.odo, dtype=float), true_pose=true,
-                           map=maps[r], n_scans=rb.n_scans,
-                           n_resamples=rb.slam.counters().get("resamples", 0),
-                           wall_s=rb.wall_s)
+    tracks = {r: track(r, starts[r], [starts[r], *rb.times], rb.est, rb.cov, rb.odo, maps[r],
+                       rb.n_scans, rb.slam.counters().get("resamples", 0), rb.wall_s)
+              for r, rb in robots.items()}
     recorded = max(end for _, end in all_spans.values()) - source.start_s
-    return MrclamRun(config=cfg, dataset=source, robots=runs, encounters=records,
-                     global_map=gm, transforms=transforms, wall_s=wall, recorded_s=recorded)
+    return MissionRun(name=Path(stream.source).name, source=stream.source,
+                      estimator=cfg.estimator, settings=cfg.to_dict(), leader_id=leader,
+                      robots=tracks, arrivals=records, global_map=gm, transforms=transforms,
+                      t0_s=source.start_s, recorded_s=recorded, wall_s=wall, truth=source)
 
 
 def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[int, FloatArray],
@@ -721,7 +494,7 @@ def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[
 
 def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg: RealDataConfig,
              lead: Leader, records: list[EncounterRecord], transforms: dict[int, FloatArray],
-             start_pose: dict[int, FloatArray | None], t0: float) -> None:
+             truth: SourceTruth) -> None:
     """Follower ``a.follower_id``'s map arrives at the leader: at encounter ``a.encounter``
     (with both robots' poses at their measurements and the mutual measurements) or
     periodically; the leader aligns, checks and merges it, and the arrival is recorded."""
@@ -734,12 +507,11 @@ def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg:
     combine = MapCombineConfig(method=cfg.map_method)
     leader_map = estimator_map(robots[leader].slam, combine, leader)
     follower_map = estimator_map(robots[f].slam, combine, f)
-    p, q = start_pose[leader], start_pose[f]
-    T_true = None if p is None or q is None else between(p, q)
+    T_true = truth.T_true(leader, f)  # for the record's evaluation only
     arr = lead.receive(leader_map, follower_map, rv)
     transforms.update({r: T for r, (T, _) in lead.accepted.items()})
     records.append(EncounterRecord(
         **arrival_fields(arr, len(records), t, T_true,
                          overlap_true(leader_map.ids, follower_map.ids)),
         encounter=e, leader_id=leader, T_true=T_true, leader_map_landmarks=len(leader_map),
-        follower_map_landmarks=len(follower_map), t_start_s=t0))
+        follower_map_landmarks=len(follower_map), t_start_s=truth.start_s))

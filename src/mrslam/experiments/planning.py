@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from mrslam.config import SensorConfig, VehicleConfig
 from mrslam.errors import InputError, PlanningError
-from mrslam.experiments.mrclam import umeyama_se2
+from mrslam.scoring.metrics import umeyama_se2
 from mrslam.geometry import compose
 from mrslam.io.folders import MissionFolder, read_mission_folder
 from mrslam.planning import (

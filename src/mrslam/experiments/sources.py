@@ -20,8 +20,9 @@ from pathlib import Path
 from mrslam.config import RealDataConfig
 from mrslam.errors import InputError
 from mrslam.events import EventLog
-from mrslam.experiments.mrclam import MrclamRun, dataset_stream, log_stream, run_stream
+from mrslam.experiments.mrclam import dataset_stream, log_stream, run_stream
 from mrslam.scoring.truth import SourceTruth
+from mrslam.team.result import MissionRun
 
 #: a source: ``load(folder, settings) -> (event stream, its truth)``
 SourceLoader = Callable[[Path, RealDataConfig], tuple[EventLog, SourceTruth]]
@@ -51,7 +52,7 @@ def open_source(kind: str, path: Path, cfg: RealDataConfig) -> tuple[EventLog, S
 
 def run_source(kind: str, path: Path, cfg: RealDataConfig,
                progress: Callable[[int], None] | None = None,
-               opened: tuple[EventLog, SourceTruth] | None = None) -> MrclamRun:
+               opened: tuple[EventLog, SourceTruth] | None = None) -> MissionRun:
     """Run a real-data mission on a source (``opened``: its stream and truth, if already read)."""
     stream, truth = opened if opened is not None else open_source(kind, path, cfg)
     return run_stream(stream, truth, cfg, progress)

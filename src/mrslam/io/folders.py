@@ -30,11 +30,12 @@ from mrslam.io.results import map_to_dict, run_record, write_json, write_map, wr
 from mrslam.io.trajectory import write_trajectory
 
 if TYPE_CHECKING:  # annotations only: importing the team stack costs every command
-    from mrslam.experiments.mrclam import MrclamRun
     from mrslam.experiments.simulate import SimulationResult
     from mrslam.merge import GlobalMap
+    from mrslam.scoring.truth import SourceTruth
     from mrslam.sim.scenario import SimulationLog
     from mrslam.team import MissionResult
+    from mrslam.team.result import MissionRun
 
 
 def check_writable(out: Path, option: str = "--out") -> Path:
@@ -137,40 +138,55 @@ def write_simulation(out: Path, result: SimulationResult, command: str) -> None:
     write_json(out / "metrics.json", result.metrics())
 
 
-def write_real_data_run(out: Path, run: MrclamRun, command: str) -> None:
-    """Everything a real-data mission writes except the figures::
+def write_run(out: Path, run: MissionRun, command: str) -> None:
+    """Everything a mission writes except the figures, whatever its source::
 
-        config.json, run.json, metrics.json, ground_truth.json, rendezvous.json,
-        global_map.json/.npz,
+        config.json, run.json, metrics.json (:func:`mrslam.scoring.score`), ground_truth.json
+        (what the source has), rendezvous.json, global_map.json/.npz,
         robot_<id>/trajectory_est.csv, trajectory_true.csv, trajectory_odometry.csv
-                   (t [s from the dataset start], x [m], y [m], theta [rad], robot frame),
-                   and each as ``.tum`` too (:mod:`mrslam.io.trajectory`),
+                   (t [s from the mission's time 0], x [m], y [m], theta [rad], robot frame;
+                   the true and odometry ones where the run has them), and each as ``.tum``
+                   too (:mod:`mrslam.io.trajectory`),
         robot_<id>/map.json/.npz
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_config(out, run.config.to_dict(), command)
-    ds = run.dataset
-    write_json(out / "ground_truth.json", {
-        "frame": "world (Vicon)" if ds.kind == "dataset" else "world (the log's ground truth)",
-        "dataset": str(ds.path),
-        "landmarks": {"ids": ds.landmark_ids, "xy_m": ds.landmark_xy, "std_m": ds.landmark_std},
-        "robots": {str(r): {"start_pose_world": (None if rr.start_pose_world is None
-                                                 else rr.start_pose_world.tolist()),
-                            "start_time_s": rr.start_s}
-                   for r, rr in run.robots.items()},
-    })
-    for rid, rr in run.robots.items():
+    write_config(out, run.settings, command)
+    truth = run.truth
+    if truth is not None:
+        write_json(out / "ground_truth.json", truth_to_dict(truth, run))
+    for rid, tr in run.robots.items():
         d = out / f"robot_{rid}"
-        t = rr.times_s - ds.start_s
-        write_trajectory(d, "trajectory_est", t, rr.est_pose)
-        write_trajectory(d, "trajectory_odometry", t, rr.odo_pose)
-        if rr.true_pose is not None:
-            write_trajectory(d, "trajectory_true", t, rr.true_pose)
-        write_map(d / "map", rr.map)
-    write_json(out / "rendezvous.json", [e.to_dict() for e in run.encounters])
+        t = tr.times_s - run.t0_s
+        write_trajectory(d, "trajectory_est", t, tr.est_pose)
+        if tr.odo_pose is not None:
+            write_trajectory(d, "trajectory_odometry", t, tr.odo_pose)
+        true = None if truth is None else truth.poses_in_frame(rid, tr.times_s)
+        if true is not None:
+            write_trajectory(d, "trajectory_true", t, true)
+        write_map(d / "map", tr.map)
+    write_json(out / "rendezvous.json", [e.to_dict() for e in run.arrivals])
     write_global_map(out / "global_map", run.global_map)
     write_json(out / "metrics.json", run.metrics())
+
+
+def truth_to_dict(truth: SourceTruth, run: MissionRun) -> dict[str, Any]:
+    """``ground_truth.json``: the true landmarks (world frame) and each robot's true start
+    pose (null where the source has none)."""
+    landmarks: dict[str, Any] = {"ids": truth.landmark_ids, "xy_m": truth.landmark_xy,
+                                 "std_m": truth.landmark_std}
+    if truth.landmark_width is not None:
+        landmarks["width_m"] = truth.landmark_width
+    return {
+        "frame": {"dataset": "world (Vicon)", "log": "world (the log's ground truth)"}.get(
+            truth.kind, "world"),
+        "dataset": str(truth.path),
+        "landmarks": landmarks,
+        "robots": {str(r): {"start_pose_world": (None if (p := truth.start_poses_world.get(r))
+                                                 is None else p.tolist()),
+                            "start_time_s": tr.start_s}
+                   for r, tr in run.robots.items()},
+    }
 
 
 def global_map_from_dict(d: dict[str, Any], source: str = "<global map>") -> GlobalMap:

@@ -3,13 +3,31 @@ and what cannot be scored without the rest."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from mrslam.arrays import FloatArray, IntArray
+from mrslam.events import EventLog, TruePose
+from mrslam.geometry import between, inverse, transform_points
 from mrslam.scoring.metrics import aligned_errors
+
+
+def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray) -> FloatArray:
+    """Poses ``(T, 3)`` at ``times_s`` by linear interpolation of ``(G, 4)`` ground truth rows
+    (time, x, y, heading; heading unwrapped first); NaN outside the ground truth's time span."""
+    t = groundtruth[:, 0]
+    q = np.asarray(times_s, dtype=float)
+    out = np.full((q.shape[0], 3), np.nan)
+    if t.size == 0:
+        return out
+    ok = (q >= t[0]) & (q <= t[-1])
+    heading = np.unwrap(groundtruth[:, 3])
+    out[ok, 0] = np.interp(q[ok], t, groundtruth[:, 1])
+    out[ok, 1] = np.interp(q[ok], t, groundtruth[:, 2])
+    out[ok, 2] = (np.interp(q[ok], t, heading) + np.pi) % (2 * np.pi) - np.pi
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -28,6 +46,10 @@ class SourceTruth:
         robot_ids: every robot run.
         n_unknown_barcodes: measurements dropped by the reader (MRCLAM's unknown barcodes).
         robot_truth_file, landmark_truth_file: the files that would hold the truth (messages).
+        poses_world: each robot's true poses ``(G, 4)`` (time [s], x [m], y [m], heading
+            [rad]; world frame), for the robots that have them.
+        start_poses_world: each robot's true pose ``(3,)`` at its time origin, where known.
+        landmark_width: ``(L,)`` the true landmarks' widths [m], None if not given.
     """
 
     path: Path
@@ -41,6 +63,56 @@ class SourceTruth:
     n_unknown_barcodes: int = 0
     robot_truth_file: str = "RobotN_Groundtruth.dat"
     landmark_truth_file: str = "Landmark_Groundtruth.dat"
+    poses_world: dict[int, FloatArray] = field(default_factory=dict)
+    landmark_width: FloatArray | None = None
+    start_poses_world: dict[int, FloatArray] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, source: str, robot_ids: tuple[int, ...], start_s: float) -> SourceTruth:
+        """No truth at all (a source without any): every section says what it would need."""
+        return cls(path=Path(source), kind="source", start_s=start_s,
+                   landmark_ids=np.zeros(0, np.int64), landmark_xy=np.zeros((0, 2)),
+                   landmark_std=None, robots_with_truth=(), robot_ids=robot_ids)
+
+    def with_poses(self, stream: EventLog) -> SourceTruth:
+        """This truth with the true poses of ``stream`` (its :class:`~mrslam.events.TruePose`
+        events) and each robot's true pose at its time origin (interpolated; only where
+        finite)."""
+        rows: dict[int, list[tuple[float, float, float, float]]] = {}
+        for ev in stream:
+            if isinstance(ev, TruePose):
+                rows.setdefault(ev.robot_id, []).append((ev.t_s, ev.x_m, ev.y_m, ev.theta_rad))
+        poses = {r: np.asarray(v, dtype=float) for r, v in rows.items()}
+        starts = stream.starts()
+        start: dict[int, FloatArray] = {}
+        for r, g in poses.items():
+            if r in starts:
+                p = interpolate_pose(g, np.array([starts[r]]))[0]
+                if np.all(np.isfinite(p)):
+                    start[r] = p
+        return replace(self, poses_world=poses, start_poses_world=start)
+
+    def T_true(self, robot_a: int, robot_b: int) -> FloatArray | None:
+        """``T_a_b`` from the true start poses (None unless both are known)."""
+        a, b = self.start_poses_world.get(robot_a), self.start_poses_world.get(robot_b)
+        return None if a is None or b is None else between(a, b)
+
+    def landmarks_in_frame(self, robot_id: int) -> tuple[IntArray, FloatArray] | None:
+        """Landmark ids and true positions ``(L, 2)`` in a robot's frame (None without its true
+        start pose or without true landmarks)."""
+        p = self.start_poses_world.get(robot_id)
+        if p is None or self.landmark_ids.size == 0:
+            return None
+        return self.landmark_ids, transform_points(inverse(p), self.landmark_xy)
+
+    def poses_in_frame(self, robot_id: int, times_s: FloatArray) -> FloatArray | None:
+        """True poses ``(T, 3)`` of a robot at ``times_s`` in its own frame (NaN outside the
+        truth's span; None without its truth)."""
+        p0 = self.start_poses_world.get(robot_id)
+        g = self.poses_world.get(robot_id)
+        if p0 is None or g is None:
+            return None
+        return between(p0, interpolate_pose(g, times_s))
 
     @property
     def has_groundtruth(self) -> bool:
@@ -98,4 +170,4 @@ class SourceTruth:
         return out
 
 
-__all__ = ["SourceTruth"]
+__all__ = ["SourceTruth", "interpolate_pose"]

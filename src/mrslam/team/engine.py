@@ -218,6 +218,19 @@ class ArrivalOutcome(Protocol):
     def follower_map_size(self) -> int: ...
 
 
+class ArrivalEntry(ArrivalOutcome, Protocol):
+    """An arrival as a mission's result holds it: its outcome, when and whose, and its
+    ``rendezvous.json`` record."""
+
+    @property
+    def index(self) -> int: ...
+    @property
+    def time_s(self) -> float: ...
+    @property
+    def follower_id(self) -> int: ...
+    def to_dict(self) -> dict[str, object]: ...
+
+
 def outcome_dict(rec: ArrivalOutcome) -> dict[str, object]:
     """The record of an arrival as JSON-ready values (``rendezvous.json``; the transform's
     matrix None when none was found, the truth and the error None when unknown)."""

@@ -1,0 +1,160 @@
+"""Scoring apart from running: ``score(run, truth)`` measures a mission's result
+(:class:`~mrslam.team.result.MissionRun`) against the truth its source has
+(:class:`~mrslam.scoring.truth.SourceTruth`) and says what that truth cannot score.
+
+With the true landmarks: every map's aligned RMSE and NEES (after the SE(2) fit,
+:func:`~mrslam.scoring.metrics.aligned_errors`) and the global map's duplicates; with the robots'
+true poses also the trajectory errors (ATE after the SE(2) fit, RMSE in the robot's own frame,
+the same for dead reckoning), the maps' errors in the robots' frames and each transform's error
+against the true start poses and against the transform the maps imply (each robot's map fitted
+to the true landmarks). What cannot be scored is a sentence in the report, never a NaN.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mrslam.arrays import FloatArray, IntArray
+from mrslam.geometry import compose, inverse, transform_error
+from mrslam.maps import LandmarkMap
+from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
+from mrslam.scoring.truth import SourceTruth
+
+if TYPE_CHECKING:
+    from mrslam.team.result import MissionRun
+
+
+def map_error(truth: SourceTruth, m: LandmarkMap, robot_id: int,
+              subjects: IntArray | None = None) -> dict[str, float | int]:
+    """Landmark errors [m] of a map in robot ``robot_id``'s frame (``subjects``: each
+    landmark's true id, by default its id): after an SE(2) fit always, in the robot's frame
+    when its true start pose is known."""
+    tid_s = m.ids if subjects is None else subjects
+    out: dict[str, float | int] = {"landmarks": len(m),
+                                   **truth.aligned_map_score(m.means, m.covs, tid_s)}
+    in_frame = truth.landmarks_in_frame(robot_id)
+    if in_frame is None or len(m) == 0:
+        return out
+    ids, xy = in_frame
+    lut = np.full(int(max(ids.max(), tid_s.max())) + 1, -1, np.int64)
+    lut[ids] = np.arange(ids.size)
+    tid = lut[tid_s]
+    known = tid >= 0
+    if not known.any():
+        return out
+    s = score_map(m.subset(known), tid[known], xy, tid[known])
+    return {**out, **s.metrics(), "landmark_rmse_x_m": s.rmse_x_m,
+            "landmark_rmse_y_m": s.rmse_y_m}
+
+
+def implied_transform(truth: SourceTruth, leader_map: LandmarkMap, follower_map: LandmarkMap
+                      ) -> FloatArray | None:
+    """``T_leader_follower`` implied by fitting each robot's map to the true landmarks
+    (:func:`~mrslam.scoring.metrics.umeyama_se2`): what an alignment of the two maps should
+    recover, unlike the true start poses, which also measure early heading drift."""
+    fits = []
+    ids, xy = truth.landmark_ids, truth.landmark_xy
+    for m in (leader_map, follower_map):
+        if ids.size == 0 or len(m) < 2:
+            return None
+        common, i_m, i_t = np.intersect1d(m.ids, ids, return_indices=True)
+        if common.size < 2:
+            return None
+        fits.append(umeyama_se2(m.means[i_m], xy[i_t]))
+    return compose(inverse(fits[0]), fits[1])
+
+
+def global_map_error(run: MissionRun, truth: SourceTruth) -> dict[str, object]:
+    """The global map against the true landmarks: duplicates (same-id entries), which robots it
+    holds, aligned RMSE and NEES, and the RMSE in the leader's frame when the leader's true
+    start pose is known."""
+    gm = run.global_map
+    # known association: a global landmark's local ids are its landmark subject
+    tids = np.array([next(iter(sorted(s.items())))[1] for s in gm.sources], dtype=np.int64)
+    kinds = gm.kinds()
+    out: dict[str, object] = {
+        "leader_only": kinds.count("leader_only"),
+        "follower_only": kinds.count("follower_only"), "fused": kinds.count("fused"),
+        "duplicates": int(tids.size - np.unique(tids).size),
+        "robots_merged": list(gm.robots)}
+    out.update(map_error(truth, gm.map, run.leader_id, tids))
+    if (note := truth.map_note()) is not None:
+        out["map_score"] = note
+    return out
+
+
+def _rmse_xy(d: FloatArray) -> float:
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+def robot_metrics(run: MissionRun, truth: SourceTruth, robot_id: int) -> dict[str, object]:
+    """One robot's figures: counts, and its trajectory and map errors where the truth has
+    them."""
+    tr = run.robots[robot_id]
+    out: dict[str, object] = {"scans": tr.n_scans, "instants": int(tr.times_s.size),
+                              "resamples": tr.n_resamples, "wall_s": tr.wall_s,
+                              "duration_s": float(tr.times_s[-1] - tr.times_s[0])}
+    true = truth.poses_in_frame(robot_id, tr.times_s)
+    if true is not None:
+        ok = np.all(np.isfinite(true), axis=1)
+        ate, T = absolute_trajectory_error(tr.est_pose, true)
+        out.update({"ate_rmse_m": ate, "ate_alignment": T.tolist()})
+        if tr.odo_pose is not None:
+            out["odometry_ate_rmse_m"] = absolute_trajectory_error(tr.odo_pose, true)[0]
+        nan = float("nan")
+        out["rmse_own_frame_m"] = _rmse_xy(tr.est_pose[ok, :2] - true[ok, :2]) if ok.any() else nan
+        if tr.odo_pose is not None:
+            out["odometry_rmse_own_frame_m"] = (_rmse_xy(tr.odo_pose[ok, :2] - true[ok, :2])
+                                                if ok.any() else nan)
+        out["groundtruth_coverage"] = float(np.mean(ok))
+        out["pose_rmse_m"] = out["rmse_own_frame_m"]
+    out["map"] = map_error(truth, tr.map, robot_id)
+    return out
+
+
+def transform_metrics(run: MissionRun, truth: SourceTruth) -> dict[str, dict[str, object]]:
+    """Each accepted transform with its error against the true start poses and against the
+    transform the final maps imply (None where the truth cannot say)."""
+    out: dict[str, dict[str, object]] = {}
+    lead = run.robots[run.leader_id].map
+    for r, T in run.transforms.items():
+        Tt = truth.T_true(run.leader_id, r)
+        Ti = implied_transform(truth, lead, run.robots[r].map)
+        out[str(r)] = {"T": T.tolist(),
+                       "T_true": None if Tt is None else Tt.tolist(),
+                       "error_abs": None if Tt is None else transform_error(T, Tt).tolist(),
+                       "T_implied": None if Ti is None else Ti.tolist(),
+                       "error_implied_abs": None if Ti is None
+                       else transform_error(T, Ti).tolist()}
+    return out
+
+
+def score(run: MissionRun, truth: SourceTruth | None) -> dict[str, object]:
+    """The mission's report (``metrics.json``): counts, the global map, every robot and every
+    transform, each scored as far as ``truth`` allows; ``trajectory_error`` and
+    ``global_map.map_score`` say what it cannot score."""
+    if truth is None:
+        truth = SourceTruth.empty(run.source, tuple(run.robots), run.t0_s)
+    refused = sum(1 for e in run.arrivals if e.success and not e.accepted)
+    return {
+        "dataset": str(truth.path),
+        "leader_id": run.leader_id,
+        "robots_run": list(run.robots),
+        "recorded_s": run.recorded_s,
+        "wall_s": run.wall_s,
+        "speedup": run.recorded_s / run.wall_s if run.wall_s > 0 else float("nan"),
+        "unknown_barcodes_dropped": truth.n_unknown_barcodes,
+        "encounters": sum(1 for e in run.arrivals if getattr(e, "encounter", None) is not None),
+        "map_messages": len(run.arrivals),
+        "transforms_refused": refused,
+        "global_map": global_map_error(run, truth),
+        "trajectory_error": truth.trajectory_note(),
+        "robots": {str(r): robot_metrics(run, truth, r) for r in run.robots},
+        "transforms": transform_metrics(run, truth),
+    }
+
+
+__all__ = ["global_map_error", "implied_transform", "map_error", "robot_metrics", "score",
+           "transform_metrics"]
