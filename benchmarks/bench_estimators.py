@@ -63,12 +63,13 @@ def _one(args: tuple[str, str, int, float | None]) -> dict[str, object]:
             from mrslam.config import RealDataConfig
             from mrslam.experiments.mrclam import run_mrclam
             from mrslam.io.mrclam import load_mrclam
+            from mrslam.scoring import score
             from mrslam.settings import data_dir
 
             ds = load_mrclam(data_dir() / "mrclam" / "MRCLAM_Dataset6")
             r = run_mrclam(ds, RealDataConfig(particles=particles, seed=seed, until_s=until_s,
                                             estimator=kind))  # type: ignore[arg-type]
-            m = r.metrics()
+            m = score(r, r.truth)
             robots = m["robots"].values()  # type: ignore[union-attr]
             out.update(_map_keys(m["global_map"]))  # type: ignore[arg-type]
         else:

@@ -20,6 +20,7 @@ import time
 from mrslam.config import RealDataConfig
 from mrslam.experiments.mrclam import run_mrclam
 from mrslam.io.mrclam import load_mrclam
+from mrslam.scoring import score
 from mrslam.settings import data_dir
 
 METHODS = ("selected", "data_association", "inter_robot", "fused", "data_association_geometric")
@@ -40,7 +41,7 @@ def run(particles: int = 100, until_s: float | None = None, seed: int = 0,
     t_load = time.perf_counter() - t0
     res = run_mrclam(ds, RealDataConfig(particles=particles, until_s=until_s, seed=seed,
                                       estimator=estimator))  # type: ignore[arg-type]
-    m = res.metrics()
+    m = score(res, res.truth)
     rows: list[dict] = []
     for rid, rm in m["robots"].items():  # type: ignore[union-attr]
         rows.append({"kind": "robot", "robot": rid, "ate_rmse_m": rm.get("ate_rmse_m"),

@@ -129,7 +129,9 @@ def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
 
 
 def _summary(run: Any, out: Path) -> None:
-    m = run.metrics()
+    from mrslam.scoring import score
+
+    m: dict[str, Any] = score(run, run.truth)
     for rid, rm in m["robots"].items():
         mp = rm["map"]
         text = f"robot {rid}: {rm['scans']} scans, {mp['landmarks']} landmarks"

@@ -132,9 +132,10 @@ def _mrclam6() -> Any:
 def mrclam6_smoother() -> tuple[Any, Any]:
     from mrslam.config import RealDataConfig
     from mrslam.experiments.mrclam import run_mrclam
+    from mrslam.scoring import score
 
     run = run_mrclam(_mrclam6(), RealDataConfig(until_s=MRCLAM_UNTIL_S))
-    return run.global_map, run.metrics()
+    return run.global_map, score(run, run.truth)
 
 
 def mrclam6_fastslam_unicycle_log() -> tuple[Any, Any]:
@@ -143,13 +144,14 @@ def mrclam6_fastslam_unicycle_log() -> tuple[Any, Any]:
     from mrslam.experiments.mrclam import run_events
     from mrslam.io.csvlog import read_log, write_log
     from mrslam.io.mrclam import mrclam_events
+    from mrslam.scoring import score
 
     cfg = RealDataConfig(until_s=MRCLAM_UNTIL_S, estimator="fastslam", particles=30)
     with tempfile.TemporaryDirectory() as tmp:
         stream = mrclam_events(_mrclam6().until(MRCLAM_UNTIL_S), cfg.max_odometry_hold_s)
         folder = write_log(Path(tmp) / "log", stream)
         run = run_events(read_log(folder), cfg)
-    return run.global_map, run.metrics()
+    return run.global_map, score(run, run.truth)
 
 
 CASES: dict[str, Callable[[], tuple[Any, Any]]] = {

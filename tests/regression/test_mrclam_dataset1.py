@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from mrslam.config import RealDataConfig
 from mrslam.experiments.mrclam import run_mrclam
 from mrslam.io.mrclam import load_mrclam
+from mrslam.scoring import score
 
 
 def _folder(data_dir: Path) -> Path:
@@ -57,7 +58,7 @@ def _check_scored(m: dict[str, object], robots: int) -> None:
 def test_dataset1_runs_and_scores_without_nan(dataset1) -> None:
     assert not dataset1.has_groundtruth and dataset1.landmark_ids.size == 15
     run = run_mrclam(dataset1, RealDataConfig(until_s=120.0, particles=20))
-    _check_scored(run.metrics(), 5)
+    _check_scored(score(run, run.truth), 5)
 
 
 def test_dataset1_cli_prints_no_nan(data_dir: Path, tmp_path: Path) -> None:
@@ -75,7 +76,7 @@ def test_dataset1_cli_prints_no_nan(data_dir: Path, tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_dataset1_whole_run_merges_every_robot(dataset1) -> None:
     run = run_mrclam(dataset1, RealDataConfig())
-    m = run.metrics()
+    m = score(run, run.truth)
     _check_scored(m, 5)
     assert m["global_map"]["robots_merged"] == [1, 2, 3, 4, 5]  # type: ignore[index]
 
@@ -89,7 +90,8 @@ def test_default_global_map_meets_the_targets_on_datasets_6_and_1(data_dir: Path
     folder = data_dir / "mrclam" / f"MRCLAM_Dataset{number}"
     if not folder.is_dir():
         pytest.skip(f"{folder} not found")
-    g = run_mrclam(load_mrclam(folder), RealDataConfig()).metrics()["global_map"]
+    run = run_mrclam(load_mrclam(folder), RealDataConfig())
+    g = score(run, run.truth)["global_map"]
     assert g["landmark_rmse_aligned_m"] <= 0.05  # type: ignore[index]
     assert g["landmark_nees_aligned_mean"] <= 6.0  # type: ignore[index]
     assert g["duplicates"] == 0  # type: ignore[index]

@@ -27,6 +27,7 @@ from mrslam.events import (
 from mrslam.experiments.mrclam import run_events, run_mrclam
 from mrslam.io.csvlog import read_log, write_log
 from mrslam.io.mrclam import load_mrclam, mrclam_events
+from mrslam.scoring import score
 
 UNTIL_S = 120.0
 CFG = RealDataConfig(until_s=UNTIL_S, particles=30)
@@ -169,7 +170,7 @@ def test_mrclam6_as_a_csv_log_gives_the_same_map_and_metrics(dataset6, log6: Pat
     np.testing.assert_array_equal(ga.map.ids, gb.map.ids)
     np.testing.assert_allclose(gb.map.means, ga.map.means, rtol=0, atol=1e-9)
     np.testing.assert_allclose(gb.map.covs, ga.map.covs, rtol=0, atol=1e-9)
-    ma, mb = a.metrics(), b.metrics()
+    ma, mb = score(a, a.truth), score(b, b.truth)
     assert _without_timing(ma) == _without_timing(mb)
     gm = mb["global_map"]
     assert isinstance(gm, dict) and gm["landmark_rmse_aligned_m"] < 0.5
@@ -182,7 +183,8 @@ def test_a_log_without_truth_runs_and_says_what_each_score_needs(log6: Path,
     shutil.copytree(log6, landmarks_only)
     (landmarks_only / "groundtruth.csv").unlink()
     cfg = RealDataConfig(robots=(1, 2, 3), until_s=60.0, particles=20)
-    m = run_events(read_log(landmarks_only), cfg).metrics()
+    lm_run = run_events(read_log(landmarks_only), cfg)
+    m = score(lm_run, lm_run.truth)
     assert "needs robot ground truth (groundtruth.csv)" in str(m["trajectory_error"])
     assert all("ate_rmse_m" not in r for r in m["robots"].values())  # type: ignore[attr-defined]
     gm = m["global_map"]
@@ -192,7 +194,7 @@ def test_a_log_without_truth_runs_and_says_what_each_score_needs(log6: Path,
     shutil.copytree(landmarks_only, none)
     (none / "landmarks_truth.csv").unlink()
     run = run_events(read_log(none), cfg)
-    m = run.metrics()
+    m = score(run, run.truth)
     gm = m["global_map"]
     assert isinstance(gm, dict) and "landmark_rmse_aligned_m" not in gm
     assert "need landmark ground truth (landmarks_truth.csv)" in str(gm["map_score"])

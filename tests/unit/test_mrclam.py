@@ -15,8 +15,6 @@ from mrslam.cli_mrclam import mrclam
 from mrslam.config import RealDataConfig
 from mrslam.errors import DataError, InputError
 from mrslam.events import Odometry, Scan, Sighting, TruePose
-from mrslam.scoring.metrics import absolute_trajectory_error, umeyama_se2
-from mrslam.scoring.truth import interpolate_pose
 from mrslam.geometry import compose
 from mrslam.io.mrclam import (
     OdometrySegments,
@@ -30,6 +28,8 @@ from mrslam.motion.unicycle import (
     unicycle_F_x,
     unicycle_increment,
 )
+from mrslam.scoring.metrics import absolute_trajectory_error, umeyama_se2
+from mrslam.scoring.truth import interpolate_pose
 from mrslam.slam.fastslam2 import FastSlam2
 from mrslam.slam.models import FilterNoise
 from mrslam.team.engine import find_encounters

@@ -32,7 +32,6 @@ from numpy.typing import NDArray
 
 from mrslam.config import SensorConfig, VehicleConfig
 from mrslam.errors import InputError, PlanningError
-from mrslam.scoring.metrics import umeyama_se2
 from mrslam.geometry import compose
 from mrslam.io.folders import MissionFolder, read_mission_folder
 from mrslam.planning import (
@@ -49,6 +48,7 @@ from mrslam.planning import (
     true_shortest_path,
 )
 from mrslam.planning.base import map_clearance, max_deviation, polyline_length
+from mrslam.scoring.metrics import umeyama_se2
 from mrslam.sim.world import World
 
 #: the registered planners (:func:`mrslam.planning.available_planners`), in registration order:

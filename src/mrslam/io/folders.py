@@ -167,7 +167,9 @@ def write_run(out: Path, run: MissionRun, command: str) -> None:
         write_map(d / "map", tr.map)
     write_json(out / "rendezvous.json", [e.to_dict() for e in run.arrivals])
     write_global_map(out / "global_map", run.global_map)
-    write_json(out / "metrics.json", run.metrics())
+    from mrslam.scoring import score
+
+    write_json(out / "metrics.json", score(run, truth))
 
 
 def truth_to_dict(truth: SourceTruth, run: MissionRun) -> dict[str, Any]:

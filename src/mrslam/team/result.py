@@ -101,12 +101,6 @@ class MissionRun:
         T = self.transforms.get(robot_id)
         return None if T is None else compose(T, est)
 
-    def metrics(self) -> dict[str, object]:
-        """:func:`mrslam.scoring.score` of this run against its source's truth."""
-        from mrslam.scoring.score import score
-
-        return score(self, self.truth)
-
 
 def track(robot_id: int, start_s: float, times_s: Sequence[float], est_pose: Sequence[FloatArray],
           est_cov: Sequence[FloatArray] | None, odo_pose: Sequence[FloatArray] | None,
