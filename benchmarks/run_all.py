@@ -111,7 +111,7 @@ def planning_section(pairs: int) -> str:
     import tempfile
 
     from mrslam.experiments.planning import MODES, PLANNERS, run_planning_experiment
-    from mrslam.io.folders import read_mission_folder, write_mission
+    from mrslam.io.folders import read_mission_folder, write_run
     from mrslam.io.results import save_figure
     from mrslam.io.scenario import load_scenario
     from mrslam.team import run_mission
@@ -124,7 +124,7 @@ def planning_section(pairs: int) -> str:
         dirs = []
         for cfg in ("two_robots.toml", "four_robots.toml"):
             d = Path(tmp) / cfg.removesuffix(".toml")
-            write_mission(d, run_mission(load_scenario(REPO / "configs" / cfg)), "bench")
+            write_run(d, run_mission(load_scenario(REPO / "configs" / cfg)).run(), "bench")
             dirs.append(str(d))
         first = read_mission_folder(Path(dirs[0]))
         for mode in MODES:

@@ -177,8 +177,9 @@ def run(
     """Run a leader/follower mission: rendezvous, alignment, merging, the global map. The file is
     a simulated scenario, or a real-data mission file (``[source]`` kind ``mrclam`` or ``csv``,
     ``[mission]`` settings: ``configs/mrclam6.toml``)."""
-    from mrslam.io.folders import check_writable, write_mission
+    from mrslam.io.folders import check_writable, write_run
     from mrslam.io.scenario import is_mission_file, load_scenario
+    from mrslam.viz.run_figures import run_figures
 
     try:
         if scenario.is_file() and is_mission_file(scenario):
@@ -228,8 +229,9 @@ def run(
                                  on_step=observe if recorders else None,
                                  transport=WireRoundTrip(), **source)
         _status(f"writing {out}/ (maps, trajectories, figures)")
-        write_mission(out, result, _command())
-        _mission_figures(out, result)
+        mission_run = result.run()
+        write_run(out, mission_run, _command())
+        run_figures(out, mission_run, per_arrival=True)
         extra: list[str] = []
         for r in recorders:
             extra += _write_recording(r, result)
@@ -239,28 +241,43 @@ def run(
 
 
 def _print_mission(result: Any, out: Path, extra: list[str]) -> None:
-    """What ``mrslam run`` prints of a simulated mission (section VI.A's printout); exits with
-    :data:`EXIT_RENDEZVOUS_FAILED` if a rendezvous gave no transform."""
+    """What ``mrslam run`` prints of a simulated mission (section VI.A's printout; only what the
+    source's truth can score); exits with :data:`EXIT_RENDEZVOUS_FAILED` if a rendezvous gave
+    no transform."""
+    import math
+
+    import numpy as np
+
+    truth = result.truth()
     for rv in result.rendezvous:
         typer.echo(f"rendezvous {rv.index + 1} at {rv.time_s:.1f} s, robot {rv.follower_id} -> "
-                   f"{result.leader_id}: overlap = {plural(rv.overlap, 'shared landmark')} "
-                   f"(true {rv.overlap_true}); "
-                   f"map alignment using {METHOD_TEXT.get(rv.method, rv.method)}")
+                   f"{result.leader_id}: overlap = {plural(rv.overlap, 'shared landmark')}"
+                   + (f" (true {rv.overlap_true})" if truth.landmark_ids.size else "")
+                   + f"; map alignment using {METHOD_TEXT.get(rv.method, rv.method)}")
         if rv.success:
             for row in rv.T_matrix:
                 typer.echo("    [" + "  ".join(f"{v:9.4f}" for v in row) + " ]")
             e = rv.error
-            typer.echo(f"    error vs truth: dx {e[0]:.3f} m, dy {e[1]:.3f} m, "
-                       f"dtheta {e[2]:.4f} rad")
+            if np.all(np.isfinite(e)):
+                typer.echo(f"    error vs truth: dx {e[0]:.3f} m, dy {e[1]:.3f} m, "
+                           f"dtheta {e[2]:.4f} rad")
         else:
             typer.echo(f"    no transform: {rv.reason}")
     gm = result.global_map_error()
-    nan = float("nan")
-    typer.echo(f"global map: {gm.get('landmarks', 0)} landmarks, RMS error "
-               f"{gm.get('landmark_rmse_m', nan):.3f} m vs truth in the leader's frame, "
-               f"{gm.get('landmark_rmse_aligned_m', nan):.3f} m after an SE(2) fit; mean NEES "
-               f"{gm.get('landmark_nees_mean', nan):.3g} / "
-               f"{gm.get('landmark_nees_aligned_mean', nan):.3g} aligned")
+    text = f"global map: {gm.get('landmarks', len(result.global_map))} landmarks"
+    if math.isfinite(gm.get("landmark_rmse_m", math.nan)):
+        text += (f", RMS error {gm['landmark_rmse_m']:.3f} m vs truth in the leader's frame, "
+                 f"{gm['landmark_rmse_aligned_m']:.3f} m after an SE(2) fit; mean NEES "
+                 f"{gm['landmark_nees_mean']:.3g} / {gm['landmark_nees_aligned_mean']:.3g} "
+                 "aligned")
+    elif math.isfinite(gm.get("landmark_rmse_aligned_m", math.nan)):
+        text += (f", RMS error {gm['landmark_rmse_aligned_m']:.3f} m after an SE(2) fit to the "
+                 f"true landmarks (mean NEES {gm['landmark_nees_aligned_mean']:.3g})")
+    typer.echo(text)
+    if "map_score" in gm:
+        typer.echo(str(gm["map_score"]))
+    if not truth.has_groundtruth:
+        typer.echo(f"trajectory error: {truth.trajectory_note()}")
     typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)"
                + "".join(f"; {p}" for p in extra))
     failed = [rv for rv in result.rendezvous if not rv.success]
@@ -313,40 +330,6 @@ def _write_recording(recorder: Any, result: Any) -> list[str]:
     recorder.close(result)
     return list(recorder.targets)
 
-
-
-def _mission_figures(out: Path, result: Any) -> None:
-    from mrslam.io.results import save_figure
-    from mrslam.viz.figures import global_map_figure
-    from mrslam.viz.style import close
-
-    true_xy = result.sim.landmarks_in_frame(result.leader_id)
-    robots = sorted(result.runners)
-    true_paths = {r: result.true_path_in_leader_frame(r) for r in robots}
-    from mrslam.geometry import compose
-
-    merged: dict[int, Any] = {}  # each follower's transform as of the latest rendezvous
-    for rv in result.rendezvous:
-        if rv.success:
-            merged[rv.follower_id] = rv.T
-        paths = {result.leader_id: result.runners[result.leader_id].est_pose[:rv.step + 1]}
-        for f, T in merged.items():
-            paths[f] = compose(T, result.runners[f].est_pose[:rv.step + 1])
-        fig = global_map_figure(
-            rv.global_map, true_xy, paths,
-            {r: p[:rv.step + 1] for r, p in true_paths.items()},
-            title=(f"After rendezvous {rv.index + 1} ({rv.time_s:.0f} s, robot "
-                   f"{rv.follower_id}): overlap {rv.overlap}, {rv.method.replace('_', ' ')}"),
-            robots=robots)
-        save_figure(fig, out / f"global_map_rendezvous_{rv.index + 1}.png")
-        close(fig)
-    paths = {r: p for r in robots
-             if (p := result.estimated_path_in_leader_frame(r)) is not None}
-    fig = global_map_figure(result.global_map, true_xy, paths, true_paths,
-                            title=f"{result.scenario.config.name}: final global map",
-                            robots=robots)
-    save_figure(fig, out / "global_map.png")
-    close(fig)
 
 
 @app.command()

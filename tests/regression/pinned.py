@@ -12,6 +12,17 @@ statistics, which the real-data road always used) instead of a NumPy copy of the
 robot 2's ATE moved by one ulp (0.4691349030755662 -> 0.4691349030755661 m); its global map and
 every other run are unchanged.
 
+Re-pinned a second time, on purpose: every metrics digest, when both roads began to give one
+result (``mrslam.team.result.MissionRun``) scored by one function (``mrslam.scoring.score``):
+``metrics.json`` has one layout for every source. Checked leaf by leaf against the previous code
+on all six runs: every value the old metrics held is in the new ones, bit-identical, at the same
+key, but four keys of the simulated road, renamed to the real-data road's names (``scenario`` ->
+``name``, ``rendezvous`` -> ``map_messages``, ``robots/<id>/control_steps`` -> ``instants`` - 1,
+``robots/<id>/landmarks`` -> ``robots/<id>/map/landmarks``); the new keys are the real-data
+road's (aligned map scores per robot, ``T_implied``, counts, notes on what the truth cannot
+score) for the simulated runs and ``name``/``estimator``/``seed``/``strategy`` for all. Every
+global map digest is unchanged.
+
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.

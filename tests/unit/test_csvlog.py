@@ -156,17 +156,48 @@ def test_without_scans_csv_the_scans_are_the_measurement_instants(log_dir, tmp_p
         [(e.t_s, e.robot_id) for e in scans]
 
 
-def test_a_log_without_ground_truth_reads_but_a_mission_says_what_it_lacks(
-        scenario, log_dir, tmp_path):
+def test_a_log_without_ground_truth_runs_the_same_mission_and_says_what_it_cannot_score(
+        scenario, sim, log_dir, tmp_path):
+    # running never needs the truth: without groundtruth.csv and landmarks_truth.csv the
+    # mission is the same (same transforms, same global map); only the scoring shrinks
     e = tmp_path / "e"
     shutil.copytree(log_dir, e)
     (e / "groundtruth.csv").unlink()
-    stream = read_log(e)
-    assert not any(isinstance(ev, TruePose) for ev in stream.events)
-    with pytest.raises(DataError, match="true poses"):
-        mission_log(scenario, stream)
     (e / "landmarks_truth.csv").unlink()
-    with pytest.raises(DataError, match=r"landmarks_truth\.csv"):
+    stream = read_log(e)
+    assert not any(isinstance(ev, TruePose) for ev in stream.events) and stream.world is None
+    got = mission_log(scenario, stream)
+    assert len(got.scenario.world) == 0  # never the scenario's own (invented) world
+    a = run_mission(scenario, sim)
+    b = run_mission(scenario, events=stream)
+    assert a.global_map is not None and b.global_map is not None
+    np.testing.assert_array_equal(a.global_map.map.means, b.global_map.map.means)
+    np.testing.assert_array_equal(a.global_map.map.covs, b.global_map.map.covs)
+    for ra, rb in zip(a.rendezvous, b.rendezvous, strict=True):
+        np.testing.assert_array_equal(ra.T, rb.T)
+    m = b.metrics()
+    assert "needs robot ground truth (groundtruth.csv)" in str(m["trajectory_error"])
+    gm = m["global_map"]
+    assert isinstance(gm, dict) and "landmark_rmse_aligned_m" not in gm
+    assert "landmarks_truth.csv" in str(gm["map_score"])
+    assert all("ate_rmse_m" not in r for r in m["robots"].values())  # type: ignore[attr-defined]
+    assert all(t["T_true"] is None for t in m["transforms"].values())  # type: ignore[attr-defined]
+    with_truth = a.metrics()["global_map"]
+    assert isinstance(with_truth, dict) and with_truth["landmark_rmse_aligned_m"] < 1.0
+    from mrslam.io.folders import read_mission_folder, write_run
+
+    write_run(tmp_path / "out", b.run(), "test")
+    assert not (tmp_path / "out" / "robot_1" / "trajectory_true.csv").exists()
+    with pytest.raises(DataError, match="no ground truth for the leader"):
+        read_mission_folder(tmp_path / "out")
+
+
+def test_some_but_not_all_true_poses_of_a_robot_are_refused(scenario, log_dir, tmp_path):
+    e = tmp_path / "e"
+    shutil.copytree(log_dir, e)
+    lines = (e / "groundtruth.csv").read_text().splitlines()
+    (e / "groundtruth.csv").write_text("\n".join(lines[:-5]) + "\n")
+    with pytest.raises(DataError, match="true poses"):
         mission_log(scenario, read_log(e))
 
 

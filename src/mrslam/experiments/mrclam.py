@@ -471,7 +471,8 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
               for r, rb in robots.items()}
     recorded = max(end for _, end in all_spans.values()) - source.start_s
     return MissionRun(name=Path(stream.source).name, source=stream.source,
-                      estimator=cfg.estimator, settings=cfg.to_dict(), leader_id=leader,
+                      estimator=cfg.estimator, seed=cfg.seed, strategy=cfg.strategy,
+                      settings=cfg.to_dict(), leader_id=leader,
                       robots=tracks, arrivals=records, global_map=gm, transforms=transforms,
                       t0_s=source.start_s, recorded_s=recorded, wall_s=wall, truth=source)
 

@@ -114,20 +114,6 @@ def _simulated_folder(out: Path, result: MissionResult | SimulationResult, comma
     write_ground_truth(out, result.sim)
 
 
-def write_mission(out: Path, result: MissionResult, command: str) -> None:
-    """Everything ``mrslam run`` writes except the figures."""
-    _simulated_folder(out, result, command)
-    for rid, runner in result.runners.items():
-        d = out / f"robot_{rid}"
-        write_trajectories(d, result.sim.robots[rid].dt_s, result.sim.robots[rid].true_pose_local,
-                           runner.est_pose)
-        write_map(d / "map", result.robot_map(rid))
-    write_json(out / "rendezvous.json", [rv.to_dict() for rv in result.rendezvous])
-    assert result.global_map is not None
-    write_global_map(out / "global_map", result.global_map)
-    write_json(out / "metrics.json", result.metrics())
-
-
 def write_simulation(out: Path, result: SimulationResult, command: str) -> None:
     """Everything ``mrslam simulate`` writes except the figures."""
     _simulated_folder(out, result, command)
@@ -245,6 +231,10 @@ def read_mission_folder(path: Path) -> MissionFolder:
     metrics = _read_json(path / "metrics.json")
     config = _read_json(path / "config.json")
     leader = gm.leader_id
+    if gt.get("robots", {}).get(str(leader), {}).get("start_pose_world", 0) is None:
+        raise DataError(f"{path}: the mission's source had no ground truth for the leader "
+                        f"(robot {leader}); planning drives and scores in the true world, so it "
+                        "needs a source with true poses and landmarks")
     try:
         T_l_w = inverse(np.asarray(gt["robots"][str(leader)]["start_pose_world"], dtype=float))
         true_xy = transform_points(T_l_w, np.asarray(gt["landmarks"]["xy_m"], dtype=float))

@@ -19,6 +19,7 @@ import numpy as np
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.geometry import compose, inverse, transform_error
 from mrslam.maps import LandmarkMap
+from mrslam.merge import GlobalMap
 from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.scoring.truth import SourceTruth
 
@@ -31,7 +32,7 @@ def map_error(truth: SourceTruth, m: LandmarkMap, robot_id: int,
     """Landmark errors [m] of a map in robot ``robot_id``'s frame (``subjects``: each
     landmark's true id, by default its id): after an SE(2) fit always, in the robot's frame
     when its true start pose is known."""
-    tid_s = m.ids if subjects is None else subjects
+    tid_s = truth.true_ids(robot_id, m.ids) if subjects is None else subjects
     out: dict[str, float | int] = {"landmarks": len(m),
                                    **truth.aligned_map_score(m.means, m.covs, tid_s)}
     in_frame = truth.landmarks_in_frame(robot_id)
@@ -40,7 +41,7 @@ def map_error(truth: SourceTruth, m: LandmarkMap, robot_id: int,
     ids, xy = in_frame
     lut = np.full(int(max(ids.max(), tid_s.max())) + 1, -1, np.int64)
     lut[ids] = np.arange(ids.size)
-    tid = lut[tid_s]
+    tid = np.where(tid_s >= 0, lut[np.maximum(tid_s, 0)], -1)  # -1: a measurement unlabelled
     known = tid >= 0
     if not known.any():
         return out
@@ -59,25 +60,37 @@ def implied_transform(truth: SourceTruth, leader_map: LandmarkMap, follower_map:
     for m in (leader_map, follower_map):
         if ids.size == 0 or len(m) < 2:
             return None
-        common, i_m, i_t = np.intersect1d(m.ids, ids, return_indices=True)
+        subjects = truth.true_ids(m.robot_id, m.ids)
+        if np.unique(subjects).size < subjects.size:
+            return None  # a true landmark mapped twice: no one-to-one fit
+        common, i_m, i_t = np.intersect1d(subjects, ids, return_indices=True)
         if common.size < 2:
             return None
         fits.append(umeyama_se2(m.means[i_m], xy[i_t]))
     return compose(inverse(fits[0]), fits[1])
 
 
-def global_map_error(run: MissionRun, truth: SourceTruth) -> dict[str, object]:
-    """The global map against the true landmarks: duplicates (same-id entries), which robots it
-    holds, aligned RMSE and NEES, and the RMSE in the leader's frame when the leader's true
-    start pose is known."""
-    gm = run.global_map
-    # known association: a global landmark's local ids are its landmark subject
-    tids = np.array([next(iter(sorted(s.items())))[1] for s in gm.sources], dtype=np.int64)
+def global_true_ids(truth: SourceTruth, gm: GlobalMap) -> IntArray:
+    """The true landmark behind each global landmark (from its first source)."""
+    out = np.full(len(gm), -1, np.int64)
+    for i, src in enumerate(gm.sources):
+        rid, local = next(iter(sorted(src.items())))
+        out[i] = truth.true_ids(rid, np.array([local]))[0]
+    return out
+
+
+def global_map_error(run: MissionRun, truth: SourceTruth, gm: GlobalMap | None = None
+                     ) -> dict[str, object]:
+    """A global map (default: the run's final one) against the true landmarks: duplicates (two
+    entries of one true landmark), which robots it holds, aligned RMSE and NEES, and the RMSE
+    in the leader's frame when the leader's true start pose is known."""
+    gm = run.global_map if gm is None else gm
+    tids = global_true_ids(truth, gm)
     kinds = gm.kinds()
     out: dict[str, object] = {
         "leader_only": kinds.count("leader_only"),
         "follower_only": kinds.count("follower_only"), "fused": kinds.count("fused"),
-        "duplicates": int(tids.size - np.unique(tids).size),
+        "duplicates": int(np.sum(tids >= 0) - np.unique(tids[tids >= 0]).size),
         "robots_merged": list(gm.robots)}
     out.update(map_error(truth, gm.map, run.leader_id, tids))
     if (note := truth.map_note()) is not None:
@@ -139,14 +152,18 @@ def score(run: MissionRun, truth: SourceTruth | None) -> dict[str, object]:
         truth = SourceTruth.empty(run.source, tuple(run.robots), run.t0_s)
     refused = sum(1 for e in run.arrivals if e.success and not e.accepted)
     return {
+        "name": run.name,
         "dataset": str(truth.path),
+        "estimator": run.estimator,
+        "seed": run.seed,
+        "strategy": run.strategy,
         "leader_id": run.leader_id,
         "robots_run": list(run.robots),
         "recorded_s": run.recorded_s,
         "wall_s": run.wall_s,
         "speedup": run.recorded_s / run.wall_s if run.wall_s > 0 else float("nan"),
         "unknown_barcodes_dropped": truth.n_unknown_barcodes,
-        "encounters": sum(1 for e in run.arrivals if getattr(e, "encounter", None) is not None),
+        "encounters": sum(1 for e in run.arrivals if e.kind == "encounter"),
         "map_messages": len(run.arrivals),
         "transforms_refused": refused,
         "global_map": global_map_error(run, truth),
@@ -156,5 +173,5 @@ def score(run: MissionRun, truth: SourceTruth | None) -> dict[str, object]:
     }
 
 
-__all__ = ["global_map_error", "implied_transform", "map_error", "robot_metrics", "score",
-           "transform_metrics"]
+__all__ = ["global_map_error", "global_true_ids", "implied_transform", "map_error",
+           "robot_metrics", "score", "transform_metrics"]

@@ -50,6 +50,10 @@ class SourceTruth:
             [rad]; world frame), for the robots that have them.
         start_poses_world: each robot's true pose ``(3,)`` at its time origin, where known.
         landmark_width: ``(L,)`` the true landmarks' widths [m], None if not given.
+        measurement_ids: under unknown association, each robot's true landmark of every
+            landmark measurement in the order the robot made them (an estimated landmark's
+            id is the index of the measurement that created it); robots absent from it use
+            known association (a landmark's id is its true id).
     """
 
     path: Path
@@ -65,6 +69,7 @@ class SourceTruth:
     landmark_truth_file: str = "Landmark_Groundtruth.dat"
     poses_world: dict[int, FloatArray] = field(default_factory=dict)
     landmark_width: FloatArray | None = None
+    measurement_ids: dict[int, IntArray] = field(default_factory=dict)
     start_poses_world: dict[int, FloatArray] = field(default_factory=dict)
 
     @classmethod
@@ -91,6 +96,12 @@ class SourceTruth:
                 if np.all(np.isfinite(p)):
                     start[r] = p
         return replace(self, poses_world=poses, start_poses_world=start)
+
+    def true_ids(self, robot_id: int, local_ids: IntArray) -> IntArray:
+        """The true landmark behind each of a robot's landmark ids (:attr:`measurement_ids`)."""
+        ids = np.asarray(local_ids, dtype=np.int64)
+        lut = self.measurement_ids.get(robot_id)
+        return ids if lut is None else lut[ids].astype(np.int64)
 
     def T_true(self, robot_a: int, robot_b: int) -> FloatArray | None:
         """``T_a_b`` from the true start poses (None unless both are known)."""
@@ -127,7 +138,7 @@ class SourceTruth:
         lut = np.full(int(max(self.landmark_ids.max(initial=0), subjects.max(initial=0))) + 1,
                       -1, np.int64)
         lut[self.landmark_ids] = np.arange(self.landmark_ids.shape[0])
-        idx = lut[subjects]
+        idx = np.where(subjects >= 0, lut[np.maximum(subjects, 0)], -1)  # -1: unlabelled
         ok = idx >= 0
         out[ok] = self.landmark_xy[idx[ok]]
         return out

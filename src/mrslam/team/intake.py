@@ -8,9 +8,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from mrslam.errors import DataError
-from mrslam.events import EventLog, Odometry, Scan, Sighting
+from mrslam.events import EventLog, Odometry, Scan, Sighting, World
 from mrslam.sim.scenario import InterRobotObservation, RobotLog, Scenario, SimulationLog
 from mrslam.sim.sensors import LandmarkObservations
+
+#: the world of a stream without true landmarks
+NO_WORLD = World(ids=np.zeros(0, np.int64), xy=np.zeros((0, 2)), z=np.zeros(0), width=np.zeros(0))
 
 
 @dataclass
@@ -25,13 +28,14 @@ def mission_log(scenario: Scenario, stream: EventLog) -> SimulationLog:
     """The mission's intake: a source's stream as the per-robot logs the filters replay and the
     mutual sightings (both robots measured each other at the same step) the rendezvous use.
 
-    The scenario gives the settings; its robots must be the stream's. The mission scores every
-    map and transform against the truth, so the stream must hold the true landmarks and every
-    robot's true poses (a log without them can be read, but not yet run as a mission).
+    The scenario gives the settings; its robots must be the stream's. Running needs no truth:
+    the true landmarks are the stream's (none if it has none: the scenario's own world is
+    never used for a recorded stream), and a robot without true poses gets NaN ones (its start
+    pose unknown), which scoring reports as what it cannot score.
 
     Raises:
         DataError: the stream does not fit the scenario, is not a fixed-rate stream from step 0,
-            or lacks ground truth.
+            or has some but not all of a robot's true poses.
     """
     cfg = scenario.config
     src = stream.source
@@ -39,9 +43,6 @@ def mission_log(scenario: Scenario, stream: EventLog) -> SimulationLog:
         raise DataError(f"{src}: a variable-rate stream is not a fixed-rate mission log; "
                         "the simulated mission needs one control per sim.dt_control_s (run a "
                         "unicycle log with mrslam mrclam DIR)")
-    if stream.world is None:
-        raise DataError(f"{src}: a mission needs the true landmarks (landmarks_truth.csv) to "
-                        "score its maps")
     if set(stream.robot_ids) != set(scenario.robot_ids):
         raise DataError(f"{src}: the log's robots {list(stream.robot_ids)} are not the "
                         f"scenario's {scenario.robot_ids}")
@@ -86,10 +87,11 @@ def mission_log(scenario: Scenario, stream: EventLog) -> SimulationLog:
         if late:
             raise DataError(f"{src}: robot {rid} scan at step {late[0]} is outside its "
                             f"odometry's steps 1..{T}")
-        if len(r.truth) != T + 1:
-            raise DataError(f"{src}: robot {rid} has {len(r.truth)} true poses; a mission needs "
-                            f"one per step 0..{T} ({T} control steps) to score its maps")
-        truth = np.asarray(r.truth, dtype=float)
+        if r.truth and len(r.truth) != T + 1:
+            raise DataError(f"{src}: robot {rid} has {len(r.truth)} true poses; a mission scores "
+                            f"with one per step 0..{T} ({T} control steps) or none")
+        truth = (np.asarray(r.truth, dtype=float) if r.truth
+                 else np.full((T + 1, 3), np.nan))
         ctrl = np.asarray(r.controls, dtype=float).reshape(-1, 2)
         logs[rid] = RobotLog(robot_id=rid, start_pose_world=truth[0].copy(), dt_s=dt,
                              true_pose_world=truth, controls=ctrl,
@@ -101,7 +103,7 @@ def mission_log(scenario: Scenario, stream: EventLog) -> SimulationLog:
         if i < j and (z_ji := sightings.get((step, j, i))) is not None:
             mutual.append(InterRobotObservation(step, i, j, np.asarray(z_ij, dtype=float),
                                                 np.asarray(z_ji, dtype=float)))
-    world = stream.world
+    world = stream.world if stream.world is not None else NO_WORLD
     scn = scenario if world is scenario.world else replace(scenario, world=world)
     return SimulationLog(scenario=scn, robots=logs, inter_robot=tuple(mutual))
 

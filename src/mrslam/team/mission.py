@@ -18,6 +18,7 @@ import logging
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,7 +38,9 @@ from mrslam.events import EventLog, Sighting
 from mrslam.geometry import compose, transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
-from mrslam.scoring.metrics import score_map, trajectory_errors
+from mrslam.scoring.score import global_map_error as score_global_map
+from mrslam.scoring.score import score
+from mrslam.scoring.truth import SourceTruth
 from mrslam.sim.events import simulation_events
 from mrslam.sim.scenario import (
     InterRobotObservation,
@@ -65,6 +68,7 @@ from mrslam.team.engine import (
 )
 from mrslam.team.intake import mission_log
 from mrslam.team.leader import Arrival, Leader, alternative, matrix
+from mrslam.team.result import MissionRun, RobotTrack
 
 log = logging.getLogger(__name__)
 
@@ -178,6 +182,10 @@ class RendezvousRecord(ArrivalRecord):
     leader_map: LandmarkMap
 
     @property
+    def kind(self) -> str:
+        return "encounter"
+
+    @property
     def leader_map_size(self) -> int:
         return len(self.leader_map)
 
@@ -224,14 +232,7 @@ class MissionResult:
     def true_ids(self, robot_id: int, local_ids: NDArray[np.int64]) -> NDArray[np.int64]:
         """The true landmark behind each of robot ``robot_id``'s landmark ids: the id itself
         under known association, else the landmark whose observation created it."""
-        ids = np.asarray(local_ids, dtype=np.int64)
-        if self.scenario.config.filter.association == "known":
-            return ids
-        if robot_id not in self._scan_ids:
-            scans = self.sim.robots[robot_id].scans
-            self._scan_ids[robot_id] = np.concatenate(
-                [sc.ids for sc in scans if len(sc.ids)] or [np.zeros(0, np.int64)])
-        return self._scan_ids[robot_id][ids].astype(np.int64)
+        return self.truth().true_ids(robot_id, local_ids)
 
     def robot_map(self, robot_id: int) -> LandmarkMap:
         cfg = self.scenario.config
@@ -241,45 +242,16 @@ class MissionResult:
         """The pose ``(3,)`` and covariance ``(3, 3)`` that belong to :meth:`robot_map`."""
         return self.filters[robot_id].handoff_pose(self.scenario.config.map)
 
-    def global_true_ids(self, gm: GlobalMap) -> NDArray[np.int64]:
-        """The true landmark behind each global landmark (from its first source)."""
-        out = np.full(len(gm), -1, np.int64)
-        for i, src in enumerate(gm.sources):
-            rid, local = next(iter(sorted(src.items())))
-            out[i] = self.true_ids(rid, np.array([local]))[0]
-        return out
-
     leader: Leader | None = None
-    _scan_ids: dict[int, NDArray[np.int64]] = field(default_factory=dict)
+    #: where the stream came from ("simulator" or a log folder)
+    source: str = "simulator"
+    _truth: SourceTruth | None = None
     _entry_rendezvous: dict[int, int] = field(default_factory=dict)
 
-    def global_map_error(self, gm: GlobalMap | None = None) -> dict[str, float | int]:
-        """RMS error of a global map's landmarks against the truth, in the leader's frame."""
-        gm = self.global_map if gm is None else gm
-        if gm is None or len(gm) == 0:
-            return {"landmarks": 0}
-        tids = self.global_true_ids(gm)
-        true_xy = self.sim.landmarks_in_frame(self.leader_id)
-        ok = tids >= 0
-        s = score_map(gm.map.subset(ok), tids[ok], true_xy, tids[ok])
-        kinds = gm.kinds()
-        return {
-            "landmarks": len(gm),
-            **s.metrics(),
-            "landmark_rmse_x_m": s.rmse_x_m,
-            "landmark_rmse_y_m": s.rmse_y_m,
-            "true_landmarks_mapped": s.n_matched,
-            "duplicates": s.n_duplicates,
-            "leader_only": kinds.count("leader_only"),
-            "follower_only": kinds.count("follower_only"),
-            "fused": kinds.count("fused"),
-        }
-
-    def robot_map_error(self, robot_id: int) -> dict[str, float]:
-        """A robot's own map against the truth in its frame, own-frame and aligned."""
-        m = self.robot_map(robot_id)
-        tids = self.true_ids(robot_id, m.ids)
-        return score_map(m, tids, self.sim.landmarks_in_frame(robot_id), tids).metrics()
+    def global_map_error(self, gm: GlobalMap | None = None) -> dict[str, object]:
+        """A global map (default: the final one) against the truth
+        (:func:`mrslam.scoring.score.global_map_error`)."""
+        return score_global_map(self.run(), self.truth(), gm)
 
     def estimated_path_in_leader_frame(self, robot_id: int) -> FloatArray | None:
         """A robot's estimated path moved into the leader's frame with its latest transform."""
@@ -293,32 +265,72 @@ class MissionResult:
         return compose(self.sim.T_true(self.leader_id, robot_id),
                        self.sim.robots[robot_id].true_pose_local)
 
-    def metrics(self) -> dict[str, object]:
-        per_robot = {}
+    def truth(self) -> SourceTruth:
+        """What the simulator knows, for scoring (:func:`simulation_truth`)."""
+        if self._truth is None:
+            self._truth = simulation_truth(self.sim, self.scenario.config.filter.association,
+                                           self.source)
+        return self._truth
+
+    def run(self) -> MissionRun:
+        """The mission's result (:class:`~mrslam.team.result.MissionRun`) as it stands."""
+        cfg = self.scenario.config
+        dt = cfg.sim.dt_control_s
+        tracks = {}
         for rid, runner in self.runners.items():
-            log_r = self.sim.robots[rid]
-            per_robot[str(rid)] = {
-                **trajectory_errors(runner.est_pose, log_r.true_pose_local),
-                "map": self.robot_map_error(rid),
-                "control_steps": log_r.n_steps,
-                "landmarks": len(self.robot_map(rid)),
-            }
-        return {
-            "scenario": self.scenario.config.name,
-            "seed": self.scenario.config.seed,
-            "leader_id": self.leader_id,
-            "strategy": self.scenario.config.team.strategy,
-            "estimator": self.scenario.config.filter.estimator,
-            "rendezvous": len(self.rendezvous),
-            "global_map": self.global_map_error(),
-            "robots": per_robot,
-            "transforms": {str(r): {"T": T.tolist(),
-                                    "T_true": self.sim.T_true(self.leader_id, r).tolist(),
-                                    "error_abs": transform_error(
-                                        T, self.sim.T_true(self.leader_id, r)).tolist()}
-                           for r, T in self.transforms.items()},
-            "wall_s": self.wall_s,
-        }
+            est = runner.est_pose[:runner.step_index + 1]
+            tracks[rid] = RobotTrack(
+                robot_id=rid, start_s=0.0,
+                times_s=np.arange(est.shape[0], dtype=float) * self.sim.robots[rid].dt_s,
+                est_pose=est,
+                est_cov=None, odo_pose=None, map=self.robot_map(rid),
+                n_scans=runner._scan_index,
+                n_resamples=self.filters[rid].counters().get("resamples", 0),
+                wall_s=runner.predict_time_s + runner.update_time_s)
+        T_max = max(log_r.n_steps for log_r in self.sim.robots.values())
+        gm = self.global_map
+        if gm is None:  # before the mission's end: the leader's map alone
+            lead = self.robot_map(self.leader_id)
+            gm = new_merger(self, lead).update_leader(lead)
+        return MissionRun(
+            name=cfg.name, source=self.source, estimator=cfg.filter.estimator, seed=cfg.seed,
+            strategy=cfg.team.strategy, settings=cfg.model_dump(mode="json"),
+            leader_id=self.leader_id, robots=tracks, arrivals=list(self.rendezvous),
+            global_map=gm, transforms=dict(self.transforms), t0_s=0.0,
+            recorded_s=T_max * dt, wall_s=self.wall_s, truth=self.truth())
+
+    def metrics(self) -> dict[str, object]:
+        """:func:`mrslam.scoring.score` of the mission against the simulator's truth."""
+        return score(self.run(), self.truth())
+
+
+def simulation_truth(sim: SimulationLog, association: str, source: str = "simulator"
+                     ) -> SourceTruth:
+    """What a fixed-rate source knows that the robots do not: the world, the robots' true poses
+    and, under unknown association, which landmark each measurement was of (the simulator's
+    whole truth; a recorded log's, from ``source``, as far as it has them)."""
+    simulated = source == "simulator"
+    kind = "simulation" if simulated else "log"
+    robot_file = "the simulator" if simulated else "groundtruth.csv"
+    landmark_file = "the simulator" if simulated else "landmarks_truth.csv"
+    w = sim.scenario.world
+    poses, starts, meas = {}, {}, {}
+    for rid, log_r in sim.robots.items():
+        if association != "known":
+            meas[rid] = np.concatenate([sc.ids for sc in log_r.scans if len(sc.ids)]
+                                       or [np.zeros(0, np.int64)]).astype(np.int64)
+        if not np.all(np.isfinite(log_r.start_pose_world)):
+            continue  # a recorded stream without this robot's true poses
+        t = np.arange(log_r.true_pose_world.shape[0], dtype=float) * log_r.dt_s
+        poses[rid] = np.column_stack([t, log_r.true_pose_world])
+        starts[rid] = np.asarray(log_r.start_pose_world, dtype=float)
+    return SourceTruth(path=Path(source), kind=kind, start_s=0.0,
+                       landmark_ids=np.asarray(w.ids, dtype=np.int64),
+                       landmark_xy=np.asarray(w.xy, dtype=float), landmark_std=None,
+                       robots_with_truth=tuple(starts), robot_ids=tuple(sim.robots),
+                       robot_truth_file=robot_file, landmark_truth_file=landmark_file,
+                       poses_world=poses, start_poses_world=starts,
+                       landmark_width=np.asarray(w.width, dtype=float), measurement_ids=meas)
 
 
 def mission_encounters(sightings: Iterable[Sighting], leader_id: int, gap_s: float,
@@ -387,6 +399,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     leader = cfg.team.leader_id
     dt = cfg.sim.dt_control_s
     result = mission_result(scenario, sim, tuple(sim.robots))
+    result.source = stream.source
     encounters = mission_encounters((e for e in stream if isinstance(e, Sighting)), leader,
                                     cfg.team.rendezvous_gap_s, dt)
     merger: list[MapMerger | None] = [None]
@@ -547,6 +560,7 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
         result._entry_rendezvous[follower] = msg.rendezvous
     tids_l = result.true_ids(leader_id, leader_map.ids)
     tids_f = result.true_ids(follower, msg.map.ids)
+    tids_l, tids_f = tids_l[tids_l >= 0], tids_f[tids_f >= 0]  # -1: an unlabelled measurement
     result.rendezvous.append(RendezvousRecord(
         **arrival_fields(arr, index, step * dt, T_true, overlap_true(tids_l, tids_f)),
         step=step, T_true=T_true, message=msg, leader_map=leader_map))

@@ -61,6 +61,7 @@ class MissionRun:
         name: what ran (the scenario's name, the source folder's name).
         source: where the data came from (``"simulator"`` or the folder), for messages.
         estimator: the robots' estimator (its registry name).
+        seed: the seed of the robots' estimators; strategy: the leader's alignment strategy.
         settings: the resolved mission settings (``config.json``).
         leader_id: the robot that merged the maps.
         robots: each robot's track, by id.
@@ -78,6 +79,8 @@ class MissionRun:
     name: str
     source: str
     estimator: str
+    seed: int
+    strategy: str
     settings: dict[str, object]
     leader_id: int
     robots: dict[int, RobotTrack]
