@@ -112,9 +112,9 @@ def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
     Raises:
         MrSlamError: bad data, a robot the source lacks, an unwritable folder.
     """
-    from mrslam.experiments.mrclam import instants
     from mrslam.experiments.sources import open_source, run_source
     from mrslam.io.folders import check_writable, write_run
+    from mrslam.team.event_mission import instants
     from mrslam.viz.run_figures import ESTIMATOR_TITLE, run_figures
 
     check_writable(out)

@@ -20,8 +20,9 @@ from pathlib import Path
 from mrslam.config import RealDataConfig
 from mrslam.errors import InputError
 from mrslam.events import EventLog
-from mrslam.experiments.mrclam import dataset_stream, log_stream, run_stream
+from mrslam.experiments.mrclam import dataset_stream, log_stream
 from mrslam.scoring.truth import SourceTruth
+from mrslam.team.event_mission import run_stream
 from mrslam.team.result import MissionRun
 
 #: a source: ``load(folder, settings) -> (event stream, its truth)``

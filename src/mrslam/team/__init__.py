@@ -19,13 +19,16 @@ from mrslam.team.mission import (
     run_mission,
     selection_config,
 )
+from mrslam.team.result import MissionRun, RobotTrack
 
 __all__ = [
     "EventLog",
     "FollowerMessage",
     "LeaderSnapshot",
     "MissionResult",
+    "MissionRun",
     "RendezvousRecord",
+    "RobotTrack",
     "follower_message",
     "leader_snapshot",
     "merge_config",

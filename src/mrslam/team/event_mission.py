@@ -1,0 +1,275 @@
+"""The variable-rate mission: every robot advanced at its own measurement instants on one
+clock, whatever the source (an MRCLAM folder, a unicycle CSV log, the next dataset).
+
+The mission engine (:func:`mrslam.team.engine.run_engine`, the one the fixed-rate mission of
+:mod:`mrslam.team.mission` also uses) walks the source's event stream (:mod:`mrslam.events`) with
+one :class:`~mrslam.team.engine.UnicycleRobot` per robot, each running its own estimator (the
+smoother or FastSLAM 2.0, known association) in its own frame (its pose at its first odometry
+sample is the origin); no truth reaches the estimators. Robot-to-robot measurements make the
+encounters (:func:`~mrslam.team.engine.find_encounters`: the leader and a follower measured each
+other within ``encounter_window_s``, after ``encounter_gap_s`` without); there, and every
+``map_period_s``, the follower's map arrives at the leader (:class:`mrslam.team.leader.Leader`),
+which aligns it with the Fig. 3 selector, checks and merges it; every method's transform (data
+association, inter-robot, fused, and a geometry-only RANSAC that ignores the ids) is recorded.
+The result is a :class:`~mrslam.team.result.MissionRun`; scoring it is
+:func:`mrslam.scoring.score`'s, against the truth the source gave (:func:`run_stream` takes it
+only to record each transform's error at its arrival).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from mrslam.align import RansacConfig, overlap_true
+from mrslam.arrays import FloatArray
+from mrslam.config import FilterConfig, MapCombineConfig, RealDataConfig, SmootherConfig
+from mrslam.errors import InputError
+from mrslam.events import EventLog, Scan, Sighting, TruePose, event_key
+from mrslam.geometry import transform_error
+from mrslam.maps import LandmarkMap
+from mrslam.merge import GlobalMap, equal_weight_intersection
+from mrslam.scoring.truth import SourceTruth
+from mrslam.sim.scenario import rng_for
+from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
+from mrslam.slam.smoother import joint_landmark_map
+from mrslam.team import engine
+from mrslam.team.leader import Leader
+from mrslam.team.mission import arrival_fields, make_leader
+from mrslam.team.result import MissionRun, track
+
+#: geometry-only RANSAC (every landmark pair a candidate), recorded as an alternative
+GEOMETRIC_RANSAC = RansacConfig(signature_threshold_m=1e6, candidates="within",
+                                geometric_threshold=0.3, support_threshold_m=0.3)
+
+
+
+
+@dataclass(frozen=True, eq=False)
+class EncounterRecord(engine.ArrivalRecord):
+    """One follower map the leader processed (the record of ``mrslam run``'s rendezvous): at an
+    encounter (with the mutual measurements) or a periodic one (``encounter`` None); the
+    fields of :class:`~mrslam.team.engine.ArrivalRecord` and these.
+
+    Attributes:
+        time_s: when the map arrived [s, epoch].
+        T_true: the transform from the true start poses (None without robot ground truth).
+        t_start_s: the dataset's start [s, epoch] (the records' times are from it).
+    """
+
+    encounter: engine.Encounter | None
+    leader_id: int
+    T_true: FloatArray | None
+    leader_map_landmarks: int
+    follower_map_landmarks: int
+    t_start_s: float
+
+    @property
+    def kind(self) -> str:
+        return "periodic" if self.encounter is None else "encounter"
+
+    @property
+    def leader_map_size(self) -> int:
+        return self.leader_map_landmarks
+
+    @property
+    def follower_map_size(self) -> int:
+        return self.follower_map_landmarks
+
+    @property
+    def error(self) -> FloatArray | None:
+        """``(|dx|, |dy|, |dtheta|)`` of the transform found (None without truth)."""
+        if self.T_true is None or not self.success:
+            return None
+        return transform_error(self.T, self.T_true)
+
+    def to_dict(self) -> dict[str, object]:
+        e = self.encounter
+        out: dict[str, object] = {
+            "index": self.index,
+            "kind": self.kind,
+            "time_s": self.time_s - self.t_start_s,
+            "leader_id": self.leader_id,
+            "follower_id": self.follower_id,
+        }
+        if e is not None:
+            out.update({
+                "t_leader_measurement_s": e.t_leader_s - self.t_start_s,
+                "t_follower_measurement_s": e.t_follower_s - self.t_start_s,
+                "z_leader_follower": list(e.z_leader_follower),
+                "z_follower_leader": list(e.z_follower_leader),
+                "robot_gate": self.robot_gate,
+            })
+        out.update(engine.outcome_dict(self))
+        return out
+
+
+
+
+def _estimator(cfg: RealDataConfig, rng: np.random.Generator) -> Estimator:
+    """A robot's estimator (:func:`~mrslam.slam.make_estimator`) with the real-data noise and
+    known association. The smoother's motion factors get the default variance floor of
+    (1 mm)^2 / (1 mrad)^2: odometry at ~100 Hz with a scan at nearly every instant puts its
+    keyframes millimetres apart."""
+    noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
+                        wheelbase_m=1.0)
+    flt = FilterConfig(estimator=cfg.estimator, particles=cfg.particles, association="known",
+                       weighting=cfg.weighting, known_gate_probability=cfg.known_gate_probability)
+    return make_estimator(EstimatorSpec(filter=flt, smoother=SmootherConfig(robust=cfg.robust),
+                                        noise=noise, rng=rng))
+
+
+
+
+def select_events(stream: EventLog, robots: tuple[int, ...], until_s: float | None
+                  ) -> EventLog:
+    """The events of ``robots`` (sightings: by them) up to ``until_s`` seconds after the
+    earliest of their time origins (the true poses are kept whole); each robot keeps its
+    time origin.
+
+    Raises:
+        InputError: a robot the stream does not have.
+    """
+    missing = [r for r in robots if r not in stream.robot_ids]
+    if missing:
+        raise InputError(f"robot(s) {missing} not in {stream.source} (has "
+                         f"{list(stream.robot_ids)})")
+    starts = stream.starts()
+    keep = set(robots)
+    t_end = math.inf if until_s is None else min(starts[r] for r in keep) + until_s
+
+    events = tuple(e for e in stream if event_key(e)[2] in keep
+                   and (isinstance(e, TruePose) or e.t_s <= t_end))
+    return replace(stream, robot_ids=tuple(sorted(keep)), events=events,
+                   start_s={r: starts[r] for r in keep})
+
+
+
+
+def instants(stream: EventLog) -> int:
+    """The number of measurement instants (distinct robot and time of a scan or a sighting by
+    it): the unit of ``progress``."""
+    return len({(e.observer_id if isinstance(e, Sighting) else e.robot_id, e.t_s)
+                for e in stream if isinstance(e, Scan | Sighting)})
+
+
+def _spans(stream: EventLog) -> dict[int, tuple[float, float]]:
+    """Each robot's time origin and last odometry or measurement time [s]."""
+    starts = stream.starts()
+    end: dict[int, float] = {}
+    for e in stream:
+        if isinstance(e, TruePose):
+            continue
+        r = e.observer_id if isinstance(e, Sighting) else e.robot_id
+        end[r] = max(end.get(r, -math.inf), e.t_s)
+    return {r: (starts[r], end.get(r, starts[r])) for r in stream.robot_ids}
+
+
+
+
+def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
+               progress: Callable[[int], None] | None = None,
+               t_wall: float | None = None) -> MissionRun:
+    """The run proper: :func:`mrslam.team.engine.run_engine` advances every robot
+    (:class:`~mrslam.team.engine.UnicycleRobot`) at its measurement instants on one clock and
+    brings each follower map to the leader right after the later of an encounter's two
+    measurements, and every ``cfg.map_period_s``. ``t_wall``: when the run began (for its
+    wall time; default now)."""
+    if t_wall is None:
+        t_wall = time.perf_counter()
+    starts = stream.starts()
+    robots = {r: engine.UnicycleRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)),
+                                      starts[r], cfg.landmark_interval_s)
+              for r in stream.robot_ids}
+    leader = cfg.leader_id
+    encounters = engine.find_encounters((e for e in stream if isinstance(e, Sighting)),
+                                        leader, cfg.encounter_window_s, cfg.encounter_gap_s)
+    all_spans = _spans(stream)
+    spans = {r: sp for r, sp in all_spans.items() if r != leader}
+    arrivals = engine.arrival_schedule(encounters, spans, cfg.map_period_s)
+    team = cfg.team
+    lead = make_leader(team, known_ids=True,
+                       extra_ransac={"data_association_geometric": GEOMETRIC_RANSAC})
+    records: list[EncounterRecord] = []
+    transforms: dict[int, FloatArray] = {}
+    reported = [0, 0]
+
+    def after(t: float) -> None:
+        reported[1] += 1
+        if progress is not None and reported[1] % 256 == 0:
+            done = sum(len(rb.times) for rb in robots.values())
+            progress(done - reported[0])
+            reported[0] = done
+
+    engine.run_engine(stream, robots, arrivals,
+                      lambda a: _arrival(a, robots, cfg, lead, records, transforms,
+                                         source), after)
+    if progress is not None:
+        progress(sum(len(rb.times) for rb in robots.values()) - reported[0])
+    maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
+            for r, rb in robots.items()}
+    gm = lead.finish(maps[leader])
+    if cfg.map_fusion == "intersection":
+        gm = equal_weight_intersection(gm)
+    elif cfg.map_fusion == "joint":
+        gm = _joint_global_map(robots, {r: T for r, T in transforms.items() if r in gm.robots},
+                               leader)
+    wall = time.perf_counter() - t_wall
+    tracks = {r: track(r, starts[r], [starts[r], *rb.times], rb.est, rb.cov, rb.odo, maps[r],
+                       rb.n_scans, rb.slam.counters().get("resamples", 0), rb.wall_s)
+              for r, rb in robots.items()}
+    recorded = max(end for _, end in all_spans.values()) - source.start_s
+    return MissionRun(name=Path(stream.source).name, source=stream.source,
+                      estimator=cfg.estimator, seed=cfg.seed, strategy=cfg.strategy,
+                      settings=cfg.to_dict(), leader_id=leader,
+                      robots=tracks, arrivals=records, global_map=gm, transforms=transforms,
+                      t0_s=source.start_s, recorded_s=recorded, wall_s=wall, truth=source)
+
+
+def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[int, FloatArray],
+                      leader: int) -> GlobalMap:
+    """The global map from one graph of the leader's and every merged follower's smoother
+    (:func:`~mrslam.slam.smoother.joint_landmark_map`); each landmark's sources are the merged
+    robots whose map holds it."""
+    m = joint_landmark_map({r: rb.slam for r, rb in robots.items()}, transforms, leader)
+    combine = MapCombineConfig()
+    held = {r: set(robots[r].slam.handoff_map(combine, r).ids.tolist())
+            for r in (leader, *transforms)}
+    sources = tuple({r: int(i) for r, ids in held.items() if int(i) in ids} for i in m.ids)
+    renum = LandmarkMap(ids=np.arange(len(m), dtype=np.int64), means=m.means, covs=m.covs,
+                        signatures=m.signatures, counts=m.counts, robot_id=leader,
+                        meta=dict(m.meta))
+    return GlobalMap(map=renum, sources=sources, leader_id=leader)
+
+
+def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg: RealDataConfig,
+             lead: Leader, records: list[EncounterRecord], transforms: dict[int, FloatArray],
+             truth: SourceTruth) -> None:
+    """Follower ``a.follower_id``'s map arrives at the leader: at encounter ``a.encounter``
+    (with both robots' poses at their measurements and the mutual measurements) or
+    periodically; the leader aligns, checks and merges it, and the arrival is recorded."""
+    t, f, e, leader = a.time_s, a.follower_id, a.encounter, cfg.leader_id
+    rv = None
+    if e is not None:
+        rv = engine.encounter_rendezvous(e, *robots[leader].pose_at(e.t_leader_s),
+                                         *robots[f].pose_at(e.t_follower_s),
+                                         cfg.robot_sigma_range_m, cfg.robot_sigma_bearing_rad)
+    combine = MapCombineConfig(method=cfg.map_method)
+    leader_map = estimator_map(robots[leader].slam, combine, leader)
+    follower_map = estimator_map(robots[f].slam, combine, f)
+    T_true = truth.T_true(leader, f)  # for the record's evaluation only
+    arr = lead.receive(leader_map, follower_map, rv)
+    transforms.update({r: T for r, (T, _) in lead.accepted.items()})
+    records.append(EncounterRecord(
+        **arrival_fields(arr, len(records), t, T_true,
+                         overlap_true(leader_map.ids, follower_map.ids)),
+        encounter=e, leader_id=leader, T_true=T_true, leader_map_landmarks=len(leader_map),
+        follower_map_landmarks=len(follower_map), t_start_s=truth.start_s))
+
+
+__all__ = ["GEOMETRIC_RANSAC", "EncounterRecord", "instants", "run_stream", "select_events"]
