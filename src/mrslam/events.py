@@ -73,15 +73,18 @@ class World:
 
 
 #: a robot's motion model: ``"bicycle"`` (speed, steering angle; the simulator's vehicles) or
-#: ``"unicycle"`` (speed, angular velocity; wheel odometry such as MRCLAM's)
-MotionModelName = Literal["bicycle", "unicycle"]
+#: ``"unicycle"`` (speed, angular velocity; wheel odometry such as MRCLAM's) or ``"ackermann"``
+#: (rear-left encoder speed, steering angle; the Victoria Park car, :mod:`mrslam.motion.ackermann`)
+MotionModelName = Literal["bicycle", "unicycle", "ackermann"]
 
 
 @dataclass(frozen=True, slots=True)
 class Odometry:
     """Robot ``robot_id``'s control held over ``[t_s, t_s + dt_s)`` in its motion model: speed
     ``v_mps`` [m/s] and ``turn``, the steering angle [rad] of the bicycle model
-    (``vehicle.wheelbase_m``) or the angular velocity [rad/s] of the unicycle model."""
+    (``vehicle.wheelbase_m``), the angular velocity [rad/s] of the unicycle model, or the
+    steering angle [rad] of the Ackermann model (whose ``v_mps`` is the rear-left encoder
+    wheel's speed)."""
 
     t_s: float
     robot_id: int

@@ -24,8 +24,8 @@ Q = np.array([[0.04, 0.003], [0.003, 0.01]])
 
 
 def test_registry_builds_both_models() -> None:
-    assert available_motion_models() == ("bicycle", "unicycle")
-    assert set(MOTION_MODELS) == {"bicycle", "unicycle"}
+    assert available_motion_models() == ("ackermann", "bicycle", "unicycle")
+    assert set(MOTION_MODELS) == {"ackermann", "bicycle", "unicycle"}
     bike = motion_model("bicycle", wheelbase_m=2.5)
     assert isinstance(bike, BicycleModel) and bike.wheelbase_m == 2.5
     assert isinstance(motion_model("unicycle"), UnicycleModel)
@@ -35,7 +35,7 @@ def test_registry_builds_both_models() -> None:
 
 
 def test_registry_errors_name_the_problem() -> None:
-    with pytest.raises(InputError, match="available: bicycle, unicycle"):
+    with pytest.raises(InputError, match="available: ackermann, bicycle, unicycle"):
         motion_model("tricycle")
     with pytest.raises(InputError, match="bicycle"):
         motion_model("bicycle")  # no wheelbase
