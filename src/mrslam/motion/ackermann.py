@@ -108,8 +108,9 @@ class AckermannModel:
         s = 1.0 - np.tan(G) * (self.encoder_offset_m / self.wheelbase_m)
         low = s < self.min_speed_factor
         if np.any(low):
+            s_low = float(s[low].flat[0])
             raise InputError(f"ackermann model: steer_rad {float(G[low].flat[0]):.4f} at sample "
-                             f"{_first(low)} gives 1 - tan(steer) H / L = {float(s[low].flat[0]):.4f}"
+                             f"{_first(low)} gives 1 - tan(steer) H / L = {s_low:.4f}"
                              f" < min_speed_factor={self.min_speed_factor} (the encoder-to-centre "
                              "speed conversion is singular at tan(steer) = L / H)")
         return v, G, dt
