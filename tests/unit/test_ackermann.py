@@ -172,3 +172,23 @@ def test_controls_out_of_bounds_are_refused_with_the_sample_named() -> None:
         CAR.increment([1.0], [0.0], [0.1], np.eye(3))
     with pytest.raises(InputError, match=r"poses must be \(\.\.\., 3\)"):
         CAR.f(np.zeros(2), 1.0, 0.0, 0.1)
+
+
+def test_path_ends_where_the_increment_does_and_steps_with_f() -> None:
+    from mrslam.motion.ackermann import ackermann_path
+
+    rng = np.random.default_rng(11)
+    K = 50
+    ve, G, dt = rng.uniform(0, 6, K), rng.uniform(-0.5, 0.5, K), np.full(K, 0.025)
+    start = np.array([1.0, -2.0, 2.5])
+    path = ackermann_path(CAR, ve, G, dt, start)
+    assert path.shape == (K + 1, 3)
+    x = start.copy()
+    for k in range(K):
+        x = CAR.f(x, ve[k], G[k], dt[k])
+        np.testing.assert_allclose(path[k + 1, :2], x[:2], atol=1e-10)
+        assert abs(float(wrap_angle(path[k + 1, 2] - x[2]))) < 1e-12
+    delta, _ = CAR.increment(ve, G, dt, Q)
+    c, s = math.cos(start[2]), math.sin(start[2])
+    np.testing.assert_allclose(path[-1, :2], start[:2] + [c * delta[0] - s * delta[1],
+                                                          s * delta[0] + c * delta[1]], atol=1e-10)

@@ -263,6 +263,26 @@ def ackermann_increment(model: AckermannModel, speed_mps: ArrayLike, steer_rad: 
     return delta, 0.5 * (cov + cov.T)
 
 
+def ackermann_path(model: AckermannModel, speed_mps: ArrayLike, steer_rad: ArrayLike,
+                   dt_s: ArrayLike, start: ArrayLike = (0.0, 0.0, 0.0)) -> FloatArray:
+    """Dead reckoning: the poses ``(K + 1, 3)`` before and after each of ``K`` steps from
+    ``start`` (the same sums as :func:`ackermann_increment`, every partial one kept; headings
+    not wrapped, so they stay continuous)."""
+    v, G, dt = model._controls(np.atleast_1d(np.asarray(speed_mps, dtype=float)),
+                               np.atleast_1d(np.asarray(steer_rad, dtype=float)),
+                               np.atleast_1d(np.asarray(dt_s, dtype=float)))
+    v, G, dt = np.broadcast_arrays(v, G, dt)
+    x0 = _poses(start).reshape(3)
+    u, _ = model._body_step(v, G, dt)
+    h = x0[2] + np.concatenate([[0.0], np.cumsum(u[:, 2])])
+    ch, sh = np.cos(h[:-1]), np.sin(h[:-1])
+    out = np.empty((v.shape[0] + 1, 3))
+    out[:, 0] = x0[0] + np.concatenate([[0.0], np.cumsum(ch * u[:, 0] - sh * u[:, 1])])
+    out[:, 1] = x0[1] + np.concatenate([[0.0], np.cumsum(sh * u[:, 0] + ch * u[:, 1])])
+    out[:, 2] = h
+    return out
+
+
 def _poses(pose: ArrayLike) -> FloatArray:
     x = np.asarray(pose, dtype=float)
     if x.ndim == 0 or x.shape[-1] != 3:
@@ -275,4 +295,4 @@ def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(np.ravel(mask))[0])
 
 
-__all__ = ["VICTORIA_PARK", "AckermannModel", "ackermann_increment"]
+__all__ = ["VICTORIA_PARK", "AckermannModel", "ackermann_increment", "ackermann_path"]
