@@ -1,11 +1,13 @@
 """GPS as trajectory-only truth (Victoria Park): the fixes with their faults flagged, matched in
 time to an estimate, and the SE(2) fit of an estimate onto them.
 
-A fix is flagged a **jump** when it lies farther from the fix before it than ``jump_m`` plus
-what the vehicle can cover in between (``max_speed_mps`` times the time between them): a GPS
-unit cannot be that far off its last fix for any physical reason. A jump flags that fix only
-(the fixes after it that move on from it smoothly are kept: a step in the GPS's offset is its
-error, not ours to hide). A **gap** is an interval longer than ``gap_s`` without a fix.
+A fix is flagged a **jump** when it lies more than ``jump_m`` from the last fix not flagged and
+farther than the vehicle can cover in between (``max_speed_mps`` times the time between them):
+no physical motion explains it. Comparing with the last good fix flags a spike and not the fix
+that returns from it; a lasting step in the GPS's offset is flagged only until the time since
+the last good fix makes it reachable (about a second for a 5 m step: the GPS's error from then
+on is its error, not ours to hide). A **gap** is an interval longer than ``gap_s`` without a
+fix.
 Matching (:meth:`GpsTruth.match`) uses the fixes that are not jumps, inside the estimate's
 time span, with the estimate linearly interpolated at the fix's time and only where an estimate
 sample lies within ``max_dt_s`` of it (no extrapolation across the estimate's own gaps).
@@ -68,8 +70,14 @@ class GpsTruth:
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"{source}: {name} must be > 0, got {v}")
         dt = np.diff(t)
-        step = np.hypot(*np.diff(p, axis=0).T) if t.size > 1 else np.zeros(0)
-        jump = np.concatenate([[False], step > jump_m + max_speed_mps * dt])
+        jump = np.zeros(t.size, bool)
+        last = 0  # the last fix not flagged
+        for i in range(1, t.size):
+            d = math.hypot(p[i, 0] - p[last, 0], p[i, 1] - p[last, 1])
+            if d > jump_m and d > max_speed_mps * (t[i] - t[last]):
+                jump[i] = True
+            else:
+                last = i
         g = np.flatnonzero(dt > gap_s)
         gaps = np.column_stack([t[g], t[g + 1]]) if g.size else np.zeros((0, 2))
         return cls(t, p, jump, gaps, float(jump_m), float(max_speed_mps), float(gap_s), source)
