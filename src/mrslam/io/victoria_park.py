@@ -241,7 +241,8 @@ def _stream(vp: VictoriaPark, events: list[Event], robots: tuple[int, ...],
 
 def victoria_park_events(vp: VictoriaPark, max_hold_s: float = 0.1) -> EventLog:
     """The whole drive as one robot's (id :data:`ROBOT`) event stream (module docstring); its
-    time origin is the first input."""
+    time origin is the first input (scans before it, the data's first at 0.852 s, are left
+    out)."""
     _check_hold(max_hold_s)
     ev = _events(vp, ROBOT, vp.start_s, math.inf, 0.0, True, max_hold_s)
     return _stream(vp, ev, (ROBOT,), {ROBOT: vp.start_s})
