@@ -28,6 +28,7 @@ only :func:`main` reads the folder.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 from dataclasses import dataclass
@@ -171,6 +172,143 @@ def control_noise_from_gps(model: AckermannModel, inputs: FloatArray, gps: GpsTr
 
 
 @dataclass(frozen=True)
+class EkfNoise:
+    """:func:`control_noise_ekf`'s result: the maximum-likelihood noise and biases."""
+
+    sigma_v_mps: float
+    sigma_G_rad: float
+    sigma_gps_m: float
+    speed_scale: float
+    steer_offset_rad: float
+    mean_nis: float
+    n_fixes: int
+    n_gated: int
+
+
+def _intervals(inputs: FloatArray, times: FloatArray) -> list[tuple[int, int, FloatArray]]:
+    """For consecutive ``times``: the input samples held within each interval and their
+    durations clipped to it (sample ``k`` held over ``[t_k, t_{k+1})``)."""
+    t = inputs[:, 0]
+    end = np.append(t[1:], t[-1])
+    out = []
+    for ta, tb in itertools.pairwise(times.tolist()):
+        lo = max(int(np.searchsorted(t, ta, side="right")) - 1, 0)
+        hi = int(np.searchsorted(t, tb, side="left"))
+        d = np.minimum(end[lo:hi], tb) - np.maximum(t[lo:hi], ta)
+        out.append((lo, hi, np.maximum(d, 0.0)))
+    return out
+
+
+class _GpsEkf:
+    """An EKF of the laser's pose in the GPS frame, predicted with the car's increments and
+    updated with the GPS fixes; :meth:`nll` is the negative log likelihood of the innovations
+    for given noise (the increments' covariances are linear in the control variances, so they
+    are computed once per bias)."""
+
+    #: innovations beyond chi-square(2) at 99.9 % are not used (and count at that value)
+    GATE = 13.8
+
+    def __init__(self, model: AckermannModel, inputs: FloatArray, gps: GpsTruth,
+                 heading0: float, fix_spacing_s: float) -> None:
+        self.model, self.inputs, self.heading0 = model, inputs, heading0
+        ok = np.flatnonzero(gps.valid & (gps.t_s > inputs[0, 0]) & (gps.t_s < inputs[-1, 0]))
+        keep, last = [], -math.inf
+        for i in ok.tolist():  # fixes at least fix_spacing_s apart: the GPS's error is slow
+            if gps.t_s[i] - last >= fix_spacing_s:
+                keep.append(i)
+                last = float(gps.t_s[i])
+        self.t, self.z = gps.t_s[keep], gps.xy[keep]
+        self.iv = _intervals(inputs, self.t)
+        self._bias: tuple[float, float] | None = None
+
+    def _increments(self, scale: float, offset: float) -> None:
+        if self._bias == (scale, offset):
+            return
+        rows = []
+        for lo, hi, d in self.iv:
+            v = self.inputs[lo:hi, 1] * scale
+            G = self.inputs[lo:hi, 2] + offset
+            delta, Sv = ackermann_increment(self.model, v, G, d, np.diag([1.0, 0.0]))
+            _, SG = ackermann_increment(self.model, v, G, d, np.diag([0.0, 1.0]))
+            rows.append((delta, Sv, SG))
+        self.delta = np.array([r[0] for r in rows])
+        self.Sv = np.array([r[1] for r in rows])
+        self.SG = np.array([r[2] for r in rows])
+        self._bias = (scale, offset)
+
+    def nll(self, sv: float, sg: float, sgps: float, scale: float = 1.0, offset: float = 0.0
+            ) -> tuple[float, float, int]:
+        """``(negative log likelihood, mean NIS of the used fixes, fixes gated out)``."""
+        self._increments(scale, offset)
+        x = np.array([self.z[0, 0], self.z[0, 1], self.heading0])
+        P = np.diag([sgps**2, sgps**2, 0.05**2])
+        R = np.eye(2) * sgps**2
+        total, nis_sum, used, gated = 0.0, 0.0, 0, 0
+        for i in range(self.delta.shape[0]):
+            d = self.delta[i]
+            c, s = math.cos(x[2]), math.sin(x[2])
+            dx, dy = c * d[0] - s * d[1], s * d[0] + c * d[1]
+            J1 = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
+            J2 = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            S = sv * sv * self.Sv[i] + sg * sg * self.SG[i]
+            x = np.array([x[0] + dx, x[1] + dy, x[2] + d[2]])
+            P = J1 @ P @ J1.T + J2 @ S @ J2.T
+            nu = self.z[i + 1] - x[:2]
+            Sin = P[:2, :2] + R
+            Sinv = np.linalg.inv(Sin)
+            m = float(nu @ Sinv @ nu)
+            logdet = math.log(float(np.linalg.det(Sin)))
+            if m > self.GATE:
+                total += 0.5 * (self.GATE + logdet)
+                gated += 1
+                continue
+            total += 0.5 * (m + logdet)
+            nis_sum += m
+            used += 1
+            K = P[:, :2] @ Sinv
+            x = x + K @ nu
+            P = (np.eye(3) - K[:, :2] @ np.eye(2, 3)) @ P
+            P = 0.5 * (P + P.T)
+        return total, nis_sum / max(used, 1), gated
+
+
+def control_noise_ekf(model: AckermannModel, inputs: FloatArray, gps: GpsTruth,
+                      fit_biases: bool = True, fix_spacing_s: float = 2.0) -> EkfNoise:
+    """Maximum-likelihood control noise ``(sigma_v, sigma_G)`` per 40 Hz sample, the GPS's
+    noise and (with ``fit_biases``) the speed scale and steering offset: the negative log
+    likelihood of the GPS innovations of an EKF (:class:`_GpsEkf`; the initial heading from
+    the SE(2) fit of the first 60 s of dead reckoning onto the GPS) minimised by Nelder-Mead
+    over the logs of the noise and the biases. Fixes are used ``fix_spacing_s`` apart at the
+    least: at 5 Hz the GPS's error is far from white, and the likelihood of every fix would
+    take the GPS for exact and the controls for wild."""
+    from scipy.optimize import minimize
+
+    t = inputs[:, 0]
+    path = ackermann_path(model, inputs[:-1, 1], inputs[:-1, 2], np.diff(t))
+    first = t <= t[0] + 60.0
+    fit = gps.fit(t[first], path[first, :2])
+    ekf = _GpsEkf(model, inputs, gps, float(path[0, 2] + fit.T_gps_est[2]), fix_spacing_s)
+
+    def cost(p: FloatArray) -> float:
+        b = (1.0 + float(p[3]), float(p[4])) if fit_biases else (1.0, 0.0)
+        return ekf.nll(math.exp(p[0]), math.exp(p[1]), math.exp(p[2]), *b)[0]
+
+    p0 = np.array([math.log(0.5), math.log(0.05), math.log(0.5), 0.0, 0.0])
+    p0 = p0 if fit_biases else p0[:3]
+    res = minimize(cost, p0, method="Nelder-Mead",
+                   options={"xatol": 1e-3, "fatol": 0.05, "maxiter": 400,
+                            "initial_simplex": p0 + np.vstack([np.zeros(p0.size),
+                                                               np.diag(np.r_[0.7, 0.7, 0.5,
+                                                                             0.01, 0.005][
+                                                                   :p0.size])])})
+    p = res.x
+    sc, off = (1.0 + float(p[3]), float(p[4])) if fit_biases else (1.0, 0.0)
+    _, nis, gated = ekf.nll(math.exp(p[0]), math.exp(p[1]), math.exp(p[2]), sc, off)
+    return EkfNoise(math.exp(p[0]), math.exp(p[1]), math.exp(p[2]), sc, off, nis,
+                    int(ekf.delta.shape[0]), gated)
+
+
+@dataclass(frozen=True)
 class MeasurementNoise:
     """:func:`measurement_noise`'s result."""
 
@@ -270,6 +408,14 @@ def main(argv: list[str] | None = None) -> int:
           f"{cn.sigma_v_upper_mps:.3f} m/s (an upper bound)")
     for W, (ea, eh) in cn.by_window.items():
         print(f"  {W:g} s windows: RMS along-track error {ea:.3f} m, heading error {eh:.4f} rad")
+    ek = control_noise_ekf(car, vp.inputs, vp.gps)
+    dt = float(np.median(np.diff(vp.inputs[:, 0])))
+    print(f"control noise per 40 Hz sample, maximum likelihood of an EKF's GPS innovations "
+          f"({ek.n_fixes} fixes >= 2 s apart, {ek.n_gated} gated out): sigma_v = "
+          f"{ek.sigma_v_mps:.3f} m/s, sigma_G = {ek.sigma_G_rad:.4f} rad (densities "
+          f"sigma^2 dt: {ek.sigma_v_mps ** 2 * dt:.4f} m^2/s, {ek.sigma_G_rad ** 2 * dt:.5f} "
+          f"rad^2 s); GPS {ek.sigma_gps_m:.3f} m; speed scale {ek.speed_scale:.4f}, steering "
+          f"offset {ek.steer_offset_rad:+.5f} rad; mean NIS {ek.mean_nis:.2f} (2 if consistent)")
     mn = measurement_noise(car, vp.inputs, vp.detections)
     print(f"measurement noise ({mn.n_pairs} pairs in {mn.n_scan_pairs} consecutive scans): "
           f"sigma_range = {mn.sigma_range_m:.4f} m, sigma_bearing = {mn.sigma_bearing_rad:.5f} "
@@ -286,10 +432,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"dead reckoning vs GPS, {name}: whole drive {whole:.1f} m, median of 60 s "
               f"windows {med:.2f} m")
     fixed = vp.inputs.copy()
-    fixed[:, 1] *= cn.speed_scale
-    fixed[:, 2] += cn.steer_offset_rad
+    fixed[:, 1] *= ek.speed_scale
+    fixed[:, 2] += ek.steer_offset_rad
     whole, med = dead_reckoning_errors(car, fixed, vp.gps)
-    print(f"dead reckoning vs GPS, speed scale and steering offset corrected: whole drive "
+    print(f"dead reckoning vs GPS, the EKF's speed scale and steering offset: whole drive "
           f"{whole:.1f} m, median of 60 s windows {med:.2f} m")
     return 0
 
