@@ -86,3 +86,43 @@ def test_measurement_noise_recovers_known_noise() -> None:
     assert mn.sigma_range_m == pytest.approx(sr, rel=0.1)
     assert mn.sigma_bearing_rad == pytest.approx(sb, rel=0.1)
     assert mn.sigma_diameter_m == pytest.approx(sd, rel=0.1)
+
+
+def _simulated_drive(seconds: float, sv: float, sg: float, sgps: float, seed: int
+                     ) -> tuple[np.ndarray, object]:
+    """A drive with controls measured with white noise, 2 % slow and 4 mrad off, and GPS
+    fixes at 1 Hz with white noise."""
+    from mrslam.scoring.gps import GpsTruth
+
+    rng = np.random.default_rng(seed)
+    car = AckermannModel()
+    t = np.arange(0.0, seconds, 0.025)
+    v_true = 4.0 + 1.5 * np.sin(t / 23.0)
+    g_true = 0.25 * np.sin(t / 9.0) + 0.1 * np.sin(t / 31.0)
+    path = ackermann_path(car, v_true[:-1], g_true[:-1], np.diff(t))
+    measured = np.column_stack([t, (v_true + rng.normal(0, sv, t.size)) / 1.02,
+                                g_true + rng.normal(0, sg, t.size) - 0.004])
+    tg = t[::40]
+    return measured, GpsTruth.from_fixes(tg, path[::40, :2] + rng.normal(0, sgps, (tg.size, 2)))
+
+
+def test_control_biases_are_recovered_from_a_simulated_drive() -> None:
+    from mrslam.experiments.victoria_noise import control_biases
+
+    measured, gps = _simulated_drive(600.0, 0.3, 0.02, 0.3, 21)
+    scale, offset, before, after = control_biases(AckermannModel(), measured, gps)
+    assert scale == pytest.approx(1.02, abs=0.005)
+    assert offset == pytest.approx(0.004, abs=0.0005)
+    assert after < 0.5 * before
+
+
+@pytest.mark.slow
+def test_ekf_likelihood_recovers_the_noise_of_a_simulated_drive() -> None:
+    from mrslam.experiments.victoria_noise import control_noise_ekf
+
+    measured, gps = _simulated_drive(600.0, 1.0, 0.1, 0.3, 22)
+    r = control_noise_ekf(AckermannModel(), measured, gps, 1.02, 0.004)
+    assert r.sigma_v_mps == pytest.approx(1.0, rel=0.4)
+    assert r.sigma_G_rad == pytest.approx(0.1, rel=0.4)
+    assert r.sigma_gps_m == pytest.approx(0.3, rel=0.4)
+    assert 1.0 < r.mean_nis < 3.0

@@ -272,40 +272,61 @@ class _GpsEkf:
         return total, nis_sum / max(used, 1), gated
 
 
-def control_noise_ekf(model: AckermannModel, inputs: FloatArray, gps: GpsTruth,
-                      fit_biases: bool = True, fix_spacing_s: float = 2.0) -> EkfNoise:
-    """Maximum-likelihood control noise ``(sigma_v, sigma_G)`` per 40 Hz sample, the GPS's
-    noise and (with ``fit_biases``) the speed scale and steering offset: the negative log
-    likelihood of the GPS innovations of an EKF (:class:`_GpsEkf`; the initial heading from
-    the SE(2) fit of the first 60 s of dead reckoning onto the GPS) minimised by Nelder-Mead
-    over the logs of the noise and the biases. Fixes are used ``fix_spacing_s`` apart at the
-    least: at 5 Hz the GPS's error is far from white, and the likelihood of every fix would
-    take the GPS for exact and the controls for wild."""
+def control_biases(model: AckermannModel, inputs: FloatArray, gps: GpsTruth
+                   ) -> tuple[float, float, float, float]:
+    """``(speed scale, steering offset [rad], RMSE before [m], RMSE after [m])``: the constant
+    speed scale and steering offset that minimise the whole drive's dead-reckoning RMSE
+    against the GPS after the SE(2) fit (Nelder-Mead; a 26-minute integration is very
+    sensitive to both, so they are well identified)."""
     from scipy.optimize import minimize
 
     t = inputs[:, 0]
-    path = ackermann_path(model, inputs[:-1, 1], inputs[:-1, 2], np.diff(t))
+    dt = np.diff(t)
+
+    def rmse(p: FloatArray) -> float:
+        path = ackermann_path(model, inputs[:-1, 1] * (1.0 + 0.01 * float(p[0])),
+                              inputs[:-1, 2] + 0.001 * float(p[1]), dt)
+        return gps.fit(t, path[:, :2]).rmse_m
+
+    before = rmse(np.zeros(2))
+    res = minimize(rmse, np.zeros(2), method="Nelder-Mead",
+                   options={"xatol": 1e-3, "fatol": 1e-3, "maxiter": 300,
+                            "initial_simplex": np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 3.0]])})
+    return 1.0 + 0.01 * float(res.x[0]), 0.001 * float(res.x[1]), before, float(res.fun)
+
+
+def control_noise_ekf(model: AckermannModel, inputs: FloatArray, gps: GpsTruth,
+                      speed_scale: float = 1.0, steer_offset_rad: float = 0.0,
+                      fix_spacing_s: float = 2.0) -> EkfNoise:
+    """Maximum-likelihood control noise ``(sigma_v, sigma_G)`` per 40 Hz sample and the GPS's
+    noise, for controls corrected by ``speed_scale`` and ``steer_offset_rad``
+    (:func:`control_biases`): the negative log likelihood of the GPS innovations of an EKF
+    (:class:`_GpsEkf`; the initial heading from the SE(2) fit of the first 60 s of dead
+    reckoning onto the GPS) minimised by Nelder-Mead over the noise's logs. Fixes are used
+    ``fix_spacing_s`` apart at the least: at 5 Hz the GPS's error is far from white, and the
+    likelihood of every fix would take the GPS for exact and the controls for wild."""
+    from scipy.optimize import minimize
+
+    t = inputs[:, 0]
+    path = ackermann_path(model, inputs[:-1, 1] * speed_scale, inputs[:-1, 2] + steer_offset_rad,
+                          np.diff(t))
     first = t <= t[0] + 60.0
     fit = gps.fit(t[first], path[first, :2])
     ekf = _GpsEkf(model, inputs, gps, float(path[0, 2] + fit.T_gps_est[2]), fix_spacing_s)
+    bias = (speed_scale, steer_offset_rad)
 
     def cost(p: FloatArray) -> float:
-        b = (1.0 + float(p[3]), float(p[4])) if fit_biases else (1.0, 0.0)
-        return ekf.nll(math.exp(p[0]), math.exp(p[1]), math.exp(p[2]), *b)[0]
+        return ekf.nll(math.exp(p[0]), math.exp(p[1]), math.exp(p[2]), *bias)[0]
 
-    p0 = np.array([math.log(0.5), math.log(0.05), math.log(0.5), 0.0, 0.0])
-    p0 = p0 if fit_biases else p0[:3]
+    p0 = np.log([0.5, 0.05, 0.5])
     res = minimize(cost, p0, method="Nelder-Mead",
-                   options={"xatol": 1e-3, "fatol": 0.05, "maxiter": 400,
-                            "initial_simplex": p0 + np.vstack([np.zeros(p0.size),
-                                                               np.diag(np.r_[0.7, 0.7, 0.5,
-                                                                             0.01, 0.005][
-                                                                   :p0.size])])})
-    p = res.x
-    sc, off = (1.0 + float(p[3]), float(p[4])) if fit_biases else (1.0, 0.0)
-    _, nis, gated = ekf.nll(math.exp(p[0]), math.exp(p[1]), math.exp(p[2]), sc, off)
-    return EkfNoise(math.exp(p[0]), math.exp(p[1]), math.exp(p[2]), sc, off, nis,
-                    int(ekf.delta.shape[0]), gated)
+                   options={"xatol": 1e-3, "fatol": 0.05, "maxiter": 300,
+                            "initial_simplex": p0 + np.vstack([np.zeros(3),
+                                                               np.diag([0.7, 0.7, 0.5])])})
+    sv, sg, sgps = (math.exp(float(x)) for x in res.x)
+    _, nis, gated = ekf.nll(sv, sg, sgps, *bias)
+    return EkfNoise(sv, sg, sgps, speed_scale, steer_offset_rad, nis, int(ekf.delta.shape[0]),
+                    gated)
 
 
 @dataclass(frozen=True)
@@ -408,14 +429,18 @@ def main(argv: list[str] | None = None) -> int:
           f"{cn.sigma_v_upper_mps:.3f} m/s (an upper bound)")
     for W, (ea, eh) in cn.by_window.items():
         print(f"  {W:g} s windows: RMS along-track error {ea:.3f} m, heading error {eh:.4f} rad")
-    ek = control_noise_ekf(car, vp.inputs, vp.gps)
+    scale, offset, before, after = control_biases(car, vp.inputs, vp.gps)
+    print(f"control biases minimising the whole drive's dead-reckoning RMSE vs GPS: speed "
+          f"scale {scale:.4f}, steering offset {offset:+.5f} rad ({before:.1f} m -> "
+          f"{after:.1f} m)")
+    ek = control_noise_ekf(car, vp.inputs, vp.gps, scale, offset)
     dt = float(np.median(np.diff(vp.inputs[:, 0])))
     print(f"control noise per 40 Hz sample, maximum likelihood of an EKF's GPS innovations "
           f"({ek.n_fixes} fixes >= 2 s apart, {ek.n_gated} gated out): sigma_v = "
           f"{ek.sigma_v_mps:.3f} m/s, sigma_G = {ek.sigma_G_rad:.4f} rad (densities "
           f"sigma^2 dt: {ek.sigma_v_mps ** 2 * dt:.4f} m^2/s, {ek.sigma_G_rad ** 2 * dt:.5f} "
-          f"rad^2 s); GPS {ek.sigma_gps_m:.3f} m; speed scale {ek.speed_scale:.4f}, steering "
-          f"offset {ek.steer_offset_rad:+.5f} rad; mean NIS {ek.mean_nis:.2f} (2 if consistent)")
+          f"rad^2 s); GPS {ek.sigma_gps_m:.3f} m; mean NIS {ek.mean_nis:.2f} (2 if "
+          "consistent)")
     mn = measurement_noise(car, vp.inputs, vp.detections)
     print(f"measurement noise ({mn.n_pairs} pairs in {mn.n_scan_pairs} consecutive scans): "
           f"sigma_range = {mn.sigma_range_m:.4f} m, sigma_bearing = {mn.sigma_bearing_rad:.5f} "
@@ -432,10 +457,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"dead reckoning vs GPS, {name}: whole drive {whole:.1f} m, median of 60 s "
               f"windows {med:.2f} m")
     fixed = vp.inputs.copy()
-    fixed[:, 1] *= ek.speed_scale
-    fixed[:, 2] += ek.steer_offset_rad
+    fixed[:, 1] *= scale
+    fixed[:, 2] += offset
     whole, med = dead_reckoning_errors(car, fixed, vp.gps)
-    print(f"dead reckoning vs GPS, the EKF's speed scale and steering offset: whole drive "
+    print(f"dead reckoning vs GPS, biases corrected: whole drive "
           f"{whole:.1f} m, median of 60 s windows {med:.2f} m")
     return 0
 
