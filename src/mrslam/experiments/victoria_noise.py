@@ -6,19 +6,22 @@ Run ``PYTHONPATH=src python -m mrslam.experiments.victoria_noise [FOLDER]`` (def
 The numerical functions take arrays (and the :class:`~mrslam.motion.ackermann.AckermannModel`);
 only :func:`main` reads the folder.
 
-- :func:`control_jitter`: the speed's and steering's sample-to-sample noise, the residual of a
-  local quadratic fit (Savitzky-Golay, 0.225 s) scaled by ``sqrt(1 + 1/n_eff)``-free robust
-  spread (1.4826 MAD): what the sensors add, a lower bound for the process noise.
-- :func:`control_noise_from_gps`: the per-sample white control noise ``(sigma_v, sigma_G)``
-  that explains the dead reckoning's drift against the GPS: over windows of 5-40 s between two
-  good fixes, the along-track error ``|g_b - g_a| - |dr_b - dr_a|`` and the heading error
-  (the GPS course change minus the dead reckoning's, at straight ends so course = heading)
-  have variances linear in ``(sigma_v^2, sigma_G^2)`` with coefficients the model's own
-  increment covariance (:func:`~mrslam.motion.ackermann.ackermann_increment` for unit noise),
-  plus a constant per kind (the GPS's noise); non-negative least squares over every window
-  (errors beyond 5 MADs dropped) gives the four numbers. The systematic parts are reported
-  apart: the speed scale (median of GPS over dead-reckoned distance) and the steering offset
-  (the least-squares constant steering error of the heading errors).
+- :func:`control_jitter`: the speed's and steering's sample-to-sample noise, the robust spread
+  (1.4826 MAD) of their residual about a local quadratic fit (Savitzky-Golay, 9 samples) while
+  moving: what the sensors add, a lower bound for the process noise.
+- :func:`control_biases`: the speed scale (:func:`speed_scale`: the median ratio of GPS to
+  dead-reckoned distance over 10 and 20 s windows) and the constant steering offset that
+  minimises the whole drive's dead-reckoning RMSE against the GPS (after the SE(2) fit).
+- :func:`control_noise_ekf` (the figures to use): the per-sample white control noise
+  ``(sigma_v, sigma_G)`` and the GPS's noise by maximum likelihood of the GPS innovations of an
+  EKF driven by the (bias-corrected) controls, with fixes at least 2 s apart.
+- :func:`control_noise_from_gps` (a cross-check): over windows of 5-40 s between two good
+  fixes, the along-track error ``|g_b - g_a| - |dr_b - dr_a|`` and the heading error (the GPS
+  course change minus the dead reckoning's, at straight ends so course = heading) have
+  variances linear in ``(sigma_v^2, sigma_G^2)`` with coefficients the model's own increment
+  covariance (:func:`~mrslam.motion.ackermann.ackermann_increment` for unit noise), plus a
+  constant per kind (the GPS's noise); non-negative least squares over every window (errors
+  beyond 5 MADs dropped) gives the four numbers, and the errors' RMS per window length.
 - :func:`measurement_noise`: range, bearing and diameter noise from the same tree in
   consecutive scans (at most 0.3 s apart): scan ``a``'s detections moved into scan ``b``'s
   laser frame with the dead-reckoned increment, matched mutually nearest within a gate, the
@@ -272,27 +275,50 @@ class _GpsEkf:
         return total, nis_sum / max(used, 1), gated
 
 
+def speed_scale(model: AckermannModel, inputs: FloatArray, gps: GpsTruth,
+                windows_s: tuple[float, ...] = (10.0, 20.0), step_s: float = 2.0) -> float:
+    """The median, over windows between two good fixes (each within 0.2 s of the window's
+    ends) with at least 10 m driven, of the GPS's distance over the dead reckoning's: the
+    speed's scale error, read directly (the heading does not enter a distance)."""
+    t = inputs[:, 0]
+    path = ackermann_path(model, inputs[:-1, 1], inputs[:-1, 2], np.diff(t))
+    gt, gxy = gps.t_s[gps.valid], gps.xy[gps.valid]
+    ratios = []
+    for W in windows_s:
+        ta = np.arange(t[0], t[-1] - W, step_s)
+        ia = np.clip(np.searchsorted(gt, ta), 0, gt.size - 1)
+        ib = np.clip(np.searchsorted(gt, ta + W), 0, gt.size - 1)
+        ok = (np.abs(gt[ia] - ta) <= 0.2) & (np.abs(gt[ib] - ta - W) <= 0.2)
+        ia, ib = ia[ok], ib[ok]
+        pa = np.column_stack([np.interp(gt[ia], t, path[:, 0]), np.interp(gt[ia], t, path[:, 1])])
+        pb = np.column_stack([np.interp(gt[ib], t, path[:, 0]), np.interp(gt[ib], t, path[:, 1])])
+        d_dr = np.hypot(*(pb - pa).T)
+        d_g = np.hypot(*(gxy[ib] - gxy[ia]).T)
+        moving = d_dr > 10.0
+        ratios.append(d_g[moving] / d_dr[moving])
+    return float(np.median(np.concatenate(ratios)))
+
+
 def control_biases(model: AckermannModel, inputs: FloatArray, gps: GpsTruth
                    ) -> tuple[float, float, float, float]:
-    """``(speed scale, steering offset [rad], RMSE before [m], RMSE after [m])``: the constant
-    speed scale and steering offset that minimise the whole drive's dead-reckoning RMSE
-    against the GPS after the SE(2) fit (Nelder-Mead; a 26-minute integration is very
-    sensitive to both, so they are well identified)."""
-    from scipy.optimize import minimize
+    """``(speed scale, steering offset [rad], RMSE before [m], RMSE after [m])``: the scale
+    from :func:`speed_scale`, then the constant steering offset that minimises the whole
+    drive's dead-reckoning RMSE against the GPS after the SE(2) fit (a 26-minute integration
+    is very sensitive to it; the scale is not fitted so, as it would trade distance for the
+    heading's drift)."""
+    from scipy.optimize import minimize_scalar
 
     t = inputs[:, 0]
     dt = np.diff(t)
+    scale = speed_scale(model, inputs, gps)
 
-    def rmse(p: FloatArray) -> float:
-        path = ackermann_path(model, inputs[:-1, 1] * (1.0 + 0.01 * float(p[0])),
-                              inputs[:-1, 2] + 0.001 * float(p[1]), dt)
+    def rmse(offset: float, sc: float = scale) -> float:
+        path = ackermann_path(model, inputs[:-1, 1] * sc, inputs[:-1, 2] + offset, dt)
         return gps.fit(t, path[:, :2]).rmse_m
 
-    before = rmse(np.zeros(2))
-    res = minimize(rmse, np.zeros(2), method="Nelder-Mead",
-                   options={"xatol": 1e-3, "fatol": 1e-3, "maxiter": 300,
-                            "initial_simplex": np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 3.0]])})
-    return 1.0 + 0.01 * float(res.x[0]), 0.001 * float(res.x[1]), before, float(res.fun)
+    res = minimize_scalar(rmse, bounds=(-0.02, 0.02), method="bounded",
+                          options={"xatol": 1e-6})
+    return scale, float(res.x), rmse(0.0, 1.0), float(res.fun)
 
 
 def control_noise_ekf(model: AckermannModel, inputs: FloatArray, gps: GpsTruth,
@@ -430,9 +456,9 @@ def main(argv: list[str] | None = None) -> int:
     for W, (ea, eh) in cn.by_window.items():
         print(f"  {W:g} s windows: RMS along-track error {ea:.3f} m, heading error {eh:.4f} rad")
     scale, offset, before, after = control_biases(car, vp.inputs, vp.gps)
-    print(f"control biases minimising the whole drive's dead-reckoning RMSE vs GPS: speed "
-          f"scale {scale:.4f}, steering offset {offset:+.5f} rad ({before:.1f} m -> "
-          f"{after:.1f} m)")
+    print(f"control biases: speed scale {scale:.4f} (median GPS / dead-reckoned distance), "
+          f"steering offset {offset:+.5f} rad (minimising the whole drive's dead-reckoning RMSE "
+          f"vs GPS: {before:.1f} m -> {after:.1f} m)")
     ek = control_noise_ekf(car, vp.inputs, vp.gps, scale, offset)
     dt = float(np.median(np.diff(vp.inputs[:, 0])))
     print(f"control noise per 40 Hz sample, maximum likelihood of an EKF's GPS innovations "
