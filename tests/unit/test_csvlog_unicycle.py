@@ -146,7 +146,7 @@ def log6(dataset6, tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
 
 def _without_timing(m: dict[str, object]) -> dict[str, object]:
     out = {k: v for k, v in m.items()
-           if k not in ("dataset", "wall_s", "speedup", "unknown_barcodes_dropped")}
+           if k not in ("name", "dataset", "wall_s", "speedup", "unknown_barcodes_dropped")}
     robots = json.loads(json.dumps(out["robots"]))
     for r in robots.values():
         r.pop("wall_s")

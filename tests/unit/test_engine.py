@@ -18,10 +18,11 @@ from mrslam.events import (
 from mrslam.geometry import compose
 from mrslam.io.mrclam import OdometrySegments
 from mrslam.io.scenario import load_scenario
+from mrslam.motion import UnicycleModel
 from mrslam.motion.unicycle import unicycle_increment
 from mrslam.team.engine import (
     MapArrival,
-    UnicycleRobot,
+    MotionRobot,
     arrival_schedule,
     find_encounters,
     run_engine,
@@ -33,12 +34,12 @@ class _Recorder:
     """An estimator double that records what the robot asks of it."""
 
     def __init__(self) -> None:
-        self.motion: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.motion: list[tuple[np.ndarray, np.ndarray]] = []
         self.updates: list[np.ndarray] = []
         self.n_resamples = 0
 
-    def predict_unicycle(self, v, w, dt) -> None:
-        self.motion.append((np.asarray(v), np.asarray(w), np.asarray(dt)))
+    def predict_increment(self, delta, cov) -> None:
+        self.motion.append((np.asarray(delta), np.asarray(cov)))
 
     def update(self, z, signatures, ids) -> None:
         self.updates.append(np.asarray(ids).copy())
@@ -67,10 +68,12 @@ def test_unicycle_robot_applies_the_clipped_motion_between_its_instants() -> Non
     events = _odometry(1, table, hold=0.5) + [_scan(float(s), 1, []) for s in instants]
     stream = EventLog(dt_s=None, robot_ids=(1,), events=sorted_events(events), source="test")
     est = _Recorder()
-    robot = UnicycleRobot(est, start_s=float(t[0]))  # type: ignore[arg-type]
+    Q = np.diag([0.01, 0.02])
+    robot = MotionRobot(est, float(t[0]), {"unicycle": (UnicycleModel(), Q)})  # type: ignore[arg-type]
     run_engine(stream, {1: robot}, [], lambda a: None)
     assert robot.times == instants.tolist()
-    # each instant gets exactly the motion of the segments between it and the previous one
+    # each instant gets exactly the motion of the segments between it and the previous one,
+    # composed by the motion model with its covariance
     seg = OdometrySegments.from_odometry(table, 0.5)
     prev = float(t[0])
     calls = iter(est.motion)
@@ -78,16 +81,41 @@ def test_unicycle_robot_applies_the_clipped_motion_between_its_instants() -> Non
     for s in instants:
         v, w, dt = seg.steps(prev, float(s))
         if dt.size:
-            got = next(calls)
-            np.testing.assert_array_equal(got[0], v)
-            np.testing.assert_array_equal(got[2], dt)
-            dr = compose(dr, unicycle_increment(v, w, dt, np.zeros((2, 2)))[0])
+            delta, cov = next(calls)
+            want, want_cov = unicycle_increment(v, w, dt, Q)
+            np.testing.assert_allclose(delta, want, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(cov, want_cov, rtol=0, atol=1e-15)
+            dr = compose(dr, want)
         prev = float(s)
     assert next(calls, None) is None
     # dead reckoning is recorded at every instant; the whole motion is the same however split
     np.testing.assert_allclose(robot.odo[-1], dr, atol=1e-12)
-    total = sum(float(np.sum(c[2])) for c in est.motion)
-    assert total == pytest.approx(float(np.sum(seg.steps(t[0], instants[-1])[2])), rel=1e-12)
+    whole = unicycle_increment(*seg.steps(t[0], instants[-1]), np.zeros((2, 2)))[0]
+    np.testing.assert_allclose(robot.odo[-1], whole, atol=1e-9)
+
+
+def test_motion_robot_composes_each_model_s_run_in_time_order() -> None:
+    # a robot whose odometry switches model: each run of one model's samples is one increment
+    from mrslam.motion import BicycleModel
+
+    est = _Recorder()
+    bike = BicycleModel(wheelbase_m=2.0)
+    Qb, Qu = np.diag([0.04, 0.001]), np.diag([0.01, 0.02])
+    events = [Odometry(0.0, 1, 1.0, 0.1, 0.5, "bicycle"), Odometry(0.5, 1, 1.0, 0.1, 0.5,
+                                                                     "bicycle"),
+              Odometry(1.0, 1, 0.5, 0.3, 1.0, "unicycle"), _scan(2.0, 1, [])]
+    stream = EventLog(dt_s=None, robot_ids=(1,), events=sorted_events(events), source="test")
+    robot = MotionRobot(est, 0.0, {"bicycle": (bike, Qb),  # type: ignore[arg-type]
+                                   "unicycle": (UnicycleModel(), Qu)})
+    run_engine(stream, {1: robot}, [], lambda a: None)
+    assert len(est.motion) == 2
+    b = bike.increment(np.array([1.0, 1.0]), np.array([0.1, 0.1]), np.array([0.5, 0.5]), Qb)
+    u = unicycle_increment(0.5, 0.3, 1.0, Qu)
+    np.testing.assert_allclose(est.motion[0][0], b[0], atol=1e-12)
+    np.testing.assert_allclose(est.motion[1][1], u[1], atol=1e-15)
+    np.testing.assert_allclose(robot.odo[-1], compose(b[0], u[0]), atol=1e-12)
+    with pytest.raises(DataError, match="ackermann control for a robot with motion model"):
+        robot.odometry(Odometry(3.0, 1, 0.1, 0.0, 0.1, "ackermann"))
 
 
 def test_unicycle_robot_ignores_scans_before_its_start_and_thins_landmarks() -> None:
@@ -96,13 +124,14 @@ def test_unicycle_robot_ignores_scans_before_its_start_and_thins_landmarks() -> 
               _scan(1.0, 1, [7]), _scan(1.2, 1, [6, 7]), _scan(1.6, 1, [6, 8]),
               _scan(2.1, 1, [7])]
     stream = EventLog(dt_s=None, robot_ids=(1,), events=sorted_events(events), source="test")
-    robot = UnicycleRobot(est, start_s=1.0, landmark_interval_s=1.0)  # type: ignore[arg-type]
+    robot = MotionRobot(est, 1.0, {"unicycle": (UnicycleModel(), np.zeros((2, 2)))},  # type: ignore[arg-type]
+                        landmark_interval_s=1.0)
     run_engine(stream, {1: robot}, [], lambda a: None)
     # 0.5 s: before the start (not an instant) but it counts for the thinning of landmark 6
     assert robot.times == [1.0, 1.2, 1.6, 2.1]
     assert [u.tolist() for u in est.updates] == [[7], [6, 8], [7]]
     assert robot.n_scans == 3
-    with pytest.raises(DataError, match="bicycle control for a unicycle robot"):
+    with pytest.raises(DataError, match="bicycle control for a robot with motion model"):
         robot.odometry(Odometry(3.0, 1, 0.1, 0.0, 0.1))
 
 

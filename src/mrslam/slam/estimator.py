@@ -48,9 +48,10 @@ class Estimator(Protocol):
         """One control of the bicycle model (:mod:`mrslam.motion.bicycle`) held ``dt_s``."""
         ...
 
-    def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike) -> None:
-        """Unicycle odometry (:mod:`mrslam.motion.unicycle`): scalars for one sample, or
-        ``(K,)`` arrays for ``K`` consecutive samples."""
+    def predict_increment(self, delta: FloatArray, cov: FloatArray) -> None:
+        """A motion in any motion model, already composed: the body-frame increment ``(3,)``
+        from the current pose and its covariance ``(3, 3)`` (what
+        :meth:`~mrslam.motion.MotionModel.increment` gives for a run of control samples)."""
         ...
 
     def update(self, z_range_bearing: ArrayLike, signatures: ArrayLike | None = None,

@@ -268,6 +268,21 @@ class FastSlam2:
         self._predict_pending()
         self._apply_increment(delta, S)  # (compiled: checks that both are finite first)
 
+    def predict_increment(self, delta: ArrayLike, cov: ArrayLike) -> None:
+        """Move every particle by a composed body-frame increment ``delta`` ``(3,)`` with
+        covariance ``cov`` ``(3, 3)`` (any motion model's
+        :meth:`~mrslam.motion.MotionModel.increment`), as :meth:`predict_unicycle` does with the
+        unicycle's."""
+        d = np.asarray(delta, dtype=float)
+        S = np.asarray(cov, dtype=float)
+        if d.shape != (3,) or S.shape != (3, 3):
+            raise InputError(f"predict_increment: expected a (3,) increment and a (3, 3) "
+                             f"covariance, got {d.shape} and {S.shape}")
+        if not self.compiled and not (np.isfinite(d).all() and np.isfinite(S).all()):
+            raise InputError("odometry contains NaN or infinite values")
+        self._predict_pending()
+        self._apply_increment(d, S)  # (compiled: checks that both are finite first)
+
     def _apply_increment(self, delta: FloatArray, S: FloatArray) -> None:
         """``x' = x (+) delta``, ``P' = J_1 P J_1^T + J_2 S J_2^T`` for a body-frame increment
         ``delta`` ``(3,)`` with covariance ``S`` (see :meth:`predict_unicycle`)."""

@@ -160,7 +160,13 @@ class Smoother:
         """``K`` unicycle odometry steps (:func:`unicycle_increment`) composed into the
         increment since the last keyframe."""
         Q = self.noise.motion_cov if motion_cov is None else np.asarray(motion_cov, float)
-        inc, inc_cov = unicycle_increment(v_mps, w_radps, dt_s, Q)
+        self.predict_increment(*unicycle_increment(v_mps, w_radps, dt_s, Q))
+
+    def predict_increment(self, delta: FloatArray, cov: FloatArray) -> None:
+        """A composed body-frame increment ``(3,)`` with covariance ``(3, 3)`` (any motion
+        model's :meth:`~mrslam.motion.MotionModel.increment`) added to the increment since the
+        last keyframe."""
+        inc, inc_cov = _checked_increment(delta, cov)
         J_a, J_b = compose_jacobians(self._delta, inc)
         self._delta = compose(self._delta, inc)
         self._delta_cov = J_a @ self._delta_cov @ J_a.T + J_b @ inc_cov @ J_b.T
@@ -398,3 +404,14 @@ def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, F
                        signatures=np.array([sigs[int(i)] for i in ids]),
                        counts=np.array([counts[int(i)] for i in ids], np.int64),
                        robot_id=leader_id, meta={"estimator": "smoother", "map": "joint"})
+
+
+def _checked_increment(delta: ArrayLike, cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    d = np.asarray(delta, dtype=float)
+    c = np.asarray(cov, dtype=float)
+    if d.shape != (3,) or c.shape != (3, 3):
+        raise InputError(f"predict_increment: expected a (3,) increment and a (3, 3) "
+                         f"covariance, got {d.shape} and {c.shape}")
+    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(c))):
+        raise InputError("predict_increment: the increment or its covariance is not finite")
+    return d, c

@@ -4,9 +4,10 @@ A source (the simulator, a CSV log, an MRCLAM folder: :mod:`mrslam.events`) give
 time-ordered stream of events. :func:`run_engine` walks it on one clock: at every instant each
 robot that is due advances its estimator (FastSLAM 2.0 or the smoother) in its own motion model
 (:class:`StepRobot`: fixed-rate bicycle controls, one estimate per control step;
-:class:`UnicycleRobot`: variable-rate unicycle odometry integrated exactly between measurement
-instants), then the follower maps due at that instant arrive at the leader (at encounters found
-by :func:`find_encounters` from the robots' sightings of each other, and periodically:
+:class:`MotionRobot`: variable-rate odometry in any motion model, composed exactly between
+measurement instants), then the follower maps due at that instant arrive at the leader (at
+encounters found by :func:`find_encounters` from the robots' sightings of each other, and
+periodically:
 :func:`arrival_schedule`), then the controls issued at that instant are taken in. What the
 leader does with an arriving map (the Fig. 3 selector, the checks, the merge:
 :class:`mrslam.team.leader.Leader`) and what is recorded is the caller's ``arrive``.
@@ -30,7 +31,7 @@ from mrslam.errors import DataError
 from mrslam.events import EventLog, Odometry, Scan, Sighting
 from mrslam.geometry import compose
 from mrslam.merge import GlobalMap
-from mrslam.motion.unicycle import unicycle_increment
+from mrslam.motion import MotionModel
 from mrslam.slam import Estimator
 from mrslam.slam.runner import RobotRunner
 from mrslam.team.leader import matrix
@@ -327,27 +328,35 @@ class LandmarkThinning:
         return keep
 
 
-class UnicycleRobot:
-    """A robot with variable-rate unicycle odometry (speed, angular velocity), each sample held
-    for its ``dt_s``. At every measurement instant the motion since the previous one is applied
-    exactly with one :meth:`~mrslam.slam.FastSlam2.predict_unicycle` call (samples clipped to
-    the interval), then the landmark scan, and the estimate is recorded.
+class MotionRobot:
+    """A robot with variable-rate odometry in its motion model(s), each sample held for its
+    ``dt_s``. At every measurement instant the motion since the previous one (samples clipped
+    to the interval) is composed by the sample's motion model
+    (:meth:`~mrslam.motion.MotionModel.increment`) into one body-frame increment with its
+    covariance and applied with one :meth:`~mrslam.slam.Estimator.predict_increment` call,
+    then the landmark scan, and the estimate is recorded. The dead reckoning composes the same
+    increments.
 
     Args:
         slam: the robot's estimator.
         start_s: its time origin [s] (its frame is its pose then); earlier measurements are
             not used.
+        models: the robot's motion models by registry name (``Odometry.model``), each with the
+            ``(2, 2)`` covariance of one control sample.
         landmark_interval_s: a landmark's measurement is used only if none of the same
             landmark was in the last ``landmark_interval_s`` seconds (0: every one).
     """
 
     steps_per_control = False
 
-    def __init__(self, slam: Estimator, start_s: float, landmark_interval_s: float = 0.0):
+    def __init__(self, slam: Estimator, start_s: float,
+                 models: Mapping[str, tuple[MotionModel, ArrayLike]],
+                 landmark_interval_s: float = 0.0):
         self.slam = slam
         self.start_s = start_s
+        self.models = {k: (m, np.asarray(Q, dtype=float)) for k, (m, Q) in models.items()}
         self._thinning = LandmarkThinning(landmark_interval_s)
-        self._seg: list[tuple[float, float, float, float]] = []
+        self._seg: list[tuple[float, float, float, float, str]] = []
         self.t_prev = start_s
         self.times: list[float] = []
         self.est: list[FloatArray] = [np.zeros(3)]
@@ -358,9 +367,35 @@ class UnicycleRobot:
         self.wall_s = 0.0
 
     def odometry(self, ev: Odometry) -> None:
-        if ev.model != "unicycle":
-            raise DataError(f"robot {ev.robot_id}: a {ev.model} control for a unicycle robot")
-        self._seg.append((ev.t_s, ev.t_s + ev.dt_s, ev.v_mps, ev.turn))
+        if ev.model not in self.models:
+            raise DataError(f"robot {ev.robot_id}: a {ev.model} control for a robot with "
+                            f"motion model(s) {', '.join(sorted(self.models))}")
+        self._seg.append((ev.t_s, ev.t_s + ev.dt_s, ev.v_mps, ev.turn, ev.model))
+
+    def _move(self, t_s: float) -> None:
+        """Apply the held samples' motion over ``[t_prev, t_s]``, one increment per run of
+        samples of one motion model."""
+        start = np.maximum(np.array([x[0] for x in self._seg]), self.t_prev)
+        end = np.minimum(np.array([x[1] for x in self._seg]), t_s)
+        dt_all = np.maximum(end - start, 0.0)
+        run: list[int] = []
+        for k, seg in enumerate(self._seg):
+            if dt_all[k] <= 0:
+                continue
+            if run and self._seg[run[0]][4] != seg[4]:
+                self._apply(run, dt_all)
+                run = []
+            run.append(k)
+        if run:
+            self._apply(run, dt_all)
+        self._seg = [x for x in self._seg if x[1] > t_s]
+
+    def _apply(self, run: list[int], dt_all: FloatArray) -> None:
+        model, Q = self.models[self._seg[run[0]][4]]
+        u = np.asarray([self._seg[k][2:4] for k in run], dtype=float)
+        delta, S = model.increment(u[:, 0], u[:, 1], dt_all[run], Q)
+        self.slam.predict_increment(delta, S)
+        self.dr = compose(self.dr, delta)
 
     def instant(self, t_s: float, scan: Scan | None) -> None:
         keep = None if scan is None else self._thinning.keep(t_s, scan.ids)
@@ -368,17 +403,7 @@ class UnicycleRobot:
             return
         t0 = time.perf_counter()
         if self._seg:
-            seg = np.asarray(self._seg, dtype=float)
-            s = np.maximum(seg[:, 0], self.t_prev)
-            e = np.minimum(seg[:, 1], t_s)
-            dt = np.maximum(e - s, 0.0)
-            ok = dt > 0
-            if ok.any():
-                v, w, dt = seg[ok, 2], seg[ok, 3], dt[ok]
-                self.slam.predict_unicycle(v, w, dt)
-                delta, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
-                self.dr = compose(self.dr, delta)
-            self._seg = [x for x in self._seg if x[1] > t_s]
+            self._move(t_s)
         if scan is not None and keep is not None and keep.any():
             self.slam.update(scan.z[keep], scan.signatures[keep], scan.ids[keep])
             self.n_scans += 1
@@ -509,8 +534,8 @@ __all__ = [
     "EngineRobot",
     "LandmarkThinning",
     "MapArrival",
+    "MotionRobot",
     "StepRobot",
-    "UnicycleRobot",
     "arrival_schedule",
     "encounter_rendezvous",
     "find_encounters",

@@ -3,7 +3,7 @@ clock, whatever the source (an MRCLAM folder, a unicycle CSV log, the next datas
 
 The mission engine (:func:`mrslam.team.engine.run_engine`, the one the fixed-rate mission of
 :mod:`mrslam.team.mission` also uses) walks the source's event stream (:mod:`mrslam.events`) with
-one :class:`~mrslam.team.engine.UnicycleRobot` per robot, each running its own estimator (the
+one :class:`~mrslam.team.engine.MotionRobot` per robot, each running its own estimator (the
 smoother or FastSLAM 2.0, known association) in its own frame (its pose at its first odometry
 sample is the origin); no truth reaches the estimators. Robot-to-robot measurements make the
 encounters (:func:`~mrslam.team.engine.find_encounters`: the leader and a follower measured each
@@ -34,6 +34,7 @@ from mrslam.events import EventLog, Scan, Sighting, TruePose, event_key
 from mrslam.geometry import transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, equal_weight_intersection
+from mrslam.motion import UnicycleModel
 from mrslam.scoring.truth import SourceTruth
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
@@ -176,15 +177,16 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
                progress: Callable[[int], None] | None = None,
                t_wall: float | None = None) -> MissionRun:
     """The run proper: :func:`mrslam.team.engine.run_engine` advances every robot
-    (:class:`~mrslam.team.engine.UnicycleRobot`) at its measurement instants on one clock and
+    (:class:`~mrslam.team.engine.MotionRobot`) at its measurement instants on one clock and
     brings each follower map to the leader right after the later of an encounter's two
     measurements, and every ``cfg.map_period_s``. ``t_wall``: when the run began (for its
     wall time; default now)."""
     if t_wall is None:
         t_wall = time.perf_counter()
     starts = stream.starts()
-    robots = {r: engine.UnicycleRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)),
-                                      starts[r], cfg.landmark_interval_s)
+    models = {"unicycle": (UnicycleModel(), cfg.motion_cov)}
+    robots = {r: engine.MotionRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)),
+                                    starts[r], models, cfg.landmark_interval_s)
               for r in stream.robot_ids}
     leader = cfg.leader_id
     encounters = engine.find_encounters((e for e in stream if isinstance(e, Sighting)),
@@ -231,7 +233,7 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
                       t0_s=source.start_s, recorded_s=recorded, wall_s=wall, truth=source)
 
 
-def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[int, FloatArray],
+def _joint_global_map(robots: dict[int, engine.MotionRobot], transforms: dict[int, FloatArray],
                       leader: int) -> GlobalMap:
     """The global map from one graph of the leader's and every merged follower's smoother
     (:func:`~mrslam.slam.smoother.joint_landmark_map`); each landmark's sources are the merged
@@ -247,7 +249,7 @@ def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[
     return GlobalMap(map=renum, sources=sources, leader_id=leader)
 
 
-def _arrival(a: engine.MapArrival, robots: dict[int, engine.UnicycleRobot], cfg: RealDataConfig,
+def _arrival(a: engine.MapArrival, robots: dict[int, engine.MotionRobot], cfg: RealDataConfig,
              lead: Leader, records: list[EncounterRecord], transforms: dict[int, FloatArray],
              truth: SourceTruth) -> None:
     """Follower ``a.follower_id``'s map arrives at the leader: at encounter ``a.encounter``
