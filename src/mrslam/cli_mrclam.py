@@ -19,6 +19,7 @@ from mrslam.errors import InputError, MrSlamError
 
 if TYPE_CHECKING:
     from mrslam.config import RealDataConfig
+    from mrslam.events import EventLog
 
 #: the flag of ``mrslam mrclam`` that sets each field (errors name the flag)
 _FLAGS = {"until_s": "--until", "particles": "--particles", "seed": "--seed",
@@ -68,7 +69,13 @@ def mrclam(
     try:
         ids = _robot_ids(robots)
         kind = "csv" if (path / "meta.csv").is_file() else "mrclam"
-        all_ids = ids if ids is not None else _source_robots(kind, path)
+        events = None
+        if ids is None and kind == "csv":  # the log's robots: read it once, run what was read
+            from mrslam.io.csvlog import read_log
+
+            events = read_log(path)
+        all_ids = ids if ids is not None else (
+            events.robot_ids if events is not None else _source_robots(path))
         fields: dict[str, Any] = {
             "robots": tuple(all_ids), "leader_id": min(all_ids) if leader is None else leader,
             "until_s": until, "particles": particles, "seed": seed, "strategy": strategy,
@@ -81,17 +88,13 @@ def mrclam(
         except InputError as exc:
             field, _, msg = str(exc).partition(": ")
             raise InputError(f"{_FLAGS.get(field.split('.')[0], field)}: {msg}") from None
-        run_real_mission(cfg, kind, path, out, command_line())
+        run_real_mission(cfg, kind, path, out, command_line(), events)
     except MrSlamError as exc:
         fail(exc)
 
 
-def _source_robots(kind: str, path: Path) -> tuple[int, ...]:
-    """Every robot a source folder holds."""
-    if kind == "csv":
-        from mrslam.io.csvlog import read_log
-
-        return read_log(path).robot_ids
+def _source_robots(path: Path) -> tuple[int, ...]:
+    """Every robot an MRCLAM folder holds."""
     from mrslam.errors import DataError
     from mrslam.io.mrclam import available_robots
 
@@ -104,7 +107,7 @@ def _source_robots(kind: str, path: Path) -> tuple[int, ...]:
 
 
 def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
-                     command: str) -> None:
+                     command: str, events: EventLog | None = None) -> None:
     """Run a real-data mission on source ``kind`` (:mod:`mrslam.experiments.sources`) in the
     folder ``path`` with a progress bar, write its result folder and figures, and print its
     summary.
@@ -118,7 +121,12 @@ def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
     from mrslam.viz.run_figures import ESTIMATOR_TITLE, run_figures
 
     check_writable(out)
-    opened = open_source(kind, path, cfg)
+    if events is not None:  # a CSV log already read
+        from mrslam.experiments.mrclam import log_stream
+
+        opened = log_stream(events, cfg)
+    else:
+        opened = open_source(kind, path, cfg)
     with progress_bar("instants") as bar:
         task = bar.add_task(f"{ESTIMATOR_TITLE.get(cfg.estimator, cfg.estimator)} on "
                             f"{path.name}", total=instants(opened[0]))

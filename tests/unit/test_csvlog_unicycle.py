@@ -220,6 +220,23 @@ def test_the_cli_runs_a_log_without_truth_and_prints_no_nan(log6: Path, tmp_path
     assert json.loads((out / "metrics.json").read_text())["robots_run"] == [1, 3]
 
 
+def test_the_cli_runs_every_robot_of_a_log_without_robots_given(log6: Path, tmp_path: Path,
+                                                                 monkeypatch) -> None:
+    # the log is read once: its robots are the ones it holds, and that stream is what runs
+    from mrslam.cli import app
+    from mrslam.io import csvlog
+
+    reads: list[Path] = []
+    real = csvlog.read_log
+    monkeypatch.setattr(csvlog, "read_log", lambda f: reads.append(Path(f)) or real(f))
+    out = tmp_path / "res"
+    res = CliRunner().invoke(app, ["mrclam", str(log6), "--until", "20", "--estimator",
+                                   "fastslam", "--particles", "10", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert json.loads((out / "metrics.json").read_text())["robots_run"] == [1, 2, 3, 4, 5]
+    assert reads == [log6]
+
+
 def test_a_simulated_mission_points_a_unicycle_log_to_mrslam_mrclam(tmp_path: Path) -> None:
     from mrslam.io.scenario import load_scenario
     from mrslam.team.intake import mission_log
