@@ -145,6 +145,9 @@ def _summary(run: Any, out: Path) -> None:
         text = f"robot {rid}: {rm['scans']} scans, {mp['landmarks']} landmarks"
         if "landmark_rmse_aligned_m" in mp:
             text += f", map RMSE {mp['landmark_rmse_aligned_m']:.3f} m aligned"
+        if "gps_rmse_m" in rm:
+            text += (f", {rm['gps_rmse_m']:.2f} m RMS from the GPS after an SE(2) fit (dead "
+                     f"reckoning {rm['odometry_gps_rmse_m']:.2f} m)")
         if "ate_rmse_m" in rm:
             text += (f", ATE {rm['ate_rmse_m']:.2f} m (odometry {rm['odometry_ate_rmse_m']:.2f} m)")
         typer.echo(text)
@@ -166,7 +169,8 @@ def _summary(run: Any, out: Path) -> None:
     gm = m["global_map"]
     assert isinstance(gm, dict)
     text = (f"global map: {gm['landmarks']} landmarks from robots "
-            f"{', '.join(str(r) for r in gm['robots_merged'])}, {gm['duplicates']} duplicates")
+            f"{', '.join(str(r) for r in gm['robots_merged'])}"
+            + (f", {gm['duplicates']} duplicates" if "duplicates" in gm else ""))
     if "landmark_rmse_aligned_m" in gm:
         text += (f", RMSE {gm['landmark_rmse_aligned_m']:.3f} m vs the surveyed landmarks after "
                  f"an SE(2) fit (NEES {gm['landmark_nees_aligned_mean']:.1f})")

@@ -408,6 +408,19 @@ LANDMARK_SIGMAS: dict[str, tuple[float, float]] = {"smoother": (0.131, 0.0083),
                                                     "fastslam": (0.30, 0.08)}
 
 
+class AckermannConfig(_Model):
+    """An Ackermann car's geometry (:class:`mrslam.motion.ackermann.AckermannModel`; defaults:
+    Victoria Park's car): wheelbase ``L``, the speed encoder ``H`` to the left of the rear axle's
+    centre, the laser ``a`` ahead of the rear axle and ``b`` to its left [m]."""
+
+    wheelbase_m: Annotated[float, Field(gt=0.0, le=20.0, allow_inf_nan=False), _NOT_BOOL] = 2.83
+    encoder_offset_m: Annotated[float, Field(ge=0.0, le=5.0, allow_inf_nan=False),
+                                _NOT_BOOL] = 0.76
+    laser_ahead_m: Annotated[float, Field(ge=-20.0, le=20.0, allow_inf_nan=False),
+                             _NOT_BOOL] = 3.78
+    laser_left_m: Annotated[float, Field(ge=-5.0, le=5.0, allow_inf_nan=False), _NOT_BOOL] = 0.50
+
+
 class RealDataConfig(_Model):
     """A mission on recorded real data (an MRCLAM folder or a unicycle CSV log): the settings
     of ``[mission]`` in a real-data mission file (``configs/mrclam6.toml``) and of
@@ -471,6 +484,18 @@ class RealDataConfig(_Model):
             same landmark in the last ``landmark_interval_s`` seconds (0: every measurement).
         global_map: ``"kalman"``, ``"intersection"`` or ``"joint"`` (needs the smoother); None:
             joint for the smoother, intersection for FastSLAM (:attr:`map_fusion`).
+        association: ``"known"`` (every measurement carries its landmark's id, MRCLAM's
+            barcodes) or ``"unknown"`` (unlabelled landmarks matched by position and signature,
+            Victoria Park's trees: FastSLAM 2.0's per-particle association; needs
+            ``estimator = "fastslam"``).
+        sigma_steer_rad: per-sample steering noise of an Ackermann car's odometry (its
+            ``motion_cov`` is diag(``sigma_v_mps``, ``sigma_steer_rad``)^2).
+        sigma_diameter_m: noise of a measured landmark signature (a tree's diameter) under
+            unknown association.
+        loop_closure_radius_m: unknown association: re-identify a landmark by its signature
+            within this radius when the pose gates would map it again (0: off).
+        vehicle: an Ackermann car's geometry (:class:`AckermannConfig`), for odometry in the
+            ``ackermann`` motion model.
     """
 
     robots: Annotated[tuple[Annotated[int, Field(ge=1), _NOT_BOOL], ...],
@@ -500,6 +525,11 @@ class RealDataConfig(_Model):
     map_period_s: NonNeg = 30.0
     landmark_interval_s: NonNeg = 1.0
     global_map: Literal["kalman", "intersection", "joint"] | None = None
+    association: Literal["known", "unknown"] = "known"
+    sigma_steer_rad: Sigma = 0.079
+    sigma_diameter_m: Sigma = 0.05
+    loop_closure_radius_m: NonNeg = 0.0
+    vehicle: AckermannConfig = Field(default_factory=lambda: AckermannConfig())
 
     def __init__(self, **data: Any) -> None:
         """Keyword construction from code: bad values raise :class:`~mrslam.errors.InputError`
@@ -512,6 +542,9 @@ class RealDataConfig(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> RealDataConfig:
+        if self.association == "unknown" and self.estimator != "fastslam":
+            raise ValueError(f"association: 'unknown' needs estimator 'fastslam' (the smoother "
+                             f"has no data-association front end), got {self.estimator!r}")
         if len(set(self.robots)) != len(self.robots):
             raise ValueError(f"robots: repeated ids in {list(self.robots)}")
         if self.leader_id not in self.robots:
@@ -547,6 +580,16 @@ class RealDataConfig(_Model):
         return "joint" if self.estimator == "smoother" else "intersection"
 
     @property
+    def ackermann_cov(self) -> np.ndarray:
+        """Per-sample covariance of an Ackermann car's (encoder speed, steering) controls."""
+        return np.diag([self.sigma_v_mps**2, self.sigma_steer_rad**2])
+
+    @property
+    def signature_cov(self) -> np.ndarray:
+        """Covariance of a measured signature (width [m], height [m]; the height unused)."""
+        return np.diag([self.sigma_diameter_m**2, 1e-6])
+
+    @property
     def range_bearing_cov(self) -> np.ndarray:
         r, b = self.landmark_sigmas
         return np.diag([r**2, b**2])
@@ -561,9 +604,17 @@ class RealDataConfig(_Model):
 
     @property
     def team(self) -> TeamConfig:
-        """The mission's alignment and merging settings. The landmark ids are the signatures
-        ``(id, 0)``: the signature overlap is the number of shared ids, RANSAC's candidates are
-        the same-id pairs, and same-id landmarks are fused (known association)."""
+        """The mission's alignment and merging settings. Known association: the landmark ids are
+        the signatures ``(id, 0)``: the signature overlap is the number of shared ids, RANSAC's
+        candidates are the same-id pairs, and same-id landmarks are fused. Unknown association:
+        the signatures are the measured widths (diameters): the simulated missions' settings
+        with the signature thresholds at three times ``sigma_diameter_m``."""
+        if self.association == "unknown":
+            sig = 3.0 * self.sigma_diameter_m
+            return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
+                              overlap_threshold=self.overlap_threshold,
+                              overlap_signature_threshold_m=sig, signature_threshold_m=sig,
+                              merge_signature_threshold_m=sig)
         return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
                           overlap_threshold=self.overlap_threshold,
                           overlap_signature_threshold_m=0.5, signature_threshold_m=0.5,

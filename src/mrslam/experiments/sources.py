@@ -6,9 +6,9 @@ A real-data mission file's ``[source]`` names one (``kind``); ``mrslam mrclam PA
 ``csv`` for a folder with ``meta.csv`` and ``mrclam`` otherwise. A new dataset is a loader and one
 registration line::
 
-    register_source("victoria_park", load_victoria_park)
+    register_source("victoria_park", _victoria_park)
 
-where ``load_victoria_park(path, cfg)`` returns ``(stream, truth)``; every run after that is the
+where ``_victoria_park(path, cfg)`` returns ``(stream, truth)``; every run after that is the
 same (:func:`run_source`).
 """
 
@@ -71,8 +71,15 @@ def _csv(path: Path, cfg: RealDataConfig) -> tuple[EventLog, SourceTruth]:
     return log_stream(read_log(path), cfg)
 
 
+def _victoria_park(path: Path, cfg: RealDataConfig) -> tuple[EventLog, SourceTruth]:
+    from mrslam.experiments.victoria_park import victoria_park_source
+
+    return victoria_park_source(path, cfg)
+
+
 register_source("mrclam", _mrclam)
 register_source("csv", _csv)
+register_source("victoria_park", _victoria_park)
 
 
 __all__ = ["SOURCES", "SourceLoader", "check_source", "open_source", "register_source",

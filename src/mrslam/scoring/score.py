@@ -17,14 +17,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mrslam.arrays import FloatArray, IntArray
+from mrslam.errors import InputError
 from mrslam.geometry import compose, inverse, transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap
+from mrslam.scoring.gps import GpsTruth
 from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.scoring.truth import SourceTruth
 
 if TYPE_CHECKING:
-    from mrslam.team.result import MissionRun
+    from mrslam.team.result import MissionRun, RobotTrack
 
 
 def map_error(truth: SourceTruth, m: LandmarkMap, robot_id: int,
@@ -90,8 +92,9 @@ def global_map_error(run: MissionRun, truth: SourceTruth, gm: GlobalMap | None =
     out: dict[str, object] = {
         "leader_only": kinds.count("leader_only"),
         "follower_only": kinds.count("follower_only"), "fused": kinds.count("fused"),
-        "duplicates": int(np.sum(tids >= 0) - np.unique(tids[tids >= 0]).size),
         "robots_merged": list(gm.robots)}
+    if run.ids_are_labels or truth.measurement_ids:  # two entries of one known landmark
+        out["duplicates"] = int(np.sum(tids >= 0) - np.unique(tids[tids >= 0]).size)
     out.update(map_error(truth, gm.map, run.leader_id, tids))
     if (note := truth.map_note()) is not None:
         out["map_score"] = note
@@ -123,7 +126,24 @@ def robot_metrics(run: MissionRun, truth: SourceTruth, robot_id: int) -> dict[st
                                                 if ok.any() else nan)
         out["groundtruth_coverage"] = float(np.mean(ok))
         out["pose_rmse_m"] = out["rmse_own_frame_m"]
+    gps = truth.gps.get(robot_id)
+    if gps is not None:
+        out.update(gps_metrics(gps, tr))
     out["map"] = map_error(truth, tr.map, robot_id)
+    return out
+
+
+def gps_metrics(gps: GpsTruth, tr: RobotTrack) -> dict[str, object]:
+    """A robot's positions against its GPS fixes after the SE(2) fit
+    (:meth:`~mrslam.scoring.gps.GpsTruth.fit`), and its dead reckoning's the same way."""
+    try:
+        fit = gps.fit(tr.times_s, tr.est_pose[:, :2])
+    except InputError as exc:
+        return {"gps": f"not scored: {exc}"}
+    out: dict[str, object] = {"gps_rmse_m": fit.rmse_m, "gps_fixes_used": int(fit.t_s.size),
+                              "gps_max_error_m": float(np.max(fit.errors_m))}
+    if tr.odo_pose is not None:
+        out["odometry_gps_rmse_m"] = gps.fit(tr.times_s, tr.odo_pose[:, :2]).rmse_m
     return out
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.events import EventLog, TruePose
 from mrslam.geometry import between, inverse, transform_points
+from mrslam.scoring.gps import GpsTruth
 from mrslam.scoring.metrics import aligned_errors
 
 
@@ -54,6 +55,8 @@ class SourceTruth:
             landmark measurement in the order the robot made them (an estimated landmark's
             id is the index of the measurement that created it); robots absent from it use
             known association (a landmark's id is its true id).
+        gps: each robot's GPS fixes on its clock (positions only, in the GPS's frame), where
+            the source has them: trajectories are scored against them after an SE(2) fit.
     """
 
     path: Path
@@ -70,6 +73,7 @@ class SourceTruth:
     poses_world: dict[int, FloatArray] = field(default_factory=dict)
     landmark_width: FloatArray | None = None
     measurement_ids: dict[int, IntArray] = field(default_factory=dict)
+    gps: dict[int, GpsTruth] = field(default_factory=dict)
     start_poses_world: dict[int, FloatArray] = field(default_factory=dict)
 
     @classmethod
@@ -149,6 +153,10 @@ class SourceTruth:
         lack = [r for r in self.robot_ids if r not in self.robots_with_truth]
         if not lack:
             return "computed per robot (ate_rmse_m)"
+        if all(r in self.gps for r in lack):
+            return ("against GPS positions after an SE(2) fit per robot (gps_rmse_m; GPS jumps "
+                    "flagged and left out)" + (f"; ate_rmse_m for robot(s) {have}" if have
+                                                 else ""))
         need = (f"needs robot ground truth ({self.robot_truth_file}), which this {self.kind} "
                 "does not have")
         if not have:

@@ -320,6 +320,8 @@ class LandmarkThinning:
             return keep
         last = self._last
         for i, lid in enumerate(ids.tolist()):
+            if lid < 0:
+                continue  # unknown association: nothing to thin by
             prev = last.get(lid)
             if prev is not None and t_s - prev < self.interval_s:
                 keep[i] = False

@@ -34,7 +34,8 @@ from mrslam.events import EventLog, Scan, Sighting, TruePose, event_key
 from mrslam.geometry import transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, equal_weight_intersection
-from mrslam.motion import UnicycleModel
+from mrslam.motion import MotionModel, UnicycleModel
+from mrslam.motion.ackermann import AckermannModel
 from mrslam.scoring.truth import SourceTruth
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
@@ -112,15 +113,30 @@ class EncounterRecord(engine.ArrivalRecord):
 
 
 
+def motion_models(cfg: RealDataConfig) -> dict[str, tuple[MotionModel, FloatArray]]:
+    """The motion models a robot's odometry may come in, each with the covariance of one
+    control sample: the unicycle (wheel odometry, MRCLAM) and the Ackermann car
+    (``cfg.vehicle``, Victoria Park)."""
+    v = cfg.vehicle
+    car = AckermannModel(wheelbase_m=v.wheelbase_m, encoder_offset_m=v.encoder_offset_m,
+                         laser_ahead_m=v.laser_ahead_m, laser_left_m=v.laser_left_m)
+    return {"unicycle": (UnicycleModel(), cfg.motion_cov),
+            "ackermann": (car, cfg.ackermann_cov)}
+
+
 def _estimator(cfg: RealDataConfig, rng: np.random.Generator) -> Estimator:
     """A robot's estimator (:func:`~mrslam.slam.make_estimator`) with the real-data noise and
-    known association. The smoother's motion factors get the default variance floor of
+    ``cfg.association``. The smoother's motion factors get the default variance floor of
     (1 mm)^2 / (1 mrad)^2: odometry at ~100 Hz with a scan at nearly every instant puts its
-    keyframes millimetres apart."""
+    keyframes millimetres apart. Unknown association also matches by signature (a tree's
+    diameter, ``cfg.signature_cov``)."""
+    unknown = cfg.association == "unknown"
     noise = FilterNoise(motion_cov=cfg.motion_cov, range_bearing_cov=cfg.range_bearing_cov,
-                        wheelbase_m=1.0)
-    flt = FilterConfig(estimator=cfg.estimator, particles=cfg.particles, association="known",
-                       weighting=cfg.weighting, known_gate_probability=cfg.known_gate_probability)
+                        wheelbase_m=1.0, signature_cov=cfg.signature_cov if unknown else None)
+    flt = FilterConfig(estimator=cfg.estimator, particles=cfg.particles,
+                       association=cfg.association, weighting=cfg.weighting,
+                       known_gate_probability=cfg.known_gate_probability,
+                       loop_closure_radius_m=cfg.loop_closure_radius_m)
     return make_estimator(EstimatorSpec(filter=flt, smoother=SmootherConfig(robust=cfg.robust),
                                         noise=noise, rng=rng))
 
@@ -184,7 +200,7 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
     if t_wall is None:
         t_wall = time.perf_counter()
     starts = stream.starts()
-    models = {"unicycle": (UnicycleModel(), cfg.motion_cov)}
+    models = motion_models(cfg)
     robots = {r: engine.MotionRobot(_estimator(cfg, rng_for(cfg.seed, "mrclam", r)),
                                     starts[r], models, cfg.landmark_interval_s)
               for r in stream.robot_ids}
@@ -195,7 +211,7 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
     spans = {r: sp for r, sp in all_spans.items() if r != leader}
     arrivals = engine.arrival_schedule(encounters, spans, cfg.map_period_s)
     team = cfg.team
-    lead = make_leader(team, known_ids=True,
+    lead = make_leader(team, known_ids=cfg.association == "known",
                        extra_ransac={"data_association_geometric": GEOMETRIC_RANSAC})
     records: list[EncounterRecord] = []
     transforms: dict[int, FloatArray] = {}
@@ -230,7 +246,8 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
                       estimator=cfg.estimator, seed=cfg.seed, strategy=cfg.strategy,
                       settings=cfg.to_dict(), leader_id=leader,
                       robots=tracks, arrivals=records, global_map=gm, transforms=transforms,
-                      t0_s=source.start_s, recorded_s=recorded, wall_s=wall, truth=source)
+                      t0_s=source.start_s, recorded_s=recorded, wall_s=wall, truth=source,
+                      ids_are_labels=cfg.association == "known")
 
 
 def _joint_global_map(robots: dict[int, engine.MotionRobot], transforms: dict[int, FloatArray],

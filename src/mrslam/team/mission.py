@@ -297,7 +297,8 @@ class MissionResult:
             strategy=cfg.team.strategy, settings=cfg.model_dump(mode="json"),
             leader_id=self.leader_id, robots=tracks, arrivals=list(self.rendezvous),
             global_map=gm, transforms=dict(self.transforms), t0_s=0.0,
-            recorded_s=T_max * dt, wall_s=self.wall_s, truth=self.truth())
+            recorded_s=T_max * dt, wall_s=self.wall_s, truth=self.truth(),
+            ids_are_labels=cfg.filter.association == "known")
 
     def metrics(self) -> dict[str, object]:
         """:func:`mrslam.scoring.score` of the mission against the simulator's truth."""

@@ -91,6 +91,8 @@ class MissionRun:
     recorded_s: float
     wall_s: float
     truth: SourceTruth | None = field(default=None)
+    #: the landmark ids are the source's labels (known association), not the robots' own
+    ids_are_labels: bool = True
 
     def path_in_leader_frame(self, robot_id: int, until_s: float | None = None
                              ) -> FloatArray | None:
