@@ -34,7 +34,7 @@ from mrslam.config import MapCombineConfig, SmootherConfig
 from mrslam.errors import InputError
 from mrslam.geometry import compose, rot
 from mrslam.maps.landmark_map import LandmarkMap
-from mrslam.motion.bicycle import F_u, F_x, f
+from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
 from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam.models import FilterNoise, g
 
@@ -137,7 +137,10 @@ class Smoother:
         self._kf_pose = x0.copy()  # current estimate of X(k)
         self._delta = np.zeros(3)  # motion since X(k), in X(k)'s frame
         self._delta_cov = np.zeros((3, 3))
+        self._pending: list[tuple[float, float, float]] = []  # bicycle steps after _delta
+        self._pending_mean = (0.0, 0.0, 0.0)  # their composition (the mean only)
         self._steps = 0
+        self._kf_cov: tuple[int, FloatArray] | None = None  # (version, X(k)'s marginal)
         self._lm_sig: dict[int, FloatArray] = {}
         self._lm_count: dict[int, int] = {}
         self._map_cache: tuple[int, LandmarkMap] | None = None
@@ -145,15 +148,36 @@ class Smoother:
 
     # ------------------------------------------------------------------ motion
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
-        """One bicycle step (the model of :mod:`mrslam.motion.bicycle`), composed into the
-        increment since the last keyframe with its propagated covariance."""
-        Q = self.noise.motion_cov
-        WB = self.noise.wheelbase_m
-        Fx = F_x(self._delta, speed_mps, steer_rad, dt_s)
-        Fu = F_u(self._delta, speed_mps, steer_rad, WB, dt_s)
-        self._delta = f(self._delta, speed_mps, steer_rad, WB, dt_s)
-        self._delta_cov = Fx @ self._delta_cov @ Fx.T + Fu @ Q @ Fu.T
+        """One bicycle step (the model of :mod:`mrslam.motion.bicycle`). The steps since the
+        last keyframe are recorded (their mean composed as they come) and composed with their
+        propagated covariance in one pass when the keyframe closes or the covariance is asked
+        for (:func:`~mrslam.motion.bicycle.bicycle_increment_of_steps`: equal to one EKF
+        prediction per step, to rounding)."""
+        v, g, dt = float(speed_mps), float(steer_rad), float(dt_s)
+        if not (math.isfinite(v) and math.isfinite(g) and math.isfinite(dt)):
+            raise InputError("smoother: controls contain NaN or infinite values")
+        self._pending.append((v, g, dt))
+        self._pending_mean = compose_step(self._pending_mean, v, g, dt, self.noise.wheelbase_m)
         self._after_step()
+
+    def _fold_pending(self) -> None:
+        """Compose the recorded bicycle steps into the increment and its covariance."""
+        if not self._pending:
+            return
+        inc, inc_cov = bicycle_increment_of_steps(self._pending, self.noise.motion_cov,
+                                                  self.noise.wheelbase_m)
+        self._pending = []
+        self._pending_mean = (0.0, 0.0, 0.0)
+        self._compose_increment(inc, inc_cov)
+
+    def _compose_increment(self, inc: FloatArray, inc_cov: FloatArray) -> None:
+        if not self._delta.any() and not self._delta_cov.any():  # right after a keyframe
+            self._delta = np.array([inc[0], inc[1], (inc[2] + math.pi) % (2.0 * math.pi) - math.pi])
+            self._delta_cov = np.array(inc_cov, dtype=float)
+            return
+        J_a, J_b = compose_jacobians(self._delta, inc)
+        self._delta = compose(self._delta, inc)
+        self._delta_cov = J_a @ self._delta_cov @ J_a.T + J_b @ inc_cov @ J_b.T
 
     def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
                          motion_cov: ArrayLike | None = None) -> None:
@@ -161,9 +185,8 @@ class Smoother:
         increment since the last keyframe."""
         Q = self.noise.motion_cov if motion_cov is None else np.asarray(motion_cov, float)
         inc, inc_cov = unicycle_increment(v_mps, w_radps, dt_s, Q)
-        J_a, J_b = compose_jacobians(self._delta, inc)
-        self._delta = compose(self._delta, inc)
-        self._delta_cov = J_a @ self._delta_cov @ J_a.T + J_b @ inc_cov @ J_b.T
+        self._fold_pending()
+        self._compose_increment(inc, inc_cov)
         self._after_step()
 
     def _after_step(self) -> None:
@@ -175,6 +198,7 @@ class Smoother:
         """Close the current increment into a motion factor and a new keyframe pose."""
         if self._steps == 0:
             return
+        self._fold_pending()
         gt = self._gt
         cov = to_tangent(self._delta, 0.5 * (self._delta_cov + self._delta_cov.T))
         cov = cov + self.motion_var_floor * np.eye(3)
@@ -228,24 +252,36 @@ class Smoother:
     def _flush(self) -> None:
         if self._graph.size() == 0 and self._values.size() == 0:
             return
+        xk = self._X(self._k)
+        fresh = self._values.exists(xk)
+        theta = self._values.atPose2(xk) if fresh else None
         self._isam.update(self._graph, self._values)
         self._graph = self._gt.NonlinearFactorGraph()
         self._values = self._gt.Values()
-        p = self._isam.calculateEstimatePose2(self._X(self._k))
+        if theta is not None:
+            cond = self._isam.marginalFactor(xk)
+            p = theta.retract(cond.solve(self._gt.VectorValues()).at(xk))
+        else:
+            p = self._isam.calculateEstimatePose2(xk)
         self._kf_pose = np.array([p.x(), p.y(), p.theta()])
         self._version += 1
 
     # ------------------------------------------------------------------ estimates
     def pose_mean(self) -> FloatArray:
         """The current pose ``(3,)``: the latest keyframe's estimate and the increment since."""
+        if self._pending:
+            return compose(self._kf_pose, compose(self._delta, np.array(self._pending_mean)))
         return compose(self._kf_pose, self._delta)
 
     def pose_estimate(self) -> tuple[FloatArray, FloatArray]:
         """The current pose ``(3,)`` and its marginal covariance ``(3, 3)`` in ``(x, y, theta)``
         (the keyframe's iSAM2 marginal composed with the increment's covariance)."""
         self._flush()
-        P = from_tangent(self._kf_pose,
-                         np.asarray(self._isam.marginalCovariance(self._X(self._k))))
+        self._fold_pending()
+        if self._kf_cov is None or self._kf_cov[0] != self._version:
+            self._kf_cov = (self._version, from_tangent(
+                self._kf_pose, np.asarray(self._isam.marginalCovariance(self._X(self._k)))))
+        P = self._kf_cov[1]
         J_a, J_b = compose_jacobians(self._kf_pose, self._delta)
         cov = J_a @ P @ J_a.T + J_b @ self._delta_cov @ J_b.T
         return self.pose_mean(), 0.5 * (cov + cov.T)
@@ -259,7 +295,7 @@ class Smoother:
         if ids.size == 0:
             return LandmarkMap.empty(robot_id)
         gt = self._gt
-        est = self._isam.calculateEstimate()
+        est = self._isam.calculateBestEstimate()
         marg = gt.Marginals(self._isam.getFactorsUnsafe(), est)
         means = np.array([est.atPoint2(self._L(int(i))) for i in ids], dtype=float)
         covs = np.array([marg.marginalCovariance(self._L(int(i))) for i in ids], dtype=float)
