@@ -72,6 +72,8 @@ class Selection:
         result: the alignment (check ``result.success``).
         fallback: True when the selected method failed or was unavailable and another was used.
         consistency: the consistency test (``strategy="fused"`` with both methods available).
+        ransac: the RANSAC alignment with ``config.ransac`` when the selection ran it (a
+            caller that wants it too reuses it: it is seeded, the same every run), else None.
     """
 
     decision: PaperMethod
@@ -82,6 +84,7 @@ class Selection:
     result: AlignmentResult
     fallback: bool = False
     consistency: Consistency | None = None
+    ransac: AlignmentResult | None = None
 
 
 def choose_method(overlap: int, threshold: int = 10) -> PaperMethod:
@@ -99,6 +102,7 @@ def _paper(
     head: str,
     config: SelectionConfig,
 ) -> tuple[AlignmentResult, str, bool]:
+    """The Fig. 3 choice (``strategy="paper"``) and its fallbacks."""
     if decision == "data_association":
         res = ransac_align(map_self, map_other, config.ransac)
         if res.success:
@@ -176,8 +180,11 @@ def align_maps(
     decision = choose_method(overlap, thr)
     head = f"overlap {overlap} {'>=' if overlap >= thr else '<'} thr {thr}"
     consistency = None
+    ransac: AlignmentResult | None = None
     if config.strategy == "paper":
         result, reason, fallback = _paper(map_self, map_other, rendezvous, decision, head, config)
+        if decision == "data_association" or rendezvous is None:  # (_paper ran RANSAC)
+            ransac = result if result.method == "data_association" else None
     else:
         result, reason, fallback, consistency = _fused(
             map_self, map_other, rendezvous, decision, overlap, head, config
@@ -195,4 +202,5 @@ def align_maps(
         result=result,
         fallback=fallback,
         consistency=consistency,
+        ransac=ransac,
     )

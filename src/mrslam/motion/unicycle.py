@@ -120,6 +120,11 @@ def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
     Q = np.asarray(motion_cov, dtype=float)
     if _finite_scalars(v_mps, w_radps, dt_s):
         return _unicycle_step(float(v_mps), float(w_radps), float(dt_s), Q)  # type: ignore[arg-type]
+    short = _short_finite(v_mps, w_radps, dt_s)
+    if short is not None:
+        if len(short[0]) == 1:
+            return _unicycle_step(short[0][0], short[1][0], short[2][0], Q)
+        return _unicycle_steps(*short, Q)
     v = np.atleast_1d(np.asarray(v_mps, dtype=float))
     w = np.atleast_1d(np.asarray(w_radps, dtype=float))
     dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
@@ -146,6 +151,71 @@ def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
     cov = np.einsum("kij,jl,kml->im", B, Q, B)
     delta = np.array([xs[-1], ys[-1], float(wrap_angle(heading_after[-1]))])
     return delta, 0.5 * (cov + cov.T)
+
+
+#: up to this many odometry steps are composed in scalar arithmetic (NumPy's per-call cost
+#: dominates short arrays: 130-150 us for the vectorised path, ~4 us a step for the scalar one)
+_SCALAR_STEPS = 24
+
+
+def _short_finite(*xs: object) -> tuple[list[float], ...] | None:
+    """The ``(K,)`` arrays (or lists) ``xs`` as Python floats when they are short
+    (``1 <= K <= _SCALAR_STEPS``), of one length and finite; else None."""
+    out: list[list[float]] = []
+    for x in xs:
+        if not (isinstance(x, np.ndarray) and x.ndim == 1 and x.dtype.kind == "f"
+                and 1 <= x.shape[0] <= _SCALAR_STEPS):
+            return None
+        lst = x.tolist()
+        # (a NaN or an infinity makes the sum non-finite; so may an overflow, which then
+        # takes the vectorised path, harmlessly)
+        if (out and len(lst) != len(out[0])) or not math.isfinite(math.fsum(lst)):
+            return None
+        out.append(lst)
+    return tuple(out)
+
+
+def _unicycle_steps(v: list[float], w: list[float], dt: list[float], Q: FloatArray
+                    ) -> tuple[FloatArray, FloatArray]:
+    """:func:`unicycle_increment` of ``K`` finite steps in scalar arithmetic: the same formulas
+    (the chord of each arc, ``F_u`` at the heading before the step, the shear of the motion
+    that remains), step by step."""
+    q00, q01, q10, q11 = float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 0]), float(Q[1, 1])
+    rows = []
+    heading = x = y = 0.0
+    for vi, wi, ti in zip(v, w, dt, strict=True):
+        a = 0.5 * wi * ti
+        if abs(a) < 1e-4:
+            s, ds = 1.0 - a * a / 6.0, -a / 3.0 + a**3 / 30.0
+        else:
+            s, ds = math.sin(a) / a, (a * math.cos(a) - math.sin(a)) / (a * a)
+        d = vi * ti * s
+        dd_dw = vi * ti * ds * 0.5 * ti
+        hh = heading + a
+        ch, sh = math.cos(hh), math.sin(hh)
+        x += d * ch
+        y += d * sh
+        heading += wi * ti
+        # F_u rows (x, y) by columns (v, w) in the start frame; its heading row is (0, dt)
+        rows.append((ti * s * ch, dd_dw * ch - d * sh * 0.5 * ti,
+                     ti * s * sh, dd_dw * sh + d * ch * 0.5 * ti, ti, x, y))
+    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+    for f00, f01, f10, f11, f21, xi, yi in rows:
+        # A = G F_u with the shear G of the remaining motion
+        a00, a01 = f00, f01 - (y - yi) * f21
+        a10, a11 = f10, f11 + (x - xi) * f21
+        e00, e01 = a00 * q00 + a01 * q10, a00 * q01 + a01 * q11
+        e10, e11 = a10 * q00 + a11 * q10, a10 * q01 + a11 * q11
+        e20, e21 = f21 * q10, f21 * q11
+        c00 += e00 * a00 + e01 * a01
+        c01 += 0.5 * ((e00 * a10 + e01 * a11) + (e10 * a00 + e11 * a01))
+        c02 += 0.5 * (e01 * f21 + e20 * a00 + e21 * a01)
+        c11 += e10 * a10 + e11 * a11
+        c12 += 0.5 * (e11 * f21 + e20 * a10 + e21 * a11)
+        c22 += e21 * f21
+    cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
+    delta = np.array([x, y, (heading + math.pi) % (2.0 * math.pi) - math.pi])
+    return delta, cov
 
 
 def _finite_scalars(*xs: object) -> bool:

@@ -48,9 +48,12 @@ class Estimator(Protocol):
         """One control of the bicycle model (:mod:`mrslam.motion.bicycle`) held ``dt_s``."""
         ...
 
-    def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike) -> None:
+    def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+                         ) -> FloatArray | None:
         """Unicycle odometry (:mod:`mrslam.motion.unicycle`): scalars for one sample, or
-        ``(K,)`` arrays for ``K`` consecutive samples."""
+        ``(K,)`` arrays for ``K`` consecutive samples. May return the body-frame increment
+        ``(3,)`` the samples compose to (the engine's dead reckoning reuses it; None: the engine
+        composes it itself)."""
         ...
 
     def update(self, z_range_bearing: ArrayLike, signatures: ArrayLike | None = None,

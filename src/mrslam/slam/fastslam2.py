@@ -239,8 +239,9 @@ class FastSlam2:
         return out
 
     def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
-                         motion_cov: ArrayLike | None = None) -> None:
-        """Move every particle with measured odometry ``(v, w)`` (unicycle model).
+                         motion_cov: ArrayLike | None = None) -> FloatArray:
+        """Move every particle with measured odometry ``(v, w)`` (unicycle model); returns the
+        composed increment ``delta``.
 
         Scalars are one step of :func:`mrslam.motion.unicycle.unicycle_f`; arrays ``(K,)`` are
         ``K`` consecutive steps, composed exactly
@@ -267,6 +268,7 @@ class FastSlam2:
             raise InputError("odometry contains NaN or infinite values")
         self._predict_pending()
         self._apply_increment(delta, S)  # (compiled: checks that both are finite first)
+        return delta
 
     def _apply_increment(self, delta: FloatArray, S: FloatArray) -> None:
         """``x' = x (+) delta``, ``P' = J_1 P J_1^T + J_2 S J_2^T`` for a body-frame increment

@@ -180,14 +180,15 @@ class Smoother:
         self._delta_cov = J_a @ self._delta_cov @ J_a.T + J_b @ inc_cov @ J_b.T
 
     def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
-                         motion_cov: ArrayLike | None = None) -> None:
+                         motion_cov: ArrayLike | None = None) -> FloatArray:
         """``K`` unicycle odometry steps (:func:`unicycle_increment`) composed into the
-        increment since the last keyframe."""
+        increment since the last keyframe; returns their increment."""
         Q = self.noise.motion_cov if motion_cov is None else np.asarray(motion_cov, float)
         inc, inc_cov = unicycle_increment(v_mps, w_radps, dt_s, Q)
         self._fold_pending()
         self._compose_increment(inc, inc_cov)
         self._after_step()
+        return inc
 
     def _after_step(self) -> None:
         self._steps += 1

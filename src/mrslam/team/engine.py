@@ -358,8 +358,9 @@ class UnicycleRobot:
             ok = dt > 0
             if ok.any():
                 v, w, dt = seg[ok, 2], seg[ok, 3], dt[ok]
-                self.slam.predict_unicycle(v, w, dt)
-                delta, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
+                delta = self.slam.predict_unicycle(v, w, dt)
+                if delta is None:
+                    delta, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
                 self.dr = compose(self.dr, delta)
             self._seg = [x for x in self._seg if x[1] > t_s]
         if scan is not None and keep is not None and keep.any():

@@ -271,7 +271,9 @@ class Leader:
             sel = align_maps(leader_map, follower_map, rv, self.selection)
             res, decision, method, overlap, reason = (sel.result, sel.decision, str(sel.method),
                                                       sel.overlap, sel.reason)
-            ransac = ransac_align(leader_map, follower_map, self.selection.ransac)
+            # (the selection's own RANSAC run when it made one: seeded, the same result)
+            ransac = (sel.ransac if sel.ransac is not None
+                      else ransac_align(leader_map, follower_map, self.selection.ransac))
             methods["data_association"] = ransac
             methods["fused"] = (None if inter is None else fuse_alignments(
                 leader_map, follower_map, inter, ransac if ransac.success else None,
