@@ -66,8 +66,11 @@ def test_long_runs_use_the_vectorised_path_with_the_same_result() -> None:
     delta, cov = uni.unicycle_increment(v, w, dt, Q)
     d1, c1 = uni.unicycle_increment(v[:K // 2], w[:K // 2], dt[:K // 2], Q)
     d2, c2 = uni.unicycle_increment(v[K // 2:], w[K // 2:], dt[K // 2:], Q)
-    # composing the halves gives the whole
+    # composing the halves gives the whole, mean and covariance
+    from mrslam.slam.smoother import compose_jacobians
+
     c, s = np.cos(d1[2]), np.sin(d1[2])
     np.testing.assert_allclose(delta[:2], d1[:2] + [c * d2[0] - s * d2[1], s * d2[0] + c * d2[1]],
                                atol=1e-12)
-    assert np.all(np.isfinite(cov))
+    J_a, J_b = compose_jacobians(d1, d2)
+    np.testing.assert_allclose(cov, J_a @ c1 @ J_a.T + J_b @ c2 @ J_b.T, atol=1e-12)
