@@ -12,6 +12,21 @@ statistics, which the real-data road always used) instead of a NumPy copy of the
 robot 2's ATE moved by one ulp (0.4691349030755662 -> 0.4691349030755661 m); its global map and
 every other run are unchanged.
 
+Re-pinned a second time, on purpose (issue 24, the smoother used as iSAM2 is meant): the smoother
+no longer back-substitutes iSAM2's whole delta at every scan to read the latest pose (it reads the
+keyframe's pose from its own marginal, exact to rounding); iSAM2 then refreshes the delta
+(wildfire) only when its relinearisation check needs it, every 10th update, so which variables are
+relinearised when differs a little, and the handed-off map's means come from the full
+back-substitution rather than the wildfire-thresholded one. Bicycle steps and short odometry runs
+are composed in scalar arithmetic (equal to rounding). Measured against the previous code (max
+difference of the global maps' means / covariances, and of any metric):
+``two_robots`` 0.59 mm / 2.3e-5, metrics <= 7.5e-4 (NEES); ``four_robots_seed2`` 0.39 mm / 7.4e-6,
+metrics <= 8.4e-4; ``bicycle_csv_log_seed3`` 1.41 mm / 2.0e-4, robot 2's transform 0.43 mm;
+``mrclam6_smoother`` 0.037 mm / 3.4e-6, robot 2's own map: landmark RMSE 0.6695 -> 0.6574 m and
+NEES mean 6.70 -> 6.56 (the same change with the wildfire estimate: it is the relinearisation
+timing); ``mrclam6_fastslam_unicycle_log`` 4.4e-13 m / 3.1e-14, metrics <= 5.2e-11 (rounding, the
+scalar odometry path); ``two_robots_fastslam`` unchanged (bit-identical).
+
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.
