@@ -18,7 +18,14 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
 	$(BIN)/pip install --quiet -e ".[test]"
 	touch $(VENV)/.installed $@
 
-run: $(VENV)/.installed
+# FastSLAM's Numba kernels, compiled once at set-up (not in a run's first tick); again when
+# their source changes
+$(VENV)/.kernels: src/mrslam/slam/_kernels.py src/mrslam/slam/_linalg.py | $(VENV)/.installed
+	@echo "compiling kernels (once)"
+	$(BIN)/python -m mrslam.slam.compiled
+	touch $@
+
+run: $(VENV)/.installed $(VENV)/.kernels
 	$(BIN)/mrslam run configs/two_robots.toml --out $(OUT)/two_robots
 	$(BIN)/mrslam plan $(OUT)/two_robots --goal 40 -45 --planner all
 
@@ -32,7 +39,7 @@ lint: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
 
-bench: $(VENV)/.installed-test
+bench: $(VENV)/.installed-test $(VENV)/.kernels
 	$(BIN)/python benchmarks/run_all.py --out BENCHMARKS.md
 
 docs: $(VENV)/.installed-test

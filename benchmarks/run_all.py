@@ -199,6 +199,12 @@ def _sections(args: argparse.Namespace) -> list[tuple[str, Callable[[], str]]]:
         return ("## Real data: MRCLAM dataset 6 (`python benchmarks/bench_mrclam.py`)\n\n"
                 + bench_mrclam.markdown_report())
 
+    def wait() -> str:
+        import bench_wait
+
+        return ("## Where users wait: the smoother's slope, the first run, a command's parts "
+                "(`python benchmarks/bench_wait.py`)\n\n" + bench_wait.markdown_report())
+
     def net() -> str:
         import bench_net
 
@@ -219,6 +225,7 @@ def _sections(args: argparse.Namespace) -> list[tuple[str, Callable[[], str]]]:
         ("consistency", lambda: "## Consistency (pose NEES)\n\n"
          + consistency_section(args.seeds)),
         ("mrclam", mrclam),
+        ("wait", wait),
         ("net", net),
     ]
 

@@ -11,7 +11,11 @@ of the same steps is :mod:`mrslam.slam.particle_ekf` and :func:`mrslam.slam.asso
 
 from __future__ import annotations
 
+import logging
+import sys
+import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,12 +26,41 @@ from mrslam.errors import InputError
 from mrslam.slam.association import IGNORE
 from mrslam.slam.particles import BLOCK, ParticleSet
 
+log = logging.getLogger(__name__)
+
+
+def kernels_cached() -> bool:
+    """Whether Numba's cache of the kernels is beside their source (``cache=True`` writes it
+    to ``__pycache__`` there on a machine's first run; it is not part of a clone)."""
+    return any(Path(__file__).with_name("__pycache__").glob("_kernels.*.nbi"))
+
 
 def kernels() -> Any:
-    """The compiled kernels, imported (and Numba with them) on first use."""
+    """The compiled kernels, imported (and Numba with them) on first use. Without a cache
+    (a fresh clone or install) importing them compiles them, 20-60 s: said first, as a
+    warning, so that it never happens silently in a run's first tick (``make run`` and
+    ``python -m mrslam.slam.compiled`` compile them at set-up)."""
+    mod = sys.modules.get("mrslam.slam._kernels")
+    if mod is not None:
+        return mod
+    if not kernels_cached():
+        log.warning("compiling kernels (once): FastSLAM's Numba kernels are not cached yet; "
+                    "this takes 20-60 s and is kept for later runs")
     from mrslam.slam import _kernels
 
     return _kernels
+
+
+def main() -> None:
+    """``python -m mrslam.slam.compiled``: compile (or load) the kernels now and say so."""
+    cached = kernels_cached()
+    t0, c0 = time.perf_counter(), time.process_time()
+    if not cached:
+        print("mrslam: compiling kernels (once)...", file=sys.stderr, flush=True)
+    kernels()
+    print(f"mrslam: kernels {'loaded from the cache' if cached else 'compiled and cached'} "
+          f"({time.process_time() - c0:.1f} s CPU, {time.perf_counter() - t0:.1f} s)",
+          file=sys.stderr)
 
 
 @dataclass
@@ -114,3 +147,7 @@ def known_scan(ps: ParticleSet, row: list[int], cols: list[int], z: FloatArray,
             z, sig = z[keep], sig[keep]
             cols = [k for k, kept in zip(cols, keep.tolist(), strict=True) if kept]
         gate = 0.0
+
+
+if __name__ == "__main__":
+    main()

@@ -179,6 +179,8 @@ class FastSlam2:
         # sensor covariance at the augment gate
         det_R = max(float(np.linalg.det(R)), 1e-300)
         self._log_p0 = -0.5 * self.gate_augment - _LOG_2PI - 0.5 * math.log(det_R)
+        if self.compiled:
+            kernels()  # loaded (or compiled, said so) now, before the run's first tick
 
     # ------------------------------------------------------------------ prediction
     @property

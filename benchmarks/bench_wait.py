@@ -1,0 +1,196 @@
+"""Where users wait (issue 24): the smoother's per-scan cost against trajectory length, the
+first run in a fresh clone (Numba's compile included) and a command's time split into
+import / compute / write / figures. Every figure is process CPU time (``time.process_time``
+in process, ``resource.getrusage(RUSAGE_CHILDREN)`` for a child), not wall time: the machine
+may be shared.
+
+Targets (BENCHMARKS.md): the smoother's per-scan cost in the 6th webmap loop <= 1.3x the 1st;
+a fresh clone's first ``mrslam simulate configs/webmap.toml`` <= 5 s CPU, warm <= 1.5 s;
+``mrslam --help`` <= 0.15 s CPU.
+
+    python benchmarks/bench_wait.py [--only smoother|first_run|split] [--loops 6]
+    from bench_wait import run; rows = run() # rows as dicts, for a collecting script
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+WEBMAP = REPO / "configs" / "webmap.toml"
+
+
+def smoother_scaling(loops: int = 6) -> list[dict[str, object]]:
+    """The smoother on webmap driven ``loops`` times: mean CPU per scan in each loop (the
+    control steps in between included: :meth:`RobotRunner.step`)."""
+    from mrslam.experiments.simulate import rng_for
+    from mrslam.io.scenario import load_scenario
+    from mrslam.sim.scenario import simulate_robot
+    from mrslam.slam.runner import RobotRunner, make_filter
+
+    scn = load_scenario(WEBMAP, {"sim": {"loops": loops}, "filter": {"estimator": "smoother"}})
+    log = simulate_robot(scn, 1)
+    cfg, rc = scn.config, scn.robot(1)
+    slam = make_filter(cfg.filter, cfg.vehicle_for(rc), cfg.sensor_for(rc),
+                       rng_for(cfg.seed, "filter", 1), cfg.smoother)
+    runner = RobotRunner(log, slam)
+    per_loop = log.controls.shape[0] // loops
+    cpu: list[list[float]] = [[] for _ in range(loops)]
+    step_cpu = [0.0] * loops
+    while not runner.done:
+        k = runner.step_index
+        c0 = time.process_time()
+        scanned = runner.step()
+        dc = time.process_time() - c0
+        i = min(k // per_loop, loops - 1)
+        step_cpu[i] += dc
+        if scanned:
+            cpu[i].append(dc)
+    c0 = time.process_time()
+    slam.handoff_map(cfg.map, 1)
+    handoff = time.process_time() - c0
+    first = float(np.mean(cpu[0]))
+    rows = []
+    for i, c in enumerate(cpu):
+        rows.append({"loop": i + 1, "scans": len(c), "keyframes so far":
+                     (i + 1) * (slam.n_keyframes // loops),
+                     "CPU per scan [ms]": 1e3 * float(np.mean(c)),
+                     "CPU per control step and scan, all [ms]": 1e3 * step_cpu[i] / len(c),
+                     "vs loop 1": float(np.mean(c)) / first})
+    rows.append({"loop": "handoff map (marginals) at the end", "CPU per scan [ms]":
+                 1e3 * handoff})
+    return rows
+
+
+def _child_cpu(cmd: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float, str]:
+    """CPU (user + system) and wall time of one child process, and its stderr's last line."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {p.stderr[-2000:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    last = next((ln for ln in reversed(p.stderr.splitlines()) if ln.strip()), "")
+    return cpu, wall, last
+
+
+def _fresh_copy(dest: Path) -> Path:
+    """The source tree and configs as a clone has them: no ``__pycache__`` (no Numba cache)."""
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc")
+    shutil.copytree(REPO / "src", dest / "src", ignore=ignore)
+    shutil.copytree(REPO / "configs", dest / "configs", ignore=ignore)
+    return dest
+
+
+def first_run() -> list[dict[str, object]]:
+    """A fresh copy's first ``simulate configs/webmap.toml`` (compiling the kernels), the same
+    command again (warm), and the other road: the set-up step ``python -m mrslam.slam.compiled``
+    (what ``make run`` does once) in a second fresh copy, then the command."""
+    data = os.environ.get("MRSLAM_DATA", str(REPO.parent / "shared" / "data"))
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for road in ("no set-up", "set-up first"):
+            root = _fresh_copy(Path(tmp) / road.replace(" ", "_"))
+            env = {**os.environ, "PYTHONPATH": str(root / "src"), "MRSLAM_DATA": data}
+            env.pop("NUMBA_CACHE_DIR", None)
+            sim = [sys.executable, "-m", "mrslam", "simulate", "configs/webmap.toml",
+                   "--out", str(root / "out")]
+            if road == "set-up first":
+                cpu, wall, msg = _child_cpu([sys.executable, "-m", "mrslam.slam.compiled"],
+                                            env, root)
+                rows.append({"step": "set-up: python -m mrslam.slam.compiled",
+                             "CPU [s]": cpu, "wall [s]": wall, "said": msg})
+            for run in ("first", "second (warm)"):
+                cpu, wall, msg = _child_cpu(sim, env, root)
+                rows.append({"step": f"{road}: simulate webmap, {run} run", "CPU [s]": cpu,
+                             "wall [s]": wall, "said": msg[:90]})
+    return rows
+
+
+def split() -> list[dict[str, object]]:
+    """``mrslam --help`` and the import of the CLI as children; ``simulate webmap`` in process:
+    load and simulate, the filter, writing the results, the figures."""
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    rows = []
+    for label, cmd in (("python -c pass (the interpreter)", ["-c", "pass"]),
+                       ("import mrslam.cli", ["-c", "import mrslam.cli"]),
+                       ("mrslam --help", ["-m", "mrslam", "--help"])):
+        cpus = sorted(_child_cpu([sys.executable, *cmd], env, REPO)[0] for _ in range(3))
+        rows.append({"part": label, "CPU [s]": cpus[1]})
+    from mrslam.experiments.simulate import run_simulation
+    from mrslam.io.folders import write_simulation
+    from mrslam.io.results import save_figure
+    from mrslam.io.scenario import load_scenario
+    from mrslam.sim.scenario import simulate
+    from mrslam.viz.figures import robot_map_figure
+    from mrslam.viz.style import close
+
+    c0 = time.process_time()
+    scn = load_scenario(WEBMAP)
+    sim = simulate(scn)
+    c1 = time.process_time()
+    result = run_simulation(scn, sim)
+    c2 = time.process_time()
+    with tempfile.TemporaryDirectory() as tmp:
+        write_simulation(Path(tmp), result, "bench_wait")
+        c3 = time.process_time()
+        for rid, rr in result.robots.items():
+            fig = robot_map_figure(rid, result.sim.landmarks_in_frame(rid), rr.map,
+                                   rr.true_pose, rr.est_pose)
+            save_figure(fig, Path(tmp) / f"robot_{rid}.png")
+            close(fig)
+        c4 = time.process_time()
+    rows += [{"part": "simulate webmap: load + simulate the truth", "CPU [s]": c1 - c0},
+             {"part": "simulate webmap: the estimator (FastSLAM, warm kernels)",
+              "CPU [s]": c2 - c1},
+             {"part": "simulate webmap: write the results", "CPU [s]": c3 - c2},
+             {"part": "simulate webmap: the figures (matplotlib import included)",
+              "CPU [s]": c4 - c3}]
+    return rows
+
+
+def run(only: str | None = None, loops: int = 6) -> list[dict[str, object]]:
+    """Every part's rows (or ``only`` one), each tagged with its part."""
+    parts = {"smoother": lambda: smoother_scaling(loops), "first_run": first_run,
+             "split": split}
+    rows: list[dict[str, object]] = []
+    for name, fn in parts.items():
+        if only is None or only == name:
+            rows += [{"bench": name, **r} for r in fn()]
+    return rows
+
+
+def markdown_report(loops: int = 6) -> str:
+    from bench_fastslam import markdown
+
+    out = [f"Load average at the start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
+           "process CPU throughout.", "",
+           f"### The smoother's per-scan cost, webmap driven {loops} times", "",
+           markdown(smoother_scaling(loops)), "",
+           "### The first run in a fresh clone (no Numba cache)", "", markdown(first_run()), "",
+           "### Where a command's time goes", "", markdown(split())]
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", choices=("smoother", "first_run", "split"))
+    ap.add_argument("--loops", type=int, default=6)
+    a = ap.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_fastslam import markdown
+
+    print(f"load average {os.getloadavg()[0]:.1f}")
+    print(markdown(run(a.only, a.loops)))
