@@ -28,6 +28,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 WEBMAP = REPO / "configs" / "webmap.toml"
+# the data folder whatever the working directory (its default is relative to it)
+os.environ.setdefault("MRSLAM_DATA", str(REPO.parent / "shared" / "data"))
 
 
 def smoother_scaling(loops: int = 6) -> list[dict[str, object]]:
@@ -82,8 +84,9 @@ def _child_cpu(cmd: list[str], env: dict[str, str], cwd: Path) -> tuple[float, f
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed: {p.stderr[-2000:]}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    last = next((ln for ln in reversed(p.stderr.splitlines()) if ln.strip()), "")
-    return cpu, wall, last
+    lines = [ln.strip() for ln in p.stderr.splitlines() if ln.strip()]
+    said = next((ln for ln in lines if "compil" in ln), lines[-1] if lines else "")
+    return cpu, wall, said
 
 
 def _fresh_copy(dest: Path) -> Path:
@@ -98,7 +101,7 @@ def first_run() -> list[dict[str, object]]:
     """A fresh copy's first ``simulate configs/webmap.toml`` (compiling the kernels), the same
     command again (warm), and the other road: the set-up step ``python -m mrslam.slam.compiled``
     (what ``make run`` does once) in a second fresh copy, then the command."""
-    data = os.environ.get("MRSLAM_DATA", str(REPO.parent / "shared" / "data"))
+    data = os.environ["MRSLAM_DATA"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for road in ("no set-up", "set-up first"):
@@ -115,7 +118,7 @@ def first_run() -> list[dict[str, object]]:
             for run in ("first", "second (warm)"):
                 cpu, wall, msg = _child_cpu(sim, env, root)
                 rows.append({"step": f"{road}: simulate webmap, {run} run", "CPU [s]": cpu,
-                             "wall [s]": wall, "said": msg[:90]})
+                             "wall [s]": wall, "said": msg[:100]})
     return rows
 
 
