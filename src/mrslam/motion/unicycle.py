@@ -122,9 +122,10 @@ def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
         return _unicycle_step(float(v_mps), float(w_radps), float(dt_s), Q)  # type: ignore[arg-type]
     short = _short_finite(v_mps, w_radps, dt_s)
     if short is not None:
-        if len(short[0]) == 1:
-            return _unicycle_step(short[0][0], short[1][0], short[2][0], Q)
-        return _unicycle_steps(*short, Q)
+        vs, ws, ts = short
+        if len(vs) == 1:
+            return _unicycle_step(vs[0], ws[0], ts[0], Q)
+        return _unicycle_steps(vs, ws, ts, Q)
     v = np.atleast_1d(np.asarray(v_mps, dtype=float))
     w = np.atleast_1d(np.asarray(w_radps, dtype=float))
     dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
@@ -158,11 +159,12 @@ def unicycle_increment(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
 _SCALAR_STEPS = 24
 
 
-def _short_finite(*xs: object) -> tuple[list[float], ...] | None:
-    """The ``(K,)`` arrays (or lists) ``xs`` as Python floats when they are short
+def _short_finite(v: object, w: object, dt: object
+                  ) -> tuple[list[float], list[float], list[float]] | None:
+    """The float ``(K,)`` arrays ``v``, ``w``, ``dt`` as Python floats when they are short
     (``1 <= K <= _SCALAR_STEPS``), of one length and finite; else None."""
     out: list[list[float]] = []
-    for x in xs:
+    for x in (v, w, dt):
         if not (isinstance(x, np.ndarray) and x.ndim == 1 and x.dtype.kind == "f"
                 and 1 <= x.shape[0] <= _SCALAR_STEPS):
             return None
@@ -172,7 +174,7 @@ def _short_finite(*xs: object) -> tuple[list[float], ...] | None:
         if (out and len(lst) != len(out[0])) or not math.isfinite(math.fsum(lst)):
             return None
         out.append(lst)
-    return tuple(out)
+    return out[0], out[1], out[2]
 
 
 def _unicycle_steps(v: list[float], w: list[float], dt: list[float], Q: FloatArray
