@@ -13,9 +13,17 @@ The graph, in the robot's own frame (its start pose is the origin):
 - landmark factors ``BearingRangeFactor2D(X(k), L(id))`` with the sensor noise
   (:func:`mrslam.slam.models.h` is the same function), optionally robust (Huber, Cauchy).
 
-iSAM2 updates the estimate incrementally at every scan. The landmark map a robot hands over has
-its means from the current estimate and its covariances from ``gtsam.Marginals`` over the whole
-graph: the marginal of each landmark, which carries the pose uncertainty the map inherited.
+iSAM2 updates the estimate incrementally at every scan. The latest keyframe's pose is read from
+its own marginal in the Bayes tree (``marginalFactor``: its mean and covariance, exact to
+rounding), not by back-substituting the whole tree's delta at every scan, which grows with the
+trajectory; iSAM2 refreshes the delta itself when its relinearisation check needs it. The
+control steps between keyframes are recorded and composed in one pass when the keyframe closes.
+The landmark map a robot hands over has its means from the full back-substitution and its
+covariances from ``gtsam.Marginals`` over the whole graph: the marginal of each landmark, which
+carries the pose uncertainty the map inherited (computed when a map is handed off, cached until
+the next update). Per update, GTSAM 4.3's iSAM2 still costs time linear in the trajectory
+(measured: its temporary Bayes tree's destructor walks the whole tree), so the per-scan cost is
+not flat (``benchmarks/bench_wait.py``).
 Known data association only (the landmark id is the variable key).
 """
 
