@@ -179,6 +179,8 @@ class FastSlam2:
         # sensor covariance at the augment gate
         det_R = max(float(np.linalg.det(R)), 1e-300)
         self._log_p0 = -0.5 * self.gate_augment - _LOG_2PI - 0.5 * math.log(det_R)
+        if self.compiled:
+            kernels()  # loaded (or compiled, said so) now, before the run's first tick
 
     # ------------------------------------------------------------------ prediction
     @property
@@ -239,8 +241,9 @@ class FastSlam2:
         return out
 
     def predict_unicycle(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
-                         motion_cov: ArrayLike | None = None) -> None:
-        """Move every particle with measured odometry ``(v, w)`` (unicycle model).
+                         motion_cov: ArrayLike | None = None) -> FloatArray:
+        """Move every particle with measured odometry ``(v, w)`` (unicycle model); returns the
+        composed increment ``delta``.
 
         Scalars are one step of :func:`mrslam.motion.unicycle.unicycle_f`; arrays ``(K,)`` are
         ``K`` consecutive steps, composed exactly
@@ -267,6 +270,7 @@ class FastSlam2:
             raise InputError("odometry contains NaN or infinite values")
         self._predict_pending()
         self._apply_increment(delta, S)  # (compiled: checks that both are finite first)
+        return delta
 
     def predict_increment(self, delta: ArrayLike, cov: ArrayLike) -> None:
         """Move every particle by a composed body-frame increment ``delta`` ``(3,)`` with
