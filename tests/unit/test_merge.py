@@ -252,12 +252,14 @@ def test_empty_maps_merge() -> None:
     assert len(gm2) == 1
 
 
-def test_match_ids_fuses_same_id_whatever_the_distance() -> None:
-    """Known ids: a follower landmark 3 m from the leader's same-id landmark is fused (one
-    entry per id); the distance gate alone would have made it a duplicate."""
-    leader = make_map([[0, 0], [10, 0], [0, 10]], ids=np.array([4, 7, 9]))
-    follower = make_map([[3, 0], [10, 0.1], [20, 20]], ids=np.array([4, 7, 11]), robot_id=2)
-    by_distance = merge_maps(leader, {2: FollowerEntry(follower, np.zeros(3))}, MergeConfig())
+def test_match_ids_fuses_same_id_within_their_covariances() -> None:
+    """Known ids: a follower landmark 3 m from the leader's same-id landmark, both with sigma 2 m,
+    is fused (one entry per id); the distance gate alone would have made it a duplicate."""
+    leader = make_map([[0, 0], [10, 0], [0, 10]], ids=np.array([4, 7, 9]), sigma=2.0)
+    follower = make_map([[3, 0], [10, 0.1], [20, 20]], ids=np.array([4, 7, 11]), robot_id=2,
+                        sigma=2.0)
+    by_distance = merge_maps(leader, {2: FollowerEntry(follower, np.zeros(3))},
+                             MergeConfig(association=AssociationConfig(gate="euclidean")))
     by_id = merge_maps(leader, {2: FollowerEntry(follower, np.zeros(3))},
                        MergeConfig(match_ids=True))
     assert len(by_distance) == 5
@@ -265,6 +267,29 @@ def test_match_ids_fuses_same_id_whatever_the_distance() -> None:
     local = [sorted(set(s.values())) for s in by_id.sources]
     assert local == [[4], [7], [9], [11]]
     np.testing.assert_allclose(by_id.map.means[0], [1.5, 0.0], atol=1e-9)
+    assert by_id.outliers == ()
+
+
+def test_match_ids_gates_a_same_id_landmark_beyond_its_covariances() -> None:
+    """Known ids, sigma 0.1 m: the same-id landmark 3 m off is an outlier (recorded, neither
+    fused nor added); the one 0.1 m off is fused; without the gate both are fused."""
+    leader = make_map([[0, 0], [10, 0], [0, 10]], ids=np.array([4, 7, 9]))
+    follower = make_map([[3, 0], [10, 0.1], [20, 20]], ids=np.array([4, 7, 11]), robot_id=2)
+    gm = merge_maps(leader, {2: FollowerEntry(follower, np.zeros(3))},
+                    MergeConfig(match_ids=True))
+    assert len(gm) == 4
+    np.testing.assert_allclose(gm.map.means[0], [0.0, 0.0])  # the leader's alone
+    assert dict(gm.sources[0]) == {1: 4}
+    assert dict(gm.sources[1]) == {1: 7, 2: 7}
+    assert len(gm.outliers) == 1
+    o = gm.outliers[0]
+    assert (o.robot_id, o.local_id, o.global_index) == (2, 4, 0)
+    assert o.distance_m == pytest.approx(3.0)
+    assert o.d2 == pytest.approx(9.0 / 0.02)
+    ungated = merge_maps(leader, {2: FollowerEntry(follower, np.zeros(3))},
+                         MergeConfig(match_ids=True, outlier_gate_probability=None))
+    np.testing.assert_allclose(ungated.map.means[0], [1.5, 0.0], atol=1e-9)
+    assert ungated.outliers == ()
 
 
 def _random_covs(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -13,7 +13,9 @@ the measurements it explains and with the other transforms of the same pair.
    drift is no evidence against the transform). At least ``min_inlier_fraction`` of them must
    support it. The transform's own covariance is left out on purpose: a transform is not made
    acceptable by being uncertain. With fewer than ``min_shared`` shared landmarks the test
-   cannot decide and the transform is *unverified*.
+   cannot decide and the transform is *unverified*: a landmark-fitted one (data association,
+   fused) is then accepted only when a second method's transform agrees (step 2); an
+   inter-robot transform rests on its own measurement, gated by step 3.
 2. **Agreement** of two transforms (the other method's where both exist, and the transform
    accepted earlier for the same pair, which must be the same because each robot's frame is
    fixed): ``e^T (cov_a + cov_b)^-1 e < chi2_3(transform_gate_probability)`` with ``e`` the
@@ -236,6 +238,17 @@ def verify_transform(map_self: LandmarkMap, map_other: LandmarkMap,
     if not sc.passed:
         return Verdict(False, f"refused: support {sc.reason}", sc)
     notes = [f"support {sc.reason}"]
+    if not sc.verified and candidate.method != "inter_robot":
+        # a landmark-fitted transform on fewer than min_shared shared landmarks: accepted only
+        # when a second method agrees (an inter-robot transform rests on its gated measurement)
+        seconds = [name for name, res in (others or {}).items()
+                   if res is not None and res.success and res is not candidate
+                   and transforms_agree(T, cov, res.T, res.cov,
+                                        config.transform_gate_probability)[0]]
+        if not seconds:
+            return Verdict(False, f"refused: unverified (support {sc.reason}) and no second "
+                                  "method agrees", sc)
+        notes.append(f"unverified, the {seconds[0]} transform agrees")
     for name, res in (others or {}).items():
         if res is None or not res.success or res is candidate:
             continue

@@ -8,8 +8,12 @@ Merging a follower map ``m'`` into the global map under ``T_leader_follower``:
    transform induces between landmarks is neglected);
 2. find duplicates one-to-one (:func:`mrslam.align.associate_landmarks`: Euclidean or Mahalanobis
    gate plus signature compatibility); with ``match_ids`` (known association: every robot's
-   landmark ids are the true ids) the duplicates are the same-id landmarks, whatever their
-   distance, so a landmark is never duplicated (the transform is checked before it is merged);
+   landmark ids are the true ids) the duplicates are the same-id landmarks, so a landmark is
+   never duplicated (the transform is checked before it is merged); each same-id pair is gated
+   first: when the two estimates disagree beyond their covariances (``d^2 = r^T (S_g + S_f)^-1 r
+   > chi2_2(outlier_gate_probability)`` and ``|r| > outlier_distance_m``, the rule of the
+   transform check, :mod:`mrslam.align.verify`) the follower's landmark is an *outlier*: it is
+   neither fused nor added, and is recorded in :attr:`GlobalMap.outliers`;
 3. fuse duplicates with the Kalman update (eq. 12-13); their signatures become the
    count-weighted mean and their counts add up;
 4. append the remaining follower landmarks as new landmarks.
@@ -33,7 +37,7 @@ from mrslam.align._checks import check_covariance, check_map, check_vector
 from mrslam.align.associate import AssociationConfig, associate_landmarks
 from mrslam.align.refine import transformed_covariances
 from mrslam.arrays import FloatArray, IntArray
-from mrslam.config import InputModel
+from mrslam.config import InputModel, NonNeg, Probability
 from mrslam.errors import InputError, MergeError
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
@@ -50,7 +54,12 @@ class MergeConfig(InputModel):
         inflate_transform_uncertainty: add ``J_T cov_T J_T^T`` to the transformed covariances when
             a transform covariance is given.
         match_ids: duplicates are the landmarks with the same local id (known association),
-            whatever their distance; ``association`` is then not used.
+            gated by ``outlier_gate_probability`` and ``outlier_distance_m``; ``association``
+            is then not used.
+        outlier_gate_probability: chi-square(2) probability of the same-id gate (None: no
+            gate, every same-id pair is fused whatever its distance).
+        outlier_distance_m: a same-id pair closer than this is never an outlier [m] (the
+            transform check's support distance: particle-filter maps are often overconfident).
         fusion: ``"kalman"`` (eq. 12-13: the maps taken as independent) or
             ``"covariance_intersection"`` (consistent whatever their correlation:
             :func:`~mrslam.merge.fusion.covariance_intersection`).
@@ -59,7 +68,27 @@ class MergeConfig(InputModel):
     association: AssociationConfig = AssociationConfig()
     inflate_transform_uncertainty: bool = True
     match_ids: bool = False
+    outlier_gate_probability: Probability | None = 0.999
+    outlier_distance_m: NonNeg = 1.0
     fusion: Literal["kalman", "covariance_intersection"] = "kalman"
+
+
+@dataclass(frozen=True)
+class Outlier:
+    """A follower landmark that disagreed with its same-id global landmark (not fused).
+
+    Attributes:
+        robot_id, local_id: the follower and its landmark's id.
+        global_index: the global landmark it disagreed with.
+        distance_m: ``|r|`` between the two estimates [m].
+        d2: the squared Mahalanobis distance ``r^T (S_g + S_f)^-1 r``.
+    """
+
+    robot_id: int
+    local_id: int
+    global_index: int
+    distance_m: float
+    d2: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,11 +99,13 @@ class GlobalMap:
         map: the landmarks (``robot_id`` = the leader's id; ids ``0..N-1``).
         sources: per global landmark, a read-only mapping ``robot_id -> local landmark id``.
         leader_id: the leader's robot id.
+        outliers: the follower landmarks refused by the same-id gate, in merge order.
     """
 
     map: LandmarkMap
     sources: tuple[Mapping[int, int], ...]
     leader_id: int
+    outliers: tuple[Outlier, ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.sources) != len(self.map):
@@ -177,8 +208,10 @@ def merge_into(
     covs_f = transformed_covariances(
         T, follower.means, follower.covs, C if config.inflate_transform_uncertainty else None
     )
+    outliers: tuple[Outlier, ...] = ()
     if config.match_ids:
         pairs = _same_id_pairs(global_map, follower)
+        pairs, outliers = _gate_pairs(pairs, g, means_f, covs_f, follower, config)
     else:
         pairs, _ = associate_landmarks(g.means, g.covs, g.signatures, means_f, covs_f,
                                        follower.signatures, config.association)
@@ -201,6 +234,8 @@ def merge_into(
             sources[a][rid] = int(follower.ids[b])
     new = np.ones(len(follower), bool)
     new[pairs[:, 1]] = False
+    if outliers:
+        new[[int(np.flatnonzero(follower.ids == o.local_id)[0]) for o in outliers]] = False
     nn = int(new.sum())
     merged = LandmarkMap(
         ids=np.arange(len(g) + nn, dtype=np.int64),
@@ -211,7 +246,28 @@ def merge_into(
         robot_id=g.robot_id,
     )
     sources.extend({rid: int(i)} for i in follower.ids[new])
-    return GlobalMap(map=merged, sources=tuple(sources), leader_id=global_map.leader_id)
+    return GlobalMap(map=merged, sources=tuple(sources), leader_id=global_map.leader_id,
+                     outliers=global_map.outliers + outliers)
+
+
+def _gate_pairs(pairs: IntArray, g: LandmarkMap, means_f: FloatArray, covs_f: FloatArray,
+                follower: LandmarkMap, config: MergeConfig
+                ) -> tuple[IntArray, tuple[Outlier, ...]]:
+    """The same-id ``pairs`` that pass the gate (module docstring, step 2), and the outliers."""
+    if config.outlier_gate_probability is None or pairs.shape[0] == 0:
+        return pairs, ()
+    from scipy.stats import chi2
+
+    gi, fj = pairs[:, 0], pairs[:, 1]
+    r = g.means[gi] - means_f[fj]
+    S = g.covs[gi] + covs_f[fj]
+    d2 = np.einsum("ni,ni->n", r, np.linalg.solve(S, r[..., None])[..., 0])
+    dist = np.sqrt(np.einsum("ni,ni->n", r, r))
+    bad = (d2 > float(chi2.ppf(config.outlier_gate_probability, 2))) & (
+        dist > config.outlier_distance_m)
+    out = tuple(Outlier(follower.robot_id, int(follower.ids[j]), int(i), float(dd), float(m))
+                for i, j, dd, m in zip(gi[bad], fj[bad], dist[bad], d2[bad], strict=True))
+    return pairs[~bad], out
 
 
 def _same_id_pairs(global_map: GlobalMap, follower: LandmarkMap) -> IntArray:
@@ -294,4 +350,5 @@ def equal_weight_intersection(global_map: GlobalMap) -> GlobalMap:
     out = LandmarkMap(ids=m.ids, means=m.means, covs=m.covs * n[:, None, None],
                       signatures=m.signatures, counts=m.counts, robot_id=m.robot_id,
                       meta=dict(m.meta))
-    return GlobalMap(map=out, sources=global_map.sources, leader_id=global_map.leader_id)
+    return GlobalMap(map=out, sources=global_map.sources, leader_id=global_map.leader_id,
+                     outliers=global_map.outliers)

@@ -89,6 +89,8 @@ class Arrival:
         merge_cov: the covariance ``result`` is (or would be) merged with
             (:meth:`Leader.merge_covariance`; ``result.cov`` unless ``transform_covariance`` is
             ``"leader_frame"``).
+        contribution: what this map did to the global map (:meth:`Leader._contribution`).
+        merged: this map is now the follower's contribution to the global map.
     """
 
     follower_id: int
@@ -104,6 +106,8 @@ class Arrival:
     T: FloatArray
     cov: FloatArray
     merge_cov: FloatArray
+    contribution: str = ""
+    merged: bool = False
 
     @property
     def success(self) -> bool:
@@ -146,6 +150,9 @@ class Leader:
     extra_ransac: dict[str, RansacConfig] = field(default_factory=dict)
     merger: MapMerger | None = None
     accepted: dict[int, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
+    #: followers taken out of the global map because their newer maps contradict their
+    #: accepted transform, with the reason (until a transform is accepted again)
+    out: dict[int, str] = field(default_factory=dict)
 
     def previous(self, follower_id: int) -> tuple[FloatArray, FloatArray] | None:
         """The follower's accepted ``(T, cov)``: from this leader, or from a merger it was given
@@ -307,19 +314,77 @@ class Leader:
         gm = self.merger.update_leader(leader_map)
         merge_cov = (self.merge_covariance(leader_map, follower_map, res, heading_var)
                      if res.success else np.asarray(res.cov, dtype=float))
+        status, merged = "older map: not merged", False
         if merge:
-            if verdict.accepted:
-                self.accepted[f] = (np.asarray(res.T, dtype=float), merge_cov)
-            now = self.previous(f)
-            if now is not None:
-                gm = self.merger.update_follower(
-                    follower_map, now[0], now[1] if np.all(np.isfinite(now[1])) else None)
+            gm, status, merged = self._contribution(leader_map, follower_map, res, verdict, merge_cov,
+                                            methods.get("data_association"))
         T, cov = self.previous(f) or (np.full(3, np.nan), np.full((3, 3), np.nan))
-        log.info("robot %d -> %d: overlap %d, %s; %s", f, leader_map.robot_id, overlap, reason,
-                 verdict.reason)
+        (log.info if verdict.accepted else log.warning)(
+            "robot %d -> %d: overlap %d, %s; %s; %s", f, leader_map.robot_id, overlap, reason,
+            verdict.reason, status)
         return Arrival(follower_id=f, decision=decision, method=method, overlap=int(overlap),
                        reason=reason, result=res, methods=methods, verdict=verdict,
-                       robot_gate=gate, global_map=gm, T=T, cov=cov, merge_cov=merge_cov)
+                       robot_gate=gate, global_map=gm, T=T, cov=cov, merge_cov=merge_cov,
+                       contribution=status, merged=merged)
+
+    def _contribution(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
+                      res: AlignmentResult, verdict: Verdict, merge_cov: FloatArray,
+                      ransac: AlignmentResult | None) -> tuple[GlobalMap, str, bool]:
+        """What the follower's newest map does to the global map (issue "Every merge
+        re-earned"): the global map, the account of it, and whether the map went in.
+
+        - its transform accepted: the map goes in under it;
+        - refused, and the map verifiably supports the follower's accepted transform (at least
+          ``min_shared`` shared landmarks, enough of them agreeing under it: same-id landmarks
+          with known ids, else RANSAC's supports): the map goes in under that transform (not
+          for a follower taken out: only an accepted transform brings it back);
+        - refused, and the map verifiably contradicts the accepted transform: the follower
+          leaves the global map (recorded in :attr:`out`) until a transform is accepted again;
+        - refused otherwise (too little shared to tell): the map is not merged; the follower's
+          last map that earned its transform stays.
+
+        A refused map is never merged under a transform it does not support.
+        """
+        assert self.merger is not None
+        f = follower_map.robot_id
+        if verdict.accepted:
+            self.accepted[f] = (np.asarray(res.T, dtype=float), merge_cov)
+            self.out.pop(f, None)
+            cov = merge_cov if np.all(np.isfinite(merge_cov)) else None
+            return self.merger.update_follower(follower_map, res.T, cov), "merged", True
+        now = self.previous(f)
+        if now is None:
+            return (self.merger.global_map, "not in the global map (no accepted transform yet)",
+                    False)
+        T0, cov0 = now
+        if self.known_ids:
+            pairs = shared_by_id(leader_map, follower_map)
+            own = True
+        else:
+            pairs = (np.zeros((0, 2), np.int64) if ransac is None or not ransac.success
+                     else np.asarray(ransac.supports, dtype=np.int64).reshape(-1, 2))
+            own = ransac is not None and ransac.success and support_check(
+                leader_map, follower_map, np.asarray(ransac.T), pairs, self.verify).passed
+        sc = support_check(leader_map, follower_map, T0, pairs, self.verify)
+        if sc.verified and sc.passed and f not in self.out:
+            self.out.pop(f, None)
+            cov = cov0 if np.all(np.isfinite(cov0)) else None
+            return (self.merger.update_follower(follower_map, T0, cov),
+                    f"the map supports the accepted transform ({sc.reason}): merged under it",
+                    True)
+        if sc.verified and own:
+            why = f"the map contradicts the accepted transform ({sc.reason})"
+            self.out[f] = why
+            self.accepted.setdefault(f, (T0, cov0))  # still the pair's earlier transform
+            gm = (self.merger.remove_follower(f) if f in self.merger.followers
+                  else self.merger.global_map)
+            return gm, f"robot {f} taken out of the global map: {why}", False
+        if f in self.out:
+            return (self.merger.global_map,
+                    f"not merged; robot {f} stays out of the global map ({self.out[f]})", False)
+        return (self.merger.global_map,
+                f"not merged (too little shared to check it against the accepted transform: "
+                f"{sc.reason}); the last map that earned it stays", False)
 
     def finish(self, leader_map: LandmarkMap) -> GlobalMap:
         """The final global map: the leader's final map with every accepted contribution."""

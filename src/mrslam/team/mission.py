@@ -544,7 +544,8 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
     arr = lead.receive(leader_map, msg.map, rv, merge=msg.rendezvous >= newest)
     if arr.accepted and msg.rendezvous >= newest:
         result.transforms[follower] = np.asarray(arr.result.T, dtype=float)
-        result._entry_rendezvous[follower] = msg.rendezvous
+    if arr.merged:
+        result._entry_rendezvous[follower] = msg.rendezvous  # the map in the global map
     tids_l = result.true_ids(leader_id, leader_map.ids)
     tids_f = result.true_ids(follower, msg.map.ids)
     result.rendezvous.append(RendezvousRecord(
