@@ -172,9 +172,10 @@ def test_key_and_state_files_are_read_with_a_bound(tmp_path, monkeypatch):
         load_keys()
     sk = TeamSecret(KEY).state_key()
     path = tmp_path / state.STATE_FILE
-    doc = {"leader_id": 1, "mission": "ab" * 16, "last_seq": {}, "done": [], "digests": [],
+    doc = {"leader_id": 1, "scenario": "cd" * 32, "team": "team", "robots": [1, 2],
+           "mission": "ab" * 16, "last_seq": {}, "done": [], "digests": [],
            "entries": {}, "records": [{"pad": "x" * 5000}], "pending": [], "rejected": {},
-           "accepted": 0}
+           "accepted": 0, "quarantined": []}
     state.write_state(path, doc, sk)
     assert state.read_state(path, sk).leader_id == 1
     monkeypatch.setattr(state, "MAX_STATE_BYTES", 4096)

@@ -58,7 +58,7 @@ from mrslam.net.schema import (
     map_digest,
     open_envelope,
 )
-from mrslam.net.state import STATE_FILE, read_state, write_state
+from mrslam.net.state import STATE_FILE, read_state, scenario_digest, write_state
 from mrslam.net.transport import (
     Transport,
     ack_key,
@@ -160,6 +160,8 @@ class LeaderNode:
         self.pending: dict[tuple[int, int], MapMessage] = {}
         self._pending_raw: dict[tuple[int, int], bytes] = {}
         self.done: set[tuple[int, int]] = set()
+        #: maps whose merge raised, by (follower, rendezvous), with the reason: never replayed
+        self.quarantined: dict[tuple[int, int], str] = {}
         self.last_seq: dict[int, int] = {}  # per follower, heartbeats only
         self.digests: dict[tuple[int, int], str] = {}  # (follower, rendezvous) -> map digest
         self.poses: dict[int, PoseMessage] = {}
@@ -168,6 +170,7 @@ class LeaderNode:
         self.merger: MapMerger | None = None
         self.restored_records: list[dict[str, Any]] = []
         self.state_dir = state_dir
+        self.scenario_digest = scenario_digest(cfg)
         # only authenticated messages enter the inbox: a flood of forgeries cannot fill it
         self._inbox: queue.Queue[tuple[Envelope, bytes]] = queue.Queue(maxsize=inbox_size)
         self._limiter = RateLimiter()
@@ -357,6 +360,10 @@ class LeaderNode:
             if known is not None and known != digest:
                 return self._reject("conflicting_map", f"robot {msg.sender} sent a different map "
                                     f"for rendezvous {msg.rendezvous}", msg.sender)
+            if k in self.quarantined:
+                return self._reject("quarantined", f"robot {msg.sender}, rendezvous "
+                                    f"{msg.rendezvous}: quarantined ({self.quarantined[k]})",
+                                    msg.sender)
             if k in self.done:
                 self._ack(msg.sender)  # the follower missed our ack: tell it again
                 return self._reject("already_merged", f"a resent map of robot {msg.sender}: "
@@ -385,9 +392,15 @@ class LeaderNode:
                                  z_other_self=msg.z_other_self, rendezvous=msg.rendezvous)
             try:
                 self.merger = process_rendezvous(self.result, self.merger, self.snapshots[k], fm)
-            except MrSlamError as exc:
-                log.warning("rendezvous %s (follower, k) not merged: %s", k, exc)
-                self._reject("merge_failed", str(exc), k[0])
+            except Exception as exc:  # noqa: BLE001 - one robot's map must not stop the leader
+                # contained: the map is quarantined with its reason (kept in the state, so a
+                # restarted leader does not replay it), the global map is as it was
+                why = (str(exc) if isinstance(exc, MrSlamError)
+                       else f"{type(exc).__name__}: {exc}")[:500]
+                self.quarantined[k] = why
+                log.warning("rendezvous %s (follower, k) quarantined, not merged: %s", k, why)
+                self._reject("quarantined", why, k[0])
+                self._persist()
                 continue
             self.done.add(k)
             rv = self.result.rendezvous[-1] if self.result.rendezvous else None
@@ -449,6 +462,8 @@ class LeaderNode:
                     "map": map_to_dict(e.map), "T": np.asarray(e.T_leader_follower).tolist(),
                     "cov_T": None if e.cov_T is None else np.asarray(e.cov_T).tolist()}
         return {"leader_id": self.leader,
+                "scenario": self.scenario_digest, "team": self.team,
+                "robots": sorted(self.sim.robots),
                 "mission": self.mission.hex(),
                 "last_seq": {str(k): v for k, v in self.last_seq.items()},
                 "done": sorted([list(k) for k in self.done]),
@@ -456,7 +471,8 @@ class LeaderNode:
                 "entries": entries, "records": self.records(),
                 "pending": [base64.b64encode(r).decode() for _, r in
                             sorted(self._pending_raw.items())],
-                "rejected": dict(self.rejected), "accepted": self.accepted}
+                "rejected": dict(self.rejected), "accepted": self.accepted,
+                "quarantined": [[f, k, why] for (f, k), why in sorted(self.quarantined.items())]}
 
     def records(self) -> list[dict[str, Any]]:
         return self.restored_records + [rv.to_dict() for rv in self.result.rendezvous]
@@ -473,6 +489,13 @@ class LeaderNode:
         st = read_state(path, self.keys.state_key())  # authenticated and strictly validated
         if st.leader_id != self.leader:
             raise NetworkError(f"{path}: the state of leader {st.leader_id}, not {self.leader}")
+        mine = (self.scenario_digest, self.team, sorted(self.sim.robots))
+        if (st.scenario, st.team, list(st.robots)) != mine:
+            raise NetworkError(
+                f"{path}: refusing to resume another mission's state: it belongs to scenario "
+                f"{st.scenario[:12]} (team {st.team!r}, robots {list(st.robots)}), this leader "
+                f"runs scenario {mine[0][:12]} (team {mine[1]!r}, robots {mine[2]}) (remove the "
+                "file or run with --no-resume to start a new mission)")
         try:
             self.mission = bytes.fromhex(st.mission)
             self.last_seq = {int(k): v for k, v in st.last_seq.items()}
@@ -481,6 +504,7 @@ class LeaderNode:
             self.restored_records = list(st.records)
             self.accepted = st.accepted
             self.rejected.update(st.rejected)
+            self.quarantined = {(f, k): why for f, k, why in st.quarantined}
             merger = new_merger(self.result, LandmarkMap.empty(self.leader))
             for rid, e in sorted(st.entries.items(), key=lambda kv: int(kv[0])):
                 m = map_from_dict(e.map, f"{path}: entries.{rid}.map")
@@ -492,7 +516,8 @@ class LeaderNode:
             for b64 in st.pending:
                 raw = base64.b64decode(b64, validate=True)
                 msg = decode(raw, self.keys, self.mission)  # no freshness: it was fresh then
-                if isinstance(msg, MapMessage):
+                if isinstance(msg, MapMessage) and (msg.sender, msg.rendezvous) not in \
+                        self.quarantined:
                     k = (msg.sender, msg.rendezvous)
                     self.pending[k] = msg
                     self._pending_raw[k] = raw

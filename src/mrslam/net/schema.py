@@ -32,8 +32,9 @@ arrays are ``{"dtype": "<f8" | "<i8", "shape": [...], "data": <bytes, little-end
   request's), ``body`` (AES-GCM sealed with the querier's link key, bound to the nonce: the
   mission id, or the global map as JSON, schema ``mrslam.global_map/1``).
 
-Decoding checks everything (version, types, shapes, dtypes, finite values, positive-definite
-covariances, sizes, the tag) and raises :class:`BadMessage` with a reason code and a readable
+Decoding checks everything (version, types, shapes, dtypes, finite values within the physical
+limits of :mod:`mrslam.limits`, positive-definite covariances, sizes, the tag) and raises
+:class:`BadMessage` with a reason code and a readable
 message; it never lets a NumPy or MessagePack error escape.
 """
 
@@ -49,6 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam import limits
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError, NetworkError
 from mrslam.maps import LandmarkMap
@@ -56,7 +58,7 @@ from mrslam.net.keys import Keys, TeamSecret, as_keyring, load_keys
 
 SCHEMA_VERSION = 2
 MAX_MESSAGE_BYTES = 16 * 2**20
-MAX_LANDMARKS = 100_000
+MAX_LANDMARKS = limits.LANDMARKS
 MISSION_BYTES = 16
 NONCE_BYTES = 16
 #: messages whose ``sent_at`` is further than this from the receiver's clock are refused
@@ -218,12 +220,24 @@ def _pd(covs: FloatArray, field: str) -> None:
         raise BadMessage("not_pd", f"{field}: not positive definite") from None
 
 
+def _bounded(values: Any, quantity: str, field: str) -> None:
+    """The physical limits (:mod:`mrslam.limits`): finite is not enough."""
+    why = limits.violation(values, quantity)
+    if why is not None:
+        raise BadMessage("out_of_bounds", f"{field}: {why}")
+
+
 def _pose_fields(body: dict[str, Any]) -> tuple[FloatArray, FloatArray]:
     pose = _unarr(body.get("pose"), "pose", "<f8", (3,))
     cov = _unarr(body.get("pose_cov"), "pose_cov", "<f8", (3, 3))
+    _bounded(pose[:2], "coordinate", "pose")
+    _bounded(pose[2], "angle", "pose")
     # a pose covariance may be singular (a robot at its exactly known start): PSD is enough
     if not np.allclose(cov, cov.T, atol=1e-12) or np.min(np.linalg.eigvalsh(cov)) < -1e-9:
         raise BadMessage("not_pd", "pose_cov: not symmetric positive semi-definite")
+    why = limits.covariance_violation(cov)
+    if why is not None:
+        raise BadMessage("out_of_bounds", f"pose_cov: {why}")
     return pose, cov
 
 
@@ -384,8 +398,10 @@ def open_envelope(env: Envelope) -> Message:
         raise BadMessage("bad_type", f"payload type {body.get('type')!r} in a {env.kind!r} "
                          "envelope")
     t = body.get("time_s")
-    if not isinstance(t, float | int) or isinstance(t, bool) or not math.isfinite(t) or t < 0:
-        raise BadMessage("bad_field", f"time_s: expected a finite time >= 0, got {t!r}")
+    if (not isinstance(t, float | int) or isinstance(t, bool) or not math.isfinite(t) or t < 0
+            or t > limits.TIME_S):
+        raise BadMessage("bad_field", f"time_s: expected a finite time in [0, "
+                         f"{limits.TIME_S:g}] s, got {t!r}")
     kind = body.get("type")
     if kind == "query":
         what = body.get("what")
@@ -436,8 +452,14 @@ def open_envelope(env: Envelope) -> Message:
     covs = _unarr(mb["covs"], "map.covs", "<f8", (n, 2, 2))
     sigs = _unarr(mb["signatures"], "map.signatures", "<f8", (n, 2))
     counts = _unarr(mb["counts"], "map.counts", "<i8", (n,))
+    _bounded(means, "coordinate", "map.means")
+    _bounded(sigs, "signature", "map.signatures")
+    _bounded(counts, "count", "map.counts")
     if n:
         _pd(covs, "map.covs")
+    why = limits.covariance_violation(covs, landmark=True)
+    if why is not None:
+        raise BadMessage("out_of_bounds", f"map.covs: {why}")
     if len(np.unique(ids)) != n:
         raise BadMessage("bad_field", "map.ids: ids must be unique")
     if np.any(counts < 0):
@@ -446,6 +468,8 @@ def open_envelope(env: Envelope) -> Message:
     z = _unarr(body["z_other_self"], "z_other_self", "<f8", (2,))
     if z[0] < 0:
         raise BadMessage("bad_field", "z_other_self: negative range")
+    _bounded(z[0], "range", "z_other_self")
+    _bounded(z[1], "angle", "z_other_self")
     try:
         lm = LandmarkMap(ids=ids, means=means, covs=covs, signatures=sigs, counts=counts,
                          robot_id=sender)

@@ -4,7 +4,7 @@ resumes from it.
 
 File ``leader_state.bin`` (:data:`STATE_FILE`)::
 
-    b"mrslam.leader_state/3\\n" | iv (12 bytes) | AES-256-GCM(state_key, iv, state JSON)
+    b"mrslam.leader_state/4\\n" | iv (12 bytes) | AES-256-GCM(state_key, iv, state JSON)
 
 with the header as associated data; ``state_key = HKDF-SHA256(team secret,
 info=b"mrslam/leader-state/aead")`` (:meth:`mrslam.net.keys.TeamSecret.state_key`). Without the
@@ -27,7 +27,7 @@ from mrslam.errors import NetworkError
 from mrslam.io.results import _jsonable, atomic_write_bytes
 
 STATE_FILE = "leader_state.bin"
-HEADER = b"mrslam.leader_state/3\n"
+HEADER = b"mrslam.leader_state/4\n"
 IV_BYTES = 12
 #: larger state files are refused before reading (a leader's state is a few follower maps)
 MAX_STATE_BYTES = 256 * 2**20
@@ -50,6 +50,11 @@ class StateEntry(_Strict):
 
 class LeaderState(_Strict):
     leader_id: Int
+    #: SHA-256 of the scenario the state belongs to (:func:`scenario_digest`), its team name and
+    #: robots: a leader resumes only its own mission's state
+    scenario: Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+    team: Annotated[str, Field(max_length=200)]
+    robots: list[Int]
     mission: Annotated[str, Field(pattern=r"^[0-9a-f]{32}$")]
     last_seq: dict[str, Int]
     done: list[tuple[Int, Int]]
@@ -59,6 +64,7 @@ class LeaderState(_Strict):
     pending: list[str]
     rejected: dict[str, Int]
     accepted: Int
+    quarantined: list[tuple[Int, Int, Annotated[str, Field(max_length=1000)]]]
 
     @field_validator("last_seq", "entries")
     @classmethod
@@ -67,6 +73,14 @@ class LeaderState(_Strict):
             if not k.isdigit() or len(k) > 18:
                 raise ValueError(f"key {k!r} is not a robot id")
         return v
+
+
+def scenario_digest(config: BaseModel) -> str:
+    """SHA-256 (hex) of a scenario's settings as canonical JSON: equal for the same scenario
+    (seed included) in every process, different for any other."""
+    import hashlib
+
+    return hashlib.sha256(_canonical(config.model_dump(mode="json"))).hexdigest()
 
 
 def _canonical(obj: Any) -> bytes:

@@ -48,6 +48,8 @@ from mrslam.align.verify import (
     verify_transform,
 )
 from mrslam.arrays import FloatArray
+from mrslam.errors import InputError
+from mrslam.limits import map_violation
 from mrslam.geometry import as_matrix, transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
@@ -256,6 +258,10 @@ class Leader:
         (a message older than the one already merged).
         """
         f = follower_map.robot_id
+        for name, m in (("leader", leader_map), (f"robot {f}'s", follower_map)):
+            why = map_violation(m)
+            if why is not None:
+                raise InputError(f"{name} map: {why}")
         prev = self.previous(f)
         gate = ""
         # the leader's own heading variance at the encounter (kept if the measurement is not)
@@ -348,10 +354,11 @@ class Leader:
         assert self.merger is not None
         f = follower_map.robot_id
         if verdict.accepted:
+            cov = merge_cov if np.all(np.isfinite(merge_cov)) else None
+            gm = self.merger.update_follower(follower_map, res.T, cov)  # raises before changes
             self.accepted[f] = (np.asarray(res.T, dtype=float), merge_cov)
             self.out.pop(f, None)
-            cov = merge_cov if np.all(np.isfinite(merge_cov)) else None
-            return self.merger.update_follower(follower_map, res.T, cov), "merged", True
+            return gm, "merged", True
         now = self.previous(f)
         if now is None:
             return (self.merger.global_map, "not in the global map (no accepted transform yet)",
@@ -367,12 +374,11 @@ class Leader:
                 leader_map, follower_map, np.asarray(ransac.T), pairs, self.verify).passed
         sc = support_check(leader_map, follower_map, T0, pairs, self.verify)
         if sc.verified and sc.passed and f not in self.out:
-            self.out.pop(f, None)
             cov = cov0 if np.all(np.isfinite(cov0)) else None
             return (self.merger.update_follower(follower_map, T0, cov),
                     f"the map supports the accepted transform ({sc.reason}): merged under it",
                     True)
-        if sc.verified and own:
+        if sc.verified and not sc.passed and own:
             why = f"the map contradicts the accepted transform ({sc.reason})"
             self.out[f] = why
             self.accepted.setdefault(f, (T0, cov0))  # still the pair's earlier transform
