@@ -23,6 +23,8 @@ keys_app = typer.Typer(help="Team keys: derive a robot's own key from the team s
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 #: as ``mrslam run``: a rendezvous that gave no transform
 EXIT_RENDEZVOUS_FAILED = 3
+#: a follower's map was refused or quarantined, or a follower is not in the global map
+EXIT_REFUSED = 4
 KeyFile = Annotated[Path | None, typer.Option(
     help="File holding the team secret or this robot's key (`mrslam keys robot`); else "
          "$MRSLAM_TEAM_KEY; never on the command line.")]
@@ -149,7 +151,8 @@ def leader(
 ) -> None:
     """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable.
     Exit code 1 if a follower's map is missing at the end, 3 if a rendezvous gave no
-    transform (as `mrslam run`)."""
+    transform (as `mrslam run`), 4 if a map was refused or quarantined or a follower is not in
+    the global map (each refusal is printed with its reason)."""
     from mrslam.io.folders import check_writable
     from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import LeaderNode
@@ -191,6 +194,16 @@ def leader(
     typer.echo(f"accepted {node.accepted} messages, rejected {rejected}"
                f"{' ' + str(dict(sorted(node.rejected.items()))) if rejected else ''}; missing "
                f"{node.missing or 'none'}")
+    refused = [rv for rv in node.records() if not rv.get("accepted", True)]
+    for rv in refused:
+        typer.echo(f"refused: the map of robot {rv['follower_id']} at {rv['time_s']:.1f} s: "
+                   f"{rv.get('check', '')}", err=True)
+    for (f, k), why in sorted(node.quarantined.items()):
+        typer.echo(f"quarantined: the map of robot {f}, rendezvous {k}: {why}", err=True)
+    in_map = set(node.merger.global_map.robots) if node.merger is not None else {node.leader}
+    out_of = sorted(node.followers - in_map)
+    typer.echo(f"global map: robots {sorted(in_map)} in it; "
+               f"{'robots ' + str(out_of) + ' not in it' if out_of else 'every follower in it'}")
     typer.echo(f"results in {out}/ (global_map.json, rendezvous.json, metrics.json)")
     if node.missing:
         typer.echo(f"error: the leader ends without the map of rendezvous {node.missing} "
@@ -202,6 +215,10 @@ def leader(
                    f"{', '.join(str(rv['follower_id']) for rv in failed)}); the global map lacks "
                    "those maps", err=True)
         raise typer.Exit(EXIT_RENDEZVOUS_FAILED)
+    if refused or node.quarantined or out_of:
+        typer.echo(f"error: {len(refused)} map(s) refused, {len(node.quarantined)} quarantined; "
+                   f"robots not in the global map: {out_of or 'none'}", err=True)
+        raise typer.Exit(EXIT_REFUSED)
 
 
 def _free_port() -> int:

@@ -14,7 +14,7 @@ import pytest
 from mrslam.align import AlignmentResult, Rendezvous, SelectionConfig, observe_rendezvous
 from mrslam.align.synthetic import make_map_pair
 from mrslam.align.verify import verify_transform
-from mrslam.geometry import compose, transform_error, transform_points
+from mrslam.geometry import compose, transform_points
 from mrslam.maps import LandmarkMap
 from mrslam.merge import FollowerEntry, MergeConfig, merge_maps
 from mrslam.team.leader import Leader

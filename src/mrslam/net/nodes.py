@@ -392,7 +392,7 @@ class LeaderNode:
                                  z_other_self=msg.z_other_self, rendezvous=msg.rendezvous)
             try:
                 self.merger = process_rendezvous(self.result, self.merger, self.snapshots[k], fm)
-            except Exception as exc:  # noqa: BLE001 - one robot's map must not stop the leader
+            except Exception as exc:
                 # contained: the map is quarantined with its reason (kept in the state, so a
                 # restarted leader does not replay it), the global map is as it was
                 why = (str(exc) if isinstance(exc, MrSlamError)

@@ -49,8 +49,8 @@ from mrslam.align.verify import (
 )
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
-from mrslam.limits import map_violation
 from mrslam.geometry import as_matrix, transform_error
+from mrslam.limits import map_violation
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap, MapMerger, MergeConfig
 
@@ -322,8 +322,8 @@ class Leader:
                      if res.success else np.asarray(res.cov, dtype=float))
         status, merged = "older map: not merged", False
         if merge:
-            gm, status, merged = self._contribution(leader_map, follower_map, res, verdict, merge_cov,
-                                            methods.get("data_association"))
+            gm, status, merged = self._contribution(leader_map, follower_map, res, verdict,
+                                                    merge_cov, methods.get("data_association"))
         T, cov = self.previous(f) or (np.full(3, np.nan), np.full((3, 3), np.nan))
         (log.info if verdict.accepted else log.warning)(
             "robot %d -> %d: overlap %d, %s; %s; %s", f, leader_map.robot_id, overlap, reason,
