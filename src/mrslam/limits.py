@@ -98,7 +98,9 @@ def violation(values: Any, quantity: str) -> str | None:
         return "NaN or infinite values"
     worst = float(a.flat[int(np.argmax(np.maximum(lo - a, a - hi)))])
     if worst < lo or worst > hi:
-        return f"{worst!r} is outside the {quantity} limit [{_g(lo)}, {_g(hi)}] (mrslam.limits)"
+        what = "is negative:" if lo == 0.0 and worst < 0 else "is"
+        return (f"{worst!r} {what} outside the {quantity} limit [{_g(lo)}, {_g(hi)}] "
+                "(mrslam.limits)")
     return None
 
 

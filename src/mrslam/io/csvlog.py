@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mrslam import limits
 from mrslam.errors import DataError, OutputError
 from mrslam.events import (
     Event,
@@ -93,6 +94,10 @@ class _Row:
             raise self.fail(column, f"{s!r} is not a number") from None
         if not math.isfinite(v):
             raise self.fail(column, f"{s!r} is not a finite number")
+        quantity = limits.COLUMNS.get(column)
+        why = None if quantity is None else limits.violation(v, quantity)
+        if why is not None:
+            raise self.fail(column, why)
         return v
 
     def real(self, column: str) -> float:
@@ -164,7 +169,11 @@ def _rows(folder: Path, name: str, columns: tuple[str, ...] | None = None) -> It
         raise DataError(f"{path}: cannot be read ({exc.strerror})") from exc
     with fh:
         reader = csv.reader(fh)
-        header = [h.strip() for h in next(reader, [])]
+        try:
+            header = [h.strip() for h in next(reader, [])]
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise DataError(f"{path}: row 1: not UTF-8 CSV text ({type(exc).__name__})"
+                            ) from None
         missing = [c for c in columns if c not in header]
         if missing:
             raise DataError(f"{path}: row 1, column {missing[0]}: missing from the header "
@@ -173,14 +182,18 @@ def _rows(folder: Path, name: str, columns: tuple[str, ...] | None = None) -> It
         if extra:
             raise DataError(f"{path}: row 1, column {extra[0]}: unknown column (the columns "
                             f"are {','.join(columns)})")
-        for cells in reader:
-            line = reader.line_num
-            if not cells or all(not c.strip() for c in cells):
-                continue
-            if len(cells) != len(header):
-                raise DataError(f"{path}: row {line}: {len(cells)} cells, the header has "
-                                f"{len(header)}")
-            yield _Row(path, line, dict(zip(header, cells, strict=True)))
+        try:
+            for cells in reader:
+                line = reader.line_num
+                if not cells or all(not c.strip() for c in cells):
+                    continue
+                if len(cells) != len(header):
+                    raise DataError(f"{path}: row {line}: {len(cells)} cells, the header has "
+                                    f"{len(header)}")
+                yield _Row(path, line, dict(zip(header, cells, strict=True)))
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise DataError(f"{path}: row {reader.line_num + 1}: not UTF-8 CSV text "
+                            f"({type(exc).__name__}: {str(exc)[:80]})") from None
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam import limits
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.errors import DataError
 from mrslam.events import KIND_ORDER, EventLog, Odometry, Scan, Sighting, TruePose, World
@@ -85,6 +86,20 @@ def read_table(path: Path, n_columns: int) -> FloatArray:
         if not all(np.isfinite(vals)):
             raise DataError(f"{path}, line {i + 1}: non-finite value in {lines[i].strip()!r}")
     raise DataError(f"{path}: cannot parse the table")  # pragma: no cover - unreachable
+
+
+def _bounded(table: FloatArray, path: Path, **columns: int) -> FloatArray:
+    """``table`` if every named column (quantity of :mod:`mrslam.limits` -> column index) is
+    within its physical limit, else :class:`DataError` naming the file, data row and column."""
+    for quantity, col in columns.items():
+        lo, hi = limits.TABLE[quantity.rstrip("_0123456789")]
+        v = table[:, col]
+        bad = (v < lo) | (v > hi)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise DataError(f"{path}: data row {i + 1}: column {col + 1}: "
+                            f"{limits.violation(v[i], quantity.rstrip('_0123456789'))}")
+    return table
 
 
 def _integer_column(table: FloatArray, col: int, path: Path) -> IntArray:
@@ -229,6 +244,9 @@ def available_robots(path: Path) -> list[int]:
 def read_barcodes(path: Path) -> dict[int, int]:
     """``barcode -> subject`` from ``Barcodes.dat``."""
     t = read_table(path, 2)
+    if t.shape[0] == 0:
+        raise DataError(f"{path}: no barcodes (a line 'subject barcode' per robot and landmark "
+                        "is needed)")
     subj = _integer_column(t, 0, path)
     code = _integer_column(t, 1, path)
     if len(np.unique(code)) != code.shape[0]:
@@ -239,9 +257,11 @@ def read_barcodes(path: Path) -> dict[int, int]:
 def read_robot(folder: Path, robot_id: int, barcodes: dict[int, int]) -> RobotData:
     """One robot's odometry, measurements (barcodes mapped to subjects) and ground truth."""
     folder = Path(folder)
-    odo = _sorted_by_time(read_table(folder / f"Robot{robot_id}_Odometry.dat", 3))
+    opath = folder / f"Robot{robot_id}_Odometry.dat"
+    odo = _sorted_by_time(_bounded(read_table(opath, 3), opath, time=0, speed=1,
+                                   turn_rate=2))
     mpath = folder / f"Robot{robot_id}_Measurement.dat"
-    raw = _sorted_by_time(read_table(mpath, 4))
+    raw = _sorted_by_time(_bounded(read_table(mpath, 4), mpath, time=0, angle=3))
     code = _integer_column(raw, 1, mpath)
     codes = np.array(sorted(barcodes), dtype=np.int64)
     subjects = np.array([barcodes[int(c)] for c in codes], dtype=np.int64)
@@ -251,8 +271,11 @@ def read_robot(folder: Path, robot_id: int, barcodes: dict[int, int]) -> RobotDa
                             subjects[pos[known]].astype(float)])
     if np.any(meas[:, 1] < 0):
         raise DataError(f"{mpath}: negative range")
+    _bounded(raw, mpath, range=2)
     gpath = folder / f"Robot{robot_id}_Groundtruth.dat"
-    gt = _sorted_by_time(read_table(gpath, 4)) if gpath.exists() else None
+    gt = (_sorted_by_time(_bounded(read_table(gpath, 4), gpath, time=0, coordinate=1,
+                                   coordinate_2=2, angle=3))
+          if gpath.exists() else None)
     return RobotData(robot_id=robot_id, odometry=odo, measurements=meas, groundtruth=gt,
                      n_unknown_barcodes=int(np.sum(~known)),
                      unknown_barcodes=tuple(int(c) for c in np.unique(code[~known])))
@@ -284,7 +307,7 @@ def load_mrclam(path: Path, robots: list[int] | tuple[int, ...] | None = None) -
     barcodes = read_barcodes(path / "Barcodes.dat")
     lpath = path / "Landmark_Groundtruth.dat"
     if lpath.exists():
-        lt = read_table(lpath, 5)
+        lt = _bounded(read_table(lpath, 5), lpath, coordinate=1, coordinate_2=2)
         lids = _integer_column(lt, 0, lpath)
         lxy, lstd = lt[:, 1:3].copy(), lt[:, 3:5].copy()
     else:
