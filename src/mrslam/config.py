@@ -22,13 +22,17 @@ from pydantic import (
     model_validator,
 )
 
+from mrslam import limits
 from mrslam.errors import InputError
 
 
 def _not_bool(v: object) -> object:
-    """``seed = true`` is a typo, not 1."""
+    """``seed = true`` is a typo, not 1; ``dt_control_s = "0.1"`` is a string, not a number
+    (it is not coerced)."""
     if isinstance(v, bool):
         raise ValueError("expected a number, got a boolean")
+    if isinstance(v, str | bytes):
+        raise ValueError(f"expected a number, got the string {v!r}")
     return v
 
 
@@ -41,7 +45,10 @@ Finite = Annotated[float, Field(allow_inf_nan=False), _NOT_BOOL]
 Sigma = Annotated[float, Field(gt=0.0, le=1e3, allow_inf_nan=False), _NOT_BOOL]
 #: control noise: zero allowed, bounded like a sensor's
 ControlSigma = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False), _NOT_BOOL]
-Point2 = tuple[Finite, Finite]
+#: a coordinate [m] within the physical limit of :mod:`mrslam.limits`
+Coordinate = Annotated[float, Field(ge=-limits.COORDINATE_M, le=limits.COORDINATE_M,
+                                    allow_inf_nan=False), _NOT_BOOL]
+Point2 = tuple[Coordinate, Coordinate]
 #: an estimator's registered name (:mod:`mrslam.slam.estimator`)
 EstimatorName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")]
 #: an ``int`` (not a boolean) at least 0, or at least 1
@@ -90,9 +97,10 @@ class InputModel(_Model):
 class VehicleConfig(_Model):
     """Bailey's bicycle model and its control noise (fastslam/configfile.m defaults)."""
 
-    speed_mps: Pos = 3.0
+    speed_mps: Annotated[float, Field(ge=limits.MIN_SPEED_MPS, le=limits.SPEED_MPS,
+                                      allow_inf_nan=False), _NOT_BOOL] = 3.0
     wheelbase_m: Pos = 4.0
-    max_steer_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 30.0
+    max_steer_deg: Annotated[float, Field(gt=0.0, le=90.0), _NOT_BOOL] = 30.0
     max_steer_rate_deg_s: Pos = 20.0
     sigma_speed_mps: ControlSigma = 0.3
     sigma_steer_deg: ControlSigma = 3.0
@@ -111,7 +119,7 @@ class VehicleConfig(_Model):
         return math.radians(self.sigma_steer_deg)
 
 
-FieldOfView = Annotated[float, Field(gt=0.0, le=360.0)]
+FieldOfView = Annotated[float, Field(gt=0.0, le=360.0), _NOT_BOOL]
 
 
 class _RangeBearingSensor(_Model):
@@ -147,7 +155,8 @@ class InterRobotSensorConfig(_RangeBearingSensor):
 class SimConfig(_Model):
     """Timing of the simulation (Bailey's defaults)."""
 
-    dt_control_s: Pos = 0.025
+    dt_control_s: Annotated[float, Field(ge=limits.MIN_DT_S, le=limits.MAX_DT_S,
+                                         allow_inf_nan=False), _NOT_BOOL] = 0.025
     observe_every: Annotated[int, Field(ge=1), _NOT_BOOL] = 8
     loops: Annotated[int, Field(ge=1), _NOT_BOOL] = 2
     at_waypoint_m: Pos = 1.0

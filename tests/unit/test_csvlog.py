@@ -110,6 +110,11 @@ def _edit(src: Path, dst: Path, name: str, line: int, column: str, value: str) -
     ("sightings.csv", 2, "observed_id", "1", "cannot sight itself"),
     ("landmarks_truth.csv", 3, "landmark_id", "0", "given twice"),
     ("meta.csv", 3, "value", "0", "must be positive"),
+    # finite but absurd (issue 26: GTSAM raised deep inside its solver on these)
+    ("odometry.csv", 3, "v_mps", "1e308", "outside the speed limit"),
+    ("odometry.csv", 4, "v_mps", "-1e6", "outside the speed limit"),
+    ("landmarks.csv", 3, "range_m", "1e300", "outside the range limit"),
+    ("groundtruth.csv", 3, "x_m", "1e308", "outside the coordinate limit"),
 ])
 def test_a_bad_cell_is_named_by_file_row_and_column(log_dir, tmp_path, name, line, column,
                                                     value, problem):
@@ -119,6 +124,18 @@ def test_a_bad_cell_is_named_by_file_row_and_column(log_dir, tmp_path, name, lin
     msg = str(exc.value)
     assert msg.startswith(f"{bad / name}: row {line}, column {column}: "), msg
     assert problem in msg and "\n" not in msg
+
+
+def test_binary_bytes_in_a_csv_give_one_line(log_dir, tmp_path):
+    bad = tmp_path / "binary"
+    shutil.copytree(log_dir, bad)
+    with open(bad / "odometry.csv", "ab") as fh:
+        fh.write(b"\x00\xff\xfe\x81garbage,\x9c\n")
+    with pytest.raises(DataError) as exc:
+        read_log(bad)
+    msg = str(exc.value)
+    assert msg.startswith(f"{bad / 'odometry.csv'}: row ") and "not UTF-8 CSV text" in msg
+    assert "\n" not in msg
 
 
 def test_missing_files_and_columns_are_named(log_dir, tmp_path):

@@ -124,11 +124,19 @@ def load_keys(path: str | Path | None = None, env: str = "MRSLAM_TEAM_KEY") -> K
 
 
 def write_robot_key(path: Path, secret: bytes, robot_id: int) -> None:
-    """A robot's key file, readable by its owner only."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(robot_key_text(secret, robot_id))
+    """A robot's key file, readable by its owner only (an unwritable place: one
+    :class:`~mrslam.errors.OutputError` line naming it)."""
+    from mrslam.errors import OutputError
+
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(robot_key_text(secret, robot_id))
+    except OSError as exc:
+        raise OutputError(f"--out {path}: cannot write the key file "
+                          f"({exc.strerror or exc})") from None
 
 
 # ------------------------------------------------------------------ sealed reply bodies
