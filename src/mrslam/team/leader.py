@@ -325,7 +325,7 @@ class Leader:
             gm, status, merged = self._contribution(leader_map, follower_map, res, verdict,
                                                     merge_cov, methods.get("data_association"))
         T, cov = self.previous(f) or (np.full(3, np.nan), np.full((3, 3), np.nan))
-        (log.info if verdict.accepted else log.warning)(
+        (log.info if verdict.accepted and "outliers" not in status else log.warning)(
             "robot %d -> %d: overlap %d, %s; %s; %s", f, leader_map.robot_id, overlap, reason,
             verdict.reason, status)
         return Arrival(follower_id=f, decision=decision, method=method, overlap=int(overlap),
@@ -358,7 +358,7 @@ class Leader:
             gm = self.merger.update_follower(follower_map, res.T, cov)  # raises before changes
             self.accepted[f] = (np.asarray(res.T, dtype=float), merge_cov)
             self.out.pop(f, None)
-            return gm, "merged", True
+            return gm, "merged" + _outliers(gm, f), True
         now = self.previous(f)
         if now is None:
             return (self.merger.global_map, "not in the global map (no accepted transform yet)",
@@ -375,9 +375,9 @@ class Leader:
         sc = support_check(leader_map, follower_map, T0, pairs, self.verify)
         if sc.verified and sc.passed and f not in self.out:
             cov = cov0 if np.all(np.isfinite(cov0)) else None
-            return (self.merger.update_follower(follower_map, T0, cov),
-                    f"the map supports the accepted transform ({sc.reason}): merged under it",
-                    True)
+            gm = self.merger.update_follower(follower_map, T0, cov)
+            return (gm, f"the map supports the accepted transform ({sc.reason}): merged under "
+                        "it" + _outliers(gm, f), True)
         if sc.verified and not sc.passed and own:
             why = f"the map contradicts the accepted transform ({sc.reason})"
             self.out[f] = why
@@ -397,6 +397,17 @@ class Leader:
         if self.merger is None:
             self.merger = MapMerger(leader_map, self.merge)
         return self.merger.update_leader(leader_map)
+
+
+def _outliers(gm: GlobalMap, robot_id: int) -> str:
+    """The account of ``robot_id``'s landmarks the same-id gate kept out of ``gm``."""
+    mine = [o for o in gm.outliers if o.robot_id == robot_id]
+    if not mine:
+        return ""
+    worst = max(mine, key=lambda o: o.distance_m)
+    return (f"; {len(mine)} of its landmarks disagree with the global map beyond their "
+            f"covariances (outliers, not fused; worst: landmark {worst.local_id}, "
+            f"{worst.distance_m:.2f} m)")
 
 
 __all__ = ["Arrival", "Leader", "alternative", "matrix"]
