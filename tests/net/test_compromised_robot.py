@@ -21,7 +21,7 @@ from mrslam.io.scenario import load_scenario
 from mrslam.maps import LandmarkMap
 from mrslam.net import nodes
 from mrslam.net.nodes import LeaderNode, run_follower
-from mrslam.net.schema import MapMessage, decode, encode
+from mrslam.net.schema import MapMessage, authenticate, decode, encode
 from mrslam.net.transport import InProcessTransport
 from mrslam.sim.scenario import simulate
 
@@ -275,3 +275,57 @@ def test_another_missions_state_is_refused_in_one_line(four, tmp_path):
     two = load_scenario(CONFIGS / "two_robots.toml")
     with pytest.raises(NetworkError, match=r"robots \[1, 2, 3, 4\].*robots \[1, 2\]"):
         LeaderNode(two, KEY, InProcessTransport(), state_dir=tmp_path)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_over_zenoh_a_huge_and_a_scrambled_map_leave_the_map_as_without(four, without):
+    """Over Zenoh on loopback: robots 3 and 4's maps and robot 2's, first with 1e300 values,
+    then scrambled (both signed with its key), published from another session; the leader
+    neither crashes nor merges robot 2, and its map is the one without it."""
+    import time
+
+    from mrslam.net.transport import ZenohTransport, map_key
+
+    pytest.importorskip("zenoh")
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    scn, sim, traffic = four
+    leader_tr = ZenohTransport(listen=[ep])
+    robot_tr = ZenohTransport(connect=[ep])
+    try:
+        node = LeaderNode(scn, KEY, leader_tr, sim=sim, freshness_s=1e9)
+        node.mission = MISSION
+        time.sleep(1.0)  # the sessions connect
+
+        def huge(m: LandmarkMap, k: int) -> LandmarkMap:
+            means = m.means.copy()
+            means[-1] = (1e300, -1e300)
+            return with_means(m, means)
+
+        sent = 0
+        for r, msgs in ((3, traffic[3]), (4, traffic[4]), (BAD, rewrite(traffic[BAD], huge)),
+                        (BAD, rewrite(traffic[BAD], scrambled))):
+            for raw in msgs:
+                if authenticate(raw, KEY).kind == "map":
+                    robot_tr.publish(map_key("team", r), raw)
+                    sent += 1
+        deadline = time.monotonic() + 20.0
+        while node.kinds["map"] + sum(node.rejected.values()) < 1 and time.monotonic() < deadline:
+            node.drain()
+            time.sleep(0.1)
+        node.run(wait_s=3.0)
+        node.finish()
+    finally:
+        robot_tr.close()
+        leader_tr.close()
+    assert sent >= 4
+    assert node.rejected["out_of_bounds"] >= 1
+    assert {3, 4} <= {f for f, _ in node.done}  # robot 2's scrambled map: processed, refused
+    assert not any(rv["accepted"] for rv in node.records() if rv["follower_id"] == BAD)
+    assert node.result.global_map == without
