@@ -31,12 +31,36 @@ KeyFile = Annotated[Path | None, typer.Option(
 Team = Annotated[str, typer.Option(help="Team name in the key expressions.")]
 ZenohConfig = Annotated[Path | None, typer.Option(
     help="Zenoh JSON5 config to start from (e.g. TLS settings for a real deployment).")]
+Insecure = Annotated[bool, typer.Option(
+    "--insecure", help="Allow plain TCP off loopback (maps in plaintext on the wire).")]
+Revoked = Annotated[Path | None, typer.Option(
+    "--revoked", metavar="FILE",
+    help="Revocation list: robot ids (one a line, '#' comments) whose keys the leader refuses.")]
 Log = Annotated[Path | None, typer.Option(
     "--log", metavar="DIR",
     help="Run on a recorded CSV log (docs/log_format.md) instead of simulating, as `mrslam run "
          "--log`; the scenario gives the settings and must name the log's robots.")]
 
 
+
+
+def _revoked(path: Path | None) -> frozenset[int]:
+    """The robot ids of a revocation list (one a line, ``#`` comments); one line on a bad one."""
+    if path is None:
+        return frozenset()
+    try:
+        text = path.read_text(encoding="utf-8")[:1_000_000]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MrSlamError(f"--revoked {path}: cannot read it ({exc})") from None
+    ids = set()
+    for n, line in enumerate(text.splitlines(), 1):
+        word = line.split("#")[0].strip()
+        if not word:
+            continue
+        if not word.isdigit() or len(word) > 18:
+            raise MrSlamError(f"--revoked {path}: line {n}: {word!r} is not a robot id")
+        ids.add(int(word))
+    return frozenset(ids)
 
 
 def _show_node_logs() -> None:
@@ -78,14 +102,17 @@ def _key(key_file: Path | None) -> Any:
     return load_keys(key_file)
 
 
-def _transport(listen: list[str] | None, connect: list[str] | None, zenoh_config: Path | None
-               ) -> Any:
-    from mrslam.net.transport import ZenohTransport, check_endpoint
+def _transport(listen: list[str] | None, connect: list[str] | None, zenoh_config: Path | None,
+               insecure: bool = False) -> Any:
+    from mrslam.net.transport import ZenohTransport, check_endpoint, check_secure
 
     for e in listen or []:
         check_endpoint(e, "--listen")  # a typo is not worth 50 retries
     for e in connect or []:
         check_endpoint(e, "--connect")
+    cfg = None if zenoh_config is None else str(zenoh_config)
+    check_secure(list(listen or []), cfg, insecure, "--listen")
+    check_secure(list(connect or []), cfg, insecure, "--connect")
     last: Exception | None = None
     for _ in range(50):  # the peer we connect to may still be starting
         try:
@@ -108,6 +135,7 @@ def robot(
              "leader may start later than the robot).")] = 90.0,
     zenoh_config: ZenohConfig = None,
     log: Log = None,
+    insecure: Insecure = False,
 ) -> None:
     """Run one follower: its share of the simulation (or of a recorded log), its FastSLAM 2.0,
     its rendezvous."""
@@ -120,7 +148,7 @@ def robot(
         key = _key(key_file)
         scn = load_scenario(scenario)
         events = _events(log)
-        transport = _transport(None, [connect], zenoh_config)
+        transport = _transport(None, [connect], zenoh_config, insecure)
         try:
             stats = run_follower(scn, id, key, transport, team, linger_s=linger, events=events)
         finally:
@@ -148,6 +176,8 @@ def leader(
         help="Resume from OUT/leader_state.bin (sealed with the team key).")] = True,
     zenoh_config: ZenohConfig = None,
     log: Log = None,
+    insecure: Insecure = False,
+    revoked: Revoked = None,
 ) -> None:
     """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable.
     Exit code 1 if a follower's map is missing at the end, 3 if a rendezvous gave no
@@ -170,9 +200,11 @@ def leader(
         check_writable(out)
         if not resume and (out / STATE_FILE).exists():
             (out / STATE_FILE).unlink()
-        transport = _transport([listen], None, zenoh_config)
+        revoked_ids = _revoked(revoked)
+        transport = _transport([listen], None, zenoh_config, insecure)
         try:
-            node = LeaderNode(scn, key, transport, team, state_dir=out, events=events)
+            node = LeaderNode(scn, key, transport, team, state_dir=out, events=events,
+                              revoked=revoked_ids)
             typer.echo(f"leader {node.leader}: listening on {listen} (team {team!r}: maps and "
                        f"heartbeats on {robots_key(team)}, queries on {mission_key(team)} and "
                        f"{global_map_key(team)}), mission {node.mission_id}, "

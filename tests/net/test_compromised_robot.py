@@ -329,3 +329,36 @@ def test_over_zenoh_a_huge_and_a_scrambled_map_leave_the_map_as_without(four, wi
     assert {3, 4} <= {f for f, _ in node.done}  # robot 2's scrambled map: processed, refused
     assert not any(rv["accepted"] for rv in node.records() if rv["follower_id"] == BAD)
     assert node.result.global_map == without
+
+
+def test_a_revoked_robot_is_refused_and_the_map_is_as_without(four, without):
+    scn, sim, traffic = four
+    node = LeaderNode(scn, KEY, InProcessTransport(), sim=sim, freshness_s=1e9,
+                      revoked=frozenset({BAD}))
+    node.mission = MISSION
+    node.run(wait_s=0.0)
+    for raw in [*traffic[3], *traffic[4], *traffic[BAD]]:
+        node.receive(raw)
+    node.finish()
+    assert node.rejected["revoked"] == len(traffic[BAD])
+    assert node.result.global_map == without
+
+
+@pytest.mark.parametrize("endpoint, config, insecure, ok", [
+    ("tcp/127.0.0.1:7447", None, False, True),
+    ("tcp/localhost:7447", None, False, True),
+    ("tcp/[::1]:7447", None, False, True),
+    ("tcp/10.1.2.3:7447", None, False, False),
+    ("tcp/10.1.2.3:7447", None, True, True),
+    ("tls/10.1.2.3:7447", None, False, False),
+    ("tls/10.1.2.3:7447", "leader.json5", False, True),
+])
+def test_plain_tcp_off_loopback_needs_insecure(endpoint, config, insecure, ok):
+    from mrslam.net.transport import check_secure
+
+    if ok:
+        check_secure([endpoint], config, insecure, "--listen")
+    else:
+        with pytest.raises(NetworkError, match="--listen") as ei:
+            check_secure([endpoint], config, insecure, "--listen")
+        assert "\n" not in str(ei.value)

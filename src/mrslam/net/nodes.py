@@ -132,8 +132,10 @@ class LeaderNode:
                  team: str = "team", state_dir: Path | None = None,
                  sim: SimulationLog | None = None, now: Callable[[], float] = time.time,
                  freshness_s: float = FRESHNESS_S, inbox_size: int = 10_000,
-                 events: EventLog | None = None):
+                 events: EventLog | None = None, revoked: frozenset[int] = frozenset()):
         self.scenario = scenario
+        #: robots whose keys are revoked: every message signed with their link key is refused
+        self.revoked = frozenset(int(r) for r in revoked)
         stream, self.sim = mission_source(scenario, sim, events)
         cfg = scenario.config
         self.leader = cfg.team.leader_id
@@ -222,6 +224,9 @@ class LeaderNode:
             env = authenticate(raw, self.keys, None, self.now(), self.freshness_s)
         except BadMessage as exc:
             self._reject(exc.reason, str(exc))
+            return None
+        if env.link in self.revoked:
+            self._reject("revoked", f"robot {env.link}'s key is revoked", env.link)
             return None
         if env.kind not in kinds:
             self._reject("unexpected_type", f"a {env.kind!r} message from robot {env.sender}",

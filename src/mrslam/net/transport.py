@@ -114,6 +114,38 @@ def check_endpoint(endpoint: str, option: str) -> str:
     return endpoint
 
 
+def is_loopback(endpoint: str) -> bool:
+    """The endpoint's host is 127.0.0.0/8, ::1 or localhost."""
+    import ipaddress
+
+    host = endpoint.partition("/")[2].split("#")[0].rpartition(":")[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_secure(endpoints: list[str], config_file: str | None, insecure: bool,
+                 option: str) -> None:
+    """Off loopback, only TLS (``tls/`` or ``quic/`` endpoints with a ``--zenoh-config`` holding
+    the team's certificates): a plain TCP link would carry every map in plaintext. ``insecure``
+    allows it on request."""
+    for e in endpoints:
+        proto = e.partition("/")[0]
+        if is_loopback(e) or insecure:
+            continue
+        if proto not in ("tls", "quic"):
+            raise NetworkError(
+                f"{option} {e}: plain {proto} off loopback would send the maps in plaintext; "
+                "use a tls/ endpoint with --zenoh-config from `mrslam team --tls` (mutual TLS "
+                "and the leader's access control), or pass --insecure")
+        if config_file is None:
+            raise NetworkError(f"{option} {e}: a tls/ endpoint needs --zenoh-config with the "
+                               "team's certificates (`mrslam team --tls` makes them)")
+
+
 def zenoh_config(listen: list[str] | None = None, connect: list[str] | None = None,
                  config_file: str | None = None) -> Any:
     """A Zenoh peer config: explicit endpoints, multicast scouting off (and gossip off).
