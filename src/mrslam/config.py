@@ -31,8 +31,12 @@ def _not_bool(v: object) -> object:
     (it is not coerced)."""
     if isinstance(v, bool):
         raise ValueError("expected a number, got a boolean")
-    if isinstance(v, str | bytes):
-        raise ValueError(f"expected a number, got the string {v!r}")
+    if isinstance(v, str):
+        try:
+            float(v)
+        except ValueError:
+            return v  # not numeric: pydantic's own message says what is expected
+        raise ValueError(f"expected a number, got the string {v!r} (write it without quotes)")
     return v
 
 
