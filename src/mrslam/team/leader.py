@@ -15,7 +15,12 @@ measurements, or periodically without them) the leader
    transform; a refused transform is recorded with its reason;
 4. rebuilds the global map from its own latest map and every follower's latest map under its
    accepted transform (:class:`mrslam.merge.MapMerger`), so a later, better transform replaces
-   an earlier one and nothing is counted twice.
+   an earlier one and nothing is counted twice. Every merge is re-earned
+   (:meth:`Leader._contribution`): a map whose transform is refused goes in only if it
+   verifiably supports the accepted transform; one that contradicts it takes the follower out
+   of the global map (:attr:`Leader.out`) until a transform is accepted again; otherwise the
+   follower's last map that earned its transform stays. Same-id landmarks that disagree beyond
+   their covariances are outliers, recorded and not fused (:class:`mrslam.merge.Outlier`).
 """
 
 from __future__ import annotations

@@ -92,7 +92,7 @@ def selection_config(cfg: ScenarioConfig | TeamConfig) -> SelectionConfig:
 
 def merge_config(team: TeamConfig, known_ids: bool = False) -> MergeConfig:
     """The merging settings of a ``[team]`` table; ``known_ids`` (known association) fuses
-    same-id landmarks whatever their distance."""
+    same-id landmarks (gated: one that disagrees beyond the covariances is an outlier)."""
     return MergeConfig(
         association=AssociationConfig(gate=team.merge_gate,
                                       distance_threshold_m=team.merge_distance_m,
