@@ -191,7 +191,8 @@ def test_a_scrambled_later_map_takes_the_robot_out(two):
 @pytest.mark.slow
 def test_99k_invented_landmarks_are_not_merged(four, without):
     """A first map of 99,000 invented landmarks (ids shared with the real ones, positions
-    random): refused, none merged (slow: about 100 s of the leader's time)."""
+    random): refused, none merged (slow: 40-100 s of the leader's time, most of it in two
+    RANSAC runs over the 99,000 landmarks)."""
     traffic = four[2]
     n = 99_000
     rng = np.random.default_rng(5)

@@ -12,6 +12,11 @@ statistics, which the real-data road always used) instead of a NumPy copy of the
 robot 2's ATE moved by one ulp (0.4691349030755662 -> 0.4691349030755661 m); its global map and
 every other run are unchanged.
 
+Checked, not re-pinned: the re-earned merges of issues 23/26 (a refused map merged only under a
+transform it supports, a contradicting follower taken out, same-id fusion gated, unverified
+landmark transforms needing a second method) leave all six fingerprints bit-identical: no pinned
+run merged a refused map under an older transform, nor fused a same-id pair beyond the gate.
+
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.
