@@ -129,7 +129,8 @@ FieldOfView = Annotated[float, Field(gt=0.0, le=360.0), _NOT_BOOL]
 class _RangeBearingSensor(_Model):
     """What every range-bearing sensor has: its reach, field of view and noise."""
 
-    max_range_m: Pos = 30.0
+    max_range_m: Annotated[float, Field(gt=0.0, le=limits.RANGE_M, allow_inf_nan=False),
+                           _NOT_BOOL] = 30.0
     fov_deg: FieldOfView = 180.0
     sigma_range_m: Sigma = 0.1
     sigma_bearing_deg: Sigma = 1.0

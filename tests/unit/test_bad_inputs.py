@@ -106,3 +106,31 @@ def test_mrclam_odometry_of_1e308_is_refused(tmp_path):
         load_mrclam(folder)
     msg = str(ei.value)
     assert "Robot1_Odometry.dat: data row 1: column 2" in msg and "speed limit" in msg
+
+
+@pytest.mark.parametrize("text, problem", [
+    ("x,y\n1e308,0\n", "column x: 1e+308 is outside the coordinate limit"),
+    ("x,y,z,width\n1,2,3,1e300\n", "column width: 1e+300 is outside the signature limit"),
+])
+def test_a_landmark_table_beyond_the_limits_is_refused(tmp_path, text, problem):
+    from mrslam.io.tables import read_landmarks_csv
+
+    p = tmp_path / "lm.csv"
+    p.write_text(text)
+    with pytest.raises(DataError) as ei:
+        read_landmarks_csv(p)
+    assert problem in str(ei.value) and "\n" not in str(ei.value)
+
+
+def test_binary_bytes_in_a_route_table_are_one_line(tmp_path):
+    from mrslam.io.tables import read_route_csv
+
+    p = tmp_path / "route.csv"
+    p.write_bytes(b"x,y\n\xff\xfe\x00,1\n")
+    with pytest.raises(DataError, match="not UTF-8"):
+        read_route_csv(p)
+
+
+def test_a_sensor_range_beyond_the_limit_is_refused():
+    with pytest.raises(ConfigError, match=r"sensor\.max_range_m"):
+        load_scenario(CONFIGS / "two_robots.toml", {"sensor": {"max_range_m": 1e300}})

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam import limits
 from mrslam.errors import DataError
 
 
@@ -21,6 +22,8 @@ def read_numeric_csv(path: Path, min_columns: int = 2) -> tuple[list[str], NDArr
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise DataError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not UTF-8 CSV text (byte {exc.start})") from None
     rows: list[list[float]] = []
     header: list[str] | None = None
     width = None
@@ -52,6 +55,19 @@ def read_numeric_csv(path: Path, min_columns: int = 2) -> tuple[list[str], NDArr
     return names, np.asarray(rows, dtype=float)
 
 
+def _bounded(path: Path, table: NDArray[np.float64], names: list[str],
+             quantity: str) -> NDArray[np.float64]:
+    """``table`` if every value is within the physical limit of ``quantity``
+    (:mod:`mrslam.limits`), else a :class:`DataError` naming the file and column."""
+    for j, name in enumerate(names):
+        why = limits.violation(table[:, j], quantity)
+        if why is not None:
+            row = int(np.flatnonzero(~((table[:, j] >= limits.TABLE[quantity][0])
+                                       & (table[:, j] <= limits.TABLE[quantity][1])))[0])
+            raise DataError(f"{path}: data row {row + 1}, column {name}: {why}")
+    return table
+
+
 def read_landmarks_csv(path: Path) -> NDArray[np.float64]:
     """Landmarks ``(N, 2..4)``: columns x, y and optionally z and width (by header name)."""
     names, data = read_numeric_csv(path)
@@ -68,6 +84,9 @@ def read_landmarks_csv(path: Path) -> NDArray[np.float64]:
     table = np.column_stack(out)
     if table.shape[1] > 3 and np.any(table[:, 3] < 0):
         raise DataError(f"{path}: negative landmark width")
+    _bounded(path, table[:, :2], ["x", "y"], "coordinate")
+    if table.shape[1] > 2:
+        _bounded(path, table[:, 2:], ["z", "width"][:table.shape[1] - 2], "signature")
     return table
 
 
@@ -77,4 +96,5 @@ def read_route_csv(path: Path) -> NDArray[np.float64]:
     col = {n: i for i, n in enumerate(names)}
     if "x" not in col or "y" not in col:
         raise DataError(f"{path}: route file needs columns x and y, found {names}")
-    return np.column_stack([data[:, col["x"]], data[:, col["y"]]])
+    return _bounded(path, np.column_stack([data[:, col["x"]], data[:, col["y"]]]), ["x", "y"],
+                    "coordinate")
