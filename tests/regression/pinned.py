@@ -38,6 +38,11 @@ NEES mean 6.70 -> 6.56 (the same change with the wildfire estimate: it is the re
 timing); ``mrclam6_fastslam_unicycle_log`` 4.4e-13 m / 3.1e-14, metrics <= 5.2e-11 (rounding, the
 scalar odometry path); ``two_robots_fastslam`` unchanged (bit-identical).
 
+Checked, not re-pinned: the re-earned merges of issues 23/26 (a refused map merged only under a
+transform it supports, a contradicting follower taken out, same-id fusion gated, unverified
+landmark transforms needing a second method) leave all six fingerprints bit-identical: no pinned
+run merged a refused map under an older transform, nor fused a same-id pair beyond the gate.
+
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.

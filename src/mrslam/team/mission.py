@@ -96,7 +96,7 @@ def selection_config(cfg: ScenarioConfig | TeamConfig) -> SelectionConfig:
 
 def merge_config(team: TeamConfig, known_ids: bool = False) -> MergeConfig:
     """The merging settings of a ``[team]`` table; ``known_ids`` (known association) fuses
-    same-id landmarks whatever their distance."""
+    same-id landmarks (gated: one that disagrees beyond the covariances is an outlier)."""
     return MergeConfig(
         association=AssociationConfig(gate=team.merge_gate,
                                       distance_threshold_m=team.merge_distance_m,
@@ -558,7 +558,8 @@ def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: Le
     arr = lead.receive(leader_map, msg.map, rv, merge=msg.rendezvous >= newest)
     if arr.accepted and msg.rendezvous >= newest:
         result.transforms[follower] = np.asarray(arr.result.T, dtype=float)
-        result._entry_rendezvous[follower] = msg.rendezvous
+    if arr.merged:
+        result._entry_rendezvous[follower] = msg.rendezvous  # the map in the global map
     tids_l = result.true_ids(leader_id, leader_map.ids)
     tids_f = result.true_ids(follower, msg.map.ids)
     tids_l, tids_f = tids_l[tids_l >= 0], tids_f[tids_f >= 0]  # -1: an unlabelled measurement
