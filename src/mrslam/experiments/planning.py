@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from mrslam.config import SensorConfig, VehicleConfig
 from mrslam.errors import InputError, PlanningError
 from mrslam.experiments.mrclam import umeyama_se2
-from mrslam.geometry import compose
+from mrslam.geometry import compose, inverse, transform_points
 from mrslam.io.folders import MissionFolder, read_mission_folder
 from mrslam.planning import (
     ClosedLoopConfig,
@@ -56,8 +56,22 @@ from mrslam.sim.world import World
 #: place here
 PLANNERS = available_planners()
 MODES = ("closed_loop", "open_loop")
-#: a goal farther than this outside the map's bounding box is refused [m]
+#: a goal farther than this outside the map's bounding box is refused, ``--allow-unmapped`` or
+#: not [m]
 GOAL_BOUND_M = 500.0
+#: the mapped area: the bounding box of the map's landmarks and the robots' final poses grown by
+#: this (or by the sensor's range, when larger) [m]; a goal outside it is refused unless
+#: ``allow_unmapped``
+MAPPED_MARGIN_M = 20.0
+#: the samplers of start/goal pairs (:func:`free_pairs`, default, and :func:`random_pairs`)
+SAMPLERS = ("free", "clear")
+#: the experiment counts a drive as arrived when its TRUE final position is within this of the
+#: true goal [m]
+ARRIVAL_TOLERANCE_M = 1.5
+#: a point is in a crowded area when at least ``CROWDED_COUNT`` true landmarks lie within
+#: ``CROWDED_RADIUS_M`` of it; a pair is crowded when its start or its goal is
+CROWDED_RADIUS_M = 10.0
+CROWDED_COUNT = 5
 
 
 def planners_for(vehicle: VehicleConfig, names: list[str], k_sigma: float = 3.0,
@@ -93,13 +107,38 @@ def check_collision_probability(p: float) -> float:
     return p
 
 
-def check_goal(goal: tuple[float, float], folder: MissionFolder) -> tuple[float, float]:
-    """A finite goal within ``GOAL_BOUND_M`` of the map's bounding box."""
+def check_sampler(sampler: str) -> str:
+    if sampler not in SAMPLERS:
+        raise InputError(f"--sampler: unknown sampler '{sampler}'; use {' or '.join(SAMPLERS)}")
+    return sampler
+
+
+def mapped_margin_m(folder: MissionFolder) -> float:
+    """How far beyond the map's landmarks and poses the mapped area reaches [m]."""
+    rng = float(folder.config.get("sensor", {}).get("max_range_m", 0.0) or 0.0)
+    return max(MAPPED_MARGIN_M, rng)
+
+
+def check_goal(goal: tuple[float, float], folder: MissionFolder,
+               allow_unmapped: bool = False) -> tuple[float, float]:
+    """A finite goal within the mapped area (the bounding box of the map's landmarks and the
+    robots' final poses grown by :func:`mapped_margin_m`), or with ``allow_unmapped`` within
+    ``GOAL_BOUND_M`` of that box."""
     if len(goal) != 2 or not all(math.isfinite(g) for g in goal):
         raise InputError(f"--goal: coordinates must be two finite numbers, got {goal}")
     m = folder.global_map.map
     pts = np.vstack([m.means, np.asarray([p[:2] for p in folder.final_poses.values()]
                                          ).reshape(-1, 2)])
+    margin = mapped_margin_m(folder)
+    if not allow_unmapped:
+        lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+        out_m = float(np.max(np.maximum(np.maximum(lo - goal, np.asarray(goal) - hi), 0.0)))
+        if out_m > 0.0:
+            raise InputError(
+                f"--goal: ({goal[0]:g}, {goal[1]:g}) lies {out_m:.0f} m outside the mapped area "
+                f"(x in [{lo[0]:.0f}, {hi[0]:.0f}], y in [{lo[1]:.0f}, {hi[1]:.0f}]: the map's "
+                f"landmarks and the robots' poses grown by {margin:g} m); nothing is known of "
+                "the obstacles there: pass --allow-unmapped to drive there anyway")
     lo, hi = pts.min(axis=0) - GOAL_BOUND_M, pts.max(axis=0) + GOAL_BOUND_M
     if not (lo[0] <= goal[0] <= hi[0] and lo[1] <= goal[1] <= hi[1]):
         raise InputError(f"--goal: ({goal[0]:g}, {goal[1]:g}) is more than {GOAL_BOUND_M:g} m "
@@ -107,6 +146,11 @@ def check_goal(goal: tuple[float, float], folder: MissionFolder) -> tuple[float,
                          f"{hi[0] - GOAL_BOUND_M:.0f}], y in [{lo[1] + GOAL_BOUND_M:.0f}, "
                          f"{hi[1] - GOAL_BOUND_M:.0f}])")
     return (float(goal[0]), float(goal[1]))
+
+
+#: ``mrslam plan``'s exit codes: no path, drove but did not reach the goal
+EXIT_NO_PATH = 2
+EXIT_NOT_REACHED = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +199,16 @@ class PlanReport:
     def no_path(self) -> bool:
         """Some planner answered that there is no path."""
         return any(o.path is None for o in self.outcomes.values())
+
+    @property
+    def exit_code(self) -> int:
+        """``mrslam plan``'s exit code: 2 when some planner found no path, else 3 when some
+        drove but did not reach the goal (by the robot's estimate: its own stop rule), else 0."""
+        if self.no_path:
+            return EXIT_NO_PATH
+        if any(o.path is not None and not o.path.reached for o in self.outcomes.values()):
+            return EXIT_NOT_REACHED
+        return 0
 
     def to_dict(self) -> dict[str, object]:
         return {"frame": f"robot {self.folder.global_map.leader_id} (leader)",
@@ -248,10 +302,11 @@ def _run_planner(planner: Planner, name: str, folder: MissionFolder, start: NDAr
 def plan_on_result(result_dir: str | FsPath, goal: tuple[float, float], robot_id: int | None = None,
                    planners: list[str] | None = None, k_sigma: float = 3.0,
                    mode: str = "closed_loop", collision_probability: float = 0.01,
-                   seed: int = 0) -> PlanReport:
+                   seed: int = 0, allow_unmapped: bool = False) -> PlanReport:
     """Plan robot ``robot_id``'s path (default: the leader) from its final pose to ``goal``.
 
     Closed loop, the robot starts from its true final pose, localising from its final estimate.
+    A goal outside the mapped area (:func:`check_goal`) is refused unless ``allow_unmapped``.
     """
     check_mode(mode)
     check_k_sigma(k_sigma)
@@ -261,7 +316,7 @@ def plan_on_result(result_dir: str | FsPath, goal: tuple[float, float], robot_id
     if rid not in folder.final_poses:
         raise InputError(f"--robot: robot {rid} has no pose in the leader's frame (it never met "
                          f"the leader); robots with one: {sorted(folder.final_poses)}")
-    goal = check_goal(goal, folder)
+    goal = check_goal(goal, folder, allow_unmapped)
     veh = vehicle_of(folder)
     names = planners or list(PLANNERS)
     start = folder.final_poses[rid]
@@ -284,7 +339,9 @@ def _free(p: NDArray[np.float64], centres: NDArray[np.float64], radii: NDArray[n
 def random_pairs(folder: MissionFolder, n: int, rng: np.random.Generator,
                  min_distance_m: float = 30.0, margin_m: float = 2.0
                  ) -> list[tuple[NDArray[np.float64], tuple[float, float]]]:
-    """Start poses and goals in free space of both the true world and the map's inflated discs."""
+    """The ``clear`` sampler: start poses and goals (map frame) in the map's bounding box, in
+    free space of both the true world and the map's 3-sigma discs, each grown by ``margin_m``
+    (biased to open space: it leaves out the crowded parts of the map)."""
     m = folder.global_map.map
     lo, hi = m.means.min(axis=0), m.means.max(axis=0)
     veh = vehicle_of(folder)
@@ -306,6 +363,62 @@ def random_pairs(folder: MissionFolder, n: int, rng: np.random.Generator,
     return out
 
 
+def free_pairs(folder: MissionFolder, n: int, rng: np.random.Generator,
+               min_distance_m: float = 30.0, margin_m: float = 0.0
+               ) -> list[tuple[NDArray[np.float64], tuple[float, float]]]:
+    """The ``free`` sampler (unbiased): start and goal uniform in the TRUE free space (the
+    bounding box of the true landmarks, outside every true body grown by the robot's radius and
+    ``margin_m``), heading from start to goal, then taken into the map's frame by the inverse
+    of the map-to-truth fit (:func:`T_truth_map`): the experiment's true start and goal are the
+    sampled points themselves."""
+    veh = vehicle_of(folder)
+    xy = folder.true_xy
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    true_r = folder.true_widths / 2 + veh.radius_m
+    T_map_truth = inverse(T_truth_map(folder))
+    out: list[tuple[NDArray[np.float64], tuple[float, float]]] = []
+    tries = 0
+    while len(out) < n and tries < 100 * n:
+        tries += 1
+        a, b = rng.uniform(lo, hi), rng.uniform(lo, hi)
+        if np.hypot(*(a - b)) < min_distance_m:
+            continue
+        if not (_free(a, xy, true_r, margin_m) and _free(b, xy, true_r, margin_m)):
+            continue
+        heading = math.atan2(b[1] - a[1], b[0] - a[0])
+        s = compose(T_map_truth, np.array([a[0], a[1], heading]))
+        g = compose(T_map_truth, np.array([b[0], b[1], 0.0]))
+        out.append((np.asarray(s, dtype=float), (float(g[0]), float(g[1]))))
+    return out
+
+
+def crowded(points: NDArray[np.float64], true_xy: NDArray[np.float64]) -> bool:
+    """Whether any of ``points`` ``(K, 2)`` (true frame) lies in a crowded area: at least
+    ``CROWDED_COUNT`` true landmarks within ``CROWDED_RADIUS_M``."""
+    d = np.hypot(true_xy[None, :, 0] - points[:, None, 0], true_xy[None, :, 1] - points[:, None, 1])
+    return bool(np.any((d < CROWDED_RADIUS_M).sum(axis=1) >= CROWDED_COUNT))
+
+
+def fit_rms_m(folder: MissionFolder) -> float:
+    """RMS residual [m] of the map-to-truth fit (:func:`T_truth_map`) over the landmarks it
+    pairs: how well the merged map's pieces agree with the truth as one rigid frame."""
+    T = T_truth_map(folder)
+    m = folder.global_map.map
+    moved = transform_points(T, m.means)
+    assoc = known_association(folder)
+    if assoc:
+        pairs = [(r, i) for i, r in assoc.items() if i < folder.true_xy.shape[0]]
+        rows = np.asarray([r for r, _ in pairs], dtype=np.int64)
+        ids = np.asarray([i for _, i in pairs], dtype=np.int64)
+        res = moved[rows] - folder.true_xy[ids]
+    else:
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(folder.true_xy).query(moved)
+        return float(np.sqrt(np.mean(np.asarray(dist) ** 2)))
+    return float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
+
+
 def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], float, str,
                             float, int]) -> dict[str, Any]:
     path, index, start, goal, k_sigma, mode, p_coll, seed = args
@@ -314,11 +427,15 @@ def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], f
     row: dict[str, Any] = {"folder": path, "pair": index, "start": start.tolist(),
                            "goal": list(goal)}
     # the true world is judged in the leader's true frame; closed loop the robot starts at the
-    # true place of its map-frame start (the map fitted onto the truth)
+    # true place of its map-frame start (the map fitted onto the truth), and its goal is the
+    # true place of the map goal
     T = T_truth_map(folder)
     true_start = compose(T, start) if mode == "closed_loop" else start
     true_goal = compose(T, np.array([goal[0], goal[1], 0.0])) if mode == "closed_loop" else (
         np.array([goal[0], goal[1], 0.0]))
+    row["true_start"] = [float(v) for v in true_start]
+    row["true_goal"] = [float(true_goal[0]), float(true_goal[1])]
+    row["crowded"] = crowded(np.stack([true_start[:2], true_goal[:2]]), folder.true_xy)
     try:
         best = true_shortest_path(folder.true_xy, folder.true_widths, veh.radius_m,
                                   (float(true_start[0]), float(true_start[1]),
@@ -331,10 +448,16 @@ def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], f
     for name, planner in planners_for(veh, list(PLANNERS), k_sigma, p_coll).items():
         o = _run_planner(planner, name, folder, start, goal, veh.radius_m, mode, true_start,
                          seed * 100_003 + index)
-        row[name] = o.to_dict()
+        row[name] = d = o.to_dict()
         if o.path is not None:
-            d = o.path.driven[:, :2]
-            paths[name] = d[:: max(1, d.shape[0] // 200)].tolist()
+            # judged by the world: the true final position against the true goal
+            err = float(np.hypot(*(o.path.driven[-1, :2] - true_goal[:2])))
+            d["true_goal_error_m"] = err
+            d["arrived"] = err <= ARRIVAL_TOLERANCE_M
+            drv = o.path.driven[:, :2]
+            paths[name] = drv[:: max(1, drv.shape[0] // 200)].tolist()
+        else:
+            d["arrived"] = False
     row["_driven"] = paths
     return row
 
@@ -348,77 +471,112 @@ REACHABILITY = (
     "by the tangent planner; success_rate is over the reachable pairs, collision_rate and "
     "no_path_rate over all pairs")
 
-SUMMARY_KEYS = ("pairs", "reachable_pairs", "success_rate", "collision_rate", "no_path_rate",
-                "median_length_ratio", "min_true_clearance_m", "median_planning_time_s")
+#: how ``success_rate`` is judged, in planning.json
+ARRIVAL = (
+    f"a drive succeeds when its TRUE final position lies within {ARRIVAL_TOLERANCE_M:g} m of "
+    "the true goal (the map goal moved by the map-to-truth fit, closed loop) and it hit no true "
+    "landmark; the robot's own stop rule (its estimate within the goal tolerance of the map "
+    "goal) is estimate_reached_rate; true_goal_error_m is the true final position's distance "
+    "to the true goal")
+
+SUMMARY_KEYS = ("pairs", "reachable_pairs", "success_rate", "estimate_reached_rate",
+                "collision_rate", "no_path_rate", "no_path_reachable_rate",
+                "median_true_goal_error_m", "max_true_goal_error_m", "median_length_ratio",
+                "min_true_clearance_m", "median_planning_time_s")
+
+
+def summarise(rows: list[dict[str, Any]], name: str) -> dict[str, float]:
+    """One planner's figures over ``rows`` (all numbers; ``nan`` where undefined):
+
+    - ``pairs``; ``reachable_pairs``: pairs with a collision-free path in the true world;
+    - ``success_rate``: arrived in the true world (:data:`ARRIVAL`) without a collision, over the
+      reachable pairs; ``estimate_reached_rate``: the robot's own opinion, over the same;
+    - ``collision_rate``: pairs whose driven path hit a true landmark, over all pairs;
+    - ``no_path_rate``: pairs the planner answered "no path", over all pairs;
+      ``no_path_reachable_rate``: the same over the reachable pairs;
+    - ``median_true_goal_error_m``, ``max_true_goal_error_m``: the true final position's
+      distance to the true goal, over the driven reachable pairs;
+    - ``median_length_ratio``: driven length / true shortest, over the successes;
+    - ``min_true_clearance_m``: the smallest true clearance of any driven path;
+    - ``median_planning_time_s``: over the pairs that were planned.
+    """
+    rs = [r for r in rows if name in r]
+    reach = [r for r in rs if np.isfinite(r["true_shortest_m"])]
+    driven = [r for r in rs if "length_m" in r[name]]
+    coll = [r for r in driven if r[name]["true_collisions"] > 0]
+    ok = [r for r in reach if r[name].get("arrived") and "length_m" in r[name]
+          and r[name]["true_collisions"] == 0]
+    est_ok = [r for r in reach if r[name].get("reached")]
+    nopath = [r for r in rs if r[name].get("no_path")]
+    nopath_reach = [r for r in reach if r[name].get("no_path")]
+    errs = [r[name]["true_goal_error_m"] for r in reach if "true_goal_error_m" in r[name]]
+    rel = [r[name]["length_m"] / r["true_shortest_m"] for r in ok if r["true_shortest_m"] > 0]
+    clear = [r[name]["true_min_clearance_m"] for r in driven]
+    times = [r[name]["planning_time_s"] for r in driven]
+    n, nr = max(len(rs), 1), max(len(reach), 1)
+    return {
+        "pairs": float(len(rs)),
+        "reachable_pairs": float(len(reach)),
+        "success_rate": len(ok) / nr,
+        "estimate_reached_rate": len(est_ok) / nr,
+        "collision_rate": len(coll) / n,
+        "no_path_rate": len(nopath) / n,
+        "no_path_reachable_rate": len(nopath_reach) / nr,
+        "median_true_goal_error_m": float(np.median(errs)) if errs else float("nan"),
+        "max_true_goal_error_m": float(np.max(errs)) if errs else float("nan"),
+        "median_length_ratio": float(np.median(rel)) if rel else float("nan"),
+        "min_true_clearance_m": float(np.min(clear)) if clear else float("nan"),
+        "median_planning_time_s": float(np.median(times)) if times else float("nan"),
+    }
 
 
 @dataclass
 class PlanningExperiment:
     rows: list[dict[str, Any]] = field(default_factory=list)
     mode: str = "closed_loop"
+    sampler: str = "free"
+    #: per mission folder: the RMS residual of the map-to-truth fit [m] (:func:`fit_rms_m`)
+    fit_rms: dict[str, float] = field(default_factory=dict)
 
-    def summary(self) -> dict[str, dict[str, float]]:
-        """Per planner (all numbers; ``nan`` where undefined, written as null):
-
-        - ``pairs``; ``reachable_pairs``: pairs with a collision-free path in the true world;
-        - ``success_rate``: reached without a collision, over the reachable pairs;
-        - ``collision_rate``: pairs whose driven path hit a true landmark, over all pairs;
-        - ``no_path_rate``: pairs the planner answered "no path", over all pairs;
-        - ``median_length_ratio``: driven length / true shortest, over the successes;
-        - ``min_true_clearance_m``: the smallest true clearance of any driven path;
-        - ``median_planning_time_s``: over the pairs that were planned.
-        """
-        out: dict[str, dict[str, float]] = {}
-        for name in PLANNERS:
-            rs = [r for r in self.rows if name in r]
-            reach = [r for r in rs if np.isfinite(r["true_shortest_m"])]
-            driven = [r for r in rs if "length_m" in r[name]]
-            coll = [r for r in driven if r[name]["true_collisions"] > 0]
-            ok = [r for r in reach if r[name].get("reached") and "length_m" in r[name]
-                  and r[name]["true_collisions"] == 0]
-            nopath = [r for r in rs if r[name].get("no_path")]
-            rel = [r[name]["length_m"] / r["true_shortest_m"] for r in ok
-                   if r["true_shortest_m"] > 0]
-            clear = [r[name]["true_min_clearance_m"] for r in driven]
-            times = [r[name]["planning_time_s"] for r in driven]
-            n = max(len(rs), 1)
-            out[name] = {
-                "pairs": float(len(rs)),
-                "reachable_pairs": float(len(reach)),
-                "success_rate": len(ok) / max(len(reach), 1),
-                "collision_rate": len(coll) / n,
-                "no_path_rate": len(nopath) / n,
-                "median_length_ratio": float(np.median(rel)) if rel else float("nan"),
-                "min_true_clearance_m": float(np.min(clear)) if clear else float("nan"),
-                "median_planning_time_s": float(np.median(times)) if times else float("nan"),
-            }
-        return out
+    def summary(self, crowded_only: bool = False) -> dict[str, dict[str, float]]:
+        """Per planner, :func:`summarise` over all pairs (or only the crowded ones)."""
+        rows = [r for r in self.rows if r.get("crowded")] if crowded_only else self.rows
+        return {name: summarise(rows, name) for name in PLANNERS}
 
     def json_rows(self) -> list[dict[str, Any]]:
         return [{k: v for k, v in r.items() if not k.startswith("_")} for r in self.rows]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"mode": self.mode, "reachability": REACHABILITY, "summary": self.summary(),
-                "pairs": self.json_rows()}
+        return {"mode": self.mode, "sampler": self.sampler, "reachability": REACHABILITY,
+                "arrival": ARRIVAL,
+                "crowded": (f"start or goal with at least {CROWDED_COUNT} true landmarks within "
+                            f"{CROWDED_RADIUS_M:g} m"),
+                "fit_rms_m": self.fit_rms, "summary": self.summary(),
+                "summary_crowded": self.summary(crowded_only=True), "pairs": self.json_rows()}
 
 
 def run_planning_experiment(folders: list[str | FsPath], pairs: int, seed: int = 0,
                             workers: int | None = None, k_sigma: float = 3.0,
-                            mode: str = "closed_loop", collision_probability: float = 0.01
-                            ) -> PlanningExperiment:
-    """Random start/goal pairs on each mission's global map, every planner, judged by truth."""
+                            mode: str = "closed_loop", collision_probability: float = 0.01,
+                            sampler: str = "free") -> PlanningExperiment:
+    """Random start/goal pairs on each mission's global map (``sampler``: ``free``, unbiased,
+    :func:`free_pairs`; ``clear``, :func:`random_pairs`), every planner, judged by truth."""
     check_mode(mode)
     check_k_sigma(k_sigma)
     check_collision_probability(collision_probability)
+    check_sampler(sampler)
     rng = np.random.default_rng(seed)
     tasks = []
+    fits: dict[str, float] = {}
     for f in folders:
         folder = read_mission_folder(FsPath(f))
-        for i, (s, g) in enumerate(random_pairs(folder, pairs, rng)):
+        fits[str(f)] = fit_rms_m(folder)
+        draw = free_pairs if sampler == "free" else random_pairs
+        for i, (s, g) in enumerate(draw(folder, pairs, rng)):
             tasks.append((str(f), i, s, g, k_sigma, mode, collision_probability, seed))
     if workers == 1:
         rows = [_pair_task(t) for t in tasks]
     else:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as ex:
             rows = list(ex.map(_pair_task, tasks, chunksize=4))
-    return PlanningExperiment(rows, mode)
+    return PlanningExperiment(rows, mode, sampler, fits)
