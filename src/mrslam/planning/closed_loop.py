@@ -72,8 +72,9 @@ from mrslam.planning.discs import (
     segments_blocked,
 )
 from mrslam.planning.drive import DriveConfig, steer_towards_heading
+from mrslam.planning.crowded import nearest_safe_point
 from mrslam.planning.localise import EkfLocaliser
-from mrslam.planning.margins import relative_is_tighter
+from mrslam.planning.margins import RelativeEstimates, relative_is_tighter
 from mrslam.planning.relative import RelativeLandmarks
 from mrslam.sim.sensors import observe_landmarks
 from mrslam.sim.world import World
@@ -110,7 +111,7 @@ class ClosedLoopConfig(BaseModel):
     observe_every: Annotated[int, Field(ge=1)] = 8
     lookahead_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 4.0
     replan_deviation_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.5
-    max_replans: Annotated[int, Field(ge=0)] = 20
+    max_replans: Annotated[int, Field(ge=0)] = 60
     control_noise: bool = True
     sensor_noise: bool = True
     initial_std_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.3
@@ -154,10 +155,24 @@ class ClosedLoopResult:
 
 @dataclass
 class _Route:
+    """A plan being followed: its waypoints and arc length, the planner (the one asked, or one
+    of its ``relaxations``, ``level`` > 0) and the goal it ends at (``substitute``: the nearest
+    safe point of a goal inside a margin), with a line on what was relaxed."""
+
     waypoints: FloatArray
     length_m: float
     s: FloatArray
+    planner: PursuitPlanner
+    goal: FloatArray
+    level: int = 0
+    substitute: bool = False
+    note: str = ""
     idx: int = 0
+
+    @property
+    def degraded(self) -> bool:
+        """Planned with a relaxed margin or to a substitute goal (retried as the robot goes)."""
+        return self.level > 0 or self.substitute
 
 
 def _robot_cov(pose_cov: FloatArray) -> tuple[int, FloatArray]:
@@ -180,24 +195,63 @@ def _guidance(planner: Planner) -> tuple[PursuitPlanner | None, ReactivePlanner 
                      "'reactive' with a heading rule)")
 
 
+def _levels(planner: PursuitPlanner) -> list[tuple[PursuitPlanner, str]]:
+    """The planner, then its ``relaxations()`` (looser margins; none when it has none)."""
+    relax = getattr(planner, "relaxations", None)
+    return [(planner, ""), *(relax() if callable(relax) else [])]
+
+
 def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
            pose_cov: FloatArray, cache: dict[str, object],
            tracker: RelativeLandmarks | None = None) -> _Route:
-    """A plan from the estimated pose (raises UnreachableGoalError). The obstacles are reused
-    while the map, the rounded localisation covariance and the relative estimates are."""
+    """A plan from the estimated pose (raises UnreachableGoalError). The planner's margins are
+    relaxed in turn (``relaxations()``) before giving up; a goal inside the loosest margin is
+    replaced by its nearest safe point (:func:`~mrslam.planning.crowded.nearest_safe_point`).
+    The obstacles are reused while the map, the rounded localisation covariance and the
+    relative estimates are."""
     st = (float(pose[0]), float(pose[1]), float(pose[2]))
     steps, cov = _robot_cov(pose_cov)
     version = None if tracker is None else (tracker.version, tuple(np.round(pose, 6)))
     if (cache.get("map") is not landmarks or cache.get("steps") != steps
             or cache.get("version") != version):
         rel = None if tracker is None else tracker.in_map_frame(pose)
-        cache.update(map=landmarks, steps=steps, version=version,
-                     obstacles=planner.obstacles(landmarks, cov, rel))
-    obstacles = cache["obstacles"]
-    assert isinstance(obstacles, Obstacles)
-    wp, length = planner.plan_route(obstacles, st, goal)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
-    return _Route(np.asarray(wp, dtype=float), float(length), s)
+        cache.update(map=landmarks, steps=steps, version=version, rel=rel, obstacles={})
+    built = cache["obstacles"]
+    assert isinstance(built, dict)
+    rel = cache["rel"]
+    assert rel is None or isinstance(rel, RelativeEstimates)
+
+    def attempt(level: int, p: PursuitPlanner, what: str, to: FloatArray) -> _Route:
+        if level not in built:
+            built[level] = p.obstacles(landmarks, cov, rel)
+        wp, length = p.plan_route(built[level], st, to)
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
+        note = "; ".join(n for n in (what, getattr(p, "note", "")) if n)
+        return _Route(np.asarray(wp, dtype=float), float(length), s, p, np.asarray(to, float),
+                      level, note=note)
+
+    levels = _levels(planner)
+    err: UnreachableGoalError | None = None
+    for level, (p, what) in enumerate(levels):
+        try:
+            return attempt(level, p, what, goal)
+        except UnreachableGoalError as exc:
+            err = exc
+    assert err is not None
+    if err.kind != "goal_inside":
+        raise err
+    level = len(levels) - 1
+    p, what = levels[level]
+    safe = nearest_safe_point(built[level].discs, goal)
+    if safe is None:
+        raise err
+    r = attempt(level, p, what, safe)
+    r.substitute = True
+    r.note = "; ".join(n for n in (
+        f"goal ({goal[0]:.1f}, {goal[1]:.1f}) lies inside a landmark's safety margin ({err}): "
+        f"planned to the nearest safe point ({safe[0]:.1f}, {safe[1]:.1f}), "
+        f"{float(np.hypot(*(safe - goal))):.2f} m from it", r.note) if n)
+    return r
 
 
 def _pursuit_target(route: _Route, pose: FloatArray, lookahead_m: float) -> tuple[float, float]:
@@ -283,6 +337,8 @@ def drive_closed_loop(
         if d.at_goal(est):
             reached = True
             break
+        if d.at_substitute(k, est):
+            break
         if not d.guide(k, est):  # 1. (and 4.: a replan off the plan or at its end)
             break
         d.move()  # 2.
@@ -347,6 +403,9 @@ class _Drive:
         self.t_plan = 0.0
         self.route: _Route | None = None
         self.react: HeadingRule | None = None
+        self.notes: list[str] = []
+        self.degraded_plans = 0
+        self.tol2 = drive.goal_tolerance_m**2
         length0 = self._first_plan(es)
         self.budget = budget = drive.step_budget(
             max(length0, math.hypot(gl[0] - es[0], gl[1] - es[1])))
@@ -355,8 +414,11 @@ class _Drive:
         self.true_p[0], self.est_p[0] = ts, es
         self.pose_t = (float(ts[0]), float(ts[1]), float(ts[2]))
         self.steer = 0.0
-        self.tol2 = drive.goal_tolerance_m**2
         self.replans = self.failed_replans = self.retry_at = 0
+        #: while the plan is degraded (relaxed margin, substitute goal), retry the full margin
+        #: and the goal itself every this many control periods
+        self.upgrade_every = max(1, round(3.0 / self.dt))
+        self.upgrade_at = self.upgrade_every
         self.force_replan = False
         self.reason = ""
 
@@ -383,8 +445,36 @@ class _Drive:
                             self.cache, self.tracker)
         self.t_plan += time.perf_counter() - t0
         self.plans.append(self.route.waypoints)
+        self._noted(self.route)
         self.planned0 = self.route.length_m
         return self.route.length_m
+
+    def _noted(self, route: _Route) -> None:
+        """Keep the route's note (what was relaxed) for the outcome's reason."""
+        if route.note and route.note not in self.notes:
+            self.notes.append(route.note)
+        self.degraded_plans += int(route.degraded)
+
+    def at_substitute(self, k: int, est: FloatArray) -> bool:
+        """At the nearest safe point of a goal inside a margin: one more try at the goal itself
+        (the margins may have shrunk); True (the drive ends, not reached) when it is still
+        inside one, or no replan is left."""
+        r = self.route
+        if r is None or not r.substitute or (
+                (est[0] - r.goal[0]) ** 2 + (est[1] - r.goal[1]) ** 2 >= self.tol2):
+            return False
+        if self.replans < self.cfg.max_replans and self._replan_off_plan(k, est, True):
+            r = self.route
+            assert r is not None
+            if not r.substitute or (
+                    (est[0] - r.goal[0]) ** 2 + (est[1] - r.goal[1]) ** 2 >= self.tol2):
+                return False
+        if not self.reason:
+            gap = math.hypot(r.goal[0] - self.gl[0], r.goal[1] - self.gl[1])
+            self.reason = (f"stopped at the nearest safe point ({r.goal[0]:.1f}, "
+                           f"{r.goal[1]:.1f}), {gap:.2f} m from the goal, which lies inside a "
+                           "landmark's safety margin")
+        return True
 
     def at_goal(self, est: FloatArray) -> bool:
         """The estimate is within the goal tolerance."""
@@ -406,6 +496,9 @@ class _Drive:
         target = _pursuit_target(route, est, cfg.lookahead_m)
         dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
         at_end = route.idx >= route.waypoints.shape[0] - 1
+        if route.degraded and k >= self.upgrade_at:
+            self.upgrade_at = k + self.upgrade_every
+            self.force_replan = True
         if ((dev > cfg.replan_deviation_m or at_end or self.force_replan)
                 and self.replans < cfg.max_replans and k >= self.retry_at):
             if not self._replan_off_plan(k, est, at_end):
@@ -438,6 +531,7 @@ class _Drive:
         else:
             self.t_plan += time.perf_counter() - t0
             self.plans.append(self.route.waypoints)
+            self._noted(self.route)
             self.replans += 1
         return True
 
@@ -475,7 +569,7 @@ class _Drive:
                 rows[i] = self.new_rows.get(int(obs.ids[i]), -1)
             self.tracker.update(rows, obs.z)
             if self.route is not None and self.pursuit is not None and not self.force_replan and (
-                    _tracked_blocked(self.pursuit, self.route, self.current_map, loc,
+                    _tracked_blocked(self.route.planner, self.route, self.current_map, loc,
                                      self.tracker)):
                 self.force_replan = True
         return added
@@ -485,7 +579,7 @@ class _Drive:
         meets the rest of the plan; False when that replan finds no path (the drive ends)."""
         pursuit, route = self.pursuit, self.route
         if (route is None or pursuit is None or self.replans >= self.cfg.max_replans
-                or not _blocked_ahead(pursuit, route, self.current_map,
+                or not _blocked_ahead(route.planner, route, self.current_map,
                                       len(self.current_map) - added, self.loc)):
             return True
         t0 = time.perf_counter()
@@ -498,6 +592,7 @@ class _Drive:
             return False
         self.t_plan += time.perf_counter() - t0
         self.plans.append(self.route.waypoints)
+        self._noted(self.route)
         self.replans += 1
         return True
 
@@ -516,6 +611,11 @@ class _Drive:
             reason = (f"did not reach the goal within {self.budget} control steps "
                       f"({self.budget * self.V * self.dt:.1f} m driven)")
         reason += f"; {self.replans} replan(s), {len(self.new_xy)} new obstacle(s)"
+        if self.degraded_plans:
+            reason += (f"; {self.degraded_plans} plan(s) with a relaxed margin or to a "
+                       f"substitute goal ({' | '.join(self.notes[:3])})")
+        elif self.notes:
+            reason += f"; {' | '.join(self.notes[:3])}"
         return ClosedLoopResult(
             true_poses=tp, est_poses=ep,
             waypoints=self.route.waypoints if self.route is not None else np.zeros((0, 2)),

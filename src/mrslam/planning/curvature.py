@@ -536,6 +536,8 @@ class SafePlanner:
     def __init__(self, config: SafeConfig | None = None) -> None:
         self.config = config or SafeConfig()
         self._occ_cache: tuple[int, Occupancy] | None = None
+        #: what the last :meth:`plan_among` relaxed, if anything (one line, or empty)
+        self.note = ""
 
     def configured(self, drive: DriveConfig, *, k_sigma: float,
                    collision_probability: float) -> SafePlanner:
@@ -611,25 +613,77 @@ class SafePlanner:
         Tries arcs of the planning radius, then of the vehicle's minimum radius; then, with
         ``body`` given, lets the first ``R_min`` metres of the path enter the safety margins
         (never the bodies ``body``): a forward-only car started facing a nearby cluster has no
-        other way out.
+        other way out. A start inside a safety disc but outside the bodies goes straight to that
+        last attempt, over a longer escape (:meth:`_start_escape`). ``self.note`` says when the
+        margin near the start was relaxed.
         """
         st, gl = as_start(start), np.asarray(as_goal(goal))
-        check_endpoints(discs, np.asarray(st[:2]), gl, body)
+        self.note = ""
+        escape_m = self._start_escape(discs, np.asarray(st[:2]), gl, body)
         occ = self.occupancy(discs, np.asarray(st[:2]), gl)
         cfg = self.config
         tight = cfg.model_copy(update={"turning_radius_factor": 1.0})
-        attempts: list[tuple[SafeConfig, tuple[Discs, float] | None]] = [(cfg, None)]
-        if cfg.turning_radius_factor > 1.0:
-            attempts.append((tight, None))
+        attempts: list[tuple[SafeConfig, tuple[Discs, float] | None]] = []
+        if escape_m is None:
+            attempts.append((cfg, None))
+            if cfg.turning_radius_factor > 1.0:
+                attempts.append((tight, None))
         if body is not None:
-            attempts.append((tight, (body, min_turning_radius(cfg.drive.vehicle))))
+            attempts.append((tight, (body, max(escape_m or 0.0,
+                                               min_turning_radius(cfg.drive.vehicle)))))
         for i, (c, esc) in enumerate(attempts):
             try:
-                return hybrid_astar(occ, st, gl, c, esc)
+                arc = hybrid_astar(occ, st, gl, c, esc)
             except UnreachableGoalError:
                 if i == len(attempts) - 1:
                     raise
+                continue
+            if esc is not None and not self.note:
+                self.note = (f"the first {esc[1]:.1f} m of the plan enter the safety margins "
+                             "(never the bodies): margin relaxed near the start")
+            return arc
         raise AssertionError("unreachable")  # pragma: no cover
+
+    def _start_escape(self, discs: Discs, start: FloatArray, goal: FloatArray,
+                      body: Discs | None) -> float | None:
+        """Check start and goal (:func:`check_endpoints`); a start inside a safety disc but
+        outside every body (``body`` given) is let out instead: the path length [m] within which
+        only the bodies are kept out of (enough to leave the deepest such disc and turn), and
+        ``self.note`` says so. ``None``: the start is outside every safety disc."""
+        try:
+            check_endpoints(discs, start, goal, body)
+            return None
+        except UnreachableGoalError as exc:
+            if exc.kind != "start_inside" or body is None or len(body) != len(discs):
+                raise
+            if np.any(np.hypot(*(body.centres - start).T) < body.radii - TOL_M):
+                raise
+        far = np.hypot(*(discs.centres - goal).T) - discs.radii
+        if np.any(far < -TOL_M):  # the goal's own check, raised as such
+            check_endpoints(discs, goal, goal, body)
+        depth = discs.radii - np.hypot(*(discs.centres - start).T)
+        j = int(np.argmax(depth))
+        r_min = min_turning_radius(self.config.drive.vehicle)
+        escape_m = min(r_min + 3.0 * float(depth[j]), 60.0)
+        self.note = (f"start {_fmt(start)} lies {float(depth[j]):.2f} m inside the safety margin "
+                     f"of landmark id {int(discs.ids[j])} but outside its body: the first "
+                     f"{escape_m:.1f} m of the plan keep out of the bodies only (margin relaxed "
+                     "near the start)")
+        return escape_m
+
+    def relaxations(self) -> list[tuple[SafePlanner, str]]:
+        """Looser versions of this planner, tried in turn when it finds no path (the closed
+        loop's replanning, :func:`~mrslam.planning.closed_loop.drive_closed_loop`), each with
+        a line saying what was relaxed."""
+        cfg = self.config
+        out: list[tuple[SafePlanner, str]] = []
+        for p, track in ((0.16, cfg.tracking_margin_m), (0.45, 0.5 * cfg.tracking_margin_m)):
+            if p > cfg.collision_probability:
+                c = cfg.model_copy(update={"collision_probability": p,
+                                           "tracking_margin_m": track})
+                out.append((SafePlanner(c), f"margin relaxed to collision probability {p:g} "
+                                            f"per landmark, tracking margin {track:g} m"))
+        return out
 
     def plan_route(self, obstacles: Obstacles, start: tuple[float, float, float],
                    goal: ArrayLike) -> tuple[FloatArray, float]:
