@@ -128,8 +128,8 @@ def test_relative_margins_open_a_corridor_the_common_mode_error_closes() -> None
     planner = SafePlanner()
     with pytest.raises(UnreachableGoalError):
         drive_closed_loop(planner, lm, world, true_start, est_start, goal,
-                          ClosedLoopConfig(relative_margins=False), np.random.default_rng(2),
-                          assoc)
+                          ClosedLoopConfig(relative_margins=False, relax_margins=False),
+                          np.random.default_rng(2), assoc)
     for seed in range(3):
         res = drive_closed_loop(planner, lm, world, true_start, est_start, goal,
                                 ClosedLoopConfig(), np.random.default_rng(seed), assoc)

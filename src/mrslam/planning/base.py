@@ -138,10 +138,14 @@ class Obstacles:
         discs: the discs the plan keeps out of.
         body: what even an escape from the start must not enter, when the plan may start
             inside ``discs`` (``None``: it may not).
+        bare: the bare bodies (grown by the robot's radius only), row for row with ``body``:
+            what an escape from a start already inside ``body`` must not enter (``None``: such a
+            start is refused).
     """
 
     discs: Discs
     body: Discs | None = None
+    bare: Discs | None = None
 
 
 @runtime_checkable

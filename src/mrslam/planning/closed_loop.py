@@ -102,6 +102,10 @@ class ClosedLoopConfig(BaseModel):
             (:class:`~mrslam.planning.relative.RelativeLandmarks`, forgotten beyond twice the
             sensor range), wherever they are tighter than the map's covariance plus the
             localisation covariance.
+        relax_margins: a plan that finds no path is tried again with the planner's looser
+            margins (its ``relaxations()``), and a goal inside the loosest margin replaced by its
+            nearest safe point, before giving up (said in the outcome's reason); off, the first
+            no-path answer stands.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -119,6 +123,7 @@ class ClosedLoopConfig(BaseModel):
     new_obstacles: bool = True
     initial_scan: bool = True
     relative_margins: bool = True
+    relax_margins: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,7 +208,7 @@ def _levels(planner: PursuitPlanner) -> list[tuple[PursuitPlanner, str]]:
 
 def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
            pose_cov: FloatArray, cache: dict[str, object],
-           tracker: RelativeLandmarks | None = None) -> _Route:
+           tracker: RelativeLandmarks | None = None, relax: bool = True) -> _Route:
     """A plan from the estimated pose (raises UnreachableGoalError). The planner's margins are
     relaxed in turn (``relaxations()``) before giving up; a goal inside the loosest margin is
     replaced by its nearest safe point (:func:`~mrslam.planning.crowded.nearest_safe_point`).
@@ -230,7 +235,7 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
         return _Route(np.asarray(wp, dtype=float), float(length), s, p, np.asarray(to, float),
                       level, note=note)
 
-    levels = _levels(planner)
+    levels = _levels(planner) if relax else [(planner, "")]
     err: UnreachableGoalError | None = None
     for level, (p, what) in enumerate(levels):
         try:
@@ -238,7 +243,7 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
         except UnreachableGoalError as exc:
             err = exc
     assert err is not None
-    if err.kind != "goal_inside":
+    if err.kind != "goal_inside" or not relax:
         raise err
     level = len(levels) - 1
     p, what = levels[level]
@@ -442,7 +447,7 @@ class _Drive:
         assert self.pursuit is not None
         t0 = time.perf_counter()
         self.route = _route(self.pursuit, self.current_map, es, self.goal_xy, self.loc.pose_cov,
-                            self.cache, self.tracker)
+                            self.cache, self.tracker, self.cfg.relax_margins)
         self.t_plan += time.perf_counter() - t0
         self.plans.append(self.route.waypoints)
         self._noted(self.route)
@@ -519,7 +524,8 @@ class _Drive:
         t0 = time.perf_counter()
         try:
             self.route = _route(self.pursuit, self.current_map, est, self.goal_xy,
-                                self.loc.pose_cov, self.cache, self.tracker)
+                                self.loc.pose_cov, self.cache, self.tracker,
+                                self.cfg.relax_margins)
         except UnreachableGoalError as exc:
             self.t_plan += time.perf_counter() - t0
             self.failed_replans += 1
@@ -585,7 +591,8 @@ class _Drive:
         t0 = time.perf_counter()
         try:
             self.route = _route(pursuit, self.current_map, self.loc.pose, self.goal_xy,
-                                self.loc.pose_cov, self.cache, self.tracker)
+                                self.loc.pose_cov, self.cache, self.tracker,
+                                self.cfg.relax_margins)
         except UnreachableGoalError as exc:
             self.reason = f"replan {self.replans + 1} found no path: {exc}"
             self.t_plan += time.perf_counter() - t0

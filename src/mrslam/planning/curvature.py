@@ -560,7 +560,8 @@ class SafePlanner:
         """The safety discs (:meth:`discs`) and, for an escape from the start, the bodies
         (:meth:`body_discs`)."""
         return Obstacles(self.discs(map, robot_cov_xy, relative),
-                         self.body_discs(map, robot_cov_xy, relative))
+                         self.body_discs(map, robot_cov_xy, relative),
+                         self.body_discs(map, robot_cov_xy, relative, bare=True))
 
     def safety_radii(self, widths: FloatArray, covs: FloatArray) -> FloatArray:
         """The safety discs' radii (:func:`~mrslam.planning.margins.chance_discs`) for landmarks
@@ -581,16 +582,19 @@ class SafePlanner:
         return occ
 
     def body_discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
-                   relative: RelativeEstimates | None = None) -> Discs:
+                   relative: RelativeEstimates | None = None, bare: bool = False) -> Discs:
         """What even an escape from the start must not enter: the landmark bodies grown by the
         robot, the tracking margin and the chance margin of the robot's own position covariance
         ``(2, 2)`` (the landmarks' covariances left out). A landmark whose safety disc comes
         from its estimate relative to the robot keeps that whole disc (its covariance is the
-        relative one, nothing of it is the landmark's own)."""
+        relative one, nothing of it is the landmark's own). ``bare``: the bodies grown by the
+        robot's radius only (and, for a relative estimate, its chance margin), for a start
+        already inside the grown bodies."""
         cfg = self.config
-        grow = cfg.robot_radius + cfg.tracking_margin_m
+        track = 0.0 if bare else cfg.tracking_margin_m
+        grow = cfg.robot_radius + track
         z = z_for_probability(cfg.collision_probability)
-        if robot_cov_xy is not None:
+        if robot_cov_xy is not None and not bare:
             rc = np.asarray(robot_cov_xy, dtype=float).reshape(2, 2)
             grow += z * float(max_std_m(rc[None])[0])
         body = landmark_discs(map, grow, 0.0)
@@ -601,25 +605,26 @@ class SafePlanner:
             return body
         radii = body.radii.copy()
         radii[used] = (0.5 * np.maximum(map.signatures[used, 0], 0.0) + cfg.robot_radius
-                       + cfg.tracking_margin_m + z * max_std_m(covs[used]))
+                       + track + z * max_std_m(covs[used]))
         c = body.centres.copy()
         c[used] = centres[used]
         return Discs(centres=c, radii=radii, ids=body.ids.copy())
 
     def plan_among(self, discs: Discs, start: ArrayLike, goal: ArrayLike,
-                   body: Discs | None = None) -> ArcPath:
+                   body: Discs | None = None, bare: Discs | None = None) -> ArcPath:
         """The geometric plan among given discs (no driving).
 
         Tries arcs of the planning radius, then of the vehicle's minimum radius; then, with
         ``body`` given, lets the first ``R_min`` metres of the path enter the safety margins
         (never the bodies ``body``): a forward-only car started facing a nearby cluster has no
         other way out. A start inside a safety disc but outside the bodies goes straight to that
-        last attempt, over a longer escape (:meth:`_start_escape`). ``self.note`` says when the
-        margin near the start was relaxed.
+        last attempt, over a longer escape (:meth:`_start_escape`); one inside the bodies but
+        outside ``bare`` escapes among ``bare``. ``self.note`` says when the margin near the
+        start was relaxed.
         """
         st, gl = as_start(start), np.asarray(as_goal(goal))
         self.note = ""
-        escape_m = self._start_escape(discs, np.asarray(st[:2]), gl, body)
+        escape_m, body = self._start_escape(discs, np.asarray(st[:2]), gl, body, bare)
         occ = self.occupancy(discs, np.asarray(st[:2]), gl)
         cfg = self.config
         tight = cfg.model_copy(update={"turning_radius_factor": 1.0})
@@ -645,19 +650,25 @@ class SafePlanner:
         raise AssertionError("unreachable")  # pragma: no cover
 
     def _start_escape(self, discs: Discs, start: FloatArray, goal: FloatArray,
-                      body: Discs | None) -> float | None:
+                      body: Discs | None, bare: Discs | None = None
+                      ) -> tuple[float | None, Discs | None]:
         """Check start and goal (:func:`check_endpoints`); a start inside a safety disc but
-        outside every body (``body`` given) is let out instead: the path length [m] within which
-        only the bodies are kept out of (enough to leave the deepest such disc and turn), and
-        ``self.note`` says so. ``None``: the start is outside every safety disc."""
+        outside every body (``body`` given; or inside a body but outside every ``bare`` one) is
+        let out instead: the path length [m] within which only the bodies (or the bare ones)
+        are kept out of (enough to leave the deepest such disc and turn) and which, and
+        ``self.note`` says so. ``(None, body)``: the start is outside every safety disc."""
         try:
             check_endpoints(discs, start, goal, body)
-            return None
+            return None, body
         except UnreachableGoalError as exc:
             if exc.kind != "start_inside" or body is None or len(body) != len(discs):
                 raise
+            which = "body"
             if np.any(np.hypot(*(body.centres - start).T) < body.radii - TOL_M):
-                raise
+                if bare is None or len(bare) != len(discs) or np.any(
+                        np.hypot(*(bare.centres - start).T) < bare.radii - TOL_M):
+                    raise
+                body, which = bare, "bare body (grown by the robot's radius only)"
         far = np.hypot(*(discs.centres - goal).T) - discs.radii
         if np.any(far < -TOL_M):  # the goal's own check, raised as such
             check_endpoints(discs, goal, goal, body)
@@ -666,10 +677,10 @@ class SafePlanner:
         r_min = min_turning_radius(self.config.drive.vehicle)
         escape_m = min(r_min + 3.0 * float(depth[j]), 60.0)
         self.note = (f"start {_fmt(start)} lies {float(depth[j]):.2f} m inside the safety margin "
-                     f"of landmark id {int(discs.ids[j])} but outside its body: the first "
-                     f"{escape_m:.1f} m of the plan keep out of the bodies only (margin relaxed "
-                     "near the start)")
-        return escape_m
+                     f"of landmark id {int(discs.ids[j])} but outside its {which}: the first "
+                     f"{escape_m:.1f} m of the plan keep out of the {which.split(' (')[0]}s only "
+                     "(margin relaxed near the start)")
+        return escape_m, body
 
     def relaxations(self) -> list[tuple[SafePlanner, str]]:
         """Looser versions of this planner, tried in turn when it finds no path (the closed
@@ -688,7 +699,7 @@ class SafePlanner:
     def plan_route(self, obstacles: Obstacles, start: tuple[float, float, float],
                    goal: ArrayLike) -> tuple[FloatArray, float]:
         """:meth:`plan_among` the obstacles: ``(waypoints, length [m])``."""
-        arc = self.plan_among(obstacles.discs, start, goal, obstacles.body)
+        arc = self.plan_among(obstacles.discs, start, goal, obstacles.body, obstacles.bare)
         return arc.waypoints, arc.length_m
 
     def plan(self, map: LandmarkMap, start: tuple[float, float, float],
@@ -696,7 +707,8 @@ class SafePlanner:
         """Plan among the safety discs (no robot covariance) and drive the plan open loop."""
         st, gl = as_start(start), as_goal(goal)
         t0 = time.perf_counter()
-        geo = self.plan_among(self.discs(map), st, gl, self.body_discs(map))
+        geo = self.plan_among(self.discs(map), st, gl, self.body_discs(map),
+                              self.body_discs(map, bare=True))
         t_plan = time.perf_counter() - t0
         drive = drive_along(geo.waypoints, st, self.config.drive, geo.length_m)
         return Path(
