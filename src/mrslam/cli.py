@@ -363,11 +363,15 @@ def plan(
     collision_probability: Annotated[float, typer.Option(
         help="safe: bound on the collision probability per landmark, in (0, 0.5).")] = 0.01,
     out: Annotated[Path | None, typer.Option(help="Where to write (default RESULT_DIR).")] = None,
+    allow_unmapped: Annotated[bool, typer.Option(
+        help="Accept a goal outside the mapped area (the map grown by the sensor range).")
+    ] = False,
 ) -> None:
     """Plan and drive a robot's path on a mission's merged map; write plan.json and plan.png.
 
-    Exit code 2 when a planner answers that there is no path (goal inside or enclosed by
-    obstacles), with the reason.
+    Exit code 0 only when every planner reached the goal (by the robot's estimate: its own stop
+    rule), 2 when a planner answers that there is no path (goal inside or enclosed by
+    obstacles), 3 when one drove but did not arrive, each with the reason.
     """
     from mrslam.experiments.planning import PLANNERS, plan_on_result
     from mrslam.io.results import save_figure, write_json
@@ -378,7 +382,7 @@ def plan(
     out = result_dir if out is None else out
     try:
         report = plan_on_result(result_dir, goal, robot, names, k_sigma, mode,
-                                collision_probability)
+                                collision_probability, allow_unmapped=allow_unmapped)
     except MrSlamError as exc:
         _fail(exc)
     write_json(out / "plan.json", report.to_dict())
@@ -394,10 +398,10 @@ def plan(
         else:
             typer.echo(f"  {name}: length {o.path.length_m:.1f} m, clearance to true landmarks "
                        f"{o.true_clearance_m:.2f} m, {plural(o.true_collisions, 'collision')}, "
-                       f"{'reached' if o.path.reached else 'NOT reached'}")
+                       f"{'reached' if o.path.reached else 'NOT reached: ' + o.path.reason}")
     typer.echo(f"results in {out}/ (plan.json, plan.png)")
-    if report.no_path:
-        raise typer.Exit(2)
+    if report.exit_code:
+        raise typer.Exit(report.exit_code)
 
 
 @experiment_app.command("planning")
@@ -413,9 +417,18 @@ def planning_experiment(
     out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (planning.json, .png).")
                    ] = Path("results/planning"),
     workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
+    sampler: Annotated[str, typer.Option(
+        help="free (start and goal uniform in the true free space) or clear (clear of the "
+             "map's 3-sigma discs plus 2 m: open space only).")] = "free",
 ) -> None:
-    """Every planner over random start/goal pairs, judged in the true world."""
-    from mrslam.experiments.planning import PLANNERS, REACHABILITY, run_planning_experiment
+    """Every planner over random start/goal pairs, judged in the true world (the true final
+    position against the true goal)."""
+    from mrslam.experiments.planning import (
+        ARRIVAL,
+        PLANNERS,
+        REACHABILITY,
+        run_planning_experiment,
+    )
     from mrslam.io.results import save_figure, write_json
     from mrslam.viz.figures import planning_experiment_figure
     from mrslam.viz.style import close
@@ -424,7 +437,7 @@ def planning_experiment(
         _fail(MrSlamError("--pairs: must be >= 1"))
     try:
         exp = run_planning_experiment([str(d) for d in result_dirs], pairs, seed, workers,
-                                      k_sigma, mode, collision_probability)
+                                      k_sigma, mode, collision_probability, sampler)
     except MrSlamError as exc:
         _fail(exc)
     write_json(out / "planning.json", exp.to_dict())
@@ -434,9 +447,10 @@ def planning_experiment(
     fig = planning_experiment_figure(exp.rows, PLANNERS, first.true_xy, first.true_widths)
     save_figure(fig, out / "planning.png")
     close(fig)
-    typer.echo(f"mode {mode}; reachable: {REACHABILITY}")
-    for name, row in exp.summary().items():
-        typer.echo(f"{name}: " + "  ".join(f"{k} {v:.3g}" for k, v in row.items()))
+    typer.echo(f"mode {mode}, sampler {sampler}; reachable: {REACHABILITY}; success: {ARRIVAL}")
+    for tag, summ in (("", exp.summary()), (" (crowded)", exp.summary(crowded_only=True))):
+        for name, row in summ.items():
+            typer.echo(f"{name}{tag}: " + "  ".join(f"{k} {v:.3g}" for k, v in row.items()))
     typer.echo(f"results in {out}/ (planning.json, planning.png)")
 
 

@@ -316,16 +316,17 @@ def plan_on_result(result_dir: str | FsPath, goal: tuple[float, float], robot_id
     if rid not in folder.final_poses:
         raise InputError(f"--robot: robot {rid} has no pose in the leader's frame (it never met "
                          f"the leader); robots with one: {sorted(folder.final_poses)}")
-    goal = check_goal(goal, folder, allow_unmapped)
     veh = vehicle_of(folder)
     names = planners or list(PLANNERS)
+    configured = planners_for(veh, names, k_sigma, collision_probability)
+    goal = check_goal(goal, folder, allow_unmapped)
     start = folder.final_poses[rid]
     true_start = (folder.true_final_poses or {}).get(rid)
     if mode == "closed_loop" and true_start is None:
         raise InputError(f"--mode closed_loop: robot {rid}'s true trajectory is missing in "
                          f"{result_dir}")
     outcomes = {n: _run_planner(p, n, folder, start, goal, veh.radius_m, mode, true_start, seed)
-                for n, p in planners_for(veh, names, k_sigma, collision_probability).items()}
+                for n, p in configured.items()}
     return PlanReport(folder, rid, start, goal, outcomes, k_sigma, veh.radius_m, mode,
                       collision_probability)
 

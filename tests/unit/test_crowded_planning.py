@@ -1,0 +1,160 @@
+"""Planning in crowded space: the nearest safe point of a goal inside a margin, the escape from
+a start inside a margin, relaxed replanning, and the experiment's exit codes and samplers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.planning import (
+    ClosedLoopConfig,
+    Discs,
+    Path,
+    SafePlanner,
+    UnreachableGoalError,
+    drive_closed_loop,
+    evaluate_path,
+)
+from mrslam.planning.crowded import nearest_safe_point
+from mrslam.sim.world import World
+
+
+def _discs(centres: list[list[float]], radii: list[float]) -> Discs:
+    return Discs(centres=np.asarray(centres, float), radii=np.asarray(radii, float),
+                 ids=np.arange(len(radii), dtype=np.int64))
+
+
+def test_nearest_safe_point_is_on_the_boundary_of_the_disc_it_leaves() -> None:
+    d = _discs([[0.0, 0.0]], [3.0])
+    q = nearest_safe_point(d, [1.0, 0.0])
+    assert q is not None
+    assert 3.0 < math.hypot(*q) <= 3.0 + 0.1 + 1e-9  # outside, to the 0.1 m step
+    # the nearest way out of a disc is radial: the distance is r - |p|, to the step
+    assert math.hypot(q[0] - 1.0, q[1]) == pytest.approx(2.0, abs=0.11)
+    assert np.allclose(nearest_safe_point(d, [5.0, 0.0]), [5.0, 0.0])
+
+
+def test_nearest_safe_point_leaves_every_overlapping_disc_or_says_none() -> None:
+    d = _discs([[0.0, 0.0], [2.0, 0.0], [1.0, 2.0]], [2.0, 2.0, 1.5])
+    p = np.array([1.0, 0.5])
+    q = nearest_safe_point(d, p)
+    assert q is not None
+    gaps = np.hypot(*(d.centres - q).T) - d.radii
+    assert gaps.min() > 0.0
+    # no point at distance below |q - p| - step is free: a ring sample finer than the answer
+    rho = float(np.hypot(*(q - p))) - 0.15
+    a = np.linspace(0.0, 2.0 * math.pi, 2000)
+    ring = p + rho * np.stack([np.cos(a), np.sin(a)], 1)
+    g = np.hypot(ring[:, None, 0] - d.centres[:, 0], ring[:, None, 1] - d.centres[:, 1])
+    assert np.all((g - d.radii).min(axis=1) <= 0.0)
+    assert nearest_safe_point(_discs([[0.0, 0.0]], [50.0]), [0.0, 0.0], max_distance_m=5.0) is None
+
+
+def _one_landmark(sd_m: float, width_m: float = 1.0) -> LandmarkMap:
+    return LandmarkMap(ids=np.array([0]), means=np.array([[20.0, 0.0]]),
+                       covs=np.array([np.eye(2) * sd_m**2]),
+                       signatures=np.array([[width_m, 0.0]]), counts=np.array([1]))
+
+
+def test_a_start_inside_the_margin_escapes_among_the_bodies_and_says_so() -> None:
+    p = SafePlanner()
+    lm = _one_landmark(1.0)
+    ob = p.obstacles(lm)
+    start = (20.0, -3.0, 0.0)  # 3 m from the centre: outside the body (1.5), inside the disc
+    assert ob.body is not None and ob.bare is not None
+    assert ob.body.radii[0] < 3.0 < ob.discs.radii[0]
+    with pytest.raises(UnreachableGoalError):
+        p.plan_among(ob.discs, start, (60.0, 0.0))  # no bodies: refused as before
+    wp, length = p.plan_route(ob, start, (60.0, 0.0))
+    assert "relaxed near the start" in p.note and "landmark id 0" in p.note
+    d = np.hypot(*(wp - lm.means[0]).T)
+    assert d.min() > ob.body.radii[0]  # never into the body
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
+    late = s > float(p.note.split("first ")[1].split(" m")[0]) + 1e-9
+    assert np.all(d[late] > ob.discs.radii[0] - 0.05)  # past the escape: the whole margin
+    assert np.hypot(*(wp[-1] - [60.0, 0.0])) < 1.0 and length > 40.0
+    # inside the grown body but outside the bare one: out among the bare bodies
+    start2 = (20.0, -1.2, 0.0)
+    assert ob.bare.radii[0] < 1.2 < ob.body.radii[0]
+    wp2, _ = p.plan_route(ob, start2, (60.0, 0.0))
+    assert "bare body" in p.note
+    assert np.hypot(*(wp2 - lm.means[0]).T).min() > ob.bare.radii[0]
+    # inside the bare body: nothing to escape among
+    with pytest.raises(UnreachableGoalError) as exc:
+        p.plan_route(ob, (20.0, -0.8, 0.0), (60.0, 0.0))
+    assert exc.value.kind == "start_inside"
+
+
+def _world(lm: LandmarkMap) -> World:
+    return World(ids=lm.ids.copy(), xy=lm.means.copy(), z=np.zeros(len(lm)),
+                 width=lm.signatures[:, 0].copy())
+
+
+def test_a_goal_inside_an_uncertain_margin_is_reached_with_relaxed_then_shrunk_margins() -> None:
+    """The map puts a 3 m standard deviation on a landmark 5 m from a truly free goal: the
+    collision-probability disc (8.7 m) swallows the goal. Without relaxing there is no path;
+    relaxing, the robot plans, sees the landmark, and arrives without touching it."""
+    lm = _one_landmark(3.0)
+    world = _world(lm)
+    goal = np.array([20.0, 5.0])
+    start = np.array([-10.0, 5.0, 0.0])
+    with pytest.raises(UnreachableGoalError) as exc:
+        drive_closed_loop(SafePlanner(), lm, world, start, start, goal,
+                          ClosedLoopConfig(relax_margins=False), np.random.default_rng(0),
+                          {0: 0})
+    assert exc.value.kind == "goal_inside"
+    for seed in range(3):
+        res = drive_closed_loop(SafePlanner(), lm, world, start, start, goal, ClosedLoopConfig(),
+                                np.random.default_rng(seed), {0: 0})
+        assert res.reached, res.reason
+        assert "relaxed" in res.reason
+        ev = evaluate_path(res.true_poses, world.xy, world.width, 0.5)
+        assert ev.collisions == 0
+        assert float(np.hypot(*(res.true_poses[-1, :2] - goal))) < 1.5
+
+
+def test_a_goal_inside_even_the_loosest_margin_is_driven_to_its_nearest_safe_point() -> None:
+    """A goal 0.15 m outside a landmark's true body + robot: inside every margin the planner
+    has. The robot plans to the nearest safe point and says so; it hits nothing."""
+    lm = _one_landmark(0.05)
+    world = _world(lm)
+    goal = np.array([20.0, 1.15])
+    start = np.array([-10.0, 1.15, 0.0])
+    res = drive_closed_loop(SafePlanner(), lm, world, start, start, goal, ClosedLoopConfig(),
+                            np.random.default_rng(1), {0: 0})
+    assert "nearest safe point" in res.reason
+    ev = evaluate_path(res.true_poses, world.xy, world.width, 0.5)
+    assert ev.collisions == 0
+    final = res.est_poses[-1, :2]
+    # it ends at the safe point (not the goal itself, which it may not enter)
+    assert np.hypot(*(final - lm.means[0])) > 1.0
+
+
+def _path(reached: bool) -> Path:
+    wp = np.array([[0.0, 0.0], [1.0, 0.0]])
+    return Path(waypoints=wp, driven=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), length_m=1.0,
+                planned_length_m=1.0, clearance_m=1.0, reached=reached, planning_time_s=0.0,
+                max_deviation_m=0.0, planner="safe", reason="")
+
+
+def test_plan_exit_codes_mean_reached_no_path_and_not_arrived() -> None:
+    from mrslam.experiments.planning import (
+        EXIT_NO_PATH,
+        EXIT_NOT_REACHED,
+        PlanOutcome,
+        PlanReport,
+    )
+
+    def report(*outs: PlanOutcome) -> PlanReport:
+        return PlanReport(folder=None, robot_id=0, start=np.zeros(3),  # type: ignore[arg-type]
+                          goal=(1.0, 0.0), outcomes={f"p{i}": o for i, o in enumerate(outs)},
+                          k_sigma=3.0, robot_radius_m=0.5)
+
+    ok, late = PlanOutcome("safe", _path(True), None), PlanOutcome("safe", _path(False), None)
+    none = PlanOutcome("safe", None, "no path", error_kind="enclosed")
+    assert report(ok, ok).exit_code == 0
+    assert report(ok, late).exit_code == EXIT_NOT_REACHED == 3
+    assert report(late, none).exit_code == EXIT_NO_PATH == 2
