@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from mrslam.cli import app
@@ -166,6 +168,15 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
         assert flag in res.output and "Traceback" not in res.output
     res = runner.invoke(app, ["plan", str(tmp_path / "nothing"), "--goal", "0", "0"])
     assert res.exit_code == 1 and "global_map.json" in res.output
+    # a goal far outside the mapped area is refused unless --allow-unmapped
+    far = ["--goal", str(max(m[0] for m in gm["means_m"]) + 80.0), "-20"]
+    res = runner.invoke(app, ["plan", str(out), *far, "--planner", "tangent"])
+    assert res.exit_code == 1 and "--allow-unmapped" in res.output, res.output
+    res = runner.invoke(app, ["plan", str(out), *far, "--planner", "tangent",
+                              "--allow-unmapped", "--out", str(tmp_path / "far")])
+    assert res.exit_code in (0, 3), res.output
+    far_plan = json.loads((tmp_path / "far" / "plan.json").read_text())["planners"]["tangent"]
+    assert res.exit_code == (0 if far_plan["reached"] else 3)
     res = runner.invoke(app, ["experiment", "planning", str(out), "--pairs", "3", "--out",
                               str(tmp_path / "pl"), "--workers", "1"])
     assert res.exit_code == 0, res.output
@@ -173,6 +184,17 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     assert doc["mode"] == "closed_loop"
     assert "true start to the true goal" in doc["reachability"]
     assert set(doc["summary"]) == {"paper", "tangent", "safe"}
+    assert doc["sampler"] == "free" and set(doc["summary_crowded"]) == set(doc["summary"])
+    # success is the world's judgement: the true final position within 1.5 m of the true goal
+    for name in ("paper", "tangent", "safe"):
+        reach = [r for r in doc["pairs"] if r["true_shortest_m"] is not None]
+        for r in doc["pairs"]:
+            o = r[name]
+            if "length_m" in o:
+                assert o["arrived"] == (o["true_goal_error_m"] <= 1.5)
+        ok = [r for r in reach if r[name]["arrived"] and r[name]["true_collisions"] == 0]
+        assert doc["summary"][name]["success_rate"] == pytest.approx(
+            len(ok) / max(len(reach), 1))
     for row in doc["summary"].values():
         assert {"pairs", "success_rate", "collision_rate", "no_path_rate", "median_length_ratio",
                 "min_true_clearance_m", "median_planning_time_s"} <= set(row)
@@ -180,6 +202,26 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
         assert all(v is None or isinstance(v, (int, float)) for v in row.values())
         assert row["pairs"] == 3
     assert (tmp_path / "pl" / "planning.png").is_file()
+    # the free sampler draws from the true free space (in crowded areas too), the clear one
+    # only where the map's discs leave 2 m
+    from mrslam.experiments.planning import T_truth_map, crowded, free_pairs, random_pairs
+    from mrslam.geometry import compose
+    from mrslam.io.folders import read_mission_folder
+
+    folder = read_mission_folder(out)
+    T = T_truth_map(folder)
+    n_crowded = {}
+    for name, draw in (("free", free_pairs), ("clear", random_pairs)):
+        pts = []
+        for st, g in draw(folder, 60, np.random.default_rng(0)):
+            ts, tg = compose(T, st)[:2], compose(T, np.array([g[0], g[1], 0.0]))[:2]
+            for q in (ts, tg):
+                gap = np.hypot(*(folder.true_xy - q).T) - folder.true_widths / 2 - 0.5
+                assert gap.min() > 0.0
+            assert np.hypot(*(ts - tg)) >= 30.0 - 1e-6
+            pts.append(crowded(np.stack([ts, tg]), folder.true_xy))
+        n_crowded[name] = sum(pts)
+    assert n_crowded["free"] > n_crowded["clear"]
 
 
 def test_rerun_recording_or_a_clear_missing_extra(configs_dir, tmp_path):

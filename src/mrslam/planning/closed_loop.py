@@ -57,7 +57,6 @@ from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.motion.bicycle import predict_true
 from mrslam.planning.base import (
     HeadingRule,
-    Obstacles,
     Planner,
     PursuitPlanner,
     ReactivePlanner,
@@ -65,6 +64,7 @@ from mrslam.planning.base import (
     as_goal,
     as_start,
 )
+from mrslam.planning.crowded import nearest_safe_point
 from mrslam.planning.discs import (
     TOL_M,
     point_polyline_distance,
@@ -72,7 +72,6 @@ from mrslam.planning.discs import (
     segments_blocked,
 )
 from mrslam.planning.drive import DriveConfig, steer_towards_heading
-from mrslam.planning.crowded import nearest_safe_point
 from mrslam.planning.localise import EkfLocaliser
 from mrslam.planning.margins import RelativeEstimates, relative_is_tighter
 from mrslam.planning.relative import RelativeLandmarks
@@ -210,8 +209,9 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
            pose_cov: FloatArray, cache: dict[str, object],
            tracker: RelativeLandmarks | None = None, relax: bool = True) -> _Route:
     """A plan from the estimated pose (raises UnreachableGoalError). The planner's margins are
-    relaxed in turn (``relaxations()``) before giving up; a goal inside the loosest margin is
-    replaced by its nearest safe point (:func:`~mrslam.planning.crowded.nearest_safe_point`).
+    relaxed in turn (``relaxations()``) before giving up; a goal inside the loosest margin but
+    outside the bare bodies (``Obstacles.bare``) is replaced by its nearest safe point
+    (:func:`~mrslam.planning.crowded.nearest_safe_point`); one inside a body stays refused.
     The obstacles are reused while the map, the rounded localisation covariance and the
     relative estimates are."""
     st = (float(pose[0]), float(pose[1]), float(pose[2]))
@@ -219,12 +219,13 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
     version = None if tracker is None else (tracker.version, tuple(np.round(pose, 6)))
     if (cache.get("map") is not landmarks or cache.get("steps") != steps
             or cache.get("version") != version):
-        rel = None if tracker is None else tracker.in_map_frame(pose)
-        cache.update(map=landmarks, steps=steps, version=version, rel=rel, obstacles={})
+        cache.update(map=landmarks, steps=steps, version=version, obstacles={},
+                     rel=None if tracker is None else tracker.in_map_frame(pose))
     built = cache["obstacles"]
     assert isinstance(built, dict)
-    rel = cache["rel"]
-    assert rel is None or isinstance(rel, RelativeEstimates)
+    cached_rel = cache["rel"]
+    assert cached_rel is None or isinstance(cached_rel, RelativeEstimates)
+    rel: RelativeEstimates | None = cached_rel
 
     def attempt(level: int, p: PursuitPlanner, what: str, to: FloatArray) -> _Route:
         if level not in built:
@@ -243,9 +244,11 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
         except UnreachableGoalError as exc:
             err = exc
     assert err is not None
-    if err.kind != "goal_inside" or not relax:
-        raise err
     level = len(levels) - 1
+    bare = built[level].bare if level in built else None
+    if (err.kind != "goal_inside" or not relax or bare is None
+            or bool(np.any(np.hypot(*(bare.centres - goal).T) < bare.radii))):
+        raise err  # not a goal only within a margin: inside a body, or no bodies known
     p, what = levels[level]
     safe = nearest_safe_point(built[level].discs, goal)
     if safe is None:

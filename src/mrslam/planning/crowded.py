@@ -27,7 +27,7 @@ def nearest_safe_point(discs: Discs, point: ArrayLike, max_distance_m: float = 3
     ``None`` when there is none that close."""
     p = np.asarray(point, dtype=float).reshape(-1)
     if p.shape != (2,) or not np.all(np.isfinite(p)):
-        raise InputError(f"nearest_safe_point: point must be two finite numbers, got {point}")
+        raise InputError(f"nearest_safe_point: point must be two finite numbers, got {p.tolist()}")
     if not (math.isfinite(max_distance_m) and max_distance_m > 0 and step_m > 0):
         raise InputError("nearest_safe_point: max_distance_m and step_m must be > 0")
     if not len(discs):

@@ -659,8 +659,10 @@ class TangentPlanner:
 
     def obstacles(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
                   relative: RelativeEstimates | None = None) -> Obstacles:
-        """The inflated discs (:meth:`discs`)."""
-        return Obstacles(self.discs(map))
+        """The inflated discs (:meth:`discs`), and the bodies grown by the robot only (``bare``:
+        a goal outside them but inside an inflated disc may be replaced by its nearest safe
+        point in the closed loop)."""
+        return Obstacles(self.discs(map), bare=landmark_discs(map, self.config.robot_radius, 0.0))
 
     def plan_route(self, obstacles: Obstacles, start: tuple[float, float, float],
                    goal: ArrayLike) -> tuple[FloatArray, float]:
