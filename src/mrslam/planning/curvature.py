@@ -103,6 +103,10 @@ class SafeConfig(BaseModel):
         heuristic_weight: weight of the heuristic (1 is A*; larger searches less).
         curvature_weight, switch_weight, clearance_weight, soft_clearance_m: cost terms.
         max_expansions: search budget.
+        continuous_curvature: pieces whose curvature ramps linearly from the curvature the
+            previous piece ended at to their own (clothoids; a change of one curvature step per
+            piece), so the steering-rate limited vehicle can follow the plan; off, exact arcs
+            whose curvature jumps between pieces.
         drive: how the plan is driven open loop (``Planner.plan``).
     """
 
@@ -126,6 +130,7 @@ class SafeConfig(BaseModel):
     clearance_weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
     soft_clearance_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
     max_expansions: Annotated[int, Field(ge=1)] = 300_000
+    continuous_curvature: bool = True
     drive: DriveConfig = DriveConfig()
 
     @property
@@ -258,17 +263,42 @@ def _grid_heuristic(occ: Occupancy, goal: FloatArray, cell_m: float) -> tuple[Fl
 
 
 def _primitives(config: SafeConfig) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Local arc samples ``(C, S)`` x, y, heading, and the curvatures ``(C,)``."""
+    """Local samples ``(C, C, S)`` x, y, heading of the piece from a node reached at curvature
+    ``kappa[i]`` that ends at ``kappa[j]``, and the curvatures ``(C,)``.
+
+    ``continuous_curvature``: the curvature ramps linearly from ``kappa[i]`` to ``kappa[j]``
+    over the piece (a clothoid; only ``|i - j| <= 1``, the others are NaN); otherwise every
+    piece is the exact arc of ``kappa[j]`` whatever ``i``."""
     kmax = 1.0 / config.planning_radius_m
     kappa = np.linspace(-kmax, kmax, config.curvatures)
-    s = config.step_m * np.arange(1, config.samples + 1) / config.samples
-    K = kappa[:, None]
-    th = K * s[None, :]
-    small = np.abs(K) < 1e-12
-    safe_K = np.where(small, 1.0, K)
-    lx = np.where(small, s[None, :], np.sin(th) / safe_K)
-    ly = np.where(small, 0.0, (1.0 - np.cos(th)) / safe_K)
-    return lx, ly, th, kappa
+    n_c, n_s, L = config.curvatures, config.samples, config.step_m
+    s = L * np.arange(1, n_s + 1) / n_s
+    if not config.continuous_curvature:
+        K = kappa[:, None]
+        th = K * s[None, :]
+        small = np.abs(K) < 1e-12
+        safe_K = np.where(small, 1.0, K)
+        lx = np.where(small, s[None, :], np.sin(th) / safe_K)
+        ly = np.where(small, 0.0, (1.0 - np.cos(th)) / safe_K)
+        lx3, ly3, th3 = (np.broadcast_to(a[None], (n_c, n_c, n_s)).copy() for a in (lx, ly, th))
+        return lx3, ly3, th3, kappa
+    # heading th(u) = k0 u + (k1 - k0) u^2 / (2 L); positions by Simpson's rule on a fine grid
+    fine = 16
+    u = np.linspace(0.0, L, n_s * fine + 1)
+    k0, k1 = kappa[:, None, None], kappa[None, :, None]
+    th_u = k0 * u + (k1 - k0) * u**2 / (2.0 * L)
+    du = u[1] - u[0]
+    c, sn = np.cos(th_u), np.sin(th_u)
+    x_u = np.concatenate([np.zeros((n_c, n_c, 1)), np.cumsum(
+        0.5 * (c[..., 1:] + c[..., :-1]) * du, axis=-1)], axis=-1)
+    y_u = np.concatenate([np.zeros((n_c, n_c, 1)), np.cumsum(
+        0.5 * (sn[..., 1:] + sn[..., :-1]) * du, axis=-1)], axis=-1)
+    idx = np.arange(1, n_s + 1) * fine
+    lx, ly, lth = x_u[..., idx], y_u[..., idx], th_u[..., idx]
+    far = np.abs(np.arange(n_c)[:, None] - np.arange(n_c)[None, :]) > 1
+    for a in (lx, ly, lth):
+        a[far] = np.nan
+    return lx, ly, lth, kappa
 
 
 def _fmt(p: FloatArray | tuple[float, float]) -> str:
@@ -354,7 +384,7 @@ class _HybridAStar:
         self.occ, self.start, self.goal = occ, start, goal
         lx, ly, lth, kappa = _primitives(cfg)
         self.lx, self.ly, self.lth, self.kappa = lx, ly, lth, kappa
-        self.n_c, self.n_s = n_c, n_s = lx.shape
+        self.n_c, self.n_s = n_c, n_s = lx.shape[1:]
         self.ds = cfg.step_m / cfg.samples
         kmax = float(np.abs(kappa).max())
         self.hgrid, kco = _grid_heuristic(occ, goal, cfg.cell_m)
@@ -425,12 +455,14 @@ class _HybridAStar:
         """The ``(C, S)`` samples of every arc from node ``n``, their grid cells and which are
         free (in a free cell; within the escape zone, outside the bodies instead)."""
         x, y, th = self.X[n], self.Y[n], self.TH[n]
-        lx, ly = self.lx, self.ly
+        i = self.PRIM[n]
+        lx, ly = self.lx[i], self.ly[i]
         c, s = math.cos(th), math.sin(th)
-        px = x + c * lx - s * ly
-        py = y + s * lx + c * ly
+        ok = np.isfinite(lx)
+        px = np.where(ok, x + c * lx - s * ly, x)
+        py = np.where(ok, y + s * lx + c * ly, y)
         ix, iy, inside = self.occ.cells(px, py)
-        free = inside & ~self.blocked[ix, iy]
+        free = inside & ~self.blocked[ix, iy] & ok
         if self.escape is not None and self.LEN[n] < self.escape[2]:
             esc_c, esc_r, escape_m = self.escape
             zone = (self.LEN[n] + self.s_local <= escape_m)[None, :]
@@ -439,7 +471,7 @@ class _HybridAStar:
                 body_free = gap.min(axis=-1) > TOL_M
             else:
                 body_free = np.ones_like(free)
-            free = np.where(zone, body_free, free)
+            free = np.where(zone, body_free, free) & ok
         return px, py, ix, iy, free
 
     def goal_hit(self, n: int, px: FloatArray, py: FloatArray, free: BoolArray
@@ -470,7 +502,7 @@ class _HybridAStar:
         cost = g + self.base_cost + pen + switch
         for j in (int(v) for v in np.flatnonzero(all_free)):
             ex, ey = float(px[j, -1]), float(py[j, -1])
-            eth = th + float(lth[j, -1])
+            eth = th + float(lth[PRIM[n], j, -1])
             k = key(ex, ey, eth)
             gn = float(cost[j])
             if gn >= best.get(k, math.inf):
@@ -501,7 +533,8 @@ class _HybridAStar:
         lens: list[float] = []
 
         def piece(n0: int, j: int, upto: int) -> None:
-            lx, ly, lth = self.lx, self.ly, self.lth
+            i = PRIM[n0]
+            lx, ly, lth = self.lx[i], self.ly[i], self.lth[i]
             c, s = math.cos(self.TH[n0]), math.sin(self.TH[n0])
             qx = self.X[n0] + c * lx[j, :upto] - s * ly[j, :upto]
             qy = self.Y[n0] + s * lx[j, :upto] + c * ly[j, :upto]
@@ -614,13 +647,14 @@ class SafePlanner:
                    body: Discs | None = None, bare: Discs | None = None) -> ArcPath:
         """The geometric plan among given discs (no driving).
 
-        Tries arcs of the planning radius, then of the vehicle's minimum radius; then, with
+        Tries pieces of the planning radius, then of the vehicle's minimum radius; then, with
         ``body`` given, lets the first ``R_min`` metres of the path enter the safety margins
         (never the bodies ``body``): a forward-only car started facing a nearby cluster has no
         other way out. A start inside a safety disc but outside the bodies goes straight to that
         last attempt, over a longer escape (:meth:`_start_escape`); one inside the bodies but
         outside ``bare`` escapes among ``bare``. ``self.note`` says when the margin near the
-        start was relaxed.
+        start was relaxed. With ``continuous_curvature`` the first attempt uses clothoid pieces,
+        the others exact arcs (whose curvature may jump between pieces).
         """
         st, gl = as_start(start), np.asarray(as_goal(goal))
         self.note = ""
@@ -631,11 +665,13 @@ class SafePlanner:
         attempts: list[tuple[SafeConfig, tuple[Discs, float] | None]] = []
         if escape_m is None:
             attempts.append((cfg, None))
-            if cfg.turning_radius_factor > 1.0:
-                attempts.append((tight, None))
+        if cfg.continuous_curvature:  # then the exact arcs whose curvature may jump
+            tight = tight.model_copy(update={"continuous_curvature": False})
+        if escape_m is None and (cfg.turning_radius_factor > 1.0 or cfg.continuous_curvature):
+            attempts.append((tight, None))
+        esc_m = max(escape_m or 0.0, min_turning_radius(cfg.drive.vehicle))
         if body is not None:
-            attempts.append((tight, (body, max(escape_m or 0.0,
-                                               min_turning_radius(cfg.drive.vehicle)))))
+            attempts.append((tight, (body, esc_m)))
         for i, (c, esc) in enumerate(attempts):
             try:
                 arc = hybrid_astar(occ, st, gl, c, esc)
@@ -681,6 +717,13 @@ class SafePlanner:
                      f"{escape_m:.1f} m of the plan keep out of the {which.split(' (')[0]}s only "
                      "(margin relaxed near the start)")
         return escape_m, body
+
+    def budgeted(self, max_expansions: int) -> SafePlanner:
+        """This planner with its search budget capped at ``max_expansions`` (a quick try
+        before a looser margin)."""
+        cfg = self.config
+        return SafePlanner(cfg.model_copy(update={
+            "max_expansions": min(cfg.max_expansions, max_expansions)}))
 
     def relaxations(self) -> list[tuple[SafePlanner, str]]:
         """Looser versions of this planner, tried in turn when it finds no path (the closed
