@@ -199,10 +199,6 @@ def _guidance(planner: Planner) -> tuple[PursuitPlanner | None, ReactivePlanner 
                      "'reactive' with a heading rule)")
 
 
-#: the search budget of a planner's margins tried before its loosest (``budgeted``)
-QUICK_EXPANSIONS = 20_000
-
-
 def _levels(planner: PursuitPlanner) -> list[tuple[PursuitPlanner, str]]:
     """The planner, then its ``relaxations()`` (looser margins; none when it has none)."""
     relax = getattr(planner, "relaxations", None)
@@ -241,9 +237,6 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
                       level, note=note)
 
     levels = _levels(planner) if relax else [(planner, "")]
-    if len(levels) > 1:  # the levels before the last get a quick search (when they can)
-        levels = [(getattr(p, "budgeted", lambda _n, p=p: p)(QUICK_EXPANSIONS), w)
-                  for p, w in levels[:-1]] + levels[-1:]
     err: UnreachableGoalError | None = None
     for level, (p, what) in enumerate(levels):
         try:

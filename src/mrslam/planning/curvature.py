@@ -130,7 +130,7 @@ class SafeConfig(BaseModel):
     clearance_weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
     soft_clearance_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
     max_expansions: Annotated[int, Field(ge=1)] = 300_000
-    continuous_curvature: bool = True
+    continuous_curvature: bool = False
     drive: DriveConfig = DriveConfig()
 
     @property
