@@ -158,3 +158,48 @@ def test_plan_exit_codes_mean_reached_no_path_and_not_arrived() -> None:
     assert report(ok, ok).exit_code == 0
     assert report(ok, late).exit_code == EXIT_NOT_REACHED == 3
     assert report(late, none).exit_code == EXIT_NO_PATH == 2
+
+
+def test_clothoid_pieces_change_curvature_continuously_by_at_most_one_step() -> None:
+    from mrslam.planning import SafeConfig, menger_curvature
+
+    lm = LandmarkMap(ids=np.arange(3), means=np.array([[15.0, 1.5], [30.0, -1.5], [45.0, 1.5]]),
+                     covs=np.broadcast_to(np.eye(2) * 0.01, (3, 2, 2)).copy(),
+                     signatures=np.array([[1.0, 0.0]] * 3), counts=np.ones(3, np.int64))
+    cfg = SafeConfig(continuous_curvature=True)
+    p = SafePlanner(cfg)
+    arc = p.plan_among(p.discs(lm), (0.0, 0.0, 0.0), (60.0, 0.0), p.body_discs(lm))
+    r = cfg.planning_radius_m
+    k_step = 2.0 / r / (cfg.curvatures - 1)
+    assert np.all(np.abs(np.diff(np.concatenate([[0.0], arc.curvatures]))) <= k_step + 1e-9)
+    # the sampled path never turns tighter than the planning radius (to sampling error)
+    assert menger_curvature(arc.waypoints).max() <= 1.0 / r * 1.05
+    # headings continuous along the samples
+    assert np.abs(np.diff(arc.headings_rad)).max() < cfg.step_m / cfg.samples / r * 1.05
+    assert np.hypot(*(arc.waypoints[-1] - [60.0, 0.0])) < cfg.goal_tolerance_m + 1e-9
+
+
+def test_noise_free_tracking_of_the_safe_plan_stays_within_0_3_m() -> None:
+    """A slalom among five landmarks 12 m apart, 0.5 m either side of the line: the vehicle
+    (steering-rate limited), tracking the plan with pure pursuit and no noise, stays within
+    0.3 m of it (with the former 4 m lookahead it strayed 0.46 m)."""
+    from mrslam.planning.base import max_deviation
+
+    xs = 20.0 + 12.0 * np.arange(5)
+    xy = np.stack([xs, 0.5 * np.array([1.0, -1.0, 1.0, -1.0, 1.0])], axis=1)
+    n = xy.shape[0]
+    lm = LandmarkMap(ids=np.arange(n), means=xy, covs=np.broadcast_to(np.eye(2) * 0.01,
+                                                                      (n, 2, 2)).copy(),
+                     signatures=np.array([[1.0, 0.0]] * n), counts=np.ones(n, np.int64))
+    world = _world(lm)
+    start = np.array([0.0, 0.0, 0.0])
+    cfg = ClosedLoopConfig(control_noise=False, sensor_noise=False, initial_std_m=0.0,
+                           initial_std_deg=0.0)
+    res = drive_closed_loop(SafePlanner(), lm, world, start, start, np.array([88.0, 0.0]), cfg,
+                            np.random.default_rng(0), {i: i for i in range(n)})
+    assert res.reached, res.reason
+    dev = max(max_deviation(res.true_poses[i:i + 1], min(
+        res.plans, key=lambda p: float(np.hypot(*(p - res.true_poses[i, :2]).T).min())))
+        for i in range(res.true_poses.shape[0]))
+    assert dev <= 0.3
+    assert evaluate_path(res.true_poses, world.xy, world.width, 0.5).collisions == 0
