@@ -129,7 +129,10 @@ def planning_section(pairs: int) -> str:
         first = read_mission_folder(Path(dirs[0]))
         for mode in MODES:
             exp = run_planning_experiment(dirs, pairs, mode=mode)
-            rows = [{"mode": mode, "planner": k, **v} for k, v in exp.summary().items()]
+            rows = [{"mode": mode, "pairs_of": "all", "planner": k, **v}
+                    for k, v in exp.summary().items()]
+            rows += [{"mode": mode, "pairs_of": "crowded", "planner": k, **v}
+                     for k, v in exp.summary(crowded_only=True).items()]
             tables.append(markdown(rows))
             if mode == "closed_loop":
                 save_figure(planning_experiment_figure(exp.rows, PLANNERS, first.true_xy,
@@ -138,14 +141,18 @@ def planning_section(pairs: int) -> str:
     return "\n".join([
         "## Path planning on the merged maps", "",
         f"`mrslam experiment planning <two_robots> <four_robots> --pairs {pairs} --mode MODE`: "
-        "random start/goal pairs in free space on the global maps of configs/two_robots.toml and "
+        "start/goal pairs uniform in the TRUE free space (sampler 'free'; 'clear' keeps to "
+        "open space) on the global maps of configs/two_robots.toml and "
         "configs/four_robots.toml (seed 1 missions), judged against the TRUE landmarks (bodies "
         "of radius width/2, robot radius 0.5 m). closed_loop: the robot drives in the true world "
         "with control noise, localising on the merged map (EKF) and tracking the plan (the safe "
         "planner's margins relative to the robot for the landmarks it has seen); "
         "open_loop: the plan is driven in the map's frame (the paper's reading). success_rate "
-        "is over the pairs reachable in the true world; collision_rate and no_path_rate over "
-        "all pairs.", "", *tables, "", "![planning](docs/figures/planning_experiment.png)"])
+        "(the TRUE final position within 1.5 m of the true goal, no collision) is over the "
+        "pairs reachable in the true world, and so are estimate_reached_rate (the robot's own "
+        "stop rule) and no_path_reachable_rate; collision_rate and no_path_rate over all "
+        "pairs; 'crowded' rows: the pairs whose start or goal has at least 5 true landmarks "
+        "within 10 m.", "", *tables, "", "![planning](docs/figures/planning_experiment.png)"])
 
 
 def _commit() -> tuple[str, bool]:

@@ -15,6 +15,13 @@ Two modes:
   (:mod:`mrslam.planning.relative`).
 - ``open_loop`` (the paper's reading): the plan is driven with the vehicle model in the map's
   frame and that path is judged against the truth as is.
+
+The experiment judges arrival by the world (:data:`ARRIVAL`): a drive succeeds when its true
+final position is within ``ARRIVAL_TOLERANCE_M`` of the true goal (the map goal moved by the
+map-to-truth fit), whatever the robot's own stop rule said. Pairs come from the unbiased
+``free`` sampler (:func:`free_pairs`: start and goal uniform in the true free space) or the
+``clear`` one (:func:`random_pairs`: open space only); the crowded pairs (:func:`crowded`) get
+their own summary.
 """
 
 from __future__ import annotations
