@@ -103,6 +103,10 @@ class SafeConfig(BaseModel):
         heuristic_weight: weight of the heuristic (1 is A*; larger searches less).
         curvature_weight, switch_weight, clearance_weight, soft_clearance_m: cost terms.
         max_expansions: search budget.
+        continuous_curvature: pieces whose curvature ramps linearly from the curvature the
+            previous piece ended at to their own (clothoids; a change of one curvature step per
+            piece), so the steering-rate limited vehicle can follow the plan; off, exact arcs
+            whose curvature jumps between pieces.
         drive: how the plan is driven open loop (``Planner.plan``).
     """
 
@@ -126,6 +130,7 @@ class SafeConfig(BaseModel):
     clearance_weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
     soft_clearance_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
     max_expansions: Annotated[int, Field(ge=1)] = 300_000
+    continuous_curvature: bool = False
     drive: DriveConfig = DriveConfig()
 
     @property
@@ -258,17 +263,42 @@ def _grid_heuristic(occ: Occupancy, goal: FloatArray, cell_m: float) -> tuple[Fl
 
 
 def _primitives(config: SafeConfig) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Local arc samples ``(C, S)`` x, y, heading, and the curvatures ``(C,)``."""
+    """Local samples ``(C, C, S)`` x, y, heading of the piece from a node reached at curvature
+    ``kappa[i]`` that ends at ``kappa[j]``, and the curvatures ``(C,)``.
+
+    ``continuous_curvature``: the curvature ramps linearly from ``kappa[i]`` to ``kappa[j]``
+    over the piece (a clothoid; only ``|i - j| <= 1``, the others are NaN); otherwise every
+    piece is the exact arc of ``kappa[j]`` whatever ``i``."""
     kmax = 1.0 / config.planning_radius_m
     kappa = np.linspace(-kmax, kmax, config.curvatures)
-    s = config.step_m * np.arange(1, config.samples + 1) / config.samples
-    K = kappa[:, None]
-    th = K * s[None, :]
-    small = np.abs(K) < 1e-12
-    safe_K = np.where(small, 1.0, K)
-    lx = np.where(small, s[None, :], np.sin(th) / safe_K)
-    ly = np.where(small, 0.0, (1.0 - np.cos(th)) / safe_K)
-    return lx, ly, th, kappa
+    n_c, n_s, L = config.curvatures, config.samples, config.step_m
+    s = L * np.arange(1, n_s + 1) / n_s
+    if not config.continuous_curvature:
+        K = kappa[:, None]
+        th = K * s[None, :]
+        small = np.abs(K) < 1e-12
+        safe_K = np.where(small, 1.0, K)
+        lx = np.where(small, s[None, :], np.sin(th) / safe_K)
+        ly = np.where(small, 0.0, (1.0 - np.cos(th)) / safe_K)
+        lx3, ly3, th3 = (np.broadcast_to(a[None], (n_c, n_c, n_s)).copy() for a in (lx, ly, th))
+        return lx3, ly3, th3, kappa
+    # heading th(u) = k0 u + (k1 - k0) u^2 / (2 L); positions by Simpson's rule on a fine grid
+    fine = 16
+    u = np.linspace(0.0, L, n_s * fine + 1)
+    k0, k1 = kappa[:, None, None], kappa[None, :, None]
+    th_u = k0 * u + (k1 - k0) * u**2 / (2.0 * L)
+    du = u[1] - u[0]
+    c, sn = np.cos(th_u), np.sin(th_u)
+    x_u = np.concatenate([np.zeros((n_c, n_c, 1)), np.cumsum(
+        0.5 * (c[..., 1:] + c[..., :-1]) * du, axis=-1)], axis=-1)
+    y_u = np.concatenate([np.zeros((n_c, n_c, 1)), np.cumsum(
+        0.5 * (sn[..., 1:] + sn[..., :-1]) * du, axis=-1)], axis=-1)
+    idx = np.arange(1, n_s + 1) * fine
+    lx, ly, lth = x_u[..., idx], y_u[..., idx], th_u[..., idx]
+    far = np.abs(np.arange(n_c)[:, None] - np.arange(n_c)[None, :]) > 1
+    for a in (lx, ly, lth):
+        a[far] = np.nan
+    return lx, ly, lth, kappa
 
 
 def _fmt(p: FloatArray | tuple[float, float]) -> str:
@@ -354,7 +384,7 @@ class _HybridAStar:
         self.occ, self.start, self.goal = occ, start, goal
         lx, ly, lth, kappa = _primitives(cfg)
         self.lx, self.ly, self.lth, self.kappa = lx, ly, lth, kappa
-        self.n_c, self.n_s = n_c, n_s = lx.shape
+        self.n_c, self.n_s = n_c, n_s = lx.shape[1:]
         self.ds = cfg.step_m / cfg.samples
         kmax = float(np.abs(kappa).max())
         self.hgrid, kco = _grid_heuristic(occ, goal, cfg.cell_m)
@@ -425,12 +455,14 @@ class _HybridAStar:
         """The ``(C, S)`` samples of every arc from node ``n``, their grid cells and which are
         free (in a free cell; within the escape zone, outside the bodies instead)."""
         x, y, th = self.X[n], self.Y[n], self.TH[n]
-        lx, ly = self.lx, self.ly
+        i = self.PRIM[n]
+        lx, ly = self.lx[i], self.ly[i]
         c, s = math.cos(th), math.sin(th)
-        px = x + c * lx - s * ly
-        py = y + s * lx + c * ly
+        ok = np.isfinite(lx)
+        px = np.where(ok, x + c * lx - s * ly, x)
+        py = np.where(ok, y + s * lx + c * ly, y)
         ix, iy, inside = self.occ.cells(px, py)
-        free = inside & ~self.blocked[ix, iy]
+        free = inside & ~self.blocked[ix, iy] & ok
         if self.escape is not None and self.LEN[n] < self.escape[2]:
             esc_c, esc_r, escape_m = self.escape
             zone = (self.LEN[n] + self.s_local <= escape_m)[None, :]
@@ -439,7 +471,7 @@ class _HybridAStar:
                 body_free = gap.min(axis=-1) > TOL_M
             else:
                 body_free = np.ones_like(free)
-            free = np.where(zone, body_free, free)
+            free = np.where(zone, body_free, free) & ok
         return px, py, ix, iy, free
 
     def goal_hit(self, n: int, px: FloatArray, py: FloatArray, free: BoolArray
@@ -470,7 +502,7 @@ class _HybridAStar:
         cost = g + self.base_cost + pen + switch
         for j in (int(v) for v in np.flatnonzero(all_free)):
             ex, ey = float(px[j, -1]), float(py[j, -1])
-            eth = th + float(lth[j, -1])
+            eth = th + float(lth[PRIM[n], j, -1])
             k = key(ex, ey, eth)
             gn = float(cost[j])
             if gn >= best.get(k, math.inf):
@@ -501,7 +533,8 @@ class _HybridAStar:
         lens: list[float] = []
 
         def piece(n0: int, j: int, upto: int) -> None:
-            lx, ly, lth = self.lx, self.ly, self.lth
+            i = PRIM[n0]
+            lx, ly, lth = self.lx[i], self.ly[i], self.lth[i]
             c, s = math.cos(self.TH[n0]), math.sin(self.TH[n0])
             qx = self.X[n0] + c * lx[j, :upto] - s * ly[j, :upto]
             qy = self.Y[n0] + s * lx[j, :upto] + c * ly[j, :upto]
@@ -536,6 +569,8 @@ class SafePlanner:
     def __init__(self, config: SafeConfig | None = None) -> None:
         self.config = config or SafeConfig()
         self._occ_cache: tuple[int, Occupancy] | None = None
+        #: what the last :meth:`plan_among` relaxed, if anything (one line, or empty)
+        self.note = ""
 
     def configured(self, drive: DriveConfig, *, k_sigma: float,
                    collision_probability: float) -> SafePlanner:
@@ -558,7 +593,8 @@ class SafePlanner:
         """The safety discs (:meth:`discs`) and, for an escape from the start, the bodies
         (:meth:`body_discs`)."""
         return Obstacles(self.discs(map, robot_cov_xy, relative),
-                         self.body_discs(map, robot_cov_xy, relative))
+                         self.body_discs(map, robot_cov_xy, relative),
+                         self.body_discs(map, robot_cov_xy, relative, bare=True))
 
     def safety_radii(self, widths: FloatArray, covs: FloatArray) -> FloatArray:
         """The safety discs' radii (:func:`~mrslam.planning.margins.chance_discs`) for landmarks
@@ -579,16 +615,19 @@ class SafePlanner:
         return occ
 
     def body_discs(self, map: LandmarkMap, robot_cov_xy: ArrayLike | None = None,
-                   relative: RelativeEstimates | None = None) -> Discs:
+                   relative: RelativeEstimates | None = None, bare: bool = False) -> Discs:
         """What even an escape from the start must not enter: the landmark bodies grown by the
         robot, the tracking margin and the chance margin of the robot's own position covariance
         ``(2, 2)`` (the landmarks' covariances left out). A landmark whose safety disc comes
         from its estimate relative to the robot keeps that whole disc (its covariance is the
-        relative one, nothing of it is the landmark's own)."""
+        relative one, nothing of it is the landmark's own). ``bare``: the bodies grown by the
+        robot's radius only (and, for a relative estimate, its chance margin), for a start
+        already inside the grown bodies."""
         cfg = self.config
-        grow = cfg.robot_radius + cfg.tracking_margin_m
+        track = 0.0 if bare else cfg.tracking_margin_m
+        grow = cfg.robot_radius + track
         z = z_for_probability(cfg.collision_probability)
-        if robot_cov_xy is not None:
+        if robot_cov_xy is not None and not bare:
             rc = np.asarray(robot_cov_xy, dtype=float).reshape(2, 2)
             grow += z * float(max_std_m(rc[None])[0])
         body = landmark_discs(map, grow, 0.0)
@@ -599,42 +638,111 @@ class SafePlanner:
             return body
         radii = body.radii.copy()
         radii[used] = (0.5 * np.maximum(map.signatures[used, 0], 0.0) + cfg.robot_radius
-                       + cfg.tracking_margin_m + z * max_std_m(covs[used]))
+                       + track + z * max_std_m(covs[used]))
         c = body.centres.copy()
         c[used] = centres[used]
         return Discs(centres=c, radii=radii, ids=body.ids.copy())
 
     def plan_among(self, discs: Discs, start: ArrayLike, goal: ArrayLike,
-                   body: Discs | None = None) -> ArcPath:
+                   body: Discs | None = None, bare: Discs | None = None) -> ArcPath:
         """The geometric plan among given discs (no driving).
 
-        Tries arcs of the planning radius, then of the vehicle's minimum radius; then, with
+        Tries pieces of the planning radius, then of the vehicle's minimum radius; then, with
         ``body`` given, lets the first ``R_min`` metres of the path enter the safety margins
         (never the bodies ``body``): a forward-only car started facing a nearby cluster has no
-        other way out.
+        other way out. A start inside a safety disc but outside the bodies goes straight to that
+        last attempt, over a longer escape (:meth:`_start_escape`); one inside the bodies but
+        outside ``bare`` escapes among ``bare``. ``self.note`` says when the margin near the
+        start was relaxed. With ``continuous_curvature`` the first attempt uses clothoid pieces,
+        the others exact arcs (whose curvature may jump between pieces).
         """
         st, gl = as_start(start), np.asarray(as_goal(goal))
-        check_endpoints(discs, np.asarray(st[:2]), gl, body)
+        self.note = ""
+        escape_m, body = self._start_escape(discs, np.asarray(st[:2]), gl, body, bare)
         occ = self.occupancy(discs, np.asarray(st[:2]), gl)
         cfg = self.config
         tight = cfg.model_copy(update={"turning_radius_factor": 1.0})
-        attempts: list[tuple[SafeConfig, tuple[Discs, float] | None]] = [(cfg, None)]
-        if cfg.turning_radius_factor > 1.0:
+        attempts: list[tuple[SafeConfig, tuple[Discs, float] | None]] = []
+        if escape_m is None:
+            attempts.append((cfg, None))
+        if cfg.continuous_curvature:  # then the exact arcs whose curvature may jump
+            tight = tight.model_copy(update={"continuous_curvature": False})
+        if escape_m is None and (cfg.turning_radius_factor > 1.0 or cfg.continuous_curvature):
             attempts.append((tight, None))
+        esc_m = max(escape_m or 0.0, min_turning_radius(cfg.drive.vehicle))
         if body is not None:
-            attempts.append((tight, (body, min_turning_radius(cfg.drive.vehicle))))
+            attempts.append((tight, (body, esc_m)))
         for i, (c, esc) in enumerate(attempts):
             try:
-                return hybrid_astar(occ, st, gl, c, esc)
+                arc = hybrid_astar(occ, st, gl, c, esc)
             except UnreachableGoalError:
                 if i == len(attempts) - 1:
                     raise
+                continue
+            if esc is not None and not self.note:
+                self.note = (f"the first {esc[1]:.1f} m of the plan enter the safety margins "
+                             "(never the bodies): margin relaxed near the start")
+            return arc
         raise AssertionError("unreachable")  # pragma: no cover
+
+    def _start_escape(self, discs: Discs, start: FloatArray, goal: FloatArray,
+                      body: Discs | None, bare: Discs | None = None
+                      ) -> tuple[float | None, Discs | None]:
+        """Check start and goal (:func:`check_endpoints`); a start inside a safety disc but
+        outside every body (``body`` given; or inside a body but outside every ``bare`` one) is
+        let out instead: the path length [m] within which only the bodies (or the bare ones)
+        are kept out of (enough to leave the deepest such disc and turn) and which, and
+        ``self.note`` says so. ``(None, body)``: the start is outside every safety disc."""
+        try:
+            check_endpoints(discs, start, goal, body)
+            return None, body
+        except UnreachableGoalError as exc:
+            if exc.kind != "start_inside" or body is None or len(body) != len(discs):
+                raise
+            which = "body"
+            if np.any(np.hypot(*(body.centres - start).T) < body.radii - TOL_M):
+                if bare is None or len(bare) != len(discs) or np.any(
+                        np.hypot(*(bare.centres - start).T) < bare.radii - TOL_M):
+                    raise
+                body, which = bare, "bare body (grown by the robot's radius only)"
+        far = np.hypot(*(discs.centres - goal).T) - discs.radii
+        if np.any(far < -TOL_M):  # the goal's own check, raised as such
+            check_endpoints(discs, goal, goal, body)
+        depth = discs.radii - np.hypot(*(discs.centres - start).T)
+        j = int(np.argmax(depth))
+        r_min = min_turning_radius(self.config.drive.vehicle)
+        escape_m = min(r_min + 3.0 * float(depth[j]), 60.0)
+        self.note = (f"start {_fmt(start)} lies {float(depth[j]):.2f} m inside the safety margin "
+                     f"of landmark id {int(discs.ids[j])} but outside its {which}: the first "
+                     f"{escape_m:.1f} m of the plan keep out of the {which.split(' (')[0]}s only "
+                     "(margin relaxed near the start)")
+        return escape_m, body
+
+    def budgeted(self, max_expansions: int) -> SafePlanner:
+        """This planner with its search budget capped at ``max_expansions`` (a quick try
+        before a looser margin)."""
+        cfg = self.config
+        return SafePlanner(cfg.model_copy(update={
+            "max_expansions": min(cfg.max_expansions, max_expansions)}))
+
+    def relaxations(self) -> list[tuple[SafePlanner, str]]:
+        """Looser versions of this planner, tried in turn when it finds no path (the closed
+        loop's replanning, :func:`~mrslam.planning.closed_loop.drive_closed_loop`), each with
+        a line saying what was relaxed."""
+        cfg = self.config
+        out: list[tuple[SafePlanner, str]] = []
+        for p, track in ((0.16, cfg.tracking_margin_m), (0.45, 0.5 * cfg.tracking_margin_m)):
+            if p > cfg.collision_probability:
+                c = cfg.model_copy(update={"collision_probability": p,
+                                           "tracking_margin_m": track})
+                out.append((SafePlanner(c), f"margin relaxed to collision probability {p:g} "
+                                            f"per landmark, tracking margin {track:g} m"))
+        return out
 
     def plan_route(self, obstacles: Obstacles, start: tuple[float, float, float],
                    goal: ArrayLike) -> tuple[FloatArray, float]:
         """:meth:`plan_among` the obstacles: ``(waypoints, length [m])``."""
-        arc = self.plan_among(obstacles.discs, start, goal, obstacles.body)
+        arc = self.plan_among(obstacles.discs, start, goal, obstacles.body, obstacles.bare)
         return arc.waypoints, arc.length_m
 
     def plan(self, map: LandmarkMap, start: tuple[float, float, float],
@@ -642,7 +750,8 @@ class SafePlanner:
         """Plan among the safety discs (no robot covariance) and drive the plan open loop."""
         st, gl = as_start(start), as_goal(goal)
         t0 = time.perf_counter()
-        geo = self.plan_among(self.discs(map), st, gl, self.body_discs(map))
+        geo = self.plan_among(self.discs(map), st, gl, self.body_discs(map),
+                              self.body_discs(map, bare=True))
         t_plan = time.perf_counter() - t0
         drive = drive_along(geo.waypoints, st, self.config.drive, geo.length_m)
         return Path(
