@@ -33,6 +33,17 @@ def data_dir() -> Path:
     return d
 
 
+@pytest.fixture(scope="session")
+def vp_dir(data_dir: Path) -> Path:
+    """The Victoria Park folder; tests needing it skip when it is absent, except under CI."""
+    d = data_dir / "victoria_park"
+    if not (d / "inputs.dat").is_file():
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(f"{d} is missing under CI (set MRSLAM_DATA)")
+        pytest.skip(f"{d} not found: the Victoria Park folder is not in MRSLAM_DATA")
+    return d
+
+
 @pytest.fixture(autouse=True)
 def _mrslam_data_env(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("MRSLAM_DATA", str(_data_dir()))

@@ -6,7 +6,6 @@ the drive cut into two robots that only map alignment can merge."""
 from __future__ import annotations
 
 import math
-import os
 import tomllib
 from pathlib import Path
 
@@ -18,16 +17,6 @@ from mrslam.experiments.sources import run_source
 from mrslam.scoring import score
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def vp_dir(data_dir: Path) -> Path:
-    d = data_dir / "victoria_park"
-    if not (d / "inputs.dat").is_file():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"{d} is missing under CI (set MRSLAM_DATA)")
-        pytest.skip(f"{d} not found: the Victoria Park folder is not in MRSLAM_DATA")
-    return d
 
 
 def _mission(**changes: object) -> RealDataConfig:

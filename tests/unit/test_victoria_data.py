@@ -5,7 +5,6 @@ test), the split's overlap; and the noise estimators on synthetic scans with kno
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -15,16 +14,6 @@ from mrslam.experiments.victoria_noise import dead_reckoning_errors, measurement
 from mrslam.io.victoria_park import load_victoria_park, segment_overlap, split_drive
 from mrslam.motion import AckermannModel
 from mrslam.motion.ackermann import ackermann_path
-
-
-@pytest.fixture(scope="module")
-def vp_dir(data_dir: Path) -> Path:
-    d = data_dir / "victoria_park"
-    if not (d / "inputs.dat").is_file():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"{d} is missing under CI (set MRSLAM_DATA)")
-        pytest.skip(f"{d} not found: the Victoria Park folder is not in MRSLAM_DATA")
-    return d
 
 
 def test_the_whole_folder_reads_as_the_readme_says(vp_dir: Path) -> None:

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
@@ -356,18 +357,27 @@ def random_pairs(folder: MissionFolder, n: int, rng: np.random.Generator,
     true_r = folder.true_widths / 2 + veh.radius_m
     sd = np.sqrt(np.linalg.eigvalsh(m.covs)[:, -1])
     map_r = np.maximum(m.signatures[:, 0], 0) / 2 + veh.radius_m + 3.0 * sd
-    out: list[tuple[NDArray[np.float64], tuple[float, float]]] = []
+    pairs = _draw_pairs(n, rng, lo, hi, min_distance_m,
+                        lambda p: _free(p, folder.true_xy, true_r, margin_m)
+                        and _free(p, m.means, map_r, margin_m))
+    return [(np.array([a[0], a[1], heading]), (float(b[0]), float(b[1])))
+            for a, b, heading in pairs]
+
+
+def _draw_pairs(n: int, rng: np.random.Generator, lo: NDArray[np.float64],
+                hi: NDArray[np.float64], min_distance_m: float,
+                free: Callable[[NDArray[np.float64]], bool]
+                ) -> list[tuple[NDArray[np.float64], NDArray[np.float64], float]]:
+    """Up to ``n`` (start, goal, heading from start to goal) drawn uniformly in the box
+    ``[lo, hi]``, at least ``min_distance_m`` apart, both points ``free`` (100 n tries)."""
+    out: list[tuple[NDArray[np.float64], NDArray[np.float64], float]] = []
     tries = 0
     while len(out) < n and tries < 100 * n:
         tries += 1
         a, b = rng.uniform(lo, hi), rng.uniform(lo, hi)
-        if np.hypot(*(a - b)) < min_distance_m:
+        if np.hypot(*(a - b)) < min_distance_m or not (free(a) and free(b)):
             continue
-        if not all(_free(p, folder.true_xy, true_r, margin_m) and _free(p, m.means, map_r, margin_m)
-                   for p in (a, b)):
-            continue
-        heading = math.atan2(b[1] - a[1], b[0] - a[0])
-        out.append((np.array([a[0], a[1], heading]), (float(b[0]), float(b[1]))))
+        out.append((a, b, math.atan2(b[1] - a[1], b[0] - a[0])))
     return out
 
 
@@ -385,18 +395,11 @@ def free_pairs(folder: MissionFolder, n: int, rng: np.random.Generator,
     true_r = folder.true_widths / 2 + veh.radius_m
     T_map_truth = inverse(T_truth_map(folder))
     out: list[tuple[NDArray[np.float64], tuple[float, float]]] = []
-    tries = 0
-    while len(out) < n and tries < 100 * n:
-        tries += 1
-        a, b = rng.uniform(lo, hi), rng.uniform(lo, hi)
-        if np.hypot(*(a - b)) < min_distance_m:
-            continue
-        if not (_free(a, xy, true_r, margin_m) and _free(b, xy, true_r, margin_m)):
-            continue
-        heading = math.atan2(b[1] - a[1], b[0] - a[0])
-        s = compose(T_map_truth, np.array([a[0], a[1], heading]))
+    for a, b, heading in _draw_pairs(n, rng, lo, hi, min_distance_m,
+                                     lambda p: _free(p, xy, true_r, margin_m)):
+        start = compose(T_map_truth, np.array([a[0], a[1], heading]))
         g = compose(T_map_truth, np.array([b[0], b[1], 0.0]))
-        out.append((np.asarray(s, dtype=float), (float(g[0]), float(g[1]))))
+        out.append((np.asarray(start, dtype=float), (float(g[0]), float(g[1]))))
     return out
 
 

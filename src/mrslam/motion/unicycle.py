@@ -187,10 +187,7 @@ def _unicycle_steps(v: list[float], w: list[float], dt: list[float], Q: FloatArr
     heading = x = y = 0.0
     for vi, wi, ti in zip(v, w, dt, strict=True):
         a = 0.5 * wi * ti
-        if abs(a) < 1e-4:
-            s, ds = 1.0 - a * a / 6.0, -a / 3.0 + a**3 / 30.0
-        else:
-            s, ds = math.sin(a) / a, (a * math.cos(a) - math.sin(a)) / (a * a)
+        s, ds = _sinc(a)
         d = vi * ti * s
         dd_dw = vi * ti * ds * 0.5 * ti
         hh = heading + a
@@ -220,6 +217,13 @@ def _unicycle_steps(v: list[float], w: list[float], dt: list[float], Q: FloatArr
     return delta, cov
 
 
+def _sinc(a: float) -> tuple[float, float]:
+    """``sin(a) / a`` and its derivative in ``a`` (series below 1e-4)."""
+    if abs(a) < 1e-4:
+        return 1.0 - a * a / 6.0, -a / 3.0 + a**3 / 30.0
+    return math.sin(a) / a, (a * math.cos(a) - math.sin(a)) / (a * a)
+
+
 def _finite_scalars(*xs: object) -> bool:
     """True when every ``x`` is a finite Python (or NumPy) float or int."""
     return all(isinstance(x, float | int) and math.isfinite(x) for x in xs)
@@ -230,10 +234,7 @@ def _unicycle_step(v: float, w: float, dt: float, Q: FloatArray) -> tuple[FloatA
     per scan is common; NumPy's per-call cost would dominate it). Same formulas: the shear
     ``G`` of the remaining motion is the identity and the heading before the step is 0."""
     a = 0.5 * w * dt
-    if abs(a) < 1e-4:
-        s, ds = 1.0 - a * a / 6.0, -a / 3.0 + a**3 / 30.0
-    else:
-        s, ds = math.sin(a) / a, (a * math.cos(a) - math.sin(a)) / (a * a)
+    s, ds = _sinc(a)
     d = v * dt * s
     dd_dw = v * dt * ds * 0.5 * dt
     ch, sh = math.cos(a), math.sin(a)
