@@ -212,6 +212,12 @@ def _sections(args: argparse.Namespace) -> list[tuple[str, Callable[[], str]]]:
         return ("## Where users wait: the smoother's slope, the first run, a command's parts "
                 "(`python benchmarks/bench_wait.py`)\n\n" + bench_wait.markdown_report())
 
+    def victoria_park() -> str:
+        import bench_victoria_park
+
+        return ("## Real data without labels: Victoria Park (`python "
+                "benchmarks/bench_victoria_park.py`)\n\n" + bench_victoria_park.markdown_report())
+
     def net() -> str:
         import bench_net
 
@@ -232,6 +238,7 @@ def _sections(args: argparse.Namespace) -> list[tuple[str, Callable[[], str]]]:
         ("consistency", lambda: "## Consistency (pose NEES)\n\n"
          + consistency_section(args.seeds)),
         ("mrclam", mrclam),
+        ("victoria_park", victoria_park),
         ("wait", wait),
         ("net", net),
     ]
