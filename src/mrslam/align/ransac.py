@@ -29,10 +29,12 @@ default) keeps the exhaustive search up to ``exhaustive_max_pairs`` pairs, which
 paper's maps, and samples above. With sampling, ``runner_up_score`` is taken over the sampled
 hypotheses only.
 
-Beyond the paper the winner is refined by covariance-weighted Gauss-Newton over its one-to-one
-supports (see :mod:`mrslam.align.refine`) with re-association, which gives the transform's 3x3
-covariance; and the best hypothesis clearly distinct from the winner is reported
-(``runner_up_score``) as an ambiguity measure.
+Beyond the paper the winner is refined by Gauss-Newton over its one-to-one supports (see
+:mod:`mrslam.align.refine`), weighted by the maps' shape covariances (their frames' common drift
+removed, :mod:`mrslam.maps.shape`), with re-association that may only grow the support set; the
+refined transform is kept only if it explains the winner's supports at least as well as the
+winner (:func:`support_cost`). This gives the transform's 3x3 covariance. The best hypothesis
+clearly distinct from the winner is reported (``runner_up_score``) as an ambiguity measure.
 """
 
 from __future__ import annotations
@@ -461,13 +463,13 @@ def ransac_align(
             **win.extra,
         )
     # beyond the paper: Gauss-Newton refinement of the winner over its one-to-one supports
-    sol, pairs = _refine(map_m, map_o, hyp.tree_m, win, config)
+    sol, pairs, how_refined = _refine(map_m, map_o, hyp.tree_m, win, config)
     if sol is None or pairs.shape[0] < 2:
         return AlignmentResult.failure(
             _METHOD, f"only {pairs.shape[0]} one-to-one support(s) under the winning hypothesis",
             supports=pairs, **win.extra,
         )
-    return _success(sol, pairs, hyp, win, cands, config)
+    return _success(sol, pairs, hyp, win, cands, how_refined)
 
 
 @dataclass(frozen=True)
@@ -573,57 +575,111 @@ def _winner(hyp: _Hypotheses, map_o: LandmarkMap, cands: IntArray,
     return _Winner(score, T_win, pairs, runner_up, extra)
 
 
+def _fit(map_m: LandmarkMap, map_o: LandmarkMap, pairs: IntArray, T: FloatArray,
+         iterations: int, config: RansacConfig) -> GaussNewtonSolution:
+    """Gauss-Newton over ``pairs`` from ``T``, weighted by the maps' shape covariances
+    (:attr:`LandmarkMap.fit_covs`)."""
+    return gauss_newton_align(
+        map_m.means[pairs[:, 0]], map_m.fit_covs[pairs[:, 0]],
+        map_o.means[pairs[:, 1]], map_o.fit_covs[pairs[:, 1]],
+        T, iterations=iterations, huber_k=config.huber_k,
+    )
+
+
+def _final(map_m: LandmarkMap, map_o: LandmarkMap, pairs: IntArray, T: FloatArray,
+           config: RansacConfig) -> GaussNewtonSolution:
+    """The solution reported at ``T``: its residual statistics on shape, its covariance with the
+    maps' frame covariances (``covs``): the transform's uncertainty in the leader's frame, which
+    the merge inflates the follower's landmarks with (the maps' common drift included, as the
+    frame covariances of the merged map need)."""
+    shape = _fit(map_m, map_o, pairs, T, 0, config)
+    if map_m.shape_covs is None and map_o.shape_covs is None:
+        return shape
+    frame = gauss_newton_align(
+        map_m.means[pairs[:, 0]], map_m.covs[pairs[:, 0]],
+        map_o.means[pairs[:, 1]], map_o.covs[pairs[:, 1]],
+        T, iterations=0, huber_k=config.huber_k,
+    )
+    return GaussNewtonSolution(T=shape.T, cov=frame.cov, chi2=shape.chi2,
+                               rms_residual_m=shape.rms_residual_m, iterations=0)
+
+
+#: the chi-square(2) 99.9 % quantile: the cost of a support that ``T`` does not explain
+_MSAC_GATE = 13.815510557964274
+
+
+def support_cost(map_m: LandmarkMap, map_o: LandmarkMap, pairs: IntArray, T: FloatArray,
+                 config: RansacConfig) -> tuple[int, float]:
+    """How well ``T`` explains the supports ``pairs``: ``(n, cost)``, ``n`` the supports closer
+    than ``th2`` under ``T`` and ``cost`` their truncated (MSAC) squared Mahalanobis residuals
+    with the shape covariances, ``sum_k min(r_k^T S_k^-1 r_k, g)``, a support farther than
+    ``th2`` costing ``g`` (the chi-square(2) 99.9 % quantile). Less ``cost`` is better: RANSAC's
+    own count and distances, with each map's knowledge of its shape."""
+    if pairs.shape[0] == 0:
+        return 0, 0.0
+    p_m = map_m.means[pairs[:, 0]]
+    p_o = map_o.means[pairs[:, 1]]
+    R = rot(T[2])
+    r = p_m - (p_o @ R.T + T[:2])
+    S = map_m.fit_covs[pairs[:, 0]] + R @ map_o.fit_covs[pairs[:, 1]] @ R.T
+    m2 = np.einsum("ki,ki->k", r, np.linalg.solve(S, r[..., None])[..., 0])
+    inside = np.einsum("ki,ki->k", r, r) < config.support_threshold_m ** 2
+    rho = np.where(inside, np.minimum(m2, _MSAC_GATE), _MSAC_GATE)
+    return int(np.sum(inside)), float(np.sum(rho))
+
+
 def _refine(
     map_m: LandmarkMap, map_o: LandmarkMap, tree_m: cKDTree, win: _Winner, config: RansacConfig
-) -> tuple[GaussNewtonSolution | None, IntArray]:
-    """The winner's covariance-weighted Gauss-Newton fit over its one-to-one supports, with
-    ``refine_rounds`` rounds of re-association when ``refine`` (else the covariance at the
-    hypothesis, no iteration); the solution (None with fewer than two supports) and the final
-    support set, on which the covariance and residual statistics are taken."""
-    T = win.T
-    pairs = win.pairs
-    sol = None
-    sol_pairs = pairs
-    for _round in range(config.refine_rounds if config.refine else 1):
-        if pairs.shape[0] < 2:
-            break
-        sol_pairs = pairs
-        sol = gauss_newton_align(
-            map_m.means[pairs[:, 0]], map_m.covs[pairs[:, 0]],
-            map_o.means[pairs[:, 1]], map_o.covs[pairs[:, 1]],
-            T,
-            iterations=config.refine_iterations if config.refine else 0,
-            huber_k=config.huber_k,
-        )
+) -> tuple[GaussNewtonSolution | None, IntArray, str]:
+    """The winner refined by Gauss-Newton on shape over its one-to-one supports, when
+    ``refine``, in ``refine_rounds`` rounds of re-association (else the covariance at the
+    hypothesis, no iteration); the solution (None with fewer than two supports) and the
+    support set, on which the covariance and residual statistics are taken.
+
+    Refinement may only improve on the hypothesis: the weights are the maps' shape covariances
+    (each map's own error relative to itself, not the drift of its frame, which the rigid fit
+    removes); a re-association is taken only if it keeps every support it had (the set is
+    fixed or grows); and the refined transform replaces the hypothesis only if it explains the
+    hypothesis' supports at least as well (:func:`support_cost`: no larger truncated cost).
+    The third value says which, for the result's reason."""
+    pairs0 = win.pairs
+    if pairs0.shape[0] < 2:
+        return None, pairs0, "not refined"
+    hyp_sol = _final(map_m, map_o, pairs0, win.T, config)
+    if not config.refine:
+        return hyp_sol, pairs0, "not refined"
+    T, pairs = win.T, pairs0
+    for _round in range(config.refine_rounds):
+        sol = _fit(map_m, map_o, pairs, T, config.refine_iterations, config)
         T = sol.T
-        if not config.refine:
-            break
         new_pairs, _ = nearest_supports(T, tree_m, map_o.means, config.support_threshold_m)
-        if new_pairs.shape[0] < 2 or np.array_equal(new_pairs, pairs):
+        if new_pairs.shape[0] <= pairs.shape[0] or not _contains(new_pairs, pairs):
             break
         pairs = new_pairs
-    if sol is not None and pairs.shape[0] >= 2 and not np.array_equal(pairs, sol_pairs):
-        # covariance and residual statistics on the final support set
-        sol = gauss_newton_align(
-            map_m.means[pairs[:, 0]], map_m.covs[pairs[:, 0]],
-            map_o.means[pairs[:, 1]], map_o.covs[pairs[:, 1]],
-            T, iterations=0, huber_k=config.huber_k,
-        )
-    return sol, pairs
+    n0, c0 = support_cost(map_m, map_o, pairs0, win.T, config)
+    n1, c1 = support_cost(map_m, map_o, pairs0, T, config)
+    if c1 > c0 * (1.0 + 1e-9) + 1e-12:
+        return hyp_sol, pairs0, (
+            f"refinement rejected ({n1} supports within th2, cost {c1:.3g}, against the "
+            f"hypothesis' {n0}, {c0:.3g}): the hypothesis kept")
+    return _final(map_m, map_o, pairs, T, config), pairs, (
+        f"refined over {pairs.shape[0]} supports (cost on the hypothesis' supports {c1:.3g} "
+        f"<= {c0:.3g})")
+
+
+def _contains(big: IntArray, small: IntArray) -> bool:
+    """Every row of ``small`` ``(K, 2)`` is a row of ``big``."""
+    have = {(int(a), int(b)) for a, b in big.tolist()}
+    return all((int(a), int(b)) in have for a, b in small.tolist())
 
 
 def _success(sol: GaussNewtonSolution, pairs: IntArray, hyp: _Hypotheses, win: _Winner,
-             cands: IntArray, config: RansacConfig) -> AlignmentResult:
+             cands: IntArray, how_refined: str) -> AlignmentResult:
     """The aligned result: the fitted transform and covariance, how the winner was found."""
     H, score, runner_up = hyp.count, win.score, win.runner_up
     how = f"sampled ({hyp.drawn} pairs drawn)" if hyp.sampled else "exhaustive"
-    reason = (
-        f"{how}: best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
-        f" (runner-up {runner_up}); refined over {pairs.shape[0]} supports"
-        if config.refine
-        else f"{how}: best of {H} hypotheses from {cands.shape[0]} candidates: {score} supports"
-        f" (runner-up {runner_up}); not refined"
-    )
+    reason = (f"{how}: best of {H} hypotheses from {cands.shape[0]} candidates: {score} "
+              f"supports (runner-up {runner_up}); {how_refined}")
     return AlignmentResult(
         T=sol.T,
         cov=sol.cov,

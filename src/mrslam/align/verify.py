@@ -7,7 +7,10 @@ the measurements it explains and with the other transforms of the same pair.
 
 1. **Support**: the landmarks both maps hold (same ids under known association, else RANSAC's
    supports) must agree under ``T``: residual ``r_i = p_i - (R p'_j + d)`` with covariance
-   ``S_i = Sigma_i + R Sigma'_j R^T`` (eq. 11); a shared landmark supports ``T`` when
+   ``S_i = Sigma_i + R Sigma'_j R^T`` (eq. 11), the two maps' shape covariances where they have
+   them (:attr:`LandmarkMap.fit_covs`: each map's error relative to itself; the drift common to
+   a map's frame is a rigid motion, which ``T`` absorbs, and would let any transform pass); a
+   shared landmark supports ``T`` when
    ``r_i^T S_i^-1 r_i < chi2_2(landmark_gate_probability)`` or ``|r_i| < support_distance_m``
    (RANSAC's support distance: particle-filter maps are often overconfident, and a map's own
    drift is no evidence against the transform). At least ``min_inlier_fraction`` of them must
@@ -17,7 +20,10 @@ the measurements it explains and with the other transforms of the same pair.
 2. **Agreement** of two transforms (the other method's where both exist, and the transform
    accepted earlier for the same pair, which must be the same because each robot's frame is
    fixed): ``e^T (cov_a + cov_b)^-1 e < chi2_3(transform_gate_probability)`` with ``e`` the
-   wrapped difference.
+   wrapped difference. When two methods disagree, neither vetoes the other unchecked: with
+   enough shared landmarks they decide; without, the rival vetoes only if it holds up on its
+   own evidence (:func:`rival_evidence`: its own supports, RANSAC's runner-up margin, the
+   earlier transform), and the refusal records both sides.
 3. **Robot-robot measurements** against the current estimates (:func:`gate_robot_measurement`):
    the two ranges of a mutual observation must agree, and with an accepted transform the
    measurements must match the ones it predicts from both robots' poses.
@@ -33,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mrslam.align.fusion import transform_difference
+from mrslam.align.fusion import ConsistencyConfig, ransac_reliability, transform_difference
 from mrslam.align.refine import transformed_covariances
 from mrslam.align.rendezvous import Rendezvous
 from mrslam.align.result import AlignmentResult
@@ -54,6 +60,9 @@ class VerifyConfig(InputModel):
         support_distance_m: a shared landmark closer than this under ``T`` supports it [m].
         transform_gate_probability: chi-square(3) probability of the agreement test.
         robot_gate_probability: chi-square probability of the robot-robot measurement gate.
+        reliability: the rule a RANSAC rival must pass before it vetoes a candidate the shared
+            landmarks cannot decide (:func:`rival_evidence`; ``max_ambiguity`` is the runner-up
+            margin).
     """
 
     landmark_gate_probability: Probability = 0.999
@@ -62,6 +71,7 @@ class VerifyConfig(InputModel):
     support_distance_m: Pos = 1.0
     transform_gate_probability: Probability = 0.999
     robot_gate_probability: Probability = 0.999
+    reliability: ConsistencyConfig = ConsistencyConfig()
 
 
 @dataclass(frozen=True)
@@ -124,7 +134,7 @@ def support_check(map_self: LandmarkMap, map_other: LandmarkMap, T: FloatArray,
         return SupportCheck(0, 0, float("nan"), False, True, "no shared landmarks to check")
     i, j = pairs[:, 0], pairs[:, 1]
     pts = map_other.means[j]
-    S = map_self.covs[i] + transformed_covariances(T, pts, map_other.covs[j])
+    S = map_self.fit_covs[i] + transformed_covariances(T, pts, map_other.fit_covs[j])
     r = map_self.means[i] - transform_points(T, pts)
     nis = np.einsum("ni,ni->n", r, np.linalg.solve(S, r[..., None])[..., 0])
     gate = float(_chi2_ppf(config.landmark_gate_probability, 2))
@@ -213,6 +223,36 @@ def gate_robot_measurement(rv: Rendezvous, T: FloatArray | None = None,
     return True, f"robot-robot measurement consistent with the accepted transform (NIS {nis:.1f})"
 
 
+def rival_evidence(name: str, res: AlignmentResult, map_self: LandmarkMap,
+                   map_other: LandmarkMap, previous: tuple[FloatArray, FloatArray] | None,
+                   config: VerifyConfig = VerifyConfig()) -> tuple[bool, str]:
+    """Whether a rival transform ``res`` (the other method's) holds up on its own evidence,
+    before it may veto a candidate the shared landmarks cannot decide: ``(credible, why)``.
+
+    - Every method: it must agree with the transform accepted earlier for the pair, if any.
+    - Data association (RANSAC; any result with supports and a score): its own supports must
+      pass the support test under it (:func:`support_check`, verified), and it must pass the
+      reliability rule (:func:`mrslam.align.fusion.ransac_reliability`: enough supports, small
+      residuals, and a runner-up margin: with repeating geometry a distinct hypothesis explains
+      nearly as many landmarks and the winner is a guess).
+    - The inter-robot transform's own evidence is its measurement, which the leader gates
+      before it reaches here (:func:`gate_robot_measurement`).
+    """
+    if previous is not None:
+        agree, d2 = transforms_agree(np.asarray(res.T), np.asarray(res.cov), previous[0],
+                                     previous[1], config.transform_gate_probability)
+        if not agree:
+            return False, f"inconsistent with the earlier transform (D^2 {d2:.1f})"
+    if res.method == "inter_robot" or res.score <= 0:
+        return True, "its robot-robot measurement passed its gate"
+    own = support_check(map_self, map_other, np.asarray(res.T),
+                        np.asarray(res.supports, dtype=np.int64).reshape(-1, 2), config)
+    if not (own.verified and own.passed):
+        return False, f"its own supports: {own.reason}"
+    reliable, why = ransac_reliability(res, None, config.reliability)
+    return reliable, why
+
+
 def verify_transform(map_self: LandmarkMap, map_other: LandmarkMap,
                      candidate: AlignmentResult, pairs: IntArray,
                      others: dict[str, AlignmentResult | None] | None = None,
@@ -242,15 +282,22 @@ def verify_transform(map_self: LandmarkMap, map_other: LandmarkMap,
         agree, d2 = transforms_agree(T, cov, res.T, res.cov, config.transform_gate_probability)
         if agree:
             continue
+        credible, why = rival_evidence(name, res, map_self, map_other, previous, config)
         if not sc.verified:
-            return Verdict(False, f"refused: disagrees with the {name} transform (D^2 {d2:.1f}) "
-                                  "and too few shared landmarks to decide", sc)
+            if credible:
+                return Verdict(False, f"refused: disagrees with the {name} transform (D^2 "
+                                      f"{d2:.1f}) and too few shared landmarks to decide; this "
+                                      f"one: support {sc.reason}; {name}: {why}", sc)
+            notes.append(f"disagrees with the {name} transform (D^2 {d2:.1f}), which its own "
+                         f"evidence does not hold up ({why})")
+            continue
         rival = support_check(map_self, map_other, np.asarray(res.T), pairs, config)
         if rival.n_inliers > sc.n_inliers:
             return Verdict(False, f"refused: disagrees with the {name} transform (D^2 {d2:.1f}), "
-                                  f"which has more support ({rival.reason})", sc)
+                                  f"which has more support ({rival.reason}; this one: "
+                                  f"{sc.reason}; {name}: {why})", sc)
         notes.append(f"disagrees with the {name} transform (D^2 {d2:.1f}); the landmarks "
-                     "support this one")
+                     f"support this one ({name}: {rival.reason})")
     if previous is not None:
         T0, cov0 = previous
         agree, d2 = transforms_agree(T, cov, T0, cov0, config.transform_gate_probability)

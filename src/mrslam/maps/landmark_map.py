@@ -30,6 +30,13 @@ class LandmarkMap:
         signatures: ``(N, 2)`` estimated (width [m], z [m]) of each landmark.
         counts: ``(N,)`` int64 number of observations behind each landmark.
         robot_id: the robot whose frame the map lives in (0 if none).
+        shape_covs: ``(N, 2, 2)`` or None: the covariances with the frame's gauge removed (the
+            2x2 blocks of ``P Sigma P^T``, ``Sigma`` the landmarks' joint covariance and ``P``
+            the projection that removes the least-squares rigid motion of the whole map, see
+            :func:`mrslam.maps.shape.gauge_free_covariances`): how well the map knows its own
+            shape, what an SE(2) fit onto other landmarks can test. ``covs`` is what the
+            map's own frame claims (it carries the drift common to every landmark). None when
+            the estimator cannot tell the two apart; users then fall back on ``covs``.
     """
 
     ids: NDArray[np.int64]
@@ -39,6 +46,7 @@ class LandmarkMap:
     counts: NDArray[np.int64]
     robot_id: int = 0
     meta: dict[str, object] = field(default_factory=dict)
+    shape_covs: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
@@ -57,8 +65,16 @@ class LandmarkMap:
                 f"LandmarkMap.covs: covariance of landmark id {int(ids[bad])} is not symmetric "
                 "positive definite"
             )
-        for name, arr in (("ids", ids), ("means", means), ("covs", covs), ("signatures", sigs),
-                          ("counts", counts)):
+        arrays = [("ids", ids), ("means", means), ("covs", covs), ("signatures", sigs),
+                  ("counts", counts)]
+        if self.shape_covs is not None:
+            shape = _as_float(self.shape_covs, (n, 2, 2), "shape_covs")
+            if n and not np.all(_is_pd(shape)):
+                bad = int(np.flatnonzero(~_is_pd(shape))[0])
+                raise InputError(f"LandmarkMap.shape_covs: covariance of landmark id "
+                                 f"{int(ids[bad])} is not symmetric positive definite")
+            arrays.append(("shape_covs", shape))
+        for name, arr in arrays:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
@@ -100,6 +116,8 @@ class LandmarkMap:
             counts=self.counts,
             robot_id=self.robot_id if robot_id is None else robot_id,
             meta=dict(self.meta),
+            shape_covs=None if self.shape_covs is None else transform_covariances(
+                T_a_b, self.shape_covs),
         )
 
     def subset(self, mask_or_index: ArrayLike) -> LandmarkMap:
@@ -113,7 +131,21 @@ class LandmarkMap:
             counts=self.counts[sel],
             robot_id=self.robot_id,
             meta=dict(self.meta),
+            shape_covs=None if self.shape_covs is None else self.shape_covs[sel],
         )
+
+    def with_shape_covs(self, shape_covs: ArrayLike | None) -> LandmarkMap:
+        """The same map with ``shape_covs`` set (None: removed)."""
+        return LandmarkMap(ids=self.ids, means=self.means, covs=self.covs,
+                           signatures=self.signatures, counts=self.counts,
+                           robot_id=self.robot_id, meta=dict(self.meta),
+                           shape_covs=None if shape_covs is None else np.asarray(shape_covs))
+
+    @property
+    def fit_covs(self) -> NDArray[np.float64]:
+        """The covariances an SE(2) fit of this map should weight by: ``shape_covs`` when the
+        map has them, else ``covs``."""
+        return self.covs if self.shape_covs is None else self.shape_covs
 
 
 def _as_float(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:

@@ -45,6 +45,46 @@ def kalman_fuse(
     return p, S
 
 
+def _ci_weights(X: FloatArray, Y: FloatArray) -> FloatArray:
+    """Covariance intersection's weights ``w`` ``(K,)`` of the information matrices ``X`` (self)
+    and ``Y`` (other): the ``w`` in [0, 1] maximising ``det(w X + (1 - w) Y)``."""
+    D = X - Y
+    # det(Y + w D) = det Y + w (Y00 D11 + Y11 D00 - Y01 D10 - Y10 D01) + w^2 det D
+    b = (Y[:, 0, 0] * D[:, 1, 1] + Y[:, 1, 1] * D[:, 0, 0]
+         - Y[:, 0, 1] * D[:, 1, 0] - Y[:, 1, 0] * D[:, 0, 1])
+    a = np.linalg.det(D)
+    c = np.linalg.det(Y)
+
+    def info_det(w: FloatArray) -> FloatArray:
+        return c + b * w + a * w * w
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w_stat = np.where(a < 0, -b / (2 * a), 0.0)
+    w_stat = np.clip(np.nan_to_num(w_stat), 0.0, 1.0)
+    cand = np.stack([np.zeros_like(a), np.ones_like(a), w_stat])
+    return np.asarray(cand[np.argmax(info_det(cand), axis=0), np.arange(a.size)])
+
+
+def fusion_gains(covs_self: ArrayLike, covs_other: ArrayLike,
+                 method: str = "kalman") -> tuple[FloatArray, FloatArray]:
+    """The gains ``(A, B)`` ``(K, 2, 2)`` of a fused mean ``p = A p_self + B p'_other``
+    (``A + B = I``) of :func:`kalman_fuse` (``method="kalman"``) or
+    :func:`covariance_intersection`: what carries another error of the two estimates (e.g.
+    their shape errors, ``A S A^T + B S' B^T``) into the fused landmark."""
+    S_s = np.asarray(covs_self, dtype=float).reshape(-1, 2, 2)
+    S_o = np.asarray(covs_other, dtype=float).reshape(-1, 2, 2)
+    if S_s.shape[0] == 0:
+        return S_s.copy(), S_o.copy()
+    if method == "kalman":
+        B = np.swapaxes(np.linalg.solve(S_s + S_o, S_s), -1, -2)
+    else:
+        X, Y = np.linalg.inv(S_s), np.linalg.inv(S_o)
+        w = _ci_weights(X, Y)
+        info = w[:, None, None] * X + (1.0 - w)[:, None, None] * Y
+        B = np.linalg.solve(info, (1.0 - w)[:, None, None] * Y)
+    return np.eye(2) - B, B
+
+
 def covariance_intersection(
     means_self: ArrayLike, covs_self: ArrayLike, means_other: ArrayLike, covs_other: ArrayLike
 ) -> tuple[FloatArray, FloatArray]:
@@ -70,21 +110,7 @@ def covariance_intersection(
         return p_s.copy(), S_s.copy()
     X = np.linalg.inv(S_s)
     Y = np.linalg.inv(S_o)
-    D = X - Y
-    # det(Y + w D) = det Y + w (Y00 D11 + Y11 D00 - Y01 D10 - Y10 D01) + w^2 det D
-    b = (Y[:, 0, 0] * D[:, 1, 1] + Y[:, 1, 1] * D[:, 0, 0]
-         - Y[:, 0, 1] * D[:, 1, 0] - Y[:, 1, 0] * D[:, 0, 1])
-    a = np.linalg.det(D)
-    c = np.linalg.det(Y)
-
-    def info_det(w: FloatArray) -> FloatArray:
-        return c + b * w + a * w * w
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w_stat = np.where(a < 0, -b / (2 * a), 0.0)
-    w_stat = np.clip(np.nan_to_num(w_stat), 0.0, 1.0)
-    cand = np.stack([np.zeros_like(a), np.ones_like(a), w_stat])
-    w = cand[np.argmax(info_det(cand), axis=0), np.arange(a.size)]
+    w = _ci_weights(X, Y)
     info = w[:, None, None] * X + (1.0 - w)[:, None, None] * Y
     S = np.linalg.inv(info)
     S = 0.5 * (S + np.swapaxes(S, -1, -2))

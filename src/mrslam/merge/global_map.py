@@ -37,7 +37,7 @@ from mrslam.config import InputModel
 from mrslam.errors import InputError, MergeError
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
-from mrslam.merge.fusion import covariance_intersection, kalman_fuse
+from mrslam.merge.fusion import covariance_intersection, fusion_gains, kalman_fuse
 
 LandmarkKind = Literal["leader_only", "follower_only", "fused"]
 
@@ -106,6 +106,7 @@ class GlobalMap:
         m = LandmarkMap(
             ids=np.arange(n, dtype=np.int64), means=leader.means, covs=leader.covs,
             signatures=leader.signatures, counts=leader.counts, robot_id=leader.robot_id,
+            shape_covs=leader.shape_covs,
         )
         src = tuple({leader.robot_id: int(i)} for i in leader.ids)
         return cls(map=m, sources=src, leader_id=leader.robot_id)
@@ -187,10 +188,16 @@ def merge_into(
     sigs = g.signatures.copy()
     counts = g.counts.copy()
     sources = [dict(s) for s in global_map.sources]
+    shape, shape_f = _shape_parts(g, follower, T, C, config)
+    fuse = kalman_fuse if config.fusion == "kalman" else covariance_intersection
     if pairs.shape[0]:
         gi, fj = pairs[:, 0], pairs[:, 1]
-        fuse = kalman_fuse if config.fusion == "kalman" else covariance_intersection
         means[gi], covs[gi] = fuse(g.means[gi], g.covs[gi], means_f[fj], covs_f[fj])
+        if shape is not None and shape_f is not None:
+            # the shape errors go into the fused mean with the gains of the means' fusion
+            A, B = fusion_gains(g.covs[gi], covs_f[fj], config.fusion)
+            shape[gi] = (A @ shape[gi] @ np.swapaxes(A, 1, 2)
+                         + B @ shape_f[fj] @ np.swapaxes(B, 1, 2))
         wg = g.counts[gi].astype(float)[:, None]
         wf = follower.counts[fj].astype(float)[:, None]
         tot = np.where(wg + wf > 0, wg + wf, 1.0)
@@ -209,9 +216,25 @@ def merge_into(
         signatures=np.concatenate([sigs, follower.signatures[new]]),
         counts=np.concatenate([counts, follower.counts[new]]),
         robot_id=g.robot_id,
+        shape_covs=(None if shape is None or shape_f is None
+                    else np.concatenate([shape, shape_f[new]])),
     )
     sources.extend({rid: int(i)} for i in follower.ids[new])
     return GlobalMap(map=merged, sources=tuple(sources), leader_id=global_map.leader_id)
+
+
+def _shape_parts(g: LandmarkMap, follower: LandmarkMap, T: FloatArray, C: FloatArray | None,
+                 config: MergeConfig) -> tuple[FloatArray | None, FloatArray | None]:
+    """The global map's shape covariances (a copy) and the follower's rotated into the leader's
+    frame; None where a map has none (:attr:`LandmarkMap.shape_covs`). The transform's
+    covariance is not added: a follower entry carries it in the leader's frame (with the
+    maps' drift, what ``covs`` need), metres where the fit's own error on shape is centimetres;
+    so the global shape covariance leaves out where the follower's map sits relative to the
+    leader's (measured: BENCHMARKS/issue 23 report)."""
+    del C, config
+    if g.shape_covs is None or follower.shape_covs is None:
+        return None, None
+    return g.shape_covs.copy(), transformed_covariances(T, follower.means, follower.shape_covs)
 
 
 def _same_id_pairs(global_map: GlobalMap, follower: LandmarkMap) -> IntArray:
@@ -293,5 +316,6 @@ def equal_weight_intersection(global_map: GlobalMap) -> GlobalMap:
     m = global_map.map
     out = LandmarkMap(ids=m.ids, means=m.means, covs=m.covs * n[:, None, None],
                       signatures=m.signatures, counts=m.counts, robot_id=m.robot_id,
-                      meta=dict(m.meta))
+                      meta=dict(m.meta),
+                      shape_covs=None if m.shape_covs is None else m.shape_covs * n[:, None, None])
     return GlobalMap(map=out, sources=global_map.sources, leader_id=global_map.leader_id)

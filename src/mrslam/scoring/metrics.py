@@ -4,8 +4,11 @@ Every map and trajectory metric comes twice, as evo reports them: in the frame t
 in (``landmark_rmse_m``, ``pose_rmse_m``) and after the least-squares SE(2) fit of the estimate
 onto the truth (``landmark_rmse_aligned_m``, ``ate_rmse_m``). The fit is Umeyama's closed form
 without scale (:func:`umeyama_se2`; Kabsch/Horn in 2-D): the first number measures drift plus
-shape, the second shape alone. The aligned NEES rotates each covariance with the fitted transform
-(it removes the rigid offset from the error, not the uncertainty the covariance claims).
+shape, the second shape alone. Each NEES uses the covariance of its own frame: the NEES in the
+map's frame its covariances (``covs``, with the frame's drift), the aligned NEES the shape
+covariances (``shape_covs``, the gauge removed: :mod:`mrslam.maps.shape`) rotated with the fit,
+since the fit removes the common rigid motion from the errors; a map without shape covariances
+falls back on ``covs`` there (``MapScore.aligned_covariance`` says which was used).
 """
 
 from __future__ import annotations
@@ -125,6 +128,8 @@ class MapScore:
     rmse_aligned_m: float = float("nan")
     nees_aligned_mean: float = float("nan")
     T_truth_map: tuple[float, float, float] = (float("nan"),) * 3
+    #: the covariance the aligned NEES used: ``"shape"`` (gauge removed) or ``"frame"``
+    aligned_covariance: str = "frame"
 
     def metrics(self) -> dict[str, float]:
         """The four map numbers under their ``metrics.json`` names."""
@@ -145,7 +150,8 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
         seen_ids: the true ids the robot observed at least once.
 
     The aligned numbers fit the map's means onto their true positions (:func:`umeyama_se2`),
-    move means and covariances with that transform and score again; they need two landmarks.
+    move means and shape covariances (:attr:`LandmarkMap.fit_covs`) with that transform and
+    score again; they need two landmarks.
     """
     seen = np.unique(seen_ids)
     if len(m) == 0:
@@ -158,7 +164,7 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
     aligned: dict[str, float] = {}
     T_fit = np.full(3, np.nan)
     if len(m) >= 2:
-        rmse_a, nees_a, T_fit = aligned_errors(m.means, m.covs, true_xy[tid])
+        rmse_a, nees_a, T_fit = aligned_errors(m.means, m.fit_covs, true_xy[tid])
         aligned = {"rmse_aligned_m": rmse_a, "nees_aligned_mean": nees_a}
     return MapScore(
         rmse_m=float(np.sqrt(np.mean(np.sum(d * d, axis=1)))),
@@ -171,5 +177,6 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
         n_missing=len(np.setdiff1d(seen, uniq)),
         nees_mean=float(np.mean(nees)),
         T_truth_map=(float(T_fit[0]), float(T_fit[1]), float(T_fit[2])),
+        aligned_covariance="frame" if m.shape_covs is None else "shape",
         **aligned,
     )

@@ -34,6 +34,7 @@ from mrslam.config import MapCombineConfig, SmootherConfig
 from mrslam.errors import InputError
 from mrslam.geometry import compose, rot
 from mrslam.maps.landmark_map import LandmarkMap
+from mrslam.maps.shape import gauge_free_covariances
 from mrslam.motion.bicycle import F_u, F_x, f
 from mrslam.motion.unicycle import unicycle_increment
 from mrslam.slam.models import FilterNoise, g
@@ -264,10 +265,12 @@ class Smoother:
         means = np.array([est.atPoint2(self._L(int(i))) for i in ids], dtype=float)
         covs = np.array([marg.marginalCovariance(self._L(int(i))) for i in ids], dtype=float)
         covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
-        m = LandmarkMap(ids=ids, means=means.reshape(-1, 2), covs=covs,
+        means = means.reshape(-1, 2)
+        m = LandmarkMap(ids=ids, means=means, covs=covs,
                         signatures=np.array([self._lm_sig[int(i)] for i in ids]),
                         counts=np.array([self._lm_count[int(i)] for i in ids], np.int64),
-                        robot_id=robot_id, meta={"estimator": "smoother"})
+                        robot_id=robot_id, meta={"estimator": "smoother"},
+                        shape_covs=_shape_covs(gt, marg, [self._L(int(i)) for i in ids], means))
         self._map_cache = (self._version, m)
         return m
 
@@ -397,4 +400,14 @@ def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, F
     return LandmarkMap(ids=ids, means=means, covs=covs,
                        signatures=np.array([sigs[int(i)] for i in ids]),
                        counts=np.array([counts[int(i)] for i in ids], np.int64),
-                       robot_id=leader_id, meta={"estimator": "smoother", "map": "joint"})
+                       robot_id=leader_id, meta={"estimator": "smoother", "map": "joint"},
+                       shape_covs=_shape_covs(gt, marg, [L(int(i)) for i in ids], means))
+
+
+def _shape_covs(gt: Any, marg: Any, keys: list[int], means: FloatArray) -> FloatArray:
+    """The landmarks' shape covariances (:func:`mrslam.maps.shape.gauge_free_covariances`) from
+    their joint marginal; ``keys`` in increasing order (GTSAM orders a joint marginal by key)."""
+    if sorted(keys) != list(keys):
+        raise InputError("shape covariances: landmark keys must be in increasing order")
+    joint = np.asarray(marg.jointMarginalCovariance(gt.KeyVector(keys)).fullMatrix(), float)
+    return gauge_free_covariances(means, 0.5 * (joint + joint.T))
