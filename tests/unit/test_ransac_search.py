@@ -23,8 +23,16 @@ def test_sampled_and_exhaustive_search_agree_on_paper_sized_maps(n, seed):
     assert ex.reason.startswith("exhaustive") and sa.reason.startswith("sampled")
     assert auto.reason.startswith("exhaustive")  # the paper's maps keep the paper's search
     np.testing.assert_allclose(auto.T, ex.T)
-    np.testing.assert_allclose(sa.T, ex.T, atol=1e-6)
-    np.testing.assert_array_equal(sa.supports, ex.supports)
+    # the refinement keeps its hypothesis' supports and only adds free ones (issue 23), so two
+    # hypotheses of the same truth can end one support apart in a dense map (200 landmarks:
+    # up to 1.3 cm measured); the paper-sized map ends identical
+    if n <= 35:
+        np.testing.assert_allclose(sa.T, ex.T, atol=1e-6)
+        np.testing.assert_array_equal(sa.supports, ex.supports)
+    else:
+        assert np.abs(sa.T - ex.T).max() < 0.03
+        common = {tuple(r) for r in sa.supports.tolist()} & {tuple(r) for r in ex.supports.tolist()}
+        assert len(common) >= 0.97 * max(len(sa.supports), len(ex.supports))
     err = ex.T - pair.T_self_other
     assert np.hypot(err[0], err[1]) < 0.2
     assert abs((err[2] + np.pi) % (2 * np.pi) - np.pi) < 0.01

@@ -638,8 +638,9 @@ def _refine(
 
     Refinement may only improve on the hypothesis: the weights are the maps' shape covariances
     (each map's own error relative to itself, not the drift of its frame, which the rigid fit
-    removes); a re-association is taken only if it keeps every support it had (the set is
-    fixed or grows); and the refined transform replaces the hypothesis only if it explains the
+    removes); a re-association is taken whole if it has at least as many supports (a wrong
+    association of a coarse hypothesis may give way to the right one), else it only adds
+    supports whose landmarks are not yet used: the set never shrinks; and the refined transform replaces the hypothesis only if it explains the
     hypothesis' supports at least as well (:func:`support_cost`: no larger truncated cost).
     The third value says which, for the result's reason."""
     pairs0 = win.pairs
@@ -653,9 +654,10 @@ def _refine(
         sol = _fit(map_m, map_o, pairs, T, config.refine_iterations, config)
         T = sol.T
         new_pairs, _ = nearest_supports(T, tree_m, map_o.means, config.support_threshold_m)
-        if new_pairs.shape[0] <= pairs.shape[0] or not _contains(new_pairs, pairs):
+        grown = new_pairs if new_pairs.shape[0] >= pairs.shape[0] else _grow(pairs, new_pairs)
+        if np.array_equal(grown, pairs):
             break
-        pairs = new_pairs
+        pairs = grown
     n0, c0 = support_cost(map_m, map_o, pairs0, win.T, config)
     n1, c1 = support_cost(map_m, map_o, pairs0, T, config)
     if c1 > c0 * (1.0 + 1e-9) + 1e-12:
@@ -667,10 +669,17 @@ def _refine(
         f"<= {c0:.3g})")
 
 
-def _contains(big: IntArray, small: IntArray) -> bool:
-    """Every row of ``small`` ``(K, 2)`` is a row of ``big``."""
-    have = {(int(a), int(b)) for a, b in big.tolist()}
-    return all((int(a), int(b)) in have for a, b in small.tolist())
+def _grow(pairs: IntArray, new_pairs: IntArray) -> IntArray:
+    """``pairs`` ``(K, 2)`` with the rows of ``new_pairs`` whose landmarks (in either map) no
+    row of ``pairs`` uses: the support set only grows, and stays one-to-one. Sorted by the
+    index in ``m'``."""
+    used_m = set(pairs[:, 0].tolist())
+    used_o = set(pairs[:, 1].tolist())
+    add = [row for row in new_pairs.tolist() if row[0] not in used_m and row[1] not in used_o]
+    if not add:
+        return pairs
+    out = np.concatenate([pairs, np.asarray(add, dtype=np.int64).reshape(-1, 2)])
+    return out[np.argsort(out[:, 1], kind="stable")]
 
 
 def _success(sol: GaussNewtonSolution, pairs: IntArray, hyp: _Hypotheses, win: _Winner,

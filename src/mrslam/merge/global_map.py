@@ -230,7 +230,7 @@ def _shape_parts(g: LandmarkMap, follower: LandmarkMap, T: FloatArray, C: FloatA
     covariance is not added: a follower entry carries it in the leader's frame (with the
     maps' drift, what ``covs`` need), metres where the fit's own error on shape is centimetres;
     so the global shape covariance leaves out where the follower's map sits relative to the
-    leader's (measured: BENCHMARKS/issue 23 report)."""
+    leader's."""
     del C, config
     if g.shape_covs is None or follower.shape_covs is None:
         return None, None
