@@ -15,7 +15,6 @@ from mrslam.geometry import inverse, transform_error, transform_points
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.maps.shape import (
     gauge_free_covariances,
-    particle_shape_covariances,
     rigid_basis,
 )
 from mrslam.merge import MergeConfig, merge_maps
@@ -61,22 +60,6 @@ def test_gauge_free_covariance_ignores_any_common_rigid_motion() -> None:
     assert np.trace(s1, axis1=1, axis2=2).max() < 0.1 * np.trace(marg, axis1=1, axis2=2).min()
     with pytest.raises(InputError, match="joint_cov"):
         gauge_free_covariances(pts, base[:10, :10])
-
-
-def test_particle_shape_covariance_removes_each_particles_rigid_offset() -> None:
-    rng = np.random.default_rng(4)
-    mu = rng.uniform(0, 40, (20, 2))
-    M = 50
-    X = np.empty((M, 20, 2))
-    for p in range(M):  # each particle: the map moved rigidly (drift) plus 1 cm of shape noise
-        T = np.array([*rng.normal(0, 2.0, 2), rng.normal(0, 0.1)])
-        X[p] = transform_points(T, mu) + 0.01 * rng.standard_normal((20, 2))
-    Cp = np.broadcast_to(1e-4 * np.eye(2), (M, 20, 2, 2))
-    held = np.ones((M, 20), bool)
-    shape = particle_shape_covariances(mu, X, Cp, held, np.full(M, 1.0 / M))
-    sd = np.sqrt(np.trace(shape, axis1=1, axis2=2) / 2)
-    assert np.all(sd < 0.03)  # centimetres of shape, not the metres of drift
-    assert np.all(sd > 0.005)
 
 
 # ------------------------------------------------------------------------------- refinement

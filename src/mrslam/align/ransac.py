@@ -640,7 +640,8 @@ def _refine(
     (each map's own error relative to itself, not the drift of its frame, which the rigid fit
     removes); a re-association is taken whole if it has at least as many supports (a wrong
     association of a coarse hypothesis may give way to the right one), else it only adds
-    supports whose landmarks are not yet used: the set never shrinks; and the refined transform replaces the hypothesis only if it explains the
+    supports whose landmarks are not yet used: the set never shrinks; and the refined transform
+    replaces the hypothesis only if it explains the
     hypothesis' supports at least as well (:func:`support_cost`: no larger truncated cost).
     The third value says which, for the result's reason."""
     pairs0 = win.pairs

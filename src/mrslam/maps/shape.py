@@ -14,9 +14,9 @@ centroid); the errors after the fit are ``P e`` with ``P = I - G (G^T G)^-1 G^T`
 blocks are the shape covariances. Adding any common rigid motion ``G C G^T`` to ``Sigma``
 leaves them unchanged (``P G = 0``), which is the property a test checks.
 
-With particles (FastSLAM) the joint covariance is the spread of the particles' maps: each
-particle's map is fitted onto the mean map first (removing its rigid offset), then moment
-matched: :func:`particle_shape_covariances`.
+The smoother computes them from its joint marginal (:mod:`mrslam.slam.smoother`). FastSLAM's
+maps carry none yet (issue 23: its particles' common drift is in no covariance), so users fall
+back on their frame covariances there.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mrslam.arrays import FloatArray, IntArray
+from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 
 #: relative floor on each shape block (of the block's trace), so that a block stays positive
@@ -81,57 +81,3 @@ def gauge_free_covariances(means: ArrayLike, joint_cov: ArrayLike) -> FloatArray
         return np.zeros((0, 2, 2))
     P = gauge_projection(p)
     return _floored_blocks(P @ S @ P.T)
-
-
-def particle_shape_covariances(mean_xy: ArrayLike, particle_xy: ArrayLike,
-                               particle_covs: ArrayLike, held: ArrayLike,
-                               weights: ArrayLike) -> FloatArray:
-    """Shape covariances ``(N, 2, 2)`` of a map built from particles.
-
-    Args:
-        mean_xy: ``(N, 2)`` the map's means [m].
-        particle_xy: ``(M, N, 2)`` each particle's estimate of each landmark (any value where
-            not held).
-        particle_covs: ``(M, N, 2, 2)`` their EKF covariances.
-        held: ``(M, N)`` bool, the particle holds the landmark.
-        weights: ``(M,)`` particle weights.
-
-    Each particle's landmarks are fitted onto the mean map (least squares SE(2) over the ones it
-    holds, at least two) and the moment-matched mixture ``sum_p w_p (R_p S_p R_p^T + d_p
-    d_p^T)`` taken over the particles holding each landmark (``d_p`` the fitted particle's
-    deviation from the mean); a particle holding fewer than two landmarks enters unfitted.
-    """
-    mu = np.asarray(mean_xy, dtype=float).reshape(-1, 2)
-    X = np.asarray(particle_xy, dtype=float)
-    C = np.asarray(particle_covs, dtype=float)
-    H = np.asarray(held, dtype=bool)
-    w = np.asarray(weights, dtype=float).reshape(-1)
-    M, N = H.shape
-    if X.shape != (M, N, 2) or C.shape != (M, N, 2, 2) or w.shape != (M,) or mu.shape != (N, 2):
-        raise InputError("particle_shape_covariances: shapes of mean_xy, particle_xy, "
-                         "particle_covs, held and weights do not match")
-    acc = np.zeros((N, 2, 2))
-    tot = np.zeros(N)
-    for p in range(M):
-        idx: IntArray = np.flatnonzero(H[p])
-        if idx.size == 0 or w[p] <= 0.0:
-            continue
-        src = X[p, idx]
-        if idx.size >= 2:
-            cs, ct = src.mean(axis=0), mu[idx].mean(axis=0)
-            a, b = src - cs, mu[idx] - ct
-            th = np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]),
-                            np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
-            R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
-            fitted = a @ R.T + ct
-        else:
-            R = np.eye(2)
-            fitted = src
-        d = fitted - mu[idx]
-        acc[idx] += w[p] * (R @ C[p, idx] @ R.T + d[:, :, None] * d[:, None, :])
-        tot[idx] += w[p]
-    out = acc / np.where(tot > 0, tot, 1.0)[:, None, None]
-    out = 0.5 * (out + np.swapaxes(out, 1, 2))
-    tr = np.trace(out, axis1=1, axis2=2)
-    return np.asarray(out + (SHAPE_FLOOR * np.maximum(tr, 1e-12))[:, None, None] * np.eye(2),
-                      dtype=np.float64)

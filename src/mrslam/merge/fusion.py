@@ -78,7 +78,8 @@ def fusion_gains(covs_self: ArrayLike, covs_other: ArrayLike,
     if method == "kalman":
         B = np.swapaxes(np.linalg.solve(S_s + S_o, S_s), -1, -2)
     else:
-        X, Y = np.linalg.inv(S_s), np.linalg.inv(S_o)
+        X = np.asarray(np.linalg.inv(S_s), dtype=np.float64)
+        Y = np.asarray(np.linalg.inv(S_o), dtype=np.float64)
         w = _ci_weights(X, Y)
         info = w[:, None, None] * X + (1.0 - w)[:, None, None] * Y
         B = np.linalg.solve(info, (1.0 - w)[:, None, None] * Y)
@@ -108,8 +109,8 @@ def covariance_intersection(
     p_s, S_s, p_o, S_o = _estimates(means_self, covs_self, means_other, covs_other)
     if p_s.shape[0] == 0:
         return p_s.copy(), S_s.copy()
-    X = np.linalg.inv(S_s)
-    Y = np.linalg.inv(S_o)
+    X = np.asarray(np.linalg.inv(S_s), dtype=np.float64)
+    Y = np.asarray(np.linalg.inv(S_o), dtype=np.float64)
     w = _ci_weights(X, Y)
     info = w[:, None, None] * X + (1.0 - w)[:, None, None] * Y
     S = np.linalg.inv(info)
