@@ -186,14 +186,20 @@ def test_both_nees_honest_with_a_known_common_mode_error() -> None:
 
 
 def test_global_map_carries_shape_covariances() -> None:
-    m, mo, T_true = _pair_with_drift(1)
-    gm = merge_maps(m, {2: FollowerEntry(mo, T_true, 1e-6 * np.eye(3))},
-                    MergeConfig(match_ids=True))
-    assert gm.map.shape_covs is not None
-    # fused landmarks: the shape information of both maps
-    assert np.all(np.trace(gm.map.shape_covs, axis1=1, axis2=2)
-                  < np.trace(m.shape_covs, axis1=1, axis2=2) + 1e-12)
-    gm0 = merge_maps(m, {2: FollowerEntry(mo.with_shape_covs(None), T_true, None)},
+    """The same map merged as its own follower: every landmark fused from two estimates of
+    equal covariance, so its shape covariance is half of one (the gains are 1/2 each) plus
+    the placement's small uncertainty; without shape covariances on one side there are none."""
+    m, _, _ = _pair_with_drift(1)
+    T = np.array([40.0, -40.0, 0.3])
+    mo = m.transformed(inverse(T), robot_id=2)
+    gm = merge_maps(m, {2: FollowerEntry(mo, T, 1e-6 * np.eye(3))}, MergeConfig(match_ids=True))
+    assert gm.map.shape_covs is not None and len(gm) == len(m)
+    assert m.shape_covs is not None
+    tr_g = np.trace(gm.map.shape_covs, axis1=1, axis2=2)
+    tr_m = np.trace(m.shape_covs, axis1=1, axis2=2)
+    assert np.all(tr_g >= 0.5 * tr_m * (1 - 1e-9))
+    assert np.all(tr_g <= 0.6 * tr_m)
+    gm0 = merge_maps(m, {2: FollowerEntry(mo.with_shape_covs(None), T, None)},
                      MergeConfig(match_ids=True))
     assert gm0.map.shape_covs is None
 

@@ -715,7 +715,7 @@ def _joint_global_map(robots: dict[int, engine.UnicycleRobot], transforms: dict[
     sources = tuple({r: int(i) for r, ids in held.items() if int(i) in ids} for i in m.ids)
     renum = LandmarkMap(ids=np.arange(len(m), dtype=np.int64), means=m.means, covs=m.covs,
                         signatures=m.signatures, counts=m.counts, robot_id=leader,
-                        meta=dict(m.meta))
+                        meta=dict(m.meta), shape_covs=m.shape_covs)
     return GlobalMap(map=renum, sources=sources, leader_id=leader)
 
 

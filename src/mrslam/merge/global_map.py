@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike
 
 from mrslam.align._checks import check_covariance, check_map, check_vector
 from mrslam.align.associate import AssociationConfig, associate_landmarks
-from mrslam.align.refine import transformed_covariances
+from mrslam.align.refine import gauss_newton_align, transformed_covariances
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import InputModel
 from mrslam.errors import InputError, MergeError
@@ -188,7 +188,7 @@ def merge_into(
     sigs = g.signatures.copy()
     counts = g.counts.copy()
     sources = [dict(s) for s in global_map.sources]
-    shape, shape_f = _shape_parts(g, follower, T, C, config)
+    shape, shape_f = _shape_parts(g, follower, T, pairs)
     fuse = kalman_fuse if config.fusion == "kalman" else covariance_intersection
     if pairs.shape[0]:
         gi, fj = pairs[:, 0], pairs[:, 1]
@@ -223,18 +223,29 @@ def merge_into(
     return GlobalMap(map=merged, sources=tuple(sources), leader_id=global_map.leader_id)
 
 
-def _shape_parts(g: LandmarkMap, follower: LandmarkMap, T: FloatArray, C: FloatArray | None,
-                 config: MergeConfig) -> tuple[FloatArray | None, FloatArray | None]:
-    """The global map's shape covariances (a copy) and the follower's rotated into the leader's
-    frame; None where a map has none (:attr:`LandmarkMap.shape_covs`). The transform's
-    covariance is not added: a follower entry carries it in the leader's frame (with the
-    maps' drift, what ``covs`` need), metres where the fit's own error on shape is centimetres;
-    so the global shape covariance leaves out where the follower's map sits relative to the
-    leader's."""
-    del C, config
+def _shape_parts(g: LandmarkMap, follower: LandmarkMap, T: FloatArray,
+                 pairs: IntArray) -> tuple[FloatArray | None, FloatArray | None]:
+    """The global map's shape covariances (a copy) and the follower's in the leader's frame,
+    None where a map has none (:attr:`LandmarkMap.shape_covs`).
+
+    Where the follower's map sits relative to the leader's is part of the merged map's shape:
+    the follower's landmarks carry the transform's uncertainty on shape, the Gauss-Newton
+    covariance of ``T`` over the duplicate ``pairs`` ``(global, follower)`` with both maps'
+    shape covariances, scaled up by their misfit ``chi2 / (2K - 3)`` when above 1 (with fewer
+    than two pairs, none). The entry's own ``cov_T`` is in the leader's frame, with the maps'
+    drift: metres where the placement is known to centimetres."""
     if g.shape_covs is None or follower.shape_covs is None:
         return None, None
-    return g.shape_covs.copy(), transformed_covariances(T, follower.means, follower.shape_covs)
+    C_shape = None
+    if pairs.shape[0] >= 2:
+        gi, fj = pairs[:, 0], pairs[:, 1]
+        sol = gauss_newton_align(g.means[gi], g.shape_covs[gi], follower.means[fj],
+                                 follower.shape_covs[fj], T, iterations=0, huber_k=None)
+        dof = 2 * pairs.shape[0] - 3
+        scale = max(1.0, sol.chi2 / dof) if dof > 0 else 1.0
+        C_shape = sol.cov * scale if np.all(np.isfinite(sol.cov)) else None
+    return g.shape_covs.copy(), transformed_covariances(T, follower.means, follower.shape_covs,
+                                                        C_shape)
 
 
 def _same_id_pairs(global_map: GlobalMap, follower: LandmarkMap) -> IntArray:
