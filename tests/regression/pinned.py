@@ -12,6 +12,26 @@ statistics, which the real-data road always used) instead of a NumPy copy of the
 robot 2's ATE moved by one ulp (0.4691349030755662 -> 0.4691349030755661 m); its global map and
 every other run are unchanged.
 
+Re-pinned a second time, on purpose (issue 23, branch merge23): RANSAC's refinement weighs by
+the maps' shape covariances (gauge removed) and keeps a refined transform only if it explains the
+hypothesis' supports no worse; the verify gate uses the shape covariances; a rival method vetoes
+only on its own evidence; maps carry shape covariances and the aligned NEES uses them. Every run
+changed; measured (global map, before -> after; RMSE in m, leader frame / aligned):
+
+- ``two_robots``: RMSE 1.986 / 0.228 -> 2.023 / 0.136; NEES 7.75 / 0.24 -> 11.55 / 3.80.
+- ``two_robots_fastslam``: RMSE 4.679 / 0.195 -> 4.594 / 0.220; NEES 26417 / 30.0 -> 26121 /
+  52.1 (FastSLAM maps have no shape covariances: the change is the refinement's acceptance and
+  support rules alone).
+- ``four_robots_seed2``: RMSE 0.758 / 0.413 -> 0.719 / 0.349; NEES 1.93 / 1.95 -> 2.36 / 29.0
+  (the aligned figure now uses the global map's shape covariances, which leave out how the
+  global fit spreads one robot's placement error over the others' landmarks).
+- ``bicycle_csv_log_seed3``: RMSE 1.500 / 0.367 -> 1.672 / 0.145; NEES 1.36 / 0.10 -> 1.63 / 2.87.
+- ``mrclam6_smoother`` (240 s): RMSE 0.2230 / 0.0548 -> 0.2215 / 0.0548; NEES 3.96 / 0.23 ->
+  4.04 / 7.08 (the joint map's exact shape covariance: its 15 landmarks' shape is about 1.9x
+  overconfident on real data, which the frame covariance's drift hid).
+- ``mrclam6_fastslam_unicycle_log``: RMSE 0.6267 / 0.0813 -> 0.6265 / 0.0805; NEES 6.98 / 0.233
+  -> 6.92 / 0.230.
+
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.
