@@ -362,7 +362,7 @@ class MrclamRun:
         known."""
         tid_s = m.ids if subjects is None else subjects
         out: dict[str, float | int] = {"landmarks": len(m),
-                                       **self.dataset.aligned_map_score(m.means, m.covs, tid_s)}
+                                       **self.dataset.aligned_map_score(m.means, m.fit_covs, tid_s)}
         truth = self.true_landmarks_in_frame(robot_id)
         if truth is None or len(m) == 0:
             return out
