@@ -111,6 +111,7 @@ def map_to_dict(m: LandmarkMap) -> dict[str, Any]:
         "covs_m2": m.covs.tolist(),
         "signatures_m": m.signatures.tolist(),
         "counts": m.counts.tolist(),
+        **({} if m.shape_covs is None else {"shape_covs_m2": m.shape_covs.tolist()}),
     }
 
 
@@ -123,6 +124,8 @@ def map_from_dict(d: Mapping[str, Any], source: str = "<map>") -> LandmarkMap:
             signatures=np.asarray(d["signatures_m"], dtype=float),
             counts=np.asarray(d["counts"], dtype=np.int64),
             robot_id=int(d.get("robot_id", 0)),
+            shape_covs=(None if d.get("shape_covs_m2") is None
+                        else np.asarray(d["shape_covs_m2"], dtype=float)),
         )
     except KeyError as exc:
         raise DataError(f"{source}: missing field {exc.args[0]!r}") from None

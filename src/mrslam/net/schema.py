@@ -20,7 +20,8 @@ arrays are ``{"dtype": "<f8" | "<i8", "shape": [...], "data": <bytes, little-end
 - ``"map"`` (follower -> leader at a rendezvous, section III.B): ``rendezvous`` (int, the
   follower's rendezvous counter; the map's identity is (sender, rendezvous), deduplicated by the
   digest of the payload), ``map`` {``ids`` i8 (N,), ``means`` f8 (N, 2) [m], ``covs`` f8
-  (N, 2, 2) [m^2], ``signatures`` f8 (N, 2) [m], ``counts`` i8 (N,)}, ``pose`` f8 (3,) and
+  (N, 2, 2) [m^2], ``signatures`` f8 (N, 2) [m], ``counts`` i8 (N,), optionally
+  ``shape_covs`` f8 (N, 2, 2) [m^2] (the gauge-free covariances)}, ``pose`` f8 (3,) and
   ``pose_cov`` f8 (3, 3) in the follower's frame, ``z_other_self`` f8 (2,) (range [m], bearing
   [rad]) of the leader.
 - ``"pose"`` (any robot, heartbeat): ``pose`` f8 (3,), ``pose_cov`` f8 (3, 3); ``seq`` strictly
@@ -235,7 +236,9 @@ def _payload(msg: Message) -> dict[str, Any]:
                 "robot_id": int(m.robot_id),
                 "map": {"ids": _arr(m.ids, "<i8"), "means": _arr(m.means, "<f8"),
                         "covs": _arr(m.covs, "<f8"), "signatures": _arr(m.signatures, "<f8"),
-                        "counts": _arr(m.counts, "<i8")},
+                        "counts": _arr(m.counts, "<i8"),
+                        **({} if m.shape_covs is None else
+                           {"shape_covs": _arr(m.shape_covs, "<f8")})},
                 "pose": _arr(msg.pose, "<f8"), "pose_cov": _arr(msg.pose_cov, "<f8"),
                 "z_other_self": _arr(msg.z_other_self, "<f8")}
     if isinstance(msg, AckMessage):
@@ -424,8 +427,10 @@ def open_envelope(env: Envelope) -> Message:
     if _int(body["robot_id"], "robot_id", 1) != sender:
         raise BadMessage("bad_field", "robot_id differs from the sender")
     mb = body["map"]
-    if not isinstance(mb, dict) or set(mb) != {"ids", "means", "covs", "signatures", "counts"}:
-        raise BadMessage("bad_payload", "map: fields ids, means, covs, signatures, counts")
+    fields = {"ids", "means", "covs", "signatures", "counts"}
+    if not isinstance(mb, dict) or not fields <= set(mb) <= fields | {"shape_covs"}:
+        raise BadMessage("bad_payload", "map: fields ids, means, covs, signatures, counts "
+                                        "(and optionally shape_covs)")
     shape = mb["ids"].get("shape") if isinstance(mb["ids"], dict) else None
     if (isinstance(shape, list) and len(shape) == 1 and isinstance(shape[0], int)
             and shape[0] > MAX_LANDMARKS):  # before any array is decoded
@@ -436,8 +441,12 @@ def open_envelope(env: Envelope) -> Message:
     covs = _unarr(mb["covs"], "map.covs", "<f8", (n, 2, 2))
     sigs = _unarr(mb["signatures"], "map.signatures", "<f8", (n, 2))
     counts = _unarr(mb["counts"], "map.counts", "<i8", (n,))
+    shape_covs = (_unarr(mb["shape_covs"], "map.shape_covs", "<f8", (n, 2, 2))
+                  if "shape_covs" in mb else None)
     if n:
         _pd(covs, "map.covs")
+        if shape_covs is not None:
+            _pd(shape_covs, "map.shape_covs")
     if len(np.unique(ids)) != n:
         raise BadMessage("bad_field", "map.ids: ids must be unique")
     if np.any(counts < 0):
@@ -448,7 +457,7 @@ def open_envelope(env: Envelope) -> Message:
         raise BadMessage("bad_field", "z_other_self: negative range")
     try:
         lm = LandmarkMap(ids=ids, means=means, covs=covs, signatures=sigs, counts=counts,
-                         robot_id=sender)
+                         robot_id=sender, shape_covs=shape_covs)
     except InputError as exc:
         raise BadMessage("bad_map", str(exc)) from None
     return MapMessage(sender, seq, float(t), _int(body["rendezvous"], "rendezvous"), lm, pose,
