@@ -35,13 +35,13 @@ from numpy.typing import ArrayLike
 
 from mrslam.align._checks import check_covariance, check_map, check_vector
 from mrslam.align.associate import AssociationConfig, associate_landmarks
-from mrslam.align.refine import transformed_covariances
+from mrslam.align.refine import gauss_newton_align, transformed_covariances
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import InputModel, NonNeg, Probability
 from mrslam.errors import InputError, MergeError
 from mrslam.geometry import transform_points
 from mrslam.maps.landmark_map import LandmarkMap
-from mrslam.merge.fusion import covariance_intersection, kalman_fuse
+from mrslam.merge.fusion import covariance_intersection, fusion_gains, kalman_fuse
 
 LandmarkKind = Literal["leader_only", "follower_only", "fused"]
 
@@ -137,6 +137,7 @@ class GlobalMap:
         m = LandmarkMap(
             ids=np.arange(n, dtype=np.int64), means=leader.means, covs=leader.covs,
             signatures=leader.signatures, counts=leader.counts, robot_id=leader.robot_id,
+            shape_covs=leader.shape_covs,
         )
         src = tuple({leader.robot_id: int(i)} for i in leader.ids)
         return cls(map=m, sources=src, leader_id=leader.robot_id)
@@ -220,10 +221,16 @@ def merge_into(
     sigs = g.signatures.copy()
     counts = g.counts.copy()
     sources = [dict(s) for s in global_map.sources]
+    shape, shape_f = _shape_parts(g, follower, T, pairs)
+    fuse = kalman_fuse if config.fusion == "kalman" else covariance_intersection
     if pairs.shape[0]:
         gi, fj = pairs[:, 0], pairs[:, 1]
-        fuse = kalman_fuse if config.fusion == "kalman" else covariance_intersection
         means[gi], covs[gi] = fuse(g.means[gi], g.covs[gi], means_f[fj], covs_f[fj])
+        if shape is not None and shape_f is not None:
+            # the shape errors go into the fused mean with the gains of the means' fusion
+            A, B = fusion_gains(g.covs[gi], covs_f[fj], config.fusion)
+            shape[gi] = (A @ shape[gi] @ np.swapaxes(A, 1, 2)
+                         + B @ shape_f[fj] @ np.swapaxes(B, 1, 2))
         wg = g.counts[gi].astype(float)[:, None]
         wf = follower.counts[fj].astype(float)[:, None]
         tot = np.where(wg + wf > 0, wg + wf, 1.0)
@@ -244,6 +251,8 @@ def merge_into(
         signatures=np.concatenate([sigs, follower.signatures[new]]),
         counts=np.concatenate([counts, follower.counts[new]]),
         robot_id=g.robot_id,
+        shape_covs=(None if shape is None or shape_f is None
+                    else np.concatenate([shape, shape_f[new]])),
     )
     sources.extend({rid: int(i)} for i in follower.ids[new])
     return GlobalMap(map=merged, sources=tuple(sources), leader_id=global_map.leader_id,
@@ -268,6 +277,31 @@ def _gate_pairs(pairs: IntArray, g: LandmarkMap, means_f: FloatArray, covs_f: Fl
     out = tuple(Outlier(follower.robot_id, int(follower.ids[j]), int(i), float(dd), float(m))
                 for i, j, dd, m in zip(gi[bad], fj[bad], dist[bad], d2[bad], strict=True))
     return pairs[~bad], out
+
+
+def _shape_parts(g: LandmarkMap, follower: LandmarkMap, T: FloatArray,
+                 pairs: IntArray) -> tuple[FloatArray | None, FloatArray | None]:
+    """The global map's shape covariances (a copy) and the follower's in the leader's frame,
+    None where a map has none (:attr:`LandmarkMap.shape_covs`).
+
+    Where the follower's map sits relative to the leader's is part of the merged map's shape:
+    the follower's landmarks carry the transform's uncertainty on shape, the Gauss-Newton
+    covariance of ``T`` over the duplicate ``pairs`` ``(global, follower)`` with both maps'
+    shape covariances, scaled up by their misfit ``chi2 / (2K - 3)`` when above 1 (with fewer
+    than two pairs, none). The entry's own ``cov_T`` is in the leader's frame, with the maps'
+    drift: metres where the placement is known to centimetres."""
+    if g.shape_covs is None or follower.shape_covs is None:
+        return None, None
+    C_shape = None
+    if pairs.shape[0] >= 2:
+        gi, fj = pairs[:, 0], pairs[:, 1]
+        sol = gauss_newton_align(g.means[gi], g.shape_covs[gi], follower.means[fj],
+                                 follower.shape_covs[fj], T, iterations=0, huber_k=None)
+        dof = 2 * pairs.shape[0] - 3
+        scale = max(1.0, sol.chi2 / dof) if dof > 0 else 1.0
+        C_shape = sol.cov * scale if np.all(np.isfinite(sol.cov)) else None
+    return g.shape_covs.copy(), transformed_covariances(T, follower.means, follower.shape_covs,
+                                                        C_shape)
 
 
 def _same_id_pairs(global_map: GlobalMap, follower: LandmarkMap) -> IntArray:
@@ -349,6 +383,7 @@ def equal_weight_intersection(global_map: GlobalMap) -> GlobalMap:
     m = global_map.map
     out = LandmarkMap(ids=m.ids, means=m.means, covs=m.covs * n[:, None, None],
                       signatures=m.signatures, counts=m.counts, robot_id=m.robot_id,
-                      meta=dict(m.meta))
+                      meta=dict(m.meta),
+                      shape_covs=None if m.shape_covs is None else m.shape_covs * n[:, None, None])
     return GlobalMap(map=out, sources=global_map.sources, leader_id=global_map.leader_id,
                      outliers=global_map.outliers)

@@ -36,7 +36,7 @@ def map_error(truth: SourceTruth, m: LandmarkMap, robot_id: int,
     when its true start pose is known."""
     tid_s = truth.true_ids(robot_id, m.ids) if subjects is None else subjects
     out: dict[str, float | int] = {"landmarks": len(m),
-                                   **truth.aligned_map_score(m.means, m.covs, tid_s)}
+                                   **truth.aligned_map_score(m.means, m.fit_covs, tid_s)}
     in_frame = truth.landmarks_in_frame(robot_id)
     if in_frame is None or len(m) == 0:
         return out
