@@ -437,12 +437,11 @@ def open_envelope(env: Envelope) -> Message:
         return PoseMessage(sender, seq, float(t), pose, cov)
     if kind != "map":
         raise BadMessage("bad_type", f"unknown message type {kind!r}")
-    want = {"type", "time_s", "rendezvous", "robot_id", "map", "pose", "pose_cov", "z_other_self"}
-    if set(body) != want:
-        raise BadMessage("bad_payload", f"map message fields: {sorted(want)}")
-    if _int(body["robot_id"], "robot_id", 1) != sender:
-        raise BadMessage("bad_field", "robot_id differs from the sender")
-    mb = body["map"]
+    return _map_message(sender, seq, float(t), body)
+
+
+def _landmark_map(mb: object, sender: int) -> LandmarkMap:
+    """A map message's ``map`` field, decoded and checked (shapes, bounds, covariances, ids)."""
     fields = {"ids", "means", "covs", "signatures", "counts"}
     if not isinstance(mb, dict) or not fields <= set(mb) <= fields | {"shape_covs"}:
         raise BadMessage("bad_payload", "map: fields ids, means, covs, signatures, counts "
@@ -475,19 +474,28 @@ def open_envelope(env: Envelope) -> Message:
         raise BadMessage("bad_field", "map.ids: ids must be unique")
     if np.any(counts < 0):
         raise BadMessage("bad_field", "map.counts: negative count")
+    try:
+        return LandmarkMap(ids=ids, means=means, covs=covs, signatures=sigs, counts=counts,
+                           robot_id=sender, shape_covs=shape_covs)
+    except InputError as exc:
+        raise BadMessage("bad_map", str(exc)) from None
+
+
+def _map_message(sender: int, seq: int, t: float, body: dict[str, object]) -> MapMessage:
+    """A map message's body, checked field by field (:func:`_landmark_map` for its map)."""
+    want = {"type", "time_s", "rendezvous", "robot_id", "map", "pose", "pose_cov", "z_other_self"}
+    if set(body) != want:
+        raise BadMessage("bad_payload", f"map message fields: {sorted(want)}")
+    if _int(body["robot_id"], "robot_id", 1) != sender:
+        raise BadMessage("bad_field", "robot_id differs from the sender")
+    lm = _landmark_map(body["map"], sender)
     pose, cov = _pose_fields(body)
     z = _unarr(body["z_other_self"], "z_other_self", "<f8", (2,))
     if z[0] < 0:
         raise BadMessage("bad_field", "z_other_self: negative range")
     _bounded(z[0], "range", "z_other_self")
     _bounded(z[1], "angle", "z_other_self")
-    try:
-        lm = LandmarkMap(ids=ids, means=means, covs=covs, signatures=sigs, counts=counts,
-                         robot_id=sender, shape_covs=shape_covs)
-    except InputError as exc:
-        raise BadMessage("bad_map", str(exc)) from None
-    return MapMessage(sender, seq, float(t), _int(body["rendezvous"], "rendezvous"), lm, pose,
-                      cov, z)
+    return MapMessage(sender, seq, t, _int(body["rendezvous"], "rendezvous"), lm, pose, cov, z)
 
 
 def team_key(path: str | None = None, env: str = "MRSLAM_TEAM_KEY") -> bytes:
