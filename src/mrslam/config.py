@@ -166,6 +166,9 @@ class SimConfig(_Model):
     loops: Annotated[int, Field(ge=1), _NOT_BOOL] = 2
     at_waypoint_m: Pos = 1.0
     max_steps: Annotated[int, Field(ge=1), _NOT_BOOL] = 1_000_000
+    #: false: a route not done after ``max_steps`` is an error (a safety cap); true: the run
+    #: ends there on purpose (its first ``max_steps * dt_control_s`` seconds)
+    end_at_max_steps: StrictBool = False
 
 
 class SmootherConfig(_Model):

@@ -27,8 +27,8 @@ def test_pose_nees_inside_band_early_in_the_run(data_dir, configs_dir, tmp_path)
     # early on. (With 100 particles it turns over-confident within ~10 s on this sparse map,
     # the particle degeneracy Bailey, Nieto and Nebot describe; BENCHMARKS.md records it.)
     src = (configs_dir / "webmap.toml").read_text()
-    src = src.replace("loops = 2", "loops = 2\nmax_steps = 1200").replace("particles = 100",
-                                                                        "particles = 1000")
+    src = (src.replace("loops = 2", "loops = 2\nmax_steps = 1200\nend_at_max_steps = true")
+           .replace("particles = 100", "particles = 1000"))
     p = tmp_path / "webmap_30s.toml"
     p.write_text(src)
     res = run_consistency(p, ["known"], seeds=8, executor=_Serial())  # type: ignore[arg-type]

@@ -149,7 +149,7 @@ def test_smoother_nees_inside_the_chi_square_band_over_20_runs(data_dir, configs
     for seed in range(runs):
         scn = load_scenario(configs_dir / "webmap.toml",
                             {"seed": seed, "filter": {"estimator": "smoother"},
-                             "sim": {"max_steps": 1500}})
+                             "sim": {"max_steps": 1500, "end_at_max_steps": True}})
         res = run_simulation(scn)
         r = res.robots[1]
         pose.append(r.nees[-1])

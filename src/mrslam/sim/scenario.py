@@ -210,11 +210,12 @@ def simulate_robot(scenario: Scenario, robot_id: int) -> RobotLog:
         if t % cfg.sim.observe_every == 0:
             obs_steps.append(t)
             scans.append(observe_landmarks(pose, scenario.world, sen, rng))
-    if not follower.done and t >= cfg.sim.max_steps:
+    if not follower.done and t >= cfg.sim.max_steps and not cfg.sim.end_at_max_steps:
         raise InputError(
             f"robot {robot_id}: its route is not done after sim.max_steps = "
             f"{cfg.sim.max_steps} control steps ({cfg.sim.max_steps * dt:g} s at "
-            f"{V:g} m/s); shorten the route, raise the speed or sim.max_steps")
+            f"{V:g} m/s); shorten the route, raise the speed or sim.max_steps (or set "
+            "sim.end_at_max_steps = true to end the run there)")
     ct = np.asarray(ctrl_true, dtype=float).reshape(-1, 2)
     noise = rng.standard_normal(ct.shape) * [veh.sigma_speed_mps, veh.sigma_steer_rad]
     return RobotLog(
