@@ -21,7 +21,6 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
 # FastSLAM's Numba kernels, compiled once at set-up (not in a run's first tick); again when
 # their source changes
 $(VENV)/.kernels: src/mrslam/slam/_kernels.py src/mrslam/slam/_linalg.py | $(VENV)/.installed
-	@echo "compiling kernels (once)"
 	$(BIN)/python -m mrslam.slam.compiled
 	touch $@
 

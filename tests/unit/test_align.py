@@ -35,7 +35,7 @@ from mrslam.align import (
     rendezvous_transform,
     signature_matches,
 )
-from mrslam.align.synthetic import make_map_pair
+from mrslam.align.synthetic import make_map_pair, repeating_grid_pair
 from mrslam.errors import AlignmentError, InputError
 from mrslam.geometry import compose, inverse, transform_points, wrap_angle
 from mrslam.maps.landmark_map import LandmarkMap
@@ -506,16 +506,9 @@ def test_fused_with_no_correspondence_returns_prior() -> None:
 def _grid_scene():
     """A 6x6 grid (spacing 4 m) of identical landmarks; m' sees columns -1..2 of it, so the true
     transform has 18 supports while shifting by one or two columns gives 24: RANSAC is wrong."""
-    xs, ys = np.meshgrid(np.arange(6) * 4.0, np.arange(6) * 4.0)
-    grid = np.stack([xs.ravel(), ys.ravel()], axis=1)
-    xo, yo = np.meshgrid(np.arange(-1, 3) * 4.0, np.arange(6) * 4.0)
-    seen = np.stack([xo.ravel(), yo.ravel()], axis=1)
-    T_true = np.array([7.0, -3.0, 0.6])
-    rng = np.random.default_rng(0)
-    m = make_map(grid + 0.02 * rng.standard_normal(grid.shape), np.ones((36, 2)), 0.02)
-    o = make_map(transform_points(inverse(T_true), seen) + 0.02 * rng.standard_normal(seen.shape),
-                 np.ones((24, 2)), 0.02, robot_id=2)
-    return m, o, T_true
+    pair = repeating_grid_pair(np.random.default_rng(0))
+    assert pair.shared.shape == (18, 2)
+    return pair.map_self, pair.map_other, pair.T_self_other
 
 
 def test_trust_inter_robot_when_ransac_wrong_on_repetitive_map() -> None:

@@ -14,7 +14,7 @@ from mrslam.align import (
     ransac_align,
     rendezvous_transform,
 )
-from mrslam.align.synthetic import make_map_pair
+from mrslam.align.synthetic import make_map_pair, repeating_grid_pair
 from mrslam.align.verify import rival_evidence, verify_transform
 from mrslam.geometry import compose, inverse, transform_error, transform_points
 from mrslam.maps.landmark_map import LandmarkMap
@@ -46,18 +46,10 @@ def _repeating_world():
     """A 6 x 6 grid (4 m) of identical landmarks; the follower sees four columns, one of them
     outside the leader's map, so shifting by a column explains more landmarks than the truth:
     RANSAC's winner is wrong and a distinct hypothesis explains nearly as many (ambiguous)."""
-    xs, ys = np.meshgrid(np.arange(6) * 4.0, np.arange(6) * 4.0)
-    grid = np.stack([xs.ravel(), ys.ravel()], axis=1)
-    xo, yo = np.meshgrid(np.arange(-1, 3) * 4.0, np.arange(6) * 4.0)
-    seen = np.stack([xo.ravel(), yo.ravel()], axis=1)
-    T_true = np.array([7.0, -3.0, 0.6])
-    rng = np.random.default_rng(0)
-    m = make_map(grid + 0.02 * rng.standard_normal(grid.shape), np.ones((36, 2)), 0.02)
-    o = make_map(transform_points(inverse(T_true), seen) + 0.02 * rng.standard_normal(seen.shape),
-                 np.ones((24, 2)), 0.02, robot_id=2, ids=np.arange(100, 124))
-    rv = rendezvous_for(T_true, np.array([2.0, 2.0, 0.0]), np.array([6.0, 5.0, 2.0]),
+    pair = repeating_grid_pair(np.random.default_rng(0), other_ids=np.arange(100, 124))
+    rv = rendezvous_for(pair.T_self_other, np.array([2.0, 2.0, 0.0]), np.array([6.0, 5.0, 2.0]),
                         rng=np.random.default_rng(1))
-    return m, o, T_true, rv
+    return pair.map_self, pair.map_other, pair.T_self_other, rv
 
 
 def test_ambiguous_ransac_rival_cannot_veto_the_right_transform() -> None:

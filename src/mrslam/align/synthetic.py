@@ -85,3 +85,51 @@ def make_map_pair(
         [(pos_m[int(i)], r) for r, i in enumerate(mo.ids) if int(i) in pos_m], dtype=np.int64
     ).reshape(-1, 2)
     return MapPair(map_self=m, map_other=mo, T_self_other=np.array(T), shared=shared)
+
+
+def repeating_grid_pair(
+    rng: np.random.Generator,
+    *,
+    T_self_other: ArrayLike = (7.0, -3.0, 0.6),
+    spacing_m: float = 4.0,
+    position_sigma_m: float = 0.02,
+    other_ids: ArrayLike | None = None,
+) -> MapPair:
+    """Two maps of a 6 x 6 grid of identical landmarks (signatures all (1, 1)): ``m`` sees the
+    whole grid, ``m'`` four columns of it (-1..2, one outside ``m``), in its own frame. Shifting
+    by a column or two explains more landmarks (24) than the truth (18): RANSAC's best
+    hypothesis is wrong and ambiguous, the case where robot-robot observations must decide.
+
+    ``other_ids`` gives ``m'``'s landmark ids (default ``0..23``, the same numbers as ``m``'s
+    first rows, which name different landmarks: ids are each robot's own). ``shared`` holds the
+    true correspondences of the 18 grid points both maps see.
+    """
+    T = check_vector(T_self_other, (3,), "T_self_other")
+    check_positive(spacing_m, "spacing_m")
+    check_positive(position_sigma_m, "position_sigma_m")
+    xs, ys = np.meshgrid(np.arange(6) * spacing_m, np.arange(6) * spacing_m)
+    grid = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    xo, yo = np.meshgrid(np.arange(-1, 3) * spacing_m, np.arange(6) * spacing_m)
+    seen = np.stack([xo.ravel(), yo.ravel()], axis=1)
+    ids_o = (np.arange(seen.shape[0], dtype=np.int64) if other_ids is None
+             else np.asarray(other_ids, dtype=np.int64).reshape(-1))
+    if ids_o.shape != (seen.shape[0],):
+        raise ValueError(f"other_ids: needs {seen.shape[0]} ids, got {ids_o.shape[0]}")
+
+    def as_map(means: NDArray[np.float64], ids: NDArray[np.int64], robot: int) -> LandmarkMap:
+        k = means.shape[0]
+        return LandmarkMap(ids=ids, means=means,
+                           covs=np.broadcast_to(position_sigma_m**2 * np.eye(2), (k, 2, 2)).copy(),
+                           signatures=np.ones((k, 2)), counts=np.ones(k, np.int64),
+                           robot_id=robot)
+
+    m = as_map(grid + position_sigma_m * rng.standard_normal(grid.shape),
+               np.arange(grid.shape[0], dtype=np.int64), 1)
+    mo = as_map(transform_points(inverse(T), seen) + position_sigma_m
+                * rng.standard_normal(seen.shape), ids_o, 2)
+    key = {(round(p[0] / spacing_m), round(p[1] / spacing_m)): r for r, p in enumerate(grid)}
+    shared = np.array([(key[(round(p[0] / spacing_m), round(p[1] / spacing_m))], r)
+                       for r, p in enumerate(seen)
+                       if (round(p[0] / spacing_m), round(p[1] / spacing_m)) in key],
+                      dtype=np.int64).reshape(-1, 2)
+    return MapPair(map_self=m, map_other=mo, T_self_other=np.array(T), shared=shared)

@@ -35,15 +35,16 @@ def kernels_cached() -> bool:
     return any(Path(__file__).with_name("__pycache__").glob("_kernels.*.nbi"))
 
 
-def kernels() -> Any:
+def kernels(*, warn: bool = True) -> Any:
     """The compiled kernels, imported (and Numba with them) on first use. Without a cache
     (a fresh clone or install) importing them compiles them, 20-60 s: said first, as a
-    warning, so that it never happens silently in a run's first tick (``make run`` and
-    ``python -m mrslam.slam.compiled`` compile them at set-up)."""
+    warning (unless ``warn`` is false: the caller said it), so that it never happens silently
+    in a run's first tick (``make run`` and ``python -m mrslam.slam.compiled`` compile them at
+    set-up)."""
     mod = sys.modules.get("mrslam.slam._kernels")
     if mod is not None:
         return mod
-    if not kernels_cached():
+    if warn and not kernels_cached():
         log.warning("compiling kernels (once): FastSLAM's Numba kernels are not cached yet; "
                     "this takes 20-60 s and is kept for later runs")
     from mrslam.slam import _kernels
@@ -56,8 +57,9 @@ def main() -> None:
     cached = kernels_cached()
     t0, c0 = time.perf_counter(), time.process_time()
     if not cached:
-        print("mrslam: compiling kernels (once)...", file=sys.stderr, flush=True)
-    kernels()
+        print("mrslam: compiling FastSLAM's kernels (once, 20-60 s; kept for later runs)...",
+              file=sys.stderr, flush=True)
+    kernels(warn=False)
     print(f"mrslam: kernels {'loaded from the cache' if cached else 'compiled and cached'} "
           f"({time.process_time() - c0:.1f} s CPU, {time.perf_counter() - t0:.1f} s)",
           file=sys.stderr)
