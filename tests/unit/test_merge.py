@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 
 import numpy as np
@@ -286,6 +287,11 @@ def test_match_ids_gates_a_same_id_landmark_beyond_its_covariances() -> None:
     assert (o.robot_id, o.local_id, o.global_index) == (2, 4, 0)
     assert o.distance_m == pytest.approx(3.0)
     assert o.d2 == pytest.approx(9.0 / 0.02)
+    # the written global map keeps the refused landmark (a merge never drops one silently)
+    from mrslam.io.folders import global_map_from_dict, global_map_to_dict
+
+    back = global_map_from_dict(json.loads(json.dumps(global_map_to_dict(gm))))
+    assert back == gm and back.outliers == gm.outliers
     ungated = merge_maps(leader, {2: FollowerEntry(follower, np.zeros(3))},
                          MergeConfig(match_ids=True, outlier_gate_probability=None))
     np.testing.assert_allclose(ungated.map.means[0], [1.5, 0.0], atol=1e-9)

@@ -92,6 +92,10 @@ def global_map_to_dict(gm: GlobalMap) -> dict[str, Any]:
     d["leader_id"] = gm.leader_id
     d["sources"] = [{str(k): int(v) for k, v in s.items()} for s in gm.sources]
     d["kinds"] = list(gm.kinds())
+    # follower landmarks the same-id gate refused (not fused): a merge never drops them silently
+    d["outliers"] = [{"robot_id": o.robot_id, "local_id": o.local_id,
+                      "global_index": o.global_index, "distance_m": o.distance_m, "d2": o.d2}
+                     for o in gm.outliers]
     return d
 
 
@@ -181,11 +185,16 @@ def global_map_from_dict(d: dict[str, Any], source: str = "<global map>") -> Glo
     from mrslam.errors import DataError
     from mrslam.io.results import map_from_dict
     from mrslam.merge import GlobalMap
+    from mrslam.merge.global_map import Outlier
 
     m = map_from_dict(d, source)
     try:
         sources = [{int(k): int(v) for k, v in s.items()} for s in d["sources"]]
-        return GlobalMap(map=m, sources=tuple(sources), leader_id=int(d["leader_id"]))
+        outliers = tuple(Outlier(int(o["robot_id"]), int(o["local_id"]), int(o["global_index"]),
+                                 float(o["distance_m"]), float(o["d2"]))
+                         for o in d.get("outliers", []))
+        return GlobalMap(map=m, sources=tuple(sources), leader_id=int(d["leader_id"]),
+                         outliers=outliers)
     except KeyError as exc:
         raise DataError(f"{source}: missing field {exc.args[0]!r}") from None
     except (TypeError, ValueError, AttributeError) as exc:
