@@ -22,12 +22,15 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    # click's plain help and errors: rich's renderer costs more than the rest of --help
+    rich_markup_mode=None,
 )
 hide_flag_types()
 experiment_app = typer.Typer(help="Experiments over many runs, judged against the truth.",
-                             no_args_is_help=True)
+                             no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(experiment_app, name="experiment")
-config_app = typer.Typer(help="Scenario configuration: its JSON Schema.", no_args_is_help=True)
+config_app = typer.Typer(help="Scenario configuration: its JSON Schema.", no_args_is_help=True,
+                         rich_markup_mode=None)
 app.add_typer(config_app, name="config")
 
 
@@ -65,7 +68,7 @@ def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log det
                         format="%(levelname)s %(name)s: %(message)s")
 
 
-@app.command()
+@app.command(short_help="One scenario, each robot's estimator alone.")
 def simulate(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Result folder.")] = Path("results/sim"),
@@ -148,7 +151,7 @@ def _overrides(seed: int | None, particles: int | None, association: str | None,
     return overrides
 
 
-@app.command()
+@app.command(short_help="A leader/follower mission: align, merge, score.")
 def run(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML) with several robots.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Result folder.")] = Path("results/run"),
@@ -332,7 +335,7 @@ def _write_recording(recorder: Any, result: Any) -> list[str]:
 
 
 
-@app.command()
+@app.command(short_help="Plan and drive a path on a mission's global map.")
 def plan(
     result_dir: Annotated[Path, typer.Argument(help="A 'mrslam run' result folder.")],
     goal: Annotated[tuple[float, float], typer.Option(help="Goal x y [m], leader's frame.")],
@@ -387,7 +390,8 @@ def plan(
         raise typer.Exit(report.exit_code)
 
 
-@experiment_app.command("planning")
+@experiment_app.command("planning",
+                        short_help="Every planner on random pairs, judged by the world.")
 def planning_experiment(
     result_dirs: Annotated[list[Path], typer.Argument(help="'mrslam run' result folders.")],
     pairs: Annotated[int, typer.Option(help="Random start/goal pairs per map.")] = 100,
@@ -437,7 +441,7 @@ def planning_experiment(
     typer.echo(f"results in {out}/ (planning.json, planning.png)")
 
 
-@experiment_app.command("consistency")
+@experiment_app.command("consistency", short_help="Mean pose NEES over time, many runs.")
 def consistency(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
     seeds: Annotated[int, typer.Option(help="Monte Carlo runs per association mode.")] = 20,
@@ -489,12 +493,14 @@ def consistency(
 def _register_optional() -> None:
     from mrslam import cli_mrclam, cli_net, cli_reproduce
 
-    app.command("mrclam")(cli_mrclam.mrclam)
-    app.command("reproduce")(cli_reproduce.reproduce)
+    app.command("mrclam", short_help="A mission on an MRCLAM dataset folder.")(cli_mrclam.mrclam)
+    app.command("reproduce", short_help="The paper's Tables I-III and Fig. 2, and a report.")(
+        cli_reproduce.reproduce)
 
-    app.command("robot")(cli_net.robot)
-    app.command("leader")(cli_net.leader)
-    app.command("team")(cli_net.team_cmd)
+    app.command("robot", short_help="One follower over the network.")(cli_net.robot)
+    app.command("leader", short_help="The leader over the network.")(cli_net.leader)
+    app.command("team", short_help="Leader and followers on 127.0.0.1, one command.")(
+        cli_net.team_cmd)
     app.add_typer(cli_net.map_app, name="map")
     app.add_typer(cli_net.keys_app, name="keys")
 

@@ -16,9 +16,10 @@ import typer
 from mrslam.cli_common import fail as _fail
 from mrslam.errors import MrSlamError
 
-map_app = typer.Typer(help="The leader's global map over the network.", no_args_is_help=True)
+map_app = typer.Typer(help="The leader's global map over the network.", no_args_is_help=True,
+                      rich_markup_mode=None)
 keys_app = typer.Typer(help="Team keys: derive a robot's own key from the team secret.",
-                       no_args_is_help=True)
+                       no_args_is_help=True, rich_markup_mode=None)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 #: as ``mrslam run``: a rendezvous that gave no transform

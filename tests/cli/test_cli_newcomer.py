@@ -42,7 +42,7 @@ def test_experiment_help_lists_only_commands_that_exist():
     assert res.exit_code == 0
     group = ROOT.commands["experiment"]
     assert isinstance(group, TyperGroup)
-    listed = re.findall(r"^│ (\w[\w-]*)\s", res.output.split("Commands")[1], flags=re.M)
+    listed = re.findall(r"^  (\w[\w-]*)\s", res.output.split("Commands:")[1], flags=re.M)
     assert listed and set(listed) == set(group.commands)
     assert "accuracy" not in res.output
 
