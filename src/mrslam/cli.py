@@ -8,7 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mrslam.cli_common import METHOD_TEXT, hide_flag_types, plural
+from mrslam.cli_common import METHOD_TEXT, NO_FIGURES_HELP, hide_flag_types, plural
 from mrslam.cli_common import command_line as _command
 from mrslam.cli_common import fail as _fail
 from mrslam.cli_common import progress_bar as _progress_bar
@@ -81,15 +81,13 @@ def simulate(
         "--log-out", metavar="DIR",
         help="Also write the simulated mission as a CSV log (docs/log_format.md), for "
              "'mrslam run --log'.")] = None,
+    no_figures: Annotated[bool, typer.Option("--no-figures", help=NO_FIGURES_HELP)] = False,
 ) -> None:
     """Run one scenario: every robot's estimator (FastSLAM 2.0 or the smoother) in its own
     frame; write maps, metrics, PNGs."""
     from mrslam.experiments.simulate import run_simulation
     from mrslam.io.folders import check_writable, write_simulation
-    from mrslam.io.results import save_figure
     from mrslam.io.scenario import load_scenario
-    from mrslam.viz.figures import robot_map_figure
-    from mrslam.viz.style import close
 
     overrides = _overrides(seed, particles, association, estimator)
     try:
@@ -109,11 +107,16 @@ def simulate(
             task = bar.add_task(f"{name} on {scn.config.name}", total=total)
             result = run_simulation(scn, sim, lambda rid, n: bar.advance(task, n))
         write_simulation(out, result, _command())
-        for rid, rr in result.robots.items():
-            fig = robot_map_figure(rid, result.sim.landmarks_in_frame(rid), rr.map,
-                                   rr.true_pose, rr.est_pose)
-            save_figure(fig, out / f"robot_{rid}.png")
-            close(fig)
+        if not no_figures:
+            from mrslam.io.results import save_figure
+            from mrslam.viz.figures import robot_map_figure
+            from mrslam.viz.style import close
+
+            for rid, rr in result.robots.items():
+                fig = robot_map_figure(rid, result.sim.landmarks_in_frame(rid), rr.map,
+                                       rr.true_pose, rr.est_pose)
+                save_figure(fig, out / f"robot_{rid}.png")
+                close(fig)
     except MrSlamError as exc:
         _fail(exc)
     for rid, rr in result.robots.items():
@@ -125,7 +128,7 @@ def simulate(
             f"{m['landmark_nees_mean']:.3g} (aligned {m['landmark_nees_aligned_mean']:.3g}), "
             f"{m['landmarks_estimated']} landmarks "
             f"({m['landmarks_seen']} seen), {m['control_steps']} steps in {m['wall_s']:.2f} s")
-    typer.echo(f"results in {out}/ (metrics.json, robot_<id>.png)"
+    typer.echo(f"results in {out}/ (metrics.json" + (")" if no_figures else ", robot_<id>.png)")
                + ("" if log_out is None else f"; CSV log in {log_out}/"))
 
 
@@ -176,17 +179,18 @@ def run(
         "--rerun-connect", metavar="ADDR",
         help="Watch live in a running Rerun viewer at HOST:PORT (e.g. 127.0.0.1:9876).")
     ] = None,
+    no_figures: Annotated[bool, typer.Option("--no-figures", help=NO_FIGURES_HELP)] = False,
 ) -> None:
     """Run a leader/follower mission: rendezvous, alignment, merging, the global map. The file is
     a simulated scenario, or a real-data mission file (``[source]`` kind ``mrclam`` or ``csv``,
     ``[mission]`` settings: ``configs/mrclam6.toml``)."""
     from mrslam.io.folders import check_writable, write_run
     from mrslam.io.scenario import is_mission_file, load_scenario
-    from mrslam.viz.run_figures import run_figures
 
     try:
         if scenario.is_file() and is_mission_file(scenario):
-            _run_mission_file(scenario, out, seed=seed, particles=particles,
+            _run_mission_file(scenario, out, figures=not no_figures, seed=seed,
+                              particles=particles,
                               strategy=strategy, estimator=estimator,
                               sim_only={"--association": association, "--log": log,
                                         "--animate": animate, "--rerun": rerun,
@@ -231,19 +235,22 @@ def run(
             result = run_mission(scn, progress=lambda n: bar.advance(task, n),
                                  on_step=observe if recorders else None,
                                  transport=WireRoundTrip(), **source)
-        _status(f"writing {out}/ (maps, trajectories, figures)")
+        _status(f"writing {out}/ (maps, trajectories{'' if no_figures else ', figures'})")
         mission_run = result.run()
         write_run(out, mission_run, _command())
-        run_figures(out, mission_run, per_arrival=True)
+        if not no_figures:
+            from mrslam.viz.run_figures import run_figures
+
+            run_figures(out, mission_run, per_arrival=True)
         extra: list[str] = []
         for r in recorders:
             extra += _write_recording(r, result)
     except MrSlamError as exc:
         _fail(exc)
-    _print_mission(result, out, extra)
+    _print_mission(result, out, extra, figures=not no_figures)
 
 
-def _print_mission(result: Any, out: Path, extra: list[str]) -> None:
+def _print_mission(result: Any, out: Path, extra: list[str], *, figures: bool = True) -> None:
     """What ``mrslam run`` prints of a simulated mission (section VI.A's printout; only what the
     source's truth can score); exits with :data:`EXIT_RENDEZVOUS_FAILED` if a rendezvous gave
     no transform."""
@@ -281,7 +288,8 @@ def _print_mission(result: Any, out: Path, extra: list[str]) -> None:
         typer.echo(str(gm["map_score"]))
     if not truth.has_groundtruth:
         typer.echo(f"trajectory error: {truth.trajectory_note()}")
-    typer.echo(f"results in {out}/ (rendezvous.json, global_map.json, global_map.png)"
+    typer.echo(f"results in {out}/ (rendezvous.json, global_map.json"
+               + (", global_map.png)" if figures else ")")
                + "".join(f"; {p}" for p in extra))
     failed = [rv for rv in result.rendezvous if not rv.success]
     if failed:
@@ -291,7 +299,7 @@ def _print_mission(result: Any, out: Path, extra: list[str]) -> None:
         raise typer.Exit(EXIT_RENDEZVOUS_FAILED)
 
 
-def _run_mission_file(path: Path, out: Path, sim_only: dict[str, Any],
+def _run_mission_file(path: Path, out: Path, sim_only: dict[str, Any], *, figures: bool = True,
                       **overrides: Any) -> None:
     """``mrslam run`` of a real-data mission file (:func:`mrslam.cli_mrclam.run_real_mission`)."""
     from mrslam.cli_mrclam import run_real_mission
@@ -312,7 +320,7 @@ def _run_mission_file(path: Path, out: Path, sim_only: dict[str, Any],
         raise ConfigError(msg, source=str(path), field=field) from None
     changes = {k: v for k, v in overrides.items() if v is not None}
     mission = cfg.mission.with_(**changes) if changes else cfg.mission
-    run_real_mission(mission, cfg.source.kind, folder, out, _command())
+    run_real_mission(mission, cfg.source.kind, folder, out, _command(), figures=figures)
 
 
 #: ``mrslam run`` exit code when the mission ran but a rendezvous gave no transform

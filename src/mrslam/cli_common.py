@@ -131,3 +131,9 @@ def hide_flag_types() -> None:
 
     display_type_rich._mrslam_patched = True  # type: ignore[attr-defined]
     TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+#: ``--no-figures``: results only (maps, trajectories, metrics); the figures are written after
+#: them, so a run that fails while drawing has already saved its results
+NO_FIGURES_HELP = ("Write no figures (PNGs): the results only, without matplotlib's import "
+                   "and drawing time.")

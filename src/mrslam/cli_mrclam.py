@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from mrslam.cli_common import METHOD_TEXT, command_line, fail, progress_bar
+from mrslam.cli_common import METHOD_TEXT, NO_FIGURES_HELP, command_line, fail, progress_bar
 from mrslam.errors import InputError, MrSlamError
 
 if TYPE_CHECKING:
@@ -59,6 +59,7 @@ def mrclam(
                              "correlation) or joint (one graph of every merged robot's smoother; "
                              "needs --estimator smoother); default: joint for the smoother, "
                              "intersection for FastSLAM.")] = None,
+    no_figures: Annotated[bool, typer.Option("--no-figures", help=NO_FIGURES_HELP)] = False,
 ) -> None:
     """Run every robot's estimator (the smoother or FastSLAM 2.0) on real data (an MRCLAM
     folder or a unicycle CSV log); merge maps at encounters and periodically. The same run as
@@ -88,7 +89,7 @@ def mrclam(
         except InputError as exc:
             field, _, msg = str(exc).partition(": ")
             raise InputError(f"{_FLAGS.get(field.split('.')[0], field)}: {msg}") from None
-        run_real_mission(cfg, kind, path, out, command_line(), events)
+        run_real_mission(cfg, kind, path, out, command_line(), events, figures=not no_figures)
     except MrSlamError as exc:
         fail(exc)
 
@@ -107,10 +108,11 @@ def _source_robots(path: Path) -> tuple[int, ...]:
 
 
 def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
-                     command: str, events: EventLog | None = None) -> None:
+                     command: str, events: EventLog | None = None, *,
+                     figures: bool = True) -> None:
     """Run a real-data mission on source ``kind`` (:mod:`mrslam.experiments.sources`) in the
     folder ``path`` with a progress bar, write its result folder and figures, and print its
-    summary.
+    summary (no figures when ``figures`` is false).
 
     Raises:
         MrSlamError: bad data, a robot the source lacks, an unwritable folder.
@@ -118,7 +120,7 @@ def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
     from mrslam.experiments.sources import open_source, run_source
     from mrslam.io.folders import check_writable, write_run
     from mrslam.team.event_mission import instants
-    from mrslam.viz.run_figures import ESTIMATOR_TITLE, run_figures
+    from mrslam.viz.run_figures import ESTIMATOR_TITLE
 
     check_writable(out)
     if events is not None:  # a CSV log already read
@@ -132,11 +134,14 @@ def run_real_mission(cfg: RealDataConfig, kind: str, path: Path, out: Path,
                             f"{path.name}", total=instants(opened[0]))
         run = run_source(kind, path, cfg, lambda n: bar.advance(task, n), opened=opened)
     write_run(out, run, command)
-    run_figures(out, run, per_robot=True)
-    _summary(run, out)
+    if figures:
+        from mrslam.viz.run_figures import run_figures
+
+        run_figures(out, run, per_robot=True)
+    _summary(run, out, figures)
 
 
-def _summary(run: Any, out: Path) -> None:
+def _summary(run: Any, out: Path, figures: bool = True) -> None:
     from mrslam.scoring import score
 
     m: dict[str, Any] = score(run, run.truth)
@@ -179,7 +184,8 @@ def _summary(run: Any, out: Path) -> None:
         typer.echo(str(gm["map_score"]))
     if run.truth is None or not run.truth.has_groundtruth:
         typer.echo(f"trajectory error: {m['trajectory_error']}")
-    typer.echo(f"results in {out}/ (metrics.json, rendezvous.json, global_map.json, *.png)")
+    typer.echo(f"results in {out}/ (metrics.json, rendezvous.json, global_map.json"
+               + (", *.png)" if figures else ")"))
 
 
 

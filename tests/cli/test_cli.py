@@ -42,6 +42,29 @@ def test_simulate_writes_the_result_folder(data_dir, tmp_path, small_scenario):
     assert mp.robot_id == 2 and len(mp) > 0
 
 
+def _untimed(d):
+    """``d`` without the keys that time the process (wall, CPU, speed-up, real-time factor)."""
+    if isinstance(d, dict):
+        return {k: _untimed(v) for k, v in d.items()
+                if not any(w in k for w in ("wall", "cpu", "speedup", "realtime"))}
+    return [_untimed(v) for v in d] if isinstance(d, list) else d
+
+
+def test_no_figures_writes_the_same_results_without_pngs(tmp_path, small_scenario):
+    """``--no-figures``: the same metrics and maps, no PNG, for simulate and run."""
+    scn = small_scenario(two_robots=True)
+    for cmd in ("simulate", "run"):
+        with_figs, without = tmp_path / f"{cmd}_a", tmp_path / f"{cmd}_b"
+        assert runner.invoke(app, [cmd, str(scn), "--out", str(with_figs)]).exit_code == 0
+        res = runner.invoke(app, [cmd, str(scn), "--out", str(without), "--no-figures"])
+        assert res.exit_code == 0, res.output
+        assert any(with_figs.glob("*.png")) and not any(without.rglob("*.png"))
+        a, b = (_untimed(json.loads((d / "metrics.json").read_text()))
+                for d in (with_figs, without))
+        assert a == b  # the process's own times differ; everything measured is the same
+        assert ".png" not in res.output.splitlines()[-1]
+
+
 def test_bad_scenario_is_one_line_and_exit_1(tmp_path, small_scenario):
     scn = small_scenario(particles=-4, two_robots=True)
     res = subprocess.run([sys.executable, "-m", "mrslam.cli", "simulate", str(scn), "--out",
