@@ -507,8 +507,7 @@ def _register_optional() -> None:
 
     app.command("robot", short_help="One follower over the network.")(cli_net.robot)
     app.command("leader", short_help="The leader over the network.")(cli_net.leader)
-    app.command("team", short_help="Leader and followers on 127.0.0.1, one command.")(
-        cli_net.team_cmd)
+    app.add_typer(cli_net.team_app, name="team")
     app.add_typer(cli_net.map_app, name="map")
     app.add_typer(cli_net.keys_app, name="keys")
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from typer.core import TyperGroup
 
 from mrslam.cli_common import fail as _fail
 from mrslam.errors import MrSlamError
@@ -20,6 +21,23 @@ map_app = typer.Typer(help="The leader's global map over the network.", no_args_
                       rich_markup_mode=None)
 keys_app = typer.Typer(help="Team keys: derive a robot's own key from the team secret.",
                        no_args_is_help=True, rich_markup_mode=None)
+
+
+
+class _RunByDefault(TyperGroup):
+    """``mrslam team CONFIG ...`` is ``mrslam team run CONFIG ...``; ``mrslam team init DIR``
+    sets a team up."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        if args and args[0] not in self.commands and args[0] not in ctx.help_option_names:
+            args = ["run", *args]
+        return list(super().parse_args(ctx, args))
+
+
+team_app = typer.Typer(cls=_RunByDefault, no_args_is_help=True, rich_markup_mode=None,
+                       help="A team: set it up securely (init), or run it on 127.0.0.1 (run, "
+                            "the default: 'mrslam team CONFIG --processes').",
+                       short_help="Set a team up (init) or run it on 127.0.0.1.")
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 #: as ``mrslam run``: a rendezvous that gave no transform
@@ -442,3 +460,48 @@ def keys_robot(
     except MrSlamError as exc:
         _fail(exc)
     typer.echo(f"robot {id}'s key -> {out}")
+
+
+@team_app.command("init", short_help="A team's secret, per-robot keys and TLS in one folder.")
+def team_init(
+    out: Annotated[Path, typer.Argument(help="Folder for the team's keys and certificates.")],
+    robots: Annotated[str, typer.Option(help="Follower ids, comma-separated (e.g. 2,3,4).")],
+    team: Team = "team",
+    days: Annotated[int, typer.Option(min=1, max=3650, help="Validity of the certificates.")] = 30,
+    host: Annotated[list[str] | None, typer.Option(
+        "--host", help="A host name or address the team is reached at (e.g. the leader's), "
+                       "written into the certificates; repeat for several.")] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace an existing team's keys (every key handed out stops "
+                        "working).")] = False,
+) -> None:
+    """The secure set-up: the team secret for the leader only, each robot's own key (it can
+    sign as itself only), a CA with a certificate and a Zenoh config per member (mutual TLS,
+    the leader's with access control) and a revocation list; prints each member's command."""
+    from mrslam.net.setup import init_team
+
+    try:
+        try:
+            ids = [int(x) for x in robots.split(",") if x.strip()]
+        except ValueError:
+            raise MrSlamError(f"--robots: comma-separated robot ids, got {robots!r}") from None
+        made = init_team(out, ids, team, days, tuple(host or ()), force=force)
+    except MrSlamError as exc:
+        _fail(exc)
+    where = (host or ["127.0.0.1"])[0]
+    z = made.zenoh_configs
+    typer.echo(f"team {team!r}: {len(ids)} followers, certificates valid {days} days, in {out}/")
+    typer.echo(f"  {made.secret}: the team secret, the leader's only (never copy it to a robot)")
+    typer.echo(f"  {out / 'tls' / 'ca.key'}: the CA's key, to sign new certificates (keep it "
+               "off the robots)")
+    typer.echo("each member needs its own files only:")
+    typer.echo(f"  leader:   mrslam leader CONFIG --listen tls/{where}:7447 --key-file "
+               f"{made.secret} --zenoh-config {z['leader']} --revoked {made.revoked} --out DIR")
+    for r, kf in made.robot_keys.items():
+        typer.echo(f"  robot {r}:  mrslam robot CONFIG --id {r} --connect tls/{where}:7447 "
+                   f"--key-file {kf} --zenoh-config {z[f'robot-{r}']}")
+    typer.echo(f"  operator: mrslam map get tls/{where}:7447 --key-file {made.operator_key} "
+               f"--zenoh-config {z['operator']} --out global_map.json")
+
+
+team_app.command("run", short_help="Leader and followers on 127.0.0.1, one command.")(team_cmd)

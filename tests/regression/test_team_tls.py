@@ -76,3 +76,61 @@ def test_a_mission_over_mutual_tls(tmp_path):
         leader_tr.close()
     assert node.missing == [] and stats == {"sent": 2, "acked": 2}
     assert node.result.global_map == ref.global_map
+
+
+def test_team_init_gives_each_member_its_own_files_and_they_run_a_mission(tmp_path):
+    """``mrslam team init``: the leader's secret and each robot's own key (mode 600; a robot's
+    key signs as that robot only), certificates naming the given host, and a mission over
+    mutual TLS with exactly those files gives the in-process global map."""
+    import json
+    import stat
+
+    from typer.testing import CliRunner
+
+    from mrslam.cli import app
+    from mrslam.net.keys import RobotKey, TeamSecret, load_keys
+
+    runner = CliRunner()
+    d = tmp_path / "team"
+    res = runner.invoke(app, ["team", "init", str(d), "--robots", "2", "--host", "leader.local"])
+    assert res.exit_code == 0, res.output
+    assert "--key-file " + str(d / "keys" / "robot-2.key") in res.output
+    secret, robot2 = load_keys(d / "team.key"), load_keys(d / "keys" / "robot-2.key")
+    assert isinstance(secret, TeamSecret) and isinstance(robot2, RobotKey)
+    assert robot2.robot_id == 2 and robot2.link_key(2) == secret.link_key(2)
+    assert robot2.link_key(3) is None and robot2.link_key(0) is None
+    for f in (d / "team.key", d / "keys" / "robot-2.key", d / "keys" / "operator.key",
+              d / "tls" / "ca.key", d / "tls" / "robot-2.key"):
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
+    from cryptography import x509
+
+    cert = x509.load_pem_x509_certificate((d / "tls" / "leader.pem").read_bytes())
+    names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "leader.local" in names.get_values_for_type(x509.DNSName)
+    assert json.loads((d / "tls" / "leader.json5").read_text())["access_control"]["enabled"]
+    again = runner.invoke(app, ["team", "init", str(d), "--robots", "2"])
+    assert again.exit_code == 1 and "already set up" in again.output
+    assert load_keys(d / "team.key") == secret  # refused: nothing replaced
+    bad = runner.invoke(app, ["team", "init", str(tmp_path / "x"), "--robots", "2",
+                              "--host", "a b"])
+    assert bad.exit_code == 1 and "--host" in bad.output and not (tmp_path / "x").exists()
+
+    scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 30}})
+    sim = simulate(scn)
+    ref = run_mission(scn, sim)
+    ep = _endpoint()
+    leader_tr = ZenohTransport(listen=[ep], config_file=str(d / "tls" / "leader.json5"))
+    robot_tr = ZenohTransport(connect=[ep], config_file=str(d / "tls" / "robot-2.json5"))
+    try:
+        node = LeaderNode(scn, secret, leader_tr, sim=sim)
+        stats: dict[str, int] = {}
+        t = threading.Thread(target=lambda: stats.update(run_follower(
+            scn, 2, robot2, robot_tr, sim=sim, linger_s=30, resend_s=0.2)))
+        t.start()
+        node.run(wait_s=30)
+        t.join(60)
+    finally:
+        robot_tr.close()
+        leader_tr.close()
+    assert node.missing == [] and stats == {"sent": 2, "acked": 2}
+    assert node.result.global_map == ref.global_map

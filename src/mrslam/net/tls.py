@@ -33,7 +33,7 @@ def _write_secret(path: Path, data: bytes) -> None:
         f.write(data)
 
 
-def _certificates(out: Path, names: list[str], days: int) -> None:
+def _certificates(out: Path, names: list[str], days: int, hosts: tuple[str, ...] = ()) -> None:
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
@@ -58,8 +58,14 @@ def _certificates(out: Path, names: list[str], days: int) -> None:
           .sign(ca_key, hashes.SHA256()))
     (out / "ca.pem").write_bytes(ca.public_bytes(serialization.Encoding.PEM))
     _write_secret(out / "ca.key", pem_key(ca_key))
-    san = x509.SubjectAlternativeName([x509.DNSName("localhost"),
-                                       x509.IPAddress(ipaddress.ip_address("127.0.0.1"))])
+    alt: list[x509.GeneralName] = [x509.DNSName("localhost"),
+                                   x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]
+    for h in hosts:  # the names and addresses the members are reached at (checked on connect)
+        try:
+            alt.append(x509.IPAddress(ipaddress.ip_address(h)))
+        except ValueError:
+            alt.append(x509.DNSName(h))
+    san = x509.SubjectAlternativeName(alt)
     usage = x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
                                    ExtendedKeyUsageOID.CLIENT_AUTH])
     for name in names:
@@ -122,17 +128,35 @@ def leader_access_control(team: str, robots: list[int]) -> dict[str, Any]:
             "subjects": subjects, "policies": policies}
 
 
-def make_team_tls(out: Path, robots: list[int], team: str = "team", days: int = 30
-                  ) -> dict[str, Path]:
-    """Certificates and Zenoh configs for a team (``robots``: the follower ids). Returns the
-    config file of each member: ``leader``, ``robot-<id>``, ``operator``."""
+def check_hosts(hosts: tuple[str, ...]) -> None:
+    """Each of ``hosts`` a host name or an IP address (one line naming a bad one)."""
+    for h in hosts:
+        if not h or len(h) > 253 or (any(c.isspace() or c in "/,*:@" for c in h) and not _is_ip(h)):
+            raise NetworkError(f"--host: a host name or IP address, got {h!r}")
+
+
+def _is_ip(h: str) -> bool:
+    try:
+        ipaddress.ip_address(h)
+    except ValueError:
+        return False
+    return True
+
+
+def make_team_tls(out: Path, robots: list[int], team: str = "team", days: int = 30,
+                  hosts: tuple[str, ...] = ()) -> dict[str, Path]:
+    """Certificates and Zenoh configs for a team (``robots``: the follower ids; ``hosts``: host
+    names or addresses the members are reached at besides localhost / 127.0.0.1, written into
+    every certificate's subject alternative names). Returns the config file of each member:
+    ``leader``, ``robot-<id>``, ``operator``."""
     if not robots or any(r < 1 for r in robots):
         raise NetworkError(f"--robots: follower ids are >= 1, got {robots}")
+    check_hosts(hosts)
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
         names = ["leader", "operator", *[f"robot-{r}" for r in robots]]
-        _certificates(out, names, days)
+        _certificates(out, names, days, tuple(hosts))
         configs = {}
         for name in names:
             cfg: dict[str, Any] = {"transport": {"link": {"tls": _tls_block(out, name)}}}
