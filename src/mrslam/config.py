@@ -626,6 +626,20 @@ class RealDataConfig(_Model):
         candidates are the same-id pairs, and same-id landmarks are fused. Unknown association:
         the signatures are the measured widths (diameters): the simulated missions' settings
         with the signature thresholds at three times ``sigma_diameter_m``."""
+        return self.team_for(signatures=True)
+
+    def team_for(self, signatures: bool) -> TeamConfig:
+        """:attr:`team`; ``signatures`` False: unknown association in a log without signatures
+        (every landmark looks alike), matched by geometry alone: RANSAC's candidates are every
+        pair (eq. 2 and the supports decide) and a hypothesis the shared landmarks verify is
+        used whatever the (meaningless) signature overlap (``low_overlap =
+        "data_association"``)."""
+        if self.association == "unknown" and not signatures:
+            return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
+                              overlap_threshold=self.overlap_threshold,
+                              low_overlap="data_association", signature_threshold_m=1e6,
+                              candidates="within", geometric_threshold=0.3,
+                              support_threshold_m=0.3, merge_signature_threshold_m=1e6)
         if self.association == "unknown":
             sig = 3.0 * self.sigma_diameter_m
             return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,

@@ -20,7 +20,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,7 @@ import numpy as np
 from mrslam.arrays import FloatArray
 from mrslam.config import RealDataConfig
 from mrslam.errors import DataError, InputError
-from mrslam.events import EventLog, Odometry, Scan, TruePose
+from mrslam.events import Event, EventLog, Odometry, Scan, TruePose
 from mrslam.geometry import between
 from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.motion.unicycle import unicycle_increment
@@ -232,6 +232,21 @@ def dataset_stream(ds: MrclamDataset, cfg: RealDataConfig) -> tuple[EventLog, So
     return stream, dataset_truth(sub).with_poses(stream)
 
 
+def id_signatures(stream: EventLog) -> EventLog:
+    """Known association: every measurement's signature is its landmark id ``(id, 0)`` (as for
+    MRCLAM), so the signature overlap is the number of shared ids, RANSAC's candidates are the
+    same-id pairs and same-id landmarks are fused, whatever the log's signature columns hold
+    (empty ones read as ``(0, 0)``, which would make every landmark look alike)."""
+    def relabel(e: Event) -> Event:
+        if not isinstance(e, Scan):
+            return e
+        sig = np.zeros((e.ids.size, 2))
+        sig[:, 0] = e.ids
+        return Scan(e.t_s, e.robot_id, e.ids, e.z, sig)
+
+    return replace(stream, events=tuple(relabel(e) for e in stream))
+
+
 def run_events(stream: EventLog, cfg: RealDataConfig,
                progress: Callable[[int], None] | None = None) -> MissionRun:
     """Run every robot's estimator on a stream of unicycle odometry, landmark scans and
@@ -267,11 +282,15 @@ def log_stream(stream: EventLog, cfg: RealDataConfig) -> tuple[EventLog, SourceT
                         + ("" if stream.dt_s is None else " at a fixed rate")
                         + "; a bicycle log is a simulated mission's: mrslam run SCENARIO --log")
     sub = select_events(stream, cfg.robots, cfg.until_s)
-    unknown = next((e for e in sub if isinstance(e, Scan) and np.any(e.ids < 0)), None)
-    if unknown is not None:
-        raise DataError(f"{stream.source}: robot {unknown.robot_id}'s scan at t_s "
-                        f"{unknown.t_s!r} has a measurement without a landmark_id; a real-data "
-                        "run uses known association (landmarks.csv needs every landmark_id)")
+    if cfg.association == "known":
+        unknown = next((e for e in sub if isinstance(e, Scan) and np.any(e.ids < 0)), None)
+        if unknown is not None:
+            raise DataError(f"{stream.source}: robot {unknown.robot_id}'s scan at t_s "
+                            f"{unknown.t_s!r} has a measurement without a landmark_id; "
+                            "association 'known' needs every landmark_id in landmarks.csv "
+                            "(an unlabelled log runs with association = 'unknown' and "
+                            "estimator = 'fastslam')")
+        sub = id_signatures(sub)
     driven = {e.robot_id for e in sub if isinstance(e, Odometry)}
     for r in sub.robot_ids:
         if r not in driven:

@@ -329,9 +329,6 @@ def read_log(folder: str | Path) -> EventLog:
         if (w is None) != (h is None):
             raise row.fail("width_m" if w is None else "height_m",
                            "is empty but the other signature column is not; give both or none")
-        if lid is None and w is None:
-            raise row.fail("landmark_id", "is empty and so is the signature; a measurement "
-                           "needs a landmark_id or width_m and height_m")
         if lid is not None and known is not None and lid not in known:
             raise row.fail("landmark_id", f"landmark {lid} is not among the {len(known)} true "
                            "landmarks (landmarks_truth.csv)")

@@ -210,7 +210,8 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
     all_spans = _spans(stream)
     spans = {r: sp for r, sp in all_spans.items() if r != leader}
     arrivals = engine.arrival_schedule(encounters, spans, cfg.map_period_s)
-    team = cfg.team
+    team = cfg.team_for(signatures=any(isinstance(e, Scan) and bool(np.any(e.signatures))
+                                       for e in stream))
     lead = make_leader(team, known_ids=cfg.association == "known",
                        extra_ransac={"data_association_geometric": GEOMETRIC_RANSAC})
     records: list[EncounterRecord] = []
