@@ -33,7 +33,7 @@ def two_robot_stream(duration_s: float = 80.0, seed: int = 0, t0_s: float = 500.
     dt, scan_every, truth_every = 0.05, 5, 2
     events: list[Event] = []
     for r, ((x, y, th), (v, w)) in ROBOTS.items():
-        n = int(round(duration_s / dt))
+        n = round(duration_s / dt)
         for k in range(n + 1):
             t = t0_s + k * dt
             if k % truth_every == 0:

@@ -23,7 +23,7 @@ from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap
 from mrslam.scoring.gps import GpsTruth
 from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
-from mrslam.scoring.truth import SourceTruth
+from mrslam.scoring.truth import TRUTH_GAP_S, SourceTruth
 
 if TYPE_CHECKING:
     from mrslam.team.result import MissionRun, RobotTrack
@@ -112,25 +112,85 @@ def robot_metrics(run: MissionRun, truth: SourceTruth, robot_id: int) -> dict[st
     out: dict[str, object] = {"scans": tr.n_scans, "instants": int(tr.times_s.size),
                               "resamples": tr.n_resamples, "wall_s": tr.wall_s,
                               "duration_s": float(tr.times_s[-1] - tr.times_s[0])}
-    true = truth.poses_in_frame(robot_id, tr.times_s)
-    if true is not None:
-        ok = np.all(np.isfinite(true), axis=1)
-        ate, T = absolute_trajectory_error(tr.est_pose, true)
-        out.update({"ate_rmse_m": ate, "ate_alignment": T.tolist()})
-        if tr.odo_pose is not None:
-            out["odometry_ate_rmse_m"] = absolute_trajectory_error(tr.odo_pose, true)[0]
-        nan = float("nan")
-        out["rmse_own_frame_m"] = _rmse_xy(tr.est_pose[ok, :2] - true[ok, :2]) if ok.any() else nan
-        if tr.odo_pose is not None:
-            out["odometry_rmse_own_frame_m"] = (_rmse_xy(tr.odo_pose[ok, :2] - true[ok, :2])
-                                                if ok.any() else nan)
-        out["groundtruth_coverage"] = float(np.mean(ok))
-        out["pose_rmse_m"] = out["rmse_own_frame_m"]
+    out.update(trajectory_metrics(truth, robot_id, tr))
     gps = truth.gps.get(robot_id)
     if gps is not None:
         out.update(gps_metrics(gps, tr))
     out["map"] = map_error(truth, tr.map, robot_id)
     return out
+
+
+def trajectory_metrics(truth: SourceTruth, robot_id: int, tr: RobotTrack) -> dict[str, object]:
+    """A robot's trajectory errors on the instants its true poses cover (interpolated; the
+    rest, a late start, an early end, gaps, reported by :meth:`SourceTruth.coverage`):
+    ``ate_rmse_m`` after an SE(2) fit, and the errors in the robot's own frame where its true
+    pose at its time origin is known (``own_frame`` says why not otherwise). Nothing is
+    reported that was not computed: a robot whose truth covers fewer than two instants gets
+    ``trajectory`` saying so."""
+    cover = truth.coverage(robot_id, tr.times_s)
+    if not cover:
+        return {}
+    out: dict[str, object] = {}
+    true = truth.poses_in_frame(robot_id, tr.times_s)
+    own = true is not None
+    if true is None:
+        true = truth.poses_world_at(robot_id, tr.times_s)
+    assert true is not None
+    ok = np.all(np.isfinite(true), axis=1)
+    if ok.sum() < 2:
+        out["trajectory"] = ("not scored: its true poses cover "
+                             f"{int(ok.sum())} of its {ok.size} instants")
+        return {**out, **cover}
+    ate, T = absolute_trajectory_error(tr.est_pose, true)
+    out.update({"ate_rmse_m": ate, "ate_alignment": T.tolist()})
+    if tr.odo_pose is not None:
+        out["odometry_ate_rmse_m"] = absolute_trajectory_error(tr.odo_pose, true)[0]
+    if own:
+        out["rmse_own_frame_m"] = _rmse_xy(tr.est_pose[ok, :2] - true[ok, :2])
+        if tr.odo_pose is not None:
+            out["odometry_rmse_own_frame_m"] = _rmse_xy(tr.odo_pose[ok, :2] - true[ok, :2])
+    out["groundtruth_coverage"] = cover["groundtruth_coverage"]
+    if own:
+        out["pose_rmse_m"] = out["rmse_own_frame_m"]
+    else:
+        out["own_frame"] = ("not scored: the true poses start after the robot's first "
+                            "odometry row, its frame's origin (ate_rmse_m needs no origin)")
+    out.update({k: v for k, v in cover.items() if k != "groundtruth_coverage"})
+    return out
+
+
+def trajectory_note(truth: SourceTruth, robots: dict[str, dict[str, object]]) -> str:
+    """``metrics.json``'s ``trajectory_error``: :meth:`SourceTruth.trajectory_note`, and for
+    every robot whose truth does not cover its whole run, what was scored ("robot 1: scored
+    98.7% of the trajectory; truth starts 0.023 s late")."""
+    note = truth.trajectory_note()
+    parts = []
+    for r, m in robots.items():
+        if "groundtruth_coverage" not in m:
+            continue
+        if "ate_rmse_m" not in m:
+            parts.append(f"robot {r}: {m.get('trajectory')}")
+            continue
+        cov = m["groundtruth_coverage"]
+        assert isinstance(cov, float)
+        bits = [f"scored {100 * cov:.1f}% of the trajectory"] if cov < 1.0 else []
+        late, early = m.get("groundtruth_starts_late_s"), m.get("groundtruth_ends_early_s")
+        if isinstance(late, float):
+            bits.append(f"truth starts {late:.3f} s late")
+        if isinstance(early, float):
+            bits.append(f"truth ends {early:.3f} s early")
+        gaps = m.get("groundtruth_gaps_s")
+        if isinstance(gaps, list):
+            bits.append(f"{len(gaps)} gap(s) in the truth over {TRUTH_GAP_S:g} s")
+        if bits:
+            parts.append(f"robot {r}: " + "; ".join(bits))
+    if not parts:
+        return note
+    if note.startswith("computed per robot"):
+        have = [r for r, m in robots.items() if "ate_rmse_m" in m]
+        note = ("computed per robot (ate_rmse_m)" if len(have) == len(robots) else
+                f"computed for robot(s) {', '.join(have) or 'none'} (ate_rmse_m)")
+    return note + "; " + "; ".join(parts)
 
 
 def gps_metrics(gps: GpsTruth, tr: RobotTrack) -> dict[str, object]:
@@ -171,6 +231,7 @@ def score(run: MissionRun, truth: SourceTruth | None) -> dict[str, object]:
     if truth is None:
         truth = SourceTruth.empty(run.source, tuple(run.robots), run.t0_s)
     refused = sum(1 for e in run.arrivals if e.success and not e.accepted)
+    robots = {str(r): robot_metrics(run, truth, r) for r in run.robots}
     return {
         "name": run.name,
         "dataset": str(truth.path),
@@ -187,11 +248,12 @@ def score(run: MissionRun, truth: SourceTruth | None) -> dict[str, object]:
         "map_messages": len(run.arrivals),
         "transforms_refused": refused,
         "global_map": global_map_error(run, truth),
-        "trajectory_error": truth.trajectory_note(),
-        "robots": {str(r): robot_metrics(run, truth, r) for r in run.robots},
+        "trajectory_error": trajectory_note(truth, robots),
+        "robots": robots,
         "transforms": transform_metrics(run, truth),
     }
 
 
 __all__ = ["global_map_error", "global_true_ids", "implied_transform", "map_error",
-           "robot_metrics", "score", "transform_metrics"]
+           "robot_metrics", "score", "trajectory_metrics", "trajectory_note",
+           "transform_metrics"]

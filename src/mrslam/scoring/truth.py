@@ -14,16 +14,25 @@ from mrslam.geometry import between, inverse, transform_points
 from mrslam.scoring.gps import GpsTruth
 from mrslam.scoring.metrics import aligned_errors
 
+#: true poses further apart than this [s] are a gap in the truth: the instants between them are
+#: not scored (nothing is interpolated across it)
+TRUTH_GAP_S = 1.0
 
-def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray) -> FloatArray:
+
+def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray,
+                     max_gap_s: float | None = None) -> FloatArray:
     """Poses ``(T, 3)`` at ``times_s`` by linear interpolation of ``(G, 4)`` ground truth rows
-    (time, x, y, heading; heading unwrapped first); NaN outside the ground truth's time span."""
+    (time, x, y, heading; heading unwrapped first); NaN outside the ground truth's time span
+    and, with ``max_gap_s``, between two true poses more than ``max_gap_s`` apart."""
     t = groundtruth[:, 0]
     q = np.asarray(times_s, dtype=float)
     out = np.full((q.shape[0], 3), np.nan)
     if t.size == 0:
         return out
     ok = (q >= t[0]) & (q <= t[-1])
+    if max_gap_s is not None and t.size > 1:
+        k = np.clip(np.searchsorted(t, q, side="right"), 1, t.size - 1)
+        ok &= (t[k] - t[k - 1] <= max_gap_s) | (q == t[k - 1]) | (q == t[k])
     heading = np.unwrap(groundtruth[:, 3])
     out[ok, 0] = np.interp(q[ok], t, groundtruth[:, 1])
     out[ok, 1] = np.interp(q[ok], t, groundtruth[:, 2])
@@ -120,6 +129,39 @@ class SourceTruth:
             return None
         return self.landmark_ids, transform_points(inverse(p), self.landmark_xy)
 
+    def poses_world_at(self, robot_id: int, times_s: FloatArray) -> FloatArray | None:
+        """True poses ``(T, 3)`` of a robot at ``times_s`` in the world frame (NaN where the
+        truth does not cover them: outside its span or in a gap of more than
+        :data:`TRUTH_GAP_S`; None without its truth)."""
+        g = self.poses_world.get(robot_id)
+        return None if g is None else interpolate_pose(g, times_s, TRUTH_GAP_S)
+
+    def coverage(self, robot_id: int, times_s: FloatArray) -> dict[str, object]:
+        """How far a robot's true poses cover its instants ``times_s``: ``groundtruth_coverage``
+        (the fraction of instants scored) and, where the truth does not cover the run, how
+        (``groundtruth_starts_late_s``, ``groundtruth_ends_early_s``,
+        ``groundtruth_gaps_s``: gaps longer than :data:`TRUTH_GAP_S` within the run); empty
+        without its truth."""
+        g = self.poses_world.get(robot_id)
+        if g is None:
+            return {}
+        q = np.asarray(times_s, dtype=float)
+        world = interpolate_pose(g, q, TRUTH_GAP_S)
+        out: dict[str, object] = {"groundtruth_coverage": float(np.mean(
+            np.all(np.isfinite(world), axis=1))) if q.size else 0.0}
+        t = g[:, 0]
+        if q.size and t[0] > q[0]:
+            out["groundtruth_starts_late_s"] = float(t[0] - q[0])
+        if q.size and t[-1] < q[-1]:
+            out["groundtruth_ends_early_s"] = float(q[-1] - t[-1])
+        d = np.diff(t)
+        gap = (d > TRUTH_GAP_S) & (t[1:] > q[0]) & (t[:-1] < q[-1]) if q.size else d < 0
+        if np.any(gap):
+            out["groundtruth_gaps_s"] = [[float(a), float(b)] for a, b in
+                                         zip(t[:-1][gap] - self.start_s, t[1:][gap] - self.start_s,
+                                             strict=True)]
+        return out
+
     def poses_in_frame(self, robot_id: int, times_s: FloatArray) -> FloatArray | None:
         """True poses ``(T, 3)`` of a robot at ``times_s`` in its own frame (NaN outside the
         truth's span; None without its truth)."""
@@ -127,7 +169,7 @@ class SourceTruth:
         g = self.poses_world.get(robot_id)
         if p0 is None or g is None:
             return None
-        return between(p0, interpolate_pose(g, times_s))
+        return between(p0, interpolate_pose(g, times_s, TRUTH_GAP_S))
 
     @property
     def has_groundtruth(self) -> bool:
@@ -189,4 +231,4 @@ class SourceTruth:
         return out
 
 
-__all__ = ["SourceTruth", "interpolate_pose"]
+__all__ = ["TRUTH_GAP_S", "SourceTruth", "interpolate_pose"]
