@@ -487,7 +487,7 @@ def consistency(
 
 
 def _register_optional() -> None:
-    from mrslam import cli_mrclam, cli_net, cli_reproduce
+    from mrslam import cli_log, cli_mrclam, cli_net, cli_reproduce
 
     app.command("mrclam")(cli_mrclam.mrclam)
     app.command("reproduce")(cli_reproduce.reproduce)
@@ -497,6 +497,7 @@ def _register_optional() -> None:
     app.command("team")(cli_net.team_cmd)
     app.add_typer(cli_net.map_app, name="map")
     app.add_typer(cli_net.keys_app, name="keys")
+    app.add_typer(cli_log.log_app, name="log")
 
 
 _register_optional()

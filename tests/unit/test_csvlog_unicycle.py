@@ -124,7 +124,7 @@ def test_meta_of_a_unicycle_log_is_checked(tmp_path: Path) -> None:
     # a bicycle log (the default) still needs its period
     with pytest.raises(DataError, match=r"no 'dt_s' row"):
         read_log(_log(tmp_path / "c", meta="key,value\nformat,mrslam-log-1\n"))
-    with pytest.raises(DataError, match="needs unicycle odometry"):
+    with pytest.raises(DataError, match="needs unicycle or Ackermann odometry"):
         run_events(EventLog(0.1, (1,), (Odometry(0.0, 1, 0.1, 0.0, 0.1),)),
                    RealDataConfig(robots=(1,)))
 

@@ -77,3 +77,20 @@ def test_unknown_association_needs_fastslam_and_an_unlabelled_known_run_says_how
     with pytest.raises(DataError, match=r"without a landmark_id; association 'known' needs every "
                                         r"landmark_id.*association = 'unknown'"):
         run_events(stream, RealDataConfig(robots=(1, 2)))
+
+
+def test_a_labelled_log_run_unlabelled_is_scored_by_its_labels(tmp_path: Path) -> None:
+    """Unknown association on a labelled log: the filters never see a label (not even to thin
+    by), the labels score the maps afterwards; an unlabelled log's maps are not scored."""
+    cfg = RealDataConfig(robots=(1, 2), association="unknown", sigma_diameter_m=0.02, **FASTSLAM)
+    run = run_events(read_log(write_two_robot_log(tmp_path / "l", ids=True)), cfg)
+    assert all(np.all(r.map.ids >= 0) for r in run.robots.values())
+    gm = score(run, run.truth)["global_map"]
+    assert isinstance(gm, dict)
+    assert gm["duplicates"] == 0 and gm["true_landmarks_mapped"] == 15
+    assert gm["without_truth"] == 0 and gm["landmark_rmse_aligned_m"] < 0.15
+    bare = run_events(read_log(write_two_robot_log(tmp_path / "u", ids=False)), cfg)
+    gm = score(bare, bare.truth)["global_map"]
+    assert isinstance(gm, dict)
+    assert gm["without_truth"] == 15 and "duplicates" not in gm
+    assert "landmark_rmse_aligned_m" not in gm and "landmark_rmse_m" not in gm

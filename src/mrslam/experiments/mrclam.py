@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mrslam.arrays import FloatArray
 from mrslam.config import RealDataConfig
@@ -178,7 +179,12 @@ def dataset_truth(ds: MrclamDataset) -> SourceTruth:
                robot_ids=tuple(ds.robots), n_unknown_barcodes=ds.n_unknown_barcodes)
 
 def log_truth(stream: EventLog) -> SourceTruth:
-    """What a CSV log has for scoring (its true landmarks and true poses, if any)."""
+    """What a CSV log has for scoring (its true landmarks and true poses, if any, and the GPS
+    fixes of its ``gps.csv`` when ``stream.source`` is the log's folder)."""
+    from mrslam.io.csvlog import read_gps
+
+    folder = Path(stream.source)
+    gps = read_gps(folder, stream.robot_ids) if (folder / "gps.csv").is_file() else {}
     w = stream.world
     return SourceTruth(path=Path(stream.source), kind="log", start_s=min(stream.starts().values()),
                landmark_ids=(np.zeros(0, np.int64) if w is None
@@ -188,7 +194,7 @@ def log_truth(stream: EventLog) -> SourceTruth:
                robots_with_truth=tuple(sorted({e.robot_id for e in stream
                                                if isinstance(e, TruePose)})),
                robot_ids=stream.robot_ids, robot_truth_file="groundtruth.csv",
-               landmark_truth_file="landmarks_truth.csv").with_poses(stream)
+               landmark_truth_file="landmarks_truth.csv", gps=gps).with_poses(stream)
 
 
 # ---------------------------------------------------------------------- the run
@@ -247,6 +253,26 @@ def id_signatures(stream: EventLog) -> EventLog:
     return replace(stream, events=tuple(relabel(e) for e in stream))
 
 
+def unlabelled(stream: EventLog) -> tuple[EventLog, dict[int, NDArray[np.int64]]]:
+    """Unknown association: the stream with every measurement's label removed (no estimator,
+    nor the per-landmark thinning, may see it) and, for scoring, each robot's labels of its
+    measurements from its time origin on, in the order the robot makes them (``-1``:
+    unlabelled; :attr:`~mrslam.scoring.truth.SourceTruth.measurement_ids`)."""
+    starts = stream.starts()
+    labels: dict[int, list[NDArray[np.int64]]] = {r: [] for r in stream.robot_ids}
+
+    def strip(e: Event) -> Event:
+        if not isinstance(e, Scan):
+            return e
+        if e.t_s >= starts[e.robot_id]:
+            labels[e.robot_id].append(e.ids)
+        return Scan(e.t_s, e.robot_id, np.full(e.ids.size, -1, np.int64), e.z, e.signatures)
+
+    out = replace(stream, events=tuple(strip(e) for e in stream))
+    return out, {r: (np.concatenate(v) if v else np.zeros(0, np.int64)).astype(np.int64)
+                 for r, v in labels.items()}
+
+
 def run_events(stream: EventLog, cfg: RealDataConfig,
                progress: Callable[[int], None] | None = None) -> MissionRun:
     """Run every robot's estimator on a stream of unicycle odometry, landmark scans and
@@ -276,9 +302,10 @@ def log_stream(stream: EventLog, cfg: RealDataConfig) -> tuple[EventLog, SourceT
         InputError: a robot of ``cfg.robots`` the stream does not have.
     """
     models = {e.model for e in stream if isinstance(e, Odometry)}
-    if stream.dt_s is not None or models != {"unicycle"}:
-        raise DataError(f"{stream.source}: a real-data run needs unicycle odometry "
-                        f"(motion_model unicycle), not {sorted(models)} controls"
+    if stream.dt_s is not None or not models <= {"unicycle", "ackermann"}:
+        raise DataError(f"{stream.source}: a real-data run needs unicycle or Ackermann "
+                        f"odometry (motion_model unicycle or ackermann), not {sorted(models)} "
+                        "controls"
                         + ("" if stream.dt_s is None else " at a fixed rate")
                         + "; a bicycle log is a simulated mission's: mrslam run SCENARIO --log")
     sub = select_events(stream, cfg.robots, cfg.until_s)
@@ -291,11 +318,16 @@ def log_stream(stream: EventLog, cfg: RealDataConfig) -> tuple[EventLog, SourceT
                             "(an unlabelled log runs with association = 'unknown' and "
                             "estimator = 'fastslam')")
         sub = id_signatures(sub)
+    else:
+        sub, measured = unlabelled(sub)
     driven = {e.robot_id for e in sub if isinstance(e, Odometry)}
     for r in sub.robot_ids:
         if r not in driven:
             raise DataError(f"{stream.source}: robot {r} has no odometry in the selected time "
                             "span")
-    return sub, log_truth(sub)
+    truth = log_truth(sub)
+    if cfg.association == "unknown":  # an estimated landmark's id is a measurement's index
+        truth = replace(truth, measurement_ids=measured)
+    return sub, truth
 
 

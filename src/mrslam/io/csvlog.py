@@ -36,18 +36,23 @@ from mrslam.events import (
     World,
     sorted_events,
 )
+from mrslam.scoring.gps import GpsTruth
 
 #: the ``format`` value of ``meta.csv``
 FORMAT = "mrslam-log-1"
 
 #: the motion models of ``meta.csv``'s ``motion_model``
-MODELS = ("bicycle", "unicycle")
+MODELS = ("bicycle", "unicycle", "ackermann")
 
 #: the columns of ``odometry.csv`` by motion model
 ODOMETRY_COLUMNS: dict[str, tuple[str, ...]] = {
     "bicycle": ("t_s", "robot_id", "v_mps", "steer_rad"),
     "unicycle": ("t_s", "robot_id", "v_mps", "omega_radps", "dt_s"),
+    "ackermann": ("t_s", "robot_id", "v_mps", "steer_rad", "dt_s"),
 }
+
+#: the column of a variable-rate log's turn control, by motion model
+TURN_COLUMN = {"unicycle": "omega_radps", "ackermann": "steer_rad"}
 
 #: a unicycle row may start this much [s] before the previous row of its robot ends (float
 #: rounding of times such as Unix epochs)
@@ -64,6 +69,7 @@ FILES: dict[str, tuple[tuple[str, ...], bool]] = {
     "sightings.csv": (("t_s", "observer_id", "observed_id", "range_m", "bearing_rad"), False),
     "groundtruth.csv": (("t_s", "robot_id", "x_m", "y_m", "theta_rad"), False),
     "landmarks_truth.csv": (("landmark_id", "x_m", "y_m", "width_m", "height_m"), False),
+    "gps.csv": (("t_s", "robot_id", "x_m", "y_m"), False),
 }
 
 
@@ -224,9 +230,9 @@ def _meta(folder: Path) -> _Meta:
         row, model = values["motion_model"]
         if model not in MODELS:
             raise row.fail("value", f"motion_model {model!r} is not one of {', '.join(MODELS)}")
-    if model == "unicycle":
+    if model in TURN_COLUMN:
         if "dt_s" in values:
-            raise values["dt_s"][0].fail("key", "a unicycle log has no dt_s row; each "
+            raise values["dt_s"][0].fail("key", f"a {model} log has no dt_s row; each "
                                          "odometry row gives its own dt_s")
         return _Meta(model, None)
     if "dt_s" not in values:
@@ -295,7 +301,7 @@ def read_log(folder: str | Path) -> EventLog:
     dt = meta.dt_s
     events: list[Event] = []
     if dt is None:
-        events += _unicycle_odometry(folder)
+        events += _variable_rate_odometry(folder, meta.model)
     else:
         events += _bicycle_odometry(folder, dt)
     robots = {e.robot_id for e in events if isinstance(e, Odometry)}
@@ -369,6 +375,36 @@ def read_log(folder: str | Path) -> EventLog:
                     world=world, source=str(folder))
 
 
+def read_gps(folder: str | Path, robots: tuple[int, ...] | None = None) -> dict[int, GpsTruth]:
+    """A log's ``gps.csv`` (optional; scoring only): each robot's GPS fixes (positions in the
+    GPS's frame, on the log's clock, strictly increasing times per robot) with their jumps and
+    gaps flagged (:meth:`~mrslam.scoring.gps.GpsTruth.from_fixes`); ``robots``: the robots
+    allowed (None: any). Empty without the file.
+
+    Raises:
+        DataError: a malformed row, times out of order, a robot not in ``robots``.
+    """
+    folder = Path(folder)
+    fixes: dict[int, list[tuple[float, float, float]]] = {}
+    last: dict[int, tuple[float, int]] = {}
+    for row in _rows(folder, "gps.csv"):
+        r = row.id_("robot_id")
+        if robots is not None and r not in robots:
+            raise row.fail("robot_id", f"robot {r} has no odometry (odometry.csv)")
+        t = row.real("t_s")
+        prev = last.get(r)
+        if prev is not None and t <= prev[0]:
+            raise row.fail("t_s", f"robot {r}: {t!r} is not after its previous fix ({prev[0]!r}, "
+                           f"row {prev[1]}); a robot's fixes are in increasing time order")
+        last[r] = (t, row.line)
+        fixes.setdefault(r, []).append((t, row.real("x_m"), row.real("y_m")))
+    out = {}
+    for r, f in fixes.items():
+        a = np.asarray(f, dtype=float)
+        out[r] = GpsTruth.from_fixes(a[:, 0], a[:, 1:], source=f"{folder / 'gps.csv'} robot {r}")
+    return out
+
+
 def _bicycle_odometry(folder: Path, dt: float) -> list[Odometry]:
     """A fixed-rate log's controls: consecutive multiples of ``dt`` from 0 per robot."""
     out: list[Odometry] = []
@@ -386,13 +422,15 @@ def _bicycle_odometry(folder: Path, dt: float) -> list[Odometry]:
     return out
 
 
-def _unicycle_odometry(folder: Path) -> list[Odometry]:
-    """A variable-rate log's controls: per robot in time order, each held over
+def _variable_rate_odometry(folder: Path, model: str) -> list[Odometry]:
+    """A variable-rate (unicycle or Ackermann) log's controls: per robot in time order, each
+    held over
     ``[t_s, t_s + dt_s)``, ``dt_s >= 0``, a row starting no earlier than the previous one ends
     (to within :data:`TIME_TOLERANCE_S`)."""
     out: list[Odometry] = []
     last: dict[int, tuple[float, float, int]] = {}
-    for row in _rows(folder, "odometry.csv", ODOMETRY_COLUMNS["unicycle"]):
+    turn = TURN_COLUMN[model]
+    for row in _rows(folder, "odometry.csv", ODOMETRY_COLUMNS[model]):
         t, r = row.real("t_s"), row.id_("robot_id")
         d = row.real("dt_s")
         if d < 0:
@@ -408,7 +446,8 @@ def _unicycle_odometry(folder: Path) -> list[Odometry]:
                                f"(row {line}: t_s {t0!r} + dt_s {d0!r}); controls must not "
                                "overlap")
         last[r] = (t, d, row.line)
-        out.append(Odometry(t, r, row.real("v_mps"), row.real("omega_radps"), d, "unicycle"))
+        out.append(Odometry(t, r, row.real("v_mps"), row.real(turn), d,
+                            "unicycle" if model == "unicycle" else "ackermann"))
     return out
 
 
@@ -436,8 +475,8 @@ def write_log(folder: str | Path, stream: EventLog) -> Path:
     folder = Path(folder)
     dt = stream.dt_s
     models = {e.model for e in stream if isinstance(e, Odometry)}
-    if models == {"unicycle"}:
-        model = "unicycle"
+    if len(models) == 1 and next(iter(models)) in TURN_COLUMN:
+        model = next(iter(models))
     elif models <= {"bicycle"} and dt is not None:
         model = "bicycle"
     else:
@@ -450,12 +489,12 @@ def write_log(folder: str | Path, stream: EventLog) -> Path:
         assert dt is not None
         rows["meta.csv"] += [f"format,{FORMAT}", f"dt_s,{_f(dt)}"]
     else:
-        rows["meta.csv"] += [f"format,{FORMAT}", "motion_model,unicycle"]
+        rows["meta.csv"] += [f"format,{FORMAT}", f"motion_model,{model}"]
     for ev in stream:
         if isinstance(ev, Odometry):
             rows["odometry.csv"].append(f"{_f(ev.t_s)},{ev.robot_id},{_f(ev.v_mps)},"
                                         f"{_f(ev.turn)}"
-                                        + (f",{_f(ev.dt_s)}" if model == "unicycle" else ""))
+                                        + (f",{_f(ev.dt_s)}" if model != "bicycle" else ""))
         elif isinstance(ev, Scan):
             t = _f(ev.t_s)
             rows["scans.csv"].append(f"{t},{ev.robot_id}")
@@ -485,4 +524,27 @@ def write_log(folder: str | Path, stream: EventLog) -> Path:
     return folder
 
 
-__all__ = ["FILES", "FORMAT", "MODELS", "ODOMETRY_COLUMNS", "read_log", "write_log"]
+
+
+
+def write_gps(folder: str | Path, gps: dict[int, GpsTruth]) -> Path:
+    """Write each robot's GPS fixes as the log's ``gps.csv`` (floats in ``repr`` precision);
+    returns the file.
+
+    Raises:
+        OutputError: the file cannot be written.
+    """
+    path = Path(folder) / "gps.csv"
+    lines = [",".join(FILES["gps.csv"][0])]
+    for r in sorted(gps):
+        g = gps[r]
+        lines += [f"{_f(t)},{r},{_f(x)},{_f(y)}" for t, (x, y) in zip(g.t_s, g.xy, strict=True)]
+    try:
+        path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc.strerror})") from exc
+    return path
+
+
+__all__ = ["FILES", "FORMAT", "MODELS", "ODOMETRY_COLUMNS", "TURN_COLUMN", "read_gps",
+           "read_log", "write_gps", "write_log"]

@@ -93,7 +93,8 @@ def global_map_error(run: MissionRun, truth: SourceTruth, gm: GlobalMap | None =
         "leader_only": kinds.count("leader_only"),
         "follower_only": kinds.count("follower_only"), "fused": kinds.count("fused"),
         "robots_merged": list(gm.robots)}
-    if run.ids_are_labels or truth.measurement_ids:  # two entries of one known landmark
+    labelled = any(np.any(v >= 0) for v in truth.measurement_ids.values())
+    if run.ids_are_labels or labelled:  # two entries of one known landmark
         out["duplicates"] = int(np.sum(tids >= 0) - np.unique(tids[tids >= 0]).size)
     out.update(map_error(truth, gm.map, run.leader_id, tids))
     if (note := truth.map_note()) is not None:
