@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 _FLAGS = {"until_s": "--until", "particles": "--particles", "seed": "--seed",
           "strategy": "--strategy", "estimator": "--estimator", "robust": "--robust",
           "global_map": "--global-map", "landmark_interval_s": "--landmark-interval",
-          "robots": "--robots"}
+          "robots": "--robots", "association": "--association"}
 
 
 def mrclam(
@@ -47,6 +47,9 @@ def mrclam(
         help="Alignment: paper (Fig. 3 selector) or fused.")] = "paper",
     estimator: Annotated[str, typer.Option(
         help="Per-robot estimator: smoother (GTSAM) or fastslam (FastSLAM 2.0).")] = "smoother",
+    association: Annotated[str, typer.Option(
+        help="known (every measurement labelled) or unknown (unlabelled landmarks matched by "
+             "position and signature; needs --estimator fastslam).")] = "known",
     robust: Annotated[str, typer.Option(
         help="The smoother's loss on landmark factors: none, huber or cauchy.")] = "cauchy",
     landmark_interval: Annotated[float | None, typer.Option(
@@ -79,7 +82,8 @@ def mrclam(
         fields: dict[str, Any] = {
             "robots": tuple(all_ids), "leader_id": min(all_ids) if leader is None else leader,
             "until_s": until, "particles": particles, "seed": seed, "strategy": strategy,
-            "estimator": estimator, "robust": robust, "global_map": global_map}
+            "estimator": estimator, "robust": robust, "global_map": global_map,
+            "association": association}
         if landmark_interval is not None:
             fields["landmark_interval_s"] = landmark_interval
         try:

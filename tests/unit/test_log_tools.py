@@ -63,7 +63,8 @@ def test_log_check_summarises_a_log(tmp_path: Path) -> None:
     assert out.count("scans: 320 rows, 0.250 .. 80.000 s, 4 Hz; no gaps") == 2
     assert "start 0.100 s after the robot's first odometry row" in out
     assert "association: known: all" in out
-    assert "maps against 15 true landmarks" in out and "trajectories (ATE) of robot(s) [1, 2]" in out
+    assert "maps against 15 true landmarks" in out
+    assert "trajectories (ATE) of robot(s) [1, 2]" in out
     bare = check_log(write_two_robot_log(tmp_path / "bare", ids=False, signatures=False))
     assert any("matched by geometry alone" in s for s in bare)
 

@@ -5,7 +5,10 @@
 A log's ``motion_model`` (``meta.csv``) says which: ``bicycle`` (the default) is a fixed-rate
 log of bicycle controls, one per ``dt_s``, which :func:`mrslam.team.run_mission` runs unchanged;
 ``unicycle`` is a variable-rate log of wheel odometry (speed, angular velocity, each row with
-its own duration), which :func:`mrslam.experiments.mrclam.run_events` runs as real data.
+its own duration) and ``ackermann`` one of a car's (rear-wheel encoder speed, steering angle;
+:class:`mrslam.motion.ackermann.AckermannModel`), which
+:func:`mrslam.experiments.mrclam.run_events` runs as real data; an optional ``gps.csv``
+(:func:`read_gps`) scores trajectories against GPS fixes.
 :func:`write_log` writes a stream (e.g. :func:`mrslam.sim.events.simulation_events` of a
 simulated mission, or :func:`mrslam.io.mrclam.mrclam_events` of a dataset) as such a log, floats
 in ``repr`` precision so that reading it back gives the very same numbers.
