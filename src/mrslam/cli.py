@@ -499,7 +499,7 @@ def consistency(
 
 
 def _register_optional() -> None:
-    from mrslam import cli_mrclam, cli_net, cli_reproduce
+    from mrslam import cli_log, cli_mrclam, cli_net, cli_reproduce
 
     app.command("mrclam", short_help="A mission on an MRCLAM dataset folder.")(cli_mrclam.mrclam)
     app.command("reproduce", short_help="The paper's Tables I-III and Fig. 2, and a report.")(
@@ -510,6 +510,7 @@ def _register_optional() -> None:
     app.add_typer(cli_net.team_app, name="team")
     app.add_typer(cli_net.map_app, name="map")
     app.add_typer(cli_net.keys_app, name="keys")
+    app.add_typer(cli_log.log_app, name="log")
 
 
 _register_optional()
