@@ -14,10 +14,10 @@ from mrslam.cli_common import fail
 from mrslam.errors import MrSlamError
 
 log_app = typer.Typer(help="CSV mission logs: check one, measure its noise.",
-                      no_args_is_help=True)
+                      no_args_is_help=True, rich_markup_mode=None)
 
 
-@log_app.command("check")
+@log_app.command("check", short_help="Validate a log and summarise what it holds.")
 def check(path: Annotated[Path, typer.Argument(help="The log folder (with meta.csv).")]) -> None:
     """Validate a log (errors name the file, row and column) and print what it holds: robots,
     each stream's span, rate and gaps, the association it allows, what its truth scores."""
@@ -38,7 +38,7 @@ _SETTINGS = {"sigma_v_mps": "sigma_v_mps", "sigma_w_radps": "sigma_w_radps",
              "robot_sigma_bearing_rad": "robot_sigma_bearing_rad"}
 
 
-@log_app.command("noise")
+@log_app.command("noise", short_help="Measure a log's noise against its truth.")
 def noise(
     path: Annotated[Path, typer.Argument(help="The log folder, with groundtruth.csv.")],
     window: Annotated[float, typer.Option("--window", metavar="SECONDS",
