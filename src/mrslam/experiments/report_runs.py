@@ -75,11 +75,21 @@ def _first_rv(rec: Mapping[str, Any]) -> dict[str, Any] | None:
 
 
 def _metric(rv: Mapping[str, Any] | None, method: str, what: str) -> float:
-    """One number of one method at one rendezvous (NaN if there was no rendezvous)."""
+    """One number of one method at one rendezvous (NaN if there was no rendezvous).
+
+    An absolute error (``dx`` ... ``landmark``) of a method that was unavailable or failed is
+    NaN: such runs are counted as unavailable (:func:`_available`), never scored as the
+    identity. Only the relative errors (Table II) keep the paper's convention of the identity
+    (100 %) for a failed alignment.
+    """
     if rv is None:
         return math.nan
     m = rv["methods"][method]
     e = m["error_abs"]
+    if what == "failed":
+        return 0.0 if m["success"] else 1.0
+    if not m["success"] and not what.startswith("rel_"):
+        return math.nan
     if what == "dx":
         return float(e[0])
     if what == "dy":
@@ -97,8 +107,6 @@ def _metric(rv: Mapping[str, Any] | None, method: str, what: str) -> float:
         return _num(m.get("landmark_rmse_y_m"))
     if what == "landmark":
         return _num(m.get("landmark_rmse_m"))
-    if what == "failed":
-        return 0.0 if m["success"] else 1.0
     raise KeyError(what)
 
 
@@ -123,6 +131,13 @@ def _num(v: Any) -> float:
 
 def _col(records: Iterable[Mapping[str, Any]], method: str, what: str) -> list[float]:
     return [_metric(_first_rv(r), method, what) for r in records]
+
+
+def _available(records: Iterable[Mapping[str, Any]], method: str) -> tuple[int, int]:
+    """``(available, runs)``: in how many of the runs (with a rendezvous) ``method`` gave a
+    transform."""
+    rvs = [rv for rv in (_first_rv(r) for r in records) if rv is not None]
+    return sum(bool(rv["methods"][method]["success"]) for rv in rvs), len(rvs)
 
 
 def _sig_col(records: Iterable[Mapping[str, Any]], signature: str, what: str) -> list[float]:

@@ -44,7 +44,8 @@ def summary_markdown(out_dir: Path, link: str = "docs/reproduction") -> str:
         f"paper does (`alignment.refine = {str(design.get('refine', False)).lower()}`); the "
         "Gauss-Newton refinement of the winner is beyond the paper and is shown beside it."]
     if runs.select("map_combination"):
-        rows = ["| method | single map (pose sent) | ours |dx|, |dy| [m], |dθ| [rad] | paper |",
+        rows = ["| method | single map (pose sent) | ours \\|dx\\|, \\|dy\\| [m], \\|dθ\\| [rad] "
+                "| paper |",
                 "|---|---|---|---|"]
         for method in ("inter_robot", "data_association"):
             for mm in ("max_weight", "weighted"):
@@ -68,7 +69,7 @@ def summary_markdown(out_dir: Path, link: str = "docs/reproduction") -> str:
                    f"{_f(off, 2)} m with RANSAC's hypothesis alone, {_f(on, 2)} m refined.")
         cliff = overlap_cliff(runs)
         if cliff is not None:
-            out.append(f"**Overlap** (Tables II-III): {_cliff_text(cliff)}")
+            out.append(f"**Overlap** (Tables II-III): {_cliff_text(cliff, runs)}")
         low = [k for k in ks if k <= 4]
         if low:
             parts = []

@@ -160,10 +160,27 @@ def _per_k_verdict(c: Mapping[str, float | int]) -> str:
     return "no significant difference"
 
 
+#: the rule of :func:`robust_onset`, as the report states it
+ONSET_RULE = ("the smallest K whose own cell is significant and from which a majority of the "
+              "cells (that one included) are significant")
+
+
+def robust_onset(significant: Sequence[bool], xs: Sequence[Any]
+                 ) -> tuple[Any | None, tuple[int, int]]:
+    """The smallest ``x`` whose cell is significant and from which more than half of the cells
+    (``x`` and every larger one) are: one non-significant cell does not reset it. Returns
+    ``(x, (significant cells from x, cells from x))``, or ``(None, (0, 0))``."""
+    for i, sig in enumerate(significant):
+        rest = list(significant[i:])
+        if sig and 2 * sum(rest) > len(rest):
+            return xs[i], (sum(rest), len(rest))
+    return None, (0, 0)
+
+
 def overlap_cliff(runs: Runs) -> dict[str, Any] | None:
     """Per K: RANSAC's failure rate and the paired test of (IR − DA) translation error; the
-    cliff is the first K from which data association is significantly better at every larger K,
-    and the last K where RANSAC fails in most runs."""
+    onset is where data association becomes significantly better (:func:`robust_onset`), and
+    the last K where RANSAC fails in most runs."""
     ks = runs.values("overlap", "overlap")
     if not ks:
         return None
@@ -175,15 +192,12 @@ def overlap_cliff(runs: Runs) -> dict[str, Any] | None:
         fail = float(np.nanmean(_col(recs, "data_association", "failed")))
         per_k.append({"K": int(k), "cmp": c, "verdict": _per_k_verdict(c), "fail_rate": fail,
                       "runs": len(recs)})
-    better_from = None
-    for i in range(len(per_k)):
-        if all(e["verdict"] == "DA better" for e in per_k[i:]):
-            better_from = per_k[i]["K"]
-            break
+    better_from, better_cells = robust_onset([e["verdict"] == "DA better" for e in per_k],
+                                             [e["K"] for e in per_k])
     failing = [e["K"] for e in per_k if e["fail_rate"] > 0.5]
     from mrslam.align.ransac import RansacConfig
 
-    return {"per_k": per_k, "better_from": better_from,
+    return {"per_k": per_k, "better_from": better_from, "better_cells": better_cells,
             "last_failing": max(failing) if failing else None,
             "min_supports": RansacConfig().min_supports}
 
@@ -192,7 +206,8 @@ def _overlap_sweep(doc: Document, runs: Runs) -> dict[str, Any] | None:
     cliff = overlap_cliff(runs)
     if cliff is None:
         return None
-    doc.h(3, "Errors against overlap (K = 0 to 40): a cliff at RANSAC's minimum supports")
+    ks = [e["K"] for e in cliff["per_k"]]
+    doc.h(3, f"Errors against overlap (K = {ks[0]} to {ks[-1]})")
     rows = []
     for e in cliff["per_k"]:
         k = e["K"]
@@ -224,25 +239,44 @@ def _overlap_sweep(doc: Document, runs: Runs) -> dict[str, Any] | None:
           "association) translation error with its 95 % bootstrap interval; * marks an "
           "interval excluding zero (positive: data association better); the verdict is that "
           "test per K.")
-    doc.p(_cliff_text(cliff))
+    doc.p(_cliff_text(cliff, runs))
     doc.fig("overlap_errors.png", "Transform and landmark errors against the number of shared "
             "landmarks: median and IQR band over runs; open markers: the paper's Table III.")
     return cliff
 
 
-def _cliff_text(cliff: Mapping[str, Any]) -> str:
+#: a data-association transform this far (translation, m) from the truth is "wrong"
+WRONG_M = 10.0
+
+
+def _cliff_text(cliff: Mapping[str, Any], runs: Runs) -> str:
+    """The overlap reading, every clause from the runs: what RANSAC does below its minimum
+    supports (fails / returns a wrong transform, counted), and where data association becomes
+    significantly better under :data:`ONSET_RULE`."""
     ms = cliff["min_supports"]
-    bf, lf = cliff["better_from"], cliff["last_failing"]
-    fail_txt = ("RANSAC fails in most runs at K ≤ "
-                f"{lf}" if lf is not None else "RANSAC fails in no more than half the runs at "
-                "any K")
-    better_txt = (f"data association is significantly better at every K ≥ {bf}"
-                  if bf is not None else "data association is not significantly better at "
-                  "every K from some K on")
-    return (f"Reading: the curves do not cross smoothly. RANSAC needs a hypothesis from two "
-            f"correspondences and at least {ms} supports, so below that many shared landmarks "
-            f"it fails and the identity is used; {fail_txt}; {better_txt}. The switch is a "
-            "cliff at RANSAC's minimum supports, not a crossing of two error curves.")
+    low = [e for e in cliff["per_k"] if e["K"] < ms]
+    parts = []
+    if low:
+        recs = [r for e in low for r in runs.select("overlap", overlap=e["K"])]
+        failed = int(np.nansum(_col(recs, "data_association", "failed")))
+        err = np.asarray(_col(recs, "data_association", "translation"), float)
+        wrong = int(np.sum(err[np.isfinite(err)] > WRONG_M))
+        good = int(np.sum(err[np.isfinite(err)] <= WRONG_M))
+        parts.append(f"below RANSAC's {ms} minimum supports (K = "
+                     f"{', '.join(str(e['K']) for e in low)}; {len(recs)} runs) it failed in "
+                     f"{failed} runs, returned a transform more than {WRONG_M:g} m off in "
+                     f"{wrong} and one within {WRONG_M:g} m in {good}")
+    lf = cliff["last_failing"]
+    parts.append(f"RANSAC fails in most runs at K ≤ {lf}" if lf is not None else
+                 "RANSAC fails in no more than half the runs at any K")
+    bf = cliff["better_from"]
+    n_sig, n_cells = cliff.get("better_cells", (0, 0))
+    if bf is None:
+        parts.append(f"no K satisfies the onset rule ({ONSET_RULE})")
+    else:
+        parts.append(f"data association is significantly better from K = {bf} on ({n_sig} "
+                     f"of the {n_cells} cells K ≥ {bf} significant; rule: {ONSET_RULE})")
+    return "Reading: " + "; ".join(parts) + "."
 
 
 def _noise_section(doc: Document, runs: Runs, sensor: str) -> bool:
@@ -331,12 +365,13 @@ def _mission_section(doc: Document, runs: Runs, name: str, title: str) -> str | 
         rvs = [r["result"]["rendezvous"][i] for r in recs if len(r["result"]["rendezvous"]) > i]
         ov = [rv["overlap"] for rv in rvs]
         picks = sum(rv["decision"] == "data_association" for rv in rvs)
-        cells = [_f(float(np.median([math.hypot(*rv["methods"][m]["error_abs"][:2])
-                                     for rv in rvs])), 3)
+        cells = [_available_median(rvs, m)
                  for m in ("selector", "data_association", "inter_robot", "fused")]
         rows.append([str(i + 1), f"{int(np.median(ov))} ({min(ov)}–{max(ov)})",
                      f"{picks}/{len(rvs)}", *cells])
-    doc.p(f"Over all {len(recs)} seeds (median translation error [m] per rendezvous):")
+    doc.p(f"Over all {len(recs)} seeds (median translation error [m] per rendezvous, over the "
+          "seeds where the method gave a transform; \"n/N available\" when it did not in "
+          "every seed: an unavailable method is counted, never scored as the identity):")
     doc.table(["#", "overlap median (range)", "DA chosen", "selector", "DA", "IR", "fused"],
               rows)
     gme = [r["result"]["global_map"]["error"].get("landmark_rmse_m") for r in recs]
@@ -347,6 +382,15 @@ def _mission_section(doc: Document, runs: Runs, name: str, title: str) -> str | 
     doc.fig(fname, f"{title}: the final global map of seed {first['seed']} (squares: leader "
             "only; other markers: one follower only; hexagrams: fused).")
     return fname
+
+
+def _available_median(rvs: Sequence[Mapping[str, Any]], method: str) -> str:
+    """Median translation error of ``method`` over the rendezvous where it gave a transform,
+    with ``n/N available`` when it did not everywhere."""
+    ok = [math.hypot(*rv["methods"][method]["error_abs"][:2]) for rv in rvs
+          if rv["methods"][method]["success"]]
+    med = _f(float(np.median(ok)), 3) if ok else "–"
+    return med if len(ok) == len(rvs) else f"{med} ({len(ok)}/{len(rvs)} available)"
 
 
 def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
@@ -385,14 +429,13 @@ def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
     if cliff is not None:
         bf = cliff["better_from"]
         if bf is None:
-            verdict = "not confirmed (no K from which data association is always better)"
+            verdict = "not confirmed (no K from which data association is mostly better)"
         elif bf == PAPER_THRESHOLD:
             verdict = "confirmed (data association is better from K = 10 on)"
         else:
-            verdict = (f"not confirmed: the switch is a cliff at RANSAC's minimum supports "
-                       f"(data association better at every K ≥ {bf})")
+            verdict = f"not confirmed (data association significantly better from K = {bf})"
         rows.append([f"thr = {PAPER_THRESHOLD} shared landmarks is where data association "
-                     "becomes the better method", verdict, _cliff_text(cliff)])
+                     "becomes the better method", verdict, _cliff_text(cliff, runs)])
         wide = [e for e in cliff["per_k"] if e["K"] <= 4]
         if wide:
             picks = [(e["K"], int(np.nansum(_sig_col(runs.select("overlap", overlap=e["K"]),

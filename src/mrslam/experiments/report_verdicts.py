@@ -1,0 +1,295 @@
+"""The report's verdicts: one line per table, figure and section of the paper, each naming its
+test and its run count, and the list of mechanisms beyond the paper active in the runs, all
+computed from the run records (nothing here is prose about a number)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from mrslam.experiments.report_document import _f
+from mrslam.experiments.report_paper import (
+    LABELS,
+    MAP_LABELS,
+    NOISE_READINGS,
+    NOISE_SENSORS_ORDER,
+    PAPER_MISSIONS,
+    PAPER_TABLE1,
+    PAPER_TABLE3,
+    PAPER_THRESHOLD,
+)
+from mrslam.experiments.report_runs import Runs, _available, _col
+from mrslam.experiments.report_stats import _nanmedian, paired_difference
+
+#: a relative error above this makes a transform unusable (Table II's "fails")
+UNUSABLE_REL = 0.10
+
+
+def _tentative(runs: Runs, experiment: str, n: int) -> str:
+    """``"tentative (n runs): "`` when a cell holds fewer runs than the full report's."""
+    from mrslam.experiments.reproduce_specs import default_runs
+
+    return f"tentative ({n} runs): " if n < default_runs(False)[experiment] else ""
+
+
+def _sig(c: Mapping[str, float | int], better: str, worse: str) -> str:
+    if c["n"] == 0:
+        return "not tested (no paired runs)"
+    if c["low"] > 0:
+        return f"{LABELS[better]} better"
+    if c["high"] < 0:
+        return f"{LABELS[worse]} better"
+    return "no significant difference"
+
+
+def _ci(c: Mapping[str, float | int]) -> str:
+    return (f"median {_f(float(c['median']), 2)} m [{_f(float(c['low']), 2)}, "
+            f"{_f(float(c['high']), 2)}], {c['n']} pairs")
+
+
+def _table1(runs: Runs) -> str | None:
+    parts = []
+    n = 0
+    for mm in ("max_weight", "weighted"):
+        recs = runs.select("map_combination", map_method=mm)
+        if not recs:
+            continue
+        n = len(recs)
+        c = paired_difference(_col(recs, "data_association", "translation"),
+                              _col(recs, "inter_robot", "translation"), seed=11)
+        ratios = []
+        for m in ("data_association", "inter_robot"):
+            ours = _nanmedian(np.asarray(_col(recs, m, "translation")))
+            p = PAPER_TABLE1[(m, mm)]
+            ratios.append(f"{LABELS[m]} {_f(ours, 2)} m vs the paper's "
+                          f"{_f(math.hypot(p[0], p[1]), 2)} m")
+        expect = "data association better"
+        got = _sig(c, "data_association", "inter_robot")
+        parts.append(f"{mm.replace('_', ' ')} map: {got} ({_ci(c)}; paper: {expect}: "
+                     f"{'reproduced' if got == expect else 'not reproduced'}); median "
+                     "translation error " + ", ".join(ratios))
+    if not parts:
+        return None
+    return (_tentative(runs, "map_combination", n) + "**Table I** (paired bootstrap of IR − DA "
+            f"translation error, {n} runs per row): " + "; ".join(parts) + ".")
+
+
+def _table2(runs: Runs, design: Mapping[str, Any]) -> str | None:
+    little, large = design.get("table2_overlaps", (2, 33))
+    r_little, r_large = runs.select("overlap", overlap=little), runs.select("overlap", overlap=large)
+    if not r_little or not r_large:
+        return None
+    parts = []
+    for k, recs, paper_unusable in ((little, r_little, True), (large, r_large, False)):
+        rel = np.array([_col(recs, "data_association", w) for w in ("rel_dx", "rel_dy")])
+        unusable = int(np.sum(np.nanmax(rel, axis=0) > UNUSABLE_REL))
+        failed = int(np.nansum(_col(recs, "data_association", "failed")))
+        frac = unusable / len(recs)
+        ok = frac > 0.5 if paper_unusable else frac < 0.5
+        parts.append(f"K = {k}: data association unusable (failed, or relative dx or dy error "
+                     f"> {100 * UNUSABLE_REL:g} %) in {unusable}/{len(recs)} runs ({failed} "
+                     f"failed); the paper: {'unusable (100 %)' if paper_unusable else 'usable'}"
+                     f": {'reproduced' if ok else 'not reproduced'}")
+    n = min(len(r_little), len(r_large))
+    return (_tentative(runs, "overlap", n) + "**Table II** (count of unusable data-association "
+            f"transforms, {n} runs per overlap): " + "; ".join(parts) + ".")
+
+
+def _unpaired(a: Sequence[float], b: Sequence[float], seed: int, n_boot: int = 2000
+              ) -> dict[str, float | int]:
+    """Median(b) − median(a) with a bootstrap 95 % interval (independent samples)."""
+    aa = np.asarray([x for x in a if np.isfinite(x)], float)
+    bb = np.asarray([x for x in b if np.isfinite(x)], float)
+    if aa.size == 0 or bb.size == 0:
+        return {"n": 0, "median": math.nan, "low": math.nan, "high": math.nan}
+    rng = np.random.default_rng(seed)
+    d = (np.median(bb[rng.integers(0, bb.size, (n_boot, bb.size))], axis=1)
+         - np.median(aa[rng.integers(0, aa.size, (n_boot, aa.size))], axis=1))
+    return {"n": int(min(aa.size, bb.size)), "median": float(np.median(bb) - np.median(aa)),
+            "low": float(np.percentile(d, 2.5)), "high": float(np.percentile(d, 97.5))}
+
+
+def _table3(runs: Runs, design: Mapping[str, Any]) -> str | None:
+    k1, k2 = design.get("table3_overlaps", (22, 33))
+    r1, r2 = runs.select("overlap", overlap=k1), runs.select("overlap", overlap=k2)
+    if not r1 or not r2:
+        return None
+    parts = []
+    for k, recs in ((k1, r1), (k2, r2)):
+        c = paired_difference(_col(recs, "data_association", "translation"),
+                              _col(recs, "inter_robot", "translation"), seed=20 + k)
+        got = _sig(c, "data_association", "inter_robot")
+        parts.append(f"K = {k}: {got} ({_ci(c)}; paper: data association better: "
+                     f"{'reproduced' if got == 'data association better' else 'not reproduced'})")
+    p1 = math.hypot(*(PAPER_TABLE3[("data_association", w)][0] for w in ("dx", "dy")))
+    p2 = math.hypot(*(PAPER_TABLE3[("data_association", w)][1] for w in ("dx", "dy")))
+    t = _unpaired(_col(r1, "data_association", "translation"),
+                  _col(r2, "data_association", "translation"), seed=23)
+    trend = ("improves" if t["high"] < 0 else "worsens" if t["low"] > 0
+             else "no significant change")
+    parts.append(f"trend K = {k1} → {k2} of data association's translation error: ours "
+                 f"{trend} (median difference {_f(float(t['median']), 2)} m "
+                 f"[{_f(float(t['low']), 2)}, {_f(float(t['high']), 2)}], unpaired bootstrap); "
+                 f"the paper improves {_f(p1, 2)} → {_f(p2, 2)} m: "
+                 f"{'reproduced' if trend == 'improves' else 'not reproduced'}")
+    n = min(len(r1), len(r2))
+    return (_tentative(runs, "overlap", n) + "**Table III** (paired bootstrap of IR − DA "
+            f"translation error per K, {n} runs per K): " + "; ".join(parts) + ".")
+
+
+def _fig2(runs: Runs) -> list[str]:
+    from mrslam.experiments.report_tables import _noise_claim
+
+    out = []
+    for sensor in NOISE_SENSORS_ORDER:
+        noises = runs.values("noise", "noise_m", noise_sensor=sensor)
+        if not noises:
+            continue
+        heading, what = NOISE_READINGS[sensor]
+        c, high = _noise_claim(runs, sensor)
+        n = len(runs.select("noise", noise_m=noises[0], noise_sensor=sensor))
+        got = _sig(c, "data_association", "inter_robot")
+        out.append(_tentative(runs, "noise", n) + f"**{heading}** ({what}; paired bootstrap "
+                   f"of IR − DA translation error pooled over σ = "
+                   f"{', '.join(f'{s:g}' for s in high)} m, {n} runs per σ): {got} "
+                   f"({_ci(c)}); the paper: data association better at large noise: "
+                   f"{'reproduced' if got == 'data association better' else 'not reproduced'}.")
+    return out
+
+
+def _threshold(cliff: Mapping[str, Any] | None, runs: Runs) -> str | None:
+    from mrslam.experiments.report_tables import ONSET_RULE
+
+    if cliff is None:
+        return None
+    bf = cliff["better_from"]
+    n = min(e["runs"] for e in cliff["per_k"])
+    ks = [e["K"] for e in cliff["per_k"]]
+    if bf is None:
+        got, ok = "no onset", False
+    else:
+        sig, cells = cliff["better_cells"]
+        got = f"data association significantly better from K = {bf} ({sig} of {cells} cells)"
+        near = [k for k in ks if abs(ks.index(k) - ks.index(bf)) <= 1]
+        ok = PAPER_THRESHOLD in near
+    return (_tentative(runs, "overlap", n) + "**Overlap threshold** (paired bootstrap of IR − "
+            f"DA per K over K = {ks[0]}-{ks[-1]}, {n} runs per K; onset: {ONSET_RULE}): {got}; "
+            f"the paper's thr = {PAPER_THRESHOLD}: "
+            f"{'reproduced (within one grid step)' if ok else 'not reproduced'}.")
+
+
+def _mission(runs: Runs, name: str, title: str) -> list[str]:
+    recs = runs.select(name)
+    if not recs:
+        return []
+    out = []
+    paper = list(PAPER_MISSIONS[name])
+    first = recs[0]["result"]["rendezvous"]
+    for i, rv0 in enumerate(first):
+        p = next((q for q in paper if q["follower"] == rv0["follower_id"]), None)
+        if p is None:
+            continue
+        paper.remove(p)
+        rvs = [r["result"]["rendezvous"][i] for r in recs if len(r["result"]["rendezvous"]) > i
+               and r["result"]["rendezvous"][i]["follower_id"] == rv0["follower_id"]]
+        n = len(rvs)
+        same = sum(rv["decision"] == p["method"] for rv in rvs)
+        ov = [rv["overlap"] for rv in rvs]
+        true = [rv["overlap_true"] for rv in rvs]
+        sel = [math.hypot(*rv["methods"]["selector"]["error_abs"][:2]) for rv in rvs
+               if rv["methods"]["selector"]["success"]]
+        ir_ok, _ = _available([{"result": {"rendezvous": [rv]}} for rv in rvs], "inter_robot")
+        line = (f"rendezvous {i + 1} (robot {rv0['follower_id']} → 1): the paper's decision "
+                f"{LABELS[p['method']]} (overlap {p['overlap']}) reproduced in {same}/{n} seeds "
+                f"(counted overlap {min(ov)}-{max(ov)}, true {min(true)}-{max(true)})")
+        if same * 2 <= n:
+            wz = [rv["by_signature"]["width_z"] for rv in rvs if "by_signature" in rv]
+            wz_same = sum(b["decision"] == p["method"] for b in wz)
+            wz_ov = [b["overlap"] for b in wz]
+            line += (f": **not reproduced**; with `signature = \"width_z\"` the count is "
+                     f"{min(wz_ov)}-{max(wz_ov)} and the selector would choose "
+                     f"{LABELS[p['method']]} in {wz_same}/{len(wz)} seeds" if wz else
+                     ": **not reproduced**; the runs do not record the width_z count")
+        if p["T"] is not None:
+            pe = math.hypot(p["T"][0] - rv0["T_true"][0], p["T"][1] - rv0["T_true"][1])
+            line += (f"; translation error of the transform used: ours median "
+                     f"{_f(float(np.median(sel)) if sel else math.nan, 2)} m "
+                     f"({len(sel)}/{n} seeds with a transform), the paper's T "
+                     f"{_f(pe, 2)} m from our true T")
+        else:
+            line += ("; the paper prints no transform (ours median "
+                     f"{_f(float(np.median(sel)) if sel else math.nan, 2)} m)")
+        if ir_ok < n:
+            line += f"; inter-robot observation unavailable in {n - ir_ok}/{n} seeds"
+        out.append(line)
+    n = len(recs)
+    return [_tentative(runs, name, n) + f"**{title}** (decision and transform per rendezvous "
+            f"against the paper's, {n} seeds): " + "; ".join(out) + "."]
+
+
+def verdict_lines(runs: Runs, design: Mapping[str, Any], cliff: Mapping[str, Any] | None
+                  ) -> list[str]:
+    """One line per table, figure and section of the paper that the runs cover."""
+    lines = [_table1(runs), _table2(runs, design), _table3(runs, design), *_fig2(runs),
+             _threshold(cliff, runs)]
+    lines += _mission(runs, "two_robots", "VI.A")
+    lines += _mission(runs, "four_robots", "VI.B")
+    return [x for x in lines if x]
+
+
+#: config field -> (the paper's value, or None when it gives none; what it is)
+PAPER_SETTINGS: dict[tuple[str, str], tuple[Any, str]] = {
+    ("team", "geometric_constraint"): ("squared", "th1 in the NOTES distance form "
+                                       "| |u'| − |u| | < th1, not the printed squared form"),
+    ("team", "overlap_signature_threshold_m"): (None, "overlap signature threshold {v:g} m "
+                                                "(the paper gives none)"),
+    ("team", "low_overlap"): ("inter_robot", "team.low_overlap = \"{v}\" below thr"),
+    ("team", "transform_covariance"): ("relative", "team.transform_covariance = \"{v}\""),
+    ("team", "strategy"): ("paper", "team.strategy = \"{v}\" instead of Fig. 3's selector"),
+    ("team", "inflate_transform_uncertainty"): (False, "the transform's uncertainty inflated "
+                                                "into the merged covariances"),
+    ("alignment", "refine"): (False, "Gauss-Newton refinement of RANSAC's winner"),
+    ("map", "handoff_covariance"): ("combination", "the handed-over map's covariance "
+                                    "moment-matched (eq. 15 corrected)"),
+    ("", "signature"): ("width", "overlap counted with signature \"{v}\""),
+}
+
+
+def beyond_paper(runs: Runs) -> list[str]:
+    """Mechanisms beyond the paper active in the runs, read from their resolved configs, with
+    the experiments they are active in; the robot-robot NIS check (no config field) with the
+    rendezvous where the inter-robot method was unavailable after a follower's first."""
+    active: dict[str, list[str]] = {}
+    exps: dict[str, dict[str, Any]] = {}
+    for r in runs.records:
+        if r.get("status") == "ok":
+            exps.setdefault(r["spec"]["experiment"], r["config"])
+    for exp, cfg in exps.items():
+        for (sec, key), (paper, text) in PAPER_SETTINGS.items():
+            v = (cfg if not sec else cfg.get(sec, {})).get(key)
+            if v is not None and v != paper:
+                active.setdefault(text.format(v=v), []).append(exp)
+    out = [f"{text} ({', '.join(e)})" for text, e in active.items()]
+    later = unavailable = 0
+    for r in runs.records:
+        if r.get("status") != "ok":
+            continue
+        seen: set[int] = set()
+        for rv in r["result"]["rendezvous"]:
+            if rv["follower_id"] in seen:
+                later += 1
+                unavailable += not rv["methods"]["inter_robot"]["success"]
+            seen.add(rv["follower_id"])
+    if later:
+        from mrslam.align.verify import VerifyConfig
+
+        prob = VerifyConfig().robot_gate_probability
+        out.append(f"the robot-robot NIS check (chi-square, 4 dof, probability {prob:g}; no config "
+                   "field) gates every sighting after a follower's first alignment against "
+                   f"the accepted transform: the inter-robot method was unavailable at "
+                   f"{unavailable} of {later} such rendezvous (a dropped sighting or none in "
+                   "range; the records do not tell which)")
+    return out
