@@ -68,7 +68,7 @@ def _table1(runs: Runs) -> str | None:
                           f"{_f(math.hypot(p[0], p[1]), 2)} m")
         expect = "data association better"
         got = _sig(c, "data_association", "inter_robot")
-        parts.append(f"{mm.replace('_', ' ')} map: {got} ({_ci(c)}; paper: {expect}: "
+        parts.append(f"{MAP_LABELS[mm]} map: {got} ({_ci(c)}; paper: {expect}: "
                      f"{'reproduced' if got == expect else 'not reproduced'}); median "
                      "translation error " + ", ".join(ratios))
     if not parts:
@@ -79,7 +79,8 @@ def _table1(runs: Runs) -> str | None:
 
 def _table2(runs: Runs, design: Mapping[str, Any]) -> str | None:
     little, large = design.get("table2_overlaps", (2, 33))
-    r_little, r_large = runs.select("overlap", overlap=little), runs.select("overlap", overlap=large)
+    r_little = runs.select("overlap", overlap=little)
+    r_large = runs.select("overlap", overlap=large)
     if not r_little or not r_large:
         return None
     parts = []
