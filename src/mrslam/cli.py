@@ -349,8 +349,14 @@ def plan(
     allow_unmapped: Annotated[bool, typer.Option(
         help="Accept a goal outside the mapped area (the map grown by the sensor range).")
     ] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace an OUT/plan.json written for another goal, planner, mode or "
+                        "robot.")] = False,
 ) -> None:
     """Plan and drive a robot's path on a mission's merged map; write plan.json and plan.png.
+
+    A plan.json already in OUT for another request (goal, planners, mode, robot) is kept unless
+    --force: write the new plan elsewhere with --out; the same request replaces it.
 
     Exit code 0 only when every planner reached the goal (by the robot's estimate: its own stop
     rule), 2 when a planner answers that there is no path (goal inside or enclosed by
@@ -366,6 +372,8 @@ def plan(
     try:
         report = plan_on_result(result_dir, goal, robot, names, k_sigma, mode,
                                 collision_probability, allow_unmapped=allow_unmapped)
+        if not force:  # (after plan_on_result: its input errors come first)
+            _keep_other_plan(out / "plan.json", goal, names, mode, report.robot_id)
     except MrSlamError as exc:
         _fail(exc)
     write_json(out / "plan.json", report.to_dict())
@@ -387,6 +395,30 @@ def plan(
         raise typer.Exit(report.exit_code)
 
 
+def _keep_other_plan(path: Path, goal: tuple[float, float], names: list[str], mode: str,
+                     robot: int) -> None:
+    """Refuse to overwrite ``path`` when it holds the plan of another request."""
+    import json
+
+    from mrslam.errors import InputError
+
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return  # none yet, or not one of ours: written over
+    if not isinstance(old, dict):
+        return
+    same = (list(old.get("goal", ())) == [float(goal[0]), float(goal[1])]
+            and sorted(old.get("planners", {})) == sorted(names) and old.get("mode") == mode
+            and old.get("robot_id") == robot)
+    if not same:
+        g = old.get("goal", ["?", "?"])
+        raise InputError(f"{path} holds the plan to goal ({g[0]}, {g[1]}) with "
+                         f"{', '.join(sorted(old.get('planners', {}))) or 'no planner'} "
+                         f"({old.get('mode')}); write this one elsewhere with --out DIR, or "
+                         "pass --force to replace it")
+
+
 @experiment_app.command("planning")
 def planning_experiment(
     result_dirs: Annotated[list[Path], typer.Argument(help="'mrslam run' result folders.")],
@@ -406,6 +438,8 @@ def planning_experiment(
 ) -> None:
     """Every planner over random start/goal pairs, judged in the true world (the true final
     position against the true goal)."""
+    _status(f"planning experiment: {pairs} start/goal pairs on each of {len(result_dirs)} "
+            "map(s), every planner ...")
     from mrslam.experiments.planning import (
         ARRIVAL,
         PLANNERS,
@@ -419,8 +453,15 @@ def planning_experiment(
     if pairs < 1:
         _fail(MrSlamError("--pairs: must be >= 1"))
     try:
-        exp = run_planning_experiment([str(d) for d in result_dirs], pairs, seed, workers,
-                                      k_sigma, mode, collision_probability, sampler)
+        with _progress_bar("pairs") as bar:
+            task = bar.add_task(f"every planner on {len(result_dirs)} map(s)", total=None)
+
+            def on_pairs(done: int, total: int) -> None:
+                bar.update(task, total=total, completed=done, advance=0)
+
+            exp = run_planning_experiment([str(d) for d in result_dirs], pairs, seed, workers,
+                                          k_sigma, mode, collision_probability, sampler,
+                                          progress=on_pairs)
     except MrSlamError as exc:
         _fail(exc)
     write_json(out / "planning.json", exp.to_dict())

@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from mrslam.cli_common import PlainProgress
+from mrslam.cli_common import PlainProgress, status
 from mrslam.cli_common import command_line as _command
 from mrslam.cli_common import fail as _fail
 from mrslam.errors import MrSlamError
@@ -43,6 +45,7 @@ def reproduce(
     report.html (self-contained) and the figures into OUT. A partial or --quick run into a
     folder that holds a fuller report merges into it. Ctrl-C (SIGINT) or SIGTERM stops the
     workers within seconds and keeps every finished run: the same command resumes."""
+    status(f"reproduce: planning the runs into {out} ...")
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -77,14 +80,18 @@ def reproduce(
             task = bar.add_task("reproduce", total=None, failed=0)
 
             def on_start(total: int, done: int) -> None:
+                status(f"reproduce: {total} runs, {done} already done; a run's first result "
+                       "can take a while (a fresh install compiles its FastSLAM kernels "
+                       "first)")
                 bar.update(task, total=total, completed=done)
 
             def on_done(rec: dict[str, Any], summary: Any) -> None:
                 bar.update(task, advance=1, failed=summary.failed)
 
-            result = run_reproduce(out, experiments or [], runs=runs, quick=quick,
-                                   workers=workers, scheduler=scheduler, command=_command(),
-                                   on_start=on_start, on_done=on_done)
+            with _heartbeat(lambda: bar.update(task, advance=0)):
+                result = run_reproduce(out, experiments or [], runs=runs, quick=quick,
+                                       workers=workers, scheduler=scheduler,
+                                       command=_command(), on_start=on_start, on_done=on_done)
     except SweepInterrupted as exc:
         typer.echo(f"{exc} (folder {out})", err=True)
         raise typer.Exit(130) from None
@@ -101,6 +108,27 @@ def reproduce(
             _splice(out, readme)
         except MrSlamError as exc:
             _fail(exc)
+
+
+@contextmanager
+def _heartbeat(beat: Callable[[], None], every_s: float = 1.0) -> Iterator[None]:
+    """Call ``beat`` every ``every_s`` seconds while the body runs (the plain progress prints
+    its line at most every few seconds, so a log shows the sweep is alive between results)."""
+    import threading
+
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(every_s):
+            beat()
+
+    t = threading.Thread(target=loop, name="progress-heartbeat", daemon=True)
+    t.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        t.join()
 
 
 def _report_only(out: Path, readme: Path | None) -> None:

@@ -143,8 +143,14 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     assert plan["planners"]["safe"]["true_collisions"] == 0
     assert plan["planners"]["safe"]["true_min_clearance_m"] > 0.0
     assert (out / "plan.png").is_file()
-    res = runner.invoke(app, ["plan", str(out), "--goal", "40", "-45", "--planner", "safe",
-                              "--mode", "open_loop"])
+    # the same request replaces plan.json; another one keeps it unless --force
+    res = runner.invoke(app, ["plan", str(out), "--goal", "40", "-45"])
+    assert res.exit_code == 0, res.output
+    other = ["plan", str(out), "--goal", "40", "-45", "--planner", "safe", "--mode", "open_loop"]
+    res = runner.invoke(app, other)
+    assert res.exit_code == 1 and "--force" in res.output and "--out" in res.output, res.output
+    assert json.loads((out / "plan.json").read_text())["mode"] == "closed_loop"
+    res = runner.invoke(app, [*other, "--force"])
     assert res.exit_code == 0, res.output
     assert json.loads((out / "plan.json").read_text())["mode"] == "open_loop"
     # a goal on a landmark is refused with the reason and exit code 2, not a path
@@ -152,7 +158,7 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     x, y = gm["means_m"][0]
     for planner in ("tangent", "safe"):
         res = runner.invoke(app, ["plan", str(out), "--goal", str(x), str(y), "--planner",
-                                  planner])
+                                  planner, "--force"])
         assert res.exit_code == 2, res.output
         assert "no path" in res.output and "inside the" in res.output
     # bad flags: one line naming the flag, exit code 1

@@ -209,7 +209,7 @@ def test_report_has_every_table_with_the_papers_numbers(tiny_sweep: Path) -> Non
     assert "moment-matched combination" in md
     for claim in ("when the overlap is large", "disjoint maps", "becomes the better method",
                   "large observation noise", "minimum supports", "## Verdicts",
-                  "## Beyond the paper, active here", "tentative (1 runs): **Table III**",
+                  "## Beyond the paper, active here", "tentative (1 run): **Table III**",
                   "refinement on (beyond the paper)", "counted, width (paper)",
                   "the maximum-weight particle's pose"):
         assert claim in md

@@ -569,9 +569,12 @@ class PlanningExperiment:
 def run_planning_experiment(folders: list[str | FsPath], pairs: int, seed: int = 0,
                             workers: int | None = None, k_sigma: float = 3.0,
                             mode: str = "closed_loop", collision_probability: float = 0.01,
-                            sampler: str = "free") -> PlanningExperiment:
+                            sampler: str = "free",
+                            progress: Callable[[int, int], None] | None = None
+                            ) -> PlanningExperiment:
     """Random start/goal pairs on each mission's global map (``sampler``: ``free``, unbiased,
-    :func:`free_pairs`; ``clear``, :func:`random_pairs`), every planner, judged by truth."""
+    :func:`free_pairs`; ``clear``, :func:`random_pairs`), every planner, judged by truth.
+    ``progress(done, total)`` is called once the pairs are drawn and after each pair."""
     check_mode(mode)
     check_k_sigma(k_sigma)
     check_collision_probability(collision_probability)
@@ -585,9 +588,16 @@ def run_planning_experiment(folders: list[str | FsPath], pairs: int, seed: int =
         draw = free_pairs if sampler == "free" else random_pairs
         for i, (s, g) in enumerate(draw(folder, pairs, rng)):
             tasks.append((str(f), i, s, g, k_sigma, mode, collision_probability, seed))
+    report = progress or (lambda done, total: None)
+    report(0, len(tasks))
+    rows = []
     if workers == 1:
-        rows = [_pair_task(t) for t in tasks]
+        for t in tasks:
+            rows.append(_pair_task(t))
+            report(len(rows), len(tasks))
     else:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as ex:
-            rows = list(ex.map(_pair_task, tasks, chunksize=4))
+            for row in ex.map(_pair_task, tasks, chunksize=1):
+                rows.append(row)
+                report(len(rows), len(tasks))
     return PlanningExperiment(rows, mode, sampler, fits)

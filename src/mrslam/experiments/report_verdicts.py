@@ -32,7 +32,9 @@ def _tentative(runs: Runs, experiment: str, n: int) -> str:
     """``"tentative (n runs): "`` when a cell holds fewer runs than the full report's."""
     from mrslam.experiments.reproduce_specs import default_runs
 
-    return f"tentative ({n} runs): " if n < default_runs(False)[experiment] else ""
+    if n >= default_runs(False)[experiment]:
+        return ""
+    return f"tentative ({n} run{'s' if n != 1 else ''}): "
 
 
 def _sig(c: Mapping[str, float | int], better: str, worse: str) -> str:
