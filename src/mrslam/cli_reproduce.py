@@ -45,7 +45,6 @@ def reproduce(
     report.html (self-contained) and the figures into OUT. A partial or --quick run into a
     folder that holds a fuller report merges into it. Ctrl-C (SIGINT) or SIGTERM stops the
     workers within seconds and keeps every finished run: the same command resumes."""
-    status(f"reproduce: planning the runs into {out} ...")
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -70,6 +69,7 @@ def reproduce(
         if report_only:
             _report_only(out, readme)
             return
+        status(f"reproduce: planning the runs into {out} ...")
         t0 = time.perf_counter()
         progress: Any = (
             Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),

@@ -59,9 +59,23 @@ def _band_plot(ax: Any, x: FloatArray, m: FloatArray, method: str, lw: float = 1
     med = np.array([_quantiles(list(m[:, j]))[1] for j in range(m.shape[1])])
     hi = np.array([_quantiles(list(m[:, j]))[2] for j in range(m.shape[1])])
     c = _method_color(method)
-    ax.plot(x, med, color=c, lw=lw, marker="o", ms=2.5, ls="--" if method == "selector" else "-",
+    # the selector equals one of the methods wherever it picks it: data association is drawn
+    # thick and the selector thin, dashed and on top, so both stay visible where they coincide
+    look = _LOOK.get(method, {})
+    ax.plot(x, med, color=c, lw=look.get("lw", lw), marker=look.get("marker", "o"),
+            ms=look.get("ms", 2.5), ls=look.get("ls", "-"), zorder=look.get("zorder", 3),
             label=f"{LABELS[method]} (median)")
-    ax.fill_between(x, lo, hi, color=c, alpha=0.18, lw=0)
+    ax.fill_between(x, lo, hi, color=c, alpha=0.08 if method == "selector" else 0.18, lw=0,
+                    zorder=1)
+
+
+#: line styles per method (see :func:`_band_plot`)
+_LOOK: dict[str, dict[str, Any]] = {
+    "data_association": {"lw": 2.4, "marker": "o", "ms": 4.0, "zorder": 3},
+    "inter_robot": {"lw": 1.4, "marker": "D", "ms": 3.0, "zorder": 3},
+    "fused": {"lw": 1.2, "marker": "^", "ms": 3.0, "zorder": 4},
+    "selector": {"lw": 1.0, "marker": "", "ls": (0, (4, 2)), "zorder": 5},
+}
 
 
 
@@ -97,7 +111,7 @@ def noise_figure(runs: Runs, sensor: str = "both") -> Any:
 def overlap_figure(runs: Runs, cliff: Mapping[str, Any] | None,
                    table3_overlaps: Sequence[int]) -> Any:
     """Table III's errors against the number of shared landmarks (median, IQR), with the paper's
-    values and the K from which data association is significantly better at every K."""
+    values and the onset of data association (:func:`robust_onset`'s K)."""
     import matplotlib.pyplot as plt
 
     from mrslam.viz.style import legend_below, style
@@ -110,8 +124,7 @@ def overlap_figure(runs: Runs, cliff: Mapping[str, Any] | None,
         fig, axes = plt.subplots(2, 2, figsize=(8.0, 6.0), sharex=True)
         for ax, (what, ylabel) in zip(axes.ravel(), panels, strict=True):
             for method in ("data_association", "inter_robot", "selector"):
-                _band_plot(ax, x, _matrix(runs, "overlap", "overlap", ks, method, what), method,
-                           lw=1.2 if method != "selector" else 0.8)
+                _band_plot(ax, x, _matrix(runs, "overlap", "overlap", ks, method, what), method)
             for method, marker in (("data_association", "s"), ("inter_robot", "D")):
                 pv = PAPER_TABLE3[(method, what)]
                 ax.scatter(list(table3_overlaps), pv, marker=marker, s=30, facecolors="none",
@@ -125,8 +138,8 @@ def overlap_figure(runs: Runs, cliff: Mapping[str, Any] | None,
         for ax in axes[1]:
             ax.set_xlabel("shared landmarks K")
         legend_below(fig, axes[0, 0], ncol=3)  # below the panels: never over the data
-        fig.suptitle("Errors against overlap (dashed: the paper's thr = 10; dotted: data "
-                     "association significantly better from here on)", fontsize=10)
+        fig.suptitle(f"Errors against overlap (grey dashed: the paper's thr = {PAPER_THRESHOLD}; "
+                     "dotted: the onset of data association, the report's rule)", fontsize=10)
         fig.tight_layout()
     return fig
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mrslam.viz.style import COLORS, legend_outside, robot_color, style
+from mrslam.viz.style import COLORS, robot_color, style
 
 
 @dataclass
@@ -88,17 +88,7 @@ class MissionAnimation:
             ax.set_title(f"t = {f['t']:.0f} s, rendezvous so far: {f['n_rv']}")
             ax.set_xlabel(f"x [m] (robot {result.leader_id}'s frame)")
             ax.set_ylabel("y [m]")
-            for j, r in enumerate(robots):
-                ax.plot([], [], color=robot_color(j), lw=1.0, marker="o", ms=4,
-                        label=f"robot {r}{' (leader)' if r == result.leader_id else ''}")
-            ax.plot([], [], color="0.4", lw=0.5, alpha=0.6, marker="x", ms=4, ls="-",
-                    label="true path, true pose")
-            ax.plot([], [], color="0.4", lw=1.0, marker="o", ms=4,
-                    label="estimate (after its first rendezvous)")
-            ax.scatter([], [], s=8, marker="+", color="0.7", label="true landmarks")
-            ax.scatter([], [], s=12, facecolors="none", edgecolors=COLORS["fused"], lw=0.7,
-                       label="global map (black: fused)")
-            legend_outside(ax)
+            animation_legend(fig, ax, robots, result.leader_id)
             return []
 
         if not self.frames:
@@ -111,3 +101,24 @@ class MissionAnimation:
                   progress_callback=None if on_frame is None else lambda i, n: on_frame())
         tmp.replace(self.path)
         plt.close(fig)
+
+
+def animation_legend(fig: Any, ax: Any, robots: list[int], leader_id: int) -> Any:
+    """The GIF's legend in the figure's right margin (the axes end at 0.70 of the width), its
+    labels wrapped and sized to fit there, so no frame clips it."""
+    for j, r in enumerate(robots):
+        ax.plot([], [], color=robot_color(j), lw=1.0, marker="o", ms=4,
+                label=f"robot {r}{' (leader)' if r == leader_id else ''}")
+    ax.plot([], [], color="0.4", lw=0.5, alpha=0.6, marker="x", ms=4, ls="-",
+            label="true path, true pose")
+    ax.plot([], [], color="0.4", lw=1.0, marker="o", ms=4,
+            label="estimate (after its\nfirst rendezvous)")
+    ax.scatter([], [], s=8, marker="+", color="0.7", label="true landmarks")
+    ax.scatter([], [], s=12, facecolors="none", edgecolors=COLORS["fused"], lw=0.7,
+               label="global map\n(black: fused)")
+    handles, labels = ax.get_legend_handles_labels()
+    old = fig.legends[:]
+    for leg in old:
+        leg.remove()
+    return fig.legend(handles, labels, loc="center left", bbox_to_anchor=(0.715, 0.5),
+                      fontsize=7, borderaxespad=0.0)
