@@ -43,6 +43,12 @@ def summary_markdown(out_dir: Path, link: str = "docs/reproduction") -> str:
         f"\"{design.get('signature', 'width')}\"`) and uses RANSAC's best hypothesis as the "
         f"paper does (`alignment.refine = {str(design.get('refine', False)).lower()}`); the "
         "Gauss-Newton refinement of the winner is beyond the paper and is shown beside it."]
+    from mrslam.experiments.report_verdicts import verdict_lines
+
+    lines_v = verdict_lines(runs, design, overlap_cliff(runs))
+    if lines_v:
+        out.append(f"**Verdicts** (the report's, [{link}/report.md#verdicts]"
+                   f"({link}/report.md#verdicts)):\n" + "\n".join(f"- {x}" for x in lines_v))
     if runs.select("map_combination"):
         rows = ["| method | single map (pose sent) | ours \\|dx\\|, \\|dy\\| [m], \\|dθ\\| [rad] "
                 "| paper |",

@@ -237,6 +237,17 @@ def _closest_approach(paths: dict[str, NDArray[np.float64]], centres: NDArray[np
     return None if where is None else np.asarray(where, dtype=float)
 
 
+def representative_pairs(rows: list[dict[str, Any]], n: int = 3) -> list[dict[str, Any]]:
+    """Up to ``n`` pairs spanning the true shortest path lengths (the shortest, the median and
+    the longest of the pairs with a finite one): the path panel shows these, not every pair."""
+    ok = sorted((r for r in rows if np.isfinite(r.get("true_shortest_m", np.nan))),
+                key=lambda r: r["true_shortest_m"])
+    if len(ok) <= n:
+        return ok
+    idx = sorted({round(q * (len(ok) - 1)) for q in np.linspace(0.0, 1.0, n)})
+    return [ok[i] for i in idx]
+
+
 def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, ...],
                                true_xy: Any = None, true_widths: Any = None) -> Any:
     """Length relative to the true shortest path, true clearance, and (with the truth of the
@@ -263,25 +274,37 @@ def planning_experiment_figure(rows: list[dict[str, Any]], planners: tuple[str, 
         if true_xy is not None:
             ax = axes[2]
             first = rows[0]["folder"] if rows else None
+            mine = [r for r in rows if r["folder"] == first]
+            shown = representative_pairs(mine)
             for c, w in zip(true_xy, true_widths, strict=True):
                 ax.add_patch(Circle(tuple(c), w / 2, color="0.6", lw=0))
             for i, name in enumerate(planners):
-                ax.plot([], [], color=robot_color(i + 1), lw=0.8, label=name)
-                for r in rows:
+                ax.plot([], [], color=robot_color(i + 1), lw=1.0, label=name)
+            for r in shown:
+                for i, name in enumerate(planners):
                     d = r.get("_driven", {}).get(name)
-                    if r["folder"] != first or not d:
+                    if not d:
                         continue
-                    hit = r[name].get("true_collisions", 0) > 0
                     xy = np.asarray(d)
-                    if hit:  # on top, in black, so a collision is never read as a colour
-                        ax.plot(xy[:, 0], xy[:, 1], lw=0.7, color="black", ls="--", zorder=3)
+                    if r[name].get("true_collisions", 0) > 0:  # black on top: never a colour
+                        ax.plot(xy[:, 0], xy[:, 1], lw=0.9, color="black", ls="--", zorder=3)
                     else:
-                        ax.plot(xy[:, 0], xy[:, 1], lw=0.5, alpha=0.7, color=robot_color(i + 1))
+                        ax.plot(xy[:, 0], xy[:, 1], lw=1.0, alpha=0.85,
+                                color=robot_color(i + 1))
+                s0 = np.asarray(r.get("true_start", r["start"]))[:2]  # the true world's
+                g0 = np.asarray(r.get("true_goal", r["goal"]))[:2]
+                ax.plot(*s0, marker="o", ms=4, color="black", zorder=4)
+                ax.plot(*g0, marker="*", ms=7, color="black", zorder=4)
+                ax.annotate(str(r["pair"]), g0, xytext=(3, 3), textcoords="offset points",
+                            fontsize=7)
             ax.plot([], [], color="black", lw=0.8, ls="--", label="hit a landmark (any planner)")
+            ax.plot([], [], ls="", marker="o", ms=4, color="black", label="start")
+            ax.plot([], [], ls="", marker="*", ms=7, color="black", label="goal (pair number)")
             ax.set_aspect("equal", adjustable="box")
             ax.set_xlabel("x [m]")
             ax.set_ylabel("y [m]")
-            ax.set_title("driven paths in the true world (first map)", fontsize=9)
+            ax.set_title(f"driven paths of {len(shown)} of {len(mine)} pairs (shortest, median "
+                         "and longest true path), first map", fontsize=9)
             ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=4,
                       frameon=False)
         fig.tight_layout()
