@@ -23,7 +23,8 @@ from mrslam.errors import MrSlamError
 def reproduce(
     experiments: Annotated[list[str] | None, typer.Argument(
         help="Experiments to run: map_combination (Table I), overlap (Tables II-III), noise "
-             "(Fig. 2), two_robots (VI.A), four_robots (VI.B). Default: all.",
+             "(Fig. 2), two_robots (VI.A), four_robots (VI.B), map_drift (the map-implied "
+             "transform at Table III's overlaps). Default: all.",
         show_default=False)] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (resumes if it holds "
                                                           "runs).")] = Path("results/reproduce"),

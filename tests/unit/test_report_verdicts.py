@@ -24,7 +24,7 @@ def _records() -> list[dict[str, Any]]:
     out = []
     for p in sorted(RUNS.glob("*.json")):
         name = p.stem
-        if not name.startswith(("overlap-", "two_robots", "four_robots")):
+        if not name.startswith(("overlap-", "two_robots", "four_robots", "map_drift-")):
             continue
         if int(name.rsplit("-s", 1)[1]) > SEEDS:
             continue
@@ -153,3 +153,21 @@ def test_overlap_reading_and_onset_follow_the_runs(records: list[dict[str, Any]]
     assert "significantly better from K = 20 on" in reading2
     thr = _line(md, f"- tentative ({SEEDS} runs): **Overlap threshold**")
     assert "better from K = 20" in thr and "not reproduced" in thr
+
+
+def test_the_gap_reading_follows_the_map_implied_transform(records: list[dict[str, Any]],
+                                                           original: str,
+                                                           tmp_path: Path) -> None:
+    line = _line(original, f"- tentative ({SEEDS} runs): **Data-association gap")
+    assert line.count("the gap is the maps' own drift") == 2
+
+    def da_far_from_the_maps(r: dict[str, Any]) -> None:
+        if r["spec"]["experiment"] == "map_drift":
+            mi = r["result"]["rendezvous"][0]["map_implied"]
+            mi["da_vs_map_abs"] = [5.0, 5.0, 0.1]
+            mi["error_abs"] = [0.1, 0.1, 0.001]
+
+    line2 = _line(_render(tmp_path, records, da_far_from_the_maps),
+                  f"- tentative ({SEEDS} runs): **Data-association gap")
+    assert "the maps' own drift" not in line2 and "the gap is the method" in line2
+    assert "7.07 m from the map-implied transform" in line2

@@ -49,3 +49,12 @@ def test_the_data_association_line_stays_visible_under_the_selector() -> None:
         assert sel.get_zorder() > da.get_zorder()
         assert sel.get_linestyle() != "-" and da.get_marker() not in ("", "None", None)
     plt.close(fig)
+
+
+def test_the_path_panel_shows_the_shortest_median_and_longest_pairs() -> None:
+    from mrslam.viz.figures import representative_pairs
+
+    rows = [{"pair": i, "true_shortest_m": v}
+            for i, v in enumerate([50.0, float("nan"), 10.0, 30.0, 20.0, 40.0])]
+    assert [r["pair"] for r in representative_pairs(rows)] == [2, 3, 0]
+    assert [r["pair"] for r in representative_pairs(rows[:2])] == [0]

@@ -118,8 +118,9 @@ def _paper(
             f"{head}: map alignment using inter-robot observations"), False
     res = ransac_align(map_self, map_other, config.ransac)
     state = "succeeded" if res.success else f"failed ({res.reason})"
-    return res, (f"{head}: inter-robot observation selected but no rendezvous available; "
-                 f"tried data association, which {state}"), True
+    return res, (f"{head}: inter-robot observation selected but no rendezvous measurement "
+                 f"comes with this map (a map message between encounters); tried data "
+                 f"association, which {state}"), True
 
 
 def _fused(
@@ -189,7 +190,10 @@ def align_maps(
         result, reason, fallback, consistency = _fused(
             map_self, map_other, rendezvous, decision, overlap, head, config
         )
-    if fallback or not result.success:
+    # a warning when no transform came out, or when RANSAC failed and the inter-robot
+    # observation stood in; a map message without a measurement aligned by data association
+    # is the normal case between encounters (info)
+    if not result.success or (fallback and decision == "data_association"):
         logger.warning("robot %d <- robot %d: %s", map_self.robot_id, map_other.robot_id, reason)
     else:
         logger.info("robot %d <- robot %d: %s", map_self.robot_id, map_other.robot_id, reason)

@@ -237,7 +237,7 @@ def verdict_lines(runs: Runs, design: Mapping[str, Any], cliff: Mapping[str, Any
                   ) -> list[str]:
     """One line per table, figure and section of the paper that the runs cover."""
     lines = [_table1(runs), _table2(runs, design), _table3(runs, design), *_fig2(runs),
-             _threshold(cliff, runs)]
+             _threshold(cliff, runs), gap_verdict(runs, design)]
     lines += _mission(runs, "two_robots", "VI.A")
     lines += _mission(runs, "four_robots", "VI.B")
     return [x for x in lines if x]
@@ -296,3 +296,85 @@ def beyond_paper(runs: Runs) -> list[str]:
                    f"{unavailable} of {later} such rendezvous (a dropped sighting or none in "
                    "range; the records do not tell which)")
     return out
+
+
+def _gap_cols(recs: Sequence[Mapping[str, Any]]) -> dict[str, list[float]]:
+    """Per run with a map-implied transform: translation errors of data association and of the
+    map-implied transform against the truth, and of data association against the latter."""
+    out: dict[str, list[float]] = {"da": [], "map": [], "da_map": []}
+    for r in recs:
+        if not r["result"]["rendezvous"]:
+            continue
+        rv = r["result"]["rendezvous"][0]
+        mi = rv.get("map_implied")
+        if mi is None or "da_vs_map_abs" not in mi:
+            continue
+        out["da"].append(math.hypot(*rv["methods"]["data_association"]["error_abs"][:2]))
+        out["map"].append(math.hypot(*mi["error_abs"][:2]))
+        out["da_map"].append(math.hypot(*mi["da_vs_map_abs"][:2]))
+    return out
+
+
+def gap_rows(runs: Runs, design: Mapping[str, Any]) -> list[tuple[int, dict[str, list[float]]]]:
+    """Table III's overlaps with the runs that record the map-implied transform."""
+    out = []
+    for k in design.get("table3_overlaps", (22, 33)):
+        cols = _gap_cols(runs.select("map_drift", overlap=k))
+        if cols["da"]:
+            out.append((int(k), cols))
+    return out
+
+
+def gap_verdict(runs: Runs, design: Mapping[str, Any]) -> str | None:
+    """Why data association is worse than the paper's at Table I/III's overlaps: its distance
+    to the transform the two maps imply (the method's own error) against that transform's error
+    (each robot's own map drift, which no alignment from landmarks can remove)."""
+    rows = gap_rows(runs, design)
+    if not rows:
+        return None
+    parts = []
+    for k, c in rows:
+        da, mp, dm = (float(np.median(c[w])) for w in ("da", "map", "da_map"))
+        paper = math.hypot(*(PAPER_TABLE3[("data_association", w)][
+            list(design.get("table3_overlaps", (22, 33))).index(k)] for w in ("dx", "dy")))
+        cause = ("the maps' own drift" if dm < 0.5 * mp else
+                 "the method (RANSAC's hypothesis), not only the maps")
+        parts.append(f"K = {k} ({len(c['da'])} runs): data association {_f(da, 2)} m from the "
+                     f"truth, {_f(dm, 2)} m from the map-implied transform, which is itself "
+                     f"{_f(mp, 2)} m from the truth (paper: {_f(paper, 2)} m): the gap is "
+                     f"{cause}")
+    n = min(len(c["da"]) for _, c in rows)
+    return (_tentative(runs, "map_drift", n) + "**Data-association gap to the paper** (medians of "
+            "translation errors; the map-implied transform is the least-squares SE(2) fit of "
+            "the follower's mapped landmarks onto the leader's at the truly shared ones): "
+            + "; ".join(parts) + ".")
+
+
+def gap_section(doc: Any, runs: Runs, design: Mapping[str, Any]) -> bool:
+    """The map-drift experiment as a table: data association against the truth and against
+    the map-implied transform, and the latter against the truth, per Table III overlap."""
+    from mrslam.experiments.report_document import _med_iqr
+
+    rows = gap_rows(runs, design)
+    if not rows:
+        return False
+    ks = list(design.get("table3_overlaps", (22, 33)))
+    doc.h(3, "The data-association gap: the method against each robot's own map drift")
+    doc.p("The `map_drift` runs repeat Table III's overlaps and record the transform the two maps "
+          "imply: the least-squares SE(2) fit of the follower's mapped landmarks onto the "
+          "leader's at the landmarks both mapped (true ids). Its error against the truth is "
+          "what the robots' own map drift leaves to any alignment from landmarks; data "
+          "association's distance to it is the method's own error. Median (IQR) translation "
+          "errors [m].")
+    table = []
+    for k, c in rows:
+        paper = math.hypot(*(PAPER_TABLE3[("data_association", w)][ks.index(k)]
+                             for w in ("dx", "dy")))
+        table.append([str(k), _med_iqr(c["da"]), _med_iqr(c["da_map"]), _med_iqr(c["map"]),
+                      _f(paper), str(len(c["da"]))])
+    doc.table(["K", "data association vs truth", "data association vs map-implied",
+               "map-implied vs truth", "paper, data association", "runs"], table)
+    line = gap_verdict(runs, design)
+    if line:
+        doc.p(line)
+    return True

@@ -167,6 +167,26 @@ def _pose_error(result: Any, rec: Any) -> list[float]:
                            ).tolist()
 
 
+def _map_implied(rec: Any, T_da: Any, da_success: bool) -> dict[str, Any] | None:
+    """The transform the two maps themselves imply: the SE(2) least-squares fit of the
+    follower's estimated landmarks onto the leader's at the landmarks both mapped (true ids,
+    known association). Its error against the truth is what each robot's own map drift leaves
+    to any alignment from landmarks; data association's distance to it is the method's own
+    error. None when fewer than two landmarks are shared."""
+    from mrslam.scoring.metrics import umeyama_se2
+
+    lm, fm = rec.leader_map, rec.message.map
+    shared, il, jf = np.intersect1d(lm.ids, fm.ids, return_indices=True)
+    if shared.size < 2:
+        return None
+    T_map = umeyama_se2(fm.means[jf], lm.means[il])
+    out: dict[str, Any] = {"shared": int(shared.size), "T": T_map.tolist(),
+                           "error_abs": transform_error(T_map, rec.T_true).tolist()}
+    if da_success:
+        out["da_vs_map_abs"] = transform_error(np.asarray(T_da, float), T_map).tolist()
+    return out
+
+
 def _rendezvous_entry(result: Any, rec: Any) -> dict[str, Any]:
     methods: dict[str, Any] = {}
     for name in ("data_association", "inter_robot", "fused"):
@@ -197,6 +217,8 @@ def _rendezvous_entry(result: Any, rec: Any) -> dict[str, Any]:
         "success": bool(rec.success),
         "T": np.asarray(rec.T).tolist(),
         "T_true": np.asarray(rec.T_true).tolist(),
+        "map_implied": _map_implied(rec, methods["data_association"]["T"],
+                                    methods["data_association"]["success"]),
         "leader_map_landmarks": rec.leader_map_size,
         "follower_map_landmarks": rec.follower_map_size,
         "methods": methods,

@@ -13,7 +13,7 @@ from mrslam.errors import InputError
 REPO_CONFIGS = Path(__file__).resolve().parents[3] / "configs"
 #: the experiments, in report order
 EXPERIMENTS: tuple[str, ...] = ("map_combination", "overlap", "noise", "two_robots",
-                                "four_robots")
+                                "four_robots", "map_drift")
 #: the alignment estimates every run evaluates
 METHODS: tuple[str, ...] = ("data_association", "inter_robot", "selector", "fused")
 MAP_METHODS: tuple[str, ...] = ("max_weight", "weighted", "moment_matched")
@@ -156,9 +156,9 @@ def default_runs(quick: bool) -> dict[str, int]:
     """Runs per grid cell: the full report, or ``--quick``'s fewer runs."""
     if quick:
         return {"map_combination": 10, "overlap": 10, "noise": 8, "two_robots": 2,
-                "four_robots": 2}
+                "four_robots": 2, "map_drift": 10}
     return {"map_combination": 50, "overlap": 50, "noise": 30, "two_robots": 10,
-            "four_robots": 10}
+            "four_robots": 10, "map_drift": 50}
 
 
 def plan_runs(experiments: Sequence[str] = (), runs: int | None = None, quick: bool = False,
@@ -188,6 +188,11 @@ def plan_runs(experiments: Sequence[str] = (), runs: int | None = None, quick: b
         elif name == "overlap":
             specs += [RunSpec(name, s, base, overlap=k, layout=lay, **common)
                       for k in design.overlaps for s in seeds]
+        elif name == "map_drift":
+            # Table III's overlaps again, each run also recording the map-implied transform
+            # (the explanation of the data-association gap to the paper)
+            specs += [RunSpec(name, s, base, overlap=k, layout=lay, **common)
+                      for k in design.table3_overlaps for s in seeds]
         elif name == "noise":
             specs += [RunSpec(name, s, base, overlap=design.noise_overlap, noise_m=float(n),
                               noise_sensor=sensor, layout=lay, **common)
