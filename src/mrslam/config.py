@@ -624,7 +624,8 @@ class RealDataConfig(_Model):
         """The mission's alignment and merging settings. Known association: the landmark ids are
         the signatures ``(id, 0)``: the signature overlap is the number of shared ids, RANSAC's
         candidates are the same-id pairs, and same-id landmarks are fused (the signature
-        thresholds, th0 among them, are 0.5: half the spacing of two integer ids, in id units). Unknown association:
+        thresholds, th0 among them, are 0.5: half the spacing of two integer ids, in id units).
+        Unknown association:
         the signatures are the measured widths (diameters): the simulated missions' settings
         with the signature thresholds at three times ``sigma_diameter_m``."""
         if self.association == "unknown":

@@ -77,6 +77,10 @@ def test_every_verdict_is_there_with_its_run_count_and_tentative(original: str) 
     # the overlap cells hold 10 of the full report's 50 runs: tentative
     for head in ("**Table II**", "**Table III**", "**Overlap threshold**"):
         assert f"{SEEDS} runs per" in _line(original, f"- tentative ({SEEDS} runs): {head}")
+    # ... and so is every claim the overlap cells decide
+    claims = original.split("## The paper's claims")[1]
+    rows = [x for x in claims.splitlines() if x.startswith("| ") and "K = " in x]
+    assert rows and all(f"| tentative ({SEEDS} runs): " in x for x in rows)
     # the missions hold all of the full report's 10 seeds: final
     for head in ("**VI.A**", "**VI.B**"):
         assert f"{SEEDS} seeds" in _line(original, f"- {head}")

@@ -311,7 +311,8 @@ def _noise_section(doc: Document, runs: Runs, sensor: str) -> bool:
                "fused [m]", "IR − DA paired [m] (95 % CI)", "verdict", "RANSAC failed"], rows)
     c, high = _noise_claim(runs, sensor)
     doc.p(f"Verdict ({heading}, σ ≥ {high[0]:g} m pooled): data association better at large "
-          f"noise: **{_verdict(c, 'data_association', 'inter_robot')}**; "
+          f"noise: **{_cell_tentative(runs, 'noise', 'noise_m')}"
+          f"{_verdict(c, 'data_association', 'inter_robot')}**; "
           + _cmp_text(c, "data_association", "inter_robot") + ".")
     doc.fig(f"fig2{heading[-1]}_noise.png", f"{heading} (ours): median and IQR band of the "
             f"translation and rotation errors against {what_noise}.")
@@ -393,6 +394,19 @@ def _available_median(rvs: Sequence[Mapping[str, Any]], method: str) -> str:
     return med if len(ok) == len(rvs) else f"{med} ({len(ok)}/{len(rvs)} available)"
 
 
+def _cell_tentative(runs: Runs, experiment: str, key: str) -> str:
+    """``"tentative (n runs): "`` when the experiment's smallest cell holds fewer runs than the
+    full report's (:func:`mrslam.experiments.report_verdicts._tentative`)."""
+    from mrslam.experiments.report_verdicts import _tentative
+
+    cells: dict[tuple[Any, ...], int] = {}
+    for r in runs.select(experiment):
+        sp = r["spec"]
+        cell = (sp.get(key), sp.get("noise_sensor"), sp.get("map_method"))
+        cells[cell] = cells.get(cell, 0) + 1
+    return _tentative(runs, experiment, min(cells.values())) if cells else ""
+
+
 def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
             cliff: Mapping[str, Any] | None) -> None:
     doc.h(2, "The paper's claims")
@@ -402,6 +416,8 @@ def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
           "its favour.")
     rows = []
     ks = runs.values("overlap", "overlap")
+    t_over = _cell_tentative(runs, "overlap", "overlap")
+    t_noise = _cell_tentative(runs, "noise", "noise_m")
     large = [k for k in design.get("table3_overlaps", (22, 33)) if k in ks]
     if large:
         for what, unit in (("translation", "m"), ("landmark", "m")):
@@ -411,7 +427,7 @@ def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
                                   seed=1)
             rows.append(["Data association beats inter-robot observation when the overlap is "
                          f"large (K = {', '.join(map(str, large))}; {what} error)",
-                         _verdict(c, "data_association", "inter_robot"),
+                         t_over + _verdict(c, "data_association", "inter_robot"),
                          _cmp_text(c, "data_association", "inter_robot", unit)])
     small = [k for k in ks if k <= 2]
     if small:
@@ -423,7 +439,7 @@ def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
                                         "failed")))
             rows.append(["Inter-robot observation wins on disjoint maps (K = "
                          f"{', '.join(map(str, small))}; {what} error)",
-                         _verdict(c, "inter_robot", "data_association"),
+                         t_over + _verdict(c, "inter_robot", "data_association"),
                          _cmp_text(c, "inter_robot", "data_association", unit)
                          + f"; RANSAC failed in {fails} runs"])
     if cliff is not None:
@@ -435,14 +451,15 @@ def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
         else:
             verdict = f"not confirmed (data association significantly better from K = {bf})"
         rows.append([f"thr = {PAPER_THRESHOLD} shared landmarks is where data association "
-                     "becomes the better method", verdict, _cliff_text(cliff, runs)])
+                     "becomes the better method", t_over + verdict, _cliff_text(cliff, runs)])
         wide = [e for e in cliff["per_k"] if e["K"] <= 4]
         if wide:
             picks = [(e["K"], int(np.nansum(_sig_col(runs.select("overlap", overlap=e["K"]),
                                                        "width", "picks_da"))), e["runs"])
                      for e in wide]
             rows.append(["The width signature tells the selector the overlap (section VI)",
-                         "not confirmed" if any(p for _, p, _ in picks) else "confirmed",
+                         t_over + ("not confirmed" if any(p for _, p, _ in picks)
+                                   else "confirmed"),
                          "with width alone the selector picks data association in "
                          + ", ".join(f"{p}/{n} runs at K = {k}" for k, p, n in picks)
                          + " (see the counted-overlap columns)"])
@@ -455,7 +472,7 @@ def _claims(doc: Document, runs: Runs, design: Mapping[str, Any],
             rows.append([f"Data association is the better choice at large observation noise "
                          f"({heading}, {what_noise}, σ = {', '.join(f'{s:g}' for s in high)} m;"
                          f" {what} error)",
-                         _verdict(c, "data_association", "inter_robot"),
+                         t_noise + _verdict(c, "data_association", "inter_robot"),
                          _cmp_text(c, "data_association", "inter_robot", unit)])
     doc.table(["claim", "verdict", "evidence"], rows)
 
