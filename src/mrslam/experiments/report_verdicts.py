@@ -276,25 +276,51 @@ def beyond_paper(runs: Runs) -> list[str]:
             if v is not None and v != paper:
                 active.setdefault(text.format(v=v), []).append(exp)
     out = [f"{text} ({', '.join(e)})" for text, e in active.items()]
-    later = unavailable = 0
+    out += _leader_checks(runs)
+    return out
+
+
+def _leader_checks(runs: Runs) -> list[str]:
+    """The leader's checks beyond the paper (no config field): the robot-robot NIS gate on
+    every sighting after a follower's first alignment, and the acceptance of a transform for
+    the mission's global map, counted from the records that carry their accounts."""
+    from mrslam.align.verify import VerifyConfig
+
+    later = unavailable = gated = recorded = refused = checked = 0
+    exps: set[str] = set()
     for r in runs.records:
         if r.get("status") != "ok":
             continue
         seen: set[int] = set()
         for rv in r["result"]["rendezvous"]:
+            if "accepted" in rv:
+                checked += 1
+                refused += not rv["accepted"]
             if rv["follower_id"] in seen:
                 later += 1
+                exps.add(r["spec"]["experiment"])
                 unavailable += not rv["methods"]["inter_robot"]["success"]
+                if "robot_gate" in rv:
+                    recorded += 1
+                    gated += "inconsistent" in rv["robot_gate"]
             seen.add(rv["follower_id"])
+    out = []
     if later:
-        from mrslam.align.verify import VerifyConfig
-
         prob = VerifyConfig().robot_gate_probability
-        out.append(f"the robot-robot NIS check (chi-square, 4 dof, probability {prob:g}; no config "
-                   "field) gates every sighting after a follower's first alignment against "
-                   f"the accepted transform: the inter-robot method was unavailable at "
-                   f"{unavailable} of {later} such rendezvous (a dropped sighting or none in "
-                   "range; the records do not tell which)")
+        why = (f"; the records of {recorded} of them say the gate dropped the sighting at "
+               f"{gated}" if recorded else "; the records do not say whether the gate or the "
+               "range removed it")
+        out.append(f"the robot-robot NIS check (chi-square, 4 dof, probability {prob:g}; no "
+                   "config field) gates every sighting after a follower's first alignment "
+                   "against the accepted transform: the inter-robot method was unavailable at "
+                   f"{unavailable} of {later} such rendezvous ({', '.join(sorted(exps))})"
+                   + why + "; an unavailable method is counted, not scored")
+    if checked:
+        out.append("the leader's acceptance check (support and consistency of a transform "
+                   "before it enters the mission's global map; no config field) refused "
+                   f"{refused} of {checked} recorded rendezvous; the per-method tables merge "
+                   "each method's transform regardless, only the missions' final global map "
+                   "depends on it")
     return out
 
 

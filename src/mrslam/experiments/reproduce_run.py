@@ -217,6 +217,11 @@ def _rendezvous_entry(result: Any, rec: Any) -> dict[str, Any]:
         "success": bool(rec.success),
         "T": np.asarray(rec.T).tolist(),
         "T_true": np.asarray(rec.T_true).tolist(),
+        # the leader's own acceptance of the selector's transform for its global map and the
+        # robot-robot measurement gate's account (beyond the paper; "" without a measurement)
+        "accepted": bool(rec.accepted),
+        "check": str(rec.check),
+        "robot_gate": str(rec.robot_gate),
         "map_implied": _map_implied(rec, methods["data_association"]["T"],
                                     methods["data_association"]["success"]),
         "leader_map_landmarks": rec.leader_map_size,
