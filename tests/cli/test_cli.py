@@ -186,6 +186,7 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     res = runner.invoke(app, ["experiment", "planning", str(out), "--pairs", "3", "--out",
                               str(tmp_path / "pl"), "--workers", "1"])
     assert res.exit_code == 0, res.output
+    assert "3/3 pairs (100%)" in res.output  # the per-pair progress reached its end
     doc = json.loads((tmp_path / "pl" / "planning.json").read_text())
     assert doc["mode"] == "closed_loop"
     assert "true start to the true goal" in doc["reachability"]
