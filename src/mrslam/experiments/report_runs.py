@@ -157,3 +157,11 @@ def _matrix(runs: Runs, experiment: str, key: str, xs: Sequence[Any], method: st
 def _noise_sensor(rec: Mapping[str, Any]) -> str:
     return str(rec["spec"].get("noise_sensor") or "both")
 
+
+def _tentative(runs: Runs, experiment: str, n: int) -> str:
+    """``"tentative (n runs): "`` when a cell holds fewer runs than the full report's."""
+    from mrslam.experiments.reproduce_specs import default_runs
+
+    if n >= default_runs(False)[experiment]:
+        return ""
+    return f"tentative ({n} run{'s' if n != 1 else ''}): "

@@ -24,7 +24,7 @@ from mrslam.experiments.report_paper import (
     PAPER_TABLE3,
     PAPER_THRESHOLD,
 )
-from mrslam.experiments.report_runs import Runs, _col, _first_rv, _sig_col
+from mrslam.experiments.report_runs import Runs, _col, _first_rv, _sig_col, _tentative
 from mrslam.experiments.report_stats import _nanmedian, paired_difference
 
 
@@ -396,9 +396,7 @@ def _available_median(rvs: Sequence[Mapping[str, Any]], method: str) -> str:
 
 def _cell_tentative(runs: Runs, experiment: str, key: str) -> str:
     """``"tentative (n runs): "`` when the experiment's smallest cell holds fewer runs than the
-    full report's (:func:`mrslam.experiments.report_verdicts._tentative`)."""
-    from mrslam.experiments.report_verdicts import _tentative
-
+    full report's (:func:`mrslam.experiments.report_runs._tentative`)."""
     cells: dict[tuple[Any, ...], int] = {}
     for r in runs.select(experiment):
         sp = r["spec"]

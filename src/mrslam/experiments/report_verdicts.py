@@ -21,20 +21,11 @@ from mrslam.experiments.report_paper import (
     PAPER_TABLE3,
     PAPER_THRESHOLD,
 )
-from mrslam.experiments.report_runs import Runs, _available, _col
+from mrslam.experiments.report_runs import Runs, _available, _col, _tentative
 from mrslam.experiments.report_stats import _nanmedian, paired_difference
 
 #: a relative error above this makes a transform unusable (Table II's "fails")
 UNUSABLE_REL = 0.10
-
-
-def _tentative(runs: Runs, experiment: str, n: int) -> str:
-    """``"tentative (n runs): "`` when a cell holds fewer runs than the full report's."""
-    from mrslam.experiments.reproduce_specs import default_runs
-
-    if n >= default_runs(False)[experiment]:
-        return ""
-    return f"tentative ({n} run{'s' if n != 1 else ''}): "
 
 
 def _sig(c: Mapping[str, float | int], better: str, worse: str) -> str:
