@@ -625,9 +625,9 @@ class RealDataConfig(_Model):
         the signatures ``(id, 0)``: the signature overlap is the number of shared ids, RANSAC's
         candidates are the same-id pairs, and same-id landmarks are fused (the signature
         thresholds, th0 among them, are 0.5: half the spacing of two integer ids, in id units).
-        Unknown association:
-        the signatures are the measured widths (diameters): the simulated missions' settings
-        with the signature thresholds at three times ``sigma_diameter_m``."""
+        Unknown association: the signatures are the measured widths (diameters): the simulated
+        missions' settings with the signature thresholds at three times
+        ``sigma_diameter_m``."""
         if self.association == "unknown":
             sig = 3.0 * self.sigma_diameter_m
             return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
