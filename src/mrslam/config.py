@@ -213,11 +213,19 @@ class FilterConfig(_Model):
     #: FastSLAM's hot path in compiled (Numba) kernels; false runs the NumPy reference code
     #: (the same results to rounding, slower)
     compiled: StrictBool = True
+    #: unknown association: drop a spurious landmark once the scans it was in view unmatched
+    #: reach this many times its observations (0: off; see mrslam.slam.fastslam2)
+    drop_misses: Annotated[int, Field(ge=0, le=1000), _NOT_BOOL] = 0
+    #: the view those misses are counted in: range [m] and half field of view [deg]
+    view_range_m: Pos = 1e6
+    view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0
 
     @model_validator(mode="after")
     def _gates_ordered(self) -> FilterConfig:
         if self.gate_augment < self.gate_reject:
             raise ValueError("gate_augment must be >= gate_reject")
+        if self.drop_misses and self.association != "unknown":
+            raise ValueError("drop_misses needs association 'unknown'")
         return self
 
 
@@ -513,6 +521,10 @@ class RealDataConfig(_Model):
             within this radius when the pose gates would map it again (0: off).
         vehicle: an Ackermann car's geometry (:class:`AckermannConfig`), for odometry in the
             ``ackermann`` motion model.
+        drop_misses, view_range_m, view_half_angle_deg: unknown association with FastSLAM:
+            drop a landmark once the scans in which it was in view (within the range and half
+            field of view of the sensor pose) with no observation near it reach
+            ``drop_misses`` times its observations (spurious detections seen once; 0: off).
     """
 
     robots: Annotated[tuple[Annotated[int, Field(ge=1), _NOT_BOOL], ...],
@@ -547,6 +559,9 @@ class RealDataConfig(_Model):
     sigma_diameter_m: Sigma = 0.05
     loop_closure_radius_m: NonNeg = 0.0
     vehicle: AckermannConfig = Field(default_factory=lambda: AckermannConfig())
+    drop_misses: Annotated[int, Field(ge=0, le=1000), _NOT_BOOL] = 0
+    view_range_m: Pos = 1e6
+    view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0
 
     def __init__(self, **data: Any) -> None:
         """Keyword construction from code: bad values raise :class:`~mrslam.errors.InputError`
@@ -562,6 +577,8 @@ class RealDataConfig(_Model):
         if self.association == "unknown" and self.estimator != "fastslam":
             raise ValueError(f"association: 'unknown' needs estimator 'fastslam' (the smoother "
                              f"has no data-association front end), got {self.estimator!r}")
+        if self.drop_misses and self.association != "unknown":
+            raise ValueError("drop_misses needs association 'unknown'")
         if len(set(self.robots)) != len(self.robots):
             raise ValueError(f"robots: repeated ids in {list(self.robots)}")
         if self.leader_id not in self.robots:

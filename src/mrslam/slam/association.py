@@ -228,15 +228,18 @@ def known_gate(ps: ParticleSet, matches: Matches, R: FloatArray, probability: fl
 
 def nearest_neighbour(ps: ParticleSet, z: FloatArray, R: FloatArray, gate_reject: float,
                       gate_augment: float
-                      ) -> tuple[IntArray, FloatArray, FloatArray, NDArray[np.bool_]] | None:
+                      ) -> tuple[IntArray, FloatArray, FloatArray, NDArray[np.bool_],
+                                 NDArray[np.bool_]] | None:
     """Unknown association, per particle: each observation ``z`` ``(K, 2)`` to the landmark of
     least normalised innovation squared (``S = H_x P_v H_x^T + H_m P H_m^T + R``), accepted
     below ``gate_reject``, a new landmark above ``gate_augment`` and ignored between the two.
 
     Returns the slots ``A`` ``(M, K)`` (or ``NEW``, ``IGNORE``), their NIS ``(M, K)``, the
-    landmark means ``(M, C, 2)`` of the first ``C`` slots and which of those slots each
-    particle holds ``(M, C)``; None when no particle holds a landmark (every observation is
-    new). Two observations may still pick one landmark (:func:`one_observation_per_landmark`).
+    landmark means ``(M, C, 2)`` of the first ``C`` slots, which of those slots each
+    particle holds ``(M, C)`` and which landmarks some observation lies near (NIS below
+    ``gate_augment``: not evidence that the landmark is absent) ``(M, C)``; None when no
+    particle holds a landmark (every observation is new). Two observations may still pick one
+    landmark (:func:`one_observation_per_landmark`).
     """
     C = int(ps.n_lm.max())
     if C == 0:
@@ -258,7 +261,8 @@ def nearest_neighbour(ps: ParticleSet, z: FloatArray, R: FloatArray, gate_reject
     best_nis = np.take_along_axis(nis, best[..., None], axis=2)[..., 0]
     A = np.where(best_nis < gate_reject, best,
                  np.where(best_nis > gate_augment, NEW, IGNORE)).astype(np.int64)
-    return A, best_nis, mu, exists
+    near = (nis < gate_augment).any(axis=1)
+    return A, best_nis, mu, exists, near
 
 
 def one_observation_per_landmark(A: IntArray, best_nis: FloatArray) -> None:
@@ -320,3 +324,37 @@ def signature_loop_closure(ps: ParticleSet, A: IntArray, z: FloatArray, sig: Flo
     ok = new & np.isfinite(first) & clear
     A[ok] = pick[ok]
     best_nis[ok] = gate_reject  # such a match loses any clash with a gated one
+
+
+def in_view_unmatched(pose: FloatArray, A: IntArray, mu: FloatArray,
+                      candidates: NDArray[np.bool_], view_range_m: float,
+                      view_half_angle_rad: float) -> NDArray[np.bool_]:
+    """Which landmarks ``(M, C)`` (means ``mu`` ``(M, C, 2)``) each particle had in view at its
+    pose ``(M, 3)`` (range below ``view_range_m``, bearing within ``view_half_angle_rad`` of
+    the heading) among ``candidates`` (held, no observation near) and did not match in ``A``
+    ``(M, K)``: a miss of FastSLAM's spurious-landmark drop."""
+    dx = mu[..., 0] - pose[:, 0:1]
+    dy = mu[..., 1] - pose[:, 1:2]
+    out = candidates & (dx * dx + dy * dy < view_range_m ** 2)
+    if view_half_angle_rad < math.pi:
+        off = np.abs(wrap_angle_fast(np.arctan2(dy, dx) - pose[:, 2:3]))
+        out &= off < view_half_angle_rad
+    rr, kk = np.nonzero(A >= 0)
+    out[rr, A[rr, kk]] = False
+    return out
+
+
+def count_misses(ps: ParticleSet, missed: NDArray[np.bool_], drop_misses: int) -> int:
+    """Add one miss to the landmarks ``missed`` ``(M, C)`` (:func:`in_view_unmatched`, slots
+    as at the association) and remove those whose misses reached ``drop_misses`` times their
+    observations (the log-odds of existence ``count - misses / drop_misses`` at zero); how
+    many were removed (summed over the particles)."""
+    if not missed.any():
+        return 0
+    rr, ss = np.nonzero(missed)
+    miss = ps.gather("miss", rr, ss) + 1
+    drop = miss >= drop_misses * ps.gather("count", rr, ss)
+    ps.scatter(rr, ss, {"miss": miss})
+    if drop.any():
+        ps.remove_landmarks(rr[drop], ss[drop])
+    return int(np.count_nonzero(drop))

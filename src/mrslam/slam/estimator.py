@@ -17,6 +17,7 @@ real-data mission file) runs it (the README's "Layout" shows a whole one).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Protocol
@@ -137,7 +138,9 @@ def _fastslam(spec: EstimatorSpec) -> Estimator:
                      loop_closure_radius_m=f.loop_closure_radius_m,
                      signature_gate=f.signature_gate,
                      known_gate_probability=f.known_gate_probability, compiled=f.compiled,
-                     weighting=f.weighting)
+                     weighting=f.weighting, drop_misses=f.drop_misses,
+                     view_range_m=f.view_range_m,
+                     view_half_angle_rad=math.radians(f.view_half_angle_deg))
 
 
 def _smoother(spec: EstimatorSpec) -> Estimator:

@@ -22,6 +22,16 @@ known id is dropped instead of pulling the pose and the landmark. Under unknown 
 an observation that a particle explains by a new landmark (or ignores) contributes the constant
 likelihood ``p0`` of an innovation at the ``gate_augment`` boundary.
 
+Spurious landmarks (unknown association, ``drop_misses > 0``): Montemerlo's landmark existence
+in counting form. Each landmark counts the scans in which it was in view (within
+``view_range_m`` and ``view_half_angle_rad`` of the predicted pose) while no observation of the
+scan came near it (every NIS above ``gate_augment``) and it was not matched; a particle drops it
+once those misses reach ``drop_misses`` times its observations, i.e. the log-odds of existence
+``count - misses / drop_misses`` fell to zero. A detection seen once and never again is dropped
+after ``drop_misses`` such scans; a tree seen ``n`` times survives ``n drop_misses`` of them.
+Per particle, vectorised (:meth:`FastSlam2._count_misses`,
+:meth:`~mrslam.slam.particles.ParticleSet.remove_landmarks`).
+
 State layout (arrays, see :class:`~mrslam.slam.particles.ParticleSet`): no per-particle objects
 and no Python loop over particles; the only Python loop is over the few observations of a step
 (the sequential proposal). Landmark storage grows by doubling as landmarks are found. Under known
@@ -67,6 +77,8 @@ from mrslam.slam.association import (
     IGNORE,
     NEW,
     Matches,
+    count_misses,
+    in_view_unmatched,
     known_gate,
     known_row,
     nearest_neighbour,
@@ -123,6 +135,11 @@ class FastSlam2:
             re-observations' likelihood with the pose marginalised under its prediction,
             ``N(z; h(x_pred), H_x Pv H_x^T + H_m P H_m^T + R)``, the same expectation with less
             variance.
+        drop_misses: unknown association: drop a landmark once the scans in which it was in
+            view with no observation near it reach ``drop_misses`` times its observations (see
+            the module docstring; 0 disables).
+        view_range_m, view_half_angle_rad: the view a miss is counted in: range [m] and half the
+            field of view [rad] about the heading.
         compiled: run the hot path (prediction, the known-id gate, proposal, sampling,
             weights and landmark updates of known association, the pose estimate) in the
             compiled kernels of :mod:`mrslam.slam._kernels`, which agree with the NumPy code to
@@ -142,6 +159,9 @@ class FastSlam2:
     loop_closure_radius_m: float = 15.0
     signature_gate: float = 13.82
     known_gate_probability: float = 0.999
+    drop_misses: int = 0
+    view_range_m: float = math.inf
+    view_half_angle_rad: float = math.pi
     compiled: bool = True
     _ps: ParticleSet = field(init=False)
     _pending: list[tuple[float, float, float]] = field(init=False, default_factory=list)
@@ -159,6 +179,10 @@ class FastSlam2:
     _weights_of: tuple[FloatArray, FloatArray] | None = field(init=False, default=None)
     #: known-id re-observations rejected by :meth:`_gate_known`
     n_gated: int = field(init=False, default=0)
+    #: landmarks dropped as spurious, summed over the particles
+    n_dropped: int = field(init=False, default=0)
+    #: the landmarks each particle had in view unmatched at this scan's association, (M, C)
+    _missed: NDArray[np.bool_] | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.weighting not in ("sampled", "marginal"):
@@ -174,6 +198,14 @@ class FastSlam2:
         Q = np.asarray(self.noise.motion_cov, dtype=float)
         if R.shape != (2, 2) or Q.shape != (2, 2):
             raise InputError("motion_cov and range_bearing_cov must be 2x2")
+        if self.drop_misses < 0:
+            raise InputError(f"drop_misses must be >= 0, got {self.drop_misses}")
+        if self.drop_misses and self.association != "unknown":
+            raise InputError("drop_misses: dropping spurious landmarks needs association "
+                             "'unknown' (known ids are never spurious)")
+        if not (self.view_range_m > 0 and 0 < self.view_half_angle_rad <= math.pi):
+            raise InputError(f"view_range_m must be > 0 and view_half_angle_rad in (0, pi], got "
+                             f"{self.view_range_m} and {self.view_half_angle_rad}")
         self._ps = ParticleSet.create(self.n_particles, self.initial_pose)
         # likelihood of an observation explained by a new landmark: a Gaussian innovation with the
         # sensor covariance at the augment gate
@@ -315,11 +347,21 @@ class FastSlam2:
                                   self.gate_augment)
         if found is None:
             return np.full((M, K), NEW, np.int64)
-        A, best_nis, mu, exists = found
+        A, best_nis, mu, exists, near = found
         if sig is not None:
             self._signature_loop_closure(A, z, sig, mu, exists, best_nis)
         one_observation_per_landmark(A, best_nis)
+        if self.drop_misses:
+            self._missed = in_view_unmatched(self._ps.pose, A, mu, exists & ~near,
+                                             self.view_range_m, self.view_half_angle_rad)
         return A
+
+    def _count_misses(self) -> None:
+        """Add this scan's misses and drop the landmarks whose misses reached ``drop_misses``
+        times their observations (:func:`~mrslam.slam.association.count_misses`)."""
+        missed, self._missed = self._missed, None
+        if missed is not None:
+            self.n_dropped += count_misses(self._ps, missed, self.drop_misses)
 
     def _signature_loop_closure(self, A: IntArray, z: FloatArray, sig: FloatArray,
                                 mu: FloatArray, exists: NDArray[np.bool_],
@@ -422,6 +464,7 @@ class FastSlam2:
         # creation tags: the k-th observation of the n-th non-empty scan has tag
         # (observations in earlier non-empty scans) + k
         self._next_tag += K
+        self._count_misses()
         resampled = self._resample(w, n_eff, bad, compiled=False)
         return StepInfo(K, n_re, n_new, resampled, n_eff)
 
@@ -710,8 +753,12 @@ class FastSlam2:
         raise InputError(f"map.method: unknown map combination method {method!r}")
 
     def counters(self) -> dict[str, int]:
-        """``resamples``: how often the particles were resampled."""
-        return {"resamples": self.n_resamples}
+        """``resamples``: how often the particles were resampled; ``landmarks_dropped``
+        (with ``drop_misses``): spurious landmarks dropped, summed over the particles."""
+        out = {"resamples": self.n_resamples}
+        if self.drop_misses:
+            out["landmarks_dropped"] = self.n_dropped
+        return out
 
     @property
     def tags_are_ids(self) -> bool:

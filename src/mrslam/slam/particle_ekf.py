@@ -303,4 +303,5 @@ def initialise_landmarks(ps: ParticleSet, rr: IntArray, kk: IntArray, ss: IntArr
     cov = Gz @ R @ np.swapaxes(Gz, 1, 2)
     tag = tags[kk]
     ps.scatter(rr, ss, {"mean": mean, "cov": cov, "sig": sig[kk],
-                        "count": np.ones(rr.size, np.int64), "id": tag})
+                        "count": np.ones(rr.size, np.int64), "id": tag,
+                        "miss": np.zeros(rr.size, np.int64)})

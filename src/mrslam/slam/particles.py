@@ -76,7 +76,7 @@ def _blank_block() -> dict[str, NDArray[Any]]:
     """The content of an empty block: what an unused landmark slot holds."""
     return {"mean": np.zeros((BLOCK, 2)), "cov": np.tile(np.eye(2), (BLOCK, 1, 1)),
             "sig": np.zeros((BLOCK, 2)), "count": np.zeros(BLOCK, np.int64),
-            "id": np.full(BLOCK, -1, np.int64)}
+            "id": np.full(BLOCK, -1, np.int64), "miss": np.zeros(BLOCK, np.int64)}
 
 
 class ParticleSet:
@@ -91,6 +91,8 @@ class ParticleSet:
         lm_sig: ``(M, C, 2)`` running means of the landmark signatures (width, z) [m].
         lm_count: ``(M, C)`` observations behind each landmark (0: empty slot).
         lm_id: ``(M, C)`` landmark ids (true ids, or creation tags under unknown association).
+        lm_miss: ``(M, C)`` scans in which a landmark was in view but no observation came near
+            it (FastSLAM's spurious-landmark drop; unused, and not kept, under known association).
         n_lm: ``(M,)`` landmarks held by each particle (slots ``0..n_lm-1`` are used).
 
     Landmark storage is block-shared with copy-on-write (a flat version of Montemerlo's
@@ -448,6 +450,44 @@ class ParticleSet:
     @lm_id.setter
     def lm_id(self, value: ArrayLike) -> None:
         self._set_dense("id", value)
+
+    @property
+    def lm_miss(self) -> IntArray:
+        return self.dense("miss")
+
+    def remove_landmarks(self, rows: IntArray, slots: IntArray) -> None:
+        """Remove the landmarks at the distinct pairs ``(rows, slots)`` (slots below each
+        particle's ``n_lm``), keeping every particle's slots ``0..n_lm-1`` dense: each freed slot
+        below the particle's new count takes one of its kept landmarks from above it (moved
+        whole, every field), so a particle's landmarks keep their ids, only their slots change
+        (slots are internal under unknown association; the known-id slot table is not
+        updated, so known association must not remove)."""
+        rows = np.asarray(rows, dtype=np.int64).ravel()
+        slots = np.asarray(slots, dtype=np.int64).ravel()
+        if rows.size == 0:
+            return
+        M = self.n_particles
+        gone = np.bincount(rows, minlength=M)
+        new_n = self.n_lm - gone
+        if np.any(new_n < 0) or np.any(slots >= self.n_lm[rows]):
+            raise ValueError("remove_landmarks: a slot beyond the particle's landmarks")
+        C = max(self.capacity, 1)
+        key = rows * C + slots
+        hole = slots < new_n[rows]
+        # the slots above each new count, new_n .. n_lm - 1 (as many as the removals)
+        pr = np.repeat(np.arange(M), gone)
+        start = np.repeat(np.cumsum(gone) - gone, gone)
+        ps_ = new_n[pr] + (np.arange(pr.size) - start)
+        kept = ~np.isin(pr * C + ps_, key)
+        fr, fs = pr[kept], ps_[kept]
+        hk = np.sort(key[hole])
+        hr, hs = np.divmod(hk, C)
+        order = np.lexsort((fs, fr))  # (pairs by particle; one filler per hole)
+        fr, fs = fr[order], fs[order]
+        if hr.size:
+            values = {name: self.gather(name, fr, fs) for name in self._pool}
+            self.scatter(hr, hs, values)
+        self.n_lm = new_n
 
     def ensure_capacity(self, needed: int) -> None:
         """Grow landmark storage (doubling) so that ``needed`` slots fit (new blocks blank)."""

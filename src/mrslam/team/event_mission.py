@@ -136,7 +136,9 @@ def _estimator(cfg: RealDataConfig, rng: np.random.Generator) -> Estimator:
     flt = FilterConfig(estimator=cfg.estimator, particles=cfg.particles,
                        association=cfg.association, weighting=cfg.weighting,
                        known_gate_probability=cfg.known_gate_probability,
-                       loop_closure_radius_m=cfg.loop_closure_radius_m)
+                       loop_closure_radius_m=cfg.loop_closure_radius_m,
+                       drop_misses=cfg.drop_misses, view_range_m=cfg.view_range_m,
+                       view_half_angle_deg=cfg.view_half_angle_deg)
     return make_estimator(EstimatorSpec(filter=flt, smoother=SmootherConfig(robust=cfg.robust),
                                         noise=noise, rng=rng))
 
