@@ -1,7 +1,7 @@
 """Victoria Park (the paper's hard case on real data): the whole 1,549 s drive with
 ``configs/victoria_park.toml`` (FastSLAM 2.0, unknown association by position and tree
-diameter, the Ackermann car), as one robot and cut into two robots that only map alignment can
-merge.
+diameter, the Ackermann car), as one robot and cut into two and four robots that only map alignment
+can merge.
 
 Rows, per robot: RMS position error against the GPS after an SE(2) fit (jumps left out) for the
 estimate and for dead reckoning, scans, trees mapped; per run: the global map's size, the
@@ -55,9 +55,9 @@ def run(robots: tuple[int, ...] = (1,)) -> list[dict[str, object]]:
 def markdown_report() -> str:
     from bench_fastslam import markdown
 
-    rows = run((1,)) + run((1, 2))
+    rows = run((1,)) + run((1, 2)) + run((1, 2, 3, 4))
     return ("`configs/victoria_park.toml` on the whole drive (M = 30 particles): one robot, and "
-            "the drive cut into two robots (each its own frame, no sightings of each other, "
+            "the drive cut into two and four robots (each its own frame, no sightings of each other, "
             "merged only by map alignment). gps_rmse_m: RMS position error against the GPS "
             "after an SE(2) fit per robot (GPS jumps left out); published figures on this data, "
             "each with its own fixes and alignment: 2.5-4.4 m (data README). cpu_s: process "

@@ -189,7 +189,7 @@ class FilterConfig(_Model):
     """Per-robot estimator settings: FastSLAM 2.0 (the paper's) or the smoother."""
 
     #: ``fastslam``: FastSLAM 2.0 with ``particles``; ``smoother``: the GTSAM factor graph
-    #: of ``[smoother]`` (known association only); or any estimator registered with
+    #: of ``[smoother]``; or any estimator registered with
     #: ``mrslam.slam.register_estimator`` (checked when the scenario is loaded)
     estimator: EstimatorName = "fastslam"
     particles: Annotated[int, Field(ge=1, le=100_000), _NOT_BOOL] = 100
@@ -413,8 +413,6 @@ class ScenarioConfig(_Model):
             raise ValueError(f"robot ids must be unique, got {ids}")
         if len(ids) > 1 and self.team.leader_id not in ids:
             raise ValueError(f"team.leader_id {self.team.leader_id} is not a robot id ({ids})")
-        if self.filter.estimator == "smoother" and self.filter.association != "known":
-            raise ValueError("filter.estimator = 'smoother' needs filter.association = 'known'")
         return self
 
     def vehicle_for(self, robot: RobotConfig) -> VehicleConfig:
@@ -508,11 +506,12 @@ class RealDataConfig(_Model):
         landmark_interval_s: a robot uses a landmark's measurement only if it used none of the
             same landmark in the last ``landmark_interval_s`` seconds (0: every measurement).
         global_map: ``"kalman"``, ``"intersection"`` or ``"joint"`` (needs the smoother); None:
-            joint for the smoother, intersection for FastSLAM (:attr:`map_fusion`).
+            joint for the smoother with known association, else intersection
+            (:attr:`map_fusion`).
         association: ``"known"`` (every measurement carries its landmark's id, MRCLAM's
             barcodes) or ``"unknown"`` (unlabelled landmarks matched by position and signature,
-            Victoria Park's trees: FastSLAM 2.0's per-particle association; needs
-            ``estimator = "fastslam"``).
+            Victoria Park's trees: FastSLAM 2.0's per-particle association, or the smoother's
+            nearest neighbour on its marginals).
         sigma_steer_rad: per-sample steering noise of an Ackermann car's odometry (its
             ``motion_cov`` is diag(``sigma_v_mps``, ``sigma_steer_rad``)^2).
         sigma_diameter_m: noise of a measured landmark signature (a tree's diameter) under
@@ -574,9 +573,6 @@ class RealDataConfig(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> RealDataConfig:
-        if self.association == "unknown" and self.estimator != "fastslam":
-            raise ValueError(f"association: 'unknown' needs estimator 'fastslam' (the smoother "
-                             f"has no data-association front end), got {self.estimator!r}")
         if self.drop_misses and self.association != "unknown":
             raise ValueError("drop_misses needs association 'unknown'")
         if len(set(self.robots)) != len(self.robots):
@@ -587,6 +583,9 @@ class RealDataConfig(_Model):
         if self.global_map == "joint" and self.estimator != "smoother":
             raise ValueError("global_map: 'joint' needs estimator 'smoother' (the robots' "
                              "factor graphs), got estimator 'fastslam'")
+        if self.global_map == "joint" and self.association != "known":
+            raise ValueError("global_map: 'joint' needs association 'known' (one variable per "
+                             "landmark id across the robots)")
         return self
 
     def with_(self, **changes: object) -> RealDataConfig:
@@ -611,7 +610,9 @@ class RealDataConfig(_Model):
         for FastSLAM."""
         if self.global_map is not None:
             return self.global_map
-        return "joint" if self.estimator == "smoother" else "intersection"
+        if self.estimator == "smoother" and self.association == "known":
+            return "joint"
+        return "intersection"
 
     @property
     def ackermann_cov(self) -> np.ndarray:

@@ -24,7 +24,14 @@ carries the pose uncertainty the map inherited (computed when a map is handed of
 the next update). Per update, GTSAM 4.3's iSAM2 still costs time linear in the trajectory
 (measured: its temporary Bayes tree's destructor walks the whole tree), so the per-scan cost is
 not flat (``benchmarks/bench_wait.py``).
-Known data association only (the landmark id is the variable key).
+Data association: known (the landmark id is the variable key) or unknown
+(:meth:`Smoother._associate`): each observation to its nearest landmark by the Mahalanobis
+distance on the current marginals (the pose's and the landmark's from iSAM2, the sensor noise,
+and the signature's when the noise has a ``signature_cov``), greedily one observation per
+landmark, accepted below ``gate_reject``, a new landmark above ``gate_augment`` (between them the
+observation is left out); the landmark factors are then robust as ``settings.robust`` says
+(Cauchy or Huber bound a wrong match's pull). A new landmark's id is its creation tag, as
+FastSLAM's: the index of the observation that made it among every observation given so far.
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mrslam.arrays import FloatArray
+from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import MapCombineConfig, SmootherConfig
 from mrslam.errors import InputError
 from mrslam.geometry import compose, rot
@@ -45,7 +52,7 @@ from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.maps.shape import gauge_free_covariances
 from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
 from mrslam.motion.unicycle import unicycle_increment
-from mrslam.slam.models import FilterNoise, g
+from mrslam.slam.models import FilterNoise, H_m, H_x, g, h
 
 #: the prior that defines the frame: the start pose, to ~micrometres
 _PRIOR_SIGMA = 1e-4
@@ -107,12 +114,23 @@ class Smoother:
     #: makes the system too ill-conditioned to solve (1e-8 fails on webmap's long stretches with
     #: one landmark in view: GTSAM's IndeterminateSystemException); 1e-6 is 1 mm per keyframe
     motion_var_floor: float = 1e-6
+    #: unknown association: accept the nearest landmark below this Mahalanobis distance
+    #: squared (range, bearing and, with a ``signature_cov``, the signature's width; 11.34 is
+    #: chi-square(3)'s 99 % quantile), a new landmark above ``gate_augment``
+    gate_reject: float = 11.34
+    gate_augment: float = 25.0
+    #: unknown association: landmarks farther than this from where an observation puts it
+    #: are not candidates (bounds the marginals computed per scan) [m]
+    candidate_radius_m: float = 10.0
     n_keyframes: int = field(init=False, default=1)
 
     def __post_init__(self) -> None:
-        if self.association != "known":
-            raise InputError("smoother: needs known data association (filter.association = "
-                             f"'known'), got {self.association!r}")
+        if self.association not in ("known", "unknown"):
+            raise InputError("smoother: association must be 'known' or 'unknown', got "
+                             f"{self.association!r}")
+        if not 0.0 < self.gate_reject <= self.gate_augment:
+            raise InputError(f"smoother: need 0 < gate_reject <= gate_augment, got "
+                             f"{self.gate_reject} and {self.gate_augment}")
         if not isinstance(self.settings, SmootherConfig):
             raise InputError("smoother: settings must be a mrslam.config.SmootherConfig, got "
                              f"{type(self.settings).__name__}")
@@ -154,6 +172,11 @@ class Smoother:
         self._lm_count: dict[int, int] = {}
         self._map_cache: tuple[int, LandmarkMap] | None = None
         self._version = 0
+        #: unknown association: every landmark's estimate (refreshed after each update for
+        #: the landmarks it measured), by id
+        self._lm_mean: dict[int, FloatArray] = {}
+        self._next_id = 0
+        self.n_ignored = 0
 
     # ------------------------------------------------------------------ motion
     def predict(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
@@ -242,13 +265,21 @@ class Smoother:
             ids: ``(K,)`` the landmark ids (known association).
         """
         z = np.asarray(z_range_bearing, dtype=float).reshape(-1, 2)
-        if ids is None:
-            raise InputError("smoother: update needs the landmark ids (known association)")
-        lm = np.asarray(ids, dtype=np.int64).reshape(-1)
-        if lm.shape[0] != z.shape[0]:
-            raise InputError(f"smoother: {z.shape[0]} observations but {lm.shape[0]} ids")
         sig = (np.zeros((z.shape[0], 2)) if signatures is None
                else np.asarray(signatures, dtype=float).reshape(-1, 2))
+        if not (np.isfinite(z).all() and np.isfinite(sig).all()):
+            raise InputError("smoother: observations contain NaN or infinite values")
+        if self.association == "unknown":
+            lm = self._associate(z, sig if signatures is not None else None)
+            keep = lm >= 0
+            self.n_ignored += int(np.count_nonzero(~keep))
+            z, sig, lm = z[keep], sig[keep], lm[keep]
+        else:
+            if ids is None:
+                raise InputError("smoother: update needs the landmark ids (known association)")
+            lm = np.asarray(ids, dtype=np.int64).reshape(-1)
+            if lm.shape[0] != z.shape[0]:
+                raise InputError(f"smoother: {z.shape[0]} observations but {lm.shape[0]} ids")
         self._keyframe()
         gt = self._gt
         xk = self._X(self._k)
@@ -265,6 +296,68 @@ class Smoother:
             self._lm_count[int(i)] = n
             self._lm_sig[int(i)] += (s - self._lm_sig[int(i)]) / n
         self._flush()
+        if self.association == "unknown":
+            for i in lm.tolist():
+                self._lm_mean[int(i)] = np.asarray(
+                    self._isam.calculateEstimatePoint2(self._L(int(i))), dtype=float)
+
+    def _associate(self, z: FloatArray, sig: FloatArray | None) -> IntArray:
+        """Unknown association: each observation's landmark id ``(K,)``, a new id for a new
+        landmark, -1 for one left out (see the module docstring)."""
+        K = z.shape[0]
+        out = np.full(K, -1, np.int64)
+        ids = np.fromiter(self._lm_mean, np.int64, len(self._lm_mean))
+        best = np.full(K, np.inf)
+        if ids.size and K:
+            x, P = self.pose_estimate()
+            means = np.array([self._lm_mean[int(i)] for i in ids.tolist()])
+            d2 = self._association_distances(x, P, z, sig, ids, means)
+            best = d2.min(axis=1)
+            taken: set[int] = set()
+            for flat in np.argsort(d2, axis=None).tolist():  # greedy, nearest pairs first
+                k, j = divmod(flat, ids.size)
+                if d2[k, j] >= self.gate_reject:
+                    break
+                if out[k] < 0 and j not in taken:
+                    out[k] = ids[j]
+                    taken.add(j)
+        new = (out < 0) & (best > self.gate_augment)
+        out[new] = self._next_id + np.flatnonzero(new)
+        self._next_id += K
+        return out
+
+    def _association_distances(self, x: FloatArray, P: FloatArray, z: FloatArray,
+                               sig: FloatArray | None, ids: IntArray, means: FloatArray
+                               ) -> FloatArray:
+        """Mahalanobis distances squared ``(K, N)`` of the observations ``z`` to the landmarks
+        ``ids`` at ``means``: ``v^T S^-1 v`` with ``S = H_x P H_x^T + H_m P_l H_m^T + R``
+        (``P`` the pose's marginal, ``P_l`` the landmark's from iSAM2), plus the signature's
+        ``(w - w_l)^2 / (var (1 + 1/n_l))`` with a ``signature_cov``; inf beyond
+        ``candidate_radius_m``."""
+        K, N = z.shape[0], ids.size
+        out = np.full((K, N), np.inf)
+        at = g(x, z)  # where each observation puts its landmark
+        gap = np.hypot(at[:, None, 0] - means[None, :, 0], at[:, None, 1] - means[None, :, 1])
+        cand = np.flatnonzero((gap < self.candidate_radius_m).any(axis=0))
+        if cand.size == 0:
+            return out
+        R = np.asarray(self.noise.range_bearing_cov, dtype=float)
+        mu = means[cand]
+        Pl = np.array([self._isam.marginalCovariance(self._L(int(i))) for i in ids[cand]])
+        Hx, Hm = H_x(x, mu), H_m(x, mu)
+        S = Hx @ P @ Hx.transpose(0, 2, 1) + Hm @ Pl @ Hm.transpose(0, 2, 1) + R
+        Sinv = np.linalg.inv(S)
+        v = z[:, None, :] - h(x, mu)[None]
+        v[..., 1] = (v[..., 1] + math.pi) % (2.0 * math.pi) - math.pi
+        d2 = np.einsum("kni,nij,knj->kn", v, Sinv, v)
+        cov = self.noise.signature_cov
+        if sig is not None and cov is not None:
+            var = float(np.asarray(cov, dtype=float)[0, 0])
+            n = np.array([self._lm_count[int(i)] for i in ids[cand]], dtype=float)
+            w = np.array([self._lm_sig[int(i)][0] for i in ids[cand]])
+            d2 = d2 + (sig[:, None, 0] - w[None]) ** 2 / (var * (1.0 + 1.0 / n))[None]
+        out[:, cand] = np.where(gap[:, cand] < self.candidate_radius_m, d2, np.inf)
+        return out
 
     def _flush(self) -> None:
         if self._graph.size() == 0 and self._values.size() == 0:
@@ -340,13 +433,17 @@ class Smoother:
         return self.pose_estimate()
 
     def counters(self) -> dict[str, int]:
-        """``keyframes``: the poses in the graph."""
-        return {"keyframes": self.n_keyframes}
+        """``keyframes``: the poses in the graph; ``ignored`` (unknown association): the
+        observations between the gates, left out."""
+        out = {"keyframes": self.n_keyframes}
+        if self.association == "unknown":
+            out["ignored"] = self.n_ignored
+        return out
 
     @property
     def tags_are_ids(self) -> bool:
-        """Landmark ids are the true ids (known association)."""
-        return True
+        """Landmark ids are the true ids (known association), else creation order."""
+        return self.association == "known"
 
 
 def _robot_pose_key(gt: Any, robot_id: int, key: int) -> int:
