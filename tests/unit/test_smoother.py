@@ -129,11 +129,48 @@ def test_motion_factor_is_the_projects_motion_model_with_propagated_noise(model:
     np.testing.assert_allclose(fac.unwhitenedError(v), 0.0, atol=1e-12)
 
 
-def test_smoother_refuses_unknown_association() -> None:
+def test_smoother_refuses_a_bad_association() -> None:
     from mrslam.errors import InputError
 
-    with pytest.raises(InputError, match="known data association"):
-        Smoother(NOISE, association="unknown")
+    with pytest.raises(InputError, match="association must be 'known' or 'unknown'"):
+        Smoother(NOISE, association="maybe")
+    with pytest.raises(InputError, match="gate_reject <= gate_augment"):
+        Smoother(NOISE, association="unknown", gate_reject=30.0, gate_augment=25.0)
+
+
+def _webmap(configs_dir, seed: int, association: str, steps: int | None) -> dict:
+    from mrslam.experiments.simulate import run_simulation
+    from mrslam.io.scenario import load_scenario
+
+    over: dict = {"seed": seed, "filter": {"estimator": "smoother", "association": association}}
+    if steps:
+        over["sim"] = {"max_steps": steps, "end_at_max_steps": True}
+    return run_simulation(load_scenario(configs_dir / "webmap.toml", over)).robots[1].metrics()
+
+
+def test_smoother_unknown_association_maps_what_known_ids_map(configs_dir) -> None:
+    # the first 37 s of webmap without the ids: every landmark found once, the same trajectory
+    # and map as with the ids (measured: identical to 1 mm)
+    known = _webmap(configs_dir, 1, "known", 1500)
+    unknown = _webmap(configs_dir, 1, "unknown", 1500)
+    assert unknown["landmarks_missing"] == 0 and unknown["landmarks_duplicated"] == 0
+    assert unknown["landmarks_estimated"] == known["landmarks_estimated"] >= 5
+    assert abs(unknown["pose_rmse_m"] - known["pose_rmse_m"]) < 0.01
+    assert unknown["landmark_rmse_aligned_m"] < known["landmark_rmse_aligned_m"] + 0.01
+    assert unknown["landmark_nees_mean"] < 3.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_smoother_unknown_association_closes_webmaps_loops(configs_dir, seed: int) -> None:
+    # the whole webmap (two loops, metres of drift at the closures, past the marginals' gates:
+    # the diameter re-identifies them). Measured (seeds 1, 2, 3): aligned landmark RMSE 0.32,
+    # 0.50, 0.51 m against 0.33, 0.55, 0.51 m with the ids; 0, 1, 0 landmarks mapped twice
+    known = _webmap(configs_dir, seed, "known", None)
+    unknown = _webmap(configs_dir, seed, "unknown", None)
+    assert unknown["landmarks_missing"] == 0 and unknown["landmarks_duplicated"] <= 1
+    assert unknown["landmark_rmse_aligned_m"] < 1.1 * known["landmark_rmse_aligned_m"] + 0.02
+    assert unknown["pose_rmse_m"] < 1.1 * known["pose_rmse_m"] + 0.1
 
 
 @pytest.mark.slow

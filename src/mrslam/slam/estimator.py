@@ -147,7 +147,9 @@ def _smoother(spec: EstimatorSpec) -> Estimator:
     from mrslam.slam.smoother import Smoother
 
     return Smoother(noise=spec.noise, association=spec.filter.association,
-                    settings=spec.smoother)
+                    settings=spec.smoother,
+                    loop_closure_radius_m=spec.filter.loop_closure_radius_m,
+                    signature_gate=spec.filter.signature_gate)
 
 
 register_estimator("fastslam", _fastslam)

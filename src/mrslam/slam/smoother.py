@@ -121,7 +121,13 @@ class Smoother:
     gate_augment: float = 25.0
     #: unknown association: landmarks farther than this from where an observation puts it
     #: are not candidates (bounds the marginals computed per scan) [m]
-    candidate_radius_m: float = 10.0
+    candidate_radius_m: float = 30.0
+    #: unknown association with a ``signature_cov``: an observation no gate explains is matched
+    #: to the nearest landmark within this radius whose signature is compatible (below
+    #: ``signature_gate``), if clearly nearer than the next (FastSLAM's signature loop closure,
+    #: :func:`mrslam.slam.association.signature_loop_closure`; 0 disables) [m]
+    loop_closure_radius_m: float = 15.0
+    signature_gate: float = 13.82
     n_keyframes: int = field(init=False, default=1)
 
     def __post_init__(self) -> None:
@@ -321,10 +327,40 @@ class Smoother:
                 if out[k] < 0 and j not in taken:
                     out[k] = ids[j]
                     taken.add(j)
+            if sig is not None:
+                self._signature_loop_closure(x, z, sig, ids, means, best, out, taken)
         new = (out < 0) & (best > self.gate_augment)
         out[new] = self._next_id + np.flatnonzero(new)
         self._next_id += K
         return out
+
+    def _signature_loop_closure(self, x: FloatArray, z: FloatArray, sig: FloatArray,
+                                ids: IntArray, means: FloatArray, best: FloatArray,
+                                out: IntArray, taken: set[int]) -> None:
+        """Match the observations no gate explains (``best`` above ``gate_augment``) to a
+        landmark by signature within ``loop_closure_radius_m`` (see the field), in place on
+        ``out`` and ``taken``."""
+        cov = self.noise.signature_cov
+        if cov is None or self.loop_closure_radius_m <= 0:
+            return
+        var = np.diag(np.asarray(cov, dtype=float))
+        n = np.array([self._lm_count[int(i)] for i in ids.tolist()], dtype=float)
+        lsig = np.array([self._lm_sig[int(i)] for i in ids.tolist()])
+        at = g(x, z)
+        for k in np.flatnonzero((out < 0) & (best > self.gate_augment)).tolist():
+            gap = np.hypot(*(means - at[k]).T)
+            m2 = np.sum((sig[k] - lsig) ** 2 / var, axis=1) / (1.0 + 1.0 / n)
+            ok = (gap < self.loop_closure_radius_m) & (m2 < self.signature_gate)
+            ok[list(taken)] = False
+            if not ok.any():
+                continue
+            d = np.sort(gap[ok])
+            if d.size > 1 and not (d[1] > 2.0 * d[0] or d[1] - d[0] < 2.0):
+                continue  # ambiguous
+            j = int(np.flatnonzero(ok)[np.argmin(gap[ok])])
+            out[k] = ids[j]
+            best[k] = self.gate_reject
+            taken.add(j)
 
     def _association_distances(self, x: FloatArray, P: FloatArray, z: FloatArray,
                                sig: FloatArray | None, ids: IntArray, means: FloatArray
