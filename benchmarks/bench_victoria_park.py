@@ -13,13 +13,19 @@ duration (target: >= 10x real time).
 
 from __future__ import annotations
 
+import math
 import time
 import tomllib
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from mrslam.config import MissionFileConfig
 from mrslam.experiments.sources import run_source
+from mrslam.geometry import compose, inverse, transform_points
 from mrslam.scoring import score
+from mrslam.scoring.metrics import umeyama_se2
 from mrslam.settings import data_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,15 +47,45 @@ def run(robots: tuple[int, ...] = (1,)) -> list[dict[str, object]]:
                      "gps_rmse_m": rm.get("gps_rmse_m"),
                      "dead_reckoning_gps_rmse_m": rm.get("odometry_gps_rmse_m"),
                      "gps_fixes_used": rm.get("gps_fixes_used")})
-    first = next((a for a in res.arrivals if a.accepted), None)
+    merges, merged_rmse = _merges(res)
     rows.append({"robots": len(robots), "robot": "global map",
                  "trees_mapped": len(res.global_map),
                  "robots_merged": ", ".join(str(r) for r in res.global_map.robots),
-                 "first_merge": "-" if first is None else
-                 f"{first.method} at {first.time_s - res.t0_s:.0f} s (overlap {first.overlap})",
+                 "merges": merges, "merged_gps_rmse_m": merged_rmse,
                  "cpu_s": round(cpu, 1), "recorded_s": round(res.recorded_s, 1),
                  "realtime_factor_cpu": round(res.recorded_s / cpu, 1)})
     return rows
+
+
+def _merges(res: Any) -> tuple[str, float | None]:
+    """Each robot's first accepted merge (method, time, overlap, and its transform's error
+    against ``T_gps_leader^-1 T_gps_follower`` from the two robots' GPS fits), and the RMS
+    error of every merged robot's trajectory, put into the leader's frame by its transform,
+    after one SE(2) fit onto the GPS."""
+    if len(res.robots) < 2:
+        return "-", None
+    fit = {r: res.truth.gps[r].fit(tr.times_s, tr.est_pose[:, :2]).T_gps_est
+           for r, tr in res.robots.items()}
+    lead = res.leader_id
+    T = {lead: np.zeros(3)}
+    parts = []
+    for a in res.arrivals:
+        if not a.accepted or a.follower_id in T:
+            continue
+        T[a.follower_id] = np.asarray(a.T, dtype=float)
+        d = np.asarray(a.T) - compose(inverse(fit[lead]), fit[a.follower_id])
+        dth = math.degrees(abs((d[2] + math.pi) % (2.0 * math.pi) - math.pi))
+        parts.append(f"{a.follower_id}: {a.method} at {a.time_s - res.t0_s:.0f} s (overlap "
+                     f"{a.overlap}; {math.hypot(d[0], d[1]):.2f} m, {dth:.2f} deg from GPS)")
+    src, dst = [], []
+    for r, Tr in T.items():
+        gps = res.truth.gps[r]
+        idx, est = gps.match(res.robots[r].times_s, res.robots[r].est_pose[:, :2])
+        src.append(transform_points(Tr, est))
+        dst.append(gps.xy[idx])
+    S, D = np.vstack(src), np.vstack(dst)
+    e = np.hypot(*(transform_points(umeyama_se2(S, D), S) - D).T)
+    return "; ".join(parts) or "none", round(float(np.sqrt(np.mean(e * e))), 2)
 
 
 def markdown_report() -> str:
@@ -57,8 +93,10 @@ def markdown_report() -> str:
 
     rows = run((1,)) + run((1, 2)) + run((1, 2, 3, 4))
     return ("`configs/victoria_park.toml` on the whole drive (M = 30 particles): one robot, and "
-            "the drive cut into two and four robots (each its own frame, no sightings of each other, "
-            "merged only by map alignment). gps_rmse_m: RMS position error against the GPS "
+            "the drive cut into two and four robots (each its own frame, no sightings of each "
+            "other, merged only by map alignment; each merge's transform against the one the "
+            "two robots' GPS fits imply, and the merged trajectories' fit to the GPS). "
+            "gps_rmse_m: RMS position error against the GPS "
             "after an SE(2) fit per robot (GPS jumps left out); published figures on this data, "
             "each with its own fixes and alignment: 2.5-4.4 m (data README). cpu_s: process "
             "CPU time of the run.\n\n" + markdown(rows))

@@ -573,8 +573,10 @@ class RealDataConfig(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> RealDataConfig:
-        if self.drop_misses and self.association != "unknown":
-            raise ValueError("drop_misses needs association 'unknown'")
+        if self.drop_misses and (self.association != "unknown" or self.estimator != "fastslam"):
+            raise ValueError(f"drop_misses needs association 'unknown' and estimator 'fastslam' "
+                             f"(FastSLAM's spurious-landmark drop), got {self.association!r} and "
+                             f"{self.estimator!r}")
         if len(set(self.robots)) != len(self.robots):
             raise ValueError(f"robots: repeated ids in {list(self.robots)}")
         if self.leader_id not in self.robots:

@@ -61,7 +61,11 @@ def test_the_drive_cut_into_two_robots_is_merged_by_map_alignment(vp_dir) -> Non
 
 
 def test_victoria_park_settings_are_checked(vp_dir) -> None:
-    with pytest.raises(InputError, match="association: 'unknown' needs estimator 'fastslam'"):
+    with pytest.raises(InputError, match="drop_misses needs association 'unknown' and "
+                                         "estimator 'fastslam'"):
         _mission(estimator="smoother")
+    with pytest.raises(InputError, match="global_map: 'joint' needs association 'known'"):
+        _mission(estimator="smoother", drop_misses=0, global_map="joint")
+    assert _mission(estimator="smoother", drop_misses=0).map_fusion == "intersection"
     with pytest.raises(InputError, match=r"robots: a Victoria Park drive cut into 1 robot"):
         run_source("victoria_park", vp_dir, _mission(robots=(2,), leader_id=2, until_s=10.0))

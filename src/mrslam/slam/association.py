@@ -261,7 +261,7 @@ def nearest_neighbour(ps: ParticleSet, z: FloatArray, R: FloatArray, gate_reject
     best_nis = np.take_along_axis(nis, best[..., None], axis=2)[..., 0]
     A = np.where(best_nis < gate_reject, best,
                  np.where(best_nis > gate_augment, NEW, IGNORE)).astype(np.int64)
-    near = (nis < gate_augment).any(axis=1)
+    near = np.asarray((nis < gate_augment).any(axis=1))
     return A, best_nis, mu, exists, near
 
 
