@@ -41,7 +41,9 @@ def test_the_first_two_minutes_track_the_gps_far_better_than_dead_reckoning(vp_d
     assert r["gps_rmse_m"] < 2.0 and r["gps_rmse_m"] < r["odometry_gps_rmse_m"]
     assert r["gps_fixes_used"] > 300 and r["scans"] > 500
     gm = m["global_map"]
-    assert isinstance(gm, dict) and 80 < gm["landmarks"] < 300  # trees, not every detection
+    # trees, not every detection; the spurious ones dropped (measured: 111 trees, 143 without
+    # the drop, at the same 1.03 m)
+    assert isinstance(gm, dict) and 80 < gm["landmarks"] < 130
     assert "duplicates" not in gm and "surveyed trees" in str(gm["map_score"])
     assert "GPS" in str(m["trajectory_error"]) and _finite(m)
 
