@@ -216,8 +216,9 @@ class FilterConfig(_Model):
     #: unknown association: drop a spurious landmark once the scans it was in view unmatched
     #: reach this many times its observations (0: off; see mrslam.slam.fastslam2)
     drop_misses: Annotated[int, Field(ge=0, le=1000), _NOT_BOOL] = 0
-    #: the view those misses are counted in: range [m] and half field of view [deg]
+    #: the range of the view those misses are counted in
     view_range_m: Pos = 1e6
+    #: half the field of view those misses are counted in, about the heading
     view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0
 
     @model_validator(mode="after")
@@ -520,10 +521,11 @@ class RealDataConfig(_Model):
             within this radius when the pose gates would map it again (0: off).
         vehicle: an Ackermann car's geometry (:class:`AckermannConfig`), for odometry in the
             ``ackermann`` motion model.
-        drop_misses, view_range_m, view_half_angle_deg: unknown association with FastSLAM:
-            drop a landmark once the scans in which it was in view (within the range and half
-            field of view of the sensor pose) with no observation near it reach
-            ``drop_misses`` times its observations (spurious detections seen once; 0: off).
+        drop_misses: unknown association with FastSLAM: drop a landmark once the scans in
+            which it was in view with no observation near it reach ``drop_misses`` times its
+            observations (spurious detections seen once; 0: off).
+        view_range_m: the range of the view a miss is counted in [m].
+        view_half_angle_deg: half the field of view a miss is counted in, about the heading.
     """
 
     robots: Annotated[tuple[Annotated[int, Field(ge=1), _NOT_BOOL], ...],
