@@ -1,5 +1,5 @@
 """FastSLAM 2.0 vectorised over particles (known or unknown data association), and the GTSAM
-smoother (known association)."""
+smoother (known association, or unknown by nearest neighbour on its marginals)."""
 
 from mrslam.slam.estimator import (
     ESTIMATORS,
