@@ -189,7 +189,7 @@ class FilterConfig(_Model):
     """Per-robot estimator settings: FastSLAM 2.0 (the paper's) or the smoother."""
 
     #: ``fastslam``: FastSLAM 2.0 with ``particles``; ``smoother``: the GTSAM factor graph
-    #: of ``[smoother]`` (known association only); or any estimator registered with
+    #: of ``[smoother]``; or any estimator registered with
     #: ``mrslam.slam.register_estimator`` (checked when the scenario is loaded)
     estimator: EstimatorName = "fastslam"
     particles: Annotated[int, Field(ge=1, le=100_000), _NOT_BOOL] = 100
@@ -213,11 +213,20 @@ class FilterConfig(_Model):
     #: FastSLAM's hot path in compiled (Numba) kernels; false runs the NumPy reference code
     #: (the same results to rounding, slower)
     compiled: StrictBool = True
+    #: unknown association: drop a spurious landmark once the scans it was in view unmatched
+    #: reach this many times its observations (0: off; see mrslam.slam.fastslam2)
+    drop_misses: Annotated[int, Field(ge=0, le=1000), _NOT_BOOL] = 0
+    #: the range of the view those misses are counted in
+    view_range_m: Pos = 1e6
+    #: half the field of view those misses are counted in, about the heading
+    view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0
 
     @model_validator(mode="after")
     def _gates_ordered(self) -> FilterConfig:
         if self.gate_augment < self.gate_reject:
             raise ValueError("gate_augment must be >= gate_reject")
+        if self.drop_misses and self.association != "unknown":
+            raise ValueError("drop_misses needs association 'unknown'")
         return self
 
 
@@ -405,8 +414,6 @@ class ScenarioConfig(_Model):
             raise ValueError(f"robot ids must be unique, got {ids}")
         if len(ids) > 1 and self.team.leader_id not in ids:
             raise ValueError(f"team.leader_id {self.team.leader_id} is not a robot id ({ids})")
-        if self.filter.estimator == "smoother" and self.filter.association != "known":
-            raise ValueError("filter.estimator = 'smoother' needs filter.association = 'known'")
         return self
 
     def vehicle_for(self, robot: RobotConfig) -> VehicleConfig:
@@ -500,11 +507,12 @@ class RealDataConfig(_Model):
         landmark_interval_s: a robot uses a landmark's measurement only if it used none of the
             same landmark in the last ``landmark_interval_s`` seconds (0: every measurement).
         global_map: ``"kalman"``, ``"intersection"`` or ``"joint"`` (needs the smoother); None:
-            joint for the smoother, intersection for FastSLAM (:attr:`map_fusion`).
+            joint for the smoother with known association, else intersection
+            (:attr:`map_fusion`).
         association: ``"known"`` (every measurement carries its landmark's id, MRCLAM's
             barcodes) or ``"unknown"`` (unlabelled landmarks matched by position and signature,
-            Victoria Park's trees: FastSLAM 2.0's per-particle association; needs
-            ``estimator = "fastslam"``).
+            Victoria Park's trees: FastSLAM 2.0's per-particle association, or the smoother's
+            nearest neighbour on its marginals).
         sigma_steer_rad: per-sample steering noise of an Ackermann car's odometry (its
             ``motion_cov`` is diag(``sigma_v_mps``, ``sigma_steer_rad``)^2).
         sigma_diameter_m: noise of a measured landmark signature (a tree's diameter) under
@@ -513,6 +521,11 @@ class RealDataConfig(_Model):
             within this radius when the pose gates would map it again (0: off).
         vehicle: an Ackermann car's geometry (:class:`AckermannConfig`), for odometry in the
             ``ackermann`` motion model.
+        drop_misses: unknown association with FastSLAM: drop a landmark once the scans in
+            which it was in view with no observation near it reach ``drop_misses`` times its
+            observations (spurious detections seen once; 0: off).
+        view_range_m: the range of the view a miss is counted in [m].
+        view_half_angle_deg: half the field of view a miss is counted in, about the heading.
     """
 
     robots: Annotated[tuple[Annotated[int, Field(ge=1), _NOT_BOOL], ...],
@@ -547,6 +560,9 @@ class RealDataConfig(_Model):
     sigma_diameter_m: Sigma = 0.05
     loop_closure_radius_m: NonNeg = 0.0
     vehicle: AckermannConfig = Field(default_factory=lambda: AckermannConfig())
+    drop_misses: Annotated[int, Field(ge=0, le=1000), _NOT_BOOL] = 0
+    view_range_m: Pos = 1e6
+    view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0
 
     def __init__(self, **data: Any) -> None:
         """Keyword construction from code: bad values raise :class:`~mrslam.errors.InputError`
@@ -559,9 +575,10 @@ class RealDataConfig(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> RealDataConfig:
-        if self.association == "unknown" and self.estimator != "fastslam":
-            raise ValueError(f"association: 'unknown' needs estimator 'fastslam' (the smoother "
-                             f"has no data-association front end), got {self.estimator!r}")
+        if self.drop_misses and (self.association != "unknown" or self.estimator != "fastslam"):
+            raise ValueError(f"drop_misses needs association 'unknown' and estimator 'fastslam' "
+                             f"(FastSLAM's spurious-landmark drop), got {self.association!r} and "
+                             f"{self.estimator!r}")
         if len(set(self.robots)) != len(self.robots):
             raise ValueError(f"robots: repeated ids in {list(self.robots)}")
         if self.leader_id not in self.robots:
@@ -570,6 +587,9 @@ class RealDataConfig(_Model):
         if self.global_map == "joint" and self.estimator != "smoother":
             raise ValueError("global_map: 'joint' needs estimator 'smoother' (the robots' "
                              "factor graphs), got estimator 'fastslam'")
+        if self.global_map == "joint" and self.association != "known":
+            raise ValueError("global_map: 'joint' needs association 'known' (one variable per "
+                             "landmark id across the robots)")
         return self
 
     def with_(self, **changes: object) -> RealDataConfig:
@@ -594,7 +614,9 @@ class RealDataConfig(_Model):
         for FastSLAM."""
         if self.global_map is not None:
             return self.global_map
-        return "joint" if self.estimator == "smoother" else "intersection"
+        if self.estimator == "smoother" and self.association == "known":
+            return "joint"
+        return "intersection"
 
     @property
     def ackermann_cov(self) -> np.ndarray:

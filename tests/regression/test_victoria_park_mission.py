@@ -41,7 +41,9 @@ def test_the_first_two_minutes_track_the_gps_far_better_than_dead_reckoning(vp_d
     assert r["gps_rmse_m"] < 2.0 and r["gps_rmse_m"] < r["odometry_gps_rmse_m"]
     assert r["gps_fixes_used"] > 300 and r["scans"] > 500
     gm = m["global_map"]
-    assert isinstance(gm, dict) and 80 < gm["landmarks"] < 300  # trees, not every detection
+    # trees, not every detection; the spurious ones dropped (measured: 111 trees, 143 without
+    # the drop, at the same 1.03 m)
+    assert isinstance(gm, dict) and 80 < gm["landmarks"] < 130
     assert "duplicates" not in gm and "surveyed trees" in str(gm["map_score"])
     assert "GPS" in str(m["trajectory_error"]) and _finite(m)
 
@@ -61,7 +63,11 @@ def test_the_drive_cut_into_two_robots_is_merged_by_map_alignment(vp_dir) -> Non
 
 
 def test_victoria_park_settings_are_checked(vp_dir) -> None:
-    with pytest.raises(InputError, match="association: 'unknown' needs estimator 'fastslam'"):
+    with pytest.raises(InputError, match="drop_misses needs association 'unknown' and "
+                                         "estimator 'fastslam'"):
         _mission(estimator="smoother")
+    with pytest.raises(InputError, match="global_map: 'joint' needs association 'known'"):
+        _mission(estimator="smoother", drop_misses=0, global_map="joint")
+    assert _mission(estimator="smoother", drop_misses=0).map_fusion == "intersection"
     with pytest.raises(InputError, match=r"robots: a Victoria Park drive cut into 1 robot"):
         run_source("victoria_park", vp_dir, _mission(robots=(2,), leader_id=2, until_s=10.0))
