@@ -48,12 +48,14 @@ def test_a_labelled_log_with_empty_signature_columns_merges(tmp_path: Path,
     assert gm["landmark_rmse_aligned_m"] < 0.15
 
 
-def test_a_signatures_only_log_runs_with_unknown_association(tmp_path: Path) -> None:
+@pytest.mark.parametrize("estimator", ["smoother", "fastslam"])
+def test_a_signatures_only_log_runs_with_unknown_association(tmp_path: Path,
+                                                             estimator: str) -> None:
     log = write_two_robot_log(tmp_path / "sig", ids=False, signatures=True)
     stream = read_log(log)
     assert all(np.all(e.ids < 0) for e in stream if hasattr(e, "ids"))
     cfg = RealDataConfig(robots=(1, 2), association="unknown", sigma_diameter_m=0.02,
-                         **FASTSLAM)
+                         estimator=estimator, particles=30)
     run = run_events(stream, cfg)
     _assert_merged_right(run)
     assert any(a.overlap >= cfg.overlap_threshold for a in run.arrivals)  # by signature
@@ -69,10 +71,10 @@ def test_a_log_without_labels_or_signatures_merges_by_geometry(tmp_path: Path) -
     assert all(a.overlap <= 1 and a.method == "data_association" for a in run.arrivals)
 
 
-def test_unknown_association_needs_fastslam_and_an_unlabelled_known_run_says_how(
-        tmp_path: Path) -> None:
-    with pytest.raises(InputError, match=r"association: 'unknown' needs estimator 'fastslam'"):
-        RealDataConfig(association="unknown", estimator="smoother")
+def test_an_unlabelled_known_run_says_how(tmp_path: Path) -> None:
+    # the joint global map (one graph of the robots' smoothers) needs the landmarks' ids
+    with pytest.raises(InputError, match=r"global_map"):
+        RealDataConfig(association="unknown", estimator="smoother", global_map="joint")
     stream = read_log(write_two_robot_log(tmp_path / "sig", ids=False))
     with pytest.raises(DataError, match=r"without a landmark_id; association 'known' needs every "
                                         r"landmark_id.*association = 'unknown'"):
