@@ -133,6 +133,31 @@ def test_a_goal_inside_even_the_loosest_margin_is_driven_to_its_nearest_safe_poi
     assert np.hypot(*(final - lm.means[0])) > 1.0
 
 
+def test_a_goal_a_newly_seen_landmark_covers_is_driven_to_its_nearest_safe_point() -> None:
+    """The goal was free on the map the drive began with; on the way the robot sees a landmark
+    the map lacks whose body (grown by the robot) covers the goal. The replan goes to the
+    nearest safe point and says the goal is no longer reachable as given, instead of ending
+    the drive where it stands."""
+    mapped = LandmarkMap(ids=np.array([0, 1, 2]), means=np.array([[0.0, 12.0], [25.0, 12.0],
+                                                                 [45.0, -12.0]]),
+                         covs=np.array([np.eye(2) * 0.05**2] * 3),
+                         signatures=np.array([[0.5, 0.0]] * 3), counts=np.array([1, 1, 1]))
+    world = World(ids=np.array([0, 1, 2, 3]), xy=np.array([[0.0, 12.0], [25.0, 12.0],
+                                                            [45.0, -12.0], [30.0, 0.0]]),
+                  z=np.zeros(4), width=np.array([0.5, 0.5, 0.5, 1.0]))
+    goal = np.array([30.0, 0.9])  # 0.9 m from the unmapped trunk: inside its body + robot (1.0)
+    start = np.array([-10.0, 0.9, 0.0])
+    cfg = ClosedLoopConfig(control_noise=False, sensor_noise=False)
+    res = drive_closed_loop(SafePlanner(), mapped, world, start, start, goal, cfg,
+                            np.random.default_rng(0), {0: 0, 1: 1, 2: 2})
+    assert res.new_obstacles >= 1
+    assert "no longer reachable" in res.reason or "inside a mapped landmark's body" in res.reason
+    assert evaluate_path(res.true_poses, world.xy, world.width, 0.5).collisions == 0
+    final = res.true_poses[-1, :2]
+    assert np.hypot(*(final - world.xy[3])) >= 1.0 - 1e-6  # outside the trunk + robot
+    assert np.hypot(*(final - goal)) < 1.5  # at the goal's nearest safe point
+
+
 def _path(reached: bool) -> Path:
     wp = np.array([[0.0, 0.0], [1.0, 0.0]])
     return Path(waypoints=wp, driven=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), length_m=1.0,

@@ -217,11 +217,15 @@ def _levels(planner: PursuitPlanner) -> list[tuple[PursuitPlanner, str]]:
 
 def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
            pose_cov: FloatArray, cache: dict[str, object],
-           tracker: RelativeLandmarks | None = None, relax: bool = True) -> _Route:
+           tracker: RelativeLandmarks | None = None, relax: bool = True,
+           body_goal: bool = False) -> _Route:
     """A plan from the estimated pose (raises UnreachableGoalError). The planner's margins are
     relaxed in turn (``relaxations()``) before giving up; a goal inside the loosest margin but
     outside the bare bodies (``Obstacles.bare``) is replaced by its nearest safe point
-    (:func:`~mrslam.planning.crowded.nearest_safe_point`); one inside a body stays refused.
+    (:func:`~mrslam.planning.crowded.nearest_safe_point`); one inside a body stays refused,
+    unless ``body_goal`` (a replan: the goal was free when the drive began, and a landmark the
+    robot has since mapped, or re-estimated, covers it): then it too goes to its nearest safe
+    point, and the note says the goal is no longer reachable as given.
     The obstacles are reused while the map, the rounded localisation covariance and the
     relative estimates are."""
     st = (float(pose[0]), float(pose[1]), float(pose[2]))
@@ -256,8 +260,8 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
     assert err is not None
     level = len(levels) - 1
     bare = built[level].bare if level in built else None
-    if (err.kind != "goal_inside" or not relax or bare is None
-            or bool(np.any(np.hypot(*(bare.centres - goal).T) < bare.radii))):
+    in_body = bare is not None and bool(np.any(np.hypot(*(bare.centres - goal).T) < bare.radii))
+    if err.kind != "goal_inside" or not relax or bare is None or (in_body and not body_goal):
         raise err  # not a goal only within a margin: inside a body, or no bodies known
     p, what = levels[level]
     safe = nearest_safe_point(built[level].discs, goal)
@@ -265,10 +269,12 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
         raise err
     r = attempt(level, p, what, safe)
     r.substitute = True
+    where = ("now lies inside a mapped landmark's body, unreachable as given" if in_body
+             else "lies inside a landmark's safety margin")
     r.note = "; ".join(n for n in (
-        f"goal ({goal[0]:.1f}, {goal[1]:.1f}) lies inside a landmark's safety margin ({err}): "
-        f"planned to the nearest safe point ({safe[0]:.1f}, {safe[1]:.1f}), "
-        f"{float(np.hypot(*(safe - goal))):.2f} m from it", r.note) if n)
+        f"goal ({goal[0]:.1f}, {goal[1]:.1f}) {where} ({err}): planned to the nearest safe "
+        f"point ({safe[0]:.1f}, {safe[1]:.1f}), {float(np.hypot(*(safe - goal))):.2f} m from it",
+        r.note) if n)
     return r
 
 
@@ -538,7 +544,7 @@ class _Drive:
         try:
             self.route = _route(self.pursuit, self.current_map, est, self.goal_xy,
                                 self.loc.pose_cov, self.cache, self.tracker,
-                                self.cfg.relax_margins)
+                                self.cfg.relax_margins, body_goal=True)
         except UnreachableGoalError as exc:
             self.t_plan += time.perf_counter() - t0
             self.failed_replans += 1
@@ -605,7 +611,7 @@ class _Drive:
         try:
             self.route = _route(pursuit, self.current_map, self.loc.pose, self.goal_xy,
                                 self.loc.pose_cov, self.cache, self.tracker,
-                                self.cfg.relax_margins)
+                                self.cfg.relax_margins, body_goal=True)
         except UnreachableGoalError as exc:
             self.reason = f"replan {self.replans + 1} found no path: {exc}"
             self.t_plan += time.perf_counter() - t0
