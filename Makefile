@@ -21,7 +21,7 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
 # FastSLAM's Numba kernels, compiled once at set-up (not in a run's first tick); again when
 # their source changes
 $(VENV)/.kernels: src/mrslam/slam/_kernels.py src/mrslam/slam/_linalg.py | $(VENV)/.installed
-	$(BIN)/python -m mrslam.slam.compiled
+	$(BIN)/python -m mrslam.compile_kernels
 	touch $@
 
 run: $(VENV)/.installed $(VENV)/.kernels

@@ -99,7 +99,7 @@ def _fresh_copy(dest: Path) -> Path:
 
 def first_run() -> list[dict[str, object]]:
     """A fresh copy's first ``simulate configs/webmap.toml`` (compiling the kernels), the same
-    command again (warm), and the other road: the set-up step ``python -m mrslam.slam.compiled``
+    command again (warm), and the other road: the set-up step ``python -m mrslam.compile_kernels``
     (what ``make run`` does once) in a second fresh copy, then the command."""
     data = os.environ["MRSLAM_DATA"]
     rows = []
@@ -111,9 +111,9 @@ def first_run() -> list[dict[str, object]]:
             sim = [sys.executable, "-m", "mrslam", "simulate", "configs/webmap.toml",
                    "--out", str(root / "out")]
             if road == "set-up first":
-                cpu, wall, msg = _child_cpu([sys.executable, "-m", "mrslam.slam.compiled"],
+                cpu, wall, msg = _child_cpu([sys.executable, "-m", "mrslam.compile_kernels"],
                                             env, root)
-                rows.append({"step": "set-up: python -m mrslam.slam.compiled",
+                rows.append({"step": "set-up: python -m mrslam.compile_kernels",
                              "CPU [s]": cpu, "wall [s]": wall, "said": msg})
             for run in ("first", "second (warm)"):
                 cpu, wall, msg = _child_cpu(sim, env, root)

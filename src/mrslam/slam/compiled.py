@@ -39,7 +39,7 @@ def kernels(*, warn: bool = True) -> Any:
     """The compiled kernels, imported (and Numba with them) on first use. Without a cache
     (a fresh clone or install) importing them compiles them, 20-60 s: said first, as a
     warning (unless ``warn`` is false: the caller said it), so that it never happens silently
-    in a run's first tick (``make run`` and ``python -m mrslam.slam.compiled`` compile them at
+    in a run's first tick (``make run`` and ``python -m mrslam.compile_kernels`` compile them at
     set-up)."""
     mod = sys.modules.get("mrslam.slam._kernels")
     if mod is not None:
@@ -53,7 +53,7 @@ def kernels(*, warn: bool = True) -> Any:
 
 
 def main() -> None:
-    """``python -m mrslam.slam.compiled``: compile (or load) the kernels now and say so."""
+    """``python -m mrslam.compile_kernels``: compile (or load) the kernels now and say so."""
     cached = kernels_cached()
     t0, c0 = time.perf_counter(), time.process_time()
     if not cached:
