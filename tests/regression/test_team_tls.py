@@ -56,18 +56,24 @@ def test_mutual_tls_and_access_control(tmp_path):
 
 
 def test_a_mission_over_mutual_tls(tmp_path):
+    cfg = make_team_tls(tmp_path / "tls", robots=[2])
+    _two_robot_mission_over_tls(cfg["leader"], cfg["robot-2"], KEY, KEY)
+
+
+def _two_robot_mission_over_tls(leader_cfg, robot_cfg, leader_keys, robot_keys) -> None:
+    """two_robots (30 particles) with the leader and robot 2 over mutual TLS on 127.0.0.1, each
+    with its Zenoh config and keys: both maps acknowledged, the in-process global map."""
     scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 30}})
     sim = simulate(scn)
     ref = run_mission(scn, sim)
-    cfg = make_team_tls(tmp_path / "tls", robots=[2])
     ep = _endpoint()
-    leader_tr = ZenohTransport(listen=[ep], config_file=str(cfg["leader"]))
-    robot_tr = ZenohTransport(connect=[ep], config_file=str(cfg["robot-2"]))
+    leader_tr = ZenohTransport(listen=[ep], config_file=str(leader_cfg))
+    robot_tr = ZenohTransport(connect=[ep], config_file=str(robot_cfg))
     try:
-        node = LeaderNode(scn, KEY, leader_tr, sim=sim)
+        node = LeaderNode(scn, leader_keys, leader_tr, sim=sim)
         stats: dict[str, int] = {}
         t = threading.Thread(target=lambda: stats.update(run_follower(
-            scn, 2, KEY, robot_tr, sim=sim, linger_s=30, resend_s=0.2)))
+            scn, 2, robot_keys, robot_tr, sim=sim, linger_s=30, resend_s=0.2)))
         t.start()
         node.run(wait_s=30)
         t.join(60)
@@ -115,22 +121,5 @@ def test_team_init_gives_each_member_its_own_files_and_they_run_a_mission(tmp_pa
                               "--host", "a b"])
     assert bad.exit_code == 1 and "--host" in bad.output and not (tmp_path / "x").exists()
 
-    scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 30}})
-    sim = simulate(scn)
-    ref = run_mission(scn, sim)
-    ep = _endpoint()
-    leader_tr = ZenohTransport(listen=[ep], config_file=str(d / "tls" / "leader.json5"))
-    robot_tr = ZenohTransport(connect=[ep], config_file=str(d / "tls" / "robot-2.json5"))
-    try:
-        node = LeaderNode(scn, secret, leader_tr, sim=sim)
-        stats: dict[str, int] = {}
-        t = threading.Thread(target=lambda: stats.update(run_follower(
-            scn, 2, robot2, robot_tr, sim=sim, linger_s=30, resend_s=0.2)))
-        t.start()
-        node.run(wait_s=30)
-        t.join(60)
-    finally:
-        robot_tr.close()
-        leader_tr.close()
-    assert node.missing == [] and stats == {"sent": 2, "acked": 2}
-    assert node.result.global_map == ref.global_map
+    _two_robot_mission_over_tls(d / "tls" / "leader.json5", d / "tls" / "robot-2.json5", secret,
+                                robot2)

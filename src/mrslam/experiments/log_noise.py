@@ -16,10 +16,8 @@ import numpy as np
 
 from mrslam.errors import DataError
 from mrslam.events import EventLog, Odometry, Scan, Sighting
-from mrslam.experiments.mrclam import NoiseEstimate, _robust_std
-from mrslam.geometry import between
+from mrslam.experiments.mrclam import NoiseEstimate, _robust_std, window_residuals
 from mrslam.io.mrclam import OdometrySegments
-from mrslam.motion.unicycle import unicycle_increment
 from mrslam.scoring.truth import TRUTH_GAP_S, SourceTruth, interpolate_pose
 
 
@@ -41,20 +39,7 @@ def _motion_residuals(stream: EventLog, truth: SourceTruth, window_s: float
                                np.array([e.v_mps for e in odo]), np.array([e.turn for e in odo]))
         t0, t1 = max(start[0], g[0, 0]), min(seg.end_s[-1], g[-1, 0])
         edges = np.arange(t0, t1, window_s)
-        poses = interpolate_pose(g, edges, TRUTH_GAP_S)
-        for k in range(edges.size - 1):
-            v, w, dt = seg.steps(float(edges[k]), float(edges[k + 1]))
-            if dt.size < 2 or not np.all(np.isfinite(poses[k:k + 2])):
-                continue
-            d_odo, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
-            d_gt = between(poses[k], poses[k + 1])
-            a = math.sqrt(float(np.sum(dt * dt)))
-            zw.append(float((d_gt[2] - d_odo[2] + np.pi) % (2 * np.pi) - np.pi) / a)
-            n = float(np.hypot(d_odo[0], d_odo[1]))
-            if n > 1e-6:
-                za.append(float(np.dot(d_gt[:2] - d_odo[:2], d_odo[:2] / n)) / a)
-                if n > 0.05:
-                    scale.append(float(np.hypot(d_gt[0], d_gt[1])) / n - 1.0)
+        window_residuals(seg, edges, interpolate_pose(g, edges, TRUTH_GAP_S), zw, za, scale)
     return zw, za, scale
 
 

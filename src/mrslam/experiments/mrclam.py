@@ -75,6 +75,27 @@ class NoiseEstimate:
         return asdict(self)
 
 
+def window_residuals(seg: OdometrySegments, edges: FloatArray, poses: FloatArray,
+                     zw: list[float], za: list[float], scale: list[float]) -> None:
+    """Append each window's odometry residuals against the true poses at its ``edges``: the
+    heading residual and the along-track one, each divided by ``sqrt(sum dt_i^2)``, and (windows
+    that moved more than 5 cm) the along-track scale error. Windows with under two odometry
+    samples or a true pose missing (NaN: a gap in the truth) are skipped."""
+    for k in range(edges.size - 1):
+        v, w, dt = seg.steps(float(edges[k]), float(edges[k + 1]))
+        if dt.size < 2 or not np.all(np.isfinite(poses[k:k + 2])):
+            continue
+        d_odo, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
+        d_gt = between(poses[k], poses[k + 1])
+        a = math.sqrt(float(np.sum(dt * dt)))
+        zw.append(float((d_gt[2] - d_odo[2] + np.pi) % (2 * np.pi) - np.pi) / a)
+        n = float(np.hypot(d_odo[0], d_odo[1]))
+        if n > 1e-6:
+            za.append(float(np.dot(d_gt[:2] - d_odo[:2], d_odo[:2] / n)) / a)
+            if n > 0.05:
+                scale.append(float(np.hypot(d_gt[0], d_gt[1])) / n - 1.0)
+
+
 def estimate_noise(ds: MrclamDataset, window_s: float = 1.0) -> NoiseEstimate:
     """Estimate the odometry and sensor noise of a dataset against its Vicon ground truth.
 
@@ -99,7 +120,9 @@ def estimate_noise(ds: MrclamDataset, window_s: float = 1.0) -> NoiseEstimate:
     if not ds.has_groundtruth or ds.landmark_ids.size == 0:
         raise DataError(f"{ds.path}: noise estimation needs every robot's and the landmarks' "
                         "ground truth")
-    zw, za, scale = [], [], []
+    zw: list[float] = []
+    za: list[float] = []
+    scale: list[float] = []
     er, eb, rr_, rb_ = [], [], [], []
     for r in ds.robots.values():
         gt = r.groundtruth
@@ -108,21 +131,7 @@ def estimate_noise(ds: MrclamDataset, window_s: float = 1.0) -> NoiseEstimate:
         t0 = max(r.start_s, float(gt[0, 0]))
         t1 = min(r.end_s, float(gt[-1, 0]))
         edges = np.arange(t0, t1, window_s)
-        poses = interpolate_pose(gt, edges)
-        for k in range(edges.size - 1):
-            v, w, dt = seg.steps(float(edges[k]), float(edges[k + 1]))
-            if dt.size < 2:
-                continue
-            d_odo, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
-            d_gt = between(poses[k], poses[k + 1])
-            a = math.sqrt(float(np.sum(dt * dt)))
-            zw.append(float((d_gt[2] - d_odo[2] + np.pi) % (2 * np.pi) - np.pi) / a)
-            n = float(np.hypot(d_odo[0], d_odo[1]))
-            if n > 1e-6:
-                u = d_odo[:2] / n
-                za.append(float(np.dot(d_gt[:2] - d_odo[:2], u)) / a)
-                if n > 0.05:
-                    scale.append(float(np.hypot(d_gt[0], d_gt[1])) / n - 1.0)
+        window_residuals(seg, edges, interpolate_pose(gt, edges), zw, za, scale)
         m = r.measurements
         pose = interpolate_pose(gt, m[:, 0])
         subj = m[:, 3].astype(np.int64)
