@@ -71,10 +71,10 @@ def association_kind(stream: EventLog) -> str:
     signed = sum(int(np.sum(np.any(e.signatures != 0, axis=1))) for e in scans)
     if labelled == n:
         return (f"known: all {n} measurements labelled (association = 'known'; also runs "
-                "'unknown' with FastSLAM, the labels then only score)")
+                "'unknown', the labels then only score)")
     tail = ("by signature" if signed else "by geometry alone (no signature: RANSAC on positions)")
     return (f"unknown: {labelled} of {n} measurements labelled, {signed} with a signature; "
-            f"runs with association = 'unknown' and estimator = 'fastslam', matched {tail}")
+            f"runs with association = 'unknown' (FastSLAM 2.0 or the smoother), matched {tail}")
 
 
 def check_log(folder: str | Path) -> list[str]:
@@ -131,10 +131,10 @@ def _truth_line(poses: list[TruePose], start: float, odo: list[Odometry], t0: fl
     t = np.array([p.t_s for p in poses])
     end = odo[-1].t_s + odo[-1].dt_s
     notes = []
-    if t[0] > start:
+    if t[0] > start + 1e-3:
         notes.append(f"start {t[0] - start:.3f} s after the robot's first odometry row (its "
                      "frame's origin: errors in its own frame and true transforms not scored)")
-    if t[-1] < end:
+    if t[-1] < end - 1e-3:  # a millisecond: the odometry's own rounding
         notes.append(f"end {end - t[-1]:.3f} s before its odometry does")
     big = int(np.sum(np.diff(t) > TRUTH_GAP_S))
     if big:
