@@ -17,6 +17,7 @@ import numpy as np
 from mrslam.errors import DataError
 from mrslam.events import EventLog, Odometry, Scan, Sighting
 from mrslam.experiments.mrclam import NoiseEstimate, _robust_std, window_residuals
+from mrslam.geometry import wrap_angle
 from mrslam.io.mrclam import OdometrySegments
 from mrslam.scoring.truth import TRUTH_GAP_S, SourceTruth, interpolate_pose
 
@@ -47,7 +48,7 @@ def _residuals(pose: np.ndarray, target: np.ndarray, z: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     dx, dy = target[:, 0] - pose[:, 0], target[:, 1] - pose[:, 1]
     res_r = z[:, 0] - np.hypot(dx, dy)
-    res_b = (z[:, 1] - (np.arctan2(dy, dx) - pose[:, 2]) + np.pi) % (2 * np.pi) - np.pi
+    res_b = wrap_angle(z[:, 1] - (np.arctan2(dy, dx) - pose[:, 2]))
     return res_r, res_b
 
 

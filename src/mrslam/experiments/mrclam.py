@@ -30,7 +30,7 @@ from mrslam.arrays import FloatArray
 from mrslam.config import RealDataConfig
 from mrslam.errors import DataError, InputError
 from mrslam.events import Event, EventLog, Odometry, Scan, TruePose
-from mrslam.geometry import between
+from mrslam.geometry import between, wrap_angle
 from mrslam.io.mrclam import MrclamDataset, OdometrySegments, mrclam_events
 from mrslam.motion.unicycle import unicycle_increment
 from mrslam.scoring.truth import SourceTruth, interpolate_pose
@@ -88,7 +88,7 @@ def window_residuals(seg: OdometrySegments, edges: FloatArray, poses: FloatArray
         d_odo, _ = unicycle_increment(v, w, dt, np.zeros((2, 2)))
         d_gt = between(poses[k], poses[k + 1])
         a = math.sqrt(float(np.sum(dt * dt)))
-        zw.append(float((d_gt[2] - d_odo[2] + np.pi) % (2 * np.pi) - np.pi) / a)
+        zw.append(float(wrap_angle(d_gt[2] - d_odo[2])) / a)
         n = float(np.hypot(d_odo[0], d_odo[1]))
         if n > 1e-6:
             za.append(float(np.dot(d_gt[:2] - d_odo[:2], d_odo[:2] / n)) / a)

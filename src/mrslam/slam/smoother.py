@@ -47,7 +47,7 @@ from numpy.typing import ArrayLike
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import MapCombineConfig, SmootherConfig
 from mrslam.errors import InputError
-from mrslam.geometry import compose, rot
+from mrslam.geometry import compose, rot, wrap_angle
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.maps.shape import gauge_free_covariances
 from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
@@ -384,7 +384,7 @@ class Smoother:
         S = Hx @ P @ Hx.transpose(0, 2, 1) + Hm @ Pl @ Hm.transpose(0, 2, 1) + R
         Sinv = np.linalg.inv(S)
         v = z[:, None, :] - h(x, mu)[None]
-        v[..., 1] = (v[..., 1] + math.pi) % (2.0 * math.pi) - math.pi
+        v[..., 1] = wrap_angle(v[..., 1])
         d2 = np.einsum("kni,nij,knj->kn", v, Sinv, v)
         cov = self.noise.signature_cov
         if sig is not None and cov is not None:
