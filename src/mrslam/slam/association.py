@@ -279,6 +279,16 @@ def one_observation_per_landmark(A: IntArray, best_nis: FloatArray) -> None:
                 A[lose1, k1] = IGNORE
 
 
+def clearly_nearest(first_m: FloatArray | float, second_m: FloatArray | float
+                    ) -> NDArray[np.bool_]:
+    """The signature loop closure's ratio test on the distances [m] to the nearest and the
+    next compatible landmark: the nearest is taken if the next is more than twice as far, or
+    less than 2 m farther (two candidates within a few metres of each other are no ambiguity
+    about where the landmark is; drift moves neighbouring landmarks alike)."""
+    first, second = np.asarray(first_m), np.asarray(second_m)
+    return np.asarray((second > 2.0 * first) | (second - first < 2.0))
+
+
 def signature_loop_closure(ps: ParticleSet, A: IntArray, z: FloatArray, sig: FloatArray,
                            mu: FloatArray, exists: NDArray[np.bool_], best_nis: FloatArray,
                            signature_cov: ArrayLike, radius_m: float, signature_gate: float,
@@ -317,10 +327,8 @@ def signature_loop_closure(ps: ParticleSet, A: IntArray, z: FloatArray, sig: Flo
     first = np.take_along_axis(dist, order[..., :1], axis=2)[..., 0]
     second = (np.take_along_axis(dist, order[..., 1:2], axis=2)[..., 0] if C > 1
               else np.full_like(first, np.inf))
-    # ambiguity between two candidates within a few metres of each other is no ambiguity
-    # about where the landmark is: take the nearest
     with np.errstate(invalid="ignore"):  # inf - inf where there is no second candidate
-        clear = (second > 2.0 * first) | (second - first < 2.0)
+        clear = clearly_nearest(first, second)
     ok = new & np.isfinite(first) & clear
     A[ok] = pick[ok]
     best_nis[ok] = gate_reject  # such a match loses any clash with a gated one

@@ -52,6 +52,7 @@ from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.maps.shape import gauge_free_covariances
 from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
 from mrslam.motion.unicycle import unicycle_increment
+from mrslam.slam.association import clearly_nearest
 from mrslam.slam.models import FilterNoise, H_m, H_x, g, h
 
 #: the prior that defines the frame: the start pose, to ~micrometres
@@ -355,7 +356,7 @@ class Smoother:
             if not ok.any():
                 continue
             d = np.sort(gap[ok])
-            if d.size > 1 and not (d[1] > 2.0 * d[0] or d[1] - d[0] < 2.0):
+            if d.size > 1 and not clearly_nearest(d[0], d[1]):
                 continue  # ambiguous
             j = int(np.flatnonzero(ok)[np.argmin(gap[ok])])
             out[k] = ids[j]
