@@ -18,9 +18,9 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
 	$(BIN)/pip install --quiet -e ".[test]"
 	touch $(VENV)/.installed $@
 
-# FastSLAM's Numba kernels, compiled once at set-up (not in a run's first tick); again when
-# their source changes
-$(VENV)/.kernels: src/mrslam/slam/_kernels.py src/mrslam/slam/_linalg.py | $(VENV)/.installed
+# FastSLAM's kernels, built ahead of time once at set-up (not in a run's first tick; no Numba
+# at run time); again when their source changes
+$(VENV)/.kernels: src/mrslam/slam/_kernels.py src/mrslam/slam/_linalg.py src/mrslam/slam/aot.py | $(VENV)/.installed
 	$(BIN)/python -m mrslam.compile_kernels
 	touch $@
 
@@ -28,10 +28,10 @@ run: $(VENV)/.installed $(VENV)/.kernels
 	$(BIN)/mrslam run configs/two_robots.toml --out $(OUT)/two_robots
 	$(BIN)/mrslam plan $(OUT)/two_robots --goal 40 -45 --planner all
 
-test: $(VENV)/.installed-test
+test: $(VENV)/.installed-test $(VENV)/.kernels
 	$(BIN)/python -m pytest -n 2 -q
 
-test-fast: $(VENV)/.installed-test
+test-fast: $(VENV)/.installed-test $(VENV)/.kernels
 	$(BIN)/python -m pytest -n 2 -q -m "not slow"
 
 lint: $(VENV)/.installed-test

@@ -19,15 +19,17 @@ from pathlib import Path
 
 import numpy as np
 
-# FastSLAM's compiled kernels are loaded (Numba imported, the cache read) before anything is
-# measured: that one-time cost is reported on its own (bench_pythonrobotics.first_use)
-import mrslam.slam._kernels  # noqa: F401
 from mrslam.experiments.simulate import run_robot
 from mrslam.io.scenario import load_scenario
 from mrslam.sim.scenario import simulate_robot
 from mrslam.slam import FastSlam2, FilterNoise
 
+# FastSLAM's compiled kernels are loaded (the ahead-of-time module, else Numba's cache) before
+# anything is measured: that one-time cost is reported on its own (bench_pythonrobotics.first_use)
+from mrslam.slam.aot import kernels as _kernels
+
 REPO = Path(__file__).resolve().parents[1]
+_kernels()
 NOISE = FilterNoise(np.diag([0.3**2, math.radians(3) ** 2]),
                     np.diag([0.1**2, math.radians(1) ** 2]), 4.0)
 

@@ -105,8 +105,9 @@ def _warm_up(systems: list[str], M: int, stream: CircleStream, ticks: int = 3) -
 
 
 def first_use() -> dict[str, object]:
-    """The one-time cost, in a fresh process, of mrslam's first filter tick (importing Numba
-    and loading the cached compiled kernels) against its second tick: wall seconds."""
+    """The one-time cost, in a fresh process, of mrslam's first filter tick (loading the
+    compiled kernels: the ahead-of-time module the set-up step builds, else Numba and its
+    cache) against its third tick: wall seconds."""
     import subprocess
 
     code = ("import time; t0 = time.perf_counter(); import numpy as np; "
@@ -208,8 +209,9 @@ def markdown_report(seeds: int = 5, steps: int = 40, failure_seeds: int = 100) -
         markdown([failures(failure_seeds)]), "",
         "### One-time cost of the compiled kernels", "",
         "Every system gets three untimed ticks first (above). In a fresh process mrslam's "
-        "first tick also imports Numba and loads its cached kernels (compiled once per "
-        "machine, on the very first run, into `src/mrslam/slam/__pycache__`):", "",
+        "first tick also loads its compiled kernels (built once per machine by the set-up "
+        "step, `python -m mrslam.compile_kernels`, into `src/mrslam/slam/_kernels_aot*`; "
+        "without that build, Numba and its cache):", "",
         markdown([first_use()])])
 
 

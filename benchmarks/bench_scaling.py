@@ -22,16 +22,18 @@ import tracemalloc
 
 import numpy as np
 
-# FastSLAM's compiled kernels are loaded (Numba imported, the cache read) before anything is
-# measured: that one-time cost is reported on its own (bench_pythonrobotics.first_use)
-import mrslam.slam._kernels  # noqa: F401
 from bench_fastslam import markdown  # one table writer for every benchmark
 from mrslam.align import RansacConfig, ransac_align
 from mrslam.align.synthetic import make_map_pair
 from mrslam.geometry import transform_points
 from mrslam.slam import FastSlam2, FilterNoise
+
+# FastSLAM's compiled kernels are loaded (the ahead-of-time module, else Numba's cache) before
+# anything is measured: that one-time cost is reported on its own (bench_pythonrobotics.first_use)
+from mrslam.slam.aot import kernels as _kernels
 from mrslam.slam.models import h
 
+_kernels()
 NOISE = FilterNoise(np.diag([0.1, math.radians(3.0)]) ** 2,
                     np.diag([0.2, math.radians(1.0)]) ** 2, 1.0)
 #: bytes of one landmark slot in a particle: mean 2, cov 4, signature 2 floats, count and id

@@ -90,8 +90,9 @@ def _child_cpu(cmd: list[str], env: dict[str, str], cwd: Path) -> tuple[float, f
 
 
 def _fresh_copy(dest: Path) -> Path:
-    """The source tree and configs as a clone has them: no ``__pycache__`` (no Numba cache)."""
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc")
+    """The source tree and configs as a clone has them: no ``__pycache__`` (no Numba cache), no
+    ahead-of-time kernels (``_kernels_aot*``, which the set-up step builds)."""
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc", "_kernels_aot*")
     shutil.copytree(REPO / "src", dest / "src", ignore=ignore)
     shutil.copytree(REPO / "configs", dest / "configs", ignore=ignore)
     return dest
@@ -108,6 +109,7 @@ def first_run() -> list[dict[str, object]]:
             root = _fresh_copy(Path(tmp) / road.replace(" ", "_"))
             env = {**os.environ, "PYTHONPATH": str(root / "src"), "MRSLAM_DATA": data}
             env.pop("NUMBA_CACHE_DIR", None)
+            env.pop("MRSLAM_KERNELS", None)
             sim = [sys.executable, "-m", "mrslam", "simulate", "configs/webmap.toml",
                    "--out", str(root / "out")]
             if road == "set-up first":

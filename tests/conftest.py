@@ -12,9 +12,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """Load FastSLAM's compiled kernels (compiling them on a machine's first run) before any
-    test: no test's time, or Hypothesis deadline, then includes that one-time cost."""
-    import mrslam.slam._kernels  # noqa: F401
+    """Load FastSLAM's compiled kernels (the ahead-of-time module ``make run`` builds, else
+    Numba's JIT, compiling on a machine's first run) before any test: no test's time, or
+    Hypothesis deadline, then includes that one-time cost."""
+    from mrslam.slam.aot import kernels
+
+    kernels()
 
 
 def _data_dir() -> Path:

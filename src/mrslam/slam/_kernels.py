@@ -7,9 +7,10 @@ so the two agree to rounding (the tests hold them to 1e-9). The NumPy code stays
 and the path for unknown association (``FastSlam2(compiled=False)`` selects it everywhere); the
 Python side of the compiled path is :mod:`mrslam.slam.compiled`.
 
-Compiled once per machine and cached beside this file (``cache=True``); the module is imported
-only when a filter first takes the compiled path, so commands that never run FastSLAM do not
-pay Numba's import.
+Compiled once per machine and cached beside this file (``cache=True``), or ahead of time into
+an extension module that needs no Numba at run time (:mod:`mrslam.slam.aot`); either is loaded
+only when a filter first takes the compiled path (:func:`mrslam.slam.aot.kernels`), so
+commands that never run FastSLAM do not pay for it.
 """
 
 from __future__ import annotations
@@ -19,7 +20,15 @@ import math
 import numpy as np
 from numba import njit
 
-from mrslam.slam._linalg import _LOG_2PI, _PIVOT_FLOOR, POSE_RESET_VAR
+from mrslam.slam._linalg import (
+    _LOG_2PI,
+    _PIVOT_FLOOR,
+    GATE,
+    GROW,
+    NOT_FINITE,
+    OK,
+    POSE_RESET_VAR,
+)
 
 _TWO_PI = 2.0 * math.pi
 _INV_2PI = 1.0 / _TWO_PI
@@ -515,10 +524,6 @@ def systematic(w: np.ndarray, u: float) -> np.ndarray:
     return out
 
 
-#: :func:`known_scan` status codes
-OK, GATE, GROW, NOT_FINITE = 0, 1, 2, 3
-
-
 @_jit
 def _positions(table: np.ndarray, slots: np.ndarray, block: int) -> np.ndarray:
     """Flat pool positions ``(K, M)`` of ``slots`` in every particle (``locate_all``)."""
@@ -643,10 +648,11 @@ def resample(w: np.ndarray, u: float, pose: np.ndarray, pcov: np.ndarray, n_lm: 
     return new_pose, new_pcov, new_n, new_table
 
 
-def _warm_up() -> None:
+def warm_up() -> None:
     """Call every kernel once on a tiny problem, so that each is loaded from the cache (or
     compiled, on a machine's first run) now, not on the first scan that needs it: a filter's
-    first resampling would otherwise pay the loading (milliseconds) mid-run."""
+    first resampling would otherwise pay the loading (milliseconds) mid-run
+    (:func:`mrslam.slam.aot.kernels` calls it; importing this module compiles nothing)."""
     M, K, B = 2, 1, 8
     pose = np.zeros((M, 3))
     pose[:, 0] = 1.0
@@ -673,5 +679,3 @@ def _warm_up() -> None:
     resample(np.full(M, 0.5), 0.5, pose, pcov, np.zeros(M, np.int64), table)
     pose_stats(pose, log_w, pcov)
 
-
-_warm_up()

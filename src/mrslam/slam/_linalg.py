@@ -22,6 +22,9 @@ _LOG_2PI = math.log(2.0 * math.pi)
 POSE_RESET_VAR = 1e-12
 #: smallest pivot of a Cholesky factor (a variance [m^2 or rad^2] far below any that matters)
 _PIVOT_FLOOR = 1e-30
+#: :func:`mrslam.slam._kernels.known_scan`'s status codes (here, so that the ahead-of-time
+#: module's users read them without importing Numba)
+OK, GATE, GROW, NOT_FINITE = 0, 1, 2, 3
 
 
 def _inv2(S: FloatArray) -> tuple[FloatArray, FloatArray]:

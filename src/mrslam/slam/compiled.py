@@ -1,7 +1,8 @@
 """FastSLAM 2.0's compiled path, the Python side: loading the Numba kernels and driving them.
 
-:func:`kernels` imports :mod:`mrslam.slam._kernels` (and Numba with it) on first use, so that
-commands which never run FastSLAM do not pay for it. :func:`known_scan` runs one scan of
+:func:`kernels` loads the kernels on first use (the ahead-of-time build of :mod:`mrslam.slam.aot`,
+else :mod:`mrslam.slam._kernels` and Numba with it), so that commands which never run FastSLAM
+do not pay for them. :func:`known_scan` runs one scan of
 known-id re-observations through :func:`mrslam.slam._kernels.known_scan`, giving the kernel the
 particle set's raw storage (poses, pose covariances, the block table, reference counts, free
 list and pool) and doing what it hands back: growing the pool when the free list runs out and
@@ -11,58 +12,16 @@ of the same steps is :mod:`mrslam.slam.particle_ekf` and :func:`mrslam.slam.asso
 
 from __future__ import annotations
 
-import logging
-import sys
-import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
+from mrslam.slam.aot import kernels
 from mrslam.slam.association import IGNORE
 from mrslam.slam.particles import BLOCK, ParticleSet
-
-log = logging.getLogger(__name__)
-
-
-def kernels_cached() -> bool:
-    """Whether Numba's cache of the kernels is beside their source (``cache=True`` writes it
-    to ``__pycache__`` there on a machine's first run; it is not part of a clone)."""
-    return any(Path(__file__).with_name("__pycache__").glob("_kernels.*.nbi"))
-
-
-def kernels(*, warn: bool = True) -> Any:
-    """The compiled kernels, imported (and Numba with them) on first use. Without a cache
-    (a fresh clone or install) importing them compiles them, 20-60 s: said first, as a
-    warning (unless ``warn`` is false: the caller said it), so that it never happens silently
-    in a run's first tick (``make run`` and ``python -m mrslam.compile_kernels`` compile them at
-    set-up)."""
-    mod = sys.modules.get("mrslam.slam._kernels")
-    if mod is not None:
-        return mod
-    if warn and not kernels_cached():
-        log.warning("compiling kernels (once): FastSLAM's Numba kernels are not cached yet; "
-                    "this takes 20-60 s and is kept for later runs")
-    from mrslam.slam import _kernels
-
-    return _kernels
-
-
-def main() -> None:
-    """``python -m mrslam.compile_kernels``: compile (or load) the kernels now and say so."""
-    cached = kernels_cached()
-    t0, c0 = time.perf_counter(), time.process_time()
-    if not cached:
-        print("mrslam: compiling FastSLAM's kernels (once, 20-60 s; kept for later runs)...",
-              file=sys.stderr, flush=True)
-    kernels(warn=False)
-    print(f"mrslam: kernels {'loaded from the cache' if cached else 'compiled and cached'} "
-          f"({time.process_time() - c0:.1f} s CPU, {time.perf_counter() - t0:.1f} s)",
-          file=sys.stderr)
 
 
 @dataclass
@@ -150,6 +109,3 @@ def known_scan(ps: ParticleSet, row: list[int], cols: list[int], z: FloatArray,
             cols = [k for k, kept in zip(cols, keep.tolist(), strict=True) if kept]
         gate = 0.0
 
-
-if __name__ == "__main__":
-    main()

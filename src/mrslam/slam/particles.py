@@ -506,9 +506,9 @@ class ParticleSet:
         it: the reference counts go stale (the compiled scan recounts the columns it writes,
         the NumPy methods the whole table, and unreferenced blocks are reclaimed when the free
         list runs out), so a resampling's cost does not grow with the map beyond the table."""
-        from mrslam.slam._kernels import resample  # (Numba is imported on first use)
+        from mrslam.slam.aot import kernels  # (loaded on first use)
 
-        (self.pose, self._pcov, self.n_lm, self._table) = resample(
+        (self.pose, self._pcov, self.n_lm, self._table) = kernels().resample(
             weights, offset, self.contiguous_pose(), self._pcov,
             np.ascontiguousarray(self.n_lm, np.int64), self._table)
         self.log_w = np.full(self.n_particles, -math.log(self.n_particles))
