@@ -139,18 +139,14 @@ def _flat(x: Any, path: str = "") -> dict[str, Any]:
 
 def machine() -> dict[str, str]:
     """What a run's last bits depend on besides the code: the CPU (Numba compiles for it,
-    OpenBLAS picks its kernels by it) and the numerical libraries' versions."""
+    OpenBLAS picks its kernels by it: LLVM's name for it) and the numerical libraries'
+    versions."""
     import platform
     from importlib.metadata import version
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    from llvmlite import binding
+
+    cpu = f"{platform.machine()} {binding.get_host_cpu_name()}"
     return {"cpu": cpu, **{lib: version(lib) for lib in ("numpy", "scipy", "gtsam", "numba")}}
 
 
