@@ -200,6 +200,12 @@ def _sections(args: argparse.Namespace) -> list[tuple[str, Callable[[], str]]]:
         return ("## Estimators: FastSLAM 2.0 against the GTSAM smoother\n\n"
                 + bench_estimators.markdown_report(args.seeds))
 
+    def fusion() -> str:
+        import bench_fusion
+
+        return ("## The global map: Kalman fusion or one joint graph (`python "
+                "benchmarks/bench_fusion.py`)\n\n" + bench_fusion.markdown_report())
+
     def mrclam() -> str:
         import bench_mrclam
 
@@ -233,6 +239,7 @@ def _sections(args: argparse.Namespace) -> list[tuple[str, Callable[[], str]]]:
         ("accuracy", lambda: "## Accuracy (pose and landmark RMSE)\n\n"
          + markdown(accuracy_rows())),
         ("missions", lambda: mission_section(args.seeds)),
+        ("fusion", fusion),
         ("estimators", estimators),
         ("planning", lambda: planning_section(args.pairs)),
         ("consistency", lambda: "## Consistency (pose NEES)\n\n"

@@ -377,6 +377,13 @@ class TeamConfig(_Model):
     inflate_transform_uncertainty: bool = True
     #: two robots must have been out of each other's sight this long before they meet again
     rendezvous_gap_s: NonNeg = 10.0
+    #: the final global map: ``kalman``, the merger's fusion of the robots' maps (eq. 12-13,
+    #: what a networked leader can build from the maps it receives); ``intersection``, its
+    #: equal-weight covariance intersection; ``joint`` (in-process missions whose robots run the
+    #: smoother with known association), one factor graph of every merged robot's smoother
+    #: under the accepted transforms, each robot's evidence counted once and the correlations
+    #: between the robots' maps kept (what a real-data mission with the smoother does)
+    global_map: Literal["kalman", "intersection", "joint"] = "kalman"
 
 
 class AlignmentConfig(_Model):
@@ -414,6 +421,12 @@ class ScenarioConfig(_Model):
             raise ValueError(f"robot ids must be unique, got {ids}")
         if len(ids) > 1 and self.team.leader_id not in ids:
             raise ValueError(f"team.leader_id {self.team.leader_id} is not a robot id ({ids})")
+        if self.team.global_map == "joint" and (self.filter.estimator != "smoother"
+                                                 or self.filter.association != "known"):
+            raise ValueError("team.global_map = 'joint' needs filter.estimator = 'smoother' "
+                             "with filter.association = 'known' (one graph of the robots' "
+                             f"smoothers), got {self.filter.estimator!r} with "
+                             f"{self.filter.association!r} association")
         return self
 
     def vehicle_for(self, robot: RobotConfig) -> VehicleConfig:

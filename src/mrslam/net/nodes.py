@@ -136,8 +136,12 @@ class LeaderNode:
         self.scenario = scenario
         #: robots whose keys are revoked: every message signed with their link key is refused
         self.revoked = frozenset(int(r) for r in revoked)
-        stream, self.sim = mission_source(scenario, sim, events)
         cfg = scenario.config
+        if cfg.team.global_map == "joint":
+            raise NetworkError("team.global_map = 'joint' needs every robot's smoother in one "
+                               "process; a networked leader receives the followers' maps only "
+                               "(use 'kalman' or 'intersection')")
+        stream, self.sim = mission_source(scenario, sim, events)
         self.leader = cfg.team.leader_id
         self.followers = set(self.sim.robots) - {self.leader}
         keys = as_keyring(key)

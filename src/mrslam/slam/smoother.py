@@ -478,6 +478,26 @@ class Smoother:
         return out
 
     @property
+    def keyframe_index(self) -> int:
+        """The latest keyframe's index ``k`` (its pose variable ``X(k)``; 0 the start): a
+        horizon of :func:`joint_landmark_map`."""
+        return self._k
+
+    def landmarks_until(self, keyframe: int) -> set[int]:
+        """The ids of the landmarks measured from keyframes ``0..keyframe``."""
+        gt = _gtsam()
+        self._flush()
+        factors = self._isam.getFactorsUnsafe()
+        out: set[int] = set()
+        for i in range(factors.size()):
+            fac = factors.at(i)
+            if isinstance(fac, gt.BearingRangeFactor2D):
+                keys = fac.keys()
+                if gt.Symbol(keys[0]).index() <= keyframe:
+                    out.add(int(gt.Symbol(keys[1]).index()))
+        return out
+
+    @property
     def tags_are_ids(self) -> bool:
         """Landmark ids are the true ids (known association), else creation order."""
         return self.association == "known"
@@ -489,10 +509,17 @@ def _robot_pose_key(gt: Any, robot_id: int, key: int) -> int:
     return int(gt.symbol("x", (int(robot_id) << 32) | int(k)))
 
 
+def landmarks_until(estimator: object, keyframe: int) -> set[int]:
+    """:meth:`Smoother.landmarks_until` of an estimator that must be a smoother."""
+    if not isinstance(estimator, Smoother):
+        raise InputError(f"a keyframe horizon needs a smoother, not a {type(estimator).__name__}")
+    return estimator.landmarks_until(keyframe)
+
+
 def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, FloatArray],
                        leader_id: int,
-                       frame_prior_sigma: tuple[float, float, float] = (1.0, 1.0, 0.5)
-                       ) -> LandmarkMap:
+                       frame_prior_sigma: tuple[float, float, float] = (1.0, 1.0, 0.5),
+                       horizons: Mapping[int, int] | None = None) -> LandmarkMap:
     """The team's landmarks from one factor graph of every merged robot (leader frame).
 
     Each robot's smoother graph (motion and landmark factors) goes into one graph: keyframe
@@ -517,6 +544,10 @@ def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, F
         leader_id: the robot whose frame the map is in.
         frame_prior_sigma: the weak prior on a follower's start pose at its transform
             ``(x [m], y [m], heading [rad])`` in the follower's start frame.
+        horizons: robot id -> the last keyframe (:attr:`Smoother.keyframe_index`) whose evidence
+            counts: a robot's motion and landmark factors after it are left out, as are the
+            landmarks only they measured (the map a follower handed off at its last merged
+            rendezvous, not what it measured after); a robot not named: its whole graph.
 
     Raises:
         InputError: the leader has no smoother, or a graph holds a factor type it does not know.
@@ -536,11 +567,20 @@ def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, F
         sm._flush()
         factors = sm._isam.getFactorsUnsafe()
         est = sm._isam.calculateEstimate()
+        horizon = None if horizons is None else horizons.get(r)
+        seen: dict[int, int] = {}  # within a horizon: landmark id -> its factors kept
         for i in range(factors.size()):
             fac = factors.at(i)
             if fac is None:
                 continue
             keys = fac.keys()
+            if horizon is not None and not isinstance(fac, gt.PriorFactorPose2):
+                pose_key = keys[1] if isinstance(fac, gt.BetweenFactorPose2) else keys[0]
+                if gt.Symbol(pose_key).index() > horizon:
+                    continue
+                if isinstance(fac, gt.BearingRangeFactor2D):
+                    lid = int(gt.Symbol(keys[1]).index())
+                    seen[lid] = seen.get(lid, 0) + 1
             if isinstance(fac, gt.PriorFactorPose2):
                 if r == leader_id:
                     graph.add(gt.PriorFactorPose2(_robot_pose_key(gt, r, keys[0]), fac.prior(),
@@ -562,11 +602,11 @@ def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, F
             else:
                 raise InputError(f"joint map: robot {r}'s graph holds a "
                                  f"{type(fac).__name__}, which it does not know")
-        for k in range(sm._k + 1):
+        for k in range((sm._k if horizon is None else min(sm._k, horizon)) + 1):
             p = est.atPose2(sm._X(k))
             values.insert(_robot_pose_key(gt, r, sm._X(k)),
                           gt.Pose2(*compose(T, np.array([p.x(), p.y(), p.theta()]))))
-        for lid, n in sm._lm_count.items():
+        for lid, n in (sm._lm_count if horizon is None else seen).items():
             key = sm._L(int(lid))
             if not values.exists(key):
                 xy = compose(T, np.array([*est.atPoint2(key), 0.0]))[:2]

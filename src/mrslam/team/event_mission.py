@@ -32,17 +32,15 @@ from mrslam.config import FilterConfig, MapCombineConfig, RealDataConfig, Smooth
 from mrslam.errors import InputError
 from mrslam.events import EventLog, Scan, Sighting, TruePose, event_key
 from mrslam.geometry import transform_error
-from mrslam.maps import LandmarkMap
-from mrslam.merge import GlobalMap, equal_weight_intersection
+from mrslam.merge import equal_weight_intersection
 from mrslam.motion import MotionModel, UnicycleModel
 from mrslam.motion.ackermann import AckermannModel
 from mrslam.scoring.truth import SourceTruth
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
-from mrslam.slam.smoother import joint_landmark_map
 from mrslam.team import engine
 from mrslam.team.leader import Leader
-from mrslam.team.mission import arrival_fields, make_leader
+from mrslam.team.mission import arrival_fields, joint_global_map, make_leader
 from mrslam.team.result import MissionRun, track
 
 #: geometry-only RANSAC (every landmark pair a candidate), recorded as an alternative
@@ -238,8 +236,8 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
     if cfg.map_fusion == "intersection":
         gm = equal_weight_intersection(gm)
     elif cfg.map_fusion == "joint":
-        gm = _joint_global_map(robots, {r: T for r, T in transforms.items() if r in gm.robots},
-                               leader)
+        gm = joint_global_map({r: rb.slam for r, rb in robots.items()},
+                              {r: T for r, T in transforms.items() if r in gm.robots}, leader)
     wall = time.perf_counter() - t_wall
     tracks = {r: track(r, starts[r], [starts[r], *rb.times], rb.est, rb.cov, rb.odo, maps[r],
                        rb.n_scans, rb.slam.counters().get("resamples", 0), rb.wall_s)
@@ -251,22 +249,6 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
                       robots=tracks, arrivals=records, global_map=gm, transforms=transforms,
                       t0_s=source.start_s, recorded_s=recorded, wall_s=wall, truth=source,
                       ids_are_labels=cfg.association == "known")
-
-
-def _joint_global_map(robots: dict[int, engine.MotionRobot], transforms: dict[int, FloatArray],
-                      leader: int) -> GlobalMap:
-    """The global map from one graph of the leader's and every merged follower's smoother
-    (:func:`~mrslam.slam.smoother.joint_landmark_map`); each landmark's sources are the merged
-    robots whose map holds it."""
-    m = joint_landmark_map({r: rb.slam for r, rb in robots.items()}, transforms, leader)
-    combine = MapCombineConfig()
-    held = {r: set(robots[r].slam.handoff_map(combine, r).ids.tolist())
-            for r in (leader, *transforms)}
-    sources = tuple({r: int(i) for r, ids in held.items() if int(i) in ids} for i in m.ids)
-    renum = LandmarkMap(ids=np.arange(len(m), dtype=np.int64), means=m.means, covs=m.covs,
-                        signatures=m.signatures, counts=m.counts, robot_id=leader,
-                        meta=dict(m.meta), shape_covs=m.shape_covs)
-    return GlobalMap(map=renum, sources=sources, leader_id=leader)
 
 
 def _arrival(a: engine.MapArrival, robots: dict[int, engine.MotionRobot], cfg: RealDataConfig,

@@ -32,12 +32,12 @@ from mrslam.align import (
     overlap_true,
 )
 from mrslam.arrays import FloatArray
-from mrslam.config import AlignmentConfig, ScenarioConfig, TeamConfig
+from mrslam.config import AlignmentConfig, MapCombineConfig, ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
 from mrslam.events import EventLog, Sighting
 from mrslam.geometry import compose, transform_error
 from mrslam.maps import LandmarkMap
-from mrslam.merge import GlobalMap, MapMerger, MergeConfig
+from mrslam.merge import GlobalMap, MapMerger, MergeConfig, equal_weight_intersection
 from mrslam.scoring.score import global_map_error as score_global_map
 from mrslam.scoring.score import score
 from mrslam.scoring.truth import SourceTruth
@@ -55,6 +55,7 @@ from mrslam.slam import (
     estimator_map,
     make_filter,
 )
+from mrslam.slam.smoother import joint_landmark_map, landmarks_until
 from mrslam.team.engine import (
     ArrivalRecord,
     Encounter,
@@ -247,6 +248,9 @@ class MissionResult:
     source: str = "simulator"
     _truth: SourceTruth | None = None
     _entry_rendezvous: dict[int, int] = field(default_factory=dict)
+    #: follower id -> its smoother's keyframe when its map in the global map was handed off
+    #: (what a joint global map may use of its graph)
+    horizons: dict[int, int] = field(default_factory=dict)
 
     def global_map_error(self, gm: GlobalMap | None = None) -> dict[str, object]:
         """A global map (default: the final one) against the truth
@@ -475,12 +479,44 @@ def new_merger(result: MissionResult, leader_map: LandmarkMap) -> MapMerger:
 
 def final_global_map(result: MissionResult, merger: MapMerger | None) -> MapMerger:
     """The final global map: the leader's final map with every follower's latest accepted
-    contribution (set as ``result.global_map``)."""
+    contribution (set as ``result.global_map``), fused as ``team.global_map`` says: by the
+    merger (``kalman``), as its equal-weight intersection, or (``joint``) as one factor graph of
+    the leader's and every merged follower's smoother (:func:`joint_global_map`; the robots
+    merged are the merger's). Returns the merger."""
     final_leader = result.robot_map(result.leader_id)
     if merger is None:
         merger = new_merger(result, final_leader)
-    result.global_map = merger.update_leader(final_leader)
+    gm = merger.update_leader(final_leader)
+    fusion = result.scenario.config.team.global_map
+    if fusion == "intersection":
+        gm = equal_weight_intersection(gm)
+    elif fusion == "joint":
+        gm = joint_global_map(result.filters, {r: T for r, T in result.transforms.items()
+                                               if r in gm.robots}, result.leader_id,
+                              result.scenario.config.map, result.horizons)
+    result.global_map = gm
     return merger
+
+
+def joint_global_map(estimators: Mapping[int, Estimator], transforms: Mapping[int, FloatArray],
+                     leader: int, combine: MapCombineConfig | None = None,
+                     horizons: Mapping[int, int] | None = None) -> GlobalMap:
+    """The global map from one graph of the leader's and every merged follower's smoother
+    (:func:`~mrslam.slam.smoother.joint_landmark_map`, under the accepted transforms
+    ``transforms``: follower id -> ``T_leader_follower``; a follower named in ``horizons`` with
+    its graph up to that keyframe only); each landmark's sources are the merged robots whose
+    evidence holds it (their handed-off map, ``combine``, when they have no horizon)."""
+    combine = combine or MapCombineConfig()
+    m = joint_landmark_map(estimators, dict(transforms), leader, horizons=horizons)
+    horizons = horizons or {}
+    held = {r: (set(estimators[r].handoff_map(combine, r).ids.tolist()) if r not in horizons
+                else landmarks_until(estimators[r], horizons[r]))
+            for r in (leader, *transforms)}
+    sources = tuple({r: int(i) for r, ids in held.items() if int(i) in ids} for i in m.ids)
+    renum = LandmarkMap(ids=np.arange(len(m), dtype=np.int64), means=m.means, covs=m.covs,
+                        signatures=m.signatures, counts=m.counts, robot_id=leader,
+                        meta=dict(m.meta), shape_covs=m.shape_covs)
+    return GlobalMap(map=renum, sources=sources, leader_id=leader)
 
 
 @dataclass(frozen=True, eq=False)
@@ -527,7 +563,11 @@ def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
     msg = follower_message(result, follower, ev, step, k)
     if transport is not None:
         msg = transport(msg, step)
-    return process_rendezvous(result, merger, snap, msg)
+    merger = process_rendezvous(result, merger, snap, msg)
+    keyframe = getattr(result.filters[follower], "keyframe_index", None)  # (a smoother's)
+    if result._entry_rendezvous.get(follower) == k and keyframe is not None:
+        result.horizons[follower] = int(keyframe)  # the graph behind the merged map
+    return merger
 
 
 def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: LeaderSnapshot,
