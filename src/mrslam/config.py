@@ -445,6 +445,18 @@ class AckermannConfig(_Model):
     laser_left_m: Annotated[float, Field(ge=-5.0, le=5.0, allow_inf_nan=False), _NOT_BOOL] = 0.50
 
 
+class UnicycleConfig(_Model):
+    """A unicycle robot's range-bearing sensor, ``sensor_ahead_m`` ahead of and
+    ``sensor_left_m`` to the left of the point its odometry's speed is of (its reference point)
+    [m] (:class:`mrslam.motion.unicycle.UnicycleModel`; default 0: the sensor at that point).
+    With an offset the estimated poses are the sensor's and the true poses (given for the
+    reference point) are moved to the sensor before scoring (``docs/log_format.md``)."""
+
+    sensor_ahead_m: Annotated[float, Field(ge=-20.0, le=20.0, allow_inf_nan=False),
+                              _NOT_BOOL] = 0.0
+    sensor_left_m: Annotated[float, Field(ge=-5.0, le=5.0, allow_inf_nan=False), _NOT_BOOL] = 0.0
+
+
 class RealDataConfig(_Model):
     """A mission on recorded real data (an MRCLAM folder or a unicycle CSV log): the settings
     of ``[mission]`` in a real-data mission file (``configs/mrclam6.toml``) and of
@@ -521,6 +533,8 @@ class RealDataConfig(_Model):
             within this radius when the pose gates would map it again (0: off).
         vehicle: an Ackermann car's geometry (:class:`AckermannConfig`), for odometry in the
             ``ackermann`` motion model.
+        unicycle: a unicycle robot's sensor offset (:class:`UnicycleConfig`), for odometry in
+            the ``unicycle`` motion model.
         drop_misses: unknown association with FastSLAM: drop a landmark once the scans in
             which it was in view with no observation near it reach ``drop_misses`` times its
             observations (spurious detections seen once; 0: off).
@@ -560,6 +574,7 @@ class RealDataConfig(_Model):
     sigma_diameter_m: Sigma = 0.05
     loop_closure_radius_m: NonNeg = 0.0
     vehicle: AckermannConfig = Field(default_factory=lambda: AckermannConfig())
+    unicycle: UnicycleConfig = UnicycleConfig()
     drop_misses: Annotated[int, Field(ge=0, le=1000), _NOT_BOOL] = 0
     view_range_m: Pos = 1e6
     view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0

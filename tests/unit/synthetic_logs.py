@@ -26,9 +26,12 @@ ROBOTS = {1: ((0.0, -4.0, 0.0), (0.6, 0.09)), 2: ((1.0, 4.5, math.pi), (0.6, 0.0
 def two_robot_stream(duration_s: float = 80.0, seed: int = 0, t0_s: float = 500.0,
                      sigma_v: float = 0.02, sigma_w: float = 0.02,
                      sigma_r: float = 0.05, sigma_b: float = 0.01,
-                     sigma_width: float = 0.02, max_range_m: float = 9.0) -> EventLog:
+                     sigma_width: float = 0.02, max_range_m: float = 9.0,
+                     sensor_ahead_m: float = 0.0, sensor_left_m: float = 0.0) -> EventLog:
     """The stream: odometry at 20 Hz, scans (half field of view pi/2, ``max_range_m``) at 4 Hz,
-    true poses at 10 Hz from ``t0_s``; every measurement labelled and with its measured width."""
+    true poses at 10 Hz from ``t0_s``; every measurement labelled and with its measured width.
+    The odometry and the true poses are the robot's reference point's; the scans are taken from
+    a sensor ``sensor_ahead_m`` ahead of and ``sensor_left_m`` to the left of it."""
     rng = np.random.default_rng(seed)
     dt, scan_every, truth_every = 0.05, 5, 2
     events: list[Event] = []
@@ -39,7 +42,9 @@ def two_robot_stream(duration_s: float = 80.0, seed: int = 0, t0_s: float = 500.
             if k % truth_every == 0:
                 events.append(TruePose(t, r, x, y, th))
             if k % scan_every == 0 and k > 0:
-                d = LANDMARK_XY - (x, y)
+                c, s = math.cos(th), math.sin(th)
+                d = LANDMARK_XY - (x + c * sensor_ahead_m - s * sensor_left_m,
+                                   y + s * sensor_ahead_m + c * sensor_left_m)
                 rng_m = np.hypot(d[:, 0], d[:, 1])
                 b = (np.arctan2(d[:, 1], d[:, 0]) - th + math.pi) % (2 * math.pi) - math.pi
                 seen = (rng_m < max_range_m) & (np.abs(b) < math.pi / 2)

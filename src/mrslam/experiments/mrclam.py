@@ -5,7 +5,13 @@ folder (:func:`dataset_stream`, :func:`run_mrclam`) and a unicycle CSV log (:fun
 
 MRCLAM's landmark measurements use known association (barcode -> landmark subject); the subject
 id is also the signature channel ``(id, 0)``, so the overlap counted by signature is the number
-of shared ids and RANSAC's candidates are the same-id pairs. Scoring uses what the data has:
+of shared ids and RANSAC's candidates are the same-id pairs. With ``association = "unknown"``
+both go (:func:`unlabelled`): the estimators, the thinning and the leader see unlabelled
+measurements without signatures (the maps are matched by geometry alone), and the barcodes only
+score the maps afterwards (:attr:`~mrslam.scoring.truth.SourceTruth.measurement_ids`), as for
+an unlabelled CSV log. A unicycle robot's sensor offset (``cfg.unicycle``) makes its estimated
+poses the sensor's; its true poses are moved there before scoring
+(:meth:`~mrslam.scoring.truth.SourceTruth.with_poses`). Scoring uses what the data has:
 with the true landmarks the maps' aligned RMSE and NEES and their duplicates, with the robots'
 true poses also trajectory errors, map errors in the robots' frames and transform errors; what
 cannot be scored is said, never reported as NaN.
@@ -187,9 +193,11 @@ def dataset_truth(ds: MrclamDataset) -> SourceTruth:
                                        if rd.groundtruth is not None),
                robot_ids=tuple(ds.robots), n_unknown_barcodes=ds.n_unknown_barcodes)
 
-def log_truth(stream: EventLog) -> SourceTruth:
+def log_truth(stream: EventLog, unicycle_sensor_m: tuple[float, float] = (0.0, 0.0)
+              ) -> SourceTruth:
     """What a CSV log has for scoring (its true landmarks and true poses, if any, and the GPS
-    fixes of its ``gps.csv`` when ``stream.source`` is the log's folder)."""
+    fixes of its ``gps.csv`` when ``stream.source`` is the log's folder); a unicycle robot's
+    true poses moved to its sensor ``unicycle_sensor_m`` (:meth:`SourceTruth.with_poses`)."""
     from mrslam.io.csvlog import read_gps
 
     folder = Path(stream.source)
@@ -203,7 +211,8 @@ def log_truth(stream: EventLog) -> SourceTruth:
                robots_with_truth=tuple(sorted({e.robot_id for e in stream
                                                if isinstance(e, TruePose)})),
                robot_ids=stream.robot_ids, robot_truth_file="groundtruth.csv",
-               landmark_truth_file="landmarks_truth.csv", gps=gps).with_poses(stream)
+               landmark_truth_file="landmarks_truth.csv", gps=gps).with_poses(
+                   stream, unicycle_sensor_m)
 
 
 # ---------------------------------------------------------------------- the run
@@ -227,7 +236,9 @@ def run_mrclam(ds: MrclamDataset, cfg: RealDataConfig,
 
 def dataset_stream(ds: MrclamDataset, cfg: RealDataConfig) -> tuple[EventLog, SourceTruth]:
     """An MRCLAM dataset as a source: the event stream of ``cfg.robots`` over the first
-    ``cfg.until_s`` seconds and the truth the dataset has.
+    ``cfg.until_s`` seconds and the truth the dataset has. Unknown association: the stream's
+    measurements carry no barcode (id ``-1``, signature ``(0, 0)``) and the truth has each
+    robot's barcodes in the order it measured them (:func:`unlabelled`).
 
     Raises:
         InputError: a robot the dataset does not have.
@@ -244,7 +255,19 @@ def dataset_stream(ds: MrclamDataset, cfg: RealDataConfig) -> tuple[EventLog, So
         if rd.odometry.shape[0] == 0:
             raise DataError(f"{ds.path}: robot {r} has no odometry in the selected time span")
     stream = mrclam_events(sub, cfg.max_odometry_hold_s)
-    return stream, dataset_truth(sub).with_poses(stream)
+    if cfg.association == "known":
+        return stream, dataset_truth(sub).with_poses(stream, unicycle_sensor(cfg))
+    # unknown association: the barcodes are MRCLAM's ids and its signatures (subject, 0); both
+    # go, and score the maps afterwards only
+    stream, measured = unlabelled(stream, signatures=False)
+    truth = dataset_truth(sub).with_poses(stream, unicycle_sensor(cfg))
+    return stream, replace(truth, measurement_ids=measured)
+
+
+def unicycle_sensor(cfg: RealDataConfig) -> tuple[float, float]:
+    """A unicycle robot's sensor ``(ahead, left)`` of its reference point [m]
+    (``cfg.unicycle``): where its estimated poses are, so where its true poses are moved to."""
+    return (cfg.unicycle.sensor_ahead_m, cfg.unicycle.sensor_left_m)
 
 
 def id_signatures(stream: EventLog) -> EventLog:
@@ -262,11 +285,16 @@ def id_signatures(stream: EventLog) -> EventLog:
     return replace(stream, events=tuple(relabel(e) for e in stream))
 
 
-def unlabelled(stream: EventLog) -> tuple[EventLog, dict[int, NDArray[np.int64]]]:
+def unlabelled(stream: EventLog, signatures: bool = True
+               ) -> tuple[EventLog, dict[int, NDArray[np.int64]]]:
     """Unknown association: the stream with every measurement's label removed (no estimator,
-    nor the per-landmark thinning, may see it) and, for scoring, each robot's labels of its
-    measurements from its time origin on, in the order the robot makes them (``-1``:
-    unlabelled; :attr:`~mrslam.scoring.truth.SourceTruth.measurement_ids`)."""
+    nor the per-landmark thinning, nor the leader may see it) and, for scoring, each robot's
+    labels of its measurements from its time origin on, in the order the robot makes them
+    (``-1``: unlabelled; :attr:`~mrslam.scoring.truth.SourceTruth.measurement_ids`).
+
+    ``signatures`` False: the signatures go too (all ``(0, 0)``: absent), for a source whose
+    signatures are its labels (MRCLAM's ``(subject, 0)``); the leader then matches the maps by
+    geometry alone (:meth:`~mrslam.config.RealDataConfig.team_for`)."""
     starts = stream.starts()
     labels: dict[int, list[NDArray[np.int64]]] = {r: [] for r in stream.robot_ids}
 
@@ -275,7 +303,8 @@ def unlabelled(stream: EventLog) -> tuple[EventLog, dict[int, NDArray[np.int64]]
             return e
         if e.t_s >= starts[e.robot_id]:
             labels[e.robot_id].append(e.ids)
-        return Scan(e.t_s, e.robot_id, np.full(e.ids.size, -1, np.int64), e.z, e.signatures)
+        return Scan(e.t_s, e.robot_id, np.full(e.ids.size, -1, np.int64), e.z,
+                    e.signatures if signatures else np.zeros_like(e.signatures))
 
     out = replace(stream, events=tuple(strip(e) for e in stream))
     return out, {r: (np.concatenate(v) if v else np.zeros(0, np.int64)).astype(np.int64)
@@ -334,7 +363,7 @@ def log_stream(stream: EventLog, cfg: RealDataConfig) -> tuple[EventLog, SourceT
         if r not in driven:
             raise DataError(f"{stream.source}: robot {r} has no odometry in the selected time "
                             "span")
-    truth = log_truth(sub)
+    truth = log_truth(sub, unicycle_sensor(cfg))
     if cfg.association == "unknown":  # an estimated landmark's id is a measurement's index
         truth = replace(truth, measurement_ids=measured)
     return sub, truth

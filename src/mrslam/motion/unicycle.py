@@ -5,6 +5,24 @@ State ``(x [m], y [m], phi [rad])``. The robot drives an arc, exactly (:func:`un
 :func:`unicycle_increment` composes a run of steps into one increment in the robot's frame
 with its covariance, which FastSLAM's prediction (:meth:`mrslam.slam.FastSlam2.predict_unicycle`)
 and the smoother's motion factors consume.
+
+**Sensor offset** (:class:`UnicycleModel`'s ``sensor_ahead_m = a``, ``sensor_left_m = b``): the
+odometry's ``(v, w)`` are those of the robot's reference point ``P`` (the point whose forward
+speed is ``v``: a differential drive's axle centre), the range-bearing sensor sits at
+``S = P + R(phi) (a, b)``, and the model's pose is the **sensor's** (as the Ackermann car's is its
+laser's, :mod:`mrslam.motion.ackermann`), with the robot's heading. ``S`` moves with ``v`` plus
+``w x (a, b)``, i.e. ``(v - w b, w a)`` in the body frame. With the offset pose
+``O = (a, b, 0)``, a motion of the reference point by ``delta_P`` (in its start frame) moves the
+sensor by the conjugate ``delta_S = O^-1 (+) delta_P (+) O``::
+
+    delta_S = (x_P + a (cos t - 1) - b sin t,  y_P + a sin t + b (cos t - 1),  t)
+
+(``t`` the heading change), exactly, for one arc or any run of them (the conjugates of a
+composition compose). Its Jacobian by ``delta_P`` is the identity plus the heading column
+``(-a sin t - b cos t, a cos t - b sin t, 1)``, so the increment's covariance is that Jacobian
+applied to :func:`unicycle_increment`'s, which equals ``K`` EKF predictions of the sensor's pose
+(:meth:`UnicycleModel.f`, ``F_x``, ``F_u``) from zero covariance. A zero offset takes the
+functions above unchanged (bit-identical).
 """
 
 from __future__ import annotations
@@ -15,7 +33,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mrslam.arrays import FloatArray
+from mrslam.errors import InputError
 from mrslam.geometry import wrap_angle
+
+#: the bounds of a sensor offset [m] (as :class:`mrslam.config.UnicycleConfig` has them)
+SENSOR_AHEAD_BOUND_M = 20.0
+SENSOR_LEFT_BOUND_M = 5.0
 
 
 def _sinc_and_derivative(a: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -259,32 +282,150 @@ def _unicycle_step(v: float, w: float, dt: float, Q: FloatArray) -> tuple[FloatA
     return delta, cov
 
 
+# ---------------------------------------------------------------------- a sensor off the point
+def offset_step(v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike, ahead_m: float,
+                left_m: float) -> tuple[FloatArray, FloatArray]:
+    """One step's motion of a sensor ``ahead_m`` ahead of and ``left_m`` to the left of the
+    reference point: its displacement ``u (..., 3)`` in the frame of its pose before the step
+    and the Jacobian ``B (..., 3, 2)`` of ``u`` by ``(v, w)`` (module docstring: the arc's chord
+    plus ``(R(t) - I) (a, b)``, ``t = w dt``)."""
+    v = np.asarray(v_mps, dtype=float)
+    w = np.asarray(w_radps, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    a, b = float(ahead_m), float(left_m)
+    half = 0.5 * w * dt
+    s, ds = _sinc_and_derivative(half)
+    d = v * dt * s
+    dd_dw = v * dt * ds * 0.5 * dt
+    ch, sh = np.cos(half), np.sin(half)
+    t = w * dt
+    ct, st = np.cos(t), np.sin(t)
+    cm1 = -2.0 * sh * sh  # cos(t) - 1 without the cancellation
+    shape = np.broadcast_shapes(v.shape, w.shape, dt.shape)
+    u = np.empty(shape + (3,))
+    u[..., 0] = d * ch + a * cm1 - b * st
+    u[..., 1] = d * sh + a * st + b * cm1
+    u[..., 2] = t
+    B = np.zeros(shape + (3, 2))
+    B[..., 0, 0] = dt * s * ch
+    B[..., 1, 0] = dt * s * sh
+    B[..., 0, 1] = dd_dw * ch - d * sh * 0.5 * dt - dt * (a * st + b * ct)
+    B[..., 1, 1] = dd_dw * sh + d * ch * 0.5 * dt + dt * (a * ct - b * st)
+    B[..., 2, 1] = dt
+    return u, B
+
+
+def offset_increment(delta: ArrayLike, cov: ArrayLike, ahead_m: float, left_m: float
+                     ) -> tuple[FloatArray, FloatArray]:
+    """The reference point's increment ``delta (3,)`` with covariance ``cov (3, 3)`` (as
+    :func:`unicycle_increment` gives them) as the sensor's: the conjugate by the offset pose
+    ``(a, b, 0)`` and its covariance through the conjugate's Jacobian (module docstring)."""
+    x, y, t = (float(c) for c in np.asarray(delta, dtype=float))
+    a, b = float(ahead_m), float(left_m)
+    ct, st = math.cos(t), math.sin(t)
+    cm1 = -2.0 * math.sin(0.5 * t) ** 2
+    out = np.array([x + a * cm1 - b * st, y + a * st + b * cm1, t])
+    J = np.eye(3)
+    J[0, 2] = -(a * st + b * ct)
+    J[1, 2] = a * ct - b * st
+    C = J @ np.asarray(cov, dtype=float) @ J.T
+    return out, 0.5 * (C + C.T)
+
+
+def _offset(name: str, value: object, bound: float) -> float:
+    """A sensor offset checked: a finite number within ``[-bound, bound]`` [m]."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InputError(f"unicycle model: {name} must be a finite number, got {value!r}")
+    if abs(value) > bound:
+        raise InputError(f"unicycle model: {name} must be in [-{bound}, {bound}] m, got {value}")
+    return float(value)
+
 
 class UnicycleModel:
     """The unicycle model as a :class:`~mrslam.motion.base.MotionModel`: controls
-    ``(v [m/s], w [rad/s])``."""
+    ``(v [m/s], w [rad/s])`` of the robot's reference point.
+
+    Args:
+        sensor_ahead_m: ``a``, the range-bearing sensor ahead of the reference point, in
+            ``[-20, 20]`` m.
+        sensor_left_m: ``b``, the sensor to the left of it, in ``[-5, 5]`` m. With either
+            nonzero the pose is the sensor's (module docstring); both zero (the default): the
+            reference point's, the functions of this module unchanged.
+    """
 
     name = "unicycle"
 
+    def __init__(self, sensor_ahead_m: float = 0.0, sensor_left_m: float = 0.0) -> None:
+        self.sensor_ahead_m = _offset("sensor_ahead_m", sensor_ahead_m, SENSOR_AHEAD_BOUND_M)
+        self.sensor_left_m = _offset("sensor_left_m", sensor_left_m, SENSOR_LEFT_BOUND_M)
+
+    @property
+    def offset(self) -> bool:
+        """True when the sensor is off the reference point (the pose is then the sensor's)."""
+        return self.sensor_ahead_m != 0.0 or self.sensor_left_m != 0.0
+
+    def _step(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
+              ) -> tuple[FloatArray, FloatArray]:
+        return offset_step(v_mps, w_radps, dt_s, self.sensor_ahead_m, self.sensor_left_m)
+
     def f(self, pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
           ) -> FloatArray:
-        """:func:`unicycle_f`."""
-        return unicycle_f(pose, v_mps, w_radps, dt_s)
+        """:func:`unicycle_f`; with an offset the sensor's pose after the step."""
+        if not self.offset:
+            return unicycle_f(pose, v_mps, w_radps, dt_s)
+        x = np.asarray(pose, dtype=float)
+        u, _ = self._step(v_mps, w_radps, dt_s)
+        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
+        out = np.empty(np.broadcast_shapes(x.shape[:-1], u.shape[:-1]) + (3,))
+        out[..., 0] = x[..., 0] + c * u[..., 0] - s * u[..., 1]
+        out[..., 1] = x[..., 1] + s * u[..., 0] + c * u[..., 1]
+        out[..., 2] = wrap_angle(x[..., 2] + u[..., 2])
+        return out
 
     def F_x(self, pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
             ) -> FloatArray:
-        """:func:`unicycle_F_x`."""
-        return unicycle_F_x(pose, v_mps, w_radps, dt_s)
+        """:func:`unicycle_F_x`; with an offset the identity plus the heading column
+        ``(-(y' - y), x' - x, 1)`` of the sensor's step."""
+        if not self.offset:
+            return unicycle_F_x(pose, v_mps, w_radps, dt_s)
+        x = np.asarray(pose, dtype=float)
+        u, _ = self._step(v_mps, w_radps, dt_s)
+        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
+        J = np.zeros(np.broadcast_shapes(x.shape[:-1], u.shape[:-1]) + (3, 3))
+        J[..., 0, 0] = J[..., 1, 1] = J[..., 2, 2] = 1.0
+        J[..., 0, 2] = -(s * u[..., 0] + c * u[..., 1])
+        J[..., 1, 2] = c * u[..., 0] - s * u[..., 1]
+        return J
 
     def F_u(self, pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
             ) -> FloatArray:
-        """:func:`unicycle_F_u`."""
-        return unicycle_F_u(pose, v_mps, w_radps, dt_s)
+        """:func:`unicycle_F_u`; with an offset the body-frame ``B`` of :func:`offset_step`
+        with its position rows rotated by the heading."""
+        if not self.offset:
+            return unicycle_F_u(pose, v_mps, w_radps, dt_s)
+        x = np.asarray(pose, dtype=float)
+        _, B = self._step(v_mps, w_radps, dt_s)
+        shape = np.broadcast_shapes(x.shape[:-1], B.shape[:-2])
+        c = np.broadcast_to(np.cos(x[..., 2]), shape)[..., None]
+        s = np.broadcast_to(np.sin(x[..., 2]), shape)[..., None]
+        B = np.broadcast_to(B, shape + (3, 2))
+        J = np.empty(shape + (3, 2))
+        J[..., 0, :] = c * B[..., 0, :] - s * B[..., 1, :]
+        J[..., 1, :] = s * B[..., 0, :] + c * B[..., 1, :]
+        J[..., 2, :] = B[..., 2, :]
+        return J
 
     def increment(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
                   motion_cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """:func:`unicycle_increment`."""
-        return unicycle_increment(v_mps, w_radps, dt_s, motion_cov)
+        """:func:`unicycle_increment`; with an offset its conjugate, the sensor's increment
+        (:func:`offset_increment`)."""
+        delta, cov = unicycle_increment(v_mps, w_radps, dt_s, motion_cov)
+        if not self.offset:
+            return delta, cov
+        return offset_increment(delta, cov, self.sensor_ahead_m, self.sensor_left_m)
 
     def __repr__(self) -> str:
-        return "UnicycleModel()"
+        if not self.offset:
+            return "UnicycleModel()"
+        return (f"UnicycleModel(sensor_ahead_m={self.sensor_ahead_m}, "
+                f"sensor_left_m={self.sensor_left_m})")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from mrslam.arrays import FloatArray, IntArray
-from mrslam.events import EventLog, TruePose
+from mrslam.events import EventLog, Odometry, TruePose
 from mrslam.geometry import between, inverse, transform_points
 from mrslam.scoring.gps import GpsTruth
 from mrslam.scoring.metrics import aligned_errors
@@ -40,6 +40,17 @@ def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray,
     return out
 
 
+def sensor_poses(groundtruth: FloatArray, ahead_m: float, left_m: float) -> FloatArray:
+    """``(G, 4)`` true poses (time, x, y, heading) of a reference point moved to a sensor
+    ``ahead_m`` ahead of and ``left_m`` to the left of it: ``pose (+) (a, b, 0)`` (time and
+    heading unchanged)."""
+    g = np.array(groundtruth, dtype=float)
+    c, s = np.cos(g[:, 3]), np.sin(g[:, 3])
+    g[:, 1] += c * ahead_m - s * left_m
+    g[:, 2] += s * ahead_m + c * left_m
+    return g
+
+
 @dataclass(frozen=True, eq=False)
 class SourceTruth:
     """Where a run's data came from and the truth it has for scoring (no estimator sees it).
@@ -57,7 +68,8 @@ class SourceTruth:
         n_unknown_barcodes: measurements dropped by the reader (MRCLAM's unknown barcodes).
         robot_truth_file, landmark_truth_file: the files that would hold the truth (messages).
         poses_world: each robot's true poses ``(G, 4)`` (time [s], x [m], y [m], heading
-            [rad]; world frame), for the robots that have them.
+            [rad]; world frame), for the robots that have them: the point its estimated poses
+            are (a unicycle robot's sensor, :meth:`with_poses`).
         start_poses_world: each robot's true pose ``(3,)`` at its time origin, where known.
         landmark_width: ``(L,)`` the true landmarks' widths [m], None if not given.
         measurement_ids: under unknown association, each robot's true landmark of every
@@ -92,15 +104,27 @@ class SourceTruth:
                    landmark_ids=np.zeros(0, np.int64), landmark_xy=np.zeros((0, 2)),
                    landmark_std=None, robots_with_truth=(), robot_ids=robot_ids)
 
-    def with_poses(self, stream: EventLog) -> SourceTruth:
+    def with_poses(self, stream: EventLog, unicycle_sensor_m: tuple[float, float] = (0.0, 0.0)
+                   ) -> SourceTruth:
         """This truth with the true poses of ``stream`` (its :class:`~mrslam.events.TruePose`
         events) and each robot's true pose at its time origin (interpolated; only where
-        finite)."""
+        finite).
+
+        ``unicycle_sensor_m``: a unicycle robot's sensor ``(a, b)`` ahead of and to the left of
+        its reference point [m] (:class:`mrslam.config.UnicycleConfig`). The true poses are the
+        reference point's and the estimated ones the sensor's, so with an offset the true poses
+        of every robot with unicycle odometry are moved to the sensor, ``pose (+) (a, b, 0)``,
+        before anything is scored against them (:func:`sensor_poses`)."""
         rows: dict[int, list[tuple[float, float, float, float]]] = {}
         for ev in stream:
             if isinstance(ev, TruePose):
                 rows.setdefault(ev.robot_id, []).append((ev.t_s, ev.x_m, ev.y_m, ev.theta_rad))
         poses = {r: np.asarray(v, dtype=float) for r, v in rows.items()}
+        if unicycle_sensor_m != (0.0, 0.0):
+            wheeled = {e.robot_id for e in stream
+                       if isinstance(e, Odometry) and e.model == "unicycle"}
+            poses = {r: sensor_poses(g, *unicycle_sensor_m) if r in wheeled else g
+                     for r, g in poses.items()}
         starts = stream.starts()
         start: dict[int, FloatArray] = {}
         for r, g in poses.items():
@@ -231,4 +255,4 @@ class SourceTruth:
         return out
 
 
-__all__ = ["TRUTH_GAP_S", "SourceTruth", "interpolate_pose"]
+__all__ = ["TRUTH_GAP_S", "SourceTruth", "interpolate_pose", "sensor_poses"]

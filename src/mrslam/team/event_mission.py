@@ -115,12 +115,14 @@ class EncounterRecord(engine.ArrivalRecord):
 
 def motion_models(cfg: RealDataConfig) -> dict[str, tuple[MotionModel, FloatArray]]:
     """The motion models a robot's odometry may come in, each with the covariance of one
-    control sample: the unicycle (wheel odometry, MRCLAM) and the Ackermann car
-    (``cfg.vehicle``, Victoria Park)."""
+    control sample: the unicycle (wheel odometry, MRCLAM; its sensor offset ``cfg.unicycle``)
+    and the Ackermann car (``cfg.vehicle``, Victoria Park)."""
     v = cfg.vehicle
     car = AckermannModel(wheelbase_m=v.wheelbase_m, encoder_offset_m=v.encoder_offset_m,
                          laser_ahead_m=v.laser_ahead_m, laser_left_m=v.laser_left_m)
-    return {"unicycle": (UnicycleModel(), cfg.motion_cov),
+    u = cfg.unicycle
+    wheels = UnicycleModel(sensor_ahead_m=u.sensor_ahead_m, sensor_left_m=u.sensor_left_m)
+    return {"unicycle": (wheels, cfg.motion_cov),
             "ackermann": (car, cfg.ackermann_cov)}
 
 
