@@ -48,8 +48,10 @@ def mrclam(
     estimator: Annotated[str, typer.Option(
         help="Per-robot estimator: smoother (GTSAM) or fastslam (FastSLAM 2.0).")] = "smoother",
     association: Annotated[str, typer.Option(
-        help="known (every measurement labelled) or unknown (unlabelled landmarks matched by "
-             "position and signature; needs --estimator fastslam).")] = "known",
+        help="known (every measurement labelled) or unknown (the labels, an MRCLAM folder's "
+             "barcodes included, hidden from the estimators and the leader and used only to "
+             "score; landmarks matched by position and signature, or by geometry alone without "
+             "signatures).")] = "known",
     robust: Annotated[str, typer.Option(
         help="The smoother's loss on landmark factors: none, huber or cauchy.")] = "cauchy",
     landmark_interval: Annotated[float | None, typer.Option(

@@ -353,8 +353,8 @@ def log_stream(stream: EventLog, cfg: RealDataConfig) -> tuple[EventLog, SourceT
             raise DataError(f"{stream.source}: robot {unknown.robot_id}'s scan at t_s "
                             f"{unknown.t_s!r} has a measurement without a landmark_id; "
                             "association 'known' needs every landmark_id in landmarks.csv "
-                            "(an unlabelled log runs with association = 'unknown' and "
-                            "estimator = 'fastslam')")
+                            "(an unlabelled log runs with association = 'unknown', with "
+                            "either estimator)")
         sub = id_signatures(sub)
     else:
         sub, measured = unlabelled(sub)

@@ -358,7 +358,9 @@ def mrclam_events(ds: MrclamDataset, max_hold_s: float = 1.1, truth: bool = True
     - odometry: unicycle controls, sample ``i`` held until the next one, at most
       ``max_hold_s`` (longer gaps: the robot is taken as stopped; :class:`OdometrySegments`);
     - a :class:`~mrslam.events.Scan` per robot and time with landmark measurements: ids
-      are the landmark subjects (known association), the signature ``(subject, 0)``;
+      are the landmark subjects (known association), the signature ``(subject, 0)``; a run
+      with unknown association removes both before any estimator sees them
+      (:func:`mrslam.experiments.mrclam.dataset_stream`);
     - a :class:`~mrslam.events.Sighting` per robot-to-robot measurement (subject <= 5);
     - with ``truth`` the robots' Vicon poses as :class:`~mrslam.events.TruePose` (up to
       the first one after the robot's last odometry or measurement), and the surveyed

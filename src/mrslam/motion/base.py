@@ -3,7 +3,9 @@
 A motion model moves a pose ``(x [m], y [m], phi [rad])`` by two controls ``(u0, u1)`` held
 for a step of ``dt [s]``: ``(V [m/s], G [rad])`` for the bicycle
 (:mod:`mrslam.motion.bicycle`), ``(v [m/s], w [rad/s])`` for the unicycle
-(:mod:`mrslam.motion.unicycle`). What the estimators consume:
+(:mod:`mrslam.motion.unicycle`). The pose is that of the point the range-bearing sensor measures
+from (the unicycle's sensor, which may sit ahead of / beside the point its odometry refers to;
+the Ackermann car's laser), with the vehicle's heading. What the estimators consume:
 
 - FastSLAM's prediction and the smoother's odometry factors: :meth:`MotionModel.increment`, a
   run of ``K`` control samples composed exactly into one increment in the robot's frame at the
@@ -60,7 +62,8 @@ class MotionModel(Protocol):
         ...
 
 
-#: builds a model from its parameters (the bicycle's ``wheelbase_m``; none for the unicycle)
+#: builds a model from its parameters (the bicycle's ``wheelbase_m``, the unicycle's sensor
+#: offset ``sensor_ahead_m`` / ``sensor_left_m``, the Ackermann car's geometry)
 MotionModelFactory = Callable[..., MotionModel]
 #: registry name -> factory (filled by :mod:`mrslam.motion`)
 MOTION_MODELS: dict[str, MotionModelFactory] = {}
