@@ -61,10 +61,13 @@ def test_a_signatures_only_log_runs_with_unknown_association(tmp_path: Path,
     assert any(a.overlap >= cfg.overlap_threshold for a in run.arrivals)  # by signature
 
 
-def test_a_log_without_labels_or_signatures_merges_by_geometry(tmp_path: Path) -> None:
+@pytest.mark.parametrize("estimator", ["smoother", "fastslam"])
+def test_a_log_without_labels_or_signatures_merges_by_geometry(tmp_path: Path,
+                                                               estimator: str) -> None:
     log = write_two_robot_log(tmp_path / "bare", ids=False, signatures=False)
     stream = read_log(log)  # a row with neither a label nor a signature is valid
-    cfg = RealDataConfig(robots=(1, 2), association="unknown", **FASTSLAM)
+    cfg = RealDataConfig(robots=(1, 2), association="unknown", estimator=estimator,
+                         particles=30)
     run = run_events(stream, cfg)
     _assert_merged_right(run)
     # every landmark looks alike: the signature overlap says nothing, RANSAC on geometry decides

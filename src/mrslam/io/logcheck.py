@@ -147,8 +147,8 @@ def _scores(stream: EventLog, truth: dict[int, list[TruePose]], gps: Mapping[int
     out = []
     if stream.world is not None:
         out.append(f"maps against {len(stream.world.ids)} true landmarks (aligned RMSE, NEES, "
-                   "duplicates; needs labelled measurements for FastSLAM's unknown association "
-                   "to be matched to them)")
+                   "duplicates; under unknown association the estimated landmarks are matched to "
+                   "them through the measurements' labels, so an unlabelled log's are not)")
     else:
         out.append("no map errors (landmarks_truth.csv absent)")
     with_t = [r for r in stream.robot_ids if r in truth]
