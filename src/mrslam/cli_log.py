@@ -43,18 +43,30 @@ def noise(
     path: Annotated[Path, typer.Argument(help="The log folder, with groundtruth.csv.")],
     window: Annotated[float, typer.Option("--window", metavar="SECONDS",
                                           help="Odometry window [s].")] = 1.0,
+    sensor_ahead: Annotated[float, typer.Option(
+        "--sensor-ahead", metavar="METRES",
+        help="A unicycle robot's sensor this far ahead of the point its odometry and true poses "
+             "are of ([mission.unicycle] sensor_ahead_m).")] = 0.0,
+    sensor_left: Annotated[float, typer.Option(
+        "--sensor-left", metavar="METRES",
+        help="... and this far to its left (sensor_left_m).")] = 0.0,
 ) -> None:
     """Measure a log's odometry and sensor noise against its truth (the procedure of
     mrslam.experiments.mrclam.estimate_noise) and print it as [mission] settings. These are
     single-sample spreads: an estimator taking every sample as independent usually needs them
-    inflated (configs/mrclam6.toml says by how much for MRCLAM)."""
+    inflated (configs/mrclam6.toml says by how much for MRCLAM). With a sensor offset the
+    landmark and robot measurements are compared with the true poses moved to the sensor."""
+    from mrslam.config import RealDataConfig
     from mrslam.experiments.log_noise import estimate_log_noise
     from mrslam.experiments.mrclam import log_truth
     from mrslam.io.csvlog import read_log
 
     try:
+        sensor = RealDataConfig(unicycle={"sensor_ahead_m": sensor_ahead,
+                                          "sensor_left_m": sensor_left}).unicycle
         stream = read_log(path)
-        est = estimate_log_noise(stream, log_truth(stream), window).to_dict()
+        est = estimate_log_noise(stream, log_truth(stream), window,
+                                 (sensor.sensor_ahead_m, sensor.sensor_left_m)).to_dict()
     except MrSlamError as exc:
         fail(exc)
     typer.echo(f"# measured on {path} ({est['n_windows']} odometry windows of {window:g} s, "

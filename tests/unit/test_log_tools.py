@@ -119,3 +119,23 @@ def test_a_mission_file_sets_every_noise_and_the_car(tmp_path: Path) -> None:
     for k, v in settings.items():
         assert flat[k] == v, k
     assert flat["vehicle"] == car
+
+
+def test_log_noise_takes_a_unicycle_sensor_offset(tmp_path: Path) -> None:
+    """Scans 0.3 m ahead of the point the odometry and true poses are of: given the offset, the
+    landmark noise is the generated one; without it the offset's error inflates it; the
+    odometry's windows are measured against the reference point either way."""
+    log = write_log(tmp_path / "o", two_robot_stream(sigma_r=0.05, sigma_b=0.01,
+                                                     sensor_ahead_m=0.3))
+    stream = read_log(log)
+    right = estimate_log_noise(stream, log_truth(stream), unicycle_sensor_m=(0.3, 0.0))
+    wrong = estimate_log_noise(stream, log_truth(stream))
+    assert abs(right.sigma_range_m - 0.05) < 0.15 * 0.05, right.sigma_range_m
+    assert abs(right.sigma_bearing_rad - 0.01) < 0.15 * 0.01, right.sigma_bearing_rad
+    assert wrong.sigma_bearing_rad > 1.5 * right.sigma_bearing_rad
+    assert (right.sigma_v_mps, right.sigma_w_radps) == (wrong.sigma_v_mps, wrong.sigma_w_radps)
+    res = CliRunner().invoke(app, ["log", "noise", str(log), "--sensor-ahead", "0.3"])
+    assert res.exit_code == 0, res.output
+    assert f"sigma_range_m = {right.sigma_range_m:.4g}\n" in res.output
+    res = CliRunner().invoke(app, ["log", "noise", str(log), "--sensor-ahead", "21"])
+    assert res.exit_code != 0 and "sensor_ahead_m" in res.output and "Traceback" not in res.output

@@ -87,10 +87,16 @@ def _median(x: np.ndarray) -> float:
     return float(np.median(x)) if x.size else float("nan")
 
 
-def estimate_log_noise(stream: EventLog, truth: SourceTruth, window_s: float = 1.0
-                       ) -> NoiseEstimate:
+def estimate_log_noise(stream: EventLog, truth: SourceTruth, window_s: float = 1.0,
+                       unicycle_sensor_m: tuple[float, float] = (0.0, 0.0)) -> NoiseEstimate:
     """The noise of a log's odometry and sensors against its truth (module docstring); a figure
     the log cannot give is NaN (the CLI prints it as not estimated).
+
+    ``unicycle_sensor_m``: a unicycle robot's sensor ``(ahead, left)`` of its reference point
+    [m] (``[mission.unicycle]``). ``truth``'s poses are the reference point's (as read from
+    ``groundtruth.csv``): the odometry windows are measured against them, the landmark and
+    robot measurements against them moved to the sensor
+    (:meth:`~mrslam.scoring.truth.SourceTruth.with_poses`).
 
     Raises:
         DataError: the log has no true poses (nothing can be estimated without them).
@@ -100,7 +106,9 @@ def estimate_log_noise(stream: EventLog, truth: SourceTruth, window_s: float = 1
     if not (math.isfinite(window_s) and window_s > 0):
         raise DataError(f"window_s: must be > 0, got {window_s}")
     zw, za, scale = _motion_residuals(stream, truth, window_s)
-    e_r, e_b, r_r, r_b = _sensor_residuals(stream, truth)
+    sensed = truth if unicycle_sensor_m == (0.0, 0.0) else truth.with_poses(stream,
+                                                                          unicycle_sensor_m)
+    e_r, e_b, r_r, r_b = _sensor_residuals(stream, sensed)
     ok = np.isfinite(e_r) & np.isfinite(e_b)
     s_r, s_b = _robust_std(e_r), _robust_std(e_b)
     out = (np.abs(e_r[ok] - _median(e_r)) > 5 * s_r) | (np.abs(e_b[ok] - _median(e_b)) > 5 * s_b)
