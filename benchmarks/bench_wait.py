@@ -8,7 +8,7 @@ Targets (BENCHMARKS.md): the smoother's per-scan cost in the 6th webmap loop <= 
 a fresh clone's first ``mrslam simulate configs/webmap.toml`` <= 5 s CPU, warm <= 1.5 s;
 ``mrslam --help`` <= 0.15 s CPU.
 
-    python benchmarks/bench_wait.py [--only smoother|first_run|split] [--loops 6]
+    python benchmarks/bench_wait.py [--only smoother|chain|first_run|split] [--loops 6] [--lag N]
     from bench_wait import run; rows = run() # rows as dicts, for a collecting script
 """
 
@@ -32,30 +32,56 @@ WEBMAP = REPO / "configs" / "webmap.toml"
 os.environ.setdefault("MRSLAM_DATA", str(REPO.parent / "shared" / "data"))
 
 
-def smoother_scaling(loops: int = 6) -> list[dict[str, object]]:
+class _TimedISAM2:
+    """An ``ISAM2`` (or the fixed-lag smoother driving one) that adds up the CPU its ``update``
+    calls take (every other call passes)."""
+
+    def __init__(self, isam: object):
+        self._isam = isam
+        self.update_cpu = 0.0
+
+    def update(self, *args: object) -> object:
+        c0 = time.process_time()
+        out = self._isam.update(*args)  # type: ignore[attr-defined]
+        self.update_cpu += time.process_time() - c0
+        return out
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._isam, name)
+
+
+def smoother_scaling(loops: int = 6, lag_keyframes: int = 0) -> list[dict[str, object]]:
     """The smoother on webmap driven ``loops`` times: mean CPU per scan in each loop (the
-    control steps in between included: :meth:`RobotRunner.step`)."""
+    control steps in between included: :meth:`RobotRunner.step`), and the part of it inside
+    GTSAM's ``ISAM2.update`` (``lag_keyframes`` > 0: the fixed-lag smoother's update)."""
     from mrslam.experiments.simulate import rng_for
     from mrslam.io.scenario import load_scenario
     from mrslam.sim.scenario import simulate_robot
     from mrslam.slam.runner import RobotRunner, make_filter
 
-    scn = load_scenario(WEBMAP, {"sim": {"loops": loops}, "filter": {"estimator": "smoother"}})
+    scn = load_scenario(WEBMAP, {"sim": {"loops": loops}, "filter": {"estimator": "smoother"},
+                                 "smoother": {"lag_keyframes": lag_keyframes}})
     log = simulate_robot(scn, 1)
     cfg, rc = scn.config, scn.robot(1)
     slam = make_filter(cfg.filter, cfg.vehicle_for(rc), cfg.sensor_for(rc),
                        rng_for(cfg.seed, "filter", 1), cfg.smoother)
+    inner = "_lagged" if lag_keyframes else "_isam"
+    timed = _TimedISAM2(getattr(slam, inner))
+    setattr(slam, inner, timed)
     runner = RobotRunner(log, slam)
     per_loop = log.controls.shape[0] // loops
     cpu: list[list[float]] = [[] for _ in range(loops)]
     step_cpu = [0.0] * loops
+    update_cpu = [0.0] * loops
     while not runner.done:
         k = runner.step_index
+        u0 = timed.update_cpu
         c0 = time.process_time()
         scanned = runner.step()
         dc = time.process_time() - c0
         i = min(k // per_loop, loops - 1)
         step_cpu[i] += dc
+        update_cpu[i] += timed.update_cpu - u0
         if scanned:
             cpu[i].append(dc)
     c0 = time.process_time()
@@ -68,10 +94,46 @@ def smoother_scaling(loops: int = 6) -> list[dict[str, object]]:
                      (i + 1) * (slam.n_keyframes // loops),
                      "CPU per scan [ms]": 1e3 * float(np.mean(c)),
                      "CPU per control step and scan, all [ms]": 1e3 * step_cpu[i] / len(c),
+                     "of which ISAM2.update [ms]": 1e3 * update_cpu[i] / len(c),
                      "vs loop 1": float(np.mean(c)) / first})
+    if lag_keyframes:
+        for r in rows:
+            r["lag [keyframes]"] = lag_keyframes
     rows.append({"loop": "handoff map (marginals) at the end", "CPU per scan [ms]":
                  1e3 * handoff})
     return rows
+
+
+def isam2_chain_floor(poses: int = 6000, every: int = 1000) -> list[dict[str, object]]:
+    """GTSAM's own floor: a bare pose chain (one ``BetweenFactorPose2`` and one new pose per
+    ``ISAM2.update``, iSAM2's default parameters, no landmarks), mean CPU per update in each
+    block of ``every`` poses. GTSAM 4.3's update is linear in the trajectory even here: the
+    temporary Bayes tree that ``recalculateIncremental`` builds holds the orphaned subtrees,
+    and its destructor (``BayesTree::~BayesTree``, a breadth-first walk) visits every clique."""
+    import gtsam
+
+    X = gtsam.symbol_shorthand.X
+    isam = gtsam.ISAM2(gtsam.ISAM2Params())
+    noise = gtsam.noiseModel.Isotropic.Sigma(3, 0.01)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(), noise))
+    values.insert(X(0), gtsam.Pose2())
+    isam.update(graph, values)
+    step, pose = gtsam.Pose2(0.1, 0.0, 0.01), gtsam.Pose2()
+    cpu = np.zeros(poses)
+    for k in range(1, poses + 1):
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), step, noise))
+        pose = pose.compose(step)
+        values.insert(X(k), pose)
+        c0 = time.process_time()
+        isam.update(graph, values)
+        cpu[k - 1] = time.process_time() - c0
+    first = float(np.mean(cpu[:every]))
+    return [{"poses": f"{i + 1}-{min(i + every, poses)}",
+             "CPU per ISAM2.update [ms]": 1e3 * float(np.mean(cpu[i:i + every])),
+             "vs first block": float(np.mean(cpu[i:i + every])) / first}
+            for i in range(0, poses, every)]
 
 
 def _child_cpu(cmd: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float, str]:
@@ -164,10 +226,12 @@ def split() -> list[dict[str, object]]:
     return rows
 
 
-def run(only: str | None = None, loops: int = 6) -> list[dict[str, object]]:
-    """Every part's rows (or ``only`` one), each tagged with its part."""
-    parts = {"smoother": lambda: smoother_scaling(loops), "first_run": first_run,
-             "split": split}
+def run(only: str | None = None, loops: int = 6, lag: int = 0) -> list[dict[str, object]]:
+    """Every part's rows (or ``only`` one), each tagged with its part; ``lag`` > 0: the
+    smoother's part with ``smoother.lag_keyframes = lag``."""
+    parts = {"smoother": lambda: smoother_scaling(loops, lag_keyframes=lag),
+             "chain": isam2_chain_floor,
+             "first_run": first_run, "split": split}
     rows: list[dict[str, object]] = []
     for name, fn in parts.items():
         if only is None or only == name:
@@ -182,6 +246,9 @@ def markdown_report(loops: int = 6) -> str:
            "process CPU throughout.", "",
            f"### The smoother's per-scan cost, webmap driven {loops} times", "",
            markdown(smoother_scaling(loops)), "",
+           "GTSAM's floor: a bare pose chain, one pose per `ISAM2.update` (GTSAM 4.3's update "
+           "walks the whole Bayes tree in a temporary tree's destructor)", "",
+           markdown(isam2_chain_floor()), "",
            "### The first run in a fresh clone (no Numba cache)", "", markdown(first_run()), "",
            "### Where a command's time goes", "", markdown(split())]
     return "\n".join(out)
@@ -189,11 +256,13 @@ def markdown_report(loops: int = 6) -> str:
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", choices=("smoother", "first_run", "split"))
+    ap.add_argument("--only", choices=("smoother", "chain", "first_run", "split"))
     ap.add_argument("--loops", type=int, default=6)
+    ap.add_argument("--lag", type=int, default=0,
+                    help="the smoother part with smoother.lag_keyframes (0: full smoothing)")
     a = ap.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_fastslam import markdown
 
     print(f"load average {os.getloadavg()[0]:.1f}")
-    print(markdown(run(a.only, a.loops)))
+    print(markdown(run(a.only, a.loops, a.lag)))
