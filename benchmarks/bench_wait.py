@@ -8,7 +8,7 @@ Targets (BENCHMARKS.md): the smoother's per-scan cost in the 6th webmap loop <= 
 a fresh clone's first ``mrslam simulate configs/webmap.toml`` <= 5 s CPU, warm <= 1.5 s;
 ``mrslam --help`` <= 0.15 s CPU.
 
-    python benchmarks/bench_wait.py [--only smoother|chain|first_run|split] [--loops 6] [--lag N]
+    python benchmarks/bench_wait.py [--only smoother|chain|first_run|split] [--loops 6]
     from bench_wait import run; rows = run() # rows as dicts, for a collecting script
 """
 
@@ -33,8 +33,7 @@ os.environ.setdefault("MRSLAM_DATA", str(REPO.parent / "shared" / "data"))
 
 
 class _TimedISAM2:
-    """An ``ISAM2`` (or the fixed-lag smoother driving one) that adds up the CPU its ``update``
-    calls take (every other call passes)."""
+    """An ``ISAM2`` that adds up the CPU its ``update`` calls take (every other call passes)."""
 
     def __init__(self, isam: object):
         self._isam = isam
@@ -50,24 +49,22 @@ class _TimedISAM2:
         return getattr(self._isam, name)
 
 
-def smoother_scaling(loops: int = 6, lag_keyframes: int = 0) -> list[dict[str, object]]:
+def smoother_scaling(loops: int = 6) -> list[dict[str, object]]:
     """The smoother on webmap driven ``loops`` times: mean CPU per scan in each loop (the
     control steps in between included: :meth:`RobotRunner.step`), and the part of it inside
-    GTSAM's ``ISAM2.update`` (``lag_keyframes`` > 0: the fixed-lag smoother's update)."""
+    GTSAM's ``ISAM2.update``."""
     from mrslam.experiments.simulate import rng_for
     from mrslam.io.scenario import load_scenario
     from mrslam.sim.scenario import simulate_robot
     from mrslam.slam.runner import RobotRunner, make_filter
 
-    scn = load_scenario(WEBMAP, {"sim": {"loops": loops}, "filter": {"estimator": "smoother"},
-                                 "smoother": {"lag_keyframes": lag_keyframes}})
+    scn = load_scenario(WEBMAP, {"sim": {"loops": loops}, "filter": {"estimator": "smoother"}})
     log = simulate_robot(scn, 1)
     cfg, rc = scn.config, scn.robot(1)
     slam = make_filter(cfg.filter, cfg.vehicle_for(rc), cfg.sensor_for(rc),
                        rng_for(cfg.seed, "filter", 1), cfg.smoother)
-    inner = "_lagged" if lag_keyframes else "_isam"
-    timed = _TimedISAM2(getattr(slam, inner))
-    setattr(slam, inner, timed)
+    timed = _TimedISAM2(slam._isam)  # type: ignore[attr-defined]
+    slam._isam = timed  # type: ignore[attr-defined]
     runner = RobotRunner(log, slam)
     per_loop = log.controls.shape[0] // loops
     cpu: list[list[float]] = [[] for _ in range(loops)]
@@ -96,9 +93,6 @@ def smoother_scaling(loops: int = 6, lag_keyframes: int = 0) -> list[dict[str, o
                      "CPU per control step and scan, all [ms]": 1e3 * step_cpu[i] / len(c),
                      "of which ISAM2.update [ms]": 1e3 * update_cpu[i] / len(c),
                      "vs loop 1": float(np.mean(c)) / first})
-    if lag_keyframes:
-        for r in rows:
-            r["lag [keyframes]"] = lag_keyframes
     rows.append({"loop": "handoff map (marginals) at the end", "CPU per scan [ms]":
                  1e3 * handoff})
     return rows
@@ -107,9 +101,11 @@ def smoother_scaling(loops: int = 6, lag_keyframes: int = 0) -> list[dict[str, o
 def isam2_chain_floor(poses: int = 6000, every: int = 1000) -> list[dict[str, object]]:
     """GTSAM's own floor: a bare pose chain (one ``BetweenFactorPose2`` and one new pose per
     ``ISAM2.update``, iSAM2's default parameters, no landmarks), mean CPU per update in each
-    block of ``every`` poses. GTSAM 4.3's update is linear in the trajectory even here: the
-    temporary Bayes tree that ``recalculateIncremental`` builds holds the orphaned subtrees,
-    and its destructor (``BayesTree::~BayesTree``, a breadth-first walk) visits every clique."""
+    block of ``every`` poses. GTSAM 4.3's update is measured linear in the trajectory even
+    here (also with relinearisation off), consistent with its source: the Bayes tree that
+    ``ISAM2::recalculateIncremental`` eliminates holds the orphaned subtrees, and
+    ``BayesTree::~BayesTree`` (``BayesTree-inst.h``) walks every descendant of its roots,
+    shared with the live tree or not."""
     import gtsam
 
     X = gtsam.symbol_shorthand.X
@@ -226,10 +222,9 @@ def split() -> list[dict[str, object]]:
     return rows
 
 
-def run(only: str | None = None, loops: int = 6, lag: int = 0) -> list[dict[str, object]]:
-    """Every part's rows (or ``only`` one), each tagged with its part; ``lag`` > 0: the
-    smoother's part with ``smoother.lag_keyframes = lag``."""
-    parts = {"smoother": lambda: smoother_scaling(loops, lag_keyframes=lag),
+def run(only: str | None = None, loops: int = 6) -> list[dict[str, object]]:
+    """Every part's rows (or ``only`` one), each tagged with its part."""
+    parts = {"smoother": lambda: smoother_scaling(loops),
              "chain": isam2_chain_floor,
              "first_run": first_run, "split": split}
     rows: list[dict[str, object]] = []
@@ -247,7 +242,7 @@ def markdown_report(loops: int = 6) -> str:
            f"### The smoother's per-scan cost, webmap driven {loops} times", "",
            markdown(smoother_scaling(loops)), "",
            "GTSAM's floor: a bare pose chain, one pose per `ISAM2.update` (GTSAM 4.3's update "
-           "walks the whole Bayes tree in a temporary tree's destructor)", "",
+           "is linear in the trajectory even here)", "",
            markdown(isam2_chain_floor()), "",
            "### The first run in a fresh clone (no Numba cache)", "", markdown(first_run()), "",
            "### Where a command's time goes", "", markdown(split())]
@@ -258,11 +253,9 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=("smoother", "chain", "first_run", "split"))
     ap.add_argument("--loops", type=int, default=6)
-    ap.add_argument("--lag", type=int, default=0,
-                    help="the smoother part with smoother.lag_keyframes (0: full smoothing)")
     a = ap.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_fastslam import markdown
 
     print(f"load average {os.getloadavg()[0]:.1f}")
-    print(markdown(run(a.only, a.loops, a.lag)))
+    print(markdown(run(a.only, a.loops)))

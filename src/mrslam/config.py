@@ -183,10 +183,6 @@ class SmootherConfig(_Model):
     #: iSAM2's defaults (relinearize above 0.1, checked every 10th update)
     relinearize_threshold: Pos = 0.1
     relinearize_skip: Annotated[int, Field(ge=1), _NOT_BOOL] = 10
-    #: 0: every keyframe stays in the graph (full smoothing); N > 0: a fixed-lag smoother,
-    #: keyframes more than N behind the latest marginalised out, landmarks kept (per-scan cost
-    #: flat in trajectory length; mrslam.slam.smoother)
-    lag_keyframes: Annotated[int, Field(ge=0), _NOT_BOOL] = 0
 
 
 class FilterConfig(_Model):

@@ -146,18 +146,7 @@ class Smoother:
         params = gt.ISAM2Params()
         params.setRelinearizeThreshold(self.settings.relinearize_threshold)
         params.relinearizeSkip = self.settings.relinearize_skip
-        #: lag_keyframes > 0: GTSAM's fixed-lag smoother drives the iSAM2 (and marginalises
-        #: old keyframes out of it); every factor is kept in ``_record`` for the joint map
-        self._lagged: Any = None
-        if self.settings.lag_keyframes > 0:
-            self._lagged = gt.IncrementalFixedLagSmoother(float(self.settings.lag_keyframes),
-                                                          params)
-            self._isam = self._lagged.getISAM2()
-            self._record = gt.NonlinearFactorGraph()
-        else:
-            self._isam = gt.ISAM2(params)
-        self._kf_hist: list[FloatArray] = []  # lagged: keyframes 0.. estimated before the cut
-        self._lag_block = 0  # lagged: the first keyframe of the latest block
+        self._isam = gt.ISAM2(params)
         self._X = gt.symbol_shorthand.X
         self._L = gt.symbol_shorthand.L
         R = np.asarray(self.noise.range_bearing_cov, dtype=float)
@@ -413,10 +402,7 @@ class Smoother:
         xk = self._X(self._k)
         fresh = self._values.exists(xk)
         theta = self._values.atPose2(xk) if fresh else None
-        if self._lagged is not None:
-            self._lagged_update()
-        else:
-            self._isam.update(self._graph, self._values)
+        self._isam.update(self._graph, self._values)
         self._graph = self._gt.NonlinearFactorGraph()
         self._values = self._gt.Values()
         if theta is not None:
@@ -426,46 +412,6 @@ class Smoother:
             p = self._isam.calculateEstimatePose2(xk)
         self._kf_pose = np.array([p.x(), p.y(), p.theta()])
         self._version += 1
-
-    def _lagged_update(self) -> None:
-        """The fixed-lag smoother's update. Keyframes leave a block of ``lag_keyframes`` at a
-        time: a keyframe's timestamp is the first index of its block and every landmark's the
-        latest block's (landmarks are never marginalised), so GTSAM cuts once per block (the cut
-        re-eliminates the window), not at every update; lag to 2 lag keyframes stay."""
-        gt = self._gt
-        lag = self.settings.lag_keyframes
-        block = self._k - self._k % lag
-        ts = gt.FixedLagSmootherKeyTimestampMap()
-        for key in self._values.keys():
-            sym = gt.Symbol(key)
-            if sym.chr() == ord("x"):
-                ts.insert((key, float(sym.index() - sym.index() % lag)))
-            else:
-                ts.insert((key, float(block)))
-        if block > self._lag_block:  # a new block: every landmark's timestamp moves up
-            self._lag_block = block
-            for i in self._lm_count:
-                ts.insert((self._L(int(i)), float(block)))
-            cut = block - lag  # keyframes before it are marginalised out by this update
-            if len(self._kf_hist) < cut:
-                est = self._isam.calculateEstimate()
-                for k in range(len(self._kf_hist), cut):
-                    p = est.atPose2(self._X(k))
-                    self._kf_hist.append(np.array([p.x(), p.y(), p.theta()]))
-        self._record.push_back(self._graph)
-        self._lagged.update(self._graph, self._values, ts)
-
-    def _all_factors(self) -> Any:
-        """Every factor the robot has added (the iSAM2's own graph without a lag)."""
-        return self._isam.getFactorsUnsafe() if self._lagged is None else self._record
-
-    def _keyframe_estimate(self, est: Any, k: int) -> FloatArray:
-        """Keyframe ``k``'s pose in ``est``, or (marginalised out) its last estimate."""
-        key = self._X(k)
-        if self._lagged is not None and not est.exists(key):
-            return self._kf_hist[k]
-        p = est.atPose2(key)
-        return np.array([p.x(), p.y(), p.theta()])
 
     # ------------------------------------------------------------------ estimates
     def pose_mean(self) -> FloatArray:
@@ -588,7 +534,7 @@ def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, F
             continue
         T = np.zeros(3) if r == leader_id else np.asarray(transforms[r], dtype=float)
         sm._flush()
-        factors = sm._all_factors()
+        factors = sm._isam.getFactorsUnsafe()
         est = sm._isam.calculateEstimate()
         for i in range(factors.size()):
             fac = factors.at(i)
@@ -617,8 +563,9 @@ def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, F
                 raise InputError(f"joint map: robot {r}'s graph holds a "
                                  f"{type(fac).__name__}, which it does not know")
         for k in range(sm._k + 1):
+            p = est.atPose2(sm._X(k))
             values.insert(_robot_pose_key(gt, r, sm._X(k)),
-                          gt.Pose2(*compose(T, sm._keyframe_estimate(est, k))))
+                          gt.Pose2(*compose(T, np.array([p.x(), p.y(), p.theta()]))))
         for lid, n in sm._lm_count.items():
             key = sm._L(int(lid))
             if not values.exists(key):
