@@ -88,7 +88,7 @@ def smoother_scaling(loops: int = 6) -> list[dict[str, object]]:
     rows = []
     for i, c in enumerate(cpu):
         rows.append({"loop": i + 1, "scans": len(c), "keyframes so far":
-                     (i + 1) * (slam.n_keyframes // loops),
+                     (i + 1) * (slam.n_keyframes // loops),  # type: ignore[attr-defined]
                      "CPU per scan [ms]": 1e3 * float(np.mean(c)),
                      "CPU per control step and scan, all [ms]": 1e3 * step_cpu[i] / len(c),
                      "of which ISAM2.update [ms]": 1e3 * update_cpu[i] / len(c),

@@ -96,3 +96,85 @@ def test_non_finite_control_is_refused() -> None:
     sm = Smoother(noise=NOISE)
     with pytest.raises(InputError, match="controls"):
         sm.predict(float("nan"), 0.0, 0.1)
+
+
+class _CallCounter:
+    """An ``ISAM2`` that counts the calls of each of its methods (and passes them on)."""
+
+    def __init__(self, isam: object):
+        self._isam = isam
+        self.calls: dict[str, int] = {}
+
+    def __getattr__(self, name: str) -> object:
+        attr = getattr(self._isam, name)
+        if not callable(attr):
+            return attr
+
+        def counted(*args: object) -> object:
+            self.calls[name] = self.calls.get(name, 0) + 1
+            return attr(*args)
+        return counted
+
+
+def _drive(sm: Smoother, rng: np.random.Generator, lms: np.ndarray, scans: int,
+           each=None) -> None:
+    pose = np.zeros(3)
+    for _ in range(scans):
+        for _ in range(4):
+            pose = f(pose, 3.0, 0.15, 4.0, 0.05)
+            sm.predict(3.0 + rng.normal(0, 0.05), 0.15 + rng.normal(0, 0.01), 0.05)
+        ids = [i for i, lm in enumerate(lms) if h(pose, lm)[0] < 25.0]
+        z = np.array([h(pose, lms[i]) + rng.normal(0, [0.1, 0.017]) for i in ids])
+        sm.update(z.reshape(-1, 2), None, np.array(ids, dtype=np.int64))
+        if each is not None:
+            each()
+
+
+def test_a_scan_never_computes_the_whole_estimate_or_the_full_marginals() -> None:
+    # per scan: one iSAM2 update, the latest keyframe's marginal (its pose and covariance);
+    # the whole estimate and gtsam.Marginals only when the map is asked for
+    rng = np.random.default_rng(7)
+    sm = Smoother(noise=NOISE, settings=SmootherConfig(keyframe_every=4))
+    spy = _CallCounter(sm._isam)
+    sm._isam = spy  # type: ignore[assignment]
+    scans = 80
+    _drive(sm, rng, rng.uniform(-30, 30, (12, 2)), scans, each=sm.pose_estimate)
+    assert spy.calls.get("update") == scans
+    for whole in ("calculateEstimate", "calculateBestEstimate", "getFactorsUnsafe"):
+        assert spy.calls.get(whole, 0) == 0, (whole, spy.calls)
+    assert spy.calls.get("marginalFactor") == scans  # the new keyframe's pose
+    assert spy.calls.get("marginalCovariance") == scans  # pose_estimate: once per update
+    sm.landmark_map(1)
+    assert spy.calls.get("calculateBestEstimate") == 1
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_fast_path_equals_the_full_computation(seed: int) -> None:
+    # the latest pose from the keyframe's own marginal equals the whole estimate's, its
+    # covariance (cached per update) a fresh iSAM2 marginal, and the handed-off map (cached
+    # per update) fresh gtsam.Marginals at the whole estimate, to 1e-9, after every update.
+    # (gtsam.Marginals relinearises at the estimate, iSAM2 keeps its linearisation point within
+    # relinearize_threshold: the pose's covariance differs from Marginals' by ~1e-3 relative,
+    # the same before and after the fast path)
+    from mrslam.slam.smoother import from_tangent
+
+    rng = np.random.default_rng(seed)
+    sm = Smoother(noise=NOISE, settings=SmootherConfig(keyframe_every=4))
+    lms = rng.uniform(-30, 30, (12, 2))
+
+    def check() -> None:
+        est = sm._isam.calculateBestEstimate()  # the whole estimate, back-substituted in full
+        p = est.atPose2(sm._X(sm._k))
+        np.testing.assert_allclose(sm.pose_mean(), [p.x(), p.y(), p.theta()], atol=1e-9)
+        P = from_tangent(np.array([p.x(), p.y(), p.theta()]),
+                         np.asarray(sm._isam.marginalCovariance(sm._X(sm._k))))
+        np.testing.assert_allclose(sm.pose_estimate()[1], P, atol=1e-9)
+        marg = gtsam.Marginals(sm._isam.getFactorsUnsafe(), est)
+        m = sm.landmark_map(1)
+        assert sm.landmark_map(1) is m  # cached until the next update
+        covs = np.array([marg.marginalCovariance(sm._L(int(i))) for i in m.ids])
+        np.testing.assert_allclose(m.covs, covs, atol=1e-9)
+        means = np.array([est.atPoint2(sm._L(int(i))) for i in m.ids])
+        np.testing.assert_allclose(m.means, means, atol=1e-9)
+
+    _drive(sm, rng, lms, 40, each=check)
