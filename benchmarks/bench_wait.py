@@ -9,6 +9,7 @@ a fresh clone's first ``mrslam simulate configs/webmap.toml`` <= 5 s CPU, warm <
 ``mrslam --help`` <= 0.15 s CPU.
 
     python benchmarks/bench_wait.py [--only smoother|chain|first_run|split] [--loops 6]
+    [--relinearize-skip N]
     from bench_wait import run; rows = run() # rows as dicts, for a collecting script
 """
 
@@ -49,16 +50,19 @@ class _TimedISAM2:
         return getattr(self._isam, name)
 
 
-def smoother_scaling(loops: int = 6) -> list[dict[str, object]]:
+def smoother_scaling(loops: int = 6, smoother: dict[str, object] | None = None
+                     ) -> list[dict[str, object]]:
     """The smoother on webmap driven ``loops`` times: mean CPU per scan in each loop (the
     control steps in between included: :meth:`RobotRunner.step`), and the part of it inside
-    GTSAM's ``ISAM2.update``."""
+    GTSAM's ``ISAM2.update``; ``smoother``: overrides of the ``[smoother]`` table (e.g.
+    ``{"relinearize_skip": 50}``)."""
     from mrslam.experiments.simulate import rng_for
     from mrslam.io.scenario import load_scenario
     from mrslam.sim.scenario import simulate_robot
     from mrslam.slam.runner import RobotRunner, make_filter
 
-    scn = load_scenario(WEBMAP, {"sim": {"loops": loops}, "filter": {"estimator": "smoother"}})
+    scn = load_scenario(WEBMAP, {"sim": {"loops": loops}, "filter": {"estimator": "smoother"},
+                                 "smoother": dict(smoother or {})})
     log = simulate_robot(scn, 1)
     cfg, rc = scn.config, scn.robot(1)
     slam = make_filter(cfg.filter, cfg.vehicle_for(rc), cfg.sensor_for(rc),
@@ -222,9 +226,11 @@ def split() -> list[dict[str, object]]:
     return rows
 
 
-def run(only: str | None = None, loops: int = 6) -> list[dict[str, object]]:
-    """Every part's rows (or ``only`` one), each tagged with its part."""
-    parts = {"smoother": lambda: smoother_scaling(loops),
+def run(only: str | None = None, loops: int = 6,
+        smoother: dict[str, object] | None = None) -> list[dict[str, object]]:
+    """Every part's rows (or ``only`` one), each tagged with its part; ``smoother``: the
+    smoother part's ``[smoother]`` overrides."""
+    parts = {"smoother": lambda: smoother_scaling(loops, smoother),
              "chain": isam2_chain_floor,
              "first_run": first_run, "split": split}
     rows: list[dict[str, object]] = []
@@ -253,9 +259,12 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=("smoother", "chain", "first_run", "split"))
     ap.add_argument("--loops", type=int, default=6)
+    ap.add_argument("--relinearize-skip", type=int, default=None,
+                    help="the smoother part with this smoother.relinearize_skip")
     a = ap.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_fastslam import markdown
 
     print(f"load average {os.getloadavg()[0]:.1f}")
-    print(markdown(run(a.only, a.loops)))
+    over = None if a.relinearize_skip is None else {"relinearize_skip": a.relinearize_skip}
+    print(markdown(run(a.only, a.loops, over)))
