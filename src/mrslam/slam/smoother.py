@@ -21,9 +21,14 @@ control steps between keyframes are recorded and composed in one pass when the k
 The landmark map a robot hands over has its means from the full back-substitution and its
 covariances from ``gtsam.Marginals`` over the whole graph: the marginal of each landmark, which
 carries the pose uncertainty the map inherited (computed when a map is handed off, cached until
-the next update). Per update, GTSAM 4.3's iSAM2 still costs time linear in the trajectory
-(measured: its temporary Bayes tree's destructor walks the whole tree), so the per-scan cost is
-not flat (``benchmarks/bench_wait.py``).
+the next update). Per update, GTSAM 4.3's iSAM2 still costs time that grows with the
+trajectory, so the per-scan cost is not flat (``benchmarks/bench_wait.py``, webmap driven 6
+times): almost all of it is inside ``ISAM2.update``, mostly its relinearisation after the loop
+closures (with relinearisation off the update stays ~0.4 ms, but the map is 3x worse), on a floor
+that is linear even for a bare pose chain. ``relinearize_skip = 50`` about halves the 6th loop's
+cost with maps equal to ~1 mm on webmap; a fixed-lag smoother (GTSAM's, old keyframes
+marginalised) is flat but breaks at webmap's loop closures (maps off by metres), so it is not
+offered.
 Data association: known (the landmark id is the variable key) or unknown
 (:meth:`Smoother._associate`): each observation to its nearest landmark by the Mahalanobis
 distance on the current marginals (the pose's and the landmark's from iSAM2, the sensor noise,
