@@ -220,6 +220,9 @@ class FilterConfig(_Model):
     view_range_m: Pos = 1e6
     #: half the field of view those misses are counted in, about the heading
     view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0
+    # -- the leader's evidence check of a data association transform (TeamConfig.min_supports)
+    merge_min_supports: Annotated[int, Field(ge=0), _NOT_BOOL] = 0
+    merge_min_support_fraction: NonNeg = 0.0
 
     @model_validator(mode="after")
     def _gates_ordered(self) -> FilterConfig:
@@ -377,6 +380,11 @@ class TeamConfig(_Model):
     inflate_transform_uncertainty: bool = True
     #: two robots must have been out of each other's sight this long before they meet again
     rendezvous_gap_s: NonNeg = 10.0
+    #: beyond the paper (0: off): the leader refuses a data association transform with fewer
+    #: supports than ``min_supports`` or than ``min_support_fraction`` of the signature overlap
+    #: (:func:`mrslam.align.verify.evidence_check`; trees in rows give chance alignments)
+    min_supports: Annotated[int, Field(ge=0), _NOT_BOOL] = 0
+    min_support_fraction: NonNeg = 0.0
 
 
 class AlignmentConfig(_Model):
@@ -526,6 +534,9 @@ class RealDataConfig(_Model):
             observations (spurious detections seen once; 0: off).
         view_range_m: the range of the view a miss is counted in [m].
         view_half_angle_deg: half the field of view a miss is counted in, about the heading.
+        merge_min_supports, merge_min_support_fraction: the leader refuses a data association
+            transform with fewer supports, or fewer than this fraction of the signature overlap
+            (:func:`mrslam.align.verify.evidence_check`; 0: off).
     """
 
     robots: Annotated[tuple[Annotated[int, Field(ge=1), _NOT_BOOL], ...],
@@ -563,6 +574,9 @@ class RealDataConfig(_Model):
     drop_misses: Annotated[int, Field(ge=0, le=1000), _NOT_BOOL] = 0
     view_range_m: Pos = 1e6
     view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0
+    # -- the leader's evidence check of a data association transform (TeamConfig.min_supports)
+    merge_min_supports: Annotated[int, Field(ge=0), _NOT_BOOL] = 0
+    merge_min_support_fraction: NonNeg = 0.0
 
     def __init__(self, **data: Any) -> None:
         """Keyword construction from code: bad values raise :class:`~mrslam.errors.InputError`
@@ -652,6 +666,12 @@ class RealDataConfig(_Model):
         ``sigma_diameter_m``."""
         return self.team_for(signatures=True)
 
+    @property
+    def _evidence(self) -> dict[str, Any]:
+        """The leader's evidence check settings, as ``TeamConfig`` fields."""
+        return {"min_supports": self.merge_min_supports,
+                "min_support_fraction": self.merge_min_support_fraction}
+
     def team_for(self, signatures: bool) -> TeamConfig:
         """:attr:`team`; ``signatures`` False: unknown association in a log without signatures
         (every landmark looks alike), matched by geometry alone: RANSAC's candidates are every
@@ -663,19 +683,20 @@ class RealDataConfig(_Model):
                               overlap_threshold=self.overlap_threshold,
                               low_overlap="data_association", signature_threshold_m=1e6,
                               candidates="within", geometric_threshold=0.3,
-                              support_threshold_m=0.3, merge_signature_threshold_m=1e6)
+                              support_threshold_m=0.3, merge_signature_threshold_m=1e6,
+                              **self._evidence)
         if self.association == "unknown":
             sig = 3.0 * self.sigma_diameter_m
             return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
                               overlap_threshold=self.overlap_threshold,
                               overlap_signature_threshold_m=sig, signature_threshold_m=sig,
-                              merge_signature_threshold_m=sig)
+                              merge_signature_threshold_m=sig, **self._evidence)
         return TeamConfig(leader_id=self.leader_id, strategy=self.strategy,
                           overlap_threshold=self.overlap_threshold,
                           overlap_signature_threshold_m=0.5, signature_threshold_m=0.5,
                           geometric_threshold=0.5, support_threshold_m=0.5, candidates="min",
                           merge_gate="euclidean", merge_distance_m=1.0,
-                          merge_signature_threshold_m=0.5)
+                          merge_signature_threshold_m=0.5, **self._evidence)
 
 
 class SourceConfig(_Model):

@@ -26,7 +26,13 @@ the measurements it explains and with the other transforms of the same pair.
    enough shared landmarks they decide; without, the rival vetoes only if it holds up on its
    own evidence (:func:`rival_evidence`: its own supports, RANSAC's runner-up margin, the
    earlier transform), and the refusal records both sides.
-3. **Robot-robot measurements** against the current estimates (:func:`gate_robot_measurement`):
+3. **A landmark-fitted transform's own evidence** (beyond the paper, off by default): a data
+   association transform needs at least ``min_supports`` supports and ``min_support_fraction``
+   of the signature overlap. RANSAC's supports agree with its transform by construction (step 1
+   cannot refuse them), so in a repetitive world (trees in rows) a transform explaining a handful
+   of landmarks by chance passes step 1; a true alignment of maps that share the area explains a
+   fair part of what their signatures let match (:func:`evidence_check`).
+4. **Robot-robot measurements** against the current estimates (:func:`gate_robot_measurement`):
    the two ranges of a mutual observation must agree, and with an accepted transform the
    measurements must match the ones it predicts from both robots' poses.
 
@@ -46,7 +52,7 @@ from mrslam.align.refine import transformed_covariances
 from mrslam.align.rendezvous import Rendezvous
 from mrslam.align.result import AlignmentResult
 from mrslam.arrays import FloatArray, IntArray
-from mrslam.config import InputModel, Pos, PosInt, Probability
+from mrslam.config import InputModel, NonNeg, NonNegInt, Pos, PosInt, Probability
 from mrslam.errors import InputError
 from mrslam.geometry import compose, transform_points, wrap_angle
 from mrslam.maps.landmark_map import LandmarkMap
@@ -65,6 +71,9 @@ class VerifyConfig(InputModel):
         reliability: the rule a RANSAC rival must pass before it vetoes a candidate the shared
             landmarks cannot decide (:func:`rival_evidence`; ``max_ambiguity`` is the runner-up
             margin).
+        min_supports: a data association transform with fewer supports is refused (0: off).
+        min_support_fraction: ... or with fewer supports than this fraction of the signature
+            overlap (0: off).
     """
 
     landmark_gate_probability: Probability = 0.999
@@ -74,6 +83,8 @@ class VerifyConfig(InputModel):
     transform_gate_probability: Probability = 0.999
     robot_gate_probability: Probability = 0.999
     reliability: ConsistencyConfig = ConsistencyConfig()
+    min_supports: NonNegInt = 0
+    min_support_fraction: NonNeg = 0.0
 
 
 @dataclass(frozen=True)
@@ -255,11 +266,31 @@ def rival_evidence(name: str, res: AlignmentResult, map_self: LandmarkMap,
     return reliable, why
 
 
+def evidence_check(candidate: AlignmentResult, overlap: int | None,
+                   config: VerifyConfig = VerifyConfig()) -> str:
+    """Why a data association ``candidate`` has too little evidence of its own (module
+    docstring, step 3): ``""`` when it has enough, for another method, or with the checks off."""
+    if candidate.method != "data_association" or not candidate.success:
+        return ""
+    n = int(np.asarray(candidate.supports).reshape(-1, 2).shape[0])
+    problems = []
+    if n < config.min_supports:
+        problems.append(f"{n} supports < min_supports {config.min_supports}")
+    if overlap is not None and config.min_support_fraction > 0 and (
+            n < config.min_support_fraction * overlap):
+        problems.append(f"{n} supports < {config.min_support_fraction:g} x overlap {overlap}")
+    if not problems:
+        return ""
+    return (f"too little evidence for a data association transform ({'; '.join(problems)}; "
+            f"RANSAC: {candidate.reason})")
+
+
 def verify_transform(map_self: LandmarkMap, map_other: LandmarkMap,
                      candidate: AlignmentResult, pairs: IntArray,
                      others: dict[str, AlignmentResult | None] | None = None,
                      previous: tuple[FloatArray, FloatArray] | None = None,
-                     config: VerifyConfig = VerifyConfig()) -> Verdict:
+                     config: VerifyConfig = VerifyConfig(),
+                     overlap: int | None = None) -> Verdict:
     """Decide whether ``candidate`` may be merged (module docstring).
 
     Args:
@@ -269,6 +300,7 @@ def verify_transform(map_self: LandmarkMap, map_other: LandmarkMap,
         others: the other methods' results of this alignment, by name (failed ones ignored).
         previous: ``(T, cov)`` accepted earlier for the same pair, or None.
         config: thresholds.
+        overlap: the signature overlap (for ``min_support_fraction``), or None.
     """
     if not candidate.success:
         empty = SupportCheck(0, 0, float("nan"), False, False, "no transform")
@@ -277,6 +309,9 @@ def verify_transform(map_self: LandmarkMap, map_other: LandmarkMap,
     sc = support_check(map_self, map_other, T, pairs, config)
     if not sc.passed:
         return Verdict(False, f"refused: support {sc.reason}", sc)
+    weak = evidence_check(candidate, overlap, config)
+    if weak:
+        return Verdict(False, f"refused: {weak}", sc)
     notes = [f"support {sc.reason}"]
     if not sc.verified and candidate.method != "inter_robot":
         # a landmark-fitted transform on fewer than min_shared shared landmarks: accepted only

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 
 from mrslam.arrays import BoolArray, FloatArray, IntArray
 from mrslam.errors import InputError
-from mrslam.geometry import transform_points
+from mrslam.geometry import compose, inverse, transform_points, wrap_angle
 from mrslam.scoring.metrics import umeyama_se2
 
 
@@ -213,4 +213,26 @@ def gps_referenced_poses(gps: GpsTruth, t_s: ArrayLike, pose: ArrayLike, window_
     return out
 
 
-__all__ = ["GpsFit", "GpsTruth", "gps_referenced_poses"]
+def implied_transform(T_gps_leader: ArrayLike, T_gps_follower: ArrayLike) -> FloatArray:
+    """The transform from a follower's frame into the leader's that two robots' GPS fits imply
+    (:attr:`GpsFit.T_gps_est` of each): ``T_gps_leader^-1 T_gps_follower`` ``(3,)``."""
+    a = np.asarray(T_gps_leader, dtype=float).reshape(-1)
+    b = np.asarray(T_gps_follower, dtype=float).reshape(-1)
+    if a.shape != (3,) or b.shape != (3,) or not (np.all(np.isfinite(a))
+                                                  and np.all(np.isfinite(b))):
+        raise InputError(f"implied_transform: two finite (3,) transforms needed, got {a.shape} "
+                         f"and {b.shape}")
+    return compose(inverse(a), b)
+
+
+def transform_offset(T: ArrayLike, T_ref: ArrayLike) -> tuple[float, float]:
+    """How far ``T`` is from ``T_ref``: ``(|d - d_ref| [m], |theta - theta_ref| [deg])`` with
+    the angle wrapped (the issue's "m, deg from GPS" of a merge transform)."""
+    e = np.asarray(T, dtype=float).reshape(-1) - np.asarray(T_ref, dtype=float).reshape(-1)
+    if e.shape != (3,):
+        raise InputError(f"transform_offset: (3,) transforms needed, got {e.shape}")
+    return float(math.hypot(e[0], e[1])), float(math.degrees(abs(wrap_angle(float(e[2])))))
+
+
+__all__ = ["GpsFit", "GpsTruth", "gps_referenced_poses", "implied_transform",
+           "transform_offset"]

@@ -321,7 +321,7 @@ class Leader:
         others = {k: v for k, v in methods.items() if k in ("data_association", "inter_robot")}
         verdict = verify_transform(leader_map, follower_map, res,
                                    self._pairs(leader_map, follower_map, res), others, prev,
-                                   self.verify)
+                                   self.verify, overlap=overlap)
         if self.merger is None:
             self.merger = MapMerger(leader_map, self.merge)
         gm = self.merger.update_leader(leader_map)

@@ -31,6 +31,7 @@ from mrslam.align import (
     SelectionConfig,
     overlap_true,
 )
+from mrslam.align.verify import VerifyConfig
 from mrslam.arrays import FloatArray
 from mrslam.config import AlignmentConfig, ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
@@ -113,6 +114,8 @@ def make_leader(cfg: ScenarioConfig | TeamConfig, known_ids: bool,
     ``extra_ransac``: further RANSAC settings recorded as alternatives, by name."""
     team = cfg.team if isinstance(cfg, ScenarioConfig) else cfg
     return Leader(selection_config(cfg), merge_config(team, known_ids), known_ids=known_ids,
+                  verify=VerifyConfig(min_supports=team.min_supports,
+                                      min_support_fraction=team.min_support_fraction),
                   strategy=team.strategy, low_overlap=team.low_overlap,
                   transform_covariance=team.transform_covariance,
                   extra_ransac=dict(extra_ransac or {}))
