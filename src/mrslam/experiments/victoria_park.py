@@ -21,8 +21,8 @@ import numpy as np
 from mrslam.config import RealDataConfig
 from mrslam.errors import InputError
 from mrslam.events import EventLog
-from mrslam.io.victoria_park import load_victoria_park, split_drive, victoria_park_events
 from mrslam.geometry import transform_points
+from mrslam.io.victoria_park import load_victoria_park, split_drive, victoria_park_events
 from mrslam.scoring.gps import implied_transform, transform_offset
 from mrslam.scoring.metrics import umeyama_se2
 from mrslam.scoring.truth import SourceTruth
