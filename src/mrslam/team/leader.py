@@ -47,6 +47,7 @@ from mrslam.align.refine import common_mode_covariance
 from mrslam.align.verify import (
     Verdict,
     VerifyConfig,
+    evidence_check,
     gate_robot_measurement,
     shared_by_id,
     support_check,
@@ -330,7 +331,8 @@ class Leader:
         status, merged = "older map: not merged", False
         if merge:
             gm, status, merged = self._contribution(leader_map, follower_map, res, verdict,
-                                                    merge_cov, methods.get("data_association"))
+                                                    merge_cov, methods.get("data_association"),
+                                                    overlap)
         T, cov = self.previous(f) or (np.full(3, np.nan), np.full((3, 3), np.nan))
         (log.info if verdict.accepted and "outliers" not in status else log.warning)(
             "robot %d -> %d: overlap %d, %s; %s; %s", f, leader_map.robot_id, overlap, reason,
@@ -342,7 +344,8 @@ class Leader:
 
     def _contribution(self, leader_map: LandmarkMap, follower_map: LandmarkMap,
                       res: AlignmentResult, verdict: Verdict, merge_cov: FloatArray,
-                      ransac: AlignmentResult | None) -> tuple[GlobalMap, str, bool]:
+                      ransac: AlignmentResult | None, overlap: int | None = None
+                      ) -> tuple[GlobalMap, str, bool]:
         """What the follower's newest map does to the global map (issue "Every merge
         re-earned"): the global map, the account of it, and whether the map went in.
 
@@ -352,7 +355,10 @@ class Leader:
           with known ids, else RANSAC's supports): the map goes in under that transform (not
           for a follower taken out: only an accepted transform brings it back);
         - refused, and the map verifiably contradicts the accepted transform: the follower
-          leaves the global map (recorded in :attr:`out`) until a transform is accepted again;
+          leaves the global map (recorded in :attr:`out`) until a transform is accepted again
+          (only on RANSAC's own hypothesis when it has the evidence to count,
+          :func:`~mrslam.align.verify.evidence_check`: a chance alignment of maps with no
+          landmark in common contradicts nothing);
         - refused otherwise (too little shared to tell): the map is not merged; the follower's
           last map that earned its transform stays.
 
@@ -371,13 +377,15 @@ class Leader:
             return (self.merger.global_map, "not in the global map (no accepted transform yet)",
                     False)
         T0, cov0 = now
+        weak = ""
         if self.known_ids:
             pairs = shared_by_id(leader_map, follower_map)
             own = True
         else:
             pairs = (np.zeros((0, 2), np.int64) if ransac is None or not ransac.success
                      else np.asarray(ransac.supports, dtype=np.int64).reshape(-1, 2))
-            own = ransac is not None and ransac.success and support_check(
+            weak = "" if ransac is None else evidence_check(ransac, overlap, self.verify)
+            own = ransac is not None and ransac.success and not weak and support_check(
                 leader_map, follower_map, np.asarray(ransac.T), pairs, self.verify).passed
         sc = support_check(leader_map, follower_map, T0, pairs, self.verify)
         if sc.verified and sc.passed and f not in self.out:
@@ -395,9 +403,11 @@ class Leader:
         if f in self.out:
             return (self.merger.global_map,
                     f"not merged; robot {f} stays out of the global map ({self.out[f]})", False)
+        why = (f"RANSAC's hypothesis has {weak}, so its supports cannot check it against the "
+               f"accepted transform: {sc.reason}" if weak else
+               f"too little shared to check it against the accepted transform: {sc.reason}")
         return (self.merger.global_map,
-                f"not merged (too little shared to check it against the accepted transform: "
-                f"{sc.reason}); the last map that earned it stays", False)
+                f"not merged ({why}); the last map that earned it stays", False)
 
     def finish(self, leader_map: LandmarkMap) -> GlobalMap:
         """The final global map: the leader's final map with every accepted contribution."""
