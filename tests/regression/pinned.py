@@ -67,6 +67,16 @@ changed; measured (global map, before -> after; RMSE in m, leader frame / aligne
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.
+
+Portable since a9f427c: the last bits of a run depend on the machine (Numba compiles the kernels
+for its CPU, OpenBLAS picks its kernels by it): on an AMD EPYC, a9f427c's own code reproduced
+only ``mrclam6_smoother`` of the digests pinned on the previous machine, the others differing in
+the global map's mean-coordinate sum by 8e-15 (MRCLAM with FastSLAM) to 9.7e-5 m (two_robots, the
+smoother: iSAM2's relinearisation decisions amplify the last bits). So the record also keeps the
+global map's arrays and every metric, and ``machine`` says where it was taken: on that machine
+the test demands the digests bit for bit, on any other the same landmarks, counts and sources
+exactly and every mean, covariance and metric to rounding (``test_pinned_outputs.TOLERANCE``).
+Re-pinned on the AMD EPYC from a9f427c's code, unchanged.
 """
 
 from __future__ import annotations
@@ -118,8 +128,36 @@ def _float_text(x: Any) -> Any:
     return x
 
 
+def _flat(x: Any, path: str = "") -> dict[str, Any]:
+    """A nested record's leaves by path (``/robots/1/ate_rmse_m``)."""
+    if isinstance(x, dict):
+        return {p: v for k, val in x.items() for p, v in _flat(val, f"{path}/{k}").items()}
+    if isinstance(x, list):
+        return {p: v for i, val in enumerate(x) for p, v in _flat(val, f"{path}/{i}").items()}
+    return {path: x}
+
+
+def machine() -> dict[str, str]:
+    """What a run's last bits depend on besides the code: the CPU (Numba compiles for it,
+    OpenBLAS picks its kernels by it) and the numerical libraries' versions."""
+    import platform
+    from importlib.metadata import version
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, **{lib: version(lib) for lib in ("numpy", "scipy", "gtsam", "numba")}}
+
+
 def fingerprint(global_map: Any, metrics: dict[str, Any]) -> dict[str, Any]:
-    """The pinned record of one run: digests of its global map and metrics, and a summary."""
+    """The pinned record of one run: digests of its global map and metrics (bit-exact, for the
+    machine it was pinned on), the map's arrays and the metrics' leaves (compared to rounding on
+    any other machine), and a summary."""
     m = global_map.map
     h = hashlib.sha256()
     for arr in (m.ids, m.means, m.covs, m.signatures, m.counts):
@@ -136,6 +174,12 @@ def fingerprint(global_map: Any, metrics: dict[str, Any]) -> dict[str, Any]:
         "robots": list(global_map.robots),
         "mean_xy_sum_m": float(np.sum(m.means)),
         "landmark_rmse_m": gm.get("landmark_rmse_m", gm.get("landmark_rmse_aligned_m")),
+        "ids": np.asarray(m.ids).tolist(),
+        "counts": np.asarray(m.counts).tolist(),
+        "sources": [sorted(dict(s).items()) for s in global_map.sources],
+        "means_m": np.asarray(m.means).tolist(),
+        "covs_m2": np.asarray(m.covs).reshape(len(m.ids), -1).tolist(),
+        "metrics": _flat(clean),
     }
 
 
@@ -222,9 +266,14 @@ def compute(name: str) -> dict[str, Any]:
     return fingerprint(gm, metrics)
 
 
+def record() -> dict[str, Any]:
+    """Every case's fingerprint and the machine they were taken on."""
+    return {"machine": machine(), "cases": {n: compute(n) for n in CASES}}
+
+
 if __name__ == "__main__":
     if "--write" not in sys.argv:
-        print(json.dumps({n: compute(n) for n in CASES}, indent=2))
+        print(json.dumps(record(), indent=1))
     else:
-        PINNED.write_text(json.dumps({n: compute(n) for n in CASES}, indent=2) + "\n")
+        PINNED.write_text(json.dumps(record(), indent=1) + "\n")
         print(f"wrote {PINNED}")
