@@ -220,9 +220,6 @@ class FilterConfig(_Model):
     view_range_m: Pos = 1e6
     #: half the field of view those misses are counted in, about the heading
     view_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 180.0
-    # -- the leader's evidence check of a data association transform (TeamConfig.min_supports)
-    merge_min_supports: Annotated[int, Field(ge=0), _NOT_BOOL] = 0
-    merge_min_support_fraction: NonNeg = 0.0
 
     @model_validator(mode="after")
     def _gates_ordered(self) -> FilterConfig:
@@ -381,9 +378,11 @@ class TeamConfig(_Model):
     #: two robots must have been out of each other's sight this long before they meet again
     rendezvous_gap_s: NonNeg = 10.0
     #: beyond the paper (0: off): the leader refuses a data association transform with fewer
-    #: supports than ``min_supports`` or than ``min_support_fraction`` of the signature overlap
-    #: (:func:`mrslam.align.verify.evidence_check`; trees in rows give chance alignments)
+    #: supports (:func:`mrslam.align.verify.evidence_check`; trees in rows give chance
+    #: alignments)
     min_supports: Annotated[int, Field(ge=0), _NOT_BOOL] = 0
+    #: beyond the paper (0: off): ... or with fewer supports than this fraction of the
+    #: signature overlap
     min_support_fraction: NonNeg = 0.0
 
 
