@@ -180,3 +180,33 @@ def test_overlap_counts_trees_seen_by_both_segments(tmp_path: Path) -> None:
     ov = segment_overlap(vp, sp.segments, window_s=6.0)
     assert ov.trees.tolist() == [2, 1]
     assert ov.shared.tolist() == [[2, 1], [1, 1]]
+
+
+def test_the_gps_implied_transform_between_two_robots_and_its_offset() -> None:
+    from mrslam.geometry import inverse, transform_points
+    from mrslam.motion.ackermann import ackermann_path
+    from mrslam.scoring.gps import implied_transform, transform_offset
+
+    rng = np.random.default_rng(5)
+    K = 2400
+    t = np.arange(K + 1) * 0.025
+    path = ackermann_path(AckermannModel(), np.full(K, 3.0), 0.2 * np.sin(np.linspace(0, 6, K)),
+                          np.full(K, 0.025))
+    # one drive seen by two robots whose frames differ by T_ab (robot a's frame: GPS by T_ga)
+    T_ga, T_ab = np.array([10.0, -5.0, 0.8]), np.array([-30.0, 12.0, -2.5])
+    gps = GpsTruth.from_fixes(t[::8], transform_points(T_ga, path[::8, :2])
+                              + rng.normal(0, 0.05, (t[::8].size, 2)))
+    fit_a = gps.fit(t, path[:, :2]).T_gps_est
+    fit_b = gps.fit(t, transform_points(inverse(T_ab), path[:, :2])).T_gps_est
+    T = implied_transform(fit_a, fit_b)
+    m, deg = transform_offset(T, T_ab)
+    assert m < 0.05 and deg < 0.1
+    # the offset: the translation's distance and the wrapped angle, in degrees
+    assert transform_offset(T_ab + [3.0, -4.0, math.radians(3.0)],
+                            T_ab) == pytest.approx((5.0, 3.0))
+    assert transform_offset([0.0, 0.0, math.pi - 0.01], [0.0, 0.0, -math.pi + 0.01])[1] == (
+        pytest.approx(math.degrees(0.02)))
+    with pytest.raises(InputError, match=r"implied_transform: two finite \(3,\) transforms"):
+        implied_transform([0.0, 0.0, math.nan], T_ab)
+    with pytest.raises(InputError, match=r"transform_offset: \(3,\) transforms needed"):
+        transform_offset([0.0, 0.0], T_ab)

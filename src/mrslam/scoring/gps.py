@@ -228,9 +228,12 @@ def implied_transform(T_gps_leader: ArrayLike, T_gps_follower: ArrayLike) -> Flo
 def transform_offset(T: ArrayLike, T_ref: ArrayLike) -> tuple[float, float]:
     """How far ``T`` is from ``T_ref``: ``(|d - d_ref| [m], |theta - theta_ref| [deg])`` with
     the angle wrapped (the issue's "m, deg from GPS" of a merge transform)."""
-    e = np.asarray(T, dtype=float).reshape(-1) - np.asarray(T_ref, dtype=float).reshape(-1)
-    if e.shape != (3,):
-        raise InputError(f"transform_offset: (3,) transforms needed, got {e.shape}")
+    a = np.asarray(T, dtype=float).reshape(-1)
+    b = np.asarray(T_ref, dtype=float).reshape(-1)
+    if a.shape != (3,) or b.shape != (3,):
+        raise InputError(f"transform_offset: (3,) transforms needed, got {a.shape} and "
+                         f"{b.shape}")
+    e = a - b
     return float(math.hypot(e[0], e[1])), float(math.degrees(abs(wrap_angle(float(e[2])))))
 
 
