@@ -5,7 +5,8 @@ can merge.
 
 Rows, per robot: RMS position error against the GPS after an SE(2) fit (jumps left out) for the
 estimate and for dead reckoning, scans, trees mapped; per run: the global map's size, the
-robots merged, how the first merge was made, and the process CPU time against the recorded
+robots merged, every merge's transform against the GPS-implied one (accepted and refused),
+and the process CPU time against the recorded
 duration (target: >= 10x real time).
 
     python benchmarks/bench_victoria_park.py      # prints Markdown tables
@@ -19,13 +20,11 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from mrslam.config import MissionFileConfig
 from mrslam.experiments.sources import run_source
-from mrslam.geometry import compose, inverse, transform_points
+from mrslam.experiments.victoria_park import gps_fits, merge_scores, merged_gps_rmse
 from mrslam.scoring import score
-from mrslam.scoring.metrics import umeyama_se2
+from mrslam.scoring.gps import implied_transform, transform_offset
 from mrslam.settings import data_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -58,34 +57,36 @@ def run(robots: tuple[int, ...] = (1,)) -> list[dict[str, object]]:
 
 
 def _merges(res: Any) -> tuple[str, float | None]:
-    """Each robot's first accepted merge (method, time, overlap, and its transform's error
-    against ``T_gps_leader^-1 T_gps_follower`` from the two robots' GPS fits), and the RMS
-    error of every merged robot's trajectory, put into the leader's frame by its transform,
-    after one SE(2) fit onto the GPS."""
+    """Per follower, every map that came with a transform scored against the one the two
+    robots' GPS fits imply (:func:`mrslam.experiments.victoria_park.merge_scores`): how many
+    the leader accepted (from when, the worst one's offset) and refused (the nearest one's),
+    and the final transform's offset; and the RMS error of every merged robot's trajectory put
+    into the leader's frame by its final transform, after one SE(2) fit onto the GPS
+    (:func:`~mrslam.experiments.victoria_park.merged_gps_rmse`)."""
     if len(res.robots) < 2:
         return "-", None
-    fit = {r: res.truth.gps[r].fit(tr.times_s, tr.est_pose[:, :2]).T_gps_est
-           for r, tr in res.robots.items()}
-    lead = res.leader_id
-    T = {lead: np.zeros(3)}
+    fits = gps_fits(res)
+    scores = merge_scores(res)
     parts = []
-    for a in res.arrivals:
-        if not a.accepted or a.follower_id in T:
-            continue
-        T[a.follower_id] = np.asarray(a.T, dtype=float)
-        d = np.asarray(a.T) - compose(inverse(fit[lead]), fit[a.follower_id])
-        dth = math.degrees(abs((d[2] + math.pi) % (2.0 * math.pi) - math.pi))
-        parts.append(f"{a.follower_id}: {a.method} at {a.time_s - res.t0_s:.0f} s (overlap "
-                     f"{a.overlap}; {math.hypot(d[0], d[1]):.2f} m, {dth:.2f} deg from GPS)")
-    src, dst = [], []
-    for r, Tr in T.items():
-        gps = res.truth.gps[r]
-        idx, est = gps.match(res.robots[r].times_s, res.robots[r].est_pose[:, :2])
-        src.append(transform_points(Tr, est))
-        dst.append(gps.xy[idx])
-    S, D = np.vstack(src), np.vstack(dst)
-    e = np.hypot(*(transform_points(umeyama_se2(S, D), S) - D).T)
-    return "; ".join(parts) or "none", round(float(np.sqrt(np.mean(e * e))), 2)
+    for f in sorted(r for r in res.robots if r != res.leader_id):
+        acc = [s for s in scores if s.follower_id == f and s.accepted]
+        ref = [s for s in scores if s.follower_id == f and not s.accepted]
+        text = f"{f}: {len(acc)} accepted"
+        if acc:
+            worst = max(acc, key=lambda s: (s.error_m, s.error_deg))
+            text += (f" from {acc[0].time_s:.0f} s (worst {worst.error_m:.2f} m, "
+                     f"{worst.error_deg:.2f} deg)")
+        text += f", {len(ref)} refused"
+        if ref:
+            near = min(ref, key=lambda s: s.error_m)
+            text += f" (nearest {near.error_m:.1f} m off)"
+        if f in res.transforms:
+            m, deg = transform_offset(res.transforms[f],
+                                      implied_transform(fits[res.leader_id], fits[f]))
+            text += f"; final {m:.2f} m, {deg:.2f} deg from GPS"
+        parts.append(text)
+    rmse = merged_gps_rmse(res)
+    return "; ".join(parts), (None if math.isnan(rmse) else round(rmse, 2))
 
 
 def markdown_report() -> str:
@@ -94,8 +95,10 @@ def markdown_report() -> str:
     rows = run((1,)) + run((1, 2)) + run((1, 2, 3, 4))
     return ("`configs/victoria_park.toml` on the whole drive (M = 30 particles): one robot, and "
             "the drive cut into two and four robots (each its own frame, no sightings of each "
-            "other, merged only by map alignment; each merge's transform against the one the "
-            "two robots' GPS fits imply, and the merged trajectories' fit to the GPS). "
+            "other, merged only by map alignment; every map that came with a transform scored "
+            "against the one the two robots' GPS fits imply (the leader refuses a data "
+            "association transform with too little evidence: `[mission]` merge_min_supports, "
+            "merge_min_support_fraction), and the merged trajectories' fit to the GPS). "
             "gps_rmse_m: RMS position error against the GPS "
             "after an SE(2) fit per robot (GPS jumps left out); published figures on this data, "
             "each with its own fixes and alignment: 2.5-4.4 m (data README). cpu_s: process "
