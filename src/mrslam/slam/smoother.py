@@ -521,6 +521,51 @@ def landmarks_until(estimator: object, keyframe: int) -> set[int]:
     return estimator.landmarks_until(keyframe)
 
 
+def _copy_factors(gt: Any, graph: Any, sm: Smoother, r: int, T: FloatArray, is_leader: bool,
+                  frame_prior_sigma: tuple[float, float, float], horizon: int | None
+                  ) -> dict[int, int]:
+    """Robot ``r``'s factors (up to keyframe ``horizon``) into the team's ``graph``: its pose
+    keys made team-wide, its start prior kept for the leader and, for a follower, replaced by the
+    weak prior at its transform ``T``. Returns, within a horizon, landmark id -> the number of
+    its factors kept (empty without one)."""
+    factors = sm._isam.getFactorsUnsafe()
+    seen: dict[int, int] = {}  # within a horizon: landmark id -> its factors kept
+    for i in range(factors.size()):
+        fac = factors.at(i)
+        if fac is None:
+            continue
+        keys = fac.keys()
+        if horizon is not None and not isinstance(fac, gt.PriorFactorPose2):
+            pose_key = keys[1] if isinstance(fac, gt.BetweenFactorPose2) else keys[0]
+            if gt.Symbol(pose_key).index() > horizon:
+                continue
+            if isinstance(fac, gt.BearingRangeFactor2D):
+                lid = int(gt.Symbol(keys[1]).index())
+                seen[lid] = seen.get(lid, 0) + 1
+        if isinstance(fac, gt.PriorFactorPose2):
+            if is_leader:
+                graph.add(gt.PriorFactorPose2(_robot_pose_key(gt, r, keys[0]), fac.prior(),
+                                              fac.noiseModel()))
+            else:
+                p0 = fac.prior()
+                graph.add(gt.PriorFactorPose2(
+                    _robot_pose_key(gt, r, keys[0]),
+                    gt.Pose2(*compose(T, np.array([p0.x(), p0.y(), p0.theta()]))),
+                    gt.noiseModel.Diagonal.Sigmas(np.asarray(frame_prior_sigma, float))))
+        elif isinstance(fac, gt.BetweenFactorPose2):
+            graph.add(gt.BetweenFactorPose2(_robot_pose_key(gt, r, keys[0]),
+                                            _robot_pose_key(gt, r, keys[1]),
+                                            fac.measured(), fac.noiseModel()))
+        elif isinstance(fac, gt.BearingRangeFactor2D):
+            z = fac.measured()
+            graph.add(gt.BearingRangeFactor2D(_robot_pose_key(gt, r, keys[0]), keys[1],
+                                              z.bearing(), z.range(), fac.noiseModel()))
+        else:
+            raise InputError(f"joint map: robot {r}'s graph holds a "
+                             f"{type(fac).__name__}, which it does not know")
+    return seen
+
+
 def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, FloatArray],
                        leader_id: int,
                        frame_prior_sigma: tuple[float, float, float] = (1.0, 1.0, 0.5),
@@ -570,43 +615,9 @@ def joint_landmark_map(estimators: Mapping[int, object], transforms: dict[int, F
             continue
         T = np.zeros(3) if r == leader_id else np.asarray(transforms[r], dtype=float)
         sm._flush()
-        factors = sm._isam.getFactorsUnsafe()
         est = sm._isam.calculateEstimate()
         horizon = None if horizons is None else horizons.get(r)
-        seen: dict[int, int] = {}  # within a horizon: landmark id -> its factors kept
-        for i in range(factors.size()):
-            fac = factors.at(i)
-            if fac is None:
-                continue
-            keys = fac.keys()
-            if horizon is not None and not isinstance(fac, gt.PriorFactorPose2):
-                pose_key = keys[1] if isinstance(fac, gt.BetweenFactorPose2) else keys[0]
-                if gt.Symbol(pose_key).index() > horizon:
-                    continue
-                if isinstance(fac, gt.BearingRangeFactor2D):
-                    lid = int(gt.Symbol(keys[1]).index())
-                    seen[lid] = seen.get(lid, 0) + 1
-            if isinstance(fac, gt.PriorFactorPose2):
-                if r == leader_id:
-                    graph.add(gt.PriorFactorPose2(_robot_pose_key(gt, r, keys[0]), fac.prior(),
-                                                  fac.noiseModel()))
-                else:
-                    p0 = fac.prior()
-                    graph.add(gt.PriorFactorPose2(
-                        _robot_pose_key(gt, r, keys[0]),
-                        gt.Pose2(*compose(T, np.array([p0.x(), p0.y(), p0.theta()]))),
-                        gt.noiseModel.Diagonal.Sigmas(np.asarray(frame_prior_sigma, float))))
-            elif isinstance(fac, gt.BetweenFactorPose2):
-                graph.add(gt.BetweenFactorPose2(_robot_pose_key(gt, r, keys[0]),
-                                                _robot_pose_key(gt, r, keys[1]),
-                                                fac.measured(), fac.noiseModel()))
-            elif isinstance(fac, gt.BearingRangeFactor2D):
-                z = fac.measured()
-                graph.add(gt.BearingRangeFactor2D(_robot_pose_key(gt, r, keys[0]), keys[1],
-                                                  z.bearing(), z.range(), fac.noiseModel()))
-            else:
-                raise InputError(f"joint map: robot {r}'s graph holds a "
-                                 f"{type(fac).__name__}, which it does not know")
+        seen = _copy_factors(gt, graph, sm, r, T, r == leader_id, frame_prior_sigma, horizon)
         for k in range((sm._k if horizon is None else min(sm._k, horizon)) + 1):
             p = est.atPose2(sm._X(k))
             values.insert(_robot_pose_key(gt, r, sm._X(k)),
