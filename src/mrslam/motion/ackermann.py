@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.geometry import wrap_angle
+from mrslam.motion.base import body_step_f, body_step_F_u, body_step_F_x
 
 #: the Victoria Park car (``info.txt``; ``a`` as every published use of the data has it)
 VICTORIA_PARK = {"wheelbase_m": 2.83, "encoder_offset_m": 0.76, "laser_ahead_m": 3.78,
@@ -155,43 +156,22 @@ class AckermannModel:
           ) -> FloatArray:
         """The laser's pose ``(..., 3)`` after one step (heading wrapped to ``[-pi, pi)``);
         poses broadcast against the controls."""
-        x = _poses(pose)
-        u, _ = self._body_step(*self._controls(speed_mps, steer_rad, dt_s))
-        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
-        out = np.empty(np.broadcast_shapes(x.shape[:-1], u.shape[:-1]) + (3,))
-        out[..., 0] = x[..., 0] + c * u[..., 0] - s * u[..., 1]
-        out[..., 1] = x[..., 1] + s * u[..., 0] + c * u[..., 1]
-        out[..., 2] = wrap_angle(x[..., 2] + u[..., 2])
-        return out
+        return body_step_f(_poses(pose),
+                           self._body_step(*self._controls(speed_mps, steer_rad, dt_s))[0])
 
     def F_x(self, pose: ArrayLike, speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike
             ) -> FloatArray:
         """Jacobian ``(..., 3, 3)`` of :meth:`f` by the pose: the identity plus the heading
         column ``(-(y' - y), x' - x, 1)``."""
-        x = _poses(pose)
-        u, _ = self._body_step(*self._controls(speed_mps, steer_rad, dt_s))
-        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
-        J = np.zeros(np.broadcast_shapes(x.shape[:-1], u.shape[:-1]) + (3, 3))
-        J[..., 0, 0] = J[..., 1, 1] = J[..., 2, 2] = 1.0
-        J[..., 0, 2] = -(s * u[..., 0] + c * u[..., 1])
-        J[..., 1, 2] = c * u[..., 0] - s * u[..., 1]
-        return J
+        return body_step_F_x(_poses(pose),
+                             self._body_step(*self._controls(speed_mps, steer_rad, dt_s))[0])
 
     def F_u(self, pose: ArrayLike, speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike
             ) -> FloatArray:
         """Jacobian ``(..., 3, 2)`` of :meth:`f` by the controls ``(v_e, G)``: the body-frame
         ``B`` with its position rows rotated by the heading."""
-        x = _poses(pose)
-        _, B = self._body_step(*self._controls(speed_mps, steer_rad, dt_s))
-        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
-        shape = np.broadcast_shapes(x.shape[:-1], B.shape[:-2])
-        c = np.broadcast_to(c, shape)[..., None]
-        s = np.broadcast_to(s, shape)[..., None]
-        J = np.empty(shape + (3, 2))
-        J[..., 0, :] = c * B[..., 0, :] - s * B[..., 1, :]
-        J[..., 1, :] = s * B[..., 0, :] + c * B[..., 1, :]
-        J[..., 2, :] = B[..., 2, :]
-        return J
+        return body_step_F_u(_poses(pose),
+                             self._body_step(*self._controls(speed_mps, steer_rad, dt_s))[1])
 
     def increment(self, speed_mps: ArrayLike, steer_rad: ArrayLike, dt_s: ArrayLike,
                   motion_cov: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -24,10 +24,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
 from numpy.typing import ArrayLike
 
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
+from mrslam.geometry import wrap_angle
 
 
 @runtime_checkable
@@ -94,3 +96,42 @@ def motion_model(name: str, **params: Any) -> MotionModel:
         return factory(**params)
     except TypeError as e:  # a missing or unknown parameter
         raise InputError(f"motion model '{name}': {e}") from None
+
+
+# ---------------------------------------------------------------------- a body-frame step
+# A model whose step is an increment ``u = (dx, dy, dtheta)`` in the robot's frame with
+# Jacobian ``B = du/d(controls)`` (the Ackermann car, the unicycle with an offset sensor) moves
+# a pose and differentiates the move the same way: these three.
+def body_step_f(pose: FloatArray, u: FloatArray) -> FloatArray:
+    """``pose (+) u`` ``(..., 3)``, the heading wrapped; poses broadcast against steps."""
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    out = np.empty(np.broadcast_shapes(pose.shape[:-1], u.shape[:-1]) + (3,))
+    out[..., 0] = pose[..., 0] + c * u[..., 0] - s * u[..., 1]
+    out[..., 1] = pose[..., 1] + s * u[..., 0] + c * u[..., 1]
+    out[..., 2] = wrap_angle(pose[..., 2] + u[..., 2])
+    return out
+
+
+def body_step_F_x(pose: FloatArray, u: FloatArray) -> FloatArray:
+    """Jacobian ``(..., 3, 3)`` of :func:`body_step_f` by the pose: the identity plus the
+    heading column ``(-(y' - y), x' - x, 1)``."""
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    J = np.zeros(np.broadcast_shapes(pose.shape[:-1], u.shape[:-1]) + (3, 3))
+    J[..., 0, 0] = J[..., 1, 1] = J[..., 2, 2] = 1.0
+    J[..., 0, 2] = -(s * u[..., 0] + c * u[..., 1])
+    J[..., 1, 2] = c * u[..., 0] - s * u[..., 1]
+    return J
+
+
+def body_step_F_u(pose: FloatArray, B: FloatArray) -> FloatArray:
+    """Jacobian ``(..., 3, 2)`` of :func:`body_step_f` by the controls: the body-frame ``B``
+    with its position rows rotated by the heading."""
+    shape = np.broadcast_shapes(pose.shape[:-1], B.shape[:-2])
+    c = np.broadcast_to(np.cos(pose[..., 2]), shape)[..., None]
+    s = np.broadcast_to(np.sin(pose[..., 2]), shape)[..., None]
+    B = np.broadcast_to(B, shape + (3, 2))
+    J = np.empty(shape + (3, 2))
+    J[..., 0, :] = c * B[..., 0, :] - s * B[..., 1, :]
+    J[..., 1, :] = s * B[..., 0, :] + c * B[..., 1, :]
+    J[..., 2, :] = B[..., 2, :]
+    return J

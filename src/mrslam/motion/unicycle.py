@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.geometry import wrap_angle
+from mrslam.motion.base import body_step_f, body_step_F_u, body_step_F_x
 
 #: the bounds of a sensor offset [m] (as :class:`mrslam.config.UnicycleConfig` has them)
 SENSOR_AHEAD_BOUND_M = 20.0
@@ -373,14 +374,7 @@ class UnicycleModel:
         """:func:`unicycle_f`; with an offset the sensor's pose after the step."""
         if not self.offset:
             return unicycle_f(pose, v_mps, w_radps, dt_s)
-        x = np.asarray(pose, dtype=float)
-        u, _ = self._step(v_mps, w_radps, dt_s)
-        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
-        out = np.empty(np.broadcast_shapes(x.shape[:-1], u.shape[:-1]) + (3,))
-        out[..., 0] = x[..., 0] + c * u[..., 0] - s * u[..., 1]
-        out[..., 1] = x[..., 1] + s * u[..., 0] + c * u[..., 1]
-        out[..., 2] = wrap_angle(x[..., 2] + u[..., 2])
-        return out
+        return body_step_f(np.asarray(pose, dtype=float), self._step(v_mps, w_radps, dt_s)[0])
 
     def F_x(self, pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
             ) -> FloatArray:
@@ -388,14 +382,8 @@ class UnicycleModel:
         ``(-(y' - y), x' - x, 1)`` of the sensor's step."""
         if not self.offset:
             return unicycle_F_x(pose, v_mps, w_radps, dt_s)
-        x = np.asarray(pose, dtype=float)
-        u, _ = self._step(v_mps, w_radps, dt_s)
-        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
-        J = np.zeros(np.broadcast_shapes(x.shape[:-1], u.shape[:-1]) + (3, 3))
-        J[..., 0, 0] = J[..., 1, 1] = J[..., 2, 2] = 1.0
-        J[..., 0, 2] = -(s * u[..., 0] + c * u[..., 1])
-        J[..., 1, 2] = c * u[..., 0] - s * u[..., 1]
-        return J
+        return body_step_F_x(np.asarray(pose, dtype=float),
+                             self._step(v_mps, w_radps, dt_s)[0])
 
     def F_u(self, pose: ArrayLike, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike
             ) -> FloatArray:
@@ -403,17 +391,8 @@ class UnicycleModel:
         with its position rows rotated by the heading."""
         if not self.offset:
             return unicycle_F_u(pose, v_mps, w_radps, dt_s)
-        x = np.asarray(pose, dtype=float)
-        _, B = self._step(v_mps, w_radps, dt_s)
-        shape = np.broadcast_shapes(x.shape[:-1], B.shape[:-2])
-        c = np.broadcast_to(np.cos(x[..., 2]), shape)[..., None]
-        s = np.broadcast_to(np.sin(x[..., 2]), shape)[..., None]
-        B = np.broadcast_to(B, shape + (3, 2))
-        J = np.empty(shape + (3, 2))
-        J[..., 0, :] = c * B[..., 0, :] - s * B[..., 1, :]
-        J[..., 1, :] = s * B[..., 0, :] + c * B[..., 1, :]
-        J[..., 2, :] = B[..., 2, :]
-        return J
+        return body_step_F_u(np.asarray(pose, dtype=float),
+                             self._step(v_mps, w_radps, dt_s)[1])
 
     def increment(self, v_mps: ArrayLike, w_radps: ArrayLike, dt_s: ArrayLike,
                   motion_cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
