@@ -12,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import typer
 from typer.testing import CliRunner
 
-from mrslam.cli_mrclam import mrclam
+from mrslam.cli import app
 from mrslam.config import RealDataConfig
 from mrslam.events import EventLog, Scan
 from mrslam.experiments.sources import open_source, run_source
@@ -103,21 +102,10 @@ def test_unknown_association_hides_the_barcodes_and_scores_with_them(
         assert 0.0 < mp["landmark_rmse_aligned_m"] < 2.5
 
 
-def _app() -> typer.Typer:
-    app = typer.Typer()
-    app.command()(mrclam)
-
-    @app.command()
-    def other() -> None:  # a second command keeps typer's subcommand parsing
-        """Unused."""
-
-    return app
-
-
 def test_the_cli_runs_mrclam_unlabelled(folder: Path, engine_streams: list[EventLog],
                                        tmp_path: Path) -> None:
     out = tmp_path / "res"
-    res = CliRunner().invoke(_app(), [
+    res = CliRunner().invoke(app, [
         "mrclam", str(folder), "--robots", "1,2", "--until", "150", "--association", "unknown",
         "--estimator", "fastslam", "--particles", "30", "--no-figures", "--out", str(out)])
     assert res.exit_code == 0, res.output

@@ -51,14 +51,8 @@ def test_keyframe_pose_from_its_marginal_is_isam2s_estimate(seed: int) -> None:
     sm = Smoother(noise=NOISE, settings=SmootherConfig(keyframe_every=4, relinearize_skip=1,
                                                        relinearize_threshold=0.01))
     lms = rng.uniform(-30, 30, (12, 2))
-    pose = np.zeros(3)
-    for _ in range(60):
-        for _ in range(4):
-            pose = f(pose, 3.0, 0.15, 4.0, 0.05)
-            sm.predict(3.0 + rng.normal(0, 0.05), 0.15 + rng.normal(0, 0.01), 0.05)
-        ids = [i for i, lm in enumerate(lms) if h(pose, lm)[0] < 25.0]
-        z = np.array([h(pose, lms[i]) + rng.normal(0, [0.1, 0.017]) for i in ids])
-        sm.update(z.reshape(-1, 2), None, np.array(ids, dtype=np.int64))
+
+    def check() -> None:
         p = sm._isam.calculateEstimatePose2(sm._X(sm._k))
         np.testing.assert_allclose(sm.pose_mean(), [p.x(), p.y(), p.theta()], atol=1e-9)
         mean, cov = sm.pose_estimate()
@@ -68,6 +62,8 @@ def test_keyframe_pose_from_its_marginal_is_isam2s_estimate(seed: int) -> None:
         np.testing.assert_allclose(cov, A @ P @ A.T, atol=1e-12)
         # a second call gives the cached marginal, the same
         np.testing.assert_array_equal(sm.pose_estimate()[1], cov)
+
+    _drive(sm, rng, lms, 60, each=check)
     # the handed-off map's means are the full back-substitution's
     m = sm.landmark_map(1)
     best = sm._isam.calculateBestEstimate()
