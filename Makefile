@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    ?= results
 
-.PHONY: run test test-fast lint bench docs clean
+.PHONY: run test test-fast lint bench docs clean bytecode
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -24,11 +24,17 @@ $(VENV)/.kernels: src/mrslam/slam/_kernels.py src/mrslam/slam/_linalg.py src/mrs
 	$(BIN)/python -m mrslam.compile_kernels
 	touch $@
 
-run: $(VENV)/.installed $(VENV)/.kernels
+# the package's bytecode, brought up to date at every set-up (0.07 s when it is): a Python
+# that does not write bytecode itself (PYTHONDONTWRITEBYTECODE) would otherwise compile every
+# module of mrslam again in every run (a quarter of a second of a warm simulate)
+bytecode: $(VENV)/.installed
+	$(BIN)/python -m compileall -q src/mrslam
+
+run: $(VENV)/.installed $(VENV)/.kernels bytecode
 	$(BIN)/mrslam run configs/two_robots.toml --out $(OUT)/two_robots
 	$(BIN)/mrslam plan $(OUT)/two_robots --goal 40 -45 --planner all
 
-test: $(VENV)/.installed-test $(VENV)/.kernels
+test: $(VENV)/.installed-test $(VENV)/.kernels bytecode
 	$(BIN)/python -m pytest -n 2 -q
 
 test-fast: $(VENV)/.installed-test $(VENV)/.kernels
@@ -38,7 +44,7 @@ lint: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
 
-bench: $(VENV)/.installed-test $(VENV)/.kernels
+bench: $(VENV)/.installed-test $(VENV)/.kernels bytecode
 	$(BIN)/python benchmarks/run_all.py --out BENCHMARKS.md
 
 docs: $(VENV)/.installed-test

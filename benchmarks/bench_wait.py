@@ -163,7 +163,8 @@ def _fresh_copy(dest: Path) -> Path:
 def first_run() -> list[dict[str, object]]:
     """A fresh copy's first ``simulate configs/webmap.toml`` (compiling the kernels), the same
     command again (warm), and the other road: the set-up step ``python -m mrslam.compile_kernels``
-    (what ``make run`` does once) in a second fresh copy, then the command."""
+    and the package's bytecode (what ``make run`` does once) in a second fresh copy, then the
+    command."""
     data = os.environ["MRSLAM_DATA"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -179,6 +180,10 @@ def first_run() -> list[dict[str, object]]:
                                             env, root)
                 rows.append({"step": "set-up: python -m mrslam.compile_kernels",
                              "CPU [s]": cpu, "wall [s]": wall, "said": msg})
+                cpu, wall, _ = _child_cpu([sys.executable, "-m", "compileall", "-q",
+                                           str(root / "src" / "mrslam")], env, root)
+                rows.append({"step": "set-up: python -m compileall -q src/mrslam",
+                             "CPU [s]": cpu, "wall [s]": wall, "said": ""})
             for run in ("first", "second (warm)"):
                 cpu, wall, msg = _child_cpu(sim, env, root)
                 rows.append({"step": f"{road}: simulate webmap, {run} run", "CPU [s]": cpu,
@@ -252,7 +257,14 @@ def markdown_report(loops: int = 6) -> str:
            "GTSAM's floor: a bare pose chain, one pose per `ISAM2.update` (GTSAM 4.3's update "
            "is linear in the trajectory even here)", "",
            markdown(isam2_chain_floor()), "",
-           "### The first run in a fresh clone (no Numba cache)", "", markdown(first_run()), "",
+           "### The first run in a fresh clone (no Numba cache)", "",
+           "The set-up is what `make run` does before its first command (the kernels once, the "
+           "bytecode brought up to date). " + (
+               "This Python writes no bytecode of its own (PYTHONDONTWRITEBYTECODE is set): "
+               "without the set-up every run compiles each mrslam module again."
+               if os.environ.get("PYTHONDONTWRITEBYTECODE") else
+               "This Python writes the bytecode itself at the first run."), "",
+           markdown(first_run()), "",
            "### Where a command's time goes", "", markdown(split())]
     return "\n".join(out)
 

@@ -19,11 +19,11 @@ import pytest
 from mrslam.errors import NetworkError
 from mrslam.io.scenario import load_scenario
 from mrslam.maps import LandmarkMap
-from mrslam.net import nodes
 from mrslam.net.nodes import LeaderNode, run_follower
 from mrslam.net.schema import MapMessage, authenticate, decode, encode
 from mrslam.net.transport import InProcessTransport
 from mrslam.sim.scenario import simulate
+from mrslam.team.rendezvous import MissionLeader
 
 KEY = b"team-key-for-tests-0123456789abc"
 MISSION = bytes(range(16))
@@ -147,19 +147,19 @@ def test_a_merge_that_raises_is_quarantined_and_never_replayed(four, without, tm
     1e300) is contained: the map is quarantined with its reason, the leader goes on, and a
     leader restarted from the state does not replay it."""
     traffic = four[2]
-    real = nodes.process_rendezvous
+    real = MissionLeader.receive
 
-    def fragile(result, merger, snap, fm):
+    def fragile(desk, snap, fm, keyframe=None):
         if fm.robot_id == BAD:
             raise ValueError("array must not contain infs or NaNs")
-        return real(result, merger, snap, fm)
+        return real(desk, snap, fm, keyframe)
 
-    monkeypatch.setattr(nodes, "process_rendezvous", fragile)
+    monkeypatch.setattr(MissionLeader, "receive", fragile)
     node = run(four, traffic[2], tmp_path)
     assert node.quarantined and all(f == BAD for f, _ in node.quarantined)
     assert all("ValueError" in why for why in node.quarantined.values())
     assert node.result.global_map == without
-    monkeypatch.setattr(nodes, "process_rendezvous", real)
+    monkeypatch.setattr(MissionLeader, "receive", real)
     again = new_leader(four[0], four[1], tmp_path)  # resumes: nothing of robot 2 pending
     assert again.quarantined == node.quarantined
     assert not any(f == BAD for f, _ in again.pending)

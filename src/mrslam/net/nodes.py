@@ -71,10 +71,7 @@ from mrslam.net.transport import (
 from mrslam.sim.scenario import Scenario, SimulationLog
 from mrslam.team.engine import Encounter, Engine, MapArrival, StepRobot, arrival_schedule
 from mrslam.team.mission import (
-    FollowerMessage,
-    LeaderSnapshot,
     MissionResult,
-    encounter_observation,
     final_global_map,
     follower_message,
     leader_snapshot,
@@ -82,9 +79,9 @@ from mrslam.team.mission import (
     mission_result,
     mission_source,
     new_merger,
-    process_rendezvous,
     rendezvous_events,
 )
+from mrslam.team.rendezvous import FollowerMessage, LeaderSnapshot
 
 log = logging.getLogger(__name__)
 
@@ -173,7 +170,6 @@ class LeaderNode:
         self.poses: dict[int, PoseMessage] = {}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
-        self.merger: MapMerger | None = None
         self.restored_records: list[dict[str, Any]] = []
         self.state_dir = state_dir
         self.scenario_digest = scenario_digest(cfg)
@@ -400,7 +396,7 @@ class LeaderNode:
                                  pose=msg.pose, pose_cov=msg.pose_cov,
                                  z_other_self=msg.z_other_self, rendezvous=msg.rendezvous)
             try:
-                self.merger = process_rendezvous(self.result, self.merger, self.snapshots[k], fm)
+                self.result.desk.receive(self.snapshots[k], fm)
             except Exception as exc:
                 # contained: the map is quarantined with its reason (kept in the state, so a
                 # restarted leader does not replay it), the global map is as it was
@@ -467,7 +463,7 @@ class LeaderNode:
         if self.merger is not None:
             for rid, e in self.merger.followers.items():
                 entries[str(rid)] = {
-                    "rendezvous": self.result._entry_rendezvous.get(rid, 0),
+                    "rendezvous": self.result.desk.entry_rendezvous.get(rid, 0),
                     "map": map_to_dict(e.map), "T": np.asarray(e.T_leader_follower).tolist(),
                     "cov_T": None if e.cov_T is None else np.asarray(e.cov_T).tolist()}
         return {"leader_id": self.leader,
@@ -520,8 +516,9 @@ class LeaderNode:
                 merger.update_follower(m, list(e.T), None if e.cov_T is None
                                        else [list(r) for r in e.cov_T])
                 self.result.transforms[int(rid)] = np.asarray(e.T, dtype=float)
-                self.result._entry_rendezvous[int(rid)] = e.rendezvous
-            self.merger = merger if st.entries else None
+                self.result.desk.entry_rendezvous[int(rid)] = e.rendezvous
+            if st.entries:
+                self.result.leader.merger = merger
             for b64 in st.pending:
                 raw = base64.b64decode(b64, validate=True)
                 msg = decode(raw, self.keys, self.mission)  # no freshness: it was fresh then
@@ -550,8 +547,7 @@ class LeaderNode:
         step = round(a.time_s / self._dt)
         f = a.follower_id
         k = sum(1 for (ff, _) in self.snapshots if ff == f)
-        ev = encounter_observation(a.encounter, self.leader, step)
-        self.snapshots[(f, k)] = leader_snapshot(self.result, f, ev, step, k)
+        self.snapshots[(f, k)] = leader_snapshot(self.result, a.encounter, step, k)
 
     def run(self, wait_s: float = 30.0, progress: Callable[[int], None] | None = None) -> None:
         """Run the leader's own filter to its end, then wait up to ``wait_s`` for missing maps."""
@@ -582,8 +578,13 @@ class LeaderNode:
 
     def finish(self) -> None:
         with self._lock:
-            self.merger = final_global_map(self.result, self.merger)
+            final_global_map(self.result)
             self._persist()
+
+    @property
+    def merger(self) -> MapMerger | None:
+        """The leader's merger (its global map; None before the first map)."""
+        return self.result.leader.merger
 
     @property
     def missing(self) -> list[tuple[int, int]]:
@@ -743,8 +744,8 @@ class _FollowerLink:
         robot_id, dt = self.robot_id, self.dt
         step = round(a.time_s / dt)
         k = len(self.maps)
-        fm = follower_message(self.result, robot_id,
-                              encounter_observation(a.encounter, self.leader, step), step, k)
+        fm = follower_message(self.result, a.encounter, step, k)
+        assert fm.z_other_self is not None  # (a rendezvous message has it)
         self.maps[k] = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,
                                   fm.pose_cov, fm.z_other_self)
         self.send_map(k)

@@ -6,25 +6,23 @@ from mrslam.sim.events import simulation_events
 from mrslam.team.engine import run_engine
 from mrslam.team.intake import mission_log
 from mrslam.team.mission import (
-    FollowerMessage,
-    LeaderSnapshot,
     MissionResult,
-    RendezvousRecord,
     follower_message,
     leader_snapshot,
     merge_config,
     mission_source,
-    process_rendezvous,
     rendezvous_events,
     run_mission,
     selection_config,
 )
+from mrslam.team.rendezvous import FollowerMessage, LeaderSnapshot, MissionLeader, RendezvousRecord
 from mrslam.team.result import MissionRun, RobotTrack
 
 __all__ = [
     "EventLog",
     "FollowerMessage",
     "LeaderSnapshot",
+    "MissionLeader",
     "MissionResult",
     "MissionRun",
     "RendezvousRecord",
@@ -34,7 +32,6 @@ __all__ = [
     "merge_config",
     "mission_log",
     "mission_source",
-    "process_rendezvous",
     "rendezvous_events",
     "run_engine",
     "run_mission",

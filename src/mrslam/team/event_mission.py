@@ -11,7 +11,8 @@ other within ``encounter_window_s``, after ``encounter_gap_s`` without); there, 
 ``map_period_s``, the follower's map arrives at the leader (:class:`mrslam.team.leader.Leader`),
 which aligns it with the Fig. 3 selector, checks and merges it; every method's transform (data
 association, inter-robot, fused, and a geometry-only RANSAC that ignores the ids) is recorded.
-The result is a :class:`~mrslam.team.result.MissionRun`; scoring it is
+The leader's side is :class:`~mrslam.team.rendezvous.MissionLeader`, as on every road; the
+result is a :class:`~mrslam.team.result.MissionRun`; scoring it is
 :func:`mrslam.scoring.score`'s, against the truth the source gave (:func:`run_stream` takes it
 only to record each transform's error at its arrival).
 """
@@ -21,92 +22,29 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from mrslam.align import RansacConfig, overlap_true
+from mrslam.align import RansacConfig
 from mrslam.arrays import FloatArray
 from mrslam.config import FilterConfig, MapCombineConfig, RealDataConfig, SmootherConfig
 from mrslam.errors import InputError
 from mrslam.events import EventLog, Scan, Sighting, TruePose, event_key
-from mrslam.geometry import transform_error
-from mrslam.merge import equal_weight_intersection
 from mrslam.motion import MotionModel, UnicycleModel
 from mrslam.motion.ackermann import AckermannModel
 from mrslam.scoring.truth import SourceTruth
 from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
 from mrslam.team import engine
-from mrslam.team.leader import Leader
-from mrslam.team.mission import arrival_fields, joint_global_map, make_leader
+from mrslam.team.mission import joint_global_map, make_leader
+from mrslam.team.rendezvous import FollowerMessage, LeaderSnapshot, MissionLeader
 from mrslam.team.result import MissionRun, track
 
 #: geometry-only RANSAC (every landmark pair a candidate), recorded as an alternative
 GEOMETRIC_RANSAC = RansacConfig(signature_threshold_m=1e6, candidates="within",
                                 geometric_threshold=0.3, support_threshold_m=0.3)
-
-
-
-
-@dataclass(frozen=True, eq=False)
-class EncounterRecord(engine.ArrivalRecord):
-    """One follower map the leader processed (the record of ``mrslam run``'s rendezvous): at an
-    encounter (with the mutual measurements) or a periodic one (``encounter`` None); the
-    fields of :class:`~mrslam.team.engine.ArrivalRecord` and these.
-
-    Attributes:
-        time_s: when the map arrived [s, epoch].
-        T_true: the transform from the true start poses (None without robot ground truth).
-        t_start_s: the dataset's start [s, epoch] (the records' times are from it).
-    """
-
-    encounter: engine.Encounter | None
-    leader_id: int
-    T_true: FloatArray | None
-    leader_map_landmarks: int
-    follower_map_landmarks: int
-    t_start_s: float
-
-    @property
-    def kind(self) -> str:
-        return "periodic" if self.encounter is None else "encounter"
-
-    @property
-    def leader_map_size(self) -> int:
-        return self.leader_map_landmarks
-
-    @property
-    def follower_map_size(self) -> int:
-        return self.follower_map_landmarks
-
-    @property
-    def error(self) -> FloatArray | None:
-        """``(|dx|, |dy|, |dtheta|)`` of the transform found (None without truth)."""
-        if self.T_true is None or not self.success:
-            return None
-        return transform_error(self.T, self.T_true)
-
-    def to_dict(self) -> dict[str, object]:
-        e = self.encounter
-        out: dict[str, object] = {
-            "index": self.index,
-            "kind": self.kind,
-            "time_s": self.time_s - self.t_start_s,
-            "leader_id": self.leader_id,
-            "follower_id": self.follower_id,
-        }
-        if e is not None:
-            out.update({
-                "t_leader_measurement_s": e.t_leader_s - self.t_start_s,
-                "t_follower_measurement_s": e.t_follower_s - self.t_start_s,
-                "z_leader_follower": list(e.z_leader_follower),
-                "z_follower_leader": list(e.z_follower_leader),
-                "robot_gate": self.robot_gate,
-            })
-        out.update(engine.outcome_dict(self))
-        return out
 
 
 
@@ -214,10 +152,11 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
     arrivals = engine.arrival_schedule(encounters, spans, cfg.map_period_s)
     team = cfg.team_for(signatures=any(isinstance(e, Scan) and bool(np.any(e.signatures))
                                        for e in stream))
-    lead = make_leader(team, known_ids=cfg.association == "known",
-                       extra_ransac={"data_association_geometric": GEOMETRIC_RANSAC})
-    records: list[EncounterRecord] = []
-    transforms: dict[int, FloatArray] = {}
+    desk = MissionLeader(make_leader(team, known_ids=cfg.association == "known",
+                                     extra_ransac={"data_association_geometric":
+                                                   GEOMETRIC_RANSAC}),
+                         leader, cfg.robot_sigma_range_m, cfg.robot_sigma_bearing_rad,
+                         truth=source)
     reported = [0, 0]
 
     def after(t: float) -> None:
@@ -227,19 +166,14 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
             progress(done - reported[0])
             reported[0] = done
 
-    engine.run_engine(stream, robots, arrivals,
-                      lambda a: _arrival(a, robots, cfg, lead, records, transforms,
-                                         source), after)
+    engine.run_engine(stream, robots, arrivals, lambda a: _arrival(a, robots, cfg, desk), after)
     if progress is not None:
         progress(sum(len(rb.times) for rb in robots.values()) - reported[0])
     maps = {r: estimator_map(rb.slam, MapCombineConfig(method=cfg.map_method), r)
             for r, rb in robots.items()}
-    gm = lead.finish(maps[leader])
-    if cfg.map_fusion == "intersection":
-        gm = equal_weight_intersection(gm)
-    elif cfg.map_fusion == "joint":
-        gm = joint_global_map({r: rb.slam for r, rb in robots.items()},
-                              {r: T for r, T in transforms.items() if r in gm.robots}, leader)
+    slams = {r: rb.slam for r, rb in robots.items()}
+    gm = desk.finish(maps[leader], cfg.map_fusion,
+                     lambda transforms, _: joint_global_map(slams, transforms, leader))
     wall = time.perf_counter() - t_wall
     tracks = {r: track(r, starts[r], [starts[r], *rb.times], rb.est, rb.cov, rb.odo, maps[r],
                        rb.n_scans, rb.slam.counters().get("resamples", 0), rb.wall_s)
@@ -248,34 +182,29 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
     return MissionRun(name=Path(stream.source).name, source=stream.source,
                       estimator=cfg.estimator, seed=cfg.seed, strategy=cfg.strategy,
                       settings=cfg.to_dict(), leader_id=leader,
-                      robots=tracks, arrivals=records, global_map=gm, transforms=transforms,
+                      robots=tracks, arrivals=list(desk.records), global_map=gm,
+                      transforms=dict(desk.transforms),
                       t0_s=source.start_s, recorded_s=recorded, wall_s=wall, truth=source,
                       ids_are_labels=cfg.association == "known")
 
 
 def _arrival(a: engine.MapArrival, robots: dict[int, engine.MotionRobot], cfg: RealDataConfig,
-             lead: Leader, records: list[EncounterRecord], transforms: dict[int, FloatArray],
-             truth: SourceTruth) -> None:
+             desk: MissionLeader) -> None:
     """Follower ``a.follower_id``'s map arrives at the leader: at encounter ``a.encounter``
     (with both robots' poses at their measurements and the mutual measurements) or
-    periodically; the leader aligns, checks and merges it, and the arrival is recorded."""
+    periodically (their poses now, no measurement)."""
     t, f, e, leader = a.time_s, a.follower_id, a.encounter, cfg.leader_id
-    rv = None
-    if e is not None:
-        rv = engine.encounter_rendezvous(e, *robots[leader].pose_at(e.t_leader_s),
-                                         *robots[f].pose_at(e.t_follower_s),
-                                         cfg.robot_sigma_range_m, cfg.robot_sigma_bearing_rad)
+    t_l, t_f = (t, t) if e is None else (e.t_leader_s, e.t_follower_s)
     combine = MapCombineConfig(method=cfg.map_method)
-    leader_map = estimator_map(robots[leader].slam, combine, leader)
-    follower_map = estimator_map(robots[f].slam, combine, f)
-    T_true = truth.T_true(leader, f)  # for the record's evaluation only
-    arr = lead.receive(leader_map, follower_map, rv)
-    transforms.update({r: T for r, (T, _) in lead.accepted.items()})
-    records.append(EncounterRecord(
-        **arrival_fields(arr, len(records), t, T_true,
-                         overlap_true(leader_map.ids, follower_map.ids)),
-        encounter=e, leader_id=leader, T_true=T_true, leader_map_landmarks=len(leader_map),
-        follower_map_landmarks=len(follower_map), t_start_s=truth.start_s))
+    k = sum(1 for rv in desk.records if rv.follower_id == f)
+    pose_l, cov_l = robots[leader].pose_at(t_l)
+    pose_f, cov_f = robots[f].pose_at(t_f)
+    snap = LeaderSnapshot(f, k, None, t, estimator_map(robots[leader].slam, combine, leader),
+                          pose_l, cov_l, None if e is None else np.asarray(e.z_leader_follower),
+                          e)
+    msg = FollowerMessage(f, t, estimator_map(robots[f].slam, combine, f), pose_f, cov_f,
+                          None if e is None else np.asarray(e.z_follower_leader), k)
+    desk.receive(snap, msg)
 
 
-__all__ = ["GEOMETRIC_RANSAC", "EncounterRecord", "instants", "run_stream", "select_events"]
+__all__ = ["GEOMETRIC_RANSAC", "instants", "run_stream", "select_events"]

@@ -17,9 +17,8 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,16 +28,15 @@ from mrslam.align import (
     OverlapConfig,
     RansacConfig,
     SelectionConfig,
-    overlap_true,
 )
 from mrslam.align.verify import VerifyConfig
 from mrslam.arrays import FloatArray
 from mrslam.config import AlignmentConfig, MapCombineConfig, ScenarioConfig, TeamConfig
 from mrslam.errors import InputError
 from mrslam.events import EventLog, Sighting
-from mrslam.geometry import compose, transform_error
+from mrslam.geometry import compose
 from mrslam.maps import LandmarkMap
-from mrslam.merge import GlobalMap, MapMerger, MergeConfig, equal_weight_intersection
+from mrslam.merge import GlobalMap, MapMerger, MergeConfig
 from mrslam.scoring.score import global_map_error as score_global_map
 from mrslam.scoring.score import score
 from mrslam.scoring.truth import SourceTruth
@@ -58,18 +56,22 @@ from mrslam.slam import (
 )
 from mrslam.slam.smoother import joint_landmark_map, landmarks_until
 from mrslam.team.engine import (
-    ArrivalRecord,
     Encounter,
     MapArrival,
     StepRobot,
     arrival_schedule,
     find_encounters,
-    mutual_rendezvous,
-    outcome_dict,
     run_engine,
 )
 from mrslam.team.intake import mission_log
-from mrslam.team.leader import Arrival, Leader, alternative, matrix
+from mrslam.team.leader import Leader
+from mrslam.team.rendezvous import (
+    FollowerMessage,
+    LeaderSnapshot,
+    MissionLeader,
+    RendezvousRecord,
+    Transport,
+)
 from mrslam.team.result import MissionRun, RobotTrack
 
 log = logging.getLogger(__name__)
@@ -122,103 +124,6 @@ def make_leader(cfg: ScenarioConfig | TeamConfig, known_ids: bool,
                   extra_ransac=dict(extra_ransac or {}))
 
 
-def arrival_fields(arr: Arrival, index: int, time_s: float, T_true: FloatArray | None,
-                   overlap_true: int) -> dict[str, Any]:
-    """The fields of an :class:`~mrslam.team.engine.ArrivalRecord` for what the leader did
-    with one follower map (every source records these; its record adds its own context)."""
-    res = arr.result
-    log.info("map %d at %.1f s, robot %d: overlap %d, %s; %s", index + 1, time_s,
-             arr.follower_id, arr.overlap, arr.reason, arr.verdict.reason)
-    return {
-        "index": index, "time_s": time_s, "follower_id": arr.follower_id,
-        "overlap": arr.overlap, "overlap_true": overlap_true, "decision": arr.decision,
-        "method": arr.method, "reason": arr.reason, "success": bool(res.success),
-        "T": np.asarray(res.T, dtype=float) if res.success else np.full(3, np.nan),
-        "cov": (np.asarray(arr.merge_cov, dtype=float) if res.success
-                else np.full((3, 3), np.nan)),
-        "alternatives": {k: alternative(v, T_true) for k, v in arr.methods.items()
-                         if v is not None or k == "inter_robot"},
-        "global_map": arr.global_map, "accepted": arr.accepted, "check": arr.verdict.reason,
-        "robot_gate": arr.robot_gate,
-    }
-
-
-@dataclass(frozen=True, eq=False)
-class FollowerMessage:
-    """What a follower sends the leader at a rendezvous (section III.B).
-
-    Attributes:
-        robot_id: the follower.
-        time_s: when it was sent.
-        map: the follower's map in its own frame (means, covariances, signatures, ids).
-        pose: ``(3,)`` the follower's pose estimate in its own frame.
-        pose_cov: ``(3, 3)`` its covariance (the particle spread).
-        z_other_self: ``(2,)`` the follower's (range [m], bearing [rad]) of the leader.
-        rendezvous: the follower's own count of its rendezvous with the leader (0, 1, ...).
-    """
-
-    robot_id: int
-    time_s: float
-    map: LandmarkMap
-    pose: FloatArray
-    pose_cov: FloatArray
-    z_other_self: FloatArray
-    rendezvous: int = 0
-
-
-#: carries a follower's message to the leader: ``transport(message, step) -> message received``
-Transport = Callable[[FollowerMessage, int], FollowerMessage]
-
-
-@dataclass(frozen=True, eq=False)
-class RendezvousRecord(ArrivalRecord):
-    """One rendezvous as the leader processed it, with its evaluation against the truth
-    (the fields of :class:`~mrslam.team.engine.ArrivalRecord`, and these).
-
-    ``T`` and ``cov`` are the transform this rendezvous produced and the covariance it is merged
-    with (the fit's own, or with the leader map's common error under
-    ``team.transform_covariance = "leader_frame"``).
-    """
-
-    step: int
-    T_true: FloatArray
-    message: FollowerMessage
-    leader_map: LandmarkMap
-
-    @property
-    def kind(self) -> str:
-        return "encounter"
-
-    @property
-    def leader_map_size(self) -> int:
-        return len(self.leader_map)
-
-    @property
-    def follower_map_size(self) -> int:
-        return len(self.message.map)
-
-    @property
-    def T_matrix(self) -> list[list[float]]:
-        """The transform as the homogeneous 3x3 matrix the paper prints (eq. 1)."""
-        return matrix(self.T)
-
-    @property
-    def error(self) -> FloatArray:
-        """``(|dx|, |dy|, |dtheta|)`` of the transform used."""
-        return transform_error(self.T, self.T_true)
-
-    def to_dict(self) -> dict[str, object]:
-        return {
-            "index": self.index,
-            "time_s": self.time_s,
-            "step": self.step,
-            "leader_id": self.global_map.leader_id,
-            "follower_id": self.follower_id,
-            "robot_gate": self.robot_gate,
-            **outcome_dict(self),
-        }
-
-
 @dataclass(eq=False)
 class MissionResult:
     """The whole mission: per-robot runs, every rendezvous and the final global map."""
@@ -228,10 +133,33 @@ class MissionResult:
     leader_id: int
     runners: dict[int, RobotRunner]
     filters: dict[int, Estimator]
-    rendezvous: list[RendezvousRecord] = field(default_factory=list)
+    #: the leader's side: its Leader, every rendezvous's record, the accepted transforms
+    desk: MissionLeader
     global_map: GlobalMap | None = None
-    transforms: dict[int, FloatArray] = field(default_factory=dict)
     wall_s: float = 0.0
+    #: where the stream came from ("simulator" or a log folder)
+    source: str = "simulator"
+    _truth: SourceTruth | None = None
+
+    @property
+    def rendezvous(self) -> list[RendezvousRecord]:
+        """Every rendezvous the leader processed, in order."""
+        return self.desk.records
+
+    @property
+    def transforms(self) -> dict[int, FloatArray]:
+        """Each merged follower's accepted ``T_leader_follower``."""
+        return self.desk.transforms
+
+    @property
+    def leader(self) -> Leader:
+        return self.desk.leader
+
+    @property
+    def horizons(self) -> dict[int, int]:
+        """Follower id -> its smoother's keyframe when its map in the global map was handed
+        off (what a joint global map may use of its graph)."""
+        return self.desk.horizons
 
     def true_ids(self, robot_id: int, local_ids: NDArray[np.int64]) -> NDArray[np.int64]:
         """The true landmark behind each of robot ``robot_id``'s landmark ids: the id itself
@@ -245,15 +173,6 @@ class MissionResult:
     def robot_pose(self, robot_id: int) -> tuple[FloatArray, FloatArray]:
         """The pose ``(3,)`` and covariance ``(3, 3)`` that belong to :meth:`robot_map`."""
         return self.filters[robot_id].handoff_pose(self.scenario.config.map)
-
-    leader: Leader | None = None
-    #: where the stream came from ("simulator" or a log folder)
-    source: str = "simulator"
-    _truth: SourceTruth | None = None
-    _entry_rendezvous: dict[int, int] = field(default_factory=dict)
-    #: follower id -> its smoother's keyframe when its map in the global map was handed off
-    #: (what a joint global map may use of its graph)
-    horizons: dict[int, int] = field(default_factory=dict)
 
     def global_map_error(self, gm: GlobalMap | None = None) -> dict[str, object]:
         """A global map (default: the final one) against the truth
@@ -374,11 +293,6 @@ def rendezvous_events(sim: SimulationLog, leader_id: int, gap_s: float
     return out
 
 
-def _mutual_z(ev: InterRobotObservation, leader_id: int) -> tuple[FloatArray, FloatArray]:
-    """The leader's measurement of the follower and the follower's of the leader."""
-    return (ev.z_ij, ev.z_ji) if ev.robot_i == leader_id else (ev.z_ji, ev.z_ij)
-
-
 def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                 progress: Callable[[int], None] | None = None,
                 on_step: Callable[[MissionResult, int], None] | None = None,
@@ -406,18 +320,13 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
     stream, sim = mission_source(scenario, sim, events)
     leader = cfg.team.leader_id
     dt = cfg.sim.dt_control_s
-    result = mission_result(scenario, sim, tuple(sim.robots))
-    result.source = stream.source
+    result = mission_result(scenario, sim, tuple(sim.robots), stream.source)
     encounters = mission_encounters((e for e in stream if isinstance(e, Sighting)), leader,
                                     cfg.team.rendezvous_gap_s, dt)
-    merger: list[MapMerger | None] = [None]
     T_max = max(log_r.n_steps for log_r in sim.robots.values())
 
     def arrive(a: MapArrival) -> None:
-        assert a.encounter is not None
-        step = round(a.time_s / dt)
-        ev = encounter_observation(a.encounter, leader, step)
-        merger[0] = _rendezvous(result, merger[0], a.follower_id, ev, step, transport)
+        _rendezvous(result, a, transport)
 
     def after(t: float) -> None:
         step = round(t / dt)
@@ -433,7 +342,7 @@ def run_mission(scenario: Scenario, sim: SimulationLog | None = None,
                arrival_schedule(encounters, {}, 0.0), arrive, after)
     if progress is not None:
         progress(T_max % 500)
-    final_global_map(result, merger[0])
+    final_global_map(result)
     result.wall_s = time.perf_counter() - t0
     return result
 
@@ -459,19 +368,25 @@ def mission_source(scenario: Scenario, sim: SimulationLog | None = None,
     return events, out
 
 
-def mission_result(scenario: Scenario, sim: SimulationLog, robot_ids: tuple[int, ...]
-                   ) -> MissionResult:
+def mission_result(scenario: Scenario, sim: SimulationLog, robot_ids: tuple[int, ...],
+                   source: str = "simulator") -> MissionResult:
     """A mission that runs the filters of ``robot_ids`` (all robots in process; one robot in a
     networked node) on the intake's logs, each seeded per robot, so every process runs a
-    robot's filter the same way."""
+    robot's filter the same way; its leader side (:class:`~mrslam.team.rendezvous.MissionLeader`)
+    evaluates each rendezvous's record against ``sim``'s truth (what ``source`` has of it)."""
     cfg = scenario.config
     filters = {rid: make_filter(cfg.filter, cfg.vehicle_for(scenario.robot(rid)),
                                 cfg.sensor_for(scenario.robot(rid)),
                                 rng_for(cfg.seed, "filter", rid), cfg.smoother)
                for rid in robot_ids}
     runners = {rid: RobotRunner(sim.robots[rid], filters[rid]) for rid in robot_ids}
+    truth = simulation_truth(sim, cfg.filter.association, source)
+    desk = MissionLeader(make_leader(cfg, _known(cfg)), cfg.team.leader_id,
+                         cfg.inter_robot.sigma_range_m, cfg.inter_robot.sigma_bearing_rad,
+                         truth=truth)
     return MissionResult(scenario=scenario, sim=sim, leader_id=cfg.team.leader_id,
-                         runners=runners, filters=filters)
+                         runners=runners, filters=filters, desk=desk, source=source,
+                         _truth=truth)
 
 
 def new_merger(result: MissionResult, leader_map: LandmarkMap) -> MapMerger:
@@ -480,25 +395,18 @@ def new_merger(result: MissionResult, leader_map: LandmarkMap) -> MapMerger:
     return MapMerger(leader_map, merge_config(cfg.team, _known(cfg)))
 
 
-def final_global_map(result: MissionResult, merger: MapMerger | None) -> MapMerger:
-    """The final global map: the leader's final map with every follower's latest accepted
-    contribution (set as ``result.global_map``), fused as ``team.global_map`` says: by the
-    merger (``kalman``), as its equal-weight intersection, or (``joint``) as one factor graph of
-    the leader's and every merged follower's smoother (:func:`joint_global_map`; the robots
-    merged are the merger's). Returns the merger."""
-    final_leader = result.robot_map(result.leader_id)
-    if merger is None:
-        merger = new_merger(result, final_leader)
-    gm = merger.update_leader(final_leader)
-    fusion = result.scenario.config.team.global_map
-    if fusion == "intersection":
-        gm = equal_weight_intersection(gm)
-    elif fusion == "joint":
-        gm = joint_global_map(result.filters, {r: T for r, T in result.transforms.items()
-                                               if r in gm.robots}, result.leader_id,
-                              result.scenario.config.map, result.horizons)
+def final_global_map(result: MissionResult) -> GlobalMap:
+    """The final global map (set as ``result.global_map``): the leader's final map with every
+    follower's latest accepted contribution, fused as ``team.global_map`` says
+    (:meth:`~mrslam.team.rendezvous.MissionLeader.finish`; ``joint``: one factor graph of the
+    leader's and every merged follower's smoother, :func:`joint_global_map`)."""
+    cfg = result.scenario.config
+    gm = result.desk.finish(
+        result.robot_map(result.leader_id), cfg.team.global_map,
+        lambda transforms, horizons: joint_global_map(result.filters, transforms,
+                                                      result.leader_id, cfg.map, horizons))
     result.global_map = gm
-    return merger
+    return gm
 
 
 def joint_global_map(estimators: Mapping[int, Estimator], transforms: Mapping[int, FloatArray],
@@ -522,95 +430,42 @@ def joint_global_map(estimators: Mapping[int, Estimator], transforms: Mapping[in
     return GlobalMap(map=renum, sources=sources, leader_id=leader)
 
 
-@dataclass(frozen=True, eq=False)
-class LeaderSnapshot:
-    """The leader's side of a rendezvous, taken when it happens: its map, pose and its own
-    measurement of the follower. A follower message is aligned against the snapshot of its
-    rendezvous whenever it arrives, so a late message gives the transform a prompt one would."""
-
-    follower_id: int
-    rendezvous: int
-    step: int
-    time_s: float
-    leader_map: LandmarkMap
-    pose: FloatArray
-    pose_cov: FloatArray
-    z_self_other: FloatArray
 
 
-def leader_snapshot(result: MissionResult, follower: int, ev: InterRobotObservation,
-                    step: int, rendezvous: int) -> LeaderSnapshot:
-    leader = result.leader_id
-    z_lf, _ = _mutual_z(ev, leader)
-    pose, cov = result.robot_pose(leader)
+def leader_snapshot(result: MissionResult, enc: Encounter, step: int, rendezvous: int
+                    ) -> LeaderSnapshot:
+    """The leader's side of rendezvous ``rendezvous`` with ``enc.follower_id`` at ``step``."""
+    pose, cov = result.robot_pose(result.leader_id)
     dt = result.scenario.config.sim.dt_control_s
-    return LeaderSnapshot(follower, rendezvous, step, step * dt, result.robot_map(leader), pose,
-                          cov, np.asarray(z_lf, dtype=float))
+    return LeaderSnapshot(enc.follower_id, rendezvous, step, step * dt,
+                          result.robot_map(result.leader_id), pose, cov,
+                          np.asarray(enc.z_leader_follower, dtype=float), enc)
 
 
-def follower_message(result: MissionResult, follower: int, ev: InterRobotObservation,
-                     step: int, rendezvous: int) -> FollowerMessage:
-    """What follower ``follower`` sends at this rendezvous (from its own filter)."""
-    _, z_fl = _mutual_z(ev, result.leader_id)
-    pose, cov = result.robot_pose(follower)
-    return FollowerMessage(robot_id=follower, time_s=step * result.scenario.config.sim.dt_control_s,
-                           map=result.robot_map(follower), pose=pose, pose_cov=cov,
-                           z_other_self=np.asarray(z_fl, dtype=float), rendezvous=rendezvous)
+def follower_message(result: MissionResult, enc: Encounter, step: int, rendezvous: int
+                     ) -> FollowerMessage:
+    """What follower ``enc.follower_id`` sends at this rendezvous (from its own filter)."""
+    f = enc.follower_id
+    pose, cov = result.robot_pose(f)
+    return FollowerMessage(robot_id=f, time_s=step * result.scenario.config.sim.dt_control_s,
+                           map=result.robot_map(f), pose=pose, pose_cov=cov,
+                           z_other_self=np.asarray(enc.z_follower_leader, dtype=float),
+                           rendezvous=rendezvous)
 
 
-def _rendezvous(result: MissionResult, merger: MapMerger | None, follower: int,
-                ev: InterRobotObservation, step: int,
-                transport: Transport | None = None) -> MapMerger:
-    k = sum(1 for rv in result.rendezvous if rv.follower_id == follower)
-    snap = leader_snapshot(result, follower, ev, step, k)
-    msg = follower_message(result, follower, ev, step, k)
+def _rendezvous(result: MissionResult, a: MapArrival, transport: Transport | None) -> None:
+    """An in-process rendezvous: the leader's snapshot, the follower's message (through
+    ``transport``), received by the leader."""
+    assert a.encounter is not None
+    step = round(a.time_s / result.scenario.config.sim.dt_control_s)
+    f = a.follower_id
+    k = sum(1 for rv in result.rendezvous if rv.follower_id == f)
+    snap = leader_snapshot(result, a.encounter, step, k)
+    msg = follower_message(result, a.encounter, step, k)
     if transport is not None:
         msg = transport(msg, step)
-    merger = process_rendezvous(result, merger, snap, msg)
-    keyframe = getattr(result.filters[follower], "keyframe_index", None)  # (a smoother's)
-    if result._entry_rendezvous.get(follower) == k and keyframe is not None:
-        result.horizons[follower] = int(keyframe)  # the graph behind the merged map
-    return merger
-
-
-def process_rendezvous(result: MissionResult, merger: MapMerger | None, snap: LeaderSnapshot,
-                       msg: FollowerMessage) -> MapMerger:
-    """Align a follower's message against the leader's snapshot, check, merge and record it
-    (:meth:`mrslam.team.leader.Leader.receive`).
-
-    The merger keeps, per follower, the contribution of its latest rendezvous (by the
-    follower's rendezvous counter), so reordered messages cannot replace newer evidence.
-    """
-    cfg = result.scenario.config
-    leader_id = result.leader_id
-    follower = msg.robot_id
-    step = snap.step
-    dt = cfg.sim.dt_control_s
-    s = cfg.inter_robot
-    leader_map = snap.leader_map
-    T_true = result.sim.T_true(leader_id, follower)
-    rv = mutual_rendezvous(snap.pose, snap.pose_cov, snap.z_self_other, msg.pose, msg.pose_cov,
-                           msg.z_other_self, s.sigma_range_m, s.sigma_bearing_rad)
-    index = len(result.rendezvous)
-    lead = result.leader
-    if lead is None:
-        lead = result.leader = make_leader(cfg, _known(cfg))
-    if merger is not None:
-        lead.merger = merger
-    newest = result._entry_rendezvous.get(follower, -1)
-    arr = lead.receive(leader_map, msg.map, rv, merge=msg.rendezvous >= newest)
-    if arr.accepted and msg.rendezvous >= newest:
-        result.transforms[follower] = np.asarray(arr.result.T, dtype=float)
-    if arr.merged:
-        result._entry_rendezvous[follower] = msg.rendezvous  # the map in the global map
-    tids_l = result.true_ids(leader_id, leader_map.ids)
-    tids_f = result.true_ids(follower, msg.map.ids)
-    tids_l, tids_f = tids_l[tids_l >= 0], tids_f[tids_f >= 0]  # -1: an unlabelled measurement
-    result.rendezvous.append(RendezvousRecord(
-        **arrival_fields(arr, index, step * dt, T_true, overlap_true(tids_l, tids_f)),
-        step=step, T_true=T_true, message=msg, leader_map=leader_map))
-    assert lead.merger is not None
-    return lead.merger
+    keyframe = getattr(result.filters[f], "keyframe_index", None)  # (a smoother's)
+    result.desk.receive(snap, msg, keyframe)
 
 
 def _known(cfg: ScenarioConfig) -> bool:

@@ -65,9 +65,9 @@ class MissionRun:
         settings: the resolved mission settings (``config.json``).
         leader_id: the robot that merged the maps.
         robots: each robot's track, by id.
-        arrivals: every follower map the leader processed, in order (a source's record type:
-            the simulated road's :class:`~mrslam.team.mission.RendezvousRecord`, the real-data
-            road's ``EncounterRecord``; both are :class:`~mrslam.team.engine.ArrivalEntry`).
+        arrivals: every follower map the leader processed, in order (each road's
+            :class:`~mrslam.team.rendezvous.RendezvousRecord`, an
+            :class:`~mrslam.team.engine.ArrivalEntry`).
         global_map: the final global map (leader's frame).
         transforms: each merged follower's accepted ``T_leader_follower``.
         t0_s: time 0 of the outputs' times [s, the source's clock].
