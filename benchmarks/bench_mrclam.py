@@ -55,6 +55,7 @@ def run(particles: int = 100, until_s: float | None = None, seed: int = 0,
                  "landmark_rmse_aligned_m": gm.get("landmark_rmse_aligned_m"),  # type: ignore[union-attr]
                  "landmark_nees_aligned_mean": gm.get(  # type: ignore[union-attr]
                      "landmark_nees_aligned_mean"),
+                 "landmark_nees_mean": gm.get("landmark_nees_mean"),  # type: ignore[union-attr]
                  "duplicates": gm.get("duplicates"),  # type: ignore[union-attr]
                  "robots_merged": gm.get("robots_merged")})  # type: ignore[union-attr]
     for e in res.arrivals:
@@ -83,7 +84,7 @@ def markdown_report() -> str:
     return buf.getvalue().strip()
 
 
-NAMES = {"smoother": "the smoother (default: joint global map, measured landmark noise)",
+NAMES = {"smoother": "the smoother (default: joint global map, inflated landmark noise)",
          "fastslam": "FastSLAM 2.0 (100 particles, default: equal-weight covariance "
                      "intersection of the robots' maps)"}
 
@@ -103,7 +104,7 @@ def _tables(rows: list[dict]) -> None:
     print(f"\nGlobal map: {g['landmarks']} landmarks, {g['duplicates']} duplicates, robots "
           f"{g['robots_merged']} merged; RMSE {g['landmark_rmse_aligned_m']:.3f} m after an "
           f"SE(2) fit to Landmark_Groundtruth.dat (target 0.05 m), mean NEES "
-          f"{g['landmark_nees_aligned_mean']:.1f} (target 6); {g['landmark_rmse_m']:.3f} m in "
+          f"{g['landmark_nees_aligned_mean']:.1f} (target 1 to 4); {g['landmark_rmse_m']:.3f} m in "
           f"the leader's frame\n")
     print("| # | t [s] | source | follower | overlap | selected method | accepted | "
           + " | ".join(f"{k} error" for k in METHODS) + " |")
@@ -130,13 +131,16 @@ def main() -> None:
             t = next(r for r in rows if r["kind"] == "timing")
             summary.append((est, dataset, g, t))
     print("### Both datasets: global map against Landmark_Groundtruth.dat (targets: RMSE <= "
-          "0.05 m, NEES <= 6, 0 duplicates)\n")
-    print("| estimator | dataset | RMSE aligned [m] | NEES aligned | duplicates | robots merged "
-          "| x real time |")
-    print("|---|---|---|---|---|---|---|")
+          "0.05 m, mean NEES in [1, 4] after the fit and in the leader's frame (dataset 1 has "
+          "no robot ground truth, so no leader frame), 0 duplicates)\n")
+    print("| estimator | dataset | RMSE aligned [m] | NEES aligned | NEES leader frame "
+          "| duplicates | robots merged | x real time |")
+    print("|---|---|---|---|---|---|---|---|")
     for est, dataset, g, t in summary:
+        lead = g.get("landmark_nees_mean")
         print(f"| {est} | {dataset} | {g['landmark_rmse_aligned_m']:.3f} | "
-              f"{g['landmark_nees_aligned_mean']:.2f} | {g['duplicates']} | "
+              f"{g['landmark_nees_aligned_mean']:.2f} | "
+              f"{'-' if lead is None else f'{lead:.2f}'} | {g['duplicates']} | "
               f"{', '.join(str(r) for r in g['robots_merged'])} | {t['speedup']:.0f} |")
 
 

@@ -217,11 +217,14 @@ def section_mrclam(work: Path) -> dict[str, str]:
         sm = json.loads((sm_out / "metrics.json").read_text())
         sg = sm["global_map"]
         lead = ("The default, the smoother with the joint global map (GTSAM, Cauchy loss, "
-                "measured landmark noise), dataset 6" if number == 6
+                "landmark noise inflated for its correlation in time), dataset 6" if number == 6
                 else "Dataset 1 (no robot ground truth), the default")
+        in_frame = ("" if sg.get("landmark_nees_mean") is None else
+                    f" ({sg['landmark_nees_mean']:.2f} in robot 1's frame)")
         text += (f" {lead}: global map "
                  f"{sg.get('landmark_rmse_aligned_m', nan):.3f} m RMSE after the fit, mean NEES "
-                 f"{sg.get('landmark_nees_aligned_mean', nan):.2f}, {sg.get('duplicates', 0)} "
+                 f"{sg.get('landmark_nees_aligned_mean', nan):.2f}{in_frame}, "
+                 f"{sg.get('duplicates', 0)} "
                  f"duplicates, robots {', '.join(str(r) for r in sg.get('robots_merged', []))} "
                  f"merged; {sm['wall_s']:.1f} s ({sm['speedup']:.0f}x real time).")
 
@@ -241,8 +244,9 @@ def section_mrclam(work: Path) -> dict[str, str]:
              f"estimators use a landmark at most every {c.landmark_interval_s:g} s, odometry "
              f"{c.sigma_v_mps:.2f} m/s and {c.sigma_w_radps:.2f} rad/s (inflated: the errors "
              f"are correlated in time) and robot-to-robot {c.robot_sigma_range_m:.2f} m and "
-             f"{c.robot_sigma_bearing_rad:.2f} rad; landmarks: the smoother {s_r:.3f} m and "
-             f"{s_b:.4f} rad (measured), FastSLAM {f_r:.2f} m and {f_b:.2f} rad (inflated).")
+             f"{c.robot_sigma_bearing_rad:.2f} rad; landmarks: the smoother {s_r:.2f} m and "
+             f"{s_b:.2f} rad, FastSLAM {f_r:.2f} m and {f_b:.2f} rad (both inflated: a "
+             "landmark's errors are correlated over the minutes a robot sees it).")
     return {"mrclam": text, "mrclam_noise": noise}
 
 

@@ -447,9 +447,11 @@ class ScenarioConfig(_Model):
 
 
 # ---------------------------------------------------------------------- real-data missions
-#: landmark (range [m], bearing [rad]) noise per estimator when the file leaves it unset
-LANDMARK_SIGMAS: dict[str, tuple[float, float]] = {"smoother": (0.131, 0.0083),
-                                                    "fastslam": (0.30, 0.08)}
+#: landmark (range [m], bearing [rad]) noise per (estimator, association) when the file leaves
+#: it unset (RealDataConfig's docstring says why)
+LANDMARK_SIGMAS: dict[tuple[str, str], tuple[float, float]] = {
+    ("smoother", "known"): (0.8, 0.08), ("smoother", "unknown"): (0.131, 0.0083),
+    ("fastslam", "known"): (0.30, 0.08), ("fastslam", "unknown"): (0.30, 0.08)}
 
 
 class AckermannConfig(_Model):
@@ -498,10 +500,21 @@ class RealDataConfig(_Model):
     ``landmark_interval_s`` = 1 s and the odometry inflated to 0.12 m/s and 0.20 rad/s.
 
     Landmark noise, per estimator (``sigma_range_m`` / ``sigma_bearing_rad`` unset): the
-    smoother uses the measured 0.131 m and 0.0083 rad (a sensor calibration: the same robots and
-    cameras record every MRCLAM dataset; dataset 1 is the check), its Cauchy loss bounds the
-    outliers; FastSLAM uses inflated 0.30 m and 0.08 rad (with the measured levels its merged
-    maps were about as accurate but their covariances far too small).
+    smoother uses 0.8 m and 0.08 rad, its Cauchy loss bounds the outliers; FastSLAM uses 0.30 m
+    and 0.08 rad. Both are inflated from the measured spread because a landmark's errors are
+    correlated over the minutes a robot sees it, so its factors are far fewer independent
+    measurements than they count as: with the measured 0.131 m and 0.0083 rad the smoother's
+    global map on dataset 6 was as accurate (aligned RMSE 0.044 m) but its mean NEES 30 after
+    the SE(2) fit and 4.1 in the leader's frame. The smoother's levels were chosen on dataset 6
+    (the least noise whose NEES lies inside [1, 4] in both frames with a margin: 2.6 after the
+    fit, 1.6 in the leader's frame, RMSE 0.045 m) and checked on dataset 1 (0.044 m, NEES 2.2
+    after the fit; 0.032 m and 16.5 with the measured levels). A fixed level is right for one
+    length of run only: on the first 240 s of dataset 6 the same levels give NEES 0.44 after the
+    fit and 1.2 in the leader's frame (conservative; the measured levels gave 7.1 and 4.0).
+    Under unknown association the smoother keeps the measured levels: its nearest-neighbour
+    association gates on them, and with the inflated ones it no longer tells MRCLAM's
+    landmarks apart (robot 2 of the first 200 s unmerged).
+    Both estimators' figures on both datasets: BENCHMARKS.md.
 
     Global map: ``"kalman"`` fuses the robots' maps one by one (eq. 12-13) as if they were
     independent (they are not: the transforms are fitted to the same maps, the robots share the
@@ -644,8 +657,10 @@ class RealDataConfig(_Model):
     @property
     def landmark_sigmas(self) -> tuple[float, float]:
         """Landmark range [m] and bearing [rad] noise: the fields, or the estimator's default
-        (smoother: the measured 0.131 m, 0.0083 rad; FastSLAM: inflated 0.30 m, 0.08 rad)."""
-        r, b = LANDMARK_SIGMAS.get(self.estimator, LANDMARK_SIGMAS["fastslam"])
+        (smoother: 0.8 m, 0.08 rad under known association, the measured 0.131 m, 0.0083 rad
+        under unknown; FastSLAM: 0.30 m, 0.08 rad)."""
+        r, b = LANDMARK_SIGMAS.get((self.estimator, self.association),
+                                   LANDMARK_SIGMAS[("fastslam", self.association)])
         return (r if self.sigma_range_m is None else self.sigma_range_m,
                 b if self.sigma_bearing_rad is None else self.sigma_bearing_rad)
 

@@ -64,6 +64,12 @@ changed; measured (global map, before -> after; RMSE in m, leader frame / aligne
 - ``mrclam6_fastslam_unicycle_log``: RMSE 0.6267 / 0.0813 -> 0.6265 / 0.0805; NEES 6.98 / 0.233
   -> 6.92 / 0.230.
 
+Re-pinned a fifth time, on purpose (issue 23, the smoother's NEES): only ``mrclam6_smoother``,
+when the smoother's default landmark noise on real data went from the measured 0.131 m / 0.0083
+rad to 0.8 m / 0.08 rad (a landmark's errors are correlated over the minutes a robot sees it:
+``mrslam.config.RealDataConfig``). Global map (240 s), leader frame / aligned: RMSE 0.2215 /
+0.0548 -> 0.2453 / 0.0458 m; NEES 4.04 / 7.08 -> 1.16 / 0.44. The other five are bit-identical.
+
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.

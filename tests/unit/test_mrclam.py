@@ -325,7 +325,7 @@ def test_cli_default_is_the_smoother_with_the_joint_global_map(data_dir: Path,
     cfg = json.loads((out / "config.json").read_text())
     text = json.dumps(cfg)
     assert '"estimator": "smoother"' in text and '"global_map": "joint"' in text
-    assert '"sigma_range_m": 0.131' in text  # the smoother's measured landmark noise
+    assert "\"sigma_range_m\": 0.8," in text  # the smoother's landmark noise (inflated)
     m = json.loads((out / "metrics.json").read_text())
     g = m["global_map"]
     assert g["duplicates"] == 0 and 1 in g["robots_merged"]
