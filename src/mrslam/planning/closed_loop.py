@@ -81,7 +81,7 @@ from mrslam.planning.discs import (
     point_segment_distance,
     segments_blocked,
 )
-from mrslam.planning.drive import DriveConfig, steer_towards_heading
+from mrslam.planning.drive import DriveConfig, steer_towards_heading, unwind_steering
 from mrslam.planning.localise import EkfLocaliser
 from mrslam.planning.margins import RelativeEstimates, relative_is_tighter
 from mrslam.planning.relative import RelativeLandmarks
@@ -115,6 +115,12 @@ class ClosedLoopConfig(BaseModel):
             margins (its ``relaxations()``), and a goal inside the loosest margin replaced by its
             nearest safe point, before giving up (said in the outcome's reason); off, the first
             no-path answer stands.
+        unwind_steering: a replan starts where the car's steering, unwound to straight at the
+            steering rate limit, brings it (:func:`~mrslam.planning.drive.unwind_steering`), the
+            route being those poses and then the plan: the plan's first piece starts at the
+            car's curvature and direction of motion (off, a replan started at the estimate with
+            the steering wherever it was, and the car strayed up to 1.4 m off the new plan, into
+            landmarks, while its steering swung over).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -133,6 +139,13 @@ class ClosedLoopConfig(BaseModel):
     initial_scan: bool = True
     relative_margins: bool = True
     relax_margins: bool = True
+    unwind_steering: bool = True
+
+
+#: an upgrade of a degraded plan is taken when no longer than this times the rest of the old
+#: plan plus ``UPGRADE_EXTRA_M`` [m]
+UPGRADE_FACTOR = 1.5
+UPGRADE_EXTRA_M = 10.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,7 +231,7 @@ def _levels(planner: PursuitPlanner) -> list[tuple[PursuitPlanner, str]]:
 def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
            pose_cov: FloatArray, cache: dict[str, object],
            tracker: RelativeLandmarks | None = None, relax: bool = True,
-           body_goal: bool = False) -> _Route:
+           body_goal: bool = False, lead: FloatArray | None = None) -> _Route:
     """A plan from the estimated pose (raises UnreachableGoalError). The planner's margins are
     relaxed in turn (``relaxations()``) before giving up; a goal inside the loosest margin but
     outside the bare bodies (``Obstacles.bare``) is replaced by its nearest safe point
@@ -227,8 +240,12 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
     robot has since mapped, or re-estimated, covers it): then it too goes to its nearest safe
     point, and the note says the goal is no longer reachable as given.
     The obstacles are reused while the map, the rounded localisation covariance and the
-    relative estimates are."""
-    st = (float(pose[0]), float(pose[1]), float(pose[2]))
+    relative estimates are. ``lead`` ``(K, 3)``: the poses the car drives first (its steering
+    unwinding, :func:`~mrslam.planning.drive.unwind_steering`, from ``pose``); the plan starts
+    at the last and the route is the lead followed by the plan."""
+    st0 = pose if lead is None else lead[-1]
+    st = (float(st0[0]), float(st0[1]), float(st0[2]))
+    head = np.zeros((0, 2)) if lead is None else np.asarray(lead, dtype=float)[:-1, :2]
     steps, cov = _robot_cov(pose_cov)
     version = None if tracker is None else (tracker.version, tuple(np.round(pose, 6)))
     if (cache.get("map") is not landmarks or cache.get("steps") != steps
@@ -245,7 +262,9 @@ def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, go
         if level not in built:
             built[level] = p.obstacles(landmarks, cov, rel)
         wp, length = p.plan_route(built[level], st, to)
+        wp = np.concatenate([head, np.asarray(wp, dtype=float)])
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
+        length = float(length) + float(s[head.shape[0]])
         note = "; ".join(n for n in (what, getattr(p, "note", "")) if n)
         return _Route(np.asarray(wp, dtype=float), float(length), s, p, np.asarray(to, float),
                       level, note=note)
@@ -443,7 +462,7 @@ class _Drive:
         #: and the goal itself every this many control periods
         self.upgrade_every = max(1, round(3.0 / self.dt))
         self.upgrade_at = self.upgrade_every
-        self.force_replan = False
+        self.force_replan = self.upgrading = False
         self.reason = ""
 
     def _initial_scan(self, ts: FloatArray) -> FloatArray:
@@ -520,12 +539,13 @@ class _Drive:
         target = _pursuit_target(route, est, cfg.lookahead_m)
         dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
         at_end = route.idx >= route.waypoints.shape[0] - 1
-        if route.degraded and k >= self.upgrade_at:
+        if route.degraded and k >= self.upgrade_at and not self.force_replan:
             self.upgrade_at = k + self.upgrade_every
-            self.force_replan = True
+            self.force_replan = self.upgrading = True
         if ((dev > cfg.replan_deviation_m or at_end or self.force_replan)
                 and self.replans < cfg.max_replans and k >= self.retry_at):
-            if not self._replan_off_plan(k, est, at_end):
+            upgrade = self.upgrading and not (dev > cfg.replan_deviation_m or at_end)
+            if not self._replan_off_plan(k, est, at_end, upgrade):
                 return False
             assert self.route is not None
             target = _pursuit_target(self.route, est, cfg.lookahead_m)
@@ -533,18 +553,42 @@ class _Drive:
                                         self.max_delta)
         return True
 
-    def _replan_off_plan(self, k: int, est: FloatArray, at_end: bool) -> bool:
+    def _lead(self, est: FloatArray) -> FloatArray | None:
+        """The poses driven while the steering unwinds (``unwind_steering``), a replan's
+        start; None when off."""
+        if not self.cfg.unwind_steering:
+            return None
+        return unwind_steering((float(est[0]), float(est[1]), float(est[2])), self.steer,
+                               self.veh, self.dt)
+
+    def _keeps(self, old: _Route, new: _Route) -> bool:
+        """An upgrade (the full margin or the goal itself retried while the plan is degraded)
+        is taken only when it is less degraded and not much longer than the rest of the old
+        plan (``UPGRADE_FACTOR``, ``UPGRADE_EXTRA_M``): a full-margin detour must not replace
+        a relaxed plan almost driven (the robot circled the goal until its budget ran out)."""
+        better = new.level < old.level or (old.substitute and not new.substitute)
+        rest = float(old.s[-1] - old.s[old.idx])
+        return not (better and new.length_m <= UPGRADE_FACTOR * rest + UPGRADE_EXTRA_M)
+
+    def _replan_off_plan(self, k: int, est: FloatArray, at_end: bool,
+                         upgrade: bool = False) -> bool:
         """Step 4 from step 1: replan from the estimate. A replan that finds no path keeps the
         old plan and is retried a second later, unless the goal is blocked, the old plan is
-        used up or too many failed (then False: the drive ends)."""
+        used up or too many failed (then False: the drive ends). An ``upgrade`` that is not
+        worth it (:meth:`_keeps`) keeps the old plan."""
         assert self.pursuit is not None
         cfg = self.cfg
-        self.force_replan = False
+        self.force_replan = self.upgrading = False
+        old = self.route
         t0 = time.perf_counter()
         try:
             self.route = _route(self.pursuit, self.current_map, est, self.goal_xy,
                                 self.loc.pose_cov, self.cache, self.tracker,
-                                self.cfg.relax_margins, body_goal=True)
+                                self.cfg.relax_margins, body_goal=True, lead=self._lead(est))
+            if upgrade and old is not None and self._keeps(old, self.route):
+                self.t_plan += time.perf_counter() - t0
+                self.route = old
+                return True
         except UnreachableGoalError as exc:
             self.t_plan += time.perf_counter() - t0
             self.failed_replans += 1
@@ -593,10 +637,10 @@ class _Drive:
             for i in np.flatnonzero(rows < 0):
                 rows[i] = self.new_rows.get(int(obs.ids[i]), -1)
             self.tracker.update(rows, obs.z)
-            if self.route is not None and self.pursuit is not None and not self.force_replan and (
-                    _tracked_blocked(self.route.planner, self.route, self.current_map, loc,
-                                     self.tracker)):
-                self.force_replan = True
+            if self.route is not None and self.pursuit is not None and (
+                    not self.force_replan or self.upgrading) and _tracked_blocked(
+                    self.route.planner, self.route, self.current_map, loc, self.tracker):
+                self.force_replan, self.upgrading = True, False
         return added
 
     def replan_around_new_obstacles(self, added: int) -> bool:
@@ -611,7 +655,8 @@ class _Drive:
         try:
             self.route = _route(pursuit, self.current_map, self.loc.pose, self.goal_xy,
                                 self.loc.pose_cov, self.cache, self.tracker,
-                                self.cfg.relax_margins, body_goal=True)
+                                self.cfg.relax_margins, body_goal=True,
+                                lead=self._lead(self.loc.pose))
         except UnreachableGoalError as exc:
             self.reason = f"replan {self.replans + 1} found no path: {exc}"
             self.t_plan += time.perf_counter() - t0

@@ -148,3 +148,18 @@ def drive_along(
         f"did not reach the goal within {budget} control steps "
         f"({budget * V * dt:.1f} m driven); closest approach {math.sqrt(min(closest, d2)):.2f} m",
     )
+
+
+def unwind_steering(pose: tuple[float, float, float], steer_rad: float, vehicle: VehicleConfig,
+                    dt_s: float) -> FloatArray:
+    """The poses ``(K + 1, 3)`` (``pose`` first) the vehicle drives, noise free, while its
+    steering returns from ``steer_rad`` to straight at the steering rate limit: a plan made from
+    the last one starts where the car's curvature is the plan's (zero), and its heading is the
+    car's direction of motion (Bailey's model moves along ``heading + steer``)."""
+    out = [pose]
+    rate = vehicle.max_steer_rate_rad_s * dt_s
+    g = steer_rad
+    while abs(g) > 1e-9:
+        g = math.copysign(max(0.0, abs(g) - rate), g)
+        out.append(predict_true(out[-1], vehicle.speed_mps, g, vehicle.wheelbase_m, dt_s))
+    return np.asarray(out, dtype=float)
