@@ -121,6 +121,9 @@ class ClosedLoopConfig(BaseModel):
             car's curvature and direction of motion (off, a replan started at the estimate with
             the steering wherever it was, and the car strayed up to 1.4 m off the new plan, into
             landmarks, while its steering swung over).
+        worthwhile_upgrades: while a plan is degraded, the full margin retried every 3 s
+            replaces it only when less degraded and not much longer than its rest
+            (``UPGRADE_FACTOR``, ``UPGRADE_EXTRA_M``); off, any plan found replaces it.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -140,6 +143,7 @@ class ClosedLoopConfig(BaseModel):
     relative_margins: bool = True
     relax_margins: bool = True
     unwind_steering: bool = True
+    worthwhile_upgrades: bool = True
 
 
 #: an upgrade of a degraded plan is taken when no longer than this times the rest of the old
@@ -585,7 +589,8 @@ class _Drive:
             self.route = _route(self.pursuit, self.current_map, est, self.goal_xy,
                                 self.loc.pose_cov, self.cache, self.tracker,
                                 self.cfg.relax_margins, body_goal=True, lead=self._lead(est))
-            if upgrade and old is not None and self._keeps(old, self.route):
+            if upgrade and old is not None and cfg.worthwhile_upgrades and self._keeps(
+                    old, self.route):
                 self.t_plan += time.perf_counter() - t0
                 self.route = old
                 return True
