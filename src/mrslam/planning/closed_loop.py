@@ -44,7 +44,8 @@ near the start, :meth:`~mrslam.planning.curvature.SafePlanner.plan_among`). What
 in the outcome's reason.
 
 The drive stops when the *estimate* is within the goal tolerance (the goal is a point of the map)
-or the step budget is spent. Collisions and clearance are judged afterwards on the true poses
+and, with ``stop_at_closest``, no longer closing in on it (or within a fifth of the tolerance),
+or when the step budget is spent. Collisions and clearance are judged afterwards on the true poses
 (:func:`~mrslam.planning.base.evaluate_path`).
 """
 
@@ -124,6 +125,9 @@ class ClosedLoopConfig(BaseModel):
         worthwhile_upgrades: while a plan is degraded, the full margin retried every 3 s
             replaces it only when less degraded and not much longer than its rest
             (``UPGRADE_FACTOR``, ``UPGRADE_EXTRA_M``); off, any plan found replaces it.
+        stop_at_closest: within the goal tolerance, drive on while the estimate still closes in
+            on the goal (off, stop on entering the tolerance: 0.9-0.96 m short by the estimate,
+            which with the map's local misfit of 1-1.7 m left the true goal 1.5-2.2 m away).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -144,6 +148,7 @@ class ClosedLoopConfig(BaseModel):
     relax_margins: bool = True
     unwind_steering: bool = True
     worthwhile_upgrades: bool = True
+    stop_at_closest: bool = True
 
 
 #: an upgrade of a degraded plan is taken when no longer than this times the rest of the old
@@ -398,7 +403,7 @@ def drive_closed_loop(
         d.record(k + 1)
     else:
         k = d.budget
-        reached = d.at_goal(d.loc.pose)
+        reached = d.at_goal(d.loc.pose, final=True)
     return d.result(k + 1, reached)
 
 
@@ -453,6 +458,7 @@ class _Drive:
         self.notes: list[str] = []
         self.degraded_plans = 0
         self.tol2 = drive.goal_tolerance_m**2
+        self.prev_d2 = math.inf
         length0 = self._first_plan(es)
         self.budget = budget = drive.step_budget(
             max(length0, math.hypot(gl[0] - es[0], gl[1] - es[1])))
@@ -523,10 +529,15 @@ class _Drive:
                            "landmark's safety margin")
         return True
 
-    def at_goal(self, est: FloatArray) -> bool:
-        """The estimate is within the goal tolerance."""
+    def at_goal(self, est: FloatArray, final: bool = False) -> bool:
+        """The estimate is within the goal tolerance (with ``stop_at_closest``, unless
+        ``final``: and no longer closing in on the goal, or within a fifth of the tolerance)."""
         gl = self.gl
-        return bool((est[0] - gl[0]) ** 2 + (est[1] - gl[1]) ** 2 < self.tol2)
+        d2 = (est[0] - gl[0]) ** 2 + (est[1] - gl[1]) ** 2
+        closing, self.prev_d2 = d2 < self.prev_d2, d2
+        if d2 >= self.tol2:
+            return False
+        return final or not self.cfg.stop_at_closest or not closing or d2 < 0.04 * self.tol2
 
     def guide(self, k: int, est: FloatArray) -> bool:
         """Step 1: the steering command from the estimate (the reactive rule, or pure pursuit
