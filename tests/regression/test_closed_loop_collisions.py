@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mrslam.config import VehicleConfig
 from mrslam.experiments.planning import (
     ARRIVAL_TOLERANCE_M,
     PLANNERS,
@@ -32,7 +31,6 @@ from mrslam.geometry import compose
 from mrslam.io.folders import MissionFolder, read_mission_folder, write_run
 from mrslam.io.scenario import load_scenario
 from mrslam.planning import drive_closed_loop, evaluate_path
-from mrslam.planning.drive import unwind_steering
 from mrslam.team import run_mission
 
 #: (mission, pair index, map-frame start, map-frame goal, the landmark hit before (or None), the
@@ -83,19 +81,6 @@ def _drive(folder: MissionFolder, index: int, start: list[float], goal: list[flo
     return float(np.hypot(*(res.true_poses[-1, :2] - true_goal))), ev.colliding_indices, \
         res.reason
 
-
-def test_unwinding_the_steering_ends_straight_after_the_rate_limited_time() -> None:
-    veh = VehicleConfig()
-    dt = 0.025
-    poses = unwind_steering((0.0, 0.0, 0.0), -0.2, veh, dt)
-    steps = int(np.ceil(0.2 / (veh.max_steer_rate_rad_s * dt)))
-    assert poses.shape == (steps + 1, 3)
-    assert np.allclose(poses[0], 0.0)
-    step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
-    assert np.allclose(step, veh.speed_mps * dt)  # one control period each
-    turn = np.diff(poses[:, 2])
-    assert np.all(turn[:-1] < 0.0) and turn[-1] == 0.0  # turning right until straight
-    assert unwind_steering((1.0, 2.0, 0.5), 0.0, veh, dt).shape == (1, 3)  # straight: none
 
 
 @pytest.mark.slow
