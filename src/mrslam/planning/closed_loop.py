@@ -531,13 +531,17 @@ class _Drive:
 
     def at_goal(self, est: FloatArray, final: bool = False) -> bool:
         """The estimate is within the goal tolerance (with ``stop_at_closest``, unless
-        ``final``: and no longer closing in on the goal, or within a fifth of the tolerance)."""
-        gl = self.gl
+        ``final``: and no longer closing in on the goal, or within a fifth of the tolerance, or
+        on a plan to a substitute goal, or due for a replan; no replan is made off the plan or
+        at its end within the tolerance)."""
+        gl, r = self.gl, self.route
         d2 = (est[0] - gl[0]) ** 2 + (est[1] - gl[1]) ** 2
         closing, self.prev_d2 = d2 < self.prev_d2, d2
         if d2 >= self.tol2:
             return False
-        return final or not self.cfg.stop_at_closest or not closing or d2 < 0.04 * self.tol2
+        drive_on = (closing and d2 >= 0.04 * self.tol2 and r is not None and not r.substitute
+                    and not self.force_replan)
+        return final or not self.cfg.stop_at_closest or not drive_on
 
     def guide(self, k: int, est: FloatArray) -> bool:
         """Step 1: the steering command from the estimate (the reactive rule, or pure pursuit
@@ -557,7 +561,9 @@ class _Drive:
         if route.degraded and k >= self.upgrade_at and not self.force_replan:
             self.upgrade_at = k + self.upgrade_every
             self.force_replan = self.upgrading = True
-        if ((dev > cfg.replan_deviation_m or at_end or self.force_replan)
+        near = cfg.stop_at_closest and (est[0] - self.gl[0]) ** 2 + (
+            est[1] - self.gl[1]) ** 2 < self.tol2
+        if ((dev > cfg.replan_deviation_m or at_end or self.force_replan) and not near
                 and self.replans < cfg.max_replans and k >= self.retry_at):
             upgrade = self.upgrading and not (dev > cfg.replan_deviation_m or at_end)
             if not self._replan_off_plan(k, est, at_end, upgrade):
