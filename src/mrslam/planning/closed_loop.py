@@ -31,13 +31,15 @@ Each control period (``DriveConfig.dt_s``):
    rest of the plan enters the safety disc of a landmark whose relative estimate moved or
    tightened (at most ``max_replans`` times). A replan that finds
    no path leaves the old plan in force and is retried a second later, unless the goal itself
-   turned out to be blocked or the old plan is used up.
+   turned out to be blocked or the old plan is used up. A replan starts where the car's
+   steering, unwound at its rate limit, brings it (``unwind_steering``).
 
 Crowded space (``relax_margins``): every plan, the first one included, that finds no path is
 tried again with the planner's looser margins (its ``relaxations()``); a goal inside the
 loosest margin but outside the bodies is replaced by its nearest safe point
 (:mod:`mrslam.planning.crowded`). While a plan is so degraded the full margin and the goal
-itself are retried every 3 s (the margins shrink as the robot observes the landmarks); at the
+itself are retried every 3 s (the margins shrink as the robot observes the landmarks; the
+retry is taken when worth it, ``worthwhile_upgrades``); at the
 nearest safe point with the goal still inside a margin, the drive ends, not reached, and says
 so. A start inside a margin is the planner's to get out of (the safe planner relaxes the margin
 near the start, :meth:`~mrslam.planning.curvature.SafePlanner.plan_among`). What was relaxed is
