@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 
 from mrslam.arrays import BoolArray, FloatArray, IntArray
 from mrslam.errors import InputError
-from mrslam.geometry import compose, inverse, transform_points, wrap_angle
+from mrslam.geometry import compose, inverse, transform_error, transform_points
 from mrslam.scoring.metrics import umeyama_se2
 
 
@@ -233,8 +233,8 @@ def transform_offset(T: ArrayLike, T_ref: ArrayLike) -> tuple[float, float]:
     if a.shape != (3,) or b.shape != (3,):
         raise InputError(f"transform_offset: (3,) transforms needed, got {a.shape} and "
                          f"{b.shape}")
-    e = a - b
-    return float(math.hypot(e[0], e[1])), float(math.degrees(abs(wrap_angle(float(e[2])))))
+    e = transform_error(a, b)
+    return float(math.hypot(e[0], e[1])), float(math.degrees(e[2]))
 
 
 __all__ = ["GpsFit", "GpsTruth", "gps_referenced_poses", "implied_transform",

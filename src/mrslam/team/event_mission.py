@@ -196,7 +196,7 @@ def _arrival(a: engine.MapArrival, robots: dict[int, engine.MotionRobot], cfg: R
     t, f, e, leader = a.time_s, a.follower_id, a.encounter, cfg.leader_id
     t_l, t_f = (t, t) if e is None else (e.t_leader_s, e.t_follower_s)
     combine = MapCombineConfig(method=cfg.map_method)
-    k = sum(1 for rv in desk.records if rv.follower_id == f)
+    k = desk.arrivals_of(f)
     pose_l, cov_l = robots[leader].pose_at(t_l)
     pose_f, cov_f = robots[f].pose_at(t_f)
     snap = LeaderSnapshot(f, k, None, t, estimator_map(robots[leader].slam, combine, leader),

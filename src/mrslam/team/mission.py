@@ -139,7 +139,6 @@ class MissionResult:
     wall_s: float = 0.0
     #: where the stream came from ("simulator" or a log folder)
     source: str = "simulator"
-    _truth: SourceTruth | None = None
 
     @property
     def rendezvous(self) -> list[RendezvousRecord]:
@@ -192,11 +191,10 @@ class MissionResult:
                        self.sim.robots[robot_id].true_pose_local)
 
     def truth(self) -> SourceTruth:
-        """What the simulator knows, for scoring (:func:`simulation_truth`)."""
-        if self._truth is None:
-            self._truth = simulation_truth(self.sim, self.scenario.config.filter.association,
-                                           self.source)
-        return self._truth
+        """What the simulator knows, for scoring (:func:`simulation_truth`; the leader side's
+        records are evaluated against the same)."""
+        assert self.desk.truth is not None  # (mission_result gives it one)
+        return self.desk.truth
 
     def run(self) -> MissionRun:
         """The mission's result (:class:`~mrslam.team.result.MissionRun`) as it stands."""
@@ -385,14 +383,12 @@ def mission_result(scenario: Scenario, sim: SimulationLog, robot_ids: tuple[int,
                          cfg.inter_robot.sigma_range_m, cfg.inter_robot.sigma_bearing_rad,
                          truth=truth)
     return MissionResult(scenario=scenario, sim=sim, leader_id=cfg.team.leader_id,
-                         runners=runners, filters=filters, desk=desk, source=source,
-                         _truth=truth)
+                         runners=runners, filters=filters, desk=desk, source=source)
 
 
 def new_merger(result: MissionResult, leader_map: LandmarkMap) -> MapMerger:
-    """An empty global map of this mission's merge settings on ``leader_map``."""
-    cfg = result.scenario.config
-    return MapMerger(leader_map, merge_config(cfg.team, _known(cfg)))
+    """An empty global map of this mission's leader's merge settings on ``leader_map``."""
+    return MapMerger(leader_map, result.leader.merge)
 
 
 def final_global_map(result: MissionResult) -> GlobalMap:
@@ -459,7 +455,7 @@ def _rendezvous(result: MissionResult, a: MapArrival, transport: Transport | Non
     assert a.encounter is not None
     step = round(a.time_s / result.scenario.config.sim.dt_control_s)
     f = a.follower_id
-    k = sum(1 for rv in result.rendezvous if rv.follower_id == f)
+    k = result.desk.arrivals_of(f)
     snap = leader_snapshot(result, a.encounter, step, k)
     msg = follower_message(result, a.encounter, step, k)
     if transport is not None:

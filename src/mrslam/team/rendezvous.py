@@ -183,6 +183,11 @@ class MissionLeader:
     entry_rendezvous: dict[int, int] = field(default_factory=dict)
     horizons: dict[int, int] = field(default_factory=dict)
 
+    def arrivals_of(self, follower_id: int) -> int:
+        """How many of this follower's maps the leader has processed (its next map's
+        rendezvous number)."""
+        return sum(1 for rv in self.records if rv.follower_id == follower_id)
+
     def receive(self, snap: LeaderSnapshot, msg: FollowerMessage,
                 keyframe: int | None = None) -> RendezvousRecord:
         """Align a follower's message against the leader's snapshot of its rendezvous, check,
