@@ -65,29 +65,27 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mrslam.arrays import FloatArray
 from mrslam.config import SensorConfig
-from mrslam.errors import InputError
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.motion.bicycle import predict_true
 from mrslam.planning.base import (
     HeadingRule,
     Planner,
-    PursuitPlanner,
-    ReactivePlanner,
     UnreachableGoalError,
     as_goal,
     as_start,
 )
-from mrslam.planning.crowded import nearest_safe_point
-from mrslam.planning.discs import (
-    TOL_M,
-    point_polyline_distance,
-    point_segment_distance,
-    segments_blocked,
-)
 from mrslam.planning.drive import DriveConfig, steer_towards_heading, unwind_steering
 from mrslam.planning.localise import EkfLocaliser
-from mrslam.planning.margins import RelativeEstimates, relative_is_tighter
 from mrslam.planning.relative import RelativeLandmarks
+from mrslam.planning.routing import (
+    Route,
+    blocked_ahead,
+    plan_from,
+    pure_pursuit_steer,
+    pursuit_or_reactive,
+    pursuit_target,
+    tracked_blocked,
+)
 from mrslam.sim.sensors import observe_landmarks
 from mrslam.sim.world import World
 from mrslam.slam.models import G_z, g
@@ -191,151 +189,6 @@ class ClosedLoopResult:
     new_obstacles: int = 0
 
 
-@dataclass
-class _Route:
-    """A plan being followed: its waypoints and arc length, the planner (the one asked, or one
-    of its ``relaxations``, ``level`` > 0) and the goal it ends at (``substitute``: the nearest
-    safe point of a goal inside a margin), with a line on what was relaxed."""
-
-    waypoints: FloatArray
-    length_m: float
-    s: FloatArray
-    planner: PursuitPlanner
-    goal: FloatArray
-    level: int = 0
-    substitute: bool = False
-    note: str = ""
-    idx: int = 0
-
-    @property
-    def degraded(self) -> bool:
-        """Planned with a relaxed margin or to a substitute goal (retried as the robot goes)."""
-        return self.level > 0 or self.substitute
-
-
-def _robot_cov(pose_cov: FloatArray) -> tuple[int, FloatArray]:
-    """The localisation position std rounded up to 5 cm (so replans can reuse the grid)."""
-    steps = math.ceil(math.sqrt(max(float(np.linalg.eigvalsh(pose_cov[:2, :2])[-1]), 0.0))
-                      / 0.05)
-    return steps, np.eye(2) * (0.05 * steps) ** 2
-
-
-def _guidance(planner: Planner) -> tuple[PursuitPlanner | None, ReactivePlanner | None]:
-    """``(planner, None)`` for a pursuit planner, ``(None, planner)`` for a reactive one, as its
-    ``guidance`` declares (InputError when it declares none or lacks what that needs)."""
-    kind = getattr(planner, "guidance", None)
-    if kind == "pursuit" and isinstance(planner, PursuitPlanner):
-        return planner, None
-    if kind == "reactive" and isinstance(planner, ReactivePlanner):
-        return None, planner
-    raise InputError(f"closed loop: planner '{getattr(planner, 'name', planner)}' has no "
-                     "closed-loop guidance (guidance 'pursuit' with a geometric plan, or "
-                     "'reactive' with a heading rule)")
-
-
-def _levels(planner: PursuitPlanner) -> list[tuple[PursuitPlanner, str]]:
-    """The planner, then its ``relaxations()`` (looser margins; none when it has none)."""
-    relax = getattr(planner, "relaxations", None)
-    return [(planner, ""), *(relax() if callable(relax) else [])]
-
-
-def _route(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray, goal: FloatArray,
-           pose_cov: FloatArray, cache: dict[str, object],
-           tracker: RelativeLandmarks | None = None, relax: bool = True,
-           body_goal: bool = False, lead: FloatArray | None = None) -> _Route:
-    """A plan from the estimated pose (raises UnreachableGoalError). The planner's margins are
-    relaxed in turn (``relaxations()``) before giving up; a goal inside the loosest margin but
-    outside the bare bodies (``Obstacles.bare``) is replaced by its nearest safe point
-    (:func:`~mrslam.planning.crowded.nearest_safe_point`); one inside a body stays refused,
-    unless ``body_goal`` (a replan: the goal was free when the drive began, and a landmark the
-    robot has since mapped, or re-estimated, covers it): then it too goes to its nearest safe
-    point, and the note says the goal is no longer reachable as given.
-    The obstacles are reused while the map, the rounded localisation covariance and the
-    relative estimates are. ``lead`` ``(K, 3)``: the poses the car drives first (its steering
-    unwinding, :func:`~mrslam.planning.drive.unwind_steering`, from ``pose``); the plan starts
-    at the last and the route is the lead followed by the plan."""
-    st0 = pose if lead is None else lead[-1]
-    st = (float(st0[0]), float(st0[1]), float(st0[2]))
-    head = np.zeros((0, 2)) if lead is None else np.asarray(lead, dtype=float)[:-1, :2]
-    steps, cov = _robot_cov(pose_cov)
-    version = None if tracker is None else (tracker.version, tuple(np.round(pose, 6)))
-    if (cache.get("map") is not landmarks or cache.get("steps") != steps
-            or cache.get("version") != version):
-        cache.update(map=landmarks, steps=steps, version=version, obstacles={},
-                     rel=None if tracker is None else tracker.in_map_frame(pose))
-    built = cache["obstacles"]
-    assert isinstance(built, dict)
-    cached_rel = cache["rel"]
-    assert cached_rel is None or isinstance(cached_rel, RelativeEstimates)
-    rel: RelativeEstimates | None = cached_rel
-
-    def attempt(level: int, p: PursuitPlanner, what: str, to: FloatArray) -> _Route:
-        if level not in built:
-            built[level] = p.obstacles(landmarks, cov, rel)
-        wp, length = p.plan_route(built[level], st, to)
-        wp = np.concatenate([head, np.asarray(wp, dtype=float)])
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
-        length = float(length) + float(s[head.shape[0]])
-        note = "; ".join(n for n in (what, getattr(p, "note", "")) if n)
-        return _Route(np.asarray(wp, dtype=float), float(length), s, p, np.asarray(to, float),
-                      level, note=note)
-
-    levels = _levels(planner) if relax else [(planner, "")]
-    err: UnreachableGoalError | None = None
-    for level, (p, what) in enumerate(levels):
-        try:
-            return attempt(level, p, what, goal)
-        except UnreachableGoalError as exc:
-            err = exc
-    assert err is not None
-    level = len(levels) - 1
-    bare = built[level].bare if level in built else None
-    in_body = bare is not None and bool(np.any(np.hypot(*(bare.centres - goal).T) < bare.radii))
-    if err.kind != "goal_inside" or not relax or bare is None or (in_body and not body_goal):
-        raise err  # not a goal only within a margin: inside a body, or no bodies known
-    p, what = levels[level]
-    safe = nearest_safe_point(built[level].discs, goal)
-    if safe is None:
-        raise err
-    r = attempt(level, p, what, safe)
-    r.substitute = True
-    where = ("now lies inside a mapped landmark's body, unreachable as given" if in_body
-             else "lies inside a landmark's safety margin")
-    r.note = "; ".join(n for n in (
-        f"goal ({goal[0]:.1f}, {goal[1]:.1f}) {where} ({err}): planned to the nearest safe "
-        f"point ({safe[0]:.1f}, {safe[1]:.1f}), {float(np.hypot(*(safe - goal))):.2f} m from it",
-        r.note) if n)
-    return r
-
-
-def _pursuit_target(route: _Route, pose: FloatArray, lookahead_m: float) -> tuple[float, float]:
-    wp, s = route.waypoints, route.s
-    hi = int(s.searchsorted(s[route.idx] + 4.0 * lookahead_m + 5.0, side="right"))
-    seg = wp[route.idx: max(hi, route.idx + 1)]
-    d = seg - pose[:2]
-    route.idx += int((d * d).sum(axis=1).argmin())
-    j = min(wp.shape[0] - 1, int(s.searchsorted(s[route.idx] + lookahead_m, side="left")))
-    return float(wp[j, 0]), float(wp[j, 1])
-
-
-def pure_pursuit_steer(pose: FloatArray, target: tuple[float, float], steer_rad: float,
-                       wheelbase_m: float, max_steer_rad: float, max_delta_rad: float) -> float:
-    """Steering angle [rad] after one period of pure pursuit towards ``target``."""
-    dx, dy = target[0] - pose[0], target[1] - pose[1]
-    dist = math.hypot(dx, dy)
-    if dist < 1e-9:
-        return steer_rad
-    alpha = math.atan2(dy, dx) - pose[2] - steer_rad
-    alpha = (alpha + math.pi) % (2.0 * math.pi) - math.pi
-    kappa = 2.0 * math.sin(alpha) / dist
-    s_max = math.sin(max_steer_rad)
-    cmd = math.asin(max(-s_max, min(s_max, wheelbase_m * kappa)))
-    if abs(alpha) > 0.5 * math.pi:  # target behind the direction of motion: turn fully
-        cmd = math.copysign(max_steer_rad, alpha)
-    delta = max(-max_delta_rad, min(max_delta_rad, cmd - steer_rad))
-    return max(-max_steer_rad, min(max_steer_rad, steer_rad + delta))
-
-
 def _with_obstacles(landmarks: LandmarkMap, xy: list[FloatArray], covs: list[FloatArray],
                     widths: list[float]) -> LandmarkMap:
     n = len(xy)
@@ -417,7 +270,7 @@ class _Drive:
                  true_start: ArrayLike, est_start: ArrayLike, goal: ArrayLike,
                  config: ClosedLoopConfig, rng: np.random.Generator,
                  id_to_index: Mapping[int, int] | None) -> None:
-        self.pursuit, self.reactive = _guidance(planner)
+        self.pursuit, self.reactive = pursuit_or_reactive(planner)
         self.cfg = cfg = config
         self.drive, self.veh = drive, veh = cfg.drive, cfg.drive.vehicle
         self.landmarks, self.world, self.rng = landmarks, world, rng
@@ -455,7 +308,7 @@ class _Drive:
         self.cache: dict[str, object] = {}
         self.plans: list[FloatArray] = []
         self.t_plan = 0.0
-        self.route: _Route | None = None
+        self.route: Route | None = None
         self.react: HeadingRule | None = None
         self.notes: list[str] = []
         self.degraded_plans = 0
@@ -496,7 +349,7 @@ class _Drive:
             return math.hypot(gl[0] - es[0], gl[1] - es[1])
         assert self.pursuit is not None
         t0 = time.perf_counter()
-        self.route = _route(self.pursuit, self.current_map, es, self.goal_xy, self.loc.pose_cov,
+        self.route = plan_from(self.pursuit, self.current_map, es, self.goal_xy, self.loc.pose_cov,
                             self.cache, self.tracker, self.cfg.relax_margins)
         self.t_plan += time.perf_counter() - t0
         self.plans.append(self.route.waypoints)
@@ -504,7 +357,7 @@ class _Drive:
         self.planned0 = self.route.length_m
         return self.route.length_m
 
-    def _noted(self, route: _Route) -> None:
+    def _noted(self, route: Route) -> None:
         """Keep the route's note (what was relaxed) for the outcome's reason."""
         if route.note and route.note not in self.notes:
             self.notes.append(route.note)
@@ -557,7 +410,7 @@ class _Drive:
             return True
         cfg, route = self.cfg, self.route
         assert route is not None and self.pursuit is not None
-        target = _pursuit_target(route, est, cfg.lookahead_m)
+        target = pursuit_target(route, est, cfg.lookahead_m)
         dev = float(np.hypot(*(route.waypoints[route.idx] - est[:2])))
         at_end = route.idx >= route.waypoints.shape[0] - 1
         if route.degraded and k >= self.upgrade_at and not self.force_replan:
@@ -571,7 +424,7 @@ class _Drive:
             if not self._replan_off_plan(k, est, at_end, upgrade):
                 return False
             assert self.route is not None
-            target = _pursuit_target(self.route, est, cfg.lookahead_m)
+            target = pursuit_target(self.route, est, cfg.lookahead_m)
         self.steer = pure_pursuit_steer(est, target, self.steer, self.WB, self.g_max,
                                         self.max_delta)
         return True
@@ -584,7 +437,7 @@ class _Drive:
         return unwind_steering((float(est[0]), float(est[1]), float(est[2])), self.steer,
                                self.veh, self.dt)
 
-    def _keeps(self, old: _Route, new: _Route) -> bool:
+    def _keeps(self, old: Route, new: Route) -> bool:
         """An upgrade (the full margin or the goal itself retried while the plan is degraded)
         is taken only when it is less degraded and not much longer than the rest of the old
         plan (``UPGRADE_FACTOR``, ``UPGRADE_EXTRA_M``): a full-margin detour must not replace
@@ -605,7 +458,7 @@ class _Drive:
         old = self.route
         t0 = time.perf_counter()
         try:
-            self.route = _route(self.pursuit, self.current_map, est, self.goal_xy,
+            self.route = plan_from(self.pursuit, self.current_map, est, self.goal_xy,
                                 self.loc.pose_cov, self.cache, self.tracker,
                                 self.cfg.relax_margins, body_goal=True, lead=self._lead(est))
             if upgrade and old is not None and cfg.worthwhile_upgrades and self._keeps(
@@ -662,7 +515,7 @@ class _Drive:
                 rows[i] = self.new_rows.get(int(obs.ids[i]), -1)
             self.tracker.update(rows, obs.z)
             if self.route is not None and self.pursuit is not None and (
-                    not self.force_replan or self.upgrading) and _tracked_blocked(
+                    not self.force_replan or self.upgrading) and tracked_blocked(
                     self.route.planner, self.route, self.current_map, loc, self.tracker):
                 self.force_replan, self.upgrading = True, False
         return added
@@ -672,12 +525,12 @@ class _Drive:
         meets the rest of the plan; False when that replan finds no path (the drive ends)."""
         pursuit, route = self.pursuit, self.route
         if (route is None or pursuit is None or self.replans >= self.cfg.max_replans
-                or not _blocked_ahead(route.planner, route, self.current_map,
+                or not blocked_ahead(route.planner, route, self.current_map,
                                       len(self.current_map) - added, self.loc)):
             return True
         t0 = time.perf_counter()
         try:
-            self.route = _route(pursuit, self.current_map, self.loc.pose, self.goal_xy,
+            self.route = plan_from(pursuit, self.current_map, self.loc.pose, self.goal_xy,
                                 self.loc.pose_cov, self.cache, self.tracker,
                                 self.cfg.relax_margins, body_goal=True,
                                 lead=self._lead(self.loc.pose))
@@ -747,45 +600,3 @@ def _new_obstacles(ids: NDArray[np.int64], z: FloatArray, sigs: FloatArray,
         new_cov.append(0.5 * (cov + cov.T))
         new_w.append(max(float(sigs[i, 0]), 0.0))
     return len(new_xy) - before
-
-
-def _blocked_ahead(planner: PursuitPlanner, route: _Route, landmarks: LandmarkMap,
-                   first_new: int, loc: EkfLocaliser) -> bool:
-    """Whether a disc of the landmarks from row ``first_new`` on meets the rest of the plan."""
-    rest = route.waypoints[route.idx:]
-    if rest.shape[0] < 2:
-        return False
-    new = landmarks.subset(np.arange(first_new, len(landmarks)))
-    discs = planner.discs(new, loc.pose_cov[:2, :2])
-    d = point_polyline_distance(discs.centres, rest)
-    if np.any(d < discs.radii):
-        return True
-    return bool(segments_blocked(rest[:-1], rest[1:], discs).any())
-
-
-def _tracked_blocked(planner: PursuitPlanner, route: _Route, landmarks: LandmarkMap,
-                     loc: EkfLocaliser, tracker: RelativeLandmarks) -> bool:
-    """Whether the rest of the plan enters the safety disc of a landmark whose disc comes from
-    its relative estimate (those move with every scan; the others are the ones planned on)."""
-    if not len(tracker) or not planner.relative_margins:
-        return False
-    _, cov = _robot_cov(loc.pose_cov)
-    rel = tracker.in_map_frame(loc.pose)
-    used = relative_is_tighter(landmarks.covs + cov[None], rel)
-    if not used.any():
-        return False
-    rows = rel.rows[used]
-    # the planner's discs for the relative estimates
-    radii = planner.safety_radii(landmarks.signatures[rows, 0], rel.covs[used])
-    # the tracked landmarks lie within max_distance_m of the robot: only the plan within that
-    # (plus the largest disc) of path length from the robot can meet their discs
-    s = route.s
-    hi = int(s.searchsorted(s[route.idx] + tracker.max_distance_m + float(radii.max()),
-                            side="right"))
-    rest = route.waypoints[route.idx: max(hi, route.idx + 1) + 1]
-    if rest.shape[0] < 2:
-        return False
-    # the exact distance from each centre to the polyline's segments
-    d = point_segment_distance(rel.means[used][:, None, :], rest[None, :-1, :],
-                               rest[None, 1:, :]).min(axis=1)
-    return bool(np.any(d < radii - TOL_M))
