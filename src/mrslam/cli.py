@@ -166,6 +166,11 @@ def run(
         help="Alignment: paper (Fig. 3 selector), fused, data_association or inter_robot.")
     ] = None,
     estimator: Annotated[str | None, typer.Option(help=_ESTIMATOR_HELP)] = None,
+    global_map: Annotated[str | None, typer.Option(
+        "--global-map", help="The final global map: joint (one factor graph of the robots' "
+                             "smoothers; the default with the smoother and known ids), kalman "
+                             "(the robots' maps fused, eq. 12-13; what a networked leader "
+                             "builds) or intersection.")] = None,
     log: Annotated[Path | None, typer.Option(
         "--log", metavar="DIR",
         help="Run on a recorded CSV log (docs/log_format.md) instead of simulating; the "
@@ -191,7 +196,7 @@ def run(
         if scenario.is_file() and is_mission_file(scenario):
             _run_mission_file(scenario, out, figures=not no_figures, seed=seed,
                               particles=particles,
-                              strategy=strategy, estimator=estimator,
+                              strategy=strategy, estimator=estimator, global_map=global_map,
                               sim_only={"--association": association, "--log": log,
                                         "--animate": animate, "--rerun": rerun,
                                         "--rerun-connect": rerun_connect,
@@ -204,8 +209,10 @@ def run(
     from mrslam.team import run_mission
 
     overrides = _overrides(seed, particles, association, estimator)
-    if strategy is not None:
-        overrides["team"] = {"strategy": strategy}
+    team = {k: v for k, v in (("strategy", strategy), ("global_map", global_map))
+            if v is not None}
+    if team:
+        overrides["team"] = team
     try:
         scn = load_scenario(scenario, overrides)
         check_writable(out)

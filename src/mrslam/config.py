@@ -382,8 +382,9 @@ class TeamConfig(_Model):
     #: equal-weight covariance intersection; ``joint`` (in-process missions whose robots run the
     #: smoother with known association), one factor graph of every merged robot's smoother
     #: under the accepted transforms, each robot's evidence counted once and the correlations
-    #: between the robots' maps kept (what a real-data mission with the smoother does)
-    global_map: Literal["kalman", "intersection", "joint"] = "kalman"
+    #: between the robots' maps kept. Unset: ``joint`` where it can be built (the smoother with
+    #: known association, in process), else ``kalman`` (:attr:`ScenarioConfig.map_fusion`)
+    global_map: Literal["kalman", "intersection", "joint"] | None = None
     #: beyond the paper (0: off): the leader refuses a data association transform with fewer
     #: supports (:func:`mrslam.align.verify.evidence_check`; trees in rows give chance
     #: alignments)
@@ -438,6 +439,29 @@ class ScenarioConfig(_Model):
 
     def vehicle_for(self, robot: RobotConfig) -> VehicleConfig:
         return robot.vehicle or self.vehicle
+
+    @property
+    def map_fusion(self) -> Literal["kalman", "intersection", "joint"]:
+        """How an in-process mission builds its final global map: ``team.global_map``, or
+        unset, ``joint`` for the smoother with known association (one graph of the robots'
+        smoothers: on two_robots and four_robots, seeds 1-10, aligned RMSE and NEES in both
+        frames better than Kalman fusion's, BENCHMARKS.md), else ``kalman``."""
+        if self.team.global_map is not None:
+            return self.team.global_map
+        if self.filter.estimator == "smoother" and self.filter.association == "known":
+            return "joint"
+        return "kalman"
+
+    @property
+    def networked_map_fusion(self) -> Literal["kalman", "intersection"]:
+        """How a networked leader builds it (it receives the followers' maps, not their
+        graphs): ``team.global_map``, or unset, ``kalman`` (InputError for ``joint``)."""
+        fusion = self.team.global_map or "kalman"
+        if fusion == "joint":
+            raise InputError("team.global_map = 'joint' needs every robot's smoother in one "
+                             "process; a networked leader receives the followers' maps only "
+                             "(use 'kalman' or 'intersection', or leave it unset)")
+        return fusion
 
     def sensor_for(self, robot: RobotConfig) -> SensorConfig:
         return robot.sensor or self.sensor

@@ -70,6 +70,20 @@ rad to 0.8 m / 0.08 rad (a landmark's errors are correlated over the minutes a r
 ``mrslam.config.RealDataConfig``). Global map (240 s), leader frame / aligned: RMSE 0.2215 /
 0.0548 -> 0.2453 / 0.0458 m; NEES 4.04 / 7.08 -> 1.16 / 0.44. The other five are bit-identical.
 
+Re-pinned a sixth time, on purpose (issue 23, the joint global map for every mission): a
+simulated mission whose robots run the smoother with known association builds its final global map
+as one factor graph of the robots' smoothers when ``team.global_map`` is unset (it was Kalman
+fusion; ``mrslam.config.ScenarioConfig.map_fusion``), as the real-data missions already did. The
+three smoother runs of the simulated road changed, leader frame / aligned, before -> after:
+
+- ``two_robots``: RMSE 2.023 / 0.136 -> 4.137 / 0.134 m; NEES 11.55 / 3.80 -> 6.16 / 3.04.
+- ``four_robots_seed2``: RMSE 0.719 / 0.349 -> 0.420 / 0.058 m; NEES 2.36 / 28.97 -> 0.74 / 1.31.
+- ``bicycle_csv_log_seed3``: RMSE 1.672 / 0.145 -> 0.505 / 0.091 m; NEES 1.63 / 2.87 -> 0.94 /
+  1.31.
+
+The same robots merged and the same landmark counts; ``two_robots_fastslam`` and both MRCLAM runs
+are bit-identical.
+
 A fingerprint is the SHA-256 of the global map's arrays (ids, means, covariances, signatures,
 counts, sources) and of the metrics as canonical JSON without wall-clock times, plus a few
 readable figures for the diff when one changes.

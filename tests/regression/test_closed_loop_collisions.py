@@ -54,13 +54,17 @@ CASES = {
 }
 
 
+KALMAN = {"team": {"global_map": "kalman"}}
+
+
 @pytest.fixture(scope="module")
 def missions(tmp_path_factory: pytest.TempPathFactory) -> dict[str, MissionFolder]:
     root = Path(__file__).resolve().parents[2] / "configs"
     out: dict[str, MissionFolder] = {}
     for name in ("two_robots", "four_robots"):
         d = tmp_path_factory.mktemp(name)
-        write_run(d, run_mission(load_scenario(root / f"{name}.toml")).run(), "test")
+        # the pairs above were found on the Kalman-fused global maps (a networked leader's)
+        write_run(d, run_mission(load_scenario(root / f"{name}.toml", KALMAN)).run(), "test")
         out[name] = read_mission_folder(d)
     return out
 

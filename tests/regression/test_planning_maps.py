@@ -1,5 +1,5 @@
-"""The pruned tangent planner on the merged map of configs/four_robots.toml (246 landmarks, some
-seen once, with discs up to 17 m): the same paths as the planner before pruning."""
+"""The pruned tangent planner on the Kalman-fused merged map of configs/four_robots.toml (246
+landmarks, some seen once, with discs up to 17 m): the same paths as the planner before pruning."""
 
 from __future__ import annotations
 
@@ -24,8 +24,9 @@ from tangent_reference import reference_shortest_path
 def test_tangent_paths_on_the_four_robot_map_equal_the_unpruned_planner(
         configs_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "four"
+    # the Kalman-fused global map (a networked leader's): its discs reach 17 m, the hard case
     res = CliRunner().invoke(app, ["run", str(configs_dir / "four_robots.toml"), "--out",
-                                   str(out)])
+                                   str(out), "--global-map", "kalman"])
     assert res.exit_code == 0, res.output
     folder = read_mission_folder(out)
     discs = planners_for(vehicle_of(folder), ["tangent"])["tangent"].discs(

@@ -26,11 +26,14 @@ from mrslam.team import run_mission
 
 KEY = b"team-key-for-tests-0123456789abc"
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+#: the global map a networked leader builds (from the followers' maps; in process the smoother's
+#: missions default to the joint graph)
+KALMAN = {"team": {"global_map": "kalman"}}
 
 
 @pytest.fixture(scope="module")
 def four():
-    scn = load_scenario(CONFIGS / "four_robots.toml")
+    scn = load_scenario(CONFIGS / "four_robots.toml", KALMAN)
     return scn, simulate(scn), run_mission(scn)
 
 
@@ -84,7 +87,7 @@ def test_late_reordered_duplicated_messages_give_the_same_map(four, tmp_path):
 
 @pytest.fixture(scope="module")
 def two():
-    scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 30}})
+    scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 30}, **KALMAN})
     return scn, simulate(scn), run_mission(scn)
 
 
@@ -689,7 +692,7 @@ def test_team_processes_on_a_csv_log_equal_the_in_process_run(tmp_path):
     from mrslam.io.csvlog import read_log, write_log
     from mrslam.sim.events import simulation_events
 
-    scn = load_scenario(CONFIGS / "two_robots.toml")
+    scn = load_scenario(CONFIGS / "two_robots.toml", KALMAN)
     log = write_log(tmp_path / "log", simulation_events(simulate(scn)))
     ref = run_mission(scn, events=read_log(log))
     out = tmp_path / "team"

@@ -63,7 +63,9 @@ def test_a_mission_over_mutual_tls(tmp_path):
 def _two_robot_mission_over_tls(leader_cfg, robot_cfg, leader_keys, robot_keys) -> None:
     """two_robots (30 particles) with the leader and robot 2 over mutual TLS on 127.0.0.1, each
     with its Zenoh config and keys: both maps acknowledged, the in-process global map."""
-    scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 30}})
+    # the networked leader's global map: Kalman fusion of the maps it receives
+    scn = load_scenario(CONFIGS / "two_robots.toml", {"filter": {"particles": 30},
+                                                      "team": {"global_map": "kalman"}})
     sim = simulate(scn)
     ref = run_mission(scn, sim)
     ep = _endpoint()

@@ -109,3 +109,28 @@ def test_a_networked_leader_refuses_joint(runs: dict[str, MissionResult]) -> Non
 
     with pytest.raises(MrSlamError, match="networked leader receives the followers' maps"):
         LeaderNode(runs["joint"].scenario, b"k" * 32, transport=None)  # type: ignore[arg-type]
+
+
+def test_unset_the_map_is_joint_in_process_for_the_smoother_and_kalman_otherwise(
+        data_dir: Path, tmp_path: Path, runs: dict[str, MissionResult]) -> None:
+    from conftest import small_scenario_toml
+    from mrslam.team.mission import final_global_map
+
+    path = tmp_path / "small.toml"
+    path.write_text(small_scenario_toml(20, two_robots=True))
+
+    def cfg(**filt: str) -> Any:
+        return load_scenario(path, {"filter": filt}).config
+
+    assert cfg(estimator="smoother").team.global_map is None
+    assert cfg(estimator="smoother").map_fusion == "joint"
+    assert cfg(estimator="smoother", association="unknown").map_fusion == "kalman"
+    assert cfg(estimator="fastslam").map_fusion == "kalman"
+    assert cfg(estimator="smoother").networked_map_fusion == "kalman"
+    # the in-process default is the joint graph (a networked leader builds the Kalman fusion of
+    # the maps it receives: tests/regression/test_team_net.py)
+    sc = load_scenario(path, {"filter": {"estimator": "smoother"}})
+    default = run_mission(sc)
+    assert default.global_map == runs["joint"].global_map
+    assert default.global_map != runs["kalman"].global_map
+    assert final_global_map(default, "kalman") == runs["kalman"].global_map

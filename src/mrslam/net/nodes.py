@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from mrslam.errors import MrSlamError, NetworkError
+from mrslam.errors import InputError, MrSlamError, NetworkError
 from mrslam.events import EventLog, Sighting
 from mrslam.io.folders import global_map_to_dict
 from mrslam.io.results import map_from_dict, map_to_dict
@@ -134,10 +134,11 @@ class LeaderNode:
         #: robots whose keys are revoked: every message signed with their link key is refused
         self.revoked = frozenset(int(r) for r in revoked)
         cfg = scenario.config
-        if cfg.team.global_map == "joint":
-            raise NetworkError("team.global_map = 'joint' needs every robot's smoother in one "
-                               "process; a networked leader receives the followers' maps only "
-                               "(use 'kalman' or 'intersection')")
+        try:
+            #: the final global map's fusion (a networked leader has the followers' maps only)
+            self.fusion = cfg.networked_map_fusion
+        except InputError as exc:
+            raise NetworkError(str(exc)) from None
         stream, self.sim = mission_source(scenario, sim, events)
         self.leader = cfg.team.leader_id
         self.followers = set(self.sim.robots) - {self.leader}
@@ -578,7 +579,7 @@ class LeaderNode:
 
     def finish(self) -> None:
         with self._lock:
-            final_global_map(self.result)
+            final_global_map(self.result, self.fusion)
             self._persist()
 
     @property

@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -391,14 +392,17 @@ def new_merger(result: MissionResult, leader_map: LandmarkMap) -> MapMerger:
     return MapMerger(leader_map, result.leader.merge)
 
 
-def final_global_map(result: MissionResult) -> GlobalMap:
+def final_global_map(result: MissionResult,
+                     fusion: Literal["kalman", "intersection", "joint"] | None = None
+                     ) -> GlobalMap:
     """The final global map (set as ``result.global_map``): the leader's final map with every
-    follower's latest accepted contribution, fused as ``team.global_map`` says
+    follower's latest accepted contribution, fused as ``fusion`` (default: the config's
+    :attr:`~mrslam.config.ScenarioConfig.map_fusion`) says
     (:meth:`~mrslam.team.rendezvous.MissionLeader.finish`; ``joint``: one factor graph of the
     leader's and every merged follower's smoother, :func:`joint_global_map`)."""
     cfg = result.scenario.config
     gm = result.desk.finish(
-        result.robot_map(result.leader_id), cfg.team.global_map,
+        result.robot_map(result.leader_id), fusion or cfg.map_fusion,
         lambda transforms, horizons: joint_global_map(result.filters, transforms,
                                                       result.leader_id, cfg.map, horizons))
     result.global_map = gm
