@@ -14,7 +14,8 @@ touched, so other sections of the README can be edited freely.
 
     python docs/make_docs.py                    # everything (a few minutes on 2 cores)
     python docs/make_docs.py --only config      # just some sections: stamp, two_robots,
-                                                # four_robots, webmap, mrclam, config
+                                                # four_robots, webmap, mrclam, victoria_park,
+                                                # config
     python docs/make_docs.py --check            # only check the markers are well-formed
 """
 
@@ -250,6 +251,23 @@ def section_mrclam(work: Path) -> dict[str, str]:
     return {"mrclam": text, "mrclam_noise": noise}
 
 
+def section_victoria_park(work: Path) -> dict[str, str]:
+    """The whole Victoria Park drive cut into four robots (``robots = [1, 2, 3, 4]`` in a copy of
+    ``configs/victoria_park.toml``; its data path falls back to MRSLAM_DATA)."""
+    if not (data_dir() / "victoria_park").is_dir():
+        raise DocsError(f"{data_dir() / 'victoria_park'}: not found (set MRSLAM_DATA)")
+    work.mkdir(parents=True, exist_ok=True)
+    cfg = work / "victoria_park_4.toml"
+    text = (REPO / "configs" / "victoria_park.toml").read_text()
+    if "\nrobots = [1]\n" not in text:
+        raise DocsError("configs/victoria_park.toml: no `robots = [1]` line to cut the drive")
+    cfg.write_text(text.replace("\nrobots = [1]\n", "\nrobots = [1, 2, 3, 4]\n"))
+    out = work / "victoria_park_4"
+    stdout = mrslam("run", str(cfg), "--out", str(out))
+    copy_figure(out / "gps.png", "victoria_park_4_gps.png")
+    return {"victoria_park_run": printed(stdout)}
+
+
 def section_config(work: Path) -> dict[str, str]:
     from mrslam.config_reference import config_reference
 
@@ -264,6 +282,7 @@ SECTIONS: dict[str, Callable[[Path], dict[str, str]]] = {
     "two_robots": section_two_robots,
     "four_robots": section_four_robots,
     "mrclam": section_mrclam,
+    "victoria_park": section_victoria_park,
     "stamp": section_stamp,
 }
 

@@ -33,7 +33,11 @@ def _finite(x: object) -> bool:
     return not (isinstance(x, float) and not math.isfinite(x))
 
 
-def test_the_first_two_minutes_track_the_gps_far_better_than_dead_reckoning(vp_dir) -> None:
+def test_the_first_two_minutes_track_the_gps_far_better_than_dead_reckoning(
+        vp_dir, tmp_path: Path) -> None:
+    from mrslam.viz.gps import gps_fits
+    from mrslam.viz.run_figures import run_figures
+
     run = run_source("victoria_park", vp_dir, _mission(until_s=120.0))
     m = score(run, run.truth)
     r = m["robots"]["1"]  # type: ignore[index]
@@ -46,6 +50,9 @@ def test_the_first_two_minutes_track_the_gps_far_better_than_dead_reckoning(vp_d
     assert isinstance(gm, dict) and 80 < gm["landmarks"] < 130
     assert "duplicates" not in gm and "surveyed trees" in str(gm["map_score"])
     assert "GPS" in str(m["trajectory_error"]) and _finite(m)
+    # the figure over the GPS, its error curve the score's
+    assert tmp_path / "gps.png" in run_figures(tmp_path, run, per_robot=True)
+    assert gps_fits(run)[1].rmse_m == pytest.approx(r["gps_rmse_m"], rel=1e-12)
 
 
 @pytest.mark.slow

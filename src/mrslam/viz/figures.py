@@ -25,15 +25,19 @@ from mrslam.viz.style import (
 def robot_map_figure(robot_id: int, true_xy: NDArray[np.float64], est_map: LandmarkMap,
                      true_path: NDArray[np.float64], est_path: NDArray[np.float64],
                      title: str | None = None) -> Any:
-    """True and estimated landmarks (2-sigma ellipses) and paths, in the robot's frame."""
+    """True and estimated landmarks (2-sigma ellipses) and paths, in the robot's frame; the
+    truth only where there is some (``true_path`` of fewer than 2 poses, ``true_xy`` empty:
+    neither drawn nor in the legend)."""
     with style():
         fig, ax = subplots(figsize=(6.0, 5.0))
-        ax.plot(true_path[:, 0], true_path[:, 1], color=COLORS["truth"], lw=0.8,
-                label="true path")
+        if len(true_path) > 1:
+            ax.plot(true_path[:, 0], true_path[:, 1], color=COLORS["truth"], lw=0.8,
+                    label="true path")
         ax.plot(est_path[:, 0], est_path[:, 1], color=COLORS["estimate"], lw=0.8, ls="--",
                 label="estimated path")
-        ax.scatter(true_xy[:, 0], true_xy[:, 1], marker="+", s=30, color=COLORS["truth"],
-                   lw=0.8, label="true landmarks")
+        if len(true_xy):
+            ax.scatter(true_xy[:, 0], true_xy[:, 1], marker="+", s=30, color=COLORS["truth"],
+                       lw=0.8, label="true landmarks")
         if len(est_map):
             ax.scatter(est_map.means[:, 0], est_map.means[:, 1], marker="o", s=10,
                        facecolors="none", edgecolors=COLORS["estimate"], lw=0.8,
@@ -43,8 +47,9 @@ def robot_map_figure(robot_id: int, true_xy: NDArray[np.float64], est_map: Landm
                                 edgecolor=COLORS["estimate"], facecolor=COLORS["estimate"],
                                 fill=True, alpha=0.35, lw=0.8)
             ax.plot([], [], color=COLORS["estimate"], lw=0.8, label=ellipse_label(2.0, k))
-        if len(true_path):
-            ax.plot(*true_path[0, :2], marker=heading_marker(true_path[0, 2]), color="k", ms=7,
+        start = true_path if len(true_path) else est_path
+        if len(start):
+            ax.plot(*start[0, :2], marker=heading_marker(start[0, 2]), color="k", ms=7,
                     ls="none", label="start (heading)")
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x [m] (robot frame)")

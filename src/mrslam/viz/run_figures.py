@@ -2,7 +2,8 @@
 ``global_map.png`` (the final global map in the leader's frame, like the paper's Fig. 5, 6, 8, 9),
 ``global_map_rendezvous_<k>.png`` after each map arrival (when asked for) and ``robot_<id>.png``
 (each robot's own map in its frame, when asked for). True landmarks and paths are drawn where the
-source's truth has them."""
+source's truth has them; where it is GPS, ``gps.png`` (:func:`mrslam.viz.gps.gps_figure`: the map
+and paths over the GPS track, the error over time)."""
 
 from __future__ import annotations
 
@@ -86,12 +87,16 @@ def run_figures(out: Path, run: MissionRun, per_arrival: bool = False,
     save(global_map_figure(run.global_map, lead_xy, paths, true_paths,
                            title=f"{run.name}: global map in robot {run.leader_id}'s frame",
                            robots=robots), "global_map.png")
+    if run.truth is not None and run.truth.gps:
+        from mrslam.viz.gps import gps_figure
+
+        save(gps_figure(run), "gps.png")
     if per_robot:
         est = ESTIMATOR_TITLE.get(run.estimator, run.estimator)
         for rid, tr in run.robots.items():
             truth = run.truth
             tp = None if truth is None else truth.poses_in_frame(rid, tr.times_s)
-            tp = _finite(tr.est_pose[:1] if tp is None else tp)
+            tp = np.zeros((0, 3)) if tp is None else _finite(tp)
             save(robot_map_figure(rid, true_landmarks(run, rid), tr.map, tp, tr.est_pose,
                                   title=f"Robot {rid}: {est}, {run.name}"), f"robot_{rid}.png")
     return written
