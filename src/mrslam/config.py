@@ -444,8 +444,8 @@ class ScenarioConfig(_Model):
     def map_fusion(self) -> Literal["kalman", "intersection", "joint"]:
         """How an in-process mission builds its final global map: ``team.global_map``, or
         unset, ``joint`` for the smoother with known association (one graph of the robots'
-        smoothers: on two_robots and four_robots, seeds 1-10, aligned RMSE and NEES in both
-        frames better than Kalman fusion's, BENCHMARKS.md), else ``kalman``."""
+        smoothers: on two_robots and four_robots, seeds 1-20, its aligned RMSE and NEES better
+        than Kalman fusion's, BENCHMARKS.md, ``benchmarks/bench_fusion.py``), else ``kalman``."""
         if self.team.global_map is not None:
             return self.team.global_map
         if self.filter.estimator == "smoother" and self.filter.association == "known":
