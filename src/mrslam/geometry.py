@@ -22,6 +22,13 @@ def wrap_angle(angle_rad: ArrayLike) -> FloatArray:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def wrap_angle_scalar(angle_rad: float) -> float:
+    """One angle [rad] wrapped to ``[-pi, pi)`` (``pi`` itself only by rounding, just below
+    ``-pi``): :func:`wrap_angle`'s arithmetic on a float, without building an array
+    (bit-identical to it)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
 _INV_2PI = 1.0 / (2.0 * math.pi)
 
 

@@ -13,6 +13,7 @@ from mrslam.geometry import (
     transform_covariances,
     transform_points,
     wrap_angle,
+    wrap_angle_scalar,
 )
 from mrslam.motion.bicycle import F_u, F_x, f, predict_true
 from mrslam.slam.models import G_x, G_z, H_m, H_x, g, h
@@ -99,3 +100,10 @@ def test_inverse_sensor_model_round_trips(pose, r, b):
     back = h(x, g(x, z))
     assert abs(back[0] - r) < 1e-8
     assert abs(wrap_angle(back[1] - b)) < 1e-8
+
+
+@given(st.floats(-1e6, 1e6, allow_nan=False))
+def test_the_scalar_angle_wrap_is_the_array_one_bit_for_bit(a: float) -> None:
+    w = wrap_angle_scalar(a)
+    assert w == float(wrap_angle(a)) and -np.pi <= w <= np.pi  # pi itself only by rounding
+    assert wrap_angle_scalar(np.float64(a)) == w

@@ -151,7 +151,7 @@ def estimate_noise(ds: MrclamDataset, window_s: float = 1.0) -> NoiseEstimate:
         dx = target[:, 0] - pose[:, 0]
         dy = target[:, 1] - pose[:, 1]
         res_r = m[:, 1] - np.hypot(dx, dy)
-        res_b = (m[:, 2] - (np.arctan2(dy, dx) - pose[:, 2]) + np.pi) % (2 * np.pi) - np.pi
+        res_b = wrap_angle(m[:, 2] - (np.arctan2(dy, dx) - pose[:, 2]))
         er.append(res_r[lm])
         eb.append(res_b[lm])
         rr_.append(res_r[~lm])

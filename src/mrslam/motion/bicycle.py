@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
-from mrslam.geometry import wrap_angle
+from mrslam.geometry import wrap_angle, wrap_angle_scalar
 
 
 def f(pose: ArrayLike, speed_mps: ArrayLike, steer_rad: ArrayLike, wheelbase_m: float,
@@ -75,7 +75,7 @@ def predict_true(pose: tuple[float, float, float], speed_mps: float, steer_rad: 
     a = steer_rad + phi
     d = speed_mps * dt_s
     phi_new = phi + d * math.sin(steer_rad) / wheelbase_m
-    phi_new = (phi_new + math.pi) % (2.0 * math.pi) - math.pi
+    phi_new = wrap_angle_scalar(phi_new)
     return (x + d * math.cos(a), y + d * math.sin(a), phi_new)
 
 

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
-from mrslam.geometry import wrap_angle
+from mrslam.geometry import wrap_angle, wrap_angle_scalar
 from mrslam.motion.base import body_step_f, body_step_F_u, body_step_F_x
 
 #: the bounds of a sensor offset [m] (as :class:`mrslam.config.UnicycleConfig` has them)
@@ -237,7 +237,7 @@ def _unicycle_steps(v: list[float], w: list[float], dt: list[float], Q: FloatArr
         c12 += 0.5 * (e11 * f21 + e20 * a10 + e21 * a11)
         c22 += e21 * f21
     cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-    delta = np.array([x, y, (heading + math.pi) % (2.0 * math.pi) - math.pi])
+    delta = np.array([x, y, wrap_angle_scalar(heading)])
     return delta, cov
 
 
@@ -279,7 +279,7 @@ def _unicycle_step(v: float, w: float, dt: float, Q: FloatArray) -> tuple[FloatA
     c12 = 0.5 * (b11 * f21 + b20 * f10 + b21 * f11)
     cov = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
     theta = w * dt
-    delta = np.array([d * ch, d * sh, (theta + math.pi) % (2.0 * math.pi) - math.pi])
+    delta = np.array([d * ch, d * sh, wrap_angle_scalar(theta)])
     return delta, cov
 
 

@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from mrslam.arrays import FloatArray
 from mrslam.config import VehicleConfig
 from mrslam.errors import InputError
+from mrslam.geometry import wrap_angle_scalar
 from mrslam.motion.bicycle import predict_true
 
 
@@ -67,7 +68,7 @@ def steer_towards_heading(
     Bailey's rule: the steering angle approaches the heading error, rate- and angle-limited.
     """
     delta = heading_rad - pose[2] - steer_rad
-    delta = (delta + math.pi) % (2.0 * math.pi) - math.pi
+    delta = wrap_angle_scalar(delta)
     max_delta = max_steer_rate_rad_s * dt_s
     if abs(delta) > max_delta:
         delta = math.copysign(max_delta, delta)

@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.errors import InputError
+from mrslam.geometry import wrap_angle, wrap_angle_scalar
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.slam.models import H_m, H_x, h
 
@@ -102,7 +103,7 @@ class EkfLocaliser:
                         vdt * math.cos(steer_rad) / self.wheelbase_m]])
         phi_new = phi + vdt * math.sin(steer_rad) / self.wheelbase_m
         self.pose = np.array([x + vdt * ca, y + vdt * sa,
-                              (phi_new + math.pi) % (2.0 * math.pi) - math.pi])
+                              wrap_angle_scalar(phi_new)])
         self.pose_cov = Fx @ self.pose_cov @ Fx.T + Fu @ self.control_cov @ Fu.T
 
     def _associate(self, z: FloatArray, ids: IntArray | None) -> IntArray:
@@ -125,7 +126,7 @@ class EkfLocaliser:
              + Hm @ self.landmarks.covs[cand] @ Hm.transpose(0, 2, 1) + self.range_bearing_cov)
         Sinv = np.linalg.inv(S)  # (C, 2, 2)
         nu = z[:, None, :] - zhat[None, :, :]  # (K, C, 2)
-        nu[..., 1] = (nu[..., 1] + math.pi) % (2.0 * math.pi) - math.pi
+        nu[..., 1] = wrap_angle(nu[..., 1])
         d2 = np.einsum("kci,cij,kcj->kc", nu, Sinv, nu)
         best = np.argmin(d2, axis=1)
         ok = d2[np.arange(k), best] < self.gate
@@ -144,7 +145,7 @@ class EkfLocaliser:
             return Association(idx, 0)
         lm = self.landmarks.means[idx[use]]
         nu = z[use] - h(self.pose, lm)
-        nu[:, 1] = (nu[:, 1] + math.pi) % (2.0 * math.pi) - math.pi
+        nu[:, 1] = wrap_angle(nu[:, 1])
         Hx = H_x(self.pose, lm)  # (U, 2, 3)
         Hm = H_m(self.pose, lm)
         R_blocks = Hm @ self.landmarks.covs[idx[use]] @ Hm.transpose(0, 2, 1) + (
@@ -158,7 +159,7 @@ class EkfLocaliser:
         S = H @ P @ H.T + R
         K = np.linalg.solve(S, H @ P).T  # (3, 2U)
         self.pose = self.pose + K @ nu.reshape(-1)
-        self.pose[2] = (self.pose[2] + math.pi) % (2.0 * math.pi) - math.pi
+        self.pose[2] = wrap_angle_scalar(self.pose[2])
         IKH = np.eye(3) - K @ H
         self.pose_cov = IKH @ P @ IKH.T + K @ R @ K.T
         return Association(idx, int(u))

@@ -39,6 +39,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import cKDTree
 
 from mrslam.arrays import FloatArray
+from mrslam.geometry import wrap_angle
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.motion.bicycle import predict_true
 from mrslam.planning.base import (
@@ -84,7 +85,7 @@ def bearings(pose: tuple[float, float, float], points: ArrayLike) -> FloatArray:
     """Bearings [rad] of points ``(N, 2)`` from a pose, counter-clockwise, in ``[-pi, pi)``."""
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     b = np.arctan2(p[:, 1] - pose[1], p[:, 0] - pose[0]) - pose[2]
-    return (b + np.pi) % (2.0 * np.pi) - np.pi
+    return wrap_angle(b)
 
 
 def compute_steering(pose: tuple[float, float, float], target: tuple[float, float]) -> float:

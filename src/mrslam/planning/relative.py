@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike
 
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.errors import InputError
+from mrslam.geometry import wrap_angle
 from mrslam.planning.margins import RelativeEstimates
 
 
@@ -161,7 +162,7 @@ class RelativeLandmarks:
             H[:, 0, 0], H[:, 0, 1] = d[:, 0] / np.sqrt(r2), d[:, 1] / np.sqrt(r2)
             H[:, 1, 0], H[:, 1, 1] = -d[:, 1] / r2, d[:, 0] / r2
             nu = zo - np.stack([rng, np.arctan2(d[:, 1], d[:, 0])], axis=1)
-            nu[:, 1] = (nu[:, 1] + math.pi) % (2.0 * math.pi) - math.pi
+            nu[:, 1] = wrap_angle(nu[:, 1])
             Ht = H.transpose(0, 2, 1)
             S = H @ P @ Ht + R
             K = np.linalg.solve(S, H @ P).transpose(0, 2, 1)  # P H^T S^-1 (S symmetric)

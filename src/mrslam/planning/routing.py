@@ -12,6 +12,7 @@ import numpy as np
 
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
+from mrslam.geometry import wrap_angle_scalar
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning.base import Planner, PursuitPlanner, ReactivePlanner, UnreachableGoalError
 from mrslam.planning.crowded import nearest_safe_point
@@ -161,7 +162,7 @@ def pure_pursuit_steer(pose: FloatArray, target: tuple[float, float], steer_rad:
     if dist < 1e-9:
         return steer_rad
     alpha = math.atan2(dy, dx) - pose[2] - steer_rad
-    alpha = (alpha + math.pi) % (2.0 * math.pi) - math.pi
+    alpha = wrap_angle_scalar(alpha)
     kappa = 2.0 * math.sin(alpha) / dist
     s_max = math.sin(max_steer_rad)
     cmd = math.asin(max(-s_max, min(s_max, wheelbase_m * kappa)))

@@ -10,7 +10,7 @@ import numpy as np
 
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.events import EventLog, Odometry, TruePose
-from mrslam.geometry import between, inverse, transform_points
+from mrslam.geometry import between, inverse, transform_points, wrap_angle
 from mrslam.scoring.gps import GpsTruth
 from mrslam.scoring.metrics import aligned_errors
 
@@ -36,7 +36,7 @@ def interpolate_pose(groundtruth: FloatArray, times_s: FloatArray,
     heading = np.unwrap(groundtruth[:, 3])
     out[ok, 0] = np.interp(q[ok], t, groundtruth[:, 1])
     out[ok, 1] = np.interp(q[ok], t, groundtruth[:, 2])
-    out[ok, 2] = (np.interp(q[ok], t, heading) + np.pi) % (2 * np.pi) - np.pi
+    out[ok, 2] = wrap_angle(np.interp(q[ok], t, heading))
     return out
 
 

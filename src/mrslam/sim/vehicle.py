@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mrslam.geometry import wrap_angle_scalar
+
 
 @dataclass
 class WaypointFollower:
@@ -48,7 +50,7 @@ class WaypointFollower:
                     return self.steer_rad
             wx, wy = self.waypoints_m[self.index]
         delta = math.atan2(wy - pose[1], wx - pose[0]) - pose[2] - self.steer_rad
-        delta = (delta + math.pi) % (2.0 * math.pi) - math.pi
+        delta = wrap_angle_scalar(delta)
         max_delta = self.max_steer_rate_rad_s * dt_s
         if abs(delta) > max_delta:
             delta = math.copysign(max_delta, delta)

@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike
 from mrslam.arrays import FloatArray, IntArray
 from mrslam.config import MapCombineConfig, SmootherConfig
 from mrslam.errors import InputError
-from mrslam.geometry import compose, rot, wrap_angle
+from mrslam.geometry import compose, rot, wrap_angle, wrap_angle_scalar
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.maps.shape import gauge_free_covariances
 from mrslam.motion.bicycle import bicycle_increment_of_steps, compose_step
@@ -216,7 +216,7 @@ class Smoother:
 
     def _compose_increment(self, inc: FloatArray, inc_cov: FloatArray) -> None:
         if not self._delta.any() and not self._delta_cov.any():  # right after a keyframe
-            self._delta = np.array([inc[0], inc[1], (inc[2] + math.pi) % (2.0 * math.pi) - math.pi])
+            self._delta = np.array([inc[0], inc[1], wrap_angle_scalar(inc[2])])
             self._delta_cov = np.array(inc_cov, dtype=float)
             return
         J_a, J_b = compose_jacobians(self._delta, inc)
