@@ -105,11 +105,12 @@ def smoother_scaling(loops: int = 6, smoother: dict[str, object] | None = None
 def isam2_chain_floor(poses: int = 6000, every: int = 1000) -> list[dict[str, object]]:
     """GTSAM's own floor: a bare pose chain (one ``BetweenFactorPose2`` and one new pose per
     ``ISAM2.update``, iSAM2's default parameters, no landmarks), mean CPU per update in each
-    block of ``every`` poses. GTSAM 4.3's update is measured linear in the trajectory even
-    here (also with relinearisation off), consistent with its source: the Bayes tree that
-    ``ISAM2::recalculateIncremental`` eliminates holds the orphaned subtrees, and
-    ``BayesTree::~BayesTree`` (``BayesTree-inst.h``) walks every descendant of its roots,
-    shared with the live tree or not."""
+    block of ``every`` poses, and of one ``ISAM2.treeNnz()`` (every 10th pose). GTSAM 4.3.0's
+    update is linear in the trajectory even here (also with relinearisation off): it walks the
+    whole Bayes tree after every update to fill ``ISAM2Result::treeNnz``, whether or not
+    anything reads it (borglab/gtsam#2708 says so; #2800, merged upstream in September 2026,
+    computes it only when ``enableDetailedResults`` or ``enableAdaptiveReorder`` is set, and
+    is in no PyPI release yet). ``treeNnz()`` is that walk alone; its growth is the update's."""
     import gtsam
 
     X = gtsam.symbol_shorthand.X
@@ -121,6 +122,7 @@ def isam2_chain_floor(poses: int = 6000, every: int = 1000) -> list[dict[str, ob
     isam.update(graph, values)
     step, pose = gtsam.Pose2(0.1, 0.0, 0.01), gtsam.Pose2()
     cpu = np.zeros(poses)
+    walk = np.full(poses, np.nan)
     for k in range(1, poses + 1):
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), step, noise))
@@ -129,10 +131,15 @@ def isam2_chain_floor(poses: int = 6000, every: int = 1000) -> list[dict[str, ob
         c0 = time.process_time()
         isam.update(graph, values)
         cpu[k - 1] = time.process_time() - c0
+        if k % 10 == 0:
+            c0 = time.process_time()
+            isam.treeNnz()
+            walk[k - 1] = time.process_time() - c0
     first = float(np.mean(cpu[:every]))
     return [{"poses": f"{i + 1}-{min(i + every, poses)}",
              "CPU per ISAM2.update [ms]": 1e3 * float(np.mean(cpu[i:i + every])),
-             "vs first block": float(np.mean(cpu[i:i + every])) / first}
+             "vs first block": float(np.mean(cpu[i:i + every])) / first,
+             "CPU per ISAM2.treeNnz() [ms]": 1e3 * float(np.nanmean(walk[i:i + every]))}
             for i in range(0, poses, every)]
 
 
@@ -254,8 +261,11 @@ def markdown_report(loops: int = 6) -> str:
            "process CPU throughout.", "",
            f"### The smoother's per-scan cost, webmap driven {loops} times", "",
            markdown(smoother_scaling(loops)), "",
-           "GTSAM's floor: a bare pose chain, one pose per `ISAM2.update` (GTSAM 4.3's update "
-           "is linear in the trajectory even here)", "",
+           "GTSAM's floor: a bare pose chain, one pose per `ISAM2.update` (GTSAM 4.3.0's update "
+           "is linear in the trajectory even here: after every update it walks the whole Bayes "
+           "tree to count its nonzeros, `ISAM2Result::treeNnz`, which nothing here reads; "
+           "`ISAM2.treeNnz()` is that walk alone. Upstream computes it only on request since "
+           "borglab/gtsam#2800, in no PyPI release yet)", "",
            markdown(isam2_chain_floor()), "",
            "### The first run in a fresh clone (no Numba cache)", "",
            "The set-up is what `make run` does before its first command (the kernels once, the "
