@@ -253,7 +253,8 @@ def leader(
         typer.echo(f"quarantined: the map of robot {f}, rendezvous {k}: {why}", err=True)
     in_map = set(node.merger.global_map.robots) if node.merger is not None else {node.leader}
     out_of = sorted(node.followers - in_map)
-    typer.echo(f"global map: robots {sorted(in_map)} in it; "
+    fused = {"kalman": "Kalman fusion", "intersection": "covariance intersection"}[node.fusion]
+    typer.echo(f"global map ({fused} of the maps received): robots {sorted(in_map)} in it; "
                f"{'robots ' + str(out_of) + ' not in it' if out_of else 'every follower in it'}")
     typer.echo(f"results in {out}/ (global_map.json, rendezvous.json, metrics.json)")
     if node.missing:
