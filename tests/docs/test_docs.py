@@ -30,7 +30,7 @@ def test_readme_generated_blocks_are_well_formed():
     names = md.check_markers((REPO / "README.md").read_text())
     # every block the generator fills is in the README, and nothing else is marked
     assert {"stamp", "two_robots_run", "two_robots_plan", "four_robots_run", "webmap",
-            "mrclam", "mrclam_noise"} == set(names)
+            "mrclam", "mrclam_noise", "victoria_park_run"} == set(names)
 
 
 @pytest.mark.parametrize("text, problem", [
