@@ -38,7 +38,7 @@ def test_the_first_two_minutes_track_the_gps_far_better_than_dead_reckoning(
     from dataclasses import replace
 
     from mrslam.scoring.gps import GpsTruth
-    from mrslam.viz.gps import gps_fits
+    from mrslam.scoring.score import robot_gps_fits
     from mrslam.viz.run_figures import run_figures
 
     run = run_source("victoria_park", vp_dir, _mission(until_s=120.0))
@@ -55,11 +55,11 @@ def test_the_first_two_minutes_track_the_gps_far_better_than_dead_reckoning(
     assert "GPS" in str(m["trajectory_error"]) and _finite(m)
     # the figure over the GPS, its error curve the score's
     assert tmp_path / "gps.png" in run_figures(tmp_path, run, per_robot=True)
-    assert gps_fits(run)[1].rmse_m == pytest.approx(r["gps_rmse_m"], rel=1e-12)
+    assert robot_gps_fits(run)[1].rmse_m == pytest.approx(r["gps_rmse_m"], rel=1e-12)
     # GPS fixes that no estimate meets in time: no GPS figure, and no error either
     late = {i: GpsTruth.from_fixes(g.t_s + 1e5, g.xy) for i, g in run.truth.gps.items()}
     off = replace(run, truth=replace(run.truth, gps=late))
-    assert not gps_fits(off) and (tmp_path / "off" / "gps.png") not in run_figures(
+    assert not robot_gps_fits(off) and (tmp_path / "off" / "gps.png") not in run_figures(
         tmp_path / "off", off)
 
 

@@ -25,6 +25,7 @@ from mrslam.geometry import transform_points
 from mrslam.io.victoria_park import load_victoria_park, split_drive, victoria_park_events
 from mrslam.scoring.gps import implied_transform, transform_offset
 from mrslam.scoring.metrics import umeyama_se2
+from mrslam.scoring.score import robot_gps_fits
 from mrslam.scoring.truth import SourceTruth
 
 
@@ -88,12 +89,15 @@ class MergeScore:
 
 
 def gps_fits(run: Any) -> dict[int, np.ndarray]:
-    """Each robot's ``T_gps_est`` (:meth:`~mrslam.scoring.gps.GpsTruth.fit` of its whole
-    trajectory), by id."""
+    """Each robot's ``T_gps_est`` (:func:`~mrslam.scoring.score.robot_gps_fits`, its whole
+    trajectory fitted to its GPS), by id."""
     if run.truth is None or not run.truth.gps:
         raise InputError("gps_fits: the run has no GPS truth")
-    return {r: run.truth.gps[r].fit(tr.times_s, tr.est_pose[:, :2]).T_gps_est
-            for r, tr in run.robots.items()}
+    fits = robot_gps_fits(run)
+    if missing := sorted(set(run.robots) - set(fits)):
+        raise InputError(f"gps_fits: robot(s) {missing} have no GPS fixes matching their "
+                         "estimate in time (an SE(2) fit needs at least 3)")
+    return {r: f.T_gps_est for r, f in fits.items()}
 
 
 def merge_scores(run: Any) -> list[MergeScore]:

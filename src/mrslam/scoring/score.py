@@ -21,7 +21,7 @@ from mrslam.errors import InputError
 from mrslam.geometry import compose, inverse, transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap
-from mrslam.scoring.gps import GpsTruth
+from mrslam.scoring.gps import GpsFit, GpsTruth
 from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
 from mrslam.scoring.truth import TRUTH_GAP_S, SourceTruth
 
@@ -192,6 +192,21 @@ def trajectory_note(truth: SourceTruth, robots: dict[str, dict[str, object]]) ->
         note = ("computed per robot (ate_rmse_m)" if len(have) == len(robots) else
                 f"computed for robot(s) {', '.join(have) or 'none'} (ate_rmse_m)")
     return note + "; " + "; ".join(parts)
+
+
+def robot_gps_fits(run: MissionRun) -> dict[int, GpsFit]:
+    """Each robot's SE(2) fit onto its own GPS fixes (:meth:`~mrslam.scoring.gps.GpsTruth.fit`,
+    what ``gps_rmse_m`` scores), by id; robots without GPS, or with fewer than 3 fixes matching
+    their estimate in time, left out."""
+    gps = {} if run.truth is None else run.truth.gps
+    out = {}
+    for r, tr in run.robots.items():
+        if r in gps:
+            try:
+                out[r] = gps[r].fit(tr.times_s, tr.est_pose[:, :2])
+            except InputError:
+                continue
+    return out
 
 
 def gps_metrics(gps: GpsTruth, tr: RobotTrack) -> dict[str, object]:

@@ -10,26 +10,11 @@ import numpy as np
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.geometry import compose, transform_points
-from mrslam.scoring.gps import GpsFit
+from mrslam.scoring.score import robot_gps_fits
 from mrslam.viz.style import COLORS, legend_below, robot_color, style, subplots
 
 if TYPE_CHECKING:
     from mrslam.team.result import MissionRun
-
-
-def gps_fits(run: MissionRun) -> dict[int, GpsFit]:
-    """Each robot's SE(2) fit onto its GPS fixes (what ``gps_rmse_m`` scores), by id; robots
-    without GPS, or with fewer than 3 fixes matching their estimate in time, left out."""
-    gps = {} if run.truth is None else run.truth.gps
-    out = {}
-    for r, tr in run.robots.items():
-        if r not in gps:
-            continue
-        try:
-            out[r] = gps[r].fit(tr.times_s, tr.est_pose[:, :2])
-        except InputError:
-            continue
-    return out
 
 
 #: GPS outages longer than this are not bridged by the error curve [s]
@@ -57,12 +42,12 @@ def gps_figure(run: MissionRun, title: str | None = None) -> Any:
     estimated path, put there by the leader's SE(2) fit to its GPS; a merged follower through
     its accepted transform (so the picture shows the merge), one not merged by its own fit
     (dashed). Right: each robot's position error against the GPS over time after its own fit
-    (:meth:`~mrslam.scoring.gps.GpsTruth.fit`, what ``gps_rmse_m`` scores).
+    (:func:`~mrslam.scoring.score.robot_gps_fits`, what ``gps_rmse_m`` scores).
 
     Raises:
         InputError: the run has no GPS, or no robot's estimate matches it.
     """
-    fits = gps_fits(run)
+    fits = robot_gps_fits(run)
     if not fits:
         raise InputError("gps figure: the run has no GPS fixes matching an estimate")
     assert run.truth is not None
@@ -119,4 +104,4 @@ def gps_figure(run: MissionRun, title: str | None = None) -> Any:
     return fig
 
 
-__all__ = ["GAP_S", "gps_figure", "gps_fits"]
+__all__ = ["GAP_S", "gps_figure"]

@@ -88,9 +88,10 @@ def run_figures(out: Path, run: MissionRun, per_arrival: bool = False,
                            title=f"{run.name}: global map in robot {run.leader_id}'s frame",
                            robots=robots), "global_map.png")
     if run.truth is not None and run.truth.gps:
-        from mrslam.viz.gps import gps_figure, gps_fits
+        from mrslam.scoring.score import robot_gps_fits
+        from mrslam.viz.gps import gps_figure
 
-        if gps_fits(run):  # none when no fix matches an estimate in time: no figure
+        if robot_gps_fits(run):  # none when no fix matches an estimate in time: no figure
             save(gps_figure(run), "gps.png")
     if per_robot:
         est = ESTIMATOR_TITLE.get(run.estimator, run.estimator)
