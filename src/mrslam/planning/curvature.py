@@ -34,7 +34,10 @@ No-path answers: the start or goal inside a disc, or separated from each other b
 (a grid certificate, :func:`~mrslam.planning.tangent.separated_by_grid`), raise
 :class:`~mrslam.planning.base.UnreachableGoalError` with kind ``start_inside``, ``goal_inside``
 or ``enclosed``; a search that ends without a drivable path raises it with kind
-``not_drivable``.
+``not_drivable``. A search still running after ``CERTIFY_AFTER`` expansions checks whether it
+can end at all (:meth:`_HybridAStar.goal_cut_off`: the free cells it may use near the goal not
+8-connected to those near the start on its own grid) and stops when it cannot, instead of
+spending the rest of its budget: the same answer, sooner.
 """
 
 from __future__ import annotations
@@ -48,9 +51,6 @@ from typing import Annotated
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.ndimage import distance_transform_edt
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from mrslam.arrays import BoolArray, FloatArray
 from mrslam.config import VehicleConfig
@@ -76,6 +76,7 @@ from mrslam.planning.margins import (
     select_relative,
     z_for_probability,
 )
+from mrslam.planning.occupancy import Occupancy, cut_off, grid_heuristic
 from mrslam.planning.tangent import separated_by_grid
 
 
@@ -164,104 +165,6 @@ class ArcPath:
     expansions: int
 
 
-class Occupancy:
-    """The occupancy grid, its distance transform and the search area for one set of discs."""
-
-    def __init__(self, discs: Discs, points: FloatArray, grid_m: float, pad_m: float) -> None:
-        self.discs = discs
-        self.h = grid_m
-        c, r = discs.centres, discs.radii
-        if len(discs):
-            lo = np.minimum(np.min(c - r[:, None], axis=0), points.min(axis=0))
-            hi = np.maximum(np.max(c + r[:, None], axis=0), points.max(axis=0))
-        else:
-            lo, hi = points.min(axis=0), points.max(axis=0)
-        self.lo = lo - pad_m
-        n = np.ceil((hi + pad_m - self.lo) / grid_m).astype(np.int64) + 1
-        self.shape = (int(n[0]), int(n[1]))
-        self.blocked = np.zeros(self.shape, dtype=bool)
-        for cc, rr in zip(c, r, strict=True):
-            self._paint(cc, rr)
-        self._clearance: FloatArray | None = None
-
-    def _paint(self, centre: FloatArray, radius: float) -> None:
-        h = self.h
-        rr = radius + h * math.sqrt(0.5)
-        i0 = max(0, int((centre[0] - rr - self.lo[0]) // h))
-        i1 = min(self.shape[0], int((centre[0] + rr - self.lo[0]) // h) + 2)
-        j0 = max(0, int((centre[1] - rr - self.lo[1]) // h))
-        j1 = min(self.shape[1], int((centre[1] + rr - self.lo[1]) // h) + 2)
-        if i1 <= i0 or j1 <= j0:
-            return
-        xs = self.lo[0] + h * (np.arange(i0, i1) + 0.5) - centre[0]
-        ys = self.lo[1] + h * (np.arange(j0, j1) + 0.5) - centre[1]
-        self.blocked[i0:i1, j0:j1] |= xs[:, None] ** 2 + ys[None, :] ** 2 < rr * rr
-
-    #: the clearance grid is this many times coarser than the occupancy grid (a cost term only)
-    CLEARANCE_COARSEN = 2
-
-    @property
-    def clearance(self) -> FloatArray:
-        """Distance [m] to the nearest blocked cell on a grid ``CLEARANCE_COARSEN`` times
-        coarser (a coarse cell is blocked when any of its cells is): index with
-        ``ix // CLEARANCE_COARSEN``. Large where nothing is blocked."""
-        if self._clearance is None:
-            k = self.CLEARANCE_COARSEN
-            nx, ny = -(-self.shape[0] // k), -(-self.shape[1] // k)
-            pad = np.zeros((nx * k, ny * k), dtype=bool)
-            pad[: self.shape[0], : self.shape[1]] = self.blocked
-            coarse = pad.reshape(nx, k, ny, k).any(axis=(1, 3))
-            if coarse.any():
-                self._clearance = np.asarray(distance_transform_edt(~coarse), dtype=float) * (
-                    self.h * k)
-            else:
-                self._clearance = np.full((nx, ny), 1e9)
-        return self._clearance
-
-    def cells(self, x: FloatArray, y: FloatArray) -> tuple[NDArray[np.int64], NDArray[np.int64],
-                                                             BoolArray]:
-        ix = np.floor((x - self.lo[0]) / self.h).astype(np.int64)
-        iy = np.floor((y - self.lo[1]) / self.h).astype(np.int64)
-        inside = (ix >= 0) & (ix < self.shape[0]) & (iy >= 0) & (iy < self.shape[1])
-        return np.clip(ix, 0, self.shape[0] - 1), np.clip(iy, 0, self.shape[1] - 1), inside
-
-    def contains(self, p: FloatArray) -> bool:
-        return bool(np.all(p >= self.lo) and np.all(
-            p < self.lo + self.h * np.asarray(self.shape)))
-
-
-def _grid_heuristic(occ: Occupancy, goal: FloatArray, cell_m: float) -> tuple[FloatArray, int]:
-    """8-connected distance [m] to the goal on a coarse grid, and the coarsening factor."""
-    k = max(1, round(cell_m / occ.h))
-    nx, ny = -(-occ.shape[0] // k), -(-occ.shape[1] // k)
-    pad = np.ones((nx * k, ny * k), dtype=bool)
-    pad[: occ.shape[0], : occ.shape[1]] = occ.blocked
-    coarse = pad.reshape(nx, k, ny, k).all(axis=(1, 3))
-    free: BoolArray = np.asarray(~coarse, dtype=bool)
-    idx = -np.ones((nx, ny), np.int64)
-    idx[free] = np.arange(int(free.sum()))
-    rows, cols, w = [], [], []
-    for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
-        a = free[max(0, -dx): nx - max(0, dx), max(0, -dy): ny - max(0, dy)]
-        b = free[max(0, dx): nx - max(0, -dx), max(0, dy): ny - max(0, -dy)]
-        ok = a & b
-        ia = idx[max(0, -dx): nx - max(0, dx), max(0, -dy): ny - max(0, dy)][ok]
-        ib = idx[max(0, dx): nx - max(0, -dx), max(0, dy): ny - max(0, -dy)][ok]
-        rows.append(ia)
-        cols.append(ib)
-        w.append(np.full(ia.shape[0], k * occ.h * math.hypot(dx, dy)))
-    n_free = int(free.sum())
-    graph = csr_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
-                       shape=(n_free, n_free))
-    gi = int((goal[0] - occ.lo[0]) // (occ.h * k))
-    gj = int((goal[1] - occ.lo[1]) // (occ.h * k))
-    out = np.full((nx, ny), np.inf)
-    if idx[gi, gj] >= 0:
-        d = dijkstra(graph, directed=False, indices=int(idx[gi, gj]))
-        out[free] = d
-    return out, k
-
-
 def _primitives(config: SafeConfig) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Local samples ``(C, C, S)`` x, y, heading of the piece from a node reached at curvature
     ``kappa[i]`` that ends at ``kappa[j]``, and the curvatures ``(C,)``.
@@ -299,6 +202,21 @@ def _primitives(config: SafeConfig) -> tuple[FloatArray, FloatArray, FloatArray,
     for a in (lx, ly, lth):
         a[far] = np.nan
     return lx, ly, lth, kappa
+
+
+def _margins_near(occ: Occupancy, start: tuple[float, float, float], escape_m: float) -> bool:
+    """Whether letting the first ``escape_m`` of a path enter the safety margins can change a
+    search from ``start``: some safety disc of ``occ`` paints a cell a sample that close to the
+    start may lie in (a blocked cell's centre is within ``radius + grid_m / sqrt(2)`` of the
+    disc's), or that zone leaves the grid. When not, the escape's search is the tight one again."""
+    discs, h = occ.discs, occ.h
+    p = np.asarray(start[:2], dtype=float)
+    if not occ.contains(p - escape_m - h) or not occ.contains(p + escape_m + h):
+        return True
+    if not len(discs):
+        return False
+    gap = np.hypot(*(discs.centres - p).T) - discs.radii
+    return bool(np.any(gap < escape_m + h * math.sqrt(2.0) + TOL_M))
 
 
 def _fmt(p: FloatArray | tuple[float, float]) -> str:
@@ -344,6 +262,10 @@ def check_endpoints(discs: Discs, start: FloatArray, goal: FloatArray,
                 kind="enclosed", landmark_ids=())
 
 
+#: a search not done after this many expansions checks whether the goal is cut off
+CERTIFY_AFTER = 10_000
+
+
 def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatArray,
                  config: SafeConfig, escape: tuple[Discs, float] | None = None) -> ArcPath:
     """The search of the module docstring on a prepared occupancy grid.
@@ -358,11 +280,16 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
     found, expansions = search.run()
     if found is None:
         cfg = config
-        why = "budget of" if expansions >= cfg.max_expansions else "search space after"
+        if search.cut_off:
+            why = (f"the free cells within {cfg.goal_tolerance_m:g} m of the goal are not "
+                   f"connected to the start's on the {occ.h:g} m occupancy grid (found after "
+                   f"{expansions} expansions)")
+        else:
+            budget = "budget of" if expansions >= cfg.max_expansions else "search space after"
+            why = f"exhausted the {budget} {expansions} expansions"
         raise UnreachableGoalError(
             f"no path the vehicle can drive (turning radius {cfg.planning_radius_m:.1f} m) from "
-            f"{_fmt(start[:2])} to goal {_fmt(goal)} among the safety discs: exhausted the {why} "
-            f"{expansions} expansions",
+            f"{_fmt(start[:2])} to goal {_fmt(goal)} among the safety discs: {why}",
             kind="not_drivable", landmark_ids=())
     return search.arc_path(found, expansions)
 
@@ -384,10 +311,15 @@ class _HybridAStar:
         self.occ, self.start, self.goal = occ, start, goal
         lx, ly, lth, kappa = _primitives(cfg)
         self.lx, self.ly, self.lth, self.kappa = lx, ly, lth, kappa
+        #: per primitive, which samples exist (clothoids: only a change of one curvature step)
+        self.ok = np.isfinite(lx)
+        self.all_ok = bool(self.ok.all())
+        #: the heading change over each whole primitive (0 where it does not exist)
+        self.dth_end = np.where(self.ok[..., -1], lth[..., -1], 0.0)
         self.n_c, self.n_s = n_c, n_s = lx.shape[1:]
         self.ds = cfg.step_m / cfg.samples
         kmax = float(np.abs(kappa).max())
-        self.hgrid, kco = _grid_heuristic(occ, goal, cfg.cell_m)
+        self.hgrid, kco = grid_heuristic(occ, goal, cfg.cell_m)
         self.hco = occ.h * kco
         self.blocked, self.clearance, self.kcl = occ.blocked, occ.clearance, occ.CLEARANCE_COARSEN
         self.soft = cfg.soft_clearance_m
@@ -407,6 +339,8 @@ class _HybridAStar:
             near = np.hypot(*(body.centres - np.asarray(start[:2])).T) < (
                 escape_m + cfg.step_m + body.max_radius_m)
             self.escape = (body.centres[near], body.radii[near], escape_m)
+        #: the search stopped because the goal is cut off from the start (:meth:`goal_cut_off`)
+        self.cut_off = False
         self.best: dict[tuple[int, int, int], float] = {self.key(*start): 0.0}
         self.heap: list[tuple[float, int]] = [
             (cfg.heuristic_weight * self.heur(start[0], start[1]), 0)]
@@ -444,11 +378,27 @@ class _HybridAStar:
             if g > self.best.get(self.key(x, y, th), math.inf) + 1e-12:
                 continue
             expansions += 1
+            if expansions == CERTIFY_AFTER and self.goal_cut_off():
+                self.cut_off = True
+                break
             px, py, ix, iy, free = self.arcs(n)
             found = self.goal_hit(n, px, py, free)
             if found is None:
                 self.push_children(n, px, py, ix, iy, free)
         return found, expansions
+
+    def goal_cut_off(self) -> bool:
+        """A certificate that no search on this grid reaches the goal (:func:`cut_off`): a
+        sample within the first sample's reach of the start (within the escape zone, if any,
+        and the first after it) has its cell's centre within that plus a cell's diagonal; one
+        that reaches the goal, within ``goal_tolerance_m`` plus that. Sound when samples are at
+        most a cell apart (``step_m / samples <= grid_m``); otherwise never claimed."""
+        h = self.occ.h
+        if self.ds > h:
+            return False
+        reach = self.ds + h + (0.0 if self.escape is None else self.escape[2])
+        return cut_off(self.occ, np.asarray(self.start[:2]), reach,
+                       np.array([self.gx, self.gy]), self.cfg.goal_tolerance_m + h)
 
     def arcs(self, n: int) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64],
                                     BoolArray]:
@@ -458,11 +408,14 @@ class _HybridAStar:
         i = self.PRIM[n]
         lx, ly = self.lx[i], self.ly[i]
         c, s = math.cos(th), math.sin(th)
-        ok = np.isfinite(lx)
-        px = np.where(ok, x + c * lx - s * ly, x)
-        py = np.where(ok, y + s * lx + c * ly, y)
+        ok = self.ok[i]
+        px, py = x + c * lx - s * ly, y + s * lx + c * ly
+        if not self.all_ok:
+            px, py = np.where(ok, px, x), np.where(ok, py, y)
         ix, iy, inside = self.occ.cells(px, py)
-        free = inside & ~self.blocked[ix, iy] & ok
+        free = inside & ~self.blocked[ix, iy]
+        if not self.all_ok:
+            free &= ok
         if self.escape is not None and self.LEN[n] < self.escape[2]:
             esc_c, esc_r, escape_m = self.escape
             zone = (self.LEN[n] + self.s_local <= escape_m)[None, :]
@@ -493,18 +446,26 @@ class _HybridAStar:
         curvature switch, clearance penalty) improves its cell's best."""
         cfg, th, g = self.cfg, self.TH[n], self.G[n]
         X, Y, TH, G, LEN, PAR, PRIM = self.X, self.Y, self.TH, self.G, self.LEN, self.PAR, self.PRIM
-        best, heap, key, heur, lth = self.best, self.heap, self.key, self.heur, self.lth
+        best, heap, heur = self.best, self.heap, self.heur
         n_c, soft, kcl = self.n_c, self.soft, self.kcl
         all_free = free.all(axis=1)
         clear = self.clearance[ix // kcl, iy // kcl]
         pen = cfg.clearance_weight * self.ds * np.maximum(0.0, soft - clear).sum(axis=1) / soft
         switch = cfg.switch_weight * np.abs(self.ci - PRIM[n]) / max(n_c // 2, 1)
-        cost = g + self.base_cost + pen + switch
-        for j in (int(v) for v in np.flatnonzero(all_free)):
-            ex, ey = float(px[j, -1]), float(py[j, -1])
-            eth = th + float(lth[PRIM[n], j, -1])
-            k = key(ex, ey, eth)
-            gn = float(cost[j])
+        cost = (g + self.base_cost + pen + switch).tolist()
+        # the arcs' ends and their closed-set keys (:meth:`key`), for all arcs at once
+        ex_all, ey_all = px[:, -1], py[:, -1]
+        eth_all = th + self.dth_end[PRIM[n]]
+        two_pi = 2.0 * math.pi
+        kx = np.floor(ex_all / cfg.cell_m).astype(np.int64).tolist()
+        ky = np.floor(ey_all / cfg.cell_m).astype(np.int64).tolist()
+        kth = (np.floor(np.mod(eth_all, two_pi) / two_pi * self.nth).astype(np.int64)
+               % self.nth).tolist()
+        exs, eys, eths = ex_all.tolist(), ey_all.tolist(), eth_all.tolist()
+        for j in np.flatnonzero(all_free).tolist():
+            ex, ey, eth = exs[j], eys[j], eths[j]
+            k = (kx[j], ky[j], kth[j])
+            gn = cost[j]
             if gn >= best.get(k, math.inf):
                 continue
             best[k] = gn
@@ -670,7 +631,7 @@ class SafePlanner:
         if escape_m is None and (cfg.turning_radius_factor > 1.0 or cfg.continuous_curvature):
             attempts.append((tight, None))
         esc_m = max(escape_m or 0.0, min_turning_radius(cfg.drive.vehicle))
-        if body is not None:
+        if body is not None and (escape_m is not None or _margins_near(occ, st, esc_m)):
             attempts.append((tight, (body, esc_m)))
         for i, (c, esc) in enumerate(attempts):
             try:
