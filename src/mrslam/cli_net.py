@@ -143,6 +143,19 @@ def _transport(listen: list[str] | None, connect: list[str] | None, zenoh_config
     raise MrSlamError(f"cannot reach the team network: {last}")
 
 
+
+def _simulated(path: Path) -> None:
+    """Refuse a real-data mission file with a line that says what to run instead: the networked
+    nodes replay the fixed-rate mission (a simulated scenario, or a CSV log with --log)."""
+    from mrslam.io.scenario import is_mission_file, read_toml
+
+    if path.is_file() and is_mission_file(path):
+        kind = read_toml(path)["source"].get("kind")
+        raise MrSlamError(
+            f"{path}: a real-data mission file ([source] kind {kind!r}); the networked team "
+            "runs simulated scenarios (and CSV logs, with --log), not real-data sources yet: "
+            f"run it in process with `mrslam run {path}`")
+
 def robot(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
     id: Annotated[int, typer.Option("--id", help="This robot's id (a follower).")],
@@ -164,6 +177,7 @@ def robot(
     _show_node_logs()
     try:
         _seconds(linger, "--linger")
+        _simulated(scenario)
         key = _key(key_file)
         scn = load_scenario(scenario)
         events = _events(log)
@@ -213,6 +227,7 @@ def leader(
     try:
         _seconds(wait, "--wait")
         _seconds(serve, "--serve")
+        _simulated(scenario)
         key = _key(key_file)
         scn = load_scenario(scenario)
         events = _events(log)
@@ -301,6 +316,7 @@ def team_cmd(
         _fail(MrSlamError("team: only --processes is supported; `mrslam run` runs in-process"))
     try:
         _seconds(timeout, "--timeout", positive=True)
+        _simulated(scenario)
         cfg = load_config(scenario)
         _events(log)  # a bad log stops here, with its one-line message, not in every process
     except MrSlamError as exc:

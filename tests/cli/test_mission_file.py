@@ -101,3 +101,23 @@ def test_the_schema_of_a_mission_file() -> None:
     schema = json.loads(res.output)
     assert set(schema["properties"]) == {"name", "source", "mission"}
     assert "landmark_interval_s" in schema["$defs"]["RealDataConfig"]["properties"]
+
+
+@pytest.mark.parametrize("command", [["leader"], ["robot", "--id", "2"],
+                                     ["team", "run", "--processes"]])
+@pytest.mark.parametrize("file", ["mrclam6.toml", "victoria_park.toml"])
+def test_the_networked_team_refuses_a_mission_file_saying_what_runs_it(
+        command: list[str], file: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    # before any key, transport or data: one line that names the file, its source and the
+    # in-process command
+    monkeypatch.delenv("MRSLAM_TEAM_KEY", raising=False)
+    path = REPO / "configs" / file
+    args = [*command[:2], str(path), *command[2:]] if command[0] == "team" else [
+        command[0], str(path), *command[1:]]
+    res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "o")] if command[0] != "robot"
+                             else args)
+    kind = tomllib.loads(path.read_text())["source"]["kind"]
+    assert res.exit_code == 1, res.output
+    assert f"[source] kind '{kind}'" in res.output and f"mrslam run {path}" in res.output
+    assert res.output.strip().count("\n") == 0, res.output
+    assert not (tmp_path / "o").exists()
