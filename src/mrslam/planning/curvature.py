@@ -282,7 +282,8 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
         cfg = config
         if search.cut_off:
             why = (f"the free cells within {cfg.goal_tolerance_m:g} m of the goal are not "
-                   f"connected to the start's on the {occ.h:g} m occupancy grid (found after "
+                   f"connected to the start's on the {occ.h:g} m occupancy grid (which may close "
+                   f"a gap between safety discs narrower than {2.5 * occ.h:g} m; found after "
                    f"{expansions} expansions)")
         else:
             budget = "budget of" if expansions >= cfg.max_expansions else "search space after"
