@@ -305,3 +305,43 @@ def test_escape_discs_keep_the_tracking_and_robot_chance_margins() -> None:
         [0.5 + robot + 0.5 + z_for_probability(0.01) * 0.2])
     # the safety discs also carry the landmark's own uncertainty: the escape discs lie inside
     assert np.all(p.body_discs(lm, cov).radii < p.discs(lm, cov).radii)
+
+
+def _one_tree_world(ahead_m: float, lateral_m: float = 0.0) -> tuple[World, LandmarkMap]:
+    """The corridor's landmarks, all mapped, plus one 1.2 m tree the map lacks ``ahead_m`` in
+    front of the start (0, 0, 0)."""
+    corridor = corridor_world()
+    n = len(corridor)
+    world = World(ids=np.arange(n + 1, dtype=np.int64),
+                  xy=np.vstack([corridor.xy, [ahead_m, lateral_m]]), z=np.zeros(n + 1),
+                  width=np.append(corridor.width, 1.2))
+    return world, rotated_map(corridor, 0.0)
+
+
+def test_a_start_facing_an_unmapped_tree_refuses_instead_of_driving_into_it() -> None:
+    # the tree's surface 0.7 m ahead: a forward-only car cannot turn away; the initial scan sees
+    # it, so the first plan knows it and answers no path (before: the car drove the plan made
+    # without it and hit it before its next scan)
+    world, lm = _one_tree_world(1.3)
+    assoc = {i: i for i in range(len(lm))}
+    with pytest.raises(UnreachableGoalError, match="cannot turn away") as info:
+        drive_closed_loop(get_planner("safe"), lm, world, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                          (60.0, 0.0), ClosedLoopConfig(), np.random.default_rng(1), assoc)
+    assert info.value.kind == "not_drivable"
+
+
+def test_the_first_plan_keeps_clear_of_an_unmapped_tree_the_initial_scan_saw() -> None:
+    world, lm = _one_tree_world(15.0, 0.5)
+    assoc = {i: i for i in range(len(lm))}
+    for scan in (True, False):
+        res = drive_closed_loop(get_planner("safe"), lm, world, (0.0, 0.0, 0.0),
+                                (0.0, 0.0, 0.0), (60.0, 0.0),
+                                ClosedLoopConfig(initial_scan=scan),
+                                np.random.default_rng(1), assoc)
+        gap = float(np.min(np.hypot(*(res.plans[0] - world.xy[-1]).T))) - 0.6
+        # with the scan the first plan passes the tree's body (grown by the robot) with room;
+        # without it the first plan runs straight through it
+        assert (gap > 0.5) if scan else (gap < 0.0), (scan, gap)
+        ev = evaluate_path(res.true_poses, world.xy, world.width,
+                           DriveConfig().vehicle.radius_m)
+        assert ev.collisions == 0

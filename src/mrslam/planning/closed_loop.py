@@ -1,7 +1,8 @@
 """Closed-loop execution: the robot drives in the true world, localising on the map.
 
 Before moving, the robot scans once where it stands and updates its localiser (``initial_scan``),
-so that the first plan starts from an estimate corrected by the landmarks around the start.
+so that the first plan starts from an estimate corrected by the landmarks around the start and
+keeps clear of the landmarks in view that the map lacks (new obstacles, as in 3.).
 
 Each control period (``DriveConfig.dt_s``):
 
@@ -86,7 +87,7 @@ from mrslam.planning.routing import (
     pursuit_target,
     tracked_blocked,
 )
-from mrslam.sim.sensors import observe_landmarks
+from mrslam.sim.sensors import LandmarkObservations, observe_landmarks
 from mrslam.sim.world import World
 from mrslam.slam.models import G_z, g
 
@@ -106,7 +107,8 @@ class ClosedLoopConfig(BaseModel):
         initial_std_m, initial_std_deg: the localiser's initial position and heading std.
         new_obstacles: add observed landmarks the map lacks as obstacles.
         initial_scan: scan once standing at the start and update the localiser before the first
-            plan (the start estimate is then corrected by the landmarks around the start).
+            plan (the start estimate is then corrected by the landmarks around the start, and
+            the landmarks in view that the map lacks are obstacles of the first plan).
         relative_margins: the safe planner's margins from the landmarks' positions relative to
             the robot, estimated from its own observations and odometry
             (:class:`~mrslam.planning.relative.RelativeLandmarks`, forgotten beyond twice the
@@ -296,8 +298,6 @@ class _Drive:
                 sigma_steer_rad=max(veh.sigma_steer_rad, 1e-3), sigma_range_m=sen.sigma_range_m,
                 sigma_bearing_rad=sen.sigma_bearing_rad, wheelbase_m=self.WB,
                 max_distance_m=2.0 * sen.max_range_m)
-        if cfg.initial_scan:
-            es = self._initial_scan(ts)
         self.known_ids = set(id_to_index) if id_to_index is not None else None
         self.added_ids: set[int] = set()
         self.new_xy: list[FloatArray] = []
@@ -305,6 +305,8 @@ class _Drive:
         self.new_w: list[float] = []
         self.new_rows: dict[int, int] = {}
         self.current_map = landmarks
+        if cfg.initial_scan:
+            es = self._initial_scan(ts)
         self.cache: dict[str, object] = {}
         self.plans: list[FloatArray] = []
         self.t_plan = 0.0
@@ -331,12 +333,12 @@ class _Drive:
         self.reason = ""
 
     def _initial_scan(self, ts: FloatArray) -> FloatArray:
-        """One scan standing at the start; the localiser's corrected start estimate."""
+        """One scan standing at the start: the localiser's corrected start estimate; the
+        landmarks it sees that the map lacks are obstacles of the first plan (else a start
+        facing one would drive into it before the next scan)."""
         obs0 = observe_landmarks((float(ts[0]), float(ts[1]), float(ts[2])), self.world,
                                  self.sen, self.rng, noise=self.cfg.sensor_noise)
-        a0 = self.loc.update(obs0.z, obs0.ids)
-        if self.tracker is not None:
-            self.tracker.update(a0.map_index, obs0.z)
+        self._take_in(obs0)
         return np.asarray(self.loc.pose, dtype=float).copy()
 
     def _first_plan(self, es: FloatArray) -> float:
@@ -492,15 +494,13 @@ class _Drive:
         if self.tracker is not None:
             self.tracker.predict(self.V, self.steer, self.dt)
 
-    def observe(self) -> int:
-        """Step 3: a scan of the true world updates the localiser and the relative landmarks;
-        landmarks the map lacks become obstacles. Returns how many were added."""
-        cfg, loc = self.cfg, self.loc
-        obs = observe_landmarks(self.pose_t, self.world, self.sen, self.rng,
-                                noise=cfg.sensor_noise)
+    def _take_in(self, obs: LandmarkObservations) -> int:
+        """A scan into the localiser, the map's new obstacles (landmarks it lacks) and the
+        relative landmarks; returns how many obstacles were added."""
+        loc = self.loc
         assoc = loc.update(obs.z, obs.ids)
         added = 0
-        if cfg.new_obstacles:
+        if self.cfg.new_obstacles:
             added = _new_obstacles(obs.ids, obs.z, obs.signatures, assoc.map_index, loc,
                                    self.known_ids, self.added_ids, self.new_xy, self.new_cov,
                                    self.new_w, self.sen, self.new_rows, len(self.landmarks))
@@ -514,10 +514,18 @@ class _Drive:
             for i in np.flatnonzero(rows < 0):
                 rows[i] = self.new_rows.get(int(obs.ids[i]), -1)
             self.tracker.update(rows, obs.z)
-            if self.route is not None and self.pursuit is not None and (
-                    not self.force_replan or self.upgrading) and tracked_blocked(
-                    self.route.planner, self.route, self.current_map, loc, self.tracker):
-                self.force_replan, self.upgrading = True, False
+        return added
+
+    def observe(self) -> int:
+        """Step 3: a scan of the true world updates the localiser and the relative landmarks;
+        landmarks the map lacks become obstacles. Returns how many were added."""
+        obs = observe_landmarks(self.pose_t, self.world, self.sen, self.rng,
+                                noise=self.cfg.sensor_noise)
+        added = self._take_in(obs)
+        if self.tracker is not None and self.route is not None and self.pursuit is not None and (
+                not self.force_replan or self.upgrading) and tracked_blocked(
+                self.route.planner, self.route, self.current_map, self.loc, self.tracker):
+            self.force_replan, self.upgrading = True, False
         return added
 
     def replan_around_new_obstacles(self, added: int) -> bool:

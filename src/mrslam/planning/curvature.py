@@ -285,6 +285,10 @@ def hybrid_astar(occ: Occupancy, start: tuple[float, float, float], goal: FloatA
                    f"connected to the start's on the {occ.h:g} m occupancy grid (which may close "
                    f"a gap between safety discs narrower than {2.5 * occ.h:g} m; found after "
                    f"{expansions} expansions)")
+        elif expansions <= 1:
+            why = (f"every arc it can drive from the start's heading meets an obstacle within "
+                   f"{cfg.step_m:g} m (it cannot turn away from what lies just ahead without "
+                   "reversing)")
         else:
             budget = "budget of" if expansions >= cfg.max_expansions else "search space after"
             why = f"exhausted the {budget} {expansions} expansions"
