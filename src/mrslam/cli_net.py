@@ -147,10 +147,9 @@ def _transport(listen: list[str] | None, connect: list[str] | None, zenoh_config
 def _simulated(path: Path) -> None:
     """Refuse a real-data mission file with a line that says what to run instead: the networked
     nodes replay the fixed-rate mission (a simulated scenario, or a CSV log with --log)."""
-    from mrslam.io.scenario import is_mission_file, read_toml
+    from mrslam.io.scenario import source_kind
 
-    if path.is_file() and is_mission_file(path):
-        kind = read_toml(path)["source"].get("kind")
+    if path.is_file() and (kind := source_kind(path)) is not None:
         raise MrSlamError(
             f"{path}: a real-data mission file ([source] kind {kind!r}); the networked team "
             "runs simulated scenarios (and CSV logs, with --log), not real-data sources yet: "

@@ -73,11 +73,19 @@ def load_config(path: str | Path) -> ScenarioConfig:
     return config_from_mapping(read_toml(path), source=str(path))
 
 
+def source_kind(path: str | Path) -> str | None:
+    """A real-data mission file's source kind (its ``[source]`` ``kind``, not the simulator);
+    ``None`` for a simulated scenario."""
+    source = read_toml(path).get("source")
+    if not isinstance(source, Mapping) or source.get("kind", "sim") == "sim":
+        return None
+    return str(source.get("kind"))
+
+
 def is_mission_file(path: str | Path) -> bool:
     """Whether a TOML file is a real-data mission file (a ``[source]`` that is not the
     simulator) rather than a simulated scenario."""
-    source = read_toml(path).get("source")
-    return isinstance(source, Mapping) and source.get("kind", "sim") != "sim"
+    return source_kind(path) is not None
 
 
 def load_mission_file(path: str | Path) -> tuple[MissionFileConfig, Path]:

@@ -402,8 +402,8 @@ class _HybridAStar:
         if self.ds > h:
             return False
         reach = self.ds + h + (0.0 if self.escape is None else self.escape[2])
-        return cut_off(self.occ, np.asarray(self.start[:2]), reach,
-                       np.array([self.gx, self.gy]), self.cfg.goal_tolerance_m + h)
+        return cut_off(self.occ, np.asarray(self.start[:2]), reach, np.asarray(self.goal),
+                       self.cfg.goal_tolerance_m + h)
 
     def arcs(self, n: int) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64],
                                     BoolArray]:

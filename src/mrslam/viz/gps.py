@@ -10,6 +10,7 @@ import numpy as np
 from mrslam.arrays import FloatArray
 from mrslam.errors import InputError
 from mrslam.geometry import compose, transform_points
+from mrslam.scoring.gps import GpsFit
 from mrslam.scoring.score import robot_gps_fits
 from mrslam.viz.style import COLORS, legend_below, robot_color, style, subplots
 
@@ -36,18 +37,20 @@ def _broken_at_gaps(t_s: FloatArray, y: FloatArray, gap_s: float = GAP_S
     return np.insert(t_s, cut, np.nan), np.insert(y, cut, np.nan)
 
 
-def gps_figure(run: MissionRun, title: str | None = None) -> Any:
+def gps_figure(run: MissionRun, title: str | None = None,
+               fits: dict[int, GpsFit] | None = None) -> Any:
     """Left, the GPS frame: the fixes (jumps, never scored, marked), the global map's landmarks
     (marker area proportional to the squared diameter, the signature) and every robot's
     estimated path, put there by the leader's SE(2) fit to its GPS; a merged follower through
     its accepted transform (so the picture shows the merge), one not merged by its own fit
     (dashed). Right: each robot's position error against the GPS over time after its own fit
-    (:func:`~mrslam.scoring.score.robot_gps_fits`, what ``gps_rmse_m`` scores).
+    (:func:`~mrslam.scoring.score.robot_gps_fits`, what ``gps_rmse_m`` scores; ``fits``: those
+    fits when the caller has them).
 
     Raises:
         InputError: the run has no GPS, or no robot's estimate matches it.
     """
-    fits = robot_gps_fits(run)
+    fits = robot_gps_fits(run) if fits is None else fits
     if not fits:
         raise InputError("gps figure: the run has no GPS fixes matching an estimate")
     assert run.truth is not None

@@ -91,8 +91,9 @@ def run_figures(out: Path, run: MissionRun, per_arrival: bool = False,
         from mrslam.scoring.score import robot_gps_fits
         from mrslam.viz.gps import gps_figure
 
-        if robot_gps_fits(run):  # none when no fix matches an estimate in time: no figure
-            save(gps_figure(run), "gps.png")
+        fits = robot_gps_fits(run)
+        if fits:  # none when no fix matches an estimate in time: no figure
+            save(gps_figure(run, fits=fits), "gps.png")
     if per_robot:
         est = ESTIMATOR_TITLE.get(run.estimator, run.estimator)
         for rid, tr in run.robots.items():
