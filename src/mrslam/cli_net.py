@@ -144,19 +144,45 @@ def _transport(listen: list[str] | None, connect: list[str] | None, zenoh_config
 
 
 
-def _simulated(path: Path) -> None:
-    """Refuse a real-data mission file with a line that says what to run instead: the networked
-    nodes replay the fixed-rate mission (a simulated scenario, or a CSV log with --log)."""
-    from mrslam.io.scenario import source_kind
+def _mission(path: Path, log: Path | None, running: int | str | None) -> tuple[Any, Any]:
+    """What a node runs and its recorded stream (or None): a real-data mission file's share for
+    robot ``running`` (``"leader"``: the file's leader; the node reads the source named in the
+    file's ``[source]``, :class:`~mrslam.team.event_mission.StreamShare`), else the simulated
+    scenario (with ``--log``: and the recorded log). ``running`` None: only check the file and
+    the log (returns a mission file's config, None for a scenario)."""
+    from mrslam.io.scenario import load_mission_file, load_scenario, source_kind
 
-    if path.is_file() and (kind := source_kind(path)) is not None:
-        raise MrSlamError(
-            f"{path}: a real-data mission file ([source] kind {kind!r}); the networked team "
-            "runs simulated scenarios (and CSV logs, with --log), not real-data sources yet: "
-            f"run it in process with `mrslam run {path}`")
+    if path.is_file() and source_kind(path) is not None:
+        if log is not None:
+            raise MrSlamError(f"--log: {path} is a real-data mission file; its [source] names "
+                              "the data (give --log with a simulated scenario)")
+        from mrslam.experiments.sources import open_source
+        from mrslam.team.event_mission import StreamShare
+
+        file, folder = load_mission_file(path)
+        if running is None:
+            return file, None
+        robot = file.mission.leader_id if running == "leader" else int(running)
+        stream, truth = open_source(file.source.kind, folder, file.mission)
+        return StreamShare(stream, truth, file.mission, (robot,)), None
+    events = _events(log)
+    return (None if running is None else load_scenario(path)), events
+
+
+def _followers(path: Path, checked: Any) -> list[int]:
+    """The followers of a scenario or a mission file (``checked``: the mission file's config,
+    None for a scenario)."""
+    if checked is not None:
+        m = checked.mission
+        return [r for r in m.robots if r != m.leader_id]
+    from mrslam.io.scenario import load_config
+
+    cfg = load_config(path)
+    return [r.id for r in cfg.robots if r.id != cfg.team.leader_id]
+
 
 def robot(
-    scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
+    scenario: Annotated[Path, typer.Argument(help="Scenario or real-data mission file (TOML).")],
     id: Annotated[int, typer.Option("--id", help="This robot's id (a follower).")],
     connect: Annotated[str, typer.Option(help="Zenoh endpoint of the leader.")] = DEFAULT_ENDPOINT,
     key_file: KeyFile = None,
@@ -168,21 +194,19 @@ def robot(
     log: Log = None,
     insecure: Insecure = False,
 ) -> None:
-    """Run one follower: its share of the simulation (or of a recorded log), its FastSLAM 2.0,
-    its rendezvous."""
-    from mrslam.io.scenario import load_scenario
+    """Run one follower: its share of the mission (a simulated scenario, a recorded log, or a
+    real-data mission file's source), its estimator, its rendezvous."""
     from mrslam.net.nodes import run_follower
 
     _show_node_logs()
     try:
         _seconds(linger, "--linger")
-        _simulated(scenario)
         key = _key(key_file)
-        scn = load_scenario(scenario)
-        events = _events(log)
+        mission, events = _mission(scenario, log, id)
         transport = _transport(None, [connect], zenoh_config, insecure)
         try:
-            stats = run_follower(scn, id, key, transport, team, linger_s=linger, events=events)
+            stats = run_follower(mission, id, key, transport, team, linger_s=linger,
+                                 events=events)
         finally:
             transport.close()
     except MrSlamError as exc:
@@ -195,7 +219,7 @@ def robot(
 
 
 def leader(
-    scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
+    scenario: Annotated[Path, typer.Argument(help="Scenario or real-data mission file (TOML).")],
     listen: Annotated[str, typer.Option(help="Zenoh endpoint to listen on.")] = DEFAULT_ENDPOINT,
     out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (and state).")] = Path(
         "results/leader"),
@@ -214,9 +238,10 @@ def leader(
     """Run the leader: merge maps as they arrive, serve the global map as a Zenoh queryable.
     Exit code 1 if a follower's map is missing at the end, 3 if a rendezvous gave no
     transform (as `mrslam run`), 4 if a map was refused or quarantined or a follower is not in
-    the global map (each refusal is printed with its reason)."""
+    the global map (each refusal is printed with its reason). A real-data mission file's maps
+    sent on a timer may find no transform or be refused (printed, as by `mrslam run FILE`):
+    there only a quarantined map or a follower missing from the global map is an error."""
     from mrslam.io.folders import check_writable
-    from mrslam.io.scenario import load_scenario
     from mrslam.net.nodes import LeaderNode
     from mrslam.net.output import write_leader_results
     from mrslam.net.state import STATE_FILE
@@ -226,17 +251,17 @@ def leader(
     try:
         _seconds(wait, "--wait")
         _seconds(serve, "--serve")
-        _simulated(scenario)
         key = _key(key_file)
-        scn = load_scenario(scenario)
-        events = _events(log)
+        _mission(scenario, log, None)  # a bad file or log: one line, before anything is written
         check_writable(out)
+        t0 = time.perf_counter()
+        mission, events = _mission(scenario, log, "leader")
         if not resume and (out / STATE_FILE).exists():
             (out / STATE_FILE).unlink()
         revoked_ids = _revoked(revoked)
         transport = _transport([listen], None, zenoh_config, insecure)
         try:
-            node = LeaderNode(scn, key, transport, team, state_dir=out, events=events,
+            node = LeaderNode(mission, key, transport, team, state_dir=out, events=events,
                               revoked=revoked_ids)
             typer.echo(f"leader {node.leader}: listening on {listen} (team {team!r}: maps and "
                        f"heartbeats on {robots_key(team)}, queries on {mission_key(team)} and "
@@ -244,7 +269,8 @@ def leader(
                        f"{len(node.expected_keys)} rendezvous expected from robots "
                        f"{sorted(node.followers)}, state in {out / STATE_FILE}", err=True)
             node.run(wait_s=wait)
-            write_leader_results(out, node, " ".join(["mrslam", *sys.argv[1:]]))
+            write_leader_results(out, node, " ".join(["mrslam", *sys.argv[1:]]),
+                                 time.perf_counter() - t0)
             if serve > 0:
                 time.sleep(serve)
         finally:
@@ -265,6 +291,11 @@ def leader(
                    f"{rv.get('check', '')}", err=True)
     for (f, k), why in sorted(node.quarantined.items()):
         typer.echo(f"quarantined: the map of robot {f}, rendezvous {k}: {why}", err=True)
+    # a real-data source sends maps on a timer too: one that gives no transform or is refused
+    # is reported (as by `mrslam run FILE`), the exit code asks only that every follower is in
+    from mrslam.team.share import SimShare
+
+    real_data = not isinstance(node.share, SimShare)
     in_map = set(node.merger.global_map.robots) if node.merger is not None else {node.leader}
     out_of = sorted(node.followers - in_map)
     fused = {"kalman": "Kalman fusion", "intersection": "covariance intersection"}[node.fusion]
@@ -276,12 +307,12 @@ def leader(
                    "(follower, k): those followers' maps are not in the global map", err=True)
         raise typer.Exit(1)
     failed = [rv for rv in node.records() if not rv.get("success", True)]
-    if failed:
+    if failed and not real_data:
         typer.echo(f"error: {len(failed)} rendezvous gave no transform (robot "
                    f"{', '.join(str(rv['follower_id']) for rv in failed)}); the global map lacks "
                    "those maps", err=True)
         raise typer.Exit(EXIT_RENDEZVOUS_FAILED)
-    if refused or node.quarantined or out_of:
+    if (refused and not real_data) or node.quarantined or out_of:
         typer.echo(f"error: {len(refused)} map(s) refused, {len(node.quarantined)} quarantined; "
                    f"robots not in the global map: {out_of or 'none'}", err=True)
         raise typer.Exit(EXIT_REFUSED)
@@ -294,7 +325,7 @@ def _free_port() -> int:
 
 
 def team_cmd(
-    scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
+    scenario: Annotated[Path, typer.Argument(help="Scenario or real-data mission file (TOML).")],
     processes: Annotated[bool, typer.Option(
         "--processes", help="Start the leader and every robot as separate processes.")] = False,
     out: Annotated[Path, typer.Option(
@@ -308,16 +339,15 @@ def team_cmd(
     log: Log = None,
 ) -> None:
     """Start the leader and every follower on 127.0.0.1 and wait for them (with --log, every
-    process runs on the recorded log)."""
-    from mrslam.io.scenario import load_config
-
+    process runs on the recorded log; with a real-data mission file, every process reads its
+    source)."""
     if not processes:
         _fail(MrSlamError("team: only --processes is supported; `mrslam run` runs in-process"))
     try:
         _seconds(timeout, "--timeout", positive=True)
-        _simulated(scenario)
-        cfg = load_config(scenario)
-        _events(log)  # a bad log stops here, with its one-line message, not in every process
+        # a bad file or log stops here, with its one-line message, not in every process
+        checked, _ = _mission(scenario, log, None)
+        followers = _followers(scenario, checked)
     except MrSlamError as exc:
         _fail(exc)
     from mrslam.io.folders import check_writable
@@ -338,7 +368,6 @@ def team_cmd(
         _fail(exc)
     from_log = [] if log is None else ["--log", str(log)]
     endpoint = f"{'tls' if tls else 'tcp'}/127.0.0.1:{port or _free_port()}"
-    followers = [r.id for r in cfg.robots if r.id != cfg.team.leader_id]
     zcfg: dict[str, list[str]] = {}
     if tls:
         from mrslam.net.tls import make_team_tls
@@ -361,17 +390,15 @@ def team_cmd(
                                             "--out", str(out), "--no-resume", *from_log,
                                             *zcfg.get("leader", [])], env=env,
                                            stdout=lf, stderr=subprocess.STDOUT)
-        for r in cfg.robots:
-            if r.id == cfg.team.leader_id:
-                continue
-            fh = open(logs / f"robot_{r.id}.log", "wb")
+        for r in followers:
+            fh = open(logs / f"robot_{r}.log", "wb")
             handles.append(fh)
-            kf = out / "keys" / f"robot_{r.id}.key"
-            write_robot_key(kf, secret.secret, r.id)
-            procs[f"robot {r.id}"] = subprocess.Popen(
-                [*py, "robot", str(scenario), "--id", str(r.id), "--connect", endpoint,
+            kf = out / "keys" / f"robot_{r}.key"
+            write_robot_key(kf, secret.secret, r)
+            procs[f"robot {r}"] = subprocess.Popen(
+                [*py, "robot", str(scenario), "--id", str(r), "--connect", endpoint,
                  "--linger", "60", "--key-file", str(kf), *from_log,
-                 *zcfg.get(f"robot-{r.id}", [])],
+                 *zcfg.get(f"robot-{r}", [])],
                 env=robot_env, stdout=fh,
                 stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout

@@ -452,17 +452,6 @@ class ScenarioConfig(_Model):
             return "joint"
         return "kalman"
 
-    @property
-    def networked_map_fusion(self) -> Literal["kalman", "intersection"]:
-        """How a networked leader builds it (it receives the followers' maps, not their
-        graphs): ``team.global_map``, or unset, ``kalman`` (InputError for ``joint``)."""
-        fusion = self.team.global_map or "kalman"
-        if fusion == "joint":
-            raise InputError("team.global_map = 'joint' needs every robot's smoother in one "
-                             "process; a networked leader receives the followers' maps only "
-                             "(use 'kalman' or 'intersection', or leave it unset)")
-        return fusion
-
     def sensor_for(self, robot: RobotConfig) -> SensorConfig:
         return robot.sensor or self.sensor
 
@@ -662,12 +651,11 @@ class RealDataConfig(_Model):
         if self.leader_id not in self.robots:
             raise ValueError(f"leader {self.leader_id} is not among the robots "
                              f"{list(self.robots)}")
-        if self.global_map == "joint" and self.estimator != "smoother":
-            raise ValueError("global_map: 'joint' needs estimator 'smoother' (the robots' "
-                             "factor graphs), got estimator 'fastslam'")
-        if self.global_map == "joint" and self.association != "known":
-            raise ValueError("global_map: 'joint' needs association 'known' (one variable per "
-                             "landmark id across the robots)")
+        if self.global_map == "joint" and (self.estimator, self.association) != ("smoother",
+                                                                                "known"):
+            raise ValueError("global_map: 'joint' needs estimator 'smoother' and association "
+                             "'known' (the robots' factor graphs, one variable per landmark id), "
+                             f"got {self.estimator!r} and {self.association!r}")
         return self
 
     def with_(self, **changes: object) -> RealDataConfig:

@@ -106,18 +106,18 @@ def test_the_schema_of_a_mission_file() -> None:
 @pytest.mark.parametrize("command", [["leader"], ["robot", "--id", "2"],
                                      ["team", "run", "--processes"]])
 @pytest.mark.parametrize("file", ["mrclam6.toml", "victoria_park.toml"])
-def test_the_networked_team_refuses_a_mission_file_saying_what_runs_it(
+def test_the_networked_team_refuses_a_log_beside_a_mission_file(
         command: list[str], file: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    # before any key, transport or data: one line that names the file, its source and the
-    # in-process command
-    monkeypatch.delenv("MRSLAM_TEAM_KEY", raising=False)
+    # a mission file's [source] names its data: a --log beside it is refused in one line that
+    # names the option and the file, before any transport or data is touched
+    monkeypatch.setenv("MRSLAM_TEAM_KEY", "ab" * 32)
     path = REPO / "configs" / file
     args = [*command[:2], str(path), *command[2:]] if command[0] == "team" else [
         command[0], str(path), *command[1:]]
+    args += ["--log", str(tmp_path)]
     res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "o")] if command[0] != "robot"
                              else args)
-    kind = tomllib.loads(path.read_text())["source"]["kind"]
     assert res.exit_code == 1, res.output
-    assert f"[source] kind '{kind}'" in res.output and f"mrslam run {path}" in res.output
+    assert f"--log: {path} is a real-data mission file" in res.output
     assert res.output.strip().count("\n") == 0, res.output
     assert not (tmp_path / "o").exists()

@@ -81,7 +81,8 @@ def test_victoria_park_settings_are_checked(vp_dir) -> None:
     with pytest.raises(InputError, match="drop_misses needs association 'unknown' and "
                                          "estimator 'fastslam'"):
         _mission(estimator="smoother")
-    with pytest.raises(InputError, match="global_map: 'joint' needs association 'known'"):
+    with pytest.raises(InputError, match="global_map: 'joint' needs estimator 'smoother' and "
+                                         "association 'known'"):
         _mission(estimator="smoother", drop_misses=0, global_map="joint")
     assert _mission(estimator="smoother", drop_misses=0).map_fusion == "intersection"
     with pytest.raises(InputError, match=r"robots: a Victoria Park drive cut into 1 robot"):

@@ -15,6 +15,7 @@ from mrslam.io.scenario import load_scenario
 from mrslam.slam.smoother import Smoother, joint_landmark_map
 from mrslam.team import run_mission
 from mrslam.team.mission import MissionResult
+from mrslam.team.share import SimShare
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +127,8 @@ def test_unset_the_map_is_joint_in_process_for_the_smoother_and_kalman_otherwise
     assert cfg(estimator="smoother").map_fusion == "joint"
     assert cfg(estimator="smoother", association="unknown").map_fusion == "kalman"
     assert cfg(estimator="fastslam").map_fusion == "kalman"
-    assert cfg(estimator="smoother").networked_map_fusion == "kalman"
+    assert SimShare(load_scenario(path, {"filter": {"estimator": "smoother"}}), (1,)
+                    ).networked_fusion == "kalman"
     # the in-process default is the joint graph (a networked leader builds the Kalman fusion of
     # the maps it receives: tests/regression/test_team_net.py)
     sc = load_scenario(path, {"filter": {"estimator": "smoother"}})

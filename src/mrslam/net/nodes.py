@@ -1,10 +1,11 @@
 """The networked team: a leader node and follower nodes exchanging authenticated messages.
 
-Every process takes in the same event stream as the in-process mission, through the same intake
-(:func:`mrslam.team.mission.mission_source`: the scenario simulated with the same seeds, or a
-recorded CSV log), so each knows when its rendezvous happen, and runs it through the same mission
-engine (:class:`mrslam.team.engine.Engine`) with only its own robot's estimator, snapshotted by
-the in-process mission's own functions. A follower
+Every process takes in the same event stream as the in-process mission, through its share of
+the mission (:class:`mrslam.team.share.MissionShare`: the scenario simulated with the same seeds
+or a recorded CSV log, :class:`~mrslam.team.share.SimShare`; or a real-data source such as
+MRCLAM or Victoria Park, :class:`~mrslam.team.event_mission.StreamShare`), so each knows when
+its rendezvous happen, and runs it through the same mission engine
+(:class:`mrslam.team.engine.Engine`) with only its own robot's estimator. A follower
 publishes a map message at each of its rendezvous and resends every message the leader has not
 acknowledged.
 The leader takes a snapshot of its own side at each rendezvous (its map, pose and measurement of
@@ -23,6 +24,7 @@ import base64
 import binascii
 import json
 import logging
+import math
 import os
 import queue
 import threading
@@ -35,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from mrslam.errors import InputError, MrSlamError, NetworkError
-from mrslam.events import EventLog, Sighting
+from mrslam.events import EventLog
 from mrslam.io.folders import global_map_to_dict
 from mrslam.io.results import map_from_dict, map_to_dict
 from mrslam.maps import LandmarkMap
@@ -69,19 +71,10 @@ from mrslam.net.transport import (
     robots_key,
 )
 from mrslam.sim.scenario import Scenario, SimulationLog
-from mrslam.team.engine import Encounter, Engine, MapArrival, StepRobot, arrival_schedule
-from mrslam.team.mission import (
-    MissionResult,
-    final_global_map,
-    follower_message,
-    leader_snapshot,
-    mission_encounters,
-    mission_result,
-    mission_source,
-    new_merger,
-    rendezvous_events,
-)
+from mrslam.team.engine import MapArrival
+from mrslam.team.mission import mission_source
 from mrslam.team.rendezvous import FollowerMessage, LeaderSnapshot
+from mrslam.team.share import MissionShare, SimShare
 
 log = logging.getLogger(__name__)
 
@@ -117,31 +110,36 @@ class RateLimiter:
 class LeaderNode:
     """The leader's process: its own filter, incoming maps, the global map.
 
-    The input is the in-process mission's (:func:`mrslam.team.mission.mission_source`): ``events``
-    (a recorded stream, :func:`mrslam.io.csvlog.read_log`), else ``sim`` (default: simulate the
-    scenario). ``key`` is the team secret (every follower's link key is derived from it). The
+    ``mission`` is the leader's share of the mission (:class:`~mrslam.team.share.MissionShare`,
+    running the leader's robot), or a scenario: then the input is the in-process mission's
+    (:class:`~mrslam.team.share.SimShare`): ``events`` (a recorded stream,
+    :func:`mrslam.io.csvlog.read_log`), else ``sim`` (default: simulate the scenario). ``key`` is
+    the team secret (every follower's link key is derived from it). The
     leader picks a random mission id (kept in its state, so a restarted leader continues the
     same mission) and answers ``mission`` queries with it; every message of another mission is
     refused.
     """
 
-    def __init__(self, scenario: Scenario, key: bytes | Keys, transport: Transport,
+    def __init__(self, mission: Scenario | MissionShare, key: bytes | Keys, transport: Transport,
                  team: str = "team", state_dir: Path | None = None,
                  sim: SimulationLog | None = None, now: Callable[[], float] = time.time,
                  freshness_s: float = FRESHNESS_S, inbox_size: int = 10_000,
                  events: EventLog | None = None, revoked: frozenset[int] = frozenset()):
-        self.scenario = scenario
+        if not isinstance(mission, Scenario) and (sim is not None or events is not None):
+            raise InputError("a mission share brings its own source: no sim or events with it")
+        share: MissionShare = (SimShare(mission, (mission.config.team.leader_id,), sim, events)
+                               if isinstance(mission, Scenario) else mission)
+        #: the leader's share of the mission (its result: the records, the global map)
+        self.result = self.share = share
         #: robots whose keys are revoked: every message signed with their link key is refused
         self.revoked = frozenset(int(r) for r in revoked)
-        cfg = scenario.config
         try:
             #: the final global map's fusion (a networked leader has the followers' maps only)
-            self.fusion = cfg.networked_map_fusion
+            self.fusion = share.networked_fusion
         except InputError as exc:
             raise NetworkError(str(exc)) from None
-        stream, self.sim = mission_source(scenario, sim, events)
-        self.leader = cfg.team.leader_id
-        self.followers = set(self.sim.robots) - {self.leader}
+        self.leader = share.leader_id
+        self.followers = set(share.robot_ids) - {self.leader}
         keys = as_keyring(key)
         if not isinstance(keys, TeamSecret):
             raise NetworkError("the leader needs the team secret, not one robot's key")
@@ -150,15 +148,13 @@ class LeaderNode:
         self.transport = transport
         self.now = now
         self.freshness_s = freshness_s
-        self.result = mission_result(scenario, self.sim, (self.leader,))
-        self.runner = self.result.runners[self.leader]
-        self.events = rendezvous_events(self.sim, self.leader, cfg.team.rendezvous_gap_s)
-        self._dt = cfg.sim.dt_control_s
-        encounters = mission_encounters((e for e in stream if isinstance(e, Sighting)),
-                                        self.leader, cfg.team.rendezvous_gap_s, self._dt)
+        if self.leader not in share.running:
+            raise InputError(f"the leader's share does not run the leader's robot {self.leader}")
+        self._dt = share.tick_s
+        #: the mission clock's last step (the leader's route, the last rendezvous)
+        self.end = math.ceil((share.end_s - share.start_s) / self._dt - 1e-9)
         # the mission engine on the leader's own robot; a rendezvous takes its snapshot
-        self.engine = Engine(stream, {self.leader: StepRobot(self.runner)},
-                             arrival_schedule(encounters, {}, 0.0), self._snapshot)
+        self.engine = share.engine(self._snapshot)
         self.expected_keys = {(f, k) for f, k in self._all_keys()}
         self.snapshots: dict[tuple[int, int], LeaderSnapshot] = {}
         self.pending: dict[tuple[int, int], MapMessage] = {}
@@ -173,7 +169,7 @@ class LeaderNode:
         self.accepted = 0
         self.restored_records: list[dict[str, Any]] = []
         self.state_dir = state_dir
-        self.scenario_digest = scenario_digest(cfg)
+        self.scenario_digest = scenario_digest(share.config, share.source)
         # only authenticated messages enter the inbox: a flood of forgeries cannot fill it
         self._inbox: queue.Queue[tuple[Envelope, bytes]] = queue.Queue(maxsize=inbox_size)
         self._limiter = RateLimiter()
@@ -207,11 +203,14 @@ class LeaderNode:
     def _all_keys(self) -> list[tuple[int, int]]:
         counts: Counter[int] = Counter()
         out = []
-        for step in sorted(self.events):
-            for f, _ in self.events[step]:
-                out.append((f, counts[f]))
-                counts[f] += 1
+        for a in self.share.arrivals:
+            out.append((a.follower_id, counts[a.follower_id]))
+            counts[a.follower_id] += 1
         return out
+
+    def _time(self, step: int) -> float:
+        """The mission clock at ``step`` [s, the source's clock]."""
+        return self.share.start_s + step * self._dt
 
     def _next_seq(self) -> int:
         self._seq = max(self._seq + 1, time.time_ns() // 1000)
@@ -313,8 +312,7 @@ class LeaderNode:
             rejected = Counter(self.rejected)
         new = rejected - self._summarised
         self._last_summary, self._summarised = now, rejected
-        dt = self.sim.robots[self.leader].dt_s
-        end = max([self.sim.robots[self.leader].n_steps, *self.events])
+        dt, end = self._dt, self.end
         missing = self.missing
         log.info("leader %d: mission time %.0f/%.0f s; merged %d/%d rendezvous%s; accepted %d "
                  "maps, %d heartbeats, %d queries; rejected %d%s", self.leader,
@@ -418,8 +416,7 @@ class LeaderNode:
 
     def _ack(self, robot: int) -> None:
         done = tuple(sorted(k for f, k in self.done if f == robot))
-        ack = AckMessage(self.leader, self._next_seq(), self.clock * self.sim.robots[
-            self.leader].dt_s, robot, done)
+        ack = AckMessage(self.leader, self._next_seq(), self._time(self.clock), robot, done)
         self.transport.publish(ack_key(self.team, robot),
                                encode(ack, self.keys, self.mission, link=robot))
 
@@ -469,7 +466,7 @@ class LeaderNode:
                     "cov_T": None if e.cov_T is None else np.asarray(e.cov_T).tolist()}
         return {"leader_id": self.leader,
                 "scenario": self.scenario_digest, "team": self.team,
-                "robots": sorted(self.sim.robots),
+                "robots": sorted(self.share.robot_ids),
                 "mission": self.mission.hex(),
                 "last_seq": {str(k): v for k, v in self.last_seq.items()},
                 "done": sorted([list(k) for k in self.done]),
@@ -495,7 +492,7 @@ class LeaderNode:
         st = read_state(path, self.keys.state_key())  # authenticated and strictly validated
         if st.leader_id != self.leader:
             raise NetworkError(f"{path}: the state of leader {st.leader_id}, not {self.leader}")
-        mine = (self.scenario_digest, self.team, sorted(self.sim.robots))
+        mine = (self.scenario_digest, self.team, sorted(self.share.robot_ids))
         if (st.scenario, st.team, list(st.robots)) != mine:
             raise NetworkError(
                 f"{path}: refusing to resume another mission's state: it belongs to scenario "
@@ -511,7 +508,7 @@ class LeaderNode:
             self.accepted = st.accepted
             self.rejected.update(st.rejected)
             self.quarantined = {(f, k): why for f, k, why in st.quarantined}
-            merger = new_merger(self.result, LandmarkMap.empty(self.leader))
+            merger = self.share.new_merger(LandmarkMap.empty(self.leader))
             for rid, e in sorted(st.entries.items(), key=lambda kv: int(kv[0])):
                 m = map_from_dict(e.map, f"{path}: entries.{rid}.map")
                 merger.update_follower(m, list(e.T), None if e.cov_T is None
@@ -538,22 +535,21 @@ class LeaderNode:
         """One control step of the mission clock (the leader's filter stops at its route's end
         but rendezvous can still happen: robots that have finished stay where they are)."""
         self.clock += 1
-        self.engine.advance_to(self.clock * self._dt)
+        self.engine.advance_to(self._time(self.clock))
+        if self.clock >= self.end:
+            self.engine.finish()  # the arrivals after the stream's last instant
         with self._lock:
             self._process_ready()
 
     def _snapshot(self, a: MapArrival) -> None:
         """A rendezvous: the leader's side of it, kept until the follower's map arrives."""
-        assert a.encounter is not None
-        step = round(a.time_s / self._dt)
         f = a.follower_id
         k = sum(1 for (ff, _) in self.snapshots if ff == f)
-        self.snapshots[(f, k)] = leader_snapshot(self.result, a.encounter, step, k)
+        self.snapshots[(f, k)] = self.share.snapshot(a, k)
 
     def run(self, wait_s: float = 30.0, progress: Callable[[int], None] | None = None) -> None:
         """Run the leader's own filter to its end, then wait up to ``wait_s`` for missing maps."""
-        end = max([self.sim.robots[self.leader].n_steps, *self.events])
-        while self.clock < end:
+        while self.clock < self.end:
             self.step()
             self.drain()
             self.log_summary()
@@ -579,7 +575,7 @@ class LeaderNode:
 
     def finish(self) -> None:
         with self._lock:
-            final_global_map(self.result, self.fusion)
+            self.share.finish(self.fusion)
             self._persist()
 
     @property
@@ -622,9 +618,9 @@ def request(transport: Transport, key: bytes | Keys, client_id: int, team: str, 
     return unseal(link_key, msg.body, nonce)
 
 
-def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport: Transport,
-                 team: str = "team", sim: SimulationLog | None = None, linger_s: float = 30.0,
-                 resend_s: float = 0.5, heartbeat_s: float = 2.0,
+def run_follower(mission: Scenario | MissionShare, robot_id: int, key: bytes | Keys,
+                 transport: Transport, team: str = "team", sim: SimulationLog | None = None,
+                 linger_s: float = 30.0, resend_s: float = 0.5, heartbeat_s: float = 2.0,
                  stop: threading.Event | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
@@ -635,26 +631,31 @@ def run_follower(scenario: Scenario, robot_id: int, key: bytes | Keys, transport
     Nothing is sent before the leader has told us its mission (asked again at every resend
     while maps are unacknowledged, so a restarted leader with a new mission gets every map
     again); messages wait in the robot until then. ``clock`` and ``sleep`` time the resends
-    and the lingering (a test may pass a simulated clock). The input is the in-process
-    mission's, as for :class:`LeaderNode`: ``events`` (a recorded stream), else ``sim``."""
+    and the lingering (a test may pass a simulated clock). ``mission`` is this robot's share
+    of the mission (running ``robot_id``), or a scenario, as for :class:`LeaderNode`
+    (``events``, else ``sim``)."""
     keys = as_keyring(key)
     if keys.link_key(robot_id) is None:
         raise NetworkError(f"--id {robot_id}: the key file holds another robot's key")
-    stream, sim = mission_source(scenario, sim, events)
-    cfg = scenario.config
-    leader = cfg.team.leader_id
-    if robot_id not in sim.robots or robot_id == leader:
-        raise MrSlamError(f"--id: robot {robot_id} is not a follower of this scenario "
-                          f"(followers: {sorted(set(sim.robots) - {leader})})")
-    result = mission_result(scenario, sim, (robot_id,))
-    dt = sim.robots[robot_id].dt_s
-    mine = [e for e in mission_encounters((e for e in stream if isinstance(e, Sighting)), leader,
-                                          cfg.team.rendezvous_gap_s, dt)
-            if e.follower_id == robot_id]
-    node = _FollowerLink(robot_id, leader, keys, transport, team, result, dt, resend_s)
+    if isinstance(mission, Scenario):
+        _, sim = mission_source(mission, sim, events)
+        robots, leader = tuple(sim.robots), mission.config.team.leader_id
+    else:
+        if sim is not None or events is not None:
+            raise InputError("a mission share brings its own source: no sim or events with it")
+        robots, leader = mission.robot_ids, mission.leader_id
+    if robot_id not in robots or robot_id == leader:
+        raise MrSlamError(f"--id: robot {robot_id} is not a follower of this mission "
+                          f"(followers: {sorted(set(robots) - {leader})})")
+    # (the simulation made once: a recorded stream is read again, cheaply)
+    share: MissionShare = (SimShare(mission, (robot_id,), None if events is not None else sim,
+                                    events) if isinstance(mission, Scenario) else mission)
+    if robot_id not in share.running:
+        raise InputError(f"this share runs robots {list(share.running)}, not robot {robot_id}")
+    node = _FollowerLink(robot_id, leader, keys, transport, team, share, resend_s)
     transport.subscribe(ack_key(team, robot_id), node.on_ack)
     node.ask_mission()
-    if not _follow_mission(node, stream, sim, mine, heartbeat_s, stop, clock):
+    if not _follow_mission(node, heartbeat_s, stop, clock):
         return node.stats()
     _linger(node, linger_s, stop, clock, sleep)
     with node.lock:
@@ -666,10 +667,10 @@ class _FollowerLink:
     map messages by rendezvous and those the leader has acknowledged."""
 
     def __init__(self, robot_id: int, leader: int, keys: Keys, transport: Transport, team: str,
-                 result: MissionResult, dt: float, resend_s: float) -> None:
+                 share: MissionShare, resend_s: float) -> None:
         self.robot_id, self.leader, self.keys = robot_id, leader, keys
-        self.transport, self.team, self.result = transport, team, result
-        self.dt, self.resend_s = dt, resend_s
+        self.transport, self.team, self.share = transport, team, share
+        self.dt, self.resend_s = share.tick_s, resend_s
         self.maps: dict[int, MapMessage] = {}
         self.acked: set[int] = set()
         self.lock = threading.Lock()
@@ -741,40 +742,38 @@ class _FollowerLink:
 
     def rendezvous(self, a: MapArrival) -> None:
         """A rendezvous: this robot's map message for it, sent now and resent until acked."""
-        assert a.encounter is not None
-        robot_id, dt = self.robot_id, self.dt
-        step = round(a.time_s / dt)
+        step = round((a.time_s - self.share.start_s) / self.dt)
         k = len(self.maps)
-        fm = follower_message(self.result, a.encounter, step, k)
-        assert fm.z_other_self is not None  # (a rendezvous message has it)
-        self.maps[k] = MapMessage(robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,
+        fm = self.share.message(a, k)
+        self.maps[k] = MapMessage(self.robot_id, _seq(step, 1), fm.time_s, k, fm.map, fm.pose,
                                   fm.pose_cov, fm.z_other_self)
         self.send_map(k)
 
 
-def _follow_mission(node: _FollowerLink, stream: EventLog, sim: SimulationLog,
-                    mine: list[Encounter], heartbeat_s: float, stop: threading.Event | None,
+def _follow_mission(node: _FollowerLink, heartbeat_s: float, stop: threading.Event | None,
                     clock: Callable[[], float]) -> bool:
     """The mission engine on this robot alone, step by step: its map message at each of its
-    rendezvous (``mine``), its pose every ``heartbeat_s`` once the leader's mission is known,
-    the resends every ``resend_s``; False when ``stop`` ends it early."""
-    robot_id, dt, result = node.robot_id, node.dt, node.result
+    rendezvous, its pose every ``heartbeat_s`` once the leader's mission is known, the resends
+    every ``resend_s``; False when ``stop`` ends it early."""
+    robot_id, dt, share = node.robot_id, node.dt, node.share
     every_hb = max(1, round(heartbeat_s / dt))
     last_resend = clock()
     # the mission engine on this robot alone; its rendezvous send its map
-    engine = Engine(stream, {robot_id: StepRobot(result.runners[robot_id])},
-                    arrival_schedule(mine, {}, 0.0), node.rendezvous)
+    engine = share.engine(node.rendezvous)
     # a robot that has finished its route stays put and can still meet the leader
-    last_step = max([sim.robots[robot_id].n_steps, *(round(e.time_s / dt) for e in mine)])
+    last_step = math.ceil((share.end_s - share.start_s) / dt - 1e-9)
     for step in range(1, last_step + 1):
         if stop is not None and stop.is_set():
             return False
         n_sent = len(node.maps)
-        engine.advance_to(step * dt)
+        engine.advance_to(share.start_s + step * dt)
+        if step == last_step:
+            engine.finish()  # the arrivals after the stream's last instant
         if len(node.maps) == n_sent and step % every_hb == 0 and (m := node.current()) is not None:
-            pose, cov = result.filters[robot_id].pose_estimate()
+            pose, cov = share.pose(robot_id)
             node.transport.publish(pose_key(node.team, robot_id), encode(
-                PoseMessage(robot_id, _seq(step, 0), step * dt, pose, cov), node.keys, m))
+                PoseMessage(robot_id, _seq(step, 0), share.start_s + step * dt, pose, cov),
+                node.keys, m))
         if clock() - last_resend > node.resend_s:
             last_resend = clock()
             node.tick()

@@ -23,7 +23,7 @@ arrays are ``{"dtype": "<f8" | "<i8", "shape": [...], "data": <bytes, little-end
   (N, 2, 2) [m^2], ``signatures`` f8 (N, 2) [m], ``counts`` i8 (N,), optionally
   ``shape_covs`` f8 (N, 2, 2) [m^2] (the gauge-free covariances)}, ``pose`` f8 (3,) and
   ``pose_cov`` f8 (3, 3) in the follower's frame, ``z_other_self`` f8 (2,) (range [m], bearing
-  [rad]) of the leader.
+  [rad]) of the leader, or nil for a map sent on a timer (no encounter).
 - ``"pose"`` (any robot, heartbeat): ``pose`` f8 (3,), ``pose_cov`` f8 (3, 3); ``seq`` strictly
   increasing per sender (heartbeats only: maps never shadow them).
 - ``"ack"`` (leader -> follower): ``robot`` (int), ``done`` (list of the follower's rendezvous
@@ -89,7 +89,8 @@ class MapMessage:
     map: LandmarkMap
     pose: FloatArray
     pose_cov: FloatArray
-    z_other_self: FloatArray
+    #: None: a map sent on a timer, with no encounter (a real-data source's periodic map)
+    z_other_self: FloatArray | None
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, MapMessage):
@@ -98,7 +99,9 @@ class MapMessage:
                 and self.time_s == other.time_s and self.rendezvous == other.rendezvous
                 and self.map == other.map and np.array_equal(self.pose, other.pose)
                 and np.array_equal(self.pose_cov, other.pose_cov)
-                and np.array_equal(self.z_other_self, other.z_other_self))
+                and ((self.z_other_self is None) == (other.z_other_self is None))
+                and (self.z_other_self is None or other.z_other_self is None
+                     or np.array_equal(self.z_other_self, other.z_other_self)))
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -254,7 +257,8 @@ def _payload(msg: Message) -> dict[str, Any]:
                         **({} if m.shape_covs is None else
                            {"shape_covs": _arr(m.shape_covs, "<f8")})},
                 "pose": _arr(msg.pose, "<f8"), "pose_cov": _arr(msg.pose_cov, "<f8"),
-                "z_other_self": _arr(msg.z_other_self, "<f8")}
+                "z_other_self": (None if msg.z_other_self is None
+                                 else _arr(msg.z_other_self, "<f8"))}
     if isinstance(msg, AckMessage):
         return {"type": "ack", "time_s": float(msg.time_s), "robot": int(msg.robot),
                 "done": [int(k) for k in msg.done]}
@@ -490,11 +494,13 @@ def _map_message(sender: int, seq: int, t: float, body: dict[str, object]) -> Ma
         raise BadMessage("bad_field", "robot_id differs from the sender")
     lm = _landmark_map(body["map"], sender)
     pose, cov = _pose_fields(body)
-    z = _unarr(body["z_other_self"], "z_other_self", "<f8", (2,))
-    if z[0] < 0:
-        raise BadMessage("bad_field", "z_other_self: negative range")
-    _bounded(z[0], "range", "z_other_self")
-    _bounded(z[1], "angle", "z_other_self")
+    z = None
+    if body["z_other_self"] is not None:
+        z = _unarr(body["z_other_self"], "z_other_self", "<f8", (2,))
+        if z[0] < 0:
+            raise BadMessage("bad_field", "z_other_self: negative range")
+        _bounded(z[0], "range", "z_other_self")
+        _bounded(z[1], "angle", "z_other_self")
     return MapMessage(sender, seq, t, _int(body["rendezvous"], "rendezvous"), lm, pose, cov, z)
 
 

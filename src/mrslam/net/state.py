@@ -75,12 +75,15 @@ class LeaderState(_Strict):
         return v
 
 
-def scenario_digest(config: BaseModel) -> str:
-    """SHA-256 (hex) of a scenario's settings as canonical JSON: equal for the same scenario
-    (seed included) in every process, different for any other."""
+def scenario_digest(config: BaseModel, source: str | None = None) -> str:
+    """SHA-256 (hex) of a scenario's settings as canonical JSON (with ``source``, the data a
+    real-data mission reads, when given): equal for the same mission (seed included) in every
+    process, different for any other."""
     import hashlib
 
-    return hashlib.sha256(_canonical(config.model_dump(mode="json"))).hexdigest()
+    dump = config.model_dump(mode="json")
+    return hashlib.sha256(_canonical(dump if source is None else {"settings": dump,
+                                                                  "source": source})).hexdigest()
 
 
 def _canonical(obj: Any) -> bytes:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import secrets
 from dataclasses import dataclass, field
 
-from mrslam.errors import NetworkError
 from mrslam.net.schema import MapMessage, decode, encode
 from mrslam.team.rendezvous import FollowerMessage
 
@@ -23,9 +22,6 @@ class WireRoundTrip:
     key: bytes = field(default_factory=lambda: secrets.token_bytes(32))
 
     def __call__(self, msg: FollowerMessage, step: int) -> FollowerMessage:
-        if msg.z_other_self is None:
-            raise NetworkError(f"robot {msg.robot_id}'s map has no measurement of the leader: "
-                               "the wire format carries maps sent at an encounter")
         wire = MapMessage(msg.robot_id, 4 * step + 1, msg.time_s, msg.rendezvous, msg.map,
                           msg.pose, msg.pose_cov, msg.z_other_self)
         got = decode(encode(wire, self.key), self.key)

@@ -225,12 +225,13 @@ def gps_metrics(gps: GpsTruth, tr: RobotTrack) -> dict[str, object]:
 
 def transform_metrics(run: MissionRun, truth: SourceTruth) -> dict[str, dict[str, object]]:
     """Each accepted transform with its error against the true start poses and against the
-    transform the final maps imply (None where the truth cannot say)."""
+    transform the final maps imply (None where the truth cannot say, or the run lacks the
+    follower's final map: a networked leader's)."""
     out: dict[str, dict[str, object]] = {}
     lead = run.robots[run.leader_id].map
     for r, T in run.transforms.items():
         Tt = truth.T_true(run.leader_id, r)
-        Ti = implied_transform(truth, lead, run.robots[r].map)
+        Ti = None if r not in run.robots else implied_transform(truth, lead, run.robots[r].map)
         out[str(r)] = {"T": T.tolist(),
                        "T_true": None if Tt is None else Tt.tolist(),
                        "error_abs": None if Tt is None else transform_error(T, Tt).tolist(),
