@@ -42,13 +42,12 @@ from mrslam.sim.scenario import rng_for
 from mrslam.slam import Estimator, EstimatorSpec, FilterNoise, estimator_map, make_estimator
 from mrslam.team import engine
 from mrslam.team.engine import Engine, MapArrival
-from mrslam.team.leader import Leader
 from mrslam.team.mission import joint_global_map, make_leader
 from mrslam.team.rendezvous import (
     FollowerMessage,
+    LeaderAccount,
     LeaderSnapshot,
     MissionLeader,
-    RendezvousRecord,
 )
 from mrslam.team.result import MissionRun, track
 from mrslam.team.share import Fusion, networked_fusion
@@ -140,7 +139,7 @@ def _spans(stream: EventLog) -> dict[int, tuple[float, float]]:
 
 
 
-class StreamShare:
+class StreamShare(LeaderAccount):
     """One process's share of a variable-rate mission: the estimators of ``running`` (every
     robot in process, one in a networked node) on the stream, the mission's whole arrival
     schedule (:func:`~mrslam.team.engine.arrival_schedule`: every process computes the same one
@@ -265,19 +264,6 @@ class StreamShare:
             self._maps[self.leader_id], fusion or self.cfg.map_fusion,
             lambda transforms, _: joint_global_map(slams, transforms, self.leader_id))
         return self.global_map
-
-    # the arrivals' account, as a fixed-rate mission's result has it
-    @property
-    def rendezvous(self) -> list[RendezvousRecord]:
-        return self.desk.records
-
-    @property
-    def transforms(self) -> dict[int, FloatArray]:
-        return self.desk.transforms
-
-    @property
-    def leader(self) -> Leader:
-        return self.desk.leader
 
     def run(self, wall_s: float) -> MissionRun:
         """The result of this share's robots (after :meth:`finish`)."""

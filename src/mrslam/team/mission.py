@@ -68,9 +68,9 @@ from mrslam.team.intake import mission_log
 from mrslam.team.leader import Leader
 from mrslam.team.rendezvous import (
     FollowerMessage,
+    LeaderAccount,
     LeaderSnapshot,
     MissionLeader,
-    RendezvousRecord,
     Transport,
 )
 from mrslam.team.result import MissionRun, RobotTrack
@@ -126,7 +126,7 @@ def make_leader(cfg: ScenarioConfig | TeamConfig, known_ids: bool,
 
 
 @dataclass(eq=False)
-class MissionResult:
+class MissionResult(LeaderAccount):
     """The whole mission: per-robot runs, every rendezvous and the final global map."""
 
     scenario: Scenario
@@ -140,20 +140,6 @@ class MissionResult:
     wall_s: float = 0.0
     #: where the stream came from ("simulator" or a log folder)
     source: str = "simulator"
-
-    @property
-    def rendezvous(self) -> list[RendezvousRecord]:
-        """Every rendezvous the leader processed, in order."""
-        return self.desk.records
-
-    @property
-    def transforms(self) -> dict[int, FloatArray]:
-        """Each merged follower's accepted ``T_leader_follower``."""
-        return self.desk.transforms
-
-    @property
-    def leader(self) -> Leader:
-        return self.desk.leader
 
     @property
     def horizons(self) -> dict[int, int]:

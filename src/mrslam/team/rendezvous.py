@@ -245,6 +245,27 @@ class MissionLeader:
         return gm
 
 
+class LeaderAccount:
+    """What a mission's result or share tells of its leader's side (``desk``, a
+    :class:`MissionLeader`): every arrival's record, the accepted transforms, the leader."""
+
+    desk: MissionLeader
+
+    @property
+    def rendezvous(self) -> list[RendezvousRecord]:
+        """Every map arrival the leader processed, in order."""
+        return self.desk.records
+
+    @property
+    def transforms(self) -> dict[int, FloatArray]:
+        """Each merged follower's accepted ``T_leader_follower``."""
+        return self.desk.transforms
+
+    @property
+    def leader(self) -> Leader:
+        return self.desk.leader
+
+
 def arrival_fields(arr: Arrival, index: int, time_s: float, T_true: FloatArray | None,
                    overlap_true: int) -> dict[str, Any]:
     """The fields of an :class:`~mrslam.team.engine.ArrivalRecord` for what the leader did
@@ -266,5 +287,5 @@ def arrival_fields(arr: Arrival, index: int, time_s: float, T_true: FloatArray |
     }
 
 
-__all__ = ["FollowerMessage", "LeaderSnapshot", "MissionLeader", "RendezvousRecord", "Transport",
-           "arrival_fields"]
+__all__ = ["FollowerMessage", "LeaderAccount", "LeaderSnapshot", "MissionLeader",
+           "RendezvousRecord", "Transport", "arrival_fields"]

@@ -38,7 +38,13 @@ from mrslam.team.mission import (
     mission_source,
     new_merger,
 )
-from mrslam.team.rendezvous import FollowerMessage, LeaderSnapshot, MissionLeader, RendezvousRecord
+from mrslam.team.rendezvous import (
+    FollowerMessage,
+    LeaderAccount,
+    LeaderSnapshot,
+    MissionLeader,
+    RendezvousRecord,
+)
 
 Fusion = Literal["kalman", "intersection"]
 
@@ -125,7 +131,7 @@ class MissionShare(Protocol):
         ...
 
 
-class SimShare:
+class SimShare(LeaderAccount):
     """The fixed-rate mission's share (:func:`mrslam.team.mission.run_mission`'s, for the robots
     ``running``): the source is ``events`` (a recorded stream), else ``sim`` (default: simulate
     the scenario). ``result`` is the mission's :class:`~mrslam.team.mission.MissionResult` on
@@ -173,18 +179,6 @@ class SimShare:
     @property
     def global_map(self) -> GlobalMap | None:
         return self.result.global_map
-
-    @property
-    def rendezvous(self) -> list[RendezvousRecord]:
-        return self.result.rendezvous
-
-    @property
-    def transforms(self) -> dict[int, FloatArray]:
-        return self.result.transforms
-
-    @property
-    def leader(self) -> Leader:
-        return self.result.leader
 
     def engine(self, arrive: Callable[[MapArrival], None]) -> Engine:
         robots = {r: StepRobot(self.result.runners[r]) for r in self.running}
