@@ -7,8 +7,8 @@ alignment can merge (data-gated: skips without ``$MRSLAM_DATA``, fails under CI)
 from __future__ import annotations
 
 import random
-from dataclasses import replace
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import pytest

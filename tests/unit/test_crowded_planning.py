@@ -88,6 +88,40 @@ def test_a_start_inside_the_margin_escapes_among_the_bodies_and_says_so() -> Non
     assert exc.value.kind == "start_inside"
 
 
+@pytest.mark.parametrize("x0", [20.0, 20.3, 20.6])
+def test_a_start_within_the_tracking_margin_leaves_keeping_a_clearance(x0: float) -> None:
+    """A start inside the grown body (robot + tracking margin) but outside the bare one: the
+    way out keeps ``escape_clearance_m`` from the bare body (or the start's own distance, if
+    less); heading into the landmark there is no such way, and the planner refuses, naming the
+    landmark, rather than approach it to zero clearance."""
+    p = SafePlanner()
+    keep = p.config.escape_clearance_m
+    lm = _one_landmark(1.0)
+    ob = p.obstacles(lm)
+    assert ob.bare is not None and ob.body is not None
+    centre, bare_r = lm.means[0], float(ob.bare.radii[0])
+    start = (x0, -1.2, 0.0)  # heading +x: passing below the landmark (tangent at x0 = 20)
+    d0 = float(np.hypot(*(np.asarray(start[:2]) - centre)))
+    assert bare_r + keep < d0 < ob.body.radii[0]
+    wp, _ = p.plan_route(ob, start, (60.0, 0.0))
+    assert "bare body" in p.note
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
+    zone = s <= float(p.note.split("first ")[1].split(" m")[0])
+    assert np.hypot(*(wp[zone] - centre).T).min() >= bare_r + keep - 1e-6
+    # facing the landmark from within its tracking margin: refused, not driven closer
+    facing = (20.0, -1.2, 0.5 * math.pi - 0.3)
+    with pytest.raises(UnreachableGoalError, match=f"cannot turn away without coming within "
+                       f"{keep:g} m of a landmark") as exc:
+        p.plan_route(ob, facing, (60.0, 0.0))
+    assert exc.value.kind == "not_drivable" and "landmark id 0" in str(exc.value)
+    # nearer than the clearance already: it may leave, never coming closer than it is
+    near = (20.0, -(bare_r + 0.5 * keep), 0.0)
+    wp3, _ = p.plan_route(ob, near, (60.0, 0.0))
+    s3 = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp3, axis=0).T))])
+    z3 = s3 <= float(p.note.split("first ")[1].split(" m")[0])
+    assert np.hypot(*(wp3[z3] - centre).T).min() >= bare_r + 0.5 * keep - 2e-2
+
+
 def _world(lm: LandmarkMap) -> World:
     return World(ids=lm.ids.copy(), xy=lm.means.copy(), z=np.zeros(len(lm)),
                  width=lm.signatures[:, 0].copy())

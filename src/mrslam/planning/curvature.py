@@ -104,6 +104,9 @@ class SafeConfig(BaseModel):
         heuristic_weight: weight of the heuristic (1 is A*; larger searches less).
         curvature_weight, switch_weight, clearance_weight, soft_clearance_m: cost terms.
         max_expansions: search budget.
+        escape_clearance_m: a start inside the bodies grown by the tracking margin (but outside
+            the bare ones) leaves keeping this clearance from every bare body, or, when it is
+            nearer, no closer than it is [m]; no such way out: refused (``not_drivable``).
         continuous_curvature: pieces whose curvature ramps linearly from the curvature the
             previous piece ended at to their own (clothoids; a change of one curvature step per
             piece), so the steering-rate limited vehicle can follow the plan; off, exact arcs
@@ -131,6 +134,7 @@ class SafeConfig(BaseModel):
     clearance_weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
     soft_clearance_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
     max_expansions: Annotated[int, Field(ge=1)] = 300_000
+    escape_clearance_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.1
     continuous_curvature: bool = False
     drive: DriveConfig = DriveConfig()
 
@@ -202,6 +206,18 @@ def _primitives(config: SafeConfig) -> tuple[FloatArray, FloatArray, FloatArray,
     for a in (lx, ly, lth):
         a[far] = np.nan
     return lx, ly, lth, kappa
+
+
+def _kept_clear(bare: Discs, start_xy: FloatArray, clearance_m: float) -> Discs:
+    """The bare bodies, each grown by ``clearance_m``, or less, to the start's own distance
+    from its centre (less :data:`TOL_M`): an escape among them keeps ``clearance_m`` from every
+    bare body and never comes closer to one than the start already is. A start a few
+    centimetres from a bare body is that close by its estimate only; an escape that approaches
+    it to zero leaves no room for the estimate's error (two_robots seed 3 of the unbiased
+    evaluation: 9 cm by the estimate, 3.5 cm in truth, grazed)."""
+    d = np.hypot(*(bare.centres - start_xy).T) - TOL_M
+    radii = np.maximum(bare.radii, np.minimum(d, bare.radii + clearance_m))
+    return Discs(centres=bare.centres, radii=radii, ids=bare.ids)
 
 
 def _margins_near(occ: Occupancy, start: tuple[float, float, float], escape_m: float) -> bool:
@@ -618,9 +634,11 @@ class SafePlanner:
         (never the bodies ``body``): a forward-only car started facing a nearby cluster has no
         other way out. A start inside a safety disc but outside the bodies goes straight to that
         last attempt, over a longer escape (:meth:`_start_escape`); one inside the bodies but
-        outside ``bare`` escapes among ``bare``. ``self.note`` says when the margin near the
-        start was relaxed. With ``continuous_curvature`` the first attempt uses clothoid pieces,
-        the others exact arcs (whose curvature may jump between pieces).
+        outside ``bare`` escapes among ``bare`` kept ``escape_clearance_m`` clear (or no closer
+        than the start is, :func:`_kept_clear`), and is refused when there is no such way.
+        ``self.note`` says when the margin near the start was relaxed. With
+        ``continuous_curvature`` the first attempt uses clothoid pieces, the others exact arcs
+        (whose curvature may jump between pieces).
         """
         st, gl = as_start(start), np.asarray(as_goal(goal))
         self.note = ""
@@ -636,15 +654,27 @@ class SafePlanner:
         if escape_m is None and (cfg.turning_radius_factor > 1.0 or cfg.continuous_curvature):
             attempts.append((tight, None))
         esc_m = max(escape_m or 0.0, min_turning_radius(cfg.drive.vehicle))
-        if body is not None and (escape_m is not None or _margins_near(occ, st, esc_m)):
+        if body is not None and bare is not None and body is bare:
+            # within the tracking margin: out among the bare bodies, keeping a clearance
+            attempts.append((tight, (_kept_clear(bare, np.asarray(st[:2]),
+                                                 cfg.escape_clearance_m), esc_m)))
+        elif body is not None and (escape_m is not None or _margins_near(occ, st, esc_m)):
             attempts.append((tight, (body, esc_m)))
         for i, (c, esc) in enumerate(attempts):
             try:
                 arc = hybrid_astar(occ, st, gl, c, esc)
-            except UnreachableGoalError:
-                if i == len(attempts) - 1:
-                    raise
-                continue
+            except UnreachableGoalError as exc:
+                if i < len(attempts) - 1:
+                    continue
+                if esc is not None and esc[0] is not body:
+                    raise UnreachableGoalError(
+                        f"{self.note.split(':')[0]}, so within its tracking margin: it cannot "
+                        f"turn away without coming within {cfg.escape_clearance_m:g} m of a "
+                        "landmark's bare body (or closer than it already is), no margin for "
+                        "the estimate's error (reverse, or start further out)",
+                        kind="not_drivable",
+                        landmark_ids=exc.landmark_ids) from None
+                raise
             if esc is not None and not self.note:
                 self.note = (f"the first {esc[1]:.1f} m of the plan enter the safety margins "
                              "(never the bodies): margin relaxed near the start")
