@@ -1,8 +1,9 @@
 """A real-data mission run as a networked team (a leader node and one follower node per robot,
 each reading the source itself and running only its own robot) gives the in-process mission's
 global map: MRCLAM 6's first two minutes (encounters and maps sent on a timer, which carry no
-measurement of the leader) and Victoria Park's first 400 s cut into two robots that only map
-alignment can merge (data-gated: skips without ``$MRSLAM_DATA``, fails under CI)."""
+measurement of the leader) and Victoria Park's first 400 s cut into two robots and its first
+800 s into four, robots that only map alignment can merge (data-gated: skips without
+``$MRSLAM_DATA``, fails under CI)."""
 
 from __future__ import annotations
 
@@ -132,17 +133,19 @@ def test_a_share_runs_its_own_robot_only(mrclam6) -> None:
 
 
 @pytest.mark.slow
-def test_victoria_park_cut_in_two_over_the_network_gives_the_in_process_map(vp_dir: Path
-                                                                           ) -> None:
+@pytest.mark.parametrize(("k", "until_s"), [(2, 400.0), (4, 800.0)])
+def test_victoria_park_cut_into_robots_over_the_network_gives_the_in_process_map(
+        vp_dir: Path, k: int, until_s: float) -> None:
     file = MissionFileConfig.model_validate(
         tomllib.loads((REPO / "configs" / "victoria_park.toml").read_text()))
-    cfg = file.mission.with_(robots=(1, 2), until_s=400.0)
+    cfg = file.mission.with_(robots=tuple(range(1, k + 1)), until_s=until_s)
     stream, truth = open_source("victoria_park", vp_dir, cfg)
     ref = _in_process(stream, truth, cfg)
-    assert any(rv.accepted for rv in ref.arrivals)  # robot 2 is merged by map alignment alone
+    merged = {rv.follower_id for rv in ref.arrivals if rv.accepted}
+    assert merged  # followers merged by map alignment alone (no robot ever sees another)
     node = _networked(stream, truth, cfg)
     assert node.missing == [] and node.result.global_map == ref.global_map
-    assert 2 in node.result.global_map.robots
+    assert merged <= set(node.result.global_map.robots)
 
 
 @pytest.mark.slow
