@@ -301,7 +301,7 @@ def leader(
     fused = {"kalman": "Kalman fusion", "intersection": "covariance intersection"}[node.fusion]
     typer.echo(f"global map ({fused} of the maps received): robots {sorted(in_map)} in it; "
                f"{'robots ' + str(out_of) + ' not in it' if out_of else 'every follower in it'}")
-    typer.echo(f"results in {out}/ (global_map.json, rendezvous.json, metrics.json)")
+    typer.echo(f"results in {out}/ (global_map.json, rendezvous.json, metrics.json, network.json)")
     if node.missing:
         typer.echo(f"error: the leader ends without the map of rendezvous {node.missing} "
                    "(follower, k): those followers' maps are not in the global map", err=True)

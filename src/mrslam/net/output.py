@@ -23,10 +23,11 @@ def _network(node: LeaderNode) -> dict[str, object]:
 
 
 def write_leader_results(out: Path, node: LeaderNode, command: str, wall_s: float = 0.0) -> None:
-    """The leader's folder: a simulated mission's as ``mrslam run`` writes it for the leader's
-    robot, with the messages in ``metrics.json``; a real-data mission's by the one mission
-    writer (:func:`mrslam.io.folders.write_run`, the leader's robot and the global map) and
-    its figures, the messages in ``network.json``."""
+    """The leader's folder, with the messages (accepted, rejected by reason, missing) in
+    ``network.json``: a simulated mission's as ``mrslam run`` writes it for the leader's robot
+    (the messages in ``metrics.json`` too); a real-data mission's by the one mission writer
+    (:func:`mrslam.io.folders.write_run`: the leader's robot and the global map) and its
+    figures."""
     share = node.share
     if isinstance(share, StreamShare):
         run = share.run(wall_s)
@@ -55,6 +56,7 @@ def write_leader_results(out: Path, node: LeaderNode, command: str, wall_s: floa
         "transforms": {str(r): T.tolist() for r, T in res.transforms.items()},
         **_network(node),
     })
+    write_json(out / "network.json", _network(node))
     from mrslam.viz.figures import global_map_figure
     from mrslam.viz.style import close
 
