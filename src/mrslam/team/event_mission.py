@@ -305,7 +305,7 @@ def run_stream(stream: EventLog, source: SourceTruth, cfg: RealDataConfig,
             progress(done - reported[0])
             reported[0] = done
 
-    share.engine(share.arrive, after).finish()
+    engine.run_engine(stream, robots, share.arrivals, share.arrive, after)
     if progress is not None:
         progress(sum(len(rb.times) for rb in robots.values()) - reported[0])
     share.finish()
