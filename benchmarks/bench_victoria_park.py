@@ -49,6 +49,7 @@ def run(robots: tuple[int, ...] = (1,)) -> list[dict[str, object]]:
     merges, merged_rmse = _merges(res)
     rows.append({"robots": len(robots), "robot": "global map",
                  "trees_mapped": len(res.global_map),
+                 "mapped_twice": m["global_map"].get("mapped_twice"),  # type: ignore[union-attr]
                  "robots_merged": ", ".join(str(r) for r in res.global_map.robots),
                  "merges": merges, "merged_gps_rmse_m": merged_rmse,
                  "cpu_s": round(cpu, 1), "recorded_s": round(res.recorded_s, 1),
@@ -101,7 +102,10 @@ def markdown_report() -> str:
             "merge_min_support_fraction), and the merged trajectories' fit to the GPS). "
             "gps_rmse_m: RMS position error against the GPS "
             "after an SE(2) fit per robot (GPS jumps left out); published figures on this data, "
-            "each with its own fixes and alignment: 2.5-4.4 m (data README). cpu_s: process "
+            "each with its own fixes and alignment: 2.5-4.4 m (data README). mapped_twice: "
+            "global-map trees that look like another one mapped again, no truth needed "
+            "(nearer than their 3-sigma ellipses allow, gauge-free covariances, widths within "
+            "3 sigma; `mrslam.scoring.metrics.mapped_twice`). cpu_s: process "
             "CPU time of the run.\n\n" + markdown(rows))
 
 

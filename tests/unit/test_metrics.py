@@ -56,3 +56,23 @@ def test_trajectory_errors_own_frame_and_aligned() -> None:
     e2 = trajectory_errors(noisy, truth)
     d = transform_points(inverse(T), noisy[:, :2]) - truth[:, :2]
     assert e2["ate_rmse_m"] <= float(np.sqrt(np.mean(np.sum(d * d, 1)))) + 1e-12
+
+
+def test_mapped_twice_counts_entries_one_landmark_would_explain() -> None:
+    """No truth: a tree mapped again 0.2 m off with its width (sigma 0.3 m) is counted; one as
+    near but 0.5 m wider, or 3 m away, is another tree; three copies of one count two."""
+    from mrslam.scoring.metrics import mapped_twice
+
+    means = np.array([[0.0, 0.0], [0.2, 0.0], [10.0, 0.0], [10.2, 0.1], [20.0, 0.0],
+                      [23.0, 0.0], [30.0, 0.0], [30.1, 0.0], [30.0, 0.15]])
+    widths = np.array([0.4, 0.42, 0.4, 0.9, 0.5, 0.5, 0.6, 0.6, 0.62])
+    n = means.shape[0]
+    m = LandmarkMap(ids=np.arange(n), means=means,
+                    covs=np.broadcast_to(np.eye(2) * 0.3**2, (n, 2, 2)).copy(),
+                    signatures=np.stack([widths, np.zeros(n)], axis=1),
+                    counts=np.ones(n, np.int64))
+    assert mapped_twice(m, 0.2) == 1 + 2  # (0, 1), and 7 and 8 copies of 6
+    # the gauge-free covariances decide where the map has them: tight shapes, no pair
+    tight = m.with_shape_covs(np.broadcast_to(np.eye(2) * 0.01**2, (n, 2, 2)).copy())
+    assert mapped_twice(tight, 0.2) == 0
+    assert mapped_twice(m.subset(np.array([True] + [False] * (n - 1))), 0.2) == 0

@@ -180,3 +180,40 @@ def score_map(m: LandmarkMap, true_ids_of_map: NDArray[np.int64], true_xy: Float
         aligned_covariance="frame" if m.shape_covs is None else "shape",
         **aligned,
     )
+
+
+#: chi-square(2) at 99.73 % (the 3-sigma ellipse of a 2-D Gaussian)
+THREE_SIGMA_CHI2 = 11.829
+
+
+def mapped_twice(m: LandmarkMap, signature_threshold: float,
+                 chi2: float = THREE_SIGMA_CHI2) -> int:
+    """How many landmarks of ``m`` look like another one of it mapped again, with no truth
+    needed: two entries nearer than their 3-sigma ellipses allow (``d^T (S_i + S_j)^-1 d <
+    chi2``, with the map's gauge-free covariances where it has them: both share the frame's
+    error) and signatures (widths [m]) within ``signature_threshold``. Entries linked so form
+    groups; each group counts its entries beyond the first."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(m)
+    if n < 2:
+        return 0
+    covs = m.covs if m.shape_covs is None else m.shape_covs
+    # no pair farther apart than the largest two ellipses together can pass
+    reach = math.sqrt(chi2 * 2.0 * float(np.linalg.eigvalsh(covs)[:, 1].max()))
+    pairs = cKDTree(m.means).query_pairs(reach, output_type="ndarray")
+    if pairs.size == 0:
+        return 0
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = m.means[i] - m.means[j]
+    d2 = np.einsum("ki,kij,kj->k", d, np.linalg.inv(covs[i] + covs[j]), d)
+    keep = (d2 < chi2) & (np.abs(m.signatures[i, 0] - m.signatures[j, 0])
+                          <= signature_threshold)
+    if not keep.any():
+        return 0
+    graph = coo_matrix((np.ones(int(keep.sum())), (i[keep], j[keep])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    linked = np.unique(np.concatenate([i[keep], j[keep]]))
+    return int(linked.size - np.unique(labels[linked]).size)

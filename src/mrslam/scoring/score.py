@@ -12,6 +12,7 @@ to the true landmarks). What cannot be scored is a sentence in the report, never
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,7 +23,12 @@ from mrslam.geometry import compose, inverse, transform_error
 from mrslam.maps import LandmarkMap
 from mrslam.merge import GlobalMap
 from mrslam.scoring.gps import GpsFit, GpsTruth
-from mrslam.scoring.metrics import absolute_trajectory_error, score_map, umeyama_se2
+from mrslam.scoring.metrics import (
+    absolute_trajectory_error,
+    mapped_twice,
+    score_map,
+    umeyama_se2,
+)
 from mrslam.scoring.truth import TRUTH_GAP_S, SourceTruth
 
 if TYPE_CHECKING:
@@ -96,6 +102,11 @@ def global_map_error(run: MissionRun, truth: SourceTruth, gm: GlobalMap | None =
     labelled = any(np.any(v >= 0) for v in truth.measurement_ids.values())
     if run.ids_are_labels or labelled:  # two entries of one known landmark
         out["duplicates"] = int(np.sum(tids >= 0) - np.unique(tids[tids >= 0]).size)
+    sigma_w = run.settings.get("sigma_diameter_m")
+    if not run.ids_are_labels and isinstance(sigma_w, int | float) and sigma_w > 0:
+        # no truth needed: entries that look like one landmark mapped twice (widths within
+        # 3 sigma of their difference)
+        out["mapped_twice"] = mapped_twice(gm.map, 3.0 * math.sqrt(2.0) * float(sigma_w))
     out.update(map_error(truth, gm.map, run.leader_id, tids))
     if (note := truth.map_note()) is not None:
         out["map_score"] = note
