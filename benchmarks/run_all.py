@@ -155,6 +155,30 @@ def planning_section(pairs: int) -> str:
         "within 10 m.", "", *tables, "", "![planning](docs/figures/planning_experiment.png)"])
 
 
+def tracking_section(pairs: int) -> str:
+    from mrslam.experiments.tracking import run_tracking_experiment
+    from mrslam.io.scenario import load_scenario
+
+    rows = []
+    for cfg in ("two_robots.toml", "four_robots.toml"):
+        scn = load_scenario(REPO / "configs" / cfg)
+        c = scn.config
+        exp = run_tracking_experiment(scn.world, c.vehicle, c.sensor, pairs,
+                                      observe_every=c.sim.observe_every)
+        for part, crowded in (("all", False), ("crowded", True)):
+            rows.append({"world": cfg, "pairs_of": part, **exp.summary(crowded_only=crowded)})
+    return "\n".join([
+        "## Tracking the plan without noise", "",
+        f"`mrslam.experiments.tracking.run_tracking_experiment`, {pairs} start/goal pairs uniform "
+        "in the true free space of each world (at least 30 m apart), the true landmarks as the "
+        "map, the safe planner closed loop with no control or sensor noise and no initial "
+        "error. tracking_deviation_m: the largest distance from a driven position to the plan "
+        "that guided the robot there (pure pursuit goes on straight past a plan's end); issue "
+        "25's target is 0.3 m worst. reached_rate is over the driven pairs (a pair the car "
+        "cannot drive is refused, not driven); 'crowded': start or goal with at least 5 "
+        "landmarks within 10 m.", "", markdown(rows)])
+
+
 def _commit() -> tuple[str, bool]:
     """The short commit of the tree and whether it is clean: no edits to tracked files but the
     benchmarks' own outputs (BENCHMARKS.md, docs/figures)."""
@@ -242,6 +266,7 @@ def _sections(args: argparse.Namespace) -> list[tuple[str, Callable[[], str]]]:
         ("fusion", fusion),
         ("estimators", estimators),
         ("planning", lambda: planning_section(args.pairs)),
+        ("tracking", lambda: tracking_section(2 * args.pairs)),
         ("consistency", lambda: "## Consistency (pose NEES)\n\n"
          + consistency_section(args.seeds)),
         ("mrclam", mrclam),

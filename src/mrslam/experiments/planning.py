@@ -299,7 +299,8 @@ def _run_planner(planner: Planner, name: str, folder: MissionFolder, start: NDAr
                                   else polyline_length(res.est_poses)),
                 clearance_m=map_clearance(res.est_poses, gm, radius), reached=res.reached,
                 planning_time_s=res.planning_time_s,
-                max_deviation_m=max_deviation(res.est_poses, wp), planner=name,
+                max_deviation_m=(res.tracking_deviation_m() if res.plans
+                                 else max_deviation(res.est_poses, wp)), planner=name,
                 reason=res.reason)
     ev = evaluate_path(path, folder.true_xy, folder.true_widths, radius)
     return PlanOutcome(name, path, None, ev.min_clearance_m, ev.collisions,

@@ -73,7 +73,8 @@ class Path:
         planning_time_s: wall time of planning [s] (the geometric search for the tangent
             planner; the whole reactive loop, driving included, for the paper's planner).
         max_deviation_m: largest distance [m] from a driven position to the ``waypoints``
-            polyline.
+            polyline (closed loop: to the plan that guided the robot there,
+            :meth:`~mrslam.planning.closed_loop.ClosedLoopResult.tracking_deviation_m`).
         planner: registry name of the planner.
         reason: one line on the outcome.
     """

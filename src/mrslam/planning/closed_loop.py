@@ -74,6 +74,7 @@ from mrslam.planning.base import (
     UnreachableGoalError,
     as_goal,
     as_start,
+    max_deviation,
 )
 from mrslam.planning.drive import DriveConfig, steer_towards_heading, unwind_steering
 from mrslam.planning.localise import EkfLocaliser
@@ -81,6 +82,7 @@ from mrslam.planning.relative import RelativeLandmarks
 from mrslam.planning.routing import (
     Route,
     blocked_ahead,
+    extended,
     plan_from,
     pure_pursuit_steer,
     pursuit_or_reactive,
@@ -91,6 +93,9 @@ from mrslam.sim.sensors import LandmarkObservations, observe_landmarks
 from mrslam.sim.world import World
 from mrslam.slam.models import G_z, g
 
+#: the straight piece past a plan's end that :meth:`ClosedLoopResult.tracking_deviation_m`
+#: measures against (pure pursuit drives on along the last piece, a ray in effect) [m]
+PAST_END_M = 100.0
 
 class ClosedLoopConfig(BaseModel):
     """How a plan is executed closed loop (see the module docstring).
@@ -176,6 +181,8 @@ class ClosedLoopResult:
         localisation_rmse_m: RMS distance between estimated and true positions [m] (meaningful
             when the map's frame and the truth's frame agree).
         new_obstacles: landmarks added to the map during the drive.
+        plan_index: ``(T,)`` the plan (index into ``plans``) that guided the drive to each pose
+            (-1: none, the reactive planner).
     """
 
     true_poses: FloatArray
@@ -189,6 +196,21 @@ class ClosedLoopResult:
     planned_length_m: float = float("nan")
     localisation_rmse_m: float = float("nan")
     new_obstacles: int = 0
+    plan_index: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def tracking_deviation_m(self) -> float:
+        """The largest distance [m] from an estimated position to the plan that was guiding
+        the robot there, as pure pursuit follows it (straight on past its end,
+        :func:`~mrslam.planning.routing.pursuit_target`); each replan judged from its own
+        start; ``nan`` without a plan. How well the controller follows its plans, in the map's
+        frame (without noise the estimate is the true pose)."""
+        worst = float("nan")
+        for j, plan in enumerate(self.plans):
+            at = self.est_poses[self.plan_index == j, :2]
+            if at.shape[0] and plan.shape[0]:
+                d = max_deviation(at, extended(plan, PAST_END_M))
+                worst = d if not worst >= d else worst  # nan-safe max
+        return worst
 
 
 def _with_obstacles(landmarks: LandmarkMap, xy: list[FloatArray], covs: list[FloatArray],
@@ -322,6 +344,8 @@ class _Drive:
         self.true_p = np.empty((budget + 1, 3))
         self.est_p = np.empty((budget + 1, 3))
         self.true_p[0], self.est_p[0] = ts, es
+        self.plan_i = np.full(budget + 1, -1, dtype=np.int64)
+        self.plan_i[0] = len(self.plans) - 1
         self.pose_t = (float(ts[0]), float(ts[1]), float(ts[2]))
         self.steer = 0.0
         self.replans = self.failed_replans = self.retry_at = 0
@@ -556,6 +580,7 @@ class _Drive:
         """The true pose and the estimate after control period ``i``."""
         self.true_p[i] = self.pose_t
         self.est_p[i] = self.loc.pose
+        self.plan_i[i] = len(self.plans) - 1
 
     def result(self, n: int, reached: bool) -> ClosedLoopResult:
         """The drive's first ``n`` poses and its outcome."""
@@ -579,7 +604,7 @@ class _Drive:
             planning_time_s=self.t_plan, planned_length_m=self.planned0,
             localisation_rmse_m=float(np.sqrt(np.mean(np.sum((tp[:, :2] - ep[:, :2]) ** 2,
                                                              axis=1)))),
-            new_obstacles=len(self.new_xy))
+            new_obstacles=len(self.new_xy), plan_index=self.plan_i[:n].copy())
 
 
 def _new_obstacles(ids: NDArray[np.int64], z: FloatArray, sigs: FloatArray,

@@ -145,13 +145,43 @@ def plan_from(planner: PursuitPlanner, landmarks: LandmarkMap, pose: FloatArray,
 
 
 def pursuit_target(route: Route, pose: FloatArray, lookahead_m: float) -> tuple[float, float]:
+    """The pure-pursuit target: the plan point ``lookahead_m`` of arc length past the plan
+    point nearest ``pose`` (searched ahead of the last one, ``route.idx`` advanced to it).
+    Past the plan's end the plan goes on straight along its last piece (:func:`end_direction`):
+    the robot drives on towards the goal the plan ended near, instead of turning back to a
+    point behind it."""
     wp, s = route.waypoints, route.s
     hi = int(s.searchsorted(s[route.idx] + 4.0 * lookahead_m + 5.0, side="right"))
     seg = wp[route.idx: max(hi, route.idx + 1)]
     d = seg - pose[:2]
     route.idx += int((d * d).sum(axis=1).argmin())
+    over = s[route.idx] + lookahead_m - s[-1]
+    if over > 0.0:
+        u = end_direction(wp)
+        # past the end the nearest plan point stays the last one: measure along the last piece
+        beyond = max(float(np.dot(pose[:2] - wp[-1], u)), 0.0)
+        return float(wp[-1, 0] + (over + beyond) * u[0]), float(wp[-1, 1] + (over + beyond) * u[1])
     j = min(wp.shape[0] - 1, int(s.searchsorted(s[route.idx] + lookahead_m, side="left")))
     return float(wp[j, 0]), float(wp[j, 1])
+
+
+def end_direction(waypoints: FloatArray) -> FloatArray:
+    """Unit direction ``(2,)`` of a plan's last piece (its last two distinct points; +x for a
+    plan of one point)."""
+    d = np.diff(waypoints, axis=0)
+    n = np.hypot(d[:, 0], d[:, 1]) if d.shape[0] else np.zeros(0)
+    k = np.flatnonzero(n > 1e-9)
+    if k.size == 0:
+        return np.array([1.0, 0.0])
+    return d[k[-1]] / n[k[-1]]
+
+
+def extended(waypoints: FloatArray, length_m: float) -> FloatArray:
+    """The plan with a straight piece of ``length_m`` added along its last piece: what
+    :func:`pursuit_target` follows past the end."""
+    if waypoints.shape[0] == 0:
+        return waypoints
+    return np.concatenate([waypoints, waypoints[-1:] + length_m * end_direction(waypoints)])
 
 
 def pure_pursuit_steer(pose: FloatArray, target: tuple[float, float], steer_rad: float,
@@ -214,5 +244,6 @@ def tracked_blocked(planner: PursuitPlanner, route: Route, landmarks: LandmarkMa
     return bool(np.any(d < radii - TOL_M))
 
 
-__all__ = ["Route", "blocked_ahead", "plan_from", "plan_levels", "pure_pursuit_steer",
-           "pursuit_or_reactive", "pursuit_target", "robot_cov", "tracked_blocked"]
+__all__ = ["Route", "blocked_ahead", "end_direction", "extended", "plan_from", "plan_levels",
+           "pure_pursuit_steer", "pursuit_or_reactive", "pursuit_target", "robot_cov",
+           "tracked_blocked"]
