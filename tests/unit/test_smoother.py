@@ -267,3 +267,34 @@ def test_joint_map_counts_each_robot_once_and_ties_frames_by_the_landmarks() -> 
     err_joint = np.linalg.norm(joint.means - landmarks[joint.ids], axis=1)
     err_own = np.linalg.norm(own.means - landmarks[own.ids], axis=1)
     assert np.sqrt(np.mean(err_joint**2)) < np.sqrt(np.mean(err_own**2)) + 0.02
+
+
+def test_pruned_candidates_change_no_gated_distance(configs_dir, monkeypatch) -> None:
+    """The smoother leaves out, before computing their marginals, the landmarks whose distance
+    bound already exceeds gate_augment (``_may_gate``). Over the first 37 s of webmap without
+    ids, every scan's distances below gate_augment are the same as with every candidate's
+    marginal computed, and the pruning did leave some out."""
+    from mrslam.slam.smoother import Smoother
+
+    plain = Smoother._association_distances
+    seen = {"scans": 0, "pruned": 0}
+
+    def checked(self, x, P, z, sig, ids, means):  # type: ignore[no-untyped-def]
+        got = plain(self, x, P, z, sig, ids, means)
+        saved = self._lm_var_bound
+        self._lm_var_bound = {}  # no bounds: every candidate's marginal computed
+        try:
+            full = plain(self, x, P, z, sig, ids, means)
+        finally:
+            self._lm_var_bound = saved
+        gate = self.gate_augment
+        assert np.array_equal(np.where(full < gate, full, np.inf),
+                              np.where(got < gate, got, np.inf))
+        seen["scans"] += 1
+        seen["pruned"] += int(np.count_nonzero(np.isfinite(full).any(axis=0)
+                                               & ~np.isfinite(got).any(axis=0)))
+        return got
+
+    monkeypatch.setattr(Smoother, "_association_distances", checked)
+    _webmap(configs_dir, 1, "unknown", 1500)
+    assert seen["scans"] > 50 and seen["pruned"] > 0

@@ -187,6 +187,9 @@ class Smoother:
         #: unknown association: every landmark's estimate (refreshed after each update for
         #: the landmarks it measured), by id
         self._lm_mean: dict[int, FloatArray] = {}
+        #: unknown association: the largest eigenvalue of each landmark's marginal when it was
+        #: last computed [m^2] (:meth:`_may_gate`)
+        self._lm_var_bound: dict[int, float] = {}
         self._next_id = 0
         self.n_ignored = 0
 
@@ -381,11 +384,15 @@ class Smoother:
         at = g(x, z)  # where each observation puts its landmark
         gap = np.hypot(at[:, None, 0] - means[None, :, 0], at[:, None, 1] - means[None, :, 1])
         cand = np.flatnonzero((gap < self.candidate_radius_m).any(axis=0))
+        R = np.asarray(self.noise.range_bearing_cov, dtype=float)
+        cand = self._may_gate(x, P, z, R, ids, means, gap, cand)
         if cand.size == 0:
             return out
-        R = np.asarray(self.noise.range_bearing_cov, dtype=float)
         mu = means[cand]
         Pl = np.array([self._isam.marginalCovariance(self._L(int(i))) for i in ids[cand]])
+        for i, lam in zip(ids[cand].tolist(), np.linalg.eigvalsh(Pl)[:, -1].tolist(),
+                          strict=True):
+            self._lm_var_bound[int(i)] = lam
         Hx, Hm = H_x(x, mu), H_m(x, mu)
         S = Hx @ P @ Hx.transpose(0, 2, 1) + Hm @ Pl @ Hm.transpose(0, 2, 1) + R
         Sinv = np.linalg.inv(S)
@@ -400,6 +407,36 @@ class Smoother:
             d2 = d2 + (sig[:, None, 0] - w[None]) ** 2 / (var * (1.0 + 1.0 / n))[None]
         out[:, cand] = np.where(gap[:, cand] < self.candidate_radius_m, d2, np.inf)
         return out
+
+    def _may_gate(self, x: FloatArray, P: FloatArray, z: FloatArray, R: FloatArray,
+                  ids: IntArray, means: FloatArray, gap: FloatArray, cand: IntArray
+                  ) -> IntArray:
+        """The candidates whose Mahalanobis distance to some observation may lie below
+        ``gate_augment``: the others are left out before their marginals are computed (each
+        costs a back-substitution through the whole Bayes tree), which changes no association.
+
+        A lower bound, without the landmark's marginal: in the landmark's polar frame about the
+        robot (range ``r`` to the landmark, ``r_z`` the observation's), the innovation mapped
+        through ``H_m^-1`` has length at least ``gap * sqrt(min(1, r / r_z))`` (``gap`` the
+        distance from where the observation puts the landmark to its mean), and its covariance
+        ``H_m^-1 S H_m^-T`` has largest eigenvalue at most ``lam_xy + 2 r |P_xtheta| + r^2
+        P_thetatheta + lam_l + R_rr + r^2 R_bb`` (the pose's marginal ``P``, the landmark's
+        ``lam_l``). ``lam_l`` is the largest eigenvalue of the landmark's marginal when it was
+        last computed, doubled (information only shrinks a marginal; relinearisation may move
+        it a little); a landmark never computed is always a candidate."""
+        if cand.size == 0:
+            return cand
+        lam_l = np.array([2.0 * self._lm_var_bound.get(int(i), np.inf)
+                          for i in ids[cand].tolist()])
+        if not np.isfinite(lam_l).any():
+            return cand
+        r = np.hypot(means[cand, 0] - x[0], means[cand, 1] - x[1])
+        lam_xy = float(np.linalg.eigvalsh(P[:2, :2])[-1])
+        pose = lam_xy + 2.0 * r * float(np.hypot(P[0, 2], P[1, 2])) + r**2 * P[2, 2]
+        bound = pose + lam_l + R[0, 0] + r**2 * R[1, 1]  # (C,)
+        shrink = np.minimum(1.0, r[None, :] / np.maximum(z[:, 0:1], 1e-9))  # (K, C)
+        lower = gap[:, cand] ** 2 * shrink / bound[None, :]
+        return cand[(lower < self.gate_augment).any(axis=0)]
 
     def _flush(self) -> None:
         if self._graph.size() == 0 and self._values.size() == 0:
