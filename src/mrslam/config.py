@@ -183,6 +183,10 @@ class SmootherConfig(_Model):
     #: iSAM2's defaults (relinearize above 0.1, checked every 10th update)
     relinearize_threshold: Pos = 0.1
     relinearize_skip: Annotated[int, Field(ge=1), _NOT_BOOL] = 10
+    #: unknown association: a landmark's marginal covariance (in its association gate) is
+    #: computed again only once it is this many scans old (1: at every scan, exact; each costs
+    #: a back-substitution through the whole Bayes tree, the smoother's main cost on a long drive)
+    marginal_refresh_scans: Annotated[int, Field(ge=1, le=1000), _NOT_BOOL] = 1
 
 
 class FilterConfig(_Model):
@@ -560,6 +564,9 @@ class RealDataConfig(_Model):
         robust: the smoother's loss on landmark factors (``"cauchy"``: the camera's gross
             misreadings get bounded influence).
         known_gate_probability: chi-square gate of known-id re-observations (1 disables it).
+        marginal_refresh_scans: the smoother under unknown association: a landmark's marginal
+            in its gate is computed again once it is this many scans old
+            (:attr:`SmootherConfig.marginal_refresh_scans`; 1: every scan).
         map_period_s: besides at encounters, every follower sends its map this often [s]
             (0: only at encounters).
         landmark_interval_s: a robot uses a landmark's measurement only if it used none of the
@@ -615,6 +622,7 @@ class RealDataConfig(_Model):
     estimator: EstimatorName = "smoother"
     robust: Literal["none", "huber", "cauchy"] = "cauchy"
     known_gate_probability: Annotated[float, Field(gt=0.0, le=1.0)] = 0.999
+    marginal_refresh_scans: Annotated[int, Field(ge=1, le=1000), _NOT_BOOL] = 1
     map_period_s: NonNeg = 30.0
     landmark_interval_s: NonNeg = 1.0
     global_map: Literal["kalman", "intersection", "joint"] | None = None

@@ -138,11 +138,13 @@ def test_smoother_refuses_a_bad_association() -> None:
         Smoother(NOISE, association="unknown", gate_reject=30.0, gate_augment=25.0)
 
 
-def _webmap(configs_dir, seed: int, association: str, steps: int | None) -> dict:
+def _webmap(configs_dir, seed: int, association: str, steps: int | None,
+            refresh: int = 1) -> dict:
     from mrslam.experiments.simulate import run_simulation
     from mrslam.io.scenario import load_scenario
 
-    over: dict = {"seed": seed, "filter": {"estimator": "smoother", "association": association}}
+    over: dict = {"seed": seed, "filter": {"estimator": "smoother", "association": association},
+                  "smoother": {"marginal_refresh_scans": refresh}}
     if steps:
         over["sim"] = {"max_steps": steps, "end_at_max_steps": True}
     return run_simulation(load_scenario(configs_dir / "webmap.toml", over)).robots[1].metrics()
@@ -274,8 +276,6 @@ def test_pruned_candidates_change_no_gated_distance(configs_dir, monkeypatch) ->
     bound already exceeds gate_augment (``_may_gate``). Over the first 37 s of webmap without
     ids, every scan's distances below gate_augment are the same as with every candidate's
     marginal computed, and the pruning did leave some out."""
-    from mrslam.slam.smoother import Smoother
-
     plain = Smoother._association_distances
     seen = {"scans": 0, "pruned": 0}
 
@@ -298,3 +298,32 @@ def test_pruned_candidates_change_no_gated_distance(configs_dir, monkeypatch) ->
     monkeypatch.setattr(Smoother, "_association_distances", checked)
     _webmap(configs_dir, 1, "unknown", 1500)
     assert seen["scans"] > 50 and seen["pruned"] > 0
+
+
+def test_marginals_reused_for_ten_scans_map_the_same(configs_dir) -> None:
+    """``marginal_refresh_scans = 10``: a landmark's marginal in its gate is computed again
+    only once it is ten scans old; on the first 37 s of webmap without ids every landmark is
+    still found once, with the trajectory and map of every-scan marginals."""
+    exact = _webmap(configs_dir, 1, "unknown", 1500)
+    reused = _webmap(configs_dir, 1, "unknown", 1500, refresh=10)
+    assert reused["landmarks_missing"] == 0 and reused["landmarks_duplicated"] == 0
+    assert reused["landmarks_estimated"] == exact["landmarks_estimated"]
+    assert abs(reused["pose_rmse_m"] - exact["pose_rmse_m"]) < 0.01
+    assert abs(reused["landmark_rmse_aligned_m"] - exact["landmark_rmse_aligned_m"]) < 0.01
+
+
+def test_a_landmarks_marginal_is_computed_again_once_it_is_refresh_scans_old() -> None:
+    sm = Smoother(NOISE, settings=SmootherConfig(marginal_refresh_scans=3), association="unknown")
+    versions = []
+    for _ in range(9):
+        sm.predict(0.0, 0.0, 0.1)
+        sm.update(np.array([[5.0, 0.1]]))
+        if 0 in sm._lm_marg:
+            versions.append(sm._lm_marg[0][0])
+    # computed at the first scan that had it as a candidate, then every third scan
+    assert sorted(set(versions)) == [1, 4, 7]
+    exact = Smoother(NOISE, association="unknown")
+    for _ in range(4):
+        exact.predict(0.0, 0.0, 0.1)
+        exact.update(np.array([[5.0, 0.1]]))
+    assert exact._lm_marg[0][0] == 3  # every scan

@@ -190,6 +190,7 @@ class Smoother:
         #: unknown association: the largest eigenvalue of each landmark's marginal when it was
         #: last computed [m^2] (:meth:`_may_gate`)
         self._lm_var_bound: dict[int, float] = {}
+        self._lm_marg: dict[int, tuple[int, FloatArray]] = {}
         self._next_id = 0
         self.n_ignored = 0
 
@@ -389,10 +390,7 @@ class Smoother:
         if cand.size == 0:
             return out
         mu = means[cand]
-        Pl = np.array([self._isam.marginalCovariance(self._L(int(i))) for i in ids[cand]])
-        for i, lam in zip(ids[cand].tolist(), np.linalg.eigvalsh(Pl)[:, -1].tolist(),
-                          strict=True):
-            self._lm_var_bound[int(i)] = lam
+        Pl = np.array([self._marginal(int(i)) for i in ids[cand].tolist()])
         Hx, Hm = H_x(x, mu), H_m(x, mu)
         S = Hx @ P @ Hx.transpose(0, 2, 1) + Hm @ Pl @ Hm.transpose(0, 2, 1) + R
         Sinv = np.linalg.inv(S)
@@ -407,6 +405,17 @@ class Smoother:
             d2 = d2 + (sig[:, None, 0] - w[None]) ** 2 / (var * (1.0 + 1.0 / n))[None]
         out[:, cand] = np.where(gap[:, cand] < self.candidate_radius_m, d2, np.inf)
         return out
+
+    def _marginal(self, i: int) -> FloatArray:
+        """Landmark ``i``'s marginal covariance, reused while it is at most
+        ``settings.marginal_refresh_scans - 1`` scans old (1: computed at every scan)."""
+        got = self._lm_marg.get(i)
+        if got is not None and self._version - got[0] < self.settings.marginal_refresh_scans:
+            return got[1]
+        P = np.asarray(self._isam.marginalCovariance(self._L(i)), dtype=float)
+        self._lm_marg[i] = (self._version, P)
+        self._lm_var_bound[i] = float(np.linalg.eigvalsh(P)[-1])
+        return P
 
     def _may_gate(self, x: FloatArray, P: FloatArray, z: FloatArray, R: FloatArray,
                   ids: IntArray, means: FloatArray, gap: FloatArray, cand: IntArray

@@ -87,7 +87,8 @@ def _estimator(cfg: RealDataConfig, rng: np.random.Generator) -> Estimator:
                        loop_closure_radius_m=cfg.loop_closure_radius_m,
                        drop_misses=cfg.drop_misses, view_range_m=cfg.view_range_m,
                        view_half_angle_deg=cfg.view_half_angle_deg)
-    return make_estimator(EstimatorSpec(filter=flt, smoother=SmootherConfig(robust=cfg.robust),
+    return make_estimator(EstimatorSpec(filter=flt, smoother=SmootherConfig(
+        robust=cfg.robust, marginal_refresh_scans=cfg.marginal_refresh_scans),
                                         noise=noise, rng=rng))
 
 
