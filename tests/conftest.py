@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,17 @@ def vp_dir(data_dir: Path) -> Path:
 @pytest.fixture(autouse=True)
 def _mrslam_data_env(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("MRSLAM_DATA", str(_data_dir()))
+
+
+@pytest.fixture(autouse=True)
+def _close_figures() -> Iterator[None]:
+    """Close the matplotlib figures a test left open (figure builders return them open for the
+    caller to save; a worker process running hundreds of tests would otherwise keep them all)."""
+    yield
+    import sys
+
+    if "matplotlib.pyplot" in sys.modules:
+        sys.modules["matplotlib.pyplot"].close("all")
 
 
 @pytest.fixture
