@@ -497,6 +497,44 @@ def planning_experiment(
     typer.echo(f"results in {out}/ (planning.json, planning.png)")
 
 
+@experiment_app.command("tracking",
+                        short_help="How closely the closed loop follows its plans, no noise.")
+def tracking_experiment(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML): its world and vehicle.")],
+    pairs: Annotated[int, typer.Option(help="Start/goal pairs in the free space.")] = 200,
+    seed: Annotated[int, typer.Option(help="Seed of the pairs.")] = 0,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Result folder (tracking.json).")
+                   ] = Path("results/tracking"),
+    workers: Annotated[int | None, typer.Option(help="Processes (default: cores).")] = None,
+) -> None:
+    """Noise-free closed-loop drives of the safe planner between start/goal pairs uniform in
+    the scenario world's free space (the true landmarks as the map), each scored by its tracking
+    deviation: the largest distance from a driven position to the plan that guided it."""
+    from mrslam.experiments.tracking import run_tracking_experiment
+    from mrslam.io.results import write_json
+    from mrslam.io.scenario import load_scenario, source_kind
+
+    try:
+        kind = source_kind(scenario) if scenario.is_file() else None
+        if kind is not None:
+            raise MrSlamError(f"{scenario}: a real-data mission file (source '{kind}') has no "
+                              "true world to drive in; give a simulated scenario")
+        scn = load_scenario(scenario)
+        c = scn.config
+        _status(f"tracking experiment: {pairs} free-space pairs on {scenario.name}, no noise ...")
+        exp = run_tracking_experiment(scn.world, c.vehicle, c.sensor, pairs, seed,
+                                      c.sim.observe_every, workers)
+    except MrSlamError as exc:
+        _fail(exc)
+    write_json(out / "tracking.json", {"scenario": str(scenario), "pairs": pairs, "seed": seed,
+                                       "summary": exp.summary(),
+                                       "summary_crowded": exp.summary(crowded_only=True),
+                                       "rows": exp.rows})
+    for tag, row in (("all", exp.summary()), ("crowded", exp.summary(crowded_only=True))):
+        typer.echo(f"{tag}: " + "  ".join(f"{k} {v:.3g}" for k, v in row.items()))
+    typer.echo(f"results in {out}/ (tracking.json)")
+
+
 @experiment_app.command("consistency", short_help="Mean pose NEES over time, many runs.")
 def consistency(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],

@@ -286,3 +286,20 @@ def test_simulate_with_the_smoother_reports_both_frames(data_dir, tmp_path, smal
         assert 0.0 < r["landmark_nees_mean"] < 50.0
     bad = runner.invoke(app, ["simulate", str(scn), "--out", str(out), "--estimator", "ekf"])
     assert bad.exit_code == 1 and "estimator" in bad.output
+
+
+def test_experiment_tracking_writes_the_deviation_and_refuses_real_data(tmp_path: Path,
+                                                                        configs_dir) -> None:
+    out = tmp_path / "tracking"
+    res = runner.invoke(app, ["experiment", "tracking", str(configs_dir / "two_robots.toml"),
+                              "--pairs", "3", "--workers", "1", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    got = json.loads((out / "tracking.json").read_text())
+    assert got["summary"]["driven"] >= 2
+    assert 0.0 < got["summary"]["max_tracking_deviation_m"] <= 0.3
+    assert len(got["rows"]) == got["summary"]["pairs"]
+    res = runner.invoke(app, ["experiment", "tracking", str(configs_dir / "mrclam6.toml"),
+                              "--out", str(out)])
+    assert res.exit_code == 1
+    assert "real-data mission file (source 'mrclam')" in res.output
+    assert "Traceback" not in res.output
