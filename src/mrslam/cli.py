@@ -326,6 +326,12 @@ def _run_mission_file(path: Path, out: Path, sim_only: dict[str, Any], *, figure
         field, _, msg = str(exc).partition(": ")
         raise ConfigError(msg, source=str(path), field=field) from None
     changes = {k: v for k, v in overrides.items() if v is not None}
+    if changes.get("estimator") == "smoother" and cfg.mission.drop_misses:
+        # FastSLAM's spurious-landmark drop has no smoother counterpart: --estimator smoother
+        # on a file tuned for FastSLAM (configs/victoria_park.toml) runs without it, said so
+        _status(f"note: drop_misses = {cfg.mission.drop_misses} is FastSLAM's spurious-landmark "
+                "drop; the smoother runs without it")
+        changes["drop_misses"] = 0
     mission = cfg.mission.with_(**changes) if changes else cfg.mission
     run_real_mission(mission, cfg.source.kind, folder, out, _command(), figures=figures)
 

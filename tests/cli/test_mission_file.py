@@ -121,3 +121,21 @@ def test_the_networked_team_refuses_a_log_beside_a_mission_file(
     assert f"--log: {path} is a real-data mission file" in res.output
     assert res.output.strip().count("\n") == 0, res.output
     assert not (tmp_path / "o").exists()
+
+
+def test_the_smoother_on_the_victoria_park_file_runs_without_fastslams_drop(
+        vp_dir: Path, tmp_path: Path) -> None:
+    """``configs/victoria_park.toml`` is tuned for FastSLAM (drop_misses = 5, FastSLAM's
+    spurious-landmark drop); ``--estimator smoother`` runs it without the drop and says so,
+    instead of refusing the file it was given."""
+    text = (REPO / "configs" / "victoria_park.toml").read_text()
+    text = text.replace('path = "victoria_park"', f'path = "{vp_dir}"')
+    text = text.replace("[mission]\n", "[mission]\nuntil_s = 15.0\n", 1)
+    f = tmp_path / "vp.toml"
+    f.write_text(text)
+    res = CliRunner().invoke(app, ["run", str(f), "--estimator", "smoother", "--no-figures",
+                                   "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    assert "drop_misses = 5 is FastSLAM's spurious-landmark drop" in res.output
+    cfg = json.loads((tmp_path / "out" / "config.json").read_text())
+    assert cfg["estimator"] == "smoother" and cfg["drop_misses"] == 0
