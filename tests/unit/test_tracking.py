@@ -16,7 +16,7 @@ from mrslam.errors import InputError
 from mrslam.experiments.tracking import noise_free, run_tracking_experiment, world_map
 from mrslam.io.scenario import load_scenario
 from mrslam.maps.landmark_map import LandmarkMap
-from mrslam.planning import SafePlanner, drive_closed_loop
+from mrslam.planning import SafePlanner, drive_closed_loop, evaluate_path
 from mrslam.planning.base import max_deviation
 from mrslam.planning.routing import Route, end_direction, extended, pursuit_target
 from mrslam.sim.world import World
@@ -89,3 +89,33 @@ def test_the_tracking_experiment_refuses_bad_input() -> None:
     with pytest.raises(InputError, match="world: 1 landmark"):
         run_tracking_experiment(w, VehicleConfig(), SensorConfig(), 5)
     assert isinstance(world_map(w), LandmarkMap)
+
+
+def _ring_with_a_gap() -> tuple[LandmarkMap, World]:
+    """Landmarks on a 15 m ring about (60, 0), 2 m apart, but for a gap facing the start whose
+    landmarks stand 1.45 m either side of the line: open under the relaxed margin only."""
+    ang = np.arange(0.0, 2 * math.pi, 2.0 / 15.0)
+    ang = ang[np.abs(np.angle(np.exp(1j * (ang - math.pi)))) > 0.2]
+    xy = np.concatenate([np.stack([60 + 15 * np.cos(ang), 15 * np.sin(ang)], axis=1),
+                         [[45.0, 1.45], [45.0, -1.45]]])
+    n = xy.shape[0]
+    w = World(ids=np.arange(n), xy=xy, z=np.zeros(n), width=np.ones(n))
+    return world_map(w), w
+
+
+@pytest.mark.parametrize("budget", [1, 20_000])
+def test_an_upgrade_that_cannot_finish_quickly_keeps_the_degraded_plan(budget: int) -> None:
+    """The goal inside a ring is reachable only through a gap the full margin closes: the plan
+    is degraded (relaxed margin) and the full margin is retried every 3 s with a small search
+    budget; a retry that cannot finish (budget 1: none can) keeps the plan being driven and the
+    drive arrives (before: each failed retry counted as a failed replan, and more of them than
+    ``max_replans``, here 3, ended the drive)."""
+    lm, w = _ring_with_a_gap()
+    cfg = noise_free(VehicleConfig(), SensorConfig()).model_copy(
+        update={"upgrade_expansions": budget, "max_replans": 3})
+    res = drive_closed_loop(SafePlanner(), lm, w, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                            np.array([60.0, 0.0]), cfg, np.random.default_rng(0),
+                            {i: i for i in range(len(w.ids))})
+    assert res.reached, res.reason
+    assert "relaxed" in res.reason
+    assert evaluate_path(res.true_poses, w.xy, w.width, 0.5).collisions == 0

@@ -132,6 +132,10 @@ class ClosedLoopConfig(BaseModel):
         worthwhile_upgrades: while a plan is degraded, the full margin retried every 3 s
             replaces it only when less degraded and not much longer than its rest
             (``UPGRADE_FACTOR``, ``UPGRADE_EXTRA_M``); off, any plan found replaces it.
+        upgrade_expansions: the search budget of each such retry (a planner with
+            ``budgeted``; 0: the planner's own): a retry is a chance taken while the degraded
+            plan is driven, and one that cannot finish quickly keeps that plan (the full budget
+            of 300,000 expansions per margin spent every 3 s planned for minutes).
         stop_at_closest: within the goal tolerance, drive on while the estimate still closes in
             on the goal (off, stop on entering the tolerance: 0.9-0.96 m short by the estimate,
             which with the map's local misfit of 1-1.7 m left the true goal 1.5-2.2 m away).
@@ -155,6 +159,7 @@ class ClosedLoopConfig(BaseModel):
     relax_margins: bool = True
     unwind_steering: bool = True
     worthwhile_upgrades: bool = True
+    upgrade_expansions: Annotated[int, Field(ge=0, le=10_000_000)] = 20_000
     stop_at_closest: bool = True
 
 
@@ -482,9 +487,13 @@ class _Drive:
         cfg = self.cfg
         self.force_replan = self.upgrading = False
         old = self.route
+        planner = self.pursuit
+        budgeted = getattr(planner, "budgeted", None)
+        if upgrade and cfg.upgrade_expansions and callable(budgeted):
+            planner = budgeted(cfg.upgrade_expansions)
         t0 = time.perf_counter()
         try:
-            self.route = plan_from(self.pursuit, self.current_map, est, self.goal_xy,
+            self.route = plan_from(planner, self.current_map, est, self.goal_xy,
                                 self.loc.pose_cov, self.cache, self.tracker,
                                 self.cfg.relax_margins, body_goal=True, lead=self._lead(est))
             if upgrade and old is not None and cfg.worthwhile_upgrades and self._keeps(
@@ -494,6 +503,9 @@ class _Drive:
                 return True
         except UnreachableGoalError as exc:
             self.t_plan += time.perf_counter() - t0
+            if upgrade and old is not None and planner is not self.pursuit:
+                self.route = old  # a quick retry that did not finish: keep driving the plan
+                return True
             self.failed_replans += 1
             if exc.kind == "goal_inside" or at_end or self.failed_replans > cfg.max_replans:
                 self.reason = f"replan {self.replans + 1} found no path: {exc}"
