@@ -281,12 +281,12 @@ def test_pruned_candidates_change_no_gated_distance(configs_dir, monkeypatch) ->
 
     def checked(self, x, P, z, sig, ids, means):  # type: ignore[no-untyped-def]
         got = plain(self, x, P, z, sig, ids, means)
-        saved = self._lm_var_bound
-        self._lm_var_bound = {}  # no bounds: every candidate's marginal computed
+        saved = self._lm_marg
+        self._lm_marg = {}  # no bounds: every candidate's marginal computed
         try:
             full = plain(self, x, P, z, sig, ids, means)
         finally:
-            self._lm_var_bound = saved
+            self._lm_marg = saved
         gate = self.gate_augment
         assert np.array_equal(np.where(full < gate, full, np.inf),
                               np.where(got < gate, got, np.inf))

@@ -382,25 +382,33 @@ def _draw_pairs(n: int, rng: np.random.Generator, lo: NDArray[np.float64],
     return out
 
 
+def free_space_pairs(world: World, robot_radius_m: float, n: int, rng: np.random.Generator,
+                     min_distance_m: float = 30.0, margin_m: float = 0.0
+                     ) -> list[tuple[NDArray[np.float64], tuple[float, float]]]:
+    """Up to ``n`` start poses (heading from start to goal) and goals uniform in a world's free
+    space: the bounding box of its landmarks, outside every body grown by the robot's radius
+    and ``margin_m``, start and goal at least ``min_distance_m`` apart (world frame)."""
+    xy = world.xy
+    r = world.width / 2 + robot_radius_m
+    return [(np.array([a[0], a[1], h]), (float(b[0]), float(b[1])))
+            for a, b, h in _draw_pairs(n, rng, xy.min(axis=0), xy.max(axis=0), min_distance_m,
+                                       lambda p: _free(p, xy, r, margin_m))]
+
+
 def free_pairs(folder: MissionFolder, n: int, rng: np.random.Generator,
                min_distance_m: float = 30.0, margin_m: float = 0.0
                ) -> list[tuple[NDArray[np.float64], tuple[float, float]]]:
-    """The ``free`` sampler (unbiased): start and goal uniform in the TRUE free space (the
-    bounding box of the true landmarks, outside every true body grown by the robot's radius and
-    ``margin_m``), heading from start to goal, then taken into the map's frame by the inverse
-    of the map-to-truth fit (:func:`T_truth_map`): the experiment's true start and goal are the
-    sampled points themselves."""
-    veh = vehicle_of(folder)
-    xy = folder.true_xy
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
-    true_r = folder.true_widths / 2 + veh.radius_m
+    """The ``free`` sampler (unbiased): :func:`free_space_pairs` of the TRUE world (start and
+    goal uniform in the true free space, heading from start to goal), taken into the map's frame
+    by the inverse of the map-to-truth fit (:func:`T_truth_map`): the experiment's true start
+    and goal are the sampled points themselves."""
     T_map_truth = inverse(T_truth_map(folder))
     out: list[tuple[NDArray[np.float64], tuple[float, float]]] = []
-    for a, b, heading in _draw_pairs(n, rng, lo, hi, min_distance_m,
-                                     lambda p: _free(p, xy, true_r, margin_m)):
-        start = compose(T_map_truth, np.array([a[0], a[1], heading]))
-        g = compose(T_map_truth, np.array([b[0], b[1], 0.0]))
-        out.append((np.asarray(start, dtype=float), (float(g[0]), float(g[1]))))
+    for start, goal in free_space_pairs(true_world(folder), vehicle_of(folder).radius_m, n, rng,
+                                        min_distance_m, margin_m):
+        g = compose(T_map_truth, np.array([goal[0], goal[1], 0.0]))
+        out.append((np.asarray(compose(T_map_truth, start), dtype=float),
+                    (float(g[0]), float(g[1]))))
     return out
 
 

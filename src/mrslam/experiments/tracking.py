@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from mrslam.config import SensorConfig, VehicleConfig
 from mrslam.errors import InputError
-from mrslam.experiments.planning import _draw_pairs, _free, crowded, planners_for
+from mrslam.experiments.planning import crowded, free_space_pairs, planners_for
 from mrslam.maps.landmark_map import LandmarkMap
 from mrslam.planning import (
     ClosedLoopConfig,
@@ -54,19 +54,6 @@ def noise_free(vehicle: VehicleConfig, sensor: SensorConfig, observe_every: int 
     return ClosedLoopConfig(drive=DriveConfig(vehicle=vehicle), sensor=sensor,
                             observe_every=observe_every, control_noise=False,
                             sensor_noise=False, initial_std_m=0.0, initial_std_deg=0.0)
-
-
-def free_space_pairs(world: World, robot_radius_m: float, n: int, rng: np.random.Generator,
-                     min_distance_m: float = 30.0
-                     ) -> list[tuple[NDArray[np.float64], tuple[float, float]]]:
-    """Up to ``n`` start poses (heading to the goal) and goals uniform in the world's free space
-    (the landmarks' bounding box outside every body grown by the robot's radius)."""
-    xy = world.xy
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
-    r = world.width / 2 + robot_radius_m
-    return [(np.array([a[0], a[1], h]), (float(b[0]), float(b[1])))
-            for a, b, h in _draw_pairs(n, rng, lo, hi, min_distance_m,
-                                       lambda p: _free(p, xy, r, 0.0))]
 
 
 def _drive(args: tuple[World, VehicleConfig, ClosedLoopConfig, int, NDArray[np.float64],

@@ -160,7 +160,8 @@ def pursuit_target(route: Route, pose: FloatArray, lookahead_m: float) -> tuple[
         u = end_direction(wp)
         # past the end the nearest plan point stays the last one: measure along the last piece
         beyond = max(float(np.dot(pose[:2] - wp[-1], u)), 0.0)
-        return float(wp[-1, 0] + (over + beyond) * u[0]), float(wp[-1, 1] + (over + beyond) * u[1])
+        t = wp[-1] + (over + beyond) * u
+        return float(t[0]), float(t[1])
     j = min(wp.shape[0] - 1, int(s.searchsorted(s[route.idx] + lookahead_m, side="left")))
     return float(wp[j, 0]), float(wp[j, 1])
 

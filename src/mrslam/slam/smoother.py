@@ -187,10 +187,9 @@ class Smoother:
         #: unknown association: every landmark's estimate (refreshed after each update for
         #: the landmarks it measured), by id
         self._lm_mean: dict[int, FloatArray] = {}
-        #: unknown association: the largest eigenvalue of each landmark's marginal when it was
-        #: last computed [m^2] (:meth:`_may_gate`)
-        self._lm_var_bound: dict[int, float] = {}
-        self._lm_marg: dict[int, tuple[int, FloatArray]] = {}
+        #: unknown association: each landmark's marginal when it was last computed: (version,
+        #: covariance, its largest eigenvalue [m^2]) (:meth:`_marginal`, :meth:`_may_gate`)
+        self._lm_marg: dict[int, tuple[int, FloatArray, float]] = {}
         self._next_id = 0
         self.n_ignored = 0
 
@@ -413,8 +412,7 @@ class Smoother:
         if got is not None and self._version - got[0] < self.settings.marginal_refresh_scans:
             return got[1]
         P = np.asarray(self._isam.marginalCovariance(self._L(i)), dtype=float)
-        self._lm_marg[i] = (self._version, P)
-        self._lm_var_bound[i] = float(np.linalg.eigvalsh(P)[-1])
+        self._lm_marg[i] = (self._version, P, float(np.linalg.eigvalsh(P)[-1]))
         return P
 
     def _may_gate(self, x: FloatArray, P: FloatArray, z: FloatArray, R: FloatArray,
@@ -435,8 +433,8 @@ class Smoother:
         it a little); a landmark never computed is always a candidate."""
         if cand.size == 0:
             return cand
-        lam_l = np.array([2.0 * self._lm_var_bound.get(int(i), np.inf)
-                          for i in ids[cand].tolist()])
+        got = self._lm_marg
+        lam_l = np.array([2.0 * got[i][2] if i in got else np.inf for i in ids[cand].tolist()])
         if not np.isfinite(lam_l).any():
             return cand
         r = np.hypot(means[cand, 0] - x[0], means[cand, 1] - x[1])
