@@ -107,10 +107,14 @@ def mission_section(seeds: int) -> str:
         "association, inter-robot, data association)", "", markdown(rv4), "", markdown(gm4)])
 
 
+#: the mission seeds of the closed-loop planning experiment (issue 25 measures seeds 1-5)
+PLANNING_SEEDS = (1, 2, 3, 4, 5)
+
+
 def planning_section(pairs: int) -> str:
     import tempfile
 
-    from mrslam.experiments.planning import MODES, PLANNERS, run_planning_experiment
+    from mrslam.experiments.planning import MODES, PAIRS_OF, run_planning_experiment
     from mrslam.io.folders import read_mission_folder, write_run
     from mrslam.io.results import save_figure
     from mrslam.io.scenario import load_scenario
@@ -121,38 +125,50 @@ def planning_section(pairs: int) -> str:
     out = REPO / "docs" / "figures"
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        dirs = []
-        for cfg in ("two_robots.toml", "four_robots.toml"):
-            d = Path(tmp) / cfg.removesuffix(".toml")
-            write_run(d, run_mission(load_scenario(REPO / "configs" / cfg)).run(), "bench")
-            dirs.append(str(d))
-        first = read_mission_folder(Path(dirs[0]))
+        dirs: dict[int, list[str]] = {}
+        for seed in PLANNING_SEEDS:
+            for cfg in ("two_robots.toml", "four_robots.toml"):
+                d = Path(tmp) / f"{cfg.removesuffix('.toml')}_{seed}"
+                scn = load_scenario(REPO / "configs" / cfg, {"seed": seed})
+                write_run(d, run_mission(scn).run(), "bench")
+                dirs.setdefault(seed, []).append(str(d))
+        first = read_mission_folder(Path(dirs[PLANNING_SEEDS[0]][0]))
         for mode in MODES:
-            exp = run_planning_experiment(dirs, pairs, mode=mode)
-            rows = [{"mode": mode, "pairs_of": "all", "planner": k, **v}
-                    for k, v in exp.summary().items()]
-            rows += [{"mode": mode, "pairs_of": "crowded", "planner": k, **v}
-                     for k, v in exp.summary(crowded_only=True).items()]
+            # closed loop (issue 25's measure) on every seed's missions, open loop on the first
+            seeds = PLANNING_SEEDS if mode == "closed_loop" else PLANNING_SEEDS[:1]
+            folders = [d for s in seeds for d in dirs[s]]
+            exp = run_planning_experiment(folders, pairs, mode=mode)
+            rows = []
+            for subset in PAIRS_OF:
+                rows += [{"mode": mode, "mission_seeds": ", ".join(map(str, seeds)),
+                          "pairs_of": subset, "planner": k, **v}
+                         for k, v in exp.summary(subset=subset).items()]
             tables.append(markdown(rows))
             if mode == "closed_loop":
-                save_figure(planning_experiment_figure(exp.rows, PLANNERS, first.true_xy,
+                save_figure(planning_experiment_figure(exp.rows, exp.planners, first.true_xy,
                                                        first.true_widths),
                             out / "planning_experiment.png")
     return "\n".join([
         "## Path planning on the merged maps", "",
-        f"`mrslam experiment planning <two_robots> <four_robots> --pairs {pairs} --mode MODE`: "
-        "start/goal pairs uniform in the TRUE free space (sampler 'free'; 'clear' keeps to "
-        "open space) on the global maps of configs/two_robots.toml and "
-        "configs/four_robots.toml (seed 1 missions), judged against the TRUE landmarks (bodies "
-        "of radius width/2, robot radius 0.5 m). closed_loop: the robot drives in the true world "
+        f"`mrslam experiment planning <two_robots_S> <four_robots_S> ... --pairs {pairs} --mode "
+        "MODE`: start/goal pairs uniform in the TRUE free space (sampler 'free'; 'clear' keeps "
+        "to open space) on the global maps of configs/two_robots.toml and "
+        "configs/four_robots.toml, mission seeds "
+        f"{', '.join(map(str, PLANNING_SEEDS))} closed loop ({pairs} pairs per map) and "
+        f"{PLANNING_SEEDS[0]} open loop, judged against the TRUE landmarks (bodies of radius "
+        "width/2, robot radius 0.5 m). closed_loop: the robot drives in the true world "
         "with control noise, localising on the merged map (EKF) and tracking the plan (the safe "
         "planner's margins relative to the robot for the landmarks it has seen); "
         "open_loop: the plan is driven in the map's frame (the paper's reading). success_rate "
         "(the TRUE final position within 1.5 m of the true goal, no collision) is over the "
         "pairs reachable in the true world, and so are estimate_reached_rate (the robot's own "
         "stop rule) and no_path_reachable_rate; collision_rate and no_path_rate over all "
-        "pairs; 'crowded' rows: the pairs whose start or goal has at least 5 true landmarks "
-        "within 10 m.", "", *tables, "", "![planning](docs/figures/planning_experiment.png)"])
+        "pairs. pairs_of: 'crowded', the pairs whose start or goal has at least 5 true "
+        "landmarks within 10 m; 'unmapped_goal', those whose goal lies farther than the "
+        "sensor's range (20 m) from every landmark of the merged map (the true world's parts "
+        "no robot mapped: the robot arrives on its odometry and the landmarks it maps on the "
+        "way), 'mapped_goal' the others.", "", *tables, "",
+        "![planning](docs/figures/planning_experiment.png)"])
 
 
 def tracking_section(pairs: int) -> str:

@@ -460,17 +460,28 @@ def planning_experiment(
     sampler: Annotated[str, typer.Option(
         help="free (start and goal uniform in the true free space) or clear (clear of the "
              "map's 3-sigma discs plus 2 m: open space only).")] = "free",
+    planner: Annotated[str, typer.Option(
+        help="paper, tangent, safe, a comma-separated list of them, or all.")] = "all",
 ) -> None:
-    """Every planner over random start/goal pairs, judged in the true world (the true final
-    position against the true goal)."""
-    _status(f"planning experiment: {pairs} start/goal pairs on each of {len(result_dirs)} "
-            "map(s), every planner ...")
+    """Every planner (or those of --planner) over random start/goal pairs, judged in the true
+    world (the true final position against the true goal). The summary is given over every
+    pair, the crowded ones, and the pairs whose goal lies within and beyond the map's reach."""
     from mrslam.experiments.planning import (
         ARRIVAL,
-        PLANNERS,
+        PAIRS_OF,
         REACHABILITY,
+        UNMAPPED_GOAL,
+        check_planners,
         run_planning_experiment,
     )
+
+    try:
+        names = check_planners(None if planner == "all" else
+                               [n.strip() for n in planner.split(",")])
+    except MrSlamError as exc:
+        _fail(exc)
+    _status(f"planning experiment: {pairs} start/goal pairs on each of {len(result_dirs)} "
+            f"map(s), planners {', '.join(names)} ...")
     from mrslam.io.results import save_figure, write_json
     from mrslam.viz.figures import planning_experiment_figure
     from mrslam.viz.style import close
@@ -486,19 +497,21 @@ def planning_experiment(
 
             exp = run_planning_experiment([str(d) for d in result_dirs], pairs, seed, workers,
                                           k_sigma, mode, collision_probability, sampler,
-                                          progress=on_pairs)
+                                          progress=on_pairs, planners=names)
     except MrSlamError as exc:
         _fail(exc)
     write_json(out / "planning.json", exp.to_dict())
     from mrslam.io.folders import read_mission_folder
 
     first = read_mission_folder(result_dirs[0])
-    fig = planning_experiment_figure(exp.rows, PLANNERS, first.true_xy, first.true_widths)
+    fig = planning_experiment_figure(exp.rows, names, first.true_xy, first.true_widths)
     save_figure(fig, out / "planning.png")
     close(fig)
-    typer.echo(f"mode {mode}, sampler {sampler}; reachable: {REACHABILITY}; success: {ARRIVAL}")
-    for tag, summ in (("", exp.summary()), (" (crowded)", exp.summary(crowded_only=True))):
-        for name, row in summ.items():
+    typer.echo(f"mode {mode}, sampler {sampler}; reachable: {REACHABILITY}; success: {ARRIVAL}; "
+               f"unmapped_goal: {UNMAPPED_GOAL}")
+    for subset in PAIRS_OF:
+        tag = "" if subset == "all" else f" ({subset})"
+        for name, row in exp.summary(subset=subset).items():
             typer.echo(f"{name}{tag}: " + "  ".join(f"{k} {v:.3g}" for k, v in row.items()))
     typer.echo(f"results in {out}/ (planning.json, planning.png)")
 

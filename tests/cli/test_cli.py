@@ -252,6 +252,31 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
             pts.append(crowded(np.stack([ts, tg]), folder.true_xy))
         n_crowded[name] = sum(pts)
     assert n_crowded["free"] > n_crowded["clear"]
+    # a goal beyond the map: farther than the sensor's range from every mapped landmark
+    from mrslam.experiments.planning import goal_map_distance_m, goal_unmapped, mapped_margin_m
+
+    means = folder.global_map.map.means
+    inside = (float(means[0, 0]), float(means[0, 1]) + 1.0)
+    beyond = (float(means[:, 0].max()) + mapped_margin_m(folder) + 5.0, float(means[0, 1]))
+    assert not goal_unmapped(folder, inside) and goal_map_distance_m(folder, inside) <= 1.0
+    assert goal_unmapped(folder, beyond)
+    for r in doc["pairs"]:
+        assert r["goal_unmapped"] == (r["goal_map_distance_m"] > mapped_margin_m(folder))
+    n_unmapped = sum(r["goal_unmapped"] for r in doc["pairs"])
+    for name in ("paper", "tangent", "safe"):
+        assert doc["summary_unmapped_goal"][name]["pairs"] == n_unmapped
+        assert doc["summary_mapped_goal"][name]["pairs"] == 3 - n_unmapped
+    # --planner runs a subset; an unknown one is refused by name
+    res = runner.invoke(app, ["experiment", "planning", str(out), "--pairs", "2", "--out",
+                              str(tmp_path / "pl2"), "--workers", "1", "--planner", "safe"])
+    assert res.exit_code == 0, res.output
+    doc2 = json.loads((tmp_path / "pl2" / "planning.json").read_text())
+    assert doc2["planners"] == ["safe"] and set(doc2["summary"]) == {"safe"}
+    assert all("paper" not in r and "safe" in r for r in doc2["pairs"])
+    res = runner.invoke(app, ["experiment", "planning", str(out), "--pairs", "2", "--out",
+                              str(tmp_path / "pl3"), "--planner", "safe,astar"])
+    assert res.exit_code == 1 and "--planner" in res.output and "astar" in res.output
+    assert "Traceback" not in res.output and not (tmp_path / "pl3").exists()
 
 
 def test_rerun_recording_or_a_clear_missing_extra(configs_dir, tmp_path):

@@ -21,7 +21,9 @@ final position is within ``ARRIVAL_TOLERANCE_M`` of the true goal (the map goal 
 map-to-truth fit), whatever the robot's own stop rule said. Pairs come from the unbiased
 ``free`` sampler (:func:`free_pairs`: start and goal uniform in the true free space) or the
 ``clear`` one (:func:`random_pairs`: open space only); the crowded pairs (:func:`crowded`) get
-their own summary.
+their own summary, and so do the pairs whose goal lies beyond the map (:func:`goal_unmapped`:
+farther than the sensor's range from every mapped landmark, where the robot arrives on its
+odometry and the landmarks it maps on the way) and the others.
 """
 
 from __future__ import annotations
@@ -80,6 +82,10 @@ ARRIVAL_TOLERANCE_M = 1.5
 #: ``CROWDED_RADIUS_M`` of it; a pair is crowded when its start or its goal is
 CROWDED_RADIUS_M = 10.0
 CROWDED_COUNT = 5
+#: the subsets of pairs a summary is over (:meth:`PlanningExperiment.summary`): every pair, the
+#: crowded ones (:func:`crowded`), those whose goal lies within the map's reach and those whose
+#: goal lies beyond it (:func:`goal_unmapped`)
+PAIRS_OF = ("all", "crowded", "mapped_goal", "unmapped_goal")
 
 
 def planners_for(vehicle: VehicleConfig, names: list[str], k_sigma: float = 3.0,
@@ -419,6 +425,35 @@ def crowded(points: NDArray[np.float64], true_xy: NDArray[np.float64]) -> bool:
     return bool(np.any((d < CROWDED_RADIUS_M).sum(axis=1) >= CROWDED_COUNT))
 
 
+def goal_map_distance_m(folder: MissionFolder, goal: tuple[float, float]) -> float:
+    """The distance from ``goal`` (map frame) to the nearest landmark of the global map [m]."""
+    means = folder.global_map.map.means
+    if not len(means):
+        return float("inf")
+    return float(np.min(np.hypot(means[:, 0] - goal[0], means[:, 1] - goal[1])))
+
+
+def goal_unmapped(folder: MissionFolder, goal: tuple[float, float]) -> bool:
+    """Whether ``goal`` lies beyond the map: farther than :func:`mapped_margin_m` (the sensor's
+    range) from every mapped landmark, a place none of the map's landmarks can be seen from.
+    The bounding box :func:`check_goal` accepts has such pockets (the true world's parts no
+    robot mapped); a robot driving there leaves the map behind and arrives on its odometry and
+    the landmarks it maps on the way."""
+    return goal_map_distance_m(folder, goal) > mapped_margin_m(folder)
+
+
+def check_planners(names: list[str] | tuple[str, ...] | None) -> tuple[str, ...]:
+    """The planners to run (None: every registered one, :data:`PLANNERS`), checked."""
+    if names is None:
+        return PLANNERS
+    out = tuple(dict.fromkeys(names))
+    bad = [n for n in out if n not in PLANNERS]
+    if bad or not out:
+        raise InputError(f"--planner: unknown planner '{bad[0] if bad else ''}'; use "
+                         f"{', '.join(PLANNERS)} or all")
+    return out
+
+
 def fit_rms_m(folder: MissionFolder) -> float:
     """RMS residual [m] of the map-to-truth fit (:func:`T_truth_map`) over the landmarks it
     pairs: how well the merged map's pieces agree with the truth as one rigid frame."""
@@ -440,8 +475,8 @@ def fit_rms_m(folder: MissionFolder) -> float:
 
 
 def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], float, str,
-                            float, int]) -> dict[str, Any]:
-    path, index, start, goal, k_sigma, mode, p_coll, seed = args
+                            float, int, tuple[str, ...]]) -> dict[str, Any]:
+    path, index, start, goal, k_sigma, mode, p_coll, seed, names = args
     folder = read_mission_folder(FsPath(path))
     veh = vehicle_of(folder)
     row: dict[str, Any] = {"folder": path, "pair": index, "start": start.tolist(),
@@ -456,6 +491,8 @@ def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], f
     row["true_start"] = [float(v) for v in true_start]
     row["true_goal"] = [float(true_goal[0]), float(true_goal[1])]
     row["crowded"] = crowded(np.stack([true_start[:2], true_goal[:2]]), folder.true_xy)
+    row["goal_map_distance_m"] = goal_map_distance_m(folder, goal)
+    row["goal_unmapped"] = goal_unmapped(folder, goal)
     try:
         best = true_shortest_path(folder.true_xy, folder.true_widths, veh.radius_m,
                                   (float(true_start[0]), float(true_start[1]),
@@ -465,7 +502,7 @@ def _pair_task(args: tuple[str, int, NDArray[np.float64], tuple[float, float], f
     except PlanningError:
         row["true_shortest_m"] = float("nan")
     paths: dict[str, list[list[float]]] = {}
-    for name, planner in planners_for(veh, list(PLANNERS), k_sigma, p_coll).items():
+    for name, planner in planners_for(veh, list(names), k_sigma, p_coll).items():
         o = _run_planner(planner, name, folder, start, goal, veh.radius_m, mode, true_start,
                          seed * 100_003 + index)
         row[name] = d = o.to_dict()
@@ -498,6 +535,13 @@ ARRIVAL = (
     "landmark; the robot's own stop rule (its estimate within the goal tolerance of the map "
     "goal) is estimate_reached_rate; true_goal_error_m is the true final position's distance "
     "to the true goal")
+
+#: what ``goal_unmapped`` means, in planning.json
+UNMAPPED_GOAL = (
+    "the goal lies farther than the sensor's range (at least 20 m) from every landmark of the "
+    "global map: no mapped landmark can be seen from it, so the robot arrives there on its "
+    "odometry and the landmarks it maps on the way (the true world's parts no robot mapped); "
+    "'mapped_goal' are the others")
 
 SUMMARY_KEYS = ("pairs", "reachable_pairs", "success_rate", "estimate_reached_rate",
                 "collision_rate", "no_path_rate", "no_path_reachable_rate",
@@ -557,11 +601,25 @@ class PlanningExperiment:
     sampler: str = "free"
     #: per mission folder: the RMS residual of the map-to-truth fit [m] (:func:`fit_rms_m`)
     fit_rms: dict[str, float] = field(default_factory=dict)
+    #: the planners that drove each pair
+    planners: tuple[str, ...] = PLANNERS
 
-    def summary(self, crowded_only: bool = False) -> dict[str, dict[str, float]]:
-        """Per planner, :func:`summarise` over all pairs (or only the crowded ones)."""
-        rows = [r for r in self.rows if r.get("crowded")] if crowded_only else self.rows
-        return {name: summarise(rows, name) for name in PLANNERS}
+    def pairs_of(self, subset: str = "all") -> list[dict[str, Any]]:
+        """The rows of one subset of :data:`PAIRS_OF`."""
+        if subset not in PAIRS_OF:
+            raise InputError(f"pairs_of: unknown subset '{subset}'; use {', '.join(PAIRS_OF)}")
+        keep: dict[str, Callable[[dict[str, Any]], bool]] = {
+            "all": lambda r: True, "crowded": lambda r: bool(r.get("crowded")),
+            "mapped_goal": lambda r: not r.get("goal_unmapped"),
+            "unmapped_goal": lambda r: bool(r.get("goal_unmapped"))}
+        return [r for r in self.rows if keep[subset](r)]
+
+    def summary(self, crowded_only: bool = False, subset: str = "all"
+                ) -> dict[str, dict[str, float]]:
+        """Per planner, :func:`summarise` over the pairs of ``subset`` (:data:`PAIRS_OF`;
+        ``crowded_only``: the crowded ones)."""
+        rows = self.pairs_of("crowded" if crowded_only else subset)
+        return {name: summarise(rows, name) for name in self.planners}
 
     def json_rows(self) -> list[dict[str, Any]]:
         return [{k: v for k, v in r.items() if not k.startswith("_")} for r in self.rows]
@@ -571,19 +629,26 @@ class PlanningExperiment:
                 "arrival": ARRIVAL,
                 "crowded": (f"start or goal with at least {CROWDED_COUNT} true landmarks within "
                             f"{CROWDED_RADIUS_M:g} m"),
+                "unmapped_goal": UNMAPPED_GOAL, "planners": list(self.planners),
                 "fit_rms_m": self.fit_rms, "summary": self.summary(),
-                "summary_crowded": self.summary(crowded_only=True), "pairs": self.json_rows()}
+                "summary_crowded": self.summary(crowded_only=True),
+                "summary_mapped_goal": self.summary(subset="mapped_goal"),
+                "summary_unmapped_goal": self.summary(subset="unmapped_goal"),
+                "pairs": self.json_rows()}
 
 
 def run_planning_experiment(folders: list[str | FsPath], pairs: int, seed: int = 0,
                             workers: int | None = None, k_sigma: float = 3.0,
                             mode: str = "closed_loop", collision_probability: float = 0.01,
                             sampler: str = "free",
-                            progress: Callable[[int, int], None] | None = None
+                            progress: Callable[[int, int], None] | None = None,
+                            planners: list[str] | tuple[str, ...] | None = None
                             ) -> PlanningExperiment:
     """Random start/goal pairs on each mission's global map (``sampler``: ``free``, unbiased,
-    :func:`free_pairs`; ``clear``, :func:`random_pairs`), every planner, judged by truth.
-    ``progress(done, total)`` is called once the pairs are drawn and after each pair."""
+    :func:`free_pairs`; ``clear``, :func:`random_pairs`), each of ``planners`` (None: every
+    registered one), judged by truth. ``progress(done, total)`` is called once the pairs are
+    drawn and after each pair."""
+    names = check_planners(planners)
     check_mode(mode)
     check_k_sigma(k_sigma)
     check_collision_probability(collision_probability)
@@ -596,7 +661,7 @@ def run_planning_experiment(folders: list[str | FsPath], pairs: int, seed: int =
         fits[str(f)] = fit_rms_m(folder)
         draw = free_pairs if sampler == "free" else random_pairs
         for i, (s, g) in enumerate(draw(folder, pairs, rng)):
-            tasks.append((str(f), i, s, g, k_sigma, mode, collision_probability, seed))
+            tasks.append((str(f), i, s, g, k_sigma, mode, collision_probability, seed, names))
     report = progress or (lambda done, total: None)
     report(0, len(tasks))
     rows = []
@@ -609,4 +674,4 @@ def run_planning_experiment(folders: list[str | FsPath], pairs: int, seed: int =
             for row in ex.map(_pair_task, tasks, chunksize=1):
                 rows.append(row)
                 report(len(rows), len(tasks))
-    return PlanningExperiment(rows, mode, sampler, fits)
+    return PlanningExperiment(rows, mode, sampler, fits, names)
