@@ -145,6 +145,35 @@ def test_unmapped_landmark_on_the_way_is_added_and_avoided() -> None:
     assert ev.collisions == 0
 
 
+def test_a_new_obstacles_covariance_carries_the_whole_pose_error() -> None:
+    """Where a landmark the map lacks is put: the estimate's position AND heading error move it
+    (at 25 m a 0.02 rad heading error is 0.5 m sideways). The obstacle's covariance matches the
+    spread of the inverse sensor model over poses drawn from the estimate's covariance."""
+    from mrslam.planning.closed_loop import _new_obstacles
+    from mrslam.slam.models import g
+
+    pose = np.array([3.0, -1.0, 0.4])
+    P = np.array([[0.04, 0.01, 0.0], [0.01, 0.09, 0.002], [0.0, 0.002, 0.02**2]])
+    lm = truth_map(np.array([[100.0, 100.0]]), np.ones(1))
+    loc = EkfLocaliser(lm, pose, P, sigma_speed_mps=0.1, sigma_steer_rad=0.01,
+                       sigma_range_m=0.1, sigma_bearing_rad=DEG, wheelbase_m=4.0)
+    sensor = SensorConfig(sigma_range_m=1e-3, sigma_bearing_deg=0.005)
+    z = np.array([[25.0, 0.3]])
+    new_xy: list = []
+    new_cov: list = []
+    added = _new_obstacles(np.array([7]), z, np.ones((1, 2)), np.array([-1]), loc, None, set(),
+                           new_xy, new_cov, [], sensor, {}, 1)
+    assert added == 1
+    draws = np.random.default_rng(0).multivariate_normal(pose, P, 20_000)
+    pts = g(draws, np.broadcast_to(z, (draws.shape[0], 2)))
+    emp = np.cov(pts.T)
+    assert np.allclose(new_cov[0], emp, rtol=0.05, atol=2e-3)
+    # sideways of the line of sight the heading error dominates: about 25 m x 0.02 rad
+    a = pose[2] + z[0, 1]
+    side = np.array([-math.sin(a), math.cos(a)])
+    assert side @ new_cov[0] @ side > (25.0 * 0.02) ** 2
+
+
 # --- the EKF localiser -------------------------------------------------------------------------
 @pytest.mark.parametrize("known", [True, False])
 def test_localiser_converges_from_an_offset_guess(known: bool) -> None:

@@ -25,7 +25,8 @@ Each control period (``DriveConfig.dt_s``):
    updates, and so do the landmarks tracked relative to the robot (for a planner with
    ``relative_margins``, the safe one); an observation of a landmark the map lacks becomes a
    new obstacle in
-   the map (position from the estimate, covariance from the measurement);
+   the map (position from the estimate; covariance from the measurement and the whole pose
+   estimate, its heading error moving a far landmark sideways);
 4. the robot replans from its estimate when the estimate strays more than
    ``replan_deviation_m`` from the plan, when a new obstacle's disc meets the rest of the plan,
    or when the plan ends short of the goal, or (with ``relative_margins``) when the
@@ -91,7 +92,7 @@ from mrslam.planning.routing import (
 )
 from mrslam.sim.sensors import LandmarkObservations, observe_landmarks
 from mrslam.sim.world import World
-from mrslam.slam.models import G_z, g
+from mrslam.slam.models import G_x, G_z, g
 
 #: the straight piece past a plan's end that :meth:`ClosedLoopResult.tracking_deviation_m`
 #: measures against (pure pursuit drives on along the last piece, a ray in effect) [m]
@@ -636,8 +637,10 @@ def _new_obstacles(ids: NDArray[np.int64], z: FloatArray, sigs: FloatArray,
         xy = g(loc.pose, z[i])
         if known_ids is None and new_xy and np.min(np.hypot(*(np.asarray(new_xy) - xy).T)) < 2.0:
             continue
-        Gz = G_z(loc.pose, z[i])
-        cov = Gz @ R @ Gz.T + loc.pose_cov[:2, :2]
+        # the inverse sensor model's covariance: the measurement's and the whole pose's (its
+        # heading error moves a landmark at range r by r times it, sideways)
+        Gz, Gx = G_z(loc.pose, z[i]), G_x(loc.pose, z[i])
+        cov = Gz @ R @ Gz.T + Gx @ loc.pose_cov @ Gx.T
         added_ids.add(lid)
         if known_ids is not None:
             new_rows[lid] = first_row + len(new_xy)
