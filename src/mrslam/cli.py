@@ -386,7 +386,13 @@ def plan(
     rule), 2 when a planner answers that there is no path (goal inside or enclosed by
     obstacles), 3 when one drove but did not arrive, each with the reason.
     """
-    from mrslam.experiments.planning import PLANNERS, plan_on_result
+    from mrslam.experiments.planning import (
+        PLANNERS,
+        goal_map_distance_m,
+        goal_unmapped,
+        mapped_margin_m,
+        plan_on_result,
+    )
     from mrslam.io.results import save_figure, write_json
     from mrslam.viz.figures import plan_figure
     from mrslam.viz.style import close
@@ -407,6 +413,11 @@ def plan(
     s = report.start
     typer.echo(f"robot {report.robot_id} from ({s[0]:.1f}, {s[1]:.1f}) to "
                f"({goal[0]:.1f}, {goal[1]:.1f}) on the merged map, {mode.replace('_', ' ')}:")
+    if goal_unmapped(report.folder, goal):
+        typer.echo(f"  note: the goal lies {goal_map_distance_m(report.folder, goal):.0f} m from "
+                   "every mapped landmark, beyond the sensor's "
+                   f"{mapped_margin_m(report.folder):g} m: the robot gets there on its odometry "
+                   "and the landmarks it maps on the way")
     for name, o in report.outcomes.items():
         if o.path is None:
             typer.echo(f"  {name}: no path: {o.error}")

@@ -154,7 +154,7 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["plan", str(out), "--goal", "40", "-45"])
     assert res.exit_code == 0, res.output
-    assert "closed loop" in res.output
+    assert "closed loop" in res.output and "beyond the sensor's" not in res.output
     assert "paper: length" in res.output and "tangent: length" in res.output
     plan = json.loads((out / "plan.json").read_text())
     assert plan["mode"] == "closed_loop"
@@ -206,6 +206,8 @@ def test_plan_and_planning_experiment(configs_dir, tmp_path):
     assert res.exit_code in (0, 3), res.output
     far_plan = json.loads((tmp_path / "far" / "plan.json").read_text())["planners"]["tangent"]
     assert res.exit_code == (0 if far_plan["reached"] else 3)
+    # ... and said to lie beyond the map's reach, as the planning experiment splits its goals
+    assert "beyond the sensor's" in res.output and "on its odometry" in res.output
     res = runner.invoke(app, ["experiment", "planning", str(out), "--pairs", "3", "--out",
                               str(tmp_path / "pl"), "--workers", "1"])
     assert res.exit_code == 0, res.output
