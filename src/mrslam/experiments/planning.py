@@ -93,14 +93,9 @@ def planners_for(vehicle: VehicleConfig, names: list[str], k_sigma: float = 3.0,
     """The named planners from the registry (:func:`mrslam.planning.get_planner`), driving the
     mission's vehicle, with the margin each uses: ``k_sigma`` or ``collision_probability``."""
     drive = DriveConfig(vehicle=vehicle)
-    out: dict[str, Planner] = {}
-    for n in names:
-        if n not in available_planners():
-            raise InputError(f"--planner: unknown planner '{n}'; use "
-                             f"{', '.join(available_planners())} or all")
-        out[n] = get_planner(n).configured(drive, k_sigma=k_sigma,
-                                           collision_probability=collision_probability)
-    return out
+    return {n: get_planner(n).configured(drive, k_sigma=k_sigma,
+                                         collision_probability=collision_probability)
+            for n in check_planners(names)}
 
 
 def check_mode(mode: str) -> str:
@@ -447,10 +442,11 @@ def check_planners(names: list[str] | tuple[str, ...] | None) -> tuple[str, ...]
     if names is None:
         return PLANNERS
     out = tuple(dict.fromkeys(names))
-    bad = [n for n in out if n not in PLANNERS]
+    known = available_planners()
+    bad = [n for n in out if n not in known]
     if bad or not out:
         raise InputError(f"--planner: unknown planner '{bad[0] if bad else ''}'; use "
-                         f"{', '.join(PLANNERS)} or all")
+                         f"{', '.join(known)} or all")
     return out
 
 
@@ -614,11 +610,9 @@ class PlanningExperiment:
             "unmapped_goal": lambda r: bool(r.get("goal_unmapped"))}
         return [r for r in self.rows if keep[subset](r)]
 
-    def summary(self, crowded_only: bool = False, subset: str = "all"
-                ) -> dict[str, dict[str, float]]:
-        """Per planner, :func:`summarise` over the pairs of ``subset`` (:data:`PAIRS_OF`;
-        ``crowded_only``: the crowded ones)."""
-        rows = self.pairs_of("crowded" if crowded_only else subset)
+    def summary(self, subset: str = "all") -> dict[str, dict[str, float]]:
+        """Per planner, :func:`summarise` over the pairs of ``subset`` (:data:`PAIRS_OF`)."""
+        rows = self.pairs_of(subset)
         return {name: summarise(rows, name) for name in self.planners}
 
     def json_rows(self) -> list[dict[str, Any]]:
@@ -631,9 +625,7 @@ class PlanningExperiment:
                             f"{CROWDED_RADIUS_M:g} m"),
                 "unmapped_goal": UNMAPPED_GOAL, "planners": list(self.planners),
                 "fit_rms_m": self.fit_rms, "summary": self.summary(),
-                "summary_crowded": self.summary(crowded_only=True),
-                "summary_mapped_goal": self.summary(subset="mapped_goal"),
-                "summary_unmapped_goal": self.summary(subset="unmapped_goal"),
+                **{f"summary_{subset}": self.summary(subset) for subset in PAIRS_OF[1:]},
                 "pairs": self.json_rows()}
 
 
